@@ -1,0 +1,350 @@
+//! Buffers: RAII over a `VkBuffer` and its gpu-allocator allocation, typed by element
+//! (`bytemuck::Pod`), with a debug name on both.
+//!
+//! Kinds: [`MemoryKind::DeviceLocal`] (fast, not mappable), [`MemoryKind::Upload`] (host-visible,
+//! written by the host, read by the GPU) and [`MemoryKind::Readback`] (host-visible and cached,
+//! written by the GPU, read by the host). Every buffer is usable as storage, transfer source and
+//! destination, and indirect-argument buffer.
+//!
+//! A `Buffer<T>` is a shared handle: `clone` shares the GPU buffer. Recorders hold a handle
+//! for every buffer they use, so destruction waits for the submission's fence. A zero-length
+//! buffer is legal; it is backed by a few bytes so it can still be bound.
+
+use std::marker::PhantomData;
+use std::sync::Arc;
+
+use ash::vk;
+use bytemuck::Pod;
+use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
+use gpu_allocator::MemoryLocation;
+
+use crate::context::{Context, Shared};
+use crate::error::{Error, Result, VkContext};
+
+/// Where a buffer's memory lives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MemoryKind {
+    /// Device-local; reached from the host only through staging copies.
+    DeviceLocal,
+    /// Host-visible, for data the host writes and the GPU reads.
+    Upload,
+    /// Host-visible and cached, for data the GPU writes and the host reads.
+    Readback,
+}
+
+impl MemoryKind {
+    /// Whether the host can map this memory.
+    pub fn is_host_visible(self) -> bool {
+        !matches!(self, MemoryKind::DeviceLocal)
+    }
+}
+
+/// Smallest physical size, so empty buffers can be created and bound.
+const MIN_BYTES: u64 = 16;
+
+pub(crate) struct BufferInner {
+    pub shared: Arc<Shared>,
+    pub handle: vk::Buffer,
+    allocation: Option<Allocation>,
+    pub bytes: u64,
+    pub kind: MemoryKind,
+    pub name: String,
+}
+
+impl Drop for BufferInner {
+    fn drop(&mut self) {
+        if let Some(allocation) = self.allocation.take() {
+            if let Some(allocator) = self.shared.allocator().as_mut() {
+                let _ = allocator.free(allocation);
+            }
+        }
+        // SAFETY: the last handle is gone; submissions that used the buffer hold handles until
+        // their fence signalled, so the GPU no longer uses it.
+        unsafe { self.shared.device.destroy_buffer(self.handle, None) };
+    }
+}
+
+/// An untyped buffer handle; what recorders track.
+#[derive(Clone)]
+pub struct RawBuffer(pub(crate) Arc<BufferInner>);
+
+impl std::fmt::Debug for RawBuffer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RawBuffer(\"{}\", {} bytes, {:?})", self.0.name, self.0.bytes, self.0.kind)
+    }
+}
+
+impl RawBuffer {
+    fn new(ctx_shared: &Arc<Shared>, bytes: u64, kind: MemoryKind, name: &str) -> Result<Self> {
+        let shared = Arc::clone(ctx_shared);
+        let physical = bytes.max(MIN_BYTES).next_multiple_of(4);
+        let info = vk::BufferCreateInfo::default()
+            .size(physical)
+            .usage(
+                vk::BufferUsageFlags::STORAGE_BUFFER
+                    | vk::BufferUsageFlags::TRANSFER_SRC
+                    | vk::BufferUsageFlags::TRANSFER_DST
+                    | vk::BufferUsageFlags::INDIRECT_BUFFER,
+            )
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: valid create info; the buffer is destroyed in `BufferInner::drop`.
+        let handle = unsafe { shared.device.create_buffer(&info, None) }
+            .vk_context(|| format!("vkCreateBuffer(\"{name}\", {bytes} bytes)"))?;
+        shared.set_name(handle, name);
+        // SAFETY: `handle` was just created on this device.
+        let requirements = unsafe { shared.device.get_buffer_memory_requirements(handle) };
+        let location = match kind {
+            MemoryKind::DeviceLocal => MemoryLocation::GpuOnly,
+            MemoryKind::Upload => MemoryLocation::CpuToGpu,
+            MemoryKind::Readback => MemoryLocation::GpuToCpu,
+        };
+        let allocated = shared.allocator().as_mut().expect("allocator alive while the context is").allocate(
+            &AllocationCreateDesc { name, requirements, location, linear: true, allocation_scheme: AllocationScheme::GpuAllocatorManaged },
+        );
+        let destroy = || {
+            // SAFETY: the buffer has no memory bound and no other user.
+            unsafe { shared.device.destroy_buffer(handle, None) }
+        };
+        let allocation = match allocated {
+            Ok(a) => a,
+            Err(e) => {
+                destroy();
+                return Err(Error::Allocation { name: name.into(), size: bytes, reason: e.to_string() });
+            }
+        };
+        if kind.is_host_visible() && !allocation.memory_properties().contains(vk::MemoryPropertyFlags::HOST_COHERENT) {
+            let _ = shared.allocator().as_mut().map(|a| a.free(allocation));
+            destroy();
+            return Err(Error::Allocation {
+                name: name.into(),
+                size: bytes,
+                reason: "host-visible memory is not host-coherent; the engine maps only coherent memory".into(),
+            });
+        }
+        // SAFETY: the allocation satisfies the buffer's requirements and is bound once.
+        let bound = unsafe { shared.device.bind_buffer_memory(handle, allocation.memory(), allocation.offset()) };
+        if let Err(e) = bound {
+            let _ = shared.allocator().as_mut().map(|a| a.free(allocation));
+            destroy();
+            return Err(Error::vk(format!("vkBindBufferMemory(\"{name}\")"), e));
+        }
+        let raw = RawBuffer(Arc::new(BufferInner { shared, handle, allocation: Some(allocation), bytes, kind, name: name.into() }));
+        if raw.0.shared.options.noise_fill {
+            raw.fill_with_noise()?;
+        }
+        Ok(raw)
+    }
+
+    /// The Vulkan handle (for hosts that record their own commands).
+    pub fn handle(&self) -> vk::Buffer {
+        self.0.handle
+    }
+
+    /// Logical size in bytes.
+    pub fn size_bytes(&self) -> u64 {
+        self.0.bytes
+    }
+
+    /// Memory kind.
+    pub fn kind(&self) -> MemoryKind {
+        self.0.kind
+    }
+
+    /// Debug name.
+    pub fn name(&self) -> &str {
+        &self.0.name
+    }
+
+    pub(crate) fn physical_bytes(&self) -> u64 {
+        self.0.bytes.max(MIN_BYTES).next_multiple_of(4)
+    }
+
+    pub(crate) fn mapped_bytes(&self) -> &mut [u8] {
+        assert!(self.0.kind.is_host_visible(), "buffer \"{}\" is device-local and cannot be mapped", self.0.name);
+        let allocation = self.0.allocation.as_ref().expect("allocation lives as long as the buffer");
+        let ptr = allocation.mapped_ptr().expect("gpu-allocator maps host-visible memory persistently");
+        // SAFETY: the mapping covers the allocation (≥ physical size) for the buffer's lifetime;
+        // the engine never hands out two overlapping host views at once (each use is a short
+        // copy), and GPU access is ordered by fences before the host reads.
+        unsafe { std::slice::from_raw_parts_mut(ptr.as_ptr().cast::<u8>(), self.0.bytes as usize) }
+    }
+
+    fn fill_with_noise(&self) -> Result<()> {
+        let mut state = self.0.shared.next_noise_seed().wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let mut next = || {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        };
+        if self.0.kind.is_host_visible() {
+            for chunk in self.mapped_bytes().chunks_mut(8) {
+                let word = next().to_le_bytes();
+                chunk.copy_from_slice(&word[..chunk.len()]);
+            }
+            return Ok(());
+        }
+        let pattern = next() as u32;
+        let mut rec = crate::Recorder::new(&self.0.shared)?;
+        rec.fill_words(self, 0, self.physical_bytes(), pattern);
+        crate::recorder::submit(rec)?.wait().map(drop)
+    }
+}
+
+/// A typed buffer of `len` elements of `T`.
+pub struct Buffer<T: Pod> {
+    raw: RawBuffer,
+    len: usize,
+    _element: PhantomData<fn() -> T>,
+}
+
+impl<T: Pod> Clone for Buffer<T> {
+    fn clone(&self) -> Self {
+        Self { raw: self.raw.clone(), len: self.len, _element: PhantomData }
+    }
+}
+
+impl<T: Pod> std::fmt::Debug for Buffer<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Buffer<{}>(\"{}\", len {}, {:?})", std::any::type_name::<T>(), self.raw.name(), self.len, self.raw.kind())
+    }
+}
+
+impl<T: Pod> Buffer<T> {
+    /// A buffer of `len` elements; contents are unspecified (noise under test options).
+    pub fn new(ctx: &Context, len: usize, kind: MemoryKind, name: &str) -> Result<Self> {
+        Self::new_in(&ctx.shared, len, kind, name)
+    }
+
+    pub(crate) fn new_in(shared: &Arc<Shared>, len: usize, kind: MemoryKind, name: &str) -> Result<Self> {
+        let bytes = (len as u64).checked_mul(size_of::<T>() as u64).expect("buffer size overflows u64");
+        Ok(Self { raw: RawBuffer::new(shared, bytes, kind, name)?, len, _element: PhantomData })
+    }
+
+    /// A buffer holding `data` (staged through an upload buffer when device-local).
+    pub fn from_slice(ctx: &Context, data: &[T], kind: MemoryKind, name: &str) -> Result<Self> {
+        let buffer = Self::new(ctx, data.len(), kind, name)?;
+        ctx.upload(&buffer, 0, data)?;
+        Ok(buffer)
+    }
+
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when the buffer holds no elements.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The untyped handle.
+    pub fn raw(&self) -> &RawBuffer {
+        &self.raw
+    }
+
+    /// Memory kind.
+    pub fn kind(&self) -> MemoryKind {
+        self.raw.kind()
+    }
+
+    /// Debug name.
+    pub fn name(&self) -> &str {
+        self.raw.name()
+    }
+
+    /// The whole buffer as a binding range.
+    pub fn whole(&self) -> BufferRange<'_> {
+        BufferRange { buffer: &self.raw, offset: 0, bytes: self.raw.size_bytes() }
+    }
+
+    /// Elements `[start, start + count)` as a binding range.
+    pub fn range(&self, start: usize, count: usize) -> BufferRange<'_> {
+        assert!(start.checked_add(count).is_some_and(|end| end <= self.len), "range {start}+{count} past the end of \"{}\" (len {})", self.name(), self.len);
+        let size = size_of::<T>() as u64;
+        BufferRange { buffer: &self.raw, offset: start as u64 * size, bytes: count as u64 * size }
+    }
+
+    /// Writes `data` at element `start` of a host-visible buffer.
+    pub fn write(&self, start: usize, data: &[T]) {
+        assert!(start.checked_add(data.len()).is_some_and(|end| end <= self.len), "write of {} elements at {start} overflows \"{}\" (len {})", data.len(), self.name(), self.len);
+        let size = size_of::<T>();
+        self.raw.mapped_bytes()[start * size..(start + data.len()) * size].copy_from_slice(bytemuck::cast_slice(data));
+    }
+
+    /// Reads the whole of a host-visible buffer. The caller waits for GPU writes first.
+    pub fn read(&self) -> Vec<T> {
+        let bytes = self.raw.mapped_bytes();
+        let mut out = vec![T::zeroed(); self.len];
+        bytemuck::cast_slice_mut(&mut out).copy_from_slice(bytes);
+        out
+    }
+
+    /// The same GPU buffer seen as elements of `U` (sizes must divide evenly).
+    pub fn cast<U: Pod>(&self) -> Buffer<U> {
+        let bytes = self.raw.size_bytes() as usize;
+        let size = size_of::<U>();
+        assert!(size > 0 && bytes % size == 0, "\"{}\" ({bytes} bytes) cannot be viewed as {}", self.name(), std::any::type_name::<U>());
+        Buffer { raw: self.raw.clone(), len: bytes / size, _element: PhantomData }
+    }
+}
+
+/// A byte range of a buffer, as bound to a kernel or used by a copy.
+#[derive(Debug, Clone, Copy)]
+pub struct BufferRange<'a> {
+    pub(crate) buffer: &'a RawBuffer,
+    pub(crate) offset: u64,
+    pub(crate) bytes: u64,
+}
+
+impl<'a> BufferRange<'a> {
+    /// The buffer.
+    pub fn buffer(&self) -> &'a RawBuffer {
+        self.buffer
+    }
+
+    /// Byte offset.
+    pub fn offset(&self) -> u64 {
+        self.offset
+    }
+
+    /// Byte length.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+}
+
+impl<'a, T: Pod> From<&'a Buffer<T>> for BufferRange<'a> {
+    fn from(buffer: &'a Buffer<T>) -> Self {
+        buffer.whole()
+    }
+}
+
+impl Context {
+    /// Writes `data` into `buffer` at element `start` and waits (staging when device-local).
+    pub fn upload<T: Pod>(&self, buffer: &Buffer<T>, start: usize, data: &[T]) -> Result<()> {
+        if buffer.kind().is_host_visible() {
+            buffer.write(start, data);
+            return Ok(());
+        }
+        if data.is_empty() {
+            return Ok(());
+        }
+        let mut rec = self.recorder()?;
+        rec.upload(buffer, start, data)?;
+        self.submit(rec)?.wait().map(drop)
+    }
+
+    /// Reads all of `buffer` and waits (staging when device-local).
+    pub fn download<T: Pod>(&self, buffer: &Buffer<T>) -> Result<Vec<T>> {
+        if buffer.kind().is_host_visible() {
+            self.wait_idle()?;
+            return Ok(buffer.read());
+        }
+        let mut rec = self.recorder()?;
+        let readback = rec.download(buffer)?;
+        self.submit(rec)?.wait()?;
+        Ok(readback.read())
+    }
+}

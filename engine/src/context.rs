@@ -1,0 +1,453 @@
+//! The Vulkan context: instance, device, queue, allocator, validation sink, profiler and the
+//! list of in-flight submissions whose resources must outlive their fence.
+//!
+//! A context either owns its handles ([`Context::headless`], [`Context::new`]) or borrows a host
+//! application's ([`Context::from_raw`]) and then never destroys them. `Context` is not `Clone`:
+//! buffers and kernels keep the device alive through an internal `Arc`, and dropping the
+//! `Context` waits for the queue, so nothing in flight outlives it.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+
+use crate::error::{Error, Result, VkContext};
+use crate::profile::Profiler;
+use crate::vk::device::{self, Capabilities};
+use crate::vk::frame::FramePool;
+use crate::vk::instance::{self, MessageSink, Messenger, ValidationChoice, ValidationMessage};
+use crate::vk::submit::InFlightList;
+
+/// How a headless context is created. [`ContextOptions::from_env`] reads the environment.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ContextOptions {
+    /// Enable `VK_LAYER_KHRONOS_validation` (env `TEXAVATARS_VALIDATION=1`).
+    pub validation: bool,
+    /// Also run synchronization validation (hazards between dispatches).
+    pub synchronization_validation: bool,
+    /// Also run GPU-assisted validation (out-of-bounds shader accesses).
+    pub gpu_assisted_validation: bool,
+    /// Print validation messages to stderr as they arrive.
+    pub echo_validation: bool,
+    /// Fill every new buffer with noise, so nothing relies on zeroed memory
+    /// (env `TEXAVATARS_NOISE_FILL=1`; always on in the test suite).
+    pub noise_fill: bool,
+    /// Pick the device whose name contains this (env `TEXAVATARS_DEVICE`).
+    pub device_name: Option<String>,
+}
+
+fn env_flag(name: &str) -> bool {
+    std::env::var(name).is_ok_and(|v| !v.is_empty() && v != "0")
+}
+
+impl ContextOptions {
+    /// Options from `TEXAVATARS_VALIDATION`, `TEXAVATARS_SYNC_VALIDATION`, `TEXAVATARS_GPU_AV`,
+    /// `TEXAVATARS_NOISE_FILL` and `TEXAVATARS_DEVICE`.
+    pub fn from_env() -> Self {
+        Self {
+            validation: env_flag("TEXAVATARS_VALIDATION"),
+            synchronization_validation: env_flag("TEXAVATARS_SYNC_VALIDATION"),
+            gpu_assisted_validation: env_flag("TEXAVATARS_GPU_AV"),
+            echo_validation: env_flag("TEXAVATARS_VALIDATION"),
+            noise_fill: env_flag("TEXAVATARS_NOISE_FILL"),
+            device_name: std::env::var(device::DEVICE_ENV).ok(),
+        }
+    }
+}
+
+/// Validation messages gathered by a context's messenger (see [`Context::validation_log`]).
+#[derive(Debug, Clone)]
+pub struct ValidationLog(MessageSink);
+
+impl ValidationLog {
+    /// Drains the messages gathered so far.
+    pub fn take(&self) -> Vec<ValidationMessage> {
+        std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+}
+
+/// Handles owned by a host application, lent to [`Context::from_raw`].
+#[derive(Clone)]
+pub struct HostVulkan {
+    /// The loader the host used.
+    pub entry: ash::Entry,
+    /// The host's instance (Vulkan 1.1 or later).
+    pub instance: ash::Instance,
+    /// The physical device behind `device`.
+    pub physical_device: vk::PhysicalDevice,
+    /// The host's logical device.
+    pub device: ash::Device,
+    /// Family of `queue`; must support compute and timestamps.
+    pub queue_family_index: u32,
+    /// The queue the engine submits to. The host must not use it from another thread while the
+    /// engine submits, or must record engine work into its own command buffers instead.
+    pub queue: vk::Queue,
+    /// The host enabled `shaderBufferFloat32AtomicAdd` (`VK_EXT_shader_atomic_float`).
+    pub float32_atomic_add_enabled: bool,
+    /// The host enabled `VK_EXT_debug_utils` on the instance (object names are set when true).
+    pub debug_utils_enabled: bool,
+}
+
+impl std::fmt::Debug for HostVulkan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HostVulkan")
+            .field("physical_device", &self.physical_device)
+            .field("queue_family_index", &self.queue_family_index)
+            .finish_non_exhaustive()
+    }
+}
+
+/// State shared by the context, its buffers, kernels and recorders.
+pub(crate) struct Shared {
+    pub entry: ash::Entry,
+    pub instance: ash::Instance,
+    pub physical_device: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub queue: vk::Queue,
+    pub queue_family: u32,
+    pub caps: Capabilities,
+    pub options: ContextOptions,
+    owns_handles: bool,
+    debug_utils: Option<ash::ext::debug_utils::Device>,
+    messenger: Mutex<Option<Messenger>>,
+    messages: MessageSink,
+    allocator: Mutex<Option<Allocator>>,
+    queue_lock: Mutex<()>,
+    pub frames: FramePool,
+    pub in_flight: InFlightList,
+    pub profiler: Mutex<Profiler>,
+    noise_counter: std::sync::atomic::AtomicU64,
+}
+
+impl Shared {
+    /// Gives a Vulkan object a debug name (no-op without debug utils).
+    pub fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
+        let Some(utils) = &self.debug_utils else { return };
+        let Ok(name) = std::ffi::CString::new(name.replace('\0', " ")) else { return };
+        let info = vk::DebugUtilsObjectNameInfoEXT::default().object_handle(handle).object_name(&name);
+        // SAFETY: the handle belongs to this device; naming is externally synchronized per object
+        // and we only name objects right after creating them.
+        let _ = unsafe { utils.set_debug_utils_object_name(&info) };
+    }
+
+    pub fn allocator(&self) -> MutexGuard<'_, Option<Allocator>> {
+        self.allocator.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Submits one command buffer under the queue lock.
+    pub fn queue_submit(&self, cmd: vk::CommandBuffer, fence: vk::Fence) -> Result<()> {
+        let buffers = [cmd];
+        let submit = vk::SubmitInfo::default().command_buffers(&buffers);
+        let _guard = self.queue_lock.lock().unwrap_or_else(|e| e.into_inner());
+        // SAFETY: the queue is externally synchronized by `queue_lock`; `cmd` is fully recorded
+        // and `fence` is unsignalled and owned by the submission.
+        unsafe { self.device.queue_submit(self.queue, &[submit], fence) }.vk_context(|| "vkQueueSubmit".into())
+    }
+
+    pub fn next_noise_seed(&self) -> u64 {
+        self.noise_counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+    }
+
+    pub fn wait_idle(&self) -> Result<()> {
+        {
+            let _guard = self.queue_lock.lock().unwrap_or_else(|e| e.into_inner());
+            // SAFETY: the queue is externally synchronized by `queue_lock`.
+            unsafe { self.device.queue_wait_idle(self.queue) }.vk_context(|| "vkQueueWaitIdle".into())?;
+        }
+        self.in_flight.retire_all(self)
+    }
+}
+
+impl Drop for Shared {
+    fn drop(&mut self) {
+        // Best effort: a lost device must still release what it can.
+        let _ = self.wait_idle();
+        self.frames.destroy_all(&self.device);
+        // The allocator frees its memory blocks through the device, so it goes first.
+        drop(self.allocator.lock().unwrap_or_else(|e| e.into_inner()).take());
+        if self.owns_handles {
+            // SAFETY: every object created from this device has been destroyed above or by its
+            // owner (owners keep `Shared` alive, so they are gone); the device is idle.
+            unsafe { self.device.destroy_device(None) };
+        }
+        if let Some(mut messenger) = self.messenger.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            messenger.destroy();
+        }
+        if self.owns_handles {
+            // SAFETY: the device and messenger of this instance are destroyed.
+            unsafe { self.instance.destroy_instance(None) };
+        }
+        let _ = &self.entry;
+    }
+}
+
+/// The engine's Vulkan context. See the module docs for ownership rules.
+pub struct Context {
+    pub(crate) shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for Context {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Context").field("device", &self.shared.caps.device_name).finish_non_exhaustive()
+    }
+}
+
+impl Drop for Context {
+    fn drop(&mut self) {
+        // Retiring drops the resources in-flight submissions keep, which breaks the
+        // Shared → in-flight → buffer → Shared cycle; buffers the caller still holds stay valid.
+        let _ = self.shared.wait_idle();
+    }
+}
+
+impl Context {
+    /// A context on the device chosen by the environment (see [`ContextOptions::from_env`]).
+    pub fn headless() -> Result<Self> {
+        Self::new(ContextOptions::from_env())
+    }
+
+    /// A context that owns its instance and device, created with `options`.
+    pub fn new(options: ContextOptions) -> Result<Self> {
+        // SAFETY: loading the system Vulkan loader; its initialisation has no preconditions.
+        let entry = unsafe { ash::Entry::load() }.map_err(|e| Error::Loader(e.to_string()))?;
+        let choice = ValidationChoice {
+            enabled: options.validation || options.gpu_assisted_validation || options.synchronization_validation,
+            synchronization: options.synchronization_validation,
+            gpu_assisted: options.gpu_assisted_validation,
+        };
+        let created = instance::create_instance(&entry, choice)?;
+        let instance = created.instance;
+        let messages: MessageSink = Arc::default();
+        let destroy_instance = |instance: &ash::Instance| {
+            // SAFETY: nothing else was created from the instance yet (or it was destroyed).
+            unsafe { instance.destroy_instance(None) }
+        };
+        let messenger = if created.debug_utils && choice.enabled {
+            match Messenger::new(&entry, &instance, &messages, options.echo_validation) {
+                Ok(m) => Some(m),
+                Err(e) => {
+                    destroy_instance(&instance);
+                    return Err(e);
+                }
+            }
+        } else {
+            None
+        };
+        let cleanup = |mut messenger: Option<Messenger>, instance: &ash::Instance| {
+            if let Some(m) = messenger.as_mut() {
+                m.destroy();
+            }
+            destroy_instance(instance);
+        };
+        let picked = device::choose_physical_device(&instance, options.device_name.as_deref()).and_then(|(pd, _)| {
+            let family = device::choose_queue_family(&instance, pd).ok_or_else(|| {
+                Error::NoDevice(format!("no compute queue on any of: {}", device::list_devices(&instance).join(", ")))
+            })?;
+            Ok((pd, family))
+        });
+        let (pd, family) = match picked {
+            Ok(p) => p,
+            Err(e) => {
+                cleanup(messenger, &instance);
+                return Err(e);
+            }
+        };
+        let atomic_add = device::supports_float32_atomic_add(&instance, pd);
+        let device = match create_device(&instance, pd, family, atomic_add) {
+            Ok(d) => d,
+            Err(e) => {
+                cleanup(messenger, &instance);
+                return Err(e);
+            }
+        };
+        // SAFETY: queue 0 of `family` was requested at device creation.
+        let queue = unsafe { device.get_device_queue(family, 0) };
+        let host = HostVulkan {
+            entry,
+            instance,
+            physical_device: pd,
+            device,
+            queue_family_index: family,
+            queue,
+            float32_atomic_add_enabled: atomic_add,
+            debug_utils_enabled: created.debug_utils,
+        };
+        Self::assemble(host, options, true, messenger, messages)
+    }
+
+    /// Wraps a host application's Vulkan objects. The engine never destroys them.
+    ///
+    /// # Safety
+    /// All handles must be valid, belong together, and outlive this context and every buffer,
+    /// kernel and recorder made from it. The device must have been created with the features
+    /// `host` claims. While the engine submits, the host must not use `queue` concurrently.
+    pub unsafe fn from_raw(host: HostVulkan, options: ContextOptions) -> Result<Self> {
+        Self::assemble(host, options, false, None, Arc::default())
+    }
+
+    fn assemble(
+        host: HostVulkan,
+        options: ContextOptions,
+        owns_handles: bool,
+        messenger: Option<Messenger>,
+        messages: MessageSink,
+    ) -> Result<Self> {
+        let fail = |mut messenger: Option<Messenger>, host: &HostVulkan| {
+            if owns_handles {
+                // SAFETY: we created these and nothing else uses them yet.
+                unsafe { host.device.destroy_device(None) };
+                if let Some(m) = messenger.as_mut() {
+                    m.destroy();
+                }
+                // SAFETY: as above; the device is gone.
+                unsafe { host.instance.destroy_instance(None) };
+            }
+        };
+        if host.float32_atomic_add_enabled && !device::supports_float32_atomic_add(&host.instance, host.physical_device)
+        {
+            fail(messenger, &host);
+            return Err(Error::NoDevice(
+                "the host claims shaderBufferFloat32AtomicAdd but the physical device does not support it".into(),
+            ));
+        }
+        let caps = match device::check_capabilities(
+            &host.instance,
+            host.physical_device,
+            host.queue_family_index,
+            host.float32_atomic_add_enabled,
+        ) {
+            Ok(c) => c,
+            Err(e) => {
+                fail(messenger, &host);
+                return Err(e);
+            }
+        };
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: host.instance.clone(),
+            device: host.device.clone(),
+            physical_device: host.physical_device,
+            debug_settings: {
+                let mut settings = gpu_allocator::AllocatorDebugSettings::default();
+                settings.log_leaks_on_shutdown = true;
+                settings
+            },
+            buffer_device_address: false,
+            allocation_sizes: gpu_allocator::AllocationSizes::default(),
+        });
+        let allocator = match allocator {
+            Ok(a) => a,
+            Err(e) => {
+                fail(messenger, &host);
+                return Err(Error::Allocation { name: "allocator".into(), size: 0, reason: e.to_string() });
+            }
+        };
+        let debug_utils = host
+            .debug_utils_enabled
+            .then(|| ash::ext::debug_utils::Device::new(&host.instance, &host.device));
+        let shared = Shared {
+            entry: host.entry,
+            instance: host.instance,
+            physical_device: host.physical_device,
+            device: host.device,
+            queue: host.queue,
+            queue_family: host.queue_family_index,
+            caps,
+            options,
+            owns_handles,
+            debug_utils,
+            messenger: Mutex::new(messenger),
+            messages,
+            allocator: Mutex::new(Some(allocator)),
+            queue_lock: Mutex::new(()),
+            frames: FramePool::default(),
+            in_flight: InFlightList::default(),
+            profiler: Mutex::new(Profiler::new()),
+            noise_counter: std::sync::atomic::AtomicU64::new(0x5EED),
+        };
+        Ok(Self { shared: Arc::new(shared) })
+    }
+
+    /// What the device offers.
+    pub fn caps(&self) -> &Capabilities {
+        &self.shared.caps
+    }
+
+    /// The options this context was created with.
+    pub fn options(&self) -> &ContextOptions {
+        &self.shared.options
+    }
+
+    /// The raw device, for hosts and tests that issue their own Vulkan calls.
+    pub fn raw_device(&self) -> &ash::Device {
+        &self.shared.device
+    }
+
+    /// The raw instance.
+    pub fn raw_instance(&self) -> &ash::Instance {
+        &self.shared.instance
+    }
+
+    /// The raw physical device.
+    pub fn raw_physical_device(&self) -> vk::PhysicalDevice {
+        self.shared.physical_device
+    }
+
+    /// The queue family the engine records for.
+    pub fn queue_family_index(&self) -> u32 {
+        self.shared.queue_family
+    }
+
+    /// A handle on the validation messages that outlives the context, so a test can see what the
+    /// layer reports while the device is destroyed (leaked objects).
+    pub fn validation_log(&self) -> ValidationLog {
+        ValidationLog(Arc::clone(&self.shared.messages))
+    }
+
+    /// Drains the validation messages (warnings and errors) gathered so far.
+    pub fn take_validation_messages(&self) -> Vec<ValidationMessage> {
+        std::mem::take(&mut *self.shared.messages.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// The GPU profile aggregated over every waited submission.
+    pub fn profiler(&self) -> MutexGuard<'_, Profiler> {
+        self.shared.profiler.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Waits until the queue is idle and releases everything in-flight submissions kept alive.
+    pub fn wait_idle(&self) -> Result<()> {
+        self.shared.wait_idle()
+    }
+
+    /// Number of submissions whose fence has not been seen signalled yet.
+    pub fn in_flight_count(&self) -> usize {
+        self.shared.in_flight.len()
+    }
+
+    /// Names the devices the loader sees (for `selfcheck` output and error messages).
+    pub fn device_list(&self) -> Vec<String> {
+        device::list_devices(&self.shared.instance)
+    }
+}
+
+fn create_device(
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+    family: u32,
+    atomic_add: bool,
+) -> Result<ash::Device> {
+    let priorities = [1.0f32];
+    let queues = [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
+    let mut extensions = Vec::new();
+    if atomic_add {
+        extensions.push(ash::ext::shader_atomic_float::NAME);
+    }
+    let extension_ptrs = device::cstr_list(&extensions);
+    let mut atomic = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default().shader_buffer_float32_atomic_add(true);
+    let mut info = vk::DeviceCreateInfo::default().queue_create_infos(&queues).enabled_extension_names(&extension_ptrs);
+    if atomic_add {
+        info = info.push_next(&mut atomic);
+    }
+    // SAFETY: every pointer in `info` refers to locals that outlive the call; the requested
+    // extension and feature were checked as supported.
+    unsafe { instance.create_device(pd, &info, None) }.vk_context(|| "vkCreateDevice".into())
+}

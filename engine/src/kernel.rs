@@ -1,0 +1,333 @@
+//! Kernels from embedded SPIR-V with their interface declared once in Rust and checked against
+//! the SPIR-V when the pipeline is created.
+//!
+//! The GLSL source is the one place binding *numbers* live; Rust declares each binding by its
+//! block name (`layout(binding = N) readonly buffer Input { .. }` ↔ `BindingDecl { name:
+//! "Input", access: Access::Read }`) and the recorder binds by that name. The push-constant
+//! struct lives in Rust ([`push_constants!`]) and its member names and offsets must equal the
+//! shader's block. A mismatch — a stale `spirv/`, a renamed member, a missing `readonly` — is an
+//! [`Error::Kernel`] naming the binding or member.
+
+use std::marker::PhantomData;
+use std::sync::Arc;
+
+use ash::vk;
+use bytemuck::Pod;
+
+use crate::context::{Context, Shared};
+use crate::error::{Error, Result, VkContext};
+use crate::reflect::{self, DescriptorKind};
+
+/// How a kernel uses a binding; decides the barriers the recorder inserts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// `readonly` in the shader.
+    Read,
+    /// Written only (may be `writeonly`).
+    Write,
+    /// Read and written.
+    ReadWrite,
+}
+
+impl Access {
+    pub(crate) fn writes(self) -> bool {
+        !matches!(self, Access::Read)
+    }
+}
+
+/// One storage-buffer binding of a kernel, named by its GLSL block name.
+#[derive(Debug, Clone, Copy)]
+pub struct BindingDecl {
+    /// The GLSL block (type) name.
+    pub name: &'static str,
+    /// How the kernel uses it.
+    pub access: Access,
+}
+
+/// A kernel's declaration: the single Rust-side statement of its interface.
+#[derive(Debug)]
+pub struct KernelDecl {
+    /// Name used in errors, debug names and profiles.
+    pub name: &'static str,
+    /// SPIR-V bytes, embedded with [`include_spirv!`].
+    pub spirv: &'static [u8],
+    /// Every storage buffer the shader declares.
+    pub bindings: &'static [BindingDecl],
+}
+
+/// A push-constant struct whose layout the engine can check against SPIR-V.
+pub trait PushConstants: Pod {
+    /// `(member name, byte offset)` in declaration order.
+    const MEMBERS: &'static [(&'static str, u32)];
+}
+
+/// Kernels without push constants use `()`.
+impl PushConstants for () {
+    const MEMBERS: &'static [(&'static str, u32)] = &[];
+}
+
+/// Declares a `#[repr(C)]` push-constant struct and its checked layout.
+#[macro_export]
+macro_rules! push_constants {
+    ($(#[$meta:meta])* $vis:vis struct $name:ident { $($(#[$field_meta:meta])* $field_vis:vis $field:ident : $ty:ty),* $(,)? }) => {
+        $(#[$meta])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, Default, PartialEq, ::bytemuck::Pod, ::bytemuck::Zeroable)]
+        $vis struct $name { $($(#[$field_meta])* $field_vis $field: $ty),* }
+        impl $crate::kernel::PushConstants for $name {
+            const MEMBERS: &'static [(&'static str, u32)] =
+                &[$((stringify!($field), ::core::mem::offset_of!($name, $field) as u32)),*];
+        }
+    };
+}
+
+/// Embeds `spirv/<name>.spv` (4-byte aligned) from the workspace's committed SPIR-V.
+#[macro_export]
+macro_rules! include_spirv {
+    ($name:literal) => {{
+        #[repr(C, align(4))]
+        struct Aligned<B: ?Sized>(B);
+        static ALIGNED: &Aligned<[u8]> =
+            &Aligned(*include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../spirv/", $name, ".spv")));
+        &ALIGNED.0
+    }};
+}
+
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ResolvedBinding {
+    pub name: &'static str,
+    pub binding: u32,
+    pub access: Access,
+}
+
+pub(crate) struct KernelInner {
+    pub shared: Arc<Shared>,
+    pub name: &'static str,
+    pub pipeline: vk::Pipeline,
+    pub layout: vk::PipelineLayout,
+    pub set_layout: vk::DescriptorSetLayout,
+    pub bindings: Vec<ResolvedBinding>,
+    pub push_bytes: u32,
+    pub local_size: [u32; 3],
+}
+
+impl Drop for KernelInner {
+    fn drop(&mut self) {
+        // SAFETY: the last handle is gone and recorders keep kernels alive until their fence
+        // signalled, so no command buffer in flight uses these objects.
+        unsafe {
+            self.shared.device.destroy_pipeline(self.pipeline, None);
+            self.shared.device.destroy_pipeline_layout(self.layout, None);
+            self.shared.device.destroy_descriptor_set_layout(self.set_layout, None);
+        }
+    }
+}
+
+/// A compute pipeline whose push constants are `P`.
+pub struct Kernel<P: PushConstants = ()> {
+    pub(crate) inner: Arc<KernelInner>,
+    _push: PhantomData<fn(P)>,
+}
+
+impl<P: PushConstants> Clone for Kernel<P> {
+    fn clone(&self) -> Self {
+        Self { inner: Arc::clone(&self.inner), _push: PhantomData }
+    }
+}
+
+impl<P: PushConstants> std::fmt::Debug for Kernel<P> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Kernel(\"{}\", local size {:?})", self.inner.name, self.inner.local_size)
+    }
+}
+
+impl<P: PushConstants> Kernel<P> {
+    /// Creates the pipeline after checking `decl` and `P` against the SPIR-V.
+    pub fn new(ctx: &Context, decl: &KernelDecl) -> Result<Self> {
+        let bindings = check_interface::<P>(decl, ctx.caps().max_workgroup_count)?;
+        let local_size = bindings.1;
+        let inner = create_pipeline(&ctx.shared, decl, bindings.0, size_of::<P>() as u32, local_size)?;
+        Ok(Self { inner: Arc::new(inner), _push: PhantomData })
+    }
+
+    /// The declared name.
+    pub fn name(&self) -> &'static str {
+        self.inner.name
+    }
+
+    /// Workgroup size from the SPIR-V.
+    pub fn local_size(&self) -> [u32; 3] {
+        self.inner.local_size
+    }
+
+    /// Invocations per workgroup.
+    pub fn invocations(&self) -> u32 {
+        self.inner.local_size.iter().product()
+    }
+}
+
+fn problem(decl: &KernelDecl, text: String) -> Error {
+    Error::Kernel { kernel: decl.name.into(), problem: text }
+}
+
+type Checked = (Vec<ResolvedBinding>, [u32; 3]);
+
+/// The check itself, separate from pipeline creation so it can be tested without a device.
+pub fn check_declaration<P: PushConstants>(decl: &KernelDecl) -> Result<[u32; 3]> {
+    check_interface::<P>(decl, [u32::MAX; 3]).map(|c| c.1)
+}
+
+fn check_interface<P: PushConstants>(decl: &KernelDecl, _max: [u32; 3]) -> Result<Checked> {
+    let stale = "(is spirv/ stale? run `cargo xtask shaders`)";
+    let words = reflect::words_from_bytes(decl.spirv).map_err(|e| problem(decl, format!("corrupt SPIR-V: {e}")))?;
+    let iface = reflect::reflect(&words).map_err(|e| problem(decl, format!("corrupt SPIR-V: {e}")))?;
+    let mut resolved = Vec::new();
+    for wanted in decl.bindings {
+        let found = iface.bindings.iter().find(|b| b.block_name == wanted.name || (b.block_name.is_empty() && b.variable_name == wanted.name));
+        let Some(found) = found else {
+            return Err(problem(decl, format!("binding \"{}\" is declared in Rust but not in the shader {stale}", wanted.name)));
+        };
+        if found.set != 0 {
+            return Err(problem(decl, format!("binding \"{}\" is in descriptor set {}; kernels use set 0 only", wanted.name, found.set)));
+        }
+        if found.kind != DescriptorKind::StorageBuffer {
+            return Err(problem(decl, format!("binding \"{}\" is a {:?}, not a storage buffer", wanted.name, found.kind)));
+        }
+        match wanted.access {
+            Access::Read if !found.non_writable => {
+                return Err(problem(decl, format!("binding \"{}\" is declared Read but the shader does not mark it readonly {stale}", wanted.name)));
+            }
+            Access::Write | Access::ReadWrite if found.non_writable => {
+                return Err(problem(decl, format!("binding \"{}\" is declared {:?} but the shader marks it readonly {stale}", wanted.name, wanted.access)));
+            }
+            Access::ReadWrite if found.non_readable => {
+                return Err(problem(decl, format!("binding \"{}\" is declared ReadWrite but the shader marks it writeonly", wanted.name)));
+            }
+            _ => {}
+        }
+        if resolved.iter().any(|r: &ResolvedBinding| r.name == wanted.name) {
+            return Err(problem(decl, format!("binding \"{}\" is declared twice", wanted.name)));
+        }
+        resolved.push(ResolvedBinding { name: wanted.name, binding: found.binding, access: wanted.access });
+    }
+    for shader_binding in &iface.bindings {
+        if !resolved.iter().any(|r| r.binding == shader_binding.binding && shader_binding.set == 0) {
+            return Err(problem(decl, format!(
+                "the shader's binding {} (\"{}\") is not declared in Rust {stale}",
+                shader_binding.binding, shader_binding.block_name
+            )));
+        }
+    }
+    let rust_size = size_of::<P>() as u32;
+    match (&iface.push_constants, rust_size) {
+        (None, 0) => {}
+        (None, _) => return Err(problem(decl, format!("Rust declares {rust_size} bytes of push constants; the shader has none {stale}"))),
+        (Some(block), 0) => return Err(problem(decl, format!("the shader has push constants \"{}\"; Rust declares none", block.block_name))),
+        (Some(block), _) => {
+            if block.members.len() != P::MEMBERS.len() {
+                return Err(problem(decl, format!(
+                    "push constants: the shader has {} members, Rust {} {stale}", block.members.len(), P::MEMBERS.len()
+                )));
+            }
+            for (member, &(name, offset)) in block.members.iter().zip(P::MEMBERS) {
+                if member.name != name || member.offset != offset {
+                    return Err(problem(decl, format!(
+                        "push constant \"{name}\" at offset {offset} in Rust, but the shader has \"{}\" at offset {} {stale}",
+                        member.name, member.offset
+                    )));
+                }
+            }
+            if block.size != rust_size {
+                return Err(problem(decl, format!("push constants are {} bytes in the shader and {rust_size} in Rust", block.size)));
+            }
+        }
+    }
+    Ok((resolved, iface.local_size))
+}
+
+fn create_pipeline(
+    shared: &Arc<Shared>,
+    decl: &KernelDecl,
+    bindings: Vec<ResolvedBinding>,
+    push_bytes: u32,
+    local_size: [u32; 3],
+) -> Result<KernelInner> {
+    let device = &shared.device;
+    let invocations: u64 = local_size.iter().map(|&s| u64::from(s)).product();
+    if invocations > u64::from(crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS).max(256) {
+        return Err(problem(decl, format!("workgroup of {invocations} invocations exceeds the engine's 256")));
+    }
+    let words = reflect::words_from_bytes(decl.spirv).map_err(|e| problem(decl, e.to_string()))?;
+    let module_info = vk::ShaderModuleCreateInfo::default().code(&words);
+    // SAFETY: the words were checked to be SPIR-V by the reflection pass.
+    let module = unsafe { device.create_shader_module(&module_info, None) }
+        .vk_context(|| format!("vkCreateShaderModule(\"{}\")", decl.name))?;
+    let layout_bindings: Vec<_> = bindings
+        .iter()
+        .map(|b| {
+            vk::DescriptorSetLayoutBinding::default()
+                .binding(b.binding)
+                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                .descriptor_count(1)
+                .stage_flags(vk::ShaderStageFlags::COMPUTE)
+        })
+        .collect();
+    let destroy_module = || {
+        // SAFETY: the module is used only during pipeline creation.
+        unsafe { device.destroy_shader_module(module, None) }
+    };
+    let set_info = vk::DescriptorSetLayoutCreateInfo::default().bindings(&layout_bindings);
+    // SAFETY: valid create info.
+    let set_layout = match unsafe { device.create_descriptor_set_layout(&set_info, None) } {
+        Ok(l) => l,
+        Err(e) => {
+            destroy_module();
+            return Err(Error::vk(format!("vkCreateDescriptorSetLayout(\"{}\")", decl.name), e));
+        }
+    };
+    let ranges = [vk::PushConstantRange { stage_flags: vk::ShaderStageFlags::COMPUTE, offset: 0, size: push_bytes }];
+    let set_layouts = [set_layout];
+    let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
+    if push_bytes > 0 {
+        layout_info = layout_info.push_constant_ranges(&ranges);
+    }
+    // SAFETY: valid create info.
+    let layout = match unsafe { device.create_pipeline_layout(&layout_info, None) } {
+        Ok(l) => l,
+        Err(e) => {
+            destroy_module();
+            // SAFETY: unused.
+            unsafe { device.destroy_descriptor_set_layout(set_layout, None) };
+            return Err(Error::vk(format!("vkCreatePipelineLayout(\"{}\")", decl.name), e));
+        }
+    };
+    let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main");
+    let info = vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout);
+    // SAFETY: module and layout are alive; the interface was checked against the layout.
+    let created = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };
+    destroy_module();
+    let pipeline = match created {
+        Ok(p) => p[0],
+        Err((_, e)) => {
+            // SAFETY: unused.
+            unsafe {
+                device.destroy_pipeline_layout(layout, None);
+                device.destroy_descriptor_set_layout(set_layout, None);
+            }
+            return Err(Error::vk(format!("vkCreateComputePipelines(\"{}\")", decl.name), e));
+        }
+    };
+    shared.set_name(pipeline, decl.name);
+    shared.set_name(layout, decl.name);
+    shared.set_name(set_layout, decl.name);
+    Ok(KernelInner {
+        shared: Arc::clone(shared),
+        name: decl.name,
+        pipeline,
+        layout,
+        set_layout,
+        bindings,
+        push_bytes,
+        local_size,
+    })
+}

@@ -1,0 +1,51 @@
+//! Copy: `dst[dst_offset + i] = src[src_offset + i]` for `i < n`, 32-bit words, on the compute
+//! queue (so it fuses with kernels without a transfer-stage barrier). Offsets are in elements
+//! and need no descriptor alignment. `src` and `dst` must not overlap within one buffer.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+
+push_constants! {
+    /// Push constants of `copy.comp`.
+    pub struct CopyParams { pub n: u32, pub src_offset: u32, pub dst_offset: u32 }
+}
+
+/// The copy kernel.
+pub static COPY: KernelDecl = KernelDecl {
+    name: "copy",
+    spirv: include_spirv!("copy"),
+    bindings: &[BindingDecl { name: "Src", access: Access::Read }, BindingDecl { name: "Dst", access: Access::Write }],
+};
+
+/// CPU reference.
+pub fn copy_cpu(src: &[u32], src_offset: usize, dst: &mut [u32], dst_offset: usize, n: usize) {
+    dst[dst_offset..dst_offset + n].copy_from_slice(&src[src_offset..src_offset + n]);
+}
+
+/// The copy kernel.
+#[derive(Debug, Clone)]
+pub struct Copy {
+    kernel: Kernel<CopyParams>,
+}
+
+impl Copy {
+    /// Creates the pipeline.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self { kernel: Kernel::new(ctx, &COPY)? })
+    }
+
+    /// Records the copy of `n` words.
+    pub fn record(&self, rec: &mut Recorder, src: &Buffer<u32>, src_offset: usize, dst: &Buffer<u32>, dst_offset: usize, n: usize) {
+        assert!(src_offset.checked_add(n).is_some_and(|e| e <= src.len()), "copy reads past \"{}\" (len {})", src.name(), src.len());
+        assert!(dst_offset.checked_add(n).is_some_and(|e| e <= dst.len()), "copy writes past \"{}\" (len {})", dst.name(), dst.len());
+        if n == 0 {
+            return;
+        }
+        let params = CopyParams { n: as_u32(n, "copy n"), src_offset: as_u32(src_offset, "src offset"), dst_offset: as_u32(dst_offset, "dst offset") };
+        rec.dispatch(&self.kernel, &[bind("Src", src), bind("Dst", dst)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}

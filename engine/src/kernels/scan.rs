@@ -1,0 +1,236 @@
+//! Exclusive prefix sum of `u32` (wrapping), any length, reduce-then-scan: no kernel relies on
+//! forward progress between workgroups.
+//!
+//! - Inputs: `src` (n words), optionally `n` from a GPU buffer (`count[0]`, clamped to the
+//!   capacity given at record time). Outputs: `dst[i] = src[0] + … + src[i-1]` (mod 2^32) and
+//!   the total in `total[0]` (or in scratch when the caller does not ask). `src` may equal `dst`.
+//! - Blocks of [`SCAN_BLOCK`] = 2048 words (256 threads × 8). For `n > 2048` the block sums
+//!   form the next level, recursively, until one workgroup can scan them; every level lives in
+//!   the caller's scratch ([`ExclusiveScan::scratch_words`]).
+//! - Inputs longer than one binding may cover (`maxStorageBufferRange`: 128 MiB on lavapipe)
+//!   are scanned in chunks; each chunk's top-level pass starts from the previous chunk's
+//!   running total, which stays on the GPU.
+//! - Dispatches per chunk: `2·L + 1` for `L` levels above the input (L = 0 for n ≤ 2048, 1 up
+//!   to 4M, 2 beyond).
+
+use crate::buffer::{Buffer, BufferRange};
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::recorder::{bind, Bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::{as_u32, groups_for};
+
+/// Words per scan block.
+pub const SCAN_BLOCK: usize = 2048;
+const SCAN_BLOCK_SHIFT: u32 = 11;
+const FLAG_CARRY_IN: u32 = 1;
+
+push_constants! {
+    /// Push constants of `scan.comp`.
+    pub struct ScanParams { pub n: u32, pub level_shift: u32, pub chunk_base: u32, pub flags: u32 }
+}
+
+const fn decl(name: &'static str, spirv: &'static [u8], bindings: &'static [BindingDecl]) -> KernelDecl {
+    KernelDecl { name, spirv, bindings }
+}
+
+const SRC: BindingDecl = BindingDecl { name: "Src", access: Access::Read };
+const BLOCK_SUMS: BindingDecl = BindingDecl { name: "BlockSums", access: Access::Write };
+const BLOCK_OFFSETS: BindingDecl = BindingDecl { name: "BlockOffsets", access: Access::Read };
+const DST: BindingDecl = BindingDecl { name: "Dst", access: Access::Write };
+const TOTAL: BindingDecl = BindingDecl { name: "Total", access: Access::Write };
+const CARRY_IN: BindingDecl = BindingDecl { name: "CarryIn", access: Access::Read };
+const COUNT: BindingDecl = BindingDecl { name: "Count", access: Access::Read };
+
+/// Reduce pass (block sums).
+pub static SCAN_REDUCE: KernelDecl = decl("scan_reduce", include_spirv!("scan_reduce"), &[SRC, BLOCK_SUMS]);
+/// Downsweep pass (scan within blocks plus block offsets).
+pub static SCAN_DOWNSWEEP: KernelDecl = decl("scan_downsweep", include_spirv!("scan_downsweep"), &[SRC, BLOCK_OFFSETS, DST]);
+/// Single-workgroup scan of at most 2048 words.
+pub static SCAN_SINGLE: KernelDecl = decl("scan_single", include_spirv!("scan_single"), &[SRC, DST, TOTAL, CARRY_IN]);
+/// Reduce pass, GPU-side count.
+pub static SCAN_REDUCE_INDIRECT: KernelDecl =
+    decl("scan_reduce_indirect", include_spirv!("scan_reduce_indirect"), &[SRC, BLOCK_SUMS, COUNT]);
+/// Downsweep pass, GPU-side count.
+pub static SCAN_DOWNSWEEP_INDIRECT: KernelDecl =
+    decl("scan_downsweep_indirect", include_spirv!("scan_downsweep_indirect"), &[SRC, BLOCK_OFFSETS, DST, COUNT]);
+/// Single-workgroup scan, GPU-side count.
+pub static SCAN_SINGLE_INDIRECT: KernelDecl =
+    decl("scan_single_indirect", include_spirv!("scan_single_indirect"), &[SRC, DST, TOTAL, CARRY_IN, COUNT]);
+
+/// CPU reference: exclusive scan (wrapping) and the total.
+pub fn exclusive_scan_cpu(src: &[u32]) -> (Vec<u32>, u32) {
+    let mut running = 0u32;
+    let out = src
+        .iter()
+        .map(|&v| {
+            let before = running;
+            running = running.wrapping_add(v);
+            before
+        })
+        .collect();
+    (out, running)
+}
+
+/// Word counts of the levels above the input for `n` elements (empty when one block suffices).
+pub fn level_counts(n: usize) -> Vec<usize> {
+    let mut levels = Vec::new();
+    let mut count = n;
+    while count > SCAN_BLOCK {
+        count = count.div_ceil(SCAN_BLOCK);
+        levels.push(count);
+    }
+    levels
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Pipelines<'a> {
+    reduce: &'a Kernel<ScanParams>,
+    downsweep: &'a Kernel<ScanParams>,
+    single: &'a Kernel<ScanParams>,
+}
+
+/// One chunk's bindings and where its running total comes from and goes.
+struct Chunk<'a> {
+    base: usize,
+    len: usize,
+    src: BufferRange<'a>,
+    dst: BufferRange<'a>,
+    carry_in: Option<BufferRange<'a>>,
+    total: BufferRange<'a>,
+}
+
+/// The scan kernels (direct and indirect-count variants).
+#[derive(Debug, Clone)]
+pub struct ExclusiveScan {
+    reduce: Kernel<ScanParams>,
+    downsweep: Kernel<ScanParams>,
+    single: Kernel<ScanParams>,
+    reduce_indirect: Kernel<ScanParams>,
+    downsweep_indirect: Kernel<ScanParams>,
+    single_indirect: Kernel<ScanParams>,
+    align_words: usize,
+    chunk_words: usize,
+}
+
+impl ExclusiveScan {
+    /// Creates the six pipelines.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let caps = ctx.caps();
+        let align_words = (caps.storage_buffer_offset_alignment as usize).div_ceil(4).max(1);
+        assert!(SCAN_BLOCK % align_words == 0, "storage offset alignment {} does not divide a scan block", caps.storage_buffer_offset_alignment);
+        let chunk_words = ((caps.max_storage_buffer_range as usize / 4) / SCAN_BLOCK * SCAN_BLOCK).max(SCAN_BLOCK);
+        Ok(Self {
+            reduce: Kernel::new(ctx, &SCAN_REDUCE)?,
+            downsweep: Kernel::new(ctx, &SCAN_DOWNSWEEP)?,
+            single: Kernel::new(ctx, &SCAN_SINGLE)?,
+            reduce_indirect: Kernel::new(ctx, &SCAN_REDUCE_INDIRECT)?,
+            downsweep_indirect: Kernel::new(ctx, &SCAN_DOWNSWEEP_INDIRECT)?,
+            single_indirect: Kernel::new(ctx, &SCAN_SINGLE_INDIRECT)?,
+            align_words,
+            chunk_words: chunk_words.min(u32::MAX as usize / 2),
+        })
+    }
+
+    /// Elements per chunk on this device (inputs longer than this are scanned in pieces).
+    pub fn chunk_len(&self) -> usize {
+        self.chunk_words
+    }
+
+    /// Scratch words a scan of up to `max_n` elements needs: two running-total slots, then
+    /// every level of one chunk, each at a storage-buffer offset alignment.
+    pub fn scratch_words(&self, max_n: usize) -> usize {
+        self.layout(max_n).last().map_or(2 * self.align_words, |&(start, len)| start + len)
+    }
+
+    /// `(start, len)` in words of every level in scratch; running-total slots at 0 and align.
+    fn layout(&self, max_n: usize) -> Vec<(usize, usize)> {
+        let mut start = 2 * self.align_words;
+        level_counts(max_n.min(self.chunk_words))
+            .into_iter()
+            .map(|len| {
+                let level = (start, len);
+                start = (start + len).next_multiple_of(self.align_words);
+                level
+            })
+            .collect()
+    }
+
+    /// Records the scan of the first `n` words of `src` into `dst`.
+    pub fn record(&self, rec: &mut Recorder, src: &Buffer<u32>, dst: &Buffer<u32>, n: usize, total: Option<BufferRange<'_>>, scratch: &Buffer<u32>) {
+        assert!(n <= src.len() && n <= dst.len(), "scan of {n} words overflows src \"{}\" ({}) or dst \"{}\" ({})", src.name(), src.len(), dst.name(), dst.len());
+        let pipelines = Pipelines { reduce: &self.reduce, downsweep: &self.downsweep, single: &self.single };
+        self.record_chunks(rec, pipelines, src, dst, n, total, scratch, None);
+    }
+
+    /// Records the scan of `min(count[0], capacity)` words, the count read on the GPU.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_indirect(&self, rec: &mut Recorder, src: &Buffer<u32>, dst: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, total: Option<BufferRange<'_>>, scratch: &Buffer<u32>) {
+        assert!(capacity <= src.len() && capacity <= dst.len(), "scan capacity {capacity} overflows src \"{}\" ({}) or dst \"{}\" ({})", src.name(), src.len(), dst.name(), dst.len());
+        let pipelines = Pipelines { reduce: &self.reduce_indirect, downsweep: &self.downsweep_indirect, single: &self.single_indirect };
+        self.record_chunks(rec, pipelines, src, dst, capacity, total, scratch, Some(count));
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn record_chunks<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, src: &'a Buffer<u32>, dst: &'a Buffer<u32>, n: usize, total: Option<BufferRange<'a>>, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
+        let needed = self.scratch_words(n);
+        assert!(scratch.len() >= needed, "scan of {n} words needs {needed} scratch words; \"{}\" has {}", scratch.name(), scratch.len());
+        let chunks = n.div_ceil(self.chunk_words).max(1);
+        let slot = |i: usize| scratch.range((i % 2) * self.align_words, 1);
+        for c in 0..chunks {
+            let base = c * self.chunk_words;
+            let len = (n - base).min(self.chunk_words);
+            let last = c + 1 == chunks;
+            let chunk = Chunk {
+                base,
+                len,
+                src: if len == 0 { src.whole() } else { src.range(base, len) },
+                dst: if len == 0 { dst.whole() } else { dst.range(base, len) },
+                carry_in: (c > 0).then(|| slot(c - 1)),
+                total: if last { total.unwrap_or_else(|| slot(c)) } else { slot(c) },
+            };
+            self.record_chunk(rec, k, &chunk, scratch, count);
+        }
+    }
+
+    fn record_chunk<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, chunk: &Chunk<'a>, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
+        let levels = self.layout(chunk.len);
+        let with_count = |mut binds: Vec<Bind<'a>>| -> Vec<Bind<'a>> {
+            binds.extend(count.map(|c| bind("Count", c)));
+            binds
+        };
+        let level_len = |level: usize| if level == 0 { chunk.len } else { levels[level - 1].1 };
+        // Direct: `n` is the level's own count. Indirect: `n` is the chunk's capacity and the
+        // shader derives the level's count from count[0], chunk_base and level_shift.
+        let params = |level: usize, flags: u32| match count {
+            None => ScanParams { n: as_u32(level_len(level), "scan n"), level_shift: 0, chunk_base: 0, flags },
+            Some(_) => ScanParams {
+                n: as_u32(chunk.len, "scan chunk"),
+                level_shift: SCAN_BLOCK_SHIFT * level as u32,
+                chunk_base: as_u32(chunk.base, "scan chunk base"),
+                flags,
+            },
+        };
+        let level_range = |level: usize| -> BufferRange<'a> {
+            let (start, len) = levels[level - 1];
+            scratch.range(start, len)
+        };
+        let top = levels.len();
+        for level in 0..top {
+            let input = if level == 0 { chunk.src } else { level_range(level) };
+            let binds = with_count(vec![bind("Src", input), bind("BlockSums", level_range(level + 1))]);
+            rec.dispatch(k.reduce, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
+        }
+        let (top_src, top_dst) = if top == 0 { (chunk.src, chunk.dst) } else { (level_range(top), level_range(top)) };
+        let flags = if chunk.carry_in.is_some() { FLAG_CARRY_IN } else { 0 };
+        // Without a carry the binding is unread; the total slot stands in for it.
+        let carry = chunk.carry_in.unwrap_or(chunk.total);
+        let binds = with_count(vec![bind("Src", top_src), bind("Dst", top_dst), bind("Total", chunk.total), bind("CarryIn", carry)]);
+        rec.dispatch(k.single, &binds, &params(top, flags), 1);
+        for level in (0..top).rev() {
+            let (input, output) = if level == 0 { (chunk.src, chunk.dst) } else { (level_range(level), level_range(level)) };
+            let binds = with_count(vec![bind("Src", input), bind("BlockOffsets", level_range(level + 1)), bind("Dst", output)]);
+            rec.dispatch(k.downsweep, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
+        }
+    }
+}

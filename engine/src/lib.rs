@@ -1,0 +1,36 @@
+//! `texavatars-engine`: a small, explicit Vulkan compute engine on raw `ash`.
+//!
+//! - [`Context`] owns or borrows (from a host engine) the instance, device and queue, checks the
+//!   features the kernels need, and collects validation messages and GPU profiles.
+//! - [`Buffer`] is RAII over a `VkBuffer` and its gpu-allocator memory; destruction of a buffer
+//!   an in-flight submission uses is deferred until its fence signals.
+//! - [`Kernel`] is a compute pipeline from embedded SPIR-V whose bindings and push constants are
+//!   declared once in Rust and checked against the SPIR-V.
+//! - [`Recorder`] records dispatches with the barriers they need, labelled timestamp scopes,
+//!   staged uploads and readbacks; [`Context::submit`] submits it with one fence.
+//! - [`kernels`] holds the kernel families; each only records into a caller's recorder and
+//!   takes caller-sized scratch.
+//!
+//! `unsafe` lives in this crate's Vulkan layer (`context`, `buffer`, `kernel`, `recorder`, `vk`);
+//! kernel families are safe code on top of it.
+
+pub mod buffer;
+pub mod context;
+pub mod error;
+pub mod kernel;
+pub mod kernels;
+pub mod profile;
+pub mod recorder;
+pub mod reflect;
+pub mod vk;
+
+pub use ash;
+pub use buffer::{Buffer, BufferRange, MemoryKind, RawBuffer};
+pub use context::{Context, ContextOptions, HostVulkan, ValidationLog};
+pub use error::{Error, Result};
+pub use kernel::{Access, BindingDecl, Kernel, KernelDecl, PushConstants};
+pub use profile::{LabelStats, Profiler, TimedScope};
+pub use recorder::{bind, Bind, HostRecording, Readback, Recorder};
+pub use vk::device::Capabilities;
+pub use vk::instance::ValidationMessage;
+pub use vk::submit::Submission;

@@ -1,0 +1,245 @@
+//! Physical-device choice and the capability check every context runs, owned or borrowed.
+//!
+//! Choice: `TEXAVATARS_DEVICE=<substring>` picks the first device whose name contains it
+//! (case-insensitive); otherwise discrete GPU > integrated > virtual > CPU (lavapipe) > other.
+//! Requirements are checked up front and reported by name; optional features (float32 atomic
+//! add) are recorded in [`Capabilities`] so kernels can pick their fallback.
+
+use std::ffi::CStr;
+
+use ash::vk;
+
+use crate::error::{Error, Result, VkContext};
+
+/// Environment variable selecting a device by (part of) its name.
+pub const DEVICE_ENV: &str = "TEXAVATARS_DEVICE";
+
+/// Subgroup operations the engine's kernels use in compute shaders.
+pub const REQUIRED_SUBGROUP_OPERATIONS: vk::SubgroupFeatureFlags = vk::SubgroupFeatureFlags::from_raw(
+    vk::SubgroupFeatureFlags::BASIC.as_raw()
+        | vk::SubgroupFeatureFlags::VOTE.as_raw()
+        | vk::SubgroupFeatureFlags::ARITHMETIC.as_raw()
+        | vk::SubgroupFeatureFlags::BALLOT.as_raw(),
+);
+
+/// The largest workgroup any kernel uses, and the shared memory any kernel may take.
+pub const REQUIRED_WORKGROUP_INVOCATIONS: u32 = 256;
+/// Shared memory per workgroup that kernels may use (DESIGN §4).
+pub const REQUIRED_SHARED_MEMORY_BYTES: u32 = 32 * 1024;
+
+/// What the chosen device offers, as the kernels need to know it.
+#[derive(Debug, Clone)]
+pub struct Capabilities {
+    /// `VkPhysicalDeviceProperties::deviceName`.
+    pub device_name: String,
+    /// Discrete, integrated, CPU, ...
+    pub device_type: vk::PhysicalDeviceType,
+    /// The device's Vulkan version.
+    pub api_version: u32,
+    /// Subgroup size compute shaders see by default.
+    pub subgroup_size: u32,
+    /// Supported subgroup operations in compute.
+    pub subgroup_operations: vk::SubgroupFeatureFlags,
+    /// `shaderBufferFloat32AtomicAdd` is enabled on the device; otherwise kernels use a CAS loop.
+    pub float32_atomic_add: bool,
+    /// Nanoseconds per timestamp tick.
+    pub timestamp_period_ns: f64,
+    /// Meaningful bits of a timestamp on the compute queue.
+    pub timestamp_valid_bits: u32,
+    /// `maxComputeWorkGroupCount`.
+    pub max_workgroup_count: [u32; 3],
+    /// `maxComputeSharedMemorySize`.
+    pub max_shared_memory_bytes: u32,
+    /// `minStorageBufferOffsetAlignment`.
+    pub storage_buffer_offset_alignment: u64,
+    /// `maxStorageBufferRange`: the largest range one binding may cover.
+    pub max_storage_buffer_range: u64,
+    /// Size of device-local heaps in bytes (the largest one).
+    pub device_local_bytes: u64,
+}
+
+impl Capabilities {
+    /// True for Mesa's CPU driver (and any other CPU implementation).
+    pub fn is_cpu(&self) -> bool {
+        self.device_type == vk::PhysicalDeviceType::CPU
+    }
+}
+
+fn type_rank(kind: vk::PhysicalDeviceType) -> u32 {
+    match kind {
+        vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+        vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+        vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+        vk::PhysicalDeviceType::CPU => 3,
+        _ => 4,
+    }
+}
+
+pub(crate) fn device_name(props: &vk::PhysicalDeviceProperties) -> String {
+    props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|_| "?".into())
+}
+
+/// Picks a physical device: by `wanted` name substring if given, else by type preference.
+pub(crate) fn choose_physical_device(
+    instance: &ash::Instance,
+    wanted: Option<&str>,
+) -> Result<(vk::PhysicalDevice, vk::PhysicalDeviceProperties)> {
+    // SAFETY: enumeration on a live instance.
+    let devices = unsafe { instance.enumerate_physical_devices() }
+        .vk_context(|| "vkEnumeratePhysicalDevices".into())?;
+    let mut candidates: Vec<_> = devices
+        .into_iter()
+        .map(|pd| {
+            // SAFETY: `pd` came from this instance.
+            let props = unsafe { instance.get_physical_device_properties(pd) };
+            (pd, props)
+        })
+        .collect();
+    if candidates.is_empty() {
+        return Err(Error::NoDevice(
+            "the Vulkan loader found no device (Debian/Ubuntu: `apt-get install mesa-vulkan-drivers` \
+             provides lavapipe)"
+                .into(),
+        ));
+    }
+    if let Some(wanted) = wanted.filter(|w| !w.is_empty()) {
+        let needle = wanted.to_lowercase();
+        return candidates
+            .iter()
+            .find(|(_, p)| device_name(p).to_lowercase().contains(&needle))
+            .copied()
+            .ok_or_else(|| {
+                let names: Vec<_> = candidates.iter().map(|(_, p)| device_name(p)).collect();
+                Error::NoDevice(format!("{DEVICE_ENV}={wanted} matches none of: {}", names.join(", ")))
+            });
+    }
+    candidates.sort_by_key(|(_, p)| type_rank(p.device_type));
+    Ok(candidates[0])
+}
+
+/// A compute-capable queue family with timestamps, preferring one without graphics.
+pub(crate) fn choose_queue_family(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Option<u32> {
+    // SAFETY: `pd` belongs to `instance`.
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    let usable = |f: &vk::QueueFamilyProperties| {
+        f.queue_flags.contains(vk::QueueFlags::COMPUTE) && f.timestamp_valid_bits > 0 && f.queue_count > 0
+    };
+    let pick = families
+        .iter()
+        .position(|f| usable(f) && !f.queue_flags.contains(vk::QueueFlags::GRAPHICS))
+        .or_else(|| families.iter().position(usable))
+        .or_else(|| families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)));
+    pick.map(|i| i as u32)
+}
+
+/// Whether the device supports `VK_EXT_shader_atomic_float` with buffer float32 atomic add.
+pub(crate) fn supports_float32_atomic_add(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool {
+    // SAFETY: `pd` belongs to `instance`.
+    let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
+    let has_ext = extensions
+        .iter()
+        .any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == ash::ext::shader_atomic_float::NAME));
+    if !has_ext {
+        return false;
+    }
+    let mut atomic = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default();
+    let mut features = vk::PhysicalDeviceFeatures2::default().push_next(&mut atomic);
+    // SAFETY: the chain holds a struct of the extension the device advertises.
+    unsafe { instance.get_physical_device_features2(pd, &mut features) };
+    atomic.shader_buffer_float32_atomic_add == vk::TRUE
+}
+
+/// Checks every requirement and gathers the capabilities; errors name the first missing feature.
+pub(crate) fn check_capabilities(
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+    queue_family: u32,
+    float32_atomic_add_enabled: bool,
+) -> Result<Capabilities> {
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
+    // SAFETY: core 1.1 query with a core 1.1 chain.
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let props = props2.properties;
+    let name = device_name(&props);
+    let missing = |feature: String| Error::MissingFeature { device: name.clone(), feature };
+    if vk::api_version_major(props.api_version) < 1
+        || (vk::api_version_major(props.api_version) == 1 && vk::api_version_minor(props.api_version) < 1)
+    {
+        return Err(missing("Vulkan 1.1 (subgroup operations, properties2)".into()));
+    }
+    // SAFETY: `pd` belongs to `instance`.
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    let family = families
+        .get(queue_family as usize)
+        .ok_or_else(|| missing(format!("queue family {queue_family} (index out of range)")))?;
+    if !family.queue_flags.contains(vk::QueueFlags::COMPUTE) {
+        return Err(missing(format!("compute on queue family {queue_family}")));
+    }
+    if family.timestamp_valid_bits == 0 {
+        return Err(missing(format!("timestamps on queue family {queue_family} (timestampValidBits = 0)")));
+    }
+    if !subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE) {
+        return Err(missing("subgroup operations in compute shaders".into()));
+    }
+    let lacking = REQUIRED_SUBGROUP_OPERATIONS & !subgroup.supported_operations;
+    if !lacking.is_empty() {
+        return Err(missing(format!("subgroup operations {lacking:?} in compute shaders")));
+    }
+    let limits = &props.limits;
+    if limits.max_compute_work_group_invocations < REQUIRED_WORKGROUP_INVOCATIONS
+        || limits.max_compute_work_group_size[0] < REQUIRED_WORKGROUP_INVOCATIONS
+    {
+        return Err(missing(format!("{REQUIRED_WORKGROUP_INVOCATIONS} invocations per compute workgroup")));
+    }
+    if limits.max_compute_shared_memory_size < REQUIRED_SHARED_MEMORY_BYTES {
+        return Err(missing(format!(
+            "{REQUIRED_SHARED_MEMORY_BYTES} bytes of compute shared memory (device has {})",
+            limits.max_compute_shared_memory_size
+        )));
+    }
+    if limits.max_per_stage_descriptor_storage_buffers < 8 {
+        return Err(missing("8 storage buffers per shader stage".into()));
+    }
+    // SAFETY: `pd` belongs to `instance`.
+    let memory = unsafe { instance.get_physical_device_memory_properties(pd) };
+    let device_local_bytes = memory.memory_heaps[..memory.memory_heap_count as usize]
+        .iter()
+        .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+        .map(|h| h.size)
+        .max()
+        .unwrap_or(0);
+    Ok(Capabilities {
+        device_name: name,
+        device_type: props.device_type,
+        api_version: props.api_version,
+        subgroup_size: subgroup.subgroup_size,
+        subgroup_operations: subgroup.supported_operations,
+        float32_atomic_add: float32_atomic_add_enabled,
+        timestamp_period_ns: f64::from(limits.timestamp_period),
+        timestamp_valid_bits: family.timestamp_valid_bits,
+        max_workgroup_count: limits.max_compute_work_group_count,
+        max_shared_memory_bytes: limits.max_compute_shared_memory_size,
+        storage_buffer_offset_alignment: limits.min_storage_buffer_offset_alignment,
+        max_storage_buffer_range: u64::from(limits.max_storage_buffer_range),
+        device_local_bytes,
+    })
+}
+
+/// Names of the devices the loader sees, for diagnostics.
+pub(crate) fn list_devices(instance: &ash::Instance) -> Vec<String> {
+    // SAFETY: enumeration on a live instance.
+    let devices = unsafe { instance.enumerate_physical_devices() }.unwrap_or_default();
+    devices
+        .into_iter()
+        .map(|pd| {
+            // SAFETY: `pd` came from this instance.
+            let props = unsafe { instance.get_physical_device_properties(pd) };
+            format!("{} ({:?})", device_name(&props), props.device_type)
+        })
+        .collect()
+}
+
+pub(crate) fn cstr_list(names: &[&'static CStr]) -> Vec<*const std::ffi::c_char> {
+    names.iter().map(|n| n.as_ptr()).collect()
+}

@@ -1,0 +1,8 @@
+//! The engine's Vulkan plumbing: instance and messenger, device choice and capability checks,
+//! per-recording frames, hazard tracking for barriers, and in-flight submissions.
+
+pub mod device;
+pub(crate) mod frame;
+pub(crate) mod hazard;
+pub mod instance;
+pub(crate) mod submit;

@@ -1,0 +1,95 @@
+//! Test support: a context on lavapipe (or `TEXAVATARS_DEVICE`) with the Khronos validation layer,
+//! synchronization validation and noise-filled buffers, whose guard fails the test on any
+//! validation warning or error — including those reported while the device is destroyed.
+//!
+//! `TEXAVATARS_GPU_AV=1` adds GPU-assisted validation (out-of-bounds shader accesses).
+
+use std::ops::Deref;
+
+use engine::{Context, ContextOptions, ValidationLog, ValidationMessage};
+
+/// A validated context; dropping it panics if the layer reported anything.
+pub struct Gpu {
+    ctx: Option<Context>,
+    log: ValidationLog,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gpu").field("ctx", &self.ctx).finish()
+    }
+}
+
+/// Options every test context uses.
+pub fn test_options() -> ContextOptions {
+    ContextOptions {
+        validation: true,
+        synchronization_validation: true,
+        gpu_assisted_validation: std::env::var("TEXAVATARS_GPU_AV").is_ok_and(|v| v == "1"),
+        echo_validation: false,
+        noise_fill: true,
+        device_name: std::env::var("TEXAVATARS_DEVICE").ok(),
+    }
+}
+
+/// A validated test context (panics with the engine's message if none can be made).
+pub fn gpu() -> Gpu {
+    let ctx = Context::new(test_options()).unwrap_or_else(|e| panic!("cannot create a test context: {e}"));
+    let log = ctx.validation_log();
+    Gpu { ctx: Some(ctx), log }
+}
+
+impl Gpu {
+    /// Drains messages so far (for canary tests that expect some).
+    pub fn take_messages(&self) -> Vec<ValidationMessage> {
+        self.log.take()
+    }
+}
+
+impl Deref for Gpu {
+    type Target = Context;
+    fn deref(&self) -> &Context {
+        self.ctx.as_ref().expect("context alive until drop")
+    }
+}
+
+impl Drop for Gpu {
+    fn drop(&mut self) {
+        drop(self.ctx.take());
+        let messages = self.log.take();
+        if !messages.is_empty() && !std::thread::panicking() {
+            let text: Vec<String> = messages.iter().map(ToString::to_string).collect();
+            panic!("{} validation message(s):\n{}", messages.len(), text.join("\n"));
+        }
+    }
+}
+
+/// Deterministic test data (SplitMix64).
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    /// A generator from `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Next 32 random bits.
+    pub fn next_u32(&mut self) -> u32 {
+        (self.next_u64() >> 32) as u32
+    }
+
+    /// `n` random words.
+    pub fn words(&mut self, n: usize) -> Vec<u32> {
+        (0..n).map(|_| self.next_u32()).collect()
+    }
+}

@@ -1,0 +1,222 @@
+//! The engine's machinery: device choice, interface checks against SPIR-V, deferred
+//! destruction, noise-filled buffers, uploads and readbacks, timestamp scopes and the profiler,
+//! and embedding in a host that owns its device.
+
+use engine::kernel::check_declaration;
+use engine::kernels::copy::CopyParams;
+use engine::kernels::fill::{Fill, FillParams};
+use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
+use engine::{include_spirv, Access, BindingDecl, Buffer, Context, ContextOptions, Error, KernelDecl, MemoryKind};
+use texavatars_tests::{gpu, test_options, Rng};
+
+#[path = "../../engine/examples/embed_in_host.rs"]
+mod embed_in_host;
+
+fn kernel_problem(result: engine::Result<[u32; 3]>) -> String {
+    match result {
+        Err(Error::Kernel { kernel, problem }) => format!("{kernel}: {problem}"),
+        other => panic!("expected a kernel interface error, got {other:?}"),
+    }
+}
+
+const DST_WRITE: BindingDecl = BindingDecl { name: "Dst", access: Access::Write };
+
+#[test]
+fn the_real_declarations_match_their_spirv() {
+    assert_eq!(check_declaration::<FillParams>(&engine::kernels::fill::FILL).unwrap(), [256, 1, 1]);
+    check_declaration::<FillParams>(&engine::kernels::fill::FILL_INDIRECT).unwrap();
+    check_declaration::<CopyParams>(&engine::kernels::copy::COPY).unwrap();
+}
+
+#[test]
+fn a_binding_missing_from_the_shader_is_named() {
+    static DECL: KernelDecl = KernelDecl {
+        name: "fill",
+        spirv: include_spirv!("fill"),
+        bindings: &[DST_WRITE, BindingDecl { name: "Weights", access: Access::Read }],
+    };
+    let problem = kernel_problem(check_declaration::<FillParams>(&DECL));
+    assert!(problem.contains("\"Weights\"") && problem.contains("not in the shader"), "{problem}");
+}
+
+#[test]
+fn a_shader_binding_missing_from_rust_is_named() {
+    static DECL: KernelDecl = KernelDecl { name: "fill_indirect", spirv: include_spirv!("fill_indirect"), bindings: &[DST_WRITE] };
+    let problem = kernel_problem(check_declaration::<FillParams>(&DECL));
+    assert!(problem.contains("\"Count\"") && problem.contains("not declared in Rust"), "{problem}");
+}
+
+#[test]
+fn a_wrong_access_is_named() {
+    static DECL: KernelDecl = KernelDecl {
+        name: "fill",
+        spirv: include_spirv!("fill"),
+        bindings: &[BindingDecl { name: "Dst", access: Access::Read }],
+    };
+    let problem = kernel_problem(check_declaration::<FillParams>(&DECL));
+    assert!(problem.contains("\"Dst\"") && problem.contains("readonly"), "{problem}");
+}
+
+#[test]
+fn mismatched_push_constants_are_named() {
+    static DECL: KernelDecl = KernelDecl { name: "fill", spirv: include_spirv!("fill"), bindings: &[DST_WRITE] };
+    let problem = kernel_problem(check_declaration::<CopyParams>(&DECL));
+    assert!(problem.contains("src_offset") && problem.contains("offset"), "{problem}");
+    let problem = kernel_problem(check_declaration::<()>(&DECL));
+    assert!(problem.contains("push constants"), "{problem}");
+}
+
+#[test]
+fn corrupt_and_truncated_spirv_are_refused_with_the_kernel_name() {
+    static GARBAGE: KernelDecl = KernelDecl { name: "garbage", spirv: b"this is not SPIR-V at all", bindings: &[] };
+    let problem = kernel_problem(check_declaration::<()>(&GARBAGE));
+    assert!(problem.starts_with("garbage: corrupt SPIR-V"), "{problem}");
+    let full = include_spirv!("fill");
+    let bytes = full[..64].to_vec();
+    let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+    let decl: &'static KernelDecl = Box::leak(Box::new(KernelDecl { name: "truncated", spirv: leaked, bindings: &[DST_WRITE] }));
+    let problem = kernel_problem(check_declaration::<FillParams>(decl));
+    assert!(problem.starts_with("truncated: corrupt SPIR-V"), "{problem}");
+}
+
+#[test]
+fn pipeline_creation_runs_the_same_check() {
+    static DECL: KernelDecl = KernelDecl { name: "fill", spirv: include_spirv!("fill"), bindings: &[] };
+    let gpu = gpu();
+    let err = engine::Kernel::<FillParams>::new(&gpu, &DECL).unwrap_err();
+    assert!(err.to_string().contains("\"Dst\""), "{err}");
+}
+
+#[test]
+fn an_unknown_device_name_is_an_error_listing_the_devices() {
+    let options = ContextOptions { device_name: Some("no such gpu 9000".into()), ..test_options() };
+    let err = Context::new(options).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, Error::NoDevice(_)) && text.contains("no such gpu 9000") && text.contains("matches none of"), "{text}");
+}
+
+#[test]
+fn capabilities_are_reported() {
+    let gpu = gpu();
+    let caps = gpu.caps();
+    assert!(!caps.device_name.is_empty());
+    assert!(caps.subgroup_size >= 1 && caps.timestamp_valid_bits > 0 && caps.timestamp_period_ns > 0.0);
+    assert!(caps.max_workgroup_count[0] >= 65_535);
+}
+
+#[test]
+fn new_buffers_are_noise_not_zeros() {
+    let gpu = gpu();
+    for kind in [MemoryKind::DeviceLocal, MemoryKind::Upload, MemoryKind::Readback] {
+        let buffer = Buffer::<u32>::new(&gpu, 4096, kind, "noisy").unwrap();
+        let words = gpu.download(&buffer).unwrap();
+        let zeros = words.iter().filter(|&&w| w == 0).count();
+        assert!(zeros < 64, "{kind:?}: {zeros} of 4096 words are zero");
+    }
+}
+
+#[test]
+fn uploads_and_downloads_round_trip_for_every_kind_and_type() {
+    let gpu = gpu();
+    let data: Vec<f32> = (0..1001).map(|i| i as f32 * 0.5 - 17.25).collect();
+    for kind in [MemoryKind::DeviceLocal, MemoryKind::Upload, MemoryKind::Readback] {
+        let buffer = Buffer::from_slice(&gpu, &data, kind, "floats").unwrap();
+        assert_eq!(gpu.download(&buffer).unwrap(), data, "{kind:?}");
+        let words = buffer.cast::<u32>();
+        assert_eq!(words.len(), 1001);
+        assert_eq!(gpu.download(&words).unwrap()[3], data[3].to_bits());
+    }
+    let empty = Buffer::<u32>::from_slice(&gpu, &[], MemoryKind::DeviceLocal, "empty").unwrap();
+    assert!(gpu.download(&empty).unwrap().is_empty());
+}
+
+#[test]
+#[should_panic(expected = "overflows")]
+fn writing_past_a_buffer_is_a_caller_bug_with_a_message() {
+    let gpu = gpu();
+    let buffer = Buffer::<u32>::new(&gpu, 4, MemoryKind::Upload, "small").unwrap();
+    buffer.write(2, &[1, 2, 3]);
+}
+
+#[test]
+fn dropping_a_buffer_in_flight_defers_its_destruction() {
+    let gpu = gpu();
+    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let n = 3_000_000;
+    let data = Rng::new(1).words(n);
+    let src = Buffer::from_slice(&gpu, &data, MemoryKind::DeviceLocal, "in flight").unwrap();
+    let dst = Buffer::<u32>::new(&gpu, n, MemoryKind::DeviceLocal, "dst").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, scan.scratch_words(n), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    scan.record(&mut rec, &src, &dst, n, None, &scratch);
+    let readback = rec.download(&dst).unwrap();
+    let submission = gpu.submit(rec).unwrap();
+    // The GPU still reads these; destroying them now would be reported by the validation layer
+    // (VUID-vkDestroyBuffer-buffer-00922) when the guard drops.
+    drop(src);
+    drop(scratch);
+    drop(dst);
+    assert_eq!(gpu.in_flight_count(), 1);
+    submission.wait().unwrap();
+    assert_eq!(gpu.in_flight_count(), 0);
+    assert_eq!(readback.read(), exclusive_scan_cpu(&data).0);
+}
+
+#[test]
+fn timestamp_scopes_feed_the_profiler_and_the_trace() {
+    let gpu = gpu();
+    let fill = Fill::new(&gpu).unwrap();
+    let buffer = Buffer::<u32>::new(&gpu, 1 << 20, MemoryKind::DeviceLocal, "profiled").unwrap();
+    for _ in 0..3 {
+        let mut rec = gpu.recorder().unwrap();
+        rec.scope("iteration", |rec| {
+            rec.scope("fill a", |rec| fill.record(rec, &buffer, 0, 1 << 20, 1));
+            rec.scope("fill \"b\"", |rec| fill.record(rec, &buffer, 0, 1 << 19, 2));
+        });
+        let scopes = gpu.submit(rec).unwrap().wait().unwrap();
+        assert_eq!(scopes.len(), 3);
+        let outer = &scopes[0];
+        assert_eq!((outer.label.as_ref(), outer.depth), ("iteration", 0));
+        for inner in &scopes[1..] {
+            assert_eq!(inner.depth, 1);
+            assert!(inner.start_ns >= outer.start_ns && inner.end_ns <= outer.end_ns, "nested scope outside its parent");
+        }
+    }
+    let profiler = gpu.profiler();
+    let fill_a = profiler.stats_for("fill a").expect("fill a recorded");
+    assert_eq!(fill_a.count, 3);
+    assert!(fill_a.min_ns > 0.0 && fill_a.min_ns <= fill_a.mean_ns && fill_a.mean_ns <= fill_a.max_ns);
+    let table = profiler.table();
+    assert!(table.contains("iteration") && table.contains("fill \"b\""), "{table}");
+    let trace: serde_json::Value = serde_json::from_str(&profiler.chrome_trace_json()).expect("trace is JSON");
+    assert_eq!(trace["traceEvents"].as_array().map(Vec::len), Some(9));
+}
+
+#[test]
+#[should_panic(expected = "left open")]
+fn an_unclosed_scope_is_a_caller_bug() {
+    let gpu = gpu();
+    let mut rec = gpu.recorder().unwrap();
+    rec.begin_scope("never closed");
+    let _ = gpu.submit(rec);
+}
+
+#[test]
+fn recorders_reuse_their_frames() {
+    let gpu = gpu();
+    let fill = Fill::new(&gpu).unwrap();
+    let buffer = Buffer::<u32>::new(&gpu, 300, MemoryKind::DeviceLocal, "reused").unwrap();
+    for i in 0..50u32 {
+        let mut rec = gpu.recorder().unwrap();
+        fill.record(&mut rec, &buffer, 0, 300, i);
+        gpu.submit(rec).unwrap().wait().unwrap();
+    }
+    assert!(gpu.download(&buffer).unwrap().iter().all(|&v| v == 49));
+}
+
+#[test]
+fn the_embedding_example_scans_in_a_host_owned_command_buffer() {
+    let data: Vec<u32> = (0..70_001u32).map(|i| i.wrapping_mul(2_654_435_761) >> 20).collect();
+    let result = embed_in_host::run(&data).expect("embedding example");
+    assert_eq!(result, exclusive_scan_cpu(&data).0);
+}

@@ -1,0 +1,211 @@
+//! `cargo xtask shaders [--check]`: keep spirv/ in sync with glsl/shaders.toml.
+
+use std::collections::HashSet;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::compile;
+use crate::manifest::{Entry, Manifest};
+
+#[derive(Debug)]
+pub struct Options {
+    pub check: bool,
+    /// Directory holding glsl/ and spirv/.
+    pub root: PathBuf,
+    /// Set when `--root` was given, so the printed fix command repeats it.
+    pub explicit_root: bool,
+}
+
+#[derive(Debug, PartialEq, Eq)]
+enum State {
+    Current,
+    Stale,
+    Missing,
+}
+
+/// Runs the command. `Err` means "already reported on stderr; exit 1".
+pub fn run(opts: &Options) -> Result<(), ()> {
+    let glsl = opts.root.join("glsl");
+    let spirv = opts.root.join("spirv");
+    let manifest =
+        Manifest::load(&glsl, "glsl/shaders.toml").map_err(|e| eprintln!("error: {e}"))?;
+    let entries = &manifest.shaders;
+
+    let start = Instant::now();
+    let results = compile::compile_all(&opts.root, entries);
+    let elapsed = start.elapsed();
+
+    let mut modules = Vec::with_capacity(entries.len());
+    let mut failed = 0;
+    for (entry, result) in entries.iter().zip(results) {
+        match result {
+            Ok(bytes) => modules.push((entry, bytes)),
+            Err(msg) => {
+                failed += 1;
+                eprintln!(
+                    "error: shader `{}` ({}):\n{msg}\n",
+                    entry.name,
+                    describe(entry)
+                );
+            }
+        }
+    }
+    if failed > 0 {
+        eprintln!(
+            "error: {failed} of {} shaders failed to compile; spirv/ left untouched",
+            entries.len()
+        );
+        return Err(());
+    }
+
+    let planned: Vec<(&Entry, Vec<u8>, State)> = modules
+        .into_iter()
+        .map(|(entry, bytes)| {
+            let state = match fs::read(spirv.join(format!("{}.spv", entry.name))) {
+                Ok(old) if old == bytes => State::Current,
+                Ok(_) => State::Stale,
+                Err(_) => State::Missing,
+            };
+            (entry, bytes, state)
+        })
+        .collect();
+    let extras = extra_files(&spirv, entries).map_err(|e| eprintln!("error: {e}"))?;
+
+    if opts.check {
+        check_report(opts, &planned, &extras)
+    } else {
+        write(&spirv, &planned, &extras, elapsed.as_millis())
+    }
+}
+
+fn describe(entry: &Entry) -> String {
+    let mut s = format!("glsl/{}", entry.source);
+    if !entry.defines.is_empty() {
+        let defs: Vec<String> = entry
+            .defines
+            .iter()
+            .map(|(k, v)| {
+                if v.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{k}={v}")
+                }
+            })
+            .collect();
+        s.push_str(&format!(" -D {}", defs.join(" -D ")));
+    }
+    s
+}
+
+/// `*.spv` files in spirv/ that no manifest entry produces, sorted.
+fn extra_files(spirv: &Path, entries: &[Entry]) -> Result<Vec<String>, String> {
+    let wanted: HashSet<String> = entries.iter().map(|e| format!("{}.spv", e.name)).collect();
+    let dir = match fs::read_dir(spirv) {
+        Ok(dir) => dir,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(format!("spirv/: {e}")),
+    };
+    let mut extras = Vec::new();
+    for item in dir {
+        let item = item.map_err(|e| format!("spirv/: {e}"))?;
+        let file_name = item.file_name().to_string_lossy().into_owned();
+        let is_file = item.file_type().is_ok_and(|t| t.is_file());
+        if is_file && file_name.ends_with(".spv") && !wanted.contains(&file_name) {
+            extras.push(file_name);
+        }
+    }
+    extras.sort();
+    Ok(extras)
+}
+
+fn check_report(
+    opts: &Options,
+    planned: &[(&Entry, Vec<u8>, State)],
+    extras: &[String],
+) -> Result<(), ()> {
+    let mut problems = Vec::new();
+    for (entry, _, state) in planned {
+        let what = match state {
+            State::Current => continue,
+            State::Stale => "stale:  ",
+            State::Missing => "missing:",
+        };
+        problems.push(format!(
+            "  {what} spirv/{}.spv  ({})",
+            entry.name,
+            describe(entry)
+        ));
+    }
+    for extra in extras {
+        problems.push(format!(
+            "  extra:   spirv/{extra}  (not in glsl/shaders.toml)"
+        ));
+    }
+    if problems.is_empty() {
+        println!("spirv/ is current ({} shaders)", planned.len());
+        return Ok(());
+    }
+    let mut command = String::from("cargo xtask shaders");
+    if opts.explicit_root {
+        command.push_str(&format!(" --root {}", opts.root.display()));
+    }
+    eprintln!(
+        "error: spirv/ is out of date ({} problems):",
+        problems.len()
+    );
+    for p in &problems {
+        eprintln!("{p}");
+    }
+    eprintln!("regenerate with: {command}");
+    Err(())
+}
+
+fn write(
+    spirv: &Path,
+    planned: &[(&Entry, Vec<u8>, State)],
+    extras: &[String],
+    millis: u128,
+) -> Result<(), ()> {
+    let fail = |e: String| eprintln!("error: {e}");
+    fs::create_dir_all(spirv).map_err(|e| fail(format!("spirv/: {e}")))?;
+    let mut written = 0;
+    for (entry, bytes, state) in planned {
+        if *state == State::Current {
+            continue;
+        }
+        let file = format!("{}.spv", entry.name);
+        write_atomic(spirv, &file, bytes).map_err(fail)?;
+        let verb = if *state == State::Stale {
+            "updated"
+        } else {
+            "created"
+        };
+        println!("{verb} spirv/{file}");
+        written += 1;
+    }
+    for extra in extras {
+        fs::remove_file(spirv.join(extra)).map_err(|e| fail(format!("spirv/{extra}: {e}")))?;
+        println!("removed spirv/{extra} (not in glsl/shaders.toml)");
+    }
+    println!(
+        "spirv/: {} shaders compiled in {millis} ms; {written} written, {} removed, {} unchanged",
+        planned.len(),
+        extras.len(),
+        planned.len() - written
+    );
+    Ok(())
+}
+
+/// Writes `dir/file` via a temporary sibling + rename, so readers never see
+/// a half-written module.
+fn write_atomic(dir: &Path, file: &str, bytes: &[u8]) -> Result<(), String> {
+    let tmp = dir.join(format!(".{file}.tmp{}", std::process::id()));
+    let target = dir.join(file);
+    let result = fs::write(&tmp, bytes).and_then(|()| fs::rename(&tmp, &target));
+    if let Err(e) = result {
+        let _ = fs::remove_file(&tmp);
+        return Err(format!("spirv/{file}: {e}"));
+    }
+    Ok(())
+}

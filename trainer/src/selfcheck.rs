@@ -1,6 +1,125 @@
-//! Self-check: list the device, run every engine kernel against its CPU reference, print the profile.
+//! Self-check: list the Vulkan devices, run every engine kernel against its CPU reference at
+//! sizes that cross workgroup, block and level boundaries, and print the GPU profile table.
+//!
+//! It is the README's main job until the trainer lands: a newcomer learns in one command
+//! whether the driver, the shaders and the engine work on their machine.
 
-/// Runs the self-check; returns an error message when a kernel disagrees with its reference.
+use std::path::PathBuf;
+use std::time::Instant;
+
+use engine::kernels::copy::{copy_cpu, Copy};
+use engine::kernels::fill::{fill_cpu, Fill};
+use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
+use engine::{Buffer, Context, MemoryKind, Recorder};
+
+/// What the self-check does beyond the defaults.
+#[derive(Debug, Clone)]
+pub struct SelfcheckOptions {
+    /// Repetitions per kernel and size (the profile aggregates them).
+    pub iterations: u32,
+    /// Write the Chrome/Perfetto trace JSON here.
+    pub trace: Option<PathBuf>,
+}
+
+impl Default for SelfcheckOptions {
+    fn default() -> Self {
+        Self { iterations: 5, trace: None }
+    }
+}
+
+/// Runs the self-check with default options.
 pub fn run() -> Result<(), String> {
-    Err("the self-check is being written".into())
+    run_with(&SelfcheckOptions::default())
+}
+
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u32 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 32) as u32
+    }
+}
+
+fn gpu<T>(result: engine::Result<T>) -> Result<T, String> {
+    result.map_err(|e| e.to_string())
+}
+
+/// Runs the self-check; an error names the kernel and size that disagreed with its reference.
+pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
+    let started = Instant::now();
+    let ctx = gpu(Context::headless())?;
+    println!("Vulkan devices:");
+    for name in ctx.device_list() {
+        println!("  {name}");
+    }
+    let caps = ctx.caps();
+    println!(
+        "using \"{}\" ({:?}), subgroup size {}, float32 atomic add: {}, timestamp period {:.2} ns",
+        caps.device_name,
+        caps.device_type,
+        caps.subgroup_size,
+        if caps.float32_atomic_add { "yes" } else { "no (CAS fallback)" },
+        caps.timestamp_period_ns
+    );
+    let fill = gpu(Fill::new(&ctx))?;
+    let copy = gpu(Copy::new(&ctx))?;
+    let scan = gpu(ExclusiveScan::new(&ctx))?;
+    let mut rng = Rng(0x5E1F);
+    let mut checks = 0;
+    for n in [0usize, 1, 257, 100_000, 1_000_000, 5_000_000] {
+        let data: Vec<u32> = (0..n).map(|_| rng.next() % 1024).collect();
+        let src = gpu(Buffer::from_slice(&ctx, &data, MemoryKind::DeviceLocal, "selfcheck data"))?;
+        let dst = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck out"))?;
+        let total = gpu(Buffer::<u32>::new(&ctx, 1, MemoryKind::DeviceLocal, "selfcheck total"))?;
+        let scratch = gpu(Buffer::<u32>::new(&ctx, scan.scratch_words(n), MemoryKind::DeviceLocal, "selfcheck scratch"))?;
+        for _ in 0..options.iterations {
+            let mut rec: Recorder = gpu(ctx.recorder())?;
+            rec.scope(format!("fill n={n}"), |rec| fill.record(rec, &dst, 0, n, 0xF111));
+            let filled = gpu(rec.download(&dst))?;
+            rec.scope(format!("copy n={n}"), |rec| copy.record(rec, &src, 0, &dst, 0, n));
+            let copied = gpu(rec.download(&dst))?;
+            rec.scope(format!("scan n={n}"), |rec| scan.record(rec, &src, &dst, n, Some(total.whole()), &scratch));
+            let scanned = gpu(rec.download(&dst))?;
+            let total_back = gpu(rec.download(&total))?;
+            gpu(gpu(ctx.submit(rec))?.wait())?;
+
+            let mut expected = vec![0u32; n];
+            fill_cpu(&mut expected, 0, n, 0xF111);
+            if filled.read() != expected {
+                return Err(format!("fill of {n} words differs from the CPU reference"));
+            }
+            copy_cpu(&data, 0, &mut expected, 0, n);
+            if copied.read() != expected {
+                return Err(format!("copy of {n} words differs from the CPU reference"));
+            }
+            let (prefix, sum) = exclusive_scan_cpu(&data);
+            if scanned.read() != prefix || total_back.read()[0] != sum {
+                return Err(format!("prefix sum of {n} words differs from the CPU reference"));
+            }
+            checks += 3;
+        }
+    }
+    let messages = ctx.take_validation_messages();
+    if !messages.is_empty() {
+        return Err(format!(
+            "{} validation message(s), first: {}",
+            messages.len(),
+            messages[0]
+        ));
+    }
+    let profiler = ctx.profiler();
+    println!("\nGPU profile ({} submissions):\n{}", profiler.submissions(), profiler.table());
+    if let Some(path) = &options.trace {
+        profiler.write_chrome_trace(path).map_err(|e| format!("writing {}: {e}", path.display()))?;
+        println!("trace written to {} (open in ui.perfetto.dev or chrome://tracing)", path.display());
+    }
+    println!(
+        "self-check passed: {checks} kernel runs matched their CPU references in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
 }

@@ -159,14 +159,26 @@ impl RawBuffer {
         self.0.bytes.max(MIN_BYTES).next_multiple_of(4)
     }
 
-    pub(crate) fn mapped_bytes(&self) -> &mut [u8] {
+    fn mapped_ptr(&self) -> *mut u8 {
         assert!(self.0.kind.is_host_visible(), "buffer \"{}\" is device-local and cannot be mapped", self.0.name);
         let allocation = self.0.allocation.as_ref().expect("allocation lives as long as the buffer");
-        let ptr = allocation.mapped_ptr().expect("gpu-allocator maps host-visible memory persistently");
-        // SAFETY: the mapping covers the allocation (≥ physical size) for the buffer's lifetime;
-        // the engine never hands out two overlapping host views at once (each use is a short
-        // copy), and GPU access is ordered by fences before the host reads.
-        unsafe { std::slice::from_raw_parts_mut(ptr.as_ptr().cast::<u8>(), self.0.bytes as usize) }
+        allocation.mapped_ptr().expect("gpu-allocator maps host-visible memory persistently").as_ptr().cast()
+    }
+
+    /// Copies `data` into the mapping at byte `offset`. No reference into mapped memory is ever
+    /// handed out, so concurrent host copies cannot alias Rust references.
+    pub(crate) fn write_mapped(&self, offset: usize, data: &[u8]) {
+        assert!(offset + data.len() <= self.0.bytes as usize, "write past the end of \"{}\"", self.0.name);
+        // SAFETY: the mapping covers the buffer's bytes for its lifetime; the range was checked;
+        // the source is a distinct host allocation.
+        unsafe { std::ptr::copy_nonoverlapping(data.as_ptr(), self.mapped_ptr().add(offset), data.len()) };
+    }
+
+    /// Copies the mapping's first `out.len()` bytes into `out`.
+    pub(crate) fn read_mapped(&self, out: &mut [u8]) {
+        assert!(out.len() <= self.0.bytes as usize, "read past the end of \"{}\"", self.0.name);
+        // SAFETY: as in `write_mapped`; GPU writes were ordered before this by a fence wait.
+        unsafe { std::ptr::copy_nonoverlapping(self.mapped_ptr(), out.as_mut_ptr(), out.len()) };
     }
 
     fn fill_with_noise(&self) -> Result<()> {
@@ -179,10 +191,8 @@ impl RawBuffer {
             z ^ (z >> 31)
         };
         if self.0.kind.is_host_visible() {
-            for chunk in self.mapped_bytes().chunks_mut(8) {
-                let word = next().to_le_bytes();
-                chunk.copy_from_slice(&word[..chunk.len()]);
-            }
+            let noise: Vec<u8> = (0..self.0.bytes.div_ceil(8)).flat_map(|_| next().to_le_bytes()).collect();
+            self.write_mapped(0, &noise[..self.0.bytes as usize]);
             return Ok(());
         }
         let pattern = next() as u32;
@@ -269,15 +279,13 @@ impl<T: Pod> Buffer<T> {
     /// Writes `data` at element `start` of a host-visible buffer.
     pub fn write(&self, start: usize, data: &[T]) {
         assert!(start.checked_add(data.len()).is_some_and(|end| end <= self.len), "write of {} elements at {start} overflows \"{}\" (len {})", data.len(), self.name(), self.len);
-        let size = size_of::<T>();
-        self.raw.mapped_bytes()[start * size..(start + data.len()) * size].copy_from_slice(bytemuck::cast_slice(data));
+        self.raw.write_mapped(start * size_of::<T>(), bytemuck::cast_slice(data));
     }
 
     /// Reads the whole of a host-visible buffer. The caller waits for GPU writes first.
     pub fn read(&self) -> Vec<T> {
-        let bytes = self.raw.mapped_bytes();
         let mut out = vec![T::zeroed(); self.len];
-        bytemuck::cast_slice_mut(&mut out).copy_from_slice(bytes);
+        self.raw.read_mapped(bytemuck::cast_slice_mut(&mut out));
         out
     }
 

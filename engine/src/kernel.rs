@@ -144,9 +144,8 @@ impl<P: PushConstants> std::fmt::Debug for Kernel<P> {
 impl<P: PushConstants> Kernel<P> {
     /// Creates the pipeline after checking `decl` and `P` against the SPIR-V.
     pub fn new(ctx: &Context, decl: &KernelDecl) -> Result<Self> {
-        let bindings = check_interface::<P>(decl, ctx.caps().max_workgroup_count)?;
-        let local_size = bindings.1;
-        let inner = create_pipeline(&ctx.shared, decl, bindings.0, size_of::<P>() as u32, local_size)?;
+        let checked = check_interface::<P>(decl)?;
+        let inner = create_pipeline(&ctx.shared, decl, checked, size_of::<P>() as u32)?;
         Ok(Self { inner: Arc::new(inner), _push: PhantomData })
     }
 
@@ -170,14 +169,19 @@ fn problem(decl: &KernelDecl, text: String) -> Error {
     Error::Kernel { kernel: decl.name.into(), problem: text }
 }
 
-type Checked = (Vec<ResolvedBinding>, [u32; 3]);
-
-/// The check itself, separate from pipeline creation so it can be tested without a device.
-pub fn check_declaration<P: PushConstants>(decl: &KernelDecl) -> Result<[u32; 3]> {
-    check_interface::<P>(decl, [u32::MAX; 3]).map(|c| c.1)
+struct Checked {
+    bindings: Vec<ResolvedBinding>,
+    local_size: [u32; 3],
+    entry_point: std::ffi::CString,
 }
 
-fn check_interface<P: PushConstants>(decl: &KernelDecl, _max: [u32; 3]) -> Result<Checked> {
+/// The check itself, separate from pipeline creation so it can be tested without a device.
+/// Returns the workgroup size.
+pub fn check_declaration<P: PushConstants>(decl: &KernelDecl) -> Result<[u32; 3]> {
+    check_interface::<P>(decl).map(|c| c.local_size)
+}
+
+fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
     let stale = "(is spirv/ stale? run `cargo xtask shaders`)";
     let words = reflect::words_from_bytes(decl.spirv).map_err(|e| problem(decl, format!("corrupt SPIR-V: {e}")))?;
     let iface = reflect::reflect(&words).map_err(|e| problem(decl, format!("corrupt SPIR-V: {e}")))?;
@@ -242,20 +246,20 @@ fn check_interface<P: PushConstants>(decl: &KernelDecl, _max: [u32; 3]) -> Resul
             }
         }
     }
-    Ok((resolved, iface.local_size))
+    let entry_point = std::ffi::CString::new(iface.entry_point.clone())
+        .map_err(|_| problem(decl, "entry point name contains NUL".into()))?;
+    Ok(Checked { bindings: resolved, local_size: iface.local_size, entry_point })
 }
 
-fn create_pipeline(
-    shared: &Arc<Shared>,
-    decl: &KernelDecl,
-    bindings: Vec<ResolvedBinding>,
-    push_bytes: u32,
-    local_size: [u32; 3],
-) -> Result<KernelInner> {
+fn create_pipeline(shared: &Arc<Shared>, decl: &KernelDecl, checked: Checked, push_bytes: u32) -> Result<KernelInner> {
+    let Checked { bindings, local_size, entry_point } = checked;
     let device = &shared.device;
     let invocations: u64 = local_size.iter().map(|&s| u64::from(s)).product();
-    if invocations > u64::from(crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS).max(256) {
-        return Err(problem(decl, format!("workgroup of {invocations} invocations exceeds the engine's 256")));
+    if invocations > u64::from(crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS) {
+        return Err(problem(decl, format!(
+            "workgroup of {invocations} invocations exceeds the {} the engine checks devices for",
+            crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS
+        )));
     }
     let words = reflect::words_from_bytes(decl.spirv).map_err(|e| problem(decl, e.to_string()))?;
     let module_info = vk::ShaderModuleCreateInfo::default().code(&words);
@@ -301,7 +305,7 @@ fn create_pipeline(
             return Err(Error::vk(format!("vkCreatePipelineLayout(\"{}\")", decl.name), e));
         }
     };
-    let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main");
+    let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(&entry_point);
     let info = vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout);
     // SAFETY: module and layout are alive; the interface was checked against the layout.
     let created = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };

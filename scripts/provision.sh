@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# Checks that this machine has what the project needs and installs what is missing on
+# Debian/Ubuntu when allowed (running as root, or passwordless sudo; never when
+# TEXAVATARS_NO_INSTALL=1). Otherwise prints the exact command to run and exits 1.
+#
+#   scripts/provision.sh          what the main job needs: Vulkan loader and a driver
+#   scripts/provision.sh --tests  also the Khronos validation layer and the shader compiler's
+#                                 build tools (cmake, g++, python3; shaderc builds from source)
+set -euo pipefail
+
+want_tests=0
+[ "${1:-}" = "--tests" ] && want_tests=1
+
+packages=()
+have_file() { compgen -G "$1" >/dev/null 2>&1; }
+
+if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1'; then
+    packages+=(libvulkan1)
+fi
+# Any Vulkan driver will do for the main job; without one, lavapipe (Mesa's CPU driver).
+if ! have_file '/usr/share/vulkan/icd.d/*.json' && ! have_file '/etc/vulkan/icd.d/*.json'; then
+    packages+=(mesa-vulkan-drivers)
+fi
+if [ "$want_tests" = 1 ]; then
+    # The suite runs on lavapipe with the validation layer.
+    have_file '/usr/share/vulkan/icd.d/lvp_icd*.json' || packages+=(mesa-vulkan-drivers)
+    have_file '/usr/share/vulkan/explicit_layer.d/VkLayer_khronos_validation.json' \
+        || have_file '/etc/vulkan/explicit_layer.d/VkLayer_khronos_validation.json' \
+        || packages+=(vulkan-validationlayers)
+    command -v cmake >/dev/null || packages+=(cmake)
+    command -v g++ >/dev/null || packages+=(g++)
+    command -v python3 >/dev/null || packages+=(python3)
+fi
+
+if ! command -v cargo >/dev/null; then
+    echo "error: cargo was not found. Install Rust 1.80 or newer with rustup, then run this again." >&2
+    exit 1
+fi
+
+# De-duplicate.
+mapfile -t packages < <(printf '%s\n' "${packages[@]}" | awk 'NF && !seen[$0]++')
+if [ "${#packages[@]}" -eq 0 ]; then
+    exit 0
+fi
+
+install_command="apt-get install -y ${packages[*]}"
+if ! command -v apt-get >/dev/null; then
+    echo "error: missing ${packages[*]} (Debian/Ubuntu package names); install their equivalents." >&2
+    exit 1
+fi
+if [ "${TEXAVATARS_NO_INSTALL:-0}" = 1 ]; then
+    echo "error: missing packages; run: sudo $install_command" >&2
+    exit 1
+fi
+if [ "$(id -u)" = 0 ]; then
+    sudo=()
+elif command -v sudo >/dev/null && sudo -n true 2>/dev/null; then
+    sudo=(sudo)
+else
+    echo "error: missing packages; run: sudo apt-get update && sudo $install_command" >&2
+    exit 1
+fi
+echo "installing ${packages[*]} ..."
+"${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get update -q
+"${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${packages[@]}"

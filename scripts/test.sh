@@ -2,7 +2,8 @@
 # The test suite: provisions what it needs, then runs every crate's tests (release mode: the
 # kernel tests reach 10^8 elements) on lavapipe with the Khronos validation layer —
 # any validation warning or error fails a test — and runs the kernel suites once more under
-# GPU-assisted validation (out-of-bounds shader accesses).
+# GPU-assisted validation (out-of-bounds shader accesses), and once per subgroup size from 4 to
+# 64 lanes (llvmpipe's vector width sets it), since no kernel may assume one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/provision.sh --tests
@@ -10,3 +11,8 @@ scripts/provision.sh --tests
 export TEXAVATARS_DEVICE="${TEXAVATARS_DEVICE:-llvmpipe}"
 cargo test --release --workspace --all-targets
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test scan
+for width in 128 512 1024 2048; do
+    echo "== subgroup size $((width / 32)) (LP_NATIVE_VECTOR_WIDTH=$width)"
+    LP_NATIVE_VECTOR_WIDTH=$width cargo test --release -p texavatars-tests --test engine --test scan --test radix_sort \
+        -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding
+done

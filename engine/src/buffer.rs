@@ -321,6 +321,12 @@ impl<'a> BufferRange<'a> {
     pub fn bytes(&self) -> u64 {
         self.bytes
     }
+
+    /// The sub-range `[offset, offset + bytes)` of this range.
+    pub fn sub(&self, offset: u64, bytes: u64) -> BufferRange<'a> {
+        assert!(offset.checked_add(bytes).is_some_and(|end| end <= self.bytes), "sub-range {offset}+{bytes} past a {}-byte range of \"{}\"", self.bytes, self.buffer.name());
+        BufferRange { buffer: self.buffer, offset: self.offset + offset, bytes }
+    }
 }
 
 impl<'a, T: Pod> From<&'a Buffer<T>> for BufferRange<'a> {

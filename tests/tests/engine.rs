@@ -220,3 +220,16 @@ fn the_embedding_example_scans_in_a_host_owned_command_buffer() {
     let result = embed_in_host::run(&data).expect("embedding example");
     assert_eq!(result, exclusive_scan_cpu(&data).0);
 }
+
+/// `scripts/test.sh` reruns the kernel suites with llvmpipe's vector width set so lavapipe runs
+/// subgroups of 4, 16, 32 and 64 lanes; this proves the setting reached the device.
+#[test]
+fn the_subgroup_size_follows_llvmpipe_vector_width() {
+    let gpu = gpu();
+    let Ok(width) = std::env::var("LP_NATIVE_VECTOR_WIDTH") else { return };
+    if !gpu.caps().device_name.contains("llvmpipe") {
+        return;
+    }
+    let width: u32 = width.parse().expect("LP_NATIVE_VECTOR_WIDTH is a number of bits");
+    assert_eq!(gpu.caps().subgroup_size, width / 32, "llvmpipe should run {width}-bit vectors as {}-lane subgroups", width / 32);
+}

@@ -5,6 +5,7 @@
 pub mod copy;
 pub mod dispatch_args;
 pub mod fill;
+pub mod radix_sort;
 pub mod scan;
 
 /// Workgroup size of the 1-D element-wise kernels (fill, copy).

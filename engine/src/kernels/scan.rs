@@ -90,6 +90,19 @@ struct Pipelines<'a> {
     single: &'a Kernel<ScanParams>,
 }
 
+/// The caller's scratch buffer from a word offset on.
+#[derive(Debug, Clone, Copy)]
+struct Scratch<'a> {
+    buffer: &'a Buffer<u32>,
+    offset: usize,
+}
+
+impl<'a> Scratch<'a> {
+    fn range(&self, start: usize, len: usize) -> BufferRange<'a> {
+        self.buffer.range(self.offset + start, len)
+    }
+}
+
 /// One chunk's bindings and where its running total comes from and goes.
 struct Chunk<'a> {
     base: usize,
@@ -160,7 +173,17 @@ impl ExclusiveScan {
     pub fn record(&self, rec: &mut Recorder, src: &Buffer<u32>, dst: &Buffer<u32>, n: usize, total: Option<BufferRange<'_>>, scratch: &Buffer<u32>) {
         assert!(n <= src.len() && n <= dst.len(), "scan of {n} words overflows src \"{}\" ({}) or dst \"{}\" ({})", src.name(), src.len(), dst.name(), dst.len());
         let pipelines = Pipelines { reduce: &self.reduce, downsweep: &self.downsweep, single: &self.single };
-        self.record_chunks(rec, pipelines, src, dst, n, total, scratch, None);
+        self.record_chunks(rec, pipelines, src.range(0, n), dst.range(0, n), n, total, Scratch { buffer: scratch, offset: 0 }, None);
+    }
+
+    /// Records the scan of `n` words of a range into another (or the same) range, using
+    /// `scratch` from word `scratch_offset` (a multiple of the storage alignment) on — for
+    /// kernels that keep their data inside one scratch buffer. The total goes to scratch.
+    pub fn record_range(&self, rec: &mut Recorder, src: BufferRange<'_>, dst: BufferRange<'_>, n: usize, scratch: &Buffer<u32>, scratch_offset: usize) {
+        assert!(src.bytes() >= 4 * n as u64 && dst.bytes() >= 4 * n as u64, "scan of {n} words overflows its ranges");
+        assert!(scratch_offset % self.align_words == 0, "scan scratch offset {scratch_offset} is not aligned to {} words", self.align_words);
+        let pipelines = Pipelines { reduce: &self.reduce, downsweep: &self.downsweep, single: &self.single };
+        self.record_chunks(rec, pipelines, src.sub(0, 4 * n as u64), dst.sub(0, 4 * n as u64), n, None, Scratch { buffer: scratch, offset: scratch_offset }, None);
     }
 
     /// Records the scan of `min(count[0], capacity)` words, the count read on the GPU.
@@ -168,13 +191,14 @@ impl ExclusiveScan {
     pub fn record_indirect(&self, rec: &mut Recorder, src: &Buffer<u32>, dst: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, total: Option<BufferRange<'_>>, scratch: &Buffer<u32>) {
         assert!(capacity <= src.len() && capacity <= dst.len(), "scan capacity {capacity} overflows src \"{}\" ({}) or dst \"{}\" ({})", src.name(), src.len(), dst.name(), dst.len());
         let pipelines = Pipelines { reduce: &self.reduce_indirect, downsweep: &self.downsweep_indirect, single: &self.single_indirect };
-        self.record_chunks(rec, pipelines, src, dst, capacity, total, scratch, Some(count));
+        self.record_chunks(rec, pipelines, src.range(0, capacity), dst.range(0, capacity), capacity, total, Scratch { buffer: scratch, offset: 0 }, Some(count));
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn record_chunks<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, src: &'a Buffer<u32>, dst: &'a Buffer<u32>, n: usize, total: Option<BufferRange<'a>>, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
+    fn record_chunks<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, src: BufferRange<'a>, dst: BufferRange<'a>, n: usize, total: Option<BufferRange<'a>>, scratch: Scratch<'a>, count: Option<BufferRange<'a>>) {
         let needed = self.scratch_words(n);
-        assert!(scratch.len() >= needed, "scan of {n} words needs {needed} scratch words; \"{}\" has {}", scratch.name(), scratch.len());
+        let available = scratch.buffer.len().saturating_sub(scratch.offset);
+        assert!(available >= needed, "scan of {n} words needs {needed} scratch words; \"{}\" has {available} from word {}", scratch.buffer.name(), scratch.offset);
         let chunks = n.div_ceil(self.chunk_words).max(1);
         let slot = |i: usize| scratch.range((i % 2) * self.align_words, 1);
         for c in 0..chunks {
@@ -184,8 +208,8 @@ impl ExclusiveScan {
             let chunk = Chunk {
                 base,
                 len,
-                src: if len == 0 { src.whole() } else { src.range(base, len) },
-                dst: if len == 0 { dst.whole() } else { dst.range(base, len) },
+                src: if len == 0 { src } else { src.sub(4 * base as u64, 4 * len as u64) },
+                dst: if len == 0 { dst } else { dst.sub(4 * base as u64, 4 * len as u64) },
                 carry_in: (c > 0).then(|| slot(c - 1)),
                 total: if last { total.unwrap_or_else(|| slot(c)) } else { slot(c) },
             };
@@ -193,7 +217,7 @@ impl ExclusiveScan {
         }
     }
 
-    fn record_chunk<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, chunk: &Chunk<'a>, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
+    fn record_chunk<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, chunk: &Chunk<'a>, scratch: Scratch<'a>, count: Option<BufferRange<'a>>) {
         let levels = self.layout(chunk.len);
         let with_count = |mut binds: Vec<Bind<'a>>| -> Vec<Bind<'a>> {
             binds.extend(count.map(|c| bind("Count", c)));

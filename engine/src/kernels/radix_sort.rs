@@ -1,0 +1,258 @@
+//! Stable LSD radix sort of `(u32 key, u32 value)` pairs, reduce-then-scan, and the
+//! order-preserving float → u32 key maps.
+//!
+//! - Inputs: `keys_in`, `values_in` (n each), `key_bits` in 1..=32 — only the low `key_bits`
+//!   bits are compared, in `ceil(key_bits / 8)` passes of at most 8 bits. Outputs: `keys_out`,
+//!   `values_out`, sorted by `key & (2^key_bits − 1)`, pairs with equal (masked) keys in input
+//!   order. Inputs are left unchanged and must not alias the outputs.
+//! - Stability makes two sorts compose: sort by depth, then stably by tile id with few
+//!   `key_bits`, gives (tile, depth) order without 64-bit keys.
+//! - Per pass: upsweep (tile histograms, digit-major), [`ExclusiveScan`] over them, downsweep
+//!   (local stable sort in shared memory, scatter). No workgroup waits for another; no subgroup
+//!   size is assumed; shared memory ≈ 18 KiB per workgroup.
+//! - The count may come from a GPU buffer ([`RadixSort::record_indirect`], capacity at record
+//!   time). Scratch: [`RadixSort::scratch_words`] for the capacity.
+//! - n is limited to what one binding can cover: `maxStorageBufferRange / 4` pairs (32 Mi on
+//!   lavapipe, 1 Gi on NVIDIA).
+
+use crate::buffer::{Buffer, BufferRange};
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::recorder::{bind, Bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::scan::ExclusiveScan;
+use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+
+/// Pairs per workgroup tile.
+pub const RADIX_TILE: usize = 2048;
+/// Key bits per pass.
+pub const DIGIT_BITS: u32 = 8;
+
+push_constants! {
+    /// Push constants of `radix_sort.comp`.
+    pub struct RadixParams { pub n: u32, pub shift: u32, pub bits: u32, pub num_tiles: u32 }
+}
+
+push_constants! {
+    /// Push constants of `float_keys.comp`.
+    pub struct FloatKeyParams { pub n: u32, pub mode: u32 }
+}
+
+const KEYS_IN: BindingDecl = BindingDecl { name: "KeysIn", access: Access::Read };
+const VALUES_IN: BindingDecl = BindingDecl { name: "ValuesIn", access: Access::Read };
+const HISTOGRAMS: BindingDecl = BindingDecl { name: "TileHistograms", access: Access::Write };
+const OFFSETS: BindingDecl = BindingDecl { name: "TileOffsets", access: Access::Read };
+const KEYS_OUT: BindingDecl = BindingDecl { name: "KeysOut", access: Access::Write };
+const VALUES_OUT: BindingDecl = BindingDecl { name: "ValuesOut", access: Access::Write };
+const COUNT: BindingDecl = BindingDecl { name: "Count", access: Access::Read };
+
+/// Upsweep (tile histograms).
+pub static RADIX_UPSWEEP: KernelDecl =
+    KernelDecl { name: "radix_upsweep", spirv: include_spirv!("radix_upsweep"), bindings: &[KEYS_IN, HISTOGRAMS] };
+/// Downsweep (local sort and scatter).
+pub static RADIX_DOWNSWEEP: KernelDecl = KernelDecl {
+    name: "radix_downsweep",
+    spirv: include_spirv!("radix_downsweep"),
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT],
+};
+/// Upsweep, GPU-side count.
+pub static RADIX_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
+    name: "radix_upsweep_indirect",
+    spirv: include_spirv!("radix_upsweep_indirect"),
+    bindings: &[KEYS_IN, HISTOGRAMS, COUNT],
+};
+/// Downsweep, GPU-side count.
+pub static RADIX_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
+    name: "radix_downsweep_indirect",
+    spirv: include_spirv!("radix_downsweep_indirect"),
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, COUNT],
+};
+/// Float → key conversion.
+pub static FLOAT_KEYS: KernelDecl = KernelDecl {
+    name: "float_keys",
+    spirv: include_spirv!("float_keys"),
+    bindings: &[BindingDecl { name: "Floats", access: Access::Read }, BindingDecl { name: "Keys", access: Access::Write }],
+};
+
+/// Order-preserving key of any float: `a < b ⇒ key(a) < key(b)`; −0.0 sorts just below +0.0,
+/// negative NaNs below −∞, positive NaNs above +∞. Mirrors `float_key.glsl`.
+pub fn f32_to_ordered_u32(value: f32) -> u32 {
+    let bits = value.to_bits();
+    if bits & 0x8000_0000 != 0 { !bits } else { bits | 0x8000_0000 }
+}
+
+/// Inverse of [`f32_to_ordered_u32`].
+pub fn ordered_u32_to_f32(key: u32) -> f32 {
+    f32::from_bits(if key & 0x8000_0000 != 0 { key & 0x7FFF_FFFF } else { !key })
+}
+
+/// Key of a non-negative float (+0.0 ..= +∞): its raw bits already sort correctly, so depths
+/// in front of the camera need no conversion. Negative inputs would sort after the positives.
+pub fn positive_f32_to_u32(value: f32) -> u32 {
+    value.to_bits()
+}
+
+/// CPU reference: stable sort of pairs by the low `key_bits` bits of the key.
+pub fn radix_sort_cpu(keys: &[u32], values: &[u32], key_bits: u32) -> (Vec<u32>, Vec<u32>) {
+    assert_eq!(keys.len(), values.len());
+    let mask = key_mask(key_bits);
+    let mut pairs: Vec<(u32, u32)> = keys.iter().copied().zip(values.iter().copied()).collect();
+    pairs.sort_by_key(|&(k, _)| k & mask);
+    pairs.into_iter().unzip()
+}
+
+fn key_mask(key_bits: u32) -> u32 {
+    assert!((1..=32).contains(&key_bits), "key_bits must be in 1..=32, got {key_bits}");
+    if key_bits == 32 { u32::MAX } else { (1u32 << key_bits) - 1 }
+}
+
+/// `(shift, bits)` of every pass for `key_bits`.
+pub fn passes(key_bits: u32) -> Vec<(u32, u32)> {
+    key_mask(key_bits);
+    (0..key_bits.div_ceil(DIGIT_BITS)).map(|p| (p * DIGIT_BITS, (key_bits - p * DIGIT_BITS).min(DIGIT_BITS))).collect()
+}
+
+/// Where each part of the scratch lives, in words.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    keys: usize,
+    values: usize,
+    histograms: usize,
+    scan: usize,
+    total: usize,
+    tiles: usize,
+}
+
+/// The radix sort kernels and the float-key conversion.
+#[derive(Debug, Clone)]
+pub struct RadixSort {
+    upsweep: Kernel<RadixParams>,
+    downsweep: Kernel<RadixParams>,
+    upsweep_indirect: Kernel<RadixParams>,
+    downsweep_indirect: Kernel<RadixParams>,
+    float_keys: Kernel<FloatKeyParams>,
+    scan: ExclusiveScan,
+    align_words: usize,
+    max_pairs: usize,
+}
+
+/// How [`RadixSort::float_keys`] maps floats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FloatKeyMode {
+    /// [`f32_to_ordered_u32`]: any float.
+    General,
+    /// [`positive_f32_to_u32`]: non-negative floats only (depths).
+    Positive,
+}
+
+impl RadixSort {
+    /// Creates the pipelines (and the scan it uses).
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self {
+            upsweep: Kernel::new(ctx, &RADIX_UPSWEEP)?,
+            downsweep: Kernel::new(ctx, &RADIX_DOWNSWEEP)?,
+            upsweep_indirect: Kernel::new(ctx, &RADIX_UPSWEEP_INDIRECT)?,
+            downsweep_indirect: Kernel::new(ctx, &RADIX_DOWNSWEEP_INDIRECT)?,
+            float_keys: Kernel::new(ctx, &FLOAT_KEYS)?,
+            scan: ExclusiveScan::new(ctx)?,
+            align_words: (ctx.caps().storage_buffer_offset_alignment as usize).div_ceil(4).max(1),
+            max_pairs: (ctx.caps().max_storage_buffer_range / 4) as usize,
+        })
+    }
+
+    /// The most pairs one sort can take on this device.
+    pub fn max_pairs(&self) -> usize {
+        self.max_pairs
+    }
+
+    fn layout(&self, max_n: usize) -> Layout {
+        let align = |w: usize| w.next_multiple_of(self.align_words);
+        let tiles = max_n.div_ceil(RADIX_TILE).max(1);
+        let histogram_len = (1usize << DIGIT_BITS) * tiles;
+        let keys = 0;
+        let values = align(keys + max_n.max(1));
+        let histograms = align(values + max_n.max(1));
+        let scan = align(histograms + histogram_len);
+        let scan_len = self.scan.scratch_words(histogram_len);
+        Layout { keys, values, histograms, scan, total: scan + scan_len, tiles }
+    }
+
+    /// Scratch words a sort of up to `max_n` pairs needs.
+    pub fn scratch_words(&self, max_n: usize) -> usize {
+        self.layout(max_n).total
+    }
+
+    /// Records the sort of the first `n` pairs.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(&self, rec: &mut Recorder, keys_in: &Buffer<u32>, values_in: &Buffer<u32>, keys_out: &Buffer<u32>, values_out: &Buffer<u32>, n: usize, key_bits: u32, scratch: &Buffer<u32>) {
+        self.record_passes(rec, [keys_in, values_in, keys_out, values_out], n, key_bits, scratch, None);
+    }
+
+    /// Records the sort of `min(count[0], capacity)` pairs, the count read on the GPU.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_indirect(&self, rec: &mut Recorder, keys_in: &Buffer<u32>, values_in: &Buffer<u32>, keys_out: &Buffer<u32>, values_out: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, key_bits: u32, scratch: &Buffer<u32>) {
+        self.record_passes(rec, [keys_in, values_in, keys_out, values_out], capacity, key_bits, scratch, Some(count));
+    }
+
+    /// Records `keys[i] = key(floats[i])` for `i < n` (see [`FloatKeyMode`]).
+    pub fn float_keys(&self, rec: &mut Recorder, floats: &Buffer<f32>, keys: &Buffer<u32>, n: usize, mode: FloatKeyMode) {
+        assert!(n <= floats.len() && n <= keys.len(), "float keys of {n} overflow \"{}\" or \"{}\"", floats.name(), keys.name());
+        if n == 0 {
+            return;
+        }
+        let params = FloatKeyParams { n: as_u32(n, "float keys n"), mode: u32::from(mode == FloatKeyMode::Positive) };
+        rec.dispatch(&self.float_keys, &[bind("Floats", floats), bind("Keys", keys)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+
+    fn record_passes<'a>(&self, rec: &mut Recorder, io: [&'a Buffer<u32>; 4], n: usize, key_bits: u32, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
+        let [keys_in, values_in, keys_out, values_out] = io;
+        let pass_list = passes(key_bits);
+        assert!(n <= self.max_pairs, "sorting {n} pairs exceeds this device's {} (maxStorageBufferRange)", self.max_pairs);
+        for (buffer, role) in [(keys_in, "keys_in"), (values_in, "values_in"), (keys_out, "keys_out"), (values_out, "values_out")] {
+            assert!(buffer.len() >= n, "radix sort of {n} pairs: {role} \"{}\" has only {}", buffer.name(), buffer.len());
+        }
+        for input in [keys_in, values_in] {
+            for output in [keys_out, values_out] {
+                assert!(input.raw().handle() != output.raw().handle(), "radix sort outputs must not alias its inputs (\"{}\")", input.name());
+            }
+        }
+        let layout = self.layout(n);
+        assert!(scratch.len() >= layout.total, "radix sort of {n} pairs needs {} scratch words; \"{}\" has {}", layout.total, scratch.name(), scratch.len());
+        if n == 0 {
+            return;
+        }
+        let part = |start: usize, len: usize| scratch.range(start, len);
+        let tmp_keys = part(layout.keys, n);
+        let tmp_values = part(layout.values, n);
+        let (upsweep, downsweep) = match count {
+            None => (&self.upsweep, &self.downsweep),
+            Some(_) => (&self.upsweep_indirect, &self.downsweep_indirect),
+        };
+        let with_count = |mut binds: Vec<Bind<'a>>| -> Vec<Bind<'a>> {
+            binds.extend(count.map(|c| bind("Count", c)));
+            binds
+        };
+        let p_count = pass_list.len();
+        let mut source = (keys_in.range(0, n), values_in.range(0, n));
+        for (p, &(shift, bits)) in pass_list.iter().enumerate() {
+            // Ping-pong so the last pass lands in the outputs.
+            let destination = if (p_count - 1 - p) % 2 == 0 { (keys_out.range(0, n), values_out.range(0, n)) } else { (tmp_keys, tmp_values) };
+            let bins = 1usize << bits;
+            let histogram_len = bins * layout.tiles;
+            let histograms = part(layout.histograms, histogram_len);
+            let params = RadixParams { n: as_u32(n, "sort n"), shift, bits, num_tiles: as_u32(layout.tiles, "tiles") };
+            let tiles = as_u32(layout.tiles, "tiles");
+            rec.dispatch(upsweep, &with_count(vec![bind("KeysIn", source.0), bind("TileHistograms", histograms)]), &params, tiles);
+            self.scan.record_range(rec, histograms, histograms, histogram_len, scratch, layout.scan);
+            let binds = with_count(vec![
+                bind("KeysIn", source.0),
+                bind("ValuesIn", source.1),
+                bind("TileOffsets", histograms),
+                bind("KeysOut", destination.0),
+                bind("ValuesOut", destination.1),
+            ]);
+            rec.dispatch(downsweep, &binds, &params, tiles);
+            source = destination;
+        }
+    }
+}

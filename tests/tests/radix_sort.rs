@@ -1,0 +1,188 @@
+//! Radix sort against a stable CPU sort: sizes 0, 1, 2, odd, past one tile, 2^20 and 2^24;
+//! random, all-equal, sorted, reverse-sorted and few-distinct keys; every `key_bits` from 1 to
+//! 32; stability (depth then tile composes to (tile, depth)); the count on the GPU; float keys.
+
+use engine::kernels::radix_sort::{
+    f32_to_ordered_u32, ordered_u32_to_f32, positive_f32_to_u32, radix_sort_cpu, FloatKeyMode, RadixSort,
+};
+use engine::{Buffer, MemoryKind};
+use texavatars_tests::{gpu, Gpu, Rng};
+
+fn sort_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u32], values: &[u32], key_bits: u32) -> (Vec<u32>, Vec<u32>) {
+    let n = keys.len();
+    let keys_in = Buffer::from_slice(gpu, keys, MemoryKind::DeviceLocal, "keys in").unwrap();
+    let values_in = Buffer::from_slice(gpu, values, MemoryKind::DeviceLocal, "values in").unwrap();
+    let keys_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "keys out").unwrap();
+    let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
+    let scratch = Buffer::<u32>::new(gpu, sort.scratch_words(n), MemoryKind::DeviceLocal, "sort scratch").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    sort.record(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
+    let k = rec.download(&keys_out).unwrap();
+    let v = rec.download(&values_out).unwrap();
+    let unchanged = rec.download(&keys_in).unwrap();
+    gpu.submit(rec).unwrap().wait().unwrap();
+    assert_eq!(unchanged.read(), keys, "the sort modified its input keys");
+    (k.read(), v.read())
+}
+
+fn check(gpu: &Gpu, sort: &RadixSort, keys: &[u32], key_bits: u32, what: &str) {
+    // Values are the original positions, so equal keys in input order prove stability.
+    let values: Vec<u32> = (0..keys.len() as u32).collect();
+    let (got_keys, got_values) = sort_on_gpu(gpu, sort, keys, &values, key_bits);
+    let (want_keys, want_values) = radix_sort_cpu(keys, &values, key_bits);
+    if let Some(i) = got_values.iter().zip(&want_values).position(|(a, b)| a != b) {
+        panic!(
+            "{what}, n = {}, key_bits = {key_bits}: first difference at {i}: got value {} (key {:#x}), expected {} (key {:#x})",
+            keys.len(), got_values[i], got_keys[i], want_values[i], want_keys[i]
+        );
+    }
+    assert!(got_keys == want_keys, "{what}: keys differ though values match");
+}
+
+#[test]
+fn small_and_odd_sizes() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    for n in [0usize, 1, 2, 3, 7, 255, 256, 257, 2047, 2048, 2049, 6001, 100_003] {
+        let keys = Rng::new(n as u64).words(n);
+        check(&gpu, &sort, &keys, 32, "random keys");
+    }
+}
+
+#[test]
+fn every_key_bits_from_1_to_32() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let keys = Rng::new(3).words(5003);
+    for key_bits in 1..=32 {
+        check(&gpu, &sort, &keys, key_bits, "random keys, masked");
+    }
+}
+
+#[test]
+fn adversarial_key_distributions() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let n = 40_001;
+    let mut rng = Rng::new(11);
+    let random = rng.words(n);
+    let mut sorted = random.clone();
+    sorted.sort_unstable();
+    let reversed: Vec<u32> = sorted.iter().rev().copied().collect();
+    let few: Vec<u32> = (0..n).map(|_| [7u32, 0xFFFF_FFFF, 0, 1 << 31][rng.next_u32() as usize % 4]).collect();
+    let cases: [(&str, Vec<u32>); 5] = [
+        ("all equal", vec![0xABCD_1234; n]),
+        ("already sorted", sorted),
+        ("reverse sorted", reversed),
+        ("few distinct", few),
+        ("all ones", vec![u32::MAX; n]),
+    ];
+    for (what, keys) in cases {
+        for key_bits in [32, 16, 5] {
+            check(&gpu, &sort, &keys, key_bits, what);
+        }
+    }
+}
+
+#[test]
+fn stable_sorts_compose_depth_then_tile() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let n = 30_000;
+    let mut rng = Rng::new(21);
+    let tiles: Vec<u32> = (0..n).map(|_| rng.next_u32() % 600).collect();
+    let depths: Vec<f32> = (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 50.0 + 0.01).collect();
+    let depth_keys: Vec<u32> = depths.iter().map(|&d| positive_f32_to_u32(d)).collect();
+    let ids: Vec<u32> = (0..n as u32).collect();
+    let (_, by_depth) = sort_on_gpu(&gpu, &sort, &depth_keys, &ids, 32);
+    let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
+    let (_, order) = sort_on_gpu(&gpu, &sort, &tile_keys, &by_depth, 10);
+    let mut expected = ids.clone();
+    expected.sort_by(|&a, &b| (tiles[a as usize], depths[a as usize]).partial_cmp(&(tiles[b as usize], depths[b as usize])).unwrap().then(a.cmp(&b)));
+    assert_eq!(order, expected, "depth sort then stable tile sort is not (tile, depth) order");
+}
+
+#[test]
+fn two_to_the_20_and_24() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    for log_n in [20, 24] {
+        let keys = Rng::new(log_n).words(1 << log_n);
+        check(&gpu, &sort, &keys, 32, "random keys, large");
+    }
+}
+
+#[test]
+fn the_count_can_come_from_the_gpu() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let capacity = 50_000;
+    let keys = Rng::new(8).words(capacity);
+    let values: Vec<u32> = (0..capacity as u32).collect();
+    let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
+    let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_words(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    for count in [0u32, 1, 2047, 2049, 31_337, capacity as u32, u32::MAX] {
+        let keys_out = Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
+        let values_out = Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
+        let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
+        let mut rec = gpu.recorder().unwrap();
+        sort.record_indirect(&mut rec, &keys_in, &values_in, &keys_out, &values_out, capacity, count_buffer.whole(), 24, &scratch);
+        let k = rec.download(&keys_out).unwrap();
+        let v = rec.download(&values_out).unwrap();
+        gpu.submit(rec).unwrap().wait().unwrap();
+        let used = (count as usize).min(capacity);
+        let (want_keys, want_values) = radix_sort_cpu(&keys[..used], &values[..used], 24);
+        let (got_keys, got_values) = (k.read(), v.read());
+        assert!(got_values[..used] == want_values[..] && got_keys[..used] == want_keys[..], "indirect sort of {used}");
+        assert!(got_keys[used..].iter().chain(&got_values[used..]).all(|&w| w == 0xDEAD_BEEF), "indirect sort of {used} wrote past its count");
+    }
+}
+
+#[test]
+fn float_key_maps_preserve_order_on_cpu_and_gpu() {
+    let specials = [f32::NEG_INFINITY, -f32::MAX, -1.5, -f32::MIN_POSITIVE, -1e-45, -0.0, 0.0, 1e-45, f32::MIN_POSITIVE, 0.01, 1.0, 3.5, f32::MAX, f32::INFINITY];
+    let keys: Vec<u32> = specials.iter().map(|&f| f32_to_ordered_u32(f)).collect();
+    assert!(keys.windows(2).all(|w| w[0] < w[1]), "general map is not strictly increasing: {keys:x?}");
+    for &f in &specials {
+        assert_eq!(ordered_u32_to_f32(f32_to_ordered_u32(f)).to_bits(), f.to_bits(), "round trip of {f}");
+    }
+    let positives: Vec<u32> = specials[6..].iter().map(|&f| positive_f32_to_u32(f)).collect();
+    assert!(positives.windows(2).all(|w| w[0] < w[1]), "positive map is not increasing");
+    let mut rng = Rng::new(77);
+    let mut floats: Vec<f32> = (0..20_000).map(|_| f32::from_bits(rng.next_u32())).filter(|f| !f.is_nan()).collect();
+    floats.extend_from_slice(&specials);
+    let mut sorted = floats.clone();
+    sorted.sort_by(f32::total_cmp);
+    let mut by_key = floats.clone();
+    by_key.sort_by_key(|&f| f32_to_ordered_u32(f));
+    assert!(sorted.iter().zip(&by_key).all(|(a, b)| a.to_bits() == b.to_bits()), "key order differs from total order");
+
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let input = Buffer::from_slice(&gpu, &floats, MemoryKind::DeviceLocal, "floats").unwrap();
+    let out = Buffer::<u32>::new(&gpu, floats.len(), MemoryKind::DeviceLocal, "keys").unwrap();
+    for mode in [FloatKeyMode::General, FloatKeyMode::Positive] {
+        let mut rec = gpu.recorder().unwrap();
+        sort.float_keys(&mut rec, &input, &out, floats.len(), mode);
+        let back = rec.download(&out).unwrap();
+        gpu.submit(rec).unwrap().wait().unwrap();
+        let expected: Vec<u32> = match mode {
+            FloatKeyMode::General => floats.iter().map(|&f| f32_to_ordered_u32(f)).collect(),
+            FloatKeyMode::Positive => floats.iter().map(|&f| positive_f32_to_u32(f)).collect(),
+        };
+        assert_eq!(back.read(), expected, "{mode:?}");
+    }
+}
+
+#[test]
+#[should_panic(expected = "must not alias")]
+fn aliased_outputs_are_a_caller_bug() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let keys = Buffer::<u32>::new(&gpu, 10, MemoryKind::DeviceLocal, "keys").unwrap();
+    let values = Buffer::<u32>::new(&gpu, 10, MemoryKind::DeviceLocal, "values").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_words(10), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    sort.record(&mut rec, &keys, &values, &keys, &values, 10, 32, &scratch);
+}

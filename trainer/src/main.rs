@@ -1,6 +1,7 @@
 //! The `texavatars` command line.
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 
 #[derive(Debug, Parser)]
 #[command(name = "texavatars", version, about = "Train and render TexAvatars Gaussian head avatars on Vulkan")]
@@ -13,13 +14,133 @@ struct Cli {
 enum Command {
     /// List the Vulkan device, run every engine kernel against its CPU reference and print
     /// the GPU profile table.
-    Selfcheck,
+    Selfcheck(SelfcheckArgs),
+    /// Generate the built-in synthetic head dataset (format v1).
+    Generate(GenerateArgs),
+    /// Write a PNG contact sheet of a dataset.
+    ContactSheet(SheetArgs),
+    /// Load and validate a dataset, listing every problem found.
+    Validate {
+        #[arg(long)]
+        data: PathBuf,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+struct SelfcheckArgs {
+    /// Runs per kernel and size; the profile table aggregates them.
+    #[arg(long, default_value_t = 5)]
+    iterations: u32,
+    /// Also write the GPU timeline as Chrome/Perfetto trace JSON (open in ui.perfetto.dev).
+    #[arg(long)]
+    trace: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+struct GenerateArgs {
+    #[arg(long)]
+    out: PathBuf,
+    /// Image size WxH.
+    #[arg(long, default_value = "256x256", value_parser = parse_size)]
+    size: (u32, u32),
+    /// Training frames.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// Held-out free frames (default: 30 % of the training frames, at least 4).
+    #[arg(long)]
+    free_frames: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Supersampling per axis.
+    #[arg(long, default_value_t = 3)]
+    ssaa: u32,
+    #[arg(long, default_value_t = 1024)]
+    texture_size: usize,
+    /// Also write a contact sheet to this PNG.
+    #[arg(long)]
+    contact_sheet: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+struct SheetArgs {
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 128)]
+    tile: u32,
+    /// Timestep for the all-cameras block.
+    #[arg(long)]
+    frame: Option<u32>,
+    /// Camera for the across-expressions block.
+    #[arg(long)]
+    camera: Option<String>,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or("expected WxH, e.g. 256x256")?;
+    let w: u32 = w.trim().parse().map_err(|_| format!("bad width {w:?}"))?;
+    let h: u32 = h.trim().parse().map_err(|_| format!("bad height {h:?}"))?;
+    if w == 0 || h == 0 || w > 8192 || h > 8192 {
+        return Err("width and height must be in 1..=8192".into());
+    }
+    Ok((w, h))
+}
+
+fn sheet(data: &std::path::Path, out: &std::path::Path, opts: &texavatars::contact_sheet::SheetOptions) -> Result<(), String> {
+    let ds = texavatars::dataset::load(data).map_err(|e| e.to_string())?;
+    texavatars::contact_sheet::write_contact_sheet(&ds, opts, out).map_err(|e| e.to_string())?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
+fn generate(a: &GenerateArgs) -> Result<(), String> {
+    let config = texavatars::synth::SynthConfig {
+        width: a.size.0,
+        height: a.size.1,
+        train_frames: a.frames.max(1),
+        free_frames: a.free_frames.unwrap_or((a.frames * 3 / 10).max(4)),
+        seed: a.seed,
+        ssaa: a.ssaa.max(1),
+        texture_size: a.texture_size.max(16),
+        ..Default::default()
+    };
+    let summary = texavatars::synth::generate(&config, &a.out).map_err(|e| e.to_string())?;
+    eprintln!(
+        "wrote {} frames, {} images to {} in {:.1} s",
+        summary.frames,
+        summary.images,
+        a.out.display(),
+        summary.seconds
+    );
+    if let Some(path) = &a.contact_sheet {
+        sheet(&a.out, path, &Default::default())?;
+    }
+    Ok(())
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Selfcheck => texavatars::selfcheck::run(),
+        Command::Selfcheck(a) => texavatars::selfcheck::run_with(&texavatars::selfcheck::SelfcheckOptions {
+            iterations: a.iterations.max(1),
+            trace: a.trace,
+        }),
+        Command::Generate(a) => generate(&a),
+        Command::ContactSheet(a) => sheet(
+            &a.data,
+            &a.out,
+            &texavatars::contact_sheet::SheetOptions { tile_height: a.tile, frame: a.frame, camera: a.camera, ..Default::default() },
+        ),
+        Command::Validate { data } => texavatars::dataset::load(&data).map(|ds| {
+            eprintln!(
+                "{}: ok ({} cameras, {} frames, {} train views)",
+                data.display(),
+                ds.cameras.len(),
+                ds.frames.len(),
+                ds.views(&ds.splits.train).len()
+            );
+        }).map_err(|e| e.to_string()),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

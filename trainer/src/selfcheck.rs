@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use engine::kernels::copy::{copy_cpu, Copy};
 use engine::kernels::fill::{fill_cpu, Fill};
+use engine::kernels::radix_sort::{radix_sort_cpu, RadixSort};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
@@ -25,11 +26,6 @@ impl Default for SelfcheckOptions {
     fn default() -> Self {
         Self { iterations: 5, trace: None }
     }
-}
-
-/// Runs the self-check with default options.
-pub fn run() -> Result<(), String> {
-    run_with(&SelfcheckOptions::default())
 }
 
 struct Rng(u64);
@@ -68,6 +64,7 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
     let fill = gpu(Fill::new(&ctx))?;
     let copy = gpu(Copy::new(&ctx))?;
     let scan = gpu(ExclusiveScan::new(&ctx))?;
+    let sort = gpu(RadixSort::new(&ctx))?;
     let mut rng = Rng(0x5E1F);
     let mut checks = 0;
     for n in [0usize, 1, 257, 100_000, 1_000_000, 5_000_000] {
@@ -76,6 +73,14 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
         let dst = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck out"))?;
         let total = gpu(Buffer::<u32>::new(&ctx, 1, MemoryKind::DeviceLocal, "selfcheck total"))?;
         let scratch = gpu(Buffer::<u32>::new(&ctx, scan.scratch_words(n), MemoryKind::DeviceLocal, "selfcheck scratch"))?;
+        let keys: Vec<u32> = (0..n).map(|_| rng.next()).collect();
+        let order: Vec<u32> = (0..n as u32).collect();
+        let keys_in = gpu(Buffer::from_slice(&ctx, &keys, MemoryKind::DeviceLocal, "selfcheck keys"))?;
+        let values_in = gpu(Buffer::from_slice(&ctx, &order, MemoryKind::DeviceLocal, "selfcheck values"))?;
+        let keys_out = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck sorted keys"))?;
+        let values_out = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck sorted values"))?;
+        let sort_scratch = gpu(Buffer::<u32>::new(&ctx, sort.scratch_words(n), MemoryKind::DeviceLocal, "selfcheck sort scratch"))?;
+        let (want_keys, want_values) = radix_sort_cpu(&keys, &order, 32);
         for _ in 0..options.iterations {
             let mut rec: Recorder = gpu(ctx.recorder())?;
             rec.scope(format!("fill n={n}"), |rec| fill.record(rec, &dst, 0, n, 0xF111));
@@ -85,6 +90,11 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
             rec.scope(format!("scan n={n}"), |rec| scan.record(rec, &src, &dst, n, Some(total.whole()), &scratch));
             let scanned = gpu(rec.download(&dst))?;
             let total_back = gpu(rec.download(&total))?;
+            rec.scope(format!("radix sort n={n}"), |rec| {
+                sort.record(rec, &keys_in, &values_in, &keys_out, &values_out, n, 32, &sort_scratch);
+            });
+            let sorted_keys = gpu(rec.download(&keys_out))?;
+            let sorted_values = gpu(rec.download(&values_out))?;
             gpu(gpu(ctx.submit(rec))?.wait())?;
 
             let mut expected = vec![0u32; n];
@@ -100,7 +110,10 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
             if scanned.read() != prefix || total_back.read()[0] != sum {
                 return Err(format!("prefix sum of {n} words differs from the CPU reference"));
             }
-            checks += 3;
+            if sorted_keys.read() != want_keys || sorted_values.read() != want_values {
+                return Err(format!("radix sort of {n} pairs differs from the stable CPU sort"));
+            }
+            checks += 4;
         }
     }
     let messages = ctx.take_validation_messages();

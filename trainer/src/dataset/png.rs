@@ -1,0 +1,37 @@
+//! PNG encoding and decoding of 8-bit images.
+//!
+//! Encoding is deterministic (fixed compression settings), so the same pixels give the
+//! same bytes. Decoding accepts RGB, RGBA, grey and 16-bit PNGs and returns 8-bit RGB;
+//! images with alpha are composited over `background` (`c·a + bg·(1 − a)`).
+
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::ImageEncoder;
+
+/// PNG bytes of a row-major 8-bit RGB image.
+pub fn encode_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive)
+        .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// Decodes PNG bytes to (width, height, RGB), compositing alpha over `background`.
+pub fn decode_png(bytes: &[u8], background: [f32; 3]) -> Result<(u32, u32, Vec<u8>), String> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| e.to_string())?;
+    let (w, h) = (img.width(), img.height());
+    if img.color().has_alpha() {
+        let rgba = img.into_rgba8();
+        let bg = background.map(|c| c.clamp(0.0, 1.0) * 255.0);
+        let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+        for px in rgba.pixels() {
+            let a = px[3] as f32 / 255.0;
+            for k in 0..3 {
+                rgb.push((px[k] as f32 * a + bg[k] * (1.0 - a)).round().clamp(0.0, 255.0) as u8);
+            }
+        }
+        Ok((w, h, rgb))
+    } else {
+        Ok((w, h, img.into_rgb8().into_raw()))
+    }
+}

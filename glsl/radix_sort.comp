@@ -13,6 +13,8 @@
 // another, and shared memory stays under 19 KiB.
 // With RADIX_INDIRECT the pair count is min(Count[0], n): the dispatch is sized for the
 // capacity n, tiles past the count write empty histograms and scatter nothing.
+// With RADIX_KEY64 keys are 64-bit (uvec2: x = low word, y = high word) and shift runs to 56;
+// digits are 8-bit aligned, so one never straddles the two words.
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #define LOCAL_SIZE_X 256u
@@ -24,13 +26,21 @@ layout(local_size_x = LOCAL_SIZE_X) in;
 #define RADIX_TILE 2048u
 #define MAX_BINS 256u
 
-layout(binding = 0) readonly buffer KeysIn { uint keys_in[]; };
+#ifdef RADIX_KEY64
+#define KEY uvec2
+#define PADDING_KEY uvec2(0xFFFFFFFFu)
+#else
+#define KEY uint
+#define PADDING_KEY 0xFFFFFFFFu
+#endif
+
+layout(binding = 0) readonly buffer KeysIn { KEY keys_in[]; };
 #if RADIX_PASS == 1
 layout(binding = 1) writeonly buffer TileHistograms { uint tile_histograms[]; };
 #else
 layout(binding = 1) readonly buffer ValuesIn { uint values_in[]; };
 layout(binding = 2) readonly buffer TileOffsets { uint tile_offsets[]; };
-layout(binding = 3) writeonly buffer KeysOut { uint keys_out[]; };
+layout(binding = 3) writeonly buffer KeysOut { KEY keys_out[]; };
 layout(binding = 5) writeonly buffer ValuesOut { uint values_out[]; };
 #endif
 #ifdef RADIX_INDIRECT
@@ -43,6 +53,15 @@ layout(push_constant) uniform RadixParams {
     uint bits;      // digit width, 1..8
     uint num_tiles; // tiles for the capacity: the histogram's stride
 } params;
+
+// The digit of this pass, before masking.
+uint shifted(KEY key) {
+#ifdef RADIX_KEY64
+    return params.shift >= 32u ? key.y >> (params.shift - 32u) : key.x >> params.shift;
+#else
+    return key >> params.shift;
+#endif
+}
 
 uint pair_count() {
 #ifdef RADIX_INDIRECT
@@ -71,7 +90,7 @@ void main() {
     for (uint i = 0u; i < RADIX_ITEMS; ++i) {
         uint index = base + i * LOCAL_SIZE_X + t;
         if (index < n) {
-            atomicAdd(histogram[(keys_in[index] >> params.shift) & mask], 1u);
+            atomicAdd(histogram[shifted(keys_in[index]) & mask], 1u);
         }
     }
     barrier();
@@ -101,15 +120,25 @@ void main() {
     // Coalesced loads, then each thread holds pairs t*8 .. t*8+7 ("blocked"), so the tile's
     // order is (thread, item) and every step below preserves it. Padding keys are all ones:
     // they carry the largest digit and, being last, stay behind every real pair.
-    uint keys[RADIX_ITEMS];
+    KEY keys[RADIX_ITEMS];
     uint values[RADIX_ITEMS];
     for (uint i = 0u; i < RADIX_ITEMS; ++i) {
         uint index = base + i * LOCAL_SIZE_X + t;
-        exchange[i * LOCAL_SIZE_X + t] = index < n ? keys_in[index] : 0xFFFFFFFFu;
+        KEY key = index < n ? keys_in[index] : PADDING_KEY;
+#ifdef RADIX_KEY64
+        exchange[i * LOCAL_SIZE_X + t] = key.x;
+        exchange[RADIX_TILE + i * LOCAL_SIZE_X + t] = key.y;
+#else
+        exchange[i * LOCAL_SIZE_X + t] = key;
+#endif
     }
     barrier();
     for (uint j = 0u; j < RADIX_ITEMS; ++j) {
+#ifdef RADIX_KEY64
+        keys[j] = uvec2(exchange[t * RADIX_ITEMS + j], exchange[RADIX_TILE + t * RADIX_ITEMS + j]);
+#else
         keys[j] = exchange[t * RADIX_ITEMS + j];
+#endif
     }
     barrier();
     for (uint i = 0u; i < RADIX_ITEMS; ++i) {
@@ -133,7 +162,7 @@ void main() {
         uint rank[RADIX_ITEMS];
         uint bucket[RADIX_ITEMS];
         for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            bucket[j] = (((keys[j] >> params.shift) & mask) >> round_shift) & bucket_mask;
+            bucket[j] = ((shifted(keys[j]) & mask) >> round_shift) & bucket_mask;
             uint slot = bucket[j] * LOCAL_SIZE_X + t;
             rank[j] = exchange[slot];
             exchange[slot] = rank[j] + 1u;
@@ -159,6 +188,16 @@ void main() {
             destination[j] = exchange[bucket[j] * LOCAL_SIZE_X + t] + rank[j];
         }
         barrier();
+#ifdef RADIX_KEY64
+        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
+            exchange[destination[j]] = keys[j].x;
+            exchange[RADIX_TILE + destination[j]] = keys[j].y;
+        }
+        barrier();
+        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
+            keys[j] = uvec2(exchange[t * RADIX_ITEMS + j], exchange[RADIX_TILE + t * RADIX_ITEMS + j]);
+        }
+#else
         for (uint j = 0u; j < RADIX_ITEMS; ++j) {
             exchange[destination[j]] = keys[j];
         }
@@ -166,6 +205,7 @@ void main() {
         for (uint j = 0u; j < RADIX_ITEMS; ++j) {
             keys[j] = exchange[t * RADIX_ITEMS + j];
         }
+#endif
         barrier();
         for (uint j = 0u; j < RADIX_ITEMS; ++j) {
             exchange[destination[j]] = values[j];
@@ -184,7 +224,7 @@ void main() {
     }
     uint digit[RADIX_ITEMS];
     for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-        digit[j] = (keys[j] >> params.shift) & mask;
+        digit[j] = shifted(keys[j]) & mask;
         exchange[t * RADIX_ITEMS + j] = digit[j];
     }
     barrier();

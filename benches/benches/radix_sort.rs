@@ -105,13 +105,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sort.record(rec, &depth_in, &values_in, &keys_out, &values_mid, n, 32, &scratch);
         sort.record(rec, &tile_in, &values_mid, &keys_out, &values_out, n, 10, &scratch);
     })?);
-    println!("(tile, depth) by depth sort + stable 10-bit tile sort, n = {n}: {:.3} ms (6 passes)", composed.median / 1e6);
+    // The alternative: one sort of the packed 64-bit key (tile << 32) | depth, 42 bits.
+    let packed: Vec<u64> = tile_keys.iter().zip(&depth_keys).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
+    let packed_in = Buffer::from_slice(&ctx, &packed, MemoryKind::DeviceLocal, "packed keys")?;
+    let packed_out = Buffer::<u64>::new(&ctx, n, MemoryKind::DeviceLocal, "packed keys out")?;
+    let wide_scratch = Buffer::<u32>::new(&ctx, sort.scratch_words_u64(n), MemoryKind::DeviceLocal, "packed scratch")?;
+    let packed_time = Stats::of(&gpu_times(&ctx, 1, reps, |rec| {
+        sort.record_u64(rec, &packed_in, &values_in, &packed_out, &values_out, n, 42, &wide_scratch);
+    })?);
+    println!("(tile, depth) by depth sort + stable 10-bit tile sort, n = {n}: {:.3} ms (4 + 2 passes)", composed.median / 1e6);
+    println!(
+        "(tile, depth) by one 42-bit sort of a packed 64-bit key,   n = {n}: {:.3} ms (6 passes); two sorts / packed = {:.2}",
+        packed_time.median / 1e6,
+        composed.median / packed_time.median
+    );
     let report: Value = json!({
         "bench": "radix_sort",
         "full_run": full,
         "device": device_json(&ctx),
         "cases": results,
         "composition_depth32_then_tile10": { "n": n, "gpu_ms": composed.json(1e-6) },
+        "packed_u64_key_42_bits": { "n": n, "gpu_ms": packed_time.json(1e-6), "two_sorts_over_packed": composed.median / packed_time.median },
     });
     let path = write_report(if full { "radix_sort" } else { "radix_sort-smoke" }, &report)?;
     println!("report: {}", path.display());

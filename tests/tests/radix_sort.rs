@@ -186,3 +186,80 @@ fn aliased_outputs_are_a_caller_bug() {
     let mut rec = gpu.recorder().unwrap();
     sort.record(&mut rec, &keys, &values, &keys, &values, 10, 32, &scratch);
 }
+
+fn sort_u64_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u64], key_bits: u32) -> (Vec<u64>, Vec<u32>) {
+    let n = keys.len();
+    let values: Vec<u32> = (0..n as u32).collect();
+    let keys_in = Buffer::from_slice(gpu, keys, MemoryKind::DeviceLocal, "wide keys in").unwrap();
+    let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
+    let keys_out = Buffer::<u64>::new(gpu, n, MemoryKind::DeviceLocal, "wide keys out").unwrap();
+    let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
+    let scratch = Buffer::<u32>::new(gpu, sort.scratch_words_u64(n), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    sort.record_u64(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
+    let k = rec.download(&keys_out).unwrap();
+    let v = rec.download(&values_out).unwrap();
+    gpu.submit(rec).unwrap().wait().unwrap();
+    (k.read(), v.read())
+}
+
+#[test]
+fn sixty_four_bit_keys() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    for n in [0usize, 1, 2, 2049, 30_001] {
+        let mut rng = Rng::new(40 + n as u64);
+        let keys: Vec<u64> = (0..n).map(|_| rng.next_u64()).collect();
+        for key_bits in [1, 8, 31, 32, 33, 40, 57, 63, 64] {
+            let values: Vec<u32> = (0..n as u32).collect();
+            let (want_keys, want_values) = engine::kernels::radix_sort::radix_sort_u64_cpu(&keys, &values, key_bits);
+            let (got_keys, got_values) = sort_u64_on_gpu(&gpu, &sort, &keys, key_bits);
+            assert!(got_values == want_values && got_keys == want_keys, "64-bit keys, n = {n}, key_bits = {key_bits}");
+        }
+    }
+}
+
+#[test]
+fn a_packed_tile_depth_key_gives_the_same_order_as_two_sorts() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let n = 20_000;
+    let mut rng = Rng::new(5150);
+    let tiles: Vec<u32> = (0..n).map(|_| rng.next_u32() % 1000).collect();
+    let depths: Vec<u32> = (0..n).map(|_| positive_f32_to_u32((rng.next_u32() >> 9) as f32 * 1e-4 + 0.01)).collect();
+    let packed: Vec<u64> = tiles.iter().zip(&depths).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
+    let (_, one_sort) = sort_u64_on_gpu(&gpu, &sort, &packed, 42);
+    let ids: Vec<u32> = (0..n as u32).collect();
+    let (_, by_depth) = sort_on_gpu(&gpu, &sort, &depths, &ids, 32);
+    let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
+    let (_, two_sorts) = sort_on_gpu(&gpu, &sort, &tile_keys, &by_depth, 10);
+    assert_eq!(one_sort, two_sorts);
+}
+
+#[test]
+fn sixty_four_bit_keys_with_the_count_on_the_gpu() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let capacity = 9000;
+    let mut rng = Rng::new(64);
+    let keys: Vec<u64> = (0..capacity).map(|_| rng.next_u64()).collect();
+    let values: Vec<u32> = (0..capacity as u32).collect();
+    let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
+    let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_words_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    for count in [0u32, 1, 4097, capacity as u32 + 5] {
+        let keys_out = Buffer::from_slice(&gpu, &vec![u64::MAX; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
+        let values_out = Buffer::from_slice(&gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
+        let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
+        let mut rec = gpu.recorder().unwrap();
+        sort.record_u64_indirect(&mut rec, &keys_in, &values_in, &keys_out, &values_out, capacity, count_buffer.whole(), 48, &scratch);
+        let k = rec.download(&keys_out).unwrap();
+        let v = rec.download(&values_out).unwrap();
+        gpu.submit(rec).unwrap().wait().unwrap();
+        let used = (count as usize).min(capacity);
+        let (want_keys, want_values) = engine::kernels::radix_sort::radix_sort_u64_cpu(&keys[..used], &values[..used], 48);
+        let (got_keys, got_values) = (k.read(), v.read());
+        assert!(got_keys[..used] == want_keys[..] && got_values[..used] == want_values[..], "indirect 64-bit sort of {used}");
+        assert!(got_keys[used..].iter().all(|&w| w == u64::MAX) && got_values[used..].iter().all(|&w| w == u32::MAX));
+    }
+}

@@ -12,8 +12,11 @@
 //!   size is assumed; shared memory ≈ 18 KiB per workgroup.
 //! - The count may come from a GPU buffer ([`RadixSort::record_indirect`], capacity at record
 //!   time). Scratch: [`RadixSort::scratch_words`] for the capacity.
+//! - 64-bit keys ([`RadixSort::record_u64`], `key_bits` 1..=64, little-endian words) sort a
+//!   packed `(tile << 32) | depth` key in one call; whether that beats two stable 32-bit sorts
+//!   is measured in `benches/benches/radix_sort.rs`.
 //! - n is limited to what one binding can cover: `maxStorageBufferRange / 4` pairs (32 Mi on
-//!   lavapipe, 1 Gi on NVIDIA).
+//!   lavapipe, 1 Gi on NVIDIA); half that for 64-bit keys.
 
 use crate::buffer::{Buffer, BufferRange};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
@@ -67,6 +70,27 @@ pub static RADIX_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
     spirv: include_spirv!("radix_downsweep_indirect"),
     bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, COUNT],
 };
+/// Upsweep, 64-bit keys.
+pub static RADIX64_UPSWEEP: KernelDecl =
+    KernelDecl { name: "radix64_upsweep", spirv: include_spirv!("radix64_upsweep"), bindings: &[KEYS_IN, HISTOGRAMS] };
+/// Downsweep, 64-bit keys.
+pub static RADIX64_DOWNSWEEP: KernelDecl = KernelDecl {
+    name: "radix64_downsweep",
+    spirv: include_spirv!("radix64_downsweep"),
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT],
+};
+/// Upsweep, 64-bit keys, GPU-side count.
+pub static RADIX64_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
+    name: "radix64_upsweep_indirect",
+    spirv: include_spirv!("radix64_upsweep_indirect"),
+    bindings: &[KEYS_IN, HISTOGRAMS, COUNT],
+};
+/// Downsweep, 64-bit keys, GPU-side count.
+pub static RADIX64_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
+    name: "radix64_downsweep_indirect",
+    spirv: include_spirv!("radix64_downsweep_indirect"),
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, COUNT],
+};
 /// Float → key conversion.
 pub static FLOAT_KEYS: KernelDecl = KernelDecl {
     name: "float_keys",
@@ -94,22 +118,57 @@ pub fn positive_f32_to_u32(value: f32) -> u32 {
 
 /// CPU reference: stable sort of pairs by the low `key_bits` bits of the key.
 pub fn radix_sort_cpu(keys: &[u32], values: &[u32], key_bits: u32) -> (Vec<u32>, Vec<u32>) {
+    assert!((1..=32).contains(&key_bits), "key_bits must be in 1..=32, got {key_bits}");
+    let wide: Vec<u64> = keys.iter().map(|&k| u64::from(k)).collect();
+    let (sorted, values) = radix_sort_u64_cpu(&wide, values, key_bits);
+    (sorted.into_iter().map(|k| k as u32).collect(), values)
+}
+
+/// CPU reference for 64-bit keys.
+pub fn radix_sort_u64_cpu(keys: &[u64], values: &[u32], key_bits: u32) -> (Vec<u64>, Vec<u32>) {
     assert_eq!(keys.len(), values.len());
-    let mask = key_mask(key_bits);
-    let mut pairs: Vec<(u32, u32)> = keys.iter().copied().zip(values.iter().copied()).collect();
+    let mask = key_mask(key_bits, 64);
+    let mut pairs: Vec<(u64, u32)> = keys.iter().copied().zip(values.iter().copied()).collect();
     pairs.sort_by_key(|&(k, _)| k & mask);
     pairs.into_iter().unzip()
 }
 
-fn key_mask(key_bits: u32) -> u32 {
-    assert!((1..=32).contains(&key_bits), "key_bits must be in 1..=32, got {key_bits}");
-    if key_bits == 32 { u32::MAX } else { (1u32 << key_bits) - 1 }
+fn key_mask(key_bits: u32, width: u32) -> u64 {
+    assert!((1..=width).contains(&key_bits), "key_bits must be in 1..={width}, got {key_bits}");
+    if key_bits == 64 { u64::MAX } else { (1u64 << key_bits) - 1 }
 }
 
 /// `(shift, bits)` of every pass for `key_bits`.
 pub fn passes(key_bits: u32) -> Vec<(u32, u32)> {
-    key_mask(key_bits);
+    key_mask(key_bits, 64);
     (0..key_bits.div_ceil(DIGIT_BITS)).map(|p| (p * DIGIT_BITS, (key_bits - p * DIGIT_BITS).min(DIGIT_BITS))).collect()
+}
+
+/// The four buffers of a sort, checked and cut to `n` pairs.
+struct Io<'a> {
+    keys_in: BufferRange<'a>,
+    values_in: BufferRange<'a>,
+    keys_out: BufferRange<'a>,
+    values_out: BufferRange<'a>,
+}
+
+impl<'a> Io<'a> {
+    fn new<K: bytemuck::Pod>(keys_in: &'a Buffer<K>, values_in: &'a Buffer<u32>, keys_out: &'a Buffer<K>, values_out: &'a Buffer<u32>, n: usize) -> Self {
+        for (len, name, role) in [
+            (keys_in.len(), keys_in.name(), "keys_in"),
+            (values_in.len(), values_in.name(), "values_in"),
+            (keys_out.len(), keys_out.name(), "keys_out"),
+            (values_out.len(), values_out.name(), "values_out"),
+        ] {
+            assert!(len >= n, "radix sort of {n} pairs: {role} \"{name}\" has only {len}");
+        }
+        for (input, name) in [(keys_in.raw(), keys_in.name()), (values_in.raw(), values_in.name())] {
+            for output in [keys_out.raw(), values_out.raw()] {
+                assert!(input.handle() != output.handle(), "radix sort outputs must not alias its inputs (\"{name}\")");
+            }
+        }
+        Self { keys_in: keys_in.range(0, n), values_in: values_in.range(0, n), keys_out: keys_out.range(0, n), values_out: values_out.range(0, n) }
+    }
 }
 
 /// Where each part of the scratch lives, in words.
@@ -130,6 +189,7 @@ pub struct RadixSort {
     downsweep: Kernel<RadixParams>,
     upsweep_indirect: Kernel<RadixParams>,
     downsweep_indirect: Kernel<RadixParams>,
+    wide: [Kernel<RadixParams>; 4],
     float_keys: Kernel<FloatKeyParams>,
     scan: ExclusiveScan,
     align_words: usize,
@@ -153,6 +213,12 @@ impl RadixSort {
             downsweep: Kernel::new(ctx, &RADIX_DOWNSWEEP)?,
             upsweep_indirect: Kernel::new(ctx, &RADIX_UPSWEEP_INDIRECT)?,
             downsweep_indirect: Kernel::new(ctx, &RADIX_DOWNSWEEP_INDIRECT)?,
+            wide: [
+                Kernel::new(ctx, &RADIX64_UPSWEEP)?,
+                Kernel::new(ctx, &RADIX64_DOWNSWEEP)?,
+                Kernel::new(ctx, &RADIX64_UPSWEEP_INDIRECT)?,
+                Kernel::new(ctx, &RADIX64_DOWNSWEEP_INDIRECT)?,
+            ],
             float_keys: Kernel::new(ctx, &FLOAT_KEYS)?,
             scan: ExclusiveScan::new(ctx)?,
             align_words: (ctx.caps().storage_buffer_offset_alignment as usize).div_ceil(4).max(1),
@@ -165,33 +231,56 @@ impl RadixSort {
         self.max_pairs
     }
 
-    fn layout(&self, max_n: usize) -> Layout {
+    fn layout(&self, max_n: usize, key_words: usize) -> Layout {
         let align = |w: usize| w.next_multiple_of(self.align_words);
         let tiles = max_n.div_ceil(RADIX_TILE).max(1);
         let histogram_len = (1usize << DIGIT_BITS) * tiles;
         let keys = 0;
-        let values = align(keys + max_n.max(1));
+        let values = align(keys + key_words * max_n.max(1));
         let histograms = align(values + max_n.max(1));
         let scan = align(histograms + histogram_len);
         let scan_len = self.scan.scratch_words(histogram_len);
         Layout { keys, values, histograms, scan, total: scan + scan_len, tiles }
     }
 
-    /// Scratch words a sort of up to `max_n` pairs needs.
+    /// Scratch words a sort of up to `max_n` pairs with 32-bit keys needs.
     pub fn scratch_words(&self, max_n: usize) -> usize {
-        self.layout(max_n).total
+        self.layout(max_n, 1).total
     }
 
-    /// Records the sort of the first `n` pairs.
+    /// Scratch words a sort of up to `max_n` pairs with 64-bit keys needs.
+    pub fn scratch_words_u64(&self, max_n: usize) -> usize {
+        self.layout(max_n, 2).total
+    }
+
+    /// Records the sort of the first `n` pairs by the low `key_bits` (1..=32) key bits.
     #[allow(clippy::too_many_arguments)]
     pub fn record(&self, rec: &mut Recorder, keys_in: &Buffer<u32>, values_in: &Buffer<u32>, keys_out: &Buffer<u32>, values_out: &Buffer<u32>, n: usize, key_bits: u32, scratch: &Buffer<u32>) {
-        self.record_passes(rec, [keys_in, values_in, keys_out, values_out], n, key_bits, scratch, None);
+        key_mask(key_bits, 32);
+        let io = Io::new(keys_in, values_in, keys_out, values_out, n);
+        self.record_passes(rec, io, 1, n, key_bits, scratch, None);
     }
 
     /// Records the sort of `min(count[0], capacity)` pairs, the count read on the GPU.
     #[allow(clippy::too_many_arguments)]
     pub fn record_indirect(&self, rec: &mut Recorder, keys_in: &Buffer<u32>, values_in: &Buffer<u32>, keys_out: &Buffer<u32>, values_out: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, key_bits: u32, scratch: &Buffer<u32>) {
-        self.record_passes(rec, [keys_in, values_in, keys_out, values_out], capacity, key_bits, scratch, Some(count));
+        key_mask(key_bits, 32);
+        let io = Io::new(keys_in, values_in, keys_out, values_out, capacity);
+        self.record_passes(rec, io, 1, capacity, key_bits, scratch, Some(count));
+    }
+
+    /// Records the sort of the first `n` pairs with 64-bit keys by their low `key_bits` (1..=64).
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_u64(&self, rec: &mut Recorder, keys_in: &Buffer<u64>, values_in: &Buffer<u32>, keys_out: &Buffer<u64>, values_out: &Buffer<u32>, n: usize, key_bits: u32, scratch: &Buffer<u32>) {
+        let io = Io::new(keys_in, values_in, keys_out, values_out, n);
+        self.record_passes(rec, io, 2, n, key_bits, scratch, None);
+    }
+
+    /// [`RadixSort::record_u64`] with the count read on the GPU.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_u64_indirect(&self, rec: &mut Recorder, keys_in: &Buffer<u64>, values_in: &Buffer<u32>, keys_out: &Buffer<u64>, values_out: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, key_bits: u32, scratch: &Buffer<u32>) {
+        let io = Io::new(keys_in, values_in, keys_out, values_out, capacity);
+        self.record_passes(rec, io, 2, capacity, key_bits, scratch, Some(count));
     }
 
     /// Records `keys[i] = key(floats[i])` for `i < n` (see [`FloatKeyMode`]).
@@ -204,39 +293,34 @@ impl RadixSort {
         rec.dispatch(&self.float_keys, &[bind("Floats", floats), bind("Keys", keys)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }
 
-    fn record_passes<'a>(&self, rec: &mut Recorder, io: [&'a Buffer<u32>; 4], n: usize, key_bits: u32, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
-        let [keys_in, values_in, keys_out, values_out] = io;
+    #[allow(clippy::too_many_arguments)]
+    fn record_passes<'a>(&self, rec: &mut Recorder, io: Io<'a>, key_words: usize, n: usize, key_bits: u32, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
         let pass_list = passes(key_bits);
-        assert!(n <= self.max_pairs, "sorting {n} pairs exceeds this device's {} (maxStorageBufferRange)", self.max_pairs);
-        for (buffer, role) in [(keys_in, "keys_in"), (values_in, "values_in"), (keys_out, "keys_out"), (values_out, "values_out")] {
-            assert!(buffer.len() >= n, "radix sort of {n} pairs: {role} \"{}\" has only {}", buffer.name(), buffer.len());
-        }
-        for input in [keys_in, values_in] {
-            for output in [keys_out, values_out] {
-                assert!(input.raw().handle() != output.raw().handle(), "radix sort outputs must not alias its inputs (\"{}\")", input.name());
-            }
-        }
-        let layout = self.layout(n);
+        let max_pairs = self.max_pairs / key_words;
+        assert!(n <= max_pairs, "sorting {n} pairs exceeds this device's {max_pairs} (maxStorageBufferRange)");
+        let layout = self.layout(n, key_words);
         assert!(scratch.len() >= layout.total, "radix sort of {n} pairs needs {} scratch words; \"{}\" has {}", layout.total, scratch.name(), scratch.len());
         if n == 0 {
             return;
         }
         let part = |start: usize, len: usize| scratch.range(start, len);
-        let tmp_keys = part(layout.keys, n);
+        let tmp_keys = part(layout.keys, key_words * n);
         let tmp_values = part(layout.values, n);
-        let (upsweep, downsweep) = match count {
-            None => (&self.upsweep, &self.downsweep),
-            Some(_) => (&self.upsweep_indirect, &self.downsweep_indirect),
+        let (upsweep, downsweep) = match (count, key_words) {
+            (None, 1) => (&self.upsweep, &self.downsweep),
+            (Some(_), 1) => (&self.upsweep_indirect, &self.downsweep_indirect),
+            (None, _) => (&self.wide[0], &self.wide[1]),
+            (Some(_), _) => (&self.wide[2], &self.wide[3]),
         };
         let with_count = |mut binds: Vec<Bind<'a>>| -> Vec<Bind<'a>> {
             binds.extend(count.map(|c| bind("Count", c)));
             binds
         };
         let p_count = pass_list.len();
-        let mut source = (keys_in.range(0, n), values_in.range(0, n));
+        let mut source = (io.keys_in, io.values_in);
         for (p, &(shift, bits)) in pass_list.iter().enumerate() {
             // Ping-pong so the last pass lands in the outputs.
-            let destination = if (p_count - 1 - p) % 2 == 0 { (keys_out.range(0, n), values_out.range(0, n)) } else { (tmp_keys, tmp_values) };
+            let destination = if (p_count - 1 - p) % 2 == 0 { (io.keys_out, io.values_out) } else { (tmp_keys, tmp_values) };
             let bins = 1usize << bits;
             let histogram_len = bins * layout.tiles;
             let histograms = part(layout.histograms, histogram_len);

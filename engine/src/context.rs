@@ -99,7 +99,8 @@ impl std::fmt::Debug for HostVulkan {
 
 /// State shared by the context, its buffers, kernels and recorders.
 pub(crate) struct Shared {
-    pub entry: ash::Entry,
+    /// Keeps the loader library mapped until the fields below are destroyed.
+    _entry: ash::Entry,
     pub instance: ash::Instance,
     pub physical_device: vk::PhysicalDevice,
     pub device: ash::Device,
@@ -154,7 +155,7 @@ impl Shared {
             // SAFETY: the queue is externally synchronized by `queue_lock`.
             unsafe { self.device.queue_wait_idle(self.queue) }.vk_context(|| "vkQueueWaitIdle".into())?;
         }
-        self.in_flight.retire_all(self)
+        self.in_flight.retire_completed(self)
     }
 }
 
@@ -177,7 +178,6 @@ impl Drop for Shared {
             // SAFETY: the device and messenger of this instance are destroyed.
             unsafe { self.instance.destroy_instance(None) };
         }
-        let _ = &self.entry;
     }
 }
 
@@ -345,7 +345,7 @@ impl Context {
             .debug_utils_enabled
             .then(|| ash::ext::debug_utils::Device::new(&host.instance, &host.device));
         let shared = Shared {
-            entry: host.entry,
+            _entry: host.entry,
             instance: host.instance,
             physical_device: host.physical_device,
             device: host.device,

@@ -77,7 +77,8 @@ fn indirect_fill_reads_its_count_from_the_gpu() {
 fn dispatch_args_match_the_cpu_reference_and_drive_an_indirect_dispatch() {
     let gpu = gpu();
     let args_kernel = DispatchArgs::new(&gpu).unwrap();
-    let fill = Fill::new(&gpu).unwrap();
+    // The raw indirect-count fill kernel, dispatched with the GPU-computed grid.
+    let indirect_fill = engine::Kernel::new(&gpu, &engine::kernels::fill::FILL_INDIRECT).unwrap();
     let capacity = PAST_ROW_LIMIT + 1000;
     for count in [0u32, 1, 256, 257, PAST_ROW_LIMIT as u32, u32::MAX] {
         let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
@@ -87,7 +88,6 @@ fn dispatch_args_match_the_cpu_reference_and_drive_an_indirect_dispatch() {
         args_kernel.record(&mut rec, count_buffer.whole(), capacity, 256, args.whole());
         // The fill kernel bounds itself by the same count, so the padded last row is harmless.
         let params = engine::kernels::fill::FillParams { n: capacity as u32, offset: 0, value: 4 };
-        let indirect_fill = engine::Kernel::new(&gpu, &engine::kernels::fill::FILL_INDIRECT).unwrap();
         rec.dispatch_indirect(&indirect_fill, &[engine::bind("Dst", &target), engine::bind("Count", &count_buffer)], &params, args.whole());
         let args_back = rec.download(&args).unwrap();
         let target_back = rec.download(&target).unwrap();
@@ -97,6 +97,5 @@ fn dispatch_args_match_the_cpu_reference_and_drive_an_indirect_dispatch() {
         let filled = (count as usize).min(capacity);
         let values = target_back.read();
         assert!(values[..filled].iter().all(|&v| v == 4) && values[filled..].iter().all(|&v| v == 0), "indirect fill of {filled}");
-        let _ = fill.clone();
     }
 }

@@ -93,11 +93,6 @@ impl InFlightList {
         }
         Ok(())
     }
-
-    /// After `vkQueueWaitIdle`: everything has finished.
-    pub fn retire_all(&self, shared: &Shared) -> Result<()> {
-        self.retire_completed(shared)
-    }
 }
 
 pub(crate) fn retire_now(shared: &Shared, item: InFlight) {

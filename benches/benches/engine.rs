@@ -27,7 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let data: Vec<u32> = (0..n as u32).map(|i| i.wrapping_mul(2_654_435_761) >> 22).collect();
         let src = Buffer::from_slice(&ctx, &data, MemoryKind::DeviceLocal, "bench src")?;
         let dst = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "bench dst")?;
-        let scratch = Buffer::<u32>::new(&ctx, scan.scratch_words(n), MemoryKind::DeviceLocal, "bench scratch")?;
+        let scratch = Buffer::<u32>::new(&ctx, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "bench scratch")?;
         let cpu_scan = Stats::of(&host_times(1, reps, || {
             std::hint::black_box(exclusive_scan_cpu(std::hint::black_box(&data)));
         }));

@@ -66,7 +66,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let values_in = Buffer::from_slice(&ctx, &values, MemoryKind::DeviceLocal, "bench values")?;
         let keys_out = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "bench keys out")?;
         let values_out = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "bench values out")?;
-        let scratch = Buffer::<u32>::new(&ctx, sort.scratch_words(n), MemoryKind::DeviceLocal, "bench scratch")?;
+        let scratch = Buffer::<u32>::new(&ctx, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "bench scratch")?;
         let gpu = Stats::of(&gpu_times(&ctx, 1, reps, |rec| {
             sort.record(rec, &keys_in, &values_in, &keys_out, &values_out, n, case.key_bits, &scratch);
         })?);
@@ -100,7 +100,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let keys_out = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "composition keys")?;
     let values_mid = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "composition order")?;
     let values_out = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "composition out")?;
-    let scratch = Buffer::<u32>::new(&ctx, sort.scratch_words(n), MemoryKind::DeviceLocal, "composition scratch")?;
+    let scratch = Buffer::<u32>::new(&ctx, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "composition scratch")?;
     let composed = Stats::of(&gpu_times(&ctx, 1, reps, |rec| {
         sort.record(rec, &depth_in, &values_in, &keys_out, &values_mid, n, 32, &scratch);
         sort.record(rec, &tile_in, &values_mid, &keys_out, &values_out, n, 10, &scratch);
@@ -109,7 +109,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let packed: Vec<u64> = tile_keys.iter().zip(&depth_keys).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
     let packed_in = Buffer::from_slice(&ctx, &packed, MemoryKind::DeviceLocal, "packed keys")?;
     let packed_out = Buffer::<u64>::new(&ctx, n, MemoryKind::DeviceLocal, "packed keys out")?;
-    let wide_scratch = Buffer::<u32>::new(&ctx, sort.scratch_words_u64(n), MemoryKind::DeviceLocal, "packed scratch")?;
+    let wide_scratch = Buffer::<u32>::new(&ctx, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "packed scratch")?;
     let packed_time = Stats::of(&gpu_times(&ctx, 1, reps, |rec| {
         sort.record_u64(rec, &packed_in, &values_in, &packed_out, &values_out, n, 42, &wide_scratch);
     })?);

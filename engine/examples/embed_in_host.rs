@@ -64,7 +64,7 @@ pub fn run(data: &[u32]) -> Result<Vec<u32>, Box<dyn std::error::Error>> {
         let scan = ExclusiveScan::new(&ctx)?;
         let src = Buffer::from_slice(&ctx, data, MemoryKind::DeviceLocal, "host data")?;
         let dst = Buffer::<u32>::new(&ctx, data.len(), MemoryKind::DeviceLocal, "host prefix")?;
-        let scratch = Buffer::<u32>::new(&ctx, scan.scratch_words(data.len()), MemoryKind::DeviceLocal, "scan scratch")?;
+        let scratch = Buffer::<u32>::new(&ctx, scan.scratch_requirements(data.len()), MemoryKind::DeviceLocal, "scan scratch")?;
 
         // The host's command pool, buffer and fence.
         let pool_info = vk::CommandPoolCreateInfo::default().queue_family_index(host.queue_family);

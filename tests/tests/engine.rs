@@ -146,7 +146,7 @@ fn dropping_a_buffer_in_flight_defers_its_destruction() {
     let data = Rng::new(1).words(n);
     let src = Buffer::from_slice(&gpu, &data, MemoryKind::DeviceLocal, "in flight").unwrap();
     let dst = Buffer::<u32>::new(&gpu, n, MemoryKind::DeviceLocal, "dst").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, scan.scratch_words(n), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
     scan.record(&mut rec, &src, &dst, n, None, &scratch);
     let readback = rec.download(&dst).unwrap();

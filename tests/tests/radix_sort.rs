@@ -14,7 +14,7 @@ fn sort_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u32], values: &[u32], key_bi
     let values_in = Buffer::from_slice(gpu, values, MemoryKind::DeviceLocal, "values in").unwrap();
     let keys_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "keys out").unwrap();
     let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
-    let scratch = Buffer::<u32>::new(gpu, sort.scratch_words(n), MemoryKind::DeviceLocal, "sort scratch").unwrap();
+    let scratch = Buffer::<u32>::new(gpu, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "sort scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
     sort.record(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
     let k = rec.download(&keys_out).unwrap();
@@ -121,7 +121,7 @@ fn the_count_can_come_from_the_gpu() {
     let values: Vec<u32> = (0..capacity as u32).collect();
     let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
     let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_words(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
     for count in [0u32, 1, 2047, 2049, 31_337, capacity as u32, u32::MAX] {
         let keys_out = Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
         let values_out = Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
@@ -182,7 +182,7 @@ fn aliased_outputs_are_a_caller_bug() {
     let sort = RadixSort::new(&gpu).unwrap();
     let keys = Buffer::<u32>::new(&gpu, 10, MemoryKind::DeviceLocal, "keys").unwrap();
     let values = Buffer::<u32>::new(&gpu, 10, MemoryKind::DeviceLocal, "values").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_words(10), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_requirements(10), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
     sort.record(&mut rec, &keys, &values, &keys, &values, 10, 32, &scratch);
 }
@@ -194,7 +194,7 @@ fn sort_u64_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u64], key_bits: u32) -> 
     let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
     let keys_out = Buffer::<u64>::new(gpu, n, MemoryKind::DeviceLocal, "wide keys out").unwrap();
     let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
-    let scratch = Buffer::<u32>::new(gpu, sort.scratch_words_u64(n), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch = Buffer::<u32>::new(gpu, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
     sort.record_u64(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
     let k = rec.download(&keys_out).unwrap();
@@ -246,7 +246,7 @@ fn sixty_four_bit_keys_with_the_count_on_the_gpu() {
     let values: Vec<u32> = (0..capacity as u32).collect();
     let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
     let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_words_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_requirements_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
     for count in [0u32, 1, 4097, capacity as u32 + 5] {
         let keys_out = Buffer::from_slice(&gpu, &vec![u64::MAX; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
         let values_out = Buffer::from_slice(&gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();

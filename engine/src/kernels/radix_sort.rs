@@ -11,7 +11,7 @@
 //!   (local stable sort in shared memory, scatter). No workgroup waits for another; no subgroup
 //!   size is assumed; shared memory ≈ 18 KiB per workgroup.
 //! - The count may come from a GPU buffer ([`RadixSort::record_indirect`], capacity at record
-//!   time). Scratch: [`RadixSort::scratch_words`] for the capacity.
+//!   time). Scratch: [`RadixSort::scratch_requirements`] for the capacity.
 //! - 64-bit keys ([`RadixSort::record_u64`], `key_bits` 1..=64, little-endian words) sort a
 //!   packed `(tile << 32) | depth` key in one call; whether that beats two stable 32-bit sorts
 //!   is measured in `benches/benches/radix_sort.rs`.
@@ -239,17 +239,17 @@ impl RadixSort {
         let values = align(keys + key_words * max_n.max(1));
         let histograms = align(values + max_n.max(1));
         let scan = align(histograms + histogram_len);
-        let scan_len = self.scan.scratch_words(histogram_len);
+        let scan_len = self.scan.scratch_requirements(histogram_len);
         Layout { keys, values, histograms, scan, total: scan + scan_len, tiles }
     }
 
     /// Scratch words a sort of up to `max_n` pairs with 32-bit keys needs.
-    pub fn scratch_words(&self, max_n: usize) -> usize {
+    pub fn scratch_requirements(&self, max_n: usize) -> usize {
         self.layout(max_n, 1).total
     }
 
     /// Scratch words a sort of up to `max_n` pairs with 64-bit keys needs.
-    pub fn scratch_words_u64(&self, max_n: usize) -> usize {
+    pub fn scratch_requirements_u64(&self, max_n: usize) -> usize {
         self.layout(max_n, 2).total
     }
 

@@ -6,7 +6,7 @@
 //!   the total in `total[0]` (or in scratch when the caller does not ask). `src` may equal `dst`.
 //! - Blocks of [`SCAN_BLOCK`] = 2048 words (256 threads × 8). For `n > 2048` the block sums
 //!   form the next level, recursively, until one workgroup can scan them; every level lives in
-//!   the caller's scratch ([`ExclusiveScan::scratch_words`]).
+//!   the caller's scratch ([`ExclusiveScan::scratch_requirements`]).
 //! - Inputs longer than one binding may cover (`maxStorageBufferRange`: 128 MiB on lavapipe)
 //!   are scanned in chunks; each chunk's top-level pass starts from the previous chunk's
 //!   running total, which stays on the GPU.
@@ -152,7 +152,7 @@ impl ExclusiveScan {
 
     /// Scratch words a scan of up to `max_n` elements needs: two running-total slots, then
     /// every level of one chunk, each at a storage-buffer offset alignment.
-    pub fn scratch_words(&self, max_n: usize) -> usize {
+    pub fn scratch_requirements(&self, max_n: usize) -> usize {
         self.layout(max_n).last().map_or(2 * self.align_words, |&(start, len)| start + len)
     }
 
@@ -196,7 +196,7 @@ impl ExclusiveScan {
 
     #[allow(clippy::too_many_arguments)]
     fn record_chunks<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, src: BufferRange<'a>, dst: BufferRange<'a>, n: usize, total: Option<BufferRange<'a>>, scratch: Scratch<'a>, count: Option<BufferRange<'a>>) {
-        let needed = self.scratch_words(n);
+        let needed = self.scratch_requirements(n);
         let available = scratch.buffer.len().saturating_sub(scratch.offset);
         assert!(available >= needed, "scan of {n} words needs {needed} scratch words; \"{}\" has {available} from word {}", scratch.buffer.name(), scratch.offset);
         let chunks = n.div_ceil(self.chunk_words).max(1);

@@ -263,3 +263,57 @@ fn head_is_deterministic_and_seeded() {
     assert_ne!(a.mesh.positions, c.mesh.positions);
     assert_ne!(a.texture.base, c.texture.base);
 }
+
+/// Area (m²) and smallest angle (degrees) of every triangle of `faces` over vertices `v`.
+fn face_quality(v: &[Vec3], faces: &[[u32; 3]]) -> Vec<(f32, f32)> {
+    faces
+        .iter()
+        .map(|f| {
+            let [a, b, c] = f.map(|i| v[i as usize].as_dvec3());
+            let area = 0.5 * (b - a).cross(c - a).length();
+            let ang = |p: glam::DVec3, q: glam::DVec3, r: glam::DVec3| (q - p).angle_between(r - p).to_degrees();
+            let min_angle = ang(a, b, c).min(ang(b, c, a)).min(ang(c, a, b));
+            (area as f32, if min_angle.is_nan() { 0.0 } else { min_angle as f32 })
+        })
+        .collect()
+}
+
+/// Codes that stress the mesh: rest, the jaw fully open (blendshape and pose), every
+/// expression component at the free sequence's peak (±1) alone and on top of strong poses.
+fn stress_codes() -> Vec<Code> {
+    let strong = [(0, 0.2), (1, 0.38), (2, 0.1), (3, 0.25), (4, -0.35), (6, 0.32), (9, 0.3), (10, -0.3), (12, 0.3), (13, 0.3)];
+    let mut codes = vec![code(&[], &[]), code(&[(0, 1.0)], &[]), code(&[], &[(6, 0.32)]), code(&[(0, 1.0), (2, 1.0)], &[(6, 0.32)])];
+    for k in 0..N_EXPR {
+        for a in [1.0, -1.0] {
+            codes.push(code(&[(k, a)], &[]));
+        }
+        codes.push(code(&[(k, 1.0)], &strong));
+    }
+    // The free sequence itself (its strongest frames included).
+    codes.extend(texavatars::synth::sequence::free(16));
+    codes
+}
+
+#[test]
+fn no_degenerate_or_needle_faces_in_any_frame() {
+    // Floors: the head is ~0.2 m wide with a median face of ~1e-5 m²; 1e-8 m² (a 0.14 mm
+    // square) is 1/1000 of that and far above f32 rounding of the vertex positions
+    // (~1e-11 m² for mm-sized edges), so J = [e1, e2, n/√|n|] stays invertible.
+    const MIN_AREA: f32 = 1e-8;
+    // Rest mesh ≥ 2.5°; the rig's own squeezes (blink lid, under the chin and the mouth
+    // corners with the jaw wide open) bring posed frames down to ~0.4°; the old mouth band
+    // had 0° (zero-length edges).
+    const MIN_ANGLE: f32 = 0.25;
+    let h = head();
+    let mut meshes = vec![h.mesh.positions.clone()];
+    meshes.extend(stress_codes().iter().map(|c| h.vertices(c)));
+    let (mut worst_area, mut worst_angle) = (f32::MAX, f32::MAX);
+    for v in &meshes {
+        for (a, g) in face_quality(v, &h.mesh.faces) {
+            worst_area = worst_area.min(a);
+            worst_angle = worst_angle.min(g);
+        }
+    }
+    assert!(worst_area >= MIN_AREA, "smallest face {worst_area:e} m²");
+    assert!(worst_angle >= MIN_ANGLE, "smallest angle {worst_angle}°");
+}

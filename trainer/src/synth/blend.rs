@@ -94,7 +94,8 @@ impl Rig {
         for v in 0..n {
             let VertexParam { theta, row } = params[v];
             let p = rest[v];
-            let y = row.y;
+            // Actual rest height (the mouth band spreads out beyond the corners).
+            let y = shape.row_y(theta, &row);
             let x = theta * FACE_ARC;
             let ax = x.abs();
             let side = if x >= 0.0 { 1.0 } else { -1.0 };

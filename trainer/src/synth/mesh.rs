@@ -14,7 +14,7 @@
 //! Vertex order: vertices are numbered in order of first use by the face list, so an OBJ
 //! reader that re-indexes by first use (tobj does) keeps the file's order.
 
-use super::shape::{theta_of_u, RowParam, Rows, Shape};
+use super::shape::{theta_at, RowParam, Rows, Shape};
 use glam::Vec3;
 
 pub const UV_MARGIN: f32 = 0.004;
@@ -48,7 +48,7 @@ pub fn build(shape: &Shape, columns: usize, rows: usize) -> GridMesh {
     let mut params = vec![VertexParam { theta: 0.0, row: layout.rows[0] }];
     for j in 1..nr - 1 {
         for i in 0..columns {
-            params.push(VertexParam { theta: theta_of_u(u_of(i), UV_MARGIN), row: layout.rows[j] });
+            params.push(VertexParam { theta: theta_at(u_of(i), layout.rows[j].k, UV_MARGIN), row: layout.rows[j] });
         }
     }
     params.push(VertexParam { theta: 0.0, row: layout.rows[nr - 1] });

@@ -9,8 +9,10 @@
 //!   `X = θ·FACE_ARC` (≈ metres across the face) and `y`.
 //! * A row is a horizontal ring: its height `y`, a ring scale `k` (0 at the two poles) and,
 //!   for the mouth band, the band position `b ∈ [0,1]` from the upper lip (0) to the lower
-//!   lip (1). The band rows share one rest height (the lip line) and fold inward into a
-//!   groove; opening the jaw stretches them into the visible mouth interior.
+//!   lip (1). Inside the mouth the band rows share one rest height (the lip line, so the
+//!   closed lips touch) and fold inward into a groove; opening the jaw stretches them into
+//!   the visible mouth interior. Beyond the mouth corners they spread into ordinary rows
+//!   ([`Shape::row_y`]), so no face there has zero area.
 //! * The surface is a stack of horizontal ellipse-like rings (half-width W, front depth F,
 //!   back depth B, centre offset zc, all functions of y) displaced along the ring normal by
 //!   a sum of smooth bumps: nose, eye sockets and eyeballs, brow ridge, cheekbones, lips,
@@ -208,19 +210,61 @@ impl Shape {
         r
     }
 
+    /// Rest height of the row at angle θ: `row.y` inside the mouth opening; beyond it the
+    /// mouth band opens up into ordinary skin rows `BAND_SPREAD` tall and the rows within
+    /// `BAND_REACH` of the lip line move apart to make room (see [`band_offset`]).
+    pub fn row_y(&self, theta: f32, row: &RowParam) -> f32 {
+        let off = band_offset(row);
+        if off == 0.0 {
+            return row.y;
+        }
+        row.y + (1.0 - self.mouth_mask(theta * FACE_ARC)) * off
+    }
+
     /// The rest surface point at (θ, row).
     pub fn point(&self, theta: f32, row: &RowParam) -> Vec3 {
-        let [w, f, b, zc] = self.ring_at(row.y);
+        self.surface(theta, self.row_y(theta, row), row)
+    }
+
+    /// The surface point at angle θ and height `y` (the row gives `k` and the band).
+    fn surface(&self, theta: f32, y: f32, row: &RowParam) -> Vec3 {
+        let [w, f, b, zc] = self.ring_at(y);
         let (s, c) = theta.sin_cos();
         let d = if c >= 0.0 { f } else { b };
-        let n = self.ring_normal(theta, row.y);
+        let n = self.ring_normal(theta, y);
         // Features fade out towards the poles, where the ring shrinks to a point.
-        let mut relief = self.relief(theta, row.y) * smoothstep(0.0, 0.35, row.k);
+        let mut relief = self.relief(theta, y) * smoothstep(0.0, 0.35, row.k);
         if let Some(bb) = row.band {
             relief -= MOUTH_REST_DEPTH * self.mouth_mask(theta * FACE_ARC) * (PI * bb).sin();
         }
-        Vec3::new(row.k * w * s, row.y, zc + row.k * d * c) + n * relief
+        Vec3::new(row.k * w * s, y, zc + row.k * d * c) + n * relief
     }
+}
+
+/// Height (metres) the mouth band spans beyond the mouth corners.
+pub const BAND_SPREAD: f32 = 0.010;
+/// Rows closer than this to the lip line (metres) make room for the spread band.
+pub const BAND_REACH: f32 = 0.016;
+
+/// Height offset of a row beyond the mouth corners (0 far from the lip line).
+///
+/// Inside the mouth the band rows all sit on the lip line and fold inward (the closed
+/// lips touch); beyond the corners that would stack five rows at one height, a ring of
+/// zero-area faces. There the band instead spreads evenly over `BAND_SPREAD` about the lip
+/// line, upper lip (b = 0) on top, and the rows within `BAND_REACH` of it are squeezed
+/// linearly into the rest of that reach — a monotone remap of the heights, so rows never
+/// cross, and the identity beyond `BAND_REACH` (eyes, nose, chin are untouched).
+pub fn band_offset(row: &RowParam) -> f32 {
+    let half = 0.5 * BAND_SPREAD;
+    if let Some(b) = row.band {
+        return half * (1.0 - 2.0 * b) + (Y_MOUTH - row.y);
+    }
+    let t = row.y - Y_MOUTH;
+    if t.abs() >= BAND_REACH {
+        return 0.0;
+    }
+    let squeezed = half + t.abs() * (1.0 - half / BAND_REACH);
+    t.signum() * squeezed - t
 }
 
 /// Rows of the grid and their UV `v`, bottom pole first, top pole last.
@@ -250,7 +294,9 @@ impl Rows {
         let sample = |f: &dyn Fn(f32) -> RowParam| (0..=M).map(|i| f(i as f32 / M as f32)).collect::<Vec<_>>();
         segs.push(sample(&|t| RowParam { y: Y_BOT, k: t, band: None, below: 1.0 }));
         segs.push(sample(&|t| RowParam { y: lerp(Y_BOT, Y_MOUTH, t), k: 1.0, band: None, below: 1.0 }));
-        segs.push(sample(&|t| RowParam { y: Y_MOUTH, k: 1.0, band: Some(t), below: t }));
+        // The band runs bottom to top like every segment: from the lower lip (b = 1, moves
+        // with the jaw) to the upper lip (b = 0).
+        segs.push(sample(&|t| RowParam { y: Y_MOUTH, k: 1.0, band: Some(1.0 - t), below: 1.0 - t }));
         segs.push(sample(&|t| RowParam { y: lerp(Y_MOUTH, Y_DOME, t), k: 1.0, band: None, below: 0.0 }));
         segs.push(sample(&|t| {
             let a = t * FRAC_PI_2;
@@ -269,7 +315,7 @@ impl Rows {
                         // The band has no rest height; give it a fixed share of UV space.
                         0.010 / M as f32
                     } else {
-                        probe.iter().map(|&th| (shape.point(th, row) - shape.point(th, prev)).length()).sum::<f32>()
+                        probe.iter().map(|&th| (shape.surface(th, row.y, row) - shape.surface(th, prev.y, prev)).length()).sum::<f32>()
                             / probe.len() as f32
                     };
                     s += step * importance(0.5 * (row.y + prev.y));
@@ -303,7 +349,7 @@ impl Rows {
                     _ => a + (b - a) * i as f32 / (c - 1) as f32,
                 };
                 let row = if si == 2 {
-                    let t = i as f32 / (c - 1) as f32;
+                    let t = 1.0 - i as f32 / (c - 1) as f32;
                     RowParam { y: Y_MOUTH, k: 1.0, band: Some(t), below: t }
                 } else {
                     at(target)
@@ -344,7 +390,18 @@ fn lookup(dense: &[(f32, RowParam)], s: f32) -> RowParam {
 
 /// Column angle for a UV `u`: the front gets about twice the average texel density.
 pub fn theta_of_u(u: f32, margin: f32) -> f32 {
+    theta_at(u, 1.0, margin)
+}
+
+/// Column angle for a UV `u` on a ring of scale `k`: [`theta_of_u`] on the head, easing to
+/// evenly spaced angles towards the poles (k → 0), where the dense front columns would
+/// make needle-thin fan and cap triangles.
+pub fn theta_at(u: f32, k: f32, margin: f32) -> f32 {
     let x = ((u - margin) / (1.0 - 2.0 * margin)) * 2.0 - 1.0;
     const A: f32 = 0.45;
-    PI * x * (A + (1.0 - A) * x * x)
+    let even = smoothstep(POLE_EVEN_K.1, POLE_EVEN_K.0, k);
+    PI * x * (A + (1.0 - A) * x * x + even * (1.0 - A) * (1.0 - x * x))
 }
+
+/// Ring scales between which the columns ease from face density to even spacing.
+const POLE_EVEN_K: (f32, f32) = (0.55, 0.9);

@@ -13,7 +13,7 @@
 
 use super::mesh::UV_MARGIN;
 use super::noise::{fbm, gauss, smoothstep, spots, value3, Rng};
-use super::shape::{theta_of_u, RowParam, Rows, Shape, FACE_ARC, IRIS_R, Y_MOUTH};
+use super::shape::{theta_at, RowParam, Rows, Shape, FACE_ARC, IRIS_R, Y_MOUTH};
 use crate::render_ref::Texture;
 use glam::Vec3;
 
@@ -67,7 +67,8 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
     let sd = pal.seed;
     let x = theta * FACE_ARC;
     let ax = x.abs();
-    let y = row.y;
+    // The height of the surface here (the band spreads beyond the mouth corners).
+    let y = shape.row_y(theta, row);
     let front = smoothstep(1.35, 0.95, theta.abs());
     let mut masks = [0.0; N_LAYERS];
 
@@ -125,8 +126,11 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
     c = mix(c, Vec3::new(0.25, 0.12, 0.10), smoothstep(1.0, 0.6, nos) * front);
 
     // Lips: cupid's bow above, fuller lower lip, lip lines, the dark line where they meet.
+    // Band rows get lip colour too: beyond the mouth corners they are the skin (and lip
+    // corners) between the lips, inside the mouth the interior below paints over it.
     let lw = 0.0255 * shape.lip_w;
-    if ax < lw && row.band.is_none() {
+    let interior = if row.band.is_some() { smoothstep(0.8, 1.0, shape.mouth_mask(x)) } else { 0.0 };
+    if ax < lw {
         let q = 1.0 - (x / lw).powi(2);
         let top = Y_MOUTH + 0.0095 * shape.lip_full * q.sqrt() * (1.0 - 0.25 * gauss(x, 0.003) + 0.1 * gauss(ax - 0.006, 0.004));
         let bottom = Y_MOUTH - 0.0115 * shape.lip_full * q.powf(0.6);
@@ -135,12 +139,11 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
         let lip = pal.lip * (1.0 - 0.12 * lines) * (1.0 + 0.06 * fbm(sd ^ 8, p * 500.0, 2));
         c = mix(c, lip, inside);
         c = mix(c, Vec3::new(0.35, 0.12, 0.12), gauss(y - Y_MOUTH, 0.0005) * smoothstep(1.0, 0.9, ax / lw));
-        masks[6] = inside * lines;
+        masks[6] = inside * lines * (1.0 - interior);
     }
 
     // Mouth interior: gums, upper teeth, cavity, tongue, lower teeth.
     if let Some(b) = row.band {
-        let m = shape.mouth_mask(x);
         let tooth = ((x / 0.0045).fract() + 1.0).fract();
         let gap = smoothstep(0.06, 0.12, tooth) * smoothstep(0.94, 0.88, tooth);
         let teeth = Vec3::new(0.9, 0.88, 0.8) * (0.55 + 0.45 * gap);
@@ -148,7 +151,9 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
         mouth = mix(mouth, Vec3::new(0.55, 0.22, 0.24), smoothstep(0.45, 0.55, b) * smoothstep(0.82, 0.75, b));
         mouth = mix(mouth, teeth, smoothstep(0.25, 0.18, b) + smoothstep(0.8, 0.87, b));
         mouth = mix(mouth, Vec3::new(0.7, 0.35, 0.38), smoothstep(0.05, 0.02, b) + smoothstep(0.95, 0.98, b));
-        c = mix(c, mouth, m);
+        // Only where the band is (nearly) folded into the lip line: at the corners, where
+        // it spreads out into the surface, it shows as lips and skin.
+        c = mix(c, mouth, interior);
     }
 
     // Hair: fine strands that converge at the crown.
@@ -230,7 +235,7 @@ impl TextureModel {
                         let row = rows.at_v(v, UV_MARGIN);
                         for col in 0..size {
                             let u = (col as f32 + 0.5) / size as f32;
-                            let theta = theta_of_u(u, UV_MARGIN);
+                            let theta = theta_at(u, row.k, UV_MARGIN);
                             let p = shape.point(theta, &row);
                             let (c, m) = paint(shape, pal, theta, &row, p);
                             let i = rr * size + col;

@@ -7,25 +7,13 @@
 //! `cargo bench -p texavatars-benches --bench radix_sort` → `target/bench/radix_sort.json`.
 
 use engine::kernels::radix_sort::{passes, RadixSort};
-use engine::{Buffer, Context, MemoryKind};
+use engine::{Buffer, Context, MemoryKind, SplitMix64};
 use serde_json::{json, Value};
 use texavatars_benches::{device_json, full_run, gpu_times, host_times, write_report, Stats};
 
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-}
-
 /// `sort-keys` scene: SplitMix64 seeded with `0xC0FFEE ^ n`, `next_u64() as u32`.
 fn scene_keys(n: usize, modulus: Option<u32>) -> Vec<u32> {
-    let mut rng = SplitMix(0xC0FFEE ^ n as u64);
+    let mut rng = SplitMix64::new(0xC0FFEE ^ n as u64);
     (0..n).map(|_| rng.next_u64() as u32).map(|k| modulus.map_or(k, |m| k % m)).collect()
 }
 

@@ -182,14 +182,8 @@ impl RawBuffer {
     }
 
     fn fill_with_noise(&self) -> Result<()> {
-        let mut state = self.0.shared.next_noise_seed().wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let mut next = || {
-            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = state;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        };
+        let mut rng = crate::SplitMix64::new(self.0.shared.next_noise_seed().wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let mut next = || rng.next_u64();
         if self.0.kind.is_host_visible() {
             let noise: Vec<u8> = (0..self.0.bytes.div_ceil(8)).flat_map(|_| next().to_le_bytes()).collect();
             self.write_mapped(0, &noise[..self.0.bytes as usize]);

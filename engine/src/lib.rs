@@ -22,6 +22,7 @@ pub mod kernels;
 pub mod profile;
 pub mod recorder;
 pub mod reflect;
+pub mod rng;
 pub mod vk;
 
 pub use ash;
@@ -31,6 +32,7 @@ pub use error::{Error, Result};
 pub use kernel::{Access, BindingDecl, Kernel, KernelDecl, PushConstants};
 pub use profile::{LabelStats, Profiler, TimedScope};
 pub use recorder::{bind, Bind, HostRecording, Readback, Recorder};
+pub use rng::SplitMix64;
 pub use vk::device::Capabilities;
 pub use vk::instance::ValidationMessage;
 pub use vk::submit::Submission;

@@ -6,7 +6,8 @@
 
 use glam::{Mat3, Vec3};
 
-#[derive(Clone, Debug, PartialEq)]
+/// Also the `cameras[]` entry of `dataset.json`, field for field.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Camera {
     pub id: String,
     pub width: u32,

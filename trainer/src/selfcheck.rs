@@ -28,18 +28,6 @@ impl Default for SelfcheckOptions {
     }
 }
 
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u32 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 32) as u32
-    }
-}
-
 fn gpu<T>(result: engine::Result<T>) -> Result<T, String> {
     result.map_err(|e| e.to_string())
 }
@@ -65,15 +53,15 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
     let copy = gpu(Copy::new(&ctx))?;
     let scan = gpu(ExclusiveScan::new(&ctx))?;
     let sort = gpu(RadixSort::new(&ctx))?;
-    let mut rng = Rng(0x5E1F);
+    let mut rng = engine::SplitMix64::new(0x5E1F);
     let mut checks = 0;
     for n in [0usize, 1, 257, 100_000, 1_000_000, 5_000_000] {
-        let data: Vec<u32> = (0..n).map(|_| rng.next() % 1024).collect();
+        let data: Vec<u32> = (0..n).map(|_| rng.next_u32() % 1024).collect();
         let src = gpu(Buffer::from_slice(&ctx, &data, MemoryKind::DeviceLocal, "selfcheck data"))?;
         let dst = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck out"))?;
         let total = gpu(Buffer::<u32>::new(&ctx, 1, MemoryKind::DeviceLocal, "selfcheck total"))?;
         let scratch = gpu(Buffer::<u32>::new(&ctx, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "selfcheck scratch"))?;
-        let keys: Vec<u32> = (0..n).map(|_| rng.next()).collect();
+        let keys: Vec<u32> = (0..n).map(|_| rng.next_u32()).collect();
         let order: Vec<u32> = (0..n as u32).collect();
         let keys_in = gpu(Buffer::from_slice(&ctx, &keys, MemoryKind::DeviceLocal, "selfcheck keys"))?;
         let values_in = gpu(Buffer::from_slice(&ctx, &order, MemoryKind::DeviceLocal, "selfcheck values"))?;

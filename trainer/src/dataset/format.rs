@@ -8,22 +8,11 @@ pub struct Manifest {
     pub version: u32,
     pub template: String,
     pub background: [f32; 3],
-    pub cameras: Vec<CameraJson>,
+    pub cameras: Vec<crate::camera::Camera>,
     pub frames: Vec<FrameJson>,
     pub splits: SplitsJson,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CameraJson {
-    pub id: String,
-    pub width: u32,
-    pub height: u32,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
-    pub world_to_camera: [[f32; 4]; 4],
-}
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrameJson {
@@ -51,17 +40,3 @@ pub struct SplitsJson {
     pub novel_expression: SplitJson,
 }
 
-impl From<&crate::camera::Camera> for CameraJson {
-    fn from(c: &crate::camera::Camera) -> Self {
-        CameraJson {
-            id: c.id.clone(),
-            width: c.width,
-            height: c.height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            world_to_camera: c.world_to_camera,
-        }
-    }
-}

@@ -134,16 +134,7 @@ fn check_cameras(mpath: &Path, m: &Manifest, errors: &mut Vec<DatasetError>) -> 
                 });
             }
         }
-        out.push(Camera {
-            id: c.id.clone(),
-            width: c.width,
-            height: c.height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            world_to_camera: c.world_to_camera,
-        });
+        out.push(c.clone());
     }
     if out.is_empty() {
         errors.push(DatasetError::Manifest { path: mpath.to_path_buf(), message: "no cameras".into() });

@@ -23,7 +23,7 @@ mod write;
 
 pub use crate::camera::Camera;
 pub use error::{DatasetError, DatasetErrors};
-pub use format::{CameraJson, FrameJson, Manifest, SplitJson, SplitsJson};
+pub use format::{FrameJson, Manifest, SplitJson, SplitsJson};
 pub use load::{load, load_with, LoadOptions};
 pub use png::{decode_png, encode_png};
 pub use write::{image_path, manifest_of, mesh_path, write, DatasetWriter};

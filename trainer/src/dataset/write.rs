@@ -6,7 +6,7 @@
 //! write fails.
 
 use super::error::DatasetError;
-use super::format::{CameraJson, FrameJson, Manifest, SplitJson, SplitsJson};
+use super::format::{FrameJson, Manifest, SplitJson, SplitsJson};
 use super::obj::to_obj_string;
 use super::{encode_png, Dataset, Split, Template, FORMAT_VERSION, MANIFEST};
 use crate::fsio::write_atomic;
@@ -74,7 +74,7 @@ pub fn manifest_of(dataset: &Dataset) -> Manifest {
         version: FORMAT_VERSION,
         template: dataset.template_path.clone(),
         background: dataset.background,
-        cameras: dataset.cameras.iter().map(CameraJson::from).collect(),
+        cameras: dataset.cameras.clone(),
         frames: dataset
             .frames
             .iter()

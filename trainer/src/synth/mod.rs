@@ -192,7 +192,7 @@ pub fn generate(config: &SynthConfig, out: &Path) -> Result<Summary, DatasetErro
         version: crate::dataset::FORMAT_VERSION,
         template: TEMPLATE.into(),
         background: Settings::default().background,
-        cameras: cameras.iter().map(crate::dataset::CameraJson::from).collect(),
+        cameras: cameras.to_vec(),
         frames,
         splits: SplitsJson {
             train: SplitJson { timesteps: train_t.clone(), cameras: ids.iter().filter(|c| **c != held).cloned().collect() },

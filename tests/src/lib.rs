@@ -89,3 +89,24 @@ impl Rng {
         (0..n).map(|_| self.next_u32()).collect()
     }
 }
+
+/// A float32/int32 tensor from a reference file, row-major.
+#[derive(Debug, Clone)]
+pub struct Tensor<T> {
+    /// Elements in row-major order.
+    pub data: Vec<T>,
+    /// Dimensions.
+    pub shape: Vec<usize>,
+}
+
+/// Raw bytes of `tests/reference/<name>.safetensors` (copied from the shared reference set so a
+/// clone outside this workplace still has them).
+pub fn reference_bytes(name: &str) -> Vec<u8> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("reference").join(format!("{name}.safetensors"));
+    std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
+}
+
+/// Decodes little-endian 4-byte elements of a tensor's data.
+pub fn decode<T: bytemuck::Pod>(bytes: &[u8]) -> Vec<T> {
+    bytes.chunks_exact(size_of::<T>()).map(bytemuck::pod_read_unaligned).collect()
+}

@@ -7,14 +7,15 @@ pub mod dispatch_args;
 pub mod fill;
 pub mod radix_sort;
 pub mod scan;
+pub mod texel;
 
 /// Workgroup size of the 1-D element-wise kernels (fill, copy).
 pub const ELEMENTWISE_WORKGROUP: u32 = 256;
 
-fn groups_for(n: usize, per_group: usize) -> u32 {
+pub(crate) fn groups_for(n: usize, per_group: usize) -> u32 {
     u32::try_from(n.div_ceil(per_group)).expect("more workgroups than a u32 holds")
 }
 
-fn as_u32(n: usize, what: &str) -> u32 {
+pub(crate) fn as_u32(n: usize, what: &str) -> u32 {
     u32::try_from(n).unwrap_or_else(|_| panic!("{what} = {n} does not fit the kernels' 32-bit indices"))
 }

@@ -226,3 +226,42 @@ fn lift_adjoint_matches_central_finite_differences() {
         }
     }
 }
+
+#[test]
+fn texel_frames_match_the_cpu_reference() {
+    use engine::kernels::texel::texel_frames::{texel_frames_cpu, TexelCoverage, TexelFrames, NO_FACE};
+    let gpu = gpu();
+    let jac_kernel = FaceJacobians::new(&gpu).unwrap();
+    let frames_kernel = TexelFrames::new(&gpu).unwrap();
+    let mut rng = Rng::new(31);
+    let unit = |rng: &mut Rng| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32;
+    let (vertex_count, face_count) = (500usize, 900usize);
+    let vertices: Vec<f32> = (0..3 * vertex_count).map(|_| unit(&mut rng) - 0.5).collect();
+    let faces: Vec<u32> = (0..3 * face_count).map(|_| rng.next_u32() % vertex_count as u32).collect();
+    for n in [0usize, 1, 257, 37 * 41, 300_000] {
+        let texel_faces: Vec<u32> = (0..n).map(|_| if rng.next_u32() % 5 == 0 { NO_FACE } else { rng.next_u32() % face_count as u32 }).collect();
+        let bary: Vec<f32> = (0..n)
+            .flat_map(|_| {
+                let (a, b) = (unit(&mut rng), unit(&mut rng));
+                let (a, b) = if a + b > 1.0 { (1.0 - a, 1.0 - b) } else { (a, b) };
+                [a, b, 1.0 - a - b]
+            })
+            .collect();
+        let v = Buffer::from_slice(&gpu, &vertices, MemoryKind::DeviceLocal, "vertices").unwrap();
+        let f = Buffer::from_slice(&gpu, &faces, MemoryKind::DeviceLocal, "faces").unwrap();
+        let j = Buffer::<f32>::new(&gpu, 9 * face_count, MemoryKind::DeviceLocal, "jacobians").unwrap();
+        let tf = Buffer::from_slice(&gpu, &texel_faces, MemoryKind::DeviceLocal, "texel faces").unwrap();
+        let tb = Buffer::from_slice(&gpu, &bary, MemoryKind::DeviceLocal, "texel barycentrics").unwrap();
+        let frames = Buffer::<f32>::new(&gpu, 12 * n, MemoryKind::DeviceLocal, "frames").unwrap();
+        let mut rec = gpu.recorder().unwrap();
+        jac_kernel.record(&mut rec, &v, &f, &j);
+        frames_kernel.record(&mut rec, &j, &v, &f, &TexelCoverage { faces: &tf, barycentrics: &tb }, &frames);
+        let out = rec.download(&frames).unwrap();
+        gpu.submit(rec).unwrap().wait().unwrap();
+        let v64: Vec<[f64; 3]> = vertices.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
+        let f3: Vec<[u32; 3]> = faces.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let b64: Vec<[f64; 3]> = bary.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
+        let want: Vec<f32> = texel_frames_cpu(&face_jacobians_cpu(&v64, &f3), &v64, &f3, &texel_faces, &b64).iter().map(|&x| x as f32).collect();
+        assert_close(&format!("texel frames, n = {n}"), &out.read(), &want, 1e-5, 1e-3);
+    }
+}

@@ -6,4 +6,7 @@
 //! decoder's output and the sampling payload are used in place without repacking.
 
 pub mod face_jacobian;
+pub mod grid_sample;
 pub mod lift;
+pub mod uv_raster;
+pub mod texel_frames;

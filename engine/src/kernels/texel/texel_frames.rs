@@ -1,0 +1,96 @@
+//! Per-texel frames `J_uv`, `T_uv` for one frame of the tracked mesh: the face Jacobian of the
+//! face covering each texel (from [`super::face_jacobian`]) and the barycentric interpolation of
+//! the deformed vertices, written as the planar `frames [12][n]` the lift reads. Texels covered
+//! by no face (`NO_FACE`) get the identity frame and position 0.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+/// Face index of an uncovered texel.
+pub const NO_FACE: u32 = u32::MAX;
+
+push_constants! {
+    /// Push constants of `texel_frames.comp`.
+    pub struct TexelFrameParams { pub n: u32 }
+}
+
+/// The kernel.
+pub static TEXEL_FRAMES: KernelDecl = KernelDecl {
+    name: "texel_frames",
+    spirv: include_spirv!("texel_frames"),
+    bindings: &[
+        BindingDecl { name: "Jacobians", access: Access::Read },
+        BindingDecl { name: "Vertices", access: Access::Read },
+        BindingDecl { name: "Faces", access: Access::Read },
+        BindingDecl { name: "TexelFaces", access: Access::Read },
+        BindingDecl { name: "TexelBarycentrics", access: Access::Read },
+        BindingDecl { name: "Frames", access: Access::Write },
+    ],
+};
+
+/// CPU reference (float64): planar `[12][n]`.
+pub fn texel_frames_cpu(jacobians: &[[f64; 9]], vertices: &[[f64; 3]], faces: &[[u32; 3]], texel_faces: &[u32], barycentrics: &[[f64; 3]]) -> Vec<f64> {
+    let n = texel_faces.len();
+    let mut frames = vec![0.0; 12 * n];
+    for (i, &f) in texel_faces.iter().enumerate() {
+        if f == NO_FACE {
+            for k in [0, 4, 8] {
+                frames[k * n + i] = 1.0;
+            }
+            continue;
+        }
+        let f = f as usize;
+        for k in 0..9 {
+            frames[k * n + i] = jacobians[f][k];
+        }
+        for axis in 0..3 {
+            frames[(9 + axis) * n + i] = (0..3).map(|c| barycentrics[i][c] * vertices[faces[f][c] as usize][axis]).sum();
+        }
+    }
+    frames
+}
+
+/// Inputs fixed per template: which face covers each texel, and where.
+#[derive(Debug)]
+pub struct TexelCoverage<'a> {
+    /// `[n]`, [`NO_FACE`] where uncovered; every other entry must be a valid face index.
+    pub faces: &'a Buffer<u32>,
+    /// `[n][3]`.
+    pub barycentrics: &'a Buffer<f32>,
+}
+
+/// The texel-frame kernel.
+#[derive(Debug, Clone)]
+pub struct TexelFrames {
+    kernel: Kernel<TexelFrameParams>,
+}
+
+impl TexelFrames {
+    /// Creates the pipeline.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self { kernel: Kernel::new(ctx, &TEXEL_FRAMES)? })
+    }
+
+    /// Records `frames [12][n]` for the `n = coverage.faces.len()` texels.
+    pub fn record(&self, rec: &mut Recorder, jacobians: &Buffer<f32>, vertices: &Buffer<f32>, faces: &Buffer<u32>, coverage: &TexelCoverage<'_>, frames: &Buffer<f32>) {
+        let n = coverage.faces.len();
+        assert!(coverage.barycentrics.len() >= 3 * n, "barycentrics \"{}\" too small for {n} texels", coverage.barycentrics.name());
+        assert!(frames.len() >= 12 * n, "frames \"{}\" holds {} floats; {n} texels need {}", frames.name(), frames.len(), 12 * n);
+        assert!(jacobians.len() >= 9 * (faces.len() / 3), "one Jacobian per face is needed");
+        if n == 0 {
+            return;
+        }
+        let binds = [
+            bind("Jacobians", jacobians),
+            bind("Vertices", vertices),
+            bind("Faces", faces),
+            bind("TexelFaces", coverage.faces),
+            bind("TexelBarycentrics", coverage.barycentrics),
+            bind("Frames", frames),
+        ];
+        rec.dispatch(&self.kernel, &binds, &TexelFrameParams { n: as_u32(n, "texels") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}

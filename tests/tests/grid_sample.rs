@@ -1,0 +1,184 @@
+//! Grid sample forward and adjoint: the shared reference vectors, the float64 CPU reference at
+//! edge sizes, points outside [−1, 1], on texel borders and at exact texel centres, central
+//! finite differences of the point gradient, and both accumulation paths of the map gradient
+//! (float atomic add and compare-and-swap).
+
+use engine::kernels::texel::grid_sample::{grid_sample_backward_cpu, grid_sample_cpu, GridSample, MapShape};
+use engine::{Buffer, MemoryKind};
+use safetensors::SafeTensors;
+use texavatars_tests::{decode, gpu, reference_bytes, Gpu, Rng};
+
+fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
+    let view = st.tensor(name).unwrap_or_else(|e| panic!("reference tensor {name}: {e}"));
+    assert_eq!(view.dtype(), safetensors::Dtype::F32, "{name} is not float32");
+    decode(view.data())
+}
+
+fn transpose(rows: &[f32], n: usize, c: usize) -> Vec<f32> {
+    (0..c).flat_map(|ch| (0..n).map(move |i| rows[i * c + ch])).collect()
+}
+
+/// Element-wise `atol + rtol·|ref|`, naming the worst element.
+fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let worst = got
+        .iter()
+        .zip(want)
+        .enumerate()
+        .map(|(i, (&g, &w))| {
+            let excess = (g - w).abs() - (atol + rtol * w.abs());
+            (if excess.is_nan() { f32::INFINITY } else { excess }, i)
+        })
+        .fold((0.0f32, 0usize), |a, b| if b.0 > a.0 { b } else { a });
+    assert!(worst.0 <= 0.0, "{what}: element {} is {} but the reference is {}", worst.1, got[worst.1], want[worst.1]);
+}
+
+struct Outputs {
+    samples: Vec<f32>,
+    d_map: Vec<f32>,
+    d_points: Vec<f32>,
+}
+
+fn run(gpu: &Gpu, kernel: &GridSample, map: &[f32], shape: MapShape, points: &[f32], d_samples: &[f32]) -> Outputs {
+    let n = points.len() / 2;
+    let map_buffer = Buffer::from_slice(gpu, map, MemoryKind::DeviceLocal, "map").unwrap();
+    let points_buffer = Buffer::from_slice(gpu, points, MemoryKind::DeviceLocal, "points").unwrap();
+    let d_samples_buffer = Buffer::from_slice(gpu, d_samples, MemoryKind::DeviceLocal, "d_samples").unwrap();
+    let samples = Buffer::<f32>::new(gpu, shape.channels * n, MemoryKind::DeviceLocal, "samples").unwrap();
+    let d_map = Buffer::<f32>::new(gpu, shape.len(), MemoryKind::DeviceLocal, "d_map").unwrap();
+    let d_points = Buffer::<f32>::new(gpu, 2 * n, MemoryKind::DeviceLocal, "d_points").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    kernel.record(&mut rec, &map_buffer, shape, &points_buffer, &samples, n);
+    kernel.record_backward(&mut rec, &map_buffer, shape, &points_buffer, &d_samples_buffer, &d_map, &d_points, n);
+    let (s, dm, dp) = (rec.download(&samples).unwrap(), rec.download(&d_map).unwrap(), rec.download(&d_points).unwrap());
+    gpu.submit(rec).unwrap().wait().unwrap();
+    Outputs { samples: s.read(), d_map: dm.read(), d_points: dp.read() }
+}
+
+fn kernels(gpu: &Gpu) -> Vec<GridSample> {
+    let mut all = vec![GridSample::with_atomics(gpu, false).unwrap()];
+    if gpu.caps().float32_atomic_add {
+        all.push(GridSample::with_atomics(gpu, true).unwrap());
+    }
+    all
+}
+
+#[test]
+fn grid_sample_matches_the_reference_vectors() {
+    let bytes = reference_bytes("grid_sample");
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let shape_of = st.tensor("input").unwrap().shape().to_vec();
+    let shape = MapShape { channels: shape_of[0], height: shape_of[1], width: shape_of[2] };
+    let n = st.tensor("grid").unwrap().shape()[0];
+    let gpu = gpu();
+    for kernel in kernels(&gpu) {
+        let out = run(&gpu, &kernel, &f32s(&st, "input"), shape, &f32s(&st, "grid"), &transpose(&f32s(&st, "d_output"), n, shape.channels));
+        let what = if kernel.uses_atomic_float() { "atomic" } else { "CAS" };
+        assert_close(&format!("output ({what})"), &out.samples, &transpose(&f32s(&st, "output"), n, shape.channels), 1e-5, 1e-4);
+        assert_close(&format!("d_input ({what})"), &out.d_map, &f32s(&st, "d_input"), 1e-4, 1e-3);
+        assert_close(&format!("d_grid ({what})"), &out.d_points, &f32s(&st, "d_grid"), 1e-4, 1e-3);
+    }
+}
+
+/// Random points in [−1.3, 1.3)² (some outside), plus exact texel centres, texel borders and
+/// the corners of the map.
+fn points_for(shape: MapShape, n: usize, rng: &mut Rng) -> Vec<[f32; 2]> {
+    let (w, h) = (shape.width as f32, shape.height as f32);
+    // x_pix integer (texel centre) ⇔ x = (2k + 1)/W − 1; half-integer (border) ⇔ x = 2k/W − 1.
+    let mut special = vec![[-1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [0.0, 0.0], [1.0 / w - 1.0, 1.0 / h - 1.0], [2.0 / w - 1.0, 4.0 / h - 1.0], [5.0, 0.0], [0.0, -7.0]];
+    special.truncate(n);
+    let mut out = special;
+    while out.len() < n {
+        let u = |rng: &mut Rng| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.6 - 1.3;
+        out.push([u(rng), u(rng)]);
+    }
+    out
+}
+
+#[test]
+fn grid_sample_matches_the_cpu_reference_at_edge_sizes() {
+    let gpu = gpu();
+    let shape = MapShape { channels: 13, height: 37, width: 29 };
+    let mut rng = Rng::new(13);
+    let map: Vec<f32> = (0..shape.len()).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let map64: Vec<f64> = map.iter().map(|&v| f64::from(v)).collect();
+    for kernel in kernels(&gpu) {
+        for n in [0usize, 1, 255, 256, 257, 1_000_000] {
+            let points = points_for(shape, n, &mut rng);
+            let flat: Vec<f32> = points.iter().flatten().copied().collect();
+            let d_samples: Vec<f32> = (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+            let out = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
+            let p64: Vec<[f64; 2]> = points.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
+            let d64: Vec<f64> = d_samples.iter().map(|&v| f64::from(v)).collect();
+            let want = grid_sample_cpu(&map64, shape, &p64);
+            let (want_d_map, want_d_points) = grid_sample_backward_cpu(&map64, shape, &p64, &d64);
+            let to32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+            assert_close(&format!("samples, n = {n}"), &out.samples, &to32(&want), 1e-5, 1e-4);
+            // Atomic accumulation order varies; sums of up to hundreds of terms stay well inside.
+            assert_close(&format!("d_map, n = {n}"), &out.d_map, &to32(&want_d_map), 1e-4, 1e-3);
+            // The point gradient jumps where x_pix or y_pix crosses an integer (a texel-centre
+            // line): within float32 rounding of one, GPU and float64 may take different sides.
+            // Those points are compared nowhere but counted, and must be rare.
+            let near_kink = |p: &[f64; 2]| {
+                let xp = ((p[0] + 1.0) * shape.width as f64 - 1.0) / 2.0;
+                let yp = ((p[1] + 1.0) * shape.height as f64 - 1.0) / 2.0;
+                (xp - xp.round()).abs() < 1e-4 || (yp - yp.round()).abs() < 1e-4
+            };
+            let keep: Vec<usize> = (0..n).filter(|&i| !near_kink(&p64[i])).collect();
+            assert!(n - keep.len() <= 8 + n / 1000, "{} of {n} points sit on texel-centre lines", n - keep.len());
+            let pick = |v: &[f32]| keep.iter().flat_map(|&i| [v[2 * i], v[2 * i + 1]]).collect::<Vec<f32>>();
+            let flat_d: Vec<f32> = want_d_points.iter().flatten().map(|&x| x as f32).collect();
+            assert_close(&format!("d_points, n = {n}"), &pick(&out.d_points), &pick(&flat_d), 1e-4, 1e-3);
+        }
+    }
+}
+
+#[test]
+fn point_gradients_match_central_finite_differences() {
+    let gpu = gpu();
+    let kernel = GridSample::new(&gpu).unwrap();
+    let shape = MapShape { channels: 5, height: 11, width: 17 };
+    let mut rng = Rng::new(99);
+    let map: Vec<f32> = (0..shape.len()).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32).collect();
+    let map64: Vec<f64> = map.iter().map(|&v| f64::from(v)).collect();
+    let n = 200;
+    let mut points = Vec::new();
+    // Keep away from texel-centre lines, where the bilinear map has a kink.
+    while points.len() < n {
+        let p = [(rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1, (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1];
+        let xp = ((f64::from(p[0]) + 1.0) * 17.0 - 1.0) / 2.0;
+        let yp = ((f64::from(p[1]) + 1.0) * 11.0 - 1.0) / 2.0;
+        if (xp - xp.round()).abs() > 1e-3 && (yp - yp.round()).abs() > 1e-3 {
+            points.push(p);
+        }
+    }
+    let d_samples: Vec<f32> = (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let flat: Vec<f32> = points.iter().flatten().copied().collect();
+    let out = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
+    let h = 1e-7;
+    for (s, p) in points.iter().enumerate() {
+        for axis in 0..2 {
+            let loss = |delta: f64| {
+                let mut q = [f64::from(p[0]), f64::from(p[1])];
+                q[axis] += delta;
+                let samples = grid_sample_cpu(&map64, shape, &[q]);
+                (0..shape.channels).map(|c| samples[c] * f64::from(d_samples[c * n + s])).sum::<f64>()
+            };
+            let fd = (loss(h) - loss(-h)) / (2.0 * h);
+            let got = f64::from(out.d_points[2 * s + axis]);
+            assert!((got - fd).abs() <= 1e-4 + 1e-3 * fd.abs(), "point {s} axis {axis}: adjoint {got}, finite difference {fd}");
+        }
+    }
+    // The map gradient is linear in the upstream gradient: finite differences are exact, so
+    // compare it with the float64 adjoint directly (done in the edge-size test) and check
+    // one entry by perturbing the map.
+    let entry = shape.len() / 2;
+    let loss_map = |delta: f64| {
+        let mut m = map64.clone();
+        m[entry] += delta;
+        let p64: Vec<[f64; 2]> = points.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
+        grid_sample_cpu(&m, shape, &p64).iter().zip(&d_samples).map(|(a, &b)| a * f64::from(b)).sum::<f64>()
+    };
+    let fd = (loss_map(1e-3) - loss_map(-1e-3)) / 2e-3;
+    assert!((f64::from(out.d_map[entry]) - fd).abs() <= 1e-4 + 1e-3 * fd.abs(), "d_map[{entry}] = {}, finite difference {fd}", out.d_map[entry]);
+}

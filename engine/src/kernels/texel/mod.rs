@@ -1,5 +1,7 @@
-//! Texel-space kernels (DESIGN §5 steps 1 and 3): per-face Jacobians of the deformed mesh and
-//! the lift of texel-local Gaussians to global space, forward and adjoint.
+//! Texel-space kernels (DESIGN §5 steps 1, 3 and 4): the UV raster and sample grid of the
+//! template (CPU, once), per-face Jacobians and per-texel frames of each deformed mesh, the
+//! lift of texel-local Gaussians to global space, and bilinear grid sampling — forward and
+//! adjoint.
 //!
 //! Layout: texel maps are **planar** (`[C][n]`, channel `c` of texel `i` at `c·n + i`), so
 //! consecutive invocations read consecutive addresses in every channel, and the geometry
@@ -8,5 +10,5 @@
 pub mod face_jacobian;
 pub mod grid_sample;
 pub mod lift;
-pub mod uv_raster;
 pub mod texel_frames;
+pub mod uv_raster;

@@ -9,8 +9,7 @@ use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
-/// Face index of an uncovered texel.
-pub const NO_FACE: u32 = u32::MAX;
+pub use super::uv_raster::NO_FACE;
 
 push_constants! {
     /// Push constants of `texel_frames.comp`.

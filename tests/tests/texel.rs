@@ -262,6 +262,8 @@ fn texel_frames_match_the_cpu_reference() {
         let f3: Vec<[u32; 3]> = faces.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
         let b64: Vec<[f64; 3]> = bary.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
         let want: Vec<f32> = texel_frames_cpu(&face_jacobians_cpu(&v64, &f3), &v64, &f3, &texel_faces, &b64).iter().map(|&x| x as f32).collect();
+        // Random faces include near-degenerate ones, whose third column amplifies float32
+        // rounding (as in the face-Jacobian edge-size test); the reference vectors use 1e-4.
         assert_close(&format!("texel frames, n = {n}"), &out.read(), &want, 1e-5, 1e-3);
     }
 }

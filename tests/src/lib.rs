@@ -110,3 +110,18 @@ pub fn reference_bytes(name: &str) -> Vec<u8> {
 pub fn decode<T: bytemuck::Pod>(bytes: &[u8]) -> Vec<T> {
     bytes.chunks_exact(size_of::<T>()).map(bytemuck::pod_read_unaligned).collect()
 }
+
+/// `|got − want| ≤ atol + rtol·|want|` element-wise (the reference README's tolerance form);
+/// panics naming the worst element. NaN counts as the worst possible excess.
+pub fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let mut worst = (0.0f32, 0usize);
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        let excess = (g - w).abs() - (atol + rtol * w.abs());
+        let excess = if excess.is_nan() { f32::INFINITY } else { excess };
+        if excess > worst.0 {
+            worst = (excess, i);
+        }
+    }
+    assert!(worst.0 <= 0.0, "{what}: element {} is {} but the reference is {} (tolerance {atol} + {rtol}·|ref|)", worst.1, got[worst.1], want[worst.1]);
+}

@@ -6,7 +6,7 @@
 use engine::kernels::texel::grid_sample::{grid_sample_backward_cpu, grid_sample_cpu, GridSample, MapShape};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
-use texavatars_tests::{decode, gpu, reference_bytes, Gpu, Rng};
+use texavatars_tests::{assert_close, decode, gpu, reference_bytes, Gpu, Rng};
 
 fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
     let view = st.tensor(name).unwrap_or_else(|e| panic!("reference tensor {name}: {e}"));
@@ -16,21 +16,6 @@ fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
 
 fn transpose(rows: &[f32], n: usize, c: usize) -> Vec<f32> {
     (0..c).flat_map(|ch| (0..n).map(move |i| rows[i * c + ch])).collect()
-}
-
-/// Element-wise `atol + rtol·|ref|`, naming the worst element.
-fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32) {
-    assert_eq!(got.len(), want.len(), "{what}: length");
-    let worst = got
-        .iter()
-        .zip(want)
-        .enumerate()
-        .map(|(i, (&g, &w))| {
-            let excess = (g - w).abs() - (atol + rtol * w.abs());
-            (if excess.is_nan() { f32::INFINITY } else { excess }, i)
-        })
-        .fold((0.0f32, 0usize), |a, b| if b.0 > a.0 { b } else { a });
-    assert!(worst.0 <= 0.0, "{what}: element {} is {} but the reference is {}", worst.1, got[worst.1], want[worst.1]);
 }
 
 struct Outputs {

@@ -9,27 +9,12 @@ use engine::kernels::texel::face_jacobian::{face_jacobians_cpu, FaceJacobians};
 use engine::kernels::texel::lift::{lift_cpu, lift_loss_cpu, Lift, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
-use texavatars_tests::{decode, gpu, reference_bytes, Gpu, Rng};
+use texavatars_tests::{assert_close, decode, gpu, reference_bytes, Gpu, Rng};
 
 fn f32s(st: &SafeTensors<'_>, name: &str) -> (Vec<f32>, Vec<usize>) {
     let view = st.tensor(name).unwrap_or_else(|e| panic!("reference tensor {name}: {e}"));
     assert_eq!(view.dtype(), safetensors::Dtype::F32, "{name} is not float32");
     (decode(view.data()), view.shape().to_vec())
-}
-
-/// `|got − want| ≤ atol + rtol·|want|` element-wise, naming the worst element.
-fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32) {
-    assert_eq!(got.len(), want.len(), "{what}: length");
-    let mut worst = (0.0f32, 0usize);
-    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
-        // NaN counts as the worst possible excess.
-        let excess = (g - w).abs() - (atol + rtol * w.abs());
-        let excess = if excess.is_nan() { f32::INFINITY } else { excess };
-        if excess > worst.0 {
-            worst = (excess, i);
-        }
-    }
-    assert!(worst.0 <= 0.0, "{what}: element {} is {} but the reference is {} (tolerance {atol} + {rtol}·|ref|)", worst.1, got[worst.1], want[worst.1]);
 }
 
 fn planar(rows: &[f32], channels: usize) -> Vec<f32> {

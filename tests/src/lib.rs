@@ -90,20 +90,18 @@ impl Rng {
     }
 }
 
-/// A float32/int32 tensor from a reference file, row-major.
-#[derive(Debug, Clone)]
-pub struct Tensor<T> {
-    /// Elements in row-major order.
-    pub data: Vec<T>,
-    /// Dimensions.
-    pub shape: Vec<usize>,
-}
-
 /// Raw bytes of `tests/reference/<name>.safetensors` (copied from the shared reference set so a
 /// clone outside this workplace still has them).
 pub fn reference_bytes(name: &str) -> Vec<u8> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("reference").join(format!("{name}.safetensors"));
     std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
+}
+
+/// A float32 tensor of a reference file: elements (row-major) and shape.
+pub fn reference_f32(file: &safetensors::SafeTensors<'_>, name: &str) -> (Vec<f32>, Vec<usize>) {
+    let view = file.tensor(name).unwrap_or_else(|e| panic!("reference tensor {name}: {e}"));
+    assert_eq!(view.dtype(), safetensors::Dtype::F32, "{name} is not float32");
+    (decode(view.data()), view.shape().to_vec())
 }
 
 /// Decodes little-endian 4-byte elements of a tensor's data.

@@ -6,12 +6,10 @@
 use engine::kernels::texel::grid_sample::{grid_sample_backward_cpu, grid_sample_cpu, GridSample, MapShape};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, decode, gpu, reference_bytes, Gpu, Rng};
+use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
 
 fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
-    let view = st.tensor(name).unwrap_or_else(|e| panic!("reference tensor {name}: {e}"));
-    assert_eq!(view.dtype(), safetensors::Dtype::F32, "{name} is not float32");
-    decode(view.data())
+    reference_f32(st, name).0
 }
 
 fn transpose(rows: &[f32], n: usize, c: usize) -> Vec<f32> {

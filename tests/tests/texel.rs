@@ -9,13 +9,7 @@ use engine::kernels::texel::face_jacobian::{face_jacobians_cpu, FaceJacobians};
 use engine::kernels::texel::lift::{lift_cpu, lift_loss_cpu, Lift, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, decode, gpu, reference_bytes, Gpu, Rng};
-
-fn f32s(st: &SafeTensors<'_>, name: &str) -> (Vec<f32>, Vec<usize>) {
-    let view = st.tensor(name).unwrap_or_else(|e| panic!("reference tensor {name}: {e}"));
-    assert_eq!(view.dtype(), safetensors::Dtype::F32, "{name} is not float32");
-    (decode(view.data()), view.shape().to_vec())
-}
+use texavatars_tests::{assert_close, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
 
 fn planar(rows: &[f32], channels: usize) -> Vec<f32> {
     let n = rows.len() / channels;
@@ -42,8 +36,8 @@ fn run_face_jacobians(gpu: &Gpu, kernel: &FaceJacobians, vertices: &[f32], faces
 fn face_jacobians_match_the_reference_vectors() {
     let bytes = reference_bytes("face_jacobian");
     let st = SafeTensors::deserialize(&bytes).unwrap();
-    let (verts, _) = f32s(&st, "verts");
-    let (want, shape) = f32s(&st, "jacobian");
+    let (verts, _) = reference_f32(&st, "verts");
+    let (want, shape) = reference_f32(&st, "jacobian");
     let faces_view = st.tensor("faces").unwrap();
     assert_eq!(faces_view.dtype(), safetensors::Dtype::I32);
     let faces: Vec<u32> = decode::<i32>(faces_view.data()).into_iter().map(|i| i as u32).collect();
@@ -109,7 +103,7 @@ fn run_lift(gpu: &Gpu, lift: &Lift, case: &LiftCase) -> (Vec<f32>, Vec<f32>) {
 fn lift_matches_the_reference_vectors() {
     let bytes = reference_bytes("lift");
     let st = SafeTensors::deserialize(&bytes).unwrap();
-    let get = |name: &str| f32s(&st, name).0;
+    let get = |name: &str| reference_f32(&st, name).0;
     let n = st.tensor("mu").unwrap().shape()[0];
     let local_rows: Vec<f32> = (0..n)
         .flat_map(|i| [&get("mu_local")[3 * i..3 * i + 3], &get("quat")[4 * i..4 * i + 4], &get("log_scale")[3 * i..3 * i + 3]].concat())

@@ -19,3 +19,9 @@ pub(crate) fn groups_for(n: usize, per_group: usize) -> u32 {
 pub(crate) fn as_u32(n: usize, what: &str) -> u32 {
     u32::try_from(n).unwrap_or_else(|_| panic!("{what} = {n} does not fit the kernels' 32-bit indices"))
 }
+
+/// `binds` plus the `Count` binding of an indirect-count variant, when there is one.
+pub(crate) fn with_count<'a>(mut binds: Vec<crate::Bind<'a>>, count: Option<crate::BufferRange<'a>>) -> Vec<crate::Bind<'a>> {
+    binds.extend(count.map(|c| crate::bind("Count", c)));
+    binds
+}

@@ -20,11 +20,11 @@
 
 use crate::buffer::{Buffer, BufferRange};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
-use crate::recorder::{bind, Bind, Recorder};
+use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
 use super::scan::ExclusiveScan;
-use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, groups_for, with_count, ELEMENTWISE_WORKGROUP};
 
 /// Pairs per workgroup tile.
 pub const RADIX_TILE: usize = 2048;
@@ -312,10 +312,6 @@ impl RadixSort {
             (None, _) => (&self.wide[0], &self.wide[1]),
             (Some(_), _) => (&self.wide[2], &self.wide[3]),
         };
-        let with_count = |mut binds: Vec<Bind<'a>>| -> Vec<Bind<'a>> {
-            binds.extend(count.map(|c| bind("Count", c)));
-            binds
-        };
         let p_count = pass_list.len();
         let mut source = (io.keys_in, io.values_in);
         for (p, &(shift, bits)) in pass_list.iter().enumerate() {
@@ -326,7 +322,7 @@ impl RadixSort {
             let histograms = part(layout.histograms, histogram_len);
             let params = RadixParams { n: as_u32(n, "sort n"), shift, bits, num_tiles: as_u32(layout.tiles, "tiles") };
             let tiles = as_u32(layout.tiles, "tiles");
-            rec.dispatch(upsweep, &with_count(vec![bind("KeysIn", source.0), bind("TileHistograms", histograms)]), &params, tiles);
+            rec.dispatch(upsweep, &with_count(vec![bind("KeysIn", source.0), bind("TileHistograms", histograms)], count), &params, tiles);
             self.scan.record_range(rec, histograms, histograms, histogram_len, scratch, layout.scan);
             let binds = with_count(vec![
                 bind("KeysIn", source.0),
@@ -334,7 +330,7 @@ impl RadixSort {
                 bind("TileOffsets", histograms),
                 bind("KeysOut", destination.0),
                 bind("ValuesOut", destination.1),
-            ]);
+            ], count);
             rec.dispatch(downsweep, &binds, &params, tiles);
             source = destination;
         }

@@ -15,10 +15,10 @@
 
 use crate::buffer::{Buffer, BufferRange};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
-use crate::recorder::{bind, Bind, Recorder};
+use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
-use super::{as_u32, groups_for};
+use super::{as_u32, groups_for, with_count};
 
 /// Words per scan block.
 pub const SCAN_BLOCK: usize = 2048;
@@ -219,10 +219,6 @@ impl ExclusiveScan {
 
     fn record_chunk<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, chunk: &Chunk<'a>, scratch: Scratch<'a>, count: Option<BufferRange<'a>>) {
         let levels = self.layout(chunk.len);
-        let with_count = |mut binds: Vec<Bind<'a>>| -> Vec<Bind<'a>> {
-            binds.extend(count.map(|c| bind("Count", c)));
-            binds
-        };
         let level_len = |level: usize| if level == 0 { chunk.len } else { levels[level - 1].1 };
         // Direct: `n` is the level's own count. Indirect: `n` is the chunk's capacity and the
         // shader derives the level's count from count[0], chunk_base and level_shift.
@@ -242,18 +238,18 @@ impl ExclusiveScan {
         let top = levels.len();
         for level in 0..top {
             let input = if level == 0 { chunk.src } else { level_range(level) };
-            let binds = with_count(vec![bind("Src", input), bind("BlockSums", level_range(level + 1))]);
+            let binds = with_count(vec![bind("Src", input), bind("BlockSums", level_range(level + 1))], count);
             rec.dispatch(k.reduce, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
         }
         let (top_src, top_dst) = if top == 0 { (chunk.src, chunk.dst) } else { (level_range(top), level_range(top)) };
         let flags = if chunk.carry_in.is_some() { FLAG_CARRY_IN } else { 0 };
         // Without a carry the binding is unread; the total slot stands in for it.
         let carry = chunk.carry_in.unwrap_or(chunk.total);
-        let binds = with_count(vec![bind("Src", top_src), bind("Dst", top_dst), bind("Total", chunk.total), bind("CarryIn", carry)]);
+        let binds = with_count(vec![bind("Src", top_src), bind("Dst", top_dst), bind("Total", chunk.total), bind("CarryIn", carry)], count);
         rec.dispatch(k.single, &binds, &params(top, flags), 1);
         for level in (0..top).rev() {
             let (input, output) = if level == 0 { (chunk.src, chunk.dst) } else { (level_range(level), level_range(level)) };
-            let binds = with_count(vec![bind("Src", input), bind("BlockOffsets", level_range(level + 1)), bind("Dst", output)]);
+            let binds = with_count(vec![bind("Src", input), bind("BlockOffsets", level_range(level + 1)), bind("Dst", output)], count);
             rec.dispatch(k.downsweep, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
         }
     }

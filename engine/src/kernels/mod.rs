@@ -25,3 +25,5 @@ pub(crate) fn with_count<'a>(mut binds: Vec<crate::Bind<'a>>, count: Option<crat
     binds.extend(count.map(|c| crate::bind("Count", c)));
     binds
 }
+pub mod nn;
+pub mod optim;

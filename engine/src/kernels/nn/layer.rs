@@ -1,0 +1,292 @@
+//! GPU kernels of the weight-normalized layers ([`super::LayerShape`]), recorded into a
+//! caller's [`Recorder`].
+//!
+//! - Forward ([`WnLayers::record_forward`], 3 dispatches): `‖v‖²` by 256 partial sums and a
+//!   final pass that also writes `scale[o] = g[o]/‖v‖` into the layer's weight-norm *state*
+//!   ([`super::LayerShape::state_len`] floats the caller keeps until the backward pass); then
+//!   the layer itself — a matrix–vector product for linear, a shared-memory tiled direct
+//!   convolution (8×8 pixels × 8 output channels per workgroup, input channels in blocks of 8)
+//!   for both convolutions.
+//! - Backward ([`WnLayers::record_backward`], 5 dispatches, 4 without `d_x`): the LeakyReLU
+//!   derivative is read from `y` inside each pass (no `dpre` buffer). The bias gradient; the
+//!   ordinary weight gradient `G` as partial sums over chunks of 8×8 output tiles into caller
+//!   scratch ([`WnLayers::scratch_requirements`]) — no atomics, so every gradient is
+//!   deterministic; `d_g[o] = Σ G·v/‖v‖` (chunks summed there); `d_v = scale[o]·G − v·S/‖v‖²`
+//!   with `S = Σ_o g[o]·d_g[o]`; `d_x` by the same tiled gather kernel run as the adjoint map,
+//!   written or (fan-out) accumulated.
+//! - Gradients of `v`, `g`, `b` are *written* (each parameter is used once per pass) at the
+//!   layer's offsets of the gradient buffer, in the parameters' layout.
+//! - All offsets are element offsets into buffers bound whole, so layers, channel slices
+//!   (concat) and parameter runs need no descriptor alignment.
+//! - `‖v‖ = 0` gives non-finite outputs, as in PyTorch.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernels::{as_u32, groups_for};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, Context, Result};
+
+use super::{Activation, LayerKind, LayerShape, NnParams, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_BIAS_UNTIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN, NORM_PARTS};
+
+const fn b(name: &'static str, access: Access) -> BindingDecl {
+    BindingDecl { name, access }
+}
+const IN: BindingDecl = b("In", Access::Read);
+const IN_ACT: BindingDecl = b("InAct", Access::Read);
+const X: BindingDecl = b("X", Access::Read);
+const PARAMS: BindingDecl = b("Params", Access::Read);
+const STATE_R: BindingDecl = b("WnState", Access::Read);
+
+/// Tiled gather convolution (forward of both convs, input adjoint of both).
+pub static NN_CONV_GATHER: KernelDecl = KernelDecl { name: "nn_conv_gather", spirv: include_spirv!("nn_conv_gather"), bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Out", Access::ReadWrite)] };
+/// Conv weight-gradient partial sums.
+pub static NN_CONV_WGRAD: KernelDecl = KernelDecl { name: "nn_conv_wgrad", spirv: include_spirv!("nn_conv_wgrad"), bindings: &[IN, IN_ACT, X, b("Partials", Access::Write)] };
+/// Linear forward.
+pub static NN_LINEAR_FORWARD: KernelDecl = KernelDecl { name: "nn_linear_forward", spirv: include_spirv!("nn_linear_forward"), bindings: &[IN, PARAMS, STATE_R, b("Out", Access::Write)] };
+/// Linear input adjoint.
+pub static NN_LINEAR_BACKWARD_INPUT: KernelDecl =
+    KernelDecl { name: "nn_linear_backward_input", spirv: include_spirv!("nn_linear_backward_input"), bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Out", Access::ReadWrite)] };
+/// Linear weight gradient (outer product).
+pub static NN_LINEAR_WGRAD: KernelDecl = KernelDecl { name: "nn_linear_wgrad", spirv: include_spirv!("nn_linear_wgrad"), bindings: &[IN, IN_ACT, X, b("Partials", Access::Write)] };
+/// `‖v‖²` partial sums.
+pub static NN_WN_NORM_PARTIAL: KernelDecl = KernelDecl { name: "nn_wn_norm_partial", spirv: include_spirv!("nn_wn_norm_partial"), bindings: &[PARAMS, b("WnState", Access::Write)] };
+/// `‖v‖²` and per-channel scale.
+pub static NN_WN_NORM_FINAL: KernelDecl = KernelDecl { name: "nn_wn_norm_final", spirv: include_spirv!("nn_wn_norm_final"), bindings: &[PARAMS, b("WnState", Access::ReadWrite)] };
+/// Gain gradient (sums the weight-gradient chunks).
+pub static NN_WN_GRAD_GAIN: KernelDecl =
+    KernelDecl { name: "nn_wn_grad_gain", spirv: include_spirv!("nn_wn_grad_gain"), bindings: &[PARAMS, STATE_R, b("Partials", Access::ReadWrite), b("Grads", Access::Write)] };
+/// Direction (`v`) gradient.
+pub static NN_WN_GRAD_WEIGHT: KernelDecl =
+    KernelDecl { name: "nn_wn_grad_weight", spirv: include_spirv!("nn_wn_grad_weight"), bindings: &[PARAMS, STATE_R, b("Partials", Access::Read), b("Grads", Access::ReadWrite)] };
+/// Bias gradient (tied or untied).
+pub static NN_BIAS_GRAD: KernelDecl = KernelDecl { name: "nn_bias_grad", spirv: include_spirv!("nn_bias_grad"), bindings: &[IN, IN_ACT, b("Grads", Access::Write)] };
+
+/// Output pixels per side of a conv tile.
+pub const CONV_TILE: usize = 8;
+/// Output (and input) channels per conv workgroup.
+pub const CONV_CHANNEL_BLOCK: usize = 8;
+const WORKGROUP: usize = 256;
+/// Cap on the weight-gradient partials (floats) one layer may ask for.
+const MAX_PARTIAL_FLOATS: usize = 1 << 22;
+/// Output tiles each weight-gradient chunk covers at least.
+const TILES_PER_CHUNK: usize = 4;
+
+/// A tensor inside a buffer: the buffer and the element offset where it starts.
+#[derive(Debug, Clone, Copy)]
+pub struct At<'a> {
+    /// The buffer (bound whole).
+    pub buffer: &'a Buffer<f32>,
+    /// Element offset.
+    pub offset: usize,
+}
+
+/// `buffer` from element `offset`.
+pub fn at(buffer: &Buffer<f32>, offset: usize) -> At<'_> {
+    At { buffer, offset }
+}
+
+impl At<'_> {
+    fn check(&self, len: usize, what: &str) -> u32 {
+        assert!(self.offset.checked_add(len).is_some_and(|end| end <= self.buffer.len()), "{what}: {len} floats at {} overflow \"{}\" (len {})", self.offset, self.buffer.name(), self.buffer.len());
+        as_u32(self.offset + len, what);
+        self.offset as u32
+    }
+}
+
+/// Buffers of a forward pass.
+#[derive(Debug, Clone, Copy)]
+pub struct Forward<'a> {
+    /// Input `[Cin][H][W]`.
+    pub x: At<'a>,
+    /// Output `[Cout][OH][OW]`.
+    pub y: At<'a>,
+    /// The layer's `[v | g | b]`.
+    pub params: At<'a>,
+    /// The layer's weight-norm state (written here, read by the backward pass).
+    pub state: At<'a>,
+}
+
+/// Buffers of a backward pass (`x`, `y`, `params`, `state` as in the forward pass).
+#[derive(Debug, Clone, Copy)]
+pub struct Backward<'a> {
+    /// Forward input.
+    pub x: At<'a>,
+    /// Forward output (the LeakyReLU derivative is read from its sign).
+    pub y: At<'a>,
+    /// Upstream gradient, the layout of `y`.
+    pub d_y: At<'a>,
+    /// Input gradient, the layout of `x`; `None` skips it.
+    pub d_x: Option<At<'a>>,
+    /// Add into `d_x` instead of overwriting it.
+    pub accumulate_d_x: bool,
+    /// The layer's `[v | g | b]`.
+    pub params: At<'a>,
+    /// The layer's run of the gradient buffer, layout of `params`.
+    pub grads: At<'a>,
+    /// The state the forward pass wrote.
+    pub state: At<'a>,
+    /// At least [`WnLayers::scratch_requirements`] floats.
+    pub scratch: &'a Buffer<f32>,
+}
+
+/// Chunks of output tiles the weight gradient is split into (partials per chunk).
+pub fn wgrad_chunks(shape: &LayerShape) -> usize {
+    if shape.kind == LayerKind::Linear {
+        return 1;
+    }
+    let tiles = shape.out_height().div_ceil(CONV_TILE) * shape.out_width().div_ceil(CONV_TILE);
+    tiles.div_ceil(TILES_PER_CHUNK).min((MAX_PARTIAL_FLOATS / shape.weight_len()).max(1)).min(65_535)
+}
+
+/// The layer kernels.
+#[derive(Debug, Clone)]
+pub struct WnLayers {
+    gather: Kernel<NnParams>,
+    wgrad: Kernel<NnParams>,
+    linear_forward: Kernel<NnParams>,
+    linear_backward: Kernel<NnParams>,
+    linear_wgrad: Kernel<NnParams>,
+    norm_partial: Kernel<NnParams>,
+    norm_final: Kernel<NnParams>,
+    grad_gain: Kernel<NnParams>,
+    grad_weight: Kernel<NnParams>,
+    bias_grad: Kernel<NnParams>,
+}
+
+fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
+    let (so, si) = shape.weight_strides();
+    NnParams {
+        in_channels: as_u32(shape.in_channels, "in channels"),
+        in_height: as_u32(shape.height, "height"),
+        in_width: as_u32(shape.width, "width"),
+        out_channels: as_u32(shape.out_channels, "out channels"),
+        out_height: as_u32(shape.out_height(), "out height"),
+        out_width: as_u32(shape.out_width(), "out width"),
+        ksize: shape.ksize() as u32,
+        stride: shape.stride() as u32,
+        pad: shape.pad() as u32,
+        transposed: u32::from(shape.transposed()),
+        weight_stride_out: as_u32(so, "weight stride"),
+        weight_stride_in: as_u32(si, "weight stride"),
+        count: as_u32(shape.weight_len(), "weights"),
+        chunks: 1,
+        slope: act.slope(),
+        ..NnParams::default()
+    }
+}
+
+fn conv_grid(channels: usize, height: usize, width: usize) -> [u32; 3] {
+    let tiles = height.div_ceil(CONV_TILE) * width.div_ceil(CONV_TILE);
+    [as_u32(tiles, "conv tiles"), as_u32(channels.div_ceil(CONV_CHANNEL_BLOCK), "conv channel blocks"), 1]
+}
+
+impl WnLayers {
+    /// Creates the pipelines.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self {
+            gather: Kernel::new(ctx, &NN_CONV_GATHER)?,
+            wgrad: Kernel::new(ctx, &NN_CONV_WGRAD)?,
+            linear_forward: Kernel::new(ctx, &NN_LINEAR_FORWARD)?,
+            linear_backward: Kernel::new(ctx, &NN_LINEAR_BACKWARD_INPUT)?,
+            linear_wgrad: Kernel::new(ctx, &NN_LINEAR_WGRAD)?,
+            norm_partial: Kernel::new(ctx, &NN_WN_NORM_PARTIAL)?,
+            norm_final: Kernel::new(ctx, &NN_WN_NORM_FINAL)?,
+            grad_gain: Kernel::new(ctx, &NN_WN_GRAD_GAIN)?,
+            grad_weight: Kernel::new(ctx, &NN_WN_GRAD_WEIGHT)?,
+            bias_grad: Kernel::new(ctx, &NN_BIAS_GRAD)?,
+        })
+    }
+
+    /// Scratch floats [`WnLayers::record_backward`] needs for `shape` (the weight-gradient
+    /// partials).
+    pub fn scratch_requirements(shape: &LayerShape) -> usize {
+        wgrad_chunks(shape) * shape.weight_len()
+    }
+
+    /// Records the forward pass `y = act(conv_or_linear(x; g·v/‖v‖) + b)`.
+    pub fn record_forward(&self, rec: &mut Recorder, shape: &LayerShape, act: Activation, io: &Forward<'_>) {
+        let shape = shape.checked();
+        let mut p = base_params(&shape, act);
+        p.in_offset = io.x.check(shape.input_len(), "x");
+        p.out_offset = io.y.check(shape.output_len(), "y");
+        let params = io.params.check(shape.param_len(), "params");
+        p.weight_offset = params;
+        p.gain_offset = params + shape.gain_offset() as u32;
+        p.bias_offset = params + shape.bias_offset() as u32;
+        p.state_offset = io.state.check(shape.state_len(), "weight-norm state");
+        p.flags = FLAG_ACTIVATE | if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED };
+        let (params_buf, state) = (io.params.buffer, io.state.buffer);
+        rec.dispatch(&self.norm_partial, &[bind("Params", params_buf), bind("WnState", state)], &p, NORM_PARTS as u32);
+        rec.dispatch(&self.norm_final, &[bind("Params", params_buf), bind("WnState", state)], &p, 1);
+        if shape.kind == LayerKind::Linear {
+            let binds = [bind("In", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
+            rec.dispatch(&self.linear_forward, &binds, &p, groups_for(shape.out_channels, WORKGROUP));
+        } else {
+            let binds = [bind("In", io.x.buffer), bind("InAct", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
+            rec.dispatch_grid(&self.gather, &binds, &p, conv_grid(shape.out_channels, shape.out_height(), shape.out_width()));
+        }
+    }
+
+    /// Records the backward pass: gradients of `v`, `g`, `b` into `io.grads`, and `d_x`.
+    pub fn record_backward(&self, rec: &mut Recorder, shape: &LayerShape, act: Activation, io: &Backward<'_>) {
+        let shape = shape.checked();
+        let mut p = base_params(&shape, act);
+        p.x_offset = io.x.check(shape.input_len(), "x");
+        p.act_offset = io.y.check(shape.output_len(), "y");
+        p.in_offset = io.d_y.check(shape.output_len(), "d_y");
+        let params = io.params.check(shape.param_len(), "params");
+        let grads = io.grads.check(shape.param_len(), "grads");
+        assert_eq!(params, grads, "params and grads must sit at the same offset (one layout for both)");
+        p.weight_offset = params;
+        p.gain_offset = params + shape.gain_offset() as u32;
+        p.bias_offset = params + shape.bias_offset() as u32;
+        p.state_offset = io.state.check(shape.state_len(), "weight-norm state");
+        let need = Self::scratch_requirements(&shape);
+        assert!(io.scratch.len() >= need, "scratch \"{}\" holds {} floats; {shape:?} needs {need}", io.scratch.name(), io.scratch.len());
+        let chunks = wgrad_chunks(&shape);
+        p.chunks = chunks as u32;
+        let (params_buf, grads_buf, state, scratch) = (io.params.buffer, io.grads.buffer, io.state.buffer, io.scratch);
+
+        let mut bias = p;
+        bias.flags = if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED };
+        bias.count = as_u32(shape.bias_len(), "bias");
+        let bias_groups = if shape.untied_bias() { groups_for(shape.bias_len(), WORKGROUP) } else { as_u32(shape.out_channels, "out channels") };
+        rec.dispatch(&self.bias_grad, &[bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Grads", grads_buf)], &bias, bias_groups);
+
+        let wgrad_binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("X", io.x.buffer), bind("Partials", scratch)];
+        if shape.kind == LayerKind::Linear {
+            rec.dispatch(&self.linear_wgrad, &wgrad_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
+        } else {
+            let blocks = shape.out_channels.div_ceil(CONV_CHANNEL_BLOCK) * shape.in_channels.div_ceil(CONV_CHANNEL_BLOCK);
+            rec.dispatch_grid(&self.wgrad, &wgrad_binds, &p, [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1]);
+        }
+        let wn_binds = [bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch), bind("Grads", grads_buf)];
+        rec.dispatch(&self.grad_gain, &wn_binds, &p, as_u32(shape.out_channels, "out channels"));
+        rec.dispatch(&self.grad_weight, &wn_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
+
+        let Some(d_x) = io.d_x else { return };
+        let mut q = p;
+        q.out_offset = d_x.check(shape.input_len(), "d_x");
+        q.flags = FLAG_INPUT_GRAD | FLAG_SCALE_IN | if io.accumulate_d_x { FLAG_ACCUMULATE } else { 0 };
+        if shape.kind == LayerKind::Linear {
+            let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", d_x.buffer)];
+            rec.dispatch(&self.linear_backward, &binds, &q, groups_for(shape.in_channels, WORKGROUP));
+            return;
+        }
+        // The adjoint is the gather kernel with the roles of the two sides swapped: its input is
+        // the layer's output grid, its output the layer's input grid, and the forward map's
+        // kind flips (the adjoint of a correlation is a transposed convolution and back).
+        let (so, si) = shape.weight_strides();
+        q.in_channels = p.out_channels;
+        q.in_height = p.out_height;
+        q.in_width = p.out_width;
+        q.out_channels = p.in_channels;
+        q.out_height = p.in_height;
+        q.out_width = p.in_width;
+        q.transposed = u32::from(!shape.transposed());
+        q.weight_stride_out = si as u32;
+        q.weight_stride_in = so as u32;
+        let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", d_x.buffer)];
+        rec.dispatch_grid(&self.gather, &binds, &q, conv_grid(shape.in_channels, shape.height, shape.width));
+    }
+}

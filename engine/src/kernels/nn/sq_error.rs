@@ -1,0 +1,49 @@
+//! A squared-error loss gradient for tests of the decoder stack:
+//! `d_y[i] = scale·(y[offset + i] − target[i])`, the gradient of `scale/2·Σ (y − t)²`.
+//! (The training losses are elsewhere.)
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+push_constants! {
+    /// Push constants of `glsl/nn/sq_error.comp`.
+    pub struct SqErrorParams { pub n: u32, pub offset: u32, pub scale: f32 }
+}
+
+/// The kernel.
+pub static NN_SQ_ERROR: KernelDecl = KernelDecl {
+    name: "nn_sq_error",
+    spirv: include_spirv!("nn_sq_error"),
+    bindings: &[
+        BindingDecl { name: "Prediction", access: Access::Read },
+        BindingDecl { name: "Target", access: Access::Read },
+        BindingDecl { name: "Gradient", access: Access::Write },
+    ],
+};
+
+/// Squared-error gradient kernel.
+#[derive(Debug, Clone)]
+pub struct SqError {
+    kernel: Kernel<SqErrorParams>,
+}
+
+impl SqError {
+    /// Creates the pipeline.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self { kernel: Kernel::new(ctx, &NN_SQ_ERROR)? })
+    }
+
+    /// Records `gradient[..n] = scale·(prediction[offset..offset + n] − target[..n])`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(&self, rec: &mut Recorder, prediction: &Buffer<f32>, offset: usize, target: &Buffer<f32>, gradient: &Buffer<f32>, n: usize, scale: f32) {
+        assert!(offset + n <= prediction.len() && n <= target.len() && n <= gradient.len(), "squared error of {n} at {offset}: a buffer is too small");
+        if n == 0 {
+            return;
+        }
+        let p = SqErrorParams { n: as_u32(n, "n"), offset: as_u32(offset, "offset"), scale };
+        rec.dispatch(&self.kernel, &[bind("Prediction", prediction), bind("Target", target), bind("Gradient", gradient)], &p, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}

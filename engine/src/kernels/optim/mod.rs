@@ -1,0 +1,3 @@
+//! Optimizers over flat parameter buffers.
+
+pub mod adam;

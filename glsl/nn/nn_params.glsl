@@ -1,0 +1,59 @@
+// The push-constant block every decoder-layer kernel shares (mirrored by NnParams in
+// engine/src/kernels/nn/mod.rs). Offsets are element offsets into the bound buffers, so one flat
+// parameter buffer, one flat gradient buffer and shared activation buffers (channel concat by
+// offset) are bound whole and no sub-range alignment applies.
+#ifndef TEXAVATARS_NN_PARAMS_GLSL
+#define TEXAVATARS_NN_PARAMS_GLSL
+
+layout(push_constant) uniform NnParams {
+    uint in_offset;
+    uint act_offset;
+    uint x_offset;
+    uint out_offset;
+    uint weight_offset;
+    uint gain_offset;
+    uint bias_offset;
+    uint state_offset;
+    uint in_channels;
+    uint in_height;
+    uint in_width;
+    uint out_channels;
+    uint out_height;
+    uint out_width;
+    uint ksize;
+    uint stride;
+    uint pad;
+    uint transposed;
+    uint weight_stride_out;
+    uint weight_stride_in;
+    uint count;
+    uint chunks;
+    uint flags;
+    float slope;
+} pc;
+
+// The input is an upstream gradient: multiply it by the layer's LeakyReLU derivative, read
+// from the layer's output (sign(y) = sign(pre-activation) for a positive slope).
+const uint FLAG_INPUT_GRAD = 1u;
+// Add to the output instead of overwriting it (fan-out of an activation in the backward pass).
+const uint FLAG_ACCUMULATE = 2u;
+const uint FLAG_BIAS_TIED = 4u;
+const uint FLAG_BIAS_UNTIED = 8u;
+// The weight-norm scale g[c]/‖v‖ belongs to the kernel's input channel (adjoint passes).
+const uint FLAG_SCALE_IN = 16u;
+// Apply LeakyReLU(slope) to the output (slope 1 is the identity).
+const uint FLAG_ACTIVATE = 32u;
+
+// WnState layout per layer at state_offset: [0] ‖v‖², [1, 1 + C_out) g[o]/‖v‖, then
+// NORM_PARTS partial sums of squares.
+const uint NORM_PARTS = 256u;
+
+float leaky_derivative(float y) {
+    return y > 0.0 ? 1.0 : pc.slope;
+}
+
+int floor_div(int a, int b) {
+    return a >= 0 ? a / b : -((-a + b - 1) / b);
+}
+
+#endif

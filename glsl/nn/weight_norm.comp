@@ -1,0 +1,133 @@
+#version 450
+// Weight normalization w = g[o] v / ||v||_F (norm over the whole tensor) and its adjoint; bias
+// gradients. All reductions are workgroup tree reductions in a fixed order (deterministic; no
+// subgroup operations, so any subgroup size works). WnState layout: see nn_params.glsl.
+// v element e belongs to output channel o(e) = (e / weight_stride_out) % out_channels; the
+// elements of channel o are e = o*so + (j / kk)*si + j % kk for j < count / out_channels.
+// WN_PASS 1: NORM_PARTS partial sums of v^2.            (grid: NORM_PARTS)
+// WN_PASS 2: ||v||^2 and scale[o] = g[o]/||v||.        (grid: 1)
+// WN_PASS 3: G = sum over chunks of Partials, stored back in chunk 0; d_g[o] = sum G v / ||v||.
+//            (grid: out_channels)
+// WN_PASS 4: d_v = scale[o] G - v S / ||v||^2, S = sum_o g[o] d_g[o].  (grid: count / 256)
+// WN_PASS 5: d_bias = sum over pixels of dpre (tied, grid: out_channels) or dpre itself
+//            (untied, grid: count / 256), dpre = d_y * LeakyReLU'(y).
+#define LOCAL_SIZE_X 256u
+layout(local_size_x = LOCAL_SIZE_X) in;
+#include "common.glsl"
+
+#if WN_PASS == 1
+layout(binding = 0) readonly buffer Params { float param_values[]; };
+layout(binding = 1) writeonly buffer WnState { float wn_state[]; };
+#elif WN_PASS == 2
+layout(binding = 0) readonly buffer Params { float param_values[]; };
+layout(binding = 1) buffer WnState { float wn_state[]; };
+#elif WN_PASS == 3
+layout(binding = 0) readonly buffer Params { float param_values[]; };
+layout(binding = 1) readonly buffer WnState { float wn_state[]; };
+layout(binding = 2) buffer Partials { float partials[]; };
+layout(binding = 3) writeonly buffer Grads { float grads[]; };
+#elif WN_PASS == 4
+layout(binding = 0) readonly buffer Params { float param_values[]; };
+layout(binding = 1) readonly buffer WnState { float wn_state[]; };
+layout(binding = 2) readonly buffer Partials { float partials[]; };
+layout(binding = 3) buffer Grads { float grads[]; };
+#else
+layout(binding = 0) readonly buffer In { float d_y[]; };
+layout(binding = 1) readonly buffer InAct { float y_values[]; };
+layout(binding = 2) writeonly buffer Grads { float grads[]; };
+#endif
+
+#include "nn_params.glsl"
+
+shared float reduction[LOCAL_SIZE_X];
+
+float workgroup_sum(float value) {
+    uint lid = gl_LocalInvocationID.x;
+    barrier();
+    reduction[lid] = value;
+    barrier();
+    for (uint half_size = LOCAL_SIZE_X / 2u; half_size > 0u; half_size /= 2u) {
+        if (lid < half_size) {
+            reduction[lid] += reduction[lid + half_size];
+        }
+        barrier();
+    }
+    return reduction[0];
+}
+
+void main() {
+    uint lid = gl_LocalInvocationID.x;
+    uint kk = pc.ksize * pc.ksize;
+#if WN_PASS == 1
+    float acc = 0.0;
+    for (uint e = gl_WorkGroupID.x * LOCAL_SIZE_X + lid; e < pc.count; e += NORM_PARTS * LOCAL_SIZE_X) {
+        float v = param_values[pc.weight_offset + e];
+        acc += v * v;
+    }
+    float total = workgroup_sum(acc);
+    if (lid == 0u) {
+        wn_state[pc.state_offset + 1u + pc.out_channels + gl_WorkGroupID.x] = total;
+    }
+#elif WN_PASS == 2
+    float acc = 0.0;
+    for (uint p = lid; p < NORM_PARTS; p += LOCAL_SIZE_X) {
+        acc += wn_state[pc.state_offset + 1u + pc.out_channels + p];
+    }
+    float norm2 = workgroup_sum(acc);
+    float inv_norm = inversesqrt(norm2);
+    for (uint o = lid; o < pc.out_channels; o += LOCAL_SIZE_X) {
+        wn_state[pc.state_offset + 1u + o] = param_values[pc.gain_offset + o] * inv_norm;
+    }
+    if (lid == 0u) {
+        wn_state[pc.state_offset] = norm2;
+    }
+#elif WN_PASS == 3
+    uint o = gl_WorkGroupID.x;
+    uint per_channel = pc.count / pc.out_channels;
+    float acc = 0.0;
+    for (uint j = lid; j < per_channel; j += LOCAL_SIZE_X) {
+        uint e = o * pc.weight_stride_out + (j / kk) * pc.weight_stride_in + j % kk;
+        float g = 0.0;
+        for (uint c = 0u; c < pc.chunks; ++c) {
+            g += partials[c * pc.count + e];
+        }
+        partials[e] = g;
+        acc += g * param_values[pc.weight_offset + e];
+    }
+    float total = workgroup_sum(acc);
+    if (lid == 0u) {
+        grads[pc.gain_offset + o] = total * inversesqrt(wn_state[pc.state_offset]);
+    }
+#elif WN_PASS == 4
+    float acc = 0.0;
+    for (uint o = lid; o < pc.out_channels; o += LOCAL_SIZE_X) {
+        acc += param_values[pc.gain_offset + o] * grads[pc.gain_offset + o];
+    }
+    float s_total = workgroup_sum(acc);
+    uint e = linear_invocation_id();
+    if (e < pc.count) {
+        uint o = (e / pc.weight_stride_out) % pc.out_channels;
+        float norm2 = wn_state[pc.state_offset];
+        grads[pc.weight_offset + e] = wn_state[pc.state_offset + 1u + o] * partials[e] - param_values[pc.weight_offset + e] * s_total / norm2;
+    }
+#else
+    if ((pc.flags & FLAG_BIAS_UNTIED) != 0u) {
+        uint e = linear_invocation_id();
+        if (e < pc.count) {
+            grads[pc.bias_offset + e] = d_y[pc.in_offset + e] * leaky_derivative(y_values[pc.act_offset + e]);
+        }
+    } else {
+        uint o = gl_WorkGroupID.x;
+        uint plane = pc.out_height * pc.out_width;
+        float acc = 0.0;
+        for (uint p = lid; p < plane; p += LOCAL_SIZE_X) {
+            uint at = o * plane + p;
+            acc += d_y[pc.in_offset + at] * leaky_derivative(y_values[pc.act_offset + at]);
+        }
+        float total = workgroup_sum(acc);
+        if (lid == 0u) {
+            grads[pc.bias_offset + o] = total;
+        }
+    }
+#endif
+}

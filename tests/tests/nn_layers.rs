@@ -1,0 +1,235 @@
+//! Weight-normalized linear, 3×3 conv (stride 1 and 2) and 4×4 transposed conv, forward and
+//! adjoint: the shared PyTorch reference vectors, the float64 CPU reference at odd sizes
+//! (1×1 maps, odd H/W, channel counts 1, 3, 7 and past the 8-channel tile and the 256-wide
+//! linear block, tensors at non-zero offsets, accumulation into `d_x`), central finite
+//! differences of the CPU adjoint and of the GPU adjoint, and caller-bug panics.
+
+use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
+use engine::kernels::nn::layer::{at, Backward, Forward, WnLayers};
+use engine::kernels::nn::{Activation, LayerShape, LEAKY_SLOPE};
+use engine::{Buffer, MemoryKind};
+use safetensors::SafeTensors;
+use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
+
+const LEAKY: Activation = Activation::LeakyRelu(LEAKY_SLOPE);
+
+struct Outputs {
+    y: Vec<f32>,
+    d_x: Vec<f32>,
+    d_params: Vec<f32>,
+}
+
+fn buffer_at(gpu: &Gpu, data: &[f32], offset: usize, name: &str) -> Buffer<f32> {
+    let mut padded = vec![f32::NAN; offset];
+    padded.extend_from_slice(data);
+    padded.extend_from_slice(&[f32::NAN; 3]);
+    Buffer::from_slice(gpu, &padded, MemoryKind::DeviceLocal, name).unwrap()
+}
+
+/// Runs forward and backward with every tensor at an odd offset in a NaN-padded buffer, so an
+/// offset or bounds mistake shows as NaN. `d_x_prior` (if any) is accumulated into.
+#[allow(clippy::too_many_arguments)]
+fn run(gpu: &Gpu, layers: &WnLayers, shape: &LayerShape, act: Activation, x: &[f32], params: &[f32], d_y: &[f32], d_x_prior: Option<&[f32]>) -> Outputs {
+    let (ox, oy, op, os, od) = (3, 5, 7, 11, 13);
+    let xb = buffer_at(gpu, x, ox, "x");
+    let pb = buffer_at(gpu, params, op, "params");
+    let gb = buffer_at(gpu, &vec![f32::NAN; params.len()], op, "grads");
+    let yb = buffer_at(gpu, &vec![f32::NAN; shape.output_len()], oy, "y");
+    let dyb = buffer_at(gpu, d_y, oy, "d_y");
+    let sb = buffer_at(gpu, &vec![f32::NAN; shape.state_len()], os, "state");
+    let dxb = buffer_at(gpu, d_x_prior.unwrap_or(&vec![f32::NAN; x.len()]), od, "d_x");
+    let scratch = Buffer::<f32>::new(gpu, WnLayers::scratch_requirements(shape).max(1), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    layers.record_forward(&mut rec, shape, act, &Forward { x: at(&xb, ox), y: at(&yb, oy), params: at(&pb, op), state: at(&sb, os) });
+    let backward = Backward {
+        x: at(&xb, ox),
+        y: at(&yb, oy),
+        d_y: at(&dyb, oy),
+        d_x: Some(at(&dxb, od)),
+        accumulate_d_x: d_x_prior.is_some(),
+        params: at(&pb, op),
+        grads: at(&gb, op),
+        state: at(&sb, os),
+        scratch: &scratch,
+    };
+    layers.record_backward(&mut rec, shape, act, &backward);
+    let (y, dx, dp) = (rec.download(&yb).unwrap(), rec.download(&dxb).unwrap(), rec.download(&gb).unwrap());
+    gpu.submit(rec).unwrap().wait().unwrap();
+    let cut = |v: Vec<f32>, off: usize, n: usize| v[off..off + n].to_vec();
+    Outputs { y: cut(y.read(), oy, shape.output_len()), d_x: cut(dx.read(), od, x.len()), d_params: cut(dp.read(), op, params.len()) }
+}
+
+fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&a| f64::from(a)).collect()
+}
+
+fn f32s(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&a| a as f32).collect()
+}
+
+fn cat(parts: &[&[f32]]) -> Vec<f32> {
+    parts.iter().flat_map(|p| p.iter().copied()).collect()
+}
+
+/// `[d_v | d_g | d_b]` of the layer from the reference file.
+fn check_reference(file: &str, shape: LayerShape, suffix: &str, y_name: &str) {
+    let bytes = reference_bytes(file);
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let t = |name: &str| reference_f32(&st, name).0;
+    let params = cat(&[&t("v"), &t("g"), &t("bias")]);
+    let gpu = gpu();
+    let layers = WnLayers::new(&gpu).unwrap();
+    let out = run(&gpu, &layers, &shape, LEAKY, &t("x"), &params, &t(&format!("d_y{suffix}")), None);
+    assert_close(&format!("{file}{suffix} y"), &out.y, &t(y_name), 1e-5, 1e-4);
+    assert_close(&format!("{file}{suffix} d_x"), &out.d_x, &t(&format!("d_x{suffix}")), 1e-4, 1e-3);
+    let want = cat(&[&t(&format!("d_v{suffix}")), &t(&format!("d_g{suffix}")), &t(&format!("d_bias{suffix}"))]);
+    assert_close(&format!("{file}{suffix} d_v|d_g|d_bias"), &out.d_params, &want, 1e-4, 1e-3);
+    // The CPU reference must agree with PyTorch too.
+    let cpu_y = layer_forward_cpu(&shape, LEAKY, &f64s(&t("x")), &f64s(&params));
+    assert_close(&format!("{file}{suffix} CPU y"), &f32s(&cpu_y), &t(y_name), 1e-5, 1e-4);
+    let cpu = layer_backward_cpu(&shape, LEAKY, &f64s(&t("x")), &f64s(&params), &f64s(&t(&format!("d_y{suffix}"))));
+    assert_close(&format!("{file}{suffix} CPU d_x"), &f32s(&cpu.d_x), &t(&format!("d_x{suffix}")), 1e-4, 1e-3);
+    assert_close(&format!("{file}{suffix} CPU d_params"), &f32s(&cpu.d_params), &want, 1e-4, 1e-3);
+}
+
+#[test]
+fn linear_matches_the_reference_vectors() {
+    check_reference("linear_wn", LayerShape::linear(243, 64), "", "y");
+}
+
+#[test]
+fn conv3x3_matches_the_reference_vectors_at_both_strides() {
+    check_reference("conv2d_wn", LayerShape::conv3x3(7, 4, 9, 8, 1), "_s1", "y_s1");
+    check_reference("conv2d_wn", LayerShape::conv3x3(7, 4, 9, 8, 2), "_s2", "y_s2");
+}
+
+#[test]
+fn conv_transpose_matches_the_reference_vectors() {
+    check_reference("conv_transpose_wnub", LayerShape::conv_transpose(6, 5, 4, 5), "", "y");
+}
+
+fn random(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0).collect()
+}
+
+fn check_cpu(gpu: &Gpu, layers: &WnLayers, shape: LayerShape, act: Activation, rng: &mut Rng, accumulate: bool) {
+    let x = random(rng, shape.input_len());
+    let mut params = random(rng, shape.param_len());
+    // Gains of either sign and away from zero, like trained ones.
+    for g in &mut params[shape.gain_offset()..shape.bias_offset()] {
+        *g *= 2.0;
+    }
+    let d_y = random(rng, shape.output_len());
+    let prior = accumulate.then(|| random(rng, x.len()));
+    let out = run(gpu, layers, &shape, act, &x, &params, &d_y, prior.as_deref());
+    let want_y = layer_forward_cpu(&shape, act, &f64s(&x), &f64s(&params));
+    let want = layer_backward_cpu(&shape, act, &f64s(&x), &f64s(&params), &f64s(&d_y));
+    let mut want_dx = want.d_x.clone();
+    if let Some(p) = &prior {
+        want_dx.iter_mut().zip(p).for_each(|(a, &b)| *a += f64::from(b));
+    }
+    let what = format!("{shape:?} {act:?}");
+    assert_close(&format!("{what}: y"), &out.y, &f32s(&want_y), 1e-5, 1e-4);
+    assert_close(&format!("{what}: d_x"), &out.d_x, &f32s(&want_dx), 1e-4, 1e-3);
+    assert_close(&format!("{what}: d_params"), &out.d_params, &f32s(&want.d_params), 1e-4, 1e-3);
+}
+
+#[test]
+fn layers_match_the_cpu_reference_at_odd_sizes() {
+    let gpu = gpu();
+    let layers = WnLayers::new(&gpu).unwrap();
+    let mut rng = Rng::new(6);
+    for (cin, cout) in [(1, 1), (3, 7), (7, 3), (9, 17)] {
+        for (h, w) in [(1, 1), (1, 5), (7, 3), (9, 10), (17, 9)] {
+            for stride in [1, 2] {
+                check_cpu(&gpu, &layers, LayerShape::conv3x3(cin, cout, h, w, stride), LEAKY, &mut rng, false);
+            }
+            check_cpu(&gpu, &layers, LayerShape::conv_transpose(cin, cout, h, w), LEAKY, &mut rng, false);
+        }
+    }
+    // No activation, accumulation into d_x, and a weight gradient split into several chunks.
+    check_cpu(&gpu, &layers, LayerShape::conv3x3(5, 4, 37, 35, 1), Activation::None, &mut rng, true);
+    check_cpu(&gpu, &layers, LayerShape::conv_transpose(4, 3, 19, 21), Activation::None, &mut rng, true);
+    for (i, o) in [(1, 1), (3, 7), (243, 64), (300, 257), (7, 600)] {
+        check_cpu(&gpu, &layers, LayerShape::linear(i, o), LEAKY, &mut rng, false);
+    }
+    check_cpu(&gpu, &layers, LayerShape::linear(5, 9), Activation::None, &mut rng, true);
+}
+
+/// Loss `Σ d_y·y` of the CPU forward.
+fn loss(shape: &LayerShape, act: Activation, x: &[f64], params: &[f64], d_y: &[f64]) -> f64 {
+    layer_forward_cpu(shape, act, x, params).iter().zip(d_y).map(|(a, b)| a * b).sum()
+}
+
+#[test]
+fn adjoints_match_central_finite_differences() {
+    let gpu = gpu();
+    let layers = WnLayers::new(&gpu).unwrap();
+    let mut rng = Rng::new(61);
+    let shapes = [LayerShape::linear(6, 5), LayerShape::conv3x3(3, 4, 5, 6, 1), LayerShape::conv3x3(3, 2, 6, 5, 2), LayerShape::conv_transpose(3, 2, 3, 4)];
+    for shape in shapes {
+        let x = random(&mut rng, shape.input_len());
+        let params = random(&mut rng, shape.param_len());
+        let d_y = random(&mut rng, shape.output_len());
+        let (x64, p64, d64) = (f64s(&x), f64s(&params), f64s(&d_y));
+        let cpu = layer_backward_cpu(&shape, LEAKY, &x64, &p64, &d64);
+        let gpu_out = run(&gpu, &layers, &shape, LEAKY, &x, &params, &d_y, None);
+        let h = 1e-6;
+        // A pre-activation within h·(Lipschitz bound) of 0 makes the difference straddle the
+        // LeakyReLU kink; such entries are skipped and counted.
+        let mut straddles = 0;
+        let mut check = |what: &str, index: usize, fd: f64, cpu: f64, gpu: f32, kink: bool| {
+            if kink {
+                straddles += 1;
+                return;
+            }
+            assert!((cpu - fd).abs() <= 1e-6 + 1e-5 * fd.abs(), "{shape:?} {what}[{index}]: CPU adjoint {cpu}, finite difference {fd}");
+            assert!((f64::from(gpu) - fd).abs() <= 1e-4 + 1e-3 * fd.abs(), "{shape:?} {what}[{index}]: GPU adjoint {gpu}, finite difference {fd}");
+        };
+        let near_kink = |xs: &[f64], ps: &[f64]| {
+            let pre = engine::kernels::nn::cpu::preactivation_cpu(&shape, xs, ps);
+            pre.iter().any(|p| p.abs() < 1e-4)
+        };
+        for i in 0..x.len() {
+            let mut plus = x64.clone();
+            plus[i] += h;
+            let mut minus = x64.clone();
+            minus[i] -= h;
+            let fd = (loss(&shape, LEAKY, &plus, &p64, &d64) - loss(&shape, LEAKY, &minus, &p64, &d64)) / (2.0 * h);
+            check("d_x", i, fd, cpu.d_x[i], gpu_out.d_x[i], near_kink(&plus, &p64) || near_kink(&minus, &p64));
+        }
+        for i in 0..params.len() {
+            let mut plus = p64.clone();
+            plus[i] += h;
+            let mut minus = p64.clone();
+            minus[i] -= h;
+            let fd = (loss(&shape, LEAKY, &x64, &plus, &d64) - loss(&shape, LEAKY, &x64, &minus, &d64)) / (2.0 * h);
+            check("d_params", i, fd, cpu.d_params[i], gpu_out.d_params[i], near_kink(&x64, &plus) || near_kink(&x64, &minus));
+        }
+        assert!(straddles <= (x.len() + params.len()) / 10, "{shape:?}: {straddles} entries straddle the kink");
+    }
+}
+
+#[test]
+#[should_panic(expected = "every size must be positive")]
+fn zero_channels_panic() {
+    let _ = LayerShape::conv3x3(0, 4, 5, 5, 1);
+}
+
+#[test]
+#[should_panic(expected = "stride must be 1 or 2")]
+fn bad_stride_panics() {
+    let _ = LayerShape::conv3x3(2, 4, 5, 5, 3);
+}
+
+#[test]
+#[should_panic(expected = "overflow")]
+fn short_output_buffer_panics() {
+    let gpu = gpu();
+    let layers = WnLayers::new(&gpu).unwrap();
+    let shape = LayerShape::conv_transpose(2, 3, 4, 4);
+    let big = Buffer::<f32>::new(&gpu, shape.param_len() + shape.state_len() + shape.input_len(), MemoryKind::DeviceLocal, "big").unwrap();
+    let small = Buffer::<f32>::new(&gpu, shape.output_len() - 1, MemoryKind::DeviceLocal, "short y").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    layers.record_forward(&mut rec, &shape, LEAKY, &Forward { x: at(&big, 0), y: at(&small, 0), params: at(&big, 0), state: at(&big, 0) });
+}

@@ -12,7 +12,7 @@
 //! buffer ([`LayerShape::param_len`]); gradients use the same layout in a gradient buffer.
 //!
 //! Modules: [`layer`] (the GPU kernels), [`cpu`] (float64 references), [`resize`] (bilinear
-//! resize), [`init`] (seeded initialization), [`stack`] (decoders declared as data),
+//! resize), [`init`] (seeded initialization), [`stack`] (decoders declared as data) and [`stack_cpu`] (its float64 reference),
 //! [`sq_error`] (a squared-error gradient for tests).
 
 pub mod cpu;
@@ -21,6 +21,7 @@ pub mod layer;
 pub mod resize;
 pub mod sq_error;
 pub mod stack;
+pub mod stack_cpu;
 
 use crate::push_constants;
 

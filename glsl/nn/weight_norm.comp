@@ -4,8 +4,8 @@
 // subgroup operations, so any subgroup size works). WnState layout: see nn_params.glsl.
 // v element e belongs to output channel o(e) = (e / weight_stride_out) % out_channels; the
 // elements of channel o are e = o*so + (j / kk)*si + j % kk for j < count / out_channels.
-// WN_PASS 1: NORM_PARTS partial sums of v^2.            (grid: NORM_PARTS)
-// WN_PASS 2: ||v||^2 and scale[o] = g[o]/||v||.        (grid: 1)
+// WN_PASS 1: `chunks` (<= NORM_PARTS) partial sums of v^2.   (grid: chunks)
+// WN_PASS 2: ||v||^2 (sum of the chunks partials) and scale[o] = g[o]/||v||.   (grid: 1)
 // WN_PASS 3: G = sum over chunks of Partials, stored back in chunk 0; d_g[o] = sum G v / ||v||.
 //            (grid: out_channels)
 // WN_PASS 4: d_v = scale[o] G - v S / ||v||^2, S = sum_o g[o] d_g[o].  (grid: count / 256)
@@ -60,7 +60,7 @@ void main() {
     uint kk = pc.ksize * pc.ksize;
 #if WN_PASS == 1
     float acc = 0.0;
-    for (uint e = gl_WorkGroupID.x * LOCAL_SIZE_X + lid; e < pc.count; e += NORM_PARTS * LOCAL_SIZE_X) {
+    for (uint e = gl_WorkGroupID.x * LOCAL_SIZE_X + lid; e < pc.count; e += pc.chunks * LOCAL_SIZE_X) {
         float v = param_values[pc.weight_offset + e];
         acc += v * v;
     }
@@ -70,7 +70,7 @@ void main() {
     }
 #elif WN_PASS == 2
     float acc = 0.0;
-    for (uint p = lid; p < NORM_PARTS; p += LOCAL_SIZE_X) {
+    for (uint p = lid; p < pc.chunks; p += LOCAL_SIZE_X) {
         acc += wn_state[pc.state_offset + 1u + pc.out_channels + p];
     }
     float norm2 = workgroup_sum(acc);

@@ -1,7 +1,7 @@
 //! GPU kernels of the weight-normalized layers ([`super::LayerShape`]), recorded into a
 //! caller's [`Recorder`].
 //!
-//! - Forward ([`WnLayers::record_forward`], 3 dispatches): `‖v‖²` by 256 partial sums and a
+//! - Forward ([`WnLayers::record_forward`], 3 dispatches): `‖v‖²` by ≤ 256 partial sums and a
 //!   final pass that also writes `scale[o] = g[o]/‖v‖` into the layer's weight-norm *state*
 //!   ([`super::LayerShape::state_len`] floats the caller keeps until the backward pass); then
 //!   the layer itself — a matrix–vector product for linear, a shared-memory tiled direct
@@ -138,6 +138,11 @@ pub fn wgrad_chunks(shape: &LayerShape) -> usize {
     tiles.div_ceil(TILES_PER_CHUNK).min((MAX_PARTIAL_FLOATS / shape.weight_len()).max(1)).min(65_535)
 }
 
+/// Workgroups of the `‖v‖²` partial pass: one per 256·16 elements, at most [`NORM_PARTS`].
+fn norm_parts(shape: &LayerShape) -> usize {
+    shape.weight_len().div_ceil(WORKGROUP * 16).clamp(1, NORM_PARTS)
+}
+
 /// The layer kernels.
 #[derive(Debug, Clone)]
 pub struct WnLayers {
@@ -216,8 +221,10 @@ impl WnLayers {
         p.state_offset = io.state.check(shape.state_len(), "weight-norm state");
         p.flags = FLAG_ACTIVATE | if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED };
         let (params_buf, state) = (io.params.buffer, io.state.buffer);
-        rec.dispatch(&self.norm_partial, &[bind("Params", params_buf), bind("WnState", state)], &p, NORM_PARTS as u32);
-        rec.dispatch(&self.norm_final, &[bind("Params", params_buf), bind("WnState", state)], &p, 1);
+        let mut norm = p;
+        norm.chunks = norm_parts(&shape) as u32;
+        rec.dispatch(&self.norm_partial, &[bind("Params", params_buf), bind("WnState", state)], &norm, norm.chunks);
+        rec.dispatch(&self.norm_final, &[bind("Params", params_buf), bind("WnState", state)], &norm, 1);
         if shape.kind == LayerKind::Linear {
             let binds = [bind("In", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
             rec.dispatch(&self.linear_forward, &binds, &p, groups_for(shape.out_channels, WORKGROUP));

@@ -1,0 +1,71 @@
+//! Decoder benchmarks: forward and backward of every layer of the paper-size decoders
+//! (Exp2Code, D_g and D_a at R = 512; `ModelConfig::tiny()` in smoke mode) and of each whole
+//! stack, from the per-layer GPU timestamp scopes of `Stack::record_forward/backward`.
+//!
+//! FLOP counts: forward `2·MACs`, `MACs = Cout·OH·OW·Cin·taps` (taps 9 for the 3×3 conv,
+//! 4 for the stride-2 4×4 transposed conv, whose outputs each see one stride phase, 1 for
+//! linear); backward `4·MACs` (input adjoint + weight gradient; the bias, weight-norm and
+//! LeakyReLU terms are lower order and not counted).
+//!
+//! `cargo bench -p texavatars-benches --bench nn` → `target/bench/nn.json`.
+
+use std::collections::BTreeMap;
+
+use engine::kernels::nn::stack::{ModelConfig, Stack, StackSpec};
+use engine::{Context, SplitMix64};
+use serde_json::json;
+use texavatars_benches::{device_json, full_run, write_report, Stats};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let full = full_run();
+    let ctx = Context::headless()?;
+    let (warmup, reps) = if full { (1, 3) } else { (0, 1) };
+    let cfg = if full { ModelConfig::paper(512) } else { ModelConfig::tiny() };
+    println!("device: {}; R = {}", ctx.caps().device_name, cfg.r);
+    let mut results = Vec::new();
+    for (stack_name, spec) in [("exp2code", StackSpec::exp2code(&cfg)), ("geometry", StackSpec::geometry_decoder(&cfg)), ("appearance", StackSpec::appearance_decoder(&cfg))] {
+        let stack = Stack::new(&ctx, spec)?;
+        stack.upload_params(&ctx, &stack.spec().initial_params(5))?;
+        let mut rng = SplitMix64::new(2);
+        for i in stack.spec().inputs() {
+            let t = &stack.spec().tensors[i];
+            ctx.upload(stack.tensor(&t.name), 0, &(0..t.len()).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>())?;
+        }
+        for o in stack.spec().outputs() {
+            let t = &stack.spec().tensors[o];
+            ctx.upload(stack.tensor_grad(&t.name), 0, &(0..t.len()).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>())?;
+        }
+        let mut samples: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        for rep in 0..warmup + reps {
+            let mut rec = ctx.recorder()?;
+            rec.scope("forward", |rec| stack.record_forward(rec));
+            rec.scope("backward", |rec| stack.record_backward(rec));
+            let scopes = ctx.submit(rec)?.wait()?;
+            if rep >= warmup {
+                for s in scopes {
+                    samples.entry(s.label.to_string()).or_default().push(s.end_ns - s.start_ns);
+                }
+            }
+        }
+        let total_macs: usize = stack.spec().layers.iter().map(|l| l.shape.forward_macs()).sum();
+        let mut report = |label: &str, what: &str, flops: f64| {
+            let stats = Stats::of(&samples[label]);
+            let gflops = flops / stats.median;
+            println!("{stack_name:>10} {label:<28} {what:<26} median {:>10.3} ms  min {:>10.3}  max {:>10.3}  {gflops:>7.2} GFLOP/s", stats.median / 1e6, stats.min / 1e6, stats.max / 1e6);
+            results.push(json!({ "stack": stack_name, "scope": label, "layer": what, "gpu_ms": stats.json(1e-6), "gflop": flops / 1e9, "gflop_per_s": gflops }));
+        };
+        for l in &stack.spec().layers {
+            let s = l.shape;
+            let what = format!("{:?} {}→{} {}²", s.kind, s.in_channels, s.out_channels, s.height).replace("Conv3x3 { stride: ", "conv3x3/s").replace(" }", "").replace("ConvTranspose4x4", "convT4x4");
+            let macs = s.forward_macs() as f64;
+            report(&l.name, &what, 2.0 * macs);
+            report(&format!("{}.backward", l.name), &what, 4.0 * macs);
+        }
+        report("forward", "whole stack", 2.0 * total_macs as f64);
+        report("backward", "whole stack", 4.0 * total_macs as f64);
+    }
+    let report = json!({ "bench": "nn", "full_run": full, "r": cfg.r, "device": device_json(&ctx), "flops": "forward 2·Cout·OH·OW·Cin·taps, backward twice that", "kernels": results });
+    let path = write_report(if full { "nn" } else { "nn-smoke" }, &report)?;
+    println!("report: {}", path.display());
+    Ok(())
+}

@@ -83,7 +83,7 @@ void main() {
                     value *= leaky_derivative(in_act[pc.act_offset + at]);
                 }
                 if ((pc.flags & FLAG_SCALE_IN) != 0u) {
-                    value *= wn_state[pc.state_offset + 1u + ic];
+                    value *= wn_state[pc.state_offset + STATE_SCALE + ic];
                 }
             }
             tile_in[(icl * PMAX + uint(yy)) * PMAX + uint(xx)] = value;
@@ -149,7 +149,7 @@ void main() {
         uint at = (oc * pc.out_height + uint(oy)) * pc.out_width + uint(ox);
         float value = acc[o];
         if ((pc.flags & FLAG_SCALE_IN) == 0u) {
-            value *= wn_state[pc.state_offset + 1u + oc];
+            value *= wn_state[pc.state_offset + STATE_SCALE + oc];
         }
         if ((pc.flags & FLAG_BIAS_TIED) != 0u) {
             value += param_values[pc.bias_offset + oc];

@@ -44,9 +44,11 @@ const uint FLAG_SCALE_IN = 16u;
 // Apply LeakyReLU(slope) to the output (slope 1 is the identity).
 const uint FLAG_ACTIVATE = 32u;
 
-// WnState layout per layer at state_offset: [0] ‖v‖², [1, 1 + C_out) g[o]/‖v‖, then
-// NORM_PARTS partial sums of squares.
-const uint NORM_PARTS = 256u;
+// WnState layout per layer at state_offset: [0] ‖v‖², [1] S = sum_o g[o] d_g[o] (backward),
+// [2, 2 + C_out) scale g[o]/‖v‖, then up to NORM_PARTS partial sums of squares.
+const uint STATE_NORM2 = 0u;
+const uint STATE_GRAD_DOT = 1u;
+const uint STATE_SCALE = 2u;
 
 float leaky_derivative(float y) {
     return y > 0.0 ? 1.0 : pc.slope;

@@ -8,7 +8,8 @@
 // WN_PASS 2: ||v||^2 (sum of the chunks partials) and scale[o] = g[o]/||v||.   (grid: 1)
 // WN_PASS 3: G = sum over chunks of Partials, stored back in chunk 0; d_g[o] = sum G v / ||v||.
 //            (grid: out_channels)
-// WN_PASS 4: d_v = scale[o] G - v S / ||v||^2, S = sum_o g[o] d_g[o].  (grid: count / 256)
+// WN_PASS 6: S = sum_o g[o] d_g[o] into WnState.      (grid: 1)
+// WN_PASS 4: d_v = scale[o] G - v S / ||v||^2.         (grid: count / 256)
 // WN_PASS 5: d_bias = sum over pixels of dpre (tied, grid: out_channels) or dpre itself
 //            (untied, grid: count / 256), dpre = d_y * LeakyReLU'(y).
 #define LOCAL_SIZE_X 256u
@@ -30,7 +31,11 @@ layout(binding = 3) writeonly buffer Grads { float grads[]; };
 layout(binding = 0) readonly buffer Params { float param_values[]; };
 layout(binding = 1) readonly buffer WnState { float wn_state[]; };
 layout(binding = 2) readonly buffer Partials { float partials[]; };
-layout(binding = 3) buffer Grads { float grads[]; };
+layout(binding = 3) writeonly buffer Grads { float grads[]; };
+#elif WN_PASS == 6
+layout(binding = 0) readonly buffer Params { float param_values[]; };
+layout(binding = 1) buffer WnState { float wn_state[]; };
+layout(binding = 2) readonly buffer Grads { float grads[]; };
 #else
 layout(binding = 0) readonly buffer In { float d_y[]; };
 layout(binding = 1) readonly buffer InAct { float y_values[]; };
@@ -66,20 +71,20 @@ void main() {
     }
     float total = workgroup_sum(acc);
     if (lid == 0u) {
-        wn_state[pc.state_offset + 1u + pc.out_channels + gl_WorkGroupID.x] = total;
+        wn_state[pc.state_offset + STATE_SCALE + pc.out_channels + gl_WorkGroupID.x] = total;
     }
 #elif WN_PASS == 2
     float acc = 0.0;
     for (uint p = lid; p < pc.chunks; p += LOCAL_SIZE_X) {
-        acc += wn_state[pc.state_offset + 1u + pc.out_channels + p];
+        acc += wn_state[pc.state_offset + STATE_SCALE + pc.out_channels + p];
     }
     float norm2 = workgroup_sum(acc);
     float inv_norm = inversesqrt(norm2);
     for (uint o = lid; o < pc.out_channels; o += LOCAL_SIZE_X) {
-        wn_state[pc.state_offset + 1u + o] = param_values[pc.gain_offset + o] * inv_norm;
+        wn_state[pc.state_offset + STATE_SCALE + o] = param_values[pc.gain_offset + o] * inv_norm;
     }
     if (lid == 0u) {
-        wn_state[pc.state_offset] = norm2;
+        wn_state[pc.state_offset + STATE_NORM2] = norm2;
     }
 #elif WN_PASS == 3
     uint o = gl_WorkGroupID.x;
@@ -96,19 +101,24 @@ void main() {
     }
     float total = workgroup_sum(acc);
     if (lid == 0u) {
-        grads[pc.gain_offset + o] = total * inversesqrt(wn_state[pc.state_offset]);
+        grads[pc.gain_offset + o] = total * inversesqrt(wn_state[pc.state_offset + STATE_NORM2]);
     }
-#elif WN_PASS == 4
+#elif WN_PASS == 6
     float acc = 0.0;
     for (uint o = lid; o < pc.out_channels; o += LOCAL_SIZE_X) {
         acc += param_values[pc.gain_offset + o] * grads[pc.gain_offset + o];
     }
-    float s_total = workgroup_sum(acc);
+    float total = workgroup_sum(acc);
+    if (lid == 0u) {
+        wn_state[pc.state_offset + STATE_GRAD_DOT] = total;
+    }
+#elif WN_PASS == 4
+    float s_total = wn_state[pc.state_offset + STATE_GRAD_DOT];
     uint e = linear_invocation_id();
     if (e < pc.count) {
         uint o = (e / pc.weight_stride_out) % pc.out_channels;
-        float norm2 = wn_state[pc.state_offset];
-        grads[pc.weight_offset + e] = wn_state[pc.state_offset + 1u + o] * partials[e] - param_values[pc.weight_offset + e] * s_total / norm2;
+        float norm2 = wn_state[pc.state_offset + STATE_NORM2];
+        grads[pc.weight_offset + e] = wn_state[pc.state_offset + STATE_SCALE + o] * partials[e] - param_values[pc.weight_offset + e] * s_total / norm2;
     }
 #else
     if ((pc.flags & FLAG_BIAS_UNTIED) != 0u) {

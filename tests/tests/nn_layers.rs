@@ -150,7 +150,7 @@ fn layers_match_the_cpu_reference_at_odd_sizes() {
     // No activation, accumulation into d_x, and a weight gradient split into several chunks.
     check_cpu(&gpu, &layers, LayerShape::conv3x3(5, 4, 37, 35, 1), Activation::None, &mut rng, true);
     check_cpu(&gpu, &layers, LayerShape::conv_transpose(4, 3, 19, 21), Activation::None, &mut rng, true);
-    for (i, o) in [(1, 1), (3, 7), (243, 64), (300, 257), (7, 600)] {
+    for (i, o) in [(1, 1), (3, 7), (243, 64), (300, 257), (7, 600), (70, 1100)] {
         check_cpu(&gpu, &layers, LayerShape::linear(i, o), LEAKY, &mut rng, false);
     }
     check_cpu(&gpu, &layers, LayerShape::linear(5, 9), Activation::None, &mut rng, true);

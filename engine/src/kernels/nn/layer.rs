@@ -6,13 +6,15 @@
 //!   ([`super::LayerShape::state_len`] floats the caller keeps until the backward pass); then
 //!   the layer itself — a matrix–vector product for linear, a shared-memory tiled direct
 //!   convolution (8×8 pixels × 8 output channels per workgroup, input channels in blocks of 8)
-//!   for both convolutions.
-//! - Backward ([`WnLayers::record_backward`], 5 dispatches, 4 without `d_x`): the LeakyReLU
+//!   for both convolutions. Linear: 32 rows per workgroup, 8 invocations per row.
+//! - Backward ([`WnLayers::record_backward`], 6 dispatches (7 for linear), 5 without `d_x`):
+//!   the LeakyReLU
 //!   derivative is read from `y` inside each pass (no `dpre` buffer). The bias gradient; the
 //!   ordinary weight gradient `G` as partial sums over chunks of 8×8 output tiles into caller
 //!   scratch ([`WnLayers::scratch_requirements`]) — no atomics, so every gradient is
 //!   deterministic; `d_g[o] = Σ G·v/‖v‖` (chunks summed there); `d_v = scale[o]·G − v·S/‖v‖²`
-//!   with `S = Σ_o g[o]·d_g[o]`; `d_x` by the same tiled gather kernel run as the adjoint map,
+//!   with `S = Σ_o g[o]·d_g[o]` (one small pass); `d_x` by the same tiled gather kernel run as
+//!   the adjoint map — for linear, partial sums over chunks of ≤ 512 outputs then a reduce —
 //!   written or (fan-out) accumulated.
 //! - Gradients of `v`, `g`, `b` are *written* (each parameter is used once per pass) at the
 //!   layer's offsets of the gradient buffer, in the parameters' layout.
@@ -45,7 +47,10 @@ pub static NN_CONV_WGRAD: KernelDecl = KernelDecl { name: "nn_conv_wgrad", spirv
 pub static NN_LINEAR_FORWARD: KernelDecl = KernelDecl { name: "nn_linear_forward", spirv: include_spirv!("nn_linear_forward"), bindings: &[IN, PARAMS, STATE_R, b("Out", Access::Write)] };
 /// Linear input adjoint.
 pub static NN_LINEAR_BACKWARD_INPUT: KernelDecl =
-    KernelDecl { name: "nn_linear_backward_input", spirv: include_spirv!("nn_linear_backward_input"), bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Out", Access::ReadWrite)] };
+    KernelDecl { name: "nn_linear_backward_input", spirv: include_spirv!("nn_linear_backward_input"), bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Partials", Access::Write)] };
+/// Linear input adjoint, sum over output chunks.
+pub static NN_LINEAR_BACKWARD_REDUCE: KernelDecl =
+    KernelDecl { name: "nn_linear_backward_reduce", spirv: include_spirv!("nn_linear_backward_reduce"), bindings: &[b("Partials", Access::Read), b("Out", Access::ReadWrite)] };
 /// Linear weight gradient (outer product).
 pub static NN_LINEAR_WGRAD: KernelDecl = KernelDecl { name: "nn_linear_wgrad", spirv: include_spirv!("nn_linear_wgrad"), bindings: &[IN, IN_ACT, X, b("Partials", Access::Write)] };
 /// `‖v‖²` partial sums.
@@ -55,9 +60,11 @@ pub static NN_WN_NORM_FINAL: KernelDecl = KernelDecl { name: "nn_wn_norm_final",
 /// Gain gradient (sums the weight-gradient chunks).
 pub static NN_WN_GRAD_GAIN: KernelDecl =
     KernelDecl { name: "nn_wn_grad_gain", spirv: include_spirv!("nn_wn_grad_gain"), bindings: &[PARAMS, STATE_R, b("Partials", Access::ReadWrite), b("Grads", Access::Write)] };
+/// `S = Σ_o g[o]·d_g[o]`.
+pub static NN_WN_GRAD_DOT: KernelDecl = KernelDecl { name: "nn_wn_grad_dot", spirv: include_spirv!("nn_wn_grad_dot"), bindings: &[PARAMS, b("WnState", Access::ReadWrite), b("Grads", Access::Read)] };
 /// Direction (`v`) gradient.
 pub static NN_WN_GRAD_WEIGHT: KernelDecl =
-    KernelDecl { name: "nn_wn_grad_weight", spirv: include_spirv!("nn_wn_grad_weight"), bindings: &[PARAMS, STATE_R, b("Partials", Access::Read), b("Grads", Access::ReadWrite)] };
+    KernelDecl { name: "nn_wn_grad_weight", spirv: include_spirv!("nn_wn_grad_weight"), bindings: &[PARAMS, STATE_R, b("Partials", Access::Read), b("Grads", Access::Write)] };
 /// Bias gradient (tied or untied).
 pub static NN_BIAS_GRAD: KernelDecl = KernelDecl { name: "nn_bias_grad", spirv: include_spirv!("nn_bias_grad"), bindings: &[IN, IN_ACT, b("Grads", Access::Write)] };
 
@@ -66,6 +73,10 @@ pub const CONV_TILE: usize = 8;
 /// Output (and input) channels per conv workgroup.
 pub const CONV_CHANNEL_BLOCK: usize = 8;
 const WORKGROUP: usize = 256;
+/// Output rows per workgroup of the linear forward pass.
+const LINEAR_ROWS_PER_GROUP: usize = 32;
+/// Inputs per workgroup of the linear input adjoint.
+const LINEAR_INPUTS_PER_GROUP: usize = 64;
 /// Cap on the weight-gradient partials (floats) one layer may ask for.
 const MAX_PARTIAL_FLOATS: usize = 1 << 22;
 /// Output tiles each weight-gradient chunk covers at least.
@@ -138,6 +149,11 @@ pub fn wgrad_chunks(shape: &LayerShape) -> usize {
     tiles.div_ceil(TILES_PER_CHUNK).min((MAX_PARTIAL_FLOATS / shape.weight_len()).max(1)).min(65_535)
 }
 
+/// Output chunks of the linear input adjoint (partial sums per chunk, then a reduce pass).
+pub fn linear_input_chunks(shape: &LayerShape) -> usize {
+    shape.out_channels.div_ceil(512).clamp(1, 256)
+}
+
 /// Workgroups of the `‖v‖²` partial pass: one per 256·16 elements, at most [`NORM_PARTS`].
 fn norm_parts(shape: &LayerShape) -> usize {
     shape.weight_len().div_ceil(WORKGROUP * 16).clamp(1, NORM_PARTS)
@@ -150,10 +166,12 @@ pub struct WnLayers {
     wgrad: Kernel<NnParams>,
     linear_forward: Kernel<NnParams>,
     linear_backward: Kernel<NnParams>,
+    linear_reduce: Kernel<NnParams>,
     linear_wgrad: Kernel<NnParams>,
     norm_partial: Kernel<NnParams>,
     norm_final: Kernel<NnParams>,
     grad_gain: Kernel<NnParams>,
+    grad_dot: Kernel<NnParams>,
     grad_weight: Kernel<NnParams>,
     bias_grad: Kernel<NnParams>,
 }
@@ -193,19 +211,22 @@ impl WnLayers {
             wgrad: Kernel::new(ctx, &NN_CONV_WGRAD)?,
             linear_forward: Kernel::new(ctx, &NN_LINEAR_FORWARD)?,
             linear_backward: Kernel::new(ctx, &NN_LINEAR_BACKWARD_INPUT)?,
+            linear_reduce: Kernel::new(ctx, &NN_LINEAR_BACKWARD_REDUCE)?,
             linear_wgrad: Kernel::new(ctx, &NN_LINEAR_WGRAD)?,
             norm_partial: Kernel::new(ctx, &NN_WN_NORM_PARTIAL)?,
             norm_final: Kernel::new(ctx, &NN_WN_NORM_FINAL)?,
             grad_gain: Kernel::new(ctx, &NN_WN_GRAD_GAIN)?,
+            grad_dot: Kernel::new(ctx, &NN_WN_GRAD_DOT)?,
             grad_weight: Kernel::new(ctx, &NN_WN_GRAD_WEIGHT)?,
             bias_grad: Kernel::new(ctx, &NN_BIAS_GRAD)?,
         })
     }
 
-    /// Scratch floats [`WnLayers::record_backward`] needs for `shape` (the weight-gradient
-    /// partials).
+    /// Scratch floats [`WnLayers::record_backward`] needs for `shape`: the weight-gradient
+    /// partials, reused afterwards by the linear input adjoint's partials.
     pub fn scratch_requirements(shape: &LayerShape) -> usize {
-        wgrad_chunks(shape) * shape.weight_len()
+        let input = if shape.kind == LayerKind::Linear { linear_input_chunks(shape) * shape.in_channels } else { 0 };
+        (wgrad_chunks(shape) * shape.weight_len()).max(input)
     }
 
     /// Records the forward pass `y = act(conv_or_linear(x; g·v/‖v‖) + b)`.
@@ -227,7 +248,7 @@ impl WnLayers {
         rec.dispatch(&self.norm_final, &[bind("Params", params_buf), bind("WnState", state)], &norm, 1);
         if shape.kind == LayerKind::Linear {
             let binds = [bind("In", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
-            rec.dispatch(&self.linear_forward, &binds, &p, groups_for(shape.out_channels, WORKGROUP));
+            rec.dispatch(&self.linear_forward, &binds, &p, groups_for(shape.out_channels, LINEAR_ROWS_PER_GROUP));
         } else {
             let binds = [bind("In", io.x.buffer), bind("InAct", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
             rec.dispatch_grid(&self.gather, &binds, &p, conv_grid(shape.out_channels, shape.out_height(), shape.out_width()));
@@ -269,6 +290,7 @@ impl WnLayers {
         }
         let wn_binds = [bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch), bind("Grads", grads_buf)];
         rec.dispatch(&self.grad_gain, &wn_binds, &p, as_u32(shape.out_channels, "out channels"));
+        rec.dispatch(&self.grad_dot, &[bind("Params", params_buf), bind("WnState", state), bind("Grads", grads_buf)], &p, 1);
         rec.dispatch(&self.grad_weight, &wn_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
 
         let Some(d_x) = io.d_x else { return };
@@ -276,8 +298,13 @@ impl WnLayers {
         q.out_offset = d_x.check(shape.input_len(), "d_x");
         q.flags = FLAG_INPUT_GRAD | FLAG_SCALE_IN | if io.accumulate_d_x { FLAG_ACCUMULATE } else { 0 };
         if shape.kind == LayerKind::Linear {
-            let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", d_x.buffer)];
-            rec.dispatch(&self.linear_backward, &binds, &q, groups_for(shape.in_channels, WORKGROUP));
+            // Partials per output chunk reuse the scratch: the weight-gradient passes that read
+            // it are ordered before by the recorder's barrier.
+            let chunks = linear_input_chunks(&shape);
+            q.chunks = chunks as u32;
+            let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch)];
+            rec.dispatch_grid(&self.linear_backward, &binds, &q, [as_u32(shape.in_channels.div_ceil(LINEAR_INPUTS_PER_GROUP), "linear input blocks"), chunks as u32, 1]);
+            rec.dispatch(&self.linear_reduce, &[bind("Partials", scratch), bind("Out", d_x.buffer)], &q, groups_for(shape.in_channels, WORKGROUP));
             return;
         }
         // The adjoint is the gather kernel with the roles of the two sides swapped: its input is

@@ -230,9 +230,9 @@ impl LayerShape {
         self.weight_len() + self.out_channels + self.bias_len()
     }
 
-    /// Floats of weight-norm state (`‖v‖²`, per-channel scale, norm partials).
+    /// Floats of weight-norm state (`‖v‖²`, `Σ g·d_g`, per-channel scale, norm partials).
     pub fn state_len(&self) -> usize {
-        1 + self.out_channels + NORM_PARTS
+        2 + self.out_channels + NORM_PARTS
     }
 
     /// Multiply–adds of the forward pass (`Cout·OH·OW·Cin·taps`, taps = `k²` for conv and

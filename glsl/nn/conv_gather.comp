@@ -104,30 +104,12 @@ void main() {
         if (pixel) {
             uint icn = min(uint(ICB), pc.in_channels - ic0);
             for (uint icl = 0u; icl < icn; ++icl) {
-                for (int ky = 0; ky < k; ++ky) {
-                    int yy;
-                    if (transposed) {
-                        int t = oy + pad - ky;
-                        int q = floor_div(t, s);
-                        if (q * s != t) {
-                            continue;
-                        }
-                        yy = q - py0;
-                    } else {
-                        yy = ly * s + ky;
-                    }
-                    for (int kx = 0; kx < k; ++kx) {
-                        int xx;
-                        if (transposed) {
-                            int t = ox + pad - kx;
-                            int q = floor_div(t, s);
-                            if (q * s != t) {
-                                continue;
-                            }
-                            xx = q - px0;
-                        } else {
-                            xx = lx * s + kx;
-                        }
+                // Transposed: only taps with ky = (oy + pad) mod s divide exactly (one stride
+                // phase), so the loops start there and step by s.
+                for (int ky = transposed ? (oy + pad) % s : 0; ky < k; ky += transposed ? s : 1) {
+                    int yy = transposed ? (oy + pad - ky) / s - py0 : ly * s + ky;
+                    for (int kx = transposed ? (ox + pad) % s : 0; kx < k; kx += transposed ? s : 1) {
+                        int xx = transposed ? (ox + pad - kx) / s - px0 : lx * s + kx;
                         float value = tile_in[(icl * PMAX + uint(yy)) * PMAX + uint(xx)];
                         uint tap = uint(ky * k + kx);
                         for (uint o = 0u; o < OCB; ++o) {

@@ -94,30 +94,13 @@ void main() {
             }
             int ly = p / TILE;
             int lx = p % TILE;
-            for (int ky = 0; ky < k; ++ky) {
-                int yy;
-                if (transposed) {
-                    int t = ty0 + ly + pad - ky;
-                    int q = floor_div(t, s);
-                    if (q * s != t) {
-                        continue;
-                    }
-                    yy = q - py0;
-                } else {
-                    yy = ly * s + ky;
-                }
-                for (int kx = 0; kx < k; ++kx) {
-                    int xx;
-                    if (transposed) {
-                        int t = tx0 + lx + pad - kx;
-                        int q = floor_div(t, s);
-                        if (q * s != t) {
-                            continue;
-                        }
-                        xx = q - px0;
-                    } else {
-                        xx = lx * s + kx;
-                    }
+            int oy = ty0 + ly;
+            int ox = tx0 + lx;
+            // Transposed: only the stride phase ky = (oy + pad) mod s divides exactly.
+            for (int ky = transposed ? (oy + pad) % s : 0; ky < k; ky += transposed ? s : 1) {
+                int yy = transposed ? (oy + pad - ky) / s - py0 : ly * s + ky;
+                for (int kx = transposed ? (ox + pad) % s : 0; kx < k; kx += transposed ? s : 1) {
+                    int xx = transposed ? (ox + pad - kx) / s - px0 : lx * s + kx;
                     acc[ky * k + kx] += d * tile_in[(icl * PMAX + uint(yy)) * PMAX + uint(xx)];
                 }
             }

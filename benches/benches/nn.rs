@@ -11,7 +11,8 @@
 
 use std::collections::BTreeMap;
 
-use engine::kernels::nn::stack::{ModelConfig, Stack, StackSpec};
+use engine::kernels::nn::presets::ModelConfig;
+use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::{Context, SplitMix64};
 use serde_json::json;
 use texavatars_benches::{device_json, full_run, write_report, Stats};
@@ -19,7 +20,10 @@ use texavatars_benches::{device_json, full_run, write_report, Stats};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let full = full_run();
     let ctx = Context::headless()?;
-    let (warmup, reps) = if full { (1, 3) } else { (0, 1) };
+    // NN_BENCH_REPS overrides the timed repetitions (one untimed warm-up precedes them in
+    // full mode): a CPU driver spends seconds per repetition at R = 512.
+    let reps = std::env::var("NN_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 3 } else { 1 });
+    let warmup = usize::from(full);
     let cfg = if full { ModelConfig::paper(512) } else { ModelConfig::tiny() };
     println!("device: {}; R = {}", ctx.caps().device_name, cfg.r);
     let mut results = Vec::new();

@@ -5,7 +5,8 @@
 
 use engine::kernels::nn::init::init_layer;
 use engine::kernels::nn::sq_error::SqError;
-use engine::kernels::nn::stack::{ModelConfig, Stack, StackSpec};
+use engine::kernels::nn::presets::ModelConfig;
+use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::nn::stack_cpu::{stack_backward_cpu, stack_forward_cpu};
 use engine::kernels::nn::{Activation, LayerKind, LayerShape, LEAKY_SLOPE};
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};

@@ -8,8 +8,7 @@
 //!   convolution (8×8 pixels × 8 output channels per workgroup, input channels in blocks of 8)
 //!   for both convolutions. Linear: 32 rows per workgroup, 8 invocations per row.
 //! - Backward ([`WnLayers::record_backward`], 6 dispatches (7 for linear), 5 without `d_x`):
-//!   the LeakyReLU
-//!   derivative is read from `y` inside each pass (no `dpre` buffer). The bias gradient; the
+//!   the LeakyReLU derivative is read from `y` inside each pass (no `dpre` buffer). The bias gradient; the
 //!   ordinary weight gradient `G` as partial sums over chunks of 8×8 output tiles into caller
 //!   scratch ([`WnLayers::scratch_requirements`]) — no atomics, so every gradient is
 //!   deterministic; `d_g[o] = Σ G·v/‖v‖` (chunks summed there); `d_v = scale[o]·G − v·S/‖v‖²`

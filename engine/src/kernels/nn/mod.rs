@@ -12,12 +12,14 @@
 //! buffer ([`LayerShape::param_len`]); gradients use the same layout in a gradient buffer.
 //!
 //! Modules: [`layer`] (the GPU kernels), [`cpu`] (float64 references), [`resize`] (bilinear
-//! resize), [`init`] (seeded initialization), [`stack`] (decoders declared as data) and [`stack_cpu`] (its float64 reference),
+//! resize), [`init`] (seeded initialization), [`stack`] (decoders declared as data),
+//! [`presets`] (the paper's stacks), [`stack_cpu`] (the stack's float64 reference),
 //! [`sq_error`] (a squared-error gradient for tests).
 
 pub mod cpu;
 pub mod init;
 pub mod layer;
+pub mod presets;
 pub mod resize;
 pub mod sq_error;
 pub mod stack;

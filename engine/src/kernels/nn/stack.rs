@@ -15,8 +15,7 @@
 //! Checked at construction (panics, caller bugs): names unique and known, shapes consistent,
 //! each tensor channel written by at most one layer, layers in dependency order, and every
 //! channel of a non-output tensor read by some layer (so no gradient is left unwritten).
-//! The paper's models: [`ModelConfig`] and [`StackSpec::texavatars`] (Exp2Code + `D_g` +
-//! `D_a`), or each part alone.
+//! The paper's models are built in [`super::presets`].
 
 use std::ops::Range;
 
@@ -28,7 +27,7 @@ use crate::{Context, Result};
 
 use super::init::init_layer;
 use super::layer::{at, Backward, Forward, WnLayers};
-use super::{Activation, LayerKind, LayerShape, LEAKY_SLOPE};
+use super::{Activation, LayerKind, LayerShape};
 
 /// An activation tensor.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -92,97 +91,6 @@ pub struct StackSpec {
     pub groups: Vec<GroupSpec>,
 }
 
-/// Sizes of the TexAvatars model (DESIGN §7); `paper()` and a `tiny()` test preset.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ModelConfig {
-    /// Texel map side `R` (a power-of-two multiple of the concat size).
-    pub r: usize,
-    /// Code length (ψ 100 + θ 15 + η 128 = 243).
-    pub code_len: usize,
-    /// Exp2Code output `[C][S][S]`: channels.
-    pub feature_channels: usize,
-    /// Exp2Code output side `S` (8).
-    pub feature_size: usize,
-    /// `D_g` widths after the feature map (top ones dropped at smaller R).
-    pub geometry_widths: Vec<usize>,
-    /// `D_g` output channels (11).
-    pub geometry_out: usize,
-    /// `D_a` transposed convs before the concat (each doubles the side).
-    pub appearance_up: Vec<usize>,
-    /// View-embedding conv widths (two stride-2 3×3 convs from the 6-channel Plücker map).
-    pub view_widths: [usize; 2],
-    /// `D_a` 3×3 convs after the concat.
-    pub appearance_convs: Vec<usize>,
-    /// `D_a` transposed convs after the convs, before the output layer (top ones dropped).
-    pub appearance_top: Vec<usize>,
-    /// `D_a` output channels (3).
-    pub appearance_out: usize,
-    /// Learning rate of Exp2Code (4e-4).
-    pub lr_code: f32,
-    /// Learning rate of the decoders (6e-4).
-    pub lr_decoders: f32,
-}
-
-/// Plücker ray-map channels.
-pub const PLUCKER_CHANNELS: usize = 6;
-
-impl ModelConfig {
-    /// The paper's sizes at texel side `r` (512 in the paper).
-    pub fn paper(r: usize) -> Self {
-        Self {
-            r,
-            code_len: 243,
-            feature_channels: 256,
-            feature_size: 8,
-            geometry_widths: vec![256, 128, 128, 64, 32],
-            geometry_out: 11,
-            appearance_up: vec![256, 128],
-            view_widths: [16, 32],
-            appearance_convs: vec![128, 128],
-            appearance_top: vec![64, 64, 3],
-            appearance_out: 3,
-            lr_code: 4e-4,
-            lr_decoders: 6e-4,
-        }
-    }
-
-    /// A tiny model for tests: feature `[5][2][2]`, R = 16, concat at 8², view map at 32².
-    pub fn tiny() -> Self {
-        Self {
-            r: 16,
-            code_len: 7,
-            feature_channels: 5,
-            feature_size: 2,
-            geometry_widths: vec![6, 4],
-            geometry_out: 3,
-            appearance_up: vec![6, 3],
-            view_widths: [3, 2],
-            appearance_convs: vec![4, 5],
-            appearance_top: vec![3],
-            appearance_out: 3,
-            lr_code: 4e-4,
-            lr_decoders: 6e-4,
-        }
-    }
-
-    /// Side of the `D_a` concat.
-    pub fn concat_size(&self) -> usize {
-        self.feature_size << self.appearance_up.len()
-    }
-
-    /// Side of the Plücker input (four times the concat side: two stride-2 convs).
-    pub fn view_size(&self) -> usize {
-        4 * self.concat_size()
-    }
-
-    fn levels(&self, from: usize) -> usize {
-        assert!(self.r >= 2 * from && self.r % from == 0 && (self.r / from).is_power_of_two(), "R = {} must be a power-of-two multiple (≥ 2×) of {from}", self.r);
-        (self.r / from).trailing_zeros() as usize
-    }
-}
-
-const LEAKY: Activation = Activation::LeakyRelu(LEAKY_SLOPE);
-
 impl StackSpec {
     /// An empty spec.
     pub fn new() -> Self {
@@ -220,6 +128,7 @@ impl StackSpec {
     #[allow(clippy::too_many_arguments)]
     pub fn layer(&mut self, name: &str, kind: LayerKind, input: (&str, usize), cin: usize, output: (&str, usize), cout: usize, activation: Activation, group: usize) {
         let (ti, to) = (self.find(input.0), self.find(output.0));
+        assert!(ti != to, "layer \"{name}\" reads and writes \"{}\": a layer's input and output must be different tensors", input.0);
         let (tin, tout) = (&self.tensors[ti], &self.tensors[to]);
         let shape = match kind {
             LayerKind::Linear => {
@@ -287,110 +196,6 @@ impl StackSpec {
             range.for_each(|c| grad_written[l.input.0][c] = true);
         }
         accumulate
-    }
-
-    /// Exp2Code: `code [L] → feature [C·S·S]` (linear, LeakyReLU), into `feature`.
-    pub fn add_exp2code(&mut self, cfg: &ModelConfig, group: usize) {
-        self.tensor("code", cfg.code_len, 1, 1);
-        self.tensor("feature", cfg.feature_channels, cfg.feature_size, cfg.feature_size);
-        self.layer("exp2code", LayerKind::Linear, ("code", 0), cfg.code_len, ("feature", 0), cfg.feature_channels * cfg.feature_size * cfg.feature_size, LEAKY, group);
-    }
-
-    /// `D_g`: transposed convs from `feature` to `geometry [out][R][R]`, no activation last.
-    pub fn add_geometry_decoder(&mut self, cfg: &ModelConfig, group: usize) {
-        self.tensor("feature", cfg.feature_channels, cfg.feature_size, cfg.feature_size);
-        let levels = cfg.levels(cfg.feature_size);
-        assert!(levels - 1 <= cfg.geometry_widths.len(), "D_g at R = {} needs {} widths", cfg.r, levels - 1);
-        let mut widths: Vec<usize> = cfg.geometry_widths[..levels - 1].to_vec();
-        widths.push(cfg.geometry_out);
-        let (mut from, mut cin, mut side) = ("feature".to_string(), cfg.feature_channels, cfg.feature_size);
-        for (j, &cout) in widths.iter().enumerate() {
-            side *= 2;
-            let last = j + 1 == widths.len();
-            let to = if last { "geometry".to_string() } else { format!("geometry.{j}") };
-            self.tensor(&to, cout, side, side);
-            self.layer(&format!("geometry.up{j}"), LayerKind::ConvTranspose4x4, (&from, 0), cin, (&to, 0), cout, if last { Activation::None } else { LEAKY }, group);
-            (from, cin) = (to, cout);
-        }
-    }
-
-    /// `D_a`: transposed convs to the concat side, concat with the view embedding (two stride-2
-    /// 3×3 convs of the `view [6][4s][4s]` Plücker map), 3×3 convs, transposed convs to
-    /// `appearance [out][R][R]`, no activation last.
-    pub fn add_appearance_decoder(&mut self, cfg: &ModelConfig, group: usize) {
-        self.tensor("feature", cfg.feature_channels, cfg.feature_size, cfg.feature_size);
-        let cs = cfg.concat_size();
-        let up_out = *cfg.appearance_up.last().expect("D_a needs at least one transposed conv before the concat");
-        let concat_channels = up_out + cfg.view_widths[1];
-        self.tensor("appearance.concat", concat_channels, cs, cs);
-        let (mut from, mut cin, mut side) = ("feature".to_string(), cfg.feature_channels, cfg.feature_size);
-        for (j, &cout) in cfg.appearance_up.iter().enumerate() {
-            side *= 2;
-            let last = j + 1 == cfg.appearance_up.len();
-            let to = if last { "appearance.concat".to_string() } else { format!("appearance.up{j}") };
-            self.tensor(&to, if last { concat_channels } else { cout }, side, side);
-            self.layer(&format!("appearance.up{j}"), LayerKind::ConvTranspose4x4, (&from, 0), cin, (&to, 0), cout, LEAKY, group);
-            (from, cin) = (to, cout);
-        }
-        let vs = cfg.view_size();
-        self.tensor("view", PLUCKER_CHANNELS, vs, vs);
-        self.tensor("appearance.view0", cfg.view_widths[0], vs / 2, vs / 2);
-        self.layer("appearance.view0", LayerKind::Conv3x3 { stride: 2 }, ("view", 0), PLUCKER_CHANNELS, ("appearance.view0", 0), cfg.view_widths[0], LEAKY, group);
-        self.layer("appearance.view1", LayerKind::Conv3x3 { stride: 2 }, ("appearance.view0", 0), cfg.view_widths[0], ("appearance.concat", up_out), cfg.view_widths[1], LEAKY, group);
-        let (mut from, mut cin) = ("appearance.concat".to_string(), concat_channels);
-        for (j, &cout) in cfg.appearance_convs.iter().enumerate() {
-            let to = format!("appearance.conv{j}");
-            self.tensor(&to, cout, cs, cs);
-            self.layer(&to, LayerKind::Conv3x3 { stride: 1 }, (&from, 0), cin, (&to, 0), cout, LEAKY, group);
-            (from, cin) = (to, cout);
-        }
-        let levels = cfg.levels(cs);
-        assert!(levels - 1 <= cfg.appearance_top.len(), "D_a at R = {} needs {} top widths", cfg.r, levels - 1);
-        let mut widths: Vec<usize> = cfg.appearance_top[..levels - 1].to_vec();
-        widths.push(cfg.appearance_out);
-        let mut side = cs;
-        for (j, &cout) in widths.iter().enumerate() {
-            side *= 2;
-            let last = j + 1 == widths.len();
-            let to = if last { "appearance".to_string() } else { format!("appearance.top{j}") };
-            self.tensor(&to, cout, side, side);
-            self.layer(&format!("appearance.top{j}"), LayerKind::ConvTranspose4x4, (&from, 0), cin, (&to, 0), cout, if last { Activation::None } else { LEAKY }, group);
-            (from, cin) = (to, cout);
-        }
-    }
-
-    /// Exp2Code alone (`code → feature`).
-    pub fn exp2code(cfg: &ModelConfig) -> Self {
-        let mut s = Self::new();
-        let g = s.group("exp2code", cfg.lr_code);
-        s.add_exp2code(cfg, g);
-        s
-    }
-
-    /// `D_g` alone (`feature → geometry`).
-    pub fn geometry_decoder(cfg: &ModelConfig) -> Self {
-        let mut s = Self::new();
-        let g = s.group("geometry", cfg.lr_decoders);
-        s.add_geometry_decoder(cfg, g);
-        s
-    }
-
-    /// `D_a` alone (`feature`, `view → appearance`).
-    pub fn appearance_decoder(cfg: &ModelConfig) -> Self {
-        let mut s = Self::new();
-        let g = s.group("appearance", cfg.lr_decoders);
-        s.add_appearance_decoder(cfg, g);
-        s
-    }
-
-    /// The whole model: `code`, `view` → `geometry`, `appearance`, three groups.
-    pub fn texavatars(cfg: &ModelConfig) -> Self {
-        let mut s = Self::new();
-        let (gc, gg, ga) = (s.group("exp2code", cfg.lr_code), s.group("geometry", cfg.lr_decoders), s.group("appearance", cfg.lr_decoders));
-        s.add_exp2code(cfg, gc);
-        s.add_geometry_decoder(cfg, gg);
-        s.add_appearance_decoder(cfg, ga);
-        s
     }
 
     /// Parameter offsets per layer, group ranges and the total (layers ordered by group).

@@ -43,6 +43,8 @@ const uint FLAG_BIAS_UNTIED = 8u;
 const uint FLAG_SCALE_IN = 16u;
 // Apply LeakyReLU(slope) to the output (slope 1 is the identity).
 const uint FLAG_ACTIVATE = 32u;
+// Per-channel reductions by one invocation per channel instead of one workgroup per channel.
+const uint FLAG_THREAD_PER_CHANNEL = 64u;
 
 // WnState layout per layer at state_offset: [0] ‖v‖², [1] S = sum_o g[o] d_g[o] (backward),
 // [2, 2 + C_out) scale g[o]/‖v‖, then up to NORM_PARTS partial sums of squares.

@@ -7,11 +7,12 @@
 // WN_PASS 1: `chunks` (<= NORM_PARTS) partial sums of v^2.   (grid: chunks)
 // WN_PASS 2: ||v||^2 (sum of the chunks partials) and scale[o] = g[o]/||v||.   (grid: 1)
 // WN_PASS 3: G = sum over chunks of Partials, stored back in chunk 0; d_g[o] = sum G v / ||v||.
-//            (grid: out_channels)
+//            (grid: out_channels, or out_channels / 256 with FLAG_THREAD_PER_CHANNEL)
 // WN_PASS 6: S = sum_o g[o] d_g[o] into WnState.      (grid: 1)
 // WN_PASS 4: d_v = scale[o] G - v S / ||v||^2.         (grid: count / 256)
 // WN_PASS 5: d_bias = sum over pixels of dpre (tied, grid: out_channels) or dpre itself
-//            (untied, grid: count / 256), dpre = d_y * LeakyReLU'(y).
+//            (untied, grid: count / 256), dpre = d_y * LeakyReLU'(y); FLAG_THREAD_PER_CHANNEL as
+//            in pass 3.
 #define LOCAL_SIZE_X 256u
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
@@ -87,10 +88,13 @@ void main() {
         wn_state[pc.state_offset + STATE_NORM2] = norm2;
     }
 #elif WN_PASS == 3
-    uint o = gl_WorkGroupID.x;
+    // FLAG_THREAD_PER_CHANNEL: one invocation per channel sums its elements serially (few
+    // elements per channel, many channels); otherwise one workgroup per channel.
+    bool per_thread = (pc.flags & FLAG_THREAD_PER_CHANNEL) != 0u;
+    uint o = per_thread ? linear_invocation_id() : gl_WorkGroupID.x;
     uint per_channel = pc.count / pc.out_channels;
     float acc = 0.0;
-    for (uint j = lid; j < per_channel; j += LOCAL_SIZE_X) {
+    for (uint j = per_thread ? 0u : lid; o < pc.out_channels && j < per_channel; j += per_thread ? 1u : LOCAL_SIZE_X) {
         uint e = o * pc.weight_stride_out + (j / kk) * pc.weight_stride_in + j % kk;
         float g = 0.0;
         for (uint c = 0u; c < pc.chunks; ++c) {
@@ -99,8 +103,8 @@ void main() {
         partials[e] = g;
         acc += g * param_values[pc.weight_offset + e];
     }
-    float total = workgroup_sum(acc);
-    if (lid == 0u) {
+    float total = per_thread ? acc : workgroup_sum(acc);
+    if ((per_thread || lid == 0u) && o < pc.out_channels) {
         grads[pc.gain_offset + o] = total * inversesqrt(wn_state[pc.state_offset + STATE_NORM2]);
     }
 #elif WN_PASS == 6
@@ -127,15 +131,16 @@ void main() {
             grads[pc.bias_offset + e] = d_y[pc.in_offset + e] * leaky_derivative(y_values[pc.act_offset + e]);
         }
     } else {
-        uint o = gl_WorkGroupID.x;
+        bool per_thread = (pc.flags & FLAG_THREAD_PER_CHANNEL) != 0u;
+        uint o = per_thread ? linear_invocation_id() : gl_WorkGroupID.x;
         uint plane = pc.out_height * pc.out_width;
         float acc = 0.0;
-        for (uint p = lid; p < plane; p += LOCAL_SIZE_X) {
+        for (uint p = per_thread ? 0u : lid; o < pc.out_channels && p < plane; p += per_thread ? 1u : LOCAL_SIZE_X) {
             uint at = o * plane + p;
             acc += d_y[pc.in_offset + at] * leaky_derivative(y_values[pc.act_offset + at]);
         }
-        float total = workgroup_sum(acc);
-        if (lid == 0u) {
+        float total = per_thread ? acc : workgroup_sum(acc);
+        if ((per_thread || lid == 0u) && o < pc.out_channels) {
             grads[pc.bias_offset + o] = total;
         }
     }

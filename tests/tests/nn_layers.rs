@@ -1,7 +1,8 @@
 //! Weight-normalized linear, 3×3 conv (stride 1 and 2) and 4×4 transposed conv, forward and
 //! adjoint: the shared PyTorch reference vectors, the float64 CPU reference at odd sizes
 //! (1×1 maps, odd H/W, channel counts 1, 3, 7 and past the 8-channel tile and the 256-wide
-//! linear block, tensors at non-zero offsets, accumulation into `d_x`), central finite
+//! linear block, both reduction layouts of the gain and bias gradients, tensors at non-zero
+//! offsets, accumulation into `d_x`), central finite
 //! differences of the CPU adjoint and of the GPU adjoint, and caller-bug panics.
 
 use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
@@ -150,7 +151,11 @@ fn layers_match_the_cpu_reference_at_odd_sizes() {
     // No activation, accumulation into d_x, and a weight gradient split into several chunks.
     check_cpu(&gpu, &layers, LayerShape::conv3x3(5, 4, 37, 35, 1), Activation::None, &mut rng, true);
     check_cpu(&gpu, &layers, LayerShape::conv_transpose(4, 3, 19, 21), Activation::None, &mut rng, true);
-    for (i, o) in [(1, 1), (3, 7), (243, 64), (300, 257), (7, 600), (70, 1100)] {
+    // Per-channel reductions long enough for one workgroup per channel (≥ 512 weights per
+    // output channel; ≥ 512 pixels per tied bias).
+    check_cpu(&gpu, &layers, LayerShape::conv_transpose(40, 3, 3, 3), LEAKY, &mut rng, false);
+    check_cpu(&gpu, &layers, LayerShape::conv3x3(60, 9, 24, 23, 1), LEAKY, &mut rng, false);
+    for (i, o) in [(1, 1), (3, 7), (243, 64), (300, 257), (7, 600), (70, 1100), (600, 5)] {
         check_cpu(&gpu, &layers, LayerShape::linear(i, o), LEAKY, &mut rng, false);
     }
     check_cpu(&gpu, &layers, LayerShape::linear(5, 9), Activation::None, &mut rng, true);

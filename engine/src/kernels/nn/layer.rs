@@ -27,7 +27,7 @@ use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, Context, Result};
 
-use super::{Activation, LayerKind, LayerShape, NnParams, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_BIAS_UNTIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN, NORM_PARTS};
+use super::{Activation, LayerKind, LayerShape, NnParams, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_BIAS_UNTIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN, FLAG_THREAD_PER_CHANNEL, NORM_PARTS};
 
 const fn b(name: &'static str, access: Access) -> BindingDecl {
     BindingDecl { name, access }
@@ -72,6 +72,8 @@ pub const CONV_TILE: usize = 8;
 /// Output (and input) channels per conv workgroup.
 pub const CONV_CHANNEL_BLOCK: usize = 8;
 const WORKGROUP: usize = 256;
+/// Per-channel reductions shorter than this run one invocation per channel.
+const THREAD_PER_CHANNEL_BELOW: usize = 512;
 /// Output rows per workgroup of the linear forward pass.
 const LINEAR_ROWS_PER_GROUP: usize = 32;
 /// Inputs per workgroup of the linear input adjoint.
@@ -274,10 +276,17 @@ impl WnLayers {
         p.chunks = chunks as u32;
         let (params_buf, grads_buf, state, scratch) = (io.params.buffer, io.grads.buffer, io.state.buffer, io.scratch);
 
+        // Per-channel reductions of fewer than THREAD_PER_CHANNEL_BELOW elements run one
+        // invocation per channel: a 256-wide workgroup per channel would idle (Exp2Code has
+        // 16,384 channels of 243 weights and one pixel).
+        let per_channel = |work: usize| work < THREAD_PER_CHANNEL_BELOW;
+        let channel_groups = |work: usize| if per_channel(work) { groups_for(shape.out_channels, WORKGROUP) } else { as_u32(shape.out_channels, "out channels") };
+        let channel_flag = |work: usize| if per_channel(work) { FLAG_THREAD_PER_CHANNEL } else { 0 };
+        let plane = shape.out_height() * shape.out_width();
         let mut bias = p;
-        bias.flags = if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED };
+        bias.flags = if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED | channel_flag(plane) };
         bias.count = as_u32(shape.bias_len(), "bias");
-        let bias_groups = if shape.untied_bias() { groups_for(shape.bias_len(), WORKGROUP) } else { as_u32(shape.out_channels, "out channels") };
+        let bias_groups = if shape.untied_bias() { groups_for(shape.bias_len(), WORKGROUP) } else { channel_groups(plane) };
         rec.dispatch(&self.bias_grad, &[bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Grads", grads_buf)], &bias, bias_groups);
 
         let wgrad_binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("X", io.x.buffer), bind("Partials", scratch)];
@@ -288,7 +297,10 @@ impl WnLayers {
             rec.dispatch_grid(&self.wgrad, &wgrad_binds, &p, [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1]);
         }
         let wn_binds = [bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch), bind("Grads", grads_buf)];
-        rec.dispatch(&self.grad_gain, &wn_binds, &p, as_u32(shape.out_channels, "out channels"));
+        let weights_per_channel = shape.weight_len() / shape.out_channels;
+        let mut gain = p;
+        gain.flags = channel_flag(weights_per_channel);
+        rec.dispatch(&self.grad_gain, &wn_binds, &gain, channel_groups(weights_per_channel));
         rec.dispatch(&self.grad_dot, &[bind("Params", params_buf), bind("WnState", state), bind("Grads", grads_buf)], &p, 1);
         rec.dispatch(&self.grad_weight, &wn_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
 

@@ -46,6 +46,7 @@ pub(crate) const FLAG_BIAS_TIED: u32 = 4;
 pub(crate) const FLAG_BIAS_UNTIED: u32 = 8;
 pub(crate) const FLAG_SCALE_IN: u32 = 16;
 pub(crate) const FLAG_ACTIVATE: u32 = 32;
+pub(crate) const FLAG_THREAD_PER_CHANNEL: u32 = 64;
 
 /// Partial sums of `‖v‖²` per layer (`NORM_PARTS` in `nn_params.glsl`).
 pub const NORM_PARTS: usize = 256;

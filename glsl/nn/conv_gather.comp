@@ -12,6 +12,10 @@
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 
+#if !defined(CONV_K) || !defined(CONV_STRIDE) || !defined(CONV_TRANSPOSED)
+#error "define CONV_K, CONV_STRIDE and CONV_TRANSPOSED"
+#endif
+
 layout(binding = 0) readonly buffer In { float in_values[]; };
 layout(binding = 1) readonly buffer InAct { float in_act[]; };
 layout(binding = 2) readonly buffer Params { float param_values[]; };
@@ -32,10 +36,12 @@ shared float weights[OCB * ICB * KMAX * KMAX];
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
-    int k = int(pc.ksize);
-    int s = int(pc.stride);
+    // Kernel side, stride and map kind are compile-time (one SPIR-V variant each), so the tap
+    // loops unroll; the push constants carry the same values for the host-side checks.
+    const int k = CONV_K;
+    const int s = CONV_STRIDE;
     int pad = int(pc.pad);
-    bool transposed = pc.transposed != 0u;
+    const bool transposed = CONV_TRANSPOSED != 0;
     uint tiles_x = (pc.out_width + TILE - 1u) / TILE;
     int ty0 = int(gl_WorkGroupID.x / tiles_x) * TILE;
     int tx0 = int(gl_WorkGroupID.x % tiles_x) * TILE;

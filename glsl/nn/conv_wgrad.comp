@@ -11,6 +11,10 @@
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 
+#if !defined(CONV_K) || !defined(CONV_STRIDE) || !defined(CONV_TRANSPOSED)
+#error "define CONV_K, CONV_STRIDE and CONV_TRANSPOSED"
+#endif
+
 layout(binding = 0) readonly buffer In { float d_y[]; };
 layout(binding = 1) readonly buffer InAct { float y_values[]; };
 layout(binding = 2) readonly buffer X { float x_values[]; };
@@ -29,10 +33,12 @@ shared float tile_in[ICB * PMAX * PMAX];
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
-    int k = int(pc.ksize);
-    int s = int(pc.stride);
+    // Kernel side, stride and map kind are compile-time (one SPIR-V variant each), so the tap
+    // loops unroll; the push constants carry the same values for the host-side checks.
+    const int k = CONV_K;
+    const int s = CONV_STRIDE;
     int pad = int(pc.pad);
-    bool transposed = pc.transposed != 0u;
+    const bool transposed = CONV_TRANSPOSED != 0;
     uint ic_blocks = (pc.in_channels + ICB - 1u) / ICB;
     uint oc0 = (gl_WorkGroupID.x / ic_blocks) * OCB;
     uint ic0 = (gl_WorkGroupID.x % ic_blocks) * ICB;

@@ -38,10 +38,35 @@ const X: BindingDecl = b("X", Access::Read);
 const PARAMS: BindingDecl = b("Params", Access::Read);
 const STATE_R: BindingDecl = b("WnState", Access::Read);
 
-/// Tiled gather convolution (forward of both convs, input adjoint of both).
-pub static NN_CONV_GATHER: KernelDecl = KernelDecl { name: "nn_conv_gather", spirv: include_spirv!("nn_conv_gather"), bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Out", Access::ReadWrite)] };
-/// Conv weight-gradient partial sums.
-pub static NN_CONV_WGRAD: KernelDecl = KernelDecl { name: "nn_conv_wgrad", spirv: include_spirv!("nn_conv_wgrad"), bindings: &[IN, IN_ACT, X, b("Partials", Access::Write)] };
+const GATHER_BINDINGS: &[BindingDecl] = &[IN, IN_ACT, PARAMS, STATE_R, b("Out", Access::ReadWrite)];
+const WGRAD_BINDINGS: &[BindingDecl] = &[IN, IN_ACT, X, b("Partials", Access::Write)];
+
+/// `(kernel side, stride, transposed map)` of each compiled gather variant, in the order of
+/// [`NN_CONV_GATHER`].
+pub const GATHER_VARIANTS: [(usize, usize, bool); 6] = [(3, 1, false), (3, 2, false), (3, 1, true), (3, 2, true), (4, 2, false), (4, 2, true)];
+/// Tiled gather convolution (forward of both convs, input adjoint of both), one variant per
+/// map: 3×3 conv stride 1/2 and their adjoints, the transposed conv and its adjoint.
+pub static NN_CONV_GATHER: [KernelDecl; 6] = [
+    KernelDecl { name: "nn_conv_gather_k3_s1", spirv: include_spirv!("nn_conv_gather_k3_s1"), bindings: GATHER_BINDINGS },
+    KernelDecl { name: "nn_conv_gather_k3_s2", spirv: include_spirv!("nn_conv_gather_k3_s2"), bindings: GATHER_BINDINGS },
+    KernelDecl { name: "nn_conv_gather_k3_s1_t", spirv: include_spirv!("nn_conv_gather_k3_s1_t"), bindings: GATHER_BINDINGS },
+    KernelDecl { name: "nn_conv_gather_k3_s2_t", spirv: include_spirv!("nn_conv_gather_k3_s2_t"), bindings: GATHER_BINDINGS },
+    KernelDecl { name: "nn_conv_gather_k4_s2", spirv: include_spirv!("nn_conv_gather_k4_s2"), bindings: GATHER_BINDINGS },
+    KernelDecl { name: "nn_conv_gather_k4_s2_t", spirv: include_spirv!("nn_conv_gather_k4_s2_t"), bindings: GATHER_BINDINGS },
+];
+/// `(kernel side, stride, transposed map)` of each weight-gradient variant (the forward maps).
+pub const WGRAD_VARIANTS: [(usize, usize, bool); 3] = [(3, 1, false), (3, 2, false), (4, 2, true)];
+/// Conv weight-gradient partial sums, one variant per forward map.
+pub static NN_CONV_WGRAD: [KernelDecl; 3] = [
+    KernelDecl { name: "nn_conv_wgrad_k3_s1", spirv: include_spirv!("nn_conv_wgrad_k3_s1"), bindings: WGRAD_BINDINGS },
+    KernelDecl { name: "nn_conv_wgrad_k3_s2", spirv: include_spirv!("nn_conv_wgrad_k3_s2"), bindings: WGRAD_BINDINGS },
+    KernelDecl { name: "nn_conv_wgrad_k4_s2_t", spirv: include_spirv!("nn_conv_wgrad_k4_s2_t"), bindings: WGRAD_BINDINGS },
+];
+
+fn variant(table: &[(usize, usize, bool)], p: &NnParams) -> usize {
+    let key = (p.ksize as usize, p.stride as usize, p.transposed != 0);
+    table.iter().position(|&v| v == key).unwrap_or_else(|| panic!("no conv variant for (k, stride, transposed) = {key:?}"))
+}
 /// Linear forward.
 pub static NN_LINEAR_FORWARD: KernelDecl = KernelDecl { name: "nn_linear_forward", spirv: include_spirv!("nn_linear_forward"), bindings: &[IN, PARAMS, STATE_R, b("Out", Access::Write)] };
 /// Linear input adjoint.
@@ -163,8 +188,8 @@ fn norm_parts(shape: &LayerShape) -> usize {
 /// The layer kernels.
 #[derive(Debug, Clone)]
 pub struct WnLayers {
-    gather: Kernel<NnParams>,
-    wgrad: Kernel<NnParams>,
+    gather: Vec<Kernel<NnParams>>,
+    wgrad: Vec<Kernel<NnParams>>,
     linear_forward: Kernel<NnParams>,
     linear_backward: Kernel<NnParams>,
     linear_reduce: Kernel<NnParams>,
@@ -208,8 +233,8 @@ impl WnLayers {
     /// Creates the pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(Self {
-            gather: Kernel::new(ctx, &NN_CONV_GATHER)?,
-            wgrad: Kernel::new(ctx, &NN_CONV_WGRAD)?,
+            gather: NN_CONV_GATHER.iter().map(|d| Kernel::new(ctx, d)).collect::<Result<_>>()?,
+            wgrad: NN_CONV_WGRAD.iter().map(|d| Kernel::new(ctx, d)).collect::<Result<_>>()?,
             linear_forward: Kernel::new(ctx, &NN_LINEAR_FORWARD)?,
             linear_backward: Kernel::new(ctx, &NN_LINEAR_BACKWARD_INPUT)?,
             linear_reduce: Kernel::new(ctx, &NN_LINEAR_BACKWARD_REDUCE)?,
@@ -252,7 +277,7 @@ impl WnLayers {
             rec.dispatch(&self.linear_forward, &binds, &p, groups_for(shape.out_channels, LINEAR_ROWS_PER_GROUP));
         } else {
             let binds = [bind("In", io.x.buffer), bind("InAct", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
-            rec.dispatch_grid(&self.gather, &binds, &p, conv_grid(shape.out_channels, shape.out_height(), shape.out_width()));
+            rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &p)], &binds, &p, conv_grid(shape.out_channels, shape.out_height(), shape.out_width()));
         }
     }
 
@@ -294,7 +319,7 @@ impl WnLayers {
             rec.dispatch(&self.linear_wgrad, &wgrad_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
         } else {
             let blocks = shape.out_channels.div_ceil(CONV_CHANNEL_BLOCK) * shape.in_channels.div_ceil(CONV_CHANNEL_BLOCK);
-            rec.dispatch_grid(&self.wgrad, &wgrad_binds, &p, [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1]);
+            rec.dispatch_grid(&self.wgrad[variant(&WGRAD_VARIANTS, &p)], &wgrad_binds, &p, [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1]);
         }
         let wn_binds = [bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch), bind("Grads", grads_buf)];
         let weights_per_channel = shape.weight_len() / shape.out_channels;
@@ -332,6 +357,6 @@ impl WnLayers {
         q.weight_stride_out = si as u32;
         q.weight_stride_in = so as u32;
         let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", d_x.buffer)];
-        rec.dispatch_grid(&self.gather, &binds, &q, conv_grid(shape.in_channels, shape.height, shape.width));
+        rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &q)], &binds, &q, conv_grid(shape.in_channels, shape.height, shape.width));
     }
 }

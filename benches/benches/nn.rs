@@ -24,7 +24,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // full mode): a CPU driver spends seconds per repetition at R = 512.
     let reps = std::env::var("NN_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(if full { 3 } else { 1 });
     let warmup = usize::from(full);
-    let cfg = if full { ModelConfig::paper(512) } else { ModelConfig::tiny() };
+    // NN_BENCH_R picks the texel side of a full run (512, the paper's, by default).
+    let r = std::env::var("NN_BENCH_R").ok().and_then(|v| v.parse().ok()).unwrap_or(512);
+    let cfg = if full { ModelConfig::paper(r) } else { ModelConfig::tiny() };
     println!("device: {}; R = {}", ctx.caps().device_name, cfg.r);
     let mut results = Vec::new();
     for (stack_name, spec) in [("exp2code", StackSpec::exp2code(&cfg)), ("geometry", StackSpec::geometry_decoder(&cfg)), ("appearance", StackSpec::appearance_decoder(&cfg))] {

@@ -5,8 +5,8 @@
 //!   final pass that also writes `scale[o] = g[o]/‖v‖` into the layer's weight-norm *state*
 //!   ([`super::LayerShape::state_len`] floats the caller keeps until the backward pass); then
 //!   the layer itself — a matrix–vector product for linear, a shared-memory tiled direct
-//!   convolution (8×8 pixels × 8 output channels per workgroup, input channels in blocks of 8)
-//!   for both convolutions. Linear: 32 rows per workgroup, 8 invocations per row.
+//!   convolution (8×16 pixels × 8 output channels per workgroup, two pixels sharing their taps
+//!   per invocation, input channels in blocks of 8) for both convolutions. Linear: 32 rows per workgroup, 8 invocations per row.
 //! - Backward ([`WnLayers::record_backward`], 6 dispatches (7 for linear), 5 without `d_x`):
 //!   the LeakyReLU derivative is read from `y` inside each pass (no `dpre` buffer). The bias gradient; the
 //!   ordinary weight gradient `G` as partial sums over chunks of 8×8 output tiles into caller
@@ -92,7 +92,9 @@ pub static NN_WN_GRAD_WEIGHT: KernelDecl =
 /// Bias gradient (tied or untied).
 pub static NN_BIAS_GRAD: KernelDecl = KernelDecl { name: "nn_bias_grad", spirv: include_spirv!("nn_bias_grad"), bindings: &[IN, IN_ACT, b("Grads", Access::Write)] };
 
-/// Output pixels per side of a conv tile.
+/// Output pixels `(rows, columns)` of a gather-conv tile (two pixels per invocation).
+pub const GATHER_TILE: (usize, usize) = (8, 16);
+/// Output pixels per side of a weight-gradient tile.
 pub const CONV_TILE: usize = 8;
 /// Output (and input) channels per conv workgroup.
 pub const CONV_CHANNEL_BLOCK: usize = 8;
@@ -225,7 +227,7 @@ fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
 }
 
 fn conv_grid(channels: usize, height: usize, width: usize) -> [u32; 3] {
-    let tiles = height.div_ceil(CONV_TILE) * width.div_ceil(CONV_TILE);
+    let tiles = height.div_ceil(GATHER_TILE.0) * width.div_ceil(GATHER_TILE.1);
     [as_u32(tiles, "conv tiles"), as_u32(channels.div_ceil(CONV_CHANNEL_BLOCK), "conv channel blocks"), 1]
 }
 

@@ -3,10 +3,11 @@
 // chunks (no atomics, deterministic):
 //   Partials[chunk][o*so + i*si + k] = sum over the chunk's output pixels q of
 //       dpre[o, q] * x[i, p(q, k)],   dpre = d_y * LeakyReLU'(y)
-// with p(q, k) the layer's forward map (see conv_gather.comp). A workgroup owns 8 output x
-// 8 input channels (one pair per invocation, k*k accumulators each) and walks the 8x8 output
-// tiles t = chunk, chunk + chunks, ..., staging the upstream tile and the input patch in shared
-// memory (12.4 KiB). weight_norm.comp's gain pass sums the chunks.
+// with p(q, k) the layer's forward map (see conv_gather.comp). A workgroup owns 16 output x
+// 8 input channels (per invocation one input and two output channels, o and o + 8, so each
+// staged input value feeds two FMAs; 2*k*k accumulators) and walks the 8x8 output tiles
+// t = chunk, chunk + chunks, ..., staging the upstream tile and the input patch in shared
+// memory (14.1 KiB). weight_norm.comp's gain pass sums the chunks.
 #define LOCAL_SIZE_X 64u
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
@@ -23,7 +24,7 @@ layout(binding = 3) writeonly buffer Partials { float partials[]; };
 #include "nn_params.glsl"
 
 #define TILE 8
-#define OCB 8
+#define OCB 16
 #define ICB 8
 #define KMAX 4
 #define PMAX 18
@@ -48,9 +49,11 @@ void main() {
     uint tiles = tiles_x * ((pc.out_height + TILE - 1u) / TILE);
     int ih = int(pc.in_height);
     int iw = int(pc.in_width);
-    float acc[KMAX * KMAX];
+    float acc0[KMAX * KMAX];
+    float acc1[KMAX * KMAX];
     for (int t = 0; t < KMAX * KMAX; ++t) {
-        acc[t] = 0.0;
+        acc0[t] = 0.0;
+        acc1[t] = 0.0;
     }
     for (uint tile = gl_WorkGroupID.y; tile < tiles; tile += pc.chunks) {
         int ty0 = int(tile / tiles_x) * TILE;
@@ -94,8 +97,9 @@ void main() {
         }
         barrier();
         for (int p = 0; p < TILE * TILE; ++p) {
-            float d = upstream[ocl * TILE * TILE + uint(p)];
-            if (d == 0.0) {
+            float d0 = upstream[ocl * TILE * TILE + uint(p)];
+            float d1 = upstream[(ocl + 8u) * TILE * TILE + uint(p)];
+            if (d0 == 0.0 && d1 == 0.0) {
                 continue;
             }
             int ly = p / TILE;
@@ -107,18 +111,27 @@ void main() {
                 int yy = transposed ? (oy + pad - ky) / s - py0 : ly * s + ky;
                 for (int kx = transposed ? (ox + pad) % s : 0; kx < k; kx += transposed ? s : 1) {
                     int xx = transposed ? (ox + pad - kx) / s - px0 : lx * s + kx;
-                    acc[ky * k + kx] += d * tile_in[(icl * PMAX + uint(yy)) * PMAX + uint(xx)];
+                    float value = tile_in[(icl * PMAX + uint(yy)) * PMAX + uint(xx)];
+                    acc0[ky * k + kx] += d0 * value;
+                    acc1[ky * k + kx] += d1 * value;
                 }
             }
         }
     }
-    uint oc = oc0 + ocl;
     uint ic = ic0 + icl;
-    if (oc >= pc.out_channels || ic >= pc.in_channels) {
+    if (ic >= pc.in_channels) {
         return;
     }
+    uint oc = oc0 + ocl;
     uint base = gl_WorkGroupID.y * pc.count + oc * pc.weight_stride_out + ic * pc.weight_stride_in;
-    for (int t = 0; t < k * k; ++t) {
-        partials[base + uint(t)] = acc[t];
+    if (oc < pc.out_channels) {
+        for (int t = 0; t < k * k; ++t) {
+            partials[base + uint(t)] = acc0[t];
+        }
+    }
+    if (oc + 8u < pc.out_channels) {
+        for (int t = 0; t < k * k; ++t) {
+            partials[base + 8u * pc.weight_stride_out + uint(t)] = acc1[t];
+        }
     }
 }

@@ -98,6 +98,8 @@ pub const GATHER_TILE: (usize, usize) = (8, 16);
 pub const CONV_TILE: usize = 8;
 /// Output (and input) channels per conv workgroup.
 pub const CONV_CHANNEL_BLOCK: usize = 8;
+/// Output channels per weight-gradient workgroup (two per invocation).
+pub const WGRAD_OUT_BLOCK: usize = 16;
 const WORKGROUP: usize = 256;
 /// Per-channel reductions shorter than this run one invocation per channel.
 const THREAD_PER_CHANNEL_BELOW: usize = 512;
@@ -320,7 +322,7 @@ impl WnLayers {
         if shape.kind == LayerKind::Linear {
             rec.dispatch(&self.linear_wgrad, &wgrad_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
         } else {
-            let blocks = shape.out_channels.div_ceil(CONV_CHANNEL_BLOCK) * shape.in_channels.div_ceil(CONV_CHANNEL_BLOCK);
+            let blocks = shape.out_channels.div_ceil(WGRAD_OUT_BLOCK) * shape.in_channels.div_ceil(CONV_CHANNEL_BLOCK);
             rec.dispatch_grid(&self.wgrad[variant(&WGRAD_VARIANTS, &p)], &wgrad_binds, &p, [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1]);
         }
         let wn_binds = [bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch), bind("Grads", grads_buf)];

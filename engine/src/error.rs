@@ -49,6 +49,9 @@ pub enum Error {
         /// The mismatch or corruption, naming the binding or push-constant member.
         problem: String,
     },
+    /// A size exceeds what this device (or a 32-bit index) supports.
+    #[error("{0}")]
+    Limit(String),
     /// Memory allocation failed.
     #[error("allocating {size} bytes for \"{name}\" failed: {reason}")]
     Allocation {

@@ -7,6 +7,7 @@ pub mod dispatch_args;
 pub mod fill;
 pub mod radix_sort;
 pub mod scan;
+pub mod splat;
 pub mod texel;
 
 /// Workgroup size of the 1-D element-wise kernels (fill, copy).

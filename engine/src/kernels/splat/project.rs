@@ -1,0 +1,199 @@
+//! EWA projection of 3D Gaussians to the image plane, and its adjoint to the 3D means and
+//! covariances (DESIGN §6; the CPU reference is [`super::project_cpu`]).
+//!
+//! - Inputs: `means` planar `[3][N]`, `covariances` planar `[6][N]` as
+//!   `(xx, xy, xz, yy, yz, zz)`, a [`ProjectCamera`].
+//! - Outputs ([`Projection`]): `means2d [N][2]` pixels, `conics [N][3]` `(a, b, c)` with
+//!   `σ = ½(a·dx² + c·dy²) + b·dx·dy`, `depths [N]` camera z, `radii [N][2]` i32 (`(0, 0)` =
+//!   culled; the other outputs are then 0), `tiles_touched [N]`.
+//! - Adjoint: from `d_means2d`, `d_conics`, `d_depths` (same layouts) writes `d_means [3][N]`
+//!   and `d_covariances [6][N]` (an off-diagonal's gradient counts both matrix entries); zero
+//!   for culled Gaussians. Deterministic (no atomics).
+//! - N is bounded by one binding: `6·N` floats within `maxStorageBufferRange` (5.5 M
+//!   Gaussians on lavapipe's 128 MiB; NVIDIA's 4 GiB range is no limit in practice).
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernels::{as_u32, groups_for};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::{ProjectCamera, EPS_2D};
+
+push_constants! {
+    /// Push constants of `splat/project.comp` (`splat_common.glsl`).
+    pub struct ProjectParams {
+        pub view_row0: [f32; 4], pub view_row1: [f32; 4], pub view_row2: [f32; 4],
+        pub fx: f32, pub fy: f32, pub cx: f32, pub cy: f32,
+        pub near_plane: f32, pub far_plane: f32, pub eps2d: f32,
+        pub n: u32, pub width: u32, pub height: u32, pub tiles_x: u32, pub tiles_y: u32,
+    }
+}
+
+/// Invocations per workgroup of the projection kernels (one Gaussian each).
+pub const PROJECT_WORKGROUP: usize = 64;
+
+const MEANS: BindingDecl = BindingDecl { name: "Means", access: Access::Read };
+const COVARIANCES: BindingDecl = BindingDecl { name: "Covariances", access: Access::Read };
+
+/// Forward kernel.
+pub static PROJECT: KernelDecl = KernelDecl {
+    name: "splat_project",
+    spirv: include_spirv!("splat_project"),
+    bindings: &[
+        MEANS,
+        COVARIANCES,
+        BindingDecl { name: "Means2d", access: Access::Write },
+        BindingDecl { name: "Conics", access: Access::Write },
+        BindingDecl { name: "Depths", access: Access::Write },
+        BindingDecl { name: "Radii", access: Access::Write },
+        BindingDecl { name: "TilesTouched", access: Access::Write },
+    ],
+};
+
+/// Adjoint kernel.
+pub static PROJECT_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_project_backward",
+    spirv: include_spirv!("splat_project_backward"),
+    bindings: &[
+        MEANS,
+        COVARIANCES,
+        BindingDecl { name: "Radii", access: Access::Read },
+        BindingDecl { name: "Means2dGrad", access: Access::Read },
+        BindingDecl { name: "ConicsGrad", access: Access::Read },
+        BindingDecl { name: "DepthsGrad", access: Access::Read },
+        BindingDecl { name: "MeansGrad", access: Access::Write },
+        BindingDecl { name: "CovariancesGrad", access: Access::Write },
+    ],
+};
+
+/// The projection's per-Gaussian outputs, sized for a capacity of Gaussians.
+#[derive(Debug)]
+pub struct Projection {
+    /// `[N][2]` pixel-space means.
+    pub means2d: Buffer<f32>,
+    /// `[N][3]` conics.
+    pub conics: Buffer<f32>,
+    /// `[N]` camera-space depths.
+    pub depths: Buffer<f32>,
+    /// `[N][2]` per-axis radii (i32).
+    pub radii: Buffer<i32>,
+    /// `[N]` tiles each Gaussian's rectangle covers.
+    pub tiles_touched: Buffer<u32>,
+}
+
+impl Projection {
+    /// Device-local outputs for up to `capacity` Gaussians.
+    pub fn new(ctx: &Context, capacity: usize) -> Result<Self> {
+        let len = capacity.max(1);
+        Ok(Self {
+            means2d: Buffer::new(ctx, 2 * len, crate::MemoryKind::DeviceLocal, "splat means2d")?,
+            conics: Buffer::new(ctx, 3 * len, crate::MemoryKind::DeviceLocal, "splat conics")?,
+            depths: Buffer::new(ctx, len, crate::MemoryKind::DeviceLocal, "splat depths")?,
+            radii: Buffer::new(ctx, 2 * len, crate::MemoryKind::DeviceLocal, "splat radii")?,
+            tiles_touched: Buffer::new(ctx, len, crate::MemoryKind::DeviceLocal, "splat tiles touched")?,
+        })
+    }
+
+    /// Gaussians these buffers hold.
+    pub fn capacity(&self) -> usize {
+        self.depths.len()
+    }
+}
+
+/// Upstream gradients of a [`Projection`] (same layouts).
+#[derive(Debug)]
+pub struct ProjectionGrad<'a> {
+    /// `[N][2]`.
+    pub means2d: &'a Buffer<f32>,
+    /// `[N][3]`.
+    pub conics: &'a Buffer<f32>,
+    /// `[N]`.
+    pub depths: &'a Buffer<f32>,
+}
+
+/// The projection kernels.
+#[derive(Debug)]
+pub struct Project {
+    forward: Kernel<ProjectParams>,
+    backward: Kernel<ProjectParams>,
+}
+
+impl Project {
+    /// Creates the pipelines.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self { forward: Kernel::new(ctx, &PROJECT)?, backward: Kernel::new(ctx, &PROJECT_BACKWARD)? })
+    }
+
+    /// Push constants for `n` Gaussians seen by `camera`.
+    pub fn params(camera: &ProjectCamera, n: usize) -> ProjectParams {
+        assert!(camera.width > 0 && camera.height > 0, "image size {}×{} must be positive", camera.width, camera.height);
+        let v = camera.world_to_camera;
+        let (tiles_x, tiles_y) = camera.tiles();
+        ProjectParams {
+            view_row0: v[0],
+            view_row1: v[1],
+            view_row2: v[2],
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+            near_plane: camera.near,
+            far_plane: camera.far,
+            eps2d: EPS_2D,
+            n: as_u32(n, "Gaussians"),
+            width: camera.width,
+            height: camera.height,
+            tiles_x,
+            tiles_y,
+        }
+    }
+
+    fn check_inputs(means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize) {
+        assert!(means.len() >= 3 * n, "means \"{}\" holds {} floats; {n} Gaussians need {}", means.name(), means.len(), 3 * n);
+        assert!(covariances.len() >= 6 * n, "covariances \"{}\" holds {} floats; {n} Gaussians need {}", covariances.name(), covariances.len(), 6 * n);
+    }
+
+    /// Records the projection of the first `n` Gaussians into `out`.
+    pub fn record(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, camera: &ProjectCamera, out: &Projection, n: usize) {
+        Self::check_inputs(means, covariances, n);
+        assert!(n <= out.capacity(), "projection outputs hold {} Gaussians, not {n}", out.capacity());
+        if n == 0 {
+            return;
+        }
+        let binds = [
+            bind("Means", means.range(0, 3 * n)),
+            bind("Covariances", covariances.range(0, 6 * n)),
+            bind("Means2d", &out.means2d),
+            bind("Conics", &out.conics),
+            bind("Depths", &out.depths),
+            bind("Radii", &out.radii),
+            bind("TilesTouched", &out.tiles_touched),
+        ];
+        rec.dispatch(&self.forward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
+    }
+
+    /// Records the adjoint: `d_means [3][N]`, `d_covariances [6][N]` from `grad`, using the
+    /// forward's `radii` to know which Gaussians were culled.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_backward(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, camera: &ProjectCamera, forward: &Projection, grad: &ProjectionGrad<'_>, d_means: &Buffer<f32>, d_covariances: &Buffer<f32>, n: usize) {
+        Self::check_inputs(means, covariances, n);
+        assert!(n <= forward.capacity(), "projection outputs hold {} Gaussians, not {n}", forward.capacity());
+        assert!(grad.means2d.len() >= 2 * n && grad.conics.len() >= 3 * n && grad.depths.len() >= n, "projection upstream gradients are smaller than {n} Gaussians");
+        assert!(d_means.len() >= 3 * n && d_covariances.len() >= 6 * n, "projection gradient outputs are smaller than {n} Gaussians");
+        if n == 0 {
+            return;
+        }
+        let binds = [
+            bind("Means", means.range(0, 3 * n)),
+            bind("Covariances", covariances.range(0, 6 * n)),
+            bind("Radii", &forward.radii),
+            bind("Means2dGrad", grad.means2d),
+            bind("ConicsGrad", grad.conics),
+            bind("DepthsGrad", grad.depths),
+            bind("MeansGrad", d_means.range(0, 3 * n)),
+            bind("CovariancesGrad", d_covariances.range(0, 6 * n)),
+        ];
+        rec.dispatch(&self.backward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
+    }
+}

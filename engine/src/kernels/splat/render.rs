@@ -1,0 +1,157 @@
+//! The whole splatting pass — project, bin, rasterize — and its adjoint, recorded into a
+//! caller's recorder with buffers sized once ([`SplatFrame`]).
+//!
+//! Overflow protocol: the intersection total stays on the GPU during the iteration
+//! ([`Bins::intersections`]). After the submission the caller reads it (one word, when it
+//! chooses) and, if [`SplatFrame::needs_growth`] says so, calls [`SplatFrame::grow`] before the
+//! next iteration; the overflowed frame lacks its farthest intersections, nothing else.
+
+use crate::buffer::{Buffer, MemoryKind};
+use crate::kernels::fill::Fill;
+use crate::recorder::Recorder;
+use crate::{Context, Result};
+
+use super::bin::{Bins, TileBinning};
+use super::project::{Project, Projection, ProjectionGrad};
+use super::rasterize::{RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize};
+use super::ProjectCamera;
+
+/// The 3D Gaussians of one render.
+#[derive(Debug)]
+pub struct SplatScene<'a> {
+    /// Planar `[3][N]`.
+    pub means: &'a Buffer<f32>,
+    /// Planar `[6][N]`, `(xx, xy, xz, yy, yz, zz)`.
+    pub covariances: &'a Buffer<f32>,
+    /// Planar `[C][N]`.
+    pub colors: &'a Buffer<f32>,
+    /// `[N]`, in `[0, 1]`.
+    pub opacities: &'a Buffer<f32>,
+    /// `C` floats.
+    pub background: &'a Buffer<f32>,
+    /// Gaussians.
+    pub n: usize,
+}
+
+/// Gradient outputs of the whole pass (written, not accumulated).
+#[derive(Debug)]
+pub struct SplatGrads<'a> {
+    /// Planar `[3][N]`.
+    pub means: &'a Buffer<f32>,
+    /// Planar `[6][N]`.
+    pub covariances: &'a Buffer<f32>,
+    /// Planar `[C][N]`.
+    pub colors: &'a Buffer<f32>,
+    /// `[N]`.
+    pub opacities: &'a Buffer<f32>,
+}
+
+/// The pipelines of the pass.
+#[derive(Debug)]
+pub struct Splatter {
+    /// EWA projection.
+    pub project: Project,
+    /// Tile binning.
+    pub binning: TileBinning,
+    /// Rasterization.
+    pub rasterize: Rasterize,
+    zero: Fill,
+}
+
+impl Splatter {
+    /// Creates every pipeline for `format`.
+    pub fn new(ctx: &Context, format: RasterFormat) -> Result<Self> {
+        Ok(Self { project: Project::new(ctx)?, binning: TileBinning::new(ctx)?, rasterize: Rasterize::new(ctx, format)?, zero: Fill::new(ctx)? })
+    }
+
+    /// Records project → bin → rasterize into `frame`, with a timestamp scope per stage.
+    pub fn record_forward(&self, rec: &mut Recorder, scene: &SplatScene<'_>, camera: &ProjectCamera, frame: &SplatFrame) {
+        assert_eq!((camera.width, camera.height), (frame.outputs.width, frame.outputs.height), "the frame was sized for another image size");
+        rec.scope("splat.project", |rec| self.project.record(rec, scene.means, scene.covariances, camera, &frame.projection, scene.n));
+        rec.scope("splat.bin", |rec| self.binning.record(rec, &frame.projection, scene.n, &frame.bins));
+        let inputs = RasterInputs { projection: &frame.projection, colors: scene.colors, opacities: scene.opacities, background: scene.background, n: scene.n };
+        rec.scope("splat.rasterize", |rec| self.rasterize.record(rec, &frame.bins, &inputs, &frame.outputs));
+    }
+
+    /// Records the adjoint of [`Splatter::record_forward`] (same scene, camera and frame).
+    pub fn record_backward(&self, rec: &mut Recorder, scene: &SplatScene<'_>, camera: &ProjectCamera, frame: &SplatFrame, upstream: &RasterUpstream<'_>, grads: &SplatGrads<'_>) {
+        let inputs = RasterInputs { projection: &frame.projection, colors: scene.colors, opacities: scene.opacities, background: scene.background, n: scene.n };
+        let raster_grads = RasterGrads {
+            means2d: &frame.d_means2d,
+            conics: &frame.d_conics,
+            colors: grads.colors,
+            opacities: grads.opacities,
+            depths: self.rasterize.format().depth.then_some(&frame.d_depths),
+        };
+        rec.scope("splat.rasterize_backward", |rec| {
+            if !self.rasterize.format().depth {
+                // Without a depth plane nothing reaches the depths.
+                self.zero.record(rec, &frame.d_depths.cast::<u32>(), 0, scene.n, 0);
+            }
+            self.rasterize.record_backward(rec, &frame.bins, &inputs, &frame.outputs, upstream, &raster_grads);
+        });
+        let projection_grad = ProjectionGrad { means2d: &frame.d_means2d, conics: &frame.d_conics, depths: &frame.d_depths };
+        rec.scope("splat.project_backward", |rec| {
+            self.project.record_backward(rec, scene.means, scene.covariances, camera, &frame.projection, &projection_grad, grads.means, grads.covariances, scene.n);
+        });
+    }
+}
+
+/// Every buffer one render and its adjoint use, for up to `max_gaussians` and one image size.
+#[derive(Debug)]
+pub struct SplatFrame {
+    /// Projection outputs.
+    pub projection: Projection,
+    /// Binning outputs.
+    pub bins: Bins,
+    /// Rendered planes.
+    pub outputs: RasterOutputs,
+    /// Intermediate gradients `[N][2]`, `[N][3]`, `[N]`.
+    pub d_means2d: Buffer<f32>,
+    /// See `d_means2d`.
+    pub d_conics: Buffer<f32>,
+    /// See `d_means2d`.
+    pub d_depths: Buffer<f32>,
+    format: RasterFormat,
+}
+
+impl SplatFrame {
+    /// Buffers for `max_gaussians`, `capacity` intersections and a `width × height` image.
+    pub fn new(ctx: &Context, splatter: &Splatter, max_gaussians: usize, capacity: usize, width: u32, height: u32) -> Result<Self> {
+        let n = max_gaussians.max(1);
+        let format = splatter.rasterize.format();
+        Ok(Self {
+            projection: Projection::new(ctx, max_gaussians)?,
+            bins: Bins::new(ctx, &splatter.binning, max_gaussians, capacity.min(splatter.binning.max_capacity()), width, height)?,
+            outputs: RasterOutputs::new(ctx, format, width, height)?,
+            d_means2d: Buffer::new(ctx, 2 * n, MemoryKind::DeviceLocal, "splat d_means2d")?,
+            d_conics: Buffer::new(ctx, 3 * n, MemoryKind::DeviceLocal, "splat d_conics")?,
+            d_depths: Buffer::new(ctx, n, MemoryKind::DeviceLocal, "splat d_depths")?,
+            format,
+        })
+    }
+
+    /// Whether the intersection total of the last render (read from
+    /// [`Bins::intersections`]) did not fit.
+    pub fn needs_growth(&self, total: u32) -> bool {
+        self.bins.overflowed(total)
+    }
+
+    /// Replaces the bins with ones holding `total` intersections and 25 % headroom (capped
+    /// at what one sort takes); `Err` names the limit when even that cannot hold `total`.
+    pub fn grow(&mut self, ctx: &Context, splatter: &Splatter, total: u32) -> Result<()> {
+        let limit = splatter.binning.max_capacity();
+        if total as usize > limit {
+            return Err(crate::Error::Limit(format!("{total} tile intersections exceed the {limit} one sort takes on this device (maxStorageBufferRange)")));
+        }
+        let capacity = (total as usize + total as usize / 4).min(limit);
+        let (width, height) = (self.outputs.width, self.outputs.height);
+        self.bins = Bins::new(ctx, &splatter.binning, self.bins.max_gaussians(), capacity, width, height)?;
+        Ok(())
+    }
+
+    /// The format the frame was sized for.
+    pub fn format(&self) -> RasterFormat {
+        self.format
+    }
+}

@@ -1,0 +1,306 @@
+#version 450
+// Tile rasterizer (DESIGN §6): one 16x16 workgroup per tile, one invocation per pixel, the
+// tile's Gaussians (sorted by depth) staged through shared memory in batches of 256.
+// Inputs: TileRanges [tiles] = [first, end) into Values (sorted Gaussian ids); per Gaussian
+// Means2d [N] (vec2), Conics [N][3], Opacities [N], Colors planar [CHANNELS][N] and, with
+// RASTER_DEPTH, Depths [N]; Background [CHANNELS].
+// A Gaussian with any non-finite input is skipped (never reaches the image or the gradients).
+// Forward outputs: Image planar [CHANNELS][H][W] = sum w c + T bg, Alpha [H][W] = 1 - T,
+// DepthImage [H][W] = sum w z (RASTER_DEPTH), and for the adjoint FinalT [H][W] and
+// LastIndex [H][W] (one past the last contributing entry of Values; 0 = none).
+// RASTER_BACKWARD: from ImageGrad, AlphaGrad (and DepthImageGrad) accumulate gradients into
+// Means2dGrad [N][2], ConicsGrad [N][3], OpacitiesGrad [N], ColorsGrad [CHANNELS][N] (and
+// DepthsGrad [N]), zeroed by the caller: per subgroup sums, then one float atomic add (or a
+// compare-and-swap loop without RASTER_ATOMIC_FLOAT) per subgroup and Gaussian.
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_vote : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#ifdef RASTER_ATOMIC_FLOAT
+#extension GL_EXT_shader_atomic_float : require
+#endif
+#define LOCAL_SIZE_X 256u
+layout(local_size_x = LOCAL_SIZE_X) in;
+#include "common.glsl"
+
+#ifndef CHANNELS
+#error "CHANNELS must be defined"
+#endif
+#ifdef RASTER_DEPTH
+#define PLANES (CHANNELS + 1)
+#else
+#define PLANES CHANNELS
+#endif
+#define SPLAT_TILE 16u
+#define BATCH LOCAL_SIZE_X
+#define MAX_ALPHA 0.99
+#define MIN_ALPHA (1.0 / 255.0)
+#define MIN_TRANSMITTANCE 1e-4
+
+layout(push_constant) uniform RasterizeParams {
+    uint n;        // Gaussians: the stride of the planar colours
+    uint width;
+    uint height;
+    uint tiles_x;
+} params;
+
+layout(binding = 0) readonly buffer TileRanges { uvec2 tile_ranges[]; };
+layout(binding = 1) readonly buffer Values { uint sorted_ids[]; };
+layout(binding = 2) readonly buffer Means2d { vec2 means2d[]; };
+layout(binding = 3) readonly buffer Conics { float conics[]; };
+layout(binding = 4) readonly buffer Opacities { float opacities[]; };
+layout(binding = 5) readonly buffer Colors { float colors[]; };
+layout(binding = 6) readonly buffer Background { float background[]; };
+#ifdef RASTER_DEPTH
+layout(binding = 7) readonly buffer Depths { float depths[]; };
+#endif
+
+#ifndef RASTER_BACKWARD
+layout(binding = 8) writeonly buffer Image { float image[]; };
+layout(binding = 9) writeonly buffer Alpha { float alpha_image[]; };
+layout(binding = 10) writeonly buffer FinalT { float final_t[]; };
+layout(binding = 11) writeonly buffer LastIndex { uint last_index[]; };
+#ifdef RASTER_DEPTH
+layout(binding = 12) writeonly buffer DepthImage { float depth_image[]; };
+#endif
+#else
+layout(binding = 8) readonly buffer FinalT { float final_t[]; };
+layout(binding = 9) readonly buffer LastIndex { uint last_index[]; };
+layout(binding = 10) readonly buffer ImageGrad { float d_image[]; };
+layout(binding = 11) readonly buffer AlphaGrad { float d_alpha_image[]; };
+#ifdef RASTER_DEPTH
+layout(binding = 12) readonly buffer DepthImageGrad { float d_depth_image[]; };
+#endif
+#ifdef RASTER_ATOMIC_FLOAT
+#define GRAD_WORD float
+#define ATOMIC_ADD(array, index, value) atomicAdd(array[index], value)
+#else
+#define GRAD_WORD uint
+#define ATOMIC_ADD(array, index, value) { \
+        uint expected_ = array[index]; \
+        while (true) { \
+            uint seen_ = atomicCompSwap(array[index], expected_, floatBitsToUint(uintBitsToFloat(expected_) + (value))); \
+            if (seen_ == expected_) { break; } \
+            expected_ = seen_; \
+        } \
+    }
+#endif
+layout(binding = 13) buffer Means2dGrad { GRAD_WORD d_means2d[]; };
+layout(binding = 14) buffer ConicsGrad { GRAD_WORD d_conics[]; };
+layout(binding = 15) buffer OpacitiesGrad { GRAD_WORD d_opacities[]; };
+layout(binding = 16) buffer ColorsGrad { GRAD_WORD d_colors[]; };
+#ifdef RASTER_DEPTH
+layout(binding = 17) buffer DepthsGrad { GRAD_WORD d_depths[]; };
+#endif
+#endif
+
+shared vec2 s_xy[BATCH];
+shared vec3 s_conic[BATCH];
+shared float s_opacity[BATCH];
+shared float s_value[PLANES * BATCH];
+shared uint s_id[BATCH];
+shared uint s_count;
+
+bool finite_scalar(float v) {
+    return !isnan(v) && !isinf(v);
+}
+
+// Stages entry `index` of Values into slot `slot`; a Gaussian with a non-finite input is
+// staged as transparent and centred at the origin, which every pixel skips.
+void stage(uint slot, uint index) {
+    uint g = sorted_ids[index];
+    vec2 xy = means2d[g];
+    vec3 conic = vec3(conics[3u * g], conics[3u * g + 1u], conics[3u * g + 2u]);
+    float opacity = opacities[g];
+    float value[PLANES];
+    bool finite = finite_scalar(xy.x) && finite_scalar(xy.y) && finite_scalar(conic.x) && finite_scalar(conic.y)
+        && finite_scalar(conic.z) && finite_scalar(opacity);
+    for (uint k = 0u; k < CHANNELS; ++k) {
+        value[k] = colors[k * params.n + g];
+        finite = finite && finite_scalar(value[k]);
+    }
+#ifdef RASTER_DEPTH
+    value[CHANNELS] = depths[g];
+    finite = finite && finite_scalar(value[CHANNELS]);
+#endif
+    s_id[slot] = g;
+    s_xy[slot] = finite ? xy : vec2(0.0);
+    s_conic[slot] = finite ? conic : vec3(0.0);
+    s_opacity[slot] = finite ? opacity : 0.0;
+    for (uint k = 0u; k < PLANES; ++k) {
+        s_value[k * BATCH + slot] = finite ? value[k] : 0.0;
+    }
+}
+
+void main() {
+    uint tile = gl_WorkGroupID.y * params.tiles_x + gl_WorkGroupID.x;
+    uint lid = gl_LocalInvocationIndex;
+    uint x = gl_WorkGroupID.x * SPLAT_TILE + lid % SPLAT_TILE;
+    uint y = gl_WorkGroupID.y * SPLAT_TILE + lid / SPLAT_TILE;
+    bool inside = x < params.width && y < params.height;
+    uint pixel = y * params.width + x;
+    uint plane = params.width * params.height;
+    vec2 centre = vec2(float(x) + 0.5, float(y) + 0.5);
+    uvec2 range = tile_ranges[tile];
+    uint batches = (range.y - range.x + BATCH - 1u) / BATCH;
+
+#ifndef RASTER_BACKWARD
+    float t = 1.0;
+    float acc[PLANES];
+    for (uint k = 0u; k < PLANES; ++k) {
+        acc[k] = 0.0;
+    }
+    bool done = !inside;
+    uint last = 0u;
+    for (uint b = 0u; b < batches; ++b) {
+        uint base = range.x + b * BATCH;
+        // Stop once every pixel of the tile is saturated; the count also fences the
+        // previous batch's reads of shared memory.
+        if (lid == 0u) {
+            s_count = 0u;
+        }
+        barrier();
+        if (done) {
+            atomicAdd(s_count, 1u);
+        }
+        barrier();
+        if (s_count == BATCH) {
+            break;
+        }
+        if (base + lid < range.y) {
+            stage(lid, base + lid);
+        }
+        barrier();
+        uint in_batch = min(BATCH, range.y - base);
+        for (uint k = 0u; k < in_batch && !done; ++k) {
+            vec2 d = s_xy[k] - centre;
+            vec3 conic = s_conic[k];
+            float sigma = 0.5 * (conic.x * d.x * d.x + conic.z * d.y * d.y) + conic.y * d.x * d.y;
+            float alpha = min(MAX_ALPHA, s_opacity[k] * exp(-sigma));
+            if (sigma < 0.0 || alpha < MIN_ALPHA) {
+                continue;
+            }
+            float t_next = t * (1.0 - alpha);
+            if (t_next <= MIN_TRANSMITTANCE) {
+                done = true;
+                break;
+            }
+            float w = alpha * t;
+            for (uint c = 0u; c < PLANES; ++c) {
+                acc[c] += w * s_value[c * BATCH + k];
+            }
+            t = t_next;
+            last = base + k + 1u;
+        }
+    }
+    if (inside) {
+        for (uint c = 0u; c < CHANNELS; ++c) {
+            image[c * plane + pixel] = acc[c] + t * background[c];
+        }
+#ifdef RASTER_DEPTH
+        depth_image[pixel] = acc[CHANNELS];
+#endif
+        alpha_image[pixel] = 1.0 - t;
+        final_t[pixel] = t;
+        last_index[pixel] = last;
+    }
+#else
+    float t_final = inside ? final_t[pixel] : 1.0;
+    uint last = inside ? last_index[pixel] : 0u;
+    float upstream[PLANES];
+    float bg_term = 0.0;
+    for (uint c = 0u; c < CHANNELS; ++c) {
+        upstream[c] = inside ? d_image[c * plane + pixel] : 0.0;
+        bg_term += background[c] * upstream[c];
+    }
+#ifdef RASTER_DEPTH
+    upstream[CHANNELS] = inside ? d_depth_image[pixel] : 0.0;
+#endif
+    float d_alpha_pixel = inside ? d_alpha_image[pixel] : 0.0;
+    float behind[PLANES];
+    for (uint c = 0u; c < PLANES; ++c) {
+        behind[c] = 0.0;
+    }
+    float t = t_final;
+    // The tile's furthest last contributor bounds the batches worth visiting.
+    if (lid == 0u) {
+        s_count = 0u;
+    }
+    barrier();
+    atomicMax(s_count, last);
+    barrier();
+    uint tile_last = s_count;
+    for (uint b = batches; b > 0u; --b) {
+        uint base = range.x + (b - 1u) * BATCH;
+        if (base >= tile_last) {
+            continue;
+        }
+        barrier();
+        if (base + lid < range.y) {
+            stage(lid, base + lid);
+        }
+        barrier();
+        uint in_batch = min(BATCH, range.y - base);
+        for (uint kk = in_batch; kk > 0u; --kk) {
+            uint k = kk - 1u;
+            bool contributes = base + k < last;
+            vec2 d = s_xy[k] - centre;
+            vec3 conic = s_conic[k];
+            float opacity = s_opacity[k];
+            float sigma = 0.5 * (conic.x * d.x * d.x + conic.z * d.y * d.y) + conic.y * d.x * d.y;
+            float vis = exp(-sigma);
+            float alpha = min(MAX_ALPHA, opacity * vis);
+            contributes = contributes && sigma >= 0.0 && alpha >= MIN_ALPHA;
+            float g_value[PLANES];
+            vec2 g_xy = vec2(0.0);
+            vec3 g_conic = vec3(0.0);
+            float g_opacity = 0.0;
+            for (uint c = 0u; c < PLANES; ++c) {
+                g_value[c] = 0.0;
+            }
+            if (contributes) {
+                float ra = 1.0 / (1.0 - alpha);
+                t *= ra;
+                float fac = alpha * t;
+                float g_alpha = 0.0;
+                for (uint c = 0u; c < PLANES; ++c) {
+                    float value = s_value[c * BATCH + k];
+                    g_value[c] = fac * upstream[c];
+                    g_alpha += (value * t - behind[c] * ra) * upstream[c];
+                    behind[c] += fac * value;
+                }
+                g_alpha += t_final * ra * (d_alpha_pixel - bg_term);
+                if (opacity * vis <= MAX_ALPHA) {
+                    float g_sigma = -opacity * vis * g_alpha;
+                    g_conic = vec3(0.5 * g_sigma * d.x * d.x, g_sigma * d.x * d.y, 0.5 * g_sigma * d.y * d.y);
+                    g_xy = g_sigma * vec2(conic.x * d.x + conic.y * d.y, conic.y * d.x + conic.z * d.y);
+                    g_opacity = vis * g_alpha;
+                }
+            }
+            if (subgroupAny(contributes)) {
+                vec2 sum_xy = subgroupAdd(g_xy);
+                vec3 sum_conic = subgroupAdd(g_conic);
+                float sum_opacity = subgroupAdd(g_opacity);
+                float sum_value[PLANES];
+                for (uint c = 0u; c < PLANES; ++c) {
+                    sum_value[c] = subgroupAdd(g_value[c]);
+                }
+                if (subgroupElect()) {
+                    uint g = s_id[k];
+                    ATOMIC_ADD(d_means2d, 2u * g, sum_xy.x);
+                    ATOMIC_ADD(d_means2d, 2u * g + 1u, sum_xy.y);
+                    ATOMIC_ADD(d_conics, 3u * g, sum_conic.x);
+                    ATOMIC_ADD(d_conics, 3u * g + 1u, sum_conic.y);
+                    ATOMIC_ADD(d_conics, 3u * g + 2u, sum_conic.z);
+                    ATOMIC_ADD(d_opacities, g, sum_opacity);
+                    for (uint c = 0u; c < CHANNELS; ++c) {
+                        ATOMIC_ADD(d_colors, c * params.n + g, sum_value[c]);
+                    }
+#ifdef RASTER_DEPTH
+                    ATOMIC_ADD(d_depths, g, sum_value[CHANNELS]);
+#endif
+                }
+            }
+        }
+    }
+#endif
+}

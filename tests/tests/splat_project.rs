@@ -1,0 +1,299 @@
+//! EWA projection forward and adjoint: the shared reference vectors (gsplat's PyTorch
+//! functions), the float64 CPU reference (itself checked by central finite differences),
+//! culling of Gaussians behind the camera, straddling the near plane, off the image or with
+//! non-finite inputs, and edge sizes up to more than 65,535 workgroups.
+
+use engine::kernels::splat::project::{Project, Projection, ProjectionGrad};
+use engine::kernels::splat::project_cpu::{project_backward_cpu, project_cpu, ProjectedGrad};
+use engine::kernels::splat::ProjectCamera;
+use engine::{Buffer, MemoryKind};
+use safetensors::SafeTensors;
+use texavatars_tests::{assert_close, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
+
+struct GpuProjection {
+    means2d: Vec<f32>,
+    conics: Vec<f32>,
+    depths: Vec<f32>,
+    radii: Vec<i32>,
+    tiles_touched: Vec<u32>,
+    d_means: Vec<f32>,
+    d_cov: Vec<f32>,
+}
+
+/// Runs forward and adjoint; `means` planar [3][n], `cov` planar [6][n], grads interleaved.
+fn run(gpu: &Gpu, kernel: &Project, camera: &ProjectCamera, means: &[f32], cov: &[f32], grads: (&[f32], &[f32], &[f32])) -> GpuProjection {
+    let n = means.len() / 3;
+    let up = |data: &[f32], name: &str| Buffer::from_slice(gpu, if data.is_empty() { &[0.0] } else { data }, MemoryKind::DeviceLocal, name).unwrap();
+    let (means_b, cov_b) = (up(means, "means"), up(cov, "cov"));
+    let (g2, gc, gd) = (up(grads.0, "d_means2d"), up(grads.1, "d_conics"), up(grads.2, "d_depths"));
+    let out = Projection::new(gpu, n).unwrap();
+    let d_means = Buffer::<f32>::new(gpu, 3 * n.max(1), MemoryKind::DeviceLocal, "d_means").unwrap();
+    let d_cov = Buffer::<f32>::new(gpu, 6 * n.max(1), MemoryKind::DeviceLocal, "d_cov").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    kernel.record(&mut rec, &means_b, &cov_b, camera, &out, n);
+    let grad = ProjectionGrad { means2d: &g2, conics: &gc, depths: &gd };
+    kernel.record_backward(&mut rec, &means_b, &cov_b, camera, &out, &grad, &d_means, &d_cov, n);
+    let reads = [rec.download(&out.means2d).unwrap(), rec.download(&out.conics).unwrap(), rec.download(&out.depths).unwrap(), rec.download(&d_means).unwrap(), rec.download(&d_cov).unwrap()];
+    let radii = rec.download(&out.radii).unwrap();
+    let touched = rec.download(&out.tiles_touched).unwrap();
+    gpu.submit(rec).unwrap().wait().unwrap();
+    let [m2, co, de, dm, dc] = reads.map(|r| r.read());
+    let cut = |v: Vec<f32>, k: usize| v[..k * n].to_vec();
+    GpuProjection { means2d: cut(m2, 2), conics: cut(co, 3), depths: cut(de, 1), radii: radii.read()[..2 * n].to_vec(), tiles_touched: touched.read()[..n].to_vec(), d_means: cut(dm, 3), d_cov: cut(dc, 6) }
+}
+
+fn planar(rows: &[f32], n: usize, k: usize) -> Vec<f32> {
+    (0..k).flat_map(|c| (0..n).map(move |i| rows[i * k + c])).collect()
+}
+
+fn interleaved(planes: &[f32], n: usize, k: usize) -> Vec<f32> {
+    (0..n).flat_map(|i| (0..k).map(move |c| planes[c * n + i])).collect()
+}
+
+fn reference_camera(st: &SafeTensors<'_>) -> ProjectCamera {
+    let view = reference_f32(st, "viewmat").0;
+    let k = reference_f32(st, "K").0;
+    let mut m = [[0.0f32; 4]; 4];
+    for (i, row) in m.iter_mut().enumerate() {
+        row.copy_from_slice(&view[4 * i..4 * i + 4]);
+    }
+    ProjectCamera::new(m, k[0], k[4], k[2], k[5], 72, 48)
+}
+
+#[test]
+fn projection_matches_the_reference_vectors() {
+    let bytes = reference_bytes("projection");
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let camera = reference_camera(&st);
+    let means = reference_f32(&st, "means").0;
+    let cov = reference_f32(&st, "cov6").0;
+    let n = means.len() / 3;
+    let radii_ref: Vec<i32> = decode(st.tensor("radii").unwrap().data());
+    let (d2, dc, dd) = (reference_f32(&st, "d_means2d").0, reference_f32(&st, "d_conics").0, reference_f32(&st, "d_depths").0);
+    let gpu = gpu();
+    let kernel = Project::new(&gpu).unwrap();
+    let out = run(&gpu, &kernel, &camera, &planar(&means, n, 3), &planar(&cov, n, 6), (&d2, &dc, &dd));
+    let culled = radii_ref.chunks(2).filter(|r| r[0] == 0).count();
+    assert!(culled > 0 && culled < n, "the reference should mix visible and culled Gaussians ({culled} of {n} culled)");
+    assert_eq!(out.radii, radii_ref, "radii");
+    // Compare only visible Gaussians' values (culled ones are 0 here, unspecified there).
+    let mask = |v: &[f32], k: usize, keep_culled: bool| -> Vec<f32> { v.iter().enumerate().map(|(i, &x)| if radii_ref[2 * (i / k)] > 0 || keep_culled { x } else { 0.0 }).collect() };
+    for (name, got, k) in [("means2d", &out.means2d, 2), ("conics", &out.conics, 3), ("depths", &out.depths, 1)] {
+        assert_close(name, &mask(got, k, false), &mask(&reference_f32(&st, name).0, k, false), 1e-5, 1e-4);
+    }
+    assert_close("d_means", &interleaved(&out.d_means, n, 3), &reference_f32(&st, "d_means").0, 1e-4, 1e-3);
+    assert_close("d_cov6", &interleaved(&out.d_cov, n, 6), &reference_f32(&st, "d_cov6").0, 1e-4, 1e-3);
+    // The float64 CPU reference agrees too.
+    for i in 0..n {
+        let p = project_cpu([0, 1, 2].map(|c| f64::from(means[3 * i + c])), [0, 1, 2, 3, 4, 5].map(|c| f64::from(cov[6 * i + c])), &camera);
+        assert_eq!(p.radius, [radii_ref[2 * i], radii_ref[2 * i + 1]], "CPU radii of Gaussian {i}");
+    }
+}
+
+/// A camera looking down +z from the origin at a 61×37 image (not multiples of 16).
+fn test_camera() -> ProjectCamera {
+    let mut view = [[0.0f32; 4]; 4];
+    // A small rotation about y and a translation, so R and t both matter.
+    let (s, c) = (0.2f32.sin(), 0.2f32.cos());
+    view[0] = [c, 0.0, s, 0.1];
+    view[1] = [0.0, 1.0, 0.0, -0.05];
+    view[2] = [-s, 0.0, c, 0.3];
+    view[3] = [0.0, 0.0, 0.0, 1.0];
+    ProjectCamera::new(view, 50.0, 55.0, 30.0, 19.0, 61, 37)
+}
+
+/// Random Gaussians in front of [`test_camera`]: means planar [3][n], covariances planar [6][n]
+/// (A·Aᵀ + small diagonal, so positive definite).
+fn random_gaussians(rng: &mut Rng, n: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut u = || (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
+    let mut means = vec![0.0; 3 * n];
+    let mut cov = vec![0.0; 6 * n];
+    for i in 0..n {
+        let z = 0.5 + 3.0 * u();
+        means[i] = (u() - 0.5) * 1.6 * z;
+        means[n + i] = (u() - 0.5) * 1.2 * z;
+        means[2 * n + i] = z;
+        let a: Vec<f32> = (0..9).map(|_| (u() - 0.5) * 0.15).collect();
+        let m = |r: usize, c: usize| (0..3).map(|k| a[3 * r + k] * a[3 * c + k]).sum::<f32>() + if r == c { 1e-4 } else { 0.0 };
+        for (k, (r, c)) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)].into_iter().enumerate() {
+            cov[k * n + i] = m(r, c);
+        }
+    }
+    (means, cov)
+}
+
+fn gaussian(means: &[f32], cov: &[f32], n: usize, i: usize) -> ([f64; 3], [f64; 6]) {
+    ([0, 1, 2].map(|c| f64::from(means[c * n + i])), [0, 1, 2, 3, 4, 5].map(|c| f64::from(cov[c * n + i])))
+}
+
+fn random_grads(rng: &mut Rng, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut v = |k: usize| (0..k * n).map(|_| (rng.next_u32() >> 8) as f32 / (1u32 << 23) as f32 - 1.0).collect::<Vec<f32>>();
+    (v(2), v(3), v(1))
+}
+
+/// GPU against the float64 CPU reference, Gaussian by Gaussian (every `stride`-th).
+fn check_against_cpu(out: &GpuProjection, camera: &ProjectCamera, means: &[f32], cov: &[f32], grads: (&[f32], &[f32], &[f32]), stride: usize) {
+    let n = means.len() / 3;
+    let mut visible = 0;
+    for i in (0..n).step_by(stride.max(1)).chain(n.checked_sub(1)) {
+        let (m, c) = gaussian(means, cov, n, i);
+        let p = project_cpu(m, c, camera);
+        assert_eq!([out.radii[2 * i], out.radii[2 * i + 1]], p.radius, "radii of Gaussian {i}");
+        assert_eq!(out.tiles_touched[i], p.tiles_touched, "tiles touched by Gaussian {i}");
+        let grad = ProjectedGrad { mean2d: [0, 1].map(|k| f64::from(grads.0[2 * i + k])), conic: [0, 1, 2].map(|k| f64::from(grads.1[3 * i + k])), depth: f64::from(grads.2[i]) };
+        let (dm, dc) = project_backward_cpu(m, c, camera, &grad);
+        let want = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let got_dm: Vec<f32> = (0..3).map(|k| out.d_means[k * n + i]).collect();
+        let got_dc: Vec<f32> = (0..6).map(|k| out.d_cov[k * n + i]).collect();
+        if p.visible() {
+            visible += 1;
+            assert_close(&format!("means2d {i}"), &out.means2d[2 * i..2 * i + 2], &want(&p.mean2d), 1e-4, 1e-5);
+            assert_close(&format!("conics {i}"), &out.conics[3 * i..3 * i + 3], &want(&p.conic), 1e-5, 1e-4);
+            assert_close(&format!("depth {i}"), &out.depths[i..=i], &[p.depth as f32], 1e-5, 1e-5);
+            // The adjoint of a float32 EWA chain: relative to the gradient's own scale.
+            let scale_m = dm.iter().fold(0.0f64, |a, &x| a.max(x.abs())) as f32;
+            let scale_c = dc.iter().fold(0.0f64, |a, &x| a.max(x.abs())) as f32;
+            assert_close(&format!("d_mean {i}"), &got_dm, &want(&dm), 1e-4 + 1e-3 * scale_m, 1e-3);
+            assert_close(&format!("d_cov {i}"), &got_dc, &want(&dc), 1e-4 + 1e-3 * scale_c, 1e-3);
+        } else {
+            assert!(got_dm.iter().chain(&got_dc).all(|&x| x == 0.0), "culled Gaussian {i} has a non-zero gradient");
+            assert_eq!(out.tiles_touched[i], 0, "culled Gaussian {i} touches tiles");
+        }
+    }
+    assert!(visible > 0, "no visible Gaussian was checked");
+}
+
+#[test]
+fn cpu_adjoint_matches_central_differences() {
+    let camera = test_camera();
+    let mut rng = Rng::new(11);
+    let n = 40;
+    let (means, cov) = random_gaussians(&mut rng, n);
+    let (g2, gc, gd) = random_grads(&mut rng, n);
+    let mut checked = 0;
+    for i in 0..n {
+        let (m, c) = gaussian(&means, &cov, n, i);
+        if !project_cpu(m, c, &camera).visible() {
+            continue;
+        }
+        let grad = ProjectedGrad { mean2d: [g2[2 * i], g2[2 * i + 1]].map(f64::from), conic: [gc[3 * i], gc[3 * i + 1], gc[3 * i + 2]].map(f64::from), depth: f64::from(gd[i]) };
+        let objective = |m: [f64; 3], c: [f64; 6]| {
+            let p = project_cpu(m, c, &camera);
+            (0..2).map(|k| p.mean2d[k] * grad.mean2d[k]).sum::<f64>() + (0..3).map(|k| p.conic[k] * grad.conic[k]).sum::<f64>() + p.depth * grad.depth
+        };
+        let (dm, dc) = project_backward_cpu(m, c, &camera, &grad);
+        let h = 1e-6;
+        for k in 0..3 {
+            let (mut plus, mut minus) = (m, m);
+            plus[k] += h;
+            minus[k] -= h;
+            let fd = (objective(plus, c) - objective(minus, c)) / (2.0 * h);
+            assert!((fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()), "Gaussian {i} d_mean[{k}]: analytic {} vs central difference {fd}", dm[k]);
+        }
+        for k in 0..6 {
+            let (mut plus, mut minus) = (c, c);
+            plus[k] += h;
+            minus[k] -= h;
+            let fd = (objective(m, plus) - objective(m, minus)) / (2.0 * h);
+            assert!((fd - dc[k]).abs() <= 1e-5 * (1.0 + fd.abs()), "Gaussian {i} d_cov[{k}]: analytic {} vs central difference {fd}", dc[k]);
+        }
+        checked += 1;
+    }
+    assert!(checked > 20, "only {checked} visible Gaussians");
+}
+
+#[test]
+fn cpu_adjoint_through_the_jacobian_clamp() {
+    // Far off-axis Gaussians (x/z beyond the clamp) still project inside the image when large.
+    let camera = test_camera();
+    let m = [4.0, -0.2, 2.0];
+    let c = [9.0, 0.3, 0.2, 1.0, 0.1, 2.0];
+    assert!(project_cpu(m, c, &camera).visible(), "the test Gaussian should be visible");
+    let grad = ProjectedGrad { mean2d: [0.3, -0.7], conic: [1.1, -0.4, 0.8], depth: 0.25 };
+    let objective = |m: [f64; 3]| {
+        let p = project_cpu(m, c, &camera);
+        (0..2).map(|k| p.mean2d[k] * grad.mean2d[k]).sum::<f64>() + (0..3).map(|k| p.conic[k] * grad.conic[k]).sum::<f64>() + p.depth * grad.depth
+    };
+    let (dm, _) = project_backward_cpu(m, c, &camera, &grad);
+    for k in 0..3 {
+        let (mut plus, mut minus) = (m, m);
+        plus[k] += 1e-6;
+        minus[k] -= 1e-6;
+        let fd = (objective(plus) - objective(minus)) / 2e-6;
+        assert!((fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()), "clamped d_mean[{k}]: analytic {} vs central difference {fd}", dm[k]);
+    }
+}
+
+#[test]
+fn gpu_matches_cpu_at_edge_sizes() {
+    let gpu = gpu();
+    let kernel = Project::new(&gpu).unwrap();
+    let camera = test_camera();
+    for (seed, n) in [(1u64, 0usize), (2, 1), (3, 255), (4, 257), (5, 3001)] {
+        let mut rng = Rng::new(seed);
+        let (means, cov) = random_gaussians(&mut rng, n);
+        let (g2, gc, gd) = random_grads(&mut rng, n);
+        let out = run(&gpu, &kernel, &camera, &means, &cov, (&g2, &gc, &gd));
+        assert_eq!(out.depths.len(), n);
+        if n > 0 {
+            check_against_cpu(&out, &camera, &means, &cov, (&g2, &gc, &gd), 1);
+        }
+    }
+}
+
+#[test]
+fn past_65535_workgroups() {
+    let gpu = gpu();
+    let kernel = Project::new(&gpu).unwrap();
+    let camera = test_camera();
+    let n = 65_536 * engine::kernels::splat::project::PROJECT_WORKGROUP + 77;
+    let mut rng = Rng::new(99);
+    let (means, cov) = random_gaussians(&mut rng, n);
+    let (g2, gc, gd) = random_grads(&mut rng, n);
+    let out = run(&gpu, &kernel, &camera, &means, &cov, (&g2, &gc, &gd));
+    check_against_cpu(&out, &camera, &means, &cov, (&g2, &gc, &gd), 9973);
+}
+
+#[test]
+fn culling_behind_the_camera_near_plane_off_image_and_non_finite() {
+    let gpu = gpu();
+    let kernel = Project::new(&gpu).unwrap();
+    let camera = test_camera();
+    let iso = [0.01f32, 0.0, 0.0, 0.01, 0.0, 0.01];
+    // Camera-space positions (the view is a rotation: map back through its transpose).
+    let view = camera.world_to_camera;
+    let world = |p: [f32; 3]| -> [f32; 3] {
+        let q = [p[0] - view[0][3], p[1] - view[1][3], p[2] - view[2][3]];
+        [0, 1, 2].map(|k| (0..3).map(|i| view[i][k] * q[i]).sum())
+    };
+    let cases: Vec<(&str, [f32; 3], [f32; 6], bool)> = vec![
+        ("in front", world([0.0, 0.0, 2.0]), iso, true),
+        ("behind the camera", world([0.0, 0.0, -2.0]), iso, false),
+        ("at the camera centre", world([0.0, 0.0, 0.0]), iso, false),
+        ("straddling the near plane (centre just behind it)", world([0.0, 0.0, 0.009]), [0.1, 0.0, 0.0, 0.1, 0.0, 0.1], false),
+        ("just past the near plane", world([0.0, 0.0, 0.02]), iso, true),
+        ("off the image", world([50.0, 0.0, 2.0]), iso, false),
+        ("NaN mean", [f32::NAN, 0.0, 2.0], iso, false),
+        ("Inf mean", [0.0, f32::INFINITY, 2.0], iso, false),
+        ("NaN covariance", world([0.0, 0.0, 2.0]), [0.01, f32::NAN, 0.0, 0.01, 0.0, 0.01], false),
+        ("Inf covariance", world([0.0, 0.0, 2.0]), [f32::INFINITY, 0.0, 0.0, 0.01, 0.0, 0.01], false),
+        ("huge covariance", world([0.0, 0.0, 2.0]), [1e30, 0.0, 0.0, 1e30, 0.0, 1e30], false),
+    ];
+    let n = cases.len();
+    let means: Vec<f32> = (0..3).flat_map(|k| cases.iter().map(move |c| c.1[k])).collect();
+    let cov: Vec<f32> = (0..6).flat_map(|k| cases.iter().map(move |c| c.2[k])).collect();
+    let ones = |k: usize| vec![1.0f32; k * n];
+    let out = run(&gpu, &kernel, &camera, &means, &cov, (&ones(2), &ones(3), &ones(1)));
+    for (i, (name, _, _, visible)) in cases.iter().enumerate() {
+        let got_visible = out.radii[2 * i] > 0 && out.radii[2 * i + 1] > 0;
+        assert_eq!(got_visible, *visible, "{name}: radii {:?}", &out.radii[2 * i..2 * i + 2]);
+        let grads: Vec<f32> = (0..3).map(|k| out.d_means[k * n + i]).chain((0..6).map(|k| out.d_cov[k * n + i])).collect();
+        assert!(grads.iter().all(|g| g.is_finite()), "{name}: non-finite gradient {grads:?}");
+        if !visible {
+            assert!(grads.iter().all(|&g| g == 0.0), "{name}: culled but gradient {grads:?}");
+            assert_eq!(out.tiles_touched[i], 0, "{name}: culled but touches tiles");
+        } else {
+            assert!(grads.iter().any(|&g| g != 0.0), "{name}: visible but zero gradient");
+        }
+    }
+}

@@ -3,7 +3,8 @@
 //   1 keys:   DepthKeys[g] = bits of depth (positive floats order as their bits; culled
 //             Gaussians have depth 0 and touch no tile), Order[g] = g — the input of a stable
 //             depth sort over N Gaussians.
-//   2 gather: TouchedSorted[i] = TilesTouched[Order[i]], to be exclusive-scanned into Offsets.
+//   2 gather: TouchedSorted[i] = TilesTouched[Order[i]], to be exclusive-scanned into Offsets
+//             (0 for a Gaussian whose depth is not positive and finite: it is not binned).
 //   3 emit:   for Gaussian g = Order[i], for each tile of its rectangle (row-major),
 //             TileKeys[Offsets[i] + k] = tile, Values[Offsets[i] + k] = g, only below the
 //             capacity. Emission follows depth order, so a stable sort by tile alone yields
@@ -31,6 +32,7 @@ layout(binding = 2) writeonly buffer Order { uint order[]; };
 layout(binding = 0) readonly buffer TilesTouched { uint tiles_touched[]; };
 layout(binding = 1) readonly buffer Order { uint order[]; };
 layout(binding = 2) writeonly buffer TouchedSorted { uint touched_sorted[]; };
+layout(binding = 3) readonly buffer Depths { float depths[]; };
 #elif BIN_PASS == 3
 layout(binding = 0) readonly buffer Means2d { vec2 means2d[]; };
 layout(binding = 1) readonly buffer Radii { ivec2 radii[]; };
@@ -38,11 +40,17 @@ layout(binding = 2) readonly buffer Order { uint order[]; };
 layout(binding = 3) readonly buffer Offsets { uint offsets[]; };
 layout(binding = 4) writeonly buffer TileKeys { uint tile_keys[]; };
 layout(binding = 5) writeonly buffer Values { uint values[]; };
+layout(binding = 6) readonly buffer Depths { float depths[]; };
 #elif BIN_PASS == 4
 layout(binding = 0) readonly buffer Count { uint count_word[]; };
 layout(binding = 1) readonly buffer TileKeys { uint tile_keys[]; };
 layout(binding = 2) buffer TileRanges { uvec2 tile_ranges[]; };
 #endif
+
+// The projection only emits positive finite depths; 2D inputs from elsewhere may not.
+bool binnable(float depth) {
+    return depth > 0.0 && !isinf(depth) && !isnan(depth);
+}
 
 void main() {
     uint i = linear_invocation_id();
@@ -57,14 +65,15 @@ void main() {
     if (i >= params.n) {
         return;
     }
-    touched_sorted[i] = tiles_touched[order[i]];
+    uint g = order[i];
+    touched_sorted[i] = binnable(depths[g]) ? tiles_touched[g] : 0u;
 #elif BIN_PASS == 3
     if (i >= params.n) {
         return;
     }
     uint g = order[i];
     ivec2 radius = radii[g];
-    if (radius.x <= 0 || radius.y <= 0) {
+    if (radius.x <= 0 || radius.y <= 0 || !binnable(depths[g])) {
         return;
     }
     vec2 mean = means2d[g];

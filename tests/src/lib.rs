@@ -123,3 +123,22 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32)
     }
     assert!(worst.0 <= 0.0, "{what}: element {} is {} but the reference is {} (tolerance {atol} + {rtol}·|ref|)", worst.1, got[worst.1], want[worst.1]);
 }
+
+/// `‖got − want‖₂ ≤ tol·‖want‖₂` (the reference README's whole-tensor criterion where atomic
+/// ordering or a compositing cut-off makes single elements differ); the message names the
+/// worst element.
+pub fn assert_rel_l2(what: &str, got: &[f32], want: &[f32], tol: f64) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let (mut err, mut norm, mut worst) = (0.0f64, 0.0f64, (0.0f64, 0usize));
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        let d = f64::from(g) - f64::from(w);
+        let d = if d.is_nan() { f64::INFINITY } else { d };
+        err += d * d;
+        norm += f64::from(w) * f64::from(w);
+        if d.abs() > worst.0 {
+            worst = (d.abs(), i);
+        }
+    }
+    let rel = err.sqrt() / norm.sqrt().max(f64::MIN_POSITIVE);
+    assert!(rel <= tol, "{what}: relative L2 error {rel:.3e} > {tol:.0e}; worst element {} is {} vs {}", worst.1, got[worst.1], want[worst.1]);
+}

@@ -33,6 +33,7 @@ push_constants! {
 }
 
 const ORDER_READ: BindingDecl = BindingDecl { name: "Order", access: Access::Read };
+const DEPTHS_READ: BindingDecl = BindingDecl { name: "Depths", access: Access::Read };
 const TILE_KEYS_READ: BindingDecl = BindingDecl { name: "TileKeys", access: Access::Read };
 
 /// Pass 1: depth keys and identity order.
@@ -46,7 +47,7 @@ pub static BIN_KEYS: KernelDecl = KernelDecl {
 pub static BIN_GATHER: KernelDecl = KernelDecl {
     name: "splat_bin_gather",
     spirv: include_spirv!("splat_bin_gather"),
-    bindings: &[BindingDecl { name: "TilesTouched", access: Access::Read }, ORDER_READ, BindingDecl { name: "TouchedSorted", access: Access::Write }],
+    bindings: &[BindingDecl { name: "TilesTouched", access: Access::Read }, ORDER_READ, BindingDecl { name: "TouchedSorted", access: Access::Write }, DEPTHS_READ],
 };
 
 /// Pass 3: intersection emission.
@@ -60,6 +61,7 @@ pub static BIN_EMIT: KernelDecl = KernelDecl {
         BindingDecl { name: "Offsets", access: Access::Read },
         BindingDecl { name: "TileKeys", access: Access::Write },
         BindingDecl { name: "Values", access: Access::Write },
+        DEPTHS_READ,
     ],
 };
 
@@ -200,7 +202,7 @@ impl TileBinning {
         let groups = groups_for(n, ELEMENTWISE_WORKGROUP as usize);
         rec.dispatch(&self.keys, &[bind("Depths", &projection.depths), bind("DepthKeys", &bins.depth_keys), bind("Order", &bins.order_in)], &params, groups);
         self.sort.record(rec, &bins.depth_keys, &bins.order_in, &bins.depth_keys_sorted, &bins.order, n, 32, &bins.sort_scratch);
-        rec.dispatch(&self.gather, &[bind("TilesTouched", &projection.tiles_touched), bind("Order", &bins.order), bind("TouchedSorted", &bins.touched_sorted)], &params, groups);
+        rec.dispatch(&self.gather, &[bind("TilesTouched", &projection.tiles_touched), bind("Order", &bins.order), bind("TouchedSorted", &bins.touched_sorted), bind("Depths", &projection.depths)], &params, groups);
         self.scan.record(rec, &bins.touched_sorted, &bins.offsets, n, Some(bins.intersections.whole()), &bins.scan_scratch);
         if bins.capacity == 0 {
             return;
@@ -212,6 +214,7 @@ impl TileBinning {
             bind("Offsets", &bins.offsets),
             bind("TileKeys", &bins.tile_keys),
             bind("Values", &bins.values),
+            bind("Depths", &projection.depths),
         ];
         rec.dispatch(&self.emit, &emit, &params, groups);
         let count = bins.intersections.whole();

@@ -1,0 +1,449 @@
+//! Tile binning and rasterization, forward and adjoint, from 2D inputs: the shared reference
+//! vectors (gsplat conventions), the float64 CPU reference (checked by central finite
+//! differences), both adjoint accumulation paths, the depth plane, sizes that are not
+//! multiples of 16, zero and all-culled scenes, one Gaussian over every tile, non-finite
+//! inputs, capacity overflow and growth, and more than 2^24 intersections.
+
+use engine::kernels::splat::bin::{Bins, TileBinning};
+use engine::kernels::splat::project::Projection;
+use engine::kernels::splat::rasterize::{RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize};
+use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
+use engine::kernels::splat::TILE_SIZE;
+use engine::{Buffer, MemoryKind};
+use safetensors::SafeTensors;
+use texavatars_tests::{assert_close, assert_rel_l2, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
+
+/// Float32 2D inputs, interleaved per Gaussian except colours (planar `[3][N]`).
+#[derive(Clone)]
+struct Scene {
+    means2d: Vec<f32>,
+    conics: Vec<f32>,
+    colors: Vec<f32>,
+    opacities: Vec<f32>,
+    depths: Vec<f32>,
+    radii: Vec<i32>,
+}
+
+impl Scene {
+    fn n(&self) -> usize {
+        self.opacities.len()
+    }
+
+    fn to_cpu(&self) -> Splats2d {
+        let n = self.n();
+        let f = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
+        Splats2d {
+            means2d: self.means2d.chunks(2).map(|c| [c[0], c[1]].map(f64::from)).collect(),
+            conics: self.conics.chunks(3).map(|c| [c[0], c[1], c[2]].map(f64::from)).collect(),
+            colors: (0..n).flat_map(|i| (0..3).map(move |k| (i, k))).map(|(i, k)| f64::from(self.colors[k * n + i])).collect(),
+            opacities: f(&self.opacities),
+            depths: f(&self.depths),
+            radii: self.radii.chunks(2).map(|c| [c[0], c[1]]).collect(),
+        }
+    }
+}
+
+/// Tiles touched, computed with the same float32 operations as the projection kernel.
+fn tiles_touched(scene: &Scene, width: u32, height: u32) -> Vec<u32> {
+    let (tx, ty) = (width.div_ceil(TILE_SIZE) as f32, height.div_ceil(TILE_SIZE) as f32);
+    (0..scene.n())
+        .map(|i| {
+            let (rx, ry) = (scene.radii[2 * i], scene.radii[2 * i + 1]);
+            if rx <= 0 || ry <= 0 {
+                return 0;
+            }
+            let t = TILE_SIZE as f32;
+            let span = |m: f32, r: f32, tiles: f32| ((m + r) / t).ceil().clamp(0.0, tiles) as u32 - ((m - r) / t).floor().clamp(0.0, tiles) as u32;
+            span(scene.means2d[2 * i], rx as f32, tx) * span(scene.means2d[2 * i + 1], ry as f32, ty)
+        })
+        .collect()
+}
+
+struct Upstream {
+    image: Vec<f32>,
+    alpha: Vec<f32>,
+    depth: Vec<f32>,
+}
+
+struct Rendered {
+    image: Vec<f32>,
+    alpha: Vec<f32>,
+    depth: Vec<f32>,
+    total: u32,
+    d_means2d: Vec<f32>,
+    d_conics: Vec<f32>,
+    d_colors: Vec<f32>,
+    d_opacities: Vec<f32>,
+    d_depths: Vec<f32>,
+}
+
+struct Kernels {
+    binning: TileBinning,
+    rasterize: Rasterize,
+}
+
+fn buffer<T: bytemuck::Pod + Default>(gpu: &Gpu, data: &[T], name: &str) -> Buffer<T> {
+    let padded = if data.is_empty() { vec![T::default()] } else { data.to_vec() };
+    Buffer::from_slice(gpu, &padded, MemoryKind::DeviceLocal, name).unwrap()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, background: [f32; 3], capacity: usize, up: &Upstream) -> Rendered {
+    let n = scene.n();
+    let depth = k.rasterize.format().depth;
+    let projection = Projection::new(gpu, n).unwrap();
+    if n > 0 {
+        gpu.upload(&projection.means2d, 0, &scene.means2d).unwrap();
+        gpu.upload(&projection.conics, 0, &scene.conics).unwrap();
+        gpu.upload(&projection.depths, 0, &scene.depths).unwrap();
+        gpu.upload(&projection.radii, 0, &scene.radii).unwrap();
+        gpu.upload(&projection.tiles_touched, 0, &tiles_touched(scene, width, height)).unwrap();
+    }
+    let bins = Bins::new(gpu, &k.binning, n, capacity, width, height).unwrap();
+    let out = RasterOutputs::new(gpu, k.rasterize.format(), width, height).unwrap();
+    let (colors, opacities, bg) = (buffer(gpu, &scene.colors, "colors"), buffer(gpu, &scene.opacities, "opacities"), buffer(gpu, &background, "background"));
+    let (d_image, d_alpha, d_depth) = (buffer(gpu, &up.image, "d_image"), buffer(gpu, &up.alpha, "d_alpha"), buffer(gpu, &up.depth, "d_depth"));
+    let grad = |k: usize, name: &str| Buffer::<f32>::new(gpu, (k * n).max(1), MemoryKind::DeviceLocal, name).unwrap();
+    let (g_means2d, g_conics, g_colors, g_opacities, g_depths) = (grad(2, "g_means2d"), grad(3, "g_conics"), grad(3, "g_colors"), grad(1, "g_opacities"), grad(1, "g_depths"));
+    let inputs = RasterInputs { projection: &projection, colors: &colors, opacities: &opacities, background: &bg, n };
+    let mut rec = gpu.recorder().unwrap();
+    k.binning.record(&mut rec, &projection, n, &bins);
+    k.rasterize.record(&mut rec, &bins, &inputs, &out);
+    let upstream = RasterUpstream { image: &d_image, alpha: &d_alpha, depth: depth.then_some(&d_depth) };
+    let grads = RasterGrads { means2d: &g_means2d, conics: &g_conics, colors: &g_colors, opacities: &g_opacities, depths: depth.then_some(&g_depths) };
+    k.rasterize.record_backward(&mut rec, &bins, &inputs, &out, &upstream, &grads);
+    let reads = [&out.image, &out.alpha, &out.depth, &g_means2d, &g_conics, &g_colors, &g_opacities, &g_depths].map(|b| rec.download(b).unwrap());
+    let total = rec.download(&bins.intersections).unwrap();
+    gpu.submit(rec).unwrap().wait().unwrap();
+    let [image, alpha, depth_image, dm, dc, dcol, dop, dd] = reads.map(|r| r.read());
+    let pixels = (width * height) as usize;
+    Rendered {
+        image: image[..3 * pixels].to_vec(),
+        alpha: alpha[..pixels].to_vec(),
+        depth: if depth { depth_image[..pixels].to_vec() } else { Vec::new() },
+        total: total.read()[0],
+        d_means2d: dm[..2 * n].to_vec(),
+        d_conics: dc[..3 * n].to_vec(),
+        d_colors: dcol[..3 * n].to_vec(),
+        d_opacities: dop[..n].to_vec(),
+        d_depths: if depth { dd[..n].to_vec() } else { Vec::new() },
+    }
+}
+
+fn kernel_sets(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
+    let mut atomics = vec![false];
+    if gpu.caps().float32_atomic_add {
+        atomics.push(true);
+    }
+    atomics.into_iter().map(|a| Kernels { binning: TileBinning::new(gpu).unwrap(), rasterize: Rasterize::with_atomics(gpu, format, a).unwrap() }).collect()
+}
+
+fn to_f32(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&x| x as f32).collect()
+}
+
+fn planar_from_rows(rows: &[f32], n: usize, k: usize) -> Vec<f32> {
+    (0..k).flat_map(|c| (0..n).map(move |i| rows[i * k + c])).collect()
+}
+
+#[test]
+fn rasterize_matches_the_reference_vectors() {
+    let bytes = reference_bytes("rasterize");
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let f = |name: &str| reference_f32(&st, name).0;
+    let (width, height) = (72, 48);
+    let n = f("opacities").len();
+    let scene = Scene { means2d: f("means2d"), conics: f("conics"), colors: planar_from_rows(&f("colors"), n, 3), opacities: f("opacities"), depths: f("depths"), radii: decode(st.tensor("radii").unwrap().data()) };
+    let bg = f("background");
+    let pixels = (width * height) as usize;
+    let up = Upstream { image: planar_from_rows(&f("d_image"), pixels, 3), alpha: f("d_alpha"), depth: Vec::new() };
+    let want_image = planar_from_rows(&f("image"), pixels, 3);
+    // The CPU reference first: it is what the edge-size tests compare against.
+    let setup = RasterSetup { width, height, channels: 3, background: bg.iter().map(|&x| f64::from(x)).collect(), depth: false };
+    let cpu = rasterize_cpu(&scene.to_cpu(), &setup);
+    assert_close("CPU image", &to_f32(&cpu.image), &want_image, 1e-5, 1e-4);
+    assert_close("CPU alpha", &to_f32(&cpu.alpha), &f("alpha"), 1e-5, 1e-4);
+    let up64 = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
+    let cpu_grad = rasterize_backward_cpu(&scene.to_cpu(), &setup, &up64(&up.image), &up64(&up.alpha), &[]);
+    let flat2 = |v: &[[f64; 2]]| v.iter().flatten().map(|&x| x as f32).collect::<Vec<f32>>();
+    let flat3 = |v: &[[f64; 3]]| v.iter().flatten().map(|&x| x as f32).collect::<Vec<f32>>();
+    assert_close("CPU d_means2d", &flat2(&cpu_grad.means2d), &f("d_means2d"), 1e-4, 1e-3);
+    assert_close("CPU d_conics", &flat3(&cpu_grad.conics), &f("d_conics"), 1e-4, 1e-3);
+    assert_close("CPU d_colors", &to_f32(&cpu_grad.colors), &f("d_colors"), 1e-4, 1e-3);
+    assert_close("CPU d_opacities", &to_f32(&cpu_grad.opacities), &f("d_opacities"), 1e-4, 1e-3);
+
+    let gpu = gpu();
+    for k in kernel_sets(&gpu, RasterFormat::RGB) {
+        let atomic = k.rasterize.uses_atomic_float();
+        let got = render(&gpu, &k, &scene, width, height, [bg[0], bg[1], bg[2]], 1 << 14, &up);
+        assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "intersections");
+        assert_close("image", &got.image, &want_image, 1e-5, 1e-4);
+        assert_close("alpha", &got.alpha, &f("alpha"), 1e-5, 1e-4);
+        let what = |name: &str| format!("{name} (float atomics: {atomic})");
+        assert_close(&what("d_means2d"), &got.d_means2d, &f("d_means2d"), 1e-4, 1e-3);
+        assert_close(&what("d_conics"), &got.d_conics, &f("d_conics"), 1e-4, 1e-3);
+        assert_close(&what("d_colors"), &planar_from_rows(&got.d_colors, 3, n), &f("d_colors"), 1e-4, 1e-3);
+        assert_close(&what("d_opacities"), &got.d_opacities, &f("d_opacities"), 1e-4, 1e-3);
+    }
+}
+
+fn uniform(rng: &mut Rng) -> f32 {
+    (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32
+}
+
+/// `n` random 2D Gaussians over a `width × height` image (some partly off it), radii from
+/// their covariances as the projection computes them.
+fn random_scene(rng: &mut Rng, n: usize, width: u32, height: u32, max_sigma: f32) -> Scene {
+    let mut s = Scene { means2d: vec![], conics: vec![], colors: vec![0.0; 3 * n], opacities: vec![], depths: vec![], radii: vec![] };
+    for i in 0..n {
+        s.means2d.extend([(uniform(rng) * 1.2 - 0.1) * width as f32, (uniform(rng) * 1.2 - 0.1) * height as f32]);
+        let (sx, sy) = (0.5 + uniform(rng) * max_sigma, 0.5 + uniform(rng) * max_sigma);
+        let rho = (uniform(rng) - 0.5) * 1.6;
+        let (a, b, c) = (sx * sx + 0.3, rho * sx * sy, sy * sy + 0.3);
+        let det = a * c - b * b;
+        s.conics.extend([c / det, -b / det, a / det]);
+        s.radii.extend([(3.33 * a.sqrt()).ceil() as i32, (3.33 * c.sqrt()).ceil() as i32]);
+        for k in 0..3 {
+            s.colors[k * n + i] = uniform(rng);
+        }
+        s.opacities.push(0.05 + 0.9 * uniform(rng));
+        s.depths.push(0.5 + 5.0 * uniform(rng));
+    }
+    s
+}
+
+fn random_upstream(rng: &mut Rng, width: u32, height: u32) -> Upstream {
+    let pixels = (width * height) as usize;
+    let mut v = |k: usize| (0..k * pixels).map(|_| uniform(rng) * 2.0 - 1.0).collect::<Vec<f32>>();
+    Upstream { image: v(3), alpha: v(1), depth: v(1) }
+}
+
+fn setup(width: u32, height: u32, depth: bool, background: [f32; 3]) -> RasterSetup {
+    RasterSetup { width, height, channels: 3, background: background.iter().map(|&x| f64::from(x)).collect(), depth }
+}
+
+fn up64(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from(x)).collect()
+}
+
+/// GPU against the CPU reference. The compositing cut-offs (α < 1/255, T ≤ 1e-4) may flip for
+/// a pixel between float32 and float64, so the whole-tensor criterion of the reference README
+/// applies, and the element-wise one to the forward.
+fn check_against_cpu(got: &Rendered, scene: &Scene, setup: &RasterSetup, up: &Upstream, label: &str) {
+    let cpu = rasterize_cpu(&scene.to_cpu(), setup);
+    assert_rel_l2(&format!("{label}: image"), &got.image, &to_f32(&cpu.image), 1e-4);
+    assert_rel_l2(&format!("{label}: alpha"), &got.alpha, &to_f32(&cpu.alpha), 1e-4);
+    if setup.depth {
+        assert_rel_l2(&format!("{label}: depth"), &got.depth, &to_f32(&cpu.depth), 1e-4);
+    }
+    let grad = rasterize_backward_cpu(&scene.to_cpu(), setup, &up64(&up.image), &up64(&up.alpha), &up64(&up.depth));
+    let n = scene.n();
+    let flat = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+    assert_rel_l2(&format!("{label}: d_means2d"), &got.d_means2d, &flat(grad.means2d.iter().flatten().copied().collect()), 1e-3);
+    assert_rel_l2(&format!("{label}: d_conics"), &got.d_conics, &flat(grad.conics.iter().flatten().copied().collect()), 1e-3);
+    assert_rel_l2(&format!("{label}: d_colors"), &planar_from_rows(&got.d_colors, 3, n), &to_f32(&grad.colors), 1e-3);
+    assert_rel_l2(&format!("{label}: d_opacities"), &got.d_opacities, &to_f32(&grad.opacities), 1e-3);
+    if setup.depth {
+        assert_rel_l2(&format!("{label}: d_depths"), &got.d_depths, &to_f32(&grad.depths), 1e-3);
+    }
+}
+
+#[test]
+fn cpu_adjoint_matches_central_differences() {
+    let (width, height) = (37u32, 21u32);
+    let mut rng = Rng::new(5);
+    let scene = random_scene(&mut rng, 12, width, height, 4.0);
+    let up = random_upstream(&mut rng, width, height);
+    let setup = setup(width, height, true, [0.2, 0.5, 0.9]);
+    let base = scene.to_cpu();
+    let objective = |s: &Splats2d| {
+        let r = rasterize_cpu(s, &setup);
+        let dot = |a: &[f64], b: &[f32]| a.iter().zip(b).map(|(x, &y)| x * f64::from(y)).sum::<f64>();
+        dot(&r.image, &up.image) + dot(&r.alpha, &up.alpha) + dot(&r.depth, &up.depth)
+    };
+    let grad = rasterize_backward_cpu(&base, &setup, &up64(&up.image), &up64(&up.alpha), &up64(&up.depth));
+    let h = 1e-6;
+    let check = |what: &str, analytic: f64, perturb: &dyn Fn(&mut Splats2d, f64)| {
+        let (mut plus, mut minus) = (base.clone(), base.clone());
+        perturb(&mut plus, h);
+        perturb(&mut minus, -h);
+        let fd = (objective(&plus) - objective(&minus)) / (2.0 * h);
+        assert!((fd - analytic).abs() <= 1e-5 * (1.0 + fd.abs()), "{what}: analytic {analytic} vs central difference {fd}");
+    };
+    for g in 0..scene.n() {
+        for k in 0..2 {
+            check(&format!("d_means2d[{g}][{k}]"), grad.means2d[g][k], &|s, d| s.means2d[g][k] += d);
+        }
+        for k in 0..3 {
+            check(&format!("d_conics[{g}][{k}]"), grad.conics[g][k], &|s, d| s.conics[g][k] += d);
+            check(&format!("d_colors[{g}][{k}]"), grad.colors[3 * g + k], &|s, d| s.colors[3 * g + k] += d);
+        }
+        check(&format!("d_opacities[{g}]"), grad.opacities[g], &|s, d| s.opacities[g] += d);
+        check(&format!("d_depths[{g}]"), grad.depths[g], &|s, d| s.depths[g] += d);
+    }
+}
+
+#[test]
+fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
+    let gpu = gpu();
+    for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
+        for k in kernel_sets(&gpu, format) {
+            for (seed, n, width, height) in [(1u64, 1usize, 1u32, 1u32), (2, 0, 20, 20), (3, 1, 16, 16), (4, 40, 17, 33), (5, 300, 61, 37), (6, 700, 100, 64)] {
+                let mut rng = Rng::new(seed);
+                let scene = random_scene(&mut rng, n, width, height, 6.0);
+                let up = random_upstream(&mut rng, width, height);
+                let bg = [0.3, 0.6, 0.1];
+                let got = render(&gpu, &k, &scene, width, height, bg, 1 << 16, &up);
+                let label = format!("{width}×{height}, N = {n}, {format:?}, float atomics {}", k.rasterize.uses_atomic_float());
+                assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "{label}: intersections");
+                if n == 0 {
+                    let want: Vec<f32> = (0..3).flat_map(|c| std::iter::repeat_n(bg[c], (width * height) as usize)).collect();
+                    assert_eq!(got.image, want, "{label}: an empty scene is the background");
+                    assert!(got.alpha.iter().all(|&a| a == 0.0), "{label}: empty alpha");
+                    continue;
+                }
+                check_against_cpu(&got, &scene, &setup(width, height, format.depth, bg), &up, &label);
+            }
+        }
+    }
+}
+
+#[test]
+fn all_culled_is_the_background_with_zero_gradients() {
+    let gpu = gpu();
+    let (width, height) = (40u32, 24u32);
+    let mut rng = Rng::new(8);
+    let mut scene = random_scene(&mut rng, 50, width, height, 3.0);
+    scene.radii.iter_mut().for_each(|r| *r = 0);
+    let up = random_upstream(&mut rng, width, height);
+    for k in kernel_sets(&gpu, RasterFormat::RGB_DEPTH) {
+        let got = render(&gpu, &k, &scene, width, height, [1.0, 0.5, 0.25], 1024, &up);
+        assert_eq!(got.total, 0);
+        assert!(got.image.chunks((width * height) as usize).zip([1.0, 0.5, 0.25]).all(|(plane, bg)| plane.iter().all(|&v| v == bg)), "background");
+        assert!(got.alpha.iter().chain(&got.depth).all(|&v| v == 0.0), "alpha and depth are zero");
+        assert!(got.d_means2d.iter().chain(&got.d_conics).chain(&got.d_colors).chain(&got.d_opacities).chain(&got.d_depths).all(|&g| g == 0.0), "gradients are zero");
+    }
+}
+
+#[test]
+fn one_gaussian_covering_every_tile() {
+    let gpu = gpu();
+    let (width, height) = (100u32, 70u32);
+    let (a, c) = (60.0f32 * 60.0 + 0.3, 45.0f32 * 45.0 + 0.3);
+    let scene = Scene {
+        means2d: vec![50.0, 35.0],
+        conics: vec![1.0 / a, 0.0, 1.0 / c],
+        colors: vec![0.9, 0.2, 0.4],
+        opacities: vec![0.8],
+        depths: vec![2.0],
+        radii: vec![(3.33 * a.sqrt()).ceil() as i32, (3.33 * c.sqrt()).ceil() as i32],
+    };
+    let mut rng = Rng::new(3);
+    let up = random_upstream(&mut rng, width, height);
+    for k in kernel_sets(&gpu, RasterFormat::RGB_DEPTH) {
+        let got = render(&gpu, &k, &scene, width, height, [0.0, 0.0, 1.0], 64, &up);
+        assert_eq!(got.total, 7 * 5, "every tile of a 7×5 grid");
+        assert!(got.alpha.iter().all(|&a| a > 0.0), "every pixel is covered");
+        check_against_cpu(&got, &scene, &setup(width, height, true, [0.0, 0.0, 1.0]), &up, "one Gaussian");
+    }
+}
+
+#[test]
+fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
+    let gpu = gpu();
+    let (width, height) = (48u32, 32u32);
+    let mut rng = Rng::new(21);
+    let clean = random_scene(&mut rng, 30, width, height, 4.0);
+    let up = random_upstream(&mut rng, width, height);
+    let mut dirty = clean.clone();
+    let n = dirty.n();
+    // Put the poisoned Gaussians in the middle of the image, in front of everything else.
+    let poisoned = [0usize, 1, 2, 3, 4, 5];
+    for &g in &poisoned {
+        dirty.means2d[2 * g] = 24.0;
+        dirty.means2d[2 * g + 1] = 16.0;
+        dirty.depths[g] = 0.1;
+    }
+    dirty.colors[0 * n] = f32::NAN;
+    dirty.colors[2 * n + 1] = f32::INFINITY;
+    dirty.opacities[2] = f32::NAN;
+    dirty.means2d[2 * 3] = f32::NAN;
+    dirty.conics[3 * 4 + 1] = f32::NEG_INFINITY;
+    dirty.depths[5] = f32::NAN;
+    // The reference: the same scene without the poisoned Gaussians (culled).
+    let mut culled = dirty.clone();
+    for &g in &poisoned {
+        culled.radii[2 * g] = 0;
+        culled.radii[2 * g + 1] = 0;
+    }
+    for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
+        for k in kernel_sets(&gpu, format) {
+            let mut scene = dirty.clone();
+            // A NaN mean cannot be binned by its rectangle; the projection culls it, so give it
+            // the radii of a culled Gaussian as the projection would.
+            scene.radii[2 * 3] = 0;
+            scene.radii[2 * 3 + 1] = 0;
+            let got = render(&gpu, &k, &scene, width, height, [0.5, 0.5, 0.5], 1 << 12, &up);
+            let label = format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float());
+            let all = got.image.iter().chain(&got.alpha).chain(&got.depth).chain(&got.d_means2d).chain(&got.d_conics).chain(&got.d_colors).chain(&got.d_opacities).chain(&got.d_depths);
+            assert!(all.into_iter().all(|v| v.is_finite()), "{label}: a non-finite value escaped");
+            for &g in &poisoned {
+                let grads = [got.d_means2d[2 * g], got.d_means2d[2 * g + 1], got.d_opacities[g], got.d_conics[3 * g], got.d_colors[g]];
+                assert!(grads.iter().all(|&v| v == 0.0), "{label}: poisoned Gaussian {g} received gradient {grads:?}");
+            }
+            let want = render(&gpu, &k, &culled, width, height, [0.5, 0.5, 0.5], 1 << 12, &up);
+            assert_eq!(got.image, want.image, "{label}: image equals the render without the poisoned Gaussians");
+            assert_eq!(got.alpha, want.alpha, "{label}: alpha");
+        }
+    }
+}
+
+#[test]
+fn overflow_is_reported_and_growing_the_capacity_recovers() {
+    let gpu = gpu();
+    let (width, height) = (64u32, 48u32);
+    let mut rng = Rng::new(77);
+    let scene = random_scene(&mut rng, 200, width, height, 8.0);
+    let up = random_upstream(&mut rng, width, height);
+    let k = Kernels { binning: TileBinning::new(&gpu).unwrap(), rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap() };
+    let total = tiles_touched(&scene, width, height).iter().sum::<u32>();
+    assert!(total > 300, "the scene should have many intersections, has {total}");
+    let small = render(&gpu, &k, &scene, width, height, [1.0; 3], 100, &up);
+    assert_eq!(small.total, total, "the total is reported even when it does not fit");
+    let bins = Bins::new(&gpu, &k.binning, scene.n(), 100, width, height).unwrap();
+    assert!(bins.overflowed(small.total));
+    assert!(small.image.iter().chain(&small.d_means2d).all(|v| v.is_finite()));
+    let full = render(&gpu, &k, &scene, width, height, [1.0; 3], total as usize, &up);
+    assert_eq!(full.total, total);
+    assert_ne!(small.image, full.image, "dropping intersections changes the image");
+    check_against_cpu(&full, &scene, &setup(width, height, false, [1.0; 3]), &up, "grown capacity");
+}
+
+#[test]
+fn more_than_two_to_the_24_intersections() {
+    let gpu = gpu();
+    let (width, height) = (512u32, 512u32);
+    let tiles = (width / TILE_SIZE) * (height / TILE_SIZE);
+    let n = (1usize << 24) / tiles as usize + 16;
+    let mut rng = Rng::new(2024);
+    let mut scene = random_scene(&mut rng, n, width, height, 1.0);
+    // Wide Gaussians over the whole image: every one touches every tile. Opaque enough that a
+    // pixel saturates after a few dozen, so the test spends its time binning and sorting.
+    for g in 0..n {
+        let (sx, sy) = (300.0 + 100.0 * uniform(&mut rng), 300.0 + 100.0 * uniform(&mut rng));
+        let (a, c) = (sx * sx + 0.3, sy * sy + 0.3);
+        scene.means2d[2 * g] = 256.0 + (uniform(&mut rng) - 0.5) * 50.0;
+        scene.means2d[2 * g + 1] = 256.0 + (uniform(&mut rng) - 0.5) * 50.0;
+        scene.conics[3 * g..3 * g + 3].copy_from_slice(&[1.0 / a, 0.0, 1.0 / c]);
+        scene.radii[2 * g] = (3.33 * a.sqrt()).ceil() as i32;
+        scene.radii[2 * g + 1] = (3.33 * c.sqrt()).ceil() as i32;
+        scene.opacities[g] = 0.2 + 0.4 * uniform(&mut rng);
+    }
+    let up = random_upstream(&mut rng, width, height);
+    let expected = (n * tiles as usize) as u32;
+    assert!(expected > 1 << 24);
+    let k = Kernels { binning: TileBinning::new(&gpu).unwrap(), rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap() };
+    let got = render(&gpu, &k, &scene, width, height, [0.0; 3], expected as usize, &up);
+    assert_eq!(got.total, expected);
+    check_against_cpu(&got, &scene, &setup(width, height, false, [0.0; 3]), &up, "2^24+ intersections");
+}

@@ -11,8 +11,13 @@ scripts/provision.sh --tests
 export TEXAVATARS_DEVICE="${TEXAVATARS_DEVICE:-llvmpipe}"
 cargo test --release --workspace --all-targets
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test scan --test texel --test grid_sample
+# GPU-AV instruments every pipeline (slow on lavapipe): the splatting suites' reference,
+# edge-size, culling and non-finite cases, which between them reach every kernel variant.
+TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_project --test splat_rasterize --test splat_chain \
+    -- reference edge_sizes culling non_finite splatter_matches
 for width in 128 512 1024 2048; do
     echo "== subgroup size $((width / 32)) (LP_NATIVE_VECTOR_WIDTH=$width)"
     LP_NATIVE_VECTOR_WIDTH=$width cargo test --release -p texavatars-tests --test engine --test scan --test radix_sort \
-        -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding
+        --test splat_rasterize --test splat_chain \
+        -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding --skip two_to_the_24
 done

@@ -242,7 +242,7 @@ fn gpu_matches_cpu_at_edge_sizes() {
 }
 
 #[test]
-fn past_65535_workgroups() {
+fn projection_past_65535_workgroups() {
     let gpu = gpu();
     let kernel = Project::new(&gpu).unwrap();
     let camera = test_camera();

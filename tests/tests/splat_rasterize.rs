@@ -364,7 +364,7 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
         dirty.means2d[2 * g + 1] = 16.0;
         dirty.depths[g] = 0.1;
     }
-    dirty.colors[0 * n] = f32::NAN;
+    dirty.colors[0] = f32::NAN; // red of Gaussian 0 (planar [3][N])
     dirty.colors[2 * n + 1] = f32::INFINITY;
     dirty.opacities[2] = f32::NAN;
     dirty.means2d[2 * 3] = f32::NAN;

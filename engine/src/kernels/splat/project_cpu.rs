@@ -165,19 +165,20 @@ pub fn project_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera) -> Pr
     }
     let f = forward(&mean, &cov6, &cam);
     let z = f.mean_c[2];
-    if !(z > f64::from(camera.near) && z < f64::from(camera.far)) {
+    if z.is_nan() || z <= f64::from(camera.near) || z >= f64::from(camera.far) {
         return culled;
     }
     let [a, b, c] = f.cov2d;
     let det = a * c - b * b;
-    if !(det > 0.0) || !f.cov2d.iter().all(|v| v.is_finite()) {
+    // Also refuses a NaN determinant.
+    if det.is_nan() || det <= 0.0 || !f.cov2d.iter().all(|v| v.is_finite()) {
         return culled;
     }
     let conic = [c / det, -b / det, a / det];
     let mean2d = [cam.fx * f.mean_c[0] / z + cam.cx, cam.fy * f.mean_c[1] / z + cam.cy];
     let radius_f = [(3.33 * a.sqrt()).ceil(), (3.33 * c.sqrt()).ceil()];
     let inside = mean2d[0] + radius_f[0] > 0.0 && mean2d[0] - radius_f[0] < cam.width && mean2d[1] + radius_f[1] > 0.0 && mean2d[1] - radius_f[1] < cam.height;
-    if !inside || !mean2d.iter().all(|v| v.is_finite()) || radius_f.iter().any(|r| !(*r >= 1.0 && *r < 1e9)) {
+    if !inside || !mean2d.iter().all(|v| v.is_finite()) || radius_f.iter().any(|r| !(1.0..1e9).contains(r)) {
         return culled;
     }
     // Finite, in [1, 1e9): exact as i32.

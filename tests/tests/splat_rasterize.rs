@@ -29,13 +29,18 @@ impl Scene {
         self.opacities.len()
     }
 
+    fn channels(&self) -> usize {
+        if self.n() == 0 { 3 } else { self.colors.len() / self.n() }
+    }
+
     fn to_cpu(&self) -> Splats2d {
         let n = self.n();
+        let ch = self.channels();
         let f = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
         Splats2d {
             means2d: self.means2d.chunks(2).map(|c| [c[0], c[1]].map(f64::from)).collect(),
             conics: self.conics.chunks(3).map(|c| [c[0], c[1], c[2]].map(f64::from)).collect(),
-            colors: (0..n).flat_map(|i| (0..3).map(move |k| (i, k))).map(|(i, k)| f64::from(self.colors[k * n + i])).collect(),
+            colors: (0..n).flat_map(|i| (0..ch).map(move |k| (i, k))).map(|(i, k)| f64::from(self.colors[k * n + i])).collect(),
             opacities: f(&self.opacities),
             depths: f(&self.depths),
             radii: self.radii.chunks(2).map(|c| [c[0], c[1]]).collect(),
@@ -88,8 +93,9 @@ fn buffer<T: bytemuck::Pod + Default>(gpu: &Gpu, data: &[T], name: &str) -> Buff
 }
 
 #[allow(clippy::too_many_arguments)]
-fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, background: [f32; 3], capacity: usize, up: &Upstream) -> Rendered {
+fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, background: &[f32], capacity: usize, up: &Upstream) -> Rendered {
     let n = scene.n();
+    let ch = k.rasterize.format().channels;
     let depth = k.rasterize.format().depth;
     let projection = Projection::new(gpu, n).unwrap();
     if n > 0 {
@@ -101,10 +107,10 @@ fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, backgr
     }
     let bins = Bins::new(gpu, &k.binning, n, capacity, width, height).unwrap();
     let out = RasterOutputs::new(gpu, k.rasterize.format(), width, height).unwrap();
-    let (colors, opacities, bg) = (buffer(gpu, &scene.colors, "colors"), buffer(gpu, &scene.opacities, "opacities"), buffer(gpu, &background, "background"));
+    let (colors, opacities, bg) = (buffer(gpu, &scene.colors, "colors"), buffer(gpu, &scene.opacities, "opacities"), buffer(gpu, background, "background"));
     let (d_image, d_alpha, d_depth) = (buffer(gpu, &up.image, "d_image"), buffer(gpu, &up.alpha, "d_alpha"), buffer(gpu, &up.depth, "d_depth"));
     let grad = |k: usize, name: &str| Buffer::<f32>::new(gpu, (k * n).max(1), MemoryKind::DeviceLocal, name).unwrap();
-    let (g_means2d, g_conics, g_colors, g_opacities, g_depths) = (grad(2, "g_means2d"), grad(3, "g_conics"), grad(3, "g_colors"), grad(1, "g_opacities"), grad(1, "g_depths"));
+    let (g_means2d, g_conics, g_colors, g_opacities, g_depths) = (grad(2, "g_means2d"), grad(3, "g_conics"), grad(ch, "g_colors"), grad(1, "g_opacities"), grad(1, "g_depths"));
     let inputs = RasterInputs { projection: &projection, colors: &colors, opacities: &opacities, background: &bg, n };
     let mut rec = gpu.recorder().unwrap();
     k.binning.record(&mut rec, &projection, n, &bins);
@@ -118,13 +124,13 @@ fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, backgr
     let [image, alpha, depth_image, dm, dc, dcol, dop, dd] = reads.map(|r| r.read());
     let pixels = (width * height) as usize;
     Rendered {
-        image: image[..3 * pixels].to_vec(),
+        image: image[..ch * pixels].to_vec(),
         alpha: alpha[..pixels].to_vec(),
         depth: if depth { depth_image[..pixels].to_vec() } else { Vec::new() },
         total: total.read()[0],
         d_means2d: dm[..2 * n].to_vec(),
         d_conics: dc[..3 * n].to_vec(),
-        d_colors: dcol[..3 * n].to_vec(),
+        d_colors: dcol[..ch * n].to_vec(),
         d_opacities: dop[..n].to_vec(),
         d_depths: if depth { dd[..n].to_vec() } else { Vec::new() },
     }
@@ -175,7 +181,7 @@ fn rasterize_matches_the_reference_vectors() {
     let gpu = gpu();
     for k in kernel_sets(&gpu, RasterFormat::RGB) {
         let atomic = k.rasterize.uses_atomic_float();
-        let got = render(&gpu, &k, &scene, width, height, [bg[0], bg[1], bg[2]], 1 << 14, &up);
+        let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
         assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "intersections");
         assert_close("image", &got.image, &want_image, 1e-5, 1e-4);
         assert_close("alpha", &got.alpha, &f("alpha"), 1e-5, 1e-4);
@@ -218,8 +224,8 @@ fn random_upstream(rng: &mut Rng, width: u32, height: u32) -> Upstream {
     Upstream { image: v(3), alpha: v(1), depth: v(1) }
 }
 
-fn setup(width: u32, height: u32, depth: bool, background: [f32; 3]) -> RasterSetup {
-    RasterSetup { width, height, channels: 3, background: background.iter().map(|&x| f64::from(x)).collect(), depth }
+fn setup(width: u32, height: u32, depth: bool, background: &[f32]) -> RasterSetup {
+    RasterSetup { width, height, channels: background.len(), background: background.iter().map(|&x| f64::from(x)).collect(), depth }
 }
 
 fn up64(v: &[f32]) -> Vec<f64> {
@@ -241,7 +247,7 @@ fn check_against_cpu(got: &Rendered, scene: &Scene, setup: &RasterSetup, up: &Up
     let flat = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
     assert_rel_l2(&format!("{label}: d_means2d"), &got.d_means2d, &flat(grad.means2d.iter().flatten().copied().collect()), 1e-3);
     assert_rel_l2(&format!("{label}: d_conics"), &got.d_conics, &flat(grad.conics.iter().flatten().copied().collect()), 1e-3);
-    assert_rel_l2(&format!("{label}: d_colors"), &planar_from_rows(&got.d_colors, 3, n), &to_f32(&grad.colors), 1e-3);
+    assert_rel_l2(&format!("{label}: d_colors"), &planar_from_rows(&got.d_colors, setup.channels, n), &to_f32(&grad.colors), 1e-3);
     assert_rel_l2(&format!("{label}: d_opacities"), &got.d_opacities, &to_f32(&grad.opacities), 1e-3);
     if setup.depth {
         assert_rel_l2(&format!("{label}: d_depths"), &got.d_depths, &to_f32(&grad.depths), 1e-3);
@@ -254,7 +260,7 @@ fn cpu_adjoint_matches_central_differences() {
     let mut rng = Rng::new(5);
     let scene = random_scene(&mut rng, 12, width, height, 4.0);
     let up = random_upstream(&mut rng, width, height);
-    let setup = setup(width, height, true, [0.2, 0.5, 0.9]);
+    let setup = setup(width, height, true, &[0.2, 0.5, 0.9]);
     let base = scene.to_cpu();
     let objective = |s: &Splats2d| {
         let r = rasterize_cpu(s, &setup);
@@ -293,7 +299,7 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
                 let scene = random_scene(&mut rng, n, width, height, 6.0);
                 let up = random_upstream(&mut rng, width, height);
                 let bg = [0.3, 0.6, 0.1];
-                let got = render(&gpu, &k, &scene, width, height, bg, 1 << 16, &up);
+                let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 16, &up);
                 let label = format!("{width}×{height}, N = {n}, {format:?}, float atomics {}", k.rasterize.uses_atomic_float());
                 assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "{label}: intersections");
                 if n == 0 {
@@ -302,7 +308,7 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
                     assert!(got.alpha.iter().all(|&a| a == 0.0), "{label}: empty alpha");
                     continue;
                 }
-                check_against_cpu(&got, &scene, &setup(width, height, format.depth, bg), &up, &label);
+                check_against_cpu(&got, &scene, &setup(width, height, format.depth, &bg), &up, &label);
             }
         }
     }
@@ -317,7 +323,7 @@ fn all_culled_is_the_background_with_zero_gradients() {
     scene.radii.iter_mut().for_each(|r| *r = 0);
     let up = random_upstream(&mut rng, width, height);
     for k in kernel_sets(&gpu, RasterFormat::RGB_DEPTH) {
-        let got = render(&gpu, &k, &scene, width, height, [1.0, 0.5, 0.25], 1024, &up);
+        let got = render(&gpu, &k, &scene, width, height, &[1.0, 0.5, 0.25], 1024, &up);
         assert_eq!(got.total, 0);
         assert!(got.image.chunks((width * height) as usize).zip([1.0, 0.5, 0.25]).all(|(plane, bg)| plane.iter().all(|&v| v == bg)), "background");
         assert!(got.alpha.iter().chain(&got.depth).all(|&v| v == 0.0), "alpha and depth are zero");
@@ -341,10 +347,10 @@ fn one_gaussian_covering_every_tile() {
     let mut rng = Rng::new(3);
     let up = random_upstream(&mut rng, width, height);
     for k in kernel_sets(&gpu, RasterFormat::RGB_DEPTH) {
-        let got = render(&gpu, &k, &scene, width, height, [0.0, 0.0, 1.0], 64, &up);
+        let got = render(&gpu, &k, &scene, width, height, &[0.0, 0.0, 1.0], 64, &up);
         assert_eq!(got.total, 7 * 5, "every tile of a 7×5 grid");
         assert!(got.alpha.iter().all(|&a| a > 0.0), "every pixel is covered");
-        check_against_cpu(&got, &scene, &setup(width, height, true, [0.0, 0.0, 1.0]), &up, "one Gaussian");
+        check_against_cpu(&got, &scene, &setup(width, height, true, &[0.0, 0.0, 1.0]), &up, "one Gaussian");
     }
 }
 
@@ -383,7 +389,7 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
             // the radii of a culled Gaussian as the projection would.
             scene.radii[2 * 3] = 0;
             scene.radii[2 * 3 + 1] = 0;
-            let got = render(&gpu, &k, &scene, width, height, [0.5, 0.5, 0.5], 1 << 12, &up);
+            let got = render(&gpu, &k, &scene, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
             let label = format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float());
             let all = got.image.iter().chain(&got.alpha).chain(&got.depth).chain(&got.d_means2d).chain(&got.d_conics).chain(&got.d_colors).chain(&got.d_opacities).chain(&got.d_depths);
             assert!(all.into_iter().all(|v| v.is_finite()), "{label}: a non-finite value escaped");
@@ -391,7 +397,7 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
                 let grads = [got.d_means2d[2 * g], got.d_means2d[2 * g + 1], got.d_opacities[g], got.d_conics[3 * g], got.d_colors[g]];
                 assert!(grads.iter().all(|&v| v == 0.0), "{label}: poisoned Gaussian {g} received gradient {grads:?}");
             }
-            let want = render(&gpu, &k, &culled, width, height, [0.5, 0.5, 0.5], 1 << 12, &up);
+            let want = render(&gpu, &k, &culled, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
             assert_eq!(got.image, want.image, "{label}: image equals the render without the poisoned Gaussians");
             assert_eq!(got.alpha, want.alpha, "{label}: alpha");
         }
@@ -408,15 +414,15 @@ fn overflow_is_reported_and_growing_the_capacity_recovers() {
     let k = Kernels { binning: TileBinning::new(&gpu).unwrap(), rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap() };
     let total = tiles_touched(&scene, width, height).iter().sum::<u32>();
     assert!(total > 300, "the scene should have many intersections, has {total}");
-    let small = render(&gpu, &k, &scene, width, height, [1.0; 3], 100, &up);
+    let small = render(&gpu, &k, &scene, width, height, &[1.0; 3], 100, &up);
     assert_eq!(small.total, total, "the total is reported even when it does not fit");
     let bins = Bins::new(&gpu, &k.binning, scene.n(), 100, width, height).unwrap();
     assert!(bins.overflowed(small.total));
     assert!(small.image.iter().chain(&small.d_means2d).all(|v| v.is_finite()));
-    let full = render(&gpu, &k, &scene, width, height, [1.0; 3], total as usize, &up);
+    let full = render(&gpu, &k, &scene, width, height, &[1.0; 3], total as usize, &up);
     assert_eq!(full.total, total);
     assert_ne!(small.image, full.image, "dropping intersections changes the image");
-    check_against_cpu(&full, &scene, &setup(width, height, false, [1.0; 3]), &up, "grown capacity");
+    check_against_cpu(&full, &scene, &setup(width, height, false, &[1.0; 3]), &up, "grown capacity");
 }
 
 #[test]
@@ -443,7 +449,28 @@ fn more_than_two_to_the_24_intersections() {
     let expected = (n * tiles as usize) as u32;
     assert!(expected > 1 << 24);
     let k = Kernels { binning: TileBinning::new(&gpu).unwrap(), rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap() };
-    let got = render(&gpu, &k, &scene, width, height, [0.0; 3], expected as usize, &up);
+    let got = render(&gpu, &k, &scene, width, height, &[0.0; 3], expected as usize, &up);
     assert_eq!(got.total, expected);
-    check_against_cpu(&got, &scene, &setup(width, height, false, [0.0; 3]), &up, "2^24+ intersections");
+    check_against_cpu(&got, &scene, &setup(width, height, false, &[0.0; 3]), &up, "2^24+ intersections");
+}
+
+#[test]
+fn four_channels_with_and_without_depth_match_the_cpu() {
+    let gpu = gpu();
+    let (width, height) = (45u32, 29u32);
+    let mut rng = Rng::new(444);
+    let mut scene = random_scene(&mut rng, 120, width, height, 5.0);
+    scene.colors = (0..4 * scene.n()).map(|_| uniform(&mut rng)).collect();
+    let mut up = random_upstream(&mut rng, width, height);
+    up.image.extend((0..(width * height) as usize).map(|_| uniform(&mut rng) * 2.0 - 1.0));
+    let bg = [0.1, 0.2, 0.3, 0.4];
+    for depth in [false, true] {
+        let format = RasterFormat { channels: 4, depth };
+        assert!(format.is_built());
+        for k in kernel_sets(&gpu, format) {
+            let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
+            check_against_cpu(&got, &scene, &setup(width, height, depth, &bg), &up, &format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float()));
+        }
+    }
+    assert!(!RasterFormat { channels: 5, depth: false }.is_built());
 }

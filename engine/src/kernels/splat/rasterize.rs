@@ -3,7 +3,8 @@
 //!
 //! - Inputs: [`Bins`] (tile ranges, sorted ids), the [`Projection`]'s `means2d`, `conics`
 //!   (and `depths` for the depth plane), `colors` planar `[C][N]`, `opacities [N]`, a
-//!   background of `C` floats. C = 3 ([`RasterFormat`]); an optional accumulated-depth plane.
+//!   background of `C` floats. C ∈ {3, 4} ([`VARIANTS`], a `CHANNELS` define each); an
+//!   optional accumulated-depth plane.
 //! - Outputs ([`RasterOutputs`]): `image` planar `[C][H][W]` `= Σ wᵢcᵢ + T·bg`, `alpha [H][W]
 //!   = 1 − T`, `depth [H][W] = Σ wᵢzᵢ` (when rendered; divide by alpha for the expected
 //!   depth), and for the adjoint `final_t [H][W]` and `last_index [H][W]`.
@@ -77,29 +78,28 @@ macro_rules! concat_bindings {
     }};
 }
 
-/// RGB forward.
-pub static RASTERIZE_RGB: KernelDecl = KernelDecl { name: "splat_rasterize_rgb", spirv: include_spirv!("splat_rasterize_rgb"), bindings: concat_bindings!(COMMON, FORWARD_OUT) };
-/// RGB + depth forward.
-pub static RASTERIZE_RGB_DEPTH: KernelDecl =
-    KernelDecl { name: "splat_rasterize_rgb_depth", spirv: include_spirv!("splat_rasterize_rgb_depth"), bindings: concat_bindings!(COMMON, [DEPTHS], FORWARD_OUT, [DEPTH_FORWARD]) };
-/// RGB adjoint, float atomics.
-pub static RASTERIZE_RGB_BACKWARD_ATOMIC: KernelDecl =
-    KernelDecl { name: "splat_rasterize_rgb_backward_atomic", spirv: include_spirv!("splat_rasterize_rgb_backward_atomic"), bindings: concat_bindings!(COMMON, BACKWARD_IO) };
-/// RGB adjoint, compare-and-swap.
-pub static RASTERIZE_RGB_BACKWARD_CAS: KernelDecl =
-    KernelDecl { name: "splat_rasterize_rgb_backward_cas", spirv: include_spirv!("splat_rasterize_rgb_backward_cas"), bindings: concat_bindings!(COMMON, BACKWARD_IO) };
-/// RGB + depth adjoint, float atomics.
-pub static RASTERIZE_RGB_DEPTH_BACKWARD_ATOMIC: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_depth_backward_atomic",
-    spirv: include_spirv!("splat_rasterize_rgb_depth_backward_atomic"),
-    bindings: concat_bindings!(COMMON, [DEPTHS], BACKWARD_IO, DEPTH_BACKWARD),
-};
-/// RGB + depth adjoint, compare-and-swap.
-pub static RASTERIZE_RGB_DEPTH_BACKWARD_CAS: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_depth_backward_cas",
-    spirv: include_spirv!("splat_rasterize_rgb_depth_backward_cas"),
-    bindings: concat_bindings!(COMMON, [DEPTHS], BACKWARD_IO, DEPTH_BACKWARD),
-};
+macro_rules! variant {
+    ($name:literal, $bindings:expr) => {
+        KernelDecl { name: $name, spirv: include_spirv!($name), bindings: $bindings }
+    };
+}
+
+const FORWARD: &[BindingDecl] = concat_bindings!(COMMON, FORWARD_OUT);
+const FORWARD_DEPTH: &[BindingDecl] = concat_bindings!(COMMON, [DEPTHS], FORWARD_OUT, [DEPTH_FORWARD]);
+const BACKWARD: &[BindingDecl] = concat_bindings!(COMMON, BACKWARD_IO);
+const BACKWARD_DEPTH: &[BindingDecl] = concat_bindings!(COMMON, [DEPTHS], BACKWARD_IO, DEPTH_BACKWARD);
+
+/// One compiled variant: `(channels, depth plane, [forward, adjoint with float atomics,
+/// adjoint with compare-and-swap])`.
+type Variant = (usize, bool, [KernelDecl; 3]);
+
+/// Every compiled variant (`glsl/shaders.toml`); add a channel count there and here.
+pub static VARIANTS: [Variant; 4] = [
+    (3, false, [variant!("splat_rasterize_rgb", FORWARD), variant!("splat_rasterize_rgb_backward_atomic", BACKWARD), variant!("splat_rasterize_rgb_backward_cas", BACKWARD)]),
+    (3, true, [variant!("splat_rasterize_rgb_depth", FORWARD_DEPTH), variant!("splat_rasterize_rgb_depth_backward_atomic", BACKWARD_DEPTH), variant!("splat_rasterize_rgb_depth_backward_cas", BACKWARD_DEPTH)]),
+    (4, false, [variant!("splat_rasterize_c4", FORWARD), variant!("splat_rasterize_c4_backward_atomic", BACKWARD), variant!("splat_rasterize_c4_backward_cas", BACKWARD)]),
+    (4, true, [variant!("splat_rasterize_c4_depth", FORWARD_DEPTH), variant!("splat_rasterize_c4_depth_backward_atomic", BACKWARD_DEPTH), variant!("splat_rasterize_c4_depth_backward_cas", BACKWARD_DEPTH)]),
+];
 
 /// What the rasterizer renders.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -115,6 +115,11 @@ impl RasterFormat {
     pub const RGB: Self = Self { channels: 3, depth: false };
     /// RGB and accumulated depth.
     pub const RGB_DEPTH: Self = Self { channels: 3, depth: true };
+
+    /// Whether a variant for this format is compiled.
+    pub fn is_built(&self) -> bool {
+        VARIANTS.iter().any(|(c, d, _)| *c == self.channels && *d == self.depth)
+    }
 }
 
 /// Forward outputs for one image size.
@@ -212,13 +217,11 @@ impl Rasterize {
     /// As [`Rasterize::new`], choosing the adjoint's accumulation (`false`: compare-and-swap).
     pub fn with_atomics(ctx: &Context, format: RasterFormat, atomic_float: bool) -> Result<Self> {
         assert!(!atomic_float || ctx.caps().float32_atomic_add, "float32 atomic add is not enabled on this device");
-        assert!(format.channels == 3, "the rasterizer is built for 3 colour channels, not {}", format.channels);
-        let (forward, backward) = match (format.depth, atomic_float) {
-            (false, true) => (&RASTERIZE_RGB, &RASTERIZE_RGB_BACKWARD_ATOMIC),
-            (false, false) => (&RASTERIZE_RGB, &RASTERIZE_RGB_BACKWARD_CAS),
-            (true, true) => (&RASTERIZE_RGB_DEPTH, &RASTERIZE_RGB_DEPTH_BACKWARD_ATOMIC),
-            (true, false) => (&RASTERIZE_RGB_DEPTH, &RASTERIZE_RGB_DEPTH_BACKWARD_CAS),
+        let Some((_, _, [forward, atomic, cas])) = VARIANTS.iter().find(|(c, d, _)| *c == format.channels && *d == format.depth) else {
+            let built: Vec<usize> = VARIANTS.iter().map(|v| v.0).collect();
+            panic!("the rasterizer is built for {built:?} channels, not {}", format.channels);
         };
+        let backward = if atomic_float { atomic } else { cas };
         Ok(Self { format, forward: Kernel::new(ctx, forward)?, backward: Kernel::new(ctx, backward)?, zero: Fill::new(ctx)?, uses_atomic_float: atomic_float })
     }
 

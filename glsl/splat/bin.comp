@@ -3,8 +3,10 @@
 //   1 keys:   DepthKeys[g] = bits of depth (positive floats order as their bits; culled
 //             Gaussians have depth 0 and touch no tile), Order[g] = g — the input of a stable
 //             depth sort over N Gaussians.
-//   2 gather: TouchedSorted[i] = TilesTouched[Order[i]], to be exclusive-scanned into Offsets
-//             (0 for a Gaussian whose depth is not positive and finite: it is not binned).
+//   2 count:  TouchedSorted[i] = tiles covered by Gaussian Order[i], to be exclusive-scanned
+//             into Offsets (0 for a culled Gaussian, a non-finite mean, or a depth that is not
+//             positive and finite). Passes 2 and 3 share tile_rect(), so the emitted count is
+//             the counted one by construction, whoever produced the 2D inputs.
 //   3 emit:   for Gaussian g = Order[i], for each tile of its rectangle (row-major),
 //             TileKeys[Offsets[i] + k] = tile, Values[Offsets[i] + k] = g, only below the
 //             capacity. Emission follows depth order, so a stable sort by tile alone yields
@@ -29,10 +31,11 @@ layout(binding = 0) readonly buffer Depths { float depths[]; };
 layout(binding = 1) writeonly buffer DepthKeys { uint depth_keys[]; };
 layout(binding = 2) writeonly buffer Order { uint order[]; };
 #elif BIN_PASS == 2
-layout(binding = 0) readonly buffer TilesTouched { uint tiles_touched[]; };
-layout(binding = 1) readonly buffer Order { uint order[]; };
-layout(binding = 2) writeonly buffer TouchedSorted { uint touched_sorted[]; };
-layout(binding = 3) readonly buffer Depths { float depths[]; };
+layout(binding = 0) readonly buffer Means2d { vec2 means2d[]; };
+layout(binding = 1) readonly buffer Radii { ivec2 radii[]; };
+layout(binding = 2) readonly buffer Order { uint order[]; };
+layout(binding = 3) writeonly buffer TouchedSorted { uint touched_sorted[]; };
+layout(binding = 4) readonly buffer Depths { float depths[]; };
 #elif BIN_PASS == 3
 layout(binding = 0) readonly buffer Means2d { vec2 means2d[]; };
 layout(binding = 1) readonly buffer Radii { ivec2 radii[]; };
@@ -47,10 +50,29 @@ layout(binding = 1) readonly buffer TileKeys { uint tile_keys[]; };
 layout(binding = 2) buffer TileRanges { uvec2 tile_ranges[]; };
 #endif
 
-// The projection only emits positive finite depths; 2D inputs from elsewhere may not.
-bool binnable(float depth) {
-    return depth > 0.0 && !isinf(depth) && !isnan(depth);
+#if BIN_PASS == 2 || BIN_PASS == 3
+bool finite(float v) {
+    return !isinf(v) && !isnan(v);
 }
+
+// Tiles [lo, hi) of Gaussian g per axis, empty unless it is binnable: positive radii, a finite
+// mean, a positive finite depth (the projection only emits those; other producers might not).
+void tile_rect(uint g, out uvec2 lo, out uvec2 hi) {
+    ivec2 radius = radii[g];
+    vec2 mean = means2d[g];
+    float depth = depths[g];
+    lo = uvec2(0u);
+    hi = uvec2(0u);
+    if (radius.x <= 0 || radius.y <= 0 || !finite(mean.x) || !finite(mean.y) || !(depth > 0.0) || !finite(depth)) {
+        return;
+    }
+    vec2 r = vec2(radius);
+    float tile = float(SPLAT_TILE);
+    vec2 grid = vec2(params.tiles_x, params.tiles_y);
+    lo = uvec2(clamp(floor((mean - r) / tile), vec2(0.0), grid));
+    hi = uvec2(clamp(ceil((mean + r) / tile), vec2(0.0), grid));
+}
+#endif
 
 void main() {
     uint i = linear_invocation_id();
@@ -65,22 +87,19 @@ void main() {
     if (i >= params.n) {
         return;
     }
-    uint g = order[i];
-    touched_sorted[i] = binnable(depths[g]) ? tiles_touched[g] : 0u;
+    uvec2 lo;
+    uvec2 hi;
+    tile_rect(order[i], lo, hi);
+    uvec2 extent = hi - lo;
+    touched_sorted[i] = extent.x * extent.y;
 #elif BIN_PASS == 3
     if (i >= params.n) {
         return;
     }
     uint g = order[i];
-    ivec2 radius = radii[g];
-    if (radius.x <= 0 || radius.y <= 0 || !binnable(depths[g])) {
-        return;
-    }
-    vec2 mean = means2d[g];
-    vec2 r = vec2(radius);
-    float tile = float(SPLAT_TILE);
-    uvec2 lo = uvec2(clamp(floor((mean - r) / tile), vec2(0.0), vec2(params.tiles_x, params.tiles_y)));
-    uvec2 hi = uvec2(clamp(ceil((mean + r) / tile), vec2(0.0), vec2(params.tiles_x, params.tiles_y)));
+    uvec2 lo;
+    uvec2 hi;
+    tile_rect(g, lo, hi);
     uint slot = offsets[i];
     for (uint ty = lo.y; ty < hi.y; ++ty) {
         for (uint tx = lo.x; tx < hi.x; ++tx) {

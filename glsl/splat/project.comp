@@ -2,7 +2,7 @@
 // EWA projection of 3D Gaussians (DESIGN §6), one Gaussian per invocation.
 // Means planar [3][N], Covariances planar [6][N] as (xx, xy, xz, yy, yz, zz).
 // Forward: Means2d [N] (pixels), Conics [N][3] (a, b, c) of the dilated 2D covariance,
-// Depths [N] (camera z), Radii [N] (per-axis pixels, (0, 0) = culled), TilesTouched [N].
+// Depths [N] (camera z), Radii [N] (per-axis pixels, (0, 0) = culled).
 // PROJECT_BACKWARD: from Means2dGrad, ConicsGrad, DepthsGrad write MeansGrad [3][N] and
 // CovariancesGrad [6][N] (stored-six-numbers convention), zero for culled Gaussians.
 // 64 lanes: past 65,535 workgroups the [6][N] covariances still fit one binding on
@@ -26,7 +26,6 @@ layout(binding = 2) writeonly buffer Means2d { vec2 means2d[]; };
 layout(binding = 3) writeonly buffer Conics { float conics[]; };
 layout(binding = 4) writeonly buffer Depths { float depths[]; };
 layout(binding = 5) writeonly buffer Radii { ivec2 radii[]; };
-layout(binding = 6) writeonly buffer TilesTouched { uint tiles_touched[]; };
 #endif
 
 void main() {
@@ -79,7 +78,6 @@ void main() {
         conics[3u * g + 2u] = 0.0;
         depths[g] = 0.0;
         radii[g] = ivec2(0);
-        tiles_touched[g] = 0u;
         return;
     }
     means2d[g] = mean2d;
@@ -88,11 +86,6 @@ void main() {
     conics[3u * g + 2u] = a / det;
     depths[g] = z;
     radii[g] = ivec2(radius_f);
-    float tile = float(SPLAT_TILE);
-    vec2 lo = clamp(floor((mean2d - radius_f) / tile), vec2(0.0), vec2(params.tiles_x, params.tiles_y));
-    vec2 hi = clamp(ceil((mean2d + radius_f) / tile), vec2(0.0), vec2(params.tiles_x, params.tiles_y));
-    uvec2 extent = uvec2(hi) - uvec2(lo);
-    tiles_touched[g] = extent.x * extent.y;
 #else
     // The forward's decision is authoritative: it also saw the same inputs.
     if (radii[g].x <= 0 || radii[g].y <= 0 || !visible) {

@@ -3,6 +3,7 @@
 //! culling of Gaussians behind the camera, straddling the near plane, off the image or with
 //! non-finite inputs, and edge sizes up to more than 65,535 workgroups.
 
+use engine::kernels::splat::bin::tiles_touched_f32;
 use engine::kernels::splat::project::{Project, Projection, ProjectionGrad};
 use engine::kernels::splat::project_cpu::{project_backward_cpu, project_cpu, ProjectedGrad};
 use engine::kernels::splat::ProjectCamera;
@@ -35,11 +36,13 @@ fn run(gpu: &Gpu, kernel: &Project, camera: &ProjectCamera, means: &[f32], cov: 
     kernel.record_backward(&mut rec, &means_b, &cov_b, camera, &out, &grad, &d_means, &d_cov, n);
     let reads = [rec.download(&out.means2d).unwrap(), rec.download(&out.conics).unwrap(), rec.download(&out.depths).unwrap(), rec.download(&d_means).unwrap(), rec.download(&d_cov).unwrap()];
     let radii = rec.download(&out.radii).unwrap();
-    let touched = rec.download(&out.tiles_touched).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
     let [m2, co, de, dm, dc] = reads.map(|r| r.read());
     let cut = |v: Vec<f32>, k: usize| v[..k * n].to_vec();
-    GpuProjection { means2d: cut(m2, 2), conics: cut(co, 3), depths: cut(de, 1), radii: radii.read()[..2 * n].to_vec(), tiles_touched: touched.read()[..n].to_vec(), d_means: cut(dm, 3), d_cov: cut(dc, 6) }
+    let mut out = GpuProjection { means2d: cut(m2, 2), conics: cut(co, 3), depths: cut(de, 1), radii: radii.read()[..2 * n].to_vec(), tiles_touched: Vec::new(), d_means: cut(dm, 3), d_cov: cut(dc, 6) };
+    // What the binning will count for these outputs (its float32 rectangle rule).
+    out.tiles_touched = tiles_touched_f32(&out.means2d, &out.radii, camera.width, camera.height);
+    out
 }
 
 fn planar(rows: &[f32], n: usize, k: usize) -> Vec<f32> {

@@ -4,7 +4,7 @@
 //! multiples of 16, zero and all-culled scenes, one Gaussian over every tile, non-finite
 //! inputs, capacity overflow and growth, and more than 2^24 intersections.
 
-use engine::kernels::splat::bin::{Bins, TileBinning};
+use engine::kernels::splat::bin::{tiles_touched_f32, Bins, TileBinning};
 use engine::kernels::splat::project::Projection;
 use engine::kernels::splat::rasterize::{RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize};
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
@@ -48,20 +48,8 @@ impl Scene {
     }
 }
 
-/// Tiles touched, computed with the same float32 operations as the projection kernel.
 fn tiles_touched(scene: &Scene, width: u32, height: u32) -> Vec<u32> {
-    let (tx, ty) = (width.div_ceil(TILE_SIZE) as f32, height.div_ceil(TILE_SIZE) as f32);
-    (0..scene.n())
-        .map(|i| {
-            let (rx, ry) = (scene.radii[2 * i], scene.radii[2 * i + 1]);
-            if rx <= 0 || ry <= 0 {
-                return 0;
-            }
-            let t = TILE_SIZE as f32;
-            let span = |m: f32, r: f32, tiles: f32| ((m + r) / t).ceil().clamp(0.0, tiles) as u32 - ((m - r) / t).floor().clamp(0.0, tiles) as u32;
-            span(scene.means2d[2 * i], rx as f32, tx) * span(scene.means2d[2 * i + 1], ry as f32, ty)
-        })
-        .collect()
+    tiles_touched_f32(&scene.means2d, &scene.radii, width, height)
 }
 
 struct Upstream {
@@ -103,7 +91,6 @@ fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, backgr
         gpu.upload(&projection.conics, 0, &scene.conics).unwrap();
         gpu.upload(&projection.depths, 0, &scene.depths).unwrap();
         gpu.upload(&projection.radii, 0, &scene.radii).unwrap();
-        gpu.upload(&projection.tiles_touched, 0, &tiles_touched(scene, width, height)).unwrap();
     }
     let bins = Bins::new(gpu, &k.binning, n, capacity, width, height).unwrap();
     let out = RasterOutputs::new(gpu, k.rasterize.format(), width, height).unwrap();
@@ -384,11 +371,7 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
     }
     for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
         for k in kernel_sets(&gpu, format) {
-            let mut scene = dirty.clone();
-            // A NaN mean cannot be binned by its rectangle; the projection culls it, so give it
-            // the radii of a culled Gaussian as the projection would.
-            scene.radii[2 * 3] = 0;
-            scene.radii[2 * 3 + 1] = 0;
+            let scene = dirty.clone();
             let got = render(&gpu, &k, &scene, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
             let label = format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float());
             let all = got.image.iter().chain(&got.alpha).chain(&got.depth).chain(&got.d_means2d).chain(&got.d_conics).chain(&got.d_colors).chain(&got.d_opacities).chain(&got.d_depths);

@@ -2,7 +2,8 @@
 //! order that the rasterizer walks, without reading anything back to the host.
 //!
 //! Passes (`glsl/splat/bin.comp`): depth keys and identity order → stable radix sort of the N
-//! Gaussians by depth → tile counts gathered in that order → exclusive scan (offsets and the
+//! Gaussians by depth → tile counts in that order (rectangle rule of DESIGN §6, computed by the
+//! same code that emits, so count and emission agree by construction) → exclusive scan (offsets and the
 //! total, on the GPU) → emission of `(tile, Gaussian)` pairs in depth order, only below the
 //! capacity → stable radix sort by tile alone (`ceil(log2(tiles))` bits) → per-tile
 //! `[first, end)` ranges over the sorted ids.
@@ -33,6 +34,8 @@ push_constants! {
 }
 
 const ORDER_READ: BindingDecl = BindingDecl { name: "Order", access: Access::Read };
+const MEANS2D_READ: BindingDecl = BindingDecl { name: "Means2d", access: Access::Read };
+const RADII_READ: BindingDecl = BindingDecl { name: "Radii", access: Access::Read };
 const DEPTHS_READ: BindingDecl = BindingDecl { name: "Depths", access: Access::Read };
 const TILE_KEYS_READ: BindingDecl = BindingDecl { name: "TileKeys", access: Access::Read };
 
@@ -44,10 +47,10 @@ pub static BIN_KEYS: KernelDecl = KernelDecl {
 };
 
 /// Pass 2: tile counts in depth order.
-pub static BIN_GATHER: KernelDecl = KernelDecl {
-    name: "splat_bin_gather",
-    spirv: include_spirv!("splat_bin_gather"),
-    bindings: &[BindingDecl { name: "TilesTouched", access: Access::Read }, ORDER_READ, BindingDecl { name: "TouchedSorted", access: Access::Write }, DEPTHS_READ],
+pub static BIN_COUNT: KernelDecl = KernelDecl {
+    name: "splat_bin_count",
+    spirv: include_spirv!("splat_bin_count"),
+    bindings: &[MEANS2D_READ, RADII_READ, ORDER_READ, BindingDecl { name: "TouchedSorted", access: Access::Write }, DEPTHS_READ],
 };
 
 /// Pass 3: intersection emission.
@@ -55,8 +58,8 @@ pub static BIN_EMIT: KernelDecl = KernelDecl {
     name: "splat_bin_emit",
     spirv: include_spirv!("splat_bin_emit"),
     bindings: &[
-        BindingDecl { name: "Means2d", access: Access::Read },
-        BindingDecl { name: "Radii", access: Access::Read },
+        MEANS2D_READ,
+        RADII_READ,
         ORDER_READ,
         BindingDecl { name: "Offsets", access: Access::Read },
         BindingDecl { name: "TileKeys", access: Access::Write },
@@ -72,6 +75,24 @@ pub static BIN_RANGES: KernelDecl = KernelDecl {
     bindings: &[BindingDecl { name: "Count", access: Access::Read }, TILE_KEYS_READ, BindingDecl { name: "TileRanges", access: Access::ReadWrite }],
 };
 
+/// Tiles each Gaussian's rectangle covers, with the binning kernel's float32 operations and
+/// rules (`means2d [N][2]`, `radii [N][2]`; ignores depth): what a binning will count.
+pub fn tiles_touched_f32(means2d: &[f32], radii: &[i32], width: u32, height: u32) -> Vec<u32> {
+    let (tiles_x, tiles_y) = tile_grid(width, height);
+    let tile = super::TILE_SIZE as f32;
+    let span = |m: f32, r: i32, tiles: u32| {
+        let (lo, hi) = (((m - r as f32) / tile).floor(), ((m + r as f32) / tile).ceil());
+        // Clamped to [0, tiles]: exact small integers; NaN (a NaN mean) counts as none.
+        let clamp = |v: f32| if v.is_nan() { 0 } else { v.clamp(0.0, tiles as f32) as u32 };
+        clamp(hi).saturating_sub(clamp(lo))
+    };
+    means2d
+        .chunks_exact(2)
+        .zip(radii.chunks_exact(2))
+        .map(|(m, r)| if r[0] > 0 && r[1] > 0 { span(m[0], r[0], tiles_x) * span(m[1], r[1], tiles_y) } else { 0 })
+        .collect()
+}
+
 /// Key bits that distinguish `tiles` tile ids (at least 1).
 pub fn tile_key_bits(tiles: u32) -> u32 {
     (32 - tiles.saturating_sub(1).leading_zeros()).max(1)
@@ -81,7 +102,7 @@ pub fn tile_key_bits(tiles: u32) -> u32 {
 #[derive(Debug)]
 pub struct TileBinning {
     keys: Kernel<BinParams>,
-    gather: Kernel<BinParams>,
+    count: Kernel<BinParams>,
     emit: Kernel<BinParams>,
     ranges: Kernel<BinParams>,
     sort: RadixSort,
@@ -174,7 +195,7 @@ impl TileBinning {
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(Self {
             keys: Kernel::new(ctx, &BIN_KEYS)?,
-            gather: Kernel::new(ctx, &BIN_GATHER)?,
+            count: Kernel::new(ctx, &BIN_COUNT)?,
             emit: Kernel::new(ctx, &BIN_EMIT)?,
             ranges: Kernel::new(ctx, &BIN_RANGES)?,
             sort: RadixSort::new(ctx)?,
@@ -202,7 +223,8 @@ impl TileBinning {
         let groups = groups_for(n, ELEMENTWISE_WORKGROUP as usize);
         rec.dispatch(&self.keys, &[bind("Depths", &projection.depths), bind("DepthKeys", &bins.depth_keys), bind("Order", &bins.order_in)], &params, groups);
         self.sort.record(rec, &bins.depth_keys, &bins.order_in, &bins.depth_keys_sorted, &bins.order, n, 32, &bins.sort_scratch);
-        rec.dispatch(&self.gather, &[bind("TilesTouched", &projection.tiles_touched), bind("Order", &bins.order), bind("TouchedSorted", &bins.touched_sorted), bind("Depths", &projection.depths)], &params, groups);
+        let count = [bind("Means2d", &projection.means2d), bind("Radii", &projection.radii), bind("Order", &bins.order), bind("TouchedSorted", &bins.touched_sorted), bind("Depths", &projection.depths)];
+        rec.dispatch(&self.count, &count, &params, groups);
         self.scan.record(rec, &bins.touched_sorted, &bins.offsets, n, Some(bins.intersections.whole()), &bins.scan_scratch);
         if bins.capacity == 0 {
             return;

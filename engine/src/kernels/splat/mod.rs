@@ -4,7 +4,7 @@
 //! Data flow of one render ([`render::Splatter`] records it all):
 //! 1. [`project::Project`]: means planar `[3][N]`, covariances planar `[6][N]` (the sample
 //!    payload's layout, used in place) → per Gaussian `means2d [N][2]`, `conics [N][3]`,
-//!    `depths [N]`, `radii [N][2]` (i32, `(0, 0)` = culled), `tiles_touched [N]`.
+//!    `depths [N]`, `radii [N][2]` (i32, `(0, 0)` = culled).
 //! 2. [`bin::TileBinning`]: stable depth sort of the N Gaussians, exclusive scan of their tile
 //!    counts in that order, emission of `(tile, Gaussian)` pairs in depth order, a stable sort
 //!    by tile alone (so each tile's list is in depth order, ties by index), and per-tile

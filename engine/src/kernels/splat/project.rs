@@ -5,7 +5,7 @@
 //!   `(xx, xy, xz, yy, yz, zz)`, a [`ProjectCamera`].
 //! - Outputs ([`Projection`]): `means2d [N][2]` pixels, `conics [N][3]` `(a, b, c)` with
 //!   `σ = ½(a·dx² + c·dy²) + b·dx·dy`, `depths [N]` camera z, `radii [N][2]` i32 (`(0, 0)` =
-//!   culled; the other outputs are then 0), `tiles_touched [N]`.
+//!   culled; the other outputs are then 0).
 //! - Adjoint: from `d_means2d`, `d_conics`, `d_depths` (same layouts) writes `d_means [3][N]`
 //!   and `d_covariances [6][N]` (an off-diagonal's gradient counts both matrix entries); zero
 //!   for culled Gaussians. Deterministic (no atomics).
@@ -47,7 +47,6 @@ pub static PROJECT: KernelDecl = KernelDecl {
         BindingDecl { name: "Conics", access: Access::Write },
         BindingDecl { name: "Depths", access: Access::Write },
         BindingDecl { name: "Radii", access: Access::Write },
-        BindingDecl { name: "TilesTouched", access: Access::Write },
     ],
 };
 
@@ -78,8 +77,6 @@ pub struct Projection {
     pub depths: Buffer<f32>,
     /// `[N][2]` per-axis radii (i32).
     pub radii: Buffer<i32>,
-    /// `[N]` tiles each Gaussian's rectangle covers.
-    pub tiles_touched: Buffer<u32>,
 }
 
 impl Projection {
@@ -91,7 +88,6 @@ impl Projection {
             conics: Buffer::new(ctx, 3 * len, crate::MemoryKind::DeviceLocal, "splat conics")?,
             depths: Buffer::new(ctx, len, crate::MemoryKind::DeviceLocal, "splat depths")?,
             radii: Buffer::new(ctx, 2 * len, crate::MemoryKind::DeviceLocal, "splat radii")?,
-            tiles_touched: Buffer::new(ctx, len, crate::MemoryKind::DeviceLocal, "splat tiles touched")?,
         })
     }
 
@@ -168,7 +164,6 @@ impl Project {
             bind("Conics", &out.conics),
             bind("Depths", &out.depths),
             bind("Radii", &out.radii),
-            bind("TilesTouched", &out.tiles_touched),
         ];
         rec.dispatch(&self.forward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
     }

@@ -8,6 +8,7 @@ pub mod camera;
 pub mod contact_sheet;
 pub mod dataset;
 mod fsio;
+pub mod kernel_runner;
 pub mod render_ref;
 pub mod selfcheck;
 pub mod synth;

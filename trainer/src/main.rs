@@ -19,6 +19,9 @@ enum Command {
     Generate(GenerateArgs),
     /// Write a PNG contact sheet of a dataset.
     ContactSheet(SheetArgs),
+    /// Run and time one engine kernel on tensors from a safetensors file (`kernel list` shows
+    /// every kernel with its tensor names and shapes).
+    Kernel(texavatars::kernel_runner::cli::KernelArgs),
     /// Load and validate a dataset, listing every problem found.
     Validate {
         #[arg(long)]
@@ -127,6 +130,7 @@ fn main() -> std::process::ExitCode {
             trace: a.trace,
         }),
         Command::Generate(a) => generate(&a),
+        Command::Kernel(a) => texavatars::kernel_runner::cli::run(&a),
         Command::ContactSheet(a) => sheet(
             &a.data,
             &a.out,

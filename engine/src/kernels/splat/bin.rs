@@ -43,7 +43,7 @@ const TILE_KEYS_READ: BindingDecl = BindingDecl { name: "TileKeys", access: Acce
 pub static BIN_KEYS: KernelDecl = KernelDecl {
     name: "splat_bin_keys",
     spirv: include_spirv!("splat_bin_keys"),
-    bindings: &[BindingDecl { name: "Depths", access: Access::Read }, BindingDecl { name: "DepthKeys", access: Access::Write }, BindingDecl { name: "Order", access: Access::Write }],
+    bindings: &[DEPTHS_READ, BindingDecl { name: "DepthKeys", access: Access::Write }, BindingDecl { name: "Order", access: Access::Write }],
 };
 
 /// Pass 2: tile counts in depth order.

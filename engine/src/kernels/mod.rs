@@ -25,3 +25,4 @@ pub(crate) fn with_count<'a>(mut binds: Vec<crate::Bind<'a>>, count: Option<crat
     binds.extend(count.map(|c| crate::bind("Count", c)));
     binds
 }
+pub mod loss;

@@ -1,0 +1,282 @@
+//! The photometric training loss on the GPU, `L = λ_L1·L1 + λ_SSIM·(1 − SSIM)` (see the
+//! [`super`] contract for L1 and SSIM), its adjoint to the rendered image, and the combined
+//! float64 CPU reference.
+//!
+//! - Inputs: `image` and `target`, planar `[C][H][W]` float32 ([`ImageShape`]); weights
+//!   [`LossWeights`]. Outputs: `values` (≥ [`LOSS_VALUES`] floats) = `[loss, l1, ssim, mse]`,
+//!   and `grad` (planar, same shape) `= grad_scale · dL/d image` — overwritten or added to
+//!   ([`GradMode`]).
+//! - Passes, all recorded into the caller's recorder:
+//!   1. `loss_tiles` — one workgroup per 16×16 tile of one channel: separable blur of
+//!      `x, t, x², t², x t` in shared memory (26×26 span with a 5-pixel zero halo), per-pixel
+//!      SSIM, its partials with respect to the three image-dependent blurred maps (written to
+//!      scratch for the adjoint), and the tile's sums of `1 − S`, `|x − t|`, `(x − t)²`.
+//!   2. `loss_reduce` — one workgroup sums the tile partials in a fixed order and writes
+//!      `values`. No float atomics anywhere: two runs give bit-identical values and gradients.
+//!   3. `loss_tiles_backward` — blurs the three partial maps (the window is symmetric, so the
+//!      transposed blur is the same blur) and combines them with `x`, `t` and the L1 sign term.
+//! - Scratch: one float buffer of [`PhotometricLoss::scratch_requirements`] words: three
+//!   partial maps of `C·H·W` floats, then one `vec4` per tile; each region at the device's
+//!   storage-buffer offset alignment. The adjoint reads what the forward left there, so
+//!   [`PhotometricLoss::record_backward`] must follow [`PhotometricLoss::record`] on the same
+//!   images and scratch (or use [`PhotometricLoss::record_loss_and_grad`]).
+//! - Dispatches: `C·⌈H/16⌉·⌈W/16⌉` workgroups per tile pass (tiled past 65,535 by the
+//!   recorder) and one for the reduction. `grad` must not alias `image` or `target`.
+
+use crate::buffer::{Buffer, BufferRange};
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernels::as_u32;
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::l1::{l1_backward_cpu, l1_cpu, mse_cpu};
+use super::ssim::{ssim_backward_cpu, ssim_cpu};
+use super::{ImageShape, LossValues, LossWeights, LOSS_VALUES};
+
+/// Tile edge in pixels (one workgroup per tile and channel).
+pub const LOSS_TILE: usize = 16;
+const FLAG_ACCUMULATE: u32 = 1;
+/// Floats of one tile partial (a `vec4`).
+const PARTIAL_FLOATS: usize = 4;
+
+push_constants! {
+    /// Push constants of `loss/ssim.comp` (both passes).
+    pub struct LossTileParams {
+        pub height: u32, pub width: u32, pub tiles_x: u32, pub tiles_y: u32, pub tiles: u32, pub flags: u32,
+        pub l1_scale: f32, pub ssim_scale: f32,
+    }
+}
+
+push_constants! {
+    /// Push constants of `loss/reduce.comp`.
+    pub struct LossReduceParams { pub tiles: u32, pub count: u32, pub l1_weight: f32, pub ssim_weight: f32 }
+}
+
+const IMAGE: BindingDecl = BindingDecl { name: "Image", access: Access::Read };
+const TARGET: BindingDecl = BindingDecl { name: "Target", access: Access::Read };
+
+/// Forward tiles: SSIM partial maps and per-tile sums.
+pub static LOSS_TILES: KernelDecl = KernelDecl {
+    name: "loss_tiles",
+    spirv: include_spirv!("loss_tiles"),
+    bindings: &[
+        IMAGE,
+        TARGET,
+        BindingDecl { name: "DMu", access: Access::Write },
+        BindingDecl { name: "DVar", access: Access::Write },
+        BindingDecl { name: "DCov", access: Access::Write },
+        BindingDecl { name: "Partials", access: Access::Write },
+    ],
+};
+
+/// Adjoint tiles: the gradient to the image.
+pub static LOSS_TILES_BACKWARD: KernelDecl = KernelDecl {
+    name: "loss_tiles_backward",
+    spirv: include_spirv!("loss_tiles_backward"),
+    bindings: &[
+        IMAGE,
+        TARGET,
+        BindingDecl { name: "DMu", access: Access::Read },
+        BindingDecl { name: "DVar", access: Access::Read },
+        BindingDecl { name: "DCov", access: Access::Read },
+        BindingDecl { name: "Grad", access: Access::ReadWrite },
+    ],
+};
+
+/// Final reduction into the loss values.
+pub static LOSS_REDUCE: KernelDecl = KernelDecl {
+    name: "loss_reduce",
+    spirv: include_spirv!("loss_reduce"),
+    bindings: &[BindingDecl { name: "Partials", access: Access::Read }, BindingDecl { name: "Values", access: Access::Write }],
+};
+
+/// Whether the adjoint overwrites the gradient buffer or adds to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GradMode {
+    /// `grad = grad_scale · dL/dx` (the buffer's old contents are ignored).
+    #[default]
+    Overwrite,
+    /// `grad += grad_scale · dL/dx`, for fusing with other terms on the same image.
+    Accumulate,
+}
+
+/// The rendered image and its target.
+#[derive(Debug, Clone, Copy)]
+pub struct LossImages<'a> {
+    /// Rendered image, planar `[C][H][W]`.
+    pub image: &'a Buffer<f32>,
+    /// Target (constant: no gradient), same shape.
+    pub target: &'a Buffer<f32>,
+    /// Their shape.
+    pub shape: ImageShape,
+}
+
+/// Where the adjoint goes.
+#[derive(Debug, Clone, Copy)]
+pub struct GradOutput<'a> {
+    /// Planar `[C][H][W]` gradient buffer.
+    pub grad: &'a Buffer<f32>,
+    /// Multiplies the gradient (e.g. a loss weight of an outer sum, or `n` to undo the mean).
+    pub scale: f32,
+    /// Overwrite or accumulate.
+    pub mode: GradMode,
+}
+
+impl<'a> GradOutput<'a> {
+    /// `grad = dL/dx`.
+    pub fn overwrite(grad: &'a Buffer<f32>) -> Self {
+        Self { grad, scale: 1.0, mode: GradMode::Overwrite }
+    }
+}
+
+/// Where each region of the scratch buffer lives, in floats.
+#[derive(Debug, Clone, Copy)]
+struct ScratchLayout {
+    n: usize,
+    maps: [usize; 3],
+    partials: usize,
+    tiles: usize,
+    total: usize,
+}
+
+/// The photometric-loss kernels.
+#[derive(Debug, Clone)]
+pub struct PhotometricLoss {
+    tiles: Kernel<LossTileParams>,
+    tiles_backward: Kernel<LossTileParams>,
+    reduce: Kernel<LossReduceParams>,
+    align_words: usize,
+    max_binding_bytes: u64,
+}
+
+impl PhotometricLoss {
+    /// Creates the three pipelines.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let caps = ctx.caps();
+        Ok(Self {
+            tiles: Kernel::new(ctx, &LOSS_TILES)?,
+            tiles_backward: Kernel::new(ctx, &LOSS_TILES_BACKWARD)?,
+            reduce: Kernel::new(ctx, &LOSS_REDUCE)?,
+            // Partials are vec4s: their offset must also be 16-byte aligned.
+            align_words: (caps.storage_buffer_offset_alignment as usize).div_ceil(4).max(PARTIAL_FLOATS),
+            max_binding_bytes: caps.max_storage_buffer_range,
+        })
+    }
+
+    /// Tiles (= workgroups of each tile pass) for `shape`.
+    pub fn tile_count(shape: ImageShape) -> usize {
+        shape.channels * shape.height.div_ceil(LOSS_TILE) * shape.width.div_ceil(LOSS_TILE)
+    }
+
+    fn layout(&self, shape: ImageShape) -> ScratchLayout {
+        let n = shape.len();
+        let stride = n.next_multiple_of(self.align_words);
+        let tiles = Self::tile_count(shape);
+        let partials = 3 * stride;
+        ScratchLayout { n, maps: [0, stride, 2 * stride], partials, tiles, total: partials + PARTIAL_FLOATS * tiles }
+    }
+
+    /// Scratch floats for images of `shape`: three partial maps of `C·H·W` floats and one
+    /// `vec4` per tile, each region aligned. Allocate once per image size and reuse.
+    pub fn scratch_requirements(&self, shape: ImageShape) -> usize {
+        shape.assert_valid();
+        self.layout(shape).total
+    }
+
+    fn check(&self, images: &LossImages<'_>, scratch: &Buffer<f32>) -> ScratchLayout {
+        let shape = images.shape;
+        shape.assert_valid();
+        let n = shape.len();
+        assert!(images.image.len() >= n, "image \"{}\" holds {} floats; {shape:?} needs {n}", images.image.name(), images.image.len());
+        assert!(images.target.len() >= n, "target \"{}\" holds {} floats; {shape:?} needs {n}", images.target.name(), images.target.len());
+        assert!(4 * n as u64 <= self.max_binding_bytes, "an image of {n} floats exceeds one binding (maxStorageBufferRange {} bytes)", self.max_binding_bytes);
+        let layout = self.layout(shape);
+        assert!(scratch.len() >= layout.total, "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)", scratch.name(), scratch.len(), layout.total);
+        layout
+    }
+
+    fn params(shape: ImageShape, layout: &ScratchLayout) -> LossTileParams {
+        LossTileParams {
+            height: as_u32(shape.height, "height"),
+            width: as_u32(shape.width, "width"),
+            tiles_x: as_u32(shape.width.div_ceil(LOSS_TILE), "tiles across"),
+            tiles_y: as_u32(shape.height.div_ceil(LOSS_TILE), "tiles down"),
+            tiles: as_u32(layout.tiles, "tiles"),
+            ..LossTileParams::default()
+        }
+    }
+
+    fn map<'s>(scratch: &'s Buffer<f32>, layout: &ScratchLayout, k: usize) -> BufferRange<'s> {
+        scratch.range(layout.maps[k], layout.n)
+    }
+
+    /// Records the forward pass: the loss values into `values[0..4]` (`[loss, l1, ssim, mse]`)
+    /// and, in `scratch`, what [`PhotometricLoss::record_backward`] needs.
+    pub fn record(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>) {
+        let layout = self.check(&images, scratch);
+        assert!(values.len() >= LOSS_VALUES, "loss values \"{}\" holds {} floats; it needs {LOSS_VALUES}", values.name(), values.len());
+        let partials = scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles);
+        let binds = [
+            bind("Image", images.image.range(0, layout.n)),
+            bind("Target", images.target.range(0, layout.n)),
+            bind("DMu", Self::map(scratch, &layout, 0)),
+            bind("DVar", Self::map(scratch, &layout, 1)),
+            bind("DCov", Self::map(scratch, &layout, 2)),
+            bind("Partials", partials),
+        ];
+        rec.dispatch(&self.tiles, &binds, &Self::params(images.shape, &layout), as_u32(layout.tiles, "tiles"));
+        let reduce = LossReduceParams { tiles: as_u32(layout.tiles, "tiles"), count: as_u32(layout.n, "pixels"), l1_weight: weights.l1, ssim_weight: weights.ssim };
+        rec.dispatch(&self.reduce, &[bind("Partials", partials), bind("Values", values.range(0, LOSS_VALUES))], &reduce, 1);
+    }
+
+    /// Records the adjoint `grad (=|+=) scale · dL/d image`. `scratch` must hold what
+    /// [`PhotometricLoss::record`] wrote for the same images earlier in this or a previous
+    /// submission.
+    pub fn record_backward(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, out: GradOutput<'_>) {
+        let layout = self.check(&images, scratch);
+        let grad = out.grad;
+        assert!(grad.len() >= layout.n, "gradient \"{}\" holds {} floats; {:?} needs {}", grad.name(), grad.len(), images.shape, layout.n);
+        assert!(
+            grad.raw().handle() != images.image.raw().handle() && grad.raw().handle() != images.target.raw().handle(),
+            "the loss gradient \"{}\" must not alias the image or the target", grad.name()
+        );
+        let n = layout.n as f64;
+        let scale = f64::from(out.scale);
+        let params = LossTileParams {
+            flags: if out.mode == GradMode::Accumulate { FLAG_ACCUMULATE } else { 0 },
+            l1_scale: (scale * f64::from(weights.l1) / n) as f32,
+            // L contains λ_SSIM·(1 − mean S): each pixel's S enters with −λ_SSIM/n.
+            ssim_scale: (-scale * f64::from(weights.ssim) / n) as f32,
+            ..Self::params(images.shape, &layout)
+        };
+        let binds = [
+            bind("Image", images.image.range(0, layout.n)),
+            bind("Target", images.target.range(0, layout.n)),
+            bind("DMu", Self::map(scratch, &layout, 0)),
+            bind("DVar", Self::map(scratch, &layout, 1)),
+            bind("DCov", Self::map(scratch, &layout, 2)),
+            bind("Grad", grad.range(0, layout.n)),
+        ];
+        rec.dispatch(&self.tiles_backward, &binds, &params, as_u32(layout.tiles, "tiles"));
+    }
+
+    /// [`PhotometricLoss::record`] then [`PhotometricLoss::record_backward`].
+    pub fn record_loss_and_grad(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>, out: GradOutput<'_>) {
+        self.record(rec, images, weights, scratch, values);
+        self.record_backward(rec, images, weights, scratch, out);
+    }
+}
+
+/// CPU reference (float64) of the loss values.
+pub fn photometric_cpu(image: &[f64], target: &[f64], shape: ImageShape, weights: LossWeights) -> LossValues<f64> {
+    let l1 = l1_cpu(image, target);
+    let ssim = ssim_cpu(image, target, shape);
+    LossValues { loss: f64::from(weights.l1) * l1 + f64::from(weights.ssim) * (1.0 - ssim), l1, ssim, mse: mse_cpu(image, target) }
+}
+
+/// CPU reference (float64) of `dL/d image`, planar `[C][H][W]`.
+pub fn photometric_backward_cpu(image: &[f64], target: &[f64], shape: ImageShape, weights: LossWeights) -> Vec<f64> {
+    let d_l1 = l1_backward_cpu(image, target);
+    let d_ssim = ssim_backward_cpu(image, target, shape);
+    d_l1.iter().zip(&d_ssim).map(|(a, b)| f64::from(weights.l1) * a - f64::from(weights.ssim) * b).collect()
+}

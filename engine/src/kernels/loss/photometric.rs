@@ -12,7 +12,8 @@
 //!      SSIM, its partials with respect to the three image-dependent blurred maps (written to
 //!      scratch for the adjoint), and the tile's sums of `1 − S`, `|x − t|`, `(x − t)²`.
 //!   2. `loss_reduce` — one workgroup sums the tile partials in a fixed order and writes
-//!      `values`. No float atomics anywhere: two runs give bit-identical values and gradients.
+//!      `values`; the adjoint does not need it ([`PhotometricLoss::record_tiles`] suffices).
+//!      No float atomics anywhere: two runs give bit-identical values and gradients.
 //!   3. `loss_tiles_backward` — blurs the three partial maps (the window is symmetric, so the
 //!      transposed blur is the same blur) and combines them with `x`, `t` and the L1 sign term.
 //! - Scratch: one float buffer of [`PhotometricLoss::scratch_requirements`] words: three
@@ -211,20 +212,36 @@ impl PhotometricLoss {
     }
 
     /// Records the forward pass: the loss values into `values[0..4]` (`[loss, l1, ssim, mse]`)
-    /// and, in `scratch`, what [`PhotometricLoss::record_backward`] needs.
+    /// and, in `scratch`, what [`PhotometricLoss::record_backward`] needs. Equals
+    /// [`PhotometricLoss::record_tiles`] then [`PhotometricLoss::record_reduce`].
     pub fn record(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>) {
+        self.record_tiles(rec, images, scratch);
+        self.record_reduce(rec, images.shape, weights, scratch, values);
+    }
+
+    /// Records the forward tiles alone: the SSIM partial maps and per-tile sums in `scratch`.
+    /// Enough for the adjoint; an iteration that does not log its loss can skip the reduction.
+    pub fn record_tiles(&self, rec: &mut Recorder, images: LossImages<'_>, scratch: &Buffer<f32>) {
         let layout = self.check(&images, scratch);
-        assert!(values.len() >= LOSS_VALUES, "loss values \"{}\" holds {} floats; it needs {LOSS_VALUES}", values.name(), values.len());
-        let partials = scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles);
         let binds = [
             bind("Image", images.image.range(0, layout.n)),
             bind("Target", images.target.range(0, layout.n)),
             bind("DMu", Self::map(scratch, &layout, 0)),
             bind("DVar", Self::map(scratch, &layout, 1)),
             bind("DCov", Self::map(scratch, &layout, 2)),
-            bind("Partials", partials),
+            bind("Partials", scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles)),
         ];
         rec.dispatch(&self.tiles, &binds, &Self::params(images.shape, &layout), as_u32(layout.tiles, "tiles"));
+    }
+
+    /// Records the reduction of the per-tile sums that [`PhotometricLoss::record_tiles`] left
+    /// in `scratch` into `values[0..4]`.
+    pub fn record_reduce(&self, rec: &mut Recorder, shape: ImageShape, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>) {
+        shape.assert_valid();
+        let layout = self.layout(shape);
+        assert!(scratch.len() >= layout.total, "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)", scratch.name(), scratch.len(), layout.total);
+        assert!(values.len() >= LOSS_VALUES, "loss values \"{}\" holds {} floats; it needs {LOSS_VALUES}", values.name(), values.len());
+        let partials = scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles);
         let reduce = LossReduceParams { tiles: as_u32(layout.tiles, "tiles"), count: as_u32(layout.n, "pixels"), l1_weight: weights.l1, ssim_weight: weights.ssim };
         rec.dispatch(&self.reduce, &[bind("Partials", partials), bind("Values", values.range(0, LOSS_VALUES))], &reduce, 1);
     }

@@ -304,3 +304,15 @@ fn gradient_aliasing_the_image_panics() {
     let mut rec = gpu.recorder().unwrap();
     loss.record_backward(&mut rec, LossImages { image: &image, target: &image, shape }, LossWeights::default(), &scratch, GradOutput::overwrite(&image));
 }
+
+#[test]
+#[should_panic(expected = "the loss values \"scratch\" must not alias the loss scratch")]
+fn values_aliasing_the_scratch_panics() {
+    let gpu = gpu();
+    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let shape = ImageShape::rgb(4, 4);
+    let image = Buffer::<f32>::new(&gpu, shape.len(), MemoryKind::DeviceLocal, "image").unwrap();
+    let scratch = Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    loss.record(&mut rec, LossImages { image: &image, target: &image, shape }, LossWeights::default(), &scratch, &scratch);
+}

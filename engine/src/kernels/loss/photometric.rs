@@ -22,7 +22,8 @@
 //!   [`PhotometricLoss::record_backward`] must follow [`PhotometricLoss::record`] on the same
 //!   images and scratch (or use [`PhotometricLoss::record_loss_and_grad`]).
 //! - Dispatches: `C·⌈H/16⌉·⌈W/16⌉` workgroups per tile pass (tiled past 65,535 by the
-//!   recorder) and one for the reduction. `grad` must not alias `image` or `target`.
+//!   recorder) and one for the reduction. `grad`, `values` and `scratch` must not alias the
+//!   images or each other (checked per buffer: distinct buffers, not ranges, are required).
 
 use crate::buffer::{Buffer, BufferRange};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
@@ -178,7 +179,8 @@ impl PhotometricLoss {
     }
 
     /// Scratch floats for images of `shape`: three partial maps of `C·H·W` floats and one
-    /// `vec4` per tile, each region aligned. Allocate once per image size and reuse.
+    /// `vec4` per tile, each region aligned. Allocate once and reuse; every call checks that
+    /// the scratch it is given covers its own shape.
     pub fn scratch_requirements(&self, shape: ImageShape) -> usize {
         shape.assert_valid();
         self.layout(shape).total
@@ -193,6 +195,8 @@ impl PhotometricLoss {
         assert!(4 * n as u64 <= self.max_binding_bytes, "an image of {n} floats exceeds one binding (maxStorageBufferRange {} bytes)", self.max_binding_bytes);
         let layout = self.layout(shape);
         assert!(scratch.len() >= layout.total, "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)", scratch.name(), scratch.len(), layout.total);
+        let same = |a: &Buffer<f32>| a.raw().handle() == scratch.raw().handle();
+        assert!(!same(images.image) && !same(images.target), "the loss scratch \"{}\" must not alias the image or the target", scratch.name());
         layout
     }
 
@@ -215,6 +219,10 @@ impl PhotometricLoss {
     /// and, in `scratch`, what [`PhotometricLoss::record_backward`] needs. Equals
     /// [`PhotometricLoss::record_tiles`] then [`PhotometricLoss::record_reduce`].
     pub fn record(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>) {
+        assert!(
+            ![images.image, images.target].iter().any(|b| b.raw().handle() == values.raw().handle()),
+            "the loss values \"{}\" must not alias the image or the target", values.name()
+        );
         self.record_tiles(rec, images, scratch);
         self.record_reduce(rec, images.shape, weights, scratch, values);
     }
@@ -241,6 +249,7 @@ impl PhotometricLoss {
         let layout = self.layout(shape);
         assert!(scratch.len() >= layout.total, "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)", scratch.name(), scratch.len(), layout.total);
         assert!(values.len() >= LOSS_VALUES, "loss values \"{}\" holds {} floats; it needs {LOSS_VALUES}", values.name(), values.len());
+        assert!(values.raw().handle() != scratch.raw().handle(), "the loss values \"{}\" must not alias the loss scratch", values.name());
         let partials = scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles);
         let reduce = LossReduceParams { tiles: as_u32(layout.tiles, "tiles"), count: as_u32(layout.n, "pixels"), l1_weight: weights.l1, ssim_weight: weights.ssim };
         rec.dispatch(&self.reduce, &[bind("Partials", partials), bind("Values", values.range(0, LOSS_VALUES))], &reduce, 1);
@@ -254,8 +263,8 @@ impl PhotometricLoss {
         let grad = out.grad;
         assert!(grad.len() >= layout.n, "gradient \"{}\" holds {} floats; {:?} needs {}", grad.name(), grad.len(), images.shape, layout.n);
         assert!(
-            grad.raw().handle() != images.image.raw().handle() && grad.raw().handle() != images.target.raw().handle(),
-            "the loss gradient \"{}\" must not alias the image or the target", grad.name()
+            ![images.image, images.target, scratch].iter().any(|b| b.raw().handle() == grad.raw().handle()),
+            "the loss gradient \"{}\" must not alias the image, the target or the scratch", grad.name()
         );
         let n = layout.n as f64;
         let scale = f64::from(out.scale);

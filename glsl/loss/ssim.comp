@@ -8,7 +8,7 @@
 //   partials of S with respect to the three blurred maps that depend on x:
 //   DMu = dS/d mu_x (through the variances too), DVar = dS/d blur(x^2), DCov = dS/d blur(x t).
 //   Partials[group] = (sum (1 - S), sum |x - t|, sum (x - t)^2, 0) over the tile, summed in a
-//   fixed tree order so the loss is bit-reproducible.
+//   fixed order so the loss is bit-reproducible.
 // LOSS_PASS 2 (backward): Grad = l1_scale sign(x - t) + ssim_scale (G*DMu + 2x G*DVar + t G*DCov),
 //   the window G being symmetric so its transpose is itself; flags bit 0 accumulates (+=).
 #define LOCAL_SIZE_X 256u
@@ -55,7 +55,9 @@ const float C2 = 0.0009;
 shared float span[MAPS][SPAN_AREA];
 shared float rows[MOMENTS][ROWS_AREA];
 #if LOSS_PASS == 1
+#define FAN 16u
 shared vec4 tree[LOCAL_SIZE_X];
+shared vec4 fan_sums[FAN];
 #endif
 
 float load(uint which, uint index) {
@@ -166,14 +168,22 @@ void main() {
     }
     tree[t] = contribution;
     barrier();
-    for (uint stride = LOCAL_SIZE_X / 2u; stride > 0u; stride >>= 1) {
-        if (t < stride) {
-            tree[t] += tree[t + stride];
+    // Two levels of 16 sequential sums in a fixed order: deterministic, independent of the
+    // subgroup size, and two barriers instead of a log2(256)-step tree.
+    if (t < FAN) {
+        vec4 part = vec4(0.0);
+        for (uint j = 0u; j < FAN; ++j) {
+            part += tree[t * FAN + j];
         }
-        barrier();
+        fan_sums[t] = part;
     }
+    barrier();
     if (t == 0u) {
-        partials[group] = tree[0];
+        vec4 total = vec4(0.0);
+        for (uint j = 0u; j < FAN; ++j) {
+            total += fan_sums[j];
+        }
+        partials[group] = total;
     }
 #else
     if (inside) {

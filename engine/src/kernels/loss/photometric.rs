@@ -19,8 +19,9 @@
 //! - Scratch: one float buffer of [`PhotometricLoss::scratch_requirements`] words: three
 //!   partial maps of `C·H·W` floats, then one `vec4` per tile; each region at the device's
 //!   storage-buffer offset alignment. The adjoint reads what the forward left there, so
-//!   [`PhotometricLoss::record_backward`] must follow [`PhotometricLoss::record`] on the same
-//!   images and scratch (or use [`PhotometricLoss::record_loss_and_grad`]).
+//!   [`PhotometricLoss::record_backward`] must follow [`PhotometricLoss::record`] (or
+//!   [`PhotometricLoss::record_tiles`]) on the same images and scratch, or use
+//!   [`PhotometricLoss::record_loss_and_grad`].
 //! - Dispatches: `C·⌈H/16⌉·⌈W/16⌉` workgroups per tile pass (tiled past 65,535 by the
 //!   recorder) and one for the reduction. `grad`, `values` and `scratch` must not alias the
 //!   images or each other (checked per buffer: distinct buffers, not ranges, are required).
@@ -42,7 +43,7 @@ const FLAG_ACCUMULATE: u32 = 1;
 const PARTIAL_FLOATS: usize = 4;
 
 push_constants! {
-    /// Push constants of `loss/ssim.comp` (both passes).
+    /// Push constants of `loss/photometric.comp` (both passes).
     pub struct LossTileParams {
         pub height: u32, pub width: u32, pub tiles_x: u32, pub tiles_y: u32, pub tiles: u32, pub flags: u32,
         pub l1_scale: f32, pub ssim_scale: f32,

@@ -3,13 +3,17 @@
 // padding, C1 = 0.01^2, C2 = 0.03^2) on planar [C][H][W] float images, one 16x16 tile of one
 // channel per workgroup (tile = workgroup index decoded by tile_of).
 //
-// LOSS_PASS 1 (forward): blurs x, t, x^2, t^2, x t (separable, in shared memory) and per pixel
-//   computes S = (2 mx mt + C1)(2 sxt + C2) / ((mx^2 + mt^2 + C1)(sx + st + C2)), and the
-//   partials of S with respect to the three blurred maps that depend on x:
-//   DMu = dS/d mu_x (through the variances too), DVar = dS/d blur(x^2), DCov = dS/d blur(x t).
+// LOSS_PASS 1 (forward): blurs x, d = x - t, x^2, t^2, d^2 (separable, in shared memory) and
+//   per pixel computes S = A1 A2 / (B1 B2) with B1 = mx^2 + mt^2 + C1, A1 = B1 - md^2,
+//   B2 = vx + vt + C2, A2 = B2 - vd (v = variances; 2 mx mt = mx^2 + mt^2 - md^2 and
+//   2 cov = vx + vt - vd). Written this way, the small differences that matter where the
+//   images are flat and nearly equal (B1 - A1, B2 - A2) come from blurs of d, not from
+//   cancelling blurs of x and t, and identical images give S = 1 exactly. The partials of S
+//   with respect to the blurred maps that depend on x: DMu = dS/d blur(x) + dS/d blur(d),
+//   DVar = dS/d blur(x^2), DDiff = dS/d blur(d^2).
 //   Partials[group] = (sum (1 - S), sum |x - t|, sum (x - t)^2, 0) over the tile, summed in a
 //   fixed order so the loss is bit-reproducible.
-// LOSS_PASS 2 (backward): Grad = l1_scale sign(x - t) + ssim_scale (G*DMu + 2x G*DVar + t G*DCov),
+// LOSS_PASS 2 (backward): Grad = l1_scale sign(d) + ssim_scale (G*DMu + 2x G*DVar + 2d G*DDiff),
 //   the window G being symmetric so its transpose is itself; flags bit 0 accumulates (+=).
 #define LOCAL_SIZE_X 256u
 layout(local_size_x = LOCAL_SIZE_X) in;
@@ -21,12 +25,12 @@ layout(binding = 1) readonly buffer Target { float target[]; };
 #if LOSS_PASS == 1
 layout(binding = 2) writeonly buffer DMu { float d_mu[]; };
 layout(binding = 3) writeonly buffer DVar { float d_var[]; };
-layout(binding = 4) writeonly buffer DCov { float d_cov[]; };
+layout(binding = 4) writeonly buffer DDiff { float d_diff[]; };
 layout(binding = 5) writeonly buffer Partials { vec4 partials[]; };
 #else
 layout(binding = 2) readonly buffer DMu { float d_mu[]; };
 layout(binding = 3) readonly buffer DVar { float d_var[]; };
-layout(binding = 4) readonly buffer DCov { float d_cov[]; };
+layout(binding = 4) readonly buffer DDiff { float d_diff[]; };
 layout(binding = 6) buffer Grad { float grad[]; };
 #endif
 
@@ -64,7 +68,7 @@ float load(uint which, uint index) {
 #if LOSS_PASS == 1
     return which == 0u ? image[index] : target[index];
 #else
-    return which == 0u ? d_mu[index] : (which == 1u ? d_var[index] : d_cov[index]);
+    return which == 0u ? d_mu[index] : (which == 1u ? d_var[index] : d_diff[index]);
 #endif
 }
 
@@ -105,13 +109,14 @@ void main() {
         for (uint k = 0u; k < TAPS; ++k) {
             float w = WINDOW[k];
 #if LOSS_PASS == 1
-            float a = span[0][base + k];
-            float b = span[1][base + k];
-            acc[0] += w * a;
-            acc[1] += w * b;
-            acc[2] += w * (a * a);
-            acc[3] += w * (b * b);
-            acc[4] += w * (a * b);
+            float x = span[0][base + k];
+            float t = span[1][base + k];
+            float d = x - t;
+            acc[0] += w * x;
+            acc[1] += w * d;
+            acc[2] += w * (x * x);
+            acc[3] += w * (t * t);
+            acc[4] += w * (d * d);
 #else
             for (uint m = 0u; m < MOMENTS; ++m) {
                 acc[m] += w * span[m][base + k];
@@ -145,22 +150,25 @@ void main() {
     vec4 contribution = vec4(0.0);
     if (inside) {
         float mx = blurred[0];
-        float mt = blurred[1];
-        // precise (no fused multiply-add): for x = t the numerator and denominator are then
-        // bitwise equal, so identical images give S = 1 and a loss of exactly 0.
-        precise float vx = blurred[2] - mx * mx;
-        precise float vt = blurred[3] - mt * mt;
-        precise float cov = blurred[4] - mx * mt;
-        precise float a1 = 2.0 * mx * mt + C1;
-        precise float a2 = 2.0 * cov + C2;
-        precise float b1 = mx * mx + mt * mt + C1;
-        precise float b2 = vx + vt + C2;
-        precise float den = b1 * b2;
-        precise float s = (a1 * a2) / den;
-        // S depends on blur(x) directly and through vx = blur(x^2) - mx^2, cov = blur(xt) - mx mt.
-        d_mu[index] = 2.0 * mt * (a2 - a1) / den - 2.0 * mx * s / b1 + 2.0 * mx * s / b2;
-        d_var[index] = -s / b2;
-        d_cov[index] = 2.0 * a1 / den;
+        float md = blurred[1];
+        float mt = mx - md;
+        float vx = blurred[2] - mx * mx;
+        float vt = blurred[3] - mt * mt;
+        float vd = blurred[4] - md * md;
+        float b1 = mx * mx + mt * mt + C1;
+        float a1 = b1 - md * md;
+        float b2 = vx + vt + C2;
+        float a2 = b2 - vd;
+        float den = b1 * b2;
+        float s = (a1 * a2) / den;
+        float s_a1 = a2 / den;
+        float s_a2 = a1 / den;
+        // dS/dB1 + dS/dA1 and dS/dB2 + dS/dA2, in closed forms that do not cancel.
+        float p1 = s_a1 * (md * md) / b1;
+        float p2 = s_a2 * vd / b2;
+        d_mu[index] = 2.0 * mx * (p1 - p2) + 2.0 * md * (s_a2 - s_a1);
+        d_var[index] = p2;
+        d_diff[index] = -s_a2;
         float x = span[0][(ly + HALO) * SPAN + lx + HALO];
         float d = x - span[1][(ly + HALO) * SPAN + lx + HALO];
         // 1 - S rather than S: exact zero for identical images, and no cancellation near 1.
@@ -189,7 +197,7 @@ void main() {
     if (inside) {
         float x = image[index];
         float d = x - target[index];
-        float g = params.l1_scale * sign(d) + params.ssim_scale * (blurred[0] + 2.0 * x * blurred[1] + target[index] * blurred[2]);
+        float g = params.l1_scale * sign(d) + params.ssim_scale * (blurred[0] + 2.0 * x * blurred[1] + 2.0 * d * blurred[2]);
         if ((params.flags & 1u) != 0u) {
             grad[index] += g;
         } else {

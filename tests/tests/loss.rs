@@ -171,6 +171,45 @@ fn gpu_matches_cpu_at_edge_sizes() {
     }
 }
 
+/// A white background (as the training renders use) and a black band around a textured
+/// square: in the flat regions `σ² = G∗x² − μ²` cancels almost completely, `C2` (and in the
+/// black band `C1`) dominates the denominators, and the SSIM adjoint is a difference of terms
+/// ~1/C2 unless the kernel is written to avoid it.
+#[test]
+fn flat_white_and_black_regions_match_cpu() {
+    let gpu = gpu();
+    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let shape = ImageShape::rgb(70, 90);
+    let mut rng = Rng::new(29);
+    let mut target = vec![1.0f32; shape.len()];
+    let mut image = vec![1.0f32; shape.len()];
+    for c in 0..3 {
+        for y in 0..shape.height {
+            for x in 0..shape.width {
+                let i = (c * shape.height + y) * shape.width + x;
+                if x >= 75 {
+                    target[i] = 0.0;
+                    image[i] = if y % 5 == 0 { 2e-3 * unit(&mut rng) } else { 0.0 };
+                } else if (20..50).contains(&y) && (30..60).contains(&x) {
+                    target[i] = unit(&mut rng);
+                    image[i] = (target[i] + 0.2 * (unit(&mut rng) - 0.5)).clamp(0.0, 1.0);
+                } else if x % 7 == 0 {
+                    // A faint rendering error on the background.
+                    image[i] = 1.0 - 1e-3 * unit(&mut rng);
+                }
+            }
+        }
+    }
+    let n = shape.len() as f32;
+    let out = run(&gpu, &loss, &Case { scale: n, ..Case::new(&image, &target, shape) });
+    let (x, t) = (to64(&image), to64(&target));
+    let want = photometric_cpu(&x, &t, shape, LossWeights::default());
+    let got = out.values;
+    assert_close("[loss, l1, ssim, mse]", &[got.loss, got.l1, got.ssim, got.mse], &to32(&[want.loss, want.l1, want.ssim, want.mse]), 1e-5, 1e-4);
+    let want_grad: Vec<f64> = photometric_backward_cpu(&x, &t, shape, LossWeights::default()).iter().map(|g| g * f64::from(n)).collect();
+    assert_close("n · dL/dx", &out.grad, &to32(&want_grad), 1e-4, 1e-3);
+}
+
 #[test]
 fn paper_sized_image_matches_cpu_and_is_bit_reproducible() {
     let gpu = gpu();
@@ -206,10 +245,8 @@ fn identical_images_have_zero_loss() {
         let out = run(&gpu, &loss, &Case { scale: shape.len() as f32, ..Case::new(&image, &image, shape) });
         let v = out.values;
         assert_eq!((v.loss, v.l1, v.ssim, v.mse), (0.0, 0.0, 1.0, 0.0), "{shape:?}");
-        // Every term cancels analytically; what is left is float32 rounding of O(1) terms (about
-        // 6e-7 on lavapipe).
-        let worst = out.grad.iter().fold(0.0f32, |m, g| m.max(g.abs()));
-        assert!(worst < 1e-5, "{shape:?}: n · gradient at identical images reaches {worst}");
+        // d = x − t is 0 everywhere, so every term of the adjoint is exactly 0.
+        assert!(out.grad.iter().all(|&g| g == 0.0), "{shape:?}: nonzero gradient at identical images");
     }
 }
 

@@ -8,9 +8,14 @@
 //!   ([`GradMode`]).
 //! - Passes, all recorded into the caller's recorder:
 //!   1. `loss_tiles` — one workgroup per 16×16 tile of one channel: separable blur of
-//!      `x, t, x², t², x t` in shared memory (26×26 span with a 5-pixel zero halo), per-pixel
-//!      SSIM, its partials with respect to the three image-dependent blurred maps (written to
-//!      scratch for the adjoint), and the tile's sums of `1 − S`, `|x − t|`, `(x − t)²`.
+//!      `x, d = x − t, x², t², d²` in shared memory (26×26 span with a 5-pixel zero halo),
+//!      per-pixel SSIM, its partials with respect to the blurred maps that depend on `x`
+//!      (written to scratch for the adjoint), and the tile's sums of `1 − S`, `|d|`, `d²`.
+//!      Blurring `d` rather than `x t` is the float32 accuracy measure: the differences that
+//!      decide S where the images are flat and nearly equal (`B1 − A1 = μ_d²`,
+//!      `B2 − A2 = σ_d²`) never come from cancelling blurs of `x` and `t`, the adjoint is free
+//!      of terms ~1/C2 that cancel, and identical images give `S = 1` and a zero gradient
+//!      exactly. (The float64 CPU reference keeps the textbook `x t` form.)
 //!   2. `loss_reduce` — one workgroup sums the tile partials in a fixed order and writes
 //!      `values`; the adjoint does not need it ([`PhotometricLoss::record_tiles`] suffices).
 //!      No float atomics anywhere: two runs give bit-identical values and gradients.
@@ -67,7 +72,7 @@ pub static LOSS_TILES: KernelDecl = KernelDecl {
         TARGET,
         BindingDecl { name: "DMu", access: Access::Write },
         BindingDecl { name: "DVar", access: Access::Write },
-        BindingDecl { name: "DCov", access: Access::Write },
+        BindingDecl { name: "DDiff", access: Access::Write },
         BindingDecl { name: "Partials", access: Access::Write },
     ],
 };
@@ -81,7 +86,7 @@ pub static LOSS_TILES_BACKWARD: KernelDecl = KernelDecl {
         TARGET,
         BindingDecl { name: "DMu", access: Access::Read },
         BindingDecl { name: "DVar", access: Access::Read },
-        BindingDecl { name: "DCov", access: Access::Read },
+        BindingDecl { name: "DDiff", access: Access::Read },
         BindingDecl { name: "Grad", access: Access::ReadWrite },
     ],
 };
@@ -237,7 +242,7 @@ impl PhotometricLoss {
             bind("Target", images.target.range(0, layout.n)),
             bind("DMu", Self::map(scratch, &layout, 0)),
             bind("DVar", Self::map(scratch, &layout, 1)),
-            bind("DCov", Self::map(scratch, &layout, 2)),
+            bind("DDiff", Self::map(scratch, &layout, 2)),
             bind("Partials", scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles)),
         ];
         rec.dispatch(&self.tiles, &binds, &Self::params(images.shape, &layout), as_u32(layout.tiles, "tiles"));
@@ -281,7 +286,7 @@ impl PhotometricLoss {
             bind("Target", images.target.range(0, layout.n)),
             bind("DMu", Self::map(scratch, &layout, 0)),
             bind("DVar", Self::map(scratch, &layout, 1)),
-            bind("DCov", Self::map(scratch, &layout, 2)),
+            bind("DDiff", Self::map(scratch, &layout, 2)),
             bind("Grad", grad.range(0, layout.n)),
         ];
         rec.dispatch(&self.tiles_backward, &binds, &params, as_u32(layout.tiles, "tiles"));

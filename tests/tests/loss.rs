@@ -1,8 +1,9 @@
 //! Photometric loss (L1 + SSIM) forward and adjoint: the shared SSIM reference vectors, central
 //! finite differences of the float64 CPU adjoint, GPU against the CPU reference at edge sizes
-//! (1×1, single rows and columns, odd sizes, past one tile, C = 1 and 3, the paper's 550×802 and
-//! past 65,535 tiles), identical images, bit-reproducibility, accumulation into the gradient,
-//! and caller bugs.
+//! (1×1, single rows and columns, odd sizes, past one tile, C = 1 and 3, the paper's 550×802,
+//! past 65,535 tiles, flat white and black regions), identical images, bit-reproducibility,
+//! accumulation into the gradient and its scale, and caller bugs. Gradients are compared
+//! scaled by `n` (via the gradient scale), so the README's absolute tolerance bites.
 
 use engine::kernels::loss::l1::l1_backward_cpu;
 use engine::kernels::loss::photometric::{photometric_backward_cpu, photometric_cpu, GradMode, GradOutput, LossImages, PhotometricLoss};

@@ -151,6 +151,7 @@ void main() {
     if (inside) {
         float mx = blurred[0];
         float md = blurred[1];
+        // Blurring is linear (zero padding included), so G*t = G*x - G*d.
         float mt = mx - md;
         float vx = blurred[2] - mx * mx;
         float vt = blurred[3] - mt * mt;
@@ -166,6 +167,7 @@ void main() {
         // dS/dB1 + dS/dA1 and dS/dB2 + dS/dA2, in closed forms that do not cancel.
         float p1 = s_a1 * (md * md) / b1;
         float p2 = s_a2 * vd / b2;
+        // blur(x) and blur(d) both move with x by the same window: one map for their sum.
         d_mu[index] = 2.0 * mx * (p1 - p2) + 2.0 * md * (s_a2 - s_a1);
         d_var[index] = p2;
         d_diff[index] = -s_a2;

@@ -7,6 +7,7 @@
 //! With a repeat count, each phase is also timed from GPU timestamps.
 
 pub mod cli;
+mod loss;
 mod splat;
 pub mod tensors;
 mod texel;
@@ -135,7 +136,7 @@ pub struct KernelInfo {
 
 /// Every kernel the runner offers.
 pub fn kernels() -> Vec<&'static KernelInfo> {
-    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE]
+    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM]
 }
 
 /// GPU time of one phase over the timed repetitions.

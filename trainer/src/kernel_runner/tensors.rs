@@ -68,6 +68,11 @@ impl TensorFile {
         Ok(Self { tensors, metadata: meta.metadata().clone().unwrap_or_default() })
     }
 
+    /// Whether the file holds a tensor of this name.
+    pub fn has(&self, name: &str) -> bool {
+        self.tensors.contains_key(name)
+    }
+
     /// Adds a float32 tensor (for callers building inputs in memory).
     pub fn insert_f32(&mut self, name: &str, shape: Vec<usize>, data: Vec<f32>) {
         self.tensors.insert(name.to_string(), (shape, Data::F32(data)));

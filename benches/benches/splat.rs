@@ -5,7 +5,8 @@
 //! reference renderer, timed in the same run at the small sizes, is the baseline ratio.
 //!
 //! `cargo bench -p texavatars-benches --bench splat` → `target/bench/splat.json`.
-//! `SPLAT_BENCH_MAX_N` caps N (e.g. 100000 on a CPU device, where 10⁶ takes minutes).
+//! `SPLAT_BENCH_MAX_N` caps N (e.g. 100000 on a CPU device, where 10⁶ takes minutes);
+//! `SPLAT_BENCH_MIN_N` skips smaller N; `SPLAT_BENCH_REPS` sets the timed repetitions (default 5).
 
 use engine::kernels::splat::project_cpu::project_cpu;
 use engine::kernels::splat::random_box::RandomBox;
@@ -74,9 +75,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ctx = Context::headless()?;
     println!("device: {}", ctx.caps().device_name);
     let max_n: usize = std::env::var("SPLAT_BENCH_MAX_N").ok().and_then(|v| v.parse().ok()).unwrap_or(usize::MAX);
-    let counts: Vec<usize> = if full { [10_000, 100_000, 1_000_000].into_iter().filter(|&n| n <= max_n).collect() } else { vec![300] };
+    let min_n: usize = std::env::var("SPLAT_BENCH_MIN_N").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
+    let counts: Vec<usize> = if full { [10_000, 100_000, 1_000_000].into_iter().filter(|&n| n <= max_n && n >= min_n).collect() } else { vec![300] };
     let sizes: Vec<(u32, u32)> = if full { vec![(512, 512), (550, 802), (1024, 1024)] } else { vec![(64, 48)] };
-    let reps = if full { 5 } else { 1 };
+    let reps = if full { std::env::var("SPLAT_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(5) } else { 1 };
     let splatter = Splatter::new(&ctx, RasterFormat::RGB)?;
     let mut results = Vec::new();
     for &n in &counts {

@@ -7,7 +7,9 @@
 pub mod camera;
 pub mod contact_sheet;
 pub mod dataset;
+pub mod flame;
 mod fsio;
+pub mod npz;
 pub mod render_ref;
 pub mod selfcheck;
 pub mod synth;

@@ -9,6 +9,7 @@ pub mod contact_sheet;
 pub mod dataset;
 pub mod flame;
 mod fsio;
+pub mod import;
 pub mod npz;
 pub mod render_ref;
 pub mod selfcheck;

@@ -24,6 +24,40 @@ enum Command {
         #[arg(long)]
         data: PathBuf,
     },
+    /// Convert data from other layouts into dataset v1.
+    #[command(subcommand)]
+    Import(ImportCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum ImportCommand {
+    /// A GaussianAvatars/VHAP NeRSemble export (transforms_*.json, flame_param/*.npz, images).
+    Nersemble {
+        /// The export directory.
+        #[arg(long)]
+        src: PathBuf,
+        /// Your FLAME model file, made by scripts/convert_flame.py (docs/flame.md).
+        #[arg(long)]
+        flame: PathBuf,
+        /// The dataset directory to create (must not exist or be empty).
+        #[arg(long)]
+        out: PathBuf,
+        /// Template OBJ with UVs (e.g. FLAME's head_template_mesh.obj), if the model file has none.
+        #[arg(long)]
+        template: Option<PathBuf>,
+    },
+}
+
+fn import(c: ImportCommand) -> Result<(), String> {
+    let ImportCommand::Nersemble { src, flame, out, template } = c;
+    let s = texavatars::import::import_nersemble(&texavatars::import::NersembleOptions { src, flame, out: out.clone(), template })
+        .map_err(|e| e.to_string())?;
+    let [t, v, e] = s.splits;
+    eprintln!(
+        "wrote {}: {} cameras, {} timesteps, {} images in {:.1} s; splits (timesteps x cameras): train {}x{}, novel_view {}x{}, novel_expression {}x{}",
+        out.display(), s.cameras, s.timesteps, s.images, s.seconds, t.0, t.1, v.0, v.1, e.0, e.1
+    );
+    Ok(())
 }
 
 #[derive(Debug, clap::Args)]
@@ -141,6 +175,7 @@ fn main() -> std::process::ExitCode {
                 ds.views(&ds.splits.train).len()
             );
         }).map_err(|e| e.to_string()),
+        Command::Import(c) => import(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

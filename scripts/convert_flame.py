@@ -64,7 +64,7 @@ def to_array(name, value):
     if isinstance(value, _Chumpy):
         if "x" not in value.__dict__:
             sys.exit(f"{name}: chumpy object without an array (keys {sorted(value.__dict__)})")
-        return np.asarray(value.__dict__["x"])
+        return to_array(name, value.__dict__["x"])  # x may itself be a wrapped Ch
     if isinstance(value, _Sparse):
         d = value.__dict__
         shape = tuple(d.get("_shape") or d.get("shape"))

@@ -381,3 +381,30 @@ fn existing_output_is_never_touched() {
     import_nersemble(&options(&e, &empty)).unwrap();
     assert!(dataset::load(&empty).is_ok());
 }
+
+#[test]
+fn command_line_import_and_its_errors() {
+    let e = write_export("cli");
+    let out = e.dir.parent().unwrap().join("dataset");
+    let run = |out: &Path| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_texavatars"))
+            .args(["import", "nersemble", "--src"])
+            .arg(&e.dir)
+            .arg("--flame")
+            .arg(&e.model_path)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let r = run(&out);
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{stderr}");
+    assert!(stderr.contains("2 cameras, 3 timesteps, 6 images"), "{stderr}");
+    assert_eq!(dataset::load(&out).unwrap().frames.len(), 3);
+    std::fs::remove_file(e.dir.join("flame_param/00002.npz")).unwrap();
+    let r = run(&e.dir.parent().unwrap().join("second"));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    assert!(stderr.starts_with("error: ") && stderr.contains("flame_param/00002.npz: missing"), "{stderr}");
+}

@@ -162,8 +162,11 @@ fn to_f32(v: &[[f64; 3]]) -> Vec<[f32; 3]> {
 }
 
 fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template: Template, dir: &Path) -> Result<usize, ImportError> {
-    let writer = DatasetWriter::create(dir).map_err(|e| bad(dir, e.to_string()))?;
-    let wr = |e: dataset::DatasetError| bad(dir, e.to_string());
+    let wr = |e: dataset::DatasetError| match e {
+        dataset::DatasetError::Write { path, message } => bad(&path, format!("cannot write: {message}")),
+        other => bad(dir, other.to_string()),
+    };
+    let writer = DatasetWriter::create(dir).map_err(wr)?;
     let cam_pos: BTreeMap<u32, usize> = p.cameras.keys().enumerate().map(|(i, k)| (*k, i)).collect();
     let mut frames = Vec::new();
     let mut neutral: Option<FlameParams> = None;
@@ -176,8 +179,7 @@ fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template
         let out = flame.model.lbs(&params).map_err(|m| bad(&path, m))?;
         writer.write_mesh(&dataset::mesh_path(t), &to_f32(&out.vertices), &template.faces).map_err(wr)?;
         neutral.get_or_insert_with(|| FlameParams { shape: params.shape.clone(), static_offset: params.static_offset.clone(), ..Default::default() });
-        let mut pose: Vec<f32> = params.poses().iter().flatten().map(|&x| x as f32).collect();
-        pose.truncate(dataset::POSE_DIM);
+        let pose: Vec<f32> = params.poses().iter().flatten().map(|&x| x as f32).collect();
         frames.push(FrameJson {
             timestep: t,
             mesh: dataset::mesh_path(t),
@@ -187,6 +189,7 @@ fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template
             images: BTreeMap::new(),
         });
     }
+    let frame_of: BTreeMap<u32, usize> = frames.iter().enumerate().map(|(i, f)| (f.timestep, i)).collect();
     let mut count = 0;
     for (&(t, ci), rel) in &p.images {
         let path = o.src.join(rel);
@@ -201,8 +204,7 @@ fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template
         }
         let out_rel = dataset::image_path(t, cam_pos[&ci]);
         crate::write_atomic(&dir.join(&out_rel), &bytes).map_err(|e| bad(&dir.join(&out_rel), format!("cannot write: {e}")))?;
-        let frame = frames.iter_mut().find(|f| f.timestep == t).expect("every timestep has a frame");
-        frame.images.insert(cam.id.clone(), out_rel);
+        frames[frame_of[&t]].images.insert(cam.id.clone(), out_rel);
         count += 1;
     }
     let rest = flame.model.lbs(&neutral.unwrap_or_default()).map_err(|m| bad(&o.flame, m))?;

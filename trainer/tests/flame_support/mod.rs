@@ -98,6 +98,12 @@ pub fn npy_bytes(a: &Arr) -> Vec<u8> {
 /// (deflated); local headers carry zip64 extra fields with 0xFFFFFFFF sizes, as NumPy's
 /// `force_zip64=True` writes them, while the central directory has the real sizes.
 pub fn npz_bytes(entries: &[(&str, Vec<u8>)], deflate: bool) -> Vec<u8> {
+    npz_bytes_with(entries, deflate, false)
+}
+
+/// As [`npz_bytes`]; with `zip64_central` the central directory, too, saturates sizes and
+/// offsets to 0xFFFFFFFF and carries them in zip64 extra fields (as for files over 4 GiB).
+pub fn npz_bytes_with(entries: &[(&str, Vec<u8>)], deflate: bool, zip64_central: bool) -> Vec<u8> {
     let mut out = Vec::new();
     let mut central = Vec::new();
     for (name, data) in entries {
@@ -130,12 +136,23 @@ pub fn npz_bytes(entries: &[(&str, Vec<u8>)], deflate: bool) -> Vec<u8> {
         central.extend(0x0201_4b50u32.to_le_bytes());
         central.extend([45u16, 45, 0, method, 0, 0x21].iter().flat_map(|v| v.to_le_bytes()));
         central.extend(crc.sum().to_le_bytes());
-        central.extend((payload.len() as u32).to_le_bytes());
-        central.extend((data.len() as u32).to_le_bytes());
-        central.extend([name.len() as u16, 0, 0, 0, 0].iter().flat_map(|v| v.to_le_bytes()));
+        let mut cextra = Vec::new();
+        if zip64_central {
+            central.extend([0xFFFF_FFFFu32; 2].iter().flat_map(|v| v.to_le_bytes()));
+            cextra.extend(1u16.to_le_bytes());
+            cextra.extend(24u16.to_le_bytes());
+            for v in [data.len() as u64, payload.len() as u64, offset as u64] {
+                cextra.extend(v.to_le_bytes());
+            }
+        } else {
+            central.extend((payload.len() as u32).to_le_bytes());
+            central.extend((data.len() as u32).to_le_bytes());
+        }
+        central.extend([name.len() as u16, cextra.len() as u16, 0, 0, 0].iter().flat_map(|v| v.to_le_bytes()));
         central.extend(0u32.to_le_bytes());
-        central.extend(offset.to_le_bytes());
+        central.extend(if zip64_central { 0xFFFF_FFFF } else { offset }.to_le_bytes());
         central.extend(name.as_bytes());
+        central.extend(&cextra);
     }
     let cd_offset = out.len() as u32;
     out.extend(&central);

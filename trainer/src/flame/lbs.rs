@@ -20,7 +20,8 @@ pub struct FlameParams {
     pub translation: [f64; 3],
     /// Per-vertex offsets `[V]` added to the shaped template (before joint regression).
     pub static_offset: Option<Vec<[f64; 3]>>,
-    /// Per-frame offsets `[V]`, added like `static_offset` (GaussianAvatars' convention).
+    /// Per-frame offsets `[V]`, added right after `static_offset` as VHAP's FLAME does
+    /// (GaussianAvatars' own FLAME accepts but ignores them; VHAP tracks with them).
     pub dynamic_offset: Option<Vec<[f64; 3]>>,
 }
 

@@ -328,6 +328,10 @@ fn malformed_exports_give_errors_naming_the_file() {
     std::fs::remove_file(e.dir.join("transforms_train.json")).unwrap();
     expect_failure(&e, "transforms_train.json", "missing");
 
+    let e = write_export("bad-empty-train");
+    write_transforms(&e.dir, "transforms_train.json", &[]);
+    expect_failure(&e, "transforms_train.json", "has no frames");
+
     let e = write_export("bad-moving-camera");
     let mut cams = true_cameras();
     cams[1].world_to_camera[0][3] += 0.1;

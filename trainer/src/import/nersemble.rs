@@ -87,6 +87,9 @@ fn plan(src: &Path) -> Result<Plan, ImportError> {
             return Err(bad(&path, format!("missing; a GaussianAvatars/VHAP export has transforms_{{train,val,test}}.json (is {} the export folder?)", src.display())));
         }
         let frames = read_transforms(&path)?;
+        if required && frames.is_empty() {
+            return Err(bad(&path, "has no frames; the train split cannot be empty"));
+        }
         let (mut ts, mut cs) = (BTreeSet::new(), BTreeSet::new());
         for (i, f) in frames.iter().enumerate() {
             add_frame(&mut p, &path, i, f)?;

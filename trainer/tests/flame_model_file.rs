@@ -97,3 +97,44 @@ fn malformed_model_files_name_the_array_and_expected_shape() {
     let e = FlameFile::load(&dir.join("absent.safetensors")).unwrap_err().to_string();
     assert!(e.contains("absent.safetensors") && e.contains("cannot read the FLAME model file"), "{e}");
 }
+
+/// `sin(seed + 0.37 i) · 0.01` at flat index `i`: the values `scripts/test_convert_flame.py`
+/// puts into its fake FLAME pickle.
+fn formula(seed: f64, i: usize) -> f64 {
+    (seed + 0.37 * i as f64).sin() * 0.01
+}
+
+#[test]
+fn reads_the_conversion_scripts_real_output() {
+    // Written by `python3 scripts/test_convert_flame.py --fixture …` (numpy needed there,
+    // not here) from a pickle with chumpy `shapedirs`/`weights` and a csc J_regressor.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/convert_flame_fixture.safetensors");
+    let f = FlameFile::load(&path).unwrap();
+    let m = &f.model;
+    let nv = 12;
+    assert_eq!((m.vertex_count(), m.n_shape, m.n_expr), (nv, 300, 100));
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-15;
+    assert!(m.v_template.iter().flatten().enumerate().all(|(i, &v)| close(v, formula(1.0, i))));
+    assert!(m.shapedirs.iter().enumerate().all(|(i, &v)| close(v, formula(2.0, i))));
+    // The pickle's posedirs [V, 3, 36] arrive transposed to [36, V·3].
+    for p in 0..36 {
+        for vc in 0..nv * 3 {
+            assert!(close(m.posedirs[p * nv * 3 + vc], formula(4.0, vc * 36 + p)), "posedirs[{p}, {vc}]");
+        }
+    }
+    // The sparse regressor arrives dense, with its zeros where the script dropped entries.
+    let mut zeros = 0;
+    for (i, &v) in m.j_regressor.iter().enumerate() {
+        let want = formula(3.0, i).abs();
+        let want = if want < 0.004 { 0.0 } else { want };
+        zeros += usize::from(want == 0.0);
+        assert!(close(v, want), "J_regressor flat {i}: {v} vs {want}");
+    }
+    assert!(zeros > 0, "the fixture's regressor should be sparse");
+    assert!(m.weights.iter().enumerate().all(|(i, &v)| close(v, formula(5.0, i).abs())));
+    assert_eq!(f.topology.faces.len(), 12);
+    assert_eq!(f.topology.faces[1], [1, 4, 5]);
+    let uvs = f.topology.uvs.as_ref().unwrap();
+    assert_eq!(uvs.face_uvs, f.topology.faces);
+    assert!((uvs.uvs[3][0] - 0.25).abs() < 1e-7 && (uvs.uvs[3][1] - 0.75).abs() < 1e-7);
+}

@@ -1,5 +1,5 @@
 //! FLAME linear blend skinning against the float64 reference vectors
-//! (`tests/reference/flame_lbs.safetensors`, a random 60-vertex FLAME-structured model and
+//! (`tests/reference/flame_lbs.safetensors` at the workspace root, a random 60-vertex FLAME-structured model and
 //! four cases), plus the model reader's error messages.
 
 use safetensors::SafeTensors;
@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use texavatars::flame::{FlameModel, FlameParams};
 
 fn reference_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/flame_lbs.safetensors")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/reference/flame_lbs.safetensors")
 }
 
 fn f64s(st: &SafeTensors, name: &str) -> Vec<f64> {

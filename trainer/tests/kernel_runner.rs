@@ -57,14 +57,28 @@ fn every_kernel_reproduces_its_reference_file_through_the_cli() {
             let per = v.len() / culled.len();
             v.iter().enumerate().map(|(i, &x)| if culled[i / per] { 0.0 } else { x }).collect()
         };
+        let expand = |t: &'static texavatars::kernel_runner::TensorInfo| -> Vec<String> {
+            match t.name.strip_suffix("[_k]") {
+                Some(stem) => (0..).map(|k| format!("{stem}_{k}")).take_while(|name| want.tensor(name).is_ok()).collect(),
+                None => vec![t.name.to_string()],
+            }
+        };
         let checks = kernel.outputs.iter().map(|t| (t, 1e-5f32, 1e-4f32)).chain(kernel.grads.iter().map(|t| (t, 1e-4, 1e-3)));
-        for (tensor, atol, rtol) in checks {
-            let (g, w) = (got.tensor(tensor.name).unwrap_or_else(|_| panic!("{}: output {} missing", kernel.name, tensor.name)), want.tensor(tensor.name).unwrap());
-            assert_eq!(g.shape(), w.shape(), "{} {}: shape", kernel.name, tensor.name);
-            assert_eq!(g.dtype(), w.dtype(), "{} {}: dtype", kernel.name, tensor.name);
-            let what = format!("{} {}", kernel.name, tensor.name);
+        for (tensor, atol, rtol) in checks.flat_map(|(t, a, r)| expand(t).into_iter().map(move |name| (name, a, r))) {
+            assert!(!tensor.is_empty());
+            let (g, w) = (got.tensor(&tensor).unwrap_or_else(|_| panic!("{}: output {tensor} missing", kernel.name)), want.tensor(&tensor).unwrap());
+            assert_eq!(g.shape(), w.shape(), "{} {tensor}: shape", kernel.name);
+            assert_eq!(g.dtype(), w.dtype(), "{} {tensor}: dtype", kernel.name);
+            let what = format!("{} {tensor}", kernel.name);
             match w.dtype() {
                 Dtype::I32 => assert_eq!(decode::<i32>(g.data()), decode::<i32>(w.data()), "{what}"),
+                Dtype::F64 => {
+                    // The float64 FLAME reference: 1e-9 relative to the tensor's scale.
+                    let (g, w) = (decode::<f64>(g.data()), decode::<f64>(w.data()));
+                    let scale = w.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+                    let worst = g.iter().zip(&w).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                    assert!(worst <= 1e-9 * scale, "{what}: worst difference {worst:e} for scale {scale:e}");
+                }
                 _ => assert_close(&what, &mask(decode::<f32>(g.data())), &mask(decode::<f32>(w.data())), atol, rtol),
             }
         }

@@ -40,10 +40,8 @@ pub fn run(args: &KernelArgs) -> Result<(), String> {
     eprintln!("{}: wrote {} to {}", kernel.name, report.written.join(", "), out.display());
     for t in &report.timings {
         let rate = t.elements as f64 / (t.median_ms * 1e-3);
-        eprintln!(
-            "  {:<8} median {:>9.4} ms  min {:>9.4}  max {:>9.4}  ({} runs on {})  {:.3e} {}/s",
-            t.phase, t.median_ms, t.min_ms, t.max_ms, repeat, ctx.caps().device_name, rate, report.kernel.unit
-        );
+        let on = if t.phase == "cpu" { "the host CPU".to_string() } else { ctx.caps().device_name.clone() };
+        eprintln!("  {:<8} median {:>9.4} ms  min {:>9.4}  max {:>9.4}  ({repeat} runs on {on})  {rate:.3e} {}/s", t.phase, t.median_ms, t.min_ms, t.max_ms, report.kernel.unit);
     }
     Ok(())
 }

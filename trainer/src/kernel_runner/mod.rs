@@ -7,6 +7,7 @@
 //! With a repeat count, each phase is also timed from GPU timestamps.
 
 pub mod cli;
+mod flame;
 mod loss;
 mod splat;
 pub mod tensors;
@@ -136,13 +137,13 @@ pub struct KernelInfo {
 
 /// Every kernel the runner offers.
 pub fn kernels() -> Vec<&'static KernelInfo> {
-    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM]
+    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM, &flame::FLAME_LBS]
 }
 
 /// GPU time of one phase over the timed repetitions.
 #[derive(Debug, Clone)]
 pub struct PhaseTiming {
-    /// `forward` or `backward`.
+    /// `forward`, `backward` (GPU timestamps) or `cpu` (host clock).
     pub phase: &'static str,
     /// Milliseconds per run: median, min, max.
     pub median_ms: f64,
@@ -188,6 +189,23 @@ impl Session<'_> {
         *self.sizes.borrow().get(name).unwrap_or_else(|| panic!("size {name} is not bound by any input read so far"))
     }
 
+    /// Runs a host (CPU) kernel once, then times it `repeat` times with the host clock.
+    pub fn time_host(&self, elements: usize, body: &mut dyn FnMut()) {
+        body();
+        if self.repeat == 0 {
+            return;
+        }
+        let mut ms: Vec<f64> = (0..self.repeat)
+            .map(|_| {
+                let start = std::time::Instant::now();
+                body();
+                start.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        ms.sort_by(f64::total_cmp);
+        self.timings.borrow_mut().push(PhaseTiming { phase: "cpu", median_ms: median(&ms), min_ms: ms[0], max_ms: ms[ms.len() - 1], elements });
+    }
+
     /// Runs `forward` (then `backward` when asked) once, then times each `repeat` times.
     pub fn execute(&self, elements: usize, forward: &RecordFn, backward: &RecordFn) -> Result<(), RunnerError> {
         let mut rec = self.ctx.recorder()?;
@@ -210,11 +228,16 @@ impl Session<'_> {
                 ms.push((scope.end_ns - scope.start_ns) * 1e-6);
             }
             ms.sort_by(f64::total_cmp);
-            let median = if ms.len() % 2 == 1 { ms[ms.len() / 2] } else { 0.5 * (ms[ms.len() / 2 - 1] + ms[ms.len() / 2]) };
-            self.timings.borrow_mut().push(PhaseTiming { phase, median_ms: median, min_ms: ms[0], max_ms: ms[ms.len() - 1], elements });
+            self.timings.borrow_mut().push(PhaseTiming { phase, median_ms: median(&ms), min_ms: ms[0], max_ms: ms[ms.len() - 1], elements });
         }
         Ok(())
     }
+}
+
+/// Median of sorted, non-empty samples.
+fn median(sorted: &[f64]) -> f64 {
+    let n = sorted.len();
+    if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) }
 }
 
 /// What a run wrote and measured.

@@ -1,5 +1,5 @@
 //! The runner's file format: safetensors as in `tests/reference/` — float32 (int32 for integer
-//! tensors) row-major, scalar parameters as JSON strings in `__metadata__`. Reading checks
+//! tensors; float64 for the CPU FLAME skinning) row-major, scalar parameters as JSON strings in `__metadata__`. Reading checks
 //! names, dtypes, shapes and finiteness and names the offending tensor; writing goes through a
 //! temporary file and a rename, so a failed run leaves no partial output.
 
@@ -18,6 +18,8 @@ pub enum Data {
     F32(Vec<f32>),
     /// int32 elements.
     I32(Vec<i32>),
+    /// float64 elements (only the CPU FLAME skinning reads and writes them).
+    F64(Vec<f64>),
 }
 
 /// An input file: tensors by name, and metadata.
@@ -25,6 +27,7 @@ pub enum Data {
 pub struct TensorFile {
     tensors: HashMap<String, (Vec<usize>, Data)>,
     metadata: HashMap<String, String>,
+    bytes: Vec<u8>,
 }
 
 /// One axis of an expected shape: a fixed size, or a named size every tensor must agree on.
@@ -61,11 +64,17 @@ impl TensorFile {
             let data = match view.dtype() {
                 Dtype::F32 => Data::F32(view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
                 Dtype::I32 => Data::I32(view.data().chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
-                other => return Err(format!("tensor \"{name}\" is {other:?}; the runner reads float32 and int32 tensors")),
+                Dtype::F64 => Data::F64(view.data().chunks_exact(8).map(|b| f64::from_le_bytes(std::array::from_fn(|i| b[i]))).collect()),
+                other => return Err(format!("tensor \"{name}\" is {other:?}; the runner reads float32, int32 and float64 tensors")),
             };
             tensors.insert(name, (view.shape().to_vec(), data));
         }
-        Ok(Self { tensors, metadata: meta.metadata().clone().unwrap_or_default() })
+        Ok(Self { tensors, metadata: meta.metadata().clone().unwrap_or_default(), bytes: bytes.to_vec() })
+    }
+
+    /// The file's bytes (for readers that take a whole safetensors file).
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
     }
 
     /// Whether the file holds a tensor of this name.
@@ -117,6 +126,21 @@ impl TensorFile {
                 Ok(v.clone())
             }
             Data::I32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float32", got: "int32" }),
+            Data::F64(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float32", got: "float64" }),
+        }
+    }
+
+    /// A float64 tensor of the given shape pattern; non-finite elements are refused.
+    pub fn f64(&self, name: &str, dims: &[Dim], sizes: &mut Sizes) -> Result<Vec<f64>, RunnerError> {
+        match &self.shaped(name, dims, sizes)?.1 {
+            Data::F64(v) => {
+                if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                    return Err(RunnerError::NonFinite { name: name.to_string(), index: i, value: v[i] as f32 });
+                }
+                Ok(v.clone())
+            }
+            Data::F32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float64", got: "float32" }),
+            Data::I32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float64", got: "int32" }),
         }
     }
 
@@ -125,6 +149,7 @@ impl TensorFile {
         match &self.shaped(name, dims, sizes)?.1 {
             Data::I32(v) => Ok(v.clone()),
             Data::F32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "int32", got: "float32" }),
+            Data::F64(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "int32", got: "float64" }),
         }
     }
 
@@ -174,6 +199,12 @@ impl Outputs {
         self.tensors.push((name.to_string(), shape, Data::I32(data)));
     }
 
+    /// Adds a float64 tensor.
+    pub fn f64(&mut self, name: &str, shape: Vec<usize>, data: Vec<f64>) {
+        assert_eq!(shape.iter().product::<usize>(), data.len(), "output {name}: shape {shape:?} for {} elements", data.len());
+        self.tensors.push((name.to_string(), shape, Data::F64(data)));
+    }
+
     /// Names written so far.
     pub fn names(&self) -> Vec<&str> {
         self.tensors.iter().map(|t| t.0.as_str()).collect()
@@ -192,6 +223,7 @@ impl Outputs {
             .map(|(name, shape, data)| match data {
                 Data::F32(v) => (name.clone(), shape.clone(), Dtype::F32, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
                 Data::I32(v) => (name.clone(), shape.clone(), Dtype::I32, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
+                Data::F64(v) => (name.clone(), shape.clone(), Dtype::F64, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
             })
             .collect();
         let views = raw

@@ -7,7 +7,11 @@
 pub mod camera;
 pub mod contact_sheet;
 pub mod dataset;
+pub mod flame;
 mod fsio;
+pub mod kernel_runner;
+pub mod import;
+pub mod npz;
 pub mod render_ref;
 pub mod selfcheck;
 pub mod synth;

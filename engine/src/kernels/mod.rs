@@ -5,8 +5,12 @@
 pub mod copy;
 pub mod dispatch_args;
 pub mod fill;
+pub mod loss;
+pub mod nn;
+pub mod optim;
 pub mod radix_sort;
 pub mod scan;
+pub mod splat;
 pub mod texel;
 
 /// Workgroup size of the 1-D element-wise kernels (fill, copy).
@@ -25,5 +29,3 @@ pub(crate) fn with_count<'a>(mut binds: Vec<crate::Bind<'a>>, count: Option<crat
     binds.extend(count.map(|c| crate::bind("Count", c)));
     binds
 }
-pub mod nn;
-pub mod optim;

@@ -72,9 +72,12 @@ fn parse_shaders(args: &[String]) -> Result<shaders::Options, String> {
     Ok(opts)
 }
 
-/// xtask/.. — independent of the current directory.
+/// xtask/.. — independent of the current directory. `cargo run` sets `CARGO_MANIFEST_DIR` at run
+/// time too; that one wins, because a target directory shared between checkouts (CI caches it)
+/// may hold an xtask binary compiled in another checkout, whose compile-time path points there.
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    let manifest_dir = std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest_dir
         .parent()
         .expect("xtask lives one level below the workspace root")
         .to_path_buf()

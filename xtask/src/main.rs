@@ -5,7 +5,7 @@ mod manifest;
 mod shaders;
 mod spirv;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 const USAGE: &str = "\

@@ -7,8 +7,10 @@
 //! With a repeat count, each phase is also timed from GPU timestamps.
 
 pub mod cli;
+mod adam;
 mod flame;
 mod loss;
+mod nn;
 mod splat;
 pub mod tensors;
 mod texel;
@@ -137,7 +139,7 @@ pub struct KernelInfo {
 
 /// Every kernel the runner offers.
 pub fn kernels() -> Vec<&'static KernelInfo> {
-    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM, &flame::FLAME_LBS]
+    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM, &nn::LINEAR_WN, &nn::CONV2D_WN, &nn::CONV_TRANSPOSE_WNUB, &nn::RESIZE_BILINEAR, &adam::ADAM, &flame::FLAME_LBS]
 }
 
 /// GPU time of one phase over the timed repetitions.
@@ -208,7 +210,15 @@ impl Session<'_> {
 
     /// Runs `forward` (then `backward` when asked) once, then times each `repeat` times.
     pub fn execute(&self, elements: usize, forward: &RecordFn, backward: &RecordFn) -> Result<(), RunnerError> {
+        self.execute_from(elements, &|_| {}, forward, backward)
+    }
+
+    /// [`Session::execute`] for kernels that update their inputs in place (Adam): `reset` is
+    /// recorded before every forward run, outside its timed scope, so the run whose outputs are
+    /// written and every timed one start from the file's inputs (repeats do not compound).
+    pub fn execute_from(&self, elements: usize, reset: &RecordFn, forward: &RecordFn, backward: &RecordFn) -> Result<(), RunnerError> {
         let mut rec = self.ctx.recorder()?;
+        reset(&mut rec);
         forward(&mut rec);
         if self.backward {
             backward(&mut rec);
@@ -222,6 +232,9 @@ impl Session<'_> {
             let mut ms = Vec::with_capacity(self.repeat);
             for _ in 0..self.repeat {
                 let mut rec = self.ctx.recorder()?;
+                if phase == "forward" {
+                    reset(&mut rec);
+                }
                 rec.scope(phase, body);
                 let scopes = self.ctx.submit(rec)?.wait()?;
                 let scope = scopes.iter().find(|s| &*s.label == phase).expect("the phase's scope was timed");

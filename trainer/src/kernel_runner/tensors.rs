@@ -153,6 +153,11 @@ impl TensorFile {
         }
     }
 
+    /// Whether the metadata holds this parameter.
+    pub fn has_param(&self, key: &str) -> bool {
+        self.metadata.contains_key(key)
+    }
+
     /// A scalar parameter from the metadata: `default` when absent (`None`: required).
     pub fn param(&self, key: &str, default: Option<f64>) -> Result<f64, RunnerError> {
         match self.metadata.get(key) {

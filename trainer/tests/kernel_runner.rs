@@ -1,13 +1,19 @@
 //! `texavatars kernel` through the public command line: for every kernel, running the binary
 //! on its reference file reproduces the reference outputs and gradients within the reference
-//! README's tolerances; bad inputs fail with a message naming the tensor and leave no output.
+//! README's tolerances; bad inputs fail with a message naming the tensor and leave no output;
+//! the decoder layers, resize and Adam at other shapes and parameters match the engine's
+//! float64 CPU references.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use safetensors::{Dtype, SafeTensors};
+use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
+use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, ResizeShape};
+use engine::kernels::nn::{Activation, LayerShape};
+use engine::kernels::optim::adam::{adam_step_cpu, AdamConfig};
 use texavatars::kernel_runner::kernels;
-use texavatars_tests::{assert_close, decode};
+use texavatars_tests::{assert_close, decode, Rng};
 
 fn reference(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/reference").join(format!("{name}.safetensors"))
@@ -114,6 +120,21 @@ fn edited(dir: &Path, name: &str, tensor: &str, edit: Option<(&[usize], Vec<f32>
     path
 }
 
+/// Writes a copy of a reference file with one metadata entry set (or removed when `value` is None).
+fn with_metadata(dir: &Path, name: &str, key: &str, value: Option<&str>) -> PathBuf {
+    let bytes = std::fs::read(reference(name)).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+    let mut meta = meta.metadata().clone().unwrap_or_default();
+    match value {
+        Some(v) => meta.insert(key.to_string(), v.to_string()),
+        None => meta.remove(key),
+    };
+    let path = dir.join(format!("{name}-meta-{key}.safetensors"));
+    std::fs::write(&path, safetensors::serialize(st.tensors(), &Some(meta)).unwrap()).unwrap();
+    path
+}
+
 fn expect_failure(input: &Path, kernel: &str, backward: bool, needle: &str) {
     let out = input.with_extension("out.safetensors");
     let mut args = vec!["kernel", kernel, "--in", input.to_str().unwrap(), "--out", out.to_str().unwrap()];
@@ -145,7 +166,143 @@ fn bad_inputs_fail_naming_the_tensor_and_leave_no_output() {
     std::fs::write(&garbage, b"not a tensor file").unwrap();
     expect_failure(&garbage, "lift", false, "not a safetensors file");
     expect_failure(&dir.join("missing.safetensors"), "lift", false, "missing.safetensors");
+    // Decoder layers, resize, Adam.
+    expect_failure(&edited(&dir, "linear_wn", "v", Some((&[64, 242], vec![0.1; 64 * 242]))), "linear_wn", false, "\"v\" has shape [64, 242], expected [Out, In] with In = 243");
+    expect_failure(&edited(&dir, "linear_wn", "v", Some((&[64, 243], vec![0.0; 64 * 243]))), "linear_wn", false, "\"v\": is all zeros");
+    expect_failure(&edited(&dir, "linear_wn", "d_y", None), "linear_wn", true, "\"d_y\" [Out] is missing");
+    expect_failure(&edited(&dir, "conv2d_wn", "d_y_s2", None), "conv2d_wn", true, "\"d_y_s2\"");
+    expect_failure(&edited(&dir, "conv2d_wn", "d_y_s2", Some((&[4, 9, 8], vec![0.1; 4 * 9 * 8]))), "conv2d_wn", true, "\"d_y_s2\" has shape [4, 9, 8], expected [Cout, ceil(H/2), ceil(W/2)] with ceil(H/2) = 5");
+    expect_failure(&edited(&dir, "conv2d_wn", "v", Some((&[4, 7, 4, 4], vec![0.1; 4 * 7 * 16]))), "conv2d_wn", false, "\"v\" has shape [4, 7, 4, 4]");
+    expect_failure(&edited(&dir, "conv_transpose_wnub", "bias", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))), "conv_transpose_wnub", false, "\"bias\" has shape [5, 8, 9], expected [Cout, 2H, 2W] with 2W = 10");
+    expect_failure(&edited(&dir, "conv_transpose_wnub", "g", Some((&[6], vec![1.0; 6]))), "conv_transpose_wnub", false, "\"g\" has shape [6]");
+    expect_failure(&edited(&dir, "resize_bilinear", "x", None), "resize_bilinear", false, "\"x\" [C, H, W] is missing");
+    expect_failure(&edited(&dir, "resize_bilinear", "d_y", None), "resize_bilinear", false, "\"out_height\"");
+    expect_failure(&edited(&dir, "resize_bilinear", "d_y", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))), "resize_bilinear", true, "\"d_y\" has shape [5, 8, 9]");
+    expect_failure(&edited(&dir, "adam", "grad", Some((&[999], vec![0.1; 999]))), "adam", false, "\"grad\" has shape [999], expected [N] with N = 1000");
+    expect_failure(&edited(&dir, "adam", "m", Some((&[1000], vec![f32::INFINITY; 1000]))), "adam", false, "\"m\" has a non-finite element");
+    expect_failure(&with_metadata(&dir, "adam", "lr", None), "adam", false, "parameter \"lr\": missing");
+    expect_failure(&with_metadata(&dir, "adam", "step", Some("0")), "adam", false, "parameter \"step\": 0 is not a positive integer");
+    expect_failure(&with_metadata(&dir, "adam", "beta2", Some("1")), "adam", false, "parameter \"beta2\": 1 is not in [0, 1)");
+    expect_failure(&reference("adam"), "adam", true, "no adjoint");
     let run = texavatars(&["kernel", "no_such_kernel", "--in", "x", "--out", "y"]);
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("unknown kernel"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Writes float32 tensors and string metadata to a safetensors file.
+fn write_tensors(path: &Path, tensors: &[(&str, Vec<usize>, Vec<f32>)], meta: &[(&str, &str)]) {
+    let bytes: Vec<Vec<u8>> = tensors.iter().map(|(_, _, d)| d.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors.iter().zip(&bytes).map(|((n, s, _), b)| (n.to_string(), safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
+    let meta: std::collections::HashMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    std::fs::write(path, safetensors::serialize(views, &Some(meta)).unwrap()).unwrap();
+}
+
+/// Runs a kernel through the CLI and returns a reader of its output tensors.
+fn run_ok(dir: &Path, kernel: &str, input: &Path, extra: &[&str]) -> impl Fn(&str) -> (Vec<usize>, Vec<f32>) {
+    let out = dir.join(format!("{kernel}-out.safetensors"));
+    let mut args = vec!["kernel", kernel, "--in", input.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let run = texavatars(&args);
+    let stderr = String::from_utf8_lossy(&run.stderr).to_string();
+    assert!(run.status.success(), "kernel {kernel} {extra:?} failed: {stderr}");
+    assert!(!stderr.contains("vulkan: ["), "kernel {kernel}: validation message: {stderr}");
+    let bytes = std::fs::read(&out).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let kernel = kernel.to_string();
+    move |name: &str| {
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let t = st.tensor(name).unwrap_or_else(|_| panic!("{kernel}: output {name} missing"));
+        (t.shape().to_vec(), decode::<f32>(t.data()))
+    }
+}
+
+fn noise(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
+    (0..n).map(|_| ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0) * scale).collect()
+}
+
+fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&a| f64::from(a)).collect()
+}
+
+fn f32s(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&a| a as f32).collect()
+}
+
+#[test]
+fn decoder_layers_accept_other_shapes_and_slopes_and_match_the_cpu_reference() {
+    let dir = scratch_dir("layers");
+    let mut rng = Rng::new(23);
+    // (kernel, one shape per suffix, v's file shape, bias's file shape, slope, activation).
+    type Case = (&'static str, Vec<(LayerShape, &'static str)>, Vec<usize>, Vec<usize>, Option<&'static str>, Activation);
+    let cases: Vec<Case> = vec![
+        ("linear_wn", vec![(LayerShape::linear(7, 600), "")], vec![600, 7], vec![600], Some("1"), Activation::None),
+        ("conv2d_wn", vec![(LayerShape::conv3x3(3, 9, 1, 5, 1), "_s1"), (LayerShape::conv3x3(3, 9, 1, 5, 2), "_s2")], vec![9, 3, 3, 3], vec![9], None, Activation::LeakyRelu(0.2)),
+        ("conv2d_wn", vec![(LayerShape::conv3x3(9, 2, 11, 6, 1), "_s1"), (LayerShape::conv3x3(9, 2, 11, 6, 2), "_s2")], vec![2, 9, 3, 3], vec![2], Some("0.5"), Activation::LeakyRelu(0.5)),
+        ("conv_transpose_wnub", vec![(LayerShape::conv_transpose(9, 3, 3, 1), "")], vec![9, 3, 4, 4], vec![3, 6, 2], Some("0.1"), Activation::LeakyRelu(0.1)),
+    ];
+    for (kernel, shapes, v_shape, bias_shape, slope, act) in cases {
+        let first = shapes[0].0;
+        let x = noise(&mut rng, first.input_len(), 1.0);
+        let params = noise(&mut rng, first.param_len(), 1.0);
+        let (gain, bias) = (first.gain_offset(), first.bias_offset());
+        let mut tensors = vec![("x", vec![first.in_channels, first.height, first.width], x.clone()), ("v", v_shape.clone(), params[..gain].to_vec()), ("g", vec![first.out_channels], params[gain..bias].to_vec()), ("bias", bias_shape.clone(), params[bias..].to_vec())];
+        if first.kind == engine::kernels::nn::LayerKind::Linear {
+            tensors[0].1 = vec![first.in_channels];
+        }
+        let names: Vec<String> = shapes.iter().map(|(_, suffix)| format!("d_y{suffix}")).collect();
+        let d_ys: Vec<Vec<f32>> = shapes.iter().map(|(shape, _)| noise(&mut rng, shape.output_len(), 1.0)).collect();
+        for ((shape, _), (name, d_y)) in shapes.iter().zip(names.iter().zip(&d_ys)) {
+            let dims = if shape.kind == engine::kernels::nn::LayerKind::Linear { vec![shape.out_channels] } else { vec![shape.out_channels, shape.out_height(), shape.out_width()] };
+            tensors.push((name.as_str(), dims, d_y.clone()));
+        }
+        let input = dir.join(format!("{kernel}-{}.safetensors", first.height));
+        let meta: Vec<(&str, &str)> = slope.map(|s| ("slope", s)).into_iter().collect();
+        write_tensors(&input, &tensors, &meta);
+        let out = run_ok(&dir, kernel, &input, &["--backward"]);
+        for ((shape, suffix), d_y) in shapes.iter().zip(&d_ys) {
+            let what = format!("{kernel}{suffix} {shape:?} {act:?}");
+            let want_y = layer_forward_cpu(shape, act, &f64s(&x), &f64s(&params));
+            let want = layer_backward_cpu(shape, act, &f64s(&x), &f64s(&params), &f64s(d_y));
+            assert_close(&format!("{what} y"), &out(&format!("y{suffix}")).1, &f32s(&want_y), 1e-5, 1e-4);
+            assert_close(&format!("{what} d_x"), &out(&format!("d_x{suffix}")).1, &f32s(&want.d_x), 1e-4, 1e-3);
+            let (d_v, d_g, d_bias) = (out(&format!("d_v{suffix}")), out(&format!("d_g{suffix}")), out(&format!("d_bias{suffix}")));
+            assert_eq!((&d_v.0, &d_bias.0), (&v_shape, &bias_shape), "{what}: gradient shapes");
+            assert_close(&format!("{what} d_v|d_g|d_bias"), &[d_v.1, d_g.1, d_bias.1].concat(), &f32s(&want.d_params), 1e-4, 1e-3);
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn resize_and_adam_accept_other_shapes_and_match_the_cpu_reference() {
+    let dir = scratch_dir("resize-adam");
+    let mut rng = Rng::new(29);
+    // Up-sampling (the reference file down-samples), the size from the metadata without d_y,
+    // then from d_y's shape with the adjoint.
+    let shape = ResizeShape { channels: 2, src: (3, 5), dst: (7, 4) };
+    let (x, d_y) = (noise(&mut rng, shape.src_len(), 1.0), noise(&mut rng, shape.dst_len(), 1.0));
+    let input = dir.join("resize-up.safetensors");
+    write_tensors(&input, &[("x", vec![2, 3, 5], x.clone())], &[("out_height", "7"), ("out_width", "4")]);
+    let out = run_ok(&dir, "resize_bilinear", &input, &[]);
+    assert_eq!(out("y").0, vec![2, 7, 4]);
+    assert_close("resize up y (metadata size)", &out("y").1, &f32s(&resize_cpu(shape, &f64s(&x))), 1e-5, 1e-4);
+    write_tensors(&input, &[("x", vec![2, 3, 5], x.clone()), ("d_y", vec![2, 7, 4], d_y.clone())], &[]);
+    let out = run_ok(&dir, "resize_bilinear", &input, &["--backward"]);
+    assert_close("resize up y (d_y's size)", &out("y").1, &f32s(&resize_cpu(shape, &f64s(&x))), 1e-5, 1e-4);
+    assert_close("resize up d_x", &out("d_x").1, &f32s(&resize_backward_cpu(shape, &f64s(&d_y))), 1e-4, 1e-3);
+    // Adam at another size, step and betas; repeated runs must not compound (each starts from
+    // the file's state).
+    let n = 777;
+    let (p, g, m) = (noise(&mut rng, n, 1.0), noise(&mut rng, n, 1e-2), noise(&mut rng, n, 1e-3));
+    let v: Vec<f32> = noise(&mut rng, n, 1e-4).iter().map(|x| x.abs()).collect();
+    let input = dir.join("adam-777.safetensors");
+    write_tensors(&input, &[("param", vec![n], p.clone()), ("grad", vec![n], g.clone()), ("m", vec![n], m.clone()), ("v", vec![n], v.clone())], &[("lr", "0.004"), ("step", "3"), ("beta1", "0.8"), ("beta2", "0.99"), ("eps", "1e-8")]);
+    let out = run_ok(&dir, "adam", &input, &["--repeat", "3"]);
+    let cfg = AdamConfig { beta1: 0.8, beta2: 0.99, eps: 1e-8 };
+    let (mut cp, mut cm, mut cv) = (p, m, v);
+    adam_step_cpu(cfg, 0.004, 3, &mut cp, &g, &mut cm, &mut cv);
+    assert_close("adam param_out", &out("param_out").1, &cp, 1e-5, 1e-4);
+    assert_close("adam m_out", &out("m_out").1, &cm, 1e-5, 1e-4);
+    assert_close("adam v_out", &out("v_out").1, &cv, 1e-5, 1e-4);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -7,6 +7,9 @@
 //! linear); backward `4·MACs` (input adjoint + weight gradient; the bias, weight-norm and
 //! LeakyReLU terms are lower order and not counted).
 //!
+//! GFLOP/s are also given as a fraction of the device's FP32 FMA rate measured in the same run
+//! by the probe kernel ([`engine::kernels::probe`]).
+//!
 //! `cargo bench -p texavatars-benches --bench nn` → `target/bench/nn.json`.
 
 use std::collections::BTreeMap;
@@ -15,7 +18,7 @@ use engine::kernels::nn::presets::ModelConfig;
 use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::{Context, SplitMix64};
 use serde_json::json;
-use texavatars_benches::{device_json, full_run, write_report, Stats};
+use texavatars_benches::{device_json, full_run, measured_fma_peak_gflops, write_report, Stats};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let full = full_run();
@@ -27,7 +30,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // NN_BENCH_R picks the texel side of a full run (512, the paper's, by default).
     let r = std::env::var("NN_BENCH_R").ok().and_then(|v| v.parse().ok()).unwrap_or(512);
     let cfg = if full { ModelConfig::paper(r) } else { ModelConfig::tiny() };
-    println!("device: {}; R = {}", ctx.caps().device_name, cfg.r);
+    let peak = measured_fma_peak_gflops(&ctx)?;
+    println!("device: {}; R = {}; measured FP32 FMA peak {peak:.1} GFLOP/s (probe, this run)", ctx.caps().device_name, cfg.r);
     let mut results = Vec::new();
     for (stack_name, spec) in [("exp2code", StackSpec::exp2code(&cfg)), ("geometry", StackSpec::geometry_decoder(&cfg)), ("appearance", StackSpec::appearance_decoder(&cfg))] {
         let stack = Stack::new(&ctx, spec)?;
@@ -57,8 +61,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut report = |label: &str, what: &str, flops: f64| {
             let stats = Stats::of(&samples[label]);
             let gflops = flops / stats.median;
-            println!("{stack_name:>10} {label:<28} {what:<26} median {:>10.3} ms  min {:>10.3}  max {:>10.3}  {gflops:>7.2} GFLOP/s", stats.median / 1e6, stats.min / 1e6, stats.max / 1e6);
-            results.push(json!({ "stack": stack_name, "scope": label, "layer": what, "gpu_ms": stats.json(1e-6), "gflop": flops / 1e9, "gflop_per_s": gflops }));
+            let of_peak = gflops / peak;
+            println!(
+                "{stack_name:>10} {label:<28} {what:<26} median {:>10.3} ms  min {:>10.3}  max {:>10.3}  {gflops:>7.2} GFLOP/s  {:>5.1}% of peak",
+                stats.median / 1e6,
+                stats.min / 1e6,
+                stats.max / 1e6,
+                100.0 * of_peak
+            );
+            results.push(json!({ "stack": stack_name, "scope": label, "layer": what, "gpu_ms": stats.json(1e-6), "gflop": flops / 1e9, "gflop_per_s": gflops, "fraction_of_peak": of_peak }));
         };
         for l in &stack.spec().layers {
             let s = l.shape;
@@ -70,7 +81,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         report("forward", "whole stack", 2.0 * total_macs as f64);
         report("backward", "whole stack", 4.0 * total_macs as f64);
     }
-    let report = json!({ "bench": "nn", "full_run": full, "r": cfg.r, "device": device_json(&ctx), "flops": "forward 2·Cout·OH·OW·Cin·taps, backward twice that", "kernels": results });
+    let report = json!({ "bench": "nn", "full_run": full, "r": cfg.r, "device": device_json(&ctx), "peak_gflop_per_s": peak, "peak": "measured in this run by the FP32 FMA probe (engine::kernels::probe)", "flops": "forward 2·Cout·OH·OW·Cin·taps, backward twice that", "kernels": results });
     let path = write_report(if full { "nn" } else { "nn-smoke" }, &report)?;
     println!("report: {}", path.display());
     Ok(())

@@ -8,7 +8,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use engine::{Context, Recorder};
+use engine::kernels::probe::FmaPeak;
+use engine::{Buffer, Context, MemoryKind, Recorder};
 use serde_json::{json, Value};
 
 /// True under `cargo bench`; false under `cargo test` (smoke mode).
@@ -88,6 +89,26 @@ pub fn host_copy_bandwidth(bytes: usize, reps: usize) -> f64 {
         std::hint::black_box(&mut dst);
     });
     2.0 * bytes as f64 / Stats::of(&times).median
+}
+
+/// The device's achievable float32 rate in GFLOP/s, measured by the FMA probe in this run (a
+/// CPU driver has no published peak; on a GPU it lands near the datasheet's non-tensor FP32
+/// figure). Rounds double until one dispatch takes ≥ 20 ms, so launch overhead does not count.
+pub fn measured_fma_peak_gflops(ctx: &Context) -> engine::Result<f64> {
+    let cpu = ctx.caps().is_cpu();
+    let invocations = if cpu { 1 << 14 } else { 1 << 22 };
+    let sink = Buffer::<f32>::new(ctx, invocations, MemoryKind::DeviceLocal, "fma probe sink")?;
+    let probe = FmaPeak::new(ctx)?;
+    let mut rounds = 64;
+    loop {
+        let mut flop = 0;
+        let times = gpu_times(ctx, 1, 3, |rec| flop = probe.record(rec, &sink, rounds))?;
+        let best = Stats::of(&times).min;
+        if best >= 20e6 || rounds >= 1 << 20 {
+            return Ok(flop as f64 / best);
+        }
+        rounds *= 2;
+    }
 }
 
 /// Where reports go: `$BENCH_OUT_DIR`, else `target/bench/` in the workspace.

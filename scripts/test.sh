@@ -18,6 +18,6 @@ TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_projec
 for width in 128 512 1024 2048; do
     echo "== subgroup size $((width / 32)) (LP_NATIVE_VECTOR_WIDTH=$width)"
     LP_NATIVE_VECTOR_WIDTH=$width cargo test --release -p texavatars-tests --test engine --test scan --test radix_sort \
-        --test splat_rasterize --test splat_chain \
+        --test splat_rasterize --test splat_chain --test nn_layers --test nn_stack --test loss \
         -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding --skip two_to_the_24
 done

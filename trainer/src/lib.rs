@@ -7,6 +7,7 @@
 pub mod camera;
 pub mod contact_sheet;
 pub mod dataset;
+pub mod export;
 pub mod flame;
 mod fsio;
 pub mod kernel_runner;

@@ -5,6 +5,7 @@
 //! ([`synth`]), the CPU reference renderer ([`render_ref`]) and contact sheets.
 
 pub mod camera;
+pub mod checkpoint;
 pub mod contact_sheet;
 pub mod dataset;
 pub mod export;

@@ -1,12 +1,14 @@
 //! Splatting benchmarks on the `random-box` scene of `bench-scenes.md`: forward (project, bin,
 //! rasterize) and backward of `mean(image)` (rasterize adjoint, projection adjoint), per stage
-//! from the GPU timestamp scopes, at N ∈ {10⁴, 10⁵, 10⁶} × {512², 550×802, 1024²}, plus the
+//! from the GPU timestamp scopes, at N ∈ {10⁴, 10⁵, 10⁶} × {256², 512², 550×802, 1024²}, plus the
 //! visible count and tile intersections for comparison with other engines. The float64 CPU
 //! reference renderer, timed in the same run at the small sizes, is the baseline ratio.
 //!
 //! `cargo bench -p texavatars-benches --bench splat` → `target/bench/splat.json`.
 //! `SPLAT_BENCH_MAX_N` caps N (e.g. 100000 on a CPU device, where 10⁶ takes minutes);
-//! `SPLAT_BENCH_MIN_N` skips smaller N; `SPLAT_BENCH_REPS` sets the timed repetitions (default 5).
+//! `SPLAT_BENCH_MIN_N` skips smaller N; `SPLAT_BENCH_REPS` sets the timed repetitions (default 5);
+//! `SPLAT_BENCH_SIZES=256x256,550x802` picks the images (WIDTHxHEIGHT; 256² is the shared
+//! scenes' second comparison size).
 
 use engine::kernels::splat::project_cpu::project_cpu;
 use engine::kernels::splat::random_box::RandomBox;
@@ -77,7 +79,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let max_n: usize = std::env::var("SPLAT_BENCH_MAX_N").ok().and_then(|v| v.parse().ok()).unwrap_or(usize::MAX);
     let min_n: usize = std::env::var("SPLAT_BENCH_MIN_N").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
     let counts: Vec<usize> = if full { [10_000, 100_000, 1_000_000].into_iter().filter(|&n| n <= max_n && n >= min_n).collect() } else { vec![300] };
-    let sizes: Vec<(u32, u32)> = if full { vec![(512, 512), (550, 802), (1024, 1024)] } else { vec![(64, 48)] };
+    let sizes: Vec<(u32, u32)> = match std::env::var("SPLAT_BENCH_SIZES") {
+        Ok(list) if full => list.split(',').map(|s| parse_size(s.trim())).collect::<Result<_, _>>()?,
+        _ if full => vec![(256, 256), (512, 512), (550, 802), (1024, 1024)],
+        _ => vec![(64, 48)],
+    };
     let reps = if full { std::env::var("SPLAT_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(5) } else { 1 };
     let splatter = Splatter::new(&ctx, RasterFormat::RGB)?;
     let mut results = Vec::new();
@@ -133,4 +139,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = write_report("splat", &report)?;
     println!("report: {}", path.display());
     Ok(())
+}
+
+/// `WIDTHxHEIGHT` → `(width, height)`.
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("SPLAT_BENCH_SIZES: \"{s}\" is not WIDTHxHEIGHT"))?;
+    let parse = |v: &str| v.parse::<u32>().ok().filter(|&v| v > 0).ok_or_else(|| format!("SPLAT_BENCH_SIZES: \"{s}\" is not WIDTHxHEIGHT"));
+    Ok((parse(w)?, parse(h)?))
 }

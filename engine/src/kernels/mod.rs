@@ -6,6 +6,7 @@ pub mod copy;
 pub mod dispatch_args;
 pub mod fill;
 pub mod loss;
+pub mod model;
 pub mod nn;
 pub mod optim;
 pub mod radix_sort;

@@ -1,0 +1,136 @@
+//! The splatting inputs from the sampled payload, and the adjoint (`glsl/model/gaussians.comp`).
+//!
+//! - Input: `samples [13][N]` planar (covariance 0..6, mean 6..9, rgb 9..12, opacity logit 12;
+//!   see [`super::PAYLOAD_CHANNELS`]). The covariances are used in place: the projection reads
+//!   `samples` as its `[6][N]` covariance buffer (its first 6N floats).
+//! - Forward outputs: `means [3][N]`, `colors [3][N]`, `opacities [N] = sigmoid(logit)`.
+//! - Adjoint: from `d_means`, `d_colors`, `d_opacities` and the forward's `opacities`, writes
+//!   channels 6..13 of `d_samples [13][N]` (`d_logit = d_o·o·(1 − o)`). Channels 0..6 belong to
+//!   the projection adjoint, which writes them in place (pass `d_samples` as its covariance
+//!   gradient); this kernel never touches them.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::PAYLOAD_CHANNELS;
+
+push_constants! {
+    /// Push constants of `glsl/model/gaussians.comp` (both variants).
+    pub struct GaussiansParams { pub n: u32 }
+}
+
+/// Forward kernel.
+pub static MODEL_GAUSSIANS: KernelDecl = KernelDecl {
+    name: "model_gaussians",
+    spirv: include_spirv!("model_gaussians"),
+    bindings: &[
+        BindingDecl { name: "Samples", access: Access::Read },
+        BindingDecl { name: "Means", access: Access::Write },
+        BindingDecl { name: "Colors", access: Access::Write },
+        BindingDecl { name: "Opacities", access: Access::Write },
+    ],
+};
+
+/// Adjoint kernel.
+pub static MODEL_GAUSSIANS_BACKWARD: KernelDecl = KernelDecl {
+    name: "model_gaussians_backward",
+    spirv: include_spirv!("model_gaussians_backward"),
+    bindings: &[
+        BindingDecl { name: "Opacities", access: Access::Read },
+        BindingDecl { name: "MeansGrad", access: Access::Read },
+        BindingDecl { name: "ColorsGrad", access: Access::Read },
+        BindingDecl { name: "OpacitiesGrad", access: Access::Read },
+        BindingDecl { name: "SamplesGrad", access: Access::Write },
+    ],
+};
+
+/// The splatting inputs of `N` Gaussians (planar).
+#[derive(Debug, Clone, Copy)]
+pub struct GaussianInputs<'a> {
+    /// `[3][N]`.
+    pub means: &'a Buffer<f32>,
+    /// `[3][N]`.
+    pub colors: &'a Buffer<f32>,
+    /// `[N]`.
+    pub opacities: &'a Buffer<f32>,
+}
+
+/// CPU reference (float64): `(means, colors, opacities)` from `samples [13][N]`.
+pub fn gaussians_cpu(samples: &[f64], n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    assert_eq!(samples.len(), PAYLOAD_CHANNELS * n, "samples are [13][N]");
+    let means = samples[6 * n..9 * n].to_vec();
+    let colors = samples[9 * n..12 * n].to_vec();
+    let opacities = samples[12 * n..].iter().map(|&l| 1.0 / (1.0 + (-l).exp())).collect();
+    (means, colors, opacities)
+}
+
+/// CPU reference of the adjoint: channels 6..13 of `d_samples` (channels 0..6 zero).
+pub fn gaussians_backward_cpu(opacities: &[f64], d_means: &[f64], d_colors: &[f64], d_opacities: &[f64]) -> Vec<f64> {
+    let n = opacities.len();
+    let mut d = vec![0.0; PAYLOAD_CHANNELS * n];
+    d[6 * n..9 * n].copy_from_slice(d_means);
+    d[9 * n..12 * n].copy_from_slice(d_colors);
+    for i in 0..n {
+        d[12 * n + i] = d_opacities[i] * opacities[i] * (1.0 - opacities[i]);
+    }
+    d
+}
+
+/// Both kernels.
+#[derive(Debug, Clone)]
+pub struct Gaussians {
+    forward: Kernel<GaussiansParams>,
+    backward: Kernel<GaussiansParams>,
+}
+
+fn check(what: &str, buffer: &Buffer<f32>, floats: usize) {
+    assert!(buffer.len() >= floats, "{what} \"{}\" holds {} floats, needs {floats}", buffer.name(), buffer.len());
+}
+
+impl Gaussians {
+    /// Creates both pipelines.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self { forward: Kernel::new(ctx, &MODEL_GAUSSIANS)?, backward: Kernel::new(ctx, &MODEL_GAUSSIANS_BACKWARD)? })
+    }
+
+    fn check_inputs(out: &GaussianInputs<'_>, n: usize) {
+        check("means", out.means, 3 * n);
+        check("colors", out.colors, 3 * n);
+        check("opacities", out.opacities, n);
+    }
+
+    /// Records the forward split of the first `n` samples.
+    pub fn record(&self, rec: &mut Recorder, samples: &Buffer<f32>, out: &GaussianInputs<'_>, n: usize) {
+        check("samples", samples, PAYLOAD_CHANNELS * n);
+        Self::check_inputs(out, n);
+        if n == 0 {
+            return;
+        }
+        let binds = [bind("Samples", samples.range(0, PAYLOAD_CHANNELS * n)), bind("Means", out.means), bind("Colors", out.colors), bind("Opacities", out.opacities)];
+        rec.dispatch(&self.forward, &binds, &GaussiansParams { n: as_u32(n, "Gaussians") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+
+    /// Records the adjoint: `grads` are the gradients of the splatting inputs, `opacities` the
+    /// forward's; writes channels 6..13 of `d_samples`.
+    pub fn record_backward(&self, rec: &mut Recorder, opacities: &Buffer<f32>, grads: &GaussianInputs<'_>, d_samples: &Buffer<f32>, n: usize) {
+        check("opacities", opacities, n);
+        Self::check_inputs(grads, n);
+        check("d_samples", d_samples, PAYLOAD_CHANNELS * n);
+        if n == 0 {
+            return;
+        }
+        // The shader indexes channels by n, so the whole [13][N] run is bound; it writes
+        // channels 6..13 only.
+        let binds = [
+            bind("Opacities", opacities),
+            bind("MeansGrad", grads.means),
+            bind("ColorsGrad", grads.colors),
+            bind("OpacitiesGrad", grads.opacities),
+            bind("SamplesGrad", d_samples.range(0, PAYLOAD_CHANNELS * n)),
+        ];
+        rec.dispatch(&self.backward, &binds, &GaussiansParams { n: as_u32(n, "Gaussians") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}

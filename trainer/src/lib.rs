@@ -10,10 +10,12 @@ pub mod dataset;
 pub mod flame;
 mod fsio;
 pub mod kernel_runner;
+pub mod model;
 pub mod import;
 pub mod npz;
 pub mod render_ref;
 pub mod selfcheck;
+pub mod train;
 pub mod synth;
 
 pub use fsio::write_atomic;

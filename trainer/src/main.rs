@@ -30,6 +30,53 @@ enum Command {
     /// Convert data from other layouts into dataset v1.
     #[command(subcommand)]
     Import(ImportCommand),
+    /// Train an avatar on a dataset; writes the loss curve, a render vs ground truth, the GPU
+    /// profile and a summary into the run directory.
+    Train(TrainArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct TrainArgs {
+    /// The dataset directory (format v1).
+    #[arg(long)]
+    data: PathBuf,
+    /// The run directory to write (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// The base configuration: `paper` (R = G = 512) or `small` (R = G = 64, for lavapipe).
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// A JSON file laid over the preset (any subset of the fields of `config.json`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Iterations (overrides the configuration's).
+    #[arg(long)]
+    iterations: Option<u32>,
+    /// Read the loss back every this many iterations.
+    #[arg(long, default_value_t = 10)]
+    log_every: u32,
+    /// Evaluate at most this many held-out views at the end.
+    #[arg(long, default_value_t = 16)]
+    eval_views: usize,
+}
+
+fn train(a: TrainArgs) -> Result<(), String> {
+    let base = texavatars::model::TrainConfig::preset(&a.preset).ok_or_else(|| format!("unknown preset {:?} (paper, small)", a.preset))?;
+    let mut config = match &a.config {
+        Some(path) => texavatars::model::TrainConfig::load_over(&base, path)?,
+        None => base,
+    };
+    if let Some(n) = a.iterations {
+        config.iterations = n;
+    }
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = texavatars::train::run::RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views };
+    let s = texavatars::train::run::train(&ctx, &opts)?;
+    eprintln!(
+        "{} iterations in {:.1} s ({:.1} ms/it, {:.0} % waiting on the GPU); loss {:.4} -> {:.4}; {} PSNR {:.2} dB over {} views (best constant colour {:.2} dB); wrote {}",
+        s.iterations, s.train_seconds, s.ms_per_iteration, 100.0 * s.host_wait_share, s.loss_start, s.loss_end, s.eval_split, s.eval_psnr, s.eval_views, s.constant_psnr, a.out.display()
+    );
+    Ok(())
 }
 
 #[derive(Debug, Subcommand)]
@@ -180,6 +227,7 @@ fn main() -> std::process::ExitCode {
             );
         }).map_err(|e| e.to_string()),
         Command::Import(c) => import(c),
+        Command::Train(a) => train(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

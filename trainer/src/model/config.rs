@@ -1,0 +1,306 @@
+//! The training configuration: model sizes (DESIGN §7), sample grid, image size, loss and
+//! regularizer weights, learning rates, initialization and run length — one JSON file
+//! (`--config FILE`), every field optional (missing fields take the `paper` preset's value,
+//! unknown fields are refused).
+//!
+//! Presets: [`TrainConfig::paper`] (R = G = 512, the paper's widths) and
+//! [`TrainConfig::small`] (R = G = 64, narrow decoders: trainable in minutes on lavapipe with
+//! two CPU cores). The image size comes from the dataset, divided by `downscale`.
+
+use engine::kernels::loss::LossWeights;
+use engine::kernels::model::regularizer::RegularizerWeights;
+use engine::kernels::nn::presets::ModelConfig;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Code length: ψ (100) + θ (15) + η (128), DESIGN §5 step 2.
+pub const EXPRESSION_LEN: usize = 100;
+/// Pose parameters θ.
+pub const POSE_LEN: usize = 15;
+/// Emotion code η.
+pub const EMOTION_LEN: usize = 128;
+/// `z = [ψ, θ, η]`.
+pub const CODE_LEN: usize = EXPRESSION_LEN + POSE_LEN + EMOTION_LEN;
+
+/// Decoder sizes (the free fields of [`ModelConfig`]; the code length and output channels are
+/// fixed by the model).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSizes {
+    /// Texel map side `R` (a power-of-two multiple ≥ 2× of `feature_size`).
+    pub r: usize,
+    /// Exp2Code output channels.
+    pub feature_channels: usize,
+    /// Exp2Code output side.
+    pub feature_size: usize,
+    /// `D_g` widths (top ones dropped at smaller R).
+    pub geometry_widths: Vec<usize>,
+    /// `D_a` transposed convs before the view concat.
+    pub appearance_up: Vec<usize>,
+    /// View-embedding widths (two stride-2 3×3 convs).
+    pub view_widths: [usize; 2],
+    /// `D_a` 3×3 convs after the concat.
+    pub appearance_convs: Vec<usize>,
+    /// `D_a` transposed convs before the output layer (top ones dropped at smaller R).
+    pub appearance_top: Vec<usize>,
+}
+
+/// Initialization of the decoders' output layers (on top of the seeded weight-norm init).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitConfig {
+    /// Seed of the parameter init.
+    pub seed: u64,
+    /// Factor on the output layers' gains, so that the first predictions sit near the biases
+    /// below rather than at unit-variance noise.
+    pub output_gain: f32,
+    /// Log-scale bias; `None`: `ln(min(0.6, spacing/2))` with `spacing` the sample-grid spacing
+    /// in the face frames' units (edge lengths), measured on the template.
+    pub log_scale: Option<f32>,
+    /// Opacity logit bias (0: opacity ½).
+    pub opacity_logit: f32,
+    /// RGB bias.
+    pub color: f32,
+}
+
+impl Default for InitConfig {
+    fn default() -> Self {
+        Self { seed: 0, output_gain: 0.1, log_scale: None, opacity_logit: 0.0, color: 0.5 }
+    }
+}
+
+/// Everything one training run is configured by.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Decoder sizes.
+    pub model: ModelSizes,
+    /// Sample grid side `G`.
+    pub g: usize,
+    /// Samples whose sampled coverage is below this are dropped (DESIGN §5 step 4).
+    pub min_coverage: f32,
+    /// Integer downscale of the dataset's images (box filter; intrinsics scaled).
+    pub downscale: u32,
+    /// Iterations of a run.
+    pub iterations: u32,
+    /// Seed of the training-view sequence.
+    pub seed: u64,
+    /// Photometric weights (0.8 L1, 0.2 D-SSIM).
+    pub l1_weight: f32,
+    /// See `l1_weight`.
+    pub ssim_weight: f32,
+    /// `λ_μ` of `mean relu(‖μˡ‖ − t_μ)` (1e-2).
+    pub reg_mu: f32,
+    /// `t_μ` (1).
+    pub reg_mu_threshold: f32,
+    /// `λ_s` of `mean relu(exp(sˡ) − t_s)` (1).
+    pub reg_scale: f32,
+    /// `t_s` (0.6).
+    pub reg_scale_threshold: f32,
+    /// Adam learning rate of Exp2Code (4e-4).
+    pub lr_code: f32,
+    /// Adam learning rate of the decoders (6e-4).
+    pub lr_decoders: f32,
+    /// Initial tile-intersection capacity per Gaussian (grown between iterations on overflow).
+    pub intersections_per_gaussian: usize,
+    /// Output-layer initialization.
+    pub init: InitConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl TrainConfig {
+    /// The paper's model: R = G = 512, DESIGN §7 widths, 600k iterations' worth of defaults
+    /// for the weights and rates (the run length here is the caller's).
+    pub fn paper() -> Self {
+        let p = ModelConfig::paper(512);
+        Self {
+            model: ModelSizes {
+                r: p.r,
+                feature_channels: p.feature_channels,
+                feature_size: p.feature_size,
+                geometry_widths: p.geometry_widths,
+                appearance_up: p.appearance_up,
+                view_widths: p.view_widths,
+                appearance_convs: p.appearance_convs,
+                appearance_top: p.appearance_top,
+            },
+            g: 512,
+            min_coverage: 0.99,
+            downscale: 1,
+            iterations: 100_000,
+            seed: 0,
+            l1_weight: 0.8,
+            ssim_weight: 0.2,
+            reg_mu: 1e-2,
+            reg_mu_threshold: 1.0,
+            reg_scale: 1.0,
+            reg_scale_threshold: 0.6,
+            lr_code: p.lr_code,
+            lr_decoders: p.lr_decoders,
+            intersections_per_gaussian: 8,
+            init: InitConfig::default(),
+        }
+    }
+
+    /// The lavapipe preset: R = G = 64, narrow decoders (concat at 32², view map 128²).
+    pub fn small() -> Self {
+        Self {
+            model: ModelSizes {
+                r: 64,
+                feature_channels: 32,
+                feature_size: 8,
+                geometry_widths: vec![32, 16],
+                appearance_up: vec![32, 16],
+                view_widths: [8, 8],
+                appearance_convs: vec![16, 16],
+                appearance_top: vec![],
+            },
+            g: 64,
+            iterations: 2000,
+            // Few iterations: faster rates than the paper's long schedule.
+            lr_code: 2e-3,
+            lr_decoders: 3e-3,
+            ..Self::paper()
+        }
+    }
+
+    /// A preset by name (`paper`, `small`).
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(Self::paper()),
+            "small" => Some(Self::small()),
+            _ => None,
+        }
+    }
+
+    /// Reads a JSON file holding a full or partial config and lays it over `base` (objects
+    /// merged field by field, so `{"model": {"r": 128}}` changes R alone); checked
+    /// ([`TrainConfig::check`]).
+    pub fn load_over(base: &Self, path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Self::from_json_over(base, &text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// [`TrainConfig::load_over`] on a string.
+    pub fn from_json_over(base: &Self, text: &str) -> Result<Self, String> {
+        let patch: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let mut value = serde_json::to_value(base).map_err(|e| e.to_string())?;
+        merge(&mut value, patch);
+        let cfg: Self = serde_json::from_value(value).map_err(|e| e.to_string())?;
+        cfg.check()?;
+        Ok(cfg)
+    }
+
+    /// Pretty JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a config always serializes")
+    }
+
+    /// Refuses sizes the decoders cannot be built with, with the reason.
+    pub fn check(&self) -> Result<(), String> {
+        let m = &self.model;
+        let pow2_multiple = |r: usize, of: usize| of > 0 && r >= 2 * of && r % of == 0 && (r / of).is_power_of_two();
+        if !pow2_multiple(m.r, m.feature_size) {
+            return Err(format!("model.r = {} must be a power-of-two multiple (≥ 2×) of model.feature_size = {}", m.r, m.feature_size));
+        }
+        let levels = (m.r / m.feature_size).trailing_zeros() as usize;
+        if m.geometry_widths.len() + 1 < levels {
+            return Err(format!("model.geometry_widths needs {} entries at R = {}", levels - 1, m.r));
+        }
+        if m.appearance_up.is_empty() {
+            return Err("model.appearance_up needs at least one width".into());
+        }
+        let concat = m.feature_size << m.appearance_up.len();
+        if !pow2_multiple(m.r, concat) {
+            return Err(format!("the view concat side {concat} (feature_size·2^len(appearance_up)) must be at most R/2 = {}", m.r / 2));
+        }
+        let top = (m.r / concat).trailing_zeros() as usize;
+        if m.appearance_top.len() + 1 < top {
+            return Err(format!("model.appearance_top needs {} entries at R = {}", top - 1, m.r));
+        }
+        let widths = m.geometry_widths.iter().chain(&m.appearance_up).chain(&m.view_widths).chain(&m.appearance_convs).chain(&m.appearance_top);
+        if m.feature_channels == 0 || widths.clone().any(|&w| w == 0) {
+            return Err("every channel width must be positive".into());
+        }
+        if self.g < 2 || self.downscale == 0 || self.intersections_per_gaussian == 0 {
+            return Err("g must be ≥ 2, downscale and intersections_per_gaussian ≥ 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.min_coverage) {
+            return Err(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage));
+        }
+        Ok(())
+    }
+
+    /// The engine's model description.
+    pub fn model_config(&self) -> ModelConfig {
+        let m = &self.model;
+        ModelConfig {
+            r: m.r,
+            code_len: CODE_LEN,
+            feature_channels: m.feature_channels,
+            feature_size: m.feature_size,
+            geometry_widths: m.geometry_widths.clone(),
+            geometry_out: engine::kernels::model::GEOMETRY_CHANNELS,
+            appearance_up: m.appearance_up.clone(),
+            view_widths: m.view_widths,
+            appearance_convs: m.appearance_convs.clone(),
+            appearance_top: m.appearance_top.clone(),
+            appearance_out: 3,
+            lr_code: self.lr_code,
+            lr_decoders: self.lr_decoders,
+        }
+    }
+
+    /// Photometric weights.
+    pub fn loss_weights(&self) -> LossWeights {
+        LossWeights { l1: self.l1_weight, ssim: self.ssim_weight }
+    }
+
+    /// Regularizer weights.
+    pub fn regularizer_weights(&self) -> RegularizerWeights {
+        RegularizerWeights { mu: self.reg_mu, mu_threshold: self.reg_mu_threshold, scale: self.reg_scale, scale_threshold: self.reg_scale_threshold }
+    }
+}
+
+fn merge(base: &mut serde_json::Value, patch: serde_json::Value) {
+    match (base, patch) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(p)) => {
+            for (k, v) in p {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_check_and_round_trip_through_json() {
+        for cfg in [TrainConfig::paper(), TrainConfig::small()] {
+            cfg.check().unwrap();
+            let back: TrainConfig = serde_json::from_str(&cfg.to_json()).unwrap();
+            assert_eq!(back, cfg);
+        }
+        let small = TrainConfig::small();
+        let partial = TrainConfig::from_json_over(&small, r#"{"g": 32, "init": {"color": 0.25}}"#).unwrap();
+        assert_eq!((partial.g, partial.init.color, partial.init.output_gain, &partial.model), (32, 0.25, small.init.output_gain, &small.model));
+        assert!(TrainConfig::from_json_over(&small, r#"{"gg": 32}"#).is_err(), "unknown fields are refused");
+        assert!(TrainConfig::from_json_over(&small, r#"{"model": {"r": 128}}"#).is_err(), "bad sizes are refused");
+        let mut bad = TrainConfig::small();
+        bad.model.r = 48;
+        assert!(bad.check().is_err());
+    }
+}

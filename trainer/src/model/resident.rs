@@ -1,0 +1,97 @@
+//! Per-run GPU-resident data, uploaded once before the first iteration: the deformed mesh of
+//! every frame, the code `z = [ψ, θ, η]` of every frame, the Plücker map of every camera, the
+//! target image of every training view, and the background colour. An iteration only binds
+//! or copies from these; nothing is uploaded or allocated per iteration.
+//!
+//! - `vertices[f]`: `[V][3]` of frame `f` (dataset frame order).
+//! - `codes`: `[frames][243]`; each part zero-padded (ψ to 100, θ to 15, η to 128) or
+//!   truncated.
+//! - `plucker[c]`: `[6][S][S]` of camera `c` (dataset camera order), `S` the model's view size.
+//! - `targets[k]`: planar `[3][H][W]` of training view `train_views[k] = (frame, camera)` at
+//!   training resolution (all cameras share it).
+
+use engine::kernels::splat::ProjectCamera;
+use engine::{Buffer, Context, MemoryKind};
+
+use super::config::{TrainConfig, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
+use super::views::{planar_image, plucker_map, project_camera};
+use crate::dataset::Dataset;
+
+/// See the module docs.
+#[derive(Debug)]
+pub struct ResidentData {
+    /// Training image `(width, height)`.
+    pub size: (u32, u32),
+    /// Cameras at training resolution.
+    pub cameras: Vec<ProjectCamera>,
+    /// Per camera `[6][S][S]`.
+    pub plucker: Vec<Buffer<f32>>,
+    /// Per frame `[V][3]`.
+    pub vertices: Vec<Buffer<f32>>,
+    /// `[frames][CODE_LEN]`.
+    pub codes: Buffer<f32>,
+    /// `(frame, camera)` of each training view.
+    pub train_views: Vec<(usize, usize)>,
+    /// Per training view `[3][H][W]`.
+    pub targets: Vec<Buffer<f32>>,
+    /// `[3]`.
+    pub background: Buffer<f32>,
+}
+
+/// The code of a frame: `[ψ (100), θ (15), η (128)]`, each part padded with zeros.
+pub fn frame_code(expression: &[f32], pose: &[f32], emotion: &[f32]) -> Vec<f32> {
+    let mut z = vec![0.0; CODE_LEN];
+    for (part, at, len) in [(expression, 0, EXPRESSION_LEN), (pose, EXPRESSION_LEN, POSE_LEN), (emotion, EXPRESSION_LEN + POSE_LEN, EMOTION_LEN)] {
+        let k = part.len().min(len);
+        z[at..at + k].copy_from_slice(&part[..k]);
+    }
+    z
+}
+
+impl ResidentData {
+    /// Uploads everything for `ds` under `cfg`; errors name what does not fit (cameras of
+    /// different sizes, a training view without its image).
+    pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> Result<Self, String> {
+        let d = cfg.downscale;
+        let cameras: Vec<ProjectCamera> = ds.cameras.iter().map(|c| project_camera(c, d)).collect();
+        let size = cameras.first().map(|c| (c.width, c.height)).ok_or("the dataset has no cameras")?;
+        if let Some(c) = ds.cameras.iter().zip(&cameras).find(|(_, p)| (p.width, p.height) != size) {
+            return Err(format!("camera {} is {}×{}; the trainer needs one image size for all cameras ({}×{} at downscale {d})", c.0.id, c.0.width, c.0.height, size.0, size.1));
+        }
+        if size.0 == 0 || size.1 == 0 {
+            return Err(format!("downscale {d} leaves no pixels"));
+        }
+        let gpu = |e: engine::Error| e.to_string();
+        let s = cfg.model_config().view_size();
+        let plucker = ds.cameras.iter().map(|c| Buffer::from_slice(ctx, &plucker_map(c, s), MemoryKind::DeviceLocal, &format!("plucker {}", c.id))).collect::<Result<Vec<_>, _>>().map_err(gpu)?;
+        let vertices = ds
+            .frames
+            .iter()
+            .map(|f| {
+                let flat: Vec<f32> = f.vertices.iter().flatten().copied().collect();
+                Buffer::from_slice(ctx, &flat, MemoryKind::DeviceLocal, &format!("vertices t{}", f.timestep))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(gpu)?;
+        let codes: Vec<f32> = ds.frames.iter().flat_map(|f| frame_code(&f.expression, &f.pose, &f.emotion)).collect();
+        let codes = Buffer::from_slice(ctx, if codes.is_empty() { &[0.0] } else { &codes }, MemoryKind::DeviceLocal, "frame codes").map_err(gpu)?;
+        let train_views = ds.views(&ds.splits.train);
+        if train_views.is_empty() {
+            return Err("the train split has no views".into());
+        }
+        let mut targets = Vec::with_capacity(train_views.len());
+        for &(f, c) in &train_views {
+            let target = Self::target_image(ds, f, c, d)?;
+            targets.push(Buffer::from_slice(ctx, &target, MemoryKind::DeviceLocal, &format!("target t{} {}", ds.frames[f].timestep, ds.cameras[c].id)).map_err(gpu)?);
+        }
+        let background = Buffer::from_slice(ctx, &ds.background, MemoryKind::DeviceLocal, "background").map_err(gpu)?;
+        Ok(Self { size, cameras, plucker, vertices, codes, train_views, targets, background })
+    }
+
+    /// The planar target of view `(frame, camera)` at downscale `d`.
+    pub fn target_image(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<f32>, String> {
+        let (fr, cam) = (&ds.frames[frame], &ds.cameras[camera]);
+        let img = fr.images.get(&cam.id).ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
+        Ok(planar_image(&img.rgb, img.width, img.height, d))
+    }
+}

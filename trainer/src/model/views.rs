@@ -1,0 +1,112 @@
+//! Cameras and images at training resolution, and the Plücker view-embedding input
+//! (DESIGN §7), all on the CPU.
+//!
+//! - Downscale by an integer `d`: image `⌊W/d⌋ × ⌊H/d⌋`, each pixel the box mean of its `d × d`
+//!   source pixels; `fx, fy, cx, cy` divided by `d` (new pixel `j` covers source pixels
+//!   `d·j .. d·j + d`, so its centre `j + ½` maps to `d·(j + ½)`: the pixel-centre convention
+//!   is kept exactly).
+//! - Images: RGB8 interleaved → planar float `[3][H][W]` in `[0, 1]`.
+//! - Plücker map `[6][S][S]`: for the ray through the image point at the centre of cell
+//!   `(i, j)` of an `S × S` grid over the image (`x = (j + ½)·W/S`, `y = (i + ½)·H/S`), the unit
+//!   world direction `d` (channels 0..3) and the moment `o × d` with `o` the camera centre
+//!   (channels 3..6). Evaluated directly at the `S²` cell centres rather than resizing a
+//!   per-pixel map: the map is smooth, and this is exact at any image size.
+
+use engine::kernels::splat::ProjectCamera;
+use glam::Vec3;
+
+use crate::camera::Camera;
+
+/// The camera as the projection sees it, at downscale `d`.
+pub fn project_camera(c: &Camera, d: u32) -> ProjectCamera {
+    let s = d as f32;
+    ProjectCamera::new(c.world_to_camera, c.fx / s, c.fy / s, c.cx / s, c.cy / s, c.width / d, c.height / d)
+}
+
+/// Planar `[3][H/d][W/d]` floats from interleaved RGB8 `width × height`.
+pub fn planar_image(rgb: &[u8], width: u32, height: u32, d: u32) -> Vec<f32> {
+    let (w, h, d) = (width as usize, height as usize, d as usize);
+    assert_eq!(rgb.len(), 3 * w * h, "RGB8 image of {w}×{h}");
+    let (ow, oh) = (w / d, h / d);
+    let mut out = vec![0.0; 3 * ow * oh];
+    let norm = 1.0 / (255.0 * (d * d) as f32);
+    for y in 0..oh {
+        for x in 0..ow {
+            for c in 0..3 {
+                let mut sum = 0u32;
+                for dy in 0..d {
+                    for dx in 0..d {
+                        sum += u32::from(rgb[3 * ((y * d + dy) * w + x * d + dx) + c]);
+                    }
+                }
+                out[(c * oh + y) * ow + x] = sum as f32 * norm;
+            }
+        }
+    }
+    out
+}
+
+/// Interleaved RGB8 from a planar `[3][h][w]` float image (clamped to `[0, 1]`).
+pub fn rgb8_from_planar(planar: &[f32], width: usize, height: usize) -> Vec<u8> {
+    let n = width * height;
+    assert_eq!(planar.len(), 3 * n, "planar RGB of {width}×{height}");
+    (0..n).flat_map(|p| (0..3).map(move |c| (planar[c * n + p].clamp(0.0, 1.0) * 255.0 + 0.5) as u8)).collect()
+}
+
+/// The Plücker ray map `[6][s][s]` of camera `c` (see the module docs).
+pub fn plucker_map(c: &Camera, s: usize) -> Vec<f32> {
+    let rot_t = c.rotation().transpose();
+    let origin = c.centre();
+    let mut out = vec![0.0; 6 * s * s];
+    for i in 0..s {
+        for j in 0..s {
+            let x = (j as f32 + 0.5) * c.width as f32 / s as f32;
+            let y = (i as f32 + 0.5) * c.height as f32 / s as f32;
+            let dir_cam = Vec3::new((x - c.cx) / c.fx, (y - c.cy) / c.fy, 1.0);
+            let d = (rot_t * dir_cam).normalize();
+            let m = origin.cross(d);
+            for (k, v) in [d.x, d.y, d.z, m.x, m.y, m.z].into_iter().enumerate() {
+                out[(k * s + i) * s + j] = v;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn downscale_keeps_pixel_centres_and_averages() {
+        let c = Camera::look_at("c", 8, 6, 10.0, 10.0, 4.0, 3.0, Vec3::new(0.0, 0.0, -2.0), Vec3::ZERO, Vec3::Y);
+        let p = project_camera(&c, 2);
+        assert_eq!((p.width, p.height, p.cx, p.fx), (4, 3, 2.0, 5.0));
+        let rgb: Vec<u8> = (0..8 * 6).flat_map(|i| [(i % 8) as u8 * 10, 0, 255]).collect();
+        let img = planar_image(&rgb, 8, 6, 2);
+        assert_eq!(img.len(), 3 * 12);
+        assert!((img[0] - 5.0 / 255.0).abs() < 1e-6 && (img[1] - 25.0 / 255.0).abs() < 1e-6);
+        assert!((img[24] - 1.0).abs() < 1e-6);
+        assert_eq!(rgb8_from_planar(&img, 4, 3)[..3], [5, 0, 255]);
+    }
+
+    #[test]
+    fn plucker_rays_pass_through_the_camera_and_the_principal_point() {
+        let eye = Vec3::new(0.3, -0.2, -2.0);
+        let c = Camera::look_at("c", 64, 64, 80.0, 80.0, 32.0, 32.0, eye, Vec3::ZERO, Vec3::Y);
+        let s = 8;
+        let m = plucker_map(&c, s);
+        for i in 0..s {
+            for j in 0..s {
+                let at = |k: usize| m[(k * s + i) * s + j];
+                let (d, mo) = (Vec3::new(at(0), at(1), at(2)), Vec3::new(at(3), at(4), at(5)));
+                assert!((d.length() - 1.0).abs() < 1e-5 && d.dot(mo).abs() < 1e-5);
+                assert!((mo - eye.cross(d)).length() < 1e-5);
+            }
+        }
+        // The centre cells straddle the principal point: their mean direction is the optical axis.
+        let at = |k: usize, i: usize, j: usize| m[(k * s + i) * s + j];
+        let mean = (0..4).map(|q| Vec3::new(at(0, 3 + q / 2, 3 + q % 2), at(1, 3 + q / 2, 3 + q % 2), at(2, 3 + q / 2, 3 + q % 2))).sum::<Vec3>().normalize();
+        assert!((mean - (-eye).normalize()).length() < 1e-4, "{mean} vs the optical axis");
+    }
+}

@@ -1,0 +1,11 @@
+//! Training (DESIGN §5): [`pipeline`] records one fused iteration — decoders, lift, sample,
+//! splat, loss, every adjoint, Adam — into one command buffer; [`trainer`] runs iterations
+//! with one host wait each; [`run`] is the `texavatars train` loop (progress bar, loss curve,
+//! final render vs ground truth); [`plot`] draws the loss curve.
+
+pub mod pipeline;
+pub mod plot;
+pub mod run;
+pub mod trainer;
+
+pub use trainer::{StepStats, Trainer};

@@ -1,0 +1,257 @@
+//! The kernels and work buffers of one iteration, allocated once per run ([`Pipeline::new`]),
+//! and the recording of the forward render ([`Pipeline::record_forward`]) and of the whole
+//! training step ([`Pipeline::record_step`]) into a caller's recorder:
+//!
+//! 1. inputs: copy frame `f`'s code into the stack's `code` tensor and camera `c`'s Plücker map
+//!    into `view`;
+//! 2. `decoders`: Exp2Code, `D_g`, `D_a` (→ `geometry [11][R²]`, `appearance [3][R²]`);
+//! 3. `texel`: face Jacobians and texel frames of frame `f`'s mesh, lift of geometry channels
+//!    0..10 into payload channels 0..9, copies of the RGB and opacity-logit maps into payload
+//!    channels 9..13 (payload `[13][R²]`: Σ 6, μ 3, rgb 3, opacity logit 1);
+//! 4. `sample`: grid sample of the payload at the kept points (`samples [13][N]`), then the
+//!    splatting inputs (means, colours, sigmoid opacities; covariances in place);
+//! 5. `splat.*`: project, bin (depth sort + tile sort), rasterize over the background;
+//! 6. `loss`: photometric loss and its gradient to the image (overwritten), `[loss, l1, ssim,
+//!    mse]` on the GPU; (a VGG term would add its gradient into the same image gradient here,
+//!    after `loss`, in `GradMode::Accumulate`);
+//! 7. `backward.*`: splatting adjoint (d_alpha = 0), splatting-input adjoint, grid-sample
+//!    adjoint to the payload, lift adjoint to geometry channels 0..10, copies back to geometry
+//!    channel 10 and `d_appearance`, regularizers (value partials + gradient added), decoder
+//!    adjoint;
+//! 8. `adam`: one step over the three groups.
+//!
+//! Nothing is allocated while recording; the host reads back only the loss values,
+//! regularizer partials and intersection total, copied into persistent host-visible buffers.
+
+use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
+use engine::kernels::loss::{ImageShape, LOSS_VALUES};
+use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
+use engine::kernels::model::regularizer::Regularizer;
+use engine::kernels::model::{GEOMETRY_CHANNELS, GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
+use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
+use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
+use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
+use engine::kernels::texel::face_jacobian::FaceJacobians;
+use engine::kernels::texel::grid_sample::{GridSample, MapShape};
+use engine::kernels::texel::lift::{Lift, LIFTED_CHANNELS};
+use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
+use engine::{Buffer, Context, MemoryKind, Recorder};
+
+use crate::model::config::{TrainConfig, CODE_LEN};
+use crate::model::params::ModelParams;
+use crate::model::resident::ResidentData;
+use crate::model::template::TemplateTables;
+
+/// Every pipeline an iteration uses.
+#[derive(Debug)]
+struct Kernels {
+    jacobians: FaceJacobians,
+    frames: TexelFrames,
+    lift: Lift,
+    sample: GridSample,
+    gaussians: Gaussians,
+    splatter: Splatter,
+    loss: PhotometricLoss,
+    regularizer: Regularizer,
+    adam: Adam,
+}
+
+/// Host-visible copies the host reads after a wait.
+#[derive(Debug)]
+pub struct Readbacks {
+    /// `[loss, l1, ssim, mse]` then the regularizer partials `[2][groups]`.
+    pub stats: Buffer<f32>,
+    /// The intersection total of the render.
+    pub intersections: Buffer<u32>,
+}
+
+/// See the module docs.
+#[derive(Debug)]
+pub struct Pipeline {
+    k: Kernels,
+    /// Texels `R²` and kept Gaussians `N`.
+    pub n_texels: usize,
+    /// See `n_texels`.
+    pub n_gaussians: usize,
+    r: usize,
+    jacobians: Buffer<f32>,
+    frames: Buffer<f32>,
+    payload: Buffer<f32>,
+    samples: Buffer<f32>,
+    means: Buffer<f32>,
+    colors: Buffer<f32>,
+    opacities: Buffer<f32>,
+    d_payload: Buffer<f32>,
+    d_samples: Buffer<f32>,
+    d_means: Buffer<f32>,
+    d_colors: Buffer<f32>,
+    d_opacities: Buffer<f32>,
+    d_points: Buffer<f32>,
+    d_image: Buffer<f32>,
+    d_alpha: Buffer<f32>,
+    loss_scratch: Buffer<f32>,
+    loss_values: Buffer<f32>,
+    reg_partials: Buffer<f32>,
+    /// The render's buffers (grown between iterations on intersection overflow).
+    pub frame: SplatFrame,
+    /// See [`Readbacks`].
+    pub readbacks: Readbacks,
+    image: ImageShape,
+}
+
+fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> {
+    Buffer::new(ctx, len.max(1), MemoryKind::DeviceLocal, name)
+}
+
+impl Pipeline {
+    /// Creates every pipeline and work buffer for `tables` and images of `size`.
+    pub fn new(ctx: &Context, cfg: &TrainConfig, tables: &TemplateTables, size: (u32, u32)) -> engine::Result<Self> {
+        let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
+        let k = Kernels {
+            jacobians: FaceJacobians::new(ctx)?,
+            frames: TexelFrames::new(ctx)?,
+            lift: Lift::new(ctx)?,
+            sample: GridSample::new(ctx)?,
+            gaussians: Gaussians::new(ctx)?,
+            loss: PhotometricLoss::new(ctx)?,
+            regularizer: Regularizer::new(ctx)?,
+            adam: Adam::new(ctx, AdamConfig::default())?,
+            splatter,
+        };
+        let (n, g) = (tables.texels(), tables.gaussians());
+        let image = ImageShape::rgb(size.1 as usize, size.0 as usize);
+        let pixels = image.height * image.width;
+        let frame = SplatFrame::new(ctx, &k.splatter, g, g * cfg.intersections_per_gaussian, size.0, size.1)?;
+        let d_alpha = device(ctx, pixels, "d_alpha (zero)")?;
+        // Nothing writes it: the loss does not depend on alpha.
+        ctx.upload(&d_alpha, 0, &vec![0.0; d_alpha.len()])?;
+        let stats_len = LOSS_VALUES + Regularizer::partials_len(n);
+        Ok(Self {
+            n_texels: n,
+            n_gaussians: g,
+            r: tables.raster.resolution,
+            jacobians: device(ctx, 9 * tables.faces.len() / 3, "face jacobians")?,
+            frames: device(ctx, 12 * n, "texel frames")?,
+            payload: device(ctx, PAYLOAD_CHANNELS * n, "payload")?,
+            samples: device(ctx, PAYLOAD_CHANNELS * g, "samples")?,
+            means: device(ctx, 3 * g, "means")?,
+            colors: device(ctx, 3 * g, "colors")?,
+            opacities: device(ctx, g, "opacities")?,
+            d_payload: device(ctx, PAYLOAD_CHANNELS * n, "d_payload")?,
+            d_samples: device(ctx, PAYLOAD_CHANNELS * g, "d_samples")?,
+            d_means: device(ctx, 3 * g, "d_means")?,
+            d_colors: device(ctx, 3 * g, "d_colors")?,
+            d_opacities: device(ctx, g, "d_opacities")?,
+            d_points: device(ctx, 2 * g, "d_points")?,
+            d_image: device(ctx, image.len(), "d_image")?,
+            d_alpha,
+            loss_scratch: device(ctx, k.loss.scratch_requirements(image), "loss scratch")?,
+            loss_values: device(ctx, LOSS_VALUES, "loss values")?,
+            reg_partials: device(ctx, Regularizer::partials_len(n), "regularizer partials")?,
+            frame,
+            readbacks: Readbacks {
+                stats: Buffer::new(ctx, stats_len, MemoryKind::Readback, "stats readback")?,
+                intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "intersections readback")?,
+            },
+            k,
+            image,
+        })
+    }
+
+    /// The image shape.
+    pub fn image_shape(&self) -> ImageShape {
+        self.image
+    }
+
+    fn scene<'a>(&'a self, data: &'a ResidentData) -> SplatScene<'a> {
+        SplatScene { means: &self.means, covariances: &self.samples, colors: &self.colors, opacities: &self.opacities, background: &data.background, n: self.n_gaussians }
+    }
+
+    /// Records steps 1–5 for frame `f` seen by camera `c`: the rendered image lands in
+    /// `self.frame.outputs.image`.
+    pub fn record_forward(&self, rec: &mut Recorder, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, f: usize, c: usize) {
+        let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
+        rec.scope("inputs", |rec| {
+            rec.copy_buffer(data.codes.range(f * CODE_LEN, CODE_LEN), stack.tensor("code").whole());
+            rec.copy_buffer(data.plucker[c].whole(), stack.tensor("view").whole());
+        });
+        rec.scope("decoders", |rec| stack.record_forward(rec));
+        let geometry = stack.tensor("geometry");
+        rec.scope("texel", |rec| {
+            let vertices = &data.vertices[f];
+            self.k.jacobians.record(rec, vertices, &tables.faces, &self.jacobians);
+            let coverage = TexelCoverage { faces: &tables.texel_faces, barycentrics: &tables.barycentrics };
+            self.k.frames.record(rec, &self.jacobians, vertices, &tables.faces, &coverage, &self.frames);
+            self.k.lift.record(rec, geometry, &self.frames, &self.payload, n);
+            rec.copy_buffer(stack.tensor("appearance").range(0, 3 * n), self.payload.range(PAYLOAD_RGB * n, 3 * n));
+            rec.copy_buffer(geometry.range(GEOMETRY_OPACITY * n, n), self.payload.range(PAYLOAD_OPACITY * n, n));
+        });
+        rec.scope("sample", |rec| {
+            let shape = MapShape { channels: PAYLOAD_CHANNELS, height: self.r, width: self.r };
+            self.k.sample.record(rec, &self.payload, shape, &tables.points, &self.samples, g);
+            let out = GaussianInputs { means: &self.means, colors: &self.colors, opacities: &self.opacities };
+            self.k.gaussians.record(rec, &self.samples, &out, g);
+        });
+        self.k.splatter.record_forward(rec, &self.scene(data), &data.cameras[c], &self.frame);
+        rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.readbacks.intersections.whole());
+    }
+
+    /// Records one whole training step (module docs, steps 1–8) on training view `view` with
+    /// Adam step `step` (≥ 1).
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_step(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, step: u32) {
+        let (f, c) = data.train_views[view];
+        let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
+        self.record_forward(rec, model, tables, data, f, c);
+        let images = LossImages { image: &self.frame.outputs.image, target: &data.targets[view], shape: self.image };
+        rec.scope("loss", |rec| {
+            self.k.loss.record_loss_and_grad(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values, GradOutput::overwrite(&self.d_image));
+        });
+        let scene = self.scene(data);
+        let upstream = RasterUpstream { image: &self.d_image, alpha: &self.d_alpha, depth: None };
+        let grads = SplatGrads { means: &self.d_means, covariances: &self.d_samples, colors: &self.d_colors, opacities: &self.d_opacities };
+        rec.scope("backward.splat", |rec| self.k.splatter.record_backward(rec, &scene, &data.cameras[c], &self.frame, &upstream, &grads));
+        let geometry = stack.tensor("geometry");
+        let d_geometry = stack.tensor_grad("geometry");
+        rec.scope("backward.sample", |rec| {
+            let d_inputs = GaussianInputs { means: &self.d_means, colors: &self.d_colors, opacities: &self.d_opacities };
+            self.k.gaussians.record_backward(rec, &self.opacities, &d_inputs, &self.d_samples, g);
+            let shape = MapShape { channels: PAYLOAD_CHANNELS, height: self.r, width: self.r };
+            self.k.sample.record_backward(rec, &self.payload, shape, &tables.points, &self.d_samples, &self.d_payload, &self.d_points, g);
+        });
+        rec.scope("backward.texel", |rec| {
+            debug_assert_eq!(LIFTED_CHANNELS, 9);
+            self.k.lift.record_backward(rec, geometry, &self.frames, &self.d_payload, d_geometry, n);
+            rec.copy_buffer(self.d_payload.range(PAYLOAD_OPACITY * n, n), d_geometry.range(GEOMETRY_OPACITY * n, n));
+            rec.copy_buffer(self.d_payload.range(PAYLOAD_RGB * n, 3 * n), stack.tensor_grad("appearance").range(0, 3 * n));
+            debug_assert!(d_geometry.len() >= GEOMETRY_CHANNELS * n);
+            self.k.regularizer.record(rec, geometry, d_geometry, &self.reg_partials, n, cfg.regularizer_weights());
+        });
+        rec.scope("backward.decoders", |rec| stack.record_backward(rec));
+        rec.scope("adam", |rec| {
+            let state = AdamBuffers { params: &stack.params, grads: &stack.grads, m: &model.m, v: &model.v };
+            self.k.adam.record_step(rec, &state, &model.groups, step);
+        });
+        rec.copy_buffer(self.loss_values.whole(), self.readbacks.stats.range(0, LOSS_VALUES));
+        rec.copy_buffer(self.reg_partials.whole(), self.readbacks.stats.range(LOSS_VALUES, self.reg_partials.len()));
+    }
+
+    /// Records the photometric loss of the rendered image against `target` (no gradient use),
+    /// values copied to the stats readback (evaluation).
+    pub fn record_eval_loss(&self, rec: &mut Recorder, cfg: &TrainConfig, target: &Buffer<f32>) {
+        let images = LossImages { image: &self.frame.outputs.image, target, shape: self.image };
+        self.k.loss.record(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values);
+        rec.copy_buffer(self.loss_values.whole(), self.readbacks.stats.range(0, LOSS_VALUES));
+    }
+
+    /// Grows the bins when the last render's intersections overflowed (read from the
+    /// readback); returns whether it grew.
+    pub fn grow_if_needed(&mut self, ctx: &Context) -> Result<bool, String> {
+        let total = self.readbacks.intersections.read()[0];
+        if !self.frame.needs_growth(total) {
+            return Ok(false);
+        }
+        self.frame.grow(ctx, &self.k.splatter, total).map_err(|e| e.to_string())?;
+        Ok(true)
+    }
+}

@@ -1,0 +1,201 @@
+//! The `texavatars train` loop: build a [`Trainer`], run the iterations with a progress bar
+//! (iterations, loss, PSNR, it/s, ETA), then evaluate and write the run directory:
+//!
+//! - `config.json` — the resolved configuration;
+//! - `loss.csv` — per logged iteration: total, photometric, L1, SSIM, MSE, both regularizers;
+//! - `loss_curve.png` — [`super::plot::loss_curve`] of the total loss;
+//! - `final_render.png` — the evaluation view rendered (left) beside its ground truth (right);
+//! - `profile.txt` — the GPU profile table (per-stage time, aggregated over iterations);
+//! - `summary.json` — [`RunSummary`].
+//!
+//! Evaluation: PSNR over the `novel_view` split (held-out camera; the train split when it is
+//! empty) and, as the bar to clear, the PSNR of the best constant-colour image on the same
+//! views (per-channel mean of all their pixels, which minimizes the MSE). Every file is written
+//! atomically.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use engine::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use super::plot::loss_curve;
+use super::trainer::{psnr, Trainer};
+use crate::dataset::{encode_png, Dataset};
+use crate::model::config::TrainConfig;
+use crate::model::resident::ResidentData;
+use crate::model::views::rgb8_from_planar;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The dataset directory.
+    pub data: PathBuf,
+    /// The run directory (created).
+    pub out: PathBuf,
+    /// The configuration (its `iterations` is the run length).
+    pub config: TrainConfig,
+    /// Read the loss back every this many iterations (progress bar, `loss.csv`).
+    pub log_every: u32,
+    /// Draw the progress bar (stderr; hidden when stderr is not a terminal).
+    pub progress: bool,
+    /// Evaluate at most this many views of the evaluation split.
+    pub max_eval_views: usize,
+}
+
+/// The outcome of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    /// Iterations run.
+    pub iterations: u32,
+    /// Texels `R²`, kept Gaussians `N`, trainable parameters, image `W × H`.
+    pub texels: usize,
+    /// See `texels`.
+    pub gaussians: usize,
+    /// See `texels`.
+    pub parameters: usize,
+    /// See `texels`.
+    pub image: (u32, u32),
+    /// Mean total loss over the first and the last tenth of the logged iterations.
+    pub loss_start: f64,
+    /// See `loss_start`.
+    pub loss_end: f64,
+    /// Evaluation split name and views evaluated.
+    pub eval_split: String,
+    /// See `eval_split`.
+    pub eval_views: usize,
+    /// Mean PSNR on the evaluation views, and that of the best constant colour.
+    pub eval_psnr: f64,
+    /// See `eval_psnr`.
+    pub constant_psnr: f64,
+    /// Wall seconds of the iterations, mean milliseconds per iteration, host-wait share.
+    pub train_seconds: f64,
+    /// See `train_seconds`.
+    pub ms_per_iteration: f64,
+    /// See `train_seconds`.
+    pub host_wait_share: f64,
+    /// Times the tile-intersection capacity grew.
+    pub bin_growths: u32,
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    crate::write_atomic(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// The evaluation views: the `novel_view` split, or the train split when that is empty.
+pub fn eval_views(ds: &Dataset, max: usize) -> (String, Vec<(usize, usize)>) {
+    let novel = ds.views(&ds.splits.novel_view);
+    let (name, views) = if novel.is_empty() { ("train", ds.views(&ds.splits.train)) } else { ("novel_view", novel) };
+    // Spread the evaluated views over the split rather than taking its first timesteps.
+    let step = views.len().div_ceil(max.max(1)).max(1);
+    (name.to_string(), views.into_iter().step_by(step).take(max.max(1)).collect())
+}
+
+/// PSNR of the best constant colour over `targets` (planar `[3][P]` each): per-channel mean.
+pub fn constant_colour_psnr(targets: &[Vec<f32>]) -> f64 {
+    let mut mean_c = [0.0f64; 3];
+    let mut count = 0usize;
+    for t in targets {
+        let p = t.len() / 3;
+        for (c, m) in mean_c.iter_mut().enumerate() {
+            *m += t[c * p..(c + 1) * p].iter().map(|&v| f64::from(v)).sum::<f64>();
+        }
+        count += p;
+    }
+    mean_c.iter_mut().for_each(|m| *m /= count.max(1) as f64);
+    let psnrs: Vec<f64> = targets
+        .iter()
+        .map(|t| {
+            let p = t.len() / 3;
+            let se: f64 = (0..3).map(|c| t[c * p..(c + 1) * p].iter().map(|&v| (f64::from(v) - mean_c[c]).powi(2)).sum::<f64>()).sum();
+            psnr(se / t.len() as f64)
+        })
+        .collect();
+    mean(&psnrs)
+}
+
+/// Runs training (see the module docs).
+pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
+    let ds = crate::dataset::load(&opts.data).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
+    let cfg = &opts.config;
+    write(&opts.out.join("config.json"), cfg.to_json().as_bytes())?;
+    let mut trainer = Trainer::new(ctx, &ds, cfg)?;
+    let bar = if opts.progress { ProgressBar::new(u64::from(cfg.iterations)) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let log_every = opts.log_every.max(1);
+    let mut log: Vec<(u32, super::StepStats)> = Vec::new();
+    let t0 = Instant::now();
+    for i in 1..=cfg.iterations {
+        let want = i == 1 || i % log_every == 0 || i == cfg.iterations;
+        if let Some(s) = trainer.step(ctx, want)? {
+            if !s.total().is_finite() {
+                return Err(format!("iteration {i}: the loss is {} (photometric {:?}, regularizers {:?})", s.total(), s.photometric, s.regularizer));
+            }
+            bar.set_message(format!("loss {:.4} PSNR {:.2} dB", s.total(), s.psnr()));
+            log.push((i, s));
+        }
+        bar.inc(1);
+    }
+    bar.finish();
+    let train_seconds = t0.elapsed().as_secs_f64();
+
+    let mut csv = String::from("iteration,loss,photometric,l1,ssim,mse,reg_mu,reg_scale\n");
+    for (i, s) in &log {
+        let p = s.photometric;
+        csv += &format!("{i},{},{},{},{},{},{},{}\n", s.total(), p.loss, p.l1, p.ssim, p.mse, s.regularizer.mu, s.regularizer.scale);
+    }
+    write(&opts.out.join("loss.csv"), csv.as_bytes())?;
+    let curve = loss_curve(&log.iter().map(|(i, s)| (*i, s.total())).collect::<Vec<_>>());
+    write(&opts.out.join("loss_curve.png"), &encode_png(curve.as_raw(), curve.width(), curve.height())?)?;
+
+    let (eval_split, views) = eval_views(&ds, opts.max_eval_views);
+    let (mut psnrs, mut targets) = (Vec::new(), Vec::new());
+    for &(f, c) in &views {
+        psnrs.push(psnr(f64::from(trainer.evaluate_view(ctx, &ds, f, c)?.mse)));
+        targets.push(ResidentData::target_image(&ds, f, c, cfg.downscale)?);
+    }
+    let (f, c) = views[0];
+    let render = trainer.render(ctx, f, c)?;
+    let (w, h) = trainer.data.size;
+    write(&opts.out.join("final_render.png"), &side_by_side(&render, &targets[0], w as usize, h as usize)?)?;
+    write(&opts.out.join("profile.txt"), ctx.profiler().table().as_bytes())?;
+
+    let totals: Vec<f64> = log.iter().map(|(_, s)| s.total()).collect();
+    let tenth = (totals.len() / 10).max(1);
+    let summary = RunSummary {
+        iterations: cfg.iterations,
+        texels: trainer.pipeline.n_texels,
+        gaussians: trainer.pipeline.n_gaussians,
+        parameters: trainer.model.len(),
+        image: trainer.data.size,
+        loss_start: mean(&totals[..tenth.min(totals.len())]),
+        loss_end: mean(&totals[totals.len().saturating_sub(tenth)..]),
+        eval_split,
+        eval_views: views.len(),
+        eval_psnr: mean(&psnrs),
+        constant_psnr: constant_colour_psnr(&targets),
+        train_seconds,
+        ms_per_iteration: 1e3 * trainer.timing.per_iteration_s(),
+        host_wait_share: trainer.timing.wait_share(),
+        bin_growths: trainer.growths,
+    };
+    write(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes())?;
+    Ok(summary)
+}
+
+/// A PNG of two planar `[3][h][w]` images side by side.
+fn side_by_side(left: &[f32], right: &[f32], w: usize, h: usize) -> Result<Vec<u8>, String> {
+    let (a, b) = (rgb8_from_planar(left, w, h), rgb8_from_planar(right, w, h));
+    let mut out = Vec::with_capacity(2 * a.len());
+    for y in 0..h {
+        out.extend_from_slice(&a[3 * y * w..3 * (y + 1) * w]);
+        out.extend_from_slice(&b[3 * y * w..3 * (y + 1) * w]);
+    }
+    encode_png(&out, 2 * w as u32, h as u32)
+}

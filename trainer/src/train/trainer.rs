@@ -1,0 +1,174 @@
+//! A training session: the dataset's resident data, the model, the pipeline and the step
+//! counter, with one host wait per iteration ([`Trainer::step`]).
+//!
+//! - View order: a seeded SplitMix64 picks a training view uniformly per iteration.
+//! - Per iteration the host records, submits, waits once, reads the one-word intersection
+//!   total (growing the bins before the next iteration if it overflowed) and, only when asked,
+//!   the loss values and regularizer partials ([`StepStats`]).
+//! - Timing: host time spent recording and submitting vs waiting on the fence is accumulated
+//!   ([`HostTiming`]); GPU time per labelled scope goes to the context's profiler.
+
+use std::time::Instant;
+
+use engine::kernels::loss::{LossValues, LOSS_VALUES};
+use engine::kernels::model::regularizer::RegularizerValues;
+use engine::{Buffer, Context, MemoryKind, SplitMix64};
+
+use super::pipeline::Pipeline;
+use crate::dataset::Dataset;
+use crate::model::config::TrainConfig;
+use crate::model::params::ModelParams;
+use crate::model::resident::ResidentData;
+use crate::model::template::TemplateTables;
+
+/// The loss of one iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepStats {
+    /// Photometric `[loss, l1, ssim, mse]` of the rendered view.
+    pub photometric: LossValues<f32>,
+    /// The two regularizer terms.
+    pub regularizer: RegularizerValues,
+}
+
+impl StepStats {
+    /// Photometric plus regularizers.
+    pub fn total(&self) -> f64 {
+        f64::from(self.photometric.loss) + self.regularizer.total()
+    }
+
+    /// PSNR of the rendered view (images in `[0, 1]`).
+    pub fn psnr(&self) -> f64 {
+        psnr(f64::from(self.photometric.mse))
+    }
+}
+
+/// `−10·log10(mse)`.
+pub fn psnr(mse: f64) -> f64 {
+    -10.0 * mse.max(1e-12).log10()
+}
+
+/// Host-side time of the iterations so far.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct HostTiming {
+    /// Iterations.
+    pub iterations: u64,
+    /// Seconds recording and submitting.
+    pub record_s: f64,
+    /// Seconds blocked on the fence.
+    pub wait_s: f64,
+    /// Seconds reading back and growing.
+    pub after_s: f64,
+}
+
+impl HostTiming {
+    /// Wall seconds per iteration.
+    pub fn per_iteration_s(&self) -> f64 {
+        (self.record_s + self.wait_s + self.after_s) / self.iterations.max(1) as f64
+    }
+
+    /// Share of the wall time spent waiting on the GPU.
+    pub fn wait_share(&self) -> f64 {
+        self.wait_s / (self.record_s + self.wait_s + self.after_s).max(1e-12)
+    }
+}
+
+/// See the module docs.
+#[derive(Debug)]
+pub struct Trainer {
+    /// The configuration.
+    pub cfg: TrainConfig,
+    /// The template's texel tables.
+    pub tables: TemplateTables,
+    /// Resident per-frame data.
+    pub data: ResidentData,
+    /// Parameters and Adam state.
+    pub model: ModelParams,
+    /// Kernels and work buffers.
+    pub pipeline: Pipeline,
+    /// Adam steps taken.
+    pub step: u32,
+    /// Host timing.
+    pub timing: HostTiming,
+    /// Times the bins grew.
+    pub growths: u32,
+    rng: SplitMix64,
+}
+
+impl Trainer {
+    /// Builds everything for `ds` under `cfg` (checked), uploads it and initializes the model.
+    pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> Result<Self, String> {
+        cfg.check()?;
+        let gpu = |e: engine::Error| e.to_string();
+        let m = &cfg.model;
+        let tables = TemplateTables::new(ctx, &ds.template, m.r, cfg.g, cfg.min_coverage).map_err(gpu)?;
+        if tables.gaussians() == 0 {
+            return Err(format!("no sample of the {}² grid has coverage ≥ {} in the template's UV layout", cfg.g, cfg.min_coverage));
+        }
+        let data = ResidentData::new(ctx, ds, cfg)?;
+        if let Some(fr) = ds.frames.iter().find(|f| f.vertices.len() != tables.vertices) {
+            return Err(format!("frame {} has {} vertices; the template has {}", fr.timestep, fr.vertices.len(), tables.vertices));
+        }
+        let log_scale = cfg.init.log_scale.unwrap_or_else(|| (0.5 * tables.spacing).min(cfg.reg_scale_threshold).ln());
+        let model = ModelParams::new(ctx, cfg, log_scale).map_err(gpu)?;
+        let pipeline = Pipeline::new(ctx, cfg, &tables, data.size).map_err(gpu)?;
+        Ok(Self { cfg: cfg.clone(), tables, data, model, pipeline, step: 0, timing: HostTiming::default(), growths: 0, rng: SplitMix64::new(cfg.seed) })
+    }
+
+    /// One iteration on a random training view; returns its loss when `want_stats`.
+    pub fn step(&mut self, ctx: &Context, want_stats: bool) -> Result<Option<StepStats>, String> {
+        let gpu = |e: engine::Error| e.to_string();
+        let t0 = Instant::now();
+        let view = (self.rng.next_u64() % self.data.train_views.len() as u64) as usize;
+        self.step += 1;
+        let mut rec = ctx.recorder().map_err(gpu)?;
+        self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.step);
+        let submission = ctx.submit(rec).map_err(gpu)?;
+        let t1 = Instant::now();
+        submission.wait().map_err(gpu)?;
+        let t2 = Instant::now();
+        if self.pipeline.grow_if_needed(ctx)? {
+            self.growths += 1;
+        }
+        let stats = want_stats.then(|| self.read_stats());
+        let t3 = Instant::now();
+        self.timing.iterations += 1;
+        self.timing.record_s += (t1 - t0).as_secs_f64();
+        self.timing.wait_s += (t2 - t1).as_secs_f64();
+        self.timing.after_s += (t3 - t2).as_secs_f64();
+        Ok(stats)
+    }
+
+    fn read_stats(&self) -> StepStats {
+        let s = self.pipeline.readbacks.stats.read();
+        StepStats { photometric: LossValues::from_slice(&s[..LOSS_VALUES]), regularizer: RegularizerValues::from_partials(&s[LOSS_VALUES..]) }
+    }
+
+    /// Renders frame `f` from camera `c` with the current parameters: planar `[3][H][W]`.
+    pub fn render(&mut self, ctx: &Context, f: usize, c: usize) -> Result<Vec<f32>, String> {
+        let gpu = |e: engine::Error| e.to_string();
+        for _ in 0..2 {
+            let mut rec = ctx.recorder().map_err(gpu)?;
+            self.pipeline.record_forward(&mut rec, &self.model, &self.tables, &self.data, f, c);
+            let image = rec.download(&self.pipeline.frame.outputs.image).map_err(gpu)?;
+            ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+            // An overflowed render lacks its farthest intersections: grow and render again.
+            if !self.pipeline.grow_if_needed(ctx)? {
+                return Ok(image.read()[..self.pipeline.image_shape().len()].to_vec());
+            }
+            self.growths += 1;
+        }
+        Err("the tile intersections overflowed twice".into())
+    }
+
+    /// Photometric loss values of frame `f` from camera `c` against the dataset's image.
+    pub fn evaluate_view(&mut self, ctx: &Context, ds: &Dataset, f: usize, c: usize) -> Result<LossValues<f32>, String> {
+        let gpu = |e: engine::Error| e.to_string();
+        let target = ResidentData::target_image(ds, f, c, self.cfg.downscale)?;
+        let target = Buffer::from_slice(ctx, &target, MemoryKind::DeviceLocal, "eval target").map_err(gpu)?;
+        self.render(ctx, f, c)?;
+        let mut rec = ctx.recorder().map_err(gpu)?;
+        self.pipeline.record_eval_loss(&mut rec, &self.cfg, &target);
+        ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+        Ok(LossValues::from_slice(&self.pipeline.readbacks.stats.read()[..LOSS_VALUES]))
+    }
+}

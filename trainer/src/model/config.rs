@@ -57,6 +57,9 @@ pub struct InitConfig {
     /// Log-scale bias; `None`: `ln(min(0.6, spacing/2))` with `spacing` the sample-grid spacing
     /// in the face frames' units (edge lengths), measured on the template.
     pub log_scale: Option<f32>,
+    /// Bias of the quaternion's `w` (1: identity rotation, so `‖q‖ ≈ 1` and the normalization
+    /// is well conditioned; with 0 the first quaternions are small noise vectors).
+    pub quaternion_w: f32,
     /// Opacity logit bias (0: opacity ½).
     pub opacity_logit: f32,
     /// RGB bias.
@@ -65,7 +68,7 @@ pub struct InitConfig {
 
 impl Default for InitConfig {
     fn default() -> Self {
-        Self { seed: 0, output_gain: 0.1, log_scale: None, opacity_logit: 0.0, color: 0.5 }
+        Self { seed: 0, output_gain: 0.1, log_scale: None, quaternion_w: 1.0, opacity_logit: 0.0, color: 0.5 }
     }
 }
 

@@ -2,10 +2,10 @@
 //! with the view embedding; its flat parameter and gradient buffers), and Adam's two moment
 //! buffers of the same length. Initialization: the stack's seeded weight-norm init, then the
 //! two output layers (`geometry.up*` last, `appearance.top*` last) get their gains scaled by
-//! `init.output_gain` and constant biases — log-scale, opacity logit, RGB — so training starts
-//! from small, half-opaque, grey Gaussians on the surface (μˡ ≈ 0).
+//! `init.output_gain` and constant biases — quaternion `w`, log-scale, opacity logit, RGB — so
+//! training starts from small, unrotated, half-opaque, grey Gaussians on the surface (μˡ ≈ 0).
 
-use engine::kernels::model::{GEOMETRY_LOG_SCALE, GEOMETRY_OPACITY};
+use engine::kernels::model::{GEOMETRY_LOG_SCALE, GEOMETRY_OPACITY, GEOMETRY_QUATERNION};
 use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::optim::adam::AdamGroup;
 use engine::{Buffer, Context, MemoryKind};
@@ -38,7 +38,7 @@ pub fn initial_params(spec: &StackSpec, cfg: &TrainConfig, log_scale: f32) -> Ve
     let (offsets, _, _) = spec.param_layout();
     let r2 = cfg.model.r * cfg.model.r;
     for (tensor, biases) in [
-        ("geometry", vec![(GEOMETRY_LOG_SCALE..GEOMETRY_LOG_SCALE + 3, log_scale), (GEOMETRY_OPACITY..GEOMETRY_OPACITY + 1, cfg.init.opacity_logit)]),
+        ("geometry", vec![(GEOMETRY_QUATERNION..GEOMETRY_QUATERNION + 1, cfg.init.quaternion_w), (GEOMETRY_LOG_SCALE..GEOMETRY_LOG_SCALE + 3, log_scale), (GEOMETRY_OPACITY..GEOMETRY_OPACITY + 1, cfg.init.opacity_logit)]),
         ("appearance", vec![(0..3, cfg.init.color)]),
     ] {
         let l = layer_writing(spec, tensor);

@@ -1,6 +1,7 @@
 //! The kernels and work buffers of one iteration, allocated once per run ([`Pipeline::new`]),
-//! and the recording of the forward render ([`Pipeline::record_forward`]) and of the whole
-//! training step ([`Pipeline::record_step`]) into a caller's recorder:
+//! and the recording of the forward render ([`Pipeline::record_forward`]), of loss and
+//! gradient ([`Pipeline::record_loss_and_gradient`]) and of the whole training step
+//! ([`Pipeline::record_step`], the same plus Adam) into a caller's recorder:
 //!
 //! 1. inputs: copy frame `f`'s code into the stack's `code` tensor and camera `c`'s Plücker map
 //!    into `view`;
@@ -27,13 +28,13 @@ use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss
 use engine::kernels::loss::{ImageShape, LOSS_VALUES};
 use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
 use engine::kernels::model::regularizer::Regularizer;
-use engine::kernels::model::{GEOMETRY_CHANNELS, GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
+use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
 use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
 use engine::kernels::texel::face_jacobian::FaceJacobians;
 use engine::kernels::texel::grid_sample::{GridSample, MapShape};
-use engine::kernels::texel::lift::{Lift, LIFTED_CHANNELS};
+use engine::kernels::texel::lift::Lift;
 use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
@@ -200,6 +201,18 @@ impl Pipeline {
     /// Adam step `step` (≥ 1).
     #[allow(clippy::too_many_arguments)]
     pub fn record_step(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, step: u32) {
+        self.record_loss_and_gradient(rec, cfg, model, tables, data, view);
+        rec.scope("adam", |rec| {
+            let stack = &model.stack;
+            let state = AdamBuffers { params: &stack.params, grads: &stack.grads, m: &model.m, v: &model.v };
+            self.k.adam.record_step(rec, &state, &model.groups, step);
+        });
+    }
+
+    /// Records steps 1–7 on training view `view`: the loss values (photometric and
+    /// regularizer partials, copied to the stats readback) and every parameter gradient in
+    /// the stack's gradient buffer; the parameters are not changed.
+    pub fn record_loss_and_gradient(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize) {
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         self.record_forward(rec, model, tables, data, f, c);
@@ -220,18 +233,14 @@ impl Pipeline {
             self.k.sample.record_backward(rec, &self.payload, shape, &tables.points, &self.d_samples, &self.d_payload, &self.d_points, g);
         });
         rec.scope("backward.texel", |rec| {
-            debug_assert_eq!(LIFTED_CHANNELS, 9);
+            // The lift adjoint writes geometry channels 0..10 (LOCAL_CHANNELS) from payload
+            // channels 0..9; the opacity logit and the colours are plain copies.
             self.k.lift.record_backward(rec, geometry, &self.frames, &self.d_payload, d_geometry, n);
             rec.copy_buffer(self.d_payload.range(PAYLOAD_OPACITY * n, n), d_geometry.range(GEOMETRY_OPACITY * n, n));
             rec.copy_buffer(self.d_payload.range(PAYLOAD_RGB * n, 3 * n), stack.tensor_grad("appearance").range(0, 3 * n));
-            debug_assert!(d_geometry.len() >= GEOMETRY_CHANNELS * n);
             self.k.regularizer.record(rec, geometry, d_geometry, &self.reg_partials, n, cfg.regularizer_weights());
         });
         rec.scope("backward.decoders", |rec| stack.record_backward(rec));
-        rec.scope("adam", |rec| {
-            let state = AdamBuffers { params: &stack.params, grads: &stack.grads, m: &model.m, v: &model.v };
-            self.k.adam.record_step(rec, &state, &model.groups, step);
-        });
         rec.copy_buffer(self.loss_values.whole(), self.readbacks.stats.range(0, LOSS_VALUES));
         rec.copy_buffer(self.reg_partials.whole(), self.readbacks.stats.range(LOSS_VALUES, self.reg_partials.len()));
     }

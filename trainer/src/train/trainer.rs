@@ -138,6 +138,22 @@ impl Trainer {
         Ok(stats)
     }
 
+    /// Loss and gradient on training view `view` at the current parameters, without a step
+    /// (the gradient is left in the stack's gradient buffer).
+    pub fn loss_and_gradient(&mut self, ctx: &Context, view: usize) -> Result<StepStats, String> {
+        let gpu = |e: engine::Error| e.to_string();
+        for _ in 0..2 {
+            let mut rec = ctx.recorder().map_err(gpu)?;
+            self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view);
+            ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+            if !self.pipeline.grow_if_needed(ctx)? {
+                return Ok(self.read_stats());
+            }
+            self.growths += 1;
+        }
+        Err("the tile intersections overflowed twice".into())
+    }
+
     fn read_stats(&self) -> StepStats {
         let s = self.pipeline.readbacks.stats.read();
         StepStats { photometric: LossValues::from_slice(&s[..LOSS_VALUES]), regularizer: RegularizerValues::from_partials(&s[LOSS_VALUES..]) }

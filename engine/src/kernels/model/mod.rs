@@ -21,5 +21,7 @@ pub const PAYLOAD_OPACITY: usize = 12;
 pub const GEOMETRY_CHANNELS: usize = 11;
 /// Geometry channel of the opacity logit.
 pub const GEOMETRY_OPACITY: usize = 10;
+/// First geometry channel of the quaternion `(w, x, y, z)`.
+pub const GEOMETRY_QUATERNION: usize = 3;
 /// First geometry channel of the log-scale.
 pub const GEOMETRY_LOG_SCALE: usize = 7;

@@ -72,8 +72,9 @@ fn train(a: TrainArgs) -> Result<(), String> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let opts = texavatars::train::run::RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views };
     let s = texavatars::train::run::train(&ctx, &opts)?;
+    let expression = s.novel_expression_psnr.map_or(String::new(), |p| format!("; novel_expression PSNR {p:.2} dB"));
     eprintln!(
-        "{} iterations in {:.1} s ({:.1} ms/it, {:.0} % waiting on the GPU); loss {:.4} -> {:.4}; {} PSNR {:.2} dB over {} views (best constant colour {:.2} dB); wrote {}",
+        "{} iterations in {:.1} s ({:.1} ms/it, {:.0} % waiting on the GPU); loss {:.4} -> {:.4}; {} PSNR {:.2} dB over {} views (best constant colour {:.2} dB){expression}; wrote {}",
         s.iterations, s.train_seconds, s.ms_per_iteration, 100.0 * s.host_wait_share, s.loss_start, s.loss_end, s.eval_split, s.eval_psnr, s.eval_views, s.constant_psnr, a.out.display()
     );
     Ok(())

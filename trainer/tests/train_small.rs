@@ -87,5 +87,8 @@ fn train_writes_the_run_directory() {
     for stage in ["decoders", "texel", "sample", "splat.rasterize", "loss", "backward.splat", "backward.decoders", "adam"] {
         assert!(profile.contains(stage), "profile lacks {stage}:\n{profile}");
     }
+    assert!(s.novel_expression_psnr.is_some_and(f64::is_finite));
+    let trace: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("trace.json")).unwrap()).unwrap();
+    assert!(trace.to_string().contains("backward.splat"), "the trace lacks the iteration's scopes");
     assert!(out.join("summary.json").is_file());
 }

@@ -104,8 +104,9 @@ pub struct TrainConfig {
     pub lr_code: f32,
     /// Adam learning rate of the decoders (6e-4).
     pub lr_decoders: f32,
-    /// Initial tile-intersection capacity per Gaussian (grown between iterations on overflow).
-    pub intersections_per_gaussian: usize,
+    /// Initial tile-intersection capacity per kept Gaussian (at least 1 in all; grown between
+    /// iterations on overflow).
+    pub intersections_per_gaussian: f32,
     /// Output-layer initialization.
     pub init: InitConfig,
 }
@@ -145,7 +146,7 @@ impl TrainConfig {
             reg_scale_threshold: 0.6,
             lr_code: p.lr_code,
             lr_decoders: p.lr_decoders,
-            intersections_per_gaussian: 8,
+            intersections_per_gaussian: 8.0,
             init: InitConfig::default(),
         }
     }
@@ -230,8 +231,8 @@ impl TrainConfig {
         if m.feature_channels == 0 || widths.clone().any(|&w| w == 0) {
             return Err("every channel width must be positive".into());
         }
-        if self.g < 2 || self.downscale == 0 || self.intersections_per_gaussian == 0 {
-            return Err("g must be ≥ 2, downscale and intersections_per_gaussian ≥ 1".into());
+        if self.g < 2 || self.downscale == 0 || self.intersections_per_gaussian.is_nan() || self.intersections_per_gaussian <= 0.0 {
+            return Err("g must be ≥ 2, downscale ≥ 1 and intersections_per_gaussian > 0".into());
         }
         if !(0.0..=1.0).contains(&self.min_coverage) {
             return Err(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage));

@@ -122,7 +122,8 @@ impl Pipeline {
         let (n, g) = (tables.texels(), tables.gaussians());
         let image = ImageShape::rgb(size.1 as usize, size.0 as usize);
         let pixels = image.height * image.width;
-        let frame = SplatFrame::new(ctx, &k.splatter, g, g * cfg.intersections_per_gaussian, size.0, size.1)?;
+        let capacity = ((g as f64 * f64::from(cfg.intersections_per_gaussian)).ceil() as usize).max(1);
+        let frame = SplatFrame::new(ctx, &k.splatter, g, capacity, size.0, size.1)?;
         let d_alpha = device(ctx, pixels, "d_alpha (zero)")?;
         // Nothing writes it: the loss does not depend on alpha.
         ctx.upload(&d_alpha, 0, &vec![0.0; d_alpha.len()])?;

@@ -6,12 +6,14 @@
 //! - `loss_curve.png` — [`super::plot::loss_curve`] of the total loss;
 //! - `final_render.png` — the evaluation view rendered (left) beside its ground truth (right);
 //! - `profile.txt` — the GPU profile table (per-stage time, aggregated over iterations);
+//! - `trace.json` — the GPU timeline of the last iterations (Chrome/Perfetto trace format);
 //! - `summary.json` — [`RunSummary`].
 //!
 //! Evaluation: PSNR over the `novel_view` split (held-out camera; the train split when it is
 //! empty) and, as the bar to clear, the PSNR of the best constant-colour image on the same
-//! views (per-channel mean of all their pixels, which minimizes the MSE). Every file is written
-//! atomically.
+//! views (per-channel mean of all their pixels, which minimizes the MSE); and PSNR over the
+//! `novel_expression` split (held-out frames, all cameras) when it has views. Every file is
+//! written atomically.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -69,6 +71,8 @@ pub struct RunSummary {
     pub eval_psnr: f64,
     /// See `eval_psnr`.
     pub constant_psnr: f64,
+    /// Mean PSNR on (at most as many) `novel_expression` views, when the split has any.
+    pub novel_expression_psnr: Option<f64>,
     /// Wall seconds of the iterations, mean milliseconds per iteration, host-wait share.
     pub train_seconds: f64,
     /// See `train_seconds`.
@@ -91,9 +95,21 @@ fn mean(v: &[f64]) -> f64 {
 pub fn eval_views(ds: &Dataset, max: usize) -> (String, Vec<(usize, usize)>) {
     let novel = ds.views(&ds.splits.novel_view);
     let (name, views) = if novel.is_empty() { ("train", ds.views(&ds.splits.train)) } else { ("novel_view", novel) };
-    // Spread the evaluated views over the split rather than taking its first timesteps.
+    (name.to_string(), spread(views, max))
+}
+
+/// At most `max` of `views`, spread over the list rather than its first timesteps.
+fn spread(views: Vec<(usize, usize)>, max: usize) -> Vec<(usize, usize)> {
     let step = views.len().div_ceil(max.max(1)).max(1);
-    (name.to_string(), views.into_iter().step_by(step).take(max.max(1)).collect())
+    views.into_iter().step_by(step).take(max.max(1)).collect()
+}
+
+fn mean_psnr(trainer: &mut Trainer, ctx: &Context, ds: &Dataset, views: &[(usize, usize)]) -> Result<f64, String> {
+    let mut psnrs = Vec::with_capacity(views.len());
+    for &(f, c) in views {
+        psnrs.push(psnr(f64::from(trainer.evaluate_view(ctx, ds, f, c)?.mse)));
+    }
+    Ok(mean(&psnrs))
 }
 
 /// PSNR of the best constant colour over `targets` (planar `[3][P]` each): per-channel mean.
@@ -155,16 +171,16 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
     write(&opts.out.join("loss_curve.png"), &encode_png(curve.as_raw(), curve.width(), curve.height())?)?;
 
     let (eval_split, views) = eval_views(&ds, opts.max_eval_views);
-    let (mut psnrs, mut targets) = (Vec::new(), Vec::new());
-    for &(f, c) in &views {
-        psnrs.push(psnr(f64::from(trainer.evaluate_view(ctx, &ds, f, c)?.mse)));
-        targets.push(ResidentData::target_image(&ds, f, c, cfg.downscale)?);
-    }
+    let eval_psnr = mean_psnr(&mut trainer, ctx, &ds, &views)?;
+    let targets = views.iter().map(|&(f, c)| ResidentData::target_image(&ds, f, c, cfg.downscale)).collect::<Result<Vec<_>, _>>()?;
+    let expression_views = spread(ds.views(&ds.splits.novel_expression), opts.max_eval_views);
+    let novel_expression_psnr = if expression_views.is_empty() { None } else { Some(mean_psnr(&mut trainer, ctx, &ds, &expression_views)?) };
     let (f, c) = views[0];
     let render = trainer.render(ctx, f, c)?;
     let (w, h) = trainer.data.size;
     write(&opts.out.join("final_render.png"), &side_by_side(&render, &targets[0], w as usize, h as usize)?)?;
     write(&opts.out.join("profile.txt"), ctx.profiler().table().as_bytes())?;
+    write(&opts.out.join("trace.json"), ctx.profiler().chrome_trace_json().as_bytes())?;
 
     let totals: Vec<f64> = log.iter().map(|(_, s)| s.total()).collect();
     let tenth = (totals.len() / 10).max(1);
@@ -178,8 +194,9 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
         loss_end: mean(&totals[totals.len().saturating_sub(tenth)..]),
         eval_split,
         eval_views: views.len(),
-        eval_psnr: mean(&psnrs),
+        eval_psnr,
         constant_psnr: constant_colour_psnr(&targets),
+        novel_expression_psnr,
         train_seconds,
         ms_per_iteration: 1e3 * trainer.timing.per_iteration_s(),
         host_wait_share: trainer.timing.wait_share(),

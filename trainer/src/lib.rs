@@ -1,8 +1,10 @@
 //! `texavatars`: train and render TexAvatars head avatars on the engine.
 //!
-//! For now this crate holds the self-check (the README's main job until the trainer lands)
-//! and the dataset tooling: the format ([`dataset`]), the built-in synthetic head
-//! ([`synth`]), the CPU reference renderer ([`render_ref`]) and contact sheets.
+//! The model ([`model`]: configuration, texel tables, resident data, parameters) and the
+//! training loop ([`train`]: one fused command buffer per iteration, `texavatars train`); the
+//! self-check; and the dataset tooling: the format ([`dataset`]), the built-in synthetic head
+//! ([`synth`]), the CPU reference renderer ([`render_ref`]), contact sheets, FLAME and the
+//! NeRSemble importer, and the kernel runner.
 
 pub mod camera;
 pub mod contact_sheet;

@@ -74,8 +74,8 @@ fn train(a: TrainArgs) -> Result<(), String> {
     let s = texavatars::train::run::train(&ctx, &opts)?;
     let expression = s.novel_expression_psnr.map_or(String::new(), |p| format!("; novel_expression PSNR {p:.2} dB"));
     eprintln!(
-        "{} iterations in {:.1} s ({:.1} ms/it, {:.0} % waiting on the GPU); loss {:.4} -> {:.4}; {} PSNR {:.2} dB over {} views (best constant colour {:.2} dB){expression}; wrote {}",
-        s.iterations, s.train_seconds, s.ms_per_iteration, 100.0 * s.host_wait_share, s.loss_start, s.loss_end, s.eval_split, s.eval_psnr, s.eval_views, s.constant_psnr, a.out.display()
+        "{} iterations in {:.1} s ({:.1} ms/it, {:.0} % waiting on the GPU, {:.2} ms recording); loss {:.4} -> {:.4}; {} PSNR {:.2} dB over {} views (best constant colour {:.2} dB){expression}; wrote {}",
+        s.iterations, s.train_seconds, s.ms_per_iteration, 100.0 * s.host_wait_share, s.record_ms_per_iteration, s.loss_start, s.loss_end, s.eval_split, s.eval_psnr, s.eval_views, s.constant_psnr, a.out.display()
     );
     Ok(())
 }

@@ -79,6 +79,8 @@ pub struct RunSummary {
     pub ms_per_iteration: f64,
     /// See `train_seconds`.
     pub host_wait_share: f64,
+    /// Mean host milliseconds per iteration spent recording and submitting.
+    pub record_ms_per_iteration: f64,
     /// Times the tile-intersection capacity grew.
     pub bin_growths: u32,
 }
@@ -200,6 +202,7 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
         train_seconds,
         ms_per_iteration: 1e3 * trainer.timing.per_iteration_s(),
         host_wait_share: trainer.timing.wait_share(),
+        record_ms_per_iteration: 1e3 * trainer.timing.record_s / trainer.timing.iterations.max(1) as f64,
         bin_growths: trainer.growths,
     };
     write(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes())?;

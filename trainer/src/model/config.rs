@@ -107,6 +107,8 @@ pub struct TrainConfig {
     /// Initial tile-intersection capacity per kept Gaussian (at least 1 in all; grown between
     /// iterations on overflow).
     pub intersections_per_gaussian: f32,
+    /// Iterations recorded into one command buffer (one host wait each submission).
+    pub iterations_per_submit: u32,
     /// Output-layer initialization.
     pub init: InitConfig,
 }
@@ -147,6 +149,7 @@ impl TrainConfig {
             lr_code: p.lr_code,
             lr_decoders: p.lr_decoders,
             intersections_per_gaussian: 8.0,
+            iterations_per_submit: 1,
             init: InitConfig::default(),
         }
     }
@@ -231,8 +234,8 @@ impl TrainConfig {
         if m.feature_channels == 0 || widths.clone().any(|&w| w == 0) {
             return Err("every channel width must be positive".into());
         }
-        if self.g < 2 || self.downscale == 0 || self.intersections_per_gaussian.is_nan() || self.intersections_per_gaussian <= 0.0 {
-            return Err("g must be ≥ 2, downscale ≥ 1 and intersections_per_gaussian > 0".into());
+        if self.g < 2 || self.downscale == 0 || self.iterations_per_submit == 0 || self.intersections_per_gaussian.is_nan() || self.intersections_per_gaussian <= 0.0 {
+            return Err("g must be ≥ 2, downscale and iterations_per_submit ≥ 1, intersections_per_gaussian > 0".into());
         }
         if !(0.0..=1.0).contains(&self.min_coverage) {
             return Err(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage));

@@ -149,16 +149,21 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
     let log_every = opts.log_every.max(1);
     let mut log: Vec<(u32, super::StepStats)> = Vec::new();
     let t0 = Instant::now();
-    for i in 1..=cfg.iterations {
-        let want = i == 1 || i % log_every == 0 || i == cfg.iterations;
-        if let Some(s) = trainer.step(ctx, want)? {
+    let mut done = 0;
+    while done < cfg.iterations {
+        let k = cfg.iterations_per_submit.min(cfg.iterations - done);
+        let last = done + k;
+        // Log the first iteration, the last, and one per `log_every` (the last of its submission).
+        let want = done == 0 || last / log_every > done / log_every || last == cfg.iterations;
+        if let Some(s) = trainer.steps(ctx, k, want)? {
             if !s.total().is_finite() {
-                return Err(format!("iteration {i}: the loss is {} (photometric {:?}, regularizers {:?})", s.total(), s.photometric, s.regularizer));
+                return Err(format!("iteration {last}: the loss is {} (photometric {:?}, regularizers {:?})", s.total(), s.photometric, s.regularizer));
             }
             bar.set_message(format!("loss {:.4} PSNR {:.2} dB", s.total(), s.psnr()));
-            log.push((i, s));
+            log.push((last, s));
         }
-        bar.inc(1);
+        bar.inc(u64::from(k));
+        done = last;
     }
     bar.finish();
     let train_seconds = t0.elapsed().as_secs_f64();

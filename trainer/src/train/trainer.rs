@@ -2,9 +2,10 @@
 //! counter, with one host wait per iteration ([`Trainer::step`]).
 //!
 //! - View order: a seeded SplitMix64 picks a training view uniformly per iteration.
-//! - Per iteration the host records, submits, waits once, reads the one-word intersection
-//!   total (growing the bins before the next iteration if it overflowed) and, only when asked,
-//!   the loss values and regularizer partials ([`StepStats`]).
+//! - Per submission (one iteration, or `iterations_per_submit` of them in one command buffer)
+//!   the host records, submits, waits once, reads the one-word intersection total (growing the
+//!   bins before the next submission if it overflowed) and, only when asked, the loss values
+//!   and regularizer partials ([`StepStats`]).
 //! - Timing: host time spent recording and submitting vs waiting on the fence is accumulated
 //!   ([`HostTiming`]); GPU time per labelled scope goes to the context's profiler.
 
@@ -116,12 +117,23 @@ impl Trainer {
 
     /// One iteration on a random training view; returns its loss when `want_stats`.
     pub fn step(&mut self, ctx: &Context, want_stats: bool) -> Result<Option<StepStats>, String> {
+        self.steps(ctx, 1, want_stats)
+    }
+
+    /// `k ≥ 1` iterations recorded into one command buffer, submitted with one fence: one host
+    /// wait for all of them. Returns the loss of the last one when `want_stats`. The
+    /// intersection total read back is the last iteration's, so an overflow in an earlier one
+    /// goes unseen (that iteration lacks its farthest intersections, nothing else).
+    pub fn steps(&mut self, ctx: &Context, k: u32, want_stats: bool) -> Result<Option<StepStats>, String> {
+        assert!(k >= 1, "at least one iteration per submission");
         let gpu = |e: engine::Error| e.to_string();
         let t0 = Instant::now();
-        let view = (self.rng.next_u64() % self.data.train_views.len() as u64) as usize;
-        self.step += 1;
         let mut rec = ctx.recorder().map_err(gpu)?;
-        self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.step);
+        for _ in 0..k {
+            let view = (self.rng.next_u64() % self.data.train_views.len() as u64) as usize;
+            self.step += 1;
+            self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.step);
+        }
         let submission = ctx.submit(rec).map_err(gpu)?;
         let t1 = Instant::now();
         submission.wait().map_err(gpu)?;
@@ -131,7 +143,7 @@ impl Trainer {
         }
         let stats = want_stats.then(|| self.read_stats());
         let t3 = Instant::now();
-        self.timing.iterations += 1;
+        self.timing.iterations += u64::from(k);
         self.timing.record_s += (t1 - t0).as_secs_f64();
         self.timing.wait_s += (t2 - t1).as_secs_f64();
         self.timing.after_s += (t3 - t2).as_secs_f64();

@@ -110,3 +110,26 @@ fn regularizer_matches_the_cpu_reference_and_finite_differences() {
         }
     }
 }
+
+#[test]
+fn rgb8_unpack_matches_the_cpu_reference() {
+    use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu, UnpackRgb8};
+    let gpu = gpu();
+    let kernel = UnpackRgb8::new(&gpu).unwrap();
+    let mut rng = Rng::new(5);
+    // Odd pixel counts leave a partial last word; 0 records nothing.
+    for pixels in [0usize, 1, 3, 255, 257, 1001] {
+        let bytes: Vec<u8> = (0..3 * pixels).map(|_| rng.next_u32() as u8).collect();
+        let words = pack_rgb8(&bytes);
+        let packed = Buffer::<u32>::new(&gpu, words.len().max(1), MemoryKind::DeviceLocal, "packed").unwrap();
+        gpu.upload(&packed, 0, &words).unwrap();
+        let image = Buffer::<f32>::new(&gpu, (3 * pixels).max(1), MemoryKind::DeviceLocal, "image").unwrap();
+        let mut rec = gpu.recorder().unwrap();
+        kernel.record(&mut rec, &packed, &image, pixels);
+        let back = rec.download(&image).unwrap();
+        gpu.submit(rec).unwrap().wait().unwrap();
+        if pixels > 0 {
+            assert_eq!(back.read(), unpack_rgb8_cpu(&bytes), "{pixels} pixels");
+        }
+    }
+}

@@ -51,7 +51,7 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
     // The loss in float64 on the CPU from the GPU's render and geometry maps: the GPU's own
     // float32 reduction is too coarse (one ulp of the loss over 2h is 7e-6 at h = 1e-3).
     let (f, c) = t.data.train_views[view];
-    let target: Vec<f64> = gpu.download(&t.data.targets[view]).unwrap().iter().map(|&v| f64::from(v)).collect();
+    let target: Vec<f64> = texavatars::model::resident::ResidentData::target_image(&ds, f, c, cfg.downscale).unwrap().iter().map(|&v| f64::from(v)).collect();
     let shape = t.pipeline.image_shape();
     let (weights, reg) = (cfg.loss_weights(), cfg.regularizer_weights());
     let n = t.pipeline.n_texels;

@@ -7,14 +7,16 @@
 //! - `codes`: `[frames][243]`; each part zero-padded (ψ to 100, θ to 15, η to 128) or
 //!   truncated.
 //! - `plucker[c]`: `[6][S][S]` of camera `c` (dataset camera order), `S` the model's view size.
-//! - `targets[k]`: planar `[3][H][W]` of training view `train_views[k] = (frame, camera)` at
-//!   training resolution (all cameras share it).
+//! - `targets[k]`: training view `train_views[k] = (frame, camera)` at training resolution
+//!   (all cameras share it) as interleaved RGB8 packed into u32 words — a quarter of the float
+//!   size; the iteration unpacks the one it uses (`kernels::model::rgb8`).
 
+use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu};
 use engine::kernels::splat::ProjectCamera;
 use engine::{Buffer, Context, MemoryKind};
 
 use super::config::{TrainConfig, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
-use super::views::{planar_image, plucker_map, project_camera};
+use super::views::{downscale_rgb8, plucker_map, project_camera};
 use crate::dataset::Dataset;
 
 /// See the module docs.
@@ -32,8 +34,8 @@ pub struct ResidentData {
     pub codes: Buffer<f32>,
     /// `(frame, camera)` of each training view.
     pub train_views: Vec<(usize, usize)>,
-    /// Per training view `[3][H][W]`.
-    pub targets: Vec<Buffer<f32>>,
+    /// Per training view, RGB8 packed into words.
+    pub targets: Vec<Buffer<u32>>,
     /// `[3]`.
     pub background: Buffer<f32>,
 }
@@ -81,17 +83,22 @@ impl ResidentData {
         }
         let mut targets = Vec::with_capacity(train_views.len());
         for &(f, c) in &train_views {
-            let target = Self::target_image(ds, f, c, d)?;
-            targets.push(Buffer::from_slice(ctx, &target, MemoryKind::DeviceLocal, &format!("target t{} {}", ds.frames[f].timestep, ds.cameras[c].id)).map_err(gpu)?);
+            let packed = pack_rgb8(&Self::target_rgb8(ds, f, c, d)?);
+            targets.push(Buffer::from_slice(ctx, &packed, MemoryKind::DeviceLocal, &format!("target t{} {}", ds.frames[f].timestep, ds.cameras[c].id)).map_err(gpu)?);
         }
         let background = Buffer::from_slice(ctx, &ds.background, MemoryKind::DeviceLocal, "background").map_err(gpu)?;
         Ok(Self { size, cameras, plucker, vertices, codes, train_views, targets, background })
     }
 
-    /// The planar target of view `(frame, camera)` at downscale `d`.
-    pub fn target_image(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<f32>, String> {
+    /// The interleaved RGB8 target of view `(frame, camera)` at downscale `d`.
+    pub fn target_rgb8(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<u8>, String> {
         let (fr, cam) = (&ds.frames[frame], &ds.cameras[camera]);
         let img = fr.images.get(&cam.id).ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
-        Ok(planar_image(&img.rgb, img.width, img.height, d))
+        Ok(downscale_rgb8(&img.rgb, img.width, img.height, d))
+    }
+
+    /// The same target as planar floats `[3][H][W]` (what the iteration unpacks it to).
+    pub fn target_image(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<f32>, String> {
+        Ok(unpack_rgb8_cpu(&Self::target_rgb8(ds, frame, camera, d)?))
     }
 }

@@ -1,11 +1,11 @@
 //! Cameras and images at training resolution, and the Plücker view-embedding input
 //! (DESIGN §7), all on the CPU.
 //!
-//! - Downscale by an integer `d`: image `⌊W/d⌋ × ⌊H/d⌋`, each pixel the box mean of its `d × d`
-//!   source pixels; `fx, fy, cx, cy` divided by `d` (new pixel `j` covers source pixels
+//! - Downscale by an integer `d`: image `⌊W/d⌋ × ⌊H/d⌋`, each pixel the rounded box mean of its
+//!   `d × d` source pixels (kept as bytes: targets stay resident as RGB8); `fx, fy, cx, cy`
+//!   divided by `d` (new pixel `j` covers source pixels
 //!   `d·j .. d·j + d`, so its centre `j + ½` maps to `d·(j + ½)`: the pixel-centre convention
 //!   is kept exactly).
-//! - Images: RGB8 interleaved → planar float `[3][H][W]` in `[0, 1]`.
 //! - Plücker map `[6][S][S]`: for the ray through the image point at the centre of cell
 //!   `(i, j)` of an `S × S` grid over the image (`x = (j + ½)·W/S`, `y = (i + ½)·H/S`), the unit
 //!   world direction `d` (channels 0..3) and the moment `o × d` with `o` the camera centre
@@ -23,13 +23,16 @@ pub fn project_camera(c: &Camera, d: u32) -> ProjectCamera {
     ProjectCamera::new(c.world_to_camera, c.fx / s, c.fy / s, c.cx / s, c.cy / s, c.width / d, c.height / d)
 }
 
-/// Planar `[3][H/d][W/d]` floats from interleaved RGB8 `width × height`.
-pub fn planar_image(rgb: &[u8], width: u32, height: u32, d: u32) -> Vec<f32> {
+/// Interleaved RGB8 `⌊W/d⌋ × ⌊H/d⌋` from interleaved RGB8 `width × height`: each pixel the
+/// rounded box mean of its `d × d` source pixels (`d = 1` copies).
+pub fn downscale_rgb8(rgb: &[u8], width: u32, height: u32, d: u32) -> Vec<u8> {
     let (w, h, d) = (width as usize, height as usize, d as usize);
     assert_eq!(rgb.len(), 3 * w * h, "RGB8 image of {w}×{h}");
-    let (ow, oh) = (w / d, h / d);
-    let mut out = vec![0.0; 3 * ow * oh];
-    let norm = 1.0 / (255.0 * (d * d) as f32);
+    if d == 1 {
+        return rgb.to_vec();
+    }
+    let (ow, oh, area) = (w / d, h / d, (d * d) as u32);
+    let mut out = vec![0u8; 3 * ow * oh];
     for y in 0..oh {
         for x in 0..ow {
             for c in 0..3 {
@@ -39,7 +42,7 @@ pub fn planar_image(rgb: &[u8], width: u32, height: u32, d: u32) -> Vec<f32> {
                         sum += u32::from(rgb[3 * ((y * d + dy) * w + x * d + dx) + c]);
                     }
                 }
-                out[(c * oh + y) * ow + x] = sum as f32 * norm;
+                out[3 * (y * ow + x) + c] = ((sum + area / 2) / area) as u8;
             }
         }
     }
@@ -82,12 +85,15 @@ mod tests {
         let c = Camera::look_at("c", 8, 6, 10.0, 10.0, 4.0, 3.0, Vec3::new(0.0, 0.0, -2.0), Vec3::ZERO, Vec3::Y);
         let p = project_camera(&c, 2);
         assert_eq!((p.width, p.height, p.cx, p.fx), (4, 3, 2.0, 5.0));
-        let rgb: Vec<u8> = (0..8 * 6).flat_map(|i| [(i % 8) as u8 * 10, 0, 255]).collect();
-        let img = planar_image(&rgb, 8, 6, 2);
-        assert_eq!(img.len(), 3 * 12);
-        assert!((img[0] - 5.0 / 255.0).abs() < 1e-6 && (img[1] - 25.0 / 255.0).abs() < 1e-6);
-        assert!((img[24] - 1.0).abs() < 1e-6);
-        assert_eq!(rgb8_from_planar(&img, 4, 3)[..3], [5, 0, 255]);
+        let rgb: Vec<u8> = (0..8 * 6).flat_map(|i| [(i % 8) as u8 * 10 + 1, 0, 255]).collect();
+        let small = downscale_rgb8(&rgb, 8, 6, 2);
+        assert_eq!(small.len(), 3 * 12);
+        // Columns 0, 1 → (1 + 11)/2 = 6; columns 2, 3 → 26.
+        assert_eq!(small[..6], [6, 0, 255, 26, 0, 255]);
+        assert_eq!(downscale_rgb8(&rgb, 8, 6, 1), rgb);
+        let small_ref = &small;
+        let planar: Vec<f32> = (0..3).flat_map(|c| (0..12).map(move |p| f32::from(small_ref[3 * p + c]) / 255.0)).collect();
+        assert_eq!(rgb8_from_planar(&planar, 4, 3), small);
     }
 
     #[test]

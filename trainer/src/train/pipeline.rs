@@ -12,7 +12,7 @@
 //! 4. `sample`: grid sample of the payload at the kept points (`samples [13][N]`), then the
 //!    splatting inputs (means, colours, sigmoid opacities; covariances in place);
 //! 5. `splat.*`: project, bin (depth sort + tile sort), rasterize over the background;
-//! 6. `loss`: photometric loss and its gradient to the image (overwritten), `[loss, l1, ssim,
+//! 6. `loss`: unpack the view's RGB8 target, photometric loss and its gradient to the image (overwritten), `[loss, l1, ssim,
 //!    mse]` on the GPU; (a VGG term would add its gradient into the same image gradient here,
 //!    after `loss`, in `GradMode::Accumulate`);
 //! 7. `backward.*`: splatting adjoint (d_alpha = 0), splatting-input adjoint, grid-sample
@@ -28,6 +28,7 @@ use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss
 use engine::kernels::loss::{ImageShape, LOSS_VALUES};
 use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
 use engine::kernels::model::regularizer::Regularizer;
+use engine::kernels::model::rgb8::UnpackRgb8;
 use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
@@ -54,6 +55,7 @@ struct Kernels {
     splatter: Splatter,
     loss: PhotometricLoss,
     regularizer: Regularizer,
+    unpack: UnpackRgb8,
     adam: Adam,
 }
 
@@ -88,6 +90,7 @@ pub struct Pipeline {
     d_colors: Buffer<f32>,
     d_opacities: Buffer<f32>,
     d_points: Buffer<f32>,
+    target: Buffer<f32>,
     d_image: Buffer<f32>,
     d_alpha: Buffer<f32>,
     loss_scratch: Buffer<f32>,
@@ -116,6 +119,7 @@ impl Pipeline {
             gaussians: Gaussians::new(ctx)?,
             loss: PhotometricLoss::new(ctx)?,
             regularizer: Regularizer::new(ctx)?,
+            unpack: UnpackRgb8::new(ctx)?,
             adam: Adam::new(ctx, AdamConfig::default())?,
             splatter,
         };
@@ -145,6 +149,7 @@ impl Pipeline {
             d_colors: device(ctx, 3 * g, "d_colors")?,
             d_opacities: device(ctx, g, "d_opacities")?,
             d_points: device(ctx, 2 * g, "d_points")?,
+            target: device(ctx, image.len(), "target")?,
             d_image: device(ctx, image.len(), "d_image")?,
             d_alpha,
             loss_scratch: device(ctx, k.loss.scratch_requirements(image), "loss scratch")?,
@@ -217,8 +222,9 @@ impl Pipeline {
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         self.record_forward(rec, model, tables, data, f, c);
-        let images = LossImages { image: &self.frame.outputs.image, target: &data.targets[view], shape: self.image };
+        let images = LossImages { image: &self.frame.outputs.image, target: &self.target, shape: self.image };
         rec.scope("loss", |rec| {
+            self.k.unpack.record(rec, &data.targets[view], &self.target, self.image.height * self.image.width);
             self.k.loss.record_loss_and_grad(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values, GradOutput::overwrite(&self.d_image));
         });
         let scene = self.scene(data);

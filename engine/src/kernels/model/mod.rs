@@ -5,9 +5,11 @@
 //!   opacity = sigmoid(logit); covariances used in place), and back.
 //! - [`regularizer`]: the two texel regularizers of DESIGN §6 on the geometry decoder's
 //!   output, value and gradient in one pass.
+//! - [`rgb8`]: interleaved RGB8 targets (resident as bytes) → planar float images.
 
 pub mod gaussians;
 pub mod regularizer;
+pub mod rgb8;
 
 /// Channels of the sampling payload: covariance 6, mean 3, rgb 3, opacity logit 1.
 pub const PAYLOAD_CHANNELS: usize = 13;

@@ -1,0 +1,60 @@
+//! Interleaved RGB8 → planar float `[3][P]` in `[0, 1]` (`glsl/model/unpack_rgb8.comp`), so
+//! training targets can stay resident as bytes (a quarter of the float size) and be unpacked
+//! once per iteration.
+//!
+//! - Input: `packed`, the image's `3P` bytes (row-major, `r g b` per pixel) packed
+//!   little-endian into `⌈3P/4⌉` u32 words ([`pack_rgb8`]).
+//! - Output: `image [3][P]`, `image[c·P + i] = byte(3i + c)/255`.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+push_constants! {
+    /// Push constants of `glsl/model/unpack_rgb8.comp`.
+    pub struct UnpackParams { pub pixels: u32 }
+}
+
+/// The kernel.
+pub static MODEL_UNPACK_RGB8: KernelDecl = KernelDecl {
+    name: "model_unpack_rgb8",
+    spirv: include_spirv!("model_unpack_rgb8"),
+    bindings: &[BindingDecl { name: "Packed", access: Access::Read }, BindingDecl { name: "Image", access: Access::Write }],
+};
+
+/// Packs bytes little-endian into words (the last word zero-padded).
+pub fn pack_rgb8(bytes: &[u8]) -> Vec<u32> {
+    bytes.chunks(4).map(|c| c.iter().enumerate().fold(0u32, |w, (k, &b)| w | (u32::from(b) << (8 * k)))).collect()
+}
+
+/// CPU reference: planar `[3][P]` from `3P` interleaved bytes.
+pub fn unpack_rgb8_cpu(bytes: &[u8]) -> Vec<f32> {
+    assert!(bytes.len() % 3 == 0, "RGB8 is 3 bytes per pixel");
+    let p = bytes.len() / 3;
+    (0..3).flat_map(|c| (0..p).map(move |i| f32::from(bytes[3 * i + c]) * (1.0 / 255.0))).collect()
+}
+
+/// The unpack kernel.
+#[derive(Debug, Clone)]
+pub struct UnpackRgb8 {
+    kernel: Kernel<UnpackParams>,
+}
+
+impl UnpackRgb8 {
+    /// Creates the pipeline.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self { kernel: Kernel::new(ctx, &MODEL_UNPACK_RGB8)? })
+    }
+
+    /// Records the unpack of `pixels` pixels.
+    pub fn record(&self, rec: &mut Recorder, packed: &Buffer<u32>, image: &Buffer<f32>, pixels: usize) {
+        assert!(packed.len() >= (3 * pixels).div_ceil(4), "packed \"{}\" holds {} words; {pixels} pixels need {}", packed.name(), packed.len(), (3 * pixels).div_ceil(4));
+        assert!(image.len() >= 3 * pixels, "image \"{}\" holds {} floats; {pixels} pixels need {}", image.name(), image.len(), 3 * pixels);
+        if pixels == 0 {
+            return;
+        }
+        rec.dispatch(&self.kernel, &[bind("Packed", packed), bind("Image", image)], &UnpackParams { pixels: as_u32(pixels, "pixels") }, groups_for(pixels, ELEMENTWISE_WORKGROUP as usize));
+    }
+}

@@ -33,6 +33,27 @@ enum Command {
     /// Train an avatar on a dataset; writes the loss curve, a render vs ground truth, the GPU
     /// profile and a summary into the run directory.
     Train(TrainArgs),
+    /// Print the resolved training configuration as JSON (a preset, optionally with a file laid
+    /// over it): a starting point for `train --config`.
+    Config(ConfigArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ConfigArgs {
+    /// `paper` or `small`.
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// A JSON file laid over the preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+fn resolve_config(preset: &str, file: Option<&std::path::Path>) -> Result<texavatars::model::TrainConfig, String> {
+    let base = texavatars::model::TrainConfig::preset(preset).ok_or_else(|| format!("unknown preset {preset:?} (paper, small)"))?;
+    match file {
+        Some(path) => texavatars::model::TrainConfig::load_over(&base, path),
+        None => Ok(base),
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -61,11 +82,7 @@ struct TrainArgs {
 }
 
 fn train(a: TrainArgs) -> Result<(), String> {
-    let base = texavatars::model::TrainConfig::preset(&a.preset).ok_or_else(|| format!("unknown preset {:?} (paper, small)", a.preset))?;
-    let mut config = match &a.config {
-        Some(path) => texavatars::model::TrainConfig::load_over(&base, path)?,
-        None => base,
-    };
+    let mut config = resolve_config(&a.preset, a.config.as_deref())?;
     if let Some(n) = a.iterations {
         config.iterations = n;
     }
@@ -229,6 +246,7 @@ fn main() -> std::process::ExitCode {
         }).map_err(|e| e.to_string()),
         Command::Import(c) => import(c),
         Command::Train(a) => train(a),
+        Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

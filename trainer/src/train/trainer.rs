@@ -99,6 +99,12 @@ impl Trainer {
     /// Builds everything for `ds` under `cfg` (checked), uploads it and initializes the model.
     pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> Result<Self, String> {
         cfg.check()?;
+        if let Some(fr) = ds.frames.iter().find(|f| f.vertices.len() != ds.template.positions.len()) {
+            return Err(format!("frame {} has {} vertices; the template has {}", fr.timestep, fr.vertices.len(), ds.template.positions.len()));
+        }
+        if ds.views(&ds.splits.train).is_empty() {
+            return Err("the train split has no views".into());
+        }
         let gpu = |e: engine::Error| e.to_string();
         let m = &cfg.model;
         let tables = TemplateTables::new(ctx, &ds.template, m.r, cfg.g, cfg.min_coverage).map_err(gpu)?;
@@ -106,9 +112,6 @@ impl Trainer {
             return Err(format!("no sample of the {}² grid has coverage ≥ {} in the template's UV layout", cfg.g, cfg.min_coverage));
         }
         let data = ResidentData::new(ctx, ds, cfg)?;
-        if let Some(fr) = ds.frames.iter().find(|f| f.vertices.len() != tables.vertices) {
-            return Err(format!("frame {} has {} vertices; the template has {}", fr.timestep, fr.vertices.len(), tables.vertices));
-        }
         let log_scale = cfg.init.log_scale.unwrap_or_else(|| (0.5 * tables.spacing).min(cfg.reg_scale_threshold).ln());
         let model = ModelParams::new(ctx, cfg, log_scale).map_err(gpu)?;
         let pipeline = Pipeline::new(ctx, cfg, &tables, data.size).map_err(gpu)?;

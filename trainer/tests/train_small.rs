@@ -88,6 +88,8 @@ fn train_writes_the_run_directory() {
         assert!(profile.contains(stage), "profile lacks {stage}:\n{profile}");
     }
     assert!(s.novel_expression_psnr.is_some_and(f64::is_finite));
+    let adam = s.stages.iter().find(|t| t.label == "adam").expect("the summary lists the Adam stage");
+    assert!(adam.count == 4 && adam.mean_ms > 0.0 && adam.min_ms <= adam.mean_ms, "{adam:?}");
     let trace: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("trace.json")).unwrap()).unwrap();
     assert!(trace.to_string().contains("backward.splat"), "the trace lacks the iteration's scopes");
     assert!(out.join("summary.json").is_file());

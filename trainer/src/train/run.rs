@@ -83,6 +83,22 @@ pub struct RunSummary {
     pub record_ms_per_iteration: f64,
     /// Times the tile-intersection capacity grew.
     pub bin_growths: u32,
+    /// GPU time per labelled scope over the whole run (training and evaluation), largest
+    /// total first.
+    pub stages: Vec<StageTime>,
+}
+
+/// One profiler label's GPU time.
+#[derive(Debug, Clone, Serialize)]
+pub struct StageTime {
+    /// Scope label (`decoders`, `splat.rasterize_backward`, a layer name, ...).
+    pub label: String,
+    /// Occurrences.
+    pub count: u64,
+    /// Mean and minimum milliseconds per occurrence.
+    pub mean_ms: f64,
+    /// See `mean_ms`.
+    pub min_ms: f64,
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
@@ -209,9 +225,16 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
         host_wait_share: trainer.timing.wait_share(),
         record_ms_per_iteration: 1e3 * trainer.timing.record_s / trainer.timing.iterations.max(1) as f64,
         bin_growths: trainer.growths,
+        stages: stage_times(ctx),
     };
     write(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes())?;
     Ok(summary)
+}
+
+fn stage_times(ctx: &Context) -> Vec<StageTime> {
+    let mut stats = ctx.profiler().stats();
+    stats.sort_by(|a, b| b.total_ns.total_cmp(&a.total_ns));
+    stats.into_iter().map(|s| StageTime { label: s.label.to_string(), count: s.count, mean_ms: s.mean_ns * 1e-6, min_ms: s.min_ns * 1e-6 }).collect()
 }
 
 /// A PNG of two planar `[3][h][w]` images side by side.

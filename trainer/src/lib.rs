@@ -1,8 +1,11 @@
 //! `texavatars`: train and render TexAvatars head avatars on the engine.
 //!
-//! For now this crate holds the self-check (the README's main job until the trainer lands)
-//! and the dataset tooling: the format ([`dataset`]), the built-in synthetic head
-//! ([`synth`]), the CPU reference renderer ([`render_ref`]) and contact sheets.
+//! The model ([`model`]: configuration, texel tables, resident data, parameters) and the
+//! training loop ([`train`]: one fused command buffer per iteration, `texavatars train`); the
+//! self-check; and the dataset tooling: the format ([`dataset`]), the built-in synthetic head
+//! ([`synth`]), the CPU reference renderer ([`render_ref`]), contact sheets, FLAME and the
+//! NeRSemble importer, the kernel runner, the checkpoint format ([`checkpoint`]) and the 3DGS
+//! PLY export ([`export`]).
 
 pub mod camera;
 pub mod checkpoint;
@@ -12,10 +15,12 @@ pub mod export;
 pub mod flame;
 mod fsio;
 pub mod kernel_runner;
+pub mod model;
 pub mod import;
 pub mod npz;
 pub mod render_ref;
 pub mod selfcheck;
+pub mod train;
 pub mod synth;
 
 pub use fsio::write_atomic;

@@ -1,0 +1,116 @@
+//! Training-iteration benchmark (issue 8): milliseconds per fused iteration of the `small`
+//! preset at 128², 256² and the paper's 550×802 images, and of the `paper` preset (R = G =
+//! 512) at 256², with the per-stage GPU breakdown from the profiler's timestamp scopes and the
+//! share of wall time the host spends waiting on the fence. Prints a table and writes
+//! `target/bench/train.json` (or `$BENCH_OUT_DIR/train.json`).
+//!
+//! `cargo bench -p texavatars --bench train`. `TRAIN_BENCH_ITERS` sets the timed iterations of
+//! the small preset (default 20; the paper preset always times 2, each taking tens of seconds
+//! on a CPU driver); `TRAIN_BENCH_PAPER=0` skips the paper preset, `TRAIN_BENCH_PAPER_FULL=1`
+//! adds it at 550×802. Without `--bench` (under `cargo test --all-targets`) it is a smoke run:
+//! the small preset at 64², 3 iterations, no report.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use engine::Context;
+use serde_json::{json, Value};
+use texavatars::model::TrainConfig;
+use texavatars::synth::{generate, SynthConfig};
+use texavatars::train::Trainer;
+
+struct Case {
+    name: &'static str,
+    preset: &'static str,
+    size: (u32, u32),
+    downscale: u32,
+    warmup: u32,
+    timed: u32,
+}
+
+fn env_u32(name: &str, default: u32) -> u32 {
+    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+fn dataset(size: (u32, u32), scratch: &Path) -> PathBuf {
+    let dir = scratch.join(format!("head-{}x{}", size.0, size.1));
+    if !dir.join("dataset.json").exists() {
+        let cfg = SynthConfig { width: size.0, height: size.1, train_frames: 8, free_frames: 2, ..SynthConfig::default() };
+        generate(&cfg, &dir).unwrap_or_else(|e| panic!("generating the {}x{} dataset: {e}", size.0, size.1));
+    }
+    dir
+}
+
+fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
+    let ds = texavatars::dataset::load(dataset(case.size, scratch)).unwrap_or_else(|e| panic!("{e}"));
+    let mut cfg = TrainConfig::preset(case.preset).expect("a known preset");
+    cfg.downscale = case.downscale;
+    cfg.iterations = case.warmup + case.timed;
+    let mut trainer = Trainer::new(ctx, &ds, &cfg).unwrap_or_else(|e| panic!("{}: {e}", case.name));
+    for _ in 0..case.warmup {
+        trainer.step(ctx, false).unwrap_or_else(|e| panic!("{e}"));
+    }
+    // Only the timed iterations in the profile and the host timing.
+    ctx.profiler().reset();
+    trainer.timing = Default::default();
+    let t0 = Instant::now();
+    for _ in 0..case.timed {
+        trainer.step(ctx, false).unwrap_or_else(|e| panic!("{e}"));
+    }
+    let wall_ms = 1e3 * t0.elapsed().as_secs_f64() / f64::from(case.timed);
+    let mut stages = ctx.profiler().stats();
+    stages.sort_by(|a, b| b.total_ns.total_cmp(&a.total_ns));
+    let (w, h) = trainer.data.size;
+    println!(
+        "{:<28} {w}x{h}  {:>9.1} ms/it  host waits {:>5.1}%  ({} Gaussians, {} parameters)",
+        case.name,
+        wall_ms,
+        100.0 * trainer.timing.wait_share(),
+        trainer.pipeline.n_gaussians,
+        trainer.model.len()
+    );
+    let per_it = |total_ns: f64| total_ns * 1e-6 / f64::from(case.timed);
+    // The profiler's own table keeps the scope nesting (a stage above its kernels).
+    for line in ctx.profiler().table().lines() {
+        println!("    {line}");
+    }
+    json!({
+        "case": case.name, "preset": case.preset, "image": [w, h], "timed_iterations": case.timed,
+        "gaussians": trainer.pipeline.n_gaussians, "parameters": trainer.model.len(),
+        "wall_ms_per_iteration": wall_ms,
+        "host_wait_share": trainer.timing.wait_share(),
+        "host_record_ms_per_iteration": 1e3 * trainer.timing.record_s / f64::from(case.timed),
+        "stages": stages.iter().map(|s| json!({ "label": &*s.label, "gpu_ms_per_iteration": per_it(s.total_ns), "count": s.count, "min_ms": s.min_ns * 1e-6 })).collect::<Vec<_>>(),
+    })
+}
+
+fn main() {
+    let full = std::env::args().any(|a| a == "--bench");
+    let ctx = Context::headless().unwrap_or_else(|e| panic!("{e}"));
+    println!("device: {}", ctx.caps().device_name);
+    let scratch = std::env::temp_dir().join(format!("texavatars-train-bench-{}", std::process::id()));
+    let iters = env_u32("TRAIN_BENCH_ITERS", 20).max(1);
+    let mut cases = Vec::new();
+    if full {
+        cases.push(Case { name: "small, 128² (256² /2)", preset: "small", size: (256, 256), downscale: 2, warmup: 3, timed: iters });
+        cases.push(Case { name: "small, 256²", preset: "small", size: (256, 256), downscale: 1, warmup: 3, timed: iters });
+        cases.push(Case { name: "small, 550×802", preset: "small", size: (550, 802), downscale: 1, warmup: 2, timed: iters.div_ceil(2) });
+        if env_u32("TRAIN_BENCH_PAPER", 1) != 0 {
+            cases.push(Case { name: "paper, 256²", preset: "paper", size: (256, 256), downscale: 1, warmup: 1, timed: 2 });
+        }
+        if env_u32("TRAIN_BENCH_PAPER_FULL", 0) != 0 {
+            cases.push(Case { name: "paper, 550×802", preset: "paper", size: (550, 802), downscale: 1, warmup: 1, timed: 2 });
+        }
+    } else {
+        cases.push(Case { name: "smoke: small, 64²", preset: "small", size: (64, 64), downscale: 1, warmup: 1, timed: 3 });
+    }
+    let results: Vec<Value> = cases.iter().map(|c| run_case(&ctx, c, &scratch)).collect();
+    let _ = std::fs::remove_dir_all(&scratch);
+    if full {
+        let dir = std::env::var_os("BENCH_OUT_DIR").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/bench"));
+        let report = json!({ "bench": "train", "device": ctx.caps().device_name, "cases": results });
+        let path = dir.join("train.json");
+        texavatars::write_atomic(&path, serde_json::to_string_pretty(&report).expect("JSON").as_bytes()).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        println!("report: {}", path.display());
+    }
+}

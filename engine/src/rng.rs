@@ -14,6 +14,17 @@ impl SplitMix64 {
         Self { state: seed }
     }
 
+    /// The internal state: `SplitMix64::from_state(s.state())` continues the stream exactly
+    /// where `s` is (training checkpoints save it).
+    pub fn state(&self) -> u64 {
+        self.state
+    }
+
+    /// A stream continuing from a saved [`Self::state`].
+    pub fn from_state(state: u64) -> Self {
+        Self { state }
+    }
+
     /// The next 64 bits.
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -49,5 +60,13 @@ mod tests {
         let mut rng = SplitMix64::new(1_234_567);
         assert_eq!(rng.next_u64(), 6_457_827_717_110_365_317);
         assert_eq!(rng.next_u64(), 3_203_168_211_198_807_973);
+    }
+
+    #[test]
+    fn a_saved_state_continues_the_stream() {
+        let mut a = SplitMix64::new(99);
+        a.next_u64();
+        let mut b = SplitMix64::from_state(a.state());
+        assert_eq!((a.next_u64(), a.next_u64()), (b.next_u64(), b.next_u64()));
     }
 }

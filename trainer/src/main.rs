@@ -33,9 +33,83 @@ enum Command {
     /// Train an avatar on a dataset; writes the loss curve, a render vs ground truth, the GPU
     /// profile and a summary into the run directory.
     Train(TrainArgs),
+    /// Write one frame of a trained run as a standard 3DGS PLY (opens in common splat
+    /// viewers), without rendering.
+    ///
+    /// Restores RUN/checkpoint.bin, runs the decoders, the lift to world space and the grid
+    /// sample for frame --frame (a timestep of the dataset), reads back the kept Gaussians
+    /// (means, covariances, colours, opacities after the sigmoid) and writes them to --out.
+    /// Colours are view-dependent: the appearance decoder is fed the view of --camera, or of
+    /// the first training camera when it is not given.
+    Export(ExportArgs),
+    /// Measure a trained run's image quality on one split of its dataset: PSNR and SSIM,
+    /// mean ± std over the split's views.
+    ///
+    /// Restores RUN/checkpoint.bin, renders every view of the split and compares it with its
+    /// ground truth on the GPU (the training loss kernel: PSNR from its MSE, SSIM is 3DGS
+    /// ssim(), 11×11 Gaussian window). Prints a table and writes RUN/eval_<split>.json with
+    /// every view's numbers. LPIPS is not implemented yet (null in the JSON).
+    Eval(EvalArgs),
     /// Print the resolved training configuration as JSON (a preset, optionally with a file laid
     /// over it): a starting point for `train --config`.
     Config(ConfigArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ExportArgs {
+    /// The run directory written by `train` (its checkpoint.bin is used).
+    #[arg(long)]
+    run: PathBuf,
+    /// The frame to export, by its timestep in the dataset.
+    #[arg(long)]
+    frame: u32,
+    /// The PLY file to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Camera id whose view direction colours the Gaussians (default: the first training
+    /// camera).
+    #[arg(long)]
+    camera: Option<String>,
+    /// The dataset (default: the directory the run was trained on).
+    #[arg(long)]
+    data: Option<PathBuf>,
+}
+
+fn export(a: &ExportArgs) -> Result<(), String> {
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = texavatars::export::frame::ExportOptions { run: a.run.clone(), data: a.data.clone(), frame: a.frame, camera: a.camera.clone(), out: a.out.clone() };
+    let s = texavatars::export::frame::export_frame(&ctx, &opts)?;
+    eprintln!(
+        "wrote {} Gaussians of frame {} (iteration {}, colours seen from camera {}) to {} ({:.0} ms decoding, {:.0} ms writing)",
+        s.gaussians, a.frame, s.iteration, s.camera, a.out.display(), 1e3 * s.compute_seconds, 1e3 * s.write_seconds
+    );
+    Ok(())
+}
+
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    /// The run directory written by `train` (its checkpoint.bin is used).
+    #[arg(long)]
+    run: PathBuf,
+    /// The dataset (default: the directory the run was trained on).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Which views: `novel_view` (held-out cameras), `novel_expression` (held-out frames,
+    /// all their cameras) or `train`.
+    #[arg(long, default_value = "novel_view")]
+    split: String,
+    /// Evaluate at most this many views, spread over the split (0: all).
+    #[arg(long, default_value_t = 0)]
+    max_views: usize,
+}
+
+fn eval(a: &EvalArgs) -> Result<(), String> {
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = texavatars::train::eval::EvalOptions { run: a.run.clone(), data: a.data.clone(), split: a.split.clone(), max_views: a.max_views };
+    let report = texavatars::train::eval::evaluate_run(&ctx, &opts)?;
+    print!("{}", report.table());
+    eprintln!("wrote {}", texavatars::train::eval::report_path(&a.run, &a.split).display());
+    Ok(())
 }
 
 #[derive(Debug, clap::Args)]
@@ -64,9 +138,10 @@ struct TrainArgs {
     /// The run directory to write (created).
     #[arg(long)]
     out: PathBuf,
-    /// The base configuration: `paper` (R = G = 512) or `small` (R = G = 64, for lavapipe).
-    #[arg(long, default_value = "paper")]
-    preset: String,
+    /// The base configuration: `paper` (R = G = 512, the default) or `small` (R = G = 64, for
+    /// lavapipe).
+    #[arg(long)]
+    preset: Option<String>,
     /// A JSON file laid over the preset (any subset of the fields of `config.json`).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -79,22 +154,63 @@ struct TrainArgs {
     /// Evaluate at most this many held-out views at the end.
     #[arg(long, default_value_t = 16)]
     eval_views: usize,
+    /// Write OUT/checkpoint.bin every this many iterations (the one before is kept as
+    /// checkpoint.bin.prev); one is always written at the end and on Ctrl-C. 0: only those.
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: u32,
+    /// Continue the run in OUT from its checkpoint (falling back to checkpoint.bin.prev when
+    /// the newest is damaged) up to --iterations (default: the run's own), appending to
+    /// loss.csv. The run's saved configuration is used; --preset and --config are refused.
+    #[arg(long)]
+    resume: bool,
 }
 
-fn train(a: TrainArgs) -> Result<(), String> {
-    let mut config = resolve_config(&a.preset, a.config.as_deref())?;
+/// Exit code of a run stopped by Ctrl-C (128 + SIGINT, what shells report for it), so scripts
+/// can tell a stopped run (checkpoint written, resumable) from a finished one.
+const EXIT_INTERRUPTED: u8 = 130;
+
+fn train(a: TrainArgs) -> Result<std::process::ExitCode, String> {
+    use texavatars::train::run::{RunEnd, RunOptions};
+    let (mut config, resume) = if a.resume {
+        if a.preset.is_some() || a.config.is_some() {
+            return Err("--resume uses the run's saved configuration; drop --preset and --config".into());
+        }
+        let (c, path) = texavatars::train::snapshot::read_run_checkpoint(&a.out)?;
+        let config = texavatars::train::snapshot::checkpoint_config(&c, &path)?;
+        eprintln!("resuming {} at iteration {}", path.display(), c.iteration);
+        (config, Some((c, path)))
+    } else {
+        (resolve_config(a.preset.as_deref().unwrap_or("paper"), a.config.as_deref())?, None)
+    };
     if let Some(n) = a.iterations {
         config.iterations = n;
     }
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::train::run::RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views };
-    let s = texavatars::train::run::train(&ctx, &opts)?;
+    // Ctrl-C sets the flag: the loop finishes its submission, checkpoints and returns. A
+    // second Ctrl-C exits at once (no checkpoint; the last periodic one stays valid).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(i32::from(EXIT_INTERRUPTED));
+        }
+        eprintln!("\nCtrl-C: finishing this iteration and writing a checkpoint (Ctrl-C again to quit without one)");
+    })
+    .map_err(|e| format!("installing the Ctrl-C handler: {e}"))?;
+    let opts = RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views, checkpoint_every: a.checkpoint_every, resume, stop: Some(stop) };
+    let s = match texavatars::train::run::train(&ctx, &opts)? {
+        RunEnd::Finished(s) => s,
+        RunEnd::Interrupted { iteration, checkpoint } => {
+            eprintln!("stopped after iteration {iteration}; wrote {} (continue with --resume)", checkpoint.display());
+            return Ok(std::process::ExitCode::from(EXIT_INTERRUPTED));
+        }
+    };
     let expression = s.novel_expression_psnr.map_or(String::new(), |p| format!("; novel_expression PSNR {p:.2} dB"));
     eprintln!(
         "{} iterations in {:.1} s ({:.1} ms/it, {:.0} % waiting on the GPU, {:.2} ms recording); loss {:.4} -> {:.4}; {} PSNR {:.2} dB over {} views (best constant colour {:.2} dB){expression}; wrote {}",
         s.iterations, s.train_seconds, s.ms_per_iteration, 100.0 * s.host_wait_share, s.record_ms_per_iteration, s.loss_start, s.loss_end, s.eval_split, s.eval_psnr, s.eval_views, s.constant_psnr, a.out.display()
     );
-    Ok(())
+    Ok(std::process::ExitCode::SUCCESS)
 }
 
 #[derive(Debug, Subcommand)]
@@ -223,6 +339,7 @@ fn generate(a: &GenerateArgs) -> Result<(), String> {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    let mut exit = std::process::ExitCode::SUCCESS;
     let result = match cli.command {
         Command::Selfcheck(a) => texavatars::selfcheck::run_with(&texavatars::selfcheck::SelfcheckOptions {
             iterations: a.iterations.max(1),
@@ -245,11 +362,13 @@ fn main() -> std::process::ExitCode {
             );
         }).map_err(|e| e.to_string()),
         Command::Import(c) => import(c),
-        Command::Train(a) => train(a),
+        Command::Train(a) => train(a).map(|code| exit = code),
+        Command::Export(a) => export(&a),
+        Command::Eval(a) => eval(&a),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) => exit,
         Err(message) => {
             eprintln!("error: {message}");
             std::process::ExitCode::FAILURE

@@ -5,7 +5,9 @@
 
 pub mod pipeline;
 pub mod plot;
+pub mod eval;
 pub mod run;
+pub mod snapshot;
 pub mod trainer;
 
 pub use trainer::{StepStats, Trainer};

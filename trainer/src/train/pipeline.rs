@@ -31,6 +31,7 @@ use engine::kernels::model::regularizer::Regularizer;
 use engine::kernels::model::rgb8::UnpackRgb8;
 use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
+use engine::kernels::splat::bin::Bins;
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
 use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
 use engine::kernels::texel::face_jacobian::FaceJacobians;
@@ -177,6 +178,14 @@ impl Pipeline {
     /// Records steps 1–5 for frame `f` seen by camera `c`: the rendered image lands in
     /// `self.frame.outputs.image`.
     pub fn record_forward(&self, rec: &mut Recorder, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, f: usize, c: usize) {
+        self.record_gaussians(rec, model, tables, data, f, c);
+        self.k.splatter.record_forward(rec, &self.scene(data), &data.cameras[c], &self.frame);
+        rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.readbacks.intersections.whole());
+    }
+
+    /// Records steps 1–4 for frame `f` (camera `c` only feeds the appearance decoder's view
+    /// input): the kept Gaussians land in [`Self::gaussian_buffers`]; nothing is rendered.
+    pub fn record_gaussians(&self, rec: &mut Recorder, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, f: usize, c: usize) {
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         rec.scope("inputs", |rec| {
             rec.copy_buffer(data.codes.range(f * CODE_LEN, CODE_LEN), stack.tensor("code").whole());
@@ -199,8 +208,33 @@ impl Pipeline {
             let out = GaussianInputs { means: &self.means, colors: &self.colors, opacities: &self.opacities };
             self.k.gaussians.record(rec, &self.samples, &out, g);
         });
-        self.k.splatter.record_forward(rec, &self.scene(data), &data.cameras[c], &self.frame);
-        rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.readbacks.intersections.whole());
+    }
+
+    /// The splatting inputs [`Self::record_gaussians`] writes: means `[3][N]`, samples
+    /// `[13][N]` (covariances `(xx, xy, xz, yy, yz, zz)` in its first 6 channels), colours
+    /// `[3][N]`, sigmoid opacities `[N]`.
+    pub fn gaussian_buffers(&self) -> [&Buffer<f32>; 4] {
+        [&self.means, &self.samples, &self.colors, &self.opacities]
+    }
+
+    /// The tile-intersection capacity of the bins.
+    pub fn bin_capacity(&self) -> usize {
+        self.frame.bins.capacity()
+    }
+
+    /// Replaces the bins with ones of exactly `capacity` intersections (a resumed run restores
+    /// the capacity the checkpointed one had grown to, so both overflow, or not, alike).
+    pub fn set_bin_capacity(&mut self, ctx: &Context, capacity: usize) -> Result<(), String> {
+        if capacity == self.bin_capacity() {
+            return Ok(());
+        }
+        let limit = self.k.splatter.binning.max_capacity();
+        if capacity == 0 || capacity > limit {
+            return Err(format!("bin capacity {capacity} is outside 1..={limit} on this device"));
+        }
+        let (w, h) = (self.frame.outputs.width, self.frame.outputs.height);
+        self.frame.bins = Bins::new(ctx, &self.k.splatter.binning, self.frame.bins.max_gaussians(), capacity, w, h).map_err(|e| e.to_string())?;
+        Ok(())
     }
 
     /// Records one whole training step (module docs, steps 1–8) on training view `view` with

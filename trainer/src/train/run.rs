@@ -7,7 +7,16 @@
 //! - `final_render.png` — the evaluation view rendered (left) beside its ground truth (right);
 //! - `profile.txt` — the GPU profile table (per-stage time, aggregated over iterations);
 //! - `trace.json` — the GPU timeline of the last iterations (Chrome/Perfetto trace format);
-//! - `summary.json` — [`RunSummary`].
+//! - `summary.json` — [`RunSummary`];
+//! - `checkpoint.bin` (and `checkpoint.bin.prev`, the one before) — [`super::snapshot`], every
+//!   `checkpoint_every` iterations, at the end and when stopped.
+//!
+//! Resume ([`RunOptions::resume`]): the trainer is restored from the checkpoint and runs the
+//! remaining iterations up to the configuration's `iterations`; `loss.csv` keeps the rows up
+//! to the checkpoint's iteration (rows written after it, by a run that went on past its last
+//! checkpoint, are dropped: those iterations are run again) and appends the new ones.
+//! Stop ([`RunOptions::stop`], set by Ctrl-C): the current submission finishes, then the
+//! checkpoint and `loss.csv` are written and [`RunEnd::Interrupted`] is returned.
 //!
 //! Evaluation: PSNR over the `novel_view` split (held-out camera; the train split when it is
 //! empty) and, as the bar to clear, the PSNR of the best constant-colour image on the same
@@ -16,6 +25,8 @@
 //! written atomically.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use engine::Context;
@@ -23,7 +34,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use super::plot::loss_curve;
-use super::trainer::{psnr, Trainer};
+use super::snapshot::CHECKPOINT_FILE;
+use super::trainer::{psnr, StepStats, Trainer};
+use crate::checkpoint::{write_rotating, Checkpoint};
 use crate::dataset::{encode_png, Dataset};
 use crate::model::config::TrainConfig;
 use crate::model::resident::ResidentData;
@@ -44,6 +57,79 @@ pub struct RunOptions {
     pub progress: bool,
     /// Evaluate at most this many views of the evaluation split.
     pub max_eval_views: usize,
+    /// Write `checkpoint.bin` every this many iterations (0: only at the end and when
+    /// stopped).
+    pub checkpoint_every: u32,
+    /// Continue from this checkpoint (read from the path) instead of starting afresh.
+    pub resume: Option<(Checkpoint, PathBuf)>,
+    /// When set (Ctrl-C), stop after the current submission with a checkpoint.
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone)]
+pub enum RunEnd {
+    /// All iterations ran and the run directory is complete.
+    Finished(Box<RunSummary>),
+    /// Stopped by [`RunOptions::stop`] after `iteration` iterations, checkpoint written.
+    Interrupted {
+        /// Iterations completed (the checkpoint's).
+        iteration: u32,
+        /// The checkpoint written.
+        checkpoint: PathBuf,
+    },
+}
+
+impl RunEnd {
+    /// The summary of a finished run (panics on an interrupted one: for tests).
+    pub fn finished(self) -> RunSummary {
+        match self {
+            Self::Finished(s) => *s,
+            Self::Interrupted { iteration, .. } => panic!("the run was interrupted at iteration {iteration}"),
+        }
+    }
+}
+
+/// One `loss.csv` row: iteration, total loss, the whole line.
+type LogRow = (u32, f64, String);
+
+const CSV_HEADER: &str = "iteration,loss,photometric,l1,ssim,mse,reg_mu,reg_scale\n";
+
+fn csv_row(i: u32, s: &StepStats) -> LogRow {
+    let p = s.photometric;
+    (i, s.total(), format!("{i},{},{},{},{},{},{},{}\n", s.total(), p.loss, p.l1, p.ssim, p.mse, s.regularizer.mu, s.regularizer.scale))
+}
+
+/// The rows of an existing `loss.csv` up to iteration `upto`.
+fn read_log(path: &Path, upto: u32) -> Result<Vec<LogRow>, String> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(format!("{}: {e}", path.display())),
+    };
+    let mut rows = Vec::new();
+    for (n, line) in text.lines().enumerate().skip(1) {
+        let mut fields = line.split(',');
+        let parsed = (fields.next().and_then(|f| f.parse::<u32>().ok()), fields.next().and_then(|f| f.parse::<f64>().ok()));
+        let (Some(i), Some(total)) = parsed else { return Err(format!("{}: line {}: not `iteration,loss,...`", path.display(), n + 1)) };
+        if i <= upto {
+            rows.push((i, total, format!("{line}\n")));
+        }
+    }
+    Ok(rows)
+}
+
+fn write_log(path: &Path, log: &[LogRow]) -> Result<(), String> {
+    let csv: String = std::iter::once(CSV_HEADER).chain(log.iter().map(|(_, _, l)| l.as_str())).collect();
+    write(path, csv.as_bytes())
+}
+
+fn checkpoint(ctx: &Context, trainer: &Trainer, ds: &Dataset, out: &Path, log: &[LogRow]) -> Result<PathBuf, String> {
+    let path = out.join(CHECKPOINT_FILE);
+    write_rotating(&path, &trainer.snapshot(ctx, ds)?).map_err(|e| e.to_string())?;
+    // The log matches the checkpoint: a resume from it appends after these rows.
+    write_log(&out.join("loss.csv"), log)?;
+    Ok(path)
 }
 
 /// The outcome of a run.
@@ -154,18 +240,35 @@ pub fn constant_colour_psnr(targets: &[Vec<f32>]) -> f64 {
 }
 
 /// Runs training (see the module docs).
-pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
+pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     let ds = crate::dataset::load(&opts.data).map_err(|e| e.to_string())?;
-    std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
     let cfg = &opts.config;
-    write(&opts.out.join("config.json"), cfg.to_json().as_bytes())?;
+    // Build (and restore) before creating anything, so a refused run leaves no directory.
     let mut trainer = Trainer::new(ctx, &ds, cfg)?;
+    let mut log: Vec<LogRow> = Vec::new();
+    if let Some((c, path)) = &opts.resume {
+        trainer.restore(ctx, &ds, c, path)?;
+        let current = opts.out.join(CHECKPOINT_FILE);
+        if *path != current && current.exists() {
+            // Resuming from `.prev`: set the refused file aside, so the next rotation keeps
+            // the good previous checkpoint instead of turning the refused one into `.prev`.
+            let aside = opts.out.join(format!("{CHECKPOINT_FILE}.refused"));
+            std::fs::rename(&current, &aside).map_err(|e| format!("{}: {e}", current.display()))?;
+            eprintln!("moved the refused {} to {}", current.display(), aside.display());
+        }
+        if trainer.step > cfg.iterations {
+            return Err(format!("{}: the checkpoint is at iteration {}, past --iterations {}", path.display(), trainer.step, cfg.iterations));
+        }
+        log = read_log(&opts.out.join("loss.csv"), trainer.step)?;
+    }
+    std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
+    write(&opts.out.join("config.json"), cfg.to_json().as_bytes())?;
     let bar = if opts.progress { ProgressBar::new(u64::from(cfg.iterations)) } else { ProgressBar::hidden() };
     bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    bar.set_position(u64::from(trainer.step));
     let log_every = opts.log_every.max(1);
-    let mut log: Vec<(u32, super::StepStats)> = Vec::new();
     let t0 = Instant::now();
-    let mut done = 0;
+    let mut done = trainer.step;
     while done < cfg.iterations {
         let k = cfg.iterations_per_submit.min(cfg.iterations - done);
         let last = done + k;
@@ -176,21 +279,26 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
                 return Err(format!("iteration {last}: the loss is {} (photometric {:?}, regularizers {:?})", s.total(), s.photometric, s.regularizer));
             }
             bar.set_message(format!("loss {:.4} PSNR {:.2} dB", s.total(), s.psnr()));
-            log.push((last, s));
+            log.push(csv_row(last, &s));
         }
         bar.inc(u64::from(k));
         done = last;
+        if opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst)) {
+            bar.abandon();
+            let checkpoint = checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
+            return Ok(RunEnd::Interrupted { iteration: done, checkpoint });
+        }
+        // Checkpoint when a multiple of `checkpoint_every` was crossed (submissions may be
+        // several iterations long).
+        if opts.checkpoint_every > 0 && last / opts.checkpoint_every > (last - k) / opts.checkpoint_every && last < cfg.iterations {
+            checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
+        }
     }
     bar.finish();
     let train_seconds = t0.elapsed().as_secs_f64();
+    checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
 
-    let mut csv = String::from("iteration,loss,photometric,l1,ssim,mse,reg_mu,reg_scale\n");
-    for (i, s) in &log {
-        let p = s.photometric;
-        csv += &format!("{i},{},{},{},{},{},{},{}\n", s.total(), p.loss, p.l1, p.ssim, p.mse, s.regularizer.mu, s.regularizer.scale);
-    }
-    write(&opts.out.join("loss.csv"), csv.as_bytes())?;
-    let curve = loss_curve(&log.iter().map(|(i, s)| (*i, s.total())).collect::<Vec<_>>());
+    let curve = loss_curve(&log.iter().map(|(i, t, _)| (*i, *t)).collect::<Vec<_>>());
     write(&opts.out.join("loss_curve.png"), &encode_png(curve.as_raw(), curve.width(), curve.height())?)?;
 
     let (eval_split, views) = eval_views(&ds, opts.max_eval_views);
@@ -205,7 +313,7 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
     write(&opts.out.join("profile.txt"), ctx.profiler().table().as_bytes())?;
     write(&opts.out.join("trace.json"), ctx.profiler().chrome_trace_json().as_bytes())?;
 
-    let totals: Vec<f64> = log.iter().map(|(_, s)| s.total()).collect();
+    let totals: Vec<f64> = log.iter().map(|(_, t, _)| *t).collect();
     let tenth = (totals.len() / 10).max(1);
     let summary = RunSummary {
         iterations: cfg.iterations,
@@ -228,7 +336,7 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunSummary, String> {
         stages: stage_times(ctx),
     };
     write(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes())?;
-    Ok(summary)
+    Ok(RunEnd::Finished(Box::new(summary)))
 }
 
 fn stage_times(ctx: &Context) -> Vec<StageTime> {

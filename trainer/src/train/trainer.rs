@@ -92,7 +92,8 @@ pub struct Trainer {
     pub timing: HostTiming,
     /// Times the bins grew.
     pub growths: u32,
-    rng: SplitMix64,
+    /// The view-picking stream (saved by checkpoints, [`super::snapshot`]).
+    pub(super) rng: SplitMix64,
 }
 
 impl Trainer {

@@ -1,0 +1,94 @@
+//! Checkpoint and resume of a [`Trainer`] (under the validation layer): N iterations straight
+//! and N/2, checkpoint (through the file encoding), a fresh trainer restored from it, N/2 more
+//! end with the same parameters and Adam moments. The straight run is done twice to measure
+//! the GPU's own run-to-run spread (the rasterizer adjoint adds with float atomics where the
+//! device has them, whose order may vary): when two straight runs agree bit for bit the
+//! resumed one must too; otherwise it must be within that spread. Also: a checkpoint is
+//! refused against other data, naming the difference.
+
+mod common;
+
+use std::path::Path;
+
+use texavatars::checkpoint::Checkpoint;
+use texavatars::model::TrainConfig;
+use texavatars::train::Trainer;
+use texavatars_tests::gpu;
+
+const N: u32 = 8;
+
+fn state(ctx: &engine::Context, t: &Trainer) -> [Vec<f32>; 3] {
+    let len = t.model.len();
+    [&t.model.stack.params, &t.model.m, &t.model.v].map(|b| ctx.download(b).unwrap()[..len].to_vec())
+}
+
+fn max_abs_diff(a: &[Vec<f32>; 3], b: &[Vec<f32>; 3]) -> [f64; 3] {
+    [0, 1, 2].map(|k| a[k].iter().zip(&b[k]).map(|(x, y)| f64::from((x - y).abs())).fold(0.0, f64::max))
+}
+
+#[test]
+fn resumed_training_matches_straight_training() {
+    let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
+    let gpu = gpu();
+    let cfg = TrainConfig::small();
+    let straight = |gpu: &engine::Context| {
+        let mut t = Trainer::new(gpu, &ds, &cfg).unwrap();
+        for _ in 0..N {
+            t.step(gpu, false).unwrap();
+        }
+        (state(gpu, &t), t.growths)
+    };
+    let (a, growths) = straight(&gpu);
+    let (b, _) = straight(&gpu);
+
+    let mut first = Trainer::new(&gpu, &ds, &cfg).unwrap();
+    for _ in 0..N / 2 {
+        first.step(&gpu, false).unwrap();
+    }
+    let bytes = first.snapshot(&gpu, &ds).unwrap().encode();
+    drop(first);
+    let path = Path::new("mem/checkpoint.bin");
+    let c = Checkpoint::decode(&bytes, path).unwrap();
+    assert_eq!(c.iteration, u64::from(N / 2));
+    let mut resumed = Trainer::new(&gpu, &ds, &cfg).unwrap();
+    resumed.restore(&gpu, &ds, &c, path).unwrap();
+    assert_eq!(resumed.step, N / 2);
+    for _ in 0..N / 2 {
+        resumed.step(&gpu, false).unwrap();
+    }
+    let r = state(&gpu, &resumed);
+
+    let spread = max_abs_diff(&a, &b);
+    let resume = max_abs_diff(&a, &r);
+    let scale = a[0].iter().map(|x| f64::from(x.abs())).fold(0.0, f64::max);
+    eprintln!("{N} iterations ({growths} bin growths): max |straight − resumed| params/m/v = {resume:?}; straight vs straight {spread:?}; max |param| {scale:.3}");
+    assert!(a[0] != Trainer::new(&gpu, &ds, &cfg).map(|t| state(&gpu, &t)[0].clone()).unwrap(), "training changed nothing: the comparison would be vacuous");
+    if spread == [0.0; 3] {
+        assert_eq!(resume, [0.0; 3], "two straight runs agree bit for bit, the resumed one does not");
+    } else {
+        for k in 0..3 {
+            assert!(resume[k] <= 4.0 * spread[k] + 1e-6 * scale, "array {k}: resumed differs by {} (straight runs by {})", resume[k], spread[k]);
+        }
+    }
+}
+
+#[test]
+fn a_checkpoint_is_refused_against_other_data() {
+    let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
+    let gpu = gpu();
+    let cfg = TrainConfig::small();
+    let t = Trainer::new(&gpu, &ds, &cfg).unwrap();
+    let c = t.snapshot(&gpu, &ds).unwrap();
+    drop(t);
+    let path = Path::new("run/checkpoint.bin");
+    let mut other = ds.clone();
+    other.frames[1].expression[0] += 0.5;
+    let mut t = Trainer::new(&gpu, &other, &cfg).unwrap();
+    let e = t.restore(&gpu, &other, &c, path).unwrap_err();
+    assert!(e.starts_with("run/checkpoint.bin: ") && e.contains("other data") && e.contains("frame codes"), "{e}");
+    let mut fewer = ds.clone();
+    fewer.splits.train.cameras.pop();
+    let mut t = Trainer::new(&gpu, &fewer, &cfg).unwrap();
+    let e = t.restore(&gpu, &fewer, &c, path).unwrap_err();
+    assert!(e.contains("training views"), "{e}");
+}

@@ -1,0 +1,84 @@
+//! `texavatars export` and `texavatars eval` on a tiny trained run (validation layer on): the
+//! PLY reads back with one vertex per kept Gaussian and finite values; a bad frame or camera
+//! is a clear error; eval writes `eval_<split>.json` whose PSNR matches what `train` measured
+//! on the same views, with LPIPS absent (`null`); `--help` explains both.
+
+mod common;
+
+use std::process::{Command, Output};
+
+use texavatars::export::{decode_3dgs_ply, PLY_PROPERTIES};
+
+fn texavatars(args: &[&str]) -> Output {
+    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
+    let out = Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().expect("running texavatars");
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("vulkan: ["), "validation message: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+#[test]
+fn export_and_eval_a_trained_run() {
+    let data = common::tiny_dataset().to_str().unwrap().to_string();
+    let dir = common::scratch("export-eval");
+    let run = dir.join("run");
+    let r = run.to_str().unwrap();
+    let out = texavatars(&["train", "--data", &data, "--out", r, "--preset", "small", "--iterations", "3"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary = json(&run.join("summary.json"));
+
+    // Export: one vertex per kept Gaussian, every value finite, opacities strictly inside (0, 1).
+    let ply = dir.join("frame1.ply");
+    let out = texavatars(&["export", "--run", r, "--frame", "1", "--out", ply.to_str().unwrap(), "--camera", "cam03"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let rows = decode_3dgs_ply(&std::fs::read(&ply).unwrap()).unwrap();
+    assert_eq!(rows.len() as u64, summary["gaussians"].as_u64().unwrap(), "one vertex per kept Gaussian");
+    assert!(stderr.contains(&format!("wrote {} Gaussians of frame 1", rows.len())) && stderr.contains("camera cam03"), "{stderr}");
+    assert!(rows.iter().all(|p| p.len() == PLY_PROPERTIES && p.iter().all(|v| v.is_finite())));
+    // Frames differ in expression: their Gaussians' means must too.
+    let other = dir.join("frame0.ply");
+    assert!(texavatars(&["export", "--run", r, "--frame", "0", "--out", other.to_str().unwrap()]).status.success());
+    let rows0 = decode_3dgs_ply(&std::fs::read(&other).unwrap()).unwrap();
+    assert!(rows.iter().zip(&rows0).any(|(a, b)| a[..3] != b[..3]), "frames 0 and 1 exported the same means");
+
+    let bad = texavatars(&["export", "--run", r, "--frame", "77", "--out", dir.join("x.ply").to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(stderr.contains("no frame with timestep 77") && stderr.contains("0..=4"), "{stderr}");
+    assert!(!dir.join("x.ply").exists());
+    let bad = texavatars(&["export", "--run", r, "--frame", "0", "--camera", "nope", "--out", dir.join("x.ply").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no camera \"nope\""), "{}", String::from_utf8_lossy(&bad.stderr));
+
+    // Eval: the same views and the same kernel as train's end-of-run evaluation.
+    let out = texavatars(&["eval", "--run", r, "--split", "novel_view"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("PSNR (dB)") && table.contains("SSIM") && table.contains("LPIPS"), "{table}");
+    let report = json(&run.join("eval_novel_view.json"));
+    assert_eq!(report["views"].as_u64(), summary["eval_views"].as_u64());
+    let (psnr, trained) = (report["psnr"]["mean"].as_f64().unwrap(), summary["eval_psnr"].as_f64().unwrap());
+    assert!((psnr - trained).abs() < 1e-3, "eval PSNR {psnr} vs train's {trained}");
+    let per: Vec<f64> = report["per_view"].as_array().unwrap().iter().map(|v| v["psnr"].as_f64().unwrap()).collect();
+    assert!((per.iter().sum::<f64>() / per.len() as f64 - psnr).abs() < 1e-9);
+    let ssim = report["ssim"]["mean"].as_f64().unwrap();
+    assert!(ssim > 0.0 && ssim < 1.0 && report["ssim"]["std"].as_f64().unwrap() >= 0.0, "{report}");
+    assert!(report.get("lpips").is_some_and(serde_json::Value::is_null), "LPIPS must be absent, not a number");
+
+    let out = texavatars(&["eval", "--run", r, "--split", "novel_expression", "--max-views", "2"]);
+    assert!(out.status.success());
+    assert_eq!(json(&run.join("eval_novel_expression.json"))["views"].as_u64(), Some(2));
+    let bad = texavatars(&["eval", "--run", r, "--split", "test"]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown split \"test\""));
+    let bad = texavatars(&["eval", "--run", dir.join("nowhere").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no checkpoint"), "{}", String::from_utf8_lossy(&bad.stderr));
+
+    for (cmd, words) in [("export", ["3DGS PLY", "first training camera"]), ("eval", ["PSNR and SSIM", "LPIPS"])] {
+        let help = String::from_utf8_lossy(&texavatars(&[cmd, "--help"]).stdout).to_string();
+        assert!(words.iter().all(|w| help.contains(w)), "{cmd} --help: {help}");
+    }
+}

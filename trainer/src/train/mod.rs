@@ -6,6 +6,7 @@
 pub mod pipeline;
 pub mod plot;
 pub mod eval;
+pub mod health;
 pub mod run;
 pub mod snapshot;
 pub mod trainer;

@@ -217,6 +217,35 @@ impl Pipeline {
         [&self.means, &self.samples, &self.colors, &self.opacities]
     }
 
+    /// Every buffer one iteration writes, in the order it writes them, as `(stage, buffer,
+    /// elements written)`: where [`super::health`] looks for the first non-finite value.
+    pub fn stage_buffers<'a>(&'a self, model: &'a ModelParams) -> Vec<(&'static str, &'a Buffer<f32>, usize)> {
+        let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
+        let faces = self.jacobians.len();
+        vec![
+            ("decoders", stack.tensor("geometry"), stack.tensor("geometry").len()),
+            ("decoders", stack.tensor("appearance"), stack.tensor("appearance").len()),
+            ("texel", &self.jacobians, faces),
+            ("texel", &self.frames, 12 * n),
+            ("texel", &self.payload, PAYLOAD_CHANNELS * n),
+            ("sample", &self.samples, PAYLOAD_CHANNELS * g),
+            ("sample", &self.means, 3 * g),
+            ("sample", &self.colors, 3 * g),
+            ("sample", &self.opacities, g),
+            ("splat", &self.frame.outputs.image, self.image.len()),
+            ("loss", &self.loss_values, LOSS_VALUES),
+            ("loss", &self.d_image, self.image.len()),
+            ("backward.splat", &self.d_means, 3 * g),
+            ("backward.splat", &self.d_colors, 3 * g),
+            ("backward.splat", &self.d_opacities, g),
+            ("backward.sample", &self.d_samples, PAYLOAD_CHANNELS * g),
+            ("backward.sample", &self.d_payload, PAYLOAD_CHANNELS * n),
+            ("backward.texel", stack.tensor_grad("geometry"), stack.tensor_grad("geometry").len()),
+            ("backward.texel", stack.tensor_grad("appearance"), 3 * n),
+            ("backward.texel", &self.reg_partials, self.reg_partials.len()),
+        ]
+    }
+
     /// The tile-intersection capacity of the bins.
     pub fn bin_capacity(&self) -> usize {
         self.frame.bins.capacity()

@@ -269,12 +269,17 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     let log_every = opts.log_every.max(1);
     let t0 = Instant::now();
     let mut done = trainer.step;
+    let mut last_checkpoint = opts.resume.as_ref().map(|(_, p)| (p.clone(), done));
     while done < cfg.iterations {
         let k = cfg.iterations_per_submit.min(cfg.iterations - done);
         let last = done + k;
         // Log the first iteration, the last, and one per `log_every` (the last of its submission).
         let want = done == 0 || last / log_every > done / log_every || last == cfg.iterations;
-        if let Some(s) = trainer.steps(ctx, k, want)? {
+        let stepped = trainer.steps(ctx, k, want).map_err(|e| match &last_checkpoint {
+            Some((path, i)) => format!("{e}; the last good checkpoint, {} (iteration {i}), is intact", path.display()),
+            None => format!("{e}; no checkpoint was written"),
+        })?;
+        if let Some(s) = stepped {
             if !s.total().is_finite() {
                 return Err(format!("iteration {last}: the loss is {} (photometric {:?}, regularizers {:?})", s.total(), s.photometric, s.regularizer));
             }
@@ -291,7 +296,7 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         // Checkpoint when a multiple of `checkpoint_every` was crossed (submissions may be
         // several iterations long).
         if opts.checkpoint_every > 0 && last / opts.checkpoint_every > (last - k) / opts.checkpoint_every && last < cfg.iterations {
-            checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
+            last_checkpoint = Some((checkpoint(ctx, &trainer, &ds, &opts.out, &log)?, last));
         }
     }
     bar.finish();

@@ -15,6 +15,7 @@ use engine::kernels::loss::{LossValues, LOSS_VALUES};
 use engine::kernels::model::regularizer::RegularizerValues;
 use engine::{Buffer, Context, MemoryKind, SplitMix64};
 
+use super::health::Guard;
 use super::pipeline::Pipeline;
 use crate::dataset::Dataset;
 use crate::model::config::TrainConfig;
@@ -94,6 +95,8 @@ pub struct Trainer {
     pub growths: u32,
     /// The view-picking stream (saved by checkpoints, [`super::snapshot`]).
     pub(super) rng: SplitMix64,
+    /// The state before the current submission ([`super::health`]).
+    pub(super) guard: Guard,
 }
 
 impl Trainer {
@@ -116,7 +119,8 @@ impl Trainer {
         let log_scale = cfg.init.log_scale.unwrap_or_else(|| (0.5 * tables.spacing).min(cfg.reg_scale_threshold).ln());
         let model = ModelParams::new(ctx, cfg, log_scale).map_err(gpu)?;
         let pipeline = Pipeline::new(ctx, cfg, &tables, data.size).map_err(gpu)?;
-        Ok(Self { cfg: cfg.clone(), tables, data, model, pipeline, step: 0, timing: HostTiming::default(), growths: 0, rng: SplitMix64::new(cfg.seed) })
+        let guard = Guard::new(ctx, &model).map_err(gpu)?;
+        Ok(Self { cfg: cfg.clone(), tables, data, model, pipeline, step: 0, timing: HostTiming::default(), growths: 0, rng: SplitMix64::new(cfg.seed), guard })
     }
 
     /// One iteration on a random training view; returns its loss when `want_stats`.
@@ -125,7 +129,8 @@ impl Trainer {
     }
 
     /// `k ≥ 1` iterations recorded into one command buffer, submitted with one fence: one host
-    /// wait for all of them. Returns the loss of the last one when `want_stats`. The
+    /// wait for all of them. Returns the loss of the last one when `want_stats`; a non-finite
+    /// loss is an error naming where it appeared ([`Trainer::diagnose`]). The
     /// intersection total read back is the last iteration's, so an overflow in an earlier one
     /// goes unseen (that iteration lacks its farthest intersections, nothing else).
     pub fn steps(&mut self, ctx: &Context, k: u32, want_stats: bool) -> Result<Option<StepStats>, String> {
@@ -133,8 +138,12 @@ impl Trainer {
         let gpu = |e: engine::Error| e.to_string();
         let t0 = Instant::now();
         let mut rec = ctx.recorder().map_err(gpu)?;
+        self.guard.record_backup(&mut rec, &self.model);
+        let first = self.step + 1;
+        let mut views = Vec::with_capacity(k as usize);
         for _ in 0..k {
             let view = (self.rng.next_u64() % self.data.train_views.len() as u64) as usize;
+            views.push(view);
             self.step += 1;
             self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.step);
         }
@@ -145,7 +154,15 @@ impl Trainer {
         if self.pipeline.grow_if_needed(ctx)? {
             self.growths += 1;
         }
-        let stats = want_stats.then(|| self.read_stats());
+        // The loss values are copied back every iteration anyway: checking them costs a read.
+        let stats = self.read_stats();
+        // The gradient only on logged submissions: it is a download of the whole parameter
+        // length (a finite loss with a NaN gradient shows in the loss one iteration later).
+        let bad_gradient = || -> Result<bool, String> { Ok(ctx.download(&self.model.stack.grads).map_err(gpu)?.iter().any(|g| !g.is_finite())) };
+        if !stats.total().is_finite() || !stats.photometric.l1.is_finite() || (want_stats && bad_gradient()?) {
+            return Err(self.diagnose(ctx, &views, first)?);
+        }
+        let stats = want_stats.then_some(stats);
         let t3 = Instant::now();
         self.timing.iterations += u64::from(k);
         self.timing.record_s += (t1 - t0).as_secs_f64();

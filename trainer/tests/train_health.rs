@@ -1,7 +1,9 @@
 //! Numerical health (validation layer on): a NaN injected into the background colour is found
 //! in the `splat` stage of the iteration it breaks, with the parameter groups whose gradient it
 //! poisons; a NaN injected into a parameter is reported as parameters already non-finite
-//! entering the iteration (found by the gradient check of a logged step).
+//! entering the iteration (found by the gradient check of a logged step); through the CLI, a
+//! fault in the first iteration after a checkpoint stops the run (exit 1) and leaves that
+//! checkpoint as it was.
 
 mod common;
 
@@ -35,4 +37,35 @@ fn a_nan_is_located_by_stage_and_group() {
     eprintln!("{e}");
     let first_layer = &t.model.stack.spec().layers[0].name;
     assert!(e.contains("parameters entering iteration 2 are already non-finite") && e.contains(&format!("first in layer {first_layer}: NaN")), "{e}");
+}
+
+/// Through the CLI: a run resumed from a checkpoint whose configuration makes the loss
+/// infinite (an L1 weight beyond f32, standing in for any divergence after a checkpoint)
+/// stops with exit 1 at the first resumed iteration, names the stage, and leaves that
+/// checkpoint byte for byte as it was.
+#[test]
+fn a_fault_after_a_checkpoint_leaves_it_intact() {
+    use texavatars::checkpoint::Checkpoint;
+    let data = common::tiny_dataset().to_str().unwrap().to_string();
+    let run = common::scratch("health-cli").join("run");
+    let cli = |args: &[&str]| {
+        let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
+        (out.status.code(), stderr)
+    };
+    let r = run.to_str().unwrap();
+    let (code, stderr) = cli(&["train", "--data", &data, "--out", r, "--preset", "small", "--iterations", "2", "--eval-views", "1"]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let path = run.join("checkpoint.bin");
+    let mut c = Checkpoint::read(&path).unwrap();
+    c.meta["config"]["l1_weight"] = serde_json::json!(1e39);
+    std::fs::write(&path, c.encode()).unwrap();
+    let before = std::fs::read(&path).unwrap();
+    let (code, stderr) = cli(&["train", "--data", &data, "--out", r, "--resume", "--iterations", "5"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("iteration 3: non-finite loss") && stderr.contains("stage loss (buffer \"loss values\""), "{stderr}");
+    assert!(stderr.contains(&format!("the last good checkpoint, {} (iteration 2), is intact", path.display())), "{stderr}");
+    assert!(std::fs::read(&path).unwrap() == before, "the checkpoint changed");
 }

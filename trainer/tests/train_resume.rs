@@ -1,16 +1,15 @@
 //! Checkpoint and resume of a [`Trainer`] (under the validation layer): N iterations straight
-//! and N/2, checkpoint (through the file encoding), a fresh trainer restored from it, N/2 more
+//! and N/2, checkpoint (written and read back as a file), a fresh trainer restored from it, N/2 more
 //! end with the same parameters and Adam moments. The straight run is done twice to measure
 //! the GPU's own run-to-run spread (the rasterizer adjoint adds with float atomics where the
 //! device has them, whose order may vary): when two straight runs agree bit for bit the
-//! resumed one must too; otherwise it must be within that spread. Also: a checkpoint is
-//! refused against other data, naming the difference.
+//! resumed one must too; otherwise it must be within that spread. Also: a grown bin capacity
+//! is restored, and a checkpoint is refused against other data, naming the difference.
 
 mod common;
 
 use std::path::Path;
 
-use texavatars::checkpoint::Checkpoint;
 use texavatars::model::TrainConfig;
 use texavatars::train::Trainer;
 use texavatars_tests::gpu;
@@ -45,14 +44,24 @@ fn resumed_training_matches_straight_training() {
     for _ in 0..N / 2 {
         first.step(&gpu, false).unwrap();
     }
-    let bytes = first.snapshot(&gpu, &ds).unwrap().encode();
+    // Through the file: the way `train` writes it and `--resume` reads it (timed for the README).
+    let t0 = std::time::Instant::now();
+    let snapshot = first.snapshot(&gpu, &ds).unwrap();
+    let t1 = std::time::Instant::now();
+    let capacity = first.pipeline.bin_capacity();
+    let file = common::scratch("resume").join("checkpoint.bin");
+    texavatars::checkpoint::write_rotating(&file, &snapshot).unwrap();
+    let t2 = std::time::Instant::now();
     drop(first);
-    let path = Path::new("mem/checkpoint.bin");
-    let c = Checkpoint::decode(&bytes, path).unwrap();
+    let (c, path, note) = texavatars::checkpoint::read_latest(&file).unwrap();
+    let t3 = std::time::Instant::now();
+    assert!(note.is_none());
+    let path = path.as_path();
+    eprintln!("checkpoint of {} bytes: snapshot (GPU download) {:.0} ms, write {:.0} ms, read + verify {:.0} ms", std::fs::metadata(&file).unwrap().len(), 1e3 * (t1 - t0).as_secs_f64(), 1e3 * (t2 - t1).as_secs_f64(), 1e3 * (t3 - t2).as_secs_f64());
     assert_eq!(c.iteration, u64::from(N / 2));
     let mut resumed = Trainer::new(&gpu, &ds, &cfg).unwrap();
     resumed.restore(&gpu, &ds, &c, path).unwrap();
-    assert_eq!(resumed.step, N / 2);
+    assert_eq!((resumed.step, resumed.pipeline.bin_capacity()), (N / 2, capacity));
     for _ in 0..N / 2 {
         resumed.step(&gpu, false).unwrap();
     }
@@ -60,16 +69,39 @@ fn resumed_training_matches_straight_training() {
 
     let spread = max_abs_diff(&a, &b);
     let resume = max_abs_diff(&a, &r);
-    let scale = a[0].iter().map(|x| f64::from(x.abs())).fold(0.0, f64::max);
-    eprintln!("{N} iterations ({growths} bin growths): max |straight − resumed| params/m/v = {resume:?}; straight vs straight {spread:?}; max |param| {scale:.3}");
+    let scale = [0, 1, 2].map(|k| a[k].iter().map(|x| f64::from(x.abs())).fold(0.0, f64::max));
+    eprintln!("{N} iterations ({growths} bin growths): max |straight − resumed| params/m/v = {resume:?}; straight vs straight {spread:?}; max |value| {scale:?}");
     assert!(a[0] != Trainer::new(&gpu, &ds, &cfg).map(|t| state(&gpu, &t)[0].clone()).unwrap(), "training changed nothing: the comparison would be vacuous");
     if spread == [0.0; 3] {
         assert_eq!(resume, [0.0; 3], "two straight runs agree bit for bit, the resumed one does not");
     } else {
+        // The spread of one pair of straight runs is itself random (measured 6e-5 to 1.1e-4 on
+        // the parameters): allow 4× it plus 1e-5 of the array's largest value. A wrong RNG
+        // state differs by 1.5e-2 on the parameters (checked by mutation), 50× this bound.
         for k in 0..3 {
-            assert!(resume[k] <= 4.0 * spread[k] + 1e-6 * scale, "array {k}: resumed differs by {} (straight runs by {})", resume[k], spread[k]);
+            assert!(resume[k] <= 4.0 * spread[k] + 1e-5 * scale[k], "array {k}: resumed differs by {} (straight runs by {})", resume[k], spread[k]);
         }
     }
+}
+
+/// Bins too small at first grow in the first iteration (an overflowed iteration drops
+/// intersections in an order the atomics decide, so this is kept out of the comparison
+/// above); the grown capacity and the growth count are restored.
+#[test]
+fn the_grown_bin_capacity_is_restored() {
+    let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
+    let gpu = gpu();
+    let cfg = TrainConfig { intersections_per_gaussian: 0.25, ..TrainConfig::small() };
+    let mut t = Trainer::new(&gpu, &ds, &cfg).unwrap();
+    let initial = t.pipeline.bin_capacity();
+    t.step(&gpu, false).unwrap();
+    let grown = t.pipeline.bin_capacity();
+    assert!(t.growths == 1 && grown > initial, "the bins did not grow ({initial} -> {grown})");
+    let c = t.snapshot(&gpu, &ds).unwrap();
+    drop(t);
+    let mut r = Trainer::new(&gpu, &ds, &cfg).unwrap();
+    r.restore(&gpu, &ds, &c, Path::new("mem")).unwrap();
+    assert_eq!((r.pipeline.bin_capacity(), r.growths), (grown, 1));
 }
 
 #[test]

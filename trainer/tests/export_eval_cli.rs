@@ -1,7 +1,8 @@
 //! `texavatars export` and `texavatars eval` on a tiny trained run (validation layer on): the
 //! PLY reads back with one vertex per kept Gaussian and finite values; a bad frame or camera
 //! is a clear error; eval writes `eval_<split>.json` whose PSNR matches what `train` measured
-//! on the same views, with LPIPS absent (`null`); `--help` explains both.
+//! on the same views and, for one view, a CPU PSNR and the engine's CPU SSIM reference, with
+//! LPIPS absent (`null`); `--help` explains both.
 
 mod common;
 
@@ -64,6 +65,22 @@ fn export_and_eval_a_trained_run() {
     assert!((psnr - trained).abs() < 1e-3, "eval PSNR {psnr} vs train's {trained}");
     let per: Vec<f64> = report["per_view"].as_array().unwrap().iter().map(|v| v["psnr"].as_f64().unwrap()).collect();
     assert!((per.iter().sum::<f64>() / per.len() as f64 - psnr).abs() < 1e-9);
+    // Independently on the CPU: render the first view, PSNR from an f64 MSE and the engine's
+    // CPU SSIM reference against the dataset's image.
+    let gpu = texavatars_tests::gpu();
+    let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
+    let v0 = &report["per_view"][0];
+    let f = ds.frames.iter().position(|f| u64::from(f.timestep) == v0["timestep"].as_u64().unwrap()).unwrap();
+    let c = ds.cameras.iter().position(|c| c.id == v0["camera"].as_str().unwrap()).unwrap();
+    let image: Vec<f64> = t.render(&gpu, f, c).unwrap().iter().map(|&x| f64::from(x)).collect();
+    let target: Vec<f64> = texavatars::model::resident::ResidentData::target_image(&ds, f, c, 1).unwrap().iter().map(|&x| f64::from(x)).collect();
+    let mse = image.iter().zip(&target).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / image.len() as f64;
+    let (w, h) = t.data.size;
+    let cpu_ssim = engine::kernels::loss::ssim::ssim_cpu(&image, &target, engine::kernels::loss::ImageShape::rgb(h as usize, w as usize));
+    let (gpu_psnr, gpu_ssim) = (v0["psnr"].as_f64().unwrap(), v0["ssim"].as_f64().unwrap());
+    eprintln!("view 0: PSNR {gpu_psnr:.4} dB (CPU {:.4}), SSIM {gpu_ssim:.5} (CPU {cpu_ssim:.5})", texavatars::train::trainer::psnr(mse));
+    assert!((texavatars::train::trainer::psnr(mse) - gpu_psnr).abs() < 1e-3 && (cpu_ssim - gpu_ssim).abs() < 1e-4, "eval's kernel values disagree with the CPU");
+    drop((t, gpu));
     let ssim = report["ssim"]["mean"].as_f64().unwrap();
     assert!(ssim > 0.0 && ssim < 1.0 && report["ssim"]["std"].as_f64().unwrap() >= 0.0, "{report}");
     assert!(report.get("lpips").is_some_and(serde_json::Value::is_null), "LPIPS must be absent, not a number");

@@ -37,7 +37,9 @@ pub struct DatasetIdentity {
     pub vertices: usize,
     /// Training views.
     pub train_views: usize,
-    /// CRC-32 of every frame's code (expression, pose, emotion) and vertices.
+    /// CRC-32 of every frame's code (expression, pose, emotion) and vertices, every camera's
+    /// size, intrinsics and pose, and the background colour (the images are not read: their
+    /// paths and sizes are checked by the loader, their pixels would cost a full read).
     pub fingerprint: u32,
 }
 
@@ -51,6 +53,12 @@ impl DatasetIdentity {
             }
             f.vertices.iter().flatten().for_each(|x| crc.update(&x.to_le_bytes()));
         }
+        for c in &ds.cameras {
+            crc.update(&c.width.to_le_bytes());
+            crc.update(&c.height.to_le_bytes());
+            [c.fx, c.fy, c.cx, c.cy].iter().chain(c.world_to_camera.iter().flatten()).for_each(|x| crc.update(&x.to_le_bytes()));
+        }
+        ds.background.iter().for_each(|x| crc.update(&x.to_le_bytes()));
         Self {
             dir: ds.dir.display().to_string(),
             cameras: ds.cameras.iter().map(|c| c.id.clone()).collect(),
@@ -78,14 +86,14 @@ impl DatasetIdentity {
             return m("training views", saved.train_views.to_string(), self.train_views.to_string());
         }
         if saved.fingerprint != self.fingerprint {
-            return m("frame codes and meshes (CRC-32)", format!("{:08x}", saved.fingerprint), format!("{:08x}", self.fingerprint));
+            return m("frame codes, meshes, cameras and background (CRC-32)", format!("{:08x}", saved.fingerprint), format!("{:08x}", self.fingerprint));
         }
         Ok(())
     }
 }
 
 fn mismatch(checkpoint: &Path, saved: &DatasetIdentity, here: &DatasetIdentity, what: &str, a: String, b: String) -> String {
-    format!("{}: the checkpoint was trained on other data than {} (its data: {}): {what} {a} there, {b} here; refusing to resume", checkpoint.display(), here.dir, saved.dir)
+    format!("{}: the checkpoint was trained on other data than {} (its data: {}): {what} {a} there, {b} here; refusing to use it", checkpoint.display(), here.dir, saved.dir)
 }
 
 #[derive(Serialize, Deserialize)]

@@ -52,6 +52,8 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     assert_eq!((iteration(&ckpt), iteration(&prev)), (4, 2), "the end's checkpoint and the one before");
     assert_eq!(logged(&run), [1, 2, 3, 4]);
 
+    let help = String::from_utf8_lossy(&texavatars(&["train", "--help"]).stdout).to_string();
+    assert!(["--checkpoint-every", "checkpoint.bin.prev", "--resume", "appending to"].iter().all(|w| help.contains(w)), "{help}");
     let out = texavatars(&["train", "--data", &data, "--out", r, "--resume", "--preset", "small"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("drop --preset"), "{}", String::from_utf8_lossy(&out.stderr));

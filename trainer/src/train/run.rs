@@ -248,6 +248,9 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     let mut log: Vec<LogRow> = Vec::new();
     if let Some((c, path)) = &opts.resume {
         trainer.restore(ctx, &ds, c, path)?;
+        if trainer.step > cfg.iterations {
+            return Err(format!("{}: the checkpoint is at iteration {}, past --iterations {}", path.display(), trainer.step, cfg.iterations));
+        }
         let current = opts.out.join(CHECKPOINT_FILE);
         if *path != current && current.exists() {
             // Resuming from `.prev`: set the refused file aside, so the next rotation keeps
@@ -255,9 +258,6 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
             let aside = opts.out.join(format!("{CHECKPOINT_FILE}.refused"));
             std::fs::rename(&current, &aside).map_err(|e| format!("{}: {e}", current.display()))?;
             eprintln!("moved the refused {} to {}", current.display(), aside.display());
-        }
-        if trainer.step > cfg.iterations {
-            return Err(format!("{}: the checkpoint is at iteration {}, past --iterations {}", path.display(), trainer.step, cfg.iterations));
         }
         log = read_log(&opts.out.join("loss.csv"), trainer.step)?;
     }

@@ -11,6 +11,7 @@ pub mod camera;
 pub mod checkpoint;
 pub mod contact_sheet;
 pub mod dataset;
+pub mod demo;
 pub mod export;
 pub mod flame;
 mod fsio;

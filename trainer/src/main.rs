@@ -12,6 +12,14 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The whole pipeline on built-in data: generate the synthetic head dataset, train the
+    /// small preset, evaluate the held-out camera and expressions, and write renders, a loss
+    /// curve, a ground truth | render | error sheet and the GPU profile. Ends with a metrics
+    /// table; fails unless the novel-view PSNR is 8 dB above the best constant colour.
+    ///
+    /// About 10 minutes on lavapipe with 2 CPU cores (the dataset is generated once and reused
+    /// by later demos in the same --out). Ctrl-C stops training with a checkpoint.
+    Demo(DemoArgs),
     /// List the Vulkan device, run every engine kernel against its CPU reference and print
     /// the GPU profile table.
     Selfcheck(SelfcheckArgs),
@@ -53,6 +61,21 @@ enum Command {
     /// Print the resolved training configuration as JSON (a preset, optionally with a file laid
     /// over it): a starting point for `train --config`.
     Config(ConfigArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct DemoArgs {
+    /// Output directory: data/ (the generated dataset), run/ (checkpoint, loss_curve.png,
+    /// final_render.png, profile.txt, trace.json, summary.json, eval_*.json),
+    /// comparison.png and demo.json.
+    #[arg(long, default_value = "demo")]
+    out: PathBuf,
+    /// Training iterations.
+    #[arg(long, default_value_t = 1000)]
+    iterations: u32,
+    /// Side of the generated images (trained at half of it).
+    #[arg(long, default_value_t = 256)]
+    size: u32,
 }
 
 #[derive(Debug, clap::Args)]
@@ -337,6 +360,36 @@ fn generate(a: &GenerateArgs) -> Result<(), String> {
     Ok(())
 }
 
+fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
+    use texavatars::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    eprintln!("demo: device {}", ctx.caps().device_name);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(i32::from(EXIT_INTERRUPTED));
+        }
+        eprintln!("\nCtrl-C: finishing this iteration and writing a checkpoint (Ctrl-C again to quit without one)");
+    })
+    .map_err(|e| format!("installing the Ctrl-C handler: {e}"))?;
+    let opts = DemoOptions { out: a.out.clone(), iterations: a.iterations, size: a.size, stop: Some(stop), ..DemoOptions::default() };
+    let Some(report) = run_demo(&ctx, &opts)? else {
+        return Ok(std::process::ExitCode::from(EXIT_INTERRUPTED));
+    };
+    println!("{}", report.table());
+    let run = a.out.join("run");
+    println!(
+        "wrote {}: comparison.png (ground truth | render | error), demo.json; {}: loss_curve.png, final_render.png, profile.txt, trace.json, summary.json, eval_novel_view.json",
+        a.out.display(),
+        run.display()
+    );
+    if report.margin_db() < REQUIRED_MARGIN_DB {
+        return Err(format!("the novel-view PSNR is only {:.2} dB above the constant colour (required {REQUIRED_MARGIN_DB} dB)", report.margin_db()));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let mut exit = std::process::ExitCode::SUCCESS;
@@ -362,6 +415,7 @@ fn main() -> std::process::ExitCode {
             );
         }).map_err(|e| e.to_string()),
         Command::Import(c) => import(c),
+        Command::Demo(a) => demo(&a).map(|code| exit = code),
         Command::Train(a) => train(a).map(|code| exit = code),
         Command::Export(a) => export(&a),
         Command::Eval(a) => eval(&a),

@@ -62,6 +62,14 @@ pub enum Error {
         /// The allocator's message.
         reason: String,
     },
+    /// A data file (e.g. network weights) is missing, corrupt or not the expected one.
+    #[error("{path}: {problem}")]
+    BadFile {
+        /// The file.
+        path: String,
+        /// What is wrong, and what to do about it.
+        problem: String,
+    },
 }
 
 impl Error {

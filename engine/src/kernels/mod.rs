@@ -8,6 +8,7 @@ pub mod fill;
 pub mod loss;
 pub mod nn;
 pub mod optim;
+pub mod perceptual;
 pub mod probe;
 pub mod radix_sort;
 pub mod scan;

@@ -63,7 +63,7 @@ pub static NN_CONV_WGRAD: [KernelDecl; 3] = [
     KernelDecl { name: "nn_conv_wgrad_k4_s2_t", spirv: include_spirv!("nn_conv_wgrad_k4_s2_t"), bindings: WGRAD_BINDINGS },
 ];
 
-fn variant(table: &[(usize, usize, bool)], p: &NnParams) -> usize {
+pub(super) fn variant(table: &[(usize, usize, bool)], p: &NnParams) -> usize {
     let key = (p.ksize as usize, p.stride as usize, p.transposed != 0);
     table.iter().position(|&v| v == key).unwrap_or_else(|| panic!("no conv variant for (k, stride, transposed) = {key:?}"))
 }
@@ -127,7 +127,7 @@ pub fn at(buffer: &Buffer<f32>, offset: usize) -> At<'_> {
 }
 
 impl At<'_> {
-    fn check(&self, len: usize, what: &str) -> u32 {
+    pub(crate) fn check(&self, len: usize, what: &str) -> u32 {
         assert!(self.offset.checked_add(len).is_some_and(|end| end <= self.buffer.len()), "{what}: {len} floats at {} overflow \"{}\" (len {})", self.offset, self.buffer.name(), self.buffer.len());
         as_u32(self.offset + len, what);
         self.offset as u32
@@ -192,7 +192,7 @@ fn norm_parts(shape: &LayerShape) -> usize {
 /// The layer kernels.
 #[derive(Debug, Clone)]
 pub struct WnLayers {
-    gather: Vec<Kernel<NnParams>>,
+    pub(super) gather: Vec<Kernel<NnParams>>,
     wgrad: Vec<Kernel<NnParams>>,
     linear_forward: Kernel<NnParams>,
     linear_backward: Kernel<NnParams>,
@@ -206,7 +206,7 @@ pub struct WnLayers {
     bias_grad: Kernel<NnParams>,
 }
 
-fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
+pub(super) fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
     let (so, si) = shape.weight_strides();
     NnParams {
         in_channels: as_u32(shape.in_channels, "in channels"),
@@ -228,7 +228,7 @@ fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
     }
 }
 
-fn conv_grid(channels: usize, height: usize, width: usize) -> [u32; 3] {
+pub(super) fn conv_grid(channels: usize, height: usize, width: usize) -> [u32; 3] {
     let tiles = height.div_ceil(GATHER_TILE.0) * width.div_ceil(GATHER_TILE.1);
     [as_u32(tiles, "conv tiles"), as_u32(channels.div_ceil(CONV_CHANNEL_BLOCK), "conv channel blocks"), 1]
 }

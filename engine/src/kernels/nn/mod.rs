@@ -14,11 +14,14 @@
 //! Modules: [`layer`] (the GPU kernels), [`cpu`] (float64 references), [`resize`] (bilinear
 //! resize), [`init`] (seeded initialization), [`stack`] (decoders declared as data),
 //! [`presets`] (the paper's stacks), [`stack_cpu`] (the stack's float64 reference),
-//! [`sq_error`] (a squared-error gradient for tests).
+//! [`sq_error`] (a squared-error gradient for tests), [`plain`] (the same conv kernels with
+//! plain, not weight-normalized, weights: VGG16), [`pool`] (2×2 max pool and its adjoint).
 
 pub mod cpu;
 pub mod init;
 pub mod layer;
+pub mod plain;
+pub mod pool;
 pub mod presets;
 pub mod resize;
 pub mod sq_error;
@@ -62,13 +65,18 @@ pub enum Activation {
     /// LeakyReLU with the given negative slope (> 0, so `sign(y)` = sign of the pre-activation,
     /// which the adjoint reads from `y`).
     LeakyRelu(f32),
+    /// ReLU (slope 0; VGG16 of the perceptual metrics). The adjoint still reads the derivative
+    /// from `y`: `y > 0` exactly where the pre-activation is, and `y = 0` gets derivative 0, as
+    /// PyTorch's ReLU does at 0.
+    Relu,
 }
 
 impl Activation {
-    /// The negative slope (1 for the identity).
+    /// The negative slope (1 for the identity, 0 for ReLU).
     pub fn slope(self) -> f32 {
         match self {
             Activation::None => 1.0,
+            Activation::Relu => 0.0,
             Activation::LeakyRelu(s) => {
                 assert!(s > 0.0, "LeakyReLU slope {s} must be positive: the adjoint reads the sign from y");
                 s

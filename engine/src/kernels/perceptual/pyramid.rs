@@ -1,0 +1,159 @@
+//! The VGG16 pyramid perceptual loss of the training objective (TexAvatars' released code,
+//! after First Order Motion Model), for one image pair `[3][H][W]`, and its gradient to the
+//! image:
+//!
+//! `L = Σ_{s ∈ 1,2,4,8} Σ_{i ∈ relu1_1, relu2_1, relu3_1, relu4_1, relu5_1} 10 · mean|f_i(a_s) − f_i(b_s)|`
+//!
+//! with `a_s = norm(down_s(clamp(a, 0, 1)))`: the clamp first, then the anti-aliased
+//! downsampling of FOMM's `AntiAliasInterpolation2d` (separable Gaussian σ = (s − 1)/2, radius
+//! round(4σ), normalized, **zero** padding, every s-th sample from 0: `⌈H/s⌉ × ⌈W/s⌉`), then
+//! ImageNet normalization `(x − mean)/std`. This order and zero padding reproduce the reference
+//! (normalizing before downsampling, or reflect padding, do not). The clamp's gradient passes
+//! at the bounds (`0 ≤ x ≤ 1`, PyTorch's clamp). The target gets no gradient.
+//!
+//! Needs `H, W ≥ 128` (relu5_1 at scale 1/8 sits after four pools). One set of activations per
+//! image at full size serves every scale in turn (the recorder orders the reuse).
+
+use crate::buffer::Buffer;
+use crate::kernels::nn::layer::{at, At};
+use crate::recorder::Recorder;
+use crate::{Context, MemoryKind, Result};
+
+use super::vgg::{op_shapes, ops_through, Vgg16, VggActivations};
+use super::weights::VggWeights;
+use super::{ImageGrad, PercKernels, TapKind};
+
+/// Pyramid strides.
+pub const SCALES: [usize; 4] = [1, 2, 4, 8];
+/// Convs whose ReLU outputs the loss compares (relu1_1 … relu5_1).
+pub const PERCEPTUAL_TAPS: [usize; 5] = [0, 2, 4, 7, 10];
+/// Weight of every tap.
+pub const TAP_WEIGHT: f32 = 10.0;
+const LAST: usize = 10;
+const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+const STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// The loss: VGG16 and the small kernels.
+#[derive(Debug)]
+pub struct PerceptualLoss {
+    k: PercKernels,
+    vgg: Vgg16,
+}
+
+/// Scratch for images up to `h × w`.
+#[derive(Debug)]
+pub struct PerceptualScratch {
+    height: usize,
+    width: usize,
+    clamped: [Buffer<f32>; 2],
+    level: [Buffer<f32>; 2],
+    input: [Buffer<f32>; 2],
+    acts_a: VggActivations,
+    acts_b: VggActivations,
+    d_input: Buffer<f32>,
+    d_level: Buffer<f32>,
+    d_clamped: Buffer<f32>,
+    partials: Buffer<f32>,
+    with_grad: bool,
+}
+
+/// Pixels of every (scale, tap), in recording order, and their total.
+fn tap_pixels(h: usize, w: usize) -> (Vec<usize>, usize) {
+    let mut px = Vec::new();
+    for s in SCALES {
+        let shapes = op_shapes(h.div_ceil(s), w.div_ceil(s), ops_through(LAST));
+        px.extend(PERCEPTUAL_TAPS.iter().map(|&i| shapes[ops_through(i) - 1].1).map(|(_, a, b)| a * b));
+    }
+    let total = px.iter().sum();
+    (px, total)
+}
+
+fn normalize_map() -> ([f32; 3], [f32; 3]) {
+    (std::array::from_fn(|c| 1.0 / STD[c]), std::array::from_fn(|c| -MEAN[c] / STD[c]))
+}
+
+impl PerceptualLoss {
+    /// Uploads the VGG16 weights and creates the pipelines.
+    pub fn new(ctx: &Context, weights: &VggWeights) -> Result<Self> {
+        Ok(Self { k: PercKernels::new(ctx)?, vgg: Vgg16::new(ctx, weights)? })
+    }
+
+    /// Scratch for images up to `h × w`; `with_grad` for [`PerceptualLoss::record`] with a gradient.
+    pub fn scratch(&self, ctx: &Context, h: usize, w: usize, with_grad: bool) -> Result<PerceptualScratch> {
+        assert!(h >= 128 && w >= 128, "the perceptual loss needs images of at least 128×128 (relu5_1 at 1/8), got {h}×{w}");
+        let n = 3 * h * w;
+        let small = 3 * h.div_ceil(2) * w.div_ceil(2);
+        let buf = |len: usize, name: &str| Buffer::new(ctx, len, MemoryKind::DeviceLocal, name);
+        Ok(PerceptualScratch {
+            height: h,
+            width: w,
+            clamped: [buf(n, "perceptual clamped a")?, buf(n, "perceptual clamped b")?],
+            level: [buf(small, "perceptual level a")?, buf(small, "perceptual level b")?],
+            input: [buf(n, "perceptual input a")?, buf(n, "perceptual input b")?],
+            acts_a: VggActivations::new(ctx, h, w, LAST, with_grad, "perceptual a")?,
+            acts_b: VggActivations::new(ctx, h, w, LAST, false, "perceptual b")?,
+            d_input: buf(n, "perceptual d input")?,
+            d_level: buf(small, "perceptual d level")?,
+            d_clamped: buf(n, "perceptual d clamped")?,
+            partials: buf(tap_pixels(h, w).1, "perceptual partials")?,
+            with_grad,
+        })
+    }
+
+    /// Records `value[0] = L(image, target)` and with `grad` `d_image (+)= grad.scale · ∂L/∂image`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(&self, rec: &mut Recorder, image: At<'_>, target: At<'_>, h: usize, w: usize, s: &PerceptualScratch, value: At<'_>, grad: Option<ImageGrad<'_>>) {
+        assert!(h >= 128 && w >= 128 && h <= s.height && w <= s.width, "perceptual loss of {h}×{w} with scratch for {}×{} (128×128 at least)", s.height, s.width);
+        assert!(grad.is_none() || s.with_grad, "perceptual gradient asked of a scratch made without gradient buffers");
+        let (mul, add) = normalize_map();
+        let (px, total) = tap_pixels(h, w);
+        for (x, c) in [image, target].into_iter().zip(&s.clamped) {
+            self.k.affine(rec, h * w, x, at(c, 0), [1.0; 3], [0.0; 3], true);
+        }
+        let mut offset = 0;
+        for (si, &scale) in SCALES.iter().enumerate() {
+            let (lh, lw) = (h.div_ceil(scale), w.div_ceil(scale));
+            let level = |k: usize| if scale == 1 { &s.clamped[k] } else { &s.level[k] };
+            for k in 0..2 {
+                if scale > 1 {
+                    self.k.down(rec, 3, (h, w), scale, at(&s.clamped[k], 0), at(&s.level[k], 0));
+                }
+                self.k.affine(rec, lh * lw, at(level(k), 0), at(&s.input[k], 0), mul, add, false);
+            }
+            self.vgg.record_forward(rec, at(&s.input[0], 0), lh, lw, LAST, &s.acts_a);
+            self.vgg.record_forward(rec, at(&s.input[1], 0), lh, lw, LAST, &s.acts_b);
+            let shapes = op_shapes(lh, lw, ops_through(LAST));
+            let taps_at = offset;
+            let record_tap = |rec: &mut Recorder, t: usize, g: Option<(At<'_>, f32, bool)>| {
+                let i = PERCEPTUAL_TAPS[t];
+                let channels = shapes[ops_through(i) - 1].1 .0;
+                let o = taps_at + px[si * PERCEPTUAL_TAPS.len()..][..t].iter().sum::<usize>();
+                self.k.tap(rec, TapKind::L1(TAP_WEIGHT), channels, px[si * PERCEPTUAL_TAPS.len() + t], at(s.acts_a.conv_output(i), 0), at(s.acts_b.conv_output(i), 0), at(&s.partials, o), g);
+            };
+            offset += px[si * PERCEPTUAL_TAPS.len()..][..PERCEPTUAL_TAPS.len()].iter().sum::<usize>();
+            let Some(g) = grad else {
+                (0..PERCEPTUAL_TAPS.len()).for_each(|t| record_tap(rec, t, None));
+                continue;
+            };
+            let mut tap = |rec: &mut Recorder, i: usize, d: At<'_>, acc: bool| match PERCEPTUAL_TAPS.iter().position(|&t| t == i) {
+                Some(t) => {
+                    record_tap(rec, t, Some((d, g.scale, acc)));
+                    true
+                }
+                None => false,
+            };
+            self.vgg.record_backward(rec, lh, lw, LAST, &s.acts_a, at(&s.d_input, 0), false, &mut tap);
+            // Normalization, then the downsampling's adjoint, into d(clamped): scale 1 writes it.
+            if scale == 1 {
+                self.k.affine_backward(rec, h * w, at(&s.clamped[0], 0), at(&s.d_input, 0), at(&s.d_clamped, 0), mul, false, false);
+            } else {
+                self.k.affine_backward(rec, lh * lw, at(&s.level[0], 0), at(&s.d_input, 0), at(&s.d_level, 0), mul, false, false);
+                self.k.down_backward(rec, 3, (h, w), scale, at(&s.d_level, 0), at(&s.d_clamped, 0), true);
+            }
+        }
+        if let Some(g) = grad {
+            self.k.affine_backward(rec, h * w, image, at(&s.d_clamped, 0), g.d_image, [1.0; 3], true, g.accumulate);
+        }
+        self.k.reduce(rec, total, at(&s.partials, 0), value);
+    }
+}

@@ -1,0 +1,48 @@
+// The push-constant block of every perceptual kernel (mirrored by PercParams in
+// engine/src/kernels/perceptual/mod.rs). Offsets are element offsets into buffers bound whole.
+#ifndef TEXAVATARS_PERCEPTUAL_PARAMS_GLSL
+#define TEXAVATARS_PERCEPTUAL_PARAMS_GLSL
+
+layout(push_constant) uniform PercParams {
+    uint in_offset;
+    uint aux_offset;
+    uint out_offset;
+    uint grad_offset;
+    uint lin_offset;
+    uint channels;
+    uint in_height;
+    uint in_width;
+    uint out_height;
+    uint out_width;
+    uint count;
+    uint stride;
+    uint radius;
+    uint flags;
+    float sigma;
+    float scale;
+    float grad_scale;
+    float mul0;
+    float mul1;
+    float mul2;
+    float add0;
+    float add1;
+    float add2;
+} pc;
+
+// Add to the output instead of overwriting it.
+const uint PERC_ACCUMULATE = 1u;
+// Affine passes: clamp the input to [0, 1] first (forward) / mask the gradient to 0 <= x <= 1
+// (adjoint; PyTorch's clamp passes the gradient at the bounds themselves).
+const uint PERC_CLAMP = 2u;
+// Tap passes: also write the gradient to the first feature map.
+const uint PERC_GRAD = 4u;
+
+float channel_mul(uint c) {
+    return c == 0u ? pc.mul0 : (c == 1u ? pc.mul1 : pc.mul2);
+}
+
+float channel_add(uint c) {
+    return c == 0u ? pc.add0 : (c == 1u ? pc.add1 : pc.add2);
+}
+
+#endif

@@ -1,7 +1,7 @@
 #version 450
 // Per-channel affine map of a 3-channel planar image [3][H*W] (count = 3*H*W elements):
 //   forward:           out = (PERC_CLAMP ? clamp(x, 0, 1) : x) * mul[c] + add[c]
-//   AFFINE_BACKWARD:   out (+)= d * mul[c] * (PERC_CLAMP ? [0 <= x <= 1] : 1)
+//   AFFINE_BACKWARD:   out (+)= d * mul[c] * (PERC_CLAMP ? [0 < x < 1] : 1)
 // LPIPS' [0,1] -> [-1,1] and scaling layer, and the perceptual loss' clamp and ImageNet
 // normalization, are both this map. `in_height * in_width` is the plane size.
 #define LOCAL_SIZE_X 256u
@@ -34,7 +34,7 @@ void main() {
     v *= channel_mul(c);
     if ((pc.flags & PERC_CLAMP) != 0u) {
         float x = x_values[pc.aux_offset + e];
-        v = (x >= 0.0 && x <= 1.0) ? v : 0.0;
+        v = (x > 0.0 && x < 1.0) ? v : 0.0;
     }
     if ((pc.flags & PERC_ACCUMULATE) != 0u) {
         out_values[pc.out_offset + e] += v;

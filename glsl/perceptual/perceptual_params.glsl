@@ -31,8 +31,9 @@ layout(push_constant) uniform PercParams {
 
 // Add to the output instead of overwriting it.
 const uint PERC_ACCUMULATE = 1u;
-// Affine passes: clamp the input to [0, 1] first (forward) / mask the gradient to 0 <= x <= 1
-// (adjoint; PyTorch's clamp passes the gradient at the bounds themselves).
+// Affine passes: clamp the input to [0, 1] first (forward) / mask the gradient to 0 < x < 1
+// (adjoint; the reference gives no gradient at the bounds themselves: pixels exactly 0 or 1
+// get none from the full-resolution level).
 const uint PERC_CLAMP = 2u;
 // Tap passes: also write the gradient to the first feature map.
 const uint PERC_GRAD = 4u;

@@ -136,7 +136,7 @@ impl PercKernels {
         rec.dispatch(&self.affine, &[bind("In", x.buffer), bind("Out", y.buffer)], &p, groups_for(3 * hw, WORKGROUP));
     }
 
-    /// `d_x (+)= d_y·mul[c]·(clamp ? [0 ≤ x ≤ 1] : 1)`.
+    /// `d_x (+)= d_y·mul[c]·(clamp ? [0 < x < 1] : 1)`.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn affine_backward(&self, rec: &mut Recorder, hw: usize, x: At<'_>, d_y: At<'_>, d_x: At<'_>, mul: [f32; 3], clamp: bool, accumulate: bool) {
         let mut p = Self::affine_params(hw, mul, [0.0; 3]);

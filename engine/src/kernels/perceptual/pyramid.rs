@@ -4,12 +4,15 @@
 //!
 //! `L = Σ_{s ∈ 1,2,4,8} Σ_{i ∈ relu1_1, relu2_1, relu3_1, relu4_1, relu5_1} 10 · mean|f_i(a_s) − f_i(b_s)|`
 //!
-//! with `a_s = norm(down_s(clamp(a, 0, 1)))`: the clamp first, then the anti-aliased
-//! downsampling of FOMM's `AntiAliasInterpolation2d` (separable Gaussian σ = (s − 1)/2, radius
-//! round(4σ), normalized, **zero** padding, every s-th sample from 0: `⌈H/s⌉ × ⌈W/s⌉`), then
-//! ImageNet normalization `(x − mean)/std`. This order and zero padding reproduce the reference
-//! (normalizing before downsampling, or reflect padding, do not). The clamp's gradient passes
-//! at the bounds (`0 ≤ x ≤ 1`, PyTorch's clamp). The target gets no gradient.
+//! with `a_s = norm(clamp(down_s(a), 0, 1))`: the anti-aliased downsampling of FOMM's
+//! `AntiAliasInterpolation2d` (separable Gaussian σ = (s − 1)/2, radius round(4σ), normalized,
+//! **zero** padding, every s-th sample from 0: `⌈H/s⌉ × ⌈W/s⌉`), then at every level the clamp
+//! and ImageNet normalization `(x − mean)/std` (FOMM's VGG normalizes its own input). The
+//! reference pins this: normalizing before downsampling, or reflect padding, change the value;
+//! and its gradient at pixels exactly 0 or 1 is that of the coarser levels alone, i.e. the
+//! clamp is per level and passes no gradient at the bounds (`0 < x < 1`). For an image in
+//! `[0, 1]` the value equals clamping first (a normalized blur stays in `[0, 1]`). The target
+//! gets no gradient.
 //!
 //! Needs `H, W ≥ 128` (relu5_1 at scale 1/8 sits after four pools). One set of activations per
 //! image at full size serves every scale in turn (the recorder orders the reuse).
@@ -45,14 +48,12 @@ pub struct PerceptualLoss {
 pub struct PerceptualScratch {
     height: usize,
     width: usize,
-    clamped: [Buffer<f32>; 2],
     level: [Buffer<f32>; 2],
     input: [Buffer<f32>; 2],
     acts_a: VggActivations,
     acts_b: VggActivations,
     d_input: Buffer<f32>,
     d_level: Buffer<f32>,
-    d_clamped: Buffer<f32>,
     partials: Buffer<f32>,
     with_grad: bool,
 }
@@ -87,14 +88,12 @@ impl PerceptualLoss {
         Ok(PerceptualScratch {
             height: h,
             width: w,
-            clamped: [buf(n, "perceptual clamped a")?, buf(n, "perceptual clamped b")?],
             level: [buf(small, "perceptual level a")?, buf(small, "perceptual level b")?],
             input: [buf(n, "perceptual input a")?, buf(n, "perceptual input b")?],
             acts_a: VggActivations::new(ctx, h, w, LAST, with_grad, "perceptual a")?,
             acts_b: VggActivations::new(ctx, h, w, LAST, false, "perceptual b")?,
             d_input: buf(n, "perceptual d input")?,
             d_level: buf(small, "perceptual d level")?,
-            d_clamped: buf(n, "perceptual d clamped")?,
             partials: buf(tap_pixels(h, w).1, "perceptual partials")?,
             with_grad,
         })
@@ -107,18 +106,16 @@ impl PerceptualLoss {
         assert!(grad.is_none() || s.with_grad, "perceptual gradient asked of a scratch made without gradient buffers");
         let (mul, add) = normalize_map();
         let (px, total) = tap_pixels(h, w);
-        for (x, c) in [image, target].into_iter().zip(&s.clamped) {
-            self.k.affine(rec, h * w, x, at(c, 0), [1.0; 3], [0.0; 3], true);
-        }
         let mut offset = 0;
         for (si, &scale) in SCALES.iter().enumerate() {
             let (lh, lw) = (h.div_ceil(scale), w.div_ceil(scale));
-            let level = |k: usize| if scale == 1 { &s.clamped[k] } else { &s.level[k] };
-            for k in 0..2 {
+            let images = [image, target];
+            let level = |k: usize| if scale == 1 { images[k] } else { at(&s.level[k], 0) };
+            for (k, &x) in images.iter().enumerate() {
                 if scale > 1 {
-                    self.k.down(rec, 3, (h, w), scale, at(&s.clamped[k], 0), at(&s.level[k], 0));
+                    self.k.down(rec, 3, (h, w), scale, x, at(&s.level[k], 0));
                 }
-                self.k.affine(rec, lh * lw, at(level(k), 0), at(&s.input[k], 0), mul, add, false);
+                self.k.affine(rec, lh * lw, level(k), at(&s.input[k], 0), mul, add, true);
             }
             self.vgg.record_forward(rec, at(&s.input[0], 0), lh, lw, LAST, &s.acts_a);
             self.vgg.record_forward(rec, at(&s.input[1], 0), lh, lw, LAST, &s.acts_b);
@@ -143,16 +140,14 @@ impl PerceptualLoss {
                 None => false,
             };
             self.vgg.record_backward(rec, lh, lw, LAST, &s.acts_a, at(&s.d_input, 0), false, &mut tap);
-            // Normalization, then the downsampling's adjoint, into d(clamped): scale 1 writes it.
+            // Normalization and clamp, then the downsampling's adjoint, into d_image: scale 1
+            // writes it (or adds, as the caller asked), the coarser levels add.
             if scale == 1 {
-                self.k.affine_backward(rec, h * w, at(&s.clamped[0], 0), at(&s.d_input, 0), at(&s.d_clamped, 0), mul, false, false);
+                self.k.affine_backward(rec, h * w, image, at(&s.d_input, 0), g.d_image, mul, true, g.accumulate);
             } else {
-                self.k.affine_backward(rec, lh * lw, at(&s.level[0], 0), at(&s.d_input, 0), at(&s.d_level, 0), mul, false, false);
-                self.k.down_backward(rec, 3, (h, w), scale, at(&s.d_level, 0), at(&s.d_clamped, 0), true);
+                self.k.affine_backward(rec, lh * lw, at(&s.level[0], 0), at(&s.d_input, 0), at(&s.d_level, 0), mul, true, false);
+                self.k.down_backward(rec, 3, (h, w), scale, at(&s.d_level, 0), g.d_image, true);
             }
-        }
-        if let Some(g) = grad {
-            self.k.affine_backward(rec, h * w, image, at(&s.d_clamped, 0), g.d_image, [1.0; 3], true, g.accumulate);
         }
         self.k.reduce(rec, total, at(&s.partials, 0), value);
     }

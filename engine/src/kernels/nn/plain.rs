@@ -45,6 +45,7 @@ fn check_plain(shape: &LayerShape, state: &At<'_>) -> LayerShape {
 impl WnLayers {
     /// Records `y = act(conv(x; w) + b)` with plain weights `params = [w | b]`; `state` is a
     /// [`unit_state`].
+    #[allow(clippy::too_many_arguments)]
     pub fn record_plain_forward(&self, rec: &mut Recorder, shape: &LayerShape, act: Activation, x: At<'_>, y: At<'_>, params: At<'_>, state: At<'_>) {
         let shape = check_plain(shape, &state);
         let mut p = base_params(&shape, act);

@@ -128,6 +128,7 @@ impl PercKernels {
     }
 
     /// `y = (clamp ? clamp(x, 0, 1) : x)·mul[c] + add[c]` on `[3][hw]`.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn affine(&self, rec: &mut Recorder, hw: usize, x: At<'_>, y: At<'_>, mul: [f32; 3], add: [f32; 3], clamp: bool) {
         let mut p = Self::affine_params(hw, mul, add);
         p.in_offset = x.check(3 * hw, "affine x");

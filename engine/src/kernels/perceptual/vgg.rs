@@ -38,8 +38,11 @@ pub const VGG16_OPS: [Op; 17] = {
     [C(0), C(1), P, C(2), C(3), P, C(4), C(5), C(6), P, C(7), C(8), C(9), P, C(10), C(11), C(12)]
 };
 
-/// `(channels, rows, columns)` of op `k`'s input and output for an input image `h × w`.
-pub fn op_shapes(h: usize, w: usize, ops: usize) -> Vec<((usize, usize, usize), (usize, usize, usize))> {
+/// `(channels, rows, columns)` of a feature map.
+pub type Chw = (usize, usize, usize);
+
+/// `(input, output)` shapes of the first `ops` ops for an input image `h × w`.
+pub fn op_shapes(h: usize, w: usize, ops: usize) -> Vec<(Chw, Chw)> {
     let mut shape = (3, h, w);
     VGG16_OPS[..ops]
         .iter()
@@ -154,6 +157,7 @@ impl Vgg16 {
     /// added). `tap(rec, i, d, accumulate)` is called at every conv `i` from `last_conv` down
     /// and may record a write (`accumulate` false: nothing is there yet) or an add of its
     /// gradient into `d` (the gradient of conv `i`'s output); it returns whether it did.
+    #[allow(clippy::too_many_arguments)]
     pub fn record_backward(&self, rec: &mut Recorder, h: usize, w: usize, last_conv: usize, acts: &VggActivations, d_input: At<'_>, accumulate_input: bool, tap: &mut dyn FnMut(&mut Recorder, usize, At<'_>, bool) -> bool) {
         let ops = ops_through(last_conv);
         acts.check(h, w, ops);

@@ -6,7 +6,8 @@
 //!
 //! `cargo bench -p texavatars-benches --bench perceptual` → `target/bench/perceptual.json`
 //! (`PERCEPTUAL_BENCH_REPS`, default 3: a VGG16 pass at this size is ~140 GMAC, minutes on a
-//! CPU driver; `PERCEPTUAL_BENCH_SIZE=HxW` measures another size). Under `cargo test` it runs
+//! CPU driver; `PERCEPTUAL_BENCH_SIZE=HxW` measures another size, `PERCEPTUAL_BENCH_WARMUP`
+//! (default 1) sets the untimed runs, `PERCEPTUAL_BENCH_ONLY=lpips|perceptual` one case). Under `cargo test` it runs
 //! once at small sizes (the perceptual loss needs 128×128 at least).
 
 use engine::kernels::nn::layer::at;
@@ -22,7 +23,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let full = full_run();
     let ctx = Context::headless()?;
     let reps = if full { std::env::var("PERCEPTUAL_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(3) } else { 1 };
-    let warmup = usize::from(full);
+    let env = |name: &str| std::env::var(name).ok();
+    let warmup = if full { env("PERCEPTUAL_BENCH_WARMUP").and_then(|v| v.parse().ok()).unwrap_or(1) } else { 0 };
+    let only = env("PERCEPTUAL_BENCH_ONLY");
     let weights = VggWeights::load(&VggWeights::default_path())?;
     println!("device: {}", ctx.caps().device_name);
     let lpips = Lpips::new(&ctx, &weights)?;
@@ -32,7 +35,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let size = std::env::var("PERCEPTUAL_BENCH_SIZE").ok().and_then(|v| v.split_once('x').and_then(|(h, w)| Some((h.parse().ok()?, w.parse().ok()?))));
     let (h, w) = size.unwrap_or((802, 550));
     let cases = if full { vec![("lpips", h, w), ("perceptual", h, w)] } else { vec![("lpips", 16, 24), ("perceptual", 128, 136)] };
-    for (what, height, width) in cases {
+    for (what, height, width) in cases.into_iter().filter(|c| only.as_deref().map_or(true, |o| o == c.0)) {
         let n = 3 * height * width;
         let target_data: Vec<f32> = (0..n).map(|_| rng.range(0.0, 1.0)).collect();
         let image_data: Vec<f32> = target_data.iter().map(|&t| (t + rng.range(-0.15, 0.15)).clamp(0.0, 1.0)).collect();

@@ -87,9 +87,9 @@ pub(crate) enum TapKind<'a> {
     L1(f32),
 }
 
-/// The small kernels.
+/// The small kernels (public for tests and for callers composing their own metrics).
 #[derive(Debug, Clone)]
-pub(crate) struct PercKernels {
+pub struct PercKernels {
     affine: Kernel<PercParams>,
     affine_backward: Kernel<PercParams>,
     tap_lpips: Kernel<PercParams>,
@@ -103,6 +103,36 @@ fn flags(accumulate: bool) -> u32 {
     if accumulate { PERC_ACCUMULATE } else { 0 }
 }
 
+/// CPU reference (float64) of [`PercKernels::down`]: `[C][h][w] → [C][⌈h/s⌉][⌈w/s⌉]`.
+pub fn down_cpu(channels: usize, (h, w): (usize, usize), s: usize, x: &[f64]) -> Vec<f64> {
+    assert_eq!(x.len(), channels * h * w, "down input length");
+    assert!(s >= 2, "downsampling stride {s}: must be at least 2");
+    let sigma = (s as f64 - 1.0) / 2.0;
+    let r = (4.0 * sigma).round() as i64;
+    let taps: Vec<f64> = (-r..=r).map(|t| (-(t * t) as f64 / (2.0 * sigma * sigma)).exp()).collect();
+    let total: f64 = taps.iter().sum();
+    let (oh, ow) = (h.div_ceil(s), w.div_ceil(s));
+    let mut y = vec![0.0; channels * oh * ow];
+    for c in 0..channels {
+        for i in 0..oh {
+            for j in 0..ow {
+                let mut acc = 0.0;
+                for (u, gu) in taps.iter().enumerate() {
+                    let yy = (i * s) as i64 - r + u as i64;
+                    for (v, gv) in taps.iter().enumerate() {
+                        let xx = (j * s) as i64 - r + v as i64;
+                        if (0..h as i64).contains(&yy) && (0..w as i64).contains(&xx) {
+                            acc += gu * gv * x[(c * h + yy as usize) * w + xx as usize];
+                        }
+                    }
+                }
+                y[(c * oh + i) * ow + j] = acc / (total * total);
+            }
+        }
+    }
+    y
+}
+
 /// `(stride, sigma, radius)` of the anti-aliasing filter of pyramid stride `s` (FOMM's
 /// `AntiAliasInterpolation2d`: sigma = (1/scale − 1)/2, kernel 2·round(4σ) + 1).
 pub fn down_filter(s: usize) -> (usize, f32, usize) {
@@ -111,7 +141,7 @@ pub fn down_filter(s: usize) -> (usize, f32, usize) {
 }
 
 impl PercKernels {
-    pub(crate) fn new(ctx: &Context) -> Result<Self> {
+    pub fn new(ctx: &Context) -> Result<Self> {
         Ok(Self {
             affine: Kernel::new(ctx, &PERC_AFFINE)?,
             affine_backward: Kernel::new(ctx, &PERC_AFFINE_BACKWARD)?,
@@ -129,7 +159,7 @@ impl PercKernels {
 
     /// `y = (clamp ? clamp(x, 0, 1) : x)·mul[c] + add[c]` on `[3][hw]`.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn affine(&self, rec: &mut Recorder, hw: usize, x: At<'_>, y: At<'_>, mul: [f32; 3], add: [f32; 3], clamp: bool) {
+    pub fn affine(&self, rec: &mut Recorder, hw: usize, x: At<'_>, y: At<'_>, mul: [f32; 3], add: [f32; 3], clamp: bool) {
         let mut p = Self::affine_params(hw, mul, add);
         p.in_offset = x.check(3 * hw, "affine x");
         p.out_offset = y.check(3 * hw, "affine y");
@@ -139,7 +169,7 @@ impl PercKernels {
 
     /// `d_x (+)= d_y·mul[c]·(clamp ? [0 < x < 1] : 1)`.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn affine_backward(&self, rec: &mut Recorder, hw: usize, x: At<'_>, d_y: At<'_>, d_x: At<'_>, mul: [f32; 3], clamp: bool, accumulate: bool) {
+    pub fn affine_backward(&self, rec: &mut Recorder, hw: usize, x: At<'_>, d_y: At<'_>, d_x: At<'_>, mul: [f32; 3], clamp: bool, accumulate: bool) {
         let mut p = Self::affine_params(hw, mul, [0.0; 3]);
         p.in_offset = d_y.check(3 * hw, "affine d_y");
         p.aux_offset = x.check(3 * hw, "affine x");
@@ -149,6 +179,7 @@ impl PercKernels {
     }
 
     fn down_params(channels: usize, (h, w): (usize, usize), s: usize) -> PercParams {
+        assert!(s >= 2, "downsampling stride {s}: must be at least 2 (scale 1 is the image itself)");
         let (stride, sigma, radius) = down_filter(s);
         assert!(radius <= 32, "downsampling stride {s}: radius {radius} exceeds the kernel's 32");
         PercParams {
@@ -165,7 +196,7 @@ impl PercKernels {
     }
 
     /// `y = down_s(x)`, `[C][h][w] → [C][⌈h/s⌉][⌈w/s⌉]`.
-    pub(crate) fn down(&self, rec: &mut Recorder, channels: usize, hw: (usize, usize), s: usize, x: At<'_>, y: At<'_>) {
+    pub fn down(&self, rec: &mut Recorder, channels: usize, hw: (usize, usize), s: usize, x: At<'_>, y: At<'_>) {
         let mut p = Self::down_params(channels, hw, s);
         let out = channels * hw.0.div_ceil(s) * hw.1.div_ceil(s);
         p.in_offset = x.check(channels * hw.0 * hw.1, "down x");
@@ -176,7 +207,7 @@ impl PercKernels {
 
     /// `d_x (+)= down_sᵀ(d_y)`.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn down_backward(&self, rec: &mut Recorder, channels: usize, hw: (usize, usize), s: usize, d_y: At<'_>, d_x: At<'_>, accumulate: bool) {
+    pub fn down_backward(&self, rec: &mut Recorder, channels: usize, hw: (usize, usize), s: usize, d_y: At<'_>, d_x: At<'_>, accumulate: bool) {
         let mut p = Self::down_params(channels, hw, s);
         let n = channels * hw.0 * hw.1;
         p.in_offset = d_y.check(channels * hw.0.div_ceil(s) * hw.1.div_ceil(s), "down d_y");
@@ -218,7 +249,7 @@ impl PercKernels {
     }
 
     /// `out[0] = Σ partials[..n]` in a fixed order.
-    pub(crate) fn reduce(&self, rec: &mut Recorder, n: usize, partials: At<'_>, out: At<'_>) {
+    pub fn reduce(&self, rec: &mut Recorder, n: usize, partials: At<'_>, out: At<'_>) {
         let p = PercParams { in_offset: partials.check(n, "partials"), out_offset: out.check(1, "value"), count: as_u32(n, "partials"), ..PercParams::default() };
         rec.dispatch(&self.reduce, &[bind("Partials", partials.buffer), bind("Out", out.buffer)], &p, 1);
     }

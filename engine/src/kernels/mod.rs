@@ -9,6 +9,7 @@ pub mod loss;
 pub mod model;
 pub mod nn;
 pub mod optim;
+pub mod perceptual;
 pub mod probe;
 pub mod radix_sort;
 pub mod scan;

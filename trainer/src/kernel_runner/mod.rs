@@ -11,6 +11,7 @@ mod adam;
 mod flame;
 mod loss;
 mod nn;
+mod perceptual;
 mod splat;
 pub mod tensors;
 mod texel;
@@ -139,7 +140,7 @@ pub struct KernelInfo {
 
 /// Every kernel the runner offers.
 pub fn kernels() -> Vec<&'static KernelInfo> {
-    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM, &nn::LINEAR_WN, &nn::CONV2D_WN, &nn::CONV_TRANSPOSE_WNUB, &nn::RESIZE_BILINEAR, &adam::ADAM, &flame::FLAME_LBS]
+    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM, &nn::LINEAR_WN, &nn::CONV2D_WN, &nn::CONV_TRANSPOSE_WNUB, &nn::RESIZE_BILINEAR, &adam::ADAM, &perceptual::PERCEPTUAL, &flame::FLAME_LBS]
 }
 
 /// GPU time of one phase over the timed repetitions.

@@ -85,6 +85,11 @@ impl Rng {
     }
 
     /// `n` random words.
+    /// `n` values uniform in `[-scale, scale)` (24-bit mantissas).
+    pub fn noise(&mut self, n: usize, scale: f32) -> Vec<f32> {
+        (0..n).map(|_| ((self.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0) * scale).collect()
+    }
+
     pub fn words(&mut self, n: usize) -> Vec<u32> {
         (0..n).map(|_| self.next_u32()).collect()
     }
@@ -141,4 +146,14 @@ pub fn assert_rel_l2(what: &str, got: &[f32], want: &[f32], tol: f64) {
     }
     let rel = err.sqrt() / norm.sqrt().max(f64::MIN_POSITIVE);
     assert!(rel <= tol, "{what}: relative L2 error {rel:.3e} > {tol:.0e}; worst element {} is {} vs {}", worst.1, got[worst.1], want[worst.1]);
+}
+
+/// Widens float32 values for the float64 CPU references.
+pub fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&a| f64::from(a)).collect()
+}
+
+/// Rounds float64 reference values to float32.
+pub fn f32s(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&a| a as f32).collect()
 }

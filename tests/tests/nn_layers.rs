@@ -10,7 +10,7 @@ use engine::kernels::nn::layer::{at, Backward, Forward, WnLayers};
 use engine::kernels::nn::{Activation, LayerShape, LEAKY_SLOPE};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use texavatars_tests::{assert_close, f32s, f64s, gpu, reference_bytes, reference_f32, Gpu, Rng};
 
 const LEAKY: Activation = Activation::LeakyRelu(LEAKY_SLOPE);
 
@@ -58,14 +58,6 @@ fn run(gpu: &Gpu, layers: &WnLayers, shape: &LayerShape, act: Activation, x: &[f
     gpu.submit(rec).unwrap().wait().unwrap();
     let cut = |v: Vec<f32>, off: usize, n: usize| v[off..off + n].to_vec();
     Outputs { y: cut(y.read(), oy, shape.output_len()), d_x: cut(dx.read(), od, x.len()), d_params: cut(dp.read(), op, params.len()) }
-}
-
-fn f64s(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&a| f64::from(a)).collect()
-}
-
-fn f32s(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&a| a as f32).collect()
 }
 
 fn cat(parts: &[&[f32]]) -> Vec<f32> {

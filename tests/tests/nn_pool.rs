@@ -6,7 +6,7 @@
 use engine::kernels::nn::layer::at;
 use engine::kernels::nn::pool::{max_pool_adjoint_cpu, max_pool_cpu, MaxPool, PoolShape};
 use engine::{Buffer, MemoryKind};
-use texavatars_tests::{gpu, Gpu, Rng};
+use texavatars_tests::{f64s, gpu, Gpu, Rng};
 
 fn uniform(rng: &mut Rng, n: usize) -> Vec<f32> {
     (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0).collect()
@@ -32,10 +32,6 @@ fn run(gpu: &Gpu, pool: &MaxPool, shape: PoolShape, x: &[f32], d_y: &[f32], prio
     let (y, dx) = (rec.download(&yb).unwrap(), rec.download(&dxb).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();
     (y.read()[oy..oy + shape.output_len()].to_vec(), dx.read()[od..od + x.len()].to_vec())
-}
-
-fn f64s(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&x| f64::from(x)).collect()
 }
 
 #[test]

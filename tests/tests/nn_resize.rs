@@ -5,7 +5,7 @@
 use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, Resize, ResizeShape};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use texavatars_tests::{assert_close, f32s, f64s, gpu, reference_bytes, reference_f32, Gpu, Rng};
 
 fn run(gpu: &Gpu, r: &Resize, shape: ResizeShape, x: &[f32], d_y: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let xb = Buffer::from_slice(gpu, x, MemoryKind::DeviceLocal, "x").unwrap();
@@ -18,14 +18,6 @@ fn run(gpu: &Gpu, r: &Resize, shape: ResizeShape, x: &[f32], d_y: &[f32]) -> (Ve
     let (y, dx) = (rec.download(&yb).unwrap(), rec.download(&dxb).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();
     (y.read(), dx.read())
-}
-
-fn f64s(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&a| f64::from(a)).collect()
-}
-
-fn f32s(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&a| a as f32).collect()
 }
 
 #[test]

@@ -11,19 +11,7 @@ use engine::kernels::nn::stack_cpu::{stack_backward_cpu, stack_forward_cpu};
 use engine::kernels::nn::{Activation, LayerKind, LayerShape, LEAKY_SLOPE};
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
 use engine::{Buffer, MemoryKind, SplitMix64};
-use texavatars_tests::{assert_close, gpu, Rng};
-
-fn noise(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
-    (0..n).map(|_| ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0) * scale).collect()
-}
-
-fn f64s(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&a| f64::from(a)).collect()
-}
-
-fn f32s(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&a| a as f32).collect()
-}
+use texavatars_tests::{assert_close, f32s, f64s, gpu, Rng};
 
 #[test]
 fn tiny_model_matches_the_cpu_chain() {
@@ -35,14 +23,14 @@ fn tiny_model_matches_the_cpu_chain() {
     let mut params = spec.initial_params(11);
     // Non-zero biases and gains ≠ ‖v‖, so both enter the check.
     for p in &mut params {
-        *p += noise(&mut rng, 1, 0.05)[0];
+        *p += rng.noise(1, 0.05)[0];
     }
     stack.upload_params(&gpu, &params).unwrap();
-    let code = noise(&mut rng, cfg.code_len, 1.0);
-    let view = noise(&mut rng, 6 * cfg.view_size() * cfg.view_size(), 1.0);
+    let code = rng.noise(cfg.code_len, 1.0);
+    let view = rng.noise(6 * cfg.view_size() * cfg.view_size(), 1.0);
     let n_out = cfg.r * cfg.r;
-    let d_geometry = noise(&mut rng, cfg.geometry_out * n_out, 1.0);
-    let d_appearance = noise(&mut rng, cfg.appearance_out * n_out, 1.0);
+    let d_geometry = rng.noise(cfg.geometry_out * n_out, 1.0);
+    let d_appearance = rng.noise(cfg.appearance_out * n_out, 1.0);
     gpu.upload(stack.tensor("code"), 0, &code).unwrap();
     gpu.upload(stack.tensor("view"), 0, &view).unwrap();
     gpu.upload(stack.tensor_grad("geometry"), 0, &d_geometry).unwrap();
@@ -197,7 +185,7 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
     let stack = Stack::new(&gpu, tiny_decoder()).unwrap();
     stack.upload_params(&gpu, &stack.spec().initial_params(1)).unwrap();
     let mut rng = Rng::new(8);
-    gpu.upload(stack.tensor("code"), 0, &noise(&mut rng, 8, 1.0)).unwrap();
+    gpu.upload(stack.tensor("code"), 0, &rng.noise(8, 1.0)).unwrap();
     // A smooth target in [-1, 1].
     let target: Vec<f32> = (0..3 * 256).map(|e| {
         let (c, y, x) = (e / 256, (e % 256) / 16, e % 16);

@@ -26,7 +26,7 @@ use crate::model::views::rgb8_from_planar;
 use crate::model::TrainConfig;
 use crate::synth::{generate, SynthConfig};
 use crate::train::eval::{evaluate_run, EvalOptions, EvalReport};
-use crate::train::run::{constant_colour_psnr, train, RunEnd, RunOptions, RunSummary};
+use crate::train::run::{constant_colour_psnr, spread, train, RunEnd, RunOptions, RunSummary};
 use crate::train::snapshot::trainer_from_run;
 use crate::train::Trainer;
 
@@ -135,12 +135,6 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
     let path = opts.out.join("demo.json");
     crate::write_atomic(&path, json.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(Some(report))
-}
-
-/// Up to `n` views of `views`, spread over it.
-fn spread(views: Vec<(usize, usize)>, n: usize) -> Vec<(usize, usize)> {
-    let step = views.len().div_ceil(n).max(1);
-    views.into_iter().step_by(step).take(n).collect()
 }
 
 /// Rows of ground truth | render | error for up to four views of each held-out split.

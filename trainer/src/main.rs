@@ -209,17 +209,7 @@ fn train(a: TrainArgs) -> Result<std::process::ExitCode, String> {
         config.iterations = n;
     }
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    // Ctrl-C sets the flag: the loop finishes its submission, checkpoints and returns. A
-    // second Ctrl-C exits at once (no checkpoint; the last periodic one stays valid).
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let flag = stop.clone();
-    ctrlc::set_handler(move || {
-        if flag.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            std::process::exit(i32::from(EXIT_INTERRUPTED));
-        }
-        eprintln!("\nCtrl-C: finishing this iteration and writing a checkpoint (Ctrl-C again to quit without one)");
-    })
-    .map_err(|e| format!("installing the Ctrl-C handler: {e}"))?;
+    let stop = stop_on_ctrl_c()?;
     let opts = RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views, checkpoint_every: a.checkpoint_every, resume, stop: Some(stop) };
     let s = match texavatars::train::run::train(&ctx, &opts)? {
         RunEnd::Finished(s) => s,
@@ -360,10 +350,9 @@ fn generate(a: &GenerateArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
-    use texavatars::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    eprintln!("demo: device {}", ctx.caps().device_name);
+/// Ctrl-C sets the returned flag: the training loop finishes its submission, checkpoints and
+/// returns. A second Ctrl-C exits at once (no checkpoint; the last periodic one stays valid).
+fn stop_on_ctrl_c() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, String> {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || {
@@ -373,6 +362,14 @@ fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
         eprintln!("\nCtrl-C: finishing this iteration and writing a checkpoint (Ctrl-C again to quit without one)");
     })
     .map_err(|e| format!("installing the Ctrl-C handler: {e}"))?;
+    Ok(stop)
+}
+
+fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
+    use texavatars::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    eprintln!("demo: device {}", ctx.caps().device_name);
+    let stop = stop_on_ctrl_c()?;
     let opts = DemoOptions { out: a.out.clone(), iterations: a.iterations, size: a.size, stop: Some(stop), ..DemoOptions::default() };
     let Some(report) = run_demo(&ctx, &opts)? else {
         return Ok(std::process::ExitCode::from(EXIT_INTERRUPTED));

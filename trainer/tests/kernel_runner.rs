@@ -13,7 +13,7 @@ use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, ResizeShape};
 use engine::kernels::nn::{Activation, LayerShape};
 use engine::kernels::optim::adam::{adam_step_cpu, AdamConfig};
 use texavatars::kernel_runner::kernels;
-use texavatars_tests::{assert_close, decode, Rng};
+use texavatars_tests::{assert_close, decode, f32s, f64s, Rng};
 
 fn reference(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/reference").join(format!("{name}.safetensors"))
@@ -218,18 +218,6 @@ fn run_ok(dir: &Path, kernel: &str, input: &Path, extra: &[&str]) -> impl Fn(&st
     }
 }
 
-fn noise(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
-    (0..n).map(|_| ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0) * scale).collect()
-}
-
-fn f64s(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&a| f64::from(a)).collect()
-}
-
-fn f32s(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&a| a as f32).collect()
-}
-
 #[test]
 fn decoder_layers_accept_other_shapes_and_slopes_and_match_the_cpu_reference() {
     let dir = scratch_dir("layers");
@@ -244,15 +232,15 @@ fn decoder_layers_accept_other_shapes_and_slopes_and_match_the_cpu_reference() {
     ];
     for (kernel, shapes, v_shape, bias_shape, slope, act) in cases {
         let first = shapes[0].0;
-        let x = noise(&mut rng, first.input_len(), 1.0);
-        let params = noise(&mut rng, first.param_len(), 1.0);
+        let x = rng.noise(first.input_len(), 1.0);
+        let params = rng.noise(first.param_len(), 1.0);
         let (gain, bias) = (first.gain_offset(), first.bias_offset());
         let mut tensors = vec![("x", vec![first.in_channels, first.height, first.width], x.clone()), ("v", v_shape.clone(), params[..gain].to_vec()), ("g", vec![first.out_channels], params[gain..bias].to_vec()), ("bias", bias_shape.clone(), params[bias..].to_vec())];
         if first.kind == engine::kernels::nn::LayerKind::Linear {
             tensors[0].1 = vec![first.in_channels];
         }
         let names: Vec<String> = shapes.iter().map(|(_, suffix)| format!("d_y{suffix}")).collect();
-        let d_ys: Vec<Vec<f32>> = shapes.iter().map(|(shape, _)| noise(&mut rng, shape.output_len(), 1.0)).collect();
+        let d_ys: Vec<Vec<f32>> = shapes.iter().map(|(shape, _)| rng.noise(shape.output_len(), 1.0)).collect();
         for ((shape, _), (name, d_y)) in shapes.iter().zip(names.iter().zip(&d_ys)) {
             let dims = if shape.kind == engine::kernels::nn::LayerKind::Linear { vec![shape.out_channels] } else { vec![shape.out_channels, shape.out_height(), shape.out_width()] };
             tensors.push((name.as_str(), dims, d_y.clone()));
@@ -282,7 +270,7 @@ fn resize_and_adam_accept_other_shapes_and_match_the_cpu_reference() {
     // Up-sampling (the reference file down-samples), the size from the metadata without d_y,
     // then from d_y's shape with the adjoint.
     let shape = ResizeShape { channels: 2, src: (3, 5), dst: (7, 4) };
-    let (x, d_y) = (noise(&mut rng, shape.src_len(), 1.0), noise(&mut rng, shape.dst_len(), 1.0));
+    let (x, d_y) = (rng.noise(shape.src_len(), 1.0), rng.noise(shape.dst_len(), 1.0));
     let input = dir.join("resize-up.safetensors");
     write_tensors(&input, &[("x", vec![2, 3, 5], x.clone())], &[("out_height", "7"), ("out_width", "4")]);
     let out = run_ok(&dir, "resize_bilinear", &input, &[]);
@@ -295,8 +283,8 @@ fn resize_and_adam_accept_other_shapes_and_match_the_cpu_reference() {
     // Adam at another size, step and betas; repeated runs must not compound (each starts from
     // the file's state).
     let n = 777;
-    let (p, g, m) = (noise(&mut rng, n, 1.0), noise(&mut rng, n, 1e-2), noise(&mut rng, n, 1e-3));
-    let v: Vec<f32> = noise(&mut rng, n, 1e-4).iter().map(|x| x.abs()).collect();
+    let (p, g, m) = (rng.noise(n, 1.0), rng.noise(n, 1e-2), rng.noise(n, 1e-3));
+    let v: Vec<f32> = rng.noise(n, 1e-4).iter().map(|x| x.abs()).collect();
     let input = dir.join("adam-777.safetensors");
     write_tensors(&input, &[("param", vec![n], p.clone()), ("grad", vec![n], g.clone()), ("m", vec![n], m.clone()), ("v", vec![n], v.clone())], &[("lr", "0.004"), ("step", "3"), ("beta1", "0.8"), ("beta2", "0.99"), ("eps", "1e-8")]);
     let out = run_ok(&dir, "adam", &input, &["--repeat", "3"]);

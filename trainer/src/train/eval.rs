@@ -126,8 +126,8 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, Str
         return Err(format!("split {} of dataset {} has no views", opts.split, ds.dir.display()));
     }
     let max = if opts.max_views == 0 { all.len() } else { opts.max_views };
-    let step = all.len().div_ceil(max).max(1);
-    let views: Vec<(usize, usize)> = all.iter().copied().step_by(step).take(max).collect();
+    let split_views = all.len();
+    let views = super::run::spread(all, max);
     let mut per_view = Vec::with_capacity(views.len());
     for &(f, c) in &views {
         let v = trainer.evaluate_view(ctx, &ds, f, c)?;
@@ -138,7 +138,7 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, Str
         checkpoint: path.display().to_string(),
         iteration: trainer.step,
         views: views.len(),
-        split_views: all.len(),
+        split_views,
         image: trainer.data.size,
         psnr: MeanStd::of(&per_view.iter().map(|v| v.psnr).collect::<Vec<_>>()),
         ssim: MeanStd::of(&per_view.iter().map(|v| v.ssim).collect::<Vec<_>>()),

@@ -203,7 +203,7 @@ pub fn eval_views(ds: &Dataset, max: usize) -> (String, Vec<(usize, usize)>) {
 }
 
 /// At most `max` of `views`, spread over the list rather than its first timesteps.
-fn spread(views: Vec<(usize, usize)>, max: usize) -> Vec<(usize, usize)> {
+pub fn spread(views: Vec<(usize, usize)>, max: usize) -> Vec<(usize, usize)> {
     let step = views.len().div_ceil(max.max(1)).max(1);
     views.into_iter().step_by(step).take(max.max(1)).collect()
 }

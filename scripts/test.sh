@@ -10,7 +10,7 @@ scripts/provision.sh --tests
 # Tests run on lavapipe unless TEXAVATARS_DEVICE names another device.
 export TEXAVATARS_DEVICE="${TEXAVATARS_DEVICE:-llvmpipe}"
 cargo test --release --workspace --all-targets
-TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test scan --test texel --test grid_sample --test nn_layers --test nn_resize --test nn_stack --test adam --test loss --test nn_pool --test perceptual_down
+TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_layers --test nn_resize --test nn_stack --test adam --test loss --test nn_pool --test perceptual_down
 # GPU-AV instruments every pipeline (slow on lavapipe): the splatting suites' reference,
 # edge-size, culling and non-finite cases, which between them reach every kernel variant.
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_project --test splat_rasterize --test splat_chain \

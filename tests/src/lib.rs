@@ -84,12 +84,12 @@ impl Rng {
         self.0.next_u32()
     }
 
-    /// `n` random words.
     /// `n` values uniform in `[-scale, scale)` (24-bit mantissas).
     pub fn noise(&mut self, n: usize, scale: f32) -> Vec<f32> {
         (0..n).map(|_| ((self.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0) * scale).collect()
     }
 
+    /// `n` random words.
     pub fn words(&mut self, n: usize) -> Vec<u32> {
         (0..n).map(|_| self.next_u32()).collect()
     }

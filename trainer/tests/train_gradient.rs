@@ -41,7 +41,7 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
         t.step(&gpu, false).unwrap();
     }
     let view = 1;
-    let stats = t.loss_and_gradient(&gpu, view).unwrap();
+    let stats = t.loss_and_gradient(&gpu, view, false).unwrap();
     assert!(stats.regularizer.scale > 0.0, "the scale regularizer should be active: {stats:?}");
     let params = gpu.download(&t.model.stack.params).unwrap();
     let grads = gpu.download(&t.model.stack.grads).unwrap();

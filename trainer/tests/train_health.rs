@@ -1,7 +1,8 @@
 //! Numerical health (validation layer on): a NaN injected into the background colour is found
 //! in the `splat` stage of the iteration it breaks, with the parameter groups whose gradient it
 //! poisons; a NaN injected into a parameter is reported as parameters already non-finite
-//! entering the iteration (found by the gradient check of a logged step); through the CLI, a
+//! entering the iteration (found by the GPU's count of non-finite gradient elements, on an
+//! unlogged step: no loss is read back for it); through the CLI, a
 //! fault in the first iteration after a checkpoint stops the run (exit 1) and leaves that
 //! checkpoint as it was.
 
@@ -29,20 +30,20 @@ fn a_nan_is_located_by_stage_and_group() {
     assert_eq!(t.step, 1, "left at the state before the failing iteration");
 
     // A NaN parameter: the projection culls the Gaussians it poisons (the loss may stay
-    // finite), the gradient check of a logged step sees it.
+    // finite); the GPU's non-finite gradient count sees it on an unlogged step.
     let mut t = Trainer::new(&gpu, &ds, &cfg).unwrap();
     t.step(&gpu, false).unwrap();
     gpu.upload(&t.model.stack.params, 0, &[f32::NAN]).unwrap();
-    let e = t.step(&gpu, true).unwrap_err();
+    let e = t.step(&gpu, false).unwrap_err();
     eprintln!("{e}");
     let first_layer = &t.model.stack.spec().layers[0].name;
     assert!(e.contains("parameters entering iteration 2 are already non-finite") && e.contains(&format!("first in layer {first_layer}: NaN")), "{e}");
 }
 
-/// Through the CLI: a run resumed from a checkpoint whose configuration makes the loss
-/// infinite (an L1 weight beyond f32, standing in for any divergence after a checkpoint)
-/// stops with exit 1 at the first resumed iteration, names the stage, and leaves that
-/// checkpoint byte for byte as it was.
+/// Through the CLI: a run resumed from a checkpoint whose configuration diverges (a decoder
+/// learning rate of 1e30: the first resumed step throws the parameters to ±1e30, standing in
+/// for any divergence after a checkpoint) stops with exit 1 at the next iteration, names the
+/// stage, and leaves that checkpoint byte for byte as it was.
 #[test]
 fn a_fault_after_a_checkpoint_leaves_it_intact() {
     use texavatars::checkpoint::Checkpoint;
@@ -60,12 +61,12 @@ fn a_fault_after_a_checkpoint_leaves_it_intact() {
     assert_eq!(code, Some(0), "{stderr}");
     let path = run.join("checkpoint.bin");
     let mut c = Checkpoint::read(&path).unwrap();
-    c.meta["config"]["l1_weight"] = serde_json::json!(1e39);
+    c.meta["config"]["lr_decoders"] = serde_json::json!(1e30);
     std::fs::write(&path, c.encode()).unwrap();
     let before = std::fs::read(&path).unwrap();
     let (code, stderr) = cli(&["train", "--data", &data, "--out", r, "--resume", "--iterations", "5"]);
     assert_eq!(code, Some(1), "{stderr}");
-    assert!(stderr.contains("iteration 3: non-finite loss") && stderr.contains("stage loss (buffer \"loss values\""), "{stderr}");
+    assert!(stderr.contains("iteration 4: non-finite loss") && stderr.contains("stage decoders (buffer \"geometry\""), "{stderr}");
     assert!(stderr.contains(&format!("the last good checkpoint, {} (iteration 2), is intact", path.display())), "{stderr}");
     assert!(std::fs::read(&path).unwrap() == before, "the checkpoint changed");
 }

@@ -7,6 +7,7 @@ pub mod dispatch_args;
 pub mod fill;
 pub mod loss;
 pub mod model;
+pub mod non_finite;
 pub mod nn;
 pub mod optim;
 pub mod perceptual;

@@ -6,6 +6,13 @@
 //! Presets: [`TrainConfig::paper`] (R = G = 512, the paper's widths) and
 //! [`TrainConfig::small`] (R = G = 64, narrow decoders: trainable in minutes on lavapipe with
 //! two CPU cores). The image size comes from the dataset, divided by `downscale`.
+//!
+//! The VGG perceptual term (`vgg_weight`, `vgg_start`; issue 9): off until the kick-in
+//! iteration, then `vgg_weight ·` the pyramid perceptual loss
+//! (`engine::kernels::perceptual::pyramid`) joins the photometric loss. The paper preset turns
+//! it on at half the run (λ = 0.01); the small preset leaves it off, because on lavapipe one
+//! VGG16 forward and backward over the 4-level pyramid costs far more than the rest of an
+//! iteration (README, Benchmarks).
 
 use engine::kernels::loss::LossWeights;
 use engine::kernels::model::regularizer::RegularizerWeights;
@@ -100,6 +107,12 @@ pub struct TrainConfig {
     pub reg_scale: f32,
     /// `t_s` (0.6).
     pub reg_scale_threshold: f32,
+    /// `λ_vgg` of the pyramid perceptual loss (0.01 in the paper; 0 turns the term off and
+    /// loads no VGG weights).
+    pub vgg_weight: f32,
+    /// First iteration (1-based) with the perceptual term; `null`: half the run
+    /// (`iterations / 2 + 1`).
+    pub vgg_start: Option<u32>,
     /// Adam learning rate of Exp2Code (4e-4).
     pub lr_code: f32,
     /// Adam learning rate of the decoders (6e-4).
@@ -146,6 +159,8 @@ impl TrainConfig {
             reg_mu_threshold: 1.0,
             reg_scale: 1.0,
             reg_scale_threshold: 0.6,
+            vgg_weight: 0.01,
+            vgg_start: None,
             lr_code: p.lr_code,
             lr_decoders: p.lr_decoders,
             intersections_per_gaussian: 8.0,
@@ -172,6 +187,7 @@ impl TrainConfig {
             // Few iterations: faster rates than the paper's long schedule.
             lr_code: 2e-3,
             lr_decoders: 3e-3,
+            vgg_weight: 0.0,
             ..Self::paper()
         }
     }
@@ -240,7 +256,32 @@ impl TrainConfig {
         if !(0.0..=1.0).contains(&self.min_coverage) {
             return Err(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage));
         }
+        // A non-finite weight or rate makes every loss or update non-finite from the first
+        // iteration: refuse it here, by name, rather than as a numerical-health stop.
+        let weights = [
+            ("l1_weight", self.l1_weight),
+            ("ssim_weight", self.ssim_weight),
+            ("reg_mu", self.reg_mu),
+            ("reg_mu_threshold", self.reg_mu_threshold),
+            ("reg_scale", self.reg_scale),
+            ("reg_scale_threshold", self.reg_scale_threshold),
+            ("vgg_weight", self.vgg_weight),
+        ];
+        if let Some((name, v)) = weights.iter().find(|(_, v)| !v.is_finite() || *v < 0.0) {
+            return Err(format!("{name} = {v} must be finite and ≥ 0"));
+        }
+        if let Some((name, v)) = [("lr_code", self.lr_code), ("lr_decoders", self.lr_decoders)].iter().find(|(_, v)| !v.is_finite() || *v <= 0.0) {
+            return Err(format!("{name} = {v} must be finite and > 0"));
+        }
+        if self.vgg_start == Some(0) {
+            return Err("vgg_start = 0: iterations count from 1 (null: half the run)".into());
+        }
         Ok(())
+    }
+
+    /// The first iteration (1-based) with the perceptual term, `None` when it is off.
+    pub fn perceptual_from(&self) -> Option<u32> {
+        (self.vgg_weight > 0.0).then(|| self.vgg_start.unwrap_or(self.iterations / 2 + 1))
     }
 
     /// The engine's model description.
@@ -309,5 +350,21 @@ mod tests {
         let mut bad = TrainConfig::small();
         bad.model.r = 48;
         assert!(bad.check().is_err());
+        for patch in [r#"{"l1_weight": 1e39}"#, r#"{"vgg_weight": -1}"#, r#"{"lr_code": 0}"#, r#"{"vgg_start": 0}"#] {
+            let e = TrainConfig::from_json_over(&small, patch).unwrap_err();
+            let field = patch.split('"').nth(1).unwrap();
+            assert!(e.contains(field), "{patch}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_perceptual_term_starts_at_half_the_run_unless_told() {
+        let mut cfg = TrainConfig { iterations: 1000, ..TrainConfig::paper() };
+        assert_eq!(cfg.perceptual_from(), Some(501));
+        cfg.vgg_start = Some(7);
+        assert_eq!(cfg.perceptual_from(), Some(7));
+        cfg.vgg_weight = 0.0;
+        assert_eq!(cfg.perceptual_from(), None);
+        assert_eq!(TrainConfig::small().perceptual_from(), None);
     }
 }

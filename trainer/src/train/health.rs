@@ -3,9 +3,11 @@
 //! - Every submission starts by copying the parameters and both Adam moments into a backup
 //!   ([`Guard`], three buffer copies on the GPU: 2.1 ms of 340 ms, 0.6 % of the GPU time, small
 //!   preset at 40×48 on lavapipe; 3 × the parameter memory).
-//! - After every submission the host checks the loss values and regularizer partials it
-//!   already reads back (the last iteration's), and on logged submissions (when the loss is
-//!   asked for) the whole parameter gradient. Non-finite: [`Trainer::diagnose`] puts the
+//! - Every step of a submission counts the non-finite elements of its parameter gradient on
+//!   the GPU (`engine::kernels::non_finite`, one read of the gradient, scope `health`), into
+//!   one word the host reads back with the intersection total. After every submission the host
+//!   checks that word and the loss values and regularizer partials it already reads back (the
+//!   last iteration's): no gradient download. Non-finite: [`Trainer::diagnose`] puts the
 //!   backup back (the state before the submission), re-runs the submission's first iteration
 //!   without the Adam step, downloads every buffer the iteration writes in the order it writes
 //!   them ([`Pipeline::stage_buffers`]) and names the first stage and buffer holding a
@@ -13,11 +15,12 @@
 //!   non-finite. Parameters already non-finite before the iteration are reported as such:
 //!   the previous update produced them from a finite loss (an overflowing gradient or
 //!   moment).
-//! - What it does not see: a non-finite gradient on an unlogged submission is caught when it
-//!   reaches the loss through the parameters it poisons (if it does: Gaussians with
-//!   non-finite geometry are culled by the projection, so a NaN confined to geometry leaves
-//!   the loss finite until the next logged gradient check); a fault the re-run does not reproduce (the
-//!   rasterizer adjoint's float atomics reorder) is reported as not reproduced.
+//! - What it does not see: a non-finite loss in an earlier iteration of a multi-iteration
+//!   submission whose gradient stays finite (only the last loss is read back; such a loss
+//!   shows in the gradient of the same iteration in practice); a fault the re-run does not
+//!   reproduce (the rasterizer adjoint's float atomics reorder) is reported as not reproduced.
+//!   The dataset loader refuses non-finite meshes, codes, cameras and backgrounds, so a
+//!   training input can turn non-finite only through an embedding application's own uploads.
 //!
 //! [`Pipeline::stage_buffers`]: super::pipeline::Pipeline::stage_buffers
 
@@ -97,7 +100,8 @@ impl Trainer {
         }
         let (f, c) = self.data.train_views[views[0]];
         let mut rec = ctx.recorder().map_err(gpu)?;
-        self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, views[0]);
+        let perceptual = self.perceptual_at(first);
+        self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, views[0], perceptual);
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         let mut stage = None;
         for (name, buffer, len) in self.pipeline.stage_buffers(&self.model) {

@@ -13,8 +13,10 @@
 //!    splatting inputs (means, colours, sigmoid opacities; covariances in place);
 //! 5. `splat.*`: project, bin (depth sort + tile sort), rasterize over the background;
 //! 6. `loss`: unpack the view's RGB8 target, photometric loss and its gradient to the image (overwritten), `[loss, l1, ssim,
-//!    mse]` on the GPU; (a VGG term would add its gradient into the same image gradient here,
-//!    after `loss`, in `GradMode::Accumulate`);
+//!    mse]` on the GPU; then, on iterations from the configuration's kick-in
+//!    ([`TrainConfig::perceptual_from`]), `loss.perceptual`: the VGG16 pyramid perceptual loss
+//!    of the render against the target, its gradient times `vgg_weight` added into the same
+//!    image gradient (its value, unweighted, to the stats readback);
 //! 7. `backward.*`: splatting adjoint (d_alpha = 0), splatting-input adjoint, grid-sample
 //!    adjoint to the payload, lift adjoint to geometry channels 0..10, copies back to geometry
 //!    channel 10 and `d_appearance`, regularizers (value partials + gradient added), decoder
@@ -30,7 +32,13 @@ use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
 use engine::kernels::model::regularizer::Regularizer;
 use engine::kernels::model::rgb8::UnpackRgb8;
 use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
+use engine::kernels::fill::Fill;
+use engine::kernels::nn::layer::at;
+use engine::kernels::non_finite::NonFinite;
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
+use engine::kernels::perceptual::pyramid::{PerceptualLoss, PerceptualScratch};
+use engine::kernels::perceptual::weights::VggWeights;
+use engine::kernels::perceptual::ImageGrad;
 use engine::kernels::splat::bin::Bins;
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
 use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
@@ -58,16 +66,31 @@ struct Kernels {
     regularizer: Regularizer,
     unpack: UnpackRgb8,
     adam: Adam,
+    fill: Fill,
+    non_finite: NonFinite,
+}
+
+/// The perceptual term's kernels, scratch and value (only when the configuration has it).
+#[derive(Debug)]
+struct Perceptual {
+    loss: PerceptualLoss,
+    scratch: PerceptualScratch,
+    value: Buffer<f32>,
 }
 
 /// Host-visible copies the host reads after a wait.
 #[derive(Debug)]
 pub struct Readbacks {
-    /// `[loss, l1, ssim, mse]` then the regularizer partials `[2][groups]`.
+    /// `[loss, l1, ssim, mse]`, the regularizer partials `[2][groups]`, then the perceptual
+    /// loss (unweighted; written by iterations that have the term).
     pub stats: Buffer<f32>,
-    /// The intersection total of the render.
-    pub intersections: Buffer<u32>,
+    /// `[intersection total of the last render, non-finite gradient elements of the
+    /// submission]` ([`Pipeline::record_health_reset`]).
+    pub words: Buffer<u32>,
 }
+
+/// [`Readbacks::words`] slot of the non-finite gradient count.
+const NON_FINITE_SLOT: usize = 1;
 
 /// See the module docs.
 #[derive(Debug)]
@@ -97,6 +120,9 @@ pub struct Pipeline {
     loss_scratch: Buffer<f32>,
     loss_values: Buffer<f32>,
     reg_partials: Buffer<f32>,
+    perceptual: Option<Perceptual>,
+    /// `[_, non-finite gradient count]`, counted on the GPU, copied to [`Readbacks::words`].
+    health: Buffer<u32>,
     /// The render's buffers (grown between iterations on intersection overflow).
     pub frame: SplatFrame,
     /// See [`Readbacks`].
@@ -109,8 +135,9 @@ fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> 
 }
 
 impl Pipeline {
-    /// Creates every pipeline and work buffer for `tables` and images of `size`.
-    pub fn new(ctx: &Context, cfg: &TrainConfig, tables: &TemplateTables, size: (u32, u32)) -> engine::Result<Self> {
+    /// Creates every pipeline and work buffer for `tables` and images of `size`; `vgg` (the
+    /// weights, when the configuration has the perceptual term) adds its kernels and scratch.
+    pub fn new(ctx: &Context, cfg: &TrainConfig, tables: &TemplateTables, size: (u32, u32), vgg: Option<&VggWeights>) -> engine::Result<Self> {
         let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
         let k = Kernels {
             jacobians: FaceJacobians::new(ctx)?,
@@ -122,6 +149,8 @@ impl Pipeline {
             regularizer: Regularizer::new(ctx)?,
             unpack: UnpackRgb8::new(ctx)?,
             adam: Adam::new(ctx, AdamConfig::default())?,
+            fill: Fill::new(ctx)?,
+            non_finite: NonFinite::new(ctx)?,
             splatter,
         };
         let (n, g) = (tables.texels(), tables.gaussians());
@@ -132,7 +161,15 @@ impl Pipeline {
         let d_alpha = device(ctx, pixels, "d_alpha (zero)")?;
         // Nothing writes it: the loss does not depend on alpha.
         ctx.upload(&d_alpha, 0, &vec![0.0; d_alpha.len()])?;
-        let stats_len = LOSS_VALUES + Regularizer::partials_len(n);
+        let stats_len = LOSS_VALUES + Regularizer::partials_len(n) + 1;
+        let perceptual = match vgg {
+            Some(weights) => {
+                let loss = PerceptualLoss::new(ctx, weights)?;
+                let scratch = loss.scratch(ctx, image.height, image.width, true)?;
+                Some(Perceptual { loss, scratch, value: device(ctx, 1, "perceptual value")? })
+            }
+            None => None,
+        };
         Ok(Self {
             n_texels: n,
             n_gaussians: g,
@@ -156,10 +193,12 @@ impl Pipeline {
             loss_scratch: device(ctx, k.loss.scratch_requirements(image), "loss scratch")?,
             loss_values: device(ctx, LOSS_VALUES, "loss values")?,
             reg_partials: device(ctx, Regularizer::partials_len(n), "regularizer partials")?,
+            perceptual,
+            health: Buffer::new(ctx, 2, MemoryKind::DeviceLocal, "non-finite gradient count")?,
             frame,
             readbacks: Readbacks {
                 stats: Buffer::new(ctx, stats_len, MemoryKind::Readback, "stats readback")?,
-                intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "intersections readback")?,
+                words: Buffer::new(ctx, 2, MemoryKind::Readback, "intersections and health readback")?,
             },
             k,
             image,
@@ -180,7 +219,7 @@ impl Pipeline {
     pub fn record_forward(&self, rec: &mut Recorder, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, f: usize, c: usize) {
         self.record_gaussians(rec, model, tables, data, f, c);
         self.k.splatter.record_forward(rec, &self.scene(data), &data.cameras[c], &self.frame);
-        rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.readbacks.intersections.whole());
+        rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.readbacks.words.range(0, 1));
     }
 
     /// Records steps 1–4 for frame `f` (camera `c` only feeds the appearance decoder's view
@@ -222,7 +261,7 @@ impl Pipeline {
     pub fn stage_buffers<'a>(&'a self, model: &'a ModelParams) -> Vec<(&'static str, &'a Buffer<f32>, usize)> {
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         let faces = self.jacobians.len();
-        vec![
+        let mut stages = vec![
             ("decoders", stack.tensor("geometry"), stack.tensor("geometry").len()),
             ("decoders", stack.tensor("appearance"), stack.tensor("appearance").len()),
             ("texel", &self.jacobians, faces),
@@ -234,6 +273,11 @@ impl Pipeline {
             ("sample", &self.opacities, g),
             ("splat", &self.frame.outputs.image, self.image.len()),
             ("loss", &self.loss_values, LOSS_VALUES),
+        ];
+        if let Some(p) = &self.perceptual {
+            stages.push(("loss.perceptual", &p.value, 1));
+        }
+        stages.extend([
             ("loss", &self.d_image, self.image.len()),
             ("backward.splat", &self.d_means, 3 * g),
             ("backward.splat", &self.d_colors, 3 * g),
@@ -243,7 +287,24 @@ impl Pipeline {
             ("backward.texel", stack.tensor_grad("geometry"), stack.tensor_grad("geometry").len()),
             ("backward.texel", stack.tensor_grad("appearance"), 3 * n),
             ("backward.texel", &self.reg_partials, self.reg_partials.len()),
-        ]
+        ]);
+        stages
+    }
+
+    /// The gradient of the whole loss to the rendered image, `[3][H][W]`, as the last
+    /// loss-and-gradient recording left it (photometric, plus the perceptual term when it was on).
+    pub fn image_gradient(&self) -> &Buffer<f32> {
+        &self.d_image
+    }
+
+    /// Whether the perceptual term's kernels were created (the configuration has it).
+    pub fn has_perceptual(&self) -> bool {
+        self.perceptual.is_some()
+    }
+
+    /// The stats-readback index of the perceptual value.
+    pub fn perceptual_slot(&self) -> usize {
+        LOSS_VALUES + self.reg_partials.len()
     }
 
     /// The tile-intersection capacity of the bins.
@@ -267,10 +328,12 @@ impl Pipeline {
     }
 
     /// Records one whole training step (module docs, steps 1–8) on training view `view` with
-    /// Adam step `step` (≥ 1).
+    /// Adam step `step` (≥ 1; it also decides whether the perceptual term is on).
     #[allow(clippy::too_many_arguments)]
     pub fn record_step(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, step: u32) {
-        self.record_loss_and_gradient(rec, cfg, model, tables, data, view);
+        let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
+        self.record_loss_and_gradient(rec, cfg, model, tables, data, view, perceptual);
+        rec.scope("health", |rec| self.k.non_finite.record(rec, &model.stack.grads, 0, model.len(), &self.health, NON_FINITE_SLOT));
         rec.scope("adam", |rec| {
             let stack = &model.stack;
             let state = AdamBuffers { params: &stack.params, grads: &stack.grads, m: &model.m, v: &model.v };
@@ -278,10 +341,15 @@ impl Pipeline {
         });
     }
 
-    /// Records steps 1–7 on training view `view`: the loss values (photometric and
-    /// regularizer partials, copied to the stats readback) and every parameter gradient in
-    /// the stack's gradient buffer; the parameters are not changed.
-    pub fn record_loss_and_gradient(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize) {
+    /// Records steps 1–7 on training view `view`, with the perceptual term when `perceptual`:
+    /// the loss values (photometric, regularizer partials and perceptual, copied to the stats
+    /// readback) and every parameter gradient in the stack's gradient buffer; the parameters
+    /// are not changed.
+    ///
+    /// # Panics
+    /// When `perceptual` is asked of a pipeline built without the VGG weights.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_loss_and_gradient(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, perceptual: bool) {
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         self.record_forward(rec, model, tables, data, f, c);
@@ -290,6 +358,13 @@ impl Pipeline {
             self.k.unpack.record(rec, &data.targets[view], &self.target, self.image.height * self.image.width);
             self.k.loss.record_loss_and_grad(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values, GradOutput::overwrite(&self.d_image));
         });
+        if perceptual {
+            let p = self.perceptual.as_ref().expect("the perceptual term needs a pipeline built with the VGG weights");
+            let (h, w) = (self.image.height, self.image.width);
+            let grad = ImageGrad { d_image: at(&self.d_image, 0), scale: cfg.vgg_weight, accumulate: true };
+            rec.scope("loss.perceptual", |rec| p.loss.record(rec, at(&self.frame.outputs.image, 0), at(&self.target, 0), h, w, &p.scratch, at(&p.value, 0), Some(grad)));
+            rec.copy_buffer(p.value.whole(), self.readbacks.stats.range(self.perceptual_slot(), 1));
+        }
         let scene = self.scene(data);
         let upstream = RasterUpstream { image: &self.d_image, alpha: &self.d_alpha, depth: None };
         let grads = SplatGrads { means: &self.d_means, covariances: &self.d_samples, colors: &self.d_colors, opacities: &self.d_opacities };
@@ -315,6 +390,23 @@ impl Pipeline {
         rec.copy_buffer(self.reg_partials.whole(), self.readbacks.stats.range(LOSS_VALUES, self.reg_partials.len()));
     }
 
+    /// Records the zeroing of the submission's non-finite gradient count: before the first
+    /// [`Pipeline::record_step`] of a submission, whose every step adds the count of its
+    /// gradient (one read of the gradient on the GPU, no atomics while it is finite).
+    pub fn record_health_reset(&self, rec: &mut Recorder) {
+        self.k.fill.record(rec, &self.health, NON_FINITE_SLOT, 1, 0);
+    }
+
+    /// Records the copy of the count to [`Readbacks::words`], after the submission's last step.
+    pub fn record_health_readback(&self, rec: &mut Recorder) {
+        rec.copy_buffer(self.health.range(NON_FINITE_SLOT, 1), self.readbacks.words.range(NON_FINITE_SLOT, 1));
+    }
+
+    /// Non-finite gradient elements over the last submission's steps (read after its wait).
+    pub fn non_finite_gradients(&self) -> u32 {
+        self.readbacks.words.read()[NON_FINITE_SLOT]
+    }
+
     /// Records the photometric loss of the rendered image against `target` (no gradient use),
     /// values copied to the stats readback (evaluation).
     pub fn record_eval_loss(&self, rec: &mut Recorder, cfg: &TrainConfig, target: &Buffer<f32>) {
@@ -326,7 +418,7 @@ impl Pipeline {
     /// Grows the bins when the last render's intersections overflowed (read from the
     /// readback); returns whether it grew.
     pub fn grow_if_needed(&mut self, ctx: &Context) -> Result<bool, String> {
-        let total = self.readbacks.intersections.read()[0];
+        let total = self.readbacks.words.read()[0];
         if !self.frame.needs_growth(total) {
             return Ok(false);
         }

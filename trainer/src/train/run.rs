@@ -2,7 +2,8 @@
 //! (iterations, loss, PSNR, it/s, ETA), then evaluate and write the run directory:
 //!
 //! - `config.json` — the resolved configuration;
-//! - `loss.csv` — per logged iteration: total, photometric, L1, SSIM, MSE, both regularizers;
+//! - `loss.csv` — per logged iteration: total, photometric, L1, SSIM, MSE, both regularizers,
+//!   the perceptual loss (unweighted; empty before the term's kick-in or without it);
 //! - `loss_curve.png` — [`super::plot::loss_curve`] of the total loss;
 //! - `final_render.png` — the evaluation view rendered (left) beside its ground truth (right);
 //! - `profile.txt` — the GPU profile table (per-stage time, aggregated over iterations);
@@ -93,11 +94,12 @@ impl RunEnd {
 /// One `loss.csv` row: iteration, total loss, the whole line.
 type LogRow = (u32, f64, String);
 
-const CSV_HEADER: &str = "iteration,loss,photometric,l1,ssim,mse,reg_mu,reg_scale\n";
+const CSV_HEADER: &str = "iteration,loss,photometric,l1,ssim,mse,reg_mu,reg_scale,perceptual\n";
 
 fn csv_row(i: u32, s: &StepStats) -> LogRow {
     let p = s.photometric;
-    (i, s.total(), format!("{i},{},{},{},{},{},{},{}\n", s.total(), p.loss, p.l1, p.ssim, p.mse, s.regularizer.mu, s.regularizer.scale))
+    let perceptual = s.perceptual.map_or(String::new(), |v| v.to_string());
+    (i, s.total(), format!("{i},{},{},{},{},{},{},{},{perceptual}\n", s.total(), p.loss, p.l1, p.ssim, p.mse, s.regularizer.mu, s.regularizer.scale))
 }
 
 /// The rows of an existing `loss.csv` up to iteration `upto`.

@@ -3,9 +3,10 @@
 //!
 //! - View order: a seeded SplitMix64 picks a training view uniformly per iteration.
 //! - Per submission (one iteration, or `iterations_per_submit` of them in one command buffer)
-//!   the host records, submits, waits once, reads the one-word intersection total (growing the
-//!   bins before the next submission if it overflowed) and, only when asked, the loss values
-//!   and regularizer partials ([`StepStats`]).
+//!   the host records, submits, waits once, reads two words — the intersection total (growing
+//!   the bins before the next submission if it overflowed) and the count of non-finite
+//!   gradient elements over the submission's steps, counted on the GPU — and the loss values
+//!   and regularizer partials of the last step ([`StepStats`], returned only when asked).
 //! - Timing: host time spent recording and submitting vs waiting on the fence is accumulated
 //!   ([`HostTiming`]); GPU time per labelled scope goes to the context's profiler.
 
@@ -13,6 +14,7 @@ use std::time::Instant;
 
 use engine::kernels::loss::{LossValues, LOSS_VALUES};
 use engine::kernels::model::regularizer::RegularizerValues;
+use engine::kernels::perceptual::weights::VggWeights;
 use engine::{Buffer, Context, MemoryKind, SplitMix64};
 
 use super::health::Guard;
@@ -30,12 +32,16 @@ pub struct StepStats {
     pub photometric: LossValues<f32>,
     /// The two regularizer terms.
     pub regularizer: RegularizerValues,
+    /// The perceptual loss, unweighted, when the iteration had the term.
+    pub perceptual: Option<f32>,
+    /// Its weight `λ_vgg`.
+    pub perceptual_weight: f32,
 }
 
 impl StepStats {
-    /// Photometric plus regularizers.
+    /// Photometric plus regularizers plus `λ_vgg ·` perceptual: the loss the gradient is of.
     pub fn total(&self) -> f64 {
-        f64::from(self.photometric.loss) + self.regularizer.total()
+        f64::from(self.photometric.loss) + self.regularizer.total() + self.perceptual.map_or(0.0, |p| f64::from(self.perceptual_weight) * f64::from(p))
     }
 
     /// PSNR of the rendered view (images in `[0, 1]`).
@@ -116,9 +122,13 @@ impl Trainer {
             return Err(format!("no sample of the {}² grid has coverage ≥ {} in the template's UV layout", cfg.g, cfg.min_coverage));
         }
         let data = ResidentData::new(ctx, ds, cfg)?;
+        let vgg = match cfg.perceptual_from() {
+            Some(_) => Some(perceptual_weights(data.size)?),
+            None => None,
+        };
         let log_scale = cfg.init.log_scale.unwrap_or_else(|| (0.5 * tables.spacing).min(cfg.reg_scale_threshold).ln());
         let model = ModelParams::new(ctx, cfg, log_scale).map_err(gpu)?;
-        let pipeline = Pipeline::new(ctx, cfg, &tables, data.size).map_err(gpu)?;
+        let pipeline = Pipeline::new(ctx, cfg, &tables, data.size, vgg.as_ref()).map_err(gpu)?;
         let guard = Guard::new(ctx, &model).map_err(gpu)?;
         Ok(Self { cfg: cfg.clone(), tables, data, model, pipeline, step: 0, timing: HostTiming::default(), growths: 0, rng: SplitMix64::new(cfg.seed), guard })
     }
@@ -139,6 +149,7 @@ impl Trainer {
         let t0 = Instant::now();
         let mut rec = ctx.recorder().map_err(gpu)?;
         self.guard.record_backup(&mut rec, &self.model);
+        self.pipeline.record_health_reset(&mut rec);
         let first = self.step + 1;
         let mut views = Vec::with_capacity(k as usize);
         for _ in 0..k {
@@ -147,6 +158,7 @@ impl Trainer {
             self.step += 1;
             self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.step);
         }
+        self.pipeline.record_health_readback(&mut rec);
         let submission = ctx.submit(rec).map_err(gpu)?;
         let t1 = Instant::now();
         submission.wait().map_err(gpu)?;
@@ -155,11 +167,8 @@ impl Trainer {
             self.growths += 1;
         }
         // The loss values are copied back every iteration anyway: checking them costs a read.
-        let stats = self.read_stats();
-        // The gradient only on logged submissions: it is a download of the whole parameter
-        // length (a finite loss with a NaN gradient shows in the loss one iteration later).
-        let bad_gradient = || -> Result<bool, String> { Ok(ctx.download(&self.model.stack.grads).map_err(gpu)?.iter().any(|g| !g.is_finite())) };
-        if !stats.total().is_finite() || !stats.photometric.l1.is_finite() || (want_stats && bad_gradient()?) {
+        let stats = self.read_stats(self.perceptual_at(self.step));
+        if !stats.total().is_finite() || !stats.photometric.l1.is_finite() || self.pipeline.non_finite_gradients() > 0 {
             return Err(self.diagnose(ctx, &views, first)?);
         }
         let stats = want_stats.then_some(stats);
@@ -171,25 +180,40 @@ impl Trainer {
         Ok(stats)
     }
 
+    /// Whether iteration `step` (1-based) has the perceptual term.
+    pub fn perceptual_at(&self, step: u32) -> bool {
+        self.cfg.perceptual_from().is_some_and(|from| step >= from)
+    }
+
     /// Loss and gradient on training view `view` at the current parameters, without a step
-    /// (the gradient is left in the stack's gradient buffer).
-    pub fn loss_and_gradient(&mut self, ctx: &Context, view: usize) -> Result<StepStats, String> {
+    /// (the gradient is left in the stack's gradient buffer), with the perceptual term when
+    /// `perceptual` (which needs a configuration that has it).
+    pub fn loss_and_gradient(&mut self, ctx: &Context, view: usize, perceptual: bool) -> Result<StepStats, String> {
         let gpu = |e: engine::Error| e.to_string();
+        if perceptual && !self.pipeline.has_perceptual() {
+            return Err("the perceptual term was asked of a configuration without it (vgg_weight = 0)".into());
+        }
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
-            self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view);
+            self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, perceptual);
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             if !self.pipeline.grow_if_needed(ctx)? {
-                return Ok(self.read_stats());
+                return Ok(self.read_stats(perceptual));
             }
             self.growths += 1;
         }
         Err("the tile intersections overflowed twice".into())
     }
 
-    fn read_stats(&self) -> StepStats {
+    fn read_stats(&self, perceptual: bool) -> StepStats {
         let s = self.pipeline.readbacks.stats.read();
-        StepStats { photometric: LossValues::from_slice(&s[..LOSS_VALUES]), regularizer: RegularizerValues::from_partials(&s[LOSS_VALUES..]) }
+        let slot = self.pipeline.perceptual_slot();
+        StepStats {
+            photometric: LossValues::from_slice(&s[..LOSS_VALUES]),
+            regularizer: RegularizerValues::from_partials(&s[LOSS_VALUES..slot]),
+            perceptual: perceptual.then(|| s[slot]),
+            perceptual_weight: self.cfg.vgg_weight,
+        }
     }
 
     /// Renders frame `f` from camera `c` with the current parameters: planar `[3][H][W]`.
@@ -220,4 +244,16 @@ impl Trainer {
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         Ok(LossValues::from_slice(&self.pipeline.readbacks.stats.read()[..LOSS_VALUES]))
     }
+}
+
+/// The VGG16 weights a configuration with the perceptual term needs, for images of `size`.
+fn perceptual_weights(size: (u32, u32)) -> Result<VggWeights, String> {
+    if size.0 < 128 || size.1 < 128 {
+        return Err(format!(
+            "the perceptual term (vgg_weight > 0) needs training images of at least 128×128 (relu5_1 at 1/8 scale); these are {}×{}: set vgg_weight to 0 or lower downscale",
+            size.0, size.1
+        ));
+    }
+    let path = VggWeights::default_path();
+    VggWeights::load(&path).map_err(|e| format!("the perceptual term (vgg_weight > 0) needs the VGG16 weights: {e}; or set vgg_weight to 0"))
 }

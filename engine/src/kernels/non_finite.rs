@@ -1,0 +1,58 @@
+//! Non-finite count: `count[slot] += #{ i < n : src[offset + i] is NaN or ±∞ }` over f32 data,
+//! on the GPU, so a training loop learns that a gradient went bad from one word it reads back
+//! anyway instead of downloading the gradient.
+//!
+//! - `count` is u32 words the caller zeroes (e.g. with [`super::fill::Fill`]) and reads; counts
+//!   add up over calls, so several buffers (or iterations) can share one slot.
+//! - The test is on the bits (exponent all ones), exact whatever float mode the driver uses.
+//! - One invocation per element, 256 per workgroup; past 65,535 workgroups the recorder tiles.
+//!   An atomic only per non-finite element: a finite buffer costs one read per element.
+//! - Panics if `offset + n` exceeds `src` or `slot` is outside `count`.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+
+push_constants! {
+    /// Push constants of `non_finite.comp`.
+    pub struct NonFiniteParams { pub n: u32, pub offset: u32, pub slot: u32 }
+}
+
+/// The kernel.
+pub static NON_FINITE: KernelDecl = KernelDecl {
+    name: "non_finite",
+    spirv: include_spirv!("non_finite"),
+    bindings: &[BindingDecl { name: "Src", access: Access::Read }, BindingDecl { name: "Count", access: Access::ReadWrite }],
+};
+
+/// CPU reference: the count the kernel adds.
+pub fn non_finite_cpu(src: &[f32], offset: usize, n: usize) -> u32 {
+    src[offset..offset + n].iter().filter(|v| !v.is_finite()).count() as u32
+}
+
+/// See the module docs.
+#[derive(Debug, Clone)]
+pub struct NonFinite {
+    kernel: Kernel<NonFiniteParams>,
+}
+
+impl NonFinite {
+    /// Creates the pipeline.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self { kernel: Kernel::new(ctx, &NON_FINITE)? })
+    }
+
+    /// Records `count[slot] += ` the non-finite elements of `src[offset..offset + n]`.
+    pub fn record(&self, rec: &mut Recorder, src: &Buffer<f32>, offset: usize, n: usize, count: &Buffer<u32>, slot: usize) {
+        assert!(offset.checked_add(n).is_some_and(|end| end <= src.len()), "non-finite count of {n} at {offset} overflows \"{}\" (len {})", src.name(), src.len());
+        assert!(slot < count.len(), "count slot {slot} is outside \"{}\" (len {})", count.name(), count.len());
+        if n == 0 {
+            return;
+        }
+        let params = NonFiniteParams { n: as_u32(n, "non-finite n"), offset: as_u32(offset, "non-finite offset"), slot: as_u32(slot, "count slot") };
+        rec.dispatch(&self.kernel, &[bind("Src", src), bind("Count", count)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}

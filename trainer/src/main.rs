@@ -50,6 +50,16 @@ enum Command {
     /// Colours are view-dependent: the appearance decoder is fed the view of --camera, or of
     /// the first training camera when it is not given.
     Export(ExportArgs),
+    /// Render a trained run: one PNG per (frame, camera), or with --drive the frames of another
+    /// dataset driving the avatar (cross-reenactment).
+    ///
+    /// Restores RUN/checkpoint.bin and renders each chosen frame from each chosen camera at
+    /// training resolution, writing OUT/t{timestep:04}_{camera}.png. Everything asked for is
+    /// checked before the first file is written.
+    ///
+    /// Examples: `render --run runs/head --frames 0-9 --camera cam03,cam08`;
+    /// `render --run runs/head --drive data/other` (OTHER's expressions and poses on this avatar).
+    Render(RenderArgs),
     /// Measure a trained run's image quality on one split of its dataset: PSNR and SSIM,
     /// mean ± std over the split's views.
     ///
@@ -105,6 +115,48 @@ fn export(a: &ExportArgs) -> Result<(), String> {
     eprintln!(
         "wrote {} Gaussians of frame {} (iteration {}, colours seen from camera {}) to {} ({:.0} ms decoding, {:.0} ms writing)",
         s.gaussians, a.frame, s.iteration, s.camera, a.out.display(), 1e3 * s.compute_seconds, 1e3 * s.write_seconds
+    );
+    Ok(())
+}
+
+#[derive(Debug, clap::Args)]
+struct RenderArgs {
+    /// The run directory written by `train` (its checkpoint.bin is used).
+    #[arg(long)]
+    run: PathBuf,
+    /// The avatar's dataset (default: the directory the run was trained on).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Timesteps to render: a comma list with inclusive ranges, e.g. `0,3,10-20` (each must be
+    /// a frame of the dataset, or of --drive's). Default: every frame.
+    #[arg(long, value_name = "SPEC")]
+    frames: Option<String>,
+    /// Camera ids of the avatar's dataset, comma-separated (default: the novel_view split's
+    /// held-out camera(s), or the first training camera when there are none).
+    #[arg(long, value_name = "ID[,ID..]", value_delimiter = ',')]
+    camera: Vec<String>,
+    /// Cross-reenactment: another dataset v1 directory whose tracked meshes and
+    /// expression/pose codes drive the avatar. Frames are OTHER's timesteps; cameras stay the
+    /// avatar's (OTHER's cameras and images are not used). OTHER's template must have the
+    /// avatar's vertex count and faces.
+    #[arg(long, value_name = "OTHER")]
+    drive: Option<PathBuf>,
+    /// Output directory (default: RUN/renders, or RUN/reenact_<OTHER's directory name> with
+    /// --drive). Files of the same name are replaced.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write render | ground truth side by side (twice as wide); not with --drive.
+    #[arg(long, conflicts_with = "drive")]
+    with_truth: bool,
+}
+
+fn render(a: RenderArgs) -> Result<(), String> {
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = texavatars::train::render::RenderOptions { run: a.run, data: a.data, frames: a.frames, cameras: a.camera, drive: a.drive, out: a.out, with_truth: a.with_truth, progress: true };
+    let s = texavatars::train::render::render_run(&ctx, &opts)?;
+    eprintln!(
+        "wrote {} images ({} frames x {} cameras: {}; {}x{}, iteration {}) to {} in {:.1} s ({:.0} ms per render)",
+        s.images, s.frames, s.cameras.len(), s.cameras.join(", "), s.size.0, s.size.1, s.iteration, s.out.display(), s.seconds, 1e3 * s.render_seconds / s.images.max(1) as f64
     );
     Ok(())
 }
@@ -415,6 +467,7 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => demo(&a).map(|code| exit = code),
         Command::Train(a) => train(a).map(|code| exit = code),
         Command::Export(a) => export(&a),
+        Command::Render(a) => render(a),
         Command::Eval(a) => eval(&a),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };

@@ -112,6 +112,22 @@ impl Dataset {
         self.frames.iter().find(|f| f.timestep == timestep)
     }
 
+    /// The index of the frame with `timestep`; the error names the dataset and its timesteps
+    /// (`0..=4` when they are consecutive).
+    pub fn frame_index(&self, timestep: u32) -> Result<usize, String> {
+        self.frames.iter().position(|f| f.timestep == timestep).ok_or_else(|| {
+            let ts: Vec<u32> = self.frames.iter().map(|f| f.timestep).collect();
+            format!("dataset {} has no frame with timestep {timestep} (its timesteps: {})", self.dir.display(), timestep_list(&ts))
+        })
+    }
+
+    /// The index of camera `id`; the error names the dataset and its cameras.
+    pub fn camera_index(&self, id: &str) -> Result<usize, String> {
+        self.cameras.iter().position(|c| c.id == id).ok_or_else(|| {
+            format!("dataset {} has no camera {id:?} (its cameras: {})", self.dir.display(), self.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", "))
+        })
+    }
+
     /// The (frame index, camera index) pairs of a split, timestep-major.
     pub fn views(&self, split: &Split) -> Vec<(usize, usize)> {
         let mut out = Vec::new();
@@ -124,5 +140,15 @@ impl Dataset {
             }
         }
         out
+    }
+}
+
+/// `a..=b` for consecutive timesteps, else the list.
+fn timestep_list(ts: &[u32]) -> String {
+    match ts {
+        [] => "none".into(),
+        [a] => a.to_string(),
+        _ if ts.windows(2).all(|w| w[1] == w[0] + 1) => format!("{}..={}", ts[0], ts[ts.len() - 1]),
+        _ => ts.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
     }
 }

@@ -51,27 +51,12 @@ pub struct ExportSummary {
 
 /// The index of frame `timestep` and of camera `id` (or the first training camera) in `ds`.
 pub fn frame_and_camera(ds: &Dataset, timestep: u32, id: Option<&str>) -> Result<(usize, usize), String> {
-    let f = ds.frames.iter().position(|fr| fr.timestep == timestep).ok_or_else(|| {
-        let ts: Vec<u32> = ds.frames.iter().map(|f| f.timestep).collect();
-        format!("dataset {} has no frame with timestep {timestep} (its timesteps: {})", ds.dir.display(), summarize(&ts))
-    })?;
-    let id = match id {
-        Some(id) => id.to_string(),
-        None => ds.splits.train.cameras.first().cloned().ok_or("the train split has no cameras")?,
+    let f = ds.frame_index(timestep)?;
+    let c = match id {
+        Some(id) => ds.camera_index(id)?,
+        None => ds.camera_index(ds.splits.train.cameras.first().ok_or("the train split has no cameras")?)?,
     };
-    let c = ds.cameras.iter().position(|c| c.id == id).ok_or_else(|| {
-        format!("dataset {} has no camera {id:?} (its cameras: {})", ds.dir.display(), ds.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", "))
-    })?;
     Ok((f, c))
-}
-
-fn summarize(ts: &[u32]) -> String {
-    match ts {
-        [] => "none".into(),
-        [a] => a.to_string(),
-        _ if ts.windows(2).all(|w| w[1] == w[0] + 1) => format!("{}..={}", ts[0], ts[ts.len() - 1]),
-        _ => ts.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
-    }
 }
 
 /// The kept Gaussians of frame `f` with colours seen from camera `c`, at the trainer's

@@ -10,6 +10,9 @@
 //! - `targets[k]`: training view `train_views[k] = (frame, camera)` at training resolution
 //!   (all cameras share it) as interleaved RGB8 packed into u32 words — a quarter of the float
 //!   size; the iteration unpacks the one it uses (`kernels::model::rgb8`).
+//!
+//! Cross-reenactment ([`ResidentData::drive_with`]) swaps another dataset's meshes and codes in
+//! for the frames, keeping the cameras; such data renders but has no training views.
 
 use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu};
 use engine::kernels::splat::ProjectCamera;
@@ -17,7 +20,7 @@ use engine::{Buffer, Context, MemoryKind};
 
 use super::config::{TrainConfig, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
 use super::views::{downscale_rgb8, plucker_map, project_camera};
-use crate::dataset::Dataset;
+use crate::dataset::{Dataset, Frame, Template};
 
 /// See the module docs.
 #[derive(Debug)]
@@ -50,6 +53,23 @@ pub fn frame_code(expression: &[f32], pose: &[f32], emotion: &[f32]) -> Vec<f32>
     z
 }
 
+/// Per frame its mesh `[V][3]`, and all codes `[frames][CODE_LEN]` (one zero word when there
+/// are no frames: buffers are never empty).
+fn upload_frames(ctx: &Context, frames: &[Frame]) -> Result<(Vec<Buffer<f32>>, Buffer<f32>), String> {
+    let gpu = |e: engine::Error| e.to_string();
+    let vertices = frames
+        .iter()
+        .map(|f| {
+            let flat: Vec<f32> = f.vertices.iter().flatten().copied().collect();
+            Buffer::from_slice(ctx, &flat, MemoryKind::DeviceLocal, &format!("vertices t{}", f.timestep))
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(gpu)?;
+    let codes: Vec<f32> = frames.iter().flat_map(|f| frame_code(&f.expression, &f.pose, &f.emotion)).collect();
+    let codes = Buffer::from_slice(ctx, if codes.is_empty() { &[0.0] } else { &codes }, MemoryKind::DeviceLocal, "frame codes").map_err(gpu)?;
+    Ok((vertices, codes))
+}
+
 impl ResidentData {
     /// Uploads everything for `ds` under `cfg`; errors name what does not fit (cameras of
     /// different sizes, a training view without its image).
@@ -66,17 +86,7 @@ impl ResidentData {
         let gpu = |e: engine::Error| e.to_string();
         let s = cfg.model_config().view_size();
         let plucker = ds.cameras.iter().map(|c| Buffer::from_slice(ctx, &plucker_map(c, s), MemoryKind::DeviceLocal, &format!("plucker {}", c.id))).collect::<Result<Vec<_>, _>>().map_err(gpu)?;
-        let vertices = ds
-            .frames
-            .iter()
-            .map(|f| {
-                let flat: Vec<f32> = f.vertices.iter().flatten().copied().collect();
-                Buffer::from_slice(ctx, &flat, MemoryKind::DeviceLocal, &format!("vertices t{}", f.timestep))
-            })
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(gpu)?;
-        let codes: Vec<f32> = ds.frames.iter().flat_map(|f| frame_code(&f.expression, &f.pose, &f.emotion)).collect();
-        let codes = Buffer::from_slice(ctx, if codes.is_empty() { &[0.0] } else { &codes }, MemoryKind::DeviceLocal, "frame codes").map_err(gpu)?;
+        let (vertices, codes) = upload_frames(ctx, &ds.frames)?;
         let train_views = ds.views(&ds.splits.train);
         if train_views.is_empty() {
             return Err("the train split has no views".into());
@@ -88,6 +98,25 @@ impl ResidentData {
         }
         let background = Buffer::from_slice(ctx, &ds.background, MemoryKind::DeviceLocal, "background").map_err(gpu)?;
         Ok(Self { size, cameras, plucker, vertices, codes, train_views, targets, background })
+    }
+
+    /// Swaps in the frames of `other` (cross-reenactment): its meshes and codes become frames
+    /// `0..other.frames.len()` of this data; cameras, Plücker maps and background stay.
+    /// `template` is the avatar's: `other`'s must have as many vertices and the same faces, since
+    /// the texel tables were built on the avatar's. The training views and targets are dropped
+    /// (they index the avatar's frames): the data then renders only, it cannot train.
+    pub fn drive_with(&mut self, ctx: &Context, template: &Template, other: &Dataset) -> Result<(), String> {
+        let (mine, theirs) = (template.positions.len(), other.template.positions.len());
+        if mine != theirs {
+            return Err(format!("the driving dataset {} has {theirs} template vertices; the avatar's template has {mine}", other.dir.display()));
+        }
+        if other.template.faces != template.faces {
+            return Err(format!("the driving dataset {} has other faces than the avatar's template ({} vs {} triangles, or the same count in another order)", other.dir.display(), other.template.faces.len(), template.faces.len()));
+        }
+        (self.vertices, self.codes) = upload_frames(ctx, &other.frames)?;
+        self.train_views.clear();
+        self.targets.clear();
+        Ok(())
     }
 
     /// The interleaved RGB8 target of view `(frame, camera)` at downscale `d`.

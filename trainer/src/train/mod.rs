@@ -1,10 +1,12 @@
 //! Training (DESIGN §5): [`pipeline`] records one fused iteration — decoders, lift, sample,
 //! splat, loss, every adjoint, Adam — into one command buffer; [`trainer`] runs iterations
 //! with one host wait each; [`run`] is the `texavatars train` loop (progress bar, loss curve,
-//! final render vs ground truth); [`plot`] draws the loss curve.
+//! final render vs ground truth); [`plot`] draws the loss curve; [`eval`] and [`render`] are
+//! `texavatars eval` and `texavatars render` on a trained run.
 
 pub mod pipeline;
 pub mod plot;
+pub mod render;
 pub mod eval;
 pub mod health;
 pub mod run;

@@ -34,13 +34,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use super::plot::loss_curve;
+use super::render::side_by_side;
 use super::snapshot::CHECKPOINT_FILE;
 use super::trainer::{psnr, StepStats, Trainer};
 use crate::checkpoint::{write_rotating, Checkpoint};
 use crate::dataset::{encode_png, Dataset};
 use crate::model::config::TrainConfig;
 use crate::model::resident::ResidentData;
-use crate::model::views::rgb8_from_planar;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -348,15 +348,4 @@ fn stage_times(ctx: &Context) -> Vec<StageTime> {
     let mut stats = ctx.profiler().stats();
     stats.sort_by(|a, b| b.total_ns.total_cmp(&a.total_ns));
     stats.into_iter().map(|s| StageTime { label: s.label.to_string(), count: s.count, mean_ms: s.mean_ns * 1e-6, min_ms: s.min_ns * 1e-6 }).collect()
-}
-
-/// A PNG of two planar `[3][h][w]` images side by side.
-fn side_by_side(left: &[f32], right: &[f32], w: usize, h: usize) -> Result<Vec<u8>, String> {
-    let (a, b) = (rgb8_from_planar(left, w, h), rgb8_from_planar(right, w, h));
-    let mut out = Vec::with_capacity(2 * a.len());
-    for y in 0..h {
-        out.extend_from_slice(&a[3 * y * w..3 * (y + 1) * w]);
-        out.extend_from_slice(&b[3 * y * w..3 * (y + 1) * w]);
-    }
-    encode_png(&out, 2 * w as u32, h as u32)
 }

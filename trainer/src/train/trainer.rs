@@ -135,6 +135,9 @@ impl Trainer {
     /// goes unseen (that iteration lacks its farthest intersections, nothing else).
     pub fn steps(&mut self, ctx: &Context, k: u32, want_stats: bool) -> Result<Option<StepStats>, String> {
         assert!(k >= 1, "at least one iteration per submission");
+        if self.data.train_views.is_empty() {
+            return Err("the trainer's frames were swapped for driving frames (ResidentData::drive_with): it renders, it cannot train".into());
+        }
         let gpu = |e: engine::Error| e.to_string();
         let t0 = Instant::now();
         let mut rec = ctx.recorder().map_err(gpu)?;

@@ -1,0 +1,240 @@
+//! `texavatars render`: images of a trained run, one PNG per (frame, camera), optionally with
+//! the frames of another dataset driving the avatar (cross-reenactment).
+//!
+//! Inputs:
+//! - the run directory's checkpoint, restored into a [`Trainer`] on the dataset it names (or
+//!   [`RenderOptions::data`]);
+//! - timesteps: a comma list of timesteps and inclusive ranges (`0,3,10-20`,
+//!   [`parse_timesteps`]), every one of them a frame of the dataset (a range with a gap is
+//!   refused, naming the missing timestep); default: every frame. Listed twice, rendered once;
+//! - camera ids of the avatar's dataset; default: the `novel_view` split's cameras (the
+//!   held-out view shows what the avatar learned beyond its training views), or the first
+//!   training camera when that split has none.
+//!
+//! Outputs: `OUT/t{timestep:04}_{camera}.png` (default `OUT`: `RUN/renders`, or
+//! `RUN/reenact_<driving dir name>`), 8-bit RGB at training resolution (the dataset's image
+//! size over the run's `downscale`); with `with_truth`, render | ground truth side by side
+//! (2W × H). Frame-major order. Every request is checked (timesteps, cameras, the driving mesh,
+//! the ground truth present) before the first file is written, so a refused command writes
+//! nothing; files are written atomically and replace ones of the same name.
+//!
+//! Cross-reenactment ([`RenderOptions::drive`]): the driving dataset's meshes and codes
+//! (expression, pose, emotion) replace the avatar's frames ([`ResidentData::drive_with`]) and
+//! go through the same forward pipeline. Timesteps are then the driving dataset's; cameras
+//! (pose, intrinsics, image size) stay the avatar's, by id: the driving dataset's cameras and
+//! images are not used. Its meshes are used as tracked, so they carry the driver's head shape
+//! (the texture and Gaussians are the avatar's); its template must have the avatar's vertex
+//! count and faces.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use engine::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::snapshot::trainer_from_run;
+use crate::dataset::{encode_png, Dataset, LoadOptions};
+use crate::model::resident::ResidentData;
+use crate::model::views::rgb8_from_planar;
+
+/// What to render.
+#[derive(Debug, Clone, Default)]
+pub struct RenderOptions {
+    /// The run directory (its `checkpoint.bin`).
+    pub run: PathBuf,
+    /// The avatar's dataset (default: the one the checkpoint names).
+    pub data: Option<PathBuf>,
+    /// Timesteps as [`parse_timesteps`] reads them (default: every frame).
+    pub frames: Option<String>,
+    /// Camera ids of the avatar's dataset (empty: the default, see the module docs).
+    pub cameras: Vec<String>,
+    /// A dataset v1 directory whose frames drive the avatar.
+    pub drive: Option<PathBuf>,
+    /// The output directory (default: see the module docs).
+    pub out: Option<PathBuf>,
+    /// Put the ground truth beside each render (not with `drive`: there is none).
+    pub with_truth: bool,
+    /// Draw a progress bar on stderr (hidden when it is not a terminal).
+    pub progress: bool,
+}
+
+/// What was written.
+#[derive(Debug, Clone)]
+pub struct RenderSummary {
+    /// PNGs written: frames × cameras.
+    pub images: usize,
+    /// See `images`.
+    pub frames: usize,
+    /// The camera ids used.
+    pub cameras: Vec<String>,
+    /// Render `(width, height)` (a side-by-side PNG is twice as wide).
+    pub size: (u32, u32),
+    /// The output directory.
+    pub out: PathBuf,
+    /// The checkpoint's iteration.
+    pub iteration: u32,
+    /// Seconds in [`Trainer::render`] (GPU work and readback), and in the whole loop (with PNG
+    /// encoding and writing).
+    ///
+    /// [`Trainer::render`]: super::Trainer::render
+    pub render_seconds: f64,
+    /// See `render_seconds`.
+    pub seconds: f64,
+}
+
+/// Inclusive timestep ranges from `0,3,10-20` (a single timestep is the range `t-t`).
+pub fn parse_timesteps(spec: &str) -> Result<Vec<(u32, u32)>, String> {
+    spec.split(',')
+        .map(|item| {
+            let item = item.trim();
+            let (a, b) = item.split_once('-').unwrap_or((item, item));
+            match (a.trim().parse::<u32>(), b.trim().parse::<u32>()) {
+                (Ok(a), Ok(b)) if a <= b => Ok((a, b)),
+                (Ok(a), Ok(b)) => Err(format!("--frames: the range {item:?} runs backwards (write {b}-{a})")),
+                _ => Err(format!("--frames: {item:?} is neither a timestep (3) nor a range (10-20); expected a comma list like 0,3,10-20")),
+            }
+        })
+        .collect()
+}
+
+/// Frame indices of `ds` for `ranges`, in order, each once. Resolving while expanding stops at
+/// the first missing timestep, so a huge range costs at most one step per frame.
+fn resolve_frames(ds: &Dataset, ranges: &[(u32, u32)]) -> Result<Vec<usize>, String> {
+    let mut seen = vec![false; ds.frames.len()];
+    let mut out = Vec::new();
+    for &(a, b) in ranges {
+        for t in a..=b {
+            let f = ds.frame_index(t)?;
+            if !std::mem::replace(&mut seen[f], true) {
+                out.push(f);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Camera indices of `ds` for `ids` (each once), or the default (module docs).
+fn resolve_cameras(ds: &Dataset, ids: &[String]) -> Result<Vec<usize>, String> {
+    let defaults: Vec<String> = match (&ds.splits.novel_view.cameras[..], ds.splits.train.cameras.first()) {
+        ([], Some(first)) => vec![first.clone()],
+        (novel, _) => novel.to_vec(),
+    };
+    let ids = if ids.is_empty() { &defaults[..] } else { ids };
+    if ids.is_empty() {
+        return Err(format!("dataset {}: no split names a camera; pass --camera", ds.dir.display()));
+    }
+    let mut out: Vec<usize> = Vec::new();
+    for id in ids {
+        let c = ds.camera_index(id)?;
+        if !out.contains(&c) {
+            out.push(c);
+        }
+    }
+    Ok(out)
+}
+
+/// `RUN/renders`, or `RUN/reenact_<name>` for driving directory `drive`.
+pub fn default_out(run: &Path, drive: Option<&Path>) -> PathBuf {
+    let Some(drive) = drive else { return run.join("renders") };
+    // Canonical first: `.` or a trailing slash have no useful file name of their own.
+    let name = std::fs::canonicalize(drive).ok().and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
+    run.join(format!("reenact_{}", name.unwrap_or_else(|| "driven".into())))
+}
+
+/// `t{timestep:04}_{camera}.png`.
+pub fn file_name(timestep: u32, camera: &str) -> String {
+    format!("t{timestep:04}_{camera}.png")
+}
+
+/// A PNG of two planar `[3][h][w]` images side by side.
+pub fn side_by_side(left: &[f32], right: &[f32], w: usize, h: usize) -> Result<Vec<u8>, String> {
+    let (a, b) = (rgb8_from_planar(left, w, h), rgb8_from_planar(right, w, h));
+    let mut out = Vec::with_capacity(2 * a.len());
+    for y in 0..h {
+        out.extend_from_slice(&a[3 * y * w..3 * (y + 1) * w]);
+        out.extend_from_slice(&b[3 * y * w..3 * (y + 1) * w]);
+    }
+    encode_png(&out, 2 * w as u32, h as u32)
+}
+
+/// Renders (see the module docs).
+pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, String> {
+    if opts.with_truth && opts.drive.is_some() {
+        return Err("--with-truth compares with the avatar's own images; a driven render has no ground truth".into());
+    }
+    // The cheap checks first: a typo in --frames should not wait for the dataset to load.
+    let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;
+    let (ds, mut trainer, _) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
+    let driver = match &opts.drive {
+        Some(dir) => {
+            // Images are decoded to be validated, then dropped: only meshes and codes are used.
+            let other = crate::dataset::load_with(dir, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
+            trainer.data.drive_with(ctx, &ds.template, &other)?;
+            Some(other)
+        }
+        None => None,
+    };
+    let timeline = driver.as_ref().unwrap_or(&ds);
+    let frames = match &ranges {
+        Some(r) => resolve_frames(timeline, r)?,
+        None => (0..timeline.frames.len()).collect(),
+    };
+    if frames.is_empty() {
+        return Err(format!("dataset {} has no frames", timeline.dir.display()));
+    }
+    let cameras = resolve_cameras(&ds, &opts.cameras)?;
+    if opts.with_truth {
+        for &f in &frames {
+            if let Some(&c) = cameras.iter().find(|&&c| !ds.frames[f].images.contains_key(&ds.cameras[c].id)) {
+                return Err(format!("--with-truth: frame {} of dataset {} has no image for camera {}", ds.frames[f].timestep, ds.dir.display(), ds.cameras[c].id));
+            }
+        }
+    }
+    let out = opts.out.clone().unwrap_or_else(|| default_out(&opts.run, opts.drive.as_deref()));
+    let (w, h) = trainer.data.size;
+    let n = frames.len() * cameras.len();
+    let bar = if opts.progress { ProgressBar::new(n as u64) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} images {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let (t0, mut render_seconds) = (Instant::now(), 0.0);
+    for &f in &frames {
+        for &c in &cameras {
+            let t = Instant::now();
+            let image = trainer.render(ctx, f, c)?;
+            render_seconds += t.elapsed().as_secs_f64();
+            let png = if opts.with_truth {
+                side_by_side(&image, &ResidentData::target_image(&ds, f, c, trainer.cfg.downscale)?, w as usize, h as usize)?
+            } else {
+                encode_png(&rgb8_from_planar(&image, w as usize, h as usize), w, h)?
+            };
+            let path = out.join(file_name(timeline.frames[f].timestep, &ds.cameras[c].id));
+            crate::write_atomic(&path, &png).map_err(|e| format!("{}: {e}", path.display()))?;
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    Ok(RenderSummary {
+        images: n,
+        frames: frames.len(),
+        cameras: cameras.iter().map(|&c| ds.cameras[c].id.clone()).collect(),
+        size: (w, h),
+        out,
+        iteration: trainer.step,
+        render_seconds,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timestep_lists_and_ranges() {
+        assert_eq!(parse_timesteps("0,3,10-20").unwrap(), [(0, 0), (3, 3), (10, 20)]);
+        assert_eq!(parse_timesteps(" 4 , 1 - 2").unwrap(), [(4, 4), (1, 2)]);
+        assert!(parse_timesteps("3-1").unwrap_err().contains("backwards (write 1-3)"));
+        for bad in ["", "a", "1,,2", "-3", "1-", "1-2-3"] {
+            assert!(parse_timesteps(bad).unwrap_err().contains("neither a timestep"), "{bad:?}");
+        }
+    }
+}

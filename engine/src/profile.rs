@@ -65,6 +65,11 @@ pub struct LabelStats {
     pub mean_ns: f64,
     pub min_ns: f64,
     pub max_ns: f64,
+    /// Nesting level of the label's first occurrence (0 outermost).
+    pub depth: u32,
+    /// Label of the scope enclosing the first occurrence (`None` at depth 0), so callers can
+    /// print the labels as a tree without double-counting nested time.
+    pub parent: Option<Arc<str>>,
 }
 
 #[derive(Debug, Clone)]
@@ -75,6 +80,8 @@ struct Accum {
     max_ns: f64,
     /// Depth of the label's first occurrence; the table indents by it.
     first_depth: u32,
+    /// The enclosing label of the first occurrence.
+    parent: Option<Arc<str>>,
 }
 
 #[derive(Debug, Clone)]
@@ -147,7 +154,15 @@ impl Profiler {
                 .then(b.end_ns.total_cmp(&a.end_ns))
         });
 
+        // The innermost open scopes while walking in start order: a scope's parent is the
+        // nearest earlier one of smaller depth.
+        let mut open: Vec<&TimedScope> = Vec::new();
         for s in &scopes {
+            while open.last().is_some_and(|o| o.depth >= s.depth) {
+                open.pop();
+            }
+            let parent = open.last().map(|o| o.label.clone());
+            open.push(s);
             let dur = s.duration_ns();
             if s.depth == 0 {
                 self.depth0_total_ns += dur;
@@ -166,6 +181,7 @@ impl Profiler {
                         min_ns: dur,
                         max_ns: dur,
                         first_depth: s.depth,
+                        parent,
                     };
                     self.stats.insert(s.label.clone(), a);
                 }
@@ -372,6 +388,8 @@ fn label_stats(label: &Arc<str>, a: &Accum) -> LabelStats {
         mean_ns: a.total_ns / a.count as f64,
         min_ns: a.min_ns,
         max_ns: a.max_ns,
+        depth: a.first_depth,
+        parent: a.parent.clone(),
     }
 }
 
@@ -414,6 +432,8 @@ mod tests {
                 mean_ns: 200.0,
                 min_ns: 100.0,
                 max_ns: 300.0,
+                depth: 0,
+                parent: None,
             }
         );
         let b = p.stats_for("b").unwrap();
@@ -421,6 +441,9 @@ mod tests {
             (b.count, b.total_ns, b.min_ns, b.max_ns),
             (1, 50.0, 50.0, 50.0)
         );
+        // `b` starts inside the first `a` in time but sits at depth 1 after it ended: its
+        // parent is the nearest earlier scope of smaller depth.
+        assert_eq!((b.depth, b.parent.as_deref()), (1, Some("a")));
         assert_eq!(p.stats_for("missing"), None);
     }
 
@@ -449,6 +472,27 @@ mod tests {
         ]);
         let labels: Vec<String> = p.stats().iter().map(|s| s.label.to_string()).collect();
         assert_eq!(labels, ["big", "mid", "x", "y"]);
+    }
+
+    #[test]
+    fn parents_follow_nesting() {
+        let mut p = Profiler::new();
+        // Given out of order, with a child starting at its parent's very timestamp.
+        p.record_submission(&[
+            scope("blur.inner", 20.0, 30.0, 2),
+            scope("sharpen", 60.0, 90.0, 1),
+            scope("frame", 0.0, 100.0, 0),
+            scope("blur", 0.0, 50.0, 1),
+            scope("next", 100.0, 120.0, 0),
+            scope("next.child", 100.0, 110.0, 1),
+        ]);
+        let parent = |l: &str| p.stats_for(l).map(|s| (s.depth, s.parent.as_deref().map(str::to_owned)));
+        assert_eq!(parent("frame"), Some((0, None)));
+        assert_eq!(parent("blur"), Some((1, Some("frame".into()))));
+        assert_eq!(parent("blur.inner"), Some((2, Some("blur".into()))));
+        assert_eq!(parent("sharpen"), Some((1, Some("frame".into()))));
+        assert_eq!(parent("next"), Some((0, None)));
+        assert_eq!(parent("next.child"), Some((1, Some("next".into()))));
     }
 
     #[test]

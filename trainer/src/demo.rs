@@ -113,7 +113,7 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
     config.iterations = opts.iterations;
     config.downscale = opts.downscale;
     eprintln!("demo: training the small preset for {} iterations into {}", opts.iterations, run.display());
-    let run_opts = RunOptions { data: data.clone(), out: run.clone(), config, log_every: 10, progress: true, max_eval_views: 8, checkpoint_every: 500, resume: None, stop: opts.stop.clone() };
+    let run_opts = RunOptions { data: data.clone(), out: run.clone(), config, log_every: 10, progress: true, max_eval_views: 8, checkpoint_every: 500, resume: None, stop: opts.stop.clone(), profile_every: 0 };
     let summary = match train(ctx, &run_opts)? {
         RunEnd::Finished(s) => *s,
         RunEnd::Interrupted { iteration, checkpoint } => {

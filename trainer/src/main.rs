@@ -39,7 +39,8 @@ enum Command {
     #[command(subcommand)]
     Import(ImportCommand),
     /// Train an avatar on a dataset; writes the loss curve, a render vs ground truth, the GPU
-    /// profile and a summary into the run directory.
+    /// profile (every --profile-every iterations, or once at the end) and a summary into the
+    /// run directory.
     Train(TrainArgs),
     /// Write one frame of a trained run as a standard 3DGS PLY (opens in common splat
     /// viewers), without rendering.
@@ -58,6 +59,19 @@ enum Command {
     /// ssim(), 11×11 Gaussian window). Prints a table and writes RUN/eval_<split>.json with
     /// every view's numbers. LPIPS is not implemented yet (null in the JSON).
     Eval(EvalArgs),
+    /// Measure where the GPU time of a training iteration goes, kernel by kernel.
+    ///
+    /// Builds a trainer (restored from RUN/checkpoint.bin with --run, which is not changed; or
+    /// freshly initialized on --data with --preset/--config), runs --warmup iterations that are
+    /// not measured, then --iterations measured ones, and prints a table: every labelled GPU
+    /// scope (top-level stages such as `decoders`, `splat.rasterize`, `backward.splat`, `adam`,
+    /// with their nested kernels and decoder layers indented below them), its count, GPU ms
+    /// per iteration, mean and min ms per occurrence, total and share of the iteration's GPU
+    /// time (top-level stages sum to 100 %; nested rows are part of their parent's share), then
+    /// wall ms/it, it/s and the share of it spent waiting on the GPU. Writes the table to
+    /// OUT/profile.txt, the numbers to OUT/profile.json and the GPU timeline to OUT/trace.json
+    /// (open it in ui.perfetto.dev).
+    Profile(ProfileArgs),
     /// Print the resolved training configuration as JSON (a preset, optionally with a file laid
     /// over it): a starting point for `train --config`.
     Config(ConfigArgs),
@@ -186,6 +200,66 @@ struct TrainArgs {
     /// loss.csv. The run's saved configuration is used; --preset and --config are refused.
     #[arg(long)]
     resume: bool,
+    /// Every this many iterations, rewrite OUT/profile.txt, profile.json and trace.json with
+    /// the GPU profile of just those iterations (as `texavatars profile` prints it), so you can
+    /// watch where the time goes while training runs. 0: one profile of the whole run
+    /// (training and evaluation) in profile.txt and trace.json at the end.
+    #[arg(long, default_value_t = 0)]
+    profile_every: u32,
+}
+
+#[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["run", "data"])))]
+struct ProfileArgs {
+    /// A run directory written by `train`: profile its trained model (from checkpoint.bin, on
+    /// the dataset it was trained on). Only OUT is written.
+    #[arg(long, conflicts_with = "data")]
+    run: Option<PathBuf>,
+    /// A dataset directory: profile a freshly initialized model on it.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// With --data: the base configuration, `paper` (the default) or `small` (for lavapipe).
+    #[arg(long, conflicts_with = "run")]
+    preset: Option<String>,
+    /// With --data: a JSON file laid over the preset (as for `train --config`).
+    #[arg(long, conflicts_with = "run")]
+    config: Option<PathBuf>,
+    /// Measured iterations.
+    #[arg(long, default_value_t = 20, value_parser = at_least_one)]
+    iterations: u32,
+    /// Iterations run first and not measured (pipeline warm-up, first-touch costs).
+    #[arg(long, default_value_t = 3)]
+    warmup: u32,
+    /// Where to write profile.txt, profile.json and trace.json (default: RUN/profile with
+    /// --run, ./profile with --data).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn at_least_one(s: &str) -> Result<u32, String> {
+    match s.parse::<u32>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err("expected a whole number of at least 1".into()),
+    }
+}
+
+fn profile(a: ProfileArgs) -> Result<(), String> {
+    use texavatars::train::profile::{ProfileOptions, ProfileSource};
+    let (source, out) = match (a.run, a.data) {
+        (Some(run), None) => (ProfileSource::Run(run.clone()), a.out.unwrap_or_else(|| run.join("profile"))),
+        (None, Some(data)) => {
+            let config = resolve_config(a.preset.as_deref().unwrap_or("paper"), a.config.as_deref())?;
+            (ProfileSource::Data(data, Box::new(config)), a.out.unwrap_or_else(|| PathBuf::from("profile")))
+        }
+        // clap's argument group already refuses both and neither.
+        _ => return Err("give exactly one of --run and --data".into()),
+    };
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = ProfileOptions { source, iterations: a.iterations, warmup: a.warmup, out: out.clone(), progress: true };
+    let report = texavatars::train::profile::profile(&ctx, &opts)?;
+    print!("{}", report.table());
+    eprintln!("wrote {}: profile.txt, profile.json, trace.json (open in ui.perfetto.dev)", out.display());
+    Ok(())
 }
 
 /// Exit code of a run stopped by Ctrl-C (128 + SIGINT, what shells report for it), so scripts
@@ -210,7 +284,7 @@ fn train(a: TrainArgs) -> Result<std::process::ExitCode, String> {
     }
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let stop = stop_on_ctrl_c()?;
-    let opts = RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views, checkpoint_every: a.checkpoint_every, resume, stop: Some(stop) };
+    let opts = RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views, checkpoint_every: a.checkpoint_every, resume, stop: Some(stop), profile_every: a.profile_every };
     let s = match texavatars::train::run::train(&ctx, &opts)? {
         RunEnd::Finished(s) => s,
         RunEnd::Interrupted { iteration, checkpoint } => {
@@ -416,6 +490,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(a) => train(a).map(|code| exit = code),
         Command::Export(a) => export(&a),
         Command::Eval(a) => eval(&a),
+        Command::Profile(a) => profile(a),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };
     match result {

@@ -70,7 +70,7 @@ fn train_writes_the_run_directory() {
     let gpu = gpu();
     let mut config = TrainConfig::small();
     config.iterations = 4;
-    let s = train(&gpu, &RunOptions { data: dir, out: out.clone(), config: config.clone(), log_every: 2, progress: false, max_eval_views: 2, checkpoint_every: 0, resume: None, stop: None }).unwrap().finished();
+    let s = train(&gpu, &RunOptions { data: dir, out: out.clone(), config: config.clone(), log_every: 2, progress: false, max_eval_views: 2, checkpoint_every: 0, resume: None, stop: None, profile_every: 0 }).unwrap().finished();
     assert_eq!((s.iterations, s.eval_views, s.image), (4, 2, (64, 64)));
     assert!(s.gaussians > 0 && s.gaussians <= 64 * 64 && s.loss_start.is_finite() && s.eval_psnr.is_finite());
     let back = TrainConfig::load_over(&TrainConfig::paper(), &out.join("config.json")).unwrap();

@@ -1,10 +1,12 @@
 //! Training (DESIGN §5): [`pipeline`] records one fused iteration — decoders, lift, sample,
 //! splat, loss, every adjoint, Adam — into one command buffer; [`trainer`] runs iterations
 //! with one host wait each; [`run`] is the `texavatars train` loop (progress bar, loss curve,
-//! final render vs ground truth); [`plot`] draws the loss curve.
+//! final render vs ground truth); [`plot`] draws the loss curve; [`profile`] reports where the GPU
+//! time of training iterations goes (`texavatars profile`, `train --profile-every`).
 
 pub mod pipeline;
 pub mod plot;
+pub mod profile;
 pub mod eval;
 pub mod health;
 pub mod run;

@@ -7,6 +7,9 @@
 //! - `final_render.png` — the evaluation view rendered (left) beside its ground truth (right);
 //! - `profile.txt` — the GPU profile table (per-stage time, aggregated over iterations);
 //! - `trace.json` — the GPU timeline of the last iterations (Chrome/Perfetto trace format);
+//!   with [`RunOptions::profile_every`] `K > 0` instead, these two and `profile.json` are
+//!   [`super::profile`] reports of the latest window of `K` iterations (training only),
+//!   rewritten every `K` iterations and, for a shorter remainder, at the end;
 //! - `summary.json` — [`RunSummary`];
 //! - `checkpoint.bin` (and `checkpoint.bin.prev`, the one before) — [`super::snapshot`], every
 //!   `checkpoint_every` iterations, at the end and when stopped.
@@ -34,6 +37,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use super::plot::loss_curve;
+use super::profile::{merge_stats, ProfileWindows};
 use super::snapshot::CHECKPOINT_FILE;
 use super::trainer::{psnr, StepStats, Trainer};
 use crate::checkpoint::{write_rotating, Checkpoint};
@@ -64,6 +68,9 @@ pub struct RunOptions {
     pub resume: Option<(Checkpoint, PathBuf)>,
     /// When set (Ctrl-C), stop after the current submission with a checkpoint.
     pub stop: Option<Arc<AtomicBool>>,
+    /// Write the profile of the last this many iterations every this many iterations (module
+    /// docs; 0: off, one whole-run profile at the end).
+    pub profile_every: u32,
 }
 
 /// How a run ended.
@@ -170,7 +177,7 @@ pub struct RunSummary {
     /// Times the tile-intersection capacity grew.
     pub bin_growths: u32,
     /// GPU time per labelled scope over the whole run (training and evaluation), largest
-    /// total first.
+    /// total first (with `profile_every`, too: the windows are added up).
     pub stages: Vec<StageTime>,
 }
 
@@ -270,6 +277,7 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     let t0 = Instant::now();
     let mut done = trainer.step;
     let mut last_checkpoint = opts.resume.as_ref().map(|(_, p)| (p.clone(), done));
+    let mut window = ProfileWindows::start(ctx, &trainer, opts.profile_every);
     while done < cfg.iterations {
         let k = cfg.iterations_per_submit.min(cfg.iterations - done);
         let last = done + k;
@@ -288,6 +296,7 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         }
         bar.inc(u64::from(k));
         done = last;
+        window.after_submission(ctx, &trainer, &opts.out, k, last == cfg.iterations)?;
         if opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst)) {
             bar.abandon();
             let checkpoint = checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
@@ -315,8 +324,10 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     let render = trainer.render(ctx, f, c)?;
     let (w, h) = trainer.data.size;
     write(&opts.out.join("final_render.png"), &side_by_side(&render, &targets[0], w as usize, h as usize)?)?;
-    write(&opts.out.join("profile.txt"), ctx.profiler().table().as_bytes())?;
-    write(&opts.out.join("trace.json"), ctx.profiler().chrome_trace_json().as_bytes())?;
+    if opts.profile_every == 0 {
+        write(&opts.out.join("profile.txt"), ctx.profiler().table().as_bytes())?;
+        write(&opts.out.join("trace.json"), ctx.profiler().chrome_trace_json().as_bytes())?;
+    }
 
     let totals: Vec<f64> = log.iter().map(|(_, t, _)| *t).collect();
     let tenth = (totals.len() / 10).max(1);
@@ -338,16 +349,15 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         host_wait_share: trainer.timing.wait_share(),
         record_ms_per_iteration: 1e3 * trainer.timing.record_s / trainer.timing.iterations.max(1) as f64,
         bin_growths: trainer.growths,
-        stages: stage_times(ctx),
+        stages: stage_times(ctx, window.whole),
     };
     write(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes())?;
     Ok(RunEnd::Finished(Box::new(summary)))
 }
 
-fn stage_times(ctx: &Context) -> Vec<StageTime> {
-    let mut stats = ctx.profiler().stats();
-    stats.sort_by(|a, b| b.total_ns.total_cmp(&a.total_ns));
-    stats.into_iter().map(|s| StageTime { label: s.label.to_string(), count: s.count, mean_ms: s.mean_ns * 1e-6, min_ms: s.min_ns * 1e-6 }).collect()
+fn stage_times(ctx: &Context, mut whole: Vec<engine::LabelStats>) -> Vec<StageTime> {
+    merge_stats(&mut whole, ctx.profiler().stats());
+    whole.into_iter().map(|s| StageTime { label: s.label.to_string(), count: s.count, mean_ms: s.mean_ns * 1e-6, min_ms: s.min_ns * 1e-6 }).collect()
 }
 
 /// A PNG of two planar `[3][h][w]` images side by side.

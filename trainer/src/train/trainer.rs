@@ -72,6 +72,11 @@ impl HostTiming {
     pub fn wait_share(&self) -> f64 {
         self.wait_s / (self.record_s + self.wait_s + self.after_s).max(1e-12)
     }
+
+    /// The time accumulated since `earlier` (a copy of this timing taken before): a window's.
+    pub fn since(&self, earlier: &Self) -> Self {
+        Self { iterations: self.iterations - earlier.iterations, record_s: self.record_s - earlier.record_s, wait_s: self.wait_s - earlier.wait_s, after_s: self.after_s - earlier.after_s }
+    }
 }
 
 /// See the module docs.

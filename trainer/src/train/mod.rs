@@ -2,10 +2,12 @@
 //! splat, loss, every adjoint, Adam — into one command buffer; [`trainer`] runs iterations
 //! with one host wait each; [`run`] is the `texavatars train` loop (progress bar, loss curve,
 //! final render vs ground truth); [`plot`] draws the loss curve; [`eval`] and [`render`] are
-//! `texavatars eval` and `texavatars render` on a trained run.
+//! `texavatars eval` and `texavatars render` on a trained run; [`profile`] reports where the
+//! GPU time of training iterations goes (`texavatars profile`, `train --profile-every`).
 
 pub mod pipeline;
 pub mod plot;
+pub mod profile;
 pub mod render;
 pub mod eval;
 pub mod health;

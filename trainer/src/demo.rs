@@ -6,7 +6,9 @@
 //! 2. train the `small` preset (DIR/run: checkpoint, loss curve, final render, GPU profile
 //!    and Perfetto trace, summary — see [`crate::train::run`]);
 //! 3. evaluate the held-out camera (`novel_view`) and the held-out expressions
-//!    (`novel_expression`) over every view of each split ([`crate::train::eval`]);
+//!    (`novel_expression`) over every view of each split ([`crate::train::eval`]), LPIPS on
+//!    [`LPIPS_VIEWS`] of each when the VGG16 weights are provisioned (a note says why not
+//!    otherwise);
 //! 4. write DIR/comparison.png: rows of ground truth | render | error (|render − truth| × 4,
 //!    averaged over channels), up to four views of each held-out split;
 //! 5. print a metrics table with the best constant-colour image's PSNR on the novel views as
@@ -18,6 +20,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Instant;
 
+use engine::kernels::perceptual::weights::VggWeights;
 use engine::Context;
 
 use crate::dataset::{encode_png, Dataset};
@@ -29,6 +32,9 @@ use crate::train::eval::{evaluate_run, EvalOptions, EvalReport};
 use crate::train::run::{constant_colour_psnr, spread, train, RunEnd, RunOptions, RunSummary};
 use crate::train::snapshot::trainer_from_run;
 use crate::train::Trainer;
+
+/// LPIPS views per held-out split: VGG16 costs seconds per view on lavapipe.
+pub const LPIPS_VIEWS: usize = 4;
 
 /// How far above the best constant colour the novel-view PSNR must be (issue 8).
 pub const REQUIRED_MARGIN_DB: f64 = 8.0;
@@ -77,9 +83,10 @@ impl DemoReport {
 
     /// The table printed at the end.
     pub fn table(&self) -> String {
-        let mut t = format!("{:<34} {:>6} {:>16} {:>16}\n", "split", "views", "PSNR (dB)", "SSIM");
+        let mut t = format!("{:<34} {:>6} {:>16} {:>16} {:>22}\n", "split", "views", "PSNR (dB)", "SSIM", "LPIPS (views)");
         let mut row = |name: &str, r: &EvalReport| {
-            t += &format!("{name:<34} {:>6} {:>9.2} ± {:<5.2} {:>9.4} ± {:<6.4}\n", r.views, r.psnr.mean, r.psnr.std, r.ssim.mean, r.ssim.std);
+            let lpips = r.lpips.map_or("-".to_string(), |l| format!("{:.4} ± {:.4} ({})", l.mean, l.std, r.lpips_views));
+            t += &format!("{name:<34} {:>6} {:>9.2} ± {:<5.2} {:>9.4} ± {:<6.4} {lpips:>22}\n", r.views, r.psnr.mean, r.psnr.std, r.ssim.mean, r.ssim.std);
         };
         row("novel view (held-out camera)", &self.novel_view);
         if let Some(e) = &self.novel_expression {
@@ -121,7 +128,14 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
             return Ok(None);
         }
     };
-    let eval = |split: &str| evaluate_run(ctx, &EvalOptions { run: run.clone(), data: None, split: split.into(), max_views: 0 });
+    let lpips_views = match VggWeights::load(&VggWeights::default_path()) {
+        Ok(_) => Some(LPIPS_VIEWS),
+        Err(e) => {
+            eprintln!("demo: no LPIPS ({e})");
+            Some(0)
+        }
+    };
+    let eval = |split: &str| evaluate_run(ctx, &EvalOptions { run: run.clone(), data: None, split: split.into(), max_views: 0, progress: true, lpips_views });
     let novel_view = eval("novel_view")?;
     let (ds, mut trainer, _) = trainer_from_run(ctx, &run, None)?;
     let novel_expression = if ds.views(&ds.splits.novel_expression).is_empty() { None } else { Some(eval("novel_expression")?) };

@@ -61,13 +61,14 @@ enum Command {
     /// Examples: `render --run runs/head --frames 0-9 --camera cam03,cam08`;
     /// `render --run runs/head --drive data/other` (OTHER's expressions and poses on this avatar).
     Render(RenderArgs),
-    /// Measure a trained run's image quality on one split of its dataset: PSNR and SSIM,
-    /// mean ± std over the split's views.
+    /// Measure a trained run's image quality on one split of its dataset: PSNR, SSIM and
+    /// LPIPS, mean ± std over the split's views.
     ///
     /// Restores RUN/checkpoint.bin, renders every view of the split and compares it with its
     /// ground truth on the GPU (the training loss kernel: PSNR from its MSE, SSIM is 3DGS
-    /// ssim(), 11×11 Gaussian window). Prints a table and writes RUN/eval_<split>.json with
-    /// every view's numbers. LPIPS is not implemented yet (null in the JSON).
+    /// ssim(), 11×11 Gaussian window; LPIPS-VGG v0.1 with the weights of
+    /// scripts/provision_vgg16.sh). Prints a table and writes RUN/eval_<split>.json with every
+    /// view's numbers.
     Eval(EvalArgs),
     /// Measure where the GPU time of a training iteration goes, kernel by kernel.
     ///
@@ -190,11 +191,16 @@ struct EvalArgs {
     /// Evaluate at most this many views, spread over the split (0: all).
     #[arg(long, default_value_t = 0)]
     max_views: usize,
+    /// Measure LPIPS on at most this many of the evaluated views, spread over them (default:
+    /// all; 0: no LPIPS). LPIPS runs VGG16 twice per view: seconds per view on a CPU driver.
+    /// Needs the VGG16 weights of scripts/provision_vgg16.sh.
+    #[arg(long)]
+    lpips_views: Option<usize>,
 }
 
 fn eval(a: &EvalArgs) -> Result<(), String> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::train::eval::EvalOptions { run: a.run.clone(), data: a.data.clone(), split: a.split.clone(), max_views: a.max_views };
+    let opts = texavatars::train::eval::EvalOptions { run: a.run.clone(), data: a.data.clone(), split: a.split.clone(), max_views: a.max_views, progress: true, lpips_views: a.lpips_views };
     let report = texavatars::train::eval::evaluate_run(&ctx, &opts)?;
     print!("{}", report.table());
     eprintln!("wrote {}", texavatars::train::eval::report_path(&a.run, &a.split).display());

@@ -1,13 +1,18 @@
 //! `texavatars export` and `texavatars eval` on a tiny trained run (validation layer on): the
 //! PLY reads back with one vertex per kept Gaussian and finite values; a bad frame or camera
 //! is a clear error; eval writes `eval_<split>.json` whose PSNR matches what `train` measured
-//! on the same views and, for one view, a CPU PSNR and the engine's CPU SSIM reference, with
-//! LPIPS absent (`null`); `--help` explains both.
+//! on the same views and, for one view, a CPU PSNR and the engine's CPU SSIM reference, and an
+//! LPIPS per view equal to the LPIPS kernel's on the same render and ground truth (mean ± std
+//! over the views); `--lpips-views` limits or turns it off; missing VGG weights are an error
+//! naming the way out; `--help` explains both commands.
 
 mod common;
 
 use std::process::{Command, Output};
 
+use engine::kernels::nn::layer::at;
+use engine::kernels::perceptual::lpips::Lpips;
+use engine::kernels::perceptual::weights::VggWeights;
 use texavatars::export::{decode_3dgs_ply, PLY_PROPERTIES};
 
 fn texavatars(args: &[&str]) -> Output {
@@ -80,10 +85,37 @@ fn export_and_eval_a_trained_run() {
     let (gpu_psnr, gpu_ssim) = (v0["psnr"].as_f64().unwrap(), v0["ssim"].as_f64().unwrap());
     eprintln!("view 0: PSNR {gpu_psnr:.4} dB (CPU {:.4}), SSIM {gpu_ssim:.5} (CPU {cpu_ssim:.5})", texavatars::train::trainer::psnr(mse));
     assert!((texavatars::train::trainer::psnr(mse) - gpu_psnr).abs() < 1e-3 && (cpu_ssim - gpu_ssim).abs() < 1e-4, "eval's kernel values disagree with the CPU");
-    drop((t, gpu));
+    // LPIPS of the same render and ground truth through the kernel directly.
+    let lpips = Lpips::new(&gpu, &VggWeights::load(&VggWeights::default_path()).unwrap()).unwrap();
+    let (wu, hu) = (w as usize, h as usize);
+    let scratch = lpips.scratch(&gpu, hu, wu, false).unwrap();
+    let buf = |v: &[f32], name: &str| engine::Buffer::from_slice(&gpu, v, engine::MemoryKind::DeviceLocal, name).unwrap();
+    let (a, b, value) = (buf(&texavatars_tests::f32s(&image), "image"), buf(&texavatars_tests::f32s(&target), "target"), buf(&[0.0], "value"));
+    let mut rec = gpu.recorder().unwrap();
+    lpips.record(&mut rec, at(&a, 0), at(&b, 0), hu, wu, &scratch, at(&value, 0), None);
+    gpu.submit(rec).unwrap().wait().unwrap();
+    let direct = f64::from(gpu.download(&value).unwrap()[0]);
+    let eval_lpips = v0["lpips"].as_f64().unwrap();
+    assert!(direct > 0.0 && (eval_lpips - direct).abs() <= 1e-6, "eval LPIPS {eval_lpips}, the kernel's {direct}");
+    drop((t, gpu, lpips, scratch, a, b, value));
     let ssim = report["ssim"]["mean"].as_f64().unwrap();
     assert!(ssim > 0.0 && ssim < 1.0 && report["ssim"]["std"].as_f64().unwrap() >= 0.0, "{report}");
-    assert!(report.get("lpips").is_some_and(serde_json::Value::is_null), "LPIPS must be absent, not a number");
+    let per_lpips: Vec<f64> = report["per_view"].as_array().unwrap().iter().map(|v| v["lpips"].as_f64().unwrap()).collect();
+    let mean_lpips = per_lpips.iter().sum::<f64>() / per_lpips.len() as f64;
+    assert!((report["lpips"]["mean"].as_f64().unwrap() - mean_lpips).abs() < 1e-9 && report["lpips_views"].as_u64() == report["views"].as_u64(), "{report}");
+    assert!(per_lpips.iter().all(|&l| l > 0.0 && l < 1.0), "{per_lpips:?}");
+
+    // LPIPS on one view, on none, and without weights.
+    let out = texavatars(&["eval", "--run", r, "--split", "novel_view", "--lpips-views", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let one = json(&run.join("eval_novel_view.json"));
+    assert_eq!((one["lpips_views"].as_u64(), one["per_view"].as_array().unwrap().iter().filter(|v| v["lpips"].is_f64()).count()), (Some(1), 1));
+    let out = texavatars(&["eval", "--run", r, "--split", "novel_view", "--lpips-views", "0"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("not measured"));
+    assert!(json(&run.join("eval_novel_view.json"))["lpips"].is_null());
+    let missing = Command::new(env!("CARGO_BIN_EXE_texavatars")).args(["eval", "--run", r]).env("TEXAVATARS_DEVICE", "llvmpipe").env("TEXAVATARS_VGG16", dir.join("none.safetensors")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert!(missing.status.code() == Some(1) && stderr.contains("LPIPS needs the VGG16 weights") && stderr.contains("--lpips-views 0"), "{stderr}");
 
     let out = texavatars(&["eval", "--run", r, "--split", "novel_expression", "--max-views", "2"]);
     assert!(out.status.success());
@@ -94,7 +126,7 @@ fn export_and_eval_a_trained_run() {
     let bad = texavatars(&["eval", "--run", dir.join("nowhere").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no checkpoint"), "{}", String::from_utf8_lossy(&bad.stderr));
 
-    for (cmd, words) in [("export", ["3DGS PLY", "first training camera"]), ("eval", ["PSNR and SSIM", "LPIPS"])] {
+    for (cmd, words) in [("export", ["3DGS PLY", "first training camera", "--camera"]), ("eval", ["PSNR, SSIM and", "LPIPS", "--lpips-views"])] {
         let help = String::from_utf8_lossy(&texavatars(&[cmd, "--help"]).stdout).to_string();
         assert!(words.iter().all(|w| help.contains(w)), "{cmd} --help: {help}");
     }

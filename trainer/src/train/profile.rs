@@ -25,7 +25,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use engine::{Context, LabelStats};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use serde::Serialize;
 
 use super::trainer::{HostTiming, Trainer};
@@ -348,8 +348,7 @@ pub fn profile(ctx: &Context, opts: &ProfileOptions) -> Result<ProfileReport, St
         ProfileSource::Run(run) => super::snapshot::trainer_from_run(ctx, run, None)?.1,
         ProfileSource::Data(dir, cfg) => Trainer::new(ctx, &crate::dataset::load(dir).map_err(|e| e.to_string())?, cfg)?,
     };
-    let bar = if opts.progress { ProgressBar::new(u64::from(opts.warmup + opts.iterations)) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let bar = super::run::progress_bar(u64::from(opts.warmup + opts.iterations), opts.progress);
     bar.set_message("warm-up");
     run_iterations(ctx, &mut trainer, opts.warmup, &bar)?;
     // Setup, uploads and warm-up (pipeline creation, first-touch costs) are not measured.

@@ -30,7 +30,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use engine::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use super::snapshot::trainer_from_run;
 use crate::dataset::{encode_png, Dataset, LoadOptions};
@@ -193,8 +192,8 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
     let out = opts.out.clone().unwrap_or_else(|| default_out(&opts.run, opts.drive.as_deref()));
     let (w, h) = trainer.data.size;
     let n = frames.len() * cameras.len();
-    let bar = if opts.progress { ProgressBar::new(n as u64) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} images {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let bar = super::run::progress_bar(n as u64, opts.progress);
+    bar.set_message("images");
     let (t0, mut render_seconds) = (Instant::now(), 0.0);
     for &f in &frames {
         for &c in &cameras {

@@ -204,6 +204,14 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
+/// The progress bar of every long command: elapsed, bar, position, message, rate, ETA (stderr;
+/// indicatif hides it when stderr is not a terminal); `show = false`: hidden.
+pub fn progress_bar(len: u64, show: bool) -> ProgressBar {
+    let bar = if show { ProgressBar::new(len) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    bar
+}
+
 /// The evaluation views: the `novel_view` split, or the train split when that is empty.
 pub fn eval_views(ds: &Dataset, max: usize) -> (String, Vec<(usize, usize)>) {
     let novel = ds.views(&ds.splits.novel_view);
@@ -272,8 +280,7 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     }
     std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
     write(&opts.out.join("config.json"), cfg.to_json().as_bytes())?;
-    let bar = if opts.progress { ProgressBar::new(u64::from(cfg.iterations)) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let bar = progress_bar(u64::from(cfg.iterations), opts.progress);
     bar.set_position(u64::from(trainer.step));
     let log_every = opts.log_every.max(1);
     let t0 = Instant::now();

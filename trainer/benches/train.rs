@@ -7,7 +7,11 @@
 //! `cargo bench -p texavatars --bench train`. `TRAIN_BENCH_ITERS` sets the timed iterations of
 //! the small preset (default 20; the paper preset always times 2, each taking tens of seconds
 //! on a CPU driver); `TRAIN_BENCH_PAPER=0` skips the paper preset, `TRAIN_BENCH_PAPER_FULL=1`
-//! adds it at 550×802. Without `--bench` (under `cargo test --all-targets`) it is a smoke run:
+//! adds it at 550×802. The perceptual term is off in these cases (the photometric iteration of
+//! the first half of a run); `TRAIN_BENCH_PERCEPTUAL=1` adds the small preset at 256² and at
+//! 550×802 with it on (the second half: VGG16 pyramid loss forward + backward inside the
+//! iteration, its `loss.perceptual` share printed; needs `scripts/provision_vgg16.sh`), and the
+//! paper preset at 550×802 with it when `TRAIN_BENCH_PAPER_FULL=1` too. Without `--bench` (under `cargo test --all-targets`) it is a smoke run:
 //! the small preset at 64², 3 iterations, no report.
 
 use std::path::{Path, PathBuf};
@@ -26,6 +30,8 @@ struct Case {
     downscale: u32,
     warmup: u32,
     timed: u32,
+    /// The VGG perceptual term on from the first iteration (else off).
+    perceptual: bool,
 }
 
 fn env_u32(name: &str, default: u32) -> u32 {
@@ -46,6 +52,12 @@ fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
     let mut cfg = TrainConfig::preset(case.preset).expect("a known preset");
     cfg.downscale = case.downscale;
     cfg.iterations = case.warmup + case.timed;
+    if case.perceptual {
+        cfg.vgg_weight = 0.01;
+        cfg.vgg_start = Some(1);
+    } else {
+        cfg.vgg_weight = 0.0;
+    }
     let mut trainer = Trainer::new(ctx, &ds, &cfg).unwrap_or_else(|e| panic!("{}: {e}", case.name));
     for _ in 0..case.warmup {
         trainer.step(ctx, false).unwrap_or_else(|e| panic!("{e}"));
@@ -70,6 +82,13 @@ fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
         trainer.model.len()
     );
     let per_it = |total_ns: f64| total_ns * 1e-6 / f64::from(case.timed);
+    let perceptual_share = ctx.profiler().stats_for("loss.perceptual").map(|p| {
+        let gpu_total: f64 = stages.iter().filter(|s| s.depth == 0).map(|s| s.total_ns).sum();
+        (per_it(p.total_ns), p.total_ns / gpu_total.max(1.0))
+    });
+    if let Some((ms, share)) = perceptual_share {
+        println!("    perceptual term: {ms:.1} ms/it, {:.1} % of the iteration's GPU time", 100.0 * share);
+    }
     // The profiler's own table keeps the scope nesting (a stage above its kernels).
     for line in ctx.profiler().table().lines() {
         println!("    {line}");
@@ -77,7 +96,8 @@ fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
     json!({
         "case": case.name, "preset": case.preset, "image": [w, h], "timed_iterations": case.timed,
         "gaussians": trainer.pipeline.n_gaussians, "parameters": trainer.model.len(),
-        "wall_ms_per_iteration": wall_ms,
+        "wall_ms_per_iteration": wall_ms, "perceptual": case.perceptual,
+        "perceptual_gpu_ms_per_iteration": perceptual_share.map(|p| p.0), "perceptual_share_of_gpu_time": perceptual_share.map(|p| p.1),
         "host_wait_share": trainer.timing.wait_share(),
         "host_record_ms_per_iteration": 1e3 * trainer.timing.record_s / f64::from(case.timed),
         "stages": stages.iter().map(|s| json!({ "label": &*s.label, "gpu_ms_per_iteration": per_it(s.total_ns), "count": s.count, "min_ms": s.min_ns * 1e-6 })).collect::<Vec<_>>(),
@@ -92,17 +112,25 @@ fn main() {
     let iters = env_u32("TRAIN_BENCH_ITERS", 20).max(1);
     let mut cases = Vec::new();
     if full {
-        cases.push(Case { name: "small, 128² (256² /2)", preset: "small", size: (256, 256), downscale: 2, warmup: 3, timed: iters });
-        cases.push(Case { name: "small, 256²", preset: "small", size: (256, 256), downscale: 1, warmup: 3, timed: iters });
-        cases.push(Case { name: "small, 550×802", preset: "small", size: (550, 802), downscale: 1, warmup: 2, timed: iters.div_ceil(2) });
-        if env_u32("TRAIN_BENCH_PAPER", 1) != 0 {
-            cases.push(Case { name: "paper, 256²", preset: "paper", size: (256, 256), downscale: 1, warmup: 1, timed: 2 });
+        cases.push(Case { name: "small, 128² (256² /2)", preset: "small", size: (256, 256), downscale: 2, warmup: 3, timed: iters, perceptual: false });
+        cases.push(Case { name: "small, 256²", preset: "small", size: (256, 256), downscale: 1, warmup: 3, timed: iters, perceptual: false });
+        cases.push(Case { name: "small, 550×802", preset: "small", size: (550, 802), downscale: 1, warmup: 2, timed: iters.div_ceil(2), perceptual: false });
+        let (paper, paper_full, perceptual) = (env_u32("TRAIN_BENCH_PAPER", 1) != 0, env_u32("TRAIN_BENCH_PAPER_FULL", 0) != 0, env_u32("TRAIN_BENCH_PERCEPTUAL", 0) != 0);
+        if perceptual {
+            cases.push(Case { name: "small, 256², perceptual", preset: "small", size: (256, 256), downscale: 1, warmup: 1, timed: 1, perceptual: true });
+            cases.push(Case { name: "small, 550×802, perceptual", preset: "small", size: (550, 802), downscale: 1, warmup: 1, timed: 1, perceptual: true });
         }
-        if env_u32("TRAIN_BENCH_PAPER_FULL", 0) != 0 {
-            cases.push(Case { name: "paper, 550×802", preset: "paper", size: (550, 802), downscale: 1, warmup: 1, timed: 2 });
+        if paper {
+            cases.push(Case { name: "paper, 256²", preset: "paper", size: (256, 256), downscale: 1, warmup: 1, timed: 2, perceptual: false });
+        }
+        if paper_full {
+            cases.push(Case { name: "paper, 550×802", preset: "paper", size: (550, 802), downscale: 1, warmup: 1, timed: 2, perceptual: false });
+            if perceptual {
+                cases.push(Case { name: "paper, 550×802, perceptual", preset: "paper", size: (550, 802), downscale: 1, warmup: 1, timed: 2, perceptual: true });
+            }
         }
     } else {
-        cases.push(Case { name: "smoke: small, 64²", preset: "small", size: (64, 64), downscale: 1, warmup: 1, timed: 3 });
+        cases.push(Case { name: "smoke: small, 64²", preset: "small", size: (64, 64), downscale: 1, warmup: 1, timed: 3, perceptual: false });
     }
     let results: Vec<Value> = cases.iter().map(|c| run_case(&ctx, c, &scratch)).collect();
     let _ = std::fs::remove_dir_all(&scratch);

@@ -20,7 +20,8 @@
 //! to the checkpoint's iteration (rows written after it, by a run that went on past its last
 //! checkpoint, are dropped: those iterations are run again) and appends the new ones.
 //! Stop ([`RunOptions::stop`], set by Ctrl-C): the current submission finishes, then the
-//! checkpoint and `loss.csv` are written and [`RunEnd::Interrupted`] is returned.
+//! checkpoint and `loss.csv` are written and [`RunEnd::Interrupted`] is returned; during the
+//! final evaluation (the checkpoint already written) it stops between the evaluation phases.
 //!
 //! Evaluation: PSNR over the `novel_view` split (held-out camera; the train split when it is
 //! empty) and, as the bar to clear, the PSNR of the best constant-colour image on the same
@@ -168,7 +169,8 @@ pub struct RunSummary {
     pub constant_psnr: f64,
     /// Mean PSNR on (at most as many) `novel_expression` views, when the split has any.
     pub novel_expression_psnr: Option<f64>,
-    /// Wall seconds of the iterations, mean milliseconds per iteration, host-wait share.
+    /// Wall seconds of the iterations, mean milliseconds per iteration, host-wait share (of
+    /// this session's iterations: a resumed run times the ones it ran, not those before).
     pub train_seconds: f64,
     /// See `train_seconds`.
     pub ms_per_iteration: f64,
@@ -319,16 +321,25 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     }
     bar.finish();
     let train_seconds = t0.elapsed().as_secs_f64();
-    checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
+    let final_checkpoint = checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
+    // Ctrl-C during the evaluation: the checkpoint is complete; stop between its phases.
+    let stopped = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst));
+    let interrupted = || RunEnd::Interrupted { iteration: done, checkpoint: final_checkpoint.clone() };
 
     let curve = loss_curve(&log.iter().map(|(i, t, _)| (*i, *t)).collect::<Vec<_>>());
     write(&opts.out.join("loss_curve.png"), &encode_png(curve.as_raw(), curve.width(), curve.height())?)?;
 
     let (eval_split, views) = eval_views(&ds, opts.max_eval_views);
     let eval_psnr = mean_psnr(&mut trainer, ctx, &ds, &views)?;
+    if stopped() {
+        return Ok(interrupted());
+    }
     let targets = views.iter().map(|&(f, c)| ResidentData::target_image(&ds, f, c, cfg.downscale)).collect::<Result<Vec<_>, _>>()?;
     let expression_views = spread(ds.views(&ds.splits.novel_expression), opts.max_eval_views);
     let novel_expression_psnr = if expression_views.is_empty() { None } else { Some(mean_psnr(&mut trainer, ctx, &ds, &expression_views)?) };
+    if stopped() {
+        return Ok(interrupted());
+    }
     let (f, c) = views[0];
     let render = trainer.render(ctx, f, c)?;
     let (w, h) = trainer.data.size;

@@ -1,6 +1,6 @@
 //! `texavatars train` and `texavatars config` through the public command line (validation
 //! layer on, messages echoed to stderr and refused): a short run writes the run directory and
-//! prints the summary line; a bad preset or config file fails with a reason and exit code 1.
+//! prints the summary line (and, with a budget of 0, streams its targets and says so); a bad preset or config file fails with a reason and exit code 1.
 
 mod common;
 
@@ -28,6 +28,16 @@ fn train_and_config_through_the_cli() {
     }
     let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
     assert_eq!((written["g"].as_u64(), written["model"]["r"].as_u64(), written["iterations"].as_u64()), (Some(48), Some(64), Some(3)));
+    let summary = |run: &std::path::Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap() };
+    assert!(stderr.contains("training targets: resident") && summary(&out)["targets"] == "resident", "{stderr}");
+    // Over a budget of 0 the same run streams its targets, and says so.
+    let streamed = dir.join("streamed");
+    std::fs::write(&config, r#"{"resident_targets_mib": 0}"#).unwrap();
+    let run = texavatars(&["train", "--data", &data, "--out", streamed.to_str().unwrap(), "--preset", "small", "--config", config.to_str().unwrap(), "--iterations", "2", "--eval-views", "1"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success() && !stderr.contains("vulkan: ["), "{stderr}");
+    assert!(stderr.contains("training targets: streamed") && summary(&streamed)["targets"] == "streamed", "{stderr}");
+    std::fs::write(&config, r#"{"g": 48, "init": {"color": 0.4}}"#).unwrap();
 
     let printed = texavatars(&["config", "--preset", "small", "--config", config.to_str().unwrap()]);
     assert!(printed.status.success());

@@ -122,6 +122,14 @@ pub struct TrainConfig {
     pub intersections_per_gaussian: f32,
     /// Iterations recorded into one command buffer (one host wait each submission).
     pub iterations_per_submit: u32,
+    /// MiB of GPU memory the training targets may take resident (packed RGB8, 3 bytes a
+    /// pixel: 1.26 MiB a view at 550×802); more than this, or 0, streams them instead
+    /// (`model::targets`: decoded ahead on a background thread into `iterations_per_submit`
+    /// host-visible slots; the same bytes, so the same training). 4096 in both presets: 5 % of
+    /// an 80 GB training GPU, room for about 3250 full-size views (550×802, a short
+    /// 16-camera capture) and for any dataset this project generates; a long capture, whose
+    /// images would not fit in host memory either, streams.
+    pub resident_targets_mib: u32,
     /// Output-layer initialization.
     pub init: InitConfig,
 }
@@ -165,6 +173,7 @@ impl TrainConfig {
             lr_decoders: p.lr_decoders,
             intersections_per_gaussian: 8.0,
             iterations_per_submit: 1,
+            resident_targets_mib: 4096,
             init: InitConfig::default(),
         }
     }
@@ -346,6 +355,7 @@ mod tests {
         let partial = TrainConfig::from_json_over(&small, r#"{"g": 32, "init": {"color": 0.25}}"#).unwrap();
         assert_eq!((partial.g, partial.init.color, partial.init.output_gain, &partial.model), (32, 0.25, small.init.output_gain, &small.model));
         assert!(TrainConfig::from_json_over(&small, r#"{"gg": 32}"#).is_err(), "unknown fields are refused");
+        assert_eq!((small.resident_targets_mib, TrainConfig::from_json_over(&small, r#"{"resident_targets_mib": 0}"#).unwrap().resident_targets_mib), (4096, 0));
         assert!(TrainConfig::from_json_over(&small, r#"{"model": {"r": 128}}"#).is_err(), "bad sizes are refused");
         let mut bad = TrainConfig::small();
         bad.model.r = 48;

@@ -7,19 +7,22 @@
 //! - `codes`: `[frames][243]`; each part zero-padded (ψ to 100, θ to 15, η to 128) or
 //!   truncated.
 //! - `plucker[c]`: `[6][S][S]` of camera `c` (dataset camera order), `S` the model's view size.
-//! - `targets[k]`: training view `train_views[k] = (frame, camera)` at training resolution
+//! - `targets`: training view `train_views[k] = (frame, camera)` at training resolution
 //!   (all cameras share it) as interleaved RGB8 packed into u32 words — a quarter of the float
-//!   size; the iteration unpacks the one it uses (`kernels::model::rgb8`).
+//!   size; the iteration unpacks the one it uses (`kernels::model::rgb8`). All resident when
+//!   they fit [`TrainConfig::resident_targets_mib`], else streamed through a few host-visible
+//!   slots ([`super::targets`]: the one exception to "uploaded once").
 //!
 //! Cross-reenactment ([`ResidentData::drive_with`]) swaps another dataset's meshes and codes in
 //! for the frames, keeping the cameras; such data renders but has no training views.
 
-use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu};
+use engine::kernels::model::rgb8::unpack_rgb8_cpu;
 use engine::kernels::splat::ProjectCamera;
 use engine::{Buffer, Context, MemoryKind};
 
 use super::config::{TrainConfig, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
-use super::views::{downscale_rgb8, plucker_map, project_camera};
+use super::targets::Targets;
+use super::views::{image_rgb8, plucker_map, project_camera};
 use crate::dataset::{Dataset, Frame, Template};
 
 /// See the module docs.
@@ -37,8 +40,8 @@ pub struct ResidentData {
     pub codes: Buffer<f32>,
     /// `(frame, camera)` of each training view.
     pub train_views: Vec<(usize, usize)>,
-    /// Per training view, RGB8 packed into words.
-    pub targets: Vec<Buffer<u32>>,
+    /// The training views' targets, RGB8 packed into words.
+    pub targets: Targets,
     /// `[3]`.
     pub background: Buffer<f32>,
 }
@@ -91,11 +94,7 @@ impl ResidentData {
         if train_views.is_empty() {
             return Err("the train split has no views".into());
         }
-        let mut targets = Vec::with_capacity(train_views.len());
-        for &(f, c) in &train_views {
-            let packed = pack_rgb8(&Self::target_rgb8(ds, f, c, d)?);
-            targets.push(Buffer::from_slice(ctx, &packed, MemoryKind::DeviceLocal, &format!("target t{} {}", ds.frames[f].timestep, ds.cameras[c].id)).map_err(gpu)?);
-        }
+        let targets = Targets::new(ctx, ds, cfg, &train_views, size)?;
         let background = Buffer::from_slice(ctx, &ds.background, MemoryKind::DeviceLocal, "background").map_err(gpu)?;
         Ok(Self { size, cameras, plucker, vertices, codes, train_views, targets, background })
     }
@@ -115,15 +114,16 @@ impl ResidentData {
         }
         (self.vertices, self.codes) = upload_frames(ctx, &other.frames)?;
         self.train_views.clear();
-        self.targets.clear();
+        self.targets = Targets::none();
         Ok(())
     }
 
-    /// The interleaved RGB8 target of view `(frame, camera)` at downscale `d`.
+    /// The interleaved RGB8 target of view `(frame, camera)` at downscale `d` (decoded from its
+    /// file when `ds` was loaded without pixels).
     pub fn target_rgb8(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<u8>, String> {
         let (fr, cam) = (&ds.frames[frame], &ds.cameras[camera]);
         let img = fr.images.get(&cam.id).ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
-        Ok(downscale_rgb8(&img.rgb, img.width, img.height, d))
+        image_rgb8(&ds.dir, img, ds.background, d)
     }
 
     /// The same target as planar floats `[3][H][W]` (what the iteration unpacks it to).

@@ -6,16 +6,22 @@
 //!   divided by `d` (new pixel `j` covers source pixels
 //!   `d·j .. d·j + d`, so its centre `j + ½` maps to `d·(j + ½)`: the pixel-centre convention
 //!   is kept exactly).
+//! - Pixels of a dataset image ([`image_rgb8`]): the loaded ones, or, for a dataset loaded
+//!   without them (`LoadOptions::keep_images = false`), read and decoded from its file, which
+//!   must still have the size the loader saw.
 //! - Plücker map `[6][S][S]`: for the ray through the image point at the centre of cell
 //!   `(i, j)` of an `S × S` grid over the image (`x = (j + ½)·W/S`, `y = (i + ½)·H/S`), the unit
 //!   world direction `d` (channels 0..3) and the moment `o × d` with `o` the camera centre
 //!   (channels 3..6). Evaluated directly at the `S²` cell centres rather than resizing a
 //!   per-pixel map: the map is smooth, and this is exact at any image size.
 
+use std::path::Path;
+
 use engine::kernels::splat::ProjectCamera;
 use glam::Vec3;
 
 use crate::camera::Camera;
+use crate::dataset::{decode_png, FrameImage};
 
 /// The camera as the projection sees it, at downscale `d`.
 pub fn project_camera(c: &Camera, d: u32) -> ProjectCamera {
@@ -47,6 +53,21 @@ pub fn downscale_rgb8(rgb: &[u8], width: u32, height: u32, d: u32) -> Vec<u8> {
         }
     }
     out
+}
+
+/// Interleaved RGB8 of `img` (of the dataset in `dir`, alpha over `background`) at downscale `d`;
+/// errors name the file.
+pub fn image_rgb8(dir: &Path, img: &FrameImage, background: [f32; 3], d: u32) -> Result<Vec<u8>, String> {
+    if !img.rgb.is_empty() {
+        return Ok(downscale_rgb8(&img.rgb, img.width, img.height, d));
+    }
+    let path = dir.join(&img.path);
+    let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let (w, h, rgb) = decode_png(&bytes, background).map_err(|e| format!("{}: {e}", path.display()))?;
+    if (w, h) != (img.width, img.height) {
+        return Err(format!("{}: {w}×{h}, but it was {}×{} when the dataset was loaded", path.display(), img.width, img.height));
+    }
+    Ok(downscale_rgb8(&rgb, w, h, d))
 }
 
 /// Interleaved RGB8 from a planar `[3][h][w]` float image (clamped to `[0, 1]`).

@@ -10,7 +10,7 @@
 //!   last iteration's): no gradient download. Non-finite: [`Trainer::diagnose`] puts the
 //!   backup back (the state before the submission), re-runs the submission's first iteration
 //!   without the Adam step, downloads every buffer the iteration writes in the order it writes
-//!   them ([`Pipeline::stage_buffers`]) and names the first stage and buffer holding a
+//!   them ([`Pipeline::stage_buffers`]; a streamed target is still in its slot) and names the first stage and buffer holding a
 //!   non-finite value, then the parameter groups (and first layer) whose gradient is
 //!   non-finite. Parameters already non-finite before the iteration are reported as such:
 //!   the previous update produced them from a finite loss (an overflowing gradient or
@@ -101,7 +101,9 @@ impl Trainer {
         let (f, c) = self.data.train_views[views[0]];
         let mut rec = ctx.recorder().map_err(gpu)?;
         let perceptual = self.perceptual_at(first);
-        self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, views[0], perceptual);
+        // Slot 0 still holds the first iteration's target: nothing wrote the slots since.
+        let target = self.data.targets.target_for(views[0], 0);
+        self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, views[0], target, perceptual);
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         let mut stage = None;
         for (name, buffer, len) in self.pipeline.stage_buffers(&self.model) {

@@ -12,7 +12,8 @@
 //! 4. `sample`: grid sample of the payload at the kept points (`samples [13][N]`), then the
 //!    splatting inputs (means, colours, sigmoid opacities; covariances in place);
 //! 5. `splat.*`: project, bin (depth sort + tile sort), rasterize over the background;
-//! 6. `loss`: unpack the view's RGB8 target, photometric loss and its gradient to the image (overwritten), `[loss, l1, ssim,
+//! 6. `loss`: unpack the view's RGB8 target (the buffer the caller passes: resident or a
+//!    streamed slot, `model::targets`), photometric loss and its gradient to the image (overwritten), `[loss, l1, ssim,
 //!    mse]` on the GPU; then, on iterations from the configuration's kick-in
 //!    ([`TrainConfig::perceptual_from`]), `loss.perceptual`: the VGG16 pyramid perceptual loss
 //!    of the render against the target, its gradient times `vgg_weight` added into the same
@@ -327,12 +328,13 @@ impl Pipeline {
         Ok(())
     }
 
-    /// Records one whole training step (module docs, steps 1–8) on training view `view` with
-    /// Adam step `step` (≥ 1; it also decides whether the perceptual term is on).
+    /// Records one whole training step (module docs, steps 1–8) on training view `view`, whose
+    /// packed target is `target`, with Adam step `step` (≥ 1; it also decides whether the
+    /// perceptual term is on).
     #[allow(clippy::too_many_arguments)]
-    pub fn record_step(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, step: u32) {
+    pub fn record_step(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, target: &Buffer<u32>, step: u32) {
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
-        self.record_loss_and_gradient(rec, cfg, model, tables, data, view, perceptual);
+        self.record_loss_and_gradient(rec, cfg, model, tables, data, view, target, perceptual);
         rec.scope("health", |rec| self.k.non_finite.record(rec, &model.stack.grads, 0, model.len(), &self.health, NON_FINITE_SLOT));
         rec.scope("adam", |rec| {
             let stack = &model.stack;
@@ -341,7 +343,8 @@ impl Pipeline {
         });
     }
 
-    /// Records steps 1–7 on training view `view`, with the perceptual term when `perceptual`:
+    /// Records steps 1–7 on training view `view` against its packed `target` (what
+    /// [`crate::model::targets::Targets::target_for`] gives), with the perceptual term when `perceptual`:
     /// the loss values (photometric, regularizer partials and perceptual, copied to the stats
     /// readback) and every parameter gradient in the stack's gradient buffer; the parameters
     /// are not changed.
@@ -349,13 +352,13 @@ impl Pipeline {
     /// # Panics
     /// When `perceptual` is asked of a pipeline built without the VGG weights.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_loss_and_gradient(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, perceptual: bool) {
+    pub fn record_loss_and_gradient(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, target: &Buffer<u32>, perceptual: bool) {
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         self.record_forward(rec, model, tables, data, f, c);
         let images = LossImages { image: &self.frame.outputs.image, target: &self.target, shape: self.image };
         rec.scope("loss", |rec| {
-            self.k.unpack.record(rec, &data.targets[view], &self.target, self.image.height * self.image.width);
+            self.k.unpack.record(rec, target, &self.target, self.image.height * self.image.width);
             self.k.loss.record_loss_and_grad(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values, GradOutput::overwrite(&self.d_image));
         });
         if perceptual {

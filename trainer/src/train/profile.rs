@@ -139,7 +139,7 @@ impl ProfileReport {
                 share: if gpu_ns > 0.0 { 100.0 * s.total_ns / gpu_ns } else { 0.0 },
             })
             .collect();
-        let wall = host.record_s + host.wait_s + host.after_s;
+        let wall = host.wall_s();
         Self {
             device: ctx.caps().device_name.clone(),
             config: ConfigSummary {
@@ -346,7 +346,8 @@ pub fn profile(ctx: &Context, opts: &ProfileOptions) -> Result<ProfileReport, St
     }
     let mut trainer = match &opts.source {
         ProfileSource::Run(run) => super::snapshot::trainer_from_run(ctx, run, None)?.1,
-        ProfileSource::Data(dir, cfg) => Trainer::new(ctx, &crate::dataset::load(dir).map_err(|e| e.to_string())?, cfg)?,
+        // As `train` loads it: checked, no pixels kept (targets are decoded for the upload or the stream).
+        ProfileSource::Data(dir, cfg) => Trainer::new(ctx, &crate::dataset::load_with(dir, &crate::dataset::LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?, cfg)?,
     };
     let bar = super::run::progress_bar(u64::from(opts.warmup + opts.iterations), opts.progress);
     bar.set_message("warm-up");

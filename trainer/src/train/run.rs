@@ -11,7 +11,7 @@
 //!   with [`RunOptions::profile_every`] `K > 0` instead, these two and `profile.json` are
 //!   [`super::profile`] reports of the latest window of `K` iterations (training only),
 //!   rewritten every `K` iterations and, for a shorter remainder, at the end;
-//! - `summary.json` — [`RunSummary`];
+//! - `summary.json` — [`RunSummary`] (with the targets' mode, also logged on stderr at start);
 //! - `checkpoint.bin` (and `checkpoint.bin.prev`, the one before) — [`super::snapshot`], every
 //!   `checkpoint_every` iterations, at the end and when stopped.
 //!
@@ -43,7 +43,7 @@ use super::render::side_by_side;
 use super::snapshot::CHECKPOINT_FILE;
 use super::trainer::{psnr, StepStats, Trainer};
 use crate::checkpoint::{write_rotating, Checkpoint};
-use crate::dataset::{encode_png, Dataset};
+use crate::dataset::{encode_png, Dataset, LoadOptions};
 use crate::model::config::TrainConfig;
 use crate::model::resident::ResidentData;
 
@@ -176,6 +176,11 @@ pub struct RunSummary {
     pub host_wait_share: f64,
     /// Mean host milliseconds per iteration spent recording and submitting.
     pub record_ms_per_iteration: f64,
+    /// How the training targets were held: `"resident"` (on the GPU) or `"streamed"`
+    /// ([`TrainConfig::resident_targets_mib`]).
+    pub targets: String,
+    /// Mean host milliseconds per iteration waiting for streamed targets and copying them.
+    pub targets_ms_per_iteration: f64,
     /// Times the tile-intersection capacity grew.
     pub bin_growths: u32,
     /// GPU time per labelled scope over the whole run (training and evaluation), largest
@@ -258,10 +263,13 @@ pub fn constant_colour_psnr(targets: &[Vec<f32>]) -> f64 {
 
 /// Runs training (see the module docs).
 pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
-    let ds = crate::dataset::load(&opts.data).map_err(|e| e.to_string())?;
+    // Every image is checked, none kept: resident targets are decoded again for the upload
+    // (and evaluation targets when evaluated), streamed ones as they are needed.
+    let ds = crate::dataset::load_with(&opts.data, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
     let cfg = &opts.config;
     // Build (and restore) before creating anything, so a refused run leaves no directory.
     let mut trainer = Trainer::new(ctx, &ds, cfg)?;
+    eprintln!("{}", trainer.data.targets.describe(cfg.resident_targets_mib));
     let mut log: Vec<LogRow> = Vec::new();
     if let Some((c, path)) = &opts.resume {
         trainer.restore(ctx, &ds, c, path)?;
@@ -357,6 +365,8 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         ms_per_iteration: 1e3 * trainer.timing.per_iteration_s(),
         host_wait_share: trainer.timing.wait_share(),
         record_ms_per_iteration: 1e3 * trainer.timing.record_s / trainer.timing.iterations.max(1) as f64,
+        targets: trainer.data.targets.mode().into(),
+        targets_ms_per_iteration: 1e3 * trainer.timing.targets_s / trainer.timing.iterations.max(1) as f64,
         bin_growths: trainer.growths,
         stages: stage_times(ctx, window.whole),
     };

@@ -138,6 +138,8 @@ impl Trainer {
         ctx.upload(&self.model.v, 0, c.f32s("adam.v", len, path).map_err(e)?).map_err(gpu)?;
         let state = c.u64s("state", 3, path).map_err(e)?;
         self.rng = SplitMix64::from_state(state[0]);
+        // Streamed targets: decode ahead from the restored point of the sequence.
+        self.data.targets.follow(&self.rng)?;
         self.pipeline.set_bin_capacity(ctx, state[1] as usize).map_err(|m| format!("{}: {m}", path.display()))?;
         self.growths = state[2] as u32;
         self.step = u32::try_from(c.iteration).map_err(|_| format!("{}: iteration {} is out of range", path.display(), c.iteration))?;

@@ -1,14 +1,16 @@
 //! A training session: the dataset's resident data, the model, the pipeline and the step
 //! counter, with one host wait per iteration ([`Trainer::step`]).
 //!
-//! - View order: a seeded SplitMix64 picks a training view uniformly per iteration.
+//! - View order: a seeded SplitMix64 picks a training view uniformly per iteration
+//!   ([`draw_view`]); streamed targets are fetched into the submission's slots before it is
+//!   recorded ([`crate::model::targets`]).
 //! - Per submission (one iteration, or `iterations_per_submit` of them in one command buffer)
 //!   the host records, submits, waits once, reads two words — the intersection total (growing
 //!   the bins before the next submission if it overflowed) and the count of non-finite
 //!   gradient elements over the submission's steps, counted on the GPU — and the loss values
 //!   and regularizer partials of the last step ([`StepStats`], returned only when asked).
-//! - Timing: host time spent recording and submitting vs waiting on the fence is accumulated
-//!   ([`HostTiming`]); GPU time per labelled scope goes to the context's profiler.
+//! - Timing: host time spent fetching streamed targets, recording and submitting vs waiting on
+//!   the fence is accumulated ([`HostTiming`]); GPU time per labelled scope goes to the context's profiler.
 
 use std::time::Instant;
 
@@ -23,6 +25,7 @@ use crate::dataset::Dataset;
 use crate::model::config::TrainConfig;
 use crate::model::params::ModelParams;
 use crate::model::resident::ResidentData;
+use crate::model::targets::draw_view;
 use crate::model::template::TemplateTables;
 
 /// The loss of one iteration.
@@ -60,6 +63,8 @@ pub fn psnr(mse: f64) -> f64 {
 pub struct HostTiming {
     /// Iterations.
     pub iterations: u64,
+    /// Seconds waiting for streamed targets and copying them into their slots (0 resident).
+    pub targets_s: f64,
     /// Seconds recording and submitting.
     pub record_s: f64,
     /// Seconds blocked on the fence.
@@ -69,19 +74,30 @@ pub struct HostTiming {
 }
 
 impl HostTiming {
+    /// Wall seconds of the iterations.
+    pub fn wall_s(&self) -> f64 {
+        self.targets_s + self.record_s + self.wait_s + self.after_s
+    }
+
     /// Wall seconds per iteration.
     pub fn per_iteration_s(&self) -> f64 {
-        (self.record_s + self.wait_s + self.after_s) / self.iterations.max(1) as f64
+        self.wall_s() / self.iterations.max(1) as f64
     }
 
     /// Share of the wall time spent waiting on the GPU.
     pub fn wait_share(&self) -> f64 {
-        self.wait_s / (self.record_s + self.wait_s + self.after_s).max(1e-12)
+        self.wait_s / self.wall_s().max(1e-12)
     }
 
     /// The time accumulated since `earlier` (a copy of this timing taken before): a window's.
     pub fn since(&self, earlier: &Self) -> Self {
-        Self { iterations: self.iterations - earlier.iterations, record_s: self.record_s - earlier.record_s, wait_s: self.wait_s - earlier.wait_s, after_s: self.after_s - earlier.after_s }
+        Self {
+            iterations: self.iterations - earlier.iterations,
+            targets_s: self.targets_s - earlier.targets_s,
+            record_s: self.record_s - earlier.record_s,
+            wait_s: self.wait_s - earlier.wait_s,
+            after_s: self.after_s - earlier.after_s,
+        }
     }
 }
 
@@ -155,16 +171,25 @@ impl Trainer {
         }
         let gpu = |e: engine::Error| e.to_string();
         let t0 = Instant::now();
+        let before = self.rng.clone();
+        let mut views = Vec::with_capacity(k as usize);
+        for slot in 0..k as usize {
+            let drawn_from = self.rng.clone();
+            views.push(draw_view(&mut self.rng, self.data.train_views.len()));
+            if let Err(e) = self.data.targets.fetch(slot, &drawn_from) {
+                // Nothing ran: leave the stream where it was.
+                self.rng = before;
+                return Err(format!("iteration {}: {e}", self.step + 1 + slot as u32));
+            }
+        }
+        let tf = Instant::now();
         let mut rec = ctx.recorder().map_err(gpu)?;
         self.guard.record_backup(&mut rec, &self.model);
         self.pipeline.record_health_reset(&mut rec);
         let first = self.step + 1;
-        let mut views = Vec::with_capacity(k as usize);
-        for _ in 0..k {
-            let view = (self.rng.next_u64() % self.data.train_views.len() as u64) as usize;
-            views.push(view);
+        for (slot, &view) in views.iter().enumerate() {
             self.step += 1;
-            self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.step);
+            self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.data.targets.target_for(view, slot), self.step);
         }
         self.pipeline.record_health_readback(&mut rec);
         let submission = ctx.submit(rec).map_err(gpu)?;
@@ -182,7 +207,8 @@ impl Trainer {
         let stats = want_stats.then_some(stats);
         let t3 = Instant::now();
         self.timing.iterations += u64::from(k);
-        self.timing.record_s += (t1 - t0).as_secs_f64();
+        self.timing.targets_s += (tf - t0).as_secs_f64();
+        self.timing.record_s += (t1 - tf).as_secs_f64();
         self.timing.wait_s += (t2 - t1).as_secs_f64();
         self.timing.after_s += (t3 - t2).as_secs_f64();
         Ok(stats)
@@ -201,9 +227,10 @@ impl Trainer {
         if perceptual && !self.pipeline.has_perceptual() {
             return Err("the perceptual term was asked of a configuration without it (vgg_weight = 0)".into());
         }
+        self.data.targets.load(0, view)?;
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
-            self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, perceptual);
+            self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.data.targets.target_for(view, 0), perceptual);
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             if !self.pipeline.grow_if_needed(ctx)? {
                 return Ok(self.read_stats(perceptual));

@@ -8,10 +8,11 @@
 //! the small preset (default 20; the paper preset always times 2, each taking tens of seconds
 //! on a CPU driver); `TRAIN_BENCH_PAPER=0` skips the paper preset, `TRAIN_BENCH_PAPER_FULL=1`
 //! adds it at 550×802. The perceptual term is off in these cases (the photometric iteration of
-//! the first half of a run); `TRAIN_BENCH_PERCEPTUAL=1` adds the small preset at 256² and at
-//! 550×802 with it on (the second half: VGG16 pyramid loss forward + backward inside the
-//! iteration, its `loss.perceptual` share printed; needs `scripts/provision_vgg16.sh`), and the
-//! paper preset at 550×802 with it when `TRAIN_BENCH_PAPER_FULL=1` too. Without `--bench` (under `cargo test --all-targets`) it is a smoke run:
+//! the first half of a run); `TRAIN_BENCH_PERCEPTUAL=1` adds the small preset at 256² with it on
+//! (the second half of a run: the VGG16 pyramid loss forward + backward inside the iteration,
+//! its `loss.perceptual` share printed; needs `scripts/provision_vgg16.sh`), and with
+//! `TRAIN_BENCH_PAPER_FULL=1` too the small and paper presets at 550×802 with it (tens of
+//! minutes an iteration on lavapipe). Without `--bench` (under `cargo test --all-targets`) it is a smoke run:
 //! the small preset at 64², 3 iterations, no report.
 
 use std::path::{Path, PathBuf};
@@ -118,6 +119,8 @@ fn main() {
         let (paper, paper_full, perceptual) = (env_u32("TRAIN_BENCH_PAPER", 1) != 0, env_u32("TRAIN_BENCH_PAPER_FULL", 0) != 0, env_u32("TRAIN_BENCH_PERCEPTUAL", 0) != 0);
         if perceptual {
             cases.push(Case { name: "small, 256², perceptual", preset: "small", size: (256, 256), downscale: 1, warmup: 1, timed: 1, perceptual: true });
+        }
+        if perceptual && paper_full {
             cases.push(Case { name: "small, 550×802, perceptual", preset: "small", size: (550, 802), downscale: 1, warmup: 1, timed: 1, perceptual: true });
         }
         if paper {

@@ -3,6 +3,9 @@
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
+mod run_commands;
+use run_commands::{EvalArgs, ExportArgs, ProfileArgs, RenderArgs};
+
 #[derive(Debug, Parser)]
 #[command(name = "texavatars", version, about = "Train and render TexAvatars Gaussian head avatars on Vulkan")]
 struct Cli {
@@ -104,110 +107,6 @@ struct DemoArgs {
 }
 
 #[derive(Debug, clap::Args)]
-struct ExportArgs {
-    /// The run directory written by `train` (its checkpoint.bin is used).
-    #[arg(long)]
-    run: PathBuf,
-    /// The frame to export, by its timestep in the dataset.
-    #[arg(long)]
-    frame: u32,
-    /// The PLY file to write.
-    #[arg(long)]
-    out: PathBuf,
-    /// Camera id whose view direction colours the Gaussians (default: the first training
-    /// camera).
-    #[arg(long)]
-    camera: Option<String>,
-    /// The dataset (default: the directory the run was trained on).
-    #[arg(long)]
-    data: Option<PathBuf>,
-}
-
-fn export(a: &ExportArgs) -> Result<(), String> {
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::export::frame::ExportOptions { run: a.run.clone(), data: a.data.clone(), frame: a.frame, camera: a.camera.clone(), out: a.out.clone() };
-    let s = texavatars::export::frame::export_frame(&ctx, &opts)?;
-    eprintln!(
-        "wrote {} Gaussians of frame {} (iteration {}, colours seen from camera {}) to {} ({:.0} ms decoding, {:.0} ms writing)",
-        s.gaussians, a.frame, s.iteration, s.camera, a.out.display(), 1e3 * s.compute_seconds, 1e3 * s.write_seconds
-    );
-    Ok(())
-}
-
-#[derive(Debug, clap::Args)]
-struct RenderArgs {
-    /// The run directory written by `train` (its checkpoint.bin is used).
-    #[arg(long)]
-    run: PathBuf,
-    /// The avatar's dataset (default: the directory the run was trained on).
-    #[arg(long)]
-    data: Option<PathBuf>,
-    /// Timesteps to render: a comma list with inclusive ranges, e.g. `0,3,10-20` (each must be
-    /// a frame of the dataset, or of --drive's). Default: every frame.
-    #[arg(long, value_name = "SPEC")]
-    frames: Option<String>,
-    /// Camera ids of the avatar's dataset, comma-separated (default: the novel_view split's
-    /// held-out camera(s), or the first training camera when there are none).
-    #[arg(long, value_name = "ID[,ID..]", value_delimiter = ',')]
-    camera: Vec<String>,
-    /// Cross-reenactment: another dataset v1 directory whose tracked meshes and
-    /// expression/pose codes drive the avatar. Frames are OTHER's timesteps; cameras stay the
-    /// avatar's (OTHER's cameras and images are not used). OTHER's template must have the
-    /// avatar's vertex count and faces.
-    #[arg(long, value_name = "OTHER")]
-    drive: Option<PathBuf>,
-    /// Output directory (default: RUN/renders, or RUN/reenact_<OTHER's directory name> with
-    /// --drive). Files of the same name are replaced.
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Write render | ground truth side by side (twice as wide); not with --drive.
-    #[arg(long, conflicts_with = "drive")]
-    with_truth: bool,
-}
-
-fn render(a: RenderArgs) -> Result<(), String> {
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::train::render::RenderOptions { run: a.run, data: a.data, frames: a.frames, cameras: a.camera, drive: a.drive, out: a.out, with_truth: a.with_truth, progress: true };
-    let s = texavatars::train::render::render_run(&ctx, &opts)?;
-    eprintln!(
-        "wrote {} images ({} frames x {} cameras: {}; {}x{}, iteration {}) to {} in {:.1} s ({:.0} ms per render)",
-        s.images, s.frames, s.cameras.len(), s.cameras.join(", "), s.size.0, s.size.1, s.iteration, s.out.display(), s.seconds, 1e3 * s.render_seconds / s.images.max(1) as f64
-    );
-    Ok(())
-}
-
-#[derive(Debug, clap::Args)]
-struct EvalArgs {
-    /// The run directory written by `train` (its checkpoint.bin is used).
-    #[arg(long)]
-    run: PathBuf,
-    /// The dataset (default: the directory the run was trained on).
-    #[arg(long)]
-    data: Option<PathBuf>,
-    /// Which views: `novel_view` (held-out cameras), `novel_expression` (held-out frames,
-    /// all their cameras) or `train`.
-    #[arg(long, default_value = "novel_view")]
-    split: String,
-    /// Evaluate at most this many views, spread over the split (0: all).
-    #[arg(long, default_value_t = 0)]
-    max_views: usize,
-    /// Measure LPIPS on at most this many of the evaluated views, spread over them (default:
-    /// all; 0: no LPIPS). LPIPS runs VGG16 twice per view: seconds per view on a CPU driver.
-    /// Needs the VGG16 weights of scripts/provision_vgg16.sh.
-    #[arg(long)]
-    lpips_views: Option<usize>,
-}
-
-fn eval(a: &EvalArgs) -> Result<(), String> {
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::train::eval::EvalOptions { run: a.run.clone(), data: a.data.clone(), split: a.split.clone(), max_views: a.max_views, progress: true, lpips_views: a.lpips_views };
-    let report = texavatars::train::eval::evaluate_run(&ctx, &opts)?;
-    print!("{}", report.table());
-    eprintln!("wrote {}", texavatars::train::eval::report_path(&a.run, &a.split).display());
-    Ok(())
-}
-
-#[derive(Debug, clap::Args)]
 struct ConfigArgs {
     /// `paper` or `small`.
     #[arg(long, default_value = "paper")]
@@ -264,60 +163,6 @@ struct TrainArgs {
     /// (training and evaluation) in profile.txt and trace.json at the end.
     #[arg(long, default_value_t = 0)]
     profile_every: u32,
-}
-
-#[derive(Debug, clap::Args)]
-#[command(group(clap::ArgGroup::new("source").required(true).args(["run", "data"])))]
-struct ProfileArgs {
-    /// A run directory written by `train`: profile its trained model (from checkpoint.bin, on
-    /// the dataset it was trained on). Only OUT is written.
-    #[arg(long, conflicts_with = "data")]
-    run: Option<PathBuf>,
-    /// A dataset directory: profile a freshly initialized model on it.
-    #[arg(long)]
-    data: Option<PathBuf>,
-    /// With --data: the base configuration, `paper` (the default) or `small` (for lavapipe).
-    #[arg(long, conflicts_with = "run")]
-    preset: Option<String>,
-    /// With --data: a JSON file laid over the preset (as for `train --config`).
-    #[arg(long, conflicts_with = "run")]
-    config: Option<PathBuf>,
-    /// Measured iterations.
-    #[arg(long, default_value_t = 20, value_parser = at_least_one)]
-    iterations: u32,
-    /// Iterations run first and not measured (pipeline warm-up, first-touch costs).
-    #[arg(long, default_value_t = 3)]
-    warmup: u32,
-    /// Where to write profile.txt, profile.json and trace.json (default: RUN/profile with
-    /// --run, ./profile with --data).
-    #[arg(long)]
-    out: Option<PathBuf>,
-}
-
-fn at_least_one(s: &str) -> Result<u32, String> {
-    match s.parse::<u32>() {
-        Ok(n) if n >= 1 => Ok(n),
-        _ => Err("expected a whole number of at least 1".into()),
-    }
-}
-
-fn profile(a: ProfileArgs) -> Result<(), String> {
-    use texavatars::train::profile::{ProfileOptions, ProfileSource};
-    let (source, out) = match (a.run, a.data) {
-        (Some(run), None) => (ProfileSource::Run(run.clone()), a.out.unwrap_or_else(|| run.join("profile"))),
-        (None, Some(data)) => {
-            let config = resolve_config(a.preset.as_deref().unwrap_or("paper"), a.config.as_deref())?;
-            (ProfileSource::Data(data, Box::new(config)), a.out.unwrap_or_else(|| PathBuf::from("profile")))
-        }
-        // clap's argument group already refuses both and neither.
-        _ => return Err("give exactly one of --run and --data".into()),
-    };
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = ProfileOptions { source, iterations: a.iterations, warmup: a.warmup, out: out.clone(), progress: true };
-    let report = texavatars::train::profile::profile(&ctx, &opts)?;
-    print!("{}", report.table());
-    eprintln!("wrote {}: profile.txt, profile.json, trace.json (open in ui.perfetto.dev)", out.display());
-    Ok(())
 }
 
 /// Exit code of a run stopped by Ctrl-C (128 + SIGINT, what shells report for it), so scripts
@@ -546,10 +391,10 @@ fn main() -> std::process::ExitCode {
         Command::Import(c) => import(c),
         Command::Demo(a) => demo(&a).map(|code| exit = code),
         Command::Train(a) => train(a).map(|code| exit = code),
-        Command::Export(a) => export(&a),
-        Command::Render(a) => render(a),
-        Command::Eval(a) => eval(&a),
-        Command::Profile(a) => profile(a),
+        Command::Export(a) => run_commands::export(&a),
+        Command::Render(a) => run_commands::render(a),
+        Command::Eval(a) => run_commands::eval(&a),
+        Command::Profile(a) => run_commands::profile(a),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };
     match result {

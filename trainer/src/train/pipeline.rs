@@ -122,7 +122,7 @@ pub struct Pipeline {
     loss_values: Buffer<f32>,
     reg_partials: Buffer<f32>,
     perceptual: Option<Perceptual>,
-    /// `[_, non-finite gradient count]`, counted on the GPU, copied to [`Readbacks::words`].
+    /// The non-finite gradient count, counted on the GPU, copied to [`Readbacks::words`].
     health: Buffer<u32>,
     /// The render's buffers (grown between iterations on intersection overflow).
     pub frame: SplatFrame,
@@ -195,7 +195,7 @@ impl Pipeline {
             loss_values: device(ctx, LOSS_VALUES, "loss values")?,
             reg_partials: device(ctx, Regularizer::partials_len(n), "regularizer partials")?,
             perceptual,
-            health: Buffer::new(ctx, 2, MemoryKind::DeviceLocal, "non-finite gradient count")?,
+            health: Buffer::new(ctx, 1, MemoryKind::DeviceLocal, "non-finite gradient count")?,
             frame,
             readbacks: Readbacks {
                 stats: Buffer::new(ctx, stats_len, MemoryKind::Readback, "stats readback")?,
@@ -335,7 +335,7 @@ impl Pipeline {
     pub fn record_step(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, target: &Buffer<u32>, step: u32) {
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
         self.record_loss_and_gradient(rec, cfg, model, tables, data, view, target, perceptual);
-        rec.scope("health", |rec| self.k.non_finite.record(rec, &model.stack.grads, 0, model.len(), &self.health, NON_FINITE_SLOT));
+        rec.scope("health", |rec| self.k.non_finite.record(rec, &model.stack.grads, 0, model.len(), &self.health, 0));
         rec.scope("adam", |rec| {
             let stack = &model.stack;
             let state = AdamBuffers { params: &stack.params, grads: &stack.grads, m: &model.m, v: &model.v };
@@ -397,12 +397,12 @@ impl Pipeline {
     /// [`Pipeline::record_step`] of a submission, whose every step adds the count of its
     /// gradient (one read of the gradient on the GPU, no atomics while it is finite).
     pub fn record_health_reset(&self, rec: &mut Recorder) {
-        self.k.fill.record(rec, &self.health, NON_FINITE_SLOT, 1, 0);
+        self.k.fill.record(rec, &self.health, 0, 1, 0);
     }
 
     /// Records the copy of the count to [`Readbacks::words`], after the submission's last step.
     pub fn record_health_readback(&self, rec: &mut Recorder) {
-        rec.copy_buffer(self.health.range(NON_FINITE_SLOT, 1), self.readbacks.words.range(NON_FINITE_SLOT, 1));
+        rec.copy_buffer(self.health.whole(), self.readbacks.words.range(NON_FINITE_SLOT, 1));
     }
 
     /// Non-finite gradient elements over the last submission's steps (read after its wait).

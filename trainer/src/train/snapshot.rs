@@ -149,7 +149,12 @@ impl Trainer {
 
 /// The resolved configuration a checkpoint was trained with.
 pub fn checkpoint_config(c: &Checkpoint, path: &Path) -> Result<TrainConfig, String> {
-    let config = c.meta.get("config").ok_or_else(|| format!("{}: checkpoint meta has no \"config\"", path.display()))?;
+    let mut config = c.meta.get("config").ok_or_else(|| format!("{}: checkpoint meta has no \"config\"", path.display()))?.clone();
+    // Checkpoints written before the perceptual term existed trained without it; the paper
+    // preset the config is laid over would turn it on.
+    if let Some(fields) = config.as_object_mut() {
+        fields.entry("vgg_weight").or_insert(serde_json::json!(0.0));
+    }
     TrainConfig::from_json_over(&TrainConfig::paper(), &config.to_string()).map_err(|e| format!("{}: checkpoint config: {e}", path.display()))
 }
 
@@ -185,4 +190,24 @@ pub fn trainer_from_run(ctx: &Context, run: &Path, data: Option<&Path>) -> Resul
     let mut trainer = Trainer::new(ctx, &ds, &cfg)?;
     trainer.restore(ctx, &ds, &c, &path)?;
     Ok((ds, trainer, path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_from_before_the_perceptual_term_keeps_it_off() {
+        let mut old: serde_json::Value = serde_json::from_str(&TrainConfig::small().to_json()).unwrap();
+        old.as_object_mut().unwrap().remove("vgg_weight");
+        old.as_object_mut().unwrap().remove("vgg_start");
+        let c = Checkpoint { iteration: 3, meta: serde_json::json!({ "config": old }), arrays: Vec::new() };
+        let cfg = checkpoint_config(&c, Path::new("old.bin")).unwrap();
+        assert_eq!((cfg.vgg_weight, cfg.perceptual_from()), (0.0, None));
+        assert_eq!(cfg, TrainConfig { vgg_weight: 0.0, ..TrainConfig::small() });
+        // A checkpoint that has the field keeps its value.
+        let paper: serde_json::Value = serde_json::from_str(&TrainConfig::paper().to_json()).unwrap();
+        let c = Checkpoint { iteration: 3, meta: serde_json::json!({ "config": paper }), arrays: Vec::new() };
+        assert_eq!(checkpoint_config(&c, Path::new("new.bin")).unwrap().vgg_weight, 0.01);
+    }
 }

@@ -269,33 +269,9 @@ fn load_frames(
             errors.push(DatasetError::BadFrame { path: mpath.to_path_buf(), timestep: f.timestep, problem: "duplicate timestep".into() });
         }
     }
-    let threads = match options.threads {
-        0 => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-        n => n,
-    }
-    .clamp(1, m.frames.len().max(1));
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<(usize, Frame, Vec<DatasetError>)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut out = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(f) = m.frames.get(i) else { break };
-                        let (frame, errs) = load_frame(dir, mpath, f, cameras, template, m.background, options.keep_images);
-                        out.push((i, frame, errs));
-                    }
-                    out
-                })
-            })
-            .collect();
-        handles.into_iter().flat_map(|h| h.join().expect("frame loader panicked")).collect()
-    });
-    let mut results = results;
-    results.sort_by_key(|r| r.0);
+    let results = crate::parallel::map_in_order(&m.frames, options.threads, "frame loader", |f| load_frame(dir, mpath, f, cameras, template, m.background, options.keep_images));
     let mut frames = Vec::with_capacity(results.len());
-    for (_, frame, errs) in results {
+    for (frame, errs) in results {
         errors.extend(errs);
         frames.push(frame);
     }

@@ -175,7 +175,7 @@ impl Targets {
             let mut targets = Vec::with_capacity(views.len());
             // In chunks, so that at most one chunk of decoded targets waits for its upload.
             for chunk in views.chunks(64) {
-                for (packed, (_, name)) in parallel_map(chunk, one).into_iter().zip(chunk) {
+                for (packed, (_, name)) in crate::parallel::map_in_order(chunk, 0, "decode", one).into_iter().zip(chunk) {
                     targets.push(Buffer::from_slice(ctx, &packed?, MemoryKind::DeviceLocal, &format!("target {name}")).map_err(gpu)?);
                 }
             }
@@ -257,28 +257,4 @@ impl Targets {
             Self::Streamed(s) => s.follow(rng),
         }
     }
-}
-
-/// `f` over `items` on all cores, in order.
-fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, items.len().max(1));
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut out: Vec<(usize, R)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut mine = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(item) = items.get(i) else { break };
-                        mine.push((i, f(item)));
-                    }
-                    mine
-                })
-            })
-            .collect();
-        workers.into_iter().flat_map(|w| w.join().expect("a decode worker panicked")).collect()
-    });
-    out.sort_by_key(|r| r.0);
-    out.into_iter().map(|r| r.1).collect()
 }

@@ -158,10 +158,11 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, Str
     let bar = super::run::progress_bar(views.len() as u64, opts.progress);
     let mut per_view = Vec::with_capacity(views.len());
     for &(f, c) in &views {
-        let v = trainer.evaluate_view(ctx, &ds, f, c)?;
+        let target = ResidentData::target_image(&ds, f, c, trainer.cfg.downscale)?;
+        let v = trainer.evaluate_against(ctx, f, c, &target)?;
         let lpips = match &metric {
-            // `evaluate_view` leaves its render in the frame's image.
-            Some(m) if lpips_on.contains(&(f, c)) => Some(m.measure(ctx, &trainer.pipeline.frame.outputs.image, &ResidentData::target_image(&ds, f, c, trainer.cfg.downscale)?)?),
+            // `evaluate_against` leaves its render in the frame's image.
+            Some(m) if lpips_on.contains(&(f, c)) => Some(m.measure(ctx, &trainer.pipeline.frame.outputs.image, &target)?),
             _ => None,
         };
         per_view.push(ViewMetrics { timestep: ds.frames[f].timestep, camera: ds.cameras[c].id.clone(), psnr: psnr(f64::from(v.mse)), ssim: f64::from(v.ssim), l1: f64::from(v.l1), lpips });
@@ -217,8 +218,9 @@ impl LpipsMetric {
     /// LPIPS of `image` (GPU, planar `[3][H][W]`) against `target` (host, same layout).
     fn measure(&self, ctx: &Context, image: &Buffer<f32>, target: &[f32]) -> Result<f64, String> {
         let gpu = |e: engine::Error| e.to_string();
-        ctx.upload(&self.target, 0, target).map_err(gpu)?;
+        // The target's upload rides in the same submission: one host wait per view.
         let mut rec = ctx.recorder().map_err(gpu)?;
+        rec.upload(&self.target, 0, target).map_err(gpu)?;
         rec.scope("eval.lpips", |rec| self.lpips.record(rec, at(image, 0), at(&self.target, 0), self.height, self.width, &self.scratch, at(&self.value, 0), None));
         let value = rec.download(&self.value).map_err(gpu)?;
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;

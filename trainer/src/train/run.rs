@@ -232,10 +232,15 @@ pub fn spread(views: Vec<(usize, usize)>, max: usize) -> Vec<(usize, usize)> {
     views.into_iter().step_by(step).take(max.max(1)).collect()
 }
 
-fn mean_psnr(trainer: &mut Trainer, ctx: &Context, ds: &Dataset, views: &[(usize, usize)]) -> Result<f64, String> {
+/// The ground truth of each view, decoded once for both the PSNR and the baseline.
+fn view_targets(ds: &Dataset, views: &[(usize, usize)], downscale: u32) -> Result<Vec<Vec<f32>>, String> {
+    views.iter().map(|&(f, c)| ResidentData::target_image(ds, f, c, downscale)).collect()
+}
+
+fn mean_psnr(trainer: &mut Trainer, ctx: &Context, views: &[(usize, usize)], targets: &[Vec<f32>]) -> Result<f64, String> {
     let mut psnrs = Vec::with_capacity(views.len());
-    for &(f, c) in views {
-        psnrs.push(psnr(f64::from(trainer.evaluate_view(ctx, ds, f, c)?.mse)));
+    for (&(f, c), target) in views.iter().zip(targets) {
+        psnrs.push(psnr(f64::from(trainer.evaluate_against(ctx, f, c, target)?.mse)));
     }
     Ok(mean(&psnrs))
 }
@@ -338,13 +343,13 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     write(&opts.out.join("loss_curve.png"), &encode_png(curve.as_raw(), curve.width(), curve.height())?)?;
 
     let (eval_split, views) = eval_views(&ds, opts.max_eval_views);
-    let eval_psnr = mean_psnr(&mut trainer, ctx, &ds, &views)?;
+    let targets = view_targets(&ds, &views, cfg.downscale)?;
+    let eval_psnr = mean_psnr(&mut trainer, ctx, &views, &targets)?;
     if stopped() {
         return Ok(interrupted());
     }
-    let targets = views.iter().map(|&(f, c)| ResidentData::target_image(&ds, f, c, cfg.downscale)).collect::<Result<Vec<_>, _>>()?;
     let expression_views = spread(ds.views(&ds.splits.novel_expression), opts.max_eval_views);
-    let novel_expression_psnr = if expression_views.is_empty() { None } else { Some(mean_psnr(&mut trainer, ctx, &ds, &expression_views)?) };
+    let novel_expression_psnr = if expression_views.is_empty() { None } else { Some(mean_psnr(&mut trainer, ctx, &expression_views, &view_targets(&ds, &expression_views, cfg.downscale)?)?) };
     if stopped() {
         return Ok(interrupted());
     }

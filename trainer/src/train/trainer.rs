@@ -270,9 +270,15 @@ impl Trainer {
 
     /// Photometric loss values of frame `f` from camera `c` against the dataset's image.
     pub fn evaluate_view(&mut self, ctx: &Context, ds: &Dataset, f: usize, c: usize) -> Result<LossValues<f32>, String> {
-        let gpu = |e: engine::Error| e.to_string();
         let target = ResidentData::target_image(ds, f, c, self.cfg.downscale)?;
-        let target = Buffer::from_slice(ctx, &target, MemoryKind::DeviceLocal, "eval target").map_err(gpu)?;
+        self.evaluate_against(ctx, f, c, &target)
+    }
+
+    /// Photometric loss values of frame `f` from camera `c` against `target` (planar
+    /// `[3][H][W]`, that view's ground truth); the render stays in the frame's image.
+    pub fn evaluate_against(&mut self, ctx: &Context, f: usize, c: usize, target: &[f32]) -> Result<LossValues<f32>, String> {
+        let gpu = |e: engine::Error| e.to_string();
+        let target = Buffer::from_slice(ctx, target, MemoryKind::DeviceLocal, "eval target").map_err(gpu)?;
         self.render(ctx, f, c)?;
         let mut rec = ctx.recorder().map_err(gpu)?;
         self.pipeline.record_eval_loss(&mut rec, &self.cfg, &target);

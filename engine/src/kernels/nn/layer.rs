@@ -206,6 +206,20 @@ pub struct WnLayers {
     bias_grad: Kernel<NnParams>,
 }
 
+/// Turns the push constants of a conv layer into those of its input adjoint through the gather
+/// kernel: the roles of the two sides swap (input the layer's output grid, output its input
+/// grid), and the forward map's kind flips (the adjoint of a correlation is a transposed
+/// convolution and back). Offsets and flags are the caller's.
+pub(super) fn swap_for_input_adjoint(q: &mut NnParams, shape: &LayerShape) {
+    let (so, si) = shape.weight_strides();
+    (q.in_channels, q.out_channels) = (q.out_channels, q.in_channels);
+    (q.in_height, q.out_height) = (q.out_height, q.in_height);
+    (q.in_width, q.out_width) = (q.out_width, q.in_width);
+    q.transposed = u32::from(!shape.transposed());
+    q.weight_stride_out = si as u32;
+    q.weight_stride_in = so as u32;
+}
+
 pub(super) fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
     let (so, si) = shape.weight_strides();
     NnParams {
@@ -347,19 +361,7 @@ impl WnLayers {
             rec.dispatch(&self.linear_reduce, &[bind("Partials", scratch), bind("Out", d_x.buffer)], &q, groups_for(shape.in_channels, WORKGROUP));
             return;
         }
-        // The adjoint is the gather kernel with the roles of the two sides swapped: its input is
-        // the layer's output grid, its output the layer's input grid, and the forward map's
-        // kind flips (the adjoint of a correlation is a transposed convolution and back).
-        let (so, si) = shape.weight_strides();
-        q.in_channels = p.out_channels;
-        q.in_height = p.out_height;
-        q.in_width = p.out_width;
-        q.out_channels = p.in_channels;
-        q.out_height = p.in_height;
-        q.out_width = p.in_width;
-        q.transposed = u32::from(!shape.transposed());
-        q.weight_stride_out = si as u32;
-        q.weight_stride_in = so as u32;
+        swap_for_input_adjoint(&mut q, &shape);
         let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", d_x.buffer)];
         rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &q)], &binds, &q, conv_grid(shape.in_channels, shape.height, shape.width));
     }

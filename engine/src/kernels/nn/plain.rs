@@ -19,7 +19,7 @@ use crate::buffer::Buffer;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, MemoryKind, Result};
 
-use super::layer::{base_params, conv_grid, variant, At, WnLayers, GATHER_VARIANTS};
+use super::layer::{base_params, conv_grid, swap_for_input_adjoint, variant, At, WnLayers, GATHER_VARIANTS};
 use super::{Activation, LayerKind, LayerShape, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN};
 
 /// Floats of a plain conv's parameters `[w | b]`.
@@ -63,25 +63,13 @@ impl WnLayers {
     #[allow(clippy::too_many_arguments)]
     pub fn record_plain_backward_input(&self, rec: &mut Recorder, shape: &LayerShape, act: Activation, y: At<'_>, d_y: At<'_>, d_x: At<'_>, accumulate: bool, params: At<'_>, state: At<'_>) {
         let shape = check_plain(shape, &state);
-        let p = base_params(&shape, act);
-        // The adjoint is the gather kernel with the two sides swapped (as in
-        // `WnLayers::record_backward`): input the layer's output grid, output its input grid.
-        let (so, si) = shape.weight_strides();
-        let mut q = p;
+        let mut q = base_params(&shape, act);
+        swap_for_input_adjoint(&mut q, &shape);
         q.in_offset = d_y.check(shape.output_len(), "d_y");
         q.act_offset = y.check(shape.output_len(), "y");
         q.out_offset = d_x.check(shape.input_len(), "d_x");
         q.weight_offset = params.check(plain_param_len(&shape), "plain params");
         q.state_offset = state.offset as u32;
-        q.in_channels = p.out_channels;
-        q.in_height = p.out_height;
-        q.in_width = p.out_width;
-        q.out_channels = p.in_channels;
-        q.out_height = p.in_height;
-        q.out_width = p.in_width;
-        q.transposed = 1;
-        q.weight_stride_out = si as u32;
-        q.weight_stride_in = so as u32;
         q.flags = FLAG_INPUT_GRAD | FLAG_SCALE_IN | if accumulate { FLAG_ACCUMULATE } else { 0 };
         let binds = [bind("In", d_y.buffer), bind("InAct", y.buffer), bind("Params", params.buffer), bind("WnState", state.buffer), bind("Out", d_x.buffer)];
         rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &q)], &binds, &q, conv_grid(shape.in_channels, shape.height, shape.width));

@@ -1,11 +1,14 @@
-//! Engine benchmarks: exclusive prefix sum at 10^5, 10^6, 10^7 words, fill and copy, and the
-//! host-side cost of an empty submission. GPU times from timestamps; GB/s against the host's
-//! own copy bandwidth (the ceiling of a CPU driver) and a CPU scan measured in the same run.
+//! Engine benchmarks: exclusive prefix sum at 10^5, 10^6, 10^7 words, fill, copy and the
+//! non-finite count (the trainer's per-step gradient check), and the host-side cost of an empty
+//! submission. GPU times from timestamps; GB/s against the host's own copy bandwidth (the
+//! ceiling of a CPU driver), and the scan and the count against their CPU references measured
+//! in the same run.
 //!
 //! `cargo bench -p texavatars-benches --bench engine` → `target/bench/engine.json`.
 
 use engine::kernels::copy::Copy;
 use engine::kernels::fill::Fill;
+use engine::kernels::non_finite::{non_finite_cpu, NonFinite};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::{Buffer, Context, MemoryKind};
 use serde_json::{json, Value};
@@ -19,6 +22,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let fill = Fill::new(&ctx)?;
     let copy = Copy::new(&ctx)?;
     let scan = ExclusiveScan::new(&ctx)?;
+    let non_finite = NonFinite::new(&ctx)?;
+    let count = Buffer::<u32>::new(&ctx, 1, MemoryKind::DeviceLocal, "bench count")?;
     let host_gbps = host_copy_bandwidth(64 << 20, if full { 10 } else { 1 });
     println!("device: {}; host memcpy bandwidth {host_gbps:.2} GB/s (read + write)", ctx.caps().device_name);
     println!("{:>12} {:>10} {:>12} {:>12} {:>12} {:>9} {:>10}", "kernel", "n", "median ms", "min ms", "max ms", "GB/s", "vs CPU");
@@ -28,20 +33,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let src = Buffer::from_slice(&ctx, &data, MemoryKind::DeviceLocal, "bench src")?;
         let dst = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "bench dst")?;
         let scratch = Buffer::<u32>::new(&ctx, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "bench scratch")?;
+        // Finite floats (a healthy gradient): the count's common case, no atomics.
+        let floats: Vec<f32> = data.iter().map(|&v| v as f32 * 1e-3).collect();
+        let src_f32 = Buffer::from_slice(&ctx, &floats, MemoryKind::DeviceLocal, "bench floats")?;
         let cpu_scan = Stats::of(&host_times(1, reps, || {
             std::hint::black_box(exclusive_scan_cpu(std::hint::black_box(&data)));
         }));
-        let cases: [(&str, f64, Vec<f64>); 3] = [
+        let cpu_count = Stats::of(&host_times(1, reps, || {
+            std::hint::black_box(non_finite_cpu(std::hint::black_box(&floats), 0, n));
+        }));
+        let cases: [(&str, f64, Vec<f64>); 4] = [
             ("scan", 8.0, gpu_times(&ctx, 2, reps, |rec| scan.record(rec, &src, &dst, n, None, &scratch))?),
             ("fill", 4.0, gpu_times(&ctx, 2, reps, |rec| fill.record(rec, &dst, 0, n, 7))?),
             ("copy", 8.0, gpu_times(&ctx, 2, reps, |rec| copy.record(rec, &src, 0, &dst, 0, n))?),
+            ("non_finite", 4.0, gpu_times(&ctx, 2, reps, |rec| non_finite.record(rec, &src_f32, 0, n, &count, 0))?),
         ];
         for (name, bytes_per_item, times) in cases {
             let stats = Stats::of(&times);
             // Minimum traffic: what the kernel must read and write once (scan: read + write),
             // in bytes per nanosecond = GB/s.
             let gbps = bytes_per_item * n as f64 / stats.median;
-            let vs_cpu = if name == "scan" { cpu_scan.median / stats.median } else { f64::NAN };
+            let cpu = match name {
+                "scan" => Some(&cpu_scan),
+                "non_finite" => Some(&cpu_count),
+                _ => None,
+            };
+            let vs_cpu = cpu.map_or(f64::NAN, |c| c.median / stats.median);
             println!(
                 "{name:>12} {n:>10} {:>12.3} {:>12.3} {:>12.3} {gbps:>9.2} {:>10}",
                 stats.median / 1e6,
@@ -57,6 +74,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 entry["cpu_scan_ms"] = cpu_scan.json(1e-6);
                 entry["speedup_vs_cpu_scan"] = json!(vs_cpu);
                 entry["keys_per_s"] = json!(n as f64 / (stats.median * 1e-9));
+            }
+            if name == "non_finite" {
+                entry["cpu_count_ms"] = cpu_count.json(1e-6);
+                entry["speedup_vs_cpu_count"] = json!(vs_cpu);
             }
             results.push(entry);
         }

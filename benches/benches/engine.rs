@@ -1,6 +1,7 @@
 //! Engine benchmarks: exclusive prefix sum at 10^5, 10^6, 10^7 words, fill, copy and the
-//! non-finite count (the trainer's per-step gradient check), and the host-side cost of an empty
-//! submission. GPU times from timestamps; GB/s against the host's own copy bandwidth (the
+//! non-finite count (the trainer's per-step gradient check); at the paper's 550×802 image, the
+//! RGB8 target unpack of every iteration and VGG16's first 2×2 max pool (64 channels) forward
+//! and adjoint; and the host-side cost of an empty submission. GPU times from timestamps; GB/s against the host's own copy bandwidth (the
 //! ceiling of a CPU driver), and the scan and the count against their CPU references measured
 //! in the same run.
 //!
@@ -8,6 +9,9 @@
 
 use engine::kernels::copy::Copy;
 use engine::kernels::fill::Fill;
+use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu, UnpackRgb8};
+use engine::kernels::nn::layer::at;
+use engine::kernels::nn::pool::{max_pool_adjoint_cpu, max_pool_cpu, MaxPool, PoolShape};
 use engine::kernels::non_finite::{non_finite_cpu, NonFinite};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::{Buffer, Context, MemoryKind};
@@ -82,6 +86,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             results.push(entry);
         }
     }
+    results.extend(image_kernels(&ctx, full, reps, host_gbps)?);
     // Host cost of an empty submission: recorder, submit with one fence, wait.
     let submit = Stats::of(&host_times(5, submit_reps, || {
         let rec = ctx.recorder().expect("recorder");
@@ -104,6 +109,51 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = write_report(if full { "engine" } else { "engine-smoke" }, &report)?;
     println!("report: {}", path.display());
     Ok(())
+}
+
+/// The RGB8 unpack and the max pool at image size, against their CPU references.
+fn image_kernels(ctx: &Context, full: bool, reps: usize, host_gbps: f64) -> Result<Vec<Value>, Box<dyn std::error::Error>> {
+    let (h, w): (usize, usize) = if full { (802, 550) } else { (16, 12) };
+    let pixels = h * w;
+    let bytes: Vec<u8> = (0..3 * pixels).map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+    let packed = Buffer::from_slice(ctx, &pack_rgb8(&bytes), MemoryKind::DeviceLocal, "bench rgb8")?;
+    let planar = Buffer::<f32>::new(ctx, 3 * pixels, MemoryKind::DeviceLocal, "bench planar")?;
+    let unpack = UnpackRgb8::new(ctx)?;
+    let shape = PoolShape { channels: 64, height: h, width: w };
+    let x: Vec<f32> = (0..shape.input_len()).map(|i| (((i as u32).wrapping_mul(2_654_435_761) >> 8) % 1000) as f32 * 1e-3).collect();
+    let x64: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+    let d_y64 = vec![1.0; shape.output_len()];
+    let xb = Buffer::from_slice(ctx, &x, MemoryKind::DeviceLocal, "bench pool x")?;
+    let yb = Buffer::<f32>::new(ctx, shape.output_len().max(1), MemoryKind::DeviceLocal, "bench pool y")?;
+    let dx = Buffer::<f32>::new(ctx, shape.input_len(), MemoryKind::DeviceLocal, "bench pool d_x")?;
+    let pool = MaxPool::new(ctx)?;
+    let cpu_reps = if full { 3 } else { 1 };
+    // Bytes each must move once: unpack reads 3 and writes 12 per pixel; the pool reads 4 and
+    // writes 1 float per 4 inputs; its adjoint reads x and d_y and writes d_x.
+    let (n_in, n_out) = (shape.input_len() as f64, shape.output_len() as f64);
+    let cases: [(&str, f64, Vec<f64>, Stats); 3] = [
+        ("unpack_rgb8", 15.0 * pixels as f64, gpu_times(ctx, 2, reps, |rec| unpack.record(rec, &packed, &planar, pixels))?, Stats::of(&host_times(1, cpu_reps, || {
+            std::hint::black_box(unpack_rgb8_cpu(std::hint::black_box(&bytes)));
+        }))),
+        ("max_pool", 4.0 * (n_in + n_out), gpu_times(ctx, 2, reps, |rec| pool.record_forward(rec, shape, at(&xb, 0), at(&yb, 0)))?, Stats::of(&host_times(1, cpu_reps, || {
+            std::hint::black_box(max_pool_cpu(shape, std::hint::black_box(&x64)));
+        }))),
+        ("max_pool_backward", 4.0 * (2.0 * n_in + n_out), gpu_times(ctx, 2, reps, |rec| pool.record_backward(rec, shape, at(&xb, 0), at(&yb, 0), at(&dx, 0), false))?, Stats::of(&host_times(1, cpu_reps, || {
+            std::hint::black_box(max_pool_adjoint_cpu(shape, std::hint::black_box(&x64), &d_y64));
+        }))),
+    ];
+    let mut out = Vec::new();
+    for (name, bytes_moved, times, cpu) in cases {
+        let stats = Stats::of(&times);
+        let gbps = bytes_moved / stats.median;
+        let vs_cpu = cpu.median / stats.median;
+        println!("{name:>18} {w}x{h} {:>10.3} ms (min {:.3}) {gbps:>7.2} GB/s {vs_cpu:>8.2}x the CPU reference", stats.median / 1e6, stats.min / 1e6);
+        out.push(json!({
+            "kernel": name, "image": [w, h], "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps,
+            "cpu_reference_ms": cpu.json(1e-6), "speedup_vs_cpu_reference": vs_cpu,
+        }));
+    }
+    Ok(out)
 }
 
 /// Least-squares slope of log(time) against log(n) for one kernel.

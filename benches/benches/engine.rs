@@ -30,7 +30,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let count = Buffer::<u32>::new(&ctx, 1, MemoryKind::DeviceLocal, "bench count")?;
     let host_gbps = host_copy_bandwidth(64 << 20, if full { 10 } else { 1 });
     println!("device: {}; host memcpy bandwidth {host_gbps:.2} GB/s (read + write)", ctx.caps().device_name);
-    println!("{:>12} {:>10} {:>12} {:>12} {:>12} {:>9} {:>10}", "kernel", "n", "median ms", "min ms", "max ms", "GB/s", "vs CPU");
+    println!(
+        "{:>12} {:>10} {:>12} {:>12} {:>12} {:>9} {:>10}",
+        "kernel", "n", "median ms", "min ms", "max ms", "GB/s", "vs CPU"
+    );
     let mut results = Vec::new();
     for &n in sizes {
         let data: Vec<u32> = (0..n as u32).map(|i| i.wrapping_mul(2_654_435_761) >> 22).collect();
@@ -92,7 +95,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let rec = ctx.recorder().expect("recorder");
         ctx.submit(rec).expect("submit").wait().expect("wait");
     }));
-    println!("empty submission (record + submit + wait): median {:.1} µs, min {:.1} µs, max {:.1} µs", submit.median / 1e3, submit.min / 1e3, submit.max / 1e3);
+    println!(
+        "empty submission (record + submit + wait): median {:.1} µs, min {:.1} µs, max {:.1} µs",
+        submit.median / 1e3,
+        submit.min / 1e3,
+        submit.max / 1e3
+    );
     let scaling = scaling_exponent(&results, "scan");
     if let Some(exponent) = scaling {
         println!("scan time ∝ n^{exponent:.2} over the measured sizes");
@@ -112,7 +120,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 }
 
 /// The RGB8 unpack and the max pool at image size, against their CPU references.
-fn image_kernels(ctx: &Context, full: bool, reps: usize, host_gbps: f64) -> Result<Vec<Value>, Box<dyn std::error::Error>> {
+fn image_kernels(
+    ctx: &Context,
+    full: bool,
+    reps: usize,
+    host_gbps: f64,
+) -> Result<Vec<Value>, Box<dyn std::error::Error>> {
     let (h, w): (usize, usize) = if full { (802, 550) } else { (16, 12) };
     let pixels = h * w;
     let bytes: Vec<u8> = (0..3 * pixels).map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 24) as u8).collect();
@@ -120,7 +133,8 @@ fn image_kernels(ctx: &Context, full: bool, reps: usize, host_gbps: f64) -> Resu
     let planar = Buffer::<f32>::new(ctx, 3 * pixels, MemoryKind::DeviceLocal, "bench planar")?;
     let unpack = UnpackRgb8::new(ctx)?;
     let shape = PoolShape { channels: 64, height: h, width: w };
-    let x: Vec<f32> = (0..shape.input_len()).map(|i| (((i as u32).wrapping_mul(2_654_435_761) >> 8) % 1000) as f32 * 1e-3).collect();
+    let x: Vec<f32> =
+        (0..shape.input_len()).map(|i| (((i as u32).wrapping_mul(2_654_435_761) >> 8) % 1000) as f32 * 1e-3).collect();
     let x64: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
     let d_y64 = vec![1.0; shape.output_len()];
     let xb = Buffer::from_slice(ctx, &x, MemoryKind::DeviceLocal, "bench pool x")?;
@@ -132,22 +146,41 @@ fn image_kernels(ctx: &Context, full: bool, reps: usize, host_gbps: f64) -> Resu
     // writes 1 float per 4 inputs; its adjoint reads x and d_y and writes d_x.
     let (n_in, n_out) = (shape.input_len() as f64, shape.output_len() as f64);
     let cases: [(&str, f64, Vec<f64>, Stats); 3] = [
-        ("unpack_rgb8", 15.0 * pixels as f64, gpu_times(ctx, 2, reps, |rec| unpack.record(rec, &packed, &planar, pixels))?, Stats::of(&host_times(1, cpu_reps, || {
-            std::hint::black_box(unpack_rgb8_cpu(std::hint::black_box(&bytes)));
-        }))),
-        ("max_pool", 4.0 * (n_in + n_out), gpu_times(ctx, 2, reps, |rec| pool.record_forward(rec, shape, at(&xb, 0), at(&yb, 0)))?, Stats::of(&host_times(1, cpu_reps, || {
-            std::hint::black_box(max_pool_cpu(shape, std::hint::black_box(&x64)));
-        }))),
-        ("max_pool_backward", 4.0 * (2.0 * n_in + n_out), gpu_times(ctx, 2, reps, |rec| pool.record_backward(rec, shape, at(&xb, 0), at(&yb, 0), at(&dx, 0), false))?, Stats::of(&host_times(1, cpu_reps, || {
-            std::hint::black_box(max_pool_adjoint_cpu(shape, std::hint::black_box(&x64), &d_y64));
-        }))),
+        (
+            "unpack_rgb8",
+            15.0 * pixels as f64,
+            gpu_times(ctx, 2, reps, |rec| unpack.record(rec, &packed, &planar, pixels))?,
+            Stats::of(&host_times(1, cpu_reps, || {
+                std::hint::black_box(unpack_rgb8_cpu(std::hint::black_box(&bytes)));
+            })),
+        ),
+        (
+            "max_pool",
+            4.0 * (n_in + n_out),
+            gpu_times(ctx, 2, reps, |rec| pool.record_forward(rec, shape, at(&xb, 0), at(&yb, 0)))?,
+            Stats::of(&host_times(1, cpu_reps, || {
+                std::hint::black_box(max_pool_cpu(shape, std::hint::black_box(&x64)));
+            })),
+        ),
+        (
+            "max_pool_backward",
+            4.0 * (2.0 * n_in + n_out),
+            gpu_times(ctx, 2, reps, |rec| pool.record_backward(rec, shape, at(&xb, 0), at(&yb, 0), at(&dx, 0), false))?,
+            Stats::of(&host_times(1, cpu_reps, || {
+                std::hint::black_box(max_pool_adjoint_cpu(shape, std::hint::black_box(&x64), &d_y64));
+            })),
+        ),
     ];
     let mut out = Vec::new();
     for (name, bytes_moved, times, cpu) in cases {
         let stats = Stats::of(&times);
         let gbps = bytes_moved / stats.median;
         let vs_cpu = cpu.median / stats.median;
-        println!("{name:>18} {w}x{h} {:>10.3} ms (min {:.3}) {gbps:>7.2} GB/s {vs_cpu:>8.2}x the CPU reference", stats.median / 1e6, stats.min / 1e6);
+        println!(
+            "{name:>18} {w}x{h} {:>10.3} ms (min {:.3}) {gbps:>7.2} GB/s {vs_cpu:>8.2}x the CPU reference",
+            stats.median / 1e6,
+            stats.min / 1e6
+        );
         out.push(json!({
             "kernel": name, "image": [w, h], "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps,
             "cpu_reference_ms": cpu.json(1e-6), "speedup_vs_cpu_reference": vs_cpu,

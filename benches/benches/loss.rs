@@ -30,16 +30,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let image_data: Vec<f32> = target_data.iter().map(|&t| (t + rng.range(-0.15, 0.15)).clamp(0.0, 1.0)).collect();
         let image = Buffer::from_slice(&ctx, &image_data, MemoryKind::DeviceLocal, "image")?;
         let target = Buffer::from_slice(&ctx, &target_data, MemoryKind::DeviceLocal, "target")?;
-        let scratch = Buffer::<f32>::new(&ctx, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "loss scratch")?;
+        let scratch =
+            Buffer::<f32>::new(&ctx, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "loss scratch")?;
         let values = Buffer::<f32>::new(&ctx, LOSS_VALUES, MemoryKind::DeviceLocal, "loss values")?;
         let grad = Buffer::<f32>::new(&ctx, n, MemoryKind::DeviceLocal, "d_image")?;
         let images = LossImages { image: &image, target: &target, shape };
         // Leaves valid partial maps in scratch for the stages timed alone.
         ctx.run(|rec| loss.record(rec, images, weights, &scratch, &values))?;
         let tiles = Stats::of(&gpu_times(&ctx, 2, reps, |rec| loss.record_tiles(rec, images, &scratch))?);
-        let reduce = Stats::of(&gpu_times(&ctx, 2, reps, |rec| loss.record_reduce(rec, shape, weights, &scratch, &values))?);
-        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| loss.record_backward(rec, images, weights, &scratch, GradOutput::overwrite(&grad)))?);
-        let total = Stats::of(&gpu_times(&ctx, 2, reps, |rec| loss.record_loss_and_grad(rec, images, weights, &scratch, &values, GradOutput::overwrite(&grad)))?);
+        let reduce =
+            Stats::of(&gpu_times(&ctx, 2, reps, |rec| loss.record_reduce(rec, shape, weights, &scratch, &values))?);
+        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            loss.record_backward(rec, images, weights, &scratch, GradOutput::overwrite(&grad))
+        })?);
+        let total = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            loss.record_loss_and_grad(rec, images, weights, &scratch, &values, GradOutput::overwrite(&grad))
+        })?);
         let partials = 4 * PhotometricLoss::tile_count(shape);
         // Forward tiles: x, t in, three partial maps out. Adjoint: three maps, x, t in, grad out.
         let stages = [
@@ -50,7 +56,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ];
         for (name, stats, floats) in stages {
             let gbps = (4 * floats) as f64 / stats.median;
-            println!("{name:>38} {height}x{width}x3 median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>7.2} GB/s", stats.median / 1e6, stats.min / 1e6, stats.max / 1e6);
+            println!(
+                "{name:>38} {height}x{width}x3 median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>7.2} GB/s",
+                stats.median / 1e6,
+                stats.min / 1e6,
+                stats.max / 1e6
+            );
             results.push(json!({
                 "kernel": name, "channels": 3, "height": height, "width": width, "elements": n,
                 "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps,

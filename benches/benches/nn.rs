@@ -31,9 +31,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let r = std::env::var("NN_BENCH_R").ok().and_then(|v| v.parse().ok()).unwrap_or(512);
     let cfg = if full { ModelConfig::paper(r) } else { ModelConfig::tiny() };
     let peak = measured_fma_peak_gflops(&ctx)?;
-    println!("device: {}; R = {}; measured FP32 FMA peak {peak:.1} GFLOP/s (probe, this run)", ctx.caps().device_name, cfg.r);
+    println!(
+        "device: {}; R = {}; measured FP32 FMA peak {peak:.1} GFLOP/s (probe, this run)",
+        ctx.caps().device_name,
+        cfg.r
+    );
     let mut results = Vec::new();
-    for (stack_name, spec) in [("exp2code", StackSpec::exp2code(&cfg)), ("geometry", StackSpec::geometry_decoder(&cfg)), ("appearance", StackSpec::appearance_decoder(&cfg))] {
+    for (stack_name, spec) in [
+        ("exp2code", StackSpec::exp2code(&cfg)),
+        ("geometry", StackSpec::geometry_decoder(&cfg)),
+        ("appearance", StackSpec::appearance_decoder(&cfg)),
+    ] {
         let stack = Stack::new(&ctx, spec)?;
         stack.upload_params(&ctx, &stack.spec().initial_params(5))?;
         let mut rng = SplitMix64::new(2);
@@ -73,7 +81,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         for l in &stack.spec().layers {
             let s = l.shape;
-            let what = format!("{:?} {}→{} {}²", s.kind, s.in_channels, s.out_channels, s.height).replace("Conv3x3 { stride: ", "conv3x3/s").replace(" }", "").replace("ConvTranspose4x4", "convT4x4");
+            let what = format!("{:?} {}→{} {}²", s.kind, s.in_channels, s.out_channels, s.height)
+                .replace("Conv3x3 { stride: ", "conv3x3/s")
+                .replace(" }", "")
+                .replace("ConvTranspose4x4", "convT4x4");
             let macs = s.forward_macs() as f64;
             report(&l.name, &what, 2.0 * macs);
             report(&format!("{}.backward", l.name), &what, 4.0 * macs);

@@ -45,7 +45,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         cases.push(Case { name: format!("sort-keys n={n} 10-bit"), keys: scene_keys(n, Some(1024)), key_bits: 10 });
     }
     println!("device: {}", ctx.caps().device_name);
-    println!("{:<34} {:>7} {:>11} {:>11} {:>11} {:>13} {:>9}", "case", "passes", "median ms", "min ms", "max ms", "pairs/s", "vs CPU");
+    println!(
+        "{:<34} {:>7} {:>11} {:>11} {:>11} {:>13} {:>9}",
+        "case", "passes", "median ms", "min ms", "max ms", "pairs/s", "vs CPU"
+    );
     let mut results = Vec::new();
     for case in &cases {
         let n = case.keys.len();
@@ -69,7 +72,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let ratio = cpu.median / gpu.median;
         println!(
             "{:<34} {:>7} {:>11.3} {:>11.3} {:>11.3} {:>13.3e} {:>8.2}x",
-            case.name, passes(case.key_bits).len(), gpu.median / 1e6, gpu.min / 1e6, gpu.max / 1e6, rate, ratio
+            case.name,
+            passes(case.key_bits).len(),
+            gpu.median / 1e6,
+            gpu.min / 1e6,
+            gpu.max / 1e6,
+            rate,
+            ratio
         );
         results.push(json!({
             "case": case.name, "n": n, "key_bits": case.key_bits, "passes": passes(case.key_bits).len(),
@@ -82,26 +91,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let depth_keys = scene_keys(n, None);
     let tile_keys = scene_keys(n, Some(1024));
     let values: Vec<u32> = (0..n as u32).collect();
-    let buffers = [&depth_keys, &tile_keys, &values].map(|d| Buffer::from_slice(&ctx, d, MemoryKind::DeviceLocal, "composition input"));
+    let buffers = [&depth_keys, &tile_keys, &values]
+        .map(|d| Buffer::from_slice(&ctx, d, MemoryKind::DeviceLocal, "composition input"));
     let [depth_in, tile_in, values_in] = buffers;
     let (depth_in, tile_in, values_in) = (depth_in?, tile_in?, values_in?);
     let keys_out = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "composition keys")?;
     let values_mid = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "composition order")?;
     let values_out = Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "composition out")?;
-    let scratch = Buffer::<u32>::new(&ctx, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "composition scratch")?;
+    let scratch =
+        Buffer::<u32>::new(&ctx, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "composition scratch")?;
     let composed = Stats::of(&gpu_times(&ctx, 1, reps, |rec| {
         sort.record(rec, &depth_in, &values_in, &keys_out, &values_mid, n, 32, &scratch);
         sort.record(rec, &tile_in, &values_mid, &keys_out, &values_out, n, 10, &scratch);
     })?);
     // The alternative: one sort of the packed 64-bit key (tile << 32) | depth, 42 bits.
-    let packed: Vec<u64> = tile_keys.iter().zip(&depth_keys).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
+    let packed: Vec<u64> =
+        tile_keys.iter().zip(&depth_keys).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
     let packed_in = Buffer::from_slice(&ctx, &packed, MemoryKind::DeviceLocal, "packed keys")?;
     let packed_out = Buffer::<u64>::new(&ctx, n, MemoryKind::DeviceLocal, "packed keys out")?;
-    let wide_scratch = Buffer::<u32>::new(&ctx, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "packed scratch")?;
+    let wide_scratch =
+        Buffer::<u32>::new(&ctx, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "packed scratch")?;
     let packed_time = Stats::of(&gpu_times(&ctx, 1, reps, |rec| {
         sort.record_u64(rec, &packed_in, &values_in, &packed_out, &values_out, n, 42, &wide_scratch);
     })?);
-    println!("(tile, depth) by depth sort + stable 10-bit tile sort, n = {n}: {:.3} ms (4 + 2 passes)", composed.median / 1e6);
+    println!(
+        "(tile, depth) by depth sort + stable 10-bit tile sort, n = {n}: {:.3} ms (4 + 2 passes)",
+        composed.median / 1e6
+    );
     println!(
         "(tile, depth) by one 42-bit sort of a packed 64-bit key,   n = {n}: {:.3} ms (6 passes); two sorts / packed = {:.2}",
         packed_time.median / 1e6,

@@ -20,7 +20,8 @@ use engine::{Buffer, Context, MemoryKind};
 use serde_json::json;
 use texavatars_benches::{device_json, full_run, host_times, write_report, Stats};
 
-const STAGES: [&str; 5] = ["splat.project", "splat.bin", "splat.rasterize", "splat.rasterize_backward", "splat.project_backward"];
+const STAGES: [&str; 5] =
+    ["splat.project", "splat.bin", "splat.rasterize", "splat.rasterize_backward", "splat.project_backward"];
 
 struct Case<'a> {
     scene: SplatScene<'a>,
@@ -31,7 +32,14 @@ struct Case<'a> {
 
 /// Per-stage GPU ms over `reps` timed submissions (after one warm-up): one row per stage, then
 /// forward, backward and total.
-fn time_stages(ctx: &Context, splatter: &Splatter, case: &Case<'_>, camera: &ProjectCamera, frame: &SplatFrame, reps: usize) -> engine::Result<Vec<(String, Stats)>> {
+fn time_stages(
+    ctx: &Context,
+    splatter: &Splatter,
+    case: &Case<'_>,
+    camera: &ProjectCamera,
+    frame: &SplatFrame,
+    reps: usize,
+) -> engine::Result<Vec<(String, Stats)>> {
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len() + 3];
     for i in 0..=reps {
         let mut rec = ctx.recorder()?;
@@ -42,13 +50,16 @@ fn time_stages(ctx: &Context, splatter: &Splatter, case: &Case<'_>, camera: &Pro
         if i == 0 {
             continue;
         }
-        let ms = |label: &str| scopes.iter().filter(|s| &*s.label == label).map(|s| (s.end_ns - s.start_ns) * 1e-6).sum::<f64>();
+        let ms = |label: &str| {
+            scopes.iter().filter(|s| &*s.label == label).map(|s| (s.end_ns - s.start_ns) * 1e-6).sum::<f64>()
+        };
         for (k, stage) in STAGES.iter().chain(&["forward", "backward"]).enumerate() {
             samples[k].push(ms(stage));
         }
         samples[STAGES.len() + 2].push(ms("forward") + ms("backward"));
     }
-    let names = STAGES.iter().map(|s| s.to_string()).chain(["forward".into(), "backward".into(), "forward+backward".into()]);
+    let names =
+        STAGES.iter().map(|s| s.to_string()).chain(["forward".into(), "backward".into(), "forward+backward".into()]);
     Ok(names.zip(samples).map(|(name, s)| (name, Stats::of(&s))).collect())
 }
 
@@ -56,7 +67,13 @@ fn cpu_reference_ms(scene: &RandomBox, camera: &ProjectCamera) -> f64 {
     let n = scene.len();
     let times = host_times(0, 1, || {
         let projected: Vec<_> = (0..n)
-            .map(|i| project_cpu([0, 1, 2].map(|c| f64::from(scene.means[c * n + i])), [0, 1, 2, 3, 4, 5].map(|c| f64::from(scene.covariances[c * n + i])), camera))
+            .map(|i| {
+                project_cpu(
+                    [0, 1, 2].map(|c| f64::from(scene.means[c * n + i])),
+                    [0, 1, 2, 3, 4, 5].map(|c| f64::from(scene.covariances[c * n + i])),
+                    camera,
+                )
+            })
             .collect();
         let splats = Splats2d {
             means2d: projected.iter().map(|p| p.mean2d).collect(),
@@ -66,7 +83,13 @@ fn cpu_reference_ms(scene: &RandomBox, camera: &ProjectCamera) -> f64 {
             depths: projected.iter().map(|p| p.depth).collect(),
             radii: projected.iter().map(|p| p.radius).collect(),
         };
-        let setup = RasterSetup { width: camera.width, height: camera.height, channels: 3, background: vec![0.0; 3], depth: false };
+        let setup = RasterSetup {
+            width: camera.width,
+            height: camera.height,
+            channels: 3,
+            background: vec![0.0; 3],
+            depth: false,
+        };
         std::hint::black_box(rasterize_cpu(&splats, &setup));
     });
     times[0] * 1e-6
@@ -78,7 +101,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("device: {}", ctx.caps().device_name);
     let max_n: usize = std::env::var("SPLAT_BENCH_MAX_N").ok().and_then(|v| v.parse().ok()).unwrap_or(usize::MAX);
     let min_n: usize = std::env::var("SPLAT_BENCH_MIN_N").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
-    let counts: Vec<usize> = if full { [10_000, 100_000, 1_000_000].into_iter().filter(|&n| n <= max_n && n >= min_n).collect() } else { vec![300] };
+    let counts: Vec<usize> = if full {
+        [10_000, 100_000, 1_000_000].into_iter().filter(|&n| n <= max_n && n >= min_n).collect()
+    } else {
+        vec![300]
+    };
     let sizes: Vec<(u32, u32)> = match std::env::var("SPLAT_BENCH_SIZES") {
         Ok(list) if full => list.split(',').map(|s| parse_size(s.trim())).collect::<Result<_, _>>()?,
         _ if full => vec![(256, 256), (512, 512), (550, 802), (1024, 1024)],
@@ -90,15 +117,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for &n in &counts {
         let scene = RandomBox::new(n);
         let up = |data: &[f32], name: &str| Buffer::from_slice(&ctx, data, MemoryKind::DeviceLocal, name);
-        let (means, cov, colors, opacities) = (up(&scene.means, "means")?, up(&scene.covariances, "cov")?, up(&scene.colors, "colors")?, up(&scene.opacities, "opacities")?);
+        let (means, cov, colors, opacities) = (
+            up(&scene.means, "means")?,
+            up(&scene.covariances, "cov")?,
+            up(&scene.colors, "colors")?,
+            up(&scene.opacities, "opacities")?,
+        );
         let background = up(&[0.0; 3], "background")?;
         let grad = |k: usize, name: &str| Buffer::<f32>::new(&ctx, k * n, MemoryKind::DeviceLocal, name);
-        let (gm, gc, gcol, gop) = (grad(3, "d_means")?, grad(6, "d_cov")?, grad(3, "d_colors")?, grad(1, "d_opacities")?);
+        let (gm, gc, gcol, gop) =
+            (grad(3, "d_means")?, grad(6, "d_cov")?, grad(3, "d_colors")?, grad(1, "d_opacities")?);
         for &(width, height) in &sizes {
             let camera = RandomBox::camera(width, height);
             let pixels = (width * height) as usize;
             let case = Case {
-                scene: SplatScene { means: &means, covariances: &cov, colors: &colors, opacities: &opacities, background: &background, n },
+                scene: SplatScene {
+                    means: &means,
+                    covariances: &cov,
+                    colors: &colors,
+                    opacities: &opacities,
+                    background: &background,
+                    n,
+                },
                 grads: SplatGrads { means: &gm, covariances: &gc, colors: &gcol, opacities: &gop },
                 // The gradient of mean(image).
                 d_image: up(&vec![1.0 / (3 * pixels) as f32; 3 * pixels], "d_image")?,
@@ -120,15 +160,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let stages = time_stages(&ctx, &splatter, &case, &camera, &frame, reps)?;
             println!("N={n:<8} {width}x{height}: {visible} visible, {total} intersections");
-            let mut row = json!({ "n": n, "width": width, "height": height, "visible": visible, "intersections": total });
+            let mut row =
+                json!({ "n": n, "width": width, "height": height, "visible": visible, "intersections": total });
             for (name, stats) in &stages {
-                println!("  {name:<26} median {:>9.3} ms  min {:>9.3}  max {:>9.3}", stats.median, stats.min, stats.max);
+                println!(
+                    "  {name:<26} median {:>9.3} ms  min {:>9.3}  max {:>9.3}",
+                    stats.median, stats.min, stats.max
+                );
                 row[name] = stats.json(1.0);
             }
             if n <= 10_000 && width <= 512 {
                 let cpu_ms = cpu_reference_ms(&scene, &camera);
                 let gpu_forward = stages.iter().find(|(s, _)| s == "forward").expect("forward timed").1.median;
-                println!("  CPU float64 reference forward {cpu_ms:.1} ms; CPU/GPU time ratio {:.1}", cpu_ms / gpu_forward);
+                println!(
+                    "  CPU float64 reference forward {cpu_ms:.1} ms; CPU/GPU time ratio {:.1}",
+                    cpu_ms / gpu_forward
+                );
                 row["cpu_reference_forward_ms"] = json!(cpu_ms);
                 row["gpu_forward_speedup_vs_cpu_reference"] = json!(cpu_ms / gpu_forward);
             }
@@ -144,6 +191,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// `WIDTHxHEIGHT` → `(width, height)`.
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("SPLAT_BENCH_SIZES: \"{s}\" is not WIDTHxHEIGHT"))?;
-    let parse = |v: &str| v.parse::<u32>().ok().filter(|&v| v > 0).ok_or_else(|| format!("SPLAT_BENCH_SIZES: \"{s}\" is not WIDTHxHEIGHT"));
+    let parse = |v: &str| {
+        v.parse::<u32>()
+            .ok()
+            .filter(|&v| v > 0)
+            .ok_or_else(|| format!("SPLAT_BENCH_SIZES: \"{s}\" is not WIDTHxHEIGHT"))
+    };
     Ok((parse(w)?, parse(h)?))
 }

@@ -32,10 +32,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let lifted = Buffer::<f32>::new(&ctx, LIFTED_CHANNELS * n, MemoryKind::DeviceLocal, "lifted")?;
         let d_local = Buffer::<f32>::new(&ctx, LOCAL_CHANNELS * n, MemoryKind::DeviceLocal, "d_local")?;
         let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| lift.record(rec, &local, &frames, &lifted, n))?);
-        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| lift.record_backward(rec, &local, &frames, &d_lifted, &d_local, n))?);
+        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            lift.record_backward(rec, &local, &frames, &d_lifted, &d_local, n)
+        })?);
         for (name, stats, floats) in [("lift", forward, 10 + 12 + 9), ("lift_backward", backward, 10 + 12 + 9 + 10)] {
             let gbps = (4 * floats * n) as f64 / stats.median;
-            println!("{name:>14} R={r:<4} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s", stats.median / 1e6, stats.min / 1e6, stats.max / 1e6);
+            println!(
+                "{name:>14} R={r:<4} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s",
+                stats.median / 1e6,
+                stats.min / 1e6,
+                stats.max / 1e6
+            );
             results.push(json!({ "kernel": name, "r": r, "texels": n, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
         }
     }
@@ -43,24 +50,45 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for r in if full { vec![256usize, 512] } else { vec![16] } {
         let shape = MapShape { channels: 13, height: r, width: r };
         let g = r;
-        let points: Vec<f32> = (0..g * g).flat_map(|k| {
-            let (ix, iy) = (k % g, k / g);
-            [-1.0 + 2.0 * ix as f32 / (g - 1) as f32, -1.0 + 2.0 * iy as f32 / (g - 1) as f32]
-        }).collect();
+        let points: Vec<f32> = (0..g * g)
+            .flat_map(|k| {
+                let (ix, iy) = (k % g, k / g);
+                [-1.0 + 2.0 * ix as f32 / (g - 1) as f32, -1.0 + 2.0 * iy as f32 / (g - 1) as f32]
+            })
+            .collect();
         let n = g * g;
-        let map = Buffer::from_slice(&ctx, &(0..shape.len()).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>(), MemoryKind::DeviceLocal, "payload")?;
+        let map = Buffer::from_slice(
+            &ctx,
+            &(0..shape.len()).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>(),
+            MemoryKind::DeviceLocal,
+            "payload",
+        )?;
         let pts = Buffer::from_slice(&ctx, &points, MemoryKind::DeviceLocal, "sample grid")?;
         let samples = Buffer::<f32>::new(&ctx, 13 * n, MemoryKind::DeviceLocal, "samples")?;
-        let d_samples = Buffer::from_slice(&ctx, &(0..13 * n).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>(), MemoryKind::DeviceLocal, "d_samples")?;
+        let d_samples = Buffer::from_slice(
+            &ctx,
+            &(0..13 * n).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>(),
+            MemoryKind::DeviceLocal,
+            "d_samples",
+        )?;
         let d_map = Buffer::<f32>::new(&ctx, shape.len(), MemoryKind::DeviceLocal, "d_payload")?;
         let d_points = Buffer::<f32>::new(&ctx, 2 * n, MemoryKind::DeviceLocal, "d_points")?;
         let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| sampler.record(rec, &map, shape, &pts, &samples, n))?);
-        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| sampler.record_backward(rec, &map, shape, &pts, &d_samples, &d_map, &d_points, n))?);
+        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            sampler.record_backward(rec, &map, shape, &pts, &d_samples, &d_map, &d_points, n)
+        })?);
         // Forward: 4 corners × 13 channels read (cached neighbours make this an upper bound),
         // 13 written; adjoint adds 13 upstream reads and 4 × 13 atomic updates.
-        for (name, stats, floats) in [("grid_sample", forward, 2 + 13 + 13), ("grid_sample_backward", backward, 2 + 13 + 13 + 2 * 13 + 2)] {
+        for (name, stats, floats) in
+            [("grid_sample", forward, 2 + 13 + 13), ("grid_sample_backward", backward, 2 + 13 + 13 + 2 * 13 + 2)]
+        {
             let gbps = (4 * floats * n) as f64 / stats.median;
-            println!("{name:>20} R=G={r:<4} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s", stats.median / 1e6, stats.min / 1e6, stats.max / 1e6);
+            println!(
+                "{name:>20} R=G={r:<4} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s",
+                stats.median / 1e6,
+                stats.min / 1e6,
+                stats.max / 1e6
+            );
             results.push(json!({ "kernel": name, "r": r, "g": g, "channels": 13, "atomic_float": sampler.uses_atomic_float(), "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
         }
     }
@@ -76,7 +104,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let stats = Stats::of(&gpu_times(&ctx, 2, reps, |rec| jacobians.record(rec, &v, &f, &j))?);
         // Three indices, three gathered vertices and nine outputs per face.
         let gbps = (4 * (3 + 9 + 9) * faces) as f64 / stats.median;
-        println!("{:>14} F={faces:<8} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s", "face_jacobian", stats.median / 1e6, stats.min / 1e6, stats.max / 1e6);
+        println!(
+            "{:>14} F={faces:<8} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s",
+            "face_jacobian",
+            stats.median / 1e6,
+            stats.min / 1e6,
+            stats.max / 1e6
+        );
         results.push(json!({ "kernel": "face_jacobian", "faces": faces, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
         if faces == 10_000 || !full {
             let r = if full { 512 } else { 16 };
@@ -92,7 +126,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 texel_frames.record(rec, &j, &v, &f, &coverage, &frames);
             })?);
             let gbps = (4 * (1 + 3 + 9 + 3 + 9 + 12) * n) as f64 / stats.median;
-            println!("{:>20} F={faces} R={r:<4} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s", "jacobian+texel_frames", stats.median / 1e6, stats.min / 1e6, stats.max / 1e6);
+            println!(
+                "{:>20} F={faces} R={r:<4} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s",
+                "jacobian+texel_frames",
+                stats.median / 1e6,
+                stats.min / 1e6,
+                stats.max / 1e6
+            );
             results.push(json!({ "kernel": "face_jacobian+texel_frames", "faces": faces, "r": r, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps }));
         }
     }

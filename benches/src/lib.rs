@@ -51,7 +51,12 @@ impl Stats {
 
 /// GPU nanoseconds of `body`, once per repetition, each in its own submission and timestamp
 /// scope, after `warmup` untimed repetitions.
-pub fn gpu_times(ctx: &Context, warmup: usize, reps: usize, mut body: impl FnMut(&mut Recorder)) -> engine::Result<Vec<f64>> {
+pub fn gpu_times(
+    ctx: &Context,
+    warmup: usize,
+    reps: usize,
+    mut body: impl FnMut(&mut Recorder),
+) -> engine::Result<Vec<f64>> {
     let mut times = Vec::with_capacity(reps);
     for i in 0..warmup + reps {
         let mut rec = ctx.recorder()?;

@@ -39,7 +39,9 @@ fn create_host() -> Result<Host, Box<dyn std::error::Error>> {
     let priorities = [1.0];
     let queues = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
     // SAFETY: valid create info; destroyed in `destroy_host`.
-    let device = unsafe { instance.create_device(physical_device, &vk::DeviceCreateInfo::default().queue_create_infos(&queues), None)? };
+    let device = unsafe {
+        instance.create_device(physical_device, &vk::DeviceCreateInfo::default().queue_create_infos(&queues), None)?
+    };
     // SAFETY: queue 0 of this family was requested.
     let queue = unsafe { device.get_device_queue(queue_family, 0) };
     Ok(Host { entry, instance, physical_device, device, queue_family, queue })
@@ -64,7 +66,8 @@ pub fn run(data: &[u32]) -> Result<Vec<u32>, Box<dyn std::error::Error>> {
         let scan = ExclusiveScan::new(&ctx)?;
         let src = Buffer::from_slice(&ctx, data, MemoryKind::DeviceLocal, "host data")?;
         let dst = Buffer::<u32>::new(&ctx, data.len(), MemoryKind::DeviceLocal, "host prefix")?;
-        let scratch = Buffer::<u32>::new(&ctx, scan.scratch_requirements(data.len()), MemoryKind::DeviceLocal, "scan scratch")?;
+        let scratch =
+            Buffer::<u32>::new(&ctx, scan.scratch_requirements(data.len()), MemoryKind::DeviceLocal, "scan scratch")?;
 
         // The host's command pool, buffer and fence.
         let pool_info = vk::CommandPoolCreateInfo::default().queue_family_index(host.queue_family);

@@ -22,14 +22,32 @@ pub struct Rendered {
 
 /// Renders the first `n` Gaussians of the scene at `width × height` on `ctx` and writes the PNG
 /// to `out` (a temporary file next to it, then a rename, so a failed run never leaves half a file).
-pub fn run(ctx: &Context, n: usize, width: u32, height: u32, out: &Path) -> Result<Rendered, Box<dyn std::error::Error>> {
+pub fn run(
+    ctx: &Context,
+    n: usize,
+    width: u32,
+    height: u32,
+    out: &Path,
+) -> Result<Rendered, Box<dyn std::error::Error>> {
     let scene = RandomBox::new(n);
     let camera = RandomBox::camera(width, height);
     let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
     let up = |data: &[f32], name: &str| Buffer::from_slice(ctx, data, MemoryKind::DeviceLocal, name);
-    let (means, cov, colors, opacities) = (up(&scene.means, "means")?, up(&scene.covariances, "cov")?, up(&scene.colors, "colors")?, up(&scene.opacities, "opacities")?);
+    let (means, cov, colors, opacities) = (
+        up(&scene.means, "means")?,
+        up(&scene.covariances, "cov")?,
+        up(&scene.colors, "colors")?,
+        up(&scene.opacities, "opacities")?,
+    );
     let background = up(&[0.05, 0.05, 0.08], "background")?;
-    let gaussians = SplatScene { means: &means, covariances: &cov, colors: &colors, opacities: &opacities, background: &background, n };
+    let gaussians = SplatScene {
+        means: &means,
+        covariances: &cov,
+        colors: &colors,
+        opacities: &opacities,
+        background: &background,
+        n,
+    };
     let mut frame = SplatFrame::new(ctx, &splatter, n, 8 * n.max(1), width, height)?;
     // At most two renders: the first reports how many intersections there are, the second
     // runs with room for them if the first did not have it.

@@ -99,7 +99,13 @@ impl RawBuffer {
             MemoryKind::Readback => MemoryLocation::GpuToCpu,
         };
         let allocated = shared.allocator().as_mut().expect("allocator alive while the context is").allocate(
-            &AllocationCreateDesc { name, requirements, location, linear: true, allocation_scheme: AllocationScheme::GpuAllocatorManaged },
+            &AllocationCreateDesc {
+                name,
+                requirements,
+                location,
+                linear: true,
+                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
+            },
         );
         let destroy = || {
             // SAFETY: the buffer has no memory bound and no other user.
@@ -128,7 +134,14 @@ impl RawBuffer {
             destroy();
             return Err(Error::vk(format!("vkBindBufferMemory(\"{name}\")"), e));
         }
-        let raw = RawBuffer(Arc::new(BufferInner { shared, handle, allocation: Some(allocation), bytes, kind, name: name.into() }));
+        let raw = RawBuffer(Arc::new(BufferInner {
+            shared,
+            handle,
+            allocation: Some(allocation),
+            bytes,
+            kind,
+            name: name.into(),
+        }));
         if raw.0.shared.options.noise_fill {
             raw.fill_with_noise()?;
         }
@@ -211,7 +224,14 @@ impl<T: Pod> Clone for Buffer<T> {
 
 impl<T: Pod> std::fmt::Debug for Buffer<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Buffer<{}>(\"{}\", len {}, {:?})", std::any::type_name::<T>(), self.raw.name(), self.len, self.raw.kind())
+        write!(
+            f,
+            "Buffer<{}>(\"{}\", len {}, {:?})",
+            std::any::type_name::<T>(),
+            self.raw.name(),
+            self.len,
+            self.raw.kind()
+        )
     }
 }
 
@@ -265,14 +285,25 @@ impl<T: Pod> Buffer<T> {
 
     /// Elements `[start, start + count)` as a binding range.
     pub fn range(&self, start: usize, count: usize) -> BufferRange<'_> {
-        assert!(start.checked_add(count).is_some_and(|end| end <= self.len), "range {start}+{count} past the end of \"{}\" (len {})", self.name(), self.len);
+        assert!(
+            start.checked_add(count).is_some_and(|end| end <= self.len),
+            "range {start}+{count} past the end of \"{}\" (len {})",
+            self.name(),
+            self.len
+        );
         let size = size_of::<T>() as u64;
         BufferRange { buffer: &self.raw, offset: start as u64 * size, bytes: count as u64 * size }
     }
 
     /// Writes `data` at element `start` of a host-visible buffer.
     pub fn write(&self, start: usize, data: &[T]) {
-        assert!(start.checked_add(data.len()).is_some_and(|end| end <= self.len), "write of {} elements at {start} overflows \"{}\" (len {})", data.len(), self.name(), self.len);
+        assert!(
+            start.checked_add(data.len()).is_some_and(|end| end <= self.len),
+            "write of {} elements at {start} overflows \"{}\" (len {})",
+            data.len(),
+            self.name(),
+            self.len
+        );
         self.raw.write_mapped(start * size_of::<T>(), bytemuck::cast_slice(data));
     }
 
@@ -287,7 +318,12 @@ impl<T: Pod> Buffer<T> {
     pub fn cast<U: Pod>(&self) -> Buffer<U> {
         let bytes = self.raw.size_bytes() as usize;
         let size = size_of::<U>();
-        assert!(size > 0 && bytes % size == 0, "\"{}\" ({bytes} bytes) cannot be viewed as {}", self.name(), std::any::type_name::<U>());
+        assert!(
+            size > 0 && bytes % size == 0,
+            "\"{}\" ({bytes} bytes) cannot be viewed as {}",
+            self.name(),
+            std::any::type_name::<U>()
+        );
         Buffer { raw: self.raw.clone(), len: bytes / size, _element: PhantomData }
     }
 }
@@ -318,7 +354,12 @@ impl<'a> BufferRange<'a> {
 
     /// The sub-range `[offset, offset + bytes)` of this range.
     pub fn sub(&self, offset: u64, bytes: u64) -> BufferRange<'a> {
-        assert!(offset.checked_add(bytes).is_some_and(|end| end <= self.bytes), "sub-range {offset}+{bytes} past a {}-byte range of \"{}\"", self.bytes, self.buffer.name());
+        assert!(
+            offset.checked_add(bytes).is_some_and(|end| end <= self.bytes),
+            "sub-range {offset}+{bytes} past a {}-byte range of \"{}\"",
+            self.bytes,
+            self.buffer.name()
+        );
         BufferRange { buffer: self.buffer, offset: self.offset + offset, bytes }
     }
 }

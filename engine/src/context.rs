@@ -341,9 +341,8 @@ impl Context {
                 return Err(Error::Allocation { name: "allocator".into(), size: 0, reason: e.to_string() });
             }
         };
-        let debug_utils = host
-            .debug_utils_enabled
-            .then(|| ash::ext::debug_utils::Device::new(&host.instance, &host.device));
+        let debug_utils =
+            host.debug_utils_enabled.then(|| ash::ext::debug_utils::Device::new(&host.instance, &host.device));
         let shared = Shared {
             _entry: host.entry,
             instance: host.instance,

@@ -187,25 +187,52 @@ fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
     let iface = reflect::reflect(&words).map_err(|e| problem(decl, format!("corrupt SPIR-V: {e}")))?;
     let mut resolved = Vec::new();
     for wanted in decl.bindings {
-        let found = iface.bindings.iter().find(|b| b.block_name == wanted.name || (b.block_name.is_empty() && b.variable_name == wanted.name));
+        let found = iface
+            .bindings
+            .iter()
+            .find(|b| b.block_name == wanted.name || (b.block_name.is_empty() && b.variable_name == wanted.name));
         let Some(found) = found else {
-            return Err(problem(decl, format!("binding \"{}\" is declared in Rust but not in the shader {stale}", wanted.name)));
+            return Err(problem(
+                decl,
+                format!("binding \"{}\" is declared in Rust but not in the shader {stale}", wanted.name),
+            ));
         };
         if found.set != 0 {
-            return Err(problem(decl, format!("binding \"{}\" is in descriptor set {}; kernels use set 0 only", wanted.name, found.set)));
+            return Err(problem(
+                decl,
+                format!("binding \"{}\" is in descriptor set {}; kernels use set 0 only", wanted.name, found.set),
+            ));
         }
         if found.kind != DescriptorKind::StorageBuffer {
-            return Err(problem(decl, format!("binding \"{}\" is a {:?}, not a storage buffer", wanted.name, found.kind)));
+            return Err(problem(
+                decl,
+                format!("binding \"{}\" is a {:?}, not a storage buffer", wanted.name, found.kind),
+            ));
         }
         match wanted.access {
             Access::Read if !found.non_writable => {
-                return Err(problem(decl, format!("binding \"{}\" is declared Read but the shader does not mark it readonly {stale}", wanted.name)));
+                return Err(problem(
+                    decl,
+                    format!(
+                        "binding \"{}\" is declared Read but the shader does not mark it readonly {stale}",
+                        wanted.name
+                    ),
+                ));
             }
             Access::Write | Access::ReadWrite if found.non_writable => {
-                return Err(problem(decl, format!("binding \"{}\" is declared {:?} but the shader marks it readonly {stale}", wanted.name, wanted.access)));
+                return Err(problem(
+                    decl,
+                    format!(
+                        "binding \"{}\" is declared {:?} but the shader marks it readonly {stale}",
+                        wanted.name, wanted.access
+                    ),
+                ));
             }
             Access::ReadWrite if found.non_readable => {
-                return Err(problem(decl, format!("binding \"{}\" is declared ReadWrite but the shader marks it writeonly", wanted.name)));
+                return Err(problem(
+                    decl,
+                    format!("binding \"{}\" is declared ReadWrite but the shader marks it writeonly", wanted.name),
+                ));
             }
             _ => {}
         }
@@ -216,22 +243,40 @@ fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
     }
     for shader_binding in &iface.bindings {
         if !resolved.iter().any(|r| r.binding == shader_binding.binding && shader_binding.set == 0) {
-            return Err(problem(decl, format!(
-                "the shader's binding {} (\"{}\") is not declared in Rust {stale}",
-                shader_binding.binding, shader_binding.block_name
-            )));
+            return Err(problem(
+                decl,
+                format!(
+                    "the shader's binding {} (\"{}\") is not declared in Rust {stale}",
+                    shader_binding.binding, shader_binding.block_name
+                ),
+            ));
         }
     }
     let rust_size = size_of::<P>() as u32;
     match (&iface.push_constants, rust_size) {
         (None, 0) => {}
-        (None, _) => return Err(problem(decl, format!("Rust declares {rust_size} bytes of push constants; the shader has none {stale}"))),
-        (Some(block), 0) => return Err(problem(decl, format!("the shader has push constants \"{}\"; Rust declares none", block.block_name))),
+        (None, _) => {
+            return Err(problem(
+                decl,
+                format!("Rust declares {rust_size} bytes of push constants; the shader has none {stale}"),
+            ))
+        }
+        (Some(block), 0) => {
+            return Err(problem(
+                decl,
+                format!("the shader has push constants \"{}\"; Rust declares none", block.block_name),
+            ))
+        }
         (Some(block), _) => {
             if block.members.len() != P::MEMBERS.len() {
-                return Err(problem(decl, format!(
-                    "push constants: the shader has {} members, Rust {} {stale}", block.members.len(), P::MEMBERS.len()
-                )));
+                return Err(problem(
+                    decl,
+                    format!(
+                        "push constants: the shader has {} members, Rust {} {stale}",
+                        block.members.len(),
+                        P::MEMBERS.len()
+                    ),
+                ));
             }
             for (member, &(name, offset)) in block.members.iter().zip(P::MEMBERS) {
                 if member.name != name || member.offset != offset {
@@ -242,7 +287,10 @@ fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
                 }
             }
             if block.size != rust_size {
-                return Err(problem(decl, format!("push constants are {} bytes in the shader and {rust_size} in Rust", block.size)));
+                return Err(problem(
+                    decl,
+                    format!("push constants are {} bytes in the shader and {rust_size} in Rust", block.size),
+                ));
             }
         }
     }
@@ -256,10 +304,13 @@ fn create_pipeline(shared: &Arc<Shared>, decl: &KernelDecl, checked: Checked, pu
     let device = &shared.device;
     let invocations: u64 = local_size.iter().map(|&s| u64::from(s)).product();
     if invocations > u64::from(crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS) {
-        return Err(problem(decl, format!(
-            "workgroup of {invocations} invocations exceeds the {} the engine checks devices for",
-            crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS
-        )));
+        return Err(problem(
+            decl,
+            format!(
+                "workgroup of {invocations} invocations exceeds the {} the engine checks devices for",
+                crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS
+            ),
+        ));
     }
     let words = reflect::words_from_bytes(decl.spirv).map_err(|e| problem(decl, e.to_string()))?;
     let module_info = vk::ShaderModuleCreateInfo::default().code(&words);
@@ -305,7 +356,10 @@ fn create_pipeline(shared: &Arc<Shared>, decl: &KernelDecl, checked: Checked, pu
             return Err(Error::vk(format!("vkCreatePipelineLayout(\"{}\")", decl.name), e));
         }
     };
-    let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(&entry_point);
+    let stage = vk::PipelineShaderStageCreateInfo::default()
+        .stage(vk::ShaderStageFlags::COMPUTE)
+        .module(module)
+        .name(&entry_point);
     let info = vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout);
     // SAFETY: module and layout are alive; the interface was checked against the layout.
     let created = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };

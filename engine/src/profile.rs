@@ -43,12 +43,7 @@ pub struct TimedScope {
 
 impl TimedScope {
     pub fn new(label: impl Into<Arc<str>>, start_ns: f64, end_ns: f64, depth: u32) -> Self {
-        Self {
-            label: label.into(),
-            start_ns,
-            end_ns,
-            depth,
-        }
+        Self { label: label.into(), start_ns, end_ns, depth }
     }
 
     fn duration_ns(&self) -> f64 {
@@ -138,20 +133,15 @@ impl Profiler {
         let submission = self.submissions;
         self.submissions += 1;
 
-        let mut scopes: Vec<&TimedScope> = scopes
-            .iter()
-            .filter(|s| s.start_ns.is_finite() && s.end_ns.is_finite())
-            .collect();
+        let mut scopes: Vec<&TimedScope> =
+            scopes.iter().filter(|s| s.start_ns.is_finite() && s.end_ns.is_finite()).collect();
         if scopes.is_empty() {
             return;
         }
         // Start order makes "first occurrence" mean first in time and lets
         // parents precede the children they enclose in the trace.
         scopes.sort_by(|a, b| {
-            a.start_ns
-                .total_cmp(&b.start_ns)
-                .then(a.depth.cmp(&b.depth))
-                .then(b.end_ns.total_cmp(&a.end_ns))
+            a.start_ns.total_cmp(&b.start_ns).then(a.depth.cmp(&b.depth)).then(b.end_ns.total_cmp(&a.end_ns))
         });
 
         // The innermost open scopes while walking in start order: a scope's parent is the
@@ -175,24 +165,14 @@ impl Profiler {
                     a.max_ns = a.max_ns.max(dur);
                 }
                 None => {
-                    let a = Accum {
-                        count: 1,
-                        total_ns: dur,
-                        min_ns: dur,
-                        max_ns: dur,
-                        first_depth: s.depth,
-                        parent,
-                    };
+                    let a = Accum { count: 1, total_ns: dur, min_ns: dur, max_ns: dur, first_depth: s.depth, parent };
                     self.stats.insert(s.label.clone(), a);
                 }
             }
         }
 
         let first_start = scopes[0].start_ns;
-        let last_end = scopes
-            .iter()
-            .map(|s| s.start_ns + s.duration_ns())
-            .fold(f64::NEG_INFINITY, f64::max);
+        let last_end = scopes.iter().map(|s| s.start_ns + s.duration_ns()).fold(f64::NEG_INFINITY, f64::max);
         // Placing every event at `placed_start + (start - first_start)`, with a
         // non-negative difference, keeps the order exact despite rounding.
         let mut placed_start = first_start + self.shift_ns;
@@ -203,10 +183,7 @@ impl Profiler {
         }
         self.shift_ns = placed_start - first_start;
         let placed_end = placed_start + (last_end - first_start);
-        self.timeline_end_ns = Some(
-            self.timeline_end_ns
-                .map_or(placed_end, |e| e.max(placed_end)),
-        );
+        self.timeline_end_ns = Some(self.timeline_end_ns.map_or(placed_end, |e| e.max(placed_end)));
 
         if self.capacity == 0 {
             return;
@@ -231,41 +208,25 @@ impl Profiler {
 
     /// All labels, by total time descending, ties by label.
     pub fn stats(&self) -> Vec<LabelStats> {
-        let mut out: Vec<LabelStats> = self
-            .stats
-            .iter()
-            .map(|(label, a)| label_stats(label, a))
-            .collect();
-        out.sort_by(|a, b| {
-            b.total_ns
-                .total_cmp(&a.total_ns)
-                .then_with(|| a.label.cmp(&b.label))
-        });
+        let mut out: Vec<LabelStats> = self.stats.iter().map(|(label, a)| label_stats(label, a)).collect();
+        out.sort_by(|a, b| b.total_ns.total_cmp(&a.total_ns).then_with(|| a.label.cmp(&b.label)));
         out
     }
 
     pub fn stats_for(&self, label: &str) -> Option<LabelStats> {
-        self.stats
-            .get_key_value(label)
-            .map(|(label, a)| label_stats(label, a))
+        self.stats.get_key_value(label).map(|(label, a)| label_stats(label, a))
     }
 
     /// Aligned text table, one row per label in [`Profiler::stats`] order.
     pub fn table(&self) -> String {
-        const HEADER: [&str; 7] = [
-            "label", "count", "total ms", "mean µs", "min µs", "max µs", "share %",
-        ];
+        const HEADER: [&str; 7] = ["label", "count", "total ms", "mean µs", "min µs", "max µs", "share %"];
         let rows: Vec<[String; 7]> = self
             .stats()
             .iter()
             .map(|s| {
                 let depth = self.stats.get(&s.label).map_or(0, |a| a.first_depth);
                 // Control characters would break the row alignment.
-                let label: String = s
-                    .label
-                    .chars()
-                    .map(|c| if c.is_control() { ' ' } else { c })
-                    .collect();
+                let label: String = s.label.chars().map(|c| if c.is_control() { ' ' } else { c }).collect();
                 let share = if self.depth0_total_ns > 0.0 {
                     format!("{:.1}", 100.0 * s.total_ns / self.depth0_total_ns)
                 } else {
@@ -328,9 +289,7 @@ impl Profiler {
         let mut tmp = OsString::from(path.as_os_str());
         tmp.push(".tmp");
         let tmp = PathBuf::from(tmp);
-        let result = self
-            .write_trace_file(&tmp)
-            .and_then(|()| fs::rename(&tmp, path));
+        let result = self.write_trace_file(&tmp).and_then(|()| fs::rename(&tmp, path));
         if result.is_err() {
             let _ = fs::remove_file(&tmp);
         }
@@ -437,10 +396,7 @@ mod tests {
             }
         );
         let b = p.stats_for("b").unwrap();
-        assert_eq!(
-            (b.count, b.total_ns, b.min_ns, b.max_ns),
-            (1, 50.0, 50.0, 50.0)
-        );
+        assert_eq!((b.count, b.total_ns, b.min_ns, b.max_ns), (1, 50.0, 50.0, 50.0));
         // `b` starts inside the first `a` in time but sits at depth 1 after it ended: its
         // parent is the nearest earlier scope of smaller depth.
         assert_eq!((b.depth, b.parent.as_deref()), (1, Some("a")));
@@ -498,19 +454,13 @@ mod tests {
     #[test]
     fn table_lists_labels_numbers_and_shares() {
         let mut p = Profiler::new();
-        p.record_submission(&[
-            scope("frame", 0.0, 2_000_000.0, 0),
-            scope("blur", 0.0, 1_500_000.0, 1),
-        ]);
+        p.record_submission(&[scope("frame", 0.0, 2_000_000.0, 0), scope("blur", 0.0, 1_500_000.0, 1)]);
         p.record_submission(&[scope("frame", 0.0, 2_000_000.0, 0)]);
         let t = p.table();
         let lines: Vec<&str> = t.lines().collect();
         assert_eq!(lines.len(), 3, "{t}");
         assert!(lines[0].starts_with("label"), "{t}");
-        assert!(
-            lines[0].contains("mean µs") && lines[0].contains("share %"),
-            "{t}"
-        );
+        assert!(lines[0].contains("mean µs") && lines[0].contains("share %"), "{t}");
         let frame = lines[1];
         assert!(frame.starts_with("frame "), "{t}");
         for n in ["2", "4.000", "2000.000", "100.0"] {
@@ -537,10 +487,7 @@ mod tests {
     #[test]
     fn trace_json_has_every_event_with_the_expected_fields() {
         let mut p = Profiler::new();
-        p.record_submission(&[
-            scope("inner", 1500.0, 2500.0, 1),
-            scope("outer", 1000.0, 3000.0, 0),
-        ]);
+        p.record_submission(&[scope("inner", 1500.0, 2500.0, 1), scope("outer", 1000.0, 3000.0, 0)]);
         let ev = events(&p);
         assert_eq!(ev.len(), 2);
         // Sorted by start, made relative to the first event, in µs.
@@ -562,10 +509,7 @@ mod tests {
     #[test]
     fn ts_monotone_across_restarting_epochs() {
         let mut p = Profiler::new();
-        p.record_submission(&[
-            scope("a", 1_000_000.0, 1_004_000.0, 0),
-            scope("b", 1_001_000.0, 1_002_000.0, 1),
-        ]);
+        p.record_submission(&[scope("a", 1_000_000.0, 1_004_000.0, 0), scope("b", 1_001_000.0, 1_002_000.0, 1)]);
         // Device epoch restarted: raw times are far before the previous submission.
         p.record_submission(&[scope("c", 500.0, 1500.0, 0), scope("d", 700.0, 900.0, 1)]);
         // Same epoch as the previous one with a real 8.5 µs gap, which is kept.
@@ -600,10 +544,7 @@ mod tests {
         }
         let ev = events(&p);
         assert_eq!(ev.len(), 5);
-        let subs: Vec<u64> = ev
-            .iter()
-            .map(|e| e["args"]["submission"].as_u64().unwrap())
-            .collect();
+        let subs: Vec<u64> = ev.iter().map(|e| e["args"]["submission"].as_u64().unwrap()).collect();
         assert_eq!(subs, [1, 1, 2, 2, 2]);
         assert_eq!(ev[0]["name"], "y");
         assert_eq!(f(&ev[0]["ts"]), 0.0);
@@ -652,9 +593,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!(
             "engine-profile-{name}-{}-{}",
             std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_nanos())
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos())
         ));
         let _ = fs::remove_dir_all(&dir);
         fs::create_dir_all(&dir).unwrap();
@@ -666,17 +605,11 @@ mod tests {
         let dir = scratch_dir("ok");
         let path = dir.join("trace.json");
         let mut p = Profiler::new();
-        p.record_submission(&[
-            scope("a \"q\"", 0.0, 1000.0, 0),
-            scope("b", 100.0, 200.0, 1),
-        ]);
+        p.record_submission(&[scope("a \"q\"", 0.0, 1000.0, 0), scope("b", 100.0, 200.0, 1)]);
         p.write_chrome_trace(&path).unwrap();
         let written = fs::read_to_string(&path).unwrap();
         assert_eq!(written, p.chrome_trace_json());
-        let entries: Vec<_> = fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
+        let entries: Vec<_> = fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(entries, ["trace.json"]);
         fs::remove_dir_all(&dir).unwrap();
     }
@@ -691,9 +624,7 @@ mod tests {
         p.record_submission(&[scope("a", 0.0, 1.0, 0)]);
         assert!(p.write_chrome_trace(&path).is_err());
         assert!(!dir.join("trace.json.tmp").exists());
-        assert!(p
-            .write_chrome_trace(&dir.join("missing/trace.json"))
-            .is_err());
+        assert!(p.write_chrome_trace(&dir.join("missing/trace.json")).is_err());
         fs::remove_dir_all(&dir).unwrap();
     }
 }

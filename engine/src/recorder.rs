@@ -137,7 +137,15 @@ impl Recorder {
         let src = if b.src_stage.is_empty() { vk::PipelineStageFlags::TOP_OF_PIPE } else { b.src_stage };
         // SAFETY: the command buffer is in the recording state and owned by this recorder.
         unsafe {
-            self.shared.device.cmd_pipeline_barrier(self.cmd, src, b.dst_stage, vk::DependencyFlags::empty(), &[barrier], &[], &[]);
+            self.shared.device.cmd_pipeline_barrier(
+                self.cmd,
+                src,
+                b.dst_stage,
+                vk::DependencyFlags::empty(),
+                &[barrier],
+                &[],
+                &[],
+            );
         }
         self.barriers += 1;
     }
@@ -172,11 +180,18 @@ impl Recorder {
     }
 
     /// Dispatches an explicit grid; each dimension must be within the device limit.
-    pub fn dispatch_grid<P: PushConstants>(&mut self, kernel: &Kernel<P>, bindings: &[Bind<'_>], push: &P, grid: [u32; 3]) {
+    pub fn dispatch_grid<P: PushConstants>(
+        &mut self,
+        kernel: &Kernel<P>,
+        bindings: &[Bind<'_>],
+        push: &P,
+        grid: [u32; 3],
+    ) {
         let limit = self.shared.caps.max_workgroup_count;
         assert!(
             grid.iter().zip(limit).all(|(&g, l)| g <= l),
-            "kernel \"{}\": grid {grid:?} exceeds the device limit {limit:?}", kernel.name()
+            "kernel \"{}\": grid {grid:?} exceeds the device limit {limit:?}",
+            kernel.name()
         );
         if grid.contains(&0) {
             return;
@@ -188,21 +203,38 @@ impl Recorder {
     }
 
     /// Dispatches with the grid read from `args` (a `VkDispatchIndirectCommand`: three u32).
-    pub fn dispatch_indirect<P: PushConstants>(&mut self, kernel: &Kernel<P>, bindings: &[Bind<'_>], push: &P, args: BufferRange<'_>) {
-        assert!(args.bytes >= 12 && args.offset % 4 == 0, "indirect arguments need 12 bytes at a 4-byte-aligned offset");
+    pub fn dispatch_indirect<P: PushConstants>(
+        &mut self,
+        kernel: &Kernel<P>,
+        bindings: &[Bind<'_>],
+        push: &P,
+        args: BufferRange<'_>,
+    ) {
+        assert!(
+            args.bytes >= 12 && args.offset % 4 == 0,
+            "indirect arguments need 12 bytes at a 4-byte-aligned offset"
+        );
         self.prepare(kernel, bindings, push, Some(args));
         // SAFETY: as in `dispatch_grid`; the argument buffer has INDIRECT usage and is kept alive.
         unsafe { self.shared.device.cmd_dispatch_indirect(self.cmd, args.buffer.handle(), args.offset) };
         self.dispatches += 1;
     }
 
-    fn prepare<P: PushConstants>(&mut self, kernel: &Kernel<P>, bindings: &[Bind<'_>], push: &P, indirect: Option<BufferRange<'_>>) {
+    fn prepare<P: PushConstants>(
+        &mut self,
+        kernel: &Kernel<P>,
+        bindings: &[Bind<'_>],
+        push: &P,
+        indirect: Option<BufferRange<'_>>,
+    ) {
         let inner = Arc::clone(&kernel.inner);
         for b in bindings {
             assert!(
                 inner.bindings.iter().any(|r| r.name == b.name),
                 "kernel \"{}\" has no binding \"{}\" (it has: {:?})",
-                inner.name, b.name, inner.bindings.iter().map(|r| r.name).collect::<Vec<_>>()
+                inner.name,
+                b.name,
+                inner.bindings.iter().map(|r| r.name).collect::<Vec<_>>()
             );
         }
         let alignment = self.shared.caps.storage_buffer_offset_alignment.max(1);
@@ -216,12 +248,30 @@ impl Recorder {
                 .unwrap_or_else(|| panic!("kernel \"{}\": binding \"{}\" was not given", inner.name, declared.name));
             assert!(matching.next().is_none(), "kernel \"{}\": binding \"{}\" given twice", inner.name, declared.name);
             let range = bound.range;
-            assert!(range.offset % alignment == 0, "kernel \"{}\": binding \"{}\" offset {} is not a multiple of {alignment}", inner.name, declared.name, range.offset);
+            assert!(
+                range.offset % alignment == 0,
+                "kernel \"{}\": binding \"{}\" offset {} is not a multiple of {alignment}",
+                inner.name,
+                declared.name,
+                range.offset
+            );
             // An empty range cannot be bound; bind the buffer's padding so the shader sees a
             // valid (if unused) descriptor.
-            let size = if range.bytes == 0 { (range.buffer.physical_bytes() - range.offset).max(4) } else { range.bytes };
-            assert!(range.offset + size <= range.buffer.physical_bytes(), "kernel \"{}\": binding \"{}\" range past the end of \"{}\"", inner.name, declared.name, range.buffer.name());
-            assert!(size <= max_range, "kernel \"{}\": binding \"{}\" is {size} bytes, over maxStorageBufferRange {max_range}", inner.name, declared.name);
+            let size =
+                if range.bytes == 0 { (range.buffer.physical_bytes() - range.offset).max(4) } else { range.bytes };
+            assert!(
+                range.offset + size <= range.buffer.physical_bytes(),
+                "kernel \"{}\": binding \"{}\" range past the end of \"{}\"",
+                inner.name,
+                declared.name,
+                range.buffer.name()
+            );
+            assert!(
+                size <= max_range,
+                "kernel \"{}\": binding \"{}\" is {size} bytes, over maxStorageBufferRange {max_range}",
+                inner.name,
+                declared.name
+            );
             infos.push(vk::DescriptorBufferInfo { buffer: range.buffer.handle(), offset: range.offset, range: size });
             accesses.push(BufferAccess {
                 buffer: range.buffer.handle(),
@@ -270,7 +320,13 @@ impl Recorder {
             device.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, inner.pipeline);
             device.cmd_bind_descriptor_sets(self.cmd, vk::PipelineBindPoint::COMPUTE, inner.layout, 0, &[set], &[]);
             if inner.push_bytes > 0 {
-                device.cmd_push_constants(self.cmd, inner.layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(push));
+                device.cmd_push_constants(
+                    self.cmd,
+                    inner.layout,
+                    vk::ShaderStageFlags::COMPUTE,
+                    0,
+                    bytemuck::bytes_of(push),
+                );
             }
         }
         self.keep_alive(inner);
@@ -278,13 +334,29 @@ impl Recorder {
 
     /// Copies `src` into `dst` (equal sizes, 4-byte aligned offsets and sizes not required).
     pub fn copy_buffer(&mut self, src: BufferRange<'_>, dst: BufferRange<'_>) {
-        assert_eq!(src.bytes, dst.bytes, "copy from \"{}\" to \"{}\": sizes differ", src.buffer.name(), dst.buffer.name());
+        assert_eq!(
+            src.bytes,
+            dst.bytes,
+            "copy from \"{}\" to \"{}\": sizes differ",
+            src.buffer.name(),
+            dst.buffer.name()
+        );
         if src.bytes == 0 {
             return;
         }
         self.track(&[
-            BufferAccess { buffer: src.buffer.handle(), write: false, stage: vk::PipelineStageFlags::TRANSFER, access: vk::AccessFlags::TRANSFER_READ },
-            BufferAccess { buffer: dst.buffer.handle(), write: true, stage: vk::PipelineStageFlags::TRANSFER, access: vk::AccessFlags::TRANSFER_WRITE },
+            BufferAccess {
+                buffer: src.buffer.handle(),
+                write: false,
+                stage: vk::PipelineStageFlags::TRANSFER,
+                access: vk::AccessFlags::TRANSFER_READ,
+            },
+            BufferAccess {
+                buffer: dst.buffer.handle(),
+                write: true,
+                stage: vk::PipelineStageFlags::TRANSFER,
+                access: vk::AccessFlags::TRANSFER_WRITE,
+            },
         ]);
         self.keep_buffer(src.buffer);
         self.keep_buffer(dst.buffer);
@@ -294,7 +366,12 @@ impl Recorder {
     }
 
     pub(crate) fn fill_words(&mut self, buffer: &RawBuffer, offset: u64, bytes: u64, pattern: u32) {
-        self.track(&[BufferAccess { buffer: buffer.handle(), write: true, stage: vk::PipelineStageFlags::TRANSFER, access: vk::AccessFlags::TRANSFER_WRITE }]);
+        self.track(&[BufferAccess {
+            buffer: buffer.handle(),
+            write: true,
+            stage: vk::PipelineStageFlags::TRANSFER,
+            access: vk::AccessFlags::TRANSFER_WRITE,
+        }]);
         self.keep_buffer(buffer);
         // SAFETY: the buffer has TRANSFER_DST usage; offset and size are multiples of 4 within it.
         unsafe { self.shared.device.cmd_fill_buffer(self.cmd, buffer.handle(), offset, bytes, pattern) };
@@ -306,7 +383,8 @@ impl Recorder {
             return Ok(());
         }
         let ctx_shared = Arc::clone(&self.shared);
-        let staging = Buffer::<T>::new_in(&ctx_shared, data.len(), MemoryKind::Upload, &format!("{} (upload)", buffer.name()))?;
+        let staging =
+            Buffer::<T>::new_in(&ctx_shared, data.len(), MemoryKind::Upload, &format!("{} (upload)", buffer.name()))?;
         staging.write(0, data);
         self.copy_buffer(staging.whole(), buffer.range(start, data.len()));
         Ok(())
@@ -315,7 +393,12 @@ impl Recorder {
     /// Records a copy of `buffer` into a host-readable buffer, readable after the wait.
     pub fn download<T: Pod>(&mut self, buffer: &Buffer<T>) -> Result<Readback<T>> {
         let ctx_shared = Arc::clone(&self.shared);
-        let target = Buffer::<T>::new_in(&ctx_shared, buffer.len(), MemoryKind::Readback, &format!("{} (readback)", buffer.name()))?;
+        let target = Buffer::<T>::new_in(
+            &ctx_shared,
+            buffer.len(),
+            MemoryKind::Readback,
+            &format!("{} (readback)", buffer.name()),
+        )?;
         self.copy_buffer(buffer.whole(), target.whole());
         Ok(Readback { buffer: target })
     }
@@ -324,7 +407,12 @@ impl Recorder {
     pub fn begin_scope(&mut self, label: impl Into<Arc<str>>) {
         let query = self.write_timestamp();
         self.open_scopes.push(self.scopes.len());
-        self.scopes.push(PendingScope { label: label.into(), begin_query: query, end_query: query, depth: self.open_scopes.len() as u32 - 1 });
+        self.scopes.push(PendingScope {
+            label: label.into(),
+            begin_query: query,
+            end_query: query,
+            depth: self.open_scopes.len() as u32 - 1,
+        });
     }
 
     /// Closes the innermost scope.
@@ -355,7 +443,14 @@ impl Recorder {
             self.pools_reset = pool_index + 1;
         }
         // SAFETY: the query was reset above in this command buffer and is written once.
-        unsafe { self.shared.device.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, index % QUERIES_PER_POOL) };
+        unsafe {
+            self.shared.device.cmd_write_timestamp(
+                cmd,
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                pool,
+                index % QUERIES_PER_POOL,
+            )
+        };
         index
     }
 
@@ -455,7 +550,10 @@ impl HostRecording {
         let slot = Arc::clone(&item.result);
         crate::vk::submit::retire_now(&self.shared, item);
         let taken = slot.lock().unwrap_or_else(|e| e.into_inner()).take();
-        taken.unwrap_or(Ok(Vec::new())).map_err(|m| crate::Error::Vk { what: format!("reading timestamps: {m}"), result: vk::Result::ERROR_UNKNOWN })
+        taken.unwrap_or(Ok(Vec::new())).map_err(|m| crate::Error::Vk {
+            what: format!("reading timestamps: {m}"),
+            result: vk::Result::ERROR_UNKNOWN,
+        })
     }
 }
 

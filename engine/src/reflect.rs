@@ -179,10 +179,7 @@ pub fn words_from_bytes(bytes: &[u8]) -> Result<Vec<u32>, ReflectError> {
     if bytes.len() < HEADER_WORDS * 4 {
         return Err(ReflectError::NotSpirv("shorter than the 5-word header"));
     }
-    let mut words: Vec<u32> = bytes
-        .chunks_exact(4)
-        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
+    let mut words: Vec<u32> = bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
     match words.first().copied() {
         Some(SPIRV_MAGIC) => Ok(words),
         Some(w) if w.swap_bytes() == SPIRV_MAGIC => {
@@ -199,9 +196,7 @@ pub fn words_from_bytes(bytes: &[u8]) -> Result<Vec<u32>, ReflectError> {
 pub fn reflect(words: &[u32]) -> Result<ShaderInterface, ReflectError> {
     let words: Cow<[u32]> = match words.first().copied() {
         Some(SPIRV_MAGIC) => Cow::Borrowed(words),
-        Some(w) if w.swap_bytes() == SPIRV_MAGIC => {
-            Cow::Owned(words.iter().map(|w| w.swap_bytes()).collect())
-        }
+        Some(w) if w.swap_bytes() == SPIRV_MAGIC => Cow::Owned(words.iter().map(|w| w.swap_bytes()).collect()),
         Some(_) => return Err(ReflectError::NotSpirv("bad magic number")),
         None => return Err(ReflectError::NotSpirv("empty input")),
     };
@@ -224,9 +219,7 @@ fn for_each_instruction(
             return Err(ReflectError::ZeroWordCount { at_word: at });
         }
         let end = at + count;
-        let operands = words
-            .get(at + 1..end)
-            .ok_or(ReflectError::Truncated { at_word: at })?;
+        let operands = words.get(at + 1..end).ok_or(ReflectError::Truncated { at_word: at })?;
         f(first & 0xffff, operands)?;
         at = end;
     }
@@ -234,10 +227,7 @@ fn for_each_instruction(
 }
 
 fn operand(operands: &[u32], index: usize, what: &str) -> Result<u32, ReflectError> {
-    operands
-        .get(index)
-        .copied()
-        .ok_or_else(|| malformed(format!("{what}: missing operand {index}")))
+    operands.get(index).copied().ok_or_else(|| malformed(format!("{what}: missing operand {index}")))
 }
 
 /// Decodes a nul-terminated literal string; returns it and the words it used.
@@ -363,12 +353,7 @@ impl Module {
             op::ENTRY_POINT => {
                 let (name, used) = literal_string(ops.get(2..).unwrap_or_default());
                 let interface = ops.get(2 + used..).unwrap_or_default().to_vec();
-                self.entry_points.push(EntryPoint {
-                    model: arg(0)?,
-                    id: arg(1)?,
-                    name,
-                    interface,
-                });
+                self.entry_points.push(EntryPoint { model: arg(0)?, id: arg(1)?, name, interface });
             }
             op::EXECUTION_MODE | op::EXECUTION_MODE_ID => {
                 self.execution_modes.push(ExecutionMode {
@@ -393,10 +378,7 @@ impl Module {
                 }
             }
             op::MEMBER_DECORATE => {
-                let d = self
-                    .member_decorations
-                    .entry((arg(0)?, arg(1)?))
-                    .or_default();
+                let d = self.member_decorations.entry((arg(0)?, arg(1)?)).or_default();
                 match arg(2)? {
                     decoration::OFFSET => d.offset = Some(arg(3)?),
                     decoration::MATRIX_STRIDE => d.matrix_stride = Some(arg(3)?),
@@ -416,24 +398,15 @@ impl Module {
                 self.types.insert(arg(0)?, Ty::Float { width: arg(1)? });
             }
             op::TYPE_VECTOR => {
-                let ty = Ty::Vector {
-                    component: arg(1)?,
-                    count: arg(2)?,
-                };
+                let ty = Ty::Vector { component: arg(1)?, count: arg(2)? };
                 self.types.insert(arg(0)?, ty);
             }
             op::TYPE_MATRIX => {
-                let ty = Ty::Matrix {
-                    column: arg(1)?,
-                    columns: arg(2)?,
-                };
+                let ty = Ty::Matrix { column: arg(1)?, columns: arg(2)? };
                 self.types.insert(arg(0)?, ty);
             }
             op::TYPE_IMAGE => {
-                let ty = Ty::Image {
-                    dim: arg(2)?,
-                    sampled: arg(6)?,
-                };
+                let ty = Ty::Image { dim: arg(2)?, sampled: arg(6)? };
                 self.types.insert(arg(0)?, ty);
             }
             op::TYPE_SAMPLER => {
@@ -446,42 +419,30 @@ impl Module {
                 self.types.insert(arg(0)?, Ty::AccelerationStructure);
             }
             op::TYPE_ARRAY => {
-                let ty = Ty::Array {
-                    element: arg(1)?,
-                    length: arg(2)?,
-                };
+                let ty = Ty::Array { element: arg(1)?, length: arg(2)? };
                 self.types.insert(arg(0)?, ty);
             }
             op::TYPE_RUNTIME_ARRAY => {
-                self.types
-                    .insert(arg(0)?, Ty::RuntimeArray { element: arg(1)? });
+                self.types.insert(arg(0)?, Ty::RuntimeArray { element: arg(1)? });
             }
             op::TYPE_STRUCT => {
                 let members = ops.get(1..).unwrap_or_default().to_vec();
                 self.types.insert(arg(0)?, Ty::Struct { members });
             }
             op::TYPE_POINTER => {
-                let ty = Ty::Pointer {
-                    storage: arg(1)?,
-                    pointee: arg(2)?,
-                };
+                let ty = Ty::Pointer { storage: arg(1)?, pointee: arg(2)? };
                 self.types.insert(arg(0)?, ty);
             }
             op::CONSTANT | op::SPEC_CONSTANT => {
                 let low = u64::from(arg(2)?);
                 let high = u64::from(ops.get(3).copied().unwrap_or(0));
-                self.constants
-                    .insert(arg(1)?, Constant::Scalar(low | (high << 32)));
+                self.constants.insert(arg(1)?, Constant::Scalar(low | (high << 32)));
             }
             op::CONSTANT_COMPOSITE | op::SPEC_CONSTANT_COMPOSITE => {
                 let parts = ops.get(2..).unwrap_or_default().to_vec();
                 self.constants.insert(arg(1)?, Constant::Composite(parts));
             }
-            op::VARIABLE => self.variables.push(Variable {
-                type_id: arg(0)?,
-                id: arg(1)?,
-                storage: arg(2)?,
-            }),
+            op::VARIABLE => self.variables.push(Variable { type_id: arg(0)?, id: arg(1)?, storage: arg(2)? }),
             _ => {}
         }
         Ok(())
@@ -517,10 +478,8 @@ impl Module {
 
     fn local_size(&self, entry: &EntryPoint) -> Result<[u32; 3], ReflectError> {
         // The built-in wins over the execution mode, per the SPIR-V spec.
-        let builtin = self
-            .decorations
-            .iter()
-            .find_map(|(id, d)| (d.builtin == Some(BUILTIN_WORKGROUP_SIZE)).then_some(*id));
+        let builtin =
+            self.decorations.iter().find_map(|(id, d)| (d.builtin == Some(BUILTIN_WORKGROUP_SIZE)).then_some(*id));
         if let Some(id) = builtin {
             if let Some(Constant::Composite(parts)) = self.constants.get(&id) {
                 return self.three_constants(parts, "WorkgroupSize");
@@ -538,35 +497,27 @@ impl Module {
                 _ => {}
             }
         }
-        Err(malformed(format!(
-            "entry point \"{}\" has no LocalSize or LocalSizeId",
-            entry.name
-        )))
+        Err(malformed(format!("entry point \"{}\" has no LocalSize or LocalSizeId", entry.name)))
     }
 
     fn three_constants(&self, ids: &[u32], what: &str) -> Result<[u32; 3], ReflectError> {
         match ids {
-            [x, y, z, ..] => Ok([
-                self.constant_u32(*x)?,
-                self.constant_u32(*y)?,
-                self.constant_u32(*z)?,
-            ]),
+            [x, y, z, ..] => Ok([self.constant_u32(*x)?, self.constant_u32(*y)?, self.constant_u32(*z)?]),
             _ => Err(malformed(format!("{what} needs 3 components"))),
         }
     }
 
     fn constant_u32(&self, id: u32) -> Result<u32, ReflectError> {
         match self.constants.get(&id) {
-            Some(Constant::Scalar(v)) => u32::try_from(*v)
-                .map_err(|_| malformed(format!("constant %{id} does not fit in 32 bits"))),
+            Some(Constant::Scalar(v)) => {
+                u32::try_from(*v).map_err(|_| malformed(format!("constant %{id} does not fit in 32 bits")))
+            }
             _ => Err(malformed(format!("%{id} is not a scalar constant"))),
         }
     }
 
     fn ty(&self, id: u32) -> Result<&Ty, ReflectError> {
-        self.types
-            .get(&id)
-            .ok_or_else(|| malformed(format!("%{id} is not a known type")))
+        self.types.get(&id).ok_or_else(|| malformed(format!("%{id} is not a known type")))
     }
 
     fn pointee(&self, var: &Variable) -> Result<u32, ReflectError> {
@@ -576,12 +527,7 @@ impl Module {
         }
     }
 
-    fn binding(
-        &self,
-        var: &Variable,
-        dec: &Decorations,
-        binding: u32,
-    ) -> Result<ReflectedBinding, ReflectError> {
+    fn binding(&self, var: &Variable, dec: &Decorations, binding: u32) -> Result<ReflectedBinding, ReflectError> {
         // Descriptor arrays (`buf[4]`, `buf[]`) take the kind of their element.
         let mut ty_id = self.pointee(var)?;
         let mut depth = 0;
@@ -600,16 +546,10 @@ impl Module {
         let has = |f: fn(&Decorations) -> bool| struct_dec.is_some_and(f);
         let kind = match (var.storage, ty) {
             (storage_class::STORAGE_BUFFER, Ty::Struct { .. }) => DescriptorKind::StorageBuffer,
-            (storage_class::UNIFORM, Ty::Struct { .. }) if has(|d| d.buffer_block) => {
-                DescriptorKind::StorageBuffer
-            }
-            (storage_class::UNIFORM, Ty::Struct { .. }) if has(|d| d.block) => {
-                DescriptorKind::UniformBuffer
-            }
+            (storage_class::UNIFORM, Ty::Struct { .. }) if has(|d| d.buffer_block) => DescriptorKind::StorageBuffer,
+            (storage_class::UNIFORM, Ty::Struct { .. }) if has(|d| d.block) => DescriptorKind::UniformBuffer,
             (storage_class::UNIFORM_CONSTANT, ty) => DescriptorKind::Other(describe_opaque(ty)),
-            (storage, _) => {
-                DescriptorKind::Other(format!("storage class {storage}, type %{ty_id}"))
-            }
+            (storage, _) => DescriptorKind::Other(format!("storage class {storage}, type %{ty_id}")),
         };
 
         let (all_non_writable, all_non_readable) = match ty {
@@ -638,49 +578,30 @@ impl Module {
         })
     }
 
-    fn push_constants(
-        &self,
-        entry: &EntryPoint,
-    ) -> Result<Option<PushConstantBlock>, ReflectError> {
-        let candidates: Vec<&Variable> = self
-            .variables
-            .iter()
-            .filter(|v| v.storage == storage_class::PUSH_CONSTANT)
-            .collect();
+    fn push_constants(&self, entry: &EntryPoint) -> Result<Option<PushConstantBlock>, ReflectError> {
+        let candidates: Vec<&Variable> =
+            self.variables.iter().filter(|v| v.storage == storage_class::PUSH_CONSTANT).collect();
         // Only SPIR-V >= 1.4 lists push constants in the interface, so the
         // interface can pick between several but cannot be required.
-        let var = candidates
-            .iter()
-            .find(|v| entry.interface.contains(&v.id))
-            .or(candidates.first());
+        let var = candidates.iter().find(|v| entry.interface.contains(&v.id)).or(candidates.first());
         let Some(var) = var else {
             return Ok(None);
         };
 
         let struct_id = self.pointee(var)?;
         let Ty::Struct { members } = self.ty(struct_id)? else {
-            return Err(malformed(
-                "push-constant variable does not point to a struct",
-            ));
+            return Err(malformed("push-constant variable does not point to a struct"));
         };
         let mut out = Vec::with_capacity(members.len());
         for (index, &member_ty) in members.iter().enumerate() {
             let (offset, size) = self.member_extent(struct_id, index, member_ty, 0)?;
             out.push(PushConstantMember {
-                name: self
-                    .member_names
-                    .get(&(struct_id, index as u32))
-                    .cloned()
-                    .unwrap_or_default(),
+                name: self.member_names.get(&(struct_id, index as u32)).cloned().unwrap_or_default(),
                 offset: to_u32(offset)?,
                 size: to_u32(size)?,
             });
         }
-        let size = out
-            .iter()
-            .map(|m| u64::from(m.offset) + u64::from(m.size))
-            .max()
-            .unwrap_or(0);
+        let size = out.iter().map(|m| u64::from(m.offset) + u64::from(m.size)).max().unwrap_or(0);
         Ok(Some(PushConstantBlock {
             block_name: self.names.get(&struct_id).cloned().unwrap_or_default(),
             size: to_u32(size)?,
@@ -697,15 +618,11 @@ impl Module {
         depth: u32,
     ) -> Result<(u64, u64), ReflectError> {
         let dec = self.member_decorations.get(&(struct_id, index as u32));
-        let offset = dec.and_then(|d| d.offset).ok_or_else(|| {
-            malformed(format!(
-                "member {index} of struct %{struct_id} has no Offset"
-            ))
-        })?;
-        let layout = MatrixLayout {
-            stride: dec.and_then(|d| d.matrix_stride),
-            row_major: dec.is_some_and(|d| d.row_major),
-        };
+        let offset = dec
+            .and_then(|d| d.offset)
+            .ok_or_else(|| malformed(format!("member {index} of struct %{struct_id} has no Offset")))?;
+        let layout =
+            MatrixLayout { stride: dec.and_then(|d| d.matrix_stride), row_major: dec.is_some_and(|d| d.row_major) };
         let size = self.byte_size(member_ty, layout, depth + 1)?;
         Ok((u64::from(offset), size))
     }
@@ -723,10 +640,9 @@ impl Module {
                 }
                 Ok(u64::from(width / 8))
             }
-            Ty::Vector { component, count } => self
-                .byte_size(*component, layout, depth + 1)?
-                .checked_mul(u64::from(*count))
-                .ok_or_else(overflow),
+            Ty::Vector { component, count } => {
+                self.byte_size(*component, layout, depth + 1)?.checked_mul(u64::from(*count)).ok_or_else(overflow)
+            }
             Ty::Matrix { column, columns } => {
                 let rows = match self.ty(*column)? {
                     Ty::Vector { count, .. } => *count,
@@ -755,9 +671,9 @@ impl Module {
                 };
                 stride.checked_mul(length).ok_or_else(overflow)
             }
-            Ty::RuntimeArray { .. } => Err(malformed(format!(
-                "runtime array %{id} has no static size (not allowed in push constants)"
-            ))),
+            Ty::RuntimeArray { .. } => {
+                Err(malformed(format!("runtime array %{id} has no static size (not allowed in push constants)")))
+            }
             Ty::Struct { members } => {
                 let mut size = 0u64;
                 for (index, &member_ty) in members.iter().enumerate() {
@@ -767,10 +683,7 @@ impl Module {
                 Ok(size)
             }
             // Buffer device addresses: 64-bit pointers, common in push constants.
-            Ty::Pointer {
-                storage: storage_class::PHYSICAL_STORAGE_BUFFER,
-                ..
-            } => Ok(8),
+            Ty::Pointer { storage: storage_class::PHYSICAL_STORAGE_BUFFER, .. } => Ok(8),
             _ => Err(malformed(format!("type %{id} has no byte size"))),
         }
     }

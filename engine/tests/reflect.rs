@@ -4,8 +4,8 @@
 //! corrupted or hand-built modules.
 
 use engine::reflect::{
-    reflect, words_from_bytes, DescriptorKind, PushConstantBlock, PushConstantMember, ReflectError,
-    ReflectedBinding, ShaderInterface, SPIRV_MAGIC,
+    reflect, words_from_bytes, DescriptorKind, PushConstantBlock, PushConstantMember, ReflectError, ReflectedBinding,
+    ShaderInterface, SPIRV_MAGIC,
 };
 
 const BASIC: &[u8] = include_bytes!("fixtures/basic.spv");
@@ -17,11 +17,7 @@ fn words(bytes: &[u8]) -> Vec<u32> {
 }
 
 fn member(name: &str, offset: u32, size: u32) -> PushConstantMember {
-    PushConstantMember {
-        name: name.into(),
-        offset,
-        size,
-    }
+    PushConstantMember { name: name.into(), offset, size }
 }
 
 fn binding(
@@ -61,12 +57,7 @@ fn basic_fixture_bindings_and_push_constants() {
         push_constants: Some(PushConstantBlock {
             block_name: "Push".into(),
             size: 48,
-            members: vec![
-                member("count", 0, 4),
-                member("gain", 4, 4),
-                member("tint", 16, 16),
-                member("lanes", 32, 16),
-            ],
+            members: vec![member("count", 0, 4), member("gain", 4, 4), member("tint", 16, 16), member("lanes", 32, 16)],
         }),
     };
     assert_eq!(iface, expected);
@@ -80,15 +71,7 @@ fn buffer_block_fixture_old_style_ssbo_matrices_and_workgroup_builtin() {
     assert_eq!(
         iface.bindings,
         vec![
-            binding(
-                0,
-                0,
-                "target",
-                "",
-                DescriptorKind::Other("storage image".into()),
-                false,
-                false
-            ),
+            binding(0, 0, "target", "", DescriptorKind::Other("storage image".into()), false, false),
             // Anonymous variable, readonly via the variable's own decoration.
             binding(2, 3, "", "Data", DescriptorKind::StorageBuffer, true, false),
         ]
@@ -116,24 +99,8 @@ fn local_size_id_fixture_picks_compute_entry_and_reports_unlisted_variables() {
     assert_eq!(
         iface.bindings,
         vec![
-            binding(
-                0,
-                4,
-                "unused",
-                "Unused",
-                DescriptorKind::StorageBuffer,
-                false,
-                false
-            ),
-            binding(
-                0,
-                5,
-                "out_buf",
-                "Out",
-                DescriptorKind::StorageBuffer,
-                false,
-                true
-            ),
+            binding(0, 4, "unused", "Unused", DescriptorKind::StorageBuffer, false, false),
+            binding(0, 5, "out_buf", "Out", DescriptorKind::StorageBuffer, false, true),
         ]
     );
     assert_eq!(iface.push_constants, None);
@@ -142,10 +109,7 @@ fn local_size_id_fixture_picks_compute_entry_and_reports_unlisted_variables() {
 #[test]
 fn byte_swapped_modules_are_accepted() {
     let native = reflect(&words(BASIC)).unwrap();
-    let swapped_bytes: Vec<u8> = BASIC
-        .chunks_exact(4)
-        .flat_map(|c| [c[3], c[2], c[1], c[0]])
-        .collect();
+    let swapped_bytes: Vec<u8> = BASIC.chunks_exact(4).flat_map(|c| [c[3], c[2], c[1], c[0]]).collect();
     let from_bytes = words_from_bytes(&swapped_bytes).unwrap();
     assert_eq!(from_bytes[0], SPIRV_MAGIC);
     assert_eq!(reflect(&from_bytes).unwrap(), native);
@@ -158,10 +122,7 @@ fn byte_swapped_modules_are_accepted() {
 fn bad_magic_is_not_spirv() {
     let mut bytes = BASIC.to_vec();
     bytes[0] ^= 0xff;
-    assert!(matches!(
-        words_from_bytes(&bytes),
-        Err(ReflectError::NotSpirv(_))
-    ));
+    assert!(matches!(words_from_bytes(&bytes), Err(ReflectError::NotSpirv(_))));
     let mut w = words(BASIC);
     w[0] = 0xdead_beef;
     assert!(matches!(reflect(&w), Err(ReflectError::NotSpirv(_))));
@@ -170,27 +131,12 @@ fn bad_magic_is_not_spirv() {
 #[test]
 fn odd_byte_length_and_short_inputs_are_not_spirv() {
     for len in [BASIC.len() - 1, BASIC.len() - 2, BASIC.len() - 3, 3, 1] {
-        assert!(
-            matches!(
-                words_from_bytes(&BASIC[..len]),
-                Err(ReflectError::NotSpirv(_))
-            ),
-            "len {len}"
-        );
+        assert!(matches!(words_from_bytes(&BASIC[..len]), Err(ReflectError::NotSpirv(_))), "len {len}");
     }
-    assert!(matches!(
-        words_from_bytes(&[]),
-        Err(ReflectError::NotSpirv(_))
-    ));
-    assert!(matches!(
-        words_from_bytes(&BASIC[..16]),
-        Err(ReflectError::NotSpirv(_))
-    ));
+    assert!(matches!(words_from_bytes(&[]), Err(ReflectError::NotSpirv(_))));
+    assert!(matches!(words_from_bytes(&BASIC[..16]), Err(ReflectError::NotSpirv(_))));
     assert!(matches!(reflect(&[]), Err(ReflectError::NotSpirv(_))));
-    assert!(matches!(
-        reflect(&words(BASIC)[..4]),
-        Err(ReflectError::NotSpirv(_))
-    ));
+    assert!(matches!(reflect(&words(BASIC)[..4]), Err(ReflectError::NotSpirv(_))));
 }
 
 #[test]
@@ -243,10 +189,7 @@ fn module(instructions: &[(u32, Vec<u32>)]) -> Vec<u32> {
 fn string(s: &str) -> Vec<u32> {
     let mut bytes = s.as_bytes().to_vec();
     bytes.resize((bytes.len() / 4 + 1) * 4, 0);
-    bytes
-        .chunks_exact(4)
-        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect()
+    bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
 }
 
 /// A compute entry `%1 "m"` with LocalSize 1 1 1, a u32 `%2`, a push-constant
@@ -254,12 +197,7 @@ fn string(s: &str) -> Vec<u32> {
 fn push_constant_module(members: Vec<u32>, extra: Vec<(u32, Vec<u32>)>) -> Vec<u32> {
     let mut entry = vec![5, 1];
     entry.extend(string("m"));
-    let mut inst = vec![
-        (15, entry),
-        (16, vec![1, 17, 1, 1, 1]),
-        (72, vec![10, 0, 35, 0]),
-        (21, vec![2, 32, 0]),
-    ];
+    let mut inst = vec![(15, entry), (16, vec![1, 17, 1, 1, 1]), (72, vec![10, 0, 35, 0]), (21, vec![2, 32, 0])];
     inst.extend(extra);
     let mut strukt = vec![10];
     strukt.extend(members);
@@ -307,11 +245,7 @@ fn self_referencing_struct_is_an_error_not_a_stack_overflow() {
 #[test]
 fn oversized_array_is_an_error_not_an_overflow() {
     // uint[0xffff_ffff] with ArrayStride 0xffff_ffff: 64-bit product, > u32::MAX.
-    let extra = vec![
-        (43, vec![2, 3, 0xffff_ffff]),
-        (28, vec![4, 2, 3]),
-        (71, vec![4, 6, 0xffff_ffff]),
-    ];
+    let extra = vec![(43, vec![2, 3, 0xffff_ffff]), (28, vec![4, 2, 3]), (71, vec![4, 6, 0xffff_ffff])];
     let w = push_constant_module(vec![4], extra);
     assert_malformed(&w, "does not fit in 32 bits");
 }

@@ -126,7 +126,13 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32)
             worst = (excess, i);
         }
     }
-    assert!(worst.0 <= 0.0, "{what}: element {} is {} but the reference is {} (tolerance {atol} + {rtol}·|ref|)", worst.1, got[worst.1], want[worst.1]);
+    assert!(
+        worst.0 <= 0.0,
+        "{what}: element {} is {} but the reference is {} (tolerance {atol} + {rtol}·|ref|)",
+        worst.1,
+        got[worst.1],
+        want[worst.1]
+    );
 }
 
 /// `‖got − want‖₂ ≤ tol·‖want‖₂` (the reference README's whole-tensor criterion where atomic
@@ -145,7 +151,13 @@ pub fn assert_rel_l2(what: &str, got: &[f32], want: &[f32], tol: f64) {
         }
     }
     let rel = err.sqrt() / norm.sqrt().max(f64::MIN_POSITIVE);
-    assert!(rel <= tol, "{what}: relative L2 error {rel:.3e} > {tol:.0e}; worst element {} is {} vs {}", worst.1, got[worst.1], want[worst.1]);
+    assert!(
+        rel <= tol,
+        "{what}: relative L2 error {rel:.3e} > {tol:.0e}; worst element {} is {} vs {}",
+        worst.1,
+        got[worst.1],
+        want[worst.1]
+    );
 }
 
 /// Widens float32 values for the float64 CPU references.

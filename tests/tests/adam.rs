@@ -36,7 +36,11 @@ fn adam_matches_the_reference_step() {
     let bytes = reference_bytes("adam");
     let st = SafeTensors::deserialize(&bytes).unwrap();
     let t = |n: &str| reference_f32(&st, n).0;
-    let cfg = AdamConfig { beta1: metadata(&bytes, "beta1") as f32, beta2: metadata(&bytes, "beta2") as f32, eps: metadata(&bytes, "eps") as f32 };
+    let cfg = AdamConfig {
+        beta1: metadata(&bytes, "beta1") as f32,
+        beta2: metadata(&bytes, "beta2") as f32,
+        eps: metadata(&bytes, "eps") as f32,
+    };
     assert_eq!(cfg, AdamConfig::default(), "the reference uses the project's defaults");
     let (lr, step) = (metadata(&bytes, "lr") as f32, metadata(&bytes, "step") as u32);
     let gpu = gpu();
@@ -63,9 +67,15 @@ fn adam_matches_the_cpu_reference_over_groups_and_steps() {
     let adam = Adam::new(&gpu, cfg).unwrap();
     let mut rng = Rng::new(5);
     // Past 65,535 workgroups of 256 in the last group.
-    let groups = [AdamGroup { offset: 3, len: 257, lr: 6e-4 }, AdamGroup { offset: 300, len: 0, lr: 1.0 }, AdamGroup { offset: 301, len: 65_536 * 256 + 5, lr: 4e-4 }];
+    let groups = [
+        AdamGroup { offset: 3, len: 257, lr: 6e-4 },
+        AdamGroup { offset: 300, len: 0, lr: 1.0 },
+        AdamGroup { offset: 301, len: 65_536 * 256 + 5, lr: 4e-4 },
+    ];
     let n = 301 + 65_536 * 256 + 5 + 2;
-    let mut noise = |scale: f32| (0..n).map(|_| ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5) * scale).collect::<Vec<f32>>();
+    let mut noise = |scale: f32| {
+        (0..n).map(|_| ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5) * scale).collect::<Vec<f32>>()
+    };
     let (mut p, mut m) = (noise(2.0), vec![0.0f32; n]);
     let mut v = vec![0.0f32; n];
     let grads: Vec<Vec<f32>> = (0..3).map(|_| noise(1e-2)).collect();

@@ -41,7 +41,8 @@ fn a_binding_missing_from_the_shader_is_named() {
 
 #[test]
 fn a_shader_binding_missing_from_rust_is_named() {
-    static DECL: KernelDecl = KernelDecl { name: "fill_indirect", spirv: include_spirv!("fill_indirect"), bindings: &[DST_WRITE] };
+    static DECL: KernelDecl =
+        KernelDecl { name: "fill_indirect", spirv: include_spirv!("fill_indirect"), bindings: &[DST_WRITE] };
     let problem = kernel_problem(check_declaration::<FillParams>(&DECL));
     assert!(problem.contains("\"Count\"") && problem.contains("not declared in Rust"), "{problem}");
 }
@@ -74,7 +75,8 @@ fn corrupt_and_truncated_spirv_are_refused_with_the_kernel_name() {
     let full = include_spirv!("fill");
     let bytes = full[..64].to_vec();
     let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-    let decl: &'static KernelDecl = Box::leak(Box::new(KernelDecl { name: "truncated", spirv: leaked, bindings: &[DST_WRITE] }));
+    let decl: &'static KernelDecl =
+        Box::leak(Box::new(KernelDecl { name: "truncated", spirv: leaked, bindings: &[DST_WRITE] }));
     let problem = kernel_problem(check_declaration::<FillParams>(decl));
     assert!(problem.starts_with("truncated: corrupt SPIR-V"), "{problem}");
 }
@@ -92,7 +94,10 @@ fn an_unknown_device_name_is_an_error_listing_the_devices() {
     let options = ContextOptions { device_name: Some("no such gpu 9000".into()), ..test_options() };
     let err = Context::new(options).unwrap_err();
     let text = err.to_string();
-    assert!(matches!(err, Error::NoDevice(_)) && text.contains("no such gpu 9000") && text.contains("matches none of"), "{text}");
+    assert!(
+        matches!(err, Error::NoDevice(_)) && text.contains("no such gpu 9000") && text.contains("matches none of"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -179,7 +184,10 @@ fn timestamp_scopes_feed_the_profiler_and_the_trace() {
         assert_eq!((outer.label.as_ref(), outer.depth), ("iteration", 0));
         for inner in &scopes[1..] {
             assert_eq!(inner.depth, 1);
-            assert!(inner.start_ns >= outer.start_ns && inner.end_ns <= outer.end_ns, "nested scope outside its parent");
+            assert!(
+                inner.start_ns >= outer.start_ns && inner.end_ns <= outer.end_ns,
+                "nested scope outside its parent"
+            );
         }
     }
     let profiler = gpu.profiler();
@@ -231,5 +239,10 @@ fn the_subgroup_size_follows_llvmpipe_vector_width() {
         return;
     }
     let width: u32 = width.parse().expect("LP_NATIVE_VECTOR_WIDTH is a number of bits");
-    assert_eq!(gpu.caps().subgroup_size, width / 32, "llvmpipe should run {width}-bit vectors as {}-lane subgroups", width / 32);
+    assert_eq!(
+        gpu.caps().subgroup_size,
+        width / 32,
+        "llvmpipe should run {width}-bit vectors as {}-lane subgroups",
+        width / 32
+    );
 }

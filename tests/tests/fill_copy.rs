@@ -88,7 +88,12 @@ fn dispatch_args_match_the_cpu_reference_and_drive_an_indirect_dispatch() {
         args_kernel.record(&mut rec, count_buffer.whole(), capacity, 256, args.whole());
         // The fill kernel bounds itself by the same count, so the padded last row is harmless.
         let params = engine::kernels::fill::FillParams { n: capacity as u32, offset: 0, value: 4 };
-        rec.dispatch_indirect(&indirect_fill, &[engine::bind("Dst", &target), engine::bind("Count", &count_buffer)], &params, args.whole());
+        rec.dispatch_indirect(
+            &indirect_fill,
+            &[engine::bind("Dst", &target), engine::bind("Count", &count_buffer)],
+            &params,
+            args.whole(),
+        );
         let args_back = rec.download(&args).unwrap();
         let target_back = rec.download(&target).unwrap();
         gpu.submit(rec).unwrap().wait().unwrap();
@@ -96,6 +101,9 @@ fn dispatch_args_match_the_cpu_reference_and_drive_an_indirect_dispatch() {
         assert_eq!(args_back.read(), expected_args, "arguments for count {count}");
         let filled = (count as usize).min(capacity);
         let values = target_back.read();
-        assert!(values[..filled].iter().all(|&v| v == 4) && values[filled..].iter().all(|&v| v == 0), "indirect fill of {filled}");
+        assert!(
+            values[..filled].iter().all(|&v| v == 4) && values[filled..].iter().all(|&v| v == 0),
+            "indirect fill of {filled}"
+        );
     }
 }

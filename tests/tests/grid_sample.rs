@@ -33,7 +33,8 @@ fn run(gpu: &Gpu, kernel: &GridSample, map: &[f32], shape: MapShape, points: &[f
     let mut rec = gpu.recorder().unwrap();
     kernel.record(&mut rec, &map_buffer, shape, &points_buffer, &samples, n);
     kernel.record_backward(&mut rec, &map_buffer, shape, &points_buffer, &d_samples_buffer, &d_map, &d_points, n);
-    let (s, dm, dp) = (rec.download(&samples).unwrap(), rec.download(&d_map).unwrap(), rec.download(&d_points).unwrap());
+    let (s, dm, dp) =
+        (rec.download(&samples).unwrap(), rec.download(&d_map).unwrap(), rec.download(&d_points).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();
     Outputs { samples: s.read(), d_map: dm.read(), d_points: dp.read() }
 }
@@ -55,9 +56,22 @@ fn grid_sample_matches_the_reference_vectors() {
     let n = st.tensor("grid").unwrap().shape()[0];
     let gpu = gpu();
     for kernel in kernels(&gpu) {
-        let out = run(&gpu, &kernel, &f32s(&st, "input"), shape, &f32s(&st, "grid"), &transpose(&f32s(&st, "d_output"), n, shape.channels));
+        let out = run(
+            &gpu,
+            &kernel,
+            &f32s(&st, "input"),
+            shape,
+            &f32s(&st, "grid"),
+            &transpose(&f32s(&st, "d_output"), n, shape.channels),
+        );
         let what = if kernel.uses_atomic_float() { "atomic" } else { "CAS" };
-        assert_close(&format!("output ({what})"), &out.samples, &transpose(&f32s(&st, "output"), n, shape.channels), 1e-5, 1e-4);
+        assert_close(
+            &format!("output ({what})"),
+            &out.samples,
+            &transpose(&f32s(&st, "output"), n, shape.channels),
+            1e-5,
+            1e-4,
+        );
         assert_close(&format!("d_input ({what})"), &out.d_map, &f32s(&st, "d_input"), 1e-4, 1e-3);
         assert_close(&format!("d_grid ({what})"), &out.d_points, &f32s(&st, "d_grid"), 1e-4, 1e-3);
     }
@@ -68,7 +82,16 @@ fn grid_sample_matches_the_reference_vectors() {
 fn points_for(shape: MapShape, n: usize, rng: &mut Rng) -> Vec<[f32; 2]> {
     let (w, h) = (shape.width as f32, shape.height as f32);
     // x_pix integer (texel centre) ⇔ x = (2k + 1)/W − 1; half-integer (border) ⇔ x = 2k/W − 1.
-    let mut special = vec![[-1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [0.0, 0.0], [1.0 / w - 1.0, 1.0 / h - 1.0], [2.0 / w - 1.0, 4.0 / h - 1.0], [5.0, 0.0], [0.0, -7.0]];
+    let mut special = vec![
+        [-1.0, -1.0],
+        [1.0, 1.0],
+        [-1.0, 1.0],
+        [0.0, 0.0],
+        [1.0 / w - 1.0, 1.0 / h - 1.0],
+        [2.0 / w - 1.0, 4.0 / h - 1.0],
+        [5.0, 0.0],
+        [0.0, -7.0],
+    ];
     special.truncate(n);
     let mut out = special;
     while out.len() < n {
@@ -89,7 +112,8 @@ fn grid_sample_matches_the_cpu_reference_at_edge_sizes() {
         for n in [0usize, 1, 255, 256, 257, 1_000_000] {
             let points = points_for(shape, n, &mut rng);
             let flat: Vec<f32> = points.iter().flatten().copied().collect();
-            let d_samples: Vec<f32> = (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+            let d_samples: Vec<f32> =
+                (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
             let out = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
             let p64: Vec<[f64; 2]> = points.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
             let d64: Vec<f64> = d_samples.iter().map(|&v| f64::from(v)).collect();
@@ -128,14 +152,18 @@ fn point_gradients_match_central_finite_differences() {
     let mut points = Vec::new();
     // Keep away from texel-centre lines, where the bilinear map has a kink.
     while points.len() < n {
-        let p = [(rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1, (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1];
+        let p = [
+            (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1,
+            (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1,
+        ];
         let xp = ((f64::from(p[0]) + 1.0) * 17.0 - 1.0) / 2.0;
         let yp = ((f64::from(p[1]) + 1.0) * 11.0 - 1.0) / 2.0;
         if (xp - xp.round()).abs() > 1e-3 && (yp - yp.round()).abs() > 1e-3 {
             points.push(p);
         }
     }
-    let d_samples: Vec<f32> = (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let d_samples: Vec<f32> =
+        (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
     let flat: Vec<f32> = points.iter().flatten().copied().collect();
     let out = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
     let h = 1e-7;
@@ -149,7 +177,10 @@ fn point_gradients_match_central_finite_differences() {
             };
             let fd = (loss(h) - loss(-h)) / (2.0 * h);
             let got = f64::from(out.d_points[2 * s + axis]);
-            assert!((got - fd).abs() <= 1e-4 + 1e-3 * fd.abs(), "point {s} axis {axis}: adjoint {got}, finite difference {fd}");
+            assert!(
+                (got - fd).abs() <= 1e-4 + 1e-3 * fd.abs(),
+                "point {s} axis {axis}: adjoint {got}, finite difference {fd}"
+            );
         }
     }
     // The map gradient is linear in the upstream gradient: finite differences are exact, so
@@ -163,5 +194,9 @@ fn point_gradients_match_central_finite_differences() {
         grid_sample_cpu(&m, shape, &p64).iter().zip(&d_samples).map(|(a, &b)| a * f64::from(b)).sum::<f64>()
     };
     let fd = (loss_map(1e-3) - loss_map(-1e-3)) / 2e-3;
-    assert!((f64::from(out.d_map[entry]) - fd).abs() <= 1e-4 + 1e-3 * fd.abs(), "d_map[{entry}] = {}, finite difference {fd}", out.d_map[entry]);
+    assert!(
+        (f64::from(out.d_map[entry]) - fd).abs() <= 1e-4 + 1e-3 * fd.abs(),
+        "d_map[{entry}] = {}, finite difference {fd}",
+        out.d_map[entry]
+    );
 }

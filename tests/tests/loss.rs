@@ -6,7 +6,9 @@
 //! scaled by `n` (via the gradient scale), so the README's absolute tolerance bites.
 
 use engine::kernels::loss::l1::l1_backward_cpu;
-use engine::kernels::loss::photometric::{photometric_backward_cpu, photometric_cpu, GradMode, GradOutput, LossImages, PhotometricLoss};
+use engine::kernels::loss::photometric::{
+    photometric_backward_cpu, photometric_cpu, GradMode, GradOutput, LossImages, PhotometricLoss,
+};
 use engine::kernels::loss::ssim::{ssim_backward_cpu, ssim_cpu};
 use engine::kernels::loss::{ImageShape, LossValues, LossWeights, LOSS_VALUES};
 use engine::{Buffer, MemoryKind};
@@ -62,15 +64,28 @@ struct Outcome {
 fn run(gpu: &Gpu, loss: &PhotometricLoss, case: &Case<'_>) -> Outcome {
     let image = Buffer::from_slice(gpu, case.image, MemoryKind::DeviceLocal, "image").unwrap();
     let target = Buffer::from_slice(gpu, case.target, MemoryKind::DeviceLocal, "target").unwrap();
-    let scratch = Buffer::<f32>::new(gpu, loss.scratch_requirements(case.shape), MemoryKind::DeviceLocal, "loss scratch").unwrap();
+    let scratch =
+        Buffer::<f32>::new(gpu, loss.scratch_requirements(case.shape), MemoryKind::DeviceLocal, "loss scratch")
+            .unwrap();
     let values = Buffer::<f32>::new(gpu, LOSS_VALUES, MemoryKind::DeviceLocal, "loss values").unwrap();
     let (grad, mode) = match case.accumulate_onto {
-        Some(initial) => (Buffer::from_slice(gpu, initial, MemoryKind::DeviceLocal, "grad").unwrap(), GradMode::Accumulate),
-        None => (Buffer::<f32>::new(gpu, case.shape.len(), MemoryKind::DeviceLocal, "grad").unwrap(), GradMode::Overwrite),
+        Some(initial) => {
+            (Buffer::from_slice(gpu, initial, MemoryKind::DeviceLocal, "grad").unwrap(), GradMode::Accumulate)
+        }
+        None => {
+            (Buffer::<f32>::new(gpu, case.shape.len(), MemoryKind::DeviceLocal, "grad").unwrap(), GradMode::Overwrite)
+        }
     };
     let mut rec = gpu.recorder().unwrap();
     let images = LossImages { image: &image, target: &target, shape: case.shape };
-    loss.record_loss_and_grad(&mut rec, images, case.weights, &scratch, &values, GradOutput { grad: &grad, scale: case.scale, mode });
+    loss.record_loss_and_grad(
+        &mut rec,
+        images,
+        case.weights,
+        &scratch,
+        &values,
+        GradOutput { grad: &grad, scale: case.scale, mode },
+    );
     let (v, g) = (rec.download(&values).unwrap(), rec.download(&grad).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();
     Outcome { values: LossValues::from_slice(&v.read()), grad: g.read() }
@@ -87,8 +102,15 @@ fn check_against_cpu(gpu: &Gpu, loss: &PhotometricLoss, shape: ImageShape, weigh
     let want = photometric_cpu(&x, &t, shape, weights);
     let what = format!("{shape:?}, {weights:?}");
     let got = out.values;
-    assert_close(&format!("[loss, l1, ssim, mse] at {what}"), &[got.loss, got.l1, got.ssim, got.mse], &to32(&[want.loss, want.l1, want.ssim, want.mse]), 1e-5, 1e-4);
-    let want_grad: Vec<f64> = photometric_backward_cpu(&x, &t, shape, weights).iter().map(|g| g * f64::from(n)).collect();
+    assert_close(
+        &format!("[loss, l1, ssim, mse] at {what}"),
+        &[got.loss, got.l1, got.ssim, got.mse],
+        &to32(&[want.loss, want.l1, want.ssim, want.mse]),
+        1e-5,
+        1e-4,
+    );
+    let want_grad: Vec<f64> =
+        photometric_backward_cpu(&x, &t, shape, weights).iter().map(|g| g * f64::from(n)).collect();
     assert_close(&format!("n · dL/dx at {what}"), &out.grad, &to32(&want_grad), 1e-4, 1e-3);
     out
 }
@@ -116,19 +138,44 @@ fn ssim_matches_the_reference_vectors() {
     assert_close("n · d_image", &scaled.grad, &want_d.iter().map(|d| d * n).collect::<Vec<_>>(), 1e-4, 1e-3);
     // The float64 CPU reference agrees far more tightly.
     let (x, t) = (to64(&image), to64(&target));
-    assert!((ssim_cpu(&x, &t, shape) - f64::from(want_ssim[0])).abs() < 1e-6, "CPU ssim {} vs reference {}", ssim_cpu(&x, &t, shape), want_ssim[0]);
+    assert!(
+        (ssim_cpu(&x, &t, shape) - f64::from(want_ssim[0])).abs() < 1e-6,
+        "CPU ssim {} vs reference {}",
+        ssim_cpu(&x, &t, shape),
+        want_ssim[0]
+    );
     let cpu_d = ssim_backward_cpu(&x, &t, shape);
-    assert_close("CPU n · d_image", &to32(&cpu_d.iter().map(|d| d * f64::from(n)).collect::<Vec<_>>()), &want_d.iter().map(|d| d * n).collect::<Vec<_>>(), 1e-6, 1e-5);
+    assert_close(
+        "CPU n · d_image",
+        &to32(&cpu_d.iter().map(|d| d * f64::from(n)).collect::<Vec<_>>()),
+        &want_d.iter().map(|d| d * n).collect::<Vec<_>>(),
+        1e-6,
+        1e-5,
+    );
 }
 
 #[test]
 fn cpu_adjoint_matches_central_finite_differences() {
     let mut rng = Rng::new(5);
     // Smaller than the window in both directions, and one case larger than it.
-    for shape in [ImageShape { channels: 1, height: 1, width: 1 }, ImageShape::rgb(9, 13), ImageShape { channels: 2, height: 17, width: 6 }] {
+    for shape in [
+        ImageShape { channels: 1, height: 1, width: 1 },
+        ImageShape::rgb(9, 13),
+        ImageShape { channels: 2, height: 17, width: 6 },
+    ] {
         let target: Vec<f64> = (0..shape.len()).map(|_| f64::from(unit(&mut rng))).collect();
         // |x − t| ≥ 0.01 keeps every L1 term away from its kink at 0.
-        let image: Vec<f64> = target.iter().map(|&t| { let d = 0.01 + 0.2 * f64::from(unit(&mut rng)); if unit(&mut rng) < 0.5 { t + d } else { t - d } }).collect();
+        let image: Vec<f64> = target
+            .iter()
+            .map(|&t| {
+                let d = 0.01 + 0.2 * f64::from(unit(&mut rng));
+                if unit(&mut rng) < 0.5 {
+                    t + d
+                } else {
+                    t - d
+                }
+            })
+            .collect();
         let weights = LossWeights { l1: 0.8, ssim: 0.2 };
         let adjoint = photometric_backward_cpu(&image, &target, shape, weights);
         let h = 1e-6;
@@ -139,7 +186,11 @@ fn cpu_adjoint_matches_central_finite_differences() {
                 photometric_cpu(&x, &target, shape, weights).loss
             };
             let fd = (at(h) - at(-h)) / (2.0 * h);
-            assert!((fd - adjoint[i]).abs() <= 1e-9 + 1e-6 * fd.abs(), "{shape:?} element {i}: adjoint {}, finite difference {fd}", adjoint[i]);
+            assert!(
+                (fd - adjoint[i]).abs() <= 1e-9 + 1e-6 * fd.abs(),
+                "{shape:?} element {i}: adjoint {}, finite difference {fd}",
+                adjoint[i]
+            );
         }
     }
 }
@@ -166,9 +217,20 @@ fn gpu_matches_cpu_at_edge_sizes() {
         (3, 64, 80),
         (2, 100, 7),
     ];
-    let weights = [LossWeights::default(), LossWeights { l1: 0.5, ssim: 1.5 }, LossWeights { l1: 0.0, ssim: 1.0 }, LossWeights { l1: 1.0, ssim: 0.0 }];
+    let weights = [
+        LossWeights::default(),
+        LossWeights { l1: 0.5, ssim: 1.5 },
+        LossWeights { l1: 0.0, ssim: 1.0 },
+        LossWeights { l1: 1.0, ssim: 0.0 },
+    ];
     for (i, &(channels, height, width)) in shapes.iter().enumerate() {
-        check_against_cpu(&gpu, &loss, ImageShape { channels, height, width }, weights[i % weights.len()], 100 + i as u64);
+        check_against_cpu(
+            &gpu,
+            &loss,
+            ImageShape { channels, height, width },
+            weights[i % weights.len()],
+            100 + i as u64,
+        );
     }
 }
 
@@ -206,8 +268,15 @@ fn flat_white_and_black_regions_match_cpu() {
     let (x, t) = (to64(&image), to64(&target));
     let want = photometric_cpu(&x, &t, shape, LossWeights::default());
     let got = out.values;
-    assert_close("[loss, l1, ssim, mse]", &[got.loss, got.l1, got.ssim, got.mse], &to32(&[want.loss, want.l1, want.ssim, want.mse]), 1e-5, 1e-4);
-    let want_grad: Vec<f64> = photometric_backward_cpu(&x, &t, shape, LossWeights::default()).iter().map(|g| g * f64::from(n)).collect();
+    assert_close(
+        "[loss, l1, ssim, mse]",
+        &[got.loss, got.l1, got.ssim, got.mse],
+        &to32(&[want.loss, want.l1, want.ssim, want.mse]),
+        1e-5,
+        1e-4,
+    );
+    let want_grad: Vec<f64> =
+        photometric_backward_cpu(&x, &t, shape, LossWeights::default()).iter().map(|g| g * f64::from(n)).collect();
     assert_close("n · dL/dx", &out.grad, &to32(&want_grad), 1e-4, 1e-3);
 }
 
@@ -222,7 +291,10 @@ fn paper_sized_image_matches_cpu_and_is_bit_reproducible() {
     let second = run(&gpu, &loss, &Case { scale: shape.len() as f32, ..Case::new(&image, &target, shape) });
     let bits = |v: &LossValues<f32>| [v.loss, v.l1, v.ssim, v.mse].map(f32::to_bits);
     assert_eq!(bits(&first.values), bits(&second.values), "loss values differ between two runs");
-    assert!(first.grad.iter().zip(&second.grad).all(|(a, b)| a.to_bits() == b.to_bits()), "gradients differ between two runs");
+    assert!(
+        first.grad.iter().zip(&second.grad).all(|(a, b)| a.to_bits() == b.to_bits()),
+        "gradients differ between two runs"
+    );
 }
 
 #[test]
@@ -261,13 +333,23 @@ fn accumulate_adds_to_the_gradient_and_scale_multiplies_it() {
     let initial: Vec<f32> = (0..shape.len()).map(|_| unit(&mut rng) - 0.5).collect();
     let scale = 3.5;
     let plain = run(&gpu, &loss, &Case { scale, ..Case::new(&image, &target, shape) });
-    let summed = run(&gpu, &loss, &Case { scale, accumulate_onto: Some(&initial), ..Case::new(&image, &target, shape) });
+    let summed =
+        run(&gpu, &loss, &Case { scale, accumulate_onto: Some(&initial), ..Case::new(&image, &target, shape) });
     for (i, ((&s, &p), &a)) in summed.grad.iter().zip(&plain.grad).zip(&initial).enumerate() {
         assert_eq!(s.to_bits(), (a + p).to_bits(), "element {i}: accumulated {s}, initial {a} + gradient {p}");
     }
-    let want: Vec<f64> = photometric_backward_cpu(&to64(&image), &to64(&target), shape, LossWeights::default()).iter().map(|g| g * f64::from(scale) * shape.len() as f64).collect();
+    let want: Vec<f64> = photometric_backward_cpu(&to64(&image), &to64(&target), shape, LossWeights::default())
+        .iter()
+        .map(|g| g * f64::from(scale) * shape.len() as f64)
+        .collect();
     let n = shape.len() as f32;
-    assert_close("n · scaled gradient", &plain.grad.iter().map(|g| g * n).collect::<Vec<_>>(), &to32(&want), 1e-4, 1e-3);
+    assert_close(
+        "n · scaled gradient",
+        &plain.grad.iter().map(|g| g * n).collect::<Vec<_>>(),
+        &to32(&want),
+        1e-4,
+        1e-3,
+    );
 }
 
 #[test]
@@ -280,7 +362,8 @@ fn forward_and_adjoint_recorded_separately_equal_the_combined_call() {
     let combined = run(&gpu, &loss, &Case::new(&image_data, &target_data, shape));
     let image = Buffer::from_slice(&gpu, &image_data, MemoryKind::DeviceLocal, "image").unwrap();
     let target = Buffer::from_slice(&gpu, &target_data, MemoryKind::DeviceLocal, "target").unwrap();
-    let scratch = Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "loss scratch").unwrap();
+    let scratch =
+        Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "loss scratch").unwrap();
     let values = Buffer::<f32>::new(&gpu, LOSS_VALUES, MemoryKind::DeviceLocal, "loss values").unwrap();
     let grad = Buffer::<f32>::new(&gpu, shape.len(), MemoryKind::DeviceLocal, "grad").unwrap();
     let images = LossImages { image: &image, target: &target, shape };
@@ -295,16 +378,31 @@ fn forward_and_adjoint_recorded_separately_equal_the_combined_call() {
     assert_eq!(gpu.download(&grad).unwrap(), combined.grad);
 }
 
-fn caller_bug(what: &str, shape: ImageShape, image_len: usize, target_len: usize, scratch_less: usize, values_len: usize) {
+fn caller_bug(
+    what: &str,
+    shape: ImageShape,
+    image_len: usize,
+    target_len: usize,
+    scratch_less: usize,
+    values_len: usize,
+) {
     let gpu = gpu();
     let loss = PhotometricLoss::new(&gpu).unwrap();
     let buffer = |len: usize, name: &str| Buffer::<f32>::new(&gpu, len, MemoryKind::DeviceLocal, name).unwrap();
     let (image, target) = (buffer(image_len, "image"), buffer(target_len, "target"));
     let scratch_len = if shape.is_empty() { 64 } else { loss.scratch_requirements(shape) - scratch_less };
-    let (scratch, values, grad) = (buffer(scratch_len, "scratch"), buffer(values_len, "values"), buffer(shape.len(), "grad"));
+    let (scratch, values, grad) =
+        (buffer(scratch_len, "scratch"), buffer(values_len, "values"), buffer(shape.len(), "grad"));
     let mut rec = gpu.recorder().unwrap();
     eprintln!("expecting a panic: {what}");
-    loss.record_loss_and_grad(&mut rec, LossImages { image: &image, target: &target, shape }, LossWeights::default(), &scratch, &values, GradOutput::overwrite(&grad));
+    loss.record_loss_and_grad(
+        &mut rec,
+        LossImages { image: &image, target: &target, shape },
+        LossWeights::default(),
+        &scratch,
+        &values,
+        GradOutput::overwrite(&grad),
+    );
 }
 
 #[test]
@@ -338,9 +436,16 @@ fn gradient_aliasing_the_image_panics() {
     let loss = PhotometricLoss::new(&gpu).unwrap();
     let shape = ImageShape::rgb(4, 4);
     let image = Buffer::<f32>::new(&gpu, shape.len(), MemoryKind::DeviceLocal, "image").unwrap();
-    let scratch = Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch =
+        Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
-    loss.record_backward(&mut rec, LossImages { image: &image, target: &image, shape }, LossWeights::default(), &scratch, GradOutput::overwrite(&image));
+    loss.record_backward(
+        &mut rec,
+        LossImages { image: &image, target: &image, shape },
+        LossWeights::default(),
+        &scratch,
+        GradOutput::overwrite(&image),
+    );
 }
 
 #[test]
@@ -350,7 +455,14 @@ fn values_aliasing_the_scratch_panics() {
     let loss = PhotometricLoss::new(&gpu).unwrap();
     let shape = ImageShape::rgb(4, 4);
     let image = Buffer::<f32>::new(&gpu, shape.len(), MemoryKind::DeviceLocal, "image").unwrap();
-    let scratch = Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch =
+        Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
-    loss.record(&mut rec, LossImages { image: &image, target: &image, shape }, LossWeights::default(), &scratch, &scratch);
+    loss.record(
+        &mut rec,
+        LossImages { image: &image, target: &image, shape },
+        LossWeights::default(),
+        &scratch,
+        &scratch,
+    );
 }

@@ -28,8 +28,11 @@ fn gaussians_split_and_adjoint_match_the_cpu_reference() {
     let mut rng = Rng::new(7);
     for n in [0usize, 1, 255, 257, 1000] {
         let samples: Vec<f32> = (0..PAYLOAD_CHANNELS * n).map(|_| uniform(&mut rng, -4.0, 4.0)).collect();
-        let (dm, dc, dop): (Vec<f32>, Vec<f32>, Vec<f32>) =
-            ((0..3 * n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect(), (0..3 * n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect(), (0..n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect());
+        let (dm, dc, dop): (Vec<f32>, Vec<f32>, Vec<f32>) = (
+            (0..3 * n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect(),
+            (0..3 * n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect(),
+            (0..n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect(),
+        );
         let len = |k: usize| (k * n).max(1);
         let up = |d: &[f32], k: usize, name: &str| {
             let b = Buffer::<f32>::new(&gpu, len(k), MemoryKind::DeviceLocal, name).unwrap();
@@ -44,8 +47,19 @@ fn gaussians_split_and_adjoint_match_the_cpu_reference() {
         let d_samples = up(&marker, PAYLOAD_CHANNELS, "d_samples");
         let mut rec = gpu.recorder().unwrap();
         kernel.record(&mut rec, &samples_b, &GaussianInputs { means: &means, colors: &colors, opacities: &opac }, n);
-        kernel.record_backward(&mut rec, &opac, &GaussianInputs { means: &d_means, colors: &d_colors, opacities: &d_opac }, &d_samples, n);
-        let reads = [rec.download(&means).unwrap(), rec.download(&colors).unwrap(), rec.download(&opac).unwrap(), rec.download(&d_samples).unwrap()];
+        kernel.record_backward(
+            &mut rec,
+            &opac,
+            &GaussianInputs { means: &d_means, colors: &d_colors, opacities: &d_opac },
+            &d_samples,
+            n,
+        );
+        let reads = [
+            rec.download(&means).unwrap(),
+            rec.download(&colors).unwrap(),
+            rec.download(&opac).unwrap(),
+            rec.download(&d_samples).unwrap(),
+        ];
         gpu.submit(rec).unwrap().wait().unwrap();
         if n == 0 {
             continue;
@@ -62,7 +76,9 @@ fn gaussians_split_and_adjoint_match_the_cpu_reference() {
 
 fn random_geometry(rng: &mut Rng, n: usize) -> Vec<f32> {
     // μ in [−1.5, 1.5]³ (norms on both sides of 1), log-scales in [−2, 0.5] (exp on both sides of 0.6).
-    (0..GEOMETRY_CHANNELS * n).map(|k| if (7..10).contains(&(k / n)) { uniform(rng, -2.0, 0.5) } else { uniform(rng, -1.5, 1.5) }).collect()
+    (0..GEOMETRY_CHANNELS * n)
+        .map(|k| if (7..10).contains(&(k / n)) { uniform(rng, -2.0, 0.5) } else { uniform(rng, -1.5, 1.5) })
+        .collect()
 }
 
 #[test]
@@ -106,7 +122,11 @@ fn regularizer_matches_the_cpu_reference_and_finite_differences() {
             plus[i] += h;
             minus[i] -= h;
             let fd = (regularizer_cpu(&plus, n, w).0.total() - regularizer_cpu(&minus, n, w).0.total()) / (2.0 * h);
-            assert!((fd - grad[i]).abs() <= 1e-6 * (1.0 + fd.abs()), "n = {n}, element {i}: gradient {} vs finite difference {fd}", grad[i]);
+            assert!(
+                (fd - grad[i]).abs() <= 1e-6 * (1.0 + fd.abs()),
+                "n = {n}, element {i}: gradient {} vs finite difference {fd}",
+                grad[i]
+            );
         }
     }
 }

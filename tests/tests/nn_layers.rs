@@ -30,7 +30,16 @@ fn buffer_at(gpu: &Gpu, data: &[f32], offset: usize, name: &str) -> Buffer<f32> 
 /// Runs forward and backward with every tensor at an odd offset in a NaN-padded buffer, so an
 /// offset or bounds mistake shows as NaN. `d_x_prior` (if any) is accumulated into.
 #[allow(clippy::too_many_arguments)]
-fn run(gpu: &Gpu, layers: &WnLayers, shape: &LayerShape, act: Activation, x: &[f32], params: &[f32], d_y: &[f32], d_x_prior: Option<&[f32]>) -> Outputs {
+fn run(
+    gpu: &Gpu,
+    layers: &WnLayers,
+    shape: &LayerShape,
+    act: Activation,
+    x: &[f32],
+    params: &[f32],
+    d_y: &[f32],
+    d_x_prior: Option<&[f32]>,
+) -> Outputs {
     let (ox, oy, op, os, od) = (3, 5, 7, 11, 13);
     let xb = buffer_at(gpu, x, ox, "x");
     let pb = buffer_at(gpu, params, op, "params");
@@ -39,9 +48,16 @@ fn run(gpu: &Gpu, layers: &WnLayers, shape: &LayerShape, act: Activation, x: &[f
     let dyb = buffer_at(gpu, d_y, oy, "d_y");
     let sb = buffer_at(gpu, &vec![f32::NAN; shape.state_len()], os, "state");
     let dxb = buffer_at(gpu, d_x_prior.unwrap_or(&vec![f32::NAN; x.len()]), od, "d_x");
-    let scratch = Buffer::<f32>::new(gpu, WnLayers::scratch_requirements(shape).max(1), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch =
+        Buffer::<f32>::new(gpu, WnLayers::scratch_requirements(shape).max(1), MemoryKind::DeviceLocal, "scratch")
+            .unwrap();
     let mut rec = gpu.recorder().unwrap();
-    layers.record_forward(&mut rec, shape, act, &Forward { x: at(&xb, ox), y: at(&yb, oy), params: at(&pb, op), state: at(&sb, os) });
+    layers.record_forward(
+        &mut rec,
+        shape,
+        act,
+        &Forward { x: at(&xb, ox), y: at(&yb, oy), params: at(&pb, op), state: at(&sb, os) },
+    );
     let backward = Backward {
         x: at(&xb, ox),
         y: at(&yb, oy),
@@ -57,7 +73,11 @@ fn run(gpu: &Gpu, layers: &WnLayers, shape: &LayerShape, act: Activation, x: &[f
     let (y, dx, dp) = (rec.download(&yb).unwrap(), rec.download(&dxb).unwrap(), rec.download(&gb).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();
     let cut = |v: Vec<f32>, off: usize, n: usize| v[off..off + n].to_vec();
-    Outputs { y: cut(y.read(), oy, shape.output_len()), d_x: cut(dx.read(), od, x.len()), d_params: cut(dp.read(), op, params.len()) }
+    Outputs {
+        y: cut(y.read(), oy, shape.output_len()),
+        d_x: cut(dx.read(), od, x.len()),
+        d_params: cut(dp.read(), op, params.len()),
+    }
 }
 
 fn cat(parts: &[&[f32]]) -> Vec<f32> {
@@ -163,7 +183,12 @@ fn adjoints_match_central_finite_differences() {
     let gpu = gpu();
     let layers = WnLayers::new(&gpu).unwrap();
     let mut rng = Rng::new(61);
-    let shapes = [LayerShape::linear(6, 5), LayerShape::conv3x3(3, 4, 5, 6, 1), LayerShape::conv3x3(3, 2, 6, 5, 2), LayerShape::conv_transpose(3, 2, 3, 4)];
+    let shapes = [
+        LayerShape::linear(6, 5),
+        LayerShape::conv3x3(3, 4, 5, 6, 1),
+        LayerShape::conv3x3(3, 2, 6, 5, 2),
+        LayerShape::conv_transpose(3, 2, 3, 4),
+    ];
     for shape in shapes {
         let x = random(&mut rng, shape.input_len());
         let params = random(&mut rng, shape.param_len());
@@ -180,8 +205,14 @@ fn adjoints_match_central_finite_differences() {
                 straddles += 1;
                 return;
             }
-            assert!((cpu - fd).abs() <= 1e-6 + 1e-5 * fd.abs(), "{shape:?} {what}[{index}]: CPU adjoint {cpu}, finite difference {fd}");
-            assert!((f64::from(gpu) - fd).abs() <= 1e-4 + 1e-3 * fd.abs(), "{shape:?} {what}[{index}]: GPU adjoint {gpu}, finite difference {fd}");
+            assert!(
+                (cpu - fd).abs() <= 1e-6 + 1e-5 * fd.abs(),
+                "{shape:?} {what}[{index}]: CPU adjoint {cpu}, finite difference {fd}"
+            );
+            assert!(
+                (f64::from(gpu) - fd).abs() <= 1e-4 + 1e-3 * fd.abs(),
+                "{shape:?} {what}[{index}]: GPU adjoint {gpu}, finite difference {fd}"
+            );
         };
         let near_kink = |xs: &[f64], ps: &[f64]| {
             let pre = engine::kernels::nn::cpu::preactivation_cpu(&shape, xs, ps);
@@ -201,7 +232,14 @@ fn adjoints_match_central_finite_differences() {
             let mut minus = p64.clone();
             minus[i] -= h;
             let fd = (loss(&shape, LEAKY, &x64, &plus, &d64) - loss(&shape, LEAKY, &x64, &minus, &d64)) / (2.0 * h);
-            check("d_params", i, fd, cpu.d_params[i], gpu_out.d_params[i], near_kink(&x64, &plus) || near_kink(&x64, &minus));
+            check(
+                "d_params",
+                i,
+                fd,
+                cpu.d_params[i],
+                gpu_out.d_params[i],
+                near_kink(&x64, &plus) || near_kink(&x64, &minus),
+            );
         }
         assert!(straddles <= (x.len() + params.len()) / 10, "{shape:?}: {straddles} entries straddle the kink");
     }
@@ -225,8 +263,19 @@ fn short_output_buffer_panics() {
     let gpu = gpu();
     let layers = WnLayers::new(&gpu).unwrap();
     let shape = LayerShape::conv_transpose(2, 3, 4, 4);
-    let big = Buffer::<f32>::new(&gpu, shape.param_len() + shape.state_len() + shape.input_len(), MemoryKind::DeviceLocal, "big").unwrap();
+    let big = Buffer::<f32>::new(
+        &gpu,
+        shape.param_len() + shape.state_len() + shape.input_len(),
+        MemoryKind::DeviceLocal,
+        "big",
+    )
+    .unwrap();
     let small = Buffer::<f32>::new(&gpu, shape.output_len() - 1, MemoryKind::DeviceLocal, "short y").unwrap();
     let mut rec = gpu.recorder().unwrap();
-    layers.record_forward(&mut rec, &shape, LEAKY, &Forward { x: at(&big, 0), y: at(&small, 0), params: at(&big, 0), state: at(&big, 0) });
+    layers.record_forward(
+        &mut rec,
+        &shape,
+        LEAKY,
+        &Forward { x: at(&big, 0), y: at(&small, 0), params: at(&big, 0), state: at(&big, 0) },
+    );
 }

@@ -20,7 +20,14 @@ fn padded(gpu: &Gpu, data: &[f32], offset: usize, name: &str) -> Buffer<f32> {
 }
 
 /// GPU forward and adjoint (accumulated into `prior` when given), tensors at odd offsets.
-fn run(gpu: &Gpu, pool: &MaxPool, shape: PoolShape, x: &[f32], d_y: &[f32], prior: Option<&[f32]>) -> (Vec<f32>, Vec<f32>) {
+fn run(
+    gpu: &Gpu,
+    pool: &MaxPool,
+    shape: PoolShape,
+    x: &[f32],
+    d_y: &[f32],
+    prior: Option<&[f32]>,
+) -> (Vec<f32>, Vec<f32>) {
     let (ox, oy, od) = (3, 7, 5);
     let xb = padded(gpu, x, ox, "x");
     let yb = padded(gpu, &vec![f32::NAN; shape.output_len()], oy, "y");

@@ -42,10 +42,18 @@ fn resize_matches_the_cpu_reference_at_odd_sizes() {
     let gpu = gpu();
     let r = Resize::new(&gpu).unwrap();
     let mut rng = Rng::new(17);
-    let cases = [(3, (1, 1), (5, 7)), (2, (5, 7), (1, 1)), (1, (7, 9), (128, 128)), (6, (550, 802), (128, 128)), (3, (33, 17), (8, 40)), (0, (4, 4), (2, 2))];
+    let cases = [
+        (3, (1, 1), (5, 7)),
+        (2, (5, 7), (1, 1)),
+        (1, (7, 9), (128, 128)),
+        (6, (550, 802), (128, 128)),
+        (3, (33, 17), (8, 40)),
+        (0, (4, 4), (2, 2)),
+    ];
     for (c, src, dst) in cases {
         let shape = ResizeShape { channels: c, src, dst };
-        let mut noise = |n: usize| (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect::<Vec<f32>>();
+        let mut noise =
+            |n: usize| (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect::<Vec<f32>>();
         let (x, d_y) = (noise(shape.src_len().max(1)), noise(shape.dst_len().max(1)));
         let (x, d_y) = (&x[..shape.src_len()], &d_y[..shape.dst_len()]);
         if c == 0 {

@@ -4,8 +4,8 @@
 //! a tiny decoder overfits one target map with Adam on the GPU (loss falls ≥ 100×).
 
 use engine::kernels::nn::init::init_layer;
-use engine::kernels::nn::sq_error::SqError;
 use engine::kernels::nn::presets::ModelConfig;
+use engine::kernels::nn::sq_error::SqError;
 use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::nn::stack_cpu::{stack_backward_cpu, stack_forward_cpu};
 use engine::kernels::nn::{Activation, LayerKind, LayerShape, LEAKY_SLOPE};
@@ -40,7 +40,8 @@ fn tiny_model_matches_the_cpu_chain() {
     stack.record_backward(&mut rec);
     let names = ["feature", "appearance.concat", "geometry", "appearance"];
     let forward: Vec<_> = names.iter().map(|n| rec.download(stack.tensor(n)).unwrap()).collect();
-    let d_inputs: Vec<_> = ["code", "view", "feature"].iter().map(|n| rec.download(stack.tensor_grad(n)).unwrap()).collect();
+    let d_inputs: Vec<_> =
+        ["code", "view", "feature"].iter().map(|n| rec.download(stack.tensor_grad(n)).unwrap()).collect();
     let d_params = rec.download(&stack.grads).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
 
@@ -49,7 +50,12 @@ fn tiny_model_matches_the_cpu_chain() {
     for (name, got) in names.iter().zip(&forward) {
         assert_close(&format!("forward {name}"), &got.read(), &f32s(&tensors[spec.find(name)]), 1e-5, 1e-4);
     }
-    let (want_params, want_tensors) = stack_backward_cpu(&spec, &p64, &tensors, &[("geometry", f64s(&d_geometry)), ("appearance", f64s(&d_appearance))]);
+    let (want_params, want_tensors) = stack_backward_cpu(
+        &spec,
+        &p64,
+        &tensors,
+        &[("geometry", f64s(&d_geometry)), ("appearance", f64s(&d_appearance))],
+    );
     for (name, got) in ["code", "view", "feature"].iter().zip(&d_inputs) {
         assert_close(&format!("d_{name}"), &got.read(), &f32s(&want_tensors[spec.find(name)]), 1e-4, 1e-3);
     }
@@ -77,7 +83,8 @@ fn paper_stacks_are_declared_as_in_the_design() {
     g.check();
 
     let a = StackSpec::appearance_decoder(&cfg);
-    let desc: Vec<(String, usize, usize, usize)> = a.layers.iter().map(|l| (l.name.clone(), l.shape.in_channels, l.shape.out_channels, l.shape.height)).collect();
+    let desc: Vec<(String, usize, usize, usize)> =
+        a.layers.iter().map(|l| (l.name.clone(), l.shape.in_channels, l.shape.out_channels, l.shape.height)).collect();
     let want: Vec<(&str, usize, usize, usize)> = vec![
         ("appearance.up0", 256, 256, 8),
         ("appearance.up1", 256, 128, 16),
@@ -187,10 +194,12 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
     let mut rng = Rng::new(8);
     gpu.upload(stack.tensor("code"), 0, &rng.noise(8, 1.0)).unwrap();
     // A smooth target in [-1, 1].
-    let target: Vec<f32> = (0..3 * 256).map(|e| {
-        let (c, y, x) = (e / 256, (e % 256) / 16, e % 16);
-        ((x as f32 * 0.4 + c as f32).sin() * (y as f32 * 0.3 - c as f32).cos()) * 0.8
-    }).collect();
+    let target: Vec<f32> = (0..3 * 256)
+        .map(|e| {
+            let (c, y, x) = (e / 256, (e % 256) / 16, e % 16);
+            ((x as f32 * 0.4 + c as f32).sin() * (y as f32 * 0.3 - c as f32).cos()) * 0.8
+        })
+        .collect();
     let target_buffer = Buffer::from_slice(&gpu, &target, MemoryKind::DeviceLocal, "target").unwrap();
     let n = stack.param_len();
     let zeros = vec![0.0f32; n];
@@ -209,7 +218,12 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
         let y = (step == 1).then(|| rec.download(out).unwrap());
         sq.record(&mut rec, out, 0, &target_buffer, stack.tensor_grad("out"), target.len(), 2.0);
         stack.record_backward(&mut rec);
-        adam.record_step(&mut rec, &AdamBuffers { params: &stack.params, grads: &stack.grads, m: &m, v: &v }, &groups, step);
+        adam.record_step(
+            &mut rec,
+            &AdamBuffers { params: &stack.params, grads: &stack.grads, m: &m, v: &v },
+            &groups,
+            step,
+        );
         gpu.submit(rec).unwrap().wait().unwrap();
         if let Some(y) = y {
             first = Some(loss(&y.read()));
@@ -220,6 +234,10 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
     let y = rec.download(out).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
     let (first, last) = (first.unwrap(), loss(&y.read()));
-    assert!(last.is_finite() && last * 100.0 <= first, "loss {first} → {last} after {steps} Adam steps: fell only {:.1}×", first / last);
+    assert!(
+        last.is_finite() && last * 100.0 <= first,
+        "loss {first} → {last} after {steps} Adam steps: fell only {:.1}×",
+        first / last
+    );
     eprintln!("tiny decoder: loss {first:.4} → {last:.6} ({:.0}× lower) after {steps} steps", first / last);
 }

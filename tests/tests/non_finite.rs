@@ -16,7 +16,16 @@ fn non_finite_count_matches_the_cpu_reference_at_edge_sizes() {
     let gpu = gpu();
     let kernel = NonFinite::new(&gpu).unwrap();
     let fill = Fill::new(&gpu).unwrap();
-    let specials = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, f32::MIN, f32::MIN_POSITIVE / 4.0, -0.0, f32::from_bits(0x7fc0_1234)];
+    let specials = [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::MAX,
+        f32::MIN,
+        f32::MIN_POSITIVE / 4.0,
+        -0.0,
+        f32::from_bits(0x7fc0_1234),
+    ];
     for n in [0, 1, 255, 256, 257, PAST_ROW_LIMIT] {
         let offset = 5;
         let mut rng = Rng::new(n as u64 + 1);

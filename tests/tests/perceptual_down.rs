@@ -35,11 +35,17 @@ fn down_and_adjoint_at_edge_sizes() {
             let (y, dx, acc) = (rec.download(&yb).unwrap(), rec.download(&dxb).unwrap(), rec.download(&accb).unwrap());
             gpu.submit(rec).unwrap().wait().unwrap();
             let (y, dx, acc) = (y.read(), dx.read(), acc.read());
-            let want: Vec<f32> = down_cpu(c, (h, w), s, &x.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()).into_iter().map(|v| v as f32).collect();
+            let want: Vec<f32> = down_cpu(c, (h, w), s, &x.iter().map(|&v| f64::from(v)).collect::<Vec<_>>())
+                .into_iter()
+                .map(|v| v as f32)
+                .collect();
             assert_close(&format!("down {c}×{h}×{w} / {s}"), &y, &want, 1e-6, 1e-5);
             let lhs: f64 = y.iter().zip(&d_y).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
             let rhs: f64 = x.iter().zip(&dx).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
-            assert!((lhs - rhs).abs() <= 1e-5 * lhs.abs().max(1e-3), "{c}×{h}×{w} / {s}: ⟨down x, y⟩ = {lhs} but ⟨x, downᵀ y⟩ = {rhs}");
+            assert!(
+                (lhs - rhs).abs() <= 1e-5 * lhs.abs().max(1e-3),
+                "{c}×{h}×{w} / {s}: ⟨down x, y⟩ = {lhs} but ⟨x, downᵀ y⟩ = {rhs}"
+            );
             let want_acc: Vec<f32> = prior.iter().zip(&dx).map(|(p, d)| p + d).collect();
             assert_close(&format!("accumulated adjoint {c}×{h}×{w} / {s}"), &acc, &want_acc, 1e-6, 1e-6);
         }

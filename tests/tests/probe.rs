@@ -40,7 +40,10 @@ fn probe_sums_match_the_cpu_recurrence() {
         let got = ctx.download(&sink).unwrap();
         for (i, g) in got.iter().enumerate() {
             let want = probe_cpu(i, rounds, 0.999_9, 1e-4);
-            assert!((g - want).abs() <= 1e-5 * (1.0 + want.abs()), "n {n} rounds {rounds} invocation {i}: {g} vs {want}");
+            assert!(
+                (g - want).abs() <= 1e-5 * (1.0 + want.abs()),
+                "n {n} rounds {rounds} invocation {i}: {g} vs {want}"
+            );
         }
     }
 }

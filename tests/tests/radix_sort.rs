@@ -14,7 +14,8 @@ fn sort_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u32], values: &[u32], key_bi
     let values_in = Buffer::from_slice(gpu, values, MemoryKind::DeviceLocal, "values in").unwrap();
     let keys_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "keys out").unwrap();
     let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
-    let scratch = Buffer::<u32>::new(gpu, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "sort scratch").unwrap();
+    let scratch =
+        Buffer::<u32>::new(gpu, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "sort scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
     sort.record(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
     let k = rec.download(&keys_out).unwrap();
@@ -98,7 +99,12 @@ fn stable_sorts_compose_depth_then_tile() {
     let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
     let (_, order) = sort_on_gpu(&gpu, &sort, &tile_keys, &by_depth, 10);
     let mut expected = ids.clone();
-    expected.sort_by(|&a, &b| (tiles[a as usize], depths[a as usize]).partial_cmp(&(tiles[b as usize], depths[b as usize])).unwrap().then(a.cmp(&b)));
+    expected.sort_by(|&a, &b| {
+        (tiles[a as usize], depths[a as usize])
+            .partial_cmp(&(tiles[b as usize], depths[b as usize]))
+            .unwrap()
+            .then(a.cmp(&b))
+    });
     assert_eq!(order, expected, "depth sort then stable tile sort is not (tile, depth) order");
 }
 
@@ -121,13 +127,26 @@ fn the_count_can_come_from_the_gpu() {
     let values: Vec<u32> = (0..capacity as u32).collect();
     let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
     let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch =
+        Buffer::<u32>::new(&gpu, sort.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
     for count in [0u32, 1, 2047, 2049, 31_337, capacity as u32, u32::MAX] {
-        let keys_out = Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
-        let values_out = Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
+        let keys_out =
+            Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
+        let values_out =
+            Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
         let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
         let mut rec = gpu.recorder().unwrap();
-        sort.record_indirect(&mut rec, &keys_in, &values_in, &keys_out, &values_out, capacity, count_buffer.whole(), 24, &scratch);
+        sort.record_indirect(
+            &mut rec,
+            &keys_in,
+            &values_in,
+            &keys_out,
+            &values_out,
+            capacity,
+            count_buffer.whole(),
+            24,
+            &scratch,
+        );
         let k = rec.download(&keys_out).unwrap();
         let v = rec.download(&values_out).unwrap();
         gpu.submit(rec).unwrap().wait().unwrap();
@@ -135,13 +154,31 @@ fn the_count_can_come_from_the_gpu() {
         let (want_keys, want_values) = radix_sort_cpu(&keys[..used], &values[..used], 24);
         let (got_keys, got_values) = (k.read(), v.read());
         assert!(got_values[..used] == want_values[..] && got_keys[..used] == want_keys[..], "indirect sort of {used}");
-        assert!(got_keys[used..].iter().chain(&got_values[used..]).all(|&w| w == 0xDEAD_BEEF), "indirect sort of {used} wrote past its count");
+        assert!(
+            got_keys[used..].iter().chain(&got_values[used..]).all(|&w| w == 0xDEAD_BEEF),
+            "indirect sort of {used} wrote past its count"
+        );
     }
 }
 
 #[test]
 fn float_key_maps_preserve_order_on_cpu_and_gpu() {
-    let specials = [f32::NEG_INFINITY, -f32::MAX, -1.5, -f32::MIN_POSITIVE, -1e-45, -0.0, 0.0, 1e-45, f32::MIN_POSITIVE, 0.01, 1.0, 3.5, f32::MAX, f32::INFINITY];
+    let specials = [
+        f32::NEG_INFINITY,
+        -f32::MAX,
+        -1.5,
+        -f32::MIN_POSITIVE,
+        -1e-45,
+        -0.0,
+        0.0,
+        1e-45,
+        f32::MIN_POSITIVE,
+        0.01,
+        1.0,
+        3.5,
+        f32::MAX,
+        f32::INFINITY,
+    ];
     let keys: Vec<u32> = specials.iter().map(|&f| f32_to_ordered_u32(f)).collect();
     assert!(keys.windows(2).all(|w| w[0] < w[1]), "general map is not strictly increasing: {keys:x?}");
     for &f in &specials {
@@ -194,7 +231,8 @@ fn sort_u64_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u64], key_bits: u32) -> 
     let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
     let keys_out = Buffer::<u64>::new(gpu, n, MemoryKind::DeviceLocal, "wide keys out").unwrap();
     let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
-    let scratch = Buffer::<u32>::new(gpu, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch =
+        Buffer::<u32>::new(gpu, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
     sort.record_u64(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
     let k = rec.download(&keys_out).unwrap();
@@ -246,20 +284,37 @@ fn sixty_four_bit_keys_with_the_count_on_the_gpu() {
     let values: Vec<u32> = (0..capacity as u32).collect();
     let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
     let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_requirements_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch =
+        Buffer::<u32>::new(&gpu, sort.scratch_requirements_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
     for count in [0u32, 1, 4097, capacity as u32 + 5] {
-        let keys_out = Buffer::from_slice(&gpu, &vec![u64::MAX; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
-        let values_out = Buffer::from_slice(&gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
+        let keys_out =
+            Buffer::from_slice(&gpu, &vec![u64::MAX; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
+        let values_out =
+            Buffer::from_slice(&gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
         let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
         let mut rec = gpu.recorder().unwrap();
-        sort.record_u64_indirect(&mut rec, &keys_in, &values_in, &keys_out, &values_out, capacity, count_buffer.whole(), 48, &scratch);
+        sort.record_u64_indirect(
+            &mut rec,
+            &keys_in,
+            &values_in,
+            &keys_out,
+            &values_out,
+            capacity,
+            count_buffer.whole(),
+            48,
+            &scratch,
+        );
         let k = rec.download(&keys_out).unwrap();
         let v = rec.download(&values_out).unwrap();
         gpu.submit(rec).unwrap().wait().unwrap();
         let used = (count as usize).min(capacity);
-        let (want_keys, want_values) = engine::kernels::radix_sort::radix_sort_u64_cpu(&keys[..used], &values[..used], 48);
+        let (want_keys, want_values) =
+            engine::kernels::radix_sort::radix_sort_u64_cpu(&keys[..used], &values[..used], 48);
         let (got_keys, got_values) = (k.read(), v.read());
-        assert!(got_keys[..used] == want_keys[..] && got_values[..used] == want_values[..], "indirect 64-bit sort of {used}");
+        assert!(
+            got_keys[..used] == want_keys[..] && got_values[..used] == want_values[..],
+            "indirect 64-bit sort of {used}"
+        );
         assert!(got_keys[used..].iter().all(|&w| w == u64::MAX) && got_values[used..].iter().all(|&w| w == u32::MAX));
     }
 }

@@ -9,9 +9,11 @@ use texavatars_tests::{gpu, Gpu, Rng};
 fn run_scan(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool) -> (Vec<u32>, u32) {
     let n = data.len();
     let src = Buffer::from_slice(gpu, data, MemoryKind::DeviceLocal, "scan src").unwrap();
-    let dst = if in_place { src.clone() } else { Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "scan dst").unwrap() };
+    let dst =
+        if in_place { src.clone() } else { Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "scan dst").unwrap() };
     let total = Buffer::<u32>::new(gpu, 1, MemoryKind::DeviceLocal, "scan total").unwrap();
-    let scratch = Buffer::<u32>::new(gpu, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "scan scratch").unwrap();
+    let scratch =
+        Buffer::<u32>::new(gpu, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "scan scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
     scan.record(&mut rec, &src, &dst, n, Some(total.whole()), &scratch);
     let out = rec.download(&dst).unwrap();
@@ -80,7 +82,8 @@ fn scan_with_the_count_on_the_gpu() {
     let mut rng = Rng::new(5);
     let data: Vec<u32> = (0..capacity).map(|_| rng.next_u32() % 17).collect();
     let src = Buffer::from_slice(&gpu, &data, MemoryKind::DeviceLocal, "scan src").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, scan.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let scratch =
+        Buffer::<u32>::new(&gpu, scan.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
     for count in [0u32, 1, 2048, 2049, 1_234_567, 4_194_305, capacity as u32, u32::MAX] {
         let sentinel = vec![0xDEAD_BEEFu32; capacity];
         let dst = Buffer::from_slice(&gpu, &sentinel, MemoryKind::DeviceLocal, "scan dst").unwrap();

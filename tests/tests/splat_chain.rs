@@ -32,14 +32,22 @@ fn random_scene(rng: &mut Rng, n: usize) -> Scene3d {
         };
         s.means.push([(uniform(rng) - 0.5) * 1.4 * z.abs().max(0.5), (uniform(rng) - 0.5) * 1.0 * z.abs().max(0.5), z]);
         let a: Vec<f64> = (0..9).map(|_| (uniform(rng) - 0.5) * 0.12).collect();
-        let m = |r: usize, c: usize| (0..3).map(|k| a[3 * r + k] * a[3 * c + k]).sum::<f64>() + if r == c { 2e-4 } else { 0.0 };
+        let m = |r: usize, c: usize| {
+            (0..3).map(|k| a[3 * r + k] * a[3 * c + k]).sum::<f64>() + if r == c { 2e-4 } else { 0.0 }
+        };
         s.cov.push([m(0, 0), m(0, 1), m(0, 2), m(1, 1), m(1, 2), m(2, 2)]);
         s.colors.push([uniform(rng), uniform(rng), uniform(rng)]);
         s.opacities.push(0.05 + 0.9 * uniform(rng));
     }
     // Round to float32 so both sides see the same inputs.
     let r = |v: f64| f64::from(v as f32);
-    s.means.iter_mut().flatten().chain(s.cov.iter_mut().flatten()).chain(s.colors.iter_mut().flatten()).chain(s.opacities.iter_mut()).for_each(|v| *v = r(*v));
+    s.means
+        .iter_mut()
+        .flatten()
+        .chain(s.cov.iter_mut().flatten())
+        .chain(s.colors.iter_mut().flatten())
+        .chain(s.opacities.iter_mut())
+        .for_each(|v| *v = r(*v));
     s
 }
 
@@ -80,14 +88,24 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
             depths: projected.iter().map(|p| p.depth).collect(),
             radii: projected.iter().map(|p| p.radius).collect(),
         };
-        let setup = RasterSetup { width, height, channels: 3, background: background.map(f64::from).to_vec(), depth: format.depth };
+        let setup = RasterSetup {
+            width,
+            height,
+            channels: 3,
+            background: background.map(f64::from).to_vec(),
+            depth: format.depth,
+        };
         let want = rasterize_cpu(&splats, &setup);
         let up64 = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
         let g2d = rasterize_backward_cpu(&splats, &setup, &up64(&d_image), &up64(&d_alpha), &up64(&d_depth));
         let mut want_d_means = vec![[0.0; 3]; n];
         let mut want_d_cov = vec![[0.0; 6]; n];
         for i in 0..n {
-            let grad = ProjectedGrad { mean2d: g2d.means2d[i], conic: g2d.conics[i], depth: if format.depth { g2d.depths[i] } else { 0.0 } };
+            let grad = ProjectedGrad {
+                mean2d: g2d.means2d[i],
+                conic: g2d.conics[i],
+                depth: if format.depth { g2d.depths[i] } else { 0.0 },
+            };
             (want_d_means[i], want_d_cov[i]) = project_backward_cpu(scene.means[i], scene.cov[i], &camera, &grad);
         }
 
@@ -95,22 +113,34 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
         let splatter = Splatter::new(&gpu, format).unwrap();
         let frame = SplatFrame::new(&gpu, &splatter, n, 1 << 16, width, height).unwrap();
         let up = |data: &[f32], name: &str| Buffer::from_slice(&gpu, data, MemoryKind::DeviceLocal, name).unwrap();
-        let (means, cov, colors) = (up(&planar(&scene.means), "means"), up(&planar(&scene.cov), "cov"), up(&planar(&scene.colors), "colors"));
+        let (means, cov, colors) =
+            (up(&planar(&scene.means), "means"), up(&planar(&scene.cov), "cov"), up(&planar(&scene.colors), "colors"));
         let opacities = up(&scene.opacities.iter().map(|&o| o as f32).collect::<Vec<_>>(), "opacities");
         let bg = up(&background, "background");
         let (ui, ua, ud) = (up(&d_image, "d_image"), up(&d_alpha, "d_alpha"), up(&d_depth, "d_depth"));
         let grad = |k: usize, name: &str| Buffer::<f32>::new(&gpu, k * n, MemoryKind::DeviceLocal, name).unwrap();
         let (gm, gc, gcol, gop) = (grad(3, "g_means"), grad(6, "g_cov"), grad(3, "g_colors"), grad(1, "g_opacities"));
-        let scene_gpu = SplatScene { means: &means, covariances: &cov, colors: &colors, opacities: &opacities, background: &bg, n };
+        let scene_gpu =
+            SplatScene { means: &means, covariances: &cov, colors: &colors, opacities: &opacities, background: &bg, n };
         let mut rec = gpu.recorder().unwrap();
         splatter.record_forward(&mut rec, &scene_gpu, &camera, &frame);
         let upstream = RasterUpstream { image: &ui, alpha: &ua, depth: Some(&ud) };
-        splatter.record_backward(&mut rec, &scene_gpu, &camera, &frame, &upstream, &SplatGrads { means: &gm, covariances: &gc, colors: &gcol, opacities: &gop });
-        let reads = [&frame.outputs.image, &frame.outputs.alpha, &frame.outputs.depth, &gm, &gc, &gcol, &gop].map(|b| rec.download(b).unwrap());
+        splatter.record_backward(
+            &mut rec,
+            &scene_gpu,
+            &camera,
+            &frame,
+            &upstream,
+            &SplatGrads { means: &gm, covariances: &gc, colors: &gcol, opacities: &gop },
+        );
+        let reads = [&frame.outputs.image, &frame.outputs.alpha, &frame.outputs.depth, &gm, &gc, &gcol, &gop]
+            .map(|b| rec.download(b).unwrap());
         let scopes = gpu.submit(rec).unwrap().wait().unwrap();
         let [image, alpha, depth, dm, dc, dcol, dop] = reads.map(|r| r.read());
         let labels: Vec<&str> = scopes.iter().map(|s| &*s.label).collect();
-        for stage in ["splat.project", "splat.bin", "splat.rasterize", "splat.rasterize_backward", "splat.project_backward"] {
+        for stage in
+            ["splat.project", "splat.bin", "splat.rasterize", "splat.rasterize_backward", "splat.project_backward"]
+        {
             assert!(labels.contains(&stage), "timestamp scope {stage} missing from {labels:?}");
         }
         let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
@@ -127,7 +157,12 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
         assert_rel_l2(&format!("{label} d_opacities"), &dop, &f32s(&g2d.opacities), 1e-3);
         for (i, p) in projected.iter().enumerate() {
             if !p.visible() {
-                let all: Vec<f32> = (0..3).map(|k| dm[k * n + i]).chain((0..6).map(|k| dc[k * n + i])).chain((0..3).map(|k| dcol[k * n + i])).chain([dop[i]]).collect();
+                let all: Vec<f32> = (0..3)
+                    .map(|k| dm[k * n + i])
+                    .chain((0..6).map(|k| dc[k * n + i]))
+                    .chain((0..3).map(|k| dcol[k * n + i]))
+                    .chain([dop[i]])
+                    .collect();
                 assert!(all.iter().all(|&g| g == 0.0), "{label}: culled Gaussian {i} has gradient {all:?}");
             }
         }

@@ -22,9 +22,18 @@ struct GpuProjection {
 }
 
 /// Runs forward and adjoint; `means` planar [3][n], `cov` planar [6][n], grads interleaved.
-fn run(gpu: &Gpu, kernel: &Project, camera: &ProjectCamera, means: &[f32], cov: &[f32], grads: (&[f32], &[f32], &[f32])) -> GpuProjection {
+fn run(
+    gpu: &Gpu,
+    kernel: &Project,
+    camera: &ProjectCamera,
+    means: &[f32],
+    cov: &[f32],
+    grads: (&[f32], &[f32], &[f32]),
+) -> GpuProjection {
     let n = means.len() / 3;
-    let up = |data: &[f32], name: &str| Buffer::from_slice(gpu, if data.is_empty() { &[0.0] } else { data }, MemoryKind::DeviceLocal, name).unwrap();
+    let up = |data: &[f32], name: &str| {
+        Buffer::from_slice(gpu, if data.is_empty() { &[0.0] } else { data }, MemoryKind::DeviceLocal, name).unwrap()
+    };
     let (means_b, cov_b) = (up(means, "means"), up(cov, "cov"));
     let (g2, gc, gd) = (up(grads.0, "d_means2d"), up(grads.1, "d_conics"), up(grads.2, "d_depths"));
     let out = Projection::new(gpu, n).unwrap();
@@ -34,12 +43,26 @@ fn run(gpu: &Gpu, kernel: &Project, camera: &ProjectCamera, means: &[f32], cov: 
     kernel.record(&mut rec, &means_b, &cov_b, camera, &out, n);
     let grad = ProjectionGrad { means2d: &g2, conics: &gc, depths: &gd };
     kernel.record_backward(&mut rec, &means_b, &cov_b, camera, &out, &grad, &d_means, &d_cov, n);
-    let reads = [rec.download(&out.means2d).unwrap(), rec.download(&out.conics).unwrap(), rec.download(&out.depths).unwrap(), rec.download(&d_means).unwrap(), rec.download(&d_cov).unwrap()];
+    let reads = [
+        rec.download(&out.means2d).unwrap(),
+        rec.download(&out.conics).unwrap(),
+        rec.download(&out.depths).unwrap(),
+        rec.download(&d_means).unwrap(),
+        rec.download(&d_cov).unwrap(),
+    ];
     let radii = rec.download(&out.radii).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
     let [m2, co, de, dm, dc] = reads.map(|r| r.read());
     let cut = |v: Vec<f32>, k: usize| v[..k * n].to_vec();
-    let mut out = GpuProjection { means2d: cut(m2, 2), conics: cut(co, 3), depths: cut(de, 1), radii: radii.read()[..2 * n].to_vec(), tiles_touched: Vec::new(), d_means: cut(dm, 3), d_cov: cut(dc, 6) };
+    let mut out = GpuProjection {
+        means2d: cut(m2, 2),
+        conics: cut(co, 3),
+        depths: cut(de, 1),
+        radii: radii.read()[..2 * n].to_vec(),
+        tiles_touched: Vec::new(),
+        d_means: cut(dm, 3),
+        d_cov: cut(dc, 6),
+    };
     // What the binning will count for these outputs (its float32 rectangle rule).
     out.tiles_touched = tiles_touched_f32(&out.means2d, &out.radii, camera.width, camera.height);
     out
@@ -72,7 +95,8 @@ fn projection_matches_the_reference_vectors() {
     let cov = reference_f32(&st, "cov6").0;
     let n = means.len() / 3;
     let radii_ref: Vec<i32> = decode(st.tensor("radii").unwrap().data());
-    let (d2, dc, dd) = (reference_f32(&st, "d_means2d").0, reference_f32(&st, "d_conics").0, reference_f32(&st, "d_depths").0);
+    let (d2, dc, dd) =
+        (reference_f32(&st, "d_means2d").0, reference_f32(&st, "d_conics").0, reference_f32(&st, "d_depths").0);
     let gpu = gpu();
     let kernel = Project::new(&gpu).unwrap();
     let out = run(&gpu, &kernel, &camera, &planar(&means, n, 3), &planar(&cov, n, 6), (&d2, &dc, &dd));
@@ -80,7 +104,9 @@ fn projection_matches_the_reference_vectors() {
     assert!(culled > 0 && culled < n, "the reference should mix visible and culled Gaussians ({culled} of {n} culled)");
     assert_eq!(out.radii, radii_ref, "radii");
     // Compare only visible Gaussians' values (culled ones are 0 here, unspecified there).
-    let mask = |v: &[f32], k: usize, keep_culled: bool| -> Vec<f32> { v.iter().enumerate().map(|(i, &x)| if radii_ref[2 * (i / k)] > 0 || keep_culled { x } else { 0.0 }).collect() };
+    let mask = |v: &[f32], k: usize, keep_culled: bool| -> Vec<f32> {
+        v.iter().enumerate().map(|(i, &x)| if radii_ref[2 * (i / k)] > 0 || keep_culled { x } else { 0.0 }).collect()
+    };
     for (name, got, k) in [("means2d", &out.means2d, 2), ("conics", &out.conics, 3), ("depths", &out.depths, 1)] {
         assert_close(name, &mask(got, k, false), &mask(&reference_f32(&st, name).0, k, false), 1e-5, 1e-4);
     }
@@ -88,7 +114,11 @@ fn projection_matches_the_reference_vectors() {
     assert_close("d_cov6", &interleaved(&out.d_cov, n, 6), &reference_f32(&st, "d_cov6").0, 1e-4, 1e-3);
     // The float64 CPU reference agrees too.
     for i in 0..n {
-        let p = project_cpu([0, 1, 2].map(|c| f64::from(means[3 * i + c])), [0, 1, 2, 3, 4, 5].map(|c| f64::from(cov[6 * i + c])), &camera);
+        let p = project_cpu(
+            [0, 1, 2].map(|c| f64::from(means[3 * i + c])),
+            [0, 1, 2, 3, 4, 5].map(|c| f64::from(cov[6 * i + c])),
+            &camera,
+        );
         assert_eq!(p.radius, [radii_ref[2 * i], radii_ref[2 * i + 1]], "CPU radii of Gaussian {i}");
     }
 }
@@ -117,7 +147,9 @@ fn random_gaussians(rng: &mut Rng, n: usize) -> (Vec<f32>, Vec<f32>) {
         means[n + i] = (u() - 0.5) * 1.2 * z;
         means[2 * n + i] = z;
         let a: Vec<f32> = (0..9).map(|_| (u() - 0.5) * 0.15).collect();
-        let m = |r: usize, c: usize| (0..3).map(|k| a[3 * r + k] * a[3 * c + k]).sum::<f32>() + if r == c { 1e-4 } else { 0.0 };
+        let m = |r: usize, c: usize| {
+            (0..3).map(|k| a[3 * r + k] * a[3 * c + k]).sum::<f32>() + if r == c { 1e-4 } else { 0.0 }
+        };
         for (k, (r, c)) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)].into_iter().enumerate() {
             cov[k * n + i] = m(r, c);
         }
@@ -130,12 +162,20 @@ fn gaussian(means: &[f32], cov: &[f32], n: usize, i: usize) -> ([f64; 3], [f64; 
 }
 
 fn random_grads(rng: &mut Rng, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let mut v = |k: usize| (0..k * n).map(|_| (rng.next_u32() >> 8) as f32 / (1u32 << 23) as f32 - 1.0).collect::<Vec<f32>>();
+    let mut v =
+        |k: usize| (0..k * n).map(|_| (rng.next_u32() >> 8) as f32 / (1u32 << 23) as f32 - 1.0).collect::<Vec<f32>>();
     (v(2), v(3), v(1))
 }
 
 /// GPU against the float64 CPU reference, Gaussian by Gaussian (every `stride`-th).
-fn check_against_cpu(out: &GpuProjection, camera: &ProjectCamera, means: &[f32], cov: &[f32], grads: (&[f32], &[f32], &[f32]), stride: usize) {
+fn check_against_cpu(
+    out: &GpuProjection,
+    camera: &ProjectCamera,
+    means: &[f32],
+    cov: &[f32],
+    grads: (&[f32], &[f32], &[f32]),
+    stride: usize,
+) {
     let n = means.len() / 3;
     let mut visible = 0;
     for i in (0..n).step_by(stride.max(1)).chain(n.checked_sub(1)) {
@@ -143,7 +183,11 @@ fn check_against_cpu(out: &GpuProjection, camera: &ProjectCamera, means: &[f32],
         let p = project_cpu(m, c, camera);
         assert_eq!([out.radii[2 * i], out.radii[2 * i + 1]], p.radius, "radii of Gaussian {i}");
         assert_eq!(out.tiles_touched[i], p.tiles_touched, "tiles touched by Gaussian {i}");
-        let grad = ProjectedGrad { mean2d: [0, 1].map(|k| f64::from(grads.0[2 * i + k])), conic: [0, 1, 2].map(|k| f64::from(grads.1[3 * i + k])), depth: f64::from(grads.2[i]) };
+        let grad = ProjectedGrad {
+            mean2d: [0, 1].map(|k| f64::from(grads.0[2 * i + k])),
+            conic: [0, 1, 2].map(|k| f64::from(grads.1[3 * i + k])),
+            depth: f64::from(grads.2[i]),
+        };
         let (dm, dc) = project_backward_cpu(m, c, camera, &grad);
         let want = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
         let got_dm: Vec<f32> = (0..3).map(|k| out.d_means[k * n + i]).collect();
@@ -179,10 +223,16 @@ fn cpu_adjoint_matches_central_differences() {
         if !project_cpu(m, c, &camera).visible() {
             continue;
         }
-        let grad = ProjectedGrad { mean2d: [g2[2 * i], g2[2 * i + 1]].map(f64::from), conic: [gc[3 * i], gc[3 * i + 1], gc[3 * i + 2]].map(f64::from), depth: f64::from(gd[i]) };
+        let grad = ProjectedGrad {
+            mean2d: [g2[2 * i], g2[2 * i + 1]].map(f64::from),
+            conic: [gc[3 * i], gc[3 * i + 1], gc[3 * i + 2]].map(f64::from),
+            depth: f64::from(gd[i]),
+        };
         let objective = |m: [f64; 3], c: [f64; 6]| {
             let p = project_cpu(m, c, &camera);
-            (0..2).map(|k| p.mean2d[k] * grad.mean2d[k]).sum::<f64>() + (0..3).map(|k| p.conic[k] * grad.conic[k]).sum::<f64>() + p.depth * grad.depth
+            (0..2).map(|k| p.mean2d[k] * grad.mean2d[k]).sum::<f64>()
+                + (0..3).map(|k| p.conic[k] * grad.conic[k]).sum::<f64>()
+                + p.depth * grad.depth
         };
         let (dm, dc) = project_backward_cpu(m, c, &camera, &grad);
         let h = 1e-6;
@@ -191,14 +241,22 @@ fn cpu_adjoint_matches_central_differences() {
             plus[k] += h;
             minus[k] -= h;
             let fd = (objective(plus, c) - objective(minus, c)) / (2.0 * h);
-            assert!((fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()), "Gaussian {i} d_mean[{k}]: analytic {} vs central difference {fd}", dm[k]);
+            assert!(
+                (fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                "Gaussian {i} d_mean[{k}]: analytic {} vs central difference {fd}",
+                dm[k]
+            );
         }
         for k in 0..6 {
             let (mut plus, mut minus) = (c, c);
             plus[k] += h;
             minus[k] -= h;
             let fd = (objective(m, plus) - objective(m, minus)) / (2.0 * h);
-            assert!((fd - dc[k]).abs() <= 1e-5 * (1.0 + fd.abs()), "Gaussian {i} d_cov[{k}]: analytic {} vs central difference {fd}", dc[k]);
+            assert!(
+                (fd - dc[k]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                "Gaussian {i} d_cov[{k}]: analytic {} vs central difference {fd}",
+                dc[k]
+            );
         }
         checked += 1;
     }
@@ -215,7 +273,9 @@ fn cpu_adjoint_through_the_jacobian_clamp() {
     let grad = ProjectedGrad { mean2d: [0.3, -0.7], conic: [1.1, -0.4, 0.8], depth: 0.25 };
     let objective = |m: [f64; 3]| {
         let p = project_cpu(m, c, &camera);
-        (0..2).map(|k| p.mean2d[k] * grad.mean2d[k]).sum::<f64>() + (0..3).map(|k| p.conic[k] * grad.conic[k]).sum::<f64>() + p.depth * grad.depth
+        (0..2).map(|k| p.mean2d[k] * grad.mean2d[k]).sum::<f64>()
+            + (0..3).map(|k| p.conic[k] * grad.conic[k]).sum::<f64>()
+            + p.depth * grad.depth
     };
     let (dm, _) = project_backward_cpu(m, c, &camera, &grad);
     for k in 0..3 {
@@ -223,7 +283,11 @@ fn cpu_adjoint_through_the_jacobian_clamp() {
         plus[k] += 1e-6;
         minus[k] -= 1e-6;
         let fd = (objective(plus) - objective(minus)) / 2e-6;
-        assert!((fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()), "clamped d_mean[{k}]: analytic {} vs central difference {fd}", dm[k]);
+        assert!(
+            (fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()),
+            "clamped d_mean[{k}]: analytic {} vs central difference {fd}",
+            dm[k]
+        );
     }
 }
 
@@ -273,7 +337,12 @@ fn culling_behind_the_camera_near_plane_off_image_and_non_finite() {
         ("in front", world([0.0, 0.0, 2.0]), iso, true),
         ("behind the camera", world([0.0, 0.0, -2.0]), iso, false),
         ("at the camera centre", world([0.0, 0.0, 0.0]), iso, false),
-        ("straddling the near plane (centre just behind it)", world([0.0, 0.0, 0.009]), [0.1, 0.0, 0.0, 0.1, 0.0, 0.1], false),
+        (
+            "straddling the near plane (centre just behind it)",
+            world([0.0, 0.0, 0.009]),
+            [0.1, 0.0, 0.0, 0.1, 0.0, 0.1],
+            false,
+        ),
         ("just past the near plane", world([0.0, 0.0, 0.02]), iso, true),
         ("off the image", world([50.0, 0.0, 2.0]), iso, false),
         ("NaN mean", [f32::NAN, 0.0, 2.0], iso, false),
@@ -290,7 +359,8 @@ fn culling_behind_the_camera_near_plane_off_image_and_non_finite() {
     for (i, (name, _, _, visible)) in cases.iter().enumerate() {
         let got_visible = out.radii[2 * i] > 0 && out.radii[2 * i + 1] > 0;
         assert_eq!(got_visible, *visible, "{name}: radii {:?}", &out.radii[2 * i..2 * i + 2]);
-        let grads: Vec<f32> = (0..3).map(|k| out.d_means[k * n + i]).chain((0..6).map(|k| out.d_cov[k * n + i])).collect();
+        let grads: Vec<f32> =
+            (0..3).map(|k| out.d_means[k * n + i]).chain((0..6).map(|k| out.d_cov[k * n + i])).collect();
         assert!(grads.iter().all(|g| g.is_finite()), "{name}: non-finite gradient {grads:?}");
         if !visible {
             assert!(grads.iter().all(|&g| g == 0.0), "{name}: culled but gradient {grads:?}");

@@ -6,7 +6,9 @@
 
 use engine::kernels::splat::bin::{tiles_touched_f32, Bins, TileBinning};
 use engine::kernels::splat::project::Projection;
-use engine::kernels::splat::rasterize::{RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize};
+use engine::kernels::splat::rasterize::{
+    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize,
+};
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::TILE_SIZE;
 use engine::{Buffer, MemoryKind};
@@ -30,7 +32,11 @@ impl Scene {
     }
 
     fn channels(&self) -> usize {
-        if self.n() == 0 { 3 } else { self.colors.len() / self.n() }
+        if self.n() == 0 {
+            3
+        } else {
+            self.colors.len() / self.n()
+        }
     }
 
     fn to_cpu(&self) -> Splats2d {
@@ -40,7 +46,10 @@ impl Scene {
         Splats2d {
             means2d: self.means2d.chunks(2).map(|c| [c[0], c[1]].map(f64::from)).collect(),
             conics: self.conics.chunks(3).map(|c| [c[0], c[1], c[2]].map(f64::from)).collect(),
-            colors: (0..n).flat_map(|i| (0..ch).map(move |k| (i, k))).map(|(i, k)| f64::from(self.colors[k * n + i])).collect(),
+            colors: (0..n)
+                .flat_map(|i| (0..ch).map(move |k| (i, k)))
+                .map(|(i, k)| f64::from(self.colors[k * n + i]))
+                .collect(),
             opacities: f(&self.opacities),
             depths: f(&self.depths),
             radii: self.radii.chunks(2).map(|c| [c[0], c[1]]).collect(),
@@ -81,7 +90,16 @@ fn buffer<T: bytemuck::Pod + Default>(gpu: &Gpu, data: &[T], name: &str) -> Buff
 }
 
 #[allow(clippy::too_many_arguments)]
-fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, background: &[f32], capacity: usize, up: &Upstream) -> Rendered {
+fn render(
+    gpu: &Gpu,
+    k: &Kernels,
+    scene: &Scene,
+    width: u32,
+    height: u32,
+    background: &[f32],
+    capacity: usize,
+    up: &Upstream,
+) -> Rendered {
     let n = scene.n();
     let ch = k.rasterize.format().channels;
     let depth = k.rasterize.format().depth;
@@ -94,18 +112,31 @@ fn render(gpu: &Gpu, k: &Kernels, scene: &Scene, width: u32, height: u32, backgr
     }
     let bins = Bins::new(gpu, &k.binning, n, capacity, width, height).unwrap();
     let out = RasterOutputs::new(gpu, k.rasterize.format(), width, height).unwrap();
-    let (colors, opacities, bg) = (buffer(gpu, &scene.colors, "colors"), buffer(gpu, &scene.opacities, "opacities"), buffer(gpu, background, "background"));
-    let (d_image, d_alpha, d_depth) = (buffer(gpu, &up.image, "d_image"), buffer(gpu, &up.alpha, "d_alpha"), buffer(gpu, &up.depth, "d_depth"));
+    let (colors, opacities, bg) = (
+        buffer(gpu, &scene.colors, "colors"),
+        buffer(gpu, &scene.opacities, "opacities"),
+        buffer(gpu, background, "background"),
+    );
+    let (d_image, d_alpha, d_depth) =
+        (buffer(gpu, &up.image, "d_image"), buffer(gpu, &up.alpha, "d_alpha"), buffer(gpu, &up.depth, "d_depth"));
     let grad = |k: usize, name: &str| Buffer::<f32>::new(gpu, (k * n).max(1), MemoryKind::DeviceLocal, name).unwrap();
-    let (g_means2d, g_conics, g_colors, g_opacities, g_depths) = (grad(2, "g_means2d"), grad(3, "g_conics"), grad(ch, "g_colors"), grad(1, "g_opacities"), grad(1, "g_depths"));
+    let (g_means2d, g_conics, g_colors, g_opacities, g_depths) =
+        (grad(2, "g_means2d"), grad(3, "g_conics"), grad(ch, "g_colors"), grad(1, "g_opacities"), grad(1, "g_depths"));
     let inputs = RasterInputs { projection: &projection, colors: &colors, opacities: &opacities, background: &bg, n };
     let mut rec = gpu.recorder().unwrap();
     k.binning.record(&mut rec, &projection, n, &bins);
     k.rasterize.record(&mut rec, &bins, &inputs, &out);
     let upstream = RasterUpstream { image: &d_image, alpha: &d_alpha, depth: depth.then_some(&d_depth) };
-    let grads = RasterGrads { means2d: &g_means2d, conics: &g_conics, colors: &g_colors, opacities: &g_opacities, depths: depth.then_some(&g_depths) };
+    let grads = RasterGrads {
+        means2d: &g_means2d,
+        conics: &g_conics,
+        colors: &g_colors,
+        opacities: &g_opacities,
+        depths: depth.then_some(&g_depths),
+    };
     k.rasterize.record_backward(&mut rec, &bins, &inputs, &out, &upstream, &grads);
-    let reads = [&out.image, &out.alpha, &out.depth, &g_means2d, &g_conics, &g_colors, &g_opacities, &g_depths].map(|b| rec.download(b).unwrap());
+    let reads = [&out.image, &out.alpha, &out.depth, &g_means2d, &g_conics, &g_colors, &g_opacities, &g_depths]
+        .map(|b| rec.download(b).unwrap());
     let total = rec.download(&bins.intersections).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
     let [image, alpha, depth_image, dm, dc, dcol, dop, dd] = reads.map(|r| r.read());
@@ -128,7 +159,13 @@ fn kernel_sets(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
     if gpu.caps().float32_atomic_add {
         atomics.push(true);
     }
-    atomics.into_iter().map(|a| Kernels { binning: TileBinning::new(gpu).unwrap(), rasterize: Rasterize::with_atomics(gpu, format, a).unwrap() }).collect()
+    atomics
+        .into_iter()
+        .map(|a| Kernels {
+            binning: TileBinning::new(gpu).unwrap(),
+            rasterize: Rasterize::with_atomics(gpu, format, a).unwrap(),
+        })
+        .collect()
 }
 
 fn to_f32(v: &[f64]) -> Vec<f32> {
@@ -146,13 +183,26 @@ fn rasterize_matches_the_reference_vectors() {
     let f = |name: &str| reference_f32(&st, name).0;
     let (width, height) = (72, 48);
     let n = f("opacities").len();
-    let scene = Scene { means2d: f("means2d"), conics: f("conics"), colors: planar_from_rows(&f("colors"), n, 3), opacities: f("opacities"), depths: f("depths"), radii: decode(st.tensor("radii").unwrap().data()) };
+    let scene = Scene {
+        means2d: f("means2d"),
+        conics: f("conics"),
+        colors: planar_from_rows(&f("colors"), n, 3),
+        opacities: f("opacities"),
+        depths: f("depths"),
+        radii: decode(st.tensor("radii").unwrap().data()),
+    };
     let bg = f("background");
     let pixels = (width * height) as usize;
     let up = Upstream { image: planar_from_rows(&f("d_image"), pixels, 3), alpha: f("d_alpha"), depth: Vec::new() };
     let want_image = planar_from_rows(&f("image"), pixels, 3);
     // The CPU reference first: it is what the edge-size tests compare against.
-    let setup = RasterSetup { width, height, channels: 3, background: bg.iter().map(|&x| f64::from(x)).collect(), depth: false };
+    let setup = RasterSetup {
+        width,
+        height,
+        channels: 3,
+        background: bg.iter().map(|&x| f64::from(x)).collect(),
+        depth: false,
+    };
     let cpu = rasterize_cpu(&scene.to_cpu(), &setup);
     assert_close("CPU image", &to_f32(&cpu.image), &want_image, 1e-5, 1e-4);
     assert_close("CPU alpha", &to_f32(&cpu.alpha), &f("alpha"), 1e-5, 1e-4);
@@ -187,7 +237,14 @@ fn uniform(rng: &mut Rng) -> f32 {
 /// `n` random 2D Gaussians over a `width × height` image (some partly off it), radii from
 /// their covariances as the projection computes them.
 fn random_scene(rng: &mut Rng, n: usize, width: u32, height: u32, max_sigma: f32) -> Scene {
-    let mut s = Scene { means2d: vec![], conics: vec![], colors: vec![0.0; 3 * n], opacities: vec![], depths: vec![], radii: vec![] };
+    let mut s = Scene {
+        means2d: vec![],
+        conics: vec![],
+        colors: vec![0.0; 3 * n],
+        opacities: vec![],
+        depths: vec![],
+        radii: vec![],
+    };
     for i in 0..n {
         s.means2d.extend([(uniform(rng) * 1.2 - 0.1) * width as f32, (uniform(rng) * 1.2 - 0.1) * height as f32]);
         let (sx, sy) = (0.5 + uniform(rng) * max_sigma, 0.5 + uniform(rng) * max_sigma);
@@ -212,7 +269,13 @@ fn random_upstream(rng: &mut Rng, width: u32, height: u32) -> Upstream {
 }
 
 fn setup(width: u32, height: u32, depth: bool, background: &[f32]) -> RasterSetup {
-    RasterSetup { width, height, channels: background.len(), background: background.iter().map(|&x| f64::from(x)).collect(), depth }
+    RasterSetup {
+        width,
+        height,
+        channels: background.len(),
+        background: background.iter().map(|&x| f64::from(x)).collect(),
+        depth,
+    }
 }
 
 fn up64(v: &[f32]) -> Vec<f64> {
@@ -232,9 +295,24 @@ fn check_against_cpu(got: &Rendered, scene: &Scene, setup: &RasterSetup, up: &Up
     let grad = rasterize_backward_cpu(&scene.to_cpu(), setup, &up64(&up.image), &up64(&up.alpha), &up64(&up.depth));
     let n = scene.n();
     let flat = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
-    assert_rel_l2(&format!("{label}: d_means2d"), &got.d_means2d, &flat(grad.means2d.iter().flatten().copied().collect()), 1e-3);
-    assert_rel_l2(&format!("{label}: d_conics"), &got.d_conics, &flat(grad.conics.iter().flatten().copied().collect()), 1e-3);
-    assert_rel_l2(&format!("{label}: d_colors"), &planar_from_rows(&got.d_colors, setup.channels, n), &to_f32(&grad.colors), 1e-3);
+    assert_rel_l2(
+        &format!("{label}: d_means2d"),
+        &got.d_means2d,
+        &flat(grad.means2d.iter().flatten().copied().collect()),
+        1e-3,
+    );
+    assert_rel_l2(
+        &format!("{label}: d_conics"),
+        &got.d_conics,
+        &flat(grad.conics.iter().flatten().copied().collect()),
+        1e-3,
+    );
+    assert_rel_l2(
+        &format!("{label}: d_colors"),
+        &planar_from_rows(&got.d_colors, setup.channels, n),
+        &to_f32(&grad.colors),
+        1e-3,
+    );
     assert_rel_l2(&format!("{label}: d_opacities"), &got.d_opacities, &to_f32(&grad.opacities), 1e-3);
     if setup.depth {
         assert_rel_l2(&format!("{label}: d_depths"), &got.d_depths, &to_f32(&grad.depths), 1e-3);
@@ -261,7 +339,10 @@ fn cpu_adjoint_matches_central_differences() {
         perturb(&mut plus, h);
         perturb(&mut minus, -h);
         let fd = (objective(&plus) - objective(&minus)) / (2.0 * h);
-        assert!((fd - analytic).abs() <= 1e-5 * (1.0 + fd.abs()), "{what}: analytic {analytic} vs central difference {fd}");
+        assert!(
+            (fd - analytic).abs() <= 1e-5 * (1.0 + fd.abs()),
+            "{what}: analytic {analytic} vs central difference {fd}"
+        );
     };
     for g in 0..scene.n() {
         for k in 0..2 {
@@ -281,16 +362,29 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
     let gpu = gpu();
     for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
         for k in kernel_sets(&gpu, format) {
-            for (seed, n, width, height) in [(1u64, 1usize, 1u32, 1u32), (2, 0, 20, 20), (3, 1, 16, 16), (4, 40, 17, 33), (5, 300, 61, 37), (6, 700, 100, 64)] {
+            for (seed, n, width, height) in [
+                (1u64, 1usize, 1u32, 1u32),
+                (2, 0, 20, 20),
+                (3, 1, 16, 16),
+                (4, 40, 17, 33),
+                (5, 300, 61, 37),
+                (6, 700, 100, 64),
+            ] {
                 let mut rng = Rng::new(seed);
                 let scene = random_scene(&mut rng, n, width, height, 6.0);
                 let up = random_upstream(&mut rng, width, height);
                 let bg = [0.3, 0.6, 0.1];
                 let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 16, &up);
-                let label = format!("{width}×{height}, N = {n}, {format:?}, float atomics {}", k.rasterize.uses_atomic_float());
-                assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "{label}: intersections");
+                let label =
+                    format!("{width}×{height}, N = {n}, {format:?}, float atomics {}", k.rasterize.uses_atomic_float());
+                assert_eq!(
+                    got.total,
+                    tiles_touched(&scene, width, height).iter().sum::<u32>(),
+                    "{label}: intersections"
+                );
                 if n == 0 {
-                    let want: Vec<f32> = (0..3).flat_map(|c| std::iter::repeat_n(bg[c], (width * height) as usize)).collect();
+                    let want: Vec<f32> =
+                        (0..3).flat_map(|c| std::iter::repeat_n(bg[c], (width * height) as usize)).collect();
                     assert_eq!(got.image, want, "{label}: an empty scene is the background");
                     assert!(got.alpha.iter().all(|&a| a == 0.0), "{label}: empty alpha");
                     continue;
@@ -312,9 +406,24 @@ fn all_culled_is_the_background_with_zero_gradients() {
     for k in kernel_sets(&gpu, RasterFormat::RGB_DEPTH) {
         let got = render(&gpu, &k, &scene, width, height, &[1.0, 0.5, 0.25], 1024, &up);
         assert_eq!(got.total, 0);
-        assert!(got.image.chunks((width * height) as usize).zip([1.0, 0.5, 0.25]).all(|(plane, bg)| plane.iter().all(|&v| v == bg)), "background");
+        assert!(
+            got.image
+                .chunks((width * height) as usize)
+                .zip([1.0, 0.5, 0.25])
+                .all(|(plane, bg)| plane.iter().all(|&v| v == bg)),
+            "background"
+        );
         assert!(got.alpha.iter().chain(&got.depth).all(|&v| v == 0.0), "alpha and depth are zero");
-        assert!(got.d_means2d.iter().chain(&got.d_conics).chain(&got.d_colors).chain(&got.d_opacities).chain(&got.d_depths).all(|&g| g == 0.0), "gradients are zero");
+        assert!(
+            got.d_means2d
+                .iter()
+                .chain(&got.d_conics)
+                .chain(&got.d_colors)
+                .chain(&got.d_opacities)
+                .chain(&got.d_depths)
+                .all(|&g| g == 0.0),
+            "gradients are zero"
+        );
     }
 }
 
@@ -374,10 +483,25 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
             let scene = dirty.clone();
             let got = render(&gpu, &k, &scene, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
             let label = format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float());
-            let all = got.image.iter().chain(&got.alpha).chain(&got.depth).chain(&got.d_means2d).chain(&got.d_conics).chain(&got.d_colors).chain(&got.d_opacities).chain(&got.d_depths);
+            let all = got
+                .image
+                .iter()
+                .chain(&got.alpha)
+                .chain(&got.depth)
+                .chain(&got.d_means2d)
+                .chain(&got.d_conics)
+                .chain(&got.d_colors)
+                .chain(&got.d_opacities)
+                .chain(&got.d_depths);
             assert!(all.into_iter().all(|v| v.is_finite()), "{label}: a non-finite value escaped");
             for &g in &poisoned {
-                let grads = [got.d_means2d[2 * g], got.d_means2d[2 * g + 1], got.d_opacities[g], got.d_conics[3 * g], got.d_colors[g]];
+                let grads = [
+                    got.d_means2d[2 * g],
+                    got.d_means2d[2 * g + 1],
+                    got.d_opacities[g],
+                    got.d_conics[3 * g],
+                    got.d_colors[g],
+                ];
                 assert!(grads.iter().all(|&v| v == 0.0), "{label}: poisoned Gaussian {g} received gradient {grads:?}");
             }
             let want = render(&gpu, &k, &culled, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
@@ -394,7 +518,10 @@ fn overflow_is_reported_and_growing_the_capacity_recovers() {
     let mut rng = Rng::new(77);
     let scene = random_scene(&mut rng, 200, width, height, 8.0);
     let up = random_upstream(&mut rng, width, height);
-    let k = Kernels { binning: TileBinning::new(&gpu).unwrap(), rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap() };
+    let k = Kernels {
+        binning: TileBinning::new(&gpu).unwrap(),
+        rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap(),
+    };
     let total = tiles_touched(&scene, width, height).iter().sum::<u32>();
     assert!(total > 300, "the scene should have many intersections, has {total}");
     let small = render(&gpu, &k, &scene, width, height, &[1.0; 3], 100, &up);
@@ -431,7 +558,10 @@ fn more_than_two_to_the_24_intersections() {
     let up = random_upstream(&mut rng, width, height);
     let expected = (n * tiles as usize) as u32;
     assert!(expected > 1 << 24);
-    let k = Kernels { binning: TileBinning::new(&gpu).unwrap(), rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap() };
+    let k = Kernels {
+        binning: TileBinning::new(&gpu).unwrap(),
+        rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap(),
+    };
     let got = render(&gpu, &k, &scene, width, height, &[0.0; 3], expected as usize, &up);
     assert_eq!(got.total, expected);
     check_against_cpu(&got, &scene, &setup(width, height, false, &[0.0; 3]), &up, "2^24+ intersections");
@@ -452,7 +582,13 @@ fn four_channels_with_and_without_depth_match_the_cpu() {
         assert!(format.is_built());
         for k in kernel_sets(&gpu, format) {
             let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
-            check_against_cpu(&got, &scene, &setup(width, height, depth, &bg), &up, &format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float()));
+            check_against_cpu(
+                &got,
+                &scene,
+                &setup(width, height, depth, &bg),
+                &up,
+                &format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float()),
+            );
         }
     }
     assert!(!RasterFormat { channels: 5, depth: false }.is_built());

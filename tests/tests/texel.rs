@@ -6,7 +6,9 @@
 //! below 65,535 workgroups (1-D tiling past that is tested with fill and copy).
 
 use engine::kernels::texel::face_jacobian::{face_jacobians_cpu, FaceJacobians};
-use engine::kernels::texel::lift::{lift_cpu, lift_loss_cpu, Lift, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
+use engine::kernels::texel::lift::{
+    lift_cpu, lift_loss_cpu, Lift, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS,
+};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
 use texavatars_tests::{assert_close, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
@@ -54,7 +56,8 @@ fn face_jacobians_match_the_cpu_reference_at_edge_sizes() {
     for faces_count in [0usize, 1, 255, 256, 257, 1_000_000] {
         let mut rng = Rng::new(faces_count as u64);
         let vertex_count = faces_count / 2 + 3;
-        let vertices: Vec<f32> = (0..3 * vertex_count).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+        let vertices: Vec<f32> =
+            (0..3 * vertex_count).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
         let mut faces: Vec<u32> = (0..3 * faces_count).map(|_| rng.next_u32() % vertex_count as u32).collect();
         if faces_count > 0 {
             // A zero-area face (repeated vertex) must still give a finite frame.
@@ -78,8 +81,8 @@ fn a_face_with_an_out_of_range_vertex_gets_a_nan_frame() {
 }
 
 struct LiftCase {
-    local: Vec<f32>,  // planar [10][n]
-    frames: Vec<f32>, // planar [12][n]
+    local: Vec<f32>,    // planar [10][n]
+    frames: Vec<f32>,   // planar [12][n]
     d_lifted: Vec<f32>, // planar [9][n]
 }
 
@@ -106,10 +109,16 @@ fn lift_matches_the_reference_vectors() {
     let get = |name: &str| reference_f32(&st, name).0;
     let n = st.tensor("mu").unwrap().shape()[0];
     let local_rows: Vec<f32> = (0..n)
-        .flat_map(|i| [&get("mu_local")[3 * i..3 * i + 3], &get("quat")[4 * i..4 * i + 4], &get("log_scale")[3 * i..3 * i + 3]].concat())
+        .flat_map(|i| {
+            [&get("mu_local")[3 * i..3 * i + 3], &get("quat")[4 * i..4 * i + 4], &get("log_scale")[3 * i..3 * i + 3]]
+                .concat()
+        })
         .collect();
-    let frame_rows: Vec<f32> = (0..n).flat_map(|i| [&get("jacobian")[9 * i..9 * i + 9], &get("position")[3 * i..3 * i + 3]].concat()).collect();
-    let grad_rows: Vec<f32> = (0..n).flat_map(|i| [&get("d_cov6")[6 * i..6 * i + 6], &get("d_mu")[3 * i..3 * i + 3]].concat()).collect();
+    let frame_rows: Vec<f32> = (0..n)
+        .flat_map(|i| [&get("jacobian")[9 * i..9 * i + 9], &get("position")[3 * i..3 * i + 3]].concat())
+        .collect();
+    let grad_rows: Vec<f32> =
+        (0..n).flat_map(|i| [&get("d_cov6")[6 * i..6 * i + 6], &get("d_mu")[3 * i..3 * i + 3]].concat()).collect();
     let case = LiftCase {
         local: planar(&local_rows, LOCAL_CHANNELS),
         frames: planar(&frame_rows, FRAME_CHANNELS),
@@ -147,7 +156,11 @@ fn random_case(n: usize, seed: u64) -> (LiftCase, Vec<Texel>) {
         let d = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
         let (l64, f64s, g64) = (d(&l), d(&f), d(&g));
         texels.push((
-            LocalGaussian { mu: [l64[0], l64[1], l64[2]], quat: [l64[3], l64[4], l64[5], l64[6]], log_scale: [l64[7], l64[8], l64[9]] },
+            LocalGaussian {
+                mu: [l64[0], l64[1], l64[2]],
+                quat: [l64[3], l64[4], l64[5], l64[6]],
+                log_scale: [l64[7], l64[8], l64[9]],
+            },
             [[f64s[0], f64s[1], f64s[2]], [f64s[3], f64s[4], f64s[5]], [f64s[6], f64s[7], f64s[8]]],
             [f64s[9], f64s[10], f64s[11]],
             [g64[0], g64[1], g64[2], g64[3], g64[4], g64[5]],
@@ -157,7 +170,11 @@ fn random_case(n: usize, seed: u64) -> (LiftCase, Vec<Texel>) {
         frame_rows.extend(f);
         grad_rows.extend(g);
     }
-    let case = LiftCase { local: planar(&local_rows, LOCAL_CHANNELS), frames: planar(&frame_rows, FRAME_CHANNELS), d_lifted: planar(&grad_rows, LIFTED_CHANNELS) };
+    let case = LiftCase {
+        local: planar(&local_rows, LOCAL_CHANNELS),
+        frames: planar(&frame_rows, FRAME_CHANNELS),
+        d_lifted: planar(&grad_rows, LIFTED_CHANNELS),
+    };
     (case, texels)
 }
 
@@ -201,7 +218,10 @@ fn lift_adjoint_matches_central_finite_differences() {
             };
             let fd = (nudge(h) - nudge(-h)) / (2.0 * h);
             let got = f64::from(d_local[i * LOCAL_CHANNELS + k]);
-            assert!((got - fd).abs() <= 1e-4 + 1e-3 * fd.abs(), "texel {i}, channel {k}: adjoint {got}, finite difference {fd}");
+            assert!(
+                (got - fd).abs() <= 1e-4 + 1e-3 * fd.abs(),
+                "texel {i}, channel {k}: adjoint {got}, finite difference {fd}"
+            );
         }
     }
 }
@@ -218,7 +238,9 @@ fn texel_frames_match_the_cpu_reference() {
     let vertices: Vec<f32> = (0..3 * vertex_count).map(|_| unit(&mut rng) - 0.5).collect();
     let faces: Vec<u32> = (0..3 * face_count).map(|_| rng.next_u32() % vertex_count as u32).collect();
     for n in [0usize, 1, 257, 37 * 41, 300_000] {
-        let texel_faces: Vec<u32> = (0..n).map(|_| if rng.next_u32() % 5 == 0 { NO_FACE } else { rng.next_u32() % face_count as u32 }).collect();
+        let texel_faces: Vec<u32> = (0..n)
+            .map(|_| if rng.next_u32() % 5 == 0 { NO_FACE } else { rng.next_u32() % face_count as u32 })
+            .collect();
         let bary: Vec<f32> = (0..n)
             .flat_map(|_| {
                 let (a, b) = (unit(&mut rng), unit(&mut rng));
@@ -240,7 +262,10 @@ fn texel_frames_match_the_cpu_reference() {
         let v64: Vec<[f64; 3]> = vertices.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
         let f3: Vec<[u32; 3]> = faces.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
         let b64: Vec<[f64; 3]> = bary.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
-        let want: Vec<f32> = texel_frames_cpu(&face_jacobians_cpu(&v64, &f3), &v64, &f3, &texel_faces, &b64).iter().map(|&x| x as f32).collect();
+        let want: Vec<f32> = texel_frames_cpu(&face_jacobians_cpu(&v64, &f3), &v64, &f3, &texel_faces, &b64)
+            .iter()
+            .map(|&x| x as f32)
+            .collect();
         // Random faces include near-degenerate ones, whose third column amplifies float32
         // rounding (as in the face-Jacobian edge-size test); the reference vectors use 1e-4.
         assert_close(&format!("texel frames, n = {n}"), &out.read(), &want, 1e-5, 1e-3);

@@ -55,7 +55,11 @@ fn cpu_chain(mesh: &Mesh, texel_faces: &[u32], bary: &[[f64; 3]], local: &[f64],
     let mut lifted = vec![0.0; LIFTED_CHANNELS * n];
     for i in 0..n {
         let ch = |c: usize| local[c * n + i];
-        let g = LocalGaussian { mu: [ch(0), ch(1), ch(2)], quat: [ch(3), ch(4), ch(5), ch(6)], log_scale: [ch(7), ch(8), ch(9)] };
+        let g = LocalGaussian {
+            mu: [ch(0), ch(1), ch(2)],
+            quat: [ch(3), ch(4), ch(5), ch(6)],
+            log_scale: [ch(7), ch(8), ch(9)],
+        };
         let fr = |k: usize| frames[k * n + i];
         let j = [[fr(0), fr(1), fr(2)], [fr(3), fr(4), fr(5)], [fr(6), fr(7), fr(8)]];
         let (cov, mu) = lift_cpu(&g, &j, [fr(9), fr(10), fr(11)]);
@@ -71,11 +75,17 @@ fn the_texel_chain_matches_the_cpu_chain_forward_and_backward() {
     let mesh = curved_sheet();
     let raster = rasterize_uv(&mesh.corner_uvs, R);
     let grid = sample_grid(&raster, G, 0.99);
-    assert!(raster.covered() > R * R / 2 && !grid.points.is_empty() && grid.points.len() < G * G, "the sheet should cover most texels and drop the border samples");
+    assert!(
+        raster.covered() > R * R / 2 && !grid.points.is_empty() && grid.points.len() < G * G,
+        "the sheet should cover most texels and drop the border samples"
+    );
     let n = R * R;
     let mut rng = Rng::new(2024);
     let mut uniform = |a: f32, b: f32| a + (b - a) * ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32);
-    let local: Vec<f32> = (0..LOCAL_CHANNELS).flat_map(|c| (0..n).map(move |_| c)).map(|c| if c < 7 { uniform(-1.0, 1.0) } else { uniform(-4.0, -1.0) }).collect();
+    let local: Vec<f32> = (0..LOCAL_CHANNELS)
+        .flat_map(|c| (0..n).map(move |_| c))
+        .map(|c| if c < 7 { uniform(-1.0, 1.0) } else { uniform(-4.0, -1.0) })
+        .collect();
     let k = grid.points.len();
     let d_samples: Vec<f32> = (0..LIFTED_CHANNELS * k).map(|_| uniform(-1.0, 1.0)).collect();
     let bary_flat: Vec<f32> = raster.barycentric.iter().flatten().copied().collect();
@@ -91,13 +101,31 @@ fn the_texel_chain_matches_the_cpu_chain_forward_and_backward() {
     let points = buffer(&points_flat, "kept samples");
     let d_samples_buffer = buffer(&d_samples, "d_samples");
     let new = |len: usize, name: &str| Buffer::<f32>::new(&gpu, len, MemoryKind::DeviceLocal, name).unwrap();
-    let (jacobians, frames, lifted, samples) = (new(9 * mesh.faces.len() / 3, "jacobians"), new(12 * n, "frames"), new(LIFTED_CHANNELS * n, "lifted"), new(LIFTED_CHANNELS * k, "samples"));
-    let (d_lifted, d_points, d_local) = (new(LIFTED_CHANNELS * n, "d_lifted"), new(2 * k, "d_points"), new(LOCAL_CHANNELS * n, "d_local"));
+    let (jacobians, frames, lifted, samples) = (
+        new(9 * mesh.faces.len() / 3, "jacobians"),
+        new(12 * n, "frames"),
+        new(LIFTED_CHANNELS * n, "lifted"),
+        new(LIFTED_CHANNELS * k, "samples"),
+    );
+    let (d_lifted, d_points, d_local) =
+        (new(LIFTED_CHANNELS * n, "d_lifted"), new(2 * k, "d_points"), new(LOCAL_CHANNELS * n, "d_local"));
     let shape = MapShape { channels: LIFTED_CHANNELS, height: R, width: R };
-    let (fj, tf, lift, gs) = (FaceJacobians::new(&gpu).unwrap(), TexelFrames::new(&gpu).unwrap(), Lift::new(&gpu).unwrap(), GridSample::new(&gpu).unwrap());
+    let (fj, tf, lift, gs) = (
+        FaceJacobians::new(&gpu).unwrap(),
+        TexelFrames::new(&gpu).unwrap(),
+        Lift::new(&gpu).unwrap(),
+        GridSample::new(&gpu).unwrap(),
+    );
     let mut rec = gpu.recorder().unwrap();
     fj.record(&mut rec, &vertices, &faces, &jacobians);
-    tf.record(&mut rec, &jacobians, &vertices, &faces, &TexelCoverage { faces: &texel_faces, barycentrics: &barycentrics }, &frames);
+    tf.record(
+        &mut rec,
+        &jacobians,
+        &vertices,
+        &faces,
+        &TexelCoverage { faces: &texel_faces, barycentrics: &barycentrics },
+        &frames,
+    );
     lift.record(&mut rec, &local_buffer, &frames, &lifted, n);
     gs.record(&mut rec, &lifted, shape, &points, &samples, k);
     gs.record_backward(&mut rec, &lifted, shape, &points, &d_samples_buffer, &d_lifted, &d_points, k);
@@ -114,7 +142,11 @@ fn the_texel_chain_matches_the_cpu_chain_forward_and_backward() {
     }
 
     let loss = |local: &[f64]| -> f64 {
-        cpu_chain(&mesh, &raster.face, &bary64, local, &points64).iter().zip(&d_samples).map(|(a, &b)| a * f64::from(b)).sum()
+        cpu_chain(&mesh, &raster.face, &bary64, local, &points64)
+            .iter()
+            .zip(&d_samples)
+            .map(|(a, &b)| a * f64::from(b))
+            .sum()
     };
     let d_local_gpu = d_local_back.read();
     let covered: Vec<usize> = (0..n).filter(|&i| raster.face[i] != u32::MAX).collect();
@@ -130,7 +162,10 @@ fn the_texel_chain_matches_the_cpu_chain_forward_and_backward() {
         minus[index] -= h;
         let fd = (loss(&plus) - loss(&minus)) / (2.0 * h);
         let got = f64::from(d_local_gpu[index]);
-        assert!((got - fd).abs() <= 1e-6 + 1e-3 * fd.abs(), "texel {texel} channel {channel}: chained adjoint {got}, finite difference {fd}");
+        assert!(
+            (got - fd).abs() <= 1e-6 + 1e-3 * fd.abs(),
+            "texel {texel} channel {channel}: chained adjoint {got}, finite difference {fd}"
+        );
         informative += usize::from(fd.abs() > 1e-5);
     }
     assert!(informative >= 15, "only {informative} of 30 probes reach a kept sample; the check would be vacuous");

@@ -46,12 +46,19 @@ fn check_raster(raster: &UvRaster, uvs: &[[f32; 2]]) {
             assert_eq!(raster.coverage[t], 1.0, "covered texel ({i}, {j})");
             assert!((f as usize) < uvs.len() / 3, "texel ({i}, {j}): face {f} out of range");
             assert!(b.iter().all(|&x| (0.0..=1.0).contains(&x)), "texel ({i}, {j}): barycentrics {b:?}");
-            assert!((b.iter().sum::<f32>() - 1.0).abs() <= 1e-6, "texel ({i}, {j}): barycentrics {b:?} do not sum to 1");
+            assert!(
+                (b.iter().sum::<f32>() - 1.0).abs() <= 1e-6,
+                "texel ({i}, {j}): barycentrics {b:?} do not sum to 1"
+            );
             let tri = &uvs[3 * f as usize..3 * f as usize + 3];
             let c = centre(r, i, j);
             for axis in 0..2 {
                 let got: f64 = (0..3).map(|k| f64::from(b[k]) * f64::from(tri[k][axis])).sum();
-                assert!((got - c[axis]).abs() <= 1e-6, "texel ({i}, {j}) face {f}: Σ b·uv = {got} on axis {axis}, centre {}", c[axis]);
+                assert!(
+                    (got - c[axis]).abs() <= 1e-6,
+                    "texel ({i}, {j}) face {f}: Σ b·uv = {got} on axis {axis}, centre {}",
+                    c[axis]
+                );
             }
         }
     }
@@ -174,7 +181,9 @@ fn mesh_with_vertices_on_texel_centres_has_no_gaps() {
     // and every texel is covered; at R = 37 the outermost ring is off the hull by float32
     // rounding of the UVs (~1e-9), beyond the 1e-9 barycentric tolerance, so only the interior
     // is required. A centre strictly inside a face (b ≥ 1e-6) belongs to it.
-    for (r, stops) in [(37usize, &[0usize, 3, 4, 9, 17, 18, 26, 31, 36][..]), (64, &[0, 3, 4, 9, 17, 18, 26, 31, 40, 47, 55, 63][..])] {
+    for (r, stops) in
+        [(37usize, &[0usize, 3, 4, 9, 17, 18, 26, 31, 36][..]), (64, &[0, 3, 4, 9, 17, 18, 26, 31, 40, 47, 55, 63][..])]
+    {
         let at = |ix: usize, iy: usize| -> [f32; 2] {
             let c = centre(r, stops[iy], stops[ix]);
             [c[0] as f32, c[1] as f32]
@@ -184,7 +193,11 @@ fn mesh_with_vertices_on_texel_centres_has_no_gaps() {
         for iy in 0..stops.len() - 1 {
             for ix in 0..stops.len() - 1 {
                 let (p00, p10, p11, p01) = (at(ix, iy), at(ix + 1, iy), at(ix + 1, iy + 1), at(ix, iy + 1));
-                let pair = if rng.next_u32() % 2 == 0 { [[p00, p10, p11], [p00, p11, p01]] } else { [[p00, p10, p01], [p10, p11, p01]] };
+                let pair = if rng.next_u32() % 2 == 0 {
+                    [[p00, p10, p11], [p00, p11, p01]]
+                } else {
+                    [[p00, p10, p01], [p10, p11, p01]]
+                };
                 for mut tri in pair {
                     tri.rotate_left(rng.next_u32() as usize % 3);
                     if rng.next_u32() % 2 == 0 {
@@ -274,7 +287,8 @@ fn seams_per_corner_uvs_of_shared_vertices() {
             // by inverting the island's UV frame.
             let f = f as usize;
             let b = raster.barycentric[t];
-            let p: Vec<f64> = (0..3).map(|a| (0..3).map(|k| f64::from(b[k]) * positions[faces_v[f][k]][a]).sum()).collect();
+            let p: Vec<f64> =
+                (0..3).map(|a| (0..3).map(|k| f64::from(b[k]) * positions[faces_v[f][k]][a]).sum()).collect();
             let w = bary(&uvs[3 * f..3 * f + 3], c);
             for a in 0..3 {
                 let want: f64 = (0..3).map(|k| w[k] * positions[faces_v[f][k]][a]).sum();
@@ -306,7 +320,11 @@ fn degenerate_uv_triangles_cover_nothing() {
         check_raster(&raster, &uvs);
         assert!(alone.covered() > 0);
         assert_eq!(raster.covered(), alone.covered());
-        assert!(raster.face.iter().zip(&alone.face).all(|(&f, &g)| (f == NO_FACE) == (g == NO_FACE) && (f == NO_FACE || f == 5)));
+        assert!(raster
+            .face
+            .iter()
+            .zip(&alone.face)
+            .all(|(&f, &g)| (f == NO_FACE) == (g == NO_FACE) && (f == NO_FACE || f == 5)));
         assert_eq!(raster.barycentric, alone.barycentric);
     }
     // A sliver of height 1e-7 on the row of centres v = 0.5 (row 18 at R = 37): it covers
@@ -347,11 +365,19 @@ fn random_layout_coverage_matches_area_within_lattice_bounds() {
         let (mut total_area, mut total_count) = (0.0, 0);
         for (f, tri) in uvs.chunks_exact(3).enumerate() {
             let p: Vec<[f64; 2]> = tri.iter().map(|c| [f64::from(c[0]), f64::from(c[1])]).collect();
-            let area = ((p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1])).abs() / 2.0;
-            let perimeter: f64 = (0..3).map(|k| ((p[(k + 1) % 3][0] - p[k][0]).powi(2) + (p[(k + 1) % 3][1] - p[k][1]).powi(2)).sqrt()).sum();
+            let area =
+                ((p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1])).abs() / 2.0;
+            let perimeter: f64 = (0..3)
+                .map(|k| ((p[(k + 1) % 3][0] - p[k][0]).powi(2) + (p[(k + 1) % 3][1] - p[k][1]).powi(2)).sqrt())
+                .sum();
             let count = counts.get(f).copied().unwrap_or(0);
             let excess = (count as f64 - area * rf * rf).abs() - (perimeter * rf / 2.0 + 1.0);
-            assert!(excess <= 0.0, "n {n}, R {r}, face {f}: {count} texels for area·R² {:.1}, perimeter·R {:.1}", area * rf * rf, perimeter * rf);
+            assert!(
+                excess <= 0.0,
+                "n {n}, R {r}, face {f}: {count} texels for area·R² {:.1}, perimeter·R {:.1}",
+                area * rf * rf,
+                perimeter * rf
+            );
             total_area += area;
             total_count += count;
         }
@@ -372,7 +398,10 @@ fn random_overlapping_faces_match_a_per_texel_reference() {
         for _ in 0..40 {
             let (cu, cv, s) = (unit(&mut rng) * 1.4 - 0.2, unit(&mut rng) * 1.4 - 0.2, 0.02 + 0.4 * unit(&mut rng));
             for _ in 0..3 {
-                uvs.push([(cu + s * (2.0 * unit(&mut rng) - 1.0)) as f32, (cv + s * (2.0 * unit(&mut rng) - 1.0)) as f32]);
+                uvs.push([
+                    (cu + s * (2.0 * unit(&mut rng) - 1.0)) as f32,
+                    (cv + s * (2.0 * unit(&mut rng) - 1.0)) as f32,
+                ]);
             }
         }
         let raster = rasterize_uv(&uvs, r);
@@ -430,7 +459,10 @@ fn check_grid(grid: &engine::kernels::texel::uv_raster::SampleGrid, g: usize) ->
     for (p, &s) in grid.points.iter().zip(&grid.indices) {
         let (ix, iy) = (s as usize % g, s as usize / g);
         assert!(iy < g);
-        assert!((f64::from(p[0]) - grid_coord(g, ix)).abs() <= 1e-7 && (f64::from(p[1]) - grid_coord(g, iy)).abs() <= 1e-7, "index {s}: point {p:?}");
+        assert!(
+            (f64::from(p[0]) - grid_coord(g, ix)).abs() <= 1e-7 && (f64::from(p[1]) - grid_coord(g, iy)).abs() <= 1e-7,
+            "index {s}: point {p:?}"
+        );
     }
     grid.indices.clone()
 }
@@ -446,7 +478,11 @@ fn sample_grid_keeps_points_by_their_bilinear_footprint_on_a_rectangle() {
         let raster = rasterize_uv(&uvs, r);
         for t in 0..r * r {
             let (i, j) = (t / r, t % r);
-            assert_eq!(raster.face[t] != NO_FACE, (c0..c1).contains(&j) && (r0..r1).contains(&i), "R {r}: texel ({i}, {j})");
+            assert_eq!(
+                raster.face[t] != NO_FACE,
+                (c0..c1).contains(&j) && (r0..r1).contains(&i),
+                "R {r}: texel ({i}, {j})"
+            );
         }
         for threshold in [0.99f32, 0.45, 0.27] {
             let grid = sample_grid(&raster, g, threshold);
@@ -455,7 +491,10 @@ fn sample_grid_keeps_points_by_their_bilinear_footprint_on_a_rectangle() {
             for iy in 0..g {
                 for ix in 0..g {
                     let c = tent_coverage(grid_coord(g, ix), r, c0, c1) * tent_coverage(grid_coord(g, iy), r, r0, r1);
-                    assert!((c - f64::from(threshold)).abs() > 1e-6, "R {r}, G {g}: sample ({ix}, {iy}) sits on the threshold; pick another case");
+                    assert!(
+                        (c - f64::from(threshold)).abs() > 1e-6,
+                        "R {r}, G {g}: sample ({ix}, {iy}) sits on the threshold; pick another case"
+                    );
                     if c >= f64::from(threshold) {
                         want.push((iy * g + ix) as u32);
                     }
@@ -463,7 +502,11 @@ fn sample_grid_keeps_points_by_their_bilinear_footprint_on_a_rectangle() {
             }
             assert_eq!(got, want, "R {r}, G {g}, threshold {threshold}");
             if g > 3 {
-                assert!(!want.is_empty() && want.len() < g * g / 2, "R {r}, G {g}: {} kept — not a discriminating case", want.len());
+                assert!(
+                    !want.is_empty() && want.len() < g * g / 2,
+                    "R {r}, G {g}: {} kept — not a discriminating case",
+                    want.len()
+                );
             }
         }
         // Threshold 0 keeps every sample (coverage is never negative); above 1, none.

@@ -2,8 +2,8 @@
 //! misusing Vulkan on purpose and checking the layer noticed.
 
 use engine::ash::vk;
-use engine::kernels::fill::Fill;
 use engine::kernels::copy::Copy;
+use engine::kernels::fill::Fill;
 use engine::{Buffer, MemoryKind};
 use texavatars_tests::gpu;
 
@@ -38,7 +38,9 @@ fn a_missing_barrier_is_reported_by_synchronization_validation() {
     gpu.submit(rec).unwrap().wait().unwrap();
     let messages = gpu.take_messages();
     assert!(
-        messages.iter().any(|m| m.id.contains("SYNC-HAZARD-READ-AFTER-WRITE") || m.id.contains("SYNC-HAZARD-READ_AFTER_WRITE")),
+        messages
+            .iter()
+            .any(|m| m.id.contains("SYNC-HAZARD-READ-AFTER-WRITE") || m.id.contains("SYNC-HAZARD-READ_AFTER_WRITE")),
         "synchronization validation did not see the read-after-write hazard: {messages:?}"
     );
 }

@@ -63,7 +63,11 @@ fn main() {
     // `cargo bench` passes --bench; under `cargo test --all-targets` this is a smoke run.
     let smoke = !args.iter().any(|a| a == "--bench");
     let quick = smoke || args.iter().any(|a| a == "--quick");
-    let base = SynthConfig { train_frames: if quick { 8 } else { 40 }, free_frames: if quick { 4 } else { 12 }, ..SynthConfig::default() };
+    let base = SynthConfig {
+        train_frames: if quick { 8 } else { 40 },
+        free_frames: if quick { 4 } else { 12 },
+        ..SynthConfig::default()
+    };
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let mut runs = Vec::new();
     let sizes: Vec<(u32, u32)> = match args.iter().position(|a| a == "--size") {

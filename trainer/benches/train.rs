@@ -42,7 +42,8 @@ fn env_u32(name: &str, default: u32) -> u32 {
 fn dataset(size: (u32, u32), scratch: &Path) -> PathBuf {
     let dir = scratch.join(format!("head-{}x{}", size.0, size.1));
     if !dir.join("dataset.json").exists() {
-        let cfg = SynthConfig { width: size.0, height: size.1, train_frames: 8, free_frames: 2, ..SynthConfig::default() };
+        let cfg =
+            SynthConfig { width: size.0, height: size.1, train_frames: 8, free_frames: 2, ..SynthConfig::default() };
         generate(&cfg, &dir).unwrap_or_else(|e| panic!("generating the {}x{} dataset: {e}", size.0, size.1));
     }
     dir
@@ -113,35 +114,114 @@ fn main() {
     let iters = env_u32("TRAIN_BENCH_ITERS", 20).max(1);
     let mut cases = Vec::new();
     if full {
-        cases.push(Case { name: "small, 128² (256² /2)", preset: "small", size: (256, 256), downscale: 2, warmup: 3, timed: iters, perceptual: false });
-        cases.push(Case { name: "small, 256²", preset: "small", size: (256, 256), downscale: 1, warmup: 3, timed: iters, perceptual: false });
-        cases.push(Case { name: "small, 550×802", preset: "small", size: (550, 802), downscale: 1, warmup: 2, timed: iters.div_ceil(2), perceptual: false });
-        let (paper, paper_full, perceptual) = (env_u32("TRAIN_BENCH_PAPER", 1) != 0, env_u32("TRAIN_BENCH_PAPER_FULL", 0) != 0, env_u32("TRAIN_BENCH_PERCEPTUAL", 0) != 0);
+        cases.push(Case {
+            name: "small, 128² (256² /2)",
+            preset: "small",
+            size: (256, 256),
+            downscale: 2,
+            warmup: 3,
+            timed: iters,
+            perceptual: false,
+        });
+        cases.push(Case {
+            name: "small, 256²",
+            preset: "small",
+            size: (256, 256),
+            downscale: 1,
+            warmup: 3,
+            timed: iters,
+            perceptual: false,
+        });
+        cases.push(Case {
+            name: "small, 550×802",
+            preset: "small",
+            size: (550, 802),
+            downscale: 1,
+            warmup: 2,
+            timed: iters.div_ceil(2),
+            perceptual: false,
+        });
+        let (paper, paper_full, perceptual) = (
+            env_u32("TRAIN_BENCH_PAPER", 1) != 0,
+            env_u32("TRAIN_BENCH_PAPER_FULL", 0) != 0,
+            env_u32("TRAIN_BENCH_PERCEPTUAL", 0) != 0,
+        );
         if perceptual {
-            cases.push(Case { name: "small, 256², perceptual", preset: "small", size: (256, 256), downscale: 1, warmup: 1, timed: 1, perceptual: true });
+            cases.push(Case {
+                name: "small, 256², perceptual",
+                preset: "small",
+                size: (256, 256),
+                downscale: 1,
+                warmup: 1,
+                timed: 1,
+                perceptual: true,
+            });
         }
         if perceptual && paper_full {
-            cases.push(Case { name: "small, 550×802, perceptual", preset: "small", size: (550, 802), downscale: 1, warmup: 1, timed: 1, perceptual: true });
+            cases.push(Case {
+                name: "small, 550×802, perceptual",
+                preset: "small",
+                size: (550, 802),
+                downscale: 1,
+                warmup: 1,
+                timed: 1,
+                perceptual: true,
+            });
         }
         if paper {
-            cases.push(Case { name: "paper, 256²", preset: "paper", size: (256, 256), downscale: 1, warmup: 1, timed: 2, perceptual: false });
+            cases.push(Case {
+                name: "paper, 256²",
+                preset: "paper",
+                size: (256, 256),
+                downscale: 1,
+                warmup: 1,
+                timed: 2,
+                perceptual: false,
+            });
         }
         if paper_full {
-            cases.push(Case { name: "paper, 550×802", preset: "paper", size: (550, 802), downscale: 1, warmup: 1, timed: 2, perceptual: false });
+            cases.push(Case {
+                name: "paper, 550×802",
+                preset: "paper",
+                size: (550, 802),
+                downscale: 1,
+                warmup: 1,
+                timed: 2,
+                perceptual: false,
+            });
             if perceptual {
-                cases.push(Case { name: "paper, 550×802, perceptual", preset: "paper", size: (550, 802), downscale: 1, warmup: 1, timed: 2, perceptual: true });
+                cases.push(Case {
+                    name: "paper, 550×802, perceptual",
+                    preset: "paper",
+                    size: (550, 802),
+                    downscale: 1,
+                    warmup: 1,
+                    timed: 2,
+                    perceptual: true,
+                });
             }
         }
     } else {
-        cases.push(Case { name: "smoke: small, 64²", preset: "small", size: (64, 64), downscale: 1, warmup: 1, timed: 3, perceptual: false });
+        cases.push(Case {
+            name: "smoke: small, 64²",
+            preset: "small",
+            size: (64, 64),
+            downscale: 1,
+            warmup: 1,
+            timed: 3,
+            perceptual: false,
+        });
     }
     let results: Vec<Value> = cases.iter().map(|c| run_case(&ctx, c, &scratch)).collect();
     let _ = std::fs::remove_dir_all(&scratch);
     if full {
-        let dir = std::env::var_os("BENCH_OUT_DIR").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/bench"));
+        let dir = std::env::var_os("BENCH_OUT_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/bench"));
         let report = json!({ "bench": "train", "device": ctx.caps().device_name, "cases": results });
         let path = dir.join("train.json");
-        texavatars::write_atomic(&path, serde_json::to_string_pretty(&report).expect("JSON").as_bytes()).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        texavatars::write_atomic(&path, serde_json::to_string_pretty(&report).expect("JSON").as_bytes())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         println!("report: {}", path.display());
     }
 }

@@ -22,7 +22,18 @@ pub struct Camera {
 impl Camera {
     /// A camera at `eye` looking at `target`, with world `up` pointing up in the image.
     #[allow(clippy::too_many_arguments)]
-    pub fn look_at(id: &str, width: u32, height: u32, fx: f32, fy: f32, cx: f32, cy: f32, eye: Vec3, target: Vec3, up: Vec3) -> Camera {
+    pub fn look_at(
+        id: &str,
+        width: u32,
+        height: u32,
+        fx: f32,
+        fy: f32,
+        cx: f32,
+        cy: f32,
+        eye: Vec3,
+        target: Vec3,
+        up: Vec3,
+    ) -> Camera {
         let forward = (target - eye).normalize();
         let right = forward.cross(up).normalize();
         let down = forward.cross(right);

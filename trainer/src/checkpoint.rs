@@ -64,7 +64,9 @@ pub enum CheckpointError {
     #[error("{path}: checkpoint format version {found}; this build reads version {supported}")]
     Version { path: String, found: u32, supported: u32 },
     /// Shorter or longer than its header says.
-    #[error("{path}: truncated or damaged checkpoint: {expected} bytes expected from its header, the file has {found}")]
+    #[error(
+        "{path}: truncated or damaged checkpoint: {expected} bytes expected from its header, the file has {found}"
+    )]
     Length { path: String, expected: u64, found: u64 },
     /// The CRC does not match the contents.
     #[error("{path}: corrupt checkpoint (CRC-32 mismatch: stored {stored:08x}, computed {computed:08x})")]
@@ -114,7 +116,8 @@ impl Checkpoint {
                 ArrayEntry { name: name.clone(), dtype: dtype.into(), len: len as u64 }
             })
             .collect();
-        let header = serde_json::to_vec(&Header { iteration: self.iteration, meta: self.meta.clone(), arrays }).expect("JSON values serialize");
+        let header = serde_json::to_vec(&Header { iteration: self.iteration, meta: self.meta.clone(), arrays })
+            .expect("JSON values serialize");
         let mut out = Vec::new();
         out.extend_from_slice(CHECKPOINT_MAGIC);
         out.extend_from_slice(&CHECKPOINT_VERSION.to_le_bytes());
@@ -165,7 +168,11 @@ impl Checkpoint {
                 // still tells damage from a foreign writer.
                 let stored = word(bytes.len() - 4).unwrap_or(0);
                 if bytes.len() >= 20 && stored != crc32(&bytes[..bytes.len() - 4]) {
-                    return Err(CheckpointError::Checksum { path: p(), stored, computed: crc32(&bytes[..bytes.len() - 4]) });
+                    return Err(CheckpointError::Checksum {
+                        path: p(),
+                        stored,
+                        computed: crc32(&bytes[..bytes.len() - 4]),
+                    });
                 }
                 return Err(CheckpointError::Header { path: p(), message: e.to_string() });
             }
@@ -175,9 +182,16 @@ impl Checkpoint {
             let size = match a.dtype.as_str() {
                 "f32" => 4,
                 "u64" => 8,
-                other => return Err(CheckpointError::Header { path: p(), message: format!("array \"{}\" has unknown dtype \"{other}\"", a.name) }),
+                other => {
+                    return Err(CheckpointError::Header {
+                        path: p(),
+                        message: format!("array \"{}\" has unknown dtype \"{other}\"", a.name),
+                    })
+                }
             };
-            total = a.len.checked_mul(size).and_then(|b| total.checked_add(b)).ok_or_else(|| CheckpointError::Header { path: p(), message: format!("array \"{}\" is impossibly long", a.name) })?;
+            total = a.len.checked_mul(size).and_then(|b| total.checked_add(b)).ok_or_else(|| {
+                CheckpointError::Header { path: p(), message: format!("array \"{}\" is impossibly long", a.name) }
+            })?;
         }
         check(total)?;
         let mut at = 16 + header_len;
@@ -185,11 +199,17 @@ impl Checkpoint {
         for a in header.arrays {
             let len = a.len as usize;
             let data = if a.dtype == "f32" {
-                let v = bytes[at..at + 4 * len].chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+                let v = bytes[at..at + 4 * len]
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect();
                 at += 4 * len;
                 ArrayData::F32(v)
             } else {
-                let v = bytes[at..at + 8 * len].chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes"))).collect();
+                let v = bytes[at..at + 8 * len]
+                    .chunks_exact(8)
+                    .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+                    .collect();
                 at += 8 * len;
                 ArrayData::U64(v)
             };
@@ -200,7 +220,8 @@ impl Checkpoint {
 
     /// Reads and verifies `path`.
     pub fn read(path: &Path) -> Result<Self, CheckpointError> {
-        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io { path: path.display().to_string(), source })?;
+        let bytes =
+            std::fs::read(path).map_err(|source| CheckpointError::Io { path: path.display().to_string(), source })?;
         Self::decode(&bytes, path)
     }
 
@@ -208,7 +229,9 @@ impl Checkpoint {
     pub fn f32s(&self, name: &str, len: usize, path: &Path) -> Result<&[f32], CheckpointError> {
         match self.find(name, path)? {
             ArrayData::F32(v) if v.len() == len => Ok(v),
-            ArrayData::F32(v) => Err(self.array_error(name, path, format!("{} values, the model needs {len}", v.len()))),
+            ArrayData::F32(v) => {
+                Err(self.array_error(name, path, format!("{} values, the model needs {len}", v.len())))
+            }
             ArrayData::U64(_) => Err(self.array_error(name, path, "holds u64 words, expected f32".into())),
         }
     }
@@ -223,7 +246,11 @@ impl Checkpoint {
     }
 
     fn find(&self, name: &str, path: &Path) -> Result<&ArrayData, CheckpointError> {
-        self.arrays.iter().find(|(n, _)| n == name).map(|(_, d)| d).ok_or_else(|| self.array_error(name, path, "missing".into()))
+        self.arrays
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, d)| d)
+            .ok_or_else(|| self.array_error(name, path, "missing".into()))
     }
 
     fn array_error(&self, name: &str, path: &Path, message: String) -> CheckpointError {
@@ -243,7 +270,11 @@ pub fn previous_path(path: &Path) -> PathBuf {
 /// checkpoint (or, between the renames, the previous one) intact.
 pub fn write_rotating(path: &Path, checkpoint: &Checkpoint) -> Result<(), CheckpointError> {
     let io = |source| CheckpointError::Io { path: path.display().to_string(), source };
-    let staged = path.with_file_name(format!(".{}.staged-{}", path.file_name().unwrap_or_default().to_string_lossy(), std::process::id()));
+    let staged = path.with_file_name(format!(
+        ".{}.staged-{}",
+        path.file_name().unwrap_or_default().to_string_lossy(),
+        std::process::id()
+    ));
     crate::write_atomic(&staged, &checkpoint.encode()).map_err(io)?;
     if path.exists() {
         if let Err(e) = std::fs::rename(path, previous_path(path)) {
@@ -263,8 +294,12 @@ pub fn read_latest(path: &Path) -> Result<(Checkpoint, PathBuf, Option<String>),
     };
     let prev = previous_path(path);
     match Checkpoint::read(&prev) {
-        Ok(c) => Ok((c, prev.clone(), Some(format!("{first}; resuming from the previous checkpoint {}", prev.display())))),
-        Err(second) if prev.exists() => Err(CheckpointError::BothRefused { current: Box::new(first), previous: Box::new(second) }),
+        Ok(c) => {
+            Ok((c, prev.clone(), Some(format!("{first}; resuming from the previous checkpoint {}", prev.display()))))
+        }
+        Err(second) if prev.exists() => {
+            Err(CheckpointError::BothRefused { current: Box::new(first), previous: Box::new(second) })
+        }
         Err(_) => Err(first),
     }
 }

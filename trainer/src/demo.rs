@@ -83,16 +83,24 @@ impl DemoReport {
 
     /// The table printed at the end.
     pub fn table(&self) -> String {
-        let mut t = format!("{:<34} {:>6} {:>16} {:>16} {:>22}\n", "split", "views", "PSNR (dB)", "SSIM", "LPIPS (views)");
+        let mut t =
+            format!("{:<34} {:>6} {:>16} {:>16} {:>22}\n", "split", "views", "PSNR (dB)", "SSIM", "LPIPS (views)");
         let mut row = |name: &str, r: &EvalReport| {
-            let lpips = r.lpips.map_or("-".to_string(), |l| format!("{:.4} ± {:.4} ({})", l.mean, l.std, r.lpips_views));
-            t += &format!("{name:<34} {:>6} {:>9.2} ± {:<5.2} {:>9.4} ± {:<6.4} {lpips:>22}\n", r.views, r.psnr.mean, r.psnr.std, r.ssim.mean, r.ssim.std);
+            let lpips =
+                r.lpips.map_or("-".to_string(), |l| format!("{:.4} ± {:.4} ({})", l.mean, l.std, r.lpips_views));
+            t += &format!(
+                "{name:<34} {:>6} {:>9.2} ± {:<5.2} {:>9.4} ± {:<6.4} {lpips:>22}\n",
+                r.views, r.psnr.mean, r.psnr.std, r.ssim.mean, r.ssim.std
+            );
         };
         row("novel view (held-out camera)", &self.novel_view);
         if let Some(e) = &self.novel_expression {
             row("novel expression (held-out frames)", e);
         }
-        t += &format!("{:<34} {:>6} {:>9.2}\n", "best constant colour (novel view)", self.novel_view.views, self.constant_psnr);
+        t += &format!(
+            "{:<34} {:>6} {:>9.2}\n",
+            "best constant colour (novel view)", self.novel_view.views, self.constant_psnr
+        );
         t += &format!(
             "novel-view PSNR is {:.2} dB above the constant colour (required: {REQUIRED_MARGIN_DB} dB); {} iterations, {:.0} ms/it, {:.0} s in all\n",
             self.margin_db(),
@@ -112,7 +120,8 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
         eprintln!("demo: reusing the dataset in {}", data.display());
     } else {
         eprintln!("demo: generating the synthetic head dataset ({0}×{0}) into {1}", opts.size, data.display());
-        let s = generate(&SynthConfig { width: opts.size, height: opts.size, ..SynthConfig::default() }, &data).map_err(|e| e.to_string())?;
+        let s = generate(&SynthConfig { width: opts.size, height: opts.size, ..SynthConfig::default() }, &data)
+            .map_err(|e| e.to_string())?;
         eprintln!("demo: {} frames, {} images in {:.1} s", s.frames, s.images, s.seconds);
     }
     let run = opts.out.join("run");
@@ -120,7 +129,18 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
     config.iterations = opts.iterations;
     config.downscale = opts.downscale;
     eprintln!("demo: training the small preset for {} iterations into {}", opts.iterations, run.display());
-    let run_opts = RunOptions { data: data.clone(), out: run.clone(), config, log_every: 10, progress: true, max_eval_views: 8, checkpoint_every: 500, resume: None, stop: opts.stop.clone(), profile_every: 0 };
+    let run_opts = RunOptions {
+        data: data.clone(),
+        out: run.clone(),
+        config,
+        log_every: 10,
+        progress: true,
+        max_eval_views: 8,
+        checkpoint_every: 500,
+        resume: None,
+        stop: opts.stop.clone(),
+        profile_every: 0,
+    };
     let summary = match train(ctx, &run_opts)? {
         RunEnd::Finished(s) => *s,
         RunEnd::Interrupted { iteration, checkpoint } => {
@@ -135,16 +155,34 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
             Some(0)
         }
     };
-    let eval = |split: &str| evaluate_run(ctx, &EvalOptions { run: run.clone(), data: None, split: split.into(), max_views: 0, progress: true, lpips_views });
+    let eval = |split: &str| {
+        evaluate_run(
+            ctx,
+            &EvalOptions {
+                run: run.clone(),
+                data: None,
+                split: split.into(),
+                max_views: 0,
+                progress: true,
+                lpips_views,
+            },
+        )
+    };
     let novel_view = eval("novel_view")?;
     let (ds, mut trainer, _) = trainer_from_run(ctx, &run, None)?;
-    let novel_expression = if ds.views(&ds.splits.novel_expression).is_empty() { None } else { Some(eval("novel_expression")?) };
-    let targets = ds.views(&ds.splits.novel_view).iter().map(|&(f, c)| ResidentData::target_image(&ds, f, c, opts.downscale)).collect::<Result<Vec<_>, _>>()?;
+    let novel_expression =
+        if ds.views(&ds.splits.novel_expression).is_empty() { None } else { Some(eval("novel_expression")?) };
+    let targets = ds
+        .views(&ds.splits.novel_view)
+        .iter()
+        .map(|&(f, c)| ResidentData::target_image(&ds, f, c, opts.downscale))
+        .collect::<Result<Vec<_>, _>>()?;
     let constant_psnr = constant_colour_psnr(&targets);
     let sheet = comparison_sheet(ctx, &ds, &mut trainer, opts.downscale)?;
     let path = opts.out.join("comparison.png");
     crate::write_atomic(&path, &sheet).map_err(|e| format!("{}: {e}", path.display()))?;
-    let report = DemoReport { train: summary, novel_view, novel_expression, constant_psnr, seconds: t0.elapsed().as_secs_f64() };
+    let report =
+        DemoReport { train: summary, novel_view, novel_expression, constant_psnr, seconds: t0.elapsed().as_secs_f64() };
     let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
     let path = opts.out.join("demo.json");
     crate::write_atomic(&path, json.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -184,4 +222,3 @@ fn comparison_sheet(ctx: &Context, ds: &Dataset, trainer: &mut Trainer, downscal
     }
     encode_png(&sheet, sheet_w as u32, sheet_h as u32)
 }
-

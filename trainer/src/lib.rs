@@ -15,14 +15,14 @@ pub mod demo;
 pub mod export;
 pub mod flame;
 mod fsio;
+pub mod import;
 pub mod kernel_runner;
 pub mod model;
-pub mod import;
 pub mod npz;
 mod parallel;
 pub mod render_ref;
 pub mod selfcheck;
-pub mod train;
 pub mod synth;
+pub mod train;
 
 pub use fsio::write_atomic;

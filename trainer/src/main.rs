@@ -117,7 +117,8 @@ struct ConfigArgs {
 }
 
 fn resolve_config(preset: &str, file: Option<&std::path::Path>) -> Result<texavatars::model::TrainConfig, String> {
-    let base = texavatars::model::TrainConfig::preset(preset).ok_or_else(|| format!("unknown preset {preset:?} (paper, small)"))?;
+    let base = texavatars::model::TrainConfig::preset(preset)
+        .ok_or_else(|| format!("unknown preset {preset:?} (paper, small)"))?;
     match file {
         Some(path) => texavatars::model::TrainConfig::load_over(&base, path),
         None => Ok(base),
@@ -187,7 +188,18 @@ fn train(a: TrainArgs) -> Result<std::process::ExitCode, String> {
     }
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let stop = stop_on_ctrl_c()?;
-    let opts = RunOptions { data: a.data, out: a.out.clone(), config, log_every: a.log_every, progress: true, max_eval_views: a.eval_views, checkpoint_every: a.checkpoint_every, resume, stop: Some(stop), profile_every: a.profile_every };
+    let opts = RunOptions {
+        data: a.data,
+        out: a.out.clone(),
+        config,
+        log_every: a.log_every,
+        progress: true,
+        max_eval_views: a.eval_views,
+        checkpoint_every: a.checkpoint_every,
+        resume,
+        stop: Some(stop),
+        profile_every: a.profile_every,
+    };
     let s = match texavatars::train::run::train(&ctx, &opts)? {
         RunEnd::Finished(s) => s,
         RunEnd::Interrupted { iteration, checkpoint } => {
@@ -224,8 +236,13 @@ enum ImportCommand {
 
 fn import(c: ImportCommand) -> Result<(), String> {
     let ImportCommand::Nersemble { src, flame, out, template } = c;
-    let s = texavatars::import::import_nersemble(&texavatars::import::NersembleOptions { src, flame, out: out.clone(), template })
-        .map_err(|e| e.to_string())?;
+    let s = texavatars::import::import_nersemble(&texavatars::import::NersembleOptions {
+        src,
+        flame,
+        out: out.clone(),
+        template,
+    })
+    .map_err(|e| e.to_string())?;
     let [t, v, e] = s.splits;
     eprintln!(
         "wrote {}: {} cameras, {} timesteps, {} images in {:.1} s; splits (timesteps x cameras): train {}x{}, novel_view {}x{}, novel_expression {}x{}",
@@ -295,7 +312,11 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     Ok((w, h))
 }
 
-fn sheet(data: &std::path::Path, out: &std::path::Path, opts: &texavatars::contact_sheet::SheetOptions) -> Result<(), String> {
+fn sheet(
+    data: &std::path::Path,
+    out: &std::path::Path,
+    opts: &texavatars::contact_sheet::SheetOptions,
+) -> Result<(), String> {
     let ds = texavatars::dataset::load(data).map_err(|e| e.to_string())?;
     texavatars::contact_sheet::write_contact_sheet(&ds, opts, out).map_err(|e| e.to_string())?;
     eprintln!("wrote {}", out.display());
@@ -347,7 +368,13 @@ fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     eprintln!("demo: device {}", ctx.caps().device_name);
     let stop = stop_on_ctrl_c()?;
-    let opts = DemoOptions { out: a.out.clone(), iterations: a.iterations, size: a.size, stop: Some(stop), ..DemoOptions::default() };
+    let opts = DemoOptions {
+        out: a.out.clone(),
+        iterations: a.iterations,
+        size: a.size,
+        stop: Some(stop),
+        ..DemoOptions::default()
+    };
     let Some(report) = run_demo(&ctx, &opts)? else {
         return Ok(std::process::ExitCode::from(EXIT_INTERRUPTED));
     };
@@ -359,7 +386,10 @@ fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
         run.display()
     );
     if report.margin_db() < REQUIRED_MARGIN_DB {
-        return Err(format!("the novel-view PSNR is only {:.2} dB above the constant colour (required {REQUIRED_MARGIN_DB} dB)", report.margin_db()));
+        return Err(format!(
+            "the novel-view PSNR is only {:.2} dB above the constant colour (required {REQUIRED_MARGIN_DB} dB)",
+            report.margin_db()
+        ));
     }
     Ok(std::process::ExitCode::SUCCESS)
 }
@@ -377,17 +407,24 @@ fn main() -> std::process::ExitCode {
         Command::ContactSheet(a) => sheet(
             &a.data,
             &a.out,
-            &texavatars::contact_sheet::SheetOptions { tile_height: a.tile, frame: a.frame, camera: a.camera, ..Default::default() },
+            &texavatars::contact_sheet::SheetOptions {
+                tile_height: a.tile,
+                frame: a.frame,
+                camera: a.camera,
+                ..Default::default()
+            },
         ),
-        Command::Validate { data } => texavatars::dataset::load(&data).map(|ds| {
-            eprintln!(
-                "{}: ok ({} cameras, {} frames, {} train views)",
-                data.display(),
-                ds.cameras.len(),
-                ds.frames.len(),
-                ds.views(&ds.splits.train).len()
-            );
-        }).map_err(|e| e.to_string()),
+        Command::Validate { data } => texavatars::dataset::load(&data)
+            .map(|ds| {
+                eprintln!(
+                    "{}: ok ({} cameras, {} frames, {} train views)",
+                    data.display(),
+                    ds.cameras.len(),
+                    ds.frames.len(),
+                    ds.views(&ds.splits.train).len()
+                );
+            })
+            .map_err(|e| e.to_string()),
         Command::Import(c) => import(c),
         Command::Demo(a) => demo(&a).map(|code| exit = code),
         Command::Train(a) => train(a).map(|code| exit = code),

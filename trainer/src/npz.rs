@@ -74,9 +74,14 @@ pub fn parse_npz(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyArray>
     let mut cd = u32_at(bytes, eocd + 16).ok_or_else(|| not_zip("truncated"))? as usize;
     if cd == 0xFFFF_FFFF {
         // Zip64: the locator just before the EOCD points at the zip64 EOCD record.
-        let loc = eocd.checked_sub(20).filter(|&l| u32_at(bytes, l) == Some(0x0706_4b50)).ok_or_else(|| not_zip("zip64 locator missing"))?;
+        let loc = eocd
+            .checked_sub(20)
+            .filter(|&l| u32_at(bytes, l) == Some(0x0706_4b50))
+            .ok_or_else(|| not_zip("zip64 locator missing"))?;
         let rec = u64_at(bytes, loc + 8).ok_or_else(|| not_zip("truncated"))? as usize;
-        cd = u64_at(bytes, rec + 48).filter(|_| u32_at(bytes, rec) == Some(0x0606_4b50)).ok_or_else(|| not_zip("bad zip64 record"))? as usize;
+        cd = u64_at(bytes, rec + 48)
+            .filter(|_| u32_at(bytes, rec) == Some(0x0606_4b50))
+            .ok_or_else(|| not_zip("bad zip64 record"))? as usize;
     }
     let mut out = BTreeMap::new();
     for _ in 0..count {
@@ -94,7 +99,8 @@ pub fn parse_npz(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyArray>
         let mut local = field(42)? as u64;
         let name_bytes = bytes.get(cd + 46..cd + 46 + name_len).ok_or_else(|| not_zip("truncated"))?;
         let name = String::from_utf8_lossy(name_bytes).into_owned();
-        let extra = bytes.get(cd + 46 + name_len..cd + 46 + name_len + extra_len).ok_or_else(|| not_zip("truncated"))?;
+        let extra =
+            bytes.get(cd + 46 + name_len..cd + 46 + name_len + extra_len).ok_or_else(|| not_zip("truncated"))?;
         zip64_sizes(extra, &mut size, &mut comp, &mut local);
         cd += 46 + name_len + extra_len + comment_len;
 
@@ -106,7 +112,8 @@ pub fn parse_npz(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyArray>
         let lname = u16_at(bytes, local + 26).ok_or_else(|| not_zip("truncated"))? as usize;
         let lextra = u16_at(bytes, local + 28).ok_or_else(|| not_zip("truncated"))? as usize;
         let start = local + 30 + lname + lextra;
-        let raw = bytes.get(start..start + comp as usize).ok_or_else(|| err(path, Some(&key), "entry data truncated"))?;
+        let raw =
+            bytes.get(start..start + comp as usize).ok_or_else(|| err(path, Some(&key), "entry data truncated"))?;
         let data = match method {
             0 => raw.to_vec(),
             8 => {
@@ -116,7 +123,13 @@ pub fn parse_npz(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyArray>
                     .map_err(|e| err(path, Some(&key), format!("cannot inflate: {e}")))?;
                 v
             }
-            m => return Err(err(path, Some(&key), format!("unsupported zip compression method {m} (only stored and deflate)"))),
+            m => {
+                return Err(err(
+                    path,
+                    Some(&key),
+                    format!("unsupported zip compression method {m} (only stored and deflate)"),
+                ))
+            }
         };
         if data.len() as u64 != size {
             return Err(err(path, Some(&key), format!("entry is {} bytes, the directory says {size}", data.len())));
@@ -170,7 +183,9 @@ pub fn parse_npy(b: &[u8]) -> Result<NpyArray, String> {
     let descr = descr.trim_matches(|c| c == '\'' || c == '"').to_string();
     match dict_value(header, "fortran_order").as_deref() {
         Some("False") => {}
-        Some("True") => return Err("Fortran-order array; save it in C order (np.ascontiguousarray) and export again".into()),
+        Some("True") => {
+            return Err("Fortran-order array; save it in C order (np.ascontiguousarray) and export again".into())
+        }
         _ => return Err("the .npy header has no valid 'fortran_order'".into()),
     }
     let shape_text = dict_value(header, "shape").ok_or("the .npy header has no 'shape'")?;
@@ -191,7 +206,9 @@ pub fn parse_npy(b: &[u8]) -> Result<NpyArray, String> {
         "<i4" => (4, |s| i32::from_le_bytes(s.try_into().expect("4 bytes")) as f64),
         "|u1" => (1, |s| s[0] as f64),
         "|i1" => (1, |s| s[0] as i8 as f64),
-        d if d.starts_with('>') => return Err(format!("big-endian dtype {d} is not supported (convert with .astype('<f8'))")),
+        d if d.starts_with('>') => {
+            return Err(format!("big-endian dtype {d} is not supported (convert with .astype('<f8'))"))
+        }
         d => return Err(format!("unsupported dtype {d} (expected little-endian f4, f8, i4 or i8)")),
     };
     if data.len() < n * width {
@@ -215,7 +232,10 @@ mod tests {
     use super::*;
 
     fn npy(descr: &str, fortran: bool, shape: &str, data: &[u8]) -> Vec<u8> {
-        let mut h = format!("{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape}, }}", if fortran { "True" } else { "False" });
+        let mut h = format!(
+            "{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape}, }}",
+            if fortran { "True" } else { "False" }
+        );
         while (10 + h.len() + 1) % 64 != 0 {
             h.push(' ');
         }

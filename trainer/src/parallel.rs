@@ -39,7 +39,10 @@ mod tests {
     fn results_keep_the_input_order() {
         let items: Vec<u64> = (0..1000).collect();
         for threads in [0, 1, 3, 5000] {
-            assert_eq!(super::map_in_order(&items, threads, "test", |&x| x * x), items.iter().map(|x| x * x).collect::<Vec<_>>());
+            assert_eq!(
+                super::map_in_order(&items, threads, "test", |&x| x * x),
+                items.iter().map(|x| x * x).collect::<Vec<_>>()
+            );
         }
         assert!(super::map_in_order(&[] as &[u8], 0, "test", |&x| x).is_empty());
     }

@@ -29,7 +29,13 @@ pub struct ExportArgs {
 
 pub fn export(a: &ExportArgs) -> Result<(), String> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::export::frame::ExportOptions { run: a.run.clone(), data: a.data.clone(), frame: a.frame, camera: a.camera.clone(), out: a.out.clone() };
+    let opts = texavatars::export::frame::ExportOptions {
+        run: a.run.clone(),
+        data: a.data.clone(),
+        frame: a.frame,
+        camera: a.camera.clone(),
+        out: a.out.clone(),
+    };
     let s = texavatars::export::frame::export_frame(&ctx, &opts)?;
     eprintln!(
         "wrote {} Gaussians of frame {} (iteration {}, colours seen from camera {}) to {} ({:.0} ms decoding, {:.0} ms writing)",
@@ -71,11 +77,29 @@ pub struct RenderArgs {
 
 pub fn render(a: RenderArgs) -> Result<(), String> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::train::render::RenderOptions { run: a.run, data: a.data, frames: a.frames, cameras: a.camera, drive: a.drive, out: a.out, with_truth: a.with_truth, progress: true };
+    let opts = texavatars::train::render::RenderOptions {
+        run: a.run,
+        data: a.data,
+        frames: a.frames,
+        cameras: a.camera,
+        drive: a.drive,
+        out: a.out,
+        with_truth: a.with_truth,
+        progress: true,
+    };
     let s = texavatars::train::render::render_run(&ctx, &opts)?;
     eprintln!(
         "wrote {} images ({} frames x {} cameras: {}; {}x{}, iteration {}) to {} in {:.1} s ({:.0} ms per render)",
-        s.images, s.frames, s.cameras.len(), s.cameras.join(", "), s.size.0, s.size.1, s.iteration, s.out.display(), s.seconds, 1e3 * s.render_seconds / s.images.max(1) as f64
+        s.images,
+        s.frames,
+        s.cameras.len(),
+        s.cameras.join(", "),
+        s.size.0,
+        s.size.1,
+        s.iteration,
+        s.out.display(),
+        s.seconds,
+        1e3 * s.render_seconds / s.images.max(1) as f64
     );
     Ok(())
 }
@@ -104,7 +128,14 @@ pub struct EvalArgs {
 
 pub fn eval(a: &EvalArgs) -> Result<(), String> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = texavatars::train::eval::EvalOptions { run: a.run.clone(), data: a.data.clone(), split: a.split.clone(), max_views: a.max_views, progress: true, lpips_views: a.lpips_views };
+    let opts = texavatars::train::eval::EvalOptions {
+        run: a.run.clone(),
+        data: a.data.clone(),
+        split: a.split.clone(),
+        max_views: a.max_views,
+        progress: true,
+        lpips_views: a.lpips_views,
+    };
     let report = texavatars::train::eval::evaluate_run(&ctx, &opts)?;
     print!("{}", report.table());
     eprintln!("wrote {}", texavatars::train::eval::report_path(&a.run, &a.split).display());

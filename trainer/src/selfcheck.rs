@@ -60,14 +60,20 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
         let src = gpu(Buffer::from_slice(&ctx, &data, MemoryKind::DeviceLocal, "selfcheck data"))?;
         let dst = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck out"))?;
         let total = gpu(Buffer::<u32>::new(&ctx, 1, MemoryKind::DeviceLocal, "selfcheck total"))?;
-        let scratch = gpu(Buffer::<u32>::new(&ctx, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "selfcheck scratch"))?;
+        let scratch =
+            gpu(Buffer::<u32>::new(&ctx, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "selfcheck scratch"))?;
         let keys: Vec<u32> = (0..n).map(|_| rng.next_u32()).collect();
         let order: Vec<u32> = (0..n as u32).collect();
         let keys_in = gpu(Buffer::from_slice(&ctx, &keys, MemoryKind::DeviceLocal, "selfcheck keys"))?;
         let values_in = gpu(Buffer::from_slice(&ctx, &order, MemoryKind::DeviceLocal, "selfcheck values"))?;
         let keys_out = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck sorted keys"))?;
         let values_out = gpu(Buffer::<u32>::new(&ctx, n, MemoryKind::DeviceLocal, "selfcheck sorted values"))?;
-        let sort_scratch = gpu(Buffer::<u32>::new(&ctx, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "selfcheck sort scratch"))?;
+        let sort_scratch = gpu(Buffer::<u32>::new(
+            &ctx,
+            sort.scratch_requirements(n),
+            MemoryKind::DeviceLocal,
+            "selfcheck sort scratch",
+        ))?;
         let (want_keys, want_values) = radix_sort_cpu(&keys, &order, 32);
         for _ in 0..options.iterations {
             let mut rec: Recorder = gpu(ctx.recorder())?;
@@ -106,11 +112,7 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
     }
     let messages = ctx.take_validation_messages();
     if !messages.is_empty() {
-        return Err(format!(
-            "{} validation message(s), first: {}",
-            messages.len(),
-            messages[0]
-        ));
+        return Err(format!("{} validation message(s), first: {}", messages.len(), messages[0]));
     }
     let profiler = ctx.profiler();
     println!("\nGPU profile ({} submissions):\n{}", profiler.submissions(), profiler.table());

@@ -5,7 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use texavatars::checkpoint::{previous_path, read_latest, write_rotating, ArrayData, Checkpoint, CheckpointError, CHECKPOINT_VERSION};
+use texavatars::checkpoint::{
+    previous_path, read_latest, write_rotating, ArrayData, Checkpoint, CheckpointError, CHECKPOINT_VERSION,
+};
 
 fn sample(iteration: u64) -> Checkpoint {
     Checkpoint {
@@ -38,7 +40,9 @@ fn round_trip_is_bit_exact() {
     for ((na, a), (nb, b)) in c.arrays.iter().zip(&back.arrays) {
         assert_eq!(na, nb);
         match (a, b) {
-            (ArrayData::F32(x), ArrayData::F32(y)) => assert!(x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()) && x.len() == y.len(), "{na}"),
+            (ArrayData::F32(x), ArrayData::F32(y)) => {
+                assert!(x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()) && x.len() == y.len(), "{na}")
+            }
             (ArrayData::U64(x), ArrayData::U64(y)) => assert_eq!(x, y),
             _ => panic!("{na}: element type changed"),
         }
@@ -120,7 +124,8 @@ fn rotation_keeps_the_previous_generation_and_reading_falls_back_to_it() {
     assert!(e.contains("checkpoint.bin:") && e.contains("checkpoint.bin.prev:"), "{e}");
 
     // No temporary files left behind by the writes.
-    let names: Vec<String> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let names: Vec<String> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

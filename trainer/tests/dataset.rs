@@ -100,12 +100,19 @@ fn obj_round_trip_keeps_values_and_file_order() {
     let t = HeadModel::new(5, 40, 30, 16, 1).template();
     let text = obj::to_obj_string(&t.positions, &t.faces, Some((&t.uvs, &t.face_uvs)));
     let m = obj::parse_obj(Path::new("t.obj"), text.as_bytes()).unwrap();
-    assert_eq!((m.positions.clone(), m.uvs.clone(), m.faces.clone(), m.face_uvs.clone()), (t.positions.clone(), t.uvs.clone(), t.faces.clone(), t.face_uvs.clone()));
+    assert_eq!(
+        (m.positions.clone(), m.uvs.clone(), m.faces.clone(), m.face_uvs.clone()),
+        (t.positions.clone(), t.uvs.clone(), t.faces.clone(), t.face_uvs.clone())
+    );
     // Independent reading of the `v` lines: the order tobj returns is the file's order.
-    let raw: Vec<[f32; 3]> = text.lines().filter_map(|l| l.strip_prefix("v ")).map(|l| {
-        let v: Vec<f32> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-        [v[0], v[1], v[2]]
-    }).collect();
+    let raw: Vec<[f32; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let v: Vec<f32> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
     assert_eq!(raw, m.positions);
 }
 
@@ -146,15 +153,31 @@ fn missing_and_unreadable_files() {
     std::fs::remove_file(d.join("meshes/00001.obj")).unwrap();
     std::fs::create_dir(d.join("meshes/00001.obj")).unwrap();
     let e = errors_of(&d);
-    has(&e, |e| matches!(e, DatasetError::Missing { path, .. } if path.ends_with("images/00001_04.png")), "missing image");
-    has(&e, |e| matches!(e, DatasetError::BadImage { path, .. } if path.ends_with("images/00002_05.png")), "corrupt PNG");
+    has(
+        &e,
+        |e| matches!(e, DatasetError::Missing { path, .. } if path.ends_with("images/00001_04.png")),
+        "missing image",
+    );
+    has(
+        &e,
+        |e| matches!(e, DatasetError::BadImage { path, .. } if path.ends_with("images/00002_05.png")),
+        "corrupt PNG",
+    );
     has(&e, |e| matches!(e, DatasetError::BadMesh { path, .. } if path.ends_with("meshes/00000.obj")), "bad OBJ");
-    has(&e, |e| matches!(e, DatasetError::Unreadable { path, .. } if path.ends_with("meshes/00001.obj")), "unreadable mesh");
+    has(
+        &e,
+        |e| matches!(e, DatasetError::Unreadable { path, .. } if path.ends_with("meshes/00001.obj")),
+        "unreadable mesh",
+    );
     assert_eq!(e.len(), 4, "{e:#?}");
     assert!(e.iter().all(|x| x.to_string().contains(".png") || x.to_string().contains(".obj")));
     // No manifest at all.
     let empty = scratch("empty");
-    has(&errors_of(&empty), |e| matches!(e, DatasetError::Missing { path, .. } if path.ends_with("dataset.json")), "missing manifest");
+    has(
+        &errors_of(&empty),
+        |e| matches!(e, DatasetError::Missing { path, .. } if path.ends_with("dataset.json")),
+        "missing manifest",
+    );
 }
 
 #[test]
@@ -171,10 +194,15 @@ fn meshes_with_wrong_vertex_count_missing_uvs_or_non_finite_values() {
     let no_uv: String = t
         .lines()
         .filter(|l| !l.starts_with("vt "))
-        .map(|l| if let Some(f) = l.strip_prefix("f ") {
-            format!("f {}\n", f.split_whitespace().map(|c| c.split('/').next().unwrap()).collect::<Vec<_>>().join(" "))
-        } else {
-            format!("{l}\n")
+        .map(|l| {
+            if let Some(f) = l.strip_prefix("f ") {
+                format!(
+                    "f {}\n",
+                    f.split_whitespace().map(|c| c.split('/').next().unwrap()).collect::<Vec<_>>().join(" ")
+                )
+            } else {
+                format!("{l}\n")
+            }
         })
         .collect();
     std::fs::write(d.join("template.obj"), no_uv).unwrap();
@@ -186,7 +214,11 @@ fn meshes_with_wrong_vertex_count_missing_uvs_or_non_finite_values() {
     let d = broken_copy("count");
     std::fs::write(d.join("meshes/00002.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
     let e = errors_of(&d);
-    has(&e, |e| matches!(e, DatasetError::VertexCount { path, found: 3, .. } if path.ends_with("meshes/00002.obj")), "vertex count");
+    has(
+        &e,
+        |e| matches!(e, DatasetError::VertexCount { path, found: 3, .. } if path.ends_with("meshes/00002.obj")),
+        "vertex count",
+    );
     assert!(e[0].to_string().contains("meshes/00002.obj"));
 }
 
@@ -198,9 +230,18 @@ fn cameras_with_singular_extrinsics_and_images_of_the_wrong_size() {
     m.cameras[5].width = 41;
     save_manifest(&d, &m);
     let e = errors_of(&d);
-    has(&e, |e| matches!(e, DatasetError::Extrinsics { camera, path, .. } if camera == "cam02" && path.ends_with("dataset.json")), "singular extrinsics");
+    has(
+        &e,
+        |e| matches!(e, DatasetError::Extrinsics { camera, path, .. } if camera == "cam02" && path.ends_with("dataset.json")),
+        "singular extrinsics",
+    );
     // Every frame's cam05 image is now the wrong size.
-    let sizes = e.iter().filter(|e| matches!(e, DatasetError::ImageSize { camera, found_w: 40, expected_w: 41, .. } if camera == "cam05")).count();
+    let sizes = e
+        .iter()
+        .filter(
+            |e| matches!(e, DatasetError::ImageSize { camera, found_w: 40, expected_w: 41, .. } if camera == "cam05"),
+        )
+        .count();
     assert_eq!(sizes, 5, "{e:#?}");
 }
 
@@ -213,9 +254,21 @@ fn unknown_split_members_and_unsupported_version() {
     m.frames[4].images.remove("cam00");
     save_manifest(&d, &m);
     let e = errors_of(&d);
-    has(&e, |e| matches!(e, DatasetError::UnknownSplitMember { split, kind, member, .. } if split == "train" && kind == "timestep" && member == "999"), "unknown timestep");
-    has(&e, |e| matches!(e, DatasetError::UnknownSplitMember { split, kind, member, .. } if split == "novel_view" && kind == "camera" && member == "cam99"), "unknown camera");
-    has(&e, |e| matches!(e, DatasetError::UnknownSplitMember { split, kind, .. } if split == "novel_expression" && kind == "image"), "split view without an image");
+    has(
+        &e,
+        |e| matches!(e, DatasetError::UnknownSplitMember { split, kind, member, .. } if split == "train" && kind == "timestep" && member == "999"),
+        "unknown timestep",
+    );
+    has(
+        &e,
+        |e| matches!(e, DatasetError::UnknownSplitMember { split, kind, member, .. } if split == "novel_view" && kind == "camera" && member == "cam99"),
+        "unknown camera",
+    );
+    has(
+        &e,
+        |e| matches!(e, DatasetError::UnknownSplitMember { split, kind, .. } if split == "novel_expression" && kind == "image"),
+        "split view without an image",
+    );
 
     let mut m = manifest(&d);
     m.version = 2;
@@ -272,7 +325,12 @@ fn rgba_images_are_composited_over_the_background() {
 #[test]
 fn contact_sheet_tiles_are_the_images() {
     let ds = dataset::load(tiny_dataset()).unwrap();
-    let opts = texavatars::contact_sheet::SheetOptions { tile_height: 48, frame: Some(1), camera: Some("cam05".into()), expressions: 5 };
+    let opts = texavatars::contact_sheet::SheetOptions {
+        tile_height: 48,
+        frame: Some(1),
+        camera: Some("cam05".into()),
+        expressions: 5,
+    };
     let sheet = texavatars::contact_sheet::contact_sheet(&ds, &opts).unwrap();
     // 8 tiles of 40 px plus 9 gaps of 4; 2 + 1 rows of 48 px plus 5 gaps.
     assert_eq!((sheet.width, sheet.height), (8 * 40 + 9 * 4, 3 * 48 + 5 * 4));

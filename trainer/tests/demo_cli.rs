@@ -7,7 +7,12 @@ use std::process::{Command, Output};
 
 fn texavatars(args: &[&str]) -> Output {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().expect("running texavatars")
+    Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(args)
+        .env("TEXAVATARS_DEVICE", device)
+        .env("TEXAVATARS_VALIDATION", "1")
+        .output()
+        .expect("running texavatars")
 }
 
 #[test]
@@ -19,14 +24,32 @@ fn demo_trains_evaluates_and_reports() {
     let (stdout, stderr) = (String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
     assert!(run.status.success(), "demo failed: {stderr}");
     assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
-    for needle in ["novel view (held-out camera)", "novel expression (held-out frames)", "best constant colour", "above the constant colour"] {
+    for needle in [
+        "novel view (held-out camera)",
+        "novel expression (held-out frames)",
+        "best constant colour",
+        "above the constant colour",
+    ] {
         assert!(stdout.contains(needle), "table lacks {needle:?}: {stdout}");
     }
-    for file in ["comparison.png", "demo.json", "data/dataset.json", "run/checkpoint.bin", "run/loss_curve.png", "run/final_render.png", "run/profile.txt", "run/trace.json", "run/eval_novel_view.json", "run/eval_novel_expression.json"] {
+    for file in [
+        "comparison.png",
+        "demo.json",
+        "data/dataset.json",
+        "run/checkpoint.bin",
+        "run/loss_curve.png",
+        "run/final_render.png",
+        "run/profile.txt",
+        "run/trace.json",
+        "run/eval_novel_view.json",
+        "run/eval_novel_expression.json",
+    ] {
         assert!(dir.join(file).is_file(), "{file} missing");
     }
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("demo.json")).unwrap()).unwrap();
-    let (novel, constant) = (report["novel_view"]["psnr"]["mean"].as_f64().unwrap(), report["constant_psnr"].as_f64().unwrap());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("demo.json")).unwrap()).unwrap();
+    let (novel, constant) =
+        (report["novel_view"]["psnr"]["mean"].as_f64().unwrap(), report["constant_psnr"].as_f64().unwrap());
     assert!(novel >= constant + 8.0, "novel view {novel} dB vs constant {constant} dB");
     // Ground truth | render | error, 32² each at --size 64, 4 + 4 rows.
     let sheet = image::open(dir.join("comparison.png")).unwrap();

@@ -17,8 +17,17 @@ use texavatars::export::{decode_3dgs_ply, PLY_PROPERTIES};
 
 fn texavatars(args: &[&str]) -> Output {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().expect("running texavatars");
-    assert!(!String::from_utf8_lossy(&out.stderr).contains("vulkan: ["), "validation message: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(args)
+        .env("TEXAVATARS_DEVICE", device)
+        .env("TEXAVATARS_VALIDATION", "1")
+        .output()
+        .expect("running texavatars");
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("vulkan: ["),
+        "validation message: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
@@ -43,7 +52,10 @@ fn export_and_eval_a_trained_run() {
     assert!(out.status.success(), "{stderr}");
     let rows = decode_3dgs_ply(&std::fs::read(&ply).unwrap()).unwrap();
     assert_eq!(rows.len() as u64, summary["gaussians"].as_u64().unwrap(), "one vertex per kept Gaussian");
-    assert!(stderr.contains(&format!("wrote {} Gaussians of frame 1", rows.len())) && stderr.contains("camera cam03"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("wrote {} Gaussians of frame 1", rows.len())) && stderr.contains("camera cam03"),
+        "{stderr}"
+    );
     assert!(rows.iter().all(|p| p.len() == PLY_PROPERTIES && p.iter().all(|v| v.is_finite())));
     // Frames differ in expression: their Gaussians' means must too.
     let other = dir.join("frame0.ply");
@@ -56,8 +68,22 @@ fn export_and_eval_a_trained_run() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(stderr.contains("no frame with timestep 77") && stderr.contains("0..=4"), "{stderr}");
     assert!(!dir.join("x.ply").exists());
-    let bad = texavatars(&["export", "--run", r, "--frame", "0", "--camera", "nope", "--out", dir.join("x.ply").to_str().unwrap()]);
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("no camera \"nope\""), "{}", String::from_utf8_lossy(&bad.stderr));
+    let bad = texavatars(&[
+        "export",
+        "--run",
+        r,
+        "--frame",
+        "0",
+        "--camera",
+        "nope",
+        "--out",
+        dir.join("x.ply").to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("no camera \"nope\""),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
 
     // Eval: the same views and the same kernel as train's end-of-run evaluation.
     let out = texavatars(&["eval", "--run", r, "--split", "novel_view"]);
@@ -78,19 +104,38 @@ fn export_and_eval_a_trained_run() {
     let f = ds.frames.iter().position(|f| u64::from(f.timestep) == v0["timestep"].as_u64().unwrap()).unwrap();
     let c = ds.cameras.iter().position(|c| c.id == v0["camera"].as_str().unwrap()).unwrap();
     let image: Vec<f64> = t.render(&gpu, f, c).unwrap().iter().map(|&x| f64::from(x)).collect();
-    let target: Vec<f64> = texavatars::model::resident::ResidentData::target_image(&ds, f, c, 1).unwrap().iter().map(|&x| f64::from(x)).collect();
+    let target: Vec<f64> = texavatars::model::resident::ResidentData::target_image(&ds, f, c, 1)
+        .unwrap()
+        .iter()
+        .map(|&x| f64::from(x))
+        .collect();
     let mse = image.iter().zip(&target).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / image.len() as f64;
     let (w, h) = t.data.size;
-    let cpu_ssim = engine::kernels::loss::ssim::ssim_cpu(&image, &target, engine::kernels::loss::ImageShape::rgb(h as usize, w as usize));
+    let cpu_ssim = engine::kernels::loss::ssim::ssim_cpu(
+        &image,
+        &target,
+        engine::kernels::loss::ImageShape::rgb(h as usize, w as usize),
+    );
     let (gpu_psnr, gpu_ssim) = (v0["psnr"].as_f64().unwrap(), v0["ssim"].as_f64().unwrap());
-    eprintln!("view 0: PSNR {gpu_psnr:.4} dB (CPU {:.4}), SSIM {gpu_ssim:.5} (CPU {cpu_ssim:.5})", texavatars::train::trainer::psnr(mse));
-    assert!((texavatars::train::trainer::psnr(mse) - gpu_psnr).abs() < 1e-3 && (cpu_ssim - gpu_ssim).abs() < 1e-4, "eval's kernel values disagree with the CPU");
+    eprintln!(
+        "view 0: PSNR {gpu_psnr:.4} dB (CPU {:.4}), SSIM {gpu_ssim:.5} (CPU {cpu_ssim:.5})",
+        texavatars::train::trainer::psnr(mse)
+    );
+    assert!(
+        (texavatars::train::trainer::psnr(mse) - gpu_psnr).abs() < 1e-3 && (cpu_ssim - gpu_ssim).abs() < 1e-4,
+        "eval's kernel values disagree with the CPU"
+    );
     // LPIPS of the same render and ground truth through the kernel directly.
     let lpips = Lpips::new(&gpu, &VggWeights::load(&VggWeights::default_path()).unwrap()).unwrap();
     let (wu, hu) = (w as usize, h as usize);
     let scratch = lpips.scratch(&gpu, hu, wu, false).unwrap();
-    let buf = |v: &[f32], name: &str| engine::Buffer::from_slice(&gpu, v, engine::MemoryKind::DeviceLocal, name).unwrap();
-    let (a, b, value) = (buf(&texavatars_tests::f32s(&image), "image"), buf(&texavatars_tests::f32s(&target), "target"), buf(&[0.0], "value"));
+    let buf =
+        |v: &[f32], name: &str| engine::Buffer::from_slice(&gpu, v, engine::MemoryKind::DeviceLocal, name).unwrap();
+    let (a, b, value) = (
+        buf(&texavatars_tests::f32s(&image), "image"),
+        buf(&texavatars_tests::f32s(&target), "target"),
+        buf(&[0.0], "value"),
+    );
     let mut rec = gpu.recorder().unwrap();
     lpips.record(&mut rec, at(&a, 0), at(&b, 0), hu, wu, &scratch, at(&value, 0), None);
     gpu.submit(rec).unwrap().wait().unwrap();
@@ -100,22 +145,43 @@ fn export_and_eval_a_trained_run() {
     drop((t, gpu, lpips, scratch, a, b, value));
     let ssim = report["ssim"]["mean"].as_f64().unwrap();
     assert!(ssim > 0.0 && ssim < 1.0 && report["ssim"]["std"].as_f64().unwrap() >= 0.0, "{report}");
-    let per_lpips: Vec<f64> = report["per_view"].as_array().unwrap().iter().map(|v| v["lpips"].as_f64().unwrap()).collect();
+    let per_lpips: Vec<f64> =
+        report["per_view"].as_array().unwrap().iter().map(|v| v["lpips"].as_f64().unwrap()).collect();
     let mean_lpips = per_lpips.iter().sum::<f64>() / per_lpips.len() as f64;
-    assert!((report["lpips"]["mean"].as_f64().unwrap() - mean_lpips).abs() < 1e-9 && report["lpips_views"].as_u64() == report["views"].as_u64(), "{report}");
+    assert!(
+        (report["lpips"]["mean"].as_f64().unwrap() - mean_lpips).abs() < 1e-9
+            && report["lpips_views"].as_u64() == report["views"].as_u64(),
+        "{report}"
+    );
     assert!(per_lpips.iter().all(|&l| l > 0.0 && l < 1.0), "{per_lpips:?}");
 
     // LPIPS on one view, on none, and without weights.
     let out = texavatars(&["eval", "--run", r, "--split", "novel_view", "--lpips-views", "1"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let one = json(&run.join("eval_novel_view.json"));
-    assert_eq!((one["lpips_views"].as_u64(), one["per_view"].as_array().unwrap().iter().filter(|v| v["lpips"].is_f64()).count()), (Some(1), 1));
+    assert_eq!(
+        (
+            one["lpips_views"].as_u64(),
+            one["per_view"].as_array().unwrap().iter().filter(|v| v["lpips"].is_f64()).count()
+        ),
+        (Some(1), 1)
+    );
     let out = texavatars(&["eval", "--run", r, "--split", "novel_view", "--lpips-views", "0"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("not measured"));
     assert!(json(&run.join("eval_novel_view.json"))["lpips"].is_null());
-    let missing = Command::new(env!("CARGO_BIN_EXE_texavatars")).args(["eval", "--run", r]).env("TEXAVATARS_DEVICE", "llvmpipe").env("TEXAVATARS_VGG16", dir.join("none.safetensors")).output().unwrap();
+    let missing = Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(["eval", "--run", r])
+        .env("TEXAVATARS_DEVICE", "llvmpipe")
+        .env("TEXAVATARS_VGG16", dir.join("none.safetensors"))
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&missing.stderr);
-    assert!(missing.status.code() == Some(1) && stderr.contains("LPIPS needs the VGG16 weights") && stderr.contains("--lpips-views 0"), "{stderr}");
+    assert!(
+        missing.status.code() == Some(1)
+            && stderr.contains("LPIPS needs the VGG16 weights")
+            && stderr.contains("--lpips-views 0"),
+        "{stderr}"
+    );
 
     let out = texavatars(&["eval", "--run", r, "--split", "novel_expression", "--max-views", "2"]);
     assert!(out.status.success());
@@ -126,7 +192,10 @@ fn export_and_eval_a_trained_run() {
     let bad = texavatars(&["eval", "--run", dir.join("nowhere").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no checkpoint"), "{}", String::from_utf8_lossy(&bad.stderr));
 
-    for (cmd, words) in [("export", ["3DGS PLY", "first training camera", "--camera"]), ("eval", ["PSNR, SSIM and", "LPIPS", "--lpips-views"])] {
+    for (cmd, words) in [
+        ("export", ["3DGS PLY", "first training camera", "--camera"]),
+        ("eval", ["PSNR, SSIM and", "LPIPS", "--lpips-views"]),
+    ] {
         let help = String::from_utf8_lossy(&texavatars(&[cmd, "--help"]).stdout).to_string();
         assert!(words.iter().all(|w| help.contains(w)), "{cmd} --help: {help}");
     }

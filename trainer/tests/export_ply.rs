@@ -3,7 +3,9 @@
 //! Gaussians are refused without touching an existing file.
 
 use texavatars::export::eigen::{quat_from_rotation, rotation_from_quat, sym_eigen, sym_from_six};
-use texavatars::export::{decode_3dgs_ply, encode_3dgs_ply, write_3dgs_ply, Gaussians3d, PlyError, PLY_PROPERTIES, SH_DC};
+use texavatars::export::{
+    decode_3dgs_ply, encode_3dgs_ply, write_3dgs_ply, Gaussians3d, PlyError, PLY_PROPERTIES, SH_DC,
+};
 
 struct Rng(u64);
 impl Rng {
@@ -37,14 +39,20 @@ fn max_abs_diff(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> f64 {
 }
 
 fn det(m: [[f64; 3]; 3]) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
 #[test]
 fn eigen_decomposition_reconstructs_random_and_degenerate_covariances() {
     let mut rng = Rng(7);
     let mut cases: Vec<([f64; 4], [f64; 3])> = (0..500)
-        .map(|_| ([rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)], [rng.range(-9.0, 2.0), rng.range(-9.0, 2.0), rng.range(-9.0, 2.0)]))
+        .map(|_| {
+            (
+                [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)],
+                [rng.range(-9.0, 2.0), rng.range(-9.0, 2.0), rng.range(-9.0, 2.0)],
+            )
+        })
         .collect();
     // Repeated eigenvalues (isotropic, and two equal axes) and the identity rotation.
     cases.push(([1.0, 0.0, 0.0, 0.0], [-1.0, -1.0, -1.0]));
@@ -65,11 +73,20 @@ fn eigen_decomposition_reconstructs_random_and_degenerate_covariances() {
             m
         };
         let scale = values[0].abs();
-        assert!(max_abs_diff(rebuilt, c) <= 1e-12 * scale, "case {i}: reconstruction off by {:e} (scale {scale:e})", max_abs_diff(rebuilt, c));
+        assert!(
+            max_abs_diff(rebuilt, c) <= 1e-12 * scale,
+            "case {i}: reconstruction off by {:e} (scale {scale:e})",
+            max_abs_diff(rebuilt, c)
+        );
         let mut expected: Vec<f64> = s.iter().map(|x| (2.0 * x).exp()).collect();
         expected.sort_by(|a, b| b.total_cmp(a));
         for k in 0..3 {
-            assert!((values[k] - expected[k]).abs() <= 1e-12 * scale, "case {i}: eigenvalue {k}: {} vs {}", values[k], expected[k]);
+            assert!(
+                (values[k] - expected[k]).abs() <= 1e-12 * scale,
+                "case {i}: eigenvalue {k}: {} vs {}",
+                values[k],
+                expected[k]
+            );
         }
         // The quaternion of the eigenvector frame rebuilds the same rotation.
         let back = rotation_from_quat(quat_from_rotation(r));
@@ -138,7 +155,11 @@ fn files_read_back_with_the_count_and_the_gaussians_written() {
             let s = [p[base + 1], p[base + 2], p[base + 3]].map(f64::from);
             let rebuilt = covariance(q, s);
             let scale = covs[i].iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
-            assert!(max_abs_diff(rebuilt, covs[i]) <= 1e-5 * scale, "Gaussian {i}: covariance from the file off by {:e} (scale {scale:e})", max_abs_diff(rebuilt, covs[i]));
+            assert!(
+                max_abs_diff(rebuilt, covs[i]) <= 1e-5 * scale,
+                "Gaussian {i}: covariance from the file off by {:e} (scale {scale:e})",
+                max_abs_diff(rebuilt, covs[i])
+            );
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -180,7 +201,12 @@ fn bad_gaussians_are_refused_by_index_and_leave_the_old_file() {
 
 #[test]
 fn a_flat_gaussian_gets_a_finite_log_scale() {
-    let g = Gaussians3d { means: vec![[0.0; 3]], covariances: vec![[1e-2, 0.0, 0.0, 1e-2, 0.0, 0.0]], colors: vec![[0.2, 0.4, 0.6]], opacities: vec![1.0] };
+    let g = Gaussians3d {
+        means: vec![[0.0; 3]],
+        covariances: vec![[1e-2, 0.0, 0.0, 1e-2, 0.0, 0.0]],
+        colors: vec![[0.2, 0.4, 0.6]],
+        opacities: vec![1.0],
+    };
     let rows = decode_3dgs_ply(&encode_3dgs_ply(&g).unwrap()).unwrap();
     assert!(rows[0].iter().all(|v| v.is_finite()), "{:?}", &rows[0][PLY_PROPERTIES - 8..]);
 }

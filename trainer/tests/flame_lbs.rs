@@ -29,7 +29,11 @@ fn rows(v: Vec<f64>) -> Vec<[f64; 3]> {
 fn max_rel(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     assert_eq!(a.len(), b.len());
     let scale = b.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-    a.iter().flatten().zip(b.iter().flatten()).map(|(x, y)| (x - y).abs() / y.abs().max(1e-3 * scale)).fold(0.0, f64::max)
+    a.iter()
+        .flatten()
+        .zip(b.iter().flatten())
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1e-3 * scale))
+        .fold(0.0, f64::max)
 }
 
 fn case(st: &SafeTensors, c: usize, static_offset: &[[f64; 3]]) -> FlameParams {
@@ -70,7 +74,8 @@ fn lbs_matches_reference_vectors_to_1e9_relative() {
         let moved = [[joints[0][0] + t[0], joints[0][1] + t[1], joints[0][2] + t[2]]];
         assert!(max_rel(&out.joints[..1], &moved) <= 1e-12, "case {c}: posed root {:?} vs {moved:?}", out.joints[0]);
         // The case must actually be posed, or the comparison would not test skinning.
-        let rest = model.lbs(&FlameParams { static_offset: Some(static_offset.clone()), ..Default::default() }).unwrap();
+        let rest =
+            model.lbs(&FlameParams { static_offset: Some(static_offset.clone()), ..Default::default() }).unwrap();
         assert!(max_rel(&rest.vertices, &verts) > 1e-2, "case {c} is indistinguishable from the rest pose");
         worst = (worst.0.max(ev), worst.1.max(ej));
         cases += 1;

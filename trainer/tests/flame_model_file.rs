@@ -108,7 +108,8 @@ fn formula(seed: f64, i: usize) -> f64 {
 fn reads_the_conversion_scripts_real_output() {
     // Written by `python3 scripts/test_convert_flame.py --fixture …` (numpy needed there,
     // not here) from a pickle with chumpy `shapedirs`/`weights` and a csc J_regressor.
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/convert_flame_fixture.safetensors");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/convert_flame_fixture.safetensors");
     let f = FlameFile::load(&path).unwrap();
     let m = &f.model;
     let nv = 12;

@@ -21,7 +21,18 @@ const H: u32 = 48;
 fn true_cameras() -> Vec<Camera> {
     vec![
         Camera::look_at("222200037", W, H, 80.0, 82.0, 30.5, 15.25, Vec3::new(0.1, 0.05, 1.0), Vec3::ZERO, Vec3::Y),
-        Camera::look_at("cam01", W, H, 75.0, 75.0, 35.0, 31.0, Vec3::new(-0.4, -0.1, 0.9), Vec3::new(0.0, 0.02, 0.0), Vec3::Y),
+        Camera::look_at(
+            "cam01",
+            W,
+            H,
+            75.0,
+            75.0,
+            35.0,
+            31.0,
+            Vec3::new(-0.4, -0.1, 0.9),
+            Vec3::new(0.0, 0.02, 0.0),
+            Vec3::Y,
+        ),
     ]
 }
 
@@ -93,7 +104,8 @@ fn frame_json(t: u32, c: usize, cam: &Camera) -> serde_json::Value {
 fn write_transforms(dir: &Path, name: &str, pairs: &[(u32, usize)]) {
     let cams = true_cameras();
     let frames: Vec<_> = pairs.iter().map(|&(t, c)| frame_json(t, c, &cams[c])).collect();
-    let doc = serde_json::json!({ "frames": frames, "fl_x": 1.0, "timestep_indices": [0, 1, 2], "camera_indices": [0, 1] });
+    let doc =
+        serde_json::json!({ "frames": frames, "fl_x": 1.0, "timestep_indices": [0, 1, 2], "camera_indices": [0, 1] });
     std::fs::write(dir.join(name), serde_json::to_string_pretty(&doc).unwrap()).unwrap();
 }
 
@@ -109,7 +121,8 @@ fn write_export(name: &str) -> Export {
     let nv = model.nv();
     let mut rng = Rng::new(7);
     let shape = rng.vec(300, 1.0);
-    let static_offset: Vec<[f64; 3]> = (0..nv).map(|_| [rng.next() * 1e-3, rng.next() * 1e-3, rng.next() * 1e-3]).collect();
+    let static_offset: Vec<[f64; 3]> =
+        (0..nv).map(|_| [rng.next() * 1e-3, rng.next() * 1e-3, rng.next() * 1e-3]).collect();
     let mut params = Vec::new();
     for t in 0..3u32 {
         let p = FlameParams {
@@ -133,7 +146,8 @@ fn write_export(name: &str) -> Export {
         let mut per_cam = Vec::new();
         for c in 0..2 {
             let rgb: Vec<u8> = (0..W * H * 3).map(|i| ((i * 7 + t * 31 + c * 101) % 251) as u8).collect();
-            std::fs::write(dir.join(format!("images/{t:05}_{c:02}.png")), dataset::encode_png(&rgb, W, H).unwrap()).unwrap();
+            std::fs::write(dir.join(format!("images/{t:05}_{c:02}.png")), dataset::encode_png(&rgb, W, H).unwrap())
+                .unwrap();
             per_cam.push(rgb);
         }
         pixels.push(per_cam);
@@ -179,7 +193,11 @@ fn round_trip_cameras_meshes_codes_images_splits() {
             let world = truth.rotation().transpose() * (pc - truth.translation());
             let q = cam.to_camera(world);
             let (pu, pv) = cam.project_camera_space(q);
-            assert!((pu - u).abs() < 1e-3 && (pv - v).abs() < 1e-3, "camera {}: ({u}, {v}) came back as ({pu}, {pv})", truth.id);
+            assert!(
+                (pu - u).abs() < 1e-3 && (pv - v).abs() < 1e-3,
+                "camera {}: ({u}, {v}) came back as ({pu}, {pv})",
+                truth.id
+            );
             assert!((q.z - depth).abs() < 1e-5, "depth {depth} came back as {}", q.z);
         }
     }
@@ -198,7 +216,8 @@ fn round_trip_cameras_meshes_codes_images_splits() {
             }
         }
         let text = std::fs::read_to_string(out.join(&f.mesh)).unwrap();
-        let first: Vec<f64> = text.lines().find(|l| l.starts_with("v ")).unwrap()[2..].split(' ').map(|x| x.parse().unwrap()).collect();
+        let first: Vec<f64> =
+            text.lines().find(|l| l.starts_with("v ")).unwrap()[2..].split(' ').map(|x| x.parse().unwrap()).collect();
         assert!((0..3).all(|k| (first[k] - expected[0][k]).abs() < 1e-6), "mesh files keep FLAME's vertex order");
         let expr: Vec<f32> = p.expr.iter().map(|&x| x as f32).collect();
         assert_eq!(&f.expression[..100], &expr[..]);
@@ -211,9 +230,19 @@ fn round_trip_cameras_meshes_codes_images_splits() {
     // The dynamic offset of timestep 1 and the static offset (teeth rows dropped) count.
     let without = flame.model.lbs(&FlameParams { dynamic_offset: None, ..e.params[1].clone() }).unwrap().vertices;
     let got = &ds.frame(1).unwrap().vertices;
-    assert!((0..got.len()).any(|j| (got[j][0] as f64 - without[order[j]][0]).abs() > 1e-5), "dynamic_offset was ignored");
+    assert!(
+        (0..got.len()).any(|j| (got[j][0] as f64 - without[order[j]][0]).abs() > 1e-5),
+        "dynamic_offset was ignored"
+    );
     // Template: the neutral head (shape + static offset only) with the model's UVs.
-    let neutral = flame.model.lbs(&FlameParams { shape: e.params[0].shape.clone(), static_offset: e.params[0].static_offset.clone(), ..Default::default() }).unwrap();
+    let neutral = flame
+        .model
+        .lbs(&FlameParams {
+            shape: e.params[0].shape.clone(),
+            static_offset: e.params[0].static_offset.clone(),
+            ..Default::default()
+        })
+        .unwrap();
     for (j, v) in ds.template.positions.iter().enumerate() {
         assert!((0..3).all(|k| (v[k] as f64 - neutral.vertices[order[j]][k]).abs() < 1e-6));
     }
@@ -221,8 +250,14 @@ fn round_trip_cameras_meshes_codes_images_splits() {
 
     let sp = &ds.splits;
     assert_eq!((sp.train.timesteps.clone(), sp.train.cameras.clone()), (vec![0, 1], vec!["222200037".to_string()]));
-    assert_eq!((sp.novel_view.timesteps.clone(), sp.novel_view.cameras.clone()), (vec![0, 1], vec!["cam01".to_string()]));
-    assert_eq!((sp.novel_expression.timesteps.clone(), sp.novel_expression.cameras.clone()), (vec![2], vec!["222200037".to_string(), "cam01".to_string()]));
+    assert_eq!(
+        (sp.novel_view.timesteps.clone(), sp.novel_view.cameras.clone()),
+        (vec![0, 1], vec!["cam01".to_string()])
+    );
+    assert_eq!(
+        (sp.novel_expression.timesteps.clone(), sp.novel_expression.cameras.clone()),
+        (vec![2], vec!["222200037".to_string(), "cam01".to_string()])
+    );
     assert_eq!(ds.background, [1.0, 1.0, 1.0]);
 }
 
@@ -233,7 +268,10 @@ fn template_obj_supplies_uvs_when_the_model_file_has_none() {
     std::fs::write(&e.model_path, safetensors_bytes(&arrays, &[])).unwrap();
     let out = e.dir.parent().unwrap().join("dataset");
     let err = import_nersemble(&options(&e, &out)).unwrap_err().to_string();
-    assert!(err.contains("flame.safetensors") && err.contains("no texture coordinates") && err.contains("--template"), "{err}");
+    assert!(
+        err.contains("flame.safetensors") && err.contains("no texture coordinates") && err.contains("--template"),
+        "{err}"
+    );
     assert!(!out.exists());
 
     // An OBJ with its own UV layout (one vt per face corner).
@@ -256,8 +294,16 @@ fn template_obj_supplies_uvs_when_the_model_file_has_none() {
 
     // A template whose vertex count differs from the model's is refused.
     std::fs::write(&tpath, format!("{obj}v 0 0 0\n")).unwrap();
-    let err = import_nersemble(&NersembleOptions { template: Some(tpath), ..options(&e, &e.dir.parent().unwrap().join("d2")) }).unwrap_err().to_string();
-    assert!(err.contains("head_template_mesh.obj") && err.contains("template has 21 vertices, the FLAME model"), "{err}");
+    let err = import_nersemble(&NersembleOptions {
+        template: Some(tpath),
+        ..options(&e, &e.dir.parent().unwrap().join("d2"))
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("head_template_mesh.obj") && err.contains("template has 21 vertices, the FLAME model"),
+        "{err}"
+    );
 }
 
 /// Runs the import on a broken export and checks that the error names `file` and says
@@ -269,7 +315,11 @@ fn expect_failure(e: &Export, file: &str, what: &str) {
     assert!(err.contains(file), "error does not name {file}: {err}");
     assert!(err.contains(what), "error does not say {what:?}: {err}");
     assert!(!out.exists(), "a failed import left {}", out.display());
-    let leftovers: Vec<_> = std::fs::read_dir(parent).unwrap().filter_map(|d| d.ok()).filter(|d| d.file_name().to_string_lossy().contains("importing")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(parent)
+        .unwrap()
+        .filter_map(|d| d.ok())
+        .filter(|d| d.file_name().to_string_lossy().contains("importing"))
+        .collect();
     assert!(leftovers.is_empty(), "temporary directory left behind: {:?}", leftovers[0].path());
 }
 
@@ -291,7 +341,8 @@ fn malformed_exports_give_errors_naming_the_file() {
     expect_failure(&e, "flame_param/00000.npz", "missing array `expr` (expected shape [1, ≤100])");
 
     let e = write_export("bad-offset-rows");
-    let bytes = replace_entry(&e.params[0], e.model.nv(), "static_offset", npy_bytes(&Arr::F64(vec![1, 21, 3], vec![0.0; 63])));
+    let bytes =
+        replace_entry(&e.params[0], e.model.nv(), "static_offset", npy_bytes(&Arr::F64(vec![1, 21, 3], vec![0.0; 63])));
     std::fs::write(e.dir.join("flame_param/00000.npz"), bytes).unwrap();
     expect_failure(&e, "flame_param/00000.npz", "array `static_offset` has shape [1, 21, 3], expected [1, 20, 3]");
 
@@ -317,7 +368,8 @@ fn malformed_exports_give_errors_naming_the_file() {
     expect_failure(&e, "images/00002_01.png", "cannot read image (timestep 2, camera index 1)");
 
     let e = write_export("bad-image-size");
-    std::fs::write(e.dir.join("images/00001_00.png"), dataset::encode_png(&vec![0; 10 * 8 * 3], 10, 8).unwrap()).unwrap();
+    std::fs::write(e.dir.join("images/00001_00.png"), dataset::encode_png(&vec![0; 10 * 8 * 3], 10, 8).unwrap())
+        .unwrap();
     expect_failure(&e, "images/00001_00.png", "image is 10x8 but the transforms say w×h = 64x48");
 
     let e = write_export("bad-jpeg");
@@ -350,7 +402,8 @@ fn malformed_exports_give_errors_naming_the_file() {
     expect_failure(&e, "transforms_test.json", "no frame for timestep 1, camera index 0");
 
     let e = write_export("bad-model");
-    std::fs::write(&e.model_path, safetensors_bytes(&[("v_template", Arr::F64(vec![20, 3], vec![0.0; 60]))], &[])).unwrap();
+    std::fs::write(&e.model_path, safetensors_bytes(&[("v_template", Arr::F64(vec![20, 3], vec![0.0; 60]))], &[]))
+        .unwrap();
     expect_failure(&e, "flame.safetensors", "missing array `shapedirs`");
 }
 

@@ -7,11 +7,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use safetensors::{Dtype, SafeTensors};
 use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
 use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, ResizeShape};
 use engine::kernels::nn::{Activation, LayerShape};
 use engine::kernels::optim::adam::{adam_step_cpu, AdamConfig};
+use safetensors::{Dtype, SafeTensors};
 use texavatars::kernel_runner::kernels;
 use texavatars_tests::{assert_close, decode, f32s, f64s, Rng};
 
@@ -28,7 +28,12 @@ fn scratch_dir(tag: &str) -> PathBuf {
 fn texavatars(args: &[&str]) -> std::process::Output {
     // Runs on lavapipe like the rest of the suite unless TEXAVATARS_DEVICE says otherwise.
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().expect("running texavatars")
+    Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(args)
+        .env("TEXAVATARS_DEVICE", device)
+        .env("TEXAVATARS_VALIDATION", "1")
+        .output()
+        .expect("running texavatars")
 }
 
 #[test]
@@ -40,7 +45,16 @@ fn every_kernel_reproduces_its_reference_file_through_the_cli() {
         let input = reference(kernel.name);
         assert!(input.is_file(), "kernel {} has no reference file at {}", kernel.name, input.display());
         let out = dir.join(format!("{}.safetensors", kernel.name));
-        let mut args = vec!["kernel", kernel.name, "--in", input.to_str().unwrap(), "--out", out.to_str().unwrap(), "--repeat", "2"];
+        let mut args = vec![
+            "kernel",
+            kernel.name,
+            "--in",
+            input.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--repeat",
+            "2",
+        ];
         if !kernel.grads.is_empty() {
             args.push("--backward");
         }
@@ -51,7 +65,8 @@ fn every_kernel_reproduces_its_reference_file_through_the_cli() {
         assert!(!stderr.contains("vulkan: ["), "kernel {}: validation message: {stderr}", kernel.name);
         let got_bytes = std::fs::read(&out).unwrap();
         let want_bytes = std::fs::read(&input).unwrap();
-        let (got, want) = (SafeTensors::deserialize(&got_bytes).unwrap(), SafeTensors::deserialize(&want_bytes).unwrap());
+        let (got, want) =
+            (SafeTensors::deserialize(&got_bytes).unwrap(), SafeTensors::deserialize(&want_bytes).unwrap());
         // Culled Gaussians' projection outputs are 0 here; the reference keeps gsplat's
         // unclamped values there, which nothing downstream reads.
         let culled: Vec<bool> = match want.tensor("radii") {
@@ -67,14 +82,20 @@ fn every_kernel_reproduces_its_reference_file_through_the_cli() {
         };
         let expand = |t: &'static texavatars::kernel_runner::TensorInfo| -> Vec<String> {
             match t.name.strip_suffix("[_k]") {
-                Some(stem) => (0..).map(|k| format!("{stem}_{k}")).take_while(|name| want.tensor(name).is_ok()).collect(),
+                Some(stem) => {
+                    (0..).map(|k| format!("{stem}_{k}")).take_while(|name| want.tensor(name).is_ok()).collect()
+                }
                 None => vec![t.name.to_string()],
             }
         };
-        let checks = kernel.outputs.iter().map(|t| (t, 1e-5f32, 1e-4f32)).chain(kernel.grads.iter().map(|t| (t, 1e-4, 1e-3)));
+        let checks =
+            kernel.outputs.iter().map(|t| (t, 1e-5f32, 1e-4f32)).chain(kernel.grads.iter().map(|t| (t, 1e-4, 1e-3)));
         for (tensor, atol, rtol) in checks.flat_map(|(t, a, r)| expand(t).into_iter().map(move |name| (name, a, r))) {
             assert!(!tensor.is_empty());
-            let (g, w) = (got.tensor(&tensor).unwrap_or_else(|_| panic!("{}: output {tensor} missing", kernel.name)), want.tensor(&tensor).unwrap());
+            let (g, w) = (
+                got.tensor(&tensor).unwrap_or_else(|_| panic!("{}: output {tensor} missing", kernel.name)),
+                want.tensor(&tensor).unwrap(),
+            );
             assert_eq!(g.shape(), w.shape(), "{} {tensor}: shape", kernel.name);
             assert_eq!(g.dtype(), w.dtype(), "{} {tensor}: dtype", kernel.name);
             let what = format!("{} {tensor}", kernel.name);
@@ -112,11 +133,24 @@ fn edited(dir: &Path, name: &str, tensor: &str, edit: Option<(&[usize], Vec<f32>
     let bytes = std::fs::read(reference(name)).unwrap();
     let st = SafeTensors::deserialize(&bytes).unwrap();
     let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
-    let mut owned: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = st.tensors().into_iter().filter(|(n, _)| n != tensor).map(|(n, v)| (n, v.dtype(), v.shape().to_vec(), v.data().to_vec())).collect();
+    let mut owned: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .filter(|(n, _)| n != tensor)
+        .map(|(n, v)| (n, v.dtype(), v.shape().to_vec(), v.data().to_vec()))
+        .collect();
     if let Some((shape, data)) = edit {
-        owned.push((tensor.to_string(), Dtype::F32, shape.to_vec(), data.iter().flat_map(|x| x.to_le_bytes()).collect()));
+        owned.push((
+            tensor.to_string(),
+            Dtype::F32,
+            shape.to_vec(),
+            data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        ));
     }
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = owned.iter().map(|(n, d, s, b)| (n.clone(), safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap())).collect();
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = owned
+        .iter()
+        .map(|(n, d, s, b)| (n.clone(), safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap()))
+        .collect();
     let path = dir.join(format!("{name}-{tensor}.safetensors"));
     std::fs::write(&path, safetensors::serialize(views, meta.metadata()).unwrap()).unwrap();
     path
@@ -148,7 +182,11 @@ fn expect_failure(input: &Path, kernel: &str, backward: bool, needle: &str) {
     assert!(!run.status.success(), "{kernel} should fail ({needle})");
     assert!(stderr.contains(needle), "{kernel}: message {stderr:?} does not mention {needle:?}");
     assert!(!out.exists(), "{kernel}: a failed run left {}", out.display());
-    let leftovers: Vec<_> = std::fs::read_dir(input.parent().unwrap()).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(input.parent().unwrap())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 }
 
@@ -156,35 +194,105 @@ fn expect_failure(input: &Path, kernel: &str, backward: bool, needle: &str) {
 fn bad_inputs_fail_naming_the_tensor_and_leave_no_output() {
     let dir = scratch_dir("bad");
     expect_failure(&edited(&dir, "projection", "means", None), "projection", false, "\"means\"");
-    expect_failure(&edited(&dir, "projection", "cov6", Some((&[200, 5], vec![0.0; 1000]))), "projection", false, "\"cov6\" has shape [200, 5]");
+    expect_failure(
+        &edited(&dir, "projection", "cov6", Some((&[200, 5], vec![0.0; 1000]))),
+        "projection",
+        false,
+        "\"cov6\" has shape [200, 5]",
+    );
     expect_failure(&edited(&dir, "lift", "quat", Some((&[10, 4], vec![0.5; 40]))), "lift", false, "N = 300");
     let mut nan = vec![0.1f32; 500 * 2];
     nan[7] = f32::NAN;
-    expect_failure(&edited(&dir, "grid_sample", "grid", Some((&[500, 2], nan))), "grid_sample", false, "\"grid\" has a non-finite element");
+    expect_failure(
+        &edited(&dir, "grid_sample", "grid", Some((&[500, 2], nan))),
+        "grid_sample",
+        false,
+        "\"grid\" has a non-finite element",
+    );
     expect_failure(&edited(&dir, "rasterize", "d_image", None), "rasterize", true, "\"d_image\"");
-    expect_failure(&edited(&dir, "rasterize", "radii", Some((&[200, 2], vec![1.0; 400]))), "rasterize", false, "\"radii\" is float32, expected int32");
+    expect_failure(
+        &edited(&dir, "rasterize", "radii", Some((&[200, 2], vec![1.0; 400]))),
+        "rasterize",
+        false,
+        "\"radii\" is float32, expected int32",
+    );
     expect_failure(&reference("face_jacobian"), "face_jacobian", true, "no adjoint");
     let garbage = dir.join("garbage.safetensors");
     std::fs::write(&garbage, b"not a tensor file").unwrap();
     expect_failure(&garbage, "lift", false, "not a safetensors file");
     expect_failure(&dir.join("missing.safetensors"), "lift", false, "missing.safetensors");
     // Decoder layers, resize, Adam.
-    expect_failure(&edited(&dir, "linear_wn", "v", Some((&[64, 242], vec![0.1; 64 * 242]))), "linear_wn", false, "\"v\" has shape [64, 242], expected [Out, In] with In = 243");
-    expect_failure(&edited(&dir, "linear_wn", "v", Some((&[64, 243], vec![0.0; 64 * 243]))), "linear_wn", false, "\"v\": is all zeros");
+    expect_failure(
+        &edited(&dir, "linear_wn", "v", Some((&[64, 242], vec![0.1; 64 * 242]))),
+        "linear_wn",
+        false,
+        "\"v\" has shape [64, 242], expected [Out, In] with In = 243",
+    );
+    expect_failure(
+        &edited(&dir, "linear_wn", "v", Some((&[64, 243], vec![0.0; 64 * 243]))),
+        "linear_wn",
+        false,
+        "\"v\": is all zeros",
+    );
     expect_failure(&edited(&dir, "linear_wn", "d_y", None), "linear_wn", true, "\"d_y\" [Out] is missing");
     expect_failure(&edited(&dir, "conv2d_wn", "d_y_s2", None), "conv2d_wn", true, "\"d_y_s2\"");
-    expect_failure(&edited(&dir, "conv2d_wn", "d_y_s2", Some((&[4, 9, 8], vec![0.1; 4 * 9 * 8]))), "conv2d_wn", true, "\"d_y_s2\" has shape [4, 9, 8], expected [Cout, ceil(H/2), ceil(W/2)] with ceil(H/2) = 5");
-    expect_failure(&edited(&dir, "conv2d_wn", "v", Some((&[4, 7, 4, 4], vec![0.1; 4 * 7 * 16]))), "conv2d_wn", false, "\"v\" has shape [4, 7, 4, 4]");
-    expect_failure(&edited(&dir, "conv_transpose_wnub", "bias", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))), "conv_transpose_wnub", false, "\"bias\" has shape [5, 8, 9], expected [Cout, 2H, 2W] with 2W = 10");
-    expect_failure(&edited(&dir, "conv_transpose_wnub", "g", Some((&[6], vec![1.0; 6]))), "conv_transpose_wnub", false, "\"g\" has shape [6]");
+    expect_failure(
+        &edited(&dir, "conv2d_wn", "d_y_s2", Some((&[4, 9, 8], vec![0.1; 4 * 9 * 8]))),
+        "conv2d_wn",
+        true,
+        "\"d_y_s2\" has shape [4, 9, 8], expected [Cout, ceil(H/2), ceil(W/2)] with ceil(H/2) = 5",
+    );
+    expect_failure(
+        &edited(&dir, "conv2d_wn", "v", Some((&[4, 7, 4, 4], vec![0.1; 4 * 7 * 16]))),
+        "conv2d_wn",
+        false,
+        "\"v\" has shape [4, 7, 4, 4]",
+    );
+    expect_failure(
+        &edited(&dir, "conv_transpose_wnub", "bias", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))),
+        "conv_transpose_wnub",
+        false,
+        "\"bias\" has shape [5, 8, 9], expected [Cout, 2H, 2W] with 2W = 10",
+    );
+    expect_failure(
+        &edited(&dir, "conv_transpose_wnub", "g", Some((&[6], vec![1.0; 6]))),
+        "conv_transpose_wnub",
+        false,
+        "\"g\" has shape [6]",
+    );
     expect_failure(&edited(&dir, "resize_bilinear", "x", None), "resize_bilinear", false, "\"x\" [C, H, W] is missing");
     expect_failure(&edited(&dir, "resize_bilinear", "d_y", None), "resize_bilinear", false, "\"out_height\"");
-    expect_failure(&edited(&dir, "resize_bilinear", "d_y", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))), "resize_bilinear", true, "\"d_y\" has shape [5, 8, 9]");
-    expect_failure(&edited(&dir, "adam", "grad", Some((&[999], vec![0.1; 999]))), "adam", false, "\"grad\" has shape [999], expected [N] with N = 1000");
-    expect_failure(&edited(&dir, "adam", "m", Some((&[1000], vec![f32::INFINITY; 1000]))), "adam", false, "\"m\" has a non-finite element");
+    expect_failure(
+        &edited(&dir, "resize_bilinear", "d_y", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))),
+        "resize_bilinear",
+        true,
+        "\"d_y\" has shape [5, 8, 9]",
+    );
+    expect_failure(
+        &edited(&dir, "adam", "grad", Some((&[999], vec![0.1; 999]))),
+        "adam",
+        false,
+        "\"grad\" has shape [999], expected [N] with N = 1000",
+    );
+    expect_failure(
+        &edited(&dir, "adam", "m", Some((&[1000], vec![f32::INFINITY; 1000]))),
+        "adam",
+        false,
+        "\"m\" has a non-finite element",
+    );
     expect_failure(&with_metadata(&dir, "adam", "lr", None), "adam", false, "parameter \"lr\": missing");
-    expect_failure(&with_metadata(&dir, "adam", "step", Some("0")), "adam", false, "parameter \"step\": 0 is not a positive integer");
-    expect_failure(&with_metadata(&dir, "adam", "beta2", Some("1")), "adam", false, "parameter \"beta2\": 1 is not in [0, 1)");
+    expect_failure(
+        &with_metadata(&dir, "adam", "step", Some("0")),
+        "adam",
+        false,
+        "parameter \"step\": 0 is not a positive integer",
+    );
+    expect_failure(
+        &with_metadata(&dir, "adam", "beta2", Some("1")),
+        "adam",
+        false,
+        "parameter \"beta2\": 1 is not in [0, 1)",
+    );
     expect_failure(&reference("adam"), "adam", true, "no adjoint");
     let run = texavatars(&["kernel", "no_such_kernel", "--in", "x", "--out", "y"]);
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("unknown kernel"));
@@ -193,9 +301,15 @@ fn bad_inputs_fail_naming_the_tensor_and_leave_no_output() {
 
 /// Writes float32 tensors and string metadata to a safetensors file.
 fn write_tensors(path: &Path, tensors: &[(&str, Vec<usize>, Vec<f32>)], meta: &[(&str, &str)]) {
-    let bytes: Vec<Vec<u8>> = tensors.iter().map(|(_, _, d)| d.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors.iter().zip(&bytes).map(|((n, s, _), b)| (n.to_string(), safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
-    let meta: std::collections::HashMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    let bytes: Vec<Vec<u8>> =
+        tensors.iter().map(|(_, _, d)| d.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .zip(&bytes)
+        .map(|((n, s, _), b)| (n.to_string(), safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b).unwrap()))
+        .collect();
+    let meta: std::collections::HashMap<String, String> =
+        meta.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
     std::fs::write(path, safetensors::serialize(views, &Some(meta)).unwrap()).unwrap();
 }
 
@@ -223,26 +337,57 @@ fn decoder_layers_accept_other_shapes_and_slopes_and_match_the_cpu_reference() {
     let dir = scratch_dir("layers");
     let mut rng = Rng::new(23);
     // (kernel, one shape per suffix, v's file shape, bias's file shape, slope, activation).
-    type Case = (&'static str, Vec<(LayerShape, &'static str)>, Vec<usize>, Vec<usize>, Option<&'static str>, Activation);
+    type Case =
+        (&'static str, Vec<(LayerShape, &'static str)>, Vec<usize>, Vec<usize>, Option<&'static str>, Activation);
     let cases: Vec<Case> = vec![
         ("linear_wn", vec![(LayerShape::linear(7, 600), "")], vec![600, 7], vec![600], Some("1"), Activation::None),
-        ("conv2d_wn", vec![(LayerShape::conv3x3(3, 9, 1, 5, 1), "_s1"), (LayerShape::conv3x3(3, 9, 1, 5, 2), "_s2")], vec![9, 3, 3, 3], vec![9], None, Activation::LeakyRelu(0.2)),
-        ("conv2d_wn", vec![(LayerShape::conv3x3(9, 2, 11, 6, 1), "_s1"), (LayerShape::conv3x3(9, 2, 11, 6, 2), "_s2")], vec![2, 9, 3, 3], vec![2], Some("0.5"), Activation::LeakyRelu(0.5)),
-        ("conv_transpose_wnub", vec![(LayerShape::conv_transpose(9, 3, 3, 1), "")], vec![9, 3, 4, 4], vec![3, 6, 2], Some("0.1"), Activation::LeakyRelu(0.1)),
+        (
+            "conv2d_wn",
+            vec![(LayerShape::conv3x3(3, 9, 1, 5, 1), "_s1"), (LayerShape::conv3x3(3, 9, 1, 5, 2), "_s2")],
+            vec![9, 3, 3, 3],
+            vec![9],
+            None,
+            Activation::LeakyRelu(0.2),
+        ),
+        (
+            "conv2d_wn",
+            vec![(LayerShape::conv3x3(9, 2, 11, 6, 1), "_s1"), (LayerShape::conv3x3(9, 2, 11, 6, 2), "_s2")],
+            vec![2, 9, 3, 3],
+            vec![2],
+            Some("0.5"),
+            Activation::LeakyRelu(0.5),
+        ),
+        (
+            "conv_transpose_wnub",
+            vec![(LayerShape::conv_transpose(9, 3, 3, 1), "")],
+            vec![9, 3, 4, 4],
+            vec![3, 6, 2],
+            Some("0.1"),
+            Activation::LeakyRelu(0.1),
+        ),
     ];
     for (kernel, shapes, v_shape, bias_shape, slope, act) in cases {
         let first = shapes[0].0;
         let x = rng.noise(first.input_len(), 1.0);
         let params = rng.noise(first.param_len(), 1.0);
         let (gain, bias) = (first.gain_offset(), first.bias_offset());
-        let mut tensors = vec![("x", vec![first.in_channels, first.height, first.width], x.clone()), ("v", v_shape.clone(), params[..gain].to_vec()), ("g", vec![first.out_channels], params[gain..bias].to_vec()), ("bias", bias_shape.clone(), params[bias..].to_vec())];
+        let mut tensors = vec![
+            ("x", vec![first.in_channels, first.height, first.width], x.clone()),
+            ("v", v_shape.clone(), params[..gain].to_vec()),
+            ("g", vec![first.out_channels], params[gain..bias].to_vec()),
+            ("bias", bias_shape.clone(), params[bias..].to_vec()),
+        ];
         if first.kind == engine::kernels::nn::LayerKind::Linear {
             tensors[0].1 = vec![first.in_channels];
         }
         let names: Vec<String> = shapes.iter().map(|(_, suffix)| format!("d_y{suffix}")).collect();
         let d_ys: Vec<Vec<f32>> = shapes.iter().map(|(shape, _)| rng.noise(shape.output_len(), 1.0)).collect();
         for ((shape, _), (name, d_y)) in shapes.iter().zip(names.iter().zip(&d_ys)) {
-            let dims = if shape.kind == engine::kernels::nn::LayerKind::Linear { vec![shape.out_channels] } else { vec![shape.out_channels, shape.out_height(), shape.out_width()] };
+            let dims = if shape.kind == engine::kernels::nn::LayerKind::Linear {
+                vec![shape.out_channels]
+            } else {
+                vec![shape.out_channels, shape.out_height(), shape.out_width()]
+            };
             tensors.push((name.as_str(), dims, d_y.clone()));
         }
         let input = dir.join(format!("{kernel}-{}.safetensors", first.height));
@@ -255,9 +400,16 @@ fn decoder_layers_accept_other_shapes_and_slopes_and_match_the_cpu_reference() {
             let want = layer_backward_cpu(shape, act, &f64s(&x), &f64s(&params), &f64s(d_y));
             assert_close(&format!("{what} y"), &out(&format!("y{suffix}")).1, &f32s(&want_y), 1e-5, 1e-4);
             assert_close(&format!("{what} d_x"), &out(&format!("d_x{suffix}")).1, &f32s(&want.d_x), 1e-4, 1e-3);
-            let (d_v, d_g, d_bias) = (out(&format!("d_v{suffix}")), out(&format!("d_g{suffix}")), out(&format!("d_bias{suffix}")));
+            let (d_v, d_g, d_bias) =
+                (out(&format!("d_v{suffix}")), out(&format!("d_g{suffix}")), out(&format!("d_bias{suffix}")));
             assert_eq!((&d_v.0, &d_bias.0), (&v_shape, &bias_shape), "{what}: gradient shapes");
-            assert_close(&format!("{what} d_v|d_g|d_bias"), &[d_v.1, d_g.1, d_bias.1].concat(), &f32s(&want.d_params), 1e-4, 1e-3);
+            assert_close(
+                &format!("{what} d_v|d_g|d_bias"),
+                &[d_v.1, d_g.1, d_bias.1].concat(),
+                &f32s(&want.d_params),
+                1e-4,
+                1e-3,
+            );
         }
     }
     std::fs::remove_dir_all(&dir).unwrap();
@@ -286,7 +438,16 @@ fn resize_and_adam_accept_other_shapes_and_match_the_cpu_reference() {
     let (p, g, m) = (rng.noise(n, 1.0), rng.noise(n, 1e-2), rng.noise(n, 1e-3));
     let v: Vec<f32> = rng.noise(n, 1e-4).iter().map(|x| x.abs()).collect();
     let input = dir.join("adam-777.safetensors");
-    write_tensors(&input, &[("param", vec![n], p.clone()), ("grad", vec![n], g.clone()), ("m", vec![n], m.clone()), ("v", vec![n], v.clone())], &[("lr", "0.004"), ("step", "3"), ("beta1", "0.8"), ("beta2", "0.99"), ("eps", "1e-8")]);
+    write_tensors(
+        &input,
+        &[
+            ("param", vec![n], p.clone()),
+            ("grad", vec![n], g.clone()),
+            ("m", vec![n], m.clone()),
+            ("v", vec![n], v.clone()),
+        ],
+        &[("lr", "0.004"), ("step", "3"), ("beta1", "0.8"), ("beta2", "0.99"), ("eps", "1e-8")],
+    );
     let out = run_ok(&dir, "adam", &input, &["--repeat", "3"]);
     let cfg = AdamConfig { beta1: 0.8, beta2: 0.99, eps: 1e-8 };
     let (mut cp, mut cm, mut cv) = (p, m, v);
@@ -302,7 +463,15 @@ fn perceptual_reproduces_its_reference_file_through_the_cli() {
     let dir = scratch_dir("perceptual");
     let input = reference("perceptual");
     let out = dir.join("perceptual.safetensors");
-    let run = texavatars(&["kernel", "perceptual", "--in", input.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backward"]);
+    let run = texavatars(&[
+        "kernel",
+        "perceptual",
+        "--in",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--backward",
+    ]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "perceptual failed: {stderr}");
     assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
@@ -311,7 +480,15 @@ fn perceptual_reproduces_its_reference_file_through_the_cli() {
     // d_perceptual_1 is left out: float32 cannot resolve three near-equal feature pairs of that
     // pair (see `perceptual_pair_1_gradient_matches_reference` in tests/tests/perceptual.rs,
     // ignored with the reason); its value is still checked.
-    let checks = [("lpips_0", 1e-5, 1e-4), ("lpips_1", 1e-5, 1e-4), ("perceptual_0", 1e-5, 1e-4), ("perceptual_1", 1e-5, 1e-4), ("d_lpips_0", 1e-4, 1e-3), ("d_lpips_1", 1e-4, 1e-3), ("d_perceptual_0", 1e-4, 1e-3)];
+    let checks = [
+        ("lpips_0", 1e-5, 1e-4),
+        ("lpips_1", 1e-5, 1e-4),
+        ("perceptual_0", 1e-5, 1e-4),
+        ("perceptual_1", 1e-5, 1e-4),
+        ("d_lpips_0", 1e-4, 1e-3),
+        ("d_lpips_1", 1e-4, 1e-3),
+        ("d_perceptual_0", 1e-4, 1e-3),
+    ];
     for (name, atol, rtol) in checks {
         let (g, w) = (got.tensor(name).unwrap_or_else(|_| panic!("output {name} missing")), want.tensor(name).unwrap());
         assert_eq!(g.shape(), w.shape(), "{name}: shape");
@@ -320,9 +497,18 @@ fn perceptual_reproduces_its_reference_file_through_the_cli() {
     assert!(got.tensor("d_perceptual_1").is_ok(), "d_perceptual_1 not written");
     // Bad inputs are refused before any VGG16 work.
     expect_failure(&edited(&dir, "perceptual", "target_1", None), "perceptual", false, "\"target_1\"");
-    expect_failure(&edited(&dir, "perceptual", "target_0", Some((&[3, 128, 127], vec![0.5; 3 * 128 * 127]))), "perceptual", false, "\"target_0\" has shape [3, 128, 127]");
+    expect_failure(
+        &edited(&dir, "perceptual", "target_0", Some((&[3, 128, 127], vec![0.5; 3 * 128 * 127]))),
+        "perceptual",
+        false,
+        "\"target_0\" has shape [3, 128, 127]",
+    );
     let small = dir.join("perceptual-64.safetensors");
-    write_tensors(&small, &[("image", vec![3, 64, 64], vec![0.5; 3 * 64 * 64]), ("target", vec![3, 64, 64], vec![0.25; 3 * 64 * 64])], &[]);
+    write_tensors(
+        &small,
+        &[("image", vec![3, 64, 64], vec![0.5; 3 * 64 * 64]), ("target", vec![3, 64, 64], vec![0.25; 3 * 64 * 64])],
+        &[],
+    );
     expect_failure(&small, "perceptual", false, "at least 128×128");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -13,8 +13,17 @@ use serde_json::Value;
 
 fn texavatars(args: &[&str]) -> Output {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().expect("running texavatars");
-    assert!(!String::from_utf8_lossy(&out.stderr).contains("vulkan: ["), "validation message: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(args)
+        .env("TEXAVATARS_DEVICE", device)
+        .env("TEXAVATARS_VALIDATION", "1")
+        .output()
+        .expect("running texavatars");
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("vulkan: ["),
+        "validation message: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
@@ -25,11 +34,17 @@ fn ok(args: &[&str]) -> Output {
 }
 
 fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 fn label<'a>(report: &'a Value, name: &str) -> &'a Value {
-    report["labels"].as_array().unwrap().iter().find(|l| l["label"] == name).unwrap_or_else(|| panic!("no label {name:?} in {report}"))
+    report["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["label"] == name)
+        .unwrap_or_else(|| panic!("no label {name:?} in {report}"))
 }
 
 /// The checks every profile.json passes: per-iteration stages counted `iterations` times,
@@ -37,9 +52,15 @@ fn label<'a>(report: &'a Value, name: &str) -> &'a Value {
 fn check_report(dir: &Path, iterations: u64, first: u64) -> Value {
     let report = json(&dir.join("profile.json"));
     assert_eq!(report["iterations"].as_u64(), Some(iterations), "{report}");
-    assert_eq!((report["first_iteration"].as_u64(), report["last_iteration"].as_u64()), (Some(first), Some(first + iterations - 1)), "{report}");
+    assert_eq!(
+        (report["first_iteration"].as_u64(), report["last_iteration"].as_u64()),
+        (Some(first), Some(first + iterations - 1)),
+        "{report}"
+    );
     assert!(report["device"].as_str().is_some_and(|d| !d.is_empty()));
-    assert!(report["config"]["r"].as_u64() > Some(0) && report["config"]["image"].as_array().is_some_and(|i| i.len() == 2));
+    assert!(
+        report["config"]["r"].as_u64() > Some(0) && report["config"]["image"].as_array().is_some_and(|i| i.len() == 2)
+    );
     for stage in ["decoders", "backward.decoders", "backward.splat", "splat.rasterize", "loss", "adam"] {
         assert_eq!(label(&report, stage)["count"].as_u64(), Some(iterations), "{stage}");
         assert_eq!(label(&report, stage)["depth"].as_u64(), Some(0), "{stage}");
@@ -58,7 +79,10 @@ fn check_report(dir: &Path, iterations: u64, first: u64) -> Value {
     let gpu: f64 = labels.iter().filter(|l| l["depth"] == 0).map(|l| l["ms_per_iteration"].as_f64().unwrap()).sum();
     assert!((gpu - report["gpu_ms_per_iteration"].as_f64().unwrap()).abs() < 1e-6 * gpu.max(1.0));
     let host = &report["host"];
-    assert!(host["ms_per_iteration"].as_f64() > Some(0.0) && host["iterations_per_second"].as_f64() > Some(0.0), "{host}");
+    assert!(
+        host["ms_per_iteration"].as_f64() > Some(0.0) && host["iterations_per_second"].as_f64() > Some(0.0),
+        "{host}"
+    );
     assert!((0.0..=1.0).contains(&host["wait_share"].as_f64().unwrap()), "{host}");
 
     let trace = json(&dir.join("trace.json"));
@@ -69,7 +93,10 @@ fn check_report(dir: &Path, iterations: u64, first: u64) -> Value {
         assert_eq!(n, iterations, "{stage} events in trace.json");
     }
     let table = std::fs::read_to_string(dir.join("profile.txt")).unwrap();
-    assert!(table.contains("share %") && table.contains("\n  splat.rasterize_backward") && table.contains("it/s"), "{table}");
+    assert!(
+        table.contains("share %") && table.contains("\n  splat.rasterize_backward") && table.contains("it/s"),
+        "{table}"
+    );
     report
 }
 
@@ -93,7 +120,21 @@ fn train_profile_every_then_profile_the_run() {
     let data = common::tiny_dataset().to_str().unwrap().to_string();
     let run = common::scratch("profile-run").join("run");
     let r = run.to_str().unwrap();
-    ok(&["train", "--data", &data, "--out", r, "--preset", "small", "--iterations", "4", "--profile-every", "2", "--eval-views", "2"]);
+    ok(&[
+        "train",
+        "--data",
+        &data,
+        "--out",
+        r,
+        "--preset",
+        "small",
+        "--iterations",
+        "4",
+        "--profile-every",
+        "2",
+        "--eval-views",
+        "2",
+    ]);
     // The last window, iterations 3..=4, and nothing of the end-of-run evaluation.
     check_report(&run, 2, 3);
     assert_eq!(json(&run.join("profile.json"))["warmup"].as_u64(), Some(0));
@@ -102,14 +143,24 @@ fn train_profile_every_then_profile_the_run() {
     let adam = summary["stages"].as_array().unwrap().iter().find(|s| s["label"] == "adam").unwrap();
     assert_eq!(adam["count"].as_u64(), Some(4), "{summary}");
 
-    let before: Vec<(std::path::PathBuf, Vec<u8>)> = common::files(&run).into_iter().map(|f| { let b = std::fs::read(run.join(&f)).unwrap(); (f, b) }).collect();
+    let before: Vec<(std::path::PathBuf, Vec<u8>)> = common::files(&run)
+        .into_iter()
+        .map(|f| {
+            let b = std::fs::read(run.join(&f)).unwrap();
+            (f, b)
+        })
+        .collect();
     ok(&["profile", "--run", r, "--iterations", "2", "--warmup", "0"]);
     // Restored at the checkpoint's step 4: the measured iterations are 5 and 6.
     check_report(&run.join("profile"), 2, 5);
     for (f, bytes) in &before {
         assert!(std::fs::read(run.join(f)).unwrap() == *bytes, "{} changed", f.display());
     }
-    let added: Vec<String> = common::files(&run).iter().filter(|f| !before.iter().any(|(b, _)| b == *f)).map(|f| f.display().to_string()).collect();
+    let added: Vec<String> = common::files(&run)
+        .iter()
+        .filter(|f| !before.iter().any(|(b, _)| b == *f))
+        .map(|f| f.display().to_string())
+        .collect();
     assert_eq!(added, ["profile/profile.json", "profile/profile.txt", "profile/trace.json"]);
 }
 
@@ -131,7 +182,10 @@ fn bad_arguments_are_refused_clearly() {
     }
     assert!(common::files(&dir).is_empty(), "a refused profile writes nothing");
     let help = String::from_utf8_lossy(&ok(&["profile", "--help"]).stdout).to_string();
-    assert!(["--warmup", "share", "trace.json", "ui.perfetto.dev", "RUN/profile"].iter().all(|w| help.contains(w)), "{help}");
+    assert!(
+        ["--warmup", "share", "trace.json", "ui.perfetto.dev", "RUN/profile"].iter().all(|w| help.contains(w)),
+        "{help}"
+    );
     let help = String::from_utf8_lossy(&ok(&["train", "--help"]).stdout).to_string();
     assert!(help.contains("--profile-every"), "{help}");
 }

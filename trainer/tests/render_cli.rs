@@ -17,7 +17,12 @@ use texavatars::synth::SynthConfig;
 
 fn texavatars(args: &[&str]) -> Output {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().expect("running texavatars");
+    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(args)
+        .env("TEXAVATARS_DEVICE", device)
+        .env("TEXAVATARS_VALIDATION", "1")
+        .output()
+        .expect("running texavatars");
     assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
     out
 }
@@ -35,7 +40,19 @@ fn run() -> &'static Path {
     static RUN: OnceLock<PathBuf> = OnceLock::new();
     RUN.get_or_init(|| {
         let run = common::scratch("render-run").join("run");
-        let out = texavatars(&["train", "--data", s(common::tiny_dataset()), "--out", s(&run), "--preset", "small", "--iterations", "3", "--eval-views", "1"]);
+        let out = texavatars(&[
+            "train",
+            "--data",
+            s(common::tiny_dataset()),
+            "--out",
+            s(&run),
+            "--preset",
+            "small",
+            "--iterations",
+            "3",
+            "--eval-views",
+            "1",
+        ]);
         assert!(out.status.success(), "{}", stderr(&out));
         run
     })
@@ -89,12 +106,26 @@ fn renders_the_chosen_frames_and_cameras() {
     assert_eq!(names(&run.join("renders")), novel.iter().map(|id| format!("t0002_{id}.png")).collect::<Vec<_>>());
 
     // Render | ground truth, the right half the training target itself.
-    let o = texavatars(&["render", "--run", s(run), "--frames", "1", "--camera", "cam03", "--with-truth", "--out", s(&dir.join("b"))]);
+    let o = texavatars(&[
+        "render",
+        "--run",
+        s(run),
+        "--frames",
+        "1",
+        "--camera",
+        "cam03",
+        "--with-truth",
+        "--out",
+        s(&dir.join("b")),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (sw, sh, both) = png(&dir.join("b/t0001_cam03.png"));
     assert_eq!((sw, sh), (2 * w, h));
     let row = 3 * w as usize;
-    let (left, right): (Vec<u8>, Vec<u8>) = (both.chunks(2 * row).flat_map(|r| r[..row].to_vec()).collect(), both.chunks(2 * row).flat_map(|r| r[row..].to_vec()).collect());
+    let (left, right): (Vec<u8>, Vec<u8>) = (
+        both.chunks(2 * row).flat_map(|r| r[..row].to_vec()).collect(),
+        both.chunks(2 * row).flat_map(|r| r[row..].to_vec()).collect(),
+    );
     assert!(left == one && right == target, "side by side is not render | truth");
 }
 
@@ -113,7 +144,9 @@ fn another_head_drives_the_avatar() {
     let out = run.join("reenact_driver");
     assert_eq!(names(&out), ["t0000_cam03.png", "t0001_cam03.png", "t0002_cam03.png"], "the driver's frames");
     let own = dir.join("own");
-    assert!(texavatars(&["render", "--run", s(run), "--frames", "1", "--camera", "cam03", "--out", s(&own)]).status.success());
+    assert!(texavatars(&["render", "--run", s(run), "--frames", "1", "--camera", "cam03", "--out", s(&own)])
+        .status
+        .success());
     let (driven, mine) = (png(&out.join("t0001_cam03.png")), png(&own.join("t0001_cam03.png")));
     assert_eq!((driven.0, driven.1), (mine.0, mine.1), "the avatar's image size");
     assert!(driven.2.iter().any(|&v| v != driven.2[0]), "a constant image");
@@ -140,11 +173,19 @@ fn bad_requests_write_nothing() {
     let coarse = other_head("coarse", |c| c.columns = 24);
     let avatar = texavatars::dataset::load(common::tiny_dataset()).unwrap().template.positions.len();
     let theirs = texavatars::dataset::load(&coarse).unwrap().template.positions.len();
-    refused(&["--drive", s(&coarse)], &[&format!("has {theirs} template vertices; the avatar's template has {avatar}")]);
+    refused(
+        &["--drive", s(&coarse)],
+        &[&format!("has {theirs} template vertices; the avatar's template has {avatar}")],
+    );
     let o = texavatars(&["render", "--run", s(run), "--drive", s(&coarse), "--with-truth", "--out", s(&out)]);
     assert_eq!(o.status.code(), Some(2), "clap refuses --with-truth with --drive: {}", stderr(&o));
     assert!(!out.exists());
 
     let help = String::from_utf8_lossy(&texavatars(&["render", "--help"]).stdout).to_string();
-    assert!(["cross-reenactment", "0,3,10-20", "novel_view", "RUN/renders", "t{timestep:04}_{camera}.png"].iter().all(|w| help.contains(w)), "{help}");
+    assert!(
+        ["cross-reenactment", "0,3,10-20", "novel_view", "RUN/renders", "t{timestep:04}_{camera}.png"]
+            .iter()
+            .all(|w| help.contains(w)),
+        "{help}"
+    );
 }

@@ -18,7 +18,15 @@ fn camera() -> Camera {
 }
 
 fn flat(ssaa: u32) -> Settings {
-    Settings { ssaa, background: [0.0, 0.0, 1.0], ambient: 1.0, diffuse: 0.0, cull_backfaces: false, threads: 2, ..Settings::default() }
+    Settings {
+        ssaa,
+        background: [0.0, 0.0, 1.0],
+        ambient: 1.0,
+        diffuse: 0.0,
+        cull_backfaces: false,
+        threads: 2,
+        ..Settings::default()
+    }
 }
 
 /// A quad at depth z whose pixel-space corners are (x0, y0)–(x1, y1); UV (0,1) at the top left.
@@ -171,7 +179,16 @@ fn lambert_shading_and_backface_culling() {
     let tex = Texture::constant([0.8, 0.6, 0.4]);
     // Light 60° off the quad normal (−z): cos = 0.5.
     let light = Vec3::new(0.0, -(60f32.to_radians().sin()), -(60f32.to_radians().cos()));
-    let s = Settings { ssaa: 1, background: [0.0; 3], light_dir: light, ambient: 0.2, diffuse: 0.6, cull_backfaces: true, threads: 1, near: 0.01 };
+    let s = Settings {
+        ssaa: 1,
+        background: [0.0; 3],
+        light_dir: light,
+        ambient: 0.2,
+        diffuse: 0.6,
+        cull_backfaces: true,
+        threads: 1,
+        near: 0.01,
+    };
     let img = render(&mesh, &tex, &camera(), &s);
     let shade = 0.2 + 0.6 * 0.5;
     assert!(close(img.at(32, 32), [0.8 * shade, 0.6 * shade, 0.4 * shade], 1e-5), "{:?}", img.at(32, 32));

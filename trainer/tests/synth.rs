@@ -41,10 +41,14 @@ fn mesh_is_closed_outward_and_several_thousand_faces() {
         assert!(edges.contains(&(b, a)), "edge {a}-{b} is a boundary: mesh not closed");
     }
     // Divergence theorem: positive enclosed volume means normals point outward.
-    let vol: f32 = m.faces.iter().map(|f| {
-        let [a, b, c] = f.map(|i| m.positions[i as usize]);
-        a.dot(b.cross(c)) / 6.0
-    }).sum();
+    let vol: f32 = m
+        .faces
+        .iter()
+        .map(|f| {
+            let [a, b, c] = f.map(|i| m.positions[i as usize]);
+            a.dot(b.cross(c)) / 6.0
+        })
+        .sum();
     assert!(vol > 0.002 && vol < 0.01, "volume {vol} m³");
     let lo = m.positions.iter().fold(Vec3::splat(f32::MAX), |a, b| a.min(*b));
     let hi = m.positions.iter().fold(Vec3::splat(f32::MIN), |a, b| a.max(*b));
@@ -96,18 +100,26 @@ fn uv_layout_has_no_overlaps() {
     let twice = cov.iter().filter(|c| **c > 1).count();
     assert_eq!(twice, 0, "{twice} texels covered more than once");
     // The count must match the UV area, so the rasterizer above really covered the layout.
-    let area: f64 = m.face_uvs.iter().map(|t| {
-        let [a, b, c] = t.map(|i| m.uvs[i as usize]);
-        0.5 * ((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])).abs() as f64
-    }).sum();
+    let area: f64 = m
+        .face_uvs
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| m.uvs[i as usize]);
+            0.5 * ((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])).abs() as f64
+        })
+        .sum();
     let covered = cov.iter().filter(|c| **c == 1).count() as f64 / (r * r) as f64;
     assert!(area > 0.9, "UV area {area}");
     assert!((covered - area).abs() < 0.005, "covered {covered} vs area {area}");
     // All UV triangles share one orientation (a flipped one would be a fold).
-    let pos = m.face_uvs.iter().filter(|t| {
-        let [a, b, c] = t.map(|i| m.uvs[i as usize]);
-        (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > 0.0
-    }).count();
+    let pos = m
+        .face_uvs
+        .iter()
+        .filter(|t| {
+            let [a, b, c] = t.map(|i| m.uvs[i as usize]);
+            (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > 0.0
+        })
+        .count();
     assert_eq!(pos, m.face_uvs.len());
 }
 
@@ -124,7 +136,10 @@ fn face_has_nose_eye_sockets_lips_and_ears() {
     let s = &head().shape;
     let front = |x: f32, y: f32| {
         // Frontmost surface point near (x, y).
-        p.iter().filter(|q| (q.x - x).abs() < 0.004 && (q.y - y).abs() < 0.004 && q.z > 0.0).map(|q| q.z).fold(f32::MIN, f32::max)
+        p.iter()
+            .filter(|q| (q.x - x).abs() < 0.004 && (q.y - y).abs() < 0.004 && q.z > 0.0)
+            .map(|q| q.z)
+            .fold(f32::MIN, f32::max)
     };
     let tip = p.iter().fold(Vec3::splat(f32::MIN), |a, b| if b.z > a.z { *b } else { a });
     assert!(tip.x.abs() < 0.006 && (-0.025..0.0).contains(&tip.y), "most forward point {tip} is not the nose tip");
@@ -144,8 +159,10 @@ fn expressions_move_the_right_parts() {
     let open = h.vertices(&code(&[(0, 1.0)], &[]));
     assert!(rest[chin].y - open[chin].y > 0.01, "jaw open lowers the chin");
     // The mouth band sinks in: some vertex near the lips moves back by > 1 cm.
-    let sink = (0..rest.len()).filter(|&v| rest[v].x.abs() < 0.01 && (rest[v].y + 0.046).abs() < 0.003)
-        .map(|v| rest[v].z - open[v].z).fold(f32::MIN, f32::max);
+    let sink = (0..rest.len())
+        .filter(|&v| rest[v].x.abs() < 0.01 && (rest[v].y + 0.046).abs() < 0.003)
+        .map(|v| rest[v].z - open[v].z)
+        .fold(f32::MIN, f32::max);
     assert!(sink > 0.01, "mouth cavity depth {sink}");
     let forehead = nearest(rest, Vec3::new(0.0, 0.05, 0.12));
     assert!((open[forehead] - rest[forehead]).length() < 1e-4, "jaw leaves the forehead");
@@ -174,7 +191,10 @@ fn expressions_move_the_right_parts() {
 
     // Sneer is asymmetric: the left side moves, the right barely.
     let sneer = h.blendshape_norms(5);
-    let (l, r) = sneer.iter().zip(rest).fold((0.0f32, 0.0f32), |(l, r), (d, p)| if p.x > 0.0 { (l.max(*d), r) } else { (l, r.max(*d)) });
+    let (l, r) = sneer
+        .iter()
+        .zip(rest)
+        .fold((0.0f32, 0.0f32), |(l, r), (d, p)| if p.x > 0.0 { (l.max(*d), r) } else { (l, r.max(*d)) });
     assert!(l > 0.003 && r < 0.1 * l, "sneer_left: left {l}, right {r}");
 }
 
@@ -227,7 +247,8 @@ fn brow_raise_darkens_forehead_texture_only() {
     let changed: Vec<usize> = (0..t0.texels.len()).filter(|&i| t0.texels[i] != t1.texels[i]).collect();
     assert!(!changed.is_empty());
     assert!(changed.iter().all(|&i| lum(&t1.texels[i]) <= lum(&t0.texels[i])), "wrinkles only darken");
-    let drop: f32 = changed.iter().map(|&i| lum(&t0.texels[i]) - lum(&t1.texels[i])).sum::<f32>() / changed.len() as f32;
+    let drop: f32 =
+        changed.iter().map(|&i| lum(&t0.texels[i]) - lum(&t1.texels[i])).sum::<f32>() / changed.len() as f32;
     assert!(drop > 0.05, "mean darkening {drop}");
     // Changed texels are on the forehead: the upper middle of the UV chart (front = u ≈ 0.5).
     let n = t0.width;
@@ -281,8 +302,14 @@ fn face_quality(v: &[Vec3], faces: &[[u32; 3]]) -> Vec<(f32, f32)> {
 /// Codes that stress the mesh: rest, the jaw fully open (blendshape and pose), every
 /// expression component at the free sequence's peak (±1) alone and on top of strong poses.
 fn stress_codes() -> Vec<Code> {
-    let strong = [(0, 0.2), (1, 0.38), (2, 0.1), (3, 0.25), (4, -0.35), (6, 0.32), (9, 0.3), (10, -0.3), (12, 0.3), (13, 0.3)];
-    let mut codes = vec![code(&[], &[]), code(&[(0, 1.0)], &[]), code(&[], &[(6, 0.32)]), code(&[(0, 1.0), (2, 1.0)], &[(6, 0.32)])];
+    let strong =
+        [(0, 0.2), (1, 0.38), (2, 0.1), (3, 0.25), (4, -0.35), (6, 0.32), (9, 0.3), (10, -0.3), (12, 0.3), (13, 0.3)];
+    let mut codes = vec![
+        code(&[], &[]),
+        code(&[(0, 1.0)], &[]),
+        code(&[], &[(6, 0.32)]),
+        code(&[(0, 1.0), (2, 1.0)], &[(6, 0.32)]),
+    ];
     for k in 0..N_EXPR {
         for a in [1.0, -1.0] {
             codes.push(code(&[(k, a)], &[]));

@@ -42,7 +42,11 @@ fn iterations_batched_into_one_submission_match_single_ones() {
         let mut t = Trainer::new(&gpu, &ds, &cfg).unwrap();
         let mut losses = Vec::new();
         for _ in 0..2 {
-            let s = if k == 1 { (0..3).map(|_| t.step(&gpu, true).unwrap()).last().unwrap() } else { t.steps(&gpu, 3, true).unwrap() };
+            let s = if k == 1 {
+                (0..3).map(|_| t.step(&gpu, true).unwrap()).last().unwrap()
+            } else {
+                t.steps(&gpu, 3, true).unwrap()
+            };
             losses.push(s.unwrap().total());
         }
         assert_eq!(t.step, 6);
@@ -50,6 +54,9 @@ fn iterations_batched_into_one_submission_match_single_ones() {
     };
     let (single, batched) = (run(1), run(3));
     for (a, b) in single.iter().zip(&batched) {
-        assert!((a - b).abs() <= 1e-3 * a.abs(), "losses after 3 and 6 steps: one per submission {single:?}, three per submission {batched:?}");
+        assert!(
+            (a - b).abs() <= 1e-3 * a.abs(),
+            "losses after 3 and 6 steps: one per submission {single:?}, three per submission {batched:?}"
+        );
     }
 }

@@ -8,7 +8,12 @@ use std::process::{Command, Output};
 
 fn texavatars(args: &[&str]) -> Output {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().expect("running texavatars")
+    Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(args)
+        .env("TEXAVATARS_DEVICE", device)
+        .env("TEXAVATARS_VALIDATION", "1")
+        .output()
+        .expect("running texavatars")
 }
 
 #[test]
@@ -18,22 +23,58 @@ fn train_and_config_through_the_cli() {
     let out = dir.join("run");
     let config = dir.join("cfg.json");
     std::fs::write(&config, r#"{"g": 48, "init": {"color": 0.4}}"#).unwrap();
-    let run = texavatars(&["train", "--data", &data, "--out", out.to_str().unwrap(), "--preset", "small", "--config", config.to_str().unwrap(), "--iterations", "3", "--eval-views", "1"]);
+    let run = texavatars(&[
+        "train",
+        "--data",
+        &data,
+        "--out",
+        out.to_str().unwrap(),
+        "--preset",
+        "small",
+        "--config",
+        config.to_str().unwrap(),
+        "--iterations",
+        "3",
+        "--eval-views",
+        "1",
+    ]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "train failed: {stderr}");
     assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
     assert!(stderr.contains("3 iterations in") && stderr.contains("PSNR"), "no summary line: {stderr}");
-    for file in ["config.json", "loss.csv", "loss_curve.png", "final_render.png", "profile.txt", "trace.json", "summary.json"] {
+    for file in
+        ["config.json", "loss.csv", "loss_curve.png", "final_render.png", "profile.txt", "trace.json", "summary.json"]
+    {
         assert!(out.join(file).is_file(), "{file} missing");
     }
-    let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
-    assert_eq!((written["g"].as_u64(), written["model"]["r"].as_u64(), written["iterations"].as_u64()), (Some(48), Some(64), Some(3)));
-    let summary = |run: &std::path::Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap() };
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        (written["g"].as_u64(), written["model"]["r"].as_u64(), written["iterations"].as_u64()),
+        (Some(48), Some(64), Some(3))
+    );
+    let summary = |run: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap()
+    };
     assert!(stderr.contains("training targets: resident") && summary(&out)["targets"] == "resident", "{stderr}");
     // Over a budget of 0 the same run streams its targets, and says so.
     let streamed = dir.join("streamed");
     std::fs::write(&config, r#"{"resident_targets_mib": 0}"#).unwrap();
-    let run = texavatars(&["train", "--data", &data, "--out", streamed.to_str().unwrap(), "--preset", "small", "--config", config.to_str().unwrap(), "--iterations", "2", "--eval-views", "1"]);
+    let run = texavatars(&[
+        "train",
+        "--data",
+        &data,
+        "--out",
+        streamed.to_str().unwrap(),
+        "--preset",
+        "small",
+        "--config",
+        config.to_str().unwrap(),
+        "--iterations",
+        "2",
+        "--eval-views",
+        "1",
+    ]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success() && !stderr.contains("vulkan: ["), "{stderr}");
     assert!(stderr.contains("training targets: streamed") && summary(&streamed)["targets"] == "streamed", "{stderr}");
@@ -48,7 +89,17 @@ fn train_and_config_through_the_cli() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown preset"));
     std::fs::write(&config, r#"{"model": {"r": 100}}"#).unwrap();
-    let bad = texavatars(&["train", "--data", &data, "--out", dir.join("never").to_str().unwrap(), "--preset", "small", "--config", config.to_str().unwrap()]);
+    let bad = texavatars(&[
+        "train",
+        "--data",
+        &data,
+        "--out",
+        dir.join("never").to_str().unwrap(),
+        "--preset",
+        "small",
+        "--config",
+        config.to_str().unwrap(),
+    ]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("model.r = 100"), "{}", String::from_utf8_lossy(&bad.stderr));
     assert!(!dir.join("never").exists(), "a refused run must not create its directory");

@@ -51,15 +51,21 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
     // The loss in float64 on the CPU from the GPU's render and geometry maps: the GPU's own
     // float32 reduction is too coarse (one ulp of the loss over 2h is 7e-6 at h = 1e-3).
     let (f, c) = t.data.train_views[view];
-    let target: Vec<f64> = texavatars::model::resident::ResidentData::target_image(&ds, f, c, cfg.downscale).unwrap().iter().map(|&v| f64::from(v)).collect();
+    let target: Vec<f64> = texavatars::model::resident::ResidentData::target_image(&ds, f, c, cfg.downscale)
+        .unwrap()
+        .iter()
+        .map(|&v| f64::from(v))
+        .collect();
     let shape = t.pipeline.image_shape();
     let (weights, reg) = (cfg.loss_weights(), cfg.regularizer_weights());
     let n = t.pipeline.n_texels;
     let mut loss_at = |p: &[f32]| -> f64 {
         t.model.stack.upload_params(&gpu, p).unwrap();
         let image: Vec<f64> = t.render(&gpu, f, c).unwrap().iter().map(|&v| f64::from(v)).collect();
-        let geometry: Vec<f64> = gpu.download(t.model.stack.tensor("geometry")).unwrap().iter().map(|&v| f64::from(v)).collect();
-        photometric_cpu(&image, &target, shape, weights).loss + regularizer_cpu(&geometry[..GEOMETRY_CHANNELS * n], n, reg).0.total()
+        let geometry: Vec<f64> =
+            gpu.download(t.model.stack.tensor("geometry")).unwrap().iter().map(|&v| f64::from(v)).collect();
+        photometric_cpu(&image, &target, shape, weights).loss
+            + regularizer_cpu(&geometry[..GEOMETRY_CHANNELS * n], n, reg).0.total()
     };
 
     for (group, range) in spec.groups.iter().zip(group_ranges) {
@@ -75,7 +81,11 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
         };
         let fd = (loss_at(&shifted(1.0)) - loss_at(&shifted(-1.0))) / (2.0 * h);
         eprintln!("group {}: |g| = {norm:.6e}, directional finite difference {fd:.6e}", group.name);
-        assert!((fd - norm).abs() <= 0.1 * norm, "group {}: directional derivative {fd} vs gradient norm {norm}", group.name);
+        assert!(
+            (fd - norm).abs() <= 0.1 * norm,
+            "group {}: directional derivative {fd} vs gradient norm {norm}",
+            group.name
+        );
     }
 
     let r2 = cfg.model.r * cfg.model.r;
@@ -96,7 +106,10 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
                 // At q ≈ (1, 0, 0, 0) the loss is flat along w (the lift normalizes q), so
                 // that channel's probes check a zero gradient against a zero difference.
                 let flat = tensor == "geometry" && c == GEOMETRY_QUATERNION;
-                assert!(flat || g.abs() > 1e-7, "{tensor} channel {c}: gradient {g} at a top-decile texel; the probe would be vacuous");
+                assert!(
+                    flat || g.abs() > 1e-7,
+                    "{tensor} channel {c}: gradient {g} at a top-decile texel; the probe would be vacuous"
+                );
                 let h = 2e-3;
                 let (mut plus, mut minus) = (params.clone(), params.clone());
                 plus[i] += h;
@@ -105,9 +118,15 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
                 good += usize::from((fd - g).abs() <= 0.05 * g.abs() + 1e-6);
                 report.push(format!("{g:.4e}/{fd:.4e}"));
             }
-            eprintln!("{tensor} bias channel {c}: {good}/{PROBES} within 5 % (gradient/finite difference: {})", report.join(" "));
+            eprintln!(
+                "{tensor} bias channel {c}: {good}/{PROBES} within 5 % (gradient/finite difference: {})",
+                report.join(" ")
+            );
             if 3 * good < 2 * PROBES {
-                failures.push(format!("{tensor} bias channel {c}: only {good} of {PROBES} probes match: {}", report.join(" ")));
+                failures.push(format!(
+                    "{tensor} bias channel {c}: only {good} of {PROBES} probes match: {}",
+                    report.join(" ")
+                ));
             }
         }
     }

@@ -26,7 +26,10 @@ fn a_nan_is_located_by_stage_and_group() {
     eprintln!("{e}");
     assert!(e.starts_with("iteration 2: non-finite loss") && e.contains("stage splat (buffer"), "{e}");
     let groups: Vec<String> = t.model.stack.spec().groups.iter().map(|g| g.name.clone()).collect();
-    assert!(groups.iter().any(|g| e.contains(&format!("group {g} (first in layer"))), "no gradient group named in {e} (groups {groups:?})");
+    assert!(
+        groups.iter().any(|g| e.contains(&format!("group {g} (first in layer"))),
+        "no gradient group named in {e} (groups {groups:?})"
+    );
     assert_eq!(t.step, 1, "left at the state before the failing iteration");
 
     // A NaN parameter: the projection culls the Gaussians it poisons (the loss may stay
@@ -37,7 +40,11 @@ fn a_nan_is_located_by_stage_and_group() {
     let e = t.step(&gpu, false).unwrap_err();
     eprintln!("{e}");
     let first_layer = &t.model.stack.spec().layers[0].name;
-    assert!(e.contains("parameters entering iteration 2 are already non-finite") && e.contains(&format!("first in layer {first_layer}: NaN")), "{e}");
+    assert!(
+        e.contains("parameters entering iteration 2 are already non-finite")
+            && e.contains(&format!("first in layer {first_layer}: NaN")),
+        "{e}"
+    );
 }
 
 /// Through the CLI: a run resumed from a checkpoint whose configuration diverges (a decoder
@@ -51,13 +58,19 @@ fn a_fault_after_a_checkpoint_leaves_it_intact() {
     let run = common::scratch("health-cli").join("run");
     let cli = |args: &[&str]| {
         let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_texavatars")).args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1").output().unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_texavatars"))
+            .args(args)
+            .env("TEXAVATARS_DEVICE", device)
+            .env("TEXAVATARS_VALIDATION", "1")
+            .output()
+            .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr).to_string();
         assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
         (out.status.code(), stderr)
     };
     let r = run.to_str().unwrap();
-    let (code, stderr) = cli(&["train", "--data", &data, "--out", r, "--preset", "small", "--iterations", "2", "--eval-views", "1"]);
+    let (code, stderr) =
+        cli(&["train", "--data", &data, "--out", r, "--preset", "small", "--iterations", "2", "--eval-views", "1"]);
     assert_eq!(code, Some(0), "{stderr}");
     let path = run.join("checkpoint.bin");
     let mut c = Checkpoint::read(&path).unwrap();
@@ -66,7 +79,13 @@ fn a_fault_after_a_checkpoint_leaves_it_intact() {
     let before = std::fs::read(&path).unwrap();
     let (code, stderr) = cli(&["train", "--data", &data, "--out", r, "--resume", "--iterations", "5"]);
     assert_eq!(code, Some(1), "{stderr}");
-    assert!(stderr.contains("iteration 4: non-finite loss") && stderr.contains("stage decoders (buffer \"geometry\""), "{stderr}");
-    assert!(stderr.contains(&format!("the last good checkpoint, {} (iteration 2), is intact", path.display())), "{stderr}");
+    assert!(
+        stderr.contains("iteration 4: non-finite loss") && stderr.contains("stage decoders (buffer \"geometry\""),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(&format!("the last good checkpoint, {} (iteration 2), is intact", path.display())),
+        "{stderr}"
+    );
     assert!(std::fs::read(&path).unwrap() == before, "the checkpoint changed");
 }

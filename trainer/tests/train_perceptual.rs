@@ -26,7 +26,8 @@ use texavatars_tests::gpu;
 
 fn dataset_128() -> std::path::PathBuf {
     let dir = common::scratch("perceptual-data");
-    let cfg = SynthConfig { width: 128, height: 128, train_frames: 2, free_frames: 1, ssaa: 1, ..common::tiny_config() };
+    let cfg =
+        SynthConfig { width: 128, height: 128, train_frames: 2, free_frames: 1, ssaa: 1, ..common::tiny_config() };
     texavatars::synth::generate(&cfg, &dir).unwrap();
     dir
 }
@@ -70,7 +71,16 @@ fn the_perceptual_term_joins_the_fused_gradient_from_its_kick_in() {
     // kernels in the same order on the same inputs (no float atomics), so equal to the bit.
     let (value, grad) = (buf(&[0.0], "value"), buf(&d_off, "grad"));
     let mut rec = gpu.recorder().unwrap();
-    loss.record(&mut rec, at(&image_buf, 0), at(&target_buf, 0), h, w, &scratch, at(&value, 0), Some(ImageGrad { d_image: at(&grad, 0), scale: cfg.vgg_weight, accumulate: true }));
+    loss.record(
+        &mut rec,
+        at(&image_buf, 0),
+        at(&target_buf, 0),
+        h,
+        w,
+        &scratch,
+        at(&value, 0),
+        Some(ImageGrad { d_image: at(&grad, 0), scale: cfg.vgg_weight, accumulate: true }),
+    );
     gpu.submit(rec).unwrap().wait().unwrap();
     let (value, grad) = (gpu.download(&value).unwrap()[0], gpu.download(&grad).unwrap());
 
@@ -81,7 +91,11 @@ fn the_perceptual_term_joins_the_fused_gradient_from_its_kick_in() {
     assert!((on.total() - expected_total).abs() <= 1e-6 * expected_total, "total {} vs {expected_total}", on.total());
     assert!(d_on == grad, "image gradient: the fused one differs from photometric + λ·standalone");
     let changed = d_on.iter().zip(&d_off).filter(|(a, b)| a != b).count();
-    assert!(changed > shape.len() / 2, "the perceptual term changed only {changed} of {} image gradient elements", shape.len());
+    assert!(
+        changed > shape.len() / 2,
+        "the perceptual term changed only {changed} of {} image gradient elements",
+        shape.len()
+    );
     let len = t.model.len();
     assert!(g_on[..len].iter().all(|g| g.is_finite()));
     let changed = g_on[..len].iter().zip(&g_off[..len]).filter(|(a, b)| a != b).count();
@@ -106,13 +120,30 @@ fn the_perceptual_term_is_refused_up_front_when_it_cannot_run() {
     std::fs::write(&config_file, r#"{"vgg_weight": 0.01}"#).unwrap();
     let run = dir.join("run");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(["train", "--data", data.to_str().unwrap(), "--out", run.to_str().unwrap(), "--preset", "small", "--config", config_file.to_str().unwrap(), "--iterations", "2"])
+        .args([
+            "train",
+            "--data",
+            data.to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+            "--preset",
+            "small",
+            "--config",
+            config_file.to_str().unwrap(),
+            "--iterations",
+            "2",
+        ])
         .env("TEXAVATARS_DEVICE", std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into()))
         .env("TEXAVATARS_VGG16", dir.join("missing.safetensors"))
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("needs the VGG16 weights") && stderr.contains("missing.safetensors") && stderr.contains("provision_vgg16.sh"), "{stderr}");
+    assert!(
+        stderr.contains("needs the VGG16 weights")
+            && stderr.contains("missing.safetensors")
+            && stderr.contains("provision_vgg16.sh"),
+        "{stderr}"
+    );
     assert!(!run.exists(), "a refused run wrote {}", run.display());
 }

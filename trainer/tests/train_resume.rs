@@ -57,7 +57,13 @@ fn resumed_training_matches_straight_training() {
     let t3 = std::time::Instant::now();
     assert!(note.is_none());
     let path = path.as_path();
-    eprintln!("checkpoint of {} bytes: snapshot (GPU download) {:.0} ms, write {:.0} ms, read + verify {:.0} ms", std::fs::metadata(&file).unwrap().len(), 1e3 * (t1 - t0).as_secs_f64(), 1e3 * (t2 - t1).as_secs_f64(), 1e3 * (t3 - t2).as_secs_f64());
+    eprintln!(
+        "checkpoint of {} bytes: snapshot (GPU download) {:.0} ms, write {:.0} ms, read + verify {:.0} ms",
+        std::fs::metadata(&file).unwrap().len(),
+        1e3 * (t1 - t0).as_secs_f64(),
+        1e3 * (t2 - t1).as_secs_f64(),
+        1e3 * (t3 - t2).as_secs_f64()
+    );
     assert_eq!(c.iteration, u64::from(N / 2));
     let mut resumed = Trainer::new(&gpu, &ds, &cfg).unwrap();
     resumed.restore(&gpu, &ds, &c, path).unwrap();
@@ -71,7 +77,10 @@ fn resumed_training_matches_straight_training() {
     let resume = max_abs_diff(&a, &r);
     let scale = [0, 1, 2].map(|k| a[k].iter().map(|x| f64::from(x.abs())).fold(0.0, f64::max));
     eprintln!("{N} iterations ({growths} bin growths): max |straight − resumed| params/m/v = {resume:?}; straight vs straight {spread:?}; max |value| {scale:?}");
-    assert!(a[0] != Trainer::new(&gpu, &ds, &cfg).map(|t| state(&gpu, &t)[0].clone()).unwrap(), "training changed nothing: the comparison would be vacuous");
+    assert!(
+        a[0] != Trainer::new(&gpu, &ds, &cfg).map(|t| state(&gpu, &t)[0].clone()).unwrap(),
+        "training changed nothing: the comparison would be vacuous"
+    );
     if spread == [0.0; 3] {
         assert_eq!(resume, [0.0; 3], "two straight runs agree bit for bit, the resumed one does not");
     } else {
@@ -79,7 +88,12 @@ fn resumed_training_matches_straight_training() {
         // the parameters): allow 4× it plus 1e-5 of the array's largest value. A wrong RNG
         // state differs by 1.5e-2 on the parameters (checked by mutation), 50× this bound.
         for k in 0..3 {
-            assert!(resume[k] <= 4.0 * spread[k] + 1e-5 * scale[k], "array {k}: resumed differs by {} (straight runs by {})", resume[k], spread[k]);
+            assert!(
+                resume[k] <= 4.0 * spread[k] + 1e-5 * scale[k],
+                "array {k}: resumed differs by {} (straight runs by {})",
+                resume[k],
+                spread[k]
+            );
         }
     }
 }
@@ -117,7 +131,10 @@ fn a_checkpoint_is_refused_against_other_data() {
     other.frames[1].expression[0] += 0.5;
     let mut t = Trainer::new(&gpu, &other, &cfg).unwrap();
     let e = t.restore(&gpu, &other, &c, path).unwrap_err();
-    assert!(e.starts_with("run/checkpoint.bin: ") && e.contains("other data") && e.contains("frame codes, meshes"), "{e}");
+    assert!(
+        e.starts_with("run/checkpoint.bin: ") && e.contains("other data") && e.contains("frame codes, meshes"),
+        "{e}"
+    );
     let mut moved = ds.clone();
     moved.cameras[3].world_to_camera[0][3] += 0.01;
     let mut t = Trainer::new(&gpu, &moved, &cfg).unwrap();

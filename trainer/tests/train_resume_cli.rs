@@ -30,7 +30,12 @@ fn iteration(path: &Path) -> u64 {
 }
 
 fn logged(run: &Path) -> Vec<u32> {
-    std::fs::read_to_string(run.join("loss.csv")).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
+    std::fs::read_to_string(run.join("loss.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect()
 }
 
 fn flip_byte(path: &Path, at: usize) {
@@ -47,18 +52,50 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     let ckpt = run.join("checkpoint.bin");
     let prev = run.join("checkpoint.bin.prev");
 
-    let out = texavatars(&["train", "--data", &data, "--out", r, "--preset", "small", "--iterations", "4", "--checkpoint-every", "2", "--log-every", "1", "--eval-views", "1"]);
+    let out = texavatars(&[
+        "train",
+        "--data",
+        &data,
+        "--out",
+        r,
+        "--preset",
+        "small",
+        "--iterations",
+        "4",
+        "--checkpoint-every",
+        "2",
+        "--log-every",
+        "1",
+        "--eval-views",
+        "1",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!((iteration(&ckpt), iteration(&prev)), (4, 2), "the end's checkpoint and the one before");
     assert_eq!(logged(&run), [1, 2, 3, 4]);
 
     let help = String::from_utf8_lossy(&texavatars(&["train", "--help"]).stdout).to_string();
-    assert!(["--checkpoint-every", "checkpoint.bin.prev", "--resume", "appending to"].iter().all(|w| help.contains(w)), "{help}");
+    assert!(
+        ["--checkpoint-every", "checkpoint.bin.prev", "--resume", "appending to"].iter().all(|w| help.contains(w)),
+        "{help}"
+    );
     let out = texavatars(&["train", "--data", &data, "--out", r, "--resume", "--preset", "small"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("drop --preset"), "{}", String::from_utf8_lossy(&out.stderr));
 
-    let out = texavatars(&["train", "--data", &data, "--out", r, "--resume", "--iterations", "6", "--log-every", "1", "--eval-views", "1"]);
+    let out = texavatars(&[
+        "train",
+        "--data",
+        &data,
+        "--out",
+        r,
+        "--resume",
+        "--iterations",
+        "6",
+        "--log-every",
+        "1",
+        "--eval-views",
+        "1",
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && stderr.contains("at iteration 4"), "{stderr}");
     assert_eq!(iteration(&ckpt), 6);
@@ -66,10 +103,28 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
 
     // A damaged newest checkpoint: refused by name, the previous one (iteration 4) used.
     flip_byte(&ckpt, 40);
-    let out = texavatars(&["train", "--data", &data, "--out", r, "--resume", "--iterations", "7", "--log-every", "1", "--eval-views", "1"]);
+    let out = texavatars(&[
+        "train",
+        "--data",
+        &data,
+        "--out",
+        r,
+        "--resume",
+        "--iterations",
+        "7",
+        "--log-every",
+        "1",
+        "--eval-views",
+        "1",
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(stderr.contains(&format!("{}: corrupt checkpoint", ckpt.display())) && stderr.contains("resuming from the previous checkpoint") && stderr.contains("at iteration 4"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{}: corrupt checkpoint", ckpt.display()))
+            && stderr.contains("resuming from the previous checkpoint")
+            && stderr.contains("at iteration 4"),
+        "{stderr}"
+    );
     assert_eq!((iteration(&ckpt), iteration(&prev)), (7, 4), "the good previous checkpoint survives the rotation");
     assert!(run.join("checkpoint.bin.refused").is_file());
     assert_eq!(logged(&run), [1, 2, 3, 4, 5, 6, 7], "rows after the checkpoint used are run again, not duplicated");
@@ -81,7 +136,11 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     let out = texavatars(&["train", "--data", &data, "--out", r, "--resume", "--iterations", "9", "--eval-views", "1"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains(&format!("{}: truncated", ckpt.display())) && stderr.contains(&format!("{}: corrupt", prev.display())), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{}: truncated", ckpt.display()))
+            && stderr.contains(&format!("{}: corrupt", prev.display())),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -89,7 +148,21 @@ fn ctrl_c_writes_a_checkpoint_and_exits_130() {
     let data = common::tiny_dataset().to_str().unwrap().to_string();
     let run = common::scratch("ctrl-c").join("run");
     let mut child = cli()
-        .args(["train", "--data", &data, "--out", run.to_str().unwrap(), "--preset", "small", "--iterations", "100000", "--checkpoint-every", "0", "--eval-views", "1"])
+        .args([
+            "train",
+            "--data",
+            &data,
+            "--out",
+            run.to_str().unwrap(),
+            "--preset",
+            "small",
+            "--iterations",
+            "100000",
+            "--checkpoint-every",
+            "0",
+            "--eval-views",
+            "1",
+        ])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();

@@ -20,7 +20,16 @@ const ITERATIONS: u32 = 150;
 
 fn dataset(name: &str) -> std::path::PathBuf {
     let dir = common::scratch(name);
-    let cfg = SynthConfig { width: 64, height: 64, train_frames: 6, free_frames: 2, seed: 3, ssaa: 2, texture_size: 256, ..SynthConfig::default() };
+    let cfg = SynthConfig {
+        width: 64,
+        height: 64,
+        train_frames: 6,
+        free_frames: 2,
+        seed: 3,
+        ssaa: 2,
+        texture_size: 256,
+        ..SynthConfig::default()
+    };
     texavatars::synth::generate(&cfg, &dir).expect("generate the dataset");
     dir
 }
@@ -39,7 +48,14 @@ fn the_small_preset_learns_the_synthetic_head() {
     let mut t = Trainer::new(&gpu, &ds, &cfg).unwrap();
     let (split, views) = eval_views(&ds, 6);
     assert_eq!(split, "novel_view");
-    let eval = |t: &mut Trainer| -> f64 { mean(&views.iter().map(|&(f, c)| psnr(f64::from(t.evaluate_view(&gpu, &ds, f, c).unwrap().mse))).collect::<Vec<_>>()) };
+    let eval = |t: &mut Trainer| -> f64 {
+        mean(
+            &views
+                .iter()
+                .map(|&(f, c)| psnr(f64::from(t.evaluate_view(&gpu, &ds, f, c).unwrap().mse)))
+                .collect::<Vec<_>>(),
+        )
+    };
     let before = eval(&mut t);
     let started = std::time::Instant::now();
     let mut losses = Vec::new();
@@ -50,7 +66,8 @@ fn the_small_preset_learns_the_synthetic_head() {
     }
     let seconds = started.elapsed().as_secs_f64();
     let after = eval(&mut t);
-    let targets: Vec<Vec<f32>> = views.iter().map(|&(f, c)| ResidentData::target_image(&ds, f, c, 1).unwrap()).collect();
+    let targets: Vec<Vec<f32>> =
+        views.iter().map(|&(f, c)| ResidentData::target_image(&ds, f, c, 1).unwrap()).collect();
     let constant = constant_colour_psnr(&targets);
     let (start, end) = (mean(&losses[..15]), mean(&losses[losses.len() - 15..]));
     eprintln!(
@@ -59,7 +76,10 @@ fn the_small_preset_learns_the_synthetic_head() {
         100.0 * t.timing.wait_share()
     );
     assert!(end < 0.35 * start, "the loss fell from {start} to {end} only");
-    assert!(after > constant + 10.0, "held-out PSNR {after} dB is not clearly above the constant colour's {constant} dB");
+    assert!(
+        after > constant + 10.0,
+        "held-out PSNR {after} dB is not clearly above the constant colour's {constant} dB"
+    );
     assert!(after > before + 8.0, "held-out PSNR went from {before} to {after} dB only");
 }
 
@@ -70,7 +90,23 @@ fn train_writes_the_run_directory() {
     let gpu = gpu();
     let mut config = TrainConfig::small();
     config.iterations = 4;
-    let s = train(&gpu, &RunOptions { data: dir, out: out.clone(), config: config.clone(), log_every: 2, progress: false, max_eval_views: 2, checkpoint_every: 0, resume: None, stop: None, profile_every: 0 }).unwrap().finished();
+    let s = train(
+        &gpu,
+        &RunOptions {
+            data: dir,
+            out: out.clone(),
+            config: config.clone(),
+            log_every: 2,
+            progress: false,
+            max_eval_views: 2,
+            checkpoint_every: 0,
+            resume: None,
+            stop: None,
+            profile_every: 0,
+        },
+    )
+    .unwrap()
+    .finished();
     assert_eq!((s.iterations, s.eval_views, s.image), (4, 2, (64, 64)));
     assert!(s.gaussians > 0 && s.gaussians <= 64 * 64 && s.loss_start.is_finite() && s.eval_psnr.is_finite());
     let back = TrainConfig::load_over(&TrainConfig::paper(), &out.join("config.json")).unwrap();
@@ -84,13 +120,16 @@ fn train_writes_the_run_directory() {
         }
     }
     let profile = std::fs::read_to_string(out.join("profile.txt")).unwrap();
-    for stage in ["decoders", "texel", "sample", "splat.rasterize", "loss", "backward.splat", "backward.decoders", "adam"] {
+    for stage in
+        ["decoders", "texel", "sample", "splat.rasterize", "loss", "backward.splat", "backward.decoders", "adam"]
+    {
         assert!(profile.contains(stage), "profile lacks {stage}:\n{profile}");
     }
     assert!(s.novel_expression_psnr.is_some_and(f64::is_finite));
     let adam = s.stages.iter().find(|t| t.label == "adam").expect("the summary lists the Adam stage");
     assert!(adam.count == 4 && adam.mean_ms > 0.0 && adam.min_ms <= adam.mean_ms, "{adam:?}");
-    let trace: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("trace.json")).unwrap()).unwrap();
+    let trace: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("trace.json")).unwrap()).unwrap();
     assert!(trace.to_string().contains("backward.splat"), "the trace lacks the iteration's scopes");
     assert!(out.join("summary.json").is_file());
 }

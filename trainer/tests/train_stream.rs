@@ -44,7 +44,12 @@ fn assert_same_training(a: &[Vec<f32>; 3], b: &[Vec<f32>; 3], other: &[Vec<f32>;
     } else {
         for k in 0..3 {
             let scale = a[k].iter().map(|x| f64::from(x.abs())).fold(0.0, f64::max);
-            assert!(d[k] <= 4.0 * spread[k] + 1e-5 * scale, "{what}: array {k} differs by {} (resident runs by {})", d[k], spread[k]);
+            assert!(
+                d[k] <= 4.0 * spread[k] + 1e-5 * scale,
+                "{what}: array {k} differs by {} (resident runs by {})",
+                d[k],
+                spread[k]
+            );
         }
     }
 }
@@ -80,11 +85,19 @@ fn streamed_training_matches_resident_training() {
             s.steps(&gpu, k, false).unwrap();
             for slot in 0..k as usize {
                 let view = draw_view(&mut rng, s.data.train_views.len());
-                let (want, got) = (gpu.download(a.data.targets.target_for(view, 0)).unwrap(), gpu.download(s.data.targets.target_for(view, slot)).unwrap());
+                let (want, got) = (
+                    gpu.download(a.data.targets.target_for(view, 0)).unwrap(),
+                    gpu.download(s.data.targets.target_for(view, slot)).unwrap(),
+                );
                 assert!(want == got, "k = {k}, slot {slot}: not the resident target of view {view}");
             }
         }
-        assert_same_training(&state(&gpu, &a), &state(&gpu, &b), &state(&gpu, &s), &format!("streamed, {k} per submission"));
+        assert_same_training(
+            &state(&gpu, &a),
+            &state(&gpu, &b),
+            &state(&gpu, &s),
+            &format!("streamed, {k} per submission"),
+        );
     }
 }
 
@@ -126,13 +139,19 @@ fn loss_and_gradient_and_the_nan_diagnosis_work_streamed() {
     let mut s = Trainer::new(&gpu, &ds, &streamed(&cfg)).unwrap();
     // Outside the view sequence, and the sequence stays in step afterwards.
     let view = s.data.train_views.len() - 1;
-    assert_eq!(r.loss_and_gradient(&gpu, view, false).unwrap().photometric, s.loss_and_gradient(&gpu, view, false).unwrap().photometric);
+    assert_eq!(
+        r.loss_and_gradient(&gpu, view, false).unwrap().photometric,
+        s.loss_and_gradient(&gpu, view, false).unwrap().photometric
+    );
 
     let background = gpu.download(&s.data.background).unwrap();
     s.steps(&gpu, 2, false).unwrap();
     gpu.upload(&s.data.background, 0, &[f32::NAN; 3]).unwrap();
     let e = s.steps(&gpu, 2, false).unwrap_err();
-    assert!(e.starts_with("iterations 3..=4 (one submission): non-finite loss") && e.contains("stage splat (buffer"), "{e}");
+    assert!(
+        e.starts_with("iterations 3..=4 (one submission): non-finite loss") && e.contains("stage splat (buffer"),
+        "{e}"
+    );
     assert_eq!(s.step, 2);
     gpu.upload(&s.data.background, 0, &background).unwrap();
     s.steps(&gpu, 2, false).unwrap();
@@ -140,7 +159,11 @@ fn loss_and_gradient_and_the_nan_diagnosis_work_streamed() {
     let views: Vec<usize> = (0..6).map(|_| draw_view(&mut rng, s.data.train_views.len())).collect();
     for slot in 0..2 {
         let want = gpu.download(r.data.targets.target_for(views[4 + slot], 0)).unwrap();
-        assert!(gpu.download(s.data.targets.target_for(0, slot)).unwrap() == want, "slot {slot} after the diagnosis: not view {}", views[4 + slot]);
+        assert!(
+            gpu.download(s.data.targets.target_for(0, slot)).unwrap() == want,
+            "slot {slot} after the diagnosis: not view {}",
+            views[4 + slot]
+        );
     }
 }
 

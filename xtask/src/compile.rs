@@ -9,8 +9,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use shaderc::{
-    CompileOptions, Compiler, EnvVersion, IncludeType, OptimizationLevel, ResolvedInclude,
-    ShaderKind, SourceLanguage, SpirvVersion, TargetEnv,
+    CompileOptions, Compiler, EnvVersion, IncludeType, OptimizationLevel, ResolvedInclude, ShaderKind, SourceLanguage,
+    SpirvVersion, TargetEnv,
 };
 
 use crate::manifest::Entry;
@@ -33,20 +33,18 @@ pub fn compile(compiler: &Compiler, root: &Path, entry: &Entry) -> Result<Vec<u8
     for (key, value) in &entry.defines {
         options.add_macro_definition(key, (!value.is_empty()).then_some(value.as_str()));
     }
-    let artifact = compiler
-        .compile_into_spirv(&text, ShaderKind::Compute, &shown, "main", Some(&options))
-        .map_err(|e| match e {
+    let artifact = compiler.compile_into_spirv(&text, ShaderKind::Compute, &shown, "main", Some(&options)).map_err(
+        |e| match e {
             // glslang's own text already has `file:line: error: ...` lines.
             shaderc::Error::CompilationError(_, msg) => msg.trim_end().to_owned(),
             other => other.to_string(),
-        })?;
+        },
+    )?;
     let bytes = artifact.as_binary_u8().to_vec();
     // The engine reflects block and member names from OpName/OpMemberName;
     // fail loudly if a shaderc upgrade ever starts stripping them.
     if !crate::spirv::names(&bytes).iter().any(|n| n == "main") {
-        return Err(format!(
-            "{shown}: compiled module carries no OpName for `main` (debug names stripped?)"
-        ));
+        return Err(format!("{shown}: compiled module carries no OpName for `main` (debug names stripped?)"));
     }
     Ok(bytes)
 }
@@ -75,19 +73,12 @@ fn resolve_include(
     requesting: &str,
 ) -> Result<ResolvedInclude, String> {
     let parent = Path::new(requesting).parent().unwrap_or(Path::new(""));
-    let candidates = [
-        normalize(&parent.join(requested)),
-        normalize(&Path::new("glsl/include").join(requested)),
-    ];
+    let candidates = [normalize(&parent.join(requested)), normalize(&Path::new("glsl/include").join(requested))];
     for candidate in &candidates {
         let full = root.join(candidate);
         if full.is_file() {
-            let content = std::fs::read_to_string(&full)
-                .map_err(|e| format!("{}: {e}", candidate.display()))?;
-            return Ok(ResolvedInclude {
-                resolved_name: slash(candidate),
-                content,
-            });
+            let content = std::fs::read_to_string(&full).map_err(|e| format!("{}: {e}", candidate.display()))?;
+            return Ok(ResolvedInclude { resolved_name: slash(candidate), content });
         }
     }
     Err(format!(
@@ -123,10 +114,7 @@ pub type Outcome = Result<Vec<u8>, String>;
 
 /// Compiles every entry, in parallel, returning results in manifest order.
 pub fn compile_all(root: &Path, entries: &[Entry]) -> Vec<Outcome> {
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(entries.len())
-        .max(1);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(entries.len()).max(1);
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; entries.len()]);
     std::thread::scope(|s| {
@@ -151,12 +139,7 @@ pub fn compile_all(root: &Path, entries: &[Entry]) -> Vec<Outcome> {
             });
         }
     });
-    results
-        .into_inner()
-        .unwrap()
-        .into_iter()
-        .map(|r| r.expect("every entry was compiled"))
-        .collect()
+    results.into_inner().unwrap().into_iter().map(|r| r.expect("every entry was compiled")).collect()
 }
 
 #[cfg(test)]
@@ -176,10 +159,7 @@ mod tests {
         Entry {
             name: "t".into(),
             source: source.into(),
-            defines: defines
-                .iter()
-                .map(|(k, v)| (k.to_string(), v.to_string()))
-                .collect::<BTreeMap<_, _>>(),
+            defines: defines.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect::<BTreeMap<_, _>>(),
         }
     }
 
@@ -205,50 +185,24 @@ void main() {
     fn names_and_bindings_survive_and_output_is_deterministic() {
         let root = scratch("names");
         std::fs::write(root.join("glsl/a.comp"), SHADER).unwrap();
-        std::fs::write(
-            root.join("glsl/include/common.glsl"),
-            "float twice(float x) { return 2.0 * x; }\n",
-        )
-        .unwrap();
+        std::fs::write(root.join("glsl/include/common.glsl"), "float twice(float x) { return 2.0 * x; }\n").unwrap();
         let compiler = Compiler::new().unwrap();
         let plain = compile(&compiler, &root, &entry("a.comp", &[])).unwrap();
         let names = spirv::names(&plain);
-        for want in [
-            "InputBuf",
-            "OutputBuf",
-            "UnusedBuf",
-            "Push",
-            "count",
-            "scale",
-            "unused_member",
-            "main",
-        ] {
-            assert!(
-                names.iter().any(|n| n == want),
-                "{want} missing from {names:?}"
-            );
+        for want in ["InputBuf", "OutputBuf", "UnusedBuf", "Push", "count", "scale", "unused_member", "main"] {
+            assert!(names.iter().any(|n| n == want), "{want} missing from {names:?}");
         }
         // SPIR-V 1.3 header.
         assert_eq!(&plain[4..8], &0x0001_0300u32.to_le_bytes());
         let doubled = compile(&compiler, &root, &entry("a.comp", &[("DOUBLE", "")])).unwrap();
         assert_ne!(plain, doubled);
-        assert_eq!(
-            plain,
-            compile(&compiler, &root, &entry("a.comp", &[])).unwrap()
-        );
+        assert_eq!(plain, compile(&compiler, &root, &entry("a.comp", &[])).unwrap());
 
         // The checkout's location must not affect the bytes.
         let other = scratch("names-moved");
         std::fs::write(other.join("glsl/a.comp"), SHADER).unwrap();
-        std::fs::copy(
-            root.join("glsl/include/common.glsl"),
-            other.join("glsl/include/common.glsl"),
-        )
-        .unwrap();
-        assert_eq!(
-            plain,
-            compile(&compiler, &other, &entry("a.comp", &[])).unwrap()
-        );
+        std::fs::copy(root.join("glsl/include/common.glsl"), other.join("glsl/include/common.glsl")).unwrap();
+        assert_eq!(plain, compile(&compiler, &other, &entry("a.comp", &[])).unwrap());
         std::fs::remove_dir_all(&root).unwrap();
         std::fs::remove_dir_all(&other).unwrap();
     }
@@ -261,27 +215,18 @@ void main() {
             "#version 450\nlayout(local_size_x = 1) in;\nvoid main() {\n  nope = 1;\n}\n",
         )
         .unwrap();
-        std::fs::write(
-            root.join("glsl/inc.comp"),
-            "#version 450\n#include \"missing.glsl\"\nvoid main() {}\n",
-        )
-        .unwrap();
+        std::fs::write(root.join("glsl/inc.comp"), "#version 450\n#include \"missing.glsl\"\nvoid main() {}\n")
+            .unwrap();
         let compiler = Compiler::new().unwrap();
         let e = compile(&compiler, &root, &entry("bad.comp", &[])).unwrap_err();
         assert!(e.contains("glsl/bad.comp:4:"), "{e}");
         let e = compile(&compiler, &root, &entry("inc.comp", &[])).unwrap_err();
-        assert!(
-            e.contains("missing.glsl") && e.contains("glsl/inc.comp"),
-            "{e}"
-        );
+        assert!(e.contains("missing.glsl") && e.contains("glsl/inc.comp"), "{e}");
         std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]
     fn normalize_resolves_dots() {
-        assert_eq!(
-            normalize(Path::new("glsl/./a/../include/x.glsl")),
-            Path::new("glsl/include/x.glsl")
-        );
+        assert_eq!(normalize(Path::new("glsl/./a/../include/x.glsl")), Path::new("glsl/include/x.glsl"));
     }
 }

@@ -52,11 +52,7 @@ fn usage_error(msg: &str) -> ExitCode {
 }
 
 fn parse_shaders(args: &[String]) -> Result<shaders::Options, String> {
-    let mut opts = shaders::Options {
-        check: false,
-        root: workspace_root(),
-        explicit_root: false,
-    };
+    let mut opts = shaders::Options { check: false, root: workspace_root(), explicit_root: false };
     let mut it = args.iter();
     while let Some(arg) = it.next() {
         match arg.as_str() {
@@ -76,9 +72,7 @@ fn parse_shaders(args: &[String]) -> Result<shaders::Options, String> {
 /// time too; that one wins, because a target directory shared between checkouts (CI caches it)
 /// may hold an xtask binary compiled in another checkout, whose compile-time path points there.
 fn workspace_root() -> PathBuf {
-    let manifest_dir = std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
-    manifest_dir
-        .parent()
-        .expect("xtask lives one level below the workspace root")
-        .to_path_buf()
+    let manifest_dir =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest_dir.parent().expect("xtask lives one level below the workspace root").to_path_buf()
 }

@@ -57,9 +57,7 @@ impl Manifest {
         let path = glsl_dir.join("shaders.toml");
         let text = std::fs::read_to_string(&path).map_err(|e| format!("{shown}: {e}"))?;
         let manifest = Self::parse(&text).map_err(|e| format!("{shown}: {e}"))?;
-        manifest
-            .check_sources(glsl_dir)
-            .map_err(|e| format!("{shown}: {e}"))?;
+        manifest.check_sources(glsl_dir).map_err(|e| format!("{shown}: {e}"))?;
         Ok(manifest)
     }
 
@@ -87,11 +85,7 @@ impl Manifest {
     pub fn check_sources(&self, glsl_dir: &Path) -> Result<(), String> {
         for (i, entry) in self.shaders.iter().enumerate() {
             if !glsl_dir.join(&entry.source).is_file() {
-                return Err(format!(
-                    "{}: source glsl/{} does not exist",
-                    entry.describe(i),
-                    entry.source
-                ));
+                return Err(format!("{}: source glsl/{} does not exist", entry.describe(i), entry.source));
             }
         }
         Ok(())
@@ -106,10 +100,7 @@ impl Entry {
 }
 
 fn valid_name(name: &str) -> bool {
-    !name.is_empty()
-        && name
-            .bytes()
-            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_')
+    !name.is_empty() && name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_')
 }
 
 fn validate_source(source: &str) -> Result<(), String> {
@@ -121,18 +112,14 @@ fn validate_source(source: &str) -> Result<(), String> {
     }
     let path = Path::new(source);
     if !path.components().all(|c| matches!(c, Component::Normal(_))) {
-        return Err(format!(
-            "{source:?} must be a plain relative path inside glsl/ (no leading /, `.` or `..`)"
-        ));
+        return Err(format!("{source:?} must be a plain relative path inside glsl/ (no leading /, `.` or `..`)"));
     }
     Ok(())
 }
 
 fn validate_define(key: &str, value: &str) -> Result<(), String> {
     let mut bytes = key.bytes();
-    let first_ok = bytes
-        .next()
-        .is_some_and(|b| b.is_ascii_alphabetic() || b == b'_');
+    let first_ok = bytes.next().is_some_and(|b| b.is_ascii_alphabetic() || b == b'_');
     if !first_ok || !bytes.all(|b| b.is_ascii_alphanumeric() || b == b'_') {
         return Err("is not a GLSL identifier".into());
     }
@@ -220,9 +207,7 @@ mod tests {
     #[test]
     fn rejects_bad_defines() {
         for bad in ["1X", "GL_FOO", "A__B", "A-B"] {
-            let text = format!(
-                "[[shader]]\nname = \"a\"\nsource = \"a.comp\"\ndefines = {{ {bad:?} = \"1\" }}\n"
-            );
+            let text = format!("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\ndefines = {{ {bad:?} = \"1\" }}\n");
             let e = err(&text);
             assert!(e.contains(&format!("define {bad:?}")), "{bad}: {e}");
         }
@@ -239,10 +224,7 @@ mod tests {
         std::fs::write(dir.join("scan.comp"), "").unwrap();
         let m = Manifest::parse(GOOD).unwrap();
         let e = m.check_sources(&dir).unwrap_err();
-        assert!(
-            e.contains("#2 \"blit\"") && e.contains("glsl/sub/blit.comp"),
-            "{e}"
-        );
+        assert!(e.contains("#2 \"blit\"") && e.contains("glsl/sub/blit.comp"), "{e}");
         std::fs::write(dir.join("sub/blit.comp"), "").unwrap();
         m.check_sources(&dir).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();

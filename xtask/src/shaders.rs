@@ -28,8 +28,7 @@ enum State {
 pub fn run(opts: &Options) -> Result<(), ()> {
     let glsl = opts.root.join("glsl");
     let spirv = opts.root.join("spirv");
-    let manifest =
-        Manifest::load(&glsl, "glsl/shaders.toml").map_err(|e| eprintln!("error: {e}"))?;
+    let manifest = Manifest::load(&glsl, "glsl/shaders.toml").map_err(|e| eprintln!("error: {e}"))?;
     let entries = &manifest.shaders;
 
     let start = Instant::now();
@@ -43,19 +42,12 @@ pub fn run(opts: &Options) -> Result<(), ()> {
             Ok(bytes) => modules.push((entry, bytes)),
             Err(msg) => {
                 failed += 1;
-                eprintln!(
-                    "error: shader `{}` ({}):\n{msg}\n",
-                    entry.name,
-                    describe(entry)
-                );
+                eprintln!("error: shader `{}` ({}):\n{msg}\n", entry.name, describe(entry));
             }
         }
     }
     if failed > 0 {
-        eprintln!(
-            "error: {failed} of {} shaders failed to compile; spirv/ left untouched",
-            entries.len()
-        );
+        eprintln!("error: {failed} of {} shaders failed to compile; spirv/ left untouched", entries.len());
         return Err(());
     }
 
@@ -82,17 +74,8 @@ pub fn run(opts: &Options) -> Result<(), ()> {
 fn describe(entry: &Entry) -> String {
     let mut s = format!("glsl/{}", entry.source);
     if !entry.defines.is_empty() {
-        let defs: Vec<String> = entry
-            .defines
-            .iter()
-            .map(|(k, v)| {
-                if v.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{k}={v}")
-                }
-            })
-            .collect();
+        let defs: Vec<String> =
+            entry.defines.iter().map(|(k, v)| if v.is_empty() { k.clone() } else { format!("{k}={v}") }).collect();
         s.push_str(&format!(" -D {}", defs.join(" -D ")));
     }
     s
@@ -119,11 +102,7 @@ fn extra_files(spirv: &Path, entries: &[Entry]) -> Result<Vec<String>, String> {
     Ok(extras)
 }
 
-fn check_report(
-    opts: &Options,
-    planned: &[(&Entry, Vec<u8>, State)],
-    extras: &[String],
-) -> Result<(), ()> {
+fn check_report(opts: &Options, planned: &[(&Entry, Vec<u8>, State)], extras: &[String]) -> Result<(), ()> {
     let mut problems = Vec::new();
     for (entry, _, state) in planned {
         let what = match state {
@@ -131,16 +110,10 @@ fn check_report(
             State::Stale => "stale:  ",
             State::Missing => "missing:",
         };
-        problems.push(format!(
-            "  {what} spirv/{}.spv  ({})",
-            entry.name,
-            describe(entry)
-        ));
+        problems.push(format!("  {what} spirv/{}.spv  ({})", entry.name, describe(entry)));
     }
     for extra in extras {
-        problems.push(format!(
-            "  extra:   spirv/{extra}  (not in glsl/shaders.toml)"
-        ));
+        problems.push(format!("  extra:   spirv/{extra}  (not in glsl/shaders.toml)"));
     }
     if problems.is_empty() {
         println!("spirv/ is current ({} shaders)", planned.len());
@@ -150,10 +123,7 @@ fn check_report(
     if opts.explicit_root {
         command.push_str(&format!(" --root {}", opts.root.display()));
     }
-    eprintln!(
-        "error: spirv/ is out of date ({} problems):",
-        problems.len()
-    );
+    eprintln!("error: spirv/ is out of date ({} problems):", problems.len());
     for p in &problems {
         eprintln!("{p}");
     }
@@ -161,12 +131,7 @@ fn check_report(
     Err(())
 }
 
-fn write(
-    spirv: &Path,
-    planned: &[(&Entry, Vec<u8>, State)],
-    extras: &[String],
-    millis: u128,
-) -> Result<(), ()> {
+fn write(spirv: &Path, planned: &[(&Entry, Vec<u8>, State)], extras: &[String], millis: u128) -> Result<(), ()> {
     let fail = |e: String| eprintln!("error: {e}");
     fs::create_dir_all(spirv).map_err(|e| fail(format!("spirv/: {e}")))?;
     let mut written = 0;
@@ -176,11 +141,7 @@ fn write(
         }
         let file = format!("{}.spv", entry.name);
         write_atomic(spirv, &file, bytes).map_err(fail)?;
-        let verb = if *state == State::Stale {
-            "updated"
-        } else {
-            "created"
-        };
+        let verb = if *state == State::Stale { "updated" } else { "created" };
         println!("{verb} spirv/{file}");
         written += 1;
     }

@@ -7,10 +7,7 @@ const OP_MEMBER_NAME: u32 = 6;
 /// Every `OpName` and `OpMemberName` string in the module, in order.
 /// Returns an empty list for anything that is not a little-endian module.
 pub fn names(bytes: &[u8]) -> Vec<String> {
-    let words: Vec<u32> = bytes
-        .chunks_exact(4)
-        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
+    let words: Vec<u32> = bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
     let mut out = Vec::new();
     if words.len() < 5 || words[0] != MAGIC {
         return out;
@@ -28,11 +25,8 @@ pub fn names(bytes: &[u8]) -> Vec<String> {
             _ => None,
         };
         if let Some(k) = string_at.filter(|&k| k < count) {
-            let raw: Vec<u8> = words[i + k..i + count]
-                .iter()
-                .flat_map(|w| w.to_le_bytes())
-                .take_while(|&b| b != 0)
-                .collect();
+            let raw: Vec<u8> =
+                words[i + k..i + count].iter().flat_map(|w| w.to_le_bytes()).take_while(|&b| b != 0).collect();
             out.push(String::from_utf8_lossy(&raw).into_owned());
         }
         i += count;

@@ -39,13 +39,40 @@ impl Copy {
     }
 
     /// Records the copy of `n` words.
-    pub fn record(&self, rec: &mut Recorder, src: &Buffer<u32>, src_offset: usize, dst: &Buffer<u32>, dst_offset: usize, n: usize) {
-        assert!(src_offset.checked_add(n).is_some_and(|e| e <= src.len()), "copy reads past \"{}\" (len {})", src.name(), src.len());
-        assert!(dst_offset.checked_add(n).is_some_and(|e| e <= dst.len()), "copy writes past \"{}\" (len {})", dst.name(), dst.len());
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        src: &Buffer<u32>,
+        src_offset: usize,
+        dst: &Buffer<u32>,
+        dst_offset: usize,
+        n: usize,
+    ) {
+        assert!(
+            src_offset.checked_add(n).is_some_and(|e| e <= src.len()),
+            "copy reads past \"{}\" (len {})",
+            src.name(),
+            src.len()
+        );
+        assert!(
+            dst_offset.checked_add(n).is_some_and(|e| e <= dst.len()),
+            "copy writes past \"{}\" (len {})",
+            dst.name(),
+            dst.len()
+        );
         if n == 0 {
             return;
         }
-        let params = CopyParams { n: as_u32(n, "copy n"), src_offset: as_u32(src_offset, "src offset"), dst_offset: as_u32(dst_offset, "dst offset") };
-        rec.dispatch(&self.kernel, &[bind("Src", src), bind("Dst", dst)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        let params = CopyParams {
+            n: as_u32(n, "copy n"),
+            src_offset: as_u32(src_offset, "src offset"),
+            dst_offset: as_u32(dst_offset, "dst offset"),
+        };
+        rec.dispatch(
+            &self.kernel,
+            &[bind("Src", src), bind("Dst", dst)],
+            &params,
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

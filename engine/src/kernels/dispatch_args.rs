@@ -18,7 +18,10 @@ push_constants! {
 pub static DISPATCH_ARGS: KernelDecl = KernelDecl {
     name: "dispatch_args",
     spirv: include_spirv!("dispatch_args"),
-    bindings: &[BindingDecl { name: "Count", access: Access::Read }, BindingDecl { name: "Args", access: Access::Write }],
+    bindings: &[
+        BindingDecl { name: "Count", access: Access::Read },
+        BindingDecl { name: "Args", access: Access::Write },
+    ],
 };
 
 /// CPU reference.
@@ -40,7 +43,14 @@ impl DispatchArgs {
     }
 
     /// Records the computation of `args` (3 words) from `count` (1 word).
-    pub fn record(&self, rec: &mut Recorder, count: BufferRange<'_>, capacity: usize, items_per_group: u32, args: BufferRange<'_>) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        count: BufferRange<'_>,
+        capacity: usize,
+        items_per_group: u32,
+        args: BufferRange<'_>,
+    ) {
         assert!(items_per_group > 0, "items_per_group must be positive");
         assert!(args.bytes() >= 12, "indirect arguments need 3 words");
         let params = DispatchArgsParams { capacity: as_u32(capacity, "capacity"), items_per_group };

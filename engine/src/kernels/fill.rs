@@ -28,7 +28,10 @@ pub static FILL: KernelDecl = KernelDecl {
 pub static FILL_INDIRECT: KernelDecl = KernelDecl {
     name: "fill_indirect",
     spirv: include_spirv!("fill_indirect"),
-    bindings: &[BindingDecl { name: "Dst", access: Access::Write }, BindingDecl { name: "Count", access: Access::Read }],
+    bindings: &[
+        BindingDecl { name: "Dst", access: Access::Write },
+        BindingDecl { name: "Count", access: Access::Read },
+    ],
 };
 
 /// CPU reference.
@@ -51,7 +54,12 @@ impl Fill {
 
     /// Records `dst[offset..offset + n] = value`.
     pub fn record(&self, rec: &mut Recorder, dst: &Buffer<u32>, offset: usize, n: usize, value: u32) {
-        assert!(offset.checked_add(n).is_some_and(|end| end <= dst.len()), "fill of {n} at {offset} overflows \"{}\" (len {})", dst.name(), dst.len());
+        assert!(
+            offset.checked_add(n).is_some_and(|end| end <= dst.len()),
+            "fill of {n} at {offset} overflows \"{}\" (len {})",
+            dst.name(),
+            dst.len()
+        );
         if n == 0 {
             return;
         }
@@ -60,12 +68,30 @@ impl Fill {
     }
 
     /// Records a fill of `min(count[0], capacity)` words; `count` is a GPU buffer range.
-    pub fn record_indirect(&self, rec: &mut Recorder, dst: &Buffer<u32>, offset: usize, capacity: usize, count: BufferRange<'_>, value: u32) {
-        assert!(offset.checked_add(capacity).is_some_and(|end| end <= dst.len()), "fill capacity {capacity} at {offset} overflows \"{}\" (len {})", dst.name(), dst.len());
+    pub fn record_indirect(
+        &self,
+        rec: &mut Recorder,
+        dst: &Buffer<u32>,
+        offset: usize,
+        capacity: usize,
+        count: BufferRange<'_>,
+        value: u32,
+    ) {
+        assert!(
+            offset.checked_add(capacity).is_some_and(|end| end <= dst.len()),
+            "fill capacity {capacity} at {offset} overflows \"{}\" (len {})",
+            dst.name(),
+            dst.len()
+        );
         if capacity == 0 {
             return;
         }
         let params = FillParams { n: as_u32(capacity, "fill capacity"), offset: as_u32(offset, "fill offset"), value };
-        rec.dispatch(&self.indirect, &[bind("Dst", dst), bind("Count", count)], &params, groups_for(capacity, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.indirect,
+            &[bind("Dst", dst), bind("Count", count)],
+            &params,
+            groups_for(capacity, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

@@ -7,8 +7,8 @@ pub mod dispatch_args;
 pub mod fill;
 pub mod loss;
 pub mod model;
-pub mod non_finite;
 pub mod nn;
+pub mod non_finite;
 pub mod optim;
 pub mod perceptual;
 pub mod probe;
@@ -29,7 +29,10 @@ pub(crate) fn as_u32(n: usize, what: &str) -> u32 {
 }
 
 /// `binds` plus the `Count` binding of an indirect-count variant, when there is one.
-pub(crate) fn with_count<'a>(mut binds: Vec<crate::Bind<'a>>, count: Option<crate::BufferRange<'a>>) -> Vec<crate::Bind<'a>> {
+pub(crate) fn with_count<'a>(
+    mut binds: Vec<crate::Bind<'a>>,
+    count: Option<crate::BufferRange<'a>>,
+) -> Vec<crate::Bind<'a>> {
     binds.extend(count.map(|c| crate::bind("Count", c)));
     binds
 }

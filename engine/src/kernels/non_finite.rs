@@ -25,7 +25,10 @@ push_constants! {
 pub static NON_FINITE: KernelDecl = KernelDecl {
     name: "non_finite",
     spirv: include_spirv!("non_finite"),
-    bindings: &[BindingDecl { name: "Src", access: Access::Read }, BindingDecl { name: "Count", access: Access::ReadWrite }],
+    bindings: &[
+        BindingDecl { name: "Src", access: Access::Read },
+        BindingDecl { name: "Count", access: Access::ReadWrite },
+    ],
 };
 
 /// CPU reference: the count the kernel adds.
@@ -46,13 +49,35 @@ impl NonFinite {
     }
 
     /// Records `count[slot] += ` the non-finite elements of `src[offset..offset + n]`.
-    pub fn record(&self, rec: &mut Recorder, src: &Buffer<f32>, offset: usize, n: usize, count: &Buffer<u32>, slot: usize) {
-        assert!(offset.checked_add(n).is_some_and(|end| end <= src.len()), "non-finite count of {n} at {offset} overflows \"{}\" (len {})", src.name(), src.len());
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        src: &Buffer<f32>,
+        offset: usize,
+        n: usize,
+        count: &Buffer<u32>,
+        slot: usize,
+    ) {
+        assert!(
+            offset.checked_add(n).is_some_and(|end| end <= src.len()),
+            "non-finite count of {n} at {offset} overflows \"{}\" (len {})",
+            src.name(),
+            src.len()
+        );
         assert!(slot < count.len(), "count slot {slot} is outside \"{}\" (len {})", count.name(), count.len());
         if n == 0 {
             return;
         }
-        let params = NonFiniteParams { n: as_u32(n, "non-finite n"), offset: as_u32(offset, "non-finite offset"), slot: as_u32(slot, "count slot") };
-        rec.dispatch(&self.kernel, &[bind("Src", src), bind("Count", count)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        let params = NonFiniteParams {
+            n: as_u32(n, "non-finite n"),
+            offset: as_u32(offset, "non-finite offset"),
+            slot: as_u32(slot, "count slot"),
+        };
+        rec.dispatch(
+            &self.kernel,
+            &[bind("Src", src), bind("Count", count)],
+            &params,
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

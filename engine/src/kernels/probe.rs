@@ -47,8 +47,14 @@ impl FmaPeak {
         if invocations == 0 || rounds == 0 {
             return 0;
         }
-        let params = FmaPeakParams { n: as_u32(invocations, "probe invocations"), rounds, scale: 0.999_9, offset: 1e-4 };
-        rec.dispatch(&self.kernel, &[bind("Sink", sink)], &params, groups_for(invocations, ELEMENTWISE_WORKGROUP as usize));
+        let params =
+            FmaPeakParams { n: as_u32(invocations, "probe invocations"), rounds, scale: 0.999_9, offset: 1e-4 };
+        rec.dispatch(
+            &self.kernel,
+            &[bind("Sink", sink)],
+            &params,
+            groups_for(invocations, ELEMENTWISE_WORKGROUP as usize),
+        );
         invocations as u64 * u64::from(rounds) * Self::FLOP_PER_ROUND
     }
 }

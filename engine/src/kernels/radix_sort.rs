@@ -95,14 +95,21 @@ pub static RADIX64_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
 pub static FLOAT_KEYS: KernelDecl = KernelDecl {
     name: "float_keys",
     spirv: include_spirv!("float_keys"),
-    bindings: &[BindingDecl { name: "Floats", access: Access::Read }, BindingDecl { name: "Keys", access: Access::Write }],
+    bindings: &[
+        BindingDecl { name: "Floats", access: Access::Read },
+        BindingDecl { name: "Keys", access: Access::Write },
+    ],
 };
 
 /// Order-preserving key of any float: `a < b ⇒ key(a) < key(b)`; −0.0 sorts just below +0.0,
 /// negative NaNs below −∞, positive NaNs above +∞. Mirrors `float_key.glsl`.
 pub fn f32_to_ordered_u32(value: f32) -> u32 {
     let bits = value.to_bits();
-    if bits & 0x8000_0000 != 0 { !bits } else { bits | 0x8000_0000 }
+    if bits & 0x8000_0000 != 0 {
+        !bits
+    } else {
+        bits | 0x8000_0000
+    }
 }
 
 /// Inverse of [`f32_to_ordered_u32`].
@@ -135,7 +142,11 @@ pub fn radix_sort_u64_cpu(keys: &[u64], values: &[u32], key_bits: u32) -> (Vec<u
 
 fn key_mask(key_bits: u32, width: u32) -> u64 {
     assert!((1..=width).contains(&key_bits), "key_bits must be in 1..={width}, got {key_bits}");
-    if key_bits == 64 { u64::MAX } else { (1u64 << key_bits) - 1 }
+    if key_bits == 64 {
+        u64::MAX
+    } else {
+        (1u64 << key_bits) - 1
+    }
 }
 
 /// `(shift, bits)` of every pass for `key_bits`.
@@ -153,7 +164,13 @@ struct Io<'a> {
 }
 
 impl<'a> Io<'a> {
-    fn new<K: bytemuck::Pod>(keys_in: &'a Buffer<K>, values_in: &'a Buffer<u32>, keys_out: &'a Buffer<K>, values_out: &'a Buffer<u32>, n: usize) -> Self {
+    fn new<K: bytemuck::Pod>(
+        keys_in: &'a Buffer<K>,
+        values_in: &'a Buffer<u32>,
+        keys_out: &'a Buffer<K>,
+        values_out: &'a Buffer<u32>,
+        n: usize,
+    ) -> Self {
         for (len, name, role) in [
             (keys_in.len(), keys_in.name(), "keys_in"),
             (values_in.len(), values_in.name(), "values_in"),
@@ -167,7 +184,12 @@ impl<'a> Io<'a> {
                 assert!(input.handle() != output.handle(), "radix sort outputs must not alias its inputs (\"{name}\")");
             }
         }
-        Self { keys_in: keys_in.range(0, n), values_in: values_in.range(0, n), keys_out: keys_out.range(0, n), values_out: values_out.range(0, n) }
+        Self {
+            keys_in: keys_in.range(0, n),
+            values_in: values_in.range(0, n),
+            keys_out: keys_out.range(0, n),
+            values_out: values_out.range(0, n),
+        }
     }
 }
 
@@ -255,7 +277,17 @@ impl RadixSort {
 
     /// Records the sort of the first `n` pairs by the low `key_bits` (1..=32) key bits.
     #[allow(clippy::too_many_arguments)]
-    pub fn record(&self, rec: &mut Recorder, keys_in: &Buffer<u32>, values_in: &Buffer<u32>, keys_out: &Buffer<u32>, values_out: &Buffer<u32>, n: usize, key_bits: u32, scratch: &Buffer<u32>) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        keys_in: &Buffer<u32>,
+        values_in: &Buffer<u32>,
+        keys_out: &Buffer<u32>,
+        values_out: &Buffer<u32>,
+        n: usize,
+        key_bits: u32,
+        scratch: &Buffer<u32>,
+    ) {
         key_mask(key_bits, 32);
         let io = Io::new(keys_in, values_in, keys_out, values_out, n);
         self.record_passes(rec, io, 1, n, key_bits, scratch, None);
@@ -263,7 +295,18 @@ impl RadixSort {
 
     /// Records the sort of `min(count[0], capacity)` pairs, the count read on the GPU.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_indirect(&self, rec: &mut Recorder, keys_in: &Buffer<u32>, values_in: &Buffer<u32>, keys_out: &Buffer<u32>, values_out: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, key_bits: u32, scratch: &Buffer<u32>) {
+    pub fn record_indirect(
+        &self,
+        rec: &mut Recorder,
+        keys_in: &Buffer<u32>,
+        values_in: &Buffer<u32>,
+        keys_out: &Buffer<u32>,
+        values_out: &Buffer<u32>,
+        capacity: usize,
+        count: BufferRange<'_>,
+        key_bits: u32,
+        scratch: &Buffer<u32>,
+    ) {
         key_mask(key_bits, 32);
         let io = Io::new(keys_in, values_in, keys_out, values_out, capacity);
         self.record_passes(rec, io, 1, capacity, key_bits, scratch, Some(count));
@@ -271,35 +314,88 @@ impl RadixSort {
 
     /// Records the sort of the first `n` pairs with 64-bit keys by their low `key_bits` (1..=64).
     #[allow(clippy::too_many_arguments)]
-    pub fn record_u64(&self, rec: &mut Recorder, keys_in: &Buffer<u64>, values_in: &Buffer<u32>, keys_out: &Buffer<u64>, values_out: &Buffer<u32>, n: usize, key_bits: u32, scratch: &Buffer<u32>) {
+    pub fn record_u64(
+        &self,
+        rec: &mut Recorder,
+        keys_in: &Buffer<u64>,
+        values_in: &Buffer<u32>,
+        keys_out: &Buffer<u64>,
+        values_out: &Buffer<u32>,
+        n: usize,
+        key_bits: u32,
+        scratch: &Buffer<u32>,
+    ) {
         let io = Io::new(keys_in, values_in, keys_out, values_out, n);
         self.record_passes(rec, io, 2, n, key_bits, scratch, None);
     }
 
     /// [`RadixSort::record_u64`] with the count read on the GPU.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_u64_indirect(&self, rec: &mut Recorder, keys_in: &Buffer<u64>, values_in: &Buffer<u32>, keys_out: &Buffer<u64>, values_out: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, key_bits: u32, scratch: &Buffer<u32>) {
+    pub fn record_u64_indirect(
+        &self,
+        rec: &mut Recorder,
+        keys_in: &Buffer<u64>,
+        values_in: &Buffer<u32>,
+        keys_out: &Buffer<u64>,
+        values_out: &Buffer<u32>,
+        capacity: usize,
+        count: BufferRange<'_>,
+        key_bits: u32,
+        scratch: &Buffer<u32>,
+    ) {
         let io = Io::new(keys_in, values_in, keys_out, values_out, capacity);
         self.record_passes(rec, io, 2, capacity, key_bits, scratch, Some(count));
     }
 
     /// Records `keys[i] = key(floats[i])` for `i < n` (see [`FloatKeyMode`]).
-    pub fn float_keys(&self, rec: &mut Recorder, floats: &Buffer<f32>, keys: &Buffer<u32>, n: usize, mode: FloatKeyMode) {
-        assert!(n <= floats.len() && n <= keys.len(), "float keys of {n} overflow \"{}\" or \"{}\"", floats.name(), keys.name());
+    pub fn float_keys(
+        &self,
+        rec: &mut Recorder,
+        floats: &Buffer<f32>,
+        keys: &Buffer<u32>,
+        n: usize,
+        mode: FloatKeyMode,
+    ) {
+        assert!(
+            n <= floats.len() && n <= keys.len(),
+            "float keys of {n} overflow \"{}\" or \"{}\"",
+            floats.name(),
+            keys.name()
+        );
         if n == 0 {
             return;
         }
         let params = FloatKeyParams { n: as_u32(n, "float keys n"), mode: u32::from(mode == FloatKeyMode::Positive) };
-        rec.dispatch(&self.float_keys, &[bind("Floats", floats), bind("Keys", keys)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.float_keys,
+            &[bind("Floats", floats), bind("Keys", keys)],
+            &params,
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn record_passes<'a>(&self, rec: &mut Recorder, io: Io<'a>, key_words: usize, n: usize, key_bits: u32, scratch: &'a Buffer<u32>, count: Option<BufferRange<'a>>) {
+    fn record_passes<'a>(
+        &self,
+        rec: &mut Recorder,
+        io: Io<'a>,
+        key_words: usize,
+        n: usize,
+        key_bits: u32,
+        scratch: &'a Buffer<u32>,
+        count: Option<BufferRange<'a>>,
+    ) {
         let pass_list = passes(key_bits);
         let max_pairs = self.max_pairs / key_words;
         assert!(n <= max_pairs, "sorting {n} pairs exceeds this device's {max_pairs} (maxStorageBufferRange)");
         let layout = self.layout(n, key_words);
-        assert!(scratch.len() >= layout.total, "radix sort of {n} pairs needs {} scratch words; \"{}\" has {}", layout.total, scratch.name(), scratch.len());
+        assert!(
+            scratch.len() >= layout.total,
+            "radix sort of {n} pairs needs {} scratch words; \"{}\" has {}",
+            layout.total,
+            scratch.name(),
+            scratch.len()
+        );
         if n == 0 {
             return;
         }
@@ -316,21 +412,30 @@ impl RadixSort {
         let mut source = (io.keys_in, io.values_in);
         for (p, &(shift, bits)) in pass_list.iter().enumerate() {
             // Ping-pong so the last pass lands in the outputs.
-            let destination = if (p_count - 1 - p) % 2 == 0 { (io.keys_out, io.values_out) } else { (tmp_keys, tmp_values) };
+            let destination =
+                if (p_count - 1 - p) % 2 == 0 { (io.keys_out, io.values_out) } else { (tmp_keys, tmp_values) };
             let bins = 1usize << bits;
             let histogram_len = bins * layout.tiles;
             let histograms = part(layout.histograms, histogram_len);
             let params = RadixParams { n: as_u32(n, "sort n"), shift, bits, num_tiles: as_u32(layout.tiles, "tiles") };
             let tiles = as_u32(layout.tiles, "tiles");
-            rec.dispatch(upsweep, &with_count(vec![bind("KeysIn", source.0), bind("TileHistograms", histograms)], count), &params, tiles);
+            rec.dispatch(
+                upsweep,
+                &with_count(vec![bind("KeysIn", source.0), bind("TileHistograms", histograms)], count),
+                &params,
+                tiles,
+            );
             self.scan.record_range(rec, histograms, histograms, histogram_len, scratch, layout.scan);
-            let binds = with_count(vec![
-                bind("KeysIn", source.0),
-                bind("ValuesIn", source.1),
-                bind("TileOffsets", histograms),
-                bind("KeysOut", destination.0),
-                bind("ValuesOut", destination.1),
-            ], count);
+            let binds = with_count(
+                vec![
+                    bind("KeysIn", source.0),
+                    bind("ValuesIn", source.1),
+                    bind("TileOffsets", histograms),
+                    bind("KeysOut", destination.0),
+                    bind("ValuesOut", destination.1),
+                ],
+                count,
+            );
             rec.dispatch(downsweep, &binds, &params, tiles);
             source = destination;
         }

@@ -45,7 +45,8 @@ const COUNT: BindingDecl = BindingDecl { name: "Count", access: Access::Read };
 /// Reduce pass (block sums).
 pub static SCAN_REDUCE: KernelDecl = decl("scan_reduce", include_spirv!("scan_reduce"), &[SRC, BLOCK_SUMS]);
 /// Downsweep pass (scan within blocks plus block offsets).
-pub static SCAN_DOWNSWEEP: KernelDecl = decl("scan_downsweep", include_spirv!("scan_downsweep"), &[SRC, BLOCK_OFFSETS, DST]);
+pub static SCAN_DOWNSWEEP: KernelDecl =
+    decl("scan_downsweep", include_spirv!("scan_downsweep"), &[SRC, BLOCK_OFFSETS, DST]);
 /// Single-workgroup scan of at most 2048 words.
 pub static SCAN_SINGLE: KernelDecl = decl("scan_single", include_spirv!("scan_single"), &[SRC, DST, TOTAL, CARRY_IN]);
 /// Reduce pass, GPU-side count.
@@ -131,7 +132,11 @@ impl ExclusiveScan {
     pub fn new(ctx: &Context) -> Result<Self> {
         let caps = ctx.caps();
         let align_words = (caps.storage_buffer_offset_alignment as usize).div_ceil(4).max(1);
-        assert!(SCAN_BLOCK % align_words == 0, "storage offset alignment {} does not divide a scan block", caps.storage_buffer_offset_alignment);
+        assert!(
+            SCAN_BLOCK % align_words == 0,
+            "storage offset alignment {} does not divide a scan block",
+            caps.storage_buffer_offset_alignment
+        );
         let chunk_words = ((caps.max_storage_buffer_range as usize / 4) / SCAN_BLOCK * SCAN_BLOCK).max(SCAN_BLOCK);
         Ok(Self {
             reduce: Kernel::new(ctx, &SCAN_REDUCE)?,
@@ -170,35 +175,124 @@ impl ExclusiveScan {
     }
 
     /// Records the scan of the first `n` words of `src` into `dst`.
-    pub fn record(&self, rec: &mut Recorder, src: &Buffer<u32>, dst: &Buffer<u32>, n: usize, total: Option<BufferRange<'_>>, scratch: &Buffer<u32>) {
-        assert!(n <= src.len() && n <= dst.len(), "scan of {n} words overflows src \"{}\" ({}) or dst \"{}\" ({})", src.name(), src.len(), dst.name(), dst.len());
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        src: &Buffer<u32>,
+        dst: &Buffer<u32>,
+        n: usize,
+        total: Option<BufferRange<'_>>,
+        scratch: &Buffer<u32>,
+    ) {
+        assert!(
+            n <= src.len() && n <= dst.len(),
+            "scan of {n} words overflows src \"{}\" ({}) or dst \"{}\" ({})",
+            src.name(),
+            src.len(),
+            dst.name(),
+            dst.len()
+        );
         let pipelines = Pipelines { reduce: &self.reduce, downsweep: &self.downsweep, single: &self.single };
-        self.record_chunks(rec, pipelines, src.range(0, n), dst.range(0, n), n, total, Scratch { buffer: scratch, offset: 0 }, None);
+        self.record_chunks(
+            rec,
+            pipelines,
+            src.range(0, n),
+            dst.range(0, n),
+            n,
+            total,
+            Scratch { buffer: scratch, offset: 0 },
+            None,
+        );
     }
 
     /// Records the scan of `n` words of a range into another (or the same) range, using
     /// `scratch` from word `scratch_offset` (a multiple of the storage alignment) on — for
     /// kernels that keep their data inside one scratch buffer. The total goes to scratch.
-    pub fn record_range(&self, rec: &mut Recorder, src: BufferRange<'_>, dst: BufferRange<'_>, n: usize, scratch: &Buffer<u32>, scratch_offset: usize) {
+    pub fn record_range(
+        &self,
+        rec: &mut Recorder,
+        src: BufferRange<'_>,
+        dst: BufferRange<'_>,
+        n: usize,
+        scratch: &Buffer<u32>,
+        scratch_offset: usize,
+    ) {
         assert!(src.bytes() >= 4 * n as u64 && dst.bytes() >= 4 * n as u64, "scan of {n} words overflows its ranges");
-        assert!(scratch_offset % self.align_words == 0, "scan scratch offset {scratch_offset} is not aligned to {} words", self.align_words);
+        assert!(
+            scratch_offset % self.align_words == 0,
+            "scan scratch offset {scratch_offset} is not aligned to {} words",
+            self.align_words
+        );
         let pipelines = Pipelines { reduce: &self.reduce, downsweep: &self.downsweep, single: &self.single };
-        self.record_chunks(rec, pipelines, src.sub(0, 4 * n as u64), dst.sub(0, 4 * n as u64), n, None, Scratch { buffer: scratch, offset: scratch_offset }, None);
+        self.record_chunks(
+            rec,
+            pipelines,
+            src.sub(0, 4 * n as u64),
+            dst.sub(0, 4 * n as u64),
+            n,
+            None,
+            Scratch { buffer: scratch, offset: scratch_offset },
+            None,
+        );
     }
 
     /// Records the scan of `min(count[0], capacity)` words, the count read on the GPU.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_indirect(&self, rec: &mut Recorder, src: &Buffer<u32>, dst: &Buffer<u32>, capacity: usize, count: BufferRange<'_>, total: Option<BufferRange<'_>>, scratch: &Buffer<u32>) {
-        assert!(capacity <= src.len() && capacity <= dst.len(), "scan capacity {capacity} overflows src \"{}\" ({}) or dst \"{}\" ({})", src.name(), src.len(), dst.name(), dst.len());
-        let pipelines = Pipelines { reduce: &self.reduce_indirect, downsweep: &self.downsweep_indirect, single: &self.single_indirect };
-        self.record_chunks(rec, pipelines, src.range(0, capacity), dst.range(0, capacity), capacity, total, Scratch { buffer: scratch, offset: 0 }, Some(count));
+    pub fn record_indirect(
+        &self,
+        rec: &mut Recorder,
+        src: &Buffer<u32>,
+        dst: &Buffer<u32>,
+        capacity: usize,
+        count: BufferRange<'_>,
+        total: Option<BufferRange<'_>>,
+        scratch: &Buffer<u32>,
+    ) {
+        assert!(
+            capacity <= src.len() && capacity <= dst.len(),
+            "scan capacity {capacity} overflows src \"{}\" ({}) or dst \"{}\" ({})",
+            src.name(),
+            src.len(),
+            dst.name(),
+            dst.len()
+        );
+        let pipelines = Pipelines {
+            reduce: &self.reduce_indirect,
+            downsweep: &self.downsweep_indirect,
+            single: &self.single_indirect,
+        };
+        self.record_chunks(
+            rec,
+            pipelines,
+            src.range(0, capacity),
+            dst.range(0, capacity),
+            capacity,
+            total,
+            Scratch { buffer: scratch, offset: 0 },
+            Some(count),
+        );
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn record_chunks<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, src: BufferRange<'a>, dst: BufferRange<'a>, n: usize, total: Option<BufferRange<'a>>, scratch: Scratch<'a>, count: Option<BufferRange<'a>>) {
+    fn record_chunks<'a>(
+        &self,
+        rec: &mut Recorder,
+        k: Pipelines<'_>,
+        src: BufferRange<'a>,
+        dst: BufferRange<'a>,
+        n: usize,
+        total: Option<BufferRange<'a>>,
+        scratch: Scratch<'a>,
+        count: Option<BufferRange<'a>>,
+    ) {
         let needed = self.scratch_requirements(n);
         let available = scratch.buffer.len().saturating_sub(scratch.offset);
-        assert!(available >= needed, "scan of {n} words needs {needed} scratch words; \"{}\" has {available} from word {}", scratch.buffer.name(), scratch.offset);
+        assert!(
+            available >= needed,
+            "scan of {n} words needs {needed} scratch words; \"{}\" has {available} from word {}",
+            scratch.buffer.name(),
+            scratch.offset
+        );
         let chunks = n.div_ceil(self.chunk_words).max(1);
         let slot = |i: usize| scratch.range((i % 2) * self.align_words, 1);
         for c in 0..chunks {
@@ -217,7 +311,14 @@ impl ExclusiveScan {
         }
     }
 
-    fn record_chunk<'a>(&self, rec: &mut Recorder, k: Pipelines<'_>, chunk: &Chunk<'a>, scratch: Scratch<'a>, count: Option<BufferRange<'a>>) {
+    fn record_chunk<'a>(
+        &self,
+        rec: &mut Recorder,
+        k: Pipelines<'_>,
+        chunk: &Chunk<'a>,
+        scratch: Scratch<'a>,
+        count: Option<BufferRange<'a>>,
+    ) {
         let levels = self.layout(chunk.len);
         let level_len = |level: usize| if level == 0 { chunk.len } else { levels[level - 1].1 };
         // Direct: `n` is the level's own count. Indirect: `n` is the chunk's capacity and the
@@ -245,11 +346,18 @@ impl ExclusiveScan {
         let flags = if chunk.carry_in.is_some() { FLAG_CARRY_IN } else { 0 };
         // Without a carry the binding is unread; the total slot stands in for it.
         let carry = chunk.carry_in.unwrap_or(chunk.total);
-        let binds = with_count(vec![bind("Src", top_src), bind("Dst", top_dst), bind("Total", chunk.total), bind("CarryIn", carry)], count);
+        let binds = with_count(
+            vec![bind("Src", top_src), bind("Dst", top_dst), bind("Total", chunk.total), bind("CarryIn", carry)],
+            count,
+        );
         rec.dispatch(k.single, &binds, &params(top, flags), 1);
         for level in (0..top).rev() {
-            let (input, output) = if level == 0 { (chunk.src, chunk.dst) } else { (level_range(level), level_range(level)) };
-            let binds = with_count(vec![bind("Src", input), bind("BlockOffsets", level_range(level + 1)), bind("Dst", output)], count);
+            let (input, output) =
+                if level == 0 { (chunk.src, chunk.dst) } else { (level_range(level), level_range(level)) };
+            let binds = with_count(
+                vec![bind("Src", input), bind("BlockOffsets", level_range(level + 1)), bind("Dst", output)],
+                count,
+            );
             rec.dispatch(k.downsweep, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
         }
     }

@@ -85,8 +85,8 @@ pub(crate) fn choose_physical_device(
     wanted: Option<&str>,
 ) -> Result<(vk::PhysicalDevice, vk::PhysicalDeviceProperties)> {
     // SAFETY: enumeration on a live instance.
-    let devices = unsafe { instance.enumerate_physical_devices() }
-        .vk_context(|| "vkEnumeratePhysicalDevices".into())?;
+    let devices =
+        unsafe { instance.enumerate_physical_devices() }.vk_context(|| "vkEnumeratePhysicalDevices".into())?;
     let mut candidates: Vec<_> = devices
         .into_iter()
         .map(|pd| {
@@ -104,14 +104,12 @@ pub(crate) fn choose_physical_device(
     }
     if let Some(wanted) = wanted.filter(|w| !w.is_empty()) {
         let needle = wanted.to_lowercase();
-        return candidates
-            .iter()
-            .find(|(_, p)| device_name(p).to_lowercase().contains(&needle))
-            .copied()
-            .ok_or_else(|| {
+        return candidates.iter().find(|(_, p)| device_name(p).to_lowercase().contains(&needle)).copied().ok_or_else(
+            || {
                 let names: Vec<_> = candidates.iter().map(|(_, p)| device_name(p)).collect();
                 Error::NoDevice(format!("{DEVICE_ENV}={wanted} matches none of: {}", names.join(", ")))
-            });
+            },
+        );
     }
     candidates.sort_by_key(|(_, p)| type_rank(p.device_type));
     Ok(candidates[0])
@@ -136,9 +134,8 @@ pub(crate) fn choose_queue_family(instance: &ash::Instance, pd: vk::PhysicalDevi
 pub(crate) fn supports_float32_atomic_add(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool {
     // SAFETY: `pd` belongs to `instance`.
     let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
-    let has_ext = extensions
-        .iter()
-        .any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == ash::ext::shader_atomic_float::NAME));
+    let has_ext =
+        extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == ash::ext::shader_atomic_float::NAME));
     if !has_ext {
         return false;
     }

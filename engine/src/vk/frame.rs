@@ -74,8 +74,16 @@ impl Frame {
     }
 
     /// A descriptor set for `layout` with `buffers` storage-buffer descriptors.
-    pub fn allocate_set(&mut self, shared: &Shared, layout: vk::DescriptorSetLayout, buffers: u32) -> Result<vk::DescriptorSet> {
-        assert!(buffers <= STORAGE_BUFFERS_PER_POOL, "a kernel with {buffers} bindings exceeds the descriptor pool size");
+    pub fn allocate_set(
+        &mut self,
+        shared: &Shared,
+        layout: vk::DescriptorSetLayout,
+        buffers: u32,
+    ) -> Result<vk::DescriptorSet> {
+        assert!(
+            buffers <= STORAGE_BUFFERS_PER_POOL,
+            "a kernel with {buffers} bindings exceeds the descriptor pool size"
+        );
         loop {
             if self.active_descriptor_pool == self.descriptor_pools.len() {
                 self.descriptor_pools.push(create_descriptor_pool(shared)?);
@@ -101,12 +109,11 @@ impl Frame {
     pub fn query_pool_for(&mut self, shared: &Shared, index: u32) -> Result<vk::QueryPool> {
         let pool_index = (index / QUERIES_PER_POOL) as usize;
         while self.query_pools.len() <= pool_index {
-            let info = vk::QueryPoolCreateInfo::default()
-                .query_type(vk::QueryType::TIMESTAMP)
-                .query_count(QUERIES_PER_POOL);
+            let info =
+                vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(QUERIES_PER_POOL);
             // SAFETY: valid create info.
-            let pool = unsafe { shared.device.create_query_pool(&info, None) }
-                .vk_context(|| "vkCreateQueryPool".into())?;
+            let pool =
+                unsafe { shared.device.create_query_pool(&info, None) }.vk_context(|| "vkCreateQueryPool".into())?;
             shared.set_name(pool, "recorder timestamps");
             self.query_pools.push(pool);
         }
@@ -151,7 +158,8 @@ impl Frame {
 }
 
 fn create_descriptor_pool(shared: &Shared) -> Result<DescriptorPool> {
-    let sizes = [vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: STORAGE_BUFFERS_PER_POOL }];
+    let sizes =
+        [vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: STORAGE_BUFFERS_PER_POOL }];
     let info = vk::DescriptorPoolCreateInfo::default().max_sets(SETS_PER_POOL).pool_sizes(&sizes);
     // SAFETY: valid create info.
     let handle =

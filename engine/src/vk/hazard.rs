@@ -68,7 +68,8 @@ impl Hazards {
         });
         for a in accesses {
             if a.write {
-                let entry = self.writes.entry(a.buffer).or_insert((vk::PipelineStageFlags::empty(), vk::AccessFlags::empty()));
+                let entry =
+                    self.writes.entry(a.buffer).or_insert((vk::PipelineStageFlags::empty(), vk::AccessFlags::empty()));
                 entry.0 |= a.stage;
                 entry.1 |= write_bits(a.access);
             } else {
@@ -103,7 +104,12 @@ impl Hazards {
         }
         self.writes.clear();
         self.reads.clear();
-        GlobalBarrier { src_stage, dst_stage: vk::PipelineStageFlags::empty(), src_access, dst_access: vk::AccessFlags::empty() }
+        GlobalBarrier {
+            src_stage,
+            dst_stage: vk::PipelineStageFlags::empty(),
+            src_access,
+            dst_access: vk::AccessFlags::empty(),
+        }
     }
 }
 
@@ -155,7 +161,10 @@ mod tests {
             access: vk::AccessFlags::TRANSFER_READ,
         };
         let b = h.access(&[transfer_read]).expect("transfer read after compute write");
-        assert!(b.dst_stage.contains(vk::PipelineStageFlags::COMPUTE_SHADER), "later dispatches must be in the barrier's scope");
+        assert!(
+            b.dst_stage.contains(vk::PipelineStageFlags::COMPUTE_SHADER),
+            "later dispatches must be in the barrier's scope"
+        );
         assert_eq!(h.access(&[compute(1, true)]), None, "1's read is ordered by the barrier");
     }
 

@@ -51,18 +51,14 @@ pub(crate) fn create_instance(entry: &ash::Entry, validation: ValidationChoice) 
     // SAFETY: plain enumeration calls on a loaded entry.
     let layers = unsafe { entry.enumerate_instance_layer_properties() }
         .vk_context(|| "vkEnumerateInstanceLayerProperties".into())?;
-    let has_layer = layers
-        .iter()
-        .any(|l| l.layer_name_as_c_str().is_ok_and(|name| name == VALIDATION_LAYER));
+    let has_layer = layers.iter().any(|l| l.layer_name_as_c_str().is_ok_and(|name| name == VALIDATION_LAYER));
     if validation.enabled && !has_layer {
         return Err(Error::ValidationLayerMissing);
     }
     // SAFETY: enumeration on a loaded entry.
     let extensions = unsafe { entry.enumerate_instance_extension_properties(None) }
         .vk_context(|| "vkEnumerateInstanceExtensionProperties".into())?;
-    let has_ext = |name: &CStr| {
-        extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == name))
-    };
+    let has_ext = |name: &CStr| extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == name));
     let debug_utils = has_ext(ash::ext::debug_utils::NAME);
 
     let mut enabled_extensions = Vec::new();

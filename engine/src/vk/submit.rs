@@ -136,7 +136,12 @@ fn read_timestamps(shared: &Shared, frame: &Frame, used: u32, scopes: &[PendingS
             // A wrapped counter gives end < begin; the modular difference is still right.
             let elapsed = end.wrapping_sub(begin) & mask;
             let start_ns = begin as f64 * period;
-            TimedScope { label: Arc::clone(&s.label), start_ns, end_ns: start_ns + elapsed as f64 * period, depth: s.depth }
+            TimedScope {
+                label: Arc::clone(&s.label),
+                start_ns,
+                end_ns: start_ns + elapsed as f64 * period,
+                depth: s.depth,
+            }
         })
         .collect())
 }
@@ -168,8 +173,12 @@ impl Submission {
         let taken = self.result.lock().unwrap_or_else(|e| e.into_inner()).take();
         match taken {
             Some(Ok(scopes)) => Ok(scopes),
-            Some(Err(message)) => Err(Error::Vk { what: format!("reading timestamps: {message}"), result: vk::Result::ERROR_UNKNOWN }),
-            None => Err(Error::Vk { what: format!("submission {} vanished", self.id), result: vk::Result::ERROR_UNKNOWN }),
+            Some(Err(message)) => {
+                Err(Error::Vk { what: format!("reading timestamps: {message}"), result: vk::Result::ERROR_UNKNOWN })
+            }
+            None => {
+                Err(Error::Vk { what: format!("submission {} vanished", self.id), result: vk::Result::ERROR_UNKNOWN })
+            }
         }
     }
 

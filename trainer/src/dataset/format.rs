@@ -13,7 +13,6 @@ pub struct Manifest {
     pub splits: SplitsJson,
 }
 
-
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrameJson {
     pub timestep: u32,
@@ -39,4 +38,3 @@ pub struct SplitsJson {
     pub novel_view: SplitJson,
     pub novel_expression: SplitJson,
 }
-

@@ -49,14 +49,18 @@ fn fail(dir: &Path, errors: Vec<DatasetError>) -> DatasetErrors {
 pub fn load_with(dir: impl AsRef<Path>, options: &LoadOptions) -> Result<Dataset, DatasetErrors> {
     let dir = dir.as_ref();
     let mpath = dir.join(MANIFEST);
-    let text = std::fs::read_to_string(&mpath).map_err(|e| fail(dir, vec![io_error(&mpath, "the dataset directory", e)]))?;
+    let text =
+        std::fs::read_to_string(&mpath).map_err(|e| fail(dir, vec![io_error(&mpath, "the dataset directory", e)]))?;
     let value: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| fail(dir, vec![DatasetError::Manifest { path: mpath.clone(), message: e.to_string() }]))?;
     match value.get("version") {
         Some(v) if v.as_u64() == Some(FORMAT_VERSION as u64) => {}
         other => {
             let found = other.map_or("(none)".to_string(), |v| v.to_string());
-            return Err(fail(dir, vec![DatasetError::UnsupportedVersion { path: mpath, found, supported: FORMAT_VERSION }]));
+            return Err(fail(
+                dir,
+                vec![DatasetError::UnsupportedVersion { path: mpath, found, supported: FORMAT_VERSION }],
+            ));
         }
     }
     let manifest: Manifest = serde_json::from_value(value)
@@ -100,7 +104,11 @@ fn check_cameras(mpath: &Path, m: &Manifest, errors: &mut Vec<DatasetError>) -> 
     let mut seen = HashSet::new();
     let mut out = Vec::new();
     for c in &m.cameras {
-        let bad = |problem: &str| DatasetError::BadCamera { path: mpath.to_path_buf(), camera: c.id.clone(), problem: problem.into() };
+        let bad = |problem: &str| DatasetError::BadCamera {
+            path: mpath.to_path_buf(),
+            camera: c.id.clone(),
+            problem: problem.into(),
+        };
         if !seen.insert(c.id.clone()) {
             errors.push(bad("duplicate camera id"));
         }
@@ -116,7 +124,8 @@ fn check_cameras(mpath: &Path, m: &Manifest, errors: &mut Vec<DatasetError>) -> 
                 errors.push(bad("focal lengths must be positive"));
             }
             let r = [[w[0][0], w[0][1], w[0][2]], [w[1][0], w[1][1], w[1][2]], [w[2][0], w[2][1], w[2][2]]];
-            let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1]) - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+            let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+                - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
                 + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
             let scale = r.iter().flatten().map(|v| v.abs()).fold(0.0f32, f32::max).max(f32::MIN_POSITIVE);
             if det.abs() <= 1e-6 * scale * scale * scale {
@@ -266,10 +275,16 @@ fn load_frames(
     let mut seen = HashSet::new();
     for f in &m.frames {
         if !seen.insert(f.timestep) {
-            errors.push(DatasetError::BadFrame { path: mpath.to_path_buf(), timestep: f.timestep, problem: "duplicate timestep".into() });
+            errors.push(DatasetError::BadFrame {
+                path: mpath.to_path_buf(),
+                timestep: f.timestep,
+                problem: "duplicate timestep".into(),
+            });
         }
     }
-    let results = crate::parallel::map_in_order(&m.frames, options.threads, "frame loader", |f| load_frame(dir, mpath, f, cameras, template, m.background, options.keep_images));
+    let results = crate::parallel::map_in_order(&m.frames, options.threads, "frame loader", |f| {
+        load_frame(dir, mpath, f, cameras, template, m.background, options.keep_images)
+    });
     let mut frames = Vec::with_capacity(results.len());
     for (frame, errs) in results {
         errors.extend(errs);
@@ -280,7 +295,8 @@ fn load_frames(
 
 fn check_splits(mpath: &Path, m: &Manifest, cameras: &[Camera], errors: &mut Vec<DatasetError>) -> Splits {
     let s = &m.splits;
-    let named: [(&str, &SplitJson); 3] = [("train", &s.train), ("novel_view", &s.novel_view), ("novel_expression", &s.novel_expression)];
+    let named: [(&str, &SplitJson); 3] =
+        [("train", &s.train), ("novel_view", &s.novel_view), ("novel_expression", &s.novel_expression)];
     let unknown = |split: &str, kind: &str, member: String| DatasetError::UnknownSplitMember {
         path: mpath.to_path_buf(),
         split: split.into(),

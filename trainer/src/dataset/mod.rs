@@ -117,14 +117,22 @@ impl Dataset {
     pub fn frame_index(&self, timestep: u32) -> Result<usize, String> {
         self.frames.iter().position(|f| f.timestep == timestep).ok_or_else(|| {
             let ts: Vec<u32> = self.frames.iter().map(|f| f.timestep).collect();
-            format!("dataset {} has no frame with timestep {timestep} (its timesteps: {})", self.dir.display(), timestep_list(&ts))
+            format!(
+                "dataset {} has no frame with timestep {timestep} (its timesteps: {})",
+                self.dir.display(),
+                timestep_list(&ts)
+            )
         })
     }
 
     /// The index of camera `id`; the error names the dataset and its cameras.
     pub fn camera_index(&self, id: &str) -> Result<usize, String> {
         self.cameras.iter().position(|c| c.id == id).ok_or_else(|| {
-            format!("dataset {} has no camera {id:?} (its cameras: {})", self.dir.display(), self.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", "))
+            format!(
+                "dataset {} has no camera {id:?} (its cameras: {})",
+                self.dir.display(),
+                self.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", ")
+            )
         })
     }
 

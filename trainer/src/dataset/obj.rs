@@ -38,7 +38,8 @@ pub fn to_obj_string(positions: &[[f32; 3]], faces: &[[u32; 3]], uvs: Option<Fac
                 let _ = writeln!(s, "vt {} {}", t[0], t[1]);
             }
             for (f, fu) in faces.iter().zip(face_uvs) {
-                let _ = writeln!(s, "f {}/{} {}/{} {}/{}", f[0] + 1, fu[0] + 1, f[1] + 1, fu[1] + 1, f[2] + 1, fu[2] + 1);
+                let _ =
+                    writeln!(s, "f {}/{} {}/{} {}/{}", f[0] + 1, fu[0] + 1, f[1] + 1, fu[1] + 1, f[2] + 1, fu[2] + 1);
             }
         }
         None => {
@@ -53,10 +54,9 @@ pub fn to_obj_string(positions: &[[f32; 3]], faces: &[[u32; 3]], uvs: Option<Fac
 /// Parses OBJ bytes (`path` only names the file in errors).
 pub fn parse_obj(path: &Path, bytes: &[u8]) -> Result<ObjMesh, DatasetError> {
     let opts = tobj::LoadOptions { triangulate: true, ignore_points: true, ignore_lines: true, ..Default::default() };
-    let (models, _materials) = tobj::load_obj_buf(&mut std::io::BufReader::new(bytes), &opts, |_| {
-        Ok((Vec::new(), Default::default()))
-    })
-    .map_err(|e| DatasetError::BadMesh { path: path.to_path_buf(), message: e.to_string() })?;
+    let (models, _materials) =
+        tobj::load_obj_buf(&mut std::io::BufReader::new(bytes), &opts, |_| Ok((Vec::new(), Default::default())))
+            .map_err(|e| DatasetError::BadMesh { path: path.to_path_buf(), message: e.to_string() })?;
     if models.is_empty() {
         return Err(DatasetError::BadMesh { path: path.to_path_buf(), message: "no faces".into() });
     }

@@ -51,7 +51,8 @@ impl DatasetWriter {
 
     /// Writes an 8-bit RGB image as PNG.
     pub fn write_image(&self, rel: &str, width: u32, height: u32, rgb: &[u8]) -> Result<(), DatasetError> {
-        let bytes = encode_png(rgb, width, height).map_err(|message| DatasetError::Write { path: self.dir.join(rel), message })?;
+        let bytes = encode_png(rgb, width, height)
+            .map_err(|message| DatasetError::Write { path: self.dir.join(rel), message })?;
         self.put(rel, &bytes)
     }
 

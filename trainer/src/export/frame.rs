@@ -66,7 +66,12 @@ pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> Result
     let mut rec = ctx.recorder().map_err(gpu)?;
     t.pipeline.record_gaussians(&mut rec, &t.model, &t.tables, &t.data, f, c);
     let [means, samples, colors, opacities] = t.pipeline.gaussian_buffers();
-    let reads = [rec.download(means).map_err(gpu)?, rec.download(samples).map_err(gpu)?, rec.download(colors).map_err(gpu)?, rec.download(opacities).map_err(gpu)?];
+    let reads = [
+        rec.download(means).map_err(gpu)?,
+        rec.download(samples).map_err(gpu)?,
+        rec.download(colors).map_err(gpu)?,
+        rec.download(opacities).map_err(gpu)?,
+    ];
     ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
     let [means, samples, colors, opacities] = reads.map(|r| r.read());
     let n = t.pipeline.n_gaussians;

@@ -61,8 +61,20 @@ pub enum PlyError {
 }
 
 /// One Gaussian's PLY properties, in file order.
-pub fn ply_properties(index: usize, mean: [f32; 3], cov: [f32; 6], rgb: [f32; 3], opacity: f32) -> Result<[f32; PLY_PROPERTIES], PlyError> {
-    let finite = |what, values: &[f32]| if values.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(PlyError::NonFinite { index, what }) };
+pub fn ply_properties(
+    index: usize,
+    mean: [f32; 3],
+    cov: [f32; 6],
+    rgb: [f32; 3],
+    opacity: f32,
+) -> Result<[f32; PLY_PROPERTIES], PlyError> {
+    let finite = |what, values: &[f32]| {
+        if values.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(PlyError::NonFinite { index, what })
+        }
+    };
     finite("mean", &mean)?;
     finite("covariance", &cov)?;
     finite("colour", &rgb)?;
@@ -111,7 +123,12 @@ pub fn ply_header(count: usize) -> String {
 pub fn encode_3dgs_ply(g: &Gaussians3d) -> Result<Vec<u8>, PlyError> {
     let n = g.means.len();
     if g.covariances.len() != n || g.colors.len() != n || g.opacities.len() != n {
-        return Err(PlyError::Lengths { means: n, covariances: g.covariances.len(), colors: g.colors.len(), opacities: g.opacities.len() });
+        return Err(PlyError::Lengths {
+            means: n,
+            covariances: g.covariances.len(),
+            colors: g.colors.len(),
+            opacities: g.opacities.len(),
+        });
     }
     let header = ply_header(n);
     let mut bytes = Vec::with_capacity(header.len() + n * PLY_PROPERTIES * 4);
@@ -150,7 +167,11 @@ pub fn decode_3dgs_ply(bytes: &[u8]) -> Result<Vec<[f32; PLY_PROPERTIES]>, Strin
     }
     let body = &bytes[header_len..];
     if body.len() != count * PLY_PROPERTIES * 4 {
-        return Err(format!("{count} vertices need {} bytes after the header; the file has {}", count * PLY_PROPERTIES * 4, body.len()));
+        return Err(format!(
+            "{count} vertices need {} bytes after the header; the file has {}",
+            count * PLY_PROPERTIES * 4,
+            body.len()
+        ));
     }
     Ok(body
         .chunks_exact(PLY_PROPERTIES * 4)

@@ -63,7 +63,10 @@ impl FlameModel {
         for (name, off) in [("static_offset", &p.static_offset), ("dynamic_offset", &p.dynamic_offset)] {
             if let Some(o) = off {
                 if o.len() != nv {
-                    return Err(format!("`{name}` has {} rows, the model has {nv} vertices (expected shape [{nv}, 3])", o.len()));
+                    return Err(format!(
+                        "`{name}` has {} rows, the model has {nv} vertices (expected shape [{nv}, 3])",
+                        o.len()
+                    ));
                 }
             }
         }
@@ -138,7 +141,8 @@ impl FlameModel {
                 }
             }
             let x = &v_posed[v * 3..v * 3 + 3];
-            vertices.push(std::array::from_fn(|i| (0..3).map(|l| m[i][l] * x[l]).sum::<f64>() + t[i] + p.translation[i]));
+            vertices
+                .push(std::array::from_fn(|i| (0..3).map(|l| m[i][l] * x[l]).sum::<f64>() + t[i] + p.translation[i]));
         }
         Ok(LbsOutput { vertices, joints, rest_joints: rest })
     }

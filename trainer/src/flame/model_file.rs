@@ -52,12 +52,20 @@ fn fail(path: &Path, message: String) -> FlameError {
 
 /// Reads array `name`; `want` is the expected shape (`None` = any size), `text` the same
 /// shape spelled with symbols for the message.
-fn array(path: &Path, st: &SafeTensors, name: &str, want: &[Option<usize>], text: &str) -> Result<(Vec<usize>, Vec<f64>), FlameError> {
+fn array(
+    path: &Path,
+    st: &SafeTensors,
+    name: &str,
+    want: &[Option<usize>],
+    text: &str,
+) -> Result<(Vec<usize>, Vec<f64>), FlameError> {
     let spelled = || {
         let dims: Vec<String> = want.iter().map(|d| d.map_or("_".into(), |n| n.to_string())).collect();
         format!("[{}] ({text})", dims.join(", "))
     };
-    let view = st.tensor(name).map_err(|_| fail(path, format!("missing array `{name}` (expected shape {}); {HINT}", spelled())))?;
+    let view = st
+        .tensor(name)
+        .map_err(|_| fail(path, format!("missing array `{name}` (expected shape {}); {HINT}", spelled())))?;
     let shape = view.shape().to_vec();
     if shape.len() != want.len() || shape.iter().zip(want).any(|(s, w)| w.is_some_and(|w| w != *s)) {
         return Err(fail(path, format!("array `{name}` has shape {shape:?}, expected {}", spelled())));
@@ -69,7 +77,9 @@ fn array(path: &Path, st: &SafeTensors, name: &str, want: &[Option<usize>], text
         Dtype::I32 => d.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().expect("4 bytes")) as f64).collect(),
         Dtype::U32 => d.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")) as f64).collect(),
         Dtype::I64 => d.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes")) as f64).collect(),
-        other => return Err(fail(path, format!("array `{name}` has dtype {other:?}, expected F64, F32 or an integer type"))),
+        other => {
+            return Err(fail(path, format!("array `{name}` has dtype {other:?}, expected F64, F32 or an integer type")))
+        }
     };
     if values.iter().any(|v| !v.is_finite()) {
         return Err(fail(path, format!("array `{name}` has non-finite values")));
@@ -77,7 +87,14 @@ fn array(path: &Path, st: &SafeTensors, name: &str, want: &[Option<usize>], text
     Ok((shape, values))
 }
 
-fn indices(path: &Path, st: &SafeTensors, name: &str, rows: Option<usize>, bound: usize, text: &str) -> Result<Vec<[u32; 3]>, FlameError> {
+fn indices(
+    path: &Path,
+    st: &SafeTensors,
+    name: &str,
+    rows: Option<usize>,
+    bound: usize,
+    text: &str,
+) -> Result<Vec<[u32; 3]>, FlameError> {
     let (_, v) = array(path, st, name, &[rows, Some(3)], text)?;
     if let Some(bad) = v.iter().find(|&&i| i < 0.0 || i >= bound as f64 || i.fract() != 0.0) {
         return Err(fail(path, format!("array `{name}` holds index {bad}, outside 0..{bound}")));
@@ -89,14 +106,24 @@ impl FlameModel {
     /// The LBS arrays of a safetensors buffer (`path` names it in errors). Also reads
     /// the reference vectors, whose model arrays use the same names.
     pub fn from_safetensors(path: &Path, bytes: &[u8]) -> Result<FlameModel, FlameError> {
-        let st = SafeTensors::deserialize(bytes).map_err(|e| fail(path, format!("not a valid safetensors file ({e:?}); {HINT}")))?;
-        let n_shape = match SafeTensors::read_metadata(bytes).ok().and_then(|(_, m)| m.metadata().as_ref().and_then(|m| m.get("n_shape").cloned())) {
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| fail(path, format!("not a valid safetensors file ({e:?}); {HINT}")))?;
+        let n_shape = match SafeTensors::read_metadata(bytes)
+            .ok()
+            .and_then(|(_, m)| m.metadata().as_ref().and_then(|m| m.get("n_shape").cloned()))
+        {
             None => DEFAULT_SHAPE_COMPONENTS,
             Some(s) => s.parse().map_err(|_| fail(path, format!("metadata n_shape = {s:?} is not a count")))?,
         };
         let (shape, v_template) = array(path, &st, "v_template", &[None, Some(3)], "[V, 3]")?;
         let nv = shape[0];
-        let (shape, shapedirs) = array(path, &st, "shapedirs", &[Some(nv), Some(3), None], "[V, 3, S+E], S shape then E expression components")?;
+        let (shape, shapedirs) = array(
+            path,
+            &st,
+            "shapedirs",
+            &[Some(nv), Some(3), None],
+            "[V, 3, S+E], S shape then E expression components",
+        )?;
         if shape[2] <= n_shape {
             return Err(fail(path, format!("array `shapedirs` has {} components, expected more than the {n_shape} shape ones ([V, 3, S+E], E ≥ 1)", shape[2])));
         }
@@ -117,7 +144,8 @@ impl FlameModel {
 
 impl FlameFile {
     pub fn load(path: &Path) -> Result<FlameFile, FlameError> {
-        let bytes = std::fs::read(path).map_err(|e| fail(path, format!("cannot read the FLAME model file: {e}; {HINT}")))?;
+        let bytes =
+            std::fs::read(path).map_err(|e| fail(path, format!("cannot read the FLAME model file: {e}; {HINT}")))?;
         let model = FlameModel::from_safetensors(path, &bytes)?;
         let st = SafeTensors::deserialize(&bytes).map_err(|e| fail(path, format!("{e:?}")))?;
         let nv = model.vertex_count();

@@ -50,8 +50,11 @@ fn bad(path: &Path, message: impl Into<String>) -> ImportError {
     ImportError { path: path.to_path_buf(), message: message.into() }
 }
 
-const SPLIT_FILES: [(&str, &str, bool); 3] =
-    [("train", "transforms_train.json", true), ("novel_view", "transforms_val.json", false), ("novel_expression", "transforms_test.json", false)];
+const SPLIT_FILES: [(&str, &str, bool); 3] = [
+    ("train", "transforms_train.json", true),
+    ("novel_view", "transforms_val.json", false),
+    ("novel_expression", "transforms_test.json", false),
+];
 
 /// What the transforms files say, cross-checked.
 struct Plan {
@@ -119,17 +122,35 @@ fn add_frame(p: &mut Plan, path: &Path, i: usize, f: &ExportFrame) -> Result<(),
             p.cameras.insert(f.camera_index, cam);
         }
         Some(known) if !same_camera(known, &cam) => {
-            return Err(bad(path, format!("frames[{i}]: camera index {} differs from its earlier frames (dataset v1 cameras are static)", f.camera_index)));
+            return Err(bad(
+                path,
+                format!(
+                    "frames[{i}]: camera index {} differs from its earlier frames (dataset v1 cameras are static)",
+                    f.camera_index
+                ),
+            ));
         }
         Some(_) => {}
     }
     let known = p.params.entry(f.timestep).or_insert_with(|| f.flame_param_path.clone());
     if *known != f.flame_param_path {
-        return Err(bad(path, format!("frames[{i}]: timestep {} has flame_param_path {:?}, elsewhere {known:?}", f.timestep, f.flame_param_path)));
+        return Err(bad(
+            path,
+            format!(
+                "frames[{i}]: timestep {} has flame_param_path {:?}, elsewhere {known:?}",
+                f.timestep, f.flame_param_path
+            ),
+        ));
     }
     let known = p.images.entry((f.timestep, f.camera_index)).or_insert_with(|| f.file_path.clone());
     if *known != f.file_path {
-        return Err(bad(path, format!("frames[{i}]: timestep {}, camera index {} has image {:?}, elsewhere {known:?}", f.timestep, f.camera_index, f.file_path)));
+        return Err(bad(
+            path,
+            format!(
+                "frames[{i}]: timestep {}, camera index {} has image {:?}, elsewhere {known:?}",
+                f.timestep, f.camera_index, f.file_path
+            ),
+        ));
     }
     Ok(())
 }
@@ -138,17 +159,30 @@ fn add_frame(p: &mut Plan, path: &Path, i: usize, f: &ExportFrame) -> Result<(),
 fn topology(template: Option<&Path>, flame: &FlameFile) -> Result<Template, ImportError> {
     let nv = flame.model.vertex_count();
     if let Some(path) = template {
-        let text = std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read the template OBJ: {e}")))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read the template OBJ: {e}")))?;
         let t = parse_template_obj(&text).map_err(|m| bad(path, m))?;
         if t.positions.len() != nv {
-            return Err(bad(path, format!("template has {} vertices, the FLAME model {} has {nv}", t.positions.len(), flame.path.display())));
+            return Err(bad(
+                path,
+                format!(
+                    "template has {} vertices, the FLAME model {} has {nv}",
+                    t.positions.len(),
+                    flame.path.display()
+                ),
+            ));
         }
         return Ok(t);
     }
     let uvs = flame.topology.uvs.as_ref().ok_or_else(|| {
         bad(&flame.path, "no texture coordinates (`uvs`, `face_uvs`): convert with --uv-obj head_template_mesh.obj, or pass --template OBJ")
     })?;
-    Ok(Template { positions: Vec::new(), uvs: uvs.uvs.clone(), faces: flame.topology.faces.clone(), face_uvs: uvs.face_uvs.clone() })
+    Ok(Template {
+        positions: Vec::new(),
+        uvs: uvs.uvs.clone(),
+        faces: flame.topology.faces.clone(),
+        face_uvs: uvs.face_uvs.clone(),
+    })
 }
 
 /// Width and height from a PNG's IHDR chunk.
@@ -164,7 +198,13 @@ fn to_f32(v: &[[f64; 3]]) -> Vec<[f32; 3]> {
     v.iter().map(|p| p.map(|x| x as f32)).collect()
 }
 
-fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template: Template, dir: &Path) -> Result<usize, ImportError> {
+fn write_dataset(
+    o: &NersembleOptions,
+    p: &Plan,
+    flame: &FlameFile,
+    mut template: Template,
+    dir: &Path,
+) -> Result<usize, ImportError> {
     let wr = |e: dataset::DatasetError| match e {
         dataset::DatasetError::Write { path, message } => bad(&path, format!("cannot write: {message}")),
         other => bad(dir, other.to_string()),
@@ -181,7 +221,11 @@ fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template
         let params = read_flame_params(&path, &flame.model)?;
         let out = flame.model.lbs(&params).map_err(|m| bad(&path, m))?;
         writer.write_mesh(&dataset::mesh_path(t), &to_f32(&out.vertices), &template.faces).map_err(wr)?;
-        neutral.get_or_insert_with(|| FlameParams { shape: params.shape.clone(), static_offset: params.static_offset.clone(), ..Default::default() });
+        neutral.get_or_insert_with(|| FlameParams {
+            shape: params.shape.clone(),
+            static_offset: params.static_offset.clone(),
+            ..Default::default()
+        });
         let pose: Vec<f32> = params.poses().iter().flatten().map(|&x| x as f32).collect();
         frames.push(FrameJson {
             timestep: t,
@@ -196,17 +240,24 @@ fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template
     let mut count = 0;
     for (&(t, ci), rel) in &p.images {
         let path = o.src.join(rel);
-        let bytes = std::fs::read(&path).map_err(|e| bad(&path, format!("cannot read image (timestep {t}, camera index {ci}): {e}")))?;
+        let bytes = std::fs::read(&path)
+            .map_err(|e| bad(&path, format!("cannot read image (timestep {t}, camera index {ci}): {e}")))?;
         let cam = &p.cameras[&ci];
         match png_size(&bytes) {
-            None => return Err(bad(&path, "not a PNG image (dataset v1 stores PNG; convert the export's images first)")),
+            None => {
+                return Err(bad(&path, "not a PNG image (dataset v1 stores PNG; convert the export's images first)"))
+            }
             Some(size) if size != (cam.width, cam.height) => {
-                return Err(bad(&path, format!("image is {}x{} but the transforms say w×h = {}x{}", size.0, size.1, cam.width, cam.height)))
+                return Err(bad(
+                    &path,
+                    format!("image is {}x{} but the transforms say w×h = {}x{}", size.0, size.1, cam.width, cam.height),
+                ))
             }
             Some(_) => {}
         }
         let out_rel = dataset::image_path(t, cam_pos[&ci]);
-        crate::write_atomic(&dir.join(&out_rel), &bytes).map_err(|e| bad(&dir.join(&out_rel), format!("cannot write: {e}")))?;
+        crate::write_atomic(&dir.join(&out_rel), &bytes)
+            .map_err(|e| bad(&dir.join(&out_rel), format!("cannot write: {e}")))?;
         frames[frame_of[&t]].images.insert(cam.id.clone(), out_rel);
         count += 1;
     }
@@ -215,7 +266,10 @@ fn write_dataset(o: &NersembleOptions, p: &Plan, flame: &FlameFile, mut template
     writer.write_template("template.obj", &template).map_err(wr)?;
     let split = |i: usize| {
         let (ts, cs): &(BTreeSet<u32>, BTreeSet<u32>) = &p.splits[i];
-        SplitJson { timesteps: ts.iter().copied().collect(), cameras: cs.iter().map(|c| p.cameras[c].id.clone()).collect() }
+        SplitJson {
+            timesteps: ts.iter().copied().collect(),
+            cameras: cs.iter().map(|c| p.cameras[c].id.clone()).collect(),
+        }
     };
     let manifest = Manifest {
         version: FORMAT_VERSION,
@@ -244,19 +298,22 @@ pub fn import_nersemble(o: &NersembleOptions) -> Result<ImportSummary, ImportErr
     let tmp = parent.join(format!(".{name}.importing-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     let result = write_dataset(o, &plan, &flame, template, &tmp).and_then(|images| {
-        let ds = dataset::load_with(&tmp, &dataset::LoadOptions { keep_images: false, threads: 0 })
-            .map_err(|e| bad(out, format!("the imported dataset does not validate (an importer bug, please report): {e}")))?;
+        let ds = dataset::load_with(&tmp, &dataset::LoadOptions { keep_images: false, threads: 0 }).map_err(|e| {
+            bad(out, format!("the imported dataset does not validate (an importer bug, please report): {e}"))
+        })?;
         std::fs::create_dir_all(parent).map_err(|e| bad(parent, format!("cannot create: {e}")))?;
         if out.exists() {
             std::fs::remove_dir(out).map_err(|e| bad(out, format!("cannot replace the empty directory: {e}")))?;
         }
-        std::fs::rename(&tmp, out).map_err(|e| bad(out, format!("cannot move the finished dataset into place: {e}")))?;
+        std::fs::rename(&tmp, out)
+            .map_err(|e| bad(out, format!("cannot move the finished dataset into place: {e}")))?;
         let s = &ds.splits;
         Ok(ImportSummary {
             cameras: ds.cameras.len(),
             timesteps: ds.frames.len(),
             images,
-            splits: [s.train.clone(), s.novel_view.clone(), s.novel_expression.clone()].map(|s| (s.timesteps.len(), s.cameras.len())),
+            splits: [s.train.clone(), s.novel_view.clone(), s.novel_expression.clone()]
+                .map(|s| (s.timesteps.len(), s.cameras.len())),
             seconds: start.elapsed().as_secs_f64(),
         })
     });

@@ -16,8 +16,17 @@ pub fn parse_template_obj(text: &str) -> Result<Template, String> {
         let tag = parts.next();
         let rest: Vec<&str> = parts.collect();
         let floats = |k: usize| -> Result<Vec<f32>, String> {
-            let v: Vec<f32> = rest.iter().take(k).map(|s| s.parse::<f32>()).collect::<Result<_, _>>().map_err(|_| format!("line {}: bad number in {line:?}", n + 1))?;
-            if v.len() < k { Err(format!("line {}: expected {k} numbers in {line:?}", n + 1)) } else { Ok(v) }
+            let v: Vec<f32> = rest
+                .iter()
+                .take(k)
+                .map(|s| s.parse::<f32>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| format!("line {}: bad number in {line:?}", n + 1))?;
+            if v.len() < k {
+                Err(format!("line {}: expected {k} numbers in {line:?}", n + 1))
+            } else {
+                Ok(v)
+            }
         };
         match tag {
             Some("v") => {
@@ -36,9 +45,13 @@ pub fn parse_template_obj(text: &str) -> Result<Template, String> {
                 let mut fu = [0u32; 3];
                 for (k, corner) in rest.iter().enumerate() {
                     let mut idx = corner.split('/');
-                    let index = |s: Option<&str>| s.and_then(|s| s.parse::<u32>().ok()).filter(|&i| i >= 1).map(|i| i - 1);
-                    f[k] = index(idx.next()).ok_or_else(|| format!("line {}: bad vertex index in {corner:?}", n + 1))?;
-                    fu[k] = index(idx.next()).ok_or_else(|| format!("line {}: corner {corner:?} has no texture coordinate (need f v/vt)", n + 1))?;
+                    let index =
+                        |s: Option<&str>| s.and_then(|s| s.parse::<u32>().ok()).filter(|&i| i >= 1).map(|i| i - 1);
+                    f[k] =
+                        index(idx.next()).ok_or_else(|| format!("line {}: bad vertex index in {corner:?}", n + 1))?;
+                    fu[k] = index(idx.next()).ok_or_else(|| {
+                        format!("line {}: corner {corner:?} has no texture coordinate (need f v/vt)", n + 1)
+                    })?;
                 }
                 t.faces.push(f);
                 t.face_uvs.push(fu);

@@ -49,8 +49,13 @@ pub fn read_transforms(path: &Path) -> Result<Vec<ExportFrame>, ImportError> {
 fn parse_frame(path: &Path, root: &Value, i: usize, f: &Value) -> Result<ExportFrame, ImportError> {
     let at = |key: &str| format!("frames[{i}]: `{key}`");
     let number = |key: &str| -> Result<f64, ImportError> {
-        let v = f.get(key).or_else(|| root.get(key)).ok_or_else(|| bad(path, format!("{} missing (in the frame and at the top level)", at(key))))?;
-        v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| bad(path, format!("{} is {v}, expected a finite number", at(key))))
+        let v = f
+            .get(key)
+            .or_else(|| root.get(key))
+            .ok_or_else(|| bad(path, format!("{} missing (in the frame and at the top level)", at(key))))?;
+        v.as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| bad(path, format!("{} is {v}, expected a finite number", at(key))))
     };
     let count = |key: &str| -> Result<u32, ImportError> {
         let x = number(key)?;
@@ -60,10 +65,19 @@ fn parse_frame(path: &Path, root: &Value, i: usize, f: &Value) -> Result<ExportF
         Ok(x as u32)
     };
     let string = |key: &str| -> Result<String, ImportError> {
-        f.get(key).and_then(Value::as_str).map(str::to_string).ok_or_else(|| bad(path, format!("{} missing or not a string", at(key))))
+        f.get(key)
+            .and_then(Value::as_str)
+            .map(str::to_string)
+            .ok_or_else(|| bad(path, format!("{} missing or not a string", at(key))))
     };
-    let m = f.get("transform_matrix").and_then(Value::as_array).ok_or_else(|| bad(path, format!("{} missing", at("transform_matrix"))))?;
-    let rows: Vec<Vec<f64>> = m.iter().map(|r| r.as_array().map(|r| r.iter().filter_map(Value::as_f64).collect()).unwrap_or_default()).collect();
+    let m = f
+        .get("transform_matrix")
+        .and_then(Value::as_array)
+        .ok_or_else(|| bad(path, format!("{} missing", at("transform_matrix"))))?;
+    let rows: Vec<Vec<f64>> = m
+        .iter()
+        .map(|r| r.as_array().map(|r| r.iter().filter_map(Value::as_f64).collect()).unwrap_or_default())
+        .collect();
     if rows.len() != 4 || rows.iter().any(|r| r.len() != 4 || r.iter().any(|x| !x.is_finite())) {
         return Err(bad(path, format!("{} is not a 4×4 matrix of finite numbers", at("transform_matrix"))));
     }
@@ -118,7 +132,10 @@ impl ExportFrame {
             return Err(format!("transform_matrix rotation is not orthonormal with determinant +1 (max |RᵀR − I| = {worst:.2e}, det = {det:.4})"));
         }
         if self.fl_x <= 0.0 || self.fl_y <= 0.0 || self.w == 0 || self.h == 0 {
-            return Err(format!("needs positive fl_x, fl_y, w, h (got {}, {}, {}, {})", self.fl_x, self.fl_y, self.w, self.h));
+            return Err(format!(
+                "needs positive fl_x, fl_y, w, h (got {}, {}, {}, {})",
+                self.fl_x, self.fl_y, self.w, self.h
+            ));
         }
         // world-to-camera = inverse of the rigid camera-to-world: [Rᵀ | −Rᵀ t].
         let mut w2c = [[0.0f32; 4]; 4];

@@ -23,7 +23,8 @@ const V: TensorInfo = f32_tensor("v", &[N]);
 /// One Adam step.
 pub static ADAM: KernelInfo = KernelInfo {
     name: "adam",
-    about: "one torch.optim.Adam step (bias-corrected, eps after the square root, no weight decay) on flat float32 state",
+    about:
+        "one torch.optim.Adam step (bias-corrected, eps after the square root, no weight decay) on flat float32 state",
     params: &[
         ("lr", "learning rate (required)"),
         ("step", "step t >= 1, counted from 1 as PyTorch does (required)"),
@@ -43,7 +44,11 @@ fn config(s: &Session<'_>) -> Result<(AdamConfig, f32, u32), RunnerError> {
     let defaults = AdamConfig::default();
     let beta = |key: &str, default: f32| -> Result<f32, RunnerError> {
         let b = s.input.param(key, Some(f64::from(default)))?;
-        if (0.0..1.0).contains(&b) { Ok(b as f32) } else { Err(RunnerError::BadParam { name: key.into(), reason: format!("{b} is not in [0, 1)") }) }
+        if (0.0..1.0).contains(&b) {
+            Ok(b as f32)
+        } else {
+            Err(RunnerError::BadParam { name: key.into(), reason: format!("{b} is not in [0, 1)") })
+        }
     };
     let (beta1, beta2) = (beta("beta1", defaults.beta1)?, beta("beta2", defaults.beta2)?);
     let eps = s.input.param("eps", Some(f64::from(defaults.eps)))?;
@@ -61,7 +66,12 @@ fn run_adam(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let (cfg, lr, step) = config(s)?;
     let adam = Adam::new(s.ctx, cfg)?;
     // `upload` pads an empty tensor to one element; all four buffers stay one length.
-    let (param0, grad_b, m0, v0) = (upload(s.ctx, &param, "param (file)")?, upload(s.ctx, &grad, "grad")?, upload(s.ctx, &m, "m (file)")?, upload(s.ctx, &v, "v (file)")?);
+    let (param0, grad_b, m0, v0) = (
+        upload(s.ctx, &param, "param (file)")?,
+        upload(s.ctx, &grad, "grad")?,
+        upload(s.ctx, &m, "m (file)")?,
+        upload(s.ctx, &v, "v (file)")?,
+    );
     let len = param0.len();
     let (param_b, m_b, v_b) = (scratch(s.ctx, len, "param")?, scratch(s.ctx, len, "m")?, scratch(s.ctx, len, "v")?);
     let reset = |rec: &mut Recorder| {

@@ -6,7 +6,9 @@ use engine::Context;
 
 /// `texavatars kernel list` or `texavatars kernel NAME --in IN --out OUT [--backward] [--repeat N]`.
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Tensor names, dtypes and shapes follow tests/reference/*.safetensors; `texavatars kernel list` prints them per kernel.\nExample: texavatars kernel projection --in tests/reference/projection.safetensors --out out.safetensors --backward --repeat 20")]
+#[command(
+    after_help = "Tensor names, dtypes and shapes follow tests/reference/*.safetensors; `texavatars kernel list` prints them per kernel.\nExample: texavatars kernel projection --in tests/reference/projection.safetensors --out out.safetensors --backward --repeat 20"
+)]
 pub struct KernelArgs {
     /// A kernel name, or `list` to print every kernel with its tensors and parameters.
     pub name: String,
@@ -32,16 +34,21 @@ pub fn run(args: &KernelArgs) -> Result<(), String> {
         return Ok(());
     }
     let kernel = super::find(&args.name).map_err(|e| e.to_string())?;
-    let input = args.input.as_ref().ok_or_else(|| format!("kernel {}: --in IN.safetensors is required", kernel.name))?;
+    let input =
+        args.input.as_ref().ok_or_else(|| format!("kernel {}: --in IN.safetensors is required", kernel.name))?;
     let out = args.out.as_ref().ok_or_else(|| format!("kernel {}: --out OUT.safetensors is required", kernel.name))?;
     let ctx = Context::headless().map_err(|e| e.to_string())?;
     let repeat = args.repeat.unwrap_or(0);
-    let report = super::run_files(&ctx, kernel.name, input, out, args.backward, repeat).map_err(|e| format!("kernel {}: {e}", kernel.name))?;
+    let report = super::run_files(&ctx, kernel.name, input, out, args.backward, repeat)
+        .map_err(|e| format!("kernel {}: {e}", kernel.name))?;
     eprintln!("{}: wrote {} to {}", kernel.name, report.written.join(", "), out.display());
     for t in &report.timings {
         let rate = t.elements as f64 / (t.median_ms * 1e-3);
         let on = if t.phase == "cpu" { "the host CPU".to_string() } else { ctx.caps().device_name.clone() };
-        eprintln!("  {:<8} median {:>9.4} ms  min {:>9.4}  max {:>9.4}  ({repeat} runs on {on})  {rate:.3e} {}/s", t.phase, t.median_ms, t.min_ms, t.max_ms, report.kernel.unit);
+        eprintln!(
+            "  {:<8} median {:>9.4} ms  min {:>9.4}  max {:>9.4}  ({repeat} runs on {on})  {rate:.3e} {}/s",
+            t.phase, t.median_ms, t.min_ms, t.max_ms, report.kernel.unit
+        );
     }
     Ok(())
 }

@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
-use crate::flame::FlameParams;
 use crate::flame::FlameModel;
+use crate::flame::FlameParams;
 
 use super::tensors::{Dim, Outputs};
 use super::{KernelInfo, RunnerError, Session, TensorInfo};
@@ -53,12 +53,20 @@ fn vector<const K: usize>(s: &Session<'_>, name: &str) -> Result<[f64; K], Runne
 }
 
 fn run_flame_lbs(s: &Session<'_>) -> Result<Outputs, RunnerError> {
-    let model = FlameModel::from_safetensors(Path::new("the input file"), s.input.bytes()).map_err(|e| RunnerError::BadParam { name: "model arrays".into(), reason: e.message })?;
+    let model = FlameModel::from_safetensors(Path::new("the input file"), s.input.bytes())
+        .map_err(|e| RunnerError::BadParam { name: "model arrays".into(), reason: e.message })?;
     let nv = model.vertex_count();
     let static_offset = s.input.f64("static_offset", &[Dim::Fixed(nv), D3], &mut Default::default())?;
-    let suffixes: Vec<String> = if s.input.has("shape") { vec![String::new()] } else { (0..).map(|k| format!("_{k}")).take_while(|sfx| s.input.has(&format!("shape{sfx}"))).collect() };
+    let suffixes: Vec<String> = if s.input.has("shape") {
+        vec![String::new()]
+    } else {
+        (0..).map(|k| format!("_{k}")).take_while(|sfx| s.input.has(&format!("shape{sfx}"))).collect()
+    };
     if suffixes.is_empty() {
-        return Err(RunnerError::MissingTensor { name: "shape (or shape_0, shape_1, ...)".into(), shape: "[S]".into() });
+        return Err(RunnerError::MissingTensor {
+            name: "shape (or shape_0, shape_1, ...)".into(),
+            shape: "[S]".into(),
+        });
     }
     let mut cases = Vec::new();
     for sfx in &suffixes {

@@ -35,12 +35,18 @@ fn run_ssim(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let d_ssim = if s.backward && s.input.has(D_SSIM.name) { s.f32(&D_SSIM)?[0] } else { 1.0 };
     let loss = PhotometricLoss::new(s.ctx)?;
     let (image_b, target_b) = (upload(s.ctx, &image, "image")?, upload(s.ctx, &target, "target")?);
-    let (scratch_b, values_b, grad_b) = (scratch(s.ctx, loss.scratch_requirements(shape), "loss scratch")?, scratch(s.ctx, LOSS_VALUES, "loss values")?, scratch(s.ctx, shape.len(), "d_image")?);
+    let (scratch_b, values_b, grad_b) = (
+        scratch(s.ctx, loss.scratch_requirements(shape), "loss scratch")?,
+        scratch(s.ctx, LOSS_VALUES, "loss values")?,
+        scratch(s.ctx, shape.len(), "d_image")?,
+    );
     let images = LossImages { image: &image_b, target: &target_b, shape };
     // Loss = 1 − SSIM, so d ssim / d image = −d loss / d image.
     let weights = LossWeights { l1: 0.0, ssim: 1.0 };
     let out = GradOutput { grad: &grad_b, scale: -d_ssim, mode: GradMode::Overwrite };
-    s.execute(shape.height * shape.width, &|rec| loss.record(rec, images, weights, &scratch_b, &values_b), &|rec| loss.record_backward(rec, images, weights, &scratch_b, out))?;
+    s.execute(shape.height * shape.width, &|rec| loss.record(rec, images, weights, &scratch_b, &values_b), &|rec| {
+        loss.record_backward(rec, images, weights, &scratch_b, out)
+    })?;
     let values = download(s.ctx, &values_b, LOSS_VALUES)?;
     let mut o = Outputs::default();
     o.f32("ssim", vec![1], vec![values[2]]);

@@ -6,8 +6,8 @@
 //! Shapes are patterns with named sizes (`[N, 3]`); any sizes the kernel accepts are accepted.
 //! With a repeat count, each phase is also timed from GPU timestamps.
 
-pub mod cli;
 mod adam;
+pub mod cli;
 mod flame;
 mod loss;
 mod nn;
@@ -140,7 +140,21 @@ pub struct KernelInfo {
 
 /// Every kernel the runner offers.
 pub fn kernels() -> Vec<&'static KernelInfo> {
-    vec![&texel::GRID_SAMPLE, &texel::FACE_JACOBIAN, &texel::LIFT, &splat::PROJECTION, &splat::RASTERIZE, &loss::SSIM, &nn::LINEAR_WN, &nn::CONV2D_WN, &nn::CONV_TRANSPOSE_WNUB, &nn::RESIZE_BILINEAR, &adam::ADAM, &perceptual::PERCEPTUAL, &flame::FLAME_LBS]
+    vec![
+        &texel::GRID_SAMPLE,
+        &texel::FACE_JACOBIAN,
+        &texel::LIFT,
+        &splat::PROJECTION,
+        &splat::RASTERIZE,
+        &loss::SSIM,
+        &nn::LINEAR_WN,
+        &nn::CONV2D_WN,
+        &nn::CONV_TRANSPOSE_WNUB,
+        &nn::RESIZE_BILINEAR,
+        &adam::ADAM,
+        &perceptual::PERCEPTUAL,
+        &flame::FLAME_LBS,
+    ]
 }
 
 /// GPU time of one phase over the timed repetitions.
@@ -206,7 +220,13 @@ impl Session<'_> {
             })
             .collect();
         ms.sort_by(f64::total_cmp);
-        self.timings.borrow_mut().push(PhaseTiming { phase: "cpu", median_ms: median(&ms), min_ms: ms[0], max_ms: ms[ms.len() - 1], elements });
+        self.timings.borrow_mut().push(PhaseTiming {
+            phase: "cpu",
+            median_ms: median(&ms),
+            min_ms: ms[0],
+            max_ms: ms[ms.len() - 1],
+            elements,
+        });
     }
 
     /// Runs `forward` (then `backward` when asked) once, then times each `repeat` times.
@@ -217,7 +237,13 @@ impl Session<'_> {
     /// [`Session::execute`] for kernels that update their inputs in place (Adam): `reset` is
     /// recorded before every forward run, outside its timed scope, so the run whose outputs are
     /// written and every timed one start from the file's inputs (repeats do not compound).
-    pub fn execute_from(&self, elements: usize, reset: &RecordFn, forward: &RecordFn, backward: &RecordFn) -> Result<(), RunnerError> {
+    pub fn execute_from(
+        &self,
+        elements: usize,
+        reset: &RecordFn,
+        forward: &RecordFn,
+        backward: &RecordFn,
+    ) -> Result<(), RunnerError> {
         let mut rec = self.ctx.recorder()?;
         reset(&mut rec);
         forward(&mut rec);
@@ -242,7 +268,13 @@ impl Session<'_> {
                 ms.push((scope.end_ns - scope.start_ns) * 1e-6);
             }
             ms.sort_by(f64::total_cmp);
-            self.timings.borrow_mut().push(PhaseTiming { phase, median_ms: median(&ms), min_ms: ms[0], max_ms: ms[ms.len() - 1], elements });
+            self.timings.borrow_mut().push(PhaseTiming {
+                phase,
+                median_ms: median(&ms),
+                min_ms: ms[0],
+                max_ms: ms[ms.len() - 1],
+                elements,
+            });
         }
         Ok(())
     }
@@ -251,7 +283,11 @@ impl Session<'_> {
 /// Median of sorted, non-empty samples.
 fn median(sorted: &[f64]) -> f64 {
     let n = sorted.len();
-    if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) }
+    if n % 2 == 1 {
+        sorted[n / 2]
+    } else {
+        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+    }
 }
 
 /// What a run wrote and measured.
@@ -267,25 +303,50 @@ pub struct RunReport {
 
 /// Finds a kernel by name.
 pub fn find(name: &str) -> Result<&'static KernelInfo, RunnerError> {
-    kernels().into_iter().find(|k| k.name == name).ok_or_else(|| RunnerError::UnknownKernel { name: name.to_string(), available: kernels().iter().map(|k| k.name).collect::<Vec<_>>().join(", ") })
+    kernels().into_iter().find(|k| k.name == name).ok_or_else(|| RunnerError::UnknownKernel {
+        name: name.to_string(),
+        available: kernels().iter().map(|k| k.name).collect::<Vec<_>>().join(", "),
+    })
 }
 
 /// Runs `kernel` on `input` and returns its outputs (for tests and embedding).
-pub fn run_on(ctx: &Context, kernel: &'static KernelInfo, input: &TensorFile, backward: bool, repeat: usize) -> Result<(Outputs, Vec<PhaseTiming>), RunnerError> {
+pub fn run_on(
+    ctx: &Context,
+    kernel: &'static KernelInfo,
+    input: &TensorFile,
+    backward: bool,
+    repeat: usize,
+) -> Result<(Outputs, Vec<PhaseTiming>), RunnerError> {
     if backward && kernel.grads.is_empty() {
-        return Err(RunnerError::BadParam { name: "--backward".into(), reason: format!("{} has no adjoint", kernel.name) });
+        return Err(RunnerError::BadParam {
+            name: "--backward".into(),
+            reason: format!("{} has no adjoint", kernel.name),
+        });
     }
-    let session = Session { ctx, input, backward, repeat, sizes: RefCell::new(Sizes::new()), timings: RefCell::new(Vec::new()) };
+    let session =
+        Session { ctx, input, backward, repeat, sizes: RefCell::new(Sizes::new()), timings: RefCell::new(Vec::new()) };
     let outputs = (kernel.run)(&session)?;
     Ok((outputs, session.timings.into_inner()))
 }
 
 /// Reads `input`, runs the kernel, writes `output` (atomically; nothing on failure).
-pub fn run_files(ctx: &Context, name: &str, input: &Path, output: &Path, backward: bool, repeat: usize) -> Result<RunReport, RunnerError> {
+pub fn run_files(
+    ctx: &Context,
+    name: &str,
+    input: &Path,
+    output: &Path,
+    backward: bool,
+    repeat: usize,
+) -> Result<RunReport, RunnerError> {
     let kernel = find(name)?;
     let file = TensorFile::read(input)?;
     let (outputs, timings) = run_on(ctx, kernel, &file, backward, repeat)?;
-    let metadata = [("kernel".to_string(), kernel.name.to_string()), ("device".to_string(), ctx.caps().device_name.clone()), ("backward".to_string(), backward.to_string())].into();
+    let metadata = [
+        ("kernel".to_string(), kernel.name.to_string()),
+        ("device".to_string(), ctx.caps().device_name.clone()),
+        ("backward".to_string(), backward.to_string()),
+    ]
+    .into();
     outputs.write(output, metadata)?;
     Ok(RunReport { kernel, written: outputs.names().iter().map(|s| s.to_string()).collect(), timings })
 }
@@ -302,7 +363,12 @@ pub fn list_text() -> String {
                 out += &format!("      {name:<14} {what}\n");
             }
         }
-        let sections = [("inputs", k.inputs), ("outputs", k.outputs), ("with --backward, upstream", k.upstream), ("with --backward, gradients", k.grads)];
+        let sections = [
+            ("inputs", k.inputs),
+            ("outputs", k.outputs),
+            ("with --backward, upstream", k.upstream),
+            ("with --backward, gradients", k.grads),
+        ];
         for (title, list) in sections.into_iter().filter(|(_, list)| !list.is_empty()) {
             out += &format!("    {title}:\n");
             out += &list.iter().map(line).collect::<String>();

@@ -41,7 +41,10 @@ fn activation(s: &Session<'_>) -> Result<Activation, RunnerError> {
     let slope = s.input.param(SLOPE.0, Some(f64::from(LEAKY_SLOPE)))?;
     // The adjoint reads the LeakyReLU branch from the sign of y, which needs a positive slope.
     if slope <= 0.0 {
-        return Err(RunnerError::BadParam { name: SLOPE.0.into(), reason: format!("{slope} must be positive (1 = identity)") });
+        return Err(RunnerError::BadParam {
+            name: SLOPE.0.into(),
+            reason: format!("{slope} must be positive (1 = identity)"),
+        });
     }
     Ok(if slope == 1.0 { Activation::None } else { Activation::LeakyRelu(slope as f32) })
 }
@@ -49,7 +52,11 @@ fn activation(s: &Session<'_>) -> Result<Activation, RunnerError> {
 /// Refuses an empty tensor: the layer kernels need every size positive.
 fn nonempty(info: &TensorInfo, shape: &[usize]) -> Result<(), RunnerError> {
     if shape.contains(&0) {
-        return Err(RunnerError::WrongShape { name: info.name.into(), expected: format!("{} with every size positive", shape_text(info.dims)), got: format!("{shape:?}") });
+        return Err(RunnerError::WrongShape {
+            name: info.name.into(),
+            expected: format!("{} with every size positive", shape_text(info.dims)),
+            got: format!("{shape:?}"),
+        });
     }
     Ok(())
 }
@@ -58,8 +65,19 @@ fn nonempty(info: &TensorInfo, shape: &[usize]) -> Result<(), RunnerError> {
 /// `tensor` (already read) bound.
 fn derived(s: &Session<'_>, tensor: &TensorInfo, dim: &str, want: usize, from: &str) -> Result<(), RunnerError> {
     if s.size(dim) != want {
-        let shape: Vec<usize> = tensor.dims.iter().map(|d| match d { Dim::Fixed(n) => *n, Dim::Named(name) => s.size(name) }).collect();
-        return Err(RunnerError::WrongShape { name: tensor.name.into(), expected: format!("{} with {dim} = {want} ({from})", shape_text(tensor.dims)), got: format!("{shape:?}") });
+        let shape: Vec<usize> = tensor
+            .dims
+            .iter()
+            .map(|d| match d {
+                Dim::Fixed(n) => *n,
+                Dim::Named(name) => s.size(name),
+            })
+            .collect();
+        return Err(RunnerError::WrongShape {
+            name: tensor.name.into(),
+            expected: format!("{} with {dim} = {want} ({from})", shape_text(tensor.dims)),
+            got: format!("{shape:?}"),
+        });
     }
     Ok(())
 }
@@ -68,7 +86,10 @@ fn derived(s: &Session<'_>, tensor: &TensorInfo, dim: &str, want: usize, from: &
 fn params(s: &Session<'_>, v: &TensorInfo, g: &TensorInfo, b: &TensorInfo) -> Result<Vec<f32>, RunnerError> {
     let (v_data, g_data, b_data) = (s.f32(v)?, s.f32(g)?, s.f32(b)?);
     if !v_data.is_empty() && v_data.iter().all(|&x| x == 0.0) {
-        return Err(RunnerError::BadParam { name: v.name.into(), reason: "is all zeros: weight norm divides by ‖v‖".into() });
+        return Err(RunnerError::BadParam {
+            name: v.name.into(),
+            reason: "is all zeros: weight norm divides by ‖v‖".into(),
+        });
     }
     Ok([v_data, g_data, b_data].concat())
 }
@@ -85,7 +106,14 @@ struct LayerCase {
 /// Runs every case on one input and one parameter run (forward of all, then backward of all)
 /// and writes `y`, `d_x`, `d_v`, `d_g`, `d_bias` with each case's suffix; `file_shapes` are
 /// the file shapes of `x`, `v` and `bias`, which their gradients take.
-fn run_layers(s: &Session<'_>, act: Activation, x: &[f32], params: &[f32], file_shapes: [&[usize]; 3], cases: &[LayerCase]) -> Result<Outputs, RunnerError> {
+fn run_layers(
+    s: &Session<'_>,
+    act: Activation,
+    x: &[f32],
+    params: &[f32],
+    file_shapes: [&[usize]; 3],
+    cases: &[LayerCase],
+) -> Result<Outputs, RunnerError> {
     let [x_shape, v_shape, bias_shape] = file_shapes;
     let layers = WnLayers::new(s.ctx)?;
     let (x_b, params_b) = (upload(s.ctx, x, "x")?, upload(s.ctx, params, "params")?);
@@ -113,12 +141,27 @@ fn run_layers(s: &Session<'_>, act: Activation, x: &[f32], params: &[f32], file_
         .collect::<Result<Vec<_>, RunnerError>>()?;
     let forward = |rec: &mut Recorder| {
         for (c, b) in cases.iter().zip(&bufs) {
-            layers.record_forward(rec, &c.shape, act, &Forward { x: at(&x_b, 0), y: at(&b.y, 0), params: at(&params_b, 0), state: at(&b.state, 0) });
+            layers.record_forward(
+                rec,
+                &c.shape,
+                act,
+                &Forward { x: at(&x_b, 0), y: at(&b.y, 0), params: at(&params_b, 0), state: at(&b.state, 0) },
+            );
         }
     };
     let backward = |rec: &mut Recorder| {
         for (c, b) in cases.iter().zip(&bufs) {
-            let io = Backward { x: at(&x_b, 0), y: at(&b.y, 0), d_y: at(&b.d_y, 0), d_x: Some(at(&b.d_x, 0)), accumulate_d_x: false, params: at(&params_b, 0), grads: at(&b.grads, 0), state: at(&b.state, 0), scratch: &b.scratch };
+            let io = Backward {
+                x: at(&x_b, 0),
+                y: at(&b.y, 0),
+                d_y: at(&b.d_y, 0),
+                d_x: Some(at(&b.d_x, 0)),
+                accumulate_d_x: false,
+                params: at(&params_b, 0),
+                grads: at(&b.grads, 0),
+                state: at(&b.state, 0),
+                scratch: &b.scratch,
+            };
             layers.record_backward(rec, &c.shape, act, &io);
         }
     };
@@ -155,7 +198,12 @@ pub static LINEAR_WN: KernelInfo = KernelInfo {
     inputs: &[LIN_X, LIN_V, LIN_G, LIN_BIAS],
     outputs: &[f32_tensor("y", &[OUT])],
     upstream: &[LIN_D_Y],
-    grads: &[f32_tensor("d_x", &[IN]), f32_tensor("d_v", &[OUT, IN]), f32_tensor("d_g", &[OUT]), f32_tensor("d_bias", &[OUT])],
+    grads: &[
+        f32_tensor("d_x", &[IN]),
+        f32_tensor("d_v", &[OUT, IN]),
+        f32_tensor("d_g", &[OUT]),
+        f32_tensor("d_bias", &[OUT]),
+    ],
     unit: "forward multiply-adds",
     run: run_linear,
 };
@@ -237,7 +285,12 @@ pub static CONV_TRANSPOSE_WNUB: KernelInfo = KernelInfo {
     inputs: &[CT_X, CT_V, CT_G, CT_BIAS],
     outputs: &[f32_tensor("y", &[COUT, HX2, WX2])],
     upstream: &[CT_D_Y],
-    grads: &[f32_tensor("d_x", &[CIN, H, W]), f32_tensor("d_v", &[CIN, COUT, K4, K4]), f32_tensor("d_g", &[COUT]), f32_tensor("d_bias", &[COUT, HX2, WX2])],
+    grads: &[
+        f32_tensor("d_x", &[CIN, H, W]),
+        f32_tensor("d_v", &[CIN, COUT, K4, K4]),
+        f32_tensor("d_g", &[COUT]),
+        f32_tensor("d_bias", &[COUT, HX2, WX2]),
+    ],
     unit: "forward multiply-adds",
     run: run_conv_transpose,
 };
@@ -253,7 +306,12 @@ fn run_conv_transpose(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let act = activation(s)?;
     // d_y binds no new size: 2H and 2W are already checked through the bias.
     let d_y = if s.backward { s.f32(&CT_D_Y)? } else { Vec::new() };
-    let case = LayerCase { shape: LayerShape::conv_transpose(cin, cout, h, w), d_y, y_shape: vec![cout, 2 * h, 2 * w], suffix: "" };
+    let case = LayerCase {
+        shape: LayerShape::conv_transpose(cin, cout, h, w),
+        d_y,
+        y_shape: vec![cout, 2 * h, 2 * w],
+        suffix: "",
+    };
     run_layers(s, act, &x, &params, [&[cin, h, w], &[cin, cout, 4, 4], &[cout, 2 * h, 2 * w]], &[case])
 }
 
@@ -277,13 +335,25 @@ fn run_resize(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let x = s.f32(&RS_X)?;
     let (c, h, w) = (s.size("C"), s.size("H"), s.size("W"));
     if h == 0 || w == 0 {
-        return Err(RunnerError::WrongShape { name: RS_X.name.into(), expected: "[C, H, W] with H, W positive".into(), got: format!("[{c}, {h}, {w}]") });
+        return Err(RunnerError::WrongShape {
+            name: RS_X.name.into(),
+            expected: "[C, H, W] with H, W positive".into(),
+            got: format!("[{c}, {h}, {w}]"),
+        });
     }
     let from_meta = s.input.has_param("out_height") || s.input.has_param("out_width");
-    let meta = if from_meta { Some((s.input.size_param("out_height", None)? as usize, s.input.size_param("out_width", None)? as usize)) } else { None };
+    let meta = if from_meta {
+        Some((s.input.size_param("out_height", None)? as usize, s.input.size_param("out_width", None)? as usize))
+    } else {
+        None
+    };
     // Without a size in the metadata, d_y (the upstream of y) carries y's shape.
     if meta.is_none() && !s.backward && !s.input.has(RS_D_Y.name) {
-        return Err(RunnerError::BadParam { name: "out_height".into(), reason: "missing from the metadata, and no d_y tensor gives the output size (set out_height and out_width)".into() });
+        return Err(RunnerError::BadParam {
+            name: "out_height".into(),
+            reason: "missing from the metadata, and no d_y tensor gives the output size (set out_height and out_width)"
+                .into(),
+        });
     }
     let d_y = if s.backward || meta.is_none() { Some(s.f32(&RS_D_Y)?) } else { None };
     let (oh, ow) = match meta {
@@ -297,7 +367,11 @@ fn run_resize(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         None => (s.size("OH"), s.size("OW")),
     };
     if oh == 0 || ow == 0 {
-        return Err(RunnerError::WrongShape { name: RS_D_Y.name.into(), expected: "[C, OH, OW] with OH, OW positive (y's shape)".into(), got: format!("[{c}, {oh}, {ow}]") });
+        return Err(RunnerError::WrongShape {
+            name: RS_D_Y.name.into(),
+            expected: "[C, OH, OW] with OH, OW positive (y's shape)".into(),
+            got: format!("[{c}, {oh}, {ow}]"),
+        });
     }
     let shape = ResizeShape { channels: c, src: (h, w), dst: (oh, ow) };
     let resize = Resize::new(s.ctx)?;
@@ -307,7 +381,9 @@ fn run_resize(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         _ => scratch(s.ctx, shape.dst_len(), "d_y")?,
     };
     let (y_b, d_x_b) = (scratch(s.ctx, shape.dst_len(), "y")?, scratch(s.ctx, shape.src_len(), "d_x")?);
-    s.execute(shape.dst_len(), &|rec| resize.record(rec, shape, &x_b, &y_b), &|rec| resize.record_backward(rec, shape, &d_y_b, &d_x_b))?;
+    s.execute(shape.dst_len(), &|rec| resize.record(rec, shape, &x_b, &y_b), &|rec| {
+        resize.record_backward(rec, shape, &d_y_b, &d_x_b)
+    })?;
     let mut out = Outputs::default();
     out.f32("y", vec![c, oh, ow], download(s.ctx, &y_b, shape.dst_len())?);
     if s.backward {

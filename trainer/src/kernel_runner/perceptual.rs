@@ -48,9 +48,16 @@ struct Pair {
 }
 
 fn run_perceptual(s: &Session<'_>) -> Result<Outputs, RunnerError> {
-    let suffixes: Vec<String> = if s.input.has("image") { vec![String::new()] } else { (0..).map(|k| format!("_{k}")).take_while(|sfx| s.input.has(&format!("image{sfx}"))).collect() };
+    let suffixes: Vec<String> = if s.input.has("image") {
+        vec![String::new()]
+    } else {
+        (0..).map(|k| format!("_{k}")).take_while(|sfx| s.input.has(&format!("image{sfx}"))).collect()
+    };
     if suffixes.is_empty() {
-        return Err(RunnerError::MissingTensor { name: "image (or image_0, image_1, ...)".into(), shape: "[3, H, W]".into() });
+        return Err(RunnerError::MissingTensor {
+            name: "image (or image_0, image_1, ...)".into(),
+            shape: "[3, H, W]".into(),
+        });
     }
     let mut pairs = Vec::new();
     for sfx in suffixes {
@@ -60,7 +67,10 @@ fn run_perceptual(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         let target = s.input.f32(&format!("target{sfx}"), &[D3, H, W], &mut sizes)?;
         let (h, w) = (sizes["H"], sizes["W"]);
         if h < 128 || w < 128 {
-            return Err(RunnerError::BadParam { name: format!("image{sfx}"), reason: format!("{h}×{w}: the pyramid perceptual loss needs at least 128×128 (relu5_1 at 1/8 scale)") });
+            return Err(RunnerError::BadParam {
+                name: format!("image{sfx}"),
+                reason: format!("{h}×{w}: the pyramid perceptual loss needs at least 128×128 (relu5_1 at 1/8 scale)"),
+            });
         }
         let n = 3 * h * w;
         pairs.push(Pair {
@@ -75,9 +85,15 @@ fn run_perceptual(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         });
     }
     let path = VggWeights::default_path();
-    let weights = VggWeights::load(&path).map_err(|e| RunnerError::File { path: path.display().to_string(), reason: format!("{e} (the perceptual metrics need the VGG16 weights: run scripts/provision_vgg16.sh)") })?;
+    let weights = VggWeights::load(&path).map_err(|e| RunnerError::File {
+        path: path.display().to_string(),
+        reason: format!("{e} (the perceptual metrics need the VGG16 weights: run scripts/provision_vgg16.sh)"),
+    })?;
     let (lpips, perceptual) = (Lpips::new(s.ctx, &weights)?, PerceptualLoss::new(s.ctx, &weights)?);
-    let scratches = pairs.iter().map(|p| Ok((lpips.scratch(s.ctx, p.h, p.w, s.backward)?, perceptual.scratch(s.ctx, p.h, p.w, s.backward)?))).collect::<Result<Vec<_>, RunnerError>>()?;
+    let scratches = pairs
+        .iter()
+        .map(|p| Ok((lpips.scratch(s.ctx, p.h, p.w, s.backward)?, perceptual.scratch(s.ctx, p.h, p.w, s.backward)?)))
+        .collect::<Result<Vec<_>, RunnerError>>()?;
     let pixels = pairs.iter().map(|p| p.h * p.w).sum();
     let forward = |rec: &mut engine::Recorder| {
         for (p, (ls, ps)) in pairs.iter().zip(&scratches) {
@@ -89,7 +105,16 @@ fn run_perceptual(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         for (p, (ls, ps)) in pairs.iter().zip(&scratches) {
             let grad = |d| Some(ImageGrad { d_image: at(d, 0), scale: 1.0, accumulate: false });
             lpips.record(rec, at(&p.image, 0), at(&p.target, 0), p.h, p.w, ls, at(&p.values, 0), grad(&p.d_lpips));
-            perceptual.record(rec, at(&p.image, 0), at(&p.target, 0), p.h, p.w, ps, at(&p.values, 1), grad(&p.d_perceptual));
+            perceptual.record(
+                rec,
+                at(&p.image, 0),
+                at(&p.target, 0),
+                p.h,
+                p.w,
+                ps,
+                at(&p.values, 1),
+                grad(&p.d_perceptual),
+            );
         }
     };
     s.execute(pixels, &forward, &backward)?;

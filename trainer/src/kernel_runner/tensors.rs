@@ -44,14 +44,21 @@ pub type Sizes = BTreeMap<&'static str, usize>;
 
 /// `[N, 3]`-style text of a shape pattern.
 pub fn shape_text(dims: &[Dim]) -> String {
-    let parts: Vec<String> = dims.iter().map(|d| match d { Dim::Fixed(n) => n.to_string(), Dim::Named(s) => (*s).to_string() }).collect();
+    let parts: Vec<String> = dims
+        .iter()
+        .map(|d| match d {
+            Dim::Fixed(n) => n.to_string(),
+            Dim::Named(s) => (*s).to_string(),
+        })
+        .collect();
     format!("[{}]", parts.join(", "))
 }
 
 impl TensorFile {
     /// Reads and parses `path`.
     pub fn read(path: &Path) -> Result<Self, RunnerError> {
-        let bytes = std::fs::read(path).map_err(|e| RunnerError::File { path: path.display().to_string(), reason: e.to_string() })?;
+        let bytes = std::fs::read(path)
+            .map_err(|e| RunnerError::File { path: path.display().to_string(), reason: e.to_string() })?;
         Self::parse(&bytes).map_err(|reason| RunnerError::File { path: path.display().to_string(), reason })
     }
 
@@ -62,10 +69,20 @@ impl TensorFile {
         let mut tensors = HashMap::new();
         for (name, view) in file.tensors() {
             let data = match view.dtype() {
-                Dtype::F32 => Data::F32(view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
-                Dtype::I32 => Data::I32(view.data().chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
-                Dtype::F64 => Data::F64(view.data().chunks_exact(8).map(|b| f64::from_le_bytes(std::array::from_fn(|i| b[i]))).collect()),
-                other => return Err(format!("tensor \"{name}\" is {other:?}; the runner reads float32, int32 and float64 tensors")),
+                Dtype::F32 => Data::F32(
+                    view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+                ),
+                Dtype::I32 => Data::I32(
+                    view.data().chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+                ),
+                Dtype::F64 => Data::F64(
+                    view.data().chunks_exact(8).map(|b| f64::from_le_bytes(std::array::from_fn(|i| b[i]))).collect(),
+                ),
+                other => {
+                    return Err(format!(
+                        "tensor \"{name}\" is {other:?}; the runner reads float32, int32 and float64 tensors"
+                    ))
+                }
             };
             tensors.insert(name, (view.shape().to_vec(), data));
         }
@@ -93,9 +110,16 @@ impl TensorFile {
     }
 
     fn shaped(&self, name: &str, dims: &[Dim], sizes: &mut Sizes) -> Result<&(Vec<usize>, Data), RunnerError> {
-        let entry = self.tensors.get(name).ok_or_else(|| RunnerError::MissingTensor { name: name.to_string(), shape: shape_text(dims) })?;
+        let entry = self
+            .tensors
+            .get(name)
+            .ok_or_else(|| RunnerError::MissingTensor { name: name.to_string(), shape: shape_text(dims) })?;
         let shape = &entry.0;
-        let wrong = || RunnerError::WrongShape { name: name.to_string(), expected: shape_text(dims), got: format!("{shape:?}") };
+        let wrong = || RunnerError::WrongShape {
+            name: name.to_string(),
+            expected: shape_text(dims),
+            got: format!("{shape:?}"),
+        };
         if shape.len() != dims.len() {
             return Err(wrong());
         }
@@ -104,7 +128,11 @@ impl TensorFile {
                 Dim::Fixed(n) if *n != got => return Err(wrong()),
                 Dim::Named(s) => match sizes.get(s) {
                     Some(&bound) if bound != got => {
-                        return Err(RunnerError::WrongShape { name: name.to_string(), expected: format!("{} with {s} = {bound} (from an earlier tensor)", shape_text(dims)), got: format!("{shape:?}") })
+                        return Err(RunnerError::WrongShape {
+                            name: name.to_string(),
+                            expected: format!("{} with {s} = {bound} (from an earlier tensor)", shape_text(dims)),
+                            got: format!("{shape:?}"),
+                        })
                     }
                     _ => {
                         sizes.insert(s, got);
@@ -126,7 +154,9 @@ impl TensorFile {
                 Ok(v.clone())
             }
             Data::I32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float32", got: "int32" }),
-            Data::F64(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float32", got: "float64" }),
+            Data::F64(_) => {
+                Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float32", got: "float64" })
+            }
         }
     }
 
@@ -139,7 +169,9 @@ impl TensorFile {
                 }
                 Ok(v.clone())
             }
-            Data::F32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float64", got: "float32" }),
+            Data::F32(_) => {
+                Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float64", got: "float32" })
+            }
             Data::I32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float64", got: "int32" }),
         }
     }
@@ -161,10 +193,16 @@ impl TensorFile {
     /// A scalar parameter from the metadata: `default` when absent (`None`: required).
     pub fn param(&self, key: &str, default: Option<f64>) -> Result<f64, RunnerError> {
         match self.metadata.get(key) {
-            None => default.ok_or_else(|| RunnerError::BadParam { name: key.to_string(), reason: "missing from the metadata".into() }),
+            None => default.ok_or_else(|| RunnerError::BadParam {
+                name: key.to_string(),
+                reason: "missing from the metadata".into(),
+            }),
             Some(text) => {
                 // Values are JSON strings of numbers (e.g. "72" or "0.3").
-                let value: f64 = text.trim().trim_matches('"').parse().map_err(|_| RunnerError::BadParam { name: key.to_string(), reason: format!("{text:?} is not a number") })?;
+                let value: f64 = text.trim().trim_matches('"').parse().map_err(|_| RunnerError::BadParam {
+                    name: key.to_string(),
+                    reason: format!("{text:?} is not a number"),
+                })?;
                 if value.is_finite() {
                     Ok(value)
                 } else {
@@ -194,19 +232,34 @@ pub struct Outputs {
 impl Outputs {
     /// Adds a float32 tensor.
     pub fn f32(&mut self, name: &str, shape: Vec<usize>, data: Vec<f32>) {
-        assert_eq!(shape.iter().product::<usize>(), data.len(), "output {name}: shape {shape:?} for {} elements", data.len());
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "output {name}: shape {shape:?} for {} elements",
+            data.len()
+        );
         self.tensors.push((name.to_string(), shape, Data::F32(data)));
     }
 
     /// Adds an int32 tensor.
     pub fn i32(&mut self, name: &str, shape: Vec<usize>, data: Vec<i32>) {
-        assert_eq!(shape.iter().product::<usize>(), data.len(), "output {name}: shape {shape:?} for {} elements", data.len());
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "output {name}: shape {shape:?} for {} elements",
+            data.len()
+        );
         self.tensors.push((name.to_string(), shape, Data::I32(data)));
     }
 
     /// Adds a float64 tensor.
     pub fn f64(&mut self, name: &str, shape: Vec<usize>, data: Vec<f64>) {
-        assert_eq!(shape.iter().product::<usize>(), data.len(), "output {name}: shape {shape:?} for {} elements", data.len());
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "output {name}: shape {shape:?} for {} elements",
+            data.len()
+        );
         self.tensors.push((name.to_string(), shape, Data::F64(data)));
     }
 
@@ -226,9 +279,15 @@ impl Outputs {
             .tensors
             .iter()
             .map(|(name, shape, data)| match data {
-                Data::F32(v) => (name.clone(), shape.clone(), Dtype::F32, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
-                Data::I32(v) => (name.clone(), shape.clone(), Dtype::I32, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
-                Data::F64(v) => (name.clone(), shape.clone(), Dtype::F64, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
+                Data::F32(v) => {
+                    (name.clone(), shape.clone(), Dtype::F32, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
+                Data::I32(v) => {
+                    (name.clone(), shape.clone(), Dtype::I32, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
+                Data::F64(v) => {
+                    (name.clone(), shape.clone(), Dtype::F64, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
             })
             .collect();
         let views = raw
@@ -242,7 +301,8 @@ impl Outputs {
     /// Writes to `path` atomically.
     pub fn write(&self, path: &Path, metadata: HashMap<String, String>) -> Result<(), RunnerError> {
         let bytes = self.to_bytes(metadata)?;
-        crate::fsio::write_atomic(path, &bytes).map_err(|e| RunnerError::File { path: path.display().to_string(), reason: e.to_string() })
+        crate::fsio::write_atomic(path, &bytes)
+            .map_err(|e| RunnerError::File { path: path.display().to_string(), reason: e.to_string() })
     }
 }
 

@@ -60,8 +60,11 @@ fn run_grid_sample(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let kernel = GridSample::new(s.ctx)?;
     let (map_b, grid_b) = (upload(s.ctx, &map, "input")?, upload(s.ctx, &grid, "grid")?);
     let d_out_b = upload(s.ctx, &planar(&d_out, c), "d_output")?;
-    let (out_b, d_map_b, d_grid_b) = (scratch(s.ctx, c * n, "output")?, scratch(s.ctx, shape.len(), "d_input")?, scratch(s.ctx, 2 * n, "d_grid")?);
-    s.execute(n, &|rec| kernel.record(rec, &map_b, shape, &grid_b, &out_b, n), &|rec| kernel.record_backward(rec, &map_b, shape, &grid_b, &d_out_b, &d_map_b, &d_grid_b, n))?;
+    let (out_b, d_map_b, d_grid_b) =
+        (scratch(s.ctx, c * n, "output")?, scratch(s.ctx, shape.len(), "d_input")?, scratch(s.ctx, 2 * n, "d_grid")?);
+    s.execute(n, &|rec| kernel.record(rec, &map_b, shape, &grid_b, &out_b, n), &|rec| {
+        kernel.record_backward(rec, &map_b, shape, &grid_b, &d_out_b, &d_map_b, &d_grid_b, n)
+    })?;
     let mut out = Outputs::default();
     out.f32("output", vec![n, c], interleaved(&download(s.ctx, &out_b, c * n)?, c));
     if s.backward {
@@ -92,16 +95,32 @@ fn run_face_jacobian(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let faces = s.i32(&FJ_FACES)?;
     let (v, f) = (s.size("V"), s.size("F"));
     if let Some((i, &bad)) = faces.iter().enumerate().find(|(_, &x)| x < 0 || x as usize >= v) {
-        return Err(RunnerError::BadParam { name: "faces".into(), reason: format!("faces[{}][{}] = {bad} is out of range for {v} vertices", i / 3, i % 3) });
+        return Err(RunnerError::BadParam {
+            name: "faces".into(),
+            reason: format!("faces[{}][{}] = {bad} is out of range for {v} vertices", i / 3, i % 3),
+        });
     }
     let kernel = FaceJacobians::new(s.ctx)?;
     let verts_b = upload(s.ctx, &verts, "verts")?;
     let faces_u: Vec<u32> = faces.iter().map(|&x| x as u32).collect();
-    let faces_b = Buffer::from_slice(s.ctx, if faces_u.is_empty() { &[0, 0, 0] } else { &faces_u }, MemoryKind::DeviceLocal, "faces")?;
+    let faces_b = Buffer::from_slice(
+        s.ctx,
+        if faces_u.is_empty() { &[0, 0, 0] } else { &faces_u },
+        MemoryKind::DeviceLocal,
+        "faces",
+    )?;
     let jac_b = scratch(s.ctx, 9 * f, "jacobian")?;
     // An empty face list still binds a three-index buffer; record only real faces.
     let faces_view = if f == 0 { None } else { Some(&faces_b) };
-    s.execute(f, &|rec| if let Some(faces) = faces_view { kernel.record(rec, &verts_b, faces, &jac_b) }, &|_| {})?;
+    s.execute(
+        f,
+        &|rec| {
+            if let Some(faces) = faces_view {
+                kernel.record(rec, &verts_b, faces, &jac_b)
+            }
+        },
+        &|_| {},
+    )?;
     let mut out = Outputs::default();
     out.f32("jacobian", vec![f, 3, 3], download(s.ctx, &jac_b, 9 * f)?);
     Ok(out)
@@ -137,19 +156,28 @@ fn columns(rows: &[f32], width: usize, from: usize, count: usize) -> Vec<f32> {
 }
 
 fn run_lift(s: &Session<'_>) -> Result<Outputs, RunnerError> {
-    let (mu_local, quat, log_scale, jac, pos) = (s.f32(&L_MU_LOCAL)?, s.f32(&L_QUAT)?, s.f32(&L_LOG_SCALE)?, s.f32(&L_JACOBIAN)?, s.f32(&L_POSITION)?);
+    let (mu_local, quat, log_scale, jac, pos) =
+        (s.f32(&L_MU_LOCAL)?, s.f32(&L_QUAT)?, s.f32(&L_LOG_SCALE)?, s.f32(&L_JACOBIAN)?, s.f32(&L_POSITION)?);
     let n = s.size("N");
     if let Some(i) = quat.chunks(4).position(|q| q.iter().all(|&x| x == 0.0)) {
-        return Err(RunnerError::BadParam { name: "quat".into(), reason: format!("row {i} is the zero quaternion, which has no rotation") });
+        return Err(RunnerError::BadParam {
+            name: "quat".into(),
+            reason: format!("row {i} is the zero quaternion, which has no rotation"),
+        });
     }
-    let (d_mu, d_cov6) = if s.backward { (s.f32(&L_D_MU)?, s.f32(&L_D_COV6)?) } else { (vec![0.0; 3 * n], vec![0.0; 6 * n]) };
+    let (d_mu, d_cov6) =
+        if s.backward { (s.f32(&L_D_MU)?, s.f32(&L_D_COV6)?) } else { (vec![0.0; 3 * n], vec![0.0; 6 * n]) };
     let local = planar(&rows(&[(&mu_local, 3), (&quat, 4), (&log_scale, 3)], n), LOCAL_CHANNELS);
     let frames = planar(&rows(&[(&jac, 9), (&pos, 3)], n), FRAME_CHANNELS);
     let d_lifted = planar(&rows(&[(&d_cov6, 6), (&d_mu, 3)], n), LIFTED_CHANNELS);
     let kernel = Lift::new(s.ctx)?;
-    let (local_b, frames_b, d_lifted_b) = (upload(s.ctx, &local, "local")?, upload(s.ctx, &frames, "frames")?, upload(s.ctx, &d_lifted, "d_lifted")?);
-    let (lifted_b, d_local_b) = (scratch(s.ctx, LIFTED_CHANNELS * n, "lifted")?, scratch(s.ctx, LOCAL_CHANNELS * n, "d_local")?);
-    s.execute(n, &|rec| kernel.record(rec, &local_b, &frames_b, &lifted_b, n), &|rec| kernel.record_backward(rec, &local_b, &frames_b, &d_lifted_b, &d_local_b, n))?;
+    let (local_b, frames_b, d_lifted_b) =
+        (upload(s.ctx, &local, "local")?, upload(s.ctx, &frames, "frames")?, upload(s.ctx, &d_lifted, "d_lifted")?);
+    let (lifted_b, d_local_b) =
+        (scratch(s.ctx, LIFTED_CHANNELS * n, "lifted")?, scratch(s.ctx, LOCAL_CHANNELS * n, "d_local")?);
+    s.execute(n, &|rec| kernel.record(rec, &local_b, &frames_b, &lifted_b, n), &|rec| {
+        kernel.record_backward(rec, &local_b, &frames_b, &d_lifted_b, &d_local_b, n)
+    })?;
     let lifted = interleaved(&download(s.ctx, &lifted_b, LIFTED_CHANNELS * n)?, LIFTED_CHANNELS);
     let mut out = Outputs::default();
     out.f32("mu", vec![n, 3], columns(&lifted, 9, 6, 3));

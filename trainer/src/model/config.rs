@@ -238,7 +238,10 @@ impl TrainConfig {
         let m = &self.model;
         let pow2_multiple = |r: usize, of: usize| of > 0 && r >= 2 * of && r % of == 0 && (r / of).is_power_of_two();
         if !pow2_multiple(m.r, m.feature_size) {
-            return Err(format!("model.r = {} must be a power-of-two multiple (≥ 2×) of model.feature_size = {}", m.r, m.feature_size));
+            return Err(format!(
+                "model.r = {} must be a power-of-two multiple (≥ 2×) of model.feature_size = {}",
+                m.r, m.feature_size
+            ));
         }
         let levels = (m.r / m.feature_size).trailing_zeros() as usize;
         if m.geometry_widths.len() + 1 < levels {
@@ -249,17 +252,31 @@ impl TrainConfig {
         }
         let concat = m.feature_size << m.appearance_up.len();
         if !pow2_multiple(m.r, concat) {
-            return Err(format!("the view concat side {concat} (feature_size·2^len(appearance_up)) must be at most R/2 = {}", m.r / 2));
+            return Err(format!(
+                "the view concat side {concat} (feature_size·2^len(appearance_up)) must be at most R/2 = {}",
+                m.r / 2
+            ));
         }
         let top = (m.r / concat).trailing_zeros() as usize;
         if m.appearance_top.len() + 1 < top {
             return Err(format!("model.appearance_top needs {} entries at R = {}", top - 1, m.r));
         }
-        let widths = m.geometry_widths.iter().chain(&m.appearance_up).chain(&m.view_widths).chain(&m.appearance_convs).chain(&m.appearance_top);
+        let widths = m
+            .geometry_widths
+            .iter()
+            .chain(&m.appearance_up)
+            .chain(&m.view_widths)
+            .chain(&m.appearance_convs)
+            .chain(&m.appearance_top);
         if m.feature_channels == 0 || widths.clone().any(|&w| w == 0) {
             return Err("every channel width must be positive".into());
         }
-        if self.g < 2 || self.downscale == 0 || self.iterations_per_submit == 0 || self.intersections_per_gaussian.is_nan() || self.intersections_per_gaussian <= 0.0 {
+        if self.g < 2
+            || self.downscale == 0
+            || self.iterations_per_submit == 0
+            || self.intersections_per_gaussian.is_nan()
+            || self.intersections_per_gaussian <= 0.0
+        {
             return Err("g must be ≥ 2, downscale and iterations_per_submit ≥ 1, intersections_per_gaussian > 0".into());
         }
         if !(0.0..=1.0).contains(&self.min_coverage) {
@@ -279,7 +296,10 @@ impl TrainConfig {
         if let Some((name, v)) = weights.iter().find(|(_, v)| !v.is_finite() || *v < 0.0) {
             return Err(format!("{name} = {v} must be finite and ≥ 0"));
         }
-        if let Some((name, v)) = [("lr_code", self.lr_code), ("lr_decoders", self.lr_decoders)].iter().find(|(_, v)| !v.is_finite() || *v <= 0.0) {
+        if let Some((name, v)) = [("lr_code", self.lr_code), ("lr_decoders", self.lr_decoders)]
+            .iter()
+            .find(|(_, v)| !v.is_finite() || *v <= 0.0)
+        {
             return Err(format!("{name} = {v} must be finite and > 0"));
         }
         if self.vgg_start == Some(0) {
@@ -320,7 +340,12 @@ impl TrainConfig {
 
     /// Regularizer weights.
     pub fn regularizer_weights(&self) -> RegularizerWeights {
-        RegularizerWeights { mu: self.reg_mu, mu_threshold: self.reg_mu_threshold, scale: self.reg_scale, scale_threshold: self.reg_scale_threshold }
+        RegularizerWeights {
+            mu: self.reg_mu,
+            mu_threshold: self.reg_mu_threshold,
+            scale: self.reg_scale,
+            scale_threshold: self.reg_scale_threshold,
+        }
     }
 }
 
@@ -353,9 +378,18 @@ mod tests {
         }
         let small = TrainConfig::small();
         let partial = TrainConfig::from_json_over(&small, r#"{"g": 32, "init": {"color": 0.25}}"#).unwrap();
-        assert_eq!((partial.g, partial.init.color, partial.init.output_gain, &partial.model), (32, 0.25, small.init.output_gain, &small.model));
+        assert_eq!(
+            (partial.g, partial.init.color, partial.init.output_gain, &partial.model),
+            (32, 0.25, small.init.output_gain, &small.model)
+        );
         assert!(TrainConfig::from_json_over(&small, r#"{"gg": 32}"#).is_err(), "unknown fields are refused");
-        assert_eq!((small.resident_targets_mib, TrainConfig::from_json_over(&small, r#"{"resident_targets_mib": 0}"#).unwrap().resident_targets_mib), (4096, 0));
+        assert_eq!(
+            (
+                small.resident_targets_mib,
+                TrainConfig::from_json_over(&small, r#"{"resident_targets_mib": 0}"#).unwrap().resident_targets_mib
+            ),
+            (4096, 0)
+        );
         assert!(TrainConfig::from_json_over(&small, r#"{"model": {"r": 128}}"#).is_err(), "bad sizes are refused");
         let mut bad = TrainConfig::small();
         bad.model.r = 48;

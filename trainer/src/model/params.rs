@@ -38,7 +38,14 @@ pub fn initial_params(spec: &StackSpec, cfg: &TrainConfig, log_scale: f32) -> Ve
     let (offsets, _, _) = spec.param_layout();
     let r2 = cfg.model.r * cfg.model.r;
     for (tensor, biases) in [
-        ("geometry", vec![(GEOMETRY_QUATERNION..GEOMETRY_QUATERNION + 1, cfg.init.quaternion_w), (GEOMETRY_LOG_SCALE..GEOMETRY_LOG_SCALE + 3, log_scale), (GEOMETRY_OPACITY..GEOMETRY_OPACITY + 1, cfg.init.opacity_logit)]),
+        (
+            "geometry",
+            vec![
+                (GEOMETRY_QUATERNION..GEOMETRY_QUATERNION + 1, cfg.init.quaternion_w),
+                (GEOMETRY_LOG_SCALE..GEOMETRY_LOG_SCALE + 3, log_scale),
+                (GEOMETRY_OPACITY..GEOMETRY_OPACITY + 1, cfg.init.opacity_logit),
+            ],
+        ),
         ("appearance", vec![(0..3, cfg.init.color)]),
     ] {
         let l = layer_writing(spec, tensor);
@@ -47,7 +54,10 @@ pub fn initial_params(spec: &StackSpec, cfg: &TrainConfig, log_scale: f32) -> Ve
         for g in &mut p[base + shape.gain_offset()..base + shape.gain_offset() + shape.out_channels] {
             *g *= cfg.init.output_gain;
         }
-        assert!(shape.untied_bias() && shape.bias_len() == shape.out_channels * r2, "the output layers are transposed convs with untied [C][R][R] biases");
+        assert!(
+            shape.untied_bias() && shape.bias_len() == shape.out_channels * r2,
+            "the output layers are transposed convs with untied [C][R][R] biases"
+        );
         for (channels, value) in biases {
             for c in channels {
                 let at = base + shape.bias_offset() + c * r2;

@@ -49,7 +49,11 @@ pub struct ResidentData {
 /// The code of a frame: `[ψ (100), θ (15), η (128)]`, each part padded with zeros.
 pub fn frame_code(expression: &[f32], pose: &[f32], emotion: &[f32]) -> Vec<f32> {
     let mut z = vec![0.0; CODE_LEN];
-    for (part, at, len) in [(expression, 0, EXPRESSION_LEN), (pose, EXPRESSION_LEN, POSE_LEN), (emotion, EXPRESSION_LEN + POSE_LEN, EMOTION_LEN)] {
+    for (part, at, len) in [
+        (expression, 0, EXPRESSION_LEN),
+        (pose, EXPRESSION_LEN, POSE_LEN),
+        (emotion, EXPRESSION_LEN + POSE_LEN, EMOTION_LEN),
+    ] {
         let k = part.len().min(len);
         z[at..at + k].copy_from_slice(&part[..k]);
     }
@@ -69,7 +73,9 @@ fn upload_frames(ctx: &Context, frames: &[Frame]) -> Result<(Vec<Buffer<f32>>, B
         .collect::<Result<Vec<_>, _>>()
         .map_err(gpu)?;
     let codes: Vec<f32> = frames.iter().flat_map(|f| frame_code(&f.expression, &f.pose, &f.emotion)).collect();
-    let codes = Buffer::from_slice(ctx, if codes.is_empty() { &[0.0] } else { &codes }, MemoryKind::DeviceLocal, "frame codes").map_err(gpu)?;
+    let codes =
+        Buffer::from_slice(ctx, if codes.is_empty() { &[0.0] } else { &codes }, MemoryKind::DeviceLocal, "frame codes")
+            .map_err(gpu)?;
     Ok((vertices, codes))
 }
 
@@ -81,14 +87,22 @@ impl ResidentData {
         let cameras: Vec<ProjectCamera> = ds.cameras.iter().map(|c| project_camera(c, d)).collect();
         let size = cameras.first().map(|c| (c.width, c.height)).ok_or("the dataset has no cameras")?;
         if let Some(c) = ds.cameras.iter().zip(&cameras).find(|(_, p)| (p.width, p.height) != size) {
-            return Err(format!("camera {} is {}×{}; the trainer needs one image size for all cameras ({}×{} at downscale {d})", c.0.id, c.0.width, c.0.height, size.0, size.1));
+            return Err(format!(
+                "camera {} is {}×{}; the trainer needs one image size for all cameras ({}×{} at downscale {d})",
+                c.0.id, c.0.width, c.0.height, size.0, size.1
+            ));
         }
         if size.0 == 0 || size.1 == 0 {
             return Err(format!("downscale {d} leaves no pixels"));
         }
         let gpu = |e: engine::Error| e.to_string();
         let s = cfg.model_config().view_size();
-        let plucker = ds.cameras.iter().map(|c| Buffer::from_slice(ctx, &plucker_map(c, s), MemoryKind::DeviceLocal, &format!("plucker {}", c.id))).collect::<Result<Vec<_>, _>>().map_err(gpu)?;
+        let plucker = ds
+            .cameras
+            .iter()
+            .map(|c| Buffer::from_slice(ctx, &plucker_map(c, s), MemoryKind::DeviceLocal, &format!("plucker {}", c.id)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(gpu)?;
         let (vertices, codes) = upload_frames(ctx, &ds.frames)?;
         let train_views = ds.views(&ds.splits.train);
         if train_views.is_empty() {
@@ -107,7 +121,10 @@ impl ResidentData {
     pub fn drive_with(&mut self, ctx: &Context, template: &Template, other: &Dataset) -> Result<(), String> {
         let (mine, theirs) = (template.positions.len(), other.template.positions.len());
         if mine != theirs {
-            return Err(format!("the driving dataset {} has {theirs} template vertices; the avatar's template has {mine}", other.dir.display()));
+            return Err(format!(
+                "the driving dataset {} has {theirs} template vertices; the avatar's template has {mine}",
+                other.dir.display()
+            ));
         }
         if other.template.faces != template.faces {
             return Err(format!("the driving dataset {} has other faces than the avatar's template ({} vs {} triangles, or the same count in another order)", other.dir.display(), other.template.faces.len(), template.faces.len()));
@@ -122,7 +139,10 @@ impl ResidentData {
     /// file when `ds` was loaded without pixels).
     pub fn target_rgb8(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<u8>, String> {
         let (fr, cam) = (&ds.frames[frame], &ds.cameras[camera]);
-        let img = fr.images.get(&cam.id).ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
+        let img = fr
+            .images
+            .get(&cam.id)
+            .ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
         image_rgb8(&ds.dir, img, ds.background, d)
     }
 

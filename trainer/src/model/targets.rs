@@ -75,7 +75,8 @@ impl std::fmt::Debug for Sources {
 impl Sources {
     fn packed(&self, view: usize) -> Result<Vec<u32>, String> {
         let s = &self.views[view];
-        let rgb = image_rgb8(&self.dir, &s.image, self.background, self.downscale).map_err(|e| format!("training view {}: {e}", s.name))?;
+        let rgb = image_rgb8(&self.dir, &s.image, self.background, self.downscale)
+            .map_err(|e| format!("training view {}: {e}", s.name))?;
         Ok(pack_rgb8(&rgb))
     }
 }
@@ -161,30 +162,51 @@ impl Stream {
 impl Targets {
     /// The targets of `train_views` (`(frame, camera)` of `ds`) at training size `size`,
     /// resident or streamed by `cfg` (module docs).
-    pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig, train_views: &[(usize, usize)], size: (u32, u32)) -> Result<Self, String> {
+    pub fn new(
+        ctx: &Context,
+        ds: &Dataset,
+        cfg: &TrainConfig,
+        train_views: &[(usize, usize)],
+        size: (u32, u32),
+    ) -> Result<Self, String> {
         let mut views = Vec::with_capacity(train_views.len());
         for &(f, c) in train_views {
             let (fr, cam) = (&ds.frames[f], &ds.cameras[c]);
-            let image = fr.images.get(&cam.id).ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
+            let image = fr
+                .images
+                .get(&cam.id)
+                .ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
             views.push((image, format!("t{} {}", fr.timestep, cam.id)));
         }
         let words = (3 * size.0 as usize * size.1 as usize).div_ceil(4);
         let gpu = |e: engine::Error| e.to_string();
-        let one = |(image, name): &(&FrameImage, String)| image_rgb8(&ds.dir, image, ds.background, cfg.downscale).map(|rgb| pack_rgb8(&rgb)).map_err(|e| format!("training view {name}: {e}"));
+        let one = |(image, name): &(&FrameImage, String)| {
+            image_rgb8(&ds.dir, image, ds.background, cfg.downscale)
+                .map(|rgb| pack_rgb8(&rgb))
+                .map_err(|e| format!("training view {name}: {e}"))
+        };
         if (views.len() * words * 4) as u64 <= u64::from(cfg.resident_targets_mib) << 20 {
             let mut targets = Vec::with_capacity(views.len());
             // In chunks, so that at most one chunk of decoded targets waits for its upload.
             for chunk in views.chunks(64) {
-                for (packed, (_, name)) in crate::parallel::map_in_order(chunk, 0, "decode", one).into_iter().zip(chunk) {
-                    targets.push(Buffer::from_slice(ctx, &packed?, MemoryKind::DeviceLocal, &format!("target {name}")).map_err(gpu)?);
+                for (packed, (_, name)) in crate::parallel::map_in_order(chunk, 0, "decode", one).into_iter().zip(chunk)
+                {
+                    targets.push(
+                        Buffer::from_slice(ctx, &packed?, MemoryKind::DeviceLocal, &format!("target {name}"))
+                            .map_err(gpu)?,
+                    );
                 }
             }
             return Ok(Self::Resident(targets));
         }
         let k = cfg.iterations_per_submit as usize;
-        let slots = (0..k).map(|i| Buffer::new(ctx, words, MemoryKind::Upload, &format!("target slot {i}"))).collect::<Result<Vec<_>, _>>().map_err(gpu)?;
+        let slots = (0..k)
+            .map(|i| Buffer::new(ctx, words, MemoryKind::Upload, &format!("target slot {i}")))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(gpu)?;
         let views = views.into_iter().map(|(image, name)| Source { image: image.clone(), name }).collect();
-        let sources = Arc::new(Sources { dir: ds.dir.clone(), background: ds.background, downscale: cfg.downscale, views });
+        let sources =
+            Arc::new(Sources { dir: ds.dir.clone(), background: ds.background, downscale: cfg.downscale, views });
         let mut stream = Stream { slots, sources, prefetch: None, depth: 2 * k + 2 };
         stream.follow(&SplitMix64::new(cfg.seed))?;
         Ok(Self::Streamed(stream))

@@ -65,8 +65,12 @@ impl TemplateTables {
         let faces: Vec<u32> = t.faces.iter().flatten().copied().collect();
         let bary: Vec<f32> = raster.barycentric.iter().flatten().copied().collect();
         let points: Vec<f32> = grid.points.iter().flatten().copied().collect();
-        let up_u32 = |d: &[u32], name: &str| Buffer::from_slice(ctx, if d.is_empty() { &[0] } else { d }, MemoryKind::DeviceLocal, name);
-        let up_f32 = |d: &[f32], name: &str| Buffer::from_slice(ctx, if d.is_empty() { &[0.0] } else { d }, MemoryKind::DeviceLocal, name);
+        let up_u32 = |d: &[u32], name: &str| {
+            Buffer::from_slice(ctx, if d.is_empty() { &[0] } else { d }, MemoryKind::DeviceLocal, name)
+        };
+        let up_f32 = |d: &[f32], name: &str| {
+            Buffer::from_slice(ctx, if d.is_empty() { &[0.0] } else { d }, MemoryKind::DeviceLocal, name)
+        };
         Ok(Self {
             vertices: t.positions.len(),
             faces: up_u32(&faces, "template faces")?,

@@ -65,7 +65,12 @@ pub fn image_rgb8(dir: &Path, img: &FrameImage, background: [f32; 3], d: u32) ->
     let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let (w, h, rgb) = decode_png(&bytes, background).map_err(|e| format!("{}: {e}", path.display()))?;
     if (w, h) != (img.width, img.height) {
-        return Err(format!("{}: {w}×{h}, but it was {}×{} when the dataset was loaded", path.display(), img.width, img.height));
+        return Err(format!(
+            "{}: {w}×{h}, but it was {}×{} when the dataset was loaded",
+            path.display(),
+            img.width,
+            img.height
+        ));
     }
     Ok(downscale_rgb8(&rgb, w, h, d))
 }
@@ -113,7 +118,8 @@ mod tests {
         assert_eq!(small[..6], [6, 0, 255, 26, 0, 255]);
         assert_eq!(downscale_rgb8(&rgb, 8, 6, 1), rgb);
         let small_ref = &small;
-        let planar: Vec<f32> = (0..3).flat_map(|c| (0..12).map(move |p| f32::from(small_ref[3 * p + c]) / 255.0)).collect();
+        let planar: Vec<f32> =
+            (0..3).flat_map(|c| (0..12).map(move |p| f32::from(small_ref[3 * p + c]) / 255.0)).collect();
         assert_eq!(rgb8_from_planar(&planar, 4, 3), small);
     }
 
@@ -133,7 +139,10 @@ mod tests {
         }
         // The centre cells straddle the principal point: their mean direction is the optical axis.
         let at = |k: usize, i: usize, j: usize| m[(k * s + i) * s + j];
-        let mean = (0..4).map(|q| Vec3::new(at(0, 3 + q / 2, 3 + q % 2), at(1, 3 + q / 2, 3 + q % 2), at(2, 3 + q / 2, 3 + q % 2))).sum::<Vec3>().normalize();
+        let mean = (0..4)
+            .map(|q| Vec3::new(at(0, 3 + q / 2, 3 + q % 2), at(1, 3 + q / 2, 3 + q % 2), at(2, 3 + q / 2, 3 + q % 2)))
+            .sum::<Vec3>()
+            .normalize();
         assert!((mean - (-eye).normalize()).length() < 1e-4, "{mean} vs the optical axis");
     }
 }

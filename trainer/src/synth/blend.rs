@@ -176,11 +176,13 @@ impl Rig {
 
     /// Deformed vertex positions for a code (see the module comment for the layout).
     pub fn deform(&self, expression: &[f32], pose: &[f32]) -> Vec<Vec3> {
-        let th = |i: usize| Vec3::new(
-            pose.get(3 * i).copied().unwrap_or(0.0),
-            pose.get(3 * i + 1).copied().unwrap_or(0.0),
-            pose.get(3 * i + 2).copied().unwrap_or(0.0),
-        );
+        let th = |i: usize| {
+            Vec3::new(
+                pose.get(3 * i).copied().unwrap_or(0.0),
+                pose.get(3 * i + 1).copied().unwrap_or(0.0),
+                pose.get(3 * i + 2).copied().unwrap_or(0.0),
+            )
+        };
         let (global, neck, jaw) = (rotation(th(0)), rotation(th(1)), rotation(th(2)));
         let eyes = [rotation(th(3)), rotation(th(4))];
         let open = (th(2).x / JAW_OPEN_ANGLE).max(0.0);

@@ -21,7 +21,9 @@ pub mod shape;
 pub mod texture;
 
 use crate::camera::Camera;
-use crate::dataset::{image_path, mesh_path, DatasetError, DatasetWriter, FrameJson, Manifest, SplitJson, SplitsJson, Template};
+use crate::dataset::{
+    image_path, mesh_path, DatasetError, DatasetWriter, FrameJson, Manifest, SplitJson, SplitsJson, Template,
+};
 use crate::render_ref::{self, Image, Settings, Texture};
 use glam::Vec3;
 use std::path::Path;
@@ -117,7 +119,12 @@ impl HeadModel {
 
     /// Renders the head with vertices `v` and albedo `tex` from `camera`.
     pub fn render(&self, v: &[Vec3], tex: &Texture, camera: &Camera, settings: &Settings) -> Image {
-        let mesh = render_ref::Mesh { positions: v, faces: &self.mesh.faces, uvs: &self.mesh.uvs, face_uvs: &self.mesh.face_uvs };
+        let mesh = render_ref::Mesh {
+            positions: v,
+            faces: &self.mesh.faces,
+            uvs: &self.mesh.uvs,
+            face_uvs: &self.mesh.face_uvs,
+        };
         render_ref::render(&mesh, tex, camera, settings)
     }
 }
@@ -195,7 +202,10 @@ pub fn generate(config: &SynthConfig, out: &Path) -> Result<Summary, DatasetErro
         cameras: cameras.to_vec(),
         frames,
         splits: SplitsJson {
-            train: SplitJson { timesteps: train_t.clone(), cameras: ids.iter().filter(|c| **c != held).cloned().collect() },
+            train: SplitJson {
+                timesteps: train_t.clone(),
+                cameras: ids.iter().filter(|c| **c != held).cloned().collect(),
+            },
             novel_view: SplitJson { timesteps: train_t, cameras: vec![held] },
             novel_expression: SplitJson { timesteps: free_t, cameras: ids.clone() },
         },

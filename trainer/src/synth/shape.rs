@@ -95,10 +95,7 @@ fn ring(y: f32) -> [f32; 4] {
         let (p0, p1) = (RINGS[i][c + 1], RINGS[i + 1][c + 1]);
         let (m0, m1) = (slope(i, c + 1) * h, slope(i + 1, c + 1) * h);
         let (t2, t3) = (t * t, t * t * t);
-        *o = (2.0 * t3 - 3.0 * t2 + 1.0) * p0
-            + (t3 - 2.0 * t2 + t) * m0
-            + (-2.0 * t3 + 3.0 * t2) * p1
-            + (t3 - t2) * m1;
+        *o = (2.0 * t3 - 3.0 * t2 + 1.0) * p0 + (t3 - 2.0 * t2 + t) * m0 + (-2.0 * t3 + 3.0 * t2) * p1 + (t3 - t2) * m1;
     }
     out
 }
@@ -315,7 +312,10 @@ impl Rows {
                         // The band has no rest height; give it a fixed share of UV space.
                         0.010 / M as f32
                     } else {
-                        probe.iter().map(|&th| (shape.surface(th, row.y, row) - shape.surface(th, prev.y, prev)).length()).sum::<f32>()
+                        probe
+                            .iter()
+                            .map(|&th| (shape.surface(th, row.y, row) - shape.surface(th, prev.y, prev)).length())
+                            .sum::<f32>()
                             / probe.len() as f32
                     };
                     s += step * importance(0.5 * (row.y + prev.y));
@@ -328,10 +328,8 @@ impl Rows {
         // Row counts per non-band segment, proportional to their weighted length.
         let free = n - 2 - BAND_ROWS;
         let non_band: f32 = seg_len.iter().enumerate().filter(|(i, _)| *i != 2).map(|(_, (a, b))| b - a).sum();
-        let mut counts: Vec<usize> = seg_len
-            .iter()
-            .map(|(a, b)| (((b - a) / non_band) * free as f32).round().max(2.0) as usize)
-            .collect();
+        let mut counts: Vec<usize> =
+            seg_len.iter().map(|(a, b)| (((b - a) / non_band) * free as f32).round().max(2.0) as usize).collect();
         counts[2] = BAND_ROWS;
         let assigned: usize = counts.iter().enumerate().filter(|(i, _)| *i != 2).map(|(_, c)| c).sum();
         counts[3] = (counts[3] + free).saturating_sub(assigned).max(2);

@@ -94,7 +94,8 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
     let bt = ((ex + 0.02) / 0.042).clamp(0.0, 1.0);
     let brow_y = shape.eye_y + 0.0165 + 0.004 * (1.0 - ((ex + 0.002) / 0.02).powi(2)).max(0.0);
     let thick = 0.0045 + (0.002 - 0.0045) * bt;
-    let in_brow = smoothstep(1.0, 0.6, (y - brow_y).abs() / thick) * smoothstep(-0.024, -0.019, ex) * smoothstep(0.025, 0.02, ex);
+    let in_brow =
+        smoothstep(1.0, 0.6, (y - brow_y).abs() / thick) * smoothstep(-0.024, -0.019, ex) * smoothstep(0.025, 0.02, ex);
     let strands = value3(sd ^ 4, Vec3::new(ex * 160.0, y * 1500.0, x.signum() * 9.0));
     let brow = in_brow * smoothstep(0.35, 0.6, strands) * front;
     c = mix(c, pal.hair * (0.6 + 0.6 * strands), brow);
@@ -108,7 +109,11 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
         let angle = ey.atan2(ex);
         let fibres = value3(sd ^ 5, Vec3::new(angle.cos() * 14.0, angle.sin() * 14.0, r * 900.0));
         let mut eye = Vec3::new(0.92, 0.90, 0.87) * (0.78 + 0.22 * (1.0 - (dy / h).powi(2)));
-        eye = mix(eye, Vec3::new(0.8, 0.45, 0.45), 0.5 * smoothstep(0.3, 0.5, fbm(sd ^ 6, p * 900.0, 2)) * smoothstep(0.004, 0.012, ex.abs()));
+        eye = mix(
+            eye,
+            Vec3::new(0.8, 0.45, 0.45),
+            0.5 * smoothstep(0.3, 0.5, fbm(sd ^ 6, p * 900.0, 2)) * smoothstep(0.004, 0.012, ex.abs()),
+        );
         let iris = pal.iris * (0.55 + 0.8 * fibres) * (1.0 - 0.6 * smoothstep(0.8, 1.0, r / IRIS_R));
         eye = mix(eye, iris, smoothstep(1.0, 0.95, r / IRIS_R));
         eye = mix(eye, Vec3::splat(0.03), smoothstep(0.0026, 0.0022, r));
@@ -132,7 +137,8 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
     let interior = if row.band.is_some() { smoothstep(0.8, 1.0, shape.mouth_mask(x)) } else { 0.0 };
     if ax < lw {
         let q = 1.0 - (x / lw).powi(2);
-        let top = Y_MOUTH + 0.0095 * shape.lip_full * q.sqrt() * (1.0 - 0.25 * gauss(x, 0.003) + 0.1 * gauss(ax - 0.006, 0.004));
+        let top = Y_MOUTH
+            + 0.0095 * shape.lip_full * q.sqrt() * (1.0 - 0.25 * gauss(x, 0.003) + 0.1 * gauss(ax - 0.006, 0.004));
         let bottom = Y_MOUTH - 0.0115 * shape.lip_full * q.powf(0.6);
         let inside = smoothstep(-0.0006, 0.0006, y - bottom) * smoothstep(0.0006, -0.0006, y - top);
         let lines = 0.5 + 0.5 * (x * 2.0 * std::f32::consts::PI / 0.0013 + 3.0 * fbm(sd ^ 7, p * 300.0, 2)).sin();
@@ -170,10 +176,14 @@ fn paint(shape: &Shape, pal: &Palette, theta: f32, row: &RowParam, p: Vec3) -> (
     let fy = (y - 0.043) / 0.0065;
     let wiggle = 0.25 * (x * 110.0).sin();
     let line = (fy + wiggle - (fy + wiggle).round()).abs();
-    masks[0] = front * smoothstep(0.12, 0.0, line) * (0.0..3.6).contains(&(fy + 0.3)) as i32 as f32
-        * smoothstep(0.052, 0.03, ax) * (0.7 + 0.6 * value3(sd ^ 12, p * 200.0));
-    masks[1] = front * (gauss(ax - 0.005, 0.0006) * smoothstep(0.018, 0.024, y) * smoothstep(0.044, 0.038, y)
-        + 0.6 * gauss(y - 0.026, 0.0006) * smoothstep(0.009, 0.004, ax));
+    masks[0] = front
+        * smoothstep(0.12, 0.0, line)
+        * (0.0..3.6).contains(&(fy + 0.3)) as i32 as f32
+        * smoothstep(0.052, 0.03, ax)
+        * (0.7 + 0.6 * value3(sd ^ 12, p * 200.0));
+    masks[1] = front
+        * (gauss(ax - 0.005, 0.0006) * smoothstep(0.018, 0.024, y) * smoothstep(0.044, 0.038, y)
+            + 0.6 * gauss(y - 0.026, 0.0006) * smoothstep(0.009, 0.004, ax));
     let fold = gauss(seg_dist((ax, y), (0.017, -0.016), (0.031, -0.052)), 0.0011);
     let feet = (0..3)
         .map(|i| {

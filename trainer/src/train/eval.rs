@@ -27,8 +27,8 @@ use engine::{Buffer, Context, MemoryKind};
 use serde::Serialize;
 
 use super::snapshot::trainer_from_run;
-use crate::model::resident::ResidentData;
 use super::trainer::psnr;
+use crate::model::resident::ResidentData;
 
 /// The splits `eval` knows.
 pub const SPLITS: [&str; 3] = ["novel_view", "novel_expression", "train"];
@@ -119,12 +119,17 @@ pub struct EvalReport {
 impl EvalReport {
     /// The stdout table.
     pub fn table(&self) -> String {
-        let mut t = format!("{} of {} (iteration {}), {} of {} views, {}×{}\n", self.split, self.checkpoint, self.iteration, self.views, self.split_views, self.image.0, self.image.1);
+        let mut t = format!(
+            "{} of {} (iteration {}), {} of {} views, {}×{}\n",
+            self.split, self.checkpoint, self.iteration, self.views, self.split_views, self.image.0, self.image.1
+        );
         t += &format!("{:<10} {:>10} {:>8}\n", "metric", "mean", "std");
         t += &format!("{:<10} {:>10.3} {:>8.3}\n", "PSNR (dB)", self.psnr.mean, self.psnr.std);
         t += &format!("{:<10} {:>10.4} {:>8.4}\n", "SSIM", self.ssim.mean, self.ssim.std);
         match self.lpips {
-            Some(l) => t += &format!("{:<10} {:>10.4} {:>8.4}   ({} views)\n", "LPIPS", l.mean, l.std, self.lpips_views),
+            Some(l) => {
+                t += &format!("{:<10} {:>10.4} {:>8.4}   ({} views)\n", "LPIPS", l.mean, l.std, self.lpips_views)
+            }
             None => t += "LPIPS      (not measured: --lpips-views 0)\n",
         }
         t
@@ -162,10 +167,19 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, Str
         let v = trainer.evaluate_against(ctx, f, c, &target)?;
         let lpips = match &metric {
             // `evaluate_against` leaves its render in the frame's image.
-            Some(m) if lpips_on.contains(&(f, c)) => Some(m.measure(ctx, &trainer.pipeline.frame.outputs.image, &target)?),
+            Some(m) if lpips_on.contains(&(f, c)) => {
+                Some(m.measure(ctx, &trainer.pipeline.frame.outputs.image, &target)?)
+            }
             _ => None,
         };
-        per_view.push(ViewMetrics { timestep: ds.frames[f].timestep, camera: ds.cameras[c].id.clone(), psnr: psnr(f64::from(v.mse)), ssim: f64::from(v.ssim), l1: f64::from(v.l1), lpips });
+        per_view.push(ViewMetrics {
+            timestep: ds.frames[f].timestep,
+            camera: ds.cameras[c].id.clone(),
+            psnr: psnr(f64::from(v.mse)),
+            ssim: f64::from(v.ssim),
+            l1: f64::from(v.l1),
+            lpips,
+        });
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -206,7 +220,8 @@ impl LpipsMetric {
         if width < 16 || height < 16 {
             return Err(format!("LPIPS-VGG needs images of at least 16×16, these are {w}×{h}; pass --lpips-views 0"));
         }
-        let weights = VggWeights::load(&VggWeights::default_path()).map_err(|e| format!("LPIPS needs the VGG16 weights: {e}; or pass --lpips-views 0 to skip LPIPS"))?;
+        let weights = VggWeights::load(&VggWeights::default_path())
+            .map_err(|e| format!("LPIPS needs the VGG16 weights: {e}; or pass --lpips-views 0 to skip LPIPS"))?;
         let gpu = |e: engine::Error| e.to_string();
         let lpips = Lpips::new(ctx, &weights).map_err(gpu)?;
         let scratch = lpips.scratch(ctx, height, width, false).map_err(gpu)?;
@@ -221,7 +236,18 @@ impl LpipsMetric {
         // The target's upload rides in the same submission: one host wait per view.
         let mut rec = ctx.recorder().map_err(gpu)?;
         rec.upload(&self.target, 0, target).map_err(gpu)?;
-        rec.scope("eval.lpips", |rec| self.lpips.record(rec, at(image, 0), at(&self.target, 0), self.height, self.width, &self.scratch, at(&self.value, 0), None));
+        rec.scope("eval.lpips", |rec| {
+            self.lpips.record(
+                rec,
+                at(image, 0),
+                at(&self.target, 0),
+                self.height,
+                self.width,
+                &self.scratch,
+                at(&self.value, 0),
+                None,
+            )
+        });
         let value = rec.download(&self.value).map_err(gpu)?;
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         Ok(f64::from(value.read()[0]))

@@ -88,7 +88,11 @@ impl Trainer {
     pub fn diagnose(&mut self, ctx: &Context, views: &[usize], first: u32) -> Result<String, String> {
         let gpu = |e: engine::Error| e.to_string();
         let last = first + views.len() as u32 - 1;
-        let head = if views.len() == 1 { format!("iteration {first}") } else { format!("iterations {first}..={last} (one submission)") };
+        let head = if views.len() == 1 {
+            format!("iteration {first}")
+        } else {
+            format!("iterations {first}..={last} (one submission)")
+        };
         let mut rec = ctx.recorder().map_err(gpu)?;
         self.guard.record_restore(&mut rec, &self.model);
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
@@ -103,7 +107,16 @@ impl Trainer {
         let perceptual = self.perceptual_at(first);
         // Slot 0 still holds the first iteration's target: nothing wrote the slots since.
         let target = self.data.targets.target_for(views[0], 0);
-        self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, views[0], target, perceptual);
+        self.pipeline.record_loss_and_gradient(
+            &mut rec,
+            &self.cfg,
+            &self.model,
+            &self.tables,
+            &self.data,
+            views[0],
+            target,
+            perceptual,
+        );
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         let mut stage = None;
         for (name, buffer, len) in self.pipeline.stage_buffers(&self.model) {

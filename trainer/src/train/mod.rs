@@ -5,12 +5,12 @@
 //! `texavatars eval` and `texavatars render` on a trained run; [`profile`] reports where the
 //! GPU time of training iterations goes (`texavatars profile`, `train --profile-every`).
 
+pub mod eval;
+pub mod health;
 pub mod pipeline;
 pub mod plot;
 pub mod profile;
 pub mod render;
-pub mod eval;
-pub mod health;
 pub mod run;
 pub mod snapshot;
 pub mod trainer;

@@ -27,13 +27,13 @@
 //! Nothing is allocated while recording; the host reads back only the loss values,
 //! regularizer partials and intersection total, copied into persistent host-visible buffers.
 
+use engine::kernels::fill::Fill;
 use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LOSS_VALUES};
 use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
 use engine::kernels::model::regularizer::Regularizer;
 use engine::kernels::model::rgb8::UnpackRgb8;
 use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
-use engine::kernels::fill::Fill;
 use engine::kernels::nn::layer::at;
 use engine::kernels::non_finite::NonFinite;
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
@@ -138,7 +138,13 @@ fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> 
 impl Pipeline {
     /// Creates every pipeline and work buffer for `tables` and images of `size`; `vgg` (the
     /// weights, when the configuration has the perceptual term) adds its kernels and scratch.
-    pub fn new(ctx: &Context, cfg: &TrainConfig, tables: &TemplateTables, size: (u32, u32), vgg: Option<&VggWeights>) -> engine::Result<Self> {
+    pub fn new(
+        ctx: &Context,
+        cfg: &TrainConfig,
+        tables: &TemplateTables,
+        size: (u32, u32),
+        vgg: Option<&VggWeights>,
+    ) -> engine::Result<Self> {
         let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
         let k = Kernels {
             jacobians: FaceJacobians::new(ctx)?,
@@ -212,12 +218,27 @@ impl Pipeline {
     }
 
     fn scene<'a>(&'a self, data: &'a ResidentData) -> SplatScene<'a> {
-        SplatScene { means: &self.means, covariances: &self.samples, colors: &self.colors, opacities: &self.opacities, background: &data.background, n: self.n_gaussians }
+        SplatScene {
+            means: &self.means,
+            covariances: &self.samples,
+            colors: &self.colors,
+            opacities: &self.opacities,
+            background: &data.background,
+            n: self.n_gaussians,
+        }
     }
 
     /// Records steps 1–5 for frame `f` seen by camera `c`: the rendered image lands in
     /// `self.frame.outputs.image`.
-    pub fn record_forward(&self, rec: &mut Recorder, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, f: usize, c: usize) {
+    pub fn record_forward(
+        &self,
+        rec: &mut Recorder,
+        model: &ModelParams,
+        tables: &TemplateTables,
+        data: &ResidentData,
+        f: usize,
+        c: usize,
+    ) {
         self.record_gaussians(rec, model, tables, data, f, c);
         self.k.splatter.record_forward(rec, &self.scene(data), &data.cameras[c], &self.frame);
         rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.readbacks.words.range(0, 1));
@@ -225,7 +246,15 @@ impl Pipeline {
 
     /// Records steps 1–4 for frame `f` (camera `c` only feeds the appearance decoder's view
     /// input): the kept Gaussians land in [`Self::gaussian_buffers`]; nothing is rendered.
-    pub fn record_gaussians(&self, rec: &mut Recorder, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, f: usize, c: usize) {
+    pub fn record_gaussians(
+        &self,
+        rec: &mut Recorder,
+        model: &ModelParams,
+        tables: &TemplateTables,
+        data: &ResidentData,
+        f: usize,
+        c: usize,
+    ) {
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         rec.scope("inputs", |rec| {
             rec.copy_buffer(data.codes.range(f * CODE_LEN, CODE_LEN), stack.tensor("code").whole());
@@ -324,7 +353,8 @@ impl Pipeline {
             return Err(format!("bin capacity {capacity} is outside 1..={limit} on this device"));
         }
         let (w, h) = (self.frame.outputs.width, self.frame.outputs.height);
-        self.frame.bins = Bins::new(ctx, &self.k.splatter.binning, self.frame.bins.max_gaussians(), capacity, w, h).map_err(|e| e.to_string())?;
+        self.frame.bins = Bins::new(ctx, &self.k.splatter.binning, self.frame.bins.max_gaussians(), capacity, w, h)
+            .map_err(|e| e.to_string())?;
         Ok(())
     }
 
@@ -332,7 +362,17 @@ impl Pipeline {
     /// packed target is `target`, with Adam step `step` (≥ 1; it also decides whether the
     /// perceptual term is on).
     #[allow(clippy::too_many_arguments)]
-    pub fn record_step(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, target: &Buffer<u32>, step: u32) {
+    pub fn record_step(
+        &self,
+        rec: &mut Recorder,
+        cfg: &TrainConfig,
+        model: &ModelParams,
+        tables: &TemplateTables,
+        data: &ResidentData,
+        view: usize,
+        target: &Buffer<u32>,
+        step: u32,
+    ) {
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
         self.record_loss_and_gradient(rec, cfg, model, tables, data, view, target, perceptual);
         rec.scope("health", |rec| self.k.non_finite.record(rec, &model.stack.grads, 0, model.len(), &self.health, 0));
@@ -352,40 +392,88 @@ impl Pipeline {
     /// # Panics
     /// When `perceptual` is asked of a pipeline built without the VGG weights.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_loss_and_gradient(&self, rec: &mut Recorder, cfg: &TrainConfig, model: &ModelParams, tables: &TemplateTables, data: &ResidentData, view: usize, target: &Buffer<u32>, perceptual: bool) {
+    pub fn record_loss_and_gradient(
+        &self,
+        rec: &mut Recorder,
+        cfg: &TrainConfig,
+        model: &ModelParams,
+        tables: &TemplateTables,
+        data: &ResidentData,
+        view: usize,
+        target: &Buffer<u32>,
+        perceptual: bool,
+    ) {
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         self.record_forward(rec, model, tables, data, f, c);
         let images = LossImages { image: &self.frame.outputs.image, target: &self.target, shape: self.image };
         rec.scope("loss", |rec| {
             self.k.unpack.record(rec, target, &self.target, self.image.height * self.image.width);
-            self.k.loss.record_loss_and_grad(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values, GradOutput::overwrite(&self.d_image));
+            self.k.loss.record_loss_and_grad(
+                rec,
+                images,
+                cfg.loss_weights(),
+                &self.loss_scratch,
+                &self.loss_values,
+                GradOutput::overwrite(&self.d_image),
+            );
         });
         if perceptual {
             let p = self.perceptual.as_ref().expect("the perceptual term needs a pipeline built with the VGG weights");
             let (h, w) = (self.image.height, self.image.width);
             let grad = ImageGrad { d_image: at(&self.d_image, 0), scale: cfg.vgg_weight, accumulate: true };
-            rec.scope("loss.perceptual", |rec| p.loss.record(rec, at(&self.frame.outputs.image, 0), at(&self.target, 0), h, w, &p.scratch, at(&p.value, 0), Some(grad)));
+            rec.scope("loss.perceptual", |rec| {
+                p.loss.record(
+                    rec,
+                    at(&self.frame.outputs.image, 0),
+                    at(&self.target, 0),
+                    h,
+                    w,
+                    &p.scratch,
+                    at(&p.value, 0),
+                    Some(grad),
+                )
+            });
             rec.copy_buffer(p.value.whole(), self.readbacks.stats.range(self.perceptual_slot(), 1));
         }
         let scene = self.scene(data);
         let upstream = RasterUpstream { image: &self.d_image, alpha: &self.d_alpha, depth: None };
-        let grads = SplatGrads { means: &self.d_means, covariances: &self.d_samples, colors: &self.d_colors, opacities: &self.d_opacities };
-        rec.scope("backward.splat", |rec| self.k.splatter.record_backward(rec, &scene, &data.cameras[c], &self.frame, &upstream, &grads));
+        let grads = SplatGrads {
+            means: &self.d_means,
+            covariances: &self.d_samples,
+            colors: &self.d_colors,
+            opacities: &self.d_opacities,
+        };
+        rec.scope("backward.splat", |rec| {
+            self.k.splatter.record_backward(rec, &scene, &data.cameras[c], &self.frame, &upstream, &grads)
+        });
         let geometry = stack.tensor("geometry");
         let d_geometry = stack.tensor_grad("geometry");
         rec.scope("backward.sample", |rec| {
-            let d_inputs = GaussianInputs { means: &self.d_means, colors: &self.d_colors, opacities: &self.d_opacities };
+            let d_inputs =
+                GaussianInputs { means: &self.d_means, colors: &self.d_colors, opacities: &self.d_opacities };
             self.k.gaussians.record_backward(rec, &self.opacities, &d_inputs, &self.d_samples, g);
             let shape = MapShape { channels: PAYLOAD_CHANNELS, height: self.r, width: self.r };
-            self.k.sample.record_backward(rec, &self.payload, shape, &tables.points, &self.d_samples, &self.d_payload, &self.d_points, g);
+            self.k.sample.record_backward(
+                rec,
+                &self.payload,
+                shape,
+                &tables.points,
+                &self.d_samples,
+                &self.d_payload,
+                &self.d_points,
+                g,
+            );
         });
         rec.scope("backward.texel", |rec| {
             // The lift adjoint writes geometry channels 0..10 (LOCAL_CHANNELS) from payload
             // channels 0..9; the opacity logit and the colours are plain copies.
             self.k.lift.record_backward(rec, geometry, &self.frames, &self.d_payload, d_geometry, n);
             rec.copy_buffer(self.d_payload.range(PAYLOAD_OPACITY * n, n), d_geometry.range(GEOMETRY_OPACITY * n, n));
-            rec.copy_buffer(self.d_payload.range(PAYLOAD_RGB * n, 3 * n), stack.tensor_grad("appearance").range(0, 3 * n));
+            rec.copy_buffer(
+                self.d_payload.range(PAYLOAD_RGB * n, 3 * n),
+                stack.tensor_grad("appearance").range(0, 3 * n),
+            );
             self.k.regularizer.record(rec, geometry, d_geometry, &self.reg_partials, n, cfg.regularizer_weights());
         });
         rec.scope("backward.decoders", |rec| stack.record_backward(rec));

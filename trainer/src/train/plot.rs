@@ -76,7 +76,8 @@ fn line(img: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: Rgb<u
 /// Draws `(iteration, loss)` points (losses ≤ 0 or non-finite are skipped).
 pub fn loss_curve(points: &[(u32, f64)]) -> RgbImage {
     let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
-    let pts: Vec<(f64, f64)> = points.iter().filter(|(_, l)| l.is_finite() && *l > 0.0).map(|&(i, l)| (f64::from(i), l.log10())).collect();
+    let pts: Vec<(f64, f64)> =
+        points.iter().filter(|(_, l)| l.is_finite() && *l > 0.0).map(|&(i, l)| (f64::from(i), l.log10())).collect();
     let (x0, x1, y0, y1) = (LEFT as f64, (W - MARGIN) as f64, (H - MARGIN) as f64, MARGIN as f64);
     for x in [x0 as i64, x1 as i64] {
         line(&mut img, (x, y1 as i64), (x, y0 as i64), Rgb([0, 0, 0]));
@@ -90,7 +91,9 @@ pub fn loss_curve(points: &[(u32, f64)]) -> RgbImage {
     let (imin, imax) = (pts[0].0, pts[pts.len() - 1].0.max(pts[0].0 + 1.0));
     let lmin = pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min).floor();
     let lmax = pts.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max).ceil().max(lmin + 1.0);
-    let map = |(i, l): (f64, f64)| ((x0 + (i - imin) / (imax - imin) * (x1 - x0)) as i64, (y0 + (l - lmin) / (lmax - lmin) * (y1 - y0)) as i64);
+    let map = |(i, l): (f64, f64)| {
+        ((x0 + (i - imin) / (imax - imin) * (x1 - x0)) as i64, (y0 + (l - lmin) / (lmax - lmin) * (y1 - y0)) as i64)
+    };
     let mut decade = lmin;
     while decade <= lmax {
         for (l, shade) in [(decade, 160u8), (decade + 5f64.log10(), 225u8)] {
@@ -109,10 +112,12 @@ pub fn loss_curve(points: &[(u32, f64)]) -> RgbImage {
         line(&mut img, map(w[0]), map(w[1]), Rgb([200, 200, 200]));
     }
     let k = (pts.len() / 50).max(1);
-    let smooth: Vec<(f64, f64)> = (0..pts.len()).map(|i| {
-        let (a, b) = (i.saturating_sub(k), (i + k + 1).min(pts.len()));
-        (pts[i].0, pts[a..b].iter().map(|p| p.1).sum::<f64>() / (b - a) as f64)
-    }).collect();
+    let smooth: Vec<(f64, f64)> = (0..pts.len())
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(k), (i + k + 1).min(pts.len()));
+            (pts[i].0, pts[a..b].iter().map(|p| p.1).sum::<f64>() / (b - a) as f64)
+        })
+        .collect();
     for w in smooth.windows(2) {
         line(&mut img, map(w[0]), map(w[1]), Rgb([20, 60, 200]));
     }
@@ -130,7 +135,10 @@ mod tests {
         let blue = img.pixels().filter(|p| p.0 == [20, 60, 200]).count();
         assert!(blue > 300, "the smoothed curve should be drawn ({blue} pixels)");
         // Labels: black pixels left of the frame.
-        let labels = (0..H).flat_map(|y| (0..LEFT - 4).map(move |x| (x, y))).filter(|&(x, y)| img.get_pixel(x, y).0 == [0, 0, 0]).count();
+        let labels = (0..H)
+            .flat_map(|y| (0..LEFT - 4).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == [0, 0, 0])
+            .count();
         assert!(labels > 20, "the y labels should be drawn ({labels} pixels)");
         assert!(img.pixels().any(|p| p.0 == [0, 0, 0]));
         assert_eq!(loss_curve(&[]).dimensions(), (W, H));

@@ -174,7 +174,15 @@ impl ProfileReport {
         let warmup = if self.warmup > 0 { format!(", after {} warm-up", self.warmup) } else { String::new() };
         let mut out = format!(
             "GPU profile of iterations {}..={} ({} measured{warmup}) on {}: R {}, G {}, image {}x{}, {} Gaussians\n",
-            self.first_iteration, self.last_iteration, self.iterations, self.device, c.r, c.g, c.image.0, c.image.1, c.gaussians
+            self.first_iteration,
+            self.last_iteration,
+            self.iterations,
+            self.device,
+            c.r,
+            c.g,
+            c.image.0,
+            c.image.1,
+            c.gaussians
         );
         const HEADER: [&str; 7] = ["label", "count", "ms/it", "mean ms", "min ms", "total ms", "share %"];
         let rows: Vec<[String; 7]> = self
@@ -184,7 +192,15 @@ impl ProfileReport {
                 // Control characters would break the alignment.
                 let label: String = r.label.chars().map(|ch| if ch.is_control() { ' ' } else { ch }).collect();
                 let ms = |v: f64| format!("{v:.3}");
-                [format!("{}{label}", "  ".repeat(r.depth as usize)), r.count.to_string(), ms(r.ms_per_iteration), ms(r.mean_ms), ms(r.min_ms), ms(r.total_ms), format!("{:.1}", r.share)]
+                [
+                    format!("{}{label}", "  ".repeat(r.depth as usize)),
+                    r.count.to_string(),
+                    ms(r.ms_per_iteration),
+                    ms(r.mean_ms),
+                    ms(r.min_ms),
+                    ms(r.total_ms),
+                    format!("{:.1}", r.share),
+                ]
             })
             .collect();
         let mut widths = HEADER.map(|h| h.chars().count());
@@ -294,7 +310,14 @@ impl ProfileWindows {
 
     /// Writes the window's report when a multiple of `every` was crossed (submissions may be
     /// several iterations long) or the run ends, then opens the next window.
-    pub(super) fn after_submission(&mut self, ctx: &Context, trainer: &Trainer, out: &Path, k: u32, end: bool) -> Result<(), String> {
+    pub(super) fn after_submission(
+        &mut self,
+        ctx: &Context,
+        trainer: &Trainer,
+        out: &Path,
+        k: u32,
+        end: bool,
+    ) -> Result<(), String> {
         if self.every == 0 {
             return Ok(());
         }
@@ -347,7 +370,12 @@ pub fn profile(ctx: &Context, opts: &ProfileOptions) -> Result<ProfileReport, St
     let mut trainer = match &opts.source {
         ProfileSource::Run(run) => super::snapshot::trainer_from_run(ctx, run, None)?.1,
         // As `train` loads it: checked, no pixels kept (targets are decoded for the upload or the stream).
-        ProfileSource::Data(dir, cfg) => Trainer::new(ctx, &crate::dataset::load_with(dir, &crate::dataset::LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?, cfg)?,
+        ProfileSource::Data(dir, cfg) => Trainer::new(
+            ctx,
+            &crate::dataset::load_with(dir, &crate::dataset::LoadOptions { keep_images: false, threads: 0 })
+                .map_err(|e| e.to_string())?,
+            cfg,
+        )?,
     };
     let bar = super::run::progress_bar(u64::from(opts.warmup + opts.iterations), opts.progress);
     bar.set_message("warm-up");

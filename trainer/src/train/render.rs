@@ -167,7 +167,8 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
     let driver = match &opts.drive {
         Some(dir) => {
             // Images are decoded to be validated, then dropped: only meshes and codes are used.
-            let other = crate::dataset::load_with(dir, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
+            let other = crate::dataset::load_with(dir, &LoadOptions { keep_images: false, threads: 0 })
+                .map_err(|e| e.to_string())?;
             trainer.data.drive_with(ctx, &ds.template, &other)?;
             Some(other)
         }
@@ -185,7 +186,12 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
     if opts.with_truth {
         for &f in &frames {
             if let Some(&c) = cameras.iter().find(|&&c| !ds.frames[f].images.contains_key(&ds.cameras[c].id)) {
-                return Err(format!("--with-truth: frame {} of dataset {} has no image for camera {}", ds.frames[f].timestep, ds.dir.display(), ds.cameras[c].id));
+                return Err(format!(
+                    "--with-truth: frame {} of dataset {} has no image for camera {}",
+                    ds.frames[f].timestep,
+                    ds.dir.display(),
+                    ds.cameras[c].id
+                ));
             }
         }
     }
@@ -201,7 +207,12 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
             let image = trainer.render(ctx, f, c)?;
             render_seconds += t.elapsed().as_secs_f64();
             let png = if opts.with_truth {
-                side_by_side(&image, &ResidentData::target_image(&ds, f, c, trainer.cfg.downscale)?, w as usize, h as usize)?
+                side_by_side(
+                    &image,
+                    &ResidentData::target_image(&ds, f, c, trainer.cfg.downscale)?,
+                    w as usize,
+                    h as usize,
+                )?
             } else {
                 encode_png(&rgb8_from_planar(&image, w as usize, h as usize), w, h)?
             };

@@ -107,7 +107,20 @@ const CSV_HEADER: &str = "iteration,loss,photometric,l1,ssim,mse,reg_mu,reg_scal
 fn csv_row(i: u32, s: &StepStats) -> LogRow {
     let p = s.photometric;
     let perceptual = s.perceptual.map_or(String::new(), |v| v.to_string());
-    (i, s.total(), format!("{i},{},{},{},{},{},{},{},{perceptual}\n", s.total(), p.loss, p.l1, p.ssim, p.mse, s.regularizer.mu, s.regularizer.scale))
+    (
+        i,
+        s.total(),
+        format!(
+            "{i},{},{},{},{},{},{},{},{perceptual}\n",
+            s.total(),
+            p.loss,
+            p.l1,
+            p.ssim,
+            p.mse,
+            s.regularizer.mu,
+            s.regularizer.scale
+        ),
+    )
 }
 
 /// The rows of an existing `loss.csv` up to iteration `upto`.
@@ -120,8 +133,11 @@ fn read_log(path: &Path, upto: u32) -> Result<Vec<LogRow>, String> {
     let mut rows = Vec::new();
     for (n, line) in text.lines().enumerate().skip(1) {
         let mut fields = line.split(',');
-        let parsed = (fields.next().and_then(|f| f.parse::<u32>().ok()), fields.next().and_then(|f| f.parse::<f64>().ok()));
-        let (Some(i), Some(total)) = parsed else { return Err(format!("{}: line {}: not `iteration,loss,...`", path.display(), n + 1)) };
+        let parsed =
+            (fields.next().and_then(|f| f.parse::<u32>().ok()), fields.next().and_then(|f| f.parse::<f64>().ok()));
+        let (Some(i), Some(total)) = parsed else {
+            return Err(format!("{}: line {}: not `iteration,loss,...`", path.display(), n + 1));
+        };
         if i <= upto {
             rows.push((i, total, format!("{line}\n")));
         }
@@ -215,7 +231,11 @@ fn mean(v: &[f64]) -> f64 {
 /// indicatif hides it when stderr is not a terminal); `show = false`: hidden.
 pub fn progress_bar(len: u64, show: bool) -> ProgressBar {
     let bar = if show { ProgressBar::new(len) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}").expect("a valid template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
     bar
 }
 
@@ -237,7 +257,12 @@ fn view_targets(ds: &Dataset, views: &[(usize, usize)], downscale: u32) -> Resul
     views.iter().map(|&(f, c)| ResidentData::target_image(ds, f, c, downscale)).collect()
 }
 
-fn mean_psnr(trainer: &mut Trainer, ctx: &Context, views: &[(usize, usize)], targets: &[Vec<f32>]) -> Result<f64, String> {
+fn mean_psnr(
+    trainer: &mut Trainer,
+    ctx: &Context,
+    views: &[(usize, usize)],
+    targets: &[Vec<f32>],
+) -> Result<f64, String> {
     let mut psnrs = Vec::with_capacity(views.len());
     for (&(f, c), target) in views.iter().zip(targets) {
         psnrs.push(psnr(f64::from(trainer.evaluate_against(ctx, f, c, target)?.mse)));
@@ -261,7 +286,9 @@ pub fn constant_colour_psnr(targets: &[Vec<f32>]) -> f64 {
         .iter()
         .map(|t| {
             let p = t.len() / 3;
-            let se: f64 = (0..3).map(|c| t[c * p..(c + 1) * p].iter().map(|&v| (f64::from(v) - mean_c[c]).powi(2)).sum::<f64>()).sum();
+            let se: f64 = (0..3)
+                .map(|c| t[c * p..(c + 1) * p].iter().map(|&v| (f64::from(v) - mean_c[c]).powi(2)).sum::<f64>())
+                .sum();
             psnr(se / t.len() as f64)
         })
         .collect();
@@ -272,7 +299,8 @@ pub fn constant_colour_psnr(targets: &[Vec<f32>]) -> f64 {
 pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     // Every image is checked, none kept: resident targets are decoded again for the upload
     // (and evaluation targets when evaluated), streamed ones as they are needed.
-    let ds = crate::dataset::load_with(&opts.data, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
+    let ds = crate::dataset::load_with(&opts.data, &LoadOptions { keep_images: false, threads: 0 })
+        .map_err(|e| e.to_string())?;
     let cfg = &opts.config;
     // Build (and restore) before creating anything, so a refused run leaves no directory.
     let mut trainer = Trainer::new(ctx, &ds, cfg)?;
@@ -281,7 +309,12 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     if let Some((c, path)) = &opts.resume {
         trainer.restore(ctx, &ds, c, path)?;
         if trainer.step > cfg.iterations {
-            return Err(format!("{}: the checkpoint is at iteration {}, past --iterations {}", path.display(), trainer.step, cfg.iterations));
+            return Err(format!(
+                "{}: the checkpoint is at iteration {}, past --iterations {}",
+                path.display(),
+                trainer.step,
+                cfg.iterations
+            ));
         }
         let current = opts.out.join(CHECKPOINT_FILE);
         if *path != current && current.exists() {
@@ -313,7 +346,12 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         })?;
         if let Some(s) = stepped {
             if !s.total().is_finite() {
-                return Err(format!("iteration {last}: the loss is {} (photometric {:?}, regularizers {:?})", s.total(), s.photometric, s.regularizer));
+                return Err(format!(
+                    "iteration {last}: the loss is {} (photometric {:?}, regularizers {:?})",
+                    s.total(),
+                    s.photometric,
+                    s.regularizer
+                ));
             }
             bar.set_message(format!("loss {:.4} PSNR {:.2} dB", s.total(), s.psnr()));
             log.push(csv_row(last, &s));
@@ -328,7 +366,10 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         }
         // Checkpoint when a multiple of `checkpoint_every` was crossed (submissions may be
         // several iterations long).
-        if opts.checkpoint_every > 0 && last / opts.checkpoint_every > (last - k) / opts.checkpoint_every && last < cfg.iterations {
+        if opts.checkpoint_every > 0
+            && last / opts.checkpoint_every > (last - k) / opts.checkpoint_every
+            && last < cfg.iterations
+        {
             last_checkpoint = Some((checkpoint(ctx, &trainer, &ds, &opts.out, &log)?, last));
         }
     }
@@ -349,7 +390,11 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         return Ok(interrupted());
     }
     let expression_views = spread(ds.views(&ds.splits.novel_expression), opts.max_eval_views);
-    let novel_expression_psnr = if expression_views.is_empty() { None } else { Some(mean_psnr(&mut trainer, ctx, &expression_views, &view_targets(&ds, &expression_views, cfg.downscale)?)?) };
+    let novel_expression_psnr = if expression_views.is_empty() {
+        None
+    } else {
+        Some(mean_psnr(&mut trainer, ctx, &expression_views, &view_targets(&ds, &expression_views, cfg.downscale)?)?)
+    };
     if stopped() {
         return Ok(interrupted());
     }
@@ -386,11 +431,22 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         bin_growths: trainer.growths,
         stages: stage_times(ctx, window.whole),
     };
-    write(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes())?;
+    write(
+        &opts.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes(),
+    )?;
     Ok(RunEnd::Finished(Box::new(summary)))
 }
 
 fn stage_times(ctx: &Context, mut whole: Vec<engine::LabelStats>) -> Vec<StageTime> {
     merge_stats(&mut whole, ctx.profiler().stats());
-    whole.into_iter().map(|s| StageTime { label: s.label.to_string(), count: s.count, mean_ms: s.mean_ns * 1e-6, min_ms: s.min_ns * 1e-6 }).collect()
+    whole
+        .into_iter()
+        .map(|s| StageTime {
+            label: s.label.to_string(),
+            count: s.count,
+            mean_ms: s.mean_ns * 1e-6,
+            min_ms: s.min_ns * 1e-6,
+        })
+        .collect()
 }

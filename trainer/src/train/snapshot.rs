@@ -56,7 +56,10 @@ impl DatasetIdentity {
         for c in &ds.cameras {
             crc.update(&c.width.to_le_bytes());
             crc.update(&c.height.to_le_bytes());
-            [c.fx, c.fy, c.cx, c.cy].iter().chain(c.world_to_camera.iter().flatten()).for_each(|x| crc.update(&x.to_le_bytes()));
+            [c.fx, c.fy, c.cx, c.cy]
+                .iter()
+                .chain(c.world_to_camera.iter().flatten())
+                .for_each(|x| crc.update(&x.to_le_bytes()));
         }
         ds.background.iter().for_each(|x| crc.update(&x.to_le_bytes()));
         Self {
@@ -86,13 +89,24 @@ impl DatasetIdentity {
             return m("training views", saved.train_views.to_string(), self.train_views.to_string());
         }
         if saved.fingerprint != self.fingerprint {
-            return m("frame codes, meshes, cameras and background (CRC-32)", format!("{:08x}", saved.fingerprint), format!("{:08x}", self.fingerprint));
+            return m(
+                "frame codes, meshes, cameras and background (CRC-32)",
+                format!("{:08x}", saved.fingerprint),
+                format!("{:08x}", self.fingerprint),
+            );
         }
         Ok(())
     }
 }
 
-fn mismatch(checkpoint: &Path, saved: &DatasetIdentity, here: &DatasetIdentity, what: &str, a: String, b: String) -> String {
+fn mismatch(
+    checkpoint: &Path,
+    saved: &DatasetIdentity,
+    here: &DatasetIdentity,
+    what: &str,
+    a: String,
+    b: String,
+) -> String {
     format!("{}: the checkpoint was trained on other data than {} (its data: {}): {what} {a} there, {b} here; refusing to use it", checkpoint.display(), here.dir, saved.dir)
 }
 
@@ -112,7 +126,8 @@ impl Trainer {
         let m = ctx.download(&self.model.m).map_err(gpu)?;
         let v = ctx.download(&self.model.v).map_err(gpu)?;
         let config: serde_json::Value = serde_json::from_str(&self.cfg.to_json()).map_err(|e| e.to_string())?;
-        let meta = serde_json::to_value(Meta { config, dataset: DatasetIdentity::of(ds) }).map_err(|e| e.to_string())?;
+        let meta =
+            serde_json::to_value(Meta { config, dataset: DatasetIdentity::of(ds) }).map_err(|e| e.to_string())?;
         Ok(Checkpoint {
             iteration: u64::from(self.step),
             meta,
@@ -120,7 +135,14 @@ impl Trainer {
                 ("params".into(), ArrayData::F32(params[..len].to_vec())),
                 ("adam.m".into(), ArrayData::F32(m[..len].to_vec())),
                 ("adam.v".into(), ArrayData::F32(v[..len].to_vec())),
-                ("state".into(), ArrayData::U64(vec![self.rng.state(), self.pipeline.bin_capacity() as u64, u64::from(self.growths)])),
+                (
+                    "state".into(),
+                    ArrayData::U64(vec![
+                        self.rng.state(),
+                        self.pipeline.bin_capacity() as u64,
+                        u64::from(self.growths),
+                    ]),
+                ),
             ],
         })
     }
@@ -128,7 +150,8 @@ impl Trainer {
     /// Loads checkpoint `c` (read from `path`, named in errors) into this trainer, built from
     /// the checkpoint's configuration ([`checkpoint_config`]) on data `ds`.
     pub fn restore(&mut self, ctx: &Context, ds: &Dataset, c: &Checkpoint, path: &Path) -> Result<(), String> {
-        let meta: Meta = serde_json::from_value(c.meta.clone()).map_err(|e| format!("{}: checkpoint meta: {e}", path.display()))?;
+        let meta: Meta =
+            serde_json::from_value(c.meta.clone()).map_err(|e| format!("{}: checkpoint meta: {e}", path.display()))?;
         DatasetIdentity::of(ds).check_against(&meta.dataset, path)?;
         let len = self.model.len();
         let e = |e: crate::checkpoint::CheckpointError| e.to_string();
@@ -142,20 +165,23 @@ impl Trainer {
         self.data.targets.follow(&self.rng)?;
         self.pipeline.set_bin_capacity(ctx, state[1] as usize).map_err(|m| format!("{}: {m}", path.display()))?;
         self.growths = state[2] as u32;
-        self.step = u32::try_from(c.iteration).map_err(|_| format!("{}: iteration {} is out of range", path.display(), c.iteration))?;
+        self.step = u32::try_from(c.iteration)
+            .map_err(|_| format!("{}: iteration {} is out of range", path.display(), c.iteration))?;
         Ok(())
     }
 }
 
 /// The resolved configuration a checkpoint was trained with.
 pub fn checkpoint_config(c: &Checkpoint, path: &Path) -> Result<TrainConfig, String> {
-    let mut config = c.meta.get("config").ok_or_else(|| format!("{}: checkpoint meta has no \"config\"", path.display()))?.clone();
+    let mut config =
+        c.meta.get("config").ok_or_else(|| format!("{}: checkpoint meta has no \"config\"", path.display()))?.clone();
     // Checkpoints written before the perceptual term existed trained without it; the paper
     // preset the config is laid over would turn it on.
     if let Some(fields) = config.as_object_mut() {
         fields.entry("vgg_weight").or_insert(serde_json::json!(0.0));
     }
-    TrainConfig::from_json_over(&TrainConfig::paper(), &config.to_string()).map_err(|e| format!("{}: checkpoint config: {e}", path.display()))
+    TrainConfig::from_json_over(&TrainConfig::paper(), &config.to_string())
+        .map_err(|e| format!("{}: checkpoint config: {e}", path.display()))
 }
 
 /// The dataset directory a checkpoint was trained on (as given then).
@@ -168,7 +194,11 @@ pub fn checkpoint_data_dir(c: &Checkpoint) -> Option<PathBuf> {
 pub fn read_run_checkpoint(run: &Path) -> Result<(Checkpoint, PathBuf), String> {
     let path = run.join(CHECKPOINT_FILE);
     if !path.exists() && !crate::checkpoint::previous_path(&path).exists() {
-        return Err(format!("{}: no checkpoint in run directory {} (train it first, or with --checkpoint-every)", path.display(), run.display()));
+        return Err(format!(
+            "{}: no checkpoint in run directory {} (train it first, or with --checkpoint-every)",
+            path.display(),
+            run.display()
+        ));
     }
     let (c, used, note) = read_latest(&path).map_err(|e| e.to_string())?;
     if let Some(note) = note {
@@ -183,7 +213,8 @@ pub fn trainer_from_run(ctx: &Context, run: &Path, data: Option<&Path>) -> Resul
     let (c, path) = read_run_checkpoint(run)?;
     let dir = match data {
         Some(d) => d.to_path_buf(),
-        None => checkpoint_data_dir(&c).ok_or_else(|| format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))?,
+        None => checkpoint_data_dir(&c)
+            .ok_or_else(|| format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))?,
     };
     let ds = crate::dataset::load(&dir).map_err(|e| e.to_string())?;
     let cfg = checkpoint_config(&c, &path)?;

@@ -44,7 +44,9 @@ pub struct StepStats {
 impl StepStats {
     /// Photometric plus regularizers plus `λ_vgg ·` perceptual: the loss the gradient is of.
     pub fn total(&self) -> f64 {
-        f64::from(self.photometric.loss) + self.regularizer.total() + self.perceptual.map_or(0.0, |p| f64::from(self.perceptual_weight) * f64::from(p))
+        f64::from(self.photometric.loss)
+            + self.regularizer.total()
+            + self.perceptual.map_or(0.0, |p| f64::from(self.perceptual_weight) * f64::from(p))
     }
 
     /// PSNR of the rendered view (images in `[0, 1]`).
@@ -131,7 +133,12 @@ impl Trainer {
     pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> Result<Self, String> {
         cfg.check()?;
         if let Some(fr) = ds.frames.iter().find(|f| f.vertices.len() != ds.template.positions.len()) {
-            return Err(format!("frame {} has {} vertices; the template has {}", fr.timestep, fr.vertices.len(), ds.template.positions.len()));
+            return Err(format!(
+                "frame {} has {} vertices; the template has {}",
+                fr.timestep,
+                fr.vertices.len(),
+                ds.template.positions.len()
+            ));
         }
         if ds.views(&ds.splits.train).is_empty() {
             return Err("the train split has no views".into());
@@ -140,7 +147,10 @@ impl Trainer {
         let m = &cfg.model;
         let tables = TemplateTables::new(ctx, &ds.template, m.r, cfg.g, cfg.min_coverage).map_err(gpu)?;
         if tables.gaussians() == 0 {
-            return Err(format!("no sample of the {}² grid has coverage ≥ {} in the template's UV layout", cfg.g, cfg.min_coverage));
+            return Err(format!(
+                "no sample of the {}² grid has coverage ≥ {} in the template's UV layout",
+                cfg.g, cfg.min_coverage
+            ));
         }
         let data = ResidentData::new(ctx, ds, cfg)?;
         let vgg = match cfg.perceptual_from() {
@@ -151,7 +161,18 @@ impl Trainer {
         let model = ModelParams::new(ctx, cfg, log_scale).map_err(gpu)?;
         let pipeline = Pipeline::new(ctx, cfg, &tables, data.size, vgg.as_ref()).map_err(gpu)?;
         let guard = Guard::new(ctx, &model).map_err(gpu)?;
-        Ok(Self { cfg: cfg.clone(), tables, data, model, pipeline, step: 0, timing: HostTiming::default(), growths: 0, rng: SplitMix64::new(cfg.seed), guard })
+        Ok(Self {
+            cfg: cfg.clone(),
+            tables,
+            data,
+            model,
+            pipeline,
+            step: 0,
+            timing: HostTiming::default(),
+            growths: 0,
+            rng: SplitMix64::new(cfg.seed),
+            guard,
+        })
     }
 
     /// One iteration on a random training view; returns its loss when `want_stats`.
@@ -189,7 +210,16 @@ impl Trainer {
         let first = self.step + 1;
         for (slot, &view) in views.iter().enumerate() {
             self.step += 1;
-            self.pipeline.record_step(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.data.targets.target_for(view, slot), self.step);
+            self.pipeline.record_step(
+                &mut rec,
+                &self.cfg,
+                &self.model,
+                &self.tables,
+                &self.data,
+                view,
+                self.data.targets.target_for(view, slot),
+                self.step,
+            );
         }
         self.pipeline.record_health_readback(&mut rec);
         let submission = ctx.submit(rec).map_err(gpu)?;
@@ -230,7 +260,16 @@ impl Trainer {
         self.data.targets.load(0, view)?;
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
-            self.pipeline.record_loss_and_gradient(&mut rec, &self.cfg, &self.model, &self.tables, &self.data, view, self.data.targets.target_for(view, 0), perceptual);
+            self.pipeline.record_loss_and_gradient(
+                &mut rec,
+                &self.cfg,
+                &self.model,
+                &self.tables,
+                &self.data,
+                view,
+                self.data.targets.target_for(view, 0),
+                perceptual,
+            );
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             if !self.pipeline.grow_if_needed(ctx)? {
                 return Ok(self.read_stats(perceptual));
@@ -269,14 +308,26 @@ impl Trainer {
     }
 
     /// Photometric loss values of frame `f` from camera `c` against the dataset's image.
-    pub fn evaluate_view(&mut self, ctx: &Context, ds: &Dataset, f: usize, c: usize) -> Result<LossValues<f32>, String> {
+    pub fn evaluate_view(
+        &mut self,
+        ctx: &Context,
+        ds: &Dataset,
+        f: usize,
+        c: usize,
+    ) -> Result<LossValues<f32>, String> {
         let target = ResidentData::target_image(ds, f, c, self.cfg.downscale)?;
         self.evaluate_against(ctx, f, c, &target)
     }
 
     /// Photometric loss values of frame `f` from camera `c` against `target` (planar
     /// `[3][H][W]`, that view's ground truth); the render stays in the frame's image.
-    pub fn evaluate_against(&mut self, ctx: &Context, f: usize, c: usize, target: &[f32]) -> Result<LossValues<f32>, String> {
+    pub fn evaluate_against(
+        &mut self,
+        ctx: &Context,
+        f: usize,
+        c: usize,
+        target: &[f32],
+    ) -> Result<LossValues<f32>, String> {
         let gpu = |e: engine::Error| e.to_string();
         let target = Buffer::from_slice(ctx, target, MemoryKind::DeviceLocal, "eval target").map_err(gpu)?;
         self.render(ctx, f, c)?;
@@ -296,5 +347,7 @@ fn perceptual_weights(size: (u32, u32)) -> Result<VggWeights, String> {
         ));
     }
     let path = VggWeights::default_path();
-    VggWeights::load(&path).map_err(|e| format!("the perceptual term (vgg_weight > 0) needs the VGG16 weights: {e}; or set vgg_weight to 0"))
+    VggWeights::load(&path).map_err(|e| {
+        format!("the perceptual term (vgg_weight > 0) needs the VGG16 weights: {e}; or set vgg_weight to 0")
+    })
 }

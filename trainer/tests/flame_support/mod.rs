@@ -58,10 +58,14 @@ pub fn safetensors_bytes(arrays: &[(&str, Arr)], metadata: &[(&str, &str)]) -> V
         let (dtype, _, shape, bytes) = a.parts();
         let start = data.len();
         data.extend(bytes);
-        header.insert(name.to_string(), serde_json::json!({"dtype": dtype, "shape": shape, "data_offsets": [start, data.len()]}));
+        header.insert(
+            name.to_string(),
+            serde_json::json!({"dtype": dtype, "shape": shape, "data_offsets": [start, data.len()]}),
+        );
     }
     if !metadata.is_empty() {
-        let m: serde_json::Map<String, serde_json::Value> = metadata.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect();
+        let m: serde_json::Map<String, serde_json::Value> =
+            metadata.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect();
         header.insert("__metadata__".into(), m.into());
     }
     let mut h = serde_json::to_string(&header).unwrap().into_bytes();
@@ -190,7 +194,11 @@ impl TestModel {
             for c in 0..cols {
                 let (u, v) = (c as f64 / (cols - 1) as f64, r as f64 / (rows - 1) as f64);
                 // A curved patch 0.2 across around the origin, like a face.
-                v_template.extend([(u - 0.5) * 0.2, (0.5 - v) * 0.2, 0.05 * (1.0 - (u - 0.5).powi(2) * 4.0) + rng.next() * 0.002]);
+                v_template.extend([
+                    (u - 0.5) * 0.2,
+                    (0.5 - v) * 0.2,
+                    0.05 * (1.0 - (u - 0.5).powi(2) * 4.0) + rng.next() * 0.002,
+                ]);
                 uvs.extend([u, 1.0 - v]);
             }
         }

@@ -95,7 +95,10 @@ pub static LOSS_TILES_BACKWARD: KernelDecl = KernelDecl {
 pub static LOSS_REDUCE: KernelDecl = KernelDecl {
     name: "loss_reduce",
     spirv: include_spirv!("loss_reduce"),
-    bindings: &[BindingDecl { name: "Partials", access: Access::Read }, BindingDecl { name: "Values", access: Access::Write }],
+    bindings: &[
+        BindingDecl { name: "Partials", access: Access::Read },
+        BindingDecl { name: "Values", access: Access::Write },
+    ],
 };
 
 /// Whether the adjoint overwrites the gradient buffer or adds to it.
@@ -196,13 +199,37 @@ impl PhotometricLoss {
         let shape = images.shape;
         shape.assert_valid();
         let n = shape.len();
-        assert!(images.image.len() >= n, "image \"{}\" holds {} floats; {shape:?} needs {n}", images.image.name(), images.image.len());
-        assert!(images.target.len() >= n, "target \"{}\" holds {} floats; {shape:?} needs {n}", images.target.name(), images.target.len());
-        assert!(4 * n as u64 <= self.max_binding_bytes, "an image of {n} floats exceeds one binding (maxStorageBufferRange {} bytes)", self.max_binding_bytes);
+        assert!(
+            images.image.len() >= n,
+            "image \"{}\" holds {} floats; {shape:?} needs {n}",
+            images.image.name(),
+            images.image.len()
+        );
+        assert!(
+            images.target.len() >= n,
+            "target \"{}\" holds {} floats; {shape:?} needs {n}",
+            images.target.name(),
+            images.target.len()
+        );
+        assert!(
+            4 * n as u64 <= self.max_binding_bytes,
+            "an image of {n} floats exceeds one binding (maxStorageBufferRange {} bytes)",
+            self.max_binding_bytes
+        );
         let layout = self.layout(shape);
-        assert!(scratch.len() >= layout.total, "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)", scratch.name(), scratch.len(), layout.total);
+        assert!(
+            scratch.len() >= layout.total,
+            "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)",
+            scratch.name(),
+            scratch.len(),
+            layout.total
+        );
         let same = |a: &Buffer<f32>| a.raw().handle() == scratch.raw().handle();
-        assert!(!same(images.image) && !same(images.target), "the loss scratch \"{}\" must not alias the image or the target", scratch.name());
+        assert!(
+            !same(images.image) && !same(images.target),
+            "the loss scratch \"{}\" must not alias the image or the target",
+            scratch.name()
+        );
         layout
     }
 
@@ -224,10 +251,18 @@ impl PhotometricLoss {
     /// Records the forward pass: the loss values into `values[0..4]` (`[loss, l1, ssim, mse]`)
     /// and, in `scratch`, what [`PhotometricLoss::record_backward`] needs. Equals
     /// [`PhotometricLoss::record_tiles`] then [`PhotometricLoss::record_reduce`].
-    pub fn record(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        images: LossImages<'_>,
+        weights: LossWeights,
+        scratch: &Buffer<f32>,
+        values: &Buffer<f32>,
+    ) {
         assert!(
             ![images.image, images.target].iter().any(|b| b.raw().handle() == values.raw().handle()),
-            "the loss values \"{}\" must not alias the image or the target", values.name()
+            "the loss values \"{}\" must not alias the image or the target",
+            values.name()
         );
         self.record_tiles(rec, images, scratch);
         self.record_reduce(rec, images.shape, weights, scratch, values);
@@ -250,27 +285,74 @@ impl PhotometricLoss {
 
     /// Records the reduction of the per-tile sums that [`PhotometricLoss::record_tiles`] left
     /// in `scratch` into `values[0..4]`.
-    pub fn record_reduce(&self, rec: &mut Recorder, shape: ImageShape, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>) {
+    pub fn record_reduce(
+        &self,
+        rec: &mut Recorder,
+        shape: ImageShape,
+        weights: LossWeights,
+        scratch: &Buffer<f32>,
+        values: &Buffer<f32>,
+    ) {
         shape.assert_valid();
         let layout = self.layout(shape);
-        assert!(scratch.len() >= layout.total, "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)", scratch.name(), scratch.len(), layout.total);
-        assert!(values.len() >= LOSS_VALUES, "loss values \"{}\" holds {} floats; it needs {LOSS_VALUES}", values.name(), values.len());
-        assert!(values.raw().handle() != scratch.raw().handle(), "the loss values \"{}\" must not alias the loss scratch", values.name());
+        assert!(
+            scratch.len() >= layout.total,
+            "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)",
+            scratch.name(),
+            scratch.len(),
+            layout.total
+        );
+        assert!(
+            values.len() >= LOSS_VALUES,
+            "loss values \"{}\" holds {} floats; it needs {LOSS_VALUES}",
+            values.name(),
+            values.len()
+        );
+        assert!(
+            values.raw().handle() != scratch.raw().handle(),
+            "the loss values \"{}\" must not alias the loss scratch",
+            values.name()
+        );
         let partials = scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles);
-        let reduce = LossReduceParams { tiles: as_u32(layout.tiles, "tiles"), count: as_u32(layout.n, "pixels"), l1_weight: weights.l1, ssim_weight: weights.ssim };
-        rec.dispatch(&self.reduce, &[bind("Partials", partials), bind("Values", values.range(0, LOSS_VALUES))], &reduce, 1);
+        let reduce = LossReduceParams {
+            tiles: as_u32(layout.tiles, "tiles"),
+            count: as_u32(layout.n, "pixels"),
+            l1_weight: weights.l1,
+            ssim_weight: weights.ssim,
+        };
+        rec.dispatch(
+            &self.reduce,
+            &[bind("Partials", partials), bind("Values", values.range(0, LOSS_VALUES))],
+            &reduce,
+            1,
+        );
     }
 
     /// Records the adjoint `grad (=|+=) scale · dL/d image`. `scratch` must hold what
     /// [`PhotometricLoss::record`] wrote for the same images earlier in this or a previous
     /// submission.
-    pub fn record_backward(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, out: GradOutput<'_>) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        images: LossImages<'_>,
+        weights: LossWeights,
+        scratch: &Buffer<f32>,
+        out: GradOutput<'_>,
+    ) {
         let layout = self.check(&images, scratch);
         let grad = out.grad;
-        assert!(grad.len() >= layout.n, "gradient \"{}\" holds {} floats; {:?} needs {}", grad.name(), grad.len(), images.shape, layout.n);
+        assert!(
+            grad.len() >= layout.n,
+            "gradient \"{}\" holds {} floats; {:?} needs {}",
+            grad.name(),
+            grad.len(),
+            images.shape,
+            layout.n
+        );
         assert!(
             ![images.image, images.target, scratch].iter().any(|b| b.raw().handle() == grad.raw().handle()),
-            "the loss gradient \"{}\" must not alias the image, the target or the scratch", grad.name()
+            "the loss gradient \"{}\" must not alias the image, the target or the scratch",
+            grad.name()
         );
         let n = layout.n as f64;
         let scale = f64::from(out.scale);
@@ -293,7 +375,15 @@ impl PhotometricLoss {
     }
 
     /// [`PhotometricLoss::record`] then [`PhotometricLoss::record_backward`].
-    pub fn record_loss_and_grad(&self, rec: &mut Recorder, images: LossImages<'_>, weights: LossWeights, scratch: &Buffer<f32>, values: &Buffer<f32>, out: GradOutput<'_>) {
+    pub fn record_loss_and_grad(
+        &self,
+        rec: &mut Recorder,
+        images: LossImages<'_>,
+        weights: LossWeights,
+        scratch: &Buffer<f32>,
+        values: &Buffer<f32>,
+        out: GradOutput<'_>,
+    ) {
         self.record(rec, images, weights, scratch, values);
         self.record_backward(rec, images, weights, scratch, out);
     }
@@ -303,7 +393,12 @@ impl PhotometricLoss {
 pub fn photometric_cpu(image: &[f64], target: &[f64], shape: ImageShape, weights: LossWeights) -> LossValues<f64> {
     let l1 = l1_cpu(image, target);
     let ssim = ssim_cpu(image, target, shape);
-    LossValues { loss: f64::from(weights.l1) * l1 + f64::from(weights.ssim) * (1.0 - ssim), l1, ssim, mse: mse_cpu(image, target) }
+    LossValues {
+        loss: f64::from(weights.l1) * l1 + f64::from(weights.ssim) * (1.0 - ssim),
+        l1,
+        ssim,
+        mse: mse_cpu(image, target),
+    }
 }
 
 /// CPU reference (float64) of `dL/d image`, planar `[C][H][W]`.

@@ -93,7 +93,10 @@ fn check(what: &str, buffer: &Buffer<f32>, floats: usize) {
 impl Gaussians {
     /// Creates both pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self { forward: Kernel::new(ctx, &MODEL_GAUSSIANS)?, backward: Kernel::new(ctx, &MODEL_GAUSSIANS_BACKWARD)? })
+        Ok(Self {
+            forward: Kernel::new(ctx, &MODEL_GAUSSIANS)?,
+            backward: Kernel::new(ctx, &MODEL_GAUSSIANS_BACKWARD)?,
+        })
     }
 
     fn check_inputs(out: &GaussianInputs<'_>, n: usize) {
@@ -109,13 +112,30 @@ impl Gaussians {
         if n == 0 {
             return;
         }
-        let binds = [bind("Samples", samples.range(0, PAYLOAD_CHANNELS * n)), bind("Means", out.means), bind("Colors", out.colors), bind("Opacities", out.opacities)];
-        rec.dispatch(&self.forward, &binds, &GaussiansParams { n: as_u32(n, "Gaussians") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        let binds = [
+            bind("Samples", samples.range(0, PAYLOAD_CHANNELS * n)),
+            bind("Means", out.means),
+            bind("Colors", out.colors),
+            bind("Opacities", out.opacities),
+        ];
+        rec.dispatch(
+            &self.forward,
+            &binds,
+            &GaussiansParams { n: as_u32(n, "Gaussians") },
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 
     /// Records the adjoint: `grads` are the gradients of the splatting inputs, `opacities` the
     /// forward's; writes channels 6..13 of `d_samples`.
-    pub fn record_backward(&self, rec: &mut Recorder, opacities: &Buffer<f32>, grads: &GaussianInputs<'_>, d_samples: &Buffer<f32>, n: usize) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        opacities: &Buffer<f32>,
+        grads: &GaussianInputs<'_>,
+        d_samples: &Buffer<f32>,
+        n: usize,
+    ) {
         check("opacities", opacities, n);
         Self::check_inputs(grads, n);
         check("d_samples", d_samples, PAYLOAD_CHANNELS * n);
@@ -131,6 +151,11 @@ impl Gaussians {
             bind("OpacitiesGrad", grads.opacities),
             bind("SamplesGrad", d_samples.range(0, PAYLOAD_CHANNELS * n)),
         ];
-        rec.dispatch(&self.backward, &binds, &GaussiansParams { n: as_u32(n, "Gaussians") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.backward,
+            &binds,
+            &GaussiansParams { n: as_u32(n, "Gaussians") },
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

@@ -132,11 +132,30 @@ impl Regularizer {
     }
 
     /// Records the value (into `partials`) and adds the gradient to `d_geometry`.
-    pub fn record(&self, rec: &mut Recorder, geometry: &Buffer<f32>, d_geometry: &Buffer<f32>, partials: &Buffer<f32>, n: usize, w: RegularizerWeights) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        geometry: &Buffer<f32>,
+        d_geometry: &Buffer<f32>,
+        partials: &Buffer<f32>,
+        n: usize,
+        w: RegularizerWeights,
+    ) {
         for (what, b) in [("geometry", geometry), ("d_geometry", d_geometry)] {
-            assert!(b.len() >= GEOMETRY_CHANNELS * n, "regularizer over {n} texels: {what} \"{}\" holds {} floats, needs 11×{n}", b.name(), b.len());
+            assert!(
+                b.len() >= GEOMETRY_CHANNELS * n,
+                "regularizer over {n} texels: {what} \"{}\" holds {} floats, needs 11×{n}",
+                b.name(),
+                b.len()
+            );
         }
-        assert!(partials.len() >= Self::partials_len(n), "regularizer partials \"{}\" hold {} floats, need {}", partials.name(), partials.len(), Self::partials_len(n));
+        assert!(
+            partials.len() >= Self::partials_len(n),
+            "regularizer partials \"{}\" hold {} floats, need {}",
+            partials.name(),
+            partials.len(),
+            Self::partials_len(n)
+        );
         if n == 0 {
             return;
         }
@@ -149,7 +168,11 @@ impl Regularizer {
             scale_weight: w.scale / (3 * n) as f32,
             scale_threshold: w.scale_threshold,
         };
-        let binds = [bind("Geometry", geometry.range(0, GEOMETRY_CHANNELS * n)), bind("GeometryGrad", d_geometry.range(0, GEOMETRY_CHANNELS * n)), bind("Partials", partials.range(0, Self::partials_len(n)))];
+        let binds = [
+            bind("Geometry", geometry.range(0, GEOMETRY_CHANNELS * n)),
+            bind("GeometryGrad", d_geometry.range(0, GEOMETRY_CHANNELS * n)),
+            bind("Partials", partials.range(0, Self::partials_len(n))),
+        ];
         rec.dispatch(&self.kernel, &binds, &params, groups);
     }
 }

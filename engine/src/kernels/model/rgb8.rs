@@ -21,7 +21,10 @@ push_constants! {
 pub static MODEL_UNPACK_RGB8: KernelDecl = KernelDecl {
     name: "model_unpack_rgb8",
     spirv: include_spirv!("model_unpack_rgb8"),
-    bindings: &[BindingDecl { name: "Packed", access: Access::Read }, BindingDecl { name: "Image", access: Access::Write }],
+    bindings: &[
+        BindingDecl { name: "Packed", access: Access::Read },
+        BindingDecl { name: "Image", access: Access::Write },
+    ],
 };
 
 /// Packs bytes little-endian into words (the last word zero-padded).
@@ -50,11 +53,28 @@ impl UnpackRgb8 {
 
     /// Records the unpack of `pixels` pixels.
     pub fn record(&self, rec: &mut Recorder, packed: &Buffer<u32>, image: &Buffer<f32>, pixels: usize) {
-        assert!(packed.len() >= (3 * pixels).div_ceil(4), "packed \"{}\" holds {} words; {pixels} pixels need {}", packed.name(), packed.len(), (3 * pixels).div_ceil(4));
-        assert!(image.len() >= 3 * pixels, "image \"{}\" holds {} floats; {pixels} pixels need {}", image.name(), image.len(), 3 * pixels);
+        assert!(
+            packed.len() >= (3 * pixels).div_ceil(4),
+            "packed \"{}\" holds {} words; {pixels} pixels need {}",
+            packed.name(),
+            packed.len(),
+            (3 * pixels).div_ceil(4)
+        );
+        assert!(
+            image.len() >= 3 * pixels,
+            "image \"{}\" holds {} floats; {pixels} pixels need {}",
+            image.name(),
+            image.len(),
+            3 * pixels
+        );
         if pixels == 0 {
             return;
         }
-        rec.dispatch(&self.kernel, &[bind("Packed", packed), bind("Image", image)], &UnpackParams { pixels: as_u32(pixels, "pixels") }, groups_for(pixels, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.kernel,
+            &[bind("Packed", packed), bind("Image", image)],
+            &UnpackParams { pixels: as_u32(pixels, "pixels") },
+            groups_for(pixels, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

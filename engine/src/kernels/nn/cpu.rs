@@ -79,7 +79,11 @@ pub fn preactivation_cpu(shape: &LayerShape, x: &[f64], params: &[f64]) -> Vec<f
 
 /// LeakyReLU (identity for [`Activation::None`]).
 pub fn activate(act: Activation, pre: f64) -> f64 {
-    if pre > 0.0 { pre } else { pre * f64::from(act.slope()) }
+    if pre > 0.0 {
+        pre
+    } else {
+        pre * f64::from(act.slope())
+    }
 }
 
 /// Forward: `y = act(pre)`.
@@ -111,7 +115,8 @@ pub fn layer_backward_cpu(shape: &LayerShape, act: Activation, x: &[f64], params
         }
     });
     let kk = shape.ksize() * shape.ksize();
-    let taps_of = |o: usize| (0..shape.in_channels).flat_map(move |i| (0..kk).map(move |tap| shape.weight_index(o, i, tap)));
+    let taps_of =
+        |o: usize| (0..shape.in_channels).flat_map(move |i| (0..kk).map(move |tap| shape.weight_index(o, i, tap)));
     let d_g: Vec<f64> = (0..shape.out_channels).map(|o| taps_of(o).map(|wi| d_w[wi] * v[wi] / n).sum()).collect();
     let s: f64 = g.iter().zip(&d_g).map(|(a, b)| a * b).sum();
     let mut d_params = vec![0.0; shape.param_len()];

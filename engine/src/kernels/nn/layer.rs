@@ -27,7 +27,10 @@ use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, Context, Result};
 
-use super::{Activation, LayerKind, LayerShape, NnParams, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_BIAS_UNTIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN, FLAG_THREAD_PER_CHANNEL, NORM_PARTS};
+use super::{
+    Activation, LayerKind, LayerShape, NnParams, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_BIAS_UNTIED,
+    FLAG_INPUT_GRAD, FLAG_SCALE_IN, FLAG_THREAD_PER_CHANNEL, NORM_PARTS,
+};
 
 const fn b(name: &'static str, access: Access) -> BindingDecl {
     BindingDecl { name, access }
@@ -43,16 +46,41 @@ const WGRAD_BINDINGS: &[BindingDecl] = &[IN, IN_ACT, X, b("Partials", Access::Wr
 
 /// `(kernel side, stride, transposed map)` of each compiled gather variant, in the order of
 /// [`NN_CONV_GATHER`].
-pub const GATHER_VARIANTS: [(usize, usize, bool); 6] = [(3, 1, false), (3, 2, false), (3, 1, true), (3, 2, true), (4, 2, false), (4, 2, true)];
+pub const GATHER_VARIANTS: [(usize, usize, bool); 6] =
+    [(3, 1, false), (3, 2, false), (3, 1, true), (3, 2, true), (4, 2, false), (4, 2, true)];
 /// Tiled gather convolution (forward of both convs, input adjoint of both), one variant per
 /// map: 3×3 conv stride 1/2 and their adjoints, the transposed conv and its adjoint.
 pub static NN_CONV_GATHER: [KernelDecl; 6] = [
-    KernelDecl { name: "nn_conv_gather_k3_s1", spirv: include_spirv!("nn_conv_gather_k3_s1"), bindings: GATHER_BINDINGS },
-    KernelDecl { name: "nn_conv_gather_k3_s2", spirv: include_spirv!("nn_conv_gather_k3_s2"), bindings: GATHER_BINDINGS },
-    KernelDecl { name: "nn_conv_gather_k3_s1_t", spirv: include_spirv!("nn_conv_gather_k3_s1_t"), bindings: GATHER_BINDINGS },
-    KernelDecl { name: "nn_conv_gather_k3_s2_t", spirv: include_spirv!("nn_conv_gather_k3_s2_t"), bindings: GATHER_BINDINGS },
-    KernelDecl { name: "nn_conv_gather_k4_s2", spirv: include_spirv!("nn_conv_gather_k4_s2"), bindings: GATHER_BINDINGS },
-    KernelDecl { name: "nn_conv_gather_k4_s2_t", spirv: include_spirv!("nn_conv_gather_k4_s2_t"), bindings: GATHER_BINDINGS },
+    KernelDecl {
+        name: "nn_conv_gather_k3_s1",
+        spirv: include_spirv!("nn_conv_gather_k3_s1"),
+        bindings: GATHER_BINDINGS,
+    },
+    KernelDecl {
+        name: "nn_conv_gather_k3_s2",
+        spirv: include_spirv!("nn_conv_gather_k3_s2"),
+        bindings: GATHER_BINDINGS,
+    },
+    KernelDecl {
+        name: "nn_conv_gather_k3_s1_t",
+        spirv: include_spirv!("nn_conv_gather_k3_s1_t"),
+        bindings: GATHER_BINDINGS,
+    },
+    KernelDecl {
+        name: "nn_conv_gather_k3_s2_t",
+        spirv: include_spirv!("nn_conv_gather_k3_s2_t"),
+        bindings: GATHER_BINDINGS,
+    },
+    KernelDecl {
+        name: "nn_conv_gather_k4_s2",
+        spirv: include_spirv!("nn_conv_gather_k4_s2"),
+        bindings: GATHER_BINDINGS,
+    },
+    KernelDecl {
+        name: "nn_conv_gather_k4_s2_t",
+        spirv: include_spirv!("nn_conv_gather_k4_s2_t"),
+        bindings: GATHER_BINDINGS,
+    },
 ];
 /// `(kernel side, stride, transposed map)` of each weight-gradient variant (the forward maps).
 pub const WGRAD_VARIANTS: [(usize, usize, bool); 3] = [(3, 1, false), (3, 2, false), (4, 2, true)];
@@ -60,37 +88,80 @@ pub const WGRAD_VARIANTS: [(usize, usize, bool); 3] = [(3, 1, false), (3, 2, fal
 pub static NN_CONV_WGRAD: [KernelDecl; 3] = [
     KernelDecl { name: "nn_conv_wgrad_k3_s1", spirv: include_spirv!("nn_conv_wgrad_k3_s1"), bindings: WGRAD_BINDINGS },
     KernelDecl { name: "nn_conv_wgrad_k3_s2", spirv: include_spirv!("nn_conv_wgrad_k3_s2"), bindings: WGRAD_BINDINGS },
-    KernelDecl { name: "nn_conv_wgrad_k4_s2_t", spirv: include_spirv!("nn_conv_wgrad_k4_s2_t"), bindings: WGRAD_BINDINGS },
+    KernelDecl {
+        name: "nn_conv_wgrad_k4_s2_t",
+        spirv: include_spirv!("nn_conv_wgrad_k4_s2_t"),
+        bindings: WGRAD_BINDINGS,
+    },
 ];
 
 pub(super) fn variant(table: &[(usize, usize, bool)], p: &NnParams) -> usize {
     let key = (p.ksize as usize, p.stride as usize, p.transposed != 0);
-    table.iter().position(|&v| v == key).unwrap_or_else(|| panic!("no conv variant for (k, stride, transposed) = {key:?}"))
+    table
+        .iter()
+        .position(|&v| v == key)
+        .unwrap_or_else(|| panic!("no conv variant for (k, stride, transposed) = {key:?}"))
 }
 /// Linear forward.
-pub static NN_LINEAR_FORWARD: KernelDecl = KernelDecl { name: "nn_linear_forward", spirv: include_spirv!("nn_linear_forward"), bindings: &[IN, PARAMS, STATE_R, b("Out", Access::Write)] };
+pub static NN_LINEAR_FORWARD: KernelDecl = KernelDecl {
+    name: "nn_linear_forward",
+    spirv: include_spirv!("nn_linear_forward"),
+    bindings: &[IN, PARAMS, STATE_R, b("Out", Access::Write)],
+};
 /// Linear input adjoint.
-pub static NN_LINEAR_BACKWARD_INPUT: KernelDecl =
-    KernelDecl { name: "nn_linear_backward_input", spirv: include_spirv!("nn_linear_backward_input"), bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Partials", Access::Write)] };
+pub static NN_LINEAR_BACKWARD_INPUT: KernelDecl = KernelDecl {
+    name: "nn_linear_backward_input",
+    spirv: include_spirv!("nn_linear_backward_input"),
+    bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Partials", Access::Write)],
+};
 /// Linear input adjoint, sum over output chunks.
-pub static NN_LINEAR_BACKWARD_REDUCE: KernelDecl =
-    KernelDecl { name: "nn_linear_backward_reduce", spirv: include_spirv!("nn_linear_backward_reduce"), bindings: &[b("Partials", Access::Read), b("Out", Access::ReadWrite)] };
+pub static NN_LINEAR_BACKWARD_REDUCE: KernelDecl = KernelDecl {
+    name: "nn_linear_backward_reduce",
+    spirv: include_spirv!("nn_linear_backward_reduce"),
+    bindings: &[b("Partials", Access::Read), b("Out", Access::ReadWrite)],
+};
 /// Linear weight gradient (outer product).
-pub static NN_LINEAR_WGRAD: KernelDecl = KernelDecl { name: "nn_linear_wgrad", spirv: include_spirv!("nn_linear_wgrad"), bindings: &[IN, IN_ACT, X, b("Partials", Access::Write)] };
+pub static NN_LINEAR_WGRAD: KernelDecl = KernelDecl {
+    name: "nn_linear_wgrad",
+    spirv: include_spirv!("nn_linear_wgrad"),
+    bindings: &[IN, IN_ACT, X, b("Partials", Access::Write)],
+};
 /// `‖v‖²` partial sums.
-pub static NN_WN_NORM_PARTIAL: KernelDecl = KernelDecl { name: "nn_wn_norm_partial", spirv: include_spirv!("nn_wn_norm_partial"), bindings: &[PARAMS, b("WnState", Access::Write)] };
+pub static NN_WN_NORM_PARTIAL: KernelDecl = KernelDecl {
+    name: "nn_wn_norm_partial",
+    spirv: include_spirv!("nn_wn_norm_partial"),
+    bindings: &[PARAMS, b("WnState", Access::Write)],
+};
 /// `‖v‖²` and per-channel scale.
-pub static NN_WN_NORM_FINAL: KernelDecl = KernelDecl { name: "nn_wn_norm_final", spirv: include_spirv!("nn_wn_norm_final"), bindings: &[PARAMS, b("WnState", Access::ReadWrite)] };
+pub static NN_WN_NORM_FINAL: KernelDecl = KernelDecl {
+    name: "nn_wn_norm_final",
+    spirv: include_spirv!("nn_wn_norm_final"),
+    bindings: &[PARAMS, b("WnState", Access::ReadWrite)],
+};
 /// Gain gradient (sums the weight-gradient chunks).
-pub static NN_WN_GRAD_GAIN: KernelDecl =
-    KernelDecl { name: "nn_wn_grad_gain", spirv: include_spirv!("nn_wn_grad_gain"), bindings: &[PARAMS, STATE_R, b("Partials", Access::ReadWrite), b("Grads", Access::Write)] };
+pub static NN_WN_GRAD_GAIN: KernelDecl = KernelDecl {
+    name: "nn_wn_grad_gain",
+    spirv: include_spirv!("nn_wn_grad_gain"),
+    bindings: &[PARAMS, STATE_R, b("Partials", Access::ReadWrite), b("Grads", Access::Write)],
+};
 /// `S = Σ_o g[o]·d_g[o]`.
-pub static NN_WN_GRAD_DOT: KernelDecl = KernelDecl { name: "nn_wn_grad_dot", spirv: include_spirv!("nn_wn_grad_dot"), bindings: &[PARAMS, b("WnState", Access::ReadWrite), b("Grads", Access::Read)] };
+pub static NN_WN_GRAD_DOT: KernelDecl = KernelDecl {
+    name: "nn_wn_grad_dot",
+    spirv: include_spirv!("nn_wn_grad_dot"),
+    bindings: &[PARAMS, b("WnState", Access::ReadWrite), b("Grads", Access::Read)],
+};
 /// Direction (`v`) gradient.
-pub static NN_WN_GRAD_WEIGHT: KernelDecl =
-    KernelDecl { name: "nn_wn_grad_weight", spirv: include_spirv!("nn_wn_grad_weight"), bindings: &[PARAMS, STATE_R, b("Partials", Access::Read), b("Grads", Access::Write)] };
+pub static NN_WN_GRAD_WEIGHT: KernelDecl = KernelDecl {
+    name: "nn_wn_grad_weight",
+    spirv: include_spirv!("nn_wn_grad_weight"),
+    bindings: &[PARAMS, STATE_R, b("Partials", Access::Read), b("Grads", Access::Write)],
+};
 /// Bias gradient (tied or untied).
-pub static NN_BIAS_GRAD: KernelDecl = KernelDecl { name: "nn_bias_grad", spirv: include_spirv!("nn_bias_grad"), bindings: &[IN, IN_ACT, b("Grads", Access::Write)] };
+pub static NN_BIAS_GRAD: KernelDecl = KernelDecl {
+    name: "nn_bias_grad",
+    spirv: include_spirv!("nn_bias_grad"),
+    bindings: &[IN, IN_ACT, b("Grads", Access::Write)],
+};
 
 /// Output pixels `(rows, columns)` of a gather-conv tile (two pixels per invocation).
 pub const GATHER_TILE: (usize, usize) = (8, 16);
@@ -128,7 +199,13 @@ pub fn at(buffer: &Buffer<f32>, offset: usize) -> At<'_> {
 
 impl At<'_> {
     pub(crate) fn check(&self, len: usize, what: &str) -> u32 {
-        assert!(self.offset.checked_add(len).is_some_and(|end| end <= self.buffer.len()), "{what}: {len} floats at {} overflow \"{}\" (len {})", self.offset, self.buffer.name(), self.buffer.len());
+        assert!(
+            self.offset.checked_add(len).is_some_and(|end| end <= self.buffer.len()),
+            "{what}: {len} floats at {} overflow \"{}\" (len {})",
+            self.offset,
+            self.buffer.name(),
+            self.buffer.len()
+        );
         as_u32(self.offset + len, what);
         self.offset as u32
     }
@@ -291,11 +368,23 @@ impl WnLayers {
         rec.dispatch(&self.norm_partial, &[bind("Params", params_buf), bind("WnState", state)], &norm, norm.chunks);
         rec.dispatch(&self.norm_final, &[bind("Params", params_buf), bind("WnState", state)], &norm, 1);
         if shape.kind == LayerKind::Linear {
-            let binds = [bind("In", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
+            let binds =
+                [bind("In", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
             rec.dispatch(&self.linear_forward, &binds, &p, groups_for(shape.out_channels, LINEAR_ROWS_PER_GROUP));
         } else {
-            let binds = [bind("In", io.x.buffer), bind("InAct", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
-            rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &p)], &binds, &p, conv_grid(shape.out_channels, shape.out_height(), shape.out_width()));
+            let binds = [
+                bind("In", io.x.buffer),
+                bind("InAct", io.x.buffer),
+                bind("Params", params_buf),
+                bind("WnState", state),
+                bind("Out", io.y.buffer),
+            ];
+            rec.dispatch_grid(
+                &self.gather[variant(&GATHER_VARIANTS, &p)],
+                &binds,
+                &p,
+                conv_grid(shape.out_channels, shape.out_height(), shape.out_width()),
+            );
         }
     }
 
@@ -314,7 +403,12 @@ impl WnLayers {
         p.bias_offset = params + shape.bias_offset() as u32;
         p.state_offset = io.state.check(shape.state_len(), "weight-norm state");
         let need = Self::scratch_requirements(&shape);
-        assert!(io.scratch.len() >= need, "scratch \"{}\" holds {} floats; {shape:?} needs {need}", io.scratch.name(), io.scratch.len());
+        assert!(
+            io.scratch.len() >= need,
+            "scratch \"{}\" holds {} floats; {shape:?} needs {need}",
+            io.scratch.name(),
+            io.scratch.len()
+        );
         let chunks = wgrad_chunks(&shape);
         p.chunks = chunks as u32;
         let (params_buf, grads_buf, state, scratch) = (io.params.buffer, io.grads.buffer, io.state.buffer, io.scratch);
@@ -323,28 +417,52 @@ impl WnLayers {
         // invocation per channel: a 256-wide workgroup per channel would idle (Exp2Code has
         // 16,384 channels of 243 weights and one pixel).
         let per_channel = |work: usize| work < THREAD_PER_CHANNEL_BELOW;
-        let channel_groups = |work: usize| if per_channel(work) { groups_for(shape.out_channels, WORKGROUP) } else { as_u32(shape.out_channels, "out channels") };
+        let channel_groups = |work: usize| {
+            if per_channel(work) {
+                groups_for(shape.out_channels, WORKGROUP)
+            } else {
+                as_u32(shape.out_channels, "out channels")
+            }
+        };
         let channel_flag = |work: usize| if per_channel(work) { FLAG_THREAD_PER_CHANNEL } else { 0 };
         let plane = shape.out_height() * shape.out_width();
         let mut bias = p;
         bias.flags = if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED | channel_flag(plane) };
         bias.count = as_u32(shape.bias_len(), "bias");
-        let bias_groups = if shape.untied_bias() { groups_for(shape.bias_len(), WORKGROUP) } else { channel_groups(plane) };
-        rec.dispatch(&self.bias_grad, &[bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Grads", grads_buf)], &bias, bias_groups);
+        let bias_groups =
+            if shape.untied_bias() { groups_for(shape.bias_len(), WORKGROUP) } else { channel_groups(plane) };
+        rec.dispatch(
+            &self.bias_grad,
+            &[bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Grads", grads_buf)],
+            &bias,
+            bias_groups,
+        );
 
-        let wgrad_binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("X", io.x.buffer), bind("Partials", scratch)];
+        let wgrad_binds =
+            [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("X", io.x.buffer), bind("Partials", scratch)];
         if shape.kind == LayerKind::Linear {
             rec.dispatch(&self.linear_wgrad, &wgrad_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
         } else {
             let blocks = shape.out_channels.div_ceil(WGRAD_OUT_BLOCK) * shape.in_channels.div_ceil(CONV_CHANNEL_BLOCK);
-            rec.dispatch_grid(&self.wgrad[variant(&WGRAD_VARIANTS, &p)], &wgrad_binds, &p, [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1]);
+            rec.dispatch_grid(
+                &self.wgrad[variant(&WGRAD_VARIANTS, &p)],
+                &wgrad_binds,
+                &p,
+                [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1],
+            );
         }
-        let wn_binds = [bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch), bind("Grads", grads_buf)];
+        let wn_binds =
+            [bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch), bind("Grads", grads_buf)];
         let weights_per_channel = shape.weight_len() / shape.out_channels;
         let mut gain = p;
         gain.flags = channel_flag(weights_per_channel);
         rec.dispatch(&self.grad_gain, &wn_binds, &gain, channel_groups(weights_per_channel));
-        rec.dispatch(&self.grad_dot, &[bind("Params", params_buf), bind("WnState", state), bind("Grads", grads_buf)], &p, 1);
+        rec.dispatch(
+            &self.grad_dot,
+            &[bind("Params", params_buf), bind("WnState", state), bind("Grads", grads_buf)],
+            &p,
+            1,
+        );
         rec.dispatch(&self.grad_weight, &wn_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
 
         let Some(d_x) = io.d_x else { return };
@@ -356,13 +474,40 @@ impl WnLayers {
             // it are ordered before by the recorder's barrier.
             let chunks = linear_input_chunks(&shape);
             q.chunks = chunks as u32;
-            let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Partials", scratch)];
-            rec.dispatch_grid(&self.linear_backward, &binds, &q, [as_u32(shape.in_channels.div_ceil(LINEAR_INPUTS_PER_GROUP), "linear input blocks"), chunks as u32, 1]);
-            rec.dispatch(&self.linear_reduce, &[bind("Partials", scratch), bind("Out", d_x.buffer)], &q, groups_for(shape.in_channels, WORKGROUP));
+            let binds = [
+                bind("In", io.d_y.buffer),
+                bind("InAct", io.y.buffer),
+                bind("Params", params_buf),
+                bind("WnState", state),
+                bind("Partials", scratch),
+            ];
+            rec.dispatch_grid(
+                &self.linear_backward,
+                &binds,
+                &q,
+                [as_u32(shape.in_channels.div_ceil(LINEAR_INPUTS_PER_GROUP), "linear input blocks"), chunks as u32, 1],
+            );
+            rec.dispatch(
+                &self.linear_reduce,
+                &[bind("Partials", scratch), bind("Out", d_x.buffer)],
+                &q,
+                groups_for(shape.in_channels, WORKGROUP),
+            );
             return;
         }
         swap_for_input_adjoint(&mut q, &shape);
-        let binds = [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", d_x.buffer)];
-        rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &q)], &binds, &q, conv_grid(shape.in_channels, shape.height, shape.width));
+        let binds = [
+            bind("In", io.d_y.buffer),
+            bind("InAct", io.y.buffer),
+            bind("Params", params_buf),
+            bind("WnState", state),
+            bind("Out", d_x.buffer),
+        ];
+        rec.dispatch_grid(
+            &self.gather[variant(&GATHER_VARIANTS, &q)],
+            &binds,
+            &q,
+            conv_grid(shape.in_channels, shape.height, shape.width),
+        );
     }
 }

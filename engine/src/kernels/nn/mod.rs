@@ -123,7 +123,8 @@ impl LayerShape {
 
     /// A 3×3 conv on `[cin][h][w]`.
     pub fn conv3x3(cin: usize, cout: usize, h: usize, w: usize, stride: usize) -> Self {
-        Self { kind: LayerKind::Conv3x3 { stride }, in_channels: cin, out_channels: cout, height: h, width: w }.checked()
+        Self { kind: LayerKind::Conv3x3 { stride }, in_channels: cin, out_channels: cout, height: h, width: w }
+            .checked()
     }
 
     /// A 4×4/2/1 transposed conv on `[cin][h][w]`.
@@ -133,10 +134,17 @@ impl LayerShape {
 
     /// Panics (caller bug) on zero sizes, a bad stride or a linear layer with a spatial size.
     pub fn checked(self) -> Self {
-        assert!(self.in_channels > 0 && self.out_channels > 0 && self.height > 0 && self.width > 0, "layer {self:?}: every size must be positive");
+        assert!(
+            self.in_channels > 0 && self.out_channels > 0 && self.height > 0 && self.width > 0,
+            "layer {self:?}: every size must be positive"
+        );
         match self.kind {
-            LayerKind::Linear => assert!(self.height == 1 && self.width == 1, "linear layer {self:?}: the input is a vector (1×1)"),
-            LayerKind::Conv3x3 { stride } => assert!(stride == 1 || stride == 2, "conv {self:?}: stride must be 1 or 2"),
+            LayerKind::Linear => {
+                assert!(self.height == 1 && self.width == 1, "linear layer {self:?}: the input is a vector (1×1)")
+            }
+            LayerKind::Conv3x3 { stride } => {
+                assert!(stride == 1 || stride == 2, "conv {self:?}: stride must be 1 or 2")
+            }
             LayerKind::ConvTranspose4x4 => {}
         }
         self
@@ -162,7 +170,11 @@ impl LayerShape {
 
     /// Padding.
     pub fn pad(&self) -> usize {
-        if self.kind == LayerKind::Linear { 0 } else { 1 }
+        if self.kind == LayerKind::Linear {
+            0
+        } else {
+            1
+        }
     }
 
     /// Whether the forward map is a transposed convolution.
@@ -207,7 +219,11 @@ impl LayerShape {
     /// innermost index (`ky·k + kx`).
     pub fn weight_strides(&self) -> (usize, usize) {
         let kk = self.ksize() * self.ksize();
-        if self.transposed() { (kk, self.out_channels * kk) } else { (self.in_channels * kk, kk) }
+        if self.transposed() {
+            (kk, self.out_channels * kk)
+        } else {
+            (self.in_channels * kk, kk)
+        }
     }
 
     /// Index of `v[o, i, tap]` in the layer's own layout.
@@ -223,7 +239,11 @@ impl LayerShape {
 
     /// Elements of the bias.
     pub fn bias_len(&self) -> usize {
-        if self.untied_bias() { self.output_len() } else { self.out_channels }
+        if self.untied_bias() {
+            self.output_len()
+        } else {
+            self.out_channels
+        }
     }
 
     /// Offset of `g` within the layer's parameters.

@@ -20,7 +20,9 @@ use crate::recorder::{bind, Recorder};
 use crate::{Context, MemoryKind, Result};
 
 use super::layer::{base_params, conv_grid, swap_for_input_adjoint, variant, At, WnLayers, GATHER_VARIANTS};
-use super::{Activation, LayerKind, LayerShape, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN};
+use super::{
+    Activation, LayerKind, LayerShape, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN,
+};
 
 /// Floats of a plain conv's parameters `[w | b]`.
 pub fn plain_param_len(shape: &LayerShape) -> usize {
@@ -38,7 +40,11 @@ fn check_plain(shape: &LayerShape, state: &At<'_>) -> LayerShape {
     let shape = shape.checked();
     assert!(matches!(shape.kind, LayerKind::Conv3x3 { .. }), "plain layers are 3×3 convs, got {shape:?}");
     let channels = shape.in_channels.max(shape.out_channels);
-    assert!(state.offset + 2 + channels <= state.buffer.len(), "unit state \"{}\" covers fewer than {channels} channels", state.buffer.name());
+    assert!(
+        state.offset + 2 + channels <= state.buffer.len(),
+        "unit state \"{}\" covers fewer than {channels} channels",
+        state.buffer.name()
+    );
     shape
 }
 
@@ -46,7 +52,16 @@ impl WnLayers {
     /// Records `y = act(conv(x; w) + b)` with plain weights `params = [w | b]`; `state` is a
     /// [`unit_state`].
     #[allow(clippy::too_many_arguments)]
-    pub fn record_plain_forward(&self, rec: &mut Recorder, shape: &LayerShape, act: Activation, x: At<'_>, y: At<'_>, params: At<'_>, state: At<'_>) {
+    pub fn record_plain_forward(
+        &self,
+        rec: &mut Recorder,
+        shape: &LayerShape,
+        act: Activation,
+        x: At<'_>,
+        y: At<'_>,
+        params: At<'_>,
+        state: At<'_>,
+    ) {
         let shape = check_plain(shape, &state);
         let mut p = base_params(&shape, act);
         p.in_offset = x.check(shape.input_len(), "x");
@@ -55,13 +70,35 @@ impl WnLayers {
         p.bias_offset = (params.offset + shape.weight_len()) as u32;
         p.state_offset = state.offset as u32;
         p.flags = FLAG_ACTIVATE | FLAG_BIAS_TIED;
-        let binds = [bind("In", x.buffer), bind("InAct", x.buffer), bind("Params", params.buffer), bind("WnState", state.buffer), bind("Out", y.buffer)];
-        rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &p)], &binds, &p, conv_grid(shape.out_channels, shape.out_height(), shape.out_width()));
+        let binds = [
+            bind("In", x.buffer),
+            bind("InAct", x.buffer),
+            bind("Params", params.buffer),
+            bind("WnState", state.buffer),
+            bind("Out", y.buffer),
+        ];
+        rec.dispatch_grid(
+            &self.gather[variant(&GATHER_VARIANTS, &p)],
+            &binds,
+            &p,
+            conv_grid(shape.out_channels, shape.out_height(), shape.out_width()),
+        );
     }
 
     /// Records the input adjoint `d_x (+)= convᵀ(d_y · act'(y); w)` of a plain layer.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_plain_backward_input(&self, rec: &mut Recorder, shape: &LayerShape, act: Activation, y: At<'_>, d_y: At<'_>, d_x: At<'_>, accumulate: bool, params: At<'_>, state: At<'_>) {
+    pub fn record_plain_backward_input(
+        &self,
+        rec: &mut Recorder,
+        shape: &LayerShape,
+        act: Activation,
+        y: At<'_>,
+        d_y: At<'_>,
+        d_x: At<'_>,
+        accumulate: bool,
+        params: At<'_>,
+        state: At<'_>,
+    ) {
         let shape = check_plain(shape, &state);
         let mut q = base_params(&shape, act);
         swap_for_input_adjoint(&mut q, &shape);
@@ -71,7 +108,18 @@ impl WnLayers {
         q.weight_offset = params.check(plain_param_len(&shape), "plain params");
         q.state_offset = state.offset as u32;
         q.flags = FLAG_INPUT_GRAD | FLAG_SCALE_IN | if accumulate { FLAG_ACCUMULATE } else { 0 };
-        let binds = [bind("In", d_y.buffer), bind("InAct", y.buffer), bind("Params", params.buffer), bind("WnState", state.buffer), bind("Out", d_x.buffer)];
-        rec.dispatch_grid(&self.gather[variant(&GATHER_VARIANTS, &q)], &binds, &q, conv_grid(shape.in_channels, shape.height, shape.width));
+        let binds = [
+            bind("In", d_y.buffer),
+            bind("InAct", y.buffer),
+            bind("Params", params.buffer),
+            bind("WnState", state.buffer),
+            bind("Out", d_x.buffer),
+        ];
+        rec.dispatch_grid(
+            &self.gather[variant(&GATHER_VARIANTS, &q)],
+            &binds,
+            &q,
+            conv_grid(shape.in_channels, shape.height, shape.width),
+        );
     }
 }

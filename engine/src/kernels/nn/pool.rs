@@ -19,13 +19,23 @@ use super::layer::At;
 use super::{NnParams, FLAG_ACCUMULATE};
 
 /// Forward.
-pub static NN_MAX_POOL: KernelDecl =
-    KernelDecl { name: "nn_max_pool", spirv: include_spirv!("nn_max_pool"), bindings: &[BindingDecl { name: "In", access: Access::Read }, BindingDecl { name: "Out", access: Access::ReadWrite }] };
+pub static NN_MAX_POOL: KernelDecl = KernelDecl {
+    name: "nn_max_pool",
+    spirv: include_spirv!("nn_max_pool"),
+    bindings: &[
+        BindingDecl { name: "In", access: Access::Read },
+        BindingDecl { name: "Out", access: Access::ReadWrite },
+    ],
+};
 /// Adjoint.
 pub static NN_MAX_POOL_BACKWARD: KernelDecl = KernelDecl {
     name: "nn_max_pool_backward",
     spirv: include_spirv!("nn_max_pool_backward"),
-    bindings: &[BindingDecl { name: "In", access: Access::Read }, BindingDecl { name: "X", access: Access::Read }, BindingDecl { name: "Out", access: Access::ReadWrite }],
+    bindings: &[
+        BindingDecl { name: "In", access: Access::Read },
+        BindingDecl { name: "X", access: Access::Read },
+        BindingDecl { name: "Out", access: Access::ReadWrite },
+    ],
 };
 
 const WORKGROUP: usize = 256;
@@ -91,12 +101,25 @@ impl MaxPool {
         p.out_offset = y.check(shape.output_len(), "pool y");
         p.count = as_u32(shape.output_len(), "pool outputs");
         if p.count > 0 {
-            rec.dispatch(&self.forward, &[bind("In", x.buffer), bind("Out", y.buffer)], &p, groups_for(shape.output_len(), WORKGROUP));
+            rec.dispatch(
+                &self.forward,
+                &[bind("In", x.buffer), bind("Out", y.buffer)],
+                &p,
+                groups_for(shape.output_len(), WORKGROUP),
+            );
         }
     }
 
     /// Records `d_x (+)= maxpoolᵀ(d_y)` routed to each window's argmax in `x`.
-    pub fn record_backward(&self, rec: &mut Recorder, shape: PoolShape, x: At<'_>, d_y: At<'_>, d_x: At<'_>, accumulate: bool) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        shape: PoolShape,
+        x: At<'_>,
+        d_y: At<'_>,
+        d_x: At<'_>,
+        accumulate: bool,
+    ) {
         let mut p = shape.params();
         p.x_offset = x.check(shape.input_len(), "pool x");
         p.in_offset = d_y.check(shape.output_len(), "pool d_y");
@@ -104,7 +127,12 @@ impl MaxPool {
         p.count = as_u32(shape.input_len(), "pool inputs");
         p.flags = if accumulate { FLAG_ACCUMULATE } else { 0 };
         if p.count > 0 {
-            rec.dispatch(&self.backward, &[bind("In", d_y.buffer), bind("X", x.buffer), bind("Out", d_x.buffer)], &p, groups_for(shape.input_len(), WORKGROUP));
+            rec.dispatch(
+                &self.backward,
+                &[bind("In", d_y.buffer), bind("X", x.buffer), bind("Out", d_x.buffer)],
+                &p,
+                groups_for(shape.input_len(), WORKGROUP),
+            );
         }
     }
 }

@@ -101,7 +101,11 @@ impl ModelConfig {
     }
 
     fn levels(&self, from: usize) -> usize {
-        assert!(self.r >= 2 * from && self.r % from == 0 && (self.r / from).is_power_of_two(), "R = {} must be a power-of-two multiple (≥ 2×) of {from}", self.r);
+        assert!(
+            self.r >= 2 * from && self.r % from == 0 && (self.r / from).is_power_of_two(),
+            "R = {} must be a power-of-two multiple (≥ 2×) of {from}",
+            self.r
+        );
         (self.r / from).trailing_zeros() as usize
     }
 }
@@ -111,7 +115,16 @@ impl StackSpec {
     pub fn add_exp2code(&mut self, cfg: &ModelConfig, group: usize) {
         self.tensor("code", cfg.code_len, 1, 1);
         self.tensor("feature", cfg.feature_channels, cfg.feature_size, cfg.feature_size);
-        self.layer("exp2code", LayerKind::Linear, ("code", 0), cfg.code_len, ("feature", 0), cfg.feature_channels * cfg.feature_size * cfg.feature_size, LEAKY, group);
+        self.layer(
+            "exp2code",
+            LayerKind::Linear,
+            ("code", 0),
+            cfg.code_len,
+            ("feature", 0),
+            cfg.feature_channels * cfg.feature_size * cfg.feature_size,
+            LEAKY,
+            group,
+        );
     }
 
     /// `D_g`: transposed convs from `feature` to `geometry [out][R][R]`, no activation last.
@@ -127,7 +140,16 @@ impl StackSpec {
             let last = j + 1 == widths.len();
             let to = if last { "geometry".to_string() } else { format!("geometry.{j}") };
             self.tensor(&to, cout, side, side);
-            self.layer(&format!("geometry.up{j}"), LayerKind::ConvTranspose4x4, (&from, 0), cin, (&to, 0), cout, if last { Activation::None } else { LEAKY }, group);
+            self.layer(
+                &format!("geometry.up{j}"),
+                LayerKind::ConvTranspose4x4,
+                (&from, 0),
+                cin,
+                (&to, 0),
+                cout,
+                if last { Activation::None } else { LEAKY },
+                group,
+            );
             (from, cin) = (to, cout);
         }
     }
@@ -147,14 +169,41 @@ impl StackSpec {
             let last = j + 1 == cfg.appearance_up.len();
             let to = if last { "appearance.concat".to_string() } else { format!("appearance.up{j}") };
             self.tensor(&to, if last { concat_channels } else { cout }, side, side);
-            self.layer(&format!("appearance.up{j}"), LayerKind::ConvTranspose4x4, (&from, 0), cin, (&to, 0), cout, LEAKY, group);
+            self.layer(
+                &format!("appearance.up{j}"),
+                LayerKind::ConvTranspose4x4,
+                (&from, 0),
+                cin,
+                (&to, 0),
+                cout,
+                LEAKY,
+                group,
+            );
             (from, cin) = (to, cout);
         }
         let vs = cfg.view_size();
         self.tensor("view", PLUCKER_CHANNELS, vs, vs);
         self.tensor("appearance.view0", cfg.view_widths[0], vs / 2, vs / 2);
-        self.layer("appearance.view0", LayerKind::Conv3x3 { stride: 2 }, ("view", 0), PLUCKER_CHANNELS, ("appearance.view0", 0), cfg.view_widths[0], LEAKY, group);
-        self.layer("appearance.view1", LayerKind::Conv3x3 { stride: 2 }, ("appearance.view0", 0), cfg.view_widths[0], ("appearance.concat", up_out), cfg.view_widths[1], LEAKY, group);
+        self.layer(
+            "appearance.view0",
+            LayerKind::Conv3x3 { stride: 2 },
+            ("view", 0),
+            PLUCKER_CHANNELS,
+            ("appearance.view0", 0),
+            cfg.view_widths[0],
+            LEAKY,
+            group,
+        );
+        self.layer(
+            "appearance.view1",
+            LayerKind::Conv3x3 { stride: 2 },
+            ("appearance.view0", 0),
+            cfg.view_widths[0],
+            ("appearance.concat", up_out),
+            cfg.view_widths[1],
+            LEAKY,
+            group,
+        );
         let (mut from, mut cin) = ("appearance.concat".to_string(), concat_channels);
         for (j, &cout) in cfg.appearance_convs.iter().enumerate() {
             let to = format!("appearance.conv{j}");
@@ -172,7 +221,16 @@ impl StackSpec {
             let last = j + 1 == widths.len();
             let to = if last { "appearance".to_string() } else { format!("appearance.top{j}") };
             self.tensor(&to, cout, side, side);
-            self.layer(&format!("appearance.top{j}"), LayerKind::ConvTranspose4x4, (&from, 0), cin, (&to, 0), cout, if last { Activation::None } else { LEAKY }, group);
+            self.layer(
+                &format!("appearance.top{j}"),
+                LayerKind::ConvTranspose4x4,
+                (&from, 0),
+                cin,
+                (&to, 0),
+                cout,
+                if last { Activation::None } else { LEAKY },
+                group,
+            );
             (from, cin) = (to, cout);
         }
     }
@@ -204,11 +262,14 @@ impl StackSpec {
     /// The whole model: `code`, `view` → `geometry`, `appearance`, three groups.
     pub fn texavatars(cfg: &ModelConfig) -> Self {
         let mut s = Self::new();
-        let (gc, gg, ga) = (s.group("exp2code", cfg.lr_code), s.group("geometry", cfg.lr_decoders), s.group("appearance", cfg.lr_decoders));
+        let (gc, gg, ga) = (
+            s.group("exp2code", cfg.lr_code),
+            s.group("geometry", cfg.lr_decoders),
+            s.group("appearance", cfg.lr_decoders),
+        );
         s.add_exp2code(cfg, gc);
         s.add_geometry_decoder(cfg, gg);
         s.add_appearance_decoder(cfg, ga);
         s
     }
-
 }

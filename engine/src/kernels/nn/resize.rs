@@ -19,11 +19,17 @@ push_constants! {
     pub struct ResizeParams { pub channels: u32, pub in_height: u32, pub in_width: u32, pub out_height: u32, pub out_width: u32, pub scale_y: f32, pub scale_x: f32 }
 }
 
-const BINDINGS: &[BindingDecl] = &[BindingDecl { name: "Src", access: Access::Read }, BindingDecl { name: "Dst", access: Access::Write }];
+const BINDINGS: &[BindingDecl] =
+    &[BindingDecl { name: "Src", access: Access::Read }, BindingDecl { name: "Dst", access: Access::Write }];
 /// Forward.
-pub static NN_RESIZE_BILINEAR: KernelDecl = KernelDecl { name: "nn_resize_bilinear", spirv: include_spirv!("nn_resize_bilinear"), bindings: BINDINGS };
+pub static NN_RESIZE_BILINEAR: KernelDecl =
+    KernelDecl { name: "nn_resize_bilinear", spirv: include_spirv!("nn_resize_bilinear"), bindings: BINDINGS };
 /// Adjoint.
-pub static NN_RESIZE_BILINEAR_BACKWARD: KernelDecl = KernelDecl { name: "nn_resize_bilinear_backward", spirv: include_spirv!("nn_resize_bilinear_backward"), bindings: BINDINGS };
+pub static NN_RESIZE_BILINEAR_BACKWARD: KernelDecl = KernelDecl {
+    name: "nn_resize_bilinear_backward",
+    spirv: include_spirv!("nn_resize_bilinear_backward"),
+    bindings: BINDINGS,
+};
 
 /// Source and destination sizes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -38,7 +44,10 @@ pub struct ResizeShape {
 
 impl ResizeShape {
     fn checked(self) -> Self {
-        assert!(self.src.0 > 0 && self.src.1 > 0 && self.dst.0 > 0 && self.dst.1 > 0, "resize {self:?}: spatial sizes must be positive");
+        assert!(
+            self.src.0 > 0 && self.src.1 > 0 && self.dst.0 > 0 && self.dst.1 > 0,
+            "resize {self:?}: spatial sizes must be positive"
+        );
         self
     }
 
@@ -72,7 +81,8 @@ pub fn resize_cpu(shape: ResizeShape, x: &[f64]) -> Vec<f64> {
             for ox in 0..ow {
                 let (x0, x1, lx) = axis(ox, w, ow);
                 let v = |yy: usize, xx: usize| x[(c * h + yy) * w + xx];
-                y[(c * oh + oy) * ow + ox] = (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1)) + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1));
+                y[(c * oh + oy) * ow + ox] = (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1))
+                    + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1));
             }
         }
     }
@@ -112,7 +122,10 @@ pub struct Resize {
 impl Resize {
     /// Creates the pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self { forward: Kernel::new(ctx, &NN_RESIZE_BILINEAR)?, backward: Kernel::new(ctx, &NN_RESIZE_BILINEAR_BACKWARD)? })
+        Ok(Self {
+            forward: Kernel::new(ctx, &NN_RESIZE_BILINEAR)?,
+            backward: Kernel::new(ctx, &NN_RESIZE_BILINEAR_BACKWARD)?,
+        })
     }
 
     fn params(shape: ResizeShape) -> ResizeParams {
@@ -130,16 +143,40 @@ impl Resize {
     /// Records `y = resize(x)`.
     pub fn record(&self, rec: &mut Recorder, shape: ResizeShape, x: &Buffer<f32>, y: &Buffer<f32>) {
         let shape = shape.checked();
-        assert!(x.len() >= shape.src_len() && y.len() >= shape.dst_len(), "resize {shape:?}: x \"{}\" ({}) or y \"{}\" ({}) too small", x.name(), x.len(), y.name(), y.len());
+        assert!(
+            x.len() >= shape.src_len() && y.len() >= shape.dst_len(),
+            "resize {shape:?}: x \"{}\" ({}) or y \"{}\" ({}) too small",
+            x.name(),
+            x.len(),
+            y.name(),
+            y.len()
+        );
         as_u32(shape.src_len().max(shape.dst_len()), "resize elements");
-        rec.dispatch(&self.forward, &[bind("Src", x), bind("Dst", y)], &Self::params(shape), groups_for(shape.dst_len(), ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.forward,
+            &[bind("Src", x), bind("Dst", y)],
+            &Self::params(shape),
+            groups_for(shape.dst_len(), ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 
     /// Records `d_x = resizeᵀ(d_y)` (overwrites `d_x`).
     pub fn record_backward(&self, rec: &mut Recorder, shape: ResizeShape, d_y: &Buffer<f32>, d_x: &Buffer<f32>) {
         let shape = shape.checked();
-        assert!(d_x.len() >= shape.src_len() && d_y.len() >= shape.dst_len(), "resize {shape:?}: d_x \"{}\" ({}) or d_y \"{}\" ({}) too small", d_x.name(), d_x.len(), d_y.name(), d_y.len());
+        assert!(
+            d_x.len() >= shape.src_len() && d_y.len() >= shape.dst_len(),
+            "resize {shape:?}: d_x \"{}\" ({}) or d_y \"{}\" ({}) too small",
+            d_x.name(),
+            d_x.len(),
+            d_y.name(),
+            d_y.len()
+        );
         as_u32(shape.src_len().max(shape.dst_len()), "resize elements");
-        rec.dispatch(&self.backward, &[bind("Src", d_y), bind("Dst", d_x)], &Self::params(shape), groups_for(shape.src_len(), ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.backward,
+            &[bind("Src", d_y), bind("Dst", d_x)],
+            &Self::params(shape),
+            groups_for(shape.src_len(), ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

@@ -38,12 +38,29 @@ impl SqError {
 
     /// Records `gradient[..n] = scale·(prediction[offset..offset + n] − target[..n])`.
     #[allow(clippy::too_many_arguments)]
-    pub fn record(&self, rec: &mut Recorder, prediction: &Buffer<f32>, offset: usize, target: &Buffer<f32>, gradient: &Buffer<f32>, n: usize, scale: f32) {
-        assert!(offset + n <= prediction.len() && n <= target.len() && n <= gradient.len(), "squared error of {n} at {offset}: a buffer is too small");
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        prediction: &Buffer<f32>,
+        offset: usize,
+        target: &Buffer<f32>,
+        gradient: &Buffer<f32>,
+        n: usize,
+        scale: f32,
+    ) {
+        assert!(
+            offset + n <= prediction.len() && n <= target.len() && n <= gradient.len(),
+            "squared error of {n} at {offset}: a buffer is too small"
+        );
         if n == 0 {
             return;
         }
         let p = SqErrorParams { n: as_u32(n, "n"), offset: as_u32(offset, "offset"), scale };
-        rec.dispatch(&self.kernel, &[bind("Prediction", prediction), bind("Target", target), bind("Gradient", gradient)], &p, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.kernel,
+            &[bind("Prediction", prediction), bind("Target", target), bind("Gradient", gradient)],
+            &p,
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

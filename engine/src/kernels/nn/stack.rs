@@ -106,7 +106,13 @@ impl StackSpec {
     pub fn tensor(&mut self, name: &str, channels: usize, height: usize, width: usize) -> usize {
         if let Some(i) = self.tensors.iter().position(|t| t.name == name) {
             let t = &self.tensors[i];
-            assert!((t.channels, t.height, t.width) == (channels, height, width), "tensor \"{name}\" redeclared as [{channels}][{height}][{width}]; it is [{}][{}][{}]", t.channels, t.height, t.width);
+            assert!(
+                (t.channels, t.height, t.width) == (channels, height, width),
+                "tensor \"{name}\" redeclared as [{channels}][{height}][{width}]; it is [{}][{}][{}]",
+                t.channels,
+                t.height,
+                t.width
+            );
             return i;
         }
         assert!(channels > 0 && height > 0 && width > 0, "tensor \"{name}\": sizes must be positive");
@@ -126,33 +132,87 @@ impl StackSpec {
     /// Adds a layer reading `cin` channels of `input` from `in_channel` and writing `cout`
     /// channels of `output` from `out_channel`. Linear layers read and write whole tensors.
     #[allow(clippy::too_many_arguments)]
-    pub fn layer(&mut self, name: &str, kind: LayerKind, input: (&str, usize), cin: usize, output: (&str, usize), cout: usize, activation: Activation, group: usize) {
+    pub fn layer(
+        &mut self,
+        name: &str,
+        kind: LayerKind,
+        input: (&str, usize),
+        cin: usize,
+        output: (&str, usize),
+        cout: usize,
+        activation: Activation,
+        group: usize,
+    ) {
         let (ti, to) = (self.find(input.0), self.find(output.0));
-        assert!(ti != to, "layer \"{name}\" reads and writes \"{}\": a layer's input and output must be different tensors", input.0);
+        assert!(
+            ti != to,
+            "layer \"{name}\" reads and writes \"{}\": a layer's input and output must be different tensors",
+            input.0
+        );
         let (tin, tout) = (&self.tensors[ti], &self.tensors[to]);
         let shape = match kind {
             LayerKind::Linear => {
-                assert!(input.1 == 0 && cin == tin.len() && output.1 == 0 && cout == tout.len(), "linear layer \"{name}\" reads and writes whole tensors");
+                assert!(
+                    input.1 == 0 && cin == tin.len() && output.1 == 0 && cout == tout.len(),
+                    "linear layer \"{name}\" reads and writes whole tensors"
+                );
                 LayerShape::linear(cin, cout)
             }
             LayerKind::Conv3x3 { stride } => LayerShape::conv3x3(cin, cout, tin.height, tin.width, stride),
             LayerKind::ConvTranspose4x4 => LayerShape::conv_transpose(cin, cout, tin.height, tin.width),
         };
         if kind != LayerKind::Linear {
-            assert!(input.1 + cin <= tin.channels, "layer \"{name}\" reads channels {}..{} of \"{}\" ({} channels)", input.1, input.1 + cin, tin.name, tin.channels);
-            assert!(output.1 + cout <= tout.channels, "layer \"{name}\" writes channels {}..{} of \"{}\" ({} channels)", output.1, output.1 + cout, tout.name, tout.channels);
-            assert!((shape.out_height(), shape.out_width()) == (tout.height, tout.width), "layer \"{name}\" outputs {}×{} but \"{}\" is {}×{}", shape.out_height(), shape.out_width(), tout.name, tout.height, tout.width);
+            assert!(
+                input.1 + cin <= tin.channels,
+                "layer \"{name}\" reads channels {}..{} of \"{}\" ({} channels)",
+                input.1,
+                input.1 + cin,
+                tin.name,
+                tin.channels
+            );
+            assert!(
+                output.1 + cout <= tout.channels,
+                "layer \"{name}\" writes channels {}..{} of \"{}\" ({} channels)",
+                output.1,
+                output.1 + cout,
+                tout.name,
+                tout.channels
+            );
+            assert!(
+                (shape.out_height(), shape.out_width()) == (tout.height, tout.width),
+                "layer \"{name}\" outputs {}×{} but \"{}\" is {}×{}",
+                shape.out_height(),
+                shape.out_width(),
+                tout.name,
+                tout.height,
+                tout.width
+            );
         }
         assert!(group < self.groups.len(), "layer \"{name}\": no group {group}");
-        self.layers.push(LayerSpec { name: name.into(), shape, activation, input: (ti, input.1), output: (to, output.1), group });
+        self.layers.push(LayerSpec {
+            name: name.into(),
+            shape,
+            activation,
+            input: (ti, input.1),
+            output: (to, output.1),
+            group,
+        });
     }
 
     fn read_range(&self, l: &LayerSpec) -> Range<usize> {
-        if l.shape.kind == LayerKind::Linear { 0..self.tensors[l.input.0].channels } else { l.input.1..l.input.1 + l.shape.in_channels }
+        if l.shape.kind == LayerKind::Linear {
+            0..self.tensors[l.input.0].channels
+        } else {
+            l.input.1..l.input.1 + l.shape.in_channels
+        }
     }
 
     fn write_range(&self, l: &LayerSpec) -> Range<usize> {
-        if l.shape.kind == LayerKind::Linear { 0..self.tensors[l.output.0].channels } else { l.output.1..l.output.1 + l.shape.out_channels }
+        if l.shape.kind == LayerKind::Linear {
+            0..self.tensors[l.output.0].channels
+        } else {
+            l.output.1..l.output.1 + l.shape.out_channels
+        }
     }
 
     /// Tensors no layer writes (the caller fills them).
@@ -169,29 +229,47 @@ impl StackSpec {
     /// backward pass accumulates into the input gradient.
     pub fn check(&self) -> Vec<bool> {
         let inputs = self.inputs();
-        let mut written: Vec<Vec<bool>> = self.tensors.iter().enumerate().map(|(i, t)| vec![inputs.contains(&i); t.channels]).collect();
+        let mut written: Vec<Vec<bool>> =
+            self.tensors.iter().enumerate().map(|(i, t)| vec![inputs.contains(&i); t.channels]).collect();
         let mut read: Vec<Vec<bool>> = self.tensors.iter().map(|t| vec![false; t.channels]).collect();
         for l in &self.layers {
             for c in self.read_range(l) {
-                assert!(written[l.input.0][c], "layer \"{}\" reads channel {c} of \"{}\" before any layer writes it", l.name, self.tensors[l.input.0].name);
+                assert!(
+                    written[l.input.0][c],
+                    "layer \"{}\" reads channel {c} of \"{}\" before any layer writes it",
+                    l.name, self.tensors[l.input.0].name
+                );
                 read[l.input.0][c] = true;
             }
             for c in self.write_range(l) {
-                assert!(!written[l.output.0][c], "layer \"{}\" writes channel {c} of \"{}\", which is already written", l.name, self.tensors[l.output.0].name);
+                assert!(
+                    !written[l.output.0][c],
+                    "layer \"{}\" writes channel {c} of \"{}\", which is already written",
+                    l.name, self.tensors[l.output.0].name
+                );
                 written[l.output.0][c] = true;
             }
         }
         let outputs = self.outputs();
         for (t, spec) in self.tensors.iter().enumerate() {
             assert!(written[t].iter().all(|&w| w), "tensor \"{}\" has channels no layer writes", spec.name);
-            assert!(outputs.contains(&t) || read[t].iter().all(|&r| r), "tensor \"{}\" has channels no layer reads (their gradient would be undefined)", spec.name);
+            assert!(
+                outputs.contains(&t) || read[t].iter().all(|&r| r),
+                "tensor \"{}\" has channels no layer reads (their gradient would be undefined)",
+                spec.name
+            );
         }
         let mut grad_written: Vec<Vec<bool>> = self.tensors.iter().map(|t| vec![false; t.channels]).collect();
         let mut accumulate = vec![false; self.layers.len()];
         for (i, l) in self.layers.iter().enumerate().rev() {
             let range = self.read_range(l);
             let seen: Vec<bool> = range.clone().map(|c| grad_written[l.input.0][c]).collect();
-            assert!(seen.iter().all(|&s| s) || seen.iter().all(|&s| !s), "layer \"{}\" reads a channel range of \"{}\" that other layers read only in part", l.name, self.tensors[l.input.0].name);
+            assert!(
+                seen.iter().all(|&s| s) || seen.iter().all(|&s| !s),
+                "layer \"{}\" reads a channel range of \"{}\" that other layers read only in part",
+                l.name,
+                self.tensors[l.input.0].name
+            );
             accumulate[i] = seen.first().copied().unwrap_or(false);
             range.for_each(|c| grad_written[l.input.0][c] = true);
         }
@@ -262,7 +340,8 @@ impl Stack {
         let scratch_len = spec.layers.iter().map(|l| WnLayers::scratch_requirements(&l.shape)).max().unwrap_or(0);
         let buf = |len: usize, name: &str| Buffer::<f32>::new(ctx, len.max(1), MemoryKind::DeviceLocal, name);
         let tensors = spec.tensors.iter().map(|t| buf(t.len(), &t.name)).collect::<Result<Vec<_>>>()?;
-        let tensor_grads = spec.tensors.iter().map(|t| buf(t.len(), &format!("d_{}", t.name))).collect::<Result<Vec<_>>>()?;
+        let tensor_grads =
+            spec.tensors.iter().map(|t| buf(t.len(), &format!("d_{}", t.name))).collect::<Result<Vec<_>>>()?;
         Ok(Self {
             kernels: WnLayers::new(ctx)?,
             accumulate,
@@ -312,7 +391,11 @@ impl Stack {
 
     /// One Adam group per stack group.
     pub fn adam_groups(&self) -> Vec<AdamGroup> {
-        self.group_ranges.iter().zip(&self.spec.groups).map(|(r, g)| AdamGroup { offset: r.start, len: r.len(), lr: g.lr }).collect()
+        self.group_ranges
+            .iter()
+            .zip(&self.spec.groups)
+            .map(|(r, g)| AdamGroup { offset: r.start, len: r.len(), lr: g.lr })
+            .collect()
     }
 
     fn slice_offset(&self, tensor: usize, channel: usize) -> usize {
@@ -350,7 +433,9 @@ impl Stack {
                 state: at(&self.state, self.state_offsets[i]),
                 scratch: &self.scratch,
             };
-            rec.scope(format!("{}.backward", l.name), |rec| self.kernels.record_backward(rec, &l.shape, l.activation, &io));
+            rec.scope(format!("{}.backward", l.name), |rec| {
+                self.kernels.record_backward(rec, &l.shape, l.activation, &io)
+            });
         }
     }
 }

@@ -28,7 +28,12 @@ pub fn stack_forward_cpu(spec: &StackSpec, params: &[f64], inputs: &[(&str, Vec<
 
 /// `(parameter gradient, gradient of every tensor)` for the upstream gradients of the output
 /// tensors (`d_outputs` by name).
-pub fn stack_backward_cpu(spec: &StackSpec, params: &[f64], tensors: &[Vec<f64>], d_outputs: &[(&str, Vec<f64>)]) -> (Vec<f64>, Vec<Vec<f64>>) {
+pub fn stack_backward_cpu(
+    spec: &StackSpec,
+    params: &[f64],
+    tensors: &[Vec<f64>],
+    d_outputs: &[(&str, Vec<f64>)],
+) -> (Vec<f64>, Vec<Vec<f64>>) {
     let (offsets, _, total) = spec.param_layout();
     let mut d_params = vec![0.0; total];
     let mut d_tensors: Vec<Vec<f64>> = spec.tensors.iter().map(|t| vec![0.0; t.len()]).collect();

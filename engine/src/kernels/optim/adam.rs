@@ -75,7 +75,15 @@ pub struct AdamBuffers<'a> {
 
 /// CPU reference (float64 arithmetic on float32 state, as PyTorch's float32 update with the
 /// bias corrections in double): one step at `step ≥ 1`.
-pub fn adam_step_cpu(cfg: AdamConfig, lr: f32, step: u32, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+pub fn adam_step_cpu(
+    cfg: AdamConfig,
+    lr: f32,
+    step: u32,
+    params: &mut [f32],
+    grads: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
     assert!(step >= 1, "Adam steps count from 1");
     let (b1, b2, eps, lr) = (f64::from(cfg.beta1), f64::from(cfg.beta2), f64::from(cfg.eps), f64::from(lr));
     let bias1 = 1.0 - b1.powi(step as i32);
@@ -100,7 +108,10 @@ pub struct Adam {
 impl Adam {
     /// Creates the pipeline with `config`.
     pub fn new(ctx: &Context, config: AdamConfig) -> Result<Self> {
-        assert!((0.0..1.0).contains(&config.beta1) && (0.0..1.0).contains(&config.beta2), "Adam betas {config:?} must lie in [0, 1)");
+        assert!(
+            (0.0..1.0).contains(&config.beta1) && (0.0..1.0).contains(&config.beta2),
+            "Adam betas {config:?} must lie in [0, 1)"
+        );
         Ok(Self { kernel: Kernel::new(ctx, &ADAM)?, config })
     }
 
@@ -114,14 +125,37 @@ impl Adam {
     pub fn record_step(&self, rec: &mut Recorder, state: &AdamBuffers<'_>, groups: &[AdamGroup], step: u32) {
         assert!(step >= 1, "Adam steps count from 1 (PyTorch); got {step}");
         let len = state.params.len();
-        assert!(state.grads.len() == len && state.m.len() == len && state.v.len() == len, "Adam: params ({len}), grads ({}), m ({}) and v ({}) must have one length", state.grads.len(), state.m.len(), state.v.len());
+        assert!(
+            state.grads.len() == len && state.m.len() == len && state.v.len() == len,
+            "Adam: params ({len}), grads ({}), m ({}) and v ({}) must have one length",
+            state.grads.len(),
+            state.m.len(),
+            state.v.len()
+        );
         for g in groups {
-            assert!(g.offset.checked_add(g.len).is_some_and(|end| end <= len), "Adam group {g:?} overflows the {len}-element parameter buffer \"{}\"", state.params.name());
+            assert!(
+                g.offset.checked_add(g.len).is_some_and(|end| end <= len),
+                "Adam group {g:?} overflows the {len}-element parameter buffer \"{}\"",
+                state.params.name()
+            );
             if g.len == 0 {
                 continue;
             }
-            let p = AdamParams { offset: as_u32(g.offset, "group offset"), n: as_u32(g.len, "group length"), step, lr: g.lr, beta1: self.config.beta1, beta2: self.config.beta2, eps: self.config.eps };
-            let binds = [bind("Params", state.params), bind("Grads", state.grads), bind("Moment1", state.m), bind("Moment2", state.v)];
+            let p = AdamParams {
+                offset: as_u32(g.offset, "group offset"),
+                n: as_u32(g.len, "group length"),
+                step,
+                lr: g.lr,
+                beta1: self.config.beta1,
+                beta2: self.config.beta2,
+                eps: self.config.eps,
+            };
+            let binds = [
+                bind("Params", state.params),
+                bind("Grads", state.grads),
+                bind("Moment1", state.m),
+                bind("Moment2", state.v),
+            ];
             rec.dispatch(&self.kernel, &binds, &p, groups_for(g.len, ELEMENTWISE_WORKGROUP as usize));
         }
     }

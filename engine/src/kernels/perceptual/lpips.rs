@@ -76,7 +76,12 @@ impl Lpips {
             lin_offsets.push(lin.len());
             lin.extend_from_slice(l);
         }
-        Ok(Self { k: PercKernels::new(ctx)?, vgg: Vgg16::new(ctx, weights)?, lin: Buffer::from_slice(ctx, &lin, MemoryKind::DeviceLocal, "lpips heads")?, lin_offsets })
+        Ok(Self {
+            k: PercKernels::new(ctx)?,
+            vgg: Vgg16::new(ctx, weights)?,
+            lin: Buffer::from_slice(ctx, &lin, MemoryKind::DeviceLocal, "lpips heads")?,
+            lin_offsets,
+        })
     }
 
     /// Scratch for images up to `h × w`; `with_grad` for [`Lpips::record`] with a gradient.
@@ -98,8 +103,23 @@ impl Lpips {
     /// Records `value[0] = LPIPS(image, target)` for `[3][h][w]` images, and with `grad`
     /// `d_image (+)= grad.scale · ∂LPIPS/∂image`.
     #[allow(clippy::too_many_arguments)]
-    pub fn record(&self, rec: &mut Recorder, image: At<'_>, target: At<'_>, h: usize, w: usize, s: &LpipsScratch, value: At<'_>, grad: Option<ImageGrad<'_>>) {
-        assert!(h >= 16 && w >= 16 && h <= s.height && w <= s.width, "LPIPS of {h}×{w} with scratch for {}×{} (16×16 at least)", s.height, s.width);
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        image: At<'_>,
+        target: At<'_>,
+        h: usize,
+        w: usize,
+        s: &LpipsScratch,
+        value: At<'_>,
+        grad: Option<ImageGrad<'_>>,
+    ) {
+        assert!(
+            h >= 16 && w >= 16 && h <= s.height && w <= s.width,
+            "LPIPS of {h}×{w} with scratch for {}×{} (16×16 at least)",
+            s.height,
+            s.width
+        );
         assert!(grad.is_none() || s.with_grad, "LPIPS gradient asked of a scratch made without gradient buffers");
         let hw = h * w;
         let (mul, add) = input_map();
@@ -116,7 +136,16 @@ impl Lpips {
         let record_tap = |rec: &mut Recorder, t: usize, g: Option<(At<'_>, f32, bool)>| {
             let i = LPIPS_TAPS[t];
             let head = TapKind::Lpips(at(&self.lin, self.lin_offsets[t]));
-            self.k.tap(rec, head, LPIPS_TAP_CHANNELS[t], px[t], at(s.acts_a.conv_output(i), 0), at(s.acts_b.conv_output(i), 0), at(&s.partials, offsets[t]), g);
+            self.k.tap(
+                rec,
+                head,
+                LPIPS_TAP_CHANNELS[t],
+                px[t],
+                at(s.acts_a.conv_output(i), 0),
+                at(s.acts_b.conv_output(i), 0),
+                at(&s.partials, offsets[t]),
+                g,
+            );
         };
         match grad {
             None => (0..LPIPS_TAPS.len()).for_each(|t| record_tap(rec, t, None)),

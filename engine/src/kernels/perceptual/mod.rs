@@ -47,25 +47,58 @@ const fn b(name: &'static str, access: Access) -> BindingDecl {
     BindingDecl { name, access }
 }
 /// Per-channel affine map (optionally clamping to `[0, 1]` first).
-pub static PERC_AFFINE: KernelDecl = KernelDecl { name: "perc_affine", spirv: include_spirv!("perc_affine"), bindings: &[b("In", Access::Read), b("Out", Access::Write)] };
+pub static PERC_AFFINE: KernelDecl = KernelDecl {
+    name: "perc_affine",
+    spirv: include_spirv!("perc_affine"),
+    bindings: &[b("In", Access::Read), b("Out", Access::Write)],
+};
 /// Its adjoint.
-pub static PERC_AFFINE_BACKWARD: KernelDecl =
-    KernelDecl { name: "perc_affine_backward", spirv: include_spirv!("perc_affine_backward"), bindings: &[b("In", Access::Read), b("X", Access::Read), b("Out", Access::ReadWrite)] };
+pub static PERC_AFFINE_BACKWARD: KernelDecl = KernelDecl {
+    name: "perc_affine_backward",
+    spirv: include_spirv!("perc_affine_backward"),
+    bindings: &[b("In", Access::Read), b("X", Access::Read), b("Out", Access::ReadWrite)],
+};
 /// LPIPS tap term and gradient.
 pub static PERC_TAP_LPIPS: KernelDecl = KernelDecl {
     name: "perc_tap_lpips",
     spirv: include_spirv!("perc_tap_lpips"),
-    bindings: &[b("In", Access::Read), b("Aux", Access::Read), b("Lin", Access::Read), b("Partials", Access::Write), b("Grad", Access::ReadWrite)],
+    bindings: &[
+        b("In", Access::Read),
+        b("Aux", Access::Read),
+        b("Lin", Access::Read),
+        b("Partials", Access::Write),
+        b("Grad", Access::ReadWrite),
+    ],
 };
 /// L1 tap term and gradient.
-pub static PERC_TAP_L1: KernelDecl =
-    KernelDecl { name: "perc_tap_l1", spirv: include_spirv!("perc_tap_l1"), bindings: &[b("In", Access::Read), b("Aux", Access::Read), b("Partials", Access::Write), b("Grad", Access::ReadWrite)] };
+pub static PERC_TAP_L1: KernelDecl = KernelDecl {
+    name: "perc_tap_l1",
+    spirv: include_spirv!("perc_tap_l1"),
+    bindings: &[
+        b("In", Access::Read),
+        b("Aux", Access::Read),
+        b("Partials", Access::Write),
+        b("Grad", Access::ReadWrite),
+    ],
+};
 /// Fixed-order sum.
-pub static PERC_REDUCE: KernelDecl = KernelDecl { name: "perc_reduce", spirv: include_spirv!("perc_reduce"), bindings: &[b("Partials", Access::Read), b("Out", Access::ReadWrite)] };
+pub static PERC_REDUCE: KernelDecl = KernelDecl {
+    name: "perc_reduce",
+    spirv: include_spirv!("perc_reduce"),
+    bindings: &[b("Partials", Access::Read), b("Out", Access::ReadWrite)],
+};
 /// Anti-aliased downsampling.
-pub static PERC_DOWN: KernelDecl = KernelDecl { name: "perc_down", spirv: include_spirv!("perc_down"), bindings: &[b("In", Access::Read), b("Out", Access::ReadWrite)] };
+pub static PERC_DOWN: KernelDecl = KernelDecl {
+    name: "perc_down",
+    spirv: include_spirv!("perc_down"),
+    bindings: &[b("In", Access::Read), b("Out", Access::ReadWrite)],
+};
 /// Its adjoint.
-pub static PERC_DOWN_BACKWARD: KernelDecl = KernelDecl { name: "perc_down_backward", spirv: include_spirv!("perc_down_backward"), bindings: &[b("In", Access::Read), b("Out", Access::ReadWrite)] };
+pub static PERC_DOWN_BACKWARD: KernelDecl = KernelDecl {
+    name: "perc_down_backward",
+    spirv: include_spirv!("perc_down_backward"),
+    bindings: &[b("In", Access::Read), b("Out", Access::ReadWrite)],
+};
 
 /// Where the gradient to the image goes: `d_image (+)= scale · ∂value/∂image`.
 #[derive(Debug, Clone, Copy)]
@@ -100,7 +133,11 @@ pub struct PercKernels {
 }
 
 fn flags(accumulate: bool) -> u32 {
-    if accumulate { PERC_ACCUMULATE } else { 0 }
+    if accumulate {
+        PERC_ACCUMULATE
+    } else {
+        0
+    }
 }
 
 /// CPU reference (float64) of [`PercKernels::down`]: `[C][h][w] → [C][⌈h/s⌉][⌈w/s⌉]`.
@@ -154,12 +191,32 @@ impl PercKernels {
     }
 
     fn affine_params(hw: usize, mul: [f32; 3], add: [f32; 3]) -> PercParams {
-        PercParams { in_height: 1, in_width: as_u32(hw, "pixels"), count: as_u32(3 * hw, "image elements"), mul0: mul[0], mul1: mul[1], mul2: mul[2], add0: add[0], add1: add[1], add2: add[2], ..PercParams::default() }
+        PercParams {
+            in_height: 1,
+            in_width: as_u32(hw, "pixels"),
+            count: as_u32(3 * hw, "image elements"),
+            mul0: mul[0],
+            mul1: mul[1],
+            mul2: mul[2],
+            add0: add[0],
+            add1: add[1],
+            add2: add[2],
+            ..PercParams::default()
+        }
     }
 
     /// `y = (clamp ? clamp(x, 0, 1) : x)·mul[c] + add[c]` on `[3][hw]`.
     #[allow(clippy::too_many_arguments)]
-    pub fn affine(&self, rec: &mut Recorder, hw: usize, x: At<'_>, y: At<'_>, mul: [f32; 3], add: [f32; 3], clamp: bool) {
+    pub fn affine(
+        &self,
+        rec: &mut Recorder,
+        hw: usize,
+        x: At<'_>,
+        y: At<'_>,
+        mul: [f32; 3],
+        add: [f32; 3],
+        clamp: bool,
+    ) {
         let mut p = Self::affine_params(hw, mul, add);
         p.in_offset = x.check(3 * hw, "affine x");
         p.out_offset = y.check(3 * hw, "affine y");
@@ -169,13 +226,28 @@ impl PercKernels {
 
     /// `d_x (+)= d_y·mul[c]·(clamp ? [0 < x < 1] : 1)`.
     #[allow(clippy::too_many_arguments)]
-    pub fn affine_backward(&self, rec: &mut Recorder, hw: usize, x: At<'_>, d_y: At<'_>, d_x: At<'_>, mul: [f32; 3], clamp: bool, accumulate: bool) {
+    pub fn affine_backward(
+        &self,
+        rec: &mut Recorder,
+        hw: usize,
+        x: At<'_>,
+        d_y: At<'_>,
+        d_x: At<'_>,
+        mul: [f32; 3],
+        clamp: bool,
+        accumulate: bool,
+    ) {
         let mut p = Self::affine_params(hw, mul, [0.0; 3]);
         p.in_offset = d_y.check(3 * hw, "affine d_y");
         p.aux_offset = x.check(3 * hw, "affine x");
         p.out_offset = d_x.check(3 * hw, "affine d_x");
         p.flags = flags(accumulate) | if clamp { PERC_CLAMP } else { 0 };
-        rec.dispatch(&self.affine_backward, &[bind("In", d_y.buffer), bind("X", x.buffer), bind("Out", d_x.buffer)], &p, groups_for(3 * hw, WORKGROUP));
+        rec.dispatch(
+            &self.affine_backward,
+            &[bind("In", d_y.buffer), bind("X", x.buffer), bind("Out", d_x.buffer)],
+            &p,
+            groups_for(3 * hw, WORKGROUP),
+        );
     }
 
     fn down_params(channels: usize, (h, w): (usize, usize), s: usize) -> PercParams {
@@ -207,22 +279,47 @@ impl PercKernels {
 
     /// `d_x (+)= down_sᵀ(d_y)`.
     #[allow(clippy::too_many_arguments)]
-    pub fn down_backward(&self, rec: &mut Recorder, channels: usize, hw: (usize, usize), s: usize, d_y: At<'_>, d_x: At<'_>, accumulate: bool) {
+    pub fn down_backward(
+        &self,
+        rec: &mut Recorder,
+        channels: usize,
+        hw: (usize, usize),
+        s: usize,
+        d_y: At<'_>,
+        d_x: At<'_>,
+        accumulate: bool,
+    ) {
         let mut p = Self::down_params(channels, hw, s);
         let n = channels * hw.0 * hw.1;
         p.in_offset = d_y.check(channels * hw.0.div_ceil(s) * hw.1.div_ceil(s), "down d_y");
         p.out_offset = d_x.check(n, "down d_x");
         p.count = as_u32(n, "down inputs");
         p.flags = flags(accumulate);
-        rec.dispatch(&self.down_backward, &[bind("In", d_y.buffer), bind("Out", d_x.buffer)], &p, groups_for(n, WORKGROUP));
+        rec.dispatch(
+            &self.down_backward,
+            &[bind("In", d_y.buffer), bind("Out", d_x.buffer)],
+            &p,
+            groups_for(n, WORKGROUP),
+        );
     }
 
     /// Per-pixel tap terms of features `a`, `b` (`[channels][hw]`) into `partials[..hw]`, and with
     /// `grad = Some((d_a, grad_scale, accumulate))` the gradient to `a`.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn tap(&self, rec: &mut Recorder, kind: TapKind<'_>, channels: usize, hw: usize, a: At<'_>, b: At<'_>, partials: At<'_>, grad: Option<(At<'_>, f32, bool)>) {
+    pub(crate) fn tap(
+        &self,
+        rec: &mut Recorder,
+        kind: TapKind<'_>,
+        channels: usize,
+        hw: usize,
+        a: At<'_>,
+        b: At<'_>,
+        partials: At<'_>,
+        grad: Option<(At<'_>, f32, bool)>,
+    ) {
         let n = channels * hw;
-        let mut p = PercParams { channels: as_u32(channels, "channels"), count: as_u32(hw, "pixels"), ..PercParams::default() };
+        let mut p =
+            PercParams { channels: as_u32(channels, "channels"), count: as_u32(hw, "pixels"), ..PercParams::default() };
         p.in_offset = a.check(n, "tap a");
         p.aux_offset = b.check(n, "tap b");
         p.out_offset = partials.check(hw, "tap partials");
@@ -238,19 +335,40 @@ impl PercKernels {
             TapKind::Lpips(lin) => {
                 p.lin_offset = lin.check(channels, "LPIPS head");
                 p.scale = 1.0 / hw as f32;
-                let binds = [bind("In", a.buffer), bind("Aux", b.buffer), bind("Lin", lin.buffer), bind("Partials", partials.buffer), bind("Grad", d_a.buffer)];
+                let binds = [
+                    bind("In", a.buffer),
+                    bind("Aux", b.buffer),
+                    bind("Lin", lin.buffer),
+                    bind("Partials", partials.buffer),
+                    bind("Grad", d_a.buffer),
+                ];
                 rec.dispatch(&self.tap_lpips, &binds, &p, groups);
             }
             TapKind::L1(weight) => {
                 p.scale = (f64::from(weight) / n as f64) as f32;
-                rec.dispatch(&self.tap_l1, &[bind("In", a.buffer), bind("Aux", b.buffer), bind("Partials", partials.buffer), bind("Grad", d_a.buffer)], &p, groups);
+                rec.dispatch(
+                    &self.tap_l1,
+                    &[
+                        bind("In", a.buffer),
+                        bind("Aux", b.buffer),
+                        bind("Partials", partials.buffer),
+                        bind("Grad", d_a.buffer),
+                    ],
+                    &p,
+                    groups,
+                );
             }
         }
     }
 
     /// `out[0] = Σ partials[..n]` in a fixed order.
     pub fn reduce(&self, rec: &mut Recorder, n: usize, partials: At<'_>, out: At<'_>) {
-        let p = PercParams { in_offset: partials.check(n, "partials"), out_offset: out.check(1, "value"), count: as_u32(n, "partials"), ..PercParams::default() };
+        let p = PercParams {
+            in_offset: partials.check(n, "partials"),
+            out_offset: out.check(1, "value"),
+            count: as_u32(n, "partials"),
+            ..PercParams::default()
+        };
         rec.dispatch(&self.reduce, &[bind("Partials", partials.buffer), bind("Out", out.buffer)], &p, 1);
     }
 }

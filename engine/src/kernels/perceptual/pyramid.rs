@@ -81,7 +81,10 @@ impl PerceptualLoss {
 
     /// Scratch for images up to `h × w`; `with_grad` for [`PerceptualLoss::record`] with a gradient.
     pub fn scratch(&self, ctx: &Context, h: usize, w: usize, with_grad: bool) -> Result<PerceptualScratch> {
-        assert!(h >= 128 && w >= 128, "the perceptual loss needs images of at least 128×128 (relu5_1 at 1/8), got {h}×{w}");
+        assert!(
+            h >= 128 && w >= 128,
+            "the perceptual loss needs images of at least 128×128 (relu5_1 at 1/8), got {h}×{w}"
+        );
         let n = 3 * h * w;
         let small = 3 * h.div_ceil(2) * w.div_ceil(2);
         let buf = |len: usize, name: &str| Buffer::new(ctx, len, MemoryKind::DeviceLocal, name);
@@ -101,8 +104,23 @@ impl PerceptualLoss {
 
     /// Records `value[0] = L(image, target)` and with `grad` `d_image (+)= grad.scale · ∂L/∂image`.
     #[allow(clippy::too_many_arguments)]
-    pub fn record(&self, rec: &mut Recorder, image: At<'_>, target: At<'_>, h: usize, w: usize, s: &PerceptualScratch, value: At<'_>, grad: Option<ImageGrad<'_>>) {
-        assert!(h >= 128 && w >= 128 && h <= s.height && w <= s.width, "perceptual loss of {h}×{w} with scratch for {}×{} (128×128 at least)", s.height, s.width);
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        image: At<'_>,
+        target: At<'_>,
+        h: usize,
+        w: usize,
+        s: &PerceptualScratch,
+        value: At<'_>,
+        grad: Option<ImageGrad<'_>>,
+    ) {
+        assert!(
+            h >= 128 && w >= 128 && h <= s.height && w <= s.width,
+            "perceptual loss of {h}×{w} with scratch for {}×{} (128×128 at least)",
+            s.height,
+            s.width
+        );
         assert!(grad.is_none() || s.with_grad, "perceptual gradient asked of a scratch made without gradient buffers");
         let (mul, add) = normalize_map();
         let (px, total) = tap_pixels(h, w);
@@ -125,27 +143,47 @@ impl PerceptualLoss {
                 let i = PERCEPTUAL_TAPS[t];
                 let channels = shapes[ops_through(i) - 1].1 .0;
                 let o = taps_at + px[si * PERCEPTUAL_TAPS.len()..][..t].iter().sum::<usize>();
-                self.k.tap(rec, TapKind::L1(TAP_WEIGHT), channels, px[si * PERCEPTUAL_TAPS.len() + t], at(s.acts_a.conv_output(i), 0), at(s.acts_b.conv_output(i), 0), at(&s.partials, o), g);
+                self.k.tap(
+                    rec,
+                    TapKind::L1(TAP_WEIGHT),
+                    channels,
+                    px[si * PERCEPTUAL_TAPS.len() + t],
+                    at(s.acts_a.conv_output(i), 0),
+                    at(s.acts_b.conv_output(i), 0),
+                    at(&s.partials, o),
+                    g,
+                );
             };
             offset += px[si * PERCEPTUAL_TAPS.len()..][..PERCEPTUAL_TAPS.len()].iter().sum::<usize>();
             let Some(g) = grad else {
                 (0..PERCEPTUAL_TAPS.len()).for_each(|t| record_tap(rec, t, None));
                 continue;
             };
-            let mut tap = |rec: &mut Recorder, i: usize, d: At<'_>, acc: bool| match PERCEPTUAL_TAPS.iter().position(|&t| t == i) {
-                Some(t) => {
-                    record_tap(rec, t, Some((d, g.scale, acc)));
-                    true
-                }
-                None => false,
-            };
+            let mut tap =
+                |rec: &mut Recorder, i: usize, d: At<'_>, acc: bool| match PERCEPTUAL_TAPS.iter().position(|&t| t == i)
+                {
+                    Some(t) => {
+                        record_tap(rec, t, Some((d, g.scale, acc)));
+                        true
+                    }
+                    None => false,
+                };
             self.vgg.record_backward(rec, lh, lw, LAST, &s.acts_a, at(&s.d_input, 0), false, &mut tap);
             // Normalization and clamp, then the downsampling's adjoint, into d_image: scale 1
             // writes it (or adds, as the caller asked), the coarser levels add.
             if scale == 1 {
                 self.k.affine_backward(rec, h * w, image, at(&s.d_input, 0), g.d_image, mul, true, g.accumulate);
             } else {
-                self.k.affine_backward(rec, lh * lw, at(&s.level[0], 0), at(&s.d_input, 0), at(&s.d_level, 0), mul, true, false);
+                self.k.affine_backward(
+                    rec,
+                    lh * lw,
+                    at(&s.level[0], 0),
+                    at(&s.d_input, 0),
+                    at(&s.d_level, 0),
+                    mul,
+                    true,
+                    false,
+                );
                 self.k.down_backward(rec, 3, (h, w), scale, at(&s.d_level, 0), g.d_image, true);
             }
         }

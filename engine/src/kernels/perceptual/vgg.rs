@@ -89,10 +89,26 @@ impl VggActivations {
     pub fn new(ctx: &Context, h: usize, w: usize, last_conv: usize, with_grad: bool, name: &str) -> Result<Self> {
         let ops = ops_through(last_conv);
         let shapes = op_shapes(h, w, ops);
-        assert!(shapes.iter().all(|(_, o)| o.1 > 0 && o.2 > 0), "VGG16 through conv {last_conv} needs a larger image than {h}×{w}");
-        let outputs = shapes.iter().enumerate().map(|(k, (_, o))| Buffer::new(ctx, o.0 * o.1 * o.2, MemoryKind::DeviceLocal, &format!("{name} vgg op {k}"))).collect::<Result<_>>()?;
+        assert!(
+            shapes.iter().all(|(_, o)| o.1 > 0 && o.2 > 0),
+            "VGG16 through conv {last_conv} needs a larger image than {h}×{w}"
+        );
+        let outputs = shapes
+            .iter()
+            .enumerate()
+            .map(|(k, (_, o))| {
+                Buffer::new(ctx, o.0 * o.1 * o.2, MemoryKind::DeviceLocal, &format!("{name} vgg op {k}"))
+            })
+            .collect::<Result<_>>()?;
         let largest = shapes.iter().map(|(i, o)| (i.0 * i.1 * i.2).max(o.0 * o.1 * o.2)).max().unwrap_or(1);
-        let grads = if with_grad { Some([Buffer::new(ctx, largest, MemoryKind::DeviceLocal, &format!("{name} vgg grad a"))?, Buffer::new(ctx, largest, MemoryKind::DeviceLocal, &format!("{name} vgg grad b"))?]) } else { None };
+        let grads = if with_grad {
+            Some([
+                Buffer::new(ctx, largest, MemoryKind::DeviceLocal, &format!("{name} vgg grad a"))?,
+                Buffer::new(ctx, largest, MemoryKind::DeviceLocal, &format!("{name} vgg grad b"))?,
+            ])
+        } else {
+            None
+        };
         Ok(Self { height: h, width: w, ops, outputs, grads })
     }
 
@@ -104,7 +120,13 @@ impl VggActivations {
     }
 
     fn check(&self, h: usize, w: usize, ops: usize) {
-        assert!(h <= self.height && w <= self.width && ops <= self.ops, "image {h}×{w} through {ops} ops exceeds activations for {}×{} through {}", self.height, self.width, self.ops);
+        assert!(
+            h <= self.height && w <= self.width && ops <= self.ops,
+            "image {h}×{w} through {ops} ops exceeds activations for {}×{} through {}",
+            self.height,
+            self.width,
+            self.ops
+        );
     }
 }
 
@@ -132,7 +154,15 @@ impl Vgg16 {
     }
 
     /// Records the forward pass of `input` (`[3][h][w]`) through conv `last_conv`.
-    pub fn record_forward(&self, rec: &mut Recorder, input: At<'_>, h: usize, w: usize, last_conv: usize, acts: &VggActivations) {
+    pub fn record_forward(
+        &self,
+        rec: &mut Recorder,
+        input: At<'_>,
+        h: usize,
+        w: usize,
+        last_conv: usize,
+        acts: &VggActivations,
+    ) {
         let ops = ops_through(last_conv);
         acts.check(h, w, ops);
         for (k, (shape_in, _)) in op_shapes(h, w, ops).into_iter().enumerate() {
@@ -142,9 +172,22 @@ impl Vgg16 {
                 Op::Conv(i) => {
                     let shape = Self::conv_shape(shape_in, i);
                     debug_assert_eq!(plain_param_len(&shape), self.weights_len(i));
-                    self.layers.record_plain_forward(rec, &shape, Activation::Relu, x, y, at(&self.params, self.offsets[i]), at(&self.unit, 0));
+                    self.layers.record_plain_forward(
+                        rec,
+                        &shape,
+                        Activation::Relu,
+                        x,
+                        y,
+                        at(&self.params, self.offsets[i]),
+                        at(&self.unit, 0),
+                    );
                 }
-                Op::Pool => self.pool.record_forward(rec, PoolShape { channels: shape_in.0, height: shape_in.1, width: shape_in.2 }, x, y),
+                Op::Pool => self.pool.record_forward(
+                    rec,
+                    PoolShape { channels: shape_in.0, height: shape_in.1, width: shape_in.2 },
+                    x,
+                    y,
+                ),
             }
         }
     }
@@ -158,7 +201,17 @@ impl Vgg16 {
     /// and may record a write (`accumulate` false: nothing is there yet) or an add of its
     /// gradient into `d` (the gradient of conv `i`'s output); it returns whether it did.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_backward(&self, rec: &mut Recorder, h: usize, w: usize, last_conv: usize, acts: &VggActivations, d_input: At<'_>, accumulate_input: bool, tap: &mut dyn FnMut(&mut Recorder, usize, At<'_>, bool) -> bool) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        h: usize,
+        w: usize,
+        last_conv: usize,
+        acts: &VggActivations,
+        d_input: At<'_>,
+        accumulate_input: bool,
+        tap: &mut dyn FnMut(&mut Recorder, usize, At<'_>, bool) -> bool,
+    ) {
         let ops = ops_through(last_conv);
         acts.check(h, w, ops);
         let grads = acts.grads.as_ref().expect("VggActivations were made without gradient buffers");
@@ -179,9 +232,26 @@ impl Vgg16 {
             match VGG16_OPS[k] {
                 Op::Conv(i) => {
                     let shape = Self::conv_shape(shape_in, i);
-                    self.layers.record_plain_backward_input(rec, &shape, Activation::Relu, at(&acts.outputs[k], 0), at(&grads[slot], 0), d_x, acc, at(&self.params, self.offsets[i]), at(&self.unit, 0));
+                    self.layers.record_plain_backward_input(
+                        rec,
+                        &shape,
+                        Activation::Relu,
+                        at(&acts.outputs[k], 0),
+                        at(&grads[slot], 0),
+                        d_x,
+                        acc,
+                        at(&self.params, self.offsets[i]),
+                        at(&self.unit, 0),
+                    );
                 }
-                Op::Pool => self.pool.record_backward(rec, PoolShape { channels: shape_in.0, height: shape_in.1, width: shape_in.2 }, at(&acts.outputs[k - 1], 0), at(&grads[slot], 0), d_x, acc),
+                Op::Pool => self.pool.record_backward(
+                    rec,
+                    PoolShape { channels: shape_in.0, height: shape_in.1, width: shape_in.2 },
+                    at(&acts.outputs[k - 1], 0),
+                    at(&grads[slot], 0),
+                    d_x,
+                    acc,
+                ),
             }
             cur = Some(1 - slot);
         }

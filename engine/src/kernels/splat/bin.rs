@@ -43,14 +43,24 @@ const TILE_KEYS_READ: BindingDecl = BindingDecl { name: "TileKeys", access: Acce
 pub static BIN_KEYS: KernelDecl = KernelDecl {
     name: "splat_bin_keys",
     spirv: include_spirv!("splat_bin_keys"),
-    bindings: &[DEPTHS_READ, BindingDecl { name: "DepthKeys", access: Access::Write }, BindingDecl { name: "Order", access: Access::Write }],
+    bindings: &[
+        DEPTHS_READ,
+        BindingDecl { name: "DepthKeys", access: Access::Write },
+        BindingDecl { name: "Order", access: Access::Write },
+    ],
 };
 
 /// Pass 2: tile counts in depth order.
 pub static BIN_COUNT: KernelDecl = KernelDecl {
     name: "splat_bin_count",
     spirv: include_spirv!("splat_bin_count"),
-    bindings: &[MEANS2D_READ, RADII_READ, ORDER_READ, BindingDecl { name: "TouchedSorted", access: Access::Write }, DEPTHS_READ],
+    bindings: &[
+        MEANS2D_READ,
+        RADII_READ,
+        ORDER_READ,
+        BindingDecl { name: "TouchedSorted", access: Access::Write },
+        DEPTHS_READ,
+    ],
 };
 
 /// Pass 3: intersection emission.
@@ -72,7 +82,11 @@ pub static BIN_EMIT: KernelDecl = KernelDecl {
 pub static BIN_RANGES: KernelDecl = KernelDecl {
     name: "splat_bin_ranges",
     spirv: include_spirv!("splat_bin_ranges"),
-    bindings: &[BindingDecl { name: "Count", access: Access::Read }, TILE_KEYS_READ, BindingDecl { name: "TileRanges", access: Access::ReadWrite }],
+    bindings: &[
+        BindingDecl { name: "Count", access: Access::Read },
+        TILE_KEYS_READ,
+        BindingDecl { name: "TileRanges", access: Access::ReadWrite },
+    ],
 };
 
 /// Tiles each Gaussian's rectangle covers, with the binning kernel's float32 operations and
@@ -141,7 +155,14 @@ pub struct Bins {
 impl Bins {
     /// Buffers for up to `max_gaussians` Gaussians, `capacity` intersections, and a
     /// `width × height` image.
-    pub fn new(ctx: &Context, binning: &TileBinning, max_gaussians: usize, capacity: usize, width: u32, height: u32) -> Result<Self> {
+    pub fn new(
+        ctx: &Context,
+        binning: &TileBinning,
+        max_gaussians: usize,
+        capacity: usize,
+        width: u32,
+        height: u32,
+    ) -> Result<Self> {
         let (tiles_x, tiles_y) = tile_grid(width, height);
         let n = max_gaussians.max(1);
         let cap = capacity.max(1);
@@ -212,20 +233,57 @@ impl TileBinning {
 
     /// Records the binning of the first `n` projected Gaussians into `bins`.
     pub fn record(&self, rec: &mut Recorder, projection: &Projection, n: usize, bins: &Bins) {
-        assert!(n <= bins.max_gaussians && n <= projection.capacity(), "binning {n} Gaussians exceeds the bins ({}) or the projection ({})", bins.max_gaussians, projection.capacity());
+        assert!(
+            n <= bins.max_gaussians && n <= projection.capacity(),
+            "binning {n} Gaussians exceeds the bins ({}) or the projection ({})",
+            bins.max_gaussians,
+            projection.capacity()
+        );
         let tiles = bins.tiles_x * bins.tiles_y;
-        let params = BinParams { n: as_u32(n, "Gaussians"), capacity: as_u32(bins.capacity, "intersection capacity"), tiles_x: bins.tiles_x, tiles_y: bins.tiles_y };
+        let params = BinParams {
+            n: as_u32(n, "Gaussians"),
+            capacity: as_u32(bins.capacity, "intersection capacity"),
+            tiles_x: bins.tiles_x,
+            tiles_y: bins.tiles_y,
+        };
         self.fill.record(rec, &bins.tile_ranges, 0, 2 * tiles as usize, 0);
         if n == 0 {
             self.fill.record(rec, &bins.intersections, 0, 1, 0);
             return;
         }
         let groups = groups_for(n, ELEMENTWISE_WORKGROUP as usize);
-        rec.dispatch(&self.keys, &[bind("Depths", &projection.depths), bind("DepthKeys", &bins.depth_keys), bind("Order", &bins.order_in)], &params, groups);
-        self.sort.record(rec, &bins.depth_keys, &bins.order_in, &bins.depth_keys_sorted, &bins.order, n, 32, &bins.sort_scratch);
-        let count = [bind("Means2d", &projection.means2d), bind("Radii", &projection.radii), bind("Order", &bins.order), bind("TouchedSorted", &bins.touched_sorted), bind("Depths", &projection.depths)];
+        rec.dispatch(
+            &self.keys,
+            &[bind("Depths", &projection.depths), bind("DepthKeys", &bins.depth_keys), bind("Order", &bins.order_in)],
+            &params,
+            groups,
+        );
+        self.sort.record(
+            rec,
+            &bins.depth_keys,
+            &bins.order_in,
+            &bins.depth_keys_sorted,
+            &bins.order,
+            n,
+            32,
+            &bins.sort_scratch,
+        );
+        let count = [
+            bind("Means2d", &projection.means2d),
+            bind("Radii", &projection.radii),
+            bind("Order", &bins.order),
+            bind("TouchedSorted", &bins.touched_sorted),
+            bind("Depths", &projection.depths),
+        ];
         rec.dispatch(&self.count, &count, &params, groups);
-        self.scan.record(rec, &bins.touched_sorted, &bins.offsets, n, Some(bins.intersections.whole()), &bins.scan_scratch);
+        self.scan.record(
+            rec,
+            &bins.touched_sorted,
+            &bins.offsets,
+            n,
+            Some(bins.intersections.whole()),
+            &bins.scan_scratch,
+        );
         if bins.capacity == 0 {
             return;
         }
@@ -240,9 +298,29 @@ impl TileBinning {
         ];
         rec.dispatch(&self.emit, &emit, &params, groups);
         let count = bins.intersections.whole();
-        self.sort.record_indirect(rec, &bins.tile_keys, &bins.values, &bins.tile_keys_sorted, &bins.sorted_ids, bins.capacity, count, tile_key_bits(tiles), &bins.sort_scratch);
-        self.dispatch_args.record(rec, bins.intersections.whole(), bins.capacity, ELEMENTWISE_WORKGROUP, bins.args.whole());
-        let ranges = [bind("Count", &bins.intersections), bind("TileKeys", &bins.tile_keys_sorted), bind("TileRanges", &bins.tile_ranges)];
+        self.sort.record_indirect(
+            rec,
+            &bins.tile_keys,
+            &bins.values,
+            &bins.tile_keys_sorted,
+            &bins.sorted_ids,
+            bins.capacity,
+            count,
+            tile_key_bits(tiles),
+            &bins.sort_scratch,
+        );
+        self.dispatch_args.record(
+            rec,
+            bins.intersections.whole(),
+            bins.capacity,
+            ELEMENTWISE_WORKGROUP,
+            bins.args.whole(),
+        );
+        let ranges = [
+            bind("Count", &bins.intersections),
+            bind("TileKeys", &bins.tile_keys_sorted),
+            bind("TileRanges", &bins.tile_ranges),
+        ];
         rec.dispatch_indirect(&self.ranges, &ranges, &params, bins.args.whole());
     }
 }

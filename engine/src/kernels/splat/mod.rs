@@ -29,8 +29,8 @@
 pub mod bin;
 pub mod project;
 pub mod project_cpu;
-pub mod rasterize;
 pub mod random_box;
+pub mod rasterize;
 pub mod rasterize_cpu;
 pub mod render;
 

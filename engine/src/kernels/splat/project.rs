@@ -123,7 +123,12 @@ impl Project {
 
     /// Push constants for `n` Gaussians seen by `camera`.
     pub fn params(camera: &ProjectCamera, n: usize) -> ProjectParams {
-        assert!(camera.width > 0 && camera.height > 0, "image size {}×{} must be positive", camera.width, camera.height);
+        assert!(
+            camera.width > 0 && camera.height > 0,
+            "image size {}×{} must be positive",
+            camera.width,
+            camera.height
+        );
         let v = camera.world_to_camera;
         let (tiles_x, tiles_y) = camera.tiles();
         ProjectParams {
@@ -146,12 +151,32 @@ impl Project {
     }
 
     fn check_inputs(means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize) {
-        assert!(means.len() >= 3 * n, "means \"{}\" holds {} floats; {n} Gaussians need {}", means.name(), means.len(), 3 * n);
-        assert!(covariances.len() >= 6 * n, "covariances \"{}\" holds {} floats; {n} Gaussians need {}", covariances.name(), covariances.len(), 6 * n);
+        assert!(
+            means.len() >= 3 * n,
+            "means \"{}\" holds {} floats; {n} Gaussians need {}",
+            means.name(),
+            means.len(),
+            3 * n
+        );
+        assert!(
+            covariances.len() >= 6 * n,
+            "covariances \"{}\" holds {} floats; {n} Gaussians need {}",
+            covariances.name(),
+            covariances.len(),
+            6 * n
+        );
     }
 
     /// Records the projection of the first `n` Gaussians into `out`.
-    pub fn record(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, camera: &ProjectCamera, out: &Projection, n: usize) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        means: &Buffer<f32>,
+        covariances: &Buffer<f32>,
+        camera: &ProjectCamera,
+        out: &Projection,
+        n: usize,
+    ) {
         Self::check_inputs(means, covariances, n);
         assert!(n <= out.capacity(), "projection outputs hold {} Gaussians, not {n}", out.capacity());
         if n == 0 {
@@ -171,11 +196,28 @@ impl Project {
     /// Records the adjoint: `d_means [3][N]`, `d_covariances [6][N]` from `grad`, using the
     /// forward's `radii` to know which Gaussians were culled.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_backward(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, camera: &ProjectCamera, forward: &Projection, grad: &ProjectionGrad<'_>, d_means: &Buffer<f32>, d_covariances: &Buffer<f32>, n: usize) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        means: &Buffer<f32>,
+        covariances: &Buffer<f32>,
+        camera: &ProjectCamera,
+        forward: &Projection,
+        grad: &ProjectionGrad<'_>,
+        d_means: &Buffer<f32>,
+        d_covariances: &Buffer<f32>,
+        n: usize,
+    ) {
         Self::check_inputs(means, covariances, n);
         assert!(n <= forward.capacity(), "projection outputs hold {} Gaussians, not {n}", forward.capacity());
-        assert!(grad.means2d.len() >= 2 * n && grad.conics.len() >= 3 * n && grad.depths.len() >= n, "projection upstream gradients are smaller than {n} Gaussians");
-        assert!(d_means.len() >= 3 * n && d_covariances.len() >= 6 * n, "projection gradient outputs are smaller than {n} Gaussians");
+        assert!(
+            grad.means2d.len() >= 2 * n && grad.conics.len() >= 3 * n && grad.depths.len() >= n,
+            "projection upstream gradients are smaller than {n} Gaussians"
+        );
+        assert!(
+            d_means.len() >= 3 * n && d_covariances.len() >= 6 * n,
+            "projection gradient outputs are smaller than {n} Gaussians"
+        );
         if n == 0 {
             return;
         }

@@ -138,7 +138,14 @@ fn forward(mean: &[f64; 3], cov6: &[f64; 6], cam: &Camera64) -> Forward {
             *v = (0..3).map(|k| (0..3).map(|l| jacobian[i][k] * cov_c[k][l] * jacobian[j][l]).sum::<f64>()).sum();
         }
     }
-    Forward { mean_c, cov_c, t_clamped: [tx, ty], clamped: [cx, cy], jacobian, cov2d: [cov2[0][0] + 0.3, cov2[0][1], cov2[1][1] + 0.3] }
+    Forward {
+        mean_c,
+        cov_c,
+        t_clamped: [tx, ty],
+        clamped: [cx, cy],
+        jacobian,
+        cov2d: [cov2[0][0] + 0.3, cov2[0][1], cov2[1][1] + 0.3],
+    }
 }
 
 /// Tiles covered by a rectangle `[floor((m − r)/16), ceil((m + r)/16))` per axis, clamped to
@@ -177,7 +184,10 @@ pub fn project_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera) -> Pr
     let conic = [c / det, -b / det, a / det];
     let mean2d = [cam.fx * f.mean_c[0] / z + cam.cx, cam.fy * f.mean_c[1] / z + cam.cy];
     let radius_f = [(3.33 * a.sqrt()).ceil(), (3.33 * c.sqrt()).ceil()];
-    let inside = mean2d[0] + radius_f[0] > 0.0 && mean2d[0] - radius_f[0] < cam.width && mean2d[1] + radius_f[1] > 0.0 && mean2d[1] - radius_f[1] < cam.height;
+    let inside = mean2d[0] + radius_f[0] > 0.0
+        && mean2d[0] - radius_f[0] < cam.width
+        && mean2d[1] + radius_f[1] > 0.0
+        && mean2d[1] - radius_f[1] < cam.height;
     if !inside || !mean2d.iter().all(|v| v.is_finite()) || radius_f.iter().any(|r| !(1.0..1e9).contains(r)) {
         return culled;
     }
@@ -191,7 +201,12 @@ pub fn project_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera) -> Pr
 /// Adjoint of [`project_cpu`]: `(d_mean, d_cov6)`, zero for a culled Gaussian. `d_cov6`
 /// follows the stored-six-numbers convention (an off-diagonal's gradient counts both of its
 /// matrix entries).
-pub fn project_backward_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera, grad: &ProjectedGrad) -> ([f64; 3], [f64; 6]) {
+pub fn project_backward_cpu(
+    mean: [f64; 3],
+    cov6: [f64; 6],
+    camera: &ProjectCamera,
+    grad: &ProjectedGrad,
+) -> ([f64; 3], [f64; 6]) {
     if !project_cpu(mean, cov6, camera).visible() {
         return ([0.0; 3], [0.0; 6]);
     }
@@ -221,7 +236,8 @@ pub fn project_backward_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCame
     let mut g_j = [[0.0; 3]; 2];
     for (i, row) in g_j.iter_mut().enumerate() {
         for (k, v) in row.iter_mut().enumerate() {
-            *v = 2.0 * (0..2).map(|j| (0..3).map(|l| g_cov2[i][j] * jm[j][l] * f.cov_c[l][k]).sum::<f64>()).sum::<f64>();
+            *v =
+                2.0 * (0..2).map(|j| (0..3).map(|l| g_cov2[i][j] * jm[j][l] * f.cov_c[l][k]).sum::<f64>()).sum::<f64>();
         }
     }
     let (fx, fy) = (cam.fx, cam.fy);
@@ -232,7 +248,8 @@ pub fn project_backward_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCame
     let g_tx = -fx / z2 * g_j[0][2];
     let g_ty = -fy / z2 * g_j[1][2];
     let mut g_mean_c = [0.0; 3];
-    g_mean_c[2] += -fx / z2 * g_j[0][0] - fy / z2 * g_j[1][1] + 2.0 * fx * tx / z3 * g_j[0][2] + 2.0 * fy * ty / z3 * g_j[1][2];
+    g_mean_c[2] +=
+        -fx / z2 * g_j[0][0] - fy / z2 * g_j[1][1] + 2.0 * fx * tx / z3 * g_j[0][2] + 2.0 * fy * ty / z3 * g_j[1][2];
     if f.clamped[0] {
         g_mean_c[2] += g_tx * tx / z;
     } else {
@@ -251,6 +268,13 @@ pub fn project_backward_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCame
     let d_mean = [0, 1, 2].map(|k| (0..3).map(|i| r[i][k] * g_mean_c[i]).sum::<f64>());
     // Σc = R Σ Rᵀ: dΣ = Rᵀ dΣc R.
     let g_cov = mat_mul(&mat_mul(&transpose(r), &g_cov_c), r);
-    let d_cov6 = [g_cov[0][0], g_cov[0][1] + g_cov[1][0], g_cov[0][2] + g_cov[2][0], g_cov[1][1], g_cov[1][2] + g_cov[2][1], g_cov[2][2]];
+    let d_cov6 = [
+        g_cov[0][0],
+        g_cov[0][1] + g_cov[1][0],
+        g_cov[0][2] + g_cov[2][0],
+        g_cov[1][1],
+        g_cov[1][2] + g_cov[2][1],
+        g_cov[2][2],
+    ];
     (d_mean, d_cov6)
 }

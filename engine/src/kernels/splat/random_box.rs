@@ -40,7 +40,9 @@ impl RandomBox {
             let (cov, _) = lift_cpu(&local, &identity, [0.0; 3]);
             rows.push((mean, cov.map(|c| c as f32), color, opacity));
         }
-        let planar = |k: usize, get: &dyn Fn(&(usize, usize)) -> f32| (0..k).flat_map(|c| (0..n).map(move |i| (c, i))).map(|(c, i)| get(&(c, i))).collect::<Vec<f32>>();
+        let planar = |k: usize, get: &dyn Fn(&(usize, usize)) -> f32| {
+            (0..k).flat_map(|c| (0..n).map(move |i| (c, i))).map(|(c, i)| get(&(c, i))).collect::<Vec<f32>>()
+        };
         Self {
             means: planar(3, &|&(c, i)| rows[i].0[c]),
             covariances: planar(6, &|&(c, i)| rows[i].1[c]),
@@ -67,6 +69,14 @@ impl RandomBox {
         for (i, row) in view.iter_mut().enumerate() {
             row[i] = 1.0;
         }
-        ProjectCamera::new(view, 0.5 * width as f32 / tan, 0.5 * height as f32 / tan, 0.5 * width as f32, 0.5 * height as f32, width, height)
+        ProjectCamera::new(
+            view,
+            0.5 * width as f32 / tan,
+            0.5 * height as f32 / tan,
+            0.5 * width as f32,
+            0.5 * height as f32,
+            width,
+            height,
+        )
     }
 }

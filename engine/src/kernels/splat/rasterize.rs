@@ -15,8 +15,8 @@
 
 use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
-use crate::kernels::fill::Fill;
 use crate::kernels::as_u32;
+use crate::kernels::fill::Fill;
 use crate::recorder::{bind, Bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
@@ -55,7 +55,10 @@ const BACKWARD_IO: [BindingDecl; 8] = [
     BindingDecl { name: "ColorsGrad", access: Access::ReadWrite },
 ];
 const DEPTH_FORWARD: BindingDecl = BindingDecl { name: "DepthImage", access: Access::Write };
-const DEPTH_BACKWARD: [BindingDecl; 2] = [BindingDecl { name: "DepthImageGrad", access: Access::Read }, BindingDecl { name: "DepthsGrad", access: Access::ReadWrite }];
+const DEPTH_BACKWARD: [BindingDecl; 2] = [
+    BindingDecl { name: "DepthImageGrad", access: Access::Read },
+    BindingDecl { name: "DepthsGrad", access: Access::ReadWrite },
+];
 
 macro_rules! concat_bindings {
     ($($part:expr),*) => {{
@@ -95,10 +98,42 @@ type Variant = (usize, bool, [KernelDecl; 3]);
 
 /// Every compiled variant (`glsl/shaders.toml`); add a channel count there and here.
 pub static VARIANTS: [Variant; 4] = [
-    (3, false, [variant!("splat_rasterize_rgb", FORWARD), variant!("splat_rasterize_rgb_backward_atomic", BACKWARD), variant!("splat_rasterize_rgb_backward_cas", BACKWARD)]),
-    (3, true, [variant!("splat_rasterize_rgb_depth", FORWARD_DEPTH), variant!("splat_rasterize_rgb_depth_backward_atomic", BACKWARD_DEPTH), variant!("splat_rasterize_rgb_depth_backward_cas", BACKWARD_DEPTH)]),
-    (4, false, [variant!("splat_rasterize_c4", FORWARD), variant!("splat_rasterize_c4_backward_atomic", BACKWARD), variant!("splat_rasterize_c4_backward_cas", BACKWARD)]),
-    (4, true, [variant!("splat_rasterize_c4_depth", FORWARD_DEPTH), variant!("splat_rasterize_c4_depth_backward_atomic", BACKWARD_DEPTH), variant!("splat_rasterize_c4_depth_backward_cas", BACKWARD_DEPTH)]),
+    (
+        3,
+        false,
+        [
+            variant!("splat_rasterize_rgb", FORWARD),
+            variant!("splat_rasterize_rgb_backward_atomic", BACKWARD),
+            variant!("splat_rasterize_rgb_backward_cas", BACKWARD),
+        ],
+    ),
+    (
+        3,
+        true,
+        [
+            variant!("splat_rasterize_rgb_depth", FORWARD_DEPTH),
+            variant!("splat_rasterize_rgb_depth_backward_atomic", BACKWARD_DEPTH),
+            variant!("splat_rasterize_rgb_depth_backward_cas", BACKWARD_DEPTH),
+        ],
+    ),
+    (
+        4,
+        false,
+        [
+            variant!("splat_rasterize_c4", FORWARD),
+            variant!("splat_rasterize_c4_backward_atomic", BACKWARD),
+            variant!("splat_rasterize_c4_backward_cas", BACKWARD),
+        ],
+    ),
+    (
+        4,
+        true,
+        [
+            variant!("splat_rasterize_c4_depth", FORWARD_DEPTH),
+            variant!("splat_rasterize_c4_depth_backward_atomic", BACKWARD_DEPTH),
+            variant!("splat_rasterize_c4_depth_backward_cas", BACKWARD_DEPTH),
+        ],
+    ),
 ];
 
 /// What the rasterizer renders.
@@ -217,12 +252,20 @@ impl Rasterize {
     /// As [`Rasterize::new`], choosing the adjoint's accumulation (`false`: compare-and-swap).
     pub fn with_atomics(ctx: &Context, format: RasterFormat, atomic_float: bool) -> Result<Self> {
         assert!(!atomic_float || ctx.caps().float32_atomic_add, "float32 atomic add is not enabled on this device");
-        let Some((_, _, [forward, atomic, cas])) = VARIANTS.iter().find(|(c, d, _)| *c == format.channels && *d == format.depth) else {
+        let Some((_, _, [forward, atomic, cas])) =
+            VARIANTS.iter().find(|(c, d, _)| *c == format.channels && *d == format.depth)
+        else {
             let built: Vec<usize> = VARIANTS.iter().map(|v| v.0).collect();
             panic!("the rasterizer is built for {built:?} channels, not {}", format.channels);
         };
         let backward = if atomic_float { atomic } else { cas };
-        Ok(Self { format, forward: Kernel::new(ctx, forward)?, backward: Kernel::new(ctx, backward)?, zero: Fill::new(ctx)?, uses_atomic_float: atomic_float })
+        Ok(Self {
+            format,
+            forward: Kernel::new(ctx, forward)?,
+            backward: Kernel::new(ctx, backward)?,
+            zero: Fill::new(ctx)?,
+            uses_atomic_float: atomic_float,
+        })
     }
 
     /// The format these pipelines render.
@@ -238,17 +281,46 @@ impl Rasterize {
     fn check(&self, bins: &Bins, inputs: &RasterInputs<'_>, out: &RasterOutputs) {
         let n = inputs.n;
         let c = self.format.channels;
-        assert_eq!(bins.tiles(), super::tile_grid(out.width, out.height), "bins were sized for another image size than {}×{}", out.width, out.height);
+        assert_eq!(
+            bins.tiles(),
+            super::tile_grid(out.width, out.height),
+            "bins were sized for another image size than {}×{}",
+            out.width,
+            out.height
+        );
         assert!(inputs.projection.capacity() >= n, "projection holds fewer than {n} Gaussians");
-        assert!(inputs.colors.len() >= c * n, "colors \"{}\" holds {} floats; {n} Gaussians × {c} need {}", inputs.colors.name(), inputs.colors.len(), c * n);
-        assert!(inputs.opacities.len() >= n, "opacities \"{}\" holds {} floats, not {n}", inputs.opacities.name(), inputs.opacities.len());
+        assert!(
+            inputs.colors.len() >= c * n,
+            "colors \"{}\" holds {} floats; {n} Gaussians × {c} need {}",
+            inputs.colors.name(),
+            inputs.colors.len(),
+            c * n
+        );
+        assert!(
+            inputs.opacities.len() >= n,
+            "opacities \"{}\" holds {} floats, not {n}",
+            inputs.opacities.name(),
+            inputs.opacities.len()
+        );
         assert!(inputs.background.len() >= c, "background holds {} floats, not {c}", inputs.background.len());
         let pixels = out.width as usize * out.height as usize;
-        assert!(out.image.len() >= c * pixels && out.alpha.len() >= pixels && (!self.format.depth || out.depth.len() >= pixels), "raster outputs are smaller than {}×{}", out.width, out.height);
+        assert!(
+            out.image.len() >= c * pixels
+                && out.alpha.len() >= pixels
+                && (!self.format.depth || out.depth.len() >= pixels),
+            "raster outputs are smaller than {}×{}",
+            out.width,
+            out.height
+        );
     }
 
     fn params(inputs: &RasterInputs<'_>, out: &RasterOutputs) -> RasterizeParams {
-        RasterizeParams { n: as_u32(inputs.n.max(1), "Gaussians"), width: out.width, height: out.height, tiles_x: out.width.div_ceil(super::TILE_SIZE) }
+        RasterizeParams {
+            n: as_u32(inputs.n.max(1), "Gaussians"),
+            width: out.width,
+            height: out.height,
+            tiles_x: out.width.div_ceil(super::TILE_SIZE),
+        }
     }
 
     fn inputs<'a>(&self, bins: &'a Bins, inputs: &RasterInputs<'a>) -> Vec<Bind<'a>> {
@@ -274,7 +346,12 @@ impl Rasterize {
             return;
         }
         let mut binds = self.inputs(bins, inputs);
-        binds.extend([bind("Image", &out.image), bind("Alpha", &out.alpha), bind("FinalT", &out.final_t), bind("LastIndex", &out.last_index)]);
+        binds.extend([
+            bind("Image", &out.image),
+            bind("Alpha", &out.alpha),
+            bind("FinalT", &out.final_t),
+            bind("LastIndex", &out.last_index),
+        ]);
         if self.format.depth {
             binds.push(bind("DepthImage", &out.depth));
         }
@@ -283,19 +360,40 @@ impl Rasterize {
     }
 
     /// Records the adjoint of [`Rasterize::record`] (same `bins`, `inputs`, `out`).
-    pub fn record_backward(&self, rec: &mut Recorder, bins: &Bins, inputs: &RasterInputs<'_>, out: &RasterOutputs, upstream: &RasterUpstream<'_>, grads: &RasterGrads<'_>) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        bins: &Bins,
+        inputs: &RasterInputs<'_>,
+        out: &RasterOutputs,
+        upstream: &RasterUpstream<'_>,
+        grads: &RasterGrads<'_>,
+    ) {
         self.check(bins, inputs, out);
         let (n, c) = (inputs.n, self.format.channels);
         let pixels = out.width as usize * out.height as usize;
-        assert!(upstream.image.len() >= c * pixels && upstream.alpha.len() >= pixels, "upstream image gradients are smaller than {}×{}", out.width, out.height);
-        assert!(grads.means2d.len() >= 2 * n && grads.conics.len() >= 3 * n && grads.colors.len() >= c * n && grads.opacities.len() >= n, "rasterizer gradient outputs are smaller than {n} Gaussians");
+        assert!(
+            upstream.image.len() >= c * pixels && upstream.alpha.len() >= pixels,
+            "upstream image gradients are smaller than {}×{}",
+            out.width,
+            out.height
+        );
+        assert!(
+            grads.means2d.len() >= 2 * n
+                && grads.conics.len() >= 3 * n
+                && grads.colors.len() >= c * n
+                && grads.opacities.len() >= n,
+            "rasterizer gradient outputs are smaller than {n} Gaussians"
+        );
         let depth = self.format.depth.then(|| {
             let d_depth = upstream.depth.expect("the depth plane is rendered: pass its upstream gradient");
             let d_depths = grads.depths.expect("the depth plane is rendered: pass a depths gradient buffer");
             assert!(d_depth.len() >= pixels && d_depths.len() >= n, "depth gradients are too small");
             (d_depth, d_depths)
         });
-        for (buffer, len) in [(grads.means2d, 2 * n), (grads.conics, 3 * n), (grads.colors, c * n), (grads.opacities, n)] {
+        for (buffer, len) in
+            [(grads.means2d, 2 * n), (grads.conics, 3 * n), (grads.colors, c * n), (grads.opacities, n)]
+        {
             self.zero.record(rec, &buffer.cast::<u32>(), 0, len, 0);
         }
         if let Some((_, d_depths)) = depth {

@@ -64,7 +64,9 @@ pub struct RasterGrad {
 }
 
 fn finite_splat(s: &Splats2d, g: usize, channels: usize) -> bool {
-    s.means2d[g].iter().chain(&s.conics[g]).chain(&s.colors[g * channels..(g + 1) * channels]).all(|v| v.is_finite()) && s.opacities[g].is_finite() && s.depths[g].is_finite()
+    s.means2d[g].iter().chain(&s.conics[g]).chain(&s.colors[g * channels..(g + 1) * channels]).all(|v| v.is_finite())
+        && s.opacities[g].is_finite()
+        && s.depths[g].is_finite()
 }
 
 /// Per tile, the Gaussians binned to it in compositing order: depth (as float32, the GPU's
@@ -160,13 +162,25 @@ pub fn rasterize_cpu(splats: &Splats2d, setup: &RasterSetup) -> RasterImage {
 
 /// Adjoint of [`rasterize_cpu`] for upstream `d_image` (`[C][H][W]`), `d_alpha` (`[H][W]`)
 /// and `d_depth` (`[H][W]`, used when depth is rendered).
-pub fn rasterize_backward_cpu(splats: &Splats2d, setup: &RasterSetup, d_image: &[f64], d_alpha: &[f64], d_depth: &[f64]) -> RasterGrad {
+pub fn rasterize_backward_cpu(
+    splats: &Splats2d,
+    setup: &RasterSetup,
+    d_image: &[f64],
+    d_alpha: &[f64],
+    d_depth: &[f64],
+) -> RasterGrad {
     let (w, h, ch) = (setup.width, setup.height, setup.channels);
     let n = splats.radii.len();
     let planes = ch + usize::from(setup.depth);
     let pixels = (w * h) as usize;
     let lists = tile_lists(splats, w, h);
-    let mut grad = RasterGrad { means2d: vec![[0.0; 2]; n], conics: vec![[0.0; 3]; n], colors: vec![0.0; n * ch], opacities: vec![0.0; n], depths: vec![0.0; n] };
+    let mut grad = RasterGrad {
+        means2d: vec![[0.0; 2]; n],
+        conics: vec![[0.0; 3]; n],
+        colors: vec![0.0; n * ch],
+        opacities: vec![0.0; n],
+        depths: vec![0.0; n],
+    };
     for y in 0..h {
         for x in 0..w {
             let (px, py) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
@@ -184,7 +198,8 @@ pub fn rasterize_backward_cpu(splats: &Splats2d, setup: &RasterSetup, d_image: &
                 t = t_next;
             }
             let t_final = t;
-            let upstream: Vec<f64> = (0..planes).map(|k| if k < ch { d_image[k * pixels + p] } else { d_depth[p] }).collect();
+            let upstream: Vec<f64> =
+                (0..planes).map(|k| if k < ch { d_image[k * pixels + p] } else { d_depth[p] }).collect();
             let bg_term: f64 = (0..ch).map(|k| setup.background[k] * upstream[k]).sum();
             // Colour of everything behind the current Gaussian (excluding background).
             let mut behind = vec![0.0; planes];

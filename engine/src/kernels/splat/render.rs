@@ -61,21 +61,58 @@ pub struct Splatter {
 impl Splatter {
     /// Creates every pipeline for `format`.
     pub fn new(ctx: &Context, format: RasterFormat) -> Result<Self> {
-        Ok(Self { project: Project::new(ctx)?, binning: TileBinning::new(ctx)?, rasterize: Rasterize::new(ctx, format)?, zero: Fill::new(ctx)? })
+        Ok(Self {
+            project: Project::new(ctx)?,
+            binning: TileBinning::new(ctx)?,
+            rasterize: Rasterize::new(ctx, format)?,
+            zero: Fill::new(ctx)?,
+        })
     }
 
     /// Records project → bin → rasterize into `frame`, with a timestamp scope per stage.
-    pub fn record_forward(&self, rec: &mut Recorder, scene: &SplatScene<'_>, camera: &ProjectCamera, frame: &SplatFrame) {
-        assert_eq!((camera.width, camera.height), (frame.outputs.width, frame.outputs.height), "the frame was sized for another image size");
-        rec.scope("splat.project", |rec| self.project.record(rec, scene.means, scene.covariances, camera, &frame.projection, scene.n));
+    pub fn record_forward(
+        &self,
+        rec: &mut Recorder,
+        scene: &SplatScene<'_>,
+        camera: &ProjectCamera,
+        frame: &SplatFrame,
+    ) {
+        assert_eq!(
+            (camera.width, camera.height),
+            (frame.outputs.width, frame.outputs.height),
+            "the frame was sized for another image size"
+        );
+        rec.scope("splat.project", |rec| {
+            self.project.record(rec, scene.means, scene.covariances, camera, &frame.projection, scene.n)
+        });
         rec.scope("splat.bin", |rec| self.binning.record(rec, &frame.projection, scene.n, &frame.bins));
-        let inputs = RasterInputs { projection: &frame.projection, colors: scene.colors, opacities: scene.opacities, background: scene.background, n: scene.n };
+        let inputs = RasterInputs {
+            projection: &frame.projection,
+            colors: scene.colors,
+            opacities: scene.opacities,
+            background: scene.background,
+            n: scene.n,
+        };
         rec.scope("splat.rasterize", |rec| self.rasterize.record(rec, &frame.bins, &inputs, &frame.outputs));
     }
 
     /// Records the adjoint of [`Splatter::record_forward`] (same scene, camera and frame).
-    pub fn record_backward(&self, rec: &mut Recorder, scene: &SplatScene<'_>, camera: &ProjectCamera, frame: &SplatFrame, upstream: &RasterUpstream<'_>, grads: &SplatGrads<'_>) {
-        let inputs = RasterInputs { projection: &frame.projection, colors: scene.colors, opacities: scene.opacities, background: scene.background, n: scene.n };
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        scene: &SplatScene<'_>,
+        camera: &ProjectCamera,
+        frame: &SplatFrame,
+        upstream: &RasterUpstream<'_>,
+        grads: &SplatGrads<'_>,
+    ) {
+        let inputs = RasterInputs {
+            projection: &frame.projection,
+            colors: scene.colors,
+            opacities: scene.opacities,
+            background: scene.background,
+            n: scene.n,
+        };
         let raster_grads = RasterGrads {
             means2d: &frame.d_means2d,
             conics: &frame.d_conics,
@@ -90,9 +127,20 @@ impl Splatter {
             }
             self.rasterize.record_backward(rec, &frame.bins, &inputs, &frame.outputs, upstream, &raster_grads);
         });
-        let projection_grad = ProjectionGrad { means2d: &frame.d_means2d, conics: &frame.d_conics, depths: &frame.d_depths };
+        let projection_grad =
+            ProjectionGrad { means2d: &frame.d_means2d, conics: &frame.d_conics, depths: &frame.d_depths };
         rec.scope("splat.project_backward", |rec| {
-            self.project.record_backward(rec, scene.means, scene.covariances, camera, &frame.projection, &projection_grad, grads.means, grads.covariances, scene.n);
+            self.project.record_backward(
+                rec,
+                scene.means,
+                scene.covariances,
+                camera,
+                &frame.projection,
+                &projection_grad,
+                grads.means,
+                grads.covariances,
+                scene.n,
+            );
         });
     }
 }
@@ -117,12 +165,26 @@ pub struct SplatFrame {
 
 impl SplatFrame {
     /// Buffers for `max_gaussians`, `capacity` intersections and a `width × height` image.
-    pub fn new(ctx: &Context, splatter: &Splatter, max_gaussians: usize, capacity: usize, width: u32, height: u32) -> Result<Self> {
+    pub fn new(
+        ctx: &Context,
+        splatter: &Splatter,
+        max_gaussians: usize,
+        capacity: usize,
+        width: u32,
+        height: u32,
+    ) -> Result<Self> {
         let n = max_gaussians.max(1);
         let format = splatter.rasterize.format();
         Ok(Self {
             projection: Projection::new(ctx, max_gaussians)?,
-            bins: Bins::new(ctx, &splatter.binning, max_gaussians, capacity.min(splatter.binning.max_capacity()), width, height)?,
+            bins: Bins::new(
+                ctx,
+                &splatter.binning,
+                max_gaussians,
+                capacity.min(splatter.binning.max_capacity()),
+                width,
+                height,
+            )?,
             outputs: RasterOutputs::new(ctx, format, width, height)?,
             d_means2d: Buffer::new(ctx, 2 * n, MemoryKind::DeviceLocal, "splat d_means2d")?,
             d_conics: Buffer::new(ctx, 3 * n, MemoryKind::DeviceLocal, "splat d_conics")?,
@@ -142,7 +204,9 @@ impl SplatFrame {
     pub fn grow(&mut self, ctx: &Context, splatter: &Splatter, total: u32) -> Result<()> {
         let limit = splatter.binning.max_capacity();
         if total as usize > limit {
-            return Err(crate::Error::Limit(format!("{total} tile intersections exceed the {limit} one sort takes on this device (maxStorageBufferRange)")));
+            return Err(crate::Error::Limit(format!(
+                "{total} tile intersections exceed the {limit} one sort takes on this device (maxStorageBufferRange)"
+            )));
         }
         let capacity = (total as usize + total as usize / 4).min(limit);
         let (width, height) = (self.outputs.width, self.outputs.height);

@@ -63,11 +63,18 @@ impl FaceJacobians {
     pub fn record(&self, rec: &mut Recorder, vertices: &Buffer<f32>, faces: &Buffer<u32>, jacobians: &Buffer<f32>) {
         assert!(vertices.len() % 3 == 0 && faces.len() % 3 == 0, "vertices and faces are triples");
         let face_count = faces.len() / 3;
-        assert!(jacobians.len() >= 9 * face_count, "\"{}\" holds {} floats; {face_count} faces need {}", jacobians.name(), jacobians.len(), 9 * face_count);
+        assert!(
+            jacobians.len() >= 9 * face_count,
+            "\"{}\" holds {} floats; {face_count} faces need {}",
+            jacobians.name(),
+            jacobians.len(),
+            9 * face_count
+        );
         if face_count == 0 {
             return;
         }
-        let params = FaceJacobianParams { faces: as_u32(face_count, "faces"), vertices: as_u32(vertices.len() / 3, "vertices") };
+        let params =
+            FaceJacobianParams { faces: as_u32(face_count, "faces"), vertices: as_u32(vertices.len() / 3, "vertices") };
         let binds = [bind("Vertices", vertices), bind("Faces", faces), bind("Jacobians", jacobians)];
         rec.dispatch(&self.kernel, &binds, &params, groups_for(face_count, ELEMENTWISE_WORKGROUP as usize));
     }

@@ -42,12 +42,18 @@ const BACKWARD_BINDINGS: &[BindingDecl] = &[
 ];
 
 /// Adjoint with float32 atomic add.
-pub static GRID_SAMPLE_BACKWARD_ATOMIC: KernelDecl =
-    KernelDecl { name: "grid_sample_backward_atomic", spirv: include_spirv!("grid_sample_backward_atomic"), bindings: BACKWARD_BINDINGS };
+pub static GRID_SAMPLE_BACKWARD_ATOMIC: KernelDecl = KernelDecl {
+    name: "grid_sample_backward_atomic",
+    spirv: include_spirv!("grid_sample_backward_atomic"),
+    bindings: BACKWARD_BINDINGS,
+};
 
 /// Adjoint with a compare-and-swap loop.
-pub static GRID_SAMPLE_BACKWARD_CAS: KernelDecl =
-    KernelDecl { name: "grid_sample_backward_cas", spirv: include_spirv!("grid_sample_backward_cas"), bindings: BACKWARD_BINDINGS };
+pub static GRID_SAMPLE_BACKWARD_CAS: KernelDecl = KernelDecl {
+    name: "grid_sample_backward_cas",
+    spirv: include_spirv!("grid_sample_backward_cas"),
+    bindings: BACKWARD_BINDINGS,
+};
 
 /// Shape of a planar map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,7 +86,12 @@ fn corners(shape: MapShape, p: [f64; 2]) -> ([(i64, i64, f64); 4], f64, f64) {
     let (fx, fy) = (xp - x0, yp - y0);
     let (x0, y0) = (x0 as i64, y0 as i64);
     (
-        [(y0, x0, (1.0 - fx) * (1.0 - fy)), (y0, x0 + 1, fx * (1.0 - fy)), (y0 + 1, x0, (1.0 - fx) * fy), (y0 + 1, x0 + 1, fx * fy)],
+        [
+            (y0, x0, (1.0 - fx) * (1.0 - fy)),
+            (y0, x0 + 1, fx * (1.0 - fy)),
+            (y0 + 1, x0, (1.0 - fx) * fy),
+            (y0 + 1, x0 + 1, fx * fy),
+        ],
         fx,
         fy,
     )
@@ -110,7 +121,12 @@ pub fn grid_sample_cpu(map: &[f64], shape: MapShape, points: &[[f64; 2]]) -> Vec
 
 /// CPU reference (float64) of the adjoint: `(d_map [C][H][W], d_points [N][2])` for the loss
 /// `Σ d_samples · samples` (`d_samples` planar `[C][N]`).
-pub fn grid_sample_backward_cpu(map: &[f64], shape: MapShape, points: &[[f64; 2]], d_samples: &[f64]) -> (Vec<f64>, Vec<[f64; 2]>) {
+pub fn grid_sample_backward_cpu(
+    map: &[f64],
+    shape: MapShape,
+    points: &[[f64; 2]],
+    d_samples: &[f64],
+) -> (Vec<f64>, Vec<[f64; 2]>) {
     let n = points.len();
     assert_eq!(d_samples.len(), shape.channels * n, "d_samples is planar [C][N]");
     let mut d_map = vec![0.0; shape.len()];
@@ -155,7 +171,12 @@ impl GridSample {
     pub fn with_atomics(ctx: &Context, atomic_float: bool) -> Result<Self> {
         assert!(!atomic_float || ctx.caps().float32_atomic_add, "float32 atomic add is not enabled on this device");
         let backward = if atomic_float { &GRID_SAMPLE_BACKWARD_ATOMIC } else { &GRID_SAMPLE_BACKWARD_CAS };
-        Ok(Self { forward: Kernel::new(ctx, &GRID_SAMPLE)?, backward: Kernel::new(ctx, backward)?, zero: Fill::new(ctx)?, uses_atomic_float: atomic_float })
+        Ok(Self {
+            forward: Kernel::new(ctx, &GRID_SAMPLE)?,
+            backward: Kernel::new(ctx, backward)?,
+            zero: Fill::new(ctx)?,
+            uses_atomic_float: atomic_float,
+        })
     }
 
     /// Whether the adjoint accumulates with float32 atomic add (else compare-and-swap).
@@ -164,18 +185,48 @@ impl GridSample {
     }
 
     fn params(shape: MapShape, n: usize) -> GridSampleParams {
-        GridSampleParams { n: as_u32(n, "points"), channels: as_u32(shape.channels, "channels"), height: as_u32(shape.height, "height"), width: as_u32(shape.width, "width") }
+        GridSampleParams {
+            n: as_u32(n, "points"),
+            channels: as_u32(shape.channels, "channels"),
+            height: as_u32(shape.height, "height"),
+            width: as_u32(shape.width, "width"),
+        }
     }
 
     fn check(map: &Buffer<f32>, shape: MapShape, points: &Buffer<f32>, n: usize) {
-        assert!(map.len() >= shape.len(), "map \"{}\" holds {} floats; {shape:?} needs {}", map.name(), map.len(), shape.len());
-        assert!(points.len() >= 2 * n, "points \"{}\" holds {} floats; {n} points need {}", points.name(), points.len(), 2 * n);
+        assert!(
+            map.len() >= shape.len(),
+            "map \"{}\" holds {} floats; {shape:?} needs {}",
+            map.name(),
+            map.len(),
+            shape.len()
+        );
+        assert!(
+            points.len() >= 2 * n,
+            "points \"{}\" holds {} floats; {n} points need {}",
+            points.name(),
+            points.len(),
+            2 * n
+        );
     }
 
     /// Records `samples [C][N] = grid_sample(map, points)`.
-    pub fn record(&self, rec: &mut Recorder, map: &Buffer<f32>, shape: MapShape, points: &Buffer<f32>, samples: &Buffer<f32>, n: usize) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        map: &Buffer<f32>,
+        shape: MapShape,
+        points: &Buffer<f32>,
+        samples: &Buffer<f32>,
+        n: usize,
+    ) {
         Self::check(map, shape, points, n);
-        assert!(samples.len() >= shape.channels * n, "samples \"{}\" too small for {}×{n}", samples.name(), shape.channels);
+        assert!(
+            samples.len() >= shape.channels * n,
+            "samples \"{}\" too small for {}×{n}",
+            samples.name(),
+            shape.channels
+        );
         if n == 0 || shape.channels == 0 {
             return;
         }
@@ -185,7 +236,17 @@ impl GridSample {
 
     /// Records the adjoint: zeroes `d_map`, then accumulates into it and writes `d_points`.
     #[allow(clippy::too_many_arguments)]
-    pub fn record_backward(&self, rec: &mut Recorder, map: &Buffer<f32>, shape: MapShape, points: &Buffer<f32>, d_samples: &Buffer<f32>, d_map: &Buffer<f32>, d_points: &Buffer<f32>, n: usize) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        map: &Buffer<f32>,
+        shape: MapShape,
+        points: &Buffer<f32>,
+        d_samples: &Buffer<f32>,
+        d_map: &Buffer<f32>,
+        d_points: &Buffer<f32>,
+        n: usize,
+    ) {
         Self::check(map, shape, points, n);
         assert!(d_samples.len() >= shape.channels * n, "d_samples \"{}\" too small", d_samples.name());
         assert!(d_map.len() >= shape.len() && d_points.len() >= 2 * n, "d_map or d_points too small");
@@ -194,7 +255,13 @@ impl GridSample {
         if n == 0 || shape.channels == 0 {
             return;
         }
-        let binds = [bind("Map", map), bind("Points", points), bind("SamplesGrad", d_samples), bind("MapGrad", d_map), bind("PointsGrad", d_points)];
+        let binds = [
+            bind("Map", map),
+            bind("Points", points),
+            bind("SamplesGrad", d_samples),
+            bind("MapGrad", d_map),
+            bind("PointsGrad", d_points),
+        ];
         rec.dispatch(&self.backward, &binds, &Self::params(shape, n), groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }
 }

@@ -98,7 +98,11 @@ pub fn lift_cpu(g: &LocalGaussian, j: &Mat, t: [f64; 3]) -> ([f64; 6], [f64; 3])
     let norm = g.quat.iter().map(|v| v * v).sum::<f64>().sqrt();
     let r = rotation(g.quat.map(|v| v / norm));
     let d = g.log_scale.map(|s| (2.0 * s).exp());
-    let rd = [[r[0][0] * d[0], r[0][1] * d[1], r[0][2] * d[2]], [r[1][0] * d[0], r[1][1] * d[1], r[1][2] * d[2]], [r[2][0] * d[0], r[2][1] * d[1], r[2][2] * d[2]]];
+    let rd = [
+        [r[0][0] * d[0], r[0][1] * d[1], r[0][2] * d[2]],
+        [r[1][0] * d[0], r[1][1] * d[1], r[1][2] * d[2]],
+        [r[2][0] * d[0], r[2][1] * d[1], r[2][2] * d[2]],
+    ];
     let m = mul(&rd, &transpose(&r));
     let cov = mul(&mul(j, &m), &transpose(j));
     let mu = [0, 1, 2].map(|row| (0..3).map(|c| j[row][c] * g.mu[c]).sum::<f64>() + t[row]);
@@ -120,7 +124,12 @@ pub struct Lift {
 }
 
 fn check(what: &str, buffer: &Buffer<f32>, channels: usize, n: usize) {
-    assert!(buffer.len() >= channels * n, "lift of {n} texels: {what} \"{}\" holds {} floats, needs {channels}×{n}", buffer.name(), buffer.len());
+    assert!(
+        buffer.len() >= channels * n,
+        "lift of {n} texels: {what} \"{}\" holds {} floats, needs {channels}×{n}",
+        buffer.name(),
+        buffer.len()
+    );
 }
 
 impl Lift {
@@ -130,7 +139,14 @@ impl Lift {
     }
 
     /// Records `lifted = lift(local, frames)` for `n` texels (planar maps with channel stride `n`).
-    pub fn record(&self, rec: &mut Recorder, local: &Buffer<f32>, frames: &Buffer<f32>, lifted: &Buffer<f32>, n: usize) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        local: &Buffer<f32>,
+        frames: &Buffer<f32>,
+        lifted: &Buffer<f32>,
+        n: usize,
+    ) {
         check("local", local, LOCAL_CHANNELS, n);
         check("frames", frames, FRAME_CHANNELS, n);
         check("lifted", lifted, LIFTED_CHANNELS, n);
@@ -138,11 +154,24 @@ impl Lift {
             return;
         }
         let binds = [bind("Local", local), bind("Frames", frames), bind("Lifted", lifted)];
-        rec.dispatch(&self.forward, &binds, &LiftParams { n: as_u32(n, "texels") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.forward,
+            &binds,
+            &LiftParams { n: as_u32(n, "texels") },
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 
     /// Records `d_local = adjoint(local, frames, d_lifted)` for `n` texels.
-    pub fn record_backward(&self, rec: &mut Recorder, local: &Buffer<f32>, frames: &Buffer<f32>, d_lifted: &Buffer<f32>, d_local: &Buffer<f32>, n: usize) {
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        local: &Buffer<f32>,
+        frames: &Buffer<f32>,
+        d_lifted: &Buffer<f32>,
+        d_local: &Buffer<f32>,
+        n: usize,
+    ) {
         check("local", local, LOCAL_CHANNELS, n);
         check("frames", frames, FRAME_CHANNELS, n);
         check("d_lifted", d_lifted, LIFTED_CHANNELS, n);
@@ -150,7 +179,13 @@ impl Lift {
         if n == 0 {
             return;
         }
-        let binds = [bind("Local", local), bind("Frames", frames), bind("LiftedGrad", d_lifted), bind("LocalGrad", d_local)];
-        rec.dispatch(&self.backward, &binds, &LiftParams { n: as_u32(n, "texels") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        let binds =
+            [bind("Local", local), bind("Frames", frames), bind("LiftedGrad", d_lifted), bind("LocalGrad", d_local)];
+        rec.dispatch(
+            &self.backward,
+            &binds,
+            &LiftParams { n: as_u32(n, "texels") },
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

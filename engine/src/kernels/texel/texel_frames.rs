@@ -31,7 +31,13 @@ pub static TEXEL_FRAMES: KernelDecl = KernelDecl {
 };
 
 /// CPU reference (float64): planar `[12][n]`.
-pub fn texel_frames_cpu(jacobians: &[[f64; 9]], vertices: &[[f64; 3]], faces: &[[u32; 3]], texel_faces: &[u32], barycentrics: &[[f64; 3]]) -> Vec<f64> {
+pub fn texel_frames_cpu(
+    jacobians: &[[f64; 9]],
+    vertices: &[[f64; 3]],
+    faces: &[[u32; 3]],
+    texel_faces: &[u32],
+    barycentrics: &[[f64; 3]],
+) -> Vec<f64> {
     let n = texel_faces.len();
     let mut frames = vec![0.0; 12 * n];
     for (i, &f) in texel_faces.iter().enumerate() {
@@ -46,7 +52,8 @@ pub fn texel_frames_cpu(jacobians: &[[f64; 9]], vertices: &[[f64; 3]], faces: &[
             frames[k * n + i] = jacobians[f][k];
         }
         for axis in 0..3 {
-            frames[(9 + axis) * n + i] = (0..3).map(|c| barycentrics[i][c] * vertices[faces[f][c] as usize][axis]).sum();
+            frames[(9 + axis) * n + i] =
+                (0..3).map(|c| barycentrics[i][c] * vertices[faces[f][c] as usize][axis]).sum();
         }
     }
     frames
@@ -74,10 +81,28 @@ impl TexelFrames {
     }
 
     /// Records `frames [12][n]` for the `n = coverage.faces.len()` texels.
-    pub fn record(&self, rec: &mut Recorder, jacobians: &Buffer<f32>, vertices: &Buffer<f32>, faces: &Buffer<u32>, coverage: &TexelCoverage<'_>, frames: &Buffer<f32>) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        jacobians: &Buffer<f32>,
+        vertices: &Buffer<f32>,
+        faces: &Buffer<u32>,
+        coverage: &TexelCoverage<'_>,
+        frames: &Buffer<f32>,
+    ) {
         let n = coverage.faces.len();
-        assert!(coverage.barycentrics.len() >= 3 * n, "barycentrics \"{}\" too small for {n} texels", coverage.barycentrics.name());
-        assert!(frames.len() >= 12 * n, "frames \"{}\" holds {} floats; {n} texels need {}", frames.name(), frames.len(), 12 * n);
+        assert!(
+            coverage.barycentrics.len() >= 3 * n,
+            "barycentrics \"{}\" too small for {n} texels",
+            coverage.barycentrics.name()
+        );
+        assert!(
+            frames.len() >= 12 * n,
+            "frames \"{}\" holds {} floats; {n} texels need {}",
+            frames.name(),
+            frames.len(),
+            12 * n
+        );
         assert!(jacobians.len() >= 9 * (faces.len() / 3), "one Jacobian per face is needed");
         if n == 0 {
             return;
@@ -90,6 +115,11 @@ impl TexelFrames {
             bind("TexelBarycentrics", coverage.barycentrics),
             bind("Frames", frames),
         ];
-        rec.dispatch(&self.kernel, &binds, &TexelFrameParams { n: as_u32(n, "texels") }, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(
+            &self.kernel,
+            &binds,
+            &TexelFrameParams { n: as_u32(n, "texels") },
+            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
+        );
     }
 }

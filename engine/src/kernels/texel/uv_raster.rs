@@ -121,7 +121,12 @@ impl Face {
         let orient = area2.signum();
         let edges = [EdgeFn::new(p[1], p[2], orient), EdgeFn::new(p[2], p[0], orient), EdgeFn::new(p[0], p[1], orient)];
         let (us, vs) = (p.map(|c| c[0]), p.map(|c| c[1]));
-        let bounds = [us[0].min(us[1]).min(us[2]), us[0].max(us[1]).max(us[2]), vs[0].min(vs[1]).min(vs[2]), vs[0].max(vs[1]).max(vs[2])];
+        let bounds = [
+            us[0].min(us[1]).min(us[2]),
+            us[0].max(us[1]).max(us[2]),
+            vs[0].min(vs[1]).min(vs[2]),
+            vs[0].max(vs[1]).max(vs[2]),
+        ];
         Some(Self { edges, min_weight: -INSIDE_TOLERANCE * area2.abs(), bounds })
     }
 
@@ -279,7 +284,11 @@ mod tests {
             let mut uvs = Vec::new();
             for f in 0..60 {
                 // Mix of large faces reaching outside the unit square and sub-texel ones.
-                let (c, s) = if f % 3 == 0 { (rng.range(-0.3, 1.3), rng.range(0.1, 1.0)) } else { (rng.range(0.0, 1.0), rng.range(0.0, 3.0) / r as f32) };
+                let (c, s) = if f % 3 == 0 {
+                    (rng.range(-0.3, 1.3), rng.range(0.1, 1.0))
+                } else {
+                    (rng.range(0.0, 1.0), rng.range(0.0, 3.0) / r as f32)
+                };
                 for _ in 0..3 {
                     uvs.push([c + rng.range(-s, s), c * 0.7 + 0.1 + rng.range(-s, s)]);
                 }
@@ -359,7 +368,13 @@ mod tests {
             let grid = sample_grid(&raster, 512, 0.99);
             let grid_s = start.elapsed().as_secs_f64();
             assert_eq!(raster.covered(), 1024 * 1024);
-            println!("R=1024, {} faces: rasterize_uv {:.1} ms; sample_grid G=512 {:.1} ms ({} kept)", uvs.len() / 3, raster_s * 1e3, grid_s * 1e3, grid.points.len());
+            println!(
+                "R=1024, {} faces: rasterize_uv {:.1} ms; sample_grid G=512 {:.1} ms ({} kept)",
+                uvs.len() / 3,
+                raster_s * 1e3,
+                grid_s * 1e3,
+                grid.points.len()
+            );
         }
     }
 }

@@ -1,15 +1,20 @@
 //! Splatting benchmarks on the `random-box` scene of `bench-scenes.md`: forward (project, bin,
-//! rasterize) and backward of `mean(image)` (rasterize adjoint, projection adjoint), per stage
-//! from the GPU timestamp scopes, at N ∈ {10⁴, 10⁵, 10⁶} × {256², 512², 550×802, 1024²}, plus the
-//! visible count and tile intersections for comparison with other engines. The float64 CPU
-//! reference renderer, timed in the same run at the small sizes, is the baseline ratio.
+//! rasterize: a submission of its own, as in training mode's forward) and forward + backward of
+//! `mean(image)` (one submission), per stage from the GPU timestamp scopes and as host wall time
+//! per submission (recording, submit and wait: what the other engine's figures measure), plus
+//! the visible count and tile intersections — ours, the 3.33σ rectangle rule's on the same
+//! projection, and the other engine's. The four cases of bench-scenes.md (N ∈ {10⁴, 10⁵} ×
+//! {256², 512²}) are printed as a table beside the other engine's quiet-machine figures, with
+//! the ratio. The float64 CPU reference renderer, timed in the same run at the small sizes, is a
+//! second baseline.
 //!
 //! `cargo bench -p texavatars-benches --bench splat` → `target/bench/splat.json`.
-//! `SPLAT_BENCH_MAX_N` caps N (e.g. 100000 on a CPU device, where 10⁶ takes minutes);
-//! `SPLAT_BENCH_MIN_N` skips smaller N; `SPLAT_BENCH_REPS` sets the timed repetitions (default 5);
-//! `SPLAT_BENCH_SIZES=256x256,550x802` picks the images (WIDTHxHEIGHT; 256² is the shared
-//! scenes' second comparison size).
+//! `SPLAT_BENCH_MAX_N` caps N; `SPLAT_BENCH_MIN_N` skips smaller N; `SPLAT_BENCH_REPS` sets the
+//! timed repetitions (default 11, the other engine's median of 11); `SPLAT_BENCH_SIZES=256x256,
+//! 550x802` picks the images (WIDTHxHEIGHT; default 256² and 512²); `SPLAT_BENCH_LARGE=1` adds
+//! N = 10⁶ and 550×802, 1024².
 
+use engine::kernels::splat::bin::rectangle_tiles_f32;
 use engine::kernels::splat::project_cpu::project_cpu;
 use engine::kernels::splat::random_box::RandomBox;
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
@@ -18,7 +23,17 @@ use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatte
 use engine::kernels::splat::ProjectCamera;
 use engine::{Buffer, Context, MemoryKind};
 use serde_json::json;
+use std::time::Instant;
 use texavatars_benches::{device_json, full_run, host_times, write_report, Stats};
+
+/// The other engine on this machine kind, quiet machine (bench-scenes.md): `(N, side, forward
+/// ms, forward + backward ms, tile intersections)`.
+const OTHER_ENGINE: [(usize, u32, f64, f64, u32); 4] = [
+    (10_000, 256, 123.0, 325.0, 30_487),
+    (10_000, 512, 258.0, 712.0, 59_054),
+    (100_000, 256, 575.0, 1186.0, 306_569),
+    (100_000, 512, 1053.0, 2567.0, 591_577),
+];
 
 const STAGES: [&str; 5] =
     ["splat.project", "splat.bin", "splat.rasterize", "splat.rasterize_backward", "splat.project_backward"];
@@ -30,8 +45,10 @@ struct Case<'a> {
     d_alpha: Buffer<f32>,
 }
 
-/// Per-stage GPU ms over `reps` timed submissions (after one warm-up): one row per stage, then
-/// forward, backward and total.
+/// Per-stage GPU ms over `reps` timed forward + backward submissions (after one warm-up): one
+/// row per stage, then forward, backward and total; then the host wall ms of those submissions
+/// and of forward-only submissions (`host.forward`, `host.forward+backward`) and the GPU time
+/// of the forward-only ones (`forward_only`).
 fn time_stages(
     ctx: &Context,
     splatter: &Splatter,
@@ -40,13 +57,22 @@ fn time_stages(
     frame: &SplatFrame,
     reps: usize,
 ) -> engine::Result<Vec<(String, Stats)>> {
-    let mut samples: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len() + 3];
+    let mut samples: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len() + 6];
     for i in 0..=reps {
+        let start = Instant::now();
+        let mut rec = ctx.recorder()?;
+        rec.scope("forward", |rec| splatter.record_forward(rec, &case.scene, camera, frame));
+        let scopes = ctx.submit(rec)?.wait()?;
+        let forward_wall = start.elapsed().as_secs_f64() * 1e3;
+        let forward_gpu =
+            scopes.iter().filter(|s| &*s.label == "forward").map(|s| (s.end_ns - s.start_ns) * 1e-6).sum();
+        let start = Instant::now();
         let mut rec = ctx.recorder()?;
         rec.scope("forward", |rec| splatter.record_forward(rec, &case.scene, camera, frame));
         let upstream = RasterUpstream { image: &case.d_image, alpha: &case.d_alpha, depth: None };
         rec.scope("backward", |rec| splatter.record_backward(rec, &case.scene, camera, frame, &upstream, &case.grads));
         let scopes = ctx.submit(rec)?.wait()?;
+        let both_wall = start.elapsed().as_secs_f64() * 1e3;
         if i == 0 {
             continue;
         }
@@ -57,9 +83,14 @@ fn time_stages(
             samples[k].push(ms(stage));
         }
         samples[STAGES.len() + 2].push(ms("forward") + ms("backward"));
+        samples[STAGES.len() + 3].push(forward_gpu);
+        samples[STAGES.len() + 4].push(forward_wall);
+        samples[STAGES.len() + 5].push(both_wall);
     }
-    let names =
-        STAGES.iter().map(|s| s.to_string()).chain(["forward".into(), "backward".into(), "forward+backward".into()]);
+    let names = STAGES.iter().map(|s| s.to_string()).chain(
+        ["forward", "backward", "forward+backward", "forward_only", "host.forward", "host.forward+backward"]
+            .map(String::from),
+    );
     Ok(names.zip(samples).map(|(name, s)| (name, Stats::of(&s))).collect())
 }
 
@@ -101,17 +132,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("device: {}", ctx.caps().device_name);
     let max_n: usize = std::env::var("SPLAT_BENCH_MAX_N").ok().and_then(|v| v.parse().ok()).unwrap_or(usize::MAX);
     let min_n: usize = std::env::var("SPLAT_BENCH_MIN_N").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
-    let counts: Vec<usize> = if full {
-        [10_000, 100_000, 1_000_000].into_iter().filter(|&n| n <= max_n && n >= min_n).collect()
-    } else {
-        vec![300]
-    };
+    let large = std::env::var("SPLAT_BENCH_LARGE").is_ok_and(|v| v == "1");
+    let all_counts: &[usize] = if large { &[10_000, 100_000, 1_000_000] } else { &[10_000, 100_000] };
+    let counts: Vec<usize> =
+        if full { all_counts.iter().copied().filter(|&n| n <= max_n && n >= min_n).collect() } else { vec![300] };
     let sizes: Vec<(u32, u32)> = match std::env::var("SPLAT_BENCH_SIZES") {
         Ok(list) if full => list.split(',').map(|s| parse_size(s.trim())).collect::<Result<_, _>>()?,
-        _ if full => vec![(256, 256), (512, 512), (550, 802), (1024, 1024)],
+        _ if full && large => vec![(256, 256), (512, 512), (550, 802), (1024, 1024)],
+        _ if full => vec![(256, 256), (512, 512)],
         _ => vec![(64, 48)],
     };
-    let reps = if full { std::env::var("SPLAT_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(5) } else { 1 };
+    let reps = if full { std::env::var("SPLAT_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(11) } else { 1 };
     let splatter = Splatter::new(&ctx, RasterFormat::RGB)?;
     let mut results = Vec::new();
     for &n in &counts {
@@ -146,22 +177,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             // Size the intersection capacity from one render, then time.
             let mut frame = SplatFrame::new(&ctx, &splatter, n, 4 * n, width, height)?;
-            let count = |frame: &SplatFrame| -> engine::Result<(u32, u32)> {
+            let count = |frame: &SplatFrame| -> engine::Result<(u32, u32, u32)> {
                 let mut rec = ctx.recorder()?;
                 splatter.record_forward(&mut rec, &case.scene, &camera, frame);
-                let (total, radii) = (rec.download(&frame.bins.intersections)?, rec.download(&frame.projection.radii)?);
+                let (total, radii, means2d) = (
+                    rec.download(&frame.bins.intersections)?,
+                    rec.download(&frame.projection.radii)?,
+                    rec.download(&frame.projection.means2d)?,
+                );
                 ctx.submit(rec)?.wait()?;
-                let visible = radii.read()[..2 * n].chunks(2).filter(|r| r[0] > 0 && r[1] > 0).count() as u32;
-                Ok((total.read()[0], visible))
+                let radii = &radii.read()[..2 * n];
+                let visible = radii.chunks(2).filter(|r| r[0] > 0 && r[1] > 0).count() as u32;
+                let rectangles = rectangle_tiles_f32(&means2d.read()[..2 * n], radii, width, height).iter().sum();
+                Ok((total.read()[0], visible, rectangles))
             };
-            let (total, visible) = count(&frame)?;
+            let (total, visible, rectangles) = count(&frame)?;
             if frame.needs_growth(total) {
                 frame.grow(&ctx, &splatter, total)?;
             }
             let stages = time_stages(&ctx, &splatter, &case, &camera, &frame, reps)?;
-            println!("N={n:<8} {width}x{height}: {visible} visible, {total} intersections");
-            let mut row =
-                json!({ "n": n, "width": width, "height": height, "visible": visible, "intersections": total });
+            println!(
+                "N={n:<8} {width}x{height}: {visible} visible, {total} intersections ({rectangles} by the 3.33σ rectangles)"
+            );
+            let mut row = json!({
+                "n": n, "width": width, "height": height, "visible": visible, "intersections": total,
+                "rectangle_rule_intersections": rectangles,
+            });
             for (name, stats) in &stages {
                 println!(
                     "  {name:<26} median {:>9.3} ms  min {:>9.3}  max {:>9.3}",
@@ -182,7 +223,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             results.push(row);
         }
     }
-    let report = json!({ "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full, "results": results });
+    let comparison = print_comparison(&results);
+    let report = json!({
+        "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full,
+        "reps": reps, "results": results, "other_engine_quiet": comparison,
+    });
     let path = write_report("splat", &report)?;
     println!("report: {}", path.display());
     Ok(())
@@ -198,4 +243,37 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
             .ok_or_else(|| format!("SPLAT_BENCH_SIZES: \"{s}\" is not WIDTHxHEIGHT"))
     };
     Ok((parse(w)?, parse(h)?))
+}
+
+/// The bench-scenes.md cases beside the other engine's quiet-machine figures (host wall ms per
+/// iteration, median): printed as a table, returned as JSON rows.
+fn print_comparison(results: &[serde_json::Value]) -> Vec<serde_json::Value> {
+    let median = |row: &serde_json::Value, key: &str| row[key]["median"].as_f64().unwrap_or(f64::NAN);
+    let mut rows = Vec::new();
+    println!();
+    println!("random-box, host wall ms per submission (median) beside the other engine's quiet figures:");
+    println!(
+        "{:<12} {:>10} {:>9} {:>7} {:>12} {:>11} {:>7} {:>11} {:>11}",
+        "case", "fwd other", "fwd ours", "ratio", "f+b other", "f+b ours", "ratio", "isect ours", "isect other"
+    );
+    for (n, side, fwd, both, isect) in OTHER_ENGINE {
+        let Some(row) = results.iter().find(|r| r["n"] == n && r["width"] == side && r["height"] == side) else {
+            continue;
+        };
+        let (ours_fwd, ours_both) = (median(row, "host.forward"), median(row, "host.forward+backward"));
+        println!(
+            "{:<12} {fwd:>10.0} {ours_fwd:>9.1} {:>6.2}x {both:>12.0} {ours_both:>11.1} {:>6.2}x {:>11} {isect:>11}",
+            format!("{}k @ {side}²", n / 1000),
+            fwd / ours_fwd,
+            both / ours_both,
+            row["intersections"],
+        );
+        rows.push(json!({
+            "n": n, "side": side, "other_forward_ms": fwd, "other_forward_backward_ms": both,
+            "other_intersections": isect, "ours_forward_ms": ours_fwd, "ours_forward_backward_ms": ours_both,
+            "forward_speedup": fwd / ours_fwd, "forward_backward_speedup": both / ours_both,
+            "ours_intersections": row["intersections"],
+        }));
+    }
+    rows
 }

@@ -7,7 +7,7 @@
 //! `cargo bench -p texavatars-benches --bench texel` → `target/bench/texel.json`.
 
 use engine::kernels::texel::face_jacobian::FaceJacobians;
-use engine::kernels::texel::grid_sample::{GridSample, MapShape};
+use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape};
 use engine::kernels::texel::lift::{Lift, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
 use engine::{Buffer, Context, MemoryKind, SplitMix64};
@@ -74,11 +74,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let d_map = Buffer::<f32>::new(&ctx, shape.len(), MemoryKind::DeviceLocal, "d_payload")?;
         let d_points = Buffer::<f32>::new(&ctx, 2 * n, MemoryKind::DeviceLocal, "d_points")?;
         let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| sampler.record(rec, &map, shape, &pts, &samples, n))?);
+        let inverse = GridSampleInverse::new(&ctx, &sampler, r, r, n)?;
+        let build = Stats::of(&gpu_times(&ctx, 1, reps, |rec| sampler.record_inverse(rec, &pts, &inverse))?);
         let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
-            sampler.record_backward(rec, &map, shape, &pts, &d_samples, &d_map, &d_points, n)
+            sampler.record_backward(rec, &map, shape, &pts, &inverse, &d_samples, &d_map, &d_points, n)
         })?);
+        println!(
+            "{:>20} R=G={r:<4} median {:>9.3} ms (once per template: the sample grid is fixed)",
+            "grid_sample_inverse",
+            build.median / 1e6
+        );
+        results.push(json!({ "kernel": "grid_sample_inverse", "r": r, "g": g, "gpu_ms": build.json(1e-6) }));
         // Forward: 4 corners × 13 channels read (cached neighbours make this an upper bound),
-        // 13 written; adjoint adds 13 upstream reads and 4 × 13 atomic updates.
+        // 13 written; the adjoint reads the 13 upstream values of each of its ~4 entries per
+        // texel and the map once more for the point gradient, and writes the map gradient.
         for (name, stats, floats) in
             [("grid_sample", forward, 2 + 13 + 13), ("grid_sample_backward", backward, 2 + 13 + 13 + 2 * 13 + 2)]
         {
@@ -89,7 +98,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 stats.min / 1e6,
                 stats.max / 1e6
             );
-            results.push(json!({ "kernel": name, "r": r, "g": g, "channels": 13, "atomic_float": sampler.uses_atomic_float(), "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
+            results.push(json!({ "kernel": name, "r": r, "g": g, "channels": 13, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
         }
     }
     let jacobians = FaceJacobians::new(&ctx)?;

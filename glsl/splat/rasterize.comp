@@ -8,16 +8,16 @@
 // Forward outputs: Image planar [CHANNELS][H][W] = sum w c + T bg, Alpha [H][W] = 1 - T,
 // DepthImage [H][W] = sum w z (RASTER_DEPTH), and for the adjoint FinalT [H][W] and
 // LastIndex [H][W] (one past the last contributing entry of Values; 0 = none).
-// RASTER_BACKWARD: from ImageGrad, AlphaGrad (and DepthImageGrad) accumulate gradients into
-// Means2dGrad [N][2], ConicsGrad [N][3], OpacitiesGrad [N], ColorsGrad [CHANNELS][N] (and
-// DepthsGrad [N]), zeroed by the caller: per subgroup sums, then one float atomic add (or a
-// compare-and-swap loop without RASTER_ATOMIC_FLOAT) per subgroup and Gaussian.
+// RASTER_BACKWARD: from ImageGrad, AlphaGrad (and DepthImageGrad), the tile's gradient of every
+// Gaussian in its list — summed over the tile's pixels, per subgroup with subgroupAdd, then
+// across subgroups in a fixed order through shared memory — is written as one partial per
+// intersection at its emission slot (SortedSlots[j]) in the planes PartialMeanX, PartialMeanY,
+// PartialConicA/B/C, PartialOpacity, PartialValue0.. (colours, then depth): no atomics, so the
+// gradients that rasterize_reduce.comp sums per Gaussian in emission order are the same bytes
+// on every run. Entries no pixel of the tile reaches get zero partials.
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
-#ifdef RASTER_ATOMIC_FLOAT
-#extension GL_EXT_shader_atomic_float : require
-#endif
 #define LOCAL_SIZE_X 256u
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
@@ -70,34 +70,54 @@ layout(binding = 11) readonly buffer AlphaGrad { float d_alpha_image[]; };
 #ifdef RASTER_DEPTH
 layout(binding = 12) readonly buffer DepthImageGrad { float d_depth_image[]; };
 #endif
-#ifdef RASTER_ATOMIC_FLOAT
-#define GRAD_WORD float
-#define ATOMIC_ADD(array, index, value) atomicAdd(array[index], value)
-#else
-#define GRAD_WORD uint
-#define ATOMIC_ADD(array, index, value) { \
-        uint expected_ = array[index]; \
-        while (true) { \
-            uint seen_ = atomicCompSwap(array[index], expected_, floatBitsToUint(uintBitsToFloat(expected_) + (value))); \
-            if (seen_ == expected_) { break; } \
-            expected_ = seen_; \
-        } \
+layout(binding = 13) readonly buffer SortedSlots { uint sorted_slots[]; };
+layout(binding = 14) writeonly buffer PartialMeanX { float partial_mean_x[]; };
+layout(binding = 15) writeonly buffer PartialMeanY { float partial_mean_y[]; };
+layout(binding = 16) writeonly buffer PartialConicA { float partial_conic_a[]; };
+layout(binding = 17) writeonly buffer PartialConicB { float partial_conic_b[]; };
+layout(binding = 18) writeonly buffer PartialConicC { float partial_conic_c[]; };
+layout(binding = 19) writeonly buffer PartialOpacity { float partial_opacity[]; };
+layout(binding = 20) writeonly buffer PartialValue0 { float partial_value0[]; };
+layout(binding = 21) writeonly buffer PartialValue1 { float partial_value1[]; };
+layout(binding = 22) writeonly buffer PartialValue2 { float partial_value2[]; };
+#if PLANES > 3
+layout(binding = 23) writeonly buffer PartialValue3 { float partial_value3[]; };
+#endif
+#if PLANES > 4
+layout(binding = 24) writeonly buffer PartialValue4 { float partial_value4[]; };
+#endif
+// Per entry: d mean (2), d conic (3), d opacity (1), d value per plane.
+#define PARTS (6 + PLANES)
+// Per-subgroup sums of a chunk of entries, [entry][part][subgroup]; the chunk is as long as
+// this holds for the device's subgroup count.
+#define PART_FLOATS 4096u
+shared float s_part[PART_FLOATS];
+
+void write_partial(uint part, uint slot, float value) {
+    switch (part) {
+    case 0u: partial_mean_x[slot] = value; break;
+    case 1u: partial_mean_y[slot] = value; break;
+    case 2u: partial_conic_a[slot] = value; break;
+    case 3u: partial_conic_b[slot] = value; break;
+    case 4u: partial_conic_c[slot] = value; break;
+    case 5u: partial_opacity[slot] = value; break;
+    case 6u: partial_value0[slot] = value; break;
+    case 7u: partial_value1[slot] = value; break;
+    case 8u: partial_value2[slot] = value; break;
+#if PLANES > 3
+    case 9u: partial_value3[slot] = value; break;
+#endif
+#if PLANES > 4
+    case 10u: partial_value4[slot] = value; break;
+#endif
     }
-#endif
-layout(binding = 13) buffer Means2dGrad { GRAD_WORD d_means2d[]; };
-layout(binding = 14) buffer ConicsGrad { GRAD_WORD d_conics[]; };
-layout(binding = 15) buffer OpacitiesGrad { GRAD_WORD d_opacities[]; };
-layout(binding = 16) buffer ColorsGrad { GRAD_WORD d_colors[]; };
-#ifdef RASTER_DEPTH
-layout(binding = 17) buffer DepthsGrad { GRAD_WORD d_depths[]; };
-#endif
+}
 #endif
 
 shared vec2 s_xy[BATCH];
 shared vec3 s_conic[BATCH];
 shared float s_opacity[BATCH];
 shared float s_value[PLANES * BATCH];
-shared uint s_id[BATCH];
 shared uint s_count;
 
 bool finite_scalar(float v) {
@@ -122,7 +142,6 @@ void stage(uint slot, uint index) {
     value[CHANNELS] = depths[g];
     finite = finite && finite_scalar(value[CHANNELS]);
 #endif
-    s_id[slot] = g;
     s_xy[slot] = finite ? xy : vec2(0.0);
     s_conic[slot] = finite ? conic : vec3(0.0);
     s_opacity[slot] = finite ? opacity : 0.0;
@@ -229,9 +248,19 @@ void main() {
     atomicMax(s_count, last);
     barrier();
     uint tile_last = s_count;
+    uint subgroups = gl_NumSubgroups;
+    uint chunk = clamp(PART_FLOATS / (subgroups * uint(PARTS)), 1u, BATCH);
     for (uint b = batches; b > 0u; --b) {
         uint base = range.x + (b - 1u) * BATCH;
+        uint in_batch = min(BATCH, range.y - base);
         if (base >= tile_last) {
+            // No pixel reaches these entries: their partials are zero.
+            for (uint e = lid; e < in_batch; e += LOCAL_SIZE_X) {
+                uint slot = sorted_slots[base + e];
+                for (uint part = 0u; part < uint(PARTS); ++part) {
+                    write_partial(part, slot, 0.0);
+                }
+            }
             continue;
         }
         barrier();
@@ -239,67 +268,71 @@ void main() {
             stage(lid, base + lid);
         }
         barrier();
-        uint in_batch = min(BATCH, range.y - base);
-        for (uint kk = in_batch; kk > 0u; --kk) {
-            uint k = kk - 1u;
-            bool contributes = base + k < last;
-            vec2 d = s_xy[k] - centre;
-            vec3 conic = s_conic[k];
-            float opacity = s_opacity[k];
-            float sigma = 0.5 * (conic.x * d.x * d.x + conic.z * d.y * d.y) + conic.y * d.x * d.y;
-            float vis = exp(-sigma);
-            float alpha = min(MAX_ALPHA, opacity * vis);
-            contributes = contributes && sigma >= 0.0 && alpha >= MIN_ALPHA;
-            float g_value[PLANES];
-            vec2 g_xy = vec2(0.0);
-            vec3 g_conic = vec3(0.0);
-            float g_opacity = 0.0;
-            for (uint c = 0u; c < PLANES; ++c) {
-                g_value[c] = 0.0;
-            }
-            if (contributes) {
-                float ra = 1.0 / (1.0 - alpha);
-                t *= ra;
-                float fac = alpha * t;
-                float g_alpha = 0.0;
-                for (uint c = 0u; c < PLANES; ++c) {
-                    float value = s_value[c * BATCH + k];
-                    g_value[c] = fac * upstream[c];
-                    g_alpha += (value * t - behind[c] * ra) * upstream[c];
-                    behind[c] += fac * value;
+        // Back to front in chunks: each subgroup leaves its sums of a chunk's entries in
+        // s_part, then the workgroup adds the subgroups in order and writes the partials.
+        for (uint end = in_batch; end > 0u;) {
+            uint first = end > chunk ? end - chunk : 0u;
+            for (uint kk = end; kk > first; --kk) {
+                uint k = kk - 1u;
+                bool contributes = base + k < last;
+                vec2 d = s_xy[k] - centre;
+                vec3 conic = s_conic[k];
+                float opacity = s_opacity[k];
+                float sigma = 0.5 * (conic.x * d.x * d.x + conic.z * d.y * d.y) + conic.y * d.x * d.y;
+                float vis = exp(-sigma);
+                float alpha = min(MAX_ALPHA, opacity * vis);
+                contributes = contributes && sigma >= 0.0 && alpha >= MIN_ALPHA;
+                float g[PARTS];
+                for (uint p = 0u; p < uint(PARTS); ++p) {
+                    g[p] = 0.0;
                 }
-                g_alpha += t_final * ra * (d_alpha_pixel - bg_term);
-                if (opacity * vis <= MAX_ALPHA) {
-                    float g_sigma = -opacity * vis * g_alpha;
-                    g_conic = vec3(0.5 * g_sigma * d.x * d.x, g_sigma * d.x * d.y, 0.5 * g_sigma * d.y * d.y);
-                    g_xy = g_sigma * vec2(conic.x * d.x + conic.y * d.y, conic.y * d.x + conic.z * d.y);
-                    g_opacity = vis * g_alpha;
-                }
-            }
-            if (subgroupAny(contributes)) {
-                vec2 sum_xy = subgroupAdd(g_xy);
-                vec3 sum_conic = subgroupAdd(g_conic);
-                float sum_opacity = subgroupAdd(g_opacity);
-                float sum_value[PLANES];
-                for (uint c = 0u; c < PLANES; ++c) {
-                    sum_value[c] = subgroupAdd(g_value[c]);
-                }
-                if (subgroupElect()) {
-                    uint g = s_id[k];
-                    ATOMIC_ADD(d_means2d, 2u * g, sum_xy.x);
-                    ATOMIC_ADD(d_means2d, 2u * g + 1u, sum_xy.y);
-                    ATOMIC_ADD(d_conics, 3u * g, sum_conic.x);
-                    ATOMIC_ADD(d_conics, 3u * g + 1u, sum_conic.y);
-                    ATOMIC_ADD(d_conics, 3u * g + 2u, sum_conic.z);
-                    ATOMIC_ADD(d_opacities, g, sum_opacity);
-                    for (uint c = 0u; c < CHANNELS; ++c) {
-                        ATOMIC_ADD(d_colors, c * params.n + g, sum_value[c]);
+                if (contributes) {
+                    float ra = 1.0 / (1.0 - alpha);
+                    t *= ra;
+                    float fac = alpha * t;
+                    float g_alpha = 0.0;
+                    for (uint c = 0u; c < PLANES; ++c) {
+                        float value = s_value[c * BATCH + k];
+                        g[6u + c] = fac * upstream[c];
+                        g_alpha += (value * t - behind[c] * ra) * upstream[c];
+                        behind[c] += fac * value;
                     }
-#ifdef RASTER_DEPTH
-                    ATOMIC_ADD(d_depths, g, sum_value[CHANNELS]);
-#endif
+                    g_alpha += t_final * ra * (d_alpha_pixel - bg_term);
+                    if (opacity * vis <= MAX_ALPHA) {
+                        float g_sigma = -opacity * vis * g_alpha;
+                        g[0] = g_sigma * (conic.x * d.x + conic.y * d.y);
+                        g[1] = g_sigma * (conic.y * d.x + conic.z * d.y);
+                        g[2] = 0.5 * g_sigma * d.x * d.x;
+                        g[3] = g_sigma * d.x * d.y;
+                        g[4] = 0.5 * g_sigma * d.y * d.y;
+                        g[5] = vis * g_alpha;
+                    }
+                }
+                uint at = ((k - first) * uint(PARTS)) * subgroups + gl_SubgroupID;
+                if (subgroupAny(contributes)) {
+                    for (uint p = 0u; p < uint(PARTS); ++p) {
+                        float sum = subgroupAdd(g[p]);
+                        if (subgroupElect()) {
+                            s_part[at + p * subgroups] = sum;
+                        }
+                    }
+                } else if (subgroupElect()) {
+                    for (uint p = 0u; p < uint(PARTS); ++p) {
+                        s_part[at + p * subgroups] = 0.0;
+                    }
                 }
             }
+            barrier();
+            uint entries = (end - first) * uint(PARTS);
+            for (uint q = lid; q < entries; q += LOCAL_SIZE_X) {
+                float sum = 0.0;
+                for (uint w = 0u; w < subgroups; ++w) {
+                    sum += s_part[q * subgroups + w];
+                }
+                write_partial(q % uint(PARTS), sorted_slots[base + first + q / uint(PARTS)], sum);
+            }
+            barrier();
+            end = first;
         }
     }
 #endif

@@ -1,9 +1,11 @@
 //! Grid sample forward and adjoint: the shared reference vectors, the float64 CPU reference at
 //! edge sizes, points outside [−1, 1], on texel borders and at exact texel centres, central
-//! finite differences of the point gradient, and both accumulation paths of the map gradient
-//! (float atomic add and compare-and-swap).
+//! finite differences of the point gradient; the inverse map behind the map gradient's gather
+//! against a host construction, past 65,535 workgroups, and run-to-run determinism.
 
-use engine::kernels::texel::grid_sample::{grid_sample_backward_cpu, grid_sample_cpu, GridSample, MapShape};
+use engine::kernels::texel::grid_sample::{
+    grid_sample_backward_cpu, grid_sample_cpu, GridSample, GridSampleInverse, MapShape,
+};
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
 use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
@@ -30,21 +32,25 @@ fn run(gpu: &Gpu, kernel: &GridSample, map: &[f32], shape: MapShape, points: &[f
     let samples = Buffer::<f32>::new(gpu, shape.channels * n, MemoryKind::DeviceLocal, "samples").unwrap();
     let d_map = Buffer::<f32>::new(gpu, shape.len(), MemoryKind::DeviceLocal, "d_map").unwrap();
     let d_points = Buffer::<f32>::new(gpu, 2 * n, MemoryKind::DeviceLocal, "d_points").unwrap();
+    let inverse = GridSampleInverse::new(gpu, kernel, shape.height, shape.width, n).unwrap();
     let mut rec = gpu.recorder().unwrap();
     kernel.record(&mut rec, &map_buffer, shape, &points_buffer, &samples, n);
-    kernel.record_backward(&mut rec, &map_buffer, shape, &points_buffer, &d_samples_buffer, &d_map, &d_points, n);
+    kernel.record_inverse(&mut rec, &points_buffer, &inverse);
+    kernel.record_backward(
+        &mut rec,
+        &map_buffer,
+        shape,
+        &points_buffer,
+        &inverse,
+        &d_samples_buffer,
+        &d_map,
+        &d_points,
+        n,
+    );
     let (s, dm, dp) =
         (rec.download(&samples).unwrap(), rec.download(&d_map).unwrap(), rec.download(&d_points).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();
     Outputs { samples: s.read(), d_map: dm.read(), d_points: dp.read() }
-}
-
-fn kernels(gpu: &Gpu) -> Vec<GridSample> {
-    let mut all = vec![GridSample::with_atomics(gpu, false).unwrap()];
-    if gpu.caps().float32_atomic_add {
-        all.push(GridSample::with_atomics(gpu, true).unwrap());
-    }
-    all
 }
 
 #[test]
@@ -55,26 +61,18 @@ fn grid_sample_matches_the_reference_vectors() {
     let shape = MapShape { channels: shape_of[0], height: shape_of[1], width: shape_of[2] };
     let n = st.tensor("grid").unwrap().shape()[0];
     let gpu = gpu();
-    for kernel in kernels(&gpu) {
-        let out = run(
-            &gpu,
-            &kernel,
-            &f32s(&st, "input"),
-            shape,
-            &f32s(&st, "grid"),
-            &transpose(&f32s(&st, "d_output"), n, shape.channels),
-        );
-        let what = if kernel.uses_atomic_float() { "atomic" } else { "CAS" };
-        assert_close(
-            &format!("output ({what})"),
-            &out.samples,
-            &transpose(&f32s(&st, "output"), n, shape.channels),
-            1e-5,
-            1e-4,
-        );
-        assert_close(&format!("d_input ({what})"), &out.d_map, &f32s(&st, "d_input"), 1e-4, 1e-3);
-        assert_close(&format!("d_grid ({what})"), &out.d_points, &f32s(&st, "d_grid"), 1e-4, 1e-3);
-    }
+    let kernel = GridSample::new(&gpu).unwrap();
+    let out = run(
+        &gpu,
+        &kernel,
+        &f32s(&st, "input"),
+        shape,
+        &f32s(&st, "grid"),
+        &transpose(&f32s(&st, "d_output"), n, shape.channels),
+    );
+    assert_close("output", &out.samples, &transpose(&f32s(&st, "output"), n, shape.channels), 1e-5, 1e-4);
+    assert_close("d_input", &out.d_map, &f32s(&st, "d_input"), 1e-4, 1e-3);
+    assert_close("d_grid", &out.d_points, &f32s(&st, "d_grid"), 1e-4, 1e-3);
 }
 
 /// Random points in [−1.3, 1.3)² (some outside), plus exact texel centres, texel borders and
@@ -108,7 +106,8 @@ fn grid_sample_matches_the_cpu_reference_at_edge_sizes() {
     let mut rng = Rng::new(13);
     let map: Vec<f32> = (0..shape.len()).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
     let map64: Vec<f64> = map.iter().map(|&v| f64::from(v)).collect();
-    for kernel in kernels(&gpu) {
+    let kernel = GridSample::new(&gpu).unwrap();
+    {
         for n in [0usize, 1, 255, 256, 257, 1_000_000] {
             let points = points_for(shape, n, &mut rng);
             let flat: Vec<f32> = points.iter().flatten().copied().collect();
@@ -121,7 +120,6 @@ fn grid_sample_matches_the_cpu_reference_at_edge_sizes() {
             let (want_d_map, want_d_points) = grid_sample_backward_cpu(&map64, shape, &p64, &d64);
             let to32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
             assert_close(&format!("samples, n = {n}"), &out.samples, &to32(&want), 1e-5, 1e-4);
-            // Atomic accumulation order varies; sums of up to hundreds of terms stay well inside.
             assert_close(&format!("d_map, n = {n}"), &out.d_map, &to32(&want_d_map), 1e-4, 1e-3);
             // The point gradient jumps where x_pix or y_pix crosses an integer (a texel-centre
             // line): within float32 rounding of one, GPU and float64 may take different sides.
@@ -198,5 +196,88 @@ fn point_gradients_match_central_finite_differences() {
         (f64::from(out.d_map[entry]) - fd).abs() <= 1e-4 + 1e-3 * fd.abs(),
         "d_map[{entry}] = {}, finite difference {fd}",
         out.d_map[entry]
+    );
+}
+
+/// The texel each corner of a point reads (`None` outside the map), in the kernel's float32
+/// operations and corner order `(x0, y0), (x1, y0), (x0, y1), (x1, y1)`.
+fn corner_texels(shape: MapShape, p: [f32; 2]) -> [Option<usize>; 4] {
+    let (w, h) = (shape.width as i64, shape.height as i64);
+    let xp = ((p[0] + 1.0) * shape.width as f32 - 1.0) * 0.5;
+    let yp = ((p[1] + 1.0) * shape.height as f32 - 1.0) * 0.5;
+    let x0 = xp.floor().clamp(-2.0, shape.width as f32 + 1.0) as i64;
+    let y0 = yp.floor().clamp(-2.0, shape.height as f32 + 1.0) as i64;
+    [(x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1)]
+        .map(|(x, y)| (x >= 0 && x < w && y >= 0 && y < h).then(|| (y * w + x) as usize))
+}
+
+#[test]
+fn the_inverse_map_lists_each_texels_readers_in_point_order() {
+    let gpu = gpu();
+    let kernel = GridSample::new(&gpu).unwrap();
+    let mut rng = Rng::new(31);
+    for (shape, n) in [
+        (MapShape { channels: 1, height: 1, width: 1 }, 1usize),
+        (MapShape { channels: 1, height: 7, width: 5 }, 0),
+        (MapShape { channels: 1, height: 37, width: 29 }, 3000),
+        (MapShape { channels: 1, height: 64, width: 64 }, 64 * 64),
+    ] {
+        let points = points_for(shape, n, &mut rng);
+        let flat: Vec<f32> = points.iter().flatten().copied().collect();
+        let buffer =
+            Buffer::from_slice(&gpu, &if n == 0 { vec![0.0; 2] } else { flat }, MemoryKind::DeviceLocal, "points")
+                .unwrap();
+        let inverse = GridSampleInverse::new(&gpu, &kernel, shape.height, shape.width, n).unwrap();
+        let mut rec = gpu.recorder().unwrap();
+        kernel.record_inverse(&mut rec, &buffer, &inverse);
+        let (ranges, entries) =
+            (rec.download(&inverse.texel_ranges).unwrap(), rec.download(&inverse.sorted_entries).unwrap());
+        gpu.submit(rec).unwrap().wait().unwrap();
+        let (ranges, entries) = (ranges.read(), entries.read());
+        let texels = shape.height * shape.width;
+        let mut want = vec![Vec::new(); texels];
+        for (s, p) in points.iter().enumerate() {
+            for (k, texel) in corner_texels(shape, *p).into_iter().enumerate() {
+                if let Some(t) = texel {
+                    want[t].push((4 * s + k) as u32);
+                }
+            }
+        }
+        let listed: usize = want.iter().map(Vec::len).sum();
+        for (t, want) in want.iter().enumerate() {
+            let (first, end) = (ranges[2 * t] as usize, ranges[2 * t + 1] as usize);
+            let got = if want.is_empty() { &[][..] } else { &entries[first..end] };
+            assert_eq!(got, &want[..], "{shape:?}, N = {n}: texel {t} lists the wrong entries");
+        }
+        assert!(n == 0 || listed > 0, "{shape:?}: no corner inside the map, the check is vacuous");
+    }
+}
+
+#[test]
+fn the_map_gradient_past_65535_workgroups_and_run_to_run() {
+    let gpu = gpu();
+    let kernel = GridSample::new(&gpu).unwrap();
+    // 4.2M points: the inverse map's 16.8M entries take more than 65,535 workgroups of 256.
+    let shape = MapShape { channels: 2, height: 37, width: 29 };
+    let n = (65_536 * 256) / 4 + 1000;
+    let mut rng = Rng::new(65);
+    let map: Vec<f32> = (0..shape.len()).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let points = points_for(shape, n, &mut rng);
+    let flat: Vec<f32> = points.iter().flatten().copied().collect();
+    let d_samples: Vec<f32> =
+        (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let first = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
+    let map64: Vec<f64> = map.iter().map(|&v| f64::from(v)).collect();
+    let p64: Vec<[f64; 2]> = points.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
+    let d64: Vec<f64> = d_samples.iter().map(|&v| f64::from(v)).collect();
+    let (want, _) = grid_sample_backward_cpu(&map64, shape, &p64, &d64);
+    // Each texel sums ~15,000 terms of either sign in float32.
+    let want32: Vec<f32> = want.iter().map(|&x| x as f32).collect();
+    assert_close("d_map past 65,535 workgroups", &first.d_map, &want32, 2e-3, 1e-3);
+    let second = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
+    assert!(
+        first.d_map.iter().zip(&second.d_map).all(|(a, b)| a.to_bits() == b.to_bits())
+            && first.d_points.iter().zip(&second.d_points).all(|(a, b)| a.to_bits() == b.to_bits()),
+        "two runs of the adjoint on the same inputs differ"
     );
 }

@@ -3,7 +3,7 @@
 //! culling of Gaussians behind the camera, straddling the near plane, off the image or with
 //! non-finite inputs, and edge sizes up to more than 65,535 workgroups.
 
-use engine::kernels::splat::bin::tiles_touched_f32;
+use engine::kernels::splat::bin::rectangle_tiles_f32;
 use engine::kernels::splat::project::{Project, Projection, ProjectionGrad};
 use engine::kernels::splat::project_cpu::{project_backward_cpu, project_cpu, ProjectedGrad};
 use engine::kernels::splat::ProjectCamera;
@@ -64,7 +64,7 @@ fn run(
         d_cov: cut(dc, 6),
     };
     // What the binning will count for these outputs (its float32 rectangle rule).
-    out.tiles_touched = tiles_touched_f32(&out.means2d, &out.radii, camera.width, camera.height);
+    out.tiles_touched = rectangle_tiles_f32(&out.means2d, &out.radii, camera.width, camera.height);
     out
 }
 

@@ -1,13 +1,16 @@
 //! Tile binning and rasterization, forward and adjoint, from 2D inputs: the shared reference
 //! vectors (gsplat conventions), the float64 CPU reference (checked by central finite
-//! differences), both adjoint accumulation paths, the depth plane, sizes that are not
-//! multiples of 16, zero and all-culled scenes, one Gaussian over every tile, non-finite
-//! inputs, capacity overflow and growth, and more than 2^24 intersections.
+//! differences), the depth plane, sizes that are not multiples of 16, zero and all-culled
+//! scenes, one Gaussian over every tile, non-finite inputs, capacity overflow and growth, more
+//! than 2^24 intersections, the opacity-aware tile rule (it drops only tiles where no pixel can
+//! see the Gaussian) and the adjoint's run-to-run determinism.
 
-use engine::kernels::splat::bin::{tiles_touched_f32, Bins, TileBinning};
+use engine::kernels::splat::bin::{
+    rectangle_tiles_f32, tiles_touched_f32, touched_tiles_f32, Bins, Footprints2d, TileBinning,
+};
 use engine::kernels::splat::project::Projection;
 use engine::kernels::splat::rasterize::{
-    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize,
+    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
 };
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::TILE_SIZE;
@@ -39,6 +42,10 @@ impl Scene {
         }
     }
 
+    fn footprints(&self) -> Footprints2d<'_> {
+        Footprints2d { means2d: &self.means2d, conics: &self.conics, opacities: &self.opacities, radii: &self.radii }
+    }
+
     fn to_cpu(&self) -> Splats2d {
         let n = self.n();
         let ch = self.channels();
@@ -58,7 +65,7 @@ impl Scene {
 }
 
 fn tiles_touched(scene: &Scene, width: u32, height: u32) -> Vec<u32> {
-    tiles_touched_f32(&scene.means2d, &scene.radii, width, height)
+    tiles_touched_f32(&scene.footprints(), width, height)
 }
 
 struct Upstream {
@@ -111,6 +118,7 @@ fn render(
         gpu.upload(&projection.radii, 0, &scene.radii).unwrap();
     }
     let bins = Bins::new(gpu, &k.binning, n, capacity, width, height).unwrap();
+    let partials = RasterPartials::new(gpu, k.rasterize.format(), capacity).unwrap();
     let out = RasterOutputs::new(gpu, k.rasterize.format(), width, height).unwrap();
     let (colors, opacities, bg) = (
         buffer(gpu, &scene.colors, "colors"),
@@ -124,7 +132,7 @@ fn render(
         (grad(2, "g_means2d"), grad(3, "g_conics"), grad(ch, "g_colors"), grad(1, "g_opacities"), grad(1, "g_depths"));
     let inputs = RasterInputs { projection: &projection, colors: &colors, opacities: &opacities, background: &bg, n };
     let mut rec = gpu.recorder().unwrap();
-    k.binning.record(&mut rec, &projection, n, &bins);
+    k.binning.record(&mut rec, &projection, &opacities, n, &bins);
     k.rasterize.record(&mut rec, &bins, &inputs, &out);
     let upstream = RasterUpstream { image: &d_image, alpha: &d_alpha, depth: depth.then_some(&d_depth) };
     let grads = RasterGrads {
@@ -134,7 +142,7 @@ fn render(
         opacities: &g_opacities,
         depths: depth.then_some(&g_depths),
     };
-    k.rasterize.record_backward(&mut rec, &bins, &inputs, &out, &upstream, &grads);
+    k.rasterize.record_backward(&mut rec, &bins, &inputs, &out, &upstream, &grads, &partials);
     let reads = [&out.image, &out.alpha, &out.depth, &g_means2d, &g_conics, &g_colors, &g_opacities, &g_depths]
         .map(|b| rec.download(b).unwrap());
     let total = rec.download(&bins.intersections).unwrap();
@@ -154,18 +162,8 @@ fn render(
     }
 }
 
-fn kernel_sets(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
-    let mut atomics = vec![false];
-    if gpu.caps().float32_atomic_add {
-        atomics.push(true);
-    }
-    atomics
-        .into_iter()
-        .map(|a| Kernels {
-            binning: TileBinning::new(gpu).unwrap(),
-            rasterize: Rasterize::with_atomics(gpu, format, a).unwrap(),
-        })
-        .collect()
+fn kernels(gpu: &Gpu, format: RasterFormat) -> Kernels {
+    Kernels { binning: TileBinning::new(gpu).unwrap(), rasterize: Rasterize::new(gpu, format).unwrap() }
 }
 
 fn to_f32(v: &[f64]) -> Vec<f32> {
@@ -216,18 +214,15 @@ fn rasterize_matches_the_reference_vectors() {
     assert_close("CPU d_opacities", &to_f32(&cpu_grad.opacities), &f("d_opacities"), 1e-4, 1e-3);
 
     let gpu = gpu();
-    for k in kernel_sets(&gpu, RasterFormat::RGB) {
-        let atomic = k.rasterize.uses_atomic_float();
-        let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
-        assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "intersections");
-        assert_close("image", &got.image, &want_image, 1e-5, 1e-4);
-        assert_close("alpha", &got.alpha, &f("alpha"), 1e-5, 1e-4);
-        let what = |name: &str| format!("{name} (float atomics: {atomic})");
-        assert_close(&what("d_means2d"), &got.d_means2d, &f("d_means2d"), 1e-4, 1e-3);
-        assert_close(&what("d_conics"), &got.d_conics, &f("d_conics"), 1e-4, 1e-3);
-        assert_close(&what("d_colors"), &planar_from_rows(&got.d_colors, 3, n), &f("d_colors"), 1e-4, 1e-3);
-        assert_close(&what("d_opacities"), &got.d_opacities, &f("d_opacities"), 1e-4, 1e-3);
-    }
+    let k = kernels(&gpu, RasterFormat::RGB);
+    let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
+    assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "intersections");
+    assert_close("image", &got.image, &want_image, 1e-5, 1e-4);
+    assert_close("alpha", &got.alpha, &f("alpha"), 1e-5, 1e-4);
+    assert_close("d_means2d", &got.d_means2d, &f("d_means2d"), 1e-4, 1e-3);
+    assert_close("d_conics", &got.d_conics, &f("d_conics"), 1e-4, 1e-3);
+    assert_close("d_colors", &planar_from_rows(&got.d_colors, 3, n), &f("d_colors"), 1e-4, 1e-3);
+    assert_close("d_opacities", &got.d_opacities, &f("d_opacities"), 1e-4, 1e-3);
 }
 
 fn uniform(rng: &mut Rng) -> f32 {
@@ -361,7 +356,7 @@ fn cpu_adjoint_matches_central_differences() {
 fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
     let gpu = gpu();
     for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
-        for k in kernel_sets(&gpu, format) {
+        for k in [kernels(&gpu, format)] {
             for (seed, n, width, height) in [
                 (1u64, 1usize, 1u32, 1u32),
                 (2, 0, 20, 20),
@@ -375,8 +370,7 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
                 let up = random_upstream(&mut rng, width, height);
                 let bg = [0.3, 0.6, 0.1];
                 let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 16, &up);
-                let label =
-                    format!("{width}×{height}, N = {n}, {format:?}, float atomics {}", k.rasterize.uses_atomic_float());
+                let label = format!("{width}×{height}, N = {n}, {format:?}");
                 assert_eq!(
                     got.total,
                     tiles_touched(&scene, width, height).iter().sum::<u32>(),
@@ -403,7 +397,7 @@ fn all_culled_is_the_background_with_zero_gradients() {
     let mut scene = random_scene(&mut rng, 50, width, height, 3.0);
     scene.radii.iter_mut().for_each(|r| *r = 0);
     let up = random_upstream(&mut rng, width, height);
-    for k in kernel_sets(&gpu, RasterFormat::RGB_DEPTH) {
+    for k in [kernels(&gpu, RasterFormat::RGB_DEPTH)] {
         let got = render(&gpu, &k, &scene, width, height, &[1.0, 0.5, 0.25], 1024, &up);
         assert_eq!(got.total, 0);
         assert!(
@@ -442,7 +436,7 @@ fn one_gaussian_covering_every_tile() {
     };
     let mut rng = Rng::new(3);
     let up = random_upstream(&mut rng, width, height);
-    for k in kernel_sets(&gpu, RasterFormat::RGB_DEPTH) {
+    for k in [kernels(&gpu, RasterFormat::RGB_DEPTH)] {
         let got = render(&gpu, &k, &scene, width, height, &[0.0, 0.0, 1.0], 64, &up);
         assert_eq!(got.total, 7 * 5, "every tile of a 7×5 grid");
         assert!(got.alpha.iter().all(|&a| a > 0.0), "every pixel is covered");
@@ -479,10 +473,10 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
         culled.radii[2 * g + 1] = 0;
     }
     for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
-        for k in kernel_sets(&gpu, format) {
+        for k in [kernels(&gpu, format)] {
             let scene = dirty.clone();
             let got = render(&gpu, &k, &scene, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
-            let label = format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float());
+            let label = format!("{format:?}");
             let all = got
                 .image
                 .iter()
@@ -580,16 +574,111 @@ fn four_channels_with_and_without_depth_match_the_cpu() {
     for depth in [false, true] {
         let format = RasterFormat { channels: 4, depth };
         assert!(format.is_built());
-        for k in kernel_sets(&gpu, format) {
+        for k in [kernels(&gpu, format)] {
             let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
-            check_against_cpu(
-                &got,
-                &scene,
-                &setup(width, height, depth, &bg),
-                &up,
-                &format!("{format:?}, float atomics {}", k.rasterize.uses_atomic_float()),
-            );
+            check_against_cpu(&got, &scene, &setup(width, height, depth, &bg), &up, &format!("{format:?}"));
         }
     }
     assert!(!RasterFormat { channels: 5, depth: false }.is_built());
+}
+
+/// The 3.33σ rectangle's tiles `[lo, hi)` per axis, as the binning computes them.
+fn rectangle_tiles(scene: &Scene, g: usize, width: u32, height: u32) -> ([u32; 2], [u32; 2]) {
+    let (tiles_x, tiles_y) = (width.div_ceil(TILE_SIZE), height.div_ceil(TILE_SIZE));
+    let t = TILE_SIZE as f32;
+    let span = |m: f32, r: i32, n: u32| {
+        let clamp = |v: f32| v.clamp(0.0, n as f32) as u32;
+        (clamp(((m - r as f32) / t).floor()), clamp(((m + r as f32) / t).ceil()))
+    };
+    let x = span(scene.means2d[2 * g], scene.radii[2 * g], tiles_x);
+    let y = span(scene.means2d[2 * g + 1], scene.radii[2 * g + 1], tiles_y);
+    ([x.0, y.0], [x.1, y.1])
+}
+
+#[test]
+fn opacity_aware_binning_drops_only_tiles_no_pixel_can_see() {
+    let mut rng = Rng::new(606);
+    for (n, width, height, max_sigma) in [(400usize, 97u32, 61u32, 12.0f32), (300, 256, 256, 30.0), (50, 40, 40, 80.0)]
+    {
+        let mut scene = random_scene(&mut rng, n, width, height, max_sigma);
+        // Faint, near-threshold and strongly elongated Gaussians too.
+        scene.opacities[0] = 0.003;
+        scene.opacities[1] = 1.0 / 255.0;
+        scene.opacities[2] = 0.0045;
+        for g in 3..n / 4 {
+            let (sx, sy, rho) = (0.5 + uniform(&mut rng) * max_sigma, 0.5 + uniform(&mut rng) * 2.0, 0.97f32);
+            let (a, b, c) = (sx * sx + 0.3, rho * sx * sy, sy * sy + 0.3);
+            let det = a * c - b * b;
+            scene.conics[3 * g..3 * g + 3].copy_from_slice(&[c / det, -b / det, a / det]);
+            scene.radii[2 * g] = (3.33 * a.sqrt()).ceil() as i32;
+            scene.radii[2 * g + 1] = (3.33 * c.sqrt()).ceil() as i32;
+        }
+        let footprints = scene.footprints();
+        let rectangles: u32 = rectangle_tiles_f32(&scene.means2d, &scene.radii, width, height).iter().sum();
+        let (mut kept, mut dropped) = (0usize, 0usize);
+        let tiles_x = width.div_ceil(TILE_SIZE);
+        for g in 0..n {
+            let touched = touched_tiles_f32(&footprints, g, width, height);
+            kept += touched.len();
+            let (lo, hi) = rectangle_tiles(&scene, g, width, height);
+            let (m, q, o) = (
+                [f64::from(scene.means2d[2 * g]), f64::from(scene.means2d[2 * g + 1])],
+                [0, 1, 2].map(|k| f64::from(scene.conics[3 * g + k])),
+                f64::from(scene.opacities[g]),
+            );
+            for ty in lo[1]..hi[1] {
+                for tx in lo[0]..hi[0] {
+                    if touched.contains(&(ty * tiles_x + tx)) {
+                        continue;
+                    }
+                    dropped += 1;
+                    for y in ty * TILE_SIZE..((ty + 1) * TILE_SIZE).min(height) {
+                        for x in tx * TILE_SIZE..((tx + 1) * TILE_SIZE).min(width) {
+                            let (dx, dy) = (m[0] - (f64::from(x) + 0.5), m[1] - (f64::from(y) + 0.5));
+                            let sigma = 0.5 * (q[0] * dx * dx + q[2] * dy * dy) + q[1] * dx * dy;
+                            let alpha = (o * (-sigma).exp()).min(0.99);
+                            // Dropped means invisible with margin to spare for float32 rounding.
+                            assert!(
+                                sigma < 0.0 || alpha < (1.0 / 255.0) * (1.0 - 1e-4),
+                                "Gaussian {g} dropped from tile ({tx}, {ty}) but pixel ({x}, {y}) sees α = {alpha}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(kept + dropped, rectangles as usize, "every kept tile lies in its rectangle");
+        assert!(touched_tiles_f32(&footprints, 0, width, height).is_empty(), "opacity 0.003 < 1/255 touches nothing");
+        assert!(dropped > rectangles as usize / 10, "the rule drops {dropped} of {rectangles} rectangle tiles");
+        eprintln!("{n} Gaussians at {width}×{height}: {kept} of {rectangles} rectangle tiles kept");
+        // The GPU counts the same tiles and renders what the CPU reference renders.
+        let gpu = gpu();
+        let up = random_upstream(&mut rng, width, height);
+        let got = render(&gpu, &kernels(&gpu, RasterFormat::RGB), &scene, width, height, &[0.2; 3], 1 << 16, &up);
+        assert_eq!(got.total as usize, kept, "GPU and host mirror of the tile rule agree");
+        check_against_cpu(&got, &scene, &setup(width, height, false, &[0.2; 3]), &up, "opacity-aware binning");
+    }
+}
+
+#[test]
+fn the_adjoint_gives_the_same_bytes_run_to_run() {
+    let gpu = gpu();
+    let (width, height) = (96u32, 80u32);
+    let mut rng = Rng::new(4242);
+    // Many overlapping Gaussians: every tile sums hundreds of contributions per Gaussian.
+    let scene = random_scene(&mut rng, 2000, width, height, 20.0);
+    let up = random_upstream(&mut rng, width, height);
+    for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
+        let k = kernels(&gpu, format);
+        let runs: Vec<Rendered> =
+            (0..3).map(|_| render(&gpu, &k, &scene, width, height, &[0.5; 3], 1 << 17, &up)).collect();
+        let bits = |r: &Rendered| -> Vec<u32> {
+            [&r.d_means2d, &r.d_conics, &r.d_colors, &r.d_opacities, &r.d_depths, &r.image]
+                .iter()
+                .flat_map(|v| v.iter().map(|x| x.to_bits()))
+                .collect()
+        };
+        assert!(runs[0].d_means2d.iter().any(|&v| v != 0.0), "{format:?}: no gradient at all");
+        assert!(runs.iter().all(|r| bits(r) == bits(&runs[0])), "{format:?}: runs differ");
+    }
 }

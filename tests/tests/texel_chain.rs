@@ -5,7 +5,7 @@
 //! whole CPU chain.
 
 use engine::kernels::texel::face_jacobian::{face_jacobians_cpu, FaceJacobians};
-use engine::kernels::texel::grid_sample::{grid_sample_cpu, GridSample, MapShape};
+use engine::kernels::texel::grid_sample::{grid_sample_cpu, GridSample, GridSampleInverse, MapShape};
 use engine::kernels::texel::lift::{lift_cpu, Lift, LocalGaussian, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::kernels::texel::texel_frames::{texel_frames_cpu, TexelCoverage, TexelFrames};
 use engine::kernels::texel::uv_raster::{rasterize_uv, sample_grid};
@@ -128,7 +128,9 @@ fn the_texel_chain_matches_the_cpu_chain_forward_and_backward() {
     );
     lift.record(&mut rec, &local_buffer, &frames, &lifted, n);
     gs.record(&mut rec, &lifted, shape, &points, &samples, k);
-    gs.record_backward(&mut rec, &lifted, shape, &points, &d_samples_buffer, &d_lifted, &d_points, k);
+    let inverse = GridSampleInverse::new(&gpu, &gs, R, R, k).unwrap();
+    gs.record_inverse(&mut rec, &points, &inverse);
+    gs.record_backward(&mut rec, &lifted, shape, &points, &inverse, &d_samples_buffer, &d_lifted, &d_points, k);
     lift.record_backward(&mut rec, &local_buffer, &frames, &d_lifted, &d_local, n);
     let (samples_back, d_local_back) = (rec.download(&samples).unwrap(), rec.download(&d_local).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();

@@ -1,9 +1,9 @@
 //! Runner adapters for the splatting kernels: EWA projection and tile rasterization.
 
-use engine::kernels::splat::bin::{tiles_touched_f32, Bins, TileBinning};
+use engine::kernels::splat::bin::{rectangle_tiles_f32, Bins, TileBinning};
 use engine::kernels::splat::project::{Project, Projection, ProjectionGrad};
 use engine::kernels::splat::rasterize::{
-    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize,
+    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
 };
 use engine::kernels::splat::{ProjectCamera, EPS_2D};
 
@@ -190,8 +190,10 @@ fn run_rasterize(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         s.ctx.upload(&projection.depths, 0, &depths)?;
         s.ctx.upload(&projection.radii, 0, &radii)?;
     }
-    let capacity = tiles_touched_f32(&means2d, &radii, width, height).iter().map(|&t| t as usize).sum::<usize>();
+    // The 3.33σ rectangles bound what the opacity-aware binning emits, whatever its rounding.
+    let capacity = rectangle_tiles_f32(&means2d, &radii, width, height).iter().map(|&t| t as usize).sum::<usize>();
     let bins = Bins::new(s.ctx, &binning, n, capacity, width, height)?;
+    let partials = RasterPartials::new(s.ctx, format, capacity)?;
     let out = RasterOutputs::new(s.ctx, format, width, height)?;
     let (colors_b, opacities_b, bg_b) = (
         upload(s.ctx, &planar(&colors, c), "colors")?,
@@ -210,10 +212,12 @@ fn run_rasterize(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let upstream = RasterUpstream { image: &d_image_b, alpha: &d_alpha_b, depth: None };
     let grads = RasterGrads { means2d: &g2, conics: &gc, colors: &gcol, opacities: &gop, depths: None };
     let forward = |rec: &mut engine::Recorder| {
-        binning.record(rec, &projection, n, &bins);
+        binning.record(rec, &projection, &opacities_b, n, &bins);
         rasterize.record(rec, &bins, &inputs, &out);
     };
-    s.execute(pixels, &forward, &|rec| rasterize.record_backward(rec, &bins, &inputs, &out, &upstream, &grads))?;
+    s.execute(pixels, &forward, &|rec| {
+        rasterize.record_backward(rec, &bins, &inputs, &out, &upstream, &grads, &partials)
+    })?;
     let mut o = Outputs::default();
     o.f32("image", vec![height as usize, width as usize, c], interleaved(&download(s.ctx, &out.image, c * pixels)?, c));
     o.f32("alpha", vec![height as usize, width as usize], download(s.ctx, &out.alpha, pixels)?);

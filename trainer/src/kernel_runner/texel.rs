@@ -1,7 +1,7 @@
 //! Runner adapters for the texel kernels: grid sample, face Jacobians, lift.
 
 use engine::kernels::texel::face_jacobian::FaceJacobians;
-use engine::kernels::texel::grid_sample::{GridSample, MapShape};
+use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape};
 use engine::kernels::texel::lift::{Lift, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::{Buffer, Context, MemoryKind};
 
@@ -58,12 +58,14 @@ fn run_grid_sample(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let d_out = if s.backward { s.f32(&GS_D_OUTPUT)? } else { Vec::new() };
     let shape = MapShape { channels: c, height: h, width: w };
     let kernel = GridSample::new(s.ctx)?;
+    let inverse = GridSampleInverse::new(s.ctx, &kernel, h, w, n)?;
     let (map_b, grid_b) = (upload(s.ctx, &map, "input")?, upload(s.ctx, &grid, "grid")?);
     let d_out_b = upload(s.ctx, &planar(&d_out, c), "d_output")?;
     let (out_b, d_map_b, d_grid_b) =
         (scratch(s.ctx, c * n, "output")?, scratch(s.ctx, shape.len(), "d_input")?, scratch(s.ctx, 2 * n, "d_grid")?);
     s.execute(n, &|rec| kernel.record(rec, &map_b, shape, &grid_b, &out_b, n), &|rec| {
-        kernel.record_backward(rec, &map_b, shape, &grid_b, &d_out_b, &d_map_b, &d_grid_b, n)
+        kernel.record_inverse(rec, &grid_b, &inverse);
+        kernel.record_backward(rec, &map_b, shape, &grid_b, &inverse, &d_out_b, &d_map_b, &d_grid_b, n)
     })?;
     let mut out = Outputs::default();
     out.f32("output", vec![n, c], interleaved(&download(s.ctx, &out_b, c * n)?, c));

@@ -40,11 +40,10 @@ use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
 use engine::kernels::perceptual::pyramid::{PerceptualLoss, PerceptualScratch};
 use engine::kernels::perceptual::weights::VggWeights;
 use engine::kernels::perceptual::ImageGrad;
-use engine::kernels::splat::bin::Bins;
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
 use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
 use engine::kernels::texel::face_jacobian::FaceJacobians;
-use engine::kernels::texel::grid_sample::{GridSample, MapShape};
+use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape};
 use engine::kernels::texel::lift::Lift;
 use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
 use engine::{Buffer, Context, MemoryKind, Recorder};
@@ -105,6 +104,9 @@ pub struct Pipeline {
     jacobians: Buffer<f32>,
     frames: Buffer<f32>,
     payload: Buffer<f32>,
+    /// Which (sample, corner) pairs read each payload texel: the sample grid is fixed, so the
+    /// grid-sample adjoint's inverse map is built once, here.
+    sample_inverse: GridSampleInverse,
     samples: Buffer<f32>,
     means: Buffer<f32>,
     colors: Buffer<f32>,
@@ -169,6 +171,11 @@ impl Pipeline {
         // Nothing writes it: the loss does not depend on alpha.
         ctx.upload(&d_alpha, 0, &vec![0.0; d_alpha.len()])?;
         let stats_len = LOSS_VALUES + Regularizer::partials_len(n) + 1;
+        let sample_inverse =
+            GridSampleInverse::new(ctx, &k.sample, tables.raster.resolution, tables.raster.resolution, g)?;
+        let mut rec = ctx.recorder()?;
+        k.sample.record_inverse(&mut rec, &tables.points, &sample_inverse);
+        ctx.submit(rec)?.wait()?;
         let perceptual = match vgg {
             Some(weights) => {
                 let loss = PerceptualLoss::new(ctx, weights)?;
@@ -184,6 +191,7 @@ impl Pipeline {
             jacobians: device(ctx, 9 * tables.faces.len() / 3, "face jacobians")?,
             frames: device(ctx, 12 * n, "texel frames")?,
             payload: device(ctx, PAYLOAD_CHANNELS * n, "payload")?,
+            sample_inverse,
             samples: device(ctx, PAYLOAD_CHANNELS * g, "samples")?,
             means: device(ctx, 3 * g, "means")?,
             colors: device(ctx, 3 * g, "colors")?,
@@ -352,10 +360,7 @@ impl Pipeline {
         if capacity == 0 || capacity > limit {
             return Err(format!("bin capacity {capacity} is outside 1..={limit} on this device"));
         }
-        let (w, h) = (self.frame.outputs.width, self.frame.outputs.height);
-        self.frame.bins = Bins::new(ctx, &self.k.splatter.binning, self.frame.bins.max_gaussians(), capacity, w, h)
-            .map_err(|e| e.to_string())?;
-        Ok(())
+        self.frame.set_capacity(ctx, &self.k.splatter, capacity).map_err(|e| e.to_string())
     }
 
     /// Records one whole training step (module docs, steps 1–8) on training view `view`, whose
@@ -459,6 +464,7 @@ impl Pipeline {
                 &self.payload,
                 shape,
                 &tables.points,
+                &self.sample_inverse,
                 &self.d_samples,
                 &self.d_payload,
                 &self.d_points,

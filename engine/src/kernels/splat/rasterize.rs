@@ -8,15 +8,18 @@
 //! - Outputs ([`RasterOutputs`]): `image` planar `[C][H][W]` `= Σ wᵢcᵢ + T·bg`, `alpha [H][W]
 //!   = 1 − T`, `depth [H][W] = Σ wᵢzᵢ` (when rendered; divide by alpha for the expected
 //!   depth), and for the adjoint `final_t [H][W]` and `last_index [H][W]`.
-//! - Adjoint: from `d_image`, `d_alpha` (and `d_depth`) zeroes then accumulates
-//!   `d_means2d [N][2]`, `d_conics [N][3]`, `d_colors [C][N]`, `d_opacities [N]` (and
-//!   `d_depths [N]`): per-subgroup sums, then float32 atomic add — or a compare-and-swap loop
-//!   where the device lacks it — so the summation order, not the value, varies between runs.
+//! - Adjoint, two passes and no atomics: from `d_image`, `d_alpha` (and `d_depth`), each tile
+//!   sums its pixels' gradients of every entry of its list (per subgroup, then across subgroups
+//!   in a fixed order) into one partial per intersection, written at the intersection's
+//!   emission slot in [`RasterPartials`] (caller-sized scratch, one plane per gradient
+//!   component); then one invocation per Gaussian adds its partials in emission order
+//!   ([`Bins`]' module docs) and *writes* `d_means2d [N][2]`, `d_conics [N][3]`,
+//!   `d_colors [C][N]`, `d_opacities [N]` (and `d_depths [N]`). The same inputs give the same
+//!   bytes on every run.
 
 use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
-use crate::kernels::as_u32;
-use crate::kernels::fill::Fill;
+use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
@@ -28,37 +31,71 @@ push_constants! {
     pub struct RasterizeParams { pub n: u32, pub width: u32, pub height: u32, pub tiles_x: u32 }
 }
 
+push_constants! {
+    /// Push constants of `splat/rasterize_reduce.comp`.
+    pub struct RasterReduceParams { pub n: u32, pub capacity: u32 }
+}
+
+const fn b(name: &'static str, access: Access) -> BindingDecl {
+    BindingDecl { name, access }
+}
+
 const COMMON: [BindingDecl; 7] = [
-    BindingDecl { name: "TileRanges", access: Access::Read },
-    BindingDecl { name: "Values", access: Access::Read },
-    BindingDecl { name: "Means2d", access: Access::Read },
-    BindingDecl { name: "Conics", access: Access::Read },
-    BindingDecl { name: "Opacities", access: Access::Read },
-    BindingDecl { name: "Colors", access: Access::Read },
-    BindingDecl { name: "Background", access: Access::Read },
+    b("TileRanges", Access::Read),
+    b("Values", Access::Read),
+    b("Means2d", Access::Read),
+    b("Conics", Access::Read),
+    b("Opacities", Access::Read),
+    b("Colors", Access::Read),
+    b("Background", Access::Read),
 ];
-const DEPTHS: BindingDecl = BindingDecl { name: "Depths", access: Access::Read };
-const FORWARD_OUT: [BindingDecl; 4] = [
-    BindingDecl { name: "Image", access: Access::Write },
-    BindingDecl { name: "Alpha", access: Access::Write },
-    BindingDecl { name: "FinalT", access: Access::Write },
-    BindingDecl { name: "LastIndex", access: Access::Write },
+const DEPTHS: BindingDecl = b("Depths", Access::Read);
+const FORWARD_OUT: [BindingDecl; 4] =
+    [b("Image", Access::Write), b("Alpha", Access::Write), b("FinalT", Access::Write), b("LastIndex", Access::Write)];
+const BACKWARD_IN: [BindingDecl; 5] = [
+    b("FinalT", Access::Read),
+    b("LastIndex", Access::Read),
+    b("ImageGrad", Access::Read),
+    b("AlphaGrad", Access::Read),
+    b("SortedSlots", Access::Read),
 ];
-const BACKWARD_IO: [BindingDecl; 8] = [
-    BindingDecl { name: "FinalT", access: Access::Read },
-    BindingDecl { name: "LastIndex", access: Access::Read },
-    BindingDecl { name: "ImageGrad", access: Access::Read },
-    BindingDecl { name: "AlphaGrad", access: Access::Read },
-    BindingDecl { name: "Means2dGrad", access: Access::ReadWrite },
-    BindingDecl { name: "ConicsGrad", access: Access::ReadWrite },
-    BindingDecl { name: "OpacitiesGrad", access: Access::ReadWrite },
-    BindingDecl { name: "ColorsGrad", access: Access::ReadWrite },
+const DEPTH_FORWARD: BindingDecl = b("DepthImage", Access::Write);
+const DEPTH_BACKWARD: BindingDecl = b("DepthImageGrad", Access::Read);
+
+/// The partial planes' binding names, in plane order: mean x, y, conic a, b, c, opacity, then
+/// one per value plane (colours, then depth).
+pub const PARTIAL_NAMES: [&str; 11] = [
+    "PartialMeanX",
+    "PartialMeanY",
+    "PartialConicA",
+    "PartialConicB",
+    "PartialConicC",
+    "PartialOpacity",
+    "PartialValue0",
+    "PartialValue1",
+    "PartialValue2",
+    "PartialValue3",
+    "PartialValue4",
 ];
-const DEPTH_FORWARD: BindingDecl = BindingDecl { name: "DepthImage", access: Access::Write };
-const DEPTH_BACKWARD: [BindingDecl; 2] = [
-    BindingDecl { name: "DepthImageGrad", access: Access::Read },
-    BindingDecl { name: "DepthsGrad", access: Access::ReadWrite },
+/// The first `M` partial planes with `access`.
+const fn partials<const M: usize>(access: Access) -> [BindingDecl; M] {
+    let mut all = [b("", access); M];
+    let mut i = 0;
+    while i < M {
+        all[i] = b(PARTIAL_NAMES[i], access);
+        i += 1;
+    }
+    all
+}
+const REDUCE_IN: [BindingDecl; 3] =
+    [b("Order", Access::Read), b("Offsets", Access::Read), b("TouchedSorted", Access::Read)];
+const REDUCE_OUT: [BindingDecl; 4] = [
+    b("Means2dGrad", Access::Write),
+    b("ConicsGrad", Access::Write),
+    b("OpacitiesGrad", Access::Write),
+    b("ColorsGrad", Access::Write),
 ];
+const DEPTHS_GRAD: BindingDecl = b("DepthsGrad", Access::Write);
 
 macro_rules! concat_bindings {
     ($($part:expr),*) => {{
@@ -67,7 +104,7 @@ macro_rules! concat_bindings {
             let mut all = [COMMON[0]; LEN];
             let mut at = 0;
             $(
-                let part = $part;
+                let part: &[BindingDecl] = &$part;
                 let mut i = 0;
                 while i < part.len() {
                     all[at] = part[i];
@@ -89,11 +126,20 @@ macro_rules! variant {
 
 const FORWARD: &[BindingDecl] = concat_bindings!(COMMON, FORWARD_OUT);
 const FORWARD_DEPTH: &[BindingDecl] = concat_bindings!(COMMON, [DEPTHS], FORWARD_OUT, [DEPTH_FORWARD]);
-const BACKWARD: &[BindingDecl] = concat_bindings!(COMMON, BACKWARD_IO);
-const BACKWARD_DEPTH: &[BindingDecl] = concat_bindings!(COMMON, [DEPTHS], BACKWARD_IO, DEPTH_BACKWARD);
+const BACKWARD_C3: &[BindingDecl] = concat_bindings!(COMMON, BACKWARD_IN, partials::<9>(Access::Write));
+const BACKWARD_C3_DEPTH: &[BindingDecl] =
+    concat_bindings!(COMMON, [DEPTHS], BACKWARD_IN, [DEPTH_BACKWARD], partials::<10>(Access::Write));
+const BACKWARD_C4: &[BindingDecl] = concat_bindings!(COMMON, BACKWARD_IN, partials::<10>(Access::Write));
+const BACKWARD_C4_DEPTH: &[BindingDecl] =
+    concat_bindings!(COMMON, [DEPTHS], BACKWARD_IN, [DEPTH_BACKWARD], partials::<11>(Access::Write));
+const REDUCE_C3: &[BindingDecl] = concat_bindings!(REDUCE_IN, partials::<9>(Access::Read), REDUCE_OUT);
+const REDUCE_C3_DEPTH: &[BindingDecl] =
+    concat_bindings!(REDUCE_IN, partials::<10>(Access::Read), REDUCE_OUT, [DEPTHS_GRAD]);
+const REDUCE_C4: &[BindingDecl] = concat_bindings!(REDUCE_IN, partials::<10>(Access::Read), REDUCE_OUT);
+const REDUCE_C4_DEPTH: &[BindingDecl] =
+    concat_bindings!(REDUCE_IN, partials::<11>(Access::Read), REDUCE_OUT, [DEPTHS_GRAD]);
 
-/// One compiled variant: `(channels, depth plane, [forward, adjoint with float atomics,
-/// adjoint with compare-and-swap])`.
+/// One compiled variant: `(channels, depth plane, [forward, adjoint partials, adjoint reduce])`.
 type Variant = (usize, bool, [KernelDecl; 3]);
 
 /// Every compiled variant (`glsl/shaders.toml`); add a channel count there and here.
@@ -103,8 +149,8 @@ pub static VARIANTS: [Variant; 4] = [
         false,
         [
             variant!("splat_rasterize_rgb", FORWARD),
-            variant!("splat_rasterize_rgb_backward_atomic", BACKWARD),
-            variant!("splat_rasterize_rgb_backward_cas", BACKWARD),
+            variant!("splat_rasterize_rgb_backward", BACKWARD_C3),
+            variant!("splat_rasterize_rgb_reduce", REDUCE_C3),
         ],
     ),
     (
@@ -112,8 +158,8 @@ pub static VARIANTS: [Variant; 4] = [
         true,
         [
             variant!("splat_rasterize_rgb_depth", FORWARD_DEPTH),
-            variant!("splat_rasterize_rgb_depth_backward_atomic", BACKWARD_DEPTH),
-            variant!("splat_rasterize_rgb_depth_backward_cas", BACKWARD_DEPTH),
+            variant!("splat_rasterize_rgb_depth_backward", BACKWARD_C3_DEPTH),
+            variant!("splat_rasterize_rgb_depth_reduce", REDUCE_C3_DEPTH),
         ],
     ),
     (
@@ -121,8 +167,8 @@ pub static VARIANTS: [Variant; 4] = [
         false,
         [
             variant!("splat_rasterize_c4", FORWARD),
-            variant!("splat_rasterize_c4_backward_atomic", BACKWARD),
-            variant!("splat_rasterize_c4_backward_cas", BACKWARD),
+            variant!("splat_rasterize_c4_backward", BACKWARD_C4),
+            variant!("splat_rasterize_c4_reduce", REDUCE_C4),
         ],
     ),
     (
@@ -130,8 +176,8 @@ pub static VARIANTS: [Variant; 4] = [
         true,
         [
             variant!("splat_rasterize_c4_depth", FORWARD_DEPTH),
-            variant!("splat_rasterize_c4_depth_backward_atomic", BACKWARD_DEPTH),
-            variant!("splat_rasterize_c4_depth_backward_cas", BACKWARD_DEPTH),
+            variant!("splat_rasterize_c4_depth_backward", BACKWARD_C4_DEPTH),
+            variant!("splat_rasterize_c4_depth_reduce", REDUCE_C4_DEPTH),
         ],
     ),
 ];
@@ -218,7 +264,7 @@ pub struct RasterUpstream<'a> {
     pub depth: Option<&'a Buffer<f32>>,
 }
 
-/// Gradient outputs, zeroed then accumulated by [`Rasterize::record_backward`].
+/// Gradient outputs, written by [`Rasterize::record_backward`].
 #[derive(Debug)]
 pub struct RasterGrads<'a> {
     /// `[N][2]`.
@@ -233,49 +279,65 @@ pub struct RasterGrads<'a> {
     pub depths: Option<&'a Buffer<f32>>,
 }
 
+/// Per-intersection partial gradients of the adjoint: `6 + planes` float planes of `capacity`
+/// entries each (mean x, y, conic a, b, c, opacity, then colours and depth), indexed by
+/// emission slot. Sized with the [`Bins`] they serve (grow both together).
+#[derive(Debug)]
+pub struct RasterPartials {
+    planes: Vec<Buffer<f32>>,
+    capacity: usize,
+}
+
+impl RasterPartials {
+    /// Device-local partials for `capacity` intersections of `format`.
+    pub fn new(ctx: &Context, format: RasterFormat, capacity: usize) -> Result<Self> {
+        let count = 6 + format.channels + usize::from(format.depth);
+        let planes = PARTIAL_NAMES[..count]
+            .iter()
+            .map(|name| Buffer::new(ctx, capacity.max(1), MemoryKind::DeviceLocal, name))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self { planes, capacity })
+    }
+
+    /// Intersections the partials hold.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    fn binds(&self) -> impl Iterator<Item = Bind<'_>> {
+        PARTIAL_NAMES.iter().zip(&self.planes).map(|(&name, plane)| bind(name, plane))
+    }
+}
+
 /// The rasterizer's pipelines for one [`RasterFormat`].
 #[derive(Debug)]
 pub struct Rasterize {
     format: RasterFormat,
     forward: Kernel<RasterizeParams>,
     backward: Kernel<RasterizeParams>,
-    zero: Fill,
-    uses_atomic_float: bool,
+    reduce: Kernel<RasterReduceParams>,
 }
 
 impl Rasterize {
-    /// Pipelines for `format`; the adjoint uses float atomics where the device has them.
+    /// Pipelines for `format`.
     pub fn new(ctx: &Context, format: RasterFormat) -> Result<Self> {
-        Self::with_atomics(ctx, format, ctx.caps().float32_atomic_add)
-    }
-
-    /// As [`Rasterize::new`], choosing the adjoint's accumulation (`false`: compare-and-swap).
-    pub fn with_atomics(ctx: &Context, format: RasterFormat, atomic_float: bool) -> Result<Self> {
-        assert!(!atomic_float || ctx.caps().float32_atomic_add, "float32 atomic add is not enabled on this device");
-        let Some((_, _, [forward, atomic, cas])) =
+        let Some((_, _, [forward, backward, reduce])) =
             VARIANTS.iter().find(|(c, d, _)| *c == format.channels && *d == format.depth)
         else {
             let built: Vec<usize> = VARIANTS.iter().map(|v| v.0).collect();
             panic!("the rasterizer is built for {built:?} channels, not {}", format.channels);
         };
-        let backward = if atomic_float { atomic } else { cas };
         Ok(Self {
             format,
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
-            zero: Fill::new(ctx)?,
-            uses_atomic_float: atomic_float,
+            reduce: Kernel::new(ctx, reduce)?,
         })
     }
 
     /// The format these pipelines render.
     pub fn format(&self) -> RasterFormat {
         self.format
-    }
-
-    /// Whether the adjoint accumulates with float atomic add (else compare-and-swap).
-    pub fn uses_atomic_float(&self) -> bool {
-        self.uses_atomic_float
     }
 
     fn check(&self, bins: &Bins, inputs: &RasterInputs<'_>, out: &RasterOutputs) {
@@ -359,7 +421,9 @@ impl Rasterize {
         rec.dispatch_grid(&self.forward, &binds, &Self::params(inputs, out), [tiles_x, tiles_y, 1]);
     }
 
-    /// Records the adjoint of [`Rasterize::record`] (same `bins`, `inputs`, `out`).
+    /// Records the adjoint of [`Rasterize::record`] (same `bins`, `inputs` — whose `n` is the
+    /// binning's — and `out`): partials into `partials`, then the gradients, written.
+    #[allow(clippy::too_many_arguments)]
     pub fn record_backward(
         &self,
         rec: &mut Recorder,
@@ -368,6 +432,7 @@ impl Rasterize {
         out: &RasterOutputs,
         upstream: &RasterUpstream<'_>,
         grads: &RasterGrads<'_>,
+        partials: &RasterPartials,
     ) {
         self.check(bins, inputs, out);
         let (n, c) = (inputs.n, self.format.channels);
@@ -385,38 +450,55 @@ impl Rasterize {
                 && grads.opacities.len() >= n,
             "rasterizer gradient outputs are smaller than {n} Gaussians"
         );
+        assert!(
+            partials.capacity >= bins.capacity() && partials.planes.len() == 6 + c + usize::from(self.format.depth),
+            "the partials hold {} intersections of {} planes; the bins {} of this format",
+            partials.capacity,
+            partials.planes.len(),
+            bins.capacity()
+        );
         let depth = self.format.depth.then(|| {
             let d_depth = upstream.depth.expect("the depth plane is rendered: pass its upstream gradient");
             let d_depths = grads.depths.expect("the depth plane is rendered: pass a depths gradient buffer");
             assert!(d_depth.len() >= pixels && d_depths.len() >= n, "depth gradients are too small");
             (d_depth, d_depths)
         });
-        for (buffer, len) in
-            [(grads.means2d, 2 * n), (grads.conics, 3 * n), (grads.colors, c * n), (grads.opacities, n)]
-        {
-            self.zero.record(rec, &buffer.cast::<u32>(), 0, len, 0);
-        }
-        if let Some((_, d_depths)) = depth {
-            self.zero.record(rec, &d_depths.cast::<u32>(), 0, n, 0);
-        }
-        if out.width == 0 || out.height == 0 || n == 0 {
+        if n == 0 {
             return;
         }
-        let mut binds = self.inputs(bins, inputs);
-        binds.extend([
-            bind("FinalT", &out.final_t),
-            bind("LastIndex", &out.last_index),
-            bind("ImageGrad", upstream.image),
-            bind("AlphaGrad", upstream.alpha),
+        if pixels > 0 {
+            let mut binds = self.inputs(bins, inputs);
+            binds.extend([
+                bind("FinalT", &out.final_t),
+                bind("LastIndex", &out.last_index),
+                bind("ImageGrad", upstream.image),
+                bind("AlphaGrad", upstream.alpha),
+                bind("SortedSlots", &bins.sorted_slots),
+            ]);
+            if let Some((d_depth, _)) = depth {
+                binds.push(bind("DepthImageGrad", d_depth));
+            }
+            binds.extend(partials.binds());
+            let (tiles_x, tiles_y) = bins.tiles();
+            rec.dispatch_grid(&self.backward, &binds, &Self::params(inputs, out), [tiles_x, tiles_y, 1]);
+        }
+        let mut binds = vec![
+            bind("Order", &bins.order),
+            bind("Offsets", &bins.offsets),
+            bind("TouchedSorted", &bins.touched_sorted),
             bind("Means2dGrad", grads.means2d),
             bind("ConicsGrad", grads.conics),
             bind("OpacitiesGrad", grads.opacities),
             bind("ColorsGrad", grads.colors),
-        ]);
-        if let Some((d_depth, d_depths)) = depth {
-            binds.extend([bind("DepthImageGrad", d_depth), bind("DepthsGrad", d_depths)]);
+        ];
+        binds.extend(partials.binds());
+        if let Some((_, d_depths)) = depth {
+            binds.push(bind("DepthsGrad", d_depths));
         }
-        let (tiles_x, tiles_y) = bins.tiles();
-        rec.dispatch_grid(&self.backward, &binds, &Self::params(inputs, out), [tiles_x, tiles_y, 1]);
+        let params = RasterReduceParams {
+            n: as_u32(n, "Gaussians"),
+            capacity: as_u32(bins.capacity(), "intersection capacity"),
+        };
+        rec.dispatch(&self.reduce, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }
 }

@@ -13,7 +13,9 @@ use crate::{Context, Result};
 
 use super::bin::{Bins, TileBinning};
 use super::project::{Project, Projection, ProjectionGrad};
-use super::rasterize::{RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterUpstream, Rasterize};
+use super::rasterize::{
+    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
+};
 use super::ProjectCamera;
 
 /// The 3D Gaussians of one render.
@@ -85,7 +87,9 @@ impl Splatter {
         rec.scope("splat.project", |rec| {
             self.project.record(rec, scene.means, scene.covariances, camera, &frame.projection, scene.n)
         });
-        rec.scope("splat.bin", |rec| self.binning.record(rec, &frame.projection, scene.n, &frame.bins));
+        rec.scope("splat.bin", |rec| {
+            self.binning.record(rec, &frame.projection, scene.opacities, scene.n, &frame.bins)
+        });
         let inputs = RasterInputs {
             projection: &frame.projection,
             colors: scene.colors,
@@ -125,7 +129,15 @@ impl Splatter {
                 // Without a depth plane nothing reaches the depths.
                 self.zero.record(rec, &frame.d_depths.cast::<u32>(), 0, scene.n, 0);
             }
-            self.rasterize.record_backward(rec, &frame.bins, &inputs, &frame.outputs, upstream, &raster_grads);
+            self.rasterize.record_backward(
+                rec,
+                &frame.bins,
+                &inputs,
+                &frame.outputs,
+                upstream,
+                &raster_grads,
+                &frame.partials,
+            );
         });
         let projection_grad =
             ProjectionGrad { means2d: &frame.d_means2d, conics: &frame.d_conics, depths: &frame.d_depths };
@@ -152,6 +164,8 @@ pub struct SplatFrame {
     pub projection: Projection,
     /// Binning outputs.
     pub bins: Bins,
+    /// The adjoint's per-intersection partials, sized with the bins.
+    pub partials: RasterPartials,
     /// Rendered planes.
     pub outputs: RasterOutputs,
     /// Intermediate gradients `[N][2]`, `[N][3]`, `[N]`.
@@ -175,16 +189,11 @@ impl SplatFrame {
     ) -> Result<Self> {
         let n = max_gaussians.max(1);
         let format = splatter.rasterize.format();
+        let capacity = capacity.min(splatter.binning.max_capacity());
         Ok(Self {
             projection: Projection::new(ctx, max_gaussians)?,
-            bins: Bins::new(
-                ctx,
-                &splatter.binning,
-                max_gaussians,
-                capacity.min(splatter.binning.max_capacity()),
-                width,
-                height,
-            )?,
+            bins: Bins::new(ctx, &splatter.binning, max_gaussians, capacity, width, height)?,
+            partials: RasterPartials::new(ctx, format, capacity)?,
             outputs: RasterOutputs::new(ctx, format, width, height)?,
             d_means2d: Buffer::new(ctx, 2 * n, MemoryKind::DeviceLocal, "splat d_means2d")?,
             d_conics: Buffer::new(ctx, 3 * n, MemoryKind::DeviceLocal, "splat d_conics")?,
@@ -208,9 +217,14 @@ impl SplatFrame {
                 "{total} tile intersections exceed the {limit} one sort takes on this device (maxStorageBufferRange)"
             )));
         }
-        let capacity = (total as usize + total as usize / 4).min(limit);
+        self.set_capacity(ctx, splatter, (total as usize + total as usize / 4).min(limit))
+    }
+
+    /// Replaces the bins (and the partials) with ones of exactly `capacity` intersections.
+    pub fn set_capacity(&mut self, ctx: &Context, splatter: &Splatter, capacity: usize) -> Result<()> {
         let (width, height) = (self.outputs.width, self.outputs.height);
         self.bins = Bins::new(ctx, &splatter.binning, self.bins.max_gaussians(), capacity, width, height)?;
+        self.partials = RasterPartials::new(ctx, self.format, capacity)?;
         Ok(())
     }
 

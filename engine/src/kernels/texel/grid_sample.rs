@@ -7,13 +7,17 @@
 //!   so the kernels after it read each attribute contiguously.
 //! - `x_pix = ((x + 1)·W − 1)/2` (same for y); the four corners around it are weighted
 //!   bilinearly and corners outside the map count as zero.
-//! - Adjoint: `d_map` by scatter-add — float32 atomic add where the device has it, a
-//!   compare-and-swap loop otherwise — so its summation order (not its value) varies between
-//!   runs; `d_points` per point, deterministic.
+//! - Adjoint: `d_points` per point; `d_map` as a gather over an inverse map built once per set
+//!   of points ([`GridSampleInverse`], recorded by [`GridSample::record_inverse`]: the 4N
+//!   (point, corner) entries sorted stably by the texel they read, and per-texel ranges), so
+//!   each texel sums its entries in point order with the forward's weights. No atomics: the
+//!   same inputs give the same bytes on every run. The model's sample grid is fixed per
+//!   template, so the trainer builds the inverse once.
 
-use crate::buffer::Buffer;
+use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
 use crate::kernels::fill::Fill;
+use crate::kernels::radix_sort::RadixSort;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
@@ -23,36 +27,51 @@ push_constants! {
     pub struct GridSampleParams { pub n: u32, pub channels: u32, pub height: u32, pub width: u32 }
 }
 
-const MAP: BindingDecl = BindingDecl { name: "Map", access: Access::Read };
-const POINTS: BindingDecl = BindingDecl { name: "Points", access: Access::Read };
+const fn b(name: &'static str, access: Access) -> BindingDecl {
+    BindingDecl { name, access }
+}
+const MAP: BindingDecl = b("Map", Access::Read);
+const POINTS: BindingDecl = b("Points", Access::Read);
 
 /// Forward kernel.
 pub static GRID_SAMPLE: KernelDecl = KernelDecl {
     name: "grid_sample",
     spirv: include_spirv!("grid_sample"),
-    bindings: &[MAP, POINTS, BindingDecl { name: "Samples", access: Access::Write }],
+    bindings: &[MAP, POINTS, b("Samples", Access::Write)],
 };
 
-const BACKWARD_BINDINGS: &[BindingDecl] = &[
-    MAP,
-    POINTS,
-    BindingDecl { name: "SamplesGrad", access: Access::Read },
-    BindingDecl { name: "MapGrad", access: Access::ReadWrite },
-    BindingDecl { name: "PointsGrad", access: Access::Write },
-];
-
-/// Adjoint with float32 atomic add.
-pub static GRID_SAMPLE_BACKWARD_ATOMIC: KernelDecl = KernelDecl {
-    name: "grid_sample_backward_atomic",
-    spirv: include_spirv!("grid_sample_backward_atomic"),
-    bindings: BACKWARD_BINDINGS,
+/// Inverse map, pass 1: the texel of every (point, corner) entry.
+pub static GRID_SAMPLE_INVERSE_KEYS: KernelDecl = KernelDecl {
+    name: "grid_sample_inverse_keys",
+    spirv: include_spirv!("grid_sample_inverse_keys"),
+    bindings: &[POINTS, b("Keys", Access::Write), b("Entries", Access::Write)],
 };
 
-/// Adjoint with a compare-and-swap loop.
-pub static GRID_SAMPLE_BACKWARD_CAS: KernelDecl = KernelDecl {
-    name: "grid_sample_backward_cas",
-    spirv: include_spirv!("grid_sample_backward_cas"),
-    bindings: BACKWARD_BINDINGS,
+/// Inverse map, pass 2: per-texel ranges over the sorted entries.
+pub static GRID_SAMPLE_INVERSE_RANGES: KernelDecl = KernelDecl {
+    name: "grid_sample_inverse_ranges",
+    spirv: include_spirv!("grid_sample_inverse_ranges"),
+    bindings: &[b("Keys", Access::Read), b("TexelRanges", Access::ReadWrite)],
+};
+
+/// Adjoint to the points.
+pub static GRID_SAMPLE_BACKWARD_POINTS: KernelDecl = KernelDecl {
+    name: "grid_sample_backward_points",
+    spirv: include_spirv!("grid_sample_backward_points"),
+    bindings: &[MAP, POINTS, b("SamplesGrad", Access::Read), b("PointsGrad", Access::Write)],
+};
+
+/// Adjoint to the map, gathered over the inverse map.
+pub static GRID_SAMPLE_BACKWARD_MAP: KernelDecl = KernelDecl {
+    name: "grid_sample_backward_map",
+    spirv: include_spirv!("grid_sample_backward_map"),
+    bindings: &[
+        POINTS,
+        b("Entries", Access::Read),
+        b("TexelRanges", Access::Read),
+        b("SamplesGrad", Access::Read),
+        b("MapGrad", Access::Write),
+    ],
 };
 
 /// Shape of a planar map.
@@ -151,37 +170,76 @@ pub fn grid_sample_backward_cpu(
     (d_map, d_points)
 }
 
+/// Which (point, corner) entries read each texel of an `H × W` map, for one set of `N` points:
+/// built on the GPU by [`GridSample::record_inverse`], read by [`GridSample::record_backward`].
+#[derive(Debug)]
+pub struct GridSampleInverse {
+    height: usize,
+    width: usize,
+    n: usize,
+    keys: Buffer<u32>,
+    entries: Buffer<u32>,
+    sorted_keys: Buffer<u32>,
+    /// `[4N]`: entries `4·point + corner` (corner `2·dy + dx`), sorted by texel, then entry.
+    pub sorted_entries: Buffer<u32>,
+    /// `[H·W][2]`: `[first, end)` into [`GridSampleInverse::sorted_entries`] per texel.
+    pub texel_ranges: Buffer<u32>,
+    sort_scratch: Buffer<u32>,
+}
+
+impl GridSampleInverse {
+    /// Buffers for `n` points over an `height × width` map.
+    pub fn new(ctx: &Context, sampler: &GridSample, height: usize, width: usize, n: usize) -> Result<Self> {
+        let entries = (4 * n).max(1);
+        let new = |len: usize, name: &str| Buffer::<u32>::new(ctx, len.max(1), MemoryKind::DeviceLocal, name);
+        Ok(Self {
+            height,
+            width,
+            n,
+            keys: new(entries, "grid sample inverse keys")?,
+            entries: new(entries, "grid sample inverse entries")?,
+            sorted_keys: new(entries, "grid sample inverse sorted keys")?,
+            sorted_entries: new(entries, "grid sample inverse sorted entries")?,
+            texel_ranges: new(2 * height * width, "grid sample inverse texel ranges")?,
+            sort_scratch: new(sampler.sort.scratch_requirements(entries), "grid sample inverse sort scratch")?,
+        })
+    }
+
+    /// `(height, width, points)` this inverse serves.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        (self.height, self.width, self.n)
+    }
+}
+
+/// Key bits that hold the texel ids `0..=texels` (`texels` itself marks an outside corner).
+fn texel_key_bits(texels: usize) -> u32 {
+    (usize::BITS - texels.leading_zeros()).max(1)
+}
+
 /// The grid-sample kernels.
 #[derive(Debug, Clone)]
 pub struct GridSample {
     forward: Kernel<GridSampleParams>,
-    backward: Kernel<GridSampleParams>,
-    zero: Fill,
-    uses_atomic_float: bool,
+    inverse_keys: Kernel<GridSampleParams>,
+    inverse_ranges: Kernel<GridSampleParams>,
+    backward_points: Kernel<GridSampleParams>,
+    backward_map: Kernel<GridSampleParams>,
+    sort: RadixSort,
+    fill: Fill,
 }
 
 impl GridSample {
-    /// Creates the pipelines; the adjoint uses float32 atomic add when the device offers it.
+    /// Creates the pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Self::with_atomics(ctx, ctx.caps().float32_atomic_add)
-    }
-
-    /// As [`GridSample::new`], choosing the adjoint's accumulation explicitly (`false`: the
-    /// compare-and-swap loop, which every device runs).
-    pub fn with_atomics(ctx: &Context, atomic_float: bool) -> Result<Self> {
-        assert!(!atomic_float || ctx.caps().float32_atomic_add, "float32 atomic add is not enabled on this device");
-        let backward = if atomic_float { &GRID_SAMPLE_BACKWARD_ATOMIC } else { &GRID_SAMPLE_BACKWARD_CAS };
         Ok(Self {
             forward: Kernel::new(ctx, &GRID_SAMPLE)?,
-            backward: Kernel::new(ctx, backward)?,
-            zero: Fill::new(ctx)?,
-            uses_atomic_float: atomic_float,
+            inverse_keys: Kernel::new(ctx, &GRID_SAMPLE_INVERSE_KEYS)?,
+            inverse_ranges: Kernel::new(ctx, &GRID_SAMPLE_INVERSE_RANGES)?,
+            backward_points: Kernel::new(ctx, &GRID_SAMPLE_BACKWARD_POINTS)?,
+            backward_map: Kernel::new(ctx, &GRID_SAMPLE_BACKWARD_MAP)?,
+            sort: RadixSort::new(ctx)?,
+            fill: Fill::new(ctx)?,
         })
-    }
-
-    /// Whether the adjoint accumulates with float32 atomic add (else compare-and-swap).
-    pub fn uses_atomic_float(&self) -> bool {
-        self.uses_atomic_float
     }
 
     fn params(shape: MapShape, n: usize) -> GridSampleParams {
@@ -234,7 +292,36 @@ impl GridSample {
         rec.dispatch(&self.forward, &binds, &Self::params(shape, n), groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }
 
-    /// Records the adjoint: zeroes `d_map`, then accumulates into it and writes `d_points`.
+    /// Records the build of `inverse` for its `N` points (the first `N` of `points`): needed
+    /// once per set of points, before any [`GridSample::record_backward`] with them.
+    pub fn record_inverse(&self, rec: &mut Recorder, points: &Buffer<f32>, inverse: &GridSampleInverse) {
+        let (height, width, n) = inverse.dims();
+        assert!(points.len() >= 2 * n, "points \"{}\" hold fewer than the inverse's {n}", points.name());
+        let texels = height * width;
+        self.fill.record(rec, &inverse.texel_ranges, 0, 2 * texels, 0);
+        if n == 0 || texels == 0 {
+            return;
+        }
+        let params = Self::params(MapShape { channels: 0, height, width }, n);
+        let groups = groups_for(4 * n, ELEMENTWISE_WORKGROUP as usize);
+        let keys = [bind("Points", points), bind("Keys", &inverse.keys), bind("Entries", &inverse.entries)];
+        rec.dispatch(&self.inverse_keys, &keys, &params, groups);
+        self.sort.record(
+            rec,
+            &inverse.keys,
+            &inverse.entries,
+            &inverse.sorted_keys,
+            &inverse.sorted_entries,
+            4 * n,
+            texel_key_bits(texels),
+            &inverse.sort_scratch,
+        );
+        let ranges = [bind("Keys", &inverse.sorted_keys), bind("TexelRanges", &inverse.texel_ranges)];
+        rec.dispatch(&self.inverse_ranges, &ranges, &params, groups);
+    }
+
+    /// Records the adjoint: writes `d_map` (a gather over `inverse`, built for these points and
+    /// this map's size) and `d_points`.
     #[allow(clippy::too_many_arguments)]
     pub fn record_backward(
         &self,
@@ -242,26 +329,40 @@ impl GridSample {
         map: &Buffer<f32>,
         shape: MapShape,
         points: &Buffer<f32>,
+        inverse: &GridSampleInverse,
         d_samples: &Buffer<f32>,
         d_map: &Buffer<f32>,
         d_points: &Buffer<f32>,
         n: usize,
     ) {
         Self::check(map, shape, points, n);
+        assert_eq!(
+            inverse.dims(),
+            (shape.height, shape.width, n),
+            "the inverse map was built for another map size or point count"
+        );
         assert!(d_samples.len() >= shape.channels * n, "d_samples \"{}\" too small", d_samples.name());
         assert!(d_map.len() >= shape.len() && d_points.len() >= 2 * n, "d_map or d_points too small");
-        // 0.0f32 is all-zero bits.
-        self.zero.record(rec, &d_map.cast::<u32>(), 0, shape.len(), 0);
-        if n == 0 || shape.channels == 0 {
+        if shape.is_empty() {
             return;
         }
-        let binds = [
-            bind("Map", map),
+        let params = Self::params(shape, n);
+        if n == 0 {
+            // Nothing is sampled: the map gradient is zero (0.0f32 is all-zero bits).
+            self.fill.record(rec, &d_map.cast::<u32>(), 0, shape.len(), 0);
+            return;
+        }
+        let points_binds =
+            [bind("Map", map), bind("Points", points), bind("SamplesGrad", d_samples), bind("PointsGrad", d_points)];
+        rec.dispatch(&self.backward_points, &points_binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        let map_binds = [
             bind("Points", points),
+            bind("Entries", &inverse.sorted_entries),
+            bind("TexelRanges", &inverse.texel_ranges),
             bind("SamplesGrad", d_samples),
             bind("MapGrad", d_map),
-            bind("PointsGrad", d_points),
         ];
-        rec.dispatch(&self.backward, &binds, &Self::params(shape, n), groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        let texels = shape.height * shape.width;
+        rec.dispatch(&self.backward_map, &map_binds, &params, groups_for(texels, ELEMENTWISE_WORKGROUP as usize));
     }
 }

@@ -12,12 +12,13 @@
 //! `SPLAT_BENCH_MAX_N` caps N; `SPLAT_BENCH_MIN_N` skips smaller N; `SPLAT_BENCH_REPS` sets the
 //! timed repetitions (default 11, the other engine's median of 11); `SPLAT_BENCH_SIZES=256x256,
 //! 550x802` picks the images (WIDTHxHEIGHT; default 256² and 512²); `SPLAT_BENCH_LARGE=1` adds
-//! N = 10⁶ and 550×802, 1024².
+//! N = 10⁶ and 550×802, 1024²; `SPLAT_BENCH_ROWS` picks the rasterizer's pixels per invocation
+//! (default: the device's, `Rasterize::rows_for`).
 
 use engine::kernels::splat::bin::rectangle_tiles_f32;
 use engine::kernels::splat::project_cpu::project_cpu;
 use engine::kernels::splat::random_box::RandomBox;
-use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
+use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream, Rasterize};
 use engine::kernels::splat::rasterize_cpu::{rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
 use engine::kernels::splat::ProjectCamera;
@@ -143,7 +144,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         _ => vec![(64, 48)],
     };
     let reps = if full { std::env::var("SPLAT_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(11) } else { 1 };
-    let splatter = Splatter::new(&ctx, RasterFormat::RGB)?;
+    let rows = match std::env::var("SPLAT_BENCH_ROWS") {
+        Ok(v) => v.parse().map_err(|_| format!("SPLAT_BENCH_ROWS: \"{v}\" is not a number"))?,
+        Err(_) => Rasterize::rows_for(&ctx),
+    };
+    let splatter = Splatter::with_rasterize(&ctx, Rasterize::with_rows(&ctx, RasterFormat::RGB, rows)?)?;
+    println!("rasterizer: {rows} pixels per invocation");
     let mut results = Vec::new();
     for &n in &counts {
         let scene = RandomBox::new(n);
@@ -226,7 +232,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let comparison = print_comparison(&results);
     let report = json!({
         "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full,
-        "reps": reps, "results": results, "other_engine_quiet": comparison,
+        "reps": reps, "rasterizer_rows": rows, "results": results, "other_engine_quiet": comparison,
     });
     let path = write_report("splat", &report)?;
     println!("report: {}", path.display());

@@ -1,6 +1,6 @@
 #version 450
-// Tile rasterizer (DESIGN §6): one 16x16 workgroup per tile, one invocation per pixel, the
-// tile's Gaussians (sorted by depth) staged through shared memory in batches of 256.
+// Tile rasterizer (DESIGN §6): one workgroup per 16x16 tile, one invocation per column of ROWS
+// pixels, the tile's Gaussians (sorted by depth) staged through shared memory in batches of 128.
 // Inputs: TileRanges [tiles] = [first, end) into Values (sorted Gaussian ids); per Gaussian
 // Means2d [N] (vec2), Conics [N][3], Opacities [N], Colors planar [CHANNELS][N] and, with
 // RASTER_DEPTH, Depths [N]; Background [CHANNELS].
@@ -18,7 +18,14 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
-#define LOCAL_SIZE_X 256u
+// 256 / ROWS invocations of ROWS pixels each (one column of ROWS rows): an invocation adds its
+// own pixels' gradients before any subgroup reduction and reads each staged Gaussian once for
+// ROWS pixels. Many pixels per invocation suit devices whose subgroup reductions are costly
+// (CPU drivers); few keep more invocations in flight on GPUs. The host picks the variant.
+#ifndef ROWS
+#error "ROWS (pixels per invocation: 1, 2, 4, 8 or 16) must be defined"
+#endif
+#define LOCAL_SIZE_X (256u / ROWS)
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 
@@ -31,7 +38,7 @@ layout(local_size_x = LOCAL_SIZE_X) in;
 #define PLANES CHANNELS
 #endif
 #define SPLAT_TILE 16u
-#define BATCH LOCAL_SIZE_X
+#define BATCH 128u
 #define MAX_ALPHA 0.99
 #define MIN_ALPHA (1.0 / 255.0)
 #define MIN_TRANSMITTANCE 1e-4
@@ -153,23 +160,33 @@ void stage(uint slot, uint index) {
 void main() {
     uint tile = gl_WorkGroupID.y * params.tiles_x + gl_WorkGroupID.x;
     uint lid = gl_LocalInvocationIndex;
+    // Invocation lid owns column lid % 16 of rows ROWS·(lid / 16) .. + ROWS − 1 of the tile.
     uint x = gl_WorkGroupID.x * SPLAT_TILE + lid % SPLAT_TILE;
-    uint y = gl_WorkGroupID.y * SPLAT_TILE + lid / SPLAT_TILE;
-    bool inside = x < params.width && y < params.height;
-    uint pixel = y * params.width + x;
+    uint y0 = gl_WorkGroupID.y * SPLAT_TILE + (lid / SPLAT_TILE) * ROWS;
     uint plane = params.width * params.height;
-    vec2 centre = vec2(float(x) + 0.5, float(y) + 0.5);
     uvec2 range = tile_ranges[tile];
     uint batches = (range.y - range.x + BATCH - 1u) / BATCH;
+    bool inside[ROWS];
+    for (uint r = 0u; r < ROWS; ++r) {
+        inside[r] = x < params.width && y0 + r < params.height;
+    }
+    float cx = float(x) + 0.5;
 
 #ifndef RASTER_BACKWARD
-    float t = 1.0;
-    float acc[PLANES];
-    for (uint k = 0u; k < PLANES; ++k) {
-        acc[k] = 0.0;
+    float t[ROWS];
+    float acc[ROWS * PLANES];
+    bool done[ROWS];
+    uint last[ROWS];
+    uint running = 0u;
+    for (uint r = 0u; r < ROWS; ++r) {
+        t[r] = 1.0;
+        done[r] = !inside[r];
+        running += inside[r] ? 1u : 0u;
+        last[r] = 0u;
+        for (uint c = 0u; c < PLANES; ++c) {
+            acc[r * PLANES + c] = 0.0;
+        }
     }
-    bool done = !inside;
-    uint last = 0u;
     for (uint b = 0u; b < batches; ++b) {
         uint base = range.x + b * BATCH;
         // Stop once every pixel of the tile is saturated; the count also fences the
@@ -178,74 +195,99 @@ void main() {
             s_count = 0u;
         }
         barrier();
-        if (done) {
+        if (running == 0u) {
             atomicAdd(s_count, 1u);
         }
         barrier();
-        if (s_count == BATCH) {
+        if (s_count == LOCAL_SIZE_X) {
             break;
         }
-        if (base + lid < range.y) {
-            stage(lid, base + lid);
+        for (uint e = lid; e < BATCH; e += LOCAL_SIZE_X) {
+            if (base + e < range.y) {
+                stage(e, base + e);
+            }
         }
         barrier();
         uint in_batch = min(BATCH, range.y - base);
-        for (uint k = 0u; k < in_batch && !done; ++k) {
-            vec2 d = s_xy[k] - centre;
+        for (uint k = 0u; k < in_batch && running > 0u; ++k) {
+            vec2 mean = s_xy[k];
             vec3 conic = s_conic[k];
-            float sigma = 0.5 * (conic.x * d.x * d.x + conic.z * d.y * d.y) + conic.y * d.x * d.y;
-            float alpha = min(MAX_ALPHA, s_opacity[k] * exp(-sigma));
-            if (sigma < 0.0 || alpha < MIN_ALPHA) {
-                continue;
+            float opacity = s_opacity[k];
+            float dx = mean.x - cx;
+            for (uint r = 0u; r < ROWS; ++r) {
+                if (done[r]) {
+                    continue;
+                }
+                float dy = mean.y - (float(y0 + r) + 0.5);
+                float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;
+                float alpha = min(MAX_ALPHA, opacity * exp(-sigma));
+                if (sigma < 0.0 || alpha < MIN_ALPHA) {
+                    continue;
+                }
+                float t_next = t[r] * (1.0 - alpha);
+                if (t_next <= MIN_TRANSMITTANCE) {
+                    done[r] = true;
+                    running -= 1u;
+                    continue;
+                }
+                float w = alpha * t[r];
+                for (uint c = 0u; c < PLANES; ++c) {
+                    acc[r * PLANES + c] += w * s_value[c * BATCH + k];
+                }
+                t[r] = t_next;
+                last[r] = base + k + 1u;
             }
-            float t_next = t * (1.0 - alpha);
-            if (t_next <= MIN_TRANSMITTANCE) {
-                done = true;
-                break;
-            }
-            float w = alpha * t;
-            for (uint c = 0u; c < PLANES; ++c) {
-                acc[c] += w * s_value[c * BATCH + k];
-            }
-            t = t_next;
-            last = base + k + 1u;
         }
     }
-    if (inside) {
+    for (uint r = 0u; r < ROWS; ++r) {
+        if (!inside[r]) {
+            continue;
+        }
+        uint pixel = (y0 + r) * params.width + x;
         for (uint c = 0u; c < CHANNELS; ++c) {
-            image[c * plane + pixel] = acc[c] + t * background[c];
+            image[c * plane + pixel] = acc[r * PLANES + c] + t[r] * background[c];
         }
 #ifdef RASTER_DEPTH
-        depth_image[pixel] = acc[CHANNELS];
+        depth_image[pixel] = acc[r * PLANES + CHANNELS];
 #endif
-        alpha_image[pixel] = 1.0 - t;
-        final_t[pixel] = t;
-        last_index[pixel] = last;
+        alpha_image[pixel] = 1.0 - t[r];
+        final_t[pixel] = t[r];
+        last_index[pixel] = last[r];
     }
 #else
-    float t_final = inside ? final_t[pixel] : 1.0;
-    uint last = inside ? last_index[pixel] : 0u;
-    float upstream[PLANES];
-    float bg_term = 0.0;
-    for (uint c = 0u; c < CHANNELS; ++c) {
-        upstream[c] = inside ? d_image[c * plane + pixel] : 0.0;
-        bg_term += background[c] * upstream[c];
-    }
+    float t_final[ROWS];
+    float t[ROWS];
+    uint last[ROWS];
+    float upstream[ROWS * PLANES];
+    float behind[ROWS * PLANES];
+    float bg_term[ROWS];
+    float d_alpha_pixel[ROWS];
+    uint furthest = 0u;
+    for (uint r = 0u; r < ROWS; ++r) {
+        uint pixel = (y0 + r) * params.width + x;
+        t_final[r] = inside[r] ? final_t[pixel] : 1.0;
+        t[r] = t_final[r];
+        last[r] = inside[r] ? last_index[pixel] : 0u;
+        furthest = max(furthest, last[r]);
+        bg_term[r] = 0.0;
+        for (uint c = 0u; c < CHANNELS; ++c) {
+            upstream[r * PLANES + c] = inside[r] ? d_image[c * plane + pixel] : 0.0;
+            bg_term[r] += background[c] * upstream[r * PLANES + c];
+        }
 #ifdef RASTER_DEPTH
-    upstream[CHANNELS] = inside ? d_depth_image[pixel] : 0.0;
+        upstream[r * PLANES + CHANNELS] = inside[r] ? d_depth_image[pixel] : 0.0;
 #endif
-    float d_alpha_pixel = inside ? d_alpha_image[pixel] : 0.0;
-    float behind[PLANES];
-    for (uint c = 0u; c < PLANES; ++c) {
-        behind[c] = 0.0;
+        d_alpha_pixel[r] = inside[r] ? d_alpha_image[pixel] : 0.0;
+        for (uint c = 0u; c < PLANES; ++c) {
+            behind[r * PLANES + c] = 0.0;
+        }
     }
-    float t = t_final;
     // The tile's furthest last contributor bounds the batches worth visiting.
     if (lid == 0u) {
         s_count = 0u;
     }
     barrier();
-    atomicMax(s_count, last);
+    atomicMax(s_count, furthest);
     barrier();
     uint tile_last = s_count;
     uint subgroups = gl_NumSubgroups;
@@ -264,52 +306,61 @@ void main() {
             continue;
         }
         barrier();
-        if (base + lid < range.y) {
-            stage(lid, base + lid);
+        for (uint e = lid; e < BATCH; e += LOCAL_SIZE_X) {
+            if (base + e < range.y) {
+                stage(e, base + e);
+            }
         }
         barrier();
-        // Back to front in chunks: each subgroup leaves its sums of a chunk's entries in
-        // s_part, then the workgroup adds the subgroups in order and writes the partials.
+        // Back to front in chunks: each invocation adds its pixels' gradients of an entry, each
+        // subgroup leaves its sum of them in s_part, then the workgroup adds the subgroups in
+        // order and writes the chunk's partials.
         for (uint end = in_batch; end > 0u;) {
             uint first = end > chunk ? end - chunk : 0u;
             for (uint kk = end; kk > first; --kk) {
                 uint k = kk - 1u;
-                bool contributes = base + k < last;
-                vec2 d = s_xy[k] - centre;
+                vec2 mean = s_xy[k];
                 vec3 conic = s_conic[k];
                 float opacity = s_opacity[k];
-                float sigma = 0.5 * (conic.x * d.x * d.x + conic.z * d.y * d.y) + conic.y * d.x * d.y;
-                float vis = exp(-sigma);
-                float alpha = min(MAX_ALPHA, opacity * vis);
-                contributes = contributes && sigma >= 0.0 && alpha >= MIN_ALPHA;
+                float dx = mean.x - cx;
                 float g[PARTS];
                 for (uint p = 0u; p < uint(PARTS); ++p) {
                     g[p] = 0.0;
                 }
-                if (contributes) {
+                bool any = false;
+                for (uint r = 0u; r < ROWS; ++r) {
+                    float dy = mean.y - (float(y0 + r) + 0.5);
+                    float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;
+                    float vis = exp(-sigma);
+                    float alpha = min(MAX_ALPHA, opacity * vis);
+                    if (base + k >= last[r] || sigma < 0.0 || alpha < MIN_ALPHA) {
+                        continue;
+                    }
+                    any = true;
                     float ra = 1.0 / (1.0 - alpha);
-                    t *= ra;
-                    float fac = alpha * t;
+                    t[r] *= ra;
+                    float fac = alpha * t[r];
                     float g_alpha = 0.0;
                     for (uint c = 0u; c < PLANES; ++c) {
                         float value = s_value[c * BATCH + k];
-                        g[6u + c] = fac * upstream[c];
-                        g_alpha += (value * t - behind[c] * ra) * upstream[c];
-                        behind[c] += fac * value;
+                        float up = upstream[r * PLANES + c];
+                        g[6u + c] += fac * up;
+                        g_alpha += (value * t[r] - behind[r * PLANES + c] * ra) * up;
+                        behind[r * PLANES + c] += fac * value;
                     }
-                    g_alpha += t_final * ra * (d_alpha_pixel - bg_term);
+                    g_alpha += t_final[r] * ra * (d_alpha_pixel[r] - bg_term[r]);
                     if (opacity * vis <= MAX_ALPHA) {
                         float g_sigma = -opacity * vis * g_alpha;
-                        g[0] = g_sigma * (conic.x * d.x + conic.y * d.y);
-                        g[1] = g_sigma * (conic.y * d.x + conic.z * d.y);
-                        g[2] = 0.5 * g_sigma * d.x * d.x;
-                        g[3] = g_sigma * d.x * d.y;
-                        g[4] = 0.5 * g_sigma * d.y * d.y;
-                        g[5] = vis * g_alpha;
+                        g[0] += g_sigma * (conic.x * dx + conic.y * dy);
+                        g[1] += g_sigma * (conic.y * dx + conic.z * dy);
+                        g[2] += 0.5 * g_sigma * dx * dx;
+                        g[3] += g_sigma * dx * dy;
+                        g[4] += 0.5 * g_sigma * dy * dy;
+                        g[5] += vis * g_alpha;
                     }
                 }
                 uint at = ((k - first) * uint(PARTS)) * subgroups + gl_SubgroupID;
-                if (subgroupAny(contributes)) {
+                if (subgroupAny(any)) {
                     for (uint p = 0u; p < uint(PARTS); ++p) {
                         float sum = subgroupAdd(g[p]);
                         if (subgroupElect()) {

@@ -10,7 +10,7 @@ use engine::kernels::splat::bin::{
 };
 use engine::kernels::splat::project::Projection;
 use engine::kernels::splat::rasterize::{
-    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
+    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize, ROW_VARIANTS,
 };
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::TILE_SIZE;
@@ -162,8 +162,15 @@ fn render(
     }
 }
 
-fn kernels(gpu: &Gpu, format: RasterFormat) -> Kernels {
-    Kernels { binning: TileBinning::new(gpu).unwrap(), rasterize: Rasterize::new(gpu, format).unwrap() }
+/// The kernels with every compiled number of pixels per invocation (each device uses one).
+fn kernels(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
+    ROW_VARIANTS
+        .iter()
+        .map(|&rows| Kernels {
+            binning: TileBinning::new(gpu).unwrap(),
+            rasterize: Rasterize::with_rows(gpu, format, rows).unwrap(),
+        })
+        .collect()
 }
 
 fn to_f32(v: &[f64]) -> Vec<f32> {
@@ -214,15 +221,17 @@ fn rasterize_matches_the_reference_vectors() {
     assert_close("CPU d_opacities", &to_f32(&cpu_grad.opacities), &f("d_opacities"), 1e-4, 1e-3);
 
     let gpu = gpu();
-    let k = kernels(&gpu, RasterFormat::RGB);
-    let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
-    assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "intersections");
-    assert_close("image", &got.image, &want_image, 1e-5, 1e-4);
-    assert_close("alpha", &got.alpha, &f("alpha"), 1e-5, 1e-4);
-    assert_close("d_means2d", &got.d_means2d, &f("d_means2d"), 1e-4, 1e-3);
-    assert_close("d_conics", &got.d_conics, &f("d_conics"), 1e-4, 1e-3);
-    assert_close("d_colors", &planar_from_rows(&got.d_colors, 3, n), &f("d_colors"), 1e-4, 1e-3);
-    assert_close("d_opacities", &got.d_opacities, &f("d_opacities"), 1e-4, 1e-3);
+    for k in kernels(&gpu, RasterFormat::RGB) {
+        let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
+        let what = |name: &str| format!("{name} ({} pixels per invocation)", k.rasterize.rows());
+        assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "intersections");
+        assert_close(&what("image"), &got.image, &want_image, 1e-5, 1e-4);
+        assert_close(&what("alpha"), &got.alpha, &f("alpha"), 1e-5, 1e-4);
+        assert_close(&what("d_means2d"), &got.d_means2d, &f("d_means2d"), 1e-4, 1e-3);
+        assert_close(&what("d_conics"), &got.d_conics, &f("d_conics"), 1e-4, 1e-3);
+        assert_close(&what("d_colors"), &planar_from_rows(&got.d_colors, 3, n), &f("d_colors"), 1e-4, 1e-3);
+        assert_close(&what("d_opacities"), &got.d_opacities, &f("d_opacities"), 1e-4, 1e-3);
+    }
 }
 
 fn uniform(rng: &mut Rng) -> f32 {
@@ -356,7 +365,7 @@ fn cpu_adjoint_matches_central_differences() {
 fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
     let gpu = gpu();
     for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
-        for k in [kernels(&gpu, format)] {
+        for k in kernels(&gpu, format) {
             for (seed, n, width, height) in [
                 (1u64, 1usize, 1u32, 1u32),
                 (2, 0, 20, 20),
@@ -370,7 +379,7 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
                 let up = random_upstream(&mut rng, width, height);
                 let bg = [0.3, 0.6, 0.1];
                 let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 16, &up);
-                let label = format!("{width}×{height}, N = {n}, {format:?}");
+                let label = format!("{width}×{height}, N = {n}, {format:?}, {} rows", k.rasterize.rows());
                 assert_eq!(
                     got.total,
                     tiles_touched(&scene, width, height).iter().sum::<u32>(),
@@ -397,7 +406,7 @@ fn all_culled_is_the_background_with_zero_gradients() {
     let mut scene = random_scene(&mut rng, 50, width, height, 3.0);
     scene.radii.iter_mut().for_each(|r| *r = 0);
     let up = random_upstream(&mut rng, width, height);
-    for k in [kernels(&gpu, RasterFormat::RGB_DEPTH)] {
+    for k in kernels(&gpu, RasterFormat::RGB_DEPTH) {
         let got = render(&gpu, &k, &scene, width, height, &[1.0, 0.5, 0.25], 1024, &up);
         assert_eq!(got.total, 0);
         assert!(
@@ -436,7 +445,7 @@ fn one_gaussian_covering_every_tile() {
     };
     let mut rng = Rng::new(3);
     let up = random_upstream(&mut rng, width, height);
-    for k in [kernels(&gpu, RasterFormat::RGB_DEPTH)] {
+    for k in kernels(&gpu, RasterFormat::RGB_DEPTH) {
         let got = render(&gpu, &k, &scene, width, height, &[0.0, 0.0, 1.0], 64, &up);
         assert_eq!(got.total, 7 * 5, "every tile of a 7×5 grid");
         assert!(got.alpha.iter().all(|&a| a > 0.0), "every pixel is covered");
@@ -473,10 +482,10 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
         culled.radii[2 * g + 1] = 0;
     }
     for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
-        for k in [kernels(&gpu, format)] {
+        for k in kernels(&gpu, format) {
             let scene = dirty.clone();
             let got = render(&gpu, &k, &scene, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
-            let label = format!("{format:?}");
+            let label = format!("{format:?}, {} rows", k.rasterize.rows());
             let all = got
                 .image
                 .iter()
@@ -574,7 +583,7 @@ fn four_channels_with_and_without_depth_match_the_cpu() {
     for depth in [false, true] {
         let format = RasterFormat { channels: 4, depth };
         assert!(format.is_built());
-        for k in [kernels(&gpu, format)] {
+        for k in kernels(&gpu, format) {
             let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
             check_against_cpu(&got, &scene, &setup(width, height, depth, &bg), &up, &format!("{format:?}"));
         }
@@ -654,9 +663,12 @@ fn opacity_aware_binning_drops_only_tiles_no_pixel_can_see() {
         // The GPU counts the same tiles and renders what the CPU reference renders.
         let gpu = gpu();
         let up = random_upstream(&mut rng, width, height);
-        let got = render(&gpu, &kernels(&gpu, RasterFormat::RGB), &scene, width, height, &[0.2; 3], 1 << 16, &up);
-        assert_eq!(got.total as usize, kept, "GPU and host mirror of the tile rule agree");
-        check_against_cpu(&got, &scene, &setup(width, height, false, &[0.2; 3]), &up, "opacity-aware binning");
+        for k in kernels(&gpu, RasterFormat::RGB) {
+            let got = render(&gpu, &k, &scene, width, height, &[0.2; 3], 1 << 16, &up);
+            assert_eq!(got.total as usize, kept, "GPU and host mirror of the tile rule agree");
+            let label = format!("opacity-aware binning, {} rows", k.rasterize.rows());
+            check_against_cpu(&got, &scene, &setup(width, height, false, &[0.2; 3]), &up, &label);
+        }
     }
 }
 
@@ -668,8 +680,10 @@ fn the_adjoint_gives_the_same_bytes_run_to_run() {
     // Many overlapping Gaussians: every tile sums hundreds of contributions per Gaussian.
     let scene = random_scene(&mut rng, 2000, width, height, 20.0);
     let up = random_upstream(&mut rng, width, height);
-    for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
-        let k = kernels(&gpu, format);
+    for (format, k) in [RasterFormat::RGB, RasterFormat::RGB_DEPTH]
+        .into_iter()
+        .flat_map(|f| kernels(&gpu, f).into_iter().map(move |k| (f, k)))
+    {
         let runs: Vec<Rendered> =
             (0..3).map(|_| render(&gpu, &k, &scene, width, height, &[0.5; 3], 1 << 17, &up)).collect();
         let bits = |r: &Rendered| -> Vec<u32> {
@@ -678,7 +692,11 @@ fn the_adjoint_gives_the_same_bytes_run_to_run() {
                 .flat_map(|v| v.iter().map(|x| x.to_bits()))
                 .collect()
         };
-        assert!(runs[0].d_means2d.iter().any(|&v| v != 0.0), "{format:?}: no gradient at all");
-        assert!(runs.iter().all(|r| bits(r) == bits(&runs[0])), "{format:?}: runs differ");
+        assert!(
+            runs[0].d_means2d.iter().any(|&v| v != 0.0),
+            "{format:?}, {} rows: no gradient at all",
+            k.rasterize.rows()
+        );
+        assert!(runs.iter().all(|r| bits(r) == bits(&runs[0])), "{format:?}, {} rows: runs differ", k.rasterize.rows());
     }
 }

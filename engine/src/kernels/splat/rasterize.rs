@@ -139,8 +139,12 @@ const REDUCE_C4: &[BindingDecl] = concat_bindings!(REDUCE_IN, partials::<10>(Acc
 const REDUCE_C4_DEPTH: &[BindingDecl] =
     concat_bindings!(REDUCE_IN, partials::<11>(Access::Read), REDUCE_OUT, [DEPTHS_GRAD]);
 
-/// One compiled variant: `(channels, depth plane, [forward, adjoint partials, adjoint reduce])`.
-type Variant = (usize, bool, [KernelDecl; 3]);
+/// One compiled format: `(channels, depth plane, [forward, adjoint partials] per
+/// [`ROW_VARIANTS`] entry, adjoint reduce)`.
+type Variant = (usize, bool, [[KernelDecl; 2]; 2], KernelDecl);
+
+/// Pixels per invocation of the compiled rasterizer variants (`ROWS` in `rasterize.comp`).
+pub const ROW_VARIANTS: [u32; 2] = [2, 8];
 
 /// Every compiled variant (`glsl/shaders.toml`); add a channel count there and here.
 pub static VARIANTS: [Variant; 4] = [
@@ -148,37 +152,49 @@ pub static VARIANTS: [Variant; 4] = [
         3,
         false,
         [
-            variant!("splat_rasterize_rgb", FORWARD),
-            variant!("splat_rasterize_rgb_backward", BACKWARD_C3),
-            variant!("splat_rasterize_rgb_reduce", REDUCE_C3),
+            [variant!("splat_rasterize_rgb_r2", FORWARD), variant!("splat_rasterize_rgb_r2_backward", BACKWARD_C3)],
+            [variant!("splat_rasterize_rgb_r8", FORWARD), variant!("splat_rasterize_rgb_r8_backward", BACKWARD_C3)],
         ],
+        variant!("splat_rasterize_rgb_reduce", REDUCE_C3),
     ),
     (
         3,
         true,
         [
-            variant!("splat_rasterize_rgb_depth", FORWARD_DEPTH),
-            variant!("splat_rasterize_rgb_depth_backward", BACKWARD_C3_DEPTH),
-            variant!("splat_rasterize_rgb_depth_reduce", REDUCE_C3_DEPTH),
+            [
+                variant!("splat_rasterize_rgb_depth_r2", FORWARD_DEPTH),
+                variant!("splat_rasterize_rgb_depth_r2_backward", BACKWARD_C3_DEPTH),
+            ],
+            [
+                variant!("splat_rasterize_rgb_depth_r8", FORWARD_DEPTH),
+                variant!("splat_rasterize_rgb_depth_r8_backward", BACKWARD_C3_DEPTH),
+            ],
         ],
+        variant!("splat_rasterize_rgb_depth_reduce", REDUCE_C3_DEPTH),
     ),
     (
         4,
         false,
         [
-            variant!("splat_rasterize_c4", FORWARD),
-            variant!("splat_rasterize_c4_backward", BACKWARD_C4),
-            variant!("splat_rasterize_c4_reduce", REDUCE_C4),
+            [variant!("splat_rasterize_c4_r2", FORWARD), variant!("splat_rasterize_c4_r2_backward", BACKWARD_C4)],
+            [variant!("splat_rasterize_c4_r8", FORWARD), variant!("splat_rasterize_c4_r8_backward", BACKWARD_C4)],
         ],
+        variant!("splat_rasterize_c4_reduce", REDUCE_C4),
     ),
     (
         4,
         true,
         [
-            variant!("splat_rasterize_c4_depth", FORWARD_DEPTH),
-            variant!("splat_rasterize_c4_depth_backward", BACKWARD_C4_DEPTH),
-            variant!("splat_rasterize_c4_depth_reduce", REDUCE_C4_DEPTH),
+            [
+                variant!("splat_rasterize_c4_depth_r2", FORWARD_DEPTH),
+                variant!("splat_rasterize_c4_depth_r2_backward", BACKWARD_C4_DEPTH),
+            ],
+            [
+                variant!("splat_rasterize_c4_depth_r8", FORWARD_DEPTH),
+                variant!("splat_rasterize_c4_depth_r8_backward", BACKWARD_C4_DEPTH),
+            ],
         ],
+        variant!("splat_rasterize_c4_depth_reduce", REDUCE_C4_DEPTH),
     ),
 ];
 
@@ -199,7 +215,7 @@ impl RasterFormat {
 
     /// Whether a variant for this format is compiled.
     pub fn is_built(&self) -> bool {
-        VARIANTS.iter().any(|(c, d, _)| *c == self.channels && *d == self.depth)
+        VARIANTS.iter().any(|(c, d, _, _)| *c == self.channels && *d == self.depth)
     }
 }
 
@@ -313,26 +329,55 @@ impl RasterPartials {
 #[derive(Debug)]
 pub struct Rasterize {
     format: RasterFormat,
+    rows: u32,
     forward: Kernel<RasterizeParams>,
     backward: Kernel<RasterizeParams>,
     reduce: Kernel<RasterReduceParams>,
 }
 
 impl Rasterize {
-    /// Pipelines for `format`.
+    /// Pipelines for `format`, with the pixels per invocation [`Rasterize::rows_for`] picks for
+    /// this device.
     pub fn new(ctx: &Context, format: RasterFormat) -> Result<Self> {
-        let Some((_, _, [forward, backward, reduce])) =
-            VARIANTS.iter().find(|(c, d, _)| *c == format.channels && *d == format.depth)
+        Self::with_rows(ctx, format, Self::rows_for(ctx))
+    }
+
+    /// Pixels per invocation for this device: 8 on a CPU driver, whose subgroup reductions are
+    /// lane loops, so each one should cover as many pixels as possible; 2 on a GPU, where they
+    /// are a few shuffles and more invocations per tile hide latency. (Chosen without a GPU to
+    /// measure on: `benches/benches/splat.rs` times both with `SPLAT_BENCH_ROWS`.)
+    pub fn rows_for(ctx: &Context) -> u32 {
+        if ctx.caps().is_cpu() {
+            8
+        } else {
+            2
+        }
+    }
+
+    /// Pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]).
+    pub fn with_rows(ctx: &Context, format: RasterFormat, rows: u32) -> Result<Self> {
+        let Some((_, _, per_rows, reduce)) =
+            VARIANTS.iter().find(|(c, d, _, _)| *c == format.channels && *d == format.depth)
         else {
             let built: Vec<usize> = VARIANTS.iter().map(|v| v.0).collect();
             panic!("the rasterizer is built for {built:?} channels, not {}", format.channels);
         };
+        let Some(at) = ROW_VARIANTS.iter().position(|&r| r == rows) else {
+            panic!("the rasterizer is built for {ROW_VARIANTS:?} pixels per invocation, not {rows}");
+        };
+        let [forward, backward] = &per_rows[at];
         Ok(Self {
             format,
+            rows,
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
             reduce: Kernel::new(ctx, reduce)?,
         })
+    }
+
+    /// Pixels per invocation of these pipelines.
+    pub fn rows(&self) -> u32 {
+        self.rows
     }
 
     /// The format these pipelines render.

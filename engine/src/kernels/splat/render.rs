@@ -63,12 +63,13 @@ pub struct Splatter {
 impl Splatter {
     /// Creates every pipeline for `format`.
     pub fn new(ctx: &Context, format: RasterFormat) -> Result<Self> {
-        Ok(Self {
-            project: Project::new(ctx)?,
-            binning: TileBinning::new(ctx)?,
-            rasterize: Rasterize::new(ctx, format)?,
-            zero: Fill::new(ctx)?,
-        })
+        Self::with_rasterize(ctx, Rasterize::new(ctx, format)?)
+    }
+
+    /// Creates the projection and binning pipelines around `rasterize` (e.g. one with another
+    /// number of pixels per invocation, [`Rasterize::with_rows`]).
+    pub fn with_rasterize(ctx: &Context, rasterize: Rasterize) -> Result<Self> {
+        Ok(Self { project: Project::new(ctx)?, binning: TileBinning::new(ctx)?, rasterize, zero: Fill::new(ctx)? })
     }
 
     /// Records project → bin → rasterize into `frame`, with a timestamp scope per stage.

@@ -18,12 +18,12 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
-// 256 / ROWS invocations of ROWS pixels each (one column of ROWS rows): an invocation adds its
+// 256 / ROWS invocations of ROWS pixels each (lid, lid + 256/ROWS, ...): an invocation adds its
 // own pixels' gradients before any subgroup reduction and reads each staged Gaussian once for
 // ROWS pixels. Many pixels per invocation suit devices whose subgroup reductions are costly
 // (CPU drivers); few keep more invocations in flight on GPUs. The host picks the variant.
 #ifndef ROWS
-#error "ROWS (pixels per invocation: 1, 2, 4, 8 or 16) must be defined"
+#error "ROWS (pixels per invocation, a power of two up to 256) must be defined"
 #endif
 #define LOCAL_SIZE_X (256u / ROWS)
 layout(local_size_x = LOCAL_SIZE_X) in;
@@ -160,17 +160,21 @@ void stage(uint slot, uint index) {
 void main() {
     uint tile = gl_WorkGroupID.y * params.tiles_x + gl_WorkGroupID.x;
     uint lid = gl_LocalInvocationIndex;
-    // Invocation lid owns column lid % 16 of rows ROWS·(lid / 16) .. + ROWS − 1 of the tile.
-    uint x = gl_WorkGroupID.x * SPLAT_TILE + lid % SPLAT_TILE;
-    uint y0 = gl_WorkGroupID.y * SPLAT_TILE + (lid / SPLAT_TILE) * ROWS;
+    // Invocation lid owns the tile's pixels lid + r·LOCAL_SIZE_X (row-major in the tile), r < ROWS.
+    uvec2 tile_origin = gl_WorkGroupID.xy * SPLAT_TILE;
     uint plane = params.width * params.height;
     uvec2 range = tile_ranges[tile];
     uint batches = (range.y - range.x + BATCH - 1u) / BATCH;
     bool inside[ROWS];
+    uint pixel[ROWS];
+    vec2 centre[ROWS];
     for (uint r = 0u; r < ROWS; ++r) {
-        inside[r] = x < params.width && y0 + r < params.height;
+        uint at = lid + r * LOCAL_SIZE_X;
+        uvec2 xy = tile_origin + uvec2(at % SPLAT_TILE, at / SPLAT_TILE);
+        inside[r] = xy.x < params.width && xy.y < params.height;
+        pixel[r] = xy.y * params.width + xy.x;
+        centre[r] = vec2(xy) + 0.5;
     }
-    float cx = float(x) + 0.5;
 
 #ifndef RASTER_BACKWARD
     float t[ROWS];
@@ -213,12 +217,12 @@ void main() {
             vec2 mean = s_xy[k];
             vec3 conic = s_conic[k];
             float opacity = s_opacity[k];
-            float dx = mean.x - cx;
             for (uint r = 0u; r < ROWS; ++r) {
                 if (done[r]) {
                     continue;
                 }
-                float dy = mean.y - (float(y0 + r) + 0.5);
+                float dx = mean.x - centre[r].x;
+                float dy = mean.y - centre[r].y;
                 float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;
                 float alpha = min(MAX_ALPHA, opacity * exp(-sigma));
                 if (sigma < 0.0 || alpha < MIN_ALPHA) {
@@ -243,16 +247,16 @@ void main() {
         if (!inside[r]) {
             continue;
         }
-        uint pixel = (y0 + r) * params.width + x;
+        uint at = pixel[r];
         for (uint c = 0u; c < CHANNELS; ++c) {
-            image[c * plane + pixel] = acc[r * PLANES + c] + t[r] * background[c];
+            image[c * plane + at] = acc[r * PLANES + c] + t[r] * background[c];
         }
 #ifdef RASTER_DEPTH
-        depth_image[pixel] = acc[r * PLANES + CHANNELS];
+        depth_image[at] = acc[r * PLANES + CHANNELS];
 #endif
-        alpha_image[pixel] = 1.0 - t[r];
-        final_t[pixel] = t[r];
-        last_index[pixel] = last[r];
+        alpha_image[at] = 1.0 - t[r];
+        final_t[at] = t[r];
+        last_index[at] = last[r];
     }
 #else
     float t_final[ROWS];
@@ -264,20 +268,20 @@ void main() {
     float d_alpha_pixel[ROWS];
     uint furthest = 0u;
     for (uint r = 0u; r < ROWS; ++r) {
-        uint pixel = (y0 + r) * params.width + x;
-        t_final[r] = inside[r] ? final_t[pixel] : 1.0;
+        uint at = inside[r] ? pixel[r] : 0u;
+        t_final[r] = inside[r] ? final_t[at] : 1.0;
         t[r] = t_final[r];
-        last[r] = inside[r] ? last_index[pixel] : 0u;
+        last[r] = inside[r] ? last_index[at] : 0u;
         furthest = max(furthest, last[r]);
         bg_term[r] = 0.0;
         for (uint c = 0u; c < CHANNELS; ++c) {
-            upstream[r * PLANES + c] = inside[r] ? d_image[c * plane + pixel] : 0.0;
+            upstream[r * PLANES + c] = inside[r] ? d_image[c * plane + at] : 0.0;
             bg_term[r] += background[c] * upstream[r * PLANES + c];
         }
 #ifdef RASTER_DEPTH
-        upstream[r * PLANES + CHANNELS] = inside[r] ? d_depth_image[pixel] : 0.0;
+        upstream[r * PLANES + CHANNELS] = inside[r] ? d_depth_image[at] : 0.0;
 #endif
-        d_alpha_pixel[r] = inside[r] ? d_alpha_image[pixel] : 0.0;
+        d_alpha_pixel[r] = inside[r] ? d_alpha_image[at] : 0.0;
         for (uint c = 0u; c < PLANES; ++c) {
             behind[r * PLANES + c] = 0.0;
         }
@@ -322,14 +326,14 @@ void main() {
                 vec2 mean = s_xy[k];
                 vec3 conic = s_conic[k];
                 float opacity = s_opacity[k];
-                float dx = mean.x - cx;
                 float g[PARTS];
                 for (uint p = 0u; p < uint(PARTS); ++p) {
                     g[p] = 0.0;
                 }
                 bool any = false;
                 for (uint r = 0u; r < ROWS; ++r) {
-                    float dy = mean.y - (float(y0 + r) + 0.5);
+                    float dx = mean.x - centre[r].x;
+                    float dy = mean.y - centre[r].y;
                     float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;
                     float vis = exp(-sigma);
                     float alpha = min(MAX_ALPHA, opacity * vis);

@@ -31,8 +31,7 @@ fn undersized_bins_grow_and_render_the_same_image() {
 
 /// Several iterations in one command buffer (one host wait) train like one per submission:
 /// the recorder's barriers order each iteration's Adam step before the next one's decoders
-/// (synchronization validation is on), and the losses agree up to the float-atomic summation
-/// order of the adjoints.
+/// (synchronization validation is on), and the losses agree to the bit (no float atomics).
 #[test]
 fn iterations_batched_into_one_submission_match_single_ones() {
     let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
@@ -53,10 +52,8 @@ fn iterations_batched_into_one_submission_match_single_ones() {
         losses
     };
     let (single, batched) = (run(1), run(3));
-    for (a, b) in single.iter().zip(&batched) {
-        assert!(
-            (a - b).abs() <= 1e-3 * a.abs(),
-            "losses after 3 and 6 steps: one per submission {single:?}, three per submission {batched:?}"
-        );
-    }
+    assert!(
+        single.iter().zip(&batched).all(|(a, b)| a.to_bits() == b.to_bits()),
+        "losses after 3 and 6 steps: one per submission {single:?}, three per submission {batched:?}"
+    );
 }

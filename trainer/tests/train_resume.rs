@@ -1,10 +1,8 @@
 //! Checkpoint and resume of a [`Trainer`] (under the validation layer): N iterations straight
 //! and N/2, checkpoint (written and read back as a file), a fresh trainer restored from it, N/2 more
-//! end with the same parameters and Adam moments. The straight run is done twice to measure
-//! the GPU's own run-to-run spread (the rasterizer adjoint adds with float atomics where the
-//! device has them, whose order may vary): when two straight runs agree bit for bit the
-//! resumed one must too; otherwise it must be within that spread. Also: a grown bin capacity
-//! is restored, and a checkpoint is refused against other data, naming the difference.
+//! end with the same parameters and Adam moments, bit for bit, as does a second straight run
+//! (no kernel that training keeps sums with float atomics). Also: a grown bin capacity is
+//! restored, and a checkpoint is refused against other data, naming the difference.
 
 mod common;
 
@@ -73,34 +71,23 @@ fn resumed_training_matches_straight_training() {
     }
     let r = state(&gpu, &resumed);
 
-    let spread = max_abs_diff(&a, &b);
-    let resume = max_abs_diff(&a, &r);
-    let scale = [0, 1, 2].map(|k| a[k].iter().map(|x| f64::from(x.abs())).fold(0.0, f64::max));
-    eprintln!("{N} iterations ({growths} bin growths): max |straight − resumed| params/m/v = {resume:?}; straight vs straight {spread:?}; max |value| {scale:?}");
+    let bits =
+        |s: &[Vec<f32>; 3]| s.iter().map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>()).collect::<Vec<_>>();
+    eprintln!(
+        "{N} iterations ({growths} bin growths): max |straight − resumed| params/m/v = {:?}; straight vs straight {:?}",
+        max_abs_diff(&a, &r),
+        max_abs_diff(&a, &b)
+    );
     assert!(
         a[0] != Trainer::new(&gpu, &ds, &cfg).map(|t| state(&gpu, &t)[0].clone()).unwrap(),
         "training changed nothing: the comparison would be vacuous"
     );
-    if spread == [0.0; 3] {
-        assert_eq!(resume, [0.0; 3], "two straight runs agree bit for bit, the resumed one does not");
-    } else {
-        // The spread of one pair of straight runs is itself random (measured 6e-5 to 1.1e-4 on
-        // the parameters): allow 4× it plus 1e-5 of the array's largest value. A wrong RNG
-        // state differs by 1.5e-2 on the parameters (checked by mutation), 50× this bound.
-        for k in 0..3 {
-            assert!(
-                resume[k] <= 4.0 * spread[k] + 1e-5 * scale[k],
-                "array {k}: resumed differs by {} (straight runs by {})",
-                resume[k],
-                spread[k]
-            );
-        }
-    }
+    assert!(bits(&a) == bits(&b), "two straight runs differ");
+    assert!(bits(&a) == bits(&r), "the resumed run differs from the straight one");
 }
 
-/// Bins too small at first grow in the first iteration (an overflowed iteration drops
-/// intersections in an order the atomics decide, so this is kept out of the comparison
-/// above); the grown capacity and the growth count are restored.
+/// Bins too small at first grow in the first iteration; the grown capacity and the growth
+/// count are restored.
 #[test]
 fn the_grown_bin_capacity_is_restored() {
     let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();

@@ -4,8 +4,7 @@
 //!
 //! - with 1 and 2 iterations per submission, every slot holds, byte for byte, the resident
 //!   target of the view the trainer picked, and 4 iterations end with the resident run's
-//!   parameters and Adam moments (bit for bit when two resident runs agree bit for bit, as
-//!   in `train_resume.rs`; otherwise within their spread);
+//!   parameters and Adam moments, bit for bit (as two resident runs do, `train_resume.rs`);
 //! - a streamed run checkpointed at 2 and resumed to 4 ends where a straight one does;
 //! - `loss_and_gradient` on any view, and the NaN diagnosis (which re-runs the first
 //!   iteration of the failed submission on the target still in its slot), work streamed, and
@@ -33,25 +32,12 @@ fn max_abs_diff(a: &[Vec<f32>; 3], b: &[Vec<f32>; 3]) -> [f64; 3] {
     [0, 1, 2].map(|k| a[k].iter().zip(&b[k]).map(|(x, y)| f64::from((x - y).abs())).fold(0.0, f64::max))
 }
 
-/// Equal when two resident runs (`a`, `b`) agree bit for bit, else within their spread (the
-/// rule and bound of `train_resume.rs`).
+/// Bit for bit equal to the resident run `a` (which a second resident run `b` equals too).
 fn assert_same_training(a: &[Vec<f32>; 3], b: &[Vec<f32>; 3], other: &[Vec<f32>; 3], what: &str) {
-    let spread = max_abs_diff(a, b);
-    let d = max_abs_diff(a, other);
-    eprintln!("{what}: max |resident − other| params/m/v = {d:?}; resident vs resident {spread:?}");
-    if spread == [0.0; 3] {
-        assert_eq!(d, [0.0; 3], "{what}: two resident runs agree bit for bit, this one does not");
-    } else {
-        for k in 0..3 {
-            let scale = a[k].iter().map(|x| f64::from(x.abs())).fold(0.0, f64::max);
-            assert!(
-                d[k] <= 4.0 * spread[k] + 1e-5 * scale,
-                "{what}: array {k} differs by {} (resident runs by {})",
-                d[k],
-                spread[k]
-            );
-        }
-    }
+    let bits = |s: &[Vec<f32>; 3]| s.iter().flat_map(|v| v.iter().map(|x| x.to_bits())).collect::<Vec<u32>>();
+    eprintln!("{what}: max |resident − other| params/m/v = {:?}", max_abs_diff(a, other));
+    assert!(bits(a) == bits(b), "{what}: two resident runs differ");
+    assert!(bits(a) == bits(other), "{what}: differs from the resident run");
 }
 
 fn without_pixels(dir: &std::path::Path) -> Dataset {

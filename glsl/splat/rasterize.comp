@@ -124,6 +124,9 @@ void write_partial(uint part, uint slot, float value) {
 shared vec2 s_xy[BATCH];
 shared vec3 s_conic[BATCH];
 shared float s_opacity[BATCH];
+// ln(255·o) + 1e-3: past this σ the alpha is below 1/255 whatever float32's rounding of exp,
+// so a pixel can skip the exact test (and its exp) without changing any result.
+shared float s_cull[BATCH];
 shared float s_value[PLANES * BATCH];
 shared uint s_count;
 
@@ -152,6 +155,7 @@ void stage(uint slot, uint index) {
     s_xy[slot] = finite ? xy : vec2(0.0);
     s_conic[slot] = finite ? conic : vec3(0.0);
     s_opacity[slot] = finite ? opacity : 0.0;
+    s_cull[slot] = finite && opacity > 0.0 ? log(255.0 * opacity) + 1e-3 : -1.0;
     for (uint k = 0u; k < PLANES; ++k) {
         s_value[k * BATCH + slot] = finite ? value[k] : 0.0;
     }
@@ -217,6 +221,7 @@ void main() {
             vec2 mean = s_xy[k];
             vec3 conic = s_conic[k];
             float opacity = s_opacity[k];
+            float cull = s_cull[k];
             for (uint r = 0u; r < ROWS; ++r) {
                 if (done[r]) {
                     continue;
@@ -224,6 +229,9 @@ void main() {
                 float dx = mean.x - centre[r].x;
                 float dy = mean.y - centre[r].y;
                 float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;
+                if (sigma > cull) {
+                    continue;
+                }
                 float alpha = min(MAX_ALPHA, opacity * exp(-sigma));
                 if (sigma < 0.0 || alpha < MIN_ALPHA) {
                     continue;
@@ -326,6 +334,7 @@ void main() {
                 vec2 mean = s_xy[k];
                 vec3 conic = s_conic[k];
                 float opacity = s_opacity[k];
+                float cull = s_cull[k];
                 float g[PARTS];
                 for (uint p = 0u; p < uint(PARTS); ++p) {
                     g[p] = 0.0;
@@ -335,9 +344,12 @@ void main() {
                     float dx = mean.x - centre[r].x;
                     float dy = mean.y - centre[r].y;
                     float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;
+                    if (base + k >= last[r] || sigma > cull) {
+                        continue;
+                    }
                     float vis = exp(-sigma);
                     float alpha = min(MAX_ALPHA, opacity * vis);
-                    if (base + k >= last[r] || sigma < 0.0 || alpha < MIN_ALPHA) {
+                    if (sigma < 0.0 || alpha < MIN_ALPHA) {
                         continue;
                     }
                     any = true;

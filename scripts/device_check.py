@@ -64,6 +64,14 @@ TEST_ORDER = [
     "texavatars-tests/engine",
 ]
 
+# scripts/test.sh's GPU-assisted-validation pass (out-of-bounds shader accesses): these suites,
+# the splatting ones filtered to the cases that reach every kernel variant. Last, budget allowing.
+GPU_AV_TESTS = [
+    "validation", "fill_copy", "non_finite", "scan", "texel", "grid_sample", "nn_layers", "nn_resize", "nn_stack",
+    "adam", "loss", "nn_pool", "perceptual_down", "splat_project", "splat_rasterize", "splat_chain",
+]
+GPU_AV_FILTERS = ["reference", "edge_sizes", "culling", "non_finite", "splatter_matches"]
+
 # The few binaries a smoke run runs in full (seconds each on lavapipe); the others only list.
 SMOKE_TESTS = {"texavatars-tests/fill_copy", "texavatars-tests/validation", "texavatars/checkpoint", "texavatars-engine/reflect"}
 
@@ -267,6 +275,9 @@ def plan(manifest, mode, smoke):
     steps.append({"name": "tests", "type": "tests", "timeout": d["tests_budget"]})
     for name, binary, timeout, env in tail:
         steps.append({"name": name, "type": "bench", "binary": binary, "timeout": timeout, "env": env})
+    steps.append({"name": "tests:gpu-av", "type": "tests", "timeout": d["tests_budget"], "env": {"TEXAVATARS_GPU_AV": "1"},
+                  "only": ["texavatars-tests/" + t for t in GPU_AV_TESTS],
+                  "args_for": {f"texavatars-tests/{t}": GPU_AV_FILTERS for t in ("splat_project", "splat_rasterize", "splat_chain")}})
     for s in steps:
         if s["type"] != "tests":
             s["timeout"] = s["timeout"] * d["scale"]
@@ -583,15 +594,18 @@ class Runner:
         self.bench_tables.append((s["name"], text))
         return result
 
-    def run_test_binary(self, b, deadline):
+    def run_test_binary(self, b, deadline, step):
         name = b["id"]
         safe = re.sub(r"[^A-Za-z0-9._-]", "_", name)
-        log = os.path.join(self.logs, "tests", safe + ".log")
-        res = {"binary": name, "log": f"logs/tests/{safe}.log"}
+        folder = step["name"].replace(":", "-")
+        os.makedirs(os.path.join(self.logs, folder), exist_ok=True)
+        log = os.path.join(self.logs, folder, safe + ".log")
+        res = {"binary": name, "log": f"logs/{folder}/{safe}.log"}
         timeout = min(self.d["test_timeout"], deadline - now())
         if timeout < min(5, self.d["test_timeout"]):
             return dict(res, status="skipped", seconds=0, detail="budget")
         argv = [os.path.join(self.payload, b["file"]), "--test-threads", str(self.d["threads"])]
+        argv += step.get("args_for", {}).get(name, [])
         smoke_list = self.smoke and name not in SMOKE_TESTS
         if smoke_list:
             argv.append("--list")
@@ -599,6 +613,7 @@ class Runner:
         for t in skipped:
             argv += ["--skip", t]
         env = self.base_env()
+        env.update(step.get("env", {}))
         cwd = os.path.join(self.manifest["build_root"], b["package_dir"])
         env["CARGO_MANIFEST_DIR"] = cwd  # as cargo sets it when it runs a test binary
         status, secs, rc = self.run_proc(argv, log, timeout, cwd=cwd, env=env)
@@ -613,6 +628,12 @@ class Runner:
         res.update(counts)
         if skipped:
             res["skipped_vgg16"] = skipped
+            if counts["result"] is not None and counts["filtered"] < len(skipped):
+                res["note"] = (f"only {counts['filtered']} of the {len(skipped)} VGG16 skips matched a test: "
+                               "VGG16_TESTS names a test that is gone")
+        if status == "timeout":
+            res["detail"] = (f"stopped at its {self.d['test_timeout']:.0f} s limit" if timeout >= self.d["test_timeout"]
+                             else f"stopped at the end of the step's budget ({timeout:.0f} s were left)")
         if status == "ok" and counts.get("result") is None:
             res["status"] = "fail"
             res["detail"] = "exit 0 without a libtest result line"
@@ -624,9 +645,15 @@ class Runner:
         t = now()
         deadline = t + timeout
         tests = ordered_tests(self.manifest)
+        if "only" in s:
+            tests = [b for b in tests if b["id"] in s["only"]]
+        # DC_TESTS: a comma list of binary ids or parts of them (e.g. "splat_,kernel_runner").
+        picked = [x.strip() for x in os.environ.get("DC_TESTS", "").split(",") if x.strip()]
+        if picked:
+            tests = [b for b in tests if any(p in b["id"] for p in picked)]
         results = [None] * len(tests)
         with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, self.d["jobs"])) as pool:
-            futures = {pool.submit(self.run_test_binary, b, deadline): i for i, b in enumerate(tests)}
+            futures = {pool.submit(self.run_test_binary, b, deadline, s): i for i, b in enumerate(tests)}
             for fut in concurrent.futures.as_completed(futures):
                 i = futures[fut]
                 try:
@@ -658,7 +685,7 @@ class Runner:
         return {"name": s["name"], "status": status, "seconds": now() - t, "detail": detail,
                 "totals": {"binaries": len(results), "by_status": by, "passed": passed, "failed": failed,
                            "ignored": ignored, "skipped_vgg16": vgg},
-                "binaries": results, "log": "logs/tests/"}
+                "binaries": results, "log": f"logs/{s['name'].replace(':', '-')}/", "env": s.get("env", {})}
 
     def on_signal(self, signum, _frame):
         # The device tool's timeout: end the steps' process groups (each has a session of its
@@ -756,7 +783,12 @@ class Runner:
         out.append(f"{'step':<20} {'status':<8} {'seconds':>8}  detail")
         for r in sm["steps"]:
             out.append(f"{r['name']:<20} {r['status']:<8} {r['seconds']:>8.1f}  {r.get('detail', '')}")
+            cut = [b["binary"] for b in r.get("binaries", []) if b["status"] == "skipped" and b.get("detail") == "budget"]
+            if cut:
+                out.append(f"    not started (budget): {len(cut)} binaries: {' '.join(cut)}")
             for b in r.get("binaries", []):
+                if b["binary"] in cut:
+                    continue
                 if b["status"] != "ok" or b.get("failed") or b.get("skipped_vgg16"):
                     extra = ""
                     if b.get("failed_tests"):

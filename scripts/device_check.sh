@@ -18,8 +18,10 @@
 #
 # Knobs (environment): DC_BUDGET_S (whole run; device 420), DC_TESTS_BUDGET_S (the test phase),
 # DC_JOBS (test binaries at once), DC_TEST_THREADS (libtest threads each), DC_TEST_TIMEOUT_S (per
-# binary), DC_STEPS (comma list of step names or prefixes to run, e.g. "device,selfcheck,bench:train"),
-# DC_DEVICE (device-name substring; device NVIDIA, local llvmpipe), DC_WORK (unpack folder).
+# binary), DC_STEPS (comma list of step names or prefixes to run, e.g. "device,selfcheck,bench:"),
+# DC_TESTS (comma list of test-binary ids or parts, e.g. "splat_,kernel_runner"), DC_TIME_SCALE
+# (multiplies the bench limits), DC_DEVICE (device-name substring; device NVIDIA, local llvmpipe),
+# DC_WORK (unpack folder), DC_KEEP=1 (keep the local one).
 # Pack: DC_STRIP=all (drop symbols too; default keeps them for readable backtraces), DC_XZ=-9.
 # docs/device-check.md says how the pieces fit (paths baked into the binaries, the 64 MiB limit,
 # what cannot travel) and how to read the results.
@@ -150,8 +152,13 @@ cmd_run() {
     if [ -z "$work" ]; then
         if [ "$mode" = device ]; then work=/tmp/texavatars-devcheck; else work="$(mktemp -d /tmp/texavatars-devcheck-local.XXXXXX)"; fi
     fi
+    # Only ever a folder of ours is emptied (DC_WORK may name anything).
+    if [ -e "$work" ] && [ -n "$(ls -A "$work" 2>/dev/null)" ] && [ ! -e "$work/.texavatars-devcheck" ]; then
+        die "DC_WORK=$work is not empty and not a folder of this script's"
+    fi
     rm -rf "$work"
     mkdir -p "$work"/{payload,vk,tools,layers}
+    : >"$work/.texavatars-devcheck"
     local setup_log="$work/setup.log"
     : >"$setup_log"
     # The step runner prints these and puts them in the summary.
@@ -184,15 +191,17 @@ cmd_run() {
     # The loader. On the device: the README's `.gl` recipe (into /, then ldconfig) when the
     # machine has no libvulkan; here: the carried loader from its own prefix (nothing over /).
     local vk_lib="$work/vk/usr/lib/x86_64-linux-gnu"
+    # (Through a file: with pipefail, `grep -q` closing the pipe early would read as "absent".)
+    ldconfig -p >"$work/ldconfig.txt" 2>/dev/null || true
     if [ "$mode" = device ]; then
-        if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1'; then
+        if ! grep -q 'libvulkan\.so\.1' "$work/ldconfig.txt"; then
             for p in "${GL_DEBS[@]}"; do
                 for deb in "$pack_dir"/debs/"${p}"_*_amd64.deb; do dpkg -x "$deb" /; done
             done
             ldconfig
             note "loader: the carried libvulkan1 and GL libraries unpacked over / (device README recipe)"
         else
-            note "loader: the machine's own ($(ldconfig -p | grep -m1 'libvulkan\.so\.1' | sed 's/.*=> //'))"
+            note "loader: the machine's own ($(grep -m1 'libvulkan\.so\.1' "$work/ldconfig.txt" | sed 's/.*=> //'))"
         fi
     else
         export LD_LIBRARY_PATH="$vk_lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
@@ -221,7 +230,19 @@ cmd_run() {
         if [ -z "$icd" ]; then
             icd="$(find /usr /etc /opt -maxdepth 7 -name 'nvidia_icd*.json' 2>/dev/null | head -1 || true)"
         fi
-        export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+        if [ -z "$icd" ]; then
+            # No manifest, but the driver's library is there: a manifest of our own for it.
+            local glx
+            glx="$(grep -m1 -o '/[^ ]*/libGLX_nvidia\.so\.0$' "$work/ldconfig.txt" || true)"
+            [ -z "$glx" ] && [ -f /usr/local/nvidia/lib64/libGLX_nvidia.so.0 ] && glx=/usr/local/nvidia/lib64/libGLX_nvidia.so.0
+            if [ -n "$glx" ]; then
+                icd="$work/nvidia_icd.json"
+                printf '{"file_format_version": "1.0.0", "ICD": {"library_path": "%s", "api_version": "1.3.0"}}\n' "$glx" >"$icd"
+                note "driver: no NVIDIA ICD manifest on this machine; wrote $icd for $glx"
+            fi
+        fi
+        c=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+        [ -f "$c" ] && export __EGL_VENDOR_LIBRARY_FILENAMES="$c"
         for c in /usr/local/nvidia/lib64 /usr/local/nvidia/lib; do
             [ -d "$c" ] && case ":${LD_LIBRARY_PATH:-}:" in *":$c:"*) ;; *) export LD_LIBRARY_PATH="${LD_LIBRARY_PATH:+$LD_LIBRARY_PATH:}$c" ;; esac
         done

@@ -23,7 +23,8 @@ fake() { # fake NAME BODY: an executable stand-in in the target dir
 result() { echo "test result: $1. $2 passed; $3 failed; $4 ignored; 0 measured; 0 filtered out; finished in 0.01s"; }
 fake cli 'if [ "$1" = selfcheck ]; then echo "Vulkan devices:"; echo "  Fake GPU 9000"; echo "using \"${FAKE_DEVICE:-Fake GPU 9000}\" (DiscreteGpu), subgroup size 32"; fi'
 cp "$target/release/deps/cli" "$target/release/texavatars"
-fake passing "[ \"\$PWD\" = \"$root/tests\" ] || { echo \"wrong cwd \$PWD\"; exit 3; }; echo 'test a ... ok'; $(declare -f result); result ok 2 0 1"
+# Reads a reference file through the path baked in at build time, from its package folder.
+fake passing "[ \"\$(pwd -P)\" = \"$root-moved/tests\" ] || { echo \"wrong cwd \$(pwd -P)\"; exit 3; }; grep -q reference $root/tests/reference/a.safetensors || exit 4; echo 'test a ... ok'; $(declare -f result); result ok 2 0 1"
 fake failing "echo 'test a ... ok'; echo 'test b ... FAILED'; $(declare -f result); result FAILED 1 1 0; exit 101"
 fake hanging 'echo "test slow ... ok"; sleep 600'
 fake crashing 'echo "test a ... ok"; kill -SEGV $$'
@@ -81,14 +82,17 @@ assert not any("render_gaussians" in i for i in ids), "an example was packed"
 assert ids["texavatars-tests/scan"]["package_dir"] == "tests"
 assert set(m["runtime_files"]) == {"tests/reference/a.safetensors", "trainer/tests/reference/b.safetensors", "scripts/convert_vgg16.py"}
 EOF
-# The first run: on a machine where the CLI is not at its baked path and the weights are absent.
+# The first run: on a machine where the checkout is elsewhere (the build's path is free), the
+# CLI is not at its baked path and the weights are absent.
 rm "$target/release/texavatars"
+mv "$root" "$root-moved"
 printf '#!/bin/sh\necho "GPU0:"; echo "    deviceName = Fake GPU 9000"; echo "    driverInfo = 1.2.3"\n' >"$t/tools/vulkaninfo"
 chmod +x "$t/tools/vulkaninfo"
 export HOME="$t/home" TEXAVATARS_VGG16="$t/none.safetensors" DC_TOOLS_BIN="$t/tools" DC_DEVICE="Fake GPU" DC_TIME_SCALE=0.1
-DC_BUDGET_S=14 DC_TEST_TIMEOUT_S=3 DC_JOBS=2 python3 "$here/device_check.py" run --mode local --root "$root" \
+DC_BUDGET_S=14 DC_TEST_TIMEOUT_S=3 DC_JOBS=2 python3 "$here/device_check.py" run --mode local --root "$root-moved" \
     --payload "$t/payload" --work "$t/work" --out "$t/out" >"$t/run1.log" 2>&1 || true
 check "the CLI copied to its baked path" "'copied to' in ' '.join(s['notes'])"
+check "the build's checkout path links to the checkout" "'(symbolic link' in ' '.join(s['notes']) and not any('WARNING' in n for n in s['notes'])"
 check "vulkaninfo's device line" "'Fake GPU 9000 (1.2.3)' in st['device']['detail']"
 check "the selfcheck's device" "s['device']['selected'] == 'Fake GPU 9000' and st['selfcheck']['status'] == 'ok'"
 check "a passing binary ran in its package folder" "tb['texavatars-tests/splat_rasterize']['status'] == 'ok' and tb['texavatars-tests/splat_rasterize']['passed'] == 2"
@@ -104,8 +108,11 @@ check "a slow bench is stopped" "st['bench:texel']['status'] == 'timeout'"
 check "the budget cuts the tail, visibly" "any(r['status'] == 'skipped' and r['detail'].startswith('budget') for r in s['steps'])"
 check "a bench not built is skipped, visibly" "st['bench:engine']['status'] == 'skipped'"
 check "finished, with the logs" "s['finished'] and s['in_progress'] is None"
-ls "$t/out" | tr '\n' ' ' | grep -qx 'benches.json logs.tar.gz summary.json summary.txt ' && echo "ok   four files in \$OUT" || { echo "FAIL files in \$OUT: $(ls "$t/out")"; fail=1; }
-tar -tzf "$t/out/logs.tar.gz" | grep -q 'logs/tests/texavatars-tests_scan.log' && echo "ok   the logs tarball" || { echo "FAIL logs tarball"; fail=1; }
+# (Listings go through files: with pipefail, `grep -q` closing a pipe early would fail it.)
+ls "$t/out" >"$t/files.txt"
+[ "$(tr '\n' ' ' <"$t/files.txt")" = 'benches.json logs.tar.gz summary.json summary.txt ' ] && echo "ok   four files in \$OUT" || { echo "FAIL files in \$OUT: $(ls "$t/out")"; fail=1; }
+tar -tzf "$t/out/logs.tar.gz" >"$t/logs.txt"
+grep -q 'logs/tests/texavatars-tests_scan.log' "$t/logs.txt" && echo "ok   the logs tarball" || { echo "FAIL logs tarball"; fail=1; }
 
 # The second run: the engine picks another device than the one asked for; nothing else runs.
 rm -rf "$t/out" "$t/work"

@@ -67,6 +67,8 @@ cmd_pack() {
     [ "${1:-}" = "--no-build" ] && build=0
     command -v cargo >/dev/null || die "cargo is needed to pack"
     command -v xz >/dev/null || die "xz is needed to pack (apt-get install xz-utils)"
+    # The device machine is x86-64 and has no toolchain: binaries built elsewhere would not run.
+    [ "$(uname -m)" = x86_64 ] || die "this machine is $(uname -m); the device is x86-64: pack on an x86-64 machine"
     cd "$root"
     # Cargo's messages stay with the build (they would travel inside .device/).
     local cargo_log="${CARGO_TARGET_DIR:-$root/target}/device-check"

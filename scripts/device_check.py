@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""The halves of scripts/device_check.sh that want more than shell: `collect` (pack: cargo's
-build messages -> stripped binaries + manifest.json), `run` (the steps, under a time budget,
-into $OUT) and `plan` (the steps and budgets, running nothing). Standard library only: it runs
-on the device machine's Python as well as here.
+"""The step runner of scripts/device_check.sh (`run` and `--local`): the steps that
+device_check_plan.py lists, each under its limit and all under the run's budget, into $OUT.
+Standard library only: it runs on the device machine's Python as well as here.
+
+  device_check.py run --mode device|local --root R --payload DIR --work DIR --out DIR [--smoke]
 
 The run's results, at most 8 files and 2 folders down as the device tool returns them:
   summary.json   every step: status (ok, fail, timeout, crash, skipped), seconds, log, detail;
@@ -16,8 +17,6 @@ what it finished.
 
 import argparse
 import concurrent.futures
-import datetime
-import hashlib
 import json
 import os
 import re
@@ -29,305 +28,14 @@ import tarfile
 import threading
 import time
 
-# Tests that need the VGG16 weights (58.9 MB, more than the device call's 64 MiB with the
-# binaries): skipped, by name, where the weights are absent, and listed as such.
-VGG16_TESTS = {
-    "texavatars-tests/perceptual": [
-        "lpips_matches_reference",
-        "perceptual_matches_reference",
-        "identical_images_give_zero",
-        "weight_file_is_verified",
-    ],
-    "texavatars/kernel_runner": ["perceptual_reproduces_its_reference_file_through_the_cli"],
-    "texavatars/train_perceptual": ["the_perceptual_term_joins_the_fused_gradient_from_its_kick_in"],
-    "texavatars/export_eval_cli": ["export_and_eval_a_trained_run"],
-}
-VGG16_BENCHES = {"texavatars-benches/bench:perceptual"}
-
-# Files the test binaries read at run time through paths baked in at build time
-# (env!("CARGO_MANIFEST_DIR")): checked against the build's checksums on the device.
-RUNTIME_FILES = ["tests/reference", "trainer/tests/reference", "scripts/convert_vgg16.py"]
-
-# Test binaries first in this order (the kernels the GPU changes most), the rest after.
-TEST_ORDER = [
-    "texavatars-tests/splat_rasterize",
-    "texavatars-tests/splat_project",
-    "texavatars-tests/splat_chain",
-    "texavatars-tests/radix_sort",
-    "texavatars-tests/scan",
-    "texavatars-tests/nn_layers",
-    "texavatars-tests/nn_stack",
-    "texavatars-tests/loss",
-    "texavatars-tests/grid_sample",
-    "texavatars-tests/texel",
-    "texavatars-tests/texel_chain",
-    "texavatars-tests/engine",
-]
-
-# scripts/test.sh's GPU-assisted-validation pass (out-of-bounds shader accesses): these suites,
-# the splatting ones filtered to the cases that reach every kernel variant. Last, budget allowing.
-GPU_AV_TESTS = [
-    "validation", "fill_copy", "non_finite", "scan", "texel", "grid_sample", "nn_layers", "nn_resize", "nn_stack",
-    "adam", "loss", "nn_pool", "perceptual_down", "splat_project", "splat_rasterize", "splat_chain",
-]
-GPU_AV_FILTERS = ["reference", "edge_sizes", "culling", "non_finite", "splatter_matches"]
-
-# The few binaries a smoke run runs in full (seconds each on lavapipe); the others only list.
-SMOKE_TESTS = {"texavatars-tests/fill_copy", "texavatars-tests/validation", "texavatars/checkpoint", "texavatars-engine/reflect"}
+sys.dont_write_bytecode = True  # no __pycache__ in scripts/ (it would travel with the tree)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from device_check_pack import sha256  # noqa: E402
+from device_check_plan import SMOKE_TESTS, VGG16_BENCHES, VGG16_TESTS, ordered_tests, plan  # noqa: E402
 
 
 def now():
     return time.monotonic()
-
-
-# ---------------------------------------------------------------------------------------------
-# collect (pack)
-
-
-def cargo_artifacts(paths):
-    """(kind, name, package, manifest_dir, executable, is_test) from cargo's JSON messages."""
-    seen = {}
-    for path in paths:
-        with open(path) as f:
-            for line in f:
-                line = line.strip()
-                if not line.startswith("{"):
-                    continue
-                m = json.loads(line)
-                if m.get("reason") != "compiler-artifact" or not m.get("executable"):
-                    continue
-                kinds = m["target"]["kind"]
-                if "example" in kinds:
-                    continue  # built by cargo test, never run by it
-                pkg = package_name(m["package_id"])
-                seen[m["executable"]] = {
-                    "kind": kinds[0],
-                    "name": m["target"]["name"],
-                    "package": pkg,
-                    "manifest_dir": os.path.dirname(m["manifest_path"]),
-                    "executable": m["executable"],
-                    "test": bool(m["profile"]["test"]),
-                }
-    return list(seen.values())
-
-
-def package_name(package_id):
-    """The package's name from a cargo package id: `path+file:///…/tests#texavatars-tests@0.1.0`,
-    `path+file:///…/xtask#0.1.0` (name = folder) or the older `name 0.1.0 (path+file:///…)`."""
-    if "#" in package_id:
-        url, frag = package_id.split("#", 1)
-        return frag.split("@", 1)[0] if "@" in frag else url.rstrip("/").rsplit("/", 1)[-1]
-    return package_id.split(" ", 1)[0]
-
-
-def sha256(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def runtime_checksums(root):
-    sums = {}
-    for rel in RUNTIME_FILES:
-        full = os.path.join(root, rel)
-        if os.path.isfile(full):
-            sums[rel] = sha256(full)
-        for dirpath, _, files in os.walk(full):
-            for name in sorted(files):
-                p = os.path.join(dirpath, name)
-                sums[os.path.relpath(p, root)] = sha256(p)
-    return sums
-
-
-def git(root, *args):
-    try:
-        return subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
-def cmd_collect(a):
-    arts = cargo_artifacts(a.cargo_json)
-    root = os.path.realpath(a.root)
-    cli = [x for x in arts if x["kind"] == "bin" and x["name"] == "texavatars" and not x["test"]]
-    if len(cli) != 1:
-        sys.exit("collect: cargo built no release `texavatars` binary")
-    target_dir = os.path.dirname(os.path.dirname(cli[0]["executable"]))
-    binaries = []
-    for x in sorted(arts, key=lambda x: (x["package"], x["kind"], x["name"])):
-        if x is cli[0]:
-            role = "cli"
-        elif x["kind"] == "bench":
-            role = "bench"
-        elif x["test"]:
-            role = "test"
-        else:
-            continue
-        file = "bin/" + os.path.basename(x["executable"])
-        dest = os.path.join(a.stage, file)
-        strip = ["strip", "--strip-all" if a.strip == "all" else "--strip-debug", "-o", dest, x["executable"]]
-        if subprocess.run(strip, stderr=subprocess.DEVNULL).returncode != 0:
-            shutil.copy2(x["executable"], dest)
-        rel_dir = os.path.relpath(os.path.realpath(x["manifest_dir"]), root)
-        # Unique per package: a test and a bench may share a name (trainer's `dataset`), and the
-        # CLI's own unit tests are another binary of the same target.
-        label = x["name"] if role == "test" and x["kind"] == "test" else f"{'cli' if role == 'cli' else x['kind']}:{x['name']}"
-        binaries.append(
-            {
-                "id": f"{x['package']}/{label}",
-                "role": role,
-                "package": x["package"],
-                "kind": x["kind"],
-                "name": x["name"],
-                "package_dir": rel_dir,
-                "file": file,
-                "built_at": x["executable"],
-                "bytes": os.path.getsize(dest),
-            }
-        )
-    ids = [b["id"] for b in binaries]
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        sys.exit(f"collect: two binaries share an id: {dup}")
-    status = git(root, "status", "--porcelain", "--untracked-files=no")
-    manifest = {
-        "format": 1,
-        "packed": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "git_commit": git(root, "rev-parse", "HEAD"),
-        "git_dirty": bool(status),
-        "build_root": root,
-        "target_dir": target_dir,
-        "binaries": binaries,
-        "runtime_files": runtime_checksums(root),
-    }
-    with open(os.path.join(a.stage, "manifest.json"), "w") as f:
-        json.dump(manifest, f, indent=1)
-    roles = {r: sum(b["role"] == r for b in binaries) for r in ("cli", "test", "bench")}
-    print(
-        f"collected {roles['test']} test binaries, {roles['bench']} benches and the CLI "
-        f"({sum(b['bytes'] for b in binaries) / 2**20:.0f} MiB stripped)"
-    )
-
-
-# ---------------------------------------------------------------------------------------------
-# the plan: which steps, in which order, with which budgets
-
-
-def mode_defaults(mode, smoke):
-    """Budget and knobs per mode; every number can be overridden by its DC_* variable."""
-    if mode == "device":
-        d = dict(budget=420, tests_budget=200, jobs=4, threads=4, test_timeout=150, device="NVIDIA", scale=1.0)
-    else:
-        d = dict(budget=1800, tests_budget=1200, jobs=1, threads=2, test_timeout=900, device="llvmpipe", scale=5.0)
-        if smoke:
-            d.update(budget=900, tests_budget=300, test_timeout=120)
-    env = {
-        "budget": "DC_BUDGET_S",
-        "tests_budget": "DC_TESTS_BUDGET_S",
-        "jobs": "DC_JOBS",
-        "threads": "DC_TEST_THREADS",
-        "test_timeout": "DC_TEST_TIMEOUT_S",
-        "device": "DC_DEVICE",
-        "scale": "DC_TIME_SCALE",
-    }
-    for key, var in env.items():
-        if os.environ.get(var):
-            d[key] = type(d[key])(os.environ[var])
-    return d
-
-
-def bench_steps(mode, smoke):
-    """(step name, binary id, timeout at scale 1, env) of the benchmarks, most valuable first."""
-    device = mode == "device"
-    # Knobs that keep each bench inside its timeout. On the device the benches' own defaults
-    # (full sizes) plus the paper preset at 550×802; on lavapipe the sizes a CPU driver manages.
-    train = {"TRAIN_BENCH_ITERS": "20", "TRAIN_BENCH_PAPER_FULL": "1"} if device else {"TRAIN_BENCH_ITERS": "3"}
-    splat = {} if device else {"SPLAT_BENCH_MAX_N": "100000", "SPLAT_BENCH_REPS": "2"}
-    nn = {} if device else {"NN_BENCH_R": "256", "NN_BENCH_REPS": "1"}
-    perceptual = {} if device else {"PERCEPTUAL_BENCH_REPS": "1", "PERCEPTUAL_BENCH_WARMUP": "0"}
-    head = [
-        ("bench:train", "texavatars/bench:train", 150, train),
-        ("bench:splat", "texavatars-benches/bench:splat", 120, splat),
-        ("bench:radix_sort", "texavatars-benches/bench:radix_sort", 60, {}),
-    ]
-    tail = [
-        ("bench:engine", "texavatars-benches/bench:engine", 45, {}),
-        ("bench:texel", "texavatars-benches/bench:texel", 45, {}),
-        ("bench:loss", "texavatars-benches/bench:loss", 45, {}),
-        ("bench:nn", "texavatars-benches/bench:nn", 60, nn),
-        ("bench:perceptual", "texavatars-benches/bench:perceptual", 60, perceptual),
-        ("bench:dataset", "texavatars/bench:dataset", 60, {}),
-    ]
-    return head, tail
-
-
-def plan(manifest, mode, smoke):
-    d = mode_defaults(mode, smoke)
-    head, tail = bench_steps(mode, smoke)
-    steps = [
-        {"name": "device", "type": "info", "timeout": 30},
-        {"name": "selfcheck", "type": "selfcheck", "timeout": 60},
-    ]
-    for name, binary, timeout, env in head:
-        steps.append({"name": name, "type": "bench", "binary": binary, "timeout": timeout, "env": env})
-    steps.append({"name": "tests", "type": "tests", "timeout": d["tests_budget"]})
-    for name, binary, timeout, env in tail:
-        steps.append({"name": name, "type": "bench", "binary": binary, "timeout": timeout, "env": env})
-    steps.append({"name": "tests:gpu-av", "type": "tests", "timeout": d["tests_budget"], "env": {"TEXAVATARS_GPU_AV": "1"},
-                  "only": ["texavatars-tests/" + t for t in GPU_AV_TESTS],
-                  "args_for": {f"texavatars-tests/{t}": GPU_AV_FILTERS for t in ("splat_project", "splat_rasterize", "splat_chain")}})
-    for s in steps:
-        if s["type"] != "tests":
-            s["timeout"] = s["timeout"] * d["scale"]
-    known = {b["id"] for b in manifest["binaries"]}
-    benches = sorted(b["id"] for b in manifest["binaries"] if b["role"] == "bench")
-    listed = {s.get("binary") for s in steps}
-    # A bench added later still runs, with a default budget, before the tail's end.
-    for b in benches:
-        if b not in listed:
-            steps.append({"name": "bench:" + b.split(":")[-1], "type": "bench", "binary": b, "timeout": 60 * d["scale"], "env": {}})
-    for s in steps:
-        if s["type"] == "bench" and s["binary"] not in known:
-            s["missing"] = True
-    only = [x.strip() for x in os.environ.get("DC_STEPS", "").split(",") if x.strip()]
-    if only:
-        for s in steps:
-            if not any(s["name"] == o or s["name"].startswith(o) for o in only):
-                s["excluded"] = True
-    return d, steps
-
-
-def ordered_tests(manifest):
-    tests = [b for b in manifest["binaries"] if b["role"] == "test"]
-    rank = {t: i for i, t in enumerate(TEST_ORDER)}
-    crate = {"texavatars-tests": 0, "texavatars-engine": 1, "texavatars": 2}
-    return sorted(tests, key=lambda b: (rank.get(b["id"], len(rank)), crate.get(b["package"], 3), b["id"]))
-
-
-def cmd_plan(a):
-    with open(a.manifest) as f:
-        manifest = json.load(f)
-    for mode, smoke in (("device", False), ("local", False), ("local", True)):
-        d, steps = plan(manifest, mode, smoke)
-        label = mode + (" --smoke" if smoke else "")
-        print(f"== {label}: budget {d['budget']} s, tests phase {d['tests_budget']} s, {d['jobs']} binaries at once × "
-              f"{d['threads']} threads, {d['test_timeout']} s per binary, device \"{d['device']}\"")
-        for s in steps:
-            flags = " (excluded by DC_STEPS)" if s.get("excluded") else ""
-            flags += " (NOT BUILT)" if s.get("missing") else ""
-            env = " ".join(f"{k}={v}" for k, v in s.get("env", {}).items())
-            print(f"  {s['name']:<20} ≤{s['timeout']:>6.0f} s  {env}{flags}")
-    tests = ordered_tests(manifest)
-    print(f"== {len(tests)} test binaries, in this order:")
-    print("  " + " ".join(t["id"] for t in tests))
-    print(f"== VGG16-only tests (skipped where the weights are absent): "
-          f"{sum(len(v) for v in VGG16_TESTS.values())} in {len(VGG16_TESTS)} binaries; benches: {' '.join(sorted(VGG16_BENCHES))}")
-
-
-# ---------------------------------------------------------------------------------------------
-# run
 
 
 class Runner:
@@ -880,11 +588,6 @@ def headline(step, reports):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    c = sub.add_parser("collect")
-    c.add_argument("--root", required=True)
-    c.add_argument("--stage", required=True)
-    c.add_argument("--strip", choices=["debug", "all"], default="debug")
-    c.add_argument("cargo_json", nargs="+")
     r = sub.add_parser("run")
     r.add_argument("--mode", choices=["device", "local"], required=True)
     r.add_argument("--root", required=True)
@@ -892,16 +595,7 @@ def main():
     r.add_argument("--work", required=True)
     r.add_argument("--out", required=True)
     r.add_argument("--smoke", action="store_true")
-    p = sub.add_parser("plan")
-    p.add_argument("--root", required=True)
-    p.add_argument("--manifest", required=True)
-    a = ap.parse_args()
-    if a.cmd == "collect":
-        cmd_collect(a)
-    elif a.cmd == "plan":
-        cmd_plan(a)
-    else:
-        sys.exit(Runner(a).run())
+    sys.exit(Runner(ap.parse_args()).run())
 
 
 if __name__ == "__main__":

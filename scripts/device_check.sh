@@ -23,8 +23,10 @@
 # (multiplies the bench limits), DC_DEVICE (device-name substring; device NVIDIA, local llvmpipe),
 # DC_WORK (unpack folder), DC_KEEP=1 (keep the local one).
 # Pack: DC_STRIP=all (drop symbols too; default keeps them for readable backtraces), DC_XZ=-9.
-# docs/device-check.md says how the pieces fit (paths baked into the binaries, the 64 MiB limit,
-# what cannot travel) and how to read the results.
+# The Python beside it: device_check_pack.py (collect the binaries), device_check_plan.py (the
+# steps and their limits), device_check.py (the step runner). docs/device-check.md says how the
+# pieces fit (paths baked into the binaries, the 64 MiB limit, what cannot travel) and how to
+# read the results.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd -P)"
@@ -90,7 +92,7 @@ cmd_pack() {
     local stage="$pack_dir/stage"
     rm -rf "$stage"
     mkdir -p "$stage/bin"
-    python3 "$here/device_check.py" collect --root "$root" --stage "$stage" \
+    python3 "$here/device_check_pack.py" --root "$root" --stage "$stage" \
         --strip "${DC_STRIP:-debug}" "$cargo_log"/{cli,tests,benches}.json
     cp "$stage/manifest.json" "$pack_dir/manifest.json"
     echo "compressing $(du -sh "$stage" | cut -f1) of binaries (xz ${DC_XZ:--9}; minutes on 2 cores) ..."
@@ -275,6 +277,6 @@ case "${1:-}" in
     pack) shift; cmd_pack "$@" ;;
     run) shift; cmd_run device "$@" ;;
     --local) shift; cmd_run local "$@" ;;
-    plan) shift; cd "$root"; python3 "$here/device_check.py" plan --root "$root" --manifest "$pack_dir/manifest.json" "$@" ;;
+    plan) python3 "$here/device_check_plan.py" "$pack_dir/manifest.json" ;;
     *) sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; exit 2 ;;
 esac

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A dry run of scripts/device_check.py with stand-in binaries (shell scripts that print what
+# A dry run of scripts/device_check.py (and device_check_pack.py's collecting) with stand-in binaries (shell scripts that print what
 # libtest, the CLI and the benches print): collecting a pack from cargo's messages, the baked
 # path of the CLI, per-binary timeouts, crashes, failures, the VGG16 skips, the budget cutting
 # the tail, the device gate, and the files in $OUT. Seconds, no GPU, no build; not part of
@@ -71,7 +71,7 @@ EOF
 }
 
 mkdir -p "$t/payload/bin"
-python3 "$here/device_check.py" collect --root "$root" --stage "$t/payload" --strip all "$t/cargo.json" >/dev/null
+python3 "$here/device_check_pack.py" --root "$root" --stage "$t/payload" --strip all "$t/cargo.json" >/dev/null
 python3 - "$t/payload/manifest.json" <<'EOF' && echo "ok   collect: ids, roles, examples left out, checksums" || { echo "FAIL collect"; fail=1; }
 import json, sys
 m = json.load(open(sys.argv[1]))

@@ -57,7 +57,6 @@ pub fn run(data: &[u32]) -> Result<Vec<u32>, Box<dyn std::error::Error>> {
         device: host.device.clone(),
         queue_family_index: host.queue_family,
         queue: host.queue,
-        float32_atomic_add_enabled: false,
         debug_utils_enabled: false,
     };
     let result = {

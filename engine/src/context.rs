@@ -82,8 +82,6 @@ pub struct HostVulkan {
     /// The queue the engine submits to. The host must not use it from another thread while the
     /// engine submits, or must record engine work into its own command buffers instead.
     pub queue: vk::Queue,
-    /// The host enabled `shaderBufferFloat32AtomicAdd` (`VK_EXT_shader_atomic_float`).
-    pub float32_atomic_add_enabled: bool,
     /// The host enabled `VK_EXT_debug_utils` on the instance (object names are set when true).
     pub debug_utils_enabled: bool,
 }
@@ -252,8 +250,7 @@ impl Context {
                 return Err(e);
             }
         };
-        let atomic_add = device::supports_float32_atomic_add(&instance, pd);
-        let device = match create_device(&instance, pd, family, atomic_add) {
+        let device = match create_device(&instance, pd, family) {
             Ok(d) => d,
             Err(e) => {
                 cleanup(messenger, &instance);
@@ -269,7 +266,6 @@ impl Context {
             device,
             queue_family_index: family,
             queue,
-            float32_atomic_add_enabled: atomic_add,
             debug_utils_enabled: created.debug_utils,
         };
         Self::assemble(host, options, true, messenger, messages)
@@ -303,19 +299,7 @@ impl Context {
                 unsafe { host.instance.destroy_instance(None) };
             }
         };
-        if host.float32_atomic_add_enabled && !device::supports_float32_atomic_add(&host.instance, host.physical_device)
-        {
-            fail(messenger, &host);
-            return Err(Error::NoDevice(
-                "the host claims shaderBufferFloat32AtomicAdd but the physical device does not support it".into(),
-            ));
-        }
-        let caps = match device::check_capabilities(
-            &host.instance,
-            host.physical_device,
-            host.queue_family_index,
-            host.float32_atomic_add_enabled,
-        ) {
+        let caps = match device::check_capabilities(&host.instance, host.physical_device, host.queue_family_index) {
             Ok(c) => c,
             Err(e) => {
                 fail(messenger, &host);
@@ -428,25 +412,12 @@ impl Context {
     }
 }
 
-fn create_device(
-    instance: &ash::Instance,
-    pd: vk::PhysicalDevice,
-    family: u32,
-    atomic_add: bool,
-) -> Result<ash::Device> {
+fn create_device(instance: &ash::Instance, pd: vk::PhysicalDevice, family: u32) -> Result<ash::Device> {
     let priorities = [1.0f32];
     let queues = [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
-    let mut extensions = Vec::new();
-    if atomic_add {
-        extensions.push(ash::ext::shader_atomic_float::NAME);
-    }
-    let extension_ptrs = device::cstr_list(&extensions);
-    let mut atomic = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default().shader_buffer_float32_atomic_add(true);
-    let mut info = vk::DeviceCreateInfo::default().queue_create_infos(&queues).enabled_extension_names(&extension_ptrs);
-    if atomic_add {
-        info = info.push_next(&mut atomic);
-    }
-    // SAFETY: every pointer in `info` refers to locals that outlive the call; the requested
-    // extension and feature were checked as supported.
+    // No device extension is needed: every kernel keeps to core Vulkan 1.1 (gradients reduce in a
+    // fixed order instead of with float atomics, DESIGN §3).
+    let info = vk::DeviceCreateInfo::default().queue_create_infos(&queues);
+    // SAFETY: every pointer in `info` refers to locals that outlive the call.
     unsafe { instance.create_device(pd, &info, None) }.vk_context(|| "vkCreateDevice".into())
 }

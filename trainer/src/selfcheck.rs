@@ -42,12 +42,8 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
     }
     let caps = ctx.caps();
     println!(
-        "using \"{}\" ({:?}), subgroup size {}, float32 atomic add: {}, timestamp period {:.2} ns",
-        caps.device_name,
-        caps.device_type,
-        caps.subgroup_size,
-        if caps.float32_atomic_add { "yes" } else { "no (CAS fallback)" },
-        caps.timestamp_period_ns
+        "using \"{}\" ({:?}), subgroup size {}, timestamp period {:.2} ns",
+        caps.device_name, caps.device_type, caps.subgroup_size, caps.timestamp_period_ns
     );
     let fill = gpu(Fill::new(&ctx))?;
     let copy = gpu(Copy::new(&ctx))?;

@@ -5,8 +5,6 @@
 //! Requirements are checked up front and reported by name; optional features (float32 atomic
 //! add) are recorded in [`Capabilities`] so kernels can pick their fallback.
 
-use std::ffi::CStr;
-
 use ash::vk;
 
 use crate::error::{Error, Result, VkContext};
@@ -40,8 +38,6 @@ pub struct Capabilities {
     pub subgroup_size: u32,
     /// Supported subgroup operations in compute.
     pub subgroup_operations: vk::SubgroupFeatureFlags,
-    /// `shaderBufferFloat32AtomicAdd` is enabled on the device; otherwise kernels use a CAS loop.
-    pub float32_atomic_add: bool,
     /// Nanoseconds per timestamp tick.
     pub timestamp_period_ns: f64,
     /// Meaningful bits of a timestamp on the compute queue.
@@ -130,28 +126,11 @@ pub(crate) fn choose_queue_family(instance: &ash::Instance, pd: vk::PhysicalDevi
     pick.map(|i| i as u32)
 }
 
-/// Whether the device supports `VK_EXT_shader_atomic_float` with buffer float32 atomic add.
-pub(crate) fn supports_float32_atomic_add(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool {
-    // SAFETY: `pd` belongs to `instance`.
-    let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
-    let has_ext =
-        extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == ash::ext::shader_atomic_float::NAME));
-    if !has_ext {
-        return false;
-    }
-    let mut atomic = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default();
-    let mut features = vk::PhysicalDeviceFeatures2::default().push_next(&mut atomic);
-    // SAFETY: the chain holds a struct of the extension the device advertises.
-    unsafe { instance.get_physical_device_features2(pd, &mut features) };
-    atomic.shader_buffer_float32_atomic_add == vk::TRUE
-}
-
 /// Checks every requirement and gathers the capabilities; errors name the first missing feature.
 pub(crate) fn check_capabilities(
     instance: &ash::Instance,
     pd: vk::PhysicalDevice,
     queue_family: u32,
-    float32_atomic_add_enabled: bool,
 ) -> Result<Capabilities> {
     let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
     let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
@@ -212,7 +191,6 @@ pub(crate) fn check_capabilities(
         api_version: props.api_version,
         subgroup_size: subgroup.subgroup_size,
         subgroup_operations: subgroup.supported_operations,
-        float32_atomic_add: float32_atomic_add_enabled,
         timestamp_period_ns: f64::from(limits.timestamp_period),
         timestamp_valid_bits: family.timestamp_valid_bits,
         max_workgroup_count: limits.max_compute_work_group_count,
@@ -235,8 +213,4 @@ pub(crate) fn list_devices(instance: &ash::Instance) -> Vec<String> {
             format!("{} ({:?})", device_name(&props), props.device_type)
         })
         .collect()
-}
-
-pub(crate) fn cstr_list(names: &[&'static CStr]) -> Vec<*const std::ffi::c_char> {
-    names.iter().map(|n| n.as_ptr()).collect()
 }

@@ -1,47 +1,86 @@
 #version 450
-// One pass of a stable LSD radix sort of (u32 key, u32 value) pairs, reduce-then-scan:
-//   RADIX_PASS 1 upsweep:   per tile of 2048 pairs, the histogram of the digit
-//                           (key >> shift) & (2^bits - 1), written digit-major:
-//                           TileHistograms[digit * num_tiles + tile]
-//   (host)                  an exclusive scan of those 2^bits * num_tiles counts gives every
-//                           (digit, tile) its first output slot: stability across tiles
-//   RADIX_PASS 2 downsweep: each tile sorts itself stably by the digit in shared memory
-//                           (rounds of <= 4 bits: per-thread bucket counts, a workgroup
-//                           scan in bucket-major order, an exchange), then scatters
-//                           pair p of digit d to TileOffsets[d * num_tiles + tile] + rank
-// No subgroup size is assumed (the workgroup scan is built for any), no workgroup waits on
-// another, and shared memory stays under 19 KiB.
-// With RADIX_INDIRECT the pair count is min(Count[0], n): the dispatch is sized for the
+// One pass of a stable LSD radix sort of (key, u32 value) pairs, reduce-then-scan, three
+// dispatches per pass over tiles of RADIX_TILE = 2048 pairs:
+//   RADIX_PASS 1 upsweep:   per tile, the histogram of the pass digit
+//                           (key >> shift) & (2^bits - 1), tile-major:
+//                           TileHistograms[tile * 2^bits + digit]
+//   RADIX_PASS 3 row scan:  one workgroup per digit scans the digit's counts over the tiles in
+//                           place (exclusive) and writes their total to DigitTotals[digit]
+//   RADIX_PASS 2 downsweep: each tile sorts itself stably by the digit in shared memory and
+//                           writes position p of digit d to
+//                           (DigitTotals below d) + TileOffsets[tile][d] + (p - d's first p);
+//                           d's count in the tile is the next tile's offset minus this one's
+// Downsweep: invocation i holds the tile's positions [i * ITEMS, (i + 1) * ITEMS) ("blocked").
+// A digit of up to 8 bits is ranked in rounds of at most ROUND_BITS (4; 5 in the variant for
+// 9..10-bit digits, 32-bit keys only, so a 10-bit key sorts in one pass), low bits first. Per
+// round, no shared-memory counters: each invocation counts its items per round digit in
+// registers (8-bit fields, select chains rather than indexing), subgroup inclusive scans of the
+// counts (two 16-bit fields per word) and one workgroup scan over (word, subgroup) give each
+// (invocation, round digit) its first position, and the pairs move there (scattered stores,
+// blocked uvec4 reloads). Every step keeps the order (invocation, item), so the sort is stable.
+// No workgroup waits for another (no forward-progress assumption); no subgroup size is assumed
+// (the scan order is the one workgroup_exclusive_scan defines; any number of subgroups);
+// shared memory < 31 KiB. On CPU drivers, where every shared or buffer access is a per-lane
+// loop and both sides of a branch run, this keeps the accesses per pair few: two loads, two
+// reorder stores and a quarter reload per round, one offset load and two stores.
+// With RADIX_INDIRECT the pair count is min(Count[0], n): dispatches are sized for the
 // capacity n, tiles past the count write empty histograms and scatter nothing.
-// With RADIX_KEY64 keys are 64-bit (uvec2: x = low word, y = high word) and shift runs to 56;
-// digits are 8-bit aligned, so one never straddles the two words.
+// With RADIX_KEY64 keys are 64-bit (uvec2: x = low word, y = high word), digits <= 8 bits,
+// and a digit may straddle the two words.
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_EXT_control_flow_attributes : require
+
+#if RADIX_PASS == 2
+#define LOCAL_SIZE_X 64u
+#elif RADIX_PASS == 3
+#define LOCAL_SIZE_X 64u
+#else
 #define LOCAL_SIZE_X 256u
+#endif
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 #include "scan_common.glsl"
 
-#define RADIX_ITEMS 8u
 #define RADIX_TILE 2048u
-#define MAX_BINS 256u
+#define UPSWEEP_ITEMS (RADIX_TILE / 256u)
+#define ITEMS (RADIX_TILE / LOCAL_SIZE_X)
+// Digit bits per downsweep round (4, or 5 for the variant that takes 9..10-bit digits).
+#ifndef ROUND_BITS
+#define ROUND_BITS 4
+#endif
+#define ROUND_BINS (1u << ROUND_BITS)
+#define COUNT_WORDS (ROUND_BINS / 4u)
+#define SCAN_WORDS (ROUND_BINS / 2u)
 
 #ifdef RADIX_KEY64
 #define KEY uvec2
 #define PADDING_KEY uvec2(0xFFFFFFFFu)
+#define MAX_BINS 256u
 #else
 #define KEY uint
 #define PADDING_KEY 0xFFFFFFFFu
-#endif
-
-layout(binding = 0) readonly buffer KeysIn { KEY keys_in[]; };
-#if RADIX_PASS == 1
-layout(binding = 1) writeonly buffer TileHistograms { uint tile_histograms[]; };
+#if ROUND_BITS == 5 || RADIX_PASS != 2
+#define MAX_BINS 1024u
 #else
+#define MAX_BINS 256u
+#endif
+#endif
+#define MAX_PER ((MAX_BINS + LOCAL_SIZE_X - 1u) / LOCAL_SIZE_X)
+
+#if RADIX_PASS == 1
+layout(binding = 0) readonly buffer KeysIn { KEY keys_in[]; };
+layout(binding = 1) writeonly buffer TileHistograms { uint tile_histograms[]; };
+#elif RADIX_PASS == 3
+layout(binding = 1) buffer TileHistograms { uint tile_histograms[]; };
+layout(binding = 6) writeonly buffer DigitTotals { uint digit_totals[]; };
+#else
+layout(binding = 0) readonly buffer KeysIn { KEY keys_in[]; };
 layout(binding = 1) readonly buffer ValuesIn { uint values_in[]; };
 layout(binding = 2) readonly buffer TileOffsets { uint tile_offsets[]; };
 layout(binding = 3) writeonly buffer KeysOut { KEY keys_out[]; };
 layout(binding = 5) writeonly buffer ValuesOut { uint values_out[]; };
+layout(binding = 6) readonly buffer DigitTotals { uint digit_totals[]; };
 #endif
 #ifdef RADIX_INDIRECT
 layout(binding = 4) readonly buffer Count { uint count_word[]; };
@@ -50,16 +89,23 @@ layout(binding = 4) readonly buffer Count { uint count_word[]; };
 layout(push_constant) uniform RadixParams {
     uint n;         // pair count (direct) or capacity (indirect)
     uint shift;     // first key bit of this pass's digit
-    uint bits;      // digit width, 1..8
+    uint bits;      // digit width: 1..10 (32-bit keys), 1..8 (64-bit keys)
     uint num_tiles; // tiles for the capacity: the histogram's stride
 } params;
 
-// The digit of this pass, before masking.
-uint shifted(KEY key) {
+// The pass digit of a key.
+uint digit_of(KEY key) {
+    uint mask = (1u << params.bits) - 1u;
 #ifdef RADIX_KEY64
-    return params.shift >= 32u ? key.y >> (params.shift - 32u) : key.x >> params.shift;
+    uint s = params.shift;
+    if (s >= 32u) {
+        return (key.y >> (s - 32u)) & mask;
+    }
+    // A digit straddling the words takes its high bits from y (s > 0 here keeps the shift < 32).
+    uint low = key.x >> s;
+    return (s == 0u ? low : low | (key.y << (32u - s))) & mask;
 #else
-    return key >> params.shift;
+    return (key >> params.shift) & mask;
 #endif
 }
 
@@ -83,28 +129,108 @@ void main() {
     uint t = gl_LocalInvocationID.x;
     uint n = pair_count();
     uint bins = 1u << params.bits;
-    uint mask = bins - 1u;
-    histogram[t] = 0u;
+    for (uint d = t; d < bins; d += LOCAL_SIZE_X) {
+        histogram[d] = 0u;
+    }
     barrier();
     uint base = tile * RADIX_TILE;
-    for (uint i = 0u; i < RADIX_ITEMS; ++i) {
+    for (uint i = 0u; i < UPSWEEP_ITEMS; ++i) {
         uint index = base + i * LOCAL_SIZE_X + t;
         if (index < n) {
-            atomicAdd(histogram[shifted(keys_in[index]) & mask], 1u);
+            atomicAdd(histogram[digit_of(keys_in[index])], 1u);
         }
     }
     barrier();
-    if (t < bins) {
-        tile_histograms[t * params.num_tiles + tile] = histogram[t];
+    for (uint d = t; d < bins; d += LOCAL_SIZE_X) {
+        tile_histograms[tile * bins + d] = histogram[d];
+    }
+}
+
+#elif RADIX_PASS == 3
+
+void main() {
+    uint digit = linear_workgroup_id();
+    uint bins = 1u << params.bits;
+    if (digit >= bins) {
+        return;
+    }
+    uint ignored;
+    // This invocation's place in the scan order (it owns SCAN_ITEMS consecutive tiles).
+    uint me = workgroup_exclusive_scan(1u, ignored);
+    uint carry = 0u;
+    for (uint chunk = 0u; chunk < params.num_tiles; chunk += LOCAL_SIZE_X * SCAN_ITEMS) {
+        uint first = chunk + me * SCAN_ITEMS;
+        uint counts[SCAN_ITEMS];
+        uint sum = 0u;
+        [[unroll]] for (uint i = 0u; i < SCAN_ITEMS; ++i) {
+            counts[i] = first + i < params.num_tiles ? tile_histograms[(first + i) * bins + digit] : 0u;
+            sum += counts[i];
+        }
+        uint chunk_total;
+        uint running = carry + workgroup_exclusive_scan(sum, chunk_total);
+        [[unroll]] for (uint i = 0u; i < SCAN_ITEMS; ++i) {
+            if (first + i < params.num_tiles) {
+                tile_histograms[(first + i) * bins + digit] = running;
+            }
+            running += counts[i];
+        }
+        carry += chunk_total;
+    }
+    if (me == 0u) {
+        digit_totals[digit] = carry;
     }
 }
 
 #else
 
-// Bucket counters [16][256] while ranking; the key/value exchange buffer otherwise.
-shared uint exchange[16u * LOCAL_SIZE_X];
-// Per digit: the tile's first global slot minus the digit's first local position.
+// The reorder buffers, as uvec4 so a thread reloads its ITEMS consecutive slots in ITEMS / 4
+// loads; one pad uvec4 per 8 keeps those loads off one bank on a GPU. Scattered stores write
+// single components.
+#define PADQ(q) ((q) + ((q) >> 3u))
+#define EXCHANGE_VECS PADQ(RADIX_TILE / 4u)
+shared uvec4 exchange_keys[EXCHANGE_VECS];
+#ifdef RADIX_KEY64
+shared uvec4 exchange_keys_high[EXCHANGE_VECS];
+#endif
+shared uvec4 exchange_values[EXCHANGE_VECS];
+// Per pass digit: its global first slot minus its first position in the sorted tile.
 shared uint digit_base[MAX_BINS];
+// Per (scan word, subgroup), word-major: subgroup totals of two 16-bit round-digit counts, then
+// their exclusive scan; then per word the correction that makes them first positions.
+shared uint subgroup_words[SCAN_WORDS * LOCAL_SIZE_X];
+shared uint word_correction[SCAN_WORDS];
+
+void store_pair(uint p, KEY key, uint value) {
+    uint q = PADQ(p >> 2u);
+    uint c = p & 3u;
+#ifdef RADIX_KEY64
+    exchange_keys[q][c] = key.x;
+    exchange_keys_high[q][c] = key.y;
+#else
+    exchange_keys[q][c] = key;
+#endif
+    exchange_values[q][c] = value;
+}
+
+// Slots [first, first + ITEMS) of the reorder buffers.
+void load_run(uint first, out KEY keys[ITEMS], out uint values[ITEMS]) {
+    [[unroll]] for (uint v = 0u; v < ITEMS / 4u; ++v) {
+        uint q = PADQ(first / 4u + v);
+        uvec4 k = exchange_keys[q];
+#ifdef RADIX_KEY64
+        uvec4 h = exchange_keys_high[q];
+#endif
+        uvec4 w = exchange_values[q];
+        [[unroll]] for (uint c = 0u; c < 4u; ++c) {
+#ifdef RADIX_KEY64
+            keys[4u * v + c] = uvec2(k[c], h[c]);
+#else
+            keys[4u * v + c] = k[c];
+#endif
+            values[4u * v + c] = w[c];
+        }
+    }
+}
 
 void main() {
     uint tile = linear_workgroup_id();
@@ -115,130 +241,146 @@ void main() {
     }
     uint t = gl_LocalInvocationID.x;
     uint valid = min(RADIX_TILE, n - base);
-    uint mask = (1u << params.bits) - 1u;
+    uint bins = 1u << params.bits;
+    uint ignored;
+    // This invocation's place in the order the workgroup and subgroup scans use: its items are
+    // the tile's positions [me * ITEMS, (me + 1) * ITEMS).
+    uint me = workgroup_exclusive_scan(1u, ignored);
+    bool highest_lane = gl_SubgroupInvocationID == subgroupMax(gl_SubgroupInvocationID);
+    uint subgroups = gl_NumSubgroups;
 
-    // Coalesced loads, then each thread holds pairs t*8 .. t*8+7 ("blocked"), so the tile's
-    // order is (thread, item) and every step below preserves it. Padding keys are all ones:
-    // they carry the largest digit and, being last, stay behind every real pair.
-    KEY keys[RADIX_ITEMS];
-    uint values[RADIX_ITEMS];
-    for (uint i = 0u; i < RADIX_ITEMS; ++i) {
-        uint index = base + i * LOCAL_SIZE_X + t;
-        KEY key = index < n ? keys_in[index] : PADDING_KEY;
-#ifdef RADIX_KEY64
-        exchange[i * LOCAL_SIZE_X + t] = key.x;
-        exchange[RADIX_TILE + i * LOCAL_SIZE_X + t] = key.y;
-#else
-        exchange[i * LOCAL_SIZE_X + t] = key;
-#endif
-    }
-    barrier();
-    for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-#ifdef RADIX_KEY64
-        keys[j] = uvec2(exchange[t * RADIX_ITEMS + j], exchange[RADIX_TILE + t * RADIX_ITEMS + j]);
-#else
-        keys[j] = exchange[t * RADIX_ITEMS + j];
-#endif
-    }
-    barrier();
-    for (uint i = 0u; i < RADIX_ITEMS; ++i) {
-        uint index = base + i * LOCAL_SIZE_X + t;
-        exchange[i * LOCAL_SIZE_X + t] = index < n ? values_in[index] : 0u;
-    }
-    barrier();
-    for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-        values[j] = exchange[t * RADIX_ITEMS + j];
-    }
-    barrier();
-
-    for (uint round_shift = 0u; round_shift < params.bits; round_shift += 4u) {
-        uint round_bits = min(4u, params.bits - round_shift);
-        uint buckets = 1u << round_bits;
-        uint bucket_mask = buckets - 1u;
-        // Thread t owns column t of the counters: no barrier needed to count its own pairs.
-        for (uint b = 0u; b < buckets; ++b) {
-            exchange[b * LOCAL_SIZE_X + t] = 0u;
+    // digit_base = global first slot of (digit, tile) minus the digit's first position in the
+    // tile: the digit's count in this tile is the next tile's offset minus this one's.
+    uint totals[MAX_PER];
+    uint offsets[MAX_PER];
+    uint here[MAX_PER];
+    uint totals_sum = 0u;
+    uint local_sum = 0u;
+    [[unroll]] for (uint k = 0u; k < MAX_PER; ++k) {
+        uint d = me * MAX_PER + k;
+        totals[k] = 0u;
+        offsets[k] = 0u;
+        here[k] = 0u;
+        if (d < bins) {
+            totals[k] = digit_totals[d];
+            offsets[k] = tile_offsets[tile * bins + d];
+            uint next = tile + 1u < params.num_tiles ? tile_offsets[(tile + 1u) * bins + d] : totals[k];
+            here[k] = next - offsets[k];
         }
-        uint rank[RADIX_ITEMS];
-        uint bucket[RADIX_ITEMS];
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            bucket[j] = ((shifted(keys[j]) & mask) >> round_shift) & bucket_mask;
-            uint slot = bucket[j] * LOCAL_SIZE_X + t;
-            rank[j] = exchange[slot];
-            exchange[slot] = rank[j] + 1u;
+        totals_sum += totals[k];
+        local_sum += here[k];
+    }
+    uint global_start = workgroup_exclusive_scan(totals_sum, ignored);
+    uint local_start = workgroup_exclusive_scan(local_sum, ignored);
+    [[unroll]] for (uint k = 0u; k < MAX_PER; ++k) {
+        uint d = me * MAX_PER + k;
+        if (d < bins) {
+            digit_base[d] = global_start + offsets[k] - local_start;
+        }
+        global_start += totals[k];
+        local_start += here[k];
+    }
+
+    KEY keys[ITEMS];
+    uint values[ITEMS];
+    [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
+        uint index = base + me * ITEMS + j;
+        keys[j] = index < n ? keys_in[index] : PADDING_KEY;
+        values[j] = index < n ? values_in[index] : 0u;
+    }
+
+    // Rounds of at most ROUND_BITS digit bits, low first. Per round: each invocation counts its
+    // items per round digit in registers (8-bit fields), the counts widen to pairs of 16-bit
+    // fields, subgroup scans and one workgroup scan over (word, subgroup) give every
+    // (invocation, round digit) its first position, and the pairs move there.
+    uint first_bits = min(params.bits, uint(ROUND_BITS));
+    uint rounds = params.bits > uint(ROUND_BITS) ? 2u : 1u;
+    uint entries = SCAN_WORDS * subgroups;
+    uint per_entry = (entries + LOCAL_SIZE_X - 1u) / LOCAL_SIZE_X;
+    for (uint r = 0u; r < rounds; ++r) {
+        uint round_shift = r == 0u ? 0u : first_bits;
+        uint round_mask = (1u << (r == 0u ? first_bits : params.bits - first_bits)) - 1u;
+        uint counts[COUNT_WORDS];
+        [[unroll]] for (uint w = 0u; w < COUNT_WORDS; ++w) {
+            counts[w] = 0u;
+        }
+        uint digit[ITEMS];
+        uint rank[ITEMS];
+        [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
+            uint d = (digit_of(keys[j]) >> round_shift) & round_mask;
+            uint word_index = d >> 2u;
+            uint field = (d & 3u) * 8u;
+            uint word = counts[0];
+            [[unroll]] for (uint w = 1u; w < COUNT_WORDS; ++w) {
+                word = word_index == w ? counts[w] : word;
+            }
+            rank[j] = (word >> field) & 0xFFu;
+            [[unroll]] for (uint w = 0u; w < COUNT_WORDS; ++w) {
+                counts[w] += word_index == w ? (1u << field) : 0u;
+            }
+            digit[j] = d;
+        }
+        uint first[SCAN_WORDS];
+        [[unroll]] for (uint w = 0u; w < SCAN_WORDS; ++w) {
+            uint half_word = (counts[w >> 1u] >> ((w & 1u) * 16u)) & 0xFFFFu;
+            uint pair = (half_word & 0xFFu) | ((half_word >> 8u) << 16u);
+            uint inclusive = subgroupInclusiveAdd(pair);
+            first[w] = inclusive - pair;
+            if (highest_lane) {
+                subgroup_words[w * subgroups + gl_SubgroupID] = inclusive;
+            }
         }
         barrier();
-        // Exclusive scan of the counters in bucket-major order: thread t scans entries
-        // [t * buckets, (t + 1) * buckets) serially, the workgroup scan joins the threads.
-        uint first = t * buckets;
+        // Exclusive scan of the packed subgroup totals in (word, subgroup) order: each field
+        // then counts its digit in earlier subgroups plus the same-field digits of earlier words.
+        uint entry = me * per_entry;
         uint sum = 0u;
-        for (uint e = 0u; e < buckets; ++e) {
-            sum += exchange[first + e];
+        for (uint e = 0u; e < per_entry; ++e) {
+            sum += entry + e < entries ? subgroup_words[entry + e] : 0u;
         }
-        uint workgroup_total;
-        uint running = workgroup_exclusive_scan(sum, workgroup_total);
-        for (uint e = 0u; e < buckets; ++e) {
-            uint count = exchange[first + e];
-            exchange[first + e] = running;
-            running += count;
-        }
-        barrier();
-        uint destination[RADIX_ITEMS];
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            destination[j] = exchange[bucket[j] * LOCAL_SIZE_X + t] + rank[j];
+        uint total;
+        uint running = workgroup_exclusive_scan(sum, total);
+        for (uint e = 0u; e < per_entry; ++e) {
+            if (entry + e < entries) {
+                uint v = subgroup_words[entry + e];
+                subgroup_words[entry + e] = running;
+                running += v;
+            }
         }
         barrier();
-#ifdef RADIX_KEY64
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            exchange[destination[j]] = keys[j].x;
-            exchange[RADIX_TILE + destination[j]] = keys[j].y;
+        // What the other field of earlier words adds: digit 2w comes after every odd digit below
+        // it, digit 2w + 1 after every even digit up to 2w.
+        if (t < SCAN_WORDS) {
+            uint odd_below = subgroup_words[t * subgroups] >> 16u;
+            uint even_through = (t + 1u < SCAN_WORDS ? subgroup_words[(t + 1u) * subgroups] : total) & 0xFFFFu;
+            word_correction[t] = odd_below | (even_through << 16u);
         }
         barrier();
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            keys[j] = uvec2(exchange[t * RADIX_ITEMS + j], exchange[RADIX_TILE + t * RADIX_ITEMS + j]);
+        [[unroll]] for (uint w = 0u; w < SCAN_WORDS; ++w) {
+            first[w] += subgroup_words[w * subgroups + gl_SubgroupID] + word_correction[w];
         }
-#else
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            exchange[destination[j]] = keys[j];
-        }
-        barrier();
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            keys[j] = exchange[t * RADIX_ITEMS + j];
-        }
-#endif
-        barrier();
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            exchange[destination[j]] = values[j];
+        [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
+            uint d = digit[j];
+            uint word_index = d >> 1u;
+            uint word = first[0];
+            [[unroll]] for (uint w = 1u; w < SCAN_WORDS; ++w) {
+                word = word_index == w ? first[w] : word;
+            }
+            store_pair(((word >> ((d & 1u) * 16u)) & 0xFFFFu) + rank[j], keys[j], values[j]);
         }
         barrier();
-        for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-            values[j] = exchange[t * RADIX_ITEMS + j];
-        }
+        // Reload this invocation's run (the next round ranks in this order; the last round's run
+        // goes out), then the buffers may be reused.
+        load_run(me * ITEMS, keys, values);
         barrier();
     }
 
-    // The tile is sorted by digit. A digit's first local position is where the digit
-    // changes; its global slot comes from the scanned histograms.
-    if (t <= mask) {
-        digit_base[t] = tile_offsets[t * params.num_tiles + tile];
-    }
-    uint digit[RADIX_ITEMS];
-    for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-        digit[j] = shifted(keys[j]) & mask;
-        exchange[t * RADIX_ITEMS + j] = digit[j];
-    }
-    barrier();
-    for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-        uint p = t * RADIX_ITEMS + j;
-        if (p < valid && (p == 0u || exchange[p - 1u] != digit[j])) {
-            digit_base[digit[j]] -= p;
-        }
-    }
-    barrier();
-    for (uint j = 0u; j < RADIX_ITEMS; ++j) {
-        uint p = t * RADIX_ITEMS + j;
+    // This invocation's run of the sorted tile: position p of digit d goes to digit_base[d] + p.
+    // Padding (all-ones keys, last in input order) sits past `valid`.
+    [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
+        uint p = me * ITEMS + j;
         if (p < valid) {
-            uint slot = digit_base[digit[j]] + p;
+            uint slot = digit_base[digit_of(keys[j])] + p;
             keys_out[slot] = keys[j];
             values_out[slot] = values[j];
         }

@@ -2,19 +2,23 @@
 //! order-preserving float → u32 key maps.
 //!
 //! - Inputs: `keys_in`, `values_in` (n each), `key_bits` in 1..=32 — only the low `key_bits`
-//!   bits are compared, in `ceil(key_bits / 8)` passes of at most 8 bits. Outputs: `keys_out`,
-//!   `values_out`, sorted by `key & (2^key_bits − 1)`, pairs with equal (masked) keys in input
-//!   order. Inputs are left unchanged and must not alias the outputs.
+//!   bits are compared, in the passes of [`passes`]: one pass for up to 10 bits, else
+//!   `ceil(key_bits / 8)` passes of balanced width. Outputs: `keys_out`, `values_out`, sorted by
+//!   `key & (2^key_bits − 1)`, pairs with equal (masked) keys in input order. Inputs are left
+//!   unchanged and must not alias the outputs.
 //! - Stability makes two sorts compose: sort by depth, then stably by tile id with few
 //!   `key_bits`, gives (tile, depth) order without 64-bit keys.
-//! - Per pass: upsweep (tile histograms, digit-major), [`ExclusiveScan`] over them, downsweep
-//!   (local stable sort in shared memory, scatter). No workgroup waits for another; no subgroup
-//!   size is assumed; shared memory ≈ 18 KiB per workgroup.
+//! - Per pass, three dispatches over tiles of [`RADIX_TILE`] pairs: upsweep (tile histograms),
+//!   row scan (one workgroup per digit scans its counts over the tiles and writes the digit's
+//!   total), downsweep (sorts the tile stably in shared memory in rounds of 4–5 digit bits,
+//!   counting in registers, then scatters). No workgroup waits for another (no
+//!   forward-progress assumption); no subgroup size is assumed; shared memory < 31 KiB per
+//!   workgroup. See `glsl/radix_sort.comp`.
 //! - The count may come from a GPU buffer ([`RadixSort::record_indirect`], capacity at record
 //!   time). Scratch: [`RadixSort::scratch_requirements`] for the capacity.
-//! - 64-bit keys ([`RadixSort::record_u64`], `key_bits` 1..=64, little-endian words) sort a
-//!   packed `(tile << 32) | depth` key in one call; whether that beats two stable 32-bit sorts
-//!   is measured in `benches/benches/radix_sort.rs`.
+//! - 64-bit keys ([`RadixSort::record_u64`], `key_bits` 1..=64, little-endian words, digits of
+//!   at most 8 bits: [`passes_u64`]) sort a packed `(tile << 32) | depth` key in one call;
+//!   whether that beats two stable 32-bit sorts is measured in `benches/benches/radix_sort.rs`.
 //! - n is limited to what one binding can cover: `maxStorageBufferRange / 4` pairs (32 Mi on
 //!   lavapipe, 1 Gi on NVIDIA); half that for 64-bit keys.
 
@@ -23,13 +27,19 @@ use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
-use super::scan::ExclusiveScan;
 use super::{as_u32, groups_for, with_count, ELEMENTWISE_WORKGROUP};
 
 /// Pairs per workgroup tile.
 pub const RADIX_TILE: usize = 2048;
-/// Key bits per pass.
+/// Key bits per pass when a key needs more than one pass.
 pub const DIGIT_BITS: u32 = 8;
+/// Digit bits per ranking round in the downsweep (5 in the variant for 9–10-bit digits).
+const ROUND_BITS: u32 = 4;
+/// The widest digit one pass of a 32-bit-key sort takes (ranked in two rounds): keys of up to
+/// this many bits sort in one pass.
+pub const MAX_PASS_BITS: u32 = 10;
+/// Histogram bins per tile the scratch is sized for, 32- and 64-bit keys.
+const MAX_BINS: [usize; 2] = [1 << MAX_PASS_BITS, 1 << DIGIT_BITS];
 
 push_constants! {
     /// Push constants of `radix_sort.comp`.
@@ -44,6 +54,9 @@ push_constants! {
 const KEYS_IN: BindingDecl = BindingDecl { name: "KeysIn", access: Access::Read };
 const VALUES_IN: BindingDecl = BindingDecl { name: "ValuesIn", access: Access::Read };
 const HISTOGRAMS: BindingDecl = BindingDecl { name: "TileHistograms", access: Access::Write };
+const HISTOGRAMS_IN_PLACE: BindingDecl = BindingDecl { name: "TileHistograms", access: Access::ReadWrite };
+const TOTALS_OUT: BindingDecl = BindingDecl { name: "DigitTotals", access: Access::Write };
+const TOTALS: BindingDecl = BindingDecl { name: "DigitTotals", access: Access::Read };
 const OFFSETS: BindingDecl = BindingDecl { name: "TileOffsets", access: Access::Read };
 const KEYS_OUT: BindingDecl = BindingDecl { name: "KeysOut", access: Access::Write };
 const VALUES_OUT: BindingDecl = BindingDecl { name: "ValuesOut", access: Access::Write };
@@ -56,7 +69,25 @@ pub static RADIX_UPSWEEP: KernelDecl =
 pub static RADIX_DOWNSWEEP: KernelDecl = KernelDecl {
     name: "radix_downsweep",
     spirv: include_spirv!("radix_downsweep"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT],
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS],
+};
+/// Downsweep for 9–10-bit digits (two 5-bit rounds).
+pub static RADIX_DOWNSWEEP_R5: KernelDecl = KernelDecl {
+    name: "radix_downsweep_r5",
+    spirv: include_spirv!("radix_downsweep_r5"),
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS],
+};
+/// Downsweep for 9–10-bit digits, GPU-side count.
+pub static RADIX_DOWNSWEEP_R5_INDIRECT: KernelDecl = KernelDecl {
+    name: "radix_downsweep_r5_indirect",
+    spirv: include_spirv!("radix_downsweep_r5_indirect"),
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT],
+};
+/// Row scan (per digit, over tiles, in place; digit totals).
+pub static RADIX_ROW_SCAN: KernelDecl = KernelDecl {
+    name: "radix_row_scan",
+    spirv: include_spirv!("radix_row_scan"),
+    bindings: &[HISTOGRAMS_IN_PLACE, TOTALS_OUT],
 };
 /// Upsweep, GPU-side count.
 pub static RADIX_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
@@ -68,7 +99,7 @@ pub static RADIX_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
 pub static RADIX_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
     name: "radix_downsweep_indirect",
     spirv: include_spirv!("radix_downsweep_indirect"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, COUNT],
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT],
 };
 /// Upsweep, 64-bit keys.
 pub static RADIX64_UPSWEEP: KernelDecl =
@@ -77,7 +108,7 @@ pub static RADIX64_UPSWEEP: KernelDecl =
 pub static RADIX64_DOWNSWEEP: KernelDecl = KernelDecl {
     name: "radix64_downsweep",
     spirv: include_spirv!("radix64_downsweep"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT],
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS],
 };
 /// Upsweep, 64-bit keys, GPU-side count.
 pub static RADIX64_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
@@ -89,7 +120,7 @@ pub static RADIX64_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
 pub static RADIX64_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
     name: "radix64_downsweep_indirect",
     spirv: include_spirv!("radix64_downsweep_indirect"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, COUNT],
+    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT],
 };
 /// Float → key conversion.
 pub static FLOAT_KEYS: KernelDecl = KernelDecl {
@@ -149,10 +180,35 @@ fn key_mask(key_bits: u32, width: u32) -> u64 {
     }
 }
 
-/// `(shift, bits)` of every pass for `key_bits`.
+/// `(shift, bits)` of every pass for `key_bits` (1..=64): the plan of a 32-bit-key sort for
+/// `key_bits ≤ 32` (one pass up to [`MAX_PASS_BITS`]), else [`passes_u64`].
 pub fn passes(key_bits: u32) -> Vec<(u32, u32)> {
     key_mask(key_bits, 64);
-    (0..key_bits.div_ceil(DIGIT_BITS)).map(|p| (p * DIGIT_BITS, (key_bits - p * DIGIT_BITS).min(DIGIT_BITS))).collect()
+    plan(key_bits, if key_bits <= 32 { MAX_PASS_BITS } else { DIGIT_BITS })
+}
+
+/// `(shift, bits)` of every pass of a 64-bit-key sort (digits of at most [`DIGIT_BITS`]).
+pub fn passes_u64(key_bits: u32) -> Vec<(u32, u32)> {
+    key_mask(key_bits, 64);
+    plan(key_bits, DIGIT_BITS)
+}
+
+/// One pass up to `single` bits; otherwise the fewest passes of at most [`DIGIT_BITS`], their
+/// widths as equal as possible (narrower digits rank with fewer ballots and smaller tables).
+fn plan(key_bits: u32, single: u32) -> Vec<(u32, u32)> {
+    if key_bits <= single {
+        return vec![(0, key_bits)];
+    }
+    let count = key_bits.div_ceil(DIGIT_BITS);
+    let mut shift = 0;
+    (0..count)
+        .map(|p| {
+            let bits = key_bits / count + u32::from(p < key_bits % count);
+            let pass = (shift, bits);
+            shift += bits;
+            pass
+        })
+        .collect()
 }
 
 /// The four buffers of a sort, checked and cut to `n` pairs.
@@ -199,7 +255,7 @@ struct Layout {
     keys: usize,
     values: usize,
     histograms: usize,
-    scan: usize,
+    totals: usize,
     total: usize,
     tiles: usize,
 }
@@ -212,8 +268,9 @@ pub struct RadixSort {
     upsweep_indirect: Kernel<RadixParams>,
     downsweep_indirect: Kernel<RadixParams>,
     wide: [Kernel<RadixParams>; 4],
+    downsweep_r5: [Kernel<RadixParams>; 2],
+    row_scan: Kernel<RadixParams>,
     float_keys: Kernel<FloatKeyParams>,
-    scan: ExclusiveScan,
     align_words: usize,
     max_pairs: usize,
 }
@@ -228,7 +285,7 @@ pub enum FloatKeyMode {
 }
 
 impl RadixSort {
-    /// Creates the pipelines (and the scan it uses).
+    /// Creates the pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(Self {
             upsweep: Kernel::new(ctx, &RADIX_UPSWEEP)?,
@@ -241,8 +298,9 @@ impl RadixSort {
                 Kernel::new(ctx, &RADIX64_UPSWEEP_INDIRECT)?,
                 Kernel::new(ctx, &RADIX64_DOWNSWEEP_INDIRECT)?,
             ],
+            downsweep_r5: [Kernel::new(ctx, &RADIX_DOWNSWEEP_R5)?, Kernel::new(ctx, &RADIX_DOWNSWEEP_R5_INDIRECT)?],
+            row_scan: Kernel::new(ctx, &RADIX_ROW_SCAN)?,
             float_keys: Kernel::new(ctx, &FLOAT_KEYS)?,
-            scan: ExclusiveScan::new(ctx)?,
             align_words: (ctx.caps().storage_buffer_offset_alignment as usize).div_ceil(4).max(1),
             max_pairs: (ctx.caps().max_storage_buffer_range / 4) as usize,
         })
@@ -256,13 +314,12 @@ impl RadixSort {
     fn layout(&self, max_n: usize, key_words: usize) -> Layout {
         let align = |w: usize| w.next_multiple_of(self.align_words);
         let tiles = max_n.div_ceil(RADIX_TILE).max(1);
-        let histogram_len = (1usize << DIGIT_BITS) * tiles;
+        let bins = MAX_BINS[key_words - 1];
         let keys = 0;
         let values = align(keys + key_words * max_n.max(1));
         let histograms = align(values + max_n.max(1));
-        let scan = align(histograms + histogram_len);
-        let scan_len = self.scan.scratch_requirements(histogram_len);
-        Layout { keys, values, histograms, scan, total: scan + scan_len, tiles }
+        let totals = align(histograms + bins * tiles);
+        Layout { keys, values, histograms, totals, total: totals + bins, tiles }
     }
 
     /// Scratch words a sort of up to `max_n` pairs with 32-bit keys needs.
@@ -385,7 +442,7 @@ impl RadixSort {
         scratch: &'a Buffer<u32>,
         count: Option<BufferRange<'a>>,
     ) {
-        let pass_list = passes(key_bits);
+        let pass_list = if key_words == 1 { passes(key_bits) } else { passes_u64(key_bits) };
         let max_pairs = self.max_pairs / key_words;
         assert!(n <= max_pairs, "sorting {n} pairs exceeds this device's {max_pairs} (maxStorageBufferRange)");
         let layout = self.layout(n, key_words);
@@ -408,6 +465,7 @@ impl RadixSort {
             (None, _) => (&self.wide[0], &self.wide[1]),
             (Some(_), _) => (&self.wide[2], &self.wide[3]),
         };
+        let tiles = as_u32(layout.tiles, "tiles");
         let p_count = pass_list.len();
         let mut source = (io.keys_in, io.values_in);
         for (p, &(shift, bits)) in pass_list.iter().enumerate() {
@@ -415,27 +473,35 @@ impl RadixSort {
             let destination =
                 if (p_count - 1 - p) % 2 == 0 { (io.keys_out, io.values_out) } else { (tmp_keys, tmp_values) };
             let bins = 1usize << bits;
-            let histogram_len = bins * layout.tiles;
-            let histograms = part(layout.histograms, histogram_len);
-            let params = RadixParams { n: as_u32(n, "sort n"), shift, bits, num_tiles: as_u32(layout.tiles, "tiles") };
-            let tiles = as_u32(layout.tiles, "tiles");
+            let histograms = part(layout.histograms, bins * layout.tiles);
+            let totals = part(layout.totals, bins);
+            let params = RadixParams { n: as_u32(n, "sort n"), shift, bits, num_tiles: tiles };
             rec.dispatch(
                 upsweep,
                 &with_count(vec![bind("KeysIn", source.0), bind("TileHistograms", histograms)], count),
                 &params,
                 tiles,
             );
-            self.scan.record_range(rec, histograms, histograms, histogram_len, scratch, layout.scan);
+            rec.dispatch(
+                &self.row_scan,
+                &[bind("TileHistograms", histograms), bind("DigitTotals", totals)],
+                &params,
+                as_u32(bins, "bins"),
+            );
             let binds = with_count(
                 vec![
                     bind("KeysIn", source.0),
                     bind("ValuesIn", source.1),
                     bind("TileOffsets", histograms),
+                    bind("DigitTotals", totals),
                     bind("KeysOut", destination.0),
                     bind("ValuesOut", destination.1),
                 ],
                 count,
             );
+            // Digits wider than two 4-bit rounds (32-bit keys only) take the 5-bit-round variant.
+            let downsweep =
+                if bits > 2 * ROUND_BITS { &self.downsweep_r5[usize::from(count.is_some())] } else { downsweep };
             rec.dispatch(downsweep, &binds, &params, tiles);
             source = destination;
         }

@@ -232,6 +232,83 @@ void load_run(uint first, out KEY keys[ITEMS], out uint values[ITEMS]) {
     }
 }
 
+// First positions in the tile of this invocation's items by the round digit
+// (digit_of(key) >> shift) & mask, stable in (invocation, item) order: counts per round digit
+// in registers (8-bit fields, select chains rather than indexing), widened to pairs of 16-bit
+// fields, subgroup inclusive scans, and one workgroup scan over (word, subgroup).
+void rank(uint shift, uint mask, KEY keys[ITEMS], out uint position[ITEMS], uint me, bool highest_lane) {
+    uint counts[COUNT_WORDS];
+    [[unroll]] for (uint w = 0u; w < COUNT_WORDS; ++w) {
+        counts[w] = 0u;
+    }
+    uint digit[ITEMS];
+    [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
+        uint d = (digit_of(keys[j]) >> shift) & mask;
+        uint word_index = d >> 2u;
+        uint field = (d & 3u) * 8u;
+        uint word = counts[0];
+        [[unroll]] for (uint w = 1u; w < COUNT_WORDS; ++w) {
+            word = word_index == w ? counts[w] : word;
+        }
+        position[j] = (word >> field) & 0xFFu;
+        [[unroll]] for (uint w = 0u; w < COUNT_WORDS; ++w) {
+            counts[w] += word_index == w ? (1u << field) : 0u;
+        }
+        digit[j] = d;
+    }
+    uint subgroups = gl_NumSubgroups;
+    uint first[SCAN_WORDS];
+    [[unroll]] for (uint w = 0u; w < SCAN_WORDS; ++w) {
+        uint half_word = (counts[w >> 1u] >> ((w & 1u) * 16u)) & 0xFFFFu;
+        uint pair = (half_word & 0xFFu) | ((half_word >> 8u) << 16u);
+        uint inclusive = subgroupInclusiveAdd(pair);
+        first[w] = inclusive - pair;
+        if (highest_lane) {
+            subgroup_words[w * subgroups + gl_SubgroupID] = inclusive;
+        }
+    }
+    barrier();
+    // Exclusive scan of the packed subgroup totals in (word, subgroup) order: each field then
+    // counts its digit in earlier subgroups plus the same-parity digits of earlier words.
+    uint entries = SCAN_WORDS * subgroups;
+    uint per_entry = (entries + LOCAL_SIZE_X - 1u) / LOCAL_SIZE_X;
+    uint entry = me * per_entry;
+    uint sum = 0u;
+    for (uint e = 0u; e < per_entry; ++e) {
+        sum += entry + e < entries ? subgroup_words[entry + e] : 0u;
+    }
+    uint total;
+    uint running = workgroup_exclusive_scan(sum, total);
+    for (uint e = 0u; e < per_entry; ++e) {
+        if (entry + e < entries) {
+            uint v = subgroup_words[entry + e];
+            subgroup_words[entry + e] = running;
+            running += v;
+        }
+    }
+    barrier();
+    // What the other parity adds: digit 2w comes after every odd digit below it, digit 2w + 1
+    // after every even digit up to 2w.
+    if (me < SCAN_WORDS) {
+        uint odd_below = subgroup_words[me * subgroups] >> 16u;
+        uint even_through = (me + 1u < SCAN_WORDS ? subgroup_words[(me + 1u) * subgroups] : total) & 0xFFFFu;
+        word_correction[me] = odd_below | (even_through << 16u);
+    }
+    barrier();
+    [[unroll]] for (uint w = 0u; w < SCAN_WORDS; ++w) {
+        first[w] += subgroup_words[w * subgroups + gl_SubgroupID] + word_correction[w];
+    }
+    [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
+        uint d = digit[j];
+        uint word_index = d >> 1u;
+        uint word = first[0];
+        [[unroll]] for (uint w = 1u; w < SCAN_WORDS; ++w) {
+            word = word_index == w ? first[w] : word;
+        }
+        position[j] += (word >> ((d & 1u) * 16u)) & 0xFFFFu;
+    }
+}
+
 void main() {
     uint tile = linear_workgroup_id();
     uint n = pair_count();
@@ -247,7 +324,6 @@ void main() {
     // the tile's positions [me * ITEMS, (me + 1) * ITEMS).
     uint me = workgroup_exclusive_scan(1u, ignored);
     bool highest_lane = gl_SubgroupInvocationID == subgroupMax(gl_SubgroupInvocationID);
-    uint subgroups = gl_NumSubgroups;
 
     // digit_base = global first slot of (digit, tile) minus the digit's first position in the
     // tile: the digit's count in this tile is the next tile's offset minus this one's.
@@ -289,102 +365,58 @@ void main() {
         values[j] = index < n ? values_in[index] : 0u;
     }
 
-    // Rounds of at most ROUND_BITS digit bits, low first. Per round: each invocation counts its
-    // items per round digit in registers (8-bit fields), the counts widen to pairs of 16-bit
-    // fields, subgroup scans and one workgroup scan over (word, subgroup) give every
-    // (invocation, round digit) its first position, and the pairs move there.
+    // Rounds of at most ROUND_BITS digit bits, low first: a two-round pass reorders the tile
+    // after the first and reloads it in the new order.
     uint first_bits = min(params.bits, uint(ROUND_BITS));
-    uint rounds = params.bits > uint(ROUND_BITS) ? 2u : 1u;
-    uint entries = SCAN_WORDS * subgroups;
-    uint per_entry = (entries + LOCAL_SIZE_X - 1u) / LOCAL_SIZE_X;
-    for (uint r = 0u; r < rounds; ++r) {
-        uint round_shift = r == 0u ? 0u : first_bits;
-        uint round_mask = (1u << (r == 0u ? first_bits : params.bits - first_bits)) - 1u;
-        uint counts[COUNT_WORDS];
-        [[unroll]] for (uint w = 0u; w < COUNT_WORDS; ++w) {
-            counts[w] = 0u;
-        }
-        uint digit[ITEMS];
-        uint rank[ITEMS];
+    uint position[ITEMS];
+    if (params.bits > uint(ROUND_BITS)) {
+        rank(0u, (1u << first_bits) - 1u, keys, position, me, highest_lane);
         [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
-            uint d = (digit_of(keys[j]) >> round_shift) & round_mask;
-            uint word_index = d >> 2u;
-            uint field = (d & 3u) * 8u;
-            uint word = counts[0];
-            [[unroll]] for (uint w = 1u; w < COUNT_WORDS; ++w) {
-                word = word_index == w ? counts[w] : word;
-            }
-            rank[j] = (word >> field) & 0xFFu;
-            [[unroll]] for (uint w = 0u; w < COUNT_WORDS; ++w) {
-                counts[w] += word_index == w ? (1u << field) : 0u;
-            }
-            digit[j] = d;
-        }
-        uint first[SCAN_WORDS];
-        [[unroll]] for (uint w = 0u; w < SCAN_WORDS; ++w) {
-            uint half_word = (counts[w >> 1u] >> ((w & 1u) * 16u)) & 0xFFFFu;
-            uint pair = (half_word & 0xFFu) | ((half_word >> 8u) << 16u);
-            uint inclusive = subgroupInclusiveAdd(pair);
-            first[w] = inclusive - pair;
-            if (highest_lane) {
-                subgroup_words[w * subgroups + gl_SubgroupID] = inclusive;
-            }
+            store_pair(position[j], keys[j], values[j]);
         }
         barrier();
-        // Exclusive scan of the packed subgroup totals in (word, subgroup) order: each field
-        // then counts its digit in earlier subgroups plus the same-field digits of earlier words.
-        uint entry = me * per_entry;
-        uint sum = 0u;
-        for (uint e = 0u; e < per_entry; ++e) {
-            sum += entry + e < entries ? subgroup_words[entry + e] : 0u;
-        }
-        uint total;
-        uint running = workgroup_exclusive_scan(sum, total);
-        for (uint e = 0u; e < per_entry; ++e) {
-            if (entry + e < entries) {
-                uint v = subgroup_words[entry + e];
-                subgroup_words[entry + e] = running;
-                running += v;
-            }
-        }
-        barrier();
-        // What the other field of earlier words adds: digit 2w comes after every odd digit below
-        // it, digit 2w + 1 after every even digit up to 2w.
-        if (t < SCAN_WORDS) {
-            uint odd_below = subgroup_words[t * subgroups] >> 16u;
-            uint even_through = (t + 1u < SCAN_WORDS ? subgroup_words[(t + 1u) * subgroups] : total) & 0xFFFFu;
-            word_correction[t] = odd_below | (even_through << 16u);
-        }
-        barrier();
-        [[unroll]] for (uint w = 0u; w < SCAN_WORDS; ++w) {
-            first[w] += subgroup_words[w * subgroups + gl_SubgroupID] + word_correction[w];
-        }
-        [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
-            uint d = digit[j];
-            uint word_index = d >> 1u;
-            uint word = first[0];
-            [[unroll]] for (uint w = 1u; w < SCAN_WORDS; ++w) {
-                word = word_index == w ? first[w] : word;
-            }
-            store_pair(((word >> ((d & 1u) * 16u)) & 0xFFFFu) + rank[j], keys[j], values[j]);
-        }
-        barrier();
-        // Reload this invocation's run (the next round ranks in this order; the last round's run
-        // goes out), then the buffers may be reused.
         load_run(me * ITEMS, keys, values);
         barrier();
     }
-
-    // This invocation's run of the sorted tile: position p of digit d goes to digit_base[d] + p.
-    // Padding (all-ones keys, last in input order) sits past `valid`.
+    uint last_shift = params.bits > uint(ROUND_BITS) ? first_bits : 0u;
+    rank(last_shift, (1u << (params.bits - last_shift)) - 1u, keys, position, me, highest_lane);
+#ifdef RADIX_SCATTER
+    // Straight from registers to the slots: position p of digit d goes to digit_base[d] + p.
+    // Padding (all-ones keys, last in input order) ranks past `valid`.
     [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
-        uint p = me * ITEMS + j;
-        if (p < valid) {
-            uint slot = digit_base[digit_of(keys[j])] + p;
+        if (position[j] < valid) {
+            uint slot = digit_base[digit_of(keys[j])] + position[j];
             keys_out[slot] = keys[j];
             values_out[slot] = values[j];
         }
     }
+#else
+    [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
+        store_pair(position[j], keys[j], values[j]);
+    }
+    barrier();
+#endif
+
+#ifndef RADIX_SCATTER
+    // The tile is sorted in shared memory. Invocations take consecutive positions (a subgroup's
+    // stores hit few cache lines); position p of digit d goes to digit_base[d] + p. Padding
+    // (all-ones keys, last in input order) sits past `valid`.
+    [[unroll]] for (uint i = 0u; i < ITEMS; ++i) {
+        uint p = i * LOCAL_SIZE_X + me;
+        if (p < valid) {
+            uint q = PADQ(p >> 2u);
+            uint c = p & 3u;
+#ifdef RADIX_KEY64
+            KEY key = uvec2(exchange_keys[q][c], exchange_keys_high[q][c]);
+#else
+            KEY key = exchange_keys[q][c];
+#endif
+            uint slot = digit_base[digit_of(key)] + p;
+            keys_out[slot] = key;
+            values_out[slot] = exchange_values[q][c];
+        }
+    }
+#endif
 }
 
 #endif

@@ -1,9 +1,12 @@
 //! Radix sort against a stable CPU sort: sizes 0, 1, 2, odd, past one tile, 2^20 and 2^24;
 //! random, all-equal, sorted, reverse-sorted and few-distinct keys; every `key_bits` from 1 to
-//! 32; stability (depth then tile composes to (tile, depth)); the count on the GPU; float keys.
+//! 32 (one-pass 9- and 10-bit digits among them) and 64-bit keys whose digits straddle the
+//! words; stability (depth then tile composes to (tile, depth)); the count on the GPU; float
+//! keys; the pass plan. Every GPU case runs with both ways of writing tiles ([`TileWrite`]).
 
 use engine::kernels::radix_sort::{
-    f32_to_ordered_u32, ordered_u32_to_f32, positive_f32_to_u32, radix_sort_cpu, FloatKeyMode, RadixSort,
+    f32_to_ordered_u32, ordered_u32_to_f32, passes, passes_u64, positive_f32_to_u32, radix_sort_cpu, FloatKeyMode,
+    RadixSort, TileWrite, MAX_PASS_BITS,
 };
 use engine::{Buffer, MemoryKind};
 use texavatars_tests::{gpu, Gpu, Rng};
@@ -26,6 +29,16 @@ fn sort_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u32], values: &[u32], key_bi
     (k.read(), v.read())
 }
 
+/// The sort in both tile-write variants (the device's default first).
+fn sorts(gpu: &Gpu) -> Vec<RadixSort> {
+    let default = RadixSort::new(gpu).unwrap();
+    let other = match default.tile_write() {
+        TileWrite::Reorder => TileWrite::Direct,
+        TileWrite::Direct => TileWrite::Reorder,
+    };
+    vec![default, RadixSort::with_tile_write(gpu, other).unwrap()]
+}
+
 fn check(gpu: &Gpu, sort: &RadixSort, keys: &[u32], key_bits: u32, what: &str) {
     // Values are the original positions, so equal keys in input order prove stability.
     let values: Vec<u32> = (0..keys.len() as u32).collect();
@@ -33,8 +46,8 @@ fn check(gpu: &Gpu, sort: &RadixSort, keys: &[u32], key_bits: u32, what: &str) {
     let (want_keys, want_values) = radix_sort_cpu(keys, &values, key_bits);
     if let Some(i) = got_values.iter().zip(&want_values).position(|(a, b)| a != b) {
         panic!(
-            "{what}, n = {}, key_bits = {key_bits}: first difference at {i}: got value {} (key {:#x}), expected {} (key {:#x})",
-            keys.len(), got_values[i], got_keys[i], want_values[i], want_keys[i]
+            "{what}, n = {}, key_bits = {key_bits}, {:?}: first difference at {i}: got value {} (key {:#x}), expected {} (key {:#x})",
+            keys.len(), sort.tile_write(), got_values[i], got_keys[i], want_values[i], want_keys[i]
         );
     }
     assert!(got_keys == want_keys, "{what}: keys differ though values match");
@@ -43,27 +56,72 @@ fn check(gpu: &Gpu, sort: &RadixSort, keys: &[u32], key_bits: u32, what: &str) {
 #[test]
 fn small_and_odd_sizes() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
-    for n in [0usize, 1, 2, 3, 7, 255, 256, 257, 2047, 2048, 2049, 6001, 100_003] {
-        let keys = Rng::new(n as u64).words(n);
-        check(&gpu, &sort, &keys, 32, "random keys");
+    for sort in sorts(&gpu) {
+        for n in [0usize, 1, 2, 3, 7, 255, 256, 257, 2047, 2048, 2049, 6001, 100_003] {
+            let keys = Rng::new(n as u64).words(n);
+            check(&gpu, &sort, &keys, 32, "random keys");
+        }
     }
 }
 
 #[test]
 fn every_key_bits_from_1_to_32() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
     let keys = Rng::new(3).words(5003);
-    for key_bits in 1..=32 {
-        check(&gpu, &sort, &keys, key_bits, "random keys, masked");
+    for sort in sorts(&gpu) {
+        for key_bits in 1..=32 {
+            check(&gpu, &sort, &keys, key_bits, "random keys, masked");
+        }
     }
+}
+
+/// Keys of up to 10 bits sort in one pass (two 5-bit rounds for 9 and 10): many tiles, the
+/// partial last tile, digits that fill the histogram, and few distinct keys.
+#[test]
+fn one_pass_digits_of_9_and_10_bits() {
+    let gpu = gpu();
+    let n = 100_003;
+    let mut rng = Rng::new(910);
+    let random = rng.words(n);
+    let few: Vec<u32> = (0..n).map(|_| [0u32, 1023, 512, 3][rng.next_u32() as usize % 4]).collect();
+    let descending: Vec<u32> = (0..n as u32).rev().collect();
+    for sort in sorts(&gpu) {
+        for key_bits in [8, 9, 10] {
+            check(&gpu, &sort, &random, key_bits, "random keys, one pass");
+            check(&gpu, &sort, &few, key_bits, "four distinct keys, one pass");
+            check(&gpu, &sort, &descending, key_bits, "descending keys, one pass");
+        }
+    }
+}
+
+#[test]
+fn the_pass_plan_covers_the_key_bits() {
+    for key_bits in 1..=64u32 {
+        for (plan, single) in
+            [(passes(key_bits), if key_bits <= 32 { MAX_PASS_BITS } else { 8 }), (passes_u64(key_bits), 8)]
+        {
+            let expected = if key_bits <= single { 1 } else { key_bits.div_ceil(8) as usize };
+            assert_eq!(plan.len(), expected, "passes for {key_bits} bits: {plan:?}");
+            let mut shift = 0;
+            for &(s, bits) in &plan {
+                assert_eq!(s, shift, "passes for {key_bits} bits are not contiguous: {plan:?}");
+                assert!(bits >= 1 && (bits <= 8 || plan.len() == 1), "pass width in {plan:?}");
+                shift += bits;
+            }
+            assert_eq!(shift, key_bits, "passes for {key_bits} bits: {plan:?}");
+            let widths: Vec<u32> = plan.iter().map(|p| p.1).collect();
+            assert!(widths.iter().max().unwrap() - widths.iter().min().unwrap() <= 1, "unbalanced {plan:?}");
+        }
+    }
+    assert_eq!(passes(10), vec![(0, 10)]);
+    assert_eq!(passes(32), vec![(0, 8), (8, 8), (16, 8), (24, 8)]);
+    assert_eq!(passes_u64(10), vec![(0, 5), (5, 5)]);
+    assert_eq!(passes_u64(42).len(), 6);
 }
 
 #[test]
 fn adversarial_key_distributions() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
     let n = 40_001;
     let mut rng = Rng::new(11);
     let random = rng.words(n);
@@ -78,9 +136,11 @@ fn adversarial_key_distributions() {
         ("few distinct", few),
         ("all ones", vec![u32::MAX; n]),
     ];
-    for (what, keys) in cases {
-        for key_bits in [32, 16, 5] {
-            check(&gpu, &sort, &keys, key_bits, what);
+    for sort in sorts(&gpu) {
+        for (what, keys) in &cases {
+            for key_bits in [32, 16, 10, 5] {
+                check(&gpu, &sort, keys, key_bits, what);
+            }
         }
     }
 }
@@ -88,16 +148,21 @@ fn adversarial_key_distributions() {
 #[test]
 fn stable_sorts_compose_depth_then_tile() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
+    for sort in sorts(&gpu) {
+        stable_sorts_compose(&gpu, &sort);
+    }
+}
+
+fn stable_sorts_compose(gpu: &Gpu, sort: &RadixSort) {
     let n = 30_000;
     let mut rng = Rng::new(21);
     let tiles: Vec<u32> = (0..n).map(|_| rng.next_u32() % 600).collect();
     let depths: Vec<f32> = (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 50.0 + 0.01).collect();
     let depth_keys: Vec<u32> = depths.iter().map(|&d| positive_f32_to_u32(d)).collect();
     let ids: Vec<u32> = (0..n as u32).collect();
-    let (_, by_depth) = sort_on_gpu(&gpu, &sort, &depth_keys, &ids, 32);
+    let (_, by_depth) = sort_on_gpu(gpu, sort, &depth_keys, &ids, 32);
     let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
-    let (_, order) = sort_on_gpu(&gpu, &sort, &tile_keys, &by_depth, 10);
+    let (_, order) = sort_on_gpu(gpu, sort, &tile_keys, &by_depth, 10);
     let mut expected = ids.clone();
     expected.sort_by(|&a, &b| {
         (tiles[a as usize], depths[a as usize])
@@ -111,30 +176,40 @@ fn stable_sorts_compose_depth_then_tile() {
 #[test]
 fn two_to_the_20_and_24() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
-    for log_n in [20, 24] {
-        let keys = Rng::new(log_n).words(1 << log_n);
-        check(&gpu, &sort, &keys, 32, "random keys, large");
+    for sort in sorts(&gpu) {
+        for log_n in [20, 24] {
+            let keys = Rng::new(log_n).words(1 << log_n);
+            check(&gpu, &sort, &keys, 32, "random keys, large");
+        }
+        let keys = Rng::new(1010).words(1 << 20);
+        check(&gpu, &sort, &keys, 10, "random keys, large, one pass");
     }
 }
 
 #[test]
 fn the_count_can_come_from_the_gpu() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
+    for sort in sorts(&gpu) {
+        for key_bits in [24, 10] {
+            count_from_the_gpu(&gpu, &sort, key_bits);
+        }
+    }
+}
+
+fn count_from_the_gpu(gpu: &Gpu, sort: &RadixSort, key_bits: u32) {
     let capacity = 50_000;
     let keys = Rng::new(8).words(capacity);
     let values: Vec<u32> = (0..capacity as u32).collect();
-    let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
-    let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
+    let keys_in = Buffer::from_slice(gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
+    let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
     let scratch =
-        Buffer::<u32>::new(&gpu, sort.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+        Buffer::<u32>::new(gpu, sort.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
     for count in [0u32, 1, 2047, 2049, 31_337, capacity as u32, u32::MAX] {
         let keys_out =
-            Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
+            Buffer::from_slice(gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
         let values_out =
-            Buffer::from_slice(&gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
-        let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
+            Buffer::from_slice(gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
+        let count_buffer = Buffer::from_slice(gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
         let mut rec = gpu.recorder().unwrap();
         sort.record_indirect(
             &mut rec,
@@ -144,16 +219,20 @@ fn the_count_can_come_from_the_gpu() {
             &values_out,
             capacity,
             count_buffer.whole(),
-            24,
+            key_bits,
             &scratch,
         );
         let k = rec.download(&keys_out).unwrap();
         let v = rec.download(&values_out).unwrap();
         gpu.submit(rec).unwrap().wait().unwrap();
         let used = (count as usize).min(capacity);
-        let (want_keys, want_values) = radix_sort_cpu(&keys[..used], &values[..used], 24);
+        let (want_keys, want_values) = radix_sort_cpu(&keys[..used], &values[..used], key_bits);
         let (got_keys, got_values) = (k.read(), v.read());
-        assert!(got_values[..used] == want_values[..] && got_keys[..used] == want_keys[..], "indirect sort of {used}");
+        assert!(
+            got_values[..used] == want_values[..] && got_keys[..used] == want_keys[..],
+            "indirect {key_bits}-bit sort of {used}, {:?}",
+            sort.tile_write()
+        );
         assert!(
             got_keys[used..].iter().chain(&got_values[used..]).all(|&w| w == 0xDEAD_BEEF),
             "indirect sort of {used} wrote past its count"
@@ -242,17 +321,24 @@ fn sort_u64_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u64], key_bits: u32) -> 
 }
 
 #[test]
+/// 33, 42, 57 and 63 bits have digits that straddle the two words (balanced widths).
 fn sixty_four_bit_keys() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
-    for n in [0usize, 1, 2, 2049, 30_001] {
-        let mut rng = Rng::new(40 + n as u64);
-        let keys: Vec<u64> = (0..n).map(|_| rng.next_u64()).collect();
-        for key_bits in [1, 8, 31, 32, 33, 40, 57, 63, 64] {
-            let values: Vec<u32> = (0..n as u32).collect();
-            let (want_keys, want_values) = engine::kernels::radix_sort::radix_sort_u64_cpu(&keys, &values, key_bits);
-            let (got_keys, got_values) = sort_u64_on_gpu(&gpu, &sort, &keys, key_bits);
-            assert!(got_values == want_values && got_keys == want_keys, "64-bit keys, n = {n}, key_bits = {key_bits}");
+    for sort in sorts(&gpu) {
+        for n in [0usize, 1, 2, 2049, 30_001] {
+            let mut rng = Rng::new(40 + n as u64);
+            let keys: Vec<u64> = (0..n).map(|_| rng.next_u64()).collect();
+            for key_bits in [1, 8, 10, 31, 32, 33, 40, 42, 57, 63, 64] {
+                let values: Vec<u32> = (0..n as u32).collect();
+                let (want_keys, want_values) =
+                    engine::kernels::radix_sort::radix_sort_u64_cpu(&keys, &values, key_bits);
+                let (got_keys, got_values) = sort_u64_on_gpu(&gpu, &sort, &keys, key_bits);
+                assert!(
+                    got_values == want_values && got_keys == want_keys,
+                    "64-bit keys, n = {n}, key_bits = {key_bits}, {:?}",
+                    sort.tile_write()
+                );
+            }
         }
     }
 }
@@ -260,38 +346,47 @@ fn sixty_four_bit_keys() {
 #[test]
 fn a_packed_tile_depth_key_gives_the_same_order_as_two_sorts() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
+    for sort in sorts(&gpu) {
+        packed_key_against_two_sorts(&gpu, &sort);
+    }
+}
+
+fn packed_key_against_two_sorts(gpu: &Gpu, sort: &RadixSort) {
     let n = 20_000;
     let mut rng = Rng::new(5150);
     let tiles: Vec<u32> = (0..n).map(|_| rng.next_u32() % 1000).collect();
     let depths: Vec<u32> = (0..n).map(|_| positive_f32_to_u32((rng.next_u32() >> 9) as f32 * 1e-4 + 0.01)).collect();
     let packed: Vec<u64> = tiles.iter().zip(&depths).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
-    let (_, one_sort) = sort_u64_on_gpu(&gpu, &sort, &packed, 42);
+    let (_, one_sort) = sort_u64_on_gpu(gpu, sort, &packed, 42);
     let ids: Vec<u32> = (0..n as u32).collect();
-    let (_, by_depth) = sort_on_gpu(&gpu, &sort, &depths, &ids, 32);
+    let (_, by_depth) = sort_on_gpu(gpu, sort, &depths, &ids, 32);
     let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
-    let (_, two_sorts) = sort_on_gpu(&gpu, &sort, &tile_keys, &by_depth, 10);
+    let (_, two_sorts) = sort_on_gpu(gpu, sort, &tile_keys, &by_depth, 10);
     assert_eq!(one_sort, two_sorts);
 }
 
 #[test]
 fn sixty_four_bit_keys_with_the_count_on_the_gpu() {
     let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
+    for sort in sorts(&gpu) {
+        wide_count_from_the_gpu(&gpu, &sort);
+    }
+}
+
+fn wide_count_from_the_gpu(gpu: &Gpu, sort: &RadixSort) {
     let capacity = 9000;
     let mut rng = Rng::new(64);
     let keys: Vec<u64> = (0..capacity).map(|_| rng.next_u64()).collect();
     let values: Vec<u32> = (0..capacity as u32).collect();
-    let keys_in = Buffer::from_slice(&gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
-    let values_in = Buffer::from_slice(&gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
+    let keys_in = Buffer::from_slice(gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
+    let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
     let scratch =
-        Buffer::<u32>::new(&gpu, sort.scratch_requirements_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+        Buffer::<u32>::new(gpu, sort.scratch_requirements_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
     for count in [0u32, 1, 4097, capacity as u32 + 5] {
-        let keys_out =
-            Buffer::from_slice(&gpu, &vec![u64::MAX; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
+        let keys_out = Buffer::from_slice(gpu, &vec![u64::MAX; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
         let values_out =
-            Buffer::from_slice(&gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
-        let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
+            Buffer::from_slice(gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
+        let count_buffer = Buffer::from_slice(gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
         let mut rec = gpu.recorder().unwrap();
         sort.record_u64_indirect(
             &mut rec,
@@ -317,4 +412,13 @@ fn sixty_four_bit_keys_with_the_count_on_the_gpu() {
         );
         assert!(got_keys[used..].iter().all(|&w| w == u64::MAX) && got_values[used..].iter().all(|&w| w == u32::MAX));
     }
+}
+
+#[test]
+fn cpu_devices_write_tiles_directly() {
+    let gpu = gpu();
+    let sort = RadixSort::new(&gpu).unwrap();
+    let expected = if gpu.caps().is_cpu() { TileWrite::Direct } else { TileWrite::Reorder };
+    assert_eq!(sort.tile_write(), expected);
+    assert_eq!(TileWrite::for_device(gpu.caps()), expected);
 }

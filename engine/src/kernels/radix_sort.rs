@@ -25,7 +25,7 @@
 use crate::buffer::{Buffer, BufferRange};
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{include_spirv, push_constants, Capabilities, Context, Result};
 
 use super::{as_u32, groups_for, with_count, ELEMENTWISE_WORKGROUP};
 
@@ -62,66 +62,44 @@ const KEYS_OUT: BindingDecl = BindingDecl { name: "KeysOut", access: Access::Wri
 const VALUES_OUT: BindingDecl = BindingDecl { name: "ValuesOut", access: Access::Write };
 const COUNT: BindingDecl = BindingDecl { name: "Count", access: Access::Read };
 
-/// Upsweep (tile histograms).
-pub static RADIX_UPSWEEP: KernelDecl =
-    KernelDecl { name: "radix_upsweep", spirv: include_spirv!("radix_upsweep"), bindings: &[KEYS_IN, HISTOGRAMS] };
-/// Downsweep (local sort and scatter).
-pub static RADIX_DOWNSWEEP: KernelDecl = KernelDecl {
-    name: "radix_downsweep",
-    spirv: include_spirv!("radix_downsweep"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS],
-};
-/// Downsweep for 9–10-bit digits (two 5-bit rounds).
-pub static RADIX_DOWNSWEEP_R5: KernelDecl = KernelDecl {
-    name: "radix_downsweep_r5",
-    spirv: include_spirv!("radix_downsweep_r5"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS],
-};
-/// Downsweep for 9–10-bit digits, GPU-side count.
-pub static RADIX_DOWNSWEEP_R5_INDIRECT: KernelDecl = KernelDecl {
-    name: "radix_downsweep_r5_indirect",
-    spirv: include_spirv!("radix_downsweep_r5_indirect"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT],
-};
-/// Row scan (per digit, over tiles, in place; digit totals).
-pub static RADIX_ROW_SCAN: KernelDecl = KernelDecl {
-    name: "radix_row_scan",
-    spirv: include_spirv!("radix_row_scan"),
-    bindings: &[HISTOGRAMS_IN_PLACE, TOTALS_OUT],
-};
-/// Upsweep, GPU-side count.
-pub static RADIX_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
-    name: "radix_upsweep_indirect",
-    spirv: include_spirv!("radix_upsweep_indirect"),
-    bindings: &[KEYS_IN, HISTOGRAMS, COUNT],
-};
-/// Downsweep, GPU-side count.
-pub static RADIX_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
-    name: "radix_downsweep_indirect",
-    spirv: include_spirv!("radix_downsweep_indirect"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT],
-};
-/// Upsweep, 64-bit keys.
-pub static RADIX64_UPSWEEP: KernelDecl =
-    KernelDecl { name: "radix64_upsweep", spirv: include_spirv!("radix64_upsweep"), bindings: &[KEYS_IN, HISTOGRAMS] };
-/// Downsweep, 64-bit keys.
-pub static RADIX64_DOWNSWEEP: KernelDecl = KernelDecl {
-    name: "radix64_downsweep",
-    spirv: include_spirv!("radix64_downsweep"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS],
-};
-/// Upsweep, 64-bit keys, GPU-side count.
-pub static RADIX64_UPSWEEP_INDIRECT: KernelDecl = KernelDecl {
-    name: "radix64_upsweep_indirect",
-    spirv: include_spirv!("radix64_upsweep_indirect"),
-    bindings: &[KEYS_IN, HISTOGRAMS, COUNT],
-};
-/// Downsweep, 64-bit keys, GPU-side count.
-pub static RADIX64_DOWNSWEEP_INDIRECT: KernelDecl = KernelDecl {
-    name: "radix64_downsweep_indirect",
-    spirv: include_spirv!("radix64_downsweep_indirect"),
-    bindings: &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT],
-};
+macro_rules! decl {
+    ($name:literal, $bindings:expr) => {
+        KernelDecl { name: $name, spirv: include_spirv!($name), bindings: $bindings }
+    };
+}
+
+const UPSWEEP: &[BindingDecl] = &[KEYS_IN, HISTOGRAMS];
+const UPSWEEP_INDIRECT: &[BindingDecl] = &[KEYS_IN, HISTOGRAMS, COUNT];
+const DOWNSWEEP: &[BindingDecl] = &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS];
+const DOWNSWEEP_INDIRECT: &[BindingDecl] = &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT];
+
+/// Upsweeps (tile histograms), `[32-bit keys, 64-bit keys][count on the host, on the GPU]`.
+pub static RADIX_UPSWEEPS: [[KernelDecl; 2]; 2] = [
+    [decl!("radix_upsweep", UPSWEEP), decl!("radix_upsweep_indirect", UPSWEEP_INDIRECT)],
+    [decl!("radix64_upsweep", UPSWEEP), decl!("radix64_upsweep_indirect", UPSWEEP_INDIRECT)],
+];
+/// Row scan (per digit, over the tiles, in place; digit totals).
+pub static RADIX_ROW_SCAN: KernelDecl = decl!("radix_row_scan", &[HISTOGRAMS_IN_PLACE, TOTALS_OUT]);
+/// Downsweeps (rank, reorder, write), `[TileWrite][32-bit keys with 4-bit rounds, with 5-bit
+/// rounds (9–10-bit digits), 64-bit keys][count on the host, on the GPU]`.
+pub static RADIX_DOWNSWEEPS: [[[KernelDecl; 2]; 3]; 2] = [
+    [
+        [decl!("radix_downsweep", DOWNSWEEP), decl!("radix_downsweep_indirect", DOWNSWEEP_INDIRECT)],
+        [decl!("radix_downsweep_r5", DOWNSWEEP), decl!("radix_downsweep_r5_indirect", DOWNSWEEP_INDIRECT)],
+        [decl!("radix64_downsweep", DOWNSWEEP), decl!("radix64_downsweep_indirect", DOWNSWEEP_INDIRECT)],
+    ],
+    [
+        [decl!("radix_downsweep_scatter", DOWNSWEEP), decl!("radix_downsweep_scatter_indirect", DOWNSWEEP_INDIRECT)],
+        [
+            decl!("radix_downsweep_r5_scatter", DOWNSWEEP),
+            decl!("radix_downsweep_r5_scatter_indirect", DOWNSWEEP_INDIRECT),
+        ],
+        [
+            decl!("radix64_downsweep_scatter", DOWNSWEEP),
+            decl!("radix64_downsweep_scatter_indirect", DOWNSWEEP_INDIRECT),
+        ],
+    ],
+];
 /// Float → key conversion.
 pub static FLOAT_KEYS: KernelDecl = KernelDecl {
     name: "float_keys",
@@ -260,17 +238,39 @@ struct Layout {
     tiles: usize,
 }
 
+/// How the downsweep writes a sorted tile out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TileWrite {
+    /// The last round reorders the tile in shared memory, then invocations write consecutive
+    /// slots, so a subgroup's stores land in few cache lines: what GPUs need.
+    Reorder,
+    /// The last round writes every pair from registers straight to its slot. For CPU drivers:
+    /// nothing coalesces there, and the reorder costs two stores and two loads per pair, each a
+    /// per-lane loop.
+    Direct,
+}
+
+impl TileWrite {
+    /// [`TileWrite::Direct`] on CPU devices, [`TileWrite::Reorder`] elsewhere.
+    pub fn for_device(caps: &Capabilities) -> Self {
+        if caps.is_cpu() {
+            Self::Direct
+        } else {
+            Self::Reorder
+        }
+    }
+}
+
 /// The radix sort kernels and the float-key conversion.
 #[derive(Debug, Clone)]
 pub struct RadixSort {
-    upsweep: Kernel<RadixParams>,
-    downsweep: Kernel<RadixParams>,
-    upsweep_indirect: Kernel<RadixParams>,
-    downsweep_indirect: Kernel<RadixParams>,
-    wide: [Kernel<RadixParams>; 4],
-    downsweep_r5: [Kernel<RadixParams>; 2],
+    /// `[32-bit, 64-bit keys][direct, indirect]`.
+    upsweeps: [[Kernel<RadixParams>; 2]; 2],
+    /// `[4-bit rounds, 5-bit rounds, 64-bit keys][direct, indirect]`, for `tile_write`.
+    downsweeps: [[Kernel<RadixParams>; 2]; 3],
     row_scan: Kernel<RadixParams>,
     float_keys: Kernel<FloatKeyParams>,
+    tile_write: TileWrite,
     align_words: usize,
     max_pairs: usize,
 }
@@ -285,25 +285,32 @@ pub enum FloatKeyMode {
 }
 
 impl RadixSort {
-    /// Creates the pipelines.
+    /// Creates the pipelines, writing tiles as [`TileWrite::for_device`] says.
     pub fn new(ctx: &Context) -> Result<Self> {
+        Self::with_tile_write(ctx, TileWrite::for_device(ctx.caps()))
+    }
+
+    /// Creates the pipelines with the given way of writing tiles (both give the same result;
+    /// the tests run both on every device).
+    pub fn with_tile_write(ctx: &Context, tile_write: TileWrite) -> Result<Self> {
+        let pair = |decls: &'static [KernelDecl; 2]| -> Result<[Kernel<RadixParams>; 2]> {
+            Ok([Kernel::new(ctx, &decls[0])?, Kernel::new(ctx, &decls[1])?])
+        };
+        let downsweeps = &RADIX_DOWNSWEEPS[usize::from(tile_write == TileWrite::Direct)];
         Ok(Self {
-            upsweep: Kernel::new(ctx, &RADIX_UPSWEEP)?,
-            downsweep: Kernel::new(ctx, &RADIX_DOWNSWEEP)?,
-            upsweep_indirect: Kernel::new(ctx, &RADIX_UPSWEEP_INDIRECT)?,
-            downsweep_indirect: Kernel::new(ctx, &RADIX_DOWNSWEEP_INDIRECT)?,
-            wide: [
-                Kernel::new(ctx, &RADIX64_UPSWEEP)?,
-                Kernel::new(ctx, &RADIX64_DOWNSWEEP)?,
-                Kernel::new(ctx, &RADIX64_UPSWEEP_INDIRECT)?,
-                Kernel::new(ctx, &RADIX64_DOWNSWEEP_INDIRECT)?,
-            ],
-            downsweep_r5: [Kernel::new(ctx, &RADIX_DOWNSWEEP_R5)?, Kernel::new(ctx, &RADIX_DOWNSWEEP_R5_INDIRECT)?],
+            upsweeps: [pair(&RADIX_UPSWEEPS[0])?, pair(&RADIX_UPSWEEPS[1])?],
+            downsweeps: [pair(&downsweeps[0])?, pair(&downsweeps[1])?, pair(&downsweeps[2])?],
             row_scan: Kernel::new(ctx, &RADIX_ROW_SCAN)?,
             float_keys: Kernel::new(ctx, &FLOAT_KEYS)?,
+            tile_write,
             align_words: (ctx.caps().storage_buffer_offset_alignment as usize).div_ceil(4).max(1),
             max_pairs: (ctx.caps().max_storage_buffer_range / 4) as usize,
         })
+    }
+
+    /// How this sort writes its tiles.
+    pub fn tile_write(&self) -> TileWrite {
+        self.tile_write
     }
 
     /// The most pairs one sort can take on this device.
@@ -459,12 +466,8 @@ impl RadixSort {
         let part = |start: usize, len: usize| scratch.range(start, len);
         let tmp_keys = part(layout.keys, key_words * n);
         let tmp_values = part(layout.values, n);
-        let (upsweep, downsweep) = match (count, key_words) {
-            (None, 1) => (&self.upsweep, &self.downsweep),
-            (Some(_), 1) => (&self.upsweep_indirect, &self.downsweep_indirect),
-            (None, _) => (&self.wide[0], &self.wide[1]),
-            (Some(_), _) => (&self.wide[2], &self.wide[3]),
-        };
+        let indirect = usize::from(count.is_some());
+        let upsweep = &self.upsweeps[key_words - 1][indirect];
         let tiles = as_u32(layout.tiles, "tiles");
         let p_count = pass_list.len();
         let mut source = (io.keys_in, io.values_in);
@@ -501,7 +504,7 @@ impl RadixSort {
             );
             // Digits wider than two 4-bit rounds (32-bit keys only) take the 5-bit-round variant.
             let downsweep =
-                if bits > 2 * ROUND_BITS { &self.downsweep_r5[usize::from(count.is_some())] } else { downsweep };
+                &self.downsweeps[if key_words == 2 { 2 } else { usize::from(bits > 2 * ROUND_BITS) }][indirect];
             rec.dispatch(downsweep, &binds, &params, tiles);
             source = destination;
         }

@@ -3,9 +3,10 @@
 // dispatches per pass over tiles of RADIX_TILE = 2048 pairs:
 //   RADIX_PASS 1 upsweep:   per tile, the histogram of the pass digit
 //                           (key >> shift) & (2^bits - 1), tile-major:
-//                           TileHistograms[tile * 2^bits + digit]
-//   RADIX_PASS 3 row scan:  one workgroup per digit scans the digit's counts over the tiles in
-//                           place (exclusive) and writes their total to DigitTotals[digit]
+//                           TileHistograms[tile * max(2^bits, 4) + digit]
+//   RADIX_PASS 3 row scan:  one workgroup per four digits scans their counts over the tiles
+//                           in place (exclusive; one uvec4 per tile) and writes their totals
+//                           to DigitTotals[digit]
 //   RADIX_PASS 2 downsweep: each tile sorts itself stably by the digit in shared memory and
 //                           writes position p of digit d to
 //                           (DigitTotals below d) + TileOffsets[tile][d] + (p - d's first p);
@@ -31,19 +32,14 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_control_flow_attributes : require
 
-#if RADIX_PASS == 2
+// 64 invocations in every pass: on CPU drivers each barrier switches between fewer
+// coroutines; on GPUs one or two subgroups with 32 items each.
 #define LOCAL_SIZE_X 64u
-#elif RADIX_PASS == 3
-#define LOCAL_SIZE_X 64u
-#else
-#define LOCAL_SIZE_X 256u
-#endif
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 #include "scan_common.glsl"
 
 #define RADIX_TILE 2048u
-#define UPSWEEP_ITEMS (RADIX_TILE / 256u)
 #define ITEMS (RADIX_TILE / LOCAL_SIZE_X)
 // Digit bits per downsweep round (4, or 5 for the variant that takes 9..10-bit digits).
 #ifndef ROUND_BITS
@@ -72,8 +68,8 @@ layout(local_size_x = LOCAL_SIZE_X) in;
 layout(binding = 0) readonly buffer KeysIn { KEY keys_in[]; };
 layout(binding = 1) writeonly buffer TileHistograms { uint tile_histograms[]; };
 #elif RADIX_PASS == 3
-layout(binding = 1) buffer TileHistograms { uint tile_histograms[]; };
-layout(binding = 6) writeonly buffer DigitTotals { uint digit_totals[]; };
+layout(binding = 1) buffer TileHistograms { uvec4 tile_histograms[]; };
+layout(binding = 6) writeonly buffer DigitTotals { uvec4 digit_totals[]; };
 #else
 layout(binding = 0) readonly buffer KeysIn { KEY keys_in[]; };
 layout(binding = 1) readonly buffer ValuesIn { uint values_in[]; };
@@ -109,6 +105,11 @@ uint digit_of(KEY key) {
 #endif
 }
 
+// Histogram words per tile: the bins, at least 4 so the row scan takes whole uvec4s.
+uint row_stride() {
+    return max(1u << params.bits, 4u);
+}
+
 uint pair_count() {
 #ifdef RADIX_INDIRECT
     return min(count_word[0], params.n);
@@ -134,50 +135,83 @@ void main() {
     }
     barrier();
     uint base = tile * RADIX_TILE;
-    for (uint i = 0u; i < UPSWEEP_ITEMS; ++i) {
+    for (uint i = 0u; i < ITEMS; ++i) {
         uint index = base + i * LOCAL_SIZE_X + t;
         if (index < n) {
             atomicAdd(histogram[digit_of(keys_in[index])], 1u);
         }
     }
     barrier();
-    for (uint d = t; d < bins; d += LOCAL_SIZE_X) {
-        tile_histograms[tile * bins + d] = histogram[d];
+    for (uint d = t; d < row_stride(); d += LOCAL_SIZE_X) {
+        tile_histograms[tile * row_stride() + d] = d < bins ? histogram[d] : 0u;
     }
 }
 
 #elif RADIX_PASS == 3
 
+// workgroup_exclusive_scan of four values at once.
+shared uvec4 scan4_subgroup_totals[LOCAL_SIZE_X + 1u];
+
+uvec4 workgroup_exclusive_scan4(uvec4 value, out uvec4 workgroup_total) {
+    uvec4 inclusive = subgroupInclusiveAdd(value);
+    uvec4 subgroup_total = subgroupAdd(value);
+    if (subgroupElect()) {
+        scan4_subgroup_totals[gl_SubgroupID] = subgroup_total;
+    }
+    barrier();
+    if (gl_SubgroupID == 0u) {
+        uvec4 carry = uvec4(0u);
+        for (uint base = 0u; base < gl_NumSubgroups; base += gl_SubgroupSize) {
+            uint i = base + gl_SubgroupInvocationID;
+            uvec4 v = i < gl_NumSubgroups ? scan4_subgroup_totals[i] : uvec4(0u);
+            uvec4 v_inclusive = subgroupInclusiveAdd(v);
+            if (i < gl_NumSubgroups) {
+                scan4_subgroup_totals[i] = carry + v_inclusive - v;
+            }
+            carry += subgroupAdd(v);
+        }
+        if (subgroupElect()) {
+            scan4_subgroup_totals[gl_NumSubgroups] = carry;
+        }
+    }
+    barrier();
+    workgroup_total = scan4_subgroup_totals[gl_NumSubgroups];
+    uvec4 result = scan4_subgroup_totals[gl_SubgroupID] + inclusive - value;
+    barrier();
+    return result;
+}
+
 void main() {
-    uint digit = linear_workgroup_id();
-    uint bins = 1u << params.bits;
-    if (digit >= bins) {
+    // Digits 4g .. 4g + 3 of every tile row: one uvec4 per tile.
+    uint group = linear_workgroup_id();
+    uint row_vectors = row_stride() / 4u;
+    if (group >= row_vectors) {
         return;
     }
     uint ignored;
     // This invocation's place in the scan order (it owns SCAN_ITEMS consecutive tiles).
     uint me = workgroup_exclusive_scan(1u, ignored);
-    uint carry = 0u;
+    uvec4 carry = uvec4(0u);
     for (uint chunk = 0u; chunk < params.num_tiles; chunk += LOCAL_SIZE_X * SCAN_ITEMS) {
         uint first = chunk + me * SCAN_ITEMS;
-        uint counts[SCAN_ITEMS];
-        uint sum = 0u;
+        uvec4 counts[SCAN_ITEMS];
+        uvec4 sum = uvec4(0u);
         [[unroll]] for (uint i = 0u; i < SCAN_ITEMS; ++i) {
-            counts[i] = first + i < params.num_tiles ? tile_histograms[(first + i) * bins + digit] : 0u;
+            counts[i] = first + i < params.num_tiles ? tile_histograms[(first + i) * row_vectors + group] : uvec4(0u);
             sum += counts[i];
         }
-        uint chunk_total;
-        uint running = carry + workgroup_exclusive_scan(sum, chunk_total);
+        uvec4 chunk_total;
+        uvec4 running = carry + workgroup_exclusive_scan4(sum, chunk_total);
         [[unroll]] for (uint i = 0u; i < SCAN_ITEMS; ++i) {
             if (first + i < params.num_tiles) {
-                tile_histograms[(first + i) * bins + digit] = running;
+                tile_histograms[(first + i) * row_vectors + group] = running;
             }
             running += counts[i];
         }
         carry += chunk_total;
     }
     if (me == 0u) {
-        digit_totals[digit] = carry;
+        digit_totals[group] = carry;
     }
 }
 
@@ -295,8 +329,14 @@ void rank(uint shift, uint mask, KEY keys[ITEMS], out uint position[ITEMS], uint
         word_correction[me] = odd_below | (even_through << 16u);
     }
     barrier();
+    for (uint e = 0u; e < per_entry; ++e) {
+        if (entry + e < entries) {
+            subgroup_words[entry + e] += word_correction[(entry + e) / subgroups];
+        }
+    }
+    barrier();
     [[unroll]] for (uint w = 0u; w < SCAN_WORDS; ++w) {
-        first[w] += subgroup_words[w * subgroups + gl_SubgroupID] + word_correction[w];
+        first[w] += subgroup_words[w * subgroups + gl_SubgroupID];
     }
     [[unroll]] for (uint j = 0u; j < ITEMS; ++j) {
         uint d = digit[j];
@@ -339,8 +379,8 @@ void main() {
         here[k] = 0u;
         if (d < bins) {
             totals[k] = digit_totals[d];
-            offsets[k] = tile_offsets[tile * bins + d];
-            uint next = tile + 1u < params.num_tiles ? tile_offsets[(tile + 1u) * bins + d] : totals[k];
+            offsets[k] = tile_offsets[tile * row_stride() + d];
+            uint next = tile + 1u < params.num_tiles ? tile_offsets[(tile + 1u) * row_stride() + d] : totals[k];
             here[k] = next - offsets[k];
         }
         totals_sum += totals[k];

@@ -9,8 +9,8 @@
 //! - Stability makes two sorts compose: sort by depth, then stably by tile id with few
 //!   `key_bits`, gives (tile, depth) order without 64-bit keys.
 //! - Per pass, three dispatches over tiles of [`RADIX_TILE`] pairs: upsweep (tile histograms),
-//!   row scan (one workgroup per digit scans its counts over the tiles and writes the digit's
-//!   total), downsweep (sorts the tile stably in shared memory in rounds of 4–5 digit bits,
+//!   row scan (one workgroup per four digits scans their counts over the tiles and writes the
+//!   digits' totals), downsweep (sorts the tile stably in shared memory in rounds of 4–5 digit bits,
 //!   counting in registers, then scatters). No workgroup waits for another (no
 //!   forward-progress assumption); no subgroup size is assumed; shared memory < 31 KiB per
 //!   workgroup. See `glsl/radix_sort.comp`.
@@ -38,6 +38,9 @@ const ROUND_BITS: u32 = 4;
 /// The widest digit one pass of a 32-bit-key sort takes (ranked in two rounds): keys of up to
 /// this many bits sort in one pass.
 pub const MAX_PASS_BITS: u32 = 10;
+/// Digits one row-scan workgroup takes (one uvec4 per tile); histogram rows hold at least this
+/// many.
+const ROW_SCAN_DIGITS: usize = 4;
 /// Histogram bins per tile the scratch is sized for, 32- and 64-bit keys.
 const MAX_BINS: [usize; 2] = [1 << MAX_PASS_BITS, 1 << DIGIT_BITS];
 
@@ -303,7 +306,8 @@ impl RadixSort {
             row_scan: Kernel::new(ctx, &RADIX_ROW_SCAN)?,
             float_keys: Kernel::new(ctx, &FLOAT_KEYS)?,
             tile_write,
-            align_words: (ctx.caps().storage_buffer_offset_alignment as usize).div_ceil(4).max(1),
+            // At least 16 bytes: the row scan reads the histograms as uvec4.
+            align_words: (ctx.caps().storage_buffer_offset_alignment as usize).div_ceil(4).max(ROW_SCAN_DIGITS),
             max_pairs: (ctx.caps().max_storage_buffer_range / 4) as usize,
         })
     }
@@ -476,8 +480,8 @@ impl RadixSort {
             let destination =
                 if (p_count - 1 - p) % 2 == 0 { (io.keys_out, io.values_out) } else { (tmp_keys, tmp_values) };
             let bins = 1usize << bits;
-            let histograms = part(layout.histograms, bins * layout.tiles);
-            let totals = part(layout.totals, bins);
+            let histograms = part(layout.histograms, bins.max(ROW_SCAN_DIGITS) * layout.tiles);
+            let totals = part(layout.totals, bins.max(ROW_SCAN_DIGITS));
             let params = RadixParams { n: as_u32(n, "sort n"), shift, bits, num_tiles: tiles };
             rec.dispatch(
                 upsweep,
@@ -489,7 +493,7 @@ impl RadixSort {
                 &self.row_scan,
                 &[bind("TileHistograms", histograms), bind("DigitTotals", totals)],
                 &params,
-                as_u32(bins, "bins"),
+                as_u32(bins.div_ceil(ROW_SCAN_DIGITS), "bins"),
             );
             let binds = with_count(
                 vec![

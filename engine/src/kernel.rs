@@ -5,8 +5,12 @@
 //! block name (`layout(binding = N) readonly buffer Input { .. }` ↔ `BindingDecl { name:
 //! "Input", access: Access::Read }`) and the recorder binds by that name. The push-constant
 //! struct lives in Rust ([`push_constants!`]) and its member names and offsets must equal the
-//! shader's block. A mismatch — a stale `spirv/`, a renamed member, a missing `readonly` — is an
-//! [`Error::Kernel`] naming the binding or member.
+//! shader's block. Specialization constants are declared the same way ([`spec_constants!`]): every
+//! `layout(constant_id = N) const uint NAME` of the shader is a member `NAME` with id `N` and the
+//! same scalar type, set per pipeline by [`Kernel::specialized`] (a workgroup size taken from one,
+//! `local_size_x_id`, is specialized with it). A mismatch — a stale `spirv/`, a renamed member, a
+//! missing `readonly`, a spec constant Rust does not set — is an [`Error::Kernel`] naming the
+//! binding or member.
 
 use std::marker::PhantomData;
 use std::sync::Arc;
@@ -64,6 +68,77 @@ pub trait PushConstants: Pod {
 /// Kernels without push constants use `()`.
 impl PushConstants for () {
     const MEMBERS: &'static [(&'static str, u32)] = &[];
+}
+
+/// The scalar type of a specialization constant (32 bits, as the Vulkan spec data is read).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpecKind {
+    /// `uint`.
+    U32,
+    /// `int`.
+    I32,
+    /// `float`.
+    F32,
+}
+
+/// A Rust type that can carry a specialization constant.
+pub trait SpecScalar: Pod {
+    /// Its kind.
+    const KIND: SpecKind;
+}
+impl SpecScalar for u32 {
+    const KIND: SpecKind = SpecKind::U32;
+}
+impl SpecScalar for i32 {
+    const KIND: SpecKind = SpecKind::I32;
+}
+impl SpecScalar for f32 {
+    const KIND: SpecKind = SpecKind::F32;
+}
+
+/// One member of a [`SpecConstants`] struct.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SpecMember {
+    /// The GLSL constant's name.
+    pub name: &'static str,
+    /// Its `constant_id`.
+    pub id: u32,
+    /// Byte offset in the struct.
+    pub offset: u32,
+    /// Scalar type.
+    pub kind: SpecKind,
+}
+
+/// A struct of specialization constants whose ids, names and types the engine checks against
+/// SPIR-V ([`spec_constants!`]).
+pub trait SpecConstants: Pod {
+    /// The members in declaration order.
+    const MEMBERS: &'static [SpecMember];
+}
+
+/// Kernels without specialization constants use `()`.
+impl SpecConstants for () {
+    const MEMBERS: &'static [SpecMember] = &[];
+}
+
+/// Declares a `#[repr(C)]` struct of specialization constants, each with its `constant_id`:
+/// `pub struct TileSpec { pub tile: u32 = 0, pub scale: f32 = 1 }`.
+#[macro_export]
+macro_rules! spec_constants {
+    ($(#[$meta:meta])* $vis:vis struct $name:ident { $($(#[$field_meta:meta])* $field_vis:vis $field:ident : $ty:ty = $id:literal),* $(,)? }) => {
+        $(#[$meta])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, Default, PartialEq, ::bytemuck::Pod, ::bytemuck::Zeroable)]
+        $vis struct $name { $($(#[$field_meta])* $field_vis $field: $ty),* }
+        impl $crate::kernel::SpecConstants for $name {
+            const MEMBERS: &'static [$crate::kernel::SpecMember] = &[$($crate::kernel::SpecMember {
+                name: stringify!($field),
+                id: $id,
+                offset: ::core::mem::offset_of!($name, $field) as u32,
+                kind: <$ty as $crate::kernel::SpecScalar>::KIND,
+            }),*];
+        }
+    };
 }
 
 /// Declares a `#[repr(C)]` push-constant struct and its checked layout.
@@ -142,10 +217,23 @@ impl<P: PushConstants> std::fmt::Debug for Kernel<P> {
 }
 
 impl<P: PushConstants> Kernel<P> {
-    /// Creates the pipeline after checking `decl` and `P` against the SPIR-V.
+    /// Creates the pipeline after checking `decl` and `P` against the SPIR-V (which must declare
+    /// no specialization constants: see [`Kernel::specialized`]).
     pub fn new(ctx: &Context, decl: &KernelDecl) -> Result<Self> {
-        let checked = check_interface::<P>(decl)?;
-        let inner = create_pipeline(&ctx.shared, decl, checked, size_of::<P>() as u32)?;
+        Self::specialized(ctx, decl, &())
+    }
+
+    /// Creates the pipeline with the specialization constants `spec`, after checking `decl`,
+    /// `P` and `S` against the SPIR-V.
+    pub fn specialized<S: SpecConstants>(ctx: &Context, decl: &KernelDecl, spec: &S) -> Result<Self> {
+        Self::specialized_on(&ctx.shared, decl, spec)
+    }
+
+    /// [`Kernel::specialized`] for kernel families that keep the device, not a context.
+    pub(crate) fn specialized_on<S: SpecConstants>(shared: &Arc<Shared>, decl: &KernelDecl, spec: &S) -> Result<Self> {
+        let checked = check_interface_specialized::<P, S>(decl, spec)?;
+        let inner =
+            create_pipeline(shared, decl, checked, size_of::<P>() as u32, bytemuck::bytes_of(spec), S::MEMBERS)?;
         Ok(Self { inner: Arc::new(inner), _push: PhantomData })
     }
 
@@ -173,12 +261,77 @@ struct Checked {
     bindings: Vec<ResolvedBinding>,
     local_size: [u32; 3],
     entry_point: std::ffi::CString,
+    iface: reflect::ShaderInterface,
 }
 
 /// The check itself, separate from pipeline creation so it can be tested without a device.
 /// Returns the workgroup size.
 pub fn check_declaration<P: PushConstants>(decl: &KernelDecl) -> Result<[u32; 3]> {
-    check_interface::<P>(decl).map(|c| c.local_size)
+    check_interface_specialized::<P, ()>(decl, &()).map(|c| c.local_size)
+}
+
+/// [`check_declaration`] for a specialized kernel: returns the workgroup size `spec` gives.
+pub fn check_specialized_declaration<P: PushConstants, S: SpecConstants>(decl: &KernelDecl, spec: &S) -> Result<[u32; 3]> {
+    check_interface_specialized::<P, S>(decl, spec).map(|c| c.local_size)
+}
+
+fn check_interface_specialized<P: PushConstants, S: SpecConstants>(decl: &KernelDecl, spec: &S) -> Result<Checked> {
+    let stale = "(is spirv/ stale? run `cargo xtask shaders`)";
+    let mut checked = check_interface::<P>(decl)?;
+    let iface = &checked.iface;
+    for member in S::MEMBERS {
+        let Some(found) = iface.spec_constants.iter().find(|c| c.id == member.id) else {
+            return Err(problem(
+                decl,
+                format!(
+                    "specialization constant \"{}\" (constant_id {}) is declared in Rust but not in the shader {stale}",
+                    member.name, member.id
+                ),
+            ));
+        };
+        if found.name != member.name {
+            return Err(problem(
+                decl,
+                format!(
+                    "constant_id {} is \"{}\" in Rust but \"{}\" in the shader {stale}",
+                    member.id, member.name, found.name
+                ),
+            ));
+        }
+        let want = match member.kind {
+            SpecKind::U32 => reflect::SpecType::Int { width: 32, signed: false },
+            SpecKind::I32 => reflect::SpecType::Int { width: 32, signed: true },
+            SpecKind::F32 => reflect::SpecType::Float { width: 32 },
+        };
+        if found.ty != want {
+            return Err(problem(
+                decl,
+                format!("specialization constant \"{}\" is {:?} in Rust but {:?} in the shader", member.name, member.kind, found.ty),
+            ));
+        }
+    }
+    if let Some(missing) = iface.spec_constants.iter().find(|c| !S::MEMBERS.iter().any(|m| m.id == c.id)) {
+        return Err(problem(
+            decl,
+            format!(
+                "the shader's specialization constant \"{}\" (constant_id {}) is not declared in Rust {stale}",
+                missing.name, missing.id
+            ),
+        ));
+    }
+    let bytes = bytemuck::bytes_of(spec);
+    let values: Vec<(u32, u32)> = S::MEMBERS
+        .iter()
+        .map(|m| {
+            let at = m.offset as usize;
+            (m.id, u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]))
+        })
+        .collect();
+    checked.local_size = iface.specialized_local_size(&values);
+    if checked.local_size.contains(&0) {
+        return Err(problem(decl, format!("specialization gives a workgroup size {:?}", checked.local_size)));
+    }
+    Ok(checked)
 }
 
 fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
@@ -296,11 +449,18 @@ fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
     }
     let entry_point = std::ffi::CString::new(iface.entry_point.clone())
         .map_err(|_| problem(decl, "entry point name contains NUL".into()))?;
-    Ok(Checked { bindings: resolved, local_size: iface.local_size, entry_point })
+    Ok(Checked { bindings: resolved, local_size: iface.local_size, entry_point, iface })
 }
 
-fn create_pipeline(shared: &Arc<Shared>, decl: &KernelDecl, checked: Checked, push_bytes: u32) -> Result<KernelInner> {
-    let Checked { bindings, local_size, entry_point } = checked;
+fn create_pipeline(
+    shared: &Arc<Shared>,
+    decl: &KernelDecl,
+    checked: Checked,
+    push_bytes: u32,
+    spec_data: &[u8],
+    spec_members: &[SpecMember],
+) -> Result<KernelInner> {
+    let Checked { bindings, local_size, entry_point, .. } = checked;
     let device = &shared.device;
     let invocations: u64 = local_size.iter().map(|&s| u64::from(s)).product();
     if invocations > u64::from(crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS) {
@@ -356,10 +516,18 @@ fn create_pipeline(shared: &Arc<Shared>, decl: &KernelDecl, checked: Checked, pu
             return Err(Error::vk(format!("vkCreatePipelineLayout(\"{}\")", decl.name), e));
         }
     };
-    let stage = vk::PipelineShaderStageCreateInfo::default()
+    let map_entries: Vec<vk::SpecializationMapEntry> = spec_members
+        .iter()
+        .map(|m| vk::SpecializationMapEntry { constant_id: m.id, offset: m.offset, size: 4 })
+        .collect();
+    let spec_info = vk::SpecializationInfo::default().map_entries(&map_entries).data(spec_data);
+    let mut stage = vk::PipelineShaderStageCreateInfo::default()
         .stage(vk::ShaderStageFlags::COMPUTE)
         .module(module)
         .name(&entry_point);
+    if !map_entries.is_empty() {
+        stage = stage.specialization_info(&spec_info);
+    }
     let info = vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout);
     // SAFETY: module and layout are alive; the interface was checked against the layout.
     let created = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };

@@ -23,9 +23,16 @@
 //! - Never panics on any input: instruction bounds, operand counts, type
 //!   nesting depth and size arithmetic are all checked and reported as
 //!   [`ReflectError`].
+//! - Specialization constants: every scalar `OpSpecConstant*` carrying a
+//!   `SpecId` decoration, with its `OpName`, scalar type and default bits, sorted
+//!   by id (constants sharing an id, as glslang emits for `local_size_x_id`, are
+//!   one; of two types, an error). [`ShaderInterface::local_size_spec`]
+//!   names, per workgroup dimension, the spec constant it comes from (if any),
+//!   so a caller can compute the size a specialization gives
+//!   ([`ShaderInterface::specialized_local_size`]).
 //! - Not handled: `OpDecorationGroup`/`OpGroupDecorate` (obsolete, glslang and
-//!   DXC no longer emit them), specialization beyond default values, and
-//!   `OpSpecConstantOp` results (reported as an error where a value is needed).
+//!   DXC no longer emit them), and `OpSpecConstantOp` results (reported as an
+//!   error where a value is needed).
 
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -54,8 +61,12 @@ mod op {
     pub const TYPE_RUNTIME_ARRAY: u32 = 29;
     pub const TYPE_STRUCT: u32 = 30;
     pub const TYPE_POINTER: u32 = 32;
+    pub const CONSTANT_TRUE: u32 = 41;
+    pub const CONSTANT_FALSE: u32 = 42;
     pub const CONSTANT: u32 = 43;
     pub const CONSTANT_COMPOSITE: u32 = 44;
+    pub const SPEC_CONSTANT_TRUE: u32 = 48;
+    pub const SPEC_CONSTANT_FALSE: u32 = 49;
     pub const SPEC_CONSTANT: u32 = 50;
     pub const SPEC_CONSTANT_COMPOSITE: u32 = 51;
     pub const VARIABLE: u32 = 59;
@@ -66,6 +77,7 @@ mod op {
 }
 
 mod decoration {
+    pub const SPEC_ID: u32 = 1;
     pub const BLOCK: u32 = 2;
     pub const BUFFER_BLOCK: u32 = 3;
     pub const ROW_MAJOR: u32 = 4;
@@ -105,6 +117,49 @@ pub struct ShaderInterface {
     pub bindings: Vec<ReflectedBinding>,
     /// The push-constant block, if the module declares one.
     pub push_constants: Option<PushConstantBlock>,
+    /// Specialization constants (those with a `SpecId`), sorted by id.
+    pub spec_constants: Vec<SpecConstant>,
+    /// Per workgroup dimension, the `SpecId` its size comes from, if any
+    /// (`layout(local_size_x_id = N)`); `local_size` holds the defaults.
+    pub local_size_spec: [Option<u32>; 3],
+}
+
+impl ShaderInterface {
+    /// The workgroup size when the spec constants `(id, value)` in `values` are
+    /// set (the others keep their defaults).
+    pub fn specialized_local_size(&self, values: &[(u32, u32)]) -> [u32; 3] {
+        let mut size = self.local_size;
+        for (dim, spec) in self.local_size_spec.iter().enumerate() {
+            if let Some(&(_, v)) = spec.and_then(|id| values.iter().find(|(i, _)| *i == id)) {
+                size[dim] = v;
+            }
+        }
+        size
+    }
+}
+
+/// The scalar type of a specialization constant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpecType {
+    /// `bool` (`OpSpecConstantTrue`/`False`).
+    Bool,
+    /// An integer of `width` bits.
+    Int { width: u32, signed: bool },
+    /// A float of `width` bits.
+    Float { width: u32 },
+}
+
+/// One specialization constant: `layout(constant_id = id) const T name = default;`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SpecConstant {
+    /// The `SpecId`.
+    pub id: u32,
+    /// `OpName` of the constant; empty when absent.
+    pub name: String,
+    /// Its scalar type.
+    pub ty: SpecType,
+    /// The default value's bits (low word first for 64-bit types; 0/1 for bool).
+    pub default: u64,
 }
 
 /// One descriptor-decorated variable.
@@ -248,7 +303,7 @@ fn literal_string(operands: &[u32]) -> (String, usize) {
 #[derive(Debug, Clone)]
 enum Ty {
     Bool,
-    Int { width: u32 },
+    Int { width: u32, signed: bool },
     Float { width: u32 },
     Vector { component: u32, count: u32 },
     Matrix { column: u32, columns: u32 },
@@ -278,6 +333,7 @@ struct Decorations {
     non_readable: bool,
     array_stride: Option<u32>,
     builtin: Option<u32>,
+    spec_id: Option<u32>,
 }
 
 #[derive(Debug, Default)]
@@ -332,6 +388,8 @@ struct Module {
     execution_modes: Vec<ExecutionMode>,
     types: HashMap<u32, Ty>,
     constants: HashMap<u32, Constant>,
+    /// `(result id, type id)` of every scalar spec constant, in module order.
+    spec_constants: Vec<(u32, u32)>,
     variables: Vec<Variable>,
 }
 
@@ -374,6 +432,7 @@ impl Module {
                     decoration::NON_READABLE => d.non_readable = true,
                     decoration::ARRAY_STRIDE => d.array_stride = Some(arg(2)?),
                     decoration::BUILTIN => d.builtin = Some(arg(2)?),
+                    decoration::SPEC_ID => d.spec_id = Some(arg(2)?),
                     _ => {}
                 }
             }
@@ -392,7 +451,7 @@ impl Module {
                 self.types.insert(arg(0)?, Ty::Bool);
             }
             op::TYPE_INT => {
-                self.types.insert(arg(0)?, Ty::Int { width: arg(1)? });
+                self.types.insert(arg(0)?, Ty::Int { width: arg(1)?, signed: arg(2)? != 0 });
             }
             op::TYPE_FLOAT => {
                 self.types.insert(arg(0)?, Ty::Float { width: arg(1)? });
@@ -437,6 +496,16 @@ impl Module {
                 let low = u64::from(arg(2)?);
                 let high = u64::from(ops.get(3).copied().unwrap_or(0));
                 self.constants.insert(arg(1)?, Constant::Scalar(low | (high << 32)));
+                if opcode == op::SPEC_CONSTANT {
+                    self.spec_constants.push((arg(1)?, arg(0)?));
+                }
+            }
+            op::CONSTANT_TRUE | op::CONSTANT_FALSE | op::SPEC_CONSTANT_TRUE | op::SPEC_CONSTANT_FALSE => {
+                let value = u64::from(opcode == op::CONSTANT_TRUE || opcode == op::SPEC_CONSTANT_TRUE);
+                self.constants.insert(arg(1)?, Constant::Scalar(value));
+                if opcode == op::SPEC_CONSTANT_TRUE || opcode == op::SPEC_CONSTANT_FALSE {
+                    self.spec_constants.push((arg(1)?, arg(0)?));
+                }
             }
             op::CONSTANT_COMPOSITE | op::SPEC_CONSTANT_COMPOSITE => {
                 let parts = ops.get(2..).unwrap_or_default().to_vec();
@@ -473,7 +542,67 @@ impl Module {
             local_size,
             bindings,
             push_constants: self.push_constants(entry)?,
+            spec_constants: self.spec_constant_list()?,
+            local_size_spec: self.local_size_spec(entry),
         })
+    }
+
+    fn spec_constant_list(&self) -> Result<Vec<SpecConstant>, ReflectError> {
+        let mut out: Vec<SpecConstant> = Vec::new();
+        for &(id, type_id) in &self.spec_constants {
+            let Some(spec_id) = self.decorations.get(&id).and_then(|d| d.spec_id) else {
+                continue;
+            };
+            let ty = match self.ty(type_id)? {
+                Ty::Bool => SpecType::Bool,
+                Ty::Int { width, signed } => SpecType::Int { width: *width, signed: *signed },
+                Ty::Float { width } => SpecType::Float { width: *width },
+                _ => return Err(malformed(format!("spec constant %{id} is not a scalar"))),
+            };
+            let default = match self.constants.get(&id) {
+                Some(Constant::Scalar(v)) => *v,
+                _ => return Err(malformed(format!("spec constant %{id} has no value"))),
+            };
+            let name = self.names.get(&id).cloned().unwrap_or_default();
+            // glslang gives `local_size_x_id = N` its own constant with the SpecId of the named
+            // `constant_id = N` one: one constant, set once, as long as the types agree.
+            if let Some(seen) = out.iter_mut().find(|c| c.id == spec_id) {
+                if seen.ty != ty {
+                    return Err(malformed(format!("SpecId {spec_id} is decorated on constants of two types")));
+                }
+                if seen.name.is_empty() {
+                    seen.name = name;
+                    seen.default = default;
+                }
+                continue;
+            }
+            out.push(SpecConstant { id: spec_id, name, ty, default });
+        }
+        out.sort_by_key(|c| c.id);
+        Ok(out)
+    }
+
+    /// Which spec constant each workgroup dimension comes from: the components of
+    /// the `WorkgroupSize` built-in, else of `LocalSizeId`.
+    fn local_size_spec(&self, entry: &EntryPoint) -> [Option<u32>; 3] {
+        let spec_of = |id: &u32| self.decorations.get(id).and_then(|d| d.spec_id);
+        let builtin =
+            self.decorations.iter().find_map(|(id, d)| (d.builtin == Some(BUILTIN_WORKGROUP_SIZE)).then_some(*id));
+        let parts: Option<Vec<u32>> = match builtin.and_then(|id| self.constants.get(&id)) {
+            Some(Constant::Composite(parts)) => Some(parts.clone()),
+            _ => self
+                .execution_modes
+                .iter()
+                .find(|m| m.entry == entry.id && m.mode == EXECUTION_MODE_LOCAL_SIZE_ID && m.by_id)
+                .map(|m| m.operands.clone()),
+        };
+        let mut out = [None; 3];
+        if let Some(parts) = parts {
+            for (dim, id) in parts.iter().take(3).enumerate() {
+                out[dim] = spec_of(id);
+            }
+        }
+        out
     }
 
     fn local_size(&self, entry: &EntryPoint) -> Result<[u32; 3], ReflectError> {
@@ -634,7 +763,7 @@ impl Module {
         let overflow = || malformed(format!("byte size of type %{id} overflows"));
         match self.ty(id)? {
             Ty::Bool => Ok(4),
-            Ty::Int { width } | Ty::Float { width } => {
+            Ty::Int { width, .. } | Ty::Float { width } => {
                 if *width == 0 || width % 8 != 0 {
                     return Err(malformed(format!("type %{id} has bit width {width}")));
                 }
@@ -719,6 +848,7 @@ fn opname(opcode: u32) -> &'static str {
         op::DECORATE => "OpDecorate",
         op::MEMBER_DECORATE => "OpMemberDecorate",
         op::CONSTANT | op::SPEC_CONSTANT => "OpConstant",
+        op::CONSTANT_TRUE | op::CONSTANT_FALSE | op::SPEC_CONSTANT_TRUE | op::SPEC_CONSTANT_FALSE => "OpConstantTrue/False",
         op::CONSTANT_COMPOSITE | op::SPEC_CONSTANT_COMPOSITE => "OpConstantComposite",
         op::VARIABLE => "OpVariable",
         _ => "type declaration",

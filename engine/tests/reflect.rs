@@ -5,7 +5,7 @@
 
 use engine::reflect::{
     reflect, words_from_bytes, DescriptorKind, PushConstantBlock, PushConstantMember, ReflectError, ReflectedBinding,
-    ShaderInterface, SPIRV_MAGIC,
+    ShaderInterface, SpecConstant, SpecType, SPIRV_MAGIC,
 };
 
 const BASIC: &[u8] = include_bytes!("fixtures/basic.spv");
@@ -59,6 +59,8 @@ fn basic_fixture_bindings_and_push_constants() {
             size: 48,
             members: vec![member("count", 0, 4), member("gain", 4, 4), member("tint", 16, 16), member("lanes", 32, 16)],
         }),
+        spec_constants: vec![],
+        local_size_spec: [None; 3],
     };
     assert_eq!(iface, expected);
 }
@@ -68,6 +70,14 @@ fn buffer_block_fixture_old_style_ssbo_matrices_and_workgroup_builtin() {
     let iface = reflect(&words(BUFFER_BLOCK)).unwrap();
     // WorkgroupSize (spec constant default 64, then 2, 1) overrides LocalSize 1 1 1.
     assert_eq!(iface.local_size, [64, 2, 1]);
+    // x comes from SpecId 0 (an unnamed uint constant), so a specialization changes it.
+    assert_eq!(
+        iface.spec_constants,
+        vec![SpecConstant { id: 0, name: String::new(), ty: SpecType::Int { width: 32, signed: false }, default: 64 }]
+    );
+    assert_eq!(iface.local_size_spec, [Some(0), None, None]);
+    assert_eq!(iface.specialized_local_size(&[(0, 128)]), [128, 2, 1]);
+    assert_eq!(iface.specialized_local_size(&[(7, 128)]), [64, 2, 1]);
     assert_eq!(
         iface.bindings,
         vec![
@@ -248,6 +258,88 @@ fn oversized_array_is_an_error_not_an_overflow() {
     let extra = vec![(43, vec![2, 3, 0xffff_ffff]), (28, vec![4, 2, 3]), (71, vec![4, 6, 0xffff_ffff])];
     let w = push_constant_module(vec![4], extra);
     assert_malformed(&w, "does not fit in 32 bits");
+}
+
+/// A compute entry `%1 "m"` whose workgroup size is the `WorkgroupSize` built-in composite
+/// `%20 = (%5, %6, 1)`: `%5` a uint spec constant `TILE` (SpecId 3, default 16), `%6` an int
+/// spec constant (SpecId 1, default -2), plus a float `SCALE` (SpecId 2, 0.5) and a bool
+/// (SpecId 4, true) that size nothing.
+fn spec_module(extra: Vec<(u32, Vec<u32>)>) -> Vec<u32> {
+    let mut entry = vec![5, 1];
+    entry.extend(string("m"));
+    let mut name_tile = vec![5];
+    name_tile.extend(string("TILE"));
+    let mut name_scale = vec![7];
+    name_scale.extend(string("SCALE"));
+    let mut inst = vec![
+        (15, entry),
+        (16, vec![1, 17, 1, 1, 1]),
+        (5, name_tile),
+        (5, name_scale),
+        (71, vec![5, 1, 3]),
+        (71, vec![6, 1, 1]),
+        (71, vec![7, 1, 2]),
+        (71, vec![8, 1, 4]),
+        (71, vec![20, 11, 25]),
+        (21, vec![2, 32, 0]),
+        (21, vec![3, 32, 1]),
+        (22, vec![4, 32]),
+        (20, vec![9]),
+        (23, vec![10, 2, 3]),
+        (50, vec![2, 5, 16]),
+        (50, vec![3, 6, (-2i32) as u32]),
+        (50, vec![4, 7, 0.5f32.to_bits()]),
+        (48, vec![9, 8]),
+        (43, vec![2, 11, 1]),
+        (51, vec![10, 20, 5, 6, 11]),
+    ];
+    inst.extend(extra);
+    module(&inst)
+}
+
+#[test]
+fn spec_constants_are_listed_by_id_with_names_types_and_defaults() {
+    let iface = reflect(&spec_module(vec![])).unwrap();
+    let u = SpecType::Int { width: 32, signed: false };
+    let i = SpecType::Int { width: 32, signed: true };
+    assert_eq!(
+        iface.spec_constants,
+        vec![
+            SpecConstant { id: 1, name: String::new(), ty: i, default: u64::from((-2i32) as u32) },
+            SpecConstant { id: 2, name: "SCALE".into(), ty: SpecType::Float { width: 32 }, default: 0.5f32.to_bits().into() },
+            SpecConstant { id: 3, name: "TILE".into(), ty: u, default: 16 },
+            SpecConstant { id: 4, name: String::new(), ty: SpecType::Bool, default: 1 },
+        ]
+    );
+    // The built-in composite wins over LocalSize 1 1 1; its x and y are spec constants.
+    assert_eq!(iface.local_size, [16, (-2i32) as u32, 1]);
+    assert_eq!(iface.local_size_spec, [Some(3), Some(1), None]);
+    assert_eq!(iface.specialized_local_size(&[(3, 64), (1, 2), (2, 9)]), [64, 2, 1]);
+}
+
+#[test]
+fn constants_sharing_a_spec_id_are_one_unless_their_types_differ() {
+    // A second, unnamed uint constant %12 with SpecId 3 (what glslang emits for
+    // `local_size_x_id = 3` beside `constant_id = 3`): one entry, TILE's name and default.
+    let w = spec_module(vec![(71, vec![12, 1, 3]), (50, vec![2, 12, 7])]);
+    let iface = reflect(&w).unwrap();
+    let tile: Vec<_> = iface.spec_constants.iter().filter(|c| c.id == 3).collect();
+    assert_eq!(tile.len(), 1);
+    assert_eq!((tile[0].name.as_str(), tile[0].default), ("TILE", 16));
+    // A float constant with SpecId 3 contradicts the uint one.
+    let w = spec_module(vec![(71, vec![12, 1, 3]), (50, vec![4, 12, 7])]);
+    assert_malformed(&w, "SpecId 3 is decorated on constants of two types");
+}
+
+#[test]
+fn glslang_spec_constants_of_a_compiled_kernel_reflect() {
+    // A kernel of this workspace compiled by glslang: its tile constants and its workgroup size
+    // from `local_size_x_id`.
+    let iface = reflect(&words(engine::kernels::nn::gemm::NN_GEMM_CONV[0].spirv)).unwrap();
+    let names: Vec<&str> = iface.spec_constants.iter().map(|c| c.name.as_str()).collect();
+    assert!(names.contains(&"SG") && names.contains(&"TN"), "{names:?}");
+    let wg = iface.spec_constants.iter().find(|c| c.name == "WG").expect("WG spec constant").id;
+    assert_eq!(iface.local_size_spec, [Some(wg), None, None]);
 }
 
 /// xorshift64*: deterministic, dependency-free randomness for the fuzz test.

@@ -1,20 +1,21 @@
 //! GPU kernels of the weight-normalized layers ([`super::LayerShape`]), recorded into a
 //! caller's [`Recorder`].
 //!
-//! - Forward ([`WnLayers::record_forward`], 3 dispatches): `‖v‖²` by ≤ 256 partial sums and a
-//!   final pass that also writes `scale[o] = g[o]/‖v‖` into the layer's weight-norm *state*
-//!   ([`super::LayerShape::state_len`] floats the caller keeps until the backward pass); then
-//!   the layer itself — a matrix–vector product for linear, a shared-memory tiled direct
-//!   convolution (8×16 pixels × 8 output channels per workgroup, two pixels sharing their taps
-//!   per invocation, input channels in blocks of 8) for both convolutions. Linear: 32 rows per workgroup, 8 invocations per row.
-//! - Backward ([`WnLayers::record_backward`], 6 dispatches (7 for linear), 5 without `d_x`):
-//!   the LeakyReLU derivative is read from `y` inside each pass (no `dpre` buffer). The bias gradient; the
-//!   ordinary weight gradient `G` as partial sums over chunks of 8×8 output tiles into caller
-//!   scratch ([`WnLayers::scratch_requirements`]) — no atomics, so every gradient is
-//!   deterministic; `d_g[o] = Σ G·v/‖v‖` (chunks summed there); `d_v = scale[o]·G − v·S/‖v‖²`
-//!   with `S = Σ_o g[o]·d_g[o]` (one small pass); `d_x` by the same tiled gather kernel run as
-//!   the adjoint map — for linear, partial sums over chunks of ≤ 512 outputs then a reduce —
-//!   written or (fan-out) accumulated.
+//! - Forward ([`WnLayers::record_forward`], 3 dispatches for linear, 4 for convs): `‖v‖²` by
+//!   ≤ 256 partial sums and a final pass that also writes `scale[o] = g[o]/‖v‖` into the layer's
+//!   weight-norm *state* ([`super::LayerShape::state_len`] floats the caller keeps until the
+//!   backward pass); then the layer itself — a matrix–vector product for linear (32 rows per
+//!   workgroup, 8 invocations per row); for both convolutions the weights `scale·v` packed into
+//!   the state and the implicit-GEMM product ([`super::gemm`]) with bias and LeakyReLU.
+//! - Backward ([`WnLayers::record_backward`], 7 dispatches for convs, 6 for linear, 5 without
+//!   `d_x`): the LeakyReLU derivative is read from `y` inside each pass (no `dpre` buffer). The
+//!   bias gradient; the ordinary weight gradient `G` as partial sums over chunks of phase rows
+//!   into caller scratch ([`WnLayers::scratch_requirements`]; the GEMM weight-gradient kernel for
+//!   convs) — no atomics, so every gradient is deterministic; `d_g[o] = Σ G·v/‖v‖` (chunks
+//!   summed there, in order); `d_v = scale[o]·G − v·S/‖v‖²` with `S = Σ_o g[o]·d_g[o]` (one small
+//!   pass); `d_x` by the GEMM product of the adjoint map with the weights packed into scratch
+//!   (scaled per input channel) — for linear, partial sums over chunks of ≤ 512 outputs then a
+//!   reduce — written or (fan-out) accumulated.
 //! - Gradients of `v`, `g`, `b` are *written* (each parameter is used once per pass) at the
 //!   layer's offsets of the gradient buffer, in the parameters' layout.
 //! - All offsets are element offsets into buffers bound whole, so layers, channel slices
@@ -27,6 +28,7 @@ use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, Context, Result};
 
+use super::gemm::{self, Bias, Epilogue, GatherMap, GatherShape, Gemm, PackedAt, Scale};
 use super::{
     Activation, LayerKind, LayerShape, NnParams, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_BIAS_UNTIED,
     FLAG_INPUT_GRAD, FLAG_SCALE_IN, FLAG_THREAD_PER_CHANNEL, NORM_PARTS,
@@ -41,67 +43,6 @@ const X: BindingDecl = b("X", Access::Read);
 const PARAMS: BindingDecl = b("Params", Access::Read);
 const STATE_R: BindingDecl = b("WnState", Access::Read);
 
-const GATHER_BINDINGS: &[BindingDecl] = &[IN, IN_ACT, PARAMS, STATE_R, b("Out", Access::ReadWrite)];
-const WGRAD_BINDINGS: &[BindingDecl] = &[IN, IN_ACT, X, b("Partials", Access::Write)];
-
-/// `(kernel side, stride, transposed map)` of each compiled gather variant, in the order of
-/// [`NN_CONV_GATHER`].
-pub const GATHER_VARIANTS: [(usize, usize, bool); 6] =
-    [(3, 1, false), (3, 2, false), (3, 1, true), (3, 2, true), (4, 2, false), (4, 2, true)];
-/// Tiled gather convolution (forward of both convs, input adjoint of both), one variant per
-/// map: 3×3 conv stride 1/2 and their adjoints, the transposed conv and its adjoint.
-pub static NN_CONV_GATHER: [KernelDecl; 6] = [
-    KernelDecl {
-        name: "nn_conv_gather_k3_s1",
-        spirv: include_spirv!("nn_conv_gather_k3_s1"),
-        bindings: GATHER_BINDINGS,
-    },
-    KernelDecl {
-        name: "nn_conv_gather_k3_s2",
-        spirv: include_spirv!("nn_conv_gather_k3_s2"),
-        bindings: GATHER_BINDINGS,
-    },
-    KernelDecl {
-        name: "nn_conv_gather_k3_s1_t",
-        spirv: include_spirv!("nn_conv_gather_k3_s1_t"),
-        bindings: GATHER_BINDINGS,
-    },
-    KernelDecl {
-        name: "nn_conv_gather_k3_s2_t",
-        spirv: include_spirv!("nn_conv_gather_k3_s2_t"),
-        bindings: GATHER_BINDINGS,
-    },
-    KernelDecl {
-        name: "nn_conv_gather_k4_s2",
-        spirv: include_spirv!("nn_conv_gather_k4_s2"),
-        bindings: GATHER_BINDINGS,
-    },
-    KernelDecl {
-        name: "nn_conv_gather_k4_s2_t",
-        spirv: include_spirv!("nn_conv_gather_k4_s2_t"),
-        bindings: GATHER_BINDINGS,
-    },
-];
-/// `(kernel side, stride, transposed map)` of each weight-gradient variant (the forward maps).
-pub const WGRAD_VARIANTS: [(usize, usize, bool); 3] = [(3, 1, false), (3, 2, false), (4, 2, true)];
-/// Conv weight-gradient partial sums, one variant per forward map.
-pub static NN_CONV_WGRAD: [KernelDecl; 3] = [
-    KernelDecl { name: "nn_conv_wgrad_k3_s1", spirv: include_spirv!("nn_conv_wgrad_k3_s1"), bindings: WGRAD_BINDINGS },
-    KernelDecl { name: "nn_conv_wgrad_k3_s2", spirv: include_spirv!("nn_conv_wgrad_k3_s2"), bindings: WGRAD_BINDINGS },
-    KernelDecl {
-        name: "nn_conv_wgrad_k4_s2_t",
-        spirv: include_spirv!("nn_conv_wgrad_k4_s2_t"),
-        bindings: WGRAD_BINDINGS,
-    },
-];
-
-pub(super) fn variant(table: &[(usize, usize, bool)], p: &NnParams) -> usize {
-    let key = (p.ksize as usize, p.stride as usize, p.transposed != 0);
-    table
-        .iter()
-        .position(|&v| v == key)
-        .unwrap_or_else(|| panic!("no conv variant for (k, stride, transposed) = {key:?}"))
-}
 /// Linear forward.
 pub static NN_LINEAR_FORWARD: KernelDecl = KernelDecl {
     name: "nn_linear_forward",
@@ -163,14 +104,6 @@ pub static NN_BIAS_GRAD: KernelDecl = KernelDecl {
     bindings: &[IN, IN_ACT, b("Grads", Access::Write)],
 };
 
-/// Output pixels `(rows, columns)` of a gather-conv tile (two pixels per invocation).
-pub const GATHER_TILE: (usize, usize) = (8, 16);
-/// Output pixels per side of a weight-gradient tile.
-pub const CONV_TILE: usize = 8;
-/// Output (and input) channels per conv workgroup.
-pub const CONV_CHANNEL_BLOCK: usize = 8;
-/// Output channels per weight-gradient workgroup (two per invocation).
-pub const WGRAD_OUT_BLOCK: usize = 16;
 const WORKGROUP: usize = 256;
 /// Per-channel reductions shorter than this run one invocation per channel.
 const THREAD_PER_CHANNEL_BELOW: usize = 512;
@@ -178,10 +111,6 @@ const THREAD_PER_CHANNEL_BELOW: usize = 512;
 const LINEAR_ROWS_PER_GROUP: usize = 32;
 /// Inputs per workgroup of the linear input adjoint.
 const LINEAR_INPUTS_PER_GROUP: usize = 64;
-/// Cap on the weight-gradient partials (floats) one layer may ask for.
-const MAX_PARTIAL_FLOATS: usize = 1 << 22;
-/// Output tiles each weight-gradient chunk covers at least.
-const TILES_PER_CHUNK: usize = 4;
 
 /// A tensor inside a buffer: the buffer and the element offset where it starts.
 #[derive(Debug, Clone, Copy)]
@@ -247,13 +176,53 @@ pub struct Backward<'a> {
     pub scratch: &'a Buffer<f32>,
 }
 
-/// Chunks of output tiles the weight gradient is split into (partials per chunk).
+/// Chunks the weight gradient is split into (partials per chunk; [`gemm::wgrad_chunks`]).
 pub fn wgrad_chunks(shape: &LayerShape) -> usize {
     if shape.kind == LayerKind::Linear {
         return 1;
     }
-    let tiles = shape.out_height().div_ceil(CONV_TILE) * shape.out_width().div_ceil(CONV_TILE);
-    tiles.div_ceil(TILES_PER_CHUNK).min((MAX_PARTIAL_FLOATS / shape.weight_len()).max(1)).min(65_535)
+    gemm::wgrad_chunks(&forward_gather(shape), shape.weight_len()).0
+}
+
+/// The forward pass of a conv layer in gather form.
+pub fn forward_gather(shape: &LayerShape) -> GatherShape {
+    let (so, si) = shape.weight_strides();
+    GatherShape {
+        map: GatherMap { ksize: shape.ksize(), stride: shape.stride(), transposed: shape.transposed() },
+        in_channels: shape.in_channels,
+        in_height: shape.height,
+        in_width: shape.width,
+        out_channels: shape.out_channels,
+        out_height: shape.out_height(),
+        out_width: shape.out_width(),
+        pad: shape.pad(),
+        weight_stride_out: so,
+        weight_stride_in: si,
+    }
+}
+
+/// The input adjoint of a conv layer in gather form: the two sides swap (input the layer's
+/// output grid, output its input grid) and the map's kind flips (the adjoint of a correlation
+/// is a transposed convolution and back).
+pub fn adjoint_gather(shape: &LayerShape) -> GatherShape {
+    let f = forward_gather(shape);
+    GatherShape {
+        map: GatherMap { transposed: !f.map.transposed, ..f.map },
+        in_channels: f.out_channels,
+        in_height: f.out_height,
+        in_width: f.out_width,
+        out_channels: f.in_channels,
+        out_height: f.in_height,
+        out_width: f.in_width,
+        pad: f.pad,
+        weight_stride_out: f.weight_stride_in,
+        weight_stride_in: f.weight_stride_out,
+    }
+}
+
+/// Where a layer's forward packed weights start in its state (a multiple of 4 floats).
+pub(crate) fn packed_in_state(shape: &LayerShape, state_offset: usize) -> usize {
+    (state_offset + 2 + shape.out_channels + NORM_PARTS).next_multiple_of(4)
 }
 
 /// Output chunks of the linear input adjoint (partial sums per chunk, then a reduce pass).
@@ -269,8 +238,7 @@ fn norm_parts(shape: &LayerShape) -> usize {
 /// The layer kernels.
 #[derive(Debug, Clone)]
 pub struct WnLayers {
-    pub(super) gather: Vec<Kernel<NnParams>>,
-    wgrad: Vec<Kernel<NnParams>>,
+    pub(super) gemm: Gemm,
     linear_forward: Kernel<NnParams>,
     linear_backward: Kernel<NnParams>,
     linear_reduce: Kernel<NnParams>,
@@ -281,20 +249,6 @@ pub struct WnLayers {
     grad_dot: Kernel<NnParams>,
     grad_weight: Kernel<NnParams>,
     bias_grad: Kernel<NnParams>,
-}
-
-/// Turns the push constants of a conv layer into those of its input adjoint through the gather
-/// kernel: the roles of the two sides swap (input the layer's output grid, output its input
-/// grid), and the forward map's kind flips (the adjoint of a correlation is a transposed
-/// convolution and back). Offsets and flags are the caller's.
-pub(super) fn swap_for_input_adjoint(q: &mut NnParams, shape: &LayerShape) {
-    let (so, si) = shape.weight_strides();
-    (q.in_channels, q.out_channels) = (q.out_channels, q.in_channels);
-    (q.in_height, q.out_height) = (q.out_height, q.in_height);
-    (q.in_width, q.out_width) = (q.out_width, q.in_width);
-    q.transposed = u32::from(!shape.transposed());
-    q.weight_stride_out = si as u32;
-    q.weight_stride_in = so as u32;
 }
 
 pub(super) fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
@@ -319,17 +273,11 @@ pub(super) fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
     }
 }
 
-pub(super) fn conv_grid(channels: usize, height: usize, width: usize) -> [u32; 3] {
-    let tiles = height.div_ceil(GATHER_TILE.0) * width.div_ceil(GATHER_TILE.1);
-    [as_u32(tiles, "conv tiles"), as_u32(channels.div_ceil(CONV_CHANNEL_BLOCK), "conv channel blocks"), 1]
-}
-
 impl WnLayers {
     /// Creates the pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
         Ok(Self {
-            gather: NN_CONV_GATHER.iter().map(|d| Kernel::new(ctx, d)).collect::<Result<_>>()?,
-            wgrad: NN_CONV_WGRAD.iter().map(|d| Kernel::new(ctx, d)).collect::<Result<_>>()?,
+            gemm: Gemm::new(ctx)?,
             linear_forward: Kernel::new(ctx, &NN_LINEAR_FORWARD)?,
             linear_backward: Kernel::new(ctx, &NN_LINEAR_BACKWARD_INPUT)?,
             linear_reduce: Kernel::new(ctx, &NN_LINEAR_BACKWARD_REDUCE)?,
@@ -343,11 +291,24 @@ impl WnLayers {
         })
     }
 
-    /// Scratch floats [`WnLayers::record_backward`] needs for `shape`: the weight-gradient
-    /// partials, reused afterwards by the linear input adjoint's partials.
+    /// Scratch floats [`WnLayers::record_backward`] needs for `shape` (on any device): the
+    /// weight-gradient partials, then for convs the adjoint's packed weights
+    /// ([`packed_adjoint_offset`]); for linear, the partials reused afterwards by the input
+    /// adjoint's partials.
     pub fn scratch_requirements(shape: &LayerShape) -> usize {
-        let input = if shape.kind == LayerKind::Linear { linear_input_chunks(shape) * shape.in_channels } else { 0 };
-        (wgrad_chunks(shape) * shape.weight_len()).max(input)
+        let partials = wgrad_chunks(shape) * shape.weight_len();
+        if shape.kind == LayerKind::Linear {
+            return partials.max(linear_input_chunks(shape) * shape.in_channels);
+        }
+        packed_adjoint_offset(shape) + gemm::packed_len_bound(&adjoint_gather(shape))
+    }
+
+    /// Creates the GEMM pipelines the layers of `shapes` use, so that creation errors surface
+    /// here rather than when first recorded (where they panic).
+    pub fn prepare(&self, shapes: &[LayerShape]) -> Result<()> {
+        let convs = shapes.iter().filter(|s| s.kind != LayerKind::Linear);
+        let gathers: Vec<GatherShape> = convs.flat_map(|s| [forward_gather(s), adjoint_gather(s)]).collect();
+        self.gemm.prepare(&gathers)
     }
 
     /// Records the forward pass `y = act(conv_or_linear(x; g·v/‖v‖) + b)`.
@@ -372,18 +333,29 @@ impl WnLayers {
                 [bind("In", io.x.buffer), bind("Params", params_buf), bind("WnState", state), bind("Out", io.y.buffer)];
             rec.dispatch(&self.linear_forward, &binds, &p, groups_for(shape.out_channels, LINEAR_ROWS_PER_GROUP));
         } else {
-            let binds = [
-                bind("In", io.x.buffer),
-                bind("InAct", io.x.buffer),
-                bind("Params", params_buf),
-                bind("WnState", state),
-                bind("Out", io.y.buffer),
-            ];
-            rec.dispatch_grid(
-                &self.gather[variant(&GATHER_VARIANTS, &p)],
-                &binds,
-                &p,
-                conv_grid(shape.out_channels, shape.out_height(), shape.out_width()),
+            let g = forward_gather(&shape);
+            let packed = PackedAt { buffer: state, offset: packed_in_state(&shape, io.state.offset) };
+            self.gemm.record_pack(
+                rec,
+                &g,
+                (params_buf, io.params.offset),
+                shape.weight_len(),
+                Scale::Out(state, io.state.offset),
+                packed,
+            );
+            let bias = if shape.untied_bias() {
+                Bias::Untied(params_buf, p.bias_offset as usize)
+            } else {
+                Bias::Tied(params_buf, p.bias_offset as usize)
+            };
+            self.gemm.record_conv(
+                rec,
+                &g,
+                (io.x.buffer, io.x.offset),
+                None,
+                packed,
+                (io.y.buffer, io.y.offset),
+                Epilogue { bias, activation: Some(act.slope()), accumulate: false },
             );
         }
     }
@@ -443,12 +415,15 @@ impl WnLayers {
         if shape.kind == LayerKind::Linear {
             rec.dispatch(&self.linear_wgrad, &wgrad_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
         } else {
-            let blocks = shape.out_channels.div_ceil(WGRAD_OUT_BLOCK) * shape.in_channels.div_ceil(CONV_CHANNEL_BLOCK);
-            rec.dispatch_grid(
-                &self.wgrad[variant(&WGRAD_VARIANTS, &p)],
-                &wgrad_binds,
-                &p,
-                [as_u32(blocks, "weight-gradient blocks"), chunks as u32, 1],
+            self.gemm.record_wgrad(
+                rec,
+                &forward_gather(&shape),
+                shape.weight_len(),
+                (io.x.buffer, io.x.offset),
+                (io.y.buffer, io.y.offset),
+                (io.d_y.buffer, io.d_y.offset),
+                act.slope(),
+                scratch,
             );
         }
         let wn_binds =
@@ -495,19 +470,30 @@ impl WnLayers {
             );
             return;
         }
-        swap_for_input_adjoint(&mut q, &shape);
-        let binds = [
-            bind("In", io.d_y.buffer),
-            bind("InAct", io.y.buffer),
-            bind("Params", params_buf),
-            bind("WnState", state),
-            bind("Out", d_x.buffer),
-        ];
-        rec.dispatch_grid(
-            &self.gather[variant(&GATHER_VARIANTS, &q)],
-            &binds,
-            &q,
-            conv_grid(shape.in_channels, shape.height, shape.width),
+        let g = adjoint_gather(&shape);
+        let packed = PackedAt { buffer: scratch, offset: packed_adjoint_offset(&shape) };
+        self.gemm.record_pack(
+            rec,
+            &g,
+            (params_buf, io.params.offset),
+            shape.weight_len(),
+            Scale::In(state, io.state.offset),
+            packed,
+        );
+        self.gemm.record_conv(
+            rec,
+            &g,
+            (io.d_y.buffer, io.d_y.offset),
+            Some(((io.y.buffer, io.y.offset), act.slope())),
+            packed,
+            (d_x.buffer, d_x.offset),
+            Epilogue { bias: Bias::None, activation: None, accumulate: io.accumulate_d_x },
         );
     }
+}
+
+/// Where the adjoint's packed weights start in the backward scratch: after the weight-gradient
+/// partials (which the gain and direction passes have consumed by then), at a multiple of 4.
+pub fn packed_adjoint_offset(shape: &LayerShape) -> usize {
+    (wgrad_chunks(shape) * shape.weight_len()).next_multiple_of(4)
 }

@@ -18,6 +18,7 @@
 //! plain, not weight-normalized, weights: VGG16), [`pool`] (2×2 max pool and its adjoint).
 
 pub mod cpu;
+pub mod gemm;
 pub mod init;
 pub mod layer;
 pub mod plain;
@@ -261,9 +262,15 @@ impl LayerShape {
         self.weight_len() + self.out_channels + self.bias_len()
     }
 
-    /// Floats of weight-norm state (`‖v‖²`, `Σ g·d_g`, per-channel scale, norm partials).
+    /// Floats of weight-norm state: `‖v‖²`, `Σ g·d_g`, per-channel scale, norm partials, and
+    /// for convs the forward pass's packed weights (at a multiple of 4 floats from the buffer's
+    /// start, whatever the state's offset; sized for any device's tiles).
     pub fn state_len(&self) -> usize {
-        2 + self.out_channels + NORM_PARTS
+        let norm = 2 + self.out_channels + NORM_PARTS;
+        if self.kind == LayerKind::Linear {
+            return norm;
+        }
+        norm + 3 + gemm::packed_len_bound(&layer::forward_gather(self))
     }
 
     /// Multiply–adds of the forward pass (`Cout·OH·OW·Cin·taps`, taps = `k²` for conv and

@@ -1,56 +1,70 @@
-//! Convolutions with *plain* weights (`w`, not `g·v/‖v‖`) through the very kernels of the
-//! weight-normalized layers ([`super::layer`]): VGG16 of the perceptual metrics.
-//!
-//! Why this works without a new kernel or flag: the gather convolution never reads `g` or
-//! `‖v‖`; it multiplies every output (forward) or input (adjoint) channel by the per-channel
-//! scale `scale[o] = g[o]/‖v‖` that the weight-norm pass writes into the layer's state. Here the
-//! weight-norm passes are skipped and the state is a caller-kept [`unit_state`] whose scales are
-//! all 1, so `y = act(conv(x; w) + b)` exactly (a multiply by 1.0 is exact). Bindings, push
-//! constants and SPIR-V are the layers' own ([`super::NnParams`], `nn_conv_gather_*`): one source
-//! of truth.
+//! Convolutions with *plain* weights (`w`, not `g·v/‖v‖`) through the implicit-GEMM kernels of
+//! the weight-normalized layers ([`super::gemm`]): VGG16 of the perceptual metrics.
 //!
 //! - Parameters: one run `[w | b]` at an element offset, `w [Cout][Cin][3][3]` (the conv layout
 //!   of [`super::LayerShape::weight_index`]), tied bias `b [Cout]` ([`plain_param_len`]).
+//! - The weights are frozen, so they are packed once ([`WnLayers::record_plain_pack`]) into a
+//!   caller's buffer: the forward product's layout, then the input adjoint's (taps flipped),
+//!   [`WnLayers::plain_packed_len`] floats at a multiple of 4. No scale is folded in (plain).
 //! - Only the input adjoint is offered (the metrics' weights are frozen): `d_x` of `d_y`, with the
 //!   activation's derivative read from `y`, written or added.
 //! - 3×3 convs at stride 1 or 2 (`LayerKind::Conv3x3`); the shape checks are the layers'.
 
-use crate::buffer::Buffer;
-use crate::recorder::{bind, Recorder};
-use crate::{Context, MemoryKind, Result};
+use crate::recorder::Recorder;
 
-use super::layer::{base_params, conv_grid, swap_for_input_adjoint, variant, At, WnLayers, GATHER_VARIANTS};
-use super::{
-    Activation, LayerKind, LayerShape, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_INPUT_GRAD, FLAG_SCALE_IN,
-};
+use super::gemm::{packed_len, Bias, Epilogue, PackedAt, Scale};
+use super::layer::{adjoint_gather, forward_gather, At, WnLayers};
+use super::{Activation, LayerKind, LayerShape};
 
 /// Floats of a plain conv's parameters `[w | b]`.
 pub fn plain_param_len(shape: &LayerShape) -> usize {
     shape.weight_len() + shape.out_channels
 }
 
-/// A state buffer for plain layers of up to `max_channels` channels: the weight-norm state
-/// layout with every per-channel scale 1 (`[‖v‖², S, scale…]`, all ones). Read-only to the
-/// kernels, so one buffer serves every plain layer.
-pub fn unit_state(ctx: &Context, max_channels: usize) -> Result<Buffer<f32>> {
-    Buffer::from_slice(ctx, &vec![1.0f32; 2 + max_channels], MemoryKind::DeviceLocal, "plain conv unit scales")
-}
-
-fn check_plain(shape: &LayerShape, state: &At<'_>) -> LayerShape {
+fn check_plain(shape: &LayerShape) -> LayerShape {
     let shape = shape.checked();
     assert!(matches!(shape.kind, LayerKind::Conv3x3 { .. }), "plain layers are 3×3 convs, got {shape:?}");
-    let channels = shape.in_channels.max(shape.out_channels);
-    assert!(
-        state.offset + 2 + channels <= state.buffer.len(),
-        "unit state \"{}\" covers fewer than {channels} channels",
-        state.buffer.name()
-    );
     shape
 }
 
+fn check_packed(packed: &At<'_>) {
+    assert!(packed.offset % 4 == 0, "packed plain weights must start at a multiple of 4 floats");
+}
+
 impl WnLayers {
-    /// Records `y = act(conv(x; w) + b)` with plain weights `params = [w | b]`; `state` is a
-    /// [`unit_state`].
+    /// Floats of a plain layer's packed weights on this device (forward then adjoint; a multiple
+    /// of 4).
+    pub fn plain_packed_len(&self, shape: &LayerShape) -> usize {
+        let shape = check_plain(shape);
+        self.plain_adjoint_offset(&shape) + self.adjoint_packed_len(&shape).next_multiple_of(4)
+    }
+
+    fn plain_adjoint_offset(&self, shape: &LayerShape) -> usize {
+        let g = forward_gather(shape);
+        packed_len(&self.gemm.conv_tiles(&g), &g).next_multiple_of(4)
+    }
+
+    fn adjoint_packed_len(&self, shape: &LayerShape) -> usize {
+        let g = adjoint_gather(shape);
+        packed_len(&self.gemm.conv_tiles(&g), &g)
+    }
+
+    /// Records the packing of `params = [w | b]` into `packed` ([`WnLayers::plain_packed_len`]
+    /// floats at a multiple of 4).
+    pub fn record_plain_pack(&self, rec: &mut Recorder, shape: &LayerShape, params: At<'_>, packed: At<'_>) {
+        let shape = check_plain(shape);
+        check_packed(&packed);
+        params.check(plain_param_len(&shape), "plain params");
+        packed.check(self.plain_packed_len(&shape), "packed plain weights");
+        let w = (params.buffer, params.offset);
+        let forward = PackedAt { buffer: packed.buffer, offset: packed.offset };
+        self.gemm.record_pack(rec, &forward_gather(&shape), w, shape.weight_len(), Scale::None, forward);
+        let adjoint = PackedAt { buffer: packed.buffer, offset: packed.offset + self.plain_adjoint_offset(&shape) };
+        self.gemm.record_pack(rec, &adjoint_gather(&shape), w, shape.weight_len(), Scale::None, adjoint);
+    }
+
+    /// Records `y = act(conv(x; w) + b)` with plain weights `params = [w | b]` (the bias is read
+    /// from it) packed by [`WnLayers::record_plain_pack`] into `packed`.
     #[allow(clippy::too_many_arguments)]
     pub fn record_plain_forward(
         &self,
@@ -60,32 +74,28 @@ impl WnLayers {
         x: At<'_>,
         y: At<'_>,
         params: At<'_>,
-        state: At<'_>,
+        packed: At<'_>,
     ) {
-        let shape = check_plain(shape, &state);
-        let mut p = base_params(&shape, act);
-        p.in_offset = x.check(shape.input_len(), "x");
-        p.out_offset = y.check(shape.output_len(), "y");
-        p.weight_offset = params.check(plain_param_len(&shape), "plain params");
-        p.bias_offset = (params.offset + shape.weight_len()) as u32;
-        p.state_offset = state.offset as u32;
-        p.flags = FLAG_ACTIVATE | FLAG_BIAS_TIED;
-        let binds = [
-            bind("In", x.buffer),
-            bind("InAct", x.buffer),
-            bind("Params", params.buffer),
-            bind("WnState", state.buffer),
-            bind("Out", y.buffer),
-        ];
-        rec.dispatch_grid(
-            &self.gather[variant(&GATHER_VARIANTS, &p)],
-            &binds,
-            &p,
-            conv_grid(shape.out_channels, shape.out_height(), shape.out_width()),
+        let shape = check_plain(shape);
+        check_packed(&packed);
+        params.check(plain_param_len(&shape), "plain params");
+        self.gemm.record_conv(
+            rec,
+            &forward_gather(&shape),
+            (x.buffer, x.offset),
+            None,
+            PackedAt { buffer: packed.buffer, offset: packed.offset },
+            (y.buffer, y.offset),
+            Epilogue {
+                bias: Bias::Tied(params.buffer, params.offset + shape.weight_len()),
+                activation: Some(act.slope()),
+                accumulate: false,
+            },
         );
     }
 
-    /// Records the input adjoint `d_x (+)= convᵀ(d_y · act'(y); w)` of a plain layer.
+    /// Records the input adjoint `d_x (+)= convᵀ(d_y · act'(y); w)` of a plain layer whose
+    /// weights [`WnLayers::record_plain_pack`] packed into `packed`.
     #[allow(clippy::too_many_arguments)]
     pub fn record_plain_backward_input(
         &self,
@@ -96,30 +106,18 @@ impl WnLayers {
         d_y: At<'_>,
         d_x: At<'_>,
         accumulate: bool,
-        params: At<'_>,
-        state: At<'_>,
+        packed: At<'_>,
     ) {
-        let shape = check_plain(shape, &state);
-        let mut q = base_params(&shape, act);
-        swap_for_input_adjoint(&mut q, &shape);
-        q.in_offset = d_y.check(shape.output_len(), "d_y");
-        q.act_offset = y.check(shape.output_len(), "y");
-        q.out_offset = d_x.check(shape.input_len(), "d_x");
-        q.weight_offset = params.check(plain_param_len(&shape), "plain params");
-        q.state_offset = state.offset as u32;
-        q.flags = FLAG_INPUT_GRAD | FLAG_SCALE_IN | if accumulate { FLAG_ACCUMULATE } else { 0 };
-        let binds = [
-            bind("In", d_y.buffer),
-            bind("InAct", y.buffer),
-            bind("Params", params.buffer),
-            bind("WnState", state.buffer),
-            bind("Out", d_x.buffer),
-        ];
-        rec.dispatch_grid(
-            &self.gather[variant(&GATHER_VARIANTS, &q)],
-            &binds,
-            &q,
-            conv_grid(shape.in_channels, shape.height, shape.width),
+        let shape = check_plain(shape);
+        check_packed(&packed);
+        self.gemm.record_conv(
+            rec,
+            &adjoint_gather(&shape),
+            (d_y.buffer, d_y.offset),
+            Some(((y.buffer, y.offset), act.slope())),
+            PackedAt { buffer: packed.buffer, offset: packed.offset + self.plain_adjoint_offset(&shape) },
+            (d_x.buffer, d_x.offset),
+            Epilogue { bias: Bias::None, activation: None, accumulate },
         );
     }
 }

@@ -4,8 +4,9 @@
 //! conv11 conv12`, every conv 3×3 pad 1 stride 1 with bias and ReLU (so `relu_k` of conv `i` is
 //! its output), every pool 2×2 stride 2 floor mode.
 //!
-//! - Convs run through the decoder layers' gather kernels with plain weights
-//!   ([`crate::kernels::nn::plain`]); all 13 `[w | b]` runs live in one device buffer.
+//! - Convs run through the decoder layers' implicit-GEMM kernels with plain weights
+//!   ([`crate::kernels::nn::plain`]); all 13 `[w | b]` runs live in one device buffer, and their
+//!   packed forms (forward and adjoint, packed once at creation) in another.
 //! - [`VggActivations`] holds one buffer per op output (kept for the adjoint: the ReLU derivative
 //!   is read from each conv's output, the pool's argmax from its input) sized for the largest
 //!   image, and two ping-pong gradient buffers; any smaller image runs in them.
@@ -15,7 +16,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernels::nn::layer::{at, At, WnLayers};
-use crate::kernels::nn::plain::{plain_param_len, unit_state};
+use crate::kernels::nn::plain::plain_param_len;
 use crate::kernels::nn::pool::{MaxPool, PoolShape};
 use crate::kernels::nn::{Activation, LayerShape};
 use crate::recorder::Recorder;
@@ -69,7 +70,8 @@ pub struct Vgg16 {
     pool: MaxPool,
     params: Buffer<f32>,
     offsets: Vec<usize>,
-    unit: Buffer<f32>,
+    packed: Buffer<f32>,
+    packed_offsets: Vec<usize>,
 }
 
 /// Activations (and optionally gradients) of one image, for images up to `h × w`.
@@ -140,13 +142,26 @@ impl Vgg16 {
             flat.extend_from_slice(w);
             flat.extend_from_slice(b);
         }
-        Ok(Self {
-            layers: WnLayers::new(ctx)?,
-            pool: MaxPool::new(ctx)?,
-            params: Buffer::from_slice(ctx, &flat, MemoryKind::DeviceLocal, "vgg16 weights")?,
-            offsets,
-            unit: unit_state(ctx, 512)?,
-        })
+        let layers = WnLayers::new(ctx)?;
+        let params = Buffer::from_slice(ctx, &flat, MemoryKind::DeviceLocal, "vgg16 weights")?;
+        // The packed layout depends on the channels only (not the image size): pack once.
+        let shapes: Vec<LayerShape> = (0..weights.convs.len())
+            .map(|i| Self::conv_shape((if i == 0 { 3 } else { VGG16_CHANNELS[i - 1] }, 1, 1), i))
+            .collect();
+        let mut packed_offsets = Vec::new();
+        let mut packed_len = 0;
+        for s in &shapes {
+            packed_offsets.push(packed_len);
+            packed_len += layers.plain_packed_len(s);
+        }
+        let packed = Buffer::new(ctx, packed_len.max(1), MemoryKind::DeviceLocal, "vgg16 packed weights")?;
+        layers.prepare(&shapes)?;
+        ctx.run(|rec| {
+            for (i, s) in shapes.iter().enumerate() {
+                layers.record_plain_pack(rec, s, at(&params, offsets[i]), at(&packed, packed_offsets[i]));
+            }
+        })?;
+        Ok(Self { layers, pool: MaxPool::new(ctx)?, params, offsets, packed, packed_offsets })
     }
 
     fn conv_shape(input: (usize, usize, usize), i: usize) -> LayerShape {
@@ -179,7 +194,7 @@ impl Vgg16 {
                         x,
                         y,
                         at(&self.params, self.offsets[i]),
-                        at(&self.unit, 0),
+                        at(&self.packed, self.packed_offsets[i]),
                     );
                 }
                 Op::Pool => self.pool.record_forward(
@@ -240,8 +255,7 @@ impl Vgg16 {
                         at(&grads[slot], 0),
                         d_x,
                         acc,
-                        at(&self.params, self.offsets[i]),
-                        at(&self.unit, 0),
+                        at(&self.packed, self.packed_offsets[i]),
                     );
                 }
                 Op::Pool => self.pool.record_backward(

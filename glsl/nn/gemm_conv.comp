@@ -1,0 +1,195 @@
+#version 450
+// Implicit-GEMM convolution in gather form: the forward pass of the 3x3 conv (stride 1, 2) and
+// of the 4x4/2/1 transposed conv, and the input adjoints of both, as one tiled matrix product
+//   out[n, q] = sum_{c, u} in[c, p(q, u)] * W[n, c, u]      (M = pixels q, N = channels n,
+//                                                            K = input channels c x taps u)
+// in correlation form per output phase: along each axis, the output q = a*QS + QR of the
+// phase's position a reads the inputs a*S + IOFF + u, u < TU (see engine/src/kernels/nn/gemm.rs:
+// QS = 1 for a correlation, 2 with four phases for a stride-2 transposed map). W is the packed
+// weight tensor gemm_pack.comp writes: [phase][n block][c][uy][ux][TN], zero-padded, the
+// weight-norm scale and the tap order (flip, phase) folded in, so this kernel has no
+// per-element weight bounds or index arithmetic.
+//
+// Tiling (specialization constants, chosen per device by GemmTiles in gemm.rs): a workgroup owns
+// GY x (GX*TM) phase positions x NS*TN channels; each invocation a register block of TM
+// consecutive positions in one row x TN channels (TM*TN accumulators). The K loop walks the input
+// channels in stages of CB: the input patch of the stage is staged in shared memory as vec4s
+// (zero outside the image; the activation derivative applied once here), then per channel each
+// invocation loads its row segments as vec4s (aligned: TM is a multiple of 4) and the channel's
+// TU*TU*TN weights of its subgroup's channel block are read by the subgroup together - each
+// lane one vec4 of the block, contiguous across lanes - and handed out by subgroupShuffle with
+// compile-time lane indices, so one weight load feeds SG lanes x TM FMAs. Every lane runs the
+// whole loop (positions past the image compute on zeros and are not stored), so shuffles never
+// see an inactive lane.
+#extension GL_EXT_control_flow_attributes : require
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_shuffle : require
+
+#if !defined(GEMM_TU) || !defined(GEMM_S) || !defined(GEMM_PHASED)
+#error "define GEMM_TU (taps per axis), GEMM_S (input stride) and GEMM_PHASED (0 or 1)"
+#endif
+
+layout(constant_id = 0) const uint sg = 8u;
+layout(constant_id = 1) const uint wg = 64u;
+layout(constant_id = 2) const uint tm = 4u;
+layout(constant_id = 3) const uint tn = 32u;
+layout(constant_id = 4) const uint gx = 8u;
+layout(constant_id = 5) const uint gy = 8u;
+layout(constant_id = 6) const uint ns_blocks = 1u;
+layout(constant_id = 7) const uint cb = 8u;
+layout(local_size_x_id = 1) in;
+
+layout(binding = 0) readonly buffer In { float in_values[]; };
+layout(binding = 1) readonly buffer InAct { float in_act[]; };
+layout(binding = 2) readonly buffer Packed { vec4 packed[]; };
+layout(binding = 3) readonly buffer Params { float param_values[]; };
+layout(binding = 4) buffer Out { float out_values[]; };
+
+#include "gemm_params.glsl"
+
+const uint TU = GEMM_TU;
+const uint S = GEMM_S;
+const uint TAPS = TU * TU;
+const uint TW = gx * tm;
+// Patch rows and row length in vec4s; a lane's row segment in vec4s.
+const uint PH = (gy - 1u) * S + TU;
+const uint PW4 = ((TW - 1u) * S + TU + 3u) / 4u;
+const uint NVA = ((tm - 1u) * S + TU + 3u) / 4u;
+// A channel's weight block in vec4s, and the vec4 registers each lane holds of it.
+const uint NVB = TAPS * tn / 4u;
+const uint RB = (NVB + sg - 1u) / sg;
+const uint GROUPS_PER_BLOCK = gx * gy / sg;
+
+shared vec4 tile_in[cb * PH * PW4];
+
+void main() {
+    uint lid = gl_LocalInvocationID.x;
+    // Roles from the subgroup, not from lid: Vulkan does not promise how invocations map to
+    // subgroups. The host picks sg = the device's subgroup size and wg a multiple of it.
+    uint lane = gl_SubgroupInvocationID;
+    uint sub = gl_SubgroupID;
+    uint pix = (sub % GROUPS_PER_BLOCK) * sg + lane;
+    uint ns = sub / GROUPS_PER_BLOCK;
+    uint ly = pix / gx;
+    uint lx = pix % gx;
+
+    // Phase geometry along y and x: output q = a*QS + QR, inputs a*S + IOFF + u.
+    uint qs = GEMM_PHASED != 0 ? 2u : 1u;
+    uint qry = 0u;
+    uint qrx = 0u;
+    int ioffy = pc.origin;
+    int ioffx = pc.origin;
+#if GEMM_PHASED
+    {
+        uint phy = gl_WorkGroupID.z / 2u;
+        uint phx = gl_WorkGroupID.z % 2u;
+        uint p2 = pc.pad % 2u;
+        qry = (phy + 2u - p2) % 2u;
+        qrx = (phx + 2u - p2) % 2u;
+        ioffy = int((qry + pc.pad - phy) / 2u) - int(TU - 1u);
+        ioffx = int((qrx + pc.pad - phx) / 2u) - int(TU - 1u);
+    }
+#endif
+    uint npy = pc.out_height > qry ? (pc.out_height - qry + qs - 1u) / qs : 0u;
+    uint npx = pc.out_width > qrx ? (pc.out_width - qrx + qs - 1u) / qs : 0u;
+    uint tiles_x = (npx + TW - 1u) / TW;
+    int a0 = int(gl_WorkGroupID.x / tiles_x * gy);
+    int b0 = int(gl_WorkGroupID.x % tiles_x * TW);
+    int iy0 = a0 * int(S) + ioffy;
+    int ix0 = b0 * int(S) + ioffx;
+    uint nb = gl_WorkGroupID.y * ns_blocks + ns;
+    int ih = int(pc.in_height);
+    int iw = int(pc.in_width);
+    uint cin = pc.in_channels;
+    uint plane = pc.in_height * pc.in_width;
+    bool input_grad = (pc.flags & FLAG_INPUT_GRAD) != 0u;
+    uint block0 = pc.packed_offset + (gl_WorkGroupID.z * pc.n_blocks + nb) * cin * NVB;
+
+    float acc[tm * tn];
+    [[unroll]] for (uint i = 0u; i < tm * tn; ++i) {
+        acc[i] = 0.0;
+    }
+    for (uint c0 = 0u; c0 < cin; c0 += cb) {
+        barrier();
+        for (uint e = lid; e < cb * PH * PW4; e += wg) {
+            uint cl = e / (PH * PW4);
+            uint r = e % (PH * PW4);
+            int iy = iy0 + int(r / PW4);
+            int ix = ix0 + int(r % PW4 * 4u);
+            uint c = c0 + cl;
+            vec4 v = vec4(0.0);
+            if (c < cin && iy >= 0 && iy < ih) {
+                uint row = c * plane + uint(iy) * pc.in_width;
+                [[unroll]] for (int k = 0; k < 4; ++k) {
+                    if (ix + k >= 0 && ix + k < iw) {
+                        uint at = row + uint(ix + k);
+                        float value = in_values[pc.in_offset + at];
+                        if (input_grad) {
+                            value *= act_derivative(in_act[pc.act_offset + at]);
+                        }
+                        v[k] = value;
+                    }
+                }
+            }
+            tile_in[e] = v;
+        }
+        barrier();
+        uint cn = min(cb, cin - c0);
+        for (uint cl = 0u; cl < cn; ++cl) {
+            uint block = block0 + (c0 + cl) * NVB;
+            vec4 breg[RB];
+            [[unroll]] for (uint r = 0u; r < RB; ++r) {
+                breg[r] = packed[block + min(r * sg + lane, NVB - 1u)];
+            }
+            [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
+                uint row = (cl * PH + ly * S + uy) * PW4 + lx * tm * S / 4u;
+                vec4 seg[NVA];
+                [[unroll]] for (uint i = 0u; i < NVA; ++i) {
+                    seg[i] = tile_in[row + i];
+                }
+                [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
+                    [[unroll]] for (uint j = 0u; j < tn; ++j) {
+                        uint e = (uy * TU + ux) * tn + j;
+                        float w = subgroupShuffle(breg[e / 4u / sg][e % 4u], e / 4u % sg);
+                        [[unroll]] for (uint m = 0u; m < tm; ++m) {
+                            uint col = m * S + ux;
+                            acc[m * tn + j] = fma(seg[col / 4u][col % 4u], w, acc[m * tn + j]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    uint a = uint(a0) + ly;
+    if (a >= npy) {
+        return;
+    }
+    uint qy = a * qs + qry;
+    [[unroll]] for (uint m = 0u; m < tm; ++m) {
+        uint b = uint(b0) + lx * tm + m;
+        if (b < npx) {
+            uint qx = b * qs + qrx;
+            [[unroll]] for (uint j = 0u; j < tn; ++j) {
+                uint n = nb * tn + j;
+                if (n < pc.out_channels) {
+                    uint at = (n * pc.out_height + qy) * pc.out_width + qx;
+                    float value = acc[m * tn + j];
+                    if ((pc.flags & FLAG_BIAS_TIED) != 0u) {
+                        value += param_values[pc.bias_offset + n];
+                    } else if ((pc.flags & FLAG_BIAS_UNTIED) != 0u) {
+                        value += param_values[pc.bias_offset + at];
+                    }
+                    if ((pc.flags & FLAG_ACTIVATE) != 0u && value < 0.0) {
+                        value *= pc.slope;
+                    }
+                    if ((pc.flags & FLAG_ACCUMULATE) != 0u) {
+                        out_values[pc.out_offset + at] += value;
+                    } else {
+                        out_values[pc.out_offset + at] = value;
+                    }
+                }
+            }
+        }
+    }
+}

@@ -271,7 +271,10 @@ pub fn check_declaration<P: PushConstants>(decl: &KernelDecl) -> Result<[u32; 3]
 }
 
 /// [`check_declaration`] for a specialized kernel: returns the workgroup size `spec` gives.
-pub fn check_specialized_declaration<P: PushConstants, S: SpecConstants>(decl: &KernelDecl, spec: &S) -> Result<[u32; 3]> {
+pub fn check_specialized_declaration<P: PushConstants, S: SpecConstants>(
+    decl: &KernelDecl,
+    spec: &S,
+) -> Result<[u32; 3]> {
     check_interface_specialized::<P, S>(decl, spec).map(|c| c.local_size)
 }
 
@@ -306,7 +309,10 @@ fn check_interface_specialized<P: PushConstants, S: SpecConstants>(decl: &Kernel
         if found.ty != want {
             return Err(problem(
                 decl,
-                format!("specialization constant \"{}\" is {:?} in Rust but {:?} in the shader", member.name, member.kind, found.ty),
+                format!(
+                    "specialization constant \"{}\" is {:?} in Rust but {:?} in the shader",
+                    member.name, member.kind, found.ty
+                ),
             ));
         }
     }

@@ -848,7 +848,9 @@ fn opname(opcode: u32) -> &'static str {
         op::DECORATE => "OpDecorate",
         op::MEMBER_DECORATE => "OpMemberDecorate",
         op::CONSTANT | op::SPEC_CONSTANT => "OpConstant",
-        op::CONSTANT_TRUE | op::CONSTANT_FALSE | op::SPEC_CONSTANT_TRUE | op::SPEC_CONSTANT_FALSE => "OpConstantTrue/False",
+        op::CONSTANT_TRUE | op::CONSTANT_FALSE | op::SPEC_CONSTANT_TRUE | op::SPEC_CONSTANT_FALSE => {
+            "OpConstantTrue/False"
+        }
         op::CONSTANT_COMPOSITE | op::SPEC_CONSTANT_COMPOSITE => "OpConstantComposite",
         op::VARIABLE => "OpVariable",
         _ => "type declaration",

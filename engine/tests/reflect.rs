@@ -306,7 +306,12 @@ fn spec_constants_are_listed_by_id_with_names_types_and_defaults() {
         iface.spec_constants,
         vec![
             SpecConstant { id: 1, name: String::new(), ty: i, default: u64::from((-2i32) as u32) },
-            SpecConstant { id: 2, name: "SCALE".into(), ty: SpecType::Float { width: 32 }, default: 0.5f32.to_bits().into() },
+            SpecConstant {
+                id: 2,
+                name: "SCALE".into(),
+                ty: SpecType::Float { width: 32 },
+                default: 0.5f32.to_bits().into()
+            },
             SpecConstant { id: 3, name: "TILE".into(), ty: u, default: 16 },
             SpecConstant { id: 4, name: String::new(), ty: SpecType::Bool, default: 1 },
         ]
@@ -337,9 +342,15 @@ fn glslang_spec_constants_of_a_compiled_kernel_reflect() {
     // from `local_size_x_id`.
     let iface = reflect(&words(engine::kernels::nn::gemm::NN_GEMM_CONV[0].spirv)).unwrap();
     let names: Vec<&str> = iface.spec_constants.iter().map(|c| c.name.as_str()).collect();
-    assert!(names.contains(&"SG") && names.contains(&"TN"), "{names:?}");
-    let wg = iface.spec_constants.iter().find(|c| c.name == "WG").expect("WG spec constant").id;
-    assert_eq!(iface.local_size_spec, [Some(wg), None, None]);
+    assert_eq!(names, ["sg", "wg", "tm", "tn", "gx", "gy", "ns_blocks", "cb"]);
+    assert_eq!(iface.spec_constants.iter().map(|c| c.id).collect::<Vec<_>>(), (0..8).collect::<Vec<u32>>());
+    let wg = iface.spec_constants.iter().find(|c| c.name == "wg").expect("wg spec constant");
+    assert_eq!((wg.id, wg.default), (1, 64));
+    // glslang gives the size its own constant (default 1) with wg's SpecId: one specialization
+    // sets both.
+    assert_eq!(iface.local_size_spec, [Some(1), None, None]);
+    assert_eq!(iface.local_size, [1, 1, 1]);
+    assert_eq!(iface.specialized_local_size(&[(1, 96)]), [96, 1, 1]);
 }
 
 /// xorshift64*: deterministic, dependency-free randomness for the fuzz test.

@@ -3,24 +3,23 @@
 // of the 4x4/2/1 transposed conv, and the input adjoints of both, as one tiled matrix product
 //   out[n, q] = sum_{c, u} in[c, p(q, u)] * W[n, c, u]      (M = pixels q, N = channels n,
 //                                                            K = input channels c x taps u)
-// in correlation form per output phase: along each axis, the output q = a*QS + QR of the
-// phase's position a reads the inputs a*S + IOFF + u, u < TU (see engine/src/kernels/nn/gemm.rs:
-// QS = 1 for a correlation, 2 with four phases for a stride-2 transposed map). W is the packed
-// weight tensor gemm_pack.comp writes: [phase][n block][c][uy][ux][TN], zero-padded, the
-// weight-norm scale and the tap order (flip, phase) folded in, so this kernel has no
-// per-element weight bounds or index arithmetic.
+// in correlation form (see engine/src/kernels/nn/gemm.rs): a correlation reads, along each
+// axis, inputs a*S + origin + u (u < TU) for output a; a stride-2 transposed map (GEMM_PHASED,
+// pad 1) splits into four phases with TU = 2: output 2a + 1 - phase reads a - phase + u, so
+// the four phases of position a read inside one 3x3 input window. W is the packed weight
+// tensor of gemm_pack.comp, [y phase][n block][c][x phase][uy][ux][tn], zero-padded, with the
+// weight-norm scale and the tap walk folded in: no per-element weight bounds or indexing here.
 //
-// Tiling (specialization constants, chosen per device by GemmTiles in gemm.rs): a workgroup owns
-// GY x (GX*TM) phase positions x NS*TN channels; each invocation a register block of TM
-// consecutive positions in one row x TN channels (TM*TN accumulators). The K loop walks the input
-// channels in stages of CB: the input patch of the stage is staged in shared memory as vec4s
-// (zero outside the image; the activation derivative applied once here), then per channel each
-// invocation loads its row segments as vec4s (aligned: TM is a multiple of 4) and the channel's
-// TU*TU*TN weights of its subgroup's channel block are read by the subgroup together - each
-// lane one vec4 of the block, contiguous across lanes - and handed out by subgroupShuffle with
-// compile-time lane indices, so one weight load feeds SG lanes x TM FMAs. Every lane runs the
-// whole loop (positions past the image compute on zeros and are not stored), so shuffles never
-// see an inactive lane.
+// Tiling (specialization constants chosen per device by conv_tiles in gemm.rs): a workgroup owns
+// gy x (gx*tm) positions x ns_blocks*tn channels (x both y phases when phased); an invocation a
+// register block of tm consecutive positions of one row (x both x phases) x tn channels. The K
+// loop walks the input channels in stages of cb: the stage's input window is staged in shared
+// memory once for all phases as vec4s (zero outside the image; an activation derivative applied
+// once here); then per channel each invocation loads its row segments as aligned vec4s (tm is a
+// multiple of 4) and the subgroup reads the channel's weight block together - each lane one
+// vec4, contiguous across lanes - handed out by subgroupShuffle with compile-time lane indices,
+// so one weight load feeds sg lanes x tm FMAs. Every lane runs the whole loop (positions past
+// the image compute on zeros and are not stored), so shuffles never see an inactive lane.
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_shuffle : require
@@ -49,14 +48,17 @@ layout(binding = 4) buffer Out { float out_values[]; };
 
 const uint TU = GEMM_TU;
 const uint S = GEMM_S;
+// Phases along x inside an invocation and along y across a workgroup's subgroups.
+const uint PX = GEMM_PHASED != 0 ? 2u : 1u;
+const uint PY = PX;
 const uint TAPS = TU * TU;
 const uint TW = gx * tm;
-// Patch rows and row length in vec4s; a lane's row segment in vec4s.
-const uint PH = (gy - 1u) * S + TU;
-const uint PW4 = ((TW - 1u) * S + TU + 3u) / 4u;
-const uint NVA = ((tm - 1u) * S + TU + 3u) / 4u;
-// A channel's weight block in vec4s, and the vec4 registers each lane holds of it.
-const uint NVB = TAPS * tn / 4u;
+// The staged window: rows and row length in vec4s; a lane's row segment in vec4s.
+const uint PH = (gy - 1u) * S + TU + PY - 1u;
+const uint PW4 = ((TW - 1u) * S + TU + PX - 1u + 3u) / 4u;
+const uint NVA = ((tm - 1u) * S + TU + PX - 1u + 3u) / 4u;
+// A channel's weight block (both x phases) in vec4s, and the vec4s each lane holds of it.
+const uint NVB = PX * TAPS * tn / 4u;
 const uint RB = (NVB + sg - 1u) / sg;
 const uint GROUPS_PER_BLOCK = gx * gy / sg;
 
@@ -69,44 +71,32 @@ void main() {
     uint lane = gl_SubgroupInvocationID;
     uint sub = gl_SubgroupID;
     uint pix = (sub % GROUPS_PER_BLOCK) * sg + lane;
-    uint ns = sub / GROUPS_PER_BLOCK;
+    uint ns = sub / GROUPS_PER_BLOCK % ns_blocks;
+    uint py = sub / GROUPS_PER_BLOCK / ns_blocks;
     uint ly = pix / gx;
     uint lx = pix % gx;
 
-    // Phase geometry along y and x: output q = a*QS + QR, inputs a*S + IOFF + u.
-    uint qs = GEMM_PHASED != 0 ? 2u : 1u;
-    uint qry = 0u;
-    uint qrx = 0u;
-    int ioffy = pc.origin;
-    int ioffx = pc.origin;
-#if GEMM_PHASED
-    {
-        uint phy = gl_WorkGroupID.z / 2u;
-        uint phx = gl_WorkGroupID.z % 2u;
-        uint p2 = pc.pad % 2u;
-        qry = (phy + 2u - p2) % 2u;
-        qrx = (phx + 2u - p2) % 2u;
-        ioffy = int((qry + pc.pad - phy) / 2u) - int(TU - 1u);
-        ioffx = int((qrx + pc.pad - phx) / 2u) - int(TU - 1u);
-    }
-#endif
-    uint npy = pc.out_height > qry ? (pc.out_height - qry + qs - 1u) / qs : 0u;
-    uint npx = pc.out_width > qrx ? (pc.out_width - qrx + qs - 1u) / qs : 0u;
+    // Positions per axis (the union of the phases'), and where the window starts.
+    uint npy = (pc.out_height + PY - 1u) / PY;
+    uint npx = (pc.out_width + PX - 1u) / PX;
     uint tiles_x = (npx + TW - 1u) / TW;
     int a0 = int(gl_WorkGroupID.x / tiles_x * gy);
     int b0 = int(gl_WorkGroupID.x % tiles_x * TW);
-    int iy0 = a0 * int(S) + ioffy;
-    int ix0 = b0 * int(S) + ioffx;
+    int origin = GEMM_PHASED != 0 ? -1 : pc.origin;
+    int iy0 = a0 * int(S) + origin;
+    int ix0 = b0 * int(S) + origin;
+    // Phased: y phase py reads window rows from ly + 1 - py.
+    uint row_shift = GEMM_PHASED != 0 ? 1u - py : 0u;
     uint nb = gl_WorkGroupID.y * ns_blocks + ns;
     int ih = int(pc.in_height);
     int iw = int(pc.in_width);
     uint cin = pc.in_channels;
     uint plane = pc.in_height * pc.in_width;
     bool input_grad = (pc.flags & FLAG_INPUT_GRAD) != 0u;
-    uint block0 = pc.packed_offset + (gl_WorkGroupID.z * pc.n_blocks + nb) * cin * NVB;
+    uint block0 = pc.packed_offset + (py * pc.n_blocks + nb) * cin * NVB;
 
-    float acc[tm * tn];
-    [[unroll]] for (uint i = 0u; i < tm * tn; ++i) {
+    float acc[PX * tm * tn];
+    [[unroll]] for (uint i = 0u; i < PX * tm * tn; ++i) {
         acc[i] = 0.0;
     }
     for (uint c0 = 0u; c0 < cin; c0 += cb) {
@@ -142,18 +132,23 @@ void main() {
                 breg[r] = packed[block + min(r * sg + lane, NVB - 1u)];
             }
             [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
-                uint row = (cl * PH + ly * S + uy) * PW4 + lx * tm * S / 4u;
+                uint row = (cl * PH + ly * S + row_shift + uy) * PW4 + lx * tm * S / 4u;
                 vec4 seg[NVA];
                 [[unroll]] for (uint i = 0u; i < NVA; ++i) {
                     seg[i] = tile_in[row + i];
                 }
-                [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
-                    [[unroll]] for (uint j = 0u; j < tn; ++j) {
-                        uint e = (uy * TU + ux) * tn + j;
-                        float w = subgroupShuffle(breg[e / 4u / sg][e % 4u], e / 4u % sg);
-                        [[unroll]] for (uint m = 0u; m < tm; ++m) {
-                            uint col = m * S + ux;
-                            acc[m * tn + j] = fma(seg[col / 4u][col % 4u], w, acc[m * tn + j]);
+                [[unroll]] for (uint px = 0u; px < PX; ++px) {
+                    // Phased: x phase px reads window columns from m + 1 - px.
+                    uint col_shift = GEMM_PHASED != 0 ? 1u - px : 0u;
+                    [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
+                        [[unroll]] for (uint j = 0u; j < tn; ++j) {
+                            uint e = ((px * TU + uy) * TU + ux) * tn + j;
+                            float w = subgroupShuffle(breg[e / 4u / sg][e % 4u], e / 4u % sg);
+                            [[unroll]] for (uint m = 0u; m < tm; ++m) {
+                                uint col = m * S + col_shift + ux;
+                                uint at = (px * tm + m) * tn + j;
+                                acc[at] = fma(seg[col / 4u][col % 4u], w, acc[at]);
+                            }
                         }
                     }
                 }
@@ -161,32 +156,33 @@ void main() {
         }
     }
 
-    uint a = uint(a0) + ly;
-    if (a >= npy) {
+    // Output (y phase py, x phase px) of position (a, b): (a*PY + PY-1-py, b*PX + PX-1-px).
+    uint qy = (uint(a0) + ly) * PY + PY - 1u - py;
+    if (qy >= pc.out_height) {
         return;
     }
-    uint qy = a * qs + qry;
-    [[unroll]] for (uint m = 0u; m < tm; ++m) {
-        uint b = uint(b0) + lx * tm + m;
-        if (b < npx) {
-            uint qx = b * qs + qrx;
-            [[unroll]] for (uint j = 0u; j < tn; ++j) {
-                uint n = nb * tn + j;
-                if (n < pc.out_channels) {
-                    uint at = (n * pc.out_height + qy) * pc.out_width + qx;
-                    float value = acc[m * tn + j];
-                    if ((pc.flags & FLAG_BIAS_TIED) != 0u) {
-                        value += param_values[pc.bias_offset + n];
-                    } else if ((pc.flags & FLAG_BIAS_UNTIED) != 0u) {
-                        value += param_values[pc.bias_offset + at];
-                    }
-                    if ((pc.flags & FLAG_ACTIVATE) != 0u && value < 0.0) {
-                        value *= pc.slope;
-                    }
-                    if ((pc.flags & FLAG_ACCUMULATE) != 0u) {
-                        out_values[pc.out_offset + at] += value;
-                    } else {
-                        out_values[pc.out_offset + at] = value;
+    [[unroll]] for (uint px = 0u; px < PX; ++px) {
+        [[unroll]] for (uint m = 0u; m < tm; ++m) {
+            uint qx = (uint(b0) + lx * tm + m) * PX + PX - 1u - px;
+            if (qx < pc.out_width) {
+                [[unroll]] for (uint j = 0u; j < tn; ++j) {
+                    uint n = nb * tn + j;
+                    if (n < pc.out_channels) {
+                        uint at = (n * pc.out_height + qy) * pc.out_width + qx;
+                        float value = acc[(px * tm + m) * tn + j];
+                        if ((pc.flags & FLAG_BIAS_TIED) != 0u) {
+                            value += param_values[pc.bias_offset + n];
+                        } else if ((pc.flags & FLAG_BIAS_UNTIED) != 0u) {
+                            value += param_values[pc.bias_offset + at];
+                        }
+                        if ((pc.flags & FLAG_ACTIVATE) != 0u && value < 0.0) {
+                            value *= pc.slope;
+                        }
+                        if ((pc.flags & FLAG_ACCUMULATE) != 0u) {
+                            out_values[pc.out_offset + at] += value;
+                        } else {
+                            out_values[pc.out_offset + at] = value;
+                        }
                     }
                 }
             }

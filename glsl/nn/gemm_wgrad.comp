@@ -3,17 +3,18 @@
 // matrix product over pixels, in partial sums per pixel chunk (no atomics: deterministic):
 //   Partials[chunk][n*so + c*si + tap] = sum over the chunk's outputs q of
 //       dpre[n, q] * x[c, p(q, u)],   dpre = d_y * act'(y),
-// with the layer's forward map in the correlation form of gemm_conv.comp (per phase for the
-// transposed conv: outputs q = a*2 + QR read inputs a + IOFF + u; tap k = phase + 2*(TU-1-u)).
+// with the layer's forward map in the correlation form of gemm_conv.comp (GEMM_PHASED, the
+// transposed conv: output 2a + 1 - phase reads a - phase + u, tap k = phase + 2*(TU-1-u)).
 // M = input channels c (one per lane), N = output channels n (tn per invocation), K = pixels.
 //
-// A workgroup owns sg*gc input channels x tn*gn output channels x one chunk (a band of
-// n_blocks phase rows, all columns) of one phase (z). It walks the band in tiles of gy rows x
-// gx*tm columns: the input patch of its channels and dpre of its output channels are staged in
-// shared memory; then per tile row and group of tm positions each lane loads its channel's TU
-// row segments (vec4s) and the subgroup loads the tn x tm dpre block together (each lane one
-// output channel's vec4), handed out by subgroupShuffle; each lane accumulates TU*TU*tn
-// products per position. gemm.rs sums the chunks in a fixed order (weight_norm.comp's gain pass).
+// A workgroup owns sg*gc input channels x tn*gn output channels (x both y phases when phased)
+// x one chunk: a band of n_blocks position rows, all columns. It walks the band in tiles of gy
+// rows x gx*tm columns: the input window of its channels (once for all phases) and dpre of its
+// output channels are staged in shared memory; then per tile row and group of tm positions each
+// lane loads its channel's row segments (vec4s) and the subgroup loads the tn x tm (x both x
+// phases) dpre block together - each lane one output channel's vec4s - handed out by
+// subgroupShuffle; each lane accumulates PX*TU*TU*tn products per position. gemm.rs sums the
+// chunks in a fixed order afterwards (weight_norm.comp's gain pass).
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_shuffle : require
@@ -41,67 +42,58 @@ layout(binding = 3) writeonly buffer Partials { float partials[]; };
 
 const uint TU = GEMM_TU;
 const uint S = GEMM_S;
+const uint PX = GEMM_PHASED != 0 ? 2u : 1u;
+const uint PY = PX;
 const uint TAPS = TU * TU;
 const uint TW = gx * tm;
-const uint TW4 = TW / 4u;
-const uint PH = (gy - 1u) * S + TU;
-const uint PW4 = ((TW - 1u) * S + TU + 3u) / 4u;
-const uint NVA = ((tm - 1u) * S + TU + 3u) / 4u;
+// dpre of one tile row: PX*TW output columns, in vec4s.
+const uint DW4 = PX * TW / 4u;
+const uint PH = (gy - 1u) * S + TU + PY - 1u;
+const uint PW4 = ((TW - 1u) * S + TU + PX - 1u + 3u) / 4u;
+const uint NVA = ((tm - 1u) * S + TU + PX - 1u + 3u) / 4u;
 const uint CW = sg * gc;
 const uint NW = tn * gn;
 const uint RD = (tn + sg - 1u) / sg;
+// A lane's dpre of one output channel at one step: PX*tm values, in vec4s.
+const uint DV = PX * tm / 4u;
 
 shared vec4 tile_in[CW * PH * PW4];
-shared vec4 dtile[NW * gy * TW4];
+shared vec4 dtile[NW * PY * gy * DW4];
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
     uint lane = gl_SubgroupInvocationID;
     uint sub = gl_SubgroupID;
     uint sc = sub % gc;
-    uint sn = sub / gc;
+    uint sn = sub / gc % gn;
+    uint py = sub / gc / gn;
     uint cin = pc.in_channels;
     uint cblocks = (cin + CW - 1u) / CW;
     uint c_base = gl_WorkGroupID.x % cblocks * CW;
     uint n_base = gl_WorkGroupID.x / cblocks * NW;
     uint cl = sc * sg + lane;
 
-    uint qs = GEMM_PHASED != 0 ? 2u : 1u;
-    uint qry = 0u;
-    uint qrx = 0u;
-    uint phy = 0u;
-    uint phx = 0u;
-    int ioffy = pc.origin;
-    int ioffx = pc.origin;
-#if GEMM_PHASED
-    phy = gl_WorkGroupID.z / 2u;
-    phx = gl_WorkGroupID.z % 2u;
-    {
-        uint p2 = pc.pad % 2u;
-        qry = (phy + 2u - p2) % 2u;
-        qrx = (phx + 2u - p2) % 2u;
-        ioffy = int((qry + pc.pad - phy) / 2u) - int(TU - 1u);
-        ioffx = int((qrx + pc.pad - phx) / 2u) - int(TU - 1u);
-    }
-#endif
-    // Output positions of the phase (out_* is the layer's output grid, in_* its input).
-    uint npy = pc.out_height > qry ? (pc.out_height - qry + qs - 1u) / qs : 0u;
-    uint npx = pc.out_width > qrx ? (pc.out_width - qrx + qs - 1u) / qs : 0u;
+    // Positions per axis (the union of the phases') of the layer's output grid (out_*); its
+    // input grid is in_*.
+    uint npy = (pc.out_height + PY - 1u) / PY;
+    uint npx = (pc.out_width + PX - 1u) / PX;
     uint band0 = gl_WorkGroupID.y * pc.n_blocks;
     uint band1 = min(npy, band0 + pc.n_blocks);
+    int origin = GEMM_PHASED != 0 ? -1 : pc.origin;
+    uint row_shift = GEMM_PHASED != 0 ? 1u - py : 0u;
     int ih = int(pc.in_height);
     int iw = int(pc.in_width);
     uint plane = pc.in_height * pc.in_width;
 
-    float acc[TAPS * tn];
-    [[unroll]] for (uint i = 0u; i < TAPS * tn; ++i) {
+    float acc[PX * TAPS * tn];
+    [[unroll]] for (uint i = 0u; i < PX * TAPS * tn; ++i) {
         acc[i] = 0.0;
     }
     for (uint a0 = band0; a0 < band1; a0 += gy) {
         for (uint b0 = 0u; b0 < npx; b0 += TW) {
             barrier();
-            int iy0 = int(a0) * int(S) + ioffy;
-            int ix0 = int(b0) * int(S) + ioffx;
+            int iy0 = int(a0) * int(S) + origin;
+            int ix0 = int(b0) * int(S) + origin;
             for (uint e = lid; e < CW * PH * PW4; e += wg) {
                 uint c = c_base + e / (PH * PW4);
                 uint r = e % (PH * PW4);
@@ -118,16 +110,20 @@ void main() {
                 }
                 tile_in[e] = v;
             }
-            for (uint e = lid; e < NW * gy * TW4; e += wg) {
-                uint n = n_base + e / (gy * TW4);
-                uint a = a0 + e % (gy * TW4) / TW4;
-                uint b = b0 + e % TW4 * 4u;
+            // dtile[n][y phase][row][column]: a row holds output columns PX*b0 .. PX*(b0+TW).
+            for (uint e = lid; e < NW * PY * gy * DW4; e += wg) {
+                uint n = n_base + e / (PY * gy * DW4);
+                uint r = e % (PY * gy * DW4);
+                uint ph = r / (gy * DW4);
+                uint a = a0 + r % (gy * DW4) / DW4;
+                uint qx = PX * b0 + r % DW4 * 4u;
+                uint qy = a * PY + PY - 1u - ph;
                 vec4 v = vec4(0.0);
-                if (n < pc.out_channels && a < band1) {
-                    uint row = (n * pc.out_height + a * qs + qry) * pc.out_width;
+                if (n < pc.out_channels && a < band1 && qy < pc.out_height) {
+                    uint row = (n * pc.out_height + qy) * pc.out_width;
                     [[unroll]] for (uint k = 0u; k < 4u; ++k) {
-                        if (b + k < npx) {
-                            uint at = row + (b + k) * qs + qrx;
+                        if (qx + k < pc.out_width) {
+                            uint at = row + qx + k;
                             v[k] = d_y[pc.in_offset + at] * act_derivative(y_values[pc.act_offset + at]);
                         }
                     }
@@ -139,26 +135,32 @@ void main() {
                 for (uint g = 0u; g < gx; ++g) {
                     vec4 seg[TU * NVA];
                     [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
-                        uint row = (cl * PH + ly * S + uy) * PW4 + g * tm * S / 4u;
+                        uint row = (cl * PH + ly * S + row_shift + uy) * PW4 + g * tm * S / 4u;
                         [[unroll]] for (uint i = 0u; i < NVA; ++i) {
                             seg[uy * NVA + i] = tile_in[row + i];
                         }
                     }
-                    vec4 dreg[RD * tm / 4u];
+                    vec4 dreg[RD * DV];
                     [[unroll]] for (uint r = 0u; r < RD; ++r) {
                         uint nl = sn * tn + min(r * sg + lane, tn - 1u);
-                        [[unroll]] for (uint i = 0u; i < tm / 4u; ++i) {
-                            dreg[r * tm / 4u + i] = dtile[(nl * gy + ly) * TW4 + g * tm / 4u + i];
+                        [[unroll]] for (uint i = 0u; i < DV; ++i) {
+                            dreg[r * DV + i] = dtile[((nl * PY + py) * gy + ly) * DW4 + g * DV + i];
                         }
                     }
                     [[unroll]] for (uint j = 0u; j < tn; ++j) {
                         [[unroll]] for (uint m = 0u; m < tm; ++m) {
-                            float d = subgroupShuffle(dreg[j / sg * tm / 4u + m / 4u][m % 4u], j % sg);
-                            [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
-                                [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
-                                    uint col = m * S + ux;
-                                    acc[(uy * TU + ux) * tn + j] =
-                                        fma(seg[uy * NVA + col / 4u][col % 4u], d, acc[(uy * TU + ux) * tn + j]);
+                            [[unroll]] for (uint px = 0u; px < PX; ++px) {
+                                // Output column PX*m + PX-1-px of the step; x phase px reads
+                                // window columns from m + 1 - px when phased.
+                                uint dc = PX * m + PX - 1u - px;
+                                float d = subgroupShuffle(dreg[j / sg * DV + dc / 4u][dc % 4u], j % sg);
+                                uint col_shift = GEMM_PHASED != 0 ? 1u - px : 0u;
+                                [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
+                                    [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
+                                        uint col = m * S + col_shift + ux;
+                                        uint at = ((px * TU + uy) * TU + ux) * tn + j;
+                                        acc[at] = fma(seg[uy * NVA + col / 4u][col % 4u], d, acc[at]);
+                                    }
                                 }
                             }
                         }
@@ -174,15 +176,18 @@ void main() {
     }
     uint k = pc.ksize;
     uint base = gl_WorkGroupID.y * pc.count + c * pc.weight_stride_in;
-    [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
-        [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
-            uint ky = GEMM_PHASED != 0 ? phy + 2u * (TU - 1u - uy) : uy;
-            uint kx = GEMM_PHASED != 0 ? phx + 2u * (TU - 1u - ux) : ux;
-            if (ky < k && kx < k) {
-                [[unroll]] for (uint j = 0u; j < tn; ++j) {
-                    uint n = n_base + sn * tn + j;
-                    if (n < pc.out_channels) {
-                        partials[base + n * pc.weight_stride_out + ky * k + kx] = acc[(uy * TU + ux) * tn + j];
+    [[unroll]] for (uint px = 0u; px < PX; ++px) {
+        [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
+            [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
+                // Phased: y phase py, x phase px, tap k = phase + 2*(TU-1-u).
+                uint ky = GEMM_PHASED != 0 ? py + 2u * (TU - 1u - uy) : uy;
+                uint kx = GEMM_PHASED != 0 ? px + 2u * (TU - 1u - ux) : ux;
+                if (ky < k && kx < k) {
+                    [[unroll]] for (uint j = 0u; j < tn; ++j) {
+                        uint n = n_base + sn * tn + j;
+                        if (n < pc.out_channels) {
+                            partials[base + n * pc.weight_stride_out + ky * k + kx] = acc[((px * TU + uy) * TU + ux) * tn + j];
+                        }
                     }
                 }
             }

@@ -44,7 +44,7 @@ use ash::vk;
 use crate::buffer::Buffer;
 use crate::context::Shared;
 use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
-use crate::kernels::{as_u32, groups_for};
+use crate::kernels::as_u32;
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, spec_constants, Context, Error, Result};
 
@@ -92,15 +92,24 @@ const PACK_MODE_SHIFT: u32 = 8;
 const PACK_CORR: u32 = 0;
 const PACK_FLIP: u32 = 1;
 const PACK_PHASE: u32 = 2;
+/// Input channels per pack workgroup (`gemm_pack.comp`).
+const PACK_CHANNELS: usize = 8;
 
 /// Largest `tn` [`conv_tiles`] picks (the bound of [`packed_len_bound`]).
 pub const TN_MAX: usize = 32;
-/// Positions per register block along a row (a multiple of 4: vec4 row segments).
+/// Positions per register block along a row, at least (a multiple of 4: vec4 row segments).
 const TM: u32 = 4;
+/// Accumulators a register block aims at (positions × channels).
+const REGISTER_BLOCK: u32 = 128;
 /// Shared memory a tile may use when the device offers more (DESIGN §4).
 const SHARED_BUDGET: u32 = 32 * 1024;
 /// Invocations a workgroup aims at (the engine's pipelines stay within 256).
 const TARGET_INVOCATIONS: u32 = 128;
+/// Phase grids of at least this many positions get tiles of the whole invocation budget; smaller
+/// ones [`SMALL_TILE_GROUPS`] register blocks (an 8×8 grid would leave most of a large tile
+/// empty). Few tile shapes also mean few pipelines to compile.
+const LARGE_GRID: usize = 1024;
+const SMALL_TILE_GROUPS: u32 = 16;
 /// Phase positions a weight-gradient chunk covers at least (sets the chunk count).
 const WGRAD_CHUNK_POSITIONS: usize = 4096;
 /// Cap on the weight-gradient partials (floats) of one layer.
@@ -194,10 +203,7 @@ impl GatherMap {
     }
 
     fn check(&self) {
-        let ok = matches!(
-            (self.ksize, self.stride, self.transposed),
-            (3, 1, _) | (3, 2, _) | (4, 2, _)
-        );
+        let ok = matches!((self.ksize, self.stride, self.transposed), (3, 1, _) | (3, 2, _) | (4, 2, _));
         assert!(ok, "no implicit-GEMM form for the gather map {self:?}");
     }
 
@@ -310,16 +316,10 @@ fn pow2_at_least(n: usize) -> u32 {
     n.max(1).next_power_of_two() as u32
 }
 
-/// `tn` for `n` output channels: the smallest of 8, 16, 32 covering them, so that small
-/// outputs do not pad to a wide block.
+/// `tn` for `n` output channels: [`TN_MAX`], or the smallest multiple of 4 covering fewer, so
+/// that narrow outputs (3, 11 channels) do not pad to a wide block.
 fn channel_block(n: usize) -> u32 {
-    if n <= 8 {
-        8
-    } else if n <= 16 {
-        16
-    } else {
-        TN_MAX as u32
-    }
+    n.next_multiple_of(4).min(TN_MAX) as u32
 }
 
 /// `(tn, ns_blocks)`: channels per invocation and channel blocks per workgroup, from the
@@ -335,8 +335,8 @@ fn pack_layout(limits: &DeviceLimits, shape: &GatherShape) -> (u32, u32) {
 
 /// The product kernel's tiles for `shape` on a device with `limits`.
 ///
-/// `tm` = 4 positions × `tn` ∈ {8, 16, 32} channels per invocation; a tile of `gx·tm` columns
-/// (up to 32, fewer for narrow outputs) × `gy` rows with `gx·gy` a multiple of the subgroup size
+/// `tm` = 4 positions × `tn` ≤ 32 channels per invocation; a tile of `gx·tm` columns (8, 16
+/// or 32 for narrow outputs) × `gy` rows with `gx·gy` a multiple of the subgroup size
 /// (one subgroup never spans two channel blocks); `ns_blocks` channel blocks share one staged
 /// patch, within [`TARGET_INVOCATIONS`] invocations in all; the deepest stage of ≤ 8 input
 /// channels whose patch fits the shared-memory budget.
@@ -344,16 +344,21 @@ pub fn conv_tiles(limits: &DeviceLimits, shape: &GatherShape) -> ConvSpec {
     let sg = limits.subgroup_size;
     let (npy, npx) = shape.phase_grid();
     let (tn, ns_blocks) = pack_layout(limits, shape);
-    let gx = pow2_at_least(npx.div_ceil(TM as usize)).min(8);
-    let budget = (limits.max_invocations.min(TARGET_INVOCATIONS) / ns_blocks).max(sg);
-    let mut gy = pow2_at_least(npy).min((budget / gx).max(1));
-    while gx * gy < sg {
-        gy *= 2;
-    }
+    // Narrow outputs take more positions per register block (about 128 accumulators), so each
+    // weight load still feeds as many FMAs.
+    let px = if shape.map.phased() { 2 } else { 1 };
+    let tm = (REGISTER_BLOCK / (px * tn)).clamp(TM, 16).next_power_of_two().min(16);
+    let tm = if tm * px * tn > 2 * REGISTER_BLOCK { (tm / 2).max(TM) } else { tm };
+    let gx = pow2_at_least(npx.div_ceil(tm as usize)).clamp(2, 8);
+    // Phased maps: both y phases in one workgroup (one staged window for the four phases).
+    let py = if shape.map.phased() { 2 } else { 1 };
+    let budget = (limits.max_invocations.min(TARGET_INVOCATIONS) / (ns_blocks * py)).max(sg);
+    let groups = if npy * npx >= LARGE_GRID { budget } else { SMALL_TILE_GROUPS.min(budget) }.max(sg);
+    let gy = (groups / gx).max(1);
     let (s, tu) = (shape.map.input_stride() as u32, shape.map.taps_per_axis() as u32);
     let stage_bytes = |gy: u32, cb: u32| {
-        let ph = (gy - 1) * s + tu;
-        let pw4 = ((gx * TM - 1) * s + tu).div_ceil(4);
+        let ph = (gy - 1) * s + tu + py - 1;
+        let pw4 = ((gx * tm - 1) * s + tu + py - 1).div_ceil(4);
         cb * ph * pw4 * 16
     };
     let mut cb = 8;
@@ -366,25 +371,28 @@ pub fn conv_tiles(limits: &DeviceLimits, shape: &GatherShape) -> ConvSpec {
         stage_bytes(gy, cb),
         limits.max_shared_bytes
     );
-    ConvSpec { sg, wg: gx * gy * ns_blocks, tm: TM, tn, gx, gy, ns_blocks, cb }
+    ConvSpec { sg, wg: gx * gy * ns_blocks * py, tm, tn, gx, gy, ns_blocks, cb }
 }
 
 /// The weight-gradient kernel's tiles for the forward map `shape` on a device with `limits`:
-/// one input channel per lane (`gc` subgroups), `tn` output channels per invocation (fewer for
-/// 3×3 taps, whose register block holds 9 per channel), a tile of `gx·4` columns × `gy` rows.
+/// one input channel per lane (`gc` subgroups), `tn` output channels per invocation (about
+/// [`REGISTER_BLOCK`] accumulators: taps × `tn`), a tile of `gx·4` columns × `gy` rows.
 pub fn wgrad_tiles(limits: &DeviceLimits, shape: &GatherShape) -> WgradSpec {
     let sg = limits.subgroup_size;
     let (_, npx) = shape.phase_grid();
-    let tn = if shape.taps() > 4 { 16 } else { 32 }.min(channel_block(shape.out_channels));
-    let gx = pow2_at_least(npx.div_ceil(TM as usize)).min(4);
-    let gy = 8;
-    let budget = limits.max_invocations.min(TARGET_INVOCATIONS).max(sg);
+    // Phased: both x phases per invocation and both y phases per workgroup, as in conv_tiles.
+    let (px, py): (u32, u32) = if shape.map.phased() { (2, 2) } else { (1, 1) };
+    let taps = px * shape.taps() as u32;
+    let tn = (REGISTER_BLOCK / taps).next_power_of_two().clamp(4, TN_MAX as u32).min(channel_block(shape.out_channels));
+    let tn = if tn * taps > REGISTER_BLOCK * 3 / 2 { tn / 2 } else { tn }.max(4);
+    let gx = pow2_at_least(npx.div_ceil(TM as usize)).clamp(1, 4);
+    let budget = limits.max_invocations.min(TARGET_INVOCATIONS).max(sg * py);
     let n_blocks = shape.out_channels.div_ceil(tn as usize) as u32;
     let c_subgroups = shape.in_channels.div_ceil(sg as usize) as u32;
     let mut gn = 1;
     let mut gc = 1;
     // More subgroups share the staged tiles while the budget lasts and there are channels.
-    while sg * gn * gc * 2 <= budget && (gc < c_subgroups || gn < n_blocks) {
+    while sg * gn * gc * py * 2 <= budget && (gc < c_subgroups || gn < n_blocks) {
         if gc < c_subgroups && (gc <= gn || gn >= n_blocks) {
             gc *= 2;
         } else {
@@ -392,11 +400,11 @@ pub fn wgrad_tiles(limits: &DeviceLimits, shape: &GatherShape) -> WgradSpec {
         }
     }
     let (s, tu) = (shape.map.input_stride() as u32, shape.map.taps_per_axis() as u32);
-    let mut spec = WgradSpec { sg, wg: sg * gn * gc, tm: TM, tn, gx, gy, gn, gc };
+    let mut spec = WgradSpec { sg, wg: sg * gn * gc * py, tm: TM, tn, gx, gy: 8, gn, gc };
     let bytes = |spec: &WgradSpec| {
-        let ph = (spec.gy - 1) * s + tu;
-        let pw4 = ((spec.gx * TM - 1) * s + tu).div_ceil(4);
-        (sg * spec.gc * ph * pw4 + spec.tn * spec.gn * spec.gy * spec.gx) * 16
+        let ph = (spec.gy - 1) * s + tu + py - 1;
+        let pw4 = ((spec.gx * TM - 1) * s + tu + px - 1).div_ceil(4);
+        (sg * spec.gc * ph * pw4 + spec.tn * spec.gn * py * spec.gy * px * spec.gx) * 16
     };
     while bytes(&spec) > limits.shared_budget() && spec.gy > 1 {
         spec.gy /= 2;
@@ -502,7 +510,9 @@ impl Gemm {
         let caps = ctx.caps();
         let missing = |feature: String| Error::MissingFeature { device: caps.device_name.clone(), feature };
         if !caps.subgroup_operations.contains(vk::SubgroupFeatureFlags::SHUFFLE) {
-            return Err(missing("subgroup shuffle operations in compute shaders (the implicit-GEMM convolutions)".into()));
+            return Err(missing(
+                "subgroup shuffle operations in compute shaders (the implicit-GEMM convolutions)".into(),
+            ));
         }
         let sg = caps.subgroup_size;
         if !(sg.is_power_of_two() && (4..=64).contains(&sg)) {
@@ -519,6 +529,21 @@ impl Gemm {
         })
     }
 
+    /// [`Gemm::new`] choosing tiles for tighter `limits` than the device's (tests: other
+    /// devices' tile shapes on this one). Panics unless `limits` has the device's subgroup size
+    /// and at most its shared memory and invocations.
+    pub fn with_limits(ctx: &Context, limits: DeviceLimits) -> Result<Self> {
+        let device = DeviceLimits::of(ctx);
+        assert!(
+            limits.subgroup_size == device.subgroup_size
+                && limits.max_shared_bytes <= device.max_shared_bytes
+                && limits.max_invocations <= device.max_invocations
+                && limits.max_invocations >= limits.subgroup_size,
+            "limits {limits:?} are not within the device's {device:?}"
+        );
+        Ok(Self { limits, ..Self::new(ctx)? })
+    }
+
     /// The limits tiles are chosen from.
     pub fn limits(&self) -> &DeviceLimits {
         &self.limits
@@ -529,8 +554,15 @@ impl Gemm {
         conv_tiles(&self.limits, shape)
     }
 
-    fn kernel<S: crate::kernel::SpecConstants + std::fmt::Debug>(&self, cache: &Cache, decl: &KernelDecl, variant: usize, spec: &S) -> Kernel<GemmParams> {
-        let key: [u32; 8] = bytemuck::cast_slice::<u8, u32>(bytemuck::bytes_of(spec)).try_into().expect("8 spec constants");
+    fn kernel<S: crate::kernel::SpecConstants + std::fmt::Debug>(
+        &self,
+        cache: &Cache,
+        decl: &KernelDecl,
+        variant: usize,
+        spec: &S,
+    ) -> Kernel<GemmParams> {
+        let key: [u32; 8] =
+            bytemuck::cast_slice::<u8, u32>(bytemuck::bytes_of(spec)).try_into().expect("8 spec constants");
         let mut cache = cache.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         if let Some(k) = cache.get(&(variant, key)) {
             return k.clone();
@@ -595,11 +627,11 @@ impl Gemm {
             flags: flag | (shape.map.pack_mode() << PACK_MODE_SHIFT),
             ..GemmParams::default()
         };
-        rec.dispatch(
+        rec.dispatch_grid(
             &self.pack,
             &[bind("Params", weights.0), bind("WnState", scale_buf), bind("Packed", packed.buffer)],
             &p,
-            groups_for(len, 256),
+            [as_u32(shape.in_channels.div_ceil(PACK_CHANNELS), "packed channels"), shape.map.phases() as u32, 1],
         );
     }
 
@@ -678,10 +710,11 @@ impl Gemm {
         p.flags = flags;
         let (npy, npx) = shape.phase_grid();
         let tiles = npy.div_ceil(spec.gy as usize) * npx.div_ceil((spec.gx * spec.tm) as usize);
+        assert!(!shape.map.phased() || shape.pad == 1, "phased maps are written for pad 1, not {}", shape.pad);
         let grid = [
             as_u32(tiles, "conv tiles"),
             as_u32(packed_blocks(&spec, shape) / spec.ns_blocks as usize, "conv channel blocks"),
-            shape.map.phases() as u32,
+            1,
         ];
         let variant = shape.map.conv_variant();
         let kernel = self.kernel(&self.conv, &NN_GEMM_CONV[variant], variant, &spec);
@@ -750,7 +783,7 @@ impl Gemm {
             &kernel,
             &[bind("In", d_y.0), bind("InAct", y.0), bind("X", x.0), bind("Partials", partials)],
             &p,
-            [as_u32(c_blocks * n_blocks, "weight-gradient blocks"), chunks as u32, shape.map.phases() as u32],
+            [as_u32(c_blocks * n_blocks, "weight-gradient blocks"), chunks as u32, 1],
         );
     }
 }

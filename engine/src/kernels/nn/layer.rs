@@ -276,8 +276,17 @@ pub(super) fn base_params(shape: &LayerShape, act: Activation) -> NnParams {
 impl WnLayers {
     /// Creates the pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
+        Self::with_gemm(ctx, Gemm::new(ctx)?)
+    }
+
+    /// [`WnLayers::new`] with convolution tiles chosen for `limits` ([`Gemm::with_limits`]).
+    pub fn with_limits(ctx: &Context, limits: gemm::DeviceLimits) -> Result<Self> {
+        Self::with_gemm(ctx, Gemm::with_limits(ctx, limits)?)
+    }
+
+    fn with_gemm(ctx: &Context, gemm: Gemm) -> Result<Self> {
         Ok(Self {
-            gemm: Gemm::new(ctx)?,
+            gemm,
             linear_forward: Kernel::new(ctx, &NN_LINEAR_FORWARD)?,
             linear_backward: Kernel::new(ctx, &NN_LINEAR_BACKWARD_INPUT)?,
             linear_reduce: Kernel::new(ctx, &NN_LINEAR_BACKWARD_REDUCE)?,

@@ -1,11 +1,14 @@
 //! Weight-normalized linear, 3×3 conv (stride 1 and 2) and 4×4 transposed conv, forward and
 //! adjoint: the shared PyTorch reference vectors, the float64 CPU reference at odd sizes
-//! (1×1 maps, odd H/W, channel counts 1, 3, 7 and past the 8-channel tile and the 256-wide
-//! linear block, both reduction layouts of the gain and bias gradients, tensors at non-zero
-//! offsets, accumulation into `d_x`), central finite
-//! differences of the CPU adjoint and of the GPU adjoint, and caller-bug panics.
+//! (1×1 maps, odd H/W, channel counts 1, 3, 7 and past the 256-wide linear block, both
+//! reduction layouts of the gain and bias gradients, tensors at non-zero offsets, accumulation
+//! into `d_x`), past one implicit-GEMM tile (several channel blocks and stages, weight gradients
+//! in several chunks) and with the tiles of tighter device limits, bit-identical gradients run
+//! to run, central finite differences of the CPU adjoint and of the GPU adjoint, and caller-bug
+//! panics.
 
 use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
+use engine::kernels::nn::gemm::DeviceLimits;
 use engine::kernels::nn::layer::{at, Backward, Forward, WnLayers};
 use engine::kernels::nn::{Activation, LayerShape, LEAKY_SLOPE};
 use engine::{Buffer, MemoryKind};
@@ -171,6 +174,70 @@ fn layers_match_the_cpu_reference_at_odd_sizes() {
         check_cpu(&gpu, &layers, LayerShape::linear(i, o), LEAKY, &mut rng, false);
     }
     check_cpu(&gpu, &layers, LayerShape::linear(5, 9), Activation::None, &mut rng, true);
+}
+
+#[test]
+fn layers_match_the_cpu_reference_past_one_gemm_tile() {
+    // Several channel blocks (with and without two per workgroup), input-channel stages with a
+    // remainder, outputs narrower than a block, images over several tiles in both axes and not
+    // multiples of them, and weight gradients split into several chunks of rows.
+    let gpu = gpu();
+    let layers = WnLayers::new(&gpu).unwrap();
+    let mut rng = Rng::new(17);
+    for shape in [
+        LayerShape::conv3x3(40, 70, 19, 37, 1),
+        LayerShape::conv3x3(33, 64, 23, 21, 2),
+        LayerShape::conv_transpose(36, 66, 9, 11),
+        LayerShape::conv_transpose(64, 3, 17, 33),
+        LayerShape::conv3x3(5, 11, 70, 3, 1),
+        LayerShape::conv3x3(3, 5, 100, 90, 1),
+        LayerShape::conv_transpose(3, 2, 70, 65),
+    ] {
+        check_cpu(&gpu, &layers, shape, LEAKY, &mut rng, true);
+    }
+}
+
+#[test]
+fn other_devices_tiles_match_the_cpu_reference() {
+    // Tiles chosen for tighter limits than this device's: a small shared-memory budget (stages
+    // of fewer channels, shorter tiles) and workgroups of two subgroups.
+    let gpu = gpu();
+    let device = DeviceLimits::of(&gpu);
+    let mut rng = Rng::new(23);
+    for limits in [
+        DeviceLimits { max_shared_bytes: 16384, ..device },
+        DeviceLimits { max_invocations: 2 * device.subgroup_size, ..device },
+        DeviceLimits { max_shared_bytes: 4096, max_invocations: 2 * device.subgroup_size, ..device },
+    ] {
+        let layers = WnLayers::with_limits(&gpu, limits).unwrap();
+        for shape in [
+            LayerShape::conv3x3(20, 34, 13, 18, 1),
+            LayerShape::conv3x3(9, 12, 15, 14, 2),
+            LayerShape::conv_transpose(18, 40, 7, 9),
+        ] {
+            check_cpu(&gpu, &layers, shape, LEAKY, &mut rng, false);
+        }
+    }
+}
+
+#[test]
+fn gradients_are_bit_identical_run_to_run() {
+    let gpu = gpu();
+    let layers = WnLayers::new(&gpu).unwrap();
+    let mut rng = Rng::new(29);
+    for shape in
+        [LayerShape::conv3x3(6, 7, 100, 90, 1), LayerShape::conv_transpose(5, 4, 70, 65), LayerShape::linear(30, 40)]
+    {
+        let x = random(&mut rng, shape.input_len());
+        let params = random(&mut rng, shape.param_len());
+        let d_y = random(&mut rng, shape.output_len());
+        let a = run(&gpu, &layers, &shape, LEAKY, &x, &params, &d_y, None);
+        let b = run(&gpu, &layers, &shape, LEAKY, &x, &params, &d_y, None);
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.y), bits(&b.y), "{shape:?}: y differs between runs");
+        assert_eq!(bits(&a.d_x), bits(&b.d_x), "{shape:?}: d_x differs between runs");
+        assert_eq!(bits(&a.d_params), bits(&b.d_params), "{shape:?}: d_params differ between runs");
+    }
 }
 
 /// Loss `Σ d_y·y` of the CPU forward.

@@ -329,7 +329,8 @@ fn pack_layout(limits: &DeviceLimits, shape: &GatherShape) -> (u32, u32) {
     let tn = channel_block(shape.out_channels);
     let blocks = shape.out_channels.div_ceil(tn as usize);
     let budget = limits.max_invocations.min(TARGET_INVOCATIONS);
-    let ns_blocks = if blocks % 2 == 0 && 2 * limits.subgroup_size <= budget { 2 } else { 1 };
+    let py = if shape.map.phased() { 2 } else { 1 };
+    let ns_blocks = if blocks % 2 == 0 && 2 * py * limits.subgroup_size <= budget { 2 } else { 1 };
     (tn, ns_blocks)
 }
 
@@ -356,19 +357,31 @@ pub fn conv_tiles(limits: &DeviceLimits, shape: &GatherShape) -> ConvSpec {
     let groups = if npy * npx >= LARGE_GRID { budget } else { SMALL_TILE_GROUPS.min(budget) }.max(sg);
     let gy = (groups / gx).max(1);
     let (s, tu) = (shape.map.input_stride() as u32, shape.map.taps_per_axis() as u32);
-    let stage_bytes = |gy: u32, cb: u32| {
+    let stage_bytes = |gx: u32, gy: u32, tm: u32, cb: u32| {
         let ph = (gy - 1) * s + tu + py - 1;
         let pw4 = ((gx * tm - 1) * s + tu + py - 1).div_ceil(4);
         cb * ph * pw4 * 16
     };
+    // The deepest stage that fits; past one channel, smaller tiles (down to one subgroup of
+    // the narrowest register blocks).
+    let (mut gx, mut gy, mut tm) = (gx, gy, tm);
     let mut cb = 8;
-    while cb > 1 && stage_bytes(gy, cb) > limits.shared_budget() {
+    while cb > 1 && stage_bytes(gx, gy, tm, cb) > limits.shared_budget() {
         cb /= 2;
     }
+    while stage_bytes(gx, gy, tm, cb) > limits.shared_budget() && (gx * gy > sg || tm > TM) {
+        if gx * gy == sg {
+            tm /= 2;
+        } else if gy > 1 {
+            gy /= 2;
+        } else {
+            gx /= 2;
+        }
+    }
     assert!(
-        stage_bytes(gy, cb) <= limits.max_shared_bytes,
+        stage_bytes(gx, gy, tm, cb) <= limits.max_shared_bytes,
         "conv tile for {shape:?} needs {} bytes of shared memory; the device offers {}",
-        stage_bytes(gy, cb),
+        stage_bytes(gx, gy, tm, cb),
         limits.max_shared_bytes
     );
     ConvSpec { sg, wg: gx * gy * ns_blocks * py, tm, tn, gx, gy, ns_blocks, cb }
@@ -406,8 +419,17 @@ pub fn wgrad_tiles(limits: &DeviceLimits, shape: &GatherShape) -> WgradSpec {
         let pw4 = ((spec.gx * TM - 1) * s + tu + px - 1).div_ceil(4);
         (sg * spec.gc * ph * pw4 + spec.tn * spec.gn * py * spec.gy * px * spec.gx) * 16
     };
-    while bytes(&spec) > limits.shared_budget() && spec.gy > 1 {
-        spec.gy /= 2;
+    while bytes(&spec) > limits.shared_budget() && (spec.gy > 1 || spec.gx > 1 || spec.gc > 1 || spec.gn > 1) {
+        if spec.gy > 1 {
+            spec.gy /= 2;
+        } else if spec.gn > 1 {
+            spec.gn /= 2;
+        } else if spec.gc > 1 {
+            spec.gc /= 2;
+        } else {
+            spec.gx /= 2;
+        }
+        spec.wg = sg * spec.gn * spec.gc * py;
     }
     assert!(bytes(&spec) <= limits.max_shared_bytes, "weight-gradient tile for {shape:?} does not fit shared memory");
     spec
@@ -530,15 +552,16 @@ impl Gemm {
     }
 
     /// [`Gemm::new`] choosing tiles for tighter `limits` than the device's (tests: other
-    /// devices' tile shapes on this one). Panics unless `limits` has the device's subgroup size
-    /// and at most its shared memory and invocations.
+    /// devices' tile shapes on this one). Panics unless `limits` has the device's subgroup size,
+    /// at most its shared memory and invocations, and room for two subgroups (the engine's 256
+    /// invocations always have it).
     pub fn with_limits(ctx: &Context, limits: DeviceLimits) -> Result<Self> {
         let device = DeviceLimits::of(ctx);
         assert!(
             limits.subgroup_size == device.subgroup_size
                 && limits.max_shared_bytes <= device.max_shared_bytes
                 && limits.max_invocations <= device.max_invocations
-                && limits.max_invocations >= limits.subgroup_size,
+                && limits.max_invocations >= 2 * limits.subgroup_size,
             "limits {limits:?} are not within the device's {device:?}"
         );
         Ok(Self { limits, ..Self::new(ctx)? })

@@ -8,9 +8,12 @@
 //! LeakyReLU terms are lower order and not counted).
 //!
 //! GFLOP/s are also given as a fraction of the device's FP32 FMA rate measured in the same run
-//! by the probe kernel ([`engine::kernels::probe`]).
+//! by the probe kernel ([`engine::kernels::probe`]): once at the start, and in full mode again
+//! just before and just after each stack, whose fractions use the mean of those two (a shared
+//! machine's load moves the probe and the kernels alike).
 //!
-//! `cargo bench -p texavatars-benches --bench nn` → `target/bench/nn.json`.
+//! `cargo bench -p texavatars-benches --bench nn` → `target/bench/nn.json`
+//! (`NN_BENCH_ONLY=geometry,appearance` measures only the named stacks).
 
 use std::collections::BTreeMap;
 
@@ -37,11 +40,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         cfg.r
     );
     let mut results = Vec::new();
+    let mut stack_peaks = Vec::new();
+    let only = std::env::var("NN_BENCH_ONLY").ok();
     for (stack_name, spec) in [
         ("exp2code", StackSpec::exp2code(&cfg)),
         ("geometry", StackSpec::geometry_decoder(&cfg)),
         ("appearance", StackSpec::appearance_decoder(&cfg)),
-    ] {
+    ]
+    .into_iter()
+    .filter(|(name, _)| only.as_deref().is_none_or(|o| o.split(',').any(|w| w == *name)))
+    {
         let stack = Stack::new(&ctx, spec)?;
         stack.upload_params(&ctx, &stack.spec().initial_params(5))?;
         let mut rng = SplitMix64::new(2);
@@ -54,6 +62,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ctx.upload(stack.tensor_grad(&t.name), 0, &(0..t.len()).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>())?;
         }
         let mut samples: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        // Compile the pipelines (the first recording creates them) before the probe's bracket.
+        if full {
+            ctx.submit({
+                let mut rec = ctx.recorder()?;
+                stack.record_forward(&mut rec);
+                stack.record_backward(&mut rec);
+                rec
+            })?
+            .wait()?;
+        }
+        let peak_before = if full { measured_fma_peak_gflops(&ctx)? } else { peak };
         for rep in 0..warmup + reps {
             let mut rec = ctx.recorder()?;
             rec.scope("forward", |rec| stack.record_forward(rec));
@@ -65,11 +84,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
+        let peak_after = if full { measured_fma_peak_gflops(&ctx)? } else { peak };
+        let stack_peak = 0.5 * (peak_before + peak_after);
+        println!("{stack_name:>10} probe {peak_before:.1} GFLOP/s before, {peak_after:.1} after");
+        stack_peaks.push(json!({ "stack": stack_name, "before": peak_before, "after": peak_after }));
         let total_macs: usize = stack.spec().layers.iter().map(|l| l.shape.forward_macs()).sum();
         let mut report = |label: &str, what: &str, flops: f64| {
             let stats = Stats::of(&samples[label]);
             let gflops = flops / stats.median;
-            let of_peak = gflops / peak;
+            let of_peak = gflops / stack_peak;
             println!(
                 "{stack_name:>10} {label:<28} {what:<26} median {:>10.3} ms  min {:>10.3}  max {:>10.3}  {gflops:>7.2} GFLOP/s  {:>5.1}% of peak",
                 stats.median / 1e6,
@@ -77,7 +100,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 stats.max / 1e6,
                 100.0 * of_peak
             );
-            results.push(json!({ "stack": stack_name, "scope": label, "layer": what, "gpu_ms": stats.json(1e-6), "gflop": flops / 1e9, "gflop_per_s": gflops, "fraction_of_peak": of_peak }));
+            results.push(json!({ "stack": stack_name, "scope": label, "layer": what, "gpu_ms": stats.json(1e-6), "gflop": flops / 1e9, "gflop_per_s": gflops, "fraction_of_peak": of_peak, "peak_gflop_per_s": stack_peak }));
         };
         for l in &stack.spec().layers {
             let s = l.shape;
@@ -92,7 +115,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         report("forward", "whole stack", 2.0 * total_macs as f64);
         report("backward", "whole stack", 4.0 * total_macs as f64);
     }
-    let report = json!({ "bench": "nn", "full_run": full, "r": cfg.r, "device": device_json(&ctx), "peak_gflop_per_s": peak, "peak": "measured in this run by the FP32 FMA probe (engine::kernels::probe)", "flops": "forward 2·Cout·OH·OW·Cin·taps, backward twice that", "kernels": results });
+    let report = json!({ "bench": "nn", "full_run": full, "r": cfg.r, "device": device_json(&ctx), "peak_gflop_per_s": peak, "peak": "measured in this run by the FP32 FMA probe (engine::kernels::probe); fractions against the mean of the probe just before and after each stack (full mode)", "stack_peaks": stack_peaks, "flops": "forward 2·Cout·OH·OW·Cin·taps, backward twice that", "kernels": results });
     let path = write_report(if full { "nn" } else { "nn-smoke" }, &report)?;
     println!("report: {}", path.display());
     Ok(())

@@ -10,6 +10,7 @@
 //! - [`VggActivations`] holds one buffer per op output (kept for the adjoint: the ReLU derivative
 //!   is read from each conv's output, the pool's argmax from its input) sized for the largest
 //!   image, and two ping-pong gradient buffers; any smaller image runs in them.
+//! - Each conv is a timestamp scope, `vgg16.conv{i}` (`.backward` for its adjoint).
 //! - The adjoint walks the ops backwards from the deepest tapped conv; a caller callback writes
 //!   each tap's gradient into (or adds it to) the running gradient at its conv, so the feature
 //!   gradients of every tap are summed on the way down without extra buffers.
@@ -56,6 +57,17 @@ pub fn op_shapes(h: usize, w: usize, ops: usize) -> Vec<(Chw, Chw)> {
             (input, shape)
         })
         .collect()
+}
+
+/// Multiply–adds of the convs up to conv `last_conv` for an input image `h × w` (one forward
+/// pass; the input adjoint has as many).
+pub fn conv_macs(h: usize, w: usize, last_conv: usize) -> usize {
+    op_shapes(h, w, ops_through(last_conv))
+        .iter()
+        .zip(VGG16_OPS)
+        .filter(|(_, op)| matches!(op, Op::Conv(_)))
+        .map(|((i, o), _)| i.0 * o.0 * o.1 * o.2 * 9)
+        .sum()
 }
 
 /// Ops up to and including conv `last_conv`.
@@ -187,15 +199,17 @@ impl Vgg16 {
                 Op::Conv(i) => {
                     let shape = Self::conv_shape(shape_in, i);
                     debug_assert_eq!(plain_param_len(&shape), self.weights_len(i));
-                    self.layers.record_plain_forward(
-                        rec,
-                        &shape,
-                        Activation::Relu,
-                        x,
-                        y,
-                        at(&self.params, self.offsets[i]),
-                        at(&self.packed, self.packed_offsets[i]),
-                    );
+                    rec.scope(format!("vgg16.conv{i}"), |rec| {
+                        self.layers.record_plain_forward(
+                            rec,
+                            &shape,
+                            Activation::Relu,
+                            x,
+                            y,
+                            at(&self.params, self.offsets[i]),
+                            at(&self.packed, self.packed_offsets[i]),
+                        )
+                    });
                 }
                 Op::Pool => self.pool.record_forward(
                     rec,
@@ -247,16 +261,18 @@ impl Vgg16 {
             match VGG16_OPS[k] {
                 Op::Conv(i) => {
                     let shape = Self::conv_shape(shape_in, i);
-                    self.layers.record_plain_backward_input(
-                        rec,
-                        &shape,
-                        Activation::Relu,
-                        at(&acts.outputs[k], 0),
-                        at(&grads[slot], 0),
-                        d_x,
-                        acc,
-                        at(&self.packed, self.packed_offsets[i]),
-                    );
+                    rec.scope(format!("vgg16.conv{i}.backward"), |rec| {
+                        self.layers.record_plain_backward_input(
+                            rec,
+                            &shape,
+                            Activation::Relu,
+                            at(&acts.outputs[k], 0),
+                            at(&grads[slot], 0),
+                            d_x,
+                            acc,
+                            at(&self.packed, self.packed_offsets[i]),
+                        )
+                    });
                 }
                 Op::Pool => self.pool.record_backward(
                     rec,

@@ -8,7 +8,8 @@
 //   inputs x 4 output lanes (reads of v coalesced along i); dpre*scale staged.
 // LINEAR_PASS 4 (input adjoint, reduce): out[i] (+)= sum over chunks of Partials[chunk][i].
 // LINEAR_PASS 3 (weight gradient): Partials[o*in + i] = dpre[o] x[i] (one chunk: nothing to
-//   reduce over pixels).
+//   reduce over pixels); grid in / 64 x (out / 4, at most 256), an invocation per (o, i) with o
+//   strided by the grid (no integer division per element).
 // `chunks` = the number of output chunks in passes 2 and 4.
 #define LOCAL_SIZE_X 256u
 layout(local_size_x = LOCAL_SIZE_X) in;
@@ -108,12 +109,13 @@ void main() {
         partials[gl_WorkGroupID.y * n_in + i] = sum;
     }
 #elif LINEAR_PASS == 3
-    uint e = linear_invocation_id();
-    if (e < n_in * n_out) {
-        uint o = e / n_in;
-        uint i = e % n_in;
-        float d = in_values[pc.in_offset + o] * leaky_derivative(in_act[pc.act_offset + o]);
-        partials[e] = d * x_values[pc.x_offset + i];
+    uint i = gl_WorkGroupID.x * 64u + lid % 64u;
+    if (i < n_in) {
+        float x = x_values[pc.x_offset + i];
+        for (uint o = gl_WorkGroupID.y * 4u + lid / 64u; o < n_out; o += gl_NumWorkGroups.y * 4u) {
+            float d = in_values[pc.in_offset + o] * leaky_derivative(in_act[pc.act_offset + o]);
+            partials[o * n_in + i] = d * x;
+        }
     }
 #else
     uint i = linear_invocation_id();

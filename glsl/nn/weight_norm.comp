@@ -2,14 +2,16 @@
 // Weight normalization w = g[o] v / ||v||_F (norm over the whole tensor) and its adjoint; bias
 // gradients. All reductions are workgroup tree reductions in a fixed order (deterministic; no
 // subgroup operations, so any subgroup size works). WnState layout: see nn_params.glsl.
-// v element e belongs to output channel o(e) = (e / weight_stride_out) % out_channels; the
-// elements of channel o are e = o*so + (j / kk)*si + j % kk for j < count / out_channels.
+// The elements of output channel o are e = o*so + i*si + t for input channels i < in_channels
+// and taps t < kk; passes 3 and 4 walk them by (o, i, t) so no index needs an integer division
+// (a CPU driver scalarizes those).
 // WN_PASS 1: `chunks` (<= NORM_PARTS) partial sums of v^2.   (grid: chunks)
 // WN_PASS 2: ||v||^2 (sum of the chunks partials) and scale[o] = g[o]/||v||.   (grid: 1)
 // WN_PASS 3: G = sum over chunks of Partials, stored back in chunk 0; d_g[o] = sum G v / ||v||.
 //            (grid: out_channels, or out_channels / 256 with FLAG_THREAD_PER_CHANNEL)
 // WN_PASS 6: S = sum_o g[o] d_g[o] into WnState.      (grid: 1)
-// WN_PASS 4: d_v = scale[o] G - v S / ||v||^2.         (grid: count / 256)
+// WN_PASS 4: d_v = scale[o] G - v S / ||v||^2.   (grid: in_channels / 64 x (out_channels / 4,
+//            at most 256): an invocation per (o, i), o strided by the grid)
 // WN_PASS 5: d_bias = sum over pixels of dpre (tied, grid: out_channels) or dpre itself
 //            (untied, grid: count / 256), dpre = d_y * LeakyReLU'(y); FLAG_THREAD_PER_CHANNEL as
 //            in pass 3.
@@ -92,16 +94,17 @@ void main() {
     // elements per channel, many channels); otherwise one workgroup per channel.
     bool per_thread = (pc.flags & FLAG_THREAD_PER_CHANNEL) != 0u;
     uint o = per_thread ? linear_invocation_id() : gl_WorkGroupID.x;
-    uint per_channel = pc.count / pc.out_channels;
     float acc = 0.0;
-    for (uint j = per_thread ? 0u : lid; o < pc.out_channels && j < per_channel; j += per_thread ? 1u : LOCAL_SIZE_X) {
-        uint e = o * pc.weight_stride_out + (j / kk) * pc.weight_stride_in + j % kk;
-        float g = 0.0;
-        for (uint c = 0u; c < pc.chunks; ++c) {
-            g += partials[c * pc.count + e];
+    for (uint i = per_thread ? 0u : lid; o < pc.out_channels && i < pc.in_channels; i += per_thread ? 1u : LOCAL_SIZE_X) {
+        for (uint t = 0u; t < kk; ++t) {
+            uint e = o * pc.weight_stride_out + i * pc.weight_stride_in + t;
+            float g = 0.0;
+            for (uint c = 0u; c < pc.chunks; ++c) {
+                g += partials[c * pc.count + e];
+            }
+            partials[e] = g;
+            acc += g * param_values[pc.weight_offset + e];
         }
-        partials[e] = g;
-        acc += g * param_values[pc.weight_offset + e];
     }
     float total = per_thread ? acc : workgroup_sum(acc);
     if ((per_thread || lid == 0u) && o < pc.out_channels) {
@@ -117,12 +120,14 @@ void main() {
         wn_state[pc.state_offset + STATE_GRAD_DOT] = total;
     }
 #elif WN_PASS == 4
-    float s_total = wn_state[pc.state_offset + STATE_GRAD_DOT];
-    uint e = linear_invocation_id();
-    if (e < pc.count) {
-        uint o = (e / pc.weight_stride_out) % pc.out_channels;
-        float norm2 = wn_state[pc.state_offset + STATE_NORM2];
-        grads[pc.weight_offset + e] = wn_state[pc.state_offset + STATE_SCALE + o] * partials[e] - param_values[pc.weight_offset + e] * s_total / norm2;
+    float s_over_norm2 = wn_state[pc.state_offset + STATE_GRAD_DOT] / wn_state[pc.state_offset + STATE_NORM2];
+    uint i = gl_WorkGroupID.x * 64u + lid % 64u;
+    for (uint o = gl_WorkGroupID.y * 4u + lid / 64u; i < pc.in_channels && o < pc.out_channels; o += gl_NumWorkGroups.y * 4u) {
+        float scale = wn_state[pc.state_offset + STATE_SCALE + o];
+        for (uint t = 0u; t < kk; ++t) {
+            uint e = o * pc.weight_stride_out + i * pc.weight_stride_in + t;
+            grads[pc.weight_offset + e] = scale * partials[e] - param_values[pc.weight_offset + e] * s_over_norm2;
+        }
     }
 #else
     if ((pc.flags & FLAG_BIAS_UNTIED) != 0u) {

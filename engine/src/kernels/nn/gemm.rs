@@ -362,21 +362,28 @@ pub fn conv_tiles(limits: &DeviceLimits, shape: &GatherShape) -> ConvSpec {
         let pw4 = ((gx * tm - 1) * s + tu + py - 1).div_ceil(4);
         cb * ph * pw4 * 16
     };
-    // The deepest stage that fits; past one channel, smaller tiles (down to one subgroup of
-    // the narrowest register blocks).
+    // Fit the shared-memory budget: stages of 8 input channels, then 4, then smaller tiles (down
+    // to one subgroup), then shallower stages, then narrower register blocks. Fewer channels per
+    // stage mean more barriers per FMA, as fewer rows per tile do; a shallow stage of a wide
+    // window (stride 2) is the worse of the two.
     let (mut gx, mut gy, mut tm) = (gx, gy, tm);
     let mut cb = 8;
-    while cb > 1 && stage_bytes(gx, gy, tm, cb) > limits.shared_budget() {
+    let fits = |gx, gy, tm, cb| stage_bytes(gx, gy, tm, cb) <= limits.shared_budget();
+    while !fits(gx, gy, tm, cb) && cb > 4 {
         cb /= 2;
     }
-    while stage_bytes(gx, gy, tm, cb) > limits.shared_budget() && (gx * gy > sg || tm > TM) {
-        if gx * gy == sg {
-            tm /= 2;
-        } else if gy > 1 {
+    while !fits(gx, gy, tm, cb) && gx * gy > sg {
+        if gy > 1 {
             gy /= 2;
         } else {
             gx /= 2;
         }
+    }
+    while !fits(gx, gy, tm, cb) && cb > 1 {
+        cb /= 2;
+    }
+    while !fits(gx, gy, tm, cb) && tm > TM {
+        tm /= 2;
     }
     assert!(
         stage_bytes(gx, gy, tm, cb) <= limits.max_shared_bytes,

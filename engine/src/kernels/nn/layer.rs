@@ -422,7 +422,7 @@ impl WnLayers {
         let wgrad_binds =
             [bind("In", io.d_y.buffer), bind("InAct", io.y.buffer), bind("X", io.x.buffer), bind("Partials", scratch)];
         if shape.kind == LayerKind::Linear {
-            rec.dispatch(&self.linear_wgrad, &wgrad_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
+            rec.dispatch_grid(&self.linear_wgrad, &wgrad_binds, &p, pair_grid(&shape));
         } else {
             self.gemm.record_wgrad(
                 rec,
@@ -447,7 +447,7 @@ impl WnLayers {
             &p,
             1,
         );
-        rec.dispatch(&self.grad_weight, &wn_binds, &p, groups_for(shape.weight_len(), WORKGROUP));
+        rec.dispatch_grid(&self.grad_weight, &wn_binds, &p, pair_grid(&shape));
 
         let Some(d_x) = io.d_x else { return };
         let mut q = p;
@@ -499,6 +499,12 @@ impl WnLayers {
             Epilogue { bias: Bias::None, activation: None, accumulate: io.accumulate_d_x },
         );
     }
+}
+
+/// The grid of the passes with one invocation per `(output, input)` channel pair (64 inputs ×
+/// 4 outputs per workgroup, outputs strided past 256 workgroup rows).
+fn pair_grid(shape: &LayerShape) -> [u32; 3] {
+    [as_u32(shape.in_channels.div_ceil(64), "input channel blocks"), as_u32(shape.out_channels.div_ceil(4).min(256), "output rows"), 1]
 }
 
 /// Where the adjoint's packed weights start in the backward scratch: after the weight-gradient

@@ -4,37 +4,48 @@
 //! `N` = output channels and `K` = input channels × taps, recorded into a caller's
 //! [`Recorder`].
 //!
-//! - **Gather maps** ([`GatherMap`]): a conv or its input adjoint reads, per output pixel `q` and
-//!   tap `k`, input `p(q, k)` — a correlation `p = q·s − pad + k` or a transposed map
-//!   `p = (q + pad − k)/s` where exact. Each becomes a correlation over a *phase grid*: along an
-//!   axis the outputs `q = a·QS + QR` of phase position `a` read inputs `a·S + IOFF + u`, `u < TU`
-//!   (correlations: one phase, `QS = 1`, `S = s`; the stride-1 transposed map is a correlation
-//!   with flipped taps; stride-2 transposed maps split into four phases, `QS = 2`, `S = 1`,
-//!   `TU = ⌈k/2⌉`, tap `k = φ + 2·(TU − 1 − u)`, missing taps zero).
+//! - **Gather maps** ([`GatherMap`], [`GatherShape`]): a conv or its input adjoint reads, per
+//!   output pixel `q` and tap `k`, input `p(q, k)` — a correlation `p = q·s − pad + k` or a
+//!   transposed map `p = (q + pad − k)/s` where exact. Each is computed as a correlation: along
+//!   an axis output `a` reads inputs `a·S + origin + u`, `u < TU` (the stride-1 transposed map
+//!   is a correlation with flipped taps, `origin = pad − k + 1`). A stride-2 transposed map (pad
+//!   1) splits into four phases, `TU = ⌈k/2⌉`: the output `2a + 1 − φ` of position `a` and phase
+//!   `φ` reads `a − φ + u` with tap `φ + 2·(TU − 1 − u)` (missing taps of `k = 3` are zero), so
+//!   the four outputs of a position read one 3×3 input window.
 //! - **Packing** (`gemm_pack.comp`, one pass per use): the weights become
-//!   `[phase][n block][c][uy][ux][tn]` floats, zero-padded to whole blocks, with the tap walk of
-//!   the map and the weight-norm scale `g/‖v‖` (of the output channel in forward passes, of the
-//!   input channel in adjoints, or none for plain weights) folded in; the product kernel then
-//!   reads weights as aligned vec4s with no per-element index arithmetic or bounds.
-//!   [`packed_len`] floats at a 4-aligned offset; [`packed_len_bound`] bounds it for any device.
-//! - **Products** (`gemm_conv.comp`): per workgroup a tile of phase positions × channels, the
-//!   input patch staged in shared memory per stage of input channels, per invocation a register
-//!   block of `tm` positions × `tn` channels; the subgroup loads each channel's weight block
-//!   together and hands it out by subgroup shuffles. Bias (tied or untied), LeakyReLU and
-//!   accumulation into the output in the epilogue; an activation derivative read from `y` applied
-//!   to the input at staging (adjoints).
+//!   `[y phase][n block][c][x phase][uy][ux][tn]` floats (one phase for correlations),
+//!   zero-padded to whole blocks, with the tap walk of the map and the weight-norm scale `g/‖v‖`
+//!   (of the output channel in forward passes, of the input channel in adjoints, or none for
+//!   plain weights) folded in; the product kernel reads them as aligned vec4s with no
+//!   per-element index arithmetic or bounds. [`packed_len`] floats at a 4-aligned offset;
+//!   [`packed_len_bound`] bounds it for any device. The layout depends on the channels and the
+//!   device only, not on the image size, so frozen weights (VGG16) are packed once.
+//! - **Products** (`gemm_conv.comp`): per workgroup a tile of positions × channel blocks (× both
+//!   y phases), the input window staged in shared memory once per stage of input channels; per
+//!   invocation a register block of `tm` positions (× both x phases) × `tn` channels; the
+//!   subgroup loads each channel's weight block together (one vec4 per lane, contiguous) and
+//!   hands it out by subgroup shuffles. Bias (tied or untied), LeakyReLU and accumulation into
+//!   the output in the epilogue; an activation derivative read from `y` applied to the input at
+//!   staging (adjoints).
 //! - **Weight gradients** (`gemm_wgrad.comp`): `M` = input channels (one per lane), `N` = output
-//!   channels, `K` = pixels: partial sums per chunk of phase rows ([`wgrad_chunks`]) written to
-//!   caller scratch in the layer's weight layout, summed later in a fixed order, so gradients are
-//!   bit-reproducible run to run (no atomics).
-//! - **Tiles** ([`conv_tiles`], [`wgrad_tiles`]): specialization constants chosen per device and
-//!   shape from [`DeviceLimits`] (subgroup size, shared memory, invocations): the subgroup size
-//!   fixes the shuffle pattern, the invocation limit the workgroup, shared memory the stage depth;
-//!   the shape only trims tiles that would be mostly empty. One pipeline per (variant,
-//!   specialization), created on first use and kept.
+//!   channels, `K` = pixels, the same window staging and phases: partial sums per chunk of rows
+//!   ([`wgrad_chunks`], device-independent) written to caller scratch in the layer's weight
+//!   layout, summed afterwards in a fixed order, so gradients are bit-reproducible run to run (no
+//!   atomics).
+//! - **Tiles** ([`conv_tiles`], [`wgrad_tiles`]): specialization constants ([`ConvSpec`],
+//!   [`WgradSpec`]) chosen per device and shape from [`DeviceLimits`]: the subgroup size fixes
+//!   the shuffle pattern and the tile granularity, the invocation limit the workgroup, shared
+//!   memory the stage depth and tile size; the shape picks narrower channel blocks (and wider
+//!   position blocks) for narrow outputs and smaller tiles for small images. One pipeline per
+//!   (variant, specialization), created on first use ([`Gemm::prepare`] creates them ahead) and
+//!   kept.
+//! - **Bad input**: any channel count and image size (padding channels and positions compute on
+//!   zeros and are not stored); tensors are bound whole, so one over `maxStorageBufferRange` is
+//!   refused when recorded (the recorder's check), never accessed out of bounds.
 //! - Needs subgroup shuffles in compute shaders and a power-of-two subgroup size in 4..=64
 //!   ([`Gemm::new`] names what is missing). A cooperative-matrix (tensor core) path would be a
-//!   further product kernel reading the same packed weights; none ships (no tested device).
+//!   further product kernel reading the same packed weights behind a capability check; none
+//!   ships (no device was at hand to test one).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};

@@ -7,9 +7,8 @@
 //!   backward pass); then the layer itself — a matrix–vector product for linear (32 rows per
 //!   workgroup, 8 invocations per row); for both convolutions the weights `scale·v` packed into
 //!   the state and the implicit-GEMM product ([`super::gemm`]) with bias and LeakyReLU.
-//! - Backward ([`WnLayers::record_backward`], 7 dispatches for convs, 6 for linear, 5 without
-//!   `d_x`): the LeakyReLU derivative is read from `y` inside each pass (no `dpre` buffer). The
-//!   bias gradient; the ordinary weight gradient `G` as partial sums over chunks of phase rows
+//! - Backward ([`WnLayers::record_backward`], 7 dispatches, 5 without `d_x`): the LeakyReLU
+//!   derivative is read from `y` inside each pass (no `dpre` buffer). The bias gradient; the ordinary weight gradient `G` as partial sums over chunks of phase rows
 //!   into caller scratch ([`WnLayers::scratch_requirements`]; the GEMM weight-gradient kernel for
 //!   convs) — no atomics, so every gradient is deterministic; `d_g[o] = Σ G·v/‖v‖` (chunks
 //!   summed there, in order); `d_v = scale[o]·G − v·S/‖v‖²` with `S = Σ_o g[o]·d_g[o]` (one small
@@ -504,7 +503,11 @@ impl WnLayers {
 /// The grid of the passes with one invocation per `(output, input)` channel pair (64 inputs ×
 /// 4 outputs per workgroup, outputs strided past 256 workgroup rows).
 fn pair_grid(shape: &LayerShape) -> [u32; 3] {
-    [as_u32(shape.in_channels.div_ceil(64), "input channel blocks"), as_u32(shape.out_channels.div_ceil(4).min(256), "output rows"), 1]
+    [
+        as_u32(shape.in_channels.div_ceil(64), "input channel blocks"),
+        as_u32(shape.out_channels.div_ceil(4).min(256), "output rows"),
+        1,
+    ]
 }
 
 /// Where the adjoint's packed weights start in the backward scratch: after the weight-gradient

@@ -11,9 +11,9 @@
 //! identity is slope 1). A layer's parameters are one contiguous run `[v | g | b]` of a flat
 //! buffer ([`LayerShape::param_len`]); gradients use the same layout in a gradient buffer.
 //!
-//! Modules: [`layer`] (the GPU kernels), [`cpu`] (float64 references), [`resize`] (bilinear
-//! resize), [`init`] (seeded initialization), [`stack`] (decoders declared as data),
-//! [`presets`] (the paper's stacks), [`stack_cpu`] (the stack's float64 reference),
+//! Modules: [`layer`] (the GPU kernels), [`gemm`] (their implicit-GEMM convolutions),
+//! [`cpu`] (float64 references), [`resize`] (bilinear resize), [`init`] (seeded
+//! initialization), [`stack`] (decoders declared as data), [`presets`] (the paper's stacks), [`stack_cpu`] (the stack's float64 reference),
 //! [`sq_error`] (a squared-error gradient for tests), [`plain`] (the same conv kernels with
 //! plain, not weight-normalized, weights: VGG16), [`pool`] (2×2 max pool and its adjoint).
 

@@ -8,10 +8,10 @@
 //!   output pixel `q` and tap `k`, input `p(q, k)` — a correlation `p = q·s − pad + k` or a
 //!   transposed map `p = (q + pad − k)/s` where exact. Each is computed as a correlation: along
 //!   an axis output `a` reads inputs `a·S + origin + u`, `u < TU` (the stride-1 transposed map
-//!   is a correlation with flipped taps, `origin = pad − k + 1`). A stride-2 transposed map (pad
-//!   1) splits into four phases, `TU = ⌈k/2⌉`: the output `2a + 1 − φ` of position `a` and phase
-//!   `φ` reads `a − φ + u` with tap `φ + 2·(TU − 1 − u)` (missing taps of `k = 3` are zero), so
-//!   the four outputs of a position read one 3×3 input window.
+//!   is a correlation with flipped taps, `origin = pad − k + 1`). A stride-2 transposed map
+//!   (pad 1) splits into four phases, `TU = ⌈k/2⌉`: the output `2a + 1 − φ` of position `a` and
+//!   phase `φ` reads `a − φ + u` with tap `φ + 2·(TU − 1 − u)` (missing taps of `k = 3` are
+//!   zero), so the four outputs of a position read one 3×3 input window.
 //! - **Packing** (`gemm_pack.comp`, one pass per use): the weights become
 //!   `[y phase][n block][c][x phase][uy][ux][tn]` floats (one phase for correlations),
 //!   zero-padded to whole blocks, with the tap walk of the map and the weight-norm scale `g/‖v‖`
@@ -624,9 +624,8 @@ impl Gemm {
             let variant = shape.map.conv_variant();
             let key: [u32; 8] = bytemuck::cast(spec);
             let mut cache = self.conv.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-            if !cache.contains_key(&(variant, key)) {
-                let kernel = Kernel::specialized_on(&self.shared, &NN_GEMM_CONV[variant], &spec)?;
-                cache.insert((variant, key), kernel);
+            if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((variant, key)) {
+                e.insert(Kernel::specialized_on(&self.shared, &NN_GEMM_CONV[variant], &spec)?);
             }
         }
         Ok(())

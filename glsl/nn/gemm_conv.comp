@@ -16,13 +16,12 @@
 // loop walks the input channels in stages of cb: the stage's input window is staged in shared
 // memory once for all phases as vec4s (zero outside the image; an activation derivative applied
 // once here); then per channel each invocation loads its row segments as aligned vec4s (tm is a
-// multiple of 4) and the subgroup reads the channel's weight block together - each lane one
-// vec4, contiguous across lanes - handed out by subgroupShuffle with compile-time lane indices,
-// so one weight load feeds sg lanes x tm FMAs. Every lane runs the whole loop (positions past
-// the image compute on zeros and are not stored), so shuffles never see an inactive lane.
+// multiple of 4) and reads the channel's weight block at addresses that are the same across
+// the subgroup (subgroup-uniform: one load broadcast to every lane), so one weight load feeds
+// sg lanes x tm FMAs. No subgroup operation or built-in is used (gl_SubgroupID-derived roles
+// read wrong on llvmpipe with 32- and 64-lane subgroups). Positions past the image compute on
+// zeros and are not stored.
 #extension GL_EXT_control_flow_attributes : require
-#extension GL_KHR_shader_subgroup_basic : require
-#extension GL_KHR_shader_subgroup_shuffle : require
 
 #if !defined(GEMM_TU) || !defined(GEMM_S) || !defined(GEMM_PHASED)
 #error "define GEMM_TU (taps per axis), GEMM_S (input stride) and GEMM_PHASED (0 or 1)"
@@ -59,17 +58,17 @@ const uint PW4 = ((TW - 1u) * S + TU + PX - 1u + 3u) / 4u;
 const uint NVA = ((tm - 1u) * S + TU + PX - 1u + 3u) / 4u;
 // A channel's weight block (both x phases) in vec4s, and the vec4s each lane holds of it.
 const uint NVB = PX * TAPS * tn / 4u;
-const uint RB = (NVB + sg - 1u) / sg;
 const uint GROUPS_PER_BLOCK = gx * gy / sg;
 
 shared vec4 tile_in[cb * PH * PW4];
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
-    // Roles from the subgroup, not from lid: Vulkan does not promise how invocations map to
-    // subgroups. The host picks sg = the device's subgroup size and wg a multiple of it.
-    uint lane = gl_SubgroupInvocationID;
-    uint sub = gl_SubgroupID;
+    // Roles in groups of sg consecutive invocations (sg = the device's subgroup size, wg a
+    // multiple of it), so that the weight addresses are the same across a subgroup where
+    // invocations map to subgroups in order (correct in any case: no subgroup operation).
+    uint lane = lid % sg;
+    uint sub = lid / sg;
     uint pix = (sub % GROUPS_PER_BLOCK) * sg + lane;
     uint ns = sub / GROUPS_PER_BLOCK % ns_blocks;
     uint py = sub / GROUPS_PER_BLOCK / ns_blocks;
@@ -127,10 +126,6 @@ void main() {
         uint cn = min(cb, cin - c0);
         for (uint cl = 0u; cl < cn; ++cl) {
             uint block = block0 + (c0 + cl) * NVB;
-            vec4 breg[RB];
-            [[unroll]] for (uint r = 0u; r < RB; ++r) {
-                breg[r] = packed[block + min(r * sg + lane, NVB - 1u)];
-            }
             [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
                 uint row = (cl * PH + ly * S + row_shift + uy) * PW4 + lx * tm * S / 4u;
                 vec4 seg[NVA];
@@ -143,7 +138,8 @@ void main() {
                     [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
                         [[unroll]] for (uint j = 0u; j < tn; ++j) {
                             uint e = ((px * TU + uy) * TU + ux) * tn + j;
-                            float w = subgroupShuffle(breg[e / 4u / sg][e % 4u], e / 4u % sg);
+                            // The same address across the subgroup: one load, broadcast.
+                            float w = packed[block + e / 4u][e % 4u];
                             [[unroll]] for (uint m = 0u; m < tm; ++m) {
                                 uint col = m * S + col_shift + ux;
                                 uint at = (px * tm + m) * tn + j;

@@ -11,13 +11,12 @@
 // x one chunk: a band of n_blocks position rows, all columns. It walks the band in tiles of gy
 // rows x gx*tm columns: the input window of its channels (once for all phases) and dpre of its
 // output channels are staged in shared memory; then per tile row and group of tm positions each
-// lane loads its channel's row segments (vec4s) and the subgroup loads the tn x tm (x both x
-// phases) dpre block together - each lane one output channel's vec4s - handed out by
-// subgroupShuffle; each lane accumulates PX*TU*TU*tn products per position. gemm.rs sums the
+// lane loads its channel's row segments (vec4s) and reads the tn x tm (x both x phases) dpre
+// block at shared addresses that are the same across the subgroup (a broadcast; no subgroup
+// operation or built-in is used: gl_SubgroupID-derived roles read wrong on llvmpipe with 32- and
+// 64-lane subgroups); each lane accumulates PX*TU*TU*tn products per position. gemm.rs sums the
 // chunks in a fixed order afterwards (weight_norm.comp's gain pass).
 #extension GL_EXT_control_flow_attributes : require
-#extension GL_KHR_shader_subgroup_basic : require
-#extension GL_KHR_shader_subgroup_shuffle : require
 
 #if !defined(GEMM_TU) || !defined(GEMM_S) || !defined(GEMM_PHASED)
 #error "define GEMM_TU (taps per axis), GEMM_S (input stride) and GEMM_PHASED (0 or 1)"
@@ -53,7 +52,6 @@ const uint PW4 = ((TW - 1u) * S + TU + PX - 1u + 3u) / 4u;
 const uint NVA = ((tm - 1u) * S + TU + PX - 1u + 3u) / 4u;
 const uint CW = sg * gc;
 const uint NW = tn * gn;
-const uint RD = (tn + sg - 1u) / sg;
 // A lane's dpre of one output channel at one step: PX*tm values, in vec4s.
 const uint DV = PX * tm / 4u;
 
@@ -62,8 +60,11 @@ shared vec4 dtile[NW * PY * gy * DW4];
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
-    uint lane = gl_SubgroupInvocationID;
-    uint sub = gl_SubgroupID;
+    // Roles in groups of sg consecutive invocations (sg = the device's subgroup size, wg a
+    // multiple of it), so that the weight addresses are the same across a subgroup where
+    // invocations map to subgroups in order (correct in any case: no subgroup operation).
+    uint lane = lid % sg;
+    uint sub = lid / sg;
     uint sc = sub % gc;
     uint sn = sub / gc % gn;
     uint py = sub / gc / gn;
@@ -140,20 +141,14 @@ void main() {
                             seg[uy * NVA + i] = tile_in[row + i];
                         }
                     }
-                    vec4 dreg[RD * DV];
-                    [[unroll]] for (uint r = 0u; r < RD; ++r) {
-                        uint nl = sn * tn + min(r * sg + lane, tn - 1u);
-                        [[unroll]] for (uint i = 0u; i < DV; ++i) {
-                            dreg[r * DV + i] = dtile[((nl * PY + py) * gy + ly) * DW4 + g * DV + i];
-                        }
-                    }
                     [[unroll]] for (uint j = 0u; j < tn; ++j) {
                         [[unroll]] for (uint m = 0u; m < tm; ++m) {
                             [[unroll]] for (uint px = 0u; px < PX; ++px) {
                                 // Output column PX*m + PX-1-px of the step; x phase px reads
                                 // window columns from m + 1 - px when phased.
                                 uint dc = PX * m + PX - 1u - px;
-                                float d = subgroupShuffle(dreg[j / sg * DV + dc / 4u][dc % 4u], j % sg);
+                                // The same shared address across the subgroup: a broadcast.
+                                float d = dtile[(((sn * tn + j) * PY + py) * gy + ly) * DW4 + g * DV + dc / 4u][dc % 4u];
                                 uint col_shift = GEMM_PHASED != 0 ? 1u - px : 0u;
                                 [[unroll]] for (uint uy = 0u; uy < TU; ++uy) {
                                     [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {

@@ -23,8 +23,9 @@
 //! - **Products** (`gemm_conv.comp`): per workgroup a tile of positions × channel blocks (× both
 //!   y phases), the input window staged in shared memory once per stage of input channels; per
 //!   invocation a register block of `tm` positions (× both x phases) × `tn` channels; the
-//!   subgroup loads each channel's weight block together (one vec4 per lane, contiguous) and
-//!   hands it out by subgroup shuffles. Bias (tied or untied), LeakyReLU and accumulation into
+//!   weights are read at addresses the same across each group of `sg` invocations (one load
+//!   broadcast to a subgroup); no subgroup operations (roles from `gl_SubgroupID` read wrong on
+//!   llvmpipe at 32 and 64 lanes). Bias (tied or untied), LeakyReLU and accumulation into
 //!   the output in the epilogue; an activation derivative read from `y` applied to the input at
 //!   staging (adjoints).
 //! - **Weight gradients** (`gemm_wgrad.comp`): `M` = input channels (one per lane), `N` = output
@@ -34,7 +35,7 @@
 //!   atomics).
 //! - **Tiles** ([`conv_tiles`], [`wgrad_tiles`]): specialization constants ([`ConvSpec`],
 //!   [`WgradSpec`]) chosen per device and shape from [`DeviceLimits`]: the subgroup size fixes
-//!   the shuffle pattern and the tile granularity, the invocation limit the workgroup, shared
+//!   the tile granularity (whole subgroups per block of positions), the invocation limit the workgroup, shared
 //!   memory the stage depth and tile size; the shape picks narrower channel blocks (and wider
 //!   position blocks) for narrow outputs and smaller tiles for small images. One pipeline per
 //!   (variant, specialization), created on first use ([`Gemm::prepare`] creates them ahead) and
@@ -42,15 +43,13 @@
 //! - **Bad input**: any channel count and image size (padding channels and positions compute on
 //!   zeros and are not stored); tensors are bound whole, so one over `maxStorageBufferRange` is
 //!   refused when recorded (the recorder's check), never accessed out of bounds.
-//! - Needs subgroup shuffles in compute shaders and a power-of-two subgroup size in 4..=64
+//! - Needs a power-of-two subgroup size in 4..=64
 //!   ([`Gemm::new`] names what is missing). A cooperative-matrix (tensor core) path would be a
 //!   further product kernel reading the same packed weights behind a capability check; none
 //!   ships (no device was at hand to test one).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
-
-use ash::vk;
 
 use crate::buffer::Buffer;
 use crate::context::Shared;
@@ -549,11 +548,6 @@ impl Gemm {
     pub fn new(ctx: &Context) -> Result<Self> {
         let caps = ctx.caps();
         let missing = |feature: String| Error::MissingFeature { device: caps.device_name.clone(), feature };
-        if !caps.subgroup_operations.contains(vk::SubgroupFeatureFlags::SHUFFLE) {
-            return Err(missing(
-                "subgroup shuffle operations in compute shaders (the implicit-GEMM convolutions)".into(),
-            ));
-        }
         let sg = caps.subgroup_size;
         if !(sg.is_power_of_two() && (4..=64).contains(&sg)) {
             return Err(missing(format!(

@@ -39,6 +39,9 @@ fn conv_passes(h: usize, w: usize, last_conv: usize) -> Vec<(usize, usize)> {
         .collect()
 }
 
+/// A case's recording.
+type Body<'a> = Box<dyn FnMut(&mut Recorder) + 'a>;
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let full = full_run();
     let ctx = Context::headless()?;
@@ -79,7 +82,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let lpips_scratch;
         let perceptual_scratch;
-        let (name, mut body): (&str, Box<dyn FnMut(&mut Recorder)>) = if what == "lpips" {
+        let (name, mut body): (&str, Body<'_>) = if what == "lpips" {
             for _ in 0..2 {
                 add(conv_passes(height, width, 12), "");
             }

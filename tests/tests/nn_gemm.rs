@@ -111,7 +111,7 @@ fn weight_gradient_chunks_cover_every_row_once_within_the_caps() {
         let g = forward_gather(&layer);
         let (chunks, rows) = wgrad_chunks(&g, layer.weight_len());
         let (npy, _) = g.phase_grid();
-        assert!(chunks >= 1 && chunks <= 65_535, "{layer:?}");
+        assert!((1..=65_535).contains(&chunks), "{layer:?}");
         assert!(
             chunks * rows >= npy && (chunks - 1) * rows < npy,
             "{layer:?}: {chunks} chunks of {rows} rows for {npy}"

@@ -200,14 +200,18 @@ fn layers_match_the_cpu_reference_past_one_gemm_tile() {
 #[test]
 fn other_devices_tiles_match_the_cpu_reference() {
     // Tiles chosen for tighter limits than this device's: a small shared-memory budget (stages
-    // of fewer channels, shorter tiles) and workgroups of two subgroups.
+    // of fewer channels, shorter tiles) and workgroups of two subgroups. 16 KiB is the least
+    // shared memory Vulkan allows; 4 KiB goes further, but a 32- or 64-lane subgroup's
+    // one-input-channel-per-lane weight-gradient stage needs more than that, so wide subgroups
+    // are held to Vulkan's minimum.
     let gpu = gpu();
     let device = DeviceLimits::of(&gpu);
     let mut rng = Rng::new(23);
+    let smallest = if device.subgroup_size >= 32 { 16384 } else { 4096 };
     for limits in [
         DeviceLimits { max_shared_bytes: 16384, ..device },
         DeviceLimits { max_invocations: 2 * device.subgroup_size, ..device },
-        DeviceLimits { max_shared_bytes: 4096, max_invocations: 2 * device.subgroup_size, ..device },
+        DeviceLimits { max_shared_bytes: smallest, max_invocations: 2 * device.subgroup_size, ..device },
     ] {
         let layers = WnLayers::with_limits(&gpu, limits).unwrap();
         for shape in [

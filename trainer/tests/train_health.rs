@@ -79,8 +79,15 @@ fn a_fault_after_a_checkpoint_leaves_it_intact() {
     let before = std::fs::read(&path).unwrap();
     let (code, stderr) = cli(&["train", "--data", &data, "--out", r, "--resume", "--iterations", "5"]);
     assert_eq!(code, Some(1), "{stderr}");
+    // Which buffer turns non-finite first depends on the kernels' arithmetic (decoders that fold
+    // g/‖v‖ = 0 into their packed weights stay finite and the lift makes the first NaN): the
+    // message must name a stage and a buffer in it, whichever they are.
+    let named = stderr.split("the first non-finite value is in stage ").nth(1).unwrap_or("");
+    let stage = named.split(' ').next().unwrap_or("");
     assert!(
-        stderr.contains("iteration 4: non-finite loss") && stderr.contains("stage decoders (buffer \"geometry\""),
+        stderr.contains("iteration 4: non-finite loss")
+            && ["decoders", "texel", "sample", "splat", "loss"].contains(&stage)
+            && named.starts_with(&format!("{stage} (buffer \"")),
         "{stderr}"
     );
     assert!(

@@ -44,6 +44,11 @@ pub struct BindingDecl {
     pub access: Access,
 }
 
+/// A [`BindingDecl`], short enough for the `const` binding tables of kernel modules.
+pub const fn binding(name: &'static str, access: Access) -> BindingDecl {
+    BindingDecl { name, access }
+}
+
 /// A kernel's declaration: the single Rust-side statement of its interface.
 #[derive(Debug)]
 pub struct KernelDecl {

@@ -22,7 +22,7 @@
 //! - `‖v‖ = 0` gives non-finite outputs, as in PyTorch.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, Context, Result};
@@ -32,9 +32,6 @@ use super::{
     FLAG_INPUT_GRAD, FLAG_SCALE_IN, FLAG_THREAD_PER_CHANNEL, NORM_PARTS,
 };
 
-const fn b(name: &'static str, access: Access) -> BindingDecl {
-    BindingDecl { name, access }
-}
 const IN: BindingDecl = b("In", Access::Read);
 const IN_ACT: BindingDecl = b("InAct", Access::Read);
 const X: BindingDecl = b("X", Access::Read);

@@ -21,7 +21,7 @@ pub mod pyramid;
 pub mod vgg;
 pub mod weights;
 
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::{binding as b, Access, Kernel, KernelDecl};
 use crate::kernels::nn::layer::At;
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
@@ -43,9 +43,6 @@ const PERC_CLAMP: u32 = 2;
 const PERC_GRAD: u32 = 4;
 const WORKGROUP: usize = 256;
 
-const fn b(name: &'static str, access: Access) -> BindingDecl {
-    BindingDecl { name, access }
-}
 /// Per-channel affine map (optionally clamping to `[0, 1]` first).
 pub static PERC_AFFINE: KernelDecl = KernelDecl {
     name: "perc_affine",

@@ -27,7 +27,7 @@
 //!   image's tile grid.
 
 use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::RadixSort;
@@ -46,9 +46,6 @@ push_constants! {
     }
 }
 
-const fn b(name: &'static str, access: Access) -> BindingDecl {
-    BindingDecl { name, access }
-}
 const ORDER_READ: BindingDecl = b("Order", Access::Read);
 const MEANS2D_READ: BindingDecl = b("Means2d", Access::Read);
 const RADII_READ: BindingDecl = b("Radii", Access::Read);

@@ -18,7 +18,7 @@
 //!   bytes on every run.
 
 use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
@@ -34,10 +34,6 @@ push_constants! {
 push_constants! {
     /// Push constants of `splat/rasterize_reduce.comp`.
     pub struct RasterReduceParams { pub n: u32, pub capacity: u32 }
-}
-
-const fn b(name: &'static str, access: Access) -> BindingDecl {
-    BindingDecl { name, access }
 }
 
 const COMMON: [BindingDecl; 7] = [

@@ -15,7 +15,7 @@
 //!   template, so the trainer builds the inverse once.
 
 use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::RadixSort;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
@@ -27,9 +27,6 @@ push_constants! {
     pub struct GridSampleParams { pub n: u32, pub channels: u32, pub height: u32, pub width: u32 }
 }
 
-const fn b(name: &'static str, access: Access) -> BindingDecl {
-    BindingDecl { name, access }
-}
 const MAP: BindingDecl = b("Map", Access::Read);
 const POINTS: BindingDecl = b("Points", Access::Read);
 

@@ -1,5 +1,5 @@
 // The push-constant block of the implicit-GEMM convolution kernels (gemm_pack.comp,
-// gemm_conv.comp, gemm_wgrad.comp), mirrored by GemmParams in engine/src/kernels/nn/gemm.rs.
+// gemm_conv.comp, gemm_wgrad.comp), mirrored by GemmParams in engine/src/kernels/nn/gemm/mod.rs.
 // Offsets are element offsets into buffers bound whole (packed_offset counts vec4s).
 #ifndef TEXAVATARS_GEMM_PARAMS_GLSL
 #define TEXAVATARS_GEMM_PARAMS_GLSL

@@ -14,8 +14,8 @@
 // lane loads its channel's row segments (vec4s) and reads the tn x tm (x both x phases) dpre
 // block at shared addresses that are the same across the subgroup (a broadcast; no subgroup
 // operation or built-in is used: gl_SubgroupID-derived roles read wrong on llvmpipe with 32- and
-// 64-lane subgroups); each lane accumulates PX*TU*TU*tn products per position. gemm.rs sums the
-// chunks in a fixed order afterwards (weight_norm.comp's gain pass).
+// 64-lane subgroups); each lane accumulates PX*TU*TU*tn products per position. The
+// chunks are summed in a fixed order afterwards (weight_norm.comp's gain pass).
 #extension GL_EXT_control_flow_attributes : require
 
 #if !defined(GEMM_TU) || !defined(GEMM_S) || !defined(GEMM_PHASED)

@@ -3,20 +3,20 @@
 // of the 4x4/2/1 transposed conv, and the input adjoints of both, as one tiled matrix product
 //   out[n, q] = sum_{c, u} in[c, p(q, u)] * W[n, c, u]      (M = pixels q, N = channels n,
 //                                                            K = input channels c x taps u)
-// in correlation form (see engine/src/kernels/nn/gemm.rs): a correlation reads, along each
+// in correlation form (see engine/src/kernels/nn/gemm/mod.rs): a correlation reads, along each
 // axis, inputs a*S + origin + u (u < TU) for output a; a stride-2 transposed map (GEMM_PHASED,
 // pad 1) splits into four phases with TU = 2: output 2a + 1 - phase reads a - phase + u, so
 // the four phases of position a read inside one 3x3 input window. W is the packed weight
 // tensor of gemm_pack.comp, [y phase][n block][c][x phase][uy][ux][tn], zero-padded, with the
 // weight-norm scale and the tap walk folded in: no per-element weight bounds or indexing here.
 //
-// Tiling (specialization constants chosen per device by conv_tiles in gemm.rs): a workgroup owns
+// Tiling (specialization constants chosen per device by conv_tiles in gemm/tiles.rs): a workgroup owns
 // gy x (gx*tm) positions x ns_blocks*tn channels (x both y phases when phased); an invocation a
 // register block of tm consecutive positions of one row (x both x phases) x tn channels. The K
 // loop walks the input channels in stages of cb: the stage's input window is staged in shared
 // memory once for all phases as vec4s (zero outside the image; an activation derivative applied
 // once here); then per channel each invocation loads its row segments as aligned vec4s (tm is a
-// multiple of 4) and reads the channel's weight block at addresses that are the same across
+// multiple of 4) and reads the channel's weight block as vec4s at addresses that are the same across
 // the subgroup (subgroup-uniform: one load broadcast to every lane), so one weight load feeds
 // sg lanes x tm FMAs. No subgroup operation or built-in is used (gl_SubgroupID-derived roles
 // read wrong on llvmpipe with 32- and 64-lane subgroups). Positions past the image compute on
@@ -136,14 +136,15 @@ void main() {
                     // Phased: x phase px reads window columns from m + 1 - px.
                     uint col_shift = GEMM_PHASED != 0 ? 1u - px : 0u;
                     [[unroll]] for (uint ux = 0u; ux < TU; ++ux) {
-                        [[unroll]] for (uint j = 0u; j < tn; ++j) {
-                            uint e = ((px * TU + uy) * TU + ux) * tn + j;
-                            // The same address across the subgroup: one load, broadcast.
-                            float w = packed[block + e / 4u][e % 4u];
-                            [[unroll]] for (uint m = 0u; m < tm; ++m) {
-                                uint col = m * S + col_shift + ux;
-                                uint at = (px * tm + m) * tn + j;
-                                acc[at] = fma(seg[col / 4u][col % 4u], w, acc[at]);
+                        [[unroll]] for (uint j4 = 0u; j4 < tn / 4u; ++j4) {
+                            // The same address across the subgroup: one vec4 load, broadcast.
+                            vec4 w = packed[block + ((px * TU + uy) * TU + ux) * (tn / 4u) + j4];
+                            [[unroll]] for (uint jj = 0u; jj < 4u; ++jj) {
+                                [[unroll]] for (uint m = 0u; m < tm; ++m) {
+                                    uint col = m * S + col_shift + ux;
+                                    uint at = (px * tm + m) * tn + j4 * 4u + jj;
+                                    acc[at] = fma(seg[col / 4u][col % 4u], w[jj], acc[at]);
+                                }
                             }
                         }
                     }

@@ -1,7 +1,8 @@
 //! Weight-normalized linear, 3×3 conv (stride 1 and 2) and 4×4 transposed conv, forward and
 //! adjoint: the shared PyTorch reference vectors, the float64 CPU reference at odd sizes
 //! (1×1 maps, odd H/W, channel counts 1, 3, 7 and past the 256-wide linear block, both
-//! reduction layouts of the gain and bias gradients, tensors at non-zero offsets, accumulation
+//! reduction layouts of the gain and bias gradients, tensors at odd offsets inside guard bands of
+//! canary NaNs (no read or write outside a tensor, even inside its buffer), accumulation
 //! into `d_x`), past one implicit-GEMM tile (several channel blocks and stages, weight gradients
 //! in several chunks) and with the tiles of tighter device limits, bit-identical gradients run
 //! to run, central finite differences of the CPU adjoint and of the GPU adjoint, and caller-bug
@@ -23,15 +24,40 @@ struct Outputs {
     d_params: Vec<f32>,
 }
 
-fn buffer_at(gpu: &Gpu, data: &[f32], offset: usize, name: &str) -> Buffer<f32> {
-    let mut padded = vec![f32::NAN; offset];
-    padded.extend_from_slice(data);
-    padded.extend_from_slice(&[f32::NAN; 3]);
-    Buffer::from_slice(gpu, &padded, MemoryKind::DeviceLocal, name).unwrap()
+/// A NaN with a payload no arithmetic produces: the guard bands' canary.
+const CANARY: u32 = 0x7fc0_dead;
+
+/// Canary floats on each side of a tensor: at least its own length (and 1024), so that any
+/// offset, stride or bounds mistake of a kernel that lands within one tensor length of the
+/// tensor reads a NaN (and poisons the compared results) or overwrites a canary (checked by
+/// [`assert_guards_intact`]). Inside the buffer, so this sees what GPU-assisted validation
+/// cannot: accesses past a tensor that stay inside its buffer.
+fn guard_len(len: usize) -> usize {
+    len.max(1024)
 }
 
-/// Runs forward and backward with every tensor at an odd offset in a NaN-padded buffer, so an
-/// offset or bounds mistake shows as NaN. `d_x_prior` (if any) is accumulated into.
+/// A buffer holding `data` at `offset + guard_len(len)`, canaries elsewhere; returns the
+/// buffer and the tensor's element offset.
+fn buffer_at(gpu: &Gpu, data: &[f32], offset: usize, name: &str) -> (Buffer<f32>, usize) {
+    let guard = guard_len(data.len());
+    let mut padded = vec![f32::from_bits(CANARY); offset + guard];
+    padded.extend_from_slice(data);
+    padded.extend(std::iter::repeat(f32::from_bits(CANARY)).take(guard));
+    (Buffer::from_slice(gpu, &padded, MemoryKind::DeviceLocal, name).unwrap(), offset + guard)
+}
+
+/// Panics unless everything outside `[at, at + len)` of `values` still holds the canary.
+fn assert_guards_intact(what: &str, values: &[f32], at: usize, len: usize) {
+    let outside = values[..at].iter().chain(&values[at + len..]).enumerate();
+    if let Some((i, v)) = outside.map(|(i, v)| (i, v.to_bits())).find(|&(_, v)| v != CANARY) {
+        let i = if i < at { i as isize - at as isize } else { (i - at + len) as isize };
+        panic!("{what}: a kernel wrote {:?} at element {i} relative to the tensor (length {len})", f32::from_bits(v));
+    }
+}
+
+/// Runs forward and backward with every tensor at an odd offset inside guard bands of canary
+/// NaNs, so an offset or bounds mistake shows as NaN in the results or as an overwritten canary.
+/// `d_x_prior` (if any) is accumulated into.
 #[allow(clippy::too_many_arguments)]
 fn run(
     gpu: &Gpu,
@@ -43,14 +69,13 @@ fn run(
     d_y: &[f32],
     d_x_prior: Option<&[f32]>,
 ) -> Outputs {
-    let (ox, oy, op, os, od) = (3, 5, 7, 11, 13);
-    let xb = buffer_at(gpu, x, ox, "x");
-    let pb = buffer_at(gpu, params, op, "params");
-    let gb = buffer_at(gpu, &vec![f32::NAN; params.len()], op, "grads");
-    let yb = buffer_at(gpu, &vec![f32::NAN; shape.output_len()], oy, "y");
-    let dyb = buffer_at(gpu, d_y, oy, "d_y");
-    let sb = buffer_at(gpu, &vec![f32::NAN; shape.state_len()], os, "state");
-    let dxb = buffer_at(gpu, d_x_prior.unwrap_or(&vec![f32::NAN; x.len()]), od, "d_x");
+    let (xb, ox) = buffer_at(gpu, x, 3, "x");
+    let (pb, op) = buffer_at(gpu, params, 7, "params");
+    let (gb, og) = buffer_at(gpu, &vec![f32::NAN; params.len()], 7, "grads");
+    let (yb, oy) = buffer_at(gpu, &vec![f32::NAN; shape.output_len()], 5, "y");
+    let (dyb, ody) = buffer_at(gpu, d_y, 5, "d_y");
+    let (sb, os) = buffer_at(gpu, &vec![f32::NAN; shape.state_len()], 11, "state");
+    let (dxb, od) = buffer_at(gpu, d_x_prior.unwrap_or(&vec![f32::NAN; x.len()]), 13, "d_x");
     let scratch =
         Buffer::<f32>::new(gpu, WnLayers::scratch_requirements(shape).max(1), MemoryKind::DeviceLocal, "scratch")
             .unwrap();
@@ -64,23 +89,32 @@ fn run(
     let backward = Backward {
         x: at(&xb, ox),
         y: at(&yb, oy),
-        d_y: at(&dyb, oy),
+        d_y: at(&dyb, ody),
         d_x: Some(at(&dxb, od)),
         accumulate_d_x: d_x_prior.is_some(),
         params: at(&pb, op),
-        grads: at(&gb, op),
+        grads: at(&gb, og),
         state: at(&sb, os),
         scratch: &scratch,
     };
     layers.record_backward(&mut rec, shape, act, &backward);
-    let (y, dx, dp) = (rec.download(&yb).unwrap(), rec.download(&dxb).unwrap(), rec.download(&gb).unwrap());
+    let downloads = [&yb, &dxb, &gb, &sb, &xb, &pb, &dyb].map(|b| rec.download(b).unwrap());
     gpu.submit(rec).unwrap().wait().unwrap();
-    let cut = |v: Vec<f32>, off: usize, n: usize| v[off..off + n].to_vec();
-    Outputs {
-        y: cut(y.read(), oy, shape.output_len()),
-        d_x: cut(dx.read(), od, x.len()),
-        d_params: cut(dp.read(), op, params.len()),
+    let [y, dx, dp, state, xs, ps, dys] = downloads.map(|d| d.read());
+    let tensors = [
+        ("y", &y, oy, shape.output_len()),
+        ("d_x", &dx, od, x.len()),
+        ("grads", &dp, og, params.len()),
+        ("weight-norm state", &state, os, shape.state_len()),
+        ("x", &xs, ox, x.len()),
+        ("params", &ps, op, params.len()),
+        ("d_y", &dys, ody, d_y.len()),
+    ];
+    for (what, values, at, len) in tensors {
+        assert_guards_intact(&format!("{shape:?} {what}"), values, at, len);
     }
+    let cut = |v: &[f32], off: usize, n: usize| v[off..off + n].to_vec();
+    Outputs { y: cut(&y, oy, shape.output_len()), d_x: cut(&dx, od, x.len()), d_params: cut(&dp, og, params.len()) }
 }
 
 fn cat(parts: &[&[f32]]) -> Vec<f32> {
@@ -314,6 +348,15 @@ fn adjoints_match_central_finite_differences() {
         }
         assert!(straddles <= (x.len() + params.len()) / 10, "{shape:?}: {straddles} entries straddle the kink");
     }
+}
+
+#[test]
+#[should_panic(expected = "wrote")]
+fn an_overwritten_canary_is_caught() {
+    let mut values = vec![f32::from_bits(CANARY); 10];
+    values[3..5].copy_from_slice(&[1.0, 2.0]);
+    values[7] = 0.0;
+    assert_guards_intact("canary check", &values, 3, 2);
 }
 
 #[test]

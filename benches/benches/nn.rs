@@ -12,6 +12,12 @@
 //! just before and just after each stack, whose fractions use the mean of those two (a shared
 //! machine's load moves the probe and the kernels alike).
 //!
+//! The batch-1 linear layer (Exp2Code) is a matrix–vector product, bound by memory, not FMAs:
+//! it is also reported in GB/s of weight traffic (forward: the norm pass and the product each
+//! read `v`; backward: 8 weight-sized streams — the outer-product gradient written, read and
+//! re-written by the weight-norm gradient with `v`, read again with `v` to write `d_v`, and `v`
+//! read by the input adjoint) against the copy kernel's bandwidth measured in the same run.
+//!
 //! `cargo bench -p texavatars-benches --bench nn` → `target/bench/nn.json`
 //! (`NN_BENCH_ONLY=geometry,appearance` measures only the named stacks).
 
@@ -19,9 +25,12 @@ use std::collections::BTreeMap;
 
 use engine::kernels::nn::presets::ModelConfig;
 use engine::kernels::nn::stack::{Stack, StackSpec};
+use engine::kernels::nn::LayerKind;
 use engine::{Context, SplitMix64};
 use serde_json::json;
-use texavatars_benches::{device_json, full_run, measured_fma_peak_gflops, write_report, Stats};
+use texavatars_benches::{
+    device_json, full_run, measured_copy_bandwidth, measured_fma_peak_gflops, write_report, Stats,
+};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let full = full_run();
@@ -34,8 +43,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let r = std::env::var("NN_BENCH_R").ok().and_then(|v| v.parse().ok()).unwrap_or(512);
     let cfg = if full { ModelConfig::paper(r) } else { ModelConfig::tiny() };
     let peak = measured_fma_peak_gflops(&ctx)?;
+    let copy_bandwidth = measured_copy_bandwidth(&ctx, if full { 1 << 24 } else { 1 << 16 })?;
     println!(
-        "device: {}; R = {}; measured FP32 FMA peak {peak:.1} GFLOP/s (probe, this run)",
+        "device: {}; R = {}; measured FP32 FMA peak {peak:.1} GFLOP/s (probe, this run), copy {copy_bandwidth:.1} GB/s",
         ctx.caps().device_name,
         cfg.r
     );
@@ -89,10 +99,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("{stack_name:>10} probe {peak_before:.1} GFLOP/s before, {peak_after:.1} after");
         stack_peaks.push(json!({ "stack": stack_name, "before": peak_before, "after": peak_after }));
         let total_macs: usize = stack.spec().layers.iter().map(|l| l.shape.forward_macs()).sum();
-        let mut report = |label: &str, what: &str, flops: f64| {
+        let mut report = |label: &str, what: &str, flops: f64, weight_bytes: Option<f64>| {
             let stats = Stats::of(&samples[label]);
             let gflops = flops / stats.median;
             let of_peak = gflops / stack_peak;
+            let memory = weight_bytes.map(|bytes| {
+                let gbps = bytes / stats.median;
+                println!(
+                    "{stack_name:>10} {label:<28} {what:<26} weights {gbps:>7.2} GB/s  {:>5.1}% of copy bandwidth",
+                    100.0 * gbps / copy_bandwidth
+                );
+                json!({ "weight_bytes": bytes, "gb_per_s": gbps, "fraction_of_copy": gbps / copy_bandwidth })
+            });
             println!(
                 "{stack_name:>10} {label:<28} {what:<26} median {:>10.3} ms  min {:>10.3}  max {:>10.3}  {gflops:>7.2} GFLOP/s  {:>5.1}% of peak",
                 stats.median / 1e6,
@@ -100,7 +118,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 stats.max / 1e6,
                 100.0 * of_peak
             );
-            results.push(json!({ "stack": stack_name, "scope": label, "layer": what, "gpu_ms": stats.json(1e-6), "gflop": flops / 1e9, "gflop_per_s": gflops, "fraction_of_peak": of_peak, "peak_gflop_per_s": stack_peak }));
+            results.push(json!({ "stack": stack_name, "scope": label, "layer": what, "gpu_ms": stats.json(1e-6), "gflop": flops / 1e9, "gflop_per_s": gflops, "fraction_of_peak": of_peak, "peak_gflop_per_s": stack_peak, "memory": memory }));
         };
         for l in &stack.spec().layers {
             let s = l.shape;
@@ -109,13 +127,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .replace(" }", "")
                 .replace("ConvTranspose4x4", "convT4x4");
             let macs = s.forward_macs() as f64;
-            report(&l.name, &what, 2.0 * macs);
-            report(&format!("{}.backward", l.name), &what, 4.0 * macs);
+            let weight_bytes = 4.0 * s.weight_len() as f64;
+            let streams = |n: f64| (s.kind == LayerKind::Linear).then_some(n * weight_bytes);
+            report(&l.name, &what, 2.0 * macs, streams(2.0));
+            report(&format!("{}.backward", l.name), &what, 4.0 * macs, streams(8.0));
         }
-        report("forward", "whole stack", 2.0 * total_macs as f64);
-        report("backward", "whole stack", 4.0 * total_macs as f64);
+        report("forward", "whole stack", 2.0 * total_macs as f64, None);
+        report("backward", "whole stack", 4.0 * total_macs as f64, None);
     }
-    let report = json!({ "bench": "nn", "full_run": full, "r": cfg.r, "device": device_json(&ctx), "peak_gflop_per_s": peak, "peak": "measured in this run by the FP32 FMA probe (engine::kernels::probe); fractions against the mean of the probe just before and after each stack (full mode)", "stack_peaks": stack_peaks, "flops": "forward 2·Cout·OH·OW·Cin·taps, backward twice that", "kernels": results });
+    let report = json!({ "bench": "nn", "full_run": full, "r": cfg.r, "device": device_json(&ctx), "peak_gflop_per_s": peak, "copy_gb_per_s": copy_bandwidth, "peak": "measured in this run by the FP32 FMA probe (engine::kernels::probe); fractions against the mean of the probe just before and after each stack (full mode)", "stack_peaks": stack_peaks, "flops": "forward 2·Cout·OH·OW·Cin·taps, backward twice that", "kernels": results });
     let path = write_report(if full { "nn" } else { "nn-smoke" }, &report)?;
     println!("report: {}", path.display());
     Ok(())

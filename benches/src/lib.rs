@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use engine::kernels::copy::Copy;
 use engine::kernels::probe::FmaPeak;
 use engine::{Buffer, Context, MemoryKind, Recorder};
 use serde_json::{json, Value};
@@ -114,6 +115,17 @@ pub fn measured_fma_peak_gflops(ctx: &Context) -> engine::Result<f64> {
         }
         rounds *= 2;
     }
+}
+
+/// The device's copy bandwidth in GB/s (bytes read + written per nanosecond), measured in this
+/// run by the copy kernel over `words` 32-bit words: the ceiling of memory-bound kernels (a
+/// batch-1 linear layer streams its weights once per pass and does 2 FLOP per 4 bytes).
+pub fn measured_copy_bandwidth(ctx: &Context, words: usize) -> engine::Result<f64> {
+    let src = Buffer::<u32>::new(ctx, words, MemoryKind::DeviceLocal, "copy probe source")?;
+    let dst = Buffer::<u32>::new(ctx, words, MemoryKind::DeviceLocal, "copy probe destination")?;
+    let copy = Copy::new(ctx)?;
+    let times = gpu_times(ctx, 1, 3, |rec| copy.record(rec, &src, 0, &dst, 0, words))?;
+    Ok(2.0 * 4.0 * words as f64 / Stats::of(&times).min)
 }
 
 /// Where reports go: `$BENCH_OUT_DIR`, else `target/bench/` in the workspace.

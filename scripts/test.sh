@@ -13,9 +13,9 @@ cargo test --release --workspace --all-targets
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes
-# to compile one layer's pipelines (1 s without). nn_layers checks their bounds instead with guard bands
-# of canary NaNs around every tensor, also inside its buffer, on every run; the linear layer,
-# weight-norm and bias passes still run here.
+# to compile one layer's pipelines (23 s without, from an empty Mesa shader cache). nn_layers
+# checks their bounds instead with guard bands of canary NaNs around every tensor, also inside its
+# buffer, on every run; the linear layer, weight-norm and bias passes still run here.
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test nn_layers -- linear_matches_the_reference_vectors
 # GPU-AV instruments every pipeline (slow on lavapipe): the splatting suites' reference,
 # edge-size, culling and non-finite cases, which between them reach every kernel variant.

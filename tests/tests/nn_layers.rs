@@ -27,13 +27,14 @@ struct Outputs {
 /// A NaN with a payload no arithmetic produces: the guard bands' canary.
 const CANARY: u32 = 0x7fc0_dead;
 
-/// Canary floats on each side of a tensor: at least its own length (and 1024), so that any
+/// Canary floats on each side of a tensor: at least its own length (and 1024; a multiple of 4, so
+/// the odd offsets `run` picks stay odd and misaligned for vec4 access), so that any
 /// offset, stride or bounds mistake of a kernel that lands within one tensor length of the
 /// tensor reads a NaN (and poisons the compared results) or overwrites a canary (checked by
 /// [`assert_guards_intact`]). Inside the buffer, so this sees what GPU-assisted validation
 /// cannot: accesses past a tensor that stay inside its buffer.
 fn guard_len(len: usize) -> usize {
-    len.max(1024)
+    len.max(1024).next_multiple_of(4)
 }
 
 /// A buffer holding `data` at `offset + guard_len(len)`, canaries elsewhere; returns the

@@ -301,16 +301,11 @@ impl Gemm {
             packed_offset: as_u32(packed.offset / 4, "packed offset"),
             weight_offset: as_u32(weights.1, "weight offset"),
             scale_offset: as_u32(scale_offset, "scale offset"),
-            in_channels: as_u32(shape.in_channels, "channels"),
-            out_channels: as_u32(shape.out_channels, "channels"),
-            ksize: shape.map.ksize as u32,
-            weight_stride_out: as_u32(shape.weight_stride_out, "weight stride"),
-            weight_stride_in: as_u32(shape.weight_stride_in, "weight stride"),
             n_blocks: packed_blocks(&spec, shape) as u32,
             count: as_u32(len, "packed weights"),
             chunks: spec.tn,
             flags: flag | (shape.map.pack_mode() << PACK_MODE_SHIFT),
-            ..GemmParams::default()
+            ..geometry_params(shape)
         };
         rec.dispatch_grid(
             &self.pack,
@@ -337,8 +332,7 @@ impl Gemm {
         shape.map.check();
         let spec = self.conv_tiles(shape);
         check_packed(&packed, packed_len(&spec, shape));
-        let in_len = shape.in_channels * shape.in_height * shape.in_width;
-        let out_len = shape.out_channels * shape.out_height * shape.out_width;
+        let (in_len, out_len) = (shape.input_len(), shape.output_len());
         check_tensor(input, in_len, "input");
         check_tensor(out, out_len, "output");
         let mut flags = 0;
@@ -346,18 +340,9 @@ impl Gemm {
             in_offset: as_u32(input.1, "input offset"),
             out_offset: as_u32(out.1, "output offset"),
             packed_offset: as_u32(packed.offset / 4, "packed offset"),
-            in_channels: as_u32(shape.in_channels, "channels"),
-            in_height: as_u32(shape.in_height, "height"),
-            in_width: as_u32(shape.in_width, "width"),
-            out_channels: as_u32(shape.out_channels, "channels"),
-            out_height: as_u32(shape.out_height, "height"),
-            out_width: as_u32(shape.out_width, "width"),
-            pad: shape.pad as u32,
-            origin: shape.map.origin(shape.pad),
-            ksize: shape.map.ksize as u32,
             n_blocks: packed_blocks(&spec, shape) as u32,
             slope: 1.0,
-            ..GemmParams::default()
+            ..geometry_params(shape)
         };
         let act_buf = match act {
             Some((y, slope)) => {
@@ -436,30 +421,19 @@ impl Gemm {
         let spec = wgrad_tiles(&self.limits, shape);
         let (chunks, rows) = wgrad_chunks(shape, weight_len);
         assert!(partials.len() >= chunks * weight_len, "weight-gradient partials overflow \"{}\"", partials.name());
-        let out_len = shape.out_channels * shape.out_height * shape.out_width;
-        check_tensor(x, shape.in_channels * shape.in_height * shape.in_width, "x");
+        let out_len = shape.output_len();
+        check_tensor(x, shape.input_len(), "x");
         check_tensor(y, out_len, "y");
         check_tensor(d_y, out_len, "d_y");
         let p = GemmParams {
             in_offset: as_u32(d_y.1, "d_y offset"),
             act_offset: as_u32(y.1, "y offset"),
             x_offset: as_u32(x.1, "x offset"),
-            in_channels: as_u32(shape.in_channels, "channels"),
-            in_height: as_u32(shape.in_height, "height"),
-            in_width: as_u32(shape.in_width, "width"),
-            out_channels: as_u32(shape.out_channels, "channels"),
-            out_height: as_u32(shape.out_height, "height"),
-            out_width: as_u32(shape.out_width, "width"),
-            pad: shape.pad as u32,
-            origin: shape.map.origin(shape.pad),
-            ksize: shape.map.ksize as u32,
-            weight_stride_out: as_u32(shape.weight_stride_out, "weight stride"),
-            weight_stride_in: as_u32(shape.weight_stride_in, "weight stride"),
             n_blocks: as_u32(rows, "rows per chunk"),
             count: as_u32(weight_len, "weights"),
             chunks: chunks as u32,
             slope,
-            ..GemmParams::default()
+            ..geometry_params(shape)
         };
         let c_blocks = shape.in_channels.div_ceil((spec.sg * spec.gc) as usize);
         let n_blocks = shape.out_channels.div_ceil((spec.tn * spec.gn) as usize);
@@ -470,6 +444,24 @@ impl Gemm {
             &p,
             [as_u32(c_blocks * n_blocks, "weight-gradient blocks"), chunks as u32, 1],
         );
+    }
+}
+
+/// The push constants every GEMM pass takes from the shape alone (sizes, map, weight strides).
+fn geometry_params(shape: &GatherShape) -> GemmParams {
+    GemmParams {
+        in_channels: as_u32(shape.in_channels, "channels"),
+        in_height: as_u32(shape.in_height, "height"),
+        in_width: as_u32(shape.in_width, "width"),
+        out_channels: as_u32(shape.out_channels, "channels"),
+        out_height: as_u32(shape.out_height, "height"),
+        out_width: as_u32(shape.out_width, "width"),
+        pad: shape.pad as u32,
+        origin: shape.map.origin(shape.pad),
+        ksize: shape.map.ksize as u32,
+        weight_stride_out: as_u32(shape.weight_stride_out, "weight stride"),
+        weight_stride_in: as_u32(shape.weight_stride_in, "weight stride"),
+        ..GemmParams::default()
     }
 }
 

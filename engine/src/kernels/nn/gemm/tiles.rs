@@ -171,6 +171,16 @@ impl GatherShape {
         (self.out_height.div_ceil(qs), self.out_width.div_ceil(qs))
     }
 
+    /// Floats of the input tensor.
+    pub fn input_len(&self) -> usize {
+        self.in_channels * self.in_height * self.in_width
+    }
+
+    /// Floats of the output tensor.
+    pub fn output_len(&self) -> usize {
+        self.out_channels * self.out_height * self.out_width
+    }
+
     fn taps(&self) -> usize {
         self.map.taps_per_axis().pow(2)
     }

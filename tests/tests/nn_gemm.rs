@@ -30,7 +30,9 @@ fn limits() -> Vec<DeviceLimits> {
         for max_shared_bytes in [16384, 32768, 49152, 65536] {
             for max_invocations in [64, 128, 256] {
                 if max_invocations >= 2 * subgroup_size {
-                    v.push(DeviceLimits { subgroup_size, max_shared_bytes, max_invocations });
+                    for loads_per_lane in [false, true] {
+                        v.push(DeviceLimits { subgroup_size, max_shared_bytes, max_invocations, loads_per_lane });
+                    }
                 }
             }
         }
@@ -60,8 +62,11 @@ fn product_tiles_fit_every_device() {
                 assert!(t.wg <= l.max_invocations, "{what}: too many invocations");
                 assert_eq!(t.gx * t.gy % t.sg, 0, "{what}: a subgroup would span two channel blocks");
                 assert!(t.tm % 4 == 0 && t.tm <= 16, "{what}: positions per block");
-                assert!(t.tn % 4 == 0 && t.tn as usize <= TN_MAX, "{what}: channels per block");
-                assert!(t.tn as usize >= g.out_channels.min(TN_MAX), "{what}: a wider block is free");
+                assert!(
+                    t.tn % 4 == 0 && t.tn as usize <= l.tn_max() && l.tn_max() <= TN_MAX,
+                    "{what}: channels per block"
+                );
+                assert!(t.tn as usize >= g.out_channels.min(l.tn_max()), "{what}: a wider block is free");
                 assert!((1..=8).contains(&t.cb), "{what}: stage depth");
                 assert!(stage_bytes(&g, t.gx, t.gy, t.tm, t.cb) <= budget, "{what}: stage over the shared budget");
                 assert!(packed_len(&t, &g) <= packed_len_bound(&g), "{what}: packed weights over their bound");

@@ -235,7 +235,8 @@ fn layers_match_the_cpu_reference_past_one_gemm_tile() {
 #[test]
 fn other_devices_tiles_match_the_cpu_reference() {
     // Tiles chosen for tighter limits than this device's: a small shared-memory budget (stages
-    // of fewer channels, shorter tiles) and workgroups of two subgroups. 16 KiB is the least
+    // of fewer channels, shorter tiles), workgroups of two subgroups, and the register blocks
+    // of the other kind of device. 16 KiB is the least
     // shared memory Vulkan allows; 4 KiB goes further, but a 32- or 64-lane subgroup's
     // one-input-channel-per-lane weight-gradient stage needs more than that, so wide subgroups
     // are held to Vulkan's minimum.
@@ -247,6 +248,8 @@ fn other_devices_tiles_match_the_cpu_reference() {
         DeviceLimits { max_shared_bytes: 16384, ..device },
         DeviceLimits { max_invocations: 2 * device.subgroup_size, ..device },
         DeviceLimits { max_shared_bytes: smallest, max_invocations: 2 * device.subgroup_size, ..device },
+        // The other kind of device's register blocks (4 × 32 here on a CPU driver, 16 × 8 on a GPU).
+        DeviceLimits { loads_per_lane: !device.loads_per_lane, ..device },
     ] {
         let layers = WnLayers::with_limits(&gpu, limits).unwrap();
         for shape in [

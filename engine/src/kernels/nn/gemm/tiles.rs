@@ -31,6 +31,8 @@ const PACK_PHASE: u32 = 2;
 
 /// Largest `tn` [`conv_tiles`] picks (the bound of [`packed_len_bound`]).
 pub const TN_MAX: usize = 32;
+/// Largest `tn` on devices whose loads run lane by lane ([`DeviceLimits::loads_per_lane`]).
+pub const TN_MAX_LOADS_PER_LANE: usize = 8;
 /// Positions per register block along a row, at least (a multiple of 4: vec4 row segments).
 const TM: u32 = 4;
 /// Accumulators a register block aims at (positions × channels).
@@ -195,6 +197,14 @@ pub struct DeviceLimits {
     pub max_shared_bytes: u32,
     /// Invocations per workgroup the engine's pipelines may use.
     pub max_invocations: u32,
+    /// The device executes a load one lane at a time, whatever its address: CPU drivers, whose
+    /// subgroup is one SIMD register (llvmpipe emits a scalar load per lane and component, even
+    /// where every lane reads the same word). There loads, not FMAs, bound the product kernel,
+    /// and its register block takes more positions × fewer channels
+    /// ([`TN_MAX_LOADS_PER_LANE`]): a weight load feeds `tm` FMAs per lane, so 16 × 8 needs a
+    /// quarter of the weight loads of 4 × 32 for the same 128 accumulators. GPUs broadcast a
+    /// subgroup-uniform load in hardware and keep the wide channel blocks.
+    pub loads_per_lane: bool,
 }
 
 impl DeviceLimits {
@@ -205,11 +215,21 @@ impl DeviceLimits {
             subgroup_size: caps.subgroup_size,
             max_shared_bytes: caps.max_shared_memory_bytes,
             max_invocations: crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS,
+            loads_per_lane: caps.is_cpu(),
         }
     }
 
     fn shared_budget(&self) -> u32 {
         self.max_shared_bytes.min(SHARED_BUDGET)
+    }
+
+    /// Largest `tn` [`conv_tiles`] picks on this device.
+    pub fn tn_max(&self) -> usize {
+        if self.loads_per_lane {
+            TN_MAX_LOADS_PER_LANE
+        } else {
+            TN_MAX
+        }
     }
 }
 
@@ -217,17 +237,17 @@ fn pow2_at_least(n: usize) -> u32 {
     n.max(1).next_power_of_two() as u32
 }
 
-/// `tn` for `n` output channels: [`TN_MAX`], or the smallest multiple of 4 covering fewer, so
-/// that narrow outputs (3, 11 channels) do not pad to a wide block.
-fn channel_block(n: usize) -> u32 {
-    n.next_multiple_of(4).min(TN_MAX) as u32
+/// `tn` for `n` output channels: the device's [`DeviceLimits::tn_max`], or the smallest multiple
+/// of 4 covering fewer, so that narrow outputs (3, 11 channels) do not pad to a wide block.
+fn channel_block(limits: &DeviceLimits, n: usize) -> u32 {
+    n.next_multiple_of(4).min(limits.tn_max()) as u32
 }
 
 /// `(tn, ns_blocks)`: channels per invocation and channel blocks per workgroup, from the
 /// channels and the device only — the packed weights' layout does not depend on the image size,
 /// so frozen weights are packed once for every size.
 fn pack_layout(limits: &DeviceLimits, shape: &GatherShape) -> (u32, u32) {
-    let tn = channel_block(shape.out_channels);
+    let tn = channel_block(limits, shape.out_channels);
     let blocks = shape.out_channels.div_ceil(tn as usize);
     let budget = limits.max_invocations.min(TARGET_INVOCATIONS);
     let py = if shape.map.phased() { 2 } else { 1 };
@@ -237,7 +257,8 @@ fn pack_layout(limits: &DeviceLimits, shape: &GatherShape) -> (u32, u32) {
 
 /// The product kernel's tiles for `shape` on a device with `limits`.
 ///
-/// `tm` = 4 positions × `tn` ≤ 32 channels per invocation; a tile of `gx·tm` columns (8, 16
+/// `tm` ≥ 4 positions × `tn` ≤ [`DeviceLimits::tn_max`] channels per invocation (about 128
+/// accumulators: 4 × 32 on GPUs, 16 × 8 where loads run per lane); a tile of `gx·tm` columns (8, 16
 /// or 32 for narrow outputs) × `gy` rows with `gx·gy` a multiple of the subgroup size
 /// (one subgroup never spans two channel blocks); `ns_blocks` channel blocks share one staged
 /// patch, within [`TARGET_INVOCATIONS`] invocations in all; the deepest stage of ≤ 8 input
@@ -304,7 +325,10 @@ pub fn wgrad_tiles(limits: &DeviceLimits, shape: &GatherShape) -> WgradSpec {
     // Phased: both x phases per invocation and both y phases per workgroup, as in conv_tiles.
     let (px, py): (u32, u32) = if shape.map.phased() { (2, 2) } else { (1, 1) };
     let taps = px * shape.taps() as u32;
-    let tn = (REGISTER_BLOCK / taps).next_power_of_two().clamp(4, TN_MAX as u32).min(channel_block(shape.out_channels));
+    let tn = (REGISTER_BLOCK / taps)
+        .next_power_of_two()
+        .clamp(4, TN_MAX as u32)
+        .min(shape.out_channels.next_multiple_of(4) as u32);
     let tn = if tn * taps > REGISTER_BLOCK * 3 / 2 { tn / 2 } else { tn }.max(4);
     let gx = pow2_at_least(npx.div_ceil(TM as usize)).clamp(1, 4);
     let budget = limits.max_invocations.min(TARGET_INVOCATIONS).max(sg * py);

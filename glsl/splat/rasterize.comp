@@ -18,10 +18,14 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_EXT_control_flow_attributes : require
 // 256 / ROWS invocations of ROWS pixels each (lid, lid + 256/ROWS, ...): an invocation adds its
 // own pixels' gradients before any subgroup reduction and reads each staged Gaussian once for
 // ROWS pixels. Many pixels per invocation suit devices whose subgroup reductions are costly
 // (CPU drivers); few keep more invocations in flight on GPUs. The host picks the variant.
+// Per staged Gaussian its values are read once (not once per row) and the row loops are
+// unrolled, so the per-row arrays stay in registers: CPU drivers run every shared-memory load
+// lane by lane, and index an array with a loop counter by a per-lane gather.
 #ifndef ROWS
 #error "ROWS (pixels per invocation, a power of two up to 256) must be defined"
 #endif
@@ -164,7 +168,10 @@ void stage(uint slot, uint index) {
 void main() {
     uint tile = gl_WorkGroupID.y * params.tiles_x + gl_WorkGroupID.x;
     uint lid = gl_LocalInvocationIndex;
-    // Invocation lid owns the tile's pixels lid + r·LOCAL_SIZE_X (row-major in the tile), r < ROWS.
+    // Invocation lid owns ROWS pixels of one column: with ROWS <= 16, column lid % 8 + 8·(lid / 8 % 2),
+    // rows ROWS·(lid / 16) + r, so 8 consecutive invocations (a subgroup on CPU drivers, a quarter
+    // or half of one on GPUs) own a compact 8 × ROWS block and a Gaussian that misses the block
+    // skips its reduction there; with more rows, pixels lid + r·LOCAL_SIZE_X (row-major).
     uvec2 tile_origin = gl_WorkGroupID.xy * SPLAT_TILE;
     uint plane = params.width * params.height;
     uvec2 range = tile_ranges[tile];
@@ -174,7 +181,9 @@ void main() {
     vec2 centre[ROWS];
     for (uint r = 0u; r < ROWS; ++r) {
         uint at = lid + r * LOCAL_SIZE_X;
-        uvec2 xy = tile_origin + uvec2(at % SPLAT_TILE, at / SPLAT_TILE);
+        uvec2 xy = tile_origin
+            + (ROWS <= 16u ? uvec2(lid % 8u + 8u * (lid / 8u % 2u), ROWS * (lid / 16u) + r)
+                           : uvec2(at % SPLAT_TILE, at / SPLAT_TILE));
         inside[r] = xy.x < params.width && xy.y < params.height;
         pixel[r] = xy.y * params.width + xy.x;
         centre[r] = vec2(xy) + 0.5;
@@ -222,7 +231,11 @@ void main() {
             vec3 conic = s_conic[k];
             float opacity = s_opacity[k];
             float cull = s_cull[k];
-            for (uint r = 0u; r < ROWS; ++r) {
+            float value[PLANES];
+            for (uint c = 0u; c < PLANES; ++c) {
+                value[c] = s_value[c * BATCH + k];
+            }
+            [[unroll]] for (uint r = 0u; r < ROWS; ++r) {
                 if (done[r]) {
                     continue;
                 }
@@ -244,7 +257,7 @@ void main() {
                 }
                 float w = alpha * t[r];
                 for (uint c = 0u; c < PLANES; ++c) {
-                    acc[r * PLANES + c] += w * s_value[c * BATCH + k];
+                    acc[r * PLANES + c] += w * value[c];
                 }
                 t[r] = t_next;
                 last[r] = base + k + 1u;
@@ -302,6 +315,9 @@ void main() {
     atomicMax(s_count, furthest);
     barrier();
     uint tile_last = s_count;
+    // Control flow is uniform from here to every reduction below, so the elected invocation stays
+    // the same: elect it once (CPU drivers elect by a loop over the lanes).
+    bool elect = subgroupElect();
     uint subgroups = gl_NumSubgroups;
     uint chunk = clamp(PART_FLOATS / (subgroups * uint(PARTS)), 1u, BATCH);
     for (uint b = batches; b > 0u; --b) {
@@ -335,12 +351,16 @@ void main() {
                 vec3 conic = s_conic[k];
                 float opacity = s_opacity[k];
                 float cull = s_cull[k];
+                float value[PLANES];
+                for (uint c = 0u; c < PLANES; ++c) {
+                    value[c] = s_value[c * BATCH + k];
+                }
                 float g[PARTS];
                 for (uint p = 0u; p < uint(PARTS); ++p) {
                     g[p] = 0.0;
                 }
                 bool any = false;
-                for (uint r = 0u; r < ROWS; ++r) {
+                [[unroll]] for (uint r = 0u; r < ROWS; ++r) {
                     float dx = mean.x - centre[r].x;
                     float dy = mean.y - centre[r].y;
                     float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;
@@ -358,11 +378,10 @@ void main() {
                     float fac = alpha * t[r];
                     float g_alpha = 0.0;
                     for (uint c = 0u; c < PLANES; ++c) {
-                        float value = s_value[c * BATCH + k];
                         float up = upstream[r * PLANES + c];
                         g[6u + c] += fac * up;
-                        g_alpha += (value * t[r] - behind[r * PLANES + c] * ra) * up;
-                        behind[r * PLANES + c] += fac * value;
+                        g_alpha += (value[c] * t[r] - behind[r * PLANES + c] * ra) * up;
+                        behind[r * PLANES + c] += fac * value[c];
                     }
                     g_alpha += t_final[r] * ra * (d_alpha_pixel[r] - bg_term[r]);
                     if (opacity * vis <= MAX_ALPHA) {
@@ -379,11 +398,11 @@ void main() {
                 if (subgroupAny(any)) {
                     for (uint p = 0u; p < uint(PARTS); ++p) {
                         float sum = subgroupAdd(g[p]);
-                        if (subgroupElect()) {
+                        if (elect) {
                             s_part[at + p * subgroups] = sum;
                         }
                     }
-                } else if (subgroupElect()) {
+                } else if (elect) {
                     for (uint p = 0u; p < uint(PARTS); ++p) {
                         s_part[at + p * subgroups] = 0.0;
                     }

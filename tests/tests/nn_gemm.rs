@@ -63,7 +63,9 @@ fn product_tiles_fit_every_device() {
                 assert_eq!(t.gx * t.gy % t.sg, 0, "{what}: a subgroup would span two channel blocks");
                 assert!(t.tm % 4 == 0 && t.tm <= 16, "{what}: positions per block");
                 assert!(
-                    t.tn % 4 == 0 && t.tn as usize <= l.tn_max() && l.tn_max() <= TN_MAX,
+                    t.tn % 4 == 0
+                        && t.tn as usize <= l.tn_max().max(g.out_channels.next_multiple_of(4).min(16))
+                        && l.tn_max() <= TN_MAX,
                     "{what}: channels per block"
                 );
                 assert!(t.tn as usize >= g.out_channels.min(l.tn_max()), "{what}: a wider block is free");

@@ -238,9 +238,13 @@ fn pow2_at_least(n: usize) -> u32 {
 }
 
 /// `tn` for `n` output channels: the device's [`DeviceLimits::tn_max`], or the smallest multiple
-/// of 4 covering fewer, so that narrow outputs (3, 11 channels) do not pad to a wide block.
+/// of 4 covering fewer, so that narrow outputs (3, 11 channels) do not pad to a wide block; where
+/// loads run per lane, outputs of up to 16 channels keep one block (11 channels as one block of
+/// 12, not two of 8).
 fn channel_block(limits: &DeviceLimits, n: usize) -> u32 {
-    n.next_multiple_of(4).min(limits.tn_max()) as u32
+    let n4 = n.next_multiple_of(4);
+    let cap = if limits.loads_per_lane && n4 <= 16 { 16 } else { limits.tn_max() };
+    n4.min(cap) as u32
 }
 
 /// `(tn, ns_blocks)`: channels per invocation and channel blocks per workgroup, from the
@@ -272,6 +276,8 @@ pub fn conv_tiles(limits: &DeviceLimits, shape: &GatherShape) -> ConvSpec {
     let px = if shape.map.phased() { 2 } else { 1 };
     let tm = (REGISTER_BLOCK / (px * tn)).clamp(TM, 16).next_power_of_two().min(16);
     let tm = if tm * px * tn > 2 * REGISTER_BLOCK { (tm / 2).max(TM) } else { tm };
+    // No wider than two blocks cover the grid's row (8² grids would compute mostly padding).
+    let tm = tm.min(pow2_at_least(npx.div_ceil(2)).max(TM));
     let gx = pow2_at_least(npx.div_ceil(tm as usize)).clamp(2, 8);
     // Phased maps: both y phases in one workgroup (one staged window for the four phases).
     let py = if shape.map.phased() { 2 } else { 1 };

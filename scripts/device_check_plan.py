@@ -14,6 +14,7 @@ VGG16_TESTS = {
     "texavatars-tests/perceptual": [
         "lpips_matches_reference",
         "perceptual_matches_reference",
+        "perceptual_pair_1_gradient_matches_reference",
         "identical_images_give_zero",
         "weight_file_is_verified",
     ],

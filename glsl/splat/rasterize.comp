@@ -18,14 +18,13 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
-#extension GL_EXT_control_flow_attributes : require
 // 256 / ROWS invocations of ROWS pixels each (lid, lid + 256/ROWS, ...): an invocation adds its
 // own pixels' gradients before any subgroup reduction and reads each staged Gaussian once for
 // ROWS pixels. Many pixels per invocation suit devices whose subgroup reductions are costly
 // (CPU drivers); few keep more invocations in flight on GPUs. The host picks the variant.
-// Per staged Gaussian its values are read once (not once per row) and the row loops are
-// unrolled, so the per-row arrays stay in registers: CPU drivers run every shared-memory load
-// lane by lane, and index an array with a loop counter by a per-lane gather.
+// Per staged Gaussian its values are read once, not once per row: CPU drivers run every
+// shared-memory load lane by lane. (Unrolling the row loops gained about 5 % there, within the
+// noise, and made GPU-assisted validation's compile of the variants take over 15 minutes.)
 #ifndef ROWS
 #error "ROWS (pixels per invocation, a power of two up to 256) must be defined"
 #endif
@@ -235,7 +234,7 @@ void main() {
             for (uint c = 0u; c < PLANES; ++c) {
                 value[c] = s_value[c * BATCH + k];
             }
-            [[unroll]] for (uint r = 0u; r < ROWS; ++r) {
+            for (uint r = 0u; r < ROWS; ++r) {
                 if (done[r]) {
                     continue;
                 }
@@ -360,7 +359,7 @@ void main() {
                     g[p] = 0.0;
                 }
                 bool any = false;
-                [[unroll]] for (uint r = 0u; r < ROWS; ++r) {
+                for (uint r = 0u; r < ROWS; ++r) {
                     float dx = mean.x - centre[r].x;
                     float dy = mean.y - centre[r].y;
                     float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;

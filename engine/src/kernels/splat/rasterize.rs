@@ -140,7 +140,7 @@ const REDUCE_C4_DEPTH: &[BindingDecl] =
 type Variant = (usize, bool, [[KernelDecl; 2]; 2], KernelDecl);
 
 /// Pixels per invocation of the compiled rasterizer variants (`ROWS` in `rasterize.comp`).
-pub const ROW_VARIANTS: [u32; 2] = [2, 16];
+pub const ROW_VARIANTS: [u32; 2] = [2, 8];
 
 /// Every compiled variant (`glsl/shaders.toml`); add a channel count there and here.
 pub static VARIANTS: [Variant; 4] = [
@@ -149,7 +149,7 @@ pub static VARIANTS: [Variant; 4] = [
         false,
         [
             [variant!("splat_rasterize_rgb_r2", FORWARD), variant!("splat_rasterize_rgb_r2_backward", BACKWARD_C3)],
-            [variant!("splat_rasterize_rgb_r16", FORWARD), variant!("splat_rasterize_rgb_r16_backward", BACKWARD_C3)],
+            [variant!("splat_rasterize_rgb_r8", FORWARD), variant!("splat_rasterize_rgb_r8_backward", BACKWARD_C3)],
         ],
         variant!("splat_rasterize_rgb_reduce", REDUCE_C3),
     ),
@@ -162,8 +162,8 @@ pub static VARIANTS: [Variant; 4] = [
                 variant!("splat_rasterize_rgb_depth_r2_backward", BACKWARD_C3_DEPTH),
             ],
             [
-                variant!("splat_rasterize_rgb_depth_r16", FORWARD_DEPTH),
-                variant!("splat_rasterize_rgb_depth_r16_backward", BACKWARD_C3_DEPTH),
+                variant!("splat_rasterize_rgb_depth_r8", FORWARD_DEPTH),
+                variant!("splat_rasterize_rgb_depth_r8_backward", BACKWARD_C3_DEPTH),
             ],
         ],
         variant!("splat_rasterize_rgb_depth_reduce", REDUCE_C3_DEPTH),
@@ -173,7 +173,7 @@ pub static VARIANTS: [Variant; 4] = [
         false,
         [
             [variant!("splat_rasterize_c4_r2", FORWARD), variant!("splat_rasterize_c4_r2_backward", BACKWARD_C4)],
-            [variant!("splat_rasterize_c4_r16", FORWARD), variant!("splat_rasterize_c4_r16_backward", BACKWARD_C4)],
+            [variant!("splat_rasterize_c4_r8", FORWARD), variant!("splat_rasterize_c4_r8_backward", BACKWARD_C4)],
         ],
         variant!("splat_rasterize_c4_reduce", REDUCE_C4),
     ),
@@ -186,8 +186,8 @@ pub static VARIANTS: [Variant; 4] = [
                 variant!("splat_rasterize_c4_depth_r2_backward", BACKWARD_C4_DEPTH),
             ],
             [
-                variant!("splat_rasterize_c4_depth_r16", FORWARD_DEPTH),
-                variant!("splat_rasterize_c4_depth_r16_backward", BACKWARD_C4_DEPTH),
+                variant!("splat_rasterize_c4_depth_r8", FORWARD_DEPTH),
+                variant!("splat_rasterize_c4_depth_r8_backward", BACKWARD_C4_DEPTH),
             ],
         ],
         variant!("splat_rasterize_c4_depth_reduce", REDUCE_C4_DEPTH),
@@ -338,15 +338,15 @@ impl Rasterize {
         Self::with_rows(ctx, format, Self::rows_for(ctx))
     }
 
-    /// Pixels per invocation for this device: 16 on a CPU driver, whose subgroup reductions and
+    /// Pixels per invocation for this device: 8 on a CPU driver, whose subgroup reductions and
     /// shared-memory loads are lane loops, so each one should cover as many pixels as possible
-    /// (16 beat 8 by 1.15–1.3× forward + backward on lavapipe; 32, one subgroup per tile, was not
-    /// clearly better); 2 on a GPU, where they are a few shuffles and more invocations per tile
-    /// hide latency. (Chosen without a GPU to measure on: `benches/benches/splat.rs` times both
-    /// with `SPLAT_BENCH_ROWS`.)
+    /// (16 ran 1.15–1.3× faster forward + backward on lavapipe, but GPU-assisted validation's
+    /// compile of its variants took over 15 minutes, so it is not built); 2 on a GPU, where they
+    /// are a few shuffles and more invocations per tile hide latency. (Chosen without a GPU to
+    /// measure on: `benches/benches/splat.rs` times both with `SPLAT_BENCH_ROWS`.)
     pub fn rows_for(ctx: &Context) -> u32 {
         if ctx.caps().is_cpu() {
-            16
+            8
         } else {
             2
         }

@@ -35,10 +35,11 @@
 //!   atomics).
 //! - **Tiles** ([`conv_tiles`], [`wgrad_tiles`]): specialization constants ([`ConvSpec`],
 //!   [`WgradSpec`]) chosen per device and shape from [`DeviceLimits`]: the subgroup size fixes
-//!   the tile granularity (whole subgroups per block of positions), the invocation limit the workgroup, shared
-//!   memory the stage depth and tile size, and whether loads run lane by lane (CPU drivers) the
-//!   register block's shape (16 positions × 8 channels rather than 4 × 32); the shape picks narrower channel blocks (and wider
-//!   position blocks) for narrow outputs and smaller tiles for small images. One pipeline per
+//!   the tile granularity (whole subgroups per block of positions), the invocation limit the
+//!   workgroup, shared memory the stage depth and tile size, and whether loads run lane by lane
+//!   (CPU drivers) the register block's shape (16 positions × 8 channels rather than 4 × 32); the
+//!   shape picks narrower channel blocks (and wider position blocks) for narrow outputs and
+//!   smaller tiles for small images. One pipeline per
 //!   (variant, specialization), created on first use ([`Gemm::prepare`] creates them ahead) and
 //!   kept.
 //! - **Bad input**: any channel count and image size (padding channels and positions compute on

@@ -8,6 +8,7 @@
 
 use engine::kernels::nn::gemm::{
     conv_tiles, packed_len, packed_len_bound, wgrad_chunks, wgrad_tiles, DeviceLimits, GatherMap, GatherShape, TN_MAX,
+    TN_ONE_BLOCK_LOADS_PER_LANE,
 };
 use engine::kernels::nn::layer::{adjoint_gather, forward_gather};
 use engine::kernels::nn::LayerShape;
@@ -64,7 +65,8 @@ fn product_tiles_fit_every_device() {
                 assert!(t.tm % 4 == 0 && t.tm <= 16, "{what}: positions per block");
                 assert!(
                     t.tn % 4 == 0
-                        && t.tn as usize <= l.tn_max().max(g.out_channels.next_multiple_of(4).min(16))
+                        && t.tn as usize
+                            <= l.tn_max().max(g.out_channels.next_multiple_of(4).min(TN_ONE_BLOCK_LOADS_PER_LANE))
                         && l.tn_max() <= TN_MAX,
                     "{what}: channels per block"
                 );

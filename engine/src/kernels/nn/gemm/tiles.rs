@@ -33,6 +33,8 @@ const PACK_PHASE: u32 = 2;
 pub const TN_MAX: usize = 32;
 /// Largest `tn` on devices whose loads run lane by lane ([`DeviceLimits::loads_per_lane`]).
 pub const TN_MAX_LOADS_PER_LANE: usize = 8;
+/// There, outputs of up to this many channels (rounded to 4) still take one block.
+pub const TN_ONE_BLOCK_LOADS_PER_LANE: usize = 16;
 /// Positions per register block along a row, at least (a multiple of 4: vec4 row segments).
 const TM: u32 = 4;
 /// Accumulators a register block aims at (positions × channels).
@@ -243,7 +245,8 @@ fn pow2_at_least(n: usize) -> u32 {
 /// 12, not two of 8).
 fn channel_block(limits: &DeviceLimits, n: usize) -> u32 {
     let n4 = n.next_multiple_of(4);
-    let cap = if limits.loads_per_lane && n4 <= 16 { 16 } else { limits.tn_max() };
+    let one_block = TN_ONE_BLOCK_LOADS_PER_LANE;
+    let cap = if limits.loads_per_lane && n4 <= one_block { one_block } else { limits.tn_max() };
     n4.min(cap) as u32
 }
 

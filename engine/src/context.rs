@@ -401,6 +401,13 @@ impl Context {
         self.shared.wait_idle()
     }
 
+    /// Bytes held by the live buffers of this context (every memory kind, as the allocator
+    /// sub-allocated them): what a renderer or trainer costs in GPU memory. Buffers that
+    /// unfinished submissions keep alive count until [`Context::wait_idle`].
+    pub fn allocated_bytes(&self) -> u64 {
+        self.shared.allocator().as_ref().map_or(0, |a| a.generate_report().total_allocated_bytes)
+    }
+
     /// Number of submissions whose fence has not been seen signalled yet.
     pub fn in_flight_count(&self) -> usize {
         self.shared.in_flight.len()

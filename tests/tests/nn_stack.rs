@@ -42,7 +42,7 @@ fn tiny_model_matches_the_cpu_chain() {
     let forward: Vec<_> = names.iter().map(|n| rec.download(stack.tensor(n)).unwrap()).collect();
     let d_inputs: Vec<_> =
         ["code", "view", "feature"].iter().map(|n| rec.download(stack.tensor_grad(n)).unwrap()).collect();
-    let d_params = rec.download(&stack.grads).unwrap();
+    let d_params = rec.download(stack.grads()).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
 
     let p64 = f64s(&params);
@@ -220,7 +220,7 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
         stack.record_backward(&mut rec);
         adam.record_step(
             &mut rec,
-            &AdamBuffers { params: &stack.params, grads: &stack.grads, m: &m, v: &v },
+            &AdamBuffers { params: &stack.params, grads: stack.grads(), m: &m, v: &v },
             &groups,
             step,
         );

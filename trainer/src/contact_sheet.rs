@@ -7,7 +7,7 @@
 //! frames, training and held-out. Tiles are area-averaged down to `tile_height` pixels.
 
 use crate::dataset::{encode_png, Dataset, DatasetError};
-use crate::fsio::write_atomic;
+use crate::write_atomic;
 use std::path::Path;
 
 #[derive(Clone, Debug)]

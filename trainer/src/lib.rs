@@ -7,14 +7,13 @@
 //! NeRSemble importer, the kernel runner, the checkpoint format ([`checkpoint`]) and the 3DGS
 //! PLY export ([`export`]).
 
-pub mod camera;
+pub use avatar::camera;
 pub mod checkpoint;
 pub mod contact_sheet;
 pub mod dataset;
 pub mod demo;
 pub mod export;
 pub mod flame;
-mod fsio;
 pub mod import;
 pub mod kernel_runner;
 pub mod model;
@@ -25,4 +24,4 @@ pub mod selfcheck;
 pub mod synth;
 pub mod train;
 
-pub use fsio::write_atomic;
+pub use avatar::write_atomic;

@@ -8,16 +8,21 @@ use std::path::PathBuf;
 use clap::Args;
 
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("what").required(true).args(["avatar", "out"])))]
 pub struct ExportArgs {
     /// The run directory written by `train` (its checkpoint.bin is used).
     #[arg(long)]
     run: PathBuf,
-    /// The frame to export, by its timestep in the dataset.
-    #[arg(long)]
-    frame: u32,
-    /// The PLY file to write.
-    #[arg(long)]
-    out: PathBuf,
+    /// Write the whole avatar as one safetensors file (decoders, template, configuration,
+    /// cameras) for `texavatars play` and the runtime, instead of one frame's PLY.
+    #[arg(long, value_name = "OUT.safetensors", conflicts_with_all = ["frame", "out", "camera"])]
+    avatar: Option<PathBuf>,
+    /// The frame to export as PLY, by its timestep in the dataset.
+    #[arg(long, requires = "out")]
+    frame: Option<u32>,
+    /// The PLY file to write (with --frame).
+    #[arg(long, requires = "frame")]
+    out: Option<PathBuf>,
     /// Camera id whose view direction colours the Gaussians (default: the first training
     /// camera).
     #[arg(long)]
@@ -28,18 +33,33 @@ pub struct ExportArgs {
 }
 
 pub fn export(a: &ExportArgs) -> Result<(), String> {
+    if let Some(out) = &a.avatar {
+        let s = texavatars::export::avatar::export_avatar(&a.run, a.data.as_deref(), out)?;
+        eprintln!(
+            "wrote the avatar of iteration {} ({} decoder parameters, {:.1} MiB) to {}",
+            s.iteration,
+            s.parameters,
+            s.bytes as f64 / (1u64 << 20) as f64,
+            out.display()
+        );
+        return Ok(());
+    }
+    // clap's argument group and `requires` guarantee both.
+    let (Some(frame), Some(out)) = (a.frame, a.out.clone()) else {
+        return Err("give --avatar OUT.safetensors, or --frame T with --out FILE.ply".into());
+    };
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let opts = texavatars::export::frame::ExportOptions {
         run: a.run.clone(),
         data: a.data.clone(),
-        frame: a.frame,
+        frame,
         camera: a.camera.clone(),
-        out: a.out.clone(),
+        out: out.clone(),
     };
     let s = texavatars::export::frame::export_frame(&ctx, &opts)?;
     eprintln!(
         "wrote {} Gaussians of frame {} (iteration {}, colours seen from camera {}) to {} ({:.0} ms decoding, {:.0} ms writing)",
-        s.gaussians, a.frame, s.iteration, s.camera, a.out.display(), 1e3 * s.compute_seconds, 1e3 * s.write_seconds
+        s.gaussians, frame, s.iteration, s.camera, out.display(), 1e3 * s.compute_seconds, 1e3 * s.write_seconds
     );
     Ok(())
 }

@@ -20,7 +20,7 @@ fn undersized_bins_grow_and_render_the_same_image() {
         cfg.intersections_per_gaussian = per_gaussian;
         let mut t = Trainer::new(&gpu, &ds, &cfg).unwrap();
         let image = t.render(&gpu, f, c).unwrap();
-        (image, t.growths, t.pipeline.frame.bins.capacity())
+        (image, t.growths, t.pipeline.frame().bins.capacity())
     };
     let (small, grew, capacity) = render(0.01);
     let (large, none, _) = render(8.0);

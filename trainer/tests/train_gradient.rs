@@ -44,7 +44,7 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
     let stats = t.loss_and_gradient(&gpu, view, false).unwrap();
     assert!(stats.regularizer.scale > 0.0, "the scale regularizer should be active: {stats:?}");
     let params = gpu.download(&t.model.stack.params).unwrap();
-    let grads = gpu.download(&t.model.stack.grads).unwrap();
+    let grads = gpu.download(t.model.stack.grads()).unwrap();
     assert!(grads.iter().all(|g| g.is_finite()));
     let spec = t.model.stack.spec().clone();
     let (offsets, group_ranges, _) = spec.param_layout();

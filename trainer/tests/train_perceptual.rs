@@ -52,11 +52,11 @@ fn the_perceptual_term_joins_the_fused_gradient_from_its_kick_in() {
     let view = 1;
     let off = t.loss_and_gradient(&gpu, view, false).unwrap();
     let d_off = gpu.download(t.pipeline.image_gradient()).unwrap();
-    let g_off = gpu.download(&t.model.stack.grads).unwrap();
+    let g_off = gpu.download(t.model.stack.grads()).unwrap();
     let on = t.loss_and_gradient(&gpu, view, true).unwrap();
     let d_on = gpu.download(t.pipeline.image_gradient()).unwrap();
-    let g_on = gpu.download(&t.model.stack.grads).unwrap();
-    let image = gpu.download(&t.pipeline.frame.outputs.image).unwrap();
+    let g_on = gpu.download(t.model.stack.grads()).unwrap();
+    let image = gpu.download(&t.pipeline.frame().outputs.image).unwrap();
 
     // The standalone pyramid loss on the same render and target.
     let (f, c) = t.data.train_views[view];

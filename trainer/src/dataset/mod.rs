@@ -21,7 +21,8 @@ pub mod obj;
 mod png;
 mod write;
 
-pub use crate::camera::Camera;
+pub use avatar::camera::Camera;
+pub use avatar::template::Template;
 pub use error::{DatasetError, DatasetErrors};
 pub use format::{FrameJson, Manifest, SplitJson, SplitsJson};
 pub use load::{load, load_with, LoadOptions};
@@ -36,16 +37,6 @@ pub const MANIFEST: &str = "dataset.json";
 pub const EXPRESSION_DIM: usize = 100;
 pub const POSE_DIM: usize = 15;
 pub const EMOTION_DIM: usize = 128;
-
-/// Topology and UV layout shared by every frame.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Template {
-    pub positions: Vec<[f32; 3]>,
-    pub uvs: Vec<[f32; 2]>,
-    pub faces: Vec<[u32; 3]>,
-    /// Per-corner indices into `uvs`.
-    pub face_uvs: Vec<[u32; 3]>,
-}
 
 /// An 8-bit RGB image as stored (after compositing alpha over the background).
 #[derive(Clone, Debug, PartialEq)]

@@ -9,7 +9,7 @@ use super::error::DatasetError;
 use super::format::{FrameJson, Manifest, SplitJson, SplitsJson};
 use super::obj::to_obj_string;
 use super::{encode_png, Dataset, Split, Template, FORMAT_VERSION, MANIFEST};
-use crate::fsio::write_atomic;
+use crate::write_atomic;
 use std::path::{Path, PathBuf};
 
 pub fn mesh_path(timestep: u32) -> String {

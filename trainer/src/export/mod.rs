@@ -1,7 +1,9 @@
-//! Exports of an avatar's Gaussians for other tools: [`ply`] writes the standard 3DGS PLY
-//! (what the reference implementation's `save_ply` writes and common splat viewers open);
-//! [`eigen`] recovers rotation and scales from a covariance.
+//! Exports of a trained run: [`avatar`] writes the avatar file the runtime loads; [`ply`]
+//! writes the standard 3DGS PLY of one frame's Gaussians (what the reference implementation's
+//! `save_ply` writes and common splat viewers open); [`eigen`] recovers rotation and scales
+//! from a covariance.
 
+pub mod avatar;
 pub mod eigen;
 pub mod frame;
 pub mod ply;

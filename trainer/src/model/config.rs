@@ -20,37 +20,7 @@ use engine::kernels::nn::presets::ModelConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Code length: ψ (100) + θ (15) + η (128), DESIGN §5 step 2.
-pub const EXPRESSION_LEN: usize = 100;
-/// Pose parameters θ.
-pub const POSE_LEN: usize = 15;
-/// Emotion code η.
-pub const EMOTION_LEN: usize = 128;
-/// `z = [ψ, θ, η]`.
-pub const CODE_LEN: usize = EXPRESSION_LEN + POSE_LEN + EMOTION_LEN;
-
-/// Decoder sizes (the free fields of [`ModelConfig`]; the code length and output channels are
-/// fixed by the model).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelSizes {
-    /// Texel map side `R` (a power-of-two multiple ≥ 2× of `feature_size`).
-    pub r: usize,
-    /// Exp2Code output channels.
-    pub feature_channels: usize,
-    /// Exp2Code output side.
-    pub feature_size: usize,
-    /// `D_g` widths (top ones dropped at smaller R).
-    pub geometry_widths: Vec<usize>,
-    /// `D_a` transposed convs before the view concat.
-    pub appearance_up: Vec<usize>,
-    /// View-embedding widths (two stride-2 3×3 convs).
-    pub view_widths: [usize; 2],
-    /// `D_a` 3×3 convs after the concat.
-    pub appearance_convs: Vec<usize>,
-    /// `D_a` transposed convs before the output layer (top ones dropped at smaller R).
-    pub appearance_top: Vec<usize>,
-}
+pub use avatar::model::{ModelSizes, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
 
 /// Initialization of the decoders' output layers (on top of the seeded weight-norm init).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -235,52 +205,9 @@ impl TrainConfig {
 
     /// Refuses sizes the decoders cannot be built with, with the reason.
     pub fn check(&self) -> Result<(), String> {
-        let m = &self.model;
-        let pow2_multiple = |r: usize, of: usize| of > 0 && r >= 2 * of && r % of == 0 && (r / of).is_power_of_two();
-        if !pow2_multiple(m.r, m.feature_size) {
-            return Err(format!(
-                "model.r = {} must be a power-of-two multiple (≥ 2×) of model.feature_size = {}",
-                m.r, m.feature_size
-            ));
-        }
-        let levels = (m.r / m.feature_size).trailing_zeros() as usize;
-        if m.geometry_widths.len() + 1 < levels {
-            return Err(format!("model.geometry_widths needs {} entries at R = {}", levels - 1, m.r));
-        }
-        if m.appearance_up.is_empty() {
-            return Err("model.appearance_up needs at least one width".into());
-        }
-        let concat = m.feature_size << m.appearance_up.len();
-        if !pow2_multiple(m.r, concat) {
-            return Err(format!(
-                "the view concat side {concat} (feature_size·2^len(appearance_up)) must be at most R/2 = {}",
-                m.r / 2
-            ));
-        }
-        let top = (m.r / concat).trailing_zeros() as usize;
-        if m.appearance_top.len() + 1 < top {
-            return Err(format!("model.appearance_top needs {} entries at R = {}", top - 1, m.r));
-        }
-        let widths = m
-            .geometry_widths
-            .iter()
-            .chain(&m.appearance_up)
-            .chain(&m.view_widths)
-            .chain(&m.appearance_convs)
-            .chain(&m.appearance_top);
-        if m.feature_channels == 0 || widths.clone().any(|&w| w == 0) {
-            return Err("every channel width must be positive".into());
-        }
-        if self.g < 2
-            || self.downscale == 0
-            || self.iterations_per_submit == 0
-            || self.intersections_per_gaussian.is_nan()
-            || self.intersections_per_gaussian <= 0.0
-        {
-            return Err("g must be ≥ 2, downscale and iterations_per_submit ≥ 1, intersections_per_gaussian > 0".into());
-        }
-        if !(0.0..=1.0).contains(&self.min_coverage) {
-            return Err(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage));
+        self.forward_config().check()?;
+        if self.downscale == 0 || self.iterations_per_submit == 0 {
+            return Err("downscale and iterations_per_submit must be ≥ 1".into());
         }
         // A non-finite weight or rate makes every loss or update non-finite from the first
         // iteration: refuse it here, by name, rather than as a numerical-health stop.
@@ -315,21 +242,16 @@ impl TrainConfig {
 
     /// The engine's model description.
     pub fn model_config(&self) -> ModelConfig {
-        let m = &self.model;
-        ModelConfig {
-            r: m.r,
-            code_len: CODE_LEN,
-            feature_channels: m.feature_channels,
-            feature_size: m.feature_size,
-            geometry_widths: m.geometry_widths.clone(),
-            geometry_out: engine::kernels::model::GEOMETRY_CHANNELS,
-            appearance_up: m.appearance_up.clone(),
-            view_widths: m.view_widths,
-            appearance_convs: m.appearance_convs.clone(),
-            appearance_top: m.appearance_top.clone(),
-            appearance_out: 3,
-            lr_code: self.lr_code,
-            lr_decoders: self.lr_decoders,
+        self.model.model_config(self.lr_code, self.lr_decoders)
+    }
+
+    /// What the forward pass of the trained avatar depends on (its avatar file carries it).
+    pub fn forward_config(&self) -> avatar::model::ForwardConfig {
+        avatar::model::ForwardConfig {
+            model: self.model.clone(),
+            g: self.g,
+            min_coverage: self.min_coverage,
+            intersections_per_gaussian: self.intersections_per_gaussian,
         }
     }
 

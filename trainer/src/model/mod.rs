@@ -11,7 +11,7 @@ pub mod config;
 pub mod params;
 pub mod resident;
 pub mod targets;
-pub mod template;
+pub use avatar::template;
 pub mod views;
 
 pub use config::TrainConfig;

@@ -20,7 +20,7 @@ use engine::kernels::model::rgb8::unpack_rgb8_cpu;
 use engine::kernels::splat::ProjectCamera;
 use engine::{Buffer, Context, MemoryKind};
 
-use super::config::{TrainConfig, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
+use super::config::TrainConfig;
 use super::targets::Targets;
 use super::views::{image_rgb8, plucker_map, project_camera};
 use crate::dataset::{Dataset, Frame, Template};
@@ -46,19 +46,7 @@ pub struct ResidentData {
     pub background: Buffer<f32>,
 }
 
-/// The code of a frame: `[ψ (100), θ (15), η (128)]`, each part padded with zeros.
-pub fn frame_code(expression: &[f32], pose: &[f32], emotion: &[f32]) -> Vec<f32> {
-    let mut z = vec![0.0; CODE_LEN];
-    for (part, at, len) in [
-        (expression, 0, EXPRESSION_LEN),
-        (pose, EXPRESSION_LEN, POSE_LEN),
-        (emotion, EXPRESSION_LEN + POSE_LEN, EMOTION_LEN),
-    ] {
-        let k = part.len().min(len);
-        z[at..at + k].copy_from_slice(&part[..k]);
-    }
-    z
-}
+pub use avatar::model::frame_code;
 
 /// Per frame its mesh `[V][3]`, and all codes `[frames][CODE_LEN]` (one zero word when there
 /// are no frames: buffers are never empty).

@@ -17,17 +17,9 @@
 
 use std::path::Path;
 
-use engine::kernels::splat::ProjectCamera;
-use glam::Vec3;
+pub use avatar::camera::{plucker_map, project_camera};
 
-use crate::camera::Camera;
 use crate::dataset::{decode_png, FrameImage};
-
-/// The camera as the projection sees it, at downscale `d`.
-pub fn project_camera(c: &Camera, d: u32) -> ProjectCamera {
-    let s = d as f32;
-    ProjectCamera::new(c.world_to_camera, c.fx / s, c.fy / s, c.cx / s, c.cy / s, c.width / d, c.height / d)
-}
 
 /// Interleaved RGB8 `⌊W/d⌋ × ⌊H/d⌋` from interleaved RGB8 `width × height`: each pixel the
 /// rounded box mean of its `d × d` source pixels (`d = 1` copies).
@@ -82,29 +74,11 @@ pub fn rgb8_from_planar(planar: &[f32], width: usize, height: usize) -> Vec<u8> 
     (0..n).flat_map(|p| (0..3).map(move |c| (planar[c * n + p].clamp(0.0, 1.0) * 255.0 + 0.5) as u8)).collect()
 }
 
-/// The Plücker ray map `[6][s][s]` of camera `c` (see the module docs).
-pub fn plucker_map(c: &Camera, s: usize) -> Vec<f32> {
-    let rot_t = c.rotation().transpose();
-    let origin = c.centre();
-    let mut out = vec![0.0; 6 * s * s];
-    for i in 0..s {
-        for j in 0..s {
-            let x = (j as f32 + 0.5) * c.width as f32 / s as f32;
-            let y = (i as f32 + 0.5) * c.height as f32 / s as f32;
-            let dir_cam = Vec3::new((x - c.cx) / c.fx, (y - c.cy) / c.fy, 1.0);
-            let d = (rot_t * dir_cam).normalize();
-            let m = origin.cross(d);
-            for (k, v) in [d.x, d.y, d.z, m.x, m.y, m.z].into_iter().enumerate() {
-                out[(k * s + i) * s + j] = v;
-            }
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::Camera;
+    use glam::Vec3;
 
     #[test]
     fn downscale_keeps_pixel_centres_and_averages() {

@@ -168,7 +168,7 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, Str
         let lpips = match &metric {
             // `evaluate_against` leaves its render in the frame's image.
             Some(m) if lpips_on.contains(&(f, c)) => {
-                Some(m.measure(ctx, &trainer.pipeline.frame.outputs.image, &target)?)
+                Some(m.measure(ctx, &trainer.pipeline.frame().outputs.image, &target)?)
             }
             _ => None,
         };

@@ -125,7 +125,7 @@ impl Trainer {
                 break;
             }
         }
-        let grads = bad_groups(&self.model, &ctx.download(&self.model.stack.grads).map_err(gpu)?);
+        let grads = bad_groups(&self.model, &ctx.download(self.model.stack.grads()).map_err(gpu)?);
         let view = format!("frame {f}, camera {c}");
         Ok(match (stage, grads.is_empty()) {
             (Some(s), _) => format!(

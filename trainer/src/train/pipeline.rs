@@ -27,10 +27,11 @@
 //! Nothing is allocated while recording; the host reads back only the loss values,
 //! regularizer partials and intersection total, copied into persistent host-visible buffers.
 
+use avatar::forward::Forward;
 use engine::kernels::fill::Fill;
 use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LOSS_VALUES};
-use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
+use engine::kernels::model::gaussians::GaussianInputs;
 use engine::kernels::model::regularizer::Regularizer;
 use engine::kernels::model::rgb8::UnpackRgb8;
 use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
@@ -40,12 +41,9 @@ use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
 use engine::kernels::perceptual::pyramid::{PerceptualLoss, PerceptualScratch};
 use engine::kernels::perceptual::weights::VggWeights;
 use engine::kernels::perceptual::ImageGrad;
-use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
-use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
-use engine::kernels::texel::face_jacobian::FaceJacobians;
-use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape};
-use engine::kernels::texel::lift::Lift;
-use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
+use engine::kernels::splat::rasterize::RasterUpstream;
+use engine::kernels::splat::render::{SplatFrame, SplatGrads};
+use engine::kernels::texel::grid_sample::GridSampleInverse;
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
 use crate::model::config::{TrainConfig, CODE_LEN};
@@ -53,15 +51,9 @@ use crate::model::params::ModelParams;
 use crate::model::resident::ResidentData;
 use crate::model::template::TemplateTables;
 
-/// Every pipeline an iteration uses.
+/// Every pipeline an iteration uses besides the forward pass's.
 #[derive(Debug)]
 struct Kernels {
-    jacobians: FaceJacobians,
-    frames: TexelFrames,
-    lift: Lift,
-    sample: GridSample,
-    gaussians: Gaussians,
-    splatter: Splatter,
     loss: PhotometricLoss,
     regularizer: Regularizer,
     unpack: UnpackRgb8,
@@ -96,21 +88,15 @@ const NON_FINITE_SLOT: usize = 1;
 #[derive(Debug)]
 pub struct Pipeline {
     k: Kernels,
+    /// Steps 3–5: texel, sample, splat (the runtime renderer's forward pass too).
+    fwd: Forward,
     /// Texels `R²` and kept Gaussians `N`.
     pub n_texels: usize,
     /// See `n_texels`.
     pub n_gaussians: usize,
-    r: usize,
-    jacobians: Buffer<f32>,
-    frames: Buffer<f32>,
-    payload: Buffer<f32>,
     /// Which (sample, corner) pairs read each payload texel: the sample grid is fixed, so the
     /// grid-sample adjoint's inverse map is built once, here.
     sample_inverse: GridSampleInverse,
-    samples: Buffer<f32>,
-    means: Buffer<f32>,
-    colors: Buffer<f32>,
-    opacities: Buffer<f32>,
     d_payload: Buffer<f32>,
     d_samples: Buffer<f32>,
     d_means: Buffer<f32>,
@@ -126,8 +112,6 @@ pub struct Pipeline {
     perceptual: Option<Perceptual>,
     /// The non-finite gradient count, counted on the GPU, copied to [`Readbacks::words`].
     health: Buffer<u32>,
-    /// The render's buffers (grown between iterations on intersection overflow).
-    pub frame: SplatFrame,
     /// See [`Readbacks`].
     pub readbacks: Readbacks,
     image: ImageShape,
@@ -147,34 +131,26 @@ impl Pipeline {
         size: (u32, u32),
         vgg: Option<&VggWeights>,
     ) -> engine::Result<Self> {
-        let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
+        let fwd = Forward::new(ctx, tables, size, cfg.intersections_per_gaussian)?;
         let k = Kernels {
-            jacobians: FaceJacobians::new(ctx)?,
-            frames: TexelFrames::new(ctx)?,
-            lift: Lift::new(ctx)?,
-            sample: GridSample::new(ctx)?,
-            gaussians: Gaussians::new(ctx)?,
             loss: PhotometricLoss::new(ctx)?,
             regularizer: Regularizer::new(ctx)?,
             unpack: UnpackRgb8::new(ctx)?,
             adam: Adam::new(ctx, AdamConfig::default())?,
             fill: Fill::new(ctx)?,
             non_finite: NonFinite::new(ctx)?,
-            splatter,
         };
         let (n, g) = (tables.texels(), tables.gaussians());
         let image = ImageShape::rgb(size.1 as usize, size.0 as usize);
         let pixels = image.height * image.width;
-        let capacity = ((g as f64 * f64::from(cfg.intersections_per_gaussian)).ceil() as usize).max(1);
-        let frame = SplatFrame::new(ctx, &k.splatter, g, capacity, size.0, size.1)?;
         let d_alpha = device(ctx, pixels, "d_alpha (zero)")?;
         // Nothing writes it: the loss does not depend on alpha.
         ctx.upload(&d_alpha, 0, &vec![0.0; d_alpha.len()])?;
         let stats_len = LOSS_VALUES + Regularizer::partials_len(n) + 1;
         let sample_inverse =
-            GridSampleInverse::new(ctx, &k.sample, tables.raster.resolution, tables.raster.resolution, g)?;
+            GridSampleInverse::new(ctx, &fwd.k.sample, tables.raster.resolution, tables.raster.resolution, g)?;
         let mut rec = ctx.recorder()?;
-        k.sample.record_inverse(&mut rec, &tables.points, &sample_inverse);
+        fwd.k.sample.record_inverse(&mut rec, &tables.points, &sample_inverse);
         ctx.submit(rec)?.wait()?;
         let perceptual = match vgg {
             Some(weights) => {
@@ -187,15 +163,7 @@ impl Pipeline {
         Ok(Self {
             n_texels: n,
             n_gaussians: g,
-            r: tables.raster.resolution,
-            jacobians: device(ctx, 9 * tables.faces.len() / 3, "face jacobians")?,
-            frames: device(ctx, 12 * n, "texel frames")?,
-            payload: device(ctx, PAYLOAD_CHANNELS * n, "payload")?,
             sample_inverse,
-            samples: device(ctx, PAYLOAD_CHANNELS * g, "samples")?,
-            means: device(ctx, 3 * g, "means")?,
-            colors: device(ctx, 3 * g, "colors")?,
-            opacities: device(ctx, g, "opacities")?,
             d_payload: device(ctx, PAYLOAD_CHANNELS * n, "d_payload")?,
             d_samples: device(ctx, PAYLOAD_CHANNELS * g, "d_samples")?,
             d_means: device(ctx, 3 * g, "d_means")?,
@@ -210,12 +178,12 @@ impl Pipeline {
             reg_partials: device(ctx, Regularizer::partials_len(n), "regularizer partials")?,
             perceptual,
             health: Buffer::new(ctx, 1, MemoryKind::DeviceLocal, "non-finite gradient count")?,
-            frame,
             readbacks: Readbacks {
                 stats: Buffer::new(ctx, stats_len, MemoryKind::Readback, "stats readback")?,
                 words: Buffer::new(ctx, 2, MemoryKind::Readback, "intersections and health readback")?,
             },
             k,
+            fwd,
             image,
         })
     }
@@ -225,19 +193,13 @@ impl Pipeline {
         self.image
     }
 
-    fn scene<'a>(&'a self, data: &'a ResidentData) -> SplatScene<'a> {
-        SplatScene {
-            means: &self.means,
-            covariances: &self.samples,
-            colors: &self.colors,
-            opacities: &self.opacities,
-            background: &data.background,
-            n: self.n_gaussians,
-        }
+    /// The render's buffers (grown between iterations on intersection overflow).
+    pub fn frame(&self) -> &SplatFrame {
+        &self.fwd.b.frame
     }
 
     /// Records steps 1–5 for frame `f` seen by camera `c`: the rendered image lands in
-    /// `self.frame.outputs.image`.
+    /// `self.frame().outputs.image`.
     pub fn record_forward(
         &self,
         rec: &mut Recorder,
@@ -248,8 +210,8 @@ impl Pipeline {
         c: usize,
     ) {
         self.record_gaussians(rec, model, tables, data, f, c);
-        self.k.splatter.record_forward(rec, &self.scene(data), &data.cameras[c], &self.frame);
-        rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.readbacks.words.range(0, 1));
+        self.fwd.record_splat(rec, &data.background, &data.cameras[c]);
+        rec.copy_buffer(self.frame().bins.intersections.range(0, 1), self.readbacks.words.range(0, 1));
     }
 
     /// Records steps 1–4 for frame `f` (camera `c` only feeds the appearance decoder's view
@@ -263,53 +225,39 @@ impl Pipeline {
         f: usize,
         c: usize,
     ) {
-        let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
+        let stack = &model.stack;
         rec.scope("inputs", |rec| {
             rec.copy_buffer(data.codes.range(f * CODE_LEN, CODE_LEN), stack.tensor("code").whole());
             rec.copy_buffer(data.plucker[c].whole(), stack.tensor("view").whole());
         });
         rec.scope("decoders", |rec| stack.record_forward(rec));
-        let geometry = stack.tensor("geometry");
-        rec.scope("texel", |rec| {
-            let vertices = &data.vertices[f];
-            self.k.jacobians.record(rec, vertices, &tables.faces, &self.jacobians);
-            let coverage = TexelCoverage { faces: &tables.texel_faces, barycentrics: &tables.barycentrics };
-            self.k.frames.record(rec, &self.jacobians, vertices, &tables.faces, &coverage, &self.frames);
-            self.k.lift.record(rec, geometry, &self.frames, &self.payload, n);
-            rec.copy_buffer(stack.tensor("appearance").range(0, 3 * n), self.payload.range(PAYLOAD_RGB * n, 3 * n));
-            rec.copy_buffer(geometry.range(GEOMETRY_OPACITY * n, n), self.payload.range(PAYLOAD_OPACITY * n, n));
-        });
-        rec.scope("sample", |rec| {
-            let shape = MapShape { channels: PAYLOAD_CHANNELS, height: self.r, width: self.r };
-            self.k.sample.record(rec, &self.payload, shape, &tables.points, &self.samples, g);
-            let out = GaussianInputs { means: &self.means, colors: &self.colors, opacities: &self.opacities };
-            self.k.gaussians.record(rec, &self.samples, &out, g);
-        });
+        self.fwd.record_gaussians(rec, stack, tables, &data.vertices[f]);
     }
 
     /// The splatting inputs [`Self::record_gaussians`] writes: means `[3][N]`, samples
     /// `[13][N]` (covariances `(xx, xy, xz, yy, yz, zz)` in its first 6 channels), colours
     /// `[3][N]`, sigmoid opacities `[N]`.
     pub fn gaussian_buffers(&self) -> [&Buffer<f32>; 4] {
-        [&self.means, &self.samples, &self.colors, &self.opacities]
+        let b = &self.fwd.b;
+        [&b.means, &b.samples, &b.colors, &b.opacities]
     }
 
     /// Every buffer one iteration writes, in the order it writes them, as `(stage, buffer,
     /// elements written)`: where [`super::health`] looks for the first non-finite value.
     pub fn stage_buffers<'a>(&'a self, model: &'a ModelParams) -> Vec<(&'static str, &'a Buffer<f32>, usize)> {
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
-        let faces = self.jacobians.len();
+        let (faces, b) = (self.fwd.b.jacobians.len(), &self.fwd.b);
         let mut stages = vec![
             ("decoders", stack.tensor("geometry"), stack.tensor("geometry").len()),
             ("decoders", stack.tensor("appearance"), stack.tensor("appearance").len()),
-            ("texel", &self.jacobians, faces),
-            ("texel", &self.frames, 12 * n),
-            ("texel", &self.payload, PAYLOAD_CHANNELS * n),
-            ("sample", &self.samples, PAYLOAD_CHANNELS * g),
-            ("sample", &self.means, 3 * g),
-            ("sample", &self.colors, 3 * g),
-            ("sample", &self.opacities, g),
-            ("splat", &self.frame.outputs.image, self.image.len()),
+            ("texel", &b.jacobians, faces),
+            ("texel", &b.frames, 12 * n),
+            ("texel", &b.payload, PAYLOAD_CHANNELS * n),
+            ("sample", &b.samples, PAYLOAD_CHANNELS * g),
+            ("sample", &b.means, 3 * g),
+            ("sample", &b.colors, 3 * g),
+            ("sample", &b.opacities, g),
+            ("splat", &b.frame.outputs.image, self.image.len()),
             ("loss", &self.loss_values, LOSS_VALUES),
         ];
         if let Some(p) = &self.perceptual {
@@ -347,7 +295,7 @@ impl Pipeline {
 
     /// The tile-intersection capacity of the bins.
     pub fn bin_capacity(&self) -> usize {
-        self.frame.bins.capacity()
+        self.frame().bins.capacity()
     }
 
     /// Replaces the bins with ones of exactly `capacity` intersections (a resumed run restores
@@ -356,11 +304,11 @@ impl Pipeline {
         if capacity == self.bin_capacity() {
             return Ok(());
         }
-        let limit = self.k.splatter.binning.max_capacity();
+        let limit = self.fwd.k.splatter.binning.max_capacity();
         if capacity == 0 || capacity > limit {
             return Err(format!("bin capacity {capacity} is outside 1..={limit} on this device"));
         }
-        self.frame.set_capacity(ctx, &self.k.splatter, capacity).map_err(|e| e.to_string())
+        self.fwd.b.frame.set_capacity(ctx, &self.fwd.k.splatter, capacity).map_err(|e| e.to_string())
     }
 
     /// Records one whole training step (module docs, steps 1–8) on training view `view`, whose
@@ -380,10 +328,10 @@ impl Pipeline {
     ) {
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
         self.record_loss_and_gradient(rec, cfg, model, tables, data, view, target, perceptual);
-        rec.scope("health", |rec| self.k.non_finite.record(rec, &model.stack.grads, 0, model.len(), &self.health, 0));
+        rec.scope("health", |rec| self.k.non_finite.record(rec, model.stack.grads(), 0, model.len(), &self.health, 0));
         rec.scope("adam", |rec| {
             let stack = &model.stack;
-            let state = AdamBuffers { params: &stack.params, grads: &stack.grads, m: &model.m, v: &model.v };
+            let state = AdamBuffers { params: &stack.params, grads: stack.grads(), m: &model.m, v: &model.v };
             self.k.adam.record_step(rec, &state, &model.groups, step);
         });
     }
@@ -411,7 +359,7 @@ impl Pipeline {
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
         self.record_forward(rec, model, tables, data, f, c);
-        let images = LossImages { image: &self.frame.outputs.image, target: &self.target, shape: self.image };
+        let images = LossImages { image: &self.frame().outputs.image, target: &self.target, shape: self.image };
         rec.scope("loss", |rec| {
             self.k.unpack.record(rec, target, &self.target, self.image.height * self.image.width);
             self.k.loss.record_loss_and_grad(
@@ -430,7 +378,7 @@ impl Pipeline {
             rec.scope("loss.perceptual", |rec| {
                 p.loss.record(
                     rec,
-                    at(&self.frame.outputs.image, 0),
+                    at(&self.frame().outputs.image, 0),
                     at(&self.target, 0),
                     h,
                     w,
@@ -441,7 +389,7 @@ impl Pipeline {
             });
             rec.copy_buffer(p.value.whole(), self.readbacks.stats.range(self.perceptual_slot(), 1));
         }
-        let scene = self.scene(data);
+        let (b, scene) = (&self.fwd.b, self.fwd.scene(&data.background));
         let upstream = RasterUpstream { image: &self.d_image, alpha: &self.d_alpha, depth: None };
         let grads = SplatGrads {
             means: &self.d_means,
@@ -450,19 +398,18 @@ impl Pipeline {
             opacities: &self.d_opacities,
         };
         rec.scope("backward.splat", |rec| {
-            self.k.splatter.record_backward(rec, &scene, &data.cameras[c], &self.frame, &upstream, &grads)
+            self.fwd.k.splatter.record_backward(rec, &scene, &data.cameras[c], &b.frame, &upstream, &grads)
         });
         let geometry = stack.tensor("geometry");
         let d_geometry = stack.tensor_grad("geometry");
         rec.scope("backward.sample", |rec| {
             let d_inputs =
                 GaussianInputs { means: &self.d_means, colors: &self.d_colors, opacities: &self.d_opacities };
-            self.k.gaussians.record_backward(rec, &self.opacities, &d_inputs, &self.d_samples, g);
-            let shape = MapShape { channels: PAYLOAD_CHANNELS, height: self.r, width: self.r };
-            self.k.sample.record_backward(
+            self.fwd.k.gaussians.record_backward(rec, &b.opacities, &d_inputs, &self.d_samples, g);
+            self.fwd.k.sample.record_backward(
                 rec,
-                &self.payload,
-                shape,
+                &b.payload,
+                self.fwd.payload_shape(),
                 &tables.points,
                 &self.sample_inverse,
                 &self.d_samples,
@@ -474,7 +421,7 @@ impl Pipeline {
         rec.scope("backward.texel", |rec| {
             // The lift adjoint writes geometry channels 0..10 (LOCAL_CHANNELS) from payload
             // channels 0..9; the opacity logit and the colours are plain copies.
-            self.k.lift.record_backward(rec, geometry, &self.frames, &self.d_payload, d_geometry, n);
+            self.fwd.k.lift.record_backward(rec, geometry, &b.frames, &self.d_payload, d_geometry, n);
             rec.copy_buffer(self.d_payload.range(PAYLOAD_OPACITY * n, n), d_geometry.range(GEOMETRY_OPACITY * n, n));
             rec.copy_buffer(
                 self.d_payload.range(PAYLOAD_RGB * n, 3 * n),
@@ -507,7 +454,7 @@ impl Pipeline {
     /// Records the photometric loss of the rendered image against `target` (no gradient use),
     /// values copied to the stats readback (evaluation).
     pub fn record_eval_loss(&self, rec: &mut Recorder, cfg: &TrainConfig, target: &Buffer<f32>) {
-        let images = LossImages { image: &self.frame.outputs.image, target, shape: self.image };
+        let images = LossImages { image: &self.frame().outputs.image, target, shape: self.image };
         self.k.loss.record(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values);
         rec.copy_buffer(self.loss_values.whole(), self.readbacks.stats.range(0, LOSS_VALUES));
     }
@@ -516,10 +463,6 @@ impl Pipeline {
     /// readback); returns whether it grew.
     pub fn grow_if_needed(&mut self, ctx: &Context) -> Result<bool, String> {
         let total = self.readbacks.words.read()[0];
-        if !self.frame.needs_growth(total) {
-            return Ok(false);
-        }
-        self.frame.grow(ctx, &self.k.splatter, total).map_err(|e| e.to_string())?;
-        Ok(true)
+        self.fwd.grow_if_needed(ctx, total).map_err(|e| e.to_string())
     }
 }

@@ -150,9 +150,7 @@ impl Trainer {
     /// Loads checkpoint `c` (read from `path`, named in errors) into this trainer, built from
     /// the checkpoint's configuration ([`checkpoint_config`]) on data `ds`.
     pub fn restore(&mut self, ctx: &Context, ds: &Dataset, c: &Checkpoint, path: &Path) -> Result<(), String> {
-        let meta: Meta =
-            serde_json::from_value(c.meta.clone()).map_err(|e| format!("{}: checkpoint meta: {e}", path.display()))?;
-        DatasetIdentity::of(ds).check_against(&meta.dataset, path)?;
+        check_checkpoint_data(c, ds, path)?;
         let len = self.model.len();
         let e = |e: crate::checkpoint::CheckpointError| e.to_string();
         let gpu = |e: engine::Error| e.to_string();
@@ -169,6 +167,14 @@ impl Trainer {
             .map_err(|_| format!("{}: iteration {} is out of range", path.display(), c.iteration))?;
         Ok(())
     }
+}
+
+/// Refuses checkpoint `c` (read from `path`) for data `ds` other than it trained on, naming
+/// what differs.
+pub fn check_checkpoint_data(c: &Checkpoint, ds: &Dataset, path: &Path) -> Result<(), String> {
+    let meta: Meta =
+        serde_json::from_value(c.meta.clone()).map_err(|e| format!("{}: checkpoint meta: {e}", path.display()))?;
+    DatasetIdentity::of(ds).check_against(&meta.dataset, path)
 }
 
 /// The resolved configuration a checkpoint was trained with.

@@ -296,7 +296,7 @@ impl Trainer {
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
             self.pipeline.record_forward(&mut rec, &self.model, &self.tables, &self.data, f, c);
-            let image = rec.download(&self.pipeline.frame.outputs.image).map_err(gpu)?;
+            let image = rec.download(&self.pipeline.frame().outputs.image).map_err(gpu)?;
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             // An overflowed render lacks its farthest intersections: grow and render again.
             if !self.pipeline.grow_if_needed(ctx)? {

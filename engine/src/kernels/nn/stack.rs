@@ -6,7 +6,8 @@
 //! [`Stack`] allocates everything once: ONE flat parameter buffer and ONE flat gradient buffer
 //! (layers ordered by group, so every group is one contiguous run for Adam; each layer's run is
 //! `[v | g | b]`), one buffer per tensor and per tensor gradient, the weight-norm state and the
-//! shared weight-gradient scratch. [`Stack::record_forward`] / [`Stack::record_backward`]
+//! shared weight-gradient scratch. A forward-only stack ([`Stack::forward_only`], for renderers)
+//! allocates parameters, tensors and the weight-norm state only. [`Stack::record_forward`] / [`Stack::record_backward`]
 //! record into a caller's recorder. The backward pass reads the gradients of the *output*
 //! tensors (those no layer reads) from [`Stack::tensor_grad`], writes every parameter gradient,
 //! and the gradients of the *input* tensors (those no layer writes). Where a tensor feeds
@@ -317,11 +318,18 @@ pub struct Stack {
     state_offsets: Vec<usize>,
     /// All parameters, flat.
     pub params: Buffer<f32>,
-    /// All parameter gradients, the layout of `params`.
-    pub grads: Buffer<f32>,
     tensors: Vec<Buffer<f32>>,
-    tensor_grads: Vec<Buffer<f32>>,
     state: Buffer<f32>,
+    /// `None` for a forward-only stack.
+    adjoint: Option<AdjointBuffers>,
+}
+
+/// What only the backward pass uses.
+#[derive(Debug)]
+struct AdjointBuffers {
+    /// All parameter gradients, the layout of `params`.
+    grads: Buffer<f32>,
+    tensor_grads: Vec<Buffer<f32>>,
     scratch: Buffer<f32>,
 }
 
@@ -329,6 +337,16 @@ impl Stack {
     /// Checks `spec` and allocates its buffers (parameters uninitialized: see
     /// [`Stack::upload_params`] and [`StackSpec::initial_params`]).
     pub fn new(ctx: &Context, spec: StackSpec) -> Result<Self> {
+        Self::allocate(ctx, spec, true)
+    }
+
+    /// Like [`Stack::new`], without gradient buffers or scratch: it records forward passes
+    /// only ([`Stack::record_backward`], [`Stack::grads`] and [`Stack::tensor_grad`] panic).
+    pub fn forward_only(ctx: &Context, spec: StackSpec) -> Result<Self> {
+        Self::allocate(ctx, spec, false)
+    }
+
+    fn allocate(ctx: &Context, spec: StackSpec, with_adjoint: bool) -> Result<Self> {
         let accumulate = spec.check();
         let (param_offsets, group_ranges, total) = spec.param_layout();
         let mut state_offsets = Vec::new();
@@ -340,8 +358,17 @@ impl Stack {
         let scratch_len = spec.layers.iter().map(|l| WnLayers::scratch_requirements(&l.shape)).max().unwrap_or(0);
         let buf = |len: usize, name: &str| Buffer::<f32>::new(ctx, len.max(1), MemoryKind::DeviceLocal, name);
         let tensors = spec.tensors.iter().map(|t| buf(t.len(), &t.name)).collect::<Result<Vec<_>>>()?;
-        let tensor_grads =
-            spec.tensors.iter().map(|t| buf(t.len(), &format!("d_{}", t.name))).collect::<Result<Vec<_>>>()?;
+        let adjoint = if with_adjoint {
+            let tensor_grads =
+                spec.tensors.iter().map(|t| buf(t.len(), &format!("d_{}", t.name))).collect::<Result<Vec<_>>>()?;
+            Some(AdjointBuffers {
+                grads: buf(total, "stack grads")?,
+                tensor_grads,
+                scratch: buf(scratch_len, "stack weight-gradient scratch")?,
+            })
+        } else {
+            None
+        };
         Ok(Self {
             kernels: WnLayers::new(ctx)?,
             accumulate,
@@ -349,11 +376,9 @@ impl Stack {
             group_ranges,
             state_offsets,
             params: buf(total, "stack params")?,
-            grads: buf(total, "stack grads")?,
             tensors,
-            tensor_grads,
             state: buf(state_len, "stack weight-norm state")?,
-            scratch: buf(scratch_len, "stack weight-gradient scratch")?,
+            adjoint,
             spec,
         })
     }
@@ -384,9 +409,18 @@ impl Stack {
         &self.tensors[self.spec.find(name)]
     }
 
+    fn adjoint(&self) -> &AdjointBuffers {
+        self.adjoint.as_ref().expect("a forward-only stack (Stack::forward_only) has no gradients")
+    }
+
+    /// All parameter gradients, flat, the layout of [`Stack::params`].
+    pub fn grads(&self) -> &Buffer<f32> {
+        &self.adjoint().grads
+    }
+
     /// Tensor `name`'s gradient buffer.
     pub fn tensor_grad(&self, name: &str) -> &Buffer<f32> {
-        &self.tensor_grads[self.spec.find(name)]
+        &self.adjoint().tensor_grads[self.spec.find(name)]
     }
 
     /// One Adam group per stack group.
@@ -419,19 +453,20 @@ impl Stack {
     /// Records the backward pass (layers in reverse order), after a forward pass in the same or
     /// an earlier submission with unchanged parameters.
     pub fn record_backward(&self, rec: &mut Recorder) {
+        let adjoint = self.adjoint();
         for (i, l) in self.spec.layers.iter().enumerate().rev() {
             let x_off = self.slice_offset(l.input.0, l.input.1);
             let y_off = self.slice_offset(l.output.0, l.output.1);
             let io = Backward {
                 x: at(&self.tensors[l.input.0], x_off),
                 y: at(&self.tensors[l.output.0], y_off),
-                d_y: at(&self.tensor_grads[l.output.0], y_off),
-                d_x: Some(at(&self.tensor_grads[l.input.0], x_off)),
+                d_y: at(&adjoint.tensor_grads[l.output.0], y_off),
+                d_x: Some(at(&adjoint.tensor_grads[l.input.0], x_off)),
                 accumulate_d_x: self.accumulate[i],
                 params: at(&self.params, self.param_offsets[i]),
-                grads: at(&self.grads, self.param_offsets[i]),
+                grads: at(&adjoint.grads, self.param_offsets[i]),
                 state: at(&self.state, self.state_offsets[i]),
-                scratch: &self.scratch,
+                scratch: &adjoint.scratch,
             };
             rec.scope(format!("{}.backward", l.name), |rec| {
                 self.kernels.record_backward(rec, &l.shape, l.activation, &io)

@@ -4,6 +4,7 @@
 //! transform (`p_cam = R p_world + t`); intrinsics `fx, fy, cx, cy` are in pixels and pixel
 //! `(i, j)` (row, column) has its centre at `(j + 0.5, i + 0.5)`.
 
+use engine::kernels::splat::ProjectCamera;
 use glam::{Mat3, Vec3};
 
 /// Also the `cameras[]` entry of `dataset.json`, field for field.
@@ -74,4 +75,33 @@ impl Camera {
     pub fn project_camera_space(&self, pc: Vec3) -> (f32, f32) {
         (self.fx * pc.x / pc.z + self.cx, self.fy * pc.y / pc.z + self.cy)
     }
+}
+
+/// The camera as the projection sees it, at downscale `d`.
+pub fn project_camera(c: &Camera, d: u32) -> ProjectCamera {
+    let s = d as f32;
+    ProjectCamera::new(c.world_to_camera, c.fx / s, c.fy / s, c.cx / s, c.cy / s, c.width / d, c.height / d)
+}
+
+/// The Plücker ray map `[6][s][s]` of camera `c`, the appearance decoder's view input
+/// (DESIGN §7): for the ray through the image point at the centre of cell `(i, j)` of an
+/// `s × s` grid over the image (`x = (j + ½)·W/s`, `y = (i + ½)·H/s`), the unit world
+/// direction `d` in channels 0..3 and the moment `o × d` (`o` the camera centre) in 3..6.
+pub fn plucker_map(c: &Camera, s: usize) -> Vec<f32> {
+    let rot_t = c.rotation().transpose();
+    let origin = c.centre();
+    let mut out = vec![0.0; 6 * s * s];
+    for i in 0..s {
+        for j in 0..s {
+            let x = (j as f32 + 0.5) * c.width as f32 / s as f32;
+            let y = (i as f32 + 0.5) * c.height as f32 / s as f32;
+            let dir_cam = Vec3::new((x - c.cx) / c.fx, (y - c.cy) / c.fy, 1.0);
+            let d = (rot_t * dir_cam).normalize();
+            let m = origin.cross(d);
+            for (k, v) in [d.x, d.y, d.z, m.x, m.y, m.z].into_iter().enumerate() {
+                out[(k * s + i) * s + j] = v;
+            }
+        }
+    }
+    out
 }

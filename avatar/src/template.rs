@@ -1,4 +1,5 @@
-//! Per-template precompute (DESIGN §5 steps 1 and 4), once per run on the CPU, uploaded once:
+//! The template mesh ([`Template`]: topology and UV layout shared by every frame) and its
+//! per-template precompute (DESIGN §5 steps 1 and 4), once per avatar on the CPU, uploaded once:
 //! the UV raster (covering face + barycentrics per texel, `R × R`), the sample grid
 //! (`linspace(−1, 1, G)`²) and its kept list (sampled coverage ≥ `min_coverage`), and the face
 //! index buffer. Conventions are the engine's `texel::uv_raster` ones (row 0 of a texel map at
@@ -7,7 +8,15 @@
 use engine::kernels::texel::uv_raster::{rasterize_uv, sample_grid, SampleGrid, UvRaster};
 use engine::{Buffer, Context, MemoryKind};
 
-use crate::dataset::Template;
+/// Topology and UV layout shared by every frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Template {
+    pub positions: Vec<[f32; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    pub faces: Vec<[u32; 3]>,
+    /// Per-corner indices into `uvs`.
+    pub face_uvs: Vec<[u32; 3]>,
+}
 
 /// The fixed texel-space tables of a template, on the CPU and on the GPU.
 #[derive(Debug)]
@@ -56,12 +65,20 @@ pub fn sample_spacing_in_frame_units(t: &Template, g: usize) -> f32 {
     (1.0 / (g.max(2) - 1) as f32) / median
 }
 
+/// The template's UV raster at `r` and the kept samples of the `g` grid (coverage
+/// ≥ `min_coverage`), on the CPU: deterministic, so an avatar file can store the template and
+/// rebuild them exactly.
+pub fn uv_tables(t: &Template, r: usize, g: usize, min_coverage: f32) -> (UvRaster, SampleGrid) {
+    let raster = rasterize_uv(&corner_uvs(t), r);
+    let grid = sample_grid(&raster, g, min_coverage);
+    (raster, grid)
+}
+
 impl TemplateTables {
     /// Rasterizes the template's UVs at `r`, keeps the samples of the `g` grid with coverage
     /// ≥ `min_coverage`, and uploads everything.
     pub fn new(ctx: &Context, t: &Template, r: usize, g: usize, min_coverage: f32) -> engine::Result<Self> {
-        let raster = rasterize_uv(&corner_uvs(t), r);
-        let grid = sample_grid(&raster, g, min_coverage);
+        let (raster, grid) = uv_tables(t, r, g, min_coverage);
         let faces: Vec<u32> = t.faces.iter().flatten().copied().collect();
         let bary: Vec<f32> = raster.barycentric.iter().flatten().copied().collect();
         let points: Vec<f32> = grid.points.iter().flatten().copied().collect();

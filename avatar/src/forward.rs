@@ -1,0 +1,175 @@
+//! The forward pass of a TexAvatar after its decoders (DESIGN §5 steps 3–6), recorded into a
+//! caller's recorder; shared by the trainer's iteration and the runtime [`crate::Renderer`], so
+//! both render the same image from the same decoder outputs.
+//!
+//! Inputs: the decoder stack's outputs `geometry [11][R²]` and `appearance [3][R²]` (the stack
+//! holds them after [`engine::kernels::nn::stack::Stack::record_forward`]), the frame's mesh
+//! `[V][3]` (the template's topology), the template's [`TemplateTables`], a camera and a
+//! background colour `[3]`.
+//!
+//! Steps and buffers (all allocated once, [`ForwardBuffers`]):
+//! 1. `texel`: face Jacobians `[F][9]`, texel frames `[R²][12]`, lift of geometry channels 0..10
+//!    into payload channels 0..9, copies of RGB and opacity logit (payload `[13][R²]`: Σ 6, μ 3,
+//!    rgb 3, opacity logit 1);
+//! 2. `sample`: bilinear grid sample at the kept points (`samples [13][N]`), then means
+//!    `[3][N]`, colours `[3][N]`, sigmoid opacities `[N]` (covariances stay in samples 0..6);
+//! 3. `splat.*`: project, bin, rasterize over the background into the frame's image `[3][H][W]`.
+//!
+//! The tile bins start at `intersections_per_gaussian · N` and grow on overflow: the host reads
+//! the intersection total after the wait ([`Forward::grow_if_needed`]) and renders again.
+
+use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
+use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
+use engine::kernels::nn::stack::Stack;
+use engine::kernels::splat::rasterize::RasterFormat;
+use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
+use engine::kernels::splat::ProjectCamera;
+use engine::kernels::texel::face_jacobian::FaceJacobians;
+use engine::kernels::texel::grid_sample::{GridSample, MapShape};
+use engine::kernels::texel::lift::Lift;
+use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
+use engine::{Buffer, Context, MemoryKind, Recorder};
+
+use crate::template::TemplateTables;
+
+/// The forward kernels.
+#[derive(Debug)]
+pub struct ForwardKernels {
+    /// Face Jacobians.
+    pub jacobians: FaceJacobians,
+    /// Texel frames.
+    pub frames: TexelFrames,
+    /// Covariance and mean lift.
+    pub lift: Lift,
+    /// Grid sample (and its adjoint, for the trainer).
+    pub sample: GridSample,
+    /// Splatting inputs.
+    pub gaussians: Gaussians,
+    /// Project, bin, rasterize.
+    pub splatter: Splatter,
+}
+
+/// The forward pass's work buffers (see the module docs for their shapes).
+#[derive(Debug)]
+pub struct ForwardBuffers {
+    /// `[F][9]`.
+    pub jacobians: Buffer<f32>,
+    /// `[R²][12]`.
+    pub frames: Buffer<f32>,
+    /// `[13][R²]`.
+    pub payload: Buffer<f32>,
+    /// `[13][N]`; covariances `(xx, xy, xz, yy, yz, zz)` in channels 0..6.
+    pub samples: Buffer<f32>,
+    /// `[3][N]`.
+    pub means: Buffer<f32>,
+    /// `[3][N]`.
+    pub colors: Buffer<f32>,
+    /// `[N]`, after the sigmoid.
+    pub opacities: Buffer<f32>,
+    /// The render's buffers: image `[3][H][W]`, alpha, bins.
+    pub frame: SplatFrame,
+}
+
+/// Kernels and buffers of the forward pass for one template and image size.
+#[derive(Debug)]
+pub struct Forward {
+    /// The kernels.
+    pub k: ForwardKernels,
+    /// The buffers.
+    pub b: ForwardBuffers,
+    /// Texels `R²`.
+    pub n_texels: usize,
+    /// Kept Gaussians `N`.
+    pub n_gaussians: usize,
+    r: usize,
+}
+
+fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> {
+    Buffer::new(ctx, len.max(1), MemoryKind::DeviceLocal, name)
+}
+
+impl Forward {
+    /// Creates the kernels and buffers for `tables` and images of `size = (width, height)`,
+    /// with room for `intersections_per_gaussian · N` tile intersections to start with.
+    pub fn new(
+        ctx: &Context,
+        tables: &TemplateTables,
+        size: (u32, u32),
+        intersections_per_gaussian: f32,
+    ) -> engine::Result<Self> {
+        let k = ForwardKernels {
+            jacobians: FaceJacobians::new(ctx)?,
+            frames: TexelFrames::new(ctx)?,
+            lift: Lift::new(ctx)?,
+            sample: GridSample::new(ctx)?,
+            gaussians: Gaussians::new(ctx)?,
+            splatter: Splatter::new(ctx, RasterFormat::RGB)?,
+        };
+        let (n, g) = (tables.texels(), tables.gaussians());
+        let capacity = ((g as f64 * f64::from(intersections_per_gaussian)).ceil() as usize).max(1);
+        let b = ForwardBuffers {
+            jacobians: device(ctx, 9 * tables.faces.len() / 3, "face jacobians")?,
+            frames: device(ctx, 12 * n, "texel frames")?,
+            payload: device(ctx, PAYLOAD_CHANNELS * n, "payload")?,
+            samples: device(ctx, PAYLOAD_CHANNELS * g, "samples")?,
+            means: device(ctx, 3 * g, "means")?,
+            colors: device(ctx, 3 * g, "colors")?,
+            opacities: device(ctx, g, "opacities")?,
+            frame: SplatFrame::new(ctx, &k.splatter, g, capacity, size.0, size.1)?,
+        };
+        Ok(Self { k, b, n_texels: n, n_gaussians: g, r: tables.raster.resolution })
+    }
+
+    /// The payload's map shape `[13][R][R]`.
+    pub fn payload_shape(&self) -> MapShape {
+        MapShape { channels: PAYLOAD_CHANNELS, height: self.r, width: self.r }
+    }
+
+    /// The splatting scene over `background`.
+    pub fn scene<'a>(&'a self, background: &'a Buffer<f32>) -> SplatScene<'a> {
+        SplatScene {
+            means: &self.b.means,
+            covariances: &self.b.samples,
+            colors: &self.b.colors,
+            opacities: &self.b.opacities,
+            background,
+            n: self.n_gaussians,
+        }
+    }
+
+    /// Records steps 1–2 (module docs) on `stack`'s outputs and the mesh `vertices`: the kept
+    /// Gaussians land in the buffers; nothing is rendered.
+    pub fn record_gaussians(&self, rec: &mut Recorder, stack: &Stack, tables: &TemplateTables, vertices: &Buffer<f32>) {
+        let (n, g, b) = (self.n_texels, self.n_gaussians, &self.b);
+        let geometry = stack.tensor("geometry");
+        rec.scope("texel", |rec| {
+            self.k.jacobians.record(rec, vertices, &tables.faces, &b.jacobians);
+            let coverage = TexelCoverage { faces: &tables.texel_faces, barycentrics: &tables.barycentrics };
+            self.k.frames.record(rec, &b.jacobians, vertices, &tables.faces, &coverage, &b.frames);
+            self.k.lift.record(rec, geometry, &b.frames, &b.payload, n);
+            rec.copy_buffer(stack.tensor("appearance").range(0, 3 * n), b.payload.range(PAYLOAD_RGB * n, 3 * n));
+            rec.copy_buffer(geometry.range(GEOMETRY_OPACITY * n, n), b.payload.range(PAYLOAD_OPACITY * n, n));
+        });
+        rec.scope("sample", |rec| {
+            self.k.sample.record(rec, &b.payload, self.payload_shape(), &tables.points, &b.samples, g);
+            let out = GaussianInputs { means: &b.means, colors: &b.colors, opacities: &b.opacities };
+            self.k.gaussians.record(rec, &b.samples, &out, g);
+        });
+    }
+
+    /// Records step 3 (module docs): the image lands in `self.b.frame.outputs.image`.
+    pub fn record_splat(&self, rec: &mut Recorder, background: &Buffer<f32>, camera: &ProjectCamera) {
+        self.k.splatter.record_forward(rec, &self.scene(background), camera, &self.b.frame);
+    }
+
+    /// Grows the bins when a render's intersection `total` (read back after its wait)
+    /// overflowed them; returns whether it grew (render again: the overflowed image lacks its
+    /// farthest intersections).
+    pub fn grow_if_needed(&mut self, ctx: &Context, total: u32) -> engine::Result<bool> {
+        if !self.b.frame.needs_growth(total) {
+            return Ok(false);
+        }
+        self.b.frame.grow(ctx, &self.k.splatter, total)?;
+        Ok(true)
+    }
+}

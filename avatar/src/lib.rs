@@ -1,0 +1,27 @@
+//! `texavatars-avatar`: a trained TexAvatar outside the trainer.
+//!
+//! - [`file`]: the avatar file (one safetensors file: decoder parameters by name, the template,
+//!   the forward configuration, the training cameras, a format version), written atomically
+//!   and checked field by field when read;
+//! - [`Avatar`] and [`Renderer`]: the forward-only runtime — decoders, lift, sample and
+//!   splatting with every buffer allocated once for one image size, recorded into a caller's
+//!   recorder (its own context, or a host engine's, `engine::Context::from_raw`);
+//! - the model pieces the trainer builds on: the code layout and decoder sizes ([`model`]),
+//!   the template and its texel tables ([`template`]), cameras and the Plücker view input
+//!   ([`camera`]) and the forward pass after the decoders ([`forward`]).
+//!
+//! Nothing here depends on a dataset, targets, optimizer state or adjoint buffers.
+
+pub mod camera;
+pub mod error;
+pub mod file;
+pub mod forward;
+mod fsio;
+pub mod model;
+mod renderer;
+pub mod template;
+
+pub use error::AvatarError;
+pub use file::AvatarFile;
+pub use fsio::write_atomic;
+pub use renderer::{Avatar, FrameInput, Renderer};

@@ -1,0 +1,149 @@
+//! The TexAvatars model as a renderer needs it (DESIGN §5, §7): the code layout
+//! `z = [ψ (100), θ (15), η (128)]`, the decoder sizes, and what the forward pass takes from a
+//! training configuration — the sample grid `G`, its coverage threshold and the tile-bin
+//! capacity per Gaussian. The trainer's configuration embeds these; an avatar file carries
+//! them ([`crate::file`]).
+
+use engine::kernels::nn::presets::ModelConfig;
+use serde::{Deserialize, Serialize};
+
+/// Code length: ψ (100) + θ (15) + η (128), DESIGN §5 step 2.
+pub const EXPRESSION_LEN: usize = 100;
+/// Pose parameters θ.
+pub const POSE_LEN: usize = 15;
+/// Emotion code η.
+pub const EMOTION_LEN: usize = 128;
+/// `z = [ψ, θ, η]`.
+pub const CODE_LEN: usize = EXPRESSION_LEN + POSE_LEN + EMOTION_LEN;
+
+/// Decoder sizes (the free fields of [`ModelConfig`]; the code length and output channels are
+/// fixed by the model).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSizes {
+    /// Texel map side `R` (a power-of-two multiple ≥ 2× of `feature_size`).
+    pub r: usize,
+    /// Exp2Code output channels.
+    pub feature_channels: usize,
+    /// Exp2Code output side.
+    pub feature_size: usize,
+    /// `D_g` widths (top ones dropped at smaller R).
+    pub geometry_widths: Vec<usize>,
+    /// `D_a` transposed convs before the view concat.
+    pub appearance_up: Vec<usize>,
+    /// View-embedding widths (two stride-2 3×3 convs).
+    pub view_widths: [usize; 2],
+    /// `D_a` 3×3 convs after the concat.
+    pub appearance_convs: Vec<usize>,
+    /// `D_a` transposed convs before the output layer (top ones dropped at smaller R).
+    pub appearance_top: Vec<usize>,
+}
+
+impl ModelSizes {
+    /// Refuses sizes the decoders cannot be built from, naming the field.
+    pub fn check(&self) -> Result<(), String> {
+        let m = self;
+        let pow2_multiple = |r: usize, of: usize| of > 0 && r >= 2 * of && r % of == 0 && (r / of).is_power_of_two();
+        if !pow2_multiple(m.r, m.feature_size) {
+            return Err(format!(
+                "model.r = {} must be a power-of-two multiple (≥ 2×) of model.feature_size = {}",
+                m.r, m.feature_size
+            ));
+        }
+        let levels = (m.r / m.feature_size).trailing_zeros() as usize;
+        if m.geometry_widths.len() + 1 < levels {
+            return Err(format!("model.geometry_widths needs {} entries at R = {}", levels - 1, m.r));
+        }
+        if m.appearance_up.is_empty() {
+            return Err("model.appearance_up needs at least one width".into());
+        }
+        let concat = m.feature_size << m.appearance_up.len();
+        if !pow2_multiple(m.r, concat) {
+            return Err(format!(
+                "the view concat side {concat} (feature_size·2^len(appearance_up)) must be at most R/2 = {}",
+                m.r / 2
+            ));
+        }
+        let top = (m.r / concat).trailing_zeros() as usize;
+        if m.appearance_top.len() + 1 < top {
+            return Err(format!("model.appearance_top needs {} entries at R = {}", top - 1, m.r));
+        }
+        let widths = m
+            .geometry_widths
+            .iter()
+            .chain(&m.appearance_up)
+            .chain(&m.view_widths)
+            .chain(&m.appearance_convs)
+            .chain(&m.appearance_top);
+        if m.feature_channels == 0 || widths.clone().any(|&w| w == 0) {
+            return Err("every channel width must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// The engine's model description; `lr_code` and `lr_decoders` only reach the stack's
+    /// parameter groups (a forward-only stack never reads them).
+    pub fn model_config(&self, lr_code: f32, lr_decoders: f32) -> ModelConfig {
+        ModelConfig {
+            r: self.r,
+            code_len: CODE_LEN,
+            feature_channels: self.feature_channels,
+            feature_size: self.feature_size,
+            geometry_widths: self.geometry_widths.clone(),
+            geometry_out: engine::kernels::model::GEOMETRY_CHANNELS,
+            appearance_up: self.appearance_up.clone(),
+            view_widths: self.view_widths,
+            appearance_convs: self.appearance_convs.clone(),
+            appearance_top: self.appearance_top.clone(),
+            appearance_out: 3,
+            lr_code,
+            lr_decoders,
+        }
+    }
+}
+
+/// Everything the forward pass of a trained avatar depends on besides its parameters and
+/// template.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForwardConfig {
+    /// Decoder sizes.
+    pub model: ModelSizes,
+    /// Sample grid side `G`.
+    pub g: usize,
+    /// Kept samples have UV coverage at least this.
+    pub min_coverage: f32,
+    /// Initial tile-bin capacity per Gaussian (grown on overflow).
+    pub intersections_per_gaussian: f32,
+}
+
+impl ForwardConfig {
+    /// Refuses a configuration the forward pass cannot be built from, naming the field.
+    pub fn check(&self) -> Result<(), String> {
+        self.model.check()?;
+        if self.g < 2 {
+            return Err(format!("g = {} must be ≥ 2", self.g));
+        }
+        if self.intersections_per_gaussian.is_nan() || self.intersections_per_gaussian <= 0.0 {
+            return Err(format!("intersections_per_gaussian = {} must be > 0", self.intersections_per_gaussian));
+        }
+        if !(0.0..=1.0).contains(&self.min_coverage) {
+            return Err(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage));
+        }
+        Ok(())
+    }
+}
+
+/// The code of a frame: `[ψ (100), θ (15), η (128)]`, each part zero-padded or truncated.
+pub fn frame_code(expression: &[f32], pose: &[f32], emotion: &[f32]) -> Vec<f32> {
+    let mut z = vec![0.0; CODE_LEN];
+    for (part, at, len) in [
+        (expression, 0, EXPRESSION_LEN),
+        (pose, EXPRESSION_LEN, POSE_LEN),
+        (emotion, EXPRESSION_LEN + POSE_LEN, EMOTION_LEN),
+    ] {
+        let k = part.len().min(len);
+        z[at..at + k].copy_from_slice(&part[..k]);
+    }
+    z
+}

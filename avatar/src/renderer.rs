@@ -1,0 +1,252 @@
+//! The forward-only runtime: an [`Avatar`] (a checked avatar file and its texel tables on the
+//! GPU) and a [`Renderer`] per image size, with every buffer allocated once.
+//!
+//! Per frame ([`Renderer::record`], record only, into the caller's recorder):
+//! 1. checks the [`FrameInput`] — the tracked mesh `[V][3]` in the template's topology, the
+//!    expression / pose / emotion code, an OpenCV camera of the renderer's size — and records
+//!    nothing when it is refused;
+//! 2. writes the code `[243]`, the camera's Plücker map `[6][S][S]` and the mesh into the
+//!    renderer's host-visible input buffer, and records their copies to the device;
+//! 3. records the decoders (a forward-only stack: no gradient buffers), then lift, sample and
+//!    splatting ([`crate::forward`]) and a copy of the intersection total.
+//!
+//! The image is planar RGB `[3][H][W]` in [`Renderer::image`] after the submission completes;
+//! then [`Renderer::finish`] reads the intersection total and grows the tile bins when the
+//! frame overflowed them (that frame lacks its farthest intersections: record it again).
+//! [`Renderer::render`] does all of it in its own submission and downloads the image.
+//!
+//! One frame in flight per renderer: the input buffer is written while recording, so the
+//! previous submission that used this renderer must have completed before the next
+//! [`Renderer::record`] (a host engine with several frames in flight makes a renderer per frame).
+
+use engine::kernels::nn::stack::Stack;
+use engine::kernels::splat::ProjectCamera;
+use engine::{Buffer, Context, MemoryKind, Recorder};
+
+use crate::camera::{plucker_map, project_camera, Camera};
+use crate::error::{AvatarError, Result};
+use crate::file::{stack_spec, AvatarFile};
+use crate::forward::Forward;
+use crate::model::{frame_code, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
+use crate::template::TemplateTables;
+
+/// The largest image side a renderer takes (the splatting's tile grid and buffers stay well
+/// inside every device's limits below it).
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
+/// A loaded avatar: the file's contents and its texel tables on the GPU.
+#[derive(Debug)]
+pub struct Avatar {
+    file: AvatarFile,
+    tables: TemplateTables,
+}
+
+impl Avatar {
+    /// Reads and checks the avatar file at `path` and uploads its tables.
+    pub fn load(ctx: &Context, path: &std::path::Path) -> Result<Self> {
+        Self::from_file(ctx, AvatarFile::read(path)?)
+    }
+
+    /// Uploads the tables of an avatar already in memory.
+    pub fn from_file(ctx: &Context, file: AvatarFile) -> Result<Self> {
+        let c = &file.config;
+        let tables = TemplateTables::new(ctx, &file.template, c.model.r, c.g, c.min_coverage)?;
+        if tables.gaussians() == 0 {
+            return Err(AvatarError::Input(format!(
+                "no sample of the {}² grid has coverage ≥ {} in the template's UV layout",
+                c.g, c.min_coverage
+            )));
+        }
+        Ok(Self { file, tables })
+    }
+
+    /// The file's contents.
+    pub fn file(&self) -> &AvatarFile {
+        &self.file
+    }
+
+    /// Vertices per mesh.
+    pub fn vertices(&self) -> usize {
+        self.file.template.positions.len()
+    }
+
+    /// Gaussians per frame.
+    pub fn gaussians(&self) -> usize {
+        self.tables.gaussians()
+    }
+
+    /// The training camera `id` at the training resolution (the dataset's over the file's
+    /// downscale), as a renderer of [`Avatar::training_size`] takes it.
+    pub fn training_camera(&self, id: &str) -> Option<Camera> {
+        let c = self.file.cameras.iter().find(|c| c.id == id)?;
+        let p = project_camera(c, self.file.downscale);
+        Some(Camera { width: p.width, height: p.height, fx: p.fx, fy: p.fy, cx: p.cx, cy: p.cy, ..c.clone() })
+    }
+
+    /// The training image size `(width, height)` (of the first training camera).
+    pub fn training_size(&self) -> Option<(u32, u32)> {
+        let c = self.file.cameras.first()?;
+        Some((c.width / self.file.downscale, c.height / self.file.downscale))
+    }
+}
+
+/// One frame to render.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameInput<'a> {
+    /// The tracked mesh, the template's vertex count and order.
+    pub vertices: &'a [[f32; 3]],
+    /// FLAME expression ψ (up to 100; zero-padded).
+    pub expression: &'a [f32],
+    /// Pose θ (up to 15; zero-padded).
+    pub pose: &'a [f32],
+    /// Emotion code η (up to 128; zero-padded).
+    pub emotion: &'a [f32],
+    /// The camera: OpenCV intrinsics and world-to-camera pose, the renderer's image size.
+    pub camera: &'a Camera,
+}
+
+/// Buffers and kernels that render one avatar at one image size (module docs).
+#[derive(Debug)]
+pub struct Renderer {
+    stack: Stack,
+    fwd: Forward,
+    /// `[code | Plücker map | mesh]`, written while recording.
+    inputs: Buffer<f32>,
+    vertices: Buffer<f32>,
+    background: Buffer<f32>,
+    intersections: Buffer<u32>,
+    size: (u32, u32),
+    view_size: usize,
+}
+
+impl Renderer {
+    /// Allocates everything for `avatar` at `width × height` and uploads its decoder
+    /// parameters.
+    pub fn new(ctx: &Context, avatar: &Avatar, width: u32, height: u32) -> Result<Self> {
+        if width == 0 || height == 0 || width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+            return Err(AvatarError::Input(format!(
+                "image size {width}×{height}: each side must lie in 1..={MAX_IMAGE_SIDE}"
+            )));
+        }
+        let file = &avatar.file;
+        let stack = Stack::forward_only(ctx, stack_spec(&file.config))?;
+        stack.upload_params(ctx, &file.params)?;
+        let fwd = Forward::new(ctx, &avatar.tables, (width, height), file.config.intersections_per_gaussian)?;
+        let view_size = file.config.model.model_config(0.0, 0.0).view_size();
+        let v = avatar.vertices();
+        let inputs_len = CODE_LEN + 6 * view_size * view_size + 3 * v;
+        Ok(Self {
+            stack,
+            fwd,
+            inputs: Buffer::new(ctx, inputs_len, MemoryKind::Upload, "avatar frame inputs")?,
+            vertices: Buffer::new(ctx, (3 * v).max(1), MemoryKind::DeviceLocal, "avatar vertices")?,
+            background: Buffer::from_slice(ctx, &file.background, MemoryKind::DeviceLocal, "avatar background")?,
+            intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "avatar intersections readback")?,
+            size: (width, height),
+            view_size,
+        })
+    }
+
+    /// `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        self.size
+    }
+
+    /// The rendered image, planar RGB `[3][H][W]` (valid after the submission completed).
+    pub fn image(&self) -> &Buffer<f32> {
+        &self.fwd.b.frame.outputs.image
+    }
+
+    /// Refuses an input this renderer cannot take, naming what is wrong.
+    pub fn check(&self, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
+        let bad = |m: String| Err(AvatarError::Input(m));
+        if input.vertices.len() != avatar.vertices() {
+            return bad(format!(
+                "the mesh has {} vertices; the avatar's template has {}",
+                input.vertices.len(),
+                avatar.vertices()
+            ));
+        }
+        if let Some(k) = input.vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
+            return bad(format!("vertex {k} is not finite: {:?}", input.vertices[k]));
+        }
+        for (name, part, len) in [
+            ("expression", input.expression, EXPRESSION_LEN),
+            ("pose", input.pose, POSE_LEN),
+            ("emotion", input.emotion, EMOTION_LEN),
+        ] {
+            if part.len() > len {
+                return bad(format!("the {name} code has {} values; the model takes at most {len}", part.len()));
+            }
+            if let Some(k) = part.iter().position(|x| !x.is_finite()) {
+                return bad(format!("{name}[{k}] is not finite ({})", part[k]));
+            }
+        }
+        let c = input.camera;
+        if (c.width, c.height) != self.size {
+            return bad(format!(
+                "camera {} is {}×{}; this renderer renders {}×{}",
+                c.id, c.width, c.height, self.size.0, self.size.1
+            ));
+        }
+        if !(c.fx.is_finite() && c.fy.is_finite() && c.fx > 0.0 && c.fy > 0.0) {
+            return bad(format!(
+                "camera {}: focal lengths fx = {}, fy = {} must be finite and positive",
+                c.id, c.fx, c.fy
+            ));
+        }
+        if !(c.cx.is_finite() && c.cy.is_finite()) || c.world_to_camera.iter().flatten().any(|x| !x.is_finite()) {
+            return bad(format!("camera {}: the principal point and world-to-camera matrix must be finite", c.id));
+        }
+        Ok(())
+    }
+
+    /// Records one frame into `rec` (module docs); refused input records nothing.
+    pub fn record(&self, rec: &mut Recorder, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
+        self.check(avatar, input)?;
+        let s = self.view_size;
+        let (code_at, view_at, mesh_at) = (0, CODE_LEN, CODE_LEN + 6 * s * s);
+        self.inputs.write(code_at, &frame_code(input.expression, input.pose, input.emotion));
+        self.inputs.write(view_at, &plucker_map(input.camera, s));
+        let flat: Vec<f32> = input.vertices.iter().flatten().copied().collect();
+        self.inputs.write(mesh_at, &flat);
+        let c = input.camera;
+        let camera = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
+        let stack = &self.stack;
+        rec.scope("inputs", |rec| {
+            rec.copy_buffer(self.inputs.range(code_at, CODE_LEN), stack.tensor("code").whole());
+            rec.copy_buffer(self.inputs.range(view_at, 6 * s * s), stack.tensor("view").whole());
+            if !flat.is_empty() {
+                rec.copy_buffer(self.inputs.range(mesh_at, flat.len()), self.vertices.whole());
+            }
+        });
+        rec.scope("decoders", |rec| stack.record_forward(rec));
+        self.fwd.record_gaussians(rec, stack, &avatar.tables, &self.vertices);
+        self.fwd.record_splat(rec, &self.background, &camera);
+        rec.copy_buffer(self.fwd.b.frame.bins.intersections.range(0, 1), self.intersections.whole());
+        Ok(())
+    }
+
+    /// After the submission of a [`Renderer::record`] completed: grows the tile bins when that
+    /// frame overflowed them. Returns whether the image is complete (`false`: record it again).
+    pub fn finish(&mut self, ctx: &Context) -> Result<bool> {
+        let total = self.intersections.read()[0];
+        Ok(!self.fwd.grow_if_needed(ctx, total)?)
+    }
+
+    /// Records, submits and waits for one frame (again once if it overflowed the bins) and
+    /// returns its image `[3][H][W]`.
+    pub fn render(&mut self, ctx: &Context, avatar: &Avatar, input: &FrameInput<'_>) -> Result<Vec<f32>> {
+        for _ in 0..2 {
+            let mut rec = ctx.recorder()?;
+            self.record(&mut rec, avatar, input)?;
+            let image = rec.download(self.image())?;
+            ctx.submit(rec)?.wait()?;
+            if self.finish(ctx)? {
+                let (w, h) = self.size;
+                return Ok(image.read()[..3 * w as usize * h as usize].to_vec());
+            }
+        }
+        Err(AvatarError::Input("the tile intersections overflowed twice".into()))
+    }
+}

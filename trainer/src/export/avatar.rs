@@ -1,0 +1,61 @@
+//! `texavatars export --avatar`: a trained run as one avatar file ([`avatar::file`]) that the
+//! runtime ([`avatar::Renderer`]) and Python's `safetensors` open without the trainer.
+//!
+//! From the run directory's checkpoint: the decoder parameters and the resolved
+//! configuration; from the dataset it trained on (loaded without its images, and checked to
+//! be the same data): the template, the cameras and the background. Nothing of the
+//! optimizer, the targets or the adjoint goes into the file.
+
+use std::path::{Path, PathBuf};
+
+use avatar::file::{stack_spec, AvatarFile};
+
+use crate::dataset::{load_with, LoadOptions};
+use crate::train::snapshot::{check_checkpoint_data, checkpoint_config, checkpoint_data_dir, read_run_checkpoint};
+
+/// What was written.
+#[derive(Debug, Clone)]
+pub struct AvatarExportSummary {
+    /// Decoder parameters.
+    pub parameters: usize,
+    /// The checkpoint's iteration.
+    pub iteration: u64,
+    /// The file's size.
+    pub bytes: u64,
+}
+
+/// The avatar file of run directory `run`, whose dataset is `data` (default: the one the
+/// checkpoint names).
+pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> Result<AvatarFile, String> {
+    let (c, path) = read_run_checkpoint(run)?;
+    let cfg = checkpoint_config(&c, &path)?;
+    let dir: PathBuf = match data {
+        Some(d) => d.to_path_buf(),
+        None => checkpoint_data_dir(&c)
+            .ok_or_else(|| format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))?,
+    };
+    let ds = load_with(&dir, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
+    check_checkpoint_data(&c, &ds, &path)?;
+    let config = cfg.forward_config();
+    let len = stack_spec(&config).param_layout().2;
+    let params = c.f32s("params", len, &path).map_err(|e| e.to_string())?.to_vec();
+    let training_config = serde_json::from_str(&cfg.to_json()).map_err(|e| e.to_string())?;
+    Ok(AvatarFile {
+        config,
+        template: ds.template.clone(),
+        params,
+        background: ds.background,
+        cameras: ds.cameras.clone(),
+        downscale: cfg.downscale,
+        iteration: c.iteration,
+        training_config,
+    })
+}
+
+/// Writes the avatar file of `run` to `out` (atomically).
+pub fn export_avatar(run: &Path, data: Option<&Path>, out: &Path) -> Result<AvatarExportSummary, String> {
+    let file = avatar_of_run(run, data)?;
+    file.write(out).map_err(|e| e.to_string())?;
+    let bytes = std::fs::metadata(out).map_err(|e| format!("{}: {e}", out.display()))?.len();
+    Ok(AvatarExportSummary { parameters: file.params.len(), iteration: file.iteration, bytes })
+}

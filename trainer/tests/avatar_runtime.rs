@@ -1,0 +1,272 @@
+//! The avatar file and the forward-only runtime on a tiny trained run (validation layer on):
+//! `texavatars export --avatar` writes a file holding the checkpoint's parameters and the
+//! dataset's template bit for bit; `avatar::Renderer` renders every (frame, camera) tried to
+//! exactly `Trainer::render`'s floats, in less GPU memory than the trainer; truncated,
+//! corrupt, wrong-version, misshapen, non-finite and foreign-tensor files are refused naming
+//! the problem; bad frame inputs and sizes are refused before anything is recorded.
+
+mod common;
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use avatar::camera::Camera;
+use avatar::file::AvatarFile;
+use avatar::{Avatar, AvatarError, FrameInput, Renderer};
+use safetensors::tensor::TensorView;
+use safetensors::{Dtype, SafeTensors};
+
+fn texavatars(args: &[&str]) -> Output {
+    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
+    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(args)
+        .env("TEXAVATARS_DEVICE", device)
+        .env("TEXAVATARS_VALIDATION", "1")
+        .output()
+        .expect("running texavatars");
+    assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
+    out
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The tiny dataset trained for 3 iterations of the small preset and exported, once per
+/// test binary: `(run, avatar file)`.
+fn exported() -> &'static (PathBuf, PathBuf) {
+    static RUN: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = common::scratch("avatar-run");
+        let run = dir.join("run");
+        let o = texavatars(&[
+            "train",
+            "--data",
+            s(common::tiny_dataset()),
+            "--out",
+            s(&run),
+            "--preset",
+            "small",
+            "--iterations",
+            "3",
+            "--eval-views",
+            "1",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let file = dir.join("out/avatar.safetensors");
+        let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(stderr(&o).contains("wrote the avatar of iteration 3"), "{}", stderr(&o));
+        (run, file)
+    })
+}
+
+fn frame_input<'a>(ds: &'a texavatars::dataset::Dataset, f: usize, camera: &'a Camera) -> FrameInput<'a> {
+    let fr = &ds.frames[f];
+    FrameInput { vertices: &fr.vertices, expression: &fr.expression, pose: &fr.pose, emotion: &fr.emotion, camera }
+}
+
+#[test]
+fn the_runtime_renders_what_the_trainer_renders() {
+    let (run, path) = exported();
+    let gpu = texavatars_tests::gpu();
+    let before_trainer = gpu.allocated_bytes();
+    let (ds, mut t, checkpoint) = texavatars::train::snapshot::trainer_from_run(&gpu, run, None).unwrap();
+    let trainer_bytes = gpu.allocated_bytes() - before_trainer;
+
+    // The file holds the checkpoint's parameters and the dataset's template exactly.
+    let file = AvatarFile::read(path).unwrap();
+    let c = texavatars::checkpoint::Checkpoint::read(&checkpoint).unwrap();
+    let params = c.f32s("params", t.model.len(), &checkpoint).unwrap();
+    assert!(file.params.iter().map(|x| x.to_bits()).eq(params.iter().map(|x| x.to_bits())), "parameters");
+    assert_eq!((&file.template, file.background, &file.cameras), (&ds.template, ds.background, &ds.cameras));
+    assert_eq!((file.iteration, file.downscale, &file.config), (3, t.cfg.downscale, &t.cfg.forward_config()));
+
+    let before_runtime = gpu.allocated_bytes();
+    let avatar = Avatar::load(&gpu, path).unwrap();
+    let (w, h) = avatar.training_size().unwrap();
+    assert_eq!((w, h), t.data.size);
+    let mut renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
+    let runtime_bytes = gpu.allocated_bytes() - before_runtime;
+    assert!(
+        runtime_bytes < trainer_bytes / 2,
+        "the runtime holds {runtime_bytes} bytes, the trainer {trainer_bytes}: no optimizer, targets or adjoints"
+    );
+
+    let mut images = Vec::new();
+    for (timestep, id) in [(1, "cam03"), (0, "cam03"), (2, ds.cameras[0].id.as_str())] {
+        let (f, c) = (ds.frame_index(timestep).unwrap(), ds.camera_index(id).unwrap());
+        let camera = avatar.training_camera(id).unwrap();
+        let image = renderer.render(&gpu, &avatar, &frame_input(&ds, f, &camera)).unwrap();
+        let expected = t.render(&gpu, f, c).unwrap();
+        assert!(image.iter().any(|&v| v != image[0]), "t{timestep} {id}: a constant image");
+        assert!(
+            image.iter().map(|x| x.to_bits()).eq(expected.iter().map(|x| x.to_bits())),
+            "t{timestep} {id}: the runtime's image differs from Trainer::render"
+        );
+        images.push(image);
+    }
+    assert_ne!(images[0], images[1], "frames of other expressions rendered alike");
+}
+
+#[test]
+fn bad_frame_inputs_and_sizes_are_refused_before_recording() {
+    let (_, path) = exported();
+    let gpu = texavatars_tests::gpu();
+    let avatar = Avatar::load(&gpu, path).unwrap();
+    let (w, h) = avatar.training_size().unwrap();
+    let renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
+    let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
+    let camera = avatar.training_camera(&ds.cameras[0].id).unwrap();
+    let good = frame_input(&ds, 0, &camera);
+    let refused = |input: &FrameInput<'_>, needle: &str| {
+        let mut rec = gpu.recorder().unwrap();
+        let e = renderer.record(&mut rec, &avatar, input).unwrap_err();
+        assert!(matches!(e, AvatarError::Input(_)) && e.to_string().contains(needle), "{needle}: {e}");
+        assert_eq!(rec.dispatch_count(), 0, "{needle}: something was recorded");
+    };
+    let short = &good.vertices[1..];
+    refused(&FrameInput { vertices: short, ..good }, "vertices; the avatar's template has");
+    let mut nan = good.vertices.to_vec();
+    nan[5][1] = f32::NAN;
+    refused(&FrameInput { vertices: &nan, ..good }, "vertex 5 is not finite");
+    let inf = [0.0, f32::INFINITY];
+    refused(&FrameInput { pose: &inf, ..good }, "pose[1] is not finite");
+    let long = vec![0.0; 101];
+    refused(&FrameInput { expression: &long, ..good }, "the expression code has 101 values");
+    for (edit, needle) in [
+        (Box::new(|c: &mut Camera| c.fx = 0.0) as Box<dyn Fn(&mut Camera)>, "must be finite and positive"),
+        (Box::new(|c: &mut Camera| c.fy = -3.0), "must be finite and positive"),
+        (Box::new(|c: &mut Camera| c.world_to_camera[1][3] = f32::NAN), "must be finite"),
+        (Box::new(|c: &mut Camera| c.width += 1), "this renderer renders"),
+    ] {
+        let mut bad = camera.clone();
+        edit(&mut bad);
+        refused(&FrameInput { camera: &bad, ..good }, needle);
+    }
+    let mut rec = gpu.recorder().unwrap();
+    renderer.record(&mut rec, &avatar, &good).unwrap();
+    assert!(rec.dispatch_count() > 0);
+    drop(rec);
+    for (w, h) in [(0, 16), (16, 0), (9000, 16)] {
+        let e = Renderer::new(&gpu, &avatar, w, h).unwrap_err();
+        assert!(e.to_string().contains("each side must lie in"), "{w}×{h}: {e}");
+    }
+}
+
+/// Tensors by name: dtype, shape, bytes.
+type Tensors = BTreeMap<String, (Dtype, Vec<usize>, Vec<u8>)>;
+
+/// The file's tensors and metadata, to be edited and written back.
+fn parts(bytes: &[u8]) -> (Tensors, HashMap<String, String>) {
+    let st = SafeTensors::deserialize(bytes).unwrap();
+    let tensors =
+        st.tensors().into_iter().map(|(n, t)| (n, (t.dtype(), t.shape().to_vec(), t.data().to_vec()))).collect();
+    let meta = SafeTensors::read_metadata(bytes).unwrap().1.metadata().clone().unwrap();
+    (tensors, meta)
+}
+
+/// Serializes edited parts; `fix_crc` recomputes the documented checksum (CRC-32 over each
+/// tensor's name and bytes in name order) so the edit itself is what the reader sees.
+fn assemble(tensors: &Tensors, mut meta: HashMap<String, String>, fix_crc: bool) -> Vec<u8> {
+    if fix_crc {
+        let mut crc = crc32fast::Hasher::new();
+        for (name, (_, _, bytes)) in tensors {
+            crc.update(name.as_bytes());
+            crc.update(bytes);
+        }
+        meta.insert("data_crc32".into(), format!("{:08x}", crc.finalize()));
+    }
+    let views = tensors.iter().map(|(n, (d, s, b))| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()));
+    safetensors::serialize(views, &Some(meta)).unwrap()
+}
+
+#[test]
+fn damaged_and_foreign_files_are_refused_naming_the_problem() {
+    let (_, path) = exported();
+    let bytes = std::fs::read(path).unwrap();
+    let read = |b: &[u8]| AvatarFile::from_bytes(b, Path::new("edited.safetensors")).unwrap_err().to_string();
+    // A round trip through the parts changes nothing the reader checks.
+    let (tensors, meta) = parts(&bytes);
+    let same = AvatarFile::from_bytes(&assemble(&tensors, meta.clone(), false), Path::new("same")).unwrap();
+    assert_eq!(same, AvatarFile::read(path).unwrap());
+
+    let e = read(&bytes[..bytes.len() - 100]);
+    assert!(e.contains("edited.safetensors: not a readable avatar file"), "truncated: {e}");
+    let e = read(b"not a safetensors file at all");
+    assert!(e.contains("not a readable avatar file"), "garbage: {e}");
+    let mut flipped = bytes.clone();
+    let last = flipped.len() - 7;
+    flipped[last] ^= 0x40;
+    let e = read(&flipped);
+    assert!(e.contains("corrupt tensor data: CRC-32"), "flipped bit: {e}");
+
+    let mut m = meta.clone();
+    m.insert("version".into(), "7".into());
+    let e = read(&assemble(&tensors, m, false));
+    assert!(e.contains("avatar format version 7; this build reads version 1"), "{e}");
+    let mut m = meta.clone();
+    m.insert("format".into(), "something-else".into());
+    assert!(read(&assemble(&tensors, m, false)).contains("metadata field `format`"));
+    let mut m = meta.clone();
+    m.remove("cameras");
+    assert!(read(&assemble(&tensors, m, false)).contains("metadata field `cameras`: missing"));
+    let mut m = meta.clone();
+    m.insert("forward_config".into(), m["forward_config"].replace("\"g\":", "\"g\":1,\"gg\":"));
+    let e = read(&assemble(&tensors, m, false));
+    assert!(e.contains("metadata field `forward_config`"), "{e}");
+
+    // Shape, values and names, with the checksum made to match the edit.
+    let weight = tensors.keys().find(|k| k.starts_with("decoder.") && k.ends_with(".weight")).unwrap().clone();
+    let mut t = tensors.clone();
+    let entry = t.get_mut(&weight).unwrap();
+    entry.1 = vec![entry.1.iter().product()];
+    let e = read(&assemble(&t, meta.clone(), true));
+    assert!(e.contains(&format!("tensor `{weight}`: shape")), "{e}");
+    let mut t = tensors.clone();
+    t.get_mut("template.vertices").unwrap().2[8..12].copy_from_slice(&f32::NAN.to_le_bytes());
+    let e = read(&assemble(&t, meta.clone(), true));
+    assert!(e.contains("tensor `template.vertices`: element 2 is NaN"), "{e}");
+    let mut t = tensors.clone();
+    t.get_mut("template.faces").unwrap().2[0..4].copy_from_slice(&1_000_000i32.to_le_bytes());
+    let e = read(&assemble(&t, meta.clone(), true));
+    assert!(e.contains("tensor `template.faces`: element 0 is 1000000, outside 0.."), "{e}");
+    let mut t = tensors.clone();
+    t.remove("background");
+    assert!(read(&assemble(&t, meta.clone(), true)).contains("tensor `background`: missing"));
+    let mut t = tensors.clone();
+    t.insert("decoder.extra.weight".into(), (Dtype::F32, vec![1], vec![0; 4]));
+    assert!(read(&assemble(&t, meta.clone(), true)).contains("tensor `decoder.extra.weight`: is not part of"));
+    let mut t = tensors.clone();
+    t.get_mut("uv.sample_points").unwrap().2[0] ^= 1;
+    let e = read(&assemble(&t, meta, true));
+    assert!(e.contains("tensor `uv.sample_points`"), "{e}");
+
+    // Writing replaces a file only with a complete one, and never leaves a temporary beside it.
+    let dir = common::scratch("avatar-write");
+    let out = dir.join("a.safetensors");
+    std::fs::write(&out, b"old").unwrap();
+    same.write(&out).unwrap();
+    assert!(std::fs::read(&out).unwrap() == same.to_bytes(), "the written bytes");
+    assert!(same.to_bytes() == bytes, "the same avatar gives the same bytes");
+    assert_eq!(common::files(&dir), [PathBuf::from("a.safetensors")]);
+    assert_eq!(AvatarFile::read(&out).unwrap(), same);
+}
+
+#[test]
+fn export_refuses_a_run_without_a_checkpoint_and_writes_nothing() {
+    let dir = common::scratch("avatar-empty-run");
+    let out = dir.join("a.safetensors");
+    let o = texavatars(&["export", "--run", s(&dir), "--avatar", s(&out)]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("no checkpoint in run directory"), "{}", stderr(&o));
+    assert!(!out.exists());
+    let o = texavatars(&["export", "--run", s(&dir)]);
+    assert!(!o.status.success(), "export without --avatar or --out");
+}

@@ -19,6 +19,7 @@ pub mod kernel_runner;
 pub mod model;
 pub mod npz;
 mod parallel;
+pub mod play;
 pub mod render_ref;
 pub mod selfcheck;
 pub mod synth;

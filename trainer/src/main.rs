@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 mod run_commands;
-use run_commands::{EvalArgs, ExportArgs, ProfileArgs, RenderArgs};
+use run_commands::{EvalArgs, ExportArgs, PlayArgs, ProfileArgs, RenderArgs};
 
 #[derive(Debug, Parser)]
 #[command(name = "texavatars", version, about = "Train and render TexAvatars Gaussian head avatars on Vulkan")]
@@ -64,6 +64,15 @@ enum Command {
     /// Examples: `render --run runs/head --frames 0-9 --camera cam03,cam08`;
     /// `render --run runs/head --drive data/other` (OTHER's expressions and poses on this avatar).
     Render(RenderArgs),
+    /// Play an avatar file: render a driving sequence with the forward-only runtime (no
+    /// checkpoint, no training data), one PNG per (frame, camera).
+    ///
+    /// Loads the avatar file (`export --avatar`), takes each chosen frame's tracked mesh and
+    /// codes from SEQ and renders it from the avatar's training camera(s) at training
+    /// resolution, writing OUT/t{timestep:04}_{camera}.png.
+    ///
+    /// Example: `play --avatar head.safetensors --drive data/other --camera cam03 --out play`.
+    Play(PlayArgs),
     /// Measure a trained run's image quality on one split of its dataset: PSNR, SSIM and
     /// LPIPS, mean ± std over the split's views.
     ///
@@ -430,6 +439,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(a) => train(a).map(|code| exit = code),
         Command::Export(a) => run_commands::export(&a),
         Command::Render(a) => run_commands::render(a),
+        Command::Play(a) => run_commands::play(a),
         Command::Eval(a) => run_commands::eval(&a),
         Command::Profile(a) => run_commands::profile(a),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),

@@ -125,6 +125,56 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
 }
 
 #[derive(Debug, Args)]
+pub struct PlayArgs {
+    /// The avatar file (`texavatars export --run RUN --avatar FILE`).
+    #[arg(long)]
+    avatar: PathBuf,
+    /// The driving sequence: a dataset v1 directory whose tracked meshes and expression/pose
+    /// codes drive the avatar (its template must have the avatar's vertices and faces).
+    #[arg(long, value_name = "SEQ")]
+    drive: PathBuf,
+    /// Training-camera ids of the avatar, comma-separated (default: the first).
+    #[arg(long, value_name = "ID[,ID..]", value_delimiter = ',')]
+    camera: Vec<String>,
+    /// Timesteps of SEQ: a comma list with inclusive ranges, e.g. `0,3,10-20` (default: all).
+    #[arg(long, value_name = "SPEC")]
+    frames: Option<String>,
+    /// Output directory (files of the same name are replaced).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn play(a: PlayArgs) -> Result<(), String> {
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = texavatars::play::PlayOptions {
+        avatar: a.avatar,
+        drive: a.drive,
+        frames: a.frames,
+        cameras: a.camera,
+        out: a.out.clone(),
+    };
+    let bar = texavatars::train::run::progress_bar(0, true);
+    bar.set_message("images");
+    let s = texavatars::play::play(&ctx, &opts, &mut |done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })?;
+    bar.finish_and_clear();
+    eprintln!(
+        "wrote {} images ({} frames x {} cameras: {}) to {} in {:.1} s ({:.0} ms per frame in the runtime, {:.1} MiB of GPU memory)",
+        s.images,
+        s.frames,
+        s.cameras.len(),
+        s.cameras.join(", "),
+        a.out.display(),
+        s.seconds,
+        1e3 * s.render_seconds / s.images.max(1) as f64,
+        s.gpu_bytes as f64 / (1u64 << 20) as f64
+    );
+    Ok(())
+}
+
+#[derive(Debug, Args)]
 pub struct EvalArgs {
     /// The run directory written by `train` (its checkpoint.bin is used).
     #[arg(long)]

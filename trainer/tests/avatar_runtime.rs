@@ -270,3 +270,51 @@ fn export_refuses_a_run_without_a_checkpoint_and_writes_nothing() {
     let o = texavatars(&["export", "--run", s(&dir)]);
     assert!(!o.status.success(), "export without --avatar or --out");
 }
+
+#[test]
+fn play_renders_the_pngs_render_writes_and_checks_before_writing() {
+    let (run, path) = exported();
+    let dir = common::scratch("avatar-play");
+    let data = common::tiny_dataset();
+    let (played, rendered) = (dir.join("played"), dir.join("rendered"));
+    let o = texavatars(&[
+        "play",
+        "--avatar",
+        s(path),
+        "--drive",
+        s(data),
+        "--frames",
+        "0-1",
+        "--camera",
+        "cam03,cam00",
+        "--out",
+        s(&played),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("wrote 4 images (2 frames x 2 cameras: cam03, cam00)"), "{}", stderr(&o));
+    let o =
+        texavatars(&["render", "--run", s(run), "--frames", "0-1", "--camera", "cam03,cam00", "--out", s(&rendered)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let names = common::files(&played);
+    assert_eq!(names.len(), 4);
+    assert_eq!(names, common::files(&rendered));
+    for name in &names {
+        let (a, b) = (std::fs::read(played.join(name)).unwrap(), std::fs::read(rendered.join(name)).unwrap());
+        assert!(a == b, "{}: play and render wrote different PNGs", name.display());
+    }
+
+    // Refused before anything is written.
+    let none = dir.join("none");
+    for (drive, args, needle) in [
+        (data, vec!["--camera", "nope"], "the avatar has no camera \"nope\" (its cameras: cam00"),
+        (data, vec!["--frames", "0,99"], "99"),
+        (path.as_path(), vec![], "FLAME-parameter sequences cannot drive an avatar yet"),
+    ] {
+        let mut all = vec!["play", "--avatar", s(path), "--drive", s(drive), "--out", s(&none)];
+        all.extend(args);
+        let o = texavatars(&all);
+        assert!(!o.status.success(), "{all:?}");
+        assert!(stderr(&o).contains(needle), "{all:?}: {}", stderr(&o));
+        assert!(!none.exists(), "{all:?} wrote something");
+    }
+}

@@ -98,7 +98,7 @@ pub fn parse_timesteps(spec: &str) -> Result<Vec<(u32, u32)>, String> {
 
 /// Frame indices of `ds` for `ranges`, in order, each once. Resolving while expanding stops at
 /// the first missing timestep, so a huge range costs at most one step per frame.
-fn resolve_frames(ds: &Dataset, ranges: &[(u32, u32)]) -> Result<Vec<usize>, String> {
+pub(crate) fn resolve_frames(ds: &Dataset, ranges: &[(u32, u32)]) -> Result<Vec<usize>, String> {
     let mut seen = vec![false; ds.frames.len()];
     let mut out = Vec::new();
     for &(a, b) in ranges {

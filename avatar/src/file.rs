@@ -34,7 +34,7 @@ use engine::kernels::nn::stack::StackSpec;
 use engine::kernels::nn::{LayerKind, LayerShape};
 use safetensors::{Dtype, SafeTensors};
 
-use crate::camera::Camera;
+use crate::camera::{project_camera, Camera};
 use crate::error::{AvatarError, Result};
 use crate::model::ForwardConfig;
 use crate::template::{uv_tables, Template};
@@ -169,6 +169,20 @@ impl AvatarFile {
         .into_iter()
         .collect();
         serialize(&tensors, &metadata)
+    }
+
+    /// The training camera `id` at the training resolution (the dataset's over
+    /// [`AvatarFile::downscale`]), as a renderer of [`AvatarFile::training_size`] takes it.
+    pub fn training_camera(&self, id: &str) -> Option<Camera> {
+        let c = self.cameras.iter().find(|c| c.id == id)?;
+        let p = project_camera(c, self.downscale);
+        Some(Camera { width: p.width, height: p.height, fx: p.fx, fy: p.fy, cx: p.cx, cy: p.cy, ..c.clone() })
+    }
+
+    /// The training image size `(width, height)` (of the first training camera).
+    pub fn training_size(&self) -> Option<(u32, u32)> {
+        let c = self.cameras.first()?;
+        Some((c.width / self.downscale, c.height / self.downscale))
     }
 
     /// Writes the file atomically (a temporary sibling, then a rename): an existing file of

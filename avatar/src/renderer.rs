@@ -23,7 +23,7 @@ use engine::kernels::nn::stack::Stack;
 use engine::kernels::splat::ProjectCamera;
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
-use crate::camera::{plucker_map, project_camera, Camera};
+use crate::camera::{plucker_map, Camera};
 use crate::error::{AvatarError, Result};
 use crate::file::{stack_spec, AvatarFile};
 use crate::forward::Forward;
@@ -73,20 +73,6 @@ impl Avatar {
     /// Gaussians per frame.
     pub fn gaussians(&self) -> usize {
         self.tables.gaussians()
-    }
-
-    /// The training camera `id` at the training resolution (the dataset's over the file's
-    /// downscale), as a renderer of [`Avatar::training_size`] takes it.
-    pub fn training_camera(&self, id: &str) -> Option<Camera> {
-        let c = self.file.cameras.iter().find(|c| c.id == id)?;
-        let p = project_camera(c, self.file.downscale);
-        Some(Camera { width: p.width, height: p.height, fx: p.fx, fy: p.fy, cx: p.cx, cy: p.cy, ..c.clone() })
-    }
-
-    /// The training image size `(width, height)` (of the first training camera).
-    pub fn training_size(&self) -> Option<(u32, u32)> {
-        let c = self.file.cameras.first()?;
-        Some((c.width / self.file.downscale, c.height / self.file.downscale))
     }
 }
 

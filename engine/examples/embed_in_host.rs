@@ -12,17 +12,17 @@ use engine::ash::{self, vk};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::{Buffer, Context, ContextOptions, HostVulkan, MemoryKind};
 
-/// The host's own Vulkan objects.
-struct Host {
-    entry: ash::Entry,
-    instance: ash::Instance,
-    physical_device: vk::PhysicalDevice,
-    device: ash::Device,
-    queue_family: u32,
-    queue: vk::Queue,
+/// The host's own Vulkan objects (also the avatar crate's embedding example's host).
+pub struct Host {
+    pub entry: ash::Entry,
+    pub instance: ash::Instance,
+    pub physical_device: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub queue_family: u32,
+    pub queue: vk::Queue,
 }
 
-fn create_host() -> Result<Host, Box<dyn std::error::Error>> {
+pub fn create_host() -> Result<Host, Box<dyn std::error::Error>> {
     // SAFETY: loading the system Vulkan loader.
     let entry = unsafe { ash::Entry::load()? };
     let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_2);

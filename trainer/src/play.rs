@@ -87,6 +87,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64
     let mut cameras = Vec::new();
     for id in &ids {
         let camera = avatar
+            .file()
             .training_camera(id)
             .ok_or_else(|| format!("the avatar has no camera {id:?} (its cameras: {})", known()))?;
         cameras.push(camera);

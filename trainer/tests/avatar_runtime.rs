@@ -18,6 +18,9 @@ use avatar::{Avatar, AvatarError, FrameInput, Renderer};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
+#[path = "../../avatar/examples/embed_avatar.rs"]
+mod embed_avatar;
+
 fn texavatars(args: &[&str]) -> Output {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
     let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
@@ -90,7 +93,7 @@ fn the_runtime_renders_what_the_trainer_renders() {
 
     let before_runtime = gpu.allocated_bytes();
     let avatar = Avatar::load(&gpu, path).unwrap();
-    let (w, h) = avatar.training_size().unwrap();
+    let (w, h) = avatar.file().training_size().unwrap();
     assert_eq!((w, h), t.data.size);
     let mut renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
     let runtime_bytes = gpu.allocated_bytes() - before_runtime;
@@ -102,7 +105,7 @@ fn the_runtime_renders_what_the_trainer_renders() {
     let mut images = Vec::new();
     for (timestep, id) in [(1, "cam03"), (0, "cam03"), (2, ds.cameras[0].id.as_str())] {
         let (f, c) = (ds.frame_index(timestep).unwrap(), ds.camera_index(id).unwrap());
-        let camera = avatar.training_camera(id).unwrap();
+        let camera = avatar.file().training_camera(id).unwrap();
         let image = renderer.render(&gpu, &avatar, &frame_input(&ds, f, &camera)).unwrap();
         let expected = t.render(&gpu, f, c).unwrap();
         assert!(image.iter().any(|&v| v != image[0]), "t{timestep} {id}: a constant image");
@@ -120,10 +123,10 @@ fn bad_frame_inputs_and_sizes_are_refused_before_recording() {
     let (_, path) = exported();
     let gpu = texavatars_tests::gpu();
     let avatar = Avatar::load(&gpu, path).unwrap();
-    let (w, h) = avatar.training_size().unwrap();
+    let (w, h) = avatar.file().training_size().unwrap();
     let renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
     let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
-    let camera = avatar.training_camera(&ds.cameras[0].id).unwrap();
+    let camera = avatar.file().training_camera(&ds.cameras[0].id).unwrap();
     let good = frame_input(&ds, 0, &camera);
     let refused = |input: &FrameInput<'_>, needle: &str| {
         let mut rec = gpu.recorder().unwrap();
@@ -317,4 +320,25 @@ fn play_renders_the_pngs_render_writes_and_checks_before_writing() {
         assert!(stderr(&o).contains(needle), "{all:?}: {}", stderr(&o));
         assert!(!none.exists(), "{all:?} wrote something");
     }
+}
+
+#[test]
+fn a_host_that_owns_its_device_renders_the_avatar_into_its_image() {
+    let (_, path) = exported();
+    let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
+    let file = AvatarFile::read(path).unwrap();
+    let camera = file.training_camera("cam03").unwrap();
+    let input = frame_input(&ds, ds.frame_index(1).unwrap(), &camera);
+    let pixels = embed_avatar::run(path, &input).expect("embedding example");
+    // The same frame in the engine's own submission, on the test context (validation on).
+    let gpu = texavatars_tests::gpu();
+    let avatar = Avatar::load(&gpu, path).unwrap();
+    let mut renderer = Renderer::new(&gpu, &avatar, camera.width, camera.height).unwrap();
+    let expected = renderer.render(&gpu, &avatar, &input).unwrap();
+    assert_eq!(pixels.len(), expected.len());
+    assert!(pixels.iter().any(|&v| v != pixels[0]), "a constant image");
+    assert!(
+        pixels.iter().map(|x| x.to_bits()).eq(expected.iter().map(|x| x.to_bits())),
+        "the host's image differs from the runtime's own render"
+    );
 }

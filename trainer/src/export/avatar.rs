@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 
 use avatar::file::{stack_spec, AvatarFile};
 
-use crate::dataset::{load_with, LoadOptions};
+use crate::dataset::{load_with, Dataset, LoadOptions};
+use crate::model::TrainConfig;
 use crate::train::snapshot::{check_checkpoint_data, checkpoint_config, checkpoint_data_dir, read_run_checkpoint};
 
 /// What was written.
@@ -36,20 +37,25 @@ pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> Result<AvatarFile, Stri
     };
     let ds = load_with(&dir, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
     check_checkpoint_data(&c, &ds, &path)?;
-    let config = cfg.forward_config();
-    let len = stack_spec(&config).param_layout().2;
+    let len = stack_spec(&cfg.forward_config()).param_layout().2;
     let params = c.f32s("params", len, &path).map_err(|e| e.to_string())?.to_vec();
-    let training_config = serde_json::from_str(&cfg.to_json()).map_err(|e| e.to_string())?;
-    Ok(AvatarFile {
-        config,
+    Ok(avatar_file(&cfg, &ds, params, c.iteration))
+}
+
+/// The avatar file of decoder parameters `params` (the stack's flat layout) trained `iteration`
+/// steps under `cfg` on `ds`.
+pub fn avatar_file(cfg: &TrainConfig, ds: &Dataset, params: Vec<f32>, iteration: u64) -> AvatarFile {
+    let training_config = serde_json::from_str(&cfg.to_json()).expect("the configuration's own JSON parses");
+    AvatarFile {
+        config: cfg.forward_config(),
         template: ds.template.clone(),
         params,
         background: ds.background,
         cameras: ds.cameras.clone(),
         downscale: cfg.downscale,
-        iteration: c.iteration,
+        iteration,
         training_config,
-    })
+    }
 }
 
 /// Writes the avatar file of `run` to `out` (atomically).

@@ -145,22 +145,26 @@ impl Renderer {
 
     /// Refuses an input this renderer cannot take, naming what is wrong.
     pub fn check(&self, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
+        self.check_pose(avatar, input.vertices, [input.expression, input.pose, input.emotion])?;
+        self.check_camera(input.camera)
+    }
+
+    /// The mesh and the `[expression, pose, emotion]` codes of [`Renderer::check`].
+    pub fn check_pose(&self, avatar: &Avatar, vertices: &[[f32; 3]], codes: [&[f32]; 3]) -> Result<()> {
         let bad = |m: String| Err(AvatarError::Input(m));
-        if input.vertices.len() != avatar.vertices() {
+        if vertices.len() != avatar.vertices() {
             return bad(format!(
                 "the mesh has {} vertices; the avatar's template has {}",
-                input.vertices.len(),
+                vertices.len(),
                 avatar.vertices()
             ));
         }
-        if let Some(k) = input.vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
-            return bad(format!("vertex {k} is not finite: {:?}", input.vertices[k]));
+        if let Some(k) = vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
+            return bad(format!("vertex {k} is not finite: {:?}", vertices[k]));
         }
-        for (name, part, len) in [
-            ("expression", input.expression, EXPRESSION_LEN),
-            ("pose", input.pose, POSE_LEN),
-            ("emotion", input.emotion, EMOTION_LEN),
-        ] {
+        for ((name, len), part) in
+            [("expression", EXPRESSION_LEN), ("pose", POSE_LEN), ("emotion", EMOTION_LEN)].into_iter().zip(codes)
+        {
             if part.len() > len {
                 return bad(format!("the {name} code has {} values; the model takes at most {len}", part.len()));
             }
@@ -168,7 +172,13 @@ impl Renderer {
                 return bad(format!("{name}[{k}] is not finite ({})", part[k]));
             }
         }
-        let c = input.camera;
+        Ok(())
+    }
+
+    /// The camera of [`Renderer::check`]: this renderer's size, positive finite focal lengths,
+    /// a finite principal point and pose.
+    pub fn check_camera(&self, c: &Camera) -> Result<()> {
+        let bad = |m: String| Err(AvatarError::Input(m));
         if (c.width, c.height) != self.size {
             return bad(format!(
                 "camera {} is {}×{}; this renderer renders {}×{}",

@@ -13,6 +13,7 @@ use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::{Buffer, Context, ContextOptions, HostVulkan, MemoryKind};
 
 /// The host's own Vulkan objects (also the avatar crate's embedding example's host).
+#[allow(missing_debug_implementations)]
 pub struct Host {
     pub entry: ash::Entry,
     pub instance: ash::Instance,

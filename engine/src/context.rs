@@ -86,6 +86,34 @@ pub struct HostVulkan {
     pub debug_utils_enabled: bool,
 }
 
+impl HostVulkan {
+    /// The host's objects from raw Vulkan handles, for hosts not written in Rust (the C ABI):
+    /// the instance and device function tables are loaded through the host's own
+    /// `vkGetInstanceProcAddr`. Object names are not set (`debug_utils_enabled` is false).
+    ///
+    /// # Safety
+    /// `get_instance_proc_addr` must be the `vkGetInstanceProcAddr` of the loader that created
+    /// `instance`; `physical_device` must be the instance's device that `device` was created on,
+    /// and `queue` a queue of family `queue_family_index` of `device`.
+    pub unsafe fn from_handles(
+        get_instance_proc_addr: vk::PFN_vkGetInstanceProcAddr,
+        instance: vk::Instance,
+        physical_device: vk::PhysicalDevice,
+        device: vk::Device,
+        queue_family_index: u32,
+        queue: vk::Queue,
+    ) -> Self {
+        // SAFETY: the caller guarantees the entry point and handles are the loader's and valid.
+        let (entry, instance, device) = unsafe {
+            let entry = ash::Entry::from_static_fn(ash::StaticFn { get_instance_proc_addr });
+            let instance = ash::Instance::load(entry.static_fn(), instance);
+            let device = ash::Device::load(instance.fp_v1_0(), device);
+            (entry, instance, device)
+        };
+        Self { entry, instance, physical_device, device, queue_family_index, queue, debug_utils_enabled: false }
+    }
+}
+
 impl std::fmt::Debug for HostVulkan {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("HostVulkan")

@@ -31,7 +31,7 @@ import time
 sys.dont_write_bytecode = True  # no __pycache__ in scripts/ (it would travel with the tree)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from device_check_pack import sha256  # noqa: E402
-from device_check_plan import SMOKE_TESTS, VGG16_BENCHES, VGG16_TESTS, ordered_tests, plan  # noqa: E402
+from device_check_plan import C_HOST_TESTS, SMOKE_TESTS, VGG16_BENCHES, VGG16_TESTS, ordered_tests, plan  # noqa: E402
 
 
 def now():
@@ -318,7 +318,8 @@ class Runner:
         if smoke_list:
             argv.append("--list")
         skipped = [] if self.vgg16 else VGG16_TESTS.get(name, [])
-        for t in skipped:
+        c_host = C_HOST_TESTS.get(name, [])
+        for t in skipped + c_host:
             argv += ["--skip", t]
         env = self.base_env()
         env.update(step.get("env", {}))
@@ -334,6 +335,8 @@ class Runner:
             return res
         counts = parse_libtest(text)
         res.update(counts)
+        if c_host:
+            res["skipped_c_host"] = c_host
         if skipped:
             res["skipped_vgg16"] = skipped
             if counts["result"] is not None and counts["filtered"] < len(skipped):
@@ -381,18 +384,20 @@ class Runner:
         failed = sum(r.get("failed", 0) for r in results)
         ignored = sum(r.get("ignored", 0) for r in results)
         vgg = sum(len(r.get("skipped_vgg16", [])) for r in results)
+        c_host = sum(len(r.get("skipped_c_host", [])) for r in results)
         ok = all(r["status"] == "ok" for r in results)
         status = "ok" if ok else ("fail" if any(r["status"] in ("fail", "crash", "timeout") for r in results) else "partial")
         detail = (f"{len(results)} binaries: " + ", ".join(f"{v} {k}" for k, v in sorted(by.items()))
                   + f"; tests {passed} passed, {failed} failed, {ignored} ignored"
-                  + (f", {vgg} skipped (VGG16)" if vgg else ""))
+                  + (f", {vgg} skipped (VGG16)" if vgg else "")
+                  + (f", {c_host} skipped (C host: no C toolchain travels)" if c_host else ""))
         listed = [r for r in results if "listed" in r]
         if listed:
             detail += (f" (smoke: {len(results) - len(listed)} binaries run, {len(listed)} only listed their "
                        f"{sum(r['listed'] for r in listed)} tests)")
         return {"name": s["name"], "status": status, "seconds": now() - t, "detail": detail,
                 "totals": {"binaries": len(results), "by_status": by, "passed": passed, "failed": failed,
-                           "ignored": ignored, "skipped_vgg16": vgg},
+                           "ignored": ignored, "skipped_vgg16": vgg, "skipped_c_host": c_host},
                 "binaries": results, "log": f"logs/{s['name'].replace(':', '-')}/", "env": s.get("env", {})}
 
     def on_signal(self, signum, _frame):

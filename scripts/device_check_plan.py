@@ -24,6 +24,12 @@ VGG16_TESTS = {
 }
 VGG16_BENCHES = {"texavatars-benches/bench:perceptual"}
 
+# Tests that compile and link a C host (cc, the Vulkan headers, libtexavatars_capi.so beside the
+# test binary): none of that travels, so the device check always skips them, by name, and lists
+# them as such; the suite here runs them (scripts/provision.sh --tests installs gcc and
+# libvulkan-dev).
+C_HOST_TESTS = {"texavatars-capi/c_program": ["a_c_host_renders_an_avatar_through_the_c_abi"]}
+
 # Test binaries first in this order (the kernels the GPU changes most), the rest after.
 TEST_ORDER = [
     "texavatars-tests/splat_rasterize",
@@ -161,6 +167,8 @@ def cmd_plan(a):
     print("  " + " ".join(t["id"] for t in tests))
     print(f"== VGG16-only tests (skipped where the weights are absent): "
           f"{sum(len(v) for v in VGG16_TESTS.values())} in {len(VGG16_TESTS)} binaries; benches: {' '.join(sorted(VGG16_BENCHES))}")
+    print(f"== C-host tests (always skipped: no C toolchain travels): "
+          f"{' '.join(f'{b}::{t}' for b, ts in sorted(C_HOST_TESTS.items()) for t in ts)}")
 
 
 def main():

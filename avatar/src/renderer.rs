@@ -17,7 +17,8 @@
 //!
 //! One frame in flight per renderer: the input buffer is written while recording, so the
 //! previous submission that used this renderer must have completed before the next
-//! [`Renderer::record`] (a host engine with several frames in flight makes a renderer per frame).
+//! [`Renderer::record`], which is refused until [`Renderer::finish`] was called (a host engine
+//! with several frames in flight makes a renderer per frame).
 
 use engine::kernels::nn::stack::Stack;
 use engine::kernels::splat::ProjectCamera;
@@ -103,6 +104,8 @@ pub struct Renderer {
     intersections: Buffer<u32>,
     size: (u32, u32),
     view_size: usize,
+    /// A frame was recorded and [`Renderer::finish`] not called since.
+    in_flight: bool,
 }
 
 impl Renderer {
@@ -130,6 +133,7 @@ impl Renderer {
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "avatar intersections readback")?,
             size: (width, height),
             view_size,
+            in_flight: false,
         })
     }
 
@@ -198,7 +202,13 @@ impl Renderer {
     }
 
     /// Records one frame into `rec` (module docs); refused input records nothing.
-    pub fn record(&self, rec: &mut Recorder, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
+    pub fn record(&mut self, rec: &mut Recorder, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
+        if self.in_flight {
+            return Err(AvatarError::Input(
+                "the previous frame was recorded and not finished: call Renderer::finish once its submission completed"
+                    .into(),
+            ));
+        }
         self.check(avatar, input)?;
         let s = self.view_size;
         let (code_at, view_at, mesh_at) = (0, CODE_LEN, CODE_LEN + 6 * s * s);
@@ -220,12 +230,14 @@ impl Renderer {
         self.fwd.record_gaussians(rec, stack, &avatar.tables, &self.vertices);
         self.fwd.record_splat(rec, &self.background, &camera);
         rec.copy_buffer(self.fwd.b.frame.bins.intersections.range(0, 1), self.intersections.whole());
+        self.in_flight = true;
         Ok(())
     }
 
     /// After the submission of a [`Renderer::record`] completed: grows the tile bins when that
     /// frame overflowed them. Returns whether the image is complete (`false`: record it again).
     pub fn finish(&mut self, ctx: &Context) -> Result<bool> {
+        self.in_flight = false;
         let total = self.intersections.read()[0];
         Ok(!self.fwd.grow_if_needed(ctx, total)?)
     }

@@ -124,11 +124,11 @@ fn bad_frame_inputs_and_sizes_are_refused_before_recording() {
     let gpu = texavatars_tests::gpu();
     let avatar = Avatar::load(&gpu, path).unwrap();
     let (w, h) = avatar.file().training_size().unwrap();
-    let renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
+    let mut renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
     let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
     let camera = avatar.file().training_camera(&ds.cameras[0].id).unwrap();
     let good = frame_input(&ds, 0, &camera);
-    let refused = |input: &FrameInput<'_>, needle: &str| {
+    let mut refused = |input: &FrameInput<'_>, needle: &str| {
         let mut rec = gpu.recorder().unwrap();
         let e = renderer.record(&mut rec, &avatar, input).unwrap_err();
         assert!(matches!(e, AvatarError::Input(_)) && e.to_string().contains(needle), "{needle}: {e}");
@@ -156,7 +156,16 @@ fn bad_frame_inputs_and_sizes_are_refused_before_recording() {
     let mut rec = gpu.recorder().unwrap();
     renderer.record(&mut rec, &avatar, &good).unwrap();
     assert!(rec.dispatch_count() > 0);
-    drop(rec);
+    // One frame in flight: the next record waits for finish, after the submission.
+    let mut second = gpu.recorder().unwrap();
+    let e = renderer.record(&mut second, &avatar, &good).unwrap_err();
+    assert!(e.to_string().contains("not finished: call Renderer::finish"), "{e}");
+    assert_eq!(second.dispatch_count(), 0);
+    gpu.submit(rec).unwrap().wait().unwrap();
+    assert!(renderer.finish(&gpu).unwrap());
+    renderer.record(&mut second, &avatar, &good).unwrap();
+    gpu.submit(second).unwrap().wait().unwrap();
+    renderer.finish(&gpu).unwrap();
     for (w, h) in [(0, 16), (16, 0), (9000, 16)] {
         let e = Renderer::new(&gpu, &avatar, w, h).unwrap_err();
         assert!(e.to_string().contains("each side must lie in"), "{w}×{h}: {e}");

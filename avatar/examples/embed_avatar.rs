@@ -17,7 +17,7 @@ use std::path::Path;
 
 use avatar::{Avatar, FrameInput, Renderer};
 use engine::ash::vk;
-use engine::{Context, ContextOptions, HostVulkan};
+use engine::{Context, ContextOptions};
 
 #[path = "../../engine/examples/embed_in_host.rs"]
 #[allow(dead_code)]
@@ -30,15 +30,7 @@ type Error = Box<dyn std::error::Error>;
 /// render).
 pub fn run(path: &Path, input: &FrameInput<'_>) -> Result<Vec<f32>, Error> {
     let host = host::create_host()?;
-    let lent = HostVulkan {
-        entry: host.entry.clone(),
-        instance: host.instance.clone(),
-        physical_device: host.physical_device,
-        device: host.device.clone(),
-        queue_family_index: host.queue_family,
-        queue: host.queue,
-        debug_utils_enabled: false,
-    };
+    let lent = host.lend();
     let dev = &host.device;
     let (w, h) = (input.camera.width, input.camera.height);
     let texels = 3 * w as usize * h as usize;

@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use avatar::{Avatar, FrameInput, Renderer};
+use avatar::{Avatar, Renderer};
 use texavatars::export::avatar::avatar_file;
 use texavatars::model::TrainConfig;
 use texavatars::synth::SynthConfig;
@@ -120,13 +120,7 @@ fn a_c_host_renders_an_avatar_through_the_c_abi() {
 
     let avatar = Avatar::load(&gpu, &avatar_path).unwrap();
     let mut renderer = Renderer::new(&gpu, &avatar, camera.width, camera.height).unwrap();
-    let input = FrameInput {
-        vertices: &fr.vertices,
-        expression: &fr.expression,
-        pose: &fr.pose,
-        emotion: &fr.emotion,
-        camera: &camera,
-    };
+    let input = texavatars::play::frame_input(fr, &camera);
     let expected = renderer.render(&gpu, &avatar, &input).unwrap();
     let image: Vec<f32> = std::fs::read(dir.join("image.bin"))
         .unwrap()

@@ -23,6 +23,21 @@ pub struct Host {
     pub queue: vk::Queue,
 }
 
+impl Host {
+    /// The handles as the engine borrows them (`Context::from_raw`).
+    pub fn lend(&self) -> HostVulkan {
+        HostVulkan {
+            entry: self.entry.clone(),
+            instance: self.instance.clone(),
+            physical_device: self.physical_device,
+            device: self.device.clone(),
+            queue_family_index: self.queue_family,
+            queue: self.queue,
+            debug_utils_enabled: false,
+        }
+    }
+}
+
 pub fn create_host() -> Result<Host, Box<dyn std::error::Error>> {
     // SAFETY: loading the system Vulkan loader.
     let entry = unsafe { ash::Entry::load()? };
@@ -51,15 +66,7 @@ pub fn create_host() -> Result<Host, Box<dyn std::error::Error>> {
 /// Scans `data` with the engine inside the host's command buffer; returns the engine's result.
 pub fn run(data: &[u32]) -> Result<Vec<u32>, Box<dyn std::error::Error>> {
     let host = create_host()?;
-    let lent = HostVulkan {
-        entry: host.entry.clone(),
-        instance: host.instance.clone(),
-        physical_device: host.physical_device,
-        device: host.device.clone(),
-        queue_family_index: host.queue_family,
-        queue: host.queue,
-        debug_utils_enabled: false,
-    };
+    let lent = host.lend();
     let result = {
         // SAFETY: the handles are valid and outlive the context (destroyed below, after it).
         let ctx = unsafe { Context::from_raw(lent, ContextOptions::default())? };

@@ -11,35 +11,25 @@
 //! paper preset. Without `--bench` (under `cargo test --all-targets`) it is a smoke run: the
 //! small preset at 64², 2 frames, no report.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use avatar::{Avatar, FrameInput, Renderer};
+use avatar::{Avatar, Renderer};
 use engine::Context;
 use serde_json::{json, Value};
 use texavatars::export::avatar::avatar_file;
 use texavatars::model::TrainConfig;
-use texavatars::synth::{generate, SynthConfig};
+use texavatars::play::frame_input;
 use texavatars::train::Trainer;
 
-fn env_u32(name: &str, default: u32) -> u32 {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-fn dataset(size: (u32, u32), scratch: &Path) -> PathBuf {
-    let dir = scratch.join(format!("head-{}x{}", size.0, size.1));
-    if !dir.join("dataset.json").exists() {
-        let cfg =
-            SynthConfig { width: size.0, height: size.1, train_frames: 2, free_frames: 1, ..SynthConfig::default() };
-        generate(&cfg, &dir).unwrap_or_else(|e| panic!("generating the {}x{} dataset: {e}", size.0, size.1));
-    }
-    dir
-}
+use support::{dataset, env_u32};
 
 const MIB: f64 = (1u64 << 20) as f64;
 
 fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch: &Path) -> Value {
-    let ds = texavatars::dataset::load(dataset(size, scratch)).unwrap_or_else(|e| panic!("{e}"));
+    let ds = texavatars::dataset::load(dataset(size, 2, scratch)).unwrap_or_else(|e| panic!("{e}"));
     let cfg = TrainConfig { vgg_weight: 0.0, ..TrainConfig::preset(preset).expect("a known preset") };
     ctx.wait_idle().unwrap();
     let before = ctx.allocated_bytes();
@@ -56,14 +46,7 @@ fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch:
     let runtime_bytes = ctx.allocated_bytes() - before;
     let camera = avatar.file().training_camera(&ds.cameras[0].id).unwrap();
     let render = |renderer: &mut Renderer, f: usize| {
-        let fr = &ds.frames[f % ds.frames.len()];
-        let input = FrameInput {
-            vertices: &fr.vertices,
-            expression: &fr.expression,
-            pose: &fr.pose,
-            emotion: &fr.emotion,
-            camera: &camera,
-        };
+        let input = frame_input(&ds.frames[f % ds.frames.len()], &camera);
         renderer.render(ctx, &avatar, &input).unwrap_or_else(|e| panic!("{e}"))
     };
     render(&mut renderer, 0);

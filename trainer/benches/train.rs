@@ -15,14 +15,17 @@
 //! minutes an iteration on lavapipe). Without `--bench` (under `cargo test --all-targets`) it is a smoke run:
 //! the small preset at 64², 3 iterations, no report.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use engine::Context;
 use serde_json::{json, Value};
 use texavatars::model::TrainConfig;
-use texavatars::synth::{generate, SynthConfig};
 use texavatars::train::Trainer;
+
+use support::{dataset, env_u32};
 
 struct Case {
     name: &'static str,
@@ -35,22 +38,8 @@ struct Case {
     perceptual: bool,
 }
 
-fn env_u32(name: &str, default: u32) -> u32 {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-fn dataset(size: (u32, u32), scratch: &Path) -> PathBuf {
-    let dir = scratch.join(format!("head-{}x{}", size.0, size.1));
-    if !dir.join("dataset.json").exists() {
-        let cfg =
-            SynthConfig { width: size.0, height: size.1, train_frames: 8, free_frames: 2, ..SynthConfig::default() };
-        generate(&cfg, &dir).unwrap_or_else(|e| panic!("generating the {}x{} dataset: {e}", size.0, size.1));
-    }
-    dir
-}
-
 fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
-    let ds = texavatars::dataset::load(dataset(case.size, scratch)).unwrap_or_else(|e| panic!("{e}"));
+    let ds = texavatars::dataset::load(dataset(case.size, 8, scratch)).unwrap_or_else(|e| panic!("{e}"));
     let mut cfg = TrainConfig::preset(case.preset).expect("a known preset");
     cfg.downscale = case.downscale;
     cfg.iterations = case.warmup + case.timed;

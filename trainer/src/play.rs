@@ -19,7 +19,8 @@ use std::time::Instant;
 use avatar::{Avatar, FrameInput, Renderer};
 use engine::Context;
 
-use crate::dataset::{encode_png, load_with, LoadOptions};
+use crate::camera::Camera;
+use crate::dataset::{encode_png, load_with, Frame, LoadOptions};
 use crate::model::views::rgb8_from_planar;
 use crate::train::render::{file_name, parse_timesteps, resolve_frames};
 
@@ -106,13 +107,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64
         for camera in &cameras {
             let renderer =
                 renderers.iter_mut().find(|r| r.size() == (camera.width, camera.height)).expect("made above");
-            let input = FrameInput {
-                vertices: &fr.vertices,
-                expression: &fr.expression,
-                pose: &fr.pose,
-                emotion: &fr.emotion,
-                camera,
-            };
+            let input = frame_input(fr, camera);
             let t = Instant::now();
             let image = renderer
                 .render(ctx, &avatar, &input)
@@ -134,6 +129,11 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64
         seconds: t0.elapsed().as_secs_f64(),
         gpu_bytes,
     })
+}
+
+/// The runtime's input for dataset frame `fr` (its tracked mesh and codes) seen by `camera`.
+pub fn frame_input<'a>(fr: &'a Frame, camera: &'a Camera) -> FrameInput<'a> {
+    FrameInput { vertices: &fr.vertices, expression: &fr.expression, pose: &fr.pose, emotion: &fr.emotion, camera }
 }
 
 /// The dataset v1 directory at `path`, or why it cannot drive.

@@ -7,9 +7,10 @@
 
 mod common;
 
+use common::{stderr, texavatars};
+
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use avatar::camera::Camera;
@@ -20,22 +21,6 @@ use safetensors::{Dtype, SafeTensors};
 
 #[path = "../../avatar/examples/embed_avatar.rs"]
 mod embed_avatar;
-
-fn texavatars(args: &[&str]) -> Output {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars");
-    assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
-    out
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -71,8 +56,7 @@ fn exported() -> &'static (PathBuf, PathBuf) {
 }
 
 fn frame_input<'a>(ds: &'a texavatars::dataset::Dataset, f: usize, camera: &'a Camera) -> FrameInput<'a> {
-    let fr = &ds.frames[f];
-    FrameInput { vertices: &fr.vertices, expression: &fr.expression, pose: &fr.pose, emotion: &fr.emotion, camera }
+    texavatars::play::frame_input(&ds.frames[f], camera)
 }
 
 #[test]

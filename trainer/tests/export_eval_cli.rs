@@ -8,28 +8,14 @@
 
 mod common;
 
-use std::process::{Command, Output};
+use common::texavatars;
+
+use std::process::Command;
 
 use engine::kernels::nn::layer::at;
 use engine::kernels::perceptual::lpips::Lpips;
 use engine::kernels::perceptual::weights::VggWeights;
 use texavatars::export::{decode_3dgs_ply, PLY_PROPERTIES};
-
-fn texavatars(args: &[&str]) -> Output {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars");
-    assert!(
-        !String::from_utf8_lossy(&out.stderr).contains("vulkan: ["),
-        "validation message: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()

@@ -6,26 +6,12 @@
 
 mod common;
 
+use common::texavatars;
+
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
-
-fn texavatars(args: &[&str]) -> Output {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars");
-    assert!(
-        !String::from_utf8_lossy(&out.stderr).contains("vulkan: ["),
-        "validation message: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 fn ok(args: &[&str]) -> Output {
     let out = texavatars(args);

@@ -8,28 +8,13 @@
 
 mod common;
 
+use common::{stderr, texavatars};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use texavatars::dataset::decode_png;
 use texavatars::synth::SynthConfig;
-
-fn texavatars(args: &[&str]) -> Output {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars");
-    assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
-    out
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -33,20 +33,7 @@ fn exported() -> &'static (PathBuf, PathBuf) {
     RUN.get_or_init(|| {
         let dir = common::scratch("avatar-run");
         let run = dir.join("run");
-        let o = texavatars(&[
-            "train",
-            "--data",
-            s(common::tiny_dataset()),
-            "--out",
-            s(&run),
-            "--preset",
-            "small",
-            "--iterations",
-            "3",
-            "--eval-views",
-            "1",
-        ]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        common::train_tiny(&run);
         let file = dir.join("out/avatar.safetensors");
         let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
         assert!(o.status.success(), "{}", stderr(&o));

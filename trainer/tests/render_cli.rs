@@ -25,20 +25,7 @@ fn run() -> &'static Path {
     static RUN: OnceLock<PathBuf> = OnceLock::new();
     RUN.get_or_init(|| {
         let run = common::scratch("render-run").join("run");
-        let out = texavatars(&[
-            "train",
-            "--data",
-            s(common::tiny_dataset()),
-            "--out",
-            s(&run),
-            "--preset",
-            "small",
-            "--iterations",
-            "3",
-            "--eval-views",
-            "1",
-        ]);
-        assert!(out.status.success(), "{}", stderr(&out));
+        common::train_tiny(&run);
         run
     })
 }

@@ -90,3 +90,11 @@ pub fn texavatars(args: &[&str]) -> Output {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// Trains the tiny dataset for 3 iterations of the small preset into run directory `run`.
+pub fn train_tiny(run: &Path) {
+    let (data, out) = (tiny_dataset().to_str().unwrap(), run.to_str().unwrap());
+    let args = ["train", "--data", data, "--out", out, "--preset", "small", "--iterations", "3", "--eval-views", "1"];
+    let o = texavatars(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

@@ -32,6 +32,7 @@ use std::path::Path;
 
 use engine::kernels::nn::stack::StackSpec;
 use engine::kernels::nn::{LayerKind, LayerShape};
+use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 use safetensors::{Dtype, SafeTensors};
 
 use crate::camera::{project_camera, Camera};
@@ -194,13 +195,22 @@ impl AvatarFile {
 
     /// Reads and checks a file (module docs).
     pub fn read(path: &Path) -> Result<Self> {
+        Ok(Self::read_with_tables(path)?.0)
+    }
+
+    /// [`AvatarFile::read`], with the UV tables the check rebuilt.
+    pub(crate) fn read_with_tables(path: &Path) -> Result<(Self, UvRaster, SampleGrid)> {
         let bytes =
             std::fs::read(path).map_err(|source| AvatarError::Io { path: path.display().to_string(), source })?;
-        Self::from_bytes(&bytes, path)
+        Self::decode(&bytes, path)
     }
 
     /// Checks and decodes `bytes`; `path` names the file in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+        Ok(Self::decode(bytes, path)?.0)
+    }
+
+    fn decode(bytes: &[u8], path: &Path) -> Result<(Self, UvRaster, SampleGrid)> {
         let p = path.display().to_string();
         let st = SafeTensors::deserialize(bytes)
             .map_err(|e| AvatarError::Malformed { path: p.clone(), message: format!("{e:?}") })?;
@@ -293,7 +303,7 @@ impl AvatarFile {
             faces: triples(&faces),
             face_uvs: triples(&face_uvs),
         };
-        let (_, grid) = uv_tables(&template, config.model.r, config.g, config.min_coverage);
+        let (raster, grid) = uv_tables(&template, config.model.r, config.g, config.min_coverage);
         let rebuilt: Vec<f32> = grid.points.iter().flatten().copied().collect();
         if rebuilt.iter().map(|x| x.to_bits()).ne(points.iter().map(|x| x.to_bits())) {
             return Err(reader.tensor_error(
@@ -305,7 +315,7 @@ impl AvatarFile {
                 ),
             ));
         }
-        Ok(Self {
+        let file = Self {
             config,
             template,
             params,
@@ -314,7 +324,8 @@ impl AvatarFile {
             downscale,
             iteration,
             training_config,
-        })
+        };
+        Ok((file, raster, grid))
     }
 }
 

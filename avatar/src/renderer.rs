@@ -29,7 +29,8 @@ use crate::error::{AvatarError, Result};
 use crate::file::{stack_spec, AvatarFile};
 use crate::forward::Forward;
 use crate::model::{frame_code, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
-use crate::template::TemplateTables;
+use crate::template::{uv_tables, TemplateTables};
+use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 
 /// The largest image side a renderer takes (the splatting's tile grid and buffers stay well
 /// inside every device's limits below it).
@@ -45,13 +46,20 @@ pub struct Avatar {
 impl Avatar {
     /// Reads and checks the avatar file at `path` and uploads its tables.
     pub fn load(ctx: &Context, path: &std::path::Path) -> Result<Self> {
-        Self::from_file(ctx, AvatarFile::read(path)?)
+        let (file, raster, grid) = AvatarFile::read_with_tables(path)?;
+        Self::with_tables(ctx, file, raster, grid)
     }
 
-    /// Uploads the tables of an avatar already in memory.
+    /// Builds and uploads the tables of an avatar already in memory.
     pub fn from_file(ctx: &Context, file: AvatarFile) -> Result<Self> {
         let c = &file.config;
-        let tables = TemplateTables::new(ctx, &file.template, c.model.r, c.g, c.min_coverage)?;
+        let (raster, grid) = uv_tables(&file.template, c.model.r, c.g, c.min_coverage);
+        Self::with_tables(ctx, file, raster, grid)
+    }
+
+    fn with_tables(ctx: &Context, file: AvatarFile, raster: UvRaster, grid: SampleGrid) -> Result<Self> {
+        let c = &file.config;
+        let tables = TemplateTables::upload(ctx, &file.template, raster, grid)?;
         if tables.gaussians() == 0 {
             return Err(AvatarError::Input(format!(
                 "no sample of the {}² grid has coverage ≥ {} in the template's UV layout",

@@ -79,6 +79,12 @@ impl TemplateTables {
     /// ≥ `min_coverage`, and uploads everything.
     pub fn new(ctx: &Context, t: &Template, r: usize, g: usize, min_coverage: f32) -> engine::Result<Self> {
         let (raster, grid) = uv_tables(t, r, g, min_coverage);
+        Self::upload(ctx, t, raster, grid)
+    }
+
+    /// Uploads tables [`uv_tables`] already built for `t` (an avatar file rebuilds them to check
+    /// itself: they are not built twice).
+    pub fn upload(ctx: &Context, t: &Template, raster: UvRaster, grid: SampleGrid) -> engine::Result<Self> {
         let faces: Vec<u32> = t.faces.iter().flatten().copied().collect();
         let bary: Vec<f32> = raster.barycentric.iter().flatten().copied().collect();
         let points: Vec<f32> = grid.points.iter().flatten().copied().collect();
@@ -94,7 +100,7 @@ impl TemplateTables {
             texel_faces: up_u32(&raster.face, "texel faces")?,
             barycentrics: up_f32(&bary, "texel barycentrics")?,
             points: up_f32(&points, "kept sample points")?,
-            spacing: sample_spacing_in_frame_units(t, g),
+            spacing: sample_spacing_in_frame_units(t, grid.g),
             raster,
             grid,
         })

@@ -69,7 +69,7 @@ fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
         case.name,
         wall_ms,
         100.0 * trainer.timing.wait_share(),
-        trainer.pipeline.n_gaussians,
+        trainer.pipeline.n_gaussians(),
         trainer.model.len()
     );
     let per_it = |total_ns: f64| total_ns * 1e-6 / f64::from(case.timed);
@@ -86,7 +86,7 @@ fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
     }
     json!({
         "case": case.name, "preset": case.preset, "image": [w, h], "timed_iterations": case.timed,
-        "gaussians": trainer.pipeline.n_gaussians, "parameters": trainer.model.len(),
+        "gaussians": trainer.pipeline.n_gaussians(), "parameters": trainer.model.len(),
         "wall_ms_per_iteration": wall_ms, "perceptual": case.perceptual,
         "perceptual_gpu_ms_per_iteration": perceptual_share.map(|p| p.0), "perceptual_share_of_gpu_time": perceptual_share.map(|p| p.1),
         "host_wait_share": trainer.timing.wait_share(),

@@ -58,7 +58,7 @@ fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
         .collect();
     let shape = t.pipeline.image_shape();
     let (weights, reg) = (cfg.loss_weights(), cfg.regularizer_weights());
-    let n = t.pipeline.n_texels;
+    let n = t.pipeline.n_texels();
     let mut loss_at = |p: &[f32]| -> f64 {
         t.model.stack.upload_params(&gpu, p).unwrap();
         let image: Vec<f64> = t.render(&gpu, f, c).unwrap().iter().map(|&v| f64::from(v)).collect();

@@ -74,7 +74,7 @@ pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> Result
     ];
     ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
     let [means, samples, colors, opacities] = reads.map(|r| r.read());
-    let n = t.pipeline.n_gaussians;
+    let n = t.pipeline.n_gaussians();
     // Planar `[C][N]` on the GPU; one entry per Gaussian in the PLY.
     let at = |v: &[f32], ch: usize, i: usize| v[ch * n + i];
     Ok(Gaussians3d {

@@ -90,10 +90,6 @@ pub struct Pipeline {
     k: Kernels,
     /// Steps 3–5: texel, sample, splat (the runtime renderer's forward pass too).
     fwd: Forward,
-    /// Texels `R²` and kept Gaussians `N`.
-    pub n_texels: usize,
-    /// See `n_texels`.
-    pub n_gaussians: usize,
     /// Which (sample, corner) pairs read each payload texel: the sample grid is fixed, so the
     /// grid-sample adjoint's inverse map is built once, here.
     sample_inverse: GridSampleInverse,
@@ -161,8 +157,6 @@ impl Pipeline {
             None => None,
         };
         Ok(Self {
-            n_texels: n,
-            n_gaussians: g,
             sample_inverse,
             d_payload: device(ctx, PAYLOAD_CHANNELS * n, "d_payload")?,
             d_samples: device(ctx, PAYLOAD_CHANNELS * g, "d_samples")?,
@@ -191,6 +185,16 @@ impl Pipeline {
     /// The image shape.
     pub fn image_shape(&self) -> ImageShape {
         self.image
+    }
+
+    /// Texels `R²`.
+    pub fn n_texels(&self) -> usize {
+        self.fwd.n_texels
+    }
+
+    /// Kept Gaussians `N`.
+    pub fn n_gaussians(&self) -> usize {
+        self.fwd.n_gaussians
     }
 
     /// The render's buffers (grown between iterations on intersection overflow).
@@ -245,7 +249,7 @@ impl Pipeline {
     /// Every buffer one iteration writes, in the order it writes them, as `(stage, buffer,
     /// elements written)`: where [`super::health`] looks for the first non-finite value.
     pub fn stage_buffers<'a>(&'a self, model: &'a ModelParams) -> Vec<(&'static str, &'a Buffer<f32>, usize)> {
-        let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
+        let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
         let (faces, b) = (self.fwd.b.jacobians.len(), &self.fwd.b);
         let mut stages = vec![
             ("decoders", stack.tensor("geometry"), stack.tensor("geometry").len()),
@@ -357,7 +361,7 @@ impl Pipeline {
         perceptual: bool,
     ) {
         let (f, c) = data.train_views[view];
-        let (n, g, stack) = (self.n_texels, self.n_gaussians, &model.stack);
+        let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
         self.record_forward(rec, model, tables, data, f, c);
         let images = LossImages { image: &self.frame().outputs.image, target: &self.target, shape: self.image };
         rec.scope("loss", |rec| {

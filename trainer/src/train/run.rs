@@ -411,8 +411,8 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     let tenth = (totals.len() / 10).max(1);
     let summary = RunSummary {
         iterations: cfg.iterations,
-        texels: trainer.pipeline.n_texels,
-        gaussians: trainer.pipeline.n_gaussians,
+        texels: trainer.pipeline.n_texels(),
+        gaussians: trainer.pipeline.n_gaussians(),
         parameters: trainer.model.len(),
         image: trainer.data.size,
         loss_start: mean(&totals[..tenth.min(totals.len())]),

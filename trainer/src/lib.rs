@@ -13,7 +13,8 @@ pub mod contact_sheet;
 pub mod dataset;
 pub mod demo;
 pub mod export;
-pub mod flame;
+/// The CPU FLAME model, from the data crate (kept at this path for the trainer's callers).
+pub use data::flame;
 pub mod import;
 pub mod kernel_runner;
 pub mod model;

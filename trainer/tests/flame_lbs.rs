@@ -113,10 +113,13 @@ fn each_term_of_the_model_matters() {
 fn too_many_coefficients_and_wrong_offsets_are_errors() {
     let bytes = std::fs::read(reference_path()).unwrap();
     let model = FlameModel::from_safetensors(&reference_path(), &bytes).unwrap();
-    let e = model.lbs(&FlameParams { expr: vec![0.0; 101], ..Default::default() }).unwrap_err();
+    let e = model.lbs(&FlameParams { expr: vec![0.0; 101], ..Default::default() }).unwrap_err().to_string();
     assert!(e.contains("`expr` has 101 coefficients, the model has 100"), "{e}");
-    let e = model.lbs(&FlameParams { shape: vec![0.0; 301], ..Default::default() }).unwrap_err();
+    let e = model.lbs(&FlameParams { shape: vec![0.0; 301], ..Default::default() }).unwrap_err().to_string();
     assert!(e.contains("`shape` has 301"), "{e}");
-    let e = model.lbs(&FlameParams { static_offset: Some(vec![[0.0; 3]; 59]), ..Default::default() }).unwrap_err();
+    let e = model
+        .lbs(&FlameParams { static_offset: Some(vec![[0.0; 3]; 59]), ..Default::default() })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("`static_offset` has 59 rows") && e.contains("[60, 3]"), "{e}");
 }

@@ -85,7 +85,7 @@ fn run_flame_lbs(s: &Session<'_>) -> Result<Outputs, RunnerError> {
             dynamic_offset: None,
         };
         // Validate once (and fail naming the parameter) before timing.
-        model.lbs(&params).map_err(|reason| RunnerError::BadParam { name: format!("parameters{sfx}"), reason })?;
+        model.lbs(&params).map_err(|e| RunnerError::BadParam { name: format!("parameters{sfx}"), reason: e.0 })?;
         cases.push((sfx.clone(), params));
     }
     let mut results = Vec::new();

@@ -1,4 +1,5 @@
-//! The FLAME head model on the CPU: model file, linear blend skinning, Rodrigues.
+//! The FLAME head model on the CPU: model file, linear blend skinning, Rodrigues, and the
+//! float32 rig tables of the GPU skinning kernel ([`FlameRig`]).
 //!
 //! FLAME is licence-gated, so nothing here ships it: the user converts their own
 //! `generic_model.pkl`/`flame2023.pkl` once with `scripts/convert_flame.py` (see
@@ -20,10 +21,12 @@
 
 mod lbs;
 pub mod model_file;
+mod rig;
 mod rodrigues;
 
 pub use lbs::{FlameParams, LbsOutput};
 pub use model_file::{FlameFile, Topology, Uvs};
+pub use rig::{FlameFrame, FlameIdentity, FlameRig, FRAME_POSE_VALUES};
 pub use rodrigues::rodrigues;
 
 use std::path::PathBuf;
@@ -67,3 +70,9 @@ pub struct FlameError {
     pub path: PathBuf,
     pub message: String,
 }
+
+/// Parameters a model cannot take: a coefficient count or an offset shape that does not match
+/// it. The message names the parameter and both sizes.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("{0}")]
+pub struct ParamError(pub String);

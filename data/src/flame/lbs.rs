@@ -5,7 +5,7 @@
 //! Fewer shape/expression coefficients than the model has are zero-padded; more are an
 //! error (naming the parameter and both counts).
 
-use super::{rodrigues, FlameModel, JOINTS, PARENTS, POSE_FEATURES};
+use super::{rodrigues, FlameModel, ParamError, JOINTS, PARENTS, POSE_FEATURES};
 
 /// One frame's FLAME parameters (axis-angle poses in radians).
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -52,21 +52,25 @@ fn compose(a: &Affine, b: &Affine) -> Affine {
 
 impl FlameModel {
     /// Posed vertices and joints for `p`; an error message names the offending parameter.
-    pub fn lbs(&self, p: &FlameParams) -> Result<LbsOutput, String> {
+    pub fn lbs(&self, p: &FlameParams) -> Result<LbsOutput, ParamError> {
         let nv = self.vertex_count();
         if p.shape.len() > self.n_shape {
-            return Err(format!("`shape` has {} coefficients, the model has {}", p.shape.len(), self.n_shape));
+            return Err(ParamError(format!(
+                "`shape` has {} coefficients, the model has {}",
+                p.shape.len(),
+                self.n_shape
+            )));
         }
         if p.expr.len() > self.n_expr {
-            return Err(format!("`expr` has {} coefficients, the model has {}", p.expr.len(), self.n_expr));
+            return Err(ParamError(format!("`expr` has {} coefficients, the model has {}", p.expr.len(), self.n_expr)));
         }
         for (name, off) in [("static_offset", &p.static_offset), ("dynamic_offset", &p.dynamic_offset)] {
             if let Some(o) = off {
                 if o.len() != nv {
-                    return Err(format!(
+                    return Err(ParamError(format!(
                         "`{name}` has {} rows, the model has {nv} vertices (expected shape [{nv}, 3])",
                         o.len()
-                    ));
+                    )));
                 }
             }
         }
@@ -101,7 +105,7 @@ impl FlameModel {
             }
         }
         let mut v_posed: Vec<f64> = v_shaped.iter().flatten().copied().collect();
-        for (f, row) in feature.iter().zip(self.posedirs.chunks_exact(nv * 3)) {
+        for (f, row) in feature.iter().zip(self.posedirs.chunks_exact((nv * 3).max(1))) {
             if *f != 0.0 {
                 for (x, d) in v_posed.iter_mut().zip(row) {
                     *x += f * d;

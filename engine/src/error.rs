@@ -70,6 +70,15 @@ pub enum Error {
         /// What is wrong, and what to do about it.
         problem: String,
     },
+    /// Caller data a kernel cannot take (e.g. a table of the wrong length), found before
+    /// anything was recorded or uploaded.
+    #[error("{what}: {problem}")]
+    Input {
+        /// The argument concerned.
+        what: String,
+        /// What is wrong with it.
+        problem: String,
+    },
 }
 
 impl Error {

@@ -5,6 +5,7 @@
 pub mod copy;
 pub mod dispatch_args;
 pub mod fill;
+pub mod flame;
 pub mod loss;
 pub mod model;
 pub mod nn;

@@ -13,7 +13,11 @@
 //! - `uv.sample_points` F32 `[N, 2]`: the kept sample points of the `G` grid in `[−1, 1]`.
 //!   The UV tables are rebuilt from the template when read, and must give exactly these
 //!   points (bit for bit), so a file is never rendered with other tables than it trained with;
-//! - `background` F32 `[3]`.
+//! - `background` F32 `[3]`;
+//! - optional, when the avatar's dataset had a FLAME identity (its meshes are FLAME fits):
+//!   `flame.shape` F64 `[S]` and `flame.static_offset` F64 `[V, 3]` (only with the shape). These
+//!   are the subject's own coefficients, not FLAME itself (the licence-gated model file stays
+//!   the user's): with a model file they let FLAME parameters drive the avatar in its own shape.
 //!
 //! Metadata (strings): `format` = `texavatars-avatar`, `version` ([`FORMAT_VERSION`]),
 //! `forward_config` (JSON [`ForwardConfig`]), `cameras` (JSON list of the training cameras at
@@ -34,6 +38,8 @@ use engine::kernels::nn::stack::StackSpec;
 use engine::kernels::nn::{LayerKind, LayerShape};
 use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 use safetensors::{Dtype, SafeTensors};
+
+use data::flame::FlameIdentity;
 
 use crate::camera::{project_camera, Camera};
 use crate::error::{AvatarError, Result};
@@ -64,6 +70,8 @@ pub struct AvatarFile {
     pub iteration: u64,
     /// The resolved training configuration (informational).
     pub training_config: serde_json::Value,
+    /// The subject's FLAME identity, when its dataset had one.
+    pub flame: Option<FlameIdentity>,
 }
 
 /// The decoder stack of `config`.
@@ -96,6 +104,10 @@ struct Owned {
 
 fn f32_bytes(v: impl IntoIterator<Item = f32>) -> Vec<u8> {
     v.into_iter().flat_map(f32::to_le_bytes).collect()
+}
+
+fn f64_bytes(v: impl IntoIterator<Item = f64>) -> Vec<u8> {
+    v.into_iter().flat_map(f64::to_le_bytes).collect()
 }
 
 fn i32_bytes(v: impl IntoIterator<Item = u32>) -> Vec<u8> {
@@ -148,6 +160,12 @@ impl AvatarFile {
             f32_bytes(grid.points.iter().flatten().copied()),
         );
         put("background", Dtype::F32, vec![3], f32_bytes(self.background));
+        if let Some(id) = &self.flame {
+            put("flame.shape", Dtype::F64, vec![id.shape.len()], f64_bytes(id.shape.iter().copied()));
+            if let Some(o) = &id.static_offset {
+                put("flame.static_offset", Dtype::F64, vec![o.len(), 3], f64_bytes(o.iter().flatten().copied()));
+            }
+        }
         out
     }
 
@@ -291,6 +309,7 @@ impl AvatarFile {
             ]
             .map(String::from),
         );
+        let flame = reader.flame_identity(v, &mut expected)?;
         if let Some(extra) = names.iter().find(|n| !expected.contains(n)) {
             return Err(
                 reader.tensor_error(extra, "is not part of this avatar's format (another model's decoder?)".into())
@@ -324,6 +343,7 @@ impl AvatarFile {
             downscale,
             iteration,
             training_config,
+            flame,
         };
         Ok((file, raster, grid))
     }
@@ -378,6 +398,38 @@ impl Reader<'_> {
         Ok(values)
     }
 
+    fn f64s(&self, name: &str, shape: &[usize]) -> Result<Vec<f64>> {
+        let data = self.bytes(name, Dtype::F64, shape)?;
+        let values: Vec<f64> =
+            data.chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))).collect();
+        if let Some(k) = values.iter().position(|x| !x.is_finite()) {
+            return Err(self.tensor_error(name, format!("element {k} is {} (values must be finite)", values[k])));
+        }
+        Ok(values)
+    }
+
+    /// The optional FLAME identity of a `vertices`-vertex template; adds its tensors' names to
+    /// `expected`.
+    fn flame_identity(&self, vertices: usize, expected: &mut Vec<String>) -> Result<Option<FlameIdentity>> {
+        let has = |name: &str| self.st.names().iter().any(|n| *n == name);
+        if !has("flame.shape") {
+            if has("flame.static_offset") {
+                return Err(self.tensor_error("flame.static_offset", "is present without flame.shape".into()));
+            }
+            return Ok(None);
+        }
+        let shape = self.f64s("flame.shape", &[usize::MAX])?;
+        expected.push("flame.shape".into());
+        let static_offset = if has("flame.static_offset") {
+            expected.push("flame.static_offset".into());
+            let rows = self.f64s("flame.static_offset", &[vertices, 3])?;
+            Some(rows.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+        } else {
+            None
+        };
+        Ok(Some(FlameIdentity { shape, static_offset }))
+    }
+
     /// An I32 `[F, 3]` index tensor, every index in `0..bound`.
     fn indices(&self, name: &str, bound: usize) -> Result<Vec<u32>> {
         let data = self.bytes(name, Dtype::I32, &[usize::MAX, 3])?;
@@ -401,7 +453,8 @@ fn serialize(tensors: &BTreeMap<String, Owned>, metadata: &BTreeMap<&str, String
         let dtype = match t.dtype {
             Dtype::F32 => "F32",
             Dtype::I32 => "I32",
-            other => unreachable!("the format stores F32 and I32 only, not {other:?}"),
+            Dtype::F64 => "F64",
+            other => unreachable!("the format stores F32, F64 and I32 only, not {other:?}"),
         };
         let end = offset + t.bytes.len();
         header += &format!(

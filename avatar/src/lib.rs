@@ -6,6 +6,8 @@
 //! - [`Avatar`] and [`Renderer`]: the forward-only runtime — decoders, lift, sample and
 //!   splatting with every buffer allocated once for one image size, recorded into a caller's
 //!   recorder (its own context, or a host engine's, `engine::Context::from_raw`);
+//! - [`FlameDrive`]: FLAME parameters (from a user-supplied model file) posing the avatar in
+//!   its own shape, skinned on the GPU ([`Renderer::record_driven`]);
 //! - the model pieces the trainer builds on: the code layout and decoder sizes ([`model`]),
 //!   the template and its texel tables ([`template`]), cameras and the Plücker view input
 //!   ([`camera`]) and the forward pass after the decoders ([`forward`]).
@@ -15,6 +17,7 @@
 pub mod camera;
 pub mod error;
 pub mod file;
+pub mod flame;
 pub mod forward;
 mod fsio;
 pub mod model;
@@ -23,5 +26,6 @@ pub mod template;
 
 pub use error::AvatarError;
 pub use file::AvatarFile;
+pub use flame::FlameDrive;
 pub use fsio::write_atomic;
-pub use renderer::{Avatar, FrameInput, Renderer};
+pub use renderer::{Avatar, DrivenInput, FrameInput, Renderer};

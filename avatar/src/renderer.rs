@@ -15,6 +15,11 @@
 //! frame overflowed them (that frame lacks its farthest intersections: record it again).
 //! [`Renderer::render`] does all of it in its own submission and downloads the image.
 //!
+//! [`Renderer::record_driven`] takes FLAME parameters instead of a mesh ([`DrivenInput`]): the
+//! packed frame goes through the same input buffer and the GPU skinning of a
+//! [`FlameDrive`] writes the mesh in the same recording; the codes are the frame's expression
+//! (its first 100 components) and its 15 joint rotations.
+//!
 //! One frame in flight per renderer: the input buffer is written while recording, so the
 //! previous submission that used this renderer must have completed before the next
 //! [`Renderer::record`], which is refused until [`Renderer::finish`] was called (a host engine
@@ -27,9 +32,11 @@ use engine::{Buffer, Context, MemoryKind, Recorder};
 use crate::camera::{plucker_map, Camera};
 use crate::error::{AvatarError, Result};
 use crate::file::{stack_spec, AvatarFile};
+use crate::flame::{FlameDrive, MAX_FLAME_FRAME};
 use crate::forward::Forward;
 use crate::model::{frame_code, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
 use crate::template::{uv_tables, TemplateTables};
+use data::flame::FlameFrame;
 use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 
 /// The largest image side a renderer takes (the splatting's tile grid and buffers stay well
@@ -100,14 +107,33 @@ pub struct FrameInput<'a> {
     pub camera: &'a Camera,
 }
 
+/// One frame driven by FLAME parameters ([`Renderer::record_driven`]).
+#[derive(Debug, Clone, Copy)]
+pub struct DrivenInput<'a> {
+    /// Expression, joint rotations and translation (the identity is the avatar's).
+    pub flame: &'a FlameFrame,
+    /// Emotion code η (up to 128; zero-padded).
+    pub emotion: &'a [f32],
+    /// The camera, as in [`FrameInput::camera`].
+    pub camera: &'a Camera,
+}
+
+/// Where a frame's mesh comes from.
+enum Mesh<'a> {
+    Tracked(&'a [[f32; 3]]),
+    Flame(&'a FlameDrive, Vec<f32>),
+}
+
 /// Buffers and kernels that render one avatar at one image size (module docs).
 #[derive(Debug)]
 pub struct Renderer {
     stack: Stack,
     fwd: Forward,
-    /// `[code | Plücker map | mesh]`, written while recording.
+    /// `[code | Plücker map | mesh or packed FLAME frame]`, written while recording.
     inputs: Buffer<f32>,
     vertices: Buffer<f32>,
+    flame_frame: Buffer<f32>,
+    flame_scratch: Buffer<f32>,
     background: Buffer<f32>,
     intersections: Buffer<u32>,
     size: (u32, u32),
@@ -131,12 +157,14 @@ impl Renderer {
         let fwd = Forward::new(ctx, &avatar.tables, (width, height), file.config.intersections_per_gaussian)?;
         let view_size = file.config.model.model_config(0.0, 0.0).view_size();
         let v = avatar.vertices();
-        let inputs_len = CODE_LEN + 6 * view_size * view_size + 3 * v;
+        let inputs_len = CODE_LEN + 6 * view_size * view_size + (3 * v).max(MAX_FLAME_FRAME);
         Ok(Self {
             stack,
             fwd,
             inputs: Buffer::new(ctx, inputs_len, MemoryKind::Upload, "avatar frame inputs")?,
             vertices: Buffer::new(ctx, (3 * v).max(1), MemoryKind::DeviceLocal, "avatar vertices")?,
+            flame_frame: Buffer::new(ctx, MAX_FLAME_FRAME, MemoryKind::DeviceLocal, "avatar FLAME frame")?,
+            flame_scratch: Buffer::new(ctx, FlameDrive::SCRATCH, MemoryKind::DeviceLocal, "avatar FLAME scratch")?,
             background: Buffer::from_slice(ctx, &file.background, MemoryKind::DeviceLocal, "avatar background")?,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "avatar intersections readback")?,
             size: (width, height),
@@ -174,6 +202,12 @@ impl Renderer {
         if let Some(k) = vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
             return bad(format!("vertex {k} is not finite: {:?}", vertices[k]));
         }
+        self.check_codes(codes)
+    }
+
+    /// The `[expression, pose, emotion]` codes: at most the model's lengths, finite.
+    pub fn check_codes(&self, codes: [&[f32]; 3]) -> Result<()> {
+        let bad = |m: String| Err(AvatarError::Input(m));
         for ((name, len), part) in
             [("expression", EXPRESSION_LEN), ("pose", POSE_LEN), ("emotion", EMOTION_LEN)].into_iter().zip(codes)
         {
@@ -211,27 +245,79 @@ impl Renderer {
 
     /// Records one frame into `rec` (module docs); refused input records nothing.
     pub fn record(&mut self, rec: &mut Recorder, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
+        self.ready()?;
+        self.check(avatar, input)?;
+        let codes = [input.expression, input.pose, input.emotion];
+        self.record_frame(rec, avatar, codes, input.camera, Mesh::Tracked(input.vertices));
+        Ok(())
+    }
+
+    /// Records one frame posed by FLAME parameters through `drive` (made for this `avatar`);
+    /// refused input records nothing.
+    pub fn record_driven(
+        &mut self,
+        rec: &mut Recorder,
+        avatar: &Avatar,
+        drive: &FlameDrive,
+        input: &DrivenInput<'_>,
+    ) -> Result<()> {
+        self.ready()?;
+        if drive.vertices() != avatar.vertices() {
+            return Err(AvatarError::Input(format!(
+                "the FLAME drive poses {} vertices; the avatar's template has {}",
+                drive.vertices(),
+                avatar.vertices()
+            )));
+        }
+        let packed = drive.pack(input.flame)?;
+        let expression: Vec<f32> = input.flame.expr.iter().take(EXPRESSION_LEN).map(|&x| x as f32).collect();
+        let pose = input.flame.pose_code();
+        let codes = [&expression[..], &pose, input.emotion];
+        self.check_codes(codes)?;
+        self.check_camera(input.camera)?;
+        self.record_frame(rec, avatar, codes, input.camera, Mesh::Flame(drive, packed));
+        Ok(())
+    }
+
+    fn ready(&self) -> Result<()> {
         if self.in_flight {
             return Err(AvatarError::Input(
                 "the previous frame was recorded and not finished: call Renderer::finish once its submission completed"
                     .into(),
             ));
         }
-        self.check(avatar, input)?;
+        Ok(())
+    }
+
+    fn record_frame(&mut self, rec: &mut Recorder, avatar: &Avatar, codes: [&[f32]; 3], c: &Camera, mesh: Mesh<'_>) {
         let s = self.view_size;
         let (code_at, view_at, mesh_at) = (0, CODE_LEN, CODE_LEN + 6 * s * s);
-        self.inputs.write(code_at, &frame_code(input.expression, input.pose, input.emotion));
-        self.inputs.write(view_at, &plucker_map(input.camera, s));
-        let flat: Vec<f32> = input.vertices.iter().flatten().copied().collect();
-        self.inputs.write(mesh_at, &flat);
-        let c = input.camera;
+        self.inputs.write(code_at, &frame_code(codes[0], codes[1], codes[2]));
+        self.inputs.write(view_at, &plucker_map(c, s));
+        let mesh_floats = match &mesh {
+            Mesh::Tracked(vertices) => {
+                let flat: Vec<f32> = vertices.iter().flatten().copied().collect();
+                self.inputs.write(mesh_at, &flat);
+                flat.len()
+            }
+            Mesh::Flame(_, packed) => {
+                self.inputs.write(mesh_at, packed);
+                packed.len()
+            }
+        };
         let camera = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
         let stack = &self.stack;
         rec.scope("inputs", |rec| {
             rec.copy_buffer(self.inputs.range(code_at, CODE_LEN), stack.tensor("code").whole());
             rec.copy_buffer(self.inputs.range(view_at, 6 * s * s), stack.tensor("view").whole());
-            if !flat.is_empty() {
-                rec.copy_buffer(self.inputs.range(mesh_at, flat.len()), self.vertices.whole());
+            let mesh_src = self.inputs.range(mesh_at, mesh_floats);
+            match &mesh {
+                Mesh::Tracked(_) if mesh_floats > 0 => rec.copy_buffer(mesh_src, self.vertices.whole()),
+                Mesh::Tracked(_) => {}
+                Mesh::Flame(drive, _) => {
+                    rec.copy_buffer(mesh_src, self.flame_frame.range(0, mesh_floats));
+                    rec.scope("flame", |rec| drive.record(rec, &self.flame_frame, &self.flame_scratch, &self.vertices));
+                }
             }
         });
         rec.scope("decoders", |rec| stack.record_forward(rec));
@@ -239,7 +325,6 @@ impl Renderer {
         self.fwd.record_splat(rec, &self.background, &camera);
         rec.copy_buffer(self.fwd.b.frame.bins.intersections.range(0, 1), self.intersections.whole());
         self.in_flight = true;
-        Ok(())
     }
 
     /// After the submission of a [`Renderer::record`] completed: grows the tile bins when that
@@ -253,9 +338,28 @@ impl Renderer {
     /// Records, submits and waits for one frame (again once if it overflowed the bins) and
     /// returns its image `[3][H][W]`.
     pub fn render(&mut self, ctx: &Context, avatar: &Avatar, input: &FrameInput<'_>) -> Result<Vec<f32>> {
+        self.render_with(ctx, |r, rec| r.record(rec, avatar, input))
+    }
+
+    /// [`Renderer::render`] of a frame posed by FLAME parameters ([`Renderer::record_driven`]).
+    pub fn render_driven(
+        &mut self,
+        ctx: &Context,
+        avatar: &Avatar,
+        drive: &FlameDrive,
+        input: &DrivenInput<'_>,
+    ) -> Result<Vec<f32>> {
+        self.render_with(ctx, |r, rec| r.record_driven(rec, avatar, drive, input))
+    }
+
+    fn render_with(
+        &mut self,
+        ctx: &Context,
+        record: impl Fn(&mut Self, &mut Recorder) -> Result<()>,
+    ) -> Result<Vec<f32>> {
         for _ in 0..2 {
             let mut rec = ctx.recorder()?;
-            self.record(&mut rec, avatar, input)?;
+            record(self, &mut rec)?;
             let image = rec.download(self.image())?;
             ctx.submit(rec)?.wait()?;
             if self.finish(ctx)? {

@@ -11,6 +11,20 @@ pub struct Manifest {
     pub cameras: Vec<crate::camera::Camera>,
     pub frames: Vec<FrameJson>,
     pub splits: SplitsJson,
+    /// The subject's FLAME identity, when its meshes are FLAME fits (optional; then every
+    /// frame carries `translation`, and `expression` / `pose` are its FLAME parameters).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flame: Option<FlameJson>,
+}
+
+/// `"flame": { "shape": [β…], "static_offset": [[x, y, z], …] }` (offset optional, one row
+/// per template vertex).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlameJson {
+    pub shape: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_offset: Option<Vec<[f64; 3]>>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -24,6 +38,9 @@ pub struct FrameJson {
     #[serde(default)]
     pub emotion: Vec<f32>,
     pub images: BTreeMap<String, String>,
+    /// FLAME's global translation (only with the manifest's `flame`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translation: Option<[f64; 3]>,
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -81,6 +81,7 @@ pub fn load_with(dir: impl AsRef<Path>, options: &LoadOptions) -> Result<Dataset
     };
     let frames = load_frames(dir, &mpath, &manifest, &cameras, template.as_ref(), options, &mut errors);
     let splits = check_splits(&mpath, &manifest, &cameras, &mut errors);
+    let flame = check_flame(&mpath, &manifest, template.as_ref(), &mut errors);
     if !errors.is_empty() {
         return Err(fail(dir, errors));
     }
@@ -92,7 +93,55 @@ pub fn load_with(dir: impl AsRef<Path>, options: &LoadOptions) -> Result<Dataset
         cameras,
         frames,
         splits,
+        flame,
     })
+}
+
+/// The manifest's FLAME identity, and each frame's translation present exactly with it.
+fn check_flame(
+    mpath: &Path,
+    m: &Manifest,
+    template: Option<&Template>,
+    errors: &mut Vec<DatasetError>,
+) -> Option<data::flame::FlameIdentity> {
+    let bad = |message: String| DatasetError::Manifest { path: mpath.to_path_buf(), message };
+    for f in &m.frames {
+        let frame_bad =
+            |problem: String| DatasetError::BadFrame { path: mpath.to_path_buf(), timestep: f.timestep, problem };
+        match (&m.flame, f.translation) {
+            (Some(_), None) => errors.push(frame_bad(
+                "has no `translation`; with a `flame` identity every frame carries its FLAME translation".into(),
+            )),
+            (None, Some(_)) => {
+                errors.push(frame_bad("has a `translation` but the manifest has no `flame` identity".into()))
+            }
+            (_, Some(t)) if t.iter().any(|x| !x.is_finite()) => {
+                errors.push(frame_bad(format!("translation {t:?} is not finite")))
+            }
+            _ => {}
+        }
+    }
+    let flame = m.flame.as_ref()?;
+    let mut ok = true;
+    if let Some(k) = flame.shape.iter().position(|x| !x.is_finite()) {
+        errors.push(bad(format!("flame.shape[{k}] is not finite ({})", flame.shape[k])));
+        ok = false;
+    }
+    if let Some(offset) = &flame.static_offset {
+        if let Some(k) = offset.iter().position(|r| r.iter().any(|x| !x.is_finite())) {
+            errors.push(bad(format!("flame.static_offset row {k} is not finite ({:?})", offset[k])));
+            ok = false;
+        }
+        if let Some(t) = template.filter(|t| t.positions.len() != offset.len()) {
+            errors.push(bad(format!(
+                "flame.static_offset has {} rows; the template has {} vertices",
+                offset.len(),
+                t.positions.len()
+            )));
+            ok = false;
+        }
+    }
+    ok.then(|| data::flame::FlameIdentity { shape: flame.shape.clone(), static_offset: flame.static_offset.clone() })
 }
 
 fn read_mesh(path: &Path, referenced_by: &str) -> Result<ObjMesh, DatasetError> {
@@ -259,6 +308,7 @@ fn load_frame(
         pose: pad(&f.pose, POSE_DIM),
         emotion: pad(&f.emotion, EMOTION_DIM),
         images,
+        translation: f.translation,
     };
     (frame, errors)
 }

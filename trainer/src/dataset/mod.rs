@@ -10,6 +10,10 @@
 //!   (template, then frames and images as they are produced, `dataset.json` last, so a
 //!   half-written dataset is recognisably incomplete). Every file is written atomically.
 //!
+//! Optional FLAME parameters: a manifest `flame` block (the subject's shape and static offset)
+//! and a `translation` per frame; the frames' `expression` and `pose` are then FLAME's, so
+//! each frame can be re-posed on another identity (expression transfer).
+//!
 //! Conventions: cameras as in DESIGN §6 ([`Camera`]); after loading, `expression` has
 //! [`EXPRESSION_DIM`] entries, `pose` [`POSE_DIM`], `emotion` [`EMOTION_DIM`] (zero-padded);
 //! images are 8-bit RGB, row 0 at the top; vertex order is the template's.
@@ -24,7 +28,7 @@ mod write;
 pub use avatar::camera::Camera;
 pub use avatar::template::Template;
 pub use error::{DatasetError, DatasetErrors};
-pub use format::{FrameJson, Manifest, SplitJson, SplitsJson};
+pub use format::{FlameJson, FrameJson, Manifest, SplitJson, SplitsJson};
 pub use load::{load, load_with, LoadOptions};
 pub use png::{decode_png, encode_png};
 pub use write::{image_path, manifest_of, mesh_path, write, DatasetWriter};
@@ -60,6 +64,15 @@ pub struct Frame {
     pub emotion: Vec<f32>,
     /// Images by camera id.
     pub images: BTreeMap<String, FrameImage>,
+    /// FLAME's translation, present exactly when the dataset has a [`Dataset::flame`] identity.
+    pub translation: Option<[f64; 3]>,
+}
+
+impl Frame {
+    /// The frame's FLAME parameters, when the dataset carries them.
+    pub fn flame_frame(&self) -> Option<data::flame::FlameFrame> {
+        Some(data::flame::FlameFrame::from_codes(&self.expression, &self.pose, self.translation?))
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
@@ -92,6 +105,9 @@ pub struct Dataset {
     pub cameras: Vec<Camera>,
     pub frames: Vec<Frame>,
     pub splits: Splits,
+    /// The subject's FLAME identity when its meshes are FLAME fits (then every frame has a
+    /// translation and its expression / pose codes are FLAME's).
+    pub flame: Option<data::flame::FlameIdentity>,
 }
 
 impl Dataset {

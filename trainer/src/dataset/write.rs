@@ -6,7 +6,7 @@
 //! write fails.
 
 use super::error::DatasetError;
-use super::format::{FrameJson, Manifest, SplitJson, SplitsJson};
+use super::format::{FlameJson, FrameJson, Manifest, SplitJson, SplitsJson};
 use super::obj::to_obj_string;
 use super::{encode_png, Dataset, Split, Template, FORMAT_VERSION, MANIFEST};
 use crate::write_atomic;
@@ -86,6 +86,7 @@ pub fn manifest_of(dataset: &Dataset) -> Manifest {
                 pose: f.pose.clone(),
                 emotion: f.emotion.clone(),
                 images: f.images.iter().map(|(k, v)| (k.clone(), v.path.clone())).collect(),
+                translation: f.translation,
             })
             .collect(),
         splits: SplitsJson {
@@ -93,6 +94,10 @@ pub fn manifest_of(dataset: &Dataset) -> Manifest {
             novel_view: split_json(&dataset.splits.novel_view),
             novel_expression: split_json(&dataset.splits.novel_expression),
         },
+        flame: dataset
+            .flame
+            .as_ref()
+            .map(|id| FlameJson { shape: id.shape.clone(), static_offset: id.static_offset.clone() }),
     }
 }
 

@@ -55,6 +55,7 @@ pub fn avatar_file(cfg: &TrainConfig, ds: &Dataset, params: Vec<f32>, iteration:
         downscale: cfg.downscale,
         iteration,
         training_config,
+        flame: ds.flame.clone(),
     }
 }
 

@@ -12,7 +12,9 @@
 //! `transforms_train.json`, `novel_view` (the held-out camera) from `transforms_val.json`,
 //! `novel_expression` (the test sequence) from `transforms_test.json`. The template's
 //! positions are the subject's neutral head (shape and static offset of the first
-//! timestep; zero expression, pose and translation).
+//! timestep; zero expression, pose and translation). The manifest's `flame` block keeps that
+//! identity and each frame its `translation`, so the dataset can drive other avatars by FLAME
+//! parameters (`render --drive`, `play`) and its avatars can be driven by them.
 //!
 //! Everything is written into a hidden sibling directory, checked with the project's own
 //! loader, and only then renamed to `out`; an `out` that exists and is not empty is
@@ -23,7 +25,9 @@ use super::template_obj::parse_template_obj;
 use super::transforms::{read_transforms, ExportFrame};
 use super::ImportError;
 use crate::camera::Camera;
-use crate::dataset::{self, DatasetWriter, FrameJson, Manifest, SplitJson, SplitsJson, Template, FORMAT_VERSION};
+use crate::dataset::{
+    self, DatasetWriter, FlameJson, FrameJson, Manifest, SplitJson, SplitsJson, Template, FORMAT_VERSION,
+};
 use crate::flame::{FlameFile, FlameParams};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -219,7 +223,7 @@ fn write_dataset(
             return Err(bad(&path, format!("missing (flame_param_path of timestep {t})")));
         }
         let params = read_flame_params(&path, &flame.model)?;
-        let out = flame.model.lbs(&params).map_err(|m| bad(&path, m))?;
+        let out = flame.model.lbs(&params).map_err(|e| bad(&path, e.0))?;
         writer.write_mesh(&dataset::mesh_path(t), &to_f32(&out.vertices), &template.faces).map_err(wr)?;
         neutral.get_or_insert_with(|| FlameParams {
             shape: params.shape.clone(),
@@ -234,6 +238,7 @@ fn write_dataset(
             pose,
             emotion: Vec::new(),
             images: BTreeMap::new(),
+            translation: Some(params.translation),
         });
     }
     let frame_of: BTreeMap<u32, usize> = frames.iter().enumerate().map(|(i, f)| (f.timestep, i)).collect();
@@ -261,7 +266,8 @@ fn write_dataset(
         frames[frame_of[&t]].images.insert(cam.id.clone(), out_rel);
         count += 1;
     }
-    let rest = flame.model.lbs(&neutral.unwrap_or_default()).map_err(|m| bad(&o.flame, m))?;
+    let neutral = neutral.unwrap_or_default();
+    let rest = flame.model.lbs(&neutral).map_err(|e| bad(&o.flame, e.0))?;
     template.positions = to_f32(&rest.vertices);
     writer.write_template("template.obj", &template).map_err(wr)?;
     let split = |i: usize| {
@@ -278,6 +284,7 @@ fn write_dataset(
         cameras: p.cameras.values().cloned().collect(),
         frames,
         splits: SplitsJson { train: split(0), novel_view: split(1), novel_expression: split(2) },
+        flame: Some(FlameJson { shape: neutral.shape, static_offset: neutral.static_offset }),
     };
     writer.finish(&manifest).map_err(wr)?;
     Ok(count)

@@ -189,6 +189,7 @@ pub fn generate(config: &SynthConfig, out: &Path) -> Result<Summary, DatasetErro
             pose: code.pose.to_vec(),
             emotion: Vec::new(),
             images: cameras.iter().enumerate().map(|(ci, c)| (c.id.clone(), image_path(t, ci))).collect(),
+            translation: None,
         });
     }
     let ids: Vec<String> = cameras.iter().map(|c| c.id.clone()).collect();
@@ -209,6 +210,7 @@ pub fn generate(config: &SynthConfig, out: &Path) -> Result<Summary, DatasetErro
             novel_view: SplitJson { timesteps: train_t, cameras: vec![held] },
             novel_expression: SplitJson { timesteps: free_t, cameras: ids.clone() },
         },
+        flame: None,
     };
     writer.finish(&manifest)?;
     Ok(Summary { frames: codes.len(), images: codes.len() * cameras.len(), seconds: start.elapsed().as_secs_f64() })

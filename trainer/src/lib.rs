@@ -12,6 +12,7 @@ pub mod checkpoint;
 pub mod contact_sheet;
 pub mod dataset;
 pub mod demo;
+pub mod drive;
 pub mod export;
 /// The CPU FLAME model, from the data crate (kept at this path for the trainer's callers).
 pub use data::flame;

@@ -62,16 +62,20 @@ enum Command {
     /// checked before the first file is written.
     ///
     /// Examples: `render --run runs/head --frames 0-9 --camera cam03,cam08`;
-    /// `render --run runs/head --drive data/other` (OTHER's expressions and poses on this avatar).
+    /// `render --run runs/head --drive data/other` (OTHER's expressions and poses on this avatar);
+    /// `render --run runs/head --drive data/other --flame flame2023.safetensors` (FLAME transfer:
+    /// OTHER's FLAME parameters on this avatar's own shape).
     Render(RenderArgs),
     /// Play an avatar file: render a driving sequence with the forward-only runtime (no
     /// checkpoint, no training data), one PNG per (frame, camera).
     ///
     /// Loads the avatar file (`export --avatar`), takes each chosen frame's tracked mesh and
-    /// codes from SEQ and renders it from the avatar's training camera(s) at training
-    /// resolution, writing OUT/t{timestep:04}_{camera}.png.
+    /// codes from SEQ — or, with --flame, its FLAME parameters, skinned on the GPU in the
+    /// avatar's own shape — and renders it from the avatar's training camera(s) at training
+    /// resolution, writing OUT/t{timestep:04}_{camera}.png. Prints which mode ran.
     ///
-    /// Example: `play --avatar head.safetensors --drive data/other --camera cam03 --out play`.
+    /// Examples: `play --avatar head.safetensors --drive data/other --camera cam03 --out play`;
+    /// `play --avatar head.safetensors --drive flame_param.npz --flame flame2023.safetensors --out play`.
     Play(PlayArgs),
     /// Measure a trained run's image quality on one split of its dataset: PSNR, SSIM and
     /// LPIPS, mean ± std over the split's views.

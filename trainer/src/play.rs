@@ -2,10 +2,13 @@
 //! runtime ([`avatar::Renderer`]) — no checkpoint, trainer or training data.
 //!
 //! - The avatar: a file written by `texavatars export --avatar`.
-//! - The driving sequence: a dataset v1 directory whose tracked meshes and expression / pose /
-//!   emotion codes drive the avatar (its images are not decoded beyond validation and not
-//!   used; its template must have the avatar's vertex count and faces). FLAME-parameter
-//!   sequences are not taken yet: they need FLAME skinning on the GPU (issue 18, item 3).
+//! - The driving sequence: a dataset v1 directory (its images are not decoded beyond validation
+//!   and not used; its template must have the avatar's vertex count and faces), or a
+//!   FLAME-parameter sequence file (`.npz`, [`crate::import::read_flame_sequence`]; timesteps
+//!   `0..T`). With a FLAME model file (`flame`), an avatar that carries its FLAME identity is
+//!   posed by the driver's FLAME parameters in its own shape, skinned on the GPU
+//!   ([`avatar::Renderer::record_driven`]); a dataset without them drives by its tracked meshes
+//!   and codes ([`crate::drive`]; [`PlaySummary::mode`] says which ran).
 //! - Cameras: ids of the avatar's training cameras (default: the first), at the training
 //!   resolution; each distinct image size gets one renderer.
 //! - Timesteps: as `render --frames` reads them (default: every frame of the sequence).
@@ -16,11 +19,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use avatar::{Avatar, FrameInput, Renderer};
+use avatar::{Avatar, DrivenInput, FlameDrive, FrameInput, Renderer};
 use engine::Context;
 
 use crate::camera::Camera;
-use crate::dataset::{encode_png, load_with, Frame, LoadOptions};
+use crate::dataset::{encode_png, load_with, Dataset, Frame, LoadOptions};
+use crate::drive::{mode_for, DriveMode};
+use crate::flame::{FlameFile, FlameFrame};
 use crate::model::views::rgb8_from_planar;
 use crate::train::render::{file_name, parse_timesteps, resolve_frames};
 
@@ -29,8 +34,10 @@ use crate::train::render::{file_name, parse_timesteps, resolve_frames};
 pub struct PlayOptions {
     /// The avatar file.
     pub avatar: PathBuf,
-    /// The driving sequence (a dataset v1 directory).
+    /// The driving sequence (a dataset v1 directory or a FLAME-parameter `.npz`).
     pub drive: PathBuf,
+    /// A FLAME model file: pose the avatar by the driver's FLAME parameters.
+    pub flame: Option<PathBuf>,
     /// Timesteps of the sequence (`render --frames` syntax; default: all).
     pub frames: Option<String>,
     /// Training-camera ids of the avatar (empty: the first).
@@ -54,28 +61,27 @@ pub struct PlaySummary {
     pub seconds: f64,
     /// GPU memory the avatar and its renderers hold, bytes.
     pub gpu_bytes: u64,
+    /// How the sequence posed the avatar.
+    pub mode: DriveMode,
+}
+
+/// The driving frames, as meshes or as FLAME parameters.
+enum Sequence {
+    Meshes(Box<Dataset>),
+    Flame { drive: Box<FlameDrive>, frames: Vec<(u32, FlameFrame, Vec<f32>)> },
 }
 
 /// Plays (module docs); `progress(done, total)` is called after every image.
 pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64)) -> Result<PlaySummary, String> {
     let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;
-    let driver = driving_sequence(&opts.drive)?;
     let before = ctx.allocated_bytes();
     let avatar = Avatar::load(ctx, &opts.avatar).map_err(|e| e.to_string())?;
-    let t = &avatar.file().template;
-    if driver.template.positions.len() != t.positions.len() || driver.template.faces != t.faces {
-        return Err(format!(
-            "the driving sequence {} has {} vertices and {} faces; the avatar's template has {} and {} (or other faces): it drives avatars of its own topology only",
-            opts.drive.display(),
-            driver.template.positions.len(),
-            driver.template.faces.len(),
-            t.positions.len(),
-            t.faces.len()
-        ));
-    }
-    let frames = match &ranges {
-        Some(r) => resolve_frames(&driver, r)?,
-        None => (0..driver.frames.len()).collect(),
+    let (sequence, mode) = driving_sequence(ctx, &avatar, opts)?;
+    let frames: Vec<usize> = match (&sequence, &ranges) {
+        (Sequence::Meshes(driver), Some(r)) => resolve_frames(driver, r)?,
+        (Sequence::Meshes(driver), None) => (0..driver.frames.len()).collect(),
+        (Sequence::Flame { frames, .. }, Some(r)) => sequence_frames(frames.len(), r, &opts.drive)?,
+        (Sequence::Flame { frames, .. }, None) => (0..frames.len()).collect(),
     };
     if frames.is_empty() {
         return Err(format!("the driving sequence {} has no frames", opts.drive.display()));
@@ -103,19 +109,27 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64
     let total = (frames.len() * cameras.len()) as u64;
     let (t0, mut render_seconds, mut done) = (Instant::now(), 0.0, 0);
     for &f in &frames {
-        let fr = &driver.frames[f];
+        let timestep = match &sequence {
+            Sequence::Meshes(driver) => driver.frames[f].timestep,
+            Sequence::Flame { frames, .. } => frames[f].0,
+        };
         for camera in &cameras {
             let renderer =
                 renderers.iter_mut().find(|r| r.size() == (camera.width, camera.height)).expect("made above");
-            let input = frame_input(fr, camera);
             let t = Instant::now();
-            let image = renderer
-                .render(ctx, &avatar, &input)
-                .map_err(|e| format!("timestep {} of {}: {e}", fr.timestep, opts.drive.display()))?;
+            let image = match &sequence {
+                Sequence::Meshes(driver) => renderer.render(ctx, &avatar, &frame_input(&driver.frames[f], camera)),
+                Sequence::Flame { drive, frames } => {
+                    let (_, flame, emotion) = &frames[f];
+                    let input = DrivenInput { flame, emotion, camera };
+                    renderer.render_driven(ctx, &avatar, drive, &input)
+                }
+            }
+            .map_err(|e| format!("timestep {timestep} of {}: {e}", opts.drive.display()))?;
             render_seconds += t.elapsed().as_secs_f64();
             let (w, h) = (camera.width, camera.height);
             let png = encode_png(&rgb8_from_planar(&image, w as usize, h as usize), w, h)?;
-            let path = opts.out.join(file_name(fr.timestep, &camera.id));
+            let path = opts.out.join(file_name(timestep, &camera.id));
             crate::write_atomic(&path, &png).map_err(|e| format!("{}: {e}", path.display()))?;
             done += 1;
             progress(done, total);
@@ -128,6 +142,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64
         render_seconds,
         seconds: t0.elapsed().as_secs_f64(),
         gpu_bytes,
+        mode,
     })
 }
 
@@ -136,13 +151,65 @@ pub fn frame_input<'a>(fr: &'a Frame, camera: &'a Camera) -> FrameInput<'a> {
     FrameInput { vertices: &fr.vertices, expression: &fr.expression, pose: &fr.pose, emotion: &fr.emotion, camera }
 }
 
-/// The dataset v1 directory at `path`, or why it cannot drive.
-fn driving_sequence(path: &Path) -> Result<crate::dataset::Dataset, String> {
+/// The sequence `opts.drive` and the mode it poses `avatar` in (module docs).
+fn driving_sequence(ctx: &Context, avatar: &Avatar, opts: &PlayOptions) -> Result<(Sequence, DriveMode), String> {
+    let path = &opts.drive;
+    let drive = |flame: &Path| -> Result<Box<FlameDrive>, String> {
+        let file = FlameFile::load(flame).map_err(|e| e.to_string())?;
+        Ok(Box::new(FlameDrive::new(ctx, avatar, &file).map_err(|e| e.to_string())?))
+    };
     if path.is_file() {
+        let flame = opts.flame.as_deref().ok_or_else(|| {
+            format!(
+                "{}: a FLAME-parameter sequence drives through a FLAME model file: pass --flame MODEL",
+                path.display()
+            )
+        })?;
+        let drive = drive(flame)?;
+        let seq = crate::import::read_flame_sequence(path, drive.expression_components()).map_err(|e| e.to_string())?;
+        let frames = seq.into_iter().enumerate().map(|(t, f)| (t as u32, f, Vec::new())).collect();
+        return Ok((Sequence::Flame { drive, frames }, DriveMode::FlameTransfer));
+    }
+    let driver = load_with(path, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
+    let t = &avatar.file().template;
+    if driver.template.positions.len() != t.positions.len() || driver.template.faces != t.faces {
         return Err(format!(
-            "{}: FLAME-parameter sequences cannot drive an avatar yet (FLAME skinning on the GPU is still to come); give a dataset v1 directory",
-            path.display()
+            "the driving sequence {} has {} vertices and {} faces; the avatar's template has {} and {} (or other faces): it drives avatars of its own topology only",
+            path.display(),
+            driver.template.positions.len(),
+            driver.template.faces.len(),
+            t.positions.len(),
+            t.faces.len()
         ));
     }
-    load_with(path, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())
+    let mode = mode_for(avatar.file().flame.as_ref(), &driver, opts.flame.as_deref());
+    let (DriveMode::FlameTransfer, Some(flame)) = (&mode, &opts.flame) else {
+        return Ok((Sequence::Meshes(Box::new(driver)), mode));
+    };
+    let drive = drive(flame)?;
+    let frames = driver
+        .frames
+        .iter()
+        .map(|fr| {
+            let flame = fr.flame_frame().expect("a dataset with a flame block has every translation");
+            (fr.timestep, flame, fr.emotion.clone())
+        })
+        .collect();
+    Ok((Sequence::Flame { drive, frames }, mode))
+}
+
+/// Indices `0..count` of a FLAME sequence named by timestep ranges (each timestep once).
+fn sequence_frames(count: usize, ranges: &[(u32, u32)], path: &Path) -> Result<Vec<usize>, String> {
+    let mut out: Vec<usize> = Vec::new();
+    for &(a, b) in ranges {
+        for t in a..=b {
+            if t as usize >= count {
+                return Err(format!("the FLAME sequence {} has timesteps 0..{count}, not {t}", path.display()));
+            }
+            if !out.contains(&(t as usize)) {
+                out.push(t as usize);
+            }
+        }
+    }
+    Ok(out)
 }

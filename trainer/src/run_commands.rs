@@ -86,6 +86,11 @@ pub struct RenderArgs {
     /// avatar's vertex count and faces.
     #[arg(long, value_name = "OTHER")]
     drive: Option<PathBuf>,
+    /// A FLAME model file (docs/flame.md): with --drive, transfer OTHER's FLAME expression and
+    /// pose onto the avatar's own shape when both datasets carry FLAME parameters (else its
+    /// tracked meshes drive, and the command says why).
+    #[arg(long, value_name = "MODEL", requires = "drive")]
+    flame: Option<PathBuf>,
     /// Output directory (default: RUN/renders, or RUN/reenact_<OTHER's directory name> with
     /// --drive). Files of the same name are replaced.
     #[arg(long)]
@@ -103,11 +108,15 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         frames: a.frames,
         cameras: a.camera,
         drive: a.drive,
+        flame: a.flame,
         out: a.out,
         with_truth: a.with_truth,
         progress: true,
     };
     let s = texavatars::train::render::render_run(&ctx, &opts)?;
+    if let Some(mode) = &s.mode {
+        eprintln!("driving mode: {mode}");
+    }
     eprintln!(
         "wrote {} images ({} frames x {} cameras: {}; {}x{}, iteration {}) to {} in {:.1} s ({:.0} ms per render)",
         s.images,
@@ -130,9 +139,15 @@ pub struct PlayArgs {
     #[arg(long)]
     avatar: PathBuf,
     /// The driving sequence: a dataset v1 directory whose tracked meshes and expression/pose
-    /// codes drive the avatar (its template must have the avatar's vertices and faces).
+    /// codes drive the avatar (its template must have the avatar's vertices and faces), or a
+    /// FLAME-parameter sequence (.npz: expr, rotation, neck_pose, jaw_pose, eyes_pose,
+    /// translation, one row per timestep) with --flame.
     #[arg(long, value_name = "SEQ")]
     drive: PathBuf,
+    /// A FLAME model file (docs/flame.md): pose the avatar by SEQ's FLAME parameters in its own
+    /// shape (a dataset SEQ without them drives by its tracked meshes; the command says which).
+    #[arg(long, value_name = "MODEL")]
+    flame: Option<PathBuf>,
     /// Training-camera ids of the avatar, comma-separated (default: the first).
     #[arg(long, value_name = "ID[,ID..]", value_delimiter = ',')]
     camera: Vec<String>,
@@ -149,6 +164,7 @@ pub fn play(a: PlayArgs) -> Result<(), String> {
     let opts = texavatars::play::PlayOptions {
         avatar: a.avatar,
         drive: a.drive,
+        flame: a.flame,
         frames: a.frames,
         cameras: a.camera,
         out: a.out.clone(),
@@ -160,6 +176,7 @@ pub fn play(a: PlayArgs) -> Result<(), String> {
         bar.set_position(done);
     })?;
     bar.finish_and_clear();
+    eprintln!("driving mode: {}", s.mode);
     eprintln!(
         "wrote {} images ({} frames x {} cameras: {}) to {} in {:.1} s ({:.0} ms per frame in the runtime, {:.1} MiB of GPU memory)",
         s.images,

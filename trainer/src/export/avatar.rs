@@ -3,8 +3,9 @@
 //!
 //! From the run directory's checkpoint: the decoder parameters and the resolved
 //! configuration; from the dataset it trained on (loaded without its images, and checked to
-//! be the same data): the template, the cameras and the background. Nothing of the
-//! optimizer, the targets or the adjoint goes into the file.
+//! be the same data): the template, the cameras, the background and the subject's FLAME
+//! identity when the dataset has one. Nothing of the optimizer, the targets or the adjoint
+//! goes into the file.
 
 use std::path::{Path, PathBuf};
 

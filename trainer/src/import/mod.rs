@@ -3,16 +3,20 @@
 //!
 //! * [`nersemble`]: GaussianAvatars/VHAP NeRSemble exports (`transforms_*.json`,
 //!   `flame_param/*.npz`, images) plus the user's FLAME model file.
+//! * [`read_flame_sequence`]: a FLAME-parameter sequence (`.npz`, GaussianAvatars' tracked
+//!   `flame_param.npz` layout) as the frames that drive an avatar (`play --drive`).
 //!
 //! Errors are [`ImportError`]s naming the file concerned (a transforms file, a parameter
 //! file, an image, the model or template file) and what is wrong with it.
 
 mod flame_params;
+mod flame_sequence;
 pub mod nersemble;
 mod template_obj;
 pub mod transforms;
 
 pub use flame_params::{read_flame_params, VHAP_TEETH_VERTICES};
+pub use flame_sequence::{parse_flame_sequence, read_flame_sequence};
 pub use nersemble::{import_nersemble, ImportSummary, NersembleOptions};
 pub use template_obj::parse_template_obj;
 

@@ -22,9 +22,11 @@
 //! (expression, pose, emotion) replace the avatar's frames ([`ResidentData::drive_with`]) and
 //! go through the same forward pipeline. Timesteps are then the driving dataset's; cameras
 //! (pose, intrinsics, image size) stay the avatar's, by id: the driving dataset's cameras and
-//! images are not used. Its meshes are used as tracked, so they carry the driver's head shape
-//! (the texture and Gaussians are the avatar's); its template must have the avatar's vertex
-//! count and faces.
+//! images are not used. Its template must have the avatar's vertex count and faces. By
+//! default its meshes are used as tracked, so they carry the driver's head shape (the texture
+//! and Gaussians are the avatar's). With a FLAME model file ([`RenderOptions::flame`]) and
+//! FLAME parameters on both sides, the driver's expression and pose are transferred onto the
+//! avatar's own shape instead ([`crate::drive`]); [`RenderSummary::mode`] says which ran.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -33,6 +35,7 @@ use engine::Context;
 
 use super::snapshot::trainer_from_run;
 use crate::dataset::{encode_png, Dataset, LoadOptions};
+use crate::drive::{flame_drive, mode_for, transfer_meshes, DriveMode};
 use crate::model::resident::ResidentData;
 use crate::model::views::rgb8_from_planar;
 
@@ -49,6 +52,8 @@ pub struct RenderOptions {
     pub cameras: Vec<String>,
     /// A dataset v1 directory whose frames drive the avatar.
     pub drive: Option<PathBuf>,
+    /// A FLAME model file: transfer the driver's FLAME parameters (with `drive`).
+    pub flame: Option<PathBuf>,
     /// The output directory (default: see the module docs).
     pub out: Option<PathBuf>,
     /// Put the ground truth beside each render (not with `drive`: there is none).
@@ -79,6 +84,8 @@ pub struct RenderSummary {
     pub render_seconds: f64,
     /// See `render_seconds`.
     pub seconds: f64,
+    /// How the driving frames posed the avatar (with `drive`).
+    pub mode: Option<DriveMode>,
 }
 
 /// Inclusive timestep ranges from `0,3,10-20` (a single timestep is the range `t-t`).
@@ -161,15 +168,25 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
     if opts.with_truth && opts.drive.is_some() {
         return Err("--with-truth compares with the avatar's own images; a driven render has no ground truth".into());
     }
+    if opts.flame.is_some() && opts.drive.is_none() {
+        return Err("--flame transfers a driver's FLAME parameters: it needs --drive".into());
+    }
     // The cheap checks first: a typo in --frames should not wait for the dataset to load.
     let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;
     let (ds, mut trainer, _) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
+    let mut mode = None;
     let driver = match &opts.drive {
         Some(dir) => {
             // Images are decoded to be validated, then dropped: only meshes and codes are used.
-            let other = crate::dataset::load_with(dir, &LoadOptions { keep_images: false, threads: 0 })
+            let mut other = crate::dataset::load_with(dir, &LoadOptions { keep_images: false, threads: 0 })
                 .map_err(|e| e.to_string())?;
+            let m = mode_for(ds.flame.as_ref(), &other, opts.flame.as_deref());
+            if let (DriveMode::FlameTransfer, Some(id), Some(flame)) = (&m, &ds.flame, &opts.flame) {
+                let drive = flame_drive(ctx, &ds.template, id, flame)?;
+                transfer_meshes(ctx, &drive, &mut other)?;
+            }
             trainer.data.drive_with(ctx, &ds.template, &other)?;
+            mode = Some(m);
             Some(other)
         }
         None => None,
@@ -231,6 +248,7 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
         iteration: trainer.step,
         render_seconds,
         seconds: t0.elapsed().as_secs_f64(),
+        mode,
     })
 }
 

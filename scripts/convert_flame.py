@@ -7,7 +7,7 @@ this once on your copy. Needs only Python 3 and numpy (no chumpy, scipy or torch
     python3 scripts/convert_flame.py generic_model.pkl flame.safetensors \
         --uv-obj head_template_mesh.obj
 
-Output arrays (float64 unless noted; see trainer/src/flame/model_file.rs and docs/flame.md):
+Output arrays (float64 unless noted; see data/src/flame/model_file.rs and docs/flame.md):
     v_template [V,3], shapedirs [V,3,S+E], posedirs [36,V*3], J_regressor [5,V] (dense),
     weights [V,5], faces [F,3] int32, and with --uv-obj: uvs [T,2], face_uvs [F,3] int32.
 Metadata: n_shape (S, 300 for FLAME 2020/2023), source file name.

@@ -19,13 +19,12 @@ pub mod error;
 pub mod file;
 pub mod flame;
 pub mod forward;
-mod fsio;
 pub mod model;
 mod renderer;
 pub mod template;
 
+pub use data::write_atomic;
 pub use error::AvatarError;
 pub use file::AvatarFile;
 pub use flame::FlameDrive;
-pub use fsio::write_atomic;
 pub use renderer::{Avatar, DrivenInput, FrameInput, Renderer};

@@ -8,15 +8,7 @@
 use engine::kernels::texel::uv_raster::{rasterize_uv, sample_grid, SampleGrid, UvRaster};
 use engine::{Buffer, Context, MemoryKind};
 
-/// Topology and UV layout shared by every frame.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Template {
-    pub positions: Vec<[f32; 3]>,
-    pub uvs: Vec<[f32; 2]>,
-    pub faces: Vec<[u32; 3]>,
-    /// Per-corner indices into `uvs`.
-    pub face_uvs: Vec<[u32; 3]>,
-}
+pub use data::template::Template;
 
 /// The fixed texel-space tables of a template, on the CPU and on the GPU.
 #[derive(Debug)]

@@ -246,3 +246,17 @@ fn the_subgroup_size_follows_llvmpipe_vector_width() {
         width / 32
     );
 }
+
+/// The synthetic head's generator (the data crate, which cannot depend on the engine) draws
+/// the engine's SplitMix64 stream, so a seed means the same numbers on both sides.
+#[test]
+fn the_data_crates_generator_is_the_engines_splitmix64() {
+    for seed in [0u64, 7, 0xC0FFEE, u64::MAX] {
+        let mut ours = data::synth::noise::Rng::new(seed);
+        let mut engine = engine::SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15);
+        for _ in 0..64 {
+            assert_eq!(ours.next_u64(), engine.next_u64(), "seed {seed}");
+        }
+        assert_eq!(ours.unit().to_bits(), engine.f32().to_bits(), "seed {seed}");
+    }
+}

@@ -25,8 +25,8 @@ pub mod obj;
 mod png;
 mod write;
 
-pub use avatar::camera::Camera;
-pub use avatar::template::Template;
+pub use crate::camera::Camera;
+pub use crate::template::Template;
 pub use error::{DatasetError, DatasetErrors};
 pub use format::{FlameJson, FrameJson, Manifest, SplitJson, SplitsJson};
 pub use load::{load, load_with, LoadOptions};
@@ -70,8 +70,8 @@ pub struct Frame {
 
 impl Frame {
     /// The frame's FLAME parameters, when the dataset carries them.
-    pub fn flame_frame(&self) -> Option<data::flame::FlameFrame> {
-        Some(data::flame::FlameFrame::from_codes(&self.expression, &self.pose, self.translation?))
+    pub fn flame_frame(&self) -> Option<crate::flame::FlameFrame> {
+        Some(crate::flame::FlameFrame::from_codes(&self.expression, &self.pose, self.translation?))
     }
 }
 
@@ -107,7 +107,7 @@ pub struct Dataset {
     pub splits: Splits,
     /// The subject's FLAME identity when its meshes are FLAME fits (then every frame has a
     /// translation and its expression / pose codes are FLAME's).
-    pub flame: Option<data::flame::FlameIdentity>,
+    pub flame: Option<crate::flame::FlameIdentity>,
 }
 
 impl Dataset {

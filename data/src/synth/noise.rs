@@ -6,22 +6,29 @@
 
 use glam::Vec3;
 
-/// SplitMix64: small, fast, and good enough to draw a few dozen shape parameters.
+/// SplitMix64: small, fast, and good enough to draw a few dozen shape parameters. The
+/// stream is `engine::SplitMix64`'s (seeded with `seed ^ φ·2^64`); the engine and this crate
+/// must not depend on each other (no Vulkan here, no datasets there), so the few lines are
+/// repeated and `tests/tests/engine.rs` checks that the two streams agree.
 #[derive(Clone, Debug)]
-pub struct Rng(engine::SplitMix64);
+pub struct Rng(u64);
 
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Rng(engine::SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15))
+        Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        self.0.next_u64()
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
     }
 
-    /// Uniform in [0, 1).
+    /// Uniform in [0, 1) with 24 bits, as the bench scenes define.
     pub fn unit(&mut self) -> f32 {
-        self.0.f32()
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
     }
 
     /// Uniform in [lo, hi).

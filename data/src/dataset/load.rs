@@ -103,7 +103,7 @@ fn check_flame(
     m: &Manifest,
     template: Option<&Template>,
     errors: &mut Vec<DatasetError>,
-) -> Option<data::flame::FlameIdentity> {
+) -> Option<crate::flame::FlameIdentity> {
     let bad = |message: String| DatasetError::Manifest { path: mpath.to_path_buf(), message };
     for f in &m.frames {
         let frame_bad =
@@ -141,7 +141,7 @@ fn check_flame(
             ok = false;
         }
     }
-    ok.then(|| data::flame::FlameIdentity { shape: flame.shape.clone(), static_offset: flame.static_offset.clone() })
+    ok.then(|| crate::flame::FlameIdentity { shape: flame.shape.clone(), static_offset: flame.static_offset.clone() })
 }
 
 fn read_mesh(path: &Path, referenced_by: &str) -> Result<ObjMesh, DatasetError> {

@@ -79,7 +79,7 @@ cmd_pack() {
     # every bench and the CLI, with the package each belongs to.
     if [ "$build" = 1 ]; then
         echo "building the release CLI, test and bench binaries (cargo, release) ..."
-        cargo build --release -p texavatars --bin texavatars --message-format=json-render-diagnostics \
+        cargo build --release -p texavatars-cli --bin texavatars --message-format=json-render-diagnostics \
             >"$cargo_log/cli.json"
         cargo test --release --workspace --all-targets --no-run --message-format=json-render-diagnostics \
             >"$cargo_log/tests.json"

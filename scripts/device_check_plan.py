@@ -18,9 +18,9 @@ VGG16_TESTS = {
         "identical_images_give_zero",
         "weight_file_is_verified",
     ],
-    "texavatars/kernel_runner": ["perceptual_reproduces_its_reference_file_through_the_cli"],
-    "texavatars/train_perceptual": ["the_perceptual_term_joins_the_fused_gradient_from_its_kick_in"],
-    "texavatars/export_eval_cli": ["export_and_eval_a_trained_run"],
+    "texavatars-cli/kernel_runner": ["perceptual_reproduces_its_reference_file_through_the_cli"],
+    "texavatars-cli/train_perceptual": ["the_perceptual_term_joins_the_fused_gradient_from_its_kick_in"],
+    "texavatars-cli/export_eval_cli": ["export_and_eval_a_trained_run"],
 }
 VGG16_BENCHES = {"texavatars-benches/bench:perceptual"}
 

@@ -42,7 +42,7 @@ msg() { # msg PACKAGE_DIR PACKAGE KIND NAME TEST EXECUTABLE
         "$root" "$1" "$2" "$root" "$1" "$3" "$4" "$5" "$6"
 }
 {
-    msg trainer texavatars bin texavatars false "$target/release/texavatars"
+    msg cli texavatars-cli bin texavatars false "$target/release/texavatars"
     msg tests texavatars-tests test splat_rasterize true "$target/release/deps/passing"
     msg tests texavatars-tests test scan true "$target/release/deps/failing"
     msg tests texavatars-tests test fill_copy true "$target/release/deps/hanging"
@@ -77,7 +77,7 @@ import json, sys
 m = json.load(open(sys.argv[1]))
 ids = {b["id"]: b for b in m["binaries"]}
 assert "texavatars/dataset" in ids and "texavatars/bench:dataset" in ids, ids.keys()
-assert ids["texavatars/cli:texavatars"]["role"] == "cli"
+assert ids["texavatars-cli/cli:texavatars"]["role"] == "cli"
 assert not any("render_gaussians" in i for i in ids), "an example was packed"
 assert ids["texavatars-tests/scan"]["package_dir"] == "tests"
 assert set(m["runtime_files"]) == {"tests/reference/a.safetensors", "trainer/tests/reference/b.safetensors", "scripts/convert_vgg16.py"}

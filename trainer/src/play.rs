@@ -27,6 +27,7 @@ use crate::dataset::{encode_png, load_with, Dataset, Frame, LoadOptions};
 use crate::drive::{mode_for, DriveMode};
 use crate::flame::{FlameFile, FlameFrame};
 use crate::model::views::rgb8_from_planar;
+use crate::progress::Progress;
 use crate::train::render::{file_name, parse_timesteps, resolve_frames};
 
 /// What to play.
@@ -71,8 +72,8 @@ enum Sequence {
     Flame { drive: Box<FlameDrive>, frames: Vec<(u32, FlameFrame, Vec<f32>)> },
 }
 
-/// Plays (module docs); `progress(done, total)` is called after every image.
-pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64)) -> Result<PlaySummary, String> {
+/// Plays (module docs), reporting one step per image.
+pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> Result<PlaySummary, String> {
     let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;
     let before = ctx.allocated_bytes();
     let avatar = Avatar::load(ctx, &opts.avatar).map_err(|e| e.to_string())?;
@@ -107,7 +108,8 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64
     }
     let gpu_bytes = ctx.allocated_bytes().saturating_sub(before);
     let total = (frames.len() * cameras.len()) as u64;
-    let (t0, mut render_seconds, mut done) = (Instant::now(), 0.0, 0);
+    progress.start(total);
+    let (t0, mut render_seconds) = (Instant::now(), 0.0);
     for &f in &frames {
         let timestep = match &sequence {
             Sequence::Meshes(driver) => driver.frames[f].timestep,
@@ -131,8 +133,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn FnMut(u64, u64
             let png = encode_png(&rgb8_from_planar(&image, w as usize, h as usize), w, h)?;
             let path = opts.out.join(file_name(timestep, &camera.id));
             crate::write_atomic(&path, &png).map_err(|e| format!("{}: {e}", path.display()))?;
-            done += 1;
-            progress(done, total);
+            progress.advance(1);
         }
     }
     Ok(PlaySummary {

@@ -28,7 +28,9 @@ use serde::Serialize;
 
 use super::snapshot::trainer_from_run;
 use super::trainer::psnr;
+use crate::dataset::Dataset;
 use crate::model::resident::ResidentData;
+use crate::progress::Progress;
 
 /// The splits `eval` knows.
 pub const SPLITS: [&str; 3] = ["novel_view", "novel_expression", "train"];
@@ -44,8 +46,6 @@ pub struct EvalOptions {
     pub split: String,
     /// Evaluate at most this many views (spread over the split); 0: all.
     pub max_views: usize,
-    /// Draw a progress bar (stderr; hidden when stderr is not a terminal).
-    pub progress: bool,
     /// LPIPS on at most this many of the evaluated views (spread over them); `None`: all of
     /// them; `Some(0)`: no LPIPS (and no VGG weights needed).
     pub lpips_views: Option<usize>,
@@ -137,7 +137,7 @@ impl EvalReport {
 }
 
 /// Evaluates (see the module docs) and writes `RUN/eval_<split>.json`.
-pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, String> {
+pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progress) -> Result<EvalReport, String> {
     if !SPLITS.contains(&opts.split.as_str()) {
         return Err(format!("unknown split {:?} (one of {})", opts.split, SPLITS.join(", ")));
     }
@@ -153,14 +153,14 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, Str
     }
     let max = if opts.max_views == 0 { all.len() } else { opts.max_views };
     let split_views = all.len();
-    let views = super::run::spread(all, max);
+    let views = spread(all, max);
     let lpips_on = match opts.lpips_views {
         Some(0) => Vec::new(),
-        Some(n) => super::run::spread(views.clone(), n),
+        Some(n) => spread(views.clone(), n),
         None => views.clone(),
     };
     let metric = if lpips_on.is_empty() { None } else { Some(LpipsMetric::new(ctx, trainer.data.size)?) };
-    let bar = super::run::progress_bar(views.len() as u64, opts.progress);
+    progress.start(views.len() as u64);
     let mut per_view = Vec::with_capacity(views.len());
     for &(f, c) in &views {
         let target = ResidentData::target_image(&ds, f, c, trainer.cfg.downscale)?;
@@ -180,9 +180,8 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions) -> Result<EvalReport, Str
             l1: f64::from(v.l1),
             lpips,
         });
-        bar.inc(1);
+        progress.advance(1);
     }
-    bar.finish_and_clear();
     let lpips_values: Vec<f64> = per_view.iter().filter_map(|v| v.lpips).collect();
     let report = EvalReport {
         split: opts.split.clone(),
@@ -257,4 +256,42 @@ impl LpipsMetric {
 /// `RUN/eval_<split>.json`.
 pub fn report_path(run: &Path, split: &str) -> PathBuf {
     run.join(format!("eval_{split}.json"))
+}
+
+/// The evaluation views: the `novel_view` split, or the train split when that is empty.
+pub fn eval_views(ds: &Dataset, max: usize) -> (String, Vec<(usize, usize)>) {
+    let novel = ds.views(&ds.splits.novel_view);
+    let (name, views) = if novel.is_empty() { ("train", ds.views(&ds.splits.train)) } else { ("novel_view", novel) };
+    (name.to_string(), spread(views, max))
+}
+
+/// At most `max` of `views`, spread over the list rather than its first timesteps.
+pub fn spread(views: Vec<(usize, usize)>, max: usize) -> Vec<(usize, usize)> {
+    let step = views.len().div_ceil(max.max(1)).max(1);
+    views.into_iter().step_by(step).take(max.max(1)).collect()
+}
+
+/// PSNR of the best constant colour over `targets` (planar `[3][P]` each): per-channel mean.
+pub fn constant_colour_psnr(targets: &[Vec<f32>]) -> f64 {
+    let mut mean_c = [0.0f64; 3];
+    let mut count = 0usize;
+    for t in targets {
+        let p = t.len() / 3;
+        for (c, m) in mean_c.iter_mut().enumerate() {
+            *m += t[c * p..(c + 1) * p].iter().map(|&v| f64::from(v)).sum::<f64>();
+        }
+        count += p;
+    }
+    mean_c.iter_mut().for_each(|m| *m /= count.max(1) as f64);
+    let psnrs: Vec<f64> = targets
+        .iter()
+        .map(|t| {
+            let p = t.len() / 3;
+            let se: f64 = (0..3)
+                .map(|c| t[c * p..(c + 1) * p].iter().map(|&v| (f64::from(v) - mean_c[c]).powi(2)).sum::<f64>())
+                .sum();
+            psnr(se / t.len() as f64)
+        })
+        .collect();
+    psnrs.iter().sum::<f64>() / psnrs.len().max(1) as f64
 }

@@ -1,7 +1,7 @@
 //! Training (DESIGN §5): [`pipeline`] records one fused iteration — decoders, lift, sample,
 //! splat, loss, every adjoint, Adam — into one command buffer; [`trainer`] runs iterations
-//! with one host wait each; [`run`] is the `texavatars train` loop (progress bar, loss curve,
-//! final render vs ground truth); [`plot`] draws the loss curve; [`eval`] and [`render`] are
+//! with one host wait each (the `texavatars train` loop around them — run directory, progress,
+//! Ctrl-C — is the CLI's, `texavatars-cli`); [`plot`] draws the loss curve; [`eval`] and [`render`] are
 //! `texavatars eval` and `texavatars render` on a trained run; [`profile`] reports where the
 //! GPU time of training iterations goes (`texavatars profile`, `train --profile-every`).
 
@@ -11,7 +11,6 @@ pub mod pipeline;
 pub mod plot;
 pub mod profile;
 pub mod render;
-pub mod run;
 pub mod snapshot;
 pub mod trainer;
 

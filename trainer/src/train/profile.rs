@@ -1,5 +1,5 @@
 //! GPU profile reports over a window of training iterations, shared by `texavatars profile`
-//! ([`profile`]) and `texavatars train --profile-every` (`super::run`).
+//! ([`profile`]) and `texavatars train --profile-every` (the CLI's run loop).
 //!
 //! Contract:
 //! - A [`ProfileReport`] is taken ([`ProfileReport::take`]) right after a window of
@@ -25,11 +25,11 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use engine::{Context, LabelStats};
-use indicatif::ProgressBar;
 use serde::Serialize;
 
 use super::trainer::{HostTiming, Trainer};
 use crate::model::config::TrainConfig;
+use crate::progress::Progress;
 
 /// The sizes that decide the cost of an iteration.
 #[derive(Debug, Clone, Serialize)]
@@ -285,19 +285,20 @@ pub fn merge_stats(into: &mut Vec<LabelStats>, more: Vec<LabelStats>) {
     into.sort_by(|a, b| b.total_ns.total_cmp(&a.total_ns).then_with(|| a.label.cmp(&b.label)));
 }
 
-/// `train --profile-every` (`super::run`): the open window of iterations and the stats of the
+/// `train --profile-every` (the CLI's run loop): the open window of iterations and the stats of the
 /// written ones, so the run's summary still covers the whole run.
-pub(super) struct ProfileWindows {
+#[derive(Debug)]
+pub struct ProfileWindows {
     every: u32,
     /// Iterations in the open window, and the host timing when it opened.
     iterations: u32,
     host: HostTiming,
     /// The whole run's stats so far, before the open window (the profiler is reset per window).
-    pub(super) whole: Vec<LabelStats>,
+    pub whole: Vec<LabelStats>,
 }
 
 impl ProfileWindows {
-    pub(super) fn start(ctx: &Context, trainer: &Trainer, every: u32) -> Self {
+    pub fn start(ctx: &Context, trainer: &Trainer, every: u32) -> Self {
         let mut whole = Vec::new();
         if every > 0 {
             // The first window holds iterations only, not the setup's uploads.
@@ -310,7 +311,7 @@ impl ProfileWindows {
 
     /// Writes the window's report when a multiple of `every` was crossed (submissions may be
     /// several iterations long) or the run ends, then opens the next window.
-    pub(super) fn after_submission(
+    pub fn after_submission(
         &mut self,
         ctx: &Context,
         trainer: &Trainer,
@@ -356,14 +357,12 @@ pub struct ProfileOptions {
     pub warmup: u32,
     /// The directory for the three files.
     pub out: PathBuf,
-    /// Draw the progress bar (stderr; hidden when stderr is not a terminal).
-    pub progress: bool,
 }
 
 /// Builds the trainer, runs the warm-up, then the measured window (in submissions of
 /// `iterations_per_submit`), and writes the report into `opts.out`. Nothing is written
 /// anywhere else: a restored run's checkpoint and log stay as they were.
-pub fn profile(ctx: &Context, opts: &ProfileOptions) -> Result<ProfileReport, String> {
+pub fn profile(ctx: &Context, opts: &ProfileOptions, progress: &mut dyn Progress) -> Result<ProfileReport, String> {
     if opts.iterations == 0 {
         return Err("--iterations must be at least 1".into());
     }
@@ -377,27 +376,26 @@ pub fn profile(ctx: &Context, opts: &ProfileOptions) -> Result<ProfileReport, St
             cfg,
         )?,
     };
-    let bar = super::run::progress_bar(u64::from(opts.warmup + opts.iterations), opts.progress);
-    bar.set_message("warm-up");
-    run_iterations(ctx, &mut trainer, opts.warmup, &bar)?;
+    progress.start(u64::from(opts.warmup + opts.iterations));
+    progress.stage("warm-up");
+    run_iterations(ctx, &mut trainer, opts.warmup, progress)?;
     // Setup, uploads and warm-up (pipeline creation, first-touch costs) are not measured.
     ctx.profiler().reset();
     let host_at_start = trainer.timing;
-    bar.set_message("measuring");
-    run_iterations(ctx, &mut trainer, opts.iterations, &bar)?;
-    bar.finish_and_clear();
+    progress.stage("measuring");
+    run_iterations(ctx, &mut trainer, opts.iterations, progress)?;
     let report = ProfileReport::take(ctx, &trainer, opts.iterations, opts.warmup, &host_at_start);
     write_report(ctx, &opts.out, &report)?;
     Ok(report)
 }
 
-fn run_iterations(ctx: &Context, trainer: &mut Trainer, n: u32, bar: &ProgressBar) -> Result<(), String> {
+fn run_iterations(ctx: &Context, trainer: &mut Trainer, n: u32, progress: &mut dyn Progress) -> Result<(), String> {
     let mut done = 0;
     while done < n {
         let k = trainer.cfg.iterations_per_submit.min(n - done);
         // No stats: reading the loss and the gradient back would be timed too.
         trainer.steps(ctx, k, false)?;
-        bar.inc(u64::from(k));
+        progress.advance(u64::from(k));
         done += k;
     }
     Ok(())

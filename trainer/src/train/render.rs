@@ -38,6 +38,7 @@ use crate::dataset::{encode_png, Dataset, LoadOptions};
 use crate::drive::{flame_drive, mode_for, transfer_meshes, DriveMode};
 use crate::model::resident::ResidentData;
 use crate::model::views::rgb8_from_planar;
+use crate::progress::Progress;
 
 /// What to render.
 #[derive(Debug, Clone, Default)]
@@ -58,8 +59,6 @@ pub struct RenderOptions {
     pub out: Option<PathBuf>,
     /// Put the ground truth beside each render (not with `drive`: there is none).
     pub with_truth: bool,
-    /// Draw a progress bar on stderr (hidden when it is not a terminal).
-    pub progress: bool,
 }
 
 /// What was written.
@@ -164,7 +163,7 @@ pub fn side_by_side(left: &[f32], right: &[f32], w: usize, h: usize) -> Result<V
 }
 
 /// Renders (see the module docs).
-pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, String> {
+pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progress) -> Result<RenderSummary, String> {
     if opts.with_truth && opts.drive.is_some() {
         return Err("--with-truth compares with the avatar's own images; a driven render has no ground truth".into());
     }
@@ -215,8 +214,8 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
     let out = opts.out.clone().unwrap_or_else(|| default_out(&opts.run, opts.drive.as_deref()));
     let (w, h) = trainer.data.size;
     let n = frames.len() * cameras.len();
-    let bar = super::run::progress_bar(n as u64, opts.progress);
-    bar.set_message("images");
+    progress.start(n as u64);
+    progress.stage("images");
     let (t0, mut render_seconds) = (Instant::now(), 0.0);
     for &f in &frames {
         for &c in &cameras {
@@ -235,10 +234,9 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions) -> Result<RenderSummary, 
             };
             let path = out.join(file_name(timeline.frames[f].timestep, &ds.cameras[c].id));
             crate::write_atomic(&path, &png).map_err(|e| format!("{}: {e}", path.display()))?;
-            bar.inc(1);
+            progress.advance(1);
         }
     }
-    bar.finish_and_clear();
     Ok(RenderSummary {
         images: n,
         frames: frames.len(),

@@ -2,7 +2,6 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 use texavatars::synth::SynthConfig;
 
@@ -70,31 +69,4 @@ pub fn files(dir: &Path) -> Vec<PathBuf> {
     walk(dir, dir, &mut out);
     out.sort();
     out
-}
-
-/// Runs this build's `texavatars` binary on the test device (`TEXAVATARS_DEVICE`, default
-/// lavapipe) with the validation layer on; a validation message fails the test.
-pub fn texavatars(args: &[&str]) -> Output {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars");
-    assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
-    out
-}
-
-/// A command's stderr as text.
-pub fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Trains the tiny dataset for 3 iterations of the small preset into run directory `run`.
-pub fn train_tiny(run: &Path) {
-    let (data, out) = (tiny_dataset().to_str().unwrap(), run.to_str().unwrap());
-    let args = ["train", "--data", data, "--out", out, "--preset", "small", "--iterations", "3", "--eval-views", "1"];
-    let o = texavatars(&args);
-    assert!(o.status.success(), "{}", stderr(&o));
 }

@@ -32,7 +32,7 @@ enum Command {
     ContactSheet(SheetArgs),
     /// Run and time one engine kernel on tensors from a safetensors file (`kernel list` shows
     /// every kernel with its tensor names and shapes).
-    Kernel(texavatars::kernel_runner::cli::KernelArgs),
+    Kernel(texavatars_cli::kernel_runner::cli::KernelArgs),
     /// Load and validate a dataset, listing every problem found.
     Validate {
         #[arg(long)]
@@ -184,7 +184,7 @@ struct TrainArgs {
 const EXIT_INTERRUPTED: u8 = 130;
 
 fn train(a: TrainArgs) -> Result<std::process::ExitCode, String> {
-    use texavatars::train::run::{RunEnd, RunOptions};
+    use texavatars_cli::run::{RunEnd, RunOptions};
     let (mut config, resume) = if a.resume {
         if a.preset.is_some() || a.config.is_some() {
             return Err("--resume uses the run's saved configuration; drop --preset and --config".into());
@@ -213,7 +213,7 @@ fn train(a: TrainArgs) -> Result<std::process::ExitCode, String> {
         stop: Some(stop),
         profile_every: a.profile_every,
     };
-    let s = match texavatars::train::run::train(&ctx, &opts)? {
+    let s = match texavatars_cli::run::train(&ctx, &opts)? {
         RunEnd::Finished(s) => s,
         RunEnd::Interrupted { iteration, checkpoint } => {
             eprintln!("stopped after iteration {iteration}; wrote {} (continue with --resume)", checkpoint.display());
@@ -377,7 +377,7 @@ fn stop_on_ctrl_c() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, Str
 }
 
 fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
-    use texavatars::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
+    use texavatars_cli::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     eprintln!("demo: device {}", ctx.caps().device_name);
     let stop = stop_on_ctrl_c()?;
@@ -411,12 +411,12 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let mut exit = std::process::ExitCode::SUCCESS;
     let result = match cli.command {
-        Command::Selfcheck(a) => texavatars::selfcheck::run_with(&texavatars::selfcheck::SelfcheckOptions {
+        Command::Selfcheck(a) => texavatars_cli::selfcheck::run_with(&texavatars_cli::selfcheck::SelfcheckOptions {
             iterations: a.iterations.max(1),
             trace: a.trace,
         }),
         Command::Generate(a) => generate(&a),
-        Command::Kernel(a) => texavatars::kernel_runner::cli::run(&a),
+        Command::Kernel(a) => texavatars_cli::kernel_runner::cli::run(&a),
         Command::ContactSheet(a) => sheet(
             &a.data,
             &a.out,

@@ -11,9 +11,10 @@ mod common;
 use texavatars::model::resident::ResidentData;
 use texavatars::model::TrainConfig;
 use texavatars::synth::SynthConfig;
-use texavatars::train::run::{constant_colour_psnr, eval_views, train, RunOptions};
+use texavatars::train::eval::{constant_colour_psnr, eval_views};
 use texavatars::train::trainer::psnr;
 use texavatars::train::Trainer;
+use texavatars_cli::run::{train, RunOptions};
 use texavatars_tests::gpu;
 
 const ITERATIONS: u32 = 150;

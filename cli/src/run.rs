@@ -4,15 +4,15 @@
 //! - `config.json` — the resolved configuration;
 //! - `loss.csv` — per logged iteration: total, photometric, L1, SSIM, MSE, both regularizers,
 //!   the perceptual loss (unweighted; empty before the term's kick-in or without it);
-//! - `loss_curve.png` — [`super::plot::loss_curve`] of the total loss;
+//! - `loss_curve.png` — [`texavatars::train::plot::loss_curve`] of the total loss;
 //! - `final_render.png` — the evaluation view rendered (left) beside its ground truth (right);
 //! - `profile.txt` — the GPU profile table (per-stage time, aggregated over iterations);
 //! - `trace.json` — the GPU timeline of the last iterations (Chrome/Perfetto trace format);
 //!   with [`RunOptions::profile_every`] `K > 0` instead, these two and `profile.json` are
-//!   [`super::profile`] reports of the latest window of `K` iterations (training only),
+//!   [`texavatars::train::profile`] reports of the latest window of `K` iterations (training only),
 //!   rewritten every `K` iterations and, for a shorter remainder, at the end;
 //! - `summary.json` — [`RunSummary`] (with the targets' mode, also logged on stderr at start);
-//! - `checkpoint.bin` (and `checkpoint.bin.prev`, the one before) — [`super::snapshot`], every
+//! - `checkpoint.bin` (and `checkpoint.bin.prev`, the one before) — [`texavatars::train::snapshot`], every
 //!   `checkpoint_every` iterations, at the end and when stopped.
 //!
 //! Resume ([`RunOptions::resume`]): the trainer is restored from the checkpoint and runs the
@@ -34,19 +34,20 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::bar::progress_bar;
 use engine::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use super::plot::loss_curve;
-use super::profile::{merge_stats, ProfileWindows};
-use super::render::side_by_side;
-use super::snapshot::CHECKPOINT_FILE;
-use super::trainer::{psnr, StepStats, Trainer};
-use crate::checkpoint::{write_rotating, Checkpoint};
-use crate::dataset::{encode_png, Dataset, LoadOptions};
-use crate::model::config::TrainConfig;
-use crate::model::resident::ResidentData;
+use texavatars::checkpoint::{write_rotating, Checkpoint};
+use texavatars::dataset::{encode_png, Dataset, LoadOptions};
+use texavatars::model::config::TrainConfig;
+use texavatars::model::resident::ResidentData;
+use texavatars::train::eval::{constant_colour_psnr, eval_views, spread};
+use texavatars::train::plot::loss_curve;
+use texavatars::train::profile::{merge_stats, ProfileWindows};
+use texavatars::train::render::side_by_side;
+use texavatars::train::snapshot::CHECKPOINT_FILE;
+use texavatars::train::trainer::{psnr, StepStats, Trainer};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -220,36 +221,11 @@ pub struct StageTime {
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    crate::write_atomic(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+    texavatars::write_atomic(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
-}
-
-/// The progress bar of every long command: elapsed, bar, position, message, rate, ETA (stderr;
-/// indicatif hides it when stderr is not a terminal); `show = false`: hidden.
-pub fn progress_bar(len: u64, show: bool) -> ProgressBar {
-    let bar = if show { ProgressBar::new(len) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{wide_bar}] {pos}/{len} {msg} {per_sec} ETA {eta}")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
-    bar
-}
-
-/// The evaluation views: the `novel_view` split, or the train split when that is empty.
-pub fn eval_views(ds: &Dataset, max: usize) -> (String, Vec<(usize, usize)>) {
-    let novel = ds.views(&ds.splits.novel_view);
-    let (name, views) = if novel.is_empty() { ("train", ds.views(&ds.splits.train)) } else { ("novel_view", novel) };
-    (name.to_string(), spread(views, max))
-}
-
-/// At most `max` of `views`, spread over the list rather than its first timesteps.
-pub fn spread(views: Vec<(usize, usize)>, max: usize) -> Vec<(usize, usize)> {
-    let step = views.len().div_ceil(max.max(1)).max(1);
-    views.into_iter().step_by(step).take(max.max(1)).collect()
 }
 
 /// The ground truth of each view, decoded once for both the PSNR and the baseline.
@@ -270,36 +246,11 @@ fn mean_psnr(
     Ok(mean(&psnrs))
 }
 
-/// PSNR of the best constant colour over `targets` (planar `[3][P]` each): per-channel mean.
-pub fn constant_colour_psnr(targets: &[Vec<f32>]) -> f64 {
-    let mut mean_c = [0.0f64; 3];
-    let mut count = 0usize;
-    for t in targets {
-        let p = t.len() / 3;
-        for (c, m) in mean_c.iter_mut().enumerate() {
-            *m += t[c * p..(c + 1) * p].iter().map(|&v| f64::from(v)).sum::<f64>();
-        }
-        count += p;
-    }
-    mean_c.iter_mut().for_each(|m| *m /= count.max(1) as f64);
-    let psnrs: Vec<f64> = targets
-        .iter()
-        .map(|t| {
-            let p = t.len() / 3;
-            let se: f64 = (0..3)
-                .map(|c| t[c * p..(c + 1) * p].iter().map(|&v| (f64::from(v) - mean_c[c]).powi(2)).sum::<f64>())
-                .sum();
-            psnr(se / t.len() as f64)
-        })
-        .collect();
-    mean(&psnrs)
-}
-
 /// Runs training (see the module docs).
 pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     // Every image is checked, none kept: resident targets are decoded again for the upload
     // (and evaluation targets when evaluated), streamed ones as they are needed.
-    let ds = crate::dataset::load_with(&opts.data, &LoadOptions { keep_images: false, threads: 0 })
+    let ds = texavatars::dataset::load_with(&opts.data, &LoadOptions { keep_images: false, threads: 0 })
         .map_err(|e| e.to_string())?;
     let cfg = &opts.config;
     // Build (and restore) before creating anything, so a refused run leaves no directory.

@@ -4,9 +4,9 @@
 //! 1. generate the synthetic head dataset (DIR/data; kept and reused when it is already
 //!    there, so a second demo skips it);
 //! 2. train the `small` preset (DIR/run: checkpoint, loss curve, final render, GPU profile
-//!    and Perfetto trace, summary — see [`crate::train::run`]);
+//!    and Perfetto trace, summary — see [`crate::run`]);
 //! 3. evaluate the held-out camera (`novel_view`) and the held-out expressions
-//!    (`novel_expression`) over every view of each split ([`crate::train::eval`]), LPIPS on
+//!    (`novel_expression`) over every view of each split ([`texavatars::train::eval`]), LPIPS on
 //!    [`LPIPS_VIEWS`] of each when the VGG16 weights are provisioned (a note says why not
 //!    otherwise);
 //! 4. write DIR/comparison.png: rows of ground truth | render | error (|render − truth| × 4,
@@ -23,15 +23,17 @@ use std::time::Instant;
 use engine::kernels::perceptual::weights::VggWeights;
 use engine::Context;
 
-use crate::dataset::{encode_png, Dataset};
-use crate::model::resident::ResidentData;
-use crate::model::views::rgb8_from_planar;
-use crate::model::TrainConfig;
-use crate::synth::{generate, SynthConfig};
-use crate::train::eval::{evaluate_run, EvalOptions, EvalReport};
-use crate::train::run::{constant_colour_psnr, spread, train, RunEnd, RunOptions, RunSummary};
-use crate::train::snapshot::trainer_from_run;
-use crate::train::Trainer;
+use crate::bar::Bar;
+use crate::run::{train, RunEnd, RunOptions, RunSummary};
+use texavatars::dataset::{encode_png, Dataset};
+use texavatars::model::resident::ResidentData;
+use texavatars::model::views::rgb8_from_planar;
+use texavatars::model::TrainConfig;
+use texavatars::synth::{generate, SynthConfig};
+use texavatars::train::eval::{constant_colour_psnr, spread};
+use texavatars::train::eval::{evaluate_run, EvalOptions, EvalReport};
+use texavatars::train::snapshot::trainer_from_run;
+use texavatars::train::Trainer;
 
 /// LPIPS views per held-out split: VGG16 costs seconds per view on lavapipe.
 pub const LPIPS_VIEWS: usize = 4;
@@ -158,14 +160,8 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
     let eval = |split: &str| {
         evaluate_run(
             ctx,
-            &EvalOptions {
-                run: run.clone(),
-                data: None,
-                split: split.into(),
-                max_views: 0,
-                progress: true,
-                lpips_views,
-            },
+            &EvalOptions { run: run.clone(), data: None, split: split.into(), max_views: 0, lpips_views },
+            &mut Bar::new(true),
         )
     };
     let novel_view = eval("novel_view")?;
@@ -180,12 +176,12 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
     let constant_psnr = constant_colour_psnr(&targets);
     let sheet = comparison_sheet(ctx, &ds, &mut trainer, opts.downscale)?;
     let path = opts.out.join("comparison.png");
-    crate::write_atomic(&path, &sheet).map_err(|e| format!("{}: {e}", path.display()))?;
+    texavatars::write_atomic(&path, &sheet).map_err(|e| format!("{}: {e}", path.display()))?;
     let report =
         DemoReport { train: summary, novel_view, novel_expression, constant_psnr, seconds: t0.elapsed().as_secs_f64() };
     let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
     let path = opts.out.join("demo.json");
-    crate::write_atomic(&path, json.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    texavatars::write_atomic(&path, json.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(Some(report))
 }
 

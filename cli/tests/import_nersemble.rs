@@ -3,6 +3,7 @@
 //! codes, images and splits of the result as the project's own loader reads it, and a
 //! clear error (naming the file) for each kind of malformed export, with nothing written.
 
+#[path = "../../trainer/tests/flame_support/mod.rs"]
 mod flame_support;
 
 use flame_support::{npy_bytes, npz_bytes, safetensors_bytes, scratch, Arr, Rng, TestModel};

@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use texavatars_cli::bar::Bar;
 
 #[derive(Debug, Args)]
 #[command(group(clap::ArgGroup::new("what").required(true).args(["avatar", "out"])))]
@@ -111,9 +112,8 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         flame: a.flame,
         out: a.out,
         with_truth: a.with_truth,
-        progress: true,
     };
-    let s = texavatars::train::render::render_run(&ctx, &opts)?;
+    let s = texavatars::train::render::render_run(&ctx, &opts, &mut Bar::new(true))?;
     if let Some(mode) = &s.mode {
         eprintln!("driving mode: {mode}");
     }
@@ -169,13 +169,10 @@ pub fn play(a: PlayArgs) -> Result<(), String> {
         cameras: a.camera,
         out: a.out.clone(),
     };
-    let bar = texavatars::train::run::progress_bar(0, true);
-    bar.set_message("images");
-    let s = texavatars::play::play(&ctx, &opts, &mut |done, total| {
-        bar.set_length(total);
-        bar.set_position(done);
-    })?;
-    bar.finish_and_clear();
+    let mut bar = Bar::new(true);
+    bar.0.set_message("images");
+    let s = texavatars::play::play(&ctx, &opts, &mut bar)?;
+    drop(bar);
     eprintln!("driving mode: {}", s.mode);
     eprintln!(
         "wrote {} images ({} frames x {} cameras: {}) to {} in {:.1} s ({:.0} ms per frame in the runtime, {:.1} MiB of GPU memory)",
@@ -220,10 +217,9 @@ pub fn eval(a: &EvalArgs) -> Result<(), String> {
         data: a.data.clone(),
         split: a.split.clone(),
         max_views: a.max_views,
-        progress: true,
         lpips_views: a.lpips_views,
     };
-    let report = texavatars::train::eval::evaluate_run(&ctx, &opts)?;
+    let report = texavatars::train::eval::evaluate_run(&ctx, &opts, &mut Bar::new(true))?;
     print!("{}", report.table());
     eprintln!("wrote {}", texavatars::train::eval::report_path(&a.run, &a.split).display());
     Ok(())
@@ -276,8 +272,8 @@ pub fn profile(a: ProfileArgs) -> Result<(), String> {
         _ => return Err("give exactly one of --run and --data".into()),
     };
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = ProfileOptions { source, iterations: a.iterations, warmup: a.warmup, out: out.clone(), progress: true };
-    let report = texavatars::train::profile::profile(&ctx, &opts)?;
+    let opts = ProfileOptions { source, iterations: a.iterations, warmup: a.warmup, out: out.clone() };
+    let report = texavatars::train::profile::profile(&ctx, &opts, &mut Bar::new(true))?;
     print!("{}", report.table());
     eprintln!("wrote {}: profile.txt, profile.json, trace.json (open in ui.perfetto.dev)", out.display());
     Ok(())

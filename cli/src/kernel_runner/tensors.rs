@@ -301,7 +301,7 @@ impl Outputs {
     /// Writes to `path` atomically.
     pub fn write(&self, path: &Path, metadata: HashMap<String, String>) -> Result<(), RunnerError> {
         let bytes = self.to_bytes(metadata)?;
-        crate::write_atomic(path, &bytes)
+        texavatars::write_atomic(path, &bytes)
             .map_err(|e| RunnerError::File { path: path.display().to_string(), reason: e.to_string() })
     }
 }

@@ -12,7 +12,7 @@ use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, ResizeShape};
 use engine::kernels::nn::{Activation, LayerShape};
 use engine::kernels::optim::adam::{adam_step_cpu, AdamConfig};
 use safetensors::{Dtype, SafeTensors};
-use texavatars::kernel_runner::kernels;
+use texavatars_cli::kernel_runner::kernels;
 use texavatars_tests::{assert_close, decode, f32s, f64s, Rng};
 
 fn reference(name: &str) -> PathBuf {
@@ -80,7 +80,7 @@ fn every_kernel_reproduces_its_reference_file_through_the_cli() {
             let per = v.len() / culled.len();
             v.iter().enumerate().map(|(i, &x)| if culled[i / per] { 0.0 } else { x }).collect()
         };
-        let expand = |t: &'static texavatars::kernel_runner::TensorInfo| -> Vec<String> {
+        let expand = |t: &'static texavatars_cli::kernel_runner::TensorInfo| -> Vec<String> {
             match t.name.strip_suffix("[_k]") {
                 Some(stem) => {
                     (0..).map(|k| format!("{stem}_{k}")).take_while(|name| want.tensor(name).is_ok()).collect()

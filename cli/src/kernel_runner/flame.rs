@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
-use crate::flame::FlameModel;
-use crate::flame::FlameParams;
+use texavatars::flame::FlameModel;
+use texavatars::flame::FlameParams;
 
 use super::tensors::{Dim, Outputs};
 use super::{KernelInfo, RunnerError, Session, TensorInfo};

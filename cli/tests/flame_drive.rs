@@ -11,6 +11,7 @@
 //! naming the problem.
 
 mod common;
+#[path = "../../trainer/tests/flame_support/mod.rs"]
 mod flame_support;
 
 use common::{stderr, texavatars};

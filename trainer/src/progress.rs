@@ -1,0 +1,18 @@
+//! Progress of the library's long calls, reported to the caller: the CLI draws it as a bar,
+//! an embedding program may log it or ignore it. The library itself never prints.
+
+/// Receives progress reports. Every method has a no-op default.
+pub trait Progress {
+    /// Work of `total` steps starts (or restarts, at step 0).
+    fn start(&mut self, _total: u64) {}
+    /// What is being done now (e.g. `"warm-up"`, `"images"`).
+    fn stage(&mut self, _what: &str) {}
+    /// `steps` more steps are done.
+    fn advance(&mut self, _steps: u64) {}
+}
+
+/// Reports nowhere.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Silent;
+
+impl Progress for Silent {}

@@ -259,7 +259,7 @@ impl AvatarFile {
             });
         }
         let config: ForwardConfig = reader.json("forward_config")?;
-        config.check().map_err(|e| reader.field_error("forward_config", e))?;
+        config.check().map_err(|e| reader.field_error("forward_config", e.0))?;
         let cameras: Vec<Camera> = reader.json("cameras")?;
         let number = |field: &str| {
             reader

@@ -39,34 +39,45 @@ pub struct ModelSizes {
     pub appearance_top: Vec<usize>,
 }
 
+/// Sizes or settings the decoders cannot be built from; the message names the field.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct ConfigError(pub String);
+
+impl From<ConfigError> for String {
+    fn from(e: ConfigError) -> String {
+        e.0
+    }
+}
+
 impl ModelSizes {
     /// Refuses sizes the decoders cannot be built from, naming the field.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), ConfigError> {
         let m = self;
         let pow2_multiple = |r: usize, of: usize| of > 0 && r >= 2 * of && r % of == 0 && (r / of).is_power_of_two();
         if !pow2_multiple(m.r, m.feature_size) {
-            return Err(format!(
+            return Err(ConfigError(format!(
                 "model.r = {} must be a power-of-two multiple (≥ 2×) of model.feature_size = {}",
                 m.r, m.feature_size
-            ));
+            )));
         }
         let levels = (m.r / m.feature_size).trailing_zeros() as usize;
         if m.geometry_widths.len() + 1 < levels {
-            return Err(format!("model.geometry_widths needs {} entries at R = {}", levels - 1, m.r));
+            return Err(ConfigError(format!("model.geometry_widths needs {} entries at R = {}", levels - 1, m.r)));
         }
         if m.appearance_up.is_empty() {
-            return Err("model.appearance_up needs at least one width".into());
+            return Err(ConfigError("model.appearance_up needs at least one width".into()));
         }
         let concat = m.feature_size << m.appearance_up.len();
         if !pow2_multiple(m.r, concat) {
-            return Err(format!(
+            return Err(ConfigError(format!(
                 "the view concat side {concat} (feature_size·2^len(appearance_up)) must be at most R/2 = {}",
                 m.r / 2
-            ));
+            )));
         }
         let top = (m.r / concat).trailing_zeros() as usize;
         if m.appearance_top.len() + 1 < top {
-            return Err(format!("model.appearance_top needs {} entries at R = {}", top - 1, m.r));
+            return Err(ConfigError(format!("model.appearance_top needs {} entries at R = {}", top - 1, m.r)));
         }
         let widths = m
             .geometry_widths
@@ -76,7 +87,7 @@ impl ModelSizes {
             .chain(&m.appearance_convs)
             .chain(&m.appearance_top);
         if m.feature_channels == 0 || widths.clone().any(|&w| w == 0) {
-            return Err("every channel width must be positive".into());
+            return Err(ConfigError("every channel width must be positive".into()));
         }
         Ok(())
     }
@@ -119,16 +130,19 @@ pub struct ForwardConfig {
 
 impl ForwardConfig {
     /// Refuses a configuration the forward pass cannot be built from, naming the field.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), ConfigError> {
         self.model.check()?;
         if self.g < 2 {
-            return Err(format!("g = {} must be ≥ 2", self.g));
+            return Err(ConfigError(format!("g = {} must be ≥ 2", self.g)));
         }
         if self.intersections_per_gaussian.is_nan() || self.intersections_per_gaussian <= 0.0 {
-            return Err(format!("intersections_per_gaussian = {} must be > 0", self.intersections_per_gaussian));
+            return Err(ConfigError(format!(
+                "intersections_per_gaussian = {} must be > 0",
+                self.intersections_per_gaussian
+            )));
         }
         if !(0.0..=1.0).contains(&self.min_coverage) {
-            return Err(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage));
+            return Err(ConfigError(format!("min_coverage = {} must lie in [0, 1]", self.min_coverage)));
         }
         Ok(())
     }

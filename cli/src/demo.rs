@@ -115,7 +115,7 @@ impl DemoReport {
 }
 
 /// Runs the demo (see the module docs). `Ok(None)`: stopped by Ctrl-C during training.
-pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>, String> {
+pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> texavatars::Result<Option<DemoReport>> {
     let t0 = Instant::now();
     let data = opts.out.join("data");
     if data.join("dataset.json").exists() {
@@ -186,7 +186,7 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> Result<Option<DemoReport>,
 }
 
 /// Rows of ground truth | render | error for up to four views of each held-out split.
-fn comparison_sheet(ctx: &Context, ds: &Dataset, trainer: &mut Trainer, downscale: u32) -> Result<Vec<u8>, String> {
+fn comparison_sheet(ctx: &Context, ds: &Dataset, trainer: &mut Trainer, downscale: u32) -> texavatars::Result<Vec<u8>> {
     let mut views = spread(ds.views(&ds.splits.novel_view), 4);
     views.extend(spread(ds.views(&ds.splits.novel_expression), 4));
     let (w, h) = (trainer.data.size.0 as usize, trainer.data.size.1 as usize);
@@ -216,5 +216,5 @@ fn comparison_sheet(ctx: &Context, ds: &Dataset, trainer: &mut Trainer, downscal
             }
         }
     }
-    encode_png(&sheet, sheet_w as u32, sheet_h as u32)
+    Ok(encode_png(&sheet, sheet_w as u32, sheet_h as u32)?)
 }

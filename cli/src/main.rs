@@ -129,7 +129,7 @@ struct ConfigArgs {
     config: Option<PathBuf>,
 }
 
-fn resolve_config(preset: &str, file: Option<&std::path::Path>) -> Result<texavatars::model::TrainConfig, String> {
+fn resolve_config(preset: &str, file: Option<&std::path::Path>) -> texavatars::Result<texavatars::model::TrainConfig> {
     let base = texavatars::model::TrainConfig::preset(preset)
         .ok_or_else(|| format!("unknown preset {preset:?} (paper, small)"))?;
     match file {
@@ -183,7 +183,7 @@ struct TrainArgs {
 /// can tell a stopped run (checkpoint written, resumable) from a finished one.
 const EXIT_INTERRUPTED: u8 = 130;
 
-fn train(a: TrainArgs) -> Result<std::process::ExitCode, String> {
+fn train(a: TrainArgs) -> texavatars::Result<std::process::ExitCode> {
     use texavatars_cli::run::{RunEnd, RunOptions};
     let (mut config, resume) = if a.resume {
         if a.preset.is_some() || a.config.is_some() {
@@ -247,7 +247,7 @@ enum ImportCommand {
     },
 }
 
-fn import(c: ImportCommand) -> Result<(), String> {
+fn import(c: ImportCommand) -> texavatars::Result<()> {
     let ImportCommand::Nersemble { src, flame, out, template } = c;
     let s = texavatars::import::import_nersemble(&texavatars::import::NersembleOptions {
         src,
@@ -315,7 +315,7 @@ struct SheetArgs {
     camera: Option<String>,
 }
 
-fn parse_size(s: &str) -> Result<(u32, u32), String> {
+fn parse_size(s: &str) -> texavatars::Result<(u32, u32)> {
     let (w, h) = s.split_once(['x', 'X']).ok_or("expected WxH, e.g. 256x256")?;
     let w: u32 = w.trim().parse().map_err(|_| format!("bad width {w:?}"))?;
     let h: u32 = h.trim().parse().map_err(|_| format!("bad height {h:?}"))?;
@@ -329,14 +329,14 @@ fn sheet(
     data: &std::path::Path,
     out: &std::path::Path,
     opts: &texavatars::contact_sheet::SheetOptions,
-) -> Result<(), String> {
+) -> texavatars::Result<()> {
     let ds = texavatars::dataset::load(data).map_err(|e| e.to_string())?;
     texavatars::contact_sheet::write_contact_sheet(&ds, opts, out).map_err(|e| e.to_string())?;
     eprintln!("wrote {}", out.display());
     Ok(())
 }
 
-fn generate(a: &GenerateArgs) -> Result<(), String> {
+fn generate(a: &GenerateArgs) -> texavatars::Result<()> {
     let config = texavatars::synth::SynthConfig {
         width: a.size.0,
         height: a.size.1,
@@ -363,7 +363,7 @@ fn generate(a: &GenerateArgs) -> Result<(), String> {
 
 /// Ctrl-C sets the returned flag: the training loop finishes its submission, checkpoints and
 /// returns. A second Ctrl-C exits at once (no checkpoint; the last periodic one stays valid).
-fn stop_on_ctrl_c() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, String> {
+fn stop_on_ctrl_c() -> texavatars::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || {
@@ -376,7 +376,7 @@ fn stop_on_ctrl_c() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, Str
     Ok(stop)
 }
 
-fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
+fn demo(a: &DemoArgs) -> texavatars::Result<std::process::ExitCode> {
     use texavatars_cli::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     eprintln!("demo: device {}", ctx.caps().device_name);
@@ -399,10 +399,10 @@ fn demo(a: &DemoArgs) -> Result<std::process::ExitCode, String> {
         run.display()
     );
     if report.margin_db() < REQUIRED_MARGIN_DB {
-        return Err(format!(
+        return Err(texavatars::Error::Input(format!(
             "the novel-view PSNR is only {:.2} dB above the constant colour (required {REQUIRED_MARGIN_DB} dB)",
             report.margin_db()
-        ));
+        )));
     }
     Ok(std::process::ExitCode::SUCCESS)
 }
@@ -437,7 +437,7 @@ fn main() -> std::process::ExitCode {
                     ds.views(&ds.splits.train).len()
                 );
             })
-            .map_err(|e| e.to_string()),
+            .map_err(texavatars::Error::from),
         Command::Import(c) => import(c),
         Command::Demo(a) => demo(&a).map(|code| exit = code),
         Command::Train(a) => train(a).map(|code| exit = code),
@@ -450,8 +450,14 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => exit,
-        Err(message) => {
-            eprintln!("error: {message}");
+        // A failing GPU or driver is not the input's fault: its own exit code lets scripts
+        // retry on another device instead of reporting bad data.
+        Err(e) if e.is_device() => {
+            eprintln!("error (GPU): {e}");
+            std::process::ExitCode::from(3)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
             std::process::ExitCode::FAILURE
         }
     }

@@ -125,11 +125,11 @@ fn csv_row(i: u32, s: &StepStats) -> LogRow {
 }
 
 /// The rows of an existing `loss.csv` up to iteration `upto`.
-fn read_log(path: &Path, upto: u32) -> Result<Vec<LogRow>, String> {
+fn read_log(path: &Path, upto: u32) -> texavatars::Result<Vec<LogRow>> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(format!("{}: {e}", path.display())),
+        Err(e) => return Err(texavatars::Error::Input(format!("{}: {e}", path.display()))),
     };
     let mut rows = Vec::new();
     for (n, line) in text.lines().enumerate().skip(1) {
@@ -137,7 +137,11 @@ fn read_log(path: &Path, upto: u32) -> Result<Vec<LogRow>, String> {
         let parsed =
             (fields.next().and_then(|f| f.parse::<u32>().ok()), fields.next().and_then(|f| f.parse::<f64>().ok()));
         let (Some(i), Some(total)) = parsed else {
-            return Err(format!("{}: line {}: not `iteration,loss,...`", path.display(), n + 1));
+            return Err(texavatars::Error::Input(format!(
+                "{}: line {}: not `iteration,loss,...`",
+                path.display(),
+                n + 1
+            )));
         };
         if i <= upto {
             rows.push((i, total, format!("{line}\n")));
@@ -146,12 +150,18 @@ fn read_log(path: &Path, upto: u32) -> Result<Vec<LogRow>, String> {
     Ok(rows)
 }
 
-fn write_log(path: &Path, log: &[LogRow]) -> Result<(), String> {
+fn write_log(path: &Path, log: &[LogRow]) -> texavatars::Result<()> {
     let csv: String = std::iter::once(CSV_HEADER).chain(log.iter().map(|(_, _, l)| l.as_str())).collect();
     write(path, csv.as_bytes())
 }
 
-fn checkpoint(ctx: &Context, trainer: &Trainer, ds: &Dataset, out: &Path, log: &[LogRow]) -> Result<PathBuf, String> {
+fn checkpoint(
+    ctx: &Context,
+    trainer: &Trainer,
+    ds: &Dataset,
+    out: &Path,
+    log: &[LogRow],
+) -> texavatars::Result<PathBuf> {
     let path = out.join(CHECKPOINT_FILE);
     write_rotating(&path, &trainer.snapshot(ctx, ds)?).map_err(|e| e.to_string())?;
     // The log matches the checkpoint: a resume from it appends after these rows.
@@ -220,8 +230,8 @@ pub struct StageTime {
     pub min_ms: f64,
 }
 
-fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    texavatars::write_atomic(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+fn write(path: &Path, bytes: &[u8]) -> texavatars::Result<()> {
+    texavatars::write_atomic(path, bytes).map_err(|e| texavatars::Error::io(path, e))
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -229,7 +239,7 @@ fn mean(v: &[f64]) -> f64 {
 }
 
 /// The ground truth of each view, decoded once for both the PSNR and the baseline.
-fn view_targets(ds: &Dataset, views: &[(usize, usize)], downscale: u32) -> Result<Vec<Vec<f32>>, String> {
+fn view_targets(ds: &Dataset, views: &[(usize, usize)], downscale: u32) -> texavatars::Result<Vec<Vec<f32>>> {
     views.iter().map(|&(f, c)| ResidentData::target_image(ds, f, c, downscale)).collect()
 }
 
@@ -238,7 +248,7 @@ fn mean_psnr(
     ctx: &Context,
     views: &[(usize, usize)],
     targets: &[Vec<f32>],
-) -> Result<f64, String> {
+) -> texavatars::Result<f64> {
     let mut psnrs = Vec::with_capacity(views.len());
     for (&(f, c), target) in views.iter().zip(targets) {
         psnrs.push(psnr(f64::from(trainer.evaluate_against(ctx, f, c, target)?.mse)));
@@ -247,7 +257,7 @@ fn mean_psnr(
 }
 
 /// Runs training (see the module docs).
-pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
+pub fn train(ctx: &Context, opts: &RunOptions) -> texavatars::Result<RunEnd> {
     // Every image is checked, none kept: resident targets are decoded again for the upload
     // (and evaluation targets when evaluated), streamed ones as they are needed.
     let ds = texavatars::dataset::load_with(&opts.data, &LoadOptions { keep_images: false, threads: 0 })
@@ -260,12 +270,12 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
     if let Some((c, path)) = &opts.resume {
         trainer.restore(ctx, &ds, c, path)?;
         if trainer.step > cfg.iterations {
-            return Err(format!(
+            return Err(texavatars::Error::Input(format!(
                 "{}: the checkpoint is at iteration {}, past --iterations {}",
                 path.display(),
                 trainer.step,
                 cfg.iterations
-            ));
+            )));
         }
         let current = opts.out.join(CHECKPOINT_FILE);
         if *path != current && current.exists() {
@@ -297,12 +307,12 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> Result<RunEnd, String> {
         })?;
         if let Some(s) = stepped {
             if !s.total().is_finite() {
-                return Err(format!(
+                return Err(texavatars::Error::Input(format!(
                     "iteration {last}: the loss is {} (photometric {:?}, regularizers {:?})",
                     s.total(),
                     s.photometric,
                     s.regularizer
-                ));
+                )));
             }
             bar.set_message(format!("loss {:.4} PSNR {:.2} dB", s.total(), s.psnr()));
             log.push(csv_row(last, &s));

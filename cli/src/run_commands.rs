@@ -33,7 +33,7 @@ pub struct ExportArgs {
     data: Option<PathBuf>,
 }
 
-pub fn export(a: &ExportArgs) -> Result<(), String> {
+pub fn export(a: &ExportArgs) -> texavatars::Result<()> {
     if let Some(out) = &a.avatar {
         let s = texavatars::export::avatar::export_avatar(&a.run, a.data.as_deref(), out)?;
         eprintln!(
@@ -101,7 +101,7 @@ pub struct RenderArgs {
     with_truth: bool,
 }
 
-pub fn render(a: RenderArgs) -> Result<(), String> {
+pub fn render(a: RenderArgs) -> texavatars::Result<()> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let opts = texavatars::train::render::RenderOptions {
         run: a.run,
@@ -159,7 +159,7 @@ pub struct PlayArgs {
     out: PathBuf,
 }
 
-pub fn play(a: PlayArgs) -> Result<(), String> {
+pub fn play(a: PlayArgs) -> texavatars::Result<()> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let opts = texavatars::play::PlayOptions {
         avatar: a.avatar,
@@ -210,7 +210,7 @@ pub struct EvalArgs {
     lpips_views: Option<usize>,
 }
 
-pub fn eval(a: &EvalArgs) -> Result<(), String> {
+pub fn eval(a: &EvalArgs) -> texavatars::Result<()> {
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let opts = texavatars::train::eval::EvalOptions {
         run: a.run.clone(),
@@ -253,14 +253,14 @@ pub struct ProfileArgs {
     out: Option<PathBuf>,
 }
 
-fn at_least_one(s: &str) -> Result<u32, String> {
+fn at_least_one(s: &str) -> texavatars::Result<u32> {
     match s.parse::<u32>() {
         Ok(n) if n >= 1 => Ok(n),
         _ => Err("expected a whole number of at least 1".into()),
     }
 }
 
-pub fn profile(a: ProfileArgs) -> Result<(), String> {
+pub fn profile(a: ProfileArgs) -> texavatars::Result<()> {
     use texavatars::train::profile::{ProfileOptions, ProfileSource};
     let (source, out) = match (a.run, a.data) {
         (Some(run), None) => (ProfileSource::Run(run.clone()), a.out.unwrap_or_else(|| run.join("profile"))),

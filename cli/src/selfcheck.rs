@@ -28,12 +28,12 @@ impl Default for SelfcheckOptions {
     }
 }
 
-fn gpu<T>(result: engine::Result<T>) -> Result<T, String> {
-    result.map_err(|e| e.to_string())
+fn gpu<T>(result: engine::Result<T>) -> texavatars::Result<T> {
+    Ok(result?)
 }
 
 /// Runs the self-check; an error names the kernel and size that disagreed with its reference.
-pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
+pub fn run_with(options: &SelfcheckOptions) -> texavatars::Result<()> {
     let started = Instant::now();
     let ctx = gpu(Context::headless())?;
     println!("Vulkan devices:");
@@ -90,25 +90,33 @@ pub fn run_with(options: &SelfcheckOptions) -> Result<(), String> {
             let mut expected = vec![0u32; n];
             fill_cpu(&mut expected, 0, n, 0xF111);
             if filled.read() != expected {
-                return Err(format!("fill of {n} words differs from the CPU reference"));
+                return Err(texavatars::Error::Input(format!("fill of {n} words differs from the CPU reference")));
             }
             copy_cpu(&data, 0, &mut expected, 0, n);
             if copied.read() != expected {
-                return Err(format!("copy of {n} words differs from the CPU reference"));
+                return Err(texavatars::Error::Input(format!("copy of {n} words differs from the CPU reference")));
             }
             let (prefix, sum) = exclusive_scan_cpu(&data);
             if scanned.read() != prefix || total_back.read()[0] != sum {
-                return Err(format!("prefix sum of {n} words differs from the CPU reference"));
+                return Err(texavatars::Error::Input(format!(
+                    "prefix sum of {n} words differs from the CPU reference"
+                )));
             }
             if sorted_keys.read() != want_keys || sorted_values.read() != want_values {
-                return Err(format!("radix sort of {n} pairs differs from the stable CPU sort"));
+                return Err(texavatars::Error::Input(format!(
+                    "radix sort of {n} pairs differs from the stable CPU sort"
+                )));
             }
             checks += 4;
         }
     }
     let messages = ctx.take_validation_messages();
     if !messages.is_empty() {
-        return Err(format!("{} validation message(s), first: {}", messages.len(), messages[0]));
+        return Err(texavatars::Error::Input(format!(
+            "{} validation message(s), first: {}",
+            messages.len(),
+            messages[0]
+        )));
     }
     let profiler = ctx.profiler();
     println!("\nGPU profile ({} submissions):\n{}", profiler.submissions(), profiler.table());

@@ -104,3 +104,17 @@ fn train_and_config_through_the_cli() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("model.r = 100"), "{}", String::from_utf8_lossy(&bad.stderr));
     assert!(!dir.join("never").exists(), "a refused run must not create its directory");
 }
+
+/// A GPU that is not there is the device's fault, not the input's: its own exit code (3), and
+/// the message says so.
+#[test]
+fn a_missing_device_exits_with_the_gpu_code() {
+    let o = Command::new(env!("CARGO_BIN_EXE_texavatars"))
+        .args(["selfcheck", "--iterations", "1"])
+        .env("TEXAVATARS_DEVICE", "no-such-gpu")
+        .output()
+        .expect("running texavatars");
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{text}");
+    assert!(text.contains("error (GPU): no usable Vulkan device: TEXAVATARS_DEVICE=no-such-gpu"), "{text}");
+}

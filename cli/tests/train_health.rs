@@ -23,6 +23,8 @@ fn a_nan_is_located_by_stage_and_group() {
     t.step(&gpu, false).unwrap();
     gpu.upload(&t.data.background, 0, &[f32::NAN; 3]).unwrap();
     let e = t.step(&gpu, false).unwrap_err();
+    assert!(matches!(e, texavatars::Error::NonFinite(_)), "not typed as a non-finite run: {e:?}");
+    let e = e.to_string();
     eprintln!("{e}");
     assert!(e.starts_with("iteration 2: non-finite loss") && e.contains("stage splat (buffer"), "{e}");
     let groups: Vec<String> = t.model.stack.spec().groups.iter().map(|g| g.name.clone()).collect();
@@ -37,7 +39,7 @@ fn a_nan_is_located_by_stage_and_group() {
     let mut t = Trainer::new(&gpu, &ds, &cfg).unwrap();
     t.step(&gpu, false).unwrap();
     gpu.upload(&t.model.stack.params, 0, &[f32::NAN]).unwrap();
-    let e = t.step(&gpu, false).unwrap_err();
+    let e = t.step(&gpu, false).unwrap_err().to_string();
     eprintln!("{e}");
     let first_layer = &t.model.stack.spec().layers[0].name;
     assert!(

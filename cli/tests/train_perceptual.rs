@@ -111,7 +111,7 @@ fn the_perceptual_term_joins_the_fused_gradient_from_its_kick_in() {
 fn the_perceptual_term_is_refused_up_front_when_it_cannot_run() {
     let gpu = gpu();
     let tiny = texavatars::dataset::load(common::tiny_dataset()).unwrap();
-    let e = Trainer::new(&gpu, &tiny, &config()).unwrap_err();
+    let e = Trainer::new(&gpu, &tiny, &config()).unwrap_err().to_string();
     assert!(e.contains("at least 128×128") && e.contains("40×48") && e.contains("vgg_weight"), "{e}");
 
     let data = dataset_128();

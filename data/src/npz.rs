@@ -168,7 +168,7 @@ fn zip64_sizes(extra: &[u8], size: &mut u64, comp: &mut u64, local: &mut u64) {
 }
 
 /// Parses one `.npy` file; the error is a message without the file name.
-pub fn parse_npy(b: &[u8]) -> Result<NpyArray, String> {
+pub(crate) fn parse_npy(b: &[u8]) -> Result<NpyArray, String> {
     if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
         return Err("not an .npy array (bad magic)".into());
     }

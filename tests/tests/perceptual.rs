@@ -178,10 +178,10 @@ fn weight_file_is_verified() {
     let mut corrupt = bytes.clone();
     let n = corrupt.len();
     corrupt[n - 1000] ^= 0x10;
-    let err = VggWeights::from_bytes(&corrupt).unwrap_err();
+    let err = VggWeights::from_bytes(&corrupt).unwrap_err().to_string();
     assert!(err.contains("corrupt") && err.contains("provision_vgg16.sh"), "unclear message: {err}");
     // Truncated.
-    let err = VggWeights::from_bytes(&bytes[..n / 2]).unwrap_err();
+    let err = VggWeights::from_bytes(&bytes[..n / 2]).unwrap_err().to_string();
     assert!(err.contains("provision_vgg16.sh"), "unclear message: {err}");
     // A missing file names the path and the fix.
     let err = VggWeights::load(std::path::Path::new("/nonexistent/vgg16.safetensors")).unwrap_err().to_string();

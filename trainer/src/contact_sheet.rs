@@ -60,7 +60,7 @@ fn downsample(src: &[u8], sw: usize, sh: usize, tw: usize, th: usize) -> Vec<u8>
 }
 
 /// Builds the sheet; fails (naming the missing image) when a chosen image was not kept.
-pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> Result<Sheet, String> {
+pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> crate::Result<Sheet> {
     let cam_ids: Vec<&str> = ds.cameras.iter().map(|c| c.id.as_str()).collect();
     let frame = match opts.frame {
         Some(t) => ds.frame(t).ok_or_else(|| format!("no frame with timestep {t}"))?,
@@ -88,11 +88,11 @@ pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> Result<Sheet, String>
     let w = PER_ROW * tw + (PER_ROW + 1) * GAP;
     let h = (rows_a + rows_b) * th + (rows_a + rows_b + 2) * GAP;
     let mut rgb = vec![96u8; w * h * 3];
-    let mut place = |idx: usize, top: usize, t: u32, c: &str| -> Result<(), String> {
+    let mut place = |idx: usize, top: usize, t: u32, c: &str| -> crate::Result<()> {
         let f = ds.frame(t).ok_or_else(|| format!("no frame {t}"))?;
         let img = f.images.get(c).ok_or_else(|| format!("frame {t} has no image for camera {c}"))?;
         if img.rgb.is_empty() {
-            return Err(format!("{}: image not loaded", img.path));
+            return Err(crate::Error::Input(format!("{}: image not loaded", img.path)));
         }
         let tile = downsample(&img.rgb, img.width as usize, img.height as usize, tw, th);
         let (col, row) = (idx % PER_ROW, idx / PER_ROW);
@@ -116,7 +116,7 @@ pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> Result<Sheet, String>
 /// Builds the sheet and writes it as PNG to `path`.
 pub fn write_contact_sheet(ds: &Dataset, opts: &SheetOptions, path: &Path) -> Result<(), DatasetError> {
     let err = |message: String| DatasetError::Write { path: path.to_path_buf(), message };
-    let sheet = contact_sheet(ds, opts).map_err(err)?;
-    let bytes = encode_png(&sheet.rgb, sheet.width, sheet.height).map_err(err)?;
+    let sheet = contact_sheet(ds, opts).map_err(|e| err(e.to_string()))?;
+    let bytes = encode_png(&sheet.rgb, sheet.width, sheet.height).map_err(|e| err(e.0))?;
     write_atomic(path, &bytes).map_err(|e| err(e.to_string()))
 }

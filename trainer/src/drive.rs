@@ -62,17 +62,18 @@ pub fn mode_for(avatar: Option<&FlameIdentity>, driver: &Dataset, flame: Option<
 }
 
 /// Loads the FLAME model file and bakes the avatar's identity into it on the GPU.
-pub fn flame_drive(ctx: &Context, template: &Template, id: &FlameIdentity, flame: &Path) -> Result<FlameDrive, String> {
-    let file = FlameFile::load(flame).map_err(|e| e.to_string())?;
-    FlameDrive::for_template(ctx, template, id, &file).map_err(|e| e.to_string())
+pub fn flame_drive(ctx: &Context, template: &Template, id: &FlameIdentity, flame: &Path) -> crate::Result<FlameDrive> {
+    let file = FlameFile::load(flame)?;
+    Ok(FlameDrive::for_template(ctx, template, id, &file)?)
 }
 
 /// Replaces every frame's mesh of `driver` by its FLAME parameters skinned on the GPU in the
 /// identity baked into `drive` (the meshes the trainer's renderer then takes).
-pub fn transfer_meshes(ctx: &Context, drive: &FlameDrive, driver: &mut Dataset) -> Result<(), String> {
+pub fn transfer_meshes(ctx: &Context, drive: &FlameDrive, driver: &mut Dataset) -> crate::Result<()> {
     for fr in &mut driver.frames {
         let frame = fr.flame_frame().ok_or_else(|| format!("timestep {} has no FLAME translation", fr.timestep))?;
-        fr.vertices = drive.skin(ctx, &frame).map_err(|e| format!("timestep {}: {e}", fr.timestep))?;
+        fr.vertices =
+            drive.skin(ctx, &frame).map_err(|e| crate::Error::from(e).at(format!("timestep {}", fr.timestep)))?;
     }
     Ok(())
 }

@@ -13,6 +13,7 @@ pub mod checkpoint;
 pub mod contact_sheet;
 pub use data::dataset;
 pub mod drive;
+pub mod error;
 pub mod export;
 pub use data::flame;
 pub use data::import;
@@ -26,3 +27,4 @@ pub use data::synth;
 pub mod train;
 
 pub use avatar::write_atomic;
+pub use error::{Error, Result};

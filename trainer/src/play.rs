@@ -73,10 +73,10 @@ enum Sequence {
 }
 
 /// Plays (module docs), reporting one step per image.
-pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> Result<PlaySummary, String> {
+pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> crate::Result<PlaySummary> {
     let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;
     let before = ctx.allocated_bytes();
-    let avatar = Avatar::load(ctx, &opts.avatar).map_err(|e| e.to_string())?;
+    let avatar = Avatar::load(ctx, &opts.avatar)?;
     let (sequence, mode) = driving_sequence(ctx, &avatar, opts)?;
     let frames: Vec<usize> = match (&sequence, &ranges) {
         (Sequence::Meshes(driver), Some(r)) => resolve_frames(driver, r)?,
@@ -85,7 +85,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> R
         (Sequence::Flame { frames, .. }, None) => (0..frames.len()).collect(),
     };
     if frames.is_empty() {
-        return Err(format!("the driving sequence {} has no frames", opts.drive.display()));
+        return Err(crate::Error::Input(format!("the driving sequence {} has no frames", opts.drive.display())));
     }
     let known = || avatar.file().cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", ");
     let ids: Vec<String> = match &opts.cameras[..] {
@@ -103,7 +103,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> R
     let mut renderers: Vec<Renderer> = Vec::new();
     for c in &cameras {
         if !renderers.iter().any(|r| r.size() == (c.width, c.height)) {
-            renderers.push(Renderer::new(ctx, &avatar, c.width, c.height).map_err(|e| e.to_string())?);
+            renderers.push(Renderer::new(ctx, &avatar, c.width, c.height)?);
         }
     }
     let gpu_bytes = ctx.allocated_bytes().saturating_sub(before);
@@ -127,12 +127,12 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> R
                     renderer.render_driven(ctx, &avatar, drive, &input)
                 }
             }
-            .map_err(|e| format!("timestep {timestep} of {}: {e}", opts.drive.display()))?;
+            .map_err(|e| crate::Error::from(e).at(format!("timestep {timestep} of {}", opts.drive.display())))?;
             render_seconds += t.elapsed().as_secs_f64();
             let (w, h) = (camera.width, camera.height);
             let png = encode_png(&rgb8_from_planar(&image, w as usize, h as usize), w, h)?;
             let path = opts.out.join(file_name(timestep, &camera.id));
-            crate::write_atomic(&path, &png).map_err(|e| format!("{}: {e}", path.display()))?;
+            crate::write_atomic(&path, &png).map_err(|e| crate::Error::io(&path, e))?;
             progress.advance(1);
         }
     }
@@ -153,11 +153,11 @@ pub fn frame_input<'a>(fr: &'a Frame, camera: &'a Camera) -> FrameInput<'a> {
 }
 
 /// The sequence `opts.drive` and the mode it poses `avatar` in (module docs).
-fn driving_sequence(ctx: &Context, avatar: &Avatar, opts: &PlayOptions) -> Result<(Sequence, DriveMode), String> {
+fn driving_sequence(ctx: &Context, avatar: &Avatar, opts: &PlayOptions) -> crate::Result<(Sequence, DriveMode)> {
     let path = &opts.drive;
-    let drive = |flame: &Path| -> Result<Box<FlameDrive>, String> {
-        let file = FlameFile::load(flame).map_err(|e| e.to_string())?;
-        Ok(Box::new(FlameDrive::new(ctx, avatar, &file).map_err(|e| e.to_string())?))
+    let drive = |flame: &Path| -> crate::Result<Box<FlameDrive>> {
+        let file = FlameFile::load(flame)?;
+        Ok(Box::new(FlameDrive::new(ctx, avatar, &file)?))
     };
     if path.is_file() {
         let flame = opts.flame.as_deref().ok_or_else(|| {
@@ -167,21 +167,21 @@ fn driving_sequence(ctx: &Context, avatar: &Avatar, opts: &PlayOptions) -> Resul
             )
         })?;
         let drive = drive(flame)?;
-        let seq = crate::import::read_flame_sequence(path, drive.expression_components()).map_err(|e| e.to_string())?;
+        let seq = crate::import::read_flame_sequence(path, drive.expression_components())?;
         let frames = seq.into_iter().enumerate().map(|(t, f)| (t as u32, f, Vec::new())).collect();
         return Ok((Sequence::Flame { drive, frames }, DriveMode::FlameTransfer));
     }
-    let driver = load_with(path, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
+    let driver = load_with(path, &LoadOptions { keep_images: false, threads: 0 })?;
     let t = &avatar.file().template;
     if driver.template.positions.len() != t.positions.len() || driver.template.faces != t.faces {
-        return Err(format!(
+        return Err(crate::Error::Input(format!(
             "the driving sequence {} has {} vertices and {} faces; the avatar's template has {} and {} (or other faces): it drives avatars of its own topology only",
             path.display(),
             driver.template.positions.len(),
             driver.template.faces.len(),
             t.positions.len(),
             t.faces.len()
-        ));
+        )));
     }
     let mode = mode_for(avatar.file().flame.as_ref(), &driver, opts.flame.as_deref());
     let (DriveMode::FlameTransfer, Some(flame)) = (&mode, &opts.flame) else {
@@ -200,12 +200,15 @@ fn driving_sequence(ctx: &Context, avatar: &Avatar, opts: &PlayOptions) -> Resul
 }
 
 /// Indices `0..count` of a FLAME sequence named by timestep ranges (each timestep once).
-fn sequence_frames(count: usize, ranges: &[(u32, u32)], path: &Path) -> Result<Vec<usize>, String> {
+fn sequence_frames(count: usize, ranges: &[(u32, u32)], path: &Path) -> crate::Result<Vec<usize>> {
     let mut out: Vec<usize> = Vec::new();
     for &(a, b) in ranges {
         for t in a..=b {
             if t as usize >= count {
-                return Err(format!("the FLAME sequence {} has timesteps 0..{count}, not {t}", path.display()));
+                return Err(crate::Error::Input(format!(
+                    "the FLAME sequence {} has timesteps 0..{count}, not {t}",
+                    path.display()
+                )));
             }
             if !out.contains(&(t as usize)) {
                 out.push(t as usize);

@@ -12,7 +12,11 @@ fn refused(ds: &texavatars::dataset::Dataset, cfg: &TrainConfig) -> String {
     let gpu = gpu();
     match Trainer::new(&gpu, ds, cfg) {
         Ok(_) => panic!("the trainer accepted a bad input"),
-        Err(e) => e,
+        Err(e) => {
+            // Typed: bad input, never mistaken for a failing device.
+            assert!(!e.is_device(), "a bad input reported as a GPU failure: {e:?}");
+            e.to_string()
+        }
     }
 }
 

@@ -117,7 +117,7 @@ fn a_checkpoint_is_refused_against_other_data() {
     let mut other = ds.clone();
     other.frames[1].expression[0] += 0.5;
     let mut t = Trainer::new(&gpu, &other, &cfg).unwrap();
-    let e = t.restore(&gpu, &other, &c, path).unwrap_err();
+    let e = t.restore(&gpu, &other, &c, path).unwrap_err().to_string();
     assert!(
         e.starts_with("run/checkpoint.bin: ") && e.contains("other data") && e.contains("frame codes, meshes"),
         "{e}"
@@ -125,10 +125,10 @@ fn a_checkpoint_is_refused_against_other_data() {
     let mut moved = ds.clone();
     moved.cameras[3].world_to_camera[0][3] += 0.01;
     let mut t = Trainer::new(&gpu, &moved, &cfg).unwrap();
-    assert!(t.restore(&gpu, &moved, &c, path).unwrap_err().contains("cameras and background"));
+    assert!(t.restore(&gpu, &moved, &c, path).unwrap_err().to_string().contains("cameras and background"));
     let mut fewer = ds.clone();
     fewer.splits.train.cameras.pop();
     let mut t = Trainer::new(&gpu, &fewer, &cfg).unwrap();
-    let e = t.restore(&gpu, &fewer, &c, path).unwrap_err();
+    let e = t.restore(&gpu, &fewer, &c, path).unwrap_err().to_string();
     assert!(e.contains("training views"), "{e}");
 }

@@ -133,7 +133,7 @@ fn loss_and_gradient_and_the_nan_diagnosis_work_streamed() {
     let background = gpu.download(&s.data.background).unwrap();
     s.steps(&gpu, 2, false).unwrap();
     gpu.upload(&s.data.background, 0, &[f32::NAN; 3]).unwrap();
-    let e = s.steps(&gpu, 2, false).unwrap_err();
+    let e = s.steps(&gpu, 2, false).unwrap_err().to_string();
     assert!(
         e.starts_with("iterations 3..=4 (one submission): non-finite loss") && e.contains("stage splat (buffer"),
         "{e}"
@@ -174,7 +174,7 @@ fn a_broken_image_while_streaming_names_the_file() {
         draw_view(&mut rng, t.data.train_views.len());
         let e = (2..12).find_map(|i| {
             let view = draw_view(&mut rng, t.data.train_views.len());
-            t.step(&gpu, false).err().map(|e| (i, view, e))
+            t.step(&gpu, false).err().map(|e| (i, view, e.to_string()))
         });
         let (i, view, e) = e.unwrap_or_else(|| panic!("{what}: 10 more iterations ran on damaged images"));
         let (f, c) = t.data.train_views[view];

@@ -28,7 +28,7 @@ pub struct KernelArgs {
 }
 
 /// Runs the command; `Err` is the message to print.
-pub fn run(args: &KernelArgs) -> Result<(), String> {
+pub fn run(args: &KernelArgs) -> texavatars::Result<()> {
     if args.name == "list" {
         print!("{}", super::list_text());
         return Ok(());

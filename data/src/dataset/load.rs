@@ -283,7 +283,7 @@ fn load_frame(
             }
         };
         match decode_png(&bytes, background) {
-            Err(message) => errors.push(DatasetError::BadImage { path: path.clone(), message }),
+            Err(e) => errors.push(DatasetError::BadImage { path: path.clone(), message: e.0 }),
             Ok((w, h, rgb)) => {
                 if (w, h) != (cam.width, cam.height) {
                     errors.push(DatasetError::ImageSize {

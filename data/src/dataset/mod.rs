@@ -30,7 +30,7 @@ pub use crate::template::Template;
 pub use error::{DatasetError, DatasetErrors};
 pub use format::{FlameJson, FrameJson, Manifest, SplitJson, SplitsJson};
 pub use load::{load, load_with, LoadOptions};
-pub use png::{decode_png, encode_png};
+pub use png::{decode_png, encode_png, PngError};
 pub use write::{image_path, manifest_of, mesh_path, write, DatasetWriter};
 
 use std::collections::BTreeMap;
@@ -94,6 +94,18 @@ impl Splits {
     }
 }
 
+/// A timestep or camera id the dataset does not have; the message names the dataset and
+/// what it has.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct NotFound(pub String);
+
+impl From<NotFound> for String {
+    fn from(e: NotFound) -> String {
+        e.0
+    }
+}
+
 /// A loaded, validated dataset.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dataset {
@@ -121,25 +133,25 @@ impl Dataset {
 
     /// The index of the frame with `timestep`; the error names the dataset and its timesteps
     /// (`0..=4` when they are consecutive).
-    pub fn frame_index(&self, timestep: u32) -> Result<usize, String> {
+    pub fn frame_index(&self, timestep: u32) -> Result<usize, NotFound> {
         self.frames.iter().position(|f| f.timestep == timestep).ok_or_else(|| {
             let ts: Vec<u32> = self.frames.iter().map(|f| f.timestep).collect();
-            format!(
+            NotFound(format!(
                 "dataset {} has no frame with timestep {timestep} (its timesteps: {})",
                 self.dir.display(),
                 timestep_list(&ts)
-            )
+            ))
         })
     }
 
     /// The index of camera `id`; the error names the dataset and its cameras.
-    pub fn camera_index(&self, id: &str) -> Result<usize, String> {
+    pub fn camera_index(&self, id: &str) -> Result<usize, NotFound> {
         self.cameras.iter().position(|c| c.id == id).ok_or_else(|| {
-            format!(
+            NotFound(format!(
                 "dataset {} has no camera {id:?} (its cameras: {})",
                 self.dir.display(),
                 self.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", ")
-            )
+            ))
         })
     }
 

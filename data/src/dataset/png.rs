@@ -7,18 +7,30 @@
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::ImageEncoder;
 
+/// A PNG that could not be encoded or decoded; the message is the codec's.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct PngError(pub String);
+
+impl From<PngError> for String {
+    fn from(e: PngError) -> String {
+        e.0
+    }
+}
+
 /// PNG bytes of a row-major 8-bit RGB image.
-pub fn encode_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
+pub fn encode_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, PngError> {
     let mut out = Vec::new();
     PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive)
         .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| PngError(e.to_string()))?;
     Ok(out)
 }
 
 /// Decodes PNG bytes to (width, height, RGB), compositing alpha over `background`.
-pub fn decode_png(bytes: &[u8], background: [f32; 3]) -> Result<(u32, u32, Vec<u8>), String> {
-    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| e.to_string())?;
+pub fn decode_png(bytes: &[u8], background: [f32; 3]) -> Result<(u32, u32, Vec<u8>), PngError> {
+    let img =
+        image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| PngError(e.to_string()))?;
     let (w, h) = (img.width(), img.height());
     if img.color().has_alpha() {
         let rgba = img.into_rgba8();

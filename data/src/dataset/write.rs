@@ -52,7 +52,7 @@ impl DatasetWriter {
     /// Writes an 8-bit RGB image as PNG.
     pub fn write_image(&self, rel: &str, width: u32, height: u32, rgb: &[u8]) -> Result<(), DatasetError> {
         let bytes = encode_png(rgb, width, height)
-            .map_err(|message| DatasetError::Write { path: self.dir.join(rel), message })?;
+            .map_err(|e| DatasetError::Write { path: self.dir.join(rel), message: e.0 })?;
         self.put(rel, &bytes)
     }
 

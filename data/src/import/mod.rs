@@ -13,12 +13,11 @@ mod flame_params;
 mod flame_sequence;
 pub mod nersemble;
 mod template_obj;
-pub mod transforms;
+mod transforms;
 
 pub use flame_params::{read_flame_params, VHAP_TEETH_VERTICES};
 pub use flame_sequence::{parse_flame_sequence, read_flame_sequence};
 pub use nersemble::{import_nersemble, ImportSummary, NersembleOptions};
-pub use template_obj::parse_template_obj;
 
 use std::path::PathBuf;
 

@@ -28,7 +28,7 @@ pub struct AvatarExportSummary {
 
 /// The avatar file of run directory `run`, whose dataset is `data` (default: the one the
 /// checkpoint names).
-pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> Result<AvatarFile, String> {
+pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> crate::Result<AvatarFile> {
     let (c, path) = read_run_checkpoint(run)?;
     let cfg = checkpoint_config(&c, &path)?;
     let dir: PathBuf = match data {
@@ -36,10 +36,10 @@ pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> Result<AvatarFile, Stri
         None => checkpoint_data_dir(&c)
             .ok_or_else(|| format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))?,
     };
-    let ds = load_with(&dir, &LoadOptions { keep_images: false, threads: 0 }).map_err(|e| e.to_string())?;
+    let ds = load_with(&dir, &LoadOptions { keep_images: false, threads: 0 })?;
     check_checkpoint_data(&c, &ds, &path)?;
     let len = stack_spec(&cfg.forward_config()).param_layout().2;
-    let params = c.f32s("params", len, &path).map_err(|e| e.to_string())?.to_vec();
+    let params = c.f32s("params", len, &path)?.to_vec();
     Ok(avatar_file(&cfg, &ds, params, c.iteration))
 }
 
@@ -61,9 +61,9 @@ pub fn avatar_file(cfg: &TrainConfig, ds: &Dataset, params: Vec<f32>, iteration:
 }
 
 /// Writes the avatar file of `run` to `out` (atomically).
-pub fn export_avatar(run: &Path, data: Option<&Path>, out: &Path) -> Result<AvatarExportSummary, String> {
+pub fn export_avatar(run: &Path, data: Option<&Path>, out: &Path) -> crate::Result<AvatarExportSummary> {
     let file = avatar_of_run(run, data)?;
-    file.write(out).map_err(|e| e.to_string())?;
-    let bytes = std::fs::metadata(out).map_err(|e| format!("{}: {e}", out.display()))?.len();
+    file.write(out)?;
+    let bytes = std::fs::metadata(out).map_err(|e| crate::Error::io(out, e))?.len();
     Ok(AvatarExportSummary { parameters: file.params.len(), iteration: file.iteration, bytes })
 }

@@ -50,7 +50,7 @@ pub struct ExportSummary {
 }
 
 /// The index of frame `timestep` and of camera `id` (or the first training camera) in `ds`.
-pub fn frame_and_camera(ds: &Dataset, timestep: u32, id: Option<&str>) -> Result<(usize, usize), String> {
+pub fn frame_and_camera(ds: &Dataset, timestep: u32, id: Option<&str>) -> crate::Result<(usize, usize)> {
     let f = ds.frame_index(timestep)?;
     let c = match id {
         Some(id) => ds.camera_index(id)?,
@@ -61,7 +61,7 @@ pub fn frame_and_camera(ds: &Dataset, timestep: u32, id: Option<&str>) -> Result
 
 /// The kept Gaussians of frame `f` with colours seen from camera `c`, at the trainer's
 /// current parameters.
-pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> Result<Gaussians3d, String> {
+pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> crate::Result<Gaussians3d> {
     let gpu = |e: engine::Error| e.to_string();
     let mut rec = ctx.recorder().map_err(gpu)?;
     t.pipeline.record_gaussians(&mut rec, &t.model, &t.tables, &t.data, f, c);
@@ -86,7 +86,7 @@ pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> Result
 }
 
 /// Exports (see the module docs).
-pub fn export_frame(ctx: &Context, opts: &ExportOptions) -> Result<ExportSummary, String> {
+pub fn export_frame(ctx: &Context, opts: &ExportOptions) -> crate::Result<ExportSummary> {
     let (ds, trainer, _) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
     let (f, c) = frame_and_camera(&ds, opts.frame, opts.camera.as_deref())?;
     let t0 = Instant::now();

@@ -151,7 +151,7 @@ pub fn write_3dgs_ply(path: &Path, g: &Gaussians3d) -> Result<(), PlyError> {
 
 /// Reads a file written by [`encode_3dgs_ply`] back (the header must be exactly the layout
 /// above): one property array per Gaussian. For checks and tests, not a general PLY reader.
-pub fn decode_3dgs_ply(bytes: &[u8]) -> Result<Vec<[f32; PLY_PROPERTIES]>, String> {
+pub fn decode_3dgs_ply(bytes: &[u8]) -> crate::Result<Vec<[f32; PLY_PROPERTIES]>> {
     let end = b"end_header\n";
     let header_len = bytes.windows(end.len()).position(|w| w == end).ok_or("no end_header line")? + end.len();
     let header = std::str::from_utf8(&bytes[..header_len]).map_err(|_| "the header is not UTF-8")?;
@@ -167,11 +167,11 @@ pub fn decode_3dgs_ply(bytes: &[u8]) -> Result<Vec<[f32; PLY_PROPERTIES]>, Strin
     }
     let body = &bytes[header_len..];
     if body.len() != count * PLY_PROPERTIES * 4 {
-        return Err(format!(
+        return Err(crate::Error::Input(format!(
             "{count} vertices need {} bytes after the header; the file has {}",
             count * PLY_PROPERTIES * 4,
             body.len()
-        ));
+        )));
     }
     Ok(body
         .chunks_exact(PLY_PROPERTIES * 4)

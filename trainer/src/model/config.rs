@@ -183,13 +183,13 @@ impl TrainConfig {
     /// Reads a JSON file holding a full or partial config and lays it over `base` (objects
     /// merged field by field, so `{"model": {"r": 128}}` changes R alone); checked
     /// ([`TrainConfig::check`]).
-    pub fn load_over(base: &Self, path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        Self::from_json_over(base, &text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn load_over(base: &Self, path: &Path) -> crate::Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
+        Ok(Self::from_json_over(base, &text).map_err(|e| format!("{}: {e}", path.display()))?)
     }
 
     /// [`TrainConfig::load_over`] on a string.
-    pub fn from_json_over(base: &Self, text: &str) -> Result<Self, String> {
+    pub fn from_json_over(base: &Self, text: &str) -> crate::Result<Self> {
         let patch: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
         let mut value = serde_json::to_value(base).map_err(|e| e.to_string())?;
         merge(&mut value, patch);
@@ -204,7 +204,7 @@ impl TrainConfig {
     }
 
     /// Refuses sizes the decoders cannot be built with, with the reason.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> crate::Result<()> {
         self.forward_config().check()?;
         if self.downscale == 0 || self.iterations_per_submit == 0 {
             return Err("downscale and iterations_per_submit must be ≥ 1".into());
@@ -221,13 +221,13 @@ impl TrainConfig {
             ("vgg_weight", self.vgg_weight),
         ];
         if let Some((name, v)) = weights.iter().find(|(_, v)| !v.is_finite() || *v < 0.0) {
-            return Err(format!("{name} = {v} must be finite and ≥ 0"));
+            return Err(crate::Error::Input(format!("{name} = {v} must be finite and ≥ 0")));
         }
         if let Some((name, v)) = [("lr_code", self.lr_code), ("lr_decoders", self.lr_decoders)]
             .iter()
             .find(|(_, v)| !v.is_finite() || *v <= 0.0)
         {
-            return Err(format!("{name} = {v} must be finite and > 0"));
+            return Err(crate::Error::Input(format!("{name} = {v} must be finite and > 0")));
         }
         if self.vgg_start == Some(0) {
             return Err("vgg_start = 0: iterations count from 1 (null: half the run)".into());
@@ -319,7 +319,7 @@ mod tests {
         for patch in [r#"{"l1_weight": 1e39}"#, r#"{"vgg_weight": -1}"#, r#"{"lr_code": 0}"#, r#"{"vgg_start": 0}"#] {
             let e = TrainConfig::from_json_over(&small, patch).unwrap_err();
             let field = patch.split('"').nth(1).unwrap();
-            assert!(e.contains(field), "{patch}: {e}");
+            assert!(e.to_string().contains(field), "{patch}: {e}");
         }
     }
 

@@ -50,7 +50,7 @@ pub use avatar::model::frame_code;
 
 /// Per frame its mesh `[V][3]`, and all codes `[frames][CODE_LEN]` (one zero word when there
 /// are no frames: buffers are never empty).
-fn upload_frames(ctx: &Context, frames: &[Frame]) -> Result<(Vec<Buffer<f32>>, Buffer<f32>), String> {
+fn upload_frames(ctx: &Context, frames: &[Frame]) -> crate::Result<(Vec<Buffer<f32>>, Buffer<f32>)> {
     let gpu = |e: engine::Error| e.to_string();
     let vertices = frames
         .iter()
@@ -70,18 +70,18 @@ fn upload_frames(ctx: &Context, frames: &[Frame]) -> Result<(Vec<Buffer<f32>>, B
 impl ResidentData {
     /// Uploads everything for `ds` under `cfg`; errors name what does not fit (cameras of
     /// different sizes, a training view without its image).
-    pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> Result<Self, String> {
+    pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> crate::Result<Self> {
         let d = cfg.downscale;
         let cameras: Vec<ProjectCamera> = ds.cameras.iter().map(|c| project_camera(c, d)).collect();
         let size = cameras.first().map(|c| (c.width, c.height)).ok_or("the dataset has no cameras")?;
         if let Some(c) = ds.cameras.iter().zip(&cameras).find(|(_, p)| (p.width, p.height) != size) {
-            return Err(format!(
+            return Err(crate::Error::Input(format!(
                 "camera {} is {}×{}; the trainer needs one image size for all cameras ({}×{} at downscale {d})",
                 c.0.id, c.0.width, c.0.height, size.0, size.1
-            ));
+            )));
         }
         if size.0 == 0 || size.1 == 0 {
-            return Err(format!("downscale {d} leaves no pixels"));
+            return Err(crate::Error::Input(format!("downscale {d} leaves no pixels")));
         }
         let gpu = |e: engine::Error| e.to_string();
         let s = cfg.model_config().view_size();
@@ -106,16 +106,16 @@ impl ResidentData {
     /// `template` is the avatar's: `other`'s must have as many vertices and the same faces, since
     /// the texel tables were built on the avatar's. The training views and targets are dropped
     /// (they index the avatar's frames): the data then renders only, it cannot train.
-    pub fn drive_with(&mut self, ctx: &Context, template: &Template, other: &Dataset) -> Result<(), String> {
+    pub fn drive_with(&mut self, ctx: &Context, template: &Template, other: &Dataset) -> crate::Result<()> {
         let (mine, theirs) = (template.positions.len(), other.template.positions.len());
         if mine != theirs {
-            return Err(format!(
+            return Err(crate::Error::Input(format!(
                 "the driving dataset {} has {theirs} template vertices; the avatar's template has {mine}",
                 other.dir.display()
-            ));
+            )));
         }
         if other.template.faces != template.faces {
-            return Err(format!("the driving dataset {} has other faces than the avatar's template ({} vs {} triangles, or the same count in another order)", other.dir.display(), other.template.faces.len(), template.faces.len()));
+            return Err(crate::Error::Input(format!("the driving dataset {} has other faces than the avatar's template ({} vs {} triangles, or the same count in another order)", other.dir.display(), other.template.faces.len(), template.faces.len())));
         }
         (self.vertices, self.codes) = upload_frames(ctx, &other.frames)?;
         self.train_views.clear();
@@ -125,7 +125,7 @@ impl ResidentData {
 
     /// The interleaved RGB8 target of view `(frame, camera)` at downscale `d` (decoded from its
     /// file when `ds` was loaded without pixels).
-    pub fn target_rgb8(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<u8>, String> {
+    pub fn target_rgb8(ds: &Dataset, frame: usize, camera: usize, d: u32) -> crate::Result<Vec<u8>> {
         let (fr, cam) = (&ds.frames[frame], &ds.cameras[camera]);
         let img = fr
             .images
@@ -135,7 +135,7 @@ impl ResidentData {
     }
 
     /// The same target as planar floats `[3][H][W]` (what the iteration unpacks it to).
-    pub fn target_image(ds: &Dataset, frame: usize, camera: usize, d: u32) -> Result<Vec<f32>, String> {
+    pub fn target_image(ds: &Dataset, frame: usize, camera: usize, d: u32) -> crate::Result<Vec<f32>> {
         Ok(unpack_rgb8_cpu(&Self::target_rgb8(ds, frame, camera, d)?))
     }
 }

@@ -73,7 +73,7 @@ impl std::fmt::Debug for Sources {
 }
 
 impl Sources {
-    fn packed(&self, view: usize) -> Result<Vec<u32>, String> {
+    fn packed(&self, view: usize) -> crate::Result<Vec<u32>> {
         let s = &self.views[view];
         let rgb = image_rgb8(&self.dir, &s.image, self.background, self.downscale)
             .map_err(|e| format!("training view {}: {e}", s.name))?;
@@ -85,7 +85,7 @@ impl Sources {
 struct Prefetched {
     /// The RNG state before the draw that picked it.
     drawn_from: u64,
-    packed: Result<Vec<u32>, String>,
+    packed: crate::Result<Vec<u32>>,
 }
 
 /// The prefetch thread and its queue; dropping it stops the thread (its next send fails).
@@ -96,7 +96,7 @@ struct Prefetch {
 }
 
 impl Prefetch {
-    fn start(sources: &Arc<Sources>, mut rng: SplitMix64, depth: usize) -> Result<Self, String> {
+    fn start(sources: &Arc<Sources>, mut rng: SplitMix64, depth: usize) -> crate::Result<Self> {
         let (tx, queue) = sync_channel(depth);
         let sources = Arc::clone(sources);
         let thread = std::thread::Builder::new()
@@ -134,13 +134,13 @@ pub struct Stream {
 
 impl Stream {
     /// Restarts the prefetcher at `rng` (the trainer's stream, about to draw).
-    pub fn follow(&mut self, rng: &SplitMix64) -> Result<(), String> {
+    pub fn follow(&mut self, rng: &SplitMix64) -> crate::Result<()> {
         self.prefetch = None;
         self.prefetch = Some(Prefetch::start(&self.sources, rng.clone(), self.depth)?);
         Ok(())
     }
 
-    fn fetch(&mut self, slot: usize, drawn_from: &SplitMix64) -> Result<(), String> {
+    fn fetch(&mut self, slot: usize, drawn_from: &SplitMix64) -> crate::Result<()> {
         for _ in 0..2 {
             let next = match &self.prefetch {
                 Some(p) => p.queue.as_ref().expect("the queue lives as long as the prefetch").recv().ok(),
@@ -168,7 +168,7 @@ impl Targets {
         cfg: &TrainConfig,
         train_views: &[(usize, usize)],
         size: (u32, u32),
-    ) -> Result<Self, String> {
+    ) -> crate::Result<Self> {
         let mut views = Vec::with_capacity(train_views.len());
         for &(f, c) in train_views {
             let (fr, cam) = (&ds.frames[f], &ds.cameras[c]);
@@ -252,7 +252,7 @@ impl Targets {
 
     /// Puts the target the trainer just picked (drawing from state `drawn_from`) into `slot`:
     /// from the prefetch queue when streamed; nothing to do when resident.
-    pub fn fetch(&mut self, slot: usize, drawn_from: &SplitMix64) -> Result<(), String> {
+    pub fn fetch(&mut self, slot: usize, drawn_from: &SplitMix64) -> crate::Result<()> {
         match self {
             Self::Resident(_) => Ok(()),
             Self::Streamed(s) => s.fetch(slot, drawn_from),
@@ -261,7 +261,7 @@ impl Targets {
 
     /// Decodes training view `view` into `slot` now, outside the view sequence (the queue is
     /// left as it is); nothing to do when resident.
-    pub fn load(&mut self, slot: usize, view: usize) -> Result<(), String> {
+    pub fn load(&mut self, slot: usize, view: usize) -> crate::Result<()> {
         match self {
             Self::Resident(_) => Ok(()),
             Self::Streamed(s) => {
@@ -273,7 +273,7 @@ impl Targets {
     }
 
     /// Restarts the prefetcher at the trainer's stream `rng` (after a restore).
-    pub fn follow(&mut self, rng: &SplitMix64) -> Result<(), String> {
+    pub fn follow(&mut self, rng: &SplitMix64) -> crate::Result<()> {
         match self {
             Self::Resident(_) => Ok(()),
             Self::Streamed(s) => s.follow(rng),

@@ -49,20 +49,20 @@ pub fn downscale_rgb8(rgb: &[u8], width: u32, height: u32, d: u32) -> Vec<u8> {
 
 /// Interleaved RGB8 of `img` (of the dataset in `dir`, alpha over `background`) at downscale `d`;
 /// errors name the file.
-pub fn image_rgb8(dir: &Path, img: &FrameImage, background: [f32; 3], d: u32) -> Result<Vec<u8>, String> {
+pub fn image_rgb8(dir: &Path, img: &FrameImage, background: [f32; 3], d: u32) -> crate::Result<Vec<u8>> {
     if !img.rgb.is_empty() {
         return Ok(downscale_rgb8(&img.rgb, img.width, img.height, d));
     }
     let path = dir.join(&img.path);
-    let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let bytes = std::fs::read(&path).map_err(|e| crate::Error::io(&path, e))?;
     let (w, h, rgb) = decode_png(&bytes, background).map_err(|e| format!("{}: {e}", path.display()))?;
     if (w, h) != (img.width, img.height) {
-        return Err(format!(
+        return Err(crate::Error::Input(format!(
             "{}: {w}×{h}, but it was {}×{} when the dataset was loaded",
             path.display(),
             img.width,
             img.height
-        ));
+        )));
     }
     Ok(downscale_rgb8(&rgb, w, h, d))
 }

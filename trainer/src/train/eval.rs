@@ -137,9 +137,9 @@ impl EvalReport {
 }
 
 /// Evaluates (see the module docs) and writes `RUN/eval_<split>.json`.
-pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progress) -> Result<EvalReport, String> {
+pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progress) -> crate::Result<EvalReport> {
     if !SPLITS.contains(&opts.split.as_str()) {
-        return Err(format!("unknown split {:?} (one of {})", opts.split, SPLITS.join(", ")));
+        return Err(crate::Error::Input(format!("unknown split {:?} (one of {})", opts.split, SPLITS.join(", "))));
     }
     let (ds, mut trainer, path) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
     let split = match opts.split.as_str() {
@@ -149,7 +149,7 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progre
     };
     let all = ds.views(split);
     if all.is_empty() {
-        return Err(format!("split {} of dataset {} has no views", opts.split, ds.dir.display()));
+        return Err(crate::Error::Input(format!("split {} of dataset {} has no views", opts.split, ds.dir.display())));
     }
     let max = if opts.max_views == 0 { all.len() } else { opts.max_views };
     let split_views = all.len();
@@ -199,7 +199,7 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progre
     };
     let out = report_path(&opts.run, &opts.split);
     let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
-    crate::write_atomic(&out, json.as_bytes()).map_err(|e| format!("{}: {e}", out.display()))?;
+    crate::write_atomic(&out, json.as_bytes()).map_err(|e| crate::Error::io(&out, e))?;
     Ok(report)
 }
 
@@ -214,10 +214,12 @@ struct LpipsMetric {
 }
 
 impl LpipsMetric {
-    fn new(ctx: &Context, (w, h): (u32, u32)) -> Result<Self, String> {
+    fn new(ctx: &Context, (w, h): (u32, u32)) -> crate::Result<Self> {
         let (width, height) = (w as usize, h as usize);
         if width < 16 || height < 16 {
-            return Err(format!("LPIPS-VGG needs images of at least 16×16, these are {w}×{h}; pass --lpips-views 0"));
+            return Err(crate::Error::Input(format!(
+                "LPIPS-VGG needs images of at least 16×16, these are {w}×{h}; pass --lpips-views 0"
+            )));
         }
         let weights = VggWeights::load(&VggWeights::default_path())
             .map_err(|e| format!("LPIPS needs the VGG16 weights: {e}; or pass --lpips-views 0 to skip LPIPS"))?;
@@ -230,7 +232,7 @@ impl LpipsMetric {
     }
 
     /// LPIPS of `image` (GPU, planar `[3][H][W]`) against `target` (host, same layout).
-    fn measure(&self, ctx: &Context, image: &Buffer<f32>, target: &[f32]) -> Result<f64, String> {
+    fn measure(&self, ctx: &Context, image: &Buffer<f32>, target: &[f32]) -> crate::Result<f64> {
         let gpu = |e: engine::Error| e.to_string();
         // The target's upload rides in the same submission: one host wait per view.
         let mut rec = ctx.recorder().map_err(gpu)?;

@@ -85,7 +85,7 @@ impl Trainer {
     /// `views` the training views it ran and `first` its first iteration's number. Returns the
     /// message naming the iteration, the stage and the parameter groups; the trainer is left
     /// at the state before the submission.
-    pub fn diagnose(&mut self, ctx: &Context, views: &[usize], first: u32) -> Result<String, String> {
+    pub fn diagnose(&mut self, ctx: &Context, views: &[usize], first: u32) -> crate::Result<String> {
         let gpu = |e: engine::Error| e.to_string();
         let last = first + views.len() as u32 - 1;
         let head = if views.len() == 1 {

@@ -304,15 +304,15 @@ impl Pipeline {
 
     /// Replaces the bins with ones of exactly `capacity` intersections (a resumed run restores
     /// the capacity the checkpointed one had grown to, so both overflow, or not, alike).
-    pub fn set_bin_capacity(&mut self, ctx: &Context, capacity: usize) -> Result<(), String> {
+    pub fn set_bin_capacity(&mut self, ctx: &Context, capacity: usize) -> crate::Result<()> {
         if capacity == self.bin_capacity() {
             return Ok(());
         }
         let limit = self.fwd.k.splatter.binning.max_capacity();
         if capacity == 0 || capacity > limit {
-            return Err(format!("bin capacity {capacity} is outside 1..={limit} on this device"));
+            return Err(crate::Error::Input(format!("bin capacity {capacity} is outside 1..={limit} on this device")));
         }
-        self.fwd.b.frame.set_capacity(ctx, &self.fwd.k.splatter, capacity).map_err(|e| e.to_string())
+        Ok(self.fwd.b.frame.set_capacity(ctx, &self.fwd.k.splatter, capacity)?)
     }
 
     /// Records one whole training step (module docs, steps 1–8) on training view `view`, whose
@@ -465,8 +465,8 @@ impl Pipeline {
 
     /// Grows the bins when the last render's intersections overflowed (read from the
     /// readback); returns whether it grew.
-    pub fn grow_if_needed(&mut self, ctx: &Context) -> Result<bool, String> {
+    pub fn grow_if_needed(&mut self, ctx: &Context) -> crate::Result<bool> {
         let total = self.readbacks.words.read()[0];
-        self.fwd.grow_if_needed(ctx, total).map_err(|e| e.to_string())
+        Ok(self.fwd.grow_if_needed(ctx, total)?)
     }
 }

@@ -257,10 +257,10 @@ fn tree_order(stats: &[LabelStats]) -> Vec<&LabelStats> {
 }
 
 /// Writes `profile.txt`, `profile.json` and `trace.json` into `dir` (module docs).
-pub fn write_report(ctx: &Context, dir: &Path, report: &ProfileReport) -> Result<(), String> {
+pub fn write_report(ctx: &Context, dir: &Path, report: &ProfileReport) -> crate::Result<()> {
     let write = |name: &str, bytes: &[u8]| {
         let path = dir.join(name);
-        crate::write_atomic(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+        crate::write_atomic(&path, bytes).map_err(|e| crate::Error::io(&path, e))
     };
     write("profile.txt", report.table().as_bytes())?;
     write("profile.json", serde_json::to_string_pretty(report).map_err(|e| e.to_string())?.as_bytes())?;
@@ -318,7 +318,7 @@ impl ProfileWindows {
         out: &Path,
         k: u32,
         end: bool,
-    ) -> Result<(), String> {
+    ) -> crate::Result<()> {
         if self.every == 0 {
             return Ok(());
         }
@@ -362,7 +362,7 @@ pub struct ProfileOptions {
 /// Builds the trainer, runs the warm-up, then the measured window (in submissions of
 /// `iterations_per_submit`), and writes the report into `opts.out`. Nothing is written
 /// anywhere else: a restored run's checkpoint and log stay as they were.
-pub fn profile(ctx: &Context, opts: &ProfileOptions, progress: &mut dyn Progress) -> Result<ProfileReport, String> {
+pub fn profile(ctx: &Context, opts: &ProfileOptions, progress: &mut dyn Progress) -> crate::Result<ProfileReport> {
     if opts.iterations == 0 {
         return Err("--iterations must be at least 1".into());
     }
@@ -371,8 +371,7 @@ pub fn profile(ctx: &Context, opts: &ProfileOptions, progress: &mut dyn Progress
         // As `train` loads it: checked, no pixels kept (targets are decoded for the upload or the stream).
         ProfileSource::Data(dir, cfg) => Trainer::new(
             ctx,
-            &crate::dataset::load_with(dir, &crate::dataset::LoadOptions { keep_images: false, threads: 0 })
-                .map_err(|e| e.to_string())?,
+            &crate::dataset::load_with(dir, &crate::dataset::LoadOptions { keep_images: false, threads: 0 })?,
             cfg,
         )?,
     };
@@ -389,7 +388,7 @@ pub fn profile(ctx: &Context, opts: &ProfileOptions, progress: &mut dyn Progress
     Ok(report)
 }
 
-fn run_iterations(ctx: &Context, trainer: &mut Trainer, n: u32, progress: &mut dyn Progress) -> Result<(), String> {
+fn run_iterations(ctx: &Context, trainer: &mut Trainer, n: u32, progress: &mut dyn Progress) -> crate::Result<()> {
     let mut done = 0;
     while done < n {
         let k = trainer.cfg.iterations_per_submit.min(n - done);

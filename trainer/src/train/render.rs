@@ -88,15 +88,15 @@ pub struct RenderSummary {
 }
 
 /// Inclusive timestep ranges from `0,3,10-20` (a single timestep is the range `t-t`).
-pub fn parse_timesteps(spec: &str) -> Result<Vec<(u32, u32)>, String> {
+pub fn parse_timesteps(spec: &str) -> crate::Result<Vec<(u32, u32)>> {
     spec.split(',')
         .map(|item| {
             let item = item.trim();
             let (a, b) = item.split_once('-').unwrap_or((item, item));
             match (a.trim().parse::<u32>(), b.trim().parse::<u32>()) {
                 (Ok(a), Ok(b)) if a <= b => Ok((a, b)),
-                (Ok(a), Ok(b)) => Err(format!("--frames: the range {item:?} runs backwards (write {b}-{a})")),
-                _ => Err(format!("--frames: {item:?} is neither a timestep (3) nor a range (10-20); expected a comma list like 0,3,10-20")),
+                (Ok(a), Ok(b)) => Err(crate::Error::Input(format!("--frames: the range {item:?} runs backwards (write {b}-{a})"))),
+                _ => Err(crate::Error::Input(format!("--frames: {item:?} is neither a timestep (3) nor a range (10-20); expected a comma list like 0,3,10-20"))),
             }
         })
         .collect()
@@ -104,7 +104,7 @@ pub fn parse_timesteps(spec: &str) -> Result<Vec<(u32, u32)>, String> {
 
 /// Frame indices of `ds` for `ranges`, in order, each once. Resolving while expanding stops at
 /// the first missing timestep, so a huge range costs at most one step per frame.
-pub(crate) fn resolve_frames(ds: &Dataset, ranges: &[(u32, u32)]) -> Result<Vec<usize>, String> {
+pub(crate) fn resolve_frames(ds: &Dataset, ranges: &[(u32, u32)]) -> crate::Result<Vec<usize>> {
     let mut seen = vec![false; ds.frames.len()];
     let mut out = Vec::new();
     for &(a, b) in ranges {
@@ -119,14 +119,17 @@ pub(crate) fn resolve_frames(ds: &Dataset, ranges: &[(u32, u32)]) -> Result<Vec<
 }
 
 /// Camera indices of `ds` for `ids` (each once), or the default (module docs).
-fn resolve_cameras(ds: &Dataset, ids: &[String]) -> Result<Vec<usize>, String> {
+fn resolve_cameras(ds: &Dataset, ids: &[String]) -> crate::Result<Vec<usize>> {
     let defaults: Vec<String> = match (&ds.splits.novel_view.cameras[..], ds.splits.train.cameras.first()) {
         ([], Some(first)) => vec![first.clone()],
         (novel, _) => novel.to_vec(),
     };
     let ids = if ids.is_empty() { &defaults[..] } else { ids };
     if ids.is_empty() {
-        return Err(format!("dataset {}: no split names a camera; pass --camera", ds.dir.display()));
+        return Err(crate::Error::Input(format!(
+            "dataset {}: no split names a camera; pass --camera",
+            ds.dir.display()
+        )));
     }
     let mut out: Vec<usize> = Vec::new();
     for id in ids {
@@ -152,18 +155,18 @@ pub fn file_name(timestep: u32, camera: &str) -> String {
 }
 
 /// A PNG of two planar `[3][h][w]` images side by side.
-pub fn side_by_side(left: &[f32], right: &[f32], w: usize, h: usize) -> Result<Vec<u8>, String> {
+pub fn side_by_side(left: &[f32], right: &[f32], w: usize, h: usize) -> crate::Result<Vec<u8>> {
     let (a, b) = (rgb8_from_planar(left, w, h), rgb8_from_planar(right, w, h));
     let mut out = Vec::with_capacity(2 * a.len());
     for y in 0..h {
         out.extend_from_slice(&a[3 * y * w..3 * (y + 1) * w]);
         out.extend_from_slice(&b[3 * y * w..3 * (y + 1) * w]);
     }
-    encode_png(&out, 2 * w as u32, h as u32)
+    Ok(encode_png(&out, 2 * w as u32, h as u32)?)
 }
 
 /// Renders (see the module docs).
-pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progress) -> Result<RenderSummary, String> {
+pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progress) -> crate::Result<RenderSummary> {
     if opts.with_truth && opts.drive.is_some() {
         return Err("--with-truth compares with the avatar's own images; a driven render has no ground truth".into());
     }
@@ -177,8 +180,7 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progre
     let driver = match &opts.drive {
         Some(dir) => {
             // Images are decoded to be validated, then dropped: only meshes and codes are used.
-            let mut other = crate::dataset::load_with(dir, &LoadOptions { keep_images: false, threads: 0 })
-                .map_err(|e| e.to_string())?;
+            let mut other = crate::dataset::load_with(dir, &LoadOptions { keep_images: false, threads: 0 })?;
             let m = mode_for(ds.flame.as_ref(), &other, opts.flame.as_deref());
             if let (DriveMode::FlameTransfer, Some(id), Some(flame)) = (&m, &ds.flame, &opts.flame) {
                 let drive = flame_drive(ctx, &ds.template, id, flame)?;
@@ -196,18 +198,18 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progre
         None => (0..timeline.frames.len()).collect(),
     };
     if frames.is_empty() {
-        return Err(format!("dataset {} has no frames", timeline.dir.display()));
+        return Err(crate::Error::Input(format!("dataset {} has no frames", timeline.dir.display())));
     }
     let cameras = resolve_cameras(&ds, &opts.cameras)?;
     if opts.with_truth {
         for &f in &frames {
             if let Some(&c) = cameras.iter().find(|&&c| !ds.frames[f].images.contains_key(&ds.cameras[c].id)) {
-                return Err(format!(
+                return Err(crate::Error::Input(format!(
                     "--with-truth: frame {} of dataset {} has no image for camera {}",
                     ds.frames[f].timestep,
                     ds.dir.display(),
                     ds.cameras[c].id
-                ));
+                )));
             }
         }
     }
@@ -233,7 +235,7 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progre
                 encode_png(&rgb8_from_planar(&image, w as usize, h as usize), w, h)?
             };
             let path = out.join(file_name(timeline.frames[f].timestep, &ds.cameras[c].id));
-            crate::write_atomic(&path, &png).map_err(|e| format!("{}: {e}", path.display()))?;
+            crate::write_atomic(&path, &png).map_err(|e| crate::Error::io(&path, e))?;
             progress.advance(1);
         }
     }
@@ -258,9 +260,9 @@ mod tests {
     fn timestep_lists_and_ranges() {
         assert_eq!(parse_timesteps("0,3,10-20").unwrap(), [(0, 0), (3, 3), (10, 20)]);
         assert_eq!(parse_timesteps(" 4 , 1 - 2").unwrap(), [(4, 4), (1, 2)]);
-        assert!(parse_timesteps("3-1").unwrap_err().contains("backwards (write 1-3)"));
+        assert!(parse_timesteps("3-1").unwrap_err().to_string().contains("backwards (write 1-3)"));
         for bad in ["", "a", "1,,2", "-3", "1-", "1-2-3"] {
-            assert!(parse_timesteps(bad).unwrap_err().contains("neither a timestep"), "{bad:?}");
+            assert!(parse_timesteps(bad).unwrap_err().to_string().contains("neither a timestep"), "{bad:?}");
         }
     }
 }

@@ -74,8 +74,8 @@ impl DatasetIdentity {
 
     /// `Err` naming the first difference that makes `self` (the data at hand) other data than
     /// `saved` (the checkpoint's).
-    pub fn check_against(&self, saved: &Self, checkpoint: &Path) -> Result<(), String> {
-        let m = |what: &str, a: String, b: String| Err(mismatch(checkpoint, saved, self, what, a, b));
+    pub fn check_against(&self, saved: &Self, checkpoint: &Path) -> crate::Result<()> {
+        let m = |what: &str, a: String, b: String| Err(mismatch(checkpoint, saved, self, what, a, b).into());
         if saved.cameras != self.cameras {
             return m("cameras", format!("{:?}", saved.cameras), format!("{:?}", self.cameras));
         }
@@ -119,7 +119,7 @@ struct Meta {
 impl Trainer {
     /// A checkpoint of the whole training state (see the module docs); `ds` is the data the
     /// trainer was built on.
-    pub fn snapshot(&self, ctx: &Context, ds: &Dataset) -> Result<Checkpoint, String> {
+    pub fn snapshot(&self, ctx: &Context, ds: &Dataset) -> crate::Result<Checkpoint> {
         let gpu = |e: engine::Error| e.to_string();
         let params = ctx.download(&self.model.stack.params).map_err(gpu)?;
         let len = self.model.len();
@@ -149,7 +149,7 @@ impl Trainer {
 
     /// Loads checkpoint `c` (read from `path`, named in errors) into this trainer, built from
     /// the checkpoint's configuration ([`checkpoint_config`]) on data `ds`.
-    pub fn restore(&mut self, ctx: &Context, ds: &Dataset, c: &Checkpoint, path: &Path) -> Result<(), String> {
+    pub fn restore(&mut self, ctx: &Context, ds: &Dataset, c: &Checkpoint, path: &Path) -> crate::Result<()> {
         check_checkpoint_data(c, ds, path)?;
         let len = self.model.len();
         let e = |e: crate::checkpoint::CheckpointError| e.to_string();
@@ -171,14 +171,14 @@ impl Trainer {
 
 /// Refuses checkpoint `c` (read from `path`) for data `ds` other than it trained on, naming
 /// what differs.
-pub fn check_checkpoint_data(c: &Checkpoint, ds: &Dataset, path: &Path) -> Result<(), String> {
+pub fn check_checkpoint_data(c: &Checkpoint, ds: &Dataset, path: &Path) -> crate::Result<()> {
     let meta: Meta =
         serde_json::from_value(c.meta.clone()).map_err(|e| format!("{}: checkpoint meta: {e}", path.display()))?;
     DatasetIdentity::of(ds).check_against(&meta.dataset, path)
 }
 
 /// The resolved configuration a checkpoint was trained with.
-pub fn checkpoint_config(c: &Checkpoint, path: &Path) -> Result<TrainConfig, String> {
+pub fn checkpoint_config(c: &Checkpoint, path: &Path) -> crate::Result<TrainConfig> {
     let mut config =
         c.meta.get("config").ok_or_else(|| format!("{}: checkpoint meta has no \"config\"", path.display()))?.clone();
     // Checkpoints written before the perceptual term existed trained without it; the paper
@@ -186,8 +186,8 @@ pub fn checkpoint_config(c: &Checkpoint, path: &Path) -> Result<TrainConfig, Str
     if let Some(fields) = config.as_object_mut() {
         fields.entry("vgg_weight").or_insert(serde_json::json!(0.0));
     }
-    TrainConfig::from_json_over(&TrainConfig::paper(), &config.to_string())
-        .map_err(|e| format!("{}: checkpoint config: {e}", path.display()))
+    Ok(TrainConfig::from_json_over(&TrainConfig::paper(), &config.to_string())
+        .map_err(|e| format!("{}: checkpoint config: {e}", path.display()))?)
 }
 
 /// The dataset directory a checkpoint was trained on (as given then).
@@ -197,16 +197,16 @@ pub fn checkpoint_data_dir(c: &Checkpoint) -> Option<PathBuf> {
 
 /// Reads `RUN/checkpoint.bin` (falling back to its `.prev` with a note on stderr, as
 /// [`read_latest`] does).
-pub fn read_run_checkpoint(run: &Path) -> Result<(Checkpoint, PathBuf), String> {
+pub fn read_run_checkpoint(run: &Path) -> crate::Result<(Checkpoint, PathBuf)> {
     let path = run.join(CHECKPOINT_FILE);
     if !path.exists() && !crate::checkpoint::previous_path(&path).exists() {
-        return Err(format!(
+        return Err(crate::Error::Input(format!(
             "{}: no checkpoint in run directory {} (train it first, or with --checkpoint-every)",
             path.display(),
             run.display()
-        ));
+        )));
     }
-    let (c, used, note) = read_latest(&path).map_err(|e| e.to_string())?;
+    let (c, used, note) = read_latest(&path)?;
     if let Some(note) = note {
         eprintln!("warning: {note}");
     }
@@ -215,14 +215,14 @@ pub fn read_run_checkpoint(run: &Path) -> Result<(Checkpoint, PathBuf), String> 
 
 /// A trainer in the state of the run directory's checkpoint, on the checkpoint's data (or
 /// `data` when given), with that dataset.
-pub fn trainer_from_run(ctx: &Context, run: &Path, data: Option<&Path>) -> Result<(Dataset, Trainer, PathBuf), String> {
+pub fn trainer_from_run(ctx: &Context, run: &Path, data: Option<&Path>) -> crate::Result<(Dataset, Trainer, PathBuf)> {
     let (c, path) = read_run_checkpoint(run)?;
     let dir = match data {
         Some(d) => d.to_path_buf(),
         None => checkpoint_data_dir(&c)
             .ok_or_else(|| format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))?,
     };
-    let ds = crate::dataset::load(&dir).map_err(|e| e.to_string())?;
+    let ds = crate::dataset::load(&dir)?;
     let cfg = checkpoint_config(&c, &path)?;
     let mut trainer = Trainer::new(ctx, &ds, &cfg)?;
     trainer.restore(ctx, &ds, &c, &path)?;

@@ -130,15 +130,15 @@ pub struct Trainer {
 
 impl Trainer {
     /// Builds everything for `ds` under `cfg` (checked), uploads it and initializes the model.
-    pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> Result<Self, String> {
+    pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> crate::Result<Self> {
         cfg.check()?;
         if let Some(fr) = ds.frames.iter().find(|f| f.vertices.len() != ds.template.positions.len()) {
-            return Err(format!(
+            return Err(crate::Error::Input(format!(
                 "frame {} has {} vertices; the template has {}",
                 fr.timestep,
                 fr.vertices.len(),
                 ds.template.positions.len()
-            ));
+            )));
         }
         if ds.views(&ds.splits.train).is_empty() {
             return Err("the train split has no views".into());
@@ -147,10 +147,10 @@ impl Trainer {
         let m = &cfg.model;
         let tables = TemplateTables::new(ctx, &ds.template, m.r, cfg.g, cfg.min_coverage).map_err(gpu)?;
         if tables.gaussians() == 0 {
-            return Err(format!(
+            return Err(crate::Error::Input(format!(
                 "no sample of the {}² grid has coverage ≥ {} in the template's UV layout",
                 cfg.g, cfg.min_coverage
-            ));
+            )));
         }
         let data = ResidentData::new(ctx, ds, cfg)?;
         let vgg = match cfg.perceptual_from() {
@@ -176,7 +176,7 @@ impl Trainer {
     }
 
     /// One iteration on a random training view; returns its loss when `want_stats`.
-    pub fn step(&mut self, ctx: &Context, want_stats: bool) -> Result<Option<StepStats>, String> {
+    pub fn step(&mut self, ctx: &Context, want_stats: bool) -> crate::Result<Option<StepStats>> {
         self.steps(ctx, 1, want_stats)
     }
 
@@ -185,7 +185,7 @@ impl Trainer {
     /// loss is an error naming where it appeared ([`Trainer::diagnose`]). The
     /// intersection total read back is the last iteration's, so an overflow in an earlier one
     /// goes unseen (that iteration lacks its farthest intersections, nothing else).
-    pub fn steps(&mut self, ctx: &Context, k: u32, want_stats: bool) -> Result<Option<StepStats>, String> {
+    pub fn steps(&mut self, ctx: &Context, k: u32, want_stats: bool) -> crate::Result<Option<StepStats>> {
         assert!(k >= 1, "at least one iteration per submission");
         if self.data.train_views.is_empty() {
             return Err("the trainer's frames were swapped for driving frames (ResidentData::drive_with): it renders, it cannot train".into());
@@ -200,7 +200,7 @@ impl Trainer {
             if let Err(e) = self.data.targets.fetch(slot, &drawn_from) {
                 // Nothing ran: leave the stream where it was.
                 self.rng = before;
-                return Err(format!("iteration {}: {e}", self.step + 1 + slot as u32));
+                return Err(crate::Error::Input(format!("iteration {}: {e}", self.step + 1 + slot as u32)));
             }
         }
         let tf = Instant::now();
@@ -232,7 +232,7 @@ impl Trainer {
         // The loss values are copied back every iteration anyway: checking them costs a read.
         let stats = self.read_stats(self.perceptual_at(self.step));
         if !stats.total().is_finite() || !stats.photometric.l1.is_finite() || self.pipeline.non_finite_gradients() > 0 {
-            return Err(self.diagnose(ctx, &views, first)?);
+            return Err(crate::Error::NonFinite(self.diagnose(ctx, &views, first)?));
         }
         let stats = want_stats.then_some(stats);
         let t3 = Instant::now();
@@ -252,7 +252,7 @@ impl Trainer {
     /// Loss and gradient on training view `view` at the current parameters, without a step
     /// (the gradient is left in the stack's gradient buffer), with the perceptual term when
     /// `perceptual` (which needs a configuration that has it).
-    pub fn loss_and_gradient(&mut self, ctx: &Context, view: usize, perceptual: bool) -> Result<StepStats, String> {
+    pub fn loss_and_gradient(&mut self, ctx: &Context, view: usize, perceptual: bool) -> crate::Result<StepStats> {
         let gpu = |e: engine::Error| e.to_string();
         if perceptual && !self.pipeline.has_perceptual() {
             return Err("the perceptual term was asked of a configuration without it (vgg_weight = 0)".into());
@@ -291,7 +291,7 @@ impl Trainer {
     }
 
     /// Renders frame `f` from camera `c` with the current parameters: planar `[3][H][W]`.
-    pub fn render(&mut self, ctx: &Context, f: usize, c: usize) -> Result<Vec<f32>, String> {
+    pub fn render(&mut self, ctx: &Context, f: usize, c: usize) -> crate::Result<Vec<f32>> {
         let gpu = |e: engine::Error| e.to_string();
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
@@ -308,13 +308,7 @@ impl Trainer {
     }
 
     /// Photometric loss values of frame `f` from camera `c` against the dataset's image.
-    pub fn evaluate_view(
-        &mut self,
-        ctx: &Context,
-        ds: &Dataset,
-        f: usize,
-        c: usize,
-    ) -> Result<LossValues<f32>, String> {
+    pub fn evaluate_view(&mut self, ctx: &Context, ds: &Dataset, f: usize, c: usize) -> crate::Result<LossValues<f32>> {
         let target = ResidentData::target_image(ds, f, c, self.cfg.downscale)?;
         self.evaluate_against(ctx, f, c, &target)
     }
@@ -327,7 +321,7 @@ impl Trainer {
         f: usize,
         c: usize,
         target: &[f32],
-    ) -> Result<LossValues<f32>, String> {
+    ) -> crate::Result<LossValues<f32>> {
         let gpu = |e: engine::Error| e.to_string();
         let target = Buffer::from_slice(ctx, target, MemoryKind::DeviceLocal, "eval target").map_err(gpu)?;
         self.render(ctx, f, c)?;
@@ -339,15 +333,15 @@ impl Trainer {
 }
 
 /// The VGG16 weights a configuration with the perceptual term needs, for images of `size`.
-fn perceptual_weights(size: (u32, u32)) -> Result<VggWeights, String> {
+fn perceptual_weights(size: (u32, u32)) -> crate::Result<VggWeights> {
     if size.0 < 128 || size.1 < 128 {
-        return Err(format!(
+        return Err(crate::Error::Input(format!(
             "the perceptual term (vgg_weight > 0) needs training images of at least 128×128 (relu5_1 at 1/8 scale); these are {}×{}: set vgg_weight to 0 or lower downscale",
             size.0, size.1
-        ));
+        )));
     }
     let path = VggWeights::default_path();
-    VggWeights::load(&path).map_err(|e| {
+    Ok(VggWeights::load(&path).map_err(|e| {
         format!("the perceptual term (vgg_weight > 0) needs the VGG16 weights: {e}; or set vgg_weight to 0")
-    })
+    })?)
 }

@@ -61,11 +61,16 @@ impl VggWeights {
     pub fn load(path: &Path) -> Result<Self> {
         let bad = |problem: String| Error::BadFile { path: path.display().to_string(), problem };
         let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read the VGG16 weights ({e}); {FIX}")))?;
-        Self::from_bytes(&bytes).map_err(bad)
+        Self::parse(&bytes).map_err(bad)
     }
 
-    /// Parses and verifies the bytes of a converted file; the error says what is wrong.
-    pub fn from_bytes(bytes: &[u8]) -> std::result::Result<Self, String> {
+    /// Parses and verifies the bytes of a converted file; an [`Error::BadFile`] says what is
+    /// wrong.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        Self::parse(bytes).map_err(|problem| Error::BadFile { path: "the VGG16 weights".into(), problem })
+    }
+
+    fn parse(bytes: &[u8]) -> std::result::Result<Self, String> {
         let (header_len, meta) =
             SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file ({e}); {FIX}"))?;
         let data = &bytes[8 + header_len..];

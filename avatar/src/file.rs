@@ -6,7 +6,7 @@
 //! - `decoder.<layer>.weight`: the weight-norm direction `v` — linear `[out, in]`, 3×3 conv
 //!   `[out, in, 3, 3]`, 4×4 transposed conv `[in, out, 4, 4]` (PyTorch's layouts);
 //!   `decoder.<layer>.gain` `[out]`; `decoder.<layer>.bias` `[out]`, or `[out, H, W]` for the
-//!   transposed convs' untied biases. Layers as `engine::kernels::nn::presets` names them
+//!   transposed convs' untied biases. Layers as `avatar::presets` names them
 //!   (`exp2code`, `geometry.*`, `appearance.*`, `view.*`); `w = g · v / ‖v‖` per output channel;
 //! - `template.vertices` F32 `[V, 3]`, `template.faces` I32 `[F, 3]`, `template.uvs` F32
 //!   `[U, 2]`, `template.face_uvs` I32 `[F, 3]` (per-corner indices into `uvs`);
@@ -35,6 +35,8 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use engine::kernels::nn::stack::StackSpec;
+
+use crate::presets::TexAvatarsStacks;
 use engine::kernels::nn::{LayerKind, LayerShape};
 use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 use safetensors::{Dtype, SafeTensors};

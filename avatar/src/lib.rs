@@ -20,6 +20,7 @@ pub mod file;
 pub mod flame;
 pub mod forward;
 pub mod model;
+pub mod presets;
 mod renderer;
 pub mod template;
 

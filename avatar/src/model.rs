@@ -4,7 +4,7 @@
 //! capacity per Gaussian. The trainer's configuration embeds these; an avatar file carries
 //! them ([`crate::file`]).
 
-use engine::kernels::nn::presets::ModelConfig;
+use crate::presets::ModelConfig;
 use serde::{Deserialize, Serialize};
 
 /// Code length: ψ (100) + θ (15) + η (128), DESIGN §5 step 2.

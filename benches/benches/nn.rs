@@ -23,7 +23,7 @@
 
 use std::collections::BTreeMap;
 
-use engine::kernels::nn::presets::ModelConfig;
+use avatar::presets::{ModelConfig, TexAvatarsStacks};
 use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::nn::LayerKind;
 use engine::{Context, SplitMix64};

@@ -3,8 +3,8 @@
 //! paper's stacks as declared; seeded initialization; bad specs; and an end-to-end check that
 //! a tiny decoder overfits one target map with Adam on the GPU (loss falls ≥ 100×).
 
+use avatar::presets::{ModelConfig, TexAvatarsStacks};
 use engine::kernels::nn::init::init_layer;
-use engine::kernels::nn::presets::ModelConfig;
 use engine::kernels::nn::sq_error::SqError;
 use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::nn::stack_cpu::{stack_backward_cpu, stack_forward_cpu};

@@ -14,9 +14,9 @@
 //! VGG16 forward and backward over the 4-level pyramid costs far more than the rest of an
 //! iteration (README, Benchmarks).
 
+use avatar::presets::ModelConfig;
 use engine::kernels::loss::LossWeights;
 use engine::kernels::model::regularizer::RegularizerWeights;
-use engine::kernels::nn::presets::ModelConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

@@ -5,6 +5,7 @@
 //! `init.output_gain` and constant biases — quaternion `w`, log-scale, opacity logit, RGB — so
 //! training starts from small, unrotated, half-opaque, grey Gaussians on the surface (μˡ ≈ 0).
 
+use avatar::presets::TexAvatarsStacks;
 use engine::kernels::model::{GEOMETRY_LOG_SCALE, GEOMETRY_OPACITY, GEOMETRY_QUATERNION};
 use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::optim::adam::AdamGroup;

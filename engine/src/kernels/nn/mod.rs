@@ -13,7 +13,7 @@
 //!
 //! Modules: [`layer`] (the GPU kernels), [`gemm`] (their implicit-GEMM convolutions),
 //! [`cpu`] (float64 references), [`resize`] (bilinear resize), [`init`] (seeded
-//! initialization), [`stack`] (decoders declared as data), [`presets`] (the paper's stacks), [`stack_cpu`] (the stack's float64 reference),
+//! initialization), [`stack`] (decoders declared as data), [`stack_cpu`] (the stack's float64 reference),
 //! [`sq_error`] (a squared-error gradient for tests), [`plain`] (the same conv kernels with
 //! plain, not weight-normalized, weights: VGG16), [`pool`] (2×2 max pool and its adjoint).
 
@@ -23,7 +23,6 @@ pub mod init;
 pub mod layer;
 pub mod plain;
 pub mod pool;
-pub mod presets;
 pub mod resize;
 pub mod sq_error;
 pub mod stack;

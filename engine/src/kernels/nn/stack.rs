@@ -16,7 +16,7 @@
 //! Checked at construction (panics, caller bugs): names unique and known, shapes consistent,
 //! each tensor channel written by at most one layer, layers in dependency order, and every
 //! channel of a non-output tensor read by some layer (so no gradient is left unwritten).
-//! The paper's models are built in [`super::presets`].
+//! The paper's models are built in the avatar crate (`avatar::presets`).
 
 use std::ops::Range;
 

@@ -11,9 +11,13 @@
 //!
 //! Tensor names: `code`, `feature`, `view` (inputs), `geometry`, `appearance` (outputs),
 //! intermediate ones prefixed by their decoder.
+//!
+//! The engine declares stacks as data ([`StackSpec`]) and knows no model; this crate says what
+//! the TexAvatars model is. [`TexAvatarsStacks`] adds the paper's builders to `StackSpec`
+//! (`StackSpec::texavatars(&cfg)` with the trait in scope).
 
-use super::stack::StackSpec;
-use super::{Activation, LayerKind, LEAKY_SLOPE};
+use engine::kernels::nn::stack::StackSpec;
+use engine::kernels::nn::{Activation, LayerKind, LEAKY_SLOPE};
 
 const LEAKY: Activation = Activation::LeakyRelu(LEAKY_SLOPE);
 
@@ -110,9 +114,26 @@ impl ModelConfig {
     }
 }
 
-impl StackSpec {
-    /// Exp2Code: `code [L] → feature [C·S·S]` (linear, LeakyReLU), into `feature`.
-    pub fn add_exp2code(&mut self, cfg: &ModelConfig, group: usize) {
+/// The paper's stacks as builders on the engine's [`StackSpec`] (module docs).
+pub trait TexAvatarsStacks: Sized {
+    /// Adds Exp2Code (`code → feature`) to the stack, in parameter group `group`.
+    fn add_exp2code(&mut self, cfg: &ModelConfig, group: usize);
+    /// Adds `D_g` (`feature → geometry`) in group `group`.
+    fn add_geometry_decoder(&mut self, cfg: &ModelConfig, group: usize);
+    /// Adds `D_a` (`feature`, `view → appearance`) in group `group`.
+    fn add_appearance_decoder(&mut self, cfg: &ModelConfig, group: usize);
+    /// Exp2Code alone (`code → feature`).
+    fn exp2code(cfg: &ModelConfig) -> Self;
+    /// `D_g` alone (`feature → geometry`).
+    fn geometry_decoder(cfg: &ModelConfig) -> Self;
+    /// `D_a` alone (`feature`, `view → appearance`).
+    fn appearance_decoder(cfg: &ModelConfig) -> Self;
+    /// The whole model: `code`, `view` → `geometry`, `appearance`, three groups.
+    fn texavatars(cfg: &ModelConfig) -> Self;
+}
+
+impl TexAvatarsStacks for StackSpec {
+    fn add_exp2code(&mut self, cfg: &ModelConfig, group: usize) {
         self.tensor("code", cfg.code_len, 1, 1);
         self.tensor("feature", cfg.feature_channels, cfg.feature_size, cfg.feature_size);
         self.layer(
@@ -127,8 +148,7 @@ impl StackSpec {
         );
     }
 
-    /// `D_g`: transposed convs from `feature` to `geometry [out][R][R]`, no activation last.
-    pub fn add_geometry_decoder(&mut self, cfg: &ModelConfig, group: usize) {
+    fn add_geometry_decoder(&mut self, cfg: &ModelConfig, group: usize) {
         self.tensor("feature", cfg.feature_channels, cfg.feature_size, cfg.feature_size);
         let levels = cfg.levels(cfg.feature_size);
         assert!(levels - 1 <= cfg.geometry_widths.len(), "D_g at R = {} needs {} widths", cfg.r, levels - 1);
@@ -156,8 +176,7 @@ impl StackSpec {
 
     /// `D_a`: transposed convs to the concat side, concat with the view embedding (two stride-2
     /// 3×3 convs of the `view [6][4s][4s]` Plücker map), 3×3 convs, transposed convs to
-    /// `appearance [out][R][R]`, no activation last.
-    pub fn add_appearance_decoder(&mut self, cfg: &ModelConfig, group: usize) {
+    fn add_appearance_decoder(&mut self, cfg: &ModelConfig, group: usize) {
         self.tensor("feature", cfg.feature_channels, cfg.feature_size, cfg.feature_size);
         let cs = cfg.concat_size();
         let up_out = *cfg.appearance_up.last().expect("D_a needs at least one transposed conv before the concat");
@@ -235,32 +254,28 @@ impl StackSpec {
         }
     }
 
-    /// Exp2Code alone (`code → feature`).
-    pub fn exp2code(cfg: &ModelConfig) -> Self {
+    fn exp2code(cfg: &ModelConfig) -> Self {
         let mut s = Self::new();
         let g = s.group("exp2code", cfg.lr_code);
         s.add_exp2code(cfg, g);
         s
     }
 
-    /// `D_g` alone (`feature → geometry`).
-    pub fn geometry_decoder(cfg: &ModelConfig) -> Self {
+    fn geometry_decoder(cfg: &ModelConfig) -> Self {
         let mut s = Self::new();
         let g = s.group("geometry", cfg.lr_decoders);
         s.add_geometry_decoder(cfg, g);
         s
     }
 
-    /// `D_a` alone (`feature`, `view → appearance`).
-    pub fn appearance_decoder(cfg: &ModelConfig) -> Self {
+    fn appearance_decoder(cfg: &ModelConfig) -> Self {
         let mut s = Self::new();
         let g = s.group("appearance", cfg.lr_decoders);
         s.add_appearance_decoder(cfg, g);
         s
     }
 
-    /// The whole model: `code`, `view` → `geometry`, `appearance`, three groups.
-    pub fn texavatars(cfg: &ModelConfig) -> Self {
+    fn texavatars(cfg: &ModelConfig) -> Self {
         let mut s = Self::new();
         let (gc, gg, ga) = (
             s.group("exp2code", cfg.lr_code),

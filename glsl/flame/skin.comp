@@ -1,6 +1,6 @@
 #version 450
 // FLAME linear blend skinning, one vertex per invocation (contract:
-// engine/src/kernels/flame.rs): x = Base[v] + ExprDirs[v] . expr + PoseDirs[:, v]^T . features,
+// engine/src/kernels/flame.rs): x = Base[v] + ExprDirs[:, v]^T . expr + PoseDirs[:, v]^T . features,
 // then sum_k w[v][k] (R_k x + t_k) + translation, with the transforms and features that
 // flame/transforms.comp left in Scratch. Output Vertices [V][3], tight.
 // 64 lanes: FLAME's 5,023 vertices still spread over ~80 workgroups.
@@ -10,7 +10,7 @@ layout(local_size_x = LOCAL_SIZE_X) in;
 #include "flame_common.glsl"
 
 layout(binding = 0) readonly buffer Base { float base[]; };          // [V][3]
-layout(binding = 1) readonly buffer ExprDirs { float expr_dirs[]; }; // [V][3][E]
+layout(binding = 1) readonly buffer ExprDirs { float expr_dirs[]; }; // [V][3][E] or [E][V*3]
 layout(binding = 2) readonly buffer PoseDirs { float pose_dirs[]; }; // [36][V*3]
 layout(binding = 3) readonly buffer Weights { float weights[]; };    // [V][5]
 layout(binding = 4) readonly buffer Frame { float frame[]; };
@@ -20,6 +20,11 @@ layout(binding = 6) writeonly buffer Vertices { float vertices[]; }; // [V][3]
 layout(push_constant) uniform FlameSkinParams {
     uint vertices;
     uint n_expr;
+    // ExprDirs[e][v*3 + c] is at e * expr_stride_e + (3v + c) * expr_stride_vc: (1, E) as given
+    // ([V][3][E]: one contiguous row per invocation, for CPU drivers), (3V, 1) transposed
+    // ([E][V*3]: a subgroup reads contiguous floats, for GPUs).
+    uint expr_stride_e;
+    uint expr_stride_vc;
 } params;
 
 void main() {
@@ -29,10 +34,12 @@ void main() {
     }
     uint n_expr = params.n_expr;
     vec3 x = vec3(base[3u * v], base[3u * v + 1u], base[3u * v + 2u]);
-    uint row = 3u * v * n_expr;
+    uint se = params.expr_stride_e;
+    uint svc = params.expr_stride_vc;
+    uint row = 3u * v * svc;
     for (uint e = 0u; e < n_expr; ++e) {
-        vec3 dir = vec3(expr_dirs[row + e], expr_dirs[row + n_expr + e], expr_dirs[row + 2u * n_expr + e]);
-        x += frame[e] * dir;
+        uint at = row + e * se;
+        x += frame[e] * vec3(expr_dirs[at], expr_dirs[at + svc], expr_dirs[at + 2u * svc]);
     }
     uint stride = 3u * params.vertices;
     for (uint f = 0u; f < FLAME_FEATURES; ++f) {

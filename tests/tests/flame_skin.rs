@@ -9,7 +9,9 @@
 //! test the tiling.
 
 use data::flame::{FlameFrame, FlameIdentity, FlameModel, FlameRig, JOINTS};
-use engine::kernels::flame::{FlameRigBuffers, FlameSkin, FlameTables, FEATURES_AT, SCRATCH_LEN, TRANSFORM_FLOATS};
+use engine::kernels::flame::{
+    ExprLayout, FlameRigBuffers, FlameSkin, FlameTables, FEATURES_AT, SCRATCH_LEN, TRANSFORM_FLOATS,
+};
 use engine::{Buffer, Error, MemoryKind};
 use safetensors::SafeTensors;
 use std::path::Path;
@@ -260,6 +262,32 @@ fn skinning_is_bit_identical_run_to_run_and_through_a_shared_scratch() {
     assert_eq!(bits(&chained[1]), bits(&alone_b), "second of three frames");
     assert_eq!(bits(&chained[2]), bits(&first), "third of three frames");
     assert_ne!(bits(&first), bits(&alone_b), "the two frames should pose differently");
+}
+
+/// The expression table as given (CPU drivers) and transposed on upload (GPUs) give the same
+/// bits: the sums run in one order either way. Lavapipe picks the first; both run here.
+#[test]
+fn both_expression_layouts_give_the_same_bits() {
+    let mut rng = Rng::new(12);
+    let gpu = gpu();
+    let kernel = FlameSkin::new(&gpu).unwrap();
+    assert_eq!(ExprLayout::for_device(&gpu), ExprLayout::VertexMajor, "lavapipe is a CPU driver");
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+    for (vertices, n_expr) in [(1, 1), (65, 50), (5023, 100)] {
+        let model = random_model(&mut rng, vertices, 3, n_expr);
+        let id = FlameIdentity { shape: uniform(&mut rng, 3, 2.0), static_offset: None };
+        let rig = model.rig(&id).unwrap();
+        let frame = random_frame(&mut rng, n_expr, Pose::Posed);
+        let packed = rig.pack_frame(&frame).unwrap();
+        let mut outs = Vec::new();
+        for layout in [ExprLayout::VertexMajor, ExprLayout::ComponentMajor] {
+            let buffers = FlameRigBuffers::with_layout(&gpu, rig.vertices, rig.n_expr, tables(&rig), layout).unwrap();
+            assert_eq!(buffers.layout(), layout);
+            outs.push(skin_frames(&gpu, &kernel, &buffers, std::slice::from_ref(&packed)).0.remove(0));
+        }
+        assert_eq!(bits(&outs[0]), bits(&outs[1]), "V = {vertices}, E = {n_expr}: the layouts disagree");
+        check(&format!("V = {vertices}, E = {n_expr}"), &outs[1], &cpu_lbs(&model, &id, &frame));
+    }
 }
 
 #[test]

@@ -7,6 +7,8 @@
 //! - Tables (float32, row-major), `V` vertices, `E` expression components: `base [V,3]`
 //!   (template + shape + static offset), `expr_dirs [V,3,E]`, `pose_dirs [36, V·3]` (index
 //!   `f·(V·3) + v·3 + c`), `weights [V,5]`, `joint_base [5,3]`, `joint_expr_dirs [5,3,E]`.
+//!   On GPUs `expr_dirs` is transposed to `[E, V·3]` on upload so a subgroup's loads coalesce as
+//!   `pose_dirs`' do; CPU drivers keep it as given ([`ExprLayout`]; same sums, same bits).
 //! - Frame (`E + 18` floats): `[expr E | rotation 3 | neck 3 | jaw 3 | left eye 3 | right eye 3
 //!   | translation 3]`, rotations axis-angle in radians.
 //! - Output `vertices_out [V·3]`, tight `[V][3]` (the renderer's vertex layout):
@@ -53,7 +55,29 @@ push_constants! {
 
 push_constants! {
     /// Push constants of `flame/skin.comp`.
-    pub struct FlameSkinParams { pub vertices: u32, pub n_expr: u32 }
+    pub struct FlameSkinParams { pub vertices: u32, pub n_expr: u32, pub expr_stride_e: u32, pub expr_stride_vc: u32 }
+}
+
+/// How the expression blendshapes sit in device memory (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExprLayout {
+    /// `[V, 3, E]` as given: each invocation reads one contiguous row (CPU drivers, which run
+    /// loads lane by lane).
+    VertexMajor,
+    /// `[E, V·3]`, transposed on upload: a subgroup's lanes read neighbouring floats, coalesced
+    /// like `pose_dirs` (GPUs).
+    ComponentMajor,
+}
+
+impl ExprLayout {
+    /// The layout for `ctx`'s device.
+    pub fn for_device(ctx: &Context) -> Self {
+        if ctx.caps().is_cpu() {
+            ExprLayout::VertexMajor
+        } else {
+            ExprLayout::ComponentMajor
+        }
+    }
 }
 
 /// Rest joints, rotations, pose features and joint transforms of one frame.
@@ -105,6 +129,7 @@ pub struct FlameTables<'a> {
 pub struct FlameRigBuffers {
     vertices: usize,
     n_expr: usize,
+    layout: ExprLayout,
     base: Buffer<f32>,
     expr_dirs: Buffer<f32>,
     pose_dirs: Buffer<f32>,
@@ -118,6 +143,18 @@ impl FlameRigBuffers {
     /// the upload). A table of the wrong length is an [`Error::Input`] naming it and both
     /// lengths; one past this device's binding limit is an [`Error::Limit`].
     pub fn new(ctx: &Context, vertices: usize, n_expr: usize, tables: FlameTables<'_>) -> Result<Self> {
+        Self::with_layout(ctx, vertices, n_expr, tables, ExprLayout::for_device(ctx))
+    }
+
+    /// [`FlameRigBuffers::new`] with the expression table in `layout` on any device (the tests
+    /// run both on one; the sums run in the same order, so both give the same bits).
+    pub fn with_layout(
+        ctx: &Context,
+        vertices: usize,
+        n_expr: usize,
+        tables: FlameTables<'_>,
+        layout: ExprLayout,
+    ) -> Result<Self> {
         let count = |dims: &[usize]| {
             dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d)).ok_or_else(|| {
                 Error::Limit(format!("a FLAME rig of {vertices} vertices and {n_expr} expression components"))
@@ -151,12 +188,22 @@ impl FlameRigBuffers {
                 )));
             }
         }
+        let transposed: Vec<f32>;
+        let expr_dirs = match layout {
+            ExprLayout::VertexMajor => tables.expr_dirs,
+            ExprLayout::ComponentMajor => {
+                let rows = 3 * vertices;
+                transposed = (0..n_expr * rows).map(|i| tables.expr_dirs[(i % rows) * n_expr + i / rows]).collect();
+                &transposed
+            }
+        };
         let buffer = |name: &str, data: &[f32]| {
             Buffer::<f32>::new(ctx, data.len(), MemoryKind::DeviceLocal, &format!("FLAME rig {name}"))
         };
         let rig = Self {
             vertices,
             n_expr,
+            layout,
             base: buffer("base", tables.base)?,
             expr_dirs: buffer("expr_dirs", tables.expr_dirs)?,
             pose_dirs: buffer("pose_dirs", tables.pose_dirs)?,
@@ -167,7 +214,7 @@ impl FlameRigBuffers {
         // One submission for all six uploads.
         let mut rec = ctx.recorder()?;
         rec.upload(&rig.base, 0, tables.base)?;
-        rec.upload(&rig.expr_dirs, 0, tables.expr_dirs)?;
+        rec.upload(&rig.expr_dirs, 0, expr_dirs)?;
         rec.upload(&rig.pose_dirs, 0, tables.pose_dirs)?;
         rec.upload(&rig.weights, 0, tables.weights)?;
         rec.upload(&rig.joint_base, 0, tables.joint_base)?;
@@ -184,6 +231,11 @@ impl FlameRigBuffers {
     /// Expression components `E`.
     pub fn n_expr(&self) -> usize {
         self.n_expr
+    }
+
+    /// Where the expression table sits.
+    pub fn layout(&self) -> ExprLayout {
+        self.layout
     }
 
     /// Floats of a packed frame, `E + 18`.
@@ -242,7 +294,12 @@ impl FlameSkin {
             bind("Scratch", scratch),
             bind("Vertices", vertices_out),
         ];
-        let params = FlameSkinParams { vertices: as_u32(rig.vertices, "vertices"), n_expr };
+        let (expr_stride_e, expr_stride_vc) = match rig.layout {
+            ExprLayout::VertexMajor => (1, n_expr),
+            ExprLayout::ComponentMajor => (3 * as_u32(rig.vertices, "vertices"), 1),
+        };
+        let params =
+            FlameSkinParams { vertices: as_u32(rig.vertices, "vertices"), n_expr, expr_stride_e, expr_stride_vc };
         rec.dispatch(&self.skin, &binds, &params, groups_for(rig.vertices, SKIN_WORKGROUP));
     }
 }

@@ -3,7 +3,10 @@
 //! host memory), for the `small` and `paper` presets at 256², 512² and 550×802, split into
 //! decoders, lift + sample (`texel` + `sample`) and splatting (`splat.*`) from the GPU
 //! timestamps, and its GPU memory beside a trainer's of the same configuration and images.
-//! The avatars are freshly initialized (speed does not depend on the trained values).
+//! The avatars are freshly initialized (speed does not depend on the trained values). Each case
+//! also renders the same frames driven by FLAME parameters (`Renderer::render_driven`) through a
+//! random model of FLAME's size (300 shape + 100 expression components) on the case's template,
+//! and reports the GPU skinning's own time and the frame's wall time beside the tracked one.
 //! Prints a table and writes `target/bench/runtime.json` (or `$BENCH_OUT_DIR/runtime.json`).
 //!
 //! `cargo bench -p texavatars --bench runtime`. `RUNTIME_BENCH_FRAMES` sets the timed frames of
@@ -16,10 +19,12 @@ mod support;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use avatar::{Avatar, Renderer};
-use engine::Context;
+use avatar::template::Template;
+use avatar::{Avatar, DrivenInput, FlameDrive, Renderer};
+use engine::{Context, SplitMix64};
 use serde_json::{json, Value};
 use texavatars::export::avatar::avatar_file;
+use texavatars::flame::{FlameFile, FlameFrame, FlameIdentity, FlameModel, Topology};
 use texavatars::model::TrainConfig;
 use texavatars::play::frame_input;
 use texavatars::train::Trainer;
@@ -27,6 +32,42 @@ use texavatars::train::Trainer;
 use support::{dataset, env_u32};
 
 const MIB: f64 = (1u64 << 20) as f64;
+
+/// A FLAME-structured model of FLAME's component counts on `t` (random blendshapes, joints
+/// regressed from every fifth vertex, random convex skinning weights): FLAME itself does not ship,
+/// and the kernel's cost depends on the sizes only.
+fn flame_sized_model(t: &Template) -> FlameFile {
+    let (nv, n_shape, n_expr) = (t.positions.len(), 300, 100);
+    let mut rng = SplitMix64::new(18);
+    let mut noise =
+        |n: usize, scale: f64| -> Vec<f64> { (0..n).map(|_| scale * (f64::from(rng.f32()) - 0.5)).collect() };
+    let mut j_regressor = vec![0.0; 5 * nv];
+    for v in 0..nv {
+        j_regressor[(v % 5) * nv + v] = 1.0 / nv.div_ceil(5) as f64;
+    }
+    let weights: Vec<f64> = noise(5 * nv, 1.0)
+        .chunks_exact(5)
+        .flat_map(|w| {
+            let w: Vec<f64> = w.iter().map(|x| x.abs() + 0.05).collect();
+            let sum: f64 = w.iter().sum();
+            w.into_iter().map(move |x| x / sum)
+        })
+        .collect();
+    let model = FlameModel {
+        v_template: t.positions.iter().map(|p| p.map(f64::from)).collect(),
+        shapedirs: noise(nv * 3 * (n_shape + n_expr), 1e-3),
+        n_shape,
+        n_expr,
+        posedirs: noise(36 * nv * 3, 1e-3),
+        j_regressor,
+        weights,
+    };
+    FlameFile {
+        path: PathBuf::from("a random FLAME-sized model"),
+        model,
+        topology: Topology { faces: t.faces.clone(), uvs: None },
+    }
+}
 
 fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch: &Path) -> Value {
     let ds = texavatars::dataset::load(dataset(size, 2, scratch)).unwrap_or_else(|e| panic!("{e}"));
@@ -36,7 +77,8 @@ fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch:
     let trainer = Trainer::new(ctx, &ds, &cfg).unwrap_or_else(|e| panic!("{preset}: {e}"));
     let trainer_bytes = ctx.allocated_bytes() - before;
     let params = ctx.download(&trainer.model.stack.params).unwrap();
-    let file = avatar_file(&cfg, &ds, params[..trainer.model.len()].to_vec(), 0);
+    let mut file = avatar_file(&cfg, &ds, params[..trainer.model.len()].to_vec(), 0);
+    file.flame = Some(FlameIdentity { shape: vec![0.5; 300], static_offset: None });
     drop(trainer);
     ctx.wait_idle().unwrap();
 
@@ -63,20 +105,43 @@ fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch:
     };
     let (decoders, lift_sample, splat) =
         (per_frame(stage("decoders")), per_frame(stage("texel") + stage("sample")), per_frame(stage("splat.")));
+    // The profiler's guard must be released before the next submission records into it.
+    drop(profiler);
+
+    // The same frames posed by FLAME parameters, skinned on the GPU inside each frame's recording.
+    let drive = FlameDrive::new(ctx, &avatar, &flame_sized_model(&avatar.file().template)).unwrap();
+    let driven: Vec<FlameFrame> =
+        ds.frames.iter().map(|f| FlameFrame::from_codes(&f.expression, &f.pose, [0.0, 0.0, 0.0])).collect();
+    let render_driven = |renderer: &mut Renderer, f: usize| {
+        let input = DrivenInput { flame: &driven[f % driven.len()], emotion: &[], camera: &camera };
+        renderer.render_driven(ctx, &avatar, &drive, &input).unwrap_or_else(|e| panic!("{e}"))
+    };
+    render_driven(&mut renderer, 0);
+    ctx.profiler().reset();
+    let t0 = Instant::now();
+    for f in 0..frames as usize {
+        render_driven(&mut renderer, f + 1);
+    }
+    let driven_wall_ms = 1e3 * t0.elapsed().as_secs_f64() / f64::from(frames);
+    let skinning: f64 = ctx.profiler().stats().iter().filter(|s| &*s.label == "flame").map(|s| s.total_ns).sum::<f64>();
+    let skinning = per_frame(skinning);
     println!(
-        "{preset:<6} {:>4}x{:<4} {:>8.1} ms/frame {:>7.2} fps   GPU: decoders {decoders:>8.1}  lift+sample {lift_sample:>6.1}  splat {splat:>7.1} ms   memory {:>7.1} MiB (trainer {:>7.1} MiB)",
+        "{preset:<6} {:>4}x{:<4} {:>8.1} ms/frame {:>7.2} fps   GPU: decoders {decoders:>8.1}  lift+sample {lift_sample:>6.1}  splat {splat:>7.1} ms   memory {:>7.1} MiB (trainer {:>7.1} MiB)   FLAME-driven {driven_wall_ms:>8.1} ms/frame, skinning {skinning:.2} ms ({} vertices)",
         size.0,
         size.1,
         wall_ms,
         1e3 / wall_ms,
         runtime_bytes as f64 / MIB,
-        trainer_bytes as f64 / MIB
+        trainer_bytes as f64 / MIB,
+        drive.vertices()
     );
     json!({
         "preset": preset, "image": [size.0, size.1], "timed_frames": frames, "gaussians": avatar.gaussians(),
         "wall_ms_per_frame": wall_ms, "fps": 1e3 / wall_ms,
         "gpu_ms_per_frame": { "decoders": decoders, "lift_and_sample": lift_sample, "splatting": splat },
         "runtime_gpu_bytes": runtime_bytes, "trainer_gpu_bytes": trainer_bytes,
+        "flame_driven": { "wall_ms_per_frame": driven_wall_ms, "gpu_skinning_ms_per_frame": skinning,
+                          "vertices": drive.vertices(), "shape_components": 300, "expression_components": 100 },
     })
 }
 

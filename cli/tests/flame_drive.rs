@@ -247,86 +247,79 @@ fn play_and_render_drive_by_flame_parameters_and_say_which_mode_ran() {
     write_sequence(&seq, &frames, 3);
     let out = |name: &str| f.dir.join(name);
     let (a, m) = (s(&f.avatar), s(&f.model));
+    // Runs a driving command; it must succeed and print `mode`.
+    let drives = |args: &[&str], mode: &str| {
+        let o = texavatars(args);
+        assert!(o.status.success() && stderr(&o).contains(mode), "{args:?}: {}", stderr(&o));
+    };
 
-    let o = texavatars(&[
-        "play",
-        "--avatar",
-        a,
-        "--drive",
-        s(&seq),
-        "--flame",
-        m,
-        "--camera",
-        "cam03",
-        "--frames",
-        "1-2",
-        "--out",
-        s(&out("seq")),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("driving mode: FLAME transfer"), "{}", stderr(&o));
+    drives(
+        &[
+            "play",
+            "--avatar",
+            a,
+            "--drive",
+            s(&seq),
+            "--flame",
+            m,
+            "--camera",
+            "cam03",
+            "--frames",
+            "1-2",
+            "--out",
+            s(&out("seq")),
+        ],
+        "driving mode: FLAME transfer",
+    );
 
-    let o = texavatars(&[
-        "play",
-        "--avatar",
-        a,
-        "--drive",
-        s(&f.driver),
-        "--flame",
-        m,
-        "--camera",
-        "cam03",
-        "--out",
-        s(&out("ds")),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("driving mode: FLAME transfer"), "{}", stderr(&o));
-    let o =
-        texavatars(&["play", "--avatar", a, "--drive", s(&f.driver), "--camera", "cam03", "--out", s(&out("meshes"))]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("tracked meshes, not FLAME transfer: both sides carry FLAME parameters; pass --flame"),
-        "{}",
-        stderr(&o)
+    drives(
+        &["play", "--avatar", a, "--drive", s(&f.driver), "--flame", m, "--camera", "cam03", "--out", s(&out("ds"))],
+        "driving mode: FLAME transfer",
+    );
+    drives(
+        &["play", "--avatar", a, "--drive", s(&f.driver), "--camera", "cam03", "--out", s(&out("meshes"))],
+        "tracked meshes, not FLAME transfer: both sides carry FLAME parameters; pass --flame",
     );
 
     let (r, d, drv) = (s(&f.run), s(&f.data), s(&f.driver));
-    let o = texavatars(&[
-        "render",
-        "--run",
-        r,
-        "--data",
-        d,
-        "--drive",
-        drv,
-        "--flame",
-        m,
-        "--camera",
-        "cam03",
-        "--frames",
-        "1",
-        "--out",
-        s(&out("render")),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("driving mode: FLAME transfer"), "{}", stderr(&o));
-    let o = texavatars(&[
-        "render",
-        "--run",
-        r,
-        "--data",
-        d,
-        "--drive",
-        drv,
-        "--camera",
-        "cam03",
-        "--frames",
-        "1",
-        "--out",
-        s(&out("render-meshes")),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("driving mode: tracked meshes"), "{}", stderr(&o));
+    drives(
+        &[
+            "render",
+            "--run",
+            r,
+            "--data",
+            d,
+            "--drive",
+            drv,
+            "--flame",
+            m,
+            "--camera",
+            "cam03",
+            "--frames",
+            "1",
+            "--out",
+            s(&out("render")),
+        ],
+        "driving mode: FLAME transfer",
+    );
+    drives(
+        &[
+            "render",
+            "--run",
+            r,
+            "--data",
+            d,
+            "--drive",
+            drv,
+            "--camera",
+            "cam03",
+            "--frames",
+            "1",
+            "--out",
+            s(&out("render-meshes")),
+        ],
+        "driving mode: tracked meshes",
+    );
 
     // The driver's timesteps are 0..5, the sequence's rows too: one pose, four ways to it.
     let name = "t0001_cam03.png";

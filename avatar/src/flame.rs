@@ -15,7 +15,7 @@
 //! [`crate::Renderer::record_driven`] skins on the GPU inside the frame's own recording (no
 //! mesh crosses the bus); [`FlameDrive::skin`] returns one posed mesh to the host.
 
-use data::flame::{FlameFile, FlameFrame, FlameIdentity, ParamError};
+use data::flame::{pack_frame, FlameFile, FlameFrame, FlameIdentity, ParamError};
 use engine::kernels::flame::{FlameRigBuffers, FlameSkin, FlameTables, SCRATCH_LEN};
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
@@ -58,7 +58,6 @@ fn template_order(model_faces: &[[u32; 3]], template_faces: &[[u32; 3]], vertice
 pub struct FlameDrive {
     rig: FlameRigBuffers,
     skin: FlameSkin,
-    tables: data::flame::FlameRig,
 }
 
 impl FlameDrive {
@@ -114,22 +113,23 @@ impl FlameDrive {
                 joint_expr_dirs: &tables.joint_expr_dirs,
             },
         )?;
-        Ok(Self { rig, skin: FlameSkin::new(ctx)?, tables })
+        // The host tables are dropped here: the GPU copy is all a frame needs.
+        Ok(Self { rig, skin: FlameSkin::new(ctx)? })
     }
 
     /// Vertices of the posed mesh.
     pub fn vertices(&self) -> usize {
-        self.tables.vertices
+        self.rig.vertices()
     }
 
     /// Expression components of the model.
     pub fn expression_components(&self) -> usize {
-        self.tables.n_expr
+        self.rig.n_expr()
     }
 
     /// The packed frame the kernel takes; refuses too many coefficients or non-finite values.
     pub fn pack(&self, frame: &FlameFrame) -> Result<Vec<f32>> {
-        self.tables.pack_frame(frame).map_err(input)
+        pack_frame(self.rig.n_expr(), frame).map_err(input)
     }
 
     /// Records the skinning of the packed frame in `frame` into `vertices` (`[V·3]`), using
@@ -143,14 +143,31 @@ impl FlameDrive {
 
     /// Skins one frame on the GPU in its own submission and returns the mesh `[V]`.
     pub fn skin(&self, ctx: &Context, frame: &FlameFrame) -> Result<Vec<[f32; 3]>> {
-        let packed = self.pack(frame)?;
-        let frame_buf = Buffer::from_slice(ctx, &packed, MemoryKind::DeviceLocal, "FLAME frame")?;
+        Ok(self.skin_all(ctx, std::slice::from_ref(frame))?.remove(0))
+    }
+
+    /// Skins every frame in one submission (one scratch, the recorder orders its reuse) and
+    /// returns the meshes `[V]` in order. Every frame is checked before anything is recorded.
+    pub fn skin_all(&self, ctx: &Context, frames: &[FlameFrame]) -> Result<Vec<Vec<[f32; 3]>>> {
+        let packed = frames.iter().map(|f| self.pack(f)).collect::<Result<Vec<_>>>()?;
+        self.skin_packed(ctx, &packed)
+    }
+
+    /// [`FlameDrive::skin_all`] of frames already packed by [`FlameDrive::pack`].
+    pub fn skin_packed(&self, ctx: &Context, packed: &[Vec<f32>]) -> Result<Vec<Vec<[f32; 3]>>> {
+        let floats = 3 * self.vertices();
         let scratch = Buffer::new(ctx, SCRATCH_LEN, MemoryKind::DeviceLocal, "FLAME scratch")?;
-        let out = Buffer::new(ctx, (3 * self.vertices()).max(1), MemoryKind::DeviceLocal, "FLAME vertices")?;
         let mut rec = ctx.recorder()?;
-        self.record(&mut rec, &frame_buf, &scratch, &out);
-        let host = rec.download(&out)?;
+        let mut keep = Vec::with_capacity(packed.len());
+        let mut readbacks = Vec::with_capacity(packed.len());
+        for p in packed {
+            let frame = Buffer::from_slice(ctx, p, MemoryKind::DeviceLocal, "FLAME frame")?;
+            let out = Buffer::new(ctx, floats.max(1), MemoryKind::DeviceLocal, "FLAME vertices")?;
+            self.record(&mut rec, &frame, &scratch, &out);
+            readbacks.push(rec.download(&out)?);
+            keep.push((frame, out));
+        }
         ctx.submit(rec)?.wait()?;
-        Ok(host.read()[..3 * self.vertices()].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+        Ok(readbacks.iter().map(|r| r.read()[..floats].chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()).collect())
     }
 }

@@ -170,7 +170,6 @@ pub fn play(a: PlayArgs) -> texavatars::Result<()> {
         out: a.out.clone(),
     };
     let mut bar = Bar::new(true);
-    bar.0.set_message("images");
     let s = texavatars::play::play(&ctx, &opts, &mut bar)?;
     drop(bar);
     eprintln!("driving mode: {}", s.mode);

@@ -70,10 +70,15 @@ pub fn flame_drive(ctx: &Context, template: &Template, id: &FlameIdentity, flame
 /// Replaces every frame's mesh of `driver` by its FLAME parameters skinned on the GPU in the
 /// identity baked into `drive` (the meshes the trainer's renderer then takes).
 pub fn transfer_meshes(ctx: &Context, drive: &FlameDrive, driver: &mut Dataset) -> crate::Result<()> {
-    for fr in &mut driver.frames {
-        let frame = fr.flame_frame().ok_or_else(|| format!("timestep {} has no FLAME translation", fr.timestep))?;
-        fr.vertices =
-            drive.skin(ctx, &frame).map_err(|e| crate::Error::from(e).at(format!("timestep {}", fr.timestep)))?;
+    let mut packed = Vec::with_capacity(driver.frames.len());
+    for fr in &driver.frames {
+        let at = || format!("timestep {}", fr.timestep);
+        let frame = fr.flame_frame().ok_or_else(|| format!("{}: no FLAME translation", at()))?;
+        packed.push(drive.pack(&frame).map_err(|e| crate::Error::from(e).at(at()))?);
+    }
+    // One submission for the whole sequence.
+    for (fr, mesh) in driver.frames.iter_mut().zip(drive.skin_packed(ctx, &packed)?) {
+        fr.vertices = mesh;
     }
     Ok(())
 }

@@ -109,6 +109,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> c
     let gpu_bytes = ctx.allocated_bytes().saturating_sub(before);
     let total = (frames.len() * cameras.len()) as u64;
     progress.start(total);
+    progress.stage("images");
     let (t0, mut render_seconds) = (Instant::now(), 0.0);
     for &f in &frames {
         let timestep = match &sequence {

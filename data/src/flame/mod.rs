@@ -26,7 +26,7 @@ mod rodrigues;
 
 pub use lbs::{FlameParams, LbsOutput};
 pub use model_file::{FlameFile, Topology, Uvs};
-pub use rig::{FlameFrame, FlameIdentity, FlameRig, FRAME_POSE_VALUES};
+pub use rig::{pack_frame, FlameFrame, FlameIdentity, FlameRig, FRAME_POSE_VALUES};
 pub use rodrigues::rodrigues;
 
 use std::path::PathBuf;

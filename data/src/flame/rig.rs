@@ -62,18 +62,6 @@ impl FlameFrame {
         [self.rotation, self.neck, self.jaw].iter().flatten().chain(&self.eyes).map(|&x| x as f32).collect()
     }
 
-    /// The frame part of full parameters (their shape and offsets are the identity's).
-    pub fn of(p: &FlameParams) -> Self {
-        Self {
-            expr: p.expr.clone(),
-            rotation: p.rotation,
-            neck: p.neck,
-            jaw: p.jaw,
-            eyes: p.eyes,
-            translation: p.translation,
-        }
-    }
-
     /// Full parameters with an identity's `shape` and `static_offset`.
     pub fn with_identity(&self, id: &FlameIdentity) -> FlameParams {
         FlameParams {
@@ -197,33 +185,38 @@ impl FlameRig {
         self.n_expr + FRAME_POSE_VALUES
     }
 
-    /// Packs `f` (module docs), zero-padding the expression; refuses more coefficients than the
-    /// model has and non-finite values, naming the parameter.
+    /// Packs `f` for this rig ([`pack_frame`]).
     pub fn pack_frame(&self, f: &FlameFrame) -> Result<Vec<f32>, ParamError> {
-        if f.expr.len() > self.n_expr {
-            return Err(ParamError(format!("`expr` has {} coefficients, the model has {}", f.expr.len(), self.n_expr)));
-        }
-        let mut out = vec![0.0f32; self.frame_len()];
-        let named: [(&str, &[f64]); 6] = [
-            ("expr", &f.expr),
-            ("rotation", &f.rotation),
-            ("neck", &f.neck),
-            ("jaw", &f.jaw),
-            ("eyes", &f.eyes),
-            ("translation", &f.translation),
-        ];
-        let mut at = 0;
-        for (i, (name, values)) in named.into_iter().enumerate() {
-            if let Some(k) = values.iter().position(|x| !x.is_finite()) {
-                return Err(ParamError(format!("{name}[{k}] is not finite ({})", values[k])));
-            }
-            for (o, &x) in out[at..].iter_mut().zip(values) {
-                *o = x as f32;
-            }
-            at += if i == 0 { self.n_expr } else { values.len() };
-        }
-        Ok(out)
+        pack_frame(self.n_expr, f)
     }
+}
+
+/// Packs `f` for a model of `n_expr` expression components (module docs), zero-padding the expression; refuses more coefficients than the
+/// model has and non-finite values, naming the parameter.
+pub fn pack_frame(n_expr: usize, f: &FlameFrame) -> Result<Vec<f32>, ParamError> {
+    if f.expr.len() > n_expr {
+        return Err(ParamError(format!("`expr` has {} coefficients, the model has {}", f.expr.len(), n_expr)));
+    }
+    let mut out = vec![0.0f32; n_expr + FRAME_POSE_VALUES];
+    let named: [(&str, &[f64]); 6] = [
+        ("expr", &f.expr),
+        ("rotation", &f.rotation),
+        ("neck", &f.neck),
+        ("jaw", &f.jaw),
+        ("eyes", &f.eyes),
+        ("translation", &f.translation),
+    ];
+    let mut at = 0;
+    for (i, (name, values)) in named.into_iter().enumerate() {
+        if let Some(k) = values.iter().position(|x| !x.is_finite()) {
+            return Err(ParamError(format!("{name}[{k}] is not finite ({})", values[k])));
+        }
+        for (o, &x) in out[at..].iter_mut().zip(values) {
+            *o = x as f32;
+        }
+        at += if i == 0 { n_expr } else { values.len() };
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

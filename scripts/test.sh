@@ -31,3 +31,5 @@ for width in 128 512 1024 2048; do
         -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding --skip two_to_the_24 \
         --skip adjoints_match_central_finite_differences --skip gradients_are_bit_identical_run_to_run
 done
+# `texavatars batch` on a real Slurm: a one-node cluster on localhost, started and stopped here.
+scripts/test_slurm.sh

@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
+mod batch_commands;
 mod run_commands;
 use run_commands::{EvalArgs, ExportArgs, PlayArgs, ProfileArgs, RenderArgs};
 
@@ -99,6 +100,10 @@ enum Command {
     /// OUT/profile.txt, the numbers to OUT/profile.json and the GPU timeline to OUT/trace.json
     /// (open it in ui.perfetto.dev).
     Profile(ProfileArgs),
+    /// Many trainings (one avatar per subject, a sweep) as one Slurm job array: plan it from a
+    /// manifest, run its tasks (preemption-safe), show how its jobs stand, collect their results.
+    #[command(subcommand)]
+    Batch(batch_commands::BatchCommand),
     /// Print the resolved training configuration as JSON (a preset, optionally with a file laid
     /// over it): a starting point for `train --config`.
     Config(ConfigArgs),
@@ -179,9 +184,9 @@ struct TrainArgs {
     profile_every: u32,
 }
 
-/// Exit code of a run stopped by Ctrl-C (128 + SIGINT, what shells report for it), so scripts
-/// can tell a stopped run (checkpoint written, resumable) from a finished one.
-const EXIT_INTERRUPTED: u8 = 130;
+/// Exit code of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, what shells report for
+/// Ctrl-C), so scripts can tell a stopped run (checkpoint written, resumable) from a finished one.
+pub(crate) const EXIT_INTERRUPTED: u8 = 130;
 
 fn train(a: TrainArgs) -> texavatars::Result<std::process::ExitCode> {
     use texavatars_cli::run::{RunEnd, RunOptions};
@@ -200,7 +205,7 @@ fn train(a: TrainArgs) -> texavatars::Result<std::process::ExitCode> {
         config.iterations = n;
     }
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let stop = stop_on_ctrl_c()?;
+    let stop = stop_on_signal()?;
     let opts = RunOptions {
         data: a.data,
         out: a.out.clone(),
@@ -361,18 +366,19 @@ fn generate(a: &GenerateArgs) -> texavatars::Result<()> {
     Ok(())
 }
 
-/// Ctrl-C sets the returned flag: the training loop finishes its submission, checkpoints and
-/// returns. A second Ctrl-C exits at once (no checkpoint; the last periodic one stays valid).
-fn stop_on_ctrl_c() -> texavatars::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+/// Ctrl-C (SIGINT), SIGTERM (what Slurm, systemd and `kill` send before they kill) or SIGHUP
+/// sets the returned flag: the training loop finishes its submission, checkpoints and returns.
+/// A second signal exits at once (no checkpoint; the last periodic one stays valid).
+pub(crate) fn stop_on_signal() -> texavatars::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || {
         if flag.swap(true, std::sync::atomic::Ordering::SeqCst) {
             std::process::exit(i32::from(EXIT_INTERRUPTED));
         }
-        eprintln!("\nCtrl-C: finishing this iteration and writing a checkpoint (Ctrl-C again to quit without one)");
+        eprintln!("\nstop signal: finishing this submission and writing a checkpoint (a second one quits without)");
     })
-    .map_err(|e| format!("installing the Ctrl-C handler: {e}"))?;
+    .map_err(|e| format!("installing the stop-signal handler: {e}"))?;
     Ok(stop)
 }
 
@@ -380,7 +386,7 @@ fn demo(a: &DemoArgs) -> texavatars::Result<std::process::ExitCode> {
     use texavatars_cli::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     eprintln!("demo: device {}", ctx.caps().device_name);
-    let stop = stop_on_ctrl_c()?;
+    let stop = stop_on_signal()?;
     let opts = DemoOptions {
         out: a.out.clone(),
         iterations: a.iterations,
@@ -446,6 +452,7 @@ fn main() -> std::process::ExitCode {
         Command::Play(a) => run_commands::play(a),
         Command::Eval(a) => run_commands::eval(&a),
         Command::Profile(a) => run_commands::profile(a),
+        Command::Batch(c) => batch_commands::batch(c).map(|code| exit = code),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };
     match result {

@@ -36,7 +36,7 @@ use std::time::Instant;
 
 use crate::bar::progress_bar;
 use engine::Context;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use texavatars::checkpoint::{write_rotating, Checkpoint};
 use texavatars::dataset::{encode_png, Dataset, LoadOptions};
@@ -170,7 +170,7 @@ fn checkpoint(
 }
 
 /// The outcome of a run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
     /// Iterations run.
     pub iterations: u32,
@@ -218,7 +218,7 @@ pub struct RunSummary {
 }
 
 /// One profiler label's GPU time.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StageTime {
     /// Scope label (`decoders`, `splat.rasterize_backward`, a layer name, ...).
     pub label: String,

@@ -24,7 +24,7 @@ use engine::kernels::nn::layer::at;
 use engine::kernels::perceptual::lpips::{Lpips, LpipsScratch};
 use engine::kernels::perceptual::weights::VggWeights;
 use engine::{Buffer, Context, MemoryKind};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::snapshot::trainer_from_run;
 use super::trainer::psnr;
@@ -52,7 +52,7 @@ pub struct EvalOptions {
 }
 
 /// Mean and sample standard deviation.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct MeanStd {
     /// Mean.
     pub mean: f64,
@@ -71,7 +71,7 @@ impl MeanStd {
 }
 
 /// One view's metrics.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ViewMetrics {
     /// The frame's timestep and the camera id.
     pub timestep: u32,
@@ -88,7 +88,7 @@ pub struct ViewMetrics {
 }
 
 /// `eval_<split>.json`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalReport {
     /// The split.
     pub split: String,

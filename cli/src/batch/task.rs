@@ -1,0 +1,170 @@
+//! `batch run DIR [--task I]`: one array task. Its job is `batch.json`'s `jobs[I]`, `I` from
+//! `--task` or `SLURM_ARRAY_TASK_ID`.
+//!
+//! - Finished already (state, summary and every evaluation there): returns at once, touching
+//!   nothing — a requeued or resubmitted finished task costs nothing.
+//! - Otherwise it records `running`, then trains the run directory as `texavatars train` does:
+//!   from its checkpoint when there is one (`train --resume`: the checkpoint's configuration,
+//!   `loss.csv` cut back to it), afresh otherwise; then evaluates each split of the job's
+//!   `eval` that has no `eval_<split>.json` yet.
+//! - The stop flag (SIGTERM from Slurm's `--signal` or `scancel --signal=TERM`, or Ctrl-C) ends
+//!   training after the current submission with a checkpoint (or between evaluations), and
+//!   records `stopped`: at most one submission's iterations are run again by the next attempt.
+//! - An error is recorded as `failed` with its message, and returned.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use texavatars::train::eval::{evaluate_run, report_path, EvalOptions};
+use texavatars::train::snapshot::{checkpoint_config, read_run_checkpoint, CHECKPOINT_FILE};
+
+use super::plan::{read_job, BatchFile};
+use super::state::{finished_check, host_name, StateFile, TaskState};
+use super::{batch_error, run_dir, Result};
+use crate::bar::Bar;
+use crate::run::{train, RunEnd, RunOptions};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct TaskOptions {
+    /// The batch directory.
+    pub dir: PathBuf,
+    /// The array index (`None`: `SLURM_ARRAY_TASK_ID`).
+    pub task: Option<usize>,
+    /// Set by a signal: stop with a checkpoint.
+    pub stop: Arc<AtomicBool>,
+    /// Draw progress bars (hidden anyway when stderr is not a terminal, as in Slurm's logs).
+    pub progress: bool,
+}
+
+/// How a task ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TaskEnd {
+    /// The job was finished before this task began.
+    AlreadyFinished,
+    /// This task finished it.
+    Finished,
+    /// Stopped by the stop flag after `iteration` iterations, checkpoint written.
+    Stopped {
+        /// Iterations done.
+        iteration: u32,
+    },
+}
+
+/// The job this task runs: its index from the options or Slurm's environment.
+pub fn task_index(task: Option<usize>) -> Result<usize> {
+    if let Some(i) = task {
+        return Ok(i);
+    }
+    let id = std::env::var("SLURM_ARRAY_TASK_ID").map_err(|_| super::BatchError::Batch {
+        dir: PathBuf::from("SLURM_ARRAY_TASK_ID"),
+        problem: "not set: give --task I, or run this from the batch's submit.sbatch".into(),
+    })?;
+    id.trim().parse().map_err(|_| super::BatchError::Batch {
+        dir: PathBuf::from("SLURM_ARRAY_TASK_ID"),
+        problem: format!("{id:?} is not an array index"),
+    })
+}
+
+fn slurm_job() -> Option<String> {
+    match (std::env::var("SLURM_ARRAY_JOB_ID"), std::env::var("SLURM_ARRAY_TASK_ID")) {
+        (Ok(job), Ok(task)) => Some(format!("{job}_{task}")),
+        _ => std::env::var("SLURM_JOB_ID").ok(),
+    }
+}
+
+/// Runs the task (see the module docs); returns the job's name and how it ended.
+pub fn run_task(opts: &TaskOptions) -> Result<(String, TaskEnd)> {
+    let batch = BatchFile::read(&opts.dir)?;
+    let index = task_index(opts.task)?;
+    let name = batch.jobs.get(index).cloned().ok_or_else(|| {
+        batch_error(
+            &opts.dir,
+            format!(
+                "task {index}: the batch has {} jobs (0..={})",
+                batch.jobs.len(),
+                batch.jobs.len().saturating_sub(1)
+            ),
+        )
+    })?;
+    let job = read_job(&opts.dir, &name)?;
+    let run = run_dir(&opts.dir, &name);
+    let previous = StateFile::read(&opts.dir, &name)?;
+    if previous.as_ref().is_some_and(|s| s.state == TaskState::Finished) && finished_check(&run, &job.eval).is_ok() {
+        return Ok((name, TaskEnd::AlreadyFinished));
+    }
+    let mut state = StateFile {
+        state: TaskState::Running,
+        attempt: previous.map_or(0, |s| s.attempt) + 1,
+        host: host_name(),
+        pid: std::process::id(),
+        slurm_job: slurm_job(),
+        updated: super::now(),
+    };
+    state.write(&opts.dir, &name)?;
+    let ended = train_and_evaluate(opts, &job, &run);
+    state.state = match &ended {
+        Ok(TaskEnd::Stopped { iteration }) => TaskState::Stopped { iteration: *iteration },
+        Ok(_) => TaskState::Finished,
+        Err(e) => TaskState::Failed { error: e.to_string() },
+    };
+    state.updated = super::now();
+    state.write(&opts.dir, &name)?;
+    Ok((name, ended?))
+}
+
+fn train_and_evaluate(opts: &TaskOptions, job: &super::JobSpec, run: &Path) -> Result<TaskEnd> {
+    let ctx = engine::Context::headless().map_err(texavatars::Error::from)?;
+    let stopped = || opts.stop.load(Ordering::SeqCst);
+    if !run.join("summary.json").is_file() {
+        let has_checkpoint = run.join(CHECKPOINT_FILE).exists()
+            || texavatars::checkpoint::previous_path(&run.join(CHECKPOINT_FILE)).exists();
+        let (config, resume) = if has_checkpoint {
+            let (c, path) = read_run_checkpoint(run)?;
+            let mut config = checkpoint_config(&c, &path)?;
+            config.iterations = job.config.iterations;
+            eprintln!("{}: resuming {} at iteration {}", job.name, path.display(), c.iteration);
+            (config, Some((c, path)))
+        } else {
+            (job.config.clone(), None)
+        };
+        let options = RunOptions {
+            data: job.data.clone(),
+            out: run.to_path_buf(),
+            config,
+            log_every: job.log_every,
+            progress: opts.progress,
+            max_eval_views: if job.eval_views == 0 { 16 } else { job.eval_views },
+            checkpoint_every: job.checkpoint_every,
+            resume,
+            stop: Some(opts.stop.clone()),
+            profile_every: 0,
+        };
+        match train(&ctx, &options)? {
+            RunEnd::Finished(s) => eprintln!(
+                "{}: trained {} iterations in {:.1} s; {} PSNR {:.2} dB",
+                job.name, s.iterations, s.train_seconds, s.eval_split, s.eval_psnr
+            ),
+            RunEnd::Interrupted { iteration, .. } => return Ok(TaskEnd::Stopped { iteration }),
+        }
+    }
+    for split in &job.eval {
+        if report_path(run, split).is_file() {
+            continue;
+        }
+        if stopped() {
+            return Ok(TaskEnd::Stopped { iteration: job.config.iterations });
+        }
+        let eval = EvalOptions {
+            run: run.to_path_buf(),
+            data: Some(job.data.clone()),
+            split: split.clone(),
+            max_views: job.eval_views,
+            lpips_views: job.lpips_views,
+        };
+        let report = evaluate_run(&ctx, &eval, &mut Bar::new(opts.progress))?;
+        eprint!("{}: {}", job.name, report.table());
+    }
+    Ok(TaskEnd::Finished)
+}

@@ -233,9 +233,31 @@ fn tasks_stop_on_sigterm_resume_finish_once_and_are_collected() {
     assert_eq!(std::fs::read(long.join("summary.json")).unwrap(), summary_before);
     assert_eq!(std::fs::read(dir.join("jobs/long/state.json")).unwrap(), state_before);
 
-    // The array index from Slurm's environment.
+    // A job whose lock another task holds is not run twice.
+    let lock = std::fs::File::create(dir.join("jobs/short/lock")).unwrap();
+    assert!(fs4::fs_std::FileExt::try_lock_exclusive(&lock).unwrap());
+    let o = batch(&["run", d, "--task", "1"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("being run by another task"), "{}", stderr(&o));
+    assert!(!dir.join("jobs/short/state.json").exists() && !dir.join("jobs/short/run").exists());
+    drop(lock);
+
+    // A task killed outright (SIGKILL) leaves `running` in its state, but not its lock: failed.
+    let mut child =
+        cli().env("SLURM_ARRAY_TASK_ID", "1").args(["batch", "run", d]).stderr(Stdio::null()).spawn().unwrap();
+    let short_state = dir.join("jobs/short/state.json");
+    wait_for("task 1 starting", Duration::from_secs(60), || short_state.exists());
+    assert!(Command::new("kill").args(["-KILL", &child.id().to_string()]).status().unwrap().success());
+    child.wait().unwrap();
+    assert_eq!(state(&dir, "short")["state"], "running");
+    let row = &status_json(&dir)[1];
+    assert_eq!(row["status"], "failed", "{row}");
+    assert!(row["detail"].as_str().unwrap().contains("gone without a word"), "{row}");
+
+    // The array index from Slurm's environment; the killed task's job runs again.
     let o = run(cli().env("SLURM_ARRAY_TASK_ID", "1").args(["batch", "run", d]));
     assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(state(&dir, "short")["attempt"], 2);
     assert!(dir.join("jobs/short/run/eval_novel_expression.json").is_file());
     assert!(!dir.join("jobs/short/run/eval_novel_view.json").exists(), "only the splits asked for");
 

@@ -186,7 +186,7 @@ impl Manifest {
     /// Reads and parses `path` (entries unchecked).
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| manifest_error(path, e))?;
-        let m: Manifest = toml::from_str(&text).map_err(|e| manifest_error(path, e.message()))?;
+        let m: Manifest = toml::from_str(&text).map_err(|e| manifest_error(path, e))?;
         m.slurm.check().map_err(|p| manifest_error(path, format!("[slurm]: {p}")))?;
         if let Some(name) = &m.name {
             check_name(name).map_err(|p| manifest_error(path, format!("name: {p}")))?;

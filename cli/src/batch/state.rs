@@ -3,14 +3,19 @@
 //!
 //! States: `pending` (no task has started it), `running` (with the iteration of its last
 //! checkpoint), `stopped` (a signal stopped it with a checkpoint; a requeued or rerun task
-//! resumes it), `finished` (trained and evaluated), `failed` (the error's last line). A task
-//! recorded as running on this host whose process is gone (SIGKILL, out of memory) shows as
-//! failed; on another host it shows as running until a task runs it again, since only Slurm
-//! knows. A damaged `job.json`, `state.json` or `summary.json` is that job's failure, named,
-//! and never stops the others from being read.
+//! resumes it), `finished` (trained and evaluated), `failed` (the error's last line).
+//!
+//! A running task holds an exclusive `flock` on `DIR/jobs/NAME/lock`, which the kernel releases
+//! when the process ends however it ends: a job recorded as running whose lock is free had its
+//! task vanish (SIGKILL, out of memory, a lost node) and shows as failed, from any host that
+//! mounts the batch (NFS serves `flock` as a POSIX lock); where the filesystem cannot lock, it
+//! shows as running. The same lock keeps a second task off a job that one is running. A damaged
+//! `job.json`, `state.json` or `summary.json` is that job's failure, named, and never stops the
+//! others from being read.
 
 use std::path::Path;
 
+use fs4::fs_std::FileExt;
 use serde::{Deserialize, Serialize};
 
 use super::plan::{read_job, BatchFile};
@@ -82,9 +87,46 @@ pub fn host_name() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// Whether process `pid` exists on this machine (where that can be told: Linux's `/proc`).
-fn process_alive(pid: u32) -> Option<bool> {
-    Path::new("/proc/self").exists().then(|| Path::new(&format!("/proc/{pid}")).exists())
+/// `DIR/jobs/NAME/lock`.
+pub const LOCK_FILE: &str = "lock";
+
+/// The running task's hold on its job (module docs); released when dropped or the process ends.
+#[derive(Debug)]
+pub struct JobLock {
+    _file: std::fs::File,
+}
+
+impl JobLock {
+    /// Takes the job's lock; `Ok(None)` when another task holds it. Retries for a moment, since
+    /// `batch status` takes it shared for an instant to see whether it is free.
+    pub fn acquire(dir: &Path, name: &str) -> Result<Option<Self>> {
+        let path = job_dir(dir, name).join(LOCK_FILE);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(|e| batch_error(&path, e))?;
+        for _ in 0..30 {
+            if FileExt::try_lock_exclusive(&file).map_err(|e| batch_error(&path, format!("cannot lock: {e}")))? {
+                return Ok(Some(Self { _file: file }));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        Ok(None)
+    }
+}
+
+/// Whether a task holds the job's lock (`None`: the filesystem cannot tell).
+fn lock_held(dir: &Path, name: &str) -> Option<bool> {
+    let file = match std::fs::File::open(job_dir(dir, name).join(LOCK_FILE)) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Some(false),
+        Err(_) => return None,
+    };
+    // Through the trait: std 1.89 has an inherent `try_lock_shared` of another signature. Dropping
+    // the file releases the shared lock at once.
+    FileExt::try_lock_shared(&file).ok().map(|free| !free)
 }
 
 /// A job's state as `batch status` shows it.
@@ -195,12 +237,12 @@ fn job_status(dir: &Path, name: &str) -> JobStatus {
     match s.state {
         TaskState::Running => {
             row.status = Status::Running;
-            if s.host == host_name() && process_alive(s.pid) == Some(false) {
+            if lock_held(dir, name) == Some(false) {
                 row.status = Status::Failed;
                 row.detail = format!(
-                    "its task (pid {}) is gone without a word (killed: SIGKILL, out of memory?); running it again \
-                     resumes from the last checkpoint",
-                    s.pid
+                    "its task ({}:{}) is gone without a word (SIGKILL, out of memory, a lost node?); running it \
+                     again resumes from the last checkpoint",
+                    s.host, s.pid
                 );
             }
         }

@@ -3,6 +3,7 @@
 //!
 //! - Finished already (state, summary and every evaluation there): returns at once, touching
 //!   nothing — a requeued or resubmitted finished task costs nothing.
+//! - A job another task is running (its lock held: [`super::state`]) is refused.
 //! - Otherwise it records `running`, then trains the run directory as `texavatars train` does:
 //!   from its checkpoint when there is one (`train --resume`: the checkpoint's configuration,
 //!   `loss.csv` cut back to it), afresh otherwise; then evaluates each split of the job's
@@ -20,7 +21,7 @@ use texavatars::train::eval::{evaluate_run, report_path, EvalOptions};
 use texavatars::train::snapshot::{checkpoint_config, read_run_checkpoint, CHECKPOINT_FILE};
 
 use super::plan::{read_job, BatchFile};
-use super::state::{finished_check, host_name, StateFile, TaskState};
+use super::state::{finished_check, host_name, JobLock, StateFile, TaskState};
 use super::{batch_error, run_dir, Result};
 use crate::bar::Bar;
 use crate::run::{train, RunEnd, RunOptions};
@@ -90,8 +91,23 @@ pub fn run_task(opts: &TaskOptions) -> Result<(String, TaskEnd)> {
     })?;
     let job = read_job(&opts.dir, &name)?;
     let run = run_dir(&opts.dir, &name);
+    let finished = |state: &Option<StateFile>| {
+        state.as_ref().is_some_and(|s| s.state == TaskState::Finished) && finished_check(&run, &job.eval).is_ok()
+    };
+    if finished(&StateFile::read(&opts.dir, &name)?) {
+        return Ok((name, TaskEnd::AlreadyFinished));
+    }
+    let Some(_lock) = JobLock::acquire(&opts.dir, &name)? else {
+        let holder =
+            StateFile::read(&opts.dir, &name).ok().flatten().map_or("?".into(), |s| format!("{}:{}", s.host, s.pid));
+        return Err(batch_error(
+            &run_dir(&opts.dir, &name),
+            format!("job {name:?} is being run by another task ({holder}); not starting a second one"),
+        ));
+    };
+    // Read again under the lock: the task that held it may have just finished the job.
     let previous = StateFile::read(&opts.dir, &name)?;
-    if previous.as_ref().is_some_and(|s| s.state == TaskState::Finished) && finished_check(&run, &job.eval).is_ok() {
+    if finished(&previous) {
         return Ok((name, TaskEnd::AlreadyFinished));
     }
     let mut state = StateFile {

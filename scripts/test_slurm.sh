@@ -5,7 +5,8 @@
 # trainings and submits it; preempts task 0 with `scancel --signal=TERM --full` once it has
 # checkpointed, requeues it, and checks that both jobs finish with the expected checkpoints,
 # that task 0 resumed (every iteration logged once, two attempts), that a requeued finished task
-# exits at once, and that `batch collect` tables both. Every daemon it started is stopped on exit, pass or fail.
+# exits at once, and that `batch collect` tables both; then that a job longer than its time limit
+# is stopped by Slurm's `--signal` with a checkpoint instead of being killed. Every daemon it started is stopped on exit, pass or fail.
 #
 # Where Slurm cannot be installed or started, prints SKIPPED with the reason and exits 0:
 # visible in the suite's output, never a silent pass. TEXAVATARS_SLURM_REQUIRED=1 makes that a
@@ -241,4 +242,38 @@ cat "$root/results.md"
 grep -q '^| preempted | 40 |' "$root/results.md" && grep -q '^| straight | 10 |' "$root/results.md" \
     || fail "the collected table lacks a job"
 [ "$(json "$batch/results.json" 'len(d["finished"])')" = 2 ] || fail "results.json lacks a job"
+
+# The time limit: `--signal=B:TERM@S` reaches the task itself (the script execs it) S seconds
+# before `--time`, give or take Slurm's event resolution (up to a minute early), so a run longer
+# than its time limit stops with a checkpoint instead of being killed.
+cat >"$root/timed.toml" <<EOF
+name = "slurm-test"
+[slurm]
+gpus = 0
+time = "00:01:00"
+signal_seconds = 45
+[[job]]
+name = "timed"
+data = "data"
+preset = "small"
+iterations = 100000
+checkpoint_every = 0
+log_every = 1
+eval_views = 1
+lpips_views = 0
+EOF
+"$bin" batch plan --manifest "$root/timed.toml" --out "$root/timed"
+grep -q -- '--signal=B:TERM@45' "$root/timed/submit.sbatch" || fail "submit.sbatch lacks --signal"
+grep -q -- '--time=00:01:00' "$root/timed/submit.sbatch" || fail "submit.sbatch lacks --time"
+timed=$(sbatch --parsable "$root/timed/submit.sbatch")
+timed=${timed%%;*}
+timed_done() { [ -z "$(squeue -h -j "$timed" -o %i 2>/dev/null)" ]; }
+wait_until 150 "the time-limited task ending" timed_done
+state="$root/timed/jobs/timed/state.json"
+[ -f "$state" ] && [ "$(json "$state" 'd["state"]')" = stopped ] || fail "the time-limited task did not stop itself"
+stopped_at=$(json "$state" 'd["iteration"]')
+[ -f "$root/timed/jobs/timed/run/checkpoint.bin" ] || fail "the time-limited task wrote no checkpoint"
+[ "$(tail -n 1 "$root/timed/jobs/timed/run/loss.csv" | cut -d, -f1)" = "$stopped_at" ] \
+    || fail "the time-limited task's loss.csv does not end at its checkpoint"
+echo "== the time limit's signal stopped a 100,000-iteration task at iteration $stopped_at with a checkpoint"
 echo "== the Slurm batch test passed: task 0 preempted at iteration $at, requeued, resumed and finished"

@@ -78,7 +78,7 @@ pub struct AvatarFile {
 
 /// The decoder stack of `config`.
 pub fn stack_spec(config: &ForwardConfig) -> StackSpec {
-    StackSpec::texavatars(&config.model.model_config(0.0, 0.0))
+    StackSpec::texavatars(&config.model_config(0.0, 0.0))
 }
 
 /// `(suffix, shape, offset within the layer's [v | g | b])` of each parameter tensor of a layer.

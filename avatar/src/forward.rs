@@ -7,19 +7,27 @@
 //! `[V][3]` (the template's topology), the template's [`TemplateTables`], a camera and a
 //! background colour `[3]`.
 //!
-//! Steps and buffers (all allocated once, [`ForwardBuffers`]):
-//! 1. `texel`: face Jacobians `[F][9]`, texel frames `[R²][12]`, lift of geometry channels 0..10
-//!    into payload channels 0..9, copies of RGB and opacity logit (payload `[13][R²]`: Σ 6, μ 3,
-//!    rgb 3, opacity logit 1);
+//! Steps and buffers (all allocated once, [`ForwardBuffers`]), for the paper's
+//! [`Sampling::GlobalUv`]:
+//! 1. `texel`: face frames `[F][9]` (the [`crate::model::Deformation`]'s kind), texel frames `[R²][12]`, lift of
+//!    geometry channels 0..10 into payload channels 0..9, copies of RGB and opacity logit
+//!    (payload `[13][R²]`: Σ 6, μ 3, rgb 3, opacity logit 1);
 //! 2. `sample`: bilinear grid sample at the kept points (`samples [13][N]`), then means
 //!    `[3][N]`, colours `[3][N]`, sigmoid opacities `[N]` (covariances stay in samples 0..6);
 //! 3. `splat.*`: project, bin, rasterize over the background into the frame's image `[3][H][W]`.
+//!
+//! [`Sampling::LocalUv`] (the ablation) swaps lift and sample: `texel` writes the face frames,
+//! the frames of the sample points (`sample_frames [12][N]`, each from the face the point lies
+//! in, [`TemplateTables::sample_faces`]) and the local payload `[14][R²]` (geometry's 11
+//! channels, then RGB); `sample` resamples it (`local_samples [14][N]`), lifts channels 0..10 of
+//! each sample with its frame into samples 0..9 and copies RGB and opacity logit after them, so
+//! `samples` has the same layout in both.
 //!
 //! The tile bins start at `intersections_per_gaussian · N` and grow on overflow: the host reads
 //! the intersection total after the wait ([`Forward::grow_if_needed`]) and renders again.
 
 use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
-use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
+use engine::kernels::model::{GEOMETRY_CHANNELS, GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
 use engine::kernels::nn::stack::Stack;
 use engine::kernels::splat::rasterize::RasterFormat;
 use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
@@ -30,7 +38,13 @@ use engine::kernels::texel::lift::Lift;
 use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
+use crate::model::{Sampling, Variant};
 use crate::template::TemplateTables;
+
+/// Channels of the local payload of [`Sampling::LocalUv`]: geometry's 11, then RGB.
+pub const LOCAL_PAYLOAD_CHANNELS: usize = GEOMETRY_CHANNELS + 3;
+/// First RGB channel of the local payload.
+pub const LOCAL_PAYLOAD_RGB: usize = GEOMETRY_CHANNELS;
 
 /// The forward kernels.
 #[derive(Debug)]
@@ -66,6 +80,12 @@ pub struct ForwardBuffers {
     pub colors: Buffer<f32>,
     /// `[N]`, after the sigmoid.
     pub opacities: Buffer<f32>,
+    /// [`Sampling::LocalUv`] only (one float otherwise): `[14][R²]`.
+    pub local_payload: Buffer<f32>,
+    /// [`Sampling::LocalUv`] only: `[14][N]`.
+    pub local_samples: Buffer<f32>,
+    /// [`Sampling::LocalUv`] only: `[12][N]`.
+    pub sample_frames: Buffer<f32>,
     /// The render's buffers: image `[3][H][W]`, alpha, bins.
     pub frame: SplatFrame,
 }
@@ -81,6 +101,8 @@ pub struct Forward {
     pub n_texels: usize,
     /// Kept Gaussians `N`.
     pub n_gaussians: usize,
+    /// The sampling and deformation switches it was built for.
+    pub variant: Variant,
     r: usize,
 }
 
@@ -89,16 +111,17 @@ fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> 
 }
 
 impl Forward {
-    /// Creates the kernels and buffers for `tables` and images of `size = (width, height)`,
-    /// with room for `intersections_per_gaussian · N` tile intersections to start with.
+    /// Creates the kernels and buffers of `variant` for `tables` and images of `size = (width,
+    /// height)`, with room for `intersections_per_gaussian · N` tile intersections to start with.
     pub fn new(
         ctx: &Context,
         tables: &TemplateTables,
         size: (u32, u32),
         intersections_per_gaussian: f32,
+        variant: Variant,
     ) -> engine::Result<Self> {
         let k = ForwardKernels {
-            jacobians: FaceJacobians::new(ctx)?,
+            jacobians: FaceJacobians::with_frame(ctx, variant.deformation.face_frame())?,
             frames: TexelFrames::new(ctx)?,
             lift: Lift::new(ctx)?,
             sample: GridSample::new(ctx)?,
@@ -107,6 +130,8 @@ impl Forward {
         };
         let (n, g) = (tables.texels(), tables.gaussians());
         let capacity = ((g as f64 * f64::from(intersections_per_gaussian)).ceil() as usize).max(1);
+        let local = variant.sampling == Sampling::LocalUv;
+        let local_len = |len: usize| if local { len } else { 1 };
         let b = ForwardBuffers {
             jacobians: device(ctx, 9 * tables.faces.len() / 3, "face jacobians")?,
             frames: device(ctx, 12 * n, "texel frames")?,
@@ -115,14 +140,28 @@ impl Forward {
             means: device(ctx, 3 * g, "means")?,
             colors: device(ctx, 3 * g, "colors")?,
             opacities: device(ctx, g, "opacities")?,
+            local_payload: device(ctx, local_len(LOCAL_PAYLOAD_CHANNELS * n), "local payload")?,
+            local_samples: device(ctx, local_len(LOCAL_PAYLOAD_CHANNELS * g), "local samples")?,
+            // One frame at least: the tables hold one placeholder sample face when none is kept.
+            sample_frames: device(ctx, local_len(12 * g.max(1)), "sample frames")?,
             frame: SplatFrame::new(ctx, &k.splatter, g, capacity, size.0, size.1)?,
         };
-        Ok(Self { k, b, n_texels: n, n_gaussians: g, r: tables.raster.resolution })
+        Ok(Self { k, b, n_texels: n, n_gaussians: g, variant, r: tables.raster.resolution })
     }
 
     /// The payload's map shape `[13][R][R]`.
     pub fn payload_shape(&self) -> MapShape {
         MapShape { channels: PAYLOAD_CHANNELS, height: self.r, width: self.r }
+    }
+
+    /// The local payload's map shape `[14][R][R]` ([`Sampling::LocalUv`]).
+    pub fn local_payload_shape(&self) -> MapShape {
+        MapShape { channels: LOCAL_PAYLOAD_CHANNELS, height: self.r, width: self.r }
+    }
+
+    /// Whether it lifts after sampling ([`Sampling::LocalUv`]).
+    pub fn samples_locally(&self) -> bool {
+        self.variant.sampling == Sampling::LocalUv
     }
 
     /// The splatting scene over `background`.
@@ -141,13 +180,36 @@ impl Forward {
     /// Gaussians land in the buffers; nothing is rendered.
     pub fn record_gaussians(&self, rec: &mut Recorder, stack: &Stack, tables: &TemplateTables, vertices: &Buffer<f32>) {
         let (n, g, b) = (self.n_texels, self.n_gaussians, &self.b);
-        let geometry = stack.tensor("geometry");
+        let (geometry, appearance) = (stack.tensor("geometry"), stack.tensor("appearance"));
+        if self.samples_locally() {
+            rec.scope("texel", |rec| {
+                self.k.jacobians.record(rec, vertices, &tables.faces, &b.jacobians);
+                let coverage = TexelCoverage { faces: &tables.sample_faces, barycentrics: &tables.sample_barycentrics };
+                self.k.frames.record(rec, &b.jacobians, vertices, &tables.faces, &coverage, &b.sample_frames);
+                rec.copy_buffer(
+                    geometry.range(0, GEOMETRY_CHANNELS * n),
+                    b.local_payload.range(0, GEOMETRY_CHANNELS * n),
+                );
+                rec.copy_buffer(appearance.range(0, 3 * n), b.local_payload.range(LOCAL_PAYLOAD_RGB * n, 3 * n));
+            });
+            rec.scope("sample", |rec| {
+                let shape = self.local_payload_shape();
+                self.k.sample.record(rec, &b.local_payload, shape, &tables.points, &b.local_samples, g);
+                self.k.lift.record(rec, &b.local_samples, &b.sample_frames, &b.samples, g);
+                let (from, to) = (&b.local_samples, &b.samples);
+                rec.copy_buffer(from.range(LOCAL_PAYLOAD_RGB * g, 3 * g), to.range(PAYLOAD_RGB * g, 3 * g));
+                rec.copy_buffer(from.range(GEOMETRY_OPACITY * g, g), to.range(PAYLOAD_OPACITY * g, g));
+                let out = GaussianInputs { means: &b.means, colors: &b.colors, opacities: &b.opacities };
+                self.k.gaussians.record(rec, &b.samples, &out, g);
+            });
+            return;
+        }
         rec.scope("texel", |rec| {
             self.k.jacobians.record(rec, vertices, &tables.faces, &b.jacobians);
             let coverage = TexelCoverage { faces: &tables.texel_faces, barycentrics: &tables.barycentrics };
             self.k.frames.record(rec, &b.jacobians, vertices, &tables.faces, &coverage, &b.frames);
             self.k.lift.record(rec, geometry, &b.frames, &b.payload, n);
-            rec.copy_buffer(stack.tensor("appearance").range(0, 3 * n), b.payload.range(PAYLOAD_RGB * n, 3 * n));
+            rec.copy_buffer(appearance.range(0, 3 * n), b.payload.range(PAYLOAD_RGB * n, 3 * n));
             rec.copy_buffer(geometry.range(GEOMETRY_OPACITY * n, n), b.payload.range(PAYLOAD_OPACITY * n, n));
         });
         rec.scope("sample", |rec| {

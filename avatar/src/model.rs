@@ -1,8 +1,9 @@
 //! The TexAvatars model as a renderer needs it (DESIGN §5, §7): the code layout
 //! `z = [ψ (100), θ (15), η (128)]`, the decoder sizes, and what the forward pass takes from a
-//! training configuration — the sample grid `G`, its coverage threshold and the tile-bin
-//! capacity per Gaussian. The trainer's configuration embeds these; an avatar file carries
-//! them ([`crate::file`]).
+//! training configuration — the sample grid `G`, its coverage threshold, the tile-bin
+//! capacity per Gaussian and the paper's ablations ([`Sampling`], [`Deformation`], the emotion
+//! code). The trainer's configuration embeds these; an avatar file carries them
+//! ([`crate::file`]).
 
 use crate::presets::ModelConfig;
 use serde::{Deserialize, Serialize};
@@ -92,12 +93,13 @@ impl ModelSizes {
         Ok(())
     }
 
-    /// The engine's model description; `lr_code` and `lr_decoders` only reach the stack's
-    /// parameter groups (a forward-only stack never reads them).
-    pub fn model_config(&self, lr_code: f32, lr_decoders: f32) -> ModelConfig {
+    /// The engine's model description for codes of `code_len` floats; `lr_code` and
+    /// `lr_decoders` only reach the stack's parameter groups (a forward-only stack never reads
+    /// them).
+    pub fn model_config(&self, code_len: usize, lr_code: f32, lr_decoders: f32) -> ModelConfig {
         ModelConfig {
             r: self.r,
-            code_len: CODE_LEN,
+            code_len,
             feature_channels: self.feature_channels,
             feature_size: self.feature_size,
             geometry_widths: self.geometry_widths.clone(),
@@ -113,8 +115,76 @@ impl ModelSizes {
     }
 }
 
+/// How the texel maps reach the sample points (the paper's §5.4 "global UV" ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampling {
+    /// The paper's: lift every texel to global space with its face's frame, then resample the
+    /// global attributes bilinearly (the Quasi-Phong Jacobian field).
+    #[default]
+    GlobalUv,
+    /// Resample the local attributes (offset, rotation, scale, colour, opacity) at the sample
+    /// points, then lift each sample with the frame of the face it lies in.
+    LocalUv,
+}
+
+/// The per-face frame local attributes are lifted with (the paper's Jacobian ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Deformation {
+    /// The paper's: the face Jacobian `[e1, e2, n/√‖n‖]` (stretch and shear with the face).
+    #[default]
+    Jacobian,
+    /// GaussianAvatars': the face's orthonormal frame times one isotropic scale
+    /// (`engine::kernels::texel::face_jacobian::FaceFrame::ScaledRotation`).
+    ScaledRotation,
+}
+
+impl Sampling {
+    /// The configuration's word for it.
+    pub fn word(self) -> &'static str {
+        match self {
+            Sampling::GlobalUv => "global_uv",
+            Sampling::LocalUv => "local_uv",
+        }
+    }
+}
+
+impl Deformation {
+    /// The configuration's word for it.
+    pub fn word(self) -> &'static str {
+        match self {
+            Deformation::Jacobian => "jacobian",
+            Deformation::ScaledRotation => "scaled_rotation",
+        }
+    }
+
+    /// The engine's face-frame kernel for it.
+    pub fn face_frame(self) -> engine::kernels::texel::face_jacobian::FaceFrame {
+        use engine::kernels::texel::face_jacobian::FaceFrame;
+        match self {
+            Deformation::Jacobian => FaceFrame::Jacobian,
+            Deformation::ScaledRotation => FaceFrame::ScaledRotation,
+        }
+    }
+}
+
+/// The forward pass's ablation switches (each default is the paper's method).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Variant {
+    /// See [`Sampling`].
+    pub sampling: Sampling,
+    /// See [`Deformation`].
+    pub deformation: Deformation,
+}
+
+fn yes() -> bool {
+    true
+}
+
 /// Everything the forward pass of a trained avatar depends on besides its parameters and
-/// template.
+/// template. The ablation switches default to the paper's method, so files written before they
+/// existed read as what they are.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForwardConfig {
@@ -126,9 +196,49 @@ pub struct ForwardConfig {
     pub min_coverage: f32,
     /// Initial tile-bin capacity per Gaussian (grown on overflow).
     pub intersections_per_gaussian: f32,
+    /// See [`Sampling`].
+    #[serde(default)]
+    pub sampling: Sampling,
+    /// See [`Deformation`].
+    #[serde(default)]
+    pub deformation: Deformation,
+    /// Whether the decoders see the emotion code η (`false`: the code is `[ψ, θ]`, the
+    /// emotion-code ablation).
+    #[serde(default = "yes")]
+    pub emotion_code: bool,
 }
 
 impl ForwardConfig {
+    /// The decoders' code length: `[ψ, θ, η]`, or `[ψ, θ]` without the emotion code (the
+    /// prefix of [`frame_code`]'s layout, so one copy takes it).
+    pub fn code_len(&self) -> usize {
+        if self.emotion_code {
+            CODE_LEN
+        } else {
+            EXPRESSION_LEN + POSE_LEN
+        }
+    }
+
+    /// The sampling and deformation switches.
+    pub fn variant(&self) -> Variant {
+        Variant { sampling: self.sampling, deformation: self.deformation }
+    }
+
+    /// The engine's model description ([`ModelSizes::model_config`] at [`Self::code_len`]).
+    pub fn model_config(&self, lr_code: f32, lr_decoders: f32) -> ModelConfig {
+        self.model.model_config(self.code_len(), lr_code, lr_decoders)
+    }
+
+    /// The switches in words, as the refusals of another variant's files quote them.
+    pub fn switches(&self) -> String {
+        format!(
+            "sampling = {}, deformation = {}, emotion_code = {}",
+            self.sampling.word(),
+            self.deformation.word(),
+            self.emotion_code
+        )
+    }
+
     /// Refuses a configuration the forward pass cannot be built from, naming the field.
     pub fn check(&self) -> Result<(), ConfigError> {
         self.model.check()?;

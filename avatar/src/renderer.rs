@@ -154,8 +154,14 @@ impl Renderer {
         let file = &avatar.file;
         let stack = Stack::forward_only(ctx, stack_spec(&file.config))?;
         stack.upload_params(ctx, &file.params)?;
-        let fwd = Forward::new(ctx, &avatar.tables, (width, height), file.config.intersections_per_gaussian)?;
-        let view_size = file.config.model.model_config(0.0, 0.0).view_size();
+        let fwd = Forward::new(
+            ctx,
+            &avatar.tables,
+            (width, height),
+            file.config.intersections_per_gaussian,
+            file.config.variant(),
+        )?;
+        let view_size = file.config.model_config(0.0, 0.0).view_size();
         let v = avatar.vertices();
         let inputs_len = CODE_LEN + 6 * view_size * view_size + (3 * v).max(MAX_FLAME_FRAME);
         Ok(Self {
@@ -308,7 +314,9 @@ impl Renderer {
         let camera = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
         let stack = &self.stack;
         rec.scope("inputs", |rec| {
-            rec.copy_buffer(self.inputs.range(code_at, CODE_LEN), stack.tensor("code").whole());
+            // Without the emotion code the stack's code is the `[ψ, θ]` prefix.
+            let code = stack.tensor("code");
+            rec.copy_buffer(self.inputs.range(code_at, code.len()), code.whole());
             rec.copy_buffer(self.inputs.range(view_at, 6 * s * s), stack.tensor("view").whole());
             let mesh_src = self.inputs.range(mesh_at, mesh_floats);
             match &mesh {

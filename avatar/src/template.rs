@@ -5,7 +5,7 @@
 //! index buffer. Conventions are the engine's `texel::uv_raster` ones (row 0 of a texel map at
 //! `v = 1`).
 
-use engine::kernels::texel::uv_raster::{rasterize_uv, sample_grid, SampleGrid, UvRaster};
+use engine::kernels::texel::uv_raster::{locate_points, rasterize_uv, sample_grid, SampleGrid, UvRaster, NO_FACE};
 use engine::{Buffer, Context, MemoryKind};
 
 pub use data::template::Template;
@@ -27,6 +27,12 @@ pub struct TemplateTables {
     pub barycentrics: Buffer<f32>,
     /// `[N][2]` kept sample points, `(x, y)` in `[−1, 1]`.
     pub points: Buffer<f32>,
+    /// `[N]` the face each kept point lies in, in UV (`NO_FACE` where none is near), and
+    /// `[N][3]` its barycentrics there ([`locate_points`]): the local-UV sampling ablation lifts
+    /// each sample with its own face's frame.
+    pub sample_faces: Buffer<u32>,
+    /// See `sample_faces`.
+    pub sample_barycentrics: Buffer<f32>,
     /// The sample spacing in face-frame units ([`sample_spacing_in_frame_units`]).
     pub spacing: f32,
 }
@@ -80,6 +86,8 @@ impl TemplateTables {
         let faces: Vec<u32> = t.faces.iter().flatten().copied().collect();
         let bary: Vec<f32> = raster.barycentric.iter().flatten().copied().collect();
         let points: Vec<f32> = grid.points.iter().flatten().copied().collect();
+        let (sample_faces, sample_bary) = locate_points(&corner_uvs(t), &raster, &grid.points);
+        let sample_bary: Vec<f32> = sample_bary.iter().flatten().copied().collect();
         let up_u32 = |d: &[u32], name: &str| {
             Buffer::from_slice(ctx, if d.is_empty() { &[0] } else { d }, MemoryKind::DeviceLocal, name)
         };
@@ -92,6 +100,13 @@ impl TemplateTables {
             texel_faces: up_u32(&raster.face, "texel faces")?,
             barycentrics: up_f32(&bary, "texel barycentrics")?,
             points: up_f32(&points, "kept sample points")?,
+            // With no kept point the one placeholder face is none, so its frame is the identity.
+            sample_faces: if sample_faces.is_empty() {
+                Buffer::from_slice(ctx, &[NO_FACE], MemoryKind::DeviceLocal, "sample faces")?
+            } else {
+                up_u32(&sample_faces, "sample faces")?
+            },
+            sample_barycentrics: up_f32(&sample_bary, "sample barycentrics")?,
             spacing: sample_spacing_in_frame_units(t, grid.g),
             raster,
             grid,

@@ -89,6 +89,40 @@ fn the_runtime_renders_what_the_trainer_renders() {
     assert_ne!(images[0], images[1], "frames of other expressions rendered alike");
 }
 
+/// The ablation switches travel in the file and the runtime follows them: an avatar trained with
+/// local-UV sampling, scaled-rotation frames and no emotion code renders what its trainer renders.
+#[test]
+fn an_ablation_avatar_renders_what_its_trainer_renders() {
+    let dir = common::scratch("ablation-avatar");
+    let (run, file, config) = (dir.join("run"), dir.join("ablation.safetensors"), dir.join("ablation.json"));
+    std::fs::write(&config, r#"{"sampling": "local_uv", "deformation": "scaled_rotation", "emotion_code": false}"#)
+        .unwrap();
+    let data = s(common::tiny_dataset());
+    let args = ["train", "--data", data, "--out", s(&run), "--preset", "small", "--config", s(&config)];
+    let o = texavatars(&[&args[..], &["--iterations", "2", "--eval-views", "1"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let gpu = texavatars_tests::gpu();
+    let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
+    let avatar = Avatar::load(&gpu, &file).unwrap();
+    assert_eq!(
+        avatar.file().config.switches(),
+        "sampling = local_uv, deformation = scaled_rotation, emotion_code = false"
+    );
+    let (w, h) = avatar.file().training_size().unwrap();
+    let mut renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
+    let (f, c) = (ds.frame_index(1).unwrap(), ds.camera_index("cam03").unwrap());
+    let camera = avatar.file().training_camera("cam03").unwrap();
+    let image = renderer.render(&gpu, &avatar, &frame_input(&ds, f, &camera)).unwrap();
+    let expected = t.render(&gpu, f, c).unwrap();
+    assert!(image.iter().any(|&v| v != image[0]), "a constant image");
+    assert!(
+        image.iter().map(|x| x.to_bits()).eq(expected.iter().map(|x| x.to_bits())),
+        "the runtime's image of the ablation avatar differs from Trainer::render"
+    );
+}
+
 #[test]
 fn bad_frame_inputs_and_sizes_are_refused_before_recording() {
     let (_, path) = exported();

@@ -1,6 +1,6 @@
 //! The fused iteration's gradient against central finite differences of its own loss
 //! (photometric + regularizers), through every stage: decoders, lift, grid sample, sigmoid,
-//! projection, rasterization, loss. On the tiny non-square dataset (40×48: tiles cut by the
+//! projection, rasterization, loss — for the paper's method and for its ablations. On the tiny non-square dataset (40×48: tiles cut by the
 //! image border).
 //!
 //! - Per Adam group: the directional derivative along the group's gradient must equal the
@@ -31,9 +31,27 @@ const PROBES: usize = 12;
 
 #[test]
 fn the_iteration_gradient_matches_finite_differences_of_the_loss() {
+    check_gradient(TrainConfig::small());
+}
+
+/// The paper's ablations at once (local-UV sampling: lift after the sample and its adjoint in
+/// that order; GaussianAvatars' scaled-rotation frames; no emotion code in the decoders'
+/// input): every path they change is on the way from the parameters to the loss.
+#[test]
+fn the_ablations_gradient_matches_finite_differences_of_the_loss() {
+    use texavatars::model::config::{Deformation, Sampling};
+    let cfg = TrainConfig {
+        sampling: Sampling::LocalUv,
+        deformation: Deformation::ScaledRotation,
+        emotion_code: false,
+        ..TrainConfig::small()
+    };
+    check_gradient(cfg);
+}
+
+fn check_gradient(mut cfg: TrainConfig) {
     let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
     let gpu = gpu();
-    let mut cfg = TrainConfig::small();
     // Start the Gaussians past the regularizer threshold too, so its terms are active.
     cfg.init.log_scale = Some(-0.3);
     let mut t = Trainer::new(&gpu, &ds, &cfg).unwrap();

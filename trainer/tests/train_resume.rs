@@ -132,3 +132,29 @@ fn a_checkpoint_is_refused_against_other_data() {
     let e = t.restore(&gpu, &fewer, &c, path).unwrap_err().to_string();
     assert!(e.contains("training views"), "{e}");
 }
+
+/// The ablation switches are part of what a checkpoint is: one trained with a variant is
+/// refused by a configuration asking for another, naming both, even where the parameter count
+/// is the same.
+#[test]
+fn a_checkpoint_is_refused_by_another_variant() {
+    use texavatars::model::config::{Deformation, Sampling};
+    let ds = texavatars::dataset::load(common::tiny_dataset()).unwrap();
+    let gpu = gpu();
+    let local = TrainConfig { sampling: Sampling::LocalUv, ..TrainConfig::small() };
+    let c = Trainer::new(&gpu, &ds, &local).unwrap().snapshot(&gpu, &ds).unwrap();
+    let path = Path::new("run/checkpoint.bin");
+    for other in [
+        TrainConfig::small(),
+        TrainConfig { deformation: Deformation::ScaledRotation, ..local.clone() },
+        TrainConfig { emotion_code: false, ..local.clone() },
+    ] {
+        let mut t = Trainer::new(&gpu, &ds, &other).unwrap();
+        let e = t.restore(&gpu, &ds, &c, path).unwrap_err().to_string();
+        assert!(
+            e.starts_with("run/checkpoint.bin: the checkpoint was trained with sampling = local_uv, deformation = jacobian, emotion_code = true; this configuration asks for "),
+            "{e}"
+        );
+    }
+    Trainer::new(&gpu, &ds, &local).unwrap().restore(&gpu, &ds, &c, path).unwrap();
+}

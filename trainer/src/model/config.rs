@@ -20,7 +20,7 @@ use engine::kernels::model::regularizer::RegularizerWeights;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-pub use avatar::model::{ModelSizes, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
+pub use avatar::model::{Deformation, ModelSizes, Sampling, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
 
 /// Initialization of the decoders' output layers (on top of the seeded weight-norm init).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -102,6 +102,15 @@ pub struct TrainConfig {
     pub resident_targets_mib: u32,
     /// Output-layer initialization.
     pub init: InitConfig,
+    /// The paper's §5.4 ablations, each default the paper's method. `"global_uv"`: lift every
+    /// texel to global space with its face's frame, then resample; `"local_uv"`: resample the
+    /// local attributes, then lift each sample with the frame of the face it lies in.
+    pub sampling: Sampling,
+    /// `"jacobian"`: the face Jacobian; `"scaled_rotation"`: GaussianAvatars' orthonormal face
+    /// frame times one isotropic scale (the mean of an edge and the height over it).
+    pub deformation: Deformation,
+    /// `true`: the decoders see the emotion code η; `false`: η is left out of their input.
+    pub emotion_code: bool,
 }
 
 impl Default for TrainConfig {
@@ -145,6 +154,9 @@ impl TrainConfig {
             iterations_per_submit: 1,
             resident_targets_mib: 4096,
             init: InitConfig::default(),
+            sampling: Sampling::GlobalUv,
+            deformation: Deformation::Jacobian,
+            emotion_code: true,
         }
     }
 
@@ -242,7 +254,7 @@ impl TrainConfig {
 
     /// The engine's model description.
     pub fn model_config(&self) -> ModelConfig {
-        self.model.model_config(self.lr_code, self.lr_decoders)
+        self.forward_config().model_config(self.lr_code, self.lr_decoders)
     }
 
     /// What the forward pass of the trained avatar depends on (its avatar file carries it).
@@ -252,6 +264,9 @@ impl TrainConfig {
             g: self.g,
             min_coverage: self.min_coverage,
             intersections_per_gaussian: self.intersections_per_gaussian,
+            sampling: self.sampling,
+            deformation: self.deformation,
+            emotion_code: self.emotion_code,
         }
     }
 
@@ -305,6 +320,27 @@ mod tests {
             (32, 0.25, small.init.output_gain, &small.model)
         );
         assert!(TrainConfig::from_json_over(&small, r#"{"gg": 32}"#).is_err(), "unknown fields are refused");
+        for (field, bad, allowed) in [
+            ("sampling", "\"uv\"", ["global_uv", "local_uv"]),
+            ("deformation", "\"rigid\"", ["jacobian", "scaled_rotation"]),
+        ] {
+            let e = TrainConfig::from_json_over(&small, &format!("{{\"{field}\": {bad}}}")).unwrap_err().to_string();
+            assert!(allowed.iter().all(|a| e.contains(a)), "{field}: {e}");
+        }
+        let e = TrainConfig::from_json_over(&small, r#"{"emotion_code": "no"}"#).unwrap_err().to_string();
+        assert!(e.contains("emotion_code") || e.contains("boolean"), "{e}");
+        let c = TrainConfig::from_json_over(
+            &small,
+            r#"{"sampling": "local_uv", "deformation": "scaled_rotation", "emotion_code": false}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            (c.sampling, c.deformation, c.emotion_code),
+            (Sampling::LocalUv, Deformation::ScaledRotation, false)
+        );
+        assert_eq!(c.model_config().code_len, EXPRESSION_LEN + POSE_LEN, "η left out of the decoders' input");
+        let p = TrainConfig::paper();
+        assert_eq!((p.sampling, p.deformation, p.emotion_code), (Sampling::GlobalUv, Deformation::Jacobian, true));
         assert_eq!(
             (
                 small.resident_targets_mib,

@@ -21,20 +21,22 @@
 //! 7. `backward.*`: splatting adjoint (d_alpha = 0), splatting-input adjoint, grid-sample
 //!    adjoint to the payload, lift adjoint to geometry channels 0..10, copies back to geometry
 //!    channel 10 and `d_appearance`, regularizers (value partials + gradient added), decoder
-//!    adjoint;
+//!    adjoint (with `sampling = "local_uv"`, as its forward swaps lift and sample: the lift
+//!    adjoint per sample into `d_local_samples [14][N]`, then the grid-sample adjoint to the local
+//!    payload's gradient `[14][R²]`, copied to geometry and appearance);
 //! 8. `adam`: one step over the three groups.
 //!
 //! Nothing is allocated while recording; the host reads back only the loss values,
 //! regularizer partials and intersection total, copied into persistent host-visible buffers.
 
-use avatar::forward::Forward;
+use avatar::forward::{Forward, LOCAL_PAYLOAD_CHANNELS, LOCAL_PAYLOAD_RGB};
 use engine::kernels::fill::Fill;
 use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LOSS_VALUES};
 use engine::kernels::model::gaussians::GaussianInputs;
 use engine::kernels::model::regularizer::Regularizer;
 use engine::kernels::model::rgb8::UnpackRgb8;
-use engine::kernels::model::{GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
+use engine::kernels::model::{GEOMETRY_CHANNELS, GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
 use engine::kernels::nn::layer::at;
 use engine::kernels::non_finite::NonFinite;
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
@@ -93,8 +95,11 @@ pub struct Pipeline {
     /// Which (sample, corner) pairs read each payload texel: the sample grid is fixed, so the
     /// grid-sample adjoint's inverse map is built once, here.
     sample_inverse: GridSampleInverse,
+    /// `[13][R²]`, or the local payload's `[14][R²]` with `sampling = "local_uv"`.
     d_payload: Buffer<f32>,
     d_samples: Buffer<f32>,
+    /// `sampling = "local_uv"` only (one float otherwise): `[14][N]`.
+    d_local_samples: Buffer<f32>,
     d_means: Buffer<f32>,
     d_colors: Buffer<f32>,
     d_opacities: Buffer<f32>,
@@ -127,7 +132,7 @@ impl Pipeline {
         size: (u32, u32),
         vgg: Option<&VggWeights>,
     ) -> engine::Result<Self> {
-        let fwd = Forward::new(ctx, tables, size, cfg.intersections_per_gaussian)?;
+        let fwd = Forward::new(ctx, tables, size, cfg.intersections_per_gaussian, cfg.forward_config().variant())?;
         let k = Kernels {
             loss: PhotometricLoss::new(ctx)?,
             regularizer: Regularizer::new(ctx)?,
@@ -137,6 +142,7 @@ impl Pipeline {
             non_finite: NonFinite::new(ctx)?,
         };
         let (n, g) = (tables.texels(), tables.gaussians());
+        let payload_channels = if fwd.samples_locally() { LOCAL_PAYLOAD_CHANNELS } else { PAYLOAD_CHANNELS };
         let image = ImageShape::rgb(size.1 as usize, size.0 as usize);
         let pixels = image.height * image.width;
         let d_alpha = device(ctx, pixels, "d_alpha (zero)")?;
@@ -158,8 +164,13 @@ impl Pipeline {
         };
         Ok(Self {
             sample_inverse,
-            d_payload: device(ctx, PAYLOAD_CHANNELS * n, "d_payload")?,
+            d_payload: device(ctx, payload_channels * n, "d_payload")?,
             d_samples: device(ctx, PAYLOAD_CHANNELS * g, "d_samples")?,
+            d_local_samples: device(
+                ctx,
+                if fwd.samples_locally() { LOCAL_PAYLOAD_CHANNELS * g } else { 1 },
+                "d_local_samples",
+            )?,
             d_means: device(ctx, 3 * g, "d_means")?,
             d_colors: device(ctx, 3 * g, "d_colors")?,
             d_opacities: device(ctx, g, "d_opacities")?,
@@ -231,7 +242,9 @@ impl Pipeline {
     ) {
         let stack = &model.stack;
         rec.scope("inputs", |rec| {
-            rec.copy_buffer(data.codes.range(f * CODE_LEN, CODE_LEN), stack.tensor("code").whole());
+            // Without the emotion code the stack's code is the `[ψ, θ]` prefix of the frame's.
+            let code = stack.tensor("code");
+            rec.copy_buffer(data.codes.range(f * CODE_LEN, code.len()), code.whole());
             rec.copy_buffer(data.plucker[c].whole(), stack.tensor("view").whole());
         });
         rec.scope("decoders", |rec| stack.record_forward(rec));
@@ -251,19 +264,29 @@ impl Pipeline {
     pub fn stage_buffers<'a>(&'a self, model: &'a ModelParams) -> Vec<(&'static str, &'a Buffer<f32>, usize)> {
         let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
         let (faces, b) = (self.fwd.b.jacobians.len(), &self.fwd.b);
+        let local = self.fwd.samples_locally();
         let mut stages = vec![
             ("decoders", stack.tensor("geometry"), stack.tensor("geometry").len()),
             ("decoders", stack.tensor("appearance"), stack.tensor("appearance").len()),
             ("texel", &b.jacobians, faces),
-            ("texel", &b.frames, 12 * n),
-            ("texel", &b.payload, PAYLOAD_CHANNELS * n),
+        ];
+        if local {
+            stages.extend([
+                ("texel", &b.sample_frames, 12 * g),
+                ("texel", &b.local_payload, LOCAL_PAYLOAD_CHANNELS * n),
+                ("sample", &b.local_samples, LOCAL_PAYLOAD_CHANNELS * g),
+            ]);
+        } else {
+            stages.extend([("texel", &b.frames, 12 * n), ("texel", &b.payload, PAYLOAD_CHANNELS * n)]);
+        }
+        stages.extend([
             ("sample", &b.samples, PAYLOAD_CHANNELS * g),
             ("sample", &b.means, 3 * g),
             ("sample", &b.colors, 3 * g),
             ("sample", &b.opacities, g),
             ("splat", &b.frame.outputs.image, self.image.len()),
             ("loss", &self.loss_values, LOSS_VALUES),
-        ];
+        ]);
         if let Some(p) = &self.perceptual {
             stages.push(("loss.perceptual", &p.value, 1));
         }
@@ -273,7 +296,12 @@ impl Pipeline {
             ("backward.splat", &self.d_colors, 3 * g),
             ("backward.splat", &self.d_opacities, g),
             ("backward.sample", &self.d_samples, PAYLOAD_CHANNELS * g),
-            ("backward.sample", &self.d_payload, PAYLOAD_CHANNELS * n),
+        ]);
+        if local {
+            stages.push(("backward.sample", &self.d_local_samples, LOCAL_PAYLOAD_CHANNELS * g));
+        }
+        stages.extend([
+            ("backward.sample", &self.d_payload, if local { LOCAL_PAYLOAD_CHANNELS } else { PAYLOAD_CHANNELS } * n),
             ("backward.texel", stack.tensor_grad("geometry"), stack.tensor_grad("geometry").len()),
             ("backward.texel", stack.tensor_grad("appearance"), 3 * n),
             ("backward.texel", &self.reg_partials, self.reg_partials.len()),
@@ -406,33 +434,63 @@ impl Pipeline {
         });
         let geometry = stack.tensor("geometry");
         let d_geometry = stack.tensor_grad("geometry");
-        rec.scope("backward.sample", |rec| {
-            let d_inputs =
-                GaussianInputs { means: &self.d_means, colors: &self.d_colors, opacities: &self.d_opacities };
-            self.fwd.k.gaussians.record_backward(rec, &b.opacities, &d_inputs, &self.d_samples, g);
-            self.fwd.k.sample.record_backward(
-                rec,
-                &b.payload,
-                self.fwd.payload_shape(),
-                &tables.points,
-                &self.sample_inverse,
-                &self.d_samples,
-                &self.d_payload,
-                &self.d_points,
-                g,
-            );
-        });
-        rec.scope("backward.texel", |rec| {
-            // The lift adjoint writes geometry channels 0..10 (LOCAL_CHANNELS) from payload
-            // channels 0..9; the opacity logit and the colours are plain copies.
-            self.fwd.k.lift.record_backward(rec, geometry, &b.frames, &self.d_payload, d_geometry, n);
-            rec.copy_buffer(self.d_payload.range(PAYLOAD_OPACITY * n, n), d_geometry.range(GEOMETRY_OPACITY * n, n));
-            rec.copy_buffer(
-                self.d_payload.range(PAYLOAD_RGB * n, 3 * n),
-                stack.tensor_grad("appearance").range(0, 3 * n),
-            );
-            self.k.regularizer.record(rec, geometry, d_geometry, &self.reg_partials, n, cfg.regularizer_weights());
-        });
+        let d_appearance = stack.tensor_grad("appearance");
+        let d_inputs = GaussianInputs { means: &self.d_means, colors: &self.d_colors, opacities: &self.d_opacities };
+        if self.fwd.samples_locally() {
+            let (d_local, d_samples) = (&self.d_local_samples, &self.d_samples);
+            rec.scope("backward.sample", |rec| {
+                self.fwd.k.gaussians.record_backward(rec, &b.opacities, &d_inputs, d_samples, g);
+                // The lift adjoint per sample writes channels 0..10; opacity logit and colours copy.
+                self.fwd.k.lift.record_backward(rec, &b.local_samples, &b.sample_frames, d_samples, d_local, g);
+                rec.copy_buffer(d_samples.range(PAYLOAD_OPACITY * g, g), d_local.range(GEOMETRY_OPACITY * g, g));
+                rec.copy_buffer(d_samples.range(PAYLOAD_RGB * g, 3 * g), d_local.range(LOCAL_PAYLOAD_RGB * g, 3 * g));
+                self.fwd.k.sample.record_backward(
+                    rec,
+                    &b.local_payload,
+                    self.fwd.local_payload_shape(),
+                    &tables.points,
+                    &self.sample_inverse,
+                    d_local,
+                    &self.d_payload,
+                    &self.d_points,
+                    g,
+                );
+            });
+            rec.scope("backward.texel", |rec| {
+                rec.copy_buffer(
+                    self.d_payload.range(0, GEOMETRY_CHANNELS * n),
+                    d_geometry.range(0, GEOMETRY_CHANNELS * n),
+                );
+                rec.copy_buffer(self.d_payload.range(LOCAL_PAYLOAD_RGB * n, 3 * n), d_appearance.range(0, 3 * n));
+                self.k.regularizer.record(rec, geometry, d_geometry, &self.reg_partials, n, cfg.regularizer_weights());
+            });
+        } else {
+            rec.scope("backward.sample", |rec| {
+                self.fwd.k.gaussians.record_backward(rec, &b.opacities, &d_inputs, &self.d_samples, g);
+                self.fwd.k.sample.record_backward(
+                    rec,
+                    &b.payload,
+                    self.fwd.payload_shape(),
+                    &tables.points,
+                    &self.sample_inverse,
+                    &self.d_samples,
+                    &self.d_payload,
+                    &self.d_points,
+                    g,
+                );
+            });
+            rec.scope("backward.texel", |rec| {
+                // The lift adjoint writes geometry channels 0..10 (LOCAL_CHANNELS) from payload
+                // channels 0..9; the opacity logit and the colours are plain copies.
+                self.fwd.k.lift.record_backward(rec, geometry, &b.frames, &self.d_payload, d_geometry, n);
+                rec.copy_buffer(
+                    self.d_payload.range(PAYLOAD_OPACITY * n, n),
+                    d_geometry.range(GEOMETRY_OPACITY * n, n),
+                );
+                rec.copy_buffer(self.d_payload.range(PAYLOAD_RGB * n, 3 * n), d_appearance.range(0, 3 * n));
+                self.k.regularizer.record(rec, geometry, d_geometry, &self.reg_partials, n, cfg.regularizer_weights());
+            });
+        }
         rec.scope("backward.decoders", |rec| stack.record_backward(rec));
         rec.copy_buffer(self.loss_values.whole(), self.readbacks.stats.range(0, LOSS_VALUES));
         rec.copy_buffer(self.reg_partials.whole(), self.readbacks.stats.range(LOSS_VALUES, self.reg_partials.len()));

@@ -151,6 +151,16 @@ impl Trainer {
     /// the checkpoint's configuration ([`checkpoint_config`]) on data `ds`.
     pub fn restore(&mut self, ctx: &Context, ds: &Dataset, c: &Checkpoint, path: &Path) -> crate::Result<()> {
         check_checkpoint_data(c, ds, path)?;
+        // The switches do not all change the parameter count, so the count cannot tell them apart.
+        let (trained, asked) = (checkpoint_config(c, path)?.forward_config(), self.cfg.forward_config());
+        if trained.switches() != asked.switches() {
+            return Err(crate::Error::Input(format!(
+                "{}: the checkpoint was trained with {}; this configuration asks for {}",
+                path.display(),
+                trained.switches(),
+                asked.switches()
+            )));
+        }
         let len = self.model.len();
         let e = |e: crate::checkpoint::CheckpointError| e.to_string();
         let gpu = |e: engine::Error| e.to_string();

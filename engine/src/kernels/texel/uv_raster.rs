@@ -249,6 +249,65 @@ pub fn sample_grid(raster: &UvRaster, g: usize, min_coverage: f32) -> SampleGrid
     SampleGrid { g, points, indices }
 }
 
+/// The face containing each sample point in UV space and the point's barycentrics there, for
+/// lifting each sample with the frame of its own face (the local-UV sampling ablation).
+///
+/// Point `(x, y)` in `[−1, 1]` lies at `u = (x + 1)/2`, `v = (1 − y)/2` (the sample grid's
+/// convention). The candidates are the faces covering the 4 × 4 texels around the point (every
+/// texel its bilinear footprint reads, and one more on each side); the lowest-index candidate
+/// containing the point (the raster's inside test and tolerance) wins. A point inside none of them
+/// (in a seam's gap, past an island's rim) takes the candidate it is least outside of (the
+/// largest smallest barycentric), its barycentrics clamped to `≥ 0` and renormalized. A point with
+/// no covered texel near gets [`NO_FACE`] and zeros.
+pub fn locate_points(corner_uvs: &[[f32; 2]], raster: &UvRaster, points: &[[f32; 2]]) -> (Vec<u32>, Vec<[f32; 3]>) {
+    let r = raster.resolution as i64;
+    let mut faces = Vec::with_capacity(points.len());
+    let mut barycentrics = Vec::with_capacity(points.len());
+    let mut candidates = Vec::with_capacity(16);
+    for p in points {
+        let (u, v) = ((f64::from(p[0]) + 1.0) / 2.0, (1.0 - f64::from(p[1])) / 2.0);
+        let (col, row) = ((u * r as f64 - 0.5).floor() as i64, ((1.0 - v) * r as f64 - 0.5).floor() as i64);
+        candidates.clear();
+        for i in (row - 1..=row + 2).filter(|i| (0..r).contains(i)) {
+            for j in (col - 1..=col + 2).filter(|j| (0..r).contains(j)) {
+                let f = raster.face[(i * r + j) as usize];
+                if f != NO_FACE {
+                    candidates.push(f);
+                }
+            }
+        }
+        candidates.sort_unstable();
+        candidates.dedup();
+        let mut best: Option<(f64, u32, [f64; 3])> = None;
+        for &f in &candidates {
+            let Some(tri) = Face::new(&corner_uvs[3 * f as usize..3 * f as usize + 3]) else { continue };
+            let w = [0, 1, 2].map(|k| tri.edges[k].a * u + tri.edges[k].row(v));
+            let sum = w[0] + w[1] + w[2];
+            if w.iter().all(|&x| x >= tri.min_weight) {
+                best = Some((f64::INFINITY, f, w));
+                break;
+            }
+            let least = w.iter().copied().fold(f64::INFINITY, f64::min) / sum;
+            if best.map_or(true, |(b, _, _)| least > b) {
+                best = Some((least, f, w));
+            }
+        }
+        match best {
+            Some((_, f, w)) => {
+                let w = w.map(|x| x.max(0.0));
+                let sum = w[0] + w[1] + w[2];
+                faces.push(f);
+                barycentrics.push(if sum > 0.0 { w.map(|x| (x / sum) as f32) } else { [1.0, 0.0, 0.0] });
+            }
+            None => {
+                faces.push(NO_FACE);
+                barycentrics.push([0.0; 3]);
+            }
+        }
+    }
+    (faces, barycentrics)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -353,6 +412,39 @@ mod tests {
             }
         }
         uvs
+    }
+
+    #[test]
+    fn located_points_lie_in_their_face_at_their_barycentrics() {
+        let mut rng = SplitMix64::new(11);
+        let uvs = grid_mesh(9);
+        let raster = rasterize_uv(&uvs, 32);
+        let points: Vec<[f32; 2]> = (0..500).map(|_| [rng.range(-0.999, 0.999), rng.range(-0.999, 0.999)]).collect();
+        let (faces, bary) = locate_points(&uvs, &raster, &points);
+        for ((p, &f), b) in points.iter().zip(&faces).zip(&bary) {
+            let (u, v) = ((p[0] + 1.0) / 2.0, (1.0 - p[1]) / 2.0);
+            let c = &uvs[3 * f as usize..3 * f as usize + 3];
+            let at = [0, 1].map(|a| b[0] * c[0][a] + b[1] * c[1][a] + b[2] * c[2][a]);
+            assert!((at[0] - u).abs() < 1e-5 && (at[1] - v).abs() < 1e-5, "{p:?}: face {f} {b:?} gives {at:?}");
+            assert!(b.iter().all(|&x| x >= 0.0) && (b.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+            // The lowest-index face containing it, as a scan of every face finds it.
+            let first = (0..uvs.len() / 3)
+                .find(|&g| {
+                    Face::new(&uvs[3 * g..3 * g + 3]).is_some_and(|t| {
+                        let (u, v) = (f64::from(u), f64::from(v));
+                        (0..3).all(|k| t.edges[k].a * u + t.edges[k].row(v) >= t.min_weight)
+                    })
+                })
+                .unwrap();
+            assert_eq!(f as usize, first, "{p:?}");
+        }
+        // Off the mesh (a quarter of the map uncovered): the nearest face, clamped; nothing near: none.
+        let corner: Vec<[f32; 2]> = grid_mesh(4).iter().map(|uv| [uv[0] * 0.5, uv[1] * 0.5]).collect();
+        let raster = rasterize_uv(&corner, 16);
+        let (faces, bary) = locate_points(&corner, &raster, &[[0.02, 0.5], [0.9, -0.9]]);
+        assert_ne!(faces[0], NO_FACE, "just past the rim: the rim's face");
+        assert!(bary[0].iter().all(|&x| x >= 0.0) && (bary[0].iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert_eq!((faces[1], bary[1]), (NO_FACE, [0.0; 3]));
     }
 
     /// Timing only, no assertions on it: `cargo test --release --lib uv_raster -- --ignored --nocapture`.

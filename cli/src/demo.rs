@@ -142,6 +142,7 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> texavatars::Result<Option<
         resume: None,
         stop: opts.stop.clone(),
         profile_every: 0,
+        shared_bar: None,
     };
     let summary = match train(ctx, &run_opts)? {
         RunEnd::Finished(s) => *s,

@@ -100,6 +100,16 @@ enum Command {
     /// OUT/profile.txt, the numbers to OUT/profile.json and the GPU timeline to OUT/trace.json
     /// (open it in ui.perfetto.dev).
     Profile(ProfileArgs),
+    /// Reproduce the paper's ablation study (Table 2) on a dataset: train the method and each
+    /// single removal — no VGG loss, local-UV instead of global-UV resampling, GaussianAvatars'
+    /// scaled rotation instead of the Jacobian, no emotion code — with the same seed and
+    /// schedule, evaluate novel_expression and novel_view (LPIPS, SSIM, PSNR), and write
+    /// OUT/ablation.md, OUT/ablation.json and a comparison sheet OUT/ablation.png.
+    ///
+    /// Resumable: each variant is its own run directory OUT/<variant>; a finished one is kept, a
+    /// stopped one (Ctrl-C, SIGTERM) resumes. A removal the method does not have (no VGG term at
+    /// the small preset) is not trained and the table says so.
+    Ablate(AblateArgs),
     /// Many trainings (one avatar per subject, a sweep) as one Slurm job array: plan it from a
     /// manifest, run its tasks (preemption-safe), show how its jobs stand, collect their results.
     #[command(subcommand)]
@@ -184,6 +194,75 @@ struct TrainArgs {
     profile_every: u32,
 }
 
+#[derive(Debug, clap::Args)]
+struct AblateArgs {
+    /// The dataset directory (format v1).
+    #[arg(long)]
+    data: PathBuf,
+    /// The study's directory (created; an existing one is resumed).
+    #[arg(long)]
+    out: PathBuf,
+    /// The method's base configuration: `paper` (the default) or `small` (for lavapipe).
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// A JSON file laid over the preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Iterations of every variant (default: the configuration's).
+    #[arg(long)]
+    iterations: Option<u32>,
+    /// The variants, comma-separated (default all): method, no_vgg, no_global_uv, no_jacobian,
+    /// no_emotion. The method is always trained.
+    #[arg(long, value_delimiter = ',')]
+    variants: Vec<String>,
+    /// Evaluate at most this many views per split (0: all).
+    #[arg(long, default_value_t = 0)]
+    eval_views: usize,
+    /// LPIPS on at most this many of the evaluated views (default: all; 0: none, and no VGG16
+    /// weights needed).
+    #[arg(long)]
+    lpips_views: Option<usize>,
+    /// Checkpoint every this many iterations (for resuming a stopped study).
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: u32,
+}
+
+fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
+    use texavatars_cli::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, ALL};
+    let mut method = resolve_config(&a.preset, a.config.as_deref())?;
+    if let Some(n) = a.iterations {
+        method.iterations = n;
+    }
+    let variants = if a.variants.is_empty() {
+        ALL.to_vec()
+    } else {
+        a.variants.iter().map(|v| Ablation::parse(v.trim())).collect::<texavatars::Result<_>>()?
+    };
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = AblateOptions {
+        data: a.data,
+        out: a.out.clone(),
+        method,
+        variants,
+        eval_views: a.eval_views,
+        lpips_views: a.lpips_views,
+        checkpoint_every: a.checkpoint_every,
+        progress: true,
+        stop: Some(stop_on_signal()?),
+    };
+    match ablate(&ctx, &opts)? {
+        StudyEnd::Finished(study) => {
+            print!("{}", markdown(&study));
+            eprintln!("wrote {}: ablation.md, ablation.json, ablation.png", a.out.display());
+            Ok(std::process::ExitCode::SUCCESS)
+        }
+        StudyEnd::Stopped => {
+            eprintln!("stopped; run the same command again to resume the study in {}", a.out.display());
+            Ok(std::process::ExitCode::from(EXIT_INTERRUPTED))
+        }
+    }
+}
+
 /// Exit code of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, what shells report for
 /// Ctrl-C), so scripts can tell a stopped run (checkpoint written, resumable) from a finished one.
 pub(crate) const EXIT_INTERRUPTED: u8 = 130;
@@ -217,6 +296,7 @@ fn train(a: TrainArgs) -> texavatars::Result<std::process::ExitCode> {
         resume,
         stop: Some(stop),
         profile_every: a.profile_every,
+        shared_bar: None,
     };
     let s = match texavatars_cli::run::train(&ctx, &opts)? {
         RunEnd::Finished(s) => s,
@@ -452,6 +532,7 @@ fn main() -> std::process::ExitCode {
         Command::Play(a) => run_commands::play(a),
         Command::Eval(a) => run_commands::eval(&a),
         Command::Profile(a) => run_commands::profile(a),
+        Command::Ablate(a) => ablate(a).map(|code| exit = code),
         Command::Batch(c) => batch_commands::batch(c).map(|code| exit = code),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };

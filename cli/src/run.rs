@@ -74,6 +74,18 @@ pub struct RunOptions {
     /// Write the profile of the last this many iterations every this many iterations (module
     /// docs; 0: off, one whole-run profile at the end).
     pub profile_every: u32,
+    /// Advance this bar (at `offset` when the run starts from zero) instead of drawing one: a
+    /// study of several runs shows one bar over all of them.
+    pub shared_bar: Option<SharedBar>,
+}
+
+/// A progress bar over several runs (see [`RunOptions::shared_bar`]).
+#[derive(Debug, Clone)]
+pub struct SharedBar {
+    /// The bar.
+    pub bar: indicatif::ProgressBar,
+    /// Its position at this run's iteration 0.
+    pub offset: u64,
 }
 
 /// How a run ended.
@@ -289,8 +301,11 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> texavatars::Result<RunEnd> {
     }
     std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
     write(&opts.out.join("config.json"), cfg.to_json().as_bytes())?;
-    let bar = progress_bar(u64::from(cfg.iterations), opts.progress);
-    bar.set_position(u64::from(trainer.step));
+    let (bar, offset) = match &opts.shared_bar {
+        Some(s) => (s.bar.clone(), s.offset),
+        None => (progress_bar(u64::from(cfg.iterations), opts.progress), 0),
+    };
+    bar.set_position(offset + u64::from(trainer.step));
     let log_every = opts.log_every.max(1);
     let t0 = Instant::now();
     let mut done = trainer.step;
@@ -321,7 +336,9 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> texavatars::Result<RunEnd> {
         done = last;
         window.after_submission(ctx, &trainer, &opts.out, k, last == cfg.iterations)?;
         if opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst)) {
-            bar.abandon();
+            if opts.shared_bar.is_none() {
+                bar.abandon();
+            }
             let checkpoint = checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
             return Ok(RunEnd::Interrupted { iteration: done, checkpoint });
         }
@@ -334,7 +351,9 @@ pub fn train(ctx: &Context, opts: &RunOptions) -> texavatars::Result<RunEnd> {
             last_checkpoint = Some((checkpoint(ctx, &trainer, &ds, &opts.out, &log)?, last));
         }
     }
-    bar.finish();
+    if opts.shared_bar.is_none() {
+        bar.finish();
+    }
     let train_seconds = t0.elapsed().as_secs_f64();
     let final_checkpoint = checkpoint(ctx, &trainer, &ds, &opts.out, &log)?;
     // Ctrl-C during the evaluation: the checkpoint is complete; stop between its phases.

@@ -104,6 +104,7 @@ fn train_writes_the_run_directory() {
             resume: None,
             stop: None,
             profile_every: 0,
+            shared_bar: None,
         },
     )
     .unwrap()

@@ -156,6 +156,7 @@ fn train_and_evaluate(opts: &TaskOptions, job: &super::JobSpec, run: &Path) -> R
             resume,
             stop: Some(opts.stop.clone()),
             profile_every: 0,
+            shared_bar: None,
         };
         match train(&ctx, &options)? {
             RunEnd::Finished(s) => eprintln!(

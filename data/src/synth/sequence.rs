@@ -4,7 +4,11 @@
 //!   rise and fall to a moderate peak (≤ 0.8), over continuous head, neck and gaze motion.
 //! * Free (held out): combinations never shown in training (smile with an open jaw, a wink
 //!   with raised brows, a sneer with a frown, …), stronger peaks (up to 1.0) and larger poses
-//!   (head yaw up to ±0.38 rad, gaze ±0.3 rad): an extrapolation test.
+//!   (head yaw up to ±0.38 rad, gaze ±0.3 rad): an extrapolation test. From the ninth free frame
+//!   on, three high-stretch ones, as the paper's FREE set tests: a wide-open mouth (ψ_jaw_open
+//!   1.6 and a 0.45 rad jaw, twice training's widest), a cheek stretch (smile 1.7 with puffed
+//!   cheeks) and brow compression (furrow 1.8 with both sneers: deep frown lines and nose
+//!   wrinkles, the texture's layers at nearly twice their trained strength).
 //!
 //! Pose layout (15, axis-angle, radians): global, neck, jaw, left eye, right eye.
 
@@ -34,7 +38,7 @@ const TRAIN: [Event; 12] = [
     Event(&[], 0.22),
 ];
 
-const FREE: [Event; 8] = [
+const FREE: [Event; 11] = [
     Event(&[(1, 1.0), (0, 0.6)], 0.0),
     Event(&[(2, 1.0), (3, 1.0)], 0.0),
     Event(&[(5, 1.0), (7, 1.0)], 0.0),
@@ -43,6 +47,10 @@ const FREE: [Event; 8] = [
     Event(&[(9, 1.0), (4, 1.0)], 0.0),
     Event(&[(10, -0.9), (6, 0.9)], 0.0),
     Event(&[(0, 1.0), (2, 1.0)], 0.0),
+    // High stretch, past anything trained (module docs).
+    Event(&[(0, 1.6)], 0.45),
+    Event(&[(1, 1.7), (9, 1.2)], 0.0),
+    Event(&[(7, 1.8), (5, 1.2), (6, 1.2)], 0.0),
 ];
 
 fn wave(t: f32, freq: f32, phase: f32) -> f32 {

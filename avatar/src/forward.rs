@@ -9,9 +9,9 @@
 //!
 //! Steps and buffers (all allocated once, [`ForwardBuffers`]), for the paper's
 //! [`Sampling::GlobalUv`]:
-//! 1. `texel`: face frames `[F][9]` (the [`crate::model::Deformation`]'s kind), texel frames `[R²][12]`, lift of
-//!    geometry channels 0..10 into payload channels 0..9, copies of RGB and opacity logit
-//!    (payload `[13][R²]`: Σ 6, μ 3, rgb 3, opacity logit 1);
+//! 1. `texel`: face frames `[F][9]` (the [`crate::model::Deformation`]'s kind), texel frames
+//!    `[R²][12]`, lift of geometry channels 0..10 into payload channels 0..9, copies of RGB and
+//!    opacity logit (payload `[13][R²]`: Σ 6, μ 3, rgb 3, opacity logit 1);
 //! 2. `sample`: bilinear grid sample at the kept points (`samples [13][N]`), then means
 //!    `[3][N]`, colours `[3][N]`, sigmoid opacities `[N]` (covariances stay in samples 0..6);
 //! 3. `splat.*`: project, bin, rasterize over the background into the frame's image `[3][H][W]`.

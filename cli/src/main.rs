@@ -109,7 +109,7 @@ enum Command {
     /// Resumable: each variant is its own run directory OUT/<variant>; a finished one is kept, a
     /// stopped one (Ctrl-C, SIGTERM) resumes. A removal the method does not have (no VGG term at
     /// the small preset) is not trained and the table says so.
-    Ablate(AblateArgs),
+    Ablate(run_commands::AblateArgs),
     /// Many trainings (one avatar per subject, a sweep) as one Slurm job array: plan it from a
     /// manifest, run its tasks (preemption-safe), show how its jobs stand, collect their results.
     #[command(subcommand)]
@@ -192,75 +192,6 @@ struct TrainArgs {
     /// (training and evaluation) in profile.txt and trace.json at the end.
     #[arg(long, default_value_t = 0)]
     profile_every: u32,
-}
-
-#[derive(Debug, clap::Args)]
-struct AblateArgs {
-    /// The dataset directory (format v1).
-    #[arg(long)]
-    data: PathBuf,
-    /// The study's directory (created; an existing one is resumed).
-    #[arg(long)]
-    out: PathBuf,
-    /// The method's base configuration: `paper` (the default) or `small` (for lavapipe).
-    #[arg(long, default_value = "paper")]
-    preset: String,
-    /// A JSON file laid over the preset.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Iterations of every variant (default: the configuration's).
-    #[arg(long)]
-    iterations: Option<u32>,
-    /// The variants, comma-separated (default all): method, no_vgg, no_global_uv, no_jacobian,
-    /// no_emotion. The method is always trained.
-    #[arg(long, value_delimiter = ',')]
-    variants: Vec<String>,
-    /// Evaluate at most this many views per split (0: all).
-    #[arg(long, default_value_t = 0)]
-    eval_views: usize,
-    /// LPIPS on at most this many of the evaluated views (default: all; 0: none, and no VGG16
-    /// weights needed).
-    #[arg(long)]
-    lpips_views: Option<usize>,
-    /// Checkpoint every this many iterations (for resuming a stopped study).
-    #[arg(long, default_value_t = 500)]
-    checkpoint_every: u32,
-}
-
-fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
-    use texavatars_cli::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, ALL};
-    let mut method = resolve_config(&a.preset, a.config.as_deref())?;
-    if let Some(n) = a.iterations {
-        method.iterations = n;
-    }
-    let variants = if a.variants.is_empty() {
-        ALL.to_vec()
-    } else {
-        a.variants.iter().map(|v| Ablation::parse(v.trim())).collect::<texavatars::Result<_>>()?
-    };
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
-    let opts = AblateOptions {
-        data: a.data,
-        out: a.out.clone(),
-        method,
-        variants,
-        eval_views: a.eval_views,
-        lpips_views: a.lpips_views,
-        checkpoint_every: a.checkpoint_every,
-        progress: true,
-        stop: Some(stop_on_signal()?),
-    };
-    match ablate(&ctx, &opts)? {
-        StudyEnd::Finished(study) => {
-            print!("{}", markdown(&study));
-            eprintln!("wrote {}: ablation.md, ablation.json, ablation.png", a.out.display());
-            Ok(std::process::ExitCode::SUCCESS)
-        }
-        StudyEnd::Stopped => {
-            eprintln!("stopped; run the same command again to resume the study in {}", a.out.display());
-            Ok(std::process::ExitCode::from(EXIT_INTERRUPTED))
-        }
-    }
 }
 
 /// Exit code of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, what shells report for
@@ -532,7 +463,7 @@ fn main() -> std::process::ExitCode {
         Command::Play(a) => run_commands::play(a),
         Command::Eval(a) => run_commands::eval(&a),
         Command::Profile(a) => run_commands::profile(a),
-        Command::Ablate(a) => ablate(a).map(|code| exit = code),
+        Command::Ablate(a) => run_commands::ablate(a).map(|code| exit = code),
         Command::Batch(c) => batch_commands::batch(c).map(|code| exit = code),
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };

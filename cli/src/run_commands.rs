@@ -1,7 +1,8 @@
 //! The `texavatars` subcommands that work on a trained run directory (or, for `profile`, on a
-//! dataset too): `export`, `render`, `eval`, `profile` — their arguments and the glue to the
-//! library (`texavatars::export`, `texavatars::train::{render, eval, profile}`). Part of the
-//! binary only; `main.rs` holds the command list and the other subcommands.
+//! dataset too): `export`, `render`, `eval`, `profile`, and the study of several (`ablate`) —
+//! their arguments and the glue to the libraries (`texavatars::export`,
+//! `texavatars::train::{render, eval, profile}`, `texavatars_cli::ablate`). Part of the binary
+//! only; `main.rs` holds the command list and the other subcommands.
 
 use std::path::PathBuf;
 
@@ -276,4 +277,73 @@ pub fn profile(a: ProfileArgs) -> texavatars::Result<()> {
     print!("{}", report.table());
     eprintln!("wrote {}: profile.txt, profile.json, trace.json (open in ui.perfetto.dev)", out.display());
     Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct AblateArgs {
+    /// The dataset directory (format v1).
+    #[arg(long)]
+    data: PathBuf,
+    /// The study's directory (created; an existing one is resumed).
+    #[arg(long)]
+    out: PathBuf,
+    /// The method's base configuration: `paper` (the default) or `small` (for lavapipe).
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// A JSON file laid over the preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Iterations of every variant (default: the configuration's).
+    #[arg(long)]
+    iterations: Option<u32>,
+    /// The variants, comma-separated (default all): method, no_vgg, no_global_uv, no_jacobian,
+    /// no_emotion. The method is always trained.
+    #[arg(long, value_delimiter = ',')]
+    variants: Vec<String>,
+    /// Evaluate at most this many views per split (0: all).
+    #[arg(long, default_value_t = 0)]
+    eval_views: usize,
+    /// LPIPS on at most this many of the evaluated views (default: all; 0: none, and no VGG16
+    /// weights needed).
+    #[arg(long)]
+    lpips_views: Option<usize>,
+    /// Checkpoint every this many iterations (for resuming a stopped study).
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: u32,
+}
+
+pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
+    use texavatars_cli::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, ALL};
+    let mut method = crate::resolve_config(&a.preset, a.config.as_deref())?;
+    if let Some(n) = a.iterations {
+        method.iterations = n;
+    }
+    let variants = if a.variants.is_empty() {
+        ALL.to_vec()
+    } else {
+        a.variants.iter().map(|v| Ablation::parse(v.trim())).collect::<texavatars::Result<_>>()?
+    };
+    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let opts = AblateOptions {
+        data: a.data,
+        out: a.out.clone(),
+        method,
+        variants,
+        eval_views: a.eval_views,
+        lpips_views: a.lpips_views,
+        checkpoint_every: a.checkpoint_every,
+        progress: true,
+        stop: Some(crate::stop_on_signal()?),
+    };
+    match ablate(&ctx, &opts)? {
+        StudyEnd::Finished(study) => {
+            print!("{}", markdown(&study));
+            eprintln!("wrote {}: ablation.md, ablation.json, ablation.png", a.out.display());
+            Ok(std::process::ExitCode::SUCCESS)
+        }
+        StudyEnd::Stopped => {
+            eprintln!("stopped; run the same command again to resume the study in {}", a.out.display());
+            Ok(std::process::ExitCode::from(crate::EXIT_INTERRUPTED))
+        }
+    }
 }

@@ -358,10 +358,6 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions) -> texavatars::Result<StudyEn
     Ok(StudyEnd::Finished(Box::new(study)))
 }
 
-fn cell(m: Option<MeanStd>, digits: usize) -> String {
-    m.map_or("—".into(), |m| format!("{:.digits$} ± {:.digits$}", m.mean, m.std))
-}
-
 /// The Table-2-style markdown: one row per variant, LPIPS ↓ / SSIM ↑ / PSNR ↑ per split.
 pub fn markdown(study: &Study) -> String {
     let mut t = String::from("| variant |");
@@ -378,7 +374,12 @@ pub fn markdown(study: &Study) -> String {
             continue;
         }
         for s in &v.splits {
-            t += &format!(" {} | {} | {} |", cell(s.lpips, 4), cell(Some(s.ssim), 4), cell(Some(s.psnr), 2));
+            t += &format!(
+                " {} | {} | {} |",
+                MeanStd::cell(s.lpips, 4),
+                MeanStd::cell(Some(s.ssim), 4),
+                MeanStd::cell(Some(s.psnr), 2)
+            );
         }
         t += "\n";
     }

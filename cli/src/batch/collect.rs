@@ -99,10 +99,6 @@ pub fn collect(dir: &Path) -> Result<(Results, String)> {
     Ok((results, markdown))
 }
 
-fn cell(m: Option<MeanStd>, digits: usize) -> String {
-    m.map_or("—".into(), |m| format!("{:.digits$} ± {:.digits$}", m.mean, m.std))
-}
-
 /// The markdown table: one row per finished job, three columns per split.
 pub fn markdown(results: &Results) -> String {
     let mut splits: Vec<&str> = Vec::new();
@@ -124,9 +120,9 @@ pub fn markdown(results: &Results) -> String {
             let m = r.splits.iter().find(|x| x.split == *s);
             t += &format!(
                 " {} | {} | {} |",
-                cell(m.map(|m| m.psnr), 2),
-                cell(m.map(|m| m.ssim), 4),
-                cell(m.and_then(|m| m.lpips), 4)
+                MeanStd::cell(m.map(|m| m.psnr), 2),
+                MeanStd::cell(m.map(|m| m.ssim), 4),
+                MeanStd::cell(m.and_then(|m| m.lpips), 4)
             );
         }
         t += "\n";

@@ -61,6 +61,11 @@ pub struct MeanStd {
 }
 
 impl MeanStd {
+    /// `mean ± std` with `digits` decimals, `—` for none: a table cell.
+    pub fn cell(m: Option<Self>, digits: usize) -> String {
+        m.map_or("—".into(), |m| format!("{:.digits$} ± {:.digits$}", m.mean, m.std))
+    }
+
     /// Of `v` (not empty).
     pub fn of(v: &[f64]) -> Self {
         let n = v.len() as f64;

@@ -524,6 +524,36 @@ mod tests {
     }
 
     #[test]
+    fn an_ablation_study_is_a_sweep_of_the_switches() {
+        let jobs = expand(
+            r#"
+            [[sweep]]
+            name = "ablation"
+            data = "subject"
+            preset = "small"
+            axes = { sampling = ["global_uv", "local_uv"], emotion_code = [true, false] }
+            "#,
+        )
+        .unwrap();
+        let names: Vec<&str> = jobs.iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "ablation-emotion_code=true-sampling=global_uv",
+                "ablation-emotion_code=true-sampling=local_uv",
+                "ablation-emotion_code=false-sampling=global_uv",
+                "ablation-emotion_code=false-sampling=local_uv",
+            ]
+        );
+        use texavatars::model::config::Sampling;
+        assert_eq!((jobs[1].config.sampling, jobs[2].config.emotion_code), (Sampling::LocalUv, false));
+        refused(
+            "[[sweep]]\nname = \"s\"\ndata = \"x\"\naxes = { sampling = [\"uv\"] }",
+            &["unknown variant `uv`", "global_uv", "local_uv"],
+        );
+    }
+
+    #[test]
     fn entry_settings_lie_over_the_defaults_and_configs_merge() {
         let jobs = expand(
             r#"

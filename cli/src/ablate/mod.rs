@@ -118,7 +118,8 @@ pub struct AblateOptions {
     pub out: PathBuf,
     /// The method's configuration (the removals differ from it in one field each).
     pub method: TrainConfig,
-    /// The variants, in order (the method is always trained: the others compare with it).
+    /// The variants, each once in any order; the table follows [`ALL`]'s (the method is always
+    /// trained: the others compare with it).
     pub variants: Vec<Ablation>,
     /// At most this many views per split (0: all).
     pub eval_views: usize,
@@ -260,8 +261,9 @@ impl Progress for Named<'_> {
 /// Runs the study (see the module docs).
 pub fn ablate(ctx: &Context, opts: &AblateOptions) -> texavatars::Result<StudyEnd> {
     opts.method.check()?;
-    let mut variants = vec![Ablation::Method];
-    variants.extend(opts.variants.iter().copied().filter(|&v| v != Ablation::Method));
+    // The method first, then each asked-for removal once, in the table's order.
+    let variants: Vec<Ablation> =
+        ALL.into_iter().filter(|&v| v == Ablation::Method || opts.variants.contains(&v)).collect();
     let mut planned = Vec::new();
     for &v in &variants {
         planned.push((v, v.apply(&opts.method)));

@@ -68,9 +68,9 @@ pub struct ForwardKernels {
 pub struct ForwardBuffers {
     /// `[F][9]`.
     pub jacobians: Buffer<f32>,
-    /// `[R²][12]`.
+    /// [`Sampling::GlobalUv`] only (one float otherwise): `[R²][12]`.
     pub frames: Buffer<f32>,
-    /// `[13][R²]`.
+    /// [`Sampling::GlobalUv`] only: `[13][R²]`.
     pub payload: Buffer<f32>,
     /// `[13][N]`; covariances `(xx, xy, xz, yy, yz, zz)` in channels 0..6.
     pub samples: Buffer<f32>,
@@ -131,11 +131,13 @@ impl Forward {
         let (n, g) = (tables.texels(), tables.gaussians());
         let capacity = ((g as f64 * f64::from(intersections_per_gaussian)).ceil() as usize).max(1);
         let local = variant.sampling == Sampling::LocalUv;
+        // Each sampling's buffers only: the other's are one float.
         let local_len = |len: usize| if local { len } else { 1 };
+        let global_len = |len: usize| if local { 1 } else { len };
         let b = ForwardBuffers {
             jacobians: device(ctx, 9 * tables.faces.len() / 3, "face jacobians")?,
-            frames: device(ctx, 12 * n, "texel frames")?,
-            payload: device(ctx, PAYLOAD_CHANNELS * n, "payload")?,
+            frames: device(ctx, global_len(12 * n), "texel frames")?,
+            payload: device(ctx, global_len(PAYLOAD_CHANNELS * n), "payload")?,
             samples: device(ctx, PAYLOAD_CHANNELS * g, "samples")?,
             means: device(ctx, 3 * g, "means")?,
             colors: device(ctx, 3 * g, "colors")?,

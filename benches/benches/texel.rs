@@ -6,7 +6,7 @@
 //!
 //! `cargo bench -p texavatars-benches --bench texel` → `target/bench/texel.json`.
 
-use engine::kernels::texel::face_jacobian::FaceJacobians;
+use engine::kernels::texel::face_jacobian::{FaceFrame, FaceJacobians};
 use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape};
 use engine::kernels::texel::lift::{Lift, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
@@ -102,6 +102,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let jacobians = FaceJacobians::new(&ctx)?;
+    let scaled_rotations = FaceJacobians::with_frame(&ctx, FaceFrame::ScaledRotation)?;
     let texel_frames = TexelFrames::new(&ctx)?;
     for faces in if full { vec![10_000usize, 1_000_000] } else { vec![100] } {
         let vertex_count = faces / 2 + 3;
@@ -110,17 +111,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let v = Buffer::from_slice(&ctx, &vertices, MemoryKind::DeviceLocal, "vertices")?;
         let f = Buffer::from_slice(&ctx, &indices, MemoryKind::DeviceLocal, "faces")?;
         let j = Buffer::<f32>::new(&ctx, 9 * faces, MemoryKind::DeviceLocal, "jacobians")?;
-        let stats = Stats::of(&gpu_times(&ctx, 2, reps, |rec| jacobians.record(rec, &v, &f, &j))?);
-        // Three indices, three gathered vertices and nine outputs per face.
-        let gbps = (4 * (3 + 9 + 9) * faces) as f64 / stats.median;
-        println!(
-            "{:>14} F={faces:<8} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s",
-            "face_jacobian",
-            stats.median / 1e6,
-            stats.min / 1e6,
-            stats.max / 1e6
-        );
-        results.push(json!({ "kernel": "face_jacobian", "faces": faces, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
+        // The paper's frame and the deformation ablation's, on the same mesh.
+        for (kernel, name) in [(&jacobians, "face_jacobian"), (&scaled_rotations, "face_scaled_rotation")] {
+            let stats = Stats::of(&gpu_times(&ctx, 2, reps, |rec| kernel.record(rec, &v, &f, &j))?);
+            // Three indices, three gathered vertices and nine outputs per face.
+            let gbps = (4 * (3 + 9 + 9) * faces) as f64 / stats.median;
+            println!(
+                "{name:>20} F={faces:<8} median {:>9.3} ms  min {:>9.3}  max {:>9.3}  {gbps:>6.2} GB/s",
+                stats.median / 1e6,
+                stats.min / 1e6,
+                stats.max / 1e6
+            );
+            results.push(json!({ "kernel": name, "faces": faces, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
+        }
         if faces == 10_000 || !full {
             let r = if full { 512 } else { 16 };
             let n = r * r;

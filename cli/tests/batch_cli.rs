@@ -104,15 +104,6 @@ fn wait_for(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
     }
 }
 
-fn logged(run: &Path) -> Vec<u32> {
-    std::fs::read_to_string(run.join("loss.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse().unwrap())
-        .collect()
-}
-
 fn state(dir: &Path, job: &str) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("jobs").join(job).join("state.json")).unwrap()).unwrap()
 }
@@ -190,14 +181,14 @@ fn tasks_stop_on_sigterm_resume_finish_once_and_are_collected() {
     assert!((5..30).contains(&at), "stopped at {at}");
     let checkpoint = texavatars::checkpoint::Checkpoint::read(&long.join("checkpoint.bin")).unwrap();
     assert_eq!(checkpoint.iteration, u64::from(at), "the stop's own checkpoint");
-    assert_eq!(logged(&long), (1..=at).collect::<Vec<_>>());
+    assert_eq!(common::logged(&long), (1..=at).collect::<Vec<_>>());
     assert_eq!(status_json(&dir)[0]["iteration"], at);
 
     // The next attempt resumes from it and finishes; the one after that does nothing.
     let o = batch(&["run", d, "--task", "0"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains(&format!("resuming {} at iteration {at}", long.join("checkpoint.bin").display())));
-    assert_eq!(logged(&long), (1..=30).collect::<Vec<_>>(), "every iteration once");
+    assert_eq!(common::logged(&long), (1..=30).collect::<Vec<_>>(), "every iteration once");
     assert_eq!(state(&dir, "long")["attempt"], 2);
     for f in ["summary.json", "eval_novel_view.json", "eval_novel_expression.json"] {
         assert!(long.join(f).is_file(), "{f}");

@@ -29,15 +29,6 @@ fn iteration(path: &Path) -> u64 {
     Checkpoint::read(path).unwrap_or_else(|e| panic!("{e}")).iteration
 }
 
-fn logged(run: &Path) -> Vec<u32> {
-    std::fs::read_to_string(run.join("loss.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap().parse().unwrap())
-        .collect()
-}
-
 fn flip_byte(path: &Path, at: usize) {
     let mut b = std::fs::read(path).unwrap();
     b[at] ^= 0x40;
@@ -71,7 +62,7 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!((iteration(&ckpt), iteration(&prev)), (4, 2), "the end's checkpoint and the one before");
-    assert_eq!(logged(&run), [1, 2, 3, 4]);
+    assert_eq!(common::logged(&run), [1, 2, 3, 4]);
 
     let help = String::from_utf8_lossy(&texavatars(&["train", "--help"]).stdout).to_string();
     assert!(
@@ -99,7 +90,7 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && stderr.contains("at iteration 4"), "{stderr}");
     assert_eq!(iteration(&ckpt), 6);
-    assert_eq!(logged(&run), [1, 2, 3, 4, 5, 6], "loss.csv continues");
+    assert_eq!(common::logged(&run), [1, 2, 3, 4, 5, 6], "loss.csv continues");
 
     // A damaged newest checkpoint: refused by name, the previous one (iteration 4) used.
     flip_byte(&ckpt, 40);
@@ -127,7 +118,11 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     );
     assert_eq!((iteration(&ckpt), iteration(&prev)), (7, 4), "the good previous checkpoint survives the rotation");
     assert!(run.join("checkpoint.bin.refused").is_file());
-    assert_eq!(logged(&run), [1, 2, 3, 4, 5, 6, 7], "rows after the checkpoint used are run again, not duplicated");
+    assert_eq!(
+        common::logged(&run),
+        [1, 2, 3, 4, 5, 6, 7],
+        "rows after the checkpoint used are run again, not duplicated"
+    );
 
     // Both damaged (a truncation and a flipped byte): refused, nothing resumed.
     let bytes = std::fs::read(&ckpt).unwrap();

@@ -143,6 +143,19 @@ fn mouth_pixel(ds: &texavatars::dataset::Dataset, mouth: &[usize], f: usize, c: 
     })
 }
 
+/// Per pixel of view `v`, the spread (max − min) of the variants' renders, summed over channels.
+fn disagreement(renders: &[Vec<Vec<f32>>], v: usize, pixels: usize) -> Vec<f64> {
+    let mut score = vec![0.0; pixels];
+    for (p, s) in score.iter_mut().enumerate() {
+        for c in 0..3 {
+            let values = renders.iter().map(|r| f64::from(r[v][c * pixels + p]));
+            let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x), hi.max(x)));
+            *s += hi - lo;
+        }
+    }
+    score
+}
+
 /// Writes the sheet for the trained `runs` (the method first) on `data` to `out`.
 pub fn write_sheet(
     ctx: &Context,
@@ -179,15 +192,6 @@ pub fn write_sheet(
     let mut sheet = vec![0u8; 3 * sheet_w * sheet_h];
     let mut zooms = Vec::new();
     for (v, truth) in truths.iter().enumerate() {
-        // Where the variants disagree most: the per-pixel spread (max − min) over their renders.
-        let mut score = vec![0.0; w * h];
-        for (p, s) in score.iter_mut().enumerate() {
-            for c in 0..3 {
-                let values = renders.iter().map(|r| f64::from(r[v][c * w * h + p]));
-                let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x), hi.max(x)));
-                *s += hi - lo;
-            }
-        }
         let (f, c) = indices[v];
         let (zx, zy) = match mouth_pixel(&ds, &mouth, f, c, downscale) {
             Some((x, y)) => {
@@ -196,7 +200,7 @@ pub fn write_sheet(
                 };
                 (clamp(x, cw, w), clamp(y, ch, h))
             }
-            None => best_window(&score, w, h, cw, ch),
+            None => best_window(&disagreement(&renders, v, w * h), w, h, cw, ch),
         };
         zooms.push([zx, zy, cw, ch]);
         let tiles = std::iter::once(truth).chain(renders.iter().map(|r| &r[v]));

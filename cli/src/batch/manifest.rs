@@ -341,7 +341,7 @@ fn allowed(c: char) -> bool {
     c.is_ascii_alphanumeric() || "._=+-".contains(c)
 }
 
-fn sanitize(name: &str) -> String {
+pub(super) fn sanitize(name: &str) -> String {
     name.chars().map(|c| if allowed(c) { c } else { '_' }).collect()
 }
 
@@ -439,7 +439,7 @@ fn nest(object: &mut serde_json::Value, dotted: &str, value: serde_json::Value) 
 
 impl SlurmSpec {
     /// Refuses values `sbatch` would reject or that would break the script's lines.
-    pub fn check(&self) -> std::result::Result<(), String> {
+    pub(crate) fn check(&self) -> std::result::Result<(), String> {
         let plain = |field: &str, v: &str, ok: &dyn Fn(char) -> bool, what: &str| {
             if v.is_empty() || !v.chars().all(ok) {
                 Err(format!("{field} = {v:?}: expected {what}"))

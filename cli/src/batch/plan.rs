@@ -121,10 +121,10 @@ pub fn plan(opts: &PlanOptions, progress: &mut dyn Progress) -> Result<Planned> 
     check_datasets(&mut jobs, progress)?;
     check_vgg(&jobs)?;
 
-    let name = manifest.name.clone().unwrap_or_else(|| {
-        let folder = dir.file_name().map_or("batch".into(), |f| f.to_string_lossy().into_owned());
-        folder.chars().map(|c| if c.is_ascii_alphanumeric() || "._-".contains(c) { c } else { '_' }).collect()
-    });
+    let name = manifest
+        .name
+        .clone()
+        .unwrap_or_else(|| super::manifest::sanitize(&dir.file_name().map_or("batch".into(), |f| f.to_string_lossy())));
     let batch = BatchFile {
         version: BATCH_VERSION,
         name: name.clone(),

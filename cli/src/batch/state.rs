@@ -270,7 +270,7 @@ fn job_status(dir: &Path, name: &str) -> JobStatus {
 }
 
 /// That a finished run's summary and evaluations are there and readable.
-pub fn finished_check(run: &Path, eval: &[String]) -> std::result::Result<(), String> {
+pub(crate) fn finished_check(run: &Path, eval: &[String]) -> std::result::Result<(), String> {
     let summary = run.join("summary.json");
     let text = std::fs::read_to_string(&summary).map_err(|e| format!("{}: {e}", summary.display()))?;
     serde_json::from_str::<crate::run::RunSummary>(&text).map_err(|e| format!("{}: {e}", summary.display()))?;

@@ -35,3 +35,13 @@ pub fn train_tiny(run: &Path) {
     let o = texavatars(&args);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// The iterations `RUN/loss.csv` logs, in order.
+pub fn logged(run: &Path) -> Vec<u32> {
+    std::fs::read_to_string(run.join("loss.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect()
+}

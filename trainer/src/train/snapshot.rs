@@ -153,7 +153,7 @@ impl Trainer {
         check_checkpoint_data(c, ds, path)?;
         // The switches do not all change the parameter count, so the count cannot tell them apart.
         let (trained, asked) = (checkpoint_config(c, path)?.forward_config(), self.cfg.forward_config());
-        if trained.switches() != asked.switches() {
+        if (trained.variant(), trained.emotion_code) != (asked.variant(), asked.emotion_code) {
             return Err(crate::Error::Input(format!(
                 "{}: the checkpoint was trained with {}; this configuration asks for {}",
                 path.display(),

@@ -28,4 +28,4 @@ pub use data::write_atomic;
 pub use error::AvatarError;
 pub use file::AvatarFile;
 pub use flame::FlameDrive;
-pub use renderer::{Avatar, DrivenInput, FrameInput, Renderer};
+pub use renderer::{Avatar, DrivenInput, FrameInput, Renderer, MAX_IMAGE_SIDE};

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 mod batch_commands;
 mod run_commands;
+mod view_command;
 use run_commands::{EvalArgs, ExportArgs, PlayArgs, ProfileArgs, RenderArgs};
 
 #[derive(Debug, Parser)]
@@ -87,6 +88,25 @@ enum Command {
     /// scripts/provision_vgg16.sh). Prints a table and writes RUN/eval_<split>.json with every
     /// view's numbers.
     Eval(EvalArgs),
+    /// Look at an avatar in a window: the forward-only runtime renders every frame on the
+    /// engine's device and presents it through a swapchain of that device.
+    ///
+    /// Mouse: left drag orbits about the head, right or middle drag pans, the wheel zooms; R
+    /// resets the view, 1–9 pick the avatar's training cameras. Space plays or pauses the
+    /// driving sequence (--drive), ←/→ step it; the controls window has the frame slider,
+    /// sliders for the leading expression components, the jaw and the neck, "reset to
+    /// neutral", and shows the frame rate and the GPU time of decoders, lift + sample,
+    /// splatting and the present pack. H hides the controls, S saves a screenshot, Esc quits.
+    ///
+    /// Scripted (what the tests do under Xvfb): `view --avatar A --frames 3 --hide-ui
+    /// --screenshot out.png --orbit 30,0`.
+    ///
+    /// Exit codes: 0 done; 1 bad input (a damaged avatar is refused before any window opens);
+    /// 3 the GPU or driver failed; 4 no display (neither DISPLAY nor WAYLAND_DISPLAY, or the
+    /// window system cannot be reached); 5 the engine's device cannot present to the window (no
+    /// queue family that computes and presents, no VK_KHR_swapchain, no surface format it can
+    /// write).
+    View(view_command::ViewArgs),
     /// Measure where the GPU time of a training iteration goes, kernel by kernel.
     ///
     /// Builds a trainer (restored from RUN/checkpoint.bin with --run, which is not changed; or
@@ -465,6 +485,10 @@ fn main() -> std::process::ExitCode {
         Command::Profile(a) => run_commands::profile(a),
         Command::Ablate(a) => run_commands::ablate(a).map(|code| exit = code),
         Command::Batch(c) => batch_commands::batch(c).map(|code| exit = code),
+        Command::View(a) => {
+            exit = view_command::view(a);
+            Ok(())
+        }
         Command::Config(a) => resolve_config(&a.preset, a.config.as_deref()).map(|c| println!("{}", c.to_json())),
     };
     match result {

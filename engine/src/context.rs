@@ -12,6 +12,7 @@ use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
 use crate::error::{Error, Result, VkContext};
+use crate::present::surface::{self, PresentTarget, WindowSurface};
 use crate::profile::Profiler;
 use crate::vk::device::{self, Capabilities};
 use crate::vk::frame::FramePool;
@@ -135,6 +136,8 @@ pub(crate) struct Shared {
     pub caps: Capabilities,
     pub options: ContextOptions,
     owns_handles: bool,
+    /// The window's surface of a context made by [`Context::for_window`].
+    pub surface: Option<WindowSurface>,
     debug_utils: Option<ash::ext::debug_utils::Device>,
     messenger: Mutex<Option<Messenger>>,
     messages: MessageSink,
@@ -159,6 +162,12 @@ impl Shared {
 
     pub fn allocator(&self) -> MutexGuard<'_, Option<Allocator>> {
         self.allocator.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Runs `body` with the queue, under the queue lock (presentation's submits and presents).
+    pub fn with_queue<R>(&self, body: impl FnOnce(vk::Queue) -> R) -> R {
+        let _guard = self.queue_lock.lock().unwrap_or_else(|e| e.into_inner());
+        body(self.queue)
     }
 
     /// Submits one command buffer under the queue lock.
@@ -197,6 +206,9 @@ impl Drop for Shared {
             // owner (owners keep `Shared` alive, so they are gone); the device is idle.
             unsafe { self.device.destroy_device(None) };
         }
+        if let Some(surface) = self.surface.as_mut() {
+            surface.destroy();
+        }
         if let Some(mut messenger) = self.messenger.lock().unwrap_or_else(|e| e.into_inner()).take() {
             messenger.destroy();
         }
@@ -234,6 +246,19 @@ impl Context {
 
     /// A context that owns its instance and device, created with `options`.
     pub fn new(options: ContextOptions) -> Result<Self> {
+        Self::create(options, None)
+    }
+
+    /// A context that owns its instance and device and can present to `window`
+    /// ([`crate::present::Presenter`]): the instance gets the window system's surface
+    /// extensions, the device `VK_KHR_swapchain`, and the queue is one that computes and presents
+    /// (the first such family of the first device, in [`Context::new`]'s order, that has one).
+    /// The window is kept alive until the context is gone.
+    pub fn for_window(options: ContextOptions, window: Arc<dyn PresentTarget>) -> Result<Self> {
+        Self::create(options, Some(window))
+    }
+
+    fn create(options: ContextOptions, window: Option<Arc<dyn PresentTarget>>) -> Result<Self> {
         // SAFETY: loading the system Vulkan loader; its initialisation has no preconditions.
         let entry = unsafe { ash::Entry::load() }.map_err(|e| Error::Loader(e.to_string()))?;
         let choice = ValidationChoice {
@@ -241,7 +266,11 @@ impl Context {
             synchronization: options.synchronization_validation,
             gpu_assisted: options.gpu_assisted_validation,
         };
-        let created = instance::create_instance(&entry, choice)?;
+        let required = match &window {
+            Some(w) => surface::required_extensions(w.as_ref())?,
+            None => Vec::new(),
+        };
+        let created = instance::create_instance(&entry, choice, &required)?;
         let instance = created.instance;
         let messages: MessageSink = Arc::default();
         let destroy_instance = |instance: &ash::Instance| {
@@ -259,29 +288,46 @@ impl Context {
         } else {
             None
         };
-        let cleanup = |mut messenger: Option<Messenger>, instance: &ash::Instance| {
+        let cleanup = |mut messenger: Option<Messenger>, surface: Option<WindowSurface>, instance: &ash::Instance| {
+            if let Some(mut s) = surface {
+                s.destroy();
+            }
             if let Some(m) = messenger.as_mut() {
                 m.destroy();
             }
             destroy_instance(instance);
         };
-        let picked = device::choose_physical_device(&instance, options.device_name.as_deref()).and_then(|(pd, _)| {
-            let family = device::choose_queue_family(&instance, pd).ok_or_else(|| {
-                Error::NoDevice(format!("no compute queue on any of: {}", device::list_devices(&instance).join(", ")))
-            })?;
-            Ok((pd, family))
-        });
-        let (pd, family) = match picked {
-            Ok(p) => p,
+        let surface = match window.map(|w| WindowSurface::new(&entry, &instance, w)).transpose() {
+            Ok(s) => s,
             Err(e) => {
-                cleanup(messenger, &instance);
+                cleanup(messenger, None, &instance);
                 return Err(e);
             }
         };
-        let device = match create_device(&instance, pd, family) {
+        let wanted = options.device_name.as_deref();
+        let picked = match &surface {
+            Some(surface) => choose_presenting(&instance, wanted, surface),
+            None => device::choose_physical_device(&instance, wanted).and_then(|(pd, _)| {
+                let family = device::choose_queue_family(&instance, pd).ok_or_else(|| {
+                    Error::NoDevice(format!(
+                        "no compute queue on any of: {}",
+                        device::list_devices(&instance).join(", ")
+                    ))
+                })?;
+                Ok((pd, family))
+            }),
+        };
+        let (pd, family) = match picked {
+            Ok(p) => p,
+            Err(e) => {
+                cleanup(messenger, surface, &instance);
+                return Err(e);
+            }
+        };
+        let device = match create_device(&instance, pd, family, surface.is_some()) {
             Ok(d) => d,
             Err(e) => {
-                cleanup(messenger, &instance);
+                cleanup(messenger, surface, &instance);
                 return Err(e);
             }
         };
@@ -296,7 +342,7 @@ impl Context {
             queue,
             debug_utils_enabled: created.debug_utils,
         };
-        Self::assemble(host, options, true, messenger, messages)
+        Self::assemble(host, options, true, messenger, messages, surface)
     }
 
     /// Wraps a host application's Vulkan objects. The engine never destroys them.
@@ -306,7 +352,7 @@ impl Context {
     /// kernel and recorder made from it. The device must have been created with the features
     /// `host` claims. While the engine submits, the host must not use `queue` concurrently.
     pub unsafe fn from_raw(host: HostVulkan, options: ContextOptions) -> Result<Self> {
-        Self::assemble(host, options, false, None, Arc::default())
+        Self::assemble(host, options, false, None, Arc::default(), None)
     }
 
     fn assemble(
@@ -315,11 +361,15 @@ impl Context {
         owns_handles: bool,
         messenger: Option<Messenger>,
         messages: MessageSink,
+        mut surface: Option<WindowSurface>,
     ) -> Result<Self> {
-        let fail = |mut messenger: Option<Messenger>, host: &HostVulkan| {
+        let mut fail = |mut messenger: Option<Messenger>, host: &HostVulkan| {
             if owns_handles {
                 // SAFETY: we created these and nothing else uses them yet.
                 unsafe { host.device.destroy_device(None) };
+                if let Some(s) = surface.as_mut() {
+                    s.destroy();
+                }
                 if let Some(m) = messenger.as_mut() {
                     m.destroy();
                 }
@@ -365,6 +415,7 @@ impl Context {
             caps,
             options,
             owns_handles,
+            surface,
             debug_utils,
             messenger: Mutex::new(messenger),
             messages,
@@ -447,12 +498,36 @@ impl Context {
     }
 }
 
-fn create_device(instance: &ash::Instance, pd: vk::PhysicalDevice, family: u32) -> Result<ash::Device> {
+/// The first device (in preference order) with a queue family that computes and presents to
+/// `surface`, and that family; the error names each device and what it lacks.
+fn choose_presenting(
+    instance: &ash::Instance,
+    wanted: Option<&str>,
+    surface: &WindowSurface,
+) -> Result<(vk::PhysicalDevice, u32)> {
+    let mut refusals = Vec::new();
+    for pd in device::ranked_devices(instance, wanted)? {
+        let name = device::physical_device_name(instance, pd);
+        if !device::has_device_extension(instance, pd, ash::khr::swapchain::NAME) {
+            refusals.push(format!("{name}: no VK_KHR_swapchain"));
+            continue;
+        }
+        match device::presenting_queue_family(instance, pd, |family| surface.supports(pd, family)) {
+            Some(family) => return Ok((pd, family)),
+            None => refusals.push(format!("{name}: no queue family that both computes and presents to this window")),
+        }
+    }
+    Err(Error::Present(format!("no device can present to this window ({})", refusals.join("; "))))
+}
+
+fn create_device(instance: &ash::Instance, pd: vk::PhysicalDevice, family: u32, presents: bool) -> Result<ash::Device> {
     let priorities = [1.0f32];
     let queues = [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
-    // No device extension is needed: every kernel keeps to core Vulkan 1.1 (gradients reduce in a
-    // fixed order instead of with float atomics, DESIGN §3).
-    let info = vk::DeviceCreateInfo::default().queue_create_infos(&queues);
+    // The kernels need no device extension: every one keeps to core Vulkan 1.1 (gradients reduce
+    // in a fixed order instead of with float atomics, DESIGN §3). Presenting needs the swapchain.
+    let extensions = [ash::khr::swapchain::NAME.as_ptr()];
+    let extensions = if presents { &extensions[..] } else { &[] };
+    let info = vk::DeviceCreateInfo::default().queue_create_infos(&queues).enabled_extension_names(extensions);
     // SAFETY: every pointer in `info` refers to locals that outlive the call.
     unsafe { instance.create_device(pd, &info, None) }.vk_context(|| "vkCreateDevice".into())
 }

@@ -79,6 +79,12 @@ pub enum Error {
         /// What is wrong with it.
         problem: String,
     },
+    /// The engine cannot present to the window it was given: the loader lacks the window
+    /// system's surface extension, no queue family of a usable device both computes and
+    /// presents to the surface, the device lacks `VK_KHR_swapchain`, or the surface offers no
+    /// format and usage the engine can write.
+    #[error("cannot present to the window: {0}")]
+    Present(String),
 }
 
 impl Error {

@@ -11,7 +11,7 @@
 //! - [`kernels`] holds the kernel families; each only records into a caller's recorder and
 //!   takes caller-sized scratch.
 //!
-//! `unsafe` lives in this crate's Vulkan layer (`context`, `buffer`, `kernel`, `recorder`, `vk`);
+//! `unsafe` lives in this crate's Vulkan layer (`context`, `buffer`, `kernel`, `recorder`, `vk`, `present`);
 //! kernel families are safe code on top of it.
 
 pub mod buffer;
@@ -19,6 +19,7 @@ pub mod context;
 pub mod error;
 pub mod kernel;
 pub mod kernels;
+pub mod present;
 pub mod profile;
 pub mod recorder;
 pub mod reflect;
@@ -30,6 +31,7 @@ pub use buffer::{Buffer, BufferRange, MemoryKind, RawBuffer};
 pub use context::{Context, ContextOptions, HostVulkan, ValidationLog};
 pub use error::{Error, Result};
 pub use kernel::{Access, BindingDecl, Kernel, KernelDecl, PushConstants};
+pub use present::{PresentFrame, PresentTarget, Presenter, PresenterOptions, Screenshot};
 pub use profile::{LabelStats, Profiler, TimedScope};
 pub use recorder::{bind, Bind, HostRecording, Readback, Recorder};
 pub use rng::SplitMix64;

@@ -67,9 +67,40 @@ pub struct PlaySummary {
 }
 
 /// The driving frames, as meshes or as FLAME parameters.
-enum Sequence {
+#[derive(Debug)]
+pub enum Sequence {
+    /// A dataset's tracked meshes and codes.
     Meshes(Box<Dataset>),
-    Flame { drive: Box<FlameDrive>, frames: Vec<(u32, FlameFrame, Vec<f32>)> },
+    /// FLAME parameters posing the avatar through `drive`: `(timestep, frame, emotion code)`.
+    Flame {
+        /// The GPU skinning of the avatar's own shape.
+        drive: Box<FlameDrive>,
+        /// The frames, in order.
+        frames: Vec<(u32, FlameFrame, Vec<f32>)>,
+    },
+}
+
+impl Sequence {
+    /// Frames in the sequence.
+    pub fn len(&self) -> usize {
+        match self {
+            Sequence::Meshes(d) => d.frames.len(),
+            Sequence::Flame { frames, .. } => frames.len(),
+        }
+    }
+
+    /// True when the sequence has no frames.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The timestep of frame `f`.
+    pub fn timestep(&self, f: usize) -> u32 {
+        match self {
+            Sequence::Meshes(d) => d.frames[f].timestep,
+            Sequence::Flame { frames, .. } => frames[f].0,
+        }
+    }
 }
 
 /// Plays (module docs), reporting one step per image.
@@ -77,7 +108,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> c
     let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;
     let before = ctx.allocated_bytes();
     let avatar = Avatar::load(ctx, &opts.avatar)?;
-    let (sequence, mode) = driving_sequence(ctx, &avatar, opts)?;
+    let (sequence, mode) = driving_sequence(ctx, &avatar, &opts.drive, opts.flame.as_deref())?;
     let frames: Vec<usize> = match (&sequence, &ranges) {
         (Sequence::Meshes(driver), Some(r)) => resolve_frames(driver, r)?,
         (Sequence::Meshes(driver), None) => (0..driver.frames.len()).collect(),
@@ -112,10 +143,7 @@ pub fn play(ctx: &Context, opts: &PlayOptions, progress: &mut dyn Progress) -> c
     progress.stage("images");
     let (t0, mut render_seconds) = (Instant::now(), 0.0);
     for &f in &frames {
-        let timestep = match &sequence {
-            Sequence::Meshes(driver) => driver.frames[f].timestep,
-            Sequence::Flame { frames, .. } => frames[f].0,
-        };
+        let timestep = sequence.timestep(f);
         for camera in &cameras {
             let renderer =
                 renderers.iter_mut().find(|r| r.size() == (camera.width, camera.height)).expect("made above");
@@ -153,15 +181,23 @@ pub fn frame_input<'a>(fr: &'a Frame, camera: &'a Camera) -> FrameInput<'a> {
     FrameInput { vertices: &fr.vertices, expression: &fr.expression, pose: &fr.pose, emotion: &fr.emotion, camera }
 }
 
-/// The sequence `opts.drive` and the mode it poses `avatar` in (module docs).
-fn driving_sequence(ctx: &Context, avatar: &Avatar, opts: &PlayOptions) -> crate::Result<(Sequence, DriveMode)> {
-    let path = &opts.drive;
-    let drive = |flame: &Path| -> crate::Result<Box<FlameDrive>> {
-        let file = FlameFile::load(flame)?;
-        Ok(Box::new(FlameDrive::new(ctx, avatar, &file)?))
-    };
+/// The GPU skinning of `avatar`'s FLAME identity with the FLAME model file `flame`.
+pub fn flame_drive(ctx: &Context, avatar: &Avatar, flame: &Path) -> crate::Result<Box<FlameDrive>> {
+    let file = FlameFile::load(flame)?;
+    Ok(Box::new(FlameDrive::new(ctx, avatar, &file)?))
+}
+
+/// The sequence at `path` (a dataset directory or a FLAME `.npz`) and the mode it poses
+/// `avatar` in, through the FLAME model file `flame` when given (module docs).
+pub fn driving_sequence(
+    ctx: &Context,
+    avatar: &Avatar,
+    path: &Path,
+    flame: Option<&Path>,
+) -> crate::Result<(Sequence, DriveMode)> {
+    let drive = |flame: &Path| flame_drive(ctx, avatar, flame);
     if path.is_file() {
-        let flame = opts.flame.as_deref().ok_or_else(|| {
+        let flame = flame.ok_or_else(|| {
             format!(
                 "{}: a FLAME-parameter sequence drives through a FLAME model file: pass --flame MODEL",
                 path.display()
@@ -184,8 +220,8 @@ fn driving_sequence(ctx: &Context, avatar: &Avatar, opts: &PlayOptions) -> crate
             t.faces.len()
         )));
     }
-    let mode = mode_for(avatar.file().flame.as_ref(), &driver, opts.flame.as_deref());
-    let (DriveMode::FlameTransfer, Some(flame)) = (&mode, &opts.flame) else {
+    let mode = mode_for(avatar.file().flame.as_ref(), &driver, flame);
+    let (DriveMode::FlameTransfer, Some(flame)) = (&mode, flame) else {
         return Ok((Sequence::Meshes(Box::new(driver)), mode));
     };
     let drive = drive(flame)?;

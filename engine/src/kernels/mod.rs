@@ -12,6 +12,7 @@ pub mod nn;
 pub mod non_finite;
 pub mod optim;
 pub mod perceptual;
+pub mod present;
 pub mod probe;
 pub mod radix_sort;
 pub mod scan;

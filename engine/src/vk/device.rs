@@ -111,6 +111,59 @@ pub(crate) fn choose_physical_device(
     Ok(candidates[0])
 }
 
+/// Devices in the order [`choose_physical_device`] prefers them (only the named one when
+/// `wanted` is given).
+pub(crate) fn ranked_devices(instance: &ash::Instance, wanted: Option<&str>) -> Result<Vec<vk::PhysicalDevice>> {
+    if wanted.is_some_and(|w| !w.is_empty()) {
+        return Ok(vec![choose_physical_device(instance, wanted)?.0]);
+    }
+    // SAFETY: enumeration on a live instance.
+    let mut devices =
+        unsafe { instance.enumerate_physical_devices() }.vk_context(|| "vkEnumeratePhysicalDevices".into())?;
+    if devices.is_empty() {
+        return Err(choose_physical_device(instance, None).err().unwrap_or(Error::NoDevice("no device".into())));
+    }
+    // SAFETY: each `pd` came from this instance.
+    devices.sort_by_key(|&pd| type_rank(unsafe { instance.get_physical_device_properties(pd) }.device_type));
+    Ok(devices)
+}
+
+/// The name of physical device `pd`.
+pub(crate) fn physical_device_name(instance: &ash::Instance, pd: vk::PhysicalDevice) -> String {
+    // SAFETY: `pd` belongs to `instance`.
+    device_name(&unsafe { instance.get_physical_device_properties(pd) })
+}
+
+/// A queue family of `pd` that computes, has timestamps and passes `presents` (it can present to
+/// the window's surface).
+pub(crate) fn presenting_queue_family(
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+    presents: impl Fn(u32) -> bool,
+) -> Option<u32> {
+    // SAFETY: `pd` belongs to `instance`.
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    pick_presenting_family(&families, presents)
+}
+
+/// The first of `families` that computes, has timestamps and `presents`.
+fn pick_presenting_family(families: &[vk::QueueFamilyProperties], presents: impl Fn(u32) -> bool) -> Option<u32> {
+    (0..families.len() as u32).find(|&i| {
+        let f = &families[i as usize];
+        f.queue_flags.contains(vk::QueueFlags::COMPUTE)
+            && f.timestamp_valid_bits > 0
+            && f.queue_count > 0
+            && presents(i)
+    })
+}
+
+/// True when `pd` offers device extension `name`.
+pub(crate) fn has_device_extension(instance: &ash::Instance, pd: vk::PhysicalDevice, name: &std::ffi::CStr) -> bool {
+    // SAFETY: `pd` belongs to `instance`.
+    let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
+    extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == name))
+}
+
 /// A compute-capable queue family with timestamps, preferring one without graphics.
 pub(crate) fn choose_queue_family(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Option<u32> {
     // SAFETY: `pd` belongs to `instance`.
@@ -213,4 +266,26 @@ pub(crate) fn list_devices(instance: &ash::Instance) -> Vec<String> {
             format!("{} ({:?})", device_name(&props), props.device_type)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn family(flags: vk::QueueFlags, timestamp_valid_bits: u32) -> vk::QueueFamilyProperties {
+        vk::QueueFamilyProperties { queue_flags: flags, queue_count: 1, timestamp_valid_bits, ..Default::default() }
+    }
+
+    #[test]
+    fn the_presenting_family_computes_times_and_presents() {
+        let (c, g, t) = (vk::QueueFlags::COMPUTE, vk::QueueFlags::GRAPHICS, vk::QueueFlags::TRANSFER);
+        // A compute-only family that cannot present, a graphics+compute one that can.
+        let families = [family(c, 64), family(g | c, 64), family(t, 0)];
+        assert_eq!(pick_presenting_family(&families, |i| i != 0), Some(1));
+        // Presenting only from a family without compute, or without timestamps: none.
+        assert_eq!(pick_presenting_family(&families, |i| i == 2), None);
+        let untimed = [family(g | c, 0)];
+        assert_eq!(pick_presenting_family(&untimed, |_| true), None);
+        assert_eq!(pick_presenting_family(&[], |_| true), None);
+    }
 }

@@ -47,7 +47,13 @@ pub(crate) struct CreatedInstance {
     pub debug_utils: bool,
 }
 
-pub(crate) fn create_instance(entry: &ash::Entry, validation: ValidationChoice) -> Result<CreatedInstance> {
+/// Creates the instance; `required` extensions (a window system's surface extensions) must all be
+/// offered by the loader, or the error names the missing ones.
+pub(crate) fn create_instance(
+    entry: &ash::Entry,
+    validation: ValidationChoice,
+    required: &[&CStr],
+) -> Result<CreatedInstance> {
     // SAFETY: plain enumeration calls on a loaded entry.
     let layers = unsafe { entry.enumerate_instance_layer_properties() }
         .vk_context(|| "vkEnumerateInstanceLayerProperties".into())?;
@@ -61,7 +67,15 @@ pub(crate) fn create_instance(entry: &ash::Entry, validation: ValidationChoice) 
     let has_ext = |name: &CStr| extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == name));
     let debug_utils = has_ext(ash::ext::debug_utils::NAME);
 
-    let mut enabled_extensions = Vec::new();
+    let missing: Vec<String> =
+        required.iter().filter(|name| !has_ext(name)).map(|name| name.to_string_lossy().into_owned()).collect();
+    if !missing.is_empty() {
+        return Err(Error::Present(format!(
+            "the Vulkan loader does not offer the instance extension(s) {} that presenting to this window system needs",
+            missing.join(", ")
+        )));
+    }
+    let mut enabled_extensions: Vec<*const std::ffi::c_char> = required.iter().map(|name| name.as_ptr()).collect();
     if debug_utils {
         enabled_extensions.push(ash::ext::debug_utils::NAME.as_ptr());
     }

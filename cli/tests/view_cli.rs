@@ -1,0 +1,265 @@
+//! `texavatars view` used as a person uses it, on lavapipe presenting to a virtual X server
+//! (Xvfb, which scripts/provision.sh --tests installs), with the validation layer on:
+//! - a screenshot of the presented image at the avatar's training camera equals
+//!   `texavatars play`'s PNG of the same frame and camera — the PNG writer and the present
+//!   pack round alike; GPU rounding at exact ties may move a byte by one, so the tolerance is
+//!   one step per byte and at most 1 % of the bytes off by that step;
+//! - a scripted orbit changes it, and the controls are drawn over it;
+//! - a pointer drag (XTEST) orbits, a resize recreates the swapchain, and the window manager's
+//!   close request ends the session cleanly (exit 0, no validation message), leaving a
+//!   screenshot of the last frame at the new size;
+//! - no display, an unreachable display and damaged input end with their exit code and a clear
+//!   message, never a hang.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use common::{stderr, texavatars};
+use x11rb::connection::Connection;
+use x11rb::protocol::xproto::{self, ConnectionExt as _};
+use x11rb::protocol::xtest::ConnectionExt as _;
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The tiny dataset trained for 3 iterations and exported: `(scratch dir, avatar file)`.
+fn exported() -> &'static (PathBuf, PathBuf) {
+    static RUN: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = common::scratch("view");
+        let run = dir.join("run");
+        common::train_tiny(&run);
+        let file = dir.join("avatar.safetensors");
+        let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        (dir, file)
+    })
+}
+
+/// A virtual X server on a free display, stopped when dropped.
+struct Xvfb {
+    child: Child,
+    display: String,
+}
+
+impl Xvfb {
+    fn start() -> Self {
+        let mut child = Command::new("Xvfb")
+            .args(["-displayfd", "1", "-screen", "0", "1024x768x24", "-nolisten", "tcp"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect(
+                "starting Xvfb: install it (Debian/Ubuntu: apt-get install xvfb; scripts/provision.sh --tests does)",
+            );
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        let number: u32 = line.trim().parse().unwrap_or_else(|_| panic!("Xvfb printed {line:?} for its display"));
+        Self { child, display: format!(":{number}") }
+    }
+}
+
+impl Drop for Xvfb {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `texavatars view ARGS` on `display` (none: no DISPLAY or WAYLAND_DISPLAY), validation on,
+/// killed (and the test failed) if it runs past `limit`.
+fn spawn_view(display: Option<&str>, args: &[&str]) -> Child {
+    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_texavatars"));
+    cmd.arg("view").args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1");
+    cmd.env_remove("WAYLAND_DISPLAY");
+    match display {
+        Some(d) => cmd.env("DISPLAY", d),
+        None => cmd.env_remove("DISPLAY"),
+    };
+    cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("running texavatars view")
+}
+
+fn finish(mut child: Child, limit: Duration) -> Output {
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!("texavatars view hung past {limit:?}: {}", stderr(&out));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
+    out
+}
+
+fn view(display: Option<&str>, args: &[&str]) -> Output {
+    finish(spawn_view(display, args), Duration::from_secs(240))
+}
+
+fn png(path: &Path) -> image::RgbImage {
+    image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_rgb8()
+}
+
+/// Bytes that differ, and the largest difference.
+fn difference(a: &image::RgbImage, b: &image::RgbImage) -> (usize, u8) {
+    assert_eq!(a.dimensions(), b.dimensions());
+    a.as_raw()
+        .iter()
+        .zip(b.as_raw())
+        .filter(|(x, y)| x != y)
+        .fold((0, 0), |(n, m), (x, y)| (n + 1, m.max(x.abs_diff(*y))))
+}
+
+#[test]
+fn the_presented_image_is_the_runtime_render_and_orbits_and_controls_change_it() {
+    let (dir, avatar) = exported();
+    let data = common::tiny_dataset();
+    let x = Xvfb::start();
+    let d = Some(x.display.as_str());
+    // The runtime's PNG of sequence index 1 from the avatar's first camera (play's default).
+    let ds = texavatars::dataset::load(data).unwrap();
+    let camera = &ds.cameras[0].id;
+    let played = dir.join("played");
+    let o = texavatars(&["play", "--avatar", s(avatar), "--drive", s(data), "--out", s(&played)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let reference = png(&played.join(format!("t{:04}_{camera}.png", ds.frames[1].timestep)));
+
+    let shot = |name: &str, extra: &[&str]| -> (image::RgbImage, serde_json::Value) {
+        let (path, stats) = (dir.join(format!("{name}.png")), dir.join(format!("{name}.json")));
+        let mut args = vec!["--avatar", s(avatar), "--drive", s(data), "--frame", "1", "--paused", "--frames", "3"];
+        args.extend(["--screenshot", s(&path), "--stats", s(&stats)]);
+        args.extend(extra);
+        let o = view(d, &args);
+        assert!(o.status.success(), "view {extra:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(&format!("wrote {}", path.display())), "{}", stderr(&o));
+        let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+        (png(&path), stats)
+    };
+    let (at_rest, stats) = shot("rest", &["--hide-ui"]);
+    assert_eq!(stats["frames"], 3);
+    assert_eq!(stats["camera"], camera.as_str());
+    assert_eq!(stats["timestep"], ds.frames[1].timestep);
+    assert_eq!(at_rest.dimensions(), reference.dimensions(), "the window opens at the training size");
+    let (off, largest) = difference(&at_rest, &reference);
+    assert!(largest <= 1 && off * 100 <= at_rest.as_raw().len(), "{off} bytes differ (largest by {largest})");
+    // The head turned by 30° shows other pixels.
+    let (orbited, stats) = shot("orbit", &["--hide-ui", "--orbit", "30,0"]);
+    let (moved, _) = difference(&orbited, &at_rest);
+    assert!(moved * 5 > at_rest.as_raw().len(), "an orbit of 30° changed only {moved} bytes");
+    assert!((stats["orbit_degrees"][0].as_f64().unwrap() - 30.0).abs() < 1e-3);
+    // The controls are drawn over the render at a larger size; hidden, the same render is bare.
+    let (bare, _) = shot("bare", &["--hide-ui", "--size", "320x240"]);
+    let (controls, _) = shot("controls", &["--size", "320x240"]);
+    assert_eq!(controls.dimensions(), (320, 240));
+    // The controls window sits at the top left; the right edge is render only.
+    let (left, right) = (|x: u32| x < 100, |x: u32| x >= 300);
+    let count = |keep: &dyn Fn(u32) -> bool| {
+        controls.enumerate_pixels().filter(|(x, y, p)| keep(*x) && *p != bare.get_pixel(*x, *y)).count()
+    };
+    assert!(count(&left) > 100 * 240 / 2, "the controls are not drawn: {} pixels changed", count(&left));
+    assert_eq!(count(&right), 0, "the render beside the controls changed");
+}
+
+/// The top-level window titled `title` once it is mapped (polled for up to `limit`).
+fn find_window(conn: &impl Connection, root: xproto::Window, title: &str, limit: Duration) -> xproto::Window {
+    let start = Instant::now();
+    loop {
+        for w in conn.query_tree(root).unwrap().reply().unwrap().children {
+            let name = conn.get_property(false, w, xproto::AtomEnum::WM_NAME, xproto::AtomEnum::ANY, 0, 64);
+            let named = name.unwrap().reply().is_ok_and(|r| r.value == title.as_bytes());
+            let mapped =
+                conn.get_window_attributes(w).unwrap().reply().is_ok_and(|a| a.map_state == xproto::MapState::VIEWABLE);
+            if named && mapped {
+                return w;
+            }
+        }
+        assert!(start.elapsed() < limit, "no mapped window titled {title:?} after {limit:?}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_person_drags_resizes_and_closes_the_window() {
+    let (dir, avatar) = exported();
+    let data = common::tiny_dataset();
+    let x = Xvfb::start();
+    let (shot, stats) = (dir.join("session.png"), dir.join("session.json"));
+    let args = ["--avatar", s(avatar), "--drive", s(data), "--size", "640x400", "--screenshot", s(&shot)];
+    let child = spawn_view(Some(&x.display), &[&args[..], &["--stats", s(&stats)]].concat());
+    let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
+    let root = conn.setup().roots[screen].root;
+    // The window is shown once the avatar, sequence and swapchain are ready.
+    let window = find_window(&conn, root, "texavatars view", Duration::from_secs(120));
+    let origin = conn.translate_coordinates(window, root, 0, 0).unwrap().reply().unwrap();
+    let (x0, y0) = (origin.dst_x, origin.dst_y);
+    let fake = |kind: u8, detail: u8, x: i16, y: i16| {
+        conn.xtest_fake_input(kind, detail, x11rb::CURRENT_TIME, root, x, y, 0).unwrap();
+        conn.flush().unwrap();
+    };
+    // A left drag of 80 pixels to the right, well right of the controls window.
+    let (sx, sy) = (x0 + 420, y0 + 300);
+    fake(xproto::MOTION_NOTIFY_EVENT, 0, sx, sy);
+    std::thread::sleep(Duration::from_millis(300));
+    fake(xproto::BUTTON_PRESS_EVENT, 1, 0, 0);
+    for step in 1..=10 {
+        std::thread::sleep(Duration::from_millis(40));
+        fake(xproto::MOTION_NOTIFY_EVENT, 0, sx + 8 * step, sy);
+    }
+    fake(xproto::BUTTON_RELEASE_EVENT, 1, 0, 0);
+    std::thread::sleep(Duration::from_millis(500));
+    // A resize, as a window manager's frame would ask for.
+    conn.configure_window(window, &xproto::ConfigureWindowAux::new().width(480).height(360)).unwrap();
+    conn.flush().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    // The close button: WM_DELETE_WINDOW through WM_PROTOCOLS.
+    let atom = |name: &str| conn.intern_atom(false, name.as_bytes()).unwrap().reply().unwrap().atom;
+    let (protocols, delete) = (atom("WM_PROTOCOLS"), atom("WM_DELETE_WINDOW"));
+    let event = xproto::ClientMessageEvent::new(32, window, protocols, [delete, x11rb::CURRENT_TIME, 0, 0, 0]);
+    conn.send_event(false, window, xproto::EventMask::NO_EVENT, event).unwrap();
+    conn.flush().unwrap();
+    let o = finish(child, Duration::from_secs(120));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(stats["size"], serde_json::json!([480, 360]), "{stats}");
+    let yaw = stats["orbit_degrees"][0].as_f64().unwrap();
+    // 80 pixels at 0.01 rad each: -45.8° (dragging right turns the camera to the left).
+    assert!((yaw + 80.0 * 0.01f64.to_degrees()).abs() < 8.0, "the drag orbited by {yaw}°");
+    assert!(stats["frames"].as_u64().unwrap() >= 3, "{stats}");
+    assert_eq!(png(&shot).dimensions(), (480, 360), "the last frame's screenshot has the new size");
+}
+
+#[test]
+fn no_display_and_damaged_input_end_with_a_clear_message_and_exit_code() {
+    let (dir, avatar) = exported();
+    let code = |o: &Output| o.status.code().unwrap_or(-1);
+    let o = view(None, &["--avatar", s(avatar)]);
+    assert_eq!(code(&o), 4, "{}", stderr(&o));
+    assert!(stderr(&o).contains("no display: neither DISPLAY nor WAYLAND_DISPLAY is set"), "{}", stderr(&o));
+    // A display nobody serves: refused, not waited for.
+    let o = view(Some(":4093"), &["--avatar", s(avatar)]);
+    assert_eq!(code(&o), 4, "{}", stderr(&o));
+    assert!(stderr(&o).contains("no display: the window system could not be reached"), "{}", stderr(&o));
+    // A damaged avatar is refused before any display is looked for.
+    let damaged = dir.join("damaged.safetensors");
+    let mut bytes = std::fs::read(avatar).unwrap();
+    bytes.truncate(bytes.len() / 2);
+    std::fs::write(&damaged, &bytes).unwrap();
+    let o = view(None, &["--avatar", s(&damaged)]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    assert!(stderr(&o).contains(s(&damaged)) && !stderr(&o).contains("no display"), "{}", stderr(&o));
+    let o = view(None, &["--avatar", s(avatar), "--drive", "/nonexistent/sequence"]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    assert!(stderr(&o).contains("the driving sequence /nonexistent/sequence does not exist"), "{}", stderr(&o));
+    let o = view(None, &["--avatar", s(avatar), "--size", "0x240"]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    assert!(stderr(&o).contains("--size 0x240: each side must lie in 1..=8192"), "{}", stderr(&o));
+}

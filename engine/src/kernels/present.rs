@@ -1,0 +1,141 @@
+//! Present pack: a planar RGB float image `[3][H][W]` (the renderers' output) to one 8-bit
+//! word per pixel `[H][W]` in a swapchain image's byte order, ready for a buffer-to-image copy
+//! ([`crate::present::Presenter`]).
+//!
+//! Each channel becomes `uint(clamp(x, 0, 1) · 255 + 0.5)` — the rounding the PNG writers use,
+//! so a presented frame and a written render agree to the last bit but for ties the GPU may
+//! round differently (at most 1/255) — with NaN as 0; alpha is 255. Byte 0 is red
+//! ([`ByteOrder::Rgba`], `R8G8B8A8` formats) or blue ([`ByteOrder::Bgra`], `B8G8R8A8`).
+//! Forward-only: nothing trains through it, so it has no adjoint. One pixel per invocation,
+//! 256 per workgroup, tiled past 65,535 workgroups; each plane is bound on its own, so an image
+//! whose three planes together pass `maxStorageBufferRange` still packs.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+
+push_constants! {
+    /// Push constants of `present_pack.comp`.
+    pub struct PackParams { pub pixel_count: u32, pub blue_first: u32, pub green_offset: u32, pub blue_offset: u32 }
+}
+
+/// The pack kernel.
+pub static PRESENT_PACK: KernelDecl = KernelDecl {
+    name: "present_pack",
+    spirv: include_spirv!("present_pack"),
+    bindings: &[
+        BindingDecl { name: "Red", access: Access::Read },
+        BindingDecl { name: "Green", access: Access::Read },
+        BindingDecl { name: "Blue", access: Access::Read },
+        BindingDecl { name: "Pixels", access: Access::Write },
+    ],
+};
+
+/// Which channel is byte 0 of a packed pixel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ByteOrder {
+    /// Red, green, blue, alpha (`R8G8B8A8_*`).
+    Rgba,
+    /// Blue, green, red, alpha (`B8G8R8A8_*`).
+    Bgra,
+}
+
+fn to_byte(x: f32) -> u32 {
+    if x.is_nan() {
+        0
+    } else {
+        (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u32
+    }
+}
+
+/// CPU reference: the packed pixels of the planar image `image` (`3 · pixels` floats).
+pub fn pack_cpu(image: &[f32], order: ByteOrder) -> Vec<u32> {
+    assert_eq!(image.len() % 3, 0, "a planar RGB image has 3 planes");
+    let n = image.len() / 3;
+    (0..n)
+        .map(|p| {
+            let (r, g, b) = (to_byte(image[p]), to_byte(image[n + p]), to_byte(image[2 * n + p]));
+            let (first, third) = if order == ByteOrder::Bgra { (b, r) } else { (r, b) };
+            first | (g << 8) | (third << 16) | (255 << 24)
+        })
+        .collect()
+}
+
+/// The red, green and blue bytes of packed pixels, row-major (an 8-bit RGB image).
+pub fn unpack_rgb8(pixels: &[u32], order: ByteOrder) -> Vec<u8> {
+    pixels
+        .iter()
+        .flat_map(|&p| {
+            let [first, g, third, _] = p.to_le_bytes();
+            if order == ByteOrder::Bgra {
+                [third, g, first]
+            } else {
+                [first, g, third]
+            }
+        })
+        .collect()
+}
+
+/// The pack kernel (module docs).
+#[derive(Debug, Clone)]
+pub struct PresentPack {
+    kernel: Kernel<PackParams>,
+    storage_alignment: u64,
+}
+
+impl PresentPack {
+    /// Creates the pipeline.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self {
+            kernel: Kernel::new(ctx, &PRESENT_PACK)?,
+            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
+        })
+    }
+
+    /// Records `pixels[..n] = pack(image)` for the `n = pixel_count` pixels of the planar
+    /// `image` (`3n` floats read from its start).
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        image: &Buffer<f32>,
+        pixel_count: usize,
+        order: ByteOrder,
+        pixels: &Buffer<u32>,
+    ) {
+        assert!(
+            image.len() >= 3 * pixel_count && pixels.len() >= pixel_count,
+            "present pack of {pixel_count} pixels: \"{}\" has {} floats, \"{}\" {} words",
+            image.name(),
+            image.len(),
+            pixels.name(),
+            pixels.len()
+        );
+        if pixel_count == 0 {
+            return;
+        }
+        // Each plane is its own binding (module docs), starting at the aligned element at or
+        // before it.
+        let align = (self.storage_alignment / 4).max(1) as usize;
+        let plane = |k: usize| {
+            let start = k * pixel_count;
+            let bound = start - start % align;
+            (image.range(bound, start - bound + pixel_count), as_u32(start - bound, "present pack plane offset"))
+        };
+        let ((red, _), (green, green_offset), (blue, blue_offset)) = (plane(0), plane(1), plane(2));
+        let params = PackParams {
+            pixel_count: as_u32(pixel_count, "present pack pixels"),
+            blue_first: u32::from(order == ByteOrder::Bgra),
+            green_offset,
+            blue_offset,
+        };
+        rec.dispatch(
+            &self.kernel,
+            &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Pixels", pixels)],
+            &params,
+            groups_for(pixel_count, ELEMENTWISE_WORKGROUP as usize),
+        );
+    }
+}

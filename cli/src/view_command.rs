@@ -30,6 +30,11 @@ pub struct ViewArgs {
     /// Start paused.
     #[arg(long)]
     paused: bool,
+    /// Hold a slider pose from the start (paused): `neutral`, or NAME=VALUE pairs such as
+    /// `psi0=1.5,jaw_open=0.3,neck_yaw=-0.2` (psi0..psi9, jaw_open, jaw_sideways, neck_pitch,
+    /// neck_yaw, neck_roll; radians), sliders not named at 0.
+    #[arg(long, value_name = "SPEC", value_parser = viewer::scene::Pose::parse)]
+    pose: Option<viewer::scene::Pose>,
     /// Render N frames, then exit (playback steps one sequence frame per rendered frame).
     #[arg(long, value_name = "N")]
     frames: Option<u64>,
@@ -78,6 +83,7 @@ pub fn view(a: ViewArgs) -> ExitCode {
         camera: a.camera,
         frame: a.frame,
         paused: a.paused,
+        pose: a.pose,
         frames: a.frames,
         screenshot: a.screenshot,
         orbit: a.orbit,

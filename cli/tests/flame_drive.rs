@@ -332,6 +332,63 @@ fn play_and_render_drive_by_flame_parameters_and_say_which_mode_ran() {
 }
 
 #[test]
+fn the_viewer_plays_a_flame_sequence_and_its_sliders_move_the_mesh() {
+    use common::view::{assert_presented, difference, screenshot, view, Xvfb};
+    let f = fixture();
+    let frames: Vec<FlameFrame> = driver().frames.iter().map(|fr| fr.flame_frame().unwrap()).collect();
+    let seq = f.dir.join("view-sequence.npz");
+    write_sequence(&seq, &frames, 3);
+    let (a, m) = (s(&f.avatar), s(&f.model));
+    let x = Xvfb::start();
+    let shot = |name: &str, extra: &[&str]| {
+        let path = f.dir.join(format!("{name}.png"));
+        let mut args = vec!["--avatar", a, "--flame", m, "--camera", "cam03", "--hide-ui", "--frames", "2"];
+        args.extend(["--screenshot", s(&path)]);
+        args.extend(extra);
+        let o = view(Some(&x.display), &args);
+        assert!(o.status.success(), "view {extra:?}: {}", stderr(&o));
+        screenshot(&path)
+    };
+    // Playback of a FLAME-parameter file: the presented frame is `play`'s.
+    let played = f.dir.join("view-play");
+    let o = texavatars(&[
+        "play",
+        "--avatar",
+        a,
+        "--drive",
+        s(&seq),
+        "--flame",
+        m,
+        "--camera",
+        "cam03",
+        "--out",
+        s(&played),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let viewed = shot("view-seq", &["--drive", s(&seq), "--frame", "1", "--paused"]);
+    assert_presented(&viewed, &screenshot(&played.join("t0001_cam03.png")));
+    // Without a sequence the FLAME head starts neutral; a held slider pose is the runtime's render
+    // of the neutral frame with those parameters: the sliders set FLAME's, and the mesh moves.
+    let posed = shot("view-posed", &["--pose", "psi0=2,jaw_open=0.5,neck_yaw=0.3"]);
+    let neutral = shot("view-neutral", &["--pose", "neutral"]);
+    let gpu = texavatars_tests::gpu();
+    let avatar = Avatar::load(&gpu, &f.avatar).unwrap();
+    let drive = FlameDrive::new(&gpu, &avatar, &FlameFile::load(&f.model).unwrap()).unwrap();
+    let camera = avatar.file().training_camera("cam03").unwrap();
+    let mut renderer = Renderer::new(&gpu, &avatar, camera.width, camera.height).unwrap();
+    let mut expr = vec![0.0; 10];
+    expr[0] = 2.0;
+    let frame = FlameFrame { expr, jaw: [0.5, 0.0, 0.0], neck: [0.0, 0.3, 0.0], ..FlameFrame::default() };
+    let input = DrivenInput { flame: &frame, emotion: &[], camera: &camera };
+    let image = renderer.render_driven(&gpu, &avatar, &drive, &input).unwrap();
+    let (w, h) = (camera.width, camera.height);
+    let rgb = texavatars::model::views::rgb8_from_planar(&image, w as usize, h as usize);
+    assert_presented(&posed, &image::RgbImage::from_raw(w, h, rgb).unwrap());
+    let (moved, _) = difference(&posed, &neutral);
+    assert!(moved * 20 > posed.as_raw().len(), "the pose changed only {moved} bytes");
+}
+
+#[test]
 fn bad_sequences_missing_identities_and_foreign_models_are_refused() {
     let f = fixture();
     let frames: Vec<FlameFrame> = driver().frames.iter().map(|fr| fr.flame_frame().unwrap()).collect();

@@ -1,10 +1,12 @@
 //! `texavatars view` used as a person uses it, on lavapipe presenting to a virtual X server
-//! (Xvfb, which scripts/provision.sh --tests installs), with the validation layer on:
+//! (Xvfb, which scripts/provision.sh --tests installs), with the validation layer and
+//! synchronization validation on:
 //! - a screenshot of the presented image at the avatar's training camera equals
 //!   `texavatars play`'s PNG of the same frame and camera — the PNG writer and the present
 //!   pack round alike; GPU rounding at exact ties may move a byte by one, so the tolerance is
 //!   one step per byte and at most 1 % of the bytes off by that step;
-//! - a scripted orbit changes it, and the controls are drawn over it;
+//! - a held slider pose is the runtime's render of the frame with those codes; a scripted orbit
+//!   changes the image, and the controls are drawn over it;
 //! - a pointer drag (XTEST) orbits, a resize recreates the swapchain, and the window manager's
 //!   close request ends the session cleanly (exit 0, no validation message), leaving a
 //!   screenshot of the last frame at the new size;
@@ -13,12 +15,12 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::Output;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+use common::view::{assert_presented, difference, finish, screenshot, spawn_view, view, Xvfb};
 use common::{stderr, texavatars};
 use x11rb::connection::Connection;
 use x11rb::protocol::xproto::{self, ConnectionExt as _};
@@ -42,83 +44,6 @@ fn exported() -> &'static (PathBuf, PathBuf) {
     })
 }
 
-/// A virtual X server on a free display, stopped when dropped.
-struct Xvfb {
-    child: Child,
-    display: String,
-}
-
-impl Xvfb {
-    fn start() -> Self {
-        let mut child = Command::new("Xvfb")
-            .args(["-displayfd", "1", "-screen", "0", "1024x768x24", "-nolisten", "tcp"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect(
-                "starting Xvfb: install it (Debian/Ubuntu: apt-get install xvfb; scripts/provision.sh --tests does)",
-            );
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-        let number: u32 = line.trim().parse().unwrap_or_else(|_| panic!("Xvfb printed {line:?} for its display"));
-        Self { child, display: format!(":{number}") }
-    }
-}
-
-impl Drop for Xvfb {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// `texavatars view ARGS` on `display` (none: no DISPLAY or WAYLAND_DISPLAY), validation on,
-/// killed (and the test failed) if it runs past `limit`.
-fn spawn_view(display: Option<&str>, args: &[&str]) -> Child {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_texavatars"));
-    cmd.arg("view").args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1");
-    cmd.env_remove("WAYLAND_DISPLAY");
-    match display {
-        Some(d) => cmd.env("DISPLAY", d),
-        None => cmd.env_remove("DISPLAY"),
-    };
-    cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("running texavatars view")
-}
-
-fn finish(mut child: Child, limit: Duration) -> Output {
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!("texavatars view hung past {limit:?}: {}", stderr(&out));
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
-    out
-}
-
-fn view(display: Option<&str>, args: &[&str]) -> Output {
-    finish(spawn_view(display, args), Duration::from_secs(240))
-}
-
-fn png(path: &Path) -> image::RgbImage {
-    image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_rgb8()
-}
-
-/// Bytes that differ, and the largest difference.
-fn difference(a: &image::RgbImage, b: &image::RgbImage) -> (usize, u8) {
-    assert_eq!(a.dimensions(), b.dimensions());
-    a.as_raw()
-        .iter()
-        .zip(b.as_raw())
-        .filter(|(x, y)| x != y)
-        .fold((0, 0), |(n, m), (x, y)| (n + 1, m.max(x.abs_diff(*y))))
-}
-
 #[test]
 fn the_presented_image_is_the_runtime_render_and_orbits_and_controls_change_it() {
     let (dir, avatar) = exported();
@@ -131,7 +56,7 @@ fn the_presented_image_is_the_runtime_render_and_orbits_and_controls_change_it()
     let played = dir.join("played");
     let o = texavatars(&["play", "--avatar", s(avatar), "--drive", s(data), "--out", s(&played)]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let reference = png(&played.join(format!("t{:04}_{camera}.png", ds.frames[1].timestep)));
+    let reference = screenshot(&played.join(format!("t{:04}_{camera}.png", ds.frames[1].timestep)));
 
     let shot = |name: &str, extra: &[&str]| -> (image::RgbImage, serde_json::Value) {
         let (path, stats) = (dir.join(format!("{name}.png")), dir.join(format!("{name}.json")));
@@ -142,15 +67,38 @@ fn the_presented_image_is_the_runtime_render_and_orbits_and_controls_change_it()
         assert!(o.status.success(), "view {extra:?}: {}", stderr(&o));
         assert!(stderr(&o).contains(&format!("wrote {}", path.display())), "{}", stderr(&o));
         let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
-        (png(&path), stats)
+        (screenshot(&path), stats)
     };
     let (at_rest, stats) = shot("rest", &["--hide-ui"]);
     assert_eq!(stats["frames"], 3);
     assert_eq!(stats["camera"], camera.as_str());
     assert_eq!(stats["timestep"], ds.frames[1].timestep);
     assert_eq!(at_rest.dimensions(), reference.dimensions(), "the window opens at the training size");
-    let (off, largest) = difference(&at_rest, &reference);
-    assert!(largest <= 1 && off * 100 <= at_rest.as_raw().len(), "{off} bytes differ (largest by {largest})");
+    assert_presented(&at_rest, &reference);
+    // A held slider pose on tracked meshes: the frame's mesh with the sliders' codes, as the
+    // runtime renders it.
+    let (held, _) = shot("held", &["--hide-ui", "--pose", "psi0=2,psi3=-1,jaw_open=0.3,neck_roll=0.2"]);
+    let gpu = texavatars_tests::gpu();
+    let runtime = avatar::Avatar::load(&gpu, avatar).unwrap();
+    let cam = runtime.file().training_camera(camera).unwrap();
+    let mut renderer = avatar::Renderer::new(&gpu, &runtime, cam.width, cam.height).unwrap();
+    let fr = &ds.frames[1];
+    let (mut expression, mut theta) = (fr.expression.clone(), fr.pose.clone());
+    expression.resize(expression.len().max(10), 0.0);
+    expression[..10].copy_from_slice(&[2.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    theta.resize(theta.len().max(9), 0.0);
+    theta[3..9].copy_from_slice(&[0.0, 0.0, 0.2, 0.3, 0.0, 0.0]);
+    let input = avatar::FrameInput {
+        vertices: &fr.vertices,
+        expression: &expression,
+        pose: &theta,
+        emotion: &fr.emotion,
+        camera: &cam,
+    };
+    let image = renderer.render(&gpu, &runtime, &input).unwrap();
+    let rgb = texavatars::model::views::rgb8_from_planar(&image, cam.width as usize, cam.height as usize);
+    assert_presented(&held, &image::RgbImage::from_raw(cam.width, cam.height, rgb).unwrap());
+    assert_ne!(held, at_rest, "the held pose rendered as the frame's own");
     // The head turned by 30° shows other pixels.
     let (orbited, stats) = shot("orbit", &["--hide-ui", "--orbit", "30,0"]);
     let (moved, _) = difference(&orbited, &at_rest);
@@ -234,7 +182,7 @@ fn a_person_drags_resizes_and_closes_the_window() {
     // 80 pixels at 0.01 rad each: -45.8° (dragging right turns the camera to the left).
     assert!((yaw + 80.0 * 0.01f64.to_degrees()).abs() < 8.0, "the drag orbited by {yaw}°");
     assert!(stats["frames"].as_u64().unwrap() >= 3, "{stats}");
-    assert_eq!(png(&shot).dimensions(), (480, 360), "the last frame's screenshot has the new size");
+    assert_eq!(screenshot(&shot).dimensions(), (480, 360), "the last frame's screenshot has the new size");
 }
 
 #[test]

@@ -99,6 +99,9 @@ impl App {
         let avatar = Avatar::from_file(&ctx, file)?;
         let mut scene = Scene::new(&ctx, avatar, opts.drive.as_deref(), opts.flame.as_deref(), opts.frame)?;
         scene.playing = !opts.paused && !scene.is_empty();
+        if let Some(pose) = opts.pose {
+            scene.hold(pose);
+        }
         let inner = window.inner_size();
         let presenter = Presenter::new(&ctx, (inner.width, inner.height), PresenterOptions { vsync: opts.vsync })?;
         let overlay = {
@@ -135,7 +138,8 @@ impl Running {
         let now = Instant::now();
         let dt = now.duration_since(self.playback_clock).as_secs_f64();
         self.playback_clock = now;
-        if !self.scene.playing {
+        // The first frame shows the starting frame; the time spent opening is not played.
+        if !self.scene.playing || self.timings.frames == 0 {
             self.playback_debt = 0.0;
             return;
         }
@@ -231,7 +235,8 @@ impl Running {
         Ok(())
     }
 
-    fn key(&mut self, key: &Key, el: &ActiveEventLoop) -> bool {
+    /// Acts on a pressed key; true when it asks to quit.
+    fn key(&mut self, key: &Key) -> bool {
         match key {
             Key::Named(NamedKey::Escape) => return true,
             Key::Named(NamedKey::Space) if !self.scene.is_empty() => {
@@ -261,7 +266,6 @@ impl Running {
             },
             _ => {}
         }
-        let _ = el;
         false
     }
 
@@ -385,7 +389,7 @@ impl ApplicationHandler for App {
                     run.pointer(&event, over_ui);
                     if let WindowEvent::KeyboardInput { event: key, .. } = &event {
                         if key.state == ElementState::Pressed && !run.overlay.wants_keyboard() && !consumed {
-                            quit = run.key(&key.logical_key, el);
+                            quit = run.key(&key.logical_key);
                         }
                     }
                 }

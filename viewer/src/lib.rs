@@ -48,6 +48,8 @@ pub struct ViewOptions {
     pub frame: usize,
     /// Start paused.
     pub paused: bool,
+    /// Hold this slider pose from the start (playback paused).
+    pub pose: Option<scene::Pose>,
     /// Render this many frames, then exit (playback then steps one frame per rendered frame).
     pub frames: Option<u64>,
     /// Where screenshots go.

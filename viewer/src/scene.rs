@@ -37,6 +37,49 @@ pub struct Pose {
     pub neck: [f32; 3],
 }
 
+/// The slider names [`Pose::parse`] takes besides `psi0`..`psi9`, with the component each sets.
+const NAMED: [(&str, usize); 5] =
+    [("jaw_open", 0), ("jaw_sideways", 1), ("neck_pitch", 0), ("neck_yaw", 1), ("neck_roll", 2)];
+
+impl Pose {
+    /// A pose from `neutral` or a comma list of `NAME=VALUE` (`psi0`..`psi9`, `jaw_open`,
+    /// `jaw_sideways`, `neck_pitch`, `neck_yaw`, `neck_roll`; radians for the rotations), every
+    /// slider not named at 0.
+    pub fn parse(spec: &str) -> std::result::Result<Pose, String> {
+        let mut pose = Pose::default();
+        if spec.trim() == "neutral" {
+            return Ok(pose);
+        }
+        for item in spec.split(',') {
+            let (name, value) = item.split_once('=').ok_or_else(|| format!("{item:?}: expected NAME=VALUE"))?;
+            let (name, value) = (name.trim(), value.trim());
+            let v: f32 = value
+                .parse()
+                .ok()
+                .filter(|v: &f32| v.is_finite())
+                .ok_or_else(|| format!("{name}={value}: the value must be a finite number"))?;
+            if let Some(k) = name.strip_prefix("psi").and_then(|k| k.parse::<usize>().ok()) {
+                let slot = pose
+                    .expression
+                    .get_mut(k)
+                    .ok_or_else(|| format!("{name}: the sliders are psi0..psi{}", EXPRESSION_SLIDERS - 1))?;
+                *slot = v;
+                continue;
+            }
+            let (_, axis) = NAMED.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+                let names: Vec<&str> = NAMED.iter().map(|(n, _)| *n).collect();
+                format!("{name}: not a slider (psi0..psi{}, {})", EXPRESSION_SLIDERS - 1, names.join(", "))
+            })?;
+            if name.starts_with("jaw") {
+                pose.jaw[*axis] = v;
+            } else {
+                pose.neck[*axis] = v;
+            }
+        }
+        Ok(pose)
+    }
+}
+
 enum Source {
     Template,
     Neutral(Box<FlameDrive>),
@@ -311,6 +354,22 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn poses_parse_by_slider_name_and_refuse_the_rest() {
+        assert_eq!(Pose::parse("neutral").unwrap(), Pose::default());
+        let p = Pose::parse("psi0=1.5, psi9=-2,jaw_open=0.4,neck_roll=0.1").unwrap();
+        assert_eq!((p.expression[0], p.expression[9], p.jaw, p.neck), (1.5, -2.0, [0.4, 0.0, 0.0], [0.0, 0.0, 0.1]));
+        for (bad, why) in [
+            ("psi10=1", "the sliders are psi0..psi9"),
+            ("eyes=1", "eyes: not a slider"),
+            ("jaw_open", "expected NAME=VALUE"),
+            ("psi0=nan", "must be a finite number"),
+        ] {
+            let e = Pose::parse(bad).unwrap_err();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
+    }
 
     #[test]
     fn slider_poses_round_trip_through_codes_and_flame_frames() {

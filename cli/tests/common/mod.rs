@@ -5,6 +5,7 @@
 #[path = "../../../trainer/tests/common/mod.rs"]
 mod shared;
 pub use shared::*;
+pub mod view;
 
 use std::path::Path;
 use std::process::{Command, Output};

@@ -135,7 +135,8 @@ impl Presenter {
         let pool_info = vk::CommandPoolCreateInfo::default()
             .queue_family_index(shared.queue_family)
             .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
-        // Built step by step; `objects` is destroyed in reverse if a later step fails.
+        // Built step by step: if a step fails, Drop destroys what was made (null handles are
+        // ignored by the destroy calls, and no fence means nothing to wait for).
         let mut presenter = Self {
             spec: ChainSpec { format, present_mode, render_pass },
             order,
@@ -210,6 +211,9 @@ impl Presenter {
     }
 
     fn wait_frame(&self) -> Result<()> {
+        if self.fence == vk::Fence::null() {
+            return Ok(());
+        }
         // SAFETY: the fence belongs to this device.
         unsafe { self.shared.device.wait_for_fences(&[self.fence], true, u64::MAX) }
             .vk_context(|| "vkWaitForFences(presenter)".into())

@@ -7,9 +7,9 @@
 //!   one step per byte and at most 1 % of the bytes off by that step;
 //! - a held slider pose is the runtime's render of the frame with those codes; a scripted orbit
 //!   changes the image, and the controls are drawn over it;
-//! - a pointer drag (XTEST) orbits, a resize recreates the swapchain, and the window manager's
-//!   close request ends the session cleanly (exit 0, no validation message), leaving a
-//!   screenshot of the last frame at the new size;
+//! - a pointer drag (XTEST) orbits, a covering window stops the rendering until it goes, a resize
+//!   recreates the swapchain, and the window manager's close request ends the session cleanly
+//!   (exit 0, no validation message), leaving a screenshot of the last frame at the new size;
 //! - no display, an unreachable display and damaged input end with their exit code and a clear
 //!   message, never a hang.
 
@@ -164,6 +164,19 @@ fn a_person_drags_resizes_and_closes_the_window() {
     }
     fake(xproto::BUTTON_RELEASE_EVENT, 1, 0, 0);
     std::thread::sleep(Duration::from_millis(500));
+    // Another window covering it: the viewer stops rendering until it is uncovered.
+    let cover = conn.generate_id().unwrap();
+    let aux = xproto::CreateWindowAux::new().background_pixel(conn.setup().roots[screen].black_pixel);
+    let (w, h) = (1024, 768);
+    let class = xproto::WindowClass::INPUT_OUTPUT;
+    conn.create_window(0, cover, root, 0, 0, w, h, 0, class, 0, &aux).unwrap();
+    conn.map_window(cover).unwrap();
+    conn.flush().unwrap();
+    // Longer than a frame takes under synchronization validation, so redraws come while covered.
+    std::thread::sleep(Duration::from_secs(5));
+    conn.destroy_window(cover).unwrap();
+    conn.flush().unwrap();
+    std::thread::sleep(Duration::from_millis(500));
     // A resize, as a window manager's frame would ask for.
     conn.configure_window(window, &xproto::ConfigureWindowAux::new().width(480).height(360)).unwrap();
     conn.flush().unwrap();
@@ -180,8 +193,9 @@ fn a_person_drags_resizes_and_closes_the_window() {
     assert_eq!(stats["size"], serde_json::json!([480, 360]), "{stats}");
     let yaw = stats["orbit_degrees"][0].as_f64().unwrap();
     // 80 pixels at 0.01 rad each: -45.8° (dragging right turns the camera to the left).
-    assert!((yaw + 80.0 * 0.01f64.to_degrees()).abs() < 8.0, "the drag orbited by {yaw}°");
+    assert!((yaw + 80.0 * 0.01f64.to_degrees()).abs() < 8.0, "the drag orbited by {yaw}°: {}", stderr(&o));
     assert!(stats["frames"].as_u64().unwrap() >= 3, "{stats}");
+    assert!(stats["idle_redraws"].as_u64().unwrap() > 0, "the covered window kept rendering: {stats}");
     assert_eq!(screenshot(&shot).dimensions(), (480, 360), "the last frame's screenshot has the new size");
 }
 

@@ -47,6 +47,10 @@ struct Running {
     screenshots: Vec<PathBuf>,
     screenshot_wanted: bool,
     last_extent: (u32, u32),
+    /// The window is fully covered (or minimized, where the window system says so).
+    occluded: bool,
+    /// Redraws skipped because the window was occluded or had no area.
+    idle_redraws: u64,
 }
 
 impl Drop for Running {
@@ -129,6 +133,8 @@ impl App {
             screenshots: Vec::new(),
             screenshot_wanted: false,
             last_extent: size,
+            occluded: false,
+            idle_redraws: 0,
         })
     }
 }
@@ -304,11 +310,20 @@ impl App {
         let opts = &self.opts;
         let Some(run) = self.running.as_mut() else { return Ok(()) };
         let device = run.ctx.caps().device_name.clone();
+        // Nothing to see: no rendering (counted frames still render, so a script always ends).
+        if run.occluded && opts.frames.is_none() && !run.screenshot_wanted {
+            run.idle_redraws += 1;
+            std::thread::sleep(std::time::Duration::from_millis(16));
+            return Ok(());
+        }
         run.advance_playback(opts.frames.is_some(), opts.playback_fps);
         let last = opts.frames.is_some_and(|n| run.timings.frames + 1 >= n);
         let capture = (last && opts.screenshot.is_some()) || run.screenshot_wanted;
         match run.frame(capture, &device)? {
-            None => std::thread::sleep(std::time::Duration::from_millis(16)),
+            None => {
+                run.idle_redraws += 1;
+                std::thread::sleep(std::time::Duration::from_millis(16));
+            }
             Some(shot) => {
                 if let Some(shot) = shot {
                     run.screenshot_wanted = false;
@@ -351,6 +366,7 @@ impl App {
             camera: run.camera_ids[run.camera].clone(),
             timestep: run.scene.timestep(),
             screenshots: run.screenshots.clone(),
+            idle_redraws: run.idle_redraws,
         });
     }
 }
@@ -374,6 +390,12 @@ impl ApplicationHandler for App {
         let result = match &event {
             WindowEvent::CloseRequested => self.close(el),
             WindowEvent::RedrawRequested => self.redraw(el),
+            WindowEvent::Occluded(occluded) => {
+                if let Some(run) = self.running.as_mut() {
+                    run.occluded = *occluded;
+                }
+                Ok(())
+            }
             WindowEvent::Resized(size) => {
                 if let Some(run) = self.running.as_mut() {
                     run.presenter.resize((size.width, size.height));
@@ -384,11 +406,11 @@ impl ApplicationHandler for App {
             _ => {
                 let mut quit = false;
                 if let Some(run) = self.running.as_mut() {
-                    let consumed = run.overlay.on_event(&run.window, &event);
-                    let over_ui = consumed || run.overlay.wants_pointer();
+                    run.overlay.on_event(&run.window, &event);
+                    let over_ui = run.cursor.is_some_and(|(x, y)| run.overlay.covers(x, y));
                     run.pointer(&event, over_ui);
                     if let WindowEvent::KeyboardInput { event: key, .. } = &event {
-                        if key.state == ElementState::Pressed && !run.overlay.wants_keyboard() && !consumed {
+                        if key.state == ElementState::Pressed && !run.overlay.wants_keyboard() {
                             quit = run.key(&key.logical_key);
                         }
                     }

@@ -96,6 +96,8 @@ pub struct ViewSummary {
     pub timestep: Option<u32>,
     /// Screenshots written.
     pub screenshots: Vec<PathBuf>,
+    /// Redraws skipped because the window was fully covered, minimized or had no area.
+    pub idle_redraws: u64,
 }
 
 fn display_available() -> bool {

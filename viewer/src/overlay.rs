@@ -24,6 +24,8 @@ pub struct Overlay {
     to_free: Vec<TextureId>,
     /// Draw the UI (toggled with H).
     pub visible: bool,
+    /// Where the controls were drawn last frame, physical pixels (empty while hidden).
+    covered: Vec<egui::Rect>,
 }
 
 impl std::fmt::Debug for Overlay {
@@ -69,23 +71,27 @@ impl Overlay {
             pixels_per_point: 1.0,
             to_free: Vec::new(),
             visible: true,
+            covered: Vec::new(),
         })
     }
 
-    /// Feeds a window event to egui; true when egui took it (the pointer is over the UI, a
-    /// slider is dragged, text is typed), so the camera must not react.
-    pub fn on_event(&mut self, window: &Window, event: &winit::event::WindowEvent) -> bool {
-        self.visible && self.input.on_window_event(window, event).consumed
+    /// Feeds a window event to egui (its widgets react at the next [`Overlay::run`]).
+    pub fn on_event(&mut self, window: &Window, event: &winit::event::WindowEvent) {
+        // Whether the camera reacts too is `covers`' decision: egui's own answer between frames
+        // (`wants_pointer_input`) counts the whole window as its own before the first layout.
+        let _ = self.input.on_window_event(window, event);
     }
 
-    /// True when egui wants the keyboard (a text field has focus).
+    /// True when the pointer at `(x, y)` (physical pixels) is over the controls or one of their
+    /// open popups, so a click or the wheel there is the UI's, not the camera's.
+    pub fn covers(&self, x: f64, y: f64) -> bool {
+        let p = egui::pos2(x as f32, y as f32);
+        self.covered.iter().any(|r| r.contains(p))
+    }
+
+    /// True when egui wants the keyboard (a number is being typed into a slider's field).
     pub fn wants_keyboard(&self) -> bool {
         self.visible && self.egui.wants_keyboard_input()
-    }
-
-    /// True when the pointer is over the UI.
-    pub fn wants_pointer(&self) -> bool {
-        self.visible && self.egui.is_pointer_over_area()
     }
 
     /// Builds this frame's UI with `ui` (not called while hidden: a hidden UI edits nothing) and
@@ -105,6 +111,22 @@ impl Overlay {
                 .map_err(overlay_error)?;
         }
         self.to_free.extend(output.textures_delta.free);
+        // Every area egui drew this frame (the controls window, an open combo box's list), in
+        // physical pixels; the background layer is where the render shows.
+        let ppp = output.pixels_per_point;
+        self.covered = if visible {
+            self.egui.memory(|m| {
+                m.layer_ids()
+                    .filter(|l| l.order != egui::Order::Background)
+                    .filter_map(|l| m.area_rect(l.id))
+                    .map(|r| {
+                        egui::Rect::from_min_max((r.min.to_vec2() * ppp).to_pos2(), (r.max.to_vec2() * ppp).to_pos2())
+                    })
+                    .collect()
+            })
+        } else {
+            Vec::new()
+        };
         self.pixels_per_point = output.pixels_per_point;
         self.primitives =
             if self.visible { self.egui.tessellate(output.shapes, output.pixels_per_point) } else { Vec::new() };

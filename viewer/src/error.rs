@@ -64,3 +64,18 @@ impl ViewError {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_kind_of_failure_has_its_exit_code() {
+        let present = ViewError::from(engine::Error::Present("no surface format".into()));
+        assert_eq!(present.exit_code(), 5);
+        assert_eq!(present.to_string(), "cannot present to the window: no surface format");
+        assert_eq!(ViewError::NoDisplay("x".into()).exit_code(), 4);
+        assert_eq!(ViewError::from(engine::Error::NoDevice("none".into())).exit_code(), 3);
+        assert_eq!(ViewError::Input("bad".into()).exit_code(), 1);
+    }
+}

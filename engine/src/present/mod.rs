@@ -40,6 +40,10 @@ use format::{choose_format, choose_present_mode};
 pub use surface::PresentTarget;
 use swapchain::{Chain, ChainSpec};
 
+/// How long [`Presenter::acquire`] waits for an image before it reports none (so a frame loop
+/// never blocks on a presentation engine that holds every image).
+const ACQUIRE_TIMEOUT_NS: u64 = 1_000_000_000;
+
 /// How a presenter presents.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PresenterOptions {
@@ -238,7 +242,8 @@ impl Presenter {
         Ok(())
     }
 
-    /// Acquires the next image (module docs); `None` while the window has no area.
+    /// Acquires the next image (module docs); `None` while the window has no area or no image
+    /// came within a second.
     pub fn acquire(&mut self) -> Result<Option<PresentFrame>> {
         for _ in 0..3 {
             if self.stale || self.chain.is_none() {
@@ -248,8 +253,9 @@ impl Presenter {
             self.wait_frame()?;
             // SAFETY: the semaphore is unsignalled with no pending operation (the frame that
             // waited on it completed: its fence was waited above).
-            let acquired =
-                unsafe { chain.loader.acquire_next_image(chain.handle, u64::MAX, self.acquired, vk::Fence::null()) };
+            let acquired = unsafe {
+                chain.loader.acquire_next_image(chain.handle, ACQUIRE_TIMEOUT_NS, self.acquired, vk::Fence::null())
+            };
             match acquired {
                 Ok((index, suboptimal)) => {
                     // A suboptimal image is still presentable: show it, recreate after.
@@ -258,6 +264,9 @@ impl Presenter {
                     return Ok(Some(PresentFrame { image_index: index, extent }));
                 }
                 Err(vk::Result::ERROR_OUT_OF_DATE_KHR) => self.stale = true,
+                // No image within the timeout (a compositor holding them all while the window is
+                // hidden): nothing to present now; the semaphore was not signalled.
+                Err(vk::Result::TIMEOUT | vk::Result::NOT_READY) => return Ok(None),
                 Err(e) => return Err(Error::vk("vkAcquireNextImageKHR", e)),
             }
         }

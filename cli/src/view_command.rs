@@ -75,6 +75,14 @@ fn parse_orbit(s: &str) -> Result<[f32; 2], String> {
 }
 
 pub fn view(a: ViewArgs) -> ExitCode {
+    // Refused before the window opens, not after the session it would describe.
+    if let Some(stats) = &a.stats {
+        let dir = stats.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+        if !dir.is_dir() {
+            eprintln!("error: --stats {}: the directory {} does not exist", stats.display(), dir.display());
+            return ExitCode::FAILURE;
+        }
+    }
     let opts = viewer::ViewOptions {
         avatar: a.avatar,
         drive: a.drive,

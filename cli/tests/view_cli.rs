@@ -224,4 +224,10 @@ fn no_display_and_damaged_input_end_with_a_clear_message_and_exit_code() {
     let o = view(None, &["--avatar", s(avatar), "--size", "0x240"]);
     assert_eq!(code(&o), 1, "{}", stderr(&o));
     assert!(stderr(&o).contains("--size 0x240: each side must lie in 1..=8192"), "{}", stderr(&o));
+    let o = view(None, &["--avatar", s(avatar), "--playback-fps", "NaN"]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    assert!(stderr(&o).contains("--playback-fps NaN: the rate must be a positive"), "{}", stderr(&o));
+    let o = view(None, &["--avatar", s(avatar), "--stats", "/nonexistent/dir/stats.json"]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    assert!(stderr(&o).contains("the directory /nonexistent/dir does not exist"), "{}", stderr(&o));
 }

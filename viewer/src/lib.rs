@@ -122,6 +122,12 @@ pub fn run(opts: ViewOptions) -> Result<ViewSummary> {
             )));
         }
     }
+    if !(opts.playback_fps.is_finite() && opts.playback_fps > 0.0) {
+        return Err(ViewError::Input(format!(
+            "--playback-fps {}: the rate must be a positive number of frames per second",
+            opts.playback_fps
+        )));
+    }
     if opts.frames == Some(0) {
         return Err(ViewError::Input("--frames 0: render at least one frame".into()));
     }

@@ -41,10 +41,11 @@ pub const KEYS: [(&str, &str); 9] = [
     ("S · Esc", "screenshot · quit"),
 ];
 
-fn slider(ui: &mut egui::Ui, value: &mut f32, range: std::ops::RangeInclusive<f32>, label: &str) -> bool {
+fn slider(ui: &mut egui::Ui, value: &mut f32, range: std::ops::RangeInclusive<f32>, label: &str) {
     // Never clamped or rounded by egui: a frame's value outside the range, or with more decimals
-    // than shown, must not count as an edit (which would pause playback).
-    ui.add(egui::Slider::new(value, range).text(label).clamping(egui::SliderClamping::Never)).changed()
+    // than shown, must not count as an edit (which would pause playback); an edit is seen by
+    // comparing the whole pose afterwards.
+    ui.add(egui::Slider::new(value, range).text(label).clamping(egui::SliderClamping::Never));
 }
 
 /// Draws the controls window and returns what it asks for.
@@ -115,6 +116,9 @@ fn contents(ui: &mut egui::Ui, p: Panel<'_>, requests: &mut Requests) {
         if ui.button("reset view").clicked() {
             *p.orbit = Orbit::default();
         }
+        if ui.button("screenshot").clicked() {
+            requests.screenshot = true;
+        }
     });
     ui.separator();
     let mut pose = scene.pose();
@@ -149,8 +153,5 @@ fn contents(ui: &mut egui::Ui, p: Panel<'_>, requests: &mut Requests) {
                 ui.end_row();
             }
         });
-        if ui.button("screenshot").clicked() {
-            requests.screenshot = true;
-        }
     });
 }

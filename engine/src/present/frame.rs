@@ -57,7 +57,6 @@ impl Presenter {
         // SAFETY: the previous frame's fence was waited in `acquire`, so the command buffer is
         // idle; every handle belongs to this device and lives until the fence is waited again.
         unsafe {
-            device.reset_fences(&[self.fence]).vk_context(|| "vkResetFences(presenter)".into())?;
             device
                 .reset_command_buffer(cmd, vk::CommandBufferResetFlags::empty())
                 .vk_context(|| "vkResetCommandBuffer(presenter)".into())?;
@@ -162,7 +161,10 @@ impl Presenter {
             // SAFETY: the queue is held under the engine's lock; every handle in the infos is
             // alive, the semaphore waited on was signalled by this frame's acquire.
             unsafe {
+                device.reset_fences(&[self.fence]).vk_context(|| "vkResetFences(presenter)".into())?;
+                self.fence_will_signal = false;
                 device.queue_submit(queue, &[submit], self.fence).vk_context(|| "vkQueueSubmit(presenter)".into())?;
+                self.fence_will_signal = true;
                 Ok::<_, Error>(chain.loader.queue_present(queue, &present))
             }
         })?;

@@ -92,6 +92,9 @@ pub struct Presenter {
     command_pool: vk::CommandPool,
     command_buffer: vk::CommandBuffer,
     fence: vk::Fence,
+    /// The fence is signalled or a submitted batch will signal it; false between its reset and a
+    /// successful submit (a failed frame), so no wait is ever made on a fence nothing signals.
+    fence_will_signal: bool,
     acquired: vk::Semaphore,
 }
 
@@ -153,6 +156,7 @@ impl Presenter {
             command_pool: vk::CommandPool::null(),
             command_buffer: vk::CommandBuffer::null(),
             fence: vk::Fence::null(),
+            fence_will_signal: false,
             acquired: vk::Semaphore::null(),
             shared: Arc::clone(&shared),
         };
@@ -169,6 +173,7 @@ impl Presenter {
                 device.allocate_command_buffers(&alloc).vk_context(|| "vkAllocateCommandBuffers".into())?[0];
             let signalled = vk::FenceCreateInfo::default().flags(vk::FenceCreateFlags::SIGNALED);
             presenter.fence = device.create_fence(&signalled, None).vk_context(|| "vkCreateFence".into())?;
+            presenter.fence_will_signal = true;
             presenter.acquired = device
                 .create_semaphore(&vk::SemaphoreCreateInfo::default(), None)
                 .vk_context(|| "vkCreateSemaphore".into())?;
@@ -215,7 +220,7 @@ impl Presenter {
     }
 
     fn wait_frame(&self) -> Result<()> {
-        if self.fence == vk::Fence::null() {
+        if !self.fence_will_signal {
             return Ok(());
         }
         // SAFETY: the fence belongs to this device.

@@ -31,7 +31,8 @@ import time
 sys.dont_write_bytecode = True  # no __pycache__ in scripts/ (it would travel with the tree)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from device_check_pack import sha256  # noqa: E402
-from device_check_plan import C_HOST_TESTS, SMOKE_TESTS, VGG16_BENCHES, VGG16_TESTS, ordered_tests, plan  # noqa: E402
+from device_check_plan import (  # noqa: E402
+    C_HOST_TESTS, SMOKE_TESTS, VGG16_BENCHES, VGG16_TESTS, WINDOW_TESTS, ordered_tests, plan)
 
 
 def now():
@@ -319,7 +320,8 @@ class Runner:
             argv.append("--list")
         skipped = [] if self.vgg16 else VGG16_TESTS.get(name, [])
         c_host = C_HOST_TESTS.get(name, [])
-        for t in skipped + c_host:
+        window = WINDOW_TESTS.get(name, [])
+        for t in skipped + c_host + window:
             argv += ["--skip", t]
         env = self.base_env()
         env.update(step.get("env", {}))
@@ -337,6 +339,8 @@ class Runner:
         res.update(counts)
         if c_host:
             res["skipped_c_host"] = c_host
+        if window:
+            res["skipped_window"] = window
         if skipped:
             res["skipped_vgg16"] = skipped
             if counts["result"] is not None and counts["filtered"] < len(skipped):
@@ -385,19 +389,22 @@ class Runner:
         ignored = sum(r.get("ignored", 0) for r in results)
         vgg = sum(len(r.get("skipped_vgg16", [])) for r in results)
         c_host = sum(len(r.get("skipped_c_host", [])) for r in results)
+        window = sum(len(r.get("skipped_window", [])) for r in results)
         ok = all(r["status"] == "ok" for r in results)
         status = "ok" if ok else ("fail" if any(r["status"] in ("fail", "crash", "timeout") for r in results) else "partial")
         detail = (f"{len(results)} binaries: " + ", ".join(f"{v} {k}" for k, v in sorted(by.items()))
                   + f"; tests {passed} passed, {failed} failed, {ignored} ignored"
                   + (f", {vgg} skipped (VGG16)" if vgg else "")
-                  + (f", {c_host} skipped (C host: no C toolchain travels)" if c_host else ""))
+                  + (f", {c_host} skipped (C host: no C toolchain travels)" if c_host else "")
+                  + (f", {window} skipped (window: no X server travels)" if window else ""))
         listed = [r for r in results if "listed" in r]
         if listed:
             detail += (f" (smoke: {len(results) - len(listed)} binaries run, {len(listed)} only listed their "
                        f"{sum(r['listed'] for r in listed)} tests)")
         return {"name": s["name"], "status": status, "seconds": now() - t, "detail": detail,
                 "totals": {"binaries": len(results), "by_status": by, "passed": passed, "failed": failed,
-                           "ignored": ignored, "skipped_vgg16": vgg, "skipped_c_host": c_host},
+                           "ignored": ignored, "skipped_vgg16": vgg, "skipped_c_host": c_host,
+                           "skipped_window": window},
                 "binaries": results, "log": f"logs/{s['name'].replace(':', '-')}/", "env": s.get("env", {})}
 
     def on_signal(self, signum, _frame):

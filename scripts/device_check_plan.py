@@ -30,6 +30,18 @@ VGG16_BENCHES = {"texavatars-benches/bench:perceptual"}
 # libvulkan-dev).
 C_HOST_TESTS = {"texavatars-capi/c_program": ["a_c_host_renders_an_avatar_through_the_c_abi"]}
 
+# Tests that present `texavatars view` to a virtual X server of their own (Xvfb and the X client
+# libraries winit loads): the device machine has no window system and none travels, so the device
+# check always skips them, by name, and lists them as such; the suite here runs them
+# (scripts/provision.sh --tests installs Xvfb). The viewer's bad-input test needs no display.
+WINDOW_TESTS = {
+    "texavatars-cli/view_cli": [
+        "the_presented_image_is_the_runtime_render_and_orbits_and_controls_change_it",
+        "a_person_drags_resizes_and_closes_the_window",
+    ],
+    "texavatars-cli/flame_drive": ["the_viewer_plays_a_flame_sequence_and_its_sliders_move_the_mesh"],
+}
+
 # Test binaries first in this order (the kernels the GPU changes most), the rest after.
 TEST_ORDER = [
     "texavatars-tests/splat_rasterize",
@@ -169,6 +181,8 @@ def cmd_plan(a):
           f"{sum(len(v) for v in VGG16_TESTS.values())} in {len(VGG16_TESTS)} binaries; benches: {' '.join(sorted(VGG16_BENCHES))}")
     print(f"== C-host tests (always skipped: no C toolchain travels): "
           f"{' '.join(f'{b}::{t}' for b, ts in sorted(C_HOST_TESTS.items()) for t in ts)}")
+    print(f"== window tests (always skipped: no X server travels): "
+          f"{' '.join(f'{b}::{t}' for b, ts in sorted(WINDOW_TESTS.items()) for t in ts)}")
 
 
 def main():

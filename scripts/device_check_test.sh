@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A dry run of scripts/device_check.py (and device_check_pack.py's collecting) with stand-in binaries (shell scripts that print what
 # libtest, the CLI and the benches print): collecting a pack from cargo's messages, the baked
-# path of the CLI, per-binary timeouts, crashes, failures, the VGG16 skips, the budget cutting
+# path of the CLI, per-binary timeouts, crashes, failures, the VGG16 and window skips, the budget cutting
 # the tail, the device gate, and the files in $OUT. Seconds, no GPU, no build; not part of
 # scripts/test.sh (the real thing is `scripts/device_check.sh --local`, which rebuilds nothing
 # but runs every binary).
@@ -11,7 +11,7 @@ t="$(mktemp -d /tmp/device-check-test.XXXXXX)"
 trap 'rm -rf "$t"' EXIT
 root="$t/repo"
 target="$t/target"
-mkdir -p "$root/tests/reference" "$root/trainer/tests/reference" "$root/scripts" "$root/benches" "$target/release/deps" "$t/tools"
+mkdir -p "$root/tests/reference" "$root/cli" "$root/trainer/tests/reference" "$root/scripts" "$root/benches" "$target/release/deps" "$t/tools"
 echo reference >"$root/tests/reference/a.safetensors"
 echo fixture >"$root/trainer/tests/reference/b.safetensors"
 echo converter >"$root/scripts/convert_vgg16.py"
@@ -30,6 +30,7 @@ fake hanging 'echo "test slow ... ok"; sleep 600'
 fake crashing 'echo "test a ... ok"; kill -SEGV $$'
 fake needs_vgg "echo \"args: \$*\"; case \"\$*\" in *'--skip lpips_matches_reference'*) ;; *) echo 'not skipped'; exit 1;; esac; $(declare -f result); result ok 1 0 0"
 fake nolines 'echo "some output"'
+fake needs_window "case \"\$*\" in *'--skip a_person_drags_resizes_and_closes_the_window'*) ;; *) echo 'not skipped'; exit 1;; esac; $(declare -f result); result ok 1 0 0"
 fake passing_anywhere "$(declare -f result); result ok 1 0 0"
 fake bench_ok 'echo "bench table"; [ "$1" = --bench ] && echo "{\"bench\": \"splat\", \"results\": []}" >"$BENCH_OUT_DIR/splat.json"; true'
 fake bench_train 'echo "{\"bench\": \"train\", \"cases\": [{\"case\": \"small\", \"wall_ms_per_iteration\": 1.5}]}" >"$BENCH_OUT_DIR/train.json"'
@@ -49,6 +50,7 @@ msg() { # msg PACKAGE_DIR PACKAGE KIND NAME TEST EXECUTABLE
     msg tests texavatars-tests test radix_sort true "$target/release/deps/crashing"
     msg tests texavatars-tests test perceptual true "$target/release/deps/needs_vgg"
     msg tests texavatars-tests test validation true "$target/release/deps/nolines"
+    msg cli texavatars-cli test view_cli true "$target/release/deps/needs_window"
     msg trainer texavatars test dataset true "$target/release/deps/passing_anywhere"
     msg engine texavatars-engine example render_gaussians true "$target/release/examples/render_gaussians"
     msg benches texavatars-benches bench splat true "$target/release/deps/bench_ok"
@@ -100,8 +102,9 @@ check "a failing binary names its failed test" "tb['texavatars-tests/scan']['sta
 check "a hanging binary is stopped at its timeout" "tb['texavatars-tests/fill_copy']['status'] == 'timeout' and tb['texavatars-tests/fill_copy']['seconds'] < 10"
 check "a crash is a crash" "tb['texavatars-tests/radix_sort']['status'] == 'crash'"
 check "VGG16 tests skipped by name, and said so" "tb['texavatars-tests/perceptual']['status'] == 'ok' and 'lpips_matches_reference' in tb['texavatars-tests/perceptual']['skipped_vgg16']"
+check "window tests skipped by name, and said so" "tb['texavatars-cli/view_cli']['status'] == 'ok' and 'a_person_drags_resizes_and_closes_the_window' in tb['texavatars-cli/view_cli']['skipped_window']"
 check "exit 0 without a result line is not a pass" "tb['texavatars-tests/validation']['status'] == 'fail'"
-check "the tests step fails when a binary fails" "st['tests']['status'] == 'fail' and st['tests']['totals']['binaries'] == 7"
+check "the tests step fails when a binary fails" "st['tests']['status'] == 'fail' and st['tests']['totals']['binaries'] == 8"
 check "bench reports collected (file and stdout)" "json.load(open(sys.argv[1].replace('summary.json', 'benches.json'))).keys() >= {'splat', 'train', 'radix_sort'}"
 check "the train headline" "'small: 1.5 ms/it' in st['bench:train']['detail']"
 check "a slow bench is stopped" "st['bench:texel']['status'] == 'timeout'"

@@ -116,10 +116,11 @@ fn contents(ui: &mut egui::Ui, p: Panel<'_>, requests: &mut Requests) {
         if ui.button("reset view").clicked() {
             *p.orbit = Orbit::default();
         }
-        if ui.button("screenshot").clicked() {
-            requests.screenshot = true;
-        }
     });
+    // A row of its own: beside the camera row it would widen the window.
+    if ui.button("screenshot").clicked() {
+        requests.screenshot = true;
+    }
     ui.separator();
     let mut pose = scene.pose();
     let before = pose;

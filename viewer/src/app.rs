@@ -162,7 +162,7 @@ impl Running {
 
     /// Renders and presents one frame; returns its screenshot when `capture` is set. `None`
     /// when the window has no area.
-    fn frame(&mut self, capture: bool, device: &str) -> Result<Option<Option<Screenshot>>> {
+    fn frame(&mut self, capture: bool) -> Result<Option<Option<Screenshot>>> {
         let Some(frame) = self.presenter.acquire()? else { return Ok(None) };
         self.overlay.after_frame()?;
         let (w, h) = frame.extent();
@@ -184,7 +184,7 @@ impl Running {
         let mut requests = ui::Requests::default();
         {
             let (scene, orbit, timings) = (&mut self.scene, &mut self.orbit, &self.timings);
-            let (camera, camera_ids) = (self.camera, &self.camera_ids[..]);
+            let (camera, camera_ids, device) = (self.camera, &self.camera_ids[..], &self.ctx.caps().device_name[..]);
             self.overlay.run(&self.window, &self.presenter, |egui| {
                 let panel = ui::Panel { scene, orbit, camera, camera_ids, timings, device, size: (w, h) };
                 requests = ui::show(egui, panel);
@@ -211,6 +211,12 @@ impl Running {
         Ok(Some(shot))
     }
 
+    /// A redraw with nothing to show: counted, and a frame's time given back to the machine.
+    fn idle(&mut self) {
+        self.idle_redraws += 1;
+        std::thread::sleep(std::time::Duration::from_millis(16));
+    }
+
     fn select_camera(&mut self, k: usize) {
         if k < self.cameras.len() {
             self.camera = k;
@@ -233,8 +239,8 @@ impl Running {
     }
 
     /// Renders one more frame and saves it (a closing window with `--screenshot`).
-    fn final_screenshot(&mut self, opts: &ViewOptions, device: &str) -> Result<()> {
-        if let Some(Some(shot)) = self.frame(true, device)? {
+    fn final_screenshot(&mut self, opts: &ViewOptions) -> Result<()> {
+        if let Some(Some(shot)) = self.frame(true)? {
             let path = self.screenshot_path(opts);
             self.save(&shot, path)?;
         }
@@ -309,21 +315,16 @@ impl App {
     fn redraw(&mut self, el: &ActiveEventLoop) -> Result<()> {
         let opts = &self.opts;
         let Some(run) = self.running.as_mut() else { return Ok(()) };
-        let device = run.ctx.caps().device_name.clone();
         // Nothing to see: no rendering (counted frames still render, so a script always ends).
         if run.occluded && opts.frames.is_none() && !run.screenshot_wanted {
-            run.idle_redraws += 1;
-            std::thread::sleep(std::time::Duration::from_millis(16));
+            run.idle();
             return Ok(());
         }
         run.advance_playback(opts.frames.is_some(), opts.playback_fps);
         let last = opts.frames.is_some_and(|n| run.timings.frames + 1 >= n);
         let capture = (last && opts.screenshot.is_some()) || run.screenshot_wanted;
-        match run.frame(capture, &device)? {
-            None => {
-                run.idle_redraws += 1;
-                std::thread::sleep(std::time::Duration::from_millis(16));
-            }
+        match run.frame(capture)? {
+            None => run.idle(),
             Some(shot) => {
                 if let Some(shot) = shot {
                     run.screenshot_wanted = false;
@@ -341,8 +342,7 @@ impl App {
     fn close(&mut self, el: &ActiveEventLoop) -> Result<()> {
         if let (Some(run), None) = (self.running.as_mut(), self.opts.frames) {
             if self.opts.screenshot.is_some() {
-                let device = run.ctx.caps().device_name.clone();
-                run.final_screenshot(&self.opts, &device)?;
+                run.final_screenshot(&self.opts)?;
             }
         }
         el.exit();

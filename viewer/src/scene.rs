@@ -199,11 +199,6 @@ impl Scene {
         FlameFrame { expr: vec![0.0; drive.expression_components().min(EXPRESSION_SLIDERS)], ..FlameFrame::default() }
     }
 
-    /// The loaded avatar.
-    pub fn avatar(&self) -> &Avatar {
-        &self.avatar
-    }
-
     /// The point the camera orbits: the centroid of the first posed mesh.
     pub fn target(&self) -> Vec3 {
         self.target
@@ -282,11 +277,6 @@ impl Scene {
     pub fn hold(&mut self, pose: Pose) {
         self.held = Some(pose);
         self.playing = false;
-    }
-
-    /// The renderer's size, if one was made.
-    pub fn render_size(&self) -> Option<(u32, u32)> {
-        self.renderer.as_ref().map(Renderer::size)
     }
 
     /// Records the frame seen by `camera` (whose size the renderer takes: it is remade when the

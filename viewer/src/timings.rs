@@ -60,7 +60,6 @@ pub struct Timings {
     /// Frames presented in all.
     pub frames: u64,
     started: Instant,
-    seeded: bool,
 }
 
 impl Default for Timings {
@@ -77,7 +76,6 @@ impl Default for Timings {
             stage_ms: [0.0; 4],
             frames: 0,
             started: now,
-            seeded: false,
         }
     }
 }
@@ -87,7 +85,7 @@ impl Timings {
     pub fn frame(&mut self, scopes: &[TimedScope]) {
         let ms = stage_ms(scopes);
         // An exponential average over about 10 frames: steady digits, still live.
-        let k = if self.seeded { 0.1 } else { 1.0 };
+        let k = if self.frames > 0 { 0.1 } else { 1.0 };
         for (avg, x) in self.stage_ms.iter_mut().zip(ms) {
             *avg += k * (x - *avg);
         }
@@ -99,7 +97,6 @@ impl Timings {
         }
         self.last_frame = Some(now);
         self.first_frame.get_or_insert(now);
-        self.seeded = true;
         self.frames += 1;
         self.window_frames += 1;
         let elapsed = self.window_start.elapsed();

@@ -148,13 +148,12 @@ pub(crate) fn presenting_queue_family(
 
 /// The first of `families` that computes, has timestamps and `presents`.
 fn pick_presenting_family(families: &[vk::QueueFamilyProperties], presents: impl Fn(u32) -> bool) -> Option<u32> {
-    (0..families.len() as u32).find(|&i| {
-        let f = &families[i as usize];
-        f.queue_flags.contains(vk::QueueFlags::COMPUTE)
-            && f.timestamp_valid_bits > 0
-            && f.queue_count > 0
-            && presents(i)
-    })
+    (0..families.len() as u32).find(|&i| computes_with_timestamps(&families[i as usize]) && presents(i))
+}
+
+/// A family the engine can run on: it has queues, computes and writes timestamps.
+fn computes_with_timestamps(f: &vk::QueueFamilyProperties) -> bool {
+    f.queue_flags.contains(vk::QueueFlags::COMPUTE) && f.timestamp_valid_bits > 0 && f.queue_count > 0
 }
 
 /// True when `pd` offers device extension `name`.
@@ -168,13 +167,10 @@ pub(crate) fn has_device_extension(instance: &ash::Instance, pd: vk::PhysicalDev
 pub(crate) fn choose_queue_family(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Option<u32> {
     // SAFETY: `pd` belongs to `instance`.
     let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
-    let usable = |f: &vk::QueueFamilyProperties| {
-        f.queue_flags.contains(vk::QueueFlags::COMPUTE) && f.timestamp_valid_bits > 0 && f.queue_count > 0
-    };
     let pick = families
         .iter()
-        .position(|f| usable(f) && !f.queue_flags.contains(vk::QueueFlags::GRAPHICS))
-        .or_else(|| families.iter().position(usable))
+        .position(|f| computes_with_timestamps(f) && !f.queue_flags.contains(vk::QueueFlags::GRAPHICS))
+        .or_else(|| families.iter().position(computes_with_timestamps))
         .or_else(|| families.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)));
     pick.map(|i| i as u32)
 }

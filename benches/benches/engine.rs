@@ -1,7 +1,7 @@
 //! Engine benchmarks: exclusive prefix sum at 10^5, 10^6, 10^7 words, fill, copy and the
 //! non-finite count (the trainer's per-step gradient check); at the paper's 550×802 image, the
-//! RGB8 target unpack of every iteration and VGG16's first 2×2 max pool (64 channels) forward
-//! and adjoint; and the host-side cost of an empty submission. GPU times from timestamps; GB/s against the host's own copy bandwidth (the
+//! RGB8 target unpack of every iteration, the viewer's present pack (planar float to swapchain
+//! bytes) and VGG16's first 2×2 max pool (64 channels) forward and adjoint; and the host-side cost of an empty submission. GPU times from timestamps; GB/s against the host's own copy bandwidth (the
 //! ceiling of a CPU driver), and the scan and the count against their CPU references measured
 //! in the same run.
 //!
@@ -13,6 +13,7 @@ use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu, UnpackRgb8};
 use engine::kernels::nn::layer::at;
 use engine::kernels::nn::pool::{max_pool_adjoint_cpu, max_pool_cpu, MaxPool, PoolShape};
 use engine::kernels::non_finite::{non_finite_cpu, NonFinite};
+use engine::kernels::present::{pack_cpu, ByteOrder, PresentPack};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::{Buffer, Context, MemoryKind};
 use serde_json::{json, Value};
@@ -119,7 +120,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// The RGB8 unpack and the max pool at image size, against their CPU references.
+/// The RGB8 unpack, the present pack and the max pool at image size, against their CPU references.
 fn image_kernels(
     ctx: &Context,
     full: bool,
@@ -132,6 +133,11 @@ fn image_kernels(
     let packed = Buffer::from_slice(ctx, &pack_rgb8(&bytes), MemoryKind::DeviceLocal, "bench rgb8")?;
     let planar = Buffer::<f32>::new(ctx, 3 * pixels, MemoryKind::DeviceLocal, "bench planar")?;
     let unpack = UnpackRgb8::new(ctx)?;
+    // The pack reads the planar image the unpack writes (values in [0, 1]).
+    let planar_host: Vec<f32> =
+        (0..3 * pixels).map(|i| f32::from(bytes[(i % pixels) * 3 + i / pixels]) / 255.0).collect();
+    let pack = PresentPack::new(ctx)?;
+    let swapchain_words = Buffer::<u32>::new(ctx, pixels, MemoryKind::DeviceLocal, "bench swapchain words")?;
     let shape = PoolShape { channels: 64, height: h, width: w };
     let x: Vec<f32> =
         (0..shape.input_len()).map(|i| (((i as u32).wrapping_mul(2_654_435_761) >> 8) % 1000) as f32 * 1e-3).collect();
@@ -142,16 +148,25 @@ fn image_kernels(
     let dx = Buffer::<f32>::new(ctx, shape.input_len(), MemoryKind::DeviceLocal, "bench pool d_x")?;
     let pool = MaxPool::new(ctx)?;
     let cpu_reps = if full { 3 } else { 1 };
-    // Bytes each must move once: unpack reads 3 and writes 12 per pixel; the pool reads 4 and
+    // Bytes each must move once: unpack reads 3 and writes 12 per pixel, the pack reads 12 and
+    // writes 4; the pool reads 4 and
     // writes 1 float per 4 inputs; its adjoint reads x and d_y and writes d_x.
     let (n_in, n_out) = (shape.input_len() as f64, shape.output_len() as f64);
-    let cases: [(&str, f64, Vec<f64>, Stats); 3] = [
+    let cases: [(&str, f64, Vec<f64>, Stats); 4] = [
         (
             "unpack_rgb8",
             15.0 * pixels as f64,
             gpu_times(ctx, 2, reps, |rec| unpack.record(rec, &packed, &planar, pixels))?,
             Stats::of(&host_times(1, cpu_reps, || {
                 std::hint::black_box(unpack_rgb8_cpu(std::hint::black_box(&bytes)));
+            })),
+        ),
+        (
+            "present_pack",
+            16.0 * pixels as f64,
+            gpu_times(ctx, 2, reps, |rec| pack.record(rec, &planar, pixels, ByteOrder::Bgra, &swapchain_words))?,
+            Stats::of(&host_times(1, cpu_reps, || {
+                std::hint::black_box(pack_cpu(std::hint::black_box(&planar_host), ByteOrder::Bgra));
             })),
         ),
         (

@@ -41,35 +41,56 @@ pub struct Pose {
 const NAMED: [(&str, usize); 5] =
     [("jaw_open", 0), ("jaw_sideways", 1), ("neck_pitch", 0), ("neck_yaw", 1), ("neck_roll", 2)];
 
+fn named_sliders() -> String {
+    NAMED.map(|(n, _)| n).join(", ")
+}
+
+/// Why a slider pose (`--pose`) was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PoseError {
+    /// An item without `=`.
+    #[error("{0:?}: expected NAME=VALUE")]
+    NotNameValue(String),
+    /// A value that is not a finite number.
+    #[error("{name}={value}: the value must be a finite number")]
+    NotFinite {
+        /// The slider.
+        name: String,
+        /// What was given.
+        value: String,
+    },
+    /// `psiK` past the expression sliders.
+    #[error("{0}: the sliders are psi0..psi{last}", last = EXPRESSION_SLIDERS - 1)]
+    NoSuchExpression(String),
+    /// A name that is no slider.
+    #[error("{0}: not a slider (psi0..psi{last}, {names})", last = EXPRESSION_SLIDERS - 1, names = named_sliders())]
+    NotASlider(String),
+}
+
 impl Pose {
     /// A pose from `neutral` or a comma list of `NAME=VALUE` (`psi0`..`psi9`, `jaw_open`,
     /// `jaw_sideways`, `neck_pitch`, `neck_yaw`, `neck_roll`; radians for the rotations), every
     /// slider not named at 0.
-    pub fn parse(spec: &str) -> std::result::Result<Pose, String> {
+    pub fn parse(spec: &str) -> std::result::Result<Pose, PoseError> {
         let mut pose = Pose::default();
         if spec.trim() == "neutral" {
             return Ok(pose);
         }
         for item in spec.split(',') {
-            let (name, value) = item.split_once('=').ok_or_else(|| format!("{item:?}: expected NAME=VALUE"))?;
+            let (name, value) = item.split_once('=').ok_or_else(|| PoseError::NotNameValue(item.to_string()))?;
             let (name, value) = (name.trim(), value.trim());
             let v: f32 = value
                 .parse()
                 .ok()
                 .filter(|v: &f32| v.is_finite())
-                .ok_or_else(|| format!("{name}={value}: the value must be a finite number"))?;
+                .ok_or_else(|| PoseError::NotFinite { name: name.to_string(), value: value.to_string() })?;
             if let Some(k) = name.strip_prefix("psi").and_then(|k| k.parse::<usize>().ok()) {
-                let slot = pose
-                    .expression
-                    .get_mut(k)
-                    .ok_or_else(|| format!("{name}: the sliders are psi0..psi{}", EXPRESSION_SLIDERS - 1))?;
+                let slot = pose.expression.get_mut(k).ok_or_else(|| PoseError::NoSuchExpression(name.to_string()))?;
                 *slot = v;
                 continue;
             }
-            let (_, axis) = NAMED.iter().find(|(n, _)| *n == name).ok_or_else(|| {
-                let names: Vec<&str> = NAMED.iter().map(|(n, _)| *n).collect();
-                format!("{name}: not a slider (psi0..psi{}, {})", EXPRESSION_SLIDERS - 1, names.join(", "))
-            })?;
+            let (_, axis) =
+                NAMED.iter().find(|(n, _)| *n == name).ok_or_else(|| PoseError::NotASlider(name.to_string()))?;
             if name.starts_with("jaw") {
                 pose.jaw[*axis] = v;
             } else {
@@ -356,7 +377,7 @@ mod tests {
             ("jaw_open", "expected NAME=VALUE"),
             ("psi0=nan", "must be a finite number"),
         ] {
-            let e = Pose::parse(bad).unwrap_err();
+            let e = Pose::parse(bad).unwrap_err().to_string();
             assert!(e.contains(why), "{bad}: {e}");
         }
     }

@@ -117,6 +117,24 @@ fn the_presented_image_is_the_runtime_render_and_orbits_and_controls_change_it()
     assert_eq!(count(&right), 0, "the render beside the controls changed");
 }
 
+/// Waits (up to `limit`) until `window` shows a presented frame: its pixels are no longer all one
+/// colour (an unpainted window is uniform; a render with the controls over it is not).
+fn wait_for_a_presented_frame(conn: &impl Connection, window: xproto::Window, limit: Duration) {
+    let start = Instant::now();
+    loop {
+        let geometry = conn.get_geometry(window).unwrap().reply().unwrap();
+        let image = conn.get_image(xproto::ImageFormat::Z_PIXMAP, window, 0, 0, geometry.width, geometry.height, !0);
+        let pixels = image.unwrap().reply().unwrap().data;
+        let mut words = pixels.chunks_exact(4).map(|p| &p[..3]);
+        let first = words.next();
+        if first.is_some_and(|f| words.any(|p| p != f)) {
+            return;
+        }
+        assert!(start.elapsed() < limit, "the window showed no frame after {limit:?}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
 /// The top-level window titled `title` once it is mapped (polled for up to `limit`).
 fn find_window(conn: &impl Connection, root: xproto::Window, title: &str, limit: Duration) -> xproto::Window {
     let start = Instant::now();
@@ -147,6 +165,9 @@ fn a_person_drags_resizes_and_closes_the_window() {
     let root = conn.setup().roots[screen].root;
     // The window is shown once the avatar, sequence and swapchain are ready.
     let window = find_window(&conn, root, "texavatars view", Duration::from_secs(120));
+    // The window maps before its first frame, which creates every pipeline (seconds here, more
+    // beside another test): covering it then would fall inside that one frame, with no redraw.
+    wait_for_a_presented_frame(&conn, window, Duration::from_secs(120));
     let origin = conn.translate_coordinates(window, root, 0, 0).unwrap().reply().unwrap();
     let (x0, y0) = (origin.dst_x, origin.dst_y);
     let fake = |kind: u8, detail: u8, x: i16, y: i16| {

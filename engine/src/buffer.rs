@@ -4,14 +4,14 @@
 //! Kinds: [`MemoryKind::DeviceLocal`] (fast, not mappable), [`MemoryKind::Upload`] (host-visible,
 //! written by the host, read by the GPU) and [`MemoryKind::Readback`] (host-visible and cached,
 //! written by the GPU, read by the host). Every buffer is usable as storage, transfer source and
-//! destination, and indirect-argument buffer.
+//! destination, indirect-argument and uniform texel buffer (views made on first use, kept with it).
 //!
 //! A `Buffer<T>` is a shared handle: `clone` shares the GPU buffer. Recorders hold a handle
 //! for every buffer they use, so destruction waits for the submission's fence. A zero-length
 //! buffer is legal; it is backed by a few bytes so it can still be bound.
 
 use std::marker::PhantomData;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use ash::vk;
 use bytemuck::Pod;
@@ -42,6 +42,35 @@ impl MemoryKind {
 /// Smallest physical size, so empty buffers can be created and bound.
 const MIN_BYTES: u64 = 16;
 
+/// The element format a uniform texel-buffer view reads a buffer's floats as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TexelFormat {
+    /// One `float` per texel (`VK_FORMAT_R32_SFLOAT`).
+    F32,
+    /// Four `float`s per texel (`VK_FORMAT_R32G32B32A32_SFLOAT`).
+    F32x4,
+}
+
+impl TexelFormat {
+    /// Bytes per texel.
+    pub fn bytes(self) -> u64 {
+        match self {
+            TexelFormat::F32 => 4,
+            TexelFormat::F32x4 => 16,
+        }
+    }
+
+    pub(crate) fn vk(self) -> vk::Format {
+        match self {
+            TexelFormat::F32 => vk::Format::R32_SFLOAT,
+            TexelFormat::F32x4 => vk::Format::R32G32B32A32_SFLOAT,
+        }
+    }
+}
+
+/// A texel-buffer view: format, byte offset, byte range, handle.
+type View = (TexelFormat, u64, u64, vk::BufferView);
+
 pub(crate) struct BufferInner {
     pub shared: Arc<Shared>,
     pub handle: vk::Buffer,
@@ -49,10 +78,17 @@ pub(crate) struct BufferInner {
     pub bytes: u64,
     pub kind: MemoryKind,
     pub name: String,
+    /// Views created on first use and kept for the buffer's life (a training loop binds the
+    /// same tensors every iteration).
+    views: Mutex<Vec<View>>,
 }
 
 impl Drop for BufferInner {
     fn drop(&mut self) {
+        for &(_, _, _, view) in self.views.get_mut().unwrap_or_else(std::sync::PoisonError::into_inner).iter() {
+            // SAFETY: as for the buffer below: no submission in flight still uses the view.
+            unsafe { self.shared.device.destroy_buffer_view(view, None) };
+        }
         if let Some(allocation) = self.allocation.take() {
             if let Some(allocator) = self.shared.allocator().as_mut() {
                 let _ = allocator.free(allocation);
@@ -84,7 +120,8 @@ impl RawBuffer {
                 vk::BufferUsageFlags::STORAGE_BUFFER
                     | vk::BufferUsageFlags::TRANSFER_SRC
                     | vk::BufferUsageFlags::TRANSFER_DST
-                    | vk::BufferUsageFlags::INDIRECT_BUFFER,
+                    | vk::BufferUsageFlags::INDIRECT_BUFFER
+                    | vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER,
             )
             .sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: valid create info; the buffer is destroyed in `BufferInner::drop`.
@@ -141,6 +178,7 @@ impl RawBuffer {
             bytes,
             kind,
             name: name.into(),
+            views: Mutex::default(),
         }));
         if raw.0.shared.options.noise_fill {
             raw.fill_with_noise()?;
@@ -166,6 +204,22 @@ impl RawBuffer {
     /// Debug name.
     pub fn name(&self) -> &str {
         &self.0.name
+    }
+
+    /// The view reading `bytes` from byte `offset` as `format` texels, created on first use.
+    pub(crate) fn texel_view(&self, format: TexelFormat, offset: u64, bytes: u64) -> Result<vk::BufferView> {
+        let mut views = self.0.views.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(&(.., view)) = views.iter().find(|v| (v.0, v.1, v.2) == (format, offset, bytes)) {
+            return Ok(view);
+        }
+        let info =
+            vk::BufferViewCreateInfo::default().buffer(self.0.handle).format(format.vk()).offset(offset).range(bytes);
+        // SAFETY: the caller checked offset alignment, range and texel count against the device's
+        // limits; the buffer has UNIFORM_TEXEL_BUFFER usage; the view is destroyed with it.
+        let view = unsafe { self.0.shared.device.create_buffer_view(&info, None) }
+            .vk_context(|| format!("vkCreateBufferView(\"{}\", {format:?})", self.0.name))?;
+        views.push((format, offset, bytes, view));
+        Ok(view)
     }
 
     pub(crate) fn physical_bytes(&self) -> u64 {

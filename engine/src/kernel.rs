@@ -39,7 +39,9 @@ impl Access {
     }
 }
 
-/// One storage-buffer binding of a kernel, named by its GLSL block name.
+/// One binding of a kernel, named by its GLSL block name (a storage buffer) or variable name (a
+/// uniform texel buffer, `uniform textureBuffer Name;`, always [`Access::Read`]); the descriptor
+/// type comes from the SPIR-V.
 #[derive(Debug, Clone, Copy)]
 pub struct BindingDecl {
     /// The GLSL block (type) name.
@@ -173,11 +175,30 @@ macro_rules! include_spirv {
     }};
 }
 
+/// The descriptor type of a binding, as the SPIR-V declares it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum BindingKind {
+    /// A storage buffer (`buffer` block).
+    Storage,
+    /// A uniform texel buffer (`textureBuffer`), bound with [`crate::recorder::bind_texels`].
+    UniformTexels,
+}
+
+impl BindingKind {
+    pub(crate) fn descriptor_type(self) -> vk::DescriptorType {
+        match self {
+            BindingKind::Storage => vk::DescriptorType::STORAGE_BUFFER,
+            BindingKind::UniformTexels => vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ResolvedBinding {
     pub name: &'static str,
     pub binding: u32,
     pub access: Access,
+    pub kind: BindingKind,
 }
 
 pub(crate) struct KernelInner {
@@ -367,13 +388,28 @@ fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
                 format!("binding \"{}\" is in descriptor set {}; kernels use set 0 only", wanted.name, found.set),
             ));
         }
-        if found.kind != DescriptorKind::StorageBuffer {
-            return Err(problem(
-                decl,
-                format!("binding \"{}\" is a {:?}, not a storage buffer", wanted.name, found.kind),
-            ));
-        }
+        let kind = match found.kind {
+            DescriptorKind::StorageBuffer => BindingKind::Storage,
+            // Texel buffers are sampled: read-only whatever the shader says.
+            DescriptorKind::UniformTexelBuffer if wanted.access == Access::Read => BindingKind::UniformTexels,
+            DescriptorKind::UniformTexelBuffer => {
+                return Err(problem(
+                    decl,
+                    format!("binding \"{}\" is a uniform texel buffer, so it must be declared Read", wanted.name),
+                ));
+            }
+            _ => {
+                return Err(problem(
+                    decl,
+                    format!(
+                        "binding \"{}\" is a {:?}, not a storage buffer or uniform texel buffer",
+                        wanted.name, found.kind
+                    ),
+                ));
+            }
+        };
         match wanted.access {
+            _ if kind == BindingKind::UniformTexels => {}
             Access::Read if !found.non_writable => {
                 return Err(problem(
                     decl,
@@ -403,7 +439,7 @@ fn check_interface<P: PushConstants>(decl: &KernelDecl) -> Result<Checked> {
         if resolved.iter().any(|r: &ResolvedBinding| r.name == wanted.name) {
             return Err(problem(decl, format!("binding \"{}\" is declared twice", wanted.name)));
         }
-        resolved.push(ResolvedBinding { name: wanted.name, binding: found.binding, access: wanted.access });
+        resolved.push(ResolvedBinding { name: wanted.name, binding: found.binding, access: wanted.access, kind });
     }
     for shader_binding in &iface.bindings {
         if !resolved.iter().any(|r| r.binding == shader_binding.binding && shader_binding.set == 0) {
@@ -493,7 +529,7 @@ fn create_pipeline(
         .map(|b| {
             vk::DescriptorSetLayoutBinding::default()
                 .binding(b.binding)
-                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                .descriptor_type(b.kind.descriptor_type())
                 .descriptor_count(1)
                 .stage_flags(vk::ShaderStageFlags::COMPUTE)
         })

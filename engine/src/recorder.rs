@@ -17,10 +17,10 @@ use std::sync::Arc;
 use ash::vk;
 use bytemuck::Pod;
 
-use crate::buffer::{Buffer, BufferRange, MemoryKind, RawBuffer};
+use crate::buffer::{Buffer, BufferRange, MemoryKind, RawBuffer, TexelFormat};
 use crate::context::{Context, Shared};
 use crate::error::{Result, VkContext};
-use crate::kernel::{Kernel, PushConstants};
+use crate::kernel::{BindingKind, Kernel, PushConstants};
 use crate::profile::TimedScope;
 use crate::vk::frame::{Frame, QUERIES_PER_POOL};
 use crate::vk::hazard::{BufferAccess, GlobalBarrier, Hazards};
@@ -34,11 +34,34 @@ pub const MAX_GROUPS_PER_ROW: u32 = 65_535;
 pub struct Bind<'a> {
     name: &'static str,
     range: BufferRange<'a>,
+    texels: Option<TexelFormat>,
 }
 
-/// Binds `range` to the kernel binding whose GLSL block is `name`.
+/// Binds `range` to the kernel's storage-buffer binding whose GLSL block is `name`.
 pub fn bind<'a>(name: &'static str, range: impl Into<BufferRange<'a>>) -> Bind<'a> {
-    Bind { name, range: range.into() }
+    Bind { name, range: range.into(), texels: None }
+}
+
+/// Binds `range`, read as `format` texels, to the kernel's uniform texel-buffer binding `name`
+/// (the `textureBuffer` variable). The range's offset must be a multiple of the device's
+/// `minTexelBufferOffsetAlignment` and its texels at most `maxTexelBufferElements`
+/// ([`texels_fit`]); a range that is not a whole number of texels is cut to one.
+pub fn bind_texels<'a>(name: &'static str, range: impl Into<BufferRange<'a>>, format: TexelFormat) -> Bind<'a> {
+    Bind { name, range: range.into(), texels: Some(format) }
+}
+
+/// Whether `range` can be bound as `format` texels on `ctx`'s device ([`bind_texels`]).
+pub fn texels_fit(ctx: &Context, range: BufferRange<'_>, format: TexelFormat) -> bool {
+    let caps = &ctx.shared.caps;
+    let bytes = if range.bytes == 0 { range.buffer.physical_bytes() - range.offset } else { range.bytes };
+    range.offset % caps.texel_buffer_offset_alignment.max(1) == 0
+        && bytes / format.bytes() <= caps.max_texel_buffer_elements
+}
+
+/// One binding's descriptor for a dispatch.
+enum Descriptor {
+    Buffer(vk::DescriptorBufferInfo),
+    Texels(vk::BufferView),
 }
 
 /// The grid for `groups` workgroups of a 1-D kernel.
@@ -248,13 +271,6 @@ impl Recorder {
                 .unwrap_or_else(|| panic!("kernel \"{}\": binding \"{}\" was not given", inner.name, declared.name));
             assert!(matching.next().is_none(), "kernel \"{}\": binding \"{}\" given twice", inner.name, declared.name);
             let range = bound.range;
-            assert!(
-                range.offset % alignment == 0,
-                "kernel \"{}\": binding \"{}\" offset {} is not a multiple of {alignment}",
-                inner.name,
-                declared.name,
-                range.offset
-            );
             // An empty range cannot be bound; bind the buffer's padding so the shader sees a
             // valid (if unused) descriptor.
             let size =
@@ -266,13 +282,62 @@ impl Recorder {
                 declared.name,
                 range.buffer.name()
             );
-            assert!(
-                size <= max_range,
-                "kernel \"{}\": binding \"{}\" is {size} bytes, over maxStorageBufferRange {max_range}",
-                inner.name,
-                declared.name
-            );
-            infos.push(vk::DescriptorBufferInfo { buffer: range.buffer.handle(), offset: range.offset, range: size });
+            match (declared.kind, bound.texels) {
+                (BindingKind::Storage, None) => {
+                    assert!(
+                        range.offset % alignment == 0,
+                        "kernel \"{}\": binding \"{}\" offset {} is not a multiple of {alignment}",
+                        inner.name,
+                        declared.name,
+                        range.offset
+                    );
+                    assert!(
+                        size <= max_range,
+                        "kernel \"{}\": binding \"{}\" is {size} bytes, over maxStorageBufferRange {max_range}",
+                        inner.name,
+                        declared.name
+                    );
+                    infos.push(Descriptor::Buffer(vk::DescriptorBufferInfo {
+                        buffer: range.buffer.handle(),
+                        offset: range.offset,
+                        range: size,
+                    }));
+                }
+                (BindingKind::UniformTexels, Some(format)) => {
+                    let caps = &self.shared.caps;
+                    let texel_alignment = caps.texel_buffer_offset_alignment.max(1);
+                    assert!(
+                        range.offset % texel_alignment == 0,
+                        "kernel \"{}\": texel binding \"{}\" offset {} is not a multiple of {texel_alignment}",
+                        inner.name,
+                        declared.name,
+                        range.offset
+                    );
+                    let texels = size / format.bytes();
+                    assert!(
+                        (1..=caps.max_texel_buffer_elements).contains(&texels),
+                        "kernel \"{}\": texel binding \"{}\" is {texels} texels, not 1 to maxTexelBufferElements {}",
+                        inner.name,
+                        declared.name,
+                        caps.max_texel_buffer_elements
+                    );
+                    let view = range
+                        .buffer
+                        .texel_view(format, range.offset, texels * format.bytes())
+                        .unwrap_or_else(|e| panic!("texel view for \"{}\" failed: {e}", inner.name));
+                    infos.push(Descriptor::Texels(view));
+                }
+                (BindingKind::Storage, Some(_)) => {
+                    panic!(
+                        "kernel \"{}\": binding \"{}\" is a storage buffer; bind it with bind()",
+                        inner.name, declared.name
+                    )
+                }
+                (BindingKind::UniformTexels, None) => panic!(
+                    "kernel \"{}\": binding \"{}\" is a texel buffer; bind it with bind_texels()",
+                    inner.name, declared.name
+                ),
+            }
             accesses.push(BufferAccess {
                 buffer: range.buffer.handle(),
                 write: declared.access.writes(),
@@ -296,20 +361,25 @@ impl Recorder {
         }
         self.track(&accesses);
         let shared = Arc::clone(&self.shared);
+        let texels = infos.iter().filter(|d| matches!(d, Descriptor::Texels(_))).count() as u32;
+        let storage = infos.len() as u32 - texels;
         let set = self
             .frame()
-            .allocate_set(&shared, inner.set_layout, inner.bindings.len() as u32)
+            .allocate_set(&shared, inner.set_layout, storage, texels)
             .unwrap_or_else(|e| panic!("descriptor allocation for \"{}\" failed: {e}", inner.name));
         let writes: Vec<_> = inner
             .bindings
             .iter()
             .zip(&infos)
             .map(|(declared, info)| {
-                vk::WriteDescriptorSet::default()
+                let write = vk::WriteDescriptorSet::default()
                     .dst_set(set)
                     .dst_binding(declared.binding)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                    .buffer_info(std::slice::from_ref(info))
+                    .descriptor_type(declared.kind.descriptor_type());
+                match info {
+                    Descriptor::Buffer(info) => write.buffer_info(std::slice::from_ref(info)),
+                    Descriptor::Texels(view) => write.texel_buffer_view(std::slice::from_ref(view)),
+                }
             })
             .collect();
         let device = &self.shared.device;

@@ -183,7 +183,10 @@ pub struct ReflectedBinding {
 pub enum DescriptorKind {
     StorageBuffer,
     UniformBuffer,
-    /// Anything else (images, samplers, texel buffers, ...), described in words.
+    /// A sampled image of dimension `Buffer` (GLSL `textureBuffer`, `samplerBuffer` without
+    /// the sampler): `VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER`.
+    UniformTexelBuffer,
+    /// Anything else (images, samplers, storage texel buffers, ...), described in words.
     Other(String),
 }
 
@@ -677,6 +680,9 @@ impl Module {
             (storage_class::STORAGE_BUFFER, Ty::Struct { .. }) => DescriptorKind::StorageBuffer,
             (storage_class::UNIFORM, Ty::Struct { .. }) if has(|d| d.buffer_block) => DescriptorKind::StorageBuffer,
             (storage_class::UNIFORM, Ty::Struct { .. }) if has(|d| d.block) => DescriptorKind::UniformBuffer,
+            (storage_class::UNIFORM_CONSTANT, Ty::Image { dim: IMAGE_DIM_BUFFER, sampled }) if *sampled != 2 => {
+                DescriptorKind::UniformTexelBuffer
+            }
             (storage_class::UNIFORM_CONSTANT, ty) => DescriptorKind::Other(describe_opaque(ty)),
             (storage, _) => DescriptorKind::Other(format!("storage class {storage}, type %{ty_id}")),
         };

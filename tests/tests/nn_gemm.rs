@@ -32,7 +32,13 @@ fn limits() -> Vec<DeviceLimits> {
             for max_invocations in [64, 128, 256] {
                 if max_invocations >= 2 * subgroup_size {
                     for loads_per_lane in [false, true] {
-                        v.push(DeviceLimits { subgroup_size, max_shared_bytes, max_invocations, loads_per_lane });
+                        v.push(DeviceLimits {
+                            subgroup_size,
+                            max_shared_bytes,
+                            max_invocations,
+                            loads_per_lane,
+                            texel_loads: loads_per_lane,
+                        });
                     }
                 }
             }

@@ -248,8 +248,11 @@ fn other_devices_tiles_match_the_cpu_reference() {
         DeviceLimits { max_shared_bytes: 16384, ..device },
         DeviceLimits { max_invocations: 2 * device.subgroup_size, ..device },
         DeviceLimits { max_shared_bytes: smallest, max_invocations: 2 * device.subgroup_size, ..device },
-        // The other kind of device's register blocks (4 × 32 here on a CPU driver, 16 × 8 on a GPU).
-        DeviceLimits { loads_per_lane: !device.loads_per_lane, ..device },
+        // The other kind of device's register blocks and kernels (4 × 32, staged in shared memory,
+        // here on a CPU driver; 16 × 8 read through texel buffers on a GPU).
+        DeviceLimits { loads_per_lane: !device.loads_per_lane, texel_loads: !device.texel_loads, ..device },
+        // This device's register blocks with the other kernels.
+        DeviceLimits { texel_loads: !device.texel_loads, ..device },
     ] {
         let layers = WnLayers::with_limits(&gpu, limits).unwrap();
         for shape in [
@@ -279,6 +282,38 @@ fn gradients_are_bit_identical_run_to_run() {
         assert_eq!(bits(&a.y), bits(&b.y), "{shape:?}: y differs between runs");
         assert_eq!(bits(&a.d_x), bits(&b.d_x), "{shape:?}: d_x differs between runs");
         assert_eq!(bits(&a.d_params), bits(&b.d_params), "{shape:?}: d_params differ between runs");
+    }
+}
+
+#[test]
+fn texel_and_staged_kernels_agree_bit_for_bit() {
+    // The texel kernels sum in the staged kernels' order, so with the same tiles the outputs and
+    // every gradient are the same bits; odd sizes and channel counts, both strides, the
+    // transposed conv, both register-block shapes, and more than one tile and weight chunk.
+    let gpu = gpu();
+    let device = DeviceLimits::of(&gpu);
+    let mut rng = Rng::new(31);
+    for loads_per_lane in [true, false] {
+        let limits = |texel_loads| DeviceLimits { loads_per_lane, texel_loads, ..device };
+        let texel = WnLayers::with_limits(&gpu, limits(true)).unwrap();
+        let staged = WnLayers::with_limits(&gpu, limits(false)).unwrap();
+        for shape in [
+            LayerShape::conv3x3(13, 11, 37, 41, 1),
+            LayerShape::conv3x3(9, 7, 30, 27, 2),
+            LayerShape::conv_transpose(11, 6, 19, 23),
+            LayerShape::conv3x3(5, 3, 70, 90, 1),
+        ] {
+            let x = random(&mut rng, shape.input_len());
+            let params = random(&mut rng, shape.param_len());
+            let d_y = random(&mut rng, shape.output_len());
+            let a = run(&gpu, &texel, &shape, LEAKY, &x, &params, &d_y, None);
+            let b = run(&gpu, &staged, &shape, LEAKY, &x, &params, &d_y, None);
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            let case = format!("{shape:?}, loads per lane {loads_per_lane}");
+            assert_eq!(bits(&a.y), bits(&b.y), "{case}: y differs");
+            assert_eq!(bits(&a.d_x), bits(&b.d_x), "{case}: d_x differs");
+            assert_eq!(bits(&a.d_params), bits(&b.d_params), "{case}: d_params differ");
+        }
     }
 }
 

@@ -50,6 +50,10 @@ pub struct Capabilities {
     pub storage_buffer_offset_alignment: u64,
     /// `maxStorageBufferRange`: the largest range one binding may cover.
     pub max_storage_buffer_range: u64,
+    /// `minTexelBufferOffsetAlignment`.
+    pub texel_buffer_offset_alignment: u64,
+    /// `maxTexelBufferElements`: the most texels one texel-buffer view may cover.
+    pub max_texel_buffer_elements: u64,
     /// Size of device-local heaps in bytes (the largest one).
     pub device_local_bytes: u64,
 }
@@ -246,6 +250,8 @@ pub(crate) fn check_capabilities(
         max_shared_memory_bytes: limits.max_compute_shared_memory_size,
         storage_buffer_offset_alignment: limits.min_storage_buffer_offset_alignment,
         max_storage_buffer_range: u64::from(limits.max_storage_buffer_range),
+        texel_buffer_offset_alignment: limits.min_texel_buffer_offset_alignment,
+        max_texel_buffer_elements: u64::from(limits.max_texel_buffer_elements),
         device_local_bytes,
     })
 }

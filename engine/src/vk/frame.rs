@@ -13,11 +13,13 @@ use crate::error::{Result, VkContext};
 pub(crate) const QUERIES_PER_POOL: u32 = 512;
 const SETS_PER_POOL: u32 = 256;
 const STORAGE_BUFFERS_PER_POOL: u32 = 2048;
+const TEXEL_BUFFERS_PER_POOL: u32 = 1024;
 
 pub(crate) struct DescriptorPool {
     pub handle: vk::DescriptorPool,
     sets_left: u32,
     buffers_left: u32,
+    texels_left: u32,
 }
 
 pub(crate) struct Frame {
@@ -73,25 +75,28 @@ impl Frame {
         })
     }
 
-    /// A descriptor set for `layout` with `buffers` storage-buffer descriptors.
+    /// A descriptor set for `layout` with `buffers` storage-buffer and `texels` uniform
+    /// texel-buffer descriptors.
     pub fn allocate_set(
         &mut self,
         shared: &Shared,
         layout: vk::DescriptorSetLayout,
         buffers: u32,
+        texels: u32,
     ) -> Result<vk::DescriptorSet> {
         assert!(
-            buffers <= STORAGE_BUFFERS_PER_POOL,
-            "a kernel with {buffers} bindings exceeds the descriptor pool size"
+            buffers <= STORAGE_BUFFERS_PER_POOL && texels <= TEXEL_BUFFERS_PER_POOL,
+            "a kernel with {buffers} + {texels} bindings exceeds the descriptor pool size"
         );
         loop {
             if self.active_descriptor_pool == self.descriptor_pools.len() {
                 self.descriptor_pools.push(create_descriptor_pool(shared)?);
             }
             let pool = &mut self.descriptor_pools[self.active_descriptor_pool];
-            if pool.sets_left >= 1 && pool.buffers_left >= buffers {
+            if pool.sets_left >= 1 && pool.buffers_left >= buffers && pool.texels_left >= texels {
                 pool.sets_left -= 1;
                 pool.buffers_left -= buffers;
+                pool.texels_left -= texels;
                 let layouts = [layout];
                 let info = vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool.handle).set_layouts(&layouts);
                 // SAFETY: the pool has room (tracked above) and the layout is alive (its kernel is
@@ -135,6 +140,7 @@ impl Frame {
                     .vk_context(|| "vkResetDescriptorPool".into())?;
                 pool.sets_left = SETS_PER_POOL;
                 pool.buffers_left = STORAGE_BUFFERS_PER_POOL;
+                pool.texels_left = TEXEL_BUFFERS_PER_POOL;
             }
         }
         self.active_descriptor_pool = 0;
@@ -158,14 +164,24 @@ impl Frame {
 }
 
 fn create_descriptor_pool(shared: &Shared) -> Result<DescriptorPool> {
-    let sizes =
-        [vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: STORAGE_BUFFERS_PER_POOL }];
+    let sizes = [
+        vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: STORAGE_BUFFERS_PER_POOL },
+        vk::DescriptorPoolSize {
+            ty: vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
+            descriptor_count: TEXEL_BUFFERS_PER_POOL,
+        },
+    ];
     let info = vk::DescriptorPoolCreateInfo::default().max_sets(SETS_PER_POOL).pool_sizes(&sizes);
     // SAFETY: valid create info.
     let handle =
         unsafe { shared.device.create_descriptor_pool(&info, None) }.vk_context(|| "vkCreateDescriptorPool".into())?;
     shared.set_name(handle, "recorder descriptors");
-    Ok(DescriptorPool { handle, sets_left: SETS_PER_POOL, buffers_left: STORAGE_BUFFERS_PER_POOL })
+    Ok(DescriptorPool {
+        handle,
+        sets_left: SETS_PER_POOL,
+        buffers_left: STORAGE_BUFFERS_PER_POOL,
+        texels_left: TEXEL_BUFFERS_PER_POOL,
+    })
 }
 
 /// Free frames, reused by later recorders.

@@ -298,22 +298,25 @@ impl WnLayers {
 
     /// Scratch floats [`WnLayers::record_backward`] needs for `shape` (on any device): the
     /// weight-gradient partials, then for convs the adjoint's packed weights
-    /// ([`packed_adjoint_offset`]); for linear, the partials reused afterwards by the input
+    /// ([`packed_adjoint_offset`]) and the weight gradient's padded pre-activation gradient
+    /// ([`gemm::dpre_len`]); for linear, the partials reused afterwards by the input
     /// adjoint's partials.
     pub fn scratch_requirements(shape: &LayerShape) -> usize {
         let partials = wgrad_chunks(shape) * shape.weight_len();
         if shape.kind == LayerKind::Linear {
             return partials.max(linear_input_chunks(shape) * shape.in_channels);
         }
-        packed_adjoint_offset(shape) + gemm::packed_len_bound(&adjoint_gather(shape))
+        dpre_offset(shape) + gemm::dpre_len(&forward_gather(shape))
     }
 
     /// Creates the GEMM pipelines the layers of `shapes` use, so that creation errors surface
     /// here rather than when first recorded (where they panic).
     pub fn prepare(&self, shapes: &[LayerShape]) -> Result<()> {
-        let convs = shapes.iter().filter(|s| s.kind != LayerKind::Linear);
-        let gathers: Vec<GatherShape> = convs.flat_map(|s| [forward_gather(s), adjoint_gather(s)]).collect();
-        self.gemm.prepare(&gathers)
+        let convs: Vec<_> = shapes.iter().filter(|s| s.kind != LayerKind::Linear).collect();
+        let forward: Vec<GatherShape> = convs.iter().map(|s| forward_gather(s)).collect();
+        let adjoint: Vec<GatherShape> = convs.iter().map(|s| adjoint_gather(s)).collect();
+        self.gemm.prepare(&forward, false)?;
+        self.gemm.prepare(&adjoint, true)
     }
 
     /// Records the forward pass `y = act(conv_or_linear(x; g·v/‖v‖) + b)`.
@@ -429,6 +432,7 @@ impl WnLayers {
                 (io.d_y.buffer, io.d_y.offset),
                 act.slope(),
                 scratch,
+                PackedAt { buffer: scratch, offset: dpre_offset(&shape) },
             );
         }
         let wn_binds =
@@ -511,4 +515,10 @@ fn pair_grid(shape: &LayerShape) -> [u32; 3] {
 /// partials (which the gain and direction passes have consumed by then), at a multiple of 4.
 pub fn packed_adjoint_offset(shape: &LayerShape) -> usize {
     (wgrad_chunks(shape) * shape.weight_len()).next_multiple_of(4)
+}
+
+/// Where in a conv layer's backward scratch the weight gradient's padded pre-activation gradient
+/// lives (after the adjoint's packed weights).
+fn dpre_offset(shape: &LayerShape) -> usize {
+    packed_adjoint_offset(shape) + gemm::packed_len_bound(&adjoint_gather(shape))
 }

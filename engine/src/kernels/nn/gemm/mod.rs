@@ -56,10 +56,11 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use crate::buffer::Buffer;
+use crate::buffer::TexelFormat;
 use crate::context::Shared;
 use crate::kernel::{binding, Access, BindingDecl, Kernel, KernelDecl};
-use crate::kernels::as_u32;
-use crate::recorder::{bind, Recorder};
+use crate::kernels::{as_u32, groups_for};
+use crate::recorder::{bind, bind_texels, Recorder};
 use crate::{include_spirv, push_constants, Context, Error, Result};
 
 pub use tiles::*;
@@ -95,6 +96,8 @@ const CONV_BINDINGS: &[BindingDecl] = &[
     binding("Params", Access::Read),
     binding("Out", Access::ReadWrite),
 ];
+/// The texel variant reads its input, activation and packed weights as uniform texel buffers.
+const CONV_TEXEL_BINDINGS: &[BindingDecl] = CONV_BINDINGS;
 const WGRAD_BINDINGS: &[BindingDecl] = &[
     binding("In", Access::Read),
     binding("InAct", Access::Read),
@@ -114,6 +117,24 @@ pub static NN_GEMM_CONV: [KernelDecl; 4] = [
         bindings: CONV_BINDINGS,
     },
 ];
+/// The product kernel for devices whose loads run lane by lane ([`DeviceLimits::texel_loads`]):
+/// `gemm_conv_texel.comp`, the same tiles and results as [`NN_GEMM_CONV`], reading through
+/// texel buffers; per correlation form, without and with the input's activation derivative.
+pub static NN_GEMM_CONV_TEXEL: [KernelDecl; 8] = [
+    texel_decl("nn_gemm_conv_texel_u3_s1", include_spirv!("nn_gemm_conv_texel_u3_s1")),
+    texel_decl("nn_gemm_conv_texel_u3_s1_grad", include_spirv!("nn_gemm_conv_texel_u3_s1_grad")),
+    texel_decl("nn_gemm_conv_texel_u3_s2", include_spirv!("nn_gemm_conv_texel_u3_s2")),
+    texel_decl("nn_gemm_conv_texel_u3_s2_grad", include_spirv!("nn_gemm_conv_texel_u3_s2_grad")),
+    texel_decl("nn_gemm_conv_texel_u4_s2", include_spirv!("nn_gemm_conv_texel_u4_s2")),
+    texel_decl("nn_gemm_conv_texel_u4_s2_grad", include_spirv!("nn_gemm_conv_texel_u4_s2_grad")),
+    texel_decl("nn_gemm_conv_texel_u2_phased", include_spirv!("nn_gemm_conv_texel_u2_phased")),
+    texel_decl("nn_gemm_conv_texel_u2_phased_grad", include_spirv!("nn_gemm_conv_texel_u2_phased_grad")),
+];
+
+const fn texel_decl(name: &'static str, spirv: &'static [u8]) -> KernelDecl {
+    KernelDecl { name, spirv, bindings: CONV_TEXEL_BINDINGS }
+}
+
 /// The weight-gradient kernel for the layers' forward maps: 3×3 stride 1, 3×3 stride 2, 4×4/2
 /// transposed (phased).
 pub static NN_GEMM_WGRAD: [KernelDecl; 3] = [
@@ -125,6 +146,35 @@ pub static NN_GEMM_WGRAD: [KernelDecl; 3] = [
         bindings: WGRAD_BINDINGS,
     },
 ];
+/// The weight-gradient kernel for devices whose loads run lane by lane: `gemm_wgrad_texel.comp`,
+/// the same tiles and results as [`NN_GEMM_WGRAD`], reading `x` and the padded pre-activation
+/// gradient of [`NN_GEMM_DPRE`] through texel buffers.
+pub static NN_GEMM_WGRAD_TEXEL: [KernelDecl; 3] = [
+    wgrad_texel_decl("nn_gemm_wgrad_texel_u3_s1", include_spirv!("nn_gemm_wgrad_texel_u3_s1")),
+    wgrad_texel_decl("nn_gemm_wgrad_texel_u3_s2", include_spirv!("nn_gemm_wgrad_texel_u3_s2")),
+    wgrad_texel_decl("nn_gemm_wgrad_texel_u2_phased", include_spirv!("nn_gemm_wgrad_texel_u2_phased")),
+];
+
+const WGRAD_TEXEL_BINDINGS: &[BindingDecl] =
+    &[binding("X", Access::Read), binding("Dpre", Access::Read), binding("Partials", Access::Write)];
+
+const fn wgrad_texel_decl(name: &'static str, spirv: &'static [u8]) -> KernelDecl {
+    KernelDecl { name, spirv, bindings: WGRAD_TEXEL_BINDINGS }
+}
+
+/// `d_y·act'(y)` with rows padded to 4 columns ([`dpre_len`]), for [`NN_GEMM_WGRAD_TEXEL`].
+pub static NN_GEMM_DPRE: KernelDecl = KernelDecl {
+    name: "nn_gemm_dpre",
+    spirv: include_spirv!("nn_gemm_dpre"),
+    bindings: &[binding("In", Access::Read), binding("InAct", Access::Read), binding("Dpre", Access::Write)],
+};
+
+/// Floats of the padded pre-activation gradient a weight-gradient pass of the forward map
+/// `shape` needs as scratch (a multiple of 4; used on devices whose loads run lane by lane).
+pub fn dpre_len(shape: &GatherShape) -> usize {
+    shape.out_channels * shape.out_height * shape.out_width.next_multiple_of(4)
+}
+
 /// Weight packing.
 pub static NN_GEMM_PACK: KernelDecl = KernelDecl {
     name: "nn_gemm_pack",
@@ -186,6 +236,7 @@ pub struct Gemm {
     shared: Arc<Shared>,
     limits: DeviceLimits,
     pack: Kernel<GemmParams>,
+    dpre: Kernel<GemmParams>,
     conv: Arc<Cache>,
     wgrad: Arc<Cache>,
 }
@@ -211,6 +262,7 @@ impl Gemm {
             shared: Arc::clone(&ctx.shared),
             limits: DeviceLimits::of(ctx),
             pack: Kernel::new(ctx, &NN_GEMM_PACK)?,
+            dpre: Kernel::new(ctx, &NN_GEMM_DPRE)?,
             conv: Arc::default(),
             wgrad: Arc::default(),
         })
@@ -264,18 +316,31 @@ impl Gemm {
     }
 
     /// Creates the pipelines the product passes of `shapes` use (optional: they are otherwise
-    /// created when first recorded), so that creation errors surface here.
-    pub fn prepare(&self, shapes: &[GatherShape]) -> Result<()> {
+    /// created when first recorded), so that creation errors surface here; `input_grad`: the
+    /// passes read an activation derivative (adjoints).
+    pub fn prepare(&self, shapes: &[GatherShape], input_grad: bool) -> Result<()> {
         for shape in shapes {
             let spec = self.conv_tiles(shape);
-            let variant = shape.map.conv_variant();
-            let key: [u32; 8] = bytemuck::cast(spec);
+            let (decl, key) = self.conv_kernel_decl(shape, input_grad, self.limits.texel_loads);
+            let spec_key: [u32; 8] = bytemuck::cast(spec);
             let mut cache = self.conv.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-            if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((variant, key)) {
-                e.insert(Kernel::specialized_on(&self.shared, &NN_GEMM_CONV[variant], &spec)?);
+            if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((key, spec_key)) {
+                e.insert(Kernel::specialized_on(&self.shared, decl, &spec)?);
             }
         }
         Ok(())
+    }
+
+    /// The product kernel for `shape`, and its cache key: the texel variant (see
+    /// [`NN_GEMM_CONV_TEXEL`]) where `texels`, else the staged one.
+    fn conv_kernel_decl(&self, shape: &GatherShape, input_grad: bool, texels: bool) -> (&'static KernelDecl, usize) {
+        let variant = shape.map.conv_variant();
+        if texels {
+            let index = 2 * variant + usize::from(input_grad);
+            (&NN_GEMM_CONV_TEXEL[index], NN_GEMM_CONV.len() + index)
+        } else {
+            (&NN_GEMM_CONV[variant], variant)
+        }
     }
 
     /// Records the packing of `W(n, c, k) = v[weight + n·so + c·si + k]` (times `scale`; the
@@ -388,8 +453,24 @@ impl Gemm {
             as_u32(packed_blocks(&spec, shape) / spec.ns_blocks as usize, "conv channel blocks"),
             1,
         ];
-        let variant = shape.map.conv_variant();
-        let kernel = self.kernel(&self.conv, &NN_GEMM_CONV[variant], variant, &spec);
+        let texels = self.texels_fit(&[(input.0, 1), (act_buf, 1), (packed.buffer, 4)]);
+        let (decl, key) = self.conv_kernel_decl(shape, act.is_some(), texels);
+        let kernel = self.kernel(&self.conv, decl, key, &spec);
+        if texels {
+            rec.dispatch_grid(
+                &kernel,
+                &[
+                    bind_texels("In", input.0, TexelFormat::F32),
+                    bind_texels("InAct", act_buf, TexelFormat::F32),
+                    bind_texels("Packed", packed.buffer, TexelFormat::F32x4),
+                    bind("Params", bias_buf),
+                    bind("Out", out.0),
+                ],
+                &p,
+                grid,
+            );
+            return;
+        }
         rec.dispatch_grid(
             &kernel,
             &[
@@ -407,6 +488,8 @@ impl Gemm {
     /// Records the weight-gradient partials of the forward map `shape` (`x` its input, `y` its
     /// output, `d_y` the upstream gradient, activation slope `slope`) into `partials`:
     /// `[chunk][weight layout]`, [`wgrad_chunks`] chunks of `weight_len` floats from offset 0.
+    /// `dpre`: [`dpre_len`] floats of scratch at a 4-aligned offset (written and read where loads
+    /// run lane by lane, untouched elsewhere).
     #[allow(clippy::too_many_arguments)]
     pub fn record_wgrad(
         &self,
@@ -418,6 +501,7 @@ impl Gemm {
         d_y: Tensor<'_>,
         slope: f32,
         partials: &Buffer<f32>,
+        dpre: PackedAt<'_>,
     ) {
         let variant = shape.map.wgrad_variant();
         let spec = wgrad_tiles(&self.limits, shape);
@@ -427,6 +511,7 @@ impl Gemm {
         check_tensor(x, shape.input_len(), "x");
         check_tensor(y, out_len, "y");
         check_tensor(d_y, out_len, "d_y");
+        check_packed(&dpre, dpre_len(shape));
         let p = GemmParams {
             in_offset: as_u32(d_y.1, "d_y offset"),
             act_offset: as_u32(y.1, "y offset"),
@@ -439,13 +524,45 @@ impl Gemm {
         };
         let c_blocks = shape.in_channels.div_ceil((spec.sg * spec.gc) as usize);
         let n_blocks = shape.out_channels.div_ceil((spec.tn * spec.gn) as usize);
+        let grid = [as_u32(c_blocks * n_blocks, "weight-gradient blocks"), chunks as u32, 1];
+        if self.texels_fit(&[(x.0, 1), (dpre.buffer, 4)]) {
+            let count = dpre_len(shape);
+            let q = GemmParams { out_offset: as_u32(dpre.offset, "dpre offset"), count: as_u32(count, "dpre"), ..p };
+            rec.dispatch(
+                &self.dpre,
+                &[bind("In", d_y.0), bind("InAct", y.0), bind("Dpre", dpre.buffer)],
+                &q,
+                groups_for(count, 256),
+            );
+            let key = NN_GEMM_WGRAD.len() + variant;
+            let kernel = self.kernel(&self.wgrad, &NN_GEMM_WGRAD_TEXEL[variant], key, &spec);
+            let texel_params = GemmParams { out_offset: as_u32(dpre.offset / 4, "dpre offset"), ..p };
+            rec.dispatch_grid(
+                &kernel,
+                &[
+                    bind_texels("X", x.0, TexelFormat::F32),
+                    bind_texels("Dpre", dpre.buffer, TexelFormat::F32x4),
+                    bind("Partials", partials),
+                ],
+                &texel_params,
+                grid,
+            );
+            return;
+        }
         let kernel = self.kernel(&self.wgrad, &NN_GEMM_WGRAD[variant], variant, &spec);
         rec.dispatch_grid(
             &kernel,
             &[bind("In", d_y.0), bind("InAct", y.0), bind("X", x.0), bind("Partials", partials)],
             &p,
-            [as_u32(c_blocks * n_blocks, "weight-gradient blocks"), chunks as u32, 1],
+            grid,
         );
+    }
+
+    /// Whether the texel kernels run: where [`DeviceLimits::texel_loads`], and every `(buffer,
+    /// floats per texel)` fits one view (a buffer bound whole at offset 0, always aligned).
+    fn texels_fit(&self, buffers: &[(&Buffer<f32>, usize)]) -> bool {
+        let max = self.shared.caps.max_texel_buffer_elements;
+        self.limits.texel_loads && buffers.iter().all(|&(b, per_texel)| (b.len() / per_texel) as u64 <= max)
     }
 }
 

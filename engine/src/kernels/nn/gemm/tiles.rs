@@ -207,6 +207,12 @@ pub struct DeviceLimits {
     /// quarter of the weight loads of 4 × 32 for the same 128 accumulators. GPUs broadcast a
     /// subgroup-uniform load in hardware and keep the wide channel blocks.
     pub loads_per_lane: bool,
+    /// Run the texel kernels (`gemm_conv_texel.comp`, `gemm_wgrad_texel.comp`: inputs and weights
+    /// read through uniform texel buffers, nothing staged in shared memory) instead of the staged
+    /// ones; the tiles, and so the results, are the same. Set where loads run lane by lane: on
+    /// llvmpipe a storage or shared-memory load is a loop over the lanes, a texel fetch one
+    /// gather.
+    pub texel_loads: bool,
 }
 
 impl DeviceLimits {
@@ -218,6 +224,7 @@ impl DeviceLimits {
             max_shared_bytes: caps.max_shared_memory_bytes,
             max_invocations: crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS,
             loads_per_lane: caps.is_cpu(),
+            texel_loads: caps.is_cpu(),
         }
     }
 

@@ -13,7 +13,9 @@ cargo test --release --workspace --all-targets
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes
-# to compile one layer's pipelines (23 s without, from an empty Mesa shader cache). nn_layers
+# to compile one layer's pipelines (23 s without, from an empty Mesa shader cache; the texel
+# kernels CPU drivers run compile faster, but nn_layers' odd-size case under GPU-AV still ran
+# past 10 minutes). nn_layers
 # checks their bounds instead with guard bands of canary NaNs around every tensor, also inside its
 # buffer, on every run; the linear layer, weight-norm and bias passes still run here.
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test nn_layers -- linear_matches_the_reference_vectors
@@ -21,15 +23,17 @@ TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test nn_layers --
 # edge-size, culling and non-finite cases, which between them reach every kernel variant.
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_project --test splat_rasterize --test splat_chain \
     -- reference edge_sizes culling non_finite splatter_matches
-# Per width, nn_layers leaves out its finite differences and run-to-run comparison (the gradients
-# they check are compared with the float64 CPU reference at every width by the reference, odd-size,
-# multi-tile and tighter-limit cases, which reach every tile the width changes).
+# Per width, nn_layers leaves out its finite differences and its run-to-run and texel-vs-staged
+# comparisons (the gradients they check are compared with the float64 CPU reference at every
+# width by the reference, odd-size, multi-tile and tighter-limit cases, which reach every tile
+# and both kernel families the width changes).
 for width in 128 512 1024 2048; do
     echo "== subgroup size $((width / 32)) (LP_NATIVE_VECTOR_WIDTH=$width)"
     LP_NATIVE_VECTOR_WIDTH=$width cargo test --release -p texavatars-tests --test engine --test scan --test radix_sort \
         --test splat_rasterize --test splat_chain --test nn_layers --test nn_stack --test loss \
         -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding --skip two_to_the_24 \
-        --skip adjoints_match_central_finite_differences --skip gradients_are_bit_identical_run_to_run
+        --skip adjoints_match_central_finite_differences --skip gradients_are_bit_identical_run_to_run \
+        --skip texel_and_staged_kernels_agree_bit_for_bit
 done
 # `texavatars batch` on a real Slurm: a one-node cluster on localhost, started and stopped here.
 scripts/test_slurm.sh

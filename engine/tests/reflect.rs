@@ -353,6 +353,25 @@ fn glslang_spec_constants_of_a_compiled_kernel_reflect() {
     assert_eq!(iface.specialized_local_size(&[(1, 96)]), [96, 1, 1]);
 }
 
+#[test]
+fn texel_buffers_of_a_compiled_kernel_reflect_as_uniform_texel_buffers() {
+    // `uniform textureBuffer In;` has no block: the variable names the binding.
+    let iface = reflect(&words(engine::kernels::nn::gemm::NN_GEMM_CONV_TEXEL[1].spirv)).unwrap();
+    let kinds: Vec<(&str, &str, DescriptorKind)> =
+        iface.bindings.iter().map(|b| (b.variable_name.as_str(), b.block_name.as_str(), b.kind.clone())).collect();
+    use DescriptorKind::*;
+    assert_eq!(
+        kinds,
+        [
+            ("In", "", UniformTexelBuffer),
+            ("InAct", "", UniformTexelBuffer),
+            ("Packed", "", UniformTexelBuffer),
+            ("", "Params", StorageBuffer),
+            ("", "Out", StorageBuffer),
+        ]
+    );
+}
+
 /// xorshift64*: deterministic, dependency-free randomness for the fuzz test.
 struct Rng(u64);
 

@@ -4,7 +4,9 @@
 //! device needed: [`check_specialized_declaration`] is the check pipeline creation runs.
 
 use engine::kernel::{check_declaration, check_specialized_declaration};
-use engine::kernels::nn::gemm::{ConvSpec, GemmParams, NN_GEMM_CONV};
+use engine::kernels::nn::gemm::{
+    ConvSpec, GemmParams, WgradSpec, NN_GEMM_CONV, NN_GEMM_CONV_TEXEL, NN_GEMM_WGRAD, NN_GEMM_WGRAD_TEXEL,
+};
 use engine::{spec_constants, Error};
 
 fn problem(result: engine::Result<[u32; 3]>) -> String {
@@ -20,7 +22,7 @@ fn spec(wg: u32) -> ConvSpec {
 
 #[test]
 fn the_workgroup_size_is_the_specialized_one() {
-    for decl in &NN_GEMM_CONV {
+    for decl in NN_GEMM_CONV.iter().chain(&NN_GEMM_CONV_TEXEL) {
         assert_eq!(check_specialized_declaration::<GemmParams, _>(decl, &spec(64)).unwrap(), [64, 1, 1]);
         assert_eq!(check_specialized_declaration::<GemmParams, _>(decl, &spec(96)).unwrap(), [96, 1, 1]);
     }
@@ -78,4 +80,13 @@ fn mismatched_declarations_name_the_constant() {
         &Retyped { sg: 8, wg: 64, tm: 4.0, tn: 32, gx: 8, gy: 8, ns_blocks: 1, cb: 8 },
     ));
     assert!(p.contains("\"tm\" is F32 in Rust but Int { width: 32, signed: false } in the shader"), "{p}");
+}
+
+#[test]
+fn the_texel_kernels_take_their_staged_twins_spec_constants() {
+    // Same tiles, same grid: the texel variants declare the staged kernels' constants.
+    let wgrad = WgradSpec { sg: 8, wg: 64, tm: 4, tn: 16, gx: 4, gy: 8, gn: 2, gc: 4 };
+    for decl in NN_GEMM_WGRAD.iter().chain(&NN_GEMM_WGRAD_TEXEL) {
+        assert_eq!(check_specialized_declaration::<GemmParams, _>(decl, &wgrad).unwrap(), [64, 1, 1]);
+    }
 }

@@ -59,6 +59,43 @@ fn a_wrong_access_is_named() {
 }
 
 #[test]
+fn a_texel_buffer_declared_writable_is_named() {
+    use engine::kernels::nn::gemm::{GemmParams, NN_GEMM_CONV_TEXEL};
+    let real = &NN_GEMM_CONV_TEXEL[0];
+    let mut bindings = real.bindings.to_vec();
+    bindings[0].access = Access::ReadWrite;
+    let decl = KernelDecl { name: real.name, spirv: real.spirv, bindings: Vec::leak(bindings) };
+    let problem = kernel_problem(engine::kernel::check_specialized_declaration::<GemmParams, _>(
+        &decl,
+        &engine::kernels::nn::gemm::ConvSpec { sg: 8, wg: 64, tm: 4, tn: 8, gx: 4, gy: 16, ns_blocks: 1, cb: 8 },
+    ));
+    assert!(problem.contains("\"In\"") && problem.contains("uniform texel buffer"), "{problem}");
+}
+
+#[test]
+#[should_panic(expected = "bind it with bind_texels()")]
+fn a_texel_binding_bound_as_storage_panics() {
+    use engine::kernels::nn::gemm::{ConvSpec, GemmParams, NN_GEMM_CONV_TEXEL};
+    let gpu = gpu();
+    let spec = ConvSpec {
+        sg: gpu.caps().subgroup_size,
+        wg: 4 * gpu.caps().subgroup_size,
+        tm: 4,
+        tn: 8,
+        gx: 4,
+        gy: gpu.caps().subgroup_size,
+        ns_blocks: 1,
+        cb: 8,
+    };
+    let kernel = engine::Kernel::<GemmParams>::specialized(&gpu, &NN_GEMM_CONV_TEXEL[0], &spec).unwrap();
+    let buffer = Buffer::<f32>::new(&gpu, 64, MemoryKind::DeviceLocal, "texels").unwrap();
+    let _ = gpu.run(|rec| {
+        let binds = ["In", "InAct", "Packed", "Params", "Out"].map(|name| engine::bind(name, &buffer));
+        rec.dispatch_grid(&kernel, &binds, &GemmParams::default(), [1, 1, 1]);
+    });
+}
+
+#[test]
 fn mismatched_push_constants_are_named() {
     static DECL: KernelDecl = KernelDecl { name: "fill", spirv: include_spirv!("fill"), bindings: &[DST_WRITE] };
     let problem = kernel_problem(check_declaration::<CopyParams>(&DECL));

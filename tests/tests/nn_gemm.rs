@@ -38,6 +38,7 @@ fn limits() -> Vec<DeviceLimits> {
                             max_invocations,
                             loads_per_lane,
                             texel_loads: loads_per_lane,
+                            max_texel_elements: 1 << 27,
                         });
                     }
                 }

@@ -253,6 +253,9 @@ fn other_devices_tiles_match_the_cpu_reference() {
         DeviceLimits { loads_per_lane: !device.loads_per_lane, texel_loads: !device.texel_loads, ..device },
         // This device's register blocks with the other kernels.
         DeviceLimits { texel_loads: !device.texel_loads, ..device },
+        // Texel views of at most 4096 texels: passes with a buffer past that (buffers are bound
+        // whole) take the staged kernels, the others the texel ones.
+        DeviceLimits { max_texel_elements: 4096, ..device },
     ] {
         let layers = WnLayers::with_limits(&gpu, limits).unwrap();
         for shape in [

@@ -33,6 +33,16 @@
 //!   ([`wgrad_chunks`], device-independent) written to caller scratch in the layer's weight
 //!   layout, summed afterwards in a fixed order, so gradients are bit-reproducible run to run (no
 //!   atomics).
+//! - **Texel kernels** (`gemm_conv_texel.comp`, `gemm_wgrad_texel.comp`, where
+//!   [`DeviceLimits::texel_loads`]: CPU drivers): the same tiles, grid and summation order as the
+//!   staged kernels — so bitwise the same results — with the input, the activation, `x` and the
+//!   packed weights read through uniform texel buffers (whole buffers, views cached per buffer)
+//!   and nothing staged in shared memory; the weight gradient reads `d_y·act'(y)` from
+//!   `gemm_dpre.comp`'s row-padded copy ([`dpre_len`] floats of caller scratch), 4 positions per
+//!   fetch. On llvmpipe every storage-buffer or shared-memory load whose address the compiler
+//!   cannot prove constant (a loop counter is not) is a loop over the lanes with a branch per
+//!   lane and component, and a texel fetch is one branch-free gather. A buffer over
+//!   `maxTexelBufferElements` texels takes the staged kernel.
 //! - **Tiles** ([`conv_tiles`], [`wgrad_tiles`]): specialization constants ([`ConvSpec`],
 //!   [`WgradSpec`]) chosen per device and shape from [`DeviceLimits`]: the subgroup size fixes
 //!   the tile granularity (whole subgroups per block of positions), the invocation limit the
@@ -270,13 +280,14 @@ impl Gemm {
 
     /// [`Gemm::new`] choosing tiles for tighter `limits` than the device's (tests: other
     /// devices' tile shapes on this one). Panics unless `limits` has the device's subgroup size,
-    /// at most its shared memory and invocations, and room for two subgroups (the engine's 256
+    /// at most its shared memory, invocations and texels per view, and room for two subgroups (the engine's 256
     /// invocations always have it).
     pub fn with_limits(ctx: &Context, limits: DeviceLimits) -> Result<Self> {
         let device = DeviceLimits::of(ctx);
         assert!(
             limits.subgroup_size == device.subgroup_size
                 && limits.max_shared_bytes <= device.max_shared_bytes
+                && limits.max_texel_elements <= device.max_texel_elements
                 && limits.max_invocations <= device.max_invocations
                 && limits.max_invocations >= 2 * limits.subgroup_size,
             "limits {limits:?} are not within the device's {device:?}"
@@ -561,7 +572,7 @@ impl Gemm {
     /// Whether the texel kernels run: where [`DeviceLimits::texel_loads`], and every `(buffer,
     /// floats per texel)` fits one view (a buffer bound whole at offset 0, always aligned).
     fn texels_fit(&self, buffers: &[(&Buffer<f32>, usize)]) -> bool {
-        let max = self.shared.caps.max_texel_buffer_elements;
+        let max = self.limits.max_texel_elements;
         self.limits.texel_loads && buffers.iter().all(|&(b, per_texel)| (b.len() / per_texel) as u64 <= max)
     }
 }

@@ -213,6 +213,9 @@ pub struct DeviceLimits {
     /// llvmpipe a storage or shared-memory load is a loop over the lanes, a texel fetch one
     /// gather.
     pub texel_loads: bool,
+    /// `maxTexelBufferElements`: a tensor's buffer with more texels than this takes the staged
+    /// kernels (texel buffers are bound whole).
+    pub max_texel_elements: u64,
 }
 
 impl DeviceLimits {
@@ -225,6 +228,7 @@ impl DeviceLimits {
             max_invocations: crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS,
             loads_per_lane: caps.is_cpu(),
             texel_loads: caps.is_cpu(),
+            max_texel_elements: caps.max_texel_buffer_elements,
         }
     }
 

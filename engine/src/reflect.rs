@@ -183,8 +183,8 @@ pub struct ReflectedBinding {
 pub enum DescriptorKind {
     StorageBuffer,
     UniformBuffer,
-    /// A sampled image of dimension `Buffer` (GLSL `textureBuffer`, `samplerBuffer` without
-    /// the sampler): `VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER`.
+    /// A sampled image of dimension `Buffer` (GLSL `textureBuffer`: a `samplerBuffer` without
+    /// its sampler): `VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER`.
     UniformTexelBuffer,
     /// Anything else (images, samplers, storage texel buffers, ...), described in words.
     Other(String),

@@ -96,6 +96,23 @@ fn a_texel_binding_bound_as_storage_panics() {
 }
 
 #[test]
+fn texel_ranges_fit_when_aligned_and_within_the_device_limit() {
+    use engine::{texels_fit, TexelFormat};
+    let gpu = gpu();
+    let caps = gpu.caps();
+    let buffer = Buffer::<f32>::new(&gpu, 4096, MemoryKind::DeviceLocal, "texels").unwrap();
+    assert!(texels_fit(&gpu, buffer.whole(), TexelFormat::F32x4));
+    let aligned = (caps.texel_buffer_offset_alignment as usize).div_ceil(4);
+    assert!(texels_fit(&gpu, buffer.range(aligned, 16), TexelFormat::F32));
+    if caps.texel_buffer_offset_alignment > 4 {
+        assert!(!texels_fit(&gpu, buffer.range(1, 16), TexelFormat::F32));
+    }
+    if caps.max_texel_buffer_elements < 4096 {
+        assert!(!texels_fit(&gpu, buffer.whole(), TexelFormat::F32));
+    }
+}
+
+#[test]
 fn mismatched_push_constants_are_named() {
     static DECL: KernelDecl = KernelDecl { name: "fill", spirv: include_spirv!("fill"), bindings: &[DST_WRITE] };
     let problem = kernel_problem(check_declaration::<CopyParams>(&DECL));

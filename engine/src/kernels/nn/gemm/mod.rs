@@ -65,8 +65,7 @@ mod tiles;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use crate::buffer::Buffer;
-use crate::buffer::TexelFormat;
+use crate::buffer::{Buffer, TexelFormat};
 use crate::context::Shared;
 use crate::kernel::{binding, Access, BindingDecl, Kernel, KernelDecl};
 use crate::kernels::{as_u32, groups_for};
@@ -278,10 +277,10 @@ impl Gemm {
         })
     }
 
-    /// [`Gemm::new`] choosing tiles for tighter `limits` than the device's (tests: other
-    /// devices' tile shapes on this one). Panics unless `limits` has the device's subgroup size,
-    /// at most its shared memory, invocations and texels per view, and room for two subgroups (the engine's 256
-    /// invocations always have it).
+    /// [`Gemm::new`] choosing tiles and kernels for tighter `limits` than the device's (tests:
+    /// other devices' tile shapes and kernels on this one). Panics unless `limits` has the
+    /// device's subgroup size, at most its shared memory, invocations and texels per view, and
+    /// room for two subgroups (the engine's 256 invocations always have it).
     pub fn with_limits(ctx: &Context, limits: DeviceLimits) -> Result<Self> {
         let device = DeviceLimits::of(ctx);
         assert!(

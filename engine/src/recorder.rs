@@ -260,7 +260,10 @@ impl Recorder {
                 inner.bindings.iter().map(|r| r.name).collect::<Vec<_>>()
             );
         }
-        let alignment = self.shared.caps.storage_buffer_offset_alignment.max(1);
+        let shared = Arc::clone(&self.shared);
+        let caps = &shared.caps;
+        let storage_alignment = caps.storage_buffer_offset_alignment.max(1);
+        let texel_alignment = caps.texel_buffer_offset_alignment.max(1);
         let max_range = self.shared.caps.max_storage_buffer_range;
         let mut infos = Vec::with_capacity(inner.bindings.len());
         let mut accesses = Vec::with_capacity(inner.bindings.len() + 1);
@@ -282,15 +285,19 @@ impl Recorder {
                 declared.name,
                 range.buffer.name()
             );
+            let alignment = match declared.kind {
+                BindingKind::Storage => storage_alignment,
+                BindingKind::UniformTexels => texel_alignment,
+            };
+            assert!(
+                range.offset % alignment == 0,
+                "kernel \"{}\": binding \"{}\" offset {} is not a multiple of {alignment}",
+                inner.name,
+                declared.name,
+                range.offset
+            );
             match (declared.kind, bound.texels) {
                 (BindingKind::Storage, None) => {
-                    assert!(
-                        range.offset % alignment == 0,
-                        "kernel \"{}\": binding \"{}\" offset {} is not a multiple of {alignment}",
-                        inner.name,
-                        declared.name,
-                        range.offset
-                    );
                     assert!(
                         size <= max_range,
                         "kernel \"{}\": binding \"{}\" is {size} bytes, over maxStorageBufferRange {max_range}",
@@ -304,15 +311,6 @@ impl Recorder {
                     }));
                 }
                 (BindingKind::UniformTexels, Some(format)) => {
-                    let caps = &self.shared.caps;
-                    let texel_alignment = caps.texel_buffer_offset_alignment.max(1);
-                    assert!(
-                        range.offset % texel_alignment == 0,
-                        "kernel \"{}\": texel binding \"{}\" offset {} is not a multiple of {texel_alignment}",
-                        inner.name,
-                        declared.name,
-                        range.offset
-                    );
                     let texels = size / format.bytes();
                     assert!(
                         (1..=caps.max_texel_buffer_elements).contains(&texels),
@@ -360,7 +358,6 @@ impl Recorder {
             self.keep_buffer(args.buffer);
         }
         self.track(&accesses);
-        let shared = Arc::clone(&self.shared);
         let texels = infos.iter().filter(|d| matches!(d, Descriptor::Texels(_))).count() as u32;
         let storage = infos.len() as u32 - texels;
         let set = self

@@ -105,8 +105,6 @@ const CONV_BINDINGS: &[BindingDecl] = &[
     binding("Params", Access::Read),
     binding("Out", Access::ReadWrite),
 ];
-/// The texel variant reads its input, activation and packed weights as uniform texel buffers.
-const CONV_TEXEL_BINDINGS: &[BindingDecl] = CONV_BINDINGS;
 const WGRAD_BINDINGS: &[BindingDecl] = &[
     binding("In", Access::Read),
     binding("InAct", Access::Read),
@@ -141,7 +139,8 @@ pub static NN_GEMM_CONV_TEXEL: [KernelDecl; 8] = [
 ];
 
 const fn texel_decl(name: &'static str, spirv: &'static [u8]) -> KernelDecl {
-    KernelDecl { name, spirv, bindings: CONV_TEXEL_BINDINGS }
+    // The staged kernel's names; In, InAct and Packed are texel buffers in this one's SPIR-V.
+    KernelDecl { name, spirv, bindings: CONV_BINDINGS }
 }
 
 /// The weight-gradient kernel for the layers' forward maps: 3×3 stride 1, 3×3 stride 2, 4×4/2

@@ -42,20 +42,22 @@ impl MemoryKind {
 /// Smallest physical size, so empty buffers can be created and bound.
 const MIN_BYTES: u64 = 16;
 
-/// The element format a uniform texel-buffer view reads a buffer's floats as.
+/// The element format a uniform texel-buffer view reads a buffer's words as.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum TexelFormat {
     /// One `float` per texel (`VK_FORMAT_R32_SFLOAT`).
     F32,
     /// Four `float`s per texel (`VK_FORMAT_R32G32B32A32_SFLOAT`).
     F32x4,
+    /// One `uint` per texel (`VK_FORMAT_R32_UINT`, a `utextureBuffer`).
+    U32,
 }
 
 impl TexelFormat {
     /// Bytes per texel.
     pub fn bytes(self) -> u64 {
         match self {
-            TexelFormat::F32 => 4,
+            TexelFormat::F32 | TexelFormat::U32 => 4,
             TexelFormat::F32x4 => 16,
         }
     }
@@ -64,6 +66,7 @@ impl TexelFormat {
         match self {
             TexelFormat::F32 => vk::Format::R32_SFLOAT,
             TexelFormat::F32x4 => vk::Format::R32G32B32A32_SFLOAT,
+            TexelFormat::U32 => vk::Format::R32_UINT,
         }
     }
 }

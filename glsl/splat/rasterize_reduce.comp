@@ -1,9 +1,11 @@
 #version 450
-// The rasterizer adjoint's second pass (see rasterize.comp): per Gaussian, the sum of its
-// per-intersection partials in emission order — a Gaussian's intersections are the contiguous
+// The rasterizer adjoint's second pass (see rasterize_backward.comp): per Gaussian, the sum of
+// its per-intersection partials in emission order — a Gaussian's intersections are the contiguous
 // emission slots [Offsets[i], Offsets[i] + TouchedSorted[i]) of its depth-order position i
 // (splat/bin.comp), the ones past the capacity were never rendered — one invocation per
-// Gaussian, so every gradient is summed in the same order on every run.
+// Gaussian, so every gradient is summed in the same order on every run. An intersection's
+// partial is the sum, in order and from zero, of its PartialsPerSlot entries at slot ·
+// PartialsPerSlot (one per subgroup of the texel kernels, one for the staged ones).
 // Writes Means2dGrad [N][2], ConicsGrad [N][3], OpacitiesGrad [N], ColorsGrad [CHANNELS][N]
 // and, with RASTER_DEPTH, DepthsGrad [N]; zero for a Gaussian without intersections.
 #define LOCAL_SIZE_X 256u
@@ -22,6 +24,7 @@ layout(local_size_x = LOCAL_SIZE_X) in;
 layout(push_constant) uniform RasterReduceParams {
     uint n;         // Gaussians (the colour gradients' plane stride)
     uint capacity;  // intersection capacity of the bins
+    uint partials_per_slot;
 } params;
 
 layout(binding = 0) readonly buffer Order { uint order[]; };
@@ -63,21 +66,30 @@ void main() {
         sum[p] = 0.0;
     }
     for (uint slot = first; slot < end; ++slot) {
-        sum[0] += partial_mean_x[slot];
-        sum[1] += partial_mean_y[slot];
-        sum[2] += partial_conic_a[slot];
-        sum[3] += partial_conic_b[slot];
-        sum[4] += partial_conic_c[slot];
-        sum[5] += partial_opacity[slot];
-        sum[6] += partial_value0[slot];
-        sum[7] += partial_value1[slot];
-        sum[8] += partial_value2[slot];
+        float part[6 + PLANES];
+        for (uint p = 0u; p < 6u + PLANES; ++p) {
+            part[p] = 0.0;
+        }
+        for (uint at = slot * params.partials_per_slot; at < (slot + 1u) * params.partials_per_slot; ++at) {
+            part[0] += partial_mean_x[at];
+            part[1] += partial_mean_y[at];
+            part[2] += partial_conic_a[at];
+            part[3] += partial_conic_b[at];
+            part[4] += partial_conic_c[at];
+            part[5] += partial_opacity[at];
+            part[6] += partial_value0[at];
+            part[7] += partial_value1[at];
+            part[8] += partial_value2[at];
 #if PLANES > 3
-        sum[9] += partial_value3[slot];
+            part[9] += partial_value3[at];
 #endif
 #if PLANES > 4
-        sum[10] += partial_value4[slot];
+            part[10] += partial_value4[at];
 #endif
+        }
+        for (uint p = 0u; p < 6u + PLANES; ++p) {
+            sum[p] += part[p];
+        }
     }
     d_means2d[2u * g] = sum[0];
     d_means2d[2u * g + 1u] = sum[1];

@@ -10,7 +10,8 @@ use engine::kernels::splat::bin::{
 };
 use engine::kernels::splat::project::Projection;
 use engine::kernels::splat::rasterize::{
-    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize, ROW_VARIANTS,
+    RasterFormat, RasterGrads, RasterInputs, RasterLoads, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
+    ROW_VARIANTS, TEXEL_ROWS,
 };
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::TILE_SIZE;
@@ -162,13 +163,18 @@ fn render(
     }
 }
 
-/// The kernels with every compiled number of pixels per invocation (each device uses one).
+/// The staged kernels with every compiled number of pixels per invocation, and the texel
+/// kernels where this device reads texels (each device uses one of them).
 fn kernels(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
-    ROW_VARIANTS
-        .iter()
-        .map(|&rows| Kernels {
+    let mut paths: Vec<(u32, RasterLoads)> = ROW_VARIANTS.iter().map(|&rows| (rows, RasterLoads::Staged)).collect();
+    if Rasterize::loads_for(gpu) == RasterLoads::Texels {
+        paths.push((TEXEL_ROWS, RasterLoads::Texels));
+    }
+    paths
+        .into_iter()
+        .map(|(rows, loads)| Kernels {
             binning: TileBinning::new(gpu).unwrap(),
-            rasterize: Rasterize::with_rows(gpu, format, rows).unwrap(),
+            rasterize: Rasterize::with_loads(gpu, format, rows, loads).unwrap(),
         })
         .collect()
 }
@@ -694,9 +700,78 @@ fn the_adjoint_gives_the_same_bytes_run_to_run() {
         };
         assert!(
             runs[0].d_means2d.iter().any(|&v| v != 0.0),
-            "{format:?}, {} rows: no gradient at all",
-            k.rasterize.rows()
+            "{format:?}, {} rows, {:?}: no gradient at all",
+            k.rasterize.rows(),
+            k.rasterize.loads()
         );
-        assert!(runs.iter().all(|r| bits(r) == bits(&runs[0])), "{format:?}, {} rows: runs differ", k.rasterize.rows());
+        assert!(
+            runs.iter().all(|r| bits(r) == bits(&runs[0])),
+            "{format:?}, {} rows, {:?}: runs differ",
+            k.rasterize.rows(),
+            k.rasterize.loads()
+        );
+    }
+}
+
+#[test]
+fn texel_and_staged_rasterizers_agree_bit_for_bit() {
+    let gpu = gpu();
+    if Rasterize::loads_for(&gpu) != RasterLoads::Texels {
+        eprintln!("this device stages its loads; the texel rasterizer is not used here");
+        return;
+    }
+    let (width, height) = (97u32, 83u32);
+    let mut rng = Rng::new(977);
+    // Deep tile lists (more than one staging batch and adjoint chunk), odd image edges, and a
+    // few non-finite Gaussians the pack must turn transparent like the staging does.
+    let mut scene = random_scene(&mut rng, 3000, width, height, 14.0);
+    scene.conics[3 * 17] = f32::NAN;
+    scene.opacities[91] = f32::INFINITY;
+    scene.means2d[2 * 400 + 1] = f32::NEG_INFINITY;
+    let mut up = random_upstream(&mut rng, width, height);
+    up.image.extend((0..(width * height) as usize).map(|_| uniform(&mut rng) * 2.0 - 1.0));
+    for format in [
+        RasterFormat::RGB,
+        RasterFormat::RGB_DEPTH,
+        RasterFormat { channels: 4, depth: false },
+        RasterFormat { channels: 4, depth: true },
+    ] {
+        let mut scene = scene.clone();
+        if format.channels == 4 {
+            scene.colors = (0..4 * scene.n()).map(|_| uniform(&mut rng)).collect();
+        }
+        scene.colors[1234] = f32::NAN;
+        let render_with = |loads| {
+            let k = Kernels {
+                binning: TileBinning::new(&gpu).unwrap(),
+                rasterize: Rasterize::with_loads(&gpu, format, TEXEL_ROWS, loads).unwrap(),
+            };
+            assert_eq!(k.rasterize.loads(), loads);
+            render(&gpu, &k, &scene, width, height, &[0.25, 0.5, 0.75, 1.0][..format.channels], 1 << 18, &up)
+        };
+        let (staged, texels) = (render_with(RasterLoads::Staged), render_with(RasterLoads::Texels));
+        let planes = |r: &Rendered| {
+            [
+                ("image", r.image.clone()),
+                ("alpha", r.alpha.clone()),
+                ("depth", r.depth.clone()),
+                ("d_means2d", r.d_means2d.clone()),
+                ("d_conics", r.d_conics.clone()),
+                ("d_colors", r.d_colors.clone()),
+                ("d_opacities", r.d_opacities.clone()),
+                ("d_depths", r.d_depths.clone()),
+            ]
+        };
+        assert!(staged.d_conics.iter().any(|&v| v != 0.0), "{format:?}: no gradient at all");
+        for ((name, a), (_, b)) in planes(&staged).iter().zip(planes(&texels).iter()) {
+            let differ = a.iter().zip(b).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
+            assert_eq!(a.len(), b.len(), "{format:?} {name}: lengths differ");
+            assert_eq!(
+                differ,
+                0,
+                "{format:?} {name}: {differ} of {} values differ between staged and texel loads",
+                a.len()
+            );
+        }
     }
 }

@@ -37,6 +37,7 @@ use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
 use super::project::Projection;
+use super::rasterize::{RasterLoads, Rasterize, RECORD_FLOATS};
 use super::tile_grid;
 
 push_constants! {
@@ -255,6 +256,10 @@ pub struct Bins {
     pub tile_ranges: Buffer<u32>,
     /// `[0]`: total intersections of the last binning (may exceed the capacity).
     pub intersections: Buffer<u32>,
+    /// `[max_gaussians][12]` floats: the rasterizer's per-Gaussian records, its scratch, written
+    /// by every render on devices that read them as texels
+    /// ([`super::rasterize::Rasterize::loads_for`]; one float elsewhere).
+    pub records: Buffer<f32>,
     args: Buffer<u32>,
     sort_scratch: Buffer<u32>,
     scan_scratch: Buffer<u32>,
@@ -274,6 +279,10 @@ impl Bins {
         let (tiles_x, tiles_y) = tile_grid(width, height);
         let n = max_gaussians.max(1);
         let cap = capacity.max(1);
+        let record_floats = match Rasterize::loads_for(ctx) {
+            RasterLoads::Texels => RECORD_FLOATS * n,
+            RasterLoads::Staged => 1,
+        };
         let new = |len: usize, name: &str| Buffer::<u32>::new(ctx, len, MemoryKind::DeviceLocal, name);
         Ok(Self {
             max_gaussians,
@@ -296,6 +305,7 @@ impl Bins {
             sorted_ids: new(cap, "bin sorted ids")?,
             tile_ranges: new(2 * (tiles_x * tiles_y).max(1) as usize, "bin tile ranges")?,
             intersections: Buffer::new(ctx, 1, MemoryKind::DeviceLocal, "bin intersections")?,
+            records: Buffer::new(ctx, record_floats, MemoryKind::DeviceLocal, "raster records")?,
             args: new(3, "bin ranges dispatch args")?,
             sort_scratch: new(binning.sort.scratch_requirements(n.max(cap)), "bin sort scratch")?,
             scan_scratch: new(binning.scan.scratch_requirements(n), "bin scan scratch")?,

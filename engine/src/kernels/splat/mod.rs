@@ -30,8 +30,10 @@ pub mod bin;
 pub mod project;
 pub mod project_cpu;
 pub mod random_box;
+mod raster_buffers;
 pub mod rasterize;
 pub mod rasterize_cpu;
+mod rasterize_variants;
 pub mod render;
 
 /// Tile edge in pixels.

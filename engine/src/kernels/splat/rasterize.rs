@@ -1,9 +1,9 @@
 //! Front-to-back tile rasterization of binned 2D Gaussians, and its adjoint (DESIGN §6; the
 //! CPU reference is [`super::rasterize_cpu`]).
 //!
-//! - Inputs: [`Bins`] (tile ranges, sorted ids), the [`Projection`]'s `means2d`, `conics`
+//! - Inputs: [`Bins`] (tile ranges, sorted ids), the [`super::project::Projection`]'s `means2d`, `conics`
 //!   (and `depths` for the depth plane), `colors` planar `[C][N]`, `opacities [N]`, a
-//!   background of `C` floats. C ∈ {3, 4} ([`VARIANTS`], a `CHANNELS` define each); an
+//!   background of `C` floats. C ∈ {3, 4} (`rasterize_variants.rs`, a `CHANNELS` define each); an
 //!   optional accumulated-depth plane.
 //! - Outputs ([`RasterOutputs`]): `image` planar `[C][H][W]` `= Σ wᵢcᵢ + T·bg`, `alpha [H][W]
 //!   = 1 − T`, `depth [H][W] = Σ wᵢzᵢ` (when rendered; divide by alpha for the expected
@@ -16,309 +16,65 @@
 //!   ([`Bins`]' module docs) and *writes* `d_means2d [N][2]`, `d_conics [N][3]`,
 //!   `d_colors [C][N]`, `d_opacities [N]` (and `d_depths [N]`). The same inputs give the same
 //!   bytes on every run.
+//! - Loads ([`RasterLoads`]): GPUs stage each batch of a tile's Gaussians in shared memory. On
+//!   CPU drivers, where a storage-buffer or shared-memory load whose address the compiler cannot
+//!   prove constant is a loop over the lanes (llvmpipe; the decoders' texel kernels have the
+//!   details), a first pass writes each Gaussian's record — mean, conic, opacity, cull bound,
+//!   values, non-finite ones transparent — into [`Bins::records`] (three RGBA32F texels), and
+//!   the forward and adjoint read each entry with a texel fetch of its id and three of its
+//!   record: the same floats in the same order. The texel adjoint has no barrier (on a CPU
+//!   driver a barrier turns a kernel into coroutines whose state lives in memory): each subgroup
+//!   writes its own partial per intersection ([`RasterPartials`] holds
+//!   [`Rasterize::partials_per_slot`] per intersection there) and the reduce adds them in
+//!   subgroup order first, so the gradients are the same bits as the staged kernels' too.
 
-use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
+use crate::buffer::TexelFormat;
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
-use crate::recorder::{bind, Bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::recorder::{bind, bind_texels, Bind, Recorder};
+use crate::{push_constants, Context, Result};
 
 use super::bin::Bins;
-use super::project::Projection;
+pub use super::raster_buffers::{
+    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream,
+};
+use super::rasterize_variants::{Variant, VARIANTS};
+pub use super::rasterize_variants::{PARTIAL_NAMES, RECORD_FLOATS, ROW_VARIANTS, TEXEL_ROWS};
 
 push_constants! {
-    /// Push constants of `splat/rasterize.comp`.
-    pub struct RasterizeParams { pub n: u32, pub width: u32, pub height: u32, pub tiles_x: u32 }
+    /// Push constants of `splat/rasterize.comp` and `splat/rasterize_backward.comp`.
+    pub struct RasterizeParams {
+        pub n: u32,
+        pub width: u32,
+        pub height: u32,
+        pub tiles_x: u32,
+        pub partials_per_slot: u32,
+    }
 }
 
 push_constants! {
     /// Push constants of `splat/rasterize_reduce.comp`.
-    pub struct RasterReduceParams { pub n: u32, pub capacity: u32 }
+    pub struct RasterReduceParams { pub n: u32, pub capacity: u32, pub partials_per_slot: u32 }
 }
 
-const COMMON: [BindingDecl; 7] = [
-    b("TileRanges", Access::Read),
-    b("Values", Access::Read),
-    b("Means2d", Access::Read),
-    b("Conics", Access::Read),
-    b("Opacities", Access::Read),
-    b("Colors", Access::Read),
-    b("Background", Access::Read),
-];
-const DEPTHS: BindingDecl = b("Depths", Access::Read);
-const FORWARD_OUT: [BindingDecl; 4] =
-    [b("Image", Access::Write), b("Alpha", Access::Write), b("FinalT", Access::Write), b("LastIndex", Access::Write)];
-const BACKWARD_IN: [BindingDecl; 5] = [
-    b("FinalT", Access::Read),
-    b("LastIndex", Access::Read),
-    b("ImageGrad", Access::Read),
-    b("AlphaGrad", Access::Read),
-    b("SortedSlots", Access::Read),
-];
-const DEPTH_FORWARD: BindingDecl = b("DepthImage", Access::Write);
-const DEPTH_BACKWARD: BindingDecl = b("DepthImageGrad", Access::Read);
-
-/// The partial planes' binding names, in plane order: mean x, y, conic a, b, c, opacity, then
-/// one per value plane (colours, then depth).
-pub const PARTIAL_NAMES: [&str; 11] = [
-    "PartialMeanX",
-    "PartialMeanY",
-    "PartialConicA",
-    "PartialConicB",
-    "PartialConicC",
-    "PartialOpacity",
-    "PartialValue0",
-    "PartialValue1",
-    "PartialValue2",
-    "PartialValue3",
-    "PartialValue4",
-];
-/// The first `M` partial planes with `access`.
-const fn partials<const M: usize>(access: Access) -> [BindingDecl; M] {
-    let mut all = [b("", access); M];
-    let mut i = 0;
-    while i < M {
-        all[i] = b(PARTIAL_NAMES[i], access);
-        i += 1;
-    }
-    all
-}
-const REDUCE_IN: [BindingDecl; 3] =
-    [b("Order", Access::Read), b("Offsets", Access::Read), b("TouchedSorted", Access::Read)];
-const REDUCE_OUT: [BindingDecl; 4] = [
-    b("Means2dGrad", Access::Write),
-    b("ConicsGrad", Access::Write),
-    b("OpacitiesGrad", Access::Write),
-    b("ColorsGrad", Access::Write),
-];
-const DEPTHS_GRAD: BindingDecl = b("DepthsGrad", Access::Write);
-
-macro_rules! concat_bindings {
-    ($($part:expr),*) => {{
-        const LEN: usize = 0 $(+ $part.len())*;
-        const ALL: [BindingDecl; LEN] = {
-            let mut all = [COMMON[0]; LEN];
-            let mut at = 0;
-            $(
-                let part: &[BindingDecl] = &$part;
-                let mut i = 0;
-                while i < part.len() {
-                    all[at] = part[i];
-                    at += 1;
-                    i += 1;
-                }
-            )*
-            all
-        };
-        &ALL
-    }};
-}
-
-macro_rules! variant {
-    ($name:literal, $bindings:expr) => {
-        KernelDecl { name: $name, spirv: include_spirv!($name), bindings: $bindings }
-    };
-}
-
-const FORWARD: &[BindingDecl] = concat_bindings!(COMMON, FORWARD_OUT);
-const FORWARD_DEPTH: &[BindingDecl] = concat_bindings!(COMMON, [DEPTHS], FORWARD_OUT, [DEPTH_FORWARD]);
-const BACKWARD_C3: &[BindingDecl] = concat_bindings!(COMMON, BACKWARD_IN, partials::<9>(Access::Write));
-const BACKWARD_C3_DEPTH: &[BindingDecl] =
-    concat_bindings!(COMMON, [DEPTHS], BACKWARD_IN, [DEPTH_BACKWARD], partials::<10>(Access::Write));
-const BACKWARD_C4: &[BindingDecl] = concat_bindings!(COMMON, BACKWARD_IN, partials::<10>(Access::Write));
-const BACKWARD_C4_DEPTH: &[BindingDecl] =
-    concat_bindings!(COMMON, [DEPTHS], BACKWARD_IN, [DEPTH_BACKWARD], partials::<11>(Access::Write));
-const REDUCE_C3: &[BindingDecl] = concat_bindings!(REDUCE_IN, partials::<9>(Access::Read), REDUCE_OUT);
-const REDUCE_C3_DEPTH: &[BindingDecl] =
-    concat_bindings!(REDUCE_IN, partials::<10>(Access::Read), REDUCE_OUT, [DEPTHS_GRAD]);
-const REDUCE_C4: &[BindingDecl] = concat_bindings!(REDUCE_IN, partials::<10>(Access::Read), REDUCE_OUT);
-const REDUCE_C4_DEPTH: &[BindingDecl] =
-    concat_bindings!(REDUCE_IN, partials::<11>(Access::Read), REDUCE_OUT, [DEPTHS_GRAD]);
-
-/// One compiled format: `(channels, depth plane, [forward, adjoint partials] per
-/// [`ROW_VARIANTS`] entry, adjoint reduce)`.
-type Variant = (usize, bool, [[KernelDecl; 2]; 2], KernelDecl);
-
-/// Pixels per invocation of the compiled rasterizer variants (`ROWS` in `rasterize.comp`).
-pub const ROW_VARIANTS: [u32; 2] = [2, 8];
-
-/// Every compiled variant (`glsl/shaders.toml`); add a channel count there and here.
-pub static VARIANTS: [Variant; 4] = [
-    (
-        3,
-        false,
-        [
-            [variant!("splat_rasterize_rgb_r2", FORWARD), variant!("splat_rasterize_rgb_r2_backward", BACKWARD_C3)],
-            [variant!("splat_rasterize_rgb_r8", FORWARD), variant!("splat_rasterize_rgb_r8_backward", BACKWARD_C3)],
-        ],
-        variant!("splat_rasterize_rgb_reduce", REDUCE_C3),
-    ),
-    (
-        3,
-        true,
-        [
-            [
-                variant!("splat_rasterize_rgb_depth_r2", FORWARD_DEPTH),
-                variant!("splat_rasterize_rgb_depth_r2_backward", BACKWARD_C3_DEPTH),
-            ],
-            [
-                variant!("splat_rasterize_rgb_depth_r8", FORWARD_DEPTH),
-                variant!("splat_rasterize_rgb_depth_r8_backward", BACKWARD_C3_DEPTH),
-            ],
-        ],
-        variant!("splat_rasterize_rgb_depth_reduce", REDUCE_C3_DEPTH),
-    ),
-    (
-        4,
-        false,
-        [
-            [variant!("splat_rasterize_c4_r2", FORWARD), variant!("splat_rasterize_c4_r2_backward", BACKWARD_C4)],
-            [variant!("splat_rasterize_c4_r8", FORWARD), variant!("splat_rasterize_c4_r8_backward", BACKWARD_C4)],
-        ],
-        variant!("splat_rasterize_c4_reduce", REDUCE_C4),
-    ),
-    (
-        4,
-        true,
-        [
-            [
-                variant!("splat_rasterize_c4_depth_r2", FORWARD_DEPTH),
-                variant!("splat_rasterize_c4_depth_r2_backward", BACKWARD_C4_DEPTH),
-            ],
-            [
-                variant!("splat_rasterize_c4_depth_r8", FORWARD_DEPTH),
-                variant!("splat_rasterize_c4_depth_r8_backward", BACKWARD_C4_DEPTH),
-            ],
-        ],
-        variant!("splat_rasterize_c4_depth_reduce", REDUCE_C4_DEPTH),
-    ),
-];
-
-/// What the rasterizer renders.
+/// How the rasterizer reads each entry's Gaussian (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct RasterFormat {
-    /// Colour channels (3).
-    pub channels: usize,
-    /// Also render the accumulated-depth plane.
-    pub depth: bool,
+pub enum RasterLoads {
+    /// Staged through shared memory, a batch at a time.
+    Staged,
+    /// Per-Gaussian records read as texels, at [`TEXEL_ROWS`] pixels per invocation; a frame whose
+    /// sorted ids or records exceed `maxTexelBufferElements` takes the staged kernels.
+    Texels,
 }
 
-impl RasterFormat {
-    /// RGB, no depth.
-    pub const RGB: Self = Self { channels: 3, depth: false };
-    /// RGB and accumulated depth.
-    pub const RGB_DEPTH: Self = Self { channels: 3, depth: true };
-
-    /// Whether a variant for this format is compiled.
-    pub fn is_built(&self) -> bool {
-        VARIANTS.iter().any(|(c, d, _, _)| *c == self.channels && *d == self.depth)
-    }
-}
-
-/// Forward outputs for one image size.
+/// The texel path's pipelines.
 #[derive(Debug)]
-pub struct RasterOutputs {
-    /// Pixels per row.
-    pub width: u32,
-    /// Rows.
-    pub height: u32,
-    /// Planar `[C][H][W]`.
-    pub image: Buffer<f32>,
-    /// `[H][W]`.
-    pub alpha: Buffer<f32>,
-    /// `[H][W]` accumulated depth (one float when depth is not rendered).
-    pub depth: Buffer<f32>,
-    /// `[H][W]` final transmittance.
-    pub final_t: Buffer<f32>,
-    /// `[H][W]` one past the last contributing entry of the sorted ids.
-    pub last_index: Buffer<u32>,
-}
-
-impl RasterOutputs {
-    /// Device-local outputs of a `width × height` image in `format`.
-    pub fn new(ctx: &Context, format: RasterFormat, width: u32, height: u32) -> Result<Self> {
-        let pixels = (width as usize * height as usize).max(1);
-        Ok(Self {
-            width,
-            height,
-            image: Buffer::new(ctx, format.channels * pixels, MemoryKind::DeviceLocal, "raster image")?,
-            alpha: Buffer::new(ctx, pixels, MemoryKind::DeviceLocal, "raster alpha")?,
-            depth: Buffer::new(ctx, if format.depth { pixels } else { 1 }, MemoryKind::DeviceLocal, "raster depth")?,
-            final_t: Buffer::new(ctx, pixels, MemoryKind::DeviceLocal, "raster final transmittance")?,
-            last_index: Buffer::new(ctx, pixels, MemoryKind::DeviceLocal, "raster last index")?,
-        })
-    }
-}
-
-/// Per-Gaussian attributes the rasterizer composites.
-#[derive(Debug)]
-pub struct RasterInputs<'a> {
-    /// Projected means, conics, depths.
-    pub projection: &'a Projection,
-    /// Planar `[C][N]`.
-    pub colors: &'a Buffer<f32>,
-    /// `[N]`.
-    pub opacities: &'a Buffer<f32>,
-    /// `C` floats.
-    pub background: &'a Buffer<f32>,
-    /// Gaussians (the colours' plane stride).
-    pub n: usize,
-}
-
-/// Upstream gradients of the rendered planes.
-#[derive(Debug)]
-pub struct RasterUpstream<'a> {
-    /// Planar `[C][H][W]`.
-    pub image: &'a Buffer<f32>,
-    /// `[H][W]`.
-    pub alpha: &'a Buffer<f32>,
-    /// `[H][W]`, read when depth is rendered.
-    pub depth: Option<&'a Buffer<f32>>,
-}
-
-/// Gradient outputs, written by [`Rasterize::record_backward`].
-#[derive(Debug)]
-pub struct RasterGrads<'a> {
-    /// `[N][2]`.
-    pub means2d: &'a Buffer<f32>,
-    /// `[N][3]`.
-    pub conics: &'a Buffer<f32>,
-    /// Planar `[C][N]`.
-    pub colors: &'a Buffer<f32>,
-    /// `[N]`.
-    pub opacities: &'a Buffer<f32>,
-    /// `[N]`, written when depth is rendered.
-    pub depths: Option<&'a Buffer<f32>>,
-}
-
-/// Per-intersection partial gradients of the adjoint: `6 + planes` float planes of `capacity`
-/// entries each (mean x, y, conic a, b, c, opacity, then colours and depth), indexed by
-/// emission slot. Sized with the [`Bins`] they serve (grow both together).
-#[derive(Debug)]
-pub struct RasterPartials {
-    planes: Vec<Buffer<f32>>,
-    capacity: usize,
-}
-
-impl RasterPartials {
-    /// Device-local partials for `capacity` intersections of `format`.
-    pub fn new(ctx: &Context, format: RasterFormat, capacity: usize) -> Result<Self> {
-        let count = 6 + format.channels + usize::from(format.depth);
-        let planes = PARTIAL_NAMES[..count]
-            .iter()
-            .map(|name| Buffer::new(ctx, capacity.max(1), MemoryKind::DeviceLocal, name))
-            .collect::<Result<Vec<_>>>()?;
-        Ok(Self { planes, capacity })
-    }
-
-    /// Intersections the partials hold.
-    pub fn capacity(&self) -> usize {
-        self.capacity
-    }
-
-    fn binds(&self) -> impl Iterator<Item = Bind<'_>> {
-        PARTIAL_NAMES.iter().zip(&self.planes).map(|(&name, plane)| bind(name, plane))
-    }
+struct TexelKernels {
+    pack: Kernel<RasterizeParams>,
+    forward: Kernel<RasterizeParams>,
+    backward: Kernel<RasterizeParams>,
+    max_texels: u64,
+    partials_per_slot: usize,
 }
 
 /// The rasterizer's pipelines for one [`RasterFormat`].
@@ -328,14 +84,15 @@ pub struct Rasterize {
     rows: u32,
     forward: Kernel<RasterizeParams>,
     backward: Kernel<RasterizeParams>,
+    texels: Option<TexelKernels>,
     reduce: Kernel<RasterReduceParams>,
 }
 
 impl Rasterize {
-    /// Pipelines for `format`, with the pixels per invocation [`Rasterize::rows_for`] picks for
-    /// this device.
+    /// Pipelines for `format`, with the pixels per invocation [`Rasterize::rows_for`] and the
+    /// loads [`Rasterize::loads_for`] pick for this device.
     pub fn new(ctx: &Context, format: RasterFormat) -> Result<Self> {
-        Self::with_rows(ctx, format, Self::rows_for(ctx))
+        Self::with_loads(ctx, format, Self::rows_for(ctx), Self::loads_for(ctx))
     }
 
     /// Pixels per invocation for this device: 8 on a CPU driver, whose subgroup reductions and
@@ -352,25 +109,79 @@ impl Rasterize {
         }
     }
 
-    /// Pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]).
+    /// Loads for this device: texels on a CPU driver (module docs), staged on a GPU.
+    pub fn loads_for(ctx: &Context) -> RasterLoads {
+        if ctx.caps().is_cpu() {
+            RasterLoads::Texels
+        } else {
+            RasterLoads::Staged
+        }
+    }
+
+    /// Pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]), with
+    /// this device's loads at [`TEXEL_ROWS`] and staged ones otherwise.
     pub fn with_rows(ctx: &Context, format: RasterFormat, rows: u32) -> Result<Self> {
-        let Some((_, _, per_rows, reduce)) =
-            VARIANTS.iter().find(|(c, d, _, _)| *c == format.channels && *d == format.depth)
-        else {
-            let built: Vec<usize> = VARIANTS.iter().map(|v| v.0).collect();
+        let loads = if rows == TEXEL_ROWS { Self::loads_for(ctx) } else { RasterLoads::Staged };
+        Self::with_loads(ctx, format, rows, loads)
+    }
+
+    /// Pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]; the
+    /// texel path needs [`TEXEL_ROWS`]) and `loads`. The texel path also builds the staged
+    /// kernels it falls back to.
+    pub fn with_loads(ctx: &Context, format: RasterFormat, rows: u32, loads: RasterLoads) -> Result<Self> {
+        let Some(variant) = VARIANTS.iter().find(|v| v.channels == format.channels && v.depth == format.depth) else {
+            let built: Vec<usize> = VARIANTS.iter().map(|v| v.channels).collect();
             panic!("the rasterizer is built for {built:?} channels, not {}", format.channels);
         };
         let Some(at) = ROW_VARIANTS.iter().position(|&r| r == rows) else {
             panic!("the rasterizer is built for {ROW_VARIANTS:?} pixels per invocation, not {rows}");
         };
-        let [forward, backward] = &per_rows[at];
+        assert!(
+            loads == RasterLoads::Staged || rows == TEXEL_ROWS,
+            "the texel rasterizer is built for {TEXEL_ROWS} pixels per invocation, not {rows}"
+        );
+        let [forward, backward] = &variant.staged[at];
+        let texels = match loads {
+            RasterLoads::Staged => None,
+            RasterLoads::Texels => Some(Self::texel_kernels(ctx, variant)?),
+        };
         Ok(Self {
             format,
             rows,
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
-            reduce: Kernel::new(ctx, reduce)?,
+            texels,
+            reduce: Kernel::new(ctx, &variant.reduce)?,
         })
+    }
+
+    fn texel_kernels(ctx: &Context, variant: &Variant) -> Result<TexelKernels> {
+        let [forward, backward] = &variant.texels;
+        Ok(TexelKernels {
+            pack: Kernel::new(ctx, &variant.pack)?,
+            forward: Kernel::new(ctx, forward)?,
+            backward: Kernel::new(ctx, backward)?,
+            max_texels: ctx.caps().max_texel_buffer_elements,
+            partials_per_slot: Self::partials_per_slot(ctx, RasterLoads::Texels),
+        })
+    }
+
+    /// Partials per intersection the adjoint with `loads` writes on this device: one per subgroup
+    /// of a tile's workgroup for texels (the staged kernels add the subgroups in shared memory).
+    pub fn partials_per_slot(ctx: &Context, loads: RasterLoads) -> usize {
+        match loads {
+            RasterLoads::Staged => 1,
+            RasterLoads::Texels => (256 / TEXEL_ROWS).div_ceil(ctx.caps().subgroup_size.max(1)) as usize,
+        }
+    }
+
+    /// The loads these pipelines use where the frame's buffers allow.
+    pub fn loads(&self) -> RasterLoads {
+        if self.texels.is_some() {
+            RasterLoads::Texels
+        } else {
+            RasterLoads::Staged
+        }
     }
 
     /// Pixels per invocation of these pipelines.
@@ -419,12 +230,13 @@ impl Rasterize {
         );
     }
 
-    fn params(inputs: &RasterInputs<'_>, out: &RasterOutputs) -> RasterizeParams {
+    fn params(inputs: &RasterInputs<'_>, out: &RasterOutputs, partials_per_slot: usize) -> RasterizeParams {
         RasterizeParams {
             n: as_u32(inputs.n.max(1), "Gaussians"),
             width: out.width,
             height: out.height,
             tiles_x: out.width.div_ceil(super::TILE_SIZE),
+            partials_per_slot: as_u32(partials_per_slot, "partials per intersection"),
         }
     }
 
@@ -444,13 +256,62 @@ impl Rasterize {
         binds
     }
 
+    /// The texel kernels, where these pipelines have them and the frame's sorted ids and records
+    /// fit one texel view each (buffers are bound whole, at offset 0).
+    fn texel_path(&self, bins: &Bins) -> Option<&TexelKernels> {
+        let texels = self.texels.as_ref()?;
+        let fits =
+            bins.sorted_ids.len() as u64 <= texels.max_texels && (bins.records.len() / 4) as u64 <= texels.max_texels;
+        fits.then_some(texels)
+    }
+
+    /// Records the pack of the first `inputs.n` Gaussians' records into `bins.records`; returns
+    /// the texel kernels' input bindings.
+    fn record_pack<'a>(
+        &self,
+        rec: &mut Recorder,
+        texels: &TexelKernels,
+        bins: &'a Bins,
+        inputs: &RasterInputs<'a>,
+    ) -> Vec<Bind<'a>> {
+        let n = inputs.n;
+        assert!(
+            bins.records.len() >= RECORD_FLOATS * n,
+            "the bins' records hold {} floats, not {RECORD_FLOATS} for each of {n} Gaussians (bins sized for a device \
+             that stages its loads; pass RasterLoads::Staged)",
+            bins.records.len()
+        );
+        let mut binds = vec![
+            bind("Means2d", &inputs.projection.means2d),
+            bind("Conics", &inputs.projection.conics),
+            bind("Opacities", inputs.opacities),
+            bind("Colors", inputs.colors),
+            bind("RecordsOut", &bins.records),
+        ];
+        if self.format.depth {
+            binds.push(bind("Depths", &inputs.projection.depths));
+        }
+        let params =
+            RasterizeParams { n: as_u32(n, "Gaussians"), width: 0, height: 0, tiles_x: 0, partials_per_slot: 0 };
+        rec.dispatch(&texels.pack, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        vec![
+            bind("TileRanges", &bins.tile_ranges),
+            bind_texels("Values", &bins.sorted_ids, TexelFormat::U32),
+            bind_texels("Records", &bins.records, TexelFormat::F32x4),
+            bind("Background", inputs.background),
+        ]
+    }
+
     /// Records the forward render of `bins` into `out`.
     pub fn record(&self, rec: &mut Recorder, bins: &Bins, inputs: &RasterInputs<'_>, out: &RasterOutputs) {
         self.check(bins, inputs, out);
         if out.width == 0 || out.height == 0 {
             return;
         }
-        let mut binds = self.inputs(bins, inputs);
+        let (kernel, mut binds) = match self.texel_path(bins) {
+            Some(texels) => (&texels.forward, self.record_pack(rec, texels, bins, inputs)),
+            None => (&self.forward, self.inputs(bins, inputs)),
+        };
         binds.extend([
             bind("Image", &out.image),
             bind("Alpha", &out.alpha),
@@ -461,7 +322,7 @@ impl Rasterize {
             binds.push(bind("DepthImage", &out.depth));
         }
         let (tiles_x, tiles_y) = bins.tiles();
-        rec.dispatch_grid(&self.forward, &binds, &Self::params(inputs, out), [tiles_x, tiles_y, 1]);
+        rec.dispatch_grid(kernel, &binds, &Self::params(inputs, out, 1), [tiles_x, tiles_y, 1]);
     }
 
     /// Records the adjoint of [`Rasterize::record`] (same `bins`, `inputs` — whose `n` is the
@@ -509,21 +370,35 @@ impl Rasterize {
         if n == 0 {
             return;
         }
+        // Partials per intersection the adjoint's first pass wrote.
+        let mut per_slot = 1;
         if pixels > 0 {
-            let mut binds = self.inputs(bins, inputs);
+            let texels = self.texel_path(bins).filter(|t| partials.per_slot >= t.partials_per_slot);
+            let (kernel, mut binds) = match texels {
+                Some(texels) => {
+                    per_slot = texels.partials_per_slot;
+                    let mut binds = self.record_pack(rec, texels, bins, inputs);
+                    binds.push(bind_texels("SortedSlots", &bins.sorted_slots, TexelFormat::U32));
+                    (&texels.backward, binds)
+                }
+                None => {
+                    let mut binds = self.inputs(bins, inputs);
+                    binds.push(bind("SortedSlots", &bins.sorted_slots));
+                    (&self.backward, binds)
+                }
+            };
             binds.extend([
                 bind("FinalT", &out.final_t),
                 bind("LastIndex", &out.last_index),
                 bind("ImageGrad", upstream.image),
                 bind("AlphaGrad", upstream.alpha),
-                bind("SortedSlots", &bins.sorted_slots),
             ]);
             if let Some((d_depth, _)) = depth {
                 binds.push(bind("DepthImageGrad", d_depth));
             }
             binds.extend(partials.binds());
             let (tiles_x, tiles_y) = bins.tiles();
-            rec.dispatch_grid(&self.backward, &binds, &Self::params(inputs, out), [tiles_x, tiles_y, 1]);
+            rec.dispatch_grid(kernel, &binds, &Self::params(inputs, out, per_slot), [tiles_x, tiles_y, 1]);
         }
         let mut binds = vec![
             bind("Order", &bins.order),
@@ -541,6 +416,7 @@ impl Rasterize {
         let params = RasterReduceParams {
             n: as_u32(n, "Gaussians"),
             capacity: as_u32(bins.capacity(), "intersection capacity"),
+            partials_per_slot: as_u32(per_slot, "partials per intersection"),
         };
         rec.dispatch(&self.reduce, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }

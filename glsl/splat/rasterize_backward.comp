@@ -12,7 +12,8 @@
 // RASTER_TEXELS: no shared memory and no barrier (on a CPU driver a barrier turns the kernel into
 // coroutines whose state lives in memory): each subgroup writes its own sum, at
 // j · partials_per_slot + gl_SubgroupID, and the reduce adds a slot's subgroups in order first,
-// so the gradients are the same bits as the staged kernels'.
+// so the gradients are the same bits as the staged kernels'. The host zeroes the partials
+// first (vkCmdFillBuffer) and only entries some pixel of the subgroup reaches are written.
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -124,9 +125,6 @@ void main() {
     uint lane = gl_SubgroupInvocationID;
     // Each chunk has an entry per active lane, whose partials that lane keeps and writes.
     uint chunk = min(gl_SubgroupSize, LOCAL_SIZE_X - gl_SubgroupID * gl_SubgroupSize);
-    uint own = gl_SubgroupID;
-#define SLOT_INDEX(slot) ((slot) * params.partials_per_slot + own)
-#define SORTED_SLOT(index) texelFetch(SortedSlots, int(index)).x
 #else
     // The tile's furthest last contributor bounds the entries worth visiting.
     if (lid == 0u) {
@@ -141,30 +139,23 @@ void main() {
     bool elect = subgroupElect();
     uint subgroups = gl_NumSubgroups;
     uint chunk = clamp(PART_FLOATS / (subgroups * uint(PARTS)), 1u, BATCH);
-    uint lane = lid;
-    uint own = 0u;
-#define SLOT_INDEX(slot) (slot)
-#define SORTED_SLOT(index) sorted_slots[index]
-#endif
-    // `lane` walks a batch's entries in steps of `chunk_lanes`: the lanes that write partials.
-#ifdef RASTER_TEXELS
-    uint chunk_lanes = chunk;
-#else
-    uint chunk_lanes = LOCAL_SIZE_X;
 #endif
     uint batches = (range.y - range.x + BATCH - 1u) / BATCH;
     for (uint b = batches; b > 0u; --b) {
         uint base = range.x + (b - 1u) * BATCH;
         uint in_batch = min(BATCH, range.y - base);
         if (base >= reach) {
-            // No pixel reaches these entries: their partials are zero.
+            // No pixel reaches these entries: their partials are zero (texels: the host zeroed
+            // the partials, so nothing is written).
+#ifndef RASTER_TEXELS
             float zero[PARTS];
             for (uint p = 0u; p < uint(PARTS); ++p) {
                 zero[p] = 0.0;
             }
-            for (uint e = lane; e < in_batch; e += chunk_lanes) {
-                write_partials(SLOT_INDEX(SORTED_SLOT(base + e)), zero);
+            for (uint e = lid; e < in_batch; e += LOCAL_SIZE_X) {
+                write_partials(sorted_slots[base + e], zero);
             }
+#endif
             continue;
         }
 #ifndef RASTER_TEXELS
@@ -184,6 +175,10 @@ void main() {
         for (uint end = in_batch; end > 0u;) {
             uint first = end > chunk ? end - chunk : 0u;
 #ifdef RASTER_TEXELS
+            if (base + first >= reach) {
+                end = first;
+                continue;
+            }
             float mine[PARTS];
             for (uint p = 0u; p < uint(PARTS); ++p) {
                 mine[p] = 0.0;
@@ -264,7 +259,8 @@ void main() {
             }
 #ifdef RASTER_TEXELS
             if (first + lane < end) {
-                write_partials(SLOT_INDEX(SORTED_SLOT(base + first + lane)), mine);
+                uint slot = texelFetch(SortedSlots, int(base + first + lane)).x;
+                write_partials(slot * params.partials_per_slot + gl_SubgroupID, mine);
             }
 #else
             barrier();
@@ -277,7 +273,7 @@ void main() {
                         sum[p] += s_part[at + p * subgroups + w];
                     }
                 }
-                write_partials(SORTED_SLOT(base + e), sum);
+                write_partials(sorted_slots[base + e], sum);
             }
             barrier();
 #endif

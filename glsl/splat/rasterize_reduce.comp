@@ -27,6 +27,29 @@ layout(push_constant) uniform RasterReduceParams {
     uint partials_per_slot;
 } params;
 
+// RASTER_TEXELS (CPU drivers, see raster_common.glsl): every input is read as texels.
+#ifdef RASTER_TEXELS
+layout(binding = 0) uniform utextureBuffer Order;
+layout(binding = 1) uniform utextureBuffer Offsets;
+layout(binding = 2) uniform utextureBuffer TouchedSorted;
+layout(binding = 3) uniform textureBuffer PartialMeanX;
+layout(binding = 4) uniform textureBuffer PartialMeanY;
+layout(binding = 5) uniform textureBuffer PartialConicA;
+layout(binding = 6) uniform textureBuffer PartialConicB;
+layout(binding = 7) uniform textureBuffer PartialConicC;
+layout(binding = 8) uniform textureBuffer PartialOpacity;
+layout(binding = 9) uniform textureBuffer PartialValue0;
+layout(binding = 10) uniform textureBuffer PartialValue1;
+layout(binding = 11) uniform textureBuffer PartialValue2;
+#if PLANES > 3
+layout(binding = 12) uniform textureBuffer PartialValue3;
+#endif
+#if PLANES > 4
+layout(binding = 13) uniform textureBuffer PartialValue4;
+#endif
+#define READ_U32(Block, array, i) texelFetch(Block, int(i)).x
+#define PARTIAL(Block, array, at) texelFetch(Block, int(at)).x
+#else
 layout(binding = 0) readonly buffer Order { uint order[]; };
 layout(binding = 1) readonly buffer Offsets { uint offsets[]; };
 layout(binding = 2) readonly buffer TouchedSorted { uint touched_sorted[]; };
@@ -45,6 +68,9 @@ layout(binding = 12) readonly buffer PartialValue3 { float partial_value3[]; };
 #if PLANES > 4
 layout(binding = 13) readonly buffer PartialValue4 { float partial_value4[]; };
 #endif
+#define READ_U32(Block, array, i) array[i]
+#define PARTIAL(Block, array, at) array[at]
+#endif
 layout(binding = 14) writeonly buffer Means2dGrad { float d_means2d[]; };
 layout(binding = 15) writeonly buffer ConicsGrad { float d_conics[]; };
 layout(binding = 16) writeonly buffer OpacitiesGrad { float d_opacities[]; };
@@ -58,9 +84,10 @@ void main() {
     if (i >= params.n) {
         return;
     }
-    uint g = order[i];
-    uint first = min(offsets[i], params.capacity);
-    uint end = min(offsets[i] + touched_sorted[i], params.capacity);
+    uint g = READ_U32(Order, order, i);
+    uint offset = READ_U32(Offsets, offsets, i);
+    uint first = min(offset, params.capacity);
+    uint end = min(offset + READ_U32(TouchedSorted, touched_sorted, i), params.capacity);
     float sum[6 + PLANES];
     for (uint p = 0u; p < 6u + PLANES; ++p) {
         sum[p] = 0.0;
@@ -71,20 +98,20 @@ void main() {
             part[p] = 0.0;
         }
         for (uint at = slot * params.partials_per_slot; at < (slot + 1u) * params.partials_per_slot; ++at) {
-            part[0] += partial_mean_x[at];
-            part[1] += partial_mean_y[at];
-            part[2] += partial_conic_a[at];
-            part[3] += partial_conic_b[at];
-            part[4] += partial_conic_c[at];
-            part[5] += partial_opacity[at];
-            part[6] += partial_value0[at];
-            part[7] += partial_value1[at];
-            part[8] += partial_value2[at];
+            part[0] += PARTIAL(PartialMeanX, partial_mean_x, at);
+            part[1] += PARTIAL(PartialMeanY, partial_mean_y, at);
+            part[2] += PARTIAL(PartialConicA, partial_conic_a, at);
+            part[3] += PARTIAL(PartialConicB, partial_conic_b, at);
+            part[4] += PARTIAL(PartialConicC, partial_conic_c, at);
+            part[5] += PARTIAL(PartialOpacity, partial_opacity, at);
+            part[6] += PARTIAL(PartialValue0, partial_value0, at);
+            part[7] += PARTIAL(PartialValue1, partial_value1, at);
+            part[8] += PARTIAL(PartialValue2, partial_value2, at);
 #if PLANES > 3
-            part[9] += partial_value3[at];
+            part[9] += PARTIAL(PartialValue3, partial_value3, at);
 #endif
 #if PLANES > 4
-            part[10] += partial_value4[at];
+            part[10] += PARTIAL(PartialValue4, partial_value4, at);
 #endif
         }
         for (uint p = 0u; p < 6u + PLANES; ++p) {

@@ -2,8 +2,8 @@
 //! format it renders, the planes of one image size, the per-Gaussian attributes it composites,
 //! the upstream and written gradients, and the adjoint's per-intersection partials.
 
-use crate::buffer::{Buffer, MemoryKind};
-use crate::recorder::{bind, Bind};
+use crate::buffer::{Buffer, MemoryKind, TexelFormat};
+use crate::recorder::{bind, bind_texels, Bind};
 use crate::{Context, Result};
 
 use super::project::Projection;
@@ -141,5 +141,10 @@ impl RasterPartials {
 
     pub(super) fn binds(&self) -> impl Iterator<Item = Bind<'_>> {
         PARTIAL_NAMES.iter().zip(&self.planes).map(|(&name, plane)| bind(name, plane))
+    }
+
+    /// The planes as R32F texels (each within `maxTexelBufferElements`, the caller checks).
+    pub(super) fn texel_binds(&self) -> impl Iterator<Item = Bind<'_>> {
+        PARTIAL_NAMES.iter().zip(&self.planes).map(|(&name, plane)| bind_texels(name, plane, TexelFormat::F32))
     }
 }

@@ -73,6 +73,7 @@ struct TexelKernels {
     pack: Kernel<RasterizeParams>,
     forward: Kernel<RasterizeParams>,
     backward: Kernel<RasterizeParams>,
+    reduce: Kernel<RasterReduceParams>,
     max_texels: u64,
     partials_per_slot: usize,
 }
@@ -161,6 +162,7 @@ impl Rasterize {
             pack: Kernel::new(ctx, &variant.pack)?,
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
+            reduce: Kernel::new(ctx, &variant.texel_reduce)?,
             max_texels: ctx.caps().max_texel_buffer_elements,
             partials_per_slot: Self::partials_per_slot(ctx, RasterLoads::Texels),
         })
@@ -377,6 +379,13 @@ impl Rasterize {
             let (kernel, mut binds) = match texels {
                 Some(texels) => {
                     per_slot = texels.partials_per_slot;
+                    // The texel kernel writes only the partials of entries some pixel reaches.
+                    let bytes = (bins.capacity() * per_slot * 4) as u64;
+                    if bytes > 0 {
+                        for plane in &partials.planes {
+                            rec.fill_words(plane.raw(), 0, bytes, 0);
+                        }
+                    }
                     let mut binds = self.record_pack(rec, texels, bins, inputs);
                     binds.push(bind_texels("SortedSlots", &bins.sorted_slots, TexelFormat::U32));
                     (&texels.backward, binds)
@@ -400,16 +409,36 @@ impl Rasterize {
             let (tiles_x, tiles_y) = bins.tiles();
             rec.dispatch_grid(kernel, &binds, &Self::params(inputs, out, per_slot), [tiles_x, tiles_y, 1]);
         }
-        let mut binds = vec![
-            bind("Order", &bins.order),
-            bind("Offsets", &bins.offsets),
-            bind("TouchedSorted", &bins.touched_sorted),
+        let texel_reduce = self.texels.as_ref().filter(|t| {
+            let fits = |len: usize| len as u64 <= t.max_texels;
+            partials.planes.iter().all(|plane| fits(plane.len())) && fits(bins.order.len())
+        });
+        let (reduce, mut binds) = match texel_reduce {
+            Some(texels) => {
+                let mut binds = vec![
+                    bind_texels("Order", &bins.order, TexelFormat::U32),
+                    bind_texels("Offsets", &bins.offsets, TexelFormat::U32),
+                    bind_texels("TouchedSorted", &bins.touched_sorted, TexelFormat::U32),
+                ];
+                binds.extend(partials.texel_binds());
+                (&texels.reduce, binds)
+            }
+            None => {
+                let mut binds = vec![
+                    bind("Order", &bins.order),
+                    bind("Offsets", &bins.offsets),
+                    bind("TouchedSorted", &bins.touched_sorted),
+                ];
+                binds.extend(partials.binds());
+                (&self.reduce, binds)
+            }
+        };
+        binds.extend([
             bind("Means2dGrad", grads.means2d),
             bind("ConicsGrad", grads.conics),
             bind("OpacitiesGrad", grads.opacities),
             bind("ColorsGrad", grads.colors),
-        ];
-        binds.extend(partials.binds());
+        ]);
         if let Some((_, d_depths)) = depth {
             binds.push(bind("DepthsGrad", d_depths));
         }
@@ -418,6 +447,6 @@ impl Rasterize {
             capacity: as_u32(bins.capacity(), "intersection capacity"),
             partials_per_slot: as_u32(per_slot, "partials per intersection"),
         };
-        rec.dispatch(&self.reduce, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(reduce, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }
 }

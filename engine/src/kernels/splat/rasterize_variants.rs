@@ -25,7 +25,8 @@ const COMMON: [BindingDecl; 7] = [
     b("Colors", Access::Read),
     b("Background", Access::Read),
 ];
-// `Values`, `Records` (and the adjoint's `SortedSlots`) are texel buffers in the texel variants' SPIR-V.
+// `Values`, `Records` (and the adjoint's `SortedSlots`, every input of its texel reduce) are texel
+// buffers in the texel variants' SPIR-V.
 const TEXEL_COMMON: [BindingDecl; 4] = [
     b("TileRanges", Access::Read),
     b("Values", Access::Read),
@@ -150,6 +151,8 @@ pub(crate) struct Variant {
     pub pack: KernelDecl,
     /// The adjoint's per-Gaussian sums.
     pub reduce: KernelDecl,
+    /// The same, reading every input as texels.
+    pub texel_reduce: KernelDecl,
 }
 
 /// Every compiled format (`glsl/shaders.toml`); add a channel count there and here.
@@ -167,6 +170,7 @@ pub(crate) static VARIANTS: [Variant; 4] = [
         ],
         pack: variant!("splat_rasterize_rgb_pack", PACK),
         reduce: variant!("splat_rasterize_rgb_reduce", REDUCE_C3),
+        texel_reduce: variant!("splat_rasterize_rgb_texels_reduce", REDUCE_C3),
     },
     Variant {
         channels: 3,
@@ -187,6 +191,7 @@ pub(crate) static VARIANTS: [Variant; 4] = [
         ],
         pack: variant!("splat_rasterize_rgb_depth_pack", PACK_DEPTH),
         reduce: variant!("splat_rasterize_rgb_depth_reduce", REDUCE_C3_DEPTH),
+        texel_reduce: variant!("splat_rasterize_rgb_depth_texels_reduce", REDUCE_C3_DEPTH),
     },
     Variant {
         channels: 4,
@@ -201,6 +206,7 @@ pub(crate) static VARIANTS: [Variant; 4] = [
         ],
         pack: variant!("splat_rasterize_c4_pack", PACK),
         reduce: variant!("splat_rasterize_c4_reduce", REDUCE_C4),
+        texel_reduce: variant!("splat_rasterize_c4_texels_reduce", REDUCE_C4),
     },
     Variant {
         channels: 4,
@@ -221,5 +227,6 @@ pub(crate) static VARIANTS: [Variant; 4] = [
         ],
         pack: variant!("splat_rasterize_c4_depth_pack", PACK_DEPTH),
         reduce: variant!("splat_rasterize_c4_depth_reduce", REDUCE_C4_DEPTH),
+        texel_reduce: variant!("splat_rasterize_c4_depth_texels_reduce", REDUCE_C4_DEPTH),
     },
 ];

@@ -26,14 +26,18 @@ TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_projec
 # Per width, nn_layers leaves out its finite differences and its run-to-run and texel-vs-staged
 # comparisons (the gradients they check are compared with the float64 CPU reference at every
 # width by the reference, odd-size, multi-tile and tighter-limit cases, which reach every tile
-# and both kernel families the width changes).
+# and both kernel families the width changes). The rasterizer's texel-vs-staged bit comparison
+# runs at the native width only: at other widths llvmpipe's optimizer compiles the two kernels'
+# identical float operations differently (ulp-level differences in about 10 % of the position
+# gradients at 4 and 16–64 lanes, none with GALLIVM_PERF=nopt); every rasterizer case against
+# the CPU reference still runs both kernels at every width.
 for width in 128 512 1024 2048; do
     echo "== subgroup size $((width / 32)) (LP_NATIVE_VECTOR_WIDTH=$width)"
     LP_NATIVE_VECTOR_WIDTH=$width cargo test --release -p texavatars-tests --test engine --test scan --test radix_sort \
         --test splat_rasterize --test splat_chain --test nn_layers --test nn_stack --test loss \
         -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding --skip two_to_the_24 \
         --skip adjoints_match_central_finite_differences --skip gradients_are_bit_identical_run_to_run \
-        --skip texel_and_staged_kernels_agree_bit_for_bit
+        --skip texel_and_staged_kernels_agree_bit_for_bit --skip texel_and_staged_rasterizers_agree_bit_for_bit
 done
 # `texavatars batch` on a real Slurm: a one-node cluster on localhost, started and stopped here.
 scripts/test_slurm.sh

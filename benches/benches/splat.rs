@@ -13,8 +13,8 @@
 //! timed repetitions (default 11, the other engine's median of 11); `SPLAT_BENCH_SIZES=256x256,
 //! 550x802` picks the images (WIDTHxHEIGHT; default 256² and 512²); `SPLAT_BENCH_LARGE=1` adds
 //! N = 10⁶ and 550×802, 1024²; `SPLAT_BENCH_ROWS` picks the rasterizer's pixels per invocation
-//! (default: the device's, `Rasterize::rows_for`); `SPLAT_BENCH_LOADS=staged|texels` how it reads
-//! each entry's Gaussian (default: the device's, `Rasterize::loads_for`; texels at 8 rows only).
+//! of the staged kernels (default: the device's, `Rasterize::rows_for`); `SPLAT_BENCH_LOADS=staged|
+//! texels` how it reads each entry's Gaussian (default: the device's, `Rasterize::loads_for`).
 
 use engine::kernels::splat::bin::rectangle_tiles_f32;
 use engine::kernels::splat::project_cpu::project_cpu;
@@ -153,11 +153,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Ok("staged") => RasterLoads::Staged,
         Ok("texels") => RasterLoads::Texels,
         Ok(other) => return Err(format!("SPLAT_BENCH_LOADS: \"{other}\" is not staged or texels").into()),
-        Err(_) if rows == TEXEL_ROWS => Rasterize::loads_for(&ctx),
-        Err(_) => RasterLoads::Staged,
+        Err(_) => Rasterize::loads_for(&ctx),
     };
     let splatter = Splatter::with_rasterize(&ctx, Rasterize::with_loads(&ctx, RasterFormat::RGB, rows, loads)?)?;
-    println!("rasterizer: {rows} pixels per invocation, {loads:?} loads");
+    match loads {
+        RasterLoads::Staged => println!("rasterizer: staged loads, {rows} pixels per invocation"),
+        RasterLoads::Texels => println!("rasterizer: texel loads, {TEXEL_ROWS} pixels per invocation"),
+    }
     let mut results = Vec::new();
     for &n in &counts {
         let scene = RandomBox::new(n);
@@ -240,7 +242,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let comparison = print_comparison(&results);
     let report = json!({
         "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full,
-        "reps": reps, "rasterizer_rows": rows, "rasterizer_loads": format!("{loads:?}"), "results": results, "other_engine_quiet": comparison,
+        "reps": reps, "rasterizer_rows": if loads == RasterLoads::Texels { TEXEL_ROWS } else { rows }, "rasterizer_loads": format!("{loads:?}"), "results": results, "other_engine_quiet": comparison,
     });
     let path = write_report("splat", &report)?;
     println!("report: {}", path.display());

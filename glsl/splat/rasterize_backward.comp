@@ -11,8 +11,8 @@
 // the subgroups in order: one partial per intersection, at slot j.
 // RASTER_TEXELS: no shared memory and no barrier (on a CPU driver a barrier turns the kernel into
 // coroutines whose state lives in memory): each subgroup writes its own sum, at
-// j · partials_per_slot + gl_SubgroupID, and the reduce adds a slot's subgroups in order first,
-// so the gradients are the same bits as the staged kernels'. The host zeroes the partials
+// j · partials_per_slot + gl_SubgroupID, and the reduce adds a slot's subgroups in order first:
+// the staged kernels' float operations in their order. The host zeroes the partials
 // first (vkCmdFillBuffer) and only entries some pixel of the subgroup reaches are written.
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require

@@ -11,7 +11,7 @@ use engine::kernels::splat::bin::{
 use engine::kernels::splat::project::Projection;
 use engine::kernels::splat::rasterize::{
     RasterFormat, RasterGrads, RasterInputs, RasterLoads, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
-    ROW_VARIANTS, TEXEL_ROWS,
+    TEXEL_ROWS,
 };
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::TILE_SIZE;
@@ -163,12 +163,15 @@ fn render(
     }
 }
 
-/// The staged kernels with every compiled number of pixels per invocation, and the texel
-/// kernels where this device reads texels (each device uses one of them).
+/// The staged kernels a device picks (2 pixels per invocation on GPUs, 8 on CPU drivers) and the
+/// texel kernels where this device reads texels (with the 8-row staged fallback). The staged
+/// 16-row kernels are the texel kernels' bitwise twin, checked by
+/// `texel_and_staged_rasterizers_agree_bit_for_bit` (GPU-assisted validation's compile of them
+/// takes over 15 minutes, and these cases run under it).
 fn kernels(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
-    let mut paths: Vec<(u32, RasterLoads)> = ROW_VARIANTS.iter().map(|&rows| (rows, RasterLoads::Staged)).collect();
+    let mut paths = vec![(2, RasterLoads::Staged), (8, RasterLoads::Staged)];
     if Rasterize::loads_for(gpu) == RasterLoads::Texels {
-        paths.push((TEXEL_ROWS, RasterLoads::Texels));
+        paths.push((8, RasterLoads::Texels));
     }
     paths
         .into_iter()

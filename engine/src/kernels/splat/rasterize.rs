@@ -26,7 +26,10 @@
 //!   driver a barrier turns a kernel into coroutines whose state lives in memory): each subgroup
 //!   writes its own partial per intersection ([`RasterPartials`] holds
 //!   [`Rasterize::partials_per_slot`] per intersection there) and the reduce adds them in
-//!   subgroup order first, so the gradients are the same bits as the staged kernels' too.
+//!   subgroup order first. So the texel kernels do the staged kernels' float operations in the
+//!   same order; on lavapipe at its native width they give the same bits as the 16-row staged
+//!   kernels (tested; at other vector widths its optimizer compiles the two differently, to
+//!   ulp-level differences).
 
 use crate::buffer::TexelFormat;
 use crate::kernel::Kernel;
@@ -96,12 +99,12 @@ impl Rasterize {
         Self::with_loads(ctx, format, Self::rows_for(ctx), Self::loads_for(ctx))
     }
 
-    /// Pixels per invocation for this device: 8 on a CPU driver, whose subgroup reductions and
-    /// shared-memory loads are lane loops, so each one should cover as many pixels as possible
-    /// (16 ran 1.15–1.3× faster forward + backward on lavapipe, but GPU-assisted validation's
-    /// compile of its variants took over 15 minutes, so it is not built); 2 on a GPU, where they
-    /// are a few shuffles and more invocations per tile hide latency. (Chosen without a GPU to
-    /// measure on: `benches/benches/splat.rs` times both with `SPLAT_BENCH_ROWS`.)
+    /// Pixels per invocation of the staged kernels for this device: 8 on a CPU driver (where
+    /// they are the texel path's fallback), whose subgroup reductions and shared-memory loads are
+    /// lane loops, so each one should cover many pixels (the staged 16-row kernels ran faster
+    /// there but GPU-assisted validation's compile of them took over 15 minutes); 2 on a GPU,
+    /// where they are a few shuffles and more invocations per tile hide latency. (Chosen without
+    /// a GPU to measure on: `benches/benches/splat.rs` times each with `SPLAT_BENCH_ROWS`.)
     pub fn rows_for(ctx: &Context) -> u32 {
         if ctx.caps().is_cpu() {
             8
@@ -119,16 +122,14 @@ impl Rasterize {
         }
     }
 
-    /// Pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]), with
-    /// this device's loads at [`TEXEL_ROWS`] and staged ones otherwise.
+    /// Staged pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]).
     pub fn with_rows(ctx: &Context, format: RasterFormat, rows: u32) -> Result<Self> {
-        let loads = if rows == TEXEL_ROWS { Self::loads_for(ctx) } else { RasterLoads::Staged };
-        Self::with_loads(ctx, format, rows, loads)
+        Self::with_loads(ctx, format, rows, RasterLoads::Staged)
     }
 
-    /// Pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]; the
-    /// texel path needs [`TEXEL_ROWS`]) and `loads`. The texel path also builds the staged
-    /// kernels it falls back to.
+    /// Pipelines for `format` with `loads`: staged kernels with `rows` pixels per invocation (one
+    /// of [`ROW_VARIANTS`]) and, for texels, the texel kernels at [`TEXEL_ROWS`], which a frame
+    /// takes wherever its buffers fit texel views (the staged ones otherwise).
     pub fn with_loads(ctx: &Context, format: RasterFormat, rows: u32, loads: RasterLoads) -> Result<Self> {
         let Some(variant) = VARIANTS.iter().find(|v| v.channels == format.channels && v.depth == format.depth) else {
             let built: Vec<usize> = VARIANTS.iter().map(|v| v.channels).collect();
@@ -137,10 +138,6 @@ impl Rasterize {
         let Some(at) = ROW_VARIANTS.iter().position(|&r| r == rows) else {
             panic!("the rasterizer is built for {ROW_VARIANTS:?} pixels per invocation, not {rows}");
         };
-        assert!(
-            loads == RasterLoads::Staged || rows == TEXEL_ROWS,
-            "the texel rasterizer is built for {TEXEL_ROWS} pixels per invocation, not {rows}"
-        );
         let [forward, backward] = &variant.staged[at];
         let texels = match loads {
             RasterLoads::Staged => None,
@@ -186,7 +183,7 @@ impl Rasterize {
         }
     }
 
-    /// Pixels per invocation of these pipelines.
+    /// Pixels per invocation of these pipelines' staged kernels (the texel ones have [`TEXEL_ROWS`]).
     pub fn rows(&self) -> u32 {
         self.rows
     }

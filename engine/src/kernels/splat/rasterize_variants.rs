@@ -8,10 +8,10 @@ use crate::include_spirv;
 use crate::kernel::{binding as b, Access, BindingDecl, KernelDecl};
 
 /// Pixels per invocation of the compiled staged rasterizer variants (`ROWS` in `rasterize.comp`).
-pub const ROW_VARIANTS: [u32; 2] = [2, 8];
+pub const ROW_VARIANTS: [u32; 3] = [2, 8, 16];
 
 /// Pixels per invocation of the compiled texel variants.
-pub const TEXEL_ROWS: u32 = 8;
+pub const TEXEL_ROWS: u32 = 16;
 
 /// Floats per Gaussian of the texel variants' records: three RGBA32F texels.
 pub const RECORD_FLOATS: usize = 12;
@@ -144,7 +144,7 @@ pub(crate) struct Variant {
     /// Whether the accumulated-depth plane is rendered.
     pub depth: bool,
     /// `[forward, adjoint partials]` per [`ROW_VARIANTS`] entry.
-    pub staged: [[KernelDecl; 2]; 2],
+    pub staged: [[KernelDecl; 2]; 3],
     /// `[forward, adjoint partials]` of the texel path, at [`TEXEL_ROWS`].
     pub texels: [KernelDecl; 2],
     /// The texel path's records.
@@ -163,10 +163,11 @@ pub(crate) static VARIANTS: [Variant; 4] = [
         staged: [
             [variant!("splat_rasterize_rgb_r2", FORWARD), variant!("splat_rasterize_rgb_r2_backward", BACKWARD_C3)],
             [variant!("splat_rasterize_rgb_r8", FORWARD), variant!("splat_rasterize_rgb_r8_backward", BACKWARD_C3)],
+            [variant!("splat_rasterize_rgb_r16", FORWARD), variant!("splat_rasterize_rgb_r16_backward", BACKWARD_C3)],
         ],
         texels: [
-            variant!("splat_rasterize_rgb_r8_texels", TEXEL_FORWARD),
-            variant!("splat_rasterize_rgb_r8_texels_backward", TEXEL_BACKWARD_C3),
+            variant!("splat_rasterize_rgb_r16_texels", TEXEL_FORWARD),
+            variant!("splat_rasterize_rgb_r16_texels_backward", TEXEL_BACKWARD_C3),
         ],
         pack: variant!("splat_rasterize_rgb_pack", PACK),
         reduce: variant!("splat_rasterize_rgb_reduce", REDUCE_C3),
@@ -184,10 +185,14 @@ pub(crate) static VARIANTS: [Variant; 4] = [
                 variant!("splat_rasterize_rgb_depth_r8", FORWARD_DEPTH),
                 variant!("splat_rasterize_rgb_depth_r8_backward", BACKWARD_C3_DEPTH),
             ],
+            [
+                variant!("splat_rasterize_rgb_depth_r16", FORWARD_DEPTH),
+                variant!("splat_rasterize_rgb_depth_r16_backward", BACKWARD_C3_DEPTH),
+            ],
         ],
         texels: [
-            variant!("splat_rasterize_rgb_depth_r8_texels", TEXEL_FORWARD_DEPTH),
-            variant!("splat_rasterize_rgb_depth_r8_texels_backward", TEXEL_BACKWARD_C3_DEPTH),
+            variant!("splat_rasterize_rgb_depth_r16_texels", TEXEL_FORWARD_DEPTH),
+            variant!("splat_rasterize_rgb_depth_r16_texels_backward", TEXEL_BACKWARD_C3_DEPTH),
         ],
         pack: variant!("splat_rasterize_rgb_depth_pack", PACK_DEPTH),
         reduce: variant!("splat_rasterize_rgb_depth_reduce", REDUCE_C3_DEPTH),
@@ -199,10 +204,11 @@ pub(crate) static VARIANTS: [Variant; 4] = [
         staged: [
             [variant!("splat_rasterize_c4_r2", FORWARD), variant!("splat_rasterize_c4_r2_backward", BACKWARD_C4)],
             [variant!("splat_rasterize_c4_r8", FORWARD), variant!("splat_rasterize_c4_r8_backward", BACKWARD_C4)],
+            [variant!("splat_rasterize_c4_r16", FORWARD), variant!("splat_rasterize_c4_r16_backward", BACKWARD_C4)],
         ],
         texels: [
-            variant!("splat_rasterize_c4_r8_texels", TEXEL_FORWARD),
-            variant!("splat_rasterize_c4_r8_texels_backward", TEXEL_BACKWARD_C4),
+            variant!("splat_rasterize_c4_r16_texels", TEXEL_FORWARD),
+            variant!("splat_rasterize_c4_r16_texels_backward", TEXEL_BACKWARD_C4),
         ],
         pack: variant!("splat_rasterize_c4_pack", PACK),
         reduce: variant!("splat_rasterize_c4_reduce", REDUCE_C4),
@@ -220,10 +226,14 @@ pub(crate) static VARIANTS: [Variant; 4] = [
                 variant!("splat_rasterize_c4_depth_r8", FORWARD_DEPTH),
                 variant!("splat_rasterize_c4_depth_r8_backward", BACKWARD_C4_DEPTH),
             ],
+            [
+                variant!("splat_rasterize_c4_depth_r16", FORWARD_DEPTH),
+                variant!("splat_rasterize_c4_depth_r16_backward", BACKWARD_C4_DEPTH),
+            ],
         ],
         texels: [
-            variant!("splat_rasterize_c4_depth_r8_texels", TEXEL_FORWARD_DEPTH),
-            variant!("splat_rasterize_c4_depth_r8_texels_backward", TEXEL_BACKWARD_C4_DEPTH),
+            variant!("splat_rasterize_c4_depth_r16_texels", TEXEL_FORWARD_DEPTH),
+            variant!("splat_rasterize_c4_depth_r16_texels_backward", TEXEL_BACKWARD_C4_DEPTH),
         ],
         pack: variant!("splat_rasterize_c4_depth_pack", PACK_DEPTH),
         reduce: variant!("splat_rasterize_c4_depth_reduce", REDUCE_C4_DEPTH),

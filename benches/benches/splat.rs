@@ -156,10 +156,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Err(_) => Rasterize::loads_for(&ctx),
     };
     let splatter = Splatter::with_rasterize(&ctx, Rasterize::with_loads(&ctx, RasterFormat::RGB, rows, loads)?)?;
-    match loads {
-        RasterLoads::Staged => println!("rasterizer: staged loads, {rows} pixels per invocation"),
-        RasterLoads::Texels => println!("rasterizer: texel loads, {TEXEL_ROWS} pixels per invocation"),
-    }
+    println!("rasterizer: {}", splatter.rasterize.describe());
     let mut results = Vec::new();
     for &n in &counts {
         let scene = RandomBox::new(n);

@@ -232,7 +232,7 @@ fn rasterize_matches_the_reference_vectors() {
     let gpu = gpu();
     for k in kernels(&gpu, RasterFormat::RGB) {
         let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 14, &up);
-        let what = |name: &str| format!("{name} ({} pixels per invocation)", k.rasterize.rows());
+        let what = |name: &str| format!("{name} ({})", k.rasterize.describe());
         assert_eq!(got.total, tiles_touched(&scene, width, height).iter().sum::<u32>(), "intersections");
         assert_close(&what("image"), &got.image, &want_image, 1e-5, 1e-4);
         assert_close(&what("alpha"), &got.alpha, &f("alpha"), 1e-5, 1e-4);
@@ -388,7 +388,7 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
                 let up = random_upstream(&mut rng, width, height);
                 let bg = [0.3, 0.6, 0.1];
                 let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 16, &up);
-                let label = format!("{width}×{height}, N = {n}, {format:?}, {} rows", k.rasterize.rows());
+                let label = format!("{width}×{height}, N = {n}, {format:?}, {}", k.rasterize.describe());
                 assert_eq!(
                     got.total,
                     tiles_touched(&scene, width, height).iter().sum::<u32>(),
@@ -494,7 +494,7 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
         for k in kernels(&gpu, format) {
             let scene = dirty.clone();
             let got = render(&gpu, &k, &scene, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
-            let label = format!("{format:?}, {} rows", k.rasterize.rows());
+            let label = format!("{format:?}, {}", k.rasterize.describe());
             let all = got
                 .image
                 .iter()
@@ -675,7 +675,7 @@ fn opacity_aware_binning_drops_only_tiles_no_pixel_can_see() {
         for k in kernels(&gpu, RasterFormat::RGB) {
             let got = render(&gpu, &k, &scene, width, height, &[0.2; 3], 1 << 16, &up);
             assert_eq!(got.total as usize, kept, "GPU and host mirror of the tile rule agree");
-            let label = format!("opacity-aware binning, {} rows", k.rasterize.rows());
+            let label = format!("opacity-aware binning, {}", k.rasterize.describe());
             check_against_cpu(&got, &scene, &setup(width, height, false, &[0.2; 3]), &up, &label);
         }
     }
@@ -703,16 +703,10 @@ fn the_adjoint_gives_the_same_bytes_run_to_run() {
         };
         assert!(
             runs[0].d_means2d.iter().any(|&v| v != 0.0),
-            "{format:?}, {} rows, {:?}: no gradient at all",
-            k.rasterize.rows(),
-            k.rasterize.loads()
+            "{format:?}, {}: no gradient at all",
+            k.rasterize.describe()
         );
-        assert!(
-            runs.iter().all(|r| bits(r) == bits(&runs[0])),
-            "{format:?}, {} rows, {:?}: runs differ",
-            k.rasterize.rows(),
-            k.rasterize.loads()
-        );
+        assert!(runs.iter().all(|r| bits(r) == bits(&runs[0])), "{format:?}, {}: runs differ", k.rasterize.describe());
     }
 }
 

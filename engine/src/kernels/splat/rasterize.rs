@@ -174,6 +174,14 @@ impl Rasterize {
         }
     }
 
+    /// The path these pipelines take where the frame's buffers allow, in words (for labels).
+    pub fn describe(&self) -> String {
+        match self.loads() {
+            RasterLoads::Staged => format!("staged loads, {} pixels per invocation", self.rows),
+            RasterLoads::Texels => format!("texel loads, {TEXEL_ROWS} pixels per invocation"),
+        }
+    }
+
     /// The loads these pipelines use where the frame's buffers allow.
     pub fn loads(&self) -> RasterLoads {
         if self.texels.is_some() {

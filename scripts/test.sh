@@ -29,8 +29,8 @@ TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_projec
 # and both kernel families the width changes). The rasterizer's texel-vs-staged bit comparison
 # runs at the native width only: at other widths llvmpipe's optimizer compiles the two kernels'
 # identical float operations differently (ulp-level differences in about 10 % of the position
-# gradients at 4 and 16–64 lanes, none with GALLIVM_PERF=nopt); every rasterizer case against
-# the CPU reference still runs both kernels at every width.
+# gradients at 4 and 16–64 lanes; with GALLIVM_PERF=nopt the pattern moves, 64 lanes agreeing and
+# 8 not); every rasterizer case against the CPU reference still runs both kernels at every width.
 for width in 128 512 1024 2048; do
     echo "== subgroup size $((width / 32)) (LP_NATIVE_VECTOR_WIDTH=$width)"
     LP_NATIVE_VECTOR_WIDTH=$width cargo test --release -p texavatars-tests --test engine --test scan --test radix_sort \

@@ -237,9 +237,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let comparison = print_comparison(&results);
+    let rasterizer_rows = if loads == RasterLoads::Texels { TEXEL_ROWS } else { rows };
     let report = json!({
         "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full,
-        "reps": reps, "rasterizer_rows": if loads == RasterLoads::Texels { TEXEL_ROWS } else { rows }, "rasterizer_loads": format!("{loads:?}"), "results": results, "other_engine_quiet": comparison,
+        "reps": reps, "rasterizer_rows": rasterizer_rows, "rasterizer_loads": format!("{loads:?}"),
+        "results": results, "other_engine_quiet": comparison,
     });
     let path = write_report("splat", &report)?;
     println!("report: {}", path.display());

@@ -81,6 +81,13 @@ struct TexelKernels {
     partials_per_slot: usize,
 }
 
+impl TexelKernels {
+    /// Whether `texels` texels fit one texel view.
+    fn holds(&self, texels: usize) -> bool {
+        texels as u64 <= self.max_texels
+    }
+}
+
 /// The rasterizer's pipelines for one [`RasterFormat`].
 #[derive(Debug)]
 pub struct Rasterize {
@@ -267,20 +274,11 @@ impl Rasterize {
     /// fit one texel view each (buffers are bound whole, at offset 0).
     fn texel_path(&self, bins: &Bins) -> Option<&TexelKernels> {
         let texels = self.texels.as_ref()?;
-        let fits =
-            bins.sorted_ids.len() as u64 <= texels.max_texels && (bins.records.len() / 4) as u64 <= texels.max_texels;
-        fits.then_some(texels)
+        (texels.holds(bins.sorted_ids.len()) && texels.holds(bins.records.len() / 4)).then_some(texels)
     }
 
-    /// Records the pack of the first `inputs.n` Gaussians' records into `bins.records`; returns
-    /// the texel kernels' input bindings.
-    fn record_pack<'a>(
-        &self,
-        rec: &mut Recorder,
-        texels: &TexelKernels,
-        bins: &'a Bins,
-        inputs: &RasterInputs<'a>,
-    ) -> Vec<Bind<'a>> {
+    /// Records the pack of the first `inputs.n` Gaussians' records into `bins.records`.
+    fn record_pack(&self, rec: &mut Recorder, texels: &TexelKernels, bins: &Bins, inputs: &RasterInputs<'_>) {
         let n = inputs.n;
         assert!(
             bins.records.len() >= RECORD_FLOATS * n,
@@ -301,6 +299,10 @@ impl Rasterize {
         let params =
             RasterizeParams { n: as_u32(n, "Gaussians"), width: 0, height: 0, tiles_x: 0, partials_per_slot: 0 };
         rec.dispatch(&texels.pack, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+
+    /// The texel kernels' input bindings (the records [`Rasterize::record_pack`] wrote).
+    fn texel_inputs<'a>(bins: &'a Bins, inputs: &RasterInputs<'a>) -> Vec<Bind<'a>> {
         vec![
             bind("TileRanges", &bins.tile_ranges),
             bind_texels("Values", &bins.sorted_ids, TexelFormat::U32),
@@ -316,7 +318,10 @@ impl Rasterize {
             return;
         }
         let (kernel, mut binds) = match self.texel_path(bins) {
-            Some(texels) => (&texels.forward, self.record_pack(rec, texels, bins, inputs)),
+            Some(texels) => {
+                self.record_pack(rec, texels, bins, inputs);
+                (&texels.forward, Self::texel_inputs(bins, inputs))
+            }
             None => (&self.forward, self.inputs(bins, inputs)),
         };
         binds.extend([
@@ -333,7 +338,8 @@ impl Rasterize {
     }
 
     /// Records the adjoint of [`Rasterize::record`] (same `bins`, `inputs` — whose `n` is the
-    /// binning's — and `out`): partials into `partials`, then the gradients, written.
+    /// binning's — and `out`, all as that forward left them, including the texel path's
+    /// records in `bins`): partials into `partials`, then the gradients, written.
     #[allow(clippy::too_many_arguments)]
     pub fn record_backward(
         &self,
@@ -391,7 +397,8 @@ impl Rasterize {
                             rec.fill_words(plane.raw(), 0, bytes, 0);
                         }
                     }
-                    let mut binds = self.record_pack(rec, texels, bins, inputs);
+                    // The forward's records: same bins and inputs, so the same texel path.
+                    let mut binds = Self::texel_inputs(bins, inputs);
                     binds.push(bind_texels("SortedSlots", &bins.sorted_slots, TexelFormat::U32));
                     (&texels.backward, binds)
                 }
@@ -414,10 +421,10 @@ impl Rasterize {
             let (tiles_x, tiles_y) = bins.tiles();
             rec.dispatch_grid(kernel, &binds, &Self::params(inputs, out, per_slot), [tiles_x, tiles_y, 1]);
         }
-        let texel_reduce = self.texels.as_ref().filter(|t| {
-            let fits = |len: usize| len as u64 <= t.max_texels;
-            partials.planes.iter().all(|plane| fits(plane.len())) && fits(bins.order.len())
-        });
+        let texel_reduce = self
+            .texels
+            .as_ref()
+            .filter(|t| partials.planes.iter().all(|plane| t.holds(plane.len())) && t.holds(bins.order.len()));
         let (reduce, mut binds) = match texel_reduce {
             Some(texels) => {
                 let mut binds = vec![

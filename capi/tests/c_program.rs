@@ -1,10 +1,15 @@
-//! A C program (`tests/c/render_frame.c`, compiled here with `cc -Wall -Werror` against
-//! `include/texavatars.h` and the cdylib) that owns its Vulkan instance, device, queue, command
-//! buffer and fence renders an avatar's frame through the C ABI, with the validation layer on:
-//! its image equals `avatar::Renderer::render` of the same frame bit for bit, and the calls it
-//! makes wrongly on purpose are refused with a status and a message.
+//! A C program (`tests/c/render_frame.c`, compiled here with `cc -Wall -Werror` against the
+//! header and library as `scripts/install_capi.sh` installs them) that owns its Vulkan
+//! instance, device, queue, command buffer and fence renders an avatar's frame through the C
+//! ABI, with the validation layer on:
+//! its image equals `avatar::Renderer::render` of the same frame bit for bit, the calls it
+//! makes wrongly on purpose (null and out-of-range handles included) are refused with a status
+//! and a message, and a renderer destroyed with a finished frame never reported completed
+//! leaves nothing for the layer to report when the host destroys its device.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::Command;
 
 use avatar::{Avatar, Renderer};
@@ -13,31 +18,13 @@ use texavatars::model::TrainConfig;
 use texavatars::synth::SynthConfig;
 use texavatars::train::Trainer;
 
-fn scratch() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("texavatars-capi-test-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-/// The directory holding `libtexavatars_capi.so` of this build.
-fn library_dir() -> PathBuf {
-    let deps = std::env::current_exe().unwrap().parent().unwrap().to_path_buf();
-    for dir in [deps.clone(), deps.parent().unwrap().to_path_buf()] {
-        if dir.join("libtexavatars_capi.so").exists() {
-            return dir;
-        }
-    }
-    panic!("libtexavatars_capi.so is not next to {} or in its parent", deps.display());
-}
-
 fn f32s(out: &mut Vec<u8>, values: impl IntoIterator<Item = f32>) {
     values.into_iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
 }
 
 #[test]
 fn a_c_host_renders_an_avatar_through_the_c_abi() {
-    let dir = scratch();
+    let dir = common::scratch("c-program");
     let data = dir.join("head");
     let synth = SynthConfig {
         width: 40,
@@ -77,13 +64,16 @@ fn a_c_host_renders_an_avatar_through_the_c_abi() {
     f32s(&mut frame, camera.world_to_camera.iter().flatten().copied());
     std::fs::write(dir.join("frame.bin"), &frame).unwrap();
 
-    let (lib, program) = (library_dir(), dir.join("render_frame"));
+    // Installed, so that the host finds the library by its SONAME as a real one would.
+    let prefix = dir.join("prefix");
+    common::install(&prefix);
+    let (lib, program) = (prefix.join("lib"), dir.join("render_frame"));
     let here = Path::new(env!("CARGO_MANIFEST_DIR"));
     let cc = Command::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
         .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-missing-field-initializers", "-o"])
         .arg(&program)
         .arg("-I")
-        .arg(here.join("include"))
+        .arg(prefix.join("include"))
         .arg(here.join("tests/c/render_frame.c"))
         .arg(format!("-L{}", lib.display()))
         .arg(format!("-Wl,-rpath,{}", lib.display()))
@@ -106,13 +96,22 @@ fn a_c_host_renders_an_avatar_through_the_c_abi() {
         !stdout.contains("Validation") && !stderr.contains("Validation"),
         "validation messages:\n{stdout}\n{stderr}"
     );
+    assert!(!stderr.contains("leaked"), "the engine leaked a recording:\n{stderr}");
     for expected in [
+        "refused: null get_instance_proc_addr 1 argument `host->get_instance_proc_addr` is null",
+        "refused: null instance 1 argument `host->instance` is null",
+        "refused: null physical_device 1 argument `host->physical_device` is null",
+        "refused: null device 1 argument `host->device` is null",
+        "refused: null queue 1 argument `host->queue` is null",
+        "refused: family 1 host->queue_family_index is ",
         "refused: load 2 /nonexistent/avatar.safetensors:",
         "refused: renderer 1 image size 0×48",
         "refused: record before pose 1 no camera",
         "refused: pose 1 the mesh has",
         "refused: camera 1 k = ",
+        "refused: camera row 1 world_to_camera's last row is [0.0, 0.0, 0.25, 1.0]",
         "refused: record twice 1 the previous frame was not completed",
+        "refused: completed twice 1 nothing pending",
         "rendered 40x48",
     ] {
         assert!(stdout.contains(expected), "{expected:?} not in:\n{stdout}");

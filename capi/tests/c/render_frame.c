@@ -8,7 +8,9 @@
  * 15 f32 pose, 128 f32 emotion, 9 f32 K (row-major), 16 f32 world_to_camera (row-major).
  * IMAGE: the planar [3][H][W] floats. With TEXAVATARS_VALIDATION=1 the Khronos validation
  * layer is enabled (its messages go to stdout). Also prints the messages of calls that must
- * be refused ("refused: <status> <message>"). */
+ * be refused ("refused: <what> <status> <message>"). Last it records one more frame, waits for
+ * its fence and destroys the renderer without txav_renderer_completed, which must release the
+ * frame's resources (else the layer reports them when the device is destroyed). */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -96,6 +98,7 @@ int main(int argc, char **argv) {
     }
     uint32_t families = 0;
     vkGetPhysicalDeviceQueueFamilyProperties(pd, &families, NULL);
+    const uint32_t family_count = families;
     VkQueueFamilyProperties fp[16];
     families = families > 16 ? 16 : families;
     vkGetPhysicalDeviceQueueFamilyProperties(pd, &families, fp);
@@ -117,7 +120,26 @@ int main(int argc, char **argv) {
     vkGetDeviceQueue(device, family, 0, &queue);
 
     TxavHostVulkan host = {(const void *)vkGetInstanceProcAddr, instance, pd, device, family, queue};
-    TxavContext *ctx;
+    TxavContext *ctx = NULL;
+    TxavHostVulkan bad = host;
+    bad.get_instance_proc_addr = NULL;
+    refused("null get_instance_proc_addr", txav_context_create(&bad, &ctx));
+    bad = host;
+    bad.instance = NULL;
+    refused("null instance", txav_context_create(&bad, &ctx));
+    bad = host;
+    bad.physical_device = NULL;
+    refused("null physical_device", txav_context_create(&bad, &ctx));
+    bad = host;
+    bad.device = NULL;
+    refused("null device", txav_context_create(&bad, &ctx));
+    bad = host;
+    bad.queue = NULL;
+    refused("null queue", txav_context_create(&bad, &ctx));
+    bad = host;
+    bad.queue_family_index = family_count;
+    refused("family", txav_context_create(&bad, &ctx));
+    if (ctx != NULL) { fprintf(stderr, "a refused txav_context_create wrote its out\n"); return 5; }
     TXAV(txav_context_create(&host, &ctx));
     TxavAvatar *avatar, *missing = NULL;
     refused("load", txav_avatar_load(ctx, "/nonexistent/avatar.safetensors", &missing));
@@ -133,6 +155,10 @@ int main(int argc, char **argv) {
     memcpy(skewed, k, sizeof skewed);
     skewed[1] = 0.5f;
     refused("camera", txav_renderer_set_camera(renderer, skewed, w2c));
+    float projective[16];
+    memcpy(projective, w2c, sizeof projective);
+    projective[14] = 0.25f;
+    refused("camera row", txav_renderer_set_camera(renderer, k, projective));
     TXAV(txav_renderer_set_camera(renderer, k, w2c));
 
     VkCommandPoolCreateInfo pci = {VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
@@ -193,12 +219,25 @@ int main(int argc, char **argv) {
         done = txav_renderer_completed(renderer);
     }
     if (done != TXAV_OK) { fprintf(stderr, "completed: %d %s\n", (int)done, txav_last_error()); return 3; }
+    refused("completed twice", txav_renderer_completed(renderer));
     void *mapped;
     VK(vkMapMemory(device, memory, 0, bytes, 0, &mapped));
     FILE *out = fopen(argv[3], "wb");
     if (!out || fwrite(mapped, 1, bytes, out) != bytes) { perror(argv[3]); return 2; }
     fclose(out);
     vkUnmapMemory(device, memory);
+
+    /* One more frame, finished on the GPU but never reported completed: destroying the renderer
+     * releases its resources. */
+    VkCommandBufferBeginInfo cbi = {VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
+    VK(vkBeginCommandBuffer(cmd, &cbi));
+    TXAV(txav_renderer_record(renderer, cmd));
+    VK(vkEndCommandBuffer(cmd));
+    VkSubmitInfo si = {VK_STRUCTURE_TYPE_SUBMIT_INFO};
+    si.commandBufferCount = 1;
+    si.pCommandBuffers = &cmd;
+    VK(vkQueueSubmit(queue, 1, &si, fence));
+    VK(vkWaitForFences(device, 1, &fence, VK_TRUE, UINT64_MAX));
 
     txav_renderer_destroy(renderer);
     txav_avatar_destroy(avatar);

@@ -29,6 +29,7 @@
 use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
 use engine::kernels::model::{GEOMETRY_CHANNELS, GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
 use engine::kernels::nn::stack::Stack;
+use engine::kernels::splat::host_depth::HostDepthPlane;
 use engine::kernels::splat::rasterize::RasterFormat;
 use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
 use engine::kernels::splat::ProjectCamera;
@@ -120,13 +121,27 @@ impl Forward {
         intersections_per_gaussian: f32,
         variant: Variant,
     ) -> engine::Result<Self> {
+        let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
+        Self::with_splatter(ctx, tables, size, intersections_per_gaussian, variant, splatter)
+    }
+
+    /// [`Forward::new`] splatting with `splatter` (e.g. the runtime's, with the depth plane and
+    /// occlusion by a host's depth).
+    pub fn with_splatter(
+        ctx: &Context,
+        tables: &TemplateTables,
+        size: (u32, u32),
+        intersections_per_gaussian: f32,
+        variant: Variant,
+        splatter: Splatter,
+    ) -> engine::Result<Self> {
         let k = ForwardKernels {
             jacobians: FaceJacobians::with_frame(ctx, variant.deformation.face_frame())?,
             frames: TexelFrames::new(ctx)?,
             lift: Lift::new(ctx)?,
             sample: GridSample::new(ctx)?,
             gaussians: Gaussians::new(ctx)?,
-            splatter: Splatter::new(ctx, RasterFormat::RGB)?,
+            splatter,
         };
         let (n, g) = (tables.texels(), tables.gaussians());
         let capacity = ((g as f64 * f64::from(intersections_per_gaussian)).ceil() as usize).max(1);
@@ -224,6 +239,18 @@ impl Forward {
     /// Records step 3 (module docs): the image lands in `self.b.frame.outputs.image`.
     pub fn record_splat(&self, rec: &mut Recorder, background: &Buffer<f32>, camera: &ProjectCamera) {
         self.k.splatter.record_forward(rec, &self.scene(background), camera, &self.b.frame);
+    }
+
+    /// [`Forward::record_splat`] behind a host's depth plane when `host` is `Some`
+    /// ([`Splatter::record_forward_behind`]).
+    pub fn record_splat_behind(
+        &self,
+        rec: &mut Recorder,
+        background: &Buffer<f32>,
+        camera: &ProjectCamera,
+        host: Option<&HostDepthPlane<'_>>,
+    ) {
+        self.k.splatter.record_forward_behind(rec, &self.scene(background), camera, &self.b.frame, host);
     }
 
     /// Grows the bins when a render's intersection `total` (read back after its wait)

@@ -6,6 +6,9 @@
 //! - [`Avatar`] and [`Renderer`]: the forward-only runtime — decoders, lift, sample and
 //!   splatting with every buffer allocated once for one image size, recorded into a caller's
 //!   recorder (its own context, or a host engine's, `engine::Context::from_raw`);
+//! - what a host composites: premultiplied RGBA and expected depth ([`Renderer::rgba`],
+//!   [`Renderer::depth`]), occlusion by the host's depth ([`Renderer::set_occlusion`]), a world
+//!   placement per avatar ([`Placement`]) and several avatars splatted together ([`Scene`]);
 //! - [`FlameDrive`]: FLAME parameters (from a user-supplied model file) posing the avatar in
 //!   its own shape, skinned on the GPU ([`Renderer::record_driven`]);
 //! - the model pieces the trainer builds on: the code layout and decoder sizes ([`model`]),
@@ -20,12 +23,17 @@ pub mod file;
 pub mod flame;
 pub mod forward;
 pub mod model;
+pub mod placement;
 pub mod presets;
 mod renderer;
+mod scene;
 pub mod template;
 
 pub use data::write_atomic;
+pub use engine::kernels::splat::host_depth::DepthConvention;
 pub use error::AvatarError;
 pub use file::AvatarFile;
 pub use flame::FlameDrive;
-pub use renderer::{Avatar, DrivenInput, FrameInput, Renderer, MAX_IMAGE_SIDE};
+pub use placement::Placement;
+pub use renderer::{Avatar, DrivenInput, FrameInput, RenderedPlanes, Renderer, MAX_IMAGE_SIDE};
+pub use scene::{Member, Pose, Scene};

@@ -7,12 +7,19 @@
 //!    nothing when it is refused;
 //! 2. writes the code `[243]`, the camera's Plücker map `[6][S][S]` and the mesh into the
 //!    renderer's host-visible input buffer, and records their copies to the device;
-//! 3. records the decoders (a forward-only stack: no gradient buffers), then lift, sample and
-//!    splatting ([`crate::forward`]) and a copy of the intersection total.
+//! 3. records the decoders (a forward-only stack: no gradient buffers), then lift and sample
+//!    ([`crate::forward`]); with a [`Placement`] other than the identity, the sampled Gaussians
+//!    are placed in the world ([`engine::kernels::model::place`] says why the Gaussians and not
+//!    the mesh) and the Plücker map is taken in the avatar's frame;
+//! 4. splatting with the depth plane, over background 0 and — after
+//!    [`Renderer::set_occlusion`] — behind the host's depth in [`Renderer::host_depth`], then
+//!    the composite ([`engine::kernels::splat::composite`]) and a copy of the intersection total.
 //!
-//! The image is planar RGB `[3][H][W]` in [`Renderer::image`] after the submission completes;
-//! then [`Renderer::finish`] reads the intersection total and grows the tile bins when the
-//! frame overflowed them (that frame lacks its farthest intersections: record it again).
+//! After the submission completes: [`Renderer::image`] is planar RGB `[3][H][W]` over the
+//! avatar's background (what `play` and `render` write), [`Renderer::rgba`] planar premultiplied
+//! `[4][H][W]` with alpha `1 − T`, and [`Renderer::depth`] the expected view depth `[H][W]`. Then
+//! [`Renderer::finish`] reads the intersection total and grows the tile bins when the frame
+//! overflowed them (that frame lacks its farthest intersections: record it again).
 //! [`Renderer::render`] does all of it in its own submission and downloads the image.
 //!
 //! [`Renderer::record_driven`] takes FLAME parameters instead of a mesh ([`DrivenInput`]): the
@@ -25,16 +32,22 @@
 //! [`Renderer::record`], which is refused until [`Renderer::finish`] was called (a host engine
 //! with several frames in flight makes a renderer per frame).
 
+use engine::kernels::model::place::Place;
 use engine::kernels::nn::stack::Stack;
+use engine::kernels::splat::composite::{Composite, CompositeOutputs};
+use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
+use engine::kernels::splat::rasterize::{RasterFormat, Rasterize};
+use engine::kernels::splat::render::Splatter;
 use engine::kernels::splat::ProjectCamera;
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
-use crate::camera::{plucker_map, Camera};
+use crate::camera::{plucker_map_placed, Camera};
 use crate::error::{AvatarError, Result};
 use crate::file::{stack_spec, AvatarFile};
 use crate::flame::{FlameDrive, MAX_FLAME_FRAME};
 use crate::forward::Forward;
 use crate::model::{frame_code, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
+use crate::placement::Placement;
 use crate::template::{uv_tables, TemplateTables};
 use data::flame::FlameFrame;
 use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
@@ -119,9 +132,20 @@ pub struct DrivenInput<'a> {
 }
 
 /// Where a frame's mesh comes from.
-enum Mesh<'a> {
+pub(crate) enum Mesh<'a> {
     Tracked(&'a [[f32; 3]]),
     Flame(&'a FlameDrive, Vec<f32>),
+}
+
+/// A frame's planes read back ([`Renderer::render_planes`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderedPlanes {
+    /// Planar `[3][H][W]` over the avatar's background ([`Renderer::image`]).
+    pub image: Vec<f32>,
+    /// Planar `[4][H][W]`: premultiplied RGB, then alpha ([`Renderer::rgba`]).
+    pub rgba: Vec<f32>,
+    /// `[H][W]` expected view depth, `+∞` where alpha is 0 ([`Renderer::depth`]).
+    pub depth: Vec<f32>,
 }
 
 /// Buffers and kernels that render one avatar at one image size (module docs).
@@ -135,11 +159,21 @@ pub struct Renderer {
     flame_frame: Buffer<f32>,
     flame_scratch: Buffer<f32>,
     background: Buffer<f32>,
+    /// Three zeros: the rasterizer renders over it (premultiplied colour); the composite adds
+    /// `background` for [`Renderer::image`].
+    zero_background: Buffer<f32>,
+    composite: Composite,
+    outputs: CompositeOutputs,
+    place: Place,
+    placement: Placement,
+    /// `[H][W]`, the host's depth in `occlusion`'s convention.
+    host_depth: Buffer<f32>,
+    occlusion: Option<DepthConvention>,
     intersections: Buffer<u32>,
     size: (u32, u32),
     view_size: usize,
     /// A frame was recorded and [`Renderer::finish`] not called since.
-    in_flight: bool,
+    pub(crate) in_flight: bool,
 }
 
 impl Renderer {
@@ -154,13 +188,15 @@ impl Renderer {
         let file = &avatar.file;
         let stack = Stack::forward_only(ctx, stack_spec(&file.config))?;
         stack.upload_params(ctx, &file.params)?;
-        let fwd = Forward::new(
+        let fwd = Forward::with_splatter(
             ctx,
             &avatar.tables,
             (width, height),
             file.config.intersections_per_gaussian,
             file.config.variant(),
+            runtime_splatter(ctx)?,
         )?;
+        let pixels = width as usize * height as usize;
         let view_size = file.config.model_config(0.0, 0.0).view_size();
         let v = avatar.vertices();
         let inputs_len = CODE_LEN + 6 * view_size * view_size + (3 * v).max(MAX_FLAME_FRAME);
@@ -172,6 +208,13 @@ impl Renderer {
             flame_frame: Buffer::new(ctx, MAX_FLAME_FRAME, MemoryKind::DeviceLocal, "avatar FLAME frame")?,
             flame_scratch: Buffer::new(ctx, FlameDrive::SCRATCH, MemoryKind::DeviceLocal, "avatar FLAME scratch")?,
             background: Buffer::from_slice(ctx, &file.background, MemoryKind::DeviceLocal, "avatar background")?,
+            zero_background: Buffer::from_slice(ctx, &[0.0; 3], MemoryKind::DeviceLocal, "avatar zero background")?,
+            composite: Composite::new(ctx)?,
+            outputs: CompositeOutputs::new(ctx, pixels)?,
+            place: Place::new(ctx)?,
+            placement: Placement::IDENTITY,
+            host_depth: Buffer::new(ctx, pixels, MemoryKind::DeviceLocal, "avatar host depth")?,
+            occlusion: None,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "avatar intersections readback")?,
             size: (width, height),
             view_size,
@@ -179,14 +222,78 @@ impl Renderer {
         })
     }
 
+    /// Places the avatar in the world for the next frames (checked: [`Placement::check`]).
+    pub fn set_placement(&mut self, placement: Placement) -> Result<()> {
+        placement.check()?;
+        self.placement = placement;
+        Ok(())
+    }
+
+    /// The placement of the next frame.
+    pub fn placement(&self) -> &Placement {
+        &self.placement
+    }
+
+    /// Renders the next frames behind the host's depth in [`Renderer::host_depth`] (`Some`, in
+    /// that convention) or over nothing (`None`).
+    pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
+        if let Some(c) = &convention {
+            c.check().map_err(|e| AvatarError::Input(e.to_string()))?;
+        }
+        self.occlusion = convention;
+        Ok(())
+    }
+
+    /// The convention of the host depth the next frame is rendered behind, if any.
+    pub fn occlusion(&self) -> Option<DepthConvention> {
+        self.occlusion
+    }
+
+    /// The host's depth plane `[H][W]` (device-local floats) that frames are rendered behind
+    /// after [`Renderer::set_occlusion`]: the host copies its depth into it before the frame's
+    /// commands (a `D32_SFLOAT` image's depth aspect copies as these floats) with its own
+    /// barrier to compute-shader reads, or [`Renderer::record_host_depth`] uploads it.
+    pub fn host_depth(&self) -> &Buffer<f32> {
+        &self.host_depth
+    }
+
+    /// Records an upload of `values` (`[H][W]`, this renderer's size) into
+    /// [`Renderer::host_depth`]; refused while a frame is in flight.
+    pub fn record_host_depth(&mut self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
+        self.ready()?;
+        let (w, h) = self.size;
+        let pixels = w as usize * h as usize;
+        if values.len() != pixels {
+            return Err(AvatarError::Input(format!(
+                "the host depth has {} values; this renderer renders {w}×{h} = {pixels} pixels",
+                values.len()
+            )));
+        }
+        rec.upload(&self.host_depth, 0, values)?;
+        Ok(())
+    }
+
     /// `(width, height)`.
     pub fn size(&self) -> (u32, u32) {
         self.size
     }
 
-    /// The rendered image, planar RGB `[3][H][W]` (valid after the submission completed).
+    /// The rendered image over the avatar's background, planar RGB `[3][H][W]` (valid after the
+    /// submission completed).
     pub fn image(&self) -> &Buffer<f32> {
-        &self.fwd.b.frame.outputs.image
+        &self.outputs.baked
+    }
+
+    /// The rendered image without a background, planar `[4][H][W]`: premultiplied RGB, then
+    /// alpha `1 − T` (0 where no Gaussian reaches). A host composites `rgba + (1 − α)·its colour`.
+    pub fn rgba(&self) -> &Buffer<f32> {
+        &self.outputs.rgba
+    }
+
+    /// The expected view depth `[H][W]` of what each pixel shows (`Σ wz / α`; `+∞` where alpha is
+    /// 0), in the camera's units ([`engine::kernels::splat::composite`] says why this estimator).
+    pub fn depth(&self) -> &Buffer<f32> {
+        &self.outputs.depth
     }
 
     /// Refuses an input this renderer cannot take, naming what is wrong.
@@ -251,10 +358,8 @@ impl Renderer {
 
     /// Records one frame into `rec` (module docs); refused input records nothing.
     pub fn record(&mut self, rec: &mut Recorder, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
-        self.ready()?;
-        self.check(avatar, input)?;
-        let codes = [input.expression, input.pose, input.emotion];
-        self.record_frame(rec, avatar, codes, input.camera, Mesh::Tracked(input.vertices));
+        let (codes, mesh) = self.tracked(avatar, input)?;
+        self.record_frame(rec, avatar, codes, input.camera, mesh);
         Ok(())
     }
 
@@ -267,25 +372,12 @@ impl Renderer {
         drive: &FlameDrive,
         input: &DrivenInput<'_>,
     ) -> Result<()> {
-        self.ready()?;
-        if drive.vertices() != avatar.vertices() {
-            return Err(AvatarError::Input(format!(
-                "the FLAME drive poses {} vertices; the avatar's template has {}",
-                drive.vertices(),
-                avatar.vertices()
-            )));
-        }
-        let packed = drive.pack(input.flame)?;
-        let expression: Vec<f32> = input.flame.expr.iter().take(EXPRESSION_LEN).map(|&x| x as f32).collect();
-        let pose = input.flame.pose_code();
-        let codes = [&expression[..], &pose, input.emotion];
-        self.check_codes(codes)?;
-        self.check_camera(input.camera)?;
-        self.record_frame(rec, avatar, codes, input.camera, Mesh::Flame(drive, packed));
+        let (expression, pose, mesh) = self.driven(avatar, drive, input)?;
+        self.record_frame(rec, avatar, [&expression, &pose, input.emotion], input.camera, mesh);
         Ok(())
     }
 
-    fn ready(&self) -> Result<()> {
+    pub(crate) fn ready(&self) -> Result<()> {
         if self.in_flight {
             return Err(AvatarError::Input(
                 "the previous frame was recorded and not finished: call Renderer::finish once its submission completed"
@@ -296,10 +388,30 @@ impl Renderer {
     }
 
     fn record_frame(&mut self, rec: &mut Recorder, avatar: &Avatar, codes: [&[f32]; 3], c: &Camera, mesh: Mesh<'_>) {
+        self.record_gaussians(rec, avatar, codes, c, mesh);
+        let camera = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
+        let host = self.occlusion.map(|convention| HostDepthPlane { depth: &self.host_depth, convention });
+        self.fwd.record_splat_behind(rec, &self.zero_background, &camera, host.as_ref());
+        rec.scope("composite", |rec| {
+            self.composite.record(rec, &self.fwd.b.frame.outputs, &self.background, &self.outputs)
+        });
+        rec.copy_buffer(self.fwd.b.frame.bins.intersections.range(0, 1), self.intersections.whole());
+    }
+
+    /// Records the frame's inputs, decoders, placement, lift and sample: the Gaussians land in
+    /// [`Renderer::gaussians`]; nothing is splatted. Marks the renderer in flight.
+    pub(crate) fn record_gaussians(
+        &mut self,
+        rec: &mut Recorder,
+        avatar: &Avatar,
+        codes: [&[f32]; 3],
+        c: &Camera,
+        mesh: Mesh<'_>,
+    ) {
         let s = self.view_size;
         let (code_at, view_at, mesh_at) = (0, CODE_LEN, CODE_LEN + 6 * s * s);
         self.inputs.write(code_at, &frame_code(codes[0], codes[1], codes[2]));
-        self.inputs.write(view_at, &plucker_map(c, s));
+        self.inputs.write(view_at, &plucker_map_placed(c, &self.placement, s));
         let mesh_floats = match &mesh {
             Mesh::Tracked(vertices) => {
                 let flat: Vec<f32> = vertices.iter().flatten().copied().collect();
@@ -311,7 +423,6 @@ impl Renderer {
                 packed.len()
             }
         };
-        let camera = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
         let stack = &self.stack;
         rec.scope("inputs", |rec| {
             // Without the emotion code the stack's code is the `[ψ, θ]` prefix.
@@ -330,9 +441,49 @@ impl Renderer {
         });
         rec.scope("decoders", |rec| stack.record_forward(rec));
         self.fwd.record_gaussians(rec, stack, &avatar.tables, &self.vertices);
-        self.fwd.record_splat(rec, &self.background, &camera);
-        rec.copy_buffer(self.fwd.b.frame.bins.intersections.range(0, 1), self.intersections.whole());
+        if !self.placement.is_identity() {
+            let (b, m) = (&self.fwd.b, self.placement.matrix());
+            rec.scope("place", |rec| self.place.record(rec, &b.means, &b.samples, self.fwd.n_gaussians, &m));
+        }
         self.in_flight = true;
+    }
+
+    /// The forward pass's kernels and buffers: after a frame, its Gaussians (means `[3][N]`,
+    /// the samples whose channels 0..6 are the covariances `[6][N]`, colours `[3][N]`,
+    /// opacities `[N]`, all placed) and the splatting's planes.
+    pub fn forward(&self) -> &Forward {
+        &self.fwd
+    }
+
+    /// Checks a tracked frame for [`Renderer::record`] and gives its codes and mesh.
+    pub(crate) fn tracked<'a>(&self, avatar: &Avatar, input: &FrameInput<'a>) -> Result<([&'a [f32]; 3], Mesh<'a>)> {
+        self.ready()?;
+        self.check(avatar, input)?;
+        Ok(([input.expression, input.pose, input.emotion], Mesh::Tracked(input.vertices)))
+    }
+
+    /// Checks a FLAME-driven frame for [`Renderer::record_driven`] and gives its expression,
+    /// pose code and packed frame.
+    pub(crate) fn driven<'a>(
+        &self,
+        avatar: &Avatar,
+        drive: &'a FlameDrive,
+        input: &DrivenInput<'_>,
+    ) -> Result<(Vec<f32>, Vec<f32>, Mesh<'a>)> {
+        self.ready()?;
+        if drive.vertices() != avatar.vertices() {
+            return Err(AvatarError::Input(format!(
+                "the FLAME drive poses {} vertices; the avatar's template has {}",
+                drive.vertices(),
+                avatar.vertices()
+            )));
+        }
+        let packed = drive.pack(input.flame)?;
+        let expression: Vec<f32> = input.flame.expr.iter().take(EXPRESSION_LEN).map(|&x| x as f32).collect();
+        let pose = input.flame.pose_code();
+        self.check_codes([&expression, &pose, input.emotion])?;
+        self.check_camera(input.camera)?;
+        Ok((expression, pose, Mesh::Flame(drive, packed)))
     }
 
     /// After the submission of a [`Renderer::record`] completed: grows the tile bins when that
@@ -360,6 +511,22 @@ impl Renderer {
         self.render_with(ctx, |r, rec| r.record_driven(rec, avatar, drive, input))
     }
 
+    /// [`Renderer::render`] with every output plane read back.
+    pub fn render_planes(&mut self, ctx: &Context, avatar: &Avatar, input: &FrameInput<'_>) -> Result<RenderedPlanes> {
+        self.render_planes_with(ctx, |r, rec| r.record(rec, avatar, input))
+    }
+
+    /// [`Renderer::render_driven`] with every output plane read back.
+    pub fn render_driven_planes(
+        &mut self,
+        ctx: &Context,
+        avatar: &Avatar,
+        drive: &FlameDrive,
+        input: &DrivenInput<'_>,
+    ) -> Result<RenderedPlanes> {
+        self.render_planes_with(ctx, |r, rec| r.record_driven(rec, avatar, drive, input))
+    }
+
     fn render_with(
         &mut self,
         ctx: &Context,
@@ -377,4 +544,33 @@ impl Renderer {
         }
         Err(AvatarError::Input("the tile intersections overflowed twice".into()))
     }
+
+    fn render_planes_with(
+        &mut self,
+        ctx: &Context,
+        record: impl Fn(&mut Self, &mut Recorder) -> Result<()>,
+    ) -> Result<RenderedPlanes> {
+        let pixels = self.size.0 as usize * self.size.1 as usize;
+        for _ in 0..2 {
+            let mut rec = ctx.recorder()?;
+            record(self, &mut rec)?;
+            let planes = [rec.download(self.image())?, rec.download(self.rgba())?, rec.download(self.depth())?];
+            ctx.submit(rec)?.wait()?;
+            if self.finish(ctx)? {
+                let [image, rgba, depth] = planes.map(|p| p.read());
+                return Ok(RenderedPlanes {
+                    image: image[..3 * pixels].to_vec(),
+                    rgba: rgba[..4 * pixels].to_vec(),
+                    depth: depth[..pixels].to_vec(),
+                });
+            }
+        }
+        Err(AvatarError::Input("the tile intersections overflowed twice".into()))
+    }
+}
+
+/// The runtime's splatting: RGB with the depth plane (the composite's expected depth), able to
+/// render behind a host's depth.
+pub(crate) fn runtime_splatter(ctx: &Context) -> engine::Result<Splatter> {
+    Splatter::with_rasterize(ctx, Rasterize::new(ctx, RasterFormat::RGB_DEPTH)?.with_occlusion(ctx)?)
 }

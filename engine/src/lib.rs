@@ -33,7 +33,7 @@ pub use error::{Error, Result};
 pub use kernel::{Access, BindingDecl, Kernel, KernelDecl, PushConstants};
 pub use present::{PresentFrame, PresentTarget, Presenter, PresenterOptions, Screenshot};
 pub use profile::{LabelStats, Profiler, TimedScope};
-pub use recorder::{bind, bind_texels, texels_fit, Bind, HostRecording, Readback, Recorder};
+pub use recorder::{bind, bind_texels, texels_fit, Bind, HostImage, HostRecording, Readback, Recorder};
 pub use rng::SplitMix64;
 pub use vk::device::Capabilities;
 pub use vk::instance::ValidationMessage;

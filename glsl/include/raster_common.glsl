@@ -34,6 +34,15 @@ layout(push_constant) uniform RasterizeParams {
     uint height;
     uint tiles_x;
     uint partials_per_slot;  // the texel adjoint's partials per intersection (one per subgroup)
+#ifdef HOST_DEPTH
+    // The host's depth value d at a pixel is view depth z = d when host_linear is 1, else
+    // z = host_a / (host_b + host_c * d): every perspective convention (standard or reversed Z,
+    // finite or infinite far plane) in one form, the constants computed on the host in float64.
+    uint host_linear;
+    float host_a;
+    float host_b;
+    float host_c;
+#endif
 } params;
 
 #ifndef RASTER_PACK

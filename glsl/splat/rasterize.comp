@@ -6,6 +6,9 @@
 // [H][W] = sum w z (RASTER_DEPTH), and for the adjoint (rasterize_backward.comp) FinalT [H][W]
 // and LastIndex [H][W] (one past the last contributing entry of Values; 0 = none). A pixel stops
 // once its transmittance would fall to 1e-4; the staged kernel stops the tile when all have.
+// HOST_DEPTH (forward only, with RASTER_DEPTH): HostDepth [H][W] is the host's depth buffer; a
+// Gaussian whose view depth exceeds the host's view depth at a pixel (push constants) is skipped
+// there, as if an opaque surface hid it. A NaN host depth hides nothing.
 // RASTER_PACK: one invocation per Gaussian writes its Records (RecordsOut [N][3] vec4) for the
 // texel kernels: (x, y, conic a, conic b), (conic c, opacity, cull, value 0), (values 1..4,
 // zero-padded).
@@ -56,6 +59,19 @@ layout(binding = 11) writeonly buffer LastIndex { uint last_index[]; };
 #ifdef RASTER_DEPTH
 layout(binding = 12) writeonly buffer DepthImage { float depth_image[]; };
 #endif
+#ifdef HOST_DEPTH
+#ifndef RASTER_DEPTH
+#error "HOST_DEPTH compares each Gaussian's depth: define RASTER_DEPTH too"
+#endif
+layout(binding = 13) readonly buffer HostDepth { float host_depth[]; };
+
+// The host's view depth at pixel `at` (push constants); +inf where its perspective depth is at
+// the far end of an infinite projection (a cleared buffer hides nothing).
+float host_view_depth(uint at) {
+    float d = host_depth[at];
+    return params.host_linear != 0u ? d : params.host_a / (params.host_b + params.host_c * d);
+}
+#endif
 #ifndef RASTER_TEXELS
 shared uint s_count;
 #endif
@@ -74,8 +90,14 @@ void main() {
     float acc[ROWS * PLANES];
     bool done[ROWS];
     uint last[ROWS];
+#ifdef HOST_DEPTH
+    float limit[ROWS];
+#endif
     uint running = 0u;
     for (uint r = 0u; r < ROWS; ++r) {
+#ifdef HOST_DEPTH
+        limit[r] = inside[r] ? host_view_depth(pixel[r]) : 0.0;
+#endif
         t[r] = 1.0;
         done[r] = !inside[r];
         running += inside[r] ? 1u : 0u;
@@ -123,6 +145,11 @@ void main() {
                 if (done[r]) {
                     continue;
                 }
+#ifdef HOST_DEPTH
+                if (value[CHANNELS] > limit[r]) {
+                    continue;
+                }
+#endif
                 float dx = mean.x - centre[r].x;
                 float dy = mean.y - centre[r].y;
                 float sigma = 0.5 * (conic.x * dx * dx + conic.z * dy * dy) + conic.y * dx * dy;

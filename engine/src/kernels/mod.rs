@@ -30,6 +30,21 @@ pub(crate) fn as_u32(n: usize, what: &str) -> u32 {
     u32::try_from(n).unwrap_or_else(|_| panic!("{what} = {n} does not fit the kernels' 32-bit indices"))
 }
 
+/// Plane `k` of `n` elements of the planar `buffer` as its own binding: the range from the
+/// storage-aligned element at or before the plane's start (`alignment` bytes), and the plane's
+/// offset in elements within it (for images whose planes together pass maxStorageBufferRange).
+pub(crate) fn plane_binding<T: bytemuck::Pod>(
+    buffer: &crate::Buffer<T>,
+    k: usize,
+    n: usize,
+    alignment: u64,
+) -> (crate::BufferRange<'_>, u32) {
+    let align = (alignment as usize / size_of::<T>()).max(1);
+    let start = k * n;
+    let bound = start - start % align;
+    (buffer.range(bound, start - bound + n), as_u32(start - bound, "plane offset"))
+}
+
 /// `binds` plus the `Count` binding of an indirect-count variant, when there is one.
 pub(crate) fn with_count<'a>(
     mut binds: Vec<crate::Bind<'a>>,

@@ -15,7 +15,7 @@ use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
 use crate::{include_spirv, push_constants, Context, Result};
 
-use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
 
 push_constants! {
     /// Push constants of `present_pack.comp`.
@@ -118,12 +118,7 @@ impl PresentPack {
         }
         // Each plane is its own binding (module docs), starting at the aligned element at or
         // before it.
-        let align = (self.storage_alignment / 4).max(1) as usize;
-        let plane = |k: usize| {
-            let start = k * pixel_count;
-            let bound = start - start % align;
-            (image.range(bound, start - bound + pixel_count), as_u32(start - bound, "present pack plane offset"))
-        };
+        let plane = |k: usize| plane_binding(image, k, pixel_count, self.storage_alignment);
         let ((red, _), (green, green_offset), (blue, blue_offset)) = (plane(0), plane(1), plane(2));
         let params = PackParams {
             pixel_count: as_u32(pixel_count, "present pack pixels"),

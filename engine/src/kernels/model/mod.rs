@@ -6,8 +6,10 @@
 //! - [`regularizer`]: the two texel regularizers of DESIGN §6 on the geometry decoder's
 //!   output, value and gradient in one pass.
 //! - [`rgb8`]: interleaved RGB8 targets (resident as bytes) → planar float images.
+//! - [`place`]: a similarity applied to Gaussians in place (a host placing an avatar; forward only).
 
 pub mod gaussians;
+pub mod place;
 pub mod regularizer;
 pub mod rgb8;
 

@@ -27,6 +27,9 @@
 //! any non-finite input is culled: it never reaches the image or the gradients.
 
 pub mod bin;
+pub mod composite;
+pub mod host_depth;
+pub mod pack_rgba;
 pub mod project;
 pub mod project_cpu;
 pub mod random_box;

@@ -38,10 +38,11 @@ use crate::recorder::{bind, bind_texels, Bind, Recorder};
 use crate::{push_constants, Context, Result};
 
 use super::bin::Bins;
+use super::host_depth::HostDepthPlane;
 pub use super::raster_buffers::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream,
 };
-use super::rasterize_variants::{Variant, VARIANTS};
+use super::rasterize_variants::{Variant, OCCLUDED, VARIANTS};
 pub use super::rasterize_variants::{PARTIAL_NAMES, RECORD_FLOATS, ROW_VARIANTS, TEXEL_ROWS};
 
 push_constants! {
@@ -52,6 +53,22 @@ push_constants! {
         pub height: u32,
         pub tiles_x: u32,
         pub partials_per_slot: u32,
+    }
+}
+
+push_constants! {
+    /// Push constants of the forward behind a host's depth buffer (`HOST_DEPTH`): those of
+    /// [`RasterizeParams`], then the decode of the host's depth values ([`super::host_depth`]).
+    pub struct OccludedParams {
+        pub n: u32,
+        pub width: u32,
+        pub height: u32,
+        pub tiles_x: u32,
+        pub partials_per_slot: u32,
+        pub host_linear: u32,
+        pub host_a: f32,
+        pub host_b: f32,
+        pub host_c: f32,
     }
 }
 
@@ -88,6 +105,13 @@ impl TexelKernels {
     }
 }
 
+/// The forward pipelines behind a host's depth buffer ([`Rasterize::with_occlusion`]).
+#[derive(Debug)]
+struct OccludedKernels {
+    staged: Kernel<OccludedParams>,
+    texels: Option<Kernel<OccludedParams>>,
+}
+
 /// The rasterizer's pipelines for one [`RasterFormat`].
 #[derive(Debug)]
 pub struct Rasterize {
@@ -97,6 +121,7 @@ pub struct Rasterize {
     backward: Kernel<RasterizeParams>,
     texels: Option<TexelKernels>,
     reduce: Kernel<RasterReduceParams>,
+    occluded: Option<OccludedKernels>,
 }
 
 impl Rasterize {
@@ -157,7 +182,26 @@ impl Rasterize {
             backward: Kernel::new(ctx, backward)?,
             texels,
             reduce: Kernel::new(ctx, &variant.reduce)?,
+            occluded: None,
         })
+    }
+
+    /// Adds the forward pipelines behind a host's depth buffer ([`Rasterize::record_occluded`]),
+    /// built for [`RasterFormat::RGB_DEPTH`] only (the occlusion test reads each Gaussian's depth).
+    pub fn with_occlusion(mut self, ctx: &Context) -> Result<Self> {
+        assert_eq!(self.format, RasterFormat::RGB_DEPTH, "occlusion by a host's depth is built for RGB with depth");
+        let at = ROW_VARIANTS.iter().position(|&r| r == self.rows).expect("rows were checked on creation");
+        let texels = match self.texels {
+            Some(_) => Some(Kernel::new(ctx, &OCCLUDED.texels)?),
+            None => None,
+        };
+        self.occluded = Some(OccludedKernels { staged: Kernel::new(ctx, &OCCLUDED.staged[at])?, texels });
+        Ok(self)
+    }
+
+    /// Whether [`Rasterize::record_occluded`] is available ([`Rasterize::with_occlusion`]).
+    pub fn occludes(&self) -> bool {
+        self.occluded.is_some()
     }
 
     fn texel_kernels(ctx: &Context, variant: &Variant) -> Result<TexelKernels> {
@@ -313,11 +357,46 @@ impl Rasterize {
 
     /// Records the forward render of `bins` into `out`.
     pub fn record(&self, rec: &mut Recorder, bins: &Bins, inputs: &RasterInputs<'_>, out: &RasterOutputs) {
+        self.record_forward(rec, bins, inputs, out, None);
+    }
+
+    /// [`Rasterize::record`] behind the host's depth plane `host` (the render's size): a
+    /// Gaussian behind the host's surface at a pixel does not contribute there
+    /// ([`super::host_depth`]). Forward only; needs [`Rasterize::with_occlusion`].
+    pub fn record_occluded(
+        &self,
+        rec: &mut Recorder,
+        bins: &Bins,
+        inputs: &RasterInputs<'_>,
+        out: &RasterOutputs,
+        host: &HostDepthPlane<'_>,
+    ) {
+        self.record_forward(rec, bins, inputs, out, Some(host));
+    }
+
+    fn record_forward(
+        &self,
+        rec: &mut Recorder,
+        bins: &Bins,
+        inputs: &RasterInputs<'_>,
+        out: &RasterOutputs,
+        host: Option<&HostDepthPlane<'_>>,
+    ) {
         self.check(bins, inputs, out);
+        let occluded = host.map(|h| {
+            let kernels = self.occluded.as_ref().expect("build the rasterizer with_occlusion to record behind a depth");
+            let pixels = out.width as usize * out.height as usize;
+            assert!(h.depth.len() >= pixels, "the host depth \"{}\" holds fewer than {pixels} pixels", h.depth.name());
+            if let Err(e) = h.convention.check() {
+                panic!("{e}");
+            }
+            (kernels, h)
+        });
         if out.width == 0 || out.height == 0 {
             return;
         }
-        let (kernel, mut binds) = match self.texel_path(bins) {
+        let texels = self.texel_path(bins);
+        let (kernel, mut binds) = match texels {
             Some(texels) => {
                 self.record_pack(rec, texels, bins, inputs);
                 (&texels.forward, Self::texel_inputs(bins, inputs))
@@ -334,7 +413,29 @@ impl Rasterize {
             binds.push(bind("DepthImage", &out.depth));
         }
         let (tiles_x, tiles_y) = bins.tiles();
-        rec.dispatch_grid(kernel, &binds, &Self::params(inputs, out, 1), [tiles_x, tiles_y, 1]);
+        let params = Self::params(inputs, out, 1);
+        let Some((kernels, host)) = occluded else {
+            rec.dispatch_grid(kernel, &binds, &params, [tiles_x, tiles_y, 1]);
+            return;
+        };
+        binds.push(bind("HostDepth", host.depth));
+        let (linear, [host_a, host_b, host_c]) = host.convention.constants();
+        let kernel = match texels {
+            Some(_) => kernels.texels.as_ref().expect("texel kernels are built with their occluded twin"),
+            None => &kernels.staged,
+        };
+        let params = OccludedParams {
+            n: params.n,
+            width: params.width,
+            height: params.height,
+            tiles_x: params.tiles_x,
+            partials_per_slot: params.partials_per_slot,
+            host_linear: u32::from(linear),
+            host_a,
+            host_b,
+            host_c,
+        };
+        rec.dispatch_grid(kernel, &binds, &params, [tiles_x, tiles_y, 1]);
     }
 
     /// Records the adjoint of [`Rasterize::record`] (same `bins`, `inputs` — whose `n` is the

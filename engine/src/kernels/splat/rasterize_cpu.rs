@@ -126,6 +126,18 @@ fn channel_value(s: &Splats2d, g: usize, k: usize, channels: usize) -> f64 {
 
 /// Composites every pixel front to back.
 pub fn rasterize_cpu(splats: &Splats2d, setup: &RasterSetup) -> RasterImage {
+    composite_pixels(splats, setup, None)
+}
+
+/// [`rasterize_cpu`] behind a host's surface: `host_view_depth [H][W]` (view depth per pixel,
+/// [`super::host_depth`]); a Gaussian whose depth exceeds it at a pixel is skipped there (a NaN
+/// hides nothing).
+pub fn rasterize_occluded_cpu(splats: &Splats2d, setup: &RasterSetup, host_view_depth: &[f64]) -> RasterImage {
+    assert_eq!(host_view_depth.len(), (setup.width * setup.height) as usize, "one host depth per pixel");
+    composite_pixels(splats, setup, Some(host_view_depth))
+}
+
+fn composite_pixels(splats: &Splats2d, setup: &RasterSetup, host_view_depth: Option<&[f64]>) -> RasterImage {
     let (w, h, ch) = (setup.width, setup.height, setup.channels);
     let lists = tile_lists(splats, w, h);
     let planes = ch + usize::from(setup.depth);
@@ -137,7 +149,12 @@ pub fn rasterize_cpu(splats: &Splats2d, setup: &RasterSetup) -> RasterImage {
             let (px, py) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
             let mut t = 1.0;
             let mut acc = vec![0.0; planes];
+            let limit = host_view_depth.map_or(f64::INFINITY, |d| d[(y * w + x) as usize]);
             for &g in pixel_lists(&lists, w, x, y) {
+                // Depths as the GPU holds them (float32), so the test agrees at the surface.
+                if f64::from(splats.depths[g] as f32) > limit {
+                    continue;
+                }
                 let Some((alpha, ..)) = evaluate(splats, g, px, py, ch) else { continue };
                 let t_next = t * (1.0 - alpha);
                 if t_next <= MIN_TRANSMITTANCE {

@@ -47,6 +47,7 @@ const BACKWARD_IN: [BindingDecl; 5] = [
     b("SortedSlots", Access::Read),
 ];
 const DEPTH_FORWARD: BindingDecl = b("DepthImage", Access::Write);
+const HOST_DEPTH: BindingDecl = b("HostDepth", Access::Read);
 const DEPTH_BACKWARD: BindingDecl = b("DepthImageGrad", Access::Read);
 
 /// The partial planes' binding names, in plane order: mean x, y, conic a, b, c, opacity, then
@@ -133,6 +134,9 @@ const TEXEL_BACKWARD_C3_DEPTH: &[BindingDecl] =
 const TEXEL_BACKWARD_C4: &[BindingDecl] = concat_bindings!(TEXEL_COMMON, BACKWARD_IN, partials::<10>(Access::Write));
 const TEXEL_BACKWARD_C4_DEPTH: &[BindingDecl] =
     concat_bindings!(TEXEL_COMMON, BACKWARD_IN, [DEPTH_BACKWARD], partials::<11>(Access::Write));
+const FORWARD_OCCLUDED: &[BindingDecl] = concat_bindings!(COMMON, [DEPTHS], FORWARD_OUT, [DEPTH_FORWARD], [HOST_DEPTH]);
+const TEXEL_FORWARD_OCCLUDED: &[BindingDecl] =
+    concat_bindings!(TEXEL_COMMON, FORWARD_OUT, [DEPTH_FORWARD], [HOST_DEPTH]);
 const PACK: &[BindingDecl] = concat_bindings!(PACK_IN, [RECORDS_OUT]);
 const PACK_DEPTH: &[BindingDecl] = concat_bindings!(PACK_IN, [DEPTHS], [RECORDS_OUT]);
 
@@ -240,3 +244,20 @@ pub(crate) static VARIANTS: [Variant; 4] = [
         texel_reduce: variant!("splat_rasterize_c4_depth_texels_reduce", REDUCE_C4_DEPTH),
     },
 ];
+
+/// The forward kernels behind a host's depth buffer (`HOST_DEPTH`), built for RGB with the depth
+/// plane only (what a host composites): staged per [`ROW_VARIANTS`] entry, and the texel path.
+#[derive(Debug)]
+pub(crate) struct Occluded {
+    pub staged: [KernelDecl; 3],
+    pub texels: KernelDecl,
+}
+
+pub(crate) static OCCLUDED: Occluded = Occluded {
+    staged: [
+        variant!("splat_rasterize_rgb_depth_r2_occluded", FORWARD_OCCLUDED),
+        variant!("splat_rasterize_rgb_depth_r8_occluded", FORWARD_OCCLUDED),
+        variant!("splat_rasterize_rgb_depth_r16_occluded", FORWARD_OCCLUDED),
+    ],
+    texels: variant!("splat_rasterize_rgb_depth_r16_texels_occluded", TEXEL_FORWARD_OCCLUDED),
+};

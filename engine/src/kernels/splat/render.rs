@@ -12,6 +12,7 @@ use crate::recorder::Recorder;
 use crate::{Context, Result};
 
 use super::bin::{Bins, TileBinning};
+use super::host_depth::HostDepthPlane;
 use super::project::{Project, Projection, ProjectionGrad};
 use super::rasterize::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
@@ -80,6 +81,20 @@ impl Splatter {
         camera: &ProjectCamera,
         frame: &SplatFrame,
     ) {
+        self.record_forward_behind(rec, scene, camera, frame, None);
+    }
+
+    /// [`Splatter::record_forward`] behind a host's depth plane (`Some`): Gaussians behind the
+    /// host's surface at a pixel do not contribute there ([`Rasterize::record_occluded`]; the
+    /// rasterizer must be built [`Rasterize::with_occlusion`]). Forward only.
+    pub fn record_forward_behind(
+        &self,
+        rec: &mut Recorder,
+        scene: &SplatScene<'_>,
+        camera: &ProjectCamera,
+        frame: &SplatFrame,
+        host: Option<&HostDepthPlane<'_>>,
+    ) {
         assert_eq!(
             (camera.width, camera.height),
             (frame.outputs.width, frame.outputs.height),
@@ -98,7 +113,10 @@ impl Splatter {
             background: scene.background,
             n: scene.n,
         };
-        rec.scope("splat.rasterize", |rec| self.rasterize.record(rec, &frame.bins, &inputs, &frame.outputs));
+        rec.scope("splat.rasterize", |rec| match host {
+            None => self.rasterize.record(rec, &frame.bins, &inputs, &frame.outputs),
+            Some(host) => self.rasterize.record_occluded(rec, &frame.bins, &inputs, &frame.outputs, host),
+        });
     }
 
     /// Records the adjoint of [`Splatter::record_forward`] (same scene, camera and frame).

@@ -1,0 +1,308 @@
+//! Several avatars in one frame: each member's [`Renderer`] records its decoders, placement,
+//! lift and sample, their Gaussians are gathered into one set, and that set goes through
+//! **one** projection, binning, sort and rasterization, so heads that interpenetrate overlap
+//! per pixel by depth. The outputs are a [`Renderer`]'s: premultiplied RGBA and expected depth,
+//! and the image over the scene's background; the scene can render behind a host's depth.
+//!
+//! Per frame ([`Scene::record`], record only): every member is checked before anything is
+//! recorded (its renderer of the scene's size, not in flight; its pose; the scene's camera);
+//! then each member's Gaussians are recorded and copied into the scene's planar buffers at the
+//! member's offset (members in the order given), then the splatting and the composite. After
+//! the submission completed, [`Scene::finish`] grows the bins when the frame overflowed them and
+//! releases the members' renderers.
+
+use engine::kernels::splat::composite::{Composite, CompositeOutputs};
+use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
+use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
+use engine::kernels::splat::ProjectCamera;
+use engine::{Buffer, Context, MemoryKind, Recorder};
+
+use crate::camera::Camera;
+use crate::error::{AvatarError, Result};
+use crate::flame::FlameDrive;
+use crate::renderer::{runtime_splatter, Avatar, DrivenInput, FrameInput, RenderedPlanes, Renderer, MAX_IMAGE_SIDE};
+use data::flame::FlameFrame;
+
+/// What poses one member.
+#[derive(Debug, Clone, Copy)]
+pub enum Pose<'a> {
+    /// A tracked mesh and codes, as in [`FrameInput`].
+    Tracked {
+        /// `[V][3]`, the template's order.
+        vertices: &'a [[f32; 3]],
+        /// FLAME expression ψ (≤ 100).
+        expression: &'a [f32],
+        /// Pose θ (≤ 15).
+        pose: &'a [f32],
+        /// Emotion η (≤ 128).
+        emotion: &'a [f32],
+    },
+    /// FLAME parameters through a drive made for the member's avatar, as in [`DrivenInput`].
+    Driven {
+        /// The drive.
+        drive: &'a FlameDrive,
+        /// The parameters.
+        flame: &'a FlameFrame,
+        /// Emotion η (≤ 128).
+        emotion: &'a [f32],
+    },
+}
+
+/// One avatar of a scene's frame: its renderer (placed with [`Renderer::set_placement`]) and pose.
+#[derive(Debug)]
+pub struct Member<'a> {
+    /// The avatar.
+    pub avatar: &'a Avatar,
+    /// Its renderer, of the scene's size.
+    pub renderer: &'a mut Renderer,
+    /// Its pose this frame.
+    pub pose: Pose<'a>,
+}
+
+/// One splatting of several avatars' Gaussians (module docs).
+#[derive(Debug)]
+pub struct Scene {
+    splatter: Splatter,
+    frame: SplatFrame,
+    composite: Composite,
+    outputs: CompositeOutputs,
+    /// Planar `[3][N]`, `[6][N]`, `[3][N]`, `[N]` over every member's Gaussians.
+    means: Buffer<f32>,
+    covariances: Buffer<f32>,
+    colors: Buffer<f32>,
+    opacities: Buffer<f32>,
+    zero_background: Buffer<f32>,
+    background: Buffer<f32>,
+    host_depth: Buffer<f32>,
+    occlusion: Option<DepthConvention>,
+    intersections: Buffer<u32>,
+    size: (u32, u32),
+    max_gaussians: usize,
+    in_flight: bool,
+}
+
+impl Scene {
+    /// A scene of `width × height` for up to `max_gaussians` Gaussians in all (the sum of its
+    /// members' [`Avatar::gaussians`]), its image over `background`; its tile bins start at
+    /// `intersections_per_gaussian · max_gaussians` and grow on overflow.
+    pub fn new(
+        ctx: &Context,
+        width: u32,
+        height: u32,
+        max_gaussians: usize,
+        intersections_per_gaussian: f32,
+        background: [f32; 3],
+    ) -> Result<Self> {
+        if width == 0 || height == 0 || width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+            return Err(AvatarError::Input(format!(
+                "scene size {width}×{height}: each side must lie in 1..={MAX_IMAGE_SIDE}"
+            )));
+        }
+        if !(intersections_per_gaussian.is_finite() && intersections_per_gaussian > 0.0) {
+            return Err(AvatarError::Input(format!(
+                "intersections per Gaussian {intersections_per_gaussian} must be finite and positive"
+            )));
+        }
+        if background.iter().any(|x| !x.is_finite()) {
+            return Err(AvatarError::Input(format!("the background {background:?} must be finite")));
+        }
+        let limit = (ctx.caps().max_storage_buffer_range / 4 / 6) as usize;
+        if max_gaussians == 0 || max_gaussians > limit {
+            return Err(AvatarError::Input(format!(
+                "a scene of {max_gaussians} Gaussians: this device's buffers hold 1..={limit} (maxStorageBufferRange)"
+            )));
+        }
+        let splatter = runtime_splatter(ctx)?;
+        let capacity = ((max_gaussians as f64 * f64::from(intersections_per_gaussian)).ceil() as usize).max(1);
+        let frame = SplatFrame::new(ctx, &splatter, max_gaussians, capacity, width, height)?;
+        let pixels = width as usize * height as usize;
+        let device = |len: usize, name: &str| Buffer::new(ctx, len, MemoryKind::DeviceLocal, name);
+        Ok(Self {
+            splatter,
+            frame,
+            composite: Composite::new(ctx)?,
+            outputs: CompositeOutputs::new(ctx, pixels)?,
+            means: device(3 * max_gaussians, "scene means")?,
+            covariances: device(6 * max_gaussians, "scene covariances")?,
+            colors: device(3 * max_gaussians, "scene colours")?,
+            opacities: device(max_gaussians, "scene opacities")?,
+            zero_background: Buffer::from_slice(ctx, &[0.0; 3], MemoryKind::DeviceLocal, "scene zero background")?,
+            background: Buffer::from_slice(ctx, &background, MemoryKind::DeviceLocal, "scene background")?,
+            host_depth: device(pixels, "scene host depth")?,
+            occlusion: None,
+            intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "scene intersections readback")?,
+            size: (width, height),
+            max_gaussians,
+            in_flight: false,
+        })
+    }
+
+    /// `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        self.size
+    }
+
+    /// Planar `[3][H][W]` over the scene's background.
+    pub fn image(&self) -> &Buffer<f32> {
+        &self.outputs.baked
+    }
+
+    /// Planar `[4][H][W]`: premultiplied RGB, then alpha ([`Renderer::rgba`]).
+    pub fn rgba(&self) -> &Buffer<f32> {
+        &self.outputs.rgba
+    }
+
+    /// `[H][W]` expected view depth ([`Renderer::depth`]).
+    pub fn depth(&self) -> &Buffer<f32> {
+        &self.outputs.depth
+    }
+
+    /// The host's depth plane `[H][W]` frames are rendered behind ([`Renderer::host_depth`]).
+    pub fn host_depth(&self) -> &Buffer<f32> {
+        &self.host_depth
+    }
+
+    /// [`Renderer::set_occlusion`] for the scene.
+    pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
+        if let Some(c) = &convention {
+            c.check().map_err(|e| AvatarError::Input(e.to_string()))?;
+        }
+        self.occlusion = convention;
+        Ok(())
+    }
+
+    /// [`Renderer::record_host_depth`] for the scene.
+    pub fn record_host_depth(&mut self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
+        let pixels = self.size.0 as usize * self.size.1 as usize;
+        if self.in_flight {
+            return Err(AvatarError::Input("the previous scene frame was recorded and not finished".into()));
+        }
+        if values.len() != pixels {
+            return Err(AvatarError::Input(format!(
+                "the host depth has {} values; this scene renders {}×{} = {pixels} pixels",
+                values.len(),
+                self.size.0,
+                self.size.1
+            )));
+        }
+        rec.upload(&self.host_depth, 0, values)?;
+        Ok(())
+    }
+
+    /// Records one frame of `members` seen by `camera` (module docs); refused input records
+    /// nothing.
+    pub fn record(&mut self, rec: &mut Recorder, camera: &Camera, members: &mut [Member<'_>]) -> Result<()> {
+        if self.in_flight {
+            return Err(AvatarError::Input(
+                "the previous scene frame was recorded and not finished: call Scene::finish once it completed".into(),
+            ));
+        }
+        let total: usize = members.iter().map(|m| m.avatar.gaussians()).sum();
+        if total > self.max_gaussians {
+            return Err(AvatarError::Input(format!(
+                "the members have {total} Gaussians; this scene was made for {}",
+                self.max_gaussians
+            )));
+        }
+        // Every member checked before anything is recorded.
+        let mut checked = Vec::with_capacity(members.len());
+        for (k, m) in members.iter().enumerate() {
+            let member = |e: AvatarError| AvatarError::Input(format!("scene member {k}: {e}"));
+            if m.renderer.size() != self.size {
+                return Err(member(AvatarError::Input(format!(
+                    "its renderer is {:?}, the scene {:?}",
+                    m.renderer.size(),
+                    self.size
+                ))));
+            }
+            let prepared = match m.pose {
+                Pose::Tracked { vertices, expression, pose, emotion } => {
+                    let input = FrameInput { vertices, expression, pose, emotion, camera };
+                    let (codes, mesh) = m.renderer.tracked(m.avatar, &input).map_err(member)?;
+                    (codes.map(<[f32]>::to_vec), mesh)
+                }
+                Pose::Driven { drive, flame, emotion } => {
+                    let input = DrivenInput { flame, emotion, camera };
+                    let (expression, pose, mesh) = m.renderer.driven(m.avatar, drive, &input).map_err(member)?;
+                    ([expression, pose, emotion.to_vec()], mesh)
+                }
+            };
+            checked.push(prepared);
+        }
+        let mut at = 0;
+        for (m, (codes, mesh)) in members.iter_mut().zip(checked) {
+            let codes = [&codes[0][..], &codes[1][..], &codes[2][..]];
+            m.renderer.record_gaussians(rec, m.avatar, codes, camera, mesh);
+            let (n, fwd) = (m.avatar.gaussians(), m.renderer.forward());
+            let b = &fwd.b;
+            rec.scope("scene.gather", |rec| {
+                let big = self.max_gaussians;
+                for c in 0..3 {
+                    rec.copy_buffer(b.means.range(c * n, n), self.means.range(c * big + at, n));
+                    rec.copy_buffer(b.colors.range(c * n, n), self.colors.range(c * big + at, n));
+                }
+                for c in 0..6 {
+                    rec.copy_buffer(b.samples.range(c * n, n), self.covariances.range(c * big + at, n));
+                }
+                rec.copy_buffer(b.opacities.range(0, n), self.opacities.range(at, n));
+            });
+            at += n;
+        }
+        // Past the members' Gaussians the planes hold whatever an earlier frame left; the
+        // splatting reads only the first `total` of each.
+        let scene = SplatScene {
+            means: &self.means,
+            covariances: &self.covariances,
+            colors: &self.colors,
+            opacities: &self.opacities,
+            background: &self.zero_background,
+            n: total,
+        };
+        let c = camera;
+        let project = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
+        let host = self.occlusion.map(|convention| HostDepthPlane { depth: &self.host_depth, convention });
+        self.splatter.record_forward_behind(rec, &scene, &project, &self.frame, host.as_ref());
+        rec.scope("composite", |rec| self.composite.record(rec, &self.frame.outputs, &self.background, &self.outputs));
+        rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.intersections.whole());
+        self.in_flight = true;
+        Ok(())
+    }
+
+    /// After the submission of a [`Scene::record`] completed: releases the members' renderers
+    /// and grows the bins when the frame overflowed them. Returns whether the frame is complete
+    /// (`false`: record it again).
+    pub fn finish(&mut self, ctx: &Context, renderers: &mut [&mut Renderer]) -> Result<bool> {
+        self.in_flight = false;
+        for r in renderers.iter_mut() {
+            r.in_flight = false;
+        }
+        let total = self.intersections.read()[0];
+        if !self.frame.needs_growth(total) {
+            return Ok(true);
+        }
+        self.frame.grow(ctx, &self.splatter, total)?;
+        Ok(false)
+    }
+
+    /// Records, submits and waits for one frame (again once if it overflowed the bins) and reads
+    /// back its planes.
+    pub fn render(&mut self, ctx: &Context, camera: &Camera, members: &mut [Member<'_>]) -> Result<RenderedPlanes> {
+        let pixels = self.size.0 as usize * self.size.1 as usize;
+        for _ in 0..2 {
+            let mut rec = ctx.recorder()?;
+            self.record(&mut rec, camera, members)?;
+            let planes = [rec.download(self.image())?, rec.download(self.rgba())?, rec.download(self.depth())?];
+            ctx.submit(rec)?.wait()?;
+            let mut renderers: Vec<&mut Renderer> = members.iter_mut().map(|m| &mut *m.renderer).collect();
+            if self.finish(ctx, &mut renderers)? {
+                let [image, rgba, depth] = planes.map(|p| p.read());
+                return Ok(RenderedPlanes {
+                    image: image[..3 * pixels].to_vec(),
+                    rgba: rgba[..4 * pixels].to_vec(),
+                    depth: depth[..pixels].to_vec(),
+                });
+            }
+        }
+        Err(AvatarError::Input("the tile intersections overflowed twice".into()))
+    }
+}

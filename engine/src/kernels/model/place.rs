@@ -1,0 +1,146 @@
+//! Place: an avatar's Gaussians moved into a host's world by a similarity `M = [s·R | t]`, in
+//! place (`model/place_gaussians.comp`): `μ' = s·R·μ + t`, `Σ' = (s·R)·Σ·(s·R)ᵀ`, on means
+//! planar `[3][N]` and covariances planar `[6][N]` (`xx, xy, xz, yy, yz, zz`).
+//!
+//! Why the Gaussians and not the mesh: a sample near the edge of the UV layout mixes, in the
+//! bilinear resampling, texels no face covers (their frame is the identity at position 0). Moving
+//! the mesh moves the covered texels only, so such Gaussians would be pulled towards the world's
+//! origin — by metres for a head placed metres away. Moving the sampled Gaussians is the exact
+//! rigid (and scaled) motion of the avatar as trained.
+//!
+//! `M` is 3×4 row-major in the push constants; every sum is `((m₀·x + m₁·y) + m₂·z)` in float32
+//! without fused multiply-adds, in [`place_cpu`]'s order (bit-exact). Forward only (nothing
+//! trains through it). One Gaussian per invocation, 256 per workgroup, tiled past 65,535
+//! workgroups; every plane is its own binding.
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
+
+push_constants! {
+    /// Push constants of `model/place_gaussians.comp`.
+    pub struct PlaceParams {
+        pub n: u32,
+        pub mean_y_offset: u32,
+        pub mean_z_offset: u32,
+        pub cov_xy_offset: u32,
+        pub cov_xz_offset: u32,
+        pub cov_yy_offset: u32,
+        pub cov_yz_offset: u32,
+        pub cov_zz_offset: u32,
+        pub m: [f32; 12],
+    }
+}
+
+const MEAN_PLANES: [&str; 3] = ["MeanX", "MeanY", "MeanZ"];
+const COV_PLANES: [&str; 6] = ["CovXX", "CovXY", "CovXZ", "CovYY", "CovYZ", "CovZZ"];
+
+const fn read_write(name: &'static str) -> BindingDecl {
+    BindingDecl { name, access: Access::ReadWrite }
+}
+
+/// The place kernel.
+pub static PLACE_GAUSSIANS: KernelDecl = KernelDecl {
+    name: "place_gaussians",
+    spirv: include_spirv!("place_gaussians"),
+    bindings: &[
+        read_write(MEAN_PLANES[0]),
+        read_write(MEAN_PLANES[1]),
+        read_write(MEAN_PLANES[2]),
+        read_write(COV_PLANES[0]),
+        read_write(COV_PLANES[1]),
+        read_write(COV_PLANES[2]),
+        read_write(COV_PLANES[3]),
+        read_write(COV_PLANES[4]),
+        read_write(COV_PLANES[5]),
+    ],
+};
+
+fn row_dot(m: &[f32; 12], r: usize, v: [f32; 3]) -> f32 {
+    let mut x = m[4 * r] * v[0];
+    x += m[4 * r + 1] * v[1];
+    x += m[4 * r + 2] * v[2];
+    x
+}
+
+/// CPU reference: means `[3][n]` and covariances `[6][n]` placed by `m`, in the kernel's order.
+pub fn place_cpu(means: &mut [f32], covariances: &mut [f32], m: &[f32; 12]) {
+    let n = means.len() / 3;
+    assert!(means.len() == 3 * n && covariances.len() == 6 * n, "means [3][n] and covariances [6][n]");
+    for i in 0..n {
+        let p = [means[i], means[n + i], means[2 * n + i]];
+        for r in 0..3 {
+            means[r * n + i] = row_dot(m, r, p) + m[4 * r + 3];
+        }
+        let [xx, xy, xz, yy, yz, zz] = [0, 1, 2, 3, 4, 5].map(|c| covariances[c * n + i]);
+        let columns = [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]];
+        let a = [0, 1, 2].map(|r| columns.map(|col| row_dot(m, r, col)));
+        let placed = [
+            row_dot(m, 0, a[0]),
+            row_dot(m, 0, a[1]),
+            row_dot(m, 0, a[2]),
+            row_dot(m, 1, a[1]),
+            row_dot(m, 1, a[2]),
+            row_dot(m, 2, a[2]),
+        ];
+        for (c, v) in placed.into_iter().enumerate() {
+            covariances[c * n + i] = v;
+        }
+    }
+}
+
+/// The place pipeline (module docs).
+#[derive(Debug, Clone)]
+pub struct Place {
+    kernel: Kernel<PlaceParams>,
+    storage_alignment: u64,
+}
+
+impl Place {
+    /// Creates the pipeline.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self {
+            kernel: Kernel::new(ctx, &PLACE_GAUSSIANS)?,
+            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
+        })
+    }
+
+    /// Records the placement by `m` of the first `n` Gaussians of the planar `means` (`[3][n]`,
+    /// plane stride `n`) and `covariances` (`[6][n]`, the first `6n` floats).
+    pub fn record(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize, m: &[f32; 12]) {
+        assert!(
+            means.len() >= 3 * n && covariances.len() >= 6 * n,
+            "place of {n} Gaussians: \"{}\" has {} floats, \"{}\" {}",
+            means.name(),
+            means.len(),
+            covariances.name(),
+            covariances.len()
+        );
+        if n == 0 {
+            return;
+        }
+        let mean = [0, 1, 2].map(|k| plane_binding(means, k, n, self.storage_alignment));
+        let cov = [0, 1, 2, 3, 4, 5].map(|k| plane_binding(covariances, k, n, self.storage_alignment));
+        let params = PlaceParams {
+            n: as_u32(n, "placed Gaussians"),
+            mean_y_offset: mean[1].1,
+            mean_z_offset: mean[2].1,
+            cov_xy_offset: cov[1].1,
+            cov_xz_offset: cov[2].1,
+            cov_yy_offset: cov[3].1,
+            cov_yz_offset: cov[4].1,
+            cov_zz_offset: cov[5].1,
+            m: *m,
+        };
+        let binds: Vec<_> = MEAN_PLANES
+            .iter()
+            .zip(mean)
+            .chain(COV_PLANES.iter().zip(cov))
+            .map(|(&name, (range, _))| bind(name, range))
+            .collect();
+        rec.dispatch(&self.kernel, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}

@@ -1,0 +1,188 @@
+//! Pack of the composite's planar premultiplied RGBA `[4][H][W]` into the texels of a host's
+//! image (`splat/pack_rgba.comp`), row-major and tightly packed, ready for a buffer-to-image copy
+//! ([`crate::Recorder::copy_buffer_to_host_image`]).
+//!
+//! - [`RgbaTexels::Unorm8`] (`R8G8B8A8_UNORM`): one word per pixel, byte 0 red, each channel
+//!   `uint(clamp(x, 0, 1)·255 + 0.5)`, NaN as 0 (the PNG writers' rounding; at exact ties the GPU
+//!   may land one step away).
+//! - [`RgbaTexels::Half`] (`R16G16B16A16_SFLOAT`): two words per pixel, `packHalf2x16(r, g)`,
+//!   `packHalf2x16(b, a)` (the GLSL conversion; [`to_half`] rounds to nearest even, which a GPU
+//!   may differ from by one unit in the last place).
+//!
+//! Forward only. One pixel per invocation, 256 per workgroup, tiled past 65,535 workgroups.
+
+use ash::vk;
+
+use crate::buffer::Buffer;
+use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::recorder::{bind, Recorder};
+use crate::{include_spirv, push_constants, Context, Result};
+
+use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
+
+push_constants! {
+    /// Push constants of `splat/pack_rgba.comp`.
+    pub struct PackRgbaParams { pub pixel_count: u32, pub green_offset: u32, pub blue_offset: u32, pub alpha_offset: u32 }
+}
+
+const BINDINGS: &[BindingDecl] = &[
+    BindingDecl { name: "Red", access: Access::Read },
+    BindingDecl { name: "Green", access: Access::Read },
+    BindingDecl { name: "Blue", access: Access::Read },
+    BindingDecl { name: "Alpha", access: Access::Read },
+    BindingDecl { name: "Texels", access: Access::Write },
+];
+
+/// The 8-bit variant.
+pub static PACK_RGBA8: KernelDecl =
+    KernelDecl { name: "pack_rgba8", spirv: include_spirv!("pack_rgba8"), bindings: BINDINGS };
+/// The half-float variant.
+pub static PACK_RGBA16F: KernelDecl =
+    KernelDecl { name: "pack_rgba16f", spirv: include_spirv!("pack_rgba16f"), bindings: BINDINGS };
+
+/// The texel formats a host's colour image may have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RgbaTexels {
+    /// `R8G8B8A8_UNORM`.
+    Unorm8,
+    /// `R16G16B16A16_SFLOAT`.
+    Half,
+}
+
+impl RgbaTexels {
+    /// The format of `format`, if it is one of these.
+    pub fn of(format: vk::Format) -> Option<Self> {
+        match format {
+            vk::Format::R8G8B8A8_UNORM => Some(Self::Unorm8),
+            vk::Format::R16G16B16A16_SFLOAT => Some(Self::Half),
+            _ => None,
+        }
+    }
+
+    /// 32-bit words per pixel.
+    pub fn words_per_pixel(self) -> usize {
+        match self {
+            Self::Unorm8 => 1,
+            Self::Half => 2,
+        }
+    }
+}
+
+fn to_byte(x: f32) -> u32 {
+    if x.is_nan() {
+        0
+    } else {
+        (x.clamp(0.0, 1.0) * 255.0 + 0.5) as u32
+    }
+}
+
+/// `x` as an IEEE half (round to nearest even; overflow to infinity, NaN kept).
+pub fn to_half(x: f32) -> u16 {
+    let bits = x.to_bits();
+    let sign = ((bits >> 16) & 0x8000) as u16;
+    let exp = ((bits >> 23) & 0xff) as i32;
+    let mant = bits & 0x7f_ffff;
+    if exp == 0xff {
+        return sign | 0x7c00 | if mant != 0 { 0x200 } else { 0 };
+    }
+    let e = exp - 127 + 15;
+    if e >= 0x1f {
+        return sign | 0x7c00;
+    }
+    if e <= 0 {
+        // Subnormal half (or zero): shift the implicit-one mantissa into place, rounding.
+        if e < -10 {
+            return sign;
+        }
+        let m = mant | 0x80_0000;
+        let shift = (14 - e) as u32;
+        let half = 1u32 << (shift - 1);
+        let rounded = (m + half - 1 + ((m >> shift) & 1)) >> shift;
+        return sign | rounded as u16;
+    }
+    let rounded = mant + 0xfff + ((mant >> 13) & 1);
+    if rounded & 0x80_0000 != 0 {
+        // The mantissa rounded up into the exponent.
+        let e = e + 1;
+        return if e >= 0x1f { sign | 0x7c00 } else { sign | ((e as u16) << 10) };
+    }
+    sign | ((e as u16) << 10) | (rounded >> 13) as u16
+}
+
+/// CPU reference: the texel words of planar `rgba` (`4 · pixels` floats).
+pub fn pack_rgba_cpu(rgba: &[f32], texels: RgbaTexels) -> Vec<u32> {
+    assert_eq!(rgba.len() % 4, 0, "a planar RGBA image has 4 planes");
+    let n = rgba.len() / 4;
+    let mut out = Vec::with_capacity(n * texels.words_per_pixel());
+    for p in 0..n {
+        let [r, g, b, a] = [0, 1, 2, 3].map(|c| rgba[c * n + p]);
+        match texels {
+            RgbaTexels::Unorm8 => out.push(to_byte(r) | (to_byte(g) << 8) | (to_byte(b) << 16) | (to_byte(a) << 24)),
+            RgbaTexels::Half => {
+                out.push(u32::from(to_half(r)) | (u32::from(to_half(g)) << 16));
+                out.push(u32::from(to_half(b)) | (u32::from(to_half(a)) << 16));
+            }
+        }
+    }
+    out
+}
+
+/// The pack pipelines (module docs).
+#[derive(Debug, Clone)]
+pub struct PackRgba {
+    unorm8: Kernel<PackRgbaParams>,
+    half: Kernel<PackRgbaParams>,
+    storage_alignment: u64,
+}
+
+impl PackRgba {
+    /// Creates both pipelines.
+    pub fn new(ctx: &Context) -> Result<Self> {
+        Ok(Self {
+            unorm8: Kernel::new(ctx, &PACK_RGBA8)?,
+            half: Kernel::new(ctx, &PACK_RGBA16F)?,
+            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
+        })
+    }
+
+    /// Records `texels[..] = pack(rgba)` for `pixel_count` pixels of the planar `rgba`.
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        rgba: &Buffer<f32>,
+        pixel_count: usize,
+        format: RgbaTexels,
+        texels: &Buffer<u32>,
+    ) {
+        assert!(
+            rgba.len() >= 4 * pixel_count && texels.len() >= format.words_per_pixel() * pixel_count,
+            "pack of {pixel_count} RGBA pixels: \"{}\" has {} floats, \"{}\" {} words",
+            rgba.name(),
+            rgba.len(),
+            texels.name(),
+            texels.len()
+        );
+        if pixel_count == 0 {
+            return;
+        }
+        let kernel = match format {
+            RgbaTexels::Unorm8 => &self.unorm8,
+            RgbaTexels::Half => &self.half,
+        };
+        let [(red, _), (green, green_offset), (blue, blue_offset), (alpha, alpha_offset)] =
+            [0, 1, 2, 3].map(|k| plane_binding(rgba, k, pixel_count, self.storage_alignment));
+        let params = PackRgbaParams {
+            pixel_count: as_u32(pixel_count, "packed pixels"),
+            green_offset,
+            blue_offset,
+            alpha_offset,
+        };
+        let words = texels.range(0, format.words_per_pixel() * pixel_count);
+        rec.dispatch(
+            kernel,
+            &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Alpha", alpha), bind("Texels", words)],
+            &params,
+            groups_for(pixel_count, ELEMENTWISE_WORKGROUP as usize),
+        );
+    }
+}

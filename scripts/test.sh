@@ -10,7 +10,7 @@ scripts/provision.sh --tests
 # Tests run on lavapipe unless TEXAVATARS_DEVICE names another device.
 export TEXAVATARS_DEVICE="${TEXAVATARS_DEVICE:-llvmpipe}"
 cargo test --release --workspace --all-targets
-TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack
+TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack --test host_frame_kernels --test pipelines
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes
 # to compile one layer's pipelines (23 s without, from an empty Mesa shader cache; the texel
@@ -20,9 +20,10 @@ TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation -
 # buffer, on every run; the linear layer, weight-norm and bias passes still run here.
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test nn_layers -- linear_matches_the_reference_vectors
 # GPU-AV instruments every pipeline (slow on lavapipe): the splatting suites' reference,
-# edge-size, culling and non-finite cases, which between them reach every kernel variant.
+# edge-size, culling and non-finite cases, which between them reach every kernel variant, and the
+# rasterizer behind a host's depth on every load path.
 TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_project --test splat_rasterize --test splat_chain \
-    -- reference edge_sizes culling non_finite splatter_matches
+    --test splat_occlusion -- reference edge_sizes culling non_finite splatter_matches occluded_render_matches
 # Per width, nn_layers leaves out its finite differences and its run-to-run and texel-vs-staged
 # comparisons (the gradients they check are compared with the float64 CPU reference at every
 # width by the reference, odd-size, multi-tile and tighter-limit cases, which reach every tile

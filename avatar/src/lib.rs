@@ -27,6 +27,7 @@ pub mod placement;
 pub mod presets;
 mod renderer;
 mod scene;
+pub mod targets;
 pub mod template;
 
 pub use data::write_atomic;

@@ -15,12 +15,13 @@ use engine::kernels::splat::composite::{Composite, CompositeOutputs};
 use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
 use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
 use engine::kernels::splat::ProjectCamera;
-use engine::{Buffer, Context, MemoryKind, Recorder};
+use engine::{Buffer, Context, HostImage, MemoryKind, Recorder};
 
 use crate::camera::Camera;
 use crate::error::{AvatarError, Result};
 use crate::flame::FlameDrive;
-use crate::renderer::{runtime_splatter, Avatar, DrivenInput, FrameInput, RenderedPlanes, Renderer, MAX_IMAGE_SIDE};
+use crate::renderer::{check_image_size, runtime_splatter, Avatar, DrivenInput, FrameInput, RenderedPlanes, Renderer};
+use crate::targets::Targets;
 use data::flame::FlameFrame;
 
 /// What poses one member.
@@ -74,6 +75,7 @@ pub struct Scene {
     zero_background: Buffer<f32>,
     background: Buffer<f32>,
     host_depth: Buffer<f32>,
+    targets: Targets,
     occlusion: Option<DepthConvention>,
     intersections: Buffer<u32>,
     size: (u32, u32),
@@ -93,11 +95,7 @@ impl Scene {
         intersections_per_gaussian: f32,
         background: [f32; 3],
     ) -> Result<Self> {
-        if width == 0 || height == 0 || width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
-            return Err(AvatarError::Input(format!(
-                "scene size {width}×{height}: each side must lie in 1..={MAX_IMAGE_SIDE}"
-            )));
-        }
+        check_image_size(ctx, width, height, "scene")?;
         if !(intersections_per_gaussian.is_finite() && intersections_per_gaussian > 0.0) {
             return Err(AvatarError::Input(format!(
                 "intersections per Gaussian {intersections_per_gaussian} must be finite and positive"
@@ -129,6 +127,7 @@ impl Scene {
             zero_background: Buffer::from_slice(ctx, &[0.0; 3], MemoryKind::DeviceLocal, "scene zero background")?,
             background: Buffer::from_slice(ctx, &background, MemoryKind::DeviceLocal, "scene background")?,
             host_depth: device(pixels, "scene host depth")?,
+            targets: Targets::new(ctx, (width, height))?,
             occlusion: None,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "scene intersections readback")?,
             size: (width, height),
@@ -187,6 +186,27 @@ impl Scene {
         }
         rec.upload(&self.host_depth, 0, values)?;
         Ok(())
+    }
+
+    /// [`crate::Renderer::record_host_depth_image`] for the scene.
+    pub fn record_host_depth_image(&mut self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
+        if self.in_flight {
+            return Err(AvatarError::Input("the previous scene frame was recorded and not finished".into()));
+        }
+        self.targets.record_host_depth(rec, image, &self.host_depth)
+    }
+
+    /// [`crate::Renderer::record_into_images`] for the scene's last recorded frame.
+    pub fn record_into_images(
+        &self,
+        rec: &mut Recorder,
+        color: Option<&HostImage>,
+        depth: Option<&HostImage>,
+    ) -> Result<()> {
+        if !self.in_flight {
+            return Err(AvatarError::Input("no scene frame was recorded: call Scene::record first".into()));
+        }
+        self.targets.record(rec, &self.outputs, color, depth)
     }
 
     /// Records one frame of `members` seen by `camera` (module docs); refused input records

@@ -12,6 +12,7 @@ use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
 use crate::error::{Error, Result, VkContext};
+use crate::pipelines::PipelineStore;
 use crate::present::surface::{self, PresentTarget, WindowSurface};
 use crate::profile::Profiler;
 use crate::vk::device::{self, Capabilities};
@@ -146,6 +147,7 @@ pub(crate) struct Shared {
     pub frames: FramePool,
     pub in_flight: InFlightList,
     pub profiler: Mutex<Profiler>,
+    pub pipelines: PipelineStore,
     noise_counter: std::sync::atomic::AtomicU64,
 }
 
@@ -201,6 +203,8 @@ impl Drop for Shared {
         self.frames.destroy_all(&self.device);
         // The allocator frees its memory blocks through the device, so it goes first.
         drop(self.allocator.lock().unwrap_or_else(|e| e.into_inner()).take());
+        // SAFETY: every kernel (which keeps `Shared` alive) is gone, so no pipeline is being made.
+        unsafe { self.pipelines.destroy(&self.device) };
         if self.owns_handles {
             // SAFETY: every object created from this device has been destroyed above or by its
             // owner (owners keep `Shared` alive, so they are gone); the device is idle.
@@ -403,6 +407,13 @@ impl Context {
                 return Err(Error::Allocation { name: "allocator".into(), size: 0, reason: e.to_string() });
             }
         };
+        let pipelines = match PipelineStore::new(&host.device) {
+            Ok(p) => p,
+            Err(e) => {
+                fail(messenger, &host);
+                return Err(e);
+            }
+        };
         let debug_utils =
             host.debug_utils_enabled.then(|| ash::ext::debug_utils::Device::new(&host.instance, &host.device));
         let shared = Shared {
@@ -424,6 +435,7 @@ impl Context {
             frames: FramePool::default(),
             in_flight: InFlightList::default(),
             profiler: Mutex::new(Profiler::new()),
+            pipelines,
             noise_counter: std::sync::atomic::AtomicU64::new(0x5EED),
         };
         Ok(Self { shared: Arc::new(shared) })
@@ -457,6 +469,40 @@ impl Context {
     /// The queue family the engine records for.
     pub fn queue_family_index(&self) -> u32 {
         self.shared.queue_family
+    }
+
+    /// The context's pipeline cache, for a later process ([`Context::load_pipeline_cache`]).
+    pub fn pipeline_cache_data(&self) -> Result<Vec<u8>> {
+        let device = &self.shared.device;
+        // SAFETY: the cache belongs to this device; reading its data is internally synchronized.
+        unsafe { device.get_pipeline_cache_data(self.shared.pipelines.cache) }
+            .vk_context(|| "vkGetPipelineCacheData".into())
+    }
+
+    /// Merges a saved pipeline cache into this context's (before creating kernels, so they can
+    /// use it). Returns `false` when the data is for another device or driver (ignored); refuses
+    /// data that is not a pipeline cache (`pipelines`' module docs).
+    pub fn load_pipeline_cache(&self, data: &[u8]) -> Result<bool> {
+        // SAFETY: a query on the context's live physical device.
+        let properties = unsafe { self.shared.instance.get_physical_device_properties(self.shared.physical_device) };
+        if !crate::pipelines::cache_matches(data, &properties)? {
+            return Ok(false);
+        }
+        let device = &self.shared.device;
+        let info = vk::PipelineCacheCreateInfo::default().initial_data(data);
+        // SAFETY: the header was checked for this device; drivers validate the rest.
+        let loaded = unsafe { device.create_pipeline_cache(&info, None) }
+            .vk_context(|| "vkCreatePipelineCache(loaded)".into())?;
+        let merged = {
+            let _exclusive = self.shared.pipelines.writing();
+            // SAFETY: both caches belong to this device; no pipeline is being created through
+            // the destination while the write guard is held.
+            unsafe { device.merge_pipeline_caches(self.shared.pipelines.cache, &[loaded]) }
+        };
+        // SAFETY: `loaded` is ours and no longer used.
+        unsafe { device.destroy_pipeline_cache(loaded, None) };
+        merged.vk_context(|| "vkMergePipelineCaches".into())?;
+        Ok(true)
     }
 
     /// A handle on the validation messages that outlives the context, so a test can see what the

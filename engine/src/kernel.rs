@@ -20,6 +20,7 @@ use bytemuck::Pod;
 
 use crate::context::{Context, Shared};
 use crate::error::{Error, Result, VkContext};
+use crate::pipelines::PipelineKey;
 use crate::reflect::{self, DescriptorKind};
 
 /// How a kernel uses a binding; decides the barriers the recorder inserts.
@@ -244,7 +245,8 @@ impl<P: PushConstants> std::fmt::Debug for Kernel<P> {
 
 impl<P: PushConstants> Kernel<P> {
     /// Creates the pipeline after checking `decl` and `P` against the SPIR-V (which must declare
-    /// no specialization constants: see [`Kernel::specialized`]).
+    /// no specialization constants: see [`Kernel::specialized`]); one already built on this
+    /// context for the same declaration is shared (`pipelines`' module docs).
     pub fn new(ctx: &Context, decl: &KernelDecl) -> Result<Self> {
         Self::specialized(ctx, decl, &())
     }
@@ -257,15 +259,27 @@ impl<P: PushConstants> Kernel<P> {
 
     /// [`Kernel::specialized`] for kernel families that keep the device, not a context.
     pub(crate) fn specialized_on<S: SpecConstants>(shared: &Arc<Shared>, decl: &KernelDecl, spec: &S) -> Result<Self> {
+        // Checked every time (no device work), so a wrong `P` or `S` is refused even when the
+        // pipeline is already built.
         let checked = check_interface_specialized::<P, S>(decl, spec)?;
-        let inner =
-            create_pipeline(shared, decl, checked, size_of::<P>() as u32, bytemuck::bytes_of(spec), S::MEMBERS)?;
-        Ok(Self { inner: Arc::new(inner), _push: PhantomData })
+        let push_bytes = size_of::<P>() as u32;
+        let key = PipelineKey::new(decl, bytemuck::bytes_of(spec), push_bytes);
+        if let Some(inner) = shared.pipelines.get(&key) {
+            return Ok(Self { inner, _push: PhantomData });
+        }
+        let inner = Arc::new(create_pipeline(shared, decl, checked, push_bytes, bytemuck::bytes_of(spec), S::MEMBERS)?);
+        shared.pipelines.insert(key, &inner);
+        Ok(Self { inner, _push: PhantomData })
     }
 
     /// The declared name.
     pub fn name(&self) -> &'static str {
         self.inner.name
+    }
+
+    /// Whether `other` runs the same pipeline object (built once on this context and shared).
+    pub fn shares_pipeline_with<Q: PushConstants>(&self, other: &Kernel<Q>) -> bool {
+        Arc::ptr_eq(&self.inner, &other.inner)
     }
 
     /// Workgroup size from the SPIR-V.
@@ -576,8 +590,12 @@ fn create_pipeline(
         stage = stage.specialization_info(&spec_info);
     }
     let info = vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout);
-    // SAFETY: module and layout are alive; the interface was checked against the layout.
-    let created = unsafe { device.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };
+    let created = {
+        let _shared_cache = shared.pipelines.reading();
+        // SAFETY: module and layout are alive; the interface was checked against the layout; the
+        // cache is not being merged into (read guard).
+        unsafe { device.create_compute_pipelines(shared.pipelines.cache, &[info], None) }
+    };
     destroy_module();
     let pipeline = match created {
         Ok(p) => p[0],

@@ -329,4 +329,12 @@ fn avatars_in_one_scene_are_one_splatting_of_their_gaussians() {
     assert!(e.contains("scene member 0") && e.contains("renderer is"), "{e}");
     let e = Scene::new(&gpu, w, h, 0, 8.0, [0.0; 3]).unwrap_err().to_string();
     assert!(e.contains("0 Gaussians"), "{e}");
+    // Past the device's buffer limits: refused before anything is allocated.
+    let side = (((gpu.caps().max_storage_buffer_range / 12) as f64).sqrt() as u32 + 1).min(avatar::MAX_IMAGE_SIDE);
+    if 12 * u64::from(side) * u64::from(side) > gpu.caps().max_storage_buffer_range {
+        let e = Scene::new(&gpu, side, side, 10, 8.0, [0.0; 3]).unwrap_err().to_string();
+        assert!(e.contains("maxStorageBufferRange"), "{e}");
+        let e = Renderer::new(&gpu, &avatar, side, side).unwrap_err().to_string();
+        assert!(e.contains("maxStorageBufferRange"), "{e}");
+    }
 }

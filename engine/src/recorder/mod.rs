@@ -11,7 +11,7 @@
 //! `linear_workgroup_id()` (glsl/include/common.glsl) and bound their work by their own element
 //! count, never by `gl_NumWorkGroups`, because the last row is padded.
 
-mod host_image;
+mod host;
 
 use std::collections::HashSet;
 use std::sync::Arc;
@@ -28,7 +28,7 @@ use crate::vk::frame::{Frame, QUERIES_PER_POOL};
 use crate::vk::hazard::{BufferAccess, GlobalBarrier, Hazards};
 use crate::vk::submit::{InFlight, KeepAlive, PendingScope, Submission};
 
-pub use host_image::HostImage;
+pub use host::{HostBuffer, HostImage, HOST_IMAGE_FORMATS};
 
 /// Workgroups per row of a tiled 1-D dispatch (the portable `maxComputeWorkGroupCount[0]`).
 pub const MAX_GROUPS_PER_ROW: u32 = 65_535;

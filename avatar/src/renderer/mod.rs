@@ -39,7 +39,7 @@ use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
 use engine::kernels::splat::rasterize::{RasterFormat, Rasterize};
 use engine::kernels::splat::render::Splatter;
 use engine::kernels::splat::ProjectCamera;
-use engine::{Buffer, Context, MemoryKind, Recorder};
+use engine::{Buffer, Context, HostImage, MemoryKind, Recorder};
 
 use crate::camera::{plucker_map_placed, Camera};
 use crate::error::{AvatarError, Result};
@@ -48,9 +48,16 @@ use crate::flame::{FlameDrive, MAX_FLAME_FRAME};
 use crate::forward::Forward;
 use crate::model::{frame_code, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
 use crate::placement::Placement;
+use crate::targets::Targets;
+
+mod checks;
+mod readback;
+
 use crate::template::{uv_tables, TemplateTables};
+pub(crate) use checks::check_image_size;
 use data::flame::FlameFrame;
 use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
+pub use readback::RenderedPlanes;
 
 /// The largest image side a renderer takes (the splatting's tile grid and buffers stay well
 /// inside every device's limits below it).
@@ -137,17 +144,6 @@ pub(crate) enum Mesh<'a> {
     Flame(&'a FlameDrive, Vec<f32>),
 }
 
-/// A frame's planes read back ([`Renderer::render_planes`]).
-#[derive(Debug, Clone, PartialEq)]
-pub struct RenderedPlanes {
-    /// Planar `[3][H][W]` over the avatar's background ([`Renderer::image`]).
-    pub image: Vec<f32>,
-    /// Planar `[4][H][W]`: premultiplied RGB, then alpha ([`Renderer::rgba`]).
-    pub rgba: Vec<f32>,
-    /// `[H][W]` expected view depth, `+∞` where alpha is 0 ([`Renderer::depth`]).
-    pub depth: Vec<f32>,
-}
-
 /// Buffers and kernels that render one avatar at one image size (module docs).
 #[derive(Debug)]
 pub struct Renderer {
@@ -168,6 +164,7 @@ pub struct Renderer {
     placement: Placement,
     /// `[H][W]`, the host's depth in `occlusion`'s convention.
     host_depth: Buffer<f32>,
+    targets: Targets,
     occlusion: Option<DepthConvention>,
     intersections: Buffer<u32>,
     size: (u32, u32),
@@ -180,11 +177,7 @@ impl Renderer {
     /// Allocates everything for `avatar` at `width × height` and uploads its decoder
     /// parameters.
     pub fn new(ctx: &Context, avatar: &Avatar, width: u32, height: u32) -> Result<Self> {
-        if width == 0 || height == 0 || width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
-            return Err(AvatarError::Input(format!(
-                "image size {width}×{height}: each side must lie in 1..={MAX_IMAGE_SIDE}"
-            )));
-        }
+        check_image_size(ctx, width, height, "image")?;
         let file = &avatar.file;
         let stack = Stack::forward_only(ctx, stack_spec(&file.config))?;
         stack.upload_params(ctx, &file.params)?;
@@ -214,6 +207,7 @@ impl Renderer {
             place: Place::new(ctx)?,
             placement: Placement::IDENTITY,
             host_depth: Buffer::new(ctx, pixels, MemoryKind::DeviceLocal, "avatar host depth")?,
+            targets: Targets::new(ctx, (width, height))?,
             occlusion: None,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "avatar intersections readback")?,
             size: (width, height),
@@ -273,6 +267,29 @@ impl Renderer {
         Ok(())
     }
 
+    /// Records the copy of the host's depth `image` (`D32_SFLOAT` or `R32_SFLOAT`, this renderer's
+    /// size) into [`Renderer::host_depth`]; refused while a frame is in flight.
+    pub fn record_host_depth_image(&mut self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
+        self.ready()?;
+        self.targets.record_host_depth(rec, image, &self.host_depth)
+    }
+
+    /// Records the last recorded frame's outputs into the host's images, after
+    /// [`Renderer::record`] in the same recording (or a later one before [`Renderer::finish`]):
+    /// premultiplied RGBA into `color` (`R8G8B8A8_UNORM` or `R16G16B16A16_SFLOAT`), view depth
+    /// into `depth` (`R32_SFLOAT`), each of this renderer's size ([`crate::targets`]).
+    pub fn record_into_images(
+        &self,
+        rec: &mut Recorder,
+        color: Option<&HostImage>,
+        depth: Option<&HostImage>,
+    ) -> Result<()> {
+        if !self.in_flight {
+            return Err(AvatarError::Input("no frame was recorded: call Renderer::record first".into()));
+        }
+        self.targets.record(rec, &self.outputs, color, depth)
+    }
+
     /// `(width, height)`.
     pub fn size(&self) -> (u32, u32) {
         self.size
@@ -294,66 +311,6 @@ impl Renderer {
     /// 0), in the camera's units ([`engine::kernels::splat::composite`] says why this estimator).
     pub fn depth(&self) -> &Buffer<f32> {
         &self.outputs.depth
-    }
-
-    /// Refuses an input this renderer cannot take, naming what is wrong.
-    pub fn check(&self, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
-        self.check_pose(avatar, input.vertices, [input.expression, input.pose, input.emotion])?;
-        self.check_camera(input.camera)
-    }
-
-    /// The mesh and the `[expression, pose, emotion]` codes of [`Renderer::check`].
-    pub fn check_pose(&self, avatar: &Avatar, vertices: &[[f32; 3]], codes: [&[f32]; 3]) -> Result<()> {
-        let bad = |m: String| Err(AvatarError::Input(m));
-        if vertices.len() != avatar.vertices() {
-            return bad(format!(
-                "the mesh has {} vertices; the avatar's template has {}",
-                vertices.len(),
-                avatar.vertices()
-            ));
-        }
-        if let Some(k) = vertices.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
-            return bad(format!("vertex {k} is not finite: {:?}", vertices[k]));
-        }
-        self.check_codes(codes)
-    }
-
-    /// The `[expression, pose, emotion]` codes: at most the model's lengths, finite.
-    pub fn check_codes(&self, codes: [&[f32]; 3]) -> Result<()> {
-        let bad = |m: String| Err(AvatarError::Input(m));
-        for ((name, len), part) in
-            [("expression", EXPRESSION_LEN), ("pose", POSE_LEN), ("emotion", EMOTION_LEN)].into_iter().zip(codes)
-        {
-            if part.len() > len {
-                return bad(format!("the {name} code has {} values; the model takes at most {len}", part.len()));
-            }
-            if let Some(k) = part.iter().position(|x| !x.is_finite()) {
-                return bad(format!("{name}[{k}] is not finite ({})", part[k]));
-            }
-        }
-        Ok(())
-    }
-
-    /// The camera of [`Renderer::check`]: this renderer's size, positive finite focal lengths,
-    /// a finite principal point and pose.
-    pub fn check_camera(&self, c: &Camera) -> Result<()> {
-        let bad = |m: String| Err(AvatarError::Input(m));
-        if (c.width, c.height) != self.size {
-            return bad(format!(
-                "camera {} is {}×{}; this renderer renders {}×{}",
-                c.id, c.width, c.height, self.size.0, self.size.1
-            ));
-        }
-        if !(c.fx.is_finite() && c.fy.is_finite() && c.fx > 0.0 && c.fy > 0.0) {
-            return bad(format!(
-                "camera {}: focal lengths fx = {}, fy = {} must be finite and positive",
-                c.id, c.fx, c.fy
-            ));
-        }
-        if !(c.cx.is_finite() && c.cy.is_finite()) || c.world_to_camera.iter().flatten().any(|x| !x.is_finite()) {
-            return bad(format!("camera {}: the principal point and world-to-camera matrix must be finite", c.id));
-        }
-        Ok(())
     }
 
     /// Records one frame into `rec` (module docs); refused input records nothing.
@@ -492,80 +449,6 @@ impl Renderer {
         self.in_flight = false;
         let total = self.intersections.read()[0];
         Ok(!self.fwd.grow_if_needed(ctx, total)?)
-    }
-
-    /// Records, submits and waits for one frame (again once if it overflowed the bins) and
-    /// returns its image `[3][H][W]`.
-    pub fn render(&mut self, ctx: &Context, avatar: &Avatar, input: &FrameInput<'_>) -> Result<Vec<f32>> {
-        self.render_with(ctx, |r, rec| r.record(rec, avatar, input))
-    }
-
-    /// [`Renderer::render`] of a frame posed by FLAME parameters ([`Renderer::record_driven`]).
-    pub fn render_driven(
-        &mut self,
-        ctx: &Context,
-        avatar: &Avatar,
-        drive: &FlameDrive,
-        input: &DrivenInput<'_>,
-    ) -> Result<Vec<f32>> {
-        self.render_with(ctx, |r, rec| r.record_driven(rec, avatar, drive, input))
-    }
-
-    /// [`Renderer::render`] with every output plane read back.
-    pub fn render_planes(&mut self, ctx: &Context, avatar: &Avatar, input: &FrameInput<'_>) -> Result<RenderedPlanes> {
-        self.render_planes_with(ctx, |r, rec| r.record(rec, avatar, input))
-    }
-
-    /// [`Renderer::render_driven`] with every output plane read back.
-    pub fn render_driven_planes(
-        &mut self,
-        ctx: &Context,
-        avatar: &Avatar,
-        drive: &FlameDrive,
-        input: &DrivenInput<'_>,
-    ) -> Result<RenderedPlanes> {
-        self.render_planes_with(ctx, |r, rec| r.record_driven(rec, avatar, drive, input))
-    }
-
-    fn render_with(
-        &mut self,
-        ctx: &Context,
-        record: impl Fn(&mut Self, &mut Recorder) -> Result<()>,
-    ) -> Result<Vec<f32>> {
-        for _ in 0..2 {
-            let mut rec = ctx.recorder()?;
-            record(self, &mut rec)?;
-            let image = rec.download(self.image())?;
-            ctx.submit(rec)?.wait()?;
-            if self.finish(ctx)? {
-                let (w, h) = self.size;
-                return Ok(image.read()[..3 * w as usize * h as usize].to_vec());
-            }
-        }
-        Err(AvatarError::Input("the tile intersections overflowed twice".into()))
-    }
-
-    fn render_planes_with(
-        &mut self,
-        ctx: &Context,
-        record: impl Fn(&mut Self, &mut Recorder) -> Result<()>,
-    ) -> Result<RenderedPlanes> {
-        let pixels = self.size.0 as usize * self.size.1 as usize;
-        for _ in 0..2 {
-            let mut rec = ctx.recorder()?;
-            record(self, &mut rec)?;
-            let planes = [rec.download(self.image())?, rec.download(self.rgba())?, rec.download(self.depth())?];
-            ctx.submit(rec)?.wait()?;
-            if self.finish(ctx)? {
-                let [image, rgba, depth] = planes.map(|p| p.read());
-                return Ok(RenderedPlanes {
-                    image: image[..3 * pixels].to_vec(),
-                    rgba: rgba[..4 * pixels].to_vec(),
-                    depth: depth[..pixels].to_vec(),
-                });
-            }
-        }
-        Err(AvatarError::Input("the tile intersections overflowed twice".into()))
     }
 }
 

@@ -55,7 +55,8 @@ impl ModelSizes {
     /// Refuses sizes the decoders cannot be built from, naming the field.
     pub fn check(&self) -> Result<(), ConfigError> {
         let m = self;
-        let pow2_multiple = |r: usize, of: usize| of > 0 && r >= 2 * of && r % of == 0 && (r / of).is_power_of_two();
+        let pow2_multiple =
+            |r: usize, of: usize| of > 0 && r >= 2 * of && r.is_multiple_of(of) && (r / of).is_power_of_two();
         if !pow2_multiple(m.r, m.feature_size) {
             return Err(ConfigError(format!(
                 "model.r = {} must be a power-of-two multiple (≥ 2×) of model.feature_size = {}",

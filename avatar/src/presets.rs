@@ -106,7 +106,7 @@ impl ModelConfig {
 
     fn levels(&self, from: usize) -> usize {
         assert!(
-            self.r >= 2 * from && self.r % from == 0 && (self.r / from).is_power_of_two(),
+            self.r >= 2 * from && self.r.is_multiple_of(from) && (self.r / from).is_power_of_two(),
             "R = {} must be a power-of-two multiple (≥ 2×) of {from}",
             self.r
         );

@@ -58,7 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("appearance", StackSpec::appearance_decoder(&cfg)),
     ]
     .into_iter()
-    .filter(|(name, _)| only.as_deref().map_or(true, |o| o.split(',').any(|w| w == *name)))
+    .filter(|(name, _)| only.as_deref().is_none_or(|o| o.split(',').any(|w| w == *name)))
     {
         let stack = Stack::new(&ctx, spec)?;
         stack.upload_params(&ctx, &stack.spec().initial_params(5))?;

@@ -65,7 +65,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     } else {
         vec![("lpips", 16, 24), ("perceptual", 128, 136)]
     };
-    for (what, height, width) in cases.into_iter().filter(|c| only.as_deref().map_or(true, |o| o == c.0)) {
+    for (what, height, width) in cases.into_iter().filter(|c| only.as_deref().is_none_or(|o| o == c.0)) {
         let n = 3 * height * width;
         let target_data: Vec<f32> = (0..n).map(|_| rng.range(0.0, 1.0)).collect();
         let image_data: Vec<f32> = target_data.iter().map(|&t| (t + rng.range(-0.15, 0.15)).clamp(0.0, 1.0)).collect();

@@ -376,7 +376,7 @@ impl<T: Pod> Buffer<T> {
         let bytes = self.raw.size_bytes() as usize;
         let size = size_of::<U>();
         assert!(
-            size > 0 && bytes % size == 0,
+            size > 0 && bytes.is_multiple_of(size),
             "\"{}\" ({bytes} bytes) cannot be viewed as {}",
             self.name(),
             std::any::type_name::<U>()

@@ -231,7 +231,7 @@ fn malformed(msg: impl Into<String>) -> ReflectError {
 
 /// Converts a SPIR-V file's bytes to words, accepting either byte order.
 pub fn words_from_bytes(bytes: &[u8]) -> Result<Vec<u32>, ReflectError> {
-    if bytes.len() % 4 != 0 {
+    if !bytes.len().is_multiple_of(4) {
         return Err(ReflectError::NotSpirv("byte length is not a multiple of 4"));
     }
     if bytes.len() < HEADER_WORDS * 4 {

@@ -131,7 +131,8 @@ fn random_model(rng: &mut Rng, vertices: usize, n_shape: usize, n_expr: usize) -
     let mut weights = Vec::with_capacity(JOINTS * vertices);
     for _ in 0..vertices {
         // Most FLAME vertices follow one or two joints.
-        let mut w: Vec<f64> = (0..JOINTS).map(|_| if rng.next_u32() % 3 == 0 { positive(rng) } else { 0.0 }).collect();
+        let mut w: Vec<f64> =
+            (0..JOINTS).map(|_| if rng.next_u32().is_multiple_of(3) { positive(rng) } else { 0.0 }).collect();
         w[rng.next_u32() as usize % JOINTS] += positive(rng);
         let sum: f64 = w.iter().sum();
         weights.extend(w.iter().map(|x| x / sum));

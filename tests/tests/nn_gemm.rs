@@ -69,9 +69,9 @@ fn product_tiles_fit_every_device() {
                 assert_eq!(t.wg, t.gx * t.gy * t.ns_blocks * py, "{what}");
                 assert!(t.wg <= l.max_invocations, "{what}: too many invocations");
                 assert_eq!(t.gx * t.gy % t.sg, 0, "{what}: a subgroup would span two channel blocks");
-                assert!(t.tm % 4 == 0 && t.tm <= 16, "{what}: positions per block");
+                assert!(t.tm.is_multiple_of(4) && t.tm <= 16, "{what}: positions per block");
                 assert!(
-                    t.tn % 4 == 0
+                    t.tn.is_multiple_of(4)
                         && t.tn as usize
                             <= l.tn_max().max(g.out_channels.next_multiple_of(4).min(TN_ONE_BLOCK_LOADS_PER_LANE))
                         && l.tn_max() <= TN_MAX,
@@ -111,7 +111,7 @@ fn weight_gradient_tiles_fit_every_device() {
             let what = format!("{l:?} {g:?} → {t:?}");
             assert_eq!(t.wg, t.sg * t.gn * t.gc * py, "{what}");
             assert!(t.wg <= l.max_invocations, "{what}");
-            assert!(t.tm % 4 == 0 && t.tn % 4 == 0 && t.gx >= 1 && t.gy >= 1, "{what}");
+            assert!(t.tm.is_multiple_of(4) && t.tn.is_multiple_of(4) && t.gx >= 1 && t.gy >= 1, "{what}");
             let (s, tu) = (g.map.input_stride() as u32, g.map.taps_per_axis() as u32);
             let ph = (t.gy - 1) * s + tu + py - 1;
             let pw4 = ((t.gx * t.tm - 1) * s + tu + px - 1).div_ceil(4);

@@ -43,7 +43,7 @@ fn buffer_at(gpu: &Gpu, data: &[f32], offset: usize, name: &str) -> (Buffer<f32>
     let guard = guard_len(data.len());
     let mut padded = vec![f32::from_bits(CANARY); offset + guard];
     padded.extend_from_slice(data);
-    padded.extend(std::iter::repeat(f32::from_bits(CANARY)).take(guard));
+    padded.extend(std::iter::repeat_n(f32::from_bits(CANARY), guard));
     (Buffer::from_slice(gpu, &padded, MemoryKind::DeviceLocal, name).unwrap(), offset + guard)
 }
 

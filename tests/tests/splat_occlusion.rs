@@ -193,7 +193,7 @@ fn surfaces_in_front_hide_everything_and_behind_change_nothing() {
         let plain = render(&gpu, &k, &s, None);
         let front = render(&gpu, &k, &s, Some((&vec![0.1; pixels], DepthConvention::LinearViewDepth)));
         assert!(front.alpha.iter().all(|&a| a == 0.0), "{label}: a surface in front of everything hid nothing");
-        let bg: Vec<f32> = BACKGROUND.iter().flat_map(|&c| std::iter::repeat(c).take(pixels)).collect();
+        let bg: Vec<f32> = BACKGROUND.iter().flat_map(|&c| std::iter::repeat_n(c, pixels)).collect();
         assert_eq!(front.image[..3 * pixels], bg[..], "{label}: behind a near surface the image is the background");
         for values in [vec![100.0; pixels], vec![f32::NAN; pixels], vec![f32::INFINITY; pixels]] {
             let behind = render(&gpu, &k, &s, Some((&values, DepthConvention::LinearViewDepth)));

@@ -239,7 +239,7 @@ fn texel_frames_match_the_cpu_reference() {
     let faces: Vec<u32> = (0..3 * face_count).map(|_| rng.next_u32() % vertex_count as u32).collect();
     for n in [0usize, 1, 257, 37 * 41, 300_000] {
         let texel_faces: Vec<u32> = (0..n)
-            .map(|_| if rng.next_u32() % 5 == 0 { NO_FACE } else { rng.next_u32() % face_count as u32 })
+            .map(|_| if rng.next_u32().is_multiple_of(5) { NO_FACE } else { rng.next_u32() % face_count as u32 })
             .collect();
         let bary: Vec<f32> = (0..n)
             .flat_map(|_| {

@@ -193,14 +193,14 @@ fn mesh_with_vertices_on_texel_centres_has_no_gaps() {
         for iy in 0..stops.len() - 1 {
             for ix in 0..stops.len() - 1 {
                 let (p00, p10, p11, p01) = (at(ix, iy), at(ix + 1, iy), at(ix + 1, iy + 1), at(ix, iy + 1));
-                let pair = if rng.next_u32() % 2 == 0 {
+                let pair = if rng.next_u32().is_multiple_of(2) {
                     [[p00, p10, p11], [p00, p11, p01]]
                 } else {
                     [[p00, p10, p01], [p10, p11, p01]]
                 };
                 for mut tri in pair {
                     tri.rotate_left(rng.next_u32() as usize % 3);
-                    if rng.next_u32() % 2 == 0 {
+                    if rng.next_u32().is_multiple_of(2) {
                         tri.swap(1, 2);
                     }
                     uvs.extend(tri);

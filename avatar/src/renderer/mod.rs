@@ -46,7 +46,7 @@ use crate::error::{AvatarError, Result};
 use crate::file::{stack_spec, AvatarFile};
 use crate::flame::{FlameDrive, MAX_FLAME_FRAME};
 use crate::forward::Forward;
-use crate::model::{frame_code, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
+use crate::model::{frame_code, CODE_LEN, EXPRESSION_LEN};
 use crate::placement::Placement;
 use crate::targets::Targets;
 

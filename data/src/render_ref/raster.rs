@@ -154,7 +154,7 @@ pub fn render(mesh: &Mesh, texture: &Texture, camera: &Camera, settings: &Settin
                         let q = [l[0] * st.inv_z[0], l[1] * st.inv_z[1], l[2] * st.inv_z[2]];
                         let inv_z = q[0] + q[1] + q[2];
                         let slot = &mut buf[(sy - sy0) * sw + sx];
-                        if slot.map_or(true, |hit| inv_z > hit.inv_z) {
+                        if slot.is_none_or(|hit| inv_z > hit.inv_z) {
                             *slot = Some(Hit { inv_z, face: st.face, w1: q[1] / inv_z, w2: q[2] / inv_z, setup: k });
                         }
                     }

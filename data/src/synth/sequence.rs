@@ -96,7 +96,7 @@ pub fn free(n: usize) -> Vec<Code> {
         .map(|f| {
             let t = (f as f32 + 0.5) / n as f32;
             let ev = &FREE[f % FREE.len()];
-            let strength = if (f / FREE.len()) % 2 == 0 { 1.0 } else { 0.85 };
+            let strength = if (f / FREE.len()).is_multiple_of(2) { 1.0 } else { 0.85 };
             let mut expression = vec![0.0; N_EXPR];
             for &(k, a) in ev.0 {
                 expression[k] = a * strength;

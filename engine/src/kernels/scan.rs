@@ -133,7 +133,7 @@ impl ExclusiveScan {
         let caps = ctx.caps();
         let align_words = (caps.storage_buffer_offset_alignment as usize).div_ceil(4).max(1);
         assert!(
-            SCAN_BLOCK % align_words == 0,
+            SCAN_BLOCK.is_multiple_of(align_words),
             "storage offset alignment {} does not divide a scan block",
             caps.storage_buffer_offset_alignment
         );
@@ -219,7 +219,7 @@ impl ExclusiveScan {
     ) {
         assert!(src.bytes() >= 4 * n as u64 && dst.bytes() >= 4 * n as u64, "scan of {n} words overflows its ranges");
         assert!(
-            scratch_offset % self.align_words == 0,
+            scratch_offset.is_multiple_of(self.align_words),
             "scan scratch offset {scratch_offset} is not aligned to {} words",
             self.align_words
         );

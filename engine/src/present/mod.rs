@@ -239,7 +239,7 @@ impl Presenter {
         self.stale = false;
         if let Some(chain) = &self.chain {
             let n = chain.extent.width as usize * chain.extent.height as usize;
-            if self.pixels.as_ref().map_or(true, |b| b.len() != n) {
+            if self.pixels.as_ref().is_none_or(|b| b.len() != n) {
                 self.pixels = Some(Buffer::new_in(&self.shared, n, MemoryKind::DeviceLocal, "presenter pixels")?);
                 self.capture = None;
             }

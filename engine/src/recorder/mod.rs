@@ -58,7 +58,7 @@ pub fn bind_texels<'a>(name: &'static str, range: impl Into<BufferRange<'a>>, fo
 pub fn texels_fit(ctx: &Context, range: BufferRange<'_>, format: TexelFormat) -> bool {
     let caps = &ctx.shared.caps;
     let bytes = if range.bytes == 0 { range.buffer.physical_bytes() - range.offset } else { range.bytes };
-    range.offset % caps.texel_buffer_offset_alignment.max(1) == 0
+    range.offset.is_multiple_of(caps.texel_buffer_offset_alignment.max(1))
         && bytes / format.bytes() <= caps.max_texel_buffer_elements
 }
 
@@ -238,7 +238,7 @@ impl Recorder {
         args: BufferRange<'_>,
     ) {
         assert!(
-            args.bytes >= 12 && args.offset % 4 == 0,
+            args.bytes >= 12 && args.offset.is_multiple_of(4),
             "indirect arguments need 12 bytes at a 4-byte-aligned offset"
         );
         self.prepare(kernel, bindings, push, Some(args));

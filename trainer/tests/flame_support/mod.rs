@@ -69,7 +69,7 @@ pub fn safetensors_bytes(arrays: &[(&str, Arr)], metadata: &[(&str, &str)]) -> V
         header.insert("__metadata__".into(), m.into());
     }
     let mut h = serde_json::to_string(&header).unwrap().into_bytes();
-    while h.len() % 8 != 0 {
+    while !h.len().is_multiple_of(8) {
         h.push(b' ');
     }
     let mut out = (h.len() as u64).to_le_bytes().to_vec();

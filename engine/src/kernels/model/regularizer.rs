@@ -70,7 +70,7 @@ pub struct RegularizerValues {
 impl RegularizerValues {
     /// Sums the kernel's `partials [2][groups]` (in order, float64).
     pub fn from_partials(partials: &[f32]) -> Self {
-        assert!(partials.len() % 2 == 0, "partials are [2][groups]");
+        assert!(partials.len().is_multiple_of(2), "partials are [2][groups]");
         let groups = partials.len() / 2;
         let sum = |s: &[f32]| s.iter().map(|&v| f64::from(v)).sum();
         Self { mu: sum(&partials[..groups]), scale: sum(&partials[groups..]) }

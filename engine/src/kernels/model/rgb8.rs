@@ -34,7 +34,7 @@ pub fn pack_rgb8(bytes: &[u8]) -> Vec<u32> {
 
 /// CPU reference: planar `[3][P]` from `3P` interleaved bytes.
 pub fn unpack_rgb8_cpu(bytes: &[u8]) -> Vec<f32> {
-    assert!(bytes.len() % 3 == 0, "RGB8 is 3 bytes per pixel");
+    assert!(bytes.len().is_multiple_of(3), "RGB8 is 3 bytes per pixel");
     let p = bytes.len() / 3;
     (0..3).flat_map(|c| (0..p).map(move |i| f32::from(bytes[3 * i + c]) * (1.0 / 255.0))).collect()
 }

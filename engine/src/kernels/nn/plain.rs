@@ -28,7 +28,7 @@ fn check_plain(shape: &LayerShape) -> LayerShape {
 }
 
 fn check_packed(packed: &At<'_>) {
-    assert!(packed.offset % 4 == 0, "packed plain weights must start at a multiple of 4 floats");
+    assert!(packed.offset.is_multiple_of(4), "packed plain weights must start at a multiple of 4 floats");
 }
 
 impl WnLayers {

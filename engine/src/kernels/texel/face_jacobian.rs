@@ -141,7 +141,7 @@ impl FaceJacobians {
 
     /// Records the frames of all `faces.len() / 3` faces into `jacobians` (`[F][9]`).
     pub fn record(&self, rec: &mut Recorder, vertices: &Buffer<f32>, faces: &Buffer<u32>, jacobians: &Buffer<f32>) {
-        assert!(vertices.len() % 3 == 0 && faces.len() % 3 == 0, "vertices and faces are triples");
+        assert!(vertices.len().is_multiple_of(3) && faces.len().is_multiple_of(3), "vertices and faces are triples");
         let face_count = faces.len() / 3;
         assert!(
             jacobians.len() >= 9 * face_count,

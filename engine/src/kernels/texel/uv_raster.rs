@@ -170,7 +170,7 @@ fn centres(r: usize) -> (Vec<f64>, Vec<f64>) {
 /// # Panics
 /// If `corner_uvs.len()` is not a multiple of 3, or there are `u32::MAX` faces or more.
 pub fn rasterize_uv(corner_uvs: &[[f32; 2]], resolution: usize) -> UvRaster {
-    assert!(corner_uvs.len() % 3 == 0, "corner_uvs holds 3 UVs per face, got {}", corner_uvs.len());
+    assert!(corner_uvs.len().is_multiple_of(3), "corner_uvs holds 3 UVs per face, got {}", corner_uvs.len());
     let faces = corner_uvs.len() / 3;
     assert!(faces < NO_FACE as usize, "{faces} faces do not fit below NO_FACE");
     let r = resolution;
@@ -288,7 +288,7 @@ pub fn locate_points(corner_uvs: &[[f32; 2]], raster: &UvRaster, points: &[[f32;
                 break;
             }
             let least = w.iter().copied().fold(f64::INFINITY, f64::min) / sum;
-            if best.map_or(true, |(b, _, _)| least > b) {
+            if best.is_none_or(|(b, _, _)| least > b) {
                 best = Some((least, f, w));
             }
         }

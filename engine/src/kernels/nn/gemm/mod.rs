@@ -594,7 +594,11 @@ fn geometry_params(shape: &GatherShape) -> GemmParams {
 }
 
 fn check_packed(packed: &PackedAt<'_>, len: usize) {
-    assert!(packed.offset % 4 == 0, "packed weights must start at a multiple of 4 floats, not {}", packed.offset);
+    assert!(
+        packed.offset.is_multiple_of(4),
+        "packed weights must start at a multiple of 4 floats, not {}",
+        packed.offset
+    );
     assert!(
         packed.offset + len <= packed.buffer.len(),
         "packed weights: {len} floats at {} overflow \"{}\" (len {})",

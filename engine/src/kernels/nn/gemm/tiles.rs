@@ -269,7 +269,7 @@ fn pack_layout(limits: &DeviceLimits, shape: &GatherShape) -> (u32, u32) {
     let blocks = shape.out_channels.div_ceil(tn as usize);
     let budget = limits.max_invocations.min(TARGET_INVOCATIONS);
     let py = if shape.map.phased() { 2 } else { 1 };
-    let ns_blocks = if blocks % 2 == 0 && 2 * py * limits.subgroup_size <= budget { 2 } else { 1 };
+    let ns_blocks = if blocks.is_multiple_of(2) && 2 * py * limits.subgroup_size <= budget { 2 } else { 1 };
     (tn, ns_blocks)
 }
 

@@ -338,3 +338,35 @@ fn avatars_in_one_scene_are_one_splatting_of_their_gaussians() {
         assert!(e.contains("maxStorageBufferRange"), "{e}");
     }
 }
+
+#[test]
+fn a_renderer_larger_than_the_training_images_starts_with_bins_for_its_size() {
+    let gpu = gpu();
+    let (ds, file) = fixture();
+    // Bins just large enough at the training size (this avatar needs 1.55 intersections per
+    // Gaussian there, and 4.2 at eight times the resolution).
+    let mut file = file.clone();
+    file.config.intersections_per_gaussian = 1.6;
+    let avatar = Avatar::from_file(&gpu, file.clone()).unwrap();
+    let c = file.training_camera(&ds.cameras[0].id).unwrap();
+    let k = 8;
+    let big = Camera {
+        width: c.width * k,
+        height: c.height * k,
+        fx: c.fx * k as f32,
+        fy: c.fy * k as f32,
+        cx: c.cx * k as f32,
+        cy: c.cy * k as f32,
+        ..c.clone()
+    };
+    let mut r = Renderer::new(&gpu, &avatar, big.width, big.height).unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    r.record(&mut rec, &avatar, &input(ds, &big)).unwrap();
+    gpu.submit(rec).unwrap().wait().unwrap();
+    let total = gpu.download(&r.forward().b.frame.bins.intersections).unwrap()[0];
+    assert!(
+        total as f32 > 1.6 * avatar.gaussians() as f32,
+        "{total} intersections: the big frame would fit the training-size bins, so this shows nothing"
+    );
+    assert!(r.finish(&gpu).unwrap(), "the first frame at {}×{} overflowed its bins", big.width, big.height);
+}

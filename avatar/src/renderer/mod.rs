@@ -185,7 +185,7 @@ impl Renderer {
             ctx,
             &avatar.tables,
             (width, height),
-            file.config.intersections_per_gaussian,
+            intersections_for_size(file, width, height),
             file.config.variant(),
             runtime_splatter(ctx)?,
         )?;
@@ -450,6 +450,21 @@ impl Renderer {
         let total = self.intersections.read()[0];
         Ok(!self.fwd.grow_if_needed(ctx, total)?)
     }
+}
+
+/// Tile intersections per Gaussian to start a `width × height` renderer with: the file's (sized
+/// for its training images) times the ratio of this image's resolution to theirs when larger
+/// (the square root of the area ratio). A Gaussian of radius `r` pixels covers about
+/// `(r/8 + 1)²` tiles: constant while it is small, growing with the area once it is large; the
+/// linear ratio sits between the two (measured: an avatar needing 1.55 per Gaussian at its
+/// training size needs 2.4 at four times the resolution and 4.2 at eight, where this gives 6.2 and
+/// 12.4), without allocating the area ratio's sixty-four-fold bins. A frame past it still grows
+/// the bins (record it again).
+pub(crate) fn intersections_for_size(file: &AvatarFile, width: u32, height: u32) -> f32 {
+    let per_gaussian = file.config.intersections_per_gaussian;
+    let Some((w, h)) = file.training_size().filter(|&(w, h)| w > 0 && h > 0) else { return per_gaussian };
+    let ratio = ((f64::from(width) * f64::from(height)) / (f64::from(w) * f64::from(h))).sqrt();
+    (f64::from(per_gaussian) * ratio.max(1.0)) as f32
 }
 
 /// The runtime's splatting: RGB with the depth plane (the composite's expected depth), able to

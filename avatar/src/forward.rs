@@ -122,18 +122,31 @@ impl Forward {
         variant: Variant,
     ) -> engine::Result<Self> {
         let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
-        Self::with_splatter(ctx, tables, size, intersections_per_gaussian, variant, splatter)
+        Self::build(ctx, tables, size, intersections_per_gaussian, variant, splatter, true)
     }
 
-    /// [`Forward::new`] splatting with `splatter` (e.g. the runtime's, with the depth plane and
-    /// occlusion by a host's depth).
-    pub fn with_splatter(
+    /// [`Forward::new`] for forward renders only (the runtime), splatting with `splatter` (its
+    /// own, with the depth plane and occlusion by a host's depth): no adjoint scratch
+    /// ([`SplatFrame::forward_only`]).
+    pub fn forward_only(
         ctx: &Context,
         tables: &TemplateTables,
         size: (u32, u32),
         intersections_per_gaussian: f32,
         variant: Variant,
         splatter: Splatter,
+    ) -> engine::Result<Self> {
+        Self::build(ctx, tables, size, intersections_per_gaussian, variant, splatter, false)
+    }
+
+    fn build(
+        ctx: &Context,
+        tables: &TemplateTables,
+        size: (u32, u32),
+        intersections_per_gaussian: f32,
+        variant: Variant,
+        splatter: Splatter,
+        adjoint: bool,
     ) -> engine::Result<Self> {
         let k = ForwardKernels {
             jacobians: FaceJacobians::with_frame(ctx, variant.deformation.face_frame())?,
@@ -161,7 +174,11 @@ impl Forward {
             local_samples: device(ctx, local_len(LOCAL_PAYLOAD_CHANNELS * g), "local samples")?,
             // One frame at least: the tables hold one placeholder sample face when none is kept.
             sample_frames: device(ctx, local_len(12 * g.max(1)), "sample frames")?,
-            frame: SplatFrame::new(ctx, &k.splatter, g, capacity, size.0, size.1)?,
+            frame: if adjoint {
+                SplatFrame::new(ctx, &k.splatter, g, capacity, size.0, size.1)?
+            } else {
+                SplatFrame::forward_only(ctx, &k.splatter, g, capacity, size.0, size.1)?
+            },
         };
         Ok(Self { k, b, n_texels: n, n_gaussians: g, variant, r: tables.raster.resolution })
     }

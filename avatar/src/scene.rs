@@ -112,7 +112,7 @@ impl Scene {
         }
         let splatter = runtime_splatter(ctx)?;
         let capacity = ((max_gaussians as f64 * f64::from(intersections_per_gaussian)).ceil() as usize).max(1);
-        let frame = SplatFrame::new(ctx, &splatter, max_gaussians, capacity, width, height)?;
+        let frame = SplatFrame::forward_only(ctx, &splatter, max_gaussians, capacity, width, height)?;
         let pixels = width as usize * height as usize;
         let device = |len: usize, name: &str| Buffer::new(ctx, len, MemoryKind::DeviceLocal, name);
         Ok(Self {

@@ -181,7 +181,7 @@ impl Renderer {
         let file = &avatar.file;
         let stack = Stack::forward_only(ctx, stack_spec(&file.config))?;
         stack.upload_params(ctx, &file.params)?;
-        let fwd = Forward::with_splatter(
+        let fwd = Forward::forward_only(
             ctx,
             &avatar.tables,
             (width, height),

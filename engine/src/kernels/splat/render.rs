@@ -129,6 +129,7 @@ impl Splatter {
         upstream: &RasterUpstream<'_>,
         grads: &SplatGrads<'_>,
     ) {
+        assert!(!frame.forward_only, "a forward-only SplatFrame has no adjoint scratch: make it with SplatFrame::new");
         let inputs = RasterInputs {
             projection: &frame.projection,
             colors: scene.colors,
@@ -194,6 +195,8 @@ pub struct SplatFrame {
     /// See `d_means2d`.
     pub d_depths: Buffer<f32>,
     format: RasterFormat,
+    /// Made by [`SplatFrame::forward_only`]: no adjoint scratch.
+    forward_only: bool,
 }
 
 impl SplatFrame {
@@ -206,18 +209,45 @@ impl SplatFrame {
         width: u32,
         height: u32,
     ) -> Result<Self> {
-        let n = max_gaussians.max(1);
+        Self::with_adjoint(ctx, splatter, max_gaussians, capacity, width, height, true)
+    }
+
+    /// [`SplatFrame::new`] for forward renders only (a runtime): no per-intersection partials or
+    /// intermediate gradients, which a forward-only frame would otherwise carry at about 80 bytes
+    /// per intersection; [`Splatter::record_backward`] refuses it.
+    pub fn forward_only(
+        ctx: &Context,
+        splatter: &Splatter,
+        max_gaussians: usize,
+        capacity: usize,
+        width: u32,
+        height: u32,
+    ) -> Result<Self> {
+        Self::with_adjoint(ctx, splatter, max_gaussians, capacity, width, height, false)
+    }
+
+    fn with_adjoint(
+        ctx: &Context,
+        splatter: &Splatter,
+        max_gaussians: usize,
+        capacity: usize,
+        width: u32,
+        height: u32,
+        adjoint: bool,
+    ) -> Result<Self> {
+        let n = if adjoint { max_gaussians.max(1) } else { 1 };
         let format = splatter.rasterize.format();
         let capacity = capacity.min(splatter.binning.max_capacity());
         Ok(Self {
             projection: Projection::new(ctx, max_gaussians)?,
             bins: Bins::new(ctx, &splatter.binning, max_gaussians, capacity, width, height)?,
-            partials: RasterPartials::new(ctx, format, capacity)?,
+            partials: RasterPartials::new(ctx, format, if adjoint { capacity } else { 0 })?,
             outputs: RasterOutputs::new(ctx, format, width, height)?,
             d_means2d: Buffer::new(ctx, 2 * n, MemoryKind::DeviceLocal, "splat d_means2d")?,
             d_conics: Buffer::new(ctx, 3 * n, MemoryKind::DeviceLocal, "splat d_conics")?,
             d_depths: Buffer::new(ctx, n, MemoryKind::DeviceLocal, "splat d_depths")?,
             format,
+            forward_only: !adjoint,
         })
     }
 
@@ -243,7 +273,9 @@ impl SplatFrame {
     pub fn set_capacity(&mut self, ctx: &Context, splatter: &Splatter, capacity: usize) -> Result<()> {
         let (width, height) = (self.outputs.width, self.outputs.height);
         self.bins = Bins::new(ctx, &splatter.binning, self.bins.max_gaussians(), capacity, width, height)?;
-        self.partials = RasterPartials::new(ctx, self.format, capacity)?;
+        if !self.forward_only {
+            self.partials = RasterPartials::new(ctx, self.format, capacity)?;
+        }
         Ok(())
     }
 

@@ -1,7 +1,8 @@
 //! `scripts/install_capi.sh` into a scratch prefix (with `--lib`, the library this build made,
-//! so only the script's `cargo build` step is left out): the library carries its SONAME, the symlinks resolve it, `pkg-config` gives the
-//! flags, and a C program built with only those flags records the SONAME, starts and reads
-//! the same `txav_version` as Rust does. No GPU is used.
+//! so only the script's `cargo build` step is left out): the library carries its SONAME, the
+//! symlinks resolve it, `pkg-config` gives the flags, and a C program built with only those
+//! flags records the SONAME, starts and reads the same `txav_version` as Rust does. No GPU is
+//! used.
 
 mod common;
 

@@ -1,4 +1,7 @@
-//! What the C-side tests share: the library this build made, installed as a host would get it.
+//! What the C-side tests share: the library this build made, installed as a host would get it
+//! (the test binaries each use part of it).
+
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -1,0 +1,221 @@
+//! The host's Vulkan handles lent to a context, and the context's FLAME model.
+
+use std::ffi::{c_char, c_void, CStr};
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use data::flame::FlameFile;
+use engine::ash;
+use engine::ash::vk::{self, Handle};
+use engine::{Context, ContextOptions, HostVulkan};
+
+use crate::status::{guard, invalid, non_null, object, put, quiet, Failure, TxavStatus};
+
+/// The host's Vulkan objects, as raw handles; none may be null.
+#[repr(C)]
+#[derive(Debug)]
+pub struct TxavHostVulkan {
+    /// The host loader's `vkGetInstanceProcAddr`, cast to a data pointer.
+    pub get_instance_proc_addr: *const c_void,
+    /// `VkInstance`, created with `VkApplicationInfo::apiVersion` 1.1 or later.
+    pub instance: *mut c_void,
+    /// `VkPhysicalDevice` that `device` was created on.
+    pub physical_device: *mut c_void,
+    /// `VkDevice`.
+    pub device: *mut c_void,
+    /// The family of `queue` (below the physical device's family count): compute with timestamps.
+    pub queue_family_index: u32,
+    /// `VkQueue`: the calls the crate docs list under "the host's queue" submit to it and wait;
+    /// frames recorded into the host's command buffers never do.
+    pub queue: *mut c_void,
+}
+
+/// What every object made from a context shares: the engine's context on the host's device and
+/// the FLAME model last loaded ([`txav_context_load_flame`]).
+#[derive(Debug)]
+pub(crate) struct Shared {
+    pub ctx: Context,
+    flame: Mutex<Option<Arc<FlameFile>>>,
+}
+
+impl Shared {
+    /// The FLAME model of the context, if one was loaded.
+    pub fn flame(&self) -> Option<Arc<FlameFile>> {
+        self.flame.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+/// A context on the host's device (thread rules: the crate docs).
+#[derive(Debug)]
+pub struct TxavContext {
+    pub(crate) shared: Arc<Shared>,
+}
+
+/// The host's handles as the engine's [`HostVulkan`], refusing what would crash instead of
+/// failing: a null handle (the loader and drivers dereference them), a function table with
+/// holes (ash fills each hole with a stub that panics, and a panic in an `extern "system"` fn
+/// aborts the host: `catch_unwind` cannot stop it), or a queue family the device does not have.
+///
+/// # Safety
+/// Non-null fields must be what [`TxavHostVulkan`] documents.
+unsafe fn lend(h: &TxavHostVulkan) -> Result<HostVulkan, Failure> {
+    non_null(h.get_instance_proc_addr, "host->get_instance_proc_addr")?;
+    non_null(h.instance, "host->instance")?;
+    non_null(h.physical_device, "host->physical_device")?;
+    non_null(h.device, "host->device")?;
+    non_null(h.queue, "host->queue")?;
+    // SAFETY: a non-null data pointer the caller made from vkGetInstanceProcAddr.
+    let gipa: vk::PFN_vkGetInstanceProcAddr = unsafe { std::mem::transmute(h.get_instance_proc_addr) };
+    let raw_instance = vk::Instance::from_raw(h.instance as u64);
+    let physical_device = vk::PhysicalDevice::from_raw(h.physical_device as u64);
+    let raw_device = vk::Device::from_raw(h.device as u64);
+
+    // SAFETY: the caller's loader entry point, asked for commands of the caller's instance.
+    let instance_fn = |name: &CStr| unsafe { gipa(raw_instance, name.as_ptr()) };
+    let mut missing = Vec::new();
+    let v1_0 = ash::InstanceFnV1_0::load(noting(&mut missing, instance_fn));
+    let v1_1 = ash::InstanceFnV1_1::load(noting(&mut missing, instance_fn));
+    let v1_3 = ash::InstanceFnV1_3::load(optional(instance_fn));
+    if !missing.is_empty() {
+        return Err(invalid(format!(
+            "host->instance lacks {}: it must be a Vulkan 1.1 instance of the loader whose vkGetInstanceProcAddr \
+             is host->get_instance_proc_addr",
+            commands(&missing)
+        )));
+    }
+    let instance = ash::Instance::from_parts_1_3(raw_instance, v1_0, v1_1, v1_3);
+    // SAFETY: the caller's physical device of this instance; the command was found above.
+    let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) }.len();
+    if h.queue_family_index as usize >= families {
+        return Err(invalid(format!(
+            "host->queue_family_index is {} but host->physical_device has {families} queue families",
+            h.queue_family_index
+        )));
+    }
+    let gdpa = instance.fp_v1_0().get_device_proc_addr;
+    // SAFETY: the instance's vkGetDeviceProcAddr, asked for commands of the caller's device.
+    let device_fn = |name: &CStr| unsafe { gdpa(raw_device, name.as_ptr()) };
+    let d1_0 = ash::DeviceFnV1_0::load(noting(&mut missing, device_fn));
+    let d1_1 = ash::DeviceFnV1_1::load(noting(&mut missing, device_fn));
+    let (d1_2, d1_3) = (ash::DeviceFnV1_2::load(optional(device_fn)), ash::DeviceFnV1_3::load(optional(device_fn)));
+    if !missing.is_empty() {
+        return Err(invalid(format!(
+            "host->device lacks {}: it must be a Vulkan 1.1 device of host->instance (created with \
+             VkApplicationInfo::apiVersion 1.1 or later: a device offers no command of a newer version than that)",
+            commands(&missing)
+        )));
+    }
+    let device = ash::Device::from_parts_1_3(raw_device, d1_0, d1_1, d1_2, d1_3);
+    Ok(HostVulkan {
+        // SAFETY: the caller's loader entry point; the engine uses no global command of a lent
+        // context (the instance and device tables above are loaded and checked separately).
+        entry: unsafe { ash::Entry::from_static_fn(ash::StaticFn { get_instance_proc_addr: gipa }) },
+        instance,
+        physical_device,
+        device,
+        queue_family_index: h.queue_family_index,
+        queue: vk::Queue::from_raw(h.queue as u64),
+        debug_utils_enabled: false,
+    })
+}
+
+/// A loader for ash's function tables that notes in `missing` the commands `get` lacks.
+fn noting<'a>(
+    missing: &'a mut Vec<String>,
+    get: impl Fn(&CStr) -> vk::PFN_vkVoidFunction + 'a,
+) -> impl FnMut(&CStr) -> *const c_void + 'a {
+    move |name| match get(name) {
+        Some(f) => f as *const c_void,
+        None => {
+            missing.push(name.to_string_lossy().into_owned());
+            std::ptr::null()
+        }
+    }
+}
+
+/// "N Vulkan 1.0/1.1 commands (the first few, …)" for a message.
+fn commands(missing: &[String]) -> String {
+    const SHOWN: usize = 4;
+    let more = if missing.len() > SHOWN { ", …" } else { "" };
+    let names = missing[..missing.len().min(SHOWN)].join(", ");
+    format!("{} Vulkan 1.0/1.1 command(s) ({names}{more})", missing.len())
+}
+
+/// A loader for tables of commands the engine does not call on a lent context (Vulkan 1.2, 1.3).
+fn optional(get: impl Fn(&CStr) -> vk::PFN_vkVoidFunction) -> impl FnMut(&CStr) -> *const c_void {
+    move |name| get(name).map_or(std::ptr::null(), |f| f as *const c_void)
+}
+
+/// Creates a context on the host's device. Each handle is checked for null, the instance and
+/// device for their Vulkan 1.1 commands and `queue_family_index` against the physical
+/// device's families (`TXAV_INVALID_ARGUMENT`, naming the field); the device's capabilities
+/// are then checked (`TXAV_GPU`). Does not use the queue.
+///
+/// # Safety
+/// `host` must point at valid handles that belong together and outlive every object made
+/// from the context; `out` must be writable.
+#[no_mangle]
+pub unsafe extern "C" fn txav_context_create(host: *const TxavHostVulkan, out: *mut *mut TxavContext) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a TxavHostVulkan (or null).
+        let host = unsafe { object(host, "host")? };
+        non_null(out, "out")?;
+        // SAFETY: the caller guarantees the handles are what TxavHostVulkan documents.
+        let lent = unsafe { lend(host)? };
+        // SAFETY: checked above as far as can be; the caller keeps the handles alive past the
+        // context.
+        let ctx = unsafe { Context::from_raw(lent, ContextOptions::default())? };
+        let shared = Arc::new(Shared { ctx, flame: Mutex::new(None) });
+        // SAFETY: `out` is non-null and writable.
+        unsafe { put(out, Box::into_raw(Box::new(TxavContext { shared }))) };
+        Ok(())
+    })
+}
+
+/// Destroys a context (objects made from it keep it alive until they are destroyed; the call
+/// that releases the last of them waits for the queue: the crate docs).
+///
+/// # Safety
+/// `ctx` must be null or a context from [`txav_context_create`] not yet destroyed.
+#[no_mangle]
+pub unsafe extern "C" fn txav_context_destroy(ctx: *mut TxavContext) {
+    if !ctx.is_null() {
+        // SAFETY: made by Box::into_raw in txav_context_create, destroyed once.
+        quiet((), || drop(unsafe { Box::from_raw(ctx) }));
+    }
+}
+
+/// Reads and checks a FLAME model file (UTF-8 path; the `.safetensors` file
+/// `scripts/convert_flame.py` makes, `docs/flame.md`) for `txav_renderer_set_flame`:
+/// one model per context, shared by its avatars (each avatar's drive is baked from it the
+/// first time one of its renderers is posed by FLAME parameters). A second call replaces the
+/// model for later `txav_renderer_set_flame` calls; poses already set keep theirs. Whether the
+/// model fits an avatar (its vertex count and faces) is checked by `txav_renderer_set_flame`.
+/// `TXAV_BAD_FILE`: missing, unreadable or malformed (the message names the array); a refused
+/// call leaves the model loaded before. Does not use the GPU.
+///
+/// # Safety
+/// `ctx` must be a live context and `path` a NUL-terminated string.
+#[no_mangle]
+pub unsafe extern "C" fn txav_context_load_flame(ctx: *const TxavContext, path: *const c_char) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live context.
+        let ctx = unsafe { object(ctx, "ctx")? };
+        // SAFETY: the caller guarantees a NUL-terminated string.
+        let path = unsafe { utf8_path(path)? };
+        let model = FlameFile::load(Path::new(path)).map_err(|e| Failure(TxavStatus::TXAV_BAD_FILE, e.to_string()))?;
+        *ctx.shared.flame.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::new(model));
+        Ok(())
+    })
+}
+
+/// A path argument as UTF-8.
+///
+/// # Safety
+/// `path` must be null or a NUL-terminated string that outlives `'a`.
+pub(crate) unsafe fn utf8_path<'a>(path: *const c_char) -> Result<&'a str, Failure> {
+    non_null(path, "path")?;
+    // SAFETY: non-null and NUL-terminated, as the caller guarantees.
+    let path = unsafe { CStr::from_ptr(path) };
+    path.to_str().map_err(|_| invalid("the path is not UTF-8"))
+}

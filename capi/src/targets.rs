@@ -1,0 +1,233 @@
+//! A renderer's buffers, the host's depth it renders behind and the host's images it writes
+//! (the scene twins are in `scene.rs`; both go through the generic functions here).
+
+use crate::io::{convention, handle, host_image, FrameIo, Role, Target, TxavDepthConvention};
+use crate::renderer::TxavRenderer;
+use crate::status::{guard, object_mut, quiet, Failure};
+use crate::TxavStatus;
+
+/// The handle of buffer `which` ([`Target::buffers`]) of the renderer or scene `p`, 0 for null.
+///
+/// # Safety
+/// `p` must be null or live.
+pub(crate) unsafe fn plane<T, U: Target>(p: *const T, which: usize, target: impl Fn(&T) -> &U) -> u64 {
+    // SAFETY: null or live, as the caller guarantees.
+    quiet(0, || unsafe { p.as_ref() }.map_or(0, |t| handle(target(t).buffers()[which])))
+}
+
+/// [`txav_renderer_set_depth_convention`] of any target.
+pub(crate) fn set_convention(
+    target: &mut impl Target,
+    kind: TxavDepthConvention,
+    near: f32,
+    far: f32,
+) -> Result<(), Failure> {
+    target.set_occlusion(convention(kind, near, far)?)?;
+    Ok(())
+}
+
+/// [`txav_renderer_set_depth_image`] and the targets' setters of any target.
+///
+/// # Safety
+/// A non-null `image` must be what [`engine::HostImage::new`] requires while it stays set.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn set_image(
+    io: &mut FrameIo,
+    size: (u32, u32),
+    role: Role,
+    image: u64,
+    format: i32,
+    layout: i32,
+    width: u32,
+    height: u32,
+) -> Result<(), Failure> {
+    // SAFETY: the caller vouches for a non-null image.
+    let image = unsafe { host_image(role, size, image, format, layout, (width, height))? };
+    match role {
+        Role::HostDepth => io.set_depth_image(image),
+        _ => io.set_target(role, image),
+    }
+    Ok(())
+}
+
+/// The `VkBuffer` (as its 64-bit handle) holding the last frame's image over the avatar's
+/// background, planar `[3][H][W]` floats from offset 0 (0 for a null renderer). This and the
+/// renderer's other buffers are allocated once: each handle stays the same for the renderer's
+/// life, so a host may record copies from it once and reuse them.
+///
+/// # Safety
+/// `renderer` must be null or live.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_image_buffer(renderer: *const TxavRenderer) -> u64 {
+    // SAFETY: as the caller guarantees.
+    unsafe { plane(renderer, 0, |r| &r.renderer) }
+}
+
+/// The `VkBuffer` holding the last frame without a background, planar `[4][H][W]` floats:
+/// premultiplied RGB, then alpha `1 − T` (0 where no Gaussian reaches). A host composites
+/// `rgb + (1 − alpha)·its colour`. Stable for the renderer's life; 0 for a null renderer.
+///
+/// # Safety
+/// `renderer` must be null or live.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_rgba_buffer(renderer: *const TxavRenderer) -> u64 {
+    // SAFETY: as the caller guarantees.
+    unsafe { plane(renderer, 1, |r| &r.renderer) }
+}
+
+/// The `VkBuffer` holding the last frame's expected view depth `[H][W]` (floats, camera units
+/// along z; `+inf` where alpha is 0). Stable for the renderer's life; 0 for a null renderer.
+///
+/// # Safety
+/// `renderer` must be null or live.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_depth_buffer(renderer: *const TxavRenderer) -> u64 {
+    // SAFETY: as the caller guarantees.
+    unsafe { plane(renderer, 2, |r| &r.renderer) }
+}
+
+/// The `VkBuffer` of the host depth `[H][W]` (floats, row-major, in the convention set with
+/// [`txav_renderer_set_depth_convention`]) the frames are rendered behind. A host may fill it
+/// itself (`vkCmdCopyImageToBuffer` of a `D32_SFLOAT` depth aspect gives these floats), before
+/// `txav_renderer_record` in the same command buffer (the frame's opening barrier orders it)
+/// or in an earlier submission, while no frame of the renderer is pending and no depth values
+/// or image are set (the frame's own upload or copy would overwrite it); its content stays for
+/// later frames. Stable for the renderer's life; 0 for a null renderer.
+///
+/// # Safety
+/// `renderer` must be null or live.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_host_depth_buffer(renderer: *const TxavRenderer) -> u64 {
+    // SAFETY: as the caller guarantees.
+    unsafe { plane(renderer, 3, |r| &r.renderer) }
+}
+
+/// Renders the next frames behind the host's depth (a Gaussian farther than the host's view
+/// depth at a pixel does not contribute there; a NaN hides nothing) or over nothing:
+/// `kind` is a `TXAV_DEPTH_*` value; `near` and `far` (`far` > `near` > 0, `far` may be
+/// `INFINITY`) are read for the perspective ones only, whose cleared value (1 standard, 0
+/// reversed) is the far plane. The depth itself comes from [`txav_renderer_set_depth_values`],
+/// [`txav_renderer_set_depth_image`] or the host's own copy into
+/// [`txav_renderer_host_depth_buffer`]. A refused call leaves the previous convention.
+///
+/// # Safety
+/// `renderer` must be live.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_set_depth_convention(
+    renderer: *mut TxavRenderer,
+    kind: TxavDepthConvention,
+    near: f32,
+    far: f32,
+) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live renderer used by no other call.
+        let r = unsafe { object_mut(renderer, "renderer")? };
+        set_convention(&mut r.renderer, kind, near, far)
+    })
+}
+
+/// The host depth as `count` floats (`width × height`, row-major, the renderer's size), copied
+/// here and uploaded into [`txav_renderer_host_depth_buffer`] by the next recorded frame (then
+/// kept there for later frames). Replaces a depth image set before.
+///
+/// # Safety
+/// `renderer` must be live and `values` hold `count` readable floats.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_set_depth_values(
+    renderer: *mut TxavRenderer,
+    values: *const f32,
+    count: u32,
+) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live renderer used by no other call.
+        let r = unsafe { object_mut(renderer, "renderer")? };
+        let size = r.renderer.size();
+        // SAFETY: the caller guarantees `count` readable floats.
+        unsafe { r.io.set_depth_values(size, values, count) }
+    })
+}
+
+/// The host's depth image, copied into [`txav_renderer_host_depth_buffer`] at the start of every
+/// recorded frame: `image` a `VkImage` (as its 64-bit handle: `(uint64_t)image`) of `format`
+/// `VK_FORMAT_D32_SFLOAT` (its depth aspect) or `VK_FORMAT_R32_SFLOAT`, `width × height` (the
+/// renderer's size), one mip level and layer, made with `VK_IMAGE_USAGE_TRANSFER_SRC_BIT`, in
+/// `layout` (`TRANSFER_SRC_OPTIMAL` or `GENERAL`) whenever a recorded frame's copy runs (the
+/// host's barriers order its writes before). Another size, format or layout is refused
+/// (`TXAV_INVALID_ARGUMENT`, nothing recorded, the previous source kept). A null image (0) stops
+/// the copies; values set with [`txav_renderer_set_depth_values`] and not yet uploaded are
+/// replaced by an image.
+///
+/// # Safety
+/// `renderer` must be live; a non-null `image` must be a live image of the context's device as
+/// described, outliving every submission of a frame recorded while it is set.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_set_depth_image(
+    renderer: *mut TxavRenderer,
+    image: u64,
+    format: i32,
+    layout: i32,
+    width: u32,
+    height: u32,
+) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live renderer used by no other call.
+        let r = unsafe { object_mut(renderer, "renderer")? };
+        let size = r.renderer.size();
+        // SAFETY: the caller vouches for a non-null image.
+        unsafe { set_image(&mut r.io, size, Role::HostDepth, image, format, layout, width, height) }
+    })
+}
+
+/// The host's colour image the next frames' premultiplied RGBA is written into, after each
+/// recorded frame in the same command buffer: `VK_FORMAT_R8G8B8A8_UNORM` (each channel
+/// `clamp(x, 0, 1)·255` rounded) or `VK_FORMAT_R16G16B16A16_SFLOAT`, `width × height` (the
+/// renderer's size), one mip level and layer, made with `VK_IMAGE_USAGE_TRANSFER_DST_BIT`, in
+/// `layout` (`TRANSFER_DST_OPTIMAL` or `GENERAL`) when the frame's copy runs; `image` as its
+/// 64-bit handle. The host's barrier (transfer writes → its reads) and layout transition follow
+/// the frame. Refused (another size, format or layout) with the previous target kept; a null
+/// image (0) clears the target.
+///
+/// # Safety
+/// `renderer` must be live; a non-null `image` must be a live image of the context's device as
+/// described, outliving every submission of a frame recorded while it is set.
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_set_color_target(
+    renderer: *mut TxavRenderer,
+    image: u64,
+    format: i32,
+    layout: i32,
+    width: u32,
+    height: u32,
+) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live renderer used by no other call.
+        let r = unsafe { object_mut(renderer, "renderer")? };
+        let size = r.renderer.size();
+        // SAFETY: the caller vouches for a non-null image.
+        unsafe { set_image(&mut r.io, size, Role::Color, image, format, layout, width, height) }
+    })
+}
+
+/// The host's `VK_FORMAT_R32_SFLOAT` image the next frames' expected view depth is written into
+/// (`+inf` where nothing is; a `D32_SFLOAT` target is refused: a copy into a depth aspect must
+/// hold values in [0, 1]), otherwise as [`txav_renderer_set_color_target`].
+///
+/// # Safety
+/// As [`txav_renderer_set_color_target`].
+#[no_mangle]
+pub unsafe extern "C" fn txav_renderer_set_depth_target(
+    renderer: *mut TxavRenderer,
+    image: u64,
+    format: i32,
+    layout: i32,
+    width: u32,
+    height: u32,
+) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live renderer used by no other call.
+        let r = unsafe { object_mut(renderer, "renderer")? };
+        let size = r.renderer.size();
+        // SAFETY: the caller vouches for a non-null image.
+        unsafe { set_image(&mut r.io, size, Role::Depth, image, format, layout, width, height) }
+    })
+}

@@ -55,7 +55,7 @@ if [ "$want_tests" = 1 ]; then
 fi
 
 if ! command -v cargo >/dev/null; then
-    echo "error: cargo was not found. Install Rust 1.80 or newer with rustup, then run this again." >&2
+    echo "error: cargo was not found. Install Rust 1.87 or newer with rustup, then run this again." >&2
     exit 1
 fi
 

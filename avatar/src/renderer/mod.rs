@@ -49,14 +49,14 @@ use crate::forward::Forward;
 use crate::model::{frame_code, CODE_LEN, EXPRESSION_LEN};
 use crate::placement::Placement;
 use crate::targets::Targets;
+use crate::template::{uv_tables, TemplateTables};
+use data::flame::FlameFrame;
+use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 
 mod checks;
 mod readback;
 
-use crate::template::{uv_tables, TemplateTables};
 pub(crate) use checks::check_image_size;
-use data::flame::FlameFrame;
-use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 pub use readback::RenderedPlanes;
 
 /// The largest image side a renderer takes (the splatting's tile grid and buffers stay well

@@ -12,7 +12,7 @@
 //! releases the members' renderers.
 
 use engine::kernels::splat::composite::{Composite, CompositeOutputs};
-use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
+use engine::kernels::splat::host_depth::DepthConvention;
 use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
 use engine::kernels::splat::ProjectCamera;
 use engine::{Buffer, Context, HostImage, MemoryKind, Recorder};
@@ -21,7 +21,7 @@ use crate::camera::Camera;
 use crate::error::{AvatarError, Result};
 use crate::flame::FlameDrive;
 use crate::renderer::{check_image_size, runtime_splatter, Avatar, DrivenInput, FrameInput, RenderedPlanes, Renderer};
-use crate::targets::Targets;
+use crate::targets::HostIo;
 use data::flame::FlameFrame;
 
 /// What poses one member.
@@ -74,9 +74,7 @@ pub struct Scene {
     opacities: Buffer<f32>,
     zero_background: Buffer<f32>,
     background: Buffer<f32>,
-    host_depth: Buffer<f32>,
-    targets: Targets,
-    occlusion: Option<DepthConvention>,
+    host: HostIo,
     intersections: Buffer<u32>,
     size: (u32, u32),
     max_gaussians: usize,
@@ -126,9 +124,7 @@ impl Scene {
             opacities: device(max_gaussians, "scene opacities")?,
             zero_background: Buffer::from_slice(ctx, &[0.0; 3], MemoryKind::DeviceLocal, "scene zero background")?,
             background: Buffer::from_slice(ctx, &background, MemoryKind::DeviceLocal, "scene background")?,
-            host_depth: device(pixels, "scene host depth")?,
-            targets: Targets::new(ctx, (width, height))?,
-            occlusion: None,
+            host: HostIo::new(ctx, (width, height))?,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "scene intersections readback")?,
             size: (width, height),
             max_gaussians,
@@ -158,42 +154,24 @@ impl Scene {
 
     /// The host's depth plane `[H][W]` frames are rendered behind ([`Renderer::host_depth`]).
     pub fn host_depth(&self) -> &Buffer<f32> {
-        &self.host_depth
+        self.host.host_depth()
     }
 
     /// [`Renderer::set_occlusion`] for the scene.
     pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
-        if let Some(c) = &convention {
-            c.check().map_err(|e| AvatarError::Input(e.to_string()))?;
-        }
-        self.occlusion = convention;
-        Ok(())
+        self.host.set_occlusion(convention)
     }
 
     /// [`Renderer::record_host_depth`] for the scene.
     pub fn record_host_depth(&mut self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
-        let pixels = self.size.0 as usize * self.size.1 as usize;
-        if self.in_flight {
-            return Err(AvatarError::Input("the previous scene frame was recorded and not finished".into()));
-        }
-        if values.len() != pixels {
-            return Err(AvatarError::Input(format!(
-                "the host depth has {} values; this scene renders {}×{} = {pixels} pixels",
-                values.len(),
-                self.size.0,
-                self.size.1
-            )));
-        }
-        rec.upload(&self.host_depth, 0, values)?;
-        Ok(())
+        self.ready()?;
+        self.host.record_host_depth_values(rec, values)
     }
 
     /// [`crate::Renderer::record_host_depth_image`] for the scene.
     pub fn record_host_depth_image(&mut self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
-        if self.in_flight {
-            return Err(AvatarError::Input("the previous scene frame was recorded and not finished".into()));
-        }
-        self.targets.record_host_depth(rec, image, &self.host_depth)
+        self.ready()?;
+        self.host.record_host_depth_image(rec, image)
     }
 
     /// [`crate::Renderer::record_into_images`] for the scene's last recorded frame.
@@ -206,17 +184,22 @@ impl Scene {
         if !self.in_flight {
             return Err(AvatarError::Input("no scene frame was recorded: call Scene::record first".into()));
         }
-        self.targets.record(rec, &self.outputs, color, depth)
+        self.host.record(rec, &self.outputs, color, depth)
     }
 
-    /// Records one frame of `members` seen by `camera` (module docs); refused input records
-    /// nothing.
-    pub fn record(&mut self, rec: &mut Recorder, camera: &Camera, members: &mut [Member<'_>]) -> Result<()> {
+    fn ready(&self) -> Result<()> {
         if self.in_flight {
             return Err(AvatarError::Input(
                 "the previous scene frame was recorded and not finished: call Scene::finish once it completed".into(),
             ));
         }
+        Ok(())
+    }
+
+    /// Records one frame of `members` seen by `camera` (module docs); refused input records
+    /// nothing.
+    pub fn record(&mut self, rec: &mut Recorder, camera: &Camera, members: &mut [Member<'_>]) -> Result<()> {
+        self.ready()?;
         let total: usize = members.iter().map(|m| m.avatar.gaussians()).sum();
         if total > self.max_gaussians {
             return Err(AvatarError::Input(format!(
@@ -280,8 +263,7 @@ impl Scene {
         };
         let c = camera;
         let project = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
-        let host = self.occlusion.map(|convention| HostDepthPlane { depth: &self.host_depth, convention });
-        self.splatter.record_forward_behind(rec, &scene, &project, &self.frame, host.as_ref());
+        self.splatter.record_forward_behind(rec, &scene, &project, &self.frame, self.host.plane().as_ref());
         rec.scope("composite", |rec| self.composite.record(rec, &self.frame.outputs, &self.background, &self.outputs));
         rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.intersections.whole());
         self.in_flight = true;

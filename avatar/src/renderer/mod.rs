@@ -35,7 +35,7 @@
 use engine::kernels::model::place::Place;
 use engine::kernels::nn::stack::Stack;
 use engine::kernels::splat::composite::{Composite, CompositeOutputs};
-use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
+use engine::kernels::splat::host_depth::DepthConvention;
 use engine::kernels::splat::rasterize::{RasterFormat, Rasterize};
 use engine::kernels::splat::render::Splatter;
 use engine::kernels::splat::ProjectCamera;
@@ -48,7 +48,7 @@ use crate::flame::{FlameDrive, MAX_FLAME_FRAME};
 use crate::forward::Forward;
 use crate::model::{frame_code, CODE_LEN, EXPRESSION_LEN};
 use crate::placement::Placement;
-use crate::targets::Targets;
+use crate::targets::HostIo;
 use crate::template::{uv_tables, TemplateTables};
 use data::flame::FlameFrame;
 use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
@@ -162,10 +162,7 @@ pub struct Renderer {
     outputs: CompositeOutputs,
     place: Place,
     placement: Placement,
-    /// `[H][W]`, the host's depth in `occlusion`'s convention.
-    host_depth: Buffer<f32>,
-    targets: Targets,
-    occlusion: Option<DepthConvention>,
+    host: HostIo,
     intersections: Buffer<u32>,
     size: (u32, u32),
     view_size: usize,
@@ -206,9 +203,7 @@ impl Renderer {
             outputs: CompositeOutputs::new(ctx, pixels)?,
             place: Place::new(ctx)?,
             placement: Placement::IDENTITY,
-            host_depth: Buffer::new(ctx, pixels, MemoryKind::DeviceLocal, "avatar host depth")?,
-            targets: Targets::new(ctx, (width, height))?,
-            occlusion: None,
+            host: HostIo::new(ctx, (width, height))?,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "avatar intersections readback")?,
             size: (width, height),
             view_size,
@@ -231,16 +226,12 @@ impl Renderer {
     /// Renders the next frames behind the host's depth in [`Renderer::host_depth`] (`Some`, in
     /// that convention) or over nothing (`None`).
     pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
-        if let Some(c) = &convention {
-            c.check().map_err(|e| AvatarError::Input(e.to_string()))?;
-        }
-        self.occlusion = convention;
-        Ok(())
+        self.host.set_occlusion(convention)
     }
 
     /// The convention of the host depth the next frame is rendered behind, if any.
     pub fn occlusion(&self) -> Option<DepthConvention> {
-        self.occlusion
+        self.host.occlusion()
     }
 
     /// The host's depth plane `[H][W]` (device-local floats) that frames are rendered behind
@@ -248,30 +239,21 @@ impl Renderer {
     /// commands (a `D32_SFLOAT` image's depth aspect copies as these floats) with its own
     /// barrier to compute-shader reads, or [`Renderer::record_host_depth`] uploads it.
     pub fn host_depth(&self) -> &Buffer<f32> {
-        &self.host_depth
+        self.host.host_depth()
     }
 
     /// Records an upload of `values` (`[H][W]`, this renderer's size) into
     /// [`Renderer::host_depth`]; refused while a frame is in flight.
     pub fn record_host_depth(&mut self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
         self.ready()?;
-        let (w, h) = self.size;
-        let pixels = w as usize * h as usize;
-        if values.len() != pixels {
-            return Err(AvatarError::Input(format!(
-                "the host depth has {} values; this renderer renders {w}×{h} = {pixels} pixels",
-                values.len()
-            )));
-        }
-        rec.upload(&self.host_depth, 0, values)?;
-        Ok(())
+        self.host.record_host_depth_values(rec, values)
     }
 
     /// Records the copy of the host's depth `image` (`D32_SFLOAT` or `R32_SFLOAT`, this renderer's
     /// size) into [`Renderer::host_depth`]; refused while a frame is in flight.
     pub fn record_host_depth_image(&mut self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
         self.ready()?;
-        self.targets.record_host_depth(rec, image, &self.host_depth)
+        self.host.record_host_depth_image(rec, image)
     }
 
     /// Records the last recorded frame's outputs into the host's images, after
@@ -287,7 +269,7 @@ impl Renderer {
         if !self.in_flight {
             return Err(AvatarError::Input("no frame was recorded: call Renderer::record first".into()));
         }
-        self.targets.record(rec, &self.outputs, color, depth)
+        self.host.record(rec, &self.outputs, color, depth)
     }
 
     /// `(width, height)`.
@@ -347,8 +329,7 @@ impl Renderer {
     fn record_frame(&mut self, rec: &mut Recorder, avatar: &Avatar, codes: [&[f32]; 3], c: &Camera, mesh: Mesh<'_>) {
         self.record_gaussians(rec, avatar, codes, c, mesh);
         let camera = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
-        let host = self.occlusion.map(|convention| HostDepthPlane { depth: &self.host_depth, convention });
-        self.fwd.record_splat_behind(rec, &self.zero_background, &camera, host.as_ref());
+        self.fwd.record_splat_behind(rec, &self.zero_background, &camera, self.host.plane().as_ref());
         rec.scope("composite", |rec| {
             self.composite.record(rec, &self.fwd.b.frame.outputs, &self.background, &self.outputs)
         });

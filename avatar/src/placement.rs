@@ -96,20 +96,6 @@ impl Placement {
         (self.rotation_matrix().transpose() * d).normalize()
     }
 
-    /// `points` placed in the world on the CPU (float64, rounded once), e.g. to check a render.
-    pub fn place(&self, points: &[[f32; 3]]) -> Vec<[f32; 3]> {
-        let m = self.matrix().map(f64::from);
-        points
-            .iter()
-            .map(|p| {
-                let p = p.map(f64::from);
-                std::array::from_fn(|r| {
-                    (m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3]) as f32
-                })
-            })
-            .collect()
-    }
-
     /// The camera that sees the avatar at this placement as `camera` sees it at the identity
     /// placement, rescaled to a rigid pose: world-to-camera `s·W·M⁻¹` (so `M = [sR | t]` and a
     /// render through it of the placed avatar is the same image).

@@ -20,6 +20,7 @@ use engine::{Buffer, Context, HostImage, MemoryKind, Recorder};
 use crate::camera::Camera;
 use crate::error::{AvatarError, Result};
 use crate::flame::FlameDrive;
+use crate::renderer::readback::PlaneDownloads;
 use crate::renderer::{check_image_size, runtime_splatter, Avatar, DrivenInput, FrameInput, RenderedPlanes, Renderer};
 use crate::targets::HostIo;
 use data::flame::FlameFrame;
@@ -289,20 +290,14 @@ impl Scene {
     /// Records, submits and waits for one frame (again once if it overflowed the bins) and reads
     /// back its planes.
     pub fn render(&mut self, ctx: &Context, camera: &Camera, members: &mut [Member<'_>]) -> Result<RenderedPlanes> {
-        let pixels = self.size.0 as usize * self.size.1 as usize;
         for _ in 0..2 {
             let mut rec = ctx.recorder()?;
             self.record(&mut rec, camera, members)?;
-            let planes = [rec.download(self.image())?, rec.download(self.rgba())?, rec.download(self.depth())?];
+            let planes = PlaneDownloads::record(&mut rec, &self.outputs)?;
             ctx.submit(rec)?.wait()?;
             let mut renderers: Vec<&mut Renderer> = members.iter_mut().map(|m| &mut *m.renderer).collect();
             if self.finish(ctx, &mut renderers)? {
-                let [image, rgba, depth] = planes.map(|p| p.read());
-                return Ok(RenderedPlanes {
-                    image: image[..3 * pixels].to_vec(),
-                    rgba: rgba[..4 * pixels].to_vec(),
-                    depth: depth[..pixels].to_vec(),
-                });
+                return Ok(planes.read());
             }
         }
         Err(AvatarError::Input("the tile intersections overflowed twice".into()))

@@ -5,9 +5,8 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use data::flame::FlameFile;
-use engine::ash;
 use engine::ash::vk::{self, Handle};
-use engine::{Context, ContextOptions, HostVulkan};
+use engine::{Context, ContextOptions, HostHandleProblem, HostVulkan};
 
 use crate::status::{guard, invalid, non_null, object, put, quiet, Failure, TxavStatus};
 
@@ -51,10 +50,8 @@ pub struct TxavContext {
     pub(crate) shared: Arc<Shared>,
 }
 
-/// The host's handles as the engine's [`HostVulkan`], refusing what would crash instead of
-/// failing: a null handle (the loader and drivers dereference them), a function table with
-/// holes (ash fills each hole with a stub that panics, and a panic in an `extern "system"` fn
-/// aborts the host: `catch_unwind` cannot stop it), or a queue family the device does not have.
+/// The host's handles as the engine's [`HostVulkan`] ([`HostVulkan::from_handles`] refuses what
+/// would crash instead of failing), its refusals named by [`TxavHostVulkan`]'s fields.
 ///
 /// # Safety
 /// Non-null fields must be what [`TxavHostVulkan`] documents.
@@ -66,84 +63,33 @@ unsafe fn lend(h: &TxavHostVulkan) -> Result<HostVulkan, Failure> {
     non_null(h.queue, "host->queue")?;
     // SAFETY: a non-null data pointer the caller made from vkGetInstanceProcAddr.
     let gipa: vk::PFN_vkGetInstanceProcAddr = unsafe { std::mem::transmute(h.get_instance_proc_addr) };
-    let raw_instance = vk::Instance::from_raw(h.instance as u64);
-    let physical_device = vk::PhysicalDevice::from_raw(h.physical_device as u64);
-    let raw_device = vk::Device::from_raw(h.device as u64);
-
-    // SAFETY: the caller's loader entry point, asked for commands of the caller's instance.
-    let instance_fn = |name: &CStr| unsafe { gipa(raw_instance, name.as_ptr()) };
-    let mut missing = Vec::new();
-    let v1_0 = ash::InstanceFnV1_0::load(noting(&mut missing, instance_fn));
-    let v1_1 = ash::InstanceFnV1_1::load(noting(&mut missing, instance_fn));
-    let v1_3 = ash::InstanceFnV1_3::load(optional(instance_fn));
-    if !missing.is_empty() {
-        return Err(invalid(format!(
+    // SAFETY: the caller guarantees the handles are what TxavHostVulkan documents.
+    let lent = unsafe {
+        HostVulkan::from_handles(
+            gipa,
+            vk::Instance::from_raw(h.instance as u64),
+            vk::PhysicalDevice::from_raw(h.physical_device as u64),
+            vk::Device::from_raw(h.device as u64),
+            h.queue_family_index,
+            vk::Queue::from_raw(h.queue as u64),
+        )
+    };
+    lent.map_err(|problem| match problem {
+        HostHandleProblem::Null(what) => invalid(format!("host->{what} is null")),
+        HostHandleProblem::InstanceLacks(missing) => invalid(format!(
             "host->instance lacks {}: it must be a Vulkan 1.1 instance of the loader whose vkGetInstanceProcAddr \
              is host->get_instance_proc_addr",
-            commands(&missing)
-        )));
-    }
-    let instance = ash::Instance::from_parts_1_3(raw_instance, v1_0, v1_1, v1_3);
-    // SAFETY: the caller's physical device of this instance; the command was found above.
-    let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) }.len();
-    if h.queue_family_index as usize >= families {
-        return Err(invalid(format!(
-            "host->queue_family_index is {} but host->physical_device has {families} queue families",
-            h.queue_family_index
-        )));
-    }
-    let gdpa = instance.fp_v1_0().get_device_proc_addr;
-    // SAFETY: the instance's vkGetDeviceProcAddr, asked for commands of the caller's device.
-    let device_fn = |name: &CStr| unsafe { gdpa(raw_device, name.as_ptr()) };
-    let d1_0 = ash::DeviceFnV1_0::load(noting(&mut missing, device_fn));
-    let d1_1 = ash::DeviceFnV1_1::load(noting(&mut missing, device_fn));
-    let (d1_2, d1_3) = (ash::DeviceFnV1_2::load(optional(device_fn)), ash::DeviceFnV1_3::load(optional(device_fn)));
-    if !missing.is_empty() {
-        return Err(invalid(format!(
+            HostHandleProblem::commands(&missing)
+        )),
+        HostHandleProblem::DeviceLacks(missing) => invalid(format!(
             "host->device lacks {}: it must be a Vulkan 1.1 device of host->instance (created with \
              VkApplicationInfo::apiVersion 1.1 or later: a device offers no command of a newer version than that)",
-            commands(&missing)
-        )));
-    }
-    let device = ash::Device::from_parts_1_3(raw_device, d1_0, d1_1, d1_2, d1_3);
-    Ok(HostVulkan {
-        // SAFETY: the caller's loader entry point; the engine uses no global command of a lent
-        // context (the instance and device tables above are loaded and checked separately).
-        entry: unsafe { ash::Entry::from_static_fn(ash::StaticFn { get_instance_proc_addr: gipa }) },
-        instance,
-        physical_device,
-        device,
-        queue_family_index: h.queue_family_index,
-        queue: vk::Queue::from_raw(h.queue as u64),
-        debug_utils_enabled: false,
+            HostHandleProblem::commands(&missing)
+        )),
+        HostHandleProblem::NoSuchQueueFamily { index, families } => invalid(format!(
+            "host->queue_family_index is {index} but host->physical_device has {families} queue families"
+        )),
     })
-}
-
-/// A loader for ash's function tables that notes in `missing` the commands `get` lacks.
-fn noting<'a>(
-    missing: &'a mut Vec<String>,
-    get: impl Fn(&CStr) -> vk::PFN_vkVoidFunction + 'a,
-) -> impl FnMut(&CStr) -> *const c_void + 'a {
-    move |name| match get(name) {
-        Some(f) => f as *const c_void,
-        None => {
-            missing.push(name.to_string_lossy().into_owned());
-            std::ptr::null()
-        }
-    }
-}
-
-/// "N Vulkan 1.0/1.1 commands (the first few, …)" for a message.
-fn commands(missing: &[String]) -> String {
-    const SHOWN: usize = 4;
-    let more = if missing.len() > SHOWN { ", …" } else { "" };
-    let names = missing[..missing.len().min(SHOWN)].join(", ");
-    format!("{} Vulkan 1.0/1.1 command(s) ({names}{more})", missing.len())
-}
-
-/// A loader for tables of commands the engine does not call on a lent context (Vulkan 1.2, 1.3).
-fn optional(get: impl Fn(&CStr) -> vk::PFN_vkVoidFunction) -> impl FnMut(&CStr) -> *const c_void {
-    move |name| get(name).map_or(std::ptr::null(), |f| f as *const c_void)
 }
 
 /// Creates a context on the host's device. Each handle is checked for null, the instance and

@@ -12,6 +12,7 @@ use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
 use crate::error::{Error, Result, VkContext};
+pub use crate::host_vulkan::{HostHandleProblem, HostVulkan};
 use crate::pipelines::PipelineStore;
 use crate::present::surface::{self, PresentTarget, WindowSurface};
 use crate::profile::Profiler;
@@ -65,63 +66,6 @@ impl ValidationLog {
     /// Drains the messages gathered so far.
     pub fn take(&self) -> Vec<ValidationMessage> {
         std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()))
-    }
-}
-
-/// Handles owned by a host application, lent to [`Context::from_raw`].
-#[derive(Clone)]
-pub struct HostVulkan {
-    /// The loader the host used.
-    pub entry: ash::Entry,
-    /// The host's instance (Vulkan 1.1 or later).
-    pub instance: ash::Instance,
-    /// The physical device behind `device`.
-    pub physical_device: vk::PhysicalDevice,
-    /// The host's logical device.
-    pub device: ash::Device,
-    /// Family of `queue`; must support compute and timestamps.
-    pub queue_family_index: u32,
-    /// The queue the engine submits to. The host must not use it from another thread while the
-    /// engine submits, or must record engine work into its own command buffers instead.
-    pub queue: vk::Queue,
-    /// The host enabled `VK_EXT_debug_utils` on the instance (object names are set when true).
-    pub debug_utils_enabled: bool,
-}
-
-impl HostVulkan {
-    /// The host's objects from raw Vulkan handles, for hosts not written in Rust (the C ABI):
-    /// the instance and device function tables are loaded through the host's own
-    /// `vkGetInstanceProcAddr`. Object names are not set (`debug_utils_enabled` is false).
-    ///
-    /// # Safety
-    /// `get_instance_proc_addr` must be the `vkGetInstanceProcAddr` of the loader that created
-    /// `instance`; `physical_device` must be the instance's device that `device` was created on,
-    /// and `queue` a queue of family `queue_family_index` of `device`.
-    pub unsafe fn from_handles(
-        get_instance_proc_addr: vk::PFN_vkGetInstanceProcAddr,
-        instance: vk::Instance,
-        physical_device: vk::PhysicalDevice,
-        device: vk::Device,
-        queue_family_index: u32,
-        queue: vk::Queue,
-    ) -> Self {
-        // SAFETY: the caller guarantees the entry point and handles are the loader's and valid.
-        let (entry, instance, device) = unsafe {
-            let entry = ash::Entry::from_static_fn(ash::StaticFn { get_instance_proc_addr });
-            let instance = ash::Instance::load(entry.static_fn(), instance);
-            let device = ash::Device::load(instance.fp_v1_0(), device);
-            (entry, instance, device)
-        };
-        Self { entry, instance, physical_device, device, queue_family_index, queue, debug_utils_enabled: false }
-    }
-}
-
-impl std::fmt::Debug for HostVulkan {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("HostVulkan")
-            .field("physical_device", &self.physical_device)
-            .field("queue_family_index", &self.queue_family_index)
-            .finish_non_exhaustive()
     }
 }
 

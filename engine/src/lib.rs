@@ -17,6 +17,7 @@
 pub mod buffer;
 pub mod context;
 pub mod error;
+mod host_vulkan;
 pub mod kernel;
 pub mod kernels;
 mod pipelines;
@@ -29,7 +30,7 @@ pub mod vk;
 
 pub use ash;
 pub use buffer::{Buffer, BufferRange, MemoryKind, RawBuffer, TexelFormat};
-pub use context::{Context, ContextOptions, HostVulkan, ValidationLog};
+pub use context::{Context, ContextOptions, HostHandleProblem, HostVulkan, ValidationLog};
 pub use error::{Error, Result};
 pub use kernel::{Access, BindingDecl, Kernel, KernelDecl, PushConstants};
 pub use present::{PresentFrame, PresentTarget, Presenter, PresenterOptions, Screenshot};

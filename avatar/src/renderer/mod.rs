@@ -54,7 +54,7 @@ use data::flame::FlameFrame;
 use engine::kernels::texel::uv_raster::{SampleGrid, UvRaster};
 
 mod checks;
-mod readback;
+pub(crate) mod readback;
 
 pub(crate) use checks::check_image_size;
 pub use readback::RenderedPlanes;

@@ -1,7 +1,8 @@
 //! Rendering in the renderer's own submissions and reading the planes back: the convenience a
 //! program without its own command buffers uses ([`Renderer::render`] and its twins).
 
-use engine::{Context, Recorder};
+use engine::kernels::splat::composite::CompositeOutputs;
+use engine::{Context, Readback, Recorder};
 
 use super::{Avatar, DrivenInput, FrameInput, Renderer};
 use crate::error::{AvatarError, Result};
@@ -16,6 +17,27 @@ pub struct RenderedPlanes {
     pub rgba: Vec<f32>,
     /// `[H][W]` expected view depth, `+∞` where alpha is 0 ([`Renderer::depth`]).
     pub depth: Vec<f32>,
+}
+
+/// A frame's three planes recorded for download ([`PlaneDownloads::read`] after the wait).
+pub(crate) struct PlaneDownloads {
+    planes: [Readback<f32>; 3],
+    pixels: usize,
+}
+
+impl PlaneDownloads {
+    /// Records the downloads of `outputs`' baked image, RGBA and depth.
+    pub fn record(rec: &mut Recorder, outputs: &CompositeOutputs) -> Result<Self> {
+        let planes = [rec.download(&outputs.baked)?, rec.download(&outputs.rgba)?, rec.download(&outputs.depth)?];
+        Ok(Self { planes, pixels: outputs.pixels })
+    }
+
+    /// The planes, once the submission completed.
+    pub fn read(&self) -> RenderedPlanes {
+        let [image, rgba, depth] = [0, 1, 2].map(|k| self.planes[k].read());
+        let p = self.pixels;
+        RenderedPlanes { image: image[..3 * p].to_vec(), rgba: rgba[..4 * p].to_vec(), depth: depth[..p].to_vec() }
+    }
 }
 
 impl Renderer {
@@ -75,19 +97,13 @@ impl Renderer {
         ctx: &Context,
         record: impl Fn(&mut Self, &mut Recorder) -> Result<()>,
     ) -> Result<RenderedPlanes> {
-        let pixels = self.size.0 as usize * self.size.1 as usize;
         for _ in 0..2 {
             let mut rec = ctx.recorder()?;
             record(self, &mut rec)?;
-            let planes = [rec.download(self.image())?, rec.download(self.rgba())?, rec.download(self.depth())?];
+            let planes = PlaneDownloads::record(&mut rec, &self.outputs)?;
             ctx.submit(rec)?.wait()?;
             if self.finish(ctx)? {
-                let [image, rgba, depth] = planes.map(|p| p.read());
-                return Ok(RenderedPlanes {
-                    image: image[..3 * pixels].to_vec(),
-                    rgba: rgba[..4 * pixels].to_vec(),
-                    depth: depth[..pixels].to_vec(),
-                });
+                return Ok(planes.read());
             }
         }
         Err(AvatarError::Input("the tile intersections overflowed twice".into()))

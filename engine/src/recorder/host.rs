@@ -66,9 +66,13 @@ pub struct HostImage {
     height: u32,
 }
 
-/// The formats the engine copies into or out of ([`HostImage::new`]).
-pub const HOST_IMAGE_FORMATS: [vk::Format; 4] =
-    [vk::Format::R8G8B8A8_UNORM, vk::Format::R16G16B16A16_SFLOAT, vk::Format::R32_SFLOAT, vk::Format::D32_SFLOAT];
+/// The formats the engine copies into or out of ([`HostImage::new`]), with their bytes per texel.
+pub const HOST_IMAGE_FORMATS: [(vk::Format, u64); 4] = [
+    (vk::Format::R8G8B8A8_UNORM, 4),
+    (vk::Format::R16G16B16A16_SFLOAT, 8),
+    (vk::Format::R32_SFLOAT, 4),
+    (vk::Format::D32_SFLOAT, 4),
+];
 
 impl HostImage {
     /// The host's `image` of `format` and `width × height` texels, in `layout` whenever a
@@ -91,8 +95,9 @@ impl HostImage {
         if image == vk::Image::null() {
             return bad("the image handle is null".into());
         }
-        if !HOST_IMAGE_FORMATS.contains(&format) {
-            return bad(format!("{format:?} is not one of {HOST_IMAGE_FORMATS:?}"));
+        if !HOST_IMAGE_FORMATS.iter().any(|&(f, _)| f == format) {
+            let formats: Vec<vk::Format> = HOST_IMAGE_FORMATS.iter().map(|&(f, _)| f).collect();
+            return bad(format!("{format:?} is not one of {formats:?}"));
         }
         if width == 0 || height == 0 {
             return bad(format!("{width}×{height} has no texels"));
@@ -115,13 +120,9 @@ impl HostImage {
         (self.width, self.height)
     }
 
-    /// Bytes per texel of the formats the engine copies (`None` for others).
-    pub fn texel_bytes(&self) -> Option<u64> {
-        match self.format {
-            vk::Format::R8G8B8A8_UNORM | vk::Format::R32_SFLOAT | vk::Format::D32_SFLOAT => Some(4),
-            vk::Format::R16G16B16A16_SFLOAT => Some(8),
-            _ => None,
-        }
+    /// Bytes per texel ([`HOST_IMAGE_FORMATS`]; `new` admits no other format).
+    pub fn texel_bytes(&self) -> u64 {
+        HOST_IMAGE_FORMATS.iter().find(|&&(f, _)| f == self.format).map_or(0, |&(_, bytes)| bytes)
     }
 
     /// The aspect a copy touches.
@@ -134,8 +135,8 @@ impl HostImage {
     }
 
     /// Bytes of the whole image's texels, tightly packed.
-    pub fn bytes(&self) -> Option<u64> {
-        Some(self.texel_bytes()? * u64::from(self.width) * u64::from(self.height))
+    pub fn bytes(&self) -> u64 {
+        self.texel_bytes() * u64::from(self.width) * u64::from(self.height)
     }
 
     fn region(&self, buffer_offset: u64) -> vk::BufferImageCopy {
@@ -153,7 +154,7 @@ impl HostImage {
             "{what}: the image is in {:?}, a copy needs {layout:?} or GENERAL",
             self.layout
         );
-        let bytes = self.bytes().unwrap_or_else(|| panic!("{what}: the engine does not copy {:?} images", self.format));
+        let bytes = self.bytes();
         assert_eq!(
             range.bytes,
             bytes,
@@ -169,6 +170,19 @@ impl HostImage {
 }
 
 impl Recorder {
+    /// Orders the engine's side of a copy with the host (`write`: the copy writes it) against
+    /// this recording's other work and keeps its buffer alive until the fence.
+    fn engine_side(&mut self, range: &BufferRange<'_>, write: bool) {
+        let access = if write { vk::AccessFlags::TRANSFER_WRITE } else { vk::AccessFlags::TRANSFER_READ };
+        self.track(&[BufferAccess {
+            buffer: range.buffer.handle(),
+            write,
+            stage: vk::PipelineStageFlags::TRANSFER,
+            access,
+        }]);
+        self.keep_buffer(range.buffer);
+    }
+
     /// Copies `src` (the image's texels, row-major, tightly packed) into the host's `image`
     /// (whose creation vouched for it: [`HostImage::new`]).
     pub fn copy_buffer_to_host_image(&mut self, src: BufferRange<'_>, image: &HostImage) {
@@ -176,13 +190,7 @@ impl Recorder {
         if src.bytes == 0 {
             return;
         }
-        self.track(&[BufferAccess {
-            buffer: src.buffer.handle(),
-            write: false,
-            stage: vk::PipelineStageFlags::TRANSFER,
-            access: vk::AccessFlags::TRANSFER_READ,
-        }]);
-        self.keep_buffer(src.buffer);
+        self.engine_side(&src, false);
         let region = image.region(src.offset);
         // SAFETY: the buffer is alive (kept) with TRANSFER_SRC usage and the range was checked
         // against the image's size; HostImage::new's caller vouched for the image, its usage and
@@ -205,13 +213,7 @@ impl Recorder {
         if dst.bytes == 0 {
             return;
         }
-        self.track(&[BufferAccess {
-            buffer: dst.buffer.handle(),
-            write: true,
-            stage: vk::PipelineStageFlags::TRANSFER,
-            access: vk::AccessFlags::TRANSFER_WRITE,
-        }]);
-        self.keep_buffer(dst.buffer);
+        self.engine_side(&dst, true);
         let region = image.region(dst.offset);
         // SAFETY: as above, the buffer written with TRANSFER_DST usage.
         unsafe {
@@ -231,13 +233,7 @@ impl Recorder {
         if src.bytes == 0 {
             return;
         }
-        self.track(&[BufferAccess {
-            buffer: src.buffer.handle(),
-            write: false,
-            stage: vk::PipelineStageFlags::TRANSFER,
-            access: vk::AccessFlags::TRANSFER_READ,
-        }]);
-        self.keep_buffer(src.buffer);
+        self.engine_side(&src, false);
         let region = vk::BufferCopy { src_offset: src.offset, dst_offset, size: src.bytes };
         // SAFETY: the source is alive (kept) with TRANSFER_SRC usage; the destination range was
         // checked against the size HostBuffer::new's caller vouched for.
@@ -250,13 +246,7 @@ impl Recorder {
         if dst.bytes == 0 {
             return;
         }
-        self.track(&[BufferAccess {
-            buffer: dst.buffer.handle(),
-            write: true,
-            stage: vk::PipelineStageFlags::TRANSFER,
-            access: vk::AccessFlags::TRANSFER_WRITE,
-        }]);
-        self.keep_buffer(dst.buffer);
+        self.engine_side(&dst, true);
         let region = vk::BufferCopy { src_offset, dst_offset: dst.offset, size: dst.bytes };
         // SAFETY: as above, the engine's buffer written with TRANSFER_DST usage.
         unsafe { self.shared.device.cmd_copy_buffer(self.cmd, src.buffer, dst.buffer.handle(), &[region]) };

@@ -229,7 +229,8 @@ impl WgpuHost {
         // (all read from wgpu-hal just above).
         let mut host = unsafe {
             HostVulkan::from_handles(get_instance_proc_addr, instance, physical_device, device, family, queue)
-        };
+        }
+        .map_err(engine::Error::from)?;
         host.debug_utils_enabled = debug_utils;
         // SAFETY: the handles belong together (above); the caller keeps them alive for the
         // context's life; the engine enables no feature of its own, so the device has what it

@@ -199,11 +199,6 @@ impl Rasterize {
         Ok(self)
     }
 
-    /// Whether [`Rasterize::record_occluded`] is available ([`Rasterize::with_occlusion`]).
-    pub fn occludes(&self) -> bool {
-        self.occluded.is_some()
-    }
-
     fn texel_kernels(ctx: &Context, variant: &Variant) -> Result<TexelKernels> {
         let [forward, backward] = &variant.texels;
         Ok(TexelKernels {

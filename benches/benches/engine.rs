@@ -1,7 +1,8 @@
 //! Engine benchmarks: exclusive prefix sum at 10^5, 10^6, 10^7 words, fill, copy and the
 //! non-finite count (the trainer's per-step gradient check); at the paper's 550×802 image, the
 //! RGB8 target unpack of every iteration, the viewer's present pack (planar float to swapchain
-//! bytes) and VGG16's first 2×2 max pool (64 channels) forward and adjoint; and the host-side cost of an empty submission. GPU times from timestamps; GB/s against the host's own copy bandwidth (the
+//! bytes), the host frame's composite, RGBA16F pack and Gaussian placement (one Gaussian per
+//! pixel), and VGG16's first 2×2 max pool (64 channels) forward and adjoint; and the host-side cost of an empty submission. GPU times from timestamps; GB/s against the host's own copy bandwidth (the
 //! ceiling of a CPU driver), and the scan and the count against their CPU references measured
 //! in the same run.
 //!
@@ -9,12 +10,16 @@
 
 use engine::kernels::copy::Copy;
 use engine::kernels::fill::Fill;
+use engine::kernels::model::place::{place_cpu, Place};
 use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu, UnpackRgb8};
 use engine::kernels::nn::layer::at;
 use engine::kernels::nn::pool::{max_pool_adjoint_cpu, max_pool_cpu, MaxPool, PoolShape};
 use engine::kernels::non_finite::{non_finite_cpu, NonFinite};
 use engine::kernels::present::{pack_cpu, ByteOrder, PresentPack};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
+use engine::kernels::splat::composite::{composite_cpu, Composite, CompositeOutputs};
+use engine::kernels::splat::pack_rgba::{pack_rgba_cpu, PackRgba, RgbaTexels};
+use engine::kernels::splat::rasterize::{RasterFormat, RasterOutputs};
 use engine::{Buffer, Context, MemoryKind};
 use serde_json::{json, Value};
 use texavatars_benches::{device_json, full_run, gpu_times, host_copy_bandwidth, host_times, write_report, Stats};
@@ -147,12 +152,28 @@ fn image_kernels(
     let yb = Buffer::<f32>::new(ctx, shape.output_len().max(1), MemoryKind::DeviceLocal, "bench pool y")?;
     let dx = Buffer::<f32>::new(ctx, shape.input_len(), MemoryKind::DeviceLocal, "bench pool d_x")?;
     let pool = MaxPool::new(ctx)?;
+    // The host frame's kernels: the composite of an RGB render with depth, the RGBA16F pack of
+    // its RGBA, the placement of as many Gaussians as pixels.
+    let raster = RasterOutputs::new(ctx, RasterFormat::RGB_DEPTH, w as u32, h as u32)?;
+    let background = Buffer::from_slice(ctx, &[0.25f32, 0.5, 1.0], MemoryKind::DeviceLocal, "bench background")?;
+    let composite = Composite::new(ctx)?;
+    let composited = CompositeOutputs::new(ctx, pixels)?;
+    let pack_rgba = PackRgba::new(ctx)?;
+    let half_texels = Buffer::<u32>::new(ctx, 2 * pixels, MemoryKind::DeviceLocal, "bench half texels")?;
+    let place = Place::new(ctx)?;
+    let means = Buffer::<f32>::new(ctx, 3 * pixels, MemoryKind::DeviceLocal, "bench means")?;
+    let covariances = Buffer::<f32>::new(ctx, 6 * pixels, MemoryKind::DeviceLocal, "bench covariances")?;
+    let m = [0.8, -0.6, 0.0, 0.5, 0.6, 0.8, 0.0, -2.0, 0.0, 0.0, 1.0, 3.0];
+    let t_host: Vec<f32> = (0..pixels).map(|p| (p % 97) as f32 / 97.0).collect();
+    let rgba_host: Vec<f32> = [&planar_host[..], &t_host[..]].concat();
+    let (mut means_host, mut cov_host) = (planar_host.clone(), [&planar_host[..], &planar_host[..]].concat());
     let cpu_reps = if full { 3 } else { 1 };
     // Bytes each must move once: unpack reads 3 and writes 12 per pixel, the pack reads 12 and
-    // writes 4; the pool reads 4 and
+    // writes 4; the composite reads 5 planes and writes 8, the RGBA16F pack reads 16 and writes 8,
+    // the placement reads and writes 9 floats per Gaussian; the pool reads 4 and
     // writes 1 float per 4 inputs; its adjoint reads x and d_y and writes d_x.
     let (n_in, n_out) = (shape.input_len() as f64, shape.output_len() as f64);
-    let cases: [(&str, f64, Vec<f64>, Stats); 4] = [
+    let cases: [(&str, f64, Vec<f64>, Stats); 7] = [
         (
             "unpack_rgb8",
             15.0 * pixels as f64,
@@ -168,6 +189,30 @@ fn image_kernels(
             Stats::of(&host_times(1, cpu_reps, || {
                 std::hint::black_box(pack_cpu(std::hint::black_box(&planar_host), ByteOrder::Bgra));
             })),
+        ),
+        (
+            "splat_composite",
+            52.0 * pixels as f64,
+            gpu_times(ctx, 2, reps, |rec| composite.record(rec, &raster, &background, &composited))?,
+            Stats::of(&host_times(1, cpu_reps, || {
+                std::hint::black_box(composite_cpu(&planar_host, &t_host, &t_host, [0.25, 0.5, 1.0]));
+            })),
+        ),
+        (
+            "pack_rgba16f",
+            24.0 * pixels as f64,
+            gpu_times(ctx, 2, reps, |rec| {
+                pack_rgba.record(rec, &composited.rgba, pixels, RgbaTexels::Half, &half_texels)
+            })?,
+            Stats::of(&host_times(1, cpu_reps, || {
+                std::hint::black_box(pack_rgba_cpu(std::hint::black_box(&rgba_host), RgbaTexels::Half));
+            })),
+        ),
+        (
+            "place_gaussians",
+            72.0 * pixels as f64,
+            gpu_times(ctx, 2, reps, |rec| place.record(rec, &means, &covariances, pixels, &m))?,
+            Stats::of(&host_times(1, cpu_reps, || place_cpu(&mut means_host, &mut cov_host, &m))),
         ),
         (
             "max_pool",

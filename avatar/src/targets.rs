@@ -60,7 +60,7 @@ impl HostIo {
     /// Sets it (checked: a near plane not positive and finite, a far one not past it, refused).
     pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
         if let Some(c) = &convention {
-            c.check().map_err(|e| AvatarError::Input(e.to_string()))?;
+            c.check().map_err(|bad| AvatarError::Input(bad.to_string()))?;
         }
         self.occlusion = convention;
         Ok(())

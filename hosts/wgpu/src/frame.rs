@@ -210,7 +210,7 @@ impl Compositor {
             mapped_at_creation: false,
         });
 
-        let scene_module = shader_module(device, "host scene", SCENE_WGSL).map_err(HostError::Wgpu)?;
+        let scene_module = shader_module(device, "host scene", SCENE_WGSL)?;
         let view_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("host view"),
             entries: &[wgpu::BindGroupLayoutEntry {
@@ -267,7 +267,7 @@ impl Compositor {
             entries: &[wgpu::BindGroupEntry { binding: 0, resource: view_uniform.as_entire_binding() }],
         });
 
-        let composite_module = shader_module(device, "avatar composite", COMPOSITE_WGSL).map_err(HostError::Wgpu)?;
+        let composite_module = shader_module(device, "avatar composite", COMPOSITE_WGSL)?;
         let composite_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("avatar composite"),
             entries: &[

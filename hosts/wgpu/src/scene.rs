@@ -11,6 +11,8 @@
 use bytemuck::{Pod, Zeroable};
 use glam::{Mat3, Mat4, Vec3, Vec4};
 
+use crate::HostError;
+
 /// wgpu's clip space from OpenCV camera space for a `width × height` image with intrinsics
 /// `fx, fy, cx, cy` (pixels) and planes `near < far`: `u = fx·x/z + cx` is the framebuffer x,
 /// `v = fy·y/z + cy` the framebuffer y (down), and the depth buffer holds
@@ -147,8 +149,8 @@ impl Scene {
 /// which the SPIR-V validator inside older Khronos layers (Debian 12's 1.3.239) does not know: it
 /// reports the module invalid and validates nothing else in it. From IR, wgpu writes no
 /// `OpSource`, and the layer checks the whole module.
-pub(crate) fn shader_module(device: &wgpu::Device, label: &str, wgsl: &str) -> Result<wgpu::ShaderModule, String> {
-    let module = wgpu::naga::front::wgsl::parse_str(wgsl).map_err(|e| e.emit_to_string(wgsl))?;
+pub(crate) fn shader_module(device: &wgpu::Device, label: &str, wgsl: &str) -> Result<wgpu::ShaderModule, HostError> {
+    let module = wgpu::naga::front::wgsl::parse_str(wgsl).map_err(|e| HostError::Wgpu(e.emit_to_string(wgsl)))?;
     Ok(device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(label),
         source: wgpu::ShaderSource::Naga(std::borrow::Cow::Owned(module)),

@@ -12,7 +12,18 @@
 //!   standard, `d = 0` reversed) decodes to the far plane (+∞ for an infinite one).
 
 use crate::buffer::Buffer;
-use crate::{Error, Result};
+
+/// Why a [`DepthConvention`] is refused (bad input, never a device error).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadDepthConvention(pub String);
+
+impl std::fmt::Display for BadDepthConvention {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "host depth convention: {}", self.0)
+    }
+}
+
+impl std::error::Error for BadDepthConvention {}
 
 /// How the host's depth values relate to view depth (camera-space z, OpenCV axes: z forward).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,8 +44,8 @@ pub enum DepthConvention {
 
 impl DepthConvention {
     /// Refuses a near plane that is not positive and finite, or a far plane not past it.
-    pub fn check(&self) -> Result<()> {
-        let bad = |problem: String| Err(Error::Input { what: "host depth convention".into(), problem });
+    pub fn check(&self) -> Result<(), BadDepthConvention> {
+        let bad = |problem: String| Err(BadDepthConvention(problem));
         match *self {
             DepthConvention::LinearViewDepth => Ok(()),
             DepthConvention::Perspective { near, far, .. } => {

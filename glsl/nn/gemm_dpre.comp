@@ -1,8 +1,8 @@
 #version 450
-// The pre-activation gradient for gemm_wgrad_texel.comp: Dpre[n][q_y][q_x] = d_y * act'(y) with
-// rows padded to a multiple of 4 columns with zeros (count = out_channels * out_height * W4,
-// W4 = out_width rounded up to 4), so that the weight-gradient kernel reads 4 consecutive
-// positions as one aligned texel. Elementwise, one invocation per padded element.
+// The pre-activation gradient for gemm_wgrad.comp's GEMM_FETCH variants: Dpre[n][q_y][q_x] =
+// d_y * act'(y) with rows padded to a multiple of 4 columns with zeros (count = out_channels *
+// out_height * W4, W4 = out_width rounded up to 4), so that the weight-gradient kernel reads 4
+// consecutive positions as one aligned texel. Elementwise, one invocation per padded element.
 #define LOCAL_SIZE_X 256u
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"

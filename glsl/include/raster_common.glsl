@@ -9,8 +9,8 @@
 // drivers: on llvmpipe such a load is a loop over the lanes with a branch each unless the
 // compiler proves its address constant; a texel fetch is one gather): nothing is staged; each
 // entry's Gaussian is three RGBA32F texels of Records at the id read from Values as an R32UI
-// texel. The RASTER_PACK variant of rasterize.comp writes Records per Gaussian with record(),
-// the rule the staging applies, so both paths read the same floats.
+// texel. rasterize_pack.comp (RASTER_PACK) writes Records per Gaussian with record(), the rule
+// the staging applies, so both paths read the same floats.
 #ifndef TEXAVATARS_RASTER_COMMON_GLSL
 #define TEXAVATARS_RASTER_COMMON_GLSL
 

@@ -9,49 +9,20 @@
 // HOST_DEPTH (forward only, with RASTER_DEPTH): HostDepth [H][W] is the host's depth buffer; a
 // Gaussian whose view depth exceeds the host's view depth at a pixel (push constants) is skipped
 // there, as if an opaque surface hid it. A NaN host depth hides nothing.
-// RASTER_PACK: one invocation per Gaussian writes its Records (RecordsOut [N][3] vec4) for the
-// texel kernels: (x, y, conic a, conic b), (conic c, opacity, cull, value 0), (values 1..4,
-// zero-padded).
+// RASTER_TEXELS reads the Records that rasterize_pack.comp writes per Gaussian.
 // 256 / ROWS invocations of ROWS pixels each: each staged Gaussian is read once for ROWS pixels.
 // Many pixels per invocation suit devices whose subgroup reductions and shared-memory loads are
 // costly (CPU drivers); few keep more invocations in flight on GPUs. The host picks the variant.
 // (Unrolling the row loops gained about 5 % on lavapipe, within the noise, and made GPU-assisted
 // validation's compile of the variants take over 15 minutes.)
-#ifdef RASTER_PACK
-#define LOCAL_SIZE_X 256u
-#else
 #ifndef ROWS
 #error "ROWS (pixels per invocation, a power of two up to 256) must be defined"
 #endif
 #define LOCAL_SIZE_X (256u / ROWS)
-#endif
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 #include "raster_common.glsl"
 
-#ifdef RASTER_PACK
-layout(binding = 25) writeonly buffer RecordsOut { vec4 records_out[]; };
-
-void main() {
-    uint g = linear_invocation_id();
-    if (g >= params.n) {
-        return;
-    }
-    vec2 mean;
-    vec3 conic;
-    float opacity;
-    float cull;
-    float value[PLANES];
-    record(g, mean, conic, opacity, cull, value);
-    float rest[4] = float[4](0.0, 0.0, 0.0, 0.0);
-    for (uint k = 1u; k < PLANES; ++k) {
-        rest[k - 1u] = value[k];
-    }
-    records_out[3u * g] = vec4(mean, conic.xy);
-    records_out[3u * g + 1u] = vec4(conic.z, opacity, cull, value[0]);
-    records_out[3u * g + 2u] = vec4(rest[0], rest[1], rest[2], rest[3]);
-}
-#else
 layout(binding = 8) writeonly buffer Image { float image[]; };
 layout(binding = 9) writeonly buffer Alpha { float alpha_image[]; };
 layout(binding = 10) writeonly buffer FinalT { float final_t[]; };
@@ -191,4 +162,3 @@ void main() {
         last_index[at] = last[r];
     }
 }
-#endif

@@ -23,10 +23,7 @@ layout(push_constant) uniform PackParams {
     uint blue_offset;
 } params;
 
-uint to_byte(float x) {
-    // isnan first: clamp(NaN) is undefined in GLSL.
-    return isnan(x) ? 0u : uint(clamp(x, 0.0, 1.0) * 255.0 + 0.5);
-}
+#include "unorm8.glsl"
 
 void main() {
     uint p = linear_invocation_id();

@@ -10,7 +10,10 @@ scripts/provision.sh --tests
 # Tests run on lavapipe unless TEXAVATARS_DEVICE names another device.
 export TEXAVATARS_DEVICE="${TEXAVATARS_DEVICE:-llvmpipe}"
 cargo test --release --workspace --all-targets
-TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack --test host_frame_kernels --test pipelines
+# Every later pass selects the workspace too (`--workspace --test NAME`): cargo unifies features over
+# the packages selected, so `-p texavatars-tests` alone would build the engine, glam, image and the
+# test binaries a second time with another feature set (about 4.5 CPU-minutes on a fresh machine).
+TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack --test host_frame_kernels --test pipelines
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes
 # to compile one layer's pipelines (23 s without, from an empty Mesa shader cache; the texel
@@ -18,11 +21,11 @@ TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test validation -
 # past 10 minutes). nn_layers
 # checks their bounds instead with guard bands of canary NaNs around every tensor, also inside its
 # buffer, on every run; the linear layer, weight-norm and bias passes still run here.
-TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test nn_layers -- linear_matches_the_reference_vectors
+TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test nn_layers -- linear_matches_the_reference_vectors
 # GPU-AV instruments every pipeline (slow on lavapipe): the splatting suites' reference,
 # edge-size, culling and non-finite cases, which between them reach every kernel variant, and the
 # rasterizer behind a host's depth on every load path.
-TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_project --test splat_rasterize --test splat_chain \
+TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test splat_project --test splat_rasterize --test splat_chain \
     --test splat_occlusion -- reference edge_sizes culling non_finite splatter_matches occluded_render_matches
 # Per width, nn_layers leaves out its finite differences and its run-to-run and texel-vs-staged
 # comparisons (the gradients they check are compared with the float64 CPU reference at every
@@ -34,7 +37,7 @@ TEXAVATARS_GPU_AV=1 cargo test --release -p texavatars-tests --test splat_projec
 # 8 not); every rasterizer case against the CPU reference still runs both kernels at every width.
 for width in 128 512 1024 2048; do
     echo "== subgroup size $((width / 32)) (LP_NATIVE_VECTOR_WIDTH=$width)"
-    LP_NATIVE_VECTOR_WIDTH=$width cargo test --release -p texavatars-tests --test engine --test scan --test radix_sort \
+    LP_NATIVE_VECTOR_WIDTH=$width cargo test --release --workspace --test engine --test scan --test radix_sort \
         --test splat_rasterize --test splat_chain --test nn_layers --test nn_stack --test loss \
         -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding --skip two_to_the_24 \
         --skip adjoints_match_central_finite_differences --skip gradients_are_bit_identical_run_to_run \

@@ -48,7 +48,9 @@ fi
 export PATH="$PATH:/usr/sbin:/sbin"
 
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$PWD/target}"
-cargo build --release -q -p texavatars-cli
+# The binary as the workspace's test pass builds it (batch_cli's own `texavatars`): `cargo build -p
+# texavatars-cli` would select other features and rebuild the engine and the CLI's dependencies.
+cargo test --release -q --workspace --test batch_cli --no-run
 bin="$CARGO_TARGET_DIR/release/texavatars"
 export TEXAVATARS_DEVICE="${TEXAVATARS_DEVICE:-llvmpipe}" TEXAVATARS_VALIDATION=1
 

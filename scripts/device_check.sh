@@ -79,7 +79,9 @@ cmd_pack() {
     # every bench and the CLI, with the package each belongs to.
     if [ "$build" = 1 ]; then
         echo "building the release CLI, test and bench binaries (cargo, release) ..."
-        cargo build --release -p texavatars-cli --bin texavatars --message-format=json-render-diagnostics \
+        # The CLI as the workspace's test pass builds it (batch_cli's `texavatars`, the same file):
+        # `cargo build -p texavatars-cli` would select other features and build it a second time.
+        cargo test --release --workspace --test batch_cli --no-run --message-format=json-render-diagnostics \
             >"$cargo_log/cli.json"
         cargo test --release --workspace --all-targets --no-run --message-format=json-render-diagnostics \
             >"$cargo_log/tests.json"

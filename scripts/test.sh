@@ -11,8 +11,9 @@ scripts/provision.sh --tests
 export TEXAVATARS_DEVICE="${TEXAVATARS_DEVICE:-llvmpipe}"
 cargo test --release --workspace --all-targets
 # Every later pass selects the workspace too (`--workspace --test NAME`): cargo unifies features over
-# the packages selected, so `-p texavatars-tests` alone would build the engine, glam, image and the
-# test binaries a second time with another feature set (about 4.5 CPU-minutes on a fresh machine).
+# the packages selected, so `-p texavatars-tests` alone would build 31 crates (the engine, glam, image,
+# serde, ...) and every test binary it names a second time with another feature set: about 4.5 minutes
+# of compiling on a fresh 2-core machine for the first such pass, then each test binary again.
 TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack --test host_frame_kernels --test pipelines
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes

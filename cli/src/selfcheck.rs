@@ -1,7 +1,7 @@
 //! Self-check: list the Vulkan devices, run every engine kernel against its CPU reference at
 //! sizes that cross workgroup, block and level boundaries, and print the GPU profile table.
 //!
-//! It is the README's main job until the trainer lands: a newcomer learns in one command
+//! It is `scripts/main.sh selfcheck` (docs/cli.md): a newcomer learns in one command
 //! whether the driver, the shaders and the engine work on their machine.
 
 use std::path::PathBuf;

@@ -42,7 +42,7 @@ fn resumed_training_matches_straight_training() {
     for _ in 0..N / 2 {
         first.step(&gpu, false).unwrap();
     }
-    // Through the file: the way `train` writes it and `--resume` reads it (timed for the README).
+    // Through the file: the way `train` writes it and `--resume` reads it (timed for docs/benchmarks.md).
     let t0 = std::time::Instant::now();
     let snapshot = first.snapshot(&gpu, &ds).unwrap();
     let t1 = std::time::Instant::now();

@@ -12,7 +12,7 @@
 //! (`engine::kernels::perceptual::pyramid`) joins the photometric loss. The paper preset turns
 //! it on at half the run (λ = 0.01); the small preset leaves it off, because on lavapipe one
 //! VGG16 forward and backward over the 4-level pyramid costs far more than the rest of an
-//! iteration (README, Benchmarks).
+//! iteration (docs/benchmarks.md).
 
 use avatar::presets::ModelConfig;
 use engine::kernels::loss::LossWeights;

@@ -30,7 +30,7 @@ pub use crate::template::Template;
 pub use error::{DatasetError, DatasetErrors};
 pub use format::{FlameJson, FrameJson, Manifest, SplitJson, SplitsJson};
 pub use load::{load, load_with, LoadOptions};
-pub use png::{decode_png, encode_png, PngError};
+pub use png::{decode_png, encode_png, rgb8_from_planar, PngError};
 pub use write::{image_path, manifest_of, mesh_path, write, DatasetWriter};
 
 use std::collections::BTreeMap;

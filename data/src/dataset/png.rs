@@ -1,4 +1,5 @@
-//! PNG encoding and decoding of 8-bit images.
+//! PNG encoding and decoding of 8-bit images, and the conversion of a planar float render to
+//! the interleaved bytes a PNG holds.
 //!
 //! Encoding is deterministic (fixed compression settings), so the same pixels give the
 //! same bytes. Decoding accepts RGB, RGBA, grey and 16-bit PNGs and returns 8-bit RGB;
@@ -25,6 +26,13 @@ pub fn encode_png(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, PngErr
         .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
         .map_err(|e| PngError(e.to_string()))?;
     Ok(out)
+}
+
+/// Interleaved RGB8 from a planar `[3][h][w]` float image (clamped to `[0, 1]`).
+pub fn rgb8_from_planar(planar: &[f32], width: usize, height: usize) -> Vec<u8> {
+    let n = width * height;
+    assert_eq!(planar.len(), 3 * n, "planar RGB of {width}×{height}");
+    (0..n).flat_map(|p| (0..3).map(move |c| (planar[c * n + p].clamp(0.0, 1.0) * 255.0 + 0.5) as u8)).collect()
 }
 
 /// Decodes PNG bytes to (width, height, RGB), compositing alpha over `background`.

@@ -18,6 +18,7 @@
 use std::path::Path;
 
 pub use avatar::camera::{plucker_map, project_camera};
+pub use data::dataset::rgb8_from_planar;
 
 use crate::dataset::{decode_png, FrameImage};
 
@@ -65,13 +66,6 @@ pub fn image_rgb8(dir: &Path, img: &FrameImage, background: [f32; 3], d: u32) ->
         )));
     }
     Ok(downscale_rgb8(&rgb, w, h, d))
-}
-
-/// Interleaved RGB8 from a planar `[3][h][w]` float image (clamped to `[0, 1]`).
-pub fn rgb8_from_planar(planar: &[f32], width: usize, height: usize) -> Vec<u8> {
-    let n = width * height;
-    assert_eq!(planar.len(), 3 * n, "planar RGB of {width}×{height}");
-    (0..n).flat_map(|p| (0..3).map(move |c| (planar[c * n + p].clamp(0.0, 1.0) * 255.0 + 0.5) as u8)).collect()
 }
 
 #[cfg(test)]

@@ -11,11 +11,15 @@
 //!   placement per avatar ([`Placement`]) and several avatars splatted together ([`Scene`]);
 //! - [`FlameDrive`]: FLAME parameters (from a user-supplied model file) posing the avatar in
 //!   its own shape, skinned on the GPU ([`Renderer::record_driven`]);
+//! - [`play`]: driving sequences (a dataset's tracked meshes and codes, or FLAME parameters) and
+//!   playback of an avatar file by one into PNGs (`texavatars play`; the viewer plays the same
+//!   sequences), reporting through [`progress`];
 //! - the model pieces the trainer builds on: the code layout and decoder sizes ([`model`]),
 //!   the template and its texel tables ([`template`]), cameras and the Plücker view input
 //!   ([`camera`]) and the forward pass after the decoders ([`forward`]).
 //!
-//! Nothing here depends on a dataset, targets, optimizer state or adjoint buffers.
+//! Nothing here depends on targets, optimizer state or adjoint buffers; only [`play`] reads
+//! datasets, as driving sequences.
 
 pub mod camera;
 pub mod error;
@@ -24,7 +28,9 @@ pub mod flame;
 pub mod forward;
 pub mod model;
 pub mod placement;
+pub mod play;
 pub mod presets;
+pub mod progress;
 mod renderer;
 mod scene;
 pub mod targets;

@@ -35,6 +35,9 @@ pub enum Error {
     /// A FLAME model file.
     #[error(transparent)]
     Flame(#[from] data::flame::FlameError),
+    /// A driving sequence, timestep list or playback request (the avatar runtime's).
+    #[error(transparent)]
+    Play(#[from] avatar::play::PlayError),
     /// A checkpoint file: missing, truncated, corrupt or of another format.
     #[error(transparent)]
     Checkpoint(#[from] crate::checkpoint::CheckpointError),
@@ -76,7 +79,11 @@ impl Error {
     /// Whether the GPU itself failed (device lost, out of memory, driver errors): worth a
     /// retry on another device, not a fix of the input.
     pub fn is_device(&self) -> bool {
-        matches!(self, Error::Engine(_)) || matches!(self, Error::Avatar(avatar::AvatarError::Gpu(_)))
+        match self {
+            Error::Engine(_) | Error::Avatar(avatar::AvatarError::Gpu(_)) => true,
+            Error::Play(e) => e.is_device(),
+            _ => false,
+        }
     }
 }
 

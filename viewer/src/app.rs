@@ -225,9 +225,9 @@ impl Running {
     }
 
     fn save(&mut self, shot: &Screenshot, path: PathBuf) -> Result<()> {
-        let png = texavatars::dataset::encode_png(&shot.rgb, shot.width, shot.height)
+        let png = data::dataset::encode_png(&shot.rgb, shot.width, shot.height)
             .map_err(|e| ViewError::Input(format!("{}: encoding the screenshot: {e}", path.display())))?;
-        texavatars::write_atomic(&path, &png).map_err(|source| ViewError::Io { path: path.clone(), source })?;
+        data::write_atomic(&path, &png).map_err(|source| ViewError::Io { path: path.clone(), source })?;
         self.screenshots.push(path);
         Ok(())
     }

@@ -17,9 +17,10 @@ pub enum ViewError {
     /// A file or argument the viewer cannot take (exit code 1).
     #[error("{0}")]
     Input(String),
-    /// The avatar, sequence or FLAME model (the trainer's loaders; exit code 1).
+    /// The driving sequence or FLAME model (the runtime's loaders; exit code 1, or 3 when the
+    /// GPU failed).
     #[error(transparent)]
-    Load(#[from] texavatars::Error),
+    Play(#[from] avatar::play::PlayError),
     /// The avatar runtime refused a frame (exit code 1).
     #[error(transparent)]
     Avatar(#[from] avatar::AvatarError),
@@ -58,7 +59,7 @@ impl ViewError {
             ViewError::NoDisplay(_) => 4,
             ViewError::Present(_) => 5,
             ViewError::Engine(_) | ViewError::Overlay(_) => 3,
-            ViewError::Load(e) if e.is_device() => 3,
+            ViewError::Play(e) if e.is_device() => 3,
             ViewError::Avatar(avatar::AvatarError::Gpu(_)) => 3,
             _ => 1,
         }
@@ -77,5 +78,8 @@ mod tests {
         assert_eq!(ViewError::NoDisplay("x".into()).exit_code(), 4);
         assert_eq!(ViewError::from(engine::Error::NoDevice("none".into())).exit_code(), 3);
         assert_eq!(ViewError::Input("bad".into()).exit_code(), 1);
+        let gpu = avatar::AvatarError::Gpu(engine::Error::NoDevice("lost".into()));
+        assert_eq!(ViewError::from(avatar::play::PlayError::Avatar(gpu)).exit_code(), 3);
+        assert_eq!(ViewError::from(avatar::play::PlayError::NoCameras).exit_code(), 1);
     }
 }

@@ -2,7 +2,7 @@
 //! slider pose, and the runtime renderer at the window's size.
 //!
 //! Sources: a driving sequence (a dataset's tracked meshes and codes, or FLAME parameters
-//! skinned on the GPU in the avatar's own shape — [`texavatars::play::driving_sequence`]);
+//! skinned on the GPU in the avatar's own shape — [`avatar::play::driving_sequence`]);
 //! without one, the neutral FLAME pose when a FLAME model is given, else the avatar's template
 //! mesh with zero codes.
 //!
@@ -14,12 +14,12 @@
 
 use std::path::Path;
 
+use avatar::play::Sequence;
 use avatar::{Avatar, DrivenInput, FlameDrive, FrameInput, Renderer};
 use data::camera::Camera;
 use data::flame::FlameFrame;
 use engine::{Context, Recorder};
 use glam::Vec3;
-use texavatars::play::Sequence;
 
 use crate::error::{Result, ViewError};
 
@@ -178,7 +178,7 @@ impl Scene {
     ) -> Result<Self> {
         let (source, mode) = match (drive, flame) {
             (Some(path), flame) => {
-                let (sequence, mode) = texavatars::play::driving_sequence(ctx, &avatar, path, flame)?;
+                let (sequence, mode) = avatar::play::driving_sequence(ctx, &avatar, path, flame)?;
                 if sequence.is_empty() {
                     return Err(ViewError::Input(format!("the driving sequence {} has no frames", path.display())));
                 }
@@ -192,7 +192,7 @@ impl Scene {
                 (Source::Sequence(sequence), mode.to_string())
             }
             (None, Some(flame)) => (
-                Source::Neutral(texavatars::play::flame_drive(ctx, &avatar, flame)?),
+                Source::Neutral(avatar::play::flame_drive(ctx, &avatar, flame)?),
                 "FLAME, neutral pose (no driving sequence): the sliders move the mesh".to_string(),
             ),
             (None, None) => (

@@ -31,6 +31,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+pub use avatar::play::timesteps::{file_name, parse_timesteps, resolve_frames};
 use engine::Context;
 
 use super::snapshot::trainer_from_run;
@@ -87,37 +88,6 @@ pub struct RenderSummary {
     pub mode: Option<DriveMode>,
 }
 
-/// Inclusive timestep ranges from `0,3,10-20` (a single timestep is the range `t-t`).
-pub fn parse_timesteps(spec: &str) -> crate::Result<Vec<(u32, u32)>> {
-    spec.split(',')
-        .map(|item| {
-            let item = item.trim();
-            let (a, b) = item.split_once('-').unwrap_or((item, item));
-            match (a.trim().parse::<u32>(), b.trim().parse::<u32>()) {
-                (Ok(a), Ok(b)) if a <= b => Ok((a, b)),
-                (Ok(a), Ok(b)) => Err(crate::Error::Input(format!("--frames: the range {item:?} runs backwards (write {b}-{a})"))),
-                _ => Err(crate::Error::Input(format!("--frames: {item:?} is neither a timestep (3) nor a range (10-20); expected a comma list like 0,3,10-20"))),
-            }
-        })
-        .collect()
-}
-
-/// Frame indices of `ds` for `ranges`, in order, each once. Resolving while expanding stops at
-/// the first missing timestep, so a huge range costs at most one step per frame.
-pub(crate) fn resolve_frames(ds: &Dataset, ranges: &[(u32, u32)]) -> crate::Result<Vec<usize>> {
-    let mut seen = vec![false; ds.frames.len()];
-    let mut out = Vec::new();
-    for &(a, b) in ranges {
-        for t in a..=b {
-            let f = ds.frame_index(t)?;
-            if !std::mem::replace(&mut seen[f], true) {
-                out.push(f);
-            }
-        }
-    }
-    Ok(out)
-}
-
 /// Camera indices of `ds` for `ids` (each once), or the default (module docs).
 fn resolve_cameras(ds: &Dataset, ids: &[String]) -> crate::Result<Vec<usize>> {
     let defaults: Vec<String> = match (&ds.splits.novel_view.cameras[..], ds.splits.train.cameras.first()) {
@@ -147,11 +117,6 @@ pub fn default_out(run: &Path, drive: Option<&Path>) -> PathBuf {
     // Canonical first: `.` or a trailing slash have no useful file name of their own.
     let name = std::fs::canonicalize(drive).ok().and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
     run.join(format!("reenact_{}", name.unwrap_or_else(|| "driven".into())))
-}
-
-/// `t{timestep:04}_{camera}.png`.
-pub fn file_name(timestep: u32, camera: &str) -> String {
-    format!("t{timestep:04}_{camera}.png")
 }
 
 /// A PNG of two planar `[3][h][w]` images side by side.
@@ -250,19 +215,4 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progre
         seconds: t0.elapsed().as_secs_f64(),
         mode,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn timestep_lists_and_ranges() {
-        assert_eq!(parse_timesteps("0,3,10-20").unwrap(), [(0, 0), (3, 3), (10, 20)]);
-        assert_eq!(parse_timesteps(" 4 , 1 - 2").unwrap(), [(4, 4), (1, 2)]);
-        assert!(parse_timesteps("3-1").unwrap_err().to_string().contains("backwards (write 1-3)"));
-        for bad in ["", "a", "1,,2", "-3", "1-", "1-2-3"] {
-            assert!(parse_timesteps(bad).unwrap_err().to_string().contains("neither a timestep"), "{bad:?}");
-        }
-    }
 }

@@ -1,5 +1,6 @@
-//! Progress of the library's long calls, reported to the caller: the CLI draws it as a bar,
-//! an embedding program may log it or ignore it. The library itself never prints.
+//! Progress of the libraries' long calls (playback here; training, evaluation and rendering in
+//! the trainer, which re-exports this module), reported to the caller: the CLI draws it as a
+//! bar, an embedding program may log it or ignore it. The libraries themselves never print.
 
 /// Receives progress reports. Every method has a no-op default.
 pub trait Progress {

@@ -4,19 +4,20 @@
 //! subject's FLAME identity (its dataset had a `flame` block) and the driver carries FLAME
 //! parameters (a dataset with a `flame` block, or a FLAME-parameter sequence file): the
 //! driver's expression, jaw, neck, eyes, global rotation and translation, skinned on the GPU
-//! in the avatar's own shape (`avatar::FlameDrive`). Otherwise a driving dataset's tracked
-//! meshes are used as tracked — they carry the driver's head shape — and [`DriveMode`] says
-//! why transfer did not run, so the commands can say which mode ran.
+//! in the avatar's own shape ([`FlameDrive`]). Otherwise a driving dataset's tracked meshes are
+//! used as tracked — they carry the driver's head shape — and [`DriveMode`] says why transfer
+//! did not run, so the commands can say which mode ran.
 
 use std::fmt;
 use std::path::Path;
 
-use avatar::template::Template;
-use avatar::FlameDrive;
+use data::dataset::Dataset;
+use data::flame::{FlameFile, FlameIdentity};
 use engine::Context;
 
-use crate::dataset::Dataset;
-use crate::flame::{FlameFile, FlameIdentity};
+use super::error::{PlayError, Result};
+use crate::template::Template;
+use crate::FlameDrive;
 
 /// Which way the frames pose the avatar.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -61,20 +62,19 @@ pub fn mode_for(avatar: Option<&FlameIdentity>, driver: &Dataset, flame: Option<
     DriveMode::Meshes { reason }
 }
 
-/// Loads the FLAME model file and bakes the avatar's identity into it on the GPU.
-pub fn flame_drive(ctx: &Context, template: &Template, id: &FlameIdentity, flame: &Path) -> crate::Result<FlameDrive> {
+/// Loads the FLAME model file and bakes the identity `id` on `template` into it on the GPU.
+pub fn flame_drive(ctx: &Context, template: &Template, id: &FlameIdentity, flame: &Path) -> Result<FlameDrive> {
     let file = FlameFile::load(flame)?;
     Ok(FlameDrive::for_template(ctx, template, id, &file)?)
 }
 
 /// Replaces every frame's mesh of `driver` by its FLAME parameters skinned on the GPU in the
-/// identity baked into `drive` (the meshes the trainer's renderer then takes).
-pub fn transfer_meshes(ctx: &Context, drive: &FlameDrive, driver: &mut Dataset) -> crate::Result<()> {
+/// identity baked into `drive` (the meshes a trainer's renderer then takes).
+pub fn transfer_meshes(ctx: &Context, drive: &FlameDrive, driver: &mut Dataset) -> Result<()> {
     let mut packed = Vec::with_capacity(driver.frames.len());
     for fr in &driver.frames {
-        let at = || format!("timestep {}", fr.timestep);
-        let frame = fr.flame_frame().ok_or_else(|| format!("{}: no FLAME translation", at()))?;
-        packed.push(drive.pack(&frame).map_err(|e| crate::Error::from(e).at(at()))?);
+        let frame = fr.flame_frame().ok_or(PlayError::NoFlameTranslation(fr.timestep))?;
+        packed.push(drive.pack(&frame).map_err(|e| PlayError::at_frame(format!("timestep {}", fr.timestep), e))?);
     }
     // One submission for the whole sequence.
     for (fr, mesh) in driver.frames.iter_mut().zip(drive.skin_packed(ctx, &packed)?) {

@@ -14,12 +14,12 @@ use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 use crate::error::{Error, Result, VkContext};
 pub use crate::host_vulkan::{HostHandleProblem, HostVulkan};
 use crate::pipelines::PipelineStore;
-use crate::present::surface::{self, PresentTarget, WindowSurface};
 use crate::profile::Profiler;
 use crate::vk::device::{self, Capabilities};
 use crate::vk::frame::FramePool;
 use crate::vk::instance::{self, MessageSink, Messenger, ValidationChoice, ValidationMessage};
 use crate::vk::submit::InFlightList;
+use crate::window::{required_extensions, Window, WindowSurface};
 
 /// How a headless context is created. [`ContextOptions::from_env`] reads the environment.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -111,6 +111,7 @@ impl Shared {
     }
 
     /// Runs `body` with the queue, under the queue lock (presentation's submits and presents).
+    #[cfg(feature = "present")]
     pub fn with_queue<R>(&self, body: impl FnOnce(vk::Queue) -> R) -> R {
         let _guard = self.queue_lock.lock().unwrap_or_else(|e| e.into_inner());
         body(self.queue)
@@ -201,12 +202,13 @@ impl Context {
     /// ([`crate::present::Presenter`]): the instance gets the window system's surface
     /// extensions, the device `VK_KHR_swapchain`, and the queue is one that computes and presents
     /// (the first such family of the first device, in [`Context::new`]'s order, that has one).
-    /// The window is kept alive until the context is gone.
-    pub fn for_window(options: ContextOptions, window: Arc<dyn PresentTarget>) -> Result<Self> {
+    /// The window is kept alive until the context is gone. Only with the `present` feature.
+    #[cfg(feature = "present")]
+    pub fn for_window(options: ContextOptions, window: Arc<dyn crate::present::PresentTarget>) -> Result<Self> {
         Self::create(options, Some(window))
     }
 
-    fn create(options: ContextOptions, window: Option<Arc<dyn PresentTarget>>) -> Result<Self> {
+    fn create(options: ContextOptions, window: Option<Window>) -> Result<Self> {
         // SAFETY: loading the system Vulkan loader; its initialisation has no preconditions.
         let entry = unsafe { ash::Entry::load() }.map_err(|e| Error::Loader(e.to_string()))?;
         let choice = ValidationChoice {
@@ -215,7 +217,7 @@ impl Context {
             gpu_assisted: options.gpu_assisted_validation,
         };
         let required = match &window {
-            Some(w) => surface::required_extensions(w.as_ref())?,
+            Some(w) => required_extensions(w)?,
             None => Vec::new(),
         };
         let created = instance::create_instance(&entry, choice, &required)?;

@@ -10,6 +10,9 @@
 //!   staged uploads and readbacks; [`Context::submit`] submits it with one fence.
 //! - [`kernels`] holds the kernel families; each only records into a caller's recorder and
 //!   takes caller-sized scratch.
+//! - `present` (cargo feature `present`, off by default): a `Context::for_window` context and
+//!   a `Presenter` show the compute render in a window; without the feature the engine builds
+//!   none of the window-system crates, for hosts that embed it headless.
 //!
 //! `unsafe` lives in this crate's Vulkan layer (`context`, `buffer`, `kernel`, `recorder`, `vk`, `present`);
 //! kernel families are safe code on top of it.
@@ -21,18 +24,21 @@ mod host_vulkan;
 pub mod kernel;
 pub mod kernels;
 mod pipelines;
+#[cfg(feature = "present")]
 pub mod present;
 pub mod profile;
 pub mod recorder;
 pub mod reflect;
 pub mod rng;
 pub mod vk;
+mod window;
 
 pub use ash;
 pub use buffer::{Buffer, BufferRange, MemoryKind, RawBuffer, TexelFormat};
 pub use context::{Context, ContextOptions, HostHandleProblem, HostVulkan, ValidationLog};
 pub use error::{Error, Result};
 pub use kernel::{Access, BindingDecl, Kernel, KernelDecl, PushConstants};
+#[cfg(feature = "present")]
 pub use present::{PresentFrame, PresentTarget, Presenter, PresenterOptions, Screenshot};
 pub use profile::{LabelStats, Profiler, TimedScope};
 pub use recorder::{bind, bind_texels, texels_fit, Bind, HostBuffer, HostImage, HostRecording, Readback, Recorder};

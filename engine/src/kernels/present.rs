@@ -1,6 +1,7 @@
 //! Present pack: a planar RGB float image `[3][H][W]` (the renderers' output) to one 8-bit
 //! word per pixel `[H][W]` in a swapchain image's byte order, ready for a buffer-to-image copy
-//! ([`crate::present::Presenter`]).
+//! (the presenter's, `engine::present` with the `present` feature; the kernel itself is always
+//! built, so its tests need no window system).
 //!
 //! Each channel becomes `uint(clamp(x, 0, 1) · 255 + 0.5)` — the rounding the PNG writers use,
 //! so a presented frame and a written render agree to the last bit but for ties the GPU may

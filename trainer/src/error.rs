@@ -38,6 +38,9 @@ pub enum Error {
     /// A checkpoint file: missing, truncated, corrupt or of another format.
     #[error(transparent)]
     Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    /// A run directory's checkpoint refused by the resume policy ([`crate::run::resume`]).
+    #[error(transparent)]
+    Resume(#[from] crate::run::ResumeError),
     /// Reading or writing a file.
     #[error("{}: {source}", path.display())]
     Io {

@@ -24,6 +24,7 @@ pub mod play;
 pub mod progress;
 pub use data::render_ref;
 pub use data::synth;
+pub mod run;
 pub mod train;
 
 pub use avatar::write_atomic;

@@ -262,7 +262,7 @@ impl LpipsMetric {
 
 /// `RUN/eval_<split>.json`.
 pub fn report_path(run: &Path, split: &str) -> PathBuf {
-    run.join(format!("eval_{split}.json"))
+    crate::run::RunDir::new(run).eval_report(split)
 }
 
 /// The evaluation views: the `novel_view` split, or the train split when that is empty.

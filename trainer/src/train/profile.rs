@@ -262,9 +262,10 @@ pub fn write_report(ctx: &Context, dir: &Path, report: &ProfileReport) -> crate:
         let path = dir.join(name);
         crate::write_atomic(&path, bytes).map_err(|e| crate::Error::io(&path, e))
     };
-    write("profile.txt", report.table().as_bytes())?;
-    write("profile.json", serde_json::to_string_pretty(report).map_err(|e| e.to_string())?.as_bytes())?;
-    write("trace.json", ctx.profiler().chrome_trace_json().as_bytes())
+    let [table, numbers, trace] = crate::run::dir::PROFILE_FILES;
+    write(table, report.table().as_bytes())?;
+    write(numbers, serde_json::to_string_pretty(report).map_err(|e| e.to_string())?.as_bytes())?;
+    write(trace, ctx.profiler().chrome_trace_json().as_bytes())
 }
 
 /// Adds `more` to the per-label totals `into` (exact: counts and totals add, extremes

@@ -17,12 +17,11 @@ use engine::{Context, SplitMix64};
 use serde::{Deserialize, Serialize};
 
 use super::trainer::Trainer;
-use crate::checkpoint::{read_latest, ArrayData, Checkpoint};
+use crate::checkpoint::{ArrayData, Checkpoint};
 use crate::dataset::Dataset;
 use crate::model::config::TrainConfig;
 
-/// The checkpoint's file name in a run directory.
-pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+pub use crate::run::dir::CHECKPOINT_FILE;
 
 /// What identifies the data a run trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -206,17 +205,9 @@ pub fn checkpoint_data_dir(c: &Checkpoint) -> Option<PathBuf> {
 }
 
 /// Reads `RUN/checkpoint.bin` (falling back to its `.prev` with a note on stderr, as
-/// [`read_latest`] does).
+/// [`crate::checkpoint::read_latest`] does).
 pub fn read_run_checkpoint(run: &Path) -> crate::Result<(Checkpoint, PathBuf)> {
-    let path = run.join(CHECKPOINT_FILE);
-    if !path.exists() && !crate::checkpoint::previous_path(&path).exists() {
-        return Err(crate::Error::Input(format!(
-            "{}: no checkpoint in run directory {} (train it first, or with --checkpoint-every)",
-            path.display(),
-            run.display()
-        )));
-    }
-    let (c, used, note) = read_latest(&path)?;
+    let (c, used, note) = crate::run::resume::latest_checkpoint(&crate::run::RunDir::new(run))?;
     if let Some(note) = note {
         eprintln!("warning: {note}");
     }

@@ -1,0 +1,145 @@
+//! The layout of a run directory ([`RunDir`]) and of an ablation study's directory
+//! ([`StudyDir`]): every file name lives here, so the trainer, the study, the command line and
+//! a library user agree on where a run keeps what without restating a literal.
+//!
+//! A run directory holds `config.json` (the resolved configuration), `loss.csv`,
+//! `loss_curve.png`, `final_render.png`, `profile.txt` / `profile.json` / `trace.json`,
+//! `summary.json` ([`super::RunSummary`]), `eval_<split>.json` and the checkpoint
+//! `checkpoint.bin` with its previous generation `checkpoint.bin.prev` (and, after a resume from
+//! that previous one, the refused newest set aside as `checkpoint.bin.refused`).
+
+use std::path::{Path, PathBuf};
+
+/// The checkpoint's file name in a run directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+/// The GPU profile table, its numbers and the GPU timeline (also what `texavatars profile`
+/// writes into its output directory).
+pub const PROFILE_FILES: [&str; 3] = ["profile.txt", "profile.json", "trace.json"];
+
+/// A run directory: the paths of everything a run writes into it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `root` (nothing is created or read).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// The directory itself.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The newest checkpoint.
+    pub fn checkpoint(&self) -> PathBuf {
+        self.root.join(CHECKPOINT_FILE)
+    }
+
+    /// The checkpoint before the newest (kept by every rotation).
+    pub fn previous_checkpoint(&self) -> PathBuf {
+        crate::checkpoint::previous_path(&self.checkpoint())
+    }
+
+    /// Where a refused newest checkpoint is set aside when a run resumes from the previous one,
+    /// so the next rotation keeps the good previous checkpoint instead of the refused one.
+    pub fn refused_checkpoint(&self) -> PathBuf {
+        self.root.join(format!("{CHECKPOINT_FILE}.refused"))
+    }
+
+    /// Whether there is a checkpoint of either generation to resume from.
+    pub fn has_checkpoint(&self) -> bool {
+        self.checkpoint().exists() || self.previous_checkpoint().exists()
+    }
+
+    /// The resolved configuration (`config.json`).
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.json")
+    }
+
+    /// The per-iteration losses (`loss.csv`).
+    pub fn loss_log(&self) -> PathBuf {
+        self.root.join("loss.csv")
+    }
+
+    /// The plot of the total loss (`loss_curve.png`).
+    pub fn loss_curve(&self) -> PathBuf {
+        self.root.join("loss_curve.png")
+    }
+
+    /// The evaluation view beside its ground truth (`final_render.png`).
+    pub fn final_render(&self) -> PathBuf {
+        self.root.join("final_render.png")
+    }
+
+    /// The GPU profile table (`profile.txt`).
+    pub fn profile_table(&self) -> PathBuf {
+        self.root.join(PROFILE_FILES[0])
+    }
+
+    /// The GPU timeline (`trace.json`, Chrome/Perfetto trace format).
+    pub fn trace(&self) -> PathBuf {
+        self.root.join(PROFILE_FILES[2])
+    }
+
+    /// The outcome of a finished run (`summary.json`).
+    pub fn summary(&self) -> PathBuf {
+        self.root.join("summary.json")
+    }
+
+    /// The evaluation of one split (`eval_<split>.json`).
+    pub fn eval_report(&self, split: &str) -> PathBuf {
+        self.root.join(format!("eval_{split}.json"))
+    }
+
+    /// The iteration of the last row of `loss.csv`, when it has one.
+    pub fn logged_iteration(&self) -> Option<u32> {
+        super::log::last_logged_iteration(&self.loss_log())
+    }
+
+    /// The iterations of the finished run's summary, when it has a readable one.
+    pub fn finished_iterations(&self) -> Option<u32> {
+        let text = std::fs::read_to_string(self.summary()).ok()?;
+        serde_json::from_str::<super::RunSummary>(&text).ok().map(|s| s.iterations)
+    }
+}
+
+/// An ablation study's directory: one run directory per variant, the table and the sheet.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StudyDir {
+    root: PathBuf,
+}
+
+impl StudyDir {
+    /// The study directory at `root` (nothing is created or read).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// The directory itself.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The run directory of the variant with id `variant`.
+    pub fn run(&self, variant: &str) -> RunDir {
+        RunDir::new(self.root.join(variant))
+    }
+
+    /// The markdown table (`ablation.md`).
+    pub fn table(&self) -> PathBuf {
+        self.root.join("ablation.md")
+    }
+
+    /// The results as JSON (`ablation.json`).
+    pub fn results(&self) -> PathBuf {
+        self.root.join("ablation.json")
+    }
+
+    /// The comparison sheet (`ablation.png`).
+    pub fn sheet(&self) -> PathBuf {
+        self.root.join("ablation.png")
+    }
+}

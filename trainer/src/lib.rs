@@ -8,6 +8,7 @@
 //! ([`render_ref`]), FLAME and the importers — lives in the `texavatars-data` crate (no Vulkan)
 //! and is re-exported here under its old paths.
 
+pub mod ablate;
 pub use avatar::camera;
 pub mod checkpoint;
 pub mod contact_sheet;

@@ -4,6 +4,7 @@
 
 use indicatif::{ProgressBar, ProgressStyle};
 use texavatars::progress::Progress;
+use texavatars::run::{RunEvent, RunReport};
 
 /// A bar of `len` steps; `show = false`: hidden.
 pub fn progress_bar(len: u64, show: bool) -> ProgressBar {
@@ -39,6 +40,13 @@ impl Progress for Bar {
 
     fn advance(&mut self, steps: u64) {
         self.0.inc(steps);
+    }
+}
+
+/// A run's events on stderr, above the bar.
+impl RunReport for Bar {
+    fn event(&mut self, event: RunEvent<'_>) {
+        self.0.suspend(|| eprintln!("{event}"));
     }
 }
 

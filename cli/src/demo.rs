@@ -4,7 +4,7 @@
 //! 1. generate the synthetic head dataset (DIR/data; kept and reused when it is already
 //!    there, so a second demo skips it);
 //! 2. train the `small` preset (DIR/run: checkpoint, loss curve, final render, GPU profile
-//!    and Perfetto trace, summary — see [`crate::run`]);
+//!    and Perfetto trace, summary — see [`texavatars::run`]);
 //! 3. evaluate the held-out camera (`novel_view`) and the held-out expressions
 //!    (`novel_expression`) over every view of each split ([`texavatars::train::eval`]), LPIPS on
 //!    [`LPIPS_VIEWS`] of each when the VGG16 weights are provisioned (a note says why not
@@ -24,11 +24,11 @@ use engine::kernels::perceptual::weights::VggWeights;
 use engine::Context;
 
 use crate::bar::Bar;
-use crate::run::{train, RunEnd, RunOptions, RunSummary};
 use texavatars::dataset::{encode_png, Dataset};
 use texavatars::model::resident::ResidentData;
 use texavatars::model::views::rgb8_from_planar;
 use texavatars::model::TrainConfig;
+use texavatars::run::{RunEnd, RunOptions, RunSummary};
 use texavatars::synth::{generate, SynthConfig};
 use texavatars::train::eval::{constant_colour_psnr, spread};
 use texavatars::train::eval::{evaluate_run, EvalOptions, EvalReport};
@@ -131,21 +131,9 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> texavatars::Result<Option<
     config.iterations = opts.iterations;
     config.downscale = opts.downscale;
     eprintln!("demo: training the small preset for {} iterations into {}", opts.iterations, run.display());
-    let run_opts = RunOptions {
-        data: data.clone(),
-        out: run.clone(),
-        config,
-        log_every: 10,
-        progress: true,
-        max_eval_views: 8,
-        checkpoint_every: 500,
-        resume: None,
-        stop: opts.stop.clone(),
-        profile_every: 0,
-        shared_bar: None,
-    };
-    let summary = match train(ctx, &run_opts)? {
-        RunEnd::Finished(s) => *s,
+    let run_opts = RunOptions { max_eval_views: 8, stop: opts.stop.clone(), ..RunOptions::new(&data, &run, config) };
+    let summary = match texavatars::run::run(ctx, &run_opts, &mut Bar::new(true))? {
+        RunEnd::Finished(s) | RunEnd::Kept(s) => *s,
         RunEnd::Interrupted { iteration, checkpoint } => {
             eprintln!("demo: stopped after iteration {iteration}; {} holds the checkpoint (continue with `texavatars train --data {} --out {} --resume`)", checkpoint.display(), data.display(), run.display());
             return Ok(None);

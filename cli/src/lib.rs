@@ -1,13 +1,12 @@
-//! `texavatars-cli`: what only the command line does — the `texavatars train` loop and its run
-//! directory ([`run`]: progress bar, Ctrl-C, loss curve, checkpoints, profile windows), the
-//! demo ([`demo`]), the ablation study ([`ablate`]), the self-check ([`selfcheck`]), the kernel runner ([`kernel_runner`]), Slurm
-//! batches ([`batch`]) and the progress bars ([`bar`]) the library's long calls report to. The
-//! binary (`src/main.rs`) parses the commands with clap.
+//! `texavatars-cli`: what only the command line does — the demo ([`demo`]), the self-check
+//! ([`selfcheck`]), the kernel runner ([`kernel_runner`]), Slurm batches ([`batch`]: the
+//! manifest, sbatch, the cluster state) and the progress bars ([`bar`]) the library's long calls
+//! report to. Training runs, their directories and resume policy, and the ablation study are the
+//! library's (`texavatars::run`, `texavatars::ablate`); the binary (`src/main.rs`) parses the
+//! commands with clap and drives those.
 
-pub mod ablate;
 pub mod bar;
 pub mod batch;
 pub mod demo;
 pub mod kernel_runner;
-pub mod run;
 pub mod selfcheck;

@@ -219,38 +219,34 @@ struct TrainArgs {
 pub(crate) const EXIT_INTERRUPTED: u8 = 130;
 
 fn train(a: TrainArgs) -> texavatars::Result<std::process::ExitCode> {
-    use texavatars_cli::run::{RunEnd, RunOptions};
-    let (mut config, resume) = if a.resume {
+    use texavatars::run::{ResumePolicy, RunDir, RunEnd, RunOptions};
+    // --resume: the checkpoint's configuration (the library's policy); a new one is refused here
+    // already, before the device is opened.
+    let (config, policy) = if a.resume {
         if a.preset.is_some() || a.config.is_some() {
             return Err("--resume uses the run's saved configuration; drop --preset and --config".into());
         }
-        let (c, path) = texavatars::train::snapshot::read_run_checkpoint(&a.out)?;
-        let config = texavatars::train::snapshot::checkpoint_config(&c, &path)?;
-        eprintln!("resuming {} at iteration {}", path.display(), c.iteration);
-        (config, Some((c, path)))
+        (None, ResumePolicy::REQUIRE)
     } else {
-        (resolve_config(a.preset.as_deref().unwrap_or("paper"), a.config.as_deref())?, None)
+        (Some(resolve_config(a.preset.as_deref().unwrap_or("paper"), a.config.as_deref())?), ResumePolicy::RESTART)
     };
-    if let Some(n) = a.iterations {
-        config.iterations = n;
-    }
     let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
     let stop = stop_on_signal()?;
     let opts = RunOptions {
         data: a.data,
-        out: a.out.clone(),
+        dir: RunDir::new(&a.out),
         config,
+        iterations: a.iterations,
+        policy,
         log_every: a.log_every,
-        progress: true,
         max_eval_views: a.eval_views,
         checkpoint_every: a.checkpoint_every,
-        resume,
         stop: Some(stop),
         profile_every: a.profile_every,
-        shared_bar: None,
     };
-    let s = match texavatars_cli::run::train(&ctx, &opts)? {
-        RunEnd::Finished(s) => s,
+    let ended = texavatars::run::run(&ctx, &opts, &mut texavatars_cli::bar::Bar::new(true))?;
+    let s = match ended {
+        RunEnd::Finished(s) | RunEnd::Kept(s) => s,
         RunEnd::Interrupted { iteration, checkpoint } => {
             eprintln!("stopped after iteration {iteration}; wrote {} (continue with --resume)", checkpoint.display());
             return Ok(std::process::ExitCode::from(EXIT_INTERRUPTED));
@@ -429,11 +425,22 @@ fn demo(a: &DemoArgs) -> texavatars::Result<std::process::ExitCode> {
         return Ok(std::process::ExitCode::from(EXIT_INTERRUPTED));
     };
     println!("{}", report.table());
-    let run = a.out.join("run");
+    let run = texavatars::run::RunDir::new(a.out.join("run"));
+    let files = [
+        run.loss_curve(),
+        run.final_render(),
+        run.profile_table(),
+        run.trace(),
+        run.summary(),
+        run.eval_report("novel_view"),
+    ];
+    let names: Vec<String> =
+        files.iter().filter_map(|f| f.file_name()).map(|n| n.to_string_lossy().into_owned()).collect();
     println!(
-        "wrote {}: comparison.png (ground truth | render | error), demo.json; {}: loss_curve.png, final_render.png, profile.txt, trace.json, summary.json, eval_novel_view.json",
+        "wrote {}: comparison.png (ground truth | render | error), demo.json; {}: {}",
         a.out.display(),
-        run.display()
+        run.root().display(),
+        names.join(", ")
     );
     if report.margin_db() < REQUIRED_MARGIN_DB {
         return Err(texavatars::Error::Input(format!(

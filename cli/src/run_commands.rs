@@ -1,7 +1,7 @@
 //! The `texavatars` subcommands that work on a trained run directory (or, for `profile`, on a
 //! dataset too): `export`, `render`, `eval`, `profile`, and the study of several (`ablate`) —
 //! their arguments and the glue to the libraries (`texavatars::export`,
-//! `texavatars::train::{render, eval, profile}`, `texavatars_cli::ablate`). Part of the binary
+//! `texavatars::train::{render, eval, profile}`, `texavatars::ablate`). Part of the binary
 //! only; `main.rs` holds the command list and the other subcommands.
 
 use std::path::PathBuf;
@@ -313,7 +313,7 @@ pub struct AblateArgs {
 }
 
 pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
-    use texavatars_cli::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, ALL};
+    use texavatars::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, ALL};
     let mut method = crate::resolve_config(&a.preset, a.config.as_deref())?;
     if let Some(n) = a.iterations {
         method.iterations = n;
@@ -332,13 +332,15 @@ pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
         eval_views: a.eval_views,
         lpips_views: a.lpips_views,
         checkpoint_every: a.checkpoint_every,
-        progress: true,
         stop: Some(crate::stop_on_signal()?),
     };
-    match ablate(&ctx, &opts)? {
+    let ended = ablate(&ctx, &opts, &mut Bar::new(true))?;
+    match ended {
         StudyEnd::Finished(study) => {
             print!("{}", markdown(&study));
-            eprintln!("wrote {}: ablation.md, ablation.json, ablation.png", a.out.display());
+            let dir = texavatars::run::StudyDir::new(&a.out);
+            let files = [dir.table(), dir.results(), dir.sheet()].map(|f| f.display().to_string());
+            eprintln!("wrote {}", files.join(", "));
             Ok(std::process::ExitCode::SUCCESS)
         }
         StudyEnd::Stopped => {

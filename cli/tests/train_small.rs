@@ -3,18 +3,19 @@
 //! margin (measured: 0.116 → 0.019 over 150 iterations, asserted: below 0.35×), and the PSNR on the held-out camera must beat both the best constant-colour image
 //! and the untrained model (the Gaussians start on the tracked mesh, so beating the constant
 //! alone would not show that training did anything; measured 15.2 → 29.7 dB against 9.5 dB,
-//! asserted: 10 dB over the constant, 8 dB over the untrained model). Also runs `train::run::train` (the CLI
+//! asserted: 10 dB over the constant, 8 dB over the untrained model). Also runs `texavatars::run::run` (the CLI
 //! path) for a few iterations and checks what it writes.
 
 mod common;
 
 use texavatars::model::resident::ResidentData;
 use texavatars::model::TrainConfig;
+use texavatars::progress::Silent;
+use texavatars::run::{run, RunOptions};
 use texavatars::synth::SynthConfig;
 use texavatars::train::eval::{constant_colour_psnr, eval_views};
 use texavatars::train::trainer::psnr;
 use texavatars::train::Trainer;
-use texavatars_cli::run::{train, RunOptions};
 use texavatars_tests::gpu;
 
 const ITERATIONS: u32 = 150;
@@ -91,21 +92,15 @@ fn train_writes_the_run_directory() {
     let gpu = gpu();
     let mut config = TrainConfig::small();
     config.iterations = 4;
-    let s = train(
+    let s = run(
         &gpu,
         &RunOptions {
-            data: dir,
-            out: out.clone(),
-            config: config.clone(),
             log_every: 2,
-            progress: false,
             max_eval_views: 2,
             checkpoint_every: 0,
-            resume: None,
-            stop: None,
-            profile_every: 0,
-            shared_bar: None,
+            ..RunOptions::new(dir, &out, config.clone())
         },
+        &mut Silent,
     )
     .unwrap()
     .finished();

@@ -7,12 +7,12 @@
 use std::path::Path;
 
 use serde::Serialize;
-use texavatars::train::eval::{report_path, EvalReport, MeanStd};
+use texavatars::run::{RunDir, RunSummary};
+use texavatars::train::eval::{EvalReport, MeanStd};
 
 use super::plan::read_job;
 use super::state::{status, Status};
 use super::{run_dir, write, Result};
-use crate::run::RunSummary;
 
 /// One finished job's row.
 #[derive(Debug, Clone, Serialize)]
@@ -62,11 +62,11 @@ fn read<T: serde::de::DeserializeOwned>(path: &Path) -> std::result::Result<T, S
 
 fn job_result(dir: &Path, name: &str) -> std::result::Result<JobResult, String> {
     let job = read_job(dir, name).map_err(|e| e.to_string())?;
-    let run = run_dir(dir, name);
-    let summary: RunSummary = read(&run.join("summary.json"))?;
+    let run = RunDir::new(run_dir(dir, name));
+    let summary: RunSummary = read(&run.summary())?;
     let mut splits = Vec::new();
     for split in &job.eval {
-        let r: EvalReport = read(&report_path(&run, split))?;
+        let r: EvalReport = read(&run.eval_report(split))?;
         splits.push(SplitResult { split: split.clone(), views: r.views, psnr: r.psnr, ssim: r.ssim, lpips: r.lpips });
     }
     Ok(JobResult {

@@ -203,8 +203,7 @@ pub fn last_line(text: &str) -> &str {
 
 /// The iteration of the last row of `RUN/loss.csv`.
 fn logged_iteration(run: &Path) -> Option<u32> {
-    let text = std::fs::read_to_string(run.join("loss.csv")).ok()?;
-    last_line(&text).split(',').next()?.parse().ok()
+    texavatars::run::RunDir::new(run).logged_iteration()
 }
 
 fn job_status(dir: &Path, name: &str) -> JobStatus {
@@ -271,11 +270,12 @@ fn job_status(dir: &Path, name: &str) -> JobStatus {
 
 /// That a finished run's summary and evaluations are there and readable.
 pub(crate) fn finished_check(run: &Path, eval: &[String]) -> std::result::Result<(), String> {
-    let summary = run.join("summary.json");
+    let dir = texavatars::run::RunDir::new(run);
+    let summary = dir.summary();
     let text = std::fs::read_to_string(&summary).map_err(|e| format!("{}: {e}", summary.display()))?;
-    serde_json::from_str::<crate::run::RunSummary>(&text).map_err(|e| format!("{}: {e}", summary.display()))?;
+    serde_json::from_str::<texavatars::run::RunSummary>(&text).map_err(|e| format!("{}: {e}", summary.display()))?;
     for split in eval {
-        let path = texavatars::train::eval::report_path(run, split);
+        let path = dir.eval_report(split);
         let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
         serde_json::from_str::<texavatars::train::eval::EvalReport>(&text)
             .map_err(|e| format!("{}: {e}", path.display()))?;

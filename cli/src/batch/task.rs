@@ -4,10 +4,12 @@
 //! - Finished already (state, summary and every evaluation there): returns at once, touching
 //!   nothing — a requeued or resubmitted finished task costs nothing.
 //! - A job another task is running (its lock held: [`super::state`]) is refused.
-//! - Otherwise it records `running`, then trains the run directory as `texavatars train` does:
-//!   from its checkpoint when there is one (`train --resume`: the checkpoint's configuration,
-//!   `loss.csv` cut back to it), afresh otherwise; then evaluates each split of the job's
-//!   `eval` that has no `eval_<split>.json` yet.
+//! - Otherwise it records `running`, then trains the run directory with the library's run
+//!   ([`texavatars::run::run`] under [`ResumePolicy::IDEMPOTENT`]): from its checkpoint (or the
+//!   previous one) when there is one, `loss.csv` cut back to it, afresh otherwise, kept when it
+//!   finished already; a checkpoint of another configuration than the job's is refused, naming
+//!   the fields. Then it evaluates each split of the job's `eval` that has no
+//!   `eval_<split>.json` yet.
 //! - The stop flag (SIGTERM from Slurm's `--signal` or `scancel --signal=TERM`, or Ctrl-C) ends
 //!   training after the current submission with a checkpoint (or between evaluations), and
 //!   records `stopped`: at most one submission's iterations are run again by the next attempt.
@@ -17,14 +19,14 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use texavatars::train::eval::{evaluate_run, report_path, EvalOptions};
-use texavatars::train::snapshot::{checkpoint_config, read_run_checkpoint, CHECKPOINT_FILE};
+use texavatars::progress::Progress;
+use texavatars::run::{ResumePolicy, RunDir, RunEnd, RunEvent, RunOptions, RunReport};
+use texavatars::train::eval::{evaluate_run, EvalOptions};
 
 use super::plan::{read_job, BatchFile};
 use super::state::{finished_check, host_name, JobLock, StateFile, TaskState};
 use super::{batch_error, run_dir, Result};
 use crate::bar::Bar;
-use crate::run::{train, RunEnd, RunOptions};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -130,44 +132,55 @@ pub fn run_task(opts: &TaskOptions) -> Result<(String, TaskEnd)> {
     Ok((name, ended?))
 }
 
+/// The job's bar, its events on stderr prefixed with the job's name.
+struct JobBar<'a>(Bar, &'a str);
+
+impl Progress for JobBar<'_> {
+    fn start(&mut self, total: u64) {
+        self.0.start(total);
+    }
+
+    fn stage(&mut self, what: &str) {
+        self.0.stage(what);
+    }
+
+    fn advance(&mut self, steps: u64) {
+        self.0.advance(steps);
+    }
+}
+
+impl RunReport for JobBar<'_> {
+    fn event(&mut self, event: RunEvent<'_>) {
+        self.0 .0.suspend(|| eprintln!("{}: {event}", self.1));
+    }
+}
+
 fn train_and_evaluate(opts: &TaskOptions, job: &super::JobSpec, run: &Path) -> Result<TaskEnd> {
     let ctx = engine::Context::headless().map_err(texavatars::Error::from)?;
     let stopped = || opts.stop.load(Ordering::SeqCst);
-    if !run.join("summary.json").is_file() {
-        let has_checkpoint = run.join(CHECKPOINT_FILE).exists()
-            || texavatars::checkpoint::previous_path(&run.join(CHECKPOINT_FILE)).exists();
-        let (config, resume) = if has_checkpoint {
-            let (c, path) = read_run_checkpoint(run)?;
-            let mut config = checkpoint_config(&c, &path)?;
-            config.iterations = job.config.iterations;
-            eprintln!("{}: resuming {} at iteration {}", job.name, path.display(), c.iteration);
-            (config, Some((c, path)))
-        } else {
-            (job.config.clone(), None)
-        };
-        let options = RunOptions {
-            data: job.data.clone(),
-            out: run.to_path_buf(),
-            config,
-            log_every: job.log_every,
-            progress: opts.progress,
-            max_eval_views: if job.eval_views == 0 { 16 } else { job.eval_views },
-            checkpoint_every: job.checkpoint_every,
-            resume,
-            stop: Some(opts.stop.clone()),
-            profile_every: 0,
-            shared_bar: None,
-        };
-        match train(&ctx, &options)? {
-            RunEnd::Finished(s) => eprintln!(
-                "{}: trained {} iterations in {:.1} s; {} PSNR {:.2} dB",
-                job.name, s.iterations, s.train_seconds, s.eval_split, s.eval_psnr
-            ),
-            RunEnd::Interrupted { iteration, .. } => return Ok(TaskEnd::Stopped { iteration }),
-        }
+    let dir = RunDir::new(run);
+    let options = RunOptions {
+        data: job.data.clone(),
+        dir: dir.clone(),
+        config: Some(job.config.clone()),
+        iterations: None,
+        policy: ResumePolicy::IDEMPOTENT,
+        log_every: job.log_every,
+        max_eval_views: if job.eval_views == 0 { 16 } else { job.eval_views },
+        checkpoint_every: job.checkpoint_every,
+        stop: Some(opts.stop.clone()),
+        profile_every: 0,
+    };
+    match texavatars::run::run(&ctx, &options, &mut JobBar(Bar::new(opts.progress), &job.name))? {
+        RunEnd::Finished(s) => eprintln!(
+            "{}: trained {} iterations in {:.1} s; {} PSNR {:.2} dB",
+            job.name, s.iterations, s.train_seconds, s.eval_split, s.eval_psnr
+        ),
+        RunEnd::Kept(_) => {}
+        RunEnd::Interrupted { iteration, .. } => return Ok(TaskEnd::Stopped { iteration }),
     }
     for split in &job.eval {
-        if report_path(run, split).is_file() {
+        if dir.eval_report(split).is_file() {
             continue;
         }
         if stopped() {

@@ -164,7 +164,7 @@ impl std::fmt::Display for RunEvent<'_> {
 /// [`Progress::advance`] from the starting iteration on; [`Progress::stage`] carries the
 /// latest loss and PSNR) and its events.
 pub trait RunReport: Progress {
-    /// Something happened worth telling (module docs of [`RunEvent`]). Default: nothing.
+    /// Something happened worth telling (a [`RunEvent`]). Default: nothing.
     fn event(&mut self, _event: RunEvent<'_>) {}
 }
 

@@ -131,3 +131,41 @@ fn a_checkpoint_past_the_asked_length_is_refused() {
     let e = decide(&dir, &ResumePolicy::REQUIRE, None, Some(3)).unwrap_err();
     assert!(matches!(e, ResumeError::PastEnd { iteration: 4, target: 3, .. }), "{e}");
 }
+
+#[test]
+fn a_finished_run_is_kept_at_its_length_and_resumed_for_a_longer_one() {
+    let dir = scratch("finished");
+    let small = TrainConfig { iterations: 4, ..TrainConfig::small() };
+    two_generations(&dir, &small);
+    let summary = RunSummary {
+        iterations: 4,
+        texels: 1,
+        gaussians: 1,
+        parameters: 1,
+        image: (8, 8),
+        loss_start: 1.0,
+        loss_end: 0.5,
+        eval_split: "novel_view".into(),
+        eval_views: 1,
+        eval_psnr: 20.0,
+        constant_psnr: 10.0,
+        novel_expression_psnr: None,
+        train_seconds: 1.0,
+        ms_per_iteration: 1.0,
+        host_wait_share: 0.5,
+        record_ms_per_iteration: 0.1,
+        targets: "resident".into(),
+        targets_ms_per_iteration: 0.0,
+        bin_growths: 0,
+        stages: Vec::new(),
+    };
+    std::fs::write(dir.summary(), serde_json::to_string(&summary).unwrap()).unwrap();
+    match decide(&dir, &ResumePolicy::IDEMPOTENT, Some(&small), None).unwrap() {
+        Start::Finished(s) => assert_eq!(s.iterations, 4),
+        other => panic!("expected the finished run kept, got {other:?}"),
+    }
+    // Without `keep_finished` (train --resume), and for a longer run, it resumes.
+    assert!(matches!(decide(&dir, &ResumePolicy::REQUIRE, None, None).unwrap(), Start::Resume(_)));
+    let r = resumed(decide(&dir, &ResumePolicy::IDEMPOTENT, Some(&small), Some(8)).unwrap());
+    assert_eq!((r.checkpoint.iteration, r.config.iterations), (4, 8));
+}

@@ -9,11 +9,13 @@
 //! ([`play`], [`drive`]) and the [`progress`] reports live in the avatar runtime. Both are
 //! re-exported here under their old paths.
 
+pub mod ablate;
 pub mod checkpoint;
 pub mod contact_sheet;
 pub mod error;
 pub mod export;
 pub mod model;
+pub mod run;
 pub mod train;
 
 pub use avatar::play::drive;

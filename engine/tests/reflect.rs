@@ -16,8 +16,11 @@ fn words(bytes: &[u8]) -> Vec<u32> {
     words_from_bytes(bytes).expect("fixture is valid SPIR-V")
 }
 
-fn member(name: &str, offset: u32, size: u32) -> PushConstantMember {
-    PushConstantMember { name: name.into(), offset, size }
+const U32: Option<SpecType> = Some(SpecType::Int { width: 32, signed: false });
+const F32: Option<SpecType> = Some(SpecType::Float { width: 32 });
+
+fn member(name: &str, offset: u32, size: u32, scalar: Option<SpecType>) -> PushConstantMember {
+    PushConstantMember { name: name.into(), offset, size, scalar }
 }
 
 fn binding(
@@ -57,7 +60,12 @@ fn basic_fixture_bindings_and_push_constants() {
         push_constants: Some(PushConstantBlock {
             block_name: "Push".into(),
             size: 48,
-            members: vec![member("count", 0, 4), member("gain", 4, 4), member("tint", 16, 16), member("lanes", 32, 16)],
+            members: vec![
+                member("count", 0, 4, U32),
+                member("gain", 4, 4, F32),
+                member("tint", 16, 16, F32),
+                member("lanes", 32, 16, U32),
+            ],
         }),
         spec_constants: vec![],
         local_size_spec: [None; 3],
@@ -92,10 +100,10 @@ fn buffer_block_fixture_old_style_ssbo_matrices_and_workgroup_builtin() {
             block_name: "Push".into(),
             size: 128,
             members: vec![
-                member("m", 0, 64),
-                member("inner", 64, 12),
+                member("m", 0, 64, F32),
+                member("inner", 64, 12, None),
                 // Row-major mat2x3 with MatrixStride 16: 3 rows x 16 bytes.
-                member("rot", 80, 48),
+                member("rot", 80, 48, F32),
             ],
         })
     );
@@ -229,7 +237,7 @@ fn hand_built_push_constant_module_reflects() {
     let w = push_constant_module(vec![2], vec![]);
     let pc = reflect(&w).unwrap().push_constants.unwrap();
     assert_eq!(pc.size, 4);
-    assert_eq!(pc.members, vec![member("", 0, 4)]);
+    assert_eq!(pc.members, vec![member("", 0, 4, U32)]);
 }
 
 #[test]

@@ -31,19 +31,8 @@ layout(push_constant) uniform GemmParams {
     float slope;
 } pc;
 
-// The kernel's input is an upstream gradient: multiply it by the layer's activation
-// derivative, read from the layer's output (sign(y) = sign(pre-activation) for slope > 0).
-const uint FLAG_INPUT_GRAD = 1u;
-// Add to the output instead of overwriting it.
-const uint FLAG_ACCUMULATE = 2u;
-const uint FLAG_BIAS_TIED = 4u;
-const uint FLAG_BIAS_UNTIED = 8u;
-// Apply LeakyReLU(slope) to the output (slope 1: identity, 0: ReLU).
-const uint FLAG_ACTIVATE = 32u;
-// Packing: multiply by the weight-norm scale g/||v|| of the GEMM's output channel n ...
-const uint FLAG_SCALE_OUT = 64u;
-// ... or of its input channel c (adjoint passes).
-const uint FLAG_SCALE_IN = 128u;
+// Flag bits: generated from glsl/flags.toml.
+#include "flags_gemm.glsl"
 // Packing: the tap walk (bits 8..9): correlation, flipped correlation, stride-2 phases.
 const uint PACK_MODE_SHIFT = 8u;
 const uint PACK_CORR = 0u;

@@ -32,19 +32,8 @@ layout(push_constant) uniform NnParams {
     float slope;
 } pc;
 
-// The input is an upstream gradient: multiply it by the layer's LeakyReLU derivative, read
-// from the layer's output (sign(y) = sign(pre-activation) for a positive slope).
-const uint FLAG_INPUT_GRAD = 1u;
-// Add to the output instead of overwriting it (fan-out of an activation in the backward pass).
-const uint FLAG_ACCUMULATE = 2u;
-const uint FLAG_BIAS_TIED = 4u;
-const uint FLAG_BIAS_UNTIED = 8u;
-// The weight-norm scale g[c]/‖v‖ belongs to the kernel's input channel (adjoint passes).
-const uint FLAG_SCALE_IN = 16u;
-// Apply LeakyReLU(slope) to the output (slope 1 is the identity).
-const uint FLAG_ACTIVATE = 32u;
-// Per-channel reductions by one invocation per channel instead of one workgroup per channel.
-const uint FLAG_THREAD_PER_CHANNEL = 64u;
+// Flag bits: generated from glsl/flags.toml.
+#include "flags_nn.glsl"
 
 // WnState layout per layer at state_offset: [0] ‖v‖², [1] S = sum_o g[o] d_g[o] (backward),
 // [2, 2 + C_out) scale g[o]/‖v‖, then up to NORM_PARTS partial sums of squares.

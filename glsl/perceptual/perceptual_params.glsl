@@ -29,14 +29,8 @@ layout(push_constant) uniform PercParams {
     float add2;
 } pc;
 
-// Add to the output instead of overwriting it.
-const uint PERC_ACCUMULATE = 1u;
-// Affine passes: clamp the input to [0, 1] first (forward) / mask the gradient to 0 < x < 1
-// (adjoint; the reference gives no gradient at the bounds themselves: pixels exactly 0 or 1
-// get none from the full-resolution level).
-const uint PERC_CLAMP = 2u;
-// Tap passes: also write the gradient to the first feature map.
-const uint PERC_GRAD = 4u;
+// Flag bits: generated from glsl/flags.toml.
+#include "flags_perceptual.glsl"
 
 float channel_mul(uint c) {
     return c == 0u ? pc.mul0 : (c == 1u ? pc.mul1 : pc.mul2);

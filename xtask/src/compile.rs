@@ -160,6 +160,7 @@ mod tests {
             name: "t".into(),
             source: source.into(),
             defines: defines.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect::<BTreeMap<_, _>>(),
+            push_constants: None,
         }
     }
 

@@ -1,7 +1,10 @@
 //! Developer commands for the workspace; run as `cargo xtask <command>`.
 
 mod compile;
+mod flags;
+mod kernels;
 mod manifest;
+mod render;
 mod shaders;
 mod spirv;
 
@@ -17,9 +20,14 @@ commands:
       (Vulkan 1.1 / SPIR-V 1.3 compute; unoptimized, so OpName and unused
       bindings survive). Only files whose bytes change are rewritten;
       .spv files in spirv/ that are not in the manifest are removed.
+      Also writes the flag headers glsl/include/flags_<family>.glsl from
+      glsl/flags.toml and the kernel declarations (bindings, push- and
+      spec-constant structs, flags) engine/src/kernels/generated.rs.
       --check     compile in memory only; exit 1 listing stale, missing and
-                  extra files in spirv/, exit 0 if spirv/ is current
-      --root DIR  use DIR/glsl and DIR/spirv instead of the workspace's
+                  extra files in spirv/ and what differs in the generated
+                  files, exit 0 if all are current
+      --root DIR  use DIR/glsl, DIR/spirv and DIR/engine/src/kernels
+                  instead of the workspace's
   help
       Print this message.
 ";

@@ -8,11 +8,17 @@
 //! name = "scan_reduce"          # [a-z0-9_]+, unique; output is spirv/scan_reduce.spv
 //! source = "scan.comp"          # relative to glsl/ (forward slashes, no `..`)
 //! defines = { SCAN_PASS = "1" } # optional; values are strings ("" for a bare #define)
+//! push_constants = "ScanParams" # optional: the generated push-constant struct's name
 //! ```
 //!
+//! The generated push-constant struct is named after the GLSL block's type name; where defines
+//! give one block name two layouts, `push_constants` names the struct of the entries whose
+//! layout differs (xtask refuses one name with two layouts).
+//!
 //! Rules (checked by [`Manifest::load`], errors name the offending entry):
-//! * only the keys `shader` (top level) and `name`, `source`, `defines`
-//!   (per entry) are allowed;
+//! * only the keys `shader` (top level) and `name`, `source`, `defines`,
+//!   `push_constants` (per entry) are allowed;
+//! * `push_constants` is a Rust type name (`[A-Z][A-Za-z0-9]*`);
 //! * `name` matches `[a-z0-9_]+` and is unique;
 //! * `source` is a relative path inside `glsl/` naming an existing file;
 //! * each define name is a GLSL identifier (`[A-Za-z_][A-Za-z0-9_]*`) that
@@ -48,6 +54,9 @@ pub struct Entry {
     /// Sorted, so the order defines are passed to the compiler is stable.
     #[serde(default)]
     pub defines: BTreeMap<String, String>,
+    /// The generated push-constant struct's name, instead of the GLSL block's.
+    #[serde(default)]
+    pub push_constants: Option<String>,
 }
 
 impl Manifest {
@@ -74,6 +83,14 @@ impl Manifest {
                 return Err(format!("{at}: duplicate name"));
             }
             validate_source(&entry.source).map_err(|e| format!("{at}: source {e}"))?;
+            if let Some(name) = &entry.push_constants {
+                let mut bytes = name.bytes();
+                let ok =
+                    bytes.next().is_some_and(|b| b.is_ascii_uppercase()) && bytes.all(|b| b.is_ascii_alphanumeric());
+                if !ok {
+                    return Err(format!("{at}: push_constants must be a Rust type name ([A-Z][A-Za-z0-9]*)"));
+                }
+            }
             for (key, value) in &entry.defines {
                 validate_define(key, value).map_err(|e| format!("{at}: define {key:?} {e}"))?;
             }

@@ -1,4 +1,6 @@
-//! `cargo xtask shaders [--check]`: keep spirv/ in sync with glsl/shaders.toml.
+//! `cargo xtask shaders [--check]`: keep spirv/, the generated flag headers
+//! (glsl/include/flags_*.glsl) and the generated kernel module
+//! (engine/src/kernels/generated.rs) in sync with glsl/shaders.toml and glsl/flags.toml.
 
 use std::collections::HashSet;
 use std::fs;
@@ -6,7 +8,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::compile;
+use crate::flags::Flags;
+use crate::kernels;
 use crate::manifest::{Entry, Manifest};
+use crate::render;
 
 #[derive(Debug)]
 pub struct Options {
@@ -30,6 +35,21 @@ pub fn run(opts: &Options) -> Result<(), ()> {
     let spirv = opts.root.join("spirv");
     let manifest = Manifest::load(&glsl, "glsl/shaders.toml").map_err(|e| eprintln!("error: {e}"))?;
     let entries = &manifest.shaders;
+    let flags = Flags::load(&glsl).map_err(|e| eprintln!("error: {e}"))?;
+    // Headers first: the shaders include them.
+    let headers = flags.headers();
+    let mut stale_generated = Vec::new();
+    for (path, text) in &headers {
+        if fs::read_to_string(opts.root.join(path)).ok().as_deref() == Some(text.as_str()) {
+            continue;
+        }
+        if opts.check {
+            stale_generated.push(format!("  stale:   {path}  (generated from glsl/flags.toml)"));
+        } else {
+            write_text(&opts.root, path, text).map_err(|e| eprintln!("error: {e}"))?;
+            println!("updated {path}");
+        }
+    }
 
     let start = Instant::now();
     let results = compile::compile_all(&opts.root, entries);
@@ -51,6 +71,12 @@ pub fn run(opts: &Options) -> Result<(), ()> {
         return Err(());
     }
 
+    let model = kernels::model(&modules).map_err(|e| eprintln!("error: {e}"))?;
+    let by_name = |name: &str| entries.iter().find(|e| e.name == name).map(describe).unwrap_or_default();
+    let module = render::module(&model, &flags.rust(), by_name);
+    let module_on_disk = fs::read_to_string(opts.root.join(render::MODULE_PATH)).unwrap_or_default();
+    let module_changes = render::differences(&module_on_disk, &module);
+
     let planned: Vec<(&Entry, Vec<u8>, State)> = modules
         .into_iter()
         .map(|(entry, bytes)| {
@@ -65,10 +91,29 @@ pub fn run(opts: &Options) -> Result<(), ()> {
     let extras = extra_files(&spirv, entries).map_err(|e| eprintln!("error: {e}"))?;
 
     if opts.check {
-        check_report(opts, &planned, &extras)
+        for change in &module_changes {
+            stale_generated.push(format!("  stale:   {}: {change}", render::MODULE_PATH));
+        }
+        check_report(opts, &planned, &extras, &stale_generated)
     } else {
-        write(&spirv, &planned, &extras, elapsed.as_millis())
+        write(&spirv, &planned, &extras, elapsed.as_millis())?;
+        if !module_changes.is_empty() {
+            write_text(&opts.root, render::MODULE_PATH, &module).map_err(|e| eprintln!("error: {e}"))?;
+            for change in &module_changes {
+                println!("updated {}: {change}", render::MODULE_PATH);
+            }
+        }
+        Ok(())
     }
+}
+
+/// Writes a generated text file (creating its directory), via a temporary sibling + rename.
+fn write_text(root: &Path, path: &str, text: &str) -> Result<(), String> {
+    let target = root.join(path);
+    let dir = target.parent().ok_or_else(|| format!("{path}: no parent directory"))?;
+    fs::create_dir_all(dir).map_err(|e| format!("{path}: {e}"))?;
+    let file = target.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+    write_atomic(dir, &file, text.as_bytes()).map_err(|e| e.replacen("spirv/", "", 1))
 }
 
 fn describe(entry: &Entry) -> String {
@@ -102,8 +147,13 @@ fn extra_files(spirv: &Path, entries: &[Entry]) -> Result<Vec<String>, String> {
     Ok(extras)
 }
 
-fn check_report(opts: &Options, planned: &[(&Entry, Vec<u8>, State)], extras: &[String]) -> Result<(), ()> {
-    let mut problems = Vec::new();
+fn check_report(
+    opts: &Options,
+    planned: &[(&Entry, Vec<u8>, State)],
+    extras: &[String],
+    stale_generated: &[String],
+) -> Result<(), ()> {
+    let mut problems = stale_generated.to_vec();
     for (entry, _, state) in planned {
         let what = match state {
             State::Current => continue,
@@ -116,14 +166,14 @@ fn check_report(opts: &Options, planned: &[(&Entry, Vec<u8>, State)], extras: &[
         problems.push(format!("  extra:   spirv/{extra}  (not in glsl/shaders.toml)"));
     }
     if problems.is_empty() {
-        println!("spirv/ is current ({} shaders)", planned.len());
+        println!("spirv/, the flag headers and {} are current ({} shaders)", render::MODULE_PATH, planned.len());
         return Ok(());
     }
     let mut command = String::from("cargo xtask shaders");
     if opts.explicit_root {
         command.push_str(&format!(" --root {}", opts.root.display()));
     }
-    eprintln!("error: spirv/ is out of date ({} problems):", problems.len());
+    eprintln!("error: generated files are out of date ({} problems):", problems.len());
     for p in &problems {
         eprintln!("{p}");
     }

@@ -6,6 +6,9 @@ pub mod copy;
 pub mod dispatch_args;
 pub mod fill;
 pub mod flame;
+// Written by `cargo xtask shaders`; its layout is the generator's, not rustfmt's.
+#[rustfmt::skip]
+pub mod generated;
 pub mod loss;
 pub mod model;
 pub mod nn;
@@ -18,6 +21,12 @@ pub mod radix_sort;
 pub mod scan;
 pub mod splat;
 pub mod texel;
+
+/// The generated declaration of the shader `name` (`glsl/shaders.toml`), for families that pick
+/// a compiled variant by its name.
+pub fn by_name(name: &str) -> Option<&'static crate::KernelDecl> {
+    generated::ALL.iter().copied().find(|decl| decl.name == name)
+}
 
 /// Workgroup size of the 1-D element-wise kernels (fill, copy).
 pub const ELEMENTWISE_WORKGROUP: u32 = 256;

@@ -30,13 +30,13 @@ fn the_workgroup_size_is_the_specialized_one() {
 
 #[test]
 fn a_zero_workgroup_is_refused() {
-    let p = problem(check_specialized_declaration::<GemmParams, _>(&NN_GEMM_CONV[0], &spec(0)));
+    let p = problem(check_specialized_declaration::<GemmParams, _>(NN_GEMM_CONV[0], &spec(0)));
     assert!(p.contains("workgroup size [0, 1, 1]"), "{p}");
 }
 
 #[test]
 fn a_specialized_kernel_without_its_constants_is_refused() {
-    let p = problem(check_declaration::<GemmParams>(&NN_GEMM_CONV[0]));
+    let p = problem(check_declaration::<GemmParams>(NN_GEMM_CONV[0]));
     assert!(p.contains("specialization constant \"sg\" (constant_id 0) is not declared in Rust"), "{p}");
 }
 

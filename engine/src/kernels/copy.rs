@@ -3,23 +3,13 @@
 //! and need no descriptor alignment. `src` and `dst` must not overlap within one buffer.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 
-push_constants! {
-    /// Push constants of `copy.comp`.
-    pub struct CopyParams { pub n: u32, pub src_offset: u32, pub dst_offset: u32 }
-}
-
-/// The copy kernel.
-pub static COPY: KernelDecl = KernelDecl {
-    name: "copy",
-    spirv: include_spirv!("copy"),
-    bindings: &[BindingDecl { name: "Src", access: Access::Read }, BindingDecl { name: "Dst", access: Access::Write }],
-};
+pub use crate::kernels::generated::{CopyParams, COPY};
 
 /// CPU reference.
 pub fn copy_cpu(src: &[u32], src_offset: usize, dst: &mut [u32], dst_offset: usize, n: usize) {

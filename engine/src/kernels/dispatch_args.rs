@@ -3,26 +3,13 @@
 //! items_per_group)`, the same tiling the recorder applies to direct 1-D dispatches.
 
 use crate::buffer::BufferRange;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder, MAX_GROUPS_PER_ROW};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::as_u32;
 
-push_constants! {
-    /// Push constants of `dispatch_args.comp`.
-    pub struct DispatchArgsParams { pub capacity: u32, pub items_per_group: u32 }
-}
-
-/// The kernel.
-pub static DISPATCH_ARGS: KernelDecl = KernelDecl {
-    name: "dispatch_args",
-    spirv: include_spirv!("dispatch_args"),
-    bindings: &[
-        BindingDecl { name: "Count", access: Access::Read },
-        BindingDecl { name: "Args", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{DispatchArgsParams, DISPATCH_ARGS};
 
 /// CPU reference.
 pub fn dispatch_args_cpu(count: u32, capacity: u32, items_per_group: u32) -> [u32; 3] {

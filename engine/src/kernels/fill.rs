@@ -6,33 +6,13 @@
 //! Panics if `offset + n` (or `offset + capacity`) exceeds `dst`.
 
 use crate::buffer::{Buffer, BufferRange};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 
-push_constants! {
-    /// Push constants of `fill.comp`.
-    pub struct FillParams { pub n: u32, pub offset: u32, pub value: u32 }
-}
-
-/// The direct variant.
-pub static FILL: KernelDecl = KernelDecl {
-    name: "fill",
-    spirv: include_spirv!("fill"),
-    bindings: &[BindingDecl { name: "Dst", access: Access::Write }],
-};
-
-/// The indirect-count variant.
-pub static FILL_INDIRECT: KernelDecl = KernelDecl {
-    name: "fill_indirect",
-    spirv: include_spirv!("fill_indirect"),
-    bindings: &[
-        BindingDecl { name: "Dst", access: Access::Write },
-        BindingDecl { name: "Count", access: Access::Read },
-    ],
-};
+pub use crate::kernels::generated::{FillParams, FILL, FILL_INDIRECT};
 
 /// CPU reference.
 pub fn fill_cpu(dst: &mut [u32], offset: usize, n: usize, value: u32) {

@@ -27,10 +27,10 @@
 
 use crate::buffer::{Buffer, MemoryKind};
 use crate::error::Error;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 /// Joints of FLAME.
 pub const JOINTS: usize = 5;
@@ -48,15 +48,7 @@ pub const SCRATCH_LEN: usize = FEATURES_AT + POSE_FEATURES;
 /// Workgroup size of `flame_skin.comp`.
 const SKIN_WORKGROUP: usize = 64;
 
-push_constants! {
-    /// Push constants of `flame/transforms.comp`.
-    pub struct FlameTransformsParams { pub n_expr: u32 }
-}
-
-push_constants! {
-    /// Push constants of `flame/skin.comp`.
-    pub struct FlameSkinParams { pub vertices: u32, pub n_expr: u32, pub expr_stride_e: u32, pub expr_stride_vc: u32 }
-}
+pub use crate::kernels::generated::{FlameSkinParams, FlameTransformsParams};
 
 /// How the expression blendshapes sit in device memory (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,32 +72,7 @@ impl ExprLayout {
     }
 }
 
-/// Rest joints, rotations, pose features and joint transforms of one frame.
-pub static FLAME_TRANSFORMS: KernelDecl = KernelDecl {
-    name: "flame_transforms",
-    spirv: include_spirv!("flame_transforms"),
-    bindings: &[
-        BindingDecl { name: "Frame", access: Access::Read },
-        BindingDecl { name: "JointBase", access: Access::Read },
-        BindingDecl { name: "JointExprDirs", access: Access::Read },
-        BindingDecl { name: "Scratch", access: Access::Write },
-    ],
-};
-
-/// Per-vertex blend shapes and skinning.
-pub static FLAME_SKIN: KernelDecl = KernelDecl {
-    name: "flame_skin",
-    spirv: include_spirv!("flame_skin"),
-    bindings: &[
-        BindingDecl { name: "Base", access: Access::Read },
-        BindingDecl { name: "ExprDirs", access: Access::Read },
-        BindingDecl { name: "PoseDirs", access: Access::Read },
-        BindingDecl { name: "Weights", access: Access::Read },
-        BindingDecl { name: "Frame", access: Access::Read },
-        BindingDecl { name: "Scratch", access: Access::Read },
-        BindingDecl { name: "Vertices", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{FLAME_SKIN, FLAME_TRANSFORMS};
 
 /// One identity's rig tables as host slices (layouts in the module docs).
 #[derive(Debug, Clone, Copy)]

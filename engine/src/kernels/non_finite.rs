@@ -10,26 +10,13 @@
 //! - Panics if `offset + n` exceeds `src` or `slot` is outside `count`.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 
-push_constants! {
-    /// Push constants of `non_finite.comp`.
-    pub struct NonFiniteParams { pub n: u32, pub offset: u32, pub slot: u32 }
-}
-
-/// The kernel.
-pub static NON_FINITE: KernelDecl = KernelDecl {
-    name: "non_finite",
-    spirv: include_spirv!("non_finite"),
-    bindings: &[
-        BindingDecl { name: "Src", access: Access::Read },
-        BindingDecl { name: "Count", access: Access::ReadWrite },
-    ],
-};
+pub use crate::kernels::generated::{NonFiniteParams, NON_FINITE};
 
 /// CPU reference: the count the kernel adds.
 pub fn non_finite_cpu(src: &[f32], offset: usize, n: usize) -> u32 {

@@ -11,28 +11,13 @@
 //! whose three planes together pass `maxStorageBufferRange` still packs.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
 
-push_constants! {
-    /// Push constants of `present_pack.comp`.
-    pub struct PackParams { pub pixel_count: u32, pub blue_first: u32, pub green_offset: u32, pub blue_offset: u32 }
-}
-
-/// The pack kernel.
-pub static PRESENT_PACK: KernelDecl = KernelDecl {
-    name: "present_pack",
-    spirv: include_spirv!("present_pack"),
-    bindings: &[
-        BindingDecl { name: "Red", access: Access::Read },
-        BindingDecl { name: "Green", access: Access::Read },
-        BindingDecl { name: "Blue", access: Access::Read },
-        BindingDecl { name: "Pixels", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{PackParams, PRESENT_PACK};
 
 /// Which channel is byte 0 of a packed pixel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

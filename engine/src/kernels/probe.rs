@@ -8,23 +8,13 @@
 //! measure this one in the same run instead.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 
-push_constants! {
-    /// Push constants of `probe/fma_peak.comp`.
-    pub struct FmaPeakParams { pub n: u32, pub rounds: u32, pub scale: f32, pub offset: f32 }
-}
-
-/// The FMA throughput probe.
-pub static FMA_PEAK: KernelDecl = KernelDecl {
-    name: "probe_fma_peak",
-    spirv: include_spirv!("probe_fma_peak"),
-    bindings: &[BindingDecl { name: "Sink", access: Access::Write }],
-};
+pub use crate::kernels::generated::{FmaPeakParams, PROBE_FMA_PEAK as FMA_PEAK};
 
 /// The FMA throughput kernel.
 #[derive(Debug, Clone)]

@@ -23,9 +23,9 @@
 //!   lavapipe, 1 Gi on NVIDIA); half that for 64-bit keys.
 
 use crate::buffer::{Buffer, BufferRange};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::{Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Capabilities, Context, Result};
+use crate::{Capabilities, Context, Result};
 
 use super::{as_u32, groups_for, with_count, ELEMENTWISE_WORKGROUP};
 
@@ -44,74 +44,30 @@ const ROW_SCAN_DIGITS: usize = 4;
 /// Histogram bins per tile the scratch is sized for, 32- and 64-bit keys.
 const MAX_BINS: [usize; 2] = [1 << MAX_PASS_BITS, 1 << DIGIT_BITS];
 
-push_constants! {
-    /// Push constants of `radix_sort.comp`.
-    pub struct RadixParams { pub n: u32, pub shift: u32, pub bits: u32, pub num_tiles: u32 }
-}
-
-push_constants! {
-    /// Push constants of `float_keys.comp`.
-    pub struct FloatKeyParams { pub n: u32, pub mode: u32 }
-}
-
-const KEYS_IN: BindingDecl = BindingDecl { name: "KeysIn", access: Access::Read };
-const VALUES_IN: BindingDecl = BindingDecl { name: "ValuesIn", access: Access::Read };
-const HISTOGRAMS: BindingDecl = BindingDecl { name: "TileHistograms", access: Access::Write };
-const HISTOGRAMS_IN_PLACE: BindingDecl = BindingDecl { name: "TileHistograms", access: Access::ReadWrite };
-const TOTALS_OUT: BindingDecl = BindingDecl { name: "DigitTotals", access: Access::Write };
-const TOTALS: BindingDecl = BindingDecl { name: "DigitTotals", access: Access::Read };
-const OFFSETS: BindingDecl = BindingDecl { name: "TileOffsets", access: Access::Read };
-const KEYS_OUT: BindingDecl = BindingDecl { name: "KeysOut", access: Access::Write };
-const VALUES_OUT: BindingDecl = BindingDecl { name: "ValuesOut", access: Access::Write };
-const COUNT: BindingDecl = BindingDecl { name: "Count", access: Access::Read };
-
-macro_rules! decl {
-    ($name:literal, $bindings:expr) => {
-        KernelDecl { name: $name, spirv: include_spirv!($name), bindings: $bindings }
-    };
-}
-
-const UPSWEEP: &[BindingDecl] = &[KEYS_IN, HISTOGRAMS];
-const UPSWEEP_INDIRECT: &[BindingDecl] = &[KEYS_IN, HISTOGRAMS, COUNT];
-const DOWNSWEEP: &[BindingDecl] = &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS];
-const DOWNSWEEP_INDIRECT: &[BindingDecl] = &[KEYS_IN, VALUES_IN, OFFSETS, KEYS_OUT, VALUES_OUT, TOTALS, COUNT];
+use crate::kernels::generated;
+pub use crate::kernels::generated::{FloatKeyParams, RadixParams};
 
 /// Upsweeps (tile histograms), `[32-bit keys, 64-bit keys][count on the host, on the GPU]`.
-pub static RADIX_UPSWEEPS: [[KernelDecl; 2]; 2] = [
-    [decl!("radix_upsweep", UPSWEEP), decl!("radix_upsweep_indirect", UPSWEEP_INDIRECT)],
-    [decl!("radix64_upsweep", UPSWEEP), decl!("radix64_upsweep_indirect", UPSWEEP_INDIRECT)],
+pub static RADIX_UPSWEEPS: [[&KernelDecl; 2]; 2] = [
+    [&generated::RADIX_UPSWEEP, &generated::RADIX_UPSWEEP_INDIRECT],
+    [&generated::RADIX64_UPSWEEP, &generated::RADIX64_UPSWEEP_INDIRECT],
 ];
-/// Row scan (per digit, over the tiles, in place; digit totals).
-pub static RADIX_ROW_SCAN: KernelDecl = decl!("radix_row_scan", &[HISTOGRAMS_IN_PLACE, TOTALS_OUT]);
+pub use crate::kernels::generated::RADIX_ROW_SCAN;
 /// Downsweeps (rank, reorder, write), `[TileWrite][32-bit keys with 4-bit rounds, with 5-bit
 /// rounds (9–10-bit digits), 64-bit keys][count on the host, on the GPU]`.
-pub static RADIX_DOWNSWEEPS: [[[KernelDecl; 2]; 3]; 2] = [
+pub static RADIX_DOWNSWEEPS: [[[&KernelDecl; 2]; 3]; 2] = [
     [
-        [decl!("radix_downsweep", DOWNSWEEP), decl!("radix_downsweep_indirect", DOWNSWEEP_INDIRECT)],
-        [decl!("radix_downsweep_r5", DOWNSWEEP), decl!("radix_downsweep_r5_indirect", DOWNSWEEP_INDIRECT)],
-        [decl!("radix64_downsweep", DOWNSWEEP), decl!("radix64_downsweep_indirect", DOWNSWEEP_INDIRECT)],
+        [&generated::RADIX_DOWNSWEEP, &generated::RADIX_DOWNSWEEP_INDIRECT],
+        [&generated::RADIX_DOWNSWEEP_R5, &generated::RADIX_DOWNSWEEP_R5_INDIRECT],
+        [&generated::RADIX64_DOWNSWEEP, &generated::RADIX64_DOWNSWEEP_INDIRECT],
     ],
     [
-        [decl!("radix_downsweep_scatter", DOWNSWEEP), decl!("radix_downsweep_scatter_indirect", DOWNSWEEP_INDIRECT)],
-        [
-            decl!("radix_downsweep_r5_scatter", DOWNSWEEP),
-            decl!("radix_downsweep_r5_scatter_indirect", DOWNSWEEP_INDIRECT),
-        ],
-        [
-            decl!("radix64_downsweep_scatter", DOWNSWEEP),
-            decl!("radix64_downsweep_scatter_indirect", DOWNSWEEP_INDIRECT),
-        ],
+        [&generated::RADIX_DOWNSWEEP_SCATTER, &generated::RADIX_DOWNSWEEP_SCATTER_INDIRECT],
+        [&generated::RADIX_DOWNSWEEP_R5_SCATTER, &generated::RADIX_DOWNSWEEP_R5_SCATTER_INDIRECT],
+        [&generated::RADIX64_DOWNSWEEP_SCATTER, &generated::RADIX64_DOWNSWEEP_SCATTER_INDIRECT],
     ],
 ];
-/// Float → key conversion.
-pub static FLOAT_KEYS: KernelDecl = KernelDecl {
-    name: "float_keys",
-    spirv: include_spirv!("float_keys"),
-    bindings: &[
-        BindingDecl { name: "Floats", access: Access::Read },
-        BindingDecl { name: "Keys", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::FLOAT_KEYS;
 
 /// Order-preserving key of any float: `a < b ⇒ key(a) < key(b)`; −0.0 sorts just below +0.0,
 /// negative NaNs below −∞, positive NaNs above +∞. Mirrors `float_key.glsl`.
@@ -296,8 +252,8 @@ impl RadixSort {
     /// Creates the pipelines with the given way of writing tiles (both give the same result;
     /// the tests run both on every device).
     pub fn with_tile_write(ctx: &Context, tile_write: TileWrite) -> Result<Self> {
-        let pair = |decls: &'static [KernelDecl; 2]| -> Result<[Kernel<RadixParams>; 2]> {
-            Ok([Kernel::new(ctx, &decls[0])?, Kernel::new(ctx, &decls[1])?])
+        let pair = |decls: &'static [&KernelDecl; 2]| -> Result<[Kernel<RadixParams>; 2]> {
+            Ok([Kernel::new(ctx, decls[0])?, Kernel::new(ctx, decls[1])?])
         };
         let downsweeps = &RADIX_DOWNSWEEPS[usize::from(tile_write == TileWrite::Direct)];
         Ok(Self {

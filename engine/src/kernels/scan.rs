@@ -14,9 +14,9 @@
 //!   to 4M, 2 beyond).
 
 use crate::buffer::{Buffer, BufferRange};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{as_u32, groups_for, with_count};
 
@@ -25,39 +25,10 @@ pub const SCAN_BLOCK: usize = 2048;
 const SCAN_BLOCK_SHIFT: u32 = 11;
 const FLAG_CARRY_IN: u32 = 1;
 
-push_constants! {
-    /// Push constants of `scan.comp`.
-    pub struct ScanParams { pub n: u32, pub level_shift: u32, pub chunk_base: u32, pub flags: u32 }
-}
-
-const fn decl(name: &'static str, spirv: &'static [u8], bindings: &'static [BindingDecl]) -> KernelDecl {
-    KernelDecl { name, spirv, bindings }
-}
-
-const SRC: BindingDecl = BindingDecl { name: "Src", access: Access::Read };
-const BLOCK_SUMS: BindingDecl = BindingDecl { name: "BlockSums", access: Access::Write };
-const BLOCK_OFFSETS: BindingDecl = BindingDecl { name: "BlockOffsets", access: Access::Read };
-const DST: BindingDecl = BindingDecl { name: "Dst", access: Access::Write };
-const TOTAL: BindingDecl = BindingDecl { name: "Total", access: Access::Write };
-const CARRY_IN: BindingDecl = BindingDecl { name: "CarryIn", access: Access::Read };
-const COUNT: BindingDecl = BindingDecl { name: "Count", access: Access::Read };
-
-/// Reduce pass (block sums).
-pub static SCAN_REDUCE: KernelDecl = decl("scan_reduce", include_spirv!("scan_reduce"), &[SRC, BLOCK_SUMS]);
-/// Downsweep pass (scan within blocks plus block offsets).
-pub static SCAN_DOWNSWEEP: KernelDecl =
-    decl("scan_downsweep", include_spirv!("scan_downsweep"), &[SRC, BLOCK_OFFSETS, DST]);
-/// Single-workgroup scan of at most 2048 words.
-pub static SCAN_SINGLE: KernelDecl = decl("scan_single", include_spirv!("scan_single"), &[SRC, DST, TOTAL, CARRY_IN]);
-/// Reduce pass, GPU-side count.
-pub static SCAN_REDUCE_INDIRECT: KernelDecl =
-    decl("scan_reduce_indirect", include_spirv!("scan_reduce_indirect"), &[SRC, BLOCK_SUMS, COUNT]);
-/// Downsweep pass, GPU-side count.
-pub static SCAN_DOWNSWEEP_INDIRECT: KernelDecl =
-    decl("scan_downsweep_indirect", include_spirv!("scan_downsweep_indirect"), &[SRC, BLOCK_OFFSETS, DST, COUNT]);
-/// Single-workgroup scan, GPU-side count.
-pub static SCAN_SINGLE_INDIRECT: KernelDecl =
-    decl("scan_single_indirect", include_spirv!("scan_single_indirect"), &[SRC, DST, TOTAL, CARRY_IN, COUNT]);
+pub use crate::kernels::generated::{
+    ScanParams, SCAN_DOWNSWEEP, SCAN_DOWNSWEEP_INDIRECT, SCAN_REDUCE, SCAN_REDUCE_INDIRECT, SCAN_SINGLE,
+    SCAN_SINGLE_INDIRECT,
+};
 
 /// CPU reference: exclusive scan (wrapping) and the total.
 pub fn exclusive_scan_cpu(src: &[u32]) -> (Vec<u32>, u32) {

@@ -32,10 +32,10 @@
 //!   images or each other (checked per buffer: distinct buffers, not ranges, are required).
 
 use crate::buffer::{Buffer, BufferRange};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::as_u32;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::l1::{l1_backward_cpu, l1_cpu, mse_cpu};
 use super::ssim::{ssim_backward_cpu, ssim_cpu};
@@ -47,59 +47,7 @@ const FLAG_ACCUMULATE: u32 = 1;
 /// Floats of one tile partial (a `vec4`).
 const PARTIAL_FLOATS: usize = 4;
 
-push_constants! {
-    /// Push constants of `loss/photometric.comp` (both passes).
-    pub struct LossTileParams {
-        pub height: u32, pub width: u32, pub tiles_x: u32, pub tiles_y: u32, pub tiles: u32, pub flags: u32,
-        pub l1_scale: f32, pub ssim_scale: f32,
-    }
-}
-
-push_constants! {
-    /// Push constants of `loss/reduce.comp`.
-    pub struct LossReduceParams { pub tiles: u32, pub count: u32, pub l1_weight: f32, pub ssim_weight: f32 }
-}
-
-const IMAGE: BindingDecl = BindingDecl { name: "Image", access: Access::Read };
-const TARGET: BindingDecl = BindingDecl { name: "Target", access: Access::Read };
-
-/// Forward tiles: SSIM partial maps and per-tile sums.
-pub static LOSS_TILES: KernelDecl = KernelDecl {
-    name: "loss_tiles",
-    spirv: include_spirv!("loss_tiles"),
-    bindings: &[
-        IMAGE,
-        TARGET,
-        BindingDecl { name: "DMu", access: Access::Write },
-        BindingDecl { name: "DVar", access: Access::Write },
-        BindingDecl { name: "DDiff", access: Access::Write },
-        BindingDecl { name: "Partials", access: Access::Write },
-    ],
-};
-
-/// Adjoint tiles: the gradient to the image.
-pub static LOSS_TILES_BACKWARD: KernelDecl = KernelDecl {
-    name: "loss_tiles_backward",
-    spirv: include_spirv!("loss_tiles_backward"),
-    bindings: &[
-        IMAGE,
-        TARGET,
-        BindingDecl { name: "DMu", access: Access::Read },
-        BindingDecl { name: "DVar", access: Access::Read },
-        BindingDecl { name: "DDiff", access: Access::Read },
-        BindingDecl { name: "Grad", access: Access::ReadWrite },
-    ],
-};
-
-/// Final reduction into the loss values.
-pub static LOSS_REDUCE: KernelDecl = KernelDecl {
-    name: "loss_reduce",
-    spirv: include_spirv!("loss_reduce"),
-    bindings: &[
-        BindingDecl { name: "Partials", access: Access::Read },
-        BindingDecl { name: "Values", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{LossReduceParams, LossTileParams, LOSS_REDUCE, LOSS_TILES, LOSS_TILES_BACKWARD};
 
 /// Whether the adjoint overwrites the gradient buffer or adds to it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -10,42 +10,14 @@
 //!   gradient); this kernel never touches them.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::PAYLOAD_CHANNELS;
 
-push_constants! {
-    /// Push constants of `glsl/model/gaussians.comp` (both variants).
-    pub struct GaussiansParams { pub n: u32 }
-}
-
-/// Forward kernel.
-pub static MODEL_GAUSSIANS: KernelDecl = KernelDecl {
-    name: "model_gaussians",
-    spirv: include_spirv!("model_gaussians"),
-    bindings: &[
-        BindingDecl { name: "Samples", access: Access::Read },
-        BindingDecl { name: "Means", access: Access::Write },
-        BindingDecl { name: "Colors", access: Access::Write },
-        BindingDecl { name: "Opacities", access: Access::Write },
-    ],
-};
-
-/// Adjoint kernel.
-pub static MODEL_GAUSSIANS_BACKWARD: KernelDecl = KernelDecl {
-    name: "model_gaussians_backward",
-    spirv: include_spirv!("model_gaussians_backward"),
-    bindings: &[
-        BindingDecl { name: "Opacities", access: Access::Read },
-        BindingDecl { name: "MeansGrad", access: Access::Read },
-        BindingDecl { name: "ColorsGrad", access: Access::Read },
-        BindingDecl { name: "OpacitiesGrad", access: Access::Read },
-        BindingDecl { name: "SamplesGrad", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{GaussiansParams, MODEL_GAUSSIANS, MODEL_GAUSSIANS_BACKWARD};
 
 /// The splatting inputs of `N` Gaussians (planar).
 #[derive(Debug, Clone, Copy)]

@@ -14,50 +14,18 @@
 //! workgroups; every plane is its own binding.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
 
-push_constants! {
-    /// Push constants of `model/place_gaussians.comp`.
-    pub struct PlaceParams {
-        pub n: u32,
-        pub mean_y_offset: u32,
-        pub mean_z_offset: u32,
-        pub cov_xy_offset: u32,
-        pub cov_xz_offset: u32,
-        pub cov_yy_offset: u32,
-        pub cov_yz_offset: u32,
-        pub cov_zz_offset: u32,
-        pub m: [f32; 12],
-    }
-}
+pub use crate::kernels::generated::PlaceParams;
 
 const MEAN_PLANES: [&str; 3] = ["MeanX", "MeanY", "MeanZ"];
 const COV_PLANES: [&str; 6] = ["CovXX", "CovXY", "CovXZ", "CovYY", "CovYZ", "CovZZ"];
 
-const fn read_write(name: &'static str) -> BindingDecl {
-    BindingDecl { name, access: Access::ReadWrite }
-}
-
-/// The place kernel.
-pub static PLACE_GAUSSIANS: KernelDecl = KernelDecl {
-    name: "place_gaussians",
-    spirv: include_spirv!("place_gaussians"),
-    bindings: &[
-        read_write(MEAN_PLANES[0]),
-        read_write(MEAN_PLANES[1]),
-        read_write(MEAN_PLANES[2]),
-        read_write(COV_PLANES[0]),
-        read_write(COV_PLANES[1]),
-        read_write(COV_PLANES[2]),
-        read_write(COV_PLANES[3]),
-        read_write(COV_PLANES[4]),
-        read_write(COV_PLANES[5]),
-    ],
-};
+pub use crate::kernels::generated::PLACE_GAUSSIANS;
 
 fn row_dot(m: &[f32; 12], r: usize, v: [f32; 3]) -> f32 {
     let mut x = m[4 * r] * v[0];

@@ -16,28 +16,14 @@
 //!   read back per iteration and the value is bit-reproducible.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{GEOMETRY_CHANNELS, GEOMETRY_LOG_SCALE};
 
-push_constants! {
-    /// Push constants of `glsl/model/regularizer.comp`.
-    pub struct RegularizerParams { pub n: u32, pub groups: u32, pub mu_weight: f32, pub mu_threshold: f32, pub scale_weight: f32, pub scale_threshold: f32 }
-}
-
-/// The kernel.
-pub static MODEL_REGULARIZER: KernelDecl = KernelDecl {
-    name: "model_regularizer",
-    spirv: include_spirv!("model_regularizer"),
-    bindings: &[
-        BindingDecl { name: "Geometry", access: Access::Read },
-        BindingDecl { name: "GeometryGrad", access: Access::ReadWrite },
-        BindingDecl { name: "Partials", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{RegularizerParams, MODEL_REGULARIZER};
 
 /// Weights and thresholds.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,25 +7,12 @@
 //! - Output: `image [3][P]`, `image[c·P + i] = byte(3i + c)/255`.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
-push_constants! {
-    /// Push constants of `glsl/model/unpack_rgb8.comp`.
-    pub struct UnpackParams { pub pixels: u32 }
-}
-
-/// The kernel.
-pub static MODEL_UNPACK_RGB8: KernelDecl = KernelDecl {
-    name: "model_unpack_rgb8",
-    spirv: include_spirv!("model_unpack_rgb8"),
-    bindings: &[
-        BindingDecl { name: "Packed", access: Access::Read },
-        BindingDecl { name: "Image", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{UnpackParams, MODEL_UNPACK_RGB8};
 
 /// Packs bytes little-endian into words (the last word zero-padded).
 pub fn pack_rgb8(bytes: &[u8]) -> Vec<u32> {

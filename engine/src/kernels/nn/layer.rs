@@ -22,82 +22,20 @@
 //! - `‖v‖ = 0` gives non-finite outputs, as in PyTorch.
 
 use crate::buffer::Buffer;
-use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, Context, Result};
+use crate::{Context, Result};
 
 use super::gemm::{self, Bias, Epilogue, GatherMap, GatherShape, Gemm, PackedAt, Scale};
 use super::{
-    Activation, LayerKind, LayerShape, NnParams, FLAG_ACCUMULATE, FLAG_ACTIVATE, FLAG_BIAS_TIED, FLAG_BIAS_UNTIED,
-    FLAG_INPUT_GRAD, FLAG_SCALE_IN, FLAG_THREAD_PER_CHANNEL, NORM_PARTS,
+    Activation, LayerKind, LayerShape, NnParams, NN_FLAG_ACCUMULATE, NN_FLAG_ACTIVATE, NN_FLAG_BIAS_TIED,
+    NN_FLAG_BIAS_UNTIED, NN_FLAG_INPUT_GRAD, NN_FLAG_SCALE_IN, NN_FLAG_THREAD_PER_CHANNEL, NORM_PARTS,
 };
 
-const IN: BindingDecl = b("In", Access::Read);
-const IN_ACT: BindingDecl = b("InAct", Access::Read);
-const X: BindingDecl = b("X", Access::Read);
-const PARAMS: BindingDecl = b("Params", Access::Read);
-const STATE_R: BindingDecl = b("WnState", Access::Read);
-
-/// Linear forward.
-pub static NN_LINEAR_FORWARD: KernelDecl = KernelDecl {
-    name: "nn_linear_forward",
-    spirv: include_spirv!("nn_linear_forward"),
-    bindings: &[IN, PARAMS, STATE_R, b("Out", Access::Write)],
-};
-/// Linear input adjoint.
-pub static NN_LINEAR_BACKWARD_INPUT: KernelDecl = KernelDecl {
-    name: "nn_linear_backward_input",
-    spirv: include_spirv!("nn_linear_backward_input"),
-    bindings: &[IN, IN_ACT, PARAMS, STATE_R, b("Partials", Access::Write)],
-};
-/// Linear input adjoint, sum over output chunks.
-pub static NN_LINEAR_BACKWARD_REDUCE: KernelDecl = KernelDecl {
-    name: "nn_linear_backward_reduce",
-    spirv: include_spirv!("nn_linear_backward_reduce"),
-    bindings: &[b("Partials", Access::Read), b("Out", Access::ReadWrite)],
-};
-/// Linear weight gradient (outer product).
-pub static NN_LINEAR_WGRAD: KernelDecl = KernelDecl {
-    name: "nn_linear_wgrad",
-    spirv: include_spirv!("nn_linear_wgrad"),
-    bindings: &[IN, IN_ACT, X, b("Partials", Access::Write)],
-};
-/// `‖v‖²` partial sums.
-pub static NN_WN_NORM_PARTIAL: KernelDecl = KernelDecl {
-    name: "nn_wn_norm_partial",
-    spirv: include_spirv!("nn_wn_norm_partial"),
-    bindings: &[PARAMS, b("WnState", Access::Write)],
-};
-/// `‖v‖²` and per-channel scale.
-pub static NN_WN_NORM_FINAL: KernelDecl = KernelDecl {
-    name: "nn_wn_norm_final",
-    spirv: include_spirv!("nn_wn_norm_final"),
-    bindings: &[PARAMS, b("WnState", Access::ReadWrite)],
-};
-/// Gain gradient (sums the weight-gradient chunks).
-pub static NN_WN_GRAD_GAIN: KernelDecl = KernelDecl {
-    name: "nn_wn_grad_gain",
-    spirv: include_spirv!("nn_wn_grad_gain"),
-    bindings: &[PARAMS, STATE_R, b("Partials", Access::ReadWrite), b("Grads", Access::Write)],
-};
-/// `S = Σ_o g[o]·d_g[o]`.
-pub static NN_WN_GRAD_DOT: KernelDecl = KernelDecl {
-    name: "nn_wn_grad_dot",
-    spirv: include_spirv!("nn_wn_grad_dot"),
-    bindings: &[PARAMS, b("WnState", Access::ReadWrite), b("Grads", Access::Read)],
-};
-/// Direction (`v`) gradient.
-pub static NN_WN_GRAD_WEIGHT: KernelDecl = KernelDecl {
-    name: "nn_wn_grad_weight",
-    spirv: include_spirv!("nn_wn_grad_weight"),
-    bindings: &[PARAMS, STATE_R, b("Partials", Access::Read), b("Grads", Access::Write)],
-};
-/// Bias gradient (tied or untied).
-pub static NN_BIAS_GRAD: KernelDecl = KernelDecl {
-    name: "nn_bias_grad",
-    spirv: include_spirv!("nn_bias_grad"),
-    bindings: &[IN, IN_ACT, b("Grads", Access::Write)],
+pub use crate::kernels::generated::{
+    NN_BIAS_GRAD, NN_LINEAR_BACKWARD_INPUT, NN_LINEAR_BACKWARD_REDUCE, NN_LINEAR_FORWARD, NN_LINEAR_WGRAD,
+    NN_WN_GRAD_DOT, NN_WN_GRAD_GAIN, NN_WN_GRAD_WEIGHT, NN_WN_NORM_FINAL, NN_WN_NORM_PARTIAL,
 };
 
 const WORKGROUP: usize = 256;
@@ -330,7 +268,7 @@ impl WnLayers {
         p.gain_offset = params + shape.gain_offset() as u32;
         p.bias_offset = params + shape.bias_offset() as u32;
         p.state_offset = io.state.check(shape.state_len(), "weight-norm state");
-        p.flags = FLAG_ACTIVATE | if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED };
+        p.flags = NN_FLAG_ACTIVATE | if shape.untied_bias() { NN_FLAG_BIAS_UNTIED } else { NN_FLAG_BIAS_TIED };
         let (params_buf, state) = (io.params.buffer, io.state.buffer);
         let mut norm = p;
         norm.chunks = norm_parts(&shape) as u32;
@@ -404,10 +342,10 @@ impl WnLayers {
                 as_u32(shape.out_channels, "out channels")
             }
         };
-        let channel_flag = |work: usize| if per_channel(work) { FLAG_THREAD_PER_CHANNEL } else { 0 };
+        let channel_flag = |work: usize| if per_channel(work) { NN_FLAG_THREAD_PER_CHANNEL } else { 0 };
         let plane = shape.out_height() * shape.out_width();
         let mut bias = p;
-        bias.flags = if shape.untied_bias() { FLAG_BIAS_UNTIED } else { FLAG_BIAS_TIED | channel_flag(plane) };
+        bias.flags = if shape.untied_bias() { NN_FLAG_BIAS_UNTIED } else { NN_FLAG_BIAS_TIED | channel_flag(plane) };
         bias.count = as_u32(shape.bias_len(), "bias");
         let bias_groups =
             if shape.untied_bias() { groups_for(shape.bias_len(), WORKGROUP) } else { channel_groups(plane) };
@@ -452,7 +390,7 @@ impl WnLayers {
         let Some(d_x) = io.d_x else { return };
         let mut q = p;
         q.out_offset = d_x.check(shape.input_len(), "d_x");
-        q.flags = FLAG_INPUT_GRAD | FLAG_SCALE_IN | if io.accumulate_d_x { FLAG_ACCUMULATE } else { 0 };
+        q.flags = NN_FLAG_INPUT_GRAD | NN_FLAG_SCALE_IN | if io.accumulate_d_x { NN_FLAG_ACCUMULATE } else { 0 };
         if shape.kind == LayerKind::Linear {
             // Partials per output chunk reuse the scratch: the weight-gradient passes that read
             // it are ordered before by the recorder's barrier.

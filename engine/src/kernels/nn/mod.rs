@@ -28,28 +28,11 @@ pub mod sq_error;
 pub mod stack;
 pub mod stack_cpu;
 
-use crate::push_constants;
-
-push_constants! {
-    /// Push constants of every decoder-layer kernel (`glsl/nn/nn_params.glsl`).
-    pub struct NnParams {
-        pub in_offset: u32, pub act_offset: u32, pub x_offset: u32, pub out_offset: u32,
-        pub weight_offset: u32, pub gain_offset: u32, pub bias_offset: u32, pub state_offset: u32,
-        pub in_channels: u32, pub in_height: u32, pub in_width: u32,
-        pub out_channels: u32, pub out_height: u32, pub out_width: u32,
-        pub ksize: u32, pub stride: u32, pub pad: u32, pub transposed: u32,
-        pub weight_stride_out: u32, pub weight_stride_in: u32,
-        pub count: u32, pub chunks: u32, pub flags: u32, pub slope: f32,
-    }
-}
-
-pub(crate) const FLAG_INPUT_GRAD: u32 = 1;
-pub(crate) const FLAG_ACCUMULATE: u32 = 2;
-pub(crate) const FLAG_BIAS_TIED: u32 = 4;
-pub(crate) const FLAG_BIAS_UNTIED: u32 = 8;
-pub(crate) const FLAG_SCALE_IN: u32 = 16;
-pub(crate) const FLAG_ACTIVATE: u32 = 32;
-pub(crate) const FLAG_THREAD_PER_CHANNEL: u32 = 64;
+pub use crate::kernels::generated::NnParams;
+pub(crate) use crate::kernels::generated::{
+    NN_FLAG_ACCUMULATE, NN_FLAG_ACTIVATE, NN_FLAG_BIAS_TIED, NN_FLAG_BIAS_UNTIED, NN_FLAG_INPUT_GRAD, NN_FLAG_SCALE_IN,
+    NN_FLAG_THREAD_PER_CHANNEL,
+};
 
 /// Partial sums of `‖v‖²` per layer (`NORM_PARTS` in `nn_params.glsl`).
 pub const NORM_PARTS: usize = 256;

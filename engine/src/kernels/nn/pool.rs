@@ -10,33 +10,15 @@
 //!   deterministic, no atomics; `d_x` is written, or added to (fan-out).
 //! - Push constants and the shared header are the decoder layers' ([`super::NnParams`]).
 
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, Context, Result};
+use crate::{Context, Result};
 
 use super::layer::At;
-use super::{NnParams, FLAG_ACCUMULATE};
+use super::{NnParams, NN_FLAG_ACCUMULATE};
 
-/// Forward.
-pub static NN_MAX_POOL: KernelDecl = KernelDecl {
-    name: "nn_max_pool",
-    spirv: include_spirv!("nn_max_pool"),
-    bindings: &[
-        BindingDecl { name: "In", access: Access::Read },
-        BindingDecl { name: "Out", access: Access::ReadWrite },
-    ],
-};
-/// Adjoint.
-pub static NN_MAX_POOL_BACKWARD: KernelDecl = KernelDecl {
-    name: "nn_max_pool_backward",
-    spirv: include_spirv!("nn_max_pool_backward"),
-    bindings: &[
-        BindingDecl { name: "In", access: Access::Read },
-        BindingDecl { name: "X", access: Access::Read },
-        BindingDecl { name: "Out", access: Access::ReadWrite },
-    ],
-};
+pub use crate::kernels::generated::{NN_MAX_POOL, NN_MAX_POOL_BACKWARD};
 
 const WORKGROUP: usize = 256;
 
@@ -125,7 +107,7 @@ impl MaxPool {
         p.in_offset = d_y.check(shape.output_len(), "pool d_y");
         p.out_offset = d_x.check(shape.input_len(), "pool d_x");
         p.count = as_u32(shape.input_len(), "pool inputs");
-        p.flags = if accumulate { FLAG_ACCUMULATE } else { 0 };
+        p.flags = if accumulate { NN_FLAG_ACCUMULATE } else { 0 };
         if p.count > 0 {
             rec.dispatch(
                 &self.backward,

@@ -9,27 +9,12 @@
 //! - Buffers bound whole from element 0; sizes checked (caller bugs panic).
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
-push_constants! {
-    /// Push constants of `glsl/nn/resize_bilinear.comp`.
-    pub struct ResizeParams { pub channels: u32, pub in_height: u32, pub in_width: u32, pub out_height: u32, pub out_width: u32, pub scale_y: f32, pub scale_x: f32 }
-}
-
-const BINDINGS: &[BindingDecl] =
-    &[BindingDecl { name: "Src", access: Access::Read }, BindingDecl { name: "Dst", access: Access::Write }];
-/// Forward.
-pub static NN_RESIZE_BILINEAR: KernelDecl =
-    KernelDecl { name: "nn_resize_bilinear", spirv: include_spirv!("nn_resize_bilinear"), bindings: BINDINGS };
-/// Adjoint.
-pub static NN_RESIZE_BILINEAR_BACKWARD: KernelDecl = KernelDecl {
-    name: "nn_resize_bilinear_backward",
-    spirv: include_spirv!("nn_resize_bilinear_backward"),
-    bindings: BINDINGS,
-};
+pub use crate::kernels::generated::{ResizeParams, NN_RESIZE_BILINEAR, NN_RESIZE_BILINEAR_BACKWARD};
 
 /// Source and destination sizes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -3,26 +3,12 @@
 //! (The training losses are elsewhere.)
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
-push_constants! {
-    /// Push constants of `glsl/nn/sq_error.comp`.
-    pub struct SqErrorParams { pub n: u32, pub offset: u32, pub scale: f32 }
-}
-
-/// The kernel.
-pub static NN_SQ_ERROR: KernelDecl = KernelDecl {
-    name: "nn_sq_error",
-    spirv: include_spirv!("nn_sq_error"),
-    bindings: &[
-        BindingDecl { name: "Prediction", access: Access::Read },
-        BindingDecl { name: "Target", access: Access::Read },
-        BindingDecl { name: "Gradient", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{SqErrorParams, NN_SQ_ERROR};
 
 /// Squared-error gradient kernel.
 #[derive(Debug, Clone)]

@@ -10,27 +10,12 @@
 //! inside all four buffers (panic otherwise). Moments start at zero (the caller fills them).
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
-push_constants! {
-    /// Push constants of `glsl/nn/adam.comp`.
-    pub struct AdamParams { pub offset: u32, pub n: u32, pub step: u32, pub lr: f32, pub beta1: f32, pub beta2: f32, pub eps: f32 }
-}
-
-/// The kernel.
-pub static ADAM: KernelDecl = KernelDecl {
-    name: "adam",
-    spirv: include_spirv!("adam"),
-    bindings: &[
-        BindingDecl { name: "Params", access: Access::ReadWrite },
-        BindingDecl { name: "Grads", access: Access::Read },
-        BindingDecl { name: "Moment1", access: Access::ReadWrite },
-        BindingDecl { name: "Moment2", access: Access::ReadWrite },
-    ],
-};
+pub use crate::kernels::generated::{AdamParams, ADAM};
 
 /// Hyper-parameters shared by all groups.
 #[derive(Debug, Clone, Copy, PartialEq)]

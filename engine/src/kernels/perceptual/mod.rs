@@ -21,80 +21,19 @@ pub mod pyramid;
 pub mod vgg;
 pub mod weights;
 
-use crate::kernel::{binding as b, Access, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::nn::layer::At;
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
-push_constants! {
-    /// Push constants of every perceptual kernel (`glsl/perceptual/perceptual_params.glsl`).
-    pub struct PercParams {
-        pub in_offset: u32, pub aux_offset: u32, pub out_offset: u32, pub grad_offset: u32, pub lin_offset: u32,
-        pub channels: u32, pub in_height: u32, pub in_width: u32, pub out_height: u32, pub out_width: u32,
-        pub count: u32, pub stride: u32, pub radius: u32, pub flags: u32,
-        pub sigma: f32, pub scale: f32, pub grad_scale: f32,
-        pub mul0: f32, pub mul1: f32, pub mul2: f32, pub add0: f32, pub add1: f32, pub add2: f32,
-    }
-}
+pub use crate::kernels::generated::PercParams;
+use crate::kernels::generated::{PERC_ACCUMULATE, PERC_CLAMP, PERC_GRAD};
 
-const PERC_ACCUMULATE: u32 = 1;
-const PERC_CLAMP: u32 = 2;
-const PERC_GRAD: u32 = 4;
 const WORKGROUP: usize = 256;
 
-/// Per-channel affine map (optionally clamping to `[0, 1]` first).
-pub static PERC_AFFINE: KernelDecl = KernelDecl {
-    name: "perc_affine",
-    spirv: include_spirv!("perc_affine"),
-    bindings: &[b("In", Access::Read), b("Out", Access::Write)],
-};
-/// Its adjoint.
-pub static PERC_AFFINE_BACKWARD: KernelDecl = KernelDecl {
-    name: "perc_affine_backward",
-    spirv: include_spirv!("perc_affine_backward"),
-    bindings: &[b("In", Access::Read), b("X", Access::Read), b("Out", Access::ReadWrite)],
-};
-/// LPIPS tap term and gradient.
-pub static PERC_TAP_LPIPS: KernelDecl = KernelDecl {
-    name: "perc_tap_lpips",
-    spirv: include_spirv!("perc_tap_lpips"),
-    bindings: &[
-        b("In", Access::Read),
-        b("Aux", Access::Read),
-        b("Lin", Access::Read),
-        b("Partials", Access::Write),
-        b("Grad", Access::ReadWrite),
-    ],
-};
-/// L1 tap term and gradient.
-pub static PERC_TAP_L1: KernelDecl = KernelDecl {
-    name: "perc_tap_l1",
-    spirv: include_spirv!("perc_tap_l1"),
-    bindings: &[
-        b("In", Access::Read),
-        b("Aux", Access::Read),
-        b("Partials", Access::Write),
-        b("Grad", Access::ReadWrite),
-    ],
-};
-/// Fixed-order sum.
-pub static PERC_REDUCE: KernelDecl = KernelDecl {
-    name: "perc_reduce",
-    spirv: include_spirv!("perc_reduce"),
-    bindings: &[b("Partials", Access::Read), b("Out", Access::ReadWrite)],
-};
-/// Anti-aliased downsampling.
-pub static PERC_DOWN: KernelDecl = KernelDecl {
-    name: "perc_down",
-    spirv: include_spirv!("perc_down"),
-    bindings: &[b("In", Access::Read), b("Out", Access::ReadWrite)],
-};
-/// Its adjoint.
-pub static PERC_DOWN_BACKWARD: KernelDecl = KernelDecl {
-    name: "perc_down_backward",
-    spirv: include_spirv!("perc_down_backward"),
-    bindings: &[b("In", Access::Read), b("Out", Access::ReadWrite)],
+pub use crate::kernels::generated::{
+    PERC_AFFINE, PERC_AFFINE_BACKWARD, PERC_DOWN, PERC_DOWN_BACKWARD, PERC_REDUCE, PERC_TAP_L1, PERC_TAP_LPIPS,
 };
 
 /// Where the gradient to the image goes: `d_image (+)= scale · ∂value/∂image`.

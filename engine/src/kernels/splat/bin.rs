@@ -27,85 +27,22 @@
 //!   image's tile grid.
 
 use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::RadixSort;
 use crate::kernels::scan::ExclusiveScan;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::project::Projection;
 use super::rasterize::{RasterLoads, Rasterize, RECORD_FLOATS};
 use super::tile_grid;
 
-push_constants! {
-    /// Push constants of `splat/bin.comp`.
-    pub struct BinParams {
-        pub n: u32, pub capacity: u32, pub tiles_x: u32, pub tiles_y: u32, pub width: u32, pub height: u32,
-    }
-}
-
-const ORDER_READ: BindingDecl = b("Order", Access::Read);
-const MEANS2D_READ: BindingDecl = b("Means2d", Access::Read);
-const RADII_READ: BindingDecl = b("Radii", Access::Read);
-const DEPTHS_READ: BindingDecl = b("Depths", Access::Read);
-const CONICS_READ: BindingDecl = b("Conics", Access::Read);
-const OPACITIES_READ: BindingDecl = b("Opacities", Access::Read);
-
-/// Pass 1: depth keys and identity order.
-pub static BIN_KEYS: KernelDecl = KernelDecl {
-    name: "splat_bin_keys",
-    spirv: include_spirv!("splat_bin_keys"),
-    bindings: &[DEPTHS_READ, b("DepthKeys", Access::Write), b("Order", Access::Write)],
-};
-
-/// Pass 2: tile counts in depth order.
-pub static BIN_COUNT: KernelDecl = KernelDecl {
-    name: "splat_bin_count",
-    spirv: include_spirv!("splat_bin_count"),
-    bindings: &[
-        MEANS2D_READ,
-        RADII_READ,
-        ORDER_READ,
-        b("TouchedSorted", Access::Write),
-        DEPTHS_READ,
-        CONICS_READ,
-        OPACITIES_READ,
-    ],
-};
-
-/// Pass 3: intersection emission.
-pub static BIN_EMIT: KernelDecl = KernelDecl {
-    name: "splat_bin_emit",
-    spirv: include_spirv!("splat_bin_emit"),
-    bindings: &[
-        MEANS2D_READ,
-        RADII_READ,
-        ORDER_READ,
-        b("Offsets", Access::Read),
-        DEPTHS_READ,
-        CONICS_READ,
-        OPACITIES_READ,
-        b("TileKeys", Access::Write),
-        b("EmitIds", Access::Write),
-        b("Slots", Access::Write),
-    ],
-};
-
-/// Pass 4: per-tile ranges and sorted ids.
-pub static BIN_RANGES: KernelDecl = KernelDecl {
-    name: "splat_bin_ranges",
-    spirv: include_spirv!("splat_bin_ranges"),
-    bindings: &[
-        b("Count", Access::Read),
-        b("TileKeys", Access::Read),
-        b("TileRanges", Access::ReadWrite),
-        b("SortedSlots", Access::Read),
-        b("EmitIds", Access::Read),
-        b("SortedIds", Access::Write),
-    ],
+pub use crate::kernels::generated::{
+    BinParams, SPLAT_BIN_COUNT as BIN_COUNT, SPLAT_BIN_EMIT as BIN_EMIT, SPLAT_BIN_KEYS as BIN_KEYS,
+    SPLAT_BIN_RANGES as BIN_RANGES,
 };
 
 /// The 2D inputs of a binning, as the host sees them (`means2d [N][2]`, `conics [N][3]`,

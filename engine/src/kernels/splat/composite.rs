@@ -21,57 +21,14 @@
 //!   tiled past 65,535 workgroups; every plane is its own binding.
 
 use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
 use super::rasterize::RasterOutputs;
 
-push_constants! {
-    /// Push constants of `splat/composite.comp`.
-    pub struct CompositeParams {
-        pub pixel_count: u32,
-        pub premultiplied_g_offset: u32,
-        pub premultiplied_b_offset: u32,
-        pub baked_g_offset: u32,
-        pub baked_b_offset: u32,
-        pub rgba_g_offset: u32,
-        pub rgba_b_offset: u32,
-        pub rgba_a_offset: u32,
-    }
-}
-
-const fn read(name: &'static str) -> BindingDecl {
-    BindingDecl { name, access: Access::Read }
-}
-
-const fn write(name: &'static str) -> BindingDecl {
-    BindingDecl { name, access: Access::Write }
-}
-
-/// The composite kernel; every plane is its own binding (the planes of one large image together
-/// can pass maxStorageBufferRange).
-pub static COMPOSITE: KernelDecl = KernelDecl {
-    name: "splat_composite",
-    spirv: include_spirv!("splat_composite"),
-    bindings: &[
-        read("PremultipliedR"),
-        read("PremultipliedG"),
-        read("PremultipliedB"),
-        read("FinalT"),
-        read("DepthSum"),
-        read("Background"),
-        write("BakedR"),
-        write("BakedG"),
-        write("BakedB"),
-        write("RgbaR"),
-        write("RgbaG"),
-        write("RgbaB"),
-        write("RgbaA"),
-        write("Depth"),
-    ],
-};
+pub use crate::kernels::generated::{CompositeParams, SPLAT_COMPOSITE as COMPOSITE};
 
 /// The composite's outputs for one image size.
 #[derive(Debug)]

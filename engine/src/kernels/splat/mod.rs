@@ -34,9 +34,9 @@ pub mod project;
 pub mod project_cpu;
 pub mod random_box;
 mod raster_buffers;
+mod raster_kernels;
 pub mod rasterize;
 pub mod rasterize_cpu;
-mod rasterize_variants;
 pub mod render;
 
 /// Tile edge in pixels.

@@ -14,31 +14,13 @@
 use ash::vk;
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
 
-push_constants! {
-    /// Push constants of `splat/pack_rgba.comp`.
-    pub struct PackRgbaParams { pub pixel_count: u32, pub green_offset: u32, pub blue_offset: u32, pub alpha_offset: u32 }
-}
-
-const BINDINGS: &[BindingDecl] = &[
-    BindingDecl { name: "Red", access: Access::Read },
-    BindingDecl { name: "Green", access: Access::Read },
-    BindingDecl { name: "Blue", access: Access::Read },
-    BindingDecl { name: "Alpha", access: Access::Read },
-    BindingDecl { name: "Texels", access: Access::Write },
-];
-
-/// The 8-bit variant.
-pub static PACK_RGBA8: KernelDecl =
-    KernelDecl { name: "pack_rgba8", spirv: include_spirv!("pack_rgba8"), bindings: BINDINGS };
-/// The half-float variant.
-pub static PACK_RGBA16F: KernelDecl =
-    KernelDecl { name: "pack_rgba16f", spirv: include_spirv!("pack_rgba16f"), bindings: BINDINGS };
+pub use crate::kernels::generated::{PackRgbaParams, PACK_RGBA16F, PACK_RGBA8};
 
 /// The texel formats a host's colour image may have.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -13,58 +13,19 @@
 //!   Gaussians on lavapipe's 128 MiB; NVIDIA's 4 GiB range is no limit in practice).
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::{ProjectCamera, EPS_2D};
 
-push_constants! {
-    /// Push constants of `splat/project.comp` (`splat_common.glsl`).
-    pub struct ProjectParams {
-        pub view_row0: [f32; 4], pub view_row1: [f32; 4], pub view_row2: [f32; 4],
-        pub fx: f32, pub fy: f32, pub cx: f32, pub cy: f32,
-        pub near_plane: f32, pub far_plane: f32, pub eps2d: f32,
-        pub n: u32, pub width: u32, pub height: u32, pub tiles_x: u32, pub tiles_y: u32,
-    }
-}
+pub use crate::kernels::generated::ProjectParams;
 
 /// Invocations per workgroup of the projection kernels (one Gaussian each).
 pub const PROJECT_WORKGROUP: usize = 64;
 
-const MEANS: BindingDecl = BindingDecl { name: "Means", access: Access::Read };
-const COVARIANCES: BindingDecl = BindingDecl { name: "Covariances", access: Access::Read };
-
-/// Forward kernel.
-pub static PROJECT: KernelDecl = KernelDecl {
-    name: "splat_project",
-    spirv: include_spirv!("splat_project"),
-    bindings: &[
-        MEANS,
-        COVARIANCES,
-        BindingDecl { name: "Means2d", access: Access::Write },
-        BindingDecl { name: "Conics", access: Access::Write },
-        BindingDecl { name: "Depths", access: Access::Write },
-        BindingDecl { name: "Radii", access: Access::Write },
-    ],
-};
-
-/// Adjoint kernel.
-pub static PROJECT_BACKWARD: KernelDecl = KernelDecl {
-    name: "splat_project_backward",
-    spirv: include_spirv!("splat_project_backward"),
-    bindings: &[
-        MEANS,
-        COVARIANCES,
-        BindingDecl { name: "Radii", access: Access::Read },
-        BindingDecl { name: "Means2dGrad", access: Access::Read },
-        BindingDecl { name: "ConicsGrad", access: Access::Read },
-        BindingDecl { name: "DepthsGrad", access: Access::Read },
-        BindingDecl { name: "MeansGrad", access: Access::Write },
-        BindingDecl { name: "CovariancesGrad", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{SPLAT_PROJECT as PROJECT, SPLAT_PROJECT_BACKWARD as PROJECT_BACKWARD};
 
 /// The projection's per-Gaussian outputs, sized for a capacity of Gaussians.
 #[derive(Debug)]

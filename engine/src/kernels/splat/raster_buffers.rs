@@ -7,8 +7,8 @@ use crate::recorder::{bind, bind_texels, Bind};
 use crate::{Context, Result};
 
 use super::project::Projection;
+use super::raster_kernels::{Variant, PARTIAL_NAMES};
 use super::rasterize::Rasterize;
-use super::rasterize_variants::{PARTIAL_NAMES, VARIANTS};
 
 /// What the rasterizer renders.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,7 +27,7 @@ impl RasterFormat {
 
     /// Whether a variant for this format is compiled.
     pub fn is_built(&self) -> bool {
-        VARIANTS.iter().any(|v| v.channels == self.channels && v.depth == self.depth)
+        Variant::find(self.channels, self.depth).is_some()
     }
 }
 

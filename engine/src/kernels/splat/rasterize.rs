@@ -35,47 +35,17 @@ use crate::buffer::TexelFormat;
 use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, bind_texels, Bind, Recorder};
-use crate::{push_constants, Context, Result};
+use crate::{Context, Result};
 
 use super::bin::Bins;
 use super::host_depth::HostDepthPlane;
 pub use super::raster_buffers::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream,
 };
-use super::rasterize_variants::{Variant, OCCLUDED, VARIANTS};
-pub use super::rasterize_variants::{PARTIAL_NAMES, RECORD_FLOATS, ROW_VARIANTS, TEXEL_ROWS};
+use super::raster_kernels::{Occluded, Variant};
+pub use super::raster_kernels::{PARTIAL_NAMES, RECORD_FLOATS, ROW_VARIANTS, TEXEL_ROWS};
 
-push_constants! {
-    /// Push constants of `splat/rasterize.comp` and `splat/rasterize_backward.comp`.
-    pub struct RasterizeParams {
-        pub n: u32,
-        pub width: u32,
-        pub height: u32,
-        pub tiles_x: u32,
-        pub partials_per_slot: u32,
-    }
-}
-
-push_constants! {
-    /// Push constants of the forward behind a host's depth buffer (`HOST_DEPTH`): those of
-    /// [`RasterizeParams`], then the decode of the host's depth values ([`super::host_depth`]).
-    pub struct OccludedParams {
-        pub n: u32,
-        pub width: u32,
-        pub height: u32,
-        pub tiles_x: u32,
-        pub partials_per_slot: u32,
-        pub host_linear: u32,
-        pub host_a: f32,
-        pub host_b: f32,
-        pub host_c: f32,
-    }
-}
-
-push_constants! {
-    /// Push constants of `splat/rasterize_reduce.comp`.
-    pub struct RasterReduceParams { pub n: u32, pub capacity: u32, pub partials_per_slot: u32 }
-}
+pub use crate::kernels::generated::{OccludedParams, RasterReduceParams, RasterizeParams};
 
 /// How the rasterizer reads each entry's Gaussian (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -163,9 +133,8 @@ impl Rasterize {
     /// of [`ROW_VARIANTS`]) and, for texels, the texel kernels at [`TEXEL_ROWS`], which a frame
     /// takes wherever its buffers fit texel views (the staged ones otherwise).
     pub fn with_loads(ctx: &Context, format: RasterFormat, rows: u32, loads: RasterLoads) -> Result<Self> {
-        let Some(variant) = VARIANTS.iter().find(|v| v.channels == format.channels && v.depth == format.depth) else {
-            let built: Vec<usize> = VARIANTS.iter().map(|v| v.channels).collect();
-            panic!("the rasterizer is built for {built:?} channels, not {}", format.channels);
+        let Some(variant) = Variant::find(format.channels, format.depth) else {
+            panic!("the rasterizer is built for 3 or 4 channels, not {}", format.channels);
         };
         let Some(at) = ROW_VARIANTS.iter().position(|&r| r == rows) else {
             panic!("the rasterizer is built for {ROW_VARIANTS:?} pixels per invocation, not {rows}");
@@ -173,7 +142,7 @@ impl Rasterize {
         let [forward, backward] = &variant.staged[at];
         let texels = match loads {
             RasterLoads::Staged => None,
-            RasterLoads::Texels => Some(Self::texel_kernels(ctx, variant)?),
+            RasterLoads::Texels => Some(Self::texel_kernels(ctx, &variant)?),
         };
         Ok(Self {
             format,
@@ -181,7 +150,7 @@ impl Rasterize {
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
             texels,
-            reduce: Kernel::new(ctx, &variant.reduce)?,
+            reduce: Kernel::new(ctx, variant.reduce)?,
             occluded: None,
         })
     }
@@ -191,21 +160,22 @@ impl Rasterize {
     pub fn with_occlusion(mut self, ctx: &Context) -> Result<Self> {
         assert_eq!(self.format, RasterFormat::RGB_DEPTH, "occlusion by a host's depth is built for RGB with depth");
         let at = ROW_VARIANTS.iter().position(|&r| r == self.rows).expect("rows were checked on creation");
+        let occluded = Occluded::get();
         let texels = match self.texels {
-            Some(_) => Some(Kernel::new(ctx, &OCCLUDED.texels)?),
+            Some(_) => Some(Kernel::new(ctx, occluded.texels)?),
             None => None,
         };
-        self.occluded = Some(OccludedKernels { staged: Kernel::new(ctx, &OCCLUDED.staged[at])?, texels });
+        self.occluded = Some(OccludedKernels { staged: Kernel::new(ctx, occluded.staged[at])?, texels });
         Ok(self)
     }
 
     fn texel_kernels(ctx: &Context, variant: &Variant) -> Result<TexelKernels> {
         let [forward, backward] = &variant.texels;
         Ok(TexelKernels {
-            pack: Kernel::new(ctx, &variant.pack)?,
+            pack: Kernel::new(ctx, variant.pack)?,
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
-            reduce: Kernel::new(ctx, &variant.texel_reduce)?,
+            reduce: Kernel::new(ctx, variant.texel_reduce)?,
             max_texels: ctx.caps().max_texel_buffer_elements,
             partials_per_slot: Self::partials_per_slot(ctx, RasterLoads::Texels),
         })

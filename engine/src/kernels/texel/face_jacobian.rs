@@ -14,26 +14,12 @@
 //! Neither has an adjoint: the mesh is an input, not trained.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
-push_constants! {
-    /// Push constants of `face_jacobian.comp`.
-    pub struct FaceJacobianParams { pub faces: u32, pub vertices: u32 }
-}
-
-/// The kernel.
-pub static FACE_JACOBIAN: KernelDecl = KernelDecl {
-    name: "face_jacobian",
-    spirv: include_spirv!("face_jacobian"),
-    bindings: &[
-        BindingDecl { name: "Vertices", access: Access::Read },
-        BindingDecl { name: "Faces", access: Access::Read },
-        BindingDecl { name: "Jacobians", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{FaceJacobianParams, FACE_JACOBIAN};
 
 /// Which frame each face gets (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -45,12 +31,7 @@ pub enum FaceFrame {
     ScaledRotation,
 }
 
-/// The scaled-rotation variant.
-pub static FACE_SCALED_ROTATION: KernelDecl = KernelDecl {
-    name: "face_scaled_rotation",
-    spirv: include_spirv!("face_scaled_rotation"),
-    bindings: FACE_JACOBIAN.bindings,
-};
+pub use crate::kernels::generated::FACE_SCALED_ROTATION;
 
 /// CPU reference of [`FaceFrame::ScaledRotation`] (float64): row-major `[F][9]`.
 pub fn face_scaled_rotations_cpu(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 9]> {

@@ -15,60 +15,16 @@
 //!   template, so the trainer builds the inverse once.
 
 use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::{binding as b, Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::RadixSort;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
-push_constants! {
-    /// Push constants of `grid_sample.comp`.
-    pub struct GridSampleParams { pub n: u32, pub channels: u32, pub height: u32, pub width: u32 }
-}
-
-const MAP: BindingDecl = b("Map", Access::Read);
-const POINTS: BindingDecl = b("Points", Access::Read);
-
-/// Forward kernel.
-pub static GRID_SAMPLE: KernelDecl = KernelDecl {
-    name: "grid_sample",
-    spirv: include_spirv!("grid_sample"),
-    bindings: &[MAP, POINTS, b("Samples", Access::Write)],
-};
-
-/// Inverse map, pass 1: the texel of every (point, corner) entry.
-pub static GRID_SAMPLE_INVERSE_KEYS: KernelDecl = KernelDecl {
-    name: "grid_sample_inverse_keys",
-    spirv: include_spirv!("grid_sample_inverse_keys"),
-    bindings: &[POINTS, b("Keys", Access::Write), b("Entries", Access::Write)],
-};
-
-/// Inverse map, pass 2: per-texel ranges over the sorted entries.
-pub static GRID_SAMPLE_INVERSE_RANGES: KernelDecl = KernelDecl {
-    name: "grid_sample_inverse_ranges",
-    spirv: include_spirv!("grid_sample_inverse_ranges"),
-    bindings: &[b("Keys", Access::Read), b("TexelRanges", Access::ReadWrite)],
-};
-
-/// Adjoint to the points.
-pub static GRID_SAMPLE_BACKWARD_POINTS: KernelDecl = KernelDecl {
-    name: "grid_sample_backward_points",
-    spirv: include_spirv!("grid_sample_backward_points"),
-    bindings: &[MAP, POINTS, b("SamplesGrad", Access::Read), b("PointsGrad", Access::Write)],
-};
-
-/// Adjoint to the map, gathered over the inverse map.
-pub static GRID_SAMPLE_BACKWARD_MAP: KernelDecl = KernelDecl {
-    name: "grid_sample_backward_map",
-    spirv: include_spirv!("grid_sample_backward_map"),
-    bindings: &[
-        POINTS,
-        b("Entries", Access::Read),
-        b("TexelRanges", Access::Read),
-        b("SamplesGrad", Access::Read),
-        b("MapGrad", Access::Write),
-    ],
+pub use crate::kernels::generated::{
+    GridSampleParams, GRID_SAMPLE, GRID_SAMPLE_BACKWARD_MAP, GRID_SAMPLE_BACKWARD_POINTS, GRID_SAMPLE_INVERSE_KEYS,
+    GRID_SAMPLE_INVERSE_RANGES,
 };
 
 /// Shape of a planar map.

@@ -10,10 +10,10 @@
 //! - A zero quaternion is a caller bug (no direction to normalize): its outputs are NaN.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 /// Channels of the local input.
 pub const LOCAL_CHANNELS: usize = 10;
@@ -22,33 +22,7 @@ pub const FRAME_CHANNELS: usize = 12;
 /// Channels of the lifted output.
 pub const LIFTED_CHANNELS: usize = 9;
 
-push_constants! {
-    /// Push constants of `lift.comp`.
-    pub struct LiftParams { pub n: u32 }
-}
-
-/// Forward kernel.
-pub static LIFT: KernelDecl = KernelDecl {
-    name: "lift",
-    spirv: include_spirv!("lift"),
-    bindings: &[
-        BindingDecl { name: "Local", access: Access::Read },
-        BindingDecl { name: "Frames", access: Access::Read },
-        BindingDecl { name: "Lifted", access: Access::Write },
-    ],
-};
-
-/// Adjoint kernel.
-pub static LIFT_BACKWARD: KernelDecl = KernelDecl {
-    name: "lift_backward",
-    spirv: include_spirv!("lift_backward"),
-    bindings: &[
-        BindingDecl { name: "Local", access: Access::Read },
-        BindingDecl { name: "Frames", access: Access::Read },
-        BindingDecl { name: "LiftedGrad", access: Access::Read },
-        BindingDecl { name: "LocalGrad", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{LiftParams, LIFT, LIFT_BACKWARD};
 
 /// One texel's local Gaussian.
 #[derive(Debug, Clone, Copy, PartialEq)]

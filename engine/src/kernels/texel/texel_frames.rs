@@ -4,31 +4,14 @@
 //! by no face (`NO_FACE`) get the identity frame and position 0.
 
 use crate::buffer::Buffer;
-use crate::kernel::{Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{include_spirv, push_constants, Context, Result};
+use crate::{Context, Result};
 
 pub use super::uv_raster::NO_FACE;
 
-push_constants! {
-    /// Push constants of `texel_frames.comp`.
-    pub struct TexelFrameParams { pub n: u32 }
-}
-
-/// The kernel.
-pub static TEXEL_FRAMES: KernelDecl = KernelDecl {
-    name: "texel_frames",
-    spirv: include_spirv!("texel_frames"),
-    bindings: &[
-        BindingDecl { name: "Jacobians", access: Access::Read },
-        BindingDecl { name: "Vertices", access: Access::Read },
-        BindingDecl { name: "Faces", access: Access::Read },
-        BindingDecl { name: "TexelFaces", access: Access::Read },
-        BindingDecl { name: "TexelBarycentrics", access: Access::Read },
-        BindingDecl { name: "Frames", access: Access::Write },
-    ],
-};
+pub use crate::kernels::generated::{TexelFrameParams, TEXEL_FRAMES};
 
 /// CPU reference (float64): planar `[12][n]`.
 pub fn texel_frames_cpu(

@@ -67,115 +67,59 @@ use std::sync::{Arc, Mutex};
 
 use crate::buffer::{Buffer, TexelFormat};
 use crate::context::Shared;
-use crate::kernel::{binding, Access, BindingDecl, Kernel, KernelDecl};
+use crate::kernel::{Kernel, KernelDecl};
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, bind_texels, Recorder};
-use crate::{include_spirv, push_constants, Context, Error, Result};
+use crate::{Context, Error, Result};
 
 pub use tiles::*;
 
-push_constants! {
-    /// Push constants of the GEMM kernels (`glsl/nn/gemm_params.glsl`).
-    pub struct GemmParams {
-        pub in_offset: u32, pub act_offset: u32, pub x_offset: u32, pub out_offset: u32,
-        pub packed_offset: u32, pub weight_offset: u32, pub bias_offset: u32, pub scale_offset: u32,
-        pub in_channels: u32, pub in_height: u32, pub in_width: u32,
-        pub out_channels: u32, pub out_height: u32, pub out_width: u32,
-        pub pad: u32, pub origin: i32, pub ksize: u32,
-        pub weight_stride_out: u32, pub weight_stride_in: u32,
-        pub n_blocks: u32, pub count: u32, pub chunks: u32, pub flags: u32, pub slope: f32,
-    }
-}
+pub use crate::kernels::generated::GemmParams;
+use crate::kernels::generated::{
+    self, GEMM_FLAG_ACCUMULATE, GEMM_FLAG_ACTIVATE, GEMM_FLAG_BIAS_TIED, GEMM_FLAG_BIAS_UNTIED, GEMM_FLAG_INPUT_GRAD,
+    GEMM_FLAG_SCALE_IN, GEMM_FLAG_SCALE_OUT,
+};
 
-pub(crate) const FLAG_INPUT_GRAD: u32 = 1;
-pub(crate) const FLAG_ACCUMULATE: u32 = 2;
-pub(crate) const FLAG_BIAS_TIED: u32 = 4;
-pub(crate) const FLAG_BIAS_UNTIED: u32 = 8;
-pub(crate) const FLAG_ACTIVATE: u32 = 32;
-const FLAG_SCALE_OUT: u32 = 64;
-const FLAG_SCALE_IN: u32 = 128;
 const PACK_MODE_SHIFT: u32 = 8;
 /// Input channels per pack workgroup (`gemm_pack.comp`).
 const PACK_CHANNELS: usize = 8;
 
-const CONV_BINDINGS: &[BindingDecl] = &[
-    binding("In", Access::Read),
-    binding("InAct", Access::Read),
-    binding("Packed", Access::Read),
-    binding("Params", Access::Read),
-    binding("Out", Access::ReadWrite),
-];
-const WGRAD_BINDINGS: &[BindingDecl] = &[
-    binding("In", Access::Read),
-    binding("InAct", Access::Read),
-    binding("X", Access::Read),
-    binding("Partials", Access::Write),
-];
-
 /// The product kernel, one variant per correlation form: `(TU, S, phased)` =
 /// (3, 1, no), (3, 2, no), (4, 2, no), (2, 1, four phases).
-pub static NN_GEMM_CONV: [KernelDecl; 4] = [
-    KernelDecl { name: "nn_gemm_conv_u3_s1", spirv: include_spirv!("nn_gemm_conv_u3_s1"), bindings: CONV_BINDINGS },
-    KernelDecl { name: "nn_gemm_conv_u3_s2", spirv: include_spirv!("nn_gemm_conv_u3_s2"), bindings: CONV_BINDINGS },
-    KernelDecl { name: "nn_gemm_conv_u4_s2", spirv: include_spirv!("nn_gemm_conv_u4_s2"), bindings: CONV_BINDINGS },
-    KernelDecl {
-        name: "nn_gemm_conv_u2_phased",
-        spirv: include_spirv!("nn_gemm_conv_u2_phased"),
-        bindings: CONV_BINDINGS,
-    },
+pub static NN_GEMM_CONV: [&KernelDecl; 4] = [
+    &generated::NN_GEMM_CONV_U3_S1,
+    &generated::NN_GEMM_CONV_U3_S2,
+    &generated::NN_GEMM_CONV_U4_S2,
+    &generated::NN_GEMM_CONV_U2_PHASED,
 ];
 /// The product kernel for devices whose loads run lane by lane ([`DeviceLimits::texel_loads`]):
 /// `gemm_conv_texel.comp`, the same tiles and results as [`NN_GEMM_CONV`], reading through
 /// texel buffers; per correlation form, without and with the input's activation derivative.
-pub static NN_GEMM_CONV_TEXEL: [KernelDecl; 8] = [
-    texel_decl("nn_gemm_conv_texel_u3_s1", include_spirv!("nn_gemm_conv_texel_u3_s1")),
-    texel_decl("nn_gemm_conv_texel_u3_s1_grad", include_spirv!("nn_gemm_conv_texel_u3_s1_grad")),
-    texel_decl("nn_gemm_conv_texel_u3_s2", include_spirv!("nn_gemm_conv_texel_u3_s2")),
-    texel_decl("nn_gemm_conv_texel_u3_s2_grad", include_spirv!("nn_gemm_conv_texel_u3_s2_grad")),
-    texel_decl("nn_gemm_conv_texel_u4_s2", include_spirv!("nn_gemm_conv_texel_u4_s2")),
-    texel_decl("nn_gemm_conv_texel_u4_s2_grad", include_spirv!("nn_gemm_conv_texel_u4_s2_grad")),
-    texel_decl("nn_gemm_conv_texel_u2_phased", include_spirv!("nn_gemm_conv_texel_u2_phased")),
-    texel_decl("nn_gemm_conv_texel_u2_phased_grad", include_spirv!("nn_gemm_conv_texel_u2_phased_grad")),
+pub static NN_GEMM_CONV_TEXEL: [&KernelDecl; 8] = [
+    &generated::NN_GEMM_CONV_TEXEL_U3_S1,
+    &generated::NN_GEMM_CONV_TEXEL_U3_S1_GRAD,
+    &generated::NN_GEMM_CONV_TEXEL_U3_S2,
+    &generated::NN_GEMM_CONV_TEXEL_U3_S2_GRAD,
+    &generated::NN_GEMM_CONV_TEXEL_U4_S2,
+    &generated::NN_GEMM_CONV_TEXEL_U4_S2_GRAD,
+    &generated::NN_GEMM_CONV_TEXEL_U2_PHASED,
+    &generated::NN_GEMM_CONV_TEXEL_U2_PHASED_GRAD,
 ];
-
-const fn texel_decl(name: &'static str, spirv: &'static [u8]) -> KernelDecl {
-    // The staged kernel's names; In, InAct and Packed are texel buffers in this one's SPIR-V.
-    KernelDecl { name, spirv, bindings: CONV_BINDINGS }
-}
 
 /// The weight-gradient kernel for the layers' forward maps: 3×3 stride 1, 3×3 stride 2, 4×4/2
 /// transposed (phased).
-pub static NN_GEMM_WGRAD: [KernelDecl; 3] = [
-    KernelDecl { name: "nn_gemm_wgrad_u3_s1", spirv: include_spirv!("nn_gemm_wgrad_u3_s1"), bindings: WGRAD_BINDINGS },
-    KernelDecl { name: "nn_gemm_wgrad_u3_s2", spirv: include_spirv!("nn_gemm_wgrad_u3_s2"), bindings: WGRAD_BINDINGS },
-    KernelDecl {
-        name: "nn_gemm_wgrad_u2_phased",
-        spirv: include_spirv!("nn_gemm_wgrad_u2_phased"),
-        bindings: WGRAD_BINDINGS,
-    },
-];
+pub static NN_GEMM_WGRAD: [&KernelDecl; 3] =
+    [&generated::NN_GEMM_WGRAD_U3_S1, &generated::NN_GEMM_WGRAD_U3_S2, &generated::NN_GEMM_WGRAD_U2_PHASED];
 /// The weight-gradient kernel for devices whose loads run lane by lane: `gemm_wgrad_texel.comp`,
 /// the same tiles and results as [`NN_GEMM_WGRAD`], reading `x` and the padded pre-activation
 /// gradient of [`NN_GEMM_DPRE`] through texel buffers.
-pub static NN_GEMM_WGRAD_TEXEL: [KernelDecl; 3] = [
-    wgrad_texel_decl("nn_gemm_wgrad_texel_u3_s1", include_spirv!("nn_gemm_wgrad_texel_u3_s1")),
-    wgrad_texel_decl("nn_gemm_wgrad_texel_u3_s2", include_spirv!("nn_gemm_wgrad_texel_u3_s2")),
-    wgrad_texel_decl("nn_gemm_wgrad_texel_u2_phased", include_spirv!("nn_gemm_wgrad_texel_u2_phased")),
+pub static NN_GEMM_WGRAD_TEXEL: [&KernelDecl; 3] = [
+    &generated::NN_GEMM_WGRAD_TEXEL_U3_S1,
+    &generated::NN_GEMM_WGRAD_TEXEL_U3_S2,
+    &generated::NN_GEMM_WGRAD_TEXEL_U2_PHASED,
 ];
 
-const WGRAD_TEXEL_BINDINGS: &[BindingDecl] =
-    &[binding("X", Access::Read), binding("Dpre", Access::Read), binding("Partials", Access::Write)];
-
-const fn wgrad_texel_decl(name: &'static str, spirv: &'static [u8]) -> KernelDecl {
-    KernelDecl { name, spirv, bindings: WGRAD_TEXEL_BINDINGS }
-}
-
-/// `d_y·act'(y)` with rows padded to 4 columns ([`dpre_len`]), for [`NN_GEMM_WGRAD_TEXEL`].
-pub static NN_GEMM_DPRE: KernelDecl = KernelDecl {
-    name: "nn_gemm_dpre",
-    spirv: include_spirv!("nn_gemm_dpre"),
-    bindings: &[binding("In", Access::Read), binding("InAct", Access::Read), binding("Dpre", Access::Write)],
-};
+pub use crate::kernels::generated::NN_GEMM_DPRE;
 
 /// Floats of the padded pre-activation gradient a weight-gradient pass of the forward map
 /// `shape` needs as scratch (a multiple of 4; used on devices whose loads run lane by lane).
@@ -183,12 +127,7 @@ pub fn dpre_len(shape: &GatherShape) -> usize {
     shape.out_channels * shape.out_height * shape.out_width.next_multiple_of(4)
 }
 
-/// Weight packing.
-pub static NN_GEMM_PACK: KernelDecl = KernelDecl {
-    name: "nn_gemm_pack",
-    spirv: include_spirv!("nn_gemm_pack"),
-    bindings: &[binding("Params", Access::Read), binding("WnState", Access::Read), binding("Packed", Access::Write)],
-};
+pub use crate::kernels::generated::NN_GEMM_PACK;
 
 /// Where a pack pass takes the weight-norm scale from.
 #[derive(Debug, Clone, Copy)]
@@ -346,9 +285,9 @@ impl Gemm {
         let variant = shape.map.conv_variant();
         if texels {
             let index = 2 * variant + usize::from(input_grad);
-            (&NN_GEMM_CONV_TEXEL[index], NN_GEMM_CONV.len() + index)
+            (NN_GEMM_CONV_TEXEL[index], NN_GEMM_CONV.len() + index)
         } else {
-            (&NN_GEMM_CONV[variant], variant)
+            (NN_GEMM_CONV[variant], variant)
         }
     }
 
@@ -369,8 +308,8 @@ impl Gemm {
         check_packed(&packed, len);
         let (scale_buf, scale_offset, flag) = match scale {
             Scale::None => (weights.0, 0, 0),
-            Scale::Out(b, o) => (b, o, FLAG_SCALE_OUT),
-            Scale::In(b, o) => (b, o, FLAG_SCALE_IN),
+            Scale::Out(b, o) => (b, o, GEMM_FLAG_SCALE_OUT),
+            Scale::In(b, o) => (b, o, GEMM_FLAG_SCALE_IN),
         };
         check_tensor(weights, weight_len, "weights");
         let p = GemmParams {
@@ -425,7 +364,7 @@ impl Gemm {
                 check_tensor(y, in_len, "activation");
                 p.act_offset = as_u32(y.1, "activation offset");
                 p.slope = slope;
-                flags |= FLAG_INPUT_GRAD;
+                flags |= GEMM_FLAG_INPUT_GRAD;
                 y.0
             }
             None => input.0,
@@ -435,23 +374,23 @@ impl Gemm {
             Bias::Tied(b, o) => {
                 check_tensor((b, o), shape.out_channels, "bias");
                 p.bias_offset = as_u32(o, "bias offset");
-                flags |= FLAG_BIAS_TIED;
+                flags |= GEMM_FLAG_BIAS_TIED;
                 b
             }
             Bias::Untied(b, o) => {
                 check_tensor((b, o), out_len, "bias");
                 p.bias_offset = as_u32(o, "bias offset");
-                flags |= FLAG_BIAS_UNTIED;
+                flags |= GEMM_FLAG_BIAS_UNTIED;
                 b
             }
         };
         if let Some(slope) = epilogue.activation {
             assert!(act.is_none(), "a product pass applies an activation or reads a derivative, not both");
             p.slope = slope;
-            flags |= FLAG_ACTIVATE;
+            flags |= GEMM_FLAG_ACTIVATE;
         }
         if epilogue.accumulate {
-            flags |= FLAG_ACCUMULATE;
+            flags |= GEMM_FLAG_ACCUMULATE;
         }
         p.flags = flags;
         let (npy, npx) = shape.phase_grid();
@@ -544,7 +483,7 @@ impl Gemm {
                 groups_for(count, 256),
             );
             let key = NN_GEMM_WGRAD.len() + variant;
-            let kernel = self.kernel(&self.wgrad, &NN_GEMM_WGRAD_TEXEL[variant], key, &spec);
+            let kernel = self.kernel(&self.wgrad, NN_GEMM_WGRAD_TEXEL[variant], key, &spec);
             let texel_params = GemmParams { out_offset: as_u32(dpre.offset / 4, "dpre offset"), ..p };
             rec.dispatch_grid(
                 &kernel,
@@ -558,7 +497,7 @@ impl Gemm {
             );
             return;
         }
-        let kernel = self.kernel(&self.wgrad, &NN_GEMM_WGRAD[variant], variant, &spec);
+        let kernel = self.kernel(&self.wgrad, NN_GEMM_WGRAD[variant], variant, &spec);
         rec.dispatch_grid(
             &kernel,
             &[bind("In", d_y.0), bind("InAct", y.0), bind("X", x.0), bind("Partials", partials)],

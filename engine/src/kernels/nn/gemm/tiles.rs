@@ -3,27 +3,9 @@
 //! kernels, and the sizes (packed weights, weight-gradient chunks) callers allocate from.
 //! The contract of the kernels is in `gemm/mod.rs`.
 
-use crate::{spec_constants, Context};
+use crate::Context;
 
-spec_constants! {
-    /// Tiles of `gemm_conv.comp`: subgroup size, invocations, positions and channels per
-    /// invocation, pixel groups per tile row, tile rows, channel blocks per workgroup, input
-    /// channels per shared-memory stage.
-    pub struct ConvSpec {
-        pub sg: u32 = 0, pub wg: u32 = 1, pub tm: u32 = 2, pub tn: u32 = 3,
-        pub gx: u32 = 4, pub gy: u32 = 5, pub ns_blocks: u32 = 6, pub cb: u32 = 7,
-    }
-}
-
-spec_constants! {
-    /// Tiles of `gemm_wgrad.comp`: subgroup size, invocations, positions per step, output
-    /// channels per invocation, pixel groups per tile row, tile rows, subgroups along output and
-    /// along input channels.
-    pub struct WgradSpec {
-        pub sg: u32 = 0, pub wg: u32 = 1, pub tm: u32 = 2, pub tn: u32 = 3,
-        pub gx: u32 = 4, pub gy: u32 = 5, pub gn: u32 = 6, pub gc: u32 = 7,
-    }
-}
+pub use crate::kernels::generated::{GemmConvSpec as ConvSpec, GemmWgradSpec as WgradSpec};
 
 const PACK_CORR: u32 = 0;
 const PACK_FLIP: u32 = 1;

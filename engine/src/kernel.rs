@@ -1,16 +1,18 @@
-//! Kernels from embedded SPIR-V with their interface declared once in Rust and checked against
-//! the SPIR-V when the pipeline is created.
+//! Kernels from embedded SPIR-V with their interface declared in Rust and checked against the
+//! SPIR-V when the pipeline is created.
 //!
-//! The GLSL source is the one place binding *numbers* live; Rust declares each binding by its
-//! block name (`layout(binding = N) readonly buffer Input { .. }` ↔ `BindingDecl { name:
+//! The GLSL source is the one place binding *numbers* live; a [`KernelDecl`] names each binding
+//! by its block name (`layout(binding = N) readonly buffer Input { .. }` ↔ `BindingDecl { name:
 //! "Input", access: Access::Read }`) and the recorder binds by that name. The push-constant
 //! struct lives in Rust ([`push_constants!`]) and its member names and offsets must equal the
 //! shader's block. Specialization constants are declared the same way ([`spec_constants!`]): every
 //! `layout(constant_id = N) const uint NAME` of the shader is a member `NAME` with id `N` and the
 //! same scalar type, set per pipeline by [`Kernel::specialized`] (a workgroup size taken from one,
-//! `local_size_x_id`, is specialized with it). A mismatch — a stale `spirv/`, a renamed member, a
-//! missing `readonly`, a spec constant Rust does not set — is an [`Error::Kernel`] naming the
-//! binding or member.
+//! `local_size_x_id`, is specialized with it). The engine's own declarations and structs are
+//! generated from the SPIR-V by `cargo xtask shaders` ([`crate::kernels::generated`]), so they
+//! agree by construction; the check still runs, for hand-built declarations and a stale `spirv/`.
+//! A mismatch — a stale `spirv/`, a renamed member, a missing `readonly`, a spec constant Rust
+//! does not set — is an [`Error::Kernel`] naming the binding or member.
 
 use std::marker::PhantomData;
 use std::sync::Arc;

@@ -87,7 +87,7 @@ fn a_texel_binding_bound_as_storage_panics() {
         ns_blocks: 1,
         cb: 8,
     };
-    let kernel = engine::Kernel::<GemmParams>::specialized(&gpu, &NN_GEMM_CONV_TEXEL[0], &spec).unwrap();
+    let kernel = engine::Kernel::<GemmParams>::specialized(&gpu, NN_GEMM_CONV_TEXEL[0], &spec).unwrap();
     let buffer = Buffer::<f32>::new(&gpu, 64, MemoryKind::DeviceLocal, "texels").unwrap();
     let _ = gpu.run(|rec| {
         let binds = ["In", "InAct", "Packed", "Params", "Out"].map(|name| engine::bind(name, &buffer));

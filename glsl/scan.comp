@@ -4,7 +4,7 @@
 //   1 reduce:    Src (n) -> BlockSums (ceil(n / 2048)), one sum per block
 //   2 downsweep: Src + scanned BlockOffsets -> Dst, exclusive within each block plus its offset
 //   3 single:    one workgroup scans n <= 2048 elements: Src -> Dst, and writes Total[0];
-//                with flags bit 0 it first adds CarryIn[0] (the running total of the chunks
+//                with FLAG_CARRY_IN it first adds CarryIn[0] (the running total of the chunks
 //                before this one, when the host splits an input past maxStorageBufferRange)
 // With SCAN_INDIRECT this chunk's element count is clamp(Count[0] - chunk_base, 0, n), and
 // this level counts ceil(that / 2^level_shift): the count stays on the GPU and the dispatch is
@@ -16,6 +16,7 @@
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 #include "scan_common.glsl"
+#include "flags_scan.glsl"
 
 layout(binding = 0) readonly buffer Src { uint src[]; };
 #if SCAN_PASS == 1
@@ -36,7 +37,7 @@ layout(push_constant) uniform ScanParams {
     uint n;           // this level's element count (direct), or this chunk's capacity (indirect)
     uint level_shift; // indirect only: this level counts ceil(count / 2^level_shift) elements
     uint chunk_base;  // indirect only: index of this chunk's first element
-    uint flags;       // bit 0: single pass adds CarryIn[0]
+    uint flags;       // FLAG_CARRY_IN: single pass adds CarryIn[0]
 } params;
 
 uint element_count() {
@@ -94,7 +95,7 @@ void main() {
 #if SCAN_PASS == 2
     offset += block_offsets[block];
 #else
-    uint carry = (params.flags & 1u) != 0u ? carry_in[0] : 0u;
+    uint carry = (params.flags & FLAG_CARRY_IN) != 0u ? carry_in[0] : 0u;
     offset += carry;
 #endif
     for (uint j = 0u; j < SCAN_ITEMS; ++j) {

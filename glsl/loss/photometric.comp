@@ -14,11 +14,12 @@
 //   Partials[group] = (sum (1 - S), sum |x - t|, sum (x - t)^2, 0) over the tile, summed in a
 //   fixed order so the loss is bit-reproducible.
 // LOSS_PASS 2 (backward): Grad = l1_scale sign(d) + ssim_scale (G*DMu + 2x G*DVar + 2d G*DDiff),
-//   the window G being symmetric so its transpose is itself; flags bit 0 accumulates (+=).
+//   the window G being symmetric so its transpose is itself; FLAG_ACCUMULATE accumulates (+=).
 #define LOCAL_SIZE_X 256u
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 #include "ssim_tile.glsl"
+#include "flags_photometric.glsl"
 
 layout(binding = 0) readonly buffer Image { float image[]; };
 layout(binding = 1) readonly buffer Target { float target[]; };
@@ -40,7 +41,7 @@ layout(push_constant) uniform LossTileParams {
     uint tiles_x;
     uint tiles_y;
     uint tiles;
-    uint flags;      // backward: bit 0 accumulates into Grad instead of overwriting it
+    uint flags;      // backward: FLAG_ACCUMULATE accumulates into Grad instead of overwriting it
     float l1_scale;  // backward: d loss / d |x - t| per pixel (grad_scale * lambda_l1 / n)
     float ssim_scale; // backward: d loss / d S per pixel (-grad_scale * lambda_ssim / n)
 } params;
@@ -200,7 +201,7 @@ void main() {
         float x = image[index];
         float d = x - target[index];
         float g = params.l1_scale * sign(d) + params.ssim_scale * (blurred[0] + 2.0 * x * blurred[1] + 2.0 * d * blurred[2]);
-        if ((params.flags & 1u) != 0u) {
+        if ((params.flags & FLAG_ACCUMULATE) != 0u) {
             grad[index] += g;
         } else {
             grad[index] = g;

@@ -1280,7 +1280,7 @@ pub static SPLAT_RASTERIZE_C4_DEPTH_REDUCE: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_pack`: glsl/splat/rasterize.comp -D CHANNELS=3 -D RASTER_PACK=1; push constants [`RasterizeParams`].
+/// `splat_rasterize_rgb_pack`: glsl/splat/rasterize_pack.comp -D CHANNELS=3; push constants [`RasterizeParams`].
 pub static SPLAT_RASTERIZE_RGB_PACK: KernelDecl = KernelDecl {
     name: "splat_rasterize_rgb_pack",
     spirv: include_spirv!("splat_rasterize_rgb_pack"),
@@ -1359,7 +1359,7 @@ pub static SPLAT_RASTERIZE_RGB_TEXELS_REDUCE: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_depth_pack`: glsl/splat/rasterize.comp -D CHANNELS=3 -D RASTER_DEPTH=1 -D RASTER_PACK=1; push constants [`RasterizeParams`].
+/// `splat_rasterize_rgb_depth_pack`: glsl/splat/rasterize_pack.comp -D CHANNELS=3 -D RASTER_DEPTH=1; push constants [`RasterizeParams`].
 pub static SPLAT_RASTERIZE_RGB_DEPTH_PACK: KernelDecl = KernelDecl {
     name: "splat_rasterize_rgb_depth_pack",
     spirv: include_spirv!("splat_rasterize_rgb_depth_pack"),
@@ -1444,7 +1444,7 @@ pub static SPLAT_RASTERIZE_RGB_DEPTH_TEXELS_REDUCE: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_c4_pack`: glsl/splat/rasterize.comp -D CHANNELS=4 -D RASTER_PACK=1; push constants [`RasterizeParams`].
+/// `splat_rasterize_c4_pack`: glsl/splat/rasterize_pack.comp -D CHANNELS=4; push constants [`RasterizeParams`].
 pub static SPLAT_RASTERIZE_C4_PACK: KernelDecl = KernelDecl {
     name: "splat_rasterize_c4_pack",
     spirv: include_spirv!("splat_rasterize_c4_pack"),
@@ -1525,7 +1525,7 @@ pub static SPLAT_RASTERIZE_C4_TEXELS_REDUCE: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_c4_depth_pack`: glsl/splat/rasterize.comp -D CHANNELS=4 -D RASTER_DEPTH=1 -D RASTER_PACK=1; push constants [`RasterizeParams`].
+/// `splat_rasterize_c4_depth_pack`: glsl/splat/rasterize_pack.comp -D CHANNELS=4 -D RASTER_DEPTH=1; push constants [`RasterizeParams`].
 pub static SPLAT_RASTERIZE_C4_DEPTH_PACK: KernelDecl = KernelDecl {
     name: "splat_rasterize_c4_depth_pack",
     spirv: include_spirv!("splat_rasterize_c4_depth_pack"),
@@ -1661,7 +1661,7 @@ pub static NN_GEMM_DPRE: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_wgrad_texel_u3_s1`: glsl/nn/gemm_wgrad_texel.comp -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
+/// `nn_gemm_wgrad_texel_u3_s1`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
 pub static NN_GEMM_WGRAD_TEXEL_U3_S1: KernelDecl = KernelDecl {
     name: "nn_gemm_wgrad_texel_u3_s1",
     spirv: include_spirv!("nn_gemm_wgrad_texel_u3_s1"),
@@ -1672,7 +1672,7 @@ pub static NN_GEMM_WGRAD_TEXEL_U3_S1: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_wgrad_texel_u3_s2`: glsl/nn/gemm_wgrad_texel.comp -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
+/// `nn_gemm_wgrad_texel_u3_s2`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
 pub static NN_GEMM_WGRAD_TEXEL_U3_S2: KernelDecl = KernelDecl {
     name: "nn_gemm_wgrad_texel_u3_s2",
     spirv: include_spirv!("nn_gemm_wgrad_texel_u3_s2"),
@@ -1683,7 +1683,7 @@ pub static NN_GEMM_WGRAD_TEXEL_U3_S2: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_wgrad_texel_u2_phased`: glsl/nn/gemm_wgrad_texel.comp -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
+/// `nn_gemm_wgrad_texel_u2_phased`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
 pub static NN_GEMM_WGRAD_TEXEL_U2_PHASED: KernelDecl = KernelDecl {
     name: "nn_gemm_wgrad_texel_u2_phased",
     spirv: include_spirv!("nn_gemm_wgrad_texel_u2_phased"),
@@ -1757,7 +1757,7 @@ pub static NN_GEMM_CONV_U2_PHASED: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s1`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u3_s1`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U3_S1: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u3_s1",
     spirv: include_spirv!("nn_gemm_conv_texel_u3_s1"),
@@ -1770,7 +1770,7 @@ pub static NN_GEMM_CONV_TEXEL_U3_S1: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s1_grad`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u3_s1_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U3_S1_GRAD: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u3_s1_grad",
     spirv: include_spirv!("nn_gemm_conv_texel_u3_s1_grad"),
@@ -1783,7 +1783,7 @@ pub static NN_GEMM_CONV_TEXEL_U3_S1_GRAD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s2`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u3_s2`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U3_S2: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u3_s2",
     spirv: include_spirv!("nn_gemm_conv_texel_u3_s2"),
@@ -1796,7 +1796,7 @@ pub static NN_GEMM_CONV_TEXEL_U3_S2: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s2_grad`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u3_s2_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U3_S2_GRAD: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u3_s2_grad",
     spirv: include_spirv!("nn_gemm_conv_texel_u3_s2_grad"),
@@ -1809,7 +1809,7 @@ pub static NN_GEMM_CONV_TEXEL_U3_S2_GRAD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u4_s2`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u4_s2`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U4_S2: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u4_s2",
     spirv: include_spirv!("nn_gemm_conv_texel_u4_s2"),
@@ -1822,7 +1822,7 @@ pub static NN_GEMM_CONV_TEXEL_U4_S2: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u4_s2_grad`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u4_s2_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U4_S2_GRAD: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u4_s2_grad",
     spirv: include_spirv!("nn_gemm_conv_texel_u4_s2_grad"),
@@ -1835,7 +1835,7 @@ pub static NN_GEMM_CONV_TEXEL_U4_S2_GRAD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u2_phased`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u2_phased`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U2_PHASED: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u2_phased",
     spirv: include_spirv!("nn_gemm_conv_texel_u2_phased"),
@@ -1848,7 +1848,7 @@ pub static NN_GEMM_CONV_TEXEL_U2_PHASED: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u2_phased_grad`: glsl/nn/gemm_conv_texel.comp -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+/// `nn_gemm_conv_texel_u2_phased_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
 pub static NN_GEMM_CONV_TEXEL_U2_PHASED_GRAD: KernelDecl = KernelDecl {
     name: "nn_gemm_conv_texel_u2_phased_grad",
     spirv: include_spirv!("nn_gemm_conv_texel_u2_phased_grad"),
@@ -3029,6 +3029,14 @@ pub const PERC_CLAMP: u32 = 2;
 /// Tap passes: also write the gradient to the first feature map.
 pub const PERC_GRAD: u32 = 4;
 
+// Bits of `flags` in ScanParams (glsl/scan.comp): the exclusive prefix sum. (glsl/include/flags_scan.glsl)
+/// The single-workgroup pass starts from CarryIn[0], the running total of the chunks before it.
+pub const SCAN_FLAG_CARRY_IN: u32 = 1;
+
+// Bits of `flags` in the photometric loss's push constants (glsl/loss/photometric.comp). (glsl/include/flags_photometric.glsl)
+/// Backward: add into Grad instead of overwriting it.
+pub const PHOTOMETRIC_FLAG_ACCUMULATE: u32 = 1;
+
 /// Every flag: `(generated GLSL header, GLSL name, value)`.
 pub const FLAGS: &[(&str, &str, u32)] = &[
     ("flags_nn.glsl", "FLAG_INPUT_GRAD", NN_FLAG_INPUT_GRAD),
@@ -3048,4 +3056,6 @@ pub const FLAGS: &[(&str, &str, u32)] = &[
     ("flags_perceptual.glsl", "PERC_ACCUMULATE", PERC_ACCUMULATE),
     ("flags_perceptual.glsl", "PERC_CLAMP", PERC_CLAMP),
     ("flags_perceptual.glsl", "PERC_GRAD", PERC_GRAD),
+    ("flags_scan.glsl", "FLAG_CARRY_IN", SCAN_FLAG_CARRY_IN),
+    ("flags_photometric.glsl", "FLAG_ACCUMULATE", PHOTOMETRIC_FLAG_ACCUMULATE),
 ];

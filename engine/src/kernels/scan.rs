@@ -18,12 +18,12 @@ use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
+use super::generated::SCAN_FLAG_CARRY_IN;
 use super::{as_u32, groups_for, with_count};
 
 /// Words per scan block.
 pub const SCAN_BLOCK: usize = 2048;
 const SCAN_BLOCK_SHIFT: u32 = 11;
-const FLAG_CARRY_IN: u32 = 1;
 
 pub use crate::kernels::generated::{
     ScanParams, SCAN_DOWNSWEEP, SCAN_DOWNSWEEP_INDIRECT, SCAN_REDUCE, SCAN_REDUCE_INDIRECT, SCAN_SINGLE,
@@ -314,7 +314,7 @@ impl ExclusiveScan {
             rec.dispatch(k.reduce, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
         }
         let (top_src, top_dst) = if top == 0 { (chunk.src, chunk.dst) } else { (level_range(top), level_range(top)) };
-        let flags = if chunk.carry_in.is_some() { FLAG_CARRY_IN } else { 0 };
+        let flags = if chunk.carry_in.is_some() { SCAN_FLAG_CARRY_IN } else { 0 };
         // Without a carry the binding is unread; the total slot stands in for it.
         let carry = chunk.carry_in.unwrap_or(chunk.total);
         let binds = with_count(

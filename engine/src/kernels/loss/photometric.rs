@@ -34,6 +34,7 @@
 use crate::buffer::{Buffer, BufferRange};
 use crate::kernel::Kernel;
 use crate::kernels::as_u32;
+use crate::kernels::generated::PHOTOMETRIC_FLAG_ACCUMULATE;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -43,7 +44,6 @@ use super::{ImageShape, LossValues, LossWeights, LOSS_VALUES};
 
 /// Tile edge in pixels (one workgroup per tile and channel).
 pub const LOSS_TILE: usize = 16;
-const FLAG_ACCUMULATE: u32 = 1;
 /// Floats of one tile partial (a `vec4`).
 const PARTIAL_FLOATS: usize = 4;
 
@@ -305,7 +305,7 @@ impl PhotometricLoss {
         let n = layout.n as f64;
         let scale = f64::from(out.scale);
         let params = LossTileParams {
-            flags: if out.mode == GradMode::Accumulate { FLAG_ACCUMULATE } else { 0 },
+            flags: if out.mode == GradMode::Accumulate { PHOTOMETRIC_FLAG_ACCUMULATE } else { 0 },
             l1_scale: (scale * f64::from(weights.l1) / n) as f32,
             // L contains λ_SSIM·(1 − mean S): each pixel's S enters with −λ_SSIM/n.
             ssim_scale: (-scale * f64::from(weights.ssim) / n) as f32,

@@ -1,8 +1,9 @@
 //! `texavatars`: train and render TexAvatars head avatars on the engine.
 //!
 //! The model ([`model`]: configuration, texel tables, resident data, parameters) and the
-//! training loop ([`train`]: one fused command buffer per iteration, `texavatars train`); the
-//! self-check; contact sheets, the kernel runner, the checkpoint format ([`checkpoint`]), the
+//! training loop ([`train`]: one fused command buffer per iteration); a training job on a run
+//! directory with its one resume policy ([`run`]: what `train`, `ablate` and `batch` run); the
+//! paper's ablation study ([`ablate`]); the self-check; contact sheets, the kernel runner, the checkpoint format ([`checkpoint`]), the
 //! 3DGS PLY export ([`export`]). The data side — the format ([`dataset`]), the built-in
 //! synthetic head ([`synth`]), the CPU reference renderer ([`render_ref`]), FLAME and the
 //! importers — lives in the `texavatars-data` crate (no Vulkan); playback and driving sequences

@@ -146,6 +146,8 @@ pub(crate) trait Target {
     ) -> avatar::error::Result<()>;
     /// `[image, rgba, depth, host depth]`.
     fn buffers(&self) -> [&Buffer<f32>; 4];
+    /// The frame's `(width, height)`.
+    fn size(&self) -> (u32, u32);
 }
 
 macro_rules! target {
@@ -170,6 +172,9 @@ macro_rules! target {
             }
             fn buffers(&self) -> [&Buffer<f32>; 4] {
                 [self.image(), self.rgba(), self.depth(), self.host_depth()]
+            }
+            fn size(&self) -> (u32, u32) {
+                <$t>::size(self)
             }
         }
     };

@@ -13,7 +13,7 @@ use crate::context::{Shared, TxavContext};
 use crate::io::{host_camera, FrameIo, Role, TxavDepthConvention};
 use crate::renderer::{incomplete_unless, TxavRenderer};
 use crate::status::{array, guard, invalid, non_null, object, object_mut, put, quiet, set_error, Failure};
-use crate::targets::{plane, set_convention, set_image};
+use crate::targets::{plane, set_convention, set_depth_values, set_image, Host};
 use crate::TxavStatus;
 
 /// Tile-bin intersections a scene starts with per Gaussian (the training default; the bins
@@ -33,6 +33,17 @@ pub struct TxavScene {
     io: FrameIo,
     /// The recorded frame and its id, until [`txav_scene_completed`].
     pending: Option<(HostRecording, u64)>,
+}
+
+impl Host for TxavScene {
+    const NAME: &'static str = "scene";
+    type Target = Scene;
+    fn target(&self) -> &Scene {
+        &self.scene
+    }
+    fn parts(&mut self) -> (&mut Scene, &mut FrameIo) {
+        (&mut self.scene, &mut self.io)
+    }
 }
 
 /// A scene of `width × height` on `ctx` for up to `max_gaussians` Gaussians in all (the sum of
@@ -265,7 +276,7 @@ pub unsafe extern "C" fn txav_scene_completed(
 #[no_mangle]
 pub unsafe extern "C" fn txav_scene_image_buffer(scene: *const TxavScene) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(scene, 0, |s| &s.scene) }
+    unsafe { plane(scene, 0) }
 }
 
 /// The scene's premultiplied RGBA, planar `[4][H][W]` (`txav_renderer_rgba_buffer`).
@@ -275,7 +286,7 @@ pub unsafe extern "C" fn txav_scene_image_buffer(scene: *const TxavScene) -> u64
 #[no_mangle]
 pub unsafe extern "C" fn txav_scene_rgba_buffer(scene: *const TxavScene) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(scene, 1, |s| &s.scene) }
+    unsafe { plane(scene, 1) }
 }
 
 /// The scene's expected view depth `[H][W]` (`txav_renderer_depth_buffer`).
@@ -285,7 +296,7 @@ pub unsafe extern "C" fn txav_scene_rgba_buffer(scene: *const TxavScene) -> u64 
 #[no_mangle]
 pub unsafe extern "C" fn txav_scene_depth_buffer(scene: *const TxavScene) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(scene, 2, |s| &s.scene) }
+    unsafe { plane(scene, 2) }
 }
 
 /// The scene's host depth `[H][W]` (`txav_renderer_host_depth_buffer`).
@@ -295,7 +306,7 @@ pub unsafe extern "C" fn txav_scene_depth_buffer(scene: *const TxavScene) -> u64
 #[no_mangle]
 pub unsafe extern "C" fn txav_scene_host_depth_buffer(scene: *const TxavScene) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(scene, 3, |s| &s.scene) }
+    unsafe { plane(scene, 3) }
 }
 
 /// `txav_renderer_set_depth_convention` for the scene.
@@ -309,11 +320,8 @@ pub unsafe extern "C" fn txav_scene_set_depth_convention(
     near: f32,
     far: f32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live scene used by no other call.
-        let s = unsafe { object_mut(scene, "scene")? };
-        set_convention(&mut s.scene, kind, near, far)
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_convention(scene, kind, near, far) }
 }
 
 /// `txav_renderer_set_depth_values` for the scene.
@@ -326,35 +334,8 @@ pub unsafe extern "C" fn txav_scene_set_depth_values(
     values: *const f32,
     count: u32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live scene used by no other call.
-        let s = unsafe { object_mut(scene, "scene")? };
-        let size = s.scene.size();
-        // SAFETY: the caller guarantees `count` readable floats.
-        unsafe { s.io.set_depth_values(size, values, count) }
-    })
-}
-
-/// The scene's image setter `role` of [`scene_depth_image`] and the targets.
-///
-/// # Safety
-/// `scene` must be live; a non-null image as `txav_renderer_set_depth_image` requires.
-unsafe fn scene_image(
-    scene: *mut TxavScene,
-    role: Role,
-    image: u64,
-    format: i32,
-    layout: i32,
-    w: u32,
-    h: u32,
-) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live scene used by no other call.
-        let s = unsafe { object_mut(scene, "scene")? };
-        let size = s.scene.size();
-        // SAFETY: the caller vouches for a non-null image.
-        unsafe { set_image(&mut s.io, size, role, image, format, layout, w, h) }
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_depth_values(scene, values, count) }
 }
 
 /// `txav_renderer_set_depth_image` for the scene.
@@ -371,7 +352,7 @@ pub unsafe extern "C" fn txav_scene_set_depth_image(
     height: u32,
 ) -> TxavStatus {
     // SAFETY: as the caller guarantees.
-    unsafe { scene_image(scene, Role::HostDepth, image, format, layout, width, height) }
+    unsafe { set_image(scene, Role::HostDepth, image, format, layout, width, height) }
 }
 
 /// `txav_renderer_set_color_target` for the scene.
@@ -388,7 +369,7 @@ pub unsafe extern "C" fn txav_scene_set_color_target(
     height: u32,
 ) -> TxavStatus {
     // SAFETY: as the caller guarantees.
-    unsafe { scene_image(scene, Role::Color, image, format, layout, width, height) }
+    unsafe { set_image(scene, Role::Color, image, format, layout, width, height) }
 }
 
 /// `txav_renderer_set_depth_target` for the scene.
@@ -405,5 +386,5 @@ pub unsafe extern "C" fn txav_scene_set_depth_target(
     height: u32,
 ) -> TxavStatus {
     // SAFETY: as the caller guarantees.
-    unsafe { scene_image(scene, Role::Depth, image, format, layout, width, height) }
+    unsafe { set_image(scene, Role::Depth, image, format, layout, width, height) }
 }

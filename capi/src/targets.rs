@@ -3,51 +3,91 @@
 
 use crate::io::{convention, handle, host_image, FrameIo, Role, Target, TxavDepthConvention};
 use crate::renderer::TxavRenderer;
-use crate::status::{guard, object_mut, quiet, Failure};
+use crate::status::{guard, object_mut, quiet};
 use crate::TxavStatus;
+
+/// A renderer or a scene as its C setters reach it: the buffers, depth and image setters of the
+/// two are the same steps on its [`Target`] and its [`FrameIo`], only the handle differs.
+pub(crate) trait Host {
+    /// The handle's argument name in a refusal.
+    const NAME: &'static str;
+    type Target: Target;
+    fn target(&self) -> &Self::Target;
+    fn parts(&mut self) -> (&mut Self::Target, &mut FrameIo);
+}
+
+impl Host for TxavRenderer {
+    const NAME: &'static str = "renderer";
+    type Target = avatar::Renderer;
+    fn target(&self) -> &avatar::Renderer {
+        &self.renderer
+    }
+    fn parts(&mut self) -> (&mut avatar::Renderer, &mut FrameIo) {
+        (&mut self.renderer, &mut self.io)
+    }
+}
 
 /// The handle of buffer `which` ([`Target::buffers`]) of the renderer or scene `p`, 0 for null.
 ///
 /// # Safety
 /// `p` must be null or live.
-pub(crate) unsafe fn plane<T, U: Target>(p: *const T, which: usize, target: impl Fn(&T) -> &U) -> u64 {
+pub(crate) unsafe fn plane<H: Host>(p: *const H, which: usize) -> u64 {
     // SAFETY: null or live, as the caller guarantees.
-    quiet(0, || unsafe { p.as_ref() }.map_or(0, |t| handle(target(t).buffers()[which])))
+    quiet(0, || unsafe { p.as_ref() }.map_or(0, |h| handle(h.target().buffers()[which])))
 }
 
-/// [`txav_renderer_set_depth_convention`] of any target.
-pub(crate) fn set_convention(
-    target: &mut impl Target,
-    kind: TxavDepthConvention,
-    near: f32,
-    far: f32,
-) -> Result<(), Failure> {
-    target.set_occlusion(convention(kind, near, far)?)?;
-    Ok(())
-}
-
-/// [`txav_renderer_set_depth_image`] and the targets' setters of any target.
+/// [`txav_renderer_set_depth_convention`] of any host.
 ///
 /// # Safety
-/// A non-null `image` must be what [`engine::HostImage::new`] requires while it stays set.
+/// `p` must be live.
+pub(crate) unsafe fn set_convention<H: Host>(p: *mut H, kind: TxavDepthConvention, near: f32, far: f32) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live object used by no other call.
+        let (target, _) = unsafe { object_mut(p, H::NAME)? }.parts();
+        target.set_occlusion(convention(kind, near, far)?)?;
+        Ok(())
+    })
+}
+
+/// [`txav_renderer_set_depth_values`] of any host.
+///
+/// # Safety
+/// `p` must be live and `values` hold `count` readable floats.
+pub(crate) unsafe fn set_depth_values<H: Host>(p: *mut H, values: *const f32, count: u32) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live object used by no other call.
+        let (target, io) = unsafe { object_mut(p, H::NAME)? }.parts();
+        // SAFETY: the caller guarantees `count` readable floats.
+        unsafe { io.set_depth_values(target.size(), values, count) }
+    })
+}
+
+/// [`txav_renderer_set_depth_image`] and the targets' setters of any host.
+///
+/// # Safety
+/// `p` must be live; a non-null `image` must be what [`engine::HostImage::new`] requires while it
+/// stays set.
 #[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn set_image(
-    io: &mut FrameIo,
-    size: (u32, u32),
+pub(crate) unsafe fn set_image<H: Host>(
+    p: *mut H,
     role: Role,
     image: u64,
     format: i32,
     layout: i32,
     width: u32,
     height: u32,
-) -> Result<(), Failure> {
-    // SAFETY: the caller vouches for a non-null image.
-    let image = unsafe { host_image(role, size, image, format, layout, (width, height))? };
-    match role {
-        Role::HostDepth => io.set_depth_image(image),
-        _ => io.set_target(role, image),
-    }
-    Ok(())
+) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live object used by no other call.
+        let (target, io) = unsafe { object_mut(p, H::NAME)? }.parts();
+        // SAFETY: the caller vouches for a non-null image.
+        let image = unsafe { host_image(role, target.size(), image, format, layout, (width, height))? };
+        match role {
+            Role::HostDepth => io.set_depth_image(image),
+            _ => io.set_target(role, image),
+        }
+        Ok(())
+    })
 }
 
 /// The `VkBuffer` (as its 64-bit handle) holding the last frame's image over the avatar's
@@ -60,7 +100,7 @@ pub(crate) unsafe fn set_image(
 #[no_mangle]
 pub unsafe extern "C" fn txav_renderer_image_buffer(renderer: *const TxavRenderer) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(renderer, 0, |r| &r.renderer) }
+    unsafe { plane(renderer, 0) }
 }
 
 /// The `VkBuffer` holding the last frame without a background, planar `[4][H][W]` floats:
@@ -72,7 +112,7 @@ pub unsafe extern "C" fn txav_renderer_image_buffer(renderer: *const TxavRendere
 #[no_mangle]
 pub unsafe extern "C" fn txav_renderer_rgba_buffer(renderer: *const TxavRenderer) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(renderer, 1, |r| &r.renderer) }
+    unsafe { plane(renderer, 1) }
 }
 
 /// The `VkBuffer` holding the last frame's expected view depth `[H][W]` (floats, camera units
@@ -83,7 +123,7 @@ pub unsafe extern "C" fn txav_renderer_rgba_buffer(renderer: *const TxavRenderer
 #[no_mangle]
 pub unsafe extern "C" fn txav_renderer_depth_buffer(renderer: *const TxavRenderer) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(renderer, 2, |r| &r.renderer) }
+    unsafe { plane(renderer, 2) }
 }
 
 /// The `VkBuffer` of the host depth `[H][W]` (floats, row-major, in the convention set with
@@ -99,7 +139,7 @@ pub unsafe extern "C" fn txav_renderer_depth_buffer(renderer: *const TxavRendere
 #[no_mangle]
 pub unsafe extern "C" fn txav_renderer_host_depth_buffer(renderer: *const TxavRenderer) -> u64 {
     // SAFETY: as the caller guarantees.
-    unsafe { plane(renderer, 3, |r| &r.renderer) }
+    unsafe { plane(renderer, 3) }
 }
 
 /// Renders the next frames behind the host's depth (a Gaussian farther than the host's view
@@ -119,11 +159,8 @@ pub unsafe extern "C" fn txav_renderer_set_depth_convention(
     near: f32,
     far: f32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live renderer used by no other call.
-        let r = unsafe { object_mut(renderer, "renderer")? };
-        set_convention(&mut r.renderer, kind, near, far)
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_convention(renderer, kind, near, far) }
 }
 
 /// The host depth as `count` floats (`width × height`, row-major, the renderer's size), copied
@@ -138,13 +175,8 @@ pub unsafe extern "C" fn txav_renderer_set_depth_values(
     values: *const f32,
     count: u32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live renderer used by no other call.
-        let r = unsafe { object_mut(renderer, "renderer")? };
-        let size = r.renderer.size();
-        // SAFETY: the caller guarantees `count` readable floats.
-        unsafe { r.io.set_depth_values(size, values, count) }
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_depth_values(renderer, values, count) }
 }
 
 /// The host's depth image, copied into [`txav_renderer_host_depth_buffer`] at the start of every
@@ -169,13 +201,8 @@ pub unsafe extern "C" fn txav_renderer_set_depth_image(
     width: u32,
     height: u32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live renderer used by no other call.
-        let r = unsafe { object_mut(renderer, "renderer")? };
-        let size = r.renderer.size();
-        // SAFETY: the caller vouches for a non-null image.
-        unsafe { set_image(&mut r.io, size, Role::HostDepth, image, format, layout, width, height) }
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_image(renderer, Role::HostDepth, image, format, layout, width, height) }
 }
 
 /// The host's colour image the next frames' premultiplied RGBA is written into, after each
@@ -199,13 +226,8 @@ pub unsafe extern "C" fn txav_renderer_set_color_target(
     width: u32,
     height: u32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live renderer used by no other call.
-        let r = unsafe { object_mut(renderer, "renderer")? };
-        let size = r.renderer.size();
-        // SAFETY: the caller vouches for a non-null image.
-        unsafe { set_image(&mut r.io, size, Role::Color, image, format, layout, width, height) }
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_image(renderer, Role::Color, image, format, layout, width, height) }
 }
 
 /// The host's `VK_FORMAT_R32_SFLOAT` image the next frames' expected view depth is written into
@@ -223,11 +245,6 @@ pub unsafe extern "C" fn txav_renderer_set_depth_target(
     width: u32,
     height: u32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live renderer used by no other call.
-        let r = unsafe { object_mut(renderer, "renderer")? };
-        let size = r.renderer.size();
-        // SAFETY: the caller vouches for a non-null image.
-        unsafe { set_image(&mut r.io, size, Role::Depth, image, format, layout, width, height) }
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_image(renderer, Role::Depth, image, format, layout, width, height) }
 }

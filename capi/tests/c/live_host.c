@@ -14,89 +14,22 @@
  * ("refused: <what> <status> <message>"). With TEXAVATARS_VALIDATION=1 the validation layer is
  * on (its messages go to stdout). */
 #include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <vulkan/vulkan.h>
 
-#include "texavatars.h"
+#include "common.h"
 
-#define VK(call)                                                                      \
-    do {                                                                              \
-        VkResult r_ = (call);                                                         \
-        if (r_ != VK_SUCCESS) {                                                       \
-            fprintf(stderr, "%s failed: %d\n", #call, (int)r_);                       \
-            exit(2);                                                                  \
-        }                                                                             \
-    } while (0)
-#define TXAV(call)                                                                    \
-    do {                                                                              \
-        TxavStatus s_ = (call);                                                       \
-        if (s_ != TXAV_OK) {                                                          \
-            fprintf(stderr, "%s failed: %d %s\n", #call, (int)s_, txav_last_error()); \
-            exit(3);                                                                  \
-        }                                                                             \
-    } while (0)
-
-static VkPhysicalDevice pd;
-static VkDevice device;
-static VkQueue queue;
-static VkCommandBuffer cmd;
-static VkFence fence;
+static VkHost vk;
 static const char *outdir;
-
-static void refused(const char *what, TxavStatus s) {
-    printf("refused: %s %d %s\n", what, (int)s, txav_last_error());
-    if (s == TXAV_OK) exit(4);
-}
-
-static uint32_t memory_type(uint32_t bits, VkMemoryPropertyFlags flags) {
-    VkPhysicalDeviceMemoryProperties props;
-    vkGetPhysicalDeviceMemoryProperties(pd, &props);
-    for (uint32_t i = 0; i < props.memoryTypeCount; ++i)
-        if ((bits & (1u << i)) && (props.memoryTypes[i].propertyFlags & flags) == flags) return i;
-    fprintf(stderr, "no memory type\n");
-    exit(2);
-}
-
-typedef struct {
-    VkBuffer buffer;
-    VkDeviceMemory memory;
-    VkDeviceSize bytes;
-} HostBuf;
-
-static HostBuf host_buffer(VkDeviceSize bytes) {
-    HostBuf b = {VK_NULL_HANDLE, VK_NULL_HANDLE, bytes};
-    VkBufferCreateInfo bci = {VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
-    bci.size = bytes;
-    bci.usage = VK_BUFFER_USAGE_TRANSFER_DST_BIT | VK_BUFFER_USAGE_TRANSFER_SRC_BIT;
-    VK(vkCreateBuffer(device, &bci, NULL, &b.buffer));
-    VkMemoryRequirements req;
-    vkGetBufferMemoryRequirements(device, b.buffer, &req);
-    VkMemoryAllocateInfo mai = {VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
-    mai.allocationSize = req.size;
-    mai.memoryTypeIndex =
-        memory_type(req.memoryTypeBits, VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT);
-    VK(vkAllocateMemory(device, &mai, NULL, &b.memory));
-    VK(vkBindBufferMemory(device, b.buffer, b.memory, 0));
-    return b;
-}
-
-static void free_buffer(HostBuf *b) {
-    vkDestroyBuffer(device, b->buffer, NULL);
-    vkFreeMemory(device, b->memory, NULL);
-}
 
 /* Writes the first `bytes` of `b` to OUTDIR/name. */
 static void save(const char *name, HostBuf *b, VkDeviceSize bytes) {
     char path[4096];
     snprintf(path, sizeof path, "%s/%s", outdir, name);
     void *mapped;
-    VK(vkMapMemory(device, b->memory, 0, bytes, 0, &mapped));
+    VK(vkMapMemory(vk.device, b->memory, 0, bytes, 0, &mapped));
     FILE *f = fopen(path, "wb");
     if (!f || fwrite(mapped, 1, bytes, f) != bytes) { perror(path); exit(2); }
     fclose(f);
-    vkUnmapMemory(device, b->memory);
+    vkUnmapMemory(vk.device, b->memory);
 }
 
 static void save_floats(const char *name, const float *values, size_t count) {
@@ -127,20 +60,20 @@ static Img make_image(VkFormat format, uint32_t w, uint32_t h) {
     ici.usage = VK_IMAGE_USAGE_TRANSFER_SRC_BIT | VK_IMAGE_USAGE_TRANSFER_DST_BIT;
     ici.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
     ici.initialLayout = VK_IMAGE_LAYOUT_UNDEFINED;
-    VK(vkCreateImage(device, &ici, NULL, &m.image));
+    VK(vkCreateImage(vk.device, &ici, NULL, &m.image));
     VkMemoryRequirements req;
-    vkGetImageMemoryRequirements(device, m.image, &req);
+    vkGetImageMemoryRequirements(vk.device, m.image, &req);
     VkMemoryAllocateInfo mai = {VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
     mai.allocationSize = req.size;
-    mai.memoryTypeIndex = memory_type(req.memoryTypeBits, 0);
-    VK(vkAllocateMemory(device, &mai, NULL, &m.memory));
-    VK(vkBindImageMemory(device, m.image, m.memory, 0));
+    mai.memoryTypeIndex = memory_type(vk.pd, req.memoryTypeBits, 0);
+    VK(vkAllocateMemory(vk.device, &mai, NULL, &m.memory));
+    VK(vkBindImageMemory(vk.device, m.image, m.memory, 0));
     return m;
 }
 
 static void free_image(Img *m) {
-    vkDestroyImage(device, m->image, NULL);
-    vkFreeMemory(device, m->memory, NULL);
+    vkDestroyImage(vk.device, m->image, NULL);
+    vkFreeMemory(vk.device, m->memory, NULL);
 }
 
 static void transition(VkImage image, VkImageAspectFlags aspect, VkImageLayout from, VkImageLayout to,
@@ -156,7 +89,7 @@ static void transition(VkImage image, VkImageAspectFlags aspect, VkImageLayout f
     b.subresourceRange.aspectMask = aspect;
     b.subresourceRange.levelCount = 1;
     b.subresourceRange.layerCount = 1;
-    vkCmdPipelineBarrier(cmd, VK_PIPELINE_STAGE_TRANSFER_BIT | VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT,
+    vkCmdPipelineBarrier(vk.cmd, VK_PIPELINE_STAGE_TRANSFER_BIT | VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT,
                          VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 0, NULL, 0, NULL, 1, &b);
 }
 
@@ -165,7 +98,7 @@ static void memory_barrier(VkPipelineStageFlags src, VkPipelineStageFlags dst, V
     VkMemoryBarrier b = {VK_STRUCTURE_TYPE_MEMORY_BARRIER};
     b.srcAccessMask = src_access;
     b.dstAccessMask = dst_access;
-    vkCmdPipelineBarrier(cmd, src, dst, 0, 1, &b, 0, NULL, 0, NULL);
+    vkCmdPipelineBarrier(vk.cmd, src, dst, 0, 1, &b, 0, NULL, 0, NULL);
 }
 
 static VkBufferImageCopy region(VkImageAspectFlags aspect, uint32_t w, uint32_t h) {
@@ -177,21 +110,6 @@ static VkBufferImageCopy region(VkImageAspectFlags aspect, uint32_t w, uint32_t 
     r.imageExtent.height = h;
     r.imageExtent.depth = 1;
     return r;
-}
-
-static void begin(void) {
-    VkCommandBufferBeginInfo cbi = {VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
-    VK(vkBeginCommandBuffer(cmd, &cbi));
-}
-
-static void submit_and_wait(void) {
-    VK(vkEndCommandBuffer(cmd));
-    VkSubmitInfo si = {VK_STRUCTURE_TYPE_SUBMIT_INFO};
-    si.commandBufferCount = 1;
-    si.pCommandBuffers = &cmd;
-    VK(vkQueueSubmit(queue, 1, &si, fence));
-    VK(vkWaitForFences(device, 1, &fence, VK_TRUE, UINT64_MAX));
-    VK(vkResetFences(device, 1, &fence));
 }
 
 /* One frame and what the host does around it. */
@@ -209,7 +127,7 @@ static void render(Frame *f) {
     const VkImageAspectFlags colour = VK_IMAGE_ASPECT_COLOR_BIT;
     TxavStatus done = TXAV_INCOMPLETE;
     for (int attempt = 0; attempt < 2 && done == TXAV_INCOMPLETE; ++attempt) {
-        begin();
+        host_begin(&vk);
         if (f->color)
             transition(f->color, colour, VK_IMAGE_LAYOUT_UNDEFINED, f->color_layout, 0, VK_ACCESS_TRANSFER_WRITE_BIT);
         if (f->depth)
@@ -218,32 +136,32 @@ static void render(Frame *f) {
         if (f->own_depth) {
             /* No barrier of its own: the frame's commands open with a global one. */
             VkBufferImageCopy r = region(VK_IMAGE_ASPECT_DEPTH_BIT, f->w, f->h);
-            vkCmdCopyImageToBuffer(cmd, f->own_depth, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
+            vkCmdCopyImageToBuffer(vk.cmd, f->own_depth, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
                                    (VkBuffer)txav_renderer_host_depth_buffer(f->renderer), 1, &r);
         }
-        TXAV(txav_renderer_record(f->renderer, cmd));
+        TXAV(txav_renderer_record(f->renderer, vk.cmd));
         memory_barrier(VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
                        VK_PIPELINE_STAGE_TRANSFER_BIT, VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT,
                        VK_ACCESS_TRANSFER_READ_BIT);
         VkBufferCopy image = {0, 0, 12 * p}, rgba = {0, 0, 16 * p}, depth = {0, 0, 4 * p};
-        vkCmdCopyBuffer(cmd, (VkBuffer)txav_renderer_image_buffer(f->renderer), f->image.buffer, 1, &image);
-        vkCmdCopyBuffer(cmd, (VkBuffer)txav_renderer_rgba_buffer(f->renderer), f->rgba.buffer, 1, &rgba);
-        vkCmdCopyBuffer(cmd, (VkBuffer)txav_renderer_depth_buffer(f->renderer), f->depth_out.buffer, 1, &depth);
+        vkCmdCopyBuffer(vk.cmd, (VkBuffer)txav_renderer_image_buffer(f->renderer), f->image.buffer, 1, &image);
+        vkCmdCopyBuffer(vk.cmd, (VkBuffer)txav_renderer_rgba_buffer(f->renderer), f->rgba.buffer, 1, &rgba);
+        vkCmdCopyBuffer(vk.cmd, (VkBuffer)txav_renderer_depth_buffer(f->renderer), f->depth_out.buffer, 1, &depth);
         VkBufferImageCopy r = region(colour, f->w, f->h);
         if (f->color) {
             transition(f->color, colour, f->color_layout, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
                        VK_ACCESS_TRANSFER_WRITE_BIT, VK_ACCESS_TRANSFER_READ_BIT);
-            vkCmdCopyImageToBuffer(cmd, f->color, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, f->color_out.buffer, 1, &r);
+            vkCmdCopyImageToBuffer(vk.cmd, f->color, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, f->color_out.buffer, 1, &r);
         }
         if (f->depth) {
             transition(f->depth, colour, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
                        VK_ACCESS_TRANSFER_WRITE_BIT, VK_ACCESS_TRANSFER_READ_BIT);
-            vkCmdCopyImageToBuffer(cmd, f->depth, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, f->depth_image_out.buffer, 1,
+            vkCmdCopyImageToBuffer(vk.cmd, f->depth, VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, f->depth_image_out.buffer, 1,
                                    &r);
         }
         memory_barrier(VK_PIPELINE_STAGE_TRANSFER_BIT, VK_PIPELINE_STAGE_HOST_BIT, VK_ACCESS_TRANSFER_WRITE_BIT,
                        VK_ACCESS_HOST_READ_BIT);
-        submit_and_wait();
+        host_submit_and_wait(&vk);
         done = txav_renderer_completed(f->renderer);
     }
     if (done != TXAV_OK) { fprintf(stderr, "completed: %d %s\n", (int)done, txav_last_error()); exit(3); }
@@ -289,58 +207,9 @@ int main(int argc, char **argv) {
     const float *place_r = floats(9), *place_t = floats(3), *place_s = floats(1);
     const float *planes = floats(2), *depth_values = (const float *)at;
 
-    const char *validation = "VK_LAYER_KHRONOS_validation";
-    int validate = getenv("TEXAVATARS_VALIDATION") && !strcmp(getenv("TEXAVATARS_VALIDATION"), "1");
-    VkApplicationInfo app = {VK_STRUCTURE_TYPE_APPLICATION_INFO};
-    app.apiVersion = VK_API_VERSION_1_2;
-    VkInstanceCreateInfo ici = {VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO};
-    ici.pApplicationInfo = &app;
-    ici.enabledLayerCount = validate ? 1 : 0;
-    ici.ppEnabledLayerNames = &validation;
-    VkInstance instance;
-    VK(vkCreateInstance(&ici, NULL, &instance));
-    uint32_t count = 16;
-    VkPhysicalDevice devices[16];
-    VkResult listed = vkEnumeratePhysicalDevices(instance, &count, devices);
-    if ((listed != VK_SUCCESS && listed != VK_INCOMPLETE) || count == 0) { fprintf(stderr, "no device\n"); return 2; }
-    pd = devices[0];
-    const char *want = getenv("TEXAVATARS_DEVICE");
-    for (uint32_t i = 0; want && i < count; ++i) {
-        VkPhysicalDeviceProperties p;
-        vkGetPhysicalDeviceProperties(devices[i], &p);
-        if (strstr(p.deviceName, want)) { pd = devices[i]; break; }
-    }
-    uint32_t families = 16;
-    VkQueueFamilyProperties fp[16];
-    vkGetPhysicalDeviceQueueFamilyProperties(pd, &families, fp);
-    uint32_t family = UINT32_MAX;
-    for (uint32_t i = 0; i < families && family == UINT32_MAX; ++i)
-        if ((fp[i].queueFlags & VK_QUEUE_COMPUTE_BIT) && fp[i].timestampValidBits > 0) family = i;
-    if (family == UINT32_MAX) { fprintf(stderr, "no compute queue with timestamps\n"); return 2; }
-    float priority = 1.0f;
-    VkDeviceQueueCreateInfo qci = {VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
-    qci.queueFamilyIndex = family;
-    qci.queueCount = 1;
-    qci.pQueuePriorities = &priority;
-    VkDeviceCreateInfo dci = {VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO};
-    dci.queueCreateInfoCount = 1;
-    dci.pQueueCreateInfos = &qci;
-    VK(vkCreateDevice(pd, &dci, NULL, &device));
-    vkGetDeviceQueue(device, family, 0, &queue);
-    VkCommandPoolCreateInfo pci = {VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
-    pci.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
-    pci.queueFamilyIndex = family;
-    VkCommandPool pool;
-    VK(vkCreateCommandPool(device, &pci, NULL, &pool));
-    VkCommandBufferAllocateInfo cai = {VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
-    cai.commandPool = pool;
-    cai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
-    cai.commandBufferCount = 1;
-    VK(vkAllocateCommandBuffers(device, &cai, &cmd));
-    VkFenceCreateInfo fci = {VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
-    VK(vkCreateFence(device, &fci, NULL, &fence));
+    vk = host_open();
 
-    TxavHostVulkan host = {(const void *)vkGetInstanceProcAddr, instance, pd, device, family, queue};
+    TxavHostVulkan host = host_vulkan(&vk);
     TxavContext *ctx;
     TXAV(txav_context_create(&host, &ctx));
     TxavAvatar *avatar;
@@ -417,11 +286,11 @@ int main(int argc, char **argv) {
     f.renderer = renderer;
     f.w = w;
     f.h = h;
-    f.image = host_buffer(12 * p);
-    f.rgba = host_buffer(16 * p);
-    f.depth_out = host_buffer(4 * p);
-    f.color_out = host_buffer(8 * p);
-    f.depth_image_out = host_buffer(4 * p);
+    f.image = host_buffer(&vk, 12 * p);
+    f.rgba = host_buffer(&vk, 16 * p);
+    f.depth_out = host_buffer(&vk, 4 * p);
+    f.color_out = host_buffer(&vk, 8 * p);
+    f.depth_image_out = host_buffer(&vk, 4 * p);
     f.color = color16.image;
     f.color_layout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
     f.depth = depth32.image;
@@ -445,19 +314,19 @@ int main(int argc, char **argv) {
     f.color = VK_NULL_HANDLE;
 
     /* The host's depth as a D32 image, filled from the values. */
-    HostBuf staging = host_buffer(4 * p);
+    HostBuf staging = host_buffer(&vk, 4 * p);
     void *mapped;
-    VK(vkMapMemory(device, staging.memory, 0, 4 * p, 0, &mapped));
+    VK(vkMapMemory(vk.device, staging.memory, 0, 4 * p, 0, &mapped));
     memcpy(mapped, depth_values, 4 * p);
-    vkUnmapMemory(device, staging.memory);
-    begin();
+    vkUnmapMemory(vk.device, staging.memory);
+    host_begin(&vk);
     transition(host_d32.image, VK_IMAGE_ASPECT_DEPTH_BIT, VK_IMAGE_LAYOUT_UNDEFINED,
                VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 0, VK_ACCESS_TRANSFER_WRITE_BIT);
     VkBufferImageCopy fill = region(VK_IMAGE_ASPECT_DEPTH_BIT, w, h);
-    vkCmdCopyBufferToImage(cmd, staging.buffer, host_d32.image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &fill);
+    vkCmdCopyBufferToImage(vk.cmd, staging.buffer, host_d32.image, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 1, &fill);
     transition(host_d32.image, VK_IMAGE_ASPECT_DEPTH_BIT, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL,
                VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, VK_ACCESS_TRANSFER_WRITE_BIT, VK_ACCESS_TRANSFER_READ_BIT);
-    submit_and_wait();
+    host_submit_and_wait(&vk);
 
     refused("convention", txav_renderer_set_depth_convention(renderer, 7, planes[0], planes[1]));
     refused("convention far", txav_renderer_set_depth_convention(renderer, TXAV_DEPTH_STANDARD, 1.0f, 0.5f));
@@ -496,13 +365,10 @@ int main(int argc, char **argv) {
     txav_avatar_destroy(avatar);
     txav_context_destroy(ctx);
     HostBuf *buffers[] = {&f.image, &f.rgba, &f.depth_out, &f.color_out, &f.depth_image_out, &staging};
-    for (size_t i = 0; i < sizeof buffers / sizeof *buffers; ++i) free_buffer(buffers[i]);
+    for (size_t i = 0; i < sizeof buffers / sizeof *buffers; ++i) free_buffer(&vk, buffers[i]);
     Img *images[] = {&color16, &color8, &depth32, &host_d32};
     for (size_t i = 0; i < sizeof images / sizeof *images; ++i) free_image(images[i]);
-    vkDestroyFence(device, fence, NULL);
-    vkDestroyCommandPool(device, pool, NULL);
-    vkDestroyDevice(device, NULL);
-    vkDestroyInstance(instance, NULL);
+    host_close(&vk);
     free(far_plane);
     free(input);
     printf("done %ux%u\n", w, h);

@@ -29,7 +29,7 @@ use texavatars::model::TrainConfig;
 use texavatars::play::frame_input;
 use texavatars::train::Trainer;
 
-use support::{dataset, env_u32};
+use support::{dataset, env_u32, write_report};
 
 const MIB: f64 = (1u64 << 20) as f64;
 
@@ -166,12 +166,6 @@ fn main() {
         }
     }
     let report = json!({ "bench": "runtime", "device": ctx.caps().device_name, "cases": cases });
-    let dir = std::env::var_os("BENCH_OUT_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/bench"));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("runtime.json");
-    texavatars::write_atomic(&path, serde_json::to_string_pretty(&report).unwrap().as_bytes()).unwrap();
-    println!("report: {}", path.display());
+    write_report("runtime", &report);
     let _ = std::fs::remove_dir_all(&scratch);
 }

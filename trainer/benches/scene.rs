@@ -15,7 +15,6 @@
 
 mod support;
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use avatar::{Avatar, AvatarFile, DepthConvention, Member, Placement, Pose, Renderer, Scene};
@@ -26,7 +25,7 @@ use texavatars::model::TrainConfig;
 use texavatars::play::frame_input;
 use texavatars::train::Trainer;
 
-use support::{dataset, env_u32};
+use support::{dataset, env_u32, write_report};
 
 fn stage_ms(ctx: &Context, prefix: &str, frames: u32) -> f64 {
     let total: f64 =
@@ -173,12 +172,6 @@ fn main() {
         "bench": "scene", "device": Context::headless().unwrap().caps().device_name,
         "scenes": scenes, "renderer": renderer, "creation": creation,
     });
-    let dir = std::env::var_os("BENCH_OUT_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/bench"));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("scene.json");
-    texavatars::write_atomic(&path, serde_json::to_string_pretty(&report).unwrap().as_bytes()).unwrap();
-    println!("report: {}", path.display());
+    write_report("scene", &report);
     let _ = std::fs::remove_dir_all(&scratch);
 }

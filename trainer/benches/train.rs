@@ -17,7 +17,7 @@
 
 mod support;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use engine::Context;
@@ -25,7 +25,7 @@ use serde_json::{json, Value};
 use texavatars::model::TrainConfig;
 use texavatars::train::Trainer;
 
-use support::{dataset, env_u32};
+use support::{dataset, env_u32, write_report};
 
 struct Case {
     name: &'static str,
@@ -36,6 +36,14 @@ struct Case {
     timed: u32,
     /// The VGG perceptual term on from the first iteration (else off).
     perceptual: bool,
+}
+
+impl Case {
+    /// `preset` at `size`, one warm-up and one timed iteration at full resolution, no perceptual
+    /// term: the cases below say only where they differ.
+    fn new(name: &'static str, preset: &'static str, size: (u32, u32)) -> Self {
+        Case { name, preset, size, downscale: 1, warmup: 1, timed: 1, perceptual: false }
+    }
 }
 
 fn run_case(ctx: &Context, case: &Case, scratch: &Path) -> Value {
@@ -104,113 +112,44 @@ fn main() {
     let mut cases = Vec::new();
     if full {
         cases.push(Case {
-            name: "small, 128² (256² /2)",
-            preset: "small",
-            size: (256, 256),
             downscale: 2,
             warmup: 3,
             timed: iters,
-            perceptual: false,
+            ..Case::new("small, 128² (256² /2)", "small", (256, 256))
         });
-        cases.push(Case {
-            name: "small, 256²",
-            preset: "small",
-            size: (256, 256),
-            downscale: 1,
-            warmup: 3,
-            timed: iters,
-            perceptual: false,
-        });
-        cases.push(Case {
-            name: "small, 550×802",
-            preset: "small",
-            size: (550, 802),
-            downscale: 1,
-            warmup: 2,
-            timed: iters.div_ceil(2),
-            perceptual: false,
-        });
+        cases.push(Case { warmup: 3, timed: iters, ..Case::new("small, 256²", "small", (256, 256)) });
+        cases.push(Case { warmup: 2, timed: iters.div_ceil(2), ..Case::new("small, 550×802", "small", (550, 802)) });
         let (paper, paper_full, perceptual) = (
             env_u32("TRAIN_BENCH_PAPER", 1) != 0,
             env_u32("TRAIN_BENCH_PAPER_FULL", 0) != 0,
             env_u32("TRAIN_BENCH_PERCEPTUAL", 0) != 0,
         );
         if perceptual {
-            cases.push(Case {
-                name: "small, 256², perceptual",
-                preset: "small",
-                size: (256, 256),
-                downscale: 1,
-                warmup: 1,
-                timed: 1,
-                perceptual: true,
-            });
+            cases.push(Case { perceptual: true, ..Case::new("small, 256², perceptual", "small", (256, 256)) });
         }
         if perceptual && paper_full {
-            cases.push(Case {
-                name: "small, 550×802, perceptual",
-                preset: "small",
-                size: (550, 802),
-                downscale: 1,
-                warmup: 1,
-                timed: 1,
-                perceptual: true,
-            });
+            cases.push(Case { perceptual: true, ..Case::new("small, 550×802, perceptual", "small", (550, 802)) });
         }
         if paper {
-            cases.push(Case {
-                name: "paper, 256²",
-                preset: "paper",
-                size: (256, 256),
-                downscale: 1,
-                warmup: 1,
-                timed: 2,
-                perceptual: false,
-            });
+            cases.push(Case { timed: 2, ..Case::new("paper, 256²", "paper", (256, 256)) });
         }
         if paper_full {
-            cases.push(Case {
-                name: "paper, 550×802",
-                preset: "paper",
-                size: (550, 802),
-                downscale: 1,
-                warmup: 1,
-                timed: 2,
-                perceptual: false,
-            });
+            cases.push(Case { timed: 2, ..Case::new("paper, 550×802", "paper", (550, 802)) });
             if perceptual {
                 cases.push(Case {
-                    name: "paper, 550×802, perceptual",
-                    preset: "paper",
-                    size: (550, 802),
-                    downscale: 1,
-                    warmup: 1,
                     timed: 2,
                     perceptual: true,
+                    ..Case::new("paper, 550×802, perceptual", "paper", (550, 802))
                 });
             }
         }
     } else {
-        cases.push(Case {
-            name: "smoke: small, 64²",
-            preset: "small",
-            size: (64, 64),
-            downscale: 1,
-            warmup: 1,
-            timed: 3,
-            perceptual: false,
-        });
+        cases.push(Case { timed: 3, ..Case::new("smoke: small, 64²", "small", (64, 64)) });
     }
     let results: Vec<Value> = cases.iter().map(|c| run_case(&ctx, c, &scratch)).collect();
     let _ = std::fs::remove_dir_all(&scratch);
     if full {
-        let dir = std::env::var_os("BENCH_OUT_DIR")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/bench"));
         let report = json!({ "bench": "train", "device": ctx.caps().device_name, "cases": results });
-        let path = dir.join("train.json");
-        texavatars::write_atomic(&path, serde_json::to_string_pretty(&report).expect("JSON").as_bytes())
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        println!("report: {}", path.display());
+        write_report("train", &report);
     }
 }

@@ -1,8 +1,22 @@
-//! What the trainer's benches share: their synthetic datasets and environment knobs.
+//! What the trainer's benches share: their synthetic datasets, environment knobs and where
+//! their reports go.
 
 use std::path::{Path, PathBuf};
 
+use serde_json::Value;
 use texavatars::synth::{generate, SynthConfig};
+
+/// Writes `report` to `target/bench/{bench}.json` (or `$BENCH_OUT_DIR/{bench}.json`), atomically,
+/// and says where.
+pub fn write_report(bench: &str, report: &Value) {
+    let dir = std::env::var_os("BENCH_OUT_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/bench"));
+    let path = dir.join(format!("{bench}.json"));
+    texavatars::write_atomic(&path, serde_json::to_string_pretty(report).expect("JSON").as_bytes())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    println!("report: {}", path.display());
+}
 
 /// An environment variable as a number, or `default`.
 pub fn env_u32(name: &str, default: u32) -> u32 {

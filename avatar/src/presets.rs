@@ -154,24 +154,8 @@ impl TexAvatarsStacks for StackSpec {
         assert!(levels - 1 <= cfg.geometry_widths.len(), "D_g at R = {} needs {} widths", cfg.r, levels - 1);
         let mut widths: Vec<usize> = cfg.geometry_widths[..levels - 1].to_vec();
         widths.push(cfg.geometry_out);
-        let (mut from, mut cin, mut side) = ("feature".to_string(), cfg.feature_channels, cfg.feature_size);
-        for (j, &cout) in widths.iter().enumerate() {
-            side *= 2;
-            let last = j + 1 == widths.len();
-            let to = if last { "geometry".to_string() } else { format!("geometry.{j}") };
-            self.tensor(&to, cout, side, side);
-            self.layer(
-                &format!("geometry.up{j}"),
-                LayerKind::ConvTranspose4x4,
-                (&from, 0),
-                cin,
-                (&to, 0),
-                cout,
-                if last { Activation::None } else { LEAKY },
-                group,
-            );
-            (from, cin) = (to, cout);
-        }
+        let input = ("feature".to_string(), cfg.feature_channels, cfg.feature_size);
+        add_up_chain(self, input, &widths, ("geometry.up", "geometry."), "geometry", group);
     }
 
     /// `D_a`: transposed convs to the concat side, concat with the view embedding (two stride-2
@@ -234,24 +218,7 @@ impl TexAvatarsStacks for StackSpec {
         assert!(levels - 1 <= cfg.appearance_top.len(), "D_a at R = {} needs {} top widths", cfg.r, levels - 1);
         let mut widths: Vec<usize> = cfg.appearance_top[..levels - 1].to_vec();
         widths.push(cfg.appearance_out);
-        let mut side = cs;
-        for (j, &cout) in widths.iter().enumerate() {
-            side *= 2;
-            let last = j + 1 == widths.len();
-            let to = if last { "appearance".to_string() } else { format!("appearance.top{j}") };
-            self.tensor(&to, cout, side, side);
-            self.layer(
-                &format!("appearance.top{j}"),
-                LayerKind::ConvTranspose4x4,
-                (&from, 0),
-                cin,
-                (&to, 0),
-                cout,
-                if last { Activation::None } else { LEAKY },
-                group,
-            );
-            (from, cin) = (to, cout);
-        }
+        add_up_chain(self, (from, cin, cs), &widths, ("appearance.top", "appearance.top"), "appearance", group);
     }
 
     fn exp2code(cfg: &ModelConfig) -> Self {
@@ -286,5 +253,35 @@ impl TexAvatarsStacks for StackSpec {
         s.add_geometry_decoder(cfg, gg);
         s.add_appearance_decoder(cfg, ga);
         s
+    }
+}
+
+/// Transposed 4×4 convs, each doubling the side, from `(tensor, channels, side)` through
+/// `widths` into `out` (no activation on the last, the decoder's output): layer `j` is named
+/// `{names.0}{j}` and writes `{names.1}{j}`. `D_g` and the top of `D_a` end this way.
+fn add_up_chain(
+    spec: &mut StackSpec,
+    (mut from, mut cin, mut side): (String, usize, usize),
+    widths: &[usize],
+    names: (&str, &str),
+    out: &str,
+    group: usize,
+) {
+    for (j, &cout) in widths.iter().enumerate() {
+        side *= 2;
+        let last = j + 1 == widths.len();
+        let to = if last { out.to_string() } else { format!("{}{j}", names.1) };
+        spec.tensor(&to, cout, side, side);
+        spec.layer(
+            &format!("{}{j}", names.0),
+            LayerKind::ConvTranspose4x4,
+            (&from, 0),
+            cin,
+            (&to, 0),
+            cout,
+            if last { Activation::None } else { LEAKY },
+            group,
+        );
+        (from, cin) = (to, cout);
     }
 }

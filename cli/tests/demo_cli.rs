@@ -3,17 +3,9 @@
 //! and prints the metrics table; a second demo in the same directory reuses the dataset, and
 //! one iteration is too few to clear the 8 dB bar, so it fails with the reason.
 
-use std::process::{Command, Output};
+mod common;
 
-fn texavatars(args: &[&str]) -> Output {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars")
-}
+use common::texavatars;
 
 #[test]
 fn demo_trains_evaluates_and_reports() {

@@ -14,7 +14,7 @@ mod common;
 #[path = "../../trainer/tests/flame_support/mod.rs"]
 mod flame_support;
 
-use common::{stderr, texavatars};
+use common::{s, stderr, texavatars};
 use flame_support::{npy_bytes, npz_bytes, safetensors_bytes, Arr, Rng};
 
 use std::path::{Path, PathBuf};
@@ -26,10 +26,6 @@ use texavatars::flame::{FlameFile, FlameFrame, FlameIdentity};
 
 const N_SHAPE: usize = 10;
 const N_EXPR: usize = 100;
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 struct Fixture {
     dir: PathBuf,

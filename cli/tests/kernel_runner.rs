@@ -4,8 +4,9 @@
 //! the decoder layers, resize and Adam at other shapes and parameters match the engine's
 //! float64 CPU references.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
 use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, ResizeShape};
@@ -15,6 +16,8 @@ use safetensors::{Dtype, SafeTensors};
 use texavatars_cli::kernel_runner::kernels;
 use texavatars_tests::{assert_close, decode, f32s, f64s, Rng};
 
+use common::texavatars;
+
 fn reference(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/reference").join(format!("{name}.safetensors"))
 }
@@ -23,17 +26,6 @@ fn scratch_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("texavatars-kernel-runner-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir
-}
-
-fn texavatars(args: &[&str]) -> std::process::Output {
-    // Runs on lavapipe like the rest of the suite unless TEXAVATARS_DEVICE says otherwise.
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars")
 }
 
 #[test]

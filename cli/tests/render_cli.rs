@@ -8,17 +8,13 @@
 
 mod common;
 
-use common::{stderr, texavatars};
+use common::{s, stderr, texavatars};
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use texavatars::dataset::decode_png;
 use texavatars::synth::SynthConfig;
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// The tiny dataset trained for 3 iterations of the small preset, once per test binary.
 fn run() -> &'static Path {

@@ -7,19 +7,12 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
+/// [`common::texavatars`] (a validation message fails), which must succeed.
 fn texavatars(args: &[&str]) -> Output {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .args(args)
-        .output()
-        .expect("running texavatars");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "texavatars {args:?} failed: {stderr}");
-    assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
+    let out = common::texavatars(args);
+    assert!(out.status.success(), "texavatars {args:?} failed: {}", common::stderr(&out));
     out
 }
 

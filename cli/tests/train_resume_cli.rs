@@ -7,23 +7,11 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 
 use texavatars::checkpoint::Checkpoint;
 
-fn cli() -> Command {
-    let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let mut c = Command::new(env!("CARGO_BIN_EXE_texavatars"));
-    c.env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1");
-    c
-}
-
-fn texavatars(args: &[&str]) -> Output {
-    let out = cli().args(args).output().expect("running texavatars");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
-    out
-}
+use common::{cli, texavatars};
 
 fn iteration(path: &Path) -> u64 {
     Checkpoint::read(path).unwrap_or_else(|e| panic!("{e}")).iteration

@@ -15,20 +15,16 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Output;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use common::view::{assert_presented, difference, finish, screenshot, spawn_view, view, Xvfb};
-use common::{stderr, texavatars};
+use common::{s, stderr, texavatars};
 use x11rb::connection::Connection;
 use x11rb::protocol::xproto::{self, ConnectionExt as _};
 use x11rb::protocol::xtest::ConnectionExt as _;
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// The tiny dataset trained for 3 iterations and exported: `(scratch dir, avatar file)`.
 fn exported() -> &'static (PathBuf, PathBuf) {
@@ -36,10 +32,8 @@ fn exported() -> &'static (PathBuf, PathBuf) {
     RUN.get_or_init(|| {
         let dir = common::scratch("view");
         let run = dir.join("run");
-        common::train_tiny(&run);
         let file = dir.join("avatar.safetensors");
-        let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        common::train_and_export(&run, &file);
         (dir, file)
     })
 }

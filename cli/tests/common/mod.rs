@@ -10,16 +10,18 @@ pub mod view;
 use std::path::Path;
 use std::process::{Command, Output};
 
-/// Runs this build's `texavatars` binary on the test device (`TEXAVATARS_DEVICE`, default
-/// lavapipe) with the validation layer on; a validation message fails the test.
-pub fn texavatars(args: &[&str]) -> Output {
+/// This build's `texavatars` binary on the test device (`TEXAVATARS_DEVICE`, default lavapipe)
+/// with the validation layer on, for a test that spawns it itself.
+pub fn cli() -> Command {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
-    let out = Command::new(env!("CARGO_BIN_EXE_texavatars"))
-        .args(args)
-        .env("TEXAVATARS_DEVICE", device)
-        .env("TEXAVATARS_VALIDATION", "1")
-        .output()
-        .expect("running texavatars");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_texavatars"));
+    c.env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1");
+    c
+}
+
+/// Runs [`cli`] with `args` to its end; a validation message fails the test.
+pub fn texavatars(args: &[&str]) -> Output {
+    let out = cli().args(args).output().expect("running texavatars");
     assert!(!stderr(&out).contains("vulkan: ["), "validation message: {}", stderr(&out));
     out
 }
@@ -35,6 +37,19 @@ pub fn train_tiny(run: &Path) {
     let args = ["train", "--data", data, "--out", out, "--preset", "small", "--iterations", "3", "--eval-views", "1"];
     let o = texavatars(&args);
     assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// A path as an argument of [`texavatars`].
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// [`train_tiny`] into `run`, then its avatar exported to `file`: the export's stderr.
+pub fn train_and_export(run: &Path, file: &Path) -> String {
+    train_tiny(run);
+    let o = texavatars(&["export", "--run", s(run), "--avatar", s(file)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    stderr(&o)
 }
 
 /// The iterations `RUN/loss.csv` logs, in order.

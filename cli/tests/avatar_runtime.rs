@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{stderr, texavatars};
+use common::{s, stderr, texavatars};
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -22,10 +22,6 @@ use safetensors::{Dtype, SafeTensors};
 #[path = "../../avatar/examples/embed_avatar.rs"]
 mod embed_avatar;
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 /// The tiny dataset trained for 3 iterations of the small preset and exported, once per
 /// test binary: `(run, avatar file)`.
 fn exported() -> &'static (PathBuf, PathBuf) {
@@ -33,17 +29,36 @@ fn exported() -> &'static (PathBuf, PathBuf) {
     RUN.get_or_init(|| {
         let dir = common::scratch("avatar-run");
         let run = dir.join("run");
-        common::train_tiny(&run);
         let file = dir.join("out/avatar.safetensors");
-        let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        assert!(stderr(&o).contains("wrote the avatar of iteration 3"), "{}", stderr(&o));
+        let said = common::train_and_export(&run, &file);
+        assert!(said.contains("wrote the avatar of iteration 3"), "{said}");
         (run, file)
     })
 }
 
 fn frame_input<'a>(ds: &'a texavatars::dataset::Dataset, f: usize, camera: &'a Camera) -> FrameInput<'a> {
     texavatars::play::frame_input(&ds.frames[f], camera)
+}
+
+/// The runtime's image of frame `timestep` from training camera `id`, which must not be constant
+/// and must be `Trainer::render`'s floats bit for bit (`what` names the case in a failure).
+fn renders_as_trainer(
+    gpu: &engine::Context,
+    (avatar, renderer): (&Avatar, &mut Renderer),
+    (ds, t): (&texavatars::dataset::Dataset, &mut texavatars::train::Trainer),
+    (timestep, id): (u32, &str),
+    what: &str,
+) -> Vec<f32> {
+    let (f, c) = (ds.frame_index(timestep).unwrap(), ds.camera_index(id).unwrap());
+    let camera = avatar.file().training_camera(id).unwrap();
+    let image = renderer.render(gpu, avatar, &frame_input(ds, f, &camera)).unwrap();
+    let expected = t.render(gpu, f, c).unwrap();
+    assert!(image.iter().any(|&v| v != image[0]), "{what}: a constant image");
+    assert!(
+        image.iter().map(|x| x.to_bits()).eq(expected.iter().map(|x| x.to_bits())),
+        "{what}: the runtime's image differs from Trainer::render"
+    );
+    image
 }
 
 #[test]
@@ -75,16 +90,8 @@ fn the_runtime_renders_what_the_trainer_renders() {
 
     let mut images = Vec::new();
     for (timestep, id) in [(1, "cam03"), (0, "cam03"), (2, ds.cameras[0].id.as_str())] {
-        let (f, c) = (ds.frame_index(timestep).unwrap(), ds.camera_index(id).unwrap());
-        let camera = avatar.file().training_camera(id).unwrap();
-        let image = renderer.render(&gpu, &avatar, &frame_input(&ds, f, &camera)).unwrap();
-        let expected = t.render(&gpu, f, c).unwrap();
-        assert!(image.iter().any(|&v| v != image[0]), "t{timestep} {id}: a constant image");
-        assert!(
-            image.iter().map(|x| x.to_bits()).eq(expected.iter().map(|x| x.to_bits())),
-            "t{timestep} {id}: the runtime's image differs from Trainer::render"
-        );
-        images.push(image);
+        let what = format!("t{timestep} {id}");
+        images.push(renders_as_trainer(&gpu, (&avatar, &mut renderer), (&ds, &mut t), (timestep, id), &what));
     }
     assert_ne!(images[0], images[1], "frames of other expressions rendered alike");
 }
@@ -112,15 +119,7 @@ fn an_ablation_avatar_renders_what_its_trainer_renders() {
     );
     let (w, h) = avatar.file().training_size().unwrap();
     let mut renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
-    let (f, c) = (ds.frame_index(1).unwrap(), ds.camera_index("cam03").unwrap());
-    let camera = avatar.file().training_camera("cam03").unwrap();
-    let image = renderer.render(&gpu, &avatar, &frame_input(&ds, f, &camera)).unwrap();
-    let expected = t.render(&gpu, f, c).unwrap();
-    assert!(image.iter().any(|&v| v != image[0]), "a constant image");
-    assert!(
-        image.iter().map(|x| x.to_bits()).eq(expected.iter().map(|x| x.to_bits())),
-        "the runtime's image of the ablation avatar differs from Trainer::render"
-    );
+    renders_as_trainer(&gpu, (&avatar, &mut renderer), (&ds, &mut t), (1, "cam03"), "the ablation avatar");
 }
 
 #[test]

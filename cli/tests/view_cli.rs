@@ -233,16 +233,14 @@ fn no_display_and_damaged_input_end_with_a_clear_message_and_exit_code() {
     let o = view(None, &["--avatar", s(&damaged)]);
     assert_eq!(code(&o), 1, "{}", stderr(&o));
     assert!(stderr(&o).contains(s(&damaged)) && !stderr(&o).contains("no display"), "{}", stderr(&o));
-    let o = view(None, &["--avatar", s(avatar), "--drive", "/nonexistent/sequence"]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("the driving sequence /nonexistent/sequence does not exist"), "{}", stderr(&o));
-    let o = view(None, &["--avatar", s(avatar), "--size", "0x240"]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("--size 0x240: each side must lie in 1..=8192"), "{}", stderr(&o));
-    let o = view(None, &["--avatar", s(avatar), "--playback-fps", "NaN"]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("--playback-fps NaN: the rate must be a positive"), "{}", stderr(&o));
-    let o = view(None, &["--avatar", s(avatar), "--stats", "/nonexistent/dir/stats.json"]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("the directory /nonexistent/dir does not exist"), "{}", stderr(&o));
+    // Bad options, each refused (exit code 1) saying why.
+    let refused = |option: &[&str], why: &str| {
+        let o = view(None, &[&["--avatar", s(avatar)], option].concat());
+        assert_eq!(code(&o), 1, "{option:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(why), "{option:?}: {}", stderr(&o));
+    };
+    refused(&["--drive", "/nonexistent/sequence"], "the driving sequence /nonexistent/sequence does not exist");
+    refused(&["--size", "0x240"], "--size 0x240: each side must lie in 1..=8192");
+    refused(&["--playback-fps", "NaN"], "--playback-fps NaN: the rate must be a positive");
+    refused(&["--stats", "/nonexistent/dir/stats.json"], "the directory /nonexistent/dir does not exist");
 }

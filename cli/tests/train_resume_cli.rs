@@ -61,20 +61,12 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("drop --preset"), "{}", String::from_utf8_lossy(&out.stderr));
 
-    let out = texavatars(&[
-        "train",
-        "--data",
-        &data,
-        "--out",
-        r,
-        "--resume",
-        "--iterations",
-        "6",
-        "--log-every",
-        "1",
-        "--eval-views",
-        "1",
-    ]);
+    // A resumed run to `iterations`, logging every iteration.
+    let resume = |iterations: &str| {
+        let args = ["train", "--data", &data, "--out", r, "--resume", "--iterations", iterations, "--log-every", "1"];
+        texavatars(&[&args[..], &["--eval-views", "1"]].concat())
+    };
+    let out = resume("6");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && stderr.contains("at iteration 4"), "{stderr}");
     assert_eq!(iteration(&ckpt), 6);
@@ -82,20 +74,7 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
 
     // A damaged newest checkpoint: refused by name, the previous one (iteration 4) used.
     flip_byte(&ckpt, 40);
-    let out = texavatars(&[
-        "train",
-        "--data",
-        &data,
-        "--out",
-        r,
-        "--resume",
-        "--iterations",
-        "7",
-        "--log-every",
-        "1",
-        "--eval-views",
-        "1",
-    ]);
+    let out = resume("7");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(

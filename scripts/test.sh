@@ -17,7 +17,7 @@ cargo test --release --workspace --all-targets
 TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack --test host_frame_kernels --test pipelines
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes
-# to compile one layer's pipelines (23 s without, from an empty Mesa shader cache; the texel
+# to compile one layer's pipelines (23 s without, from an empty Mesa shader cache; the fetch
 # kernels CPU drivers run compile faster, but nn_layers' odd-size case under GPU-AV still ran
 # past 10 minutes). nn_layers
 # checks their bounds instead with guard bands of canary NaNs around every tensor, also inside its
@@ -28,10 +28,10 @@ TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test nn_layers -- linear_
 # rasterizer behind a host's depth on every load path.
 TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test splat_project --test splat_rasterize --test splat_chain \
     --test splat_occlusion -- reference edge_sizes culling non_finite splatter_matches occluded_render_matches
-# Per width, nn_layers leaves out its finite differences and its run-to-run and texel-vs-staged
+# Per width, nn_layers leaves out its finite differences and its run-to-run and fetch-vs-staged
 # comparisons (the gradients they check are compared with the float64 CPU reference at every
 # width by the reference, odd-size, multi-tile and tighter-limit cases, which reach every tile
-# and both kernel families the width changes). The rasterizer's texel-vs-staged bit comparison
+# and both kernel families the width changes). The rasterizer's fetch-vs-staged bit comparison
 # runs at the native width only: at other widths llvmpipe's optimizer compiles the two kernels'
 # identical float operations differently (ulp-level differences in about 10 % of the position
 # gradients at 4 and 16–64 lanes; with GALLIVM_PERF=nopt the pattern moves, 64 lanes agreeing and
@@ -42,7 +42,7 @@ for width in 128 512 1024 2048; do
         --test splat_rasterize --test splat_chain --test nn_layers --test nn_stack --test loss \
         -- --skip two_to_the_20_and_24 --skip scan_past_65535_workgroups --skip embedding --skip two_to_the_24 \
         --skip adjoints_match_central_finite_differences --skip gradients_are_bit_identical_run_to_run \
-        --skip texel_and_staged_kernels_agree_bit_for_bit --skip texel_and_staged_rasterizers_agree_bit_for_bit
+        --skip fetch_and_staged_kernels_agree_bit_for_bit --skip fetch_and_staged_rasterizers_agree_bit_for_bit
 done
 # `texavatars batch` on a real Slurm: a one-node cluster on localhost, started and stopped here.
 scripts/test_slurm.sh

@@ -14,16 +14,16 @@
 //! 550x802` picks the images (WIDTHxHEIGHT; default 256² and 512²); `SPLAT_BENCH_LARGE=1` adds
 //! N = 10⁶ and 550×802, 1024²; `SPLAT_BENCH_ROWS` picks the rasterizer's pixels per invocation
 //! of the staged kernels (default: the device's, `Rasterize::rows_for`); `SPLAT_BENCH_LOADS=staged|
-//! texels` how it reads each entry's Gaussian (default: the device's, `Rasterize::loads_for`).
+//! fetch` how it reads each entry's Gaussian (default: the device's, `Capabilities::load_path`).
 
 use engine::kernels::splat::bin::rectangle_tiles_f32;
 use engine::kernels::splat::project_cpu::project_cpu;
 use engine::kernels::splat::random_box::RandomBox;
-use engine::kernels::splat::rasterize::{RasterFormat, RasterLoads, RasterUpstream, Rasterize, TEXEL_ROWS};
+use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream, Rasterize, FETCH_ROWS};
 use engine::kernels::splat::rasterize_cpu::{rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::render::{SplatFrame, SplatGrads, SplatScene, Splatter};
 use engine::kernels::splat::ProjectCamera;
-use engine::{Buffer, Context, MemoryKind};
+use engine::{Buffer, Context, LoadPath, MemoryKind};
 use serde_json::json;
 use std::time::Instant;
 use texavatars_benches::{device_json, full_run, host_times, write_report, Stats};
@@ -150,10 +150,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Err(_) => Rasterize::rows_for(&ctx),
     };
     let loads = match std::env::var("SPLAT_BENCH_LOADS").as_deref() {
-        Ok("staged") => RasterLoads::Staged,
-        Ok("texels") => RasterLoads::Texels,
-        Ok(other) => return Err(format!("SPLAT_BENCH_LOADS: \"{other}\" is not staged or texels").into()),
-        Err(_) => Rasterize::loads_for(&ctx),
+        Ok("staged") => LoadPath::Staged,
+        Ok("fetch") => LoadPath::Fetch,
+        Ok(other) => return Err(format!("SPLAT_BENCH_LOADS: \"{other}\" is not staged or fetch").into()),
+        Err(_) => ctx.caps().load_path(),
     };
     let splatter = Splatter::with_rasterize(&ctx, Rasterize::with_loads(&ctx, RasterFormat::RGB, rows, loads)?)?;
     println!("rasterizer: {}", splatter.rasterize.describe());
@@ -237,7 +237,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let comparison = print_comparison(&results);
-    let rasterizer_rows = if loads == RasterLoads::Texels { TEXEL_ROWS } else { rows };
+    let rasterizer_rows = if loads == LoadPath::Fetch { FETCH_ROWS } else { rows };
     let report = json!({
         "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full,
         "reps": reps, "rasterizer_rows": rasterizer_rows, "rasterizer_loads": format!("{loads:?}"),

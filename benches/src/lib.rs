@@ -101,7 +101,7 @@ pub fn host_copy_bandwidth(bytes: usize, reps: usize) -> f64 {
 /// CPU driver has no published peak; on a GPU it lands near the datasheet's non-tensor FP32
 /// figure). Rounds double until one dispatch takes ≥ 20 ms, so launch overhead does not count.
 pub fn measured_fma_peak_gflops(ctx: &Context) -> engine::Result<f64> {
-    let cpu = ctx.caps().is_cpu();
+    let cpu = ctx.caps().profile() == engine::DeviceProfile::Cpu;
     let invocations = if cpu { 1 << 14 } else { 1 << 22 };
     let sink = Buffer::<f32>::new(ctx, invocations, MemoryKind::DeviceLocal, "fma probe sink")?;
     let probe = FmaPeak::new(ctx)?;

@@ -364,7 +364,7 @@ fn glslang_spec_constants_of_a_compiled_kernel_reflect() {
 #[test]
 fn texel_buffers_of_a_compiled_kernel_reflect_as_uniform_texel_buffers() {
     // `uniform textureBuffer In;` has no block: the variable names the binding.
-    let iface = reflect(&words(engine::kernels::nn::gemm::NN_GEMM_CONV_TEXEL[1].spirv)).unwrap();
+    let iface = reflect(&words(engine::kernels::nn::gemm::NN_GEMM_CONV_FETCH[1].spirv)).unwrap();
     let kinds: Vec<(&str, &str, DescriptorKind)> =
         iface.bindings.iter().map(|b| (b.variable_name.as_str(), b.block_name.as_str(), b.kind.clone())).collect();
     use DescriptorKind::*;

@@ -5,7 +5,7 @@
 
 use engine::kernel::{check_declaration, check_specialized_declaration};
 use engine::kernels::nn::gemm::{
-    ConvSpec, GemmParams, WgradSpec, NN_GEMM_CONV, NN_GEMM_CONV_TEXEL, NN_GEMM_WGRAD, NN_GEMM_WGRAD_TEXEL,
+    ConvSpec, GemmParams, WgradSpec, NN_GEMM_CONV, NN_GEMM_CONV_FETCH, NN_GEMM_WGRAD, NN_GEMM_WGRAD_FETCH,
 };
 use engine::{spec_constants, Error};
 
@@ -22,7 +22,7 @@ fn spec(wg: u32) -> ConvSpec {
 
 #[test]
 fn the_workgroup_size_is_the_specialized_one() {
-    for decl in NN_GEMM_CONV.iter().chain(&NN_GEMM_CONV_TEXEL) {
+    for decl in NN_GEMM_CONV.iter().chain(&NN_GEMM_CONV_FETCH) {
         assert_eq!(check_specialized_declaration::<GemmParams, _>(decl, &spec(64)).unwrap(), [64, 1, 1]);
         assert_eq!(check_specialized_declaration::<GemmParams, _>(decl, &spec(96)).unwrap(), [96, 1, 1]);
     }
@@ -83,10 +83,10 @@ fn mismatched_declarations_name_the_constant() {
 }
 
 #[test]
-fn the_texel_kernels_take_their_staged_twins_spec_constants() {
-    // Same tiles, same grid: the texel variants declare the staged kernels' constants.
+fn the_fetch_kernels_take_their_staged_twins_spec_constants() {
+    // Same tiles, same grid: the fetch variants declare the staged kernels' constants.
     let wgrad = WgradSpec { sg: 8, wg: 64, tm: 4, tn: 16, gx: 4, gy: 8, gn: 2, gc: 4 };
-    for decl in NN_GEMM_WGRAD.iter().chain(&NN_GEMM_WGRAD_TEXEL) {
+    for decl in NN_GEMM_WGRAD.iter().chain(&NN_GEMM_WGRAD_FETCH) {
         assert_eq!(check_specialized_declaration::<GemmParams, _>(decl, &wgrad).unwrap(), [64, 1, 1]);
     }
 }

@@ -5,7 +5,7 @@
 // RASTER_DEPTH, Depths [N]; Background [CHANNELS].
 // A Gaussian with any non-finite input reads as transparent (never reaches an image or a gradient).
 // Loads: the staged kernels copy each batch of a tile's Gaussians into shared memory (stage()).
-// RASTER_TEXELS (devices whose storage and shared-memory loads run lane by lane, i.e. CPU
+// RASTER_FETCH (devices whose storage and shared-memory loads run lane by lane, i.e. CPU
 // drivers: on llvmpipe such a load is a loop over the lanes with a branch each unless the
 // compiler proves its address constant; a texel fetch is one gather): nothing is staged; each
 // entry's Gaussian is three RGBA32F texels of Records at the id read from Values as an R32UI
@@ -33,7 +33,7 @@ layout(push_constant) uniform RasterizeParams {
     uint width;
     uint height;
     uint tiles_x;
-    uint partials_per_slot;  // the texel adjoint's partials per intersection (one per subgroup)
+    uint partials_per_slot;  // the fetch adjoint's partials per intersection (one per subgroup)
 #ifdef HOST_DEPTH
     // The host's depth value d at a pixel is view depth z = d when host_linear is 1, else
     // z = host_a / (host_b + host_c * d): every perspective convention (standard or reversed Z,
@@ -49,7 +49,7 @@ layout(push_constant) uniform RasterizeParams {
 layout(binding = 0) readonly buffer TileRanges { uvec2 tile_ranges[]; };
 layout(binding = 6) readonly buffer Background { float background[]; };
 #endif
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
 layout(binding = 1) uniform utextureBuffer Values;
 layout(binding = 2) uniform textureBuffer Records;
 #else
@@ -69,7 +69,7 @@ bool finite_scalar(float v) {
     return !isnan(v) && !isinf(v);
 }
 
-#ifndef RASTER_TEXELS
+#ifndef RASTER_FETCH
 // What a pixel reads of Gaussian g; one with a non-finite input reads as transparent and
 // centred at the origin, which every pixel skips. `cull` is ln(255·o) + 1e-3: past this σ the
 // alpha is below 1/255 whatever float32's rounding of exp, so a pixel can skip the exact test
@@ -101,7 +101,7 @@ void record(uint g, out vec2 mean, out vec3 conic_out, out float opacity_out, ou
 #endif
 
 #ifndef RASTER_PACK
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
 // Entry `index` of Values, as record() gave it to RASTER_PACK.
 void entry(uint index, out vec2 mean, out vec3 conic, out float opacity, out float cull, out float value[PLANES]) {
     int at = 3 * int(texelFetch(Values, int(index)).x);
@@ -151,10 +151,10 @@ void entry(uint slot, out vec2 mean, out vec3 conic, out float opacity, out floa
 #endif
 
 // entry()'s argument for entry k of the batch at `base`: its staged slot, or its index in Values.
-#ifdef RASTER_TEXELS
-#define STAGED_OR_TEXEL(k) (base + (k))
+#ifdef RASTER_FETCH
+#define STAGED_OR_FETCH(k) (base + (k))
 #else
-#define STAGED_OR_TEXEL(k) (k)
+#define STAGED_OR_FETCH(k) (k)
 #endif
 
 // Invocation lid's ROWS pixels, one column of them: with ROWS <= 16, column lid % 8 + 8·(lid / 8

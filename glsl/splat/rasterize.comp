@@ -9,7 +9,7 @@
 // HOST_DEPTH (forward only, with RASTER_DEPTH): HostDepth [H][W] is the host's depth buffer; a
 // Gaussian whose view depth exceeds the host's view depth at a pixel (push constants) is skipped
 // there, as if an opaque surface hid it. A NaN host depth hides nothing.
-// RASTER_TEXELS reads the Records that rasterize_pack.comp writes per Gaussian.
+// RASTER_FETCH reads the Records that rasterize_pack.comp writes per Gaussian.
 // 256 / ROWS invocations of ROWS pixels each: each staged Gaussian is read once for ROWS pixels.
 // Many pixels per invocation suit devices whose subgroup reductions and shared-memory loads are
 // costly (CPU drivers); few keep more invocations in flight on GPUs. The host picks the variant.
@@ -43,7 +43,7 @@ float host_view_depth(uint at) {
     return params.host_linear != 0u ? d : params.host_a / (params.host_b + params.host_c * d);
 }
 #endif
-#ifndef RASTER_TEXELS
+#ifndef RASTER_FETCH
 shared uint s_count;
 #endif
 
@@ -79,7 +79,7 @@ void main() {
     }
     for (uint b = 0u; b < batches; ++b) {
         uint base = range.x + b * BATCH;
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
         if (running == 0u) {
             break;
         }
@@ -111,7 +111,7 @@ void main() {
             float opacity;
             float cull;
             float value[PLANES];
-            entry(STAGED_OR_TEXEL(k), mean, conic, opacity, cull, value);
+            entry(STAGED_OR_FETCH(k), mean, conic, opacity, cull, value);
             for (uint r = 0u; r < ROWS; ++r) {
                 if (done[r]) {
                     continue;

@@ -9,7 +9,7 @@
 // pixel layout: glsl/include/raster_common.glsl.
 // Staged kernels: each subgroup's sum (subgroupAdd) goes to shared memory and the workgroup adds
 // the subgroups in order: one partial per intersection, at slot j.
-// RASTER_TEXELS: no shared memory and no barrier (on a CPU driver a barrier turns the kernel into
+// RASTER_FETCH: no shared memory and no barrier (on a CPU driver a barrier turns the kernel into
 // coroutines whose state lives in memory): each subgroup writes its own sum, at
 // j · partials_per_slot + gl_SubgroupID, and the reduce adds a slot's subgroups in order first:
 // the staged kernels' float operations in their order. The host zeroes the partials
@@ -32,7 +32,7 @@ layout(binding = 11) readonly buffer AlphaGrad { float d_alpha_image[]; };
 #ifdef RASTER_DEPTH
 layout(binding = 12) readonly buffer DepthImageGrad { float d_depth_image[]; };
 #endif
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
 layout(binding = 13) uniform utextureBuffer SortedSlots;
 #else
 layout(binding = 13) readonly buffer SortedSlots { uint sorted_slots[]; };
@@ -75,7 +75,7 @@ void write_partials(uint at, float v[PARTS]) {
 #endif
 }
 
-#ifndef RASTER_TEXELS
+#ifndef RASTER_FETCH
 // Per-subgroup sums of a chunk of entries, [entry][part][subgroup]; the chunk is as long as
 // this holds for the device's subgroup count.
 #define PART_FLOATS 4096u
@@ -119,7 +119,7 @@ void main() {
             behind[r * PLANES + c] = 0.0;
         }
     }
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
     // Entries at or past the subgroup's furthest last contributor reach none of its pixels.
     uint reach = subgroupMax(furthest);
     uint lane = gl_SubgroupInvocationID;
@@ -145,9 +145,9 @@ void main() {
         uint base = range.x + (b - 1u) * BATCH;
         uint in_batch = min(BATCH, range.y - base);
         if (base >= reach) {
-            // No pixel reaches these entries: their partials are zero (texels: the host zeroed
+            // No pixel reaches these entries: their partials are zero (RASTER_FETCH: the host zeroed
             // the partials, so nothing is written).
-#ifndef RASTER_TEXELS
+#ifndef RASTER_FETCH
             float zero[PARTS];
             for (uint p = 0u; p < uint(PARTS); ++p) {
                 zero[p] = 0.0;
@@ -158,7 +158,7 @@ void main() {
 #endif
             continue;
         }
-#ifndef RASTER_TEXELS
+#ifndef RASTER_FETCH
         barrier();
         for (uint e = lid; e < BATCH; e += LOCAL_SIZE_X) {
             if (base + e < range.y) {
@@ -170,11 +170,11 @@ void main() {
         // Back to front in chunks: each invocation adds its pixels' gradients of an entry and
         // each subgroup some pixel of which the entry reaches sums them. Staged: the sums go to
         // s_part (zeroed first, so the other subgroups need not write), then the workgroup adds
-        // the subgroups in order and writes the chunk's partials. Texels: the lane of the
+        // the subgroups in order and writes the chunk's partials. RASTER_FETCH: the lane of the
         // entry's place in the chunk keeps the sums and the chunk's lanes write them.
         for (uint end = in_batch; end > 0u;) {
             uint first = end > chunk ? end - chunk : 0u;
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
             if (base + first >= reach) {
                 end = first;
                 continue;
@@ -199,7 +199,7 @@ void main() {
                 float opacity;
                 float cull;
                 float value[PLANES];
-                entry(STAGED_OR_TEXEL(k), mean, conic, opacity, cull, value);
+                entry(STAGED_OR_FETCH(k), mean, conic, opacity, cull, value);
                 float g[PARTS];
                 for (uint p = 0u; p < uint(PARTS); ++p) {
                     g[p] = 0.0;
@@ -240,7 +240,7 @@ void main() {
                     }
                 }
                 if (subgroupAny(any)) {
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
                     bool keep = lane == k - first;
                     for (uint p = 0u; p < uint(PARTS); ++p) {
                         float sum = subgroupAdd(g[p]);
@@ -257,7 +257,7 @@ void main() {
 #endif
                 }
             }
-#ifdef RASTER_TEXELS
+#ifdef RASTER_FETCH
             if (first + lane < end) {
                 uint slot = texelFetch(SortedSlots, int(base + first + lane)).x;
                 write_partials(slot * params.partials_per_slot + gl_SubgroupID, mine);

@@ -1,5 +1,5 @@
 #version 450
-// The records pack of the RASTER_TEXELS rasterizer (rasterize.comp, rasterize_backward.comp):
+// The records pack of the RASTER_FETCH rasterizer (rasterize.comp, rasterize_backward.comp):
 // one invocation per Gaussian writes its Records (RecordsOut [N][3] vec4) with record(), the rule
 // the staged kernels apply when they stage a Gaussian, so both load paths read the same floats:
 // (x, y, conic a, conic b), (conic c, opacity, cull, value 0), (values 1..4, zero-padded).

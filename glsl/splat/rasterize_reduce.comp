@@ -5,7 +5,7 @@
 // (splat/bin.comp), the ones past the capacity were never rendered — one invocation per
 // Gaussian, so every gradient is summed in the same order on every run. An intersection's
 // partial is the sum, in order and from zero, of its PartialsPerSlot entries at slot ·
-// PartialsPerSlot (one per subgroup of the texel kernels, one for the staged ones).
+// PartialsPerSlot (one per subgroup of the fetch kernels, one for the staged ones).
 // Writes Means2dGrad [N][2], ConicsGrad [N][3], OpacitiesGrad [N], ColorsGrad [CHANNELS][N]
 // and, with RASTER_DEPTH, DepthsGrad [N]; zero for a Gaussian without intersections.
 #define LOCAL_SIZE_X 256u
@@ -27,8 +27,8 @@ layout(push_constant) uniform RasterReduceParams {
     uint partials_per_slot;
 } params;
 
-// RASTER_TEXELS (CPU drivers, see raster_common.glsl): every input is read as texels.
-#ifdef RASTER_TEXELS
+// RASTER_FETCH (CPU drivers, see raster_common.glsl): every input is read as texels.
+#ifdef RASTER_FETCH
 layout(binding = 0) uniform utextureBuffer Order;
 layout(binding = 1) uniform utextureBuffer Offsets;
 layout(binding = 2) uniform utextureBuffer TouchedSorted;

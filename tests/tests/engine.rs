@@ -60,8 +60,8 @@ fn a_wrong_access_is_named() {
 
 #[test]
 fn a_texel_buffer_declared_writable_is_named() {
-    use engine::kernels::nn::gemm::{GemmParams, NN_GEMM_CONV_TEXEL};
-    let real = &NN_GEMM_CONV_TEXEL[0];
+    use engine::kernels::nn::gemm::{GemmParams, NN_GEMM_CONV_FETCH};
+    let real = &NN_GEMM_CONV_FETCH[0];
     let mut bindings = real.bindings.to_vec();
     bindings[0].access = Access::ReadWrite;
     let decl = KernelDecl { name: real.name, spirv: real.spirv, bindings: Vec::leak(bindings) };
@@ -75,7 +75,7 @@ fn a_texel_buffer_declared_writable_is_named() {
 #[test]
 #[should_panic(expected = "bind it with bind_texels()")]
 fn a_texel_binding_bound_as_storage_panics() {
-    use engine::kernels::nn::gemm::{ConvSpec, GemmParams, NN_GEMM_CONV_TEXEL};
+    use engine::kernels::nn::gemm::{ConvSpec, GemmParams, NN_GEMM_CONV_FETCH};
     let gpu = gpu();
     let spec = ConvSpec {
         sg: gpu.caps().subgroup_size,
@@ -87,7 +87,7 @@ fn a_texel_binding_bound_as_storage_panics() {
         ns_blocks: 1,
         cb: 8,
     };
-    let kernel = engine::Kernel::<GemmParams>::specialized(&gpu, NN_GEMM_CONV_TEXEL[0], &spec).unwrap();
+    let kernel = engine::Kernel::<GemmParams>::specialized(&gpu, NN_GEMM_CONV_FETCH[0], &spec).unwrap();
     let buffer = Buffer::<f32>::new(&gpu, 64, MemoryKind::DeviceLocal, "texels").unwrap();
     let _ = gpu.run(|rec| {
         let binds = ["In", "InAct", "Packed", "Params", "Out"].map(|name| engine::bind(name, &buffer));

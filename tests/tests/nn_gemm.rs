@@ -12,6 +12,7 @@ use engine::kernels::nn::gemm::{
 };
 use engine::kernels::nn::layer::{adjoint_gather, forward_gather};
 use engine::kernels::nn::LayerShape;
+use engine::LoadPath;
 
 fn layers() -> Vec<LayerShape> {
     let mut v = Vec::new();
@@ -37,7 +38,7 @@ fn limits() -> Vec<DeviceLimits> {
                             max_shared_bytes,
                             max_invocations,
                             loads_per_lane,
-                            texel_loads: loads_per_lane,
+                            load_path: if loads_per_lane { LoadPath::Fetch } else { LoadPath::Staged },
                             max_texel_elements: 1 << 27,
                         });
                     }

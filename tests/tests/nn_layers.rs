@@ -12,7 +12,7 @@ use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
 use engine::kernels::nn::gemm::DeviceLimits;
 use engine::kernels::nn::layer::{at, Backward, Forward, WnLayers};
 use engine::kernels::nn::{Activation, LayerShape, LEAKY_SLOPE};
-use engine::{Buffer, MemoryKind};
+use engine::{Buffer, LoadPath, MemoryKind};
 use safetensors::SafeTensors;
 use texavatars_tests::{assert_close, f32s, f64s, gpu, reference_bytes, reference_f32, Gpu, Rng};
 
@@ -249,12 +249,12 @@ fn other_devices_tiles_match_the_cpu_reference() {
         DeviceLimits { max_invocations: 2 * device.subgroup_size, ..device },
         DeviceLimits { max_shared_bytes: smallest, max_invocations: 2 * device.subgroup_size, ..device },
         // The other kind of device's register blocks and kernels (4 × 32, staged in shared memory,
-        // here on a CPU driver; 16 × 8 read through texel buffers on a GPU).
-        DeviceLimits { loads_per_lane: !device.loads_per_lane, texel_loads: !device.texel_loads, ..device },
+        // here on a CPU driver; 16 × 8 fetched through texel buffers on a GPU).
+        DeviceLimits { loads_per_lane: !device.loads_per_lane, load_path: device.load_path.other(), ..device },
         // This device's register blocks with the other kernels.
-        DeviceLimits { texel_loads: !device.texel_loads, ..device },
+        DeviceLimits { load_path: device.load_path.other(), ..device },
         // Texel views of at most 4096 texels: passes with a buffer past that (buffers are bound
-        // whole) take the staged kernels, the others the texel ones.
+        // whole) take the staged kernels, the others the fetch ones.
         DeviceLimits { max_texel_elements: 4096, ..device },
     ] {
         let layers = WnLayers::with_limits(&gpu, limits).unwrap();
@@ -289,17 +289,17 @@ fn gradients_are_bit_identical_run_to_run() {
 }
 
 #[test]
-fn texel_and_staged_kernels_agree_bit_for_bit() {
-    // The texel kernels sum in the staged kernels' order, so with the same tiles the outputs and
+fn fetch_and_staged_kernels_agree_bit_for_bit() {
+    // The fetch kernels sum in the staged kernels' order, so with the same tiles the outputs and
     // every gradient are the same bits; odd sizes and channel counts, both strides, the
     // transposed conv, both register-block shapes, and more than one tile and weight chunk.
     let gpu = gpu();
     let device = DeviceLimits::of(&gpu);
     let mut rng = Rng::new(31);
     for loads_per_lane in [true, false] {
-        let limits = |texel_loads| DeviceLimits { loads_per_lane, texel_loads, ..device };
-        let texel = WnLayers::with_limits(&gpu, limits(true)).unwrap();
-        let staged = WnLayers::with_limits(&gpu, limits(false)).unwrap();
+        let limits = |load_path| DeviceLimits { loads_per_lane, load_path, ..device };
+        let fetch = WnLayers::with_limits(&gpu, limits(LoadPath::Fetch)).unwrap();
+        let staged = WnLayers::with_limits(&gpu, limits(LoadPath::Staged)).unwrap();
         for shape in [
             LayerShape::conv3x3(13, 11, 37, 41, 1),
             LayerShape::conv3x3(9, 7, 30, 27, 2),
@@ -309,7 +309,7 @@ fn texel_and_staged_kernels_agree_bit_for_bit() {
             let x = random(&mut rng, shape.input_len());
             let params = random(&mut rng, shape.param_len());
             let d_y = random(&mut rng, shape.output_len());
-            let a = run(&gpu, &texel, &shape, LEAKY, &x, &params, &d_y, None);
+            let a = run(&gpu, &fetch, &shape, LEAKY, &x, &params, &d_y, None);
             let b = run(&gpu, &staged, &shape, LEAKY, &x, &params, &d_y, None);
             let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
             let case = format!("{shape:?}, loads per lane {loads_per_lane}");

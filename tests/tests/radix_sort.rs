@@ -8,7 +8,7 @@ use engine::kernels::radix_sort::{
     f32_to_ordered_u32, ordered_u32_to_f32, passes, passes_u64, positive_f32_to_u32, radix_sort_cpu, FloatKeyMode,
     RadixSort, TileWrite, MAX_PASS_BITS,
 };
-use engine::{Buffer, MemoryKind};
+use engine::{Buffer, DeviceProfile, MemoryKind};
 use texavatars_tests::{gpu, Gpu, Rng};
 
 fn sort_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u32], values: &[u32], key_bits: u32) -> (Vec<u32>, Vec<u32>) {
@@ -418,7 +418,7 @@ fn wide_count_from_the_gpu(gpu: &Gpu, sort: &RadixSort) {
 fn cpu_devices_write_tiles_directly() {
     let gpu = gpu();
     let sort = RadixSort::new(&gpu).unwrap();
-    let expected = if gpu.caps().is_cpu() { TileWrite::Direct } else { TileWrite::Reorder };
+    let expected = if gpu.caps().profile() == DeviceProfile::Cpu { TileWrite::Direct } else { TileWrite::Reorder };
     assert_eq!(sort.tile_write(), expected);
     assert_eq!(TileWrite::for_device(gpu.caps()), expected);
 }

@@ -8,9 +8,9 @@
 use engine::kernels::splat::bin::{Bins, TileBinning};
 use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
 use engine::kernels::splat::project::Projection;
-use engine::kernels::splat::rasterize::{RasterFormat, RasterInputs, RasterLoads, RasterOutputs, Rasterize};
+use engine::kernels::splat::rasterize::{RasterFormat, RasterInputs, RasterOutputs, Rasterize};
 use engine::kernels::splat::rasterize_cpu::{rasterize_occluded_cpu, RasterSetup, Splats2d};
-use engine::{Buffer, MemoryKind};
+use engine::{Buffer, LoadPath, MemoryKind};
 use texavatars_tests::{assert_rel_l2, gpu, Gpu, Rng};
 
 const W: u32 = 61;
@@ -101,9 +101,9 @@ struct Frame {
 }
 
 fn paths(gpu: &Gpu) -> Vec<Rasterize> {
-    let mut paths = vec![(2, RasterLoads::Staged), (8, RasterLoads::Staged)];
-    if Rasterize::loads_for(gpu) == RasterLoads::Texels {
-        paths.push((8, RasterLoads::Texels));
+    let mut paths = vec![(2, LoadPath::Staged), (8, LoadPath::Staged)];
+    if gpu.caps().load_path() == LoadPath::Fetch {
+        paths.push((8, LoadPath::Fetch));
     }
     paths
         .into_iter()

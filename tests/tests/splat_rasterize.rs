@@ -10,12 +10,11 @@ use engine::kernels::splat::bin::{
 };
 use engine::kernels::splat::project::Projection;
 use engine::kernels::splat::rasterize::{
-    RasterFormat, RasterGrads, RasterInputs, RasterLoads, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
-    TEXEL_ROWS,
+    RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize, FETCH_ROWS,
 };
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::TILE_SIZE;
-use engine::{Buffer, MemoryKind};
+use engine::{Buffer, LoadPath, MemoryKind};
 use safetensors::SafeTensors;
 use texavatars_tests::{assert_close, assert_rel_l2, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
 
@@ -164,14 +163,14 @@ fn render(
 }
 
 /// The staged kernels a device picks (2 pixels per invocation on GPUs, 8 on CPU drivers) and the
-/// texel kernels where this device reads texels (with the 8-row staged fallback). The staged
-/// 16-row kernels are the texel kernels' bitwise twin, checked by
-/// `texel_and_staged_rasterizers_agree_bit_for_bit` (GPU-assisted validation's compile of them
+/// fetch kernels where this device fetches (with the 8-row staged fallback). The staged
+/// 16-row kernels are the fetch kernels' bitwise twin, checked by
+/// `fetch_and_staged_rasterizers_agree_bit_for_bit` (GPU-assisted validation's compile of them
 /// takes over 15 minutes, and these cases run under it).
 fn kernels(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
-    let mut paths = vec![(2, RasterLoads::Staged), (8, RasterLoads::Staged)];
-    if Rasterize::loads_for(gpu) == RasterLoads::Texels {
-        paths.push((8, RasterLoads::Texels));
+    let mut paths = vec![(2, LoadPath::Staged), (8, LoadPath::Staged)];
+    if gpu.caps().load_path() == LoadPath::Fetch {
+        paths.push((8, LoadPath::Fetch));
     }
     paths
         .into_iter()
@@ -711,10 +710,10 @@ fn the_adjoint_gives_the_same_bytes_run_to_run() {
 }
 
 #[test]
-fn texel_and_staged_rasterizers_agree_bit_for_bit() {
+fn fetch_and_staged_rasterizers_agree_bit_for_bit() {
     let gpu = gpu();
-    if Rasterize::loads_for(&gpu) != RasterLoads::Texels {
-        eprintln!("this device stages its loads; the texel rasterizer is not used here");
+    if gpu.caps().load_path() != LoadPath::Fetch {
+        eprintln!("this device stages its loads; the fetch rasterizer is not used here");
         return;
     }
     let (width, height) = (97u32, 83u32);
@@ -741,12 +740,12 @@ fn texel_and_staged_rasterizers_agree_bit_for_bit() {
         let render_with = |loads| {
             let k = Kernels {
                 binning: TileBinning::new(&gpu).unwrap(),
-                rasterize: Rasterize::with_loads(&gpu, format, TEXEL_ROWS, loads).unwrap(),
+                rasterize: Rasterize::with_loads(&gpu, format, FETCH_ROWS, loads).unwrap(),
             };
             assert_eq!(k.rasterize.loads(), loads);
             render(&gpu, &k, &scene, width, height, &[0.25, 0.5, 0.75, 1.0][..format.channels], 1 << 18, &up)
         };
-        let (staged, texels) = (render_with(RasterLoads::Staged), render_with(RasterLoads::Texels));
+        let (staged, fetch) = (render_with(LoadPath::Staged), render_with(LoadPath::Fetch));
         let planes = |r: &Rendered| {
             [
                 ("image", r.image.clone()),
@@ -760,13 +759,13 @@ fn texel_and_staged_rasterizers_agree_bit_for_bit() {
             ]
         };
         assert!(staged.d_conics.iter().any(|&v| v != 0.0), "{format:?}: no gradient at all");
-        for ((name, a), (_, b)) in planes(&staged).iter().zip(planes(&texels).iter()) {
+        for ((name, a), (_, b)) in planes(&staged).iter().zip(planes(&fetch).iter()) {
             let differ = a.iter().zip(b).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
             assert_eq!(a.len(), b.len(), "{format:?} {name}: lengths differ");
             assert_eq!(
                 differ,
                 0,
-                "{format:?} {name}: {differ} of {} values differ between staged and texel loads",
+                "{format:?} {name}: {differ} of {} values differ between staged and fetch loads",
                 a.len()
             );
         }

@@ -30,7 +30,7 @@ use crate::error::Error;
 use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, Recorder};
-use crate::{Context, Result};
+use crate::{Context, DeviceProfile, Result};
 
 /// Joints of FLAME.
 pub const JOINTS: usize = 5;
@@ -62,12 +62,11 @@ pub enum ExprLayout {
 }
 
 impl ExprLayout {
-    /// The layout for `ctx`'s device.
+    /// The layout for `ctx`'s device (its [`crate::Capabilities::profile`]).
     pub fn for_device(ctx: &Context) -> Self {
-        if ctx.caps().is_cpu() {
-            ExprLayout::VertexMajor
-        } else {
-            ExprLayout::ComponentMajor
+        match ctx.caps().profile() {
+            DeviceProfile::Cpu => ExprLayout::VertexMajor,
+            DeviceProfile::Gpu => ExprLayout::ComponentMajor,
         }
     }
 }

@@ -1293,10 +1293,10 @@ pub static SPLAT_RASTERIZE_RGB_PACK: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_r16_texels`: glsl/splat/rasterize.comp -D CHANNELS=3 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_RGB_R16_TEXELS: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_r16_texels",
-    spirv: include_spirv!("splat_rasterize_rgb_r16_texels"),
+/// `splat_rasterize_rgb_r16_fetch`: glsl/splat/rasterize.comp -D CHANNELS=3 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_RGB_R16_FETCH: KernelDecl = KernelDecl {
+    name: "splat_rasterize_rgb_r16_fetch",
+    spirv: include_spirv!("splat_rasterize_rgb_r16_fetch"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1309,10 +1309,10 @@ pub static SPLAT_RASTERIZE_RGB_R16_TEXELS: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_r16_texels_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=3 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_RGB_R16_TEXELS_BACKWARD: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_r16_texels_backward",
-    spirv: include_spirv!("splat_rasterize_rgb_r16_texels_backward"),
+/// `splat_rasterize_rgb_r16_fetch_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=3 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_RGB_R16_FETCH_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_rasterize_rgb_r16_fetch_backward",
+    spirv: include_spirv!("splat_rasterize_rgb_r16_fetch_backward"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1335,10 +1335,10 @@ pub static SPLAT_RASTERIZE_RGB_R16_TEXELS_BACKWARD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_texels_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=3 -D RASTER_TEXELS=1; push constants [`RasterReduceParams`].
-pub static SPLAT_RASTERIZE_RGB_TEXELS_REDUCE: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_texels_reduce",
-    spirv: include_spirv!("splat_rasterize_rgb_texels_reduce"),
+/// `splat_rasterize_rgb_fetch_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=3 -D RASTER_FETCH=1; push constants [`RasterReduceParams`].
+pub static SPLAT_RASTERIZE_RGB_FETCH_REDUCE: KernelDecl = KernelDecl {
+    name: "splat_rasterize_rgb_fetch_reduce",
+    spirv: include_spirv!("splat_rasterize_rgb_fetch_reduce"),
     bindings: &[
         binding("Order", Access::Read),
         binding("Offsets", Access::Read),
@@ -1373,10 +1373,10 @@ pub static SPLAT_RASTERIZE_RGB_DEPTH_PACK: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_depth_r16_texels`: glsl/splat/rasterize.comp -D CHANNELS=3 -D RASTER_DEPTH=1 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_depth_r16_texels",
-    spirv: include_spirv!("splat_rasterize_rgb_depth_r16_texels"),
+/// `splat_rasterize_rgb_depth_r16_fetch`: glsl/splat/rasterize.comp -D CHANNELS=3 -D RASTER_DEPTH=1 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_FETCH: KernelDecl = KernelDecl {
+    name: "splat_rasterize_rgb_depth_r16_fetch",
+    spirv: include_spirv!("splat_rasterize_rgb_depth_r16_fetch"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1390,10 +1390,10 @@ pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_depth_r16_texels_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=3 -D RASTER_DEPTH=1 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS_BACKWARD: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_depth_r16_texels_backward",
-    spirv: include_spirv!("splat_rasterize_rgb_depth_r16_texels_backward"),
+/// `splat_rasterize_rgb_depth_r16_fetch_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=3 -D RASTER_DEPTH=1 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_FETCH_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_rasterize_rgb_depth_r16_fetch_backward",
+    spirv: include_spirv!("splat_rasterize_rgb_depth_r16_fetch_backward"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1418,10 +1418,10 @@ pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS_BACKWARD: KernelDecl = KernelDec
     ],
 };
 
-/// `splat_rasterize_rgb_depth_texels_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=3 -D RASTER_DEPTH=1 -D RASTER_TEXELS=1; push constants [`RasterReduceParams`].
-pub static SPLAT_RASTERIZE_RGB_DEPTH_TEXELS_REDUCE: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_depth_texels_reduce",
-    spirv: include_spirv!("splat_rasterize_rgb_depth_texels_reduce"),
+/// `splat_rasterize_rgb_depth_fetch_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=3 -D RASTER_DEPTH=1 -D RASTER_FETCH=1; push constants [`RasterReduceParams`].
+pub static SPLAT_RASTERIZE_RGB_DEPTH_FETCH_REDUCE: KernelDecl = KernelDecl {
+    name: "splat_rasterize_rgb_depth_fetch_reduce",
+    spirv: include_spirv!("splat_rasterize_rgb_depth_fetch_reduce"),
     bindings: &[
         binding("Order", Access::Read),
         binding("Offsets", Access::Read),
@@ -1457,10 +1457,10 @@ pub static SPLAT_RASTERIZE_C4_PACK: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_c4_r16_texels`: glsl/splat/rasterize.comp -D CHANNELS=4 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_C4_R16_TEXELS: KernelDecl = KernelDecl {
-    name: "splat_rasterize_c4_r16_texels",
-    spirv: include_spirv!("splat_rasterize_c4_r16_texels"),
+/// `splat_rasterize_c4_r16_fetch`: glsl/splat/rasterize.comp -D CHANNELS=4 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_C4_R16_FETCH: KernelDecl = KernelDecl {
+    name: "splat_rasterize_c4_r16_fetch",
+    spirv: include_spirv!("splat_rasterize_c4_r16_fetch"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1473,10 +1473,10 @@ pub static SPLAT_RASTERIZE_C4_R16_TEXELS: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_c4_r16_texels_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=4 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_C4_R16_TEXELS_BACKWARD: KernelDecl = KernelDecl {
-    name: "splat_rasterize_c4_r16_texels_backward",
-    spirv: include_spirv!("splat_rasterize_c4_r16_texels_backward"),
+/// `splat_rasterize_c4_r16_fetch_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=4 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_C4_R16_FETCH_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_rasterize_c4_r16_fetch_backward",
+    spirv: include_spirv!("splat_rasterize_c4_r16_fetch_backward"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1500,10 +1500,10 @@ pub static SPLAT_RASTERIZE_C4_R16_TEXELS_BACKWARD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_c4_texels_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=4 -D RASTER_TEXELS=1; push constants [`RasterReduceParams`].
-pub static SPLAT_RASTERIZE_C4_TEXELS_REDUCE: KernelDecl = KernelDecl {
-    name: "splat_rasterize_c4_texels_reduce",
-    spirv: include_spirv!("splat_rasterize_c4_texels_reduce"),
+/// `splat_rasterize_c4_fetch_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=4 -D RASTER_FETCH=1; push constants [`RasterReduceParams`].
+pub static SPLAT_RASTERIZE_C4_FETCH_REDUCE: KernelDecl = KernelDecl {
+    name: "splat_rasterize_c4_fetch_reduce",
+    spirv: include_spirv!("splat_rasterize_c4_fetch_reduce"),
     bindings: &[
         binding("Order", Access::Read),
         binding("Offsets", Access::Read),
@@ -1539,10 +1539,10 @@ pub static SPLAT_RASTERIZE_C4_DEPTH_PACK: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_c4_depth_r16_texels`: glsl/splat/rasterize.comp -D CHANNELS=4 -D RASTER_DEPTH=1 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_C4_DEPTH_R16_TEXELS: KernelDecl = KernelDecl {
-    name: "splat_rasterize_c4_depth_r16_texels",
-    spirv: include_spirv!("splat_rasterize_c4_depth_r16_texels"),
+/// `splat_rasterize_c4_depth_r16_fetch`: glsl/splat/rasterize.comp -D CHANNELS=4 -D RASTER_DEPTH=1 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_C4_DEPTH_R16_FETCH: KernelDecl = KernelDecl {
+    name: "splat_rasterize_c4_depth_r16_fetch",
+    spirv: include_spirv!("splat_rasterize_c4_depth_r16_fetch"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1556,10 +1556,10 @@ pub static SPLAT_RASTERIZE_C4_DEPTH_R16_TEXELS: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_c4_depth_r16_texels_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=4 -D RASTER_DEPTH=1 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`RasterizeParams`].
-pub static SPLAT_RASTERIZE_C4_DEPTH_R16_TEXELS_BACKWARD: KernelDecl = KernelDecl {
-    name: "splat_rasterize_c4_depth_r16_texels_backward",
-    spirv: include_spirv!("splat_rasterize_c4_depth_r16_texels_backward"),
+/// `splat_rasterize_c4_depth_r16_fetch_backward`: glsl/splat/rasterize_backward.comp -D CHANNELS=4 -D RASTER_DEPTH=1 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`RasterizeParams`].
+pub static SPLAT_RASTERIZE_C4_DEPTH_R16_FETCH_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_rasterize_c4_depth_r16_fetch_backward",
+    spirv: include_spirv!("splat_rasterize_c4_depth_r16_fetch_backward"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -1585,10 +1585,10 @@ pub static SPLAT_RASTERIZE_C4_DEPTH_R16_TEXELS_BACKWARD: KernelDecl = KernelDecl
     ],
 };
 
-/// `splat_rasterize_c4_depth_texels_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=4 -D RASTER_DEPTH=1 -D RASTER_TEXELS=1; push constants [`RasterReduceParams`].
-pub static SPLAT_RASTERIZE_C4_DEPTH_TEXELS_REDUCE: KernelDecl = KernelDecl {
-    name: "splat_rasterize_c4_depth_texels_reduce",
-    spirv: include_spirv!("splat_rasterize_c4_depth_texels_reduce"),
+/// `splat_rasterize_c4_depth_fetch_reduce`: glsl/splat/rasterize_reduce.comp -D CHANNELS=4 -D RASTER_DEPTH=1 -D RASTER_FETCH=1; push constants [`RasterReduceParams`].
+pub static SPLAT_RASTERIZE_C4_DEPTH_FETCH_REDUCE: KernelDecl = KernelDecl {
+    name: "splat_rasterize_c4_depth_fetch_reduce",
+    spirv: include_spirv!("splat_rasterize_c4_depth_fetch_reduce"),
     bindings: &[
         binding("Order", Access::Read),
         binding("Offsets", Access::Read),
@@ -1661,10 +1661,10 @@ pub static NN_GEMM_DPRE: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_wgrad_texel_u3_s1`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
-pub static NN_GEMM_WGRAD_TEXEL_U3_S1: KernelDecl = KernelDecl {
-    name: "nn_gemm_wgrad_texel_u3_s1",
-    spirv: include_spirv!("nn_gemm_wgrad_texel_u3_s1"),
+/// `nn_gemm_wgrad_fetch_u3_s1`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
+pub static NN_GEMM_WGRAD_FETCH_U3_S1: KernelDecl = KernelDecl {
+    name: "nn_gemm_wgrad_fetch_u3_s1",
+    spirv: include_spirv!("nn_gemm_wgrad_fetch_u3_s1"),
     bindings: &[
         binding("X", Access::Read),
         binding("Dpre", Access::Read),
@@ -1672,10 +1672,10 @@ pub static NN_GEMM_WGRAD_TEXEL_U3_S1: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_wgrad_texel_u3_s2`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
-pub static NN_GEMM_WGRAD_TEXEL_U3_S2: KernelDecl = KernelDecl {
-    name: "nn_gemm_wgrad_texel_u3_s2",
-    spirv: include_spirv!("nn_gemm_wgrad_texel_u3_s2"),
+/// `nn_gemm_wgrad_fetch_u3_s2`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
+pub static NN_GEMM_WGRAD_FETCH_U3_S2: KernelDecl = KernelDecl {
+    name: "nn_gemm_wgrad_fetch_u3_s2",
+    spirv: include_spirv!("nn_gemm_wgrad_fetch_u3_s2"),
     bindings: &[
         binding("X", Access::Read),
         binding("Dpre", Access::Read),
@@ -1683,10 +1683,10 @@ pub static NN_GEMM_WGRAD_TEXEL_U3_S2: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_wgrad_texel_u2_phased`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
-pub static NN_GEMM_WGRAD_TEXEL_U2_PHASED: KernelDecl = KernelDecl {
-    name: "nn_gemm_wgrad_texel_u2_phased",
-    spirv: include_spirv!("nn_gemm_wgrad_texel_u2_phased"),
+/// `nn_gemm_wgrad_fetch_u2_phased`: glsl/nn/gemm_wgrad.comp -D GEMM_FETCH=1 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmWgradSpec`].
+pub static NN_GEMM_WGRAD_FETCH_U2_PHASED: KernelDecl = KernelDecl {
+    name: "nn_gemm_wgrad_fetch_u2_phased",
+    spirv: include_spirv!("nn_gemm_wgrad_fetch_u2_phased"),
     bindings: &[
         binding("X", Access::Read),
         binding("Dpre", Access::Read),
@@ -1757,10 +1757,10 @@ pub static NN_GEMM_CONV_U2_PHASED: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s1`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U3_S1: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u3_s1",
-    spirv: include_spirv!("nn_gemm_conv_texel_u3_s1"),
+/// `nn_gemm_conv_fetch_u3_s1`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U3_S1: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u3_s1",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u3_s1"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -1770,10 +1770,10 @@ pub static NN_GEMM_CONV_TEXEL_U3_S1: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s1_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U3_S1_GRAD: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u3_s1_grad",
-    spirv: include_spirv!("nn_gemm_conv_texel_u3_s1_grad"),
+/// `nn_gemm_conv_fetch_u3_s1_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=1u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U3_S1_GRAD: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u3_s1_grad",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u3_s1_grad"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -1783,10 +1783,10 @@ pub static NN_GEMM_CONV_TEXEL_U3_S1_GRAD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s2`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U3_S2: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u3_s2",
-    spirv: include_spirv!("nn_gemm_conv_texel_u3_s2"),
+/// `nn_gemm_conv_fetch_u3_s2`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U3_S2: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u3_s2",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u3_s2"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -1796,10 +1796,10 @@ pub static NN_GEMM_CONV_TEXEL_U3_S2: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u3_s2_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U3_S2_GRAD: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u3_s2_grad",
-    spirv: include_spirv!("nn_gemm_conv_texel_u3_s2_grad"),
+/// `nn_gemm_conv_fetch_u3_s2_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=3u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U3_S2_GRAD: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u3_s2_grad",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u3_s2_grad"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -1809,10 +1809,10 @@ pub static NN_GEMM_CONV_TEXEL_U3_S2_GRAD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u4_s2`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U4_S2: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u4_s2",
-    spirv: include_spirv!("nn_gemm_conv_texel_u4_s2"),
+/// `nn_gemm_conv_fetch_u4_s2`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U4_S2: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u4_s2",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u4_s2"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -1822,10 +1822,10 @@ pub static NN_GEMM_CONV_TEXEL_U4_S2: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u4_s2_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U4_S2_GRAD: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u4_s2_grad",
-    spirv: include_spirv!("nn_gemm_conv_texel_u4_s2_grad"),
+/// `nn_gemm_conv_fetch_u4_s2_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=0 -D GEMM_S=2u -D GEMM_TU=4u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U4_S2_GRAD: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u4_s2_grad",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u4_s2_grad"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -1835,10 +1835,10 @@ pub static NN_GEMM_CONV_TEXEL_U4_S2_GRAD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u2_phased`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U2_PHASED: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u2_phased",
-    spirv: include_spirv!("nn_gemm_conv_texel_u2_phased"),
+/// `nn_gemm_conv_fetch_u2_phased`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=0 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U2_PHASED: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u2_phased",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u2_phased"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -1848,10 +1848,10 @@ pub static NN_GEMM_CONV_TEXEL_U2_PHASED: KernelDecl = KernelDecl {
     ],
 };
 
-/// `nn_gemm_conv_texel_u2_phased_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
-pub static NN_GEMM_CONV_TEXEL_U2_PHASED_GRAD: KernelDecl = KernelDecl {
-    name: "nn_gemm_conv_texel_u2_phased_grad",
-    spirv: include_spirv!("nn_gemm_conv_texel_u2_phased_grad"),
+/// `nn_gemm_conv_fetch_u2_phased_grad`: glsl/nn/gemm_conv.comp -D GEMM_FETCH=1 -D GEMM_INPUT_GRAD=1 -D GEMM_PHASED=1 -D GEMM_S=1u -D GEMM_TU=2u; push constants [`GemmParams`], spec constants [`GemmConvSpec`].
+pub static NN_GEMM_CONV_FETCH_U2_PHASED_GRAD: KernelDecl = KernelDecl {
+    name: "nn_gemm_conv_fetch_u2_phased_grad",
+    spirv: include_spirv!("nn_gemm_conv_fetch_u2_phased_grad"),
     bindings: &[
         binding("In", Access::Read),
         binding("InAct", Access::Read),
@@ -2310,10 +2310,10 @@ pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_OCCLUDED: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_rasterize_rgb_depth_r16_texels_occluded`: glsl/splat/rasterize.comp -D CHANNELS=3 -D HOST_DEPTH=1 -D RASTER_DEPTH=1 -D RASTER_TEXELS=1 -D ROWS=16u; push constants [`OccludedParams`].
-pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS_OCCLUDED: KernelDecl = KernelDecl {
-    name: "splat_rasterize_rgb_depth_r16_texels_occluded",
-    spirv: include_spirv!("splat_rasterize_rgb_depth_r16_texels_occluded"),
+/// `splat_rasterize_rgb_depth_r16_fetch_occluded`: glsl/splat/rasterize.comp -D CHANNELS=3 -D HOST_DEPTH=1 -D RASTER_DEPTH=1 -D RASTER_FETCH=1 -D ROWS=16u; push constants [`OccludedParams`].
+pub static SPLAT_RASTERIZE_RGB_DEPTH_R16_FETCH_OCCLUDED: KernelDecl = KernelDecl {
+    name: "splat_rasterize_rgb_depth_r16_fetch_occluded",
+    spirv: include_spirv!("splat_rasterize_rgb_depth_r16_fetch_occluded"),
     bindings: &[
         binding("TileRanges", Access::Read),
         binding("Values", Access::Read),
@@ -2469,41 +2469,41 @@ pub static ALL: &[&KernelDecl] = &[
     &SPLAT_RASTERIZE_C4_DEPTH_R16_BACKWARD,
     &SPLAT_RASTERIZE_C4_DEPTH_REDUCE,
     &SPLAT_RASTERIZE_RGB_PACK,
-    &SPLAT_RASTERIZE_RGB_R16_TEXELS,
-    &SPLAT_RASTERIZE_RGB_R16_TEXELS_BACKWARD,
-    &SPLAT_RASTERIZE_RGB_TEXELS_REDUCE,
+    &SPLAT_RASTERIZE_RGB_R16_FETCH,
+    &SPLAT_RASTERIZE_RGB_R16_FETCH_BACKWARD,
+    &SPLAT_RASTERIZE_RGB_FETCH_REDUCE,
     &SPLAT_RASTERIZE_RGB_DEPTH_PACK,
-    &SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS,
-    &SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS_BACKWARD,
-    &SPLAT_RASTERIZE_RGB_DEPTH_TEXELS_REDUCE,
+    &SPLAT_RASTERIZE_RGB_DEPTH_R16_FETCH,
+    &SPLAT_RASTERIZE_RGB_DEPTH_R16_FETCH_BACKWARD,
+    &SPLAT_RASTERIZE_RGB_DEPTH_FETCH_REDUCE,
     &SPLAT_RASTERIZE_C4_PACK,
-    &SPLAT_RASTERIZE_C4_R16_TEXELS,
-    &SPLAT_RASTERIZE_C4_R16_TEXELS_BACKWARD,
-    &SPLAT_RASTERIZE_C4_TEXELS_REDUCE,
+    &SPLAT_RASTERIZE_C4_R16_FETCH,
+    &SPLAT_RASTERIZE_C4_R16_FETCH_BACKWARD,
+    &SPLAT_RASTERIZE_C4_FETCH_REDUCE,
     &SPLAT_RASTERIZE_C4_DEPTH_PACK,
-    &SPLAT_RASTERIZE_C4_DEPTH_R16_TEXELS,
-    &SPLAT_RASTERIZE_C4_DEPTH_R16_TEXELS_BACKWARD,
-    &SPLAT_RASTERIZE_C4_DEPTH_TEXELS_REDUCE,
+    &SPLAT_RASTERIZE_C4_DEPTH_R16_FETCH,
+    &SPLAT_RASTERIZE_C4_DEPTH_R16_FETCH_BACKWARD,
+    &SPLAT_RASTERIZE_C4_DEPTH_FETCH_REDUCE,
     &LOSS_TILES,
     &LOSS_TILES_BACKWARD,
     &LOSS_REDUCE,
     &NN_GEMM_DPRE,
-    &NN_GEMM_WGRAD_TEXEL_U3_S1,
-    &NN_GEMM_WGRAD_TEXEL_U3_S2,
-    &NN_GEMM_WGRAD_TEXEL_U2_PHASED,
+    &NN_GEMM_WGRAD_FETCH_U3_S1,
+    &NN_GEMM_WGRAD_FETCH_U3_S2,
+    &NN_GEMM_WGRAD_FETCH_U2_PHASED,
     &NN_GEMM_PACK,
     &NN_GEMM_CONV_U3_S1,
     &NN_GEMM_CONV_U3_S2,
     &NN_GEMM_CONV_U4_S2,
     &NN_GEMM_CONV_U2_PHASED,
-    &NN_GEMM_CONV_TEXEL_U3_S1,
-    &NN_GEMM_CONV_TEXEL_U3_S1_GRAD,
-    &NN_GEMM_CONV_TEXEL_U3_S2,
-    &NN_GEMM_CONV_TEXEL_U3_S2_GRAD,
-    &NN_GEMM_CONV_TEXEL_U4_S2,
-    &NN_GEMM_CONV_TEXEL_U4_S2_GRAD,
-    &NN_GEMM_CONV_TEXEL_U2_PHASED,
-    &NN_GEMM_CONV_TEXEL_U2_PHASED_GRAD,
+    &NN_GEMM_CONV_FETCH_U3_S1,
+    &NN_GEMM_CONV_FETCH_U3_S1_GRAD,
+    &NN_GEMM_CONV_FETCH_U3_S2,
+    &NN_GEMM_CONV_FETCH_U3_S2_GRAD,
+    &NN_GEMM_CONV_FETCH_U4_S2,
+    &NN_GEMM_CONV_FETCH_U4_S2_GRAD,
+    &NN_GEMM_CONV_FETCH_U2_PHASED,
+    &NN_GEMM_CONV_FETCH_U2_PHASED_GRAD,
     &NN_GEMM_WGRAD_U3_S1,
     &NN_GEMM_WGRAD_U3_S2,
     &NN_GEMM_WGRAD_U2_PHASED,
@@ -2541,7 +2541,7 @@ pub static ALL: &[&KernelDecl] = &[
     &SPLAT_RASTERIZE_RGB_DEPTH_R2_OCCLUDED,
     &SPLAT_RASTERIZE_RGB_DEPTH_R8_OCCLUDED,
     &SPLAT_RASTERIZE_RGB_DEPTH_R16_OCCLUDED,
-    &SPLAT_RASTERIZE_RGB_DEPTH_R16_TEXELS_OCCLUDED,
+    &SPLAT_RASTERIZE_RGB_DEPTH_R16_FETCH_OCCLUDED,
     &SPLAT_COMPOSITE,
     &PLACE_GAUSSIANS,
     &PACK_RGBA8,
@@ -2664,7 +2664,7 @@ push_constants! {
 }
 
 push_constants! {
-    /// The push constants `GemmParams` of nn_gemm_dpre, nn_gemm_wgrad_texel_u3_s1, nn_gemm_wgrad_texel_u3_s2, nn_gemm_wgrad_texel_u2_phased, nn_gemm_pack, nn_gemm_conv_u3_s1, nn_gemm_conv_u3_s2, nn_gemm_conv_u4_s2, nn_gemm_conv_u2_phased, nn_gemm_conv_texel_u3_s1, nn_gemm_conv_texel_u3_s1_grad, nn_gemm_conv_texel_u3_s2, nn_gemm_conv_texel_u3_s2_grad, nn_gemm_conv_texel_u4_s2, nn_gemm_conv_texel_u4_s2_grad, nn_gemm_conv_texel_u2_phased, nn_gemm_conv_texel_u2_phased_grad, nn_gemm_wgrad_u3_s1, nn_gemm_wgrad_u3_s2, nn_gemm_wgrad_u2_phased.
+    /// The push constants `GemmParams` of nn_gemm_dpre, nn_gemm_wgrad_fetch_u3_s1, nn_gemm_wgrad_fetch_u3_s2, nn_gemm_wgrad_fetch_u2_phased, nn_gemm_pack, nn_gemm_conv_u3_s1, nn_gemm_conv_u3_s2, nn_gemm_conv_u4_s2, nn_gemm_conv_u2_phased, nn_gemm_conv_fetch_u3_s1, nn_gemm_conv_fetch_u3_s1_grad, nn_gemm_conv_fetch_u3_s2, nn_gemm_conv_fetch_u3_s2_grad, nn_gemm_conv_fetch_u4_s2, nn_gemm_conv_fetch_u4_s2_grad, nn_gemm_conv_fetch_u2_phased, nn_gemm_conv_fetch_u2_phased_grad, nn_gemm_wgrad_u3_s1, nn_gemm_wgrad_u3_s2, nn_gemm_wgrad_u2_phased.
     pub struct GemmParams {
         pub in_offset: u32,
         pub act_offset: u32,
@@ -2774,7 +2774,7 @@ push_constants! {
 }
 
 push_constants! {
-    /// The push constants `OccludedParams` of splat_rasterize_rgb_depth_r2_occluded, splat_rasterize_rgb_depth_r8_occluded, splat_rasterize_rgb_depth_r16_occluded, splat_rasterize_rgb_depth_r16_texels_occluded.
+    /// The push constants `OccludedParams` of splat_rasterize_rgb_depth_r2_occluded, splat_rasterize_rgb_depth_r8_occluded, splat_rasterize_rgb_depth_r16_occluded, splat_rasterize_rgb_depth_r16_fetch_occluded.
     pub struct OccludedParams {
         pub n: u32,
         pub width: u32,
@@ -2884,7 +2884,7 @@ push_constants! {
 }
 
 push_constants! {
-    /// The push constants `RasterReduceParams` of splat_rasterize_rgb_reduce, splat_rasterize_rgb_depth_reduce, splat_rasterize_c4_reduce, splat_rasterize_c4_depth_reduce, splat_rasterize_rgb_texels_reduce, splat_rasterize_rgb_depth_texels_reduce, splat_rasterize_c4_texels_reduce, splat_rasterize_c4_depth_texels_reduce.
+    /// The push constants `RasterReduceParams` of splat_rasterize_rgb_reduce, splat_rasterize_rgb_depth_reduce, splat_rasterize_c4_reduce, splat_rasterize_c4_depth_reduce, splat_rasterize_rgb_fetch_reduce, splat_rasterize_rgb_depth_fetch_reduce, splat_rasterize_c4_fetch_reduce, splat_rasterize_c4_depth_fetch_reduce.
     pub struct RasterReduceParams {
         pub n: u32,
         pub capacity: u32,
@@ -2893,7 +2893,7 @@ push_constants! {
 }
 
 push_constants! {
-    /// The push constants `RasterizeParams` of splat_rasterize_rgb_r2, splat_rasterize_rgb_r2_backward, splat_rasterize_rgb_r8, splat_rasterize_rgb_r8_backward, splat_rasterize_rgb_r16, splat_rasterize_rgb_r16_backward, splat_rasterize_rgb_depth_r2, splat_rasterize_rgb_depth_r2_backward, splat_rasterize_rgb_depth_r8, splat_rasterize_rgb_depth_r8_backward, splat_rasterize_rgb_depth_r16, splat_rasterize_rgb_depth_r16_backward, splat_rasterize_c4_r2, splat_rasterize_c4_r2_backward, splat_rasterize_c4_r8, splat_rasterize_c4_r8_backward, splat_rasterize_c4_r16, splat_rasterize_c4_r16_backward, splat_rasterize_c4_depth_r2, splat_rasterize_c4_depth_r2_backward, splat_rasterize_c4_depth_r8, splat_rasterize_c4_depth_r8_backward, splat_rasterize_c4_depth_r16, splat_rasterize_c4_depth_r16_backward, splat_rasterize_rgb_pack, splat_rasterize_rgb_r16_texels, splat_rasterize_rgb_r16_texels_backward, splat_rasterize_rgb_depth_pack, splat_rasterize_rgb_depth_r16_texels, splat_rasterize_rgb_depth_r16_texels_backward, splat_rasterize_c4_pack, splat_rasterize_c4_r16_texels, splat_rasterize_c4_r16_texels_backward, splat_rasterize_c4_depth_pack, splat_rasterize_c4_depth_r16_texels, splat_rasterize_c4_depth_r16_texels_backward.
+    /// The push constants `RasterizeParams` of splat_rasterize_rgb_r2, splat_rasterize_rgb_r2_backward, splat_rasterize_rgb_r8, splat_rasterize_rgb_r8_backward, splat_rasterize_rgb_r16, splat_rasterize_rgb_r16_backward, splat_rasterize_rgb_depth_r2, splat_rasterize_rgb_depth_r2_backward, splat_rasterize_rgb_depth_r8, splat_rasterize_rgb_depth_r8_backward, splat_rasterize_rgb_depth_r16, splat_rasterize_rgb_depth_r16_backward, splat_rasterize_c4_r2, splat_rasterize_c4_r2_backward, splat_rasterize_c4_r8, splat_rasterize_c4_r8_backward, splat_rasterize_c4_r16, splat_rasterize_c4_r16_backward, splat_rasterize_c4_depth_r2, splat_rasterize_c4_depth_r2_backward, splat_rasterize_c4_depth_r8, splat_rasterize_c4_depth_r8_backward, splat_rasterize_c4_depth_r16, splat_rasterize_c4_depth_r16_backward, splat_rasterize_rgb_pack, splat_rasterize_rgb_r16_fetch, splat_rasterize_rgb_r16_fetch_backward, splat_rasterize_rgb_depth_pack, splat_rasterize_rgb_depth_r16_fetch, splat_rasterize_rgb_depth_r16_fetch_backward, splat_rasterize_c4_pack, splat_rasterize_c4_r16_fetch, splat_rasterize_c4_r16_fetch_backward, splat_rasterize_c4_depth_pack, splat_rasterize_c4_depth_r16_fetch, splat_rasterize_c4_depth_r16_fetch_backward.
     pub struct RasterizeParams {
         pub n: u32,
         pub width: u32,
@@ -2962,7 +2962,7 @@ push_constants! {
 }
 
 spec_constants! {
-    /// The specialization constants of nn_gemm_conv_u3_s1, nn_gemm_conv_u3_s2, nn_gemm_conv_u4_s2, nn_gemm_conv_u2_phased, nn_gemm_conv_texel_u3_s1, nn_gemm_conv_texel_u3_s1_grad, nn_gemm_conv_texel_u3_s2, nn_gemm_conv_texel_u3_s2_grad, nn_gemm_conv_texel_u4_s2, nn_gemm_conv_texel_u4_s2_grad, nn_gemm_conv_texel_u2_phased, nn_gemm_conv_texel_u2_phased_grad.
+    /// The specialization constants of nn_gemm_conv_u3_s1, nn_gemm_conv_u3_s2, nn_gemm_conv_u4_s2, nn_gemm_conv_u2_phased, nn_gemm_conv_fetch_u3_s1, nn_gemm_conv_fetch_u3_s1_grad, nn_gemm_conv_fetch_u3_s2, nn_gemm_conv_fetch_u3_s2_grad, nn_gemm_conv_fetch_u4_s2, nn_gemm_conv_fetch_u4_s2_grad, nn_gemm_conv_fetch_u2_phased, nn_gemm_conv_fetch_u2_phased_grad.
     pub struct GemmConvSpec {
         pub sg: u32 = 0,
         pub wg: u32 = 1,
@@ -2976,7 +2976,7 @@ spec_constants! {
 }
 
 spec_constants! {
-    /// The specialization constants of nn_gemm_wgrad_texel_u3_s1, nn_gemm_wgrad_texel_u3_s2, nn_gemm_wgrad_texel_u2_phased, nn_gemm_wgrad_u3_s1, nn_gemm_wgrad_u3_s2, nn_gemm_wgrad_u2_phased.
+    /// The specialization constants of nn_gemm_wgrad_fetch_u3_s1, nn_gemm_wgrad_fetch_u3_s2, nn_gemm_wgrad_fetch_u2_phased, nn_gemm_wgrad_u3_s1, nn_gemm_wgrad_u3_s2, nn_gemm_wgrad_u2_phased.
     pub struct GemmWgradSpec {
         pub sg: u32 = 0,
         pub wg: u32 = 1,

@@ -25,7 +25,7 @@
 use crate::buffer::{Buffer, BufferRange};
 use crate::kernel::{Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
-use crate::{Capabilities, Context, Result};
+use crate::{Capabilities, Context, DeviceProfile, Result};
 
 use super::{as_u32, groups_for, with_count, ELEMENTWISE_WORKGROUP};
 
@@ -210,12 +210,12 @@ pub enum TileWrite {
 }
 
 impl TileWrite {
-    /// [`TileWrite::Direct`] on CPU devices, [`TileWrite::Reorder`] elsewhere.
+    /// [`TileWrite::Direct`] on CPU devices, [`TileWrite::Reorder`] elsewhere (the device's
+    /// [`Capabilities::profile`]).
     pub fn for_device(caps: &Capabilities) -> Self {
-        if caps.is_cpu() {
-            Self::Direct
-        } else {
-            Self::Reorder
+        match caps.profile() {
+            DeviceProfile::Cpu => Self::Direct,
+            DeviceProfile::Gpu => Self::Reorder,
         }
     }
 }

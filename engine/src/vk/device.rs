@@ -58,13 +58,6 @@ pub struct Capabilities {
     pub device_local_bytes: u64,
 }
 
-impl Capabilities {
-    /// True for Mesa's CPU driver (and any other CPU implementation).
-    pub fn is_cpu(&self) -> bool {
-        self.device_type == vk::PhysicalDeviceType::CPU
-    }
-}
-
 fn type_rank(kind: vk::PhysicalDeviceType) -> u32 {
     match kind {
         vk::PhysicalDeviceType::DISCRETE_GPU => 0,

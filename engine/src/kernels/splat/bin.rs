@@ -34,10 +34,10 @@ use crate::kernels::radix_sort::RadixSort;
 use crate::kernels::scan::ExclusiveScan;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
-use crate::{Context, Result};
+use crate::{Context, LoadPath, Result};
 
 use super::project::Projection;
-use super::rasterize::{RasterLoads, Rasterize, RECORD_FLOATS};
+use super::rasterize::RECORD_FLOATS;
 use super::tile_grid;
 
 pub use crate::kernels::generated::{
@@ -194,8 +194,8 @@ pub struct Bins {
     /// `[0]`: total intersections of the last binning (may exceed the capacity).
     pub intersections: Buffer<u32>,
     /// `[max_gaussians][12]` floats: the rasterizer's per-Gaussian records, its scratch, written
-    /// by every render on devices that read them as texels
-    /// ([`super::rasterize::Rasterize::loads_for`]; one float elsewhere).
+    /// by every render on devices whose load path is [`LoadPath::Fetch`] (the device's
+    /// [`crate::Capabilities::load_path`]; one float elsewhere).
     pub records: Buffer<f32>,
     args: Buffer<u32>,
     sort_scratch: Buffer<u32>,
@@ -216,9 +216,9 @@ impl Bins {
         let (tiles_x, tiles_y) = tile_grid(width, height);
         let n = max_gaussians.max(1);
         let cap = capacity.max(1);
-        let record_floats = match Rasterize::loads_for(ctx) {
-            RasterLoads::Texels => RECORD_FLOATS * n,
-            RasterLoads::Staged => 1,
+        let record_floats = match ctx.caps().load_path() {
+            LoadPath::Fetch => RECORD_FLOATS * n,
+            LoadPath::Staged => 1,
         };
         let new = |len: usize, name: &str| Buffer::<u32>::new(ctx, len, MemoryKind::DeviceLocal, name);
         Ok(Self {

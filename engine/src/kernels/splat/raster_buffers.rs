@@ -123,8 +123,8 @@ impl RasterPartials {
     /// as this device's rasterizer writes ([`Rasterize::partials_per_slot`]).
     pub fn new(ctx: &Context, format: RasterFormat, capacity: usize) -> Result<Self> {
         let count = 6 + format.channels + usize::from(format.depth);
-        // Past one binding's range, the texel adjoint falls back to the staged one (one per slot).
-        let per_slot = Some(Rasterize::partials_per_slot(ctx, Rasterize::loads_for(ctx)))
+        // Past one binding's range, the fetch adjoint falls back to the staged one (one per slot).
+        let per_slot = Some(Rasterize::partials_per_slot(ctx, ctx.caps().load_path()))
             .filter(|&k| (capacity * k * 4) as u64 <= ctx.caps().max_storage_buffer_range)
             .unwrap_or(1);
         let planes = PARTIAL_NAMES[..count]
@@ -144,7 +144,7 @@ impl RasterPartials {
     }
 
     /// The planes as R32F texels (each within `maxTexelBufferElements`, the caller checks).
-    pub(super) fn texel_binds(&self) -> impl Iterator<Item = Bind<'_>> {
+    pub(super) fn fetch_binds(&self) -> impl Iterator<Item = Bind<'_>> {
         PARTIAL_NAMES.iter().zip(&self.planes).map(|(&name, plane)| bind_texels(name, plane, TexelFormat::F32))
     }
 }

@@ -2,9 +2,9 @@
 //! over the generated declarations. `glsl/shaders.toml` names them
 //! `splat_rasterize_<rgb|c4>[_depth]_<variant>`: per format a forward and an adjoint-partials
 //! kernel per [`ROW_VARIANTS`] entry that stage Gaussians through shared memory, the same pair at
-//! [`TEXEL_ROWS`] reading per-Gaussian records through texel buffers (`_r16_texels`), the pass
+//! [`FETCH_ROWS`] reading per-Gaussian records through texel buffers (`_r16_fetch`), the pass
 //! that writes those records (`_pack`) and the adjoint's per-Gaussian reduce (`_reduce`,
-//! `_texels_reduce`); RGB with depth also has forwards behind a host's depth (`_occluded`).
+//! `_fetch_reduce`); RGB with depth also has forwards behind a host's depth (`_occluded`).
 
 use crate::kernel::KernelDecl;
 use crate::kernels::by_name;
@@ -12,10 +12,10 @@ use crate::kernels::by_name;
 /// Pixels per invocation of the compiled staged rasterizer variants (`ROWS` in `rasterize.comp`).
 pub const ROW_VARIANTS: [u32; 3] = [2, 8, 16];
 
-/// Pixels per invocation of the compiled texel variants.
-pub const TEXEL_ROWS: u32 = 16;
+/// Pixels per invocation of the compiled fetch variants ([`crate::LoadPath::Fetch`]).
+pub const FETCH_ROWS: u32 = 16;
 
-/// Floats per Gaussian of the texel variants' records: three RGBA32F texels.
+/// Floats per Gaussian of the fetch variants' records: three RGBA32F texels.
 pub const RECORD_FLOATS: usize = 12;
 
 /// The partial planes' binding names, in plane order: mean x, y, conic a, b, c, opacity, then
@@ -39,14 +39,14 @@ pub const PARTIAL_NAMES: [&str; 11] = [
 pub(crate) struct Variant {
     /// `[forward, adjoint partials]` per [`ROW_VARIANTS`] entry.
     pub staged: [[&'static KernelDecl; 2]; 3],
-    /// `[forward, adjoint partials]` of the texel path, at [`TEXEL_ROWS`].
-    pub texels: [&'static KernelDecl; 2],
-    /// The texel path's records.
+    /// `[forward, adjoint partials]` of the fetch path, at [`FETCH_ROWS`].
+    pub fetch: [&'static KernelDecl; 2],
+    /// The fetch path's records.
     pub pack: &'static KernelDecl,
     /// The adjoint's per-Gaussian sums.
     pub reduce: &'static KernelDecl,
-    /// The same, reading every input as texels.
-    pub texel_reduce: &'static KernelDecl,
+    /// The same, reading every input through texel buffers.
+    pub fetch_reduce: &'static KernelDecl,
 }
 
 /// `splat_rasterize_rgb_depth`: the name every kernel of a format starts with, if one is built
@@ -71,23 +71,20 @@ impl Variant {
         let staged_pair = |rows: u32| Some([kernel(format!("{p}_r{rows}"))?, kernel(format!("{p}_r{rows}_backward"))?]);
         Some(Self {
             staged: [staged_pair(ROW_VARIANTS[0])?, staged_pair(ROW_VARIANTS[1])?, staged_pair(ROW_VARIANTS[2])?],
-            texels: [
-                kernel(format!("{p}_r{TEXEL_ROWS}_texels"))?,
-                kernel(format!("{p}_r{TEXEL_ROWS}_texels_backward"))?,
-            ],
+            fetch: [kernel(format!("{p}_r{FETCH_ROWS}_fetch"))?, kernel(format!("{p}_r{FETCH_ROWS}_fetch_backward"))?],
             pack: kernel(format!("{p}_pack"))?,
             reduce: kernel(format!("{p}_reduce"))?,
-            texel_reduce: kernel(format!("{p}_texels_reduce"))?,
+            fetch_reduce: kernel(format!("{p}_fetch_reduce"))?,
         })
     }
 }
 
 /// The forward kernels behind a host's depth buffer (`HOST_DEPTH`), built for RGB with the depth
-/// plane only (what a host composites): staged per [`ROW_VARIANTS`] entry, and the texel path.
+/// plane only (what a host composites): staged per [`ROW_VARIANTS`] entry, and the fetch path.
 #[derive(Debug)]
 pub(crate) struct Occluded {
     pub staged: [&'static KernelDecl; 3],
-    pub texels: &'static KernelDecl,
+    pub fetch: &'static KernelDecl,
 }
 
 impl Occluded {
@@ -96,7 +93,7 @@ impl Occluded {
         let find = |name: String| kernel(name).expect("the occluded rasterizer kernels are in glsl/shaders.toml");
         Self {
             staged: ROW_VARIANTS.map(|rows| find(format!("{p}_r{rows}_occluded"))),
-            texels: find(format!("{p}_r{TEXEL_ROWS}_texels_occluded")),
+            fetch: find(format!("{p}_r{FETCH_ROWS}_fetch_occluded")),
         }
     }
 }

@@ -3,7 +3,7 @@
 //!
 //! - Inputs: [`Bins`] (tile ranges, sorted ids), the [`super::project::Projection`]'s `means2d`, `conics`
 //!   (and `depths` for the depth plane), `colors` planar `[C][N]`, `opacities [N]`, a
-//!   background of `C` floats. C ∈ {3, 4} (`rasterize_variants.rs`, a `CHANNELS` define each); an
+//!   background of `C` floats. C ∈ {3, 4} (`raster_kernels.rs`, a `CHANNELS` define each); an
 //!   optional accumulated-depth plane.
 //! - Outputs ([`RasterOutputs`]): `image` planar `[C][H][W]` `= Σ wᵢcᵢ + T·bg`, `alpha [H][W]
 //!   = 1 − T`, `depth [H][W] = Σ wᵢzᵢ` (when rendered; divide by alpha for the expected
@@ -16,17 +16,17 @@
 //!   ([`Bins`]' module docs) and *writes* `d_means2d [N][2]`, `d_conics [N][3]`,
 //!   `d_colors [C][N]`, `d_opacities [N]` (and `d_depths [N]`). The same inputs give the same
 //!   bytes on every run.
-//! - Loads ([`RasterLoads`]): GPUs stage each batch of a tile's Gaussians in shared memory. On
-//!   CPU drivers, where a storage-buffer or shared-memory load whose address the compiler cannot
-//!   prove constant is a loop over the lanes (llvmpipe; the decoders' texel kernels have the
-//!   details), a first pass writes each Gaussian's record — mean, conic, opacity, cull bound,
+//! - Loads ([`LoadPath`]: the device's, unless [`Rasterize::with_loads`] names one): GPUs stage
+//!   each batch of a tile's Gaussians in shared memory. On CPU drivers, where a storage-buffer
+//!   or shared-memory load whose address the compiler cannot prove constant is a loop over the
+//!   lanes (llvmpipe; the GEMM's fetch kernels have the details), a first pass writes each Gaussian's record — mean, conic, opacity, cull bound,
 //!   values, non-finite ones transparent — into [`Bins::records`] (three RGBA32F texels), and
 //!   the forward and adjoint read each entry with a texel fetch of its id and three of its
-//!   record: the same floats in the same order. The texel adjoint has no barrier (on a CPU
+//!   record: the same floats in the same order. The fetch adjoint has no barrier (on a CPU
 //!   driver a barrier turns a kernel into coroutines whose state lives in memory): each subgroup
 //!   writes its own partial per intersection ([`RasterPartials`] holds
 //!   [`Rasterize::partials_per_slot`] per intersection there) and the reduce adds them in
-//!   subgroup order first. So the texel kernels do the staged kernels' float operations in the
+//!   subgroup order first. So the fetch kernels do the staged kernels' float operations in the
 //!   same order; on lavapipe at its native width they give the same bits as the 16-row staged
 //!   kernels (tested; at other vector widths its optimizer compiles the two differently, to
 //!   ulp-level differences).
@@ -35,7 +35,7 @@ use crate::buffer::TexelFormat;
 use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, bind_texels, Bind, Recorder};
-use crate::{Context, Result};
+use crate::{Context, DeviceProfile, LoadPath, Result};
 
 use super::bin::Bins;
 use super::host_depth::HostDepthPlane;
@@ -43,23 +43,13 @@ pub use super::raster_buffers::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream,
 };
 use super::raster_kernels::{Occluded, Variant};
-pub use super::raster_kernels::{PARTIAL_NAMES, RECORD_FLOATS, ROW_VARIANTS, TEXEL_ROWS};
+pub use super::raster_kernels::{FETCH_ROWS, PARTIAL_NAMES, RECORD_FLOATS, ROW_VARIANTS};
 
 pub use crate::kernels::generated::{OccludedParams, RasterReduceParams, RasterizeParams};
 
-/// How the rasterizer reads each entry's Gaussian (module docs).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum RasterLoads {
-    /// Staged through shared memory, a batch at a time.
-    Staged,
-    /// Per-Gaussian records read as texels, at [`TEXEL_ROWS`] pixels per invocation; a frame whose
-    /// sorted ids or records exceed `maxTexelBufferElements` takes the staged kernels.
-    Texels,
-}
-
-/// The texel path's pipelines.
+/// The fetch path's pipelines.
 #[derive(Debug)]
-struct TexelKernels {
+struct FetchKernels {
     pack: Kernel<RasterizeParams>,
     forward: Kernel<RasterizeParams>,
     backward: Kernel<RasterizeParams>,
@@ -68,7 +58,7 @@ struct TexelKernels {
     partials_per_slot: usize,
 }
 
-impl TexelKernels {
+impl FetchKernels {
     /// Whether `texels` texels fit one texel view.
     fn holds(&self, texels: usize) -> bool {
         texels as u64 <= self.max_texels
@@ -79,7 +69,7 @@ impl TexelKernels {
 #[derive(Debug)]
 struct OccludedKernels {
     staged: Kernel<OccludedParams>,
-    texels: Option<Kernel<OccludedParams>>,
+    fetch: Option<Kernel<OccludedParams>>,
 }
 
 /// The rasterizer's pipelines for one [`RasterFormat`].
@@ -89,50 +79,40 @@ pub struct Rasterize {
     rows: u32,
     forward: Kernel<RasterizeParams>,
     backward: Kernel<RasterizeParams>,
-    texels: Option<TexelKernels>,
+    fetch: Option<FetchKernels>,
     reduce: Kernel<RasterReduceParams>,
     occluded: Option<OccludedKernels>,
 }
 
 impl Rasterize {
-    /// Pipelines for `format`, with the pixels per invocation [`Rasterize::rows_for`] and the
-    /// loads [`Rasterize::loads_for`] pick for this device.
+    /// Pipelines for `format`, with the pixels per invocation [`Rasterize::rows_for`] picks and
+    /// the device's load path ([`crate::Capabilities::load_path`]).
     pub fn new(ctx: &Context, format: RasterFormat) -> Result<Self> {
-        Self::with_loads(ctx, format, Self::rows_for(ctx), Self::loads_for(ctx))
+        Self::with_loads(ctx, format, Self::rows_for(ctx), ctx.caps().load_path())
     }
 
     /// Pixels per invocation of the staged kernels for this device: 8 on a CPU driver (where
-    /// they are the texel path's fallback), whose subgroup reductions and shared-memory loads are
+    /// they are the fetch path's fallback), whose subgroup reductions and shared-memory loads are
     /// lane loops, so each one should cover many pixels (the staged 16-row kernels ran faster
     /// there but GPU-assisted validation's compile of them took over 15 minutes); 2 on a GPU,
     /// where they are a few shuffles and more invocations per tile hide latency. (Chosen without
     /// a GPU to measure on: `benches/benches/splat.rs` times each with `SPLAT_BENCH_ROWS`.)
     pub fn rows_for(ctx: &Context) -> u32 {
-        if ctx.caps().is_cpu() {
-            8
-        } else {
-            2
-        }
-    }
-
-    /// Loads for this device: texels on a CPU driver (module docs), staged on a GPU.
-    pub fn loads_for(ctx: &Context) -> RasterLoads {
-        if ctx.caps().is_cpu() {
-            RasterLoads::Texels
-        } else {
-            RasterLoads::Staged
+        match ctx.caps().profile() {
+            DeviceProfile::Cpu => 8,
+            DeviceProfile::Gpu => 2,
         }
     }
 
     /// Staged pipelines for `format` with `rows` pixels per invocation (one of [`ROW_VARIANTS`]).
     pub fn with_rows(ctx: &Context, format: RasterFormat, rows: u32) -> Result<Self> {
-        Self::with_loads(ctx, format, rows, RasterLoads::Staged)
+        Self::with_loads(ctx, format, rows, LoadPath::Staged)
     }
 
     /// Pipelines for `format` with `loads`: staged kernels with `rows` pixels per invocation (one
-    /// of [`ROW_VARIANTS`]) and, for texels, the texel kernels at [`TEXEL_ROWS`], which a frame
+    /// of [`ROW_VARIANTS`]) and, for [`LoadPath::Fetch`], the fetch kernels at [`FETCH_ROWS`], which a frame
     /// takes wherever its buffers fit texel views (the staged ones otherwise).
-    pub fn with_loads(ctx: &Context, format: RasterFormat, rows: u32, loads: RasterLoads) -> Result<Self> {
+    pub fn with_loads(ctx: &Context, format: RasterFormat, rows: u32, loads: LoadPath) -> Result<Self> {
         let Some(variant) = Variant::find(format.channels, format.depth) else {
             panic!("the rasterizer is built for 3 or 4 channels, not {}", format.channels);
         };
@@ -140,16 +120,16 @@ impl Rasterize {
             panic!("the rasterizer is built for {ROW_VARIANTS:?} pixels per invocation, not {rows}");
         };
         let [forward, backward] = &variant.staged[at];
-        let texels = match loads {
-            RasterLoads::Staged => None,
-            RasterLoads::Texels => Some(Self::texel_kernels(ctx, &variant)?),
+        let fetch = match loads {
+            LoadPath::Staged => None,
+            LoadPath::Fetch => Some(Self::fetch_kernels(ctx, &variant)?),
         };
         Ok(Self {
             format,
             rows,
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
-            texels,
+            fetch,
             reduce: Kernel::new(ctx, variant.reduce)?,
             occluded: None,
         })
@@ -161,53 +141,53 @@ impl Rasterize {
         assert_eq!(self.format, RasterFormat::RGB_DEPTH, "occlusion by a host's depth is built for RGB with depth");
         let at = ROW_VARIANTS.iter().position(|&r| r == self.rows).expect("rows were checked on creation");
         let occluded = Occluded::get();
-        let texels = match self.texels {
-            Some(_) => Some(Kernel::new(ctx, occluded.texels)?),
+        let fetch = match self.fetch {
+            Some(_) => Some(Kernel::new(ctx, occluded.fetch)?),
             None => None,
         };
-        self.occluded = Some(OccludedKernels { staged: Kernel::new(ctx, occluded.staged[at])?, texels });
+        self.occluded = Some(OccludedKernels { staged: Kernel::new(ctx, occluded.staged[at])?, fetch });
         Ok(self)
     }
 
-    fn texel_kernels(ctx: &Context, variant: &Variant) -> Result<TexelKernels> {
-        let [forward, backward] = &variant.texels;
-        Ok(TexelKernels {
+    fn fetch_kernels(ctx: &Context, variant: &Variant) -> Result<FetchKernels> {
+        let [forward, backward] = &variant.fetch;
+        Ok(FetchKernels {
             pack: Kernel::new(ctx, variant.pack)?,
             forward: Kernel::new(ctx, forward)?,
             backward: Kernel::new(ctx, backward)?,
-            reduce: Kernel::new(ctx, variant.texel_reduce)?,
+            reduce: Kernel::new(ctx, variant.fetch_reduce)?,
             max_texels: ctx.caps().max_texel_buffer_elements,
-            partials_per_slot: Self::partials_per_slot(ctx, RasterLoads::Texels),
+            partials_per_slot: Self::partials_per_slot(ctx, LoadPath::Fetch),
         })
     }
 
     /// Partials per intersection the adjoint with `loads` writes on this device: one per subgroup
-    /// of a tile's workgroup for texels (the staged kernels add the subgroups in shared memory).
-    pub fn partials_per_slot(ctx: &Context, loads: RasterLoads) -> usize {
+    /// of a tile's workgroup for the fetch path (the staged kernels add the subgroups in shared memory).
+    pub fn partials_per_slot(ctx: &Context, loads: LoadPath) -> usize {
         match loads {
-            RasterLoads::Staged => 1,
-            RasterLoads::Texels => (256 / TEXEL_ROWS).div_ceil(ctx.caps().subgroup_size.max(1)) as usize,
+            LoadPath::Staged => 1,
+            LoadPath::Fetch => (256 / FETCH_ROWS).div_ceil(ctx.caps().subgroup_size.max(1)) as usize,
         }
     }
 
     /// The path these pipelines take where the frame's buffers allow, in words (for labels).
     pub fn describe(&self) -> String {
         match self.loads() {
-            RasterLoads::Staged => format!("staged loads, {} pixels per invocation", self.rows),
-            RasterLoads::Texels => format!("texel loads, {TEXEL_ROWS} pixels per invocation"),
+            LoadPath::Staged => format!("staged loads, {} pixels per invocation", self.rows),
+            LoadPath::Fetch => format!("fetch loads, {FETCH_ROWS} pixels per invocation"),
         }
     }
 
     /// The loads these pipelines use where the frame's buffers allow.
-    pub fn loads(&self) -> RasterLoads {
-        if self.texels.is_some() {
-            RasterLoads::Texels
+    pub fn loads(&self) -> LoadPath {
+        if self.fetch.is_some() {
+            LoadPath::Fetch
         } else {
-            RasterLoads::Staged
+            LoadPath::Staged
         }
     }
 
-    /// Pixels per invocation of these pipelines' staged kernels (the texel ones have [`TEXEL_ROWS`]).
+    /// Pixels per invocation of these pipelines' staged kernels (the fetch ones have [`FETCH_ROWS`]).
     pub fn rows(&self) -> u32 {
         self.rows
     }
@@ -279,20 +259,20 @@ impl Rasterize {
         binds
     }
 
-    /// The texel kernels, where these pipelines have them and the frame's sorted ids and records
+    /// The fetch kernels, where these pipelines have them and the frame's sorted ids and records
     /// fit one texel view each (buffers are bound whole, at offset 0).
-    fn texel_path(&self, bins: &Bins) -> Option<&TexelKernels> {
-        let texels = self.texels.as_ref()?;
-        (texels.holds(bins.sorted_ids.len()) && texels.holds(bins.records.len() / 4)).then_some(texels)
+    fn fetch_path(&self, bins: &Bins) -> Option<&FetchKernels> {
+        let fetch = self.fetch.as_ref()?;
+        (fetch.holds(bins.sorted_ids.len()) && fetch.holds(bins.records.len() / 4)).then_some(fetch)
     }
 
     /// Records the pack of the first `inputs.n` Gaussians' records into `bins.records`.
-    fn record_pack(&self, rec: &mut Recorder, texels: &TexelKernels, bins: &Bins, inputs: &RasterInputs<'_>) {
+    fn record_pack(&self, rec: &mut Recorder, fetch: &FetchKernels, bins: &Bins, inputs: &RasterInputs<'_>) {
         let n = inputs.n;
         assert!(
             bins.records.len() >= RECORD_FLOATS * n,
             "the bins' records hold {} floats, not {RECORD_FLOATS} for each of {n} Gaussians (bins sized for a device \
-             that stages its loads; pass RasterLoads::Staged)",
+             that stages its loads; pass LoadPath::Staged)",
             bins.records.len()
         );
         let mut binds = vec![
@@ -307,11 +287,11 @@ impl Rasterize {
         }
         let params =
             RasterizeParams { n: as_u32(n, "Gaussians"), width: 0, height: 0, tiles_x: 0, partials_per_slot: 0 };
-        rec.dispatch(&texels.pack, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(&fetch.pack, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }
 
-    /// The texel kernels' input bindings (the records [`Rasterize::record_pack`] wrote).
-    fn texel_inputs<'a>(bins: &'a Bins, inputs: &RasterInputs<'a>) -> Vec<Bind<'a>> {
+    /// The fetch kernels' input bindings (the records [`Rasterize::record_pack`] wrote).
+    fn fetch_inputs<'a>(bins: &'a Bins, inputs: &RasterInputs<'a>) -> Vec<Bind<'a>> {
         vec![
             bind("TileRanges", &bins.tile_ranges),
             bind_texels("Values", &bins.sorted_ids, TexelFormat::U32),
@@ -360,11 +340,11 @@ impl Rasterize {
         if out.width == 0 || out.height == 0 {
             return;
         }
-        let texels = self.texel_path(bins);
-        let (kernel, mut binds) = match texels {
-            Some(texels) => {
-                self.record_pack(rec, texels, bins, inputs);
-                (&texels.forward, Self::texel_inputs(bins, inputs))
+        let fetch = self.fetch_path(bins);
+        let (kernel, mut binds) = match fetch {
+            Some(fetch) => {
+                self.record_pack(rec, fetch, bins, inputs);
+                (&fetch.forward, Self::fetch_inputs(bins, inputs))
             }
             None => (&self.forward, self.inputs(bins, inputs)),
         };
@@ -385,8 +365,8 @@ impl Rasterize {
         };
         binds.push(bind("HostDepth", host.depth));
         let (linear, [host_a, host_b, host_c]) = host.convention.constants();
-        let kernel = match texels {
-            Some(_) => kernels.texels.as_ref().expect("texel kernels are built with their occluded twin"),
+        let kernel = match fetch {
+            Some(_) => kernels.fetch.as_ref().expect("fetch kernels are built with their occluded twin"),
             None => &kernels.staged,
         };
         let params = OccludedParams {
@@ -404,7 +384,7 @@ impl Rasterize {
     }
 
     /// Records the adjoint of [`Rasterize::record`] (same `bins`, `inputs` — whose `n` is the
-    /// binning's — and `out`, all as that forward left them, including the texel path's
+    /// binning's — and `out`, all as that forward left them, including the fetch path's
     /// records in `bins`): partials into `partials`, then the gradients, written.
     #[allow(clippy::too_many_arguments)]
     pub fn record_backward(
@@ -452,21 +432,21 @@ impl Rasterize {
         // Partials per intersection the adjoint's first pass wrote.
         let mut per_slot = 1;
         if pixels > 0 {
-            let texels = self.texel_path(bins).filter(|t| partials.per_slot >= t.partials_per_slot);
-            let (kernel, mut binds) = match texels {
-                Some(texels) => {
-                    per_slot = texels.partials_per_slot;
-                    // The texel kernel writes only the partials of entries some pixel reaches.
+            let fetch = self.fetch_path(bins).filter(|t| partials.per_slot >= t.partials_per_slot);
+            let (kernel, mut binds) = match fetch {
+                Some(fetch) => {
+                    per_slot = fetch.partials_per_slot;
+                    // The fetch kernel writes only the partials of entries some pixel reaches.
                     let bytes = (bins.capacity() * per_slot * 4) as u64;
                     if bytes > 0 {
                         for plane in &partials.planes {
                             rec.fill_words(plane.raw(), 0, bytes, 0);
                         }
                     }
-                    // The forward's records: same bins and inputs, so the same texel path.
-                    let mut binds = Self::texel_inputs(bins, inputs);
+                    // The forward's records: same bins and inputs, so the same fetch path.
+                    let mut binds = Self::fetch_inputs(bins, inputs);
                     binds.push(bind_texels("SortedSlots", &bins.sorted_slots, TexelFormat::U32));
-                    (&texels.backward, binds)
+                    (&fetch.backward, binds)
                 }
                 None => {
                     let mut binds = self.inputs(bins, inputs);
@@ -487,19 +467,19 @@ impl Rasterize {
             let (tiles_x, tiles_y) = bins.tiles();
             rec.dispatch_grid(kernel, &binds, &Self::params(inputs, out, per_slot), [tiles_x, tiles_y, 1]);
         }
-        let texel_reduce = self
-            .texels
+        let fetch_reduce = self
+            .fetch
             .as_ref()
             .filter(|t| partials.planes.iter().all(|plane| t.holds(plane.len())) && t.holds(bins.order.len()));
-        let (reduce, mut binds) = match texel_reduce {
-            Some(texels) => {
+        let (reduce, mut binds) = match fetch_reduce {
+            Some(fetch) => {
                 let mut binds = vec![
                     bind_texels("Order", &bins.order, TexelFormat::U32),
                     bind_texels("Offsets", &bins.offsets, TexelFormat::U32),
                     bind_texels("TouchedSorted", &bins.touched_sorted, TexelFormat::U32),
                 ];
-                binds.extend(partials.texel_binds());
-                (&texels.reduce, binds)
+                binds.extend(partials.fetch_binds());
+                (&fetch.reduce, binds)
             }
             None => {
                 let mut binds = vec![

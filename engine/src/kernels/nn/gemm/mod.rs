@@ -33,8 +33,8 @@
 //!   ([`wgrad_chunks`], device-independent) written to caller scratch in the layer's weight
 //!   layout, summed afterwards in a fixed order, so gradients are bit-reproducible run to run (no
 //!   atomics).
-//! - **Texel kernels** (`gemm_conv_texel.comp`, `gemm_wgrad_texel.comp`, where
-//!   [`DeviceLimits::texel_loads`]: CPU drivers): the same tiles, grid and summation order as the
+//! - **Fetch kernels** (the `GEMM_FETCH` variants of `gemm_conv.comp` and `gemm_wgrad.comp`, where
+//!   [`DeviceLimits::load_path`] is [`LoadPath::Fetch`]: CPU drivers): the same tiles, grid and summation order as the
 //!   staged kernels — so bitwise the same results — with the input, the activation, `x` and the
 //!   packed weights read through uniform texel buffers (whole buffers, views cached per buffer)
 //!   and nothing staged in shared memory; the weight gradient reads `d_y·act'(y)` from
@@ -70,7 +70,7 @@ use crate::context::Shared;
 use crate::kernel::{Kernel, KernelDecl};
 use crate::kernels::{as_u32, groups_for};
 use crate::recorder::{bind, bind_texels, Recorder};
-use crate::{Context, Error, Result};
+use crate::{Context, Error, LoadPath, Result};
 
 pub use tiles::*;
 
@@ -92,31 +92,32 @@ pub static NN_GEMM_CONV: [&KernelDecl; 4] = [
     &generated::NN_GEMM_CONV_U4_S2,
     &generated::NN_GEMM_CONV_U2_PHASED,
 ];
-/// The product kernel for devices whose loads run lane by lane ([`DeviceLimits::texel_loads`]):
-/// `gemm_conv_texel.comp`, the same tiles and results as [`NN_GEMM_CONV`], reading through
+/// The product kernel for devices whose loads run lane by lane ([`LoadPath::Fetch`]): the
+/// `GEMM_FETCH` variant of `gemm_conv.comp`, the same tiles and results as [`NN_GEMM_CONV`], reading through
 /// texel buffers; per correlation form, without and with the input's activation derivative.
-pub static NN_GEMM_CONV_TEXEL: [&KernelDecl; 8] = [
-    &generated::NN_GEMM_CONV_TEXEL_U3_S1,
-    &generated::NN_GEMM_CONV_TEXEL_U3_S1_GRAD,
-    &generated::NN_GEMM_CONV_TEXEL_U3_S2,
-    &generated::NN_GEMM_CONV_TEXEL_U3_S2_GRAD,
-    &generated::NN_GEMM_CONV_TEXEL_U4_S2,
-    &generated::NN_GEMM_CONV_TEXEL_U4_S2_GRAD,
-    &generated::NN_GEMM_CONV_TEXEL_U2_PHASED,
-    &generated::NN_GEMM_CONV_TEXEL_U2_PHASED_GRAD,
+pub static NN_GEMM_CONV_FETCH: [&KernelDecl; 8] = [
+    &generated::NN_GEMM_CONV_FETCH_U3_S1,
+    &generated::NN_GEMM_CONV_FETCH_U3_S1_GRAD,
+    &generated::NN_GEMM_CONV_FETCH_U3_S2,
+    &generated::NN_GEMM_CONV_FETCH_U3_S2_GRAD,
+    &generated::NN_GEMM_CONV_FETCH_U4_S2,
+    &generated::NN_GEMM_CONV_FETCH_U4_S2_GRAD,
+    &generated::NN_GEMM_CONV_FETCH_U2_PHASED,
+    &generated::NN_GEMM_CONV_FETCH_U2_PHASED_GRAD,
 ];
 
 /// The weight-gradient kernel for the layers' forward maps: 3×3 stride 1, 3×3 stride 2, 4×4/2
 /// transposed (phased).
 pub static NN_GEMM_WGRAD: [&KernelDecl; 3] =
     [&generated::NN_GEMM_WGRAD_U3_S1, &generated::NN_GEMM_WGRAD_U3_S2, &generated::NN_GEMM_WGRAD_U2_PHASED];
-/// The weight-gradient kernel for devices whose loads run lane by lane: `gemm_wgrad_texel.comp`,
+/// The weight-gradient kernel for devices whose loads run lane by lane: the `GEMM_FETCH` variant
+/// of `gemm_wgrad.comp`,
 /// the same tiles and results as [`NN_GEMM_WGRAD`], reading `x` and the padded pre-activation
 /// gradient of [`NN_GEMM_DPRE`] through texel buffers.
-pub static NN_GEMM_WGRAD_TEXEL: [&KernelDecl; 3] = [
-    &generated::NN_GEMM_WGRAD_TEXEL_U3_S1,
-    &generated::NN_GEMM_WGRAD_TEXEL_U3_S2,
-    &generated::NN_GEMM_WGRAD_TEXEL_U2_PHASED,
+pub static NN_GEMM_WGRAD_FETCH: [&KernelDecl; 3] = [
+    &generated::NN_GEMM_WGRAD_FETCH_U3_S1,
+    &generated::NN_GEMM_WGRAD_FETCH_U3_S2,
+    &generated::NN_GEMM_WGRAD_FETCH_U2_PHASED,
 ];
 
 pub use crate::kernels::generated::NN_GEMM_DPRE;
@@ -269,7 +270,7 @@ impl Gemm {
     pub fn prepare(&self, shapes: &[GatherShape], input_grad: bool) -> Result<()> {
         for shape in shapes {
             let spec = self.conv_tiles(shape);
-            let (decl, key) = self.conv_kernel_decl(shape, input_grad, self.limits.texel_loads);
+            let (decl, key) = self.conv_kernel_decl(shape, input_grad, self.limits.load_path);
             let spec_key: [u32; 8] = bytemuck::cast(spec);
             let mut cache = self.conv.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((key, spec_key)) {
@@ -279,13 +280,13 @@ impl Gemm {
         Ok(())
     }
 
-    /// The product kernel for `shape`, and its cache key: the texel variant (see
-    /// [`NN_GEMM_CONV_TEXEL`]) where `texels`, else the staged one.
-    fn conv_kernel_decl(&self, shape: &GatherShape, input_grad: bool, texels: bool) -> (&'static KernelDecl, usize) {
+    /// The product kernel for `shape`, and its cache key: the fetch variant (see
+    /// [`NN_GEMM_CONV_FETCH`]) for [`LoadPath::Fetch`], else the staged one.
+    fn conv_kernel_decl(&self, shape: &GatherShape, input_grad: bool, path: LoadPath) -> (&'static KernelDecl, usize) {
         let variant = shape.map.conv_variant();
-        if texels {
+        if path == LoadPath::Fetch {
             let index = 2 * variant + usize::from(input_grad);
-            (NN_GEMM_CONV_TEXEL[index], NN_GEMM_CONV.len() + index)
+            (NN_GEMM_CONV_FETCH[index], NN_GEMM_CONV.len() + index)
         } else {
             (NN_GEMM_CONV[variant], variant)
         }
@@ -401,10 +402,10 @@ impl Gemm {
             as_u32(packed_blocks(&spec, shape) / spec.ns_blocks as usize, "conv channel blocks"),
             1,
         ];
-        let texels = self.texels_fit(&[(input.0, 1), (act_buf, 1), (packed.buffer, 4)]);
-        let (decl, key) = self.conv_kernel_decl(shape, act.is_some(), texels);
+        let path = self.path_for(&[(input.0, 1), (act_buf, 1), (packed.buffer, 4)]);
+        let (decl, key) = self.conv_kernel_decl(shape, act.is_some(), path);
         let kernel = self.kernel(&self.conv, decl, key, &spec);
-        if texels {
+        if path == LoadPath::Fetch {
             rec.dispatch_grid(
                 &kernel,
                 &[
@@ -473,7 +474,7 @@ impl Gemm {
         let c_blocks = shape.in_channels.div_ceil((spec.sg * spec.gc) as usize);
         let n_blocks = shape.out_channels.div_ceil((spec.tn * spec.gn) as usize);
         let grid = [as_u32(c_blocks * n_blocks, "weight-gradient blocks"), chunks as u32, 1];
-        if self.texels_fit(&[(x.0, 1), (dpre.buffer, 4)]) {
+        if self.path_for(&[(x.0, 1), (dpre.buffer, 4)]) == LoadPath::Fetch {
             let count = dpre_len(shape);
             let q = GemmParams { out_offset: as_u32(dpre.offset, "dpre offset"), count: as_u32(count, "dpre"), ..p };
             rec.dispatch(
@@ -483,8 +484,8 @@ impl Gemm {
                 groups_for(count, 256),
             );
             let key = NN_GEMM_WGRAD.len() + variant;
-            let kernel = self.kernel(&self.wgrad, NN_GEMM_WGRAD_TEXEL[variant], key, &spec);
-            let texel_params = GemmParams { out_offset: as_u32(dpre.offset / 4, "dpre offset"), ..p };
+            let kernel = self.kernel(&self.wgrad, NN_GEMM_WGRAD_FETCH[variant], key, &spec);
+            let fetch_params = GemmParams { out_offset: as_u32(dpre.offset / 4, "dpre offset"), ..p };
             rec.dispatch_grid(
                 &kernel,
                 &[
@@ -492,7 +493,7 @@ impl Gemm {
                     bind_texels("Dpre", dpre.buffer, TexelFormat::F32x4),
                     bind("Partials", partials),
                 ],
-                &texel_params,
+                &fetch_params,
                 grid,
             );
             return;
@@ -506,11 +507,17 @@ impl Gemm {
         );
     }
 
-    /// Whether the texel kernels run: where [`DeviceLimits::texel_loads`], and every `(buffer,
-    /// floats per texel)` fits one view (a buffer bound whole at offset 0, always aligned).
-    fn texels_fit(&self, buffers: &[(&Buffer<f32>, usize)]) -> bool {
+    /// The path a pass over `buffers` takes: [`DeviceLimits::load_path`], except that the fetch
+    /// kernels run only where every `(buffer, floats per texel)` fits one texel view (a buffer
+    /// bound whole at offset 0, always aligned); the staged ones otherwise.
+    fn path_for(&self, buffers: &[(&Buffer<f32>, usize)]) -> LoadPath {
         let max = self.limits.max_texel_elements;
-        self.limits.texel_loads && buffers.iter().all(|&(b, per_texel)| (b.len() / per_texel) as u64 <= max)
+        let fits = buffers.iter().all(|&(b, per_texel)| (b.len() / per_texel) as u64 <= max);
+        if self.limits.load_path == LoadPath::Fetch && fits {
+            LoadPath::Fetch
+        } else {
+            LoadPath::Staged
+        }
     }
 }
 

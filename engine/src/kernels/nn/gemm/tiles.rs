@@ -3,7 +3,7 @@
 //! kernels, and the sizes (packed weights, weight-gradient chunks) callers allocate from.
 //! The contract of the kernels is in `gemm/mod.rs`.
 
-use crate::Context;
+use crate::{Context, LoadPath};
 
 pub use crate::kernels::generated::{GemmConvSpec as ConvSpec, GemmWgradSpec as WgradSpec};
 
@@ -189,12 +189,13 @@ pub struct DeviceLimits {
     /// quarter of the weight loads of 4 × 32 for the same 128 accumulators. GPUs broadcast a
     /// subgroup-uniform load in hardware and keep the wide channel blocks.
     pub loads_per_lane: bool,
-    /// Run the texel kernels (`gemm_conv_texel.comp`, `gemm_wgrad_texel.comp`: inputs and weights
-    /// read through uniform texel buffers, nothing staged in shared memory) instead of the staged
-    /// ones; the tiles, and so the results, are the same. Set where loads run lane by lane: on
-    /// llvmpipe a storage or shared-memory load is a loop over the lanes, a texel fetch one
-    /// gather.
-    pub texel_loads: bool,
+    /// How the product and weight-gradient kernels read their inputs: [`LoadPath::Fetch`] runs
+    /// the `GEMM_FETCH` variants of `gemm_conv.comp` and `gemm_wgrad.comp` (inputs and weights
+    /// read through uniform texel buffers, nothing staged in shared memory) instead of the
+    /// staged ones; the tiles, and so the results, are the same. The device's
+    /// [`crate::Capabilities::load_path`]: fetch where loads run lane by lane (on llvmpipe a
+    /// storage or shared-memory load is a loop over the lanes, a texel fetch one gather).
+    pub load_path: LoadPath,
     /// `maxTexelBufferElements`: a tensor's buffer with more texels than this takes the staged
     /// kernels (texel buffers are bound whole).
     pub max_texel_elements: u64,
@@ -208,8 +209,8 @@ impl DeviceLimits {
             subgroup_size: caps.subgroup_size,
             max_shared_bytes: caps.max_shared_memory_bytes,
             max_invocations: crate::vk::device::REQUIRED_WORKGROUP_INVOCATIONS,
-            loads_per_lane: caps.is_cpu(),
-            texel_loads: caps.is_cpu(),
+            loads_per_lane: caps.profile().loads_per_lane(),
+            load_path: caps.load_path(),
             max_texel_elements: caps.max_texel_buffer_elements,
         }
     }

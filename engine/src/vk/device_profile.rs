@@ -1,0 +1,110 @@
+//! The per-device choices the kernel families make, decided once from the device type.
+//!
+//! - [`DeviceProfile`]: what kind of device runs the kernels. [`Capabilities::profile`] derives it
+//!   from `VkPhysicalDeviceType` (CPU → [`DeviceProfile::Cpu`], anything else →
+//!   [`DeviceProfile::Gpu`]); every device-dependent choice (load path, GEMM register block,
+//!   rasterizer rows, radix tile write, FLAME table layout) reads it from there, so an override
+//!   would go in that one place.
+//! - [`LoadPath`]: how the GEMM and rasterizer kernels read the data each invocation works on
+//!   ([`DeviceProfile::load_path`]); both paths do the same float operations in the same order.
+
+use ash::vk;
+
+use super::device::Capabilities;
+
+/// The kind of device the kernels run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DeviceProfile {
+    /// A CPU implementation (Mesa's llvmpipe/lavapipe): a subgroup is one SIMD register, and a
+    /// storage-buffer or shared-memory load whose address the compiler cannot prove constant is
+    /// a loop over the lanes (a scalar load per lane and component), while a texel fetch is one
+    /// gather; a barrier turns a kernel into coroutines whose state lives in memory.
+    Cpu,
+    /// A GPU (discrete, integrated, virtual or other): subgroup-uniform loads broadcast in
+    /// hardware, shared memory and barriers are cheap.
+    Gpu,
+}
+
+impl DeviceProfile {
+    /// The profile of a device of type `kind`.
+    pub fn of(kind: vk::PhysicalDeviceType) -> Self {
+        if kind == vk::PhysicalDeviceType::CPU {
+            Self::Cpu
+        } else {
+            Self::Gpu
+        }
+    }
+
+    /// The load path this device's kernels take: [`LoadPath::Fetch`] on a CPU driver (where a
+    /// fetch is one gather and a staged load a loop over the lanes), [`LoadPath::Staged`] on a GPU.
+    pub fn load_path(self) -> LoadPath {
+        match self {
+            Self::Cpu => LoadPath::Fetch,
+            Self::Gpu => LoadPath::Staged,
+        }
+    }
+
+    /// Whether the device executes a load one lane at a time, whatever its address (CPU drivers):
+    /// loads, not FMAs, then bound the product kernels.
+    pub fn loads_per_lane(self) -> bool {
+        self == Self::Cpu
+    }
+}
+
+/// How the GEMM and rasterizer kernels read their inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LoadPath {
+    /// Batches staged through shared memory by the whole workgroup, then read from there (GPUs:
+    /// shared memory is fast and a subgroup-uniform load is one broadcast).
+    Staged,
+    /// Each lane reads what it needs through uniform texel buffers with `texelFetch`, nothing
+    /// staged and no barrier (CPU drivers: a fetch is one branch-free gather; a storage or
+    /// shared-memory load is a loop over the lanes). The `_fetch` kernels (`GEMM_FETCH`,
+    /// `RASTER_FETCH`); a buffer over `maxTexelBufferElements` texels takes the staged kernels.
+    Fetch,
+}
+
+impl LoadPath {
+    /// The other path (tests compare both).
+    pub fn other(self) -> Self {
+        match self {
+            Self::Staged => Self::Fetch,
+            Self::Fetch => Self::Staged,
+        }
+    }
+}
+
+impl Capabilities {
+    /// This device's profile, from its type (module docs).
+    pub fn profile(&self) -> DeviceProfile {
+        DeviceProfile::of(self.device_type)
+    }
+
+    /// The load path every kernel family takes on this device ([`DeviceProfile::load_path`]).
+    pub fn load_path(&self) -> LoadPath {
+        self.profile().load_path()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_drivers_fetch_and_gpus_stage() {
+        assert_eq!(DeviceProfile::of(vk::PhysicalDeviceType::CPU), DeviceProfile::Cpu);
+        for kind in [
+            vk::PhysicalDeviceType::DISCRETE_GPU,
+            vk::PhysicalDeviceType::INTEGRATED_GPU,
+            vk::PhysicalDeviceType::VIRTUAL_GPU,
+            vk::PhysicalDeviceType::OTHER,
+        ] {
+            assert_eq!(DeviceProfile::of(kind), DeviceProfile::Gpu, "{kind:?}");
+        }
+        assert_eq!(DeviceProfile::Cpu.load_path(), LoadPath::Fetch);
+        assert_eq!(DeviceProfile::Gpu.load_path(), LoadPath::Staged);
+        assert!(DeviceProfile::Cpu.loads_per_lane() && !DeviceProfile::Gpu.loads_per_lane());
+        assert_eq!(LoadPath::Fetch.other(), LoadPath::Staged);
+        assert_eq!(LoadPath::Staged.other(), LoadPath::Fetch);
+    }
+}

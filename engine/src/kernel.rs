@@ -25,22 +25,8 @@ use crate::error::{Error, Result, VkContext};
 use crate::pipelines::PipelineKey;
 use crate::reflect::{self, DescriptorKind};
 
-/// How a kernel uses a binding; decides the barriers the recorder inserts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Access {
-    /// `readonly` in the shader.
-    Read,
-    /// Written only (may be `writeonly`).
-    Write,
-    /// Read and written.
-    ReadWrite,
-}
-
-impl Access {
-    pub(crate) fn writes(self) -> bool {
-        !matches!(self, Access::Read)
-    }
-}
+/// How a kernel uses a binding (one type with the xtask that generates the declarations).
+pub use crate::reflect::Access;
 
 /// One binding of a kernel, named by its GLSL block name (a storage buffer) or variable name (a
 /// uniform texel buffer, `uniform textureBuffer Name;`, always [`Access::Read`]); the descriptor

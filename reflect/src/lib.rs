@@ -178,6 +178,51 @@ pub struct ReflectedBinding {
     pub non_readable: bool,
 }
 
+impl ReflectedBinding {
+    /// How the shader uses the binding, by its decorations: `readonly` → [`Access::Read`],
+    /// `writeonly` → [`Access::Write`], neither → [`Access::ReadWrite`].
+    pub fn storage_access(&self) -> Access {
+        match (self.non_writable, self.non_readable) {
+            (true, _) => Access::Read,
+            (false, true) => Access::Write,
+            (false, false) => Access::ReadWrite,
+        }
+    }
+}
+
+/// How a kernel uses a binding; decides the barriers the engine's recorder inserts. One type for
+/// the engine's declarations and the xtask that generates them from [`ReflectedBinding`]s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// `readonly` in the shader.
+    Read,
+    /// Written only (`writeonly`).
+    Write,
+    /// Read and written.
+    ReadWrite,
+}
+
+impl Access {
+    /// Whether the kernel may write the binding.
+    pub fn writes(self) -> bool {
+        !matches!(self, Access::Read)
+    }
+
+    /// The variant's name, as generated Rust spells it (`Access::<name>`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Access::Read => "Read",
+            Access::Write => "Write",
+            Access::ReadWrite => "ReadWrite",
+        }
+    }
+
+    /// The inverse of [`Access::name`].
+    pub fn from_name(word: &str) -> Option<Self> {
+        [Access::Read, Access::Write, Access::ReadWrite].into_iter().find(|a| a.name() == word)
+    }
+}
+
 /// The descriptor type a binding needs.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum DescriptorKind {

@@ -11,36 +11,10 @@
 
 use std::collections::BTreeMap;
 
+pub use reflect::Access;
 use reflect::{DescriptorKind, SpecType};
 
 use crate::manifest::Entry;
-
-/// How a kernel uses a binding, as the generated `Access::…` says.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Access {
-    Read,
-    Write,
-    ReadWrite,
-}
-
-impl Access {
-    pub fn rust(self) -> &'static str {
-        match self {
-            Access::Read => "Read",
-            Access::Write => "Write",
-            Access::ReadWrite => "ReadWrite",
-        }
-    }
-
-    pub fn parse(word: &str) -> Option<Self> {
-        match word {
-            "Read" => Some(Access::Read),
-            "Write" => Some(Access::Write),
-            "ReadWrite" => Some(Access::ReadWrite),
-            _ => None,
-        }
-    }
-}
 
 /// One member of a generated `#[repr(C)]` struct: name and Rust type.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -100,7 +74,7 @@ pub fn model(modules: &[(&Entry, Vec<u8>)]) -> Result<Model, String> {
                 )));
             }
             let (name, access) = match b.kind {
-                DescriptorKind::StorageBuffer => (b.block_name.clone(), storage_access(b.non_writable, b.non_readable)),
+                DescriptorKind::StorageBuffer => (b.block_name.clone(), b.storage_access()),
                 // Texel buffers are sampled: read-only whatever the shader says.
                 DescriptorKind::UniformTexelBuffer => (b.variable_name.clone(), Access::Read),
                 ref other => return Err(at(format!("binding {} is a {other:?}, which kernels do not use", b.binding))),
@@ -177,14 +151,6 @@ pub fn model(modules: &[(&Entry, Vec<u8>)]) -> Result<Model, String> {
         kernel.spec = slot.map(|i: usize| names[i].clone());
     }
     Ok(out)
-}
-
-fn storage_access(non_writable: bool, non_readable: bool) -> Access {
-    match (non_writable, non_readable) {
-        (true, _) => Access::Read,
-        (false, true) => Access::Write,
-        (false, false) => Access::ReadWrite,
-    }
 }
 
 fn scalar(ty: SpecType) -> Option<&'static str> {

@@ -40,7 +40,7 @@ pub fn module(model: &Model, flags: &str, describe: impl Fn(&str) -> String) -> 
             kernel.name
         ));
         for (name, access) in &kernel.bindings {
-            out.push_str(&format!("        binding(\"{name}\", Access::{}),\n", access.rust()));
+            out.push_str(&format!("        binding(\"{name}\", Access::{}),\n", access.name()));
         }
         out.push_str("    ],\n};\n");
     }
@@ -84,7 +84,7 @@ fn read_kernels(text: &str) -> Vec<DeclaredKernel> {
             kernels.push((name.to_owned(), Vec::new()));
         } else if let Some(rest) = line.strip_prefix("binding(\"").and_then(|r| r.strip_suffix("),")) {
             if let (Some(kernel), Some((name, access))) = (kernels.last_mut(), rest.split_once("\", Access::")) {
-                kernel.1.push((name.to_owned(), Access::parse(access)));
+                kernel.1.push((name.to_owned(), Access::from_name(access)));
             }
         }
     }
@@ -145,8 +145,8 @@ pub fn differences(old: &str, new: &str) -> Vec<String> {
                 }
                 Some((_, now)) if now != access => out.push(format!(
                     "kernel \"{name}\": binding \"{binding}\" was {} and is now {}",
-                    access.map_or("?", Access::rust),
-                    now.map_or("?", Access::rust)
+                    access.map_or("?", Access::name),
+                    now.map_or("?", Access::name)
                 )),
                 Some(_) => {}
             }

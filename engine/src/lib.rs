@@ -45,5 +45,5 @@ pub use recorder::{bind, bind_texels, texels_fit, Bind, HostBuffer, HostImage, H
 pub use rng::SplitMix64;
 pub use vk::device::Capabilities;
 pub use vk::device_profile::{DeviceProfile, LoadPath};
-pub use vk::instance::ValidationMessage;
+pub use vk::instance::{ValidationMessage, MESSENGER_SEVERITIES, MESSENGER_TYPES};
 pub use vk::submit::Submission;

@@ -69,14 +69,8 @@ impl Host {
             let layers = [c"VK_LAYER_KHRONOS_validation".as_ptr()];
             let extensions = [ash::ext::debug_utils::NAME.as_ptr()];
             let mut report = vk::DebugUtilsMessengerCreateInfoEXT::default()
-                .message_severity(
-                    vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
-                )
-                .message_type(
-                    vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
-                        | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                        | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
-                )
+                .message_severity(engine::MESSENGER_SEVERITIES)
+                .message_type(engine::MESSENGER_TYPES)
                 .pfn_user_callback(Some(gather));
             let info = vk::InstanceCreateInfo::default()
                 .application_info(&app)

@@ -13,6 +13,18 @@ use crate::error::{Error, Result, VkContext};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
+/// The severities every messenger of ours asks the layer for (a host that captures messages on
+/// its own instance uses the same, so both see the same messages).
+pub const MESSENGER_SEVERITIES: vk::DebugUtilsMessageSeverityFlagsEXT = vk::DebugUtilsMessageSeverityFlagsEXT::from_raw(
+    vk::DebugUtilsMessageSeverityFlagsEXT::WARNING.as_raw() | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR.as_raw(),
+);
+/// The message types every messenger of ours asks the layer for.
+pub const MESSENGER_TYPES: vk::DebugUtilsMessageTypeFlagsEXT = vk::DebugUtilsMessageTypeFlagsEXT::from_raw(
+    vk::DebugUtilsMessageTypeFlagsEXT::GENERAL.as_raw()
+        | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION.as_raw()
+        | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE.as_raw(),
+);
+
 /// One message from the validation layer (or the driver through debug utils).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ValidationMessage {
@@ -24,6 +36,37 @@ pub struct ValidationMessage {
     pub id: String,
     /// The full text.
     pub text: String,
+}
+
+impl ValidationMessage {
+    /// What a debug-utils callback was given, as a message; `None` for a null `data`. One decoding
+    /// for the engine's messenger and a host's own (hosts/wgpu captures on wgpu's instance).
+    ///
+    /// # Safety
+    /// `data` must be null or the callback-data pointer the layer passed, used during the call.
+    pub unsafe fn from_callback(
+        severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+        kinds: vk::DebugUtilsMessageTypeFlagsEXT,
+        data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    ) -> Option<Self> {
+        // SAFETY: null or valid for the call, as the caller guarantees.
+        let data = unsafe { data.as_ref() }?;
+        // SAFETY: the layer gives NUL-terminated strings or null.
+        let text = unsafe { data.message_as_c_str() }.map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        // SAFETY: as above.
+        let id =
+            unsafe { data.message_id_name_as_c_str() }.map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let kind = if kinds.contains(vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION) {
+            "VALIDATION"
+        } else if kinds.contains(vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE) {
+            "PERFORMANCE"
+        } else {
+            "GENERAL"
+        };
+        let severity =
+            if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) { "ERROR" } else { "WARNING" };
+        Some(ValidationMessage { severity: severity.into(), kind: kind.into(), id, text })
+    }
 }
 
 impl std::fmt::Display for ValidationMessage {
@@ -136,14 +179,8 @@ impl Messenger {
         let loader = ash::ext::debug_utils::Instance::new(entry, instance);
         let user_data = Arc::into_raw(Arc::clone(sink));
         let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-            .message_severity(
-                vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
-            )
-            .message_type(
-                vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
-                    | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                    | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
-            )
+            .message_severity(MESSENGER_SEVERITIES)
+            .message_type(MESSENGER_TYPES)
             .pfn_user_callback(Some(if echo { callback_echo } else { callback_quiet }))
             .user_data(user_data as *mut c_void);
         // SAFETY: `info` is fully initialised; `user_data` stays valid until `destroy`.
@@ -200,28 +237,12 @@ unsafe fn collect(
     user_data: *mut c_void,
     echo: bool,
 ) -> vk::Bool32 {
-    if data.is_null() || user_data.is_null() {
+    if user_data.is_null() {
         return vk::FALSE;
     }
-    // SAFETY: checked non-null; valid for the call per the Vulkan spec.
-    let data = unsafe { &*data };
-    // SAFETY: the layer guarantees NUL-terminated strings or null.
-    let text = unsafe { data.message_as_c_str() }.map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    // SAFETY: as above.
-    let id = unsafe { data.message_id_name_as_c_str() }.map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let message = ValidationMessage {
-        severity: if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) { "ERROR" } else { "WARNING" }
-            .into(),
-        kind: if kinds.contains(vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION) {
-            "VALIDATION"
-        } else if kinds.contains(vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE) {
-            "PERFORMANCE"
-        } else {
-            "GENERAL"
-        }
-        .into(),
-        id,
-        text,
+    // SAFETY: the layer's pointer, valid for the call.
+    let Some(message) = (unsafe { ValidationMessage::from_callback(severity, kinds, data) }) else {
+        return vk::FALSE;
     };
     if echo {
         eprintln!("vulkan: {message}");

@@ -1,7 +1,7 @@
 //! A debug messenger of our own on wgpu's Vulkan instance: every warning and error the
 //! validation layer reports about wgpu's work or the engine's (they share the device) is kept,
-//! with the same filter as the engine's own messenger (`engine::vk::instance`): severities
-//! warning and error, types general, validation and performance.
+//! with the same filter as the engine's own messenger (`engine::MESSENGER_SEVERITIES`: warning and
+//! error; `engine::MESSENGER_TYPES`: general, validation and performance) and its decoding.
 //!
 //! wgpu has a messenger too, but it forwards to the `log` crate, only asks the layer for errors
 //! unless a logger at `Warn` is installed before the instance exists, and drops a few message ids
@@ -38,14 +38,8 @@ impl Capture {
         let loader = ash::ext::debug_utils::Instance::new(entry, instance);
         let sink: Arc<Sink> = Arc::default();
         let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-            .message_severity(
-                vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
-            )
-            .message_type(
-                vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
-                    | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                    | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
-            )
+            .message_severity(engine::MESSENGER_SEVERITIES)
+            .message_type(engine::MESSENGER_TYPES)
             .pfn_user_callback(Some(on_message))
             .user_data(Arc::as_ptr(&sink) as *mut c_void);
         // SAFETY: the caller vouches for the instance; `user_data` points at the sink, which this
@@ -76,24 +70,13 @@ unsafe extern "system" fn on_message(
     data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
     user_data: *mut c_void,
 ) -> vk::Bool32 {
-    if data.is_null() || user_data.is_null() {
+    if user_data.is_null() {
         return vk::FALSE;
     }
-    // SAFETY: checked non-null; valid for the duration of the call per the Vulkan spec.
-    let data = unsafe { &*data };
-    // SAFETY: the layer gives NUL-terminated strings or null.
-    let text = unsafe { data.message_as_c_str() }.map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    // SAFETY: as above.
-    let id = unsafe { data.message_id_name_as_c_str() }.map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let kind = if kinds.contains(vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION) {
-        "VALIDATION"
-    } else if kinds.contains(vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE) {
-        "PERFORMANCE"
-    } else {
-        "GENERAL"
+    // SAFETY: the layer's pointer, valid for the call.
+    let Some(message) = (unsafe { ValidationMessage::from_callback(severity, kinds, data) }) else {
+        return vk::FALSE;
     };
-    let severity = if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) { "ERROR" } else { "WARNING" };
-    let message = ValidationMessage { severity: severity.into(), kind: kind.into(), id, text };
     // SAFETY: `user_data` is the sink `Capture` keeps alive while the messenger exists.
     let sink = unsafe { &*(user_data as *const Sink) };
     sink.lock().unwrap_or_else(|e| e.into_inner()).push(message);

@@ -371,6 +371,19 @@ impl<T: Pod> Buffer<T> {
         out
     }
 
+    /// Panics unless the buffer holds at least `needed` elements, naming the buffer, its length
+    /// and what needs them (`"3 × 5 Gaussians"`): a record call's size contract is the caller's
+    /// to keep, and a short buffer would otherwise be read past on the GPU.
+    #[track_caller]
+    pub fn assert_holds(&self, needed: usize, what: impl std::fmt::Display) {
+        assert!(
+            self.len >= needed,
+            "\"{}\" holds {} elements, too small: {what} need {needed}",
+            self.name(),
+            self.len
+        );
+    }
+
     /// The same GPU buffer seen as elements of `U` (sizes must divide evenly).
     pub fn cast<U: Pod>(&self) -> Buffer<U> {
         let bytes = self.raw.size_bytes() as usize;

@@ -112,20 +112,8 @@ impl Project {
     }
 
     fn check_inputs(means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize) {
-        assert!(
-            means.len() >= 3 * n,
-            "means \"{}\" holds {} floats; {n} Gaussians need {}",
-            means.name(),
-            means.len(),
-            3 * n
-        );
-        assert!(
-            covariances.len() >= 6 * n,
-            "covariances \"{}\" holds {} floats; {n} Gaussians need {}",
-            covariances.name(),
-            covariances.len(),
-            6 * n
-        );
+        means.assert_holds(3 * n, format_args!("the means of {n} Gaussians"));
+        covariances.assert_holds(6 * n, format_args!("the covariances of {n} Gaussians"));
     }
 
     /// Records the projection of the first `n` Gaussians into `out`.

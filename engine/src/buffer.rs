@@ -376,12 +376,7 @@ impl<T: Pod> Buffer<T> {
     /// to keep, and a short buffer would otherwise be read past on the GPU.
     #[track_caller]
     pub fn assert_holds(&self, needed: usize, what: impl std::fmt::Display) {
-        assert!(
-            self.len >= needed,
-            "\"{}\" holds {} elements, too small: {what} need {needed}",
-            self.name(),
-            self.len
-        );
+        assert!(self.len >= needed, "\"{}\" holds {} elements, too small: {what} need {needed}", self.name(), self.len);
     }
 
     /// The same GPU buffer seen as elements of `U` (sizes must divide evenly).

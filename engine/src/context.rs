@@ -16,6 +16,7 @@ pub use crate::host_vulkan::{HostHandleProblem, HostVulkan};
 use crate::pipelines::PipelineStore;
 use crate::profile::Profiler;
 use crate::vk::device::{self, Capabilities};
+use crate::vk::device_profile::DeviceProfile;
 use crate::vk::frame::FramePool;
 use crate::vk::instance::{self, MessageSink, Messenger, ValidationChoice, ValidationMessage};
 use crate::vk::submit::InFlightList;
@@ -37,6 +38,11 @@ pub struct ContextOptions {
     pub noise_fill: bool,
     /// Pick the device whose name contains this (env `TEXAVATARS_DEVICE`).
     pub device_name: Option<String>,
+    /// Make every per-device kernel choice as for this kind of device instead of the one the
+    /// device's type gives (env `TEXAVATARS_DEVICE_PROFILE=cpu|gpu|auto`): on lavapipe, `Gpu`
+    /// runs the kernels and tiles a GPU runs. Results stay within the numerical contract; the
+    /// choice changes speed, not meaning.
+    pub device_profile: Option<DeviceProfile>,
 }
 
 fn env_flag(name: &str) -> bool {
@@ -45,16 +51,18 @@ fn env_flag(name: &str) -> bool {
 
 impl ContextOptions {
     /// Options from `TEXAVATARS_VALIDATION`, `TEXAVATARS_SYNC_VALIDATION`, `TEXAVATARS_GPU_AV`,
-    /// `TEXAVATARS_NOISE_FILL` and `TEXAVATARS_DEVICE`.
-    pub fn from_env() -> Self {
-        Self {
+    /// `TEXAVATARS_NOISE_FILL`, `TEXAVATARS_DEVICE` and `TEXAVATARS_DEVICE_PROFILE` (a word other
+    /// than `cpu`, `gpu` or `auto` there is an [`Error::Input`] naming it).
+    pub fn from_env() -> Result<Self> {
+        Ok(Self {
             validation: env_flag("TEXAVATARS_VALIDATION"),
             synchronization_validation: env_flag("TEXAVATARS_SYNC_VALIDATION"),
             gpu_assisted_validation: env_flag("TEXAVATARS_GPU_AV"),
             echo_validation: env_flag("TEXAVATARS_VALIDATION"),
             noise_fill: env_flag("TEXAVATARS_NOISE_FILL"),
             device_name: std::env::var(device::DEVICE_ENV).ok(),
-        }
+            device_profile: DeviceProfile::override_from_env()?,
+        })
     }
 }
 
@@ -190,7 +198,7 @@ impl Drop for Context {
 impl Context {
     /// A context on the device chosen by the environment (see [`ContextOptions::from_env`]).
     pub fn headless() -> Result<Self> {
-        Self::new(ContextOptions::from_env())
+        Self::new(ContextOptions::from_env()?)
     }
 
     /// A context that owns its instance and device, created with `options`.
@@ -328,7 +336,7 @@ impl Context {
             }
         };
         let caps = match device::check_capabilities(&host.instance, host.physical_device, host.queue_family_index) {
-            Ok(c) => c,
+            Ok(c) => c.with_profile(options.device_profile),
             Err(e) => {
                 fail(messenger, &host);
                 return Err(e);

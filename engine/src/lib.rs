@@ -44,6 +44,6 @@ pub use profile::{LabelStats, Profiler, TimedScope};
 pub use recorder::{bind, bind_texels, texels_fit, Bind, HostBuffer, HostImage, HostRecording, Readback, Recorder};
 pub use rng::SplitMix64;
 pub use vk::device::Capabilities;
-pub use vk::device_profile::{DeviceProfile, LoadPath};
+pub use vk::device_profile::{DeviceProfile, LoadPath, DEVICE_PROFILE_ENV};
 pub use vk::instance::{ValidationMessage, MESSENGER_SEVERITIES, MESSENGER_TYPES};
 pub use vk::submit::Submission;

@@ -29,6 +29,8 @@ pub fn test_options() -> ContextOptions {
         echo_validation: false,
         noise_fill: true,
         device_name: std::env::var("TEXAVATARS_DEVICE").ok(),
+        device_profile: engine::DeviceProfile::override_from_env()
+            .unwrap_or_else(|e| panic!("cannot create a test context: {e}")),
     }
 }
 

@@ -314,3 +314,21 @@ fn the_data_crates_generator_is_the_engines_splitmix64() {
         assert_eq!(ours.unit().to_bits(), engine.f32().to_bits(), "seed {seed}");
     }
 }
+
+#[test]
+fn a_profile_override_decides_every_per_device_choice() {
+    for profile in [engine::DeviceProfile::Cpu, engine::DeviceProfile::Gpu] {
+        let options = ContextOptions { device_profile: Some(profile), ..test_options() };
+        let ctx = Context::new(options).unwrap();
+        assert_eq!(ctx.caps().profile(), profile);
+        assert_eq!(ctx.caps().load_path(), profile.load_path());
+        let tile_write = engine::kernels::radix_sort::TileWrite::for_device(ctx.caps());
+        let expected = match profile {
+            engine::DeviceProfile::Cpu => engine::kernels::radix_sort::TileWrite::Direct,
+            engine::DeviceProfile::Gpu => engine::kernels::radix_sort::TileWrite::Reorder,
+        };
+        assert_eq!(tile_write, expected);
+    }
+    let unset = Context::new(ContextOptions { device_profile: None, ..test_options() }).unwrap();
+    assert_eq!(unset.caps().profile(), engine::DeviceProfile::of(unset.caps().device_type));
+}

@@ -99,7 +99,7 @@ impl App {
             .with_inner_size(winit::dpi::PhysicalSize::new(size.0, size.1))
             .with_visible(false);
         let window = Arc::new(el.create_window(attributes).map_err(|e| ViewError::Window(e.to_string()))?);
-        let ctx = Context::for_window(ContextOptions::from_env(), window.clone())?;
+        let ctx = Context::for_window(ContextOptions::from_env()?, window.clone())?;
         let avatar = Avatar::from_file(&ctx, file)?;
         let mut scene = Scene::new(&ctx, avatar, opts.drive.as_deref(), opts.flame.as_deref(), opts.frame)?;
         scene.playing = !opts.paused && !scene.is_empty();

@@ -7,6 +7,7 @@
 
 use ash::vk;
 
+use super::device_profile::DeviceProfile;
 use crate::error::{Error, Result, VkContext};
 
 /// Environment variable selecting a device by (part of) its name.
@@ -56,6 +57,9 @@ pub struct Capabilities {
     pub max_texel_buffer_elements: u64,
     /// Size of device-local heaps in bytes (the largest one).
     pub device_local_bytes: u64,
+    /// The profile every per-device kernel choice reads ([`Capabilities::profile`]): from
+    /// `device_type`, or the context options' override.
+    pub(crate) profile: DeviceProfile,
 }
 
 fn type_rank(kind: vk::PhysicalDeviceType) -> u32 {
@@ -246,6 +250,7 @@ pub(crate) fn check_capabilities(
         texel_buffer_offset_alignment: limits.min_texel_buffer_offset_alignment,
         max_texel_buffer_elements: u64::from(limits.max_texel_buffer_elements),
         device_local_bytes,
+        profile: DeviceProfile::of(props.device_type),
     })
 }
 

@@ -3,14 +3,21 @@
 //! - [`DeviceProfile`]: what kind of device runs the kernels. [`Capabilities::profile`] derives it
 //!   from `VkPhysicalDeviceType` (CPU → [`DeviceProfile::Cpu`], anything else →
 //!   [`DeviceProfile::Gpu`]); every device-dependent choice (load path, GEMM register block,
-//!   rasterizer rows, radix tile write, FLAME table layout) reads it from there, so an override
-//!   would go in that one place.
+//!   rasterizer rows, radix tile write, FLAME table layout) reads it from there.
+//!   [`ContextOptions::device_profile`](crate::ContextOptions::device_profile) (env
+//!   `TEXAVATARS_DEVICE_PROFILE=cpu|gpu|auto`) overrides it, so that a CPU driver can run every
+//!   choice a GPU makes: the GPU's code path tested end to end on lavapipe.
 //! - [`LoadPath`]: how the GEMM and rasterizer kernels read the data each invocation works on
 //!   ([`DeviceProfile::load_path`]); both paths do the same float operations in the same order.
 
 use ash::vk;
 
 use super::device::Capabilities;
+use crate::{Error, Result};
+
+/// The environment variable that overrides the device's profile: `cpu`, `gpu`, or `auto` (or
+/// unset, or empty) for the one its type gives.
+pub const DEVICE_PROFILE_ENV: &str = "TEXAVATARS_DEVICE_PROFILE";
 
 /// The kind of device the kernels run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -32,6 +39,29 @@ impl DeviceProfile {
             Self::Cpu
         } else {
             Self::Gpu
+        }
+    }
+
+    /// The override `text` names (`cpu`, `gpu`; `auto` or empty: none), for
+    /// [`DEVICE_PROFILE_ENV`]; another word is refused, naming the variable.
+    pub fn parse_override(text: &str) -> Result<Option<Self>> {
+        match text.trim().to_ascii_lowercase().as_str() {
+            "" | "auto" => Ok(None),
+            "cpu" => Ok(Some(Self::Cpu)),
+            "gpu" => Ok(Some(Self::Gpu)),
+            _ => Err(Error::Input {
+                what: DEVICE_PROFILE_ENV.into(),
+                problem: format!("\"{text}\" is not a device profile: use cpu, gpu or auto"),
+            }),
+        }
+    }
+
+    /// The override [`DEVICE_PROFILE_ENV`] asks for, if any.
+    pub fn override_from_env() -> Result<Option<Self>> {
+        match std::env::var(DEVICE_PROFILE_ENV) {
+            Ok(text) => Self::parse_override(&text),
+            Err(std::env::VarError::NotPresent) => Ok(None),
+            Err(std::env::VarError::NotUnicode(text)) => Self::parse_override(&text.to_string_lossy()),
         }
     }
 
@@ -75,9 +105,16 @@ impl LoadPath {
 }
 
 impl Capabilities {
-    /// This device's profile, from its type (module docs).
+    /// This device's profile: from its type unless the context's options override it (module
+    /// docs).
     pub fn profile(&self) -> DeviceProfile {
-        DeviceProfile::of(self.device_type)
+        self.profile
+    }
+
+    /// These capabilities with `profile` in place of the type's, when there is one.
+    pub(crate) fn with_profile(mut self, profile: Option<DeviceProfile>) -> Self {
+        self.profile = profile.unwrap_or(self.profile);
+        self
     }
 
     /// The load path every kernel family takes on this device ([`DeviceProfile::load_path`]).
@@ -106,5 +143,15 @@ mod tests {
         assert!(DeviceProfile::Cpu.loads_per_lane() && !DeviceProfile::Gpu.loads_per_lane());
         assert_eq!(LoadPath::Fetch.other(), LoadPath::Staged);
         assert_eq!(LoadPath::Staged.other(), LoadPath::Fetch);
+    }
+
+    #[test]
+    fn overrides_are_named_words_and_anything_else_is_refused() {
+        assert_eq!(DeviceProfile::parse_override("").unwrap(), None);
+        assert_eq!(DeviceProfile::parse_override("auto").unwrap(), None);
+        assert_eq!(DeviceProfile::parse_override("cpu").unwrap(), Some(DeviceProfile::Cpu));
+        assert_eq!(DeviceProfile::parse_override(" GPU ").unwrap(), Some(DeviceProfile::Gpu));
+        let refused = DeviceProfile::parse_override("discrete").unwrap_err().to_string();
+        assert!(refused.contains(DEVICE_PROFILE_ENV) && refused.contains("\"discrete\""), "{refused}");
     }
 }

@@ -3,10 +3,13 @@
 //! validation warning or error — including those reported while the device is destroyed.
 //!
 //! `TEXAVATARS_GPU_AV=1` adds GPU-assisted validation (out-of-bounds shader accesses).
+//!
+//! Also what the kernel suites share around the kernel under test: device-local buffers, one
+//! recorded run read back, deterministic data and the reference vectors.
 
 use std::ops::Deref;
 
-use engine::{Context, ContextOptions, ValidationLog, ValidationMessage};
+use engine::{Buffer, Context, ContextOptions, MemoryKind, Recorder, ValidationLog, ValidationMessage};
 
 /// A validated context; dropping it panics if the layer reported anything.
 pub struct Gpu {
@@ -84,9 +87,14 @@ impl Rng {
         self.0.next_u32()
     }
 
+    /// One value uniform in `[0, 1)` (24-bit mantissa).
+    pub fn unit(&mut self) -> f32 {
+        (self.next_u32() >> 8) as f32 / (1 << 24) as f32
+    }
+
     /// `n` values uniform in `[-scale, scale)` (24-bit mantissas).
     pub fn noise(&mut self, n: usize, scale: f32) -> Vec<f32> {
-        (0..n).map(|_| ((self.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0) * scale).collect()
+        (0..n).map(|_| (self.unit() * 2.0 - 1.0) * scale).collect()
     }
 
     /// `n` random words.
@@ -100,6 +108,34 @@ impl Rng {
 pub fn reference_bytes(name: &str) -> Vec<u8> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("reference").join(format!("{name}.safetensors"));
     std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
+}
+
+/// A reference file (`tests/reference/<name>.safetensors`), read once, its tensors by name.
+#[derive(Debug)]
+pub struct Reference {
+    bytes: Vec<u8>,
+}
+
+impl Reference {
+    /// Reads `tests/reference/<name>.safetensors` (panics naming it if it cannot be read).
+    pub fn open(name: &str) -> Self {
+        Self { bytes: reference_bytes(name) }
+    }
+
+    /// The parsed file, for tensors that are not float32.
+    pub fn tensors(&self) -> safetensors::SafeTensors<'_> {
+        safetensors::SafeTensors::deserialize(&self.bytes).unwrap_or_else(|e| panic!("parsing a reference file: {e}"))
+    }
+
+    /// A float32 tensor's elements (row-major) and shape.
+    pub fn f32_shaped(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        reference_f32(&self.tensors(), name)
+    }
+
+    /// A float32 tensor's elements (row-major).
+    pub fn f32(&self, name: &str) -> Vec<f32> {
+        self.f32_shaped(name).0
+    }
 }
 
 /// A float32 tensor of a reference file: elements (row-major) and shape.
@@ -168,4 +204,36 @@ pub fn f64s(v: &[f32]) -> Vec<f64> {
 /// Rounds float64 reference values to float32.
 pub fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&a| a as f32).collect()
+}
+
+/// A device-local buffer holding `data`.
+pub fn upload<T: bytemuck::Pod>(ctx: &Context, data: &[T], name: &str) -> Buffer<T> {
+    Buffer::from_slice(ctx, data, MemoryKind::DeviceLocal, name).unwrap_or_else(|e| panic!("buffer {name}: {e}"))
+}
+
+/// A device-local buffer of `len` elements, noise-filled (the test contexts' option) so a kernel
+/// that leaves an element unwritten shows it.
+pub fn alloc<T: bytemuck::Pod>(ctx: &Context, len: usize, name: &str) -> Buffer<T> {
+    Buffer::new(ctx, len, MemoryKind::DeviceLocal, name).unwrap_or_else(|e| panic!("buffer {name}: {e}"))
+}
+
+/// Records `body`, then the copies of `outputs` back; submits, waits and returns their contents.
+pub fn record_and_read<T: bytemuck::Pod, const N: usize>(
+    ctx: &Context,
+    outputs: [&Buffer<T>; N],
+    body: impl FnOnce(&mut Recorder),
+) -> [Vec<T>; N] {
+    let mut rec = ctx.recorder().unwrap();
+    body(&mut rec);
+    let reads = outputs.map(|b| rec.download(b).unwrap());
+    ctx.submit(rec).unwrap().wait().unwrap();
+    reads.map(|r| r.read())
+}
+
+/// Records `body` on a fresh context without submitting it: the caller-bug tests, whose record
+/// call is to panic before anything runs.
+pub fn record_unsubmitted(body: impl FnOnce(&Gpu, &mut Recorder)) {
+    let gpu = gpu();
+    let mut rec = gpu.recorder().unwrap();
+    body(&gpu, &mut rec);
 }

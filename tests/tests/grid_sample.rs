@@ -6,12 +6,11 @@
 use engine::kernels::texel::grid_sample::{
     grid_sample_backward_cpu, grid_sample_cpu, GridSample, GridSampleInverse, MapShape,
 };
-use engine::{Buffer, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use texavatars_tests::{alloc, assert_close, f32s, f64s, gpu, record_and_read, upload, Gpu, Reference, Rng};
 
-fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
-    reference_f32(st, name).0
+/// `n` values uniform in [−0.5, 0.5).
+fn centred(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.unit() - 0.5).collect()
 }
 
 fn transpose(rows: &[f32], n: usize, c: usize) -> Vec<f32> {
@@ -26,53 +25,44 @@ struct Outputs {
 
 fn run(gpu: &Gpu, kernel: &GridSample, map: &[f32], shape: MapShape, points: &[f32], d_samples: &[f32]) -> Outputs {
     let n = points.len() / 2;
-    let map_buffer = Buffer::from_slice(gpu, map, MemoryKind::DeviceLocal, "map").unwrap();
-    let points_buffer = Buffer::from_slice(gpu, points, MemoryKind::DeviceLocal, "points").unwrap();
-    let d_samples_buffer = Buffer::from_slice(gpu, d_samples, MemoryKind::DeviceLocal, "d_samples").unwrap();
-    let samples = Buffer::<f32>::new(gpu, shape.channels * n, MemoryKind::DeviceLocal, "samples").unwrap();
-    let d_map = Buffer::<f32>::new(gpu, shape.len(), MemoryKind::DeviceLocal, "d_map").unwrap();
-    let d_points = Buffer::<f32>::new(gpu, 2 * n, MemoryKind::DeviceLocal, "d_points").unwrap();
+    let map_buffer = upload(gpu, map, "map");
+    let points_buffer = upload(gpu, points, "points");
+    let d_samples_buffer = upload(gpu, d_samples, "d_samples");
+    let samples = alloc(gpu, shape.channels * n, "samples");
+    let d_map = alloc(gpu, shape.len(), "d_map");
+    let d_points = alloc(gpu, 2 * n, "d_points");
     let inverse = GridSampleInverse::new(gpu, kernel, shape.height, shape.width, n).unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    kernel.record(&mut rec, &map_buffer, shape, &points_buffer, &samples, n);
-    kernel.record_inverse(&mut rec, &points_buffer, &inverse);
-    kernel.record_backward(
-        &mut rec,
-        &map_buffer,
-        shape,
-        &points_buffer,
-        &inverse,
-        &d_samples_buffer,
-        &d_map,
-        &d_points,
-        n,
-    );
-    let (s, dm, dp) =
-        (rec.download(&samples).unwrap(), rec.download(&d_map).unwrap(), rec.download(&d_points).unwrap());
-    gpu.submit(rec).unwrap().wait().unwrap();
-    Outputs { samples: s.read(), d_map: dm.read(), d_points: dp.read() }
+    let [samples, d_map, d_points] = record_and_read(gpu, [&samples, &d_map, &d_points], |rec| {
+        kernel.record(rec, &map_buffer, shape, &points_buffer, &samples, n);
+        kernel.record_inverse(rec, &points_buffer, &inverse);
+        kernel.record_backward(
+            rec,
+            &map_buffer,
+            shape,
+            &points_buffer,
+            &inverse,
+            &d_samples_buffer,
+            &d_map,
+            &d_points,
+            n,
+        );
+    });
+    Outputs { samples, d_map, d_points }
 }
 
 #[test]
 fn grid_sample_matches_the_reference_vectors() {
-    let bytes = reference_bytes("grid_sample");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let shape_of = st.tensor("input").unwrap().shape().to_vec();
+    let reference = Reference::open("grid_sample");
+    let (input, shape_of) = reference.f32_shaped("input");
     let shape = MapShape { channels: shape_of[0], height: shape_of[1], width: shape_of[2] };
-    let n = st.tensor("grid").unwrap().shape()[0];
+    let (grid, grid_shape) = reference.f32_shaped("grid");
+    let n = grid_shape[0];
     let gpu = gpu();
     let kernel = GridSample::new(&gpu).unwrap();
-    let out = run(
-        &gpu,
-        &kernel,
-        &f32s(&st, "input"),
-        shape,
-        &f32s(&st, "grid"),
-        &transpose(&f32s(&st, "d_output"), n, shape.channels),
-    );
-    assert_close("output", &out.samples, &transpose(&f32s(&st, "output"), n, shape.channels), 1e-5, 1e-4);
-    assert_close("d_input", &out.d_map, &f32s(&st, "d_input"), 1e-4, 1e-3);
-    assert_close("d_grid", &out.d_points, &f32s(&st, "d_grid"), 1e-4, 1e-3);
+    let out = run(&gpu, &kernel, &input, shape, &grid, &transpose(&reference.f32("d_output"), n, shape.channels));
+    assert_close("output", &out.samples, &transpose(&reference.f32("output"), n, shape.channels), 1e-5, 1e-4);
+    assert_close("d_input", &out.d_map, &reference.f32("d_input"), 1e-4, 1e-3);
+    assert_close("d_grid", &out.d_points, &reference.f32("d_grid"), 1e-4, 1e-3);
 }
 
 /// Random points in [−1.3, 1.3)² (some outside), plus exact texel centres, texel borders and
@@ -93,7 +83,7 @@ fn points_for(shape: MapShape, n: usize, rng: &mut Rng) -> Vec<[f32; 2]> {
     special.truncate(n);
     let mut out = special;
     while out.len() < n {
-        let u = |rng: &mut Rng| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.6 - 1.3;
+        let u = |rng: &mut Rng| rng.unit() * 2.6 - 1.3;
         out.push([u(rng), u(rng)]);
     }
     out
@@ -104,23 +94,21 @@ fn grid_sample_matches_the_cpu_reference_at_edge_sizes() {
     let gpu = gpu();
     let shape = MapShape { channels: 13, height: 37, width: 29 };
     let mut rng = Rng::new(13);
-    let map: Vec<f32> = (0..shape.len()).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
-    let map64: Vec<f64> = map.iter().map(|&v| f64::from(v)).collect();
+    let map = centred(&mut rng, shape.len());
+    let map64 = f64s(&map);
     let kernel = GridSample::new(&gpu).unwrap();
     {
         for n in [0usize, 1, 255, 256, 257, 1_000_000] {
             let points = points_for(shape, n, &mut rng);
             let flat: Vec<f32> = points.iter().flatten().copied().collect();
-            let d_samples: Vec<f32> =
-                (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+            let d_samples = centred(&mut rng, shape.channels * n);
             let out = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
             let p64: Vec<[f64; 2]> = points.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
-            let d64: Vec<f64> = d_samples.iter().map(|&v| f64::from(v)).collect();
+            let d64 = f64s(&d_samples);
             let want = grid_sample_cpu(&map64, shape, &p64);
             let (want_d_map, want_d_points) = grid_sample_backward_cpu(&map64, shape, &p64, &d64);
-            let to32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-            assert_close(&format!("samples, n = {n}"), &out.samples, &to32(&want), 1e-5, 1e-4);
-            assert_close(&format!("d_map, n = {n}"), &out.d_map, &to32(&want_d_map), 1e-4, 1e-3);
+            assert_close(&format!("samples, n = {n}"), &out.samples, &f32s(&want), 1e-5, 1e-4);
+            assert_close(&format!("d_map, n = {n}"), &out.d_map, &f32s(&want_d_map), 1e-4, 1e-3);
             // The point gradient jumps where x_pix or y_pix crosses an integer (a texel-centre
             // line): within float32 rounding of one, GPU and float64 may take different sides.
             // Those points are compared nowhere but counted, and must be rare.
@@ -144,24 +132,20 @@ fn point_gradients_match_central_finite_differences() {
     let kernel = GridSample::new(&gpu).unwrap();
     let shape = MapShape { channels: 5, height: 11, width: 17 };
     let mut rng = Rng::new(99);
-    let map: Vec<f32> = (0..shape.len()).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32).collect();
-    let map64: Vec<f64> = map.iter().map(|&v| f64::from(v)).collect();
+    let map: Vec<f32> = (0..shape.len()).map(|_| rng.unit()).collect();
+    let map64 = f64s(&map);
     let n = 200;
     let mut points = Vec::new();
     // Keep away from texel-centre lines, where the bilinear map has a kink.
     while points.len() < n {
-        let p = [
-            (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1,
-            (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.2 - 1.1,
-        ];
+        let p = [rng.unit() * 2.2 - 1.1, rng.unit() * 2.2 - 1.1];
         let xp = ((f64::from(p[0]) + 1.0) * 17.0 - 1.0) / 2.0;
         let yp = ((f64::from(p[1]) + 1.0) * 11.0 - 1.0) / 2.0;
         if (xp - xp.round()).abs() > 1e-3 && (yp - yp.round()).abs() > 1e-3 {
             points.push(p);
         }
     }
-    let d_samples: Vec<f32> =
-        (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let d_samples = centred(&mut rng, shape.channels * n);
     let flat: Vec<f32> = points.iter().flatten().copied().collect();
     let out = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
     let h = 1e-7;
@@ -224,16 +208,11 @@ fn the_inverse_map_lists_each_texels_readers_in_point_order() {
     ] {
         let points = points_for(shape, n, &mut rng);
         let flat: Vec<f32> = points.iter().flatten().copied().collect();
-        let buffer =
-            Buffer::from_slice(&gpu, &if n == 0 { vec![0.0; 2] } else { flat }, MemoryKind::DeviceLocal, "points")
-                .unwrap();
+        let buffer = upload(&gpu, &if n == 0 { vec![0.0; 2] } else { flat }, "points");
         let inverse = GridSampleInverse::new(&gpu, &kernel, shape.height, shape.width, n).unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        kernel.record_inverse(&mut rec, &buffer, &inverse);
-        let (ranges, entries) =
-            (rec.download(&inverse.texel_ranges).unwrap(), rec.download(&inverse.sorted_entries).unwrap());
-        gpu.submit(rec).unwrap().wait().unwrap();
-        let (ranges, entries) = (ranges.read(), entries.read());
+        let [ranges, entries] = record_and_read(&gpu, [&inverse.texel_ranges, &inverse.sorted_entries], |rec| {
+            kernel.record_inverse(rec, &buffer, &inverse)
+        });
         let texels = shape.height * shape.width;
         let mut want = vec![Vec::new(); texels];
         for (s, p) in points.iter().enumerate() {
@@ -261,19 +240,17 @@ fn the_map_gradient_past_65535_workgroups_and_run_to_run() {
     let shape = MapShape { channels: 2, height: 37, width: 29 };
     let n = (65_536 * 256) / 4 + 1000;
     let mut rng = Rng::new(65);
-    let map: Vec<f32> = (0..shape.len()).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let map = centred(&mut rng, shape.len());
     let points = points_for(shape, n, &mut rng);
     let flat: Vec<f32> = points.iter().flatten().copied().collect();
-    let d_samples: Vec<f32> =
-        (0..shape.channels * n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+    let d_samples = centred(&mut rng, shape.channels * n);
     let first = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
-    let map64: Vec<f64> = map.iter().map(|&v| f64::from(v)).collect();
+    let map64 = f64s(&map);
     let p64: Vec<[f64; 2]> = points.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
-    let d64: Vec<f64> = d_samples.iter().map(|&v| f64::from(v)).collect();
+    let d64 = f64s(&d_samples);
     let (want, _) = grid_sample_backward_cpu(&map64, shape, &p64, &d64);
     // Each texel sums ~15,000 terms of either sign in float32.
-    let want32: Vec<f32> = want.iter().map(|&x| x as f32).collect();
-    assert_close("d_map past 65,535 workgroups", &first.d_map, &want32, 2e-3, 1e-3);
+    assert_close("d_map past 65,535 workgroups", &first.d_map, &f32s(&want), 2e-3, 1e-3);
     let second = run(&gpu, &kernel, &map, shape, &flat, &d_samples);
     assert!(
         first.d_map.iter().zip(&second.d_map).all(|(a, b)| a.to_bits() == b.to_bits())

@@ -11,32 +11,22 @@ use engine::kernels::loss::photometric::{
 };
 use engine::kernels::loss::ssim::{ssim_backward_cpu, ssim_cpu};
 use engine::kernels::loss::{ImageShape, LossValues, LossWeights, LOSS_VALUES};
-use engine::{Buffer, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
-
-fn unit(rng: &mut Rng) -> f32 {
-    (rng.next_u32() >> 8) as f32 / (1 << 24) as f32
-}
+use engine::{Buffer, Recorder};
+use texavatars_tests::{
+    alloc, assert_close, f32s as to32, f64s as to64, gpu, record_and_read, record_unsubmitted, upload, Gpu, Reference,
+    Rng,
+};
 
 /// A target in [0, 1) and a correlated rendering of it (as during training), with every 97th
 /// pixel exactly equal to the target so the `sign(0) = 0` case is exercised.
 fn image_pair(shape: ImageShape, rng: &mut Rng) -> (Vec<f32>, Vec<f32>) {
-    let target: Vec<f32> = (0..shape.len()).map(|_| unit(rng)).collect();
+    let target: Vec<f32> = (0..shape.len()).map(|_| rng.unit()).collect();
     let image = target
         .iter()
         .enumerate()
-        .map(|(i, &t)| if i % 97 == 3 { t } else { (t + 0.3 * (unit(rng) - 0.5)).clamp(0.0, 1.0) })
+        .map(|(i, &t)| if i % 97 == 3 { t } else { (t + 0.3 * (rng.unit() - 0.5)).clamp(0.0, 1.0) })
         .collect();
     (image, target)
-}
-
-fn to64(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&x| f64::from(x)).collect()
-}
-
-fn to32(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&x| x as f32).collect()
 }
 
 /// One evaluation on the GPU.
@@ -61,34 +51,55 @@ struct Outcome {
     grad: Vec<f32>,
 }
 
+/// The loss's buffers on the GPU: the images, its scratch and values, and the gradient.
+struct LossBuffers {
+    image: Buffer<f32>,
+    target: Buffer<f32>,
+    shape: ImageShape,
+    scratch: Buffer<f32>,
+    values: Buffer<f32>,
+    grad: Buffer<f32>,
+}
+
+impl LossBuffers {
+    /// The gradient starts as `initial` where given (else noise).
+    fn new(
+        gpu: &Gpu,
+        loss: &PhotometricLoss,
+        image: &[f32],
+        target: &[f32],
+        shape: ImageShape,
+        initial: Option<&[f32]>,
+    ) -> Self {
+        Self {
+            image: upload(gpu, image, "image"),
+            target: upload(gpu, target, "target"),
+            shape,
+            scratch: alloc(gpu, loss.scratch_requirements(shape), "loss scratch"),
+            values: alloc(gpu, LOSS_VALUES, "loss values"),
+            grad: initial.map_or_else(|| alloc(gpu, shape.len(), "grad"), |initial| upload(gpu, initial, "grad")),
+        }
+    }
+
+    fn images(&self) -> LossImages<'_> {
+        LossImages { image: &self.image, target: &self.target, shape: self.shape }
+    }
+}
+
 fn run(gpu: &Gpu, loss: &PhotometricLoss, case: &Case<'_>) -> Outcome {
-    let image = Buffer::from_slice(gpu, case.image, MemoryKind::DeviceLocal, "image").unwrap();
-    let target = Buffer::from_slice(gpu, case.target, MemoryKind::DeviceLocal, "target").unwrap();
-    let scratch =
-        Buffer::<f32>::new(gpu, loss.scratch_requirements(case.shape), MemoryKind::DeviceLocal, "loss scratch")
-            .unwrap();
-    let values = Buffer::<f32>::new(gpu, LOSS_VALUES, MemoryKind::DeviceLocal, "loss values").unwrap();
-    let (grad, mode) = match case.accumulate_onto {
-        Some(initial) => {
-            (Buffer::from_slice(gpu, initial, MemoryKind::DeviceLocal, "grad").unwrap(), GradMode::Accumulate)
-        }
-        None => {
-            (Buffer::<f32>::new(gpu, case.shape.len(), MemoryKind::DeviceLocal, "grad").unwrap(), GradMode::Overwrite)
-        }
-    };
-    let mut rec = gpu.recorder().unwrap();
-    let images = LossImages { image: &image, target: &target, shape: case.shape };
-    loss.record_loss_and_grad(
-        &mut rec,
-        images,
-        case.weights,
-        &scratch,
-        &values,
-        GradOutput { grad: &grad, scale: case.scale, mode },
-    );
-    let (v, g) = (rec.download(&values).unwrap(), rec.download(&grad).unwrap());
-    gpu.submit(rec).unwrap().wait().unwrap();
-    Outcome { values: LossValues::from_slice(&v.read()), grad: g.read() }
+    let b = LossBuffers::new(gpu, loss, case.image, case.target, case.shape, case.accumulate_onto);
+    let mode = if case.accumulate_onto.is_some() { GradMode::Accumulate } else { GradMode::Overwrite };
+    let [v, g] = record_and_read(gpu, [&b.values, &b.grad], |rec| {
+        loss.record_loss_and_grad(
+            rec,
+            b.images(),
+            case.weights,
+            &b.scratch,
+            &b.values,
+            GradOutput { grad: &b.grad, scale: case.scale, mode },
+        )
+    });
+    Outcome { values: LossValues::from_slice(&v), grad: g }
 }
 
 /// GPU against the float64 CPU reference; the gradient is scaled by `n` so its elements are
@@ -117,12 +128,9 @@ fn check_against_cpu(gpu: &Gpu, loss: &PhotometricLoss, shape: ImageShape, weigh
 
 #[test]
 fn ssim_matches_the_reference_vectors() {
-    let bytes = reference_bytes("ssim");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let (image, dims) = reference_f32(&st, "image");
-    let (target, _) = reference_f32(&st, "target");
-    let (want_ssim, _) = reference_f32(&st, "ssim");
-    let (want_d, _) = reference_f32(&st, "d_image");
+    let reference = Reference::open("ssim");
+    let (image, dims) = reference.f32_shaped("image");
+    let (target, want_ssim, want_d) = (reference.f32("target"), reference.f32("ssim"), reference.f32("d_image"));
     let shape = ImageShape { channels: dims[0], height: dims[1], width: dims[2] };
     let gpu = gpu();
     let loss = PhotometricLoss::new(&gpu).unwrap();
@@ -163,13 +171,13 @@ fn cpu_adjoint_matches_central_finite_differences() {
         ImageShape::rgb(9, 13),
         ImageShape { channels: 2, height: 17, width: 6 },
     ] {
-        let target: Vec<f64> = (0..shape.len()).map(|_| f64::from(unit(&mut rng))).collect();
+        let target: Vec<f64> = (0..shape.len()).map(|_| f64::from(rng.unit())).collect();
         // |x − t| ≥ 0.01 keeps every L1 term away from its kink at 0.
         let image: Vec<f64> = target
             .iter()
             .map(|&t| {
-                let d = 0.01 + 0.2 * f64::from(unit(&mut rng));
-                if unit(&mut rng) < 0.5 {
+                let d = 0.01 + 0.2 * f64::from(rng.unit());
+                if rng.unit() < 0.5 {
                     t + d
                 } else {
                     t - d
@@ -252,13 +260,13 @@ fn flat_white_and_black_regions_match_cpu() {
                 let i = (c * shape.height + y) * shape.width + x;
                 if x >= 75 {
                     target[i] = 0.0;
-                    image[i] = if y % 5 == 0 { 2e-3 * unit(&mut rng) } else { 0.0 };
+                    image[i] = if y % 5 == 0 { 2e-3 * rng.unit() } else { 0.0 };
                 } else if (20..50).contains(&y) && (30..60).contains(&x) {
-                    target[i] = unit(&mut rng);
-                    image[i] = (target[i] + 0.2 * (unit(&mut rng) - 0.5)).clamp(0.0, 1.0);
+                    target[i] = rng.unit();
+                    image[i] = (target[i] + 0.2 * (rng.unit() - 0.5)).clamp(0.0, 1.0);
                 } else if x % 7 == 0 {
                     // A faint rendering error on the background.
-                    image[i] = 1.0 - 1e-3 * unit(&mut rng);
+                    image[i] = 1.0 - 1e-3 * rng.unit();
                 }
             }
         }
@@ -330,7 +338,7 @@ fn accumulate_adds_to_the_gradient_and_scale_multiplies_it() {
     let shape = ImageShape::rgb(29, 35);
     let mut rng = Rng::new(17);
     let (image, target) = image_pair(shape, &mut rng);
-    let initial: Vec<f32> = (0..shape.len()).map(|_| unit(&mut rng) - 0.5).collect();
+    let initial: Vec<f32> = (0..shape.len()).map(|_| rng.unit() - 0.5).collect();
     let scale = 3.5;
     let plain = run(&gpu, &loss, &Case { scale, ..Case::new(&image, &target, shape) });
     let summed =
@@ -360,22 +368,14 @@ fn forward_and_adjoint_recorded_separately_equal_the_combined_call() {
     let mut rng = Rng::new(23);
     let (image_data, target_data) = image_pair(shape, &mut rng);
     let combined = run(&gpu, &loss, &Case::new(&image_data, &target_data, shape));
-    let image = Buffer::from_slice(&gpu, &image_data, MemoryKind::DeviceLocal, "image").unwrap();
-    let target = Buffer::from_slice(&gpu, &target_data, MemoryKind::DeviceLocal, "target").unwrap();
-    let scratch =
-        Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "loss scratch").unwrap();
-    let values = Buffer::<f32>::new(&gpu, LOSS_VALUES, MemoryKind::DeviceLocal, "loss values").unwrap();
-    let grad = Buffer::<f32>::new(&gpu, shape.len(), MemoryKind::DeviceLocal, "grad").unwrap();
-    let images = LossImages { image: &image, target: &target, shape };
-    let mut rec = gpu.recorder().unwrap();
-    loss.record(&mut rec, images, LossWeights::default(), &scratch, &values);
-    gpu.submit(rec).unwrap().wait().unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    loss.record_backward(&mut rec, images, LossWeights::default(), &scratch, GradOutput::overwrite(&grad));
-    gpu.submit(rec).unwrap().wait().unwrap();
-    let v = LossValues::from_slice(&gpu.download(&values).unwrap());
+    let b = LossBuffers::new(&gpu, &loss, &image_data, &target_data, shape, None);
+    let (scratch, values, grad) = (&b.scratch, &b.values, &b.grad);
+    gpu.run(|rec| loss.record(rec, b.images(), LossWeights::default(), scratch, values)).unwrap();
+    gpu.run(|rec| loss.record_backward(rec, b.images(), LossWeights::default(), scratch, GradOutput::overwrite(grad)))
+        .unwrap();
+    let v = LossValues::from_slice(&gpu.download(values).unwrap());
     assert_eq!(v, combined.values);
-    assert_eq!(gpu.download(&grad).unwrap(), combined.grad);
+    assert_eq!(gpu.download(grad).unwrap(), combined.grad);
 }
 
 fn caller_bug(
@@ -386,23 +386,35 @@ fn caller_bug(
     scratch_less: usize,
     values_len: usize,
 ) {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
-    let buffer = |len: usize, name: &str| Buffer::<f32>::new(&gpu, len, MemoryKind::DeviceLocal, name).unwrap();
-    let (image, target) = (buffer(image_len, "image"), buffer(target_len, "target"));
-    let scratch_len = if shape.is_empty() { 64 } else { loss.scratch_requirements(shape) - scratch_less };
-    let (scratch, values, grad) =
-        (buffer(scratch_len, "scratch"), buffer(values_len, "values"), buffer(shape.len(), "grad"));
-    let mut rec = gpu.recorder().unwrap();
-    eprintln!("expecting a panic: {what}");
-    loss.record_loss_and_grad(
-        &mut rec,
-        LossImages { image: &image, target: &target, shape },
-        LossWeights::default(),
-        &scratch,
-        &values,
-        GradOutput::overwrite(&grad),
-    );
+    record_unsubmitted(|gpu, rec| {
+        let loss = PhotometricLoss::new(gpu).unwrap();
+        let buffer = |len: usize, name: &str| alloc::<f32>(gpu, len, name);
+        let (image, target) = (buffer(image_len, "image"), buffer(target_len, "target"));
+        let scratch_len = if shape.is_empty() { 64 } else { loss.scratch_requirements(shape) - scratch_less };
+        let (scratch, values, grad) =
+            (buffer(scratch_len, "scratch"), buffer(values_len, "values"), buffer(shape.len(), "grad"));
+        eprintln!("expecting a panic: {what}");
+        loss.record_loss_and_grad(
+            rec,
+            LossImages { image: &image, target: &target, shape },
+            LossWeights::default(),
+            &scratch,
+            &values,
+            GradOutput::overwrite(&grad),
+        );
+    });
+}
+
+/// Records `body` with a 4×4 RGB image as both image and target and the loss scratch for it,
+/// unsubmitted: the aliasing caller bugs.
+fn record_aliased(body: impl FnOnce(&mut Recorder, &PhotometricLoss, LossImages<'_>, &Buffer<f32>)) {
+    record_unsubmitted(|gpu, rec| {
+        let loss = PhotometricLoss::new(gpu).unwrap();
+        let shape = ImageShape::rgb(4, 4);
+        let image = alloc(gpu, shape.len(), "image");
+        let scratch = alloc(gpu, loss.scratch_requirements(shape), "scratch");
+        body(rec, &loss, LossImages { image: &image, target: &image, shape }, &scratch);
+    });
 }
 
 #[test]
@@ -432,37 +444,13 @@ fn empty_image_panics() {
 #[test]
 #[should_panic(expected = "must not alias")]
 fn gradient_aliasing_the_image_panics() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
-    let shape = ImageShape::rgb(4, 4);
-    let image = Buffer::<f32>::new(&gpu, shape.len(), MemoryKind::DeviceLocal, "image").unwrap();
-    let scratch =
-        Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    loss.record_backward(
-        &mut rec,
-        LossImages { image: &image, target: &image, shape },
-        LossWeights::default(),
-        &scratch,
-        GradOutput::overwrite(&image),
-    );
+    record_aliased(|rec, loss, images, scratch| {
+        loss.record_backward(rec, images, LossWeights::default(), scratch, GradOutput::overwrite(images.image))
+    });
 }
 
 #[test]
 #[should_panic(expected = "the loss values \"scratch\" must not alias the loss scratch")]
 fn values_aliasing_the_scratch_panics() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
-    let shape = ImageShape::rgb(4, 4);
-    let image = Buffer::<f32>::new(&gpu, shape.len(), MemoryKind::DeviceLocal, "image").unwrap();
-    let scratch =
-        Buffer::<f32>::new(&gpu, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    loss.record(
-        &mut rec,
-        LossImages { image: &image, target: &image, shape },
-        LossWeights::default(),
-        &scratch,
-        &scratch,
-    );
+    record_aliased(|rec, loss, images, scratch| loss.record(rec, images, LossWeights::default(), scratch, scratch));
 }

@@ -3,38 +3,32 @@
 //! the adjoint identity `⟨resize(x), d_y⟩ = ⟨x, resizeᵀ(d_y)⟩` of the CPU pair.
 
 use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, Resize, ResizeShape};
-use engine::{Buffer, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, f32s, f64s, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use texavatars_tests::{
+    alloc, assert_close, f32s, f64s, gpu, record_and_read, record_unsubmitted, upload, Gpu, Reference, Rng,
+};
 
 fn run(gpu: &Gpu, r: &Resize, shape: ResizeShape, x: &[f32], d_y: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let xb = Buffer::from_slice(gpu, x, MemoryKind::DeviceLocal, "x").unwrap();
-    let dyb = Buffer::from_slice(gpu, d_y, MemoryKind::DeviceLocal, "d_y").unwrap();
-    let yb = Buffer::<f32>::new(gpu, shape.dst_len(), MemoryKind::DeviceLocal, "y").unwrap();
-    let dxb = Buffer::<f32>::new(gpu, shape.src_len(), MemoryKind::DeviceLocal, "d_x").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    r.record(&mut rec, shape, &xb, &yb);
-    r.record_backward(&mut rec, shape, &dyb, &dxb);
-    let (y, dx) = (rec.download(&yb).unwrap(), rec.download(&dxb).unwrap());
-    gpu.submit(rec).unwrap().wait().unwrap();
-    (y.read(), dx.read())
+    let (xb, dyb) = (upload(gpu, x, "x"), upload(gpu, d_y, "d_y"));
+    let (yb, dxb) = (alloc(gpu, shape.dst_len(), "y"), alloc(gpu, shape.src_len(), "d_x"));
+    let [y, dx] = record_and_read(gpu, [&yb, &dxb], |rec| {
+        r.record(rec, shape, &xb, &yb);
+        r.record_backward(rec, shape, &dyb, &dxb);
+    });
+    (y, dx)
 }
 
 #[test]
 fn resize_matches_the_reference_vectors() {
-    let bytes = reference_bytes("resize_bilinear");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let (x, xs) = reference_f32(&st, "x");
-    let (y, ys) = reference_f32(&st, "y");
+    let reference = Reference::open("resize_bilinear");
+    let ((x, xs), (y, ys)) = (reference.f32_shaped("x"), reference.f32_shaped("y"));
+    let (d_y, d_x) = (reference.f32("d_y"), reference.f32("d_x"));
     let shape = ResizeShape { channels: xs[0], src: (xs[1], xs[2]), dst: (ys[1], ys[2]) };
     let gpu = gpu();
-    let r = Resize::new(&gpu).unwrap();
-    let d_y = reference_f32(&st, "d_y").0;
-    let (gy, gdx) = run(&gpu, &r, shape, &x, &d_y);
+    let (gy, gdx) = run(&gpu, &Resize::new(&gpu).unwrap(), shape, &x, &d_y);
     assert_close("y", &gy, &y, 1e-5, 1e-4);
-    assert_close("d_x", &gdx, &reference_f32(&st, "d_x").0, 1e-4, 1e-3);
+    assert_close("d_x", &gdx, &d_x, 1e-4, 1e-3);
     assert_close("CPU y", &f32s(&resize_cpu(shape, &f64s(&x))), &y, 1e-5, 1e-4);
-    assert_close("CPU d_x", &f32s(&resize_backward_cpu(shape, &f64s(&d_y))), &reference_f32(&st, "d_x").0, 1e-4, 1e-3);
+    assert_close("CPU d_x", &f32s(&resize_backward_cpu(shape, &f64s(&d_y))), &d_x, 1e-4, 1e-3);
 }
 
 #[test]
@@ -52,17 +46,17 @@ fn resize_matches_the_cpu_reference_at_odd_sizes() {
     ];
     for (c, src, dst) in cases {
         let shape = ResizeShape { channels: c, src, dst };
-        let mut noise =
-            |n: usize| (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect::<Vec<f32>>();
+        let mut noise = |n: usize| (0..n).map(|_| rng.unit() - 0.5).collect::<Vec<f32>>();
         let (x, d_y) = (noise(shape.src_len().max(1)), noise(shape.dst_len().max(1)));
         let (x, d_y) = (&x[..shape.src_len()], &d_y[..shape.dst_len()]);
         if c == 0 {
             // Nothing to do; recording must still be accepted.
-            let mut rec = gpu.recorder().unwrap();
-            let one = Buffer::<f32>::new(&gpu, 1, MemoryKind::DeviceLocal, "one").unwrap();
-            r.record(&mut rec, shape, &one, &one);
-            r.record_backward(&mut rec, shape, &one, &one);
-            gpu.submit(rec).unwrap().wait().unwrap();
+            let one = alloc::<f32>(&gpu, 1, "one");
+            gpu.run(|rec| {
+                r.record(rec, shape, &one, &one);
+                r.record_backward(rec, shape, &one, &one);
+            })
+            .unwrap();
             continue;
         }
         let (gy, gdx) = run(&gpu, &r, shape, x, d_y);
@@ -79,9 +73,8 @@ fn resize_matches_the_cpu_reference_at_odd_sizes() {
 #[test]
 #[should_panic(expected = "too small")]
 fn a_short_destination_panics() {
-    let gpu = gpu();
-    let r = Resize::new(&gpu).unwrap();
-    let x = Buffer::<f32>::new(&gpu, 16, MemoryKind::DeviceLocal, "x").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    r.record(&mut rec, ResizeShape { channels: 1, src: (4, 4), dst: (5, 5) }, &x, &x);
+    record_unsubmitted(|gpu, rec| {
+        let x = alloc(gpu, 16, "x");
+        Resize::new(gpu).unwrap().record(rec, ResizeShape { channels: 1, src: (4, 4), dst: (5, 5) }, &x, &x);
+    });
 }

@@ -5,26 +5,85 @@
 //! keys; the pass plan. Every GPU case runs with both ways of writing tiles ([`TileWrite`]).
 
 use engine::kernels::radix_sort::{
-    f32_to_ordered_u32, ordered_u32_to_f32, passes, passes_u64, positive_f32_to_u32, radix_sort_cpu, FloatKeyMode,
-    RadixSort, TileWrite, MAX_PASS_BITS,
+    f32_to_ordered_u32, ordered_u32_to_f32, passes, passes_u64, positive_f32_to_u32, radix_sort_cpu,
+    radix_sort_u64_cpu, FloatKeyMode, RadixSort, TileWrite, MAX_PASS_BITS,
 };
-use engine::{Buffer, DeviceProfile, MemoryKind};
-use texavatars_tests::{gpu, Gpu, Rng};
+use engine::{Buffer, DeviceProfile, Recorder};
+use texavatars_tests::{alloc, gpu, record_and_read, record_unsubmitted, upload, Gpu, Rng};
 
-fn sort_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u32], values: &[u32], key_bits: u32) -> (Vec<u32>, Vec<u32>) {
+/// A sort's buffers: keys and values in and out, its scratch, and how many it sorts: `n`, or
+/// with `count` as many as that says (at most `n`).
+struct SortBuffers<K: bytemuck::Pod> {
+    keys_in: Buffer<K>,
+    values_in: Buffer<u32>,
+    keys_out: Buffer<K>,
+    values_out: Buffer<u32>,
+    scratch: Buffer<u32>,
+    n: usize,
+    count: Option<Buffer<u32>>,
+}
+
+/// The 32- and 64-bit key sorts behind one interface, so each case is written once for both.
+trait SortKey: bytemuck::Pod + PartialEq + std::fmt::Debug + std::fmt::LowerHex {
+    fn scratch_requirements(sort: &RadixSort, n: usize) -> usize;
+    fn record(sort: &RadixSort, rec: &mut Recorder, b: &SortBuffers<Self>, key_bits: u32);
+    fn sort_cpu(keys: &[Self], values: &[u32], key_bits: u32) -> (Vec<Self>, Vec<u32>);
+}
+
+macro_rules! sort_key {
+    ($key:ty, $scratch:ident, $record:ident, $record_indirect:ident, $cpu:ident) => {
+        impl SortKey for $key {
+            fn scratch_requirements(sort: &RadixSort, n: usize) -> usize {
+                sort.$scratch(n)
+            }
+
+            fn record(sort: &RadixSort, rec: &mut Recorder, b: &SortBuffers<Self>, key_bits: u32) {
+                let (ki, vi, ko, vo, scratch) = (&b.keys_in, &b.values_in, &b.keys_out, &b.values_out, &b.scratch);
+                match &b.count {
+                    None => sort.$record(rec, ki, vi, ko, vo, b.n, key_bits, scratch),
+                    Some(count) => sort.$record_indirect(rec, ki, vi, ko, vo, b.n, count.whole(), key_bits, scratch),
+                }
+            }
+
+            fn sort_cpu(keys: &[Self], values: &[u32], key_bits: u32) -> (Vec<Self>, Vec<u32>) {
+                $cpu(keys, values, key_bits)
+            }
+        }
+    };
+}
+
+sort_key!(u32, scratch_requirements, record, record_indirect, radix_sort_cpu);
+sort_key!(u64, scratch_requirements_u64, record_u64, record_u64_indirect, radix_sort_u64_cpu);
+
+/// Sorts on the GPU and checks that the input keys are left as they were.
+fn sort_on_gpu<K: SortKey>(
+    gpu: &Gpu,
+    sort: &RadixSort,
+    keys: &[K],
+    values: &[u32],
+    key_bits: u32,
+) -> (Vec<K>, Vec<u32>) {
     let n = keys.len();
-    let keys_in = Buffer::from_slice(gpu, keys, MemoryKind::DeviceLocal, "keys in").unwrap();
-    let values_in = Buffer::from_slice(gpu, values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let keys_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "keys out").unwrap();
-    let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
-    let scratch =
-        Buffer::<u32>::new(gpu, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "sort scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    sort.record(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
-    let k = rec.download(&keys_out).unwrap();
-    let v = rec.download(&values_out).unwrap();
-    let unchanged = rec.download(&keys_in).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
+    let b = SortBuffers {
+        keys_in: upload(gpu, keys, "keys in"),
+        values_in: upload(gpu, values, "values in"),
+        keys_out: alloc(gpu, n, "keys out"),
+        values_out: alloc(gpu, n, "values out"),
+        scratch: alloc(gpu, K::scratch_requirements(sort, n), "sort scratch"),
+        n,
+        count: None,
+    };
+    let (k, v, unchanged) = gpu
+        .run(|rec| {
+            K::record(sort, rec, &b, key_bits);
+            (
+                rec.download(&b.keys_out).unwrap(),
+                rec.download(&b.values_out).unwrap(),
+                rec.download(&b.keys_in).unwrap(),
+            )
+        })
+        .unwrap()
+        .0;
     assert_eq!(unchanged.read(), keys, "the sort modified its input keys");
     (k.read(), v.read())
 }
@@ -39,11 +98,19 @@ fn sorts(gpu: &Gpu) -> Vec<RadixSort> {
     vec![default, RadixSort::with_tile_write(gpu, other).unwrap()]
 }
 
-fn check(gpu: &Gpu, sort: &RadixSort, keys: &[u32], key_bits: u32, what: &str) {
+/// Runs `case` on one context with the sort in both tile-write variants.
+fn with_both_sorts(case: impl Fn(&Gpu, &RadixSort)) {
+    let gpu = gpu();
+    for sort in sorts(&gpu) {
+        case(&gpu, &sort);
+    }
+}
+
+fn check<K: SortKey>(gpu: &Gpu, sort: &RadixSort, keys: &[K], key_bits: u32, what: &str) {
     // Values are the original positions, so equal keys in input order prove stability.
     let values: Vec<u32> = (0..keys.len() as u32).collect();
     let (got_keys, got_values) = sort_on_gpu(gpu, sort, keys, &values, key_bits);
-    let (want_keys, want_values) = radix_sort_cpu(keys, &values, key_bits);
+    let (want_keys, want_values) = K::sort_cpu(keys, &values, key_bits);
     if let Some(i) = got_values.iter().zip(&want_values).position(|(a, b)| a != b) {
         panic!(
             "{what}, n = {}, key_bits = {key_bits}, {:?}: first difference at {i}: got value {} (key {:#x}), expected {} (key {:#x})",
@@ -53,45 +120,89 @@ fn check(gpu: &Gpu, sort: &RadixSort, keys: &[u32], key_bits: u32, what: &str) {
     assert!(got_keys == want_keys, "{what}: keys differ though values match");
 }
 
-#[test]
-fn small_and_odd_sizes() {
-    let gpu = gpu();
-    for sort in sorts(&gpu) {
-        for n in [0usize, 1, 2, 3, 7, 255, 256, 257, 2047, 2048, 2049, 6001, 100_003] {
-            let keys = Rng::new(n as u64).words(n);
-            check(&gpu, &sort, &keys, 32, "random keys");
-        }
+/// Sorts `keys` with each count read on the GPU into outputs that hold `sentinel` (keys, values):
+/// the first `count` (at most all) sorted, the rest untouched.
+fn count_from_the_gpu<K: SortKey>(
+    gpu: &Gpu,
+    sort: &RadixSort,
+    keys: &[K],
+    key_bits: u32,
+    counts: &[u32],
+    sentinel: (K, u32),
+) {
+    let capacity = keys.len();
+    let values: Vec<u32> = (0..capacity as u32).collect();
+    let (keys_in, values_in) = (upload(gpu, keys, "keys in"), upload(gpu, &values, "values in"));
+    let scratch = alloc(gpu, K::scratch_requirements(sort, capacity), "scratch");
+    for &count in counts {
+        let b = SortBuffers {
+            keys_in: keys_in.clone(),
+            values_in: values_in.clone(),
+            keys_out: upload(gpu, &vec![sentinel.0; capacity], "keys out"),
+            values_out: upload(gpu, &vec![sentinel.1; capacity], "values out"),
+            scratch: scratch.clone(),
+            n: capacity,
+            count: Some(upload(gpu, &[count], "count")),
+        };
+        let (k, v) = gpu
+            .run(|rec| {
+                K::record(sort, rec, &b, key_bits);
+                (rec.download(&b.keys_out).unwrap(), rec.download(&b.values_out).unwrap())
+            })
+            .unwrap()
+            .0;
+        let used = (count as usize).min(capacity);
+        let (want_keys, want_values) = K::sort_cpu(&keys[..used], &values[..used], key_bits);
+        let (got_keys, got_values) = (k.read(), v.read());
+        assert!(
+            got_values[..used] == want_values[..] && got_keys[..used] == want_keys[..],
+            "indirect {key_bits}-bit sort of {used} {}-bit keys, {:?}",
+            8 * size_of::<K>(),
+            sort.tile_write()
+        );
+        assert!(
+            got_keys[used..].iter().all(|&w| w == sentinel.0) && got_values[used..].iter().all(|&w| w == sentinel.1),
+            "indirect sort of {used} wrote past its count"
+        );
     }
 }
 
 #[test]
-fn every_key_bits_from_1_to_32() {
-    let gpu = gpu();
-    let keys = Rng::new(3).words(5003);
-    for sort in sorts(&gpu) {
-        for key_bits in 1..=32 {
-            check(&gpu, &sort, &keys, key_bits, "random keys, masked");
+fn small_and_odd_sizes() {
+    with_both_sorts(|gpu, sort| {
+        for n in [0usize, 1, 2, 3, 7, 255, 256, 257, 2047, 2048, 2049, 6001, 100_003] {
+            let keys = Rng::new(n as u64).words(n);
+            check(gpu, sort, &keys, 32, "random keys");
         }
-    }
+    });
+}
+
+#[test]
+fn every_key_bits_from_1_to_32() {
+    let keys = Rng::new(3).words(5003);
+    with_both_sorts(|gpu, sort| {
+        for key_bits in 1..=32 {
+            check(gpu, sort, &keys, key_bits, "random keys, masked");
+        }
+    });
 }
 
 /// Keys of up to 10 bits sort in one pass (two 5-bit rounds for 9 and 10): many tiles, the
 /// partial last tile, digits that fill the histogram, and few distinct keys.
 #[test]
 fn one_pass_digits_of_9_and_10_bits() {
-    let gpu = gpu();
     let n = 100_003;
     let mut rng = Rng::new(910);
     let random = rng.words(n);
     let few: Vec<u32> = (0..n).map(|_| [0u32, 1023, 512, 3][rng.next_u32() as usize % 4]).collect();
     let descending: Vec<u32> = (0..n as u32).rev().collect();
-    for sort in sorts(&gpu) {
+    with_both_sorts(|gpu, sort| {
         for key_bits in [8, 9, 10] {
-            check(&gpu, &sort, &random, key_bits, "random keys, one pass");
-            check(&gpu, &sort, &few, key_bits, "four distinct keys, one pass");
-            check(&gpu, &sort, &descending, key_bits, "descending keys, one pass");
+            check(gpu, sort, &random, key_bits, "random keys, one pass");
+            check(gpu, sort, &few, key_bits, "four distinct keys, one pass");
+            check(gpu, sort, &descending, key_bits, "descending keys, one pass");
         }
-    }
+    });
 }
 
 #[test]
@@ -121,7 +232,6 @@ fn the_pass_plan_covers_the_key_bits() {
 
 #[test]
 fn adversarial_key_distributions() {
-    let gpu = gpu();
     let n = 40_001;
     let mut rng = Rng::new(11);
     let random = rng.words(n);
@@ -136,108 +246,64 @@ fn adversarial_key_distributions() {
         ("few distinct", few),
         ("all ones", vec![u32::MAX; n]),
     ];
-    for sort in sorts(&gpu) {
+    with_both_sorts(|gpu, sort| {
         for (what, keys) in &cases {
             for key_bits in [32, 16, 10, 5] {
-                check(&gpu, &sort, keys, key_bits, what);
+                check(gpu, sort, keys, key_bits, what);
             }
         }
-    }
+    });
+}
+
+/// The ids sorted by their 32-bit depth keys, then stably by their (10-bit) tiles: (tile, depth)
+/// order, as the renderer's two sorts give it.
+fn depth_then_tile(gpu: &Gpu, sort: &RadixSort, depth_keys: &[u32], tiles: &[u32]) -> Vec<u32> {
+    let ids: Vec<u32> = (0..depth_keys.len() as u32).collect();
+    let (_, by_depth) = sort_on_gpu(gpu, sort, depth_keys, &ids, 32);
+    let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
+    sort_on_gpu(gpu, sort, &tile_keys, &by_depth, 10).1
 }
 
 #[test]
 fn stable_sorts_compose_depth_then_tile() {
-    let gpu = gpu();
-    for sort in sorts(&gpu) {
-        stable_sorts_compose(&gpu, &sort);
-    }
-}
-
-fn stable_sorts_compose(gpu: &Gpu, sort: &RadixSort) {
-    let n = 30_000;
     let mut rng = Rng::new(21);
-    let tiles: Vec<u32> = (0..n).map(|_| rng.next_u32() % 600).collect();
-    let depths: Vec<f32> = (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 50.0 + 0.01).collect();
+    let tiles: Vec<u32> = (0..30_000).map(|_| rng.next_u32() % 600).collect();
+    let depths: Vec<f32> = tiles.iter().map(|_| rng.unit() * 50.0 + 0.01).collect();
     let depth_keys: Vec<u32> = depths.iter().map(|&d| positive_f32_to_u32(d)).collect();
-    let ids: Vec<u32> = (0..n as u32).collect();
-    let (_, by_depth) = sort_on_gpu(gpu, sort, &depth_keys, &ids, 32);
-    let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
-    let (_, order) = sort_on_gpu(gpu, sort, &tile_keys, &by_depth, 10);
-    let mut expected = ids.clone();
+    let mut expected: Vec<u32> = (0..tiles.len() as u32).collect();
     expected.sort_by(|&a, &b| {
         (tiles[a as usize], depths[a as usize])
             .partial_cmp(&(tiles[b as usize], depths[b as usize]))
             .unwrap()
             .then(a.cmp(&b))
     });
-    assert_eq!(order, expected, "depth sort then stable tile sort is not (tile, depth) order");
+    with_both_sorts(|gpu, sort| {
+        let order = depth_then_tile(gpu, sort, &depth_keys, &tiles);
+        assert_eq!(order, expected, "depth sort then stable tile sort is not (tile, depth) order");
+    });
 }
 
 #[test]
 fn two_to_the_20_and_24() {
-    let gpu = gpu();
-    for sort in sorts(&gpu) {
+    with_both_sorts(|gpu, sort| {
         for log_n in [20, 24] {
             let keys = Rng::new(log_n).words(1 << log_n);
-            check(&gpu, &sort, &keys, 32, "random keys, large");
+            check(gpu, sort, &keys, 32, "random keys, large");
         }
         let keys = Rng::new(1010).words(1 << 20);
-        check(&gpu, &sort, &keys, 10, "random keys, large, one pass");
-    }
+        check(gpu, sort, &keys, 10, "random keys, large, one pass");
+    });
 }
 
 #[test]
 fn the_count_can_come_from_the_gpu() {
-    let gpu = gpu();
-    for sort in sorts(&gpu) {
+    let keys = Rng::new(8).words(50_000);
+    let counts = [0u32, 1, 2047, 2049, 31_337, keys.len() as u32, u32::MAX];
+    with_both_sorts(|gpu, sort| {
         for key_bits in [24, 10] {
-            count_from_the_gpu(&gpu, &sort, key_bits);
+            count_from_the_gpu(gpu, sort, &keys, key_bits, &counts, (0xDEAD_BEEF, 0xDEAD_BEEF));
         }
-    }
-}
-
-fn count_from_the_gpu(gpu: &Gpu, sort: &RadixSort, key_bits: u32) {
-    let capacity = 50_000;
-    let keys = Rng::new(8).words(capacity);
-    let values: Vec<u32> = (0..capacity as u32).collect();
-    let keys_in = Buffer::from_slice(gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
-    let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let scratch =
-        Buffer::<u32>::new(gpu, sort.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
-    for count in [0u32, 1, 2047, 2049, 31_337, capacity as u32, u32::MAX] {
-        let keys_out =
-            Buffer::from_slice(gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
-        let values_out =
-            Buffer::from_slice(gpu, &vec![0xDEAD_BEEF; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
-        let count_buffer = Buffer::from_slice(gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        sort.record_indirect(
-            &mut rec,
-            &keys_in,
-            &values_in,
-            &keys_out,
-            &values_out,
-            capacity,
-            count_buffer.whole(),
-            key_bits,
-            &scratch,
-        );
-        let k = rec.download(&keys_out).unwrap();
-        let v = rec.download(&values_out).unwrap();
-        gpu.submit(rec).unwrap().wait().unwrap();
-        let used = (count as usize).min(capacity);
-        let (want_keys, want_values) = radix_sort_cpu(&keys[..used], &values[..used], key_bits);
-        let (got_keys, got_values) = (k.read(), v.read());
-        assert!(
-            got_values[..used] == want_values[..] && got_keys[..used] == want_keys[..],
-            "indirect {key_bits}-bit sort of {used}, {:?}",
-            sort.tile_write()
-        );
-        assert!(
-            got_keys[used..].iter().chain(&got_values[used..]).all(|&w| w == 0xDEAD_BEEF),
-            "indirect sort of {used} wrote past its count"
-        );
-    }
+    });
 }
 
 #[test]
@@ -276,142 +342,62 @@ fn float_key_maps_preserve_order_on_cpu_and_gpu() {
 
     let gpu = gpu();
     let sort = RadixSort::new(&gpu).unwrap();
-    let input = Buffer::from_slice(&gpu, &floats, MemoryKind::DeviceLocal, "floats").unwrap();
-    let out = Buffer::<u32>::new(&gpu, floats.len(), MemoryKind::DeviceLocal, "keys").unwrap();
+    let input = upload(&gpu, &floats, "floats");
+    let out = alloc::<u32>(&gpu, floats.len(), "keys");
     for mode in [FloatKeyMode::General, FloatKeyMode::Positive] {
-        let mut rec = gpu.recorder().unwrap();
-        sort.float_keys(&mut rec, &input, &out, floats.len(), mode);
-        let back = rec.download(&out).unwrap();
-        gpu.submit(rec).unwrap().wait().unwrap();
+        let [back] = record_and_read(&gpu, [&out], |rec| sort.float_keys(rec, &input, &out, floats.len(), mode));
         let expected: Vec<u32> = match mode {
             FloatKeyMode::General => floats.iter().map(|&f| f32_to_ordered_u32(f)).collect(),
             FloatKeyMode::Positive => floats.iter().map(|&f| positive_f32_to_u32(f)).collect(),
         };
-        assert_eq!(back.read(), expected, "{mode:?}");
+        assert_eq!(back, expected, "{mode:?}");
     }
 }
 
 #[test]
 #[should_panic(expected = "must not alias")]
 fn aliased_outputs_are_a_caller_bug() {
-    let gpu = gpu();
-    let sort = RadixSort::new(&gpu).unwrap();
-    let keys = Buffer::<u32>::new(&gpu, 10, MemoryKind::DeviceLocal, "keys").unwrap();
-    let values = Buffer::<u32>::new(&gpu, 10, MemoryKind::DeviceLocal, "values").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, sort.scratch_requirements(10), MemoryKind::DeviceLocal, "scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    sort.record(&mut rec, &keys, &values, &keys, &values, 10, 32, &scratch);
-}
-
-fn sort_u64_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u64], key_bits: u32) -> (Vec<u64>, Vec<u32>) {
-    let n = keys.len();
-    let values: Vec<u32> = (0..n as u32).collect();
-    let keys_in = Buffer::from_slice(gpu, keys, MemoryKind::DeviceLocal, "wide keys in").unwrap();
-    let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let keys_out = Buffer::<u64>::new(gpu, n, MemoryKind::DeviceLocal, "wide keys out").unwrap();
-    let values_out = Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "values out").unwrap();
-    let scratch =
-        Buffer::<u32>::new(gpu, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    sort.record_u64(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
-    let k = rec.download(&keys_out).unwrap();
-    let v = rec.download(&values_out).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
-    (k.read(), v.read())
+    record_unsubmitted(|gpu, rec| {
+        let sort = RadixSort::new(gpu).unwrap();
+        let (keys, values) = (alloc(gpu, 10, "keys"), alloc(gpu, 10, "values"));
+        sort.record(rec, &keys, &values, &keys, &values, 10, 32, &alloc(gpu, sort.scratch_requirements(10), "scratch"));
+    });
 }
 
 #[test]
 /// 33, 42, 57 and 63 bits have digits that straddle the two words (balanced widths).
 fn sixty_four_bit_keys() {
-    let gpu = gpu();
-    for sort in sorts(&gpu) {
+    with_both_sorts(|gpu, sort| {
         for n in [0usize, 1, 2, 2049, 30_001] {
             let mut rng = Rng::new(40 + n as u64);
             let keys: Vec<u64> = (0..n).map(|_| rng.next_u64()).collect();
             for key_bits in [1, 8, 10, 31, 32, 33, 40, 42, 57, 63, 64] {
-                let values: Vec<u32> = (0..n as u32).collect();
-                let (want_keys, want_values) =
-                    engine::kernels::radix_sort::radix_sort_u64_cpu(&keys, &values, key_bits);
-                let (got_keys, got_values) = sort_u64_on_gpu(&gpu, &sort, &keys, key_bits);
-                assert!(
-                    got_values == want_values && got_keys == want_keys,
-                    "64-bit keys, n = {n}, key_bits = {key_bits}, {:?}",
-                    sort.tile_write()
-                );
+                check(gpu, sort, &keys, key_bits, "64-bit keys");
             }
         }
-    }
+    });
 }
 
 #[test]
 fn a_packed_tile_depth_key_gives_the_same_order_as_two_sorts() {
-    let gpu = gpu();
-    for sort in sorts(&gpu) {
-        packed_key_against_two_sorts(&gpu, &sort);
-    }
-}
-
-fn packed_key_against_two_sorts(gpu: &Gpu, sort: &RadixSort) {
-    let n = 20_000;
     let mut rng = Rng::new(5150);
-    let tiles: Vec<u32> = (0..n).map(|_| rng.next_u32() % 1000).collect();
-    let depths: Vec<u32> = (0..n).map(|_| positive_f32_to_u32((rng.next_u32() >> 9) as f32 * 1e-4 + 0.01)).collect();
+    let tiles: Vec<u32> = (0..20_000).map(|_| rng.next_u32() % 1000).collect();
+    let depths: Vec<u32> =
+        tiles.iter().map(|_| positive_f32_to_u32((rng.next_u32() >> 9) as f32 * 1e-4 + 0.01)).collect();
     let packed: Vec<u64> = tiles.iter().zip(&depths).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
-    let (_, one_sort) = sort_u64_on_gpu(gpu, sort, &packed, 42);
-    let ids: Vec<u32> = (0..n as u32).collect();
-    let (_, by_depth) = sort_on_gpu(gpu, sort, &depths, &ids, 32);
-    let tile_keys: Vec<u32> = by_depth.iter().map(|&i| tiles[i as usize]).collect();
-    let (_, two_sorts) = sort_on_gpu(gpu, sort, &tile_keys, &by_depth, 10);
-    assert_eq!(one_sort, two_sorts);
+    let ids: Vec<u32> = (0..tiles.len() as u32).collect();
+    with_both_sorts(|gpu, sort| {
+        let (_, one_sort) = sort_on_gpu(gpu, sort, &packed, &ids, 42);
+        assert_eq!(one_sort, depth_then_tile(gpu, sort, &depths, &tiles));
+    });
 }
 
 #[test]
 fn sixty_four_bit_keys_with_the_count_on_the_gpu() {
-    let gpu = gpu();
-    for sort in sorts(&gpu) {
-        wide_count_from_the_gpu(&gpu, &sort);
-    }
-}
-
-fn wide_count_from_the_gpu(gpu: &Gpu, sort: &RadixSort) {
-    let capacity = 9000;
     let mut rng = Rng::new(64);
-    let keys: Vec<u64> = (0..capacity).map(|_| rng.next_u64()).collect();
-    let values: Vec<u32> = (0..capacity as u32).collect();
-    let keys_in = Buffer::from_slice(gpu, &keys, MemoryKind::DeviceLocal, "keys in").unwrap();
-    let values_in = Buffer::from_slice(gpu, &values, MemoryKind::DeviceLocal, "values in").unwrap();
-    let scratch =
-        Buffer::<u32>::new(gpu, sort.scratch_requirements_u64(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
-    for count in [0u32, 1, 4097, capacity as u32 + 5] {
-        let keys_out = Buffer::from_slice(gpu, &vec![u64::MAX; capacity], MemoryKind::DeviceLocal, "keys out").unwrap();
-        let values_out =
-            Buffer::from_slice(gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
-        let count_buffer = Buffer::from_slice(gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        sort.record_u64_indirect(
-            &mut rec,
-            &keys_in,
-            &values_in,
-            &keys_out,
-            &values_out,
-            capacity,
-            count_buffer.whole(),
-            48,
-            &scratch,
-        );
-        let k = rec.download(&keys_out).unwrap();
-        let v = rec.download(&values_out).unwrap();
-        gpu.submit(rec).unwrap().wait().unwrap();
-        let used = (count as usize).min(capacity);
-        let (want_keys, want_values) =
-            engine::kernels::radix_sort::radix_sort_u64_cpu(&keys[..used], &values[..used], 48);
-        let (got_keys, got_values) = (k.read(), v.read());
-        assert!(
-            got_keys[..used] == want_keys[..] && got_values[..used] == want_values[..],
-            "indirect 64-bit sort of {used}"
-        );
-        assert!(got_keys[used..].iter().all(|&w| w == u64::MAX) && got_values[used..].iter().all(|&w| w == u32::MAX));
-    }
+    let keys: Vec<u64> = (0..9000).map(|_| rng.next_u64()).collect();
+    let counts = [0u32, 1, 4097, keys.len() as u32 + 5];
+    with_both_sorts(|gpu, sort| count_from_the_gpu(gpu, sort, &keys, 48, &counts, (u64::MAX, u32::MAX)));
 }
 
 #[test]

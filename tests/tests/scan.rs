@@ -3,23 +3,17 @@
 
 use engine::kernels::scan::{exclusive_scan_cpu, level_counts, ExclusiveScan, SCAN_BLOCK};
 use engine::recorder::MAX_GROUPS_PER_ROW;
-use engine::{Buffer, MemoryKind};
-use texavatars_tests::{gpu, Gpu, Rng};
+use texavatars_tests::{alloc, gpu, record_and_read, record_unsubmitted, upload, Gpu, Rng};
 
 fn run_scan(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool) -> (Vec<u32>, u32) {
     let n = data.len();
-    let src = Buffer::from_slice(gpu, data, MemoryKind::DeviceLocal, "scan src").unwrap();
-    let dst =
-        if in_place { src.clone() } else { Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "scan dst").unwrap() };
-    let total = Buffer::<u32>::new(gpu, 1, MemoryKind::DeviceLocal, "scan total").unwrap();
-    let scratch =
-        Buffer::<u32>::new(gpu, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "scan scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    scan.record(&mut rec, &src, &dst, n, Some(total.whole()), &scratch);
-    let out = rec.download(&dst).unwrap();
-    let total_back = rec.download(&total).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
-    (out.read(), total_back.read()[0])
+    let src = upload(gpu, data, "scan src");
+    let dst = if in_place { src.clone() } else { alloc(gpu, n, "scan dst") };
+    let total = alloc(gpu, 1, "scan total");
+    let scratch = alloc(gpu, scan.scratch_requirements(n), "scan scratch");
+    let [out, total_back] =
+        record_and_read(gpu, [&dst, &total], |rec| scan.record(rec, &src, &dst, n, Some(total.whole()), &scratch));
+    (out, total_back[0])
 }
 
 fn check(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool, what: &str) {
@@ -81,35 +75,30 @@ fn scan_with_the_count_on_the_gpu() {
     let capacity = 5_000_000;
     let mut rng = Rng::new(5);
     let data: Vec<u32> = (0..capacity).map(|_| rng.next_u32() % 17).collect();
-    let src = Buffer::from_slice(&gpu, &data, MemoryKind::DeviceLocal, "scan src").unwrap();
-    let scratch =
-        Buffer::<u32>::new(&gpu, scan.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let src = upload(&gpu, &data, "scan src");
+    let scratch = alloc(&gpu, scan.scratch_requirements(capacity), "scratch");
     for count in [0u32, 1, 2048, 2049, 1_234_567, 4_194_305, capacity as u32, u32::MAX] {
         let sentinel = vec![0xDEAD_BEEFu32; capacity];
-        let dst = Buffer::from_slice(&gpu, &sentinel, MemoryKind::DeviceLocal, "scan dst").unwrap();
-        let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
-        let total = Buffer::<u32>::new(&gpu, 1, MemoryKind::DeviceLocal, "total").unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        scan.record_indirect(&mut rec, &src, &dst, capacity, count_buffer.whole(), Some(total.whole()), &scratch);
-        let out = rec.download(&dst).unwrap();
-        let total_back = rec.download(&total).unwrap();
-        gpu.submit(rec).unwrap().wait().unwrap();
+        let dst = upload(&gpu, &sentinel, "scan dst");
+        let count_buffer = upload(&gpu, &[count], "count");
+        let total = alloc(&gpu, 1, "total");
+        let [got, total_back] = record_and_read(&gpu, [&dst, &total], |rec| {
+            scan.record_indirect(rec, &src, &dst, capacity, count_buffer.whole(), Some(total.whole()), &scratch)
+        });
         let used = (count as usize).min(capacity);
         let (expected, expected_total) = exclusive_scan_cpu(&data[..used]);
-        let got = out.read();
         assert!(got[..used] == expected[..], "indirect scan of {used} differs");
         assert!(got[used..].iter().all(|&v| v == 0xDEAD_BEEF), "indirect scan of {used} wrote past its count");
-        assert_eq!(total_back.read()[0], expected_total, "indirect total for {used}");
+        assert_eq!(total_back[0], expected_total, "indirect total for {used}");
     }
 }
 
 #[test]
 #[should_panic(expected = "scratch words")]
 fn undersized_scratch_is_a_caller_bug_with_a_message() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
-    let src = Buffer::<u32>::new(&gpu, 10_000, MemoryKind::DeviceLocal, "src").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, 1, MemoryKind::DeviceLocal, "scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    scan.record(&mut rec, &src, &src, 10_000, None, &scratch);
+    record_unsubmitted(|gpu, rec| {
+        let scan = ExclusiveScan::new(gpu).unwrap();
+        let src = alloc(gpu, 10_000, "src");
+        scan.record(rec, &src, &src, 10_000, None, &alloc(gpu, 1, "scratch"));
+    });
 }

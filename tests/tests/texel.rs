@@ -9,9 +9,7 @@ use engine::kernels::texel::face_jacobian::{face_jacobians_cpu, FaceJacobians};
 use engine::kernels::texel::lift::{
     lift_cpu, lift_loss_cpu, Lift, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS,
 };
-use engine::{Buffer, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use texavatars_tests::{alloc, assert_close, decode, f64s, gpu, record_and_read, upload, Gpu, Reference, Rng};
 
 fn planar(rows: &[f32], channels: usize) -> Vec<f32> {
     let n = rows.len() / channels;
@@ -24,22 +22,18 @@ fn interleaved(planes: &[f32], channels: usize) -> Vec<f32> {
 }
 
 fn run_face_jacobians(gpu: &Gpu, kernel: &FaceJacobians, vertices: &[f32], faces: &[u32]) -> Vec<f32> {
-    let v = Buffer::from_slice(gpu, vertices, MemoryKind::DeviceLocal, "vertices").unwrap();
-    let f = Buffer::from_slice(gpu, faces, MemoryKind::DeviceLocal, "faces").unwrap();
-    let j = Buffer::<f32>::new(gpu, 9 * faces.len() / 3, MemoryKind::DeviceLocal, "jacobians").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    kernel.record(&mut rec, &v, &f, &j);
-    let out = rec.download(&j).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
-    out.read()
+    let (v, f) = (upload(gpu, vertices, "vertices"), upload(gpu, faces, "faces"));
+    let j = alloc(gpu, 9 * faces.len() / 3, "jacobians");
+    let [out] = record_and_read(gpu, [&j], |rec| kernel.record(rec, &v, &f, &j));
+    out
 }
 
 #[test]
 fn face_jacobians_match_the_reference_vectors() {
-    let bytes = reference_bytes("face_jacobian");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let (verts, _) = reference_f32(&st, "verts");
-    let (want, shape) = reference_f32(&st, "jacobian");
+    let reference = Reference::open("face_jacobian");
+    let verts = reference.f32("verts");
+    let (want, shape) = reference.f32_shaped("jacobian");
+    let st = reference.tensors();
     let faces_view = st.tensor("faces").unwrap();
     assert_eq!(faces_view.dtype(), safetensors::Dtype::I32);
     let faces: Vec<u32> = decode::<i32>(faces_view.data()).into_iter().map(|i| i as u32).collect();
@@ -56,8 +50,7 @@ fn face_jacobians_match_the_cpu_reference_at_edge_sizes() {
     for faces_count in [0usize, 1, 255, 256, 257, 1_000_000] {
         let mut rng = Rng::new(faces_count as u64);
         let vertex_count = faces_count / 2 + 3;
-        let vertices: Vec<f32> =
-            (0..3 * vertex_count).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5).collect();
+        let vertices: Vec<f32> = (0..3 * vertex_count).map(|_| rng.unit() - 0.5).collect();
         let mut faces: Vec<u32> = (0..3 * faces_count).map(|_| rng.next_u32() % vertex_count as u32).collect();
         if faces_count > 0 {
             // A zero-area face (repeated vertex) must still give a finite frame.
@@ -88,26 +81,23 @@ struct LiftCase {
 
 fn run_lift(gpu: &Gpu, lift: &Lift, case: &LiftCase) -> (Vec<f32>, Vec<f32>) {
     let n = case.local.len() / LOCAL_CHANNELS;
-    let local = Buffer::from_slice(gpu, &case.local, MemoryKind::DeviceLocal, "local").unwrap();
-    let frames = Buffer::from_slice(gpu, &case.frames, MemoryKind::DeviceLocal, "frames").unwrap();
-    let d_lifted = Buffer::from_slice(gpu, &case.d_lifted, MemoryKind::DeviceLocal, "d_lifted").unwrap();
-    let lifted = Buffer::<f32>::new(gpu, LIFTED_CHANNELS * n, MemoryKind::DeviceLocal, "lifted").unwrap();
-    let d_local = Buffer::<f32>::new(gpu, LOCAL_CHANNELS * n, MemoryKind::DeviceLocal, "d_local").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    lift.record(&mut rec, &local, &frames, &lifted, n);
-    lift.record_backward(&mut rec, &local, &frames, &d_lifted, &d_local, n);
-    let out = rec.download(&lifted).unwrap();
-    let grads = rec.download(&d_local).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
-    (out.read(), grads.read())
+    let local = upload(gpu, &case.local, "local");
+    let frames = upload(gpu, &case.frames, "frames");
+    let d_lifted = upload(gpu, &case.d_lifted, "d_lifted");
+    let lifted = alloc(gpu, LIFTED_CHANNELS * n, "lifted");
+    let d_local = alloc(gpu, LOCAL_CHANNELS * n, "d_local");
+    let [out, grads] = record_and_read(gpu, [&lifted, &d_local], |rec| {
+        lift.record(rec, &local, &frames, &lifted, n);
+        lift.record_backward(rec, &local, &frames, &d_lifted, &d_local, n);
+    });
+    (out, grads)
 }
 
 #[test]
 fn lift_matches_the_reference_vectors() {
-    let bytes = reference_bytes("lift");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let get = |name: &str| reference_f32(&st, name).0;
-    let n = st.tensor("mu").unwrap().shape()[0];
+    let reference = Reference::open("lift");
+    let get = |name: &str| reference.f32(name);
+    let n = reference.tensors().tensor("mu").unwrap().shape()[0];
     let local_rows: Vec<f32> = (0..n)
         .flat_map(|i| {
             [&get("mu_local")[3 * i..3 * i + 3], &get("quat")[4 * i..4 * i + 4], &get("log_scale")[3 * i..3 * i + 3]]
@@ -143,7 +133,7 @@ type Texel = (LocalGaussian, [[f64; 3]; 3], [f64; 3], [f64; 6], [f64; 3]);
 
 fn random_case(n: usize, seed: u64) -> (LiftCase, Vec<Texel>) {
     let mut rng = Rng::new(seed);
-    let mut uniform = |a: f32, b: f32| a + (b - a) * ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32);
+    let mut uniform = |a: f32, b: f32| a + (b - a) * rng.unit();
     let mut local_rows = Vec::with_capacity(n * LOCAL_CHANNELS);
     let mut frame_rows = Vec::with_capacity(n * FRAME_CHANNELS);
     let mut grad_rows = Vec::with_capacity(n * LIFTED_CHANNELS);
@@ -153,16 +143,15 @@ fn random_case(n: usize, seed: u64) -> (LiftCase, Vec<Texel>) {
         let l: Vec<f32> = (0..10).map(|c| if c < 7 { uniform(-1.0, 1.0) } else { uniform(-3.0, 0.5) }).collect();
         let f: Vec<f32> = (0..12).map(|_| uniform(-0.5, 0.5)).collect();
         let g: Vec<f32> = (0..9).map(|_| uniform(-1.0, 1.0)).collect();
-        let d = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
-        let (l64, f64s, g64) = (d(&l), d(&f), d(&g));
+        let (l64, jt64, g64) = (f64s(&l), f64s(&f), f64s(&g));
         texels.push((
             LocalGaussian {
                 mu: [l64[0], l64[1], l64[2]],
                 quat: [l64[3], l64[4], l64[5], l64[6]],
                 log_scale: [l64[7], l64[8], l64[9]],
             },
-            [[f64s[0], f64s[1], f64s[2]], [f64s[3], f64s[4], f64s[5]], [f64s[6], f64s[7], f64s[8]]],
-            [f64s[9], f64s[10], f64s[11]],
+            [[jt64[0], jt64[1], jt64[2]], [jt64[3], jt64[4], jt64[5]], [jt64[6], jt64[7], jt64[8]]],
+            [jt64[9], jt64[10], jt64[11]],
             [g64[0], g64[1], g64[2], g64[3], g64[4], g64[5]],
             [g64[6], g64[7], g64[8]],
         ));
@@ -233,9 +222,8 @@ fn texel_frames_match_the_cpu_reference() {
     let jac_kernel = FaceJacobians::new(&gpu).unwrap();
     let frames_kernel = TexelFrames::new(&gpu).unwrap();
     let mut rng = Rng::new(31);
-    let unit = |rng: &mut Rng| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32;
     let (vertex_count, face_count) = (500usize, 900usize);
-    let vertices: Vec<f32> = (0..3 * vertex_count).map(|_| unit(&mut rng) - 0.5).collect();
+    let vertices: Vec<f32> = (0..3 * vertex_count).map(|_| rng.unit() - 0.5).collect();
     let faces: Vec<u32> = (0..3 * face_count).map(|_| rng.next_u32() % vertex_count as u32).collect();
     for n in [0usize, 1, 257, 37 * 41, 300_000] {
         let texel_faces: Vec<u32> = (0..n)
@@ -243,22 +231,20 @@ fn texel_frames_match_the_cpu_reference() {
             .collect();
         let bary: Vec<f32> = (0..n)
             .flat_map(|_| {
-                let (a, b) = (unit(&mut rng), unit(&mut rng));
+                let (a, b) = (rng.unit(), rng.unit());
                 let (a, b) = if a + b > 1.0 { (1.0 - a, 1.0 - b) } else { (a, b) };
                 [a, b, 1.0 - a - b]
             })
             .collect();
-        let v = Buffer::from_slice(&gpu, &vertices, MemoryKind::DeviceLocal, "vertices").unwrap();
-        let f = Buffer::from_slice(&gpu, &faces, MemoryKind::DeviceLocal, "faces").unwrap();
-        let j = Buffer::<f32>::new(&gpu, 9 * face_count, MemoryKind::DeviceLocal, "jacobians").unwrap();
-        let tf = Buffer::from_slice(&gpu, &texel_faces, MemoryKind::DeviceLocal, "texel faces").unwrap();
-        let tb = Buffer::from_slice(&gpu, &bary, MemoryKind::DeviceLocal, "texel barycentrics").unwrap();
-        let frames = Buffer::<f32>::new(&gpu, 12 * n, MemoryKind::DeviceLocal, "frames").unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        jac_kernel.record(&mut rec, &v, &f, &j);
-        frames_kernel.record(&mut rec, &j, &v, &f, &TexelCoverage { faces: &tf, barycentrics: &tb }, &frames);
-        let out = rec.download(&frames).unwrap();
-        gpu.submit(rec).unwrap().wait().unwrap();
+        let (v, f) = (upload(&gpu, &vertices, "vertices"), upload(&gpu, &faces, "faces"));
+        let j = alloc(&gpu, 9 * face_count, "jacobians");
+        let tf = upload(&gpu, &texel_faces, "texel faces");
+        let tb = upload(&gpu, &bary, "texel barycentrics");
+        let frames = alloc(&gpu, 12 * n, "frames");
+        let [out] = record_and_read(&gpu, [&frames], |rec| {
+            jac_kernel.record(rec, &v, &f, &j);
+            frames_kernel.record(rec, &j, &v, &f, &TexelCoverage { faces: &tf, barycentrics: &tb }, &frames);
+        });
         let v64: Vec<[f64; 3]> = vertices.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
         let f3: Vec<[u32; 3]> = faces.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
         let b64: Vec<[f64; 3]> = bary.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
@@ -268,6 +254,6 @@ fn texel_frames_match_the_cpu_reference() {
             .collect();
         // Random faces include near-degenerate ones, whose third column amplifies float32
         // rounding (as in the face-Jacobian edge-size test); the reference vectors use 1e-4.
-        assert_close(&format!("texel frames, n = {n}"), &out.read(), &want, 1e-5, 1e-3);
+        assert_close(&format!("texel frames, n = {n}"), &out, &want, 1e-5, 1e-3);
     }
 }

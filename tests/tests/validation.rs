@@ -4,8 +4,13 @@
 use engine::ash::vk;
 use engine::kernels::copy::Copy;
 use engine::kernels::fill::Fill;
-use engine::{Buffer, MemoryKind};
-use texavatars_tests::gpu;
+use engine::{Buffer, MemoryKind, Recorder, ValidationMessage};
+use texavatars_tests::{alloc, gpu, record_and_read, Gpu};
+
+/// Asserts that one of the layer's `messages` is `reported`; `missed` says what was not.
+fn assert_reported(messages: Vec<ValidationMessage>, reported: impl Fn(&ValidationMessage) -> bool, missed: &str) {
+    assert!(messages.iter().any(reported), "{missed}: {messages:?}");
+}
 
 #[test]
 fn a_deliberate_misuse_is_reported() {
@@ -17,48 +22,57 @@ fn a_deliberate_misuse_is_reported() {
         // SAFETY: the buffer is unused.
         unsafe { gpu.raw_device().destroy_buffer(buffer, None) };
     }
-    let messages = gpu.take_messages();
-    assert!(
-        messages.iter().any(|m| m.severity == "ERROR" && m.id.contains("VkBufferCreateInfo-size")),
-        "the layer did not report a zero-size buffer: {messages:?}"
+    assert_reported(
+        gpu.take_messages(),
+        |m| m.severity == "ERROR" && m.id.contains("VkBufferCreateInfo-size"),
+        "the layer did not report a zero-size buffer",
     );
+}
+
+/// A fill of `a` with 7 and its copy into `b` (1024 words each): a read after a write.
+struct FillThenCopy {
+    fill: Fill,
+    copy: Copy,
+    a: Buffer<u32>,
+    b: Buffer<u32>,
+}
+
+impl FillThenCopy {
+    fn new(gpu: &Gpu) -> Self {
+        let (fill, copy) = (Fill::new(gpu).unwrap(), Copy::new(gpu).unwrap());
+        Self { fill, copy, a: alloc(gpu, 1024, "a"), b: alloc(gpu, 1024, "b") }
+    }
+
+    fn record(&self, rec: &mut Recorder) {
+        self.fill.record(rec, &self.a, 0, 1024, 7);
+        self.copy.record(rec, &self.a, 0, &self.b, 0, 1024);
+    }
 }
 
 #[test]
 fn a_missing_barrier_is_reported_by_synchronization_validation() {
     let gpu = gpu();
-    let fill = Fill::new(&gpu).unwrap();
-    let copy = Copy::new(&gpu).unwrap();
-    let a = Buffer::<u32>::new(&gpu, 1024, MemoryKind::DeviceLocal, "a").unwrap();
-    let b = Buffer::<u32>::new(&gpu, 1024, MemoryKind::DeviceLocal, "b").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    rec.set_auto_barriers(false);
-    fill.record(&mut rec, &a, 0, 1024, 7);
-    copy.record(&mut rec, &a, 0, &b, 0, 1024);
-    gpu.submit(rec).unwrap().wait().unwrap();
-    let messages = gpu.take_messages();
-    assert!(
-        messages
-            .iter()
-            .any(|m| m.id.contains("SYNC-HAZARD-READ-AFTER-WRITE") || m.id.contains("SYNC-HAZARD-READ_AFTER_WRITE")),
-        "synchronization validation did not see the read-after-write hazard: {messages:?}"
+    let chain = FillThenCopy::new(&gpu);
+    gpu.run(|rec| {
+        rec.set_auto_barriers(false);
+        chain.record(rec);
+    })
+    .unwrap();
+    assert_reported(
+        gpu.take_messages(),
+        |m| m.id.contains("SYNC-HAZARD-READ-AFTER-WRITE") || m.id.contains("SYNC-HAZARD-READ_AFTER_WRITE"),
+        "synchronization validation did not see the read-after-write hazard",
     );
 }
 
 #[test]
 fn the_same_chain_with_automatic_barriers_is_clean() {
     let gpu = gpu();
-    let fill = Fill::new(&gpu).unwrap();
-    let copy = Copy::new(&gpu).unwrap();
-    let a = Buffer::<u32>::new(&gpu, 1024, MemoryKind::DeviceLocal, "a").unwrap();
-    let b = Buffer::<u32>::new(&gpu, 1024, MemoryKind::DeviceLocal, "b").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    fill.record(&mut rec, &a, 0, 1024, 7);
-    copy.record(&mut rec, &a, 0, &b, 0, 1024);
-    copy.record(&mut rec, &b, 0, &a, 0, 1024);
-    let readback = rec.download(&a).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
-    let values = readback.read();
+    let chain = FillThenCopy::new(&gpu);
+    let [values] = record_and_read(&gpu, [&chain.a], |rec| {
+        chain.record(rec);
+        chain.copy.record(rec, &chain.b, 0, &chain.a, 0, 1024);
+    });
     let bad: Vec<_> = values.iter().enumerate().filter(|(_, &v)| v != 7).take(10).collect();
     assert!(bad.is_empty(), "{bad:?}");
     // The guard's drop asserts no messages.
@@ -79,9 +93,9 @@ fn gpu_assisted_validation_catches_an_out_of_bounds_write() {
     let params = engine::kernels::fill::FillParams { n: 1, offset: 64, value: 1 };
     rec.dispatch(&kernel, &[engine::bind("Dst", &small)], &params, 1);
     ctx.submit(rec).unwrap().wait().unwrap();
-    let messages = log.take();
-    assert!(
-        messages.iter().any(|m| m.text.contains("out of bounds")),
-        "GPU-assisted validation did not report an out-of-bounds write: {messages:?}"
+    assert_reported(
+        log.take(),
+        |m| m.text.contains("out of bounds"),
+        "GPU-assisted validation did not report an out-of-bounds write",
     );
 }

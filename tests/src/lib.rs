@@ -11,6 +11,8 @@ use std::ops::Deref;
 
 use engine::{Buffer, Context, ContextOptions, MemoryKind, Recorder, ValidationLog, ValidationMessage};
 
+pub mod splat;
+
 /// A validated context; dropping it panics if the layer reported anything.
 pub struct Gpu {
     ctx: Option<Context>,

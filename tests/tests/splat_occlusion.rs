@@ -7,11 +7,10 @@
 
 use engine::kernels::splat::bin::{Bins, TileBinning};
 use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
-use engine::kernels::splat::project::Projection;
 use engine::kernels::splat::rasterize::{RasterFormat, RasterInputs, RasterOutputs, Rasterize};
-use engine::kernels::splat::rasterize_cpu::{rasterize_occluded_cpu, RasterSetup, Splats2d};
-use engine::{Buffer, LoadPath, MemoryKind};
-use texavatars_tests::{assert_rel_l2, gpu, Gpu, Rng};
+use engine::kernels::splat::rasterize_cpu::{rasterize_occluded_cpu, RasterSetup};
+use texavatars_tests::splat::{draw_colors, radii, raster_paths};
+use texavatars_tests::{assert_rel_l2, f32s, gpu, record_and_read, upload, Gpu, Rng};
 
 const W: u32 = 61;
 const H: u32 = 47;
@@ -20,40 +19,20 @@ const BACKGROUND: [f32; 3] = [0.2, 0.4, 0.9];
 const PLANE_Z: f32 = 2.5;
 const BOX_Z: f32 = 1.25;
 
-struct Splats {
-    means2d: Vec<f32>,
-    conics: Vec<f32>,
-    colors: Vec<f32>,
-    opacities: Vec<f32>,
-    depths: Vec<f32>,
-    radii: Vec<i32>,
-}
+texavatars_tests::splat_scene!();
 
-fn uniform(rng: &mut Rng) -> f32 {
-    (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32
-}
-
-fn random_splats(n: usize) -> Splats {
+fn random_splats(n: usize) -> Scene {
     let mut rng = Rng::new(0x0CC1);
-    let mut s = Splats {
-        means2d: vec![],
-        conics: vec![],
-        colors: vec![0.0; 3 * n],
-        opacities: vec![],
-        depths: vec![],
-        radii: vec![],
-    };
+    let mut s = Scene::with_colors_for(n);
     for i in 0..n {
-        s.means2d.extend([uniform(&mut rng) * W as f32, uniform(&mut rng) * H as f32]);
-        let (sx, sy) = (0.8 + 3.0 * uniform(&mut rng), 0.8 + 3.0 * uniform(&mut rng));
+        s.means2d.extend([rng.unit() * W as f32, rng.unit() * H as f32]);
+        let (sx, sy) = (0.8 + 3.0 * rng.unit(), 0.8 + 3.0 * rng.unit());
         let (a, c) = (sx * sx + 0.3, sy * sy + 0.3);
         s.conics.extend([1.0 / a, 0.0, 1.0 / c]);
-        s.radii.extend([(3.33 * a.sqrt()).ceil() as i32, (3.33 * c.sqrt()).ceil() as i32]);
-        for k in 0..3 {
-            s.colors[k * n + i] = uniform(&mut rng);
-        }
-        s.opacities.push(0.2 + 0.7 * uniform(&mut rng));
-        let mut z = 0.5 + 4.5 * uniform(&mut rng);
+        s.radii.extend(radii(a, c));
+        draw_colors(&mut s.colors, i, &mut rng);
+        s.opacities.push(0.2 + 0.7 * rng.unit());
+        let mut z = 0.5 + 4.5 * rng.unit();
         for surface in [PLANE_Z, BOX_Z] {
             if (z - surface).abs() < 0.05 {
                 z += 0.1;
@@ -62,18 +41,6 @@ fn random_splats(n: usize) -> Splats {
         s.depths.push(z);
     }
     s
-}
-
-fn to_cpu(s: &Splats) -> Splats2d {
-    let n = s.opacities.len();
-    Splats2d {
-        means2d: s.means2d.chunks(2).map(|c| [c[0], c[1]].map(f64::from)).collect(),
-        conics: s.conics.chunks(3).map(|c| [c[0], c[1], c[2]].map(f64::from)).collect(),
-        colors: (0..n).flat_map(|i| (0..3).map(move |k| f64::from(s.colors[k * n + i]))).collect(),
-        opacities: s.opacities.iter().map(|&x| f64::from(x)).collect(),
-        depths: s.depths.iter().map(|&x| f64::from(x)).collect(),
-        radii: s.radii.chunks(2).map(|c| [c[0], c[1]]).collect(),
-    }
 }
 
 /// View depth per pixel: the plane over the left half, the box (in front) over a rectangle
@@ -101,11 +68,7 @@ struct Frame {
 }
 
 fn paths(gpu: &Gpu) -> Vec<Rasterize> {
-    let mut paths = vec![(2, LoadPath::Staged), (8, LoadPath::Staged)];
-    if gpu.caps().load_path() == LoadPath::Fetch {
-        paths.push((8, LoadPath::Fetch));
-    }
-    paths
+    raster_paths(gpu)
         .into_iter()
         .map(|(rows, loads)| {
             Rasterize::with_loads(gpu, RasterFormat::RGB_DEPTH, rows, loads).unwrap().with_occlusion(gpu).unwrap()
@@ -114,31 +77,25 @@ fn paths(gpu: &Gpu) -> Vec<Rasterize> {
 }
 
 /// Renders `s` with `k`, behind `host` (values in `convention`) when given.
-fn render(gpu: &Gpu, k: &Rasterize, s: &Splats, host: Option<(&[f32], DepthConvention)>) -> Frame {
-    let n = s.opacities.len();
-    let up = |v: &[f32], name: &str| Buffer::from_slice(gpu, v, MemoryKind::DeviceLocal, name).unwrap();
+fn render(gpu: &Gpu, k: &Rasterize, s: &Scene, host: Option<(&[f32], DepthConvention)>) -> Frame {
+    let n = s.n();
+    let up = |v: &[f32], name: &str| upload(gpu, v, name);
     let binning = TileBinning::new(gpu).unwrap();
-    let projection = Projection::new(gpu, n).unwrap();
-    gpu.upload(&projection.means2d, 0, &s.means2d).unwrap();
-    gpu.upload(&projection.conics, 0, &s.conics).unwrap();
-    gpu.upload(&projection.depths, 0, &s.depths).unwrap();
-    gpu.upload(&projection.radii, 0, &s.radii).unwrap();
+    let projection = s.projection(gpu);
     let bins = Bins::new(gpu, &binning, n, 1 << 16, W, H).unwrap();
     let out = RasterOutputs::new(gpu, RasterFormat::RGB_DEPTH, W, H).unwrap();
     let (colors, opacities, bg) = (up(&s.colors, "colors"), up(&s.opacities, "opacities"), up(&BACKGROUND, "bg"));
     let inputs = RasterInputs { projection: &projection, colors: &colors, opacities: &opacities, background: &bg, n };
     let host_buffer = host.map(|(values, _)| up(values, "host depth"));
-    let mut rec = gpu.recorder().unwrap();
-    binning.record(&mut rec, &projection, &opacities, n, &bins);
-    match (&host_buffer, host) {
-        (Some(depth), Some((_, convention))) => {
-            k.record_occluded(&mut rec, &bins, &inputs, &out, &HostDepthPlane { depth, convention })
+    let [image, alpha, depth] = record_and_read(gpu, [&out.image, &out.alpha, &out.depth], |rec| {
+        binning.record(rec, &projection, &opacities, n, &bins);
+        match (&host_buffer, host) {
+            (Some(depth), Some((_, convention))) => {
+                k.record_occluded(rec, &bins, &inputs, &out, &HostDepthPlane { depth, convention })
+            }
+            _ => k.record(rec, &bins, &inputs, &out),
         }
-        _ => k.record(&mut rec, &bins, &inputs, &out),
-    }
-    let reads = [&out.image, &out.alpha, &out.depth].map(|b| rec.download(b).unwrap());
-    gpu.submit(rec).unwrap().wait().unwrap();
-    let [image, alpha, depth] = reads.map(|r| r.read());
+    });
     Frame { image, alpha, depth }
 }
 
@@ -146,17 +103,13 @@ fn setup() -> RasterSetup {
     RasterSetup { width: W, height: H, channels: 3, background: BACKGROUND.map(f64::from).to_vec(), depth: true }
 }
 
-fn f32s(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&x| x as f32).collect()
-}
-
 #[test]
 fn occluded_render_matches_the_cpu_reference_on_every_path() {
     let gpu = gpu();
     let s = random_splats(400);
     let surface = host_surface();
-    let cpu = rasterize_occluded_cpu(&to_cpu(&s), &setup(), &surface);
-    let unoccluded = rasterize_occluded_cpu(&to_cpu(&s), &setup(), &vec![f64::INFINITY; surface.len()]);
+    let cpu = rasterize_occluded_cpu(&s.to_cpu(), &setup(), &surface);
+    let unoccluded = rasterize_occluded_cpu(&s.to_cpu(), &setup(), &vec![f64::INFINITY; surface.len()]);
     // The surfaces hide a real part of the scene, in both of them.
     let hidden =
         |range: std::ops::Range<usize>| range.filter(|&p| (cpu.alpha[p] - unoccluded.alpha[p]).abs() > 0.05).count();

@@ -5,64 +5,19 @@
 //! than 2^24 intersections, the opacity-aware tile rule (it drops only tiles where no pixel can
 //! see the Gaussian) and the adjoint's run-to-run determinism.
 
-use engine::kernels::splat::bin::{
-    rectangle_tiles_f32, tiles_touched_f32, touched_tiles_f32, Bins, Footprints2d, TileBinning,
-};
-use engine::kernels::splat::project::Projection;
+use engine::kernels::splat::bin::{rectangle_tiles_f32, tiles_touched_f32, touched_tiles_f32, Bins, TileBinning};
 use engine::kernels::splat::rasterize::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize, FETCH_ROWS,
 };
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
 use engine::kernels::splat::TILE_SIZE;
-use engine::{Buffer, LoadPath, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, assert_rel_l2, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use engine::{Buffer, LoadPath};
+use texavatars_tests::splat::{draw_colors, radii, raster_paths};
+use texavatars_tests::{
+    alloc, assert_close, assert_rel_l2, decode, f32s as to_f32, f64s as up64, gpu, upload, Gpu, Reference, Rng,
+};
 
-/// Float32 2D inputs, interleaved per Gaussian except colours (planar `[3][N]`).
-#[derive(Clone)]
-struct Scene {
-    means2d: Vec<f32>,
-    conics: Vec<f32>,
-    colors: Vec<f32>,
-    opacities: Vec<f32>,
-    depths: Vec<f32>,
-    radii: Vec<i32>,
-}
-
-impl Scene {
-    fn n(&self) -> usize {
-        self.opacities.len()
-    }
-
-    fn channels(&self) -> usize {
-        if self.n() == 0 {
-            3
-        } else {
-            self.colors.len() / self.n()
-        }
-    }
-
-    fn footprints(&self) -> Footprints2d<'_> {
-        Footprints2d { means2d: &self.means2d, conics: &self.conics, opacities: &self.opacities, radii: &self.radii }
-    }
-
-    fn to_cpu(&self) -> Splats2d {
-        let n = self.n();
-        let ch = self.channels();
-        let f = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
-        Splats2d {
-            means2d: self.means2d.chunks(2).map(|c| [c[0], c[1]].map(f64::from)).collect(),
-            conics: self.conics.chunks(3).map(|c| [c[0], c[1], c[2]].map(f64::from)).collect(),
-            colors: (0..n)
-                .flat_map(|i| (0..ch).map(move |k| (i, k)))
-                .map(|(i, k)| f64::from(self.colors[k * n + i]))
-                .collect(),
-            opacities: f(&self.opacities),
-            depths: f(&self.depths),
-            radii: self.radii.chunks(2).map(|c| [c[0], c[1]]).collect(),
-        }
-    }
-}
+texavatars_tests::splat_scene!();
 
 fn tiles_touched(scene: &Scene, width: u32, height: u32) -> Vec<u32> {
     tiles_touched_f32(&scene.footprints(), width, height)
@@ -86,6 +41,22 @@ struct Rendered {
     d_depths: Vec<f32>,
 }
 
+/// The names of [`Rendered::planes`].
+const PLANES: [&str; 8] = ["image", "alpha", "depth", "d_means2d", "d_conics", "d_colors", "d_opacities", "d_depths"];
+
+impl Rendered {
+    /// Every output: the forward's planes, then the gradients.
+    fn planes(&self) -> [&[f32]; 8] {
+        let Self { image, alpha, depth, total: _, d_means2d, d_conics, d_colors, d_opacities, d_depths } = self;
+        [image, alpha, depth, d_means2d, d_conics, d_colors, d_opacities, d_depths]
+    }
+
+    /// The gradients, one after the other.
+    fn gradients(&self) -> impl Iterator<Item = &f32> {
+        self.planes().into_iter().skip(3).flatten()
+    }
+}
+
 struct Kernels {
     binning: TileBinning,
     rasterize: Rasterize,
@@ -93,7 +64,7 @@ struct Kernels {
 
 fn buffer<T: bytemuck::Pod + Default>(gpu: &Gpu, data: &[T], name: &str) -> Buffer<T> {
     let padded = if data.is_empty() { vec![T::default()] } else { data.to_vec() };
-    Buffer::from_slice(gpu, &padded, MemoryKind::DeviceLocal, name).unwrap()
+    upload(gpu, &padded, name)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -110,13 +81,7 @@ fn render(
     let n = scene.n();
     let ch = k.rasterize.format().channels;
     let depth = k.rasterize.format().depth;
-    let projection = Projection::new(gpu, n).unwrap();
-    if n > 0 {
-        gpu.upload(&projection.means2d, 0, &scene.means2d).unwrap();
-        gpu.upload(&projection.conics, 0, &scene.conics).unwrap();
-        gpu.upload(&projection.depths, 0, &scene.depths).unwrap();
-        gpu.upload(&projection.radii, 0, &scene.radii).unwrap();
-    }
+    let projection = scene.projection(gpu);
     let bins = Bins::new(gpu, &k.binning, n, capacity, width, height).unwrap();
     let partials = RasterPartials::new(gpu, k.rasterize.format(), capacity).unwrap();
     let out = RasterOutputs::new(gpu, k.rasterize.format(), width, height).unwrap();
@@ -127,7 +92,7 @@ fn render(
     );
     let (d_image, d_alpha, d_depth) =
         (buffer(gpu, &up.image, "d_image"), buffer(gpu, &up.alpha, "d_alpha"), buffer(gpu, &up.depth, "d_depth"));
-    let grad = |k: usize, name: &str| Buffer::<f32>::new(gpu, (k * n).max(1), MemoryKind::DeviceLocal, name).unwrap();
+    let grad = |k: usize, name: &str| alloc::<f32>(gpu, (k * n).max(1), name);
     let (g_means2d, g_conics, g_colors, g_opacities, g_depths) =
         (grad(2, "g_means2d"), grad(3, "g_conics"), grad(ch, "g_colors"), grad(1, "g_opacities"), grad(1, "g_depths"));
     let inputs = RasterInputs { projection: &projection, colors: &colors, opacities: &opacities, background: &bg, n };
@@ -162,17 +127,11 @@ fn render(
     }
 }
 
-/// The staged kernels a device picks (2 pixels per invocation on GPUs, 8 on CPU drivers) and the
-/// fetch kernels where this device fetches (with the 8-row staged fallback). The staged
-/// 16-row kernels are the fetch kernels' bitwise twin, checked by
+/// The kernels of [`raster_paths`]. The staged 16-row kernels are the fetch kernels' bitwise twin, checked by
 /// `fetch_and_staged_rasterizers_agree_bit_for_bit` (GPU-assisted validation's compile of them
 /// takes over 15 minutes, and these cases run under it).
 fn kernels(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
-    let mut paths = vec![(2, LoadPath::Staged), (8, LoadPath::Staged)];
-    if gpu.caps().load_path() == LoadPath::Fetch {
-        paths.push((8, LoadPath::Fetch));
-    }
-    paths
+    raster_paths(gpu)
         .into_iter()
         .map(|(rows, loads)| Kernels {
             binning: TileBinning::new(gpu).unwrap(),
@@ -181,19 +140,14 @@ fn kernels(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
         .collect()
 }
 
-fn to_f32(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&x| x as f32).collect()
-}
-
 fn planar_from_rows(rows: &[f32], n: usize, k: usize) -> Vec<f32> {
     (0..k).flat_map(|c| (0..n).map(move |i| rows[i * k + c])).collect()
 }
 
 #[test]
 fn rasterize_matches_the_reference_vectors() {
-    let bytes = reference_bytes("rasterize");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let f = |name: &str| reference_f32(&st, name).0;
+    let reference = Reference::open("rasterize");
+    let f = |name: &str| reference.f32(name);
     let (width, height) = (72, 48);
     let n = f("opacities").len();
     let scene = Scene {
@@ -202,24 +156,17 @@ fn rasterize_matches_the_reference_vectors() {
         colors: planar_from_rows(&f("colors"), n, 3),
         opacities: f("opacities"),
         depths: f("depths"),
-        radii: decode(st.tensor("radii").unwrap().data()),
+        radii: decode(reference.tensors().tensor("radii").unwrap().data()),
     };
     let bg = f("background");
     let pixels = (width * height) as usize;
     let up = Upstream { image: planar_from_rows(&f("d_image"), pixels, 3), alpha: f("d_alpha"), depth: Vec::new() };
     let want_image = planar_from_rows(&f("image"), pixels, 3);
     // The CPU reference first: it is what the edge-size tests compare against.
-    let setup = RasterSetup {
-        width,
-        height,
-        channels: 3,
-        background: bg.iter().map(|&x| f64::from(x)).collect(),
-        depth: false,
-    };
+    let setup = RasterSetup { width, height, channels: 3, background: up64(&bg), depth: false };
     let cpu = rasterize_cpu(&scene.to_cpu(), &setup);
     assert_close("CPU image", &to_f32(&cpu.image), &want_image, 1e-5, 1e-4);
     assert_close("CPU alpha", &to_f32(&cpu.alpha), &f("alpha"), 1e-5, 1e-4);
-    let up64 = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
     let cpu_grad = rasterize_backward_cpu(&scene.to_cpu(), &setup, &up64(&up.image), &up64(&up.alpha), &[]);
     let flat2 = |v: &[[f64; 2]]| v.iter().flatten().map(|&x| x as f32).collect::<Vec<f32>>();
     let flat3 = |v: &[[f64; 3]]| v.iter().flatten().map(|&x| x as f32).collect::<Vec<f32>>();
@@ -242,56 +189,47 @@ fn rasterize_matches_the_reference_vectors() {
     }
 }
 
-fn uniform(rng: &mut Rng) -> f32 {
-    (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32
-}
-
 /// `n` random 2D Gaussians over a `width × height` image (some partly off it), radii from
 /// their covariances as the projection computes them.
 fn random_scene(rng: &mut Rng, n: usize, width: u32, height: u32, max_sigma: f32) -> Scene {
-    let mut s = Scene {
-        means2d: vec![],
-        conics: vec![],
-        colors: vec![0.0; 3 * n],
-        opacities: vec![],
-        depths: vec![],
-        radii: vec![],
-    };
+    let mut s = Scene::with_colors_for(n);
     for i in 0..n {
-        s.means2d.extend([(uniform(rng) * 1.2 - 0.1) * width as f32, (uniform(rng) * 1.2 - 0.1) * height as f32]);
-        let (sx, sy) = (0.5 + uniform(rng) * max_sigma, 0.5 + uniform(rng) * max_sigma);
-        let rho = (uniform(rng) - 0.5) * 1.6;
+        s.means2d.extend([(rng.unit() * 1.2 - 0.1) * width as f32, (rng.unit() * 1.2 - 0.1) * height as f32]);
+        let (sx, sy) = (0.5 + rng.unit() * max_sigma, 0.5 + rng.unit() * max_sigma);
+        let rho = (rng.unit() - 0.5) * 1.6;
         let (a, b, c) = (sx * sx + 0.3, rho * sx * sy, sy * sy + 0.3);
         let det = a * c - b * b;
         s.conics.extend([c / det, -b / det, a / det]);
-        s.radii.extend([(3.33 * a.sqrt()).ceil() as i32, (3.33 * c.sqrt()).ceil() as i32]);
-        for k in 0..3 {
-            s.colors[k * n + i] = uniform(rng);
-        }
-        s.opacities.push(0.05 + 0.9 * uniform(rng));
-        s.depths.push(0.5 + 5.0 * uniform(rng));
+        s.radii.extend(radii(a, c));
+        draw_colors(&mut s.colors, i, rng);
+        s.opacities.push(0.05 + 0.9 * rng.unit());
+        s.depths.push(0.5 + 5.0 * rng.unit());
     }
     s
 }
 
+/// `random_scene` from `seed` and a `random_upstream` gradient for it; the generator goes on
+/// with what a test draws next.
+fn random_case(seed: u64, n: usize, width: u32, height: u32, max_sigma: f32) -> (Scene, Upstream, Rng) {
+    let mut rng = Rng::new(seed);
+    let scene = random_scene(&mut rng, n, width, height, max_sigma);
+    let up = random_upstream(&mut rng, width, height);
+    (scene, up, rng)
+}
+
+/// The binning and the device's default rasterizer for `format`.
+fn default_kernels(gpu: &Gpu, format: RasterFormat) -> Kernels {
+    Kernels { binning: TileBinning::new(gpu).unwrap(), rasterize: Rasterize::new(gpu, format).unwrap() }
+}
+
 fn random_upstream(rng: &mut Rng, width: u32, height: u32) -> Upstream {
     let pixels = (width * height) as usize;
-    let mut v = |k: usize| (0..k * pixels).map(|_| uniform(rng) * 2.0 - 1.0).collect::<Vec<f32>>();
+    let mut v = |k: usize| (0..k * pixels).map(|_| rng.unit() * 2.0 - 1.0).collect::<Vec<f32>>();
     Upstream { image: v(3), alpha: v(1), depth: v(1) }
 }
 
 fn setup(width: u32, height: u32, depth: bool, background: &[f32]) -> RasterSetup {
-    RasterSetup {
-        width,
-        height,
-        channels: background.len(),
-        background: background.iter().map(|&x| f64::from(x)).collect(),
-        depth,
-    }
-}
-
-fn up64(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&x| f64::from(x)).collect()
+    RasterSetup { width, height, channels: background.len(), background: up64(background), depth }
 }
 
 /// GPU against the CPU reference. The compositing cut-offs (α < 1/255, T ≤ 1e-4) may flip for
@@ -334,9 +272,7 @@ fn check_against_cpu(got: &Rendered, scene: &Scene, setup: &RasterSetup, up: &Up
 #[test]
 fn cpu_adjoint_matches_central_differences() {
     let (width, height) = (37u32, 21u32);
-    let mut rng = Rng::new(5);
-    let scene = random_scene(&mut rng, 12, width, height, 4.0);
-    let up = random_upstream(&mut rng, width, height);
+    let (scene, up, _) = random_case(5, 12, width, height, 4.0);
     let setup = setup(width, height, true, &[0.2, 0.5, 0.9]);
     let base = scene.to_cpu();
     let objective = |s: &Splats2d| {
@@ -382,9 +318,7 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
                 (5, 300, 61, 37),
                 (6, 700, 100, 64),
             ] {
-                let mut rng = Rng::new(seed);
-                let scene = random_scene(&mut rng, n, width, height, 6.0);
-                let up = random_upstream(&mut rng, width, height);
+                let (scene, up, _) = random_case(seed, n, width, height, 6.0);
                 let bg = [0.3, 0.6, 0.1];
                 let got = render(&gpu, &k, &scene, width, height, &bg, 1 << 16, &up);
                 let label = format!("{width}×{height}, N = {n}, {format:?}, {}", k.rasterize.describe());
@@ -410,10 +344,8 @@ fn gpu_matches_cpu_at_edge_sizes_with_and_without_depth() {
 fn all_culled_is_the_background_with_zero_gradients() {
     let gpu = gpu();
     let (width, height) = (40u32, 24u32);
-    let mut rng = Rng::new(8);
-    let mut scene = random_scene(&mut rng, 50, width, height, 3.0);
+    let (mut scene, up, _) = random_case(8, 50, width, height, 3.0);
     scene.radii.iter_mut().for_each(|r| *r = 0);
-    let up = random_upstream(&mut rng, width, height);
     for k in kernels(&gpu, RasterFormat::RGB_DEPTH) {
         let got = render(&gpu, &k, &scene, width, height, &[1.0, 0.5, 0.25], 1024, &up);
         assert_eq!(got.total, 0);
@@ -425,16 +357,7 @@ fn all_culled_is_the_background_with_zero_gradients() {
             "background"
         );
         assert!(got.alpha.iter().chain(&got.depth).all(|&v| v == 0.0), "alpha and depth are zero");
-        assert!(
-            got.d_means2d
-                .iter()
-                .chain(&got.d_conics)
-                .chain(&got.d_colors)
-                .chain(&got.d_opacities)
-                .chain(&got.d_depths)
-                .all(|&g| g == 0.0),
-            "gradients are zero"
-        );
+        assert!(got.gradients().all(|&g| g == 0.0), "gradients are zero");
     }
 }
 
@@ -465,10 +388,7 @@ fn one_gaussian_covering_every_tile() {
 fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
     let gpu = gpu();
     let (width, height) = (48u32, 32u32);
-    let mut rng = Rng::new(21);
-    let clean = random_scene(&mut rng, 30, width, height, 4.0);
-    let up = random_upstream(&mut rng, width, height);
-    let mut dirty = clean.clone();
+    let (mut dirty, up, _) = random_case(21, 30, width, height, 4.0);
     let n = dirty.n();
     // Put the poisoned Gaussians in the middle of the image, in front of everything else.
     let poisoned = [0usize, 1, 2, 3, 4, 5];
@@ -494,16 +414,7 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
             let scene = dirty.clone();
             let got = render(&gpu, &k, &scene, width, height, &[0.5, 0.5, 0.5], 1 << 12, &up);
             let label = format!("{format:?}, {}", k.rasterize.describe());
-            let all = got
-                .image
-                .iter()
-                .chain(&got.alpha)
-                .chain(&got.depth)
-                .chain(&got.d_means2d)
-                .chain(&got.d_conics)
-                .chain(&got.d_colors)
-                .chain(&got.d_opacities)
-                .chain(&got.d_depths);
+            let all = got.planes().into_iter().flatten();
             assert!(all.into_iter().all(|v| v.is_finite()), "{label}: a non-finite value escaped");
             for &g in &poisoned {
                 let grads = [
@@ -526,13 +437,8 @@ fn non_finite_inputs_never_reach_the_image_or_the_gradients() {
 fn overflow_is_reported_and_growing_the_capacity_recovers() {
     let gpu = gpu();
     let (width, height) = (64u32, 48u32);
-    let mut rng = Rng::new(77);
-    let scene = random_scene(&mut rng, 200, width, height, 8.0);
-    let up = random_upstream(&mut rng, width, height);
-    let k = Kernels {
-        binning: TileBinning::new(&gpu).unwrap(),
-        rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap(),
-    };
+    let (scene, up, _) = random_case(77, 200, width, height, 8.0);
+    let k = default_kernels(&gpu, RasterFormat::RGB);
     let total = tiles_touched(&scene, width, height).iter().sum::<u32>();
     assert!(total > 300, "the scene should have many intersections, has {total}");
     let small = render(&gpu, &k, &scene, width, height, &[1.0; 3], 100, &up);
@@ -557,22 +463,19 @@ fn more_than_two_to_the_24_intersections() {
     // Wide Gaussians over the whole image: every one touches every tile. Opaque enough that a
     // pixel saturates after a few dozen, so the test spends its time binning and sorting.
     for g in 0..n {
-        let (sx, sy) = (300.0 + 100.0 * uniform(&mut rng), 300.0 + 100.0 * uniform(&mut rng));
+        let (sx, sy) = (300.0 + 100.0 * rng.unit(), 300.0 + 100.0 * rng.unit());
         let (a, c) = (sx * sx + 0.3, sy * sy + 0.3);
-        scene.means2d[2 * g] = 256.0 + (uniform(&mut rng) - 0.5) * 50.0;
-        scene.means2d[2 * g + 1] = 256.0 + (uniform(&mut rng) - 0.5) * 50.0;
+        scene.means2d[2 * g] = 256.0 + (rng.unit() - 0.5) * 50.0;
+        scene.means2d[2 * g + 1] = 256.0 + (rng.unit() - 0.5) * 50.0;
         scene.conics[3 * g..3 * g + 3].copy_from_slice(&[1.0 / a, 0.0, 1.0 / c]);
         scene.radii[2 * g] = (3.33 * a.sqrt()).ceil() as i32;
         scene.radii[2 * g + 1] = (3.33 * c.sqrt()).ceil() as i32;
-        scene.opacities[g] = 0.2 + 0.4 * uniform(&mut rng);
+        scene.opacities[g] = 0.2 + 0.4 * rng.unit();
     }
     let up = random_upstream(&mut rng, width, height);
     let expected = (n * tiles as usize) as u32;
     assert!(expected > 1 << 24);
-    let k = Kernels {
-        binning: TileBinning::new(&gpu).unwrap(),
-        rasterize: Rasterize::new(&gpu, RasterFormat::RGB).unwrap(),
-    };
+    let k = default_kernels(&gpu, RasterFormat::RGB);
     let got = render(&gpu, &k, &scene, width, height, &[0.0; 3], expected as usize, &up);
     assert_eq!(got.total, expected);
     check_against_cpu(&got, &scene, &setup(width, height, false, &[0.0; 3]), &up, "2^24+ intersections");
@@ -584,9 +487,9 @@ fn four_channels_with_and_without_depth_match_the_cpu() {
     let (width, height) = (45u32, 29u32);
     let mut rng = Rng::new(444);
     let mut scene = random_scene(&mut rng, 120, width, height, 5.0);
-    scene.colors = (0..4 * scene.n()).map(|_| uniform(&mut rng)).collect();
+    scene.colors = (0..4 * scene.n()).map(|_| rng.unit()).collect();
     let mut up = random_upstream(&mut rng, width, height);
-    up.image.extend((0..(width * height) as usize).map(|_| uniform(&mut rng) * 2.0 - 1.0));
+    up.image.extend((0..(width * height) as usize).map(|_| rng.unit() * 2.0 - 1.0));
     let bg = [0.1, 0.2, 0.3, 0.4];
     for depth in [false, true] {
         let format = RasterFormat { channels: 4, depth };
@@ -623,7 +526,7 @@ fn opacity_aware_binning_drops_only_tiles_no_pixel_can_see() {
         scene.opacities[1] = 1.0 / 255.0;
         scene.opacities[2] = 0.0045;
         for g in 3..n / 4 {
-            let (sx, sy, rho) = (0.5 + uniform(&mut rng) * max_sigma, 0.5 + uniform(&mut rng) * 2.0, 0.97f32);
+            let (sx, sy, rho) = (0.5 + rng.unit() * max_sigma, 0.5 + rng.unit() * 2.0, 0.97f32);
             let (a, b, c) = (sx * sx + 0.3, rho * sx * sy, sy * sy + 0.3);
             let det = a * c - b * b;
             scene.conics[3 * g..3 * g + 3].copy_from_slice(&[c / det, -b / det, a / det]);
@@ -684,10 +587,8 @@ fn opacity_aware_binning_drops_only_tiles_no_pixel_can_see() {
 fn the_adjoint_gives_the_same_bytes_run_to_run() {
     let gpu = gpu();
     let (width, height) = (96u32, 80u32);
-    let mut rng = Rng::new(4242);
     // Many overlapping Gaussians: every tile sums hundreds of contributions per Gaussian.
-    let scene = random_scene(&mut rng, 2000, width, height, 20.0);
-    let up = random_upstream(&mut rng, width, height);
+    let (scene, up, _) = random_case(4242, 2000, width, height, 20.0);
     for (format, k) in [RasterFormat::RGB, RasterFormat::RGB_DEPTH]
         .into_iter()
         .flat_map(|f| kernels(&gpu, f).into_iter().map(move |k| (f, k)))
@@ -717,15 +618,13 @@ fn fetch_and_staged_rasterizers_agree_bit_for_bit() {
         return;
     }
     let (width, height) = (97u32, 83u32);
-    let mut rng = Rng::new(977);
     // Deep tile lists (more than one staging batch and adjoint chunk), odd image edges, and a
     // few non-finite Gaussians the pack must turn transparent like the staging does.
-    let mut scene = random_scene(&mut rng, 3000, width, height, 14.0);
+    let (mut scene, mut up, mut rng) = random_case(977, 3000, width, height, 14.0);
     scene.conics[3 * 17] = f32::NAN;
     scene.opacities[91] = f32::INFINITY;
     scene.means2d[2 * 400 + 1] = f32::NEG_INFINITY;
-    let mut up = random_upstream(&mut rng, width, height);
-    up.image.extend((0..(width * height) as usize).map(|_| uniform(&mut rng) * 2.0 - 1.0));
+    up.image.extend((0..(width * height) as usize).map(|_| rng.unit() * 2.0 - 1.0));
     for format in [
         RasterFormat::RGB,
         RasterFormat::RGB_DEPTH,
@@ -734,7 +633,7 @@ fn fetch_and_staged_rasterizers_agree_bit_for_bit() {
     ] {
         let mut scene = scene.clone();
         if format.channels == 4 {
-            scene.colors = (0..4 * scene.n()).map(|_| uniform(&mut rng)).collect();
+            scene.colors = (0..4 * scene.n()).map(|_| rng.unit()).collect();
         }
         scene.colors[1234] = f32::NAN;
         let render_with = |loads| {
@@ -746,20 +645,8 @@ fn fetch_and_staged_rasterizers_agree_bit_for_bit() {
             render(&gpu, &k, &scene, width, height, &[0.25, 0.5, 0.75, 1.0][..format.channels], 1 << 18, &up)
         };
         let (staged, fetch) = (render_with(LoadPath::Staged), render_with(LoadPath::Fetch));
-        let planes = |r: &Rendered| {
-            [
-                ("image", r.image.clone()),
-                ("alpha", r.alpha.clone()),
-                ("depth", r.depth.clone()),
-                ("d_means2d", r.d_means2d.clone()),
-                ("d_conics", r.d_conics.clone()),
-                ("d_colors", r.d_colors.clone()),
-                ("d_opacities", r.d_opacities.clone()),
-                ("d_depths", r.d_depths.clone()),
-            ]
-        };
         assert!(staged.d_conics.iter().any(|&v| v != 0.0), "{format:?}: no gradient at all");
-        for ((name, a), (_, b)) in planes(&staged).iter().zip(planes(&fetch).iter()) {
+        for (name, (a, b)) in PLANES.into_iter().zip(staged.planes().into_iter().zip(fetch.planes())) {
             let differ = a.iter().zip(b).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
             assert_eq!(a.len(), b.len(), "{format:?} {name}: lengths differ");
             assert_eq!(

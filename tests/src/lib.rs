@@ -198,6 +198,26 @@ pub fn assert_rel_l2(what: &str, got: &[f32], want: &[f32], tol: f64) {
     );
 }
 
+/// The central difference of `f` at `x` along element `i`: `(f(x + h·eᵢ) − f(x − h·eᵢ)) / 2h`.
+pub fn central_difference<X: Clone + std::ops::IndexMut<usize, Output = f64>>(
+    x: &X,
+    i: usize,
+    h: f64,
+    f: impl Fn(&X) -> f64,
+) -> f64 {
+    let (mut plus, mut minus) = (x.clone(), x.clone());
+    plus[i] += h;
+    minus[i] -= h;
+    (f(&plus) - f(&minus)) / (2.0 * h)
+}
+
+/// Asserts that an `analytic` derivative matches its central difference `fd`:
+/// `|fd − analytic| ≤ rtol·(1 + |fd|)`.
+#[track_caller]
+pub fn assert_derivative(what: impl std::fmt::Display, analytic: f64, fd: f64, rtol: f64) {
+    assert!((fd - analytic).abs() <= rtol * (1.0 + fd.abs()), "{what}: analytic {analytic} vs central difference {fd}");
+}
+
 /// Widens float32 values for the float64 CPU references.
 pub fn f64s(v: &[f32]) -> Vec<f64> {
     v.iter().map(|&a| f64::from(a)).collect()
@@ -217,6 +237,13 @@ pub fn upload<T: bytemuck::Pod>(ctx: &Context, data: &[T], name: &str) -> Buffer
 /// that leaves an element unwritten shows it.
 pub fn alloc<T: bytemuck::Pod>(ctx: &Context, len: usize, name: &str) -> Buffer<T> {
     Buffer::new(ctx, len, MemoryKind::DeviceLocal, name).unwrap_or_else(|e| panic!("buffer {name}: {e}"))
+}
+
+/// A device-local buffer of `len` elements whose first ones are `data` (the rest noise).
+pub fn alloc_holding<T: bytemuck::Pod>(ctx: &Context, len: usize, data: &[T], name: &str) -> Buffer<T> {
+    let buffer = alloc(ctx, len, name);
+    ctx.upload(&buffer, 0, data).unwrap_or_else(|e| panic!("uploading {name}: {e}"));
+    buffer
 }
 
 /// Records `body`, then the copies of `outputs` back; submits, waits and returns their contents.

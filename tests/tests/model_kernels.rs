@@ -6,19 +6,13 @@
 use engine::kernels::model::gaussians::{gaussians_backward_cpu, gaussians_cpu, GaussianInputs, Gaussians};
 use engine::kernels::model::regularizer::{regularizer_cpu, Regularizer, RegularizerValues, RegularizerWeights};
 use engine::kernels::model::{GEOMETRY_CHANNELS, PAYLOAD_CHANNELS};
-use engine::{Buffer, MemoryKind};
-use texavatars_tests::{assert_close, gpu, Rng};
+use texavatars_tests::{
+    alloc, alloc_holding, assert_close, assert_derivative, central_difference, f32s as to32, f64s as to64, gpu,
+    record_and_read, Rng,
+};
 
 fn uniform(rng: &mut Rng, a: f32, b: f32) -> f32 {
-    a + (b - a) * ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32)
-}
-
-fn to64(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&x| f64::from(x)).collect()
-}
-
-fn to32(v: &[f64]) -> Vec<f32> {
-    v.iter().map(|&x| x as f32).collect()
+    a + (b - a) * rng.unit()
 }
 
 #[test]
@@ -34,11 +28,7 @@ fn gaussians_split_and_adjoint_match_the_cpu_reference() {
             (0..n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect(),
         );
         let len = |k: usize| (k * n).max(1);
-        let up = |d: &[f32], k: usize, name: &str| {
-            let b = Buffer::<f32>::new(&gpu, len(k), MemoryKind::DeviceLocal, name).unwrap();
-            gpu.upload(&b, 0, d).unwrap();
-            b
-        };
+        let up = |d: &[f32], k: usize, name: &str| alloc_holding(&gpu, len(k), d, name);
         let samples_b = up(&samples, PAYLOAD_CHANNELS, "samples");
         let (means, colors, opac) = (up(&[], 3, "means"), up(&[], 3, "colors"), up(&[], 1, "opacities"));
         let (d_means, d_colors, d_opac) = (up(&dm, 3, "d_means"), up(&dc, 3, "d_colors"), up(&dop, 1, "d_opacities"));
@@ -90,11 +80,7 @@ fn regularizer_matches_the_cpu_reference_and_finite_differences() {
     for n in [0usize, 1, 256, 1000, 4099] {
         let geometry = random_geometry(&mut rng, n);
         let prior: Vec<f32> = (0..GEOMETRY_CHANNELS * n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect();
-        let buf = |d: &[f32], len: usize, name: &str| {
-            let b = Buffer::<f32>::new(&gpu, len.max(1), MemoryKind::DeviceLocal, name).unwrap();
-            gpu.upload(&b, 0, d).unwrap();
-            b
-        };
+        let buf = |d: &[f32], len: usize, name: &str| alloc_holding(&gpu, len.max(1), d, name);
         let g = buf(&geometry, GEOMETRY_CHANNELS * n, "geometry");
         let dg = buf(&prior, GEOMETRY_CHANNELS * n, "d_geometry");
         let partials = buf(&[], Regularizer::partials_len(n), "partials");
@@ -117,16 +103,8 @@ fn regularizer_matches_the_cpu_reference_and_finite_differences() {
         // The CPU gradient is the derivative of the CPU value (away from the kinks).
         for probe in 0..20 {
             let i = (probe * 7919) % (GEOMETRY_CHANNELS * n);
-            let h = 1e-6;
-            let (mut plus, mut minus) = (geometry64.clone(), geometry64.clone());
-            plus[i] += h;
-            minus[i] -= h;
-            let fd = (regularizer_cpu(&plus, n, w).0.total() - regularizer_cpu(&minus, n, w).0.total()) / (2.0 * h);
-            assert!(
-                (fd - grad[i]).abs() <= 1e-6 * (1.0 + fd.abs()),
-                "n = {n}, element {i}: gradient {} vs finite difference {fd}",
-                grad[i]
-            );
+            let fd = central_difference(&geometry64, i, 1e-6, |g| regularizer_cpu(g, n, w).0.total());
+            assert_derivative(format_args!("n = {n}, element {i}: gradient"), grad[i], fd, 1e-6);
         }
     }
 }
@@ -141,15 +119,11 @@ fn rgb8_unpack_matches_the_cpu_reference() {
     for pixels in [0usize, 1, 3, 255, 257, 1001] {
         let bytes: Vec<u8> = (0..3 * pixels).map(|_| rng.next_u32() as u8).collect();
         let words = pack_rgb8(&bytes);
-        let packed = Buffer::<u32>::new(&gpu, words.len().max(1), MemoryKind::DeviceLocal, "packed").unwrap();
-        gpu.upload(&packed, 0, &words).unwrap();
-        let image = Buffer::<f32>::new(&gpu, (3 * pixels).max(1), MemoryKind::DeviceLocal, "image").unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        kernel.record(&mut rec, &packed, &image, pixels);
-        let back = rec.download(&image).unwrap();
-        gpu.submit(rec).unwrap().wait().unwrap();
+        let packed = alloc_holding(&gpu, words.len().max(1), &words, "packed");
+        let image = alloc(&gpu, (3 * pixels).max(1), "image");
+        let [back] = record_and_read(&gpu, [&image], |rec| kernel.record(rec, &packed, &image, pixels));
         if pixels > 0 {
-            assert_eq!(back.read(), unpack_rgb8_cpu(&bytes), "{pixels} pixels");
+            assert_eq!(back, unpack_rgb8_cpu(&bytes), "{pixels} pixels");
         }
     }
 }

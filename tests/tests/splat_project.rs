@@ -7,9 +7,9 @@ use engine::kernels::splat::bin::rectangle_tiles_f32;
 use engine::kernels::splat::project::{Project, Projection, ProjectionGrad};
 use engine::kernels::splat::project_cpu::{project_backward_cpu, project_cpu, ProjectedGrad};
 use engine::kernels::splat::ProjectCamera;
-use engine::{Buffer, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, decode, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use texavatars_tests::{
+    alloc, assert_close, assert_derivative, central_difference, decode, gpu, upload, Gpu, Reference, Rng,
+};
 
 struct GpuProjection {
     means2d: Vec<f32>,
@@ -31,14 +31,11 @@ fn run(
     grads: (&[f32], &[f32], &[f32]),
 ) -> GpuProjection {
     let n = means.len() / 3;
-    let up = |data: &[f32], name: &str| {
-        Buffer::from_slice(gpu, if data.is_empty() { &[0.0] } else { data }, MemoryKind::DeviceLocal, name).unwrap()
-    };
+    let up = |data: &[f32], name: &str| upload(gpu, if data.is_empty() { &[0.0] } else { data }, name);
     let (means_b, cov_b) = (up(means, "means"), up(cov, "cov"));
     let (g2, gc, gd) = (up(grads.0, "d_means2d"), up(grads.1, "d_conics"), up(grads.2, "d_depths"));
     let out = Projection::new(gpu, n).unwrap();
-    let d_means = Buffer::<f32>::new(gpu, 3 * n.max(1), MemoryKind::DeviceLocal, "d_means").unwrap();
-    let d_cov = Buffer::<f32>::new(gpu, 6 * n.max(1), MemoryKind::DeviceLocal, "d_cov").unwrap();
+    let (d_means, d_cov) = (alloc(gpu, 3 * n.max(1), "d_means"), alloc(gpu, 6 * n.max(1), "d_cov"));
     let mut rec = gpu.recorder().unwrap();
     kernel.record(&mut rec, &means_b, &cov_b, camera, &out, n);
     let grad = ProjectionGrad { means2d: &g2, conics: &gc, depths: &gd };
@@ -76,9 +73,8 @@ fn interleaved(planes: &[f32], n: usize, k: usize) -> Vec<f32> {
     (0..n).flat_map(|i| (0..k).map(move |c| planes[c * n + i])).collect()
 }
 
-fn reference_camera(st: &SafeTensors<'_>) -> ProjectCamera {
-    let view = reference_f32(st, "viewmat").0;
-    let k = reference_f32(st, "K").0;
+fn reference_camera(reference: &Reference) -> ProjectCamera {
+    let (view, k) = (reference.f32("viewmat"), reference.f32("K"));
     let mut m = [[0.0f32; 4]; 4];
     for (i, row) in m.iter_mut().enumerate() {
         row.copy_from_slice(&view[4 * i..4 * i + 4]);
@@ -88,15 +84,12 @@ fn reference_camera(st: &SafeTensors<'_>) -> ProjectCamera {
 
 #[test]
 fn projection_matches_the_reference_vectors() {
-    let bytes = reference_bytes("projection");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let camera = reference_camera(&st);
-    let means = reference_f32(&st, "means").0;
-    let cov = reference_f32(&st, "cov6").0;
+    let reference = Reference::open("projection");
+    let camera = reference_camera(&reference);
+    let (means, cov) = (reference.f32("means"), reference.f32("cov6"));
     let n = means.len() / 3;
-    let radii_ref: Vec<i32> = decode(st.tensor("radii").unwrap().data());
-    let (d2, dc, dd) =
-        (reference_f32(&st, "d_means2d").0, reference_f32(&st, "d_conics").0, reference_f32(&st, "d_depths").0);
+    let radii_ref: Vec<i32> = decode(reference.tensors().tensor("radii").unwrap().data());
+    let (d2, dc, dd) = (reference.f32("d_means2d"), reference.f32("d_conics"), reference.f32("d_depths"));
     let gpu = gpu();
     let kernel = Project::new(&gpu).unwrap();
     let out = run(&gpu, &kernel, &camera, &planar(&means, n, 3), &planar(&cov, n, 6), (&d2, &dc, &dd));
@@ -108,10 +101,10 @@ fn projection_matches_the_reference_vectors() {
         v.iter().enumerate().map(|(i, &x)| if radii_ref[2 * (i / k)] > 0 || keep_culled { x } else { 0.0 }).collect()
     };
     for (name, got, k) in [("means2d", &out.means2d, 2), ("conics", &out.conics, 3), ("depths", &out.depths, 1)] {
-        assert_close(name, &mask(got, k, false), &mask(&reference_f32(&st, name).0, k, false), 1e-5, 1e-4);
+        assert_close(name, &mask(got, k, false), &mask(&reference.f32(name), k, false), 1e-5, 1e-4);
     }
-    assert_close("d_means", &interleaved(&out.d_means, n, 3), &reference_f32(&st, "d_means").0, 1e-4, 1e-3);
-    assert_close("d_cov6", &interleaved(&out.d_cov, n, 6), &reference_f32(&st, "d_cov6").0, 1e-4, 1e-3);
+    assert_close("d_means", &interleaved(&out.d_means, n, 3), &reference.f32("d_means"), 1e-4, 1e-3);
+    assert_close("d_cov6", &interleaved(&out.d_cov, n, 6), &reference.f32("d_cov6"), 1e-4, 1e-3);
     // The float64 CPU reference agrees too.
     for i in 0..n {
         let p = project_cpu(
@@ -237,26 +230,12 @@ fn cpu_adjoint_matches_central_differences() {
         let (dm, dc) = project_backward_cpu(m, c, &camera, &grad);
         let h = 1e-6;
         for k in 0..3 {
-            let (mut plus, mut minus) = (m, m);
-            plus[k] += h;
-            minus[k] -= h;
-            let fd = (objective(plus, c) - objective(minus, c)) / (2.0 * h);
-            assert!(
-                (fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()),
-                "Gaussian {i} d_mean[{k}]: analytic {} vs central difference {fd}",
-                dm[k]
-            );
+            let fd = central_difference(&m, k, h, |m| objective(*m, c));
+            assert_derivative(format_args!("Gaussian {i} d_mean[{k}]"), dm[k], fd, 1e-5);
         }
         for k in 0..6 {
-            let (mut plus, mut minus) = (c, c);
-            plus[k] += h;
-            minus[k] -= h;
-            let fd = (objective(m, plus) - objective(m, minus)) / (2.0 * h);
-            assert!(
-                (fd - dc[k]).abs() <= 1e-5 * (1.0 + fd.abs()),
-                "Gaussian {i} d_cov[{k}]: analytic {} vs central difference {fd}",
-                dc[k]
-            );
+            let fd = central_difference(&c, k, h, |c| objective(m, *c));
+            assert_derivative(format_args!("Gaussian {i} d_cov[{k}]"), dc[k], fd, 1e-5);
         }
         checked += 1;
     }
@@ -279,15 +258,21 @@ fn cpu_adjoint_through_the_jacobian_clamp() {
     };
     let (dm, _) = project_backward_cpu(m, c, &camera, &grad);
     for k in 0..3 {
-        let (mut plus, mut minus) = (m, m);
-        plus[k] += 1e-6;
-        minus[k] -= 1e-6;
-        let fd = (objective(plus) - objective(minus)) / 2e-6;
-        assert!(
-            (fd - dm[k]).abs() <= 1e-5 * (1.0 + fd.abs()),
-            "clamped d_mean[{k}]: analytic {} vs central difference {fd}",
-            dm[k]
-        );
+        let fd = central_difference(&m, k, 1e-6, |m| objective(*m));
+        assert_derivative(format_args!("clamped d_mean[{k}]"), dm[k], fd, 1e-5);
+    }
+}
+
+/// `n` random Gaussians and upstream gradients from `seed`, projected and checked against the CPU
+/// reference at every `stride`-th Gaussian.
+fn check_random(gpu: &Gpu, kernel: &Project, camera: &ProjectCamera, seed: u64, n: usize, stride: usize) {
+    let mut rng = Rng::new(seed);
+    let (means, cov) = random_gaussians(&mut rng, n);
+    let (g2, gc, gd) = random_grads(&mut rng, n);
+    let out = run(gpu, kernel, camera, &means, &cov, (&g2, &gc, &gd));
+    assert_eq!(out.depths.len(), n);
+    if n > 0 {
+        check_against_cpu(&out, camera, &means, &cov, (&g2, &gc, &gd), stride);
     }
 }
 
@@ -297,14 +282,7 @@ fn gpu_matches_cpu_at_edge_sizes() {
     let kernel = Project::new(&gpu).unwrap();
     let camera = test_camera();
     for (seed, n) in [(1u64, 0usize), (2, 1), (3, 255), (4, 257), (5, 3001)] {
-        let mut rng = Rng::new(seed);
-        let (means, cov) = random_gaussians(&mut rng, n);
-        let (g2, gc, gd) = random_grads(&mut rng, n);
-        let out = run(&gpu, &kernel, &camera, &means, &cov, (&g2, &gc, &gd));
-        assert_eq!(out.depths.len(), n);
-        if n > 0 {
-            check_against_cpu(&out, &camera, &means, &cov, (&g2, &gc, &gd), 1);
-        }
+        check_random(&gpu, &kernel, &camera, seed, n, 1);
     }
 }
 
@@ -314,11 +292,7 @@ fn projection_past_65535_workgroups() {
     let kernel = Project::new(&gpu).unwrap();
     let camera = test_camera();
     let n = 65_536 * engine::kernels::splat::project::PROJECT_WORKGROUP + 77;
-    let mut rng = Rng::new(99);
-    let (means, cov) = random_gaussians(&mut rng, n);
-    let (g2, gc, gd) = random_grads(&mut rng, n);
-    let out = run(&gpu, &kernel, &camera, &means, &cov, (&g2, &gc, &gd));
-    check_against_cpu(&out, &camera, &means, &cov, (&g2, &gc, &gd), 9973);
+    check_random(&gpu, &kernel, &camera, 99, n, 9973);
 }
 
 #[test]

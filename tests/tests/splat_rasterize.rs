@@ -14,7 +14,8 @@ use engine::kernels::splat::TILE_SIZE;
 use engine::{Buffer, LoadPath};
 use texavatars_tests::splat::{draw_colors, radii, raster_paths};
 use texavatars_tests::{
-    alloc, assert_close, assert_rel_l2, decode, f32s as to_f32, f64s as up64, gpu, upload, Gpu, Reference, Rng,
+    alloc, assert_close, assert_derivative, assert_rel_l2, decode, f32s as to_f32, f64s as up64, gpu, upload, Gpu,
+    Reference, Rng,
 };
 
 texavatars_tests::splat_scene!();
@@ -287,10 +288,7 @@ fn cpu_adjoint_matches_central_differences() {
         perturb(&mut plus, h);
         perturb(&mut minus, -h);
         let fd = (objective(&plus) - objective(&minus)) / (2.0 * h);
-        assert!(
-            (fd - analytic).abs() <= 1e-5 * (1.0 + fd.abs()),
-            "{what}: analytic {analytic} vs central difference {fd}"
-        );
+        assert_derivative(what, analytic, fd, 1e-5);
     };
     for g in 0..scene.n() {
         for k in 0..2 {

@@ -124,6 +124,11 @@ impl Reference {
         Self { bytes: reference_bytes(name) }
     }
 
+    /// The file's bytes, for its metadata.
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
     /// The parsed file, for tensors that are not float32.
     pub fn tensors(&self) -> safetensors::SafeTensors<'_> {
         safetensors::SafeTensors::deserialize(&self.bytes).unwrap_or_else(|e| panic!("parsing a reference file: {e}"))

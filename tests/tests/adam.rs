@@ -3,9 +3,9 @@
 //! between groups), and caller-bug panics.
 
 use engine::kernels::optim::adam::{adam_step_cpu, Adam, AdamBuffers, AdamConfig, AdamGroup};
-use engine::{Buffer, MemoryKind};
+use engine::Buffer;
 use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use texavatars_tests::{assert_close, gpu, record_and_read, record_unsubmitted, upload, Gpu, Reference, Rng};
 
 fn metadata(st_bytes: &[u8], key: &str) -> f64 {
     let (_, meta) = SafeTensors::read_metadata(st_bytes).unwrap();
@@ -21,7 +21,7 @@ struct State {
 }
 
 fn state(gpu: &Gpu, p: &[f32], g: &[f32], m: &[f32], v: &[f32]) -> State {
-    let b = |d: &[f32], n: &str| Buffer::from_slice(gpu, d, MemoryKind::DeviceLocal, n).unwrap();
+    let b = |d: &[f32], n: &str| upload(gpu, d, n);
     State { params: b(p, "params"), grads: b(g, "grads"), m: b(m, "m"), v: b(v, "v") }
 }
 
@@ -33,27 +33,25 @@ impl State {
 
 #[test]
 fn adam_matches_the_reference_step() {
-    let bytes = reference_bytes("adam");
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let t = |n: &str| reference_f32(&st, n).0;
+    let reference = Reference::open("adam");
+    let (bytes, t) = (reference.bytes(), |n: &str| reference.f32(n));
     let cfg = AdamConfig {
-        beta1: metadata(&bytes, "beta1") as f32,
-        beta2: metadata(&bytes, "beta2") as f32,
-        eps: metadata(&bytes, "eps") as f32,
+        beta1: metadata(bytes, "beta1") as f32,
+        beta2: metadata(bytes, "beta2") as f32,
+        eps: metadata(bytes, "eps") as f32,
     };
     assert_eq!(cfg, AdamConfig::default(), "the reference uses the project's defaults");
-    let (lr, step) = (metadata(&bytes, "lr") as f32, metadata(&bytes, "step") as u32);
+    let (lr, step) = (metadata(bytes, "lr") as f32, metadata(bytes, "step") as u32);
     let gpu = gpu();
     let adam = Adam::new(&gpu, cfg).unwrap();
     let s = state(&gpu, &t("param"), &t("grad"), &t("m"), &t("v"));
     let n = t("param").len();
-    let mut rec = gpu.recorder().unwrap();
-    adam.record_step(&mut rec, &s.buffers(), &[AdamGroup { offset: 0, len: n, lr }], step);
-    let (p, m, v) = (rec.download(&s.params).unwrap(), rec.download(&s.m).unwrap(), rec.download(&s.v).unwrap());
-    gpu.submit(rec).unwrap().wait().unwrap();
-    assert_close("param_out", &p.read(), &t("param_out"), 1e-5, 1e-4);
-    assert_close("m_out", &m.read(), &t("m_out"), 1e-5, 1e-4);
-    assert_close("v_out", &v.read(), &t("v_out"), 1e-5, 1e-4);
+    let [p, m, v] = record_and_read(&gpu, [&s.params, &s.m, &s.v], |rec| {
+        adam.record_step(rec, &s.buffers(), &[AdamGroup { offset: 0, len: n, lr }], step)
+    });
+    assert_close("param_out", &p, &t("param_out"), 1e-5, 1e-4);
+    assert_close("m_out", &m, &t("m_out"), 1e-5, 1e-4);
+    assert_close("v_out", &v, &t("v_out"), 1e-5, 1e-4);
     // And the CPU reference agrees with PyTorch.
     let (mut cp, mut cm, mut cv) = (t("param"), t("m"), t("v"));
     adam_step_cpu(cfg, lr, step, &mut cp, &t("grad"), &mut cm, &mut cv);
@@ -73,9 +71,7 @@ fn adam_matches_the_cpu_reference_over_groups_and_steps() {
         AdamGroup { offset: 301, len: 65_536 * 256 + 5, lr: 4e-4 },
     ];
     let n = 301 + 65_536 * 256 + 5 + 2;
-    let mut noise = |scale: f32| {
-        (0..n).map(|_| ((rng.next_u32() >> 8) as f32 / (1 << 24) as f32 - 0.5) * scale).collect::<Vec<f32>>()
-    };
+    let mut noise = |scale: f32| (0..n).map(|_| (rng.unit() - 0.5) * scale).collect::<Vec<f32>>();
     let (mut p, mut m) = (noise(2.0), vec![0.0f32; n]);
     let mut v = vec![0.0f32; n];
     let grads: Vec<Vec<f32>> = (0..3).map(|_| noise(1e-2)).collect();
@@ -83,9 +79,7 @@ fn adam_matches_the_cpu_reference_over_groups_and_steps() {
     for (k, g) in grads.iter().enumerate() {
         let step = k as u32 + 1;
         gpu.upload(&s.grads, 0, g).unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        adam.record_step(&mut rec, &s.buffers(), &groups, step);
-        gpu.submit(rec).unwrap().wait().unwrap();
+        gpu.run(|rec| adam.record_step(rec, &s.buffers(), &groups, step)).unwrap();
         for grp in &groups {
             let r = grp.offset..grp.offset + grp.len;
             adam_step_cpu(cfg, grp.lr, step, &mut p[r.clone()], &g[r.clone()], &mut m[r.clone()], &mut v[r]);
@@ -96,24 +90,23 @@ fn adam_matches_the_cpu_reference_over_groups_and_steps() {
     assert_close("v", &gpu.download(&s.v).unwrap(), &v, 1e-5, 1e-4);
 }
 
+/// Records one step of `groups` over ten zeros, unsubmitted: the caller bugs.
+fn record_step_on_zeros(groups: &[AdamGroup], step: u32) {
+    record_unsubmitted(|gpu, rec| {
+        let adam = Adam::new(gpu, AdamConfig::default()).unwrap();
+        let z = vec![0.0f32; 10];
+        adam.record_step(rec, &state(gpu, &z, &z, &z, &z).buffers(), groups, step);
+    });
+}
+
 #[test]
 #[should_panic(expected = "overflows")]
 fn a_group_past_the_buffer_panics() {
-    let gpu = gpu();
-    let adam = Adam::new(&gpu, AdamConfig::default()).unwrap();
-    let z = vec![0.0f32; 10];
-    let s = state(&gpu, &z, &z, &z, &z);
-    let mut rec = gpu.recorder().unwrap();
-    adam.record_step(&mut rec, &s.buffers(), &[AdamGroup { offset: 5, len: 6, lr: 1e-3 }], 1);
+    record_step_on_zeros(&[AdamGroup { offset: 5, len: 6, lr: 1e-3 }], 1);
 }
 
 #[test]
 #[should_panic(expected = "count from 1")]
 fn step_zero_panics() {
-    let gpu = gpu();
-    let adam = Adam::new(&gpu, AdamConfig::default()).unwrap();
-    let z = vec![0.0f32; 10];
-    let s = state(&gpu, &z, &z, &z, &z);
-    let mut rec = gpu.recorder().unwrap();
-    adam.record_step(&mut rec, &s.buffers(), &[AdamGroup { offset: 0, len: 10, lr: 1e-3 }], 0);
+    record_step_on_zeros(&[AdamGroup { offset: 0, len: 10, lr: 1e-3 }], 0);
 }

@@ -10,8 +10,7 @@ use engine::kernels::splat::composite::{composite_cpu, Composite, CompositeOutpu
 use engine::kernels::splat::pack_rgba::{pack_rgba_cpu, to_half, PackRgba, RgbaTexels};
 use engine::kernels::splat::rasterize::{RasterFormat, RasterOutputs};
 use engine::recorder::MAX_GROUPS_PER_ROW;
-use engine::{Buffer, MemoryKind};
-use texavatars_tests::{gpu, Rng};
+use texavatars_tests::{alloc_holding, gpu, record_and_read, upload, Rng};
 
 const PAST_ROW_LIMIT: usize = MAX_GROUPS_PER_ROW as usize * 256 + 1;
 
@@ -38,7 +37,7 @@ fn the_composite_matches_its_cpu_reference_at_edge_sizes() {
         let depth_sum: Vec<f32> = (0..n).map(|p| (1.0 - final_t[p]) * uniform(&mut rng, 0.5, 9.0)).collect();
         let background = [0.25, 0.5, 1.0];
         let mut raster = RasterOutputs::new(&gpu, RasterFormat::RGB_DEPTH, w, h).unwrap();
-        let up = |v: &[f32], name: &str| Buffer::from_slice(&gpu, v, MemoryKind::DeviceLocal, name).unwrap();
+        let up = |v: &[f32], name: &str| upload(&gpu, v, name);
         if n > 0 {
             raster.image = up(&premultiplied, "premultiplied");
             raster.final_t = up(&final_t, "final t");
@@ -46,13 +45,9 @@ fn the_composite_matches_its_cpu_reference_at_edge_sizes() {
         }
         let bg = up(&background, "background");
         let out = CompositeOutputs::new(&gpu, n).unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        composite.record(&mut rec, &raster, &bg, &out);
-        let got =
-            [rec.download(&out.baked).unwrap(), rec.download(&out.rgba).unwrap(), rec.download(&out.depth).unwrap()];
-        gpu.submit(rec).unwrap().wait().unwrap();
+        let [baked, rgba, depth] =
+            record_and_read(&gpu, [&out.baked, &out.rgba, &out.depth], |rec| composite.record(rec, &raster, &bg, &out));
         let want = composite_cpu(&premultiplied, &final_t, &depth_sum, background);
-        let [baked, rgba, depth] = got.map(|r| r.read());
         assert_eq!(bits(&baked[..3 * n]), bits(&want.baked), "{w}×{h}: baked image");
         assert_eq!(bits(&rgba[..4 * n]), bits(&want.rgba), "{w}×{h}: rgba");
         assert_eq!(bits(&depth[..n]), bits(&want.depth), "{w}×{h}: depth");
@@ -86,14 +81,11 @@ fn placing_gaussians_matches_its_cpu_reference_at_edge_sizes() {
         let covariances: Vec<f32> = (0..6 * n).map(|_| uniform(&mut rng, -1.0, 1.0)).collect();
         // Three guard floats past each tensor keep their values.
         let with_guard = |v: &[f32]| [v, &[-7.5; 3]].concat();
-        let up =
-            |v: &[f32], name: &str| Buffer::from_slice(&gpu, &with_guard(v), MemoryKind::DeviceLocal, name).unwrap();
+        let up = |v: &[f32], name: &str| upload(&gpu, &with_guard(v), name);
         let (mean_buffer, cov_buffer) = (up(&means, "means"), up(&covariances, "covariances"));
-        let mut rec = gpu.recorder().unwrap();
-        place.record(&mut rec, &mean_buffer, &cov_buffer, n, &m);
-        let got = [rec.download(&mean_buffer).unwrap(), rec.download(&cov_buffer).unwrap()];
-        gpu.submit(rec).unwrap().wait().unwrap();
-        let [got_means, got_cov] = got.map(|r| r.read());
+        let [got_means, got_cov] = record_and_read(&gpu, [&mean_buffer, &cov_buffer], |rec| {
+            place.record(rec, &mean_buffer, &cov_buffer, n, &m)
+        });
         let (mut want_means, mut want_cov) = (means.clone(), covariances.clone());
         place_cpu(&mut want_means, &mut want_cov, &m);
         assert_eq!(bits(&got_means[..3 * n]), bits(&want_means), "n = {n}: means");
@@ -123,18 +115,12 @@ fn the_rgba_pack_matches_its_cpu_reference_at_edge_sizes() {
         let rgba: Vec<f32> = (0..4 * n)
             .map(|i| if i % 9 == 0 { specials[(i / 9) % specials.len()] } else { uniform(&mut rng, -0.25, 1.25) })
             .collect();
-        let src = Buffer::new(&gpu, (4 * n).max(1), MemoryKind::DeviceLocal, "rgba").unwrap();
-        gpu.upload(&src, 0, &rgba).unwrap();
+        let src = alloc_holding(&gpu, (4 * n).max(1), &rgba, "rgba");
         for format in [RgbaTexels::Unorm8, RgbaTexels::Half] {
             let words = format.words_per_pixel() * n;
             // Three guard words past the texels keep their values.
-            let dst =
-                Buffer::from_slice(&gpu, &vec![0xDEAD_BEEFu32; words + 3], MemoryKind::DeviceLocal, "texels").unwrap();
-            let mut rec = gpu.recorder().unwrap();
-            pack.record(&mut rec, &src, n, format, &dst);
-            let got = rec.download(&dst).unwrap();
-            gpu.submit(rec).unwrap().wait().unwrap();
-            let got = got.read();
+            let dst = upload(&gpu, &vec![0xDEAD_BEEFu32; words + 3], "texels");
+            let [got] = record_and_read(&gpu, [&dst], |rec| pack.record(rec, &src, n, format, &dst));
             let want = pack_rgba_cpu(&rgba, format);
             // Ties (8-bit) and half rounding may land one step away on a GPU (the contract).
             let mut off = 0usize;

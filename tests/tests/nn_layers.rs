@@ -12,9 +12,10 @@ use engine::kernels::nn::cpu::{layer_backward_cpu, layer_forward_cpu};
 use engine::kernels::nn::gemm::DeviceLimits;
 use engine::kernels::nn::layer::{at, Backward, Forward, WnLayers};
 use engine::kernels::nn::{Activation, LayerShape, LEAKY_SLOPE};
-use engine::{Buffer, LoadPath, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, f32s, f64s, gpu, reference_bytes, reference_f32, Gpu, Rng};
+use engine::{Buffer, LoadPath};
+use texavatars_tests::{
+    alloc, assert_close, f32s, f64s, gpu, record_and_read, record_unsubmitted, upload, Gpu, Reference, Rng,
+};
 
 const LEAKY: Activation = Activation::LeakyRelu(LEAKY_SLOPE);
 
@@ -44,7 +45,7 @@ fn buffer_at(gpu: &Gpu, data: &[f32], offset: usize, name: &str) -> (Buffer<f32>
     let mut padded = vec![f32::from_bits(CANARY); offset + guard];
     padded.extend_from_slice(data);
     padded.extend(std::iter::repeat_n(f32::from_bits(CANARY), guard));
-    (Buffer::from_slice(gpu, &padded, MemoryKind::DeviceLocal, name).unwrap(), offset + guard)
+    (upload(gpu, &padded, name), offset + guard)
 }
 
 /// Panics unless everything outside `[at, at + len)` of `values` still holds the canary.
@@ -77,31 +78,23 @@ fn run(
     let (dyb, ody) = buffer_at(gpu, d_y, 5, "d_y");
     let (sb, os) = buffer_at(gpu, &vec![f32::NAN; shape.state_len()], 11, "state");
     let (dxb, od) = buffer_at(gpu, d_x_prior.unwrap_or(&vec![f32::NAN; x.len()]), 13, "d_x");
-    let scratch =
-        Buffer::<f32>::new(gpu, WnLayers::scratch_requirements(shape).max(1), MemoryKind::DeviceLocal, "scratch")
-            .unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    layers.record_forward(
-        &mut rec,
-        shape,
-        act,
-        &Forward { x: at(&xb, ox), y: at(&yb, oy), params: at(&pb, op), state: at(&sb, os) },
-    );
-    let backward = Backward {
-        x: at(&xb, ox),
-        y: at(&yb, oy),
-        d_y: at(&dyb, ody),
-        d_x: Some(at(&dxb, od)),
-        accumulate_d_x: d_x_prior.is_some(),
-        params: at(&pb, op),
-        grads: at(&gb, og),
-        state: at(&sb, os),
-        scratch: &scratch,
-    };
-    layers.record_backward(&mut rec, shape, act, &backward);
-    let downloads = [&yb, &dxb, &gb, &sb, &xb, &pb, &dyb].map(|b| rec.download(b).unwrap());
-    gpu.submit(rec).unwrap().wait().unwrap();
-    let [y, dx, dp, state, xs, ps, dys] = downloads.map(|d| d.read());
+    let scratch = alloc(gpu, WnLayers::scratch_requirements(shape).max(1), "scratch");
+    let [y, dx, dp, state, xs, ps, dys] = record_and_read(gpu, [&yb, &dxb, &gb, &sb, &xb, &pb, &dyb], |rec| {
+        let forward = Forward { x: at(&xb, ox), y: at(&yb, oy), params: at(&pb, op), state: at(&sb, os) };
+        layers.record_forward(rec, shape, act, &forward);
+        let backward = Backward {
+            x: at(&xb, ox),
+            y: at(&yb, oy),
+            d_y: at(&dyb, ody),
+            d_x: Some(at(&dxb, od)),
+            accumulate_d_x: d_x_prior.is_some(),
+            params: at(&pb, op),
+            grads: at(&gb, og),
+            state: at(&sb, os),
+            scratch: &scratch,
+        };
+        layers.record_backward(rec, shape, act, &backward);
+    });
     let tensors = [
         ("y", &y, oy, shape.output_len()),
         ("d_x", &dx, od, x.len()),
@@ -124,9 +117,8 @@ fn cat(parts: &[&[f32]]) -> Vec<f32> {
 
 /// `[d_v | d_g | d_b]` of the layer from the reference file.
 fn check_reference(file: &str, shape: LayerShape, suffix: &str, y_name: &str) {
-    let bytes = reference_bytes(file);
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let t = |name: &str| reference_f32(&st, name).0;
+    let reference = Reference::open(file);
+    let t = |name: &str| reference.f32(name);
     let params = cat(&[&t("v"), &t("g"), &t("bias")]);
     let gpu = gpu();
     let layers = WnLayers::new(&gpu).unwrap();
@@ -160,7 +152,7 @@ fn conv_transpose_matches_the_reference_vectors() {
 }
 
 fn random(rng: &mut Rng, n: usize) -> Vec<f32> {
-    (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0).collect()
+    (0..n).map(|_| rng.unit() * 2.0 - 1.0).collect()
 }
 
 fn check_cpu(gpu: &Gpu, layers: &WnLayers, shape: LayerShape, act: Activation, rng: &mut Rng, accumulate: bool) {
@@ -268,6 +260,25 @@ fn other_devices_tiles_match_the_cpu_reference() {
     }
 }
 
+/// Random x, parameters and d_y of `shape`.
+fn random_case(rng: &mut Rng, shape: &LayerShape) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let x = random(rng, shape.input_len());
+    let params = random(rng, shape.param_len());
+    let d_y = random(rng, shape.output_len());
+    (x, params, d_y)
+}
+
+/// Runs one random case of `shape` with both `layers` and asserts the same bits of y and every
+/// gradient.
+fn assert_same_bits(gpu: &Gpu, layers: [&WnLayers; 2], shape: &LayerShape, rng: &mut Rng, case: &str) {
+    let (x, params, d_y) = random_case(rng, shape);
+    let [a, b] = layers.map(|l| run(gpu, l, shape, LEAKY, &x, &params, &d_y, None));
+    let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.y), bits(&b.y), "{case}: y differs");
+    assert_eq!(bits(&a.d_x), bits(&b.d_x), "{case}: d_x differs");
+    assert_eq!(bits(&a.d_params), bits(&b.d_params), "{case}: d_params differ");
+}
+
 #[test]
 fn gradients_are_bit_identical_run_to_run() {
     let gpu = gpu();
@@ -276,15 +287,7 @@ fn gradients_are_bit_identical_run_to_run() {
     for shape in
         [LayerShape::conv3x3(6, 7, 100, 90, 1), LayerShape::conv_transpose(5, 4, 70, 65), LayerShape::linear(30, 40)]
     {
-        let x = random(&mut rng, shape.input_len());
-        let params = random(&mut rng, shape.param_len());
-        let d_y = random(&mut rng, shape.output_len());
-        let a = run(&gpu, &layers, &shape, LEAKY, &x, &params, &d_y, None);
-        let b = run(&gpu, &layers, &shape, LEAKY, &x, &params, &d_y, None);
-        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&a.y), bits(&b.y), "{shape:?}: y differs between runs");
-        assert_eq!(bits(&a.d_x), bits(&b.d_x), "{shape:?}: d_x differs between runs");
-        assert_eq!(bits(&a.d_params), bits(&b.d_params), "{shape:?}: d_params differ between runs");
+        assert_same_bits(&gpu, [&layers, &layers], &shape, &mut rng, &format!("{shape:?}, between runs"));
     }
 }
 
@@ -306,16 +309,8 @@ fn fetch_and_staged_kernels_agree_bit_for_bit() {
             LayerShape::conv_transpose(11, 6, 19, 23),
             LayerShape::conv3x3(5, 3, 70, 90, 1),
         ] {
-            let x = random(&mut rng, shape.input_len());
-            let params = random(&mut rng, shape.param_len());
-            let d_y = random(&mut rng, shape.output_len());
-            let a = run(&gpu, &fetch, &shape, LEAKY, &x, &params, &d_y, None);
-            let b = run(&gpu, &staged, &shape, LEAKY, &x, &params, &d_y, None);
-            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
             let case = format!("{shape:?}, loads per lane {loads_per_lane}");
-            assert_eq!(bits(&a.y), bits(&b.y), "{case}: y differs");
-            assert_eq!(bits(&a.d_x), bits(&b.d_x), "{case}: d_x differs");
-            assert_eq!(bits(&a.d_params), bits(&b.d_params), "{case}: d_params differ");
+            assert_same_bits(&gpu, [&fetch, &staged], &shape, &mut rng, &case);
         }
     }
 }
@@ -337,9 +332,7 @@ fn adjoints_match_central_finite_differences() {
         LayerShape::conv_transpose(3, 2, 3, 4),
     ];
     for shape in shapes {
-        let x = random(&mut rng, shape.input_len());
-        let params = random(&mut rng, shape.param_len());
-        let d_y = random(&mut rng, shape.output_len());
+        let (x, params, d_y) = random_case(&mut rng, &shape);
         let (x64, p64, d64) = (f64s(&x), f64s(&params), f64s(&d_y));
         let cpu = layer_backward_cpu(&shape, LEAKY, &x64, &p64, &d64);
         let gpu_out = run(&gpu, &layers, &shape, LEAKY, &x, &params, &d_y, None);
@@ -416,22 +409,12 @@ fn bad_stride_panics() {
 #[test]
 #[should_panic(expected = "overflow")]
 fn short_output_buffer_panics() {
-    let gpu = gpu();
-    let layers = WnLayers::new(&gpu).unwrap();
-    let shape = LayerShape::conv_transpose(2, 3, 4, 4);
-    let big = Buffer::<f32>::new(
-        &gpu,
-        shape.param_len() + shape.state_len() + shape.input_len(),
-        MemoryKind::DeviceLocal,
-        "big",
-    )
-    .unwrap();
-    let small = Buffer::<f32>::new(&gpu, shape.output_len() - 1, MemoryKind::DeviceLocal, "short y").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    layers.record_forward(
-        &mut rec,
-        &shape,
-        LEAKY,
-        &Forward { x: at(&big, 0), y: at(&small, 0), params: at(&big, 0), state: at(&big, 0) },
-    );
+    record_unsubmitted(|gpu, rec| {
+        let layers = WnLayers::new(gpu).unwrap();
+        let shape = LayerShape::conv_transpose(2, 3, 4, 4);
+        let big = alloc(gpu, shape.param_len() + shape.state_len() + shape.input_len(), "big");
+        let small = alloc(gpu, shape.output_len() - 1, "short y");
+        let forward = Forward { x: at(&big, 0), y: at(&small, 0), params: at(&big, 0), state: at(&big, 0) };
+        layers.record_forward(rec, &shape, LEAKY, &forward);
+    });
 }

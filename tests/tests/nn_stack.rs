@@ -10,8 +10,8 @@ use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::nn::stack_cpu::{stack_backward_cpu, stack_forward_cpu};
 use engine::kernels::nn::{Activation, LayerKind, LayerShape, LEAKY_SLOPE};
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
-use engine::{Buffer, MemoryKind, SplitMix64};
-use texavatars_tests::{assert_close, f32s, f64s, gpu, Rng};
+use engine::SplitMix64;
+use texavatars_tests::{assert_close, f32s, f64s, gpu, record_and_read, upload, Rng};
 
 #[test]
 fn tiny_model_matches_the_cpu_chain() {
@@ -149,14 +149,21 @@ fn initialization_follows_the_design() {
     assert!(pc[..conv.weight_len()].iter().all(|&a| f64::from(a.abs()) <= bound));
 }
 
-#[test]
-#[should_panic(expected = "already written")]
-fn writing_a_channel_twice_panics() {
+/// A spec with tensors a `[2][4][4]` and b `[3][h][w]` and a transposed conv "one" from a's two
+/// channels into `out` channels of b from 0 (the bad specs start from it); and its group.
+fn a_into_b((h, w): (usize, usize), out: usize) -> (StackSpec, usize) {
     let mut s = StackSpec::new();
     let g = s.group("g", 1e-3);
     s.tensor("a", 2, 4, 4);
-    s.tensor("b", 3, 8, 8);
-    s.layer("one", LayerKind::ConvTranspose4x4, ("a", 0), 2, ("b", 0), 2, Activation::None, g);
+    s.tensor("b", 3, h, w);
+    s.layer("one", LayerKind::ConvTranspose4x4, ("a", 0), 2, ("b", 0), out, Activation::None, g);
+    (s, g)
+}
+
+#[test]
+#[should_panic(expected = "already written")]
+fn writing_a_channel_twice_panics() {
+    let (mut s, g) = a_into_b((8, 8), 2);
     s.layer("two", LayerKind::ConvTranspose4x4, ("a", 0), 2, ("b", 1), 2, Activation::None, g);
     s.check();
 }
@@ -164,11 +171,7 @@ fn writing_a_channel_twice_panics() {
 #[test]
 #[should_panic(expected = "outputs 8×8")]
 fn a_mismatched_output_tensor_panics() {
-    let mut s = StackSpec::new();
-    let g = s.group("g", 1e-3);
-    s.tensor("a", 2, 4, 4);
-    s.tensor("b", 3, 9, 8);
-    s.layer("one", LayerKind::ConvTranspose4x4, ("a", 0), 2, ("b", 0), 3, Activation::None, g);
+    a_into_b((9, 8), 3);
 }
 
 /// A tiny decoder: code [8] → linear → [16][4][4] → transposed convs → [8][8][8] → [3][16][16].
@@ -200,11 +203,10 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
             ((x as f32 * 0.4 + c as f32).sin() * (y as f32 * 0.3 - c as f32).cos()) * 0.8
         })
         .collect();
-    let target_buffer = Buffer::from_slice(&gpu, &target, MemoryKind::DeviceLocal, "target").unwrap();
+    let target_buffer = upload(&gpu, &target, "target");
     let n = stack.param_len();
     let zeros = vec![0.0f32; n];
-    let m = Buffer::from_slice(&gpu, &zeros, MemoryKind::DeviceLocal, "adam m").unwrap();
-    let v = Buffer::from_slice(&gpu, &zeros, MemoryKind::DeviceLocal, "adam v").unwrap();
+    let (m, v) = (upload(&gpu, &zeros, "adam m"), upload(&gpu, &zeros, "adam v"));
     let adam = Adam::new(&gpu, AdamConfig::default()).unwrap();
     let sq = SqError::new(&gpu).unwrap();
     let groups = stack.adam_groups();
@@ -229,11 +231,8 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
             first = Some(loss(&y.read()));
         }
     }
-    let mut rec = gpu.recorder().unwrap();
-    stack.record_forward(&mut rec);
-    let y = rec.download(out).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
-    let (first, last) = (first.unwrap(), loss(&y.read()));
+    let [y] = record_and_read(&gpu, [out], |rec| stack.record_forward(rec));
+    let (first, last) = (first.unwrap(), loss(&y));
     assert!(
         last.is_finite() && last * 100.0 <= first,
         "loss {first} → {last} after {steps} Adam steps: fell only {:.1}×",

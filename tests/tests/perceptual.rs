@@ -9,9 +9,8 @@ use engine::kernels::perceptual::lpips::Lpips;
 use engine::kernels::perceptual::pyramid::PerceptualLoss;
 use engine::kernels::perceptual::weights::{crc32, VggWeights};
 use engine::kernels::perceptual::ImageGrad;
-use engine::{Buffer, Context, MemoryKind};
-use safetensors::SafeTensors;
-use texavatars_tests::{assert_close, gpu, reference_bytes, reference_f32};
+use engine::Context;
+use texavatars_tests::{assert_close, gpu, record_and_read, upload, Reference};
 
 fn weights() -> VggWeights {
     let path = VggWeights::default_path();
@@ -48,34 +47,25 @@ fn run_with(
     w: usize,
     with_grad: bool,
 ) -> Run {
-    let ib = Buffer::from_slice(ctx, image, MemoryKind::DeviceLocal, "image").unwrap();
-    let tb = Buffer::from_slice(ctx, target, MemoryKind::DeviceLocal, "target").unwrap();
+    let (ib, tb) = (upload(ctx, image, "image"), upload(ctx, target, "target"));
     // The value sits at an offset past a sentinel; the gradient is accumulated onto ones.
-    let vb = Buffer::from_slice(ctx, &[f32::NAN, f32::NAN], MemoryKind::DeviceLocal, "value").unwrap();
-    let gb = Buffer::from_slice(ctx, &vec![1.0f32; image.len()], MemoryKind::DeviceLocal, "d_image").unwrap();
+    let vb = upload(ctx, &[f32::NAN, f32::NAN], "value");
+    let gb = upload(ctx, &vec![1.0f32; image.len()], "d_image");
     let grad = with_grad.then(|| ImageGrad { d_image: at(&gb, 0), scale: 2.0, accumulate: true });
-    let mut rec = ctx.recorder().unwrap();
-    let (v, g) = match metric {
+    // The recorder keeps the metric's kernels and scratch alive until the work is done.
+    let [v, g] = record_and_read(ctx, [&vb, &gb], |rec| match metric {
         Metric::Lpips => {
             let m = Lpips::new(ctx, weights).unwrap();
-            let s = m.scratch(ctx, h, w, with_grad).unwrap();
-            m.record(&mut rec, at(&ib, 0), at(&tb, 0), h, w, &s, at(&vb, 1), grad);
-            let out = (rec.download(&vb).unwrap(), rec.download(&gb).unwrap());
-            ctx.submit(rec).unwrap().wait().unwrap();
-            out
+            m.record(rec, at(&ib, 0), at(&tb, 0), h, w, &m.scratch(ctx, h, w, with_grad).unwrap(), at(&vb, 1), grad)
         }
         Metric::Perceptual => {
             let m = PerceptualLoss::new(ctx, weights).unwrap();
-            let s = m.scratch(ctx, h, w, with_grad).unwrap();
-            m.record(&mut rec, at(&ib, 0), at(&tb, 0), h, w, &s, at(&vb, 1), grad);
-            let out = (rec.download(&vb).unwrap(), rec.download(&gb).unwrap());
-            ctx.submit(rec).unwrap().wait().unwrap();
-            out
+            m.record(rec, at(&ib, 0), at(&tb, 0), h, w, &m.scratch(ctx, h, w, with_grad).unwrap(), at(&vb, 1), grad)
         }
-    };
+    });
     // Undo the test's scale 2 and the ones it accumulated onto.
-    let grad = if with_grad { g.read().iter().map(|&x| (x - 1.0) / 2.0).collect() } else { Vec::new() };
-    Run { value: v.read()[1], grad }
+    let grad = if with_grad { g.iter().map(|&x| (x - 1.0) / 2.0).collect() } else { Vec::new() };
+    Run { value: v[1], grad }
 }
 
 /// Checks pair `k`'s value, and with `check_grad` its gradient, at the README's tolerances.
@@ -94,17 +84,15 @@ enum Grad {
 fn check_reference(metric: Metric, pairs: &[usize], grad_check: Grad) {
     let gpu = gpu();
     let weights = weights();
-    let bytes = reference_bytes("perceptual");
-    let file = SafeTensors::deserialize(&bytes).unwrap();
+    let file = Reference::open("perceptual");
     let name = match metric {
         Metric::Lpips => "lpips",
         Metric::Perceptual => "perceptual",
     };
     for &k in pairs {
-        let (image, shape) = reference_f32(&file, &format!("image_{k}"));
-        let (target, _) = reference_f32(&file, &format!("target_{k}"));
-        let (value, _) = reference_f32(&file, &format!("{name}_{k}"));
-        let (grad, _) = reference_f32(&file, &format!("d_{name}_{k}"));
+        let (image, shape) = file.f32_shaped(&format!("image_{k}"));
+        let (target, value) = (file.f32(&format!("target_{k}")), file.f32(&format!("{name}_{k}")));
+        let grad = file.f32(&format!("d_{name}_{k}"));
         let (h, w) = (shape[1], shape[2]);
         let got = run(&gpu, metric, &weights, &image, &target, h, w);
         let max_grad_err = got.grad.iter().zip(&grad).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
@@ -156,9 +144,7 @@ fn perceptual_pair_1_gradient_matches_reference() {
 fn identical_images_give_zero() {
     let gpu = gpu();
     let weights = weights();
-    let bytes = reference_bytes("perceptual");
-    let file = SafeTensors::deserialize(&bytes).unwrap();
-    let (image, shape) = reference_f32(&file, "image_1");
+    let (image, shape) = Reference::open("perceptual").f32_shaped("image_1");
     for metric in [Metric::Lpips, Metric::Perceptual] {
         let got = run(&gpu, metric, &weights, &image, &image, shape[1], shape[2]);
         assert_eq!(got.value, 0.0, "{metric:?} of an image with itself");

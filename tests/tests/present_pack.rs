@@ -6,8 +6,7 @@
 
 use engine::kernels::present::{pack_cpu, unpack_rgb8, ByteOrder, PresentPack};
 use engine::recorder::MAX_GROUPS_PER_ROW;
-use engine::{Buffer, MemoryKind};
-use texavatars_tests::{gpu, Rng};
+use texavatars_tests::{gpu, record_and_read, upload, Rng};
 
 const PAST_ROW_LIMIT: usize = MAX_GROUPS_PER_ROW as usize * 256 + 1;
 
@@ -31,15 +30,11 @@ fn the_pack_matches_the_cpu_reference_at_edge_sizes() {
     for n in [0, 1, 255, 257, 1_000_003, PAST_ROW_LIMIT] {
         for order in [ByteOrder::Rgba, ByteOrder::Bgra] {
             let data = image(n, n as u64 ^ 0x9E37);
-            let src = Buffer::from_slice(&gpu, &data, MemoryKind::DeviceLocal, "pack image").unwrap();
+            let src = upload(&gpu, &data, "pack image");
             // Three guard words past the pixels must keep their values.
             let guard = vec![0xDEAD_BEEFu32; n + 3];
-            let dst = Buffer::from_slice(&gpu, &guard, MemoryKind::DeviceLocal, "pack pixels").unwrap();
-            let mut rec = gpu.recorder().unwrap();
-            pack.record(&mut rec, &src, n, order, &dst);
-            let readback = rec.download(&dst).unwrap();
-            gpu.submit(rec).unwrap().wait().unwrap();
-            let got = readback.read();
+            let dst = upload(&gpu, &guard, "pack pixels");
+            let [got] = record_and_read(&gpu, [&dst], |rec| pack.record(rec, &src, n, order, &dst));
             let want = pack_cpu(&data, order);
             // GPU float rounding at the exact ties may land one step away (stated in the kernel's
             // contract); everything else is bit-exact.

@@ -23,6 +23,11 @@ fn member(name: &str, offset: u32, size: u32, scalar: Option<SpecType>) -> PushC
     PushConstantMember { name: name.into(), offset, size, scalar }
 }
 
+/// The fixtures' push-constant block (named `Push`) of `size` bytes.
+fn push(size: u32, members: Vec<PushConstantMember>) -> Option<PushConstantBlock> {
+    Some(PushConstantBlock { block_name: "Push".into(), size, members })
+}
+
 fn binding(
     set: u32,
     binding: u32,
@@ -57,16 +62,15 @@ fn basic_fixture_bindings_and_push_constants() {
             // Only one of two members is NonWritable: not readonly as a whole.
             binding(1, 0, "scratch", "Scratch", StorageBuffer, false, false),
         ],
-        push_constants: Some(PushConstantBlock {
-            block_name: "Push".into(),
-            size: 48,
-            members: vec![
+        push_constants: push(
+            48,
+            vec![
                 member("count", 0, 4, U32),
                 member("gain", 4, 4, F32),
                 member("tint", 16, 16, F32),
                 member("lanes", 32, 16, U32),
             ],
-        }),
+        ),
         spec_constants: vec![],
         local_size_spec: [None; 3],
     };
@@ -96,16 +100,15 @@ fn buffer_block_fixture_old_style_ssbo_matrices_and_workgroup_builtin() {
     );
     assert_eq!(
         iface.push_constants,
-        Some(PushConstantBlock {
-            block_name: "Push".into(),
-            size: 128,
-            members: vec![
+        push(
+            128,
+            vec![
                 member("m", 0, 64, F32),
                 member("inner", 64, 12, None),
                 // Row-major mat2x3 with MatrixStride 16: 3 rows x 16 bytes.
                 member("rot", 80, 48, F32),
-            ],
-        })
+            ]
+        )
     );
 }
 

@@ -44,6 +44,14 @@ pub fn gpu() -> Gpu {
     Gpu { ctx: Some(ctx), log }
 }
 
+/// A validated test context and a kernel made on it by `new` (e.g. `Fill::new`); bind them in
+/// that order so the kernel goes first.
+pub fn gpu_and<K, E: std::fmt::Debug>(new: impl FnOnce(&Context) -> Result<K, E>) -> (Gpu, K) {
+    let gpu = gpu();
+    let kernel = new(&gpu).unwrap();
+    (gpu, kernel)
+}
+
 impl Gpu {
     /// Drains messages so far (for canary tests that expect some).
     pub fn take_messages(&self) -> Vec<ValidationMessage> {

@@ -6,7 +6,7 @@
 use engine::kernels::texel::grid_sample::{
     grid_sample_backward_cpu, grid_sample_cpu, GridSample, GridSampleInverse, MapShape,
 };
-use texavatars_tests::{alloc, assert_close, f32s, f64s, gpu, record_and_read, upload, Gpu, Reference, Rng};
+use texavatars_tests::{alloc, assert_close, f32s, f64s, gpu, gpu_and, record_and_read, upload, Gpu, Reference, Rng};
 
 /// `n` values uniform in [−0.5, 0.5).
 fn centred(rng: &mut Rng, n: usize) -> Vec<f32> {
@@ -57,8 +57,7 @@ fn grid_sample_matches_the_reference_vectors() {
     let shape = MapShape { channels: shape_of[0], height: shape_of[1], width: shape_of[2] };
     let (grid, grid_shape) = reference.f32_shaped("grid");
     let n = grid_shape[0];
-    let gpu = gpu();
-    let kernel = GridSample::new(&gpu).unwrap();
+    let (gpu, kernel) = gpu_and(GridSample::new);
     let out = run(&gpu, &kernel, &input, shape, &grid, &transpose(&reference.f32("d_output"), n, shape.channels));
     assert_close("output", &out.samples, &transpose(&reference.f32("output"), n, shape.channels), 1e-5, 1e-4);
     assert_close("d_input", &out.d_map, &reference.f32("d_input"), 1e-4, 1e-3);
@@ -128,8 +127,7 @@ fn grid_sample_matches_the_cpu_reference_at_edge_sizes() {
 
 #[test]
 fn point_gradients_match_central_finite_differences() {
-    let gpu = gpu();
-    let kernel = GridSample::new(&gpu).unwrap();
+    let (gpu, kernel) = gpu_and(GridSample::new);
     let shape = MapShape { channels: 5, height: 11, width: 17 };
     let mut rng = Rng::new(99);
     let map: Vec<f32> = (0..shape.len()).map(|_| rng.unit()).collect();
@@ -197,8 +195,7 @@ fn corner_texels(shape: MapShape, p: [f32; 2]) -> [Option<usize>; 4] {
 
 #[test]
 fn the_inverse_map_lists_each_texels_readers_in_point_order() {
-    let gpu = gpu();
-    let kernel = GridSample::new(&gpu).unwrap();
+    let (gpu, kernel) = gpu_and(GridSample::new);
     let mut rng = Rng::new(31);
     for (shape, n) in [
         (MapShape { channels: 1, height: 1, width: 1 }, 1usize),
@@ -234,8 +231,7 @@ fn the_inverse_map_lists_each_texels_readers_in_point_order() {
 
 #[test]
 fn the_map_gradient_past_65535_workgroups_and_run_to_run() {
-    let gpu = gpu();
-    let kernel = GridSample::new(&gpu).unwrap();
+    let (gpu, kernel) = gpu_and(GridSample::new);
     // 4.2M points: the inverse map's 16.8M entries take more than 65,535 workgroups of 256.
     let shape = MapShape { channels: 2, height: 37, width: 29 };
     let n = (65_536 * 256) / 4 + 1000;

@@ -13,8 +13,8 @@ use engine::kernels::loss::ssim::{ssim_backward_cpu, ssim_cpu};
 use engine::kernels::loss::{ImageShape, LossValues, LossWeights, LOSS_VALUES};
 use engine::{Buffer, Recorder};
 use texavatars_tests::{
-    alloc, assert_close, f32s as to32, f64s as to64, gpu, record_and_read, record_unsubmitted, upload, Gpu, Reference,
-    Rng,
+    alloc, assert_close, f32s as to32, f64s as to64, gpu_and, record_and_read, record_unsubmitted, upload, Gpu,
+    Reference, Rng,
 };
 
 /// A target in [0, 1) and a correlated rendering of it (as during training), with every 97th
@@ -132,8 +132,7 @@ fn ssim_matches_the_reference_vectors() {
     let (image, dims) = reference.f32_shaped("image");
     let (target, want_ssim, want_d) = (reference.f32("target"), reference.f32("ssim"), reference.f32("d_image"));
     let shape = ImageShape { channels: dims[0], height: dims[1], width: dims[2] };
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     // L = 1 − SSIM with scale −1 makes the gradient d ssim / d image.
     let weights = LossWeights { l1: 0.0, ssim: 1.0 };
     let out = run(&gpu, &loss, &Case { weights, scale: -1.0, ..Case::new(&image, &target, shape) });
@@ -211,8 +210,7 @@ fn l1_gradient_of_equal_pixels_is_zero() {
 
 #[test]
 fn gpu_matches_cpu_at_edge_sizes() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     let shapes = [
         (1, 1, 1),
         (3, 1, 1),
@@ -248,8 +246,7 @@ fn gpu_matches_cpu_at_edge_sizes() {
 /// ~1/C2 unless the kernel is written to avoid it.
 #[test]
 fn flat_white_and_black_regions_match_cpu() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     let shape = ImageShape::rgb(70, 90);
     let mut rng = Rng::new(29);
     let mut target = vec![1.0f32; shape.len()];
@@ -290,8 +287,7 @@ fn flat_white_and_black_regions_match_cpu() {
 
 #[test]
 fn paper_sized_image_matches_cpu_and_is_bit_reproducible() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     let shape = ImageShape::rgb(802, 550);
     let first = check_against_cpu(&gpu, &loss, shape, LossWeights::default(), 7);
     let mut rng = Rng::new(7);
@@ -307,8 +303,7 @@ fn paper_sized_image_matches_cpu_and_is_bit_reproducible() {
 
 #[test]
 fn more_than_65535_tiles() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     // 16 rows of 65,537 tiles: the tile passes are tiled into a 2-D grid and the reduction
     // sums more partials than one grid row holds.
     let shape = ImageShape { channels: 1, height: 16, width: 16 * 65_536 + 1 };
@@ -318,8 +313,7 @@ fn more_than_65535_tiles() {
 
 #[test]
 fn identical_images_have_zero_loss() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     let mut rng = Rng::new(3);
     for shape in [ImageShape::rgb(37, 53), ImageShape { channels: 1, height: 1, width: 1 }] {
         let (image, _) = image_pair(shape, &mut rng);
@@ -333,8 +327,7 @@ fn identical_images_have_zero_loss() {
 
 #[test]
 fn accumulate_adds_to_the_gradient_and_scale_multiplies_it() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     let shape = ImageShape::rgb(29, 35);
     let mut rng = Rng::new(17);
     let (image, target) = image_pair(shape, &mut rng);
@@ -362,8 +355,7 @@ fn accumulate_adds_to_the_gradient_and_scale_multiplies_it() {
 
 #[test]
 fn forward_and_adjoint_recorded_separately_equal_the_combined_call() {
-    let gpu = gpu();
-    let loss = PhotometricLoss::new(&gpu).unwrap();
+    let (gpu, loss) = gpu_and(PhotometricLoss::new);
     let shape = ImageShape { channels: 3, height: 45, width: 18 };
     let mut rng = Rng::new(23);
     let (image_data, target_data) = image_pair(shape, &mut rng);

@@ -14,7 +14,7 @@ use engine::kernels::nn::layer::{at, Backward, Forward, WnLayers};
 use engine::kernels::nn::{Activation, LayerShape, LEAKY_SLOPE};
 use engine::{Buffer, LoadPath};
 use texavatars_tests::{
-    alloc, assert_close, f32s, f64s, gpu, record_and_read, record_unsubmitted, upload, Gpu, Reference, Rng,
+    alloc, assert_close, f32s, f64s, gpu, gpu_and, record_and_read, record_unsubmitted, upload, Gpu, Reference, Rng,
 };
 
 const LEAKY: Activation = Activation::LeakyRelu(LEAKY_SLOPE);
@@ -120,8 +120,7 @@ fn check_reference(file: &str, shape: LayerShape, suffix: &str, y_name: &str) {
     let reference = Reference::open(file);
     let t = |name: &str| reference.f32(name);
     let params = cat(&[&t("v"), &t("g"), &t("bias")]);
-    let gpu = gpu();
-    let layers = WnLayers::new(&gpu).unwrap();
+    let (gpu, layers) = gpu_and(WnLayers::new);
     let out = run(&gpu, &layers, &shape, LEAKY, &t("x"), &params, &t(&format!("d_y{suffix}")), None);
     assert_close(&format!("{file}{suffix} y"), &out.y, &t(y_name), 1e-5, 1e-4);
     assert_close(&format!("{file}{suffix} d_x"), &out.d_x, &t(&format!("d_x{suffix}")), 1e-4, 1e-3);
@@ -179,8 +178,7 @@ fn check_cpu(gpu: &Gpu, layers: &WnLayers, shape: LayerShape, act: Activation, r
 
 #[test]
 fn layers_match_the_cpu_reference_at_odd_sizes() {
-    let gpu = gpu();
-    let layers = WnLayers::new(&gpu).unwrap();
+    let (gpu, layers) = gpu_and(WnLayers::new);
     let mut rng = Rng::new(6);
     for (cin, cout) in [(1, 1), (3, 7), (7, 3), (9, 17)] {
         for (h, w) in [(1, 1), (1, 5), (7, 3), (9, 10), (17, 9)] {
@@ -208,8 +206,7 @@ fn layers_match_the_cpu_reference_past_one_gemm_tile() {
     // Several channel blocks (with and without two per workgroup), input-channel stages with a
     // remainder, outputs narrower than a block, images over several tiles in both axes and not
     // multiples of them, and weight gradients split into several chunks of rows.
-    let gpu = gpu();
-    let layers = WnLayers::new(&gpu).unwrap();
+    let (gpu, layers) = gpu_and(WnLayers::new);
     let mut rng = Rng::new(17);
     for shape in [
         LayerShape::conv3x3(40, 70, 19, 37, 1),
@@ -281,8 +278,7 @@ fn assert_same_bits(gpu: &Gpu, layers: [&WnLayers; 2], shape: &LayerShape, rng: 
 
 #[test]
 fn gradients_are_bit_identical_run_to_run() {
-    let gpu = gpu();
-    let layers = WnLayers::new(&gpu).unwrap();
+    let (gpu, layers) = gpu_and(WnLayers::new);
     let mut rng = Rng::new(29);
     for shape in
         [LayerShape::conv3x3(6, 7, 100, 90, 1), LayerShape::conv_transpose(5, 4, 70, 65), LayerShape::linear(30, 40)]
@@ -322,8 +318,7 @@ fn loss(shape: &LayerShape, act: Activation, x: &[f64], params: &[f64], d_y: &[f
 
 #[test]
 fn adjoints_match_central_finite_differences() {
-    let gpu = gpu();
-    let layers = WnLayers::new(&gpu).unwrap();
+    let (gpu, layers) = gpu_and(WnLayers::new);
     let mut rng = Rng::new(61);
     let shapes = [
         LayerShape::linear(6, 5),

@@ -4,7 +4,7 @@
 
 use engine::kernels::nn::resize::{resize_backward_cpu, resize_cpu, Resize, ResizeShape};
 use texavatars_tests::{
-    alloc, assert_close, f32s, f64s, gpu, record_and_read, record_unsubmitted, upload, Gpu, Reference, Rng,
+    alloc, assert_close, f32s, f64s, gpu, gpu_and, record_and_read, record_unsubmitted, upload, Gpu, Reference, Rng,
 };
 
 fn run(gpu: &Gpu, r: &Resize, shape: ResizeShape, x: &[f32], d_y: &[f32]) -> (Vec<f32>, Vec<f32>) {
@@ -33,8 +33,7 @@ fn resize_matches_the_reference_vectors() {
 
 #[test]
 fn resize_matches_the_cpu_reference_at_odd_sizes() {
-    let gpu = gpu();
-    let r = Resize::new(&gpu).unwrap();
+    let (gpu, r) = gpu_and(Resize::new);
     let mut rng = Rng::new(17);
     let cases = [
         (3, (1, 1), (5, 7)),

@@ -3,7 +3,7 @@
 
 use engine::kernels::scan::{exclusive_scan_cpu, level_counts, ExclusiveScan, SCAN_BLOCK};
 use engine::recorder::MAX_GROUPS_PER_ROW;
-use texavatars_tests::{alloc, gpu, record_and_read, record_unsubmitted, upload, Gpu, Rng};
+use texavatars_tests::{alloc, gpu_and, record_and_read, record_unsubmitted, upload, Gpu, Rng};
 
 fn run_scan(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool) -> (Vec<u32>, u32) {
     let n = data.len();
@@ -27,8 +27,7 @@ fn check(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool, what: &s
 
 #[test]
 fn scan_matches_the_cpu_reference_at_edge_sizes() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     for n in [0, 1, 2, 255, 256, 257, 2047, 2048, 2049, 4095, 4097, 1_000_000] {
         let mut rng = Rng::new(n as u64);
         let data: Vec<u32> = (0..n).map(|_| rng.next_u32() % 1000).collect();
@@ -38,8 +37,7 @@ fn scan_matches_the_cpu_reference_at_edge_sizes() {
 
 #[test]
 fn scan_wraps_like_u32_and_works_in_place() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     for n in [1, 257, 100_003] {
         let data = Rng::new(7 + n as u64).words(n);
         check(&gpu, &scan, &data, false, "full-range values");
@@ -49,8 +47,7 @@ fn scan_wraps_like_u32_and_works_in_place() {
 
 #[test]
 fn scan_crosses_two_levels() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     let n = SCAN_BLOCK * SCAN_BLOCK + 3;
     assert_eq!(level_counts(n).len(), 2, "this size needs two levels of block sums");
     let mut rng = Rng::new(99);
@@ -60,8 +57,7 @@ fn scan_crosses_two_levels() {
 
 #[test]
 fn scan_past_65535_workgroups() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     // The reduce and downsweep passes launch one workgroup per 2048-element block.
     let n = MAX_GROUPS_PER_ROW as usize * SCAN_BLOCK + 1;
     let data: Vec<u32> = (0..n as u32).map(|i| i % 3).collect();
@@ -70,8 +66,7 @@ fn scan_past_65535_workgroups() {
 
 #[test]
 fn scan_with_the_count_on_the_gpu() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     let capacity = 5_000_000;
     let mut rng = Rng::new(5);
     let data: Vec<u32> = (0..capacity).map(|_| rng.next_u32() % 17).collect();

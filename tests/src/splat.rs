@@ -87,7 +87,7 @@ pub fn splats2d_cpu(
     radii: &[i32],
 ) -> Splats2d {
     let n = opacities.len();
-    let ch = if n == 0 { 3 } else { colors.len() / n };
+    let ch = colors.len().checked_div(n).unwrap_or(3);
     Splats2d {
         means2d: means2d.chunks(2).map(|c| [c[0], c[1]].map(f64::from)).collect(),
         conics: conics.chunks(3).map(|c| [c[0], c[1], c[2]].map(f64::from)).collect(),

@@ -229,13 +229,13 @@ fn cpu_adjoint_matches_central_differences() {
         };
         let (dm, dc) = project_backward_cpu(m, c, &camera, &grad);
         let h = 1e-6;
-        for k in 0..3 {
+        for (k, &analytic) in dm.iter().enumerate() {
             let fd = central_difference(&m, k, h, |m| objective(*m, c));
-            assert_derivative(format_args!("Gaussian {i} d_mean[{k}]"), dm[k], fd, 1e-5);
+            assert_derivative(format_args!("Gaussian {i} d_mean[{k}]"), analytic, fd, 1e-5);
         }
-        for k in 0..6 {
+        for (k, &analytic) in dc.iter().enumerate() {
             let fd = central_difference(&c, k, h, |c| objective(m, *c));
-            assert_derivative(format_args!("Gaussian {i} d_cov[{k}]"), dc[k], fd, 1e-5);
+            assert_derivative(format_args!("Gaussian {i} d_cov[{k}]"), analytic, fd, 1e-5);
         }
         checked += 1;
     }
@@ -257,9 +257,9 @@ fn cpu_adjoint_through_the_jacobian_clamp() {
             + p.depth * grad.depth
     };
     let (dm, _) = project_backward_cpu(m, c, &camera, &grad);
-    for k in 0..3 {
+    for (k, &analytic) in dm.iter().enumerate() {
         let fd = central_difference(&m, k, 1e-6, |m| objective(*m));
-        assert_derivative(format_args!("clamped d_mean[{k}]"), dm[k], fd, 1e-5);
+        assert_derivative(format_args!("clamped d_mean[{k}]"), analytic, fd, 1e-5);
     }
 }
 

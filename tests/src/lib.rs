@@ -44,8 +44,8 @@ pub fn gpu() -> Gpu {
     Gpu { ctx: Some(ctx), log }
 }
 
-/// A validated test context and a kernel made on it by `new` (e.g. `Fill::new`); bind them in
-/// that order so the kernel goes first.
+/// A validated test context and a kernel made on it by `new` (e.g. `Fill::new`); bound as
+/// `let (gpu, kernel)`, the kernel is dropped before the context checks the layer's messages.
 pub fn gpu_and<K, E: std::fmt::Debug>(new: impl FnOnce(&Context) -> Result<K, E>) -> (Gpu, K) {
     let gpu = gpu();
     let kernel = new(&gpu).unwrap();

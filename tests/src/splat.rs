@@ -9,8 +9,9 @@ use engine::{Context, LoadPath};
 
 use crate::{f64s, Rng};
 
-/// Defines `Scene`, float32 2-D Gaussians, in the calling suite: a macro rather than a type here
-/// so that the suites reach into its fields as their own.
+/// Defines `Scene`, float32 2-D Gaussians, in the calling suite (which depends on `engine`): a
+/// macro rather than a public type here, so each suite gets its own private struct, which it may
+/// extend with methods of its own.
 #[macro_export]
 macro_rules! splat_scene {
     () => {

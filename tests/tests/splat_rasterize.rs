@@ -128,9 +128,9 @@ fn render(
     }
 }
 
-/// The kernels of [`raster_paths`]. The staged 16-row kernels are the fetch kernels' bitwise twin, checked by
-/// `fetch_and_staged_rasterizers_agree_bit_for_bit` (GPU-assisted validation's compile of them
-/// takes over 15 minutes, and these cases run under it).
+/// The kernels of [`raster_paths`]. The staged 16-row kernels are the fetch kernels' bitwise
+/// twin, checked by `fetch_and_staged_rasterizers_agree_bit_for_bit` (GPU-assisted validation's
+/// compile of them takes over 15 minutes, and these cases run under it).
 fn kernels(gpu: &Gpu, format: RasterFormat) -> Vec<Kernels> {
     raster_paths(gpu)
         .into_iter()

@@ -3,10 +3,15 @@
 //! validation warning or error — including those reported while the device is destroyed.
 //!
 //! `TEXAVATARS_GPU_AV=1` adds GPU-assisted validation (out-of-bounds shader accesses).
+//!
+//! Also what the kernel suites share around the kernel under test: device-local buffers, one
+//! recorded run read back, deterministic data and the reference vectors.
 
 use std::ops::Deref;
 
-use engine::{Context, ContextOptions, ValidationLog, ValidationMessage};
+use engine::{Buffer, Context, ContextOptions, MemoryKind, Recorder, ValidationLog, ValidationMessage};
+
+pub mod splat;
 
 /// A validated context; dropping it panics if the layer reported anything.
 pub struct Gpu {
@@ -39,6 +44,14 @@ pub fn gpu() -> Gpu {
     let ctx = Context::new(test_options()).unwrap_or_else(|e| panic!("cannot create a test context: {e}"));
     let log = ctx.validation_log();
     Gpu { ctx: Some(ctx), log }
+}
+
+/// A validated test context and a kernel made on it by `new` (e.g. `Fill::new`); bound as
+/// `let (gpu, kernel)`, the kernel is dropped before the context checks the layer's messages.
+pub fn gpu_and<K, E: std::fmt::Debug>(new: impl FnOnce(&Context) -> Result<K, E>) -> (Gpu, K) {
+    let gpu = gpu();
+    let kernel = new(&gpu).unwrap();
+    (gpu, kernel)
 }
 
 impl Gpu {
@@ -86,9 +99,14 @@ impl Rng {
         self.0.next_u32()
     }
 
+    /// One value uniform in `[0, 1)` (24-bit mantissa).
+    pub fn unit(&mut self) -> f32 {
+        (self.next_u32() >> 8) as f32 / (1 << 24) as f32
+    }
+
     /// `n` values uniform in `[-scale, scale)` (24-bit mantissas).
     pub fn noise(&mut self, n: usize, scale: f32) -> Vec<f32> {
-        (0..n).map(|_| ((self.next_u32() >> 8) as f32 / (1 << 24) as f32 * 2.0 - 1.0) * scale).collect()
+        (0..n).map(|_| (self.unit() * 2.0 - 1.0) * scale).collect()
     }
 
     /// `n` random words.
@@ -102,6 +120,39 @@ impl Rng {
 pub fn reference_bytes(name: &str) -> Vec<u8> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("reference").join(format!("{name}.safetensors"));
     std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
+}
+
+/// A reference file (`tests/reference/<name>.safetensors`), read once, its tensors by name.
+#[derive(Debug)]
+pub struct Reference {
+    bytes: Vec<u8>,
+}
+
+impl Reference {
+    /// Reads `tests/reference/<name>.safetensors` (panics naming it if it cannot be read).
+    pub fn open(name: &str) -> Self {
+        Self { bytes: reference_bytes(name) }
+    }
+
+    /// The file's bytes, for its metadata.
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
+    /// The parsed file, for tensors that are not float32.
+    pub fn tensors(&self) -> safetensors::SafeTensors<'_> {
+        safetensors::SafeTensors::deserialize(&self.bytes).unwrap_or_else(|e| panic!("parsing a reference file: {e}"))
+    }
+
+    /// A float32 tensor's elements (row-major) and shape.
+    pub fn f32_shaped(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        reference_f32(&self.tensors(), name)
+    }
+
+    /// A float32 tensor's elements (row-major).
+    pub fn f32(&self, name: &str) -> Vec<f32> {
+        self.f32_shaped(name).0
+    }
 }
 
 /// A float32 tensor of a reference file: elements (row-major) and shape.
@@ -162,6 +213,26 @@ pub fn assert_rel_l2(what: &str, got: &[f32], want: &[f32], tol: f64) {
     );
 }
 
+/// The central difference of `f` at `x` along element `i`: `(f(x + h·eᵢ) − f(x − h·eᵢ)) / 2h`.
+pub fn central_difference<X: Clone + std::ops::IndexMut<usize, Output = f64>>(
+    x: &X,
+    i: usize,
+    h: f64,
+    f: impl Fn(&X) -> f64,
+) -> f64 {
+    let (mut plus, mut minus) = (x.clone(), x.clone());
+    plus[i] += h;
+    minus[i] -= h;
+    (f(&plus) - f(&minus)) / (2.0 * h)
+}
+
+/// Asserts that an `analytic` derivative matches its central difference `fd`:
+/// `|fd − analytic| ≤ rtol·(1 + |fd|)`.
+#[track_caller]
+pub fn assert_derivative(what: impl std::fmt::Display, analytic: f64, fd: f64, rtol: f64) {
+    assert!((fd - analytic).abs() <= rtol * (1.0 + fd.abs()), "{what}: analytic {analytic} vs central difference {fd}");
+}
+
 /// Widens float32 values for the float64 CPU references.
 pub fn f64s(v: &[f32]) -> Vec<f64> {
     v.iter().map(|&a| f64::from(a)).collect()
@@ -170,4 +241,43 @@ pub fn f64s(v: &[f32]) -> Vec<f64> {
 /// Rounds float64 reference values to float32.
 pub fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&a| a as f32).collect()
+}
+
+/// A device-local buffer holding `data`.
+pub fn upload<T: bytemuck::Pod>(ctx: &Context, data: &[T], name: &str) -> Buffer<T> {
+    Buffer::from_slice(ctx, data, MemoryKind::DeviceLocal, name).unwrap_or_else(|e| panic!("buffer {name}: {e}"))
+}
+
+/// A device-local buffer of `len` elements, noise-filled (the test contexts' option) so a kernel
+/// that leaves an element unwritten shows it.
+pub fn alloc<T: bytemuck::Pod>(ctx: &Context, len: usize, name: &str) -> Buffer<T> {
+    Buffer::new(ctx, len, MemoryKind::DeviceLocal, name).unwrap_or_else(|e| panic!("buffer {name}: {e}"))
+}
+
+/// A device-local buffer of `len` elements whose first ones are `data` (the rest noise).
+pub fn alloc_holding<T: bytemuck::Pod>(ctx: &Context, len: usize, data: &[T], name: &str) -> Buffer<T> {
+    let buffer = alloc(ctx, len, name);
+    ctx.upload(&buffer, 0, data).unwrap_or_else(|e| panic!("uploading {name}: {e}"));
+    buffer
+}
+
+/// Records `body`, then the copies of `outputs` back; submits, waits and returns their contents.
+pub fn record_and_read<T: bytemuck::Pod, const N: usize>(
+    ctx: &Context,
+    outputs: [&Buffer<T>; N],
+    body: impl FnOnce(&mut Recorder),
+) -> [Vec<T>; N] {
+    let mut rec = ctx.recorder().unwrap();
+    body(&mut rec);
+    let reads = outputs.map(|b| rec.download(b).unwrap());
+    ctx.submit(rec).unwrap().wait().unwrap();
+    reads.map(|r| r.read())
+}
+
+/// Records `body` on a fresh context without submitting it: the caller-bug tests, whose record
+/// call is to panic before anything runs.
+pub fn record_unsubmitted(body: impl FnOnce(&Gpu, &mut Recorder)) {
+    let gpu = gpu();
+    let mut rec = gpu.recorder().unwrap();
+    body(&gpu, &mut rec);
 }

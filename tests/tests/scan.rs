@@ -3,23 +3,17 @@
 
 use engine::kernels::scan::{exclusive_scan_cpu, level_counts, ExclusiveScan, SCAN_BLOCK};
 use engine::recorder::MAX_GROUPS_PER_ROW;
-use engine::{Buffer, MemoryKind};
-use texavatars_tests::{gpu, Gpu, Rng};
+use texavatars_tests::{alloc, gpu_and, record_and_read, record_unsubmitted, upload, Gpu, Rng};
 
 fn run_scan(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool) -> (Vec<u32>, u32) {
     let n = data.len();
-    let src = Buffer::from_slice(gpu, data, MemoryKind::DeviceLocal, "scan src").unwrap();
-    let dst =
-        if in_place { src.clone() } else { Buffer::<u32>::new(gpu, n, MemoryKind::DeviceLocal, "scan dst").unwrap() };
-    let total = Buffer::<u32>::new(gpu, 1, MemoryKind::DeviceLocal, "scan total").unwrap();
-    let scratch =
-        Buffer::<u32>::new(gpu, scan.scratch_requirements(n), MemoryKind::DeviceLocal, "scan scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    scan.record(&mut rec, &src, &dst, n, Some(total.whole()), &scratch);
-    let out = rec.download(&dst).unwrap();
-    let total_back = rec.download(&total).unwrap();
-    gpu.submit(rec).unwrap().wait().unwrap();
-    (out.read(), total_back.read()[0])
+    let src = upload(gpu, data, "scan src");
+    let dst = if in_place { src.clone() } else { alloc(gpu, n, "scan dst") };
+    let total = alloc(gpu, 1, "scan total");
+    let scratch = alloc(gpu, scan.scratch_requirements(n), "scan scratch");
+    let [out, total_back] =
+        record_and_read(gpu, [&dst, &total], |rec| scan.record(rec, &src, &dst, n, Some(total.whole()), &scratch));
+    (out, total_back[0])
 }
 
 fn check(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool, what: &str) {
@@ -33,8 +27,7 @@ fn check(gpu: &Gpu, scan: &ExclusiveScan, data: &[u32], in_place: bool, what: &s
 
 #[test]
 fn scan_matches_the_cpu_reference_at_edge_sizes() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     for n in [0, 1, 2, 255, 256, 257, 2047, 2048, 2049, 4095, 4097, 1_000_000] {
         let mut rng = Rng::new(n as u64);
         let data: Vec<u32> = (0..n).map(|_| rng.next_u32() % 1000).collect();
@@ -44,8 +37,7 @@ fn scan_matches_the_cpu_reference_at_edge_sizes() {
 
 #[test]
 fn scan_wraps_like_u32_and_works_in_place() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     for n in [1, 257, 100_003] {
         let data = Rng::new(7 + n as u64).words(n);
         check(&gpu, &scan, &data, false, "full-range values");
@@ -55,8 +47,7 @@ fn scan_wraps_like_u32_and_works_in_place() {
 
 #[test]
 fn scan_crosses_two_levels() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     let n = SCAN_BLOCK * SCAN_BLOCK + 3;
     assert_eq!(level_counts(n).len(), 2, "this size needs two levels of block sums");
     let mut rng = Rng::new(99);
@@ -66,8 +57,7 @@ fn scan_crosses_two_levels() {
 
 #[test]
 fn scan_past_65535_workgroups() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     // The reduce and downsweep passes launch one workgroup per 2048-element block.
     let n = MAX_GROUPS_PER_ROW as usize * SCAN_BLOCK + 1;
     let data: Vec<u32> = (0..n as u32).map(|i| i % 3).collect();
@@ -76,40 +66,34 @@ fn scan_past_65535_workgroups() {
 
 #[test]
 fn scan_with_the_count_on_the_gpu() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
+    let (gpu, scan) = gpu_and(ExclusiveScan::new);
     let capacity = 5_000_000;
     let mut rng = Rng::new(5);
     let data: Vec<u32> = (0..capacity).map(|_| rng.next_u32() % 17).collect();
-    let src = Buffer::from_slice(&gpu, &data, MemoryKind::DeviceLocal, "scan src").unwrap();
-    let scratch =
-        Buffer::<u32>::new(&gpu, scan.scratch_requirements(capacity), MemoryKind::DeviceLocal, "scratch").unwrap();
+    let src = upload(&gpu, &data, "scan src");
+    let scratch = alloc(&gpu, scan.scratch_requirements(capacity), "scratch");
     for count in [0u32, 1, 2048, 2049, 1_234_567, 4_194_305, capacity as u32, u32::MAX] {
         let sentinel = vec![0xDEAD_BEEFu32; capacity];
-        let dst = Buffer::from_slice(&gpu, &sentinel, MemoryKind::DeviceLocal, "scan dst").unwrap();
-        let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
-        let total = Buffer::<u32>::new(&gpu, 1, MemoryKind::DeviceLocal, "total").unwrap();
-        let mut rec = gpu.recorder().unwrap();
-        scan.record_indirect(&mut rec, &src, &dst, capacity, count_buffer.whole(), Some(total.whole()), &scratch);
-        let out = rec.download(&dst).unwrap();
-        let total_back = rec.download(&total).unwrap();
-        gpu.submit(rec).unwrap().wait().unwrap();
+        let dst = upload(&gpu, &sentinel, "scan dst");
+        let count_buffer = upload(&gpu, &[count], "count");
+        let total = alloc(&gpu, 1, "total");
+        let [got, total_back] = record_and_read(&gpu, [&dst, &total], |rec| {
+            scan.record_indirect(rec, &src, &dst, capacity, count_buffer.whole(), Some(total.whole()), &scratch)
+        });
         let used = (count as usize).min(capacity);
         let (expected, expected_total) = exclusive_scan_cpu(&data[..used]);
-        let got = out.read();
         assert!(got[..used] == expected[..], "indirect scan of {used} differs");
         assert!(got[used..].iter().all(|&v| v == 0xDEAD_BEEF), "indirect scan of {used} wrote past its count");
-        assert_eq!(total_back.read()[0], expected_total, "indirect total for {used}");
+        assert_eq!(total_back[0], expected_total, "indirect total for {used}");
     }
 }
 
 #[test]
 #[should_panic(expected = "scratch words")]
 fn undersized_scratch_is_a_caller_bug_with_a_message() {
-    let gpu = gpu();
-    let scan = ExclusiveScan::new(&gpu).unwrap();
-    let src = Buffer::<u32>::new(&gpu, 10_000, MemoryKind::DeviceLocal, "src").unwrap();
-    let scratch = Buffer::<u32>::new(&gpu, 1, MemoryKind::DeviceLocal, "scratch").unwrap();
-    let mut rec = gpu.recorder().unwrap();
-    scan.record(&mut rec, &src, &src, 10_000, None, &scratch);
+    record_unsubmitted(|gpu, rec| {
+        let scan = ExclusiveScan::new(gpu).unwrap();
+        let src = alloc(gpu, 10_000, "src");
+        scan.record(rec, &src, &src, 10_000, None, &alloc(gpu, 1, "scratch"));
+    });
 }

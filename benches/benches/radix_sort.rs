@@ -17,7 +17,7 @@
 
 use std::time::Instant;
 
-use engine::kernels::radix_sort::{passes, radix_sort_cpu, RadixSort};
+use engine::kernels::radix_sort::{passes, radix_sort_cpu, RadixSort, SortIo};
 use engine::{Buffer, Context, MemoryKind, Recorder, SplitMix64};
 use serde_json::{json, Value};
 use texavatars_benches::{device_json, full_run, gpu_times, host_copy_bandwidth, host_times, write_report, Stats};
@@ -77,7 +77,8 @@ impl Pairs {
     }
 
     fn record(&self, rec: &mut Recorder, sort: &RadixSort, n: usize, key_bits: u32) {
-        sort.record(rec, &self.keys_in, &self.values_in, &self.keys_out, &self.values_out, n, key_bits, &self.scratch);
+        let io = SortIo::new(&self.keys_in, &self.values_in, &self.keys_out, &self.values_out);
+        sort.record(rec, io, n, key_bits, &self.scratch);
     }
 
     /// Panics unless the last sort's output equals the stable CPU sort.
@@ -231,8 +232,8 @@ fn bench_composition(ctx: &Context, sort: &RadixSort, full: bool, reps: usize) -
     let scratch =
         Buffer::<u32>::new(ctx, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "composition scratch")?;
     let composed = Stats::of(&gpu_times(ctx, 1, reps, |rec| {
-        sort.record(rec, &depth_in, &values_in, &keys_out, &values_mid, n, 32, &scratch);
-        sort.record(rec, &tile_in, &values_mid, &keys_out, &values_out, n, 10, &scratch);
+        sort.record(rec, SortIo::new(&depth_in, &values_in, &keys_out, &values_mid), n, 32, &scratch);
+        sort.record(rec, SortIo::new(&tile_in, &values_mid, &keys_out, &values_out), n, 10, &scratch);
     })?);
     let packed: Vec<u64> =
         tile_keys.iter().zip(&depth_keys).map(|(&t, &d)| (u64::from(t) << 32) | u64::from(d)).collect();
@@ -241,7 +242,7 @@ fn bench_composition(ctx: &Context, sort: &RadixSort, full: bool, reps: usize) -
     let wide_scratch =
         Buffer::<u32>::new(ctx, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "packed scratch")?;
     let packed_time = Stats::of(&gpu_times(ctx, 1, reps, |rec| {
-        sort.record_u64(rec, &packed_in, &values_in, &packed_out, &values_out, n, 42, &wide_scratch);
+        sort.record_u64(rec, SortIo::new(&packed_in, &values_in, &packed_out, &values_out), n, 42, &wide_scratch);
     })?);
     let (depth_passes, tile_passes, packed_passes) = (passes(32).len(), passes(10).len(), passes(42).len());
     println!(

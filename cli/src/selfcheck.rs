@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use engine::kernels::copy::{copy_cpu, Copy};
 use engine::kernels::fill::{fill_cpu, Fill};
-use engine::kernels::radix_sort::{radix_sort_cpu, RadixSort};
+use engine::kernels::radix_sort::{radix_sort_cpu, RadixSort, SortIo};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
@@ -81,7 +81,7 @@ pub fn run_with(options: &SelfcheckOptions) -> texavatars::Result<()> {
             let scanned = gpu(rec.download(&dst))?;
             let total_back = gpu(rec.download(&total))?;
             rec.scope(format!("radix sort n={n}"), |rec| {
-                sort.record(rec, &keys_in, &values_in, &keys_out, &values_out, n, 32, &sort_scratch);
+                sort.record(rec, SortIo::new(&keys_in, &values_in, &keys_out, &values_out), n, 32, &sort_scratch);
             });
             let sorted_keys = gpu(rec.download(&keys_out))?;
             let sorted_values = gpu(rec.download(&values_out))?;

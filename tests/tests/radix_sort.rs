@@ -6,7 +6,7 @@
 
 use engine::kernels::radix_sort::{
     f32_to_ordered_u32, ordered_u32_to_f32, passes, passes_u64, positive_f32_to_u32, radix_sort_cpu, FloatKeyMode,
-    RadixSort, TileWrite, MAX_PASS_BITS,
+    RadixSort, SortIo, TileWrite, MAX_PASS_BITS,
 };
 use engine::{Buffer, DeviceProfile, MemoryKind};
 use texavatars_tests::{gpu, Gpu, Rng};
@@ -20,7 +20,7 @@ fn sort_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u32], values: &[u32], key_bi
     let scratch =
         Buffer::<u32>::new(gpu, sort.scratch_requirements(n), MemoryKind::DeviceLocal, "sort scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
-    sort.record(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
+    sort.record(&mut rec, SortIo::new(&keys_in, &values_in, &keys_out, &values_out), n, key_bits, &scratch);
     let k = rec.download(&keys_out).unwrap();
     let v = rec.download(&values_out).unwrap();
     let unchanged = rec.download(&keys_in).unwrap();
@@ -213,10 +213,7 @@ fn count_from_the_gpu(gpu: &Gpu, sort: &RadixSort, key_bits: u32) {
         let mut rec = gpu.recorder().unwrap();
         sort.record_indirect(
             &mut rec,
-            &keys_in,
-            &values_in,
-            &keys_out,
-            &values_out,
+            SortIo::new(&keys_in, &values_in, &keys_out, &values_out),
             capacity,
             count_buffer.whole(),
             key_bits,
@@ -300,7 +297,7 @@ fn aliased_outputs_are_a_caller_bug() {
     let values = Buffer::<u32>::new(&gpu, 10, MemoryKind::DeviceLocal, "values").unwrap();
     let scratch = Buffer::<u32>::new(&gpu, sort.scratch_requirements(10), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
-    sort.record(&mut rec, &keys, &values, &keys, &values, 10, 32, &scratch);
+    sort.record(&mut rec, SortIo::new(&keys, &values, &keys, &values), 10, 32, &scratch);
 }
 
 fn sort_u64_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u64], key_bits: u32) -> (Vec<u64>, Vec<u32>) {
@@ -313,7 +310,7 @@ fn sort_u64_on_gpu(gpu: &Gpu, sort: &RadixSort, keys: &[u64], key_bits: u32) -> 
     let scratch =
         Buffer::<u32>::new(gpu, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "scratch").unwrap();
     let mut rec = gpu.recorder().unwrap();
-    sort.record_u64(&mut rec, &keys_in, &values_in, &keys_out, &values_out, n, key_bits, &scratch);
+    sort.record_u64(&mut rec, SortIo::new(&keys_in, &values_in, &keys_out, &values_out), n, key_bits, &scratch);
     let k = rec.download(&keys_out).unwrap();
     let v = rec.download(&values_out).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
@@ -388,12 +385,9 @@ fn wide_count_from_the_gpu(gpu: &Gpu, sort: &RadixSort) {
             Buffer::from_slice(gpu, &vec![u32::MAX; capacity], MemoryKind::DeviceLocal, "values out").unwrap();
         let count_buffer = Buffer::from_slice(gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
         let mut rec = gpu.recorder().unwrap();
-        sort.record_u64_indirect(
+        sort.record_indirect(
             &mut rec,
-            &keys_in,
-            &values_in,
-            &keys_out,
-            &values_out,
+            SortIo::new(&keys_in, &values_in, &keys_out, &values_out),
             capacity,
             count_buffer.whole(),
             48,

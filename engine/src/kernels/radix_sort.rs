@@ -16,9 +16,10 @@
 //!   workgroup. See `glsl/radix_sort.comp`.
 //! - The count may come from a GPU buffer ([`RadixSort::record_indirect`], capacity at record
 //!   time). Scratch: [`RadixSort::scratch_requirements`] for the capacity.
-//! - 64-bit keys ([`RadixSort::record_u64`], `key_bits` 1..=64, little-endian words, digits of
-//!   at most 8 bits: [`passes_u64`]) sort a packed `(tile << 32) | depth` key in one call;
-//!   whether that beats two stable 32-bit sorts is measured in `benches/benches/radix_sort.rs`.
+//! - 64-bit keys ([`SortKey`] `u64`, [`RadixSort::record_u64`]; `key_bits` 1..=64, little-endian
+//!   words, digits of at most 8 bits: [`passes_u64`]) sort a packed `(tile << 32) | depth` key in
+//!   one call; whether that beats two stable 32-bit sorts is measured in
+//!   `benches/benches/radix_sort.rs`.
 //! - n is limited to what one binding can cover: `maxStorageBufferRange / 4` pairs (32 Mi on
 //!   lavapipe, 1 Gi on NVIDIA); half that for 64-bit keys.
 
@@ -148,42 +149,78 @@ fn plan(key_bits: u32, single: u32) -> Vec<(u32, u32)> {
         .collect()
 }
 
+/// A key the sort takes: `u32`, or `u64` as two little-endian words.
+pub trait SortKey: bytemuck::Pod + sealed::Sealed {
+    /// 32-bit words per key.
+    const WORDS: usize;
+}
+
+impl SortKey for u32 {
+    const WORDS: usize = 1;
+}
+
+impl SortKey for u64 {
+    const WORDS: usize = 2;
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for u32 {}
+    impl Sealed for u64 {}
+}
+
+/// The four buffers of a sort: pairs read from `keys_in` and `values_in`, written sorted to
+/// `keys_out` and `values_out`, which must not alias the inputs.
+#[derive(Debug, Clone, Copy)]
+pub struct SortIo<'a, K: SortKey> {
+    /// Keys to sort.
+    pub keys_in: &'a Buffer<K>,
+    /// The value of each key.
+    pub values_in: &'a Buffer<u32>,
+    /// Sorted keys.
+    pub keys_out: &'a Buffer<K>,
+    /// Values in the keys' sorted order.
+    pub values_out: &'a Buffer<u32>,
+}
+
+impl<'a, K: SortKey> SortIo<'a, K> {
+    /// The buffers in the order inputs, then outputs.
+    pub fn new(
+        keys_in: &'a Buffer<K>,
+        values_in: &'a Buffer<u32>,
+        keys_out: &'a Buffer<K>,
+        values_out: &'a Buffer<u32>,
+    ) -> Self {
+        Self { keys_in, values_in, keys_out, values_out }
+    }
+
+    /// The four buffers checked and cut to `n` pairs.
+    fn cut(self, n: usize) -> Io<'a> {
+        self.keys_in.assert_holds(n, format_args!("the keys_in of a radix sort of {n} pairs"));
+        self.values_in.assert_holds(n, format_args!("the values_in of a radix sort of {n} pairs"));
+        self.keys_out.assert_holds(n, format_args!("the keys_out of a radix sort of {n} pairs"));
+        self.values_out.assert_holds(n, format_args!("the values_out of a radix sort of {n} pairs"));
+        for (input, name) in [(self.keys_in.raw(), self.keys_in.name()), (self.values_in.raw(), self.values_in.name())]
+        {
+            for output in [self.keys_out.raw(), self.values_out.raw()] {
+                assert!(input.handle() != output.handle(), "radix sort outputs must not alias its inputs (\"{name}\")");
+            }
+        }
+        Io {
+            keys_in: self.keys_in.range(0, n),
+            values_in: self.values_in.range(0, n),
+            keys_out: self.keys_out.range(0, n),
+            values_out: self.values_out.range(0, n),
+        }
+    }
+}
+
 /// The four buffers of a sort, checked and cut to `n` pairs.
 struct Io<'a> {
     keys_in: BufferRange<'a>,
     values_in: BufferRange<'a>,
     keys_out: BufferRange<'a>,
     values_out: BufferRange<'a>,
-}
-
-impl<'a> Io<'a> {
-    fn new<K: bytemuck::Pod>(
-        keys_in: &'a Buffer<K>,
-        values_in: &'a Buffer<u32>,
-        keys_out: &'a Buffer<K>,
-        values_out: &'a Buffer<u32>,
-        n: usize,
-    ) -> Self {
-        for (len, name, role) in [
-            (keys_in.len(), keys_in.name(), "keys_in"),
-            (values_in.len(), values_in.name(), "values_in"),
-            (keys_out.len(), keys_out.name(), "keys_out"),
-            (values_out.len(), values_out.name(), "values_out"),
-        ] {
-            assert!(len >= n, "radix sort of {n} pairs: {role} \"{name}\" has only {len}");
-        }
-        for (input, name) in [(keys_in.raw(), keys_in.name()), (values_in.raw(), values_in.name())] {
-            for output in [keys_out.raw(), values_out.raw()] {
-                assert!(input.handle() != output.handle(), "radix sort outputs must not alias its inputs (\"{name}\")");
-            }
-        }
-        Self {
-            keys_in: keys_in.range(0, n),
-            values_in: values_in.range(0, n),
-            keys_out: keys_out.range(0, n),
-            values_out: values_out.range(0, n),
-        }
-    }
 }
 
 /// Where each part of the scratch lives, in words.
@@ -299,76 +336,35 @@ impl RadixSort {
         self.layout(max_n, 2).total
     }
 
-    /// Records the sort of the first `n` pairs by the low `key_bits` (1..=32) key bits.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record(
+    /// Records the sort of the first `n` pairs by the low `key_bits` key bits (1..=32 for `u32`
+    /// keys, 1..=64 for `u64`).
+    pub fn record<K: SortKey>(
         &self,
         rec: &mut Recorder,
-        keys_in: &Buffer<u32>,
-        values_in: &Buffer<u32>,
-        keys_out: &Buffer<u32>,
-        values_out: &Buffer<u32>,
+        io: SortIo<'_, K>,
         n: usize,
         key_bits: u32,
         scratch: &Buffer<u32>,
     ) {
-        key_mask(key_bits, 32);
-        let io = Io::new(keys_in, values_in, keys_out, values_out, n);
-        self.record_passes(rec, io, 1, n, key_bits, scratch, None);
+        self.record_passes(rec, io.cut(n), K::WORDS, n, key_bits, scratch, None);
+    }
+
+    /// [`RadixSort::record`] of 64-bit keys.
+    pub fn record_u64(&self, rec: &mut Recorder, io: SortIo<'_, u64>, n: usize, key_bits: u32, scratch: &Buffer<u32>) {
+        self.record(rec, io, n, key_bits, scratch);
     }
 
     /// Records the sort of `min(count[0], capacity)` pairs, the count read on the GPU.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record_indirect(
+    pub fn record_indirect<K: SortKey>(
         &self,
         rec: &mut Recorder,
-        keys_in: &Buffer<u32>,
-        values_in: &Buffer<u32>,
-        keys_out: &Buffer<u32>,
-        values_out: &Buffer<u32>,
+        io: SortIo<'_, K>,
         capacity: usize,
         count: BufferRange<'_>,
         key_bits: u32,
         scratch: &Buffer<u32>,
     ) {
-        key_mask(key_bits, 32);
-        let io = Io::new(keys_in, values_in, keys_out, values_out, capacity);
-        self.record_passes(rec, io, 1, capacity, key_bits, scratch, Some(count));
-    }
-
-    /// Records the sort of the first `n` pairs with 64-bit keys by their low `key_bits` (1..=64).
-    #[allow(clippy::too_many_arguments)]
-    pub fn record_u64(
-        &self,
-        rec: &mut Recorder,
-        keys_in: &Buffer<u64>,
-        values_in: &Buffer<u32>,
-        keys_out: &Buffer<u64>,
-        values_out: &Buffer<u32>,
-        n: usize,
-        key_bits: u32,
-        scratch: &Buffer<u32>,
-    ) {
-        let io = Io::new(keys_in, values_in, keys_out, values_out, n);
-        self.record_passes(rec, io, 2, n, key_bits, scratch, None);
-    }
-
-    /// [`RadixSort::record_u64`] with the count read on the GPU.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record_u64_indirect(
-        &self,
-        rec: &mut Recorder,
-        keys_in: &Buffer<u64>,
-        values_in: &Buffer<u32>,
-        keys_out: &Buffer<u64>,
-        values_out: &Buffer<u32>,
-        capacity: usize,
-        count: BufferRange<'_>,
-        key_bits: u32,
-        scratch: &Buffer<u32>,
-    ) {
-        let io = Io::new(keys_in, values_in, keys_out, values_out, capacity);
-        self.record_passes(rec, io, 2, capacity, key_bits, scratch, Some(count));
+        self.record_passes(rec, io.cut(capacity), K::WORDS, capacity, key_bits, scratch, Some(count));
     }
 
     /// Records `keys[i] = key(floats[i])` for `i < n` (see [`FloatKeyMode`]).
@@ -380,12 +376,8 @@ impl RadixSort {
         n: usize,
         mode: FloatKeyMode,
     ) {
-        assert!(
-            n <= floats.len() && n <= keys.len(),
-            "float keys of {n} overflow \"{}\" or \"{}\"",
-            floats.name(),
-            keys.name()
-        );
+        floats.assert_holds(n, format_args!("float keys of {n}"));
+        keys.assert_holds(n, format_args!("float keys of {n}"));
         if n == 0 {
             return;
         }
@@ -409,17 +401,12 @@ impl RadixSort {
         scratch: &'a Buffer<u32>,
         count: Option<BufferRange<'a>>,
     ) {
+        key_mask(key_bits, 32 * key_words as u32);
         let pass_list = if key_words == 1 { passes(key_bits) } else { passes_u64(key_bits) };
         let max_pairs = self.max_pairs / key_words;
         assert!(n <= max_pairs, "sorting {n} pairs exceeds this device's {max_pairs} (maxStorageBufferRange)");
         let layout = self.layout(n, key_words);
-        assert!(
-            scratch.len() >= layout.total,
-            "radix sort of {n} pairs needs {} scratch words; \"{}\" has {}",
-            layout.total,
-            scratch.name(),
-            scratch.len()
-        );
+        scratch.assert_holds(layout.total, format_args!("the scratch words of a radix sort of {n} pairs"));
         if n == 0 {
             return;
         }

@@ -30,7 +30,7 @@ use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::Kernel;
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::fill::Fill;
-use crate::kernels::radix_sort::RadixSort;
+use crate::kernels::radix_sort::{RadixSort, SortIo};
 use crate::kernels::scan::ExclusiveScan;
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
@@ -299,7 +299,7 @@ impl TileBinning {
             bins.max_gaussians,
             projection.capacity()
         );
-        assert!(opacities.len() >= n, "opacities \"{}\" holds {} floats, not {n}", opacities.name(), opacities.len());
+        opacities.assert_holds(n, format_args!("the opacities of {n} binned Gaussians"));
         let tiles = bins.tiles_x * bins.tiles_y;
         let params = BinParams {
             n: as_u32(n, "Gaussians"),
@@ -321,16 +321,8 @@ impl TileBinning {
             &params,
             groups,
         );
-        self.sort.record(
-            rec,
-            &bins.depth_keys,
-            &bins.order_in,
-            &bins.depth_keys_sorted,
-            &bins.order,
-            n,
-            32,
-            &bins.sort_scratch,
-        );
+        let depth_sort = SortIo::new(&bins.depth_keys, &bins.order_in, &bins.depth_keys_sorted, &bins.order);
+        self.sort.record(rec, depth_sort, n, 32, &bins.sort_scratch);
         let footprint = [
             bind("Means2d", &projection.means2d),
             bind("Radii", &projection.radii),
@@ -362,17 +354,8 @@ impl TileBinning {
         ]);
         rec.dispatch(&self.emit, &emit, &params, groups);
         let count = bins.intersections.whole();
-        self.sort.record_indirect(
-            rec,
-            &bins.tile_keys,
-            &bins.slots,
-            &bins.tile_keys_sorted,
-            &bins.sorted_slots,
-            bins.capacity,
-            count,
-            tile_key_bits(tiles),
-            &bins.sort_scratch,
-        );
+        let tile_sort = SortIo::new(&bins.tile_keys, &bins.slots, &bins.tile_keys_sorted, &bins.sorted_slots);
+        self.sort.record_indirect(rec, tile_sort, bins.capacity, count, tile_key_bits(tiles), &bins.sort_scratch);
         self.dispatch_args.record(
             rec,
             bins.intersections.whole(),

@@ -17,7 +17,7 @@
 use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::Kernel;
 use crate::kernels::fill::Fill;
-use crate::kernels::radix_sort::RadixSort;
+use crate::kernels::radix_sort::{RadixSort, SortIo};
 use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
@@ -259,16 +259,8 @@ impl GridSample {
         let groups = groups_for(4 * n, ELEMENTWISE_WORKGROUP as usize);
         let keys = [bind("Points", points), bind("Keys", &inverse.keys), bind("Entries", &inverse.entries)];
         rec.dispatch(&self.inverse_keys, &keys, &params, groups);
-        self.sort.record(
-            rec,
-            &inverse.keys,
-            &inverse.entries,
-            &inverse.sorted_keys,
-            &inverse.sorted_entries,
-            4 * n,
-            texel_key_bits(texels),
-            &inverse.sort_scratch,
-        );
+        let io = SortIo::new(&inverse.keys, &inverse.entries, &inverse.sorted_keys, &inverse.sorted_entries);
+        self.sort.record(rec, io, 4 * n, texel_key_bits(texels), &inverse.sort_scratch);
         let ranges = [bind("Keys", &inverse.sorted_keys), bind("TexelRanges", &inverse.texel_ranges)];
         rec.dispatch(&self.inverse_ranges, &ranges, &params, groups);
     }

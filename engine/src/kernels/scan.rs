@@ -14,7 +14,7 @@
 //!   to 4M, 2 beyond).
 
 use crate::buffer::{Buffer, BufferRange};
-use crate::kernel::Kernel;
+use crate::kernel::{Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -55,11 +55,22 @@ pub fn level_counts(n: usize) -> Vec<usize> {
     levels
 }
 
-#[derive(Debug, Clone, Copy)]
-struct Pipelines<'a> {
-    reduce: &'a Kernel<ScanParams>,
-    downsweep: &'a Kernel<ScanParams>,
-    single: &'a Kernel<ScanParams>,
+/// The three kernels of one count source (the host's `n`, or `count[0]` on the GPU).
+#[derive(Debug, Clone)]
+struct Pipelines {
+    reduce: Kernel<ScanParams>,
+    downsweep: Kernel<ScanParams>,
+    single: Kernel<ScanParams>,
+}
+
+impl Pipelines {
+    fn new(ctx: &Context, [reduce, downsweep, single]: [&'static KernelDecl; 3]) -> Result<Self> {
+        Ok(Self {
+            reduce: Kernel::new(ctx, reduce)?,
+            downsweep: Kernel::new(ctx, downsweep)?,
+            single: Kernel::new(ctx, single)?,
+        })
+    }
 }
 
 /// The caller's scratch buffer from a word offset on.
@@ -88,12 +99,8 @@ struct Chunk<'a> {
 /// The scan kernels (direct and indirect-count variants).
 #[derive(Debug, Clone)]
 pub struct ExclusiveScan {
-    reduce: Kernel<ScanParams>,
-    downsweep: Kernel<ScanParams>,
-    single: Kernel<ScanParams>,
-    reduce_indirect: Kernel<ScanParams>,
-    downsweep_indirect: Kernel<ScanParams>,
-    single_indirect: Kernel<ScanParams>,
+    direct: Pipelines,
+    indirect: Pipelines,
     align_words: usize,
     chunk_words: usize,
 }
@@ -110,12 +117,8 @@ impl ExclusiveScan {
         );
         let chunk_words = ((caps.max_storage_buffer_range as usize / 4) / SCAN_BLOCK * SCAN_BLOCK).max(SCAN_BLOCK);
         Ok(Self {
-            reduce: Kernel::new(ctx, &SCAN_REDUCE)?,
-            downsweep: Kernel::new(ctx, &SCAN_DOWNSWEEP)?,
-            single: Kernel::new(ctx, &SCAN_SINGLE)?,
-            reduce_indirect: Kernel::new(ctx, &SCAN_REDUCE_INDIRECT)?,
-            downsweep_indirect: Kernel::new(ctx, &SCAN_DOWNSWEEP_INDIRECT)?,
-            single_indirect: Kernel::new(ctx, &SCAN_SINGLE_INDIRECT)?,
+            direct: Pipelines::new(ctx, [&SCAN_REDUCE, &SCAN_DOWNSWEEP, &SCAN_SINGLE])?,
+            indirect: Pipelines::new(ctx, [&SCAN_REDUCE_INDIRECT, &SCAN_DOWNSWEEP_INDIRECT, &SCAN_SINGLE_INDIRECT])?,
             align_words,
             chunk_words: chunk_words.min(u32::MAX as usize / 2),
         })
@@ -155,25 +158,7 @@ impl ExclusiveScan {
         total: Option<BufferRange<'_>>,
         scratch: &Buffer<u32>,
     ) {
-        assert!(
-            n <= src.len() && n <= dst.len(),
-            "scan of {n} words overflows src \"{}\" ({}) or dst \"{}\" ({})",
-            src.name(),
-            src.len(),
-            dst.name(),
-            dst.len()
-        );
-        let pipelines = Pipelines { reduce: &self.reduce, downsweep: &self.downsweep, single: &self.single };
-        self.record_chunks(
-            rec,
-            pipelines,
-            src.range(0, n),
-            dst.range(0, n),
-            n,
-            total,
-            Scratch { buffer: scratch, offset: 0 },
-            None,
-        );
+        self.record_buffers(rec, src, dst, n, total, scratch, None);
     }
 
     /// Records the scan of `n` words of a range into another (or the same) range, using
@@ -194,10 +179,8 @@ impl ExclusiveScan {
             "scan scratch offset {scratch_offset} is not aligned to {} words",
             self.align_words
         );
-        let pipelines = Pipelines { reduce: &self.reduce, downsweep: &self.downsweep, single: &self.single };
         self.record_chunks(
             rec,
-            pipelines,
             src.sub(0, 4 * n as u64),
             dst.sub(0, 4 * n as u64),
             n,
@@ -219,36 +202,34 @@ impl ExclusiveScan {
         total: Option<BufferRange<'_>>,
         scratch: &Buffer<u32>,
     ) {
-        assert!(
-            capacity <= src.len() && capacity <= dst.len(),
-            "scan capacity {capacity} overflows src \"{}\" ({}) or dst \"{}\" ({})",
-            src.name(),
-            src.len(),
-            dst.name(),
-            dst.len()
-        );
-        let pipelines = Pipelines {
-            reduce: &self.reduce_indirect,
-            downsweep: &self.downsweep_indirect,
-            single: &self.single_indirect,
-        };
-        self.record_chunks(
-            rec,
-            pipelines,
-            src.range(0, capacity),
-            dst.range(0, capacity),
-            capacity,
-            total,
-            Scratch { buffer: scratch, offset: 0 },
-            Some(count),
-        );
+        self.record_buffers(rec, src, dst, capacity, total, scratch, Some(count));
     }
 
+    /// The scan of the first `n` words of whole buffers, scratch from word 0 on; `count` as in
+    /// `record_chunks`.
+    #[allow(clippy::too_many_arguments)]
+    fn record_buffers<'a>(
+        &self,
+        rec: &mut Recorder,
+        src: &'a Buffer<u32>,
+        dst: &'a Buffer<u32>,
+        n: usize,
+        total: Option<BufferRange<'a>>,
+        scratch: &'a Buffer<u32>,
+        count: Option<BufferRange<'a>>,
+    ) {
+        src.assert_holds(n, format_args!("the source of a scan of {n} words"));
+        dst.assert_holds(n, format_args!("the destination of a scan of {n} words"));
+        let scratch = Scratch { buffer: scratch, offset: 0 };
+        self.record_chunks(rec, src.range(0, n), dst.range(0, n), n, total, scratch, count);
+    }
+
+    /// The scan of `n` words, with the indirect pipelines reading `count[0]` when `count` is
+    /// `Some` (`n` is then the capacity).
     #[allow(clippy::too_many_arguments)]
     fn record_chunks<'a>(
         &self,
         rec: &mut Recorder,
-        k: Pipelines<'_>,
         src: BufferRange<'a>,
         dst: BufferRange<'a>,
         n: usize,
@@ -278,18 +259,18 @@ impl ExclusiveScan {
                 carry_in: (c > 0).then(|| slot(c - 1)),
                 total: if last { total.unwrap_or_else(|| slot(c)) } else { slot(c) },
             };
-            self.record_chunk(rec, k, &chunk, scratch, count);
+            self.record_chunk(rec, &chunk, scratch, count);
         }
     }
 
     fn record_chunk<'a>(
         &self,
         rec: &mut Recorder,
-        k: Pipelines<'_>,
         chunk: &Chunk<'a>,
         scratch: Scratch<'a>,
         count: Option<BufferRange<'a>>,
     ) {
+        let k = if count.is_some() { &self.indirect } else { &self.direct };
         let levels = self.layout(chunk.len);
         let level_len = |level: usize| if level == 0 { chunk.len } else { levels[level - 1].1 };
         // Direct: `n` is the level's own count. Indirect: `n` is the chunk's capacity and the
@@ -311,7 +292,7 @@ impl ExclusiveScan {
         for level in 0..top {
             let input = if level == 0 { chunk.src } else { level_range(level) };
             let binds = with_count(vec![bind("Src", input), bind("BlockSums", level_range(level + 1))], count);
-            rec.dispatch(k.reduce, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
+            rec.dispatch(&k.reduce, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
         }
         let (top_src, top_dst) = if top == 0 { (chunk.src, chunk.dst) } else { (level_range(top), level_range(top)) };
         let flags = if chunk.carry_in.is_some() { SCAN_FLAG_CARRY_IN } else { 0 };
@@ -321,7 +302,7 @@ impl ExclusiveScan {
             vec![bind("Src", top_src), bind("Dst", top_dst), bind("Total", chunk.total), bind("CarryIn", carry)],
             count,
         );
-        rec.dispatch(k.single, &binds, &params(top, flags), 1);
+        rec.dispatch(&k.single, &binds, &params(top, flags), 1);
         for level in (0..top).rev() {
             let (input, output) =
                 if level == 0 { (chunk.src, chunk.dst) } else { (level_range(level), level_range(level)) };
@@ -329,7 +310,7 @@ impl ExclusiveScan {
                 vec![bind("Src", input), bind("BlockOffsets", level_range(level + 1)), bind("Dst", output)],
                 count,
             );
-            rec.dispatch(k.downsweep, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
+            rec.dispatch(&k.downsweep, &binds, &params(level, 0), groups_for(level_len(level), SCAN_BLOCK));
         }
     }
 }

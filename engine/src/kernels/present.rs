@@ -91,14 +91,8 @@ impl PresentPack {
         order: ByteOrder,
         pixels: &Buffer<u32>,
     ) {
-        assert!(
-            image.len() >= 3 * pixel_count && pixels.len() >= pixel_count,
-            "present pack of {pixel_count} pixels: \"{}\" has {} floats, \"{}\" {} words",
-            image.name(),
-            image.len(),
-            pixels.name(),
-            pixels.len()
-        );
+        image.assert_holds(3 * pixel_count, format_args!("the RGB planes of a present pack of {pixel_count} pixels"));
+        pixels.assert_holds(pixel_count, format_args!("the words of a present pack of {pixel_count} pixels"));
         if pixel_count == 0 {
             return;
         }

@@ -136,14 +136,9 @@ impl PackRgba {
         format: RgbaTexels,
         texels: &Buffer<u32>,
     ) {
-        assert!(
-            rgba.len() >= 4 * pixel_count && texels.len() >= format.words_per_pixel() * pixel_count,
-            "pack of {pixel_count} RGBA pixels: \"{}\" has {} floats, \"{}\" {} words",
-            rgba.name(),
-            rgba.len(),
-            texels.name(),
-            texels.len()
-        );
+        rgba.assert_holds(4 * pixel_count, format_args!("the RGBA planes of a pack of {pixel_count} pixels"));
+        let words = format.words_per_pixel() * pixel_count;
+        texels.assert_holds(words, format_args!("the texels of a pack of {pixel_count} pixels"));
         if pixel_count == 0 {
             return;
         }
@@ -159,7 +154,7 @@ impl PackRgba {
             blue_offset,
             alpha_offset,
         };
-        let words = texels.range(0, format.words_per_pixel() * pixel_count);
+        let words = texels.range(0, words);
         rec.dispatch(
             kernel,
             &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Alpha", alpha), bind("Texels", words)],

@@ -111,9 +111,10 @@ impl Project {
         }
     }
 
-    fn check_inputs(means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize) {
+    fn check_inputs(means: &Buffer<f32>, covariances: &Buffer<f32>, projection: &Projection, n: usize) {
         means.assert_holds(3 * n, format_args!("the means of {n} Gaussians"));
         covariances.assert_holds(6 * n, format_args!("the covariances of {n} Gaussians"));
+        assert!(n <= projection.capacity(), "projection outputs hold {} Gaussians, not {n}", projection.capacity());
     }
 
     /// Records the projection of the first `n` Gaussians into `out`.
@@ -126,8 +127,7 @@ impl Project {
         out: &Projection,
         n: usize,
     ) {
-        Self::check_inputs(means, covariances, n);
-        assert!(n <= out.capacity(), "projection outputs hold {} Gaussians, not {n}", out.capacity());
+        Self::check_inputs(means, covariances, out, n);
         if n == 0 {
             return;
         }
@@ -157,16 +157,12 @@ impl Project {
         d_covariances: &Buffer<f32>,
         n: usize,
     ) {
-        Self::check_inputs(means, covariances, n);
-        assert!(n <= forward.capacity(), "projection outputs hold {} Gaussians, not {n}", forward.capacity());
-        assert!(
-            grad.means2d.len() >= 2 * n && grad.conics.len() >= 3 * n && grad.depths.len() >= n,
-            "projection upstream gradients are smaller than {n} Gaussians"
-        );
-        assert!(
-            d_means.len() >= 3 * n && d_covariances.len() >= 6 * n,
-            "projection gradient outputs are smaller than {n} Gaussians"
-        );
+        Self::check_inputs(means, covariances, forward, n);
+        grad.means2d.assert_holds(2 * n, format_args!("the upstream means2d gradient of {n} Gaussians"));
+        grad.conics.assert_holds(3 * n, format_args!("the upstream conic gradient of {n} Gaussians"));
+        grad.depths.assert_holds(n, format_args!("the upstream depth gradient of {n} Gaussians"));
+        d_means.assert_holds(3 * n, format_args!("the mean gradients of {n} Gaussians"));
+        d_covariances.assert_holds(6 * n, format_args!("the covariance gradients of {n} Gaussians"));
         if n == 0 {
             return;
         }

@@ -36,6 +36,19 @@ pub struct SplatScene<'a> {
     pub n: usize,
 }
 
+impl<'a> SplatScene<'a> {
+    /// What the rasterizer composites of this scene, over its `projection`.
+    fn raster_inputs(&self, projection: &'a Projection) -> RasterInputs<'a> {
+        RasterInputs {
+            projection,
+            colors: self.colors,
+            opacities: self.opacities,
+            background: self.background,
+            n: self.n,
+        }
+    }
+}
+
 /// Gradient outputs of the whole pass (written, not accumulated).
 #[derive(Debug)]
 pub struct SplatGrads<'a> {
@@ -106,13 +119,7 @@ impl Splatter {
         rec.scope("splat.bin", |rec| {
             self.binning.record(rec, &frame.projection, scene.opacities, scene.n, &frame.bins)
         });
-        let inputs = RasterInputs {
-            projection: &frame.projection,
-            colors: scene.colors,
-            opacities: scene.opacities,
-            background: scene.background,
-            n: scene.n,
-        };
+        let inputs = scene.raster_inputs(&frame.projection);
         rec.scope("splat.rasterize", |rec| match host {
             None => self.rasterize.record(rec, &frame.bins, &inputs, &frame.outputs),
             Some(host) => self.rasterize.record_occluded(rec, &frame.bins, &inputs, &frame.outputs, host),
@@ -130,13 +137,7 @@ impl Splatter {
         grads: &SplatGrads<'_>,
     ) {
         assert!(!frame.forward_only, "a forward-only SplatFrame has no adjoint scratch: make it with SplatFrame::new");
-        let inputs = RasterInputs {
-            projection: &frame.projection,
-            colors: scene.colors,
-            opacities: scene.opacities,
-            background: scene.background,
-            n: scene.n,
-        };
+        let inputs = scene.raster_inputs(&frame.projection);
         let raster_grads = RasterGrads {
             means2d: &frame.d_means2d,
             conics: &frame.d_conics,

@@ -62,3 +62,36 @@ pub(crate) fn with_count<'a>(
     binds.extend(count.map(|c| crate::bind("Count", c)));
     binds
 }
+
+/// The kernels of `decls`, in order, for families that keep several pipelines of one
+/// push-constant type.
+pub(crate) fn kernels<P: crate::PushConstants, const N: usize>(
+    ctx: &crate::Context,
+    decls: [&'static crate::KernelDecl; N],
+) -> crate::Result<[crate::Kernel<P>; N]> {
+    let built = decls.into_iter().map(|decl| crate::Kernel::new(ctx, decl)).collect::<crate::Result<Vec<_>>>()?;
+    Ok(built.try_into().unwrap_or_else(|_| unreachable!("one kernel per declaration")))
+}
+
+/// A kernel that binds each plane of a planar buffer on its own ([`plane_binding`]), with the
+/// device's storage-buffer offset alignment those bindings start at.
+#[derive(Debug, Clone)]
+pub(crate) struct PlanarKernel<P: crate::PushConstants> {
+    pub kernel: crate::Kernel<P>,
+    alignment: u64,
+}
+
+impl<P: crate::PushConstants> PlanarKernel<P> {
+    pub fn new(ctx: &crate::Context, decl: &crate::KernelDecl) -> crate::Result<Self> {
+        Ok(Self { kernel: crate::Kernel::new(ctx, decl)?, alignment: ctx.caps().storage_buffer_offset_alignment })
+    }
+
+    /// The first `K` planes of `n` elements of `buffer`, each with its offset ([`plane_binding`]).
+    pub fn planes<'a, T: bytemuck::Pod, const K: usize>(
+        &self,
+        buffer: &'a crate::Buffer<T>,
+        n: usize,
+    ) -> [(crate::BufferRange<'a>, u32); K] {
+        std::array::from_fn(|k| plane_binding(buffer, k, n, self.alignment))
+    }
+}

@@ -12,11 +12,10 @@
 //! whose three planes together pass `maxStorageBufferRange` still packs.
 
 use crate::buffer::Buffer;
-use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, groups_for, PlanarKernel, ELEMENTWISE_WORKGROUP};
 
 pub use crate::kernels::generated::{PackParams, PRESENT_PACK};
 
@@ -68,17 +67,13 @@ pub fn unpack_rgb8(pixels: &[u32], order: ByteOrder) -> Vec<u8> {
 /// The pack kernel (module docs).
 #[derive(Debug, Clone)]
 pub struct PresentPack {
-    kernel: Kernel<PackParams>,
-    storage_alignment: u64,
+    kernel: PlanarKernel<PackParams>,
 }
 
 impl PresentPack {
     /// Creates the pipeline.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            kernel: Kernel::new(ctx, &PRESENT_PACK)?,
-            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
-        })
+        Ok(Self { kernel: PlanarKernel::new(ctx, &PRESENT_PACK)? })
     }
 
     /// Records `pixels[..n] = pack(image)` for the `n = pixel_count` pixels of the planar
@@ -98,8 +93,7 @@ impl PresentPack {
         }
         // Each plane is its own binding (module docs), starting at the aligned element at or
         // before it.
-        let plane = |k: usize| plane_binding(image, k, pixel_count, self.storage_alignment);
-        let ((red, _), (green, green_offset), (blue, blue_offset)) = (plane(0), plane(1), plane(2));
+        let [(red, _), (green, green_offset), (blue, blue_offset)] = self.kernel.planes(image, pixel_count);
         let params = PackParams {
             pixel_count: as_u32(pixel_count, "present pack pixels"),
             blue_first: u32::from(order == ByteOrder::Bgra),
@@ -107,7 +101,7 @@ impl PresentPack {
             blue_offset,
         };
         rec.dispatch(
-            &self.kernel,
+            &self.kernel.kernel,
             &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Pixels", pixels)],
             &params,
             groups_for(pixel_count, ELEMENTWISE_WORKGROUP as usize),

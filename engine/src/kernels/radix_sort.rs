@@ -28,7 +28,7 @@ use crate::kernel::{Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
 use crate::{Capabilities, Context, DeviceProfile, Result};
 
-use super::{as_u32, groups_for, with_count, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, groups_for, kernels, with_count, ELEMENTWISE_WORKGROUP};
 
 /// Pairs per workgroup tile.
 pub const RADIX_TILE: usize = 2048;
@@ -289,13 +289,10 @@ impl RadixSort {
     /// Creates the pipelines with the given way of writing tiles (both give the same result;
     /// the tests run both on every device).
     pub fn with_tile_write(ctx: &Context, tile_write: TileWrite) -> Result<Self> {
-        let pair = |decls: &'static [&KernelDecl; 2]| -> Result<[Kernel<RadixParams>; 2]> {
-            Ok([Kernel::new(ctx, decls[0])?, Kernel::new(ctx, decls[1])?])
-        };
         let downsweeps = &RADIX_DOWNSWEEPS[usize::from(tile_write == TileWrite::Direct)];
         Ok(Self {
-            upsweeps: [pair(&RADIX_UPSWEEPS[0])?, pair(&RADIX_UPSWEEPS[1])?],
-            downsweeps: [pair(&downsweeps[0])?, pair(&downsweeps[1])?, pair(&downsweeps[2])?],
+            upsweeps: [kernels(ctx, RADIX_UPSWEEPS[0])?, kernels(ctx, RADIX_UPSWEEPS[1])?],
+            downsweeps: [kernels(ctx, downsweeps[0])?, kernels(ctx, downsweeps[1])?, kernels(ctx, downsweeps[2])?],
             row_scan: Kernel::new(ctx, &RADIX_ROW_SCAN)?,
             float_keys: Kernel::new(ctx, &FLOAT_KEYS)?,
             tile_write,

@@ -19,7 +19,7 @@ use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
 use super::generated::SCAN_FLAG_CARRY_IN;
-use super::{as_u32, groups_for, with_count};
+use super::{as_u32, groups_for, kernels, with_count};
 
 /// Words per scan block.
 pub const SCAN_BLOCK: usize = 2048;
@@ -65,11 +65,8 @@ struct Pipelines {
 
 impl Pipelines {
     fn new(ctx: &Context, [reduce, downsweep, single]: [&'static KernelDecl; 3]) -> Result<Self> {
-        Ok(Self {
-            reduce: Kernel::new(ctx, reduce)?,
-            downsweep: Kernel::new(ctx, downsweep)?,
-            single: Kernel::new(ctx, single)?,
-        })
+        let [reduce, downsweep, single] = kernels(ctx, [reduce, downsweep, single])?;
+        Ok(Self { reduce, downsweep, single })
     }
 }
 

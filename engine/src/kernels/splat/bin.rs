@@ -32,7 +32,7 @@ use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::{RadixSort, SortIo};
 use crate::kernels::scan::ExclusiveScan;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, groups_for, kernels, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, LoadPath, Result};
 
@@ -273,11 +273,12 @@ impl Bins {
 impl TileBinning {
     /// Creates the pipelines (and the sort and scan they use).
     pub fn new(ctx: &Context) -> Result<Self> {
+        let [keys, count, emit, ranges] = kernels(ctx, [&BIN_KEYS, &BIN_COUNT, &BIN_EMIT, &BIN_RANGES])?;
         Ok(Self {
-            keys: Kernel::new(ctx, &BIN_KEYS)?,
-            count: Kernel::new(ctx, &BIN_COUNT)?,
-            emit: Kernel::new(ctx, &BIN_EMIT)?,
-            ranges: Kernel::new(ctx, &BIN_RANGES)?,
+            keys,
+            count,
+            emit,
+            ranges,
             sort: RadixSort::new(ctx)?,
             scan: ExclusiveScan::new(ctx)?,
             fill: Fill::new(ctx)?,

@@ -21,11 +21,10 @@
 //!   tiled past 65,535 workgroups; every plane is its own binding.
 
 use crate::buffer::{Buffer, MemoryKind};
-use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
+use super::super::{as_u32, groups_for, PlanarKernel, ELEMENTWISE_WORKGROUP};
 use super::rasterize::RasterOutputs;
 
 pub use crate::kernels::generated::{CompositeParams, SPLAT_COMPOSITE as COMPOSITE};
@@ -89,17 +88,13 @@ pub fn composite_cpu(premultiplied: &[f32], final_t: &[f32], depth_sum: &[f32], 
 /// The composite pipeline (module docs).
 #[derive(Debug, Clone)]
 pub struct Composite {
-    kernel: Kernel<CompositeParams>,
-    storage_alignment: u64,
+    kernel: PlanarKernel<CompositeParams>,
 }
 
 impl Composite {
     /// Creates the pipeline.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            kernel: Kernel::new(ctx, &COMPOSITE)?,
-            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
-        })
+        Ok(Self { kernel: PlanarKernel::new(ctx, &COMPOSITE)? })
     }
 
     /// Records the outputs of the render in `raster` (an RGB render with its depth plane, over
@@ -107,18 +102,17 @@ impl Composite {
     pub fn record(&self, rec: &mut Recorder, raster: &RasterOutputs, background: &Buffer<f32>, out: &CompositeOutputs) {
         let n = raster.width as usize * raster.height as usize;
         assert_eq!(out.pixels, n, "composite outputs were sized for {} pixels, not {n}", out.pixels);
-        assert!(
-            raster.image.len() >= 3 * n && raster.final_t.len() >= n && raster.depth.len() >= n,
-            "the composite reads an RGB render with its depth plane of {n} pixels"
-        );
-        assert!(background.len() >= 3, "background \"{}\" holds fewer than 3 floats", background.name());
+        // The composite reads an RGB render with its depth plane.
+        raster.image.assert_holds(3 * n, format_args!("the RGB planes of a composite of {n} pixels"));
+        raster.final_t.assert_holds(n, format_args!("the final transmittance of a composite of {n} pixels"));
+        raster.depth.assert_holds(n, format_args!("the depth plane of a composite of {n} pixels"));
+        background.assert_holds(3, "an RGB background");
         if n == 0 {
             return;
         }
-        let plane = |buffer, k| plane_binding(buffer, k, n, self.storage_alignment);
-        let [(pr, _), (pg, pg_at), (pb, pb_at)] = [0, 1, 2].map(|k| plane(&raster.image, k));
-        let [(br, _), (bg, bg_at), (bb, bb_at)] = [0, 1, 2].map(|k| plane(&out.baked, k));
-        let [(rr, _), (rg, rg_at), (rb, rb_at), (ra, ra_at)] = [0, 1, 2, 3].map(|k| plane(&out.rgba, k));
+        let [(pr, _), (pg, pg_at), (pb, pb_at)] = self.kernel.planes(&raster.image, n);
+        let [(br, _), (bg, bg_at), (bb, bb_at)] = self.kernel.planes(&out.baked, n);
+        let [(rr, _), (rg, rg_at), (rb, rb_at), (ra, ra_at)] = self.kernel.planes(&out.rgba, n);
         let binds = [
             bind("PremultipliedR", pr),
             bind("PremultipliedG", pg),
@@ -145,6 +139,6 @@ impl Composite {
             rgba_b_offset: rb_at,
             rgba_a_offset: ra_at,
         };
-        rec.dispatch(&self.kernel, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        rec.dispatch(&self.kernel.kernel, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
     }
 }

@@ -14,11 +14,10 @@
 use ash::vk;
 
 use crate::buffer::Buffer;
-use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
+use super::super::{as_u32, groups_for, PlanarKernel, ELEMENTWISE_WORKGROUP};
 
 pub use crate::kernels::generated::{PackRgbaParams, PACK_RGBA16F, PACK_RGBA8};
 
@@ -112,19 +111,14 @@ pub fn pack_rgba_cpu(rgba: &[f32], texels: RgbaTexels) -> Vec<u32> {
 /// The pack pipelines (module docs).
 #[derive(Debug, Clone)]
 pub struct PackRgba {
-    unorm8: Kernel<PackRgbaParams>,
-    half: Kernel<PackRgbaParams>,
-    storage_alignment: u64,
+    unorm8: PlanarKernel<PackRgbaParams>,
+    half: PlanarKernel<PackRgbaParams>,
 }
 
 impl PackRgba {
     /// Creates both pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            unorm8: Kernel::new(ctx, &PACK_RGBA8)?,
-            half: Kernel::new(ctx, &PACK_RGBA16F)?,
-            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
-        })
+        Ok(Self { unorm8: PlanarKernel::new(ctx, &PACK_RGBA8)?, half: PlanarKernel::new(ctx, &PACK_RGBA16F)? })
     }
 
     /// Records `texels[..] = pack(rgba)` for `pixel_count` pixels of the planar `rgba`.
@@ -147,7 +141,7 @@ impl PackRgba {
             RgbaTexels::Half => &self.half,
         };
         let [(red, _), (green, green_offset), (blue, blue_offset), (alpha, alpha_offset)] =
-            [0, 1, 2, 3].map(|k| plane_binding(rgba, k, pixel_count, self.storage_alignment));
+            kernel.planes(rgba, pixel_count);
         let params = PackRgbaParams {
             pixel_count: as_u32(pixel_count, "packed pixels"),
             green_offset,
@@ -156,7 +150,7 @@ impl PackRgba {
         };
         let words = texels.range(0, words);
         rec.dispatch(
-            kernel,
+            &kernel.kernel,
             &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Alpha", alpha), bind("Texels", words)],
             &params,
             groups_for(pixel_count, ELEMENTWISE_WORKGROUP as usize),

@@ -208,29 +208,16 @@ impl Rasterize {
             out.height
         );
         assert!(inputs.projection.capacity() >= n, "projection holds fewer than {n} Gaussians");
-        assert!(
-            inputs.colors.len() >= c * n,
-            "colors \"{}\" holds {} floats; {n} Gaussians × {c} need {}",
-            inputs.colors.name(),
-            inputs.colors.len(),
-            c * n
-        );
-        assert!(
-            inputs.opacities.len() >= n,
-            "opacities \"{}\" holds {} floats, not {n}",
-            inputs.opacities.name(),
-            inputs.opacities.len()
-        );
-        assert!(inputs.background.len() >= c, "background holds {} floats, not {c}", inputs.background.len());
-        let pixels = out.width as usize * out.height as usize;
-        assert!(
-            out.image.len() >= c * pixels
-                && out.alpha.len() >= pixels
-                && (!self.format.depth || out.depth.len() >= pixels),
-            "raster outputs are smaller than {}×{}",
-            out.width,
-            out.height
-        );
+        inputs.colors.assert_holds(c * n, format_args!("the {c} colours of {n} Gaussians"));
+        inputs.opacities.assert_holds(n, format_args!("the opacities of {n} Gaussians"));
+        inputs.background.assert_holds(c, format_args!("a background of {c} channels"));
+        let (width, height) = (out.width, out.height);
+        let pixels = width as usize * height as usize;
+        out.image.assert_holds(c * pixels, format_args!("the {c} colour planes of a {width}×{height} render"));
+        out.alpha.assert_holds(pixels, format_args!("the alpha plane of a {width}×{height} render"));
+        if self.format.depth {
+            out.depth.assert_holds(pixels, format_args!("the depth plane of a {width}×{height} render"));
+        }
     }
 
     fn params(inputs: &RasterInputs<'_>, out: &RasterOutputs, partials_per_slot: usize) -> RasterizeParams {
@@ -331,7 +318,7 @@ impl Rasterize {
         let occluded = host.map(|h| {
             let kernels = self.occluded.as_ref().expect("build the rasterizer with_occlusion to record behind a depth");
             let pixels = out.width as usize * out.height as usize;
-            assert!(h.depth.len() >= pixels, "the host depth \"{}\" holds fewer than {pixels} pixels", h.depth.name());
+            h.depth.assert_holds(pixels, format_args!("the host depth of {pixels} pixels"));
             if let Err(e) = h.convention.check() {
                 panic!("{e}");
             }
@@ -400,19 +387,14 @@ impl Rasterize {
         self.check(bins, inputs, out);
         let (n, c) = (inputs.n, self.format.channels);
         let pixels = out.width as usize * out.height as usize;
-        assert!(
-            upstream.image.len() >= c * pixels && upstream.alpha.len() >= pixels,
-            "upstream image gradients are smaller than {}×{}",
-            out.width,
-            out.height
-        );
-        assert!(
-            grads.means2d.len() >= 2 * n
-                && grads.conics.len() >= 3 * n
-                && grads.colors.len() >= c * n
-                && grads.opacities.len() >= n,
-            "rasterizer gradient outputs are smaller than {n} Gaussians"
-        );
+        upstream
+            .image
+            .assert_holds(c * pixels, format_args!("the upstream gradient of {c} colour planes of {pixels} pixels"));
+        upstream.alpha.assert_holds(pixels, format_args!("the upstream alpha gradient of {pixels} pixels"));
+        grads.means2d.assert_holds(2 * n, format_args!("the means2d gradients of {n} Gaussians"));
+        grads.conics.assert_holds(3 * n, format_args!("the conic gradients of {n} Gaussians"));
+        grads.colors.assert_holds(c * n, format_args!("the colour gradients of {n} Gaussians"));
+        grads.opacities.assert_holds(n, format_args!("the opacity gradients of {n} Gaussians"));
         assert!(
             partials.capacity >= bins.capacity() && partials.planes.len() == 6 + c + usize::from(self.format.depth),
             "the partials hold {} intersections of {} planes; the bins {} of this format",
@@ -423,7 +405,8 @@ impl Rasterize {
         let depth = self.format.depth.then(|| {
             let d_depth = upstream.depth.expect("the depth plane is rendered: pass its upstream gradient");
             let d_depths = grads.depths.expect("the depth plane is rendered: pass a depths gradient buffer");
-            assert!(d_depth.len() >= pixels && d_depths.len() >= n, "depth gradients are too small");
+            d_depth.assert_holds(pixels, format_args!("the upstream depth gradient of {pixels} pixels"));
+            d_depths.assert_holds(n, format_args!("the depth gradients of {n} Gaussians"));
             (d_depth, d_depths)
         });
         if n == 0 {

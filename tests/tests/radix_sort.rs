@@ -6,7 +6,7 @@
 
 use engine::kernels::radix_sort::{
     f32_to_ordered_u32, ordered_u32_to_f32, passes, passes_u64, positive_f32_to_u32, radix_sort_cpu,
-    radix_sort_u64_cpu, FloatKeyMode, RadixSort, TileWrite, MAX_PASS_BITS,
+    radix_sort_u64_cpu, FloatKeyMode, RadixSort, SortIo, TileWrite, MAX_PASS_BITS,
 };
 use engine::{Buffer, DeviceProfile, Recorder};
 use texavatars_tests::{alloc, gpu, record_and_read, record_unsubmitted, upload, Gpu, Rng};
@@ -31,17 +31,17 @@ trait SortKey: bytemuck::Pod + PartialEq + std::fmt::Debug + std::fmt::LowerHex 
 }
 
 macro_rules! sort_key {
-    ($key:ty, $scratch:ident, $record:ident, $record_indirect:ident, $cpu:ident) => {
+    ($key:ty, $scratch:ident, $cpu:ident) => {
         impl SortKey for $key {
             fn scratch_requirements(sort: &RadixSort, n: usize) -> usize {
                 sort.$scratch(n)
             }
 
             fn record(sort: &RadixSort, rec: &mut Recorder, b: &SortBuffers<Self>, key_bits: u32) {
-                let (ki, vi, ko, vo, scratch) = (&b.keys_in, &b.values_in, &b.keys_out, &b.values_out, &b.scratch);
+                let io = SortIo::new(&b.keys_in, &b.values_in, &b.keys_out, &b.values_out);
                 match &b.count {
-                    None => sort.$record(rec, ki, vi, ko, vo, b.n, key_bits, scratch),
-                    Some(count) => sort.$record_indirect(rec, ki, vi, ko, vo, b.n, count.whole(), key_bits, scratch),
+                    None => sort.record(rec, io, b.n, key_bits, &b.scratch),
+                    Some(count) => sort.record_indirect(rec, io, b.n, count.whole(), key_bits, &b.scratch),
                 }
             }
 
@@ -52,8 +52,8 @@ macro_rules! sort_key {
     };
 }
 
-sort_key!(u32, scratch_requirements, record, record_indirect, radix_sort_cpu);
-sort_key!(u64, scratch_requirements_u64, record_u64, record_u64_indirect, radix_sort_u64_cpu);
+sort_key!(u32, scratch_requirements, radix_sort_cpu);
+sort_key!(u64, scratch_requirements_u64, radix_sort_u64_cpu);
 
 /// Sorts on the GPU and checks that the input keys are left as they were.
 fn sort_on_gpu<K: SortKey>(
@@ -359,8 +359,14 @@ fn float_key_maps_preserve_order_on_cpu_and_gpu() {
 fn aliased_outputs_are_a_caller_bug() {
     record_unsubmitted(|gpu, rec| {
         let sort = RadixSort::new(gpu).unwrap();
-        let (keys, values) = (alloc(gpu, 10, "keys"), alloc(gpu, 10, "values"));
-        sort.record(rec, &keys, &values, &keys, &values, 10, 32, &alloc(gpu, sort.scratch_requirements(10), "scratch"));
+        let (keys, values) = (alloc::<u32>(gpu, 10, "keys"), alloc::<u32>(gpu, 10, "values"));
+        sort.record(
+            rec,
+            SortIo::new(&keys, &values, &keys, &values),
+            10,
+            32,
+            &alloc(gpu, sort.scratch_requirements(10), "scratch"),
+        );
     });
 }
 

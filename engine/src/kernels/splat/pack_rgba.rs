@@ -14,11 +14,10 @@
 use ash::vk;
 
 use crate::buffer::Buffer;
-use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
+use super::super::{as_u32, groups_for, PlanarKernel, ELEMENTWISE_WORKGROUP};
 
 pub use crate::kernels::generated::{PackRgbaParams, PACK_RGBA16F, PACK_RGBA8};
 
@@ -112,19 +111,14 @@ pub fn pack_rgba_cpu(rgba: &[f32], texels: RgbaTexels) -> Vec<u32> {
 /// The pack pipelines (module docs).
 #[derive(Debug, Clone)]
 pub struct PackRgba {
-    unorm8: Kernel<PackRgbaParams>,
-    half: Kernel<PackRgbaParams>,
-    storage_alignment: u64,
+    unorm8: PlanarKernel<PackRgbaParams>,
+    half: PlanarKernel<PackRgbaParams>,
 }
 
 impl PackRgba {
     /// Creates both pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            unorm8: Kernel::new(ctx, &PACK_RGBA8)?,
-            half: Kernel::new(ctx, &PACK_RGBA16F)?,
-            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
-        })
+        Ok(Self { unorm8: PlanarKernel::new(ctx, &PACK_RGBA8)?, half: PlanarKernel::new(ctx, &PACK_RGBA16F)? })
     }
 
     /// Records `texels[..] = pack(rgba)` for `pixel_count` pixels of the planar `rgba`.
@@ -136,14 +130,9 @@ impl PackRgba {
         format: RgbaTexels,
         texels: &Buffer<u32>,
     ) {
-        assert!(
-            rgba.len() >= 4 * pixel_count && texels.len() >= format.words_per_pixel() * pixel_count,
-            "pack of {pixel_count} RGBA pixels: \"{}\" has {} floats, \"{}\" {} words",
-            rgba.name(),
-            rgba.len(),
-            texels.name(),
-            texels.len()
-        );
+        rgba.assert_holds(4 * pixel_count, format_args!("the RGBA planes of a pack of {pixel_count} pixels"));
+        let words = format.words_per_pixel() * pixel_count;
+        texels.assert_holds(words, format_args!("the texels of a pack of {pixel_count} pixels"));
         if pixel_count == 0 {
             return;
         }
@@ -152,16 +141,16 @@ impl PackRgba {
             RgbaTexels::Half => &self.half,
         };
         let [(red, _), (green, green_offset), (blue, blue_offset), (alpha, alpha_offset)] =
-            [0, 1, 2, 3].map(|k| plane_binding(rgba, k, pixel_count, self.storage_alignment));
+            kernel.planes(rgba, pixel_count);
         let params = PackRgbaParams {
             pixel_count: as_u32(pixel_count, "packed pixels"),
             green_offset,
             blue_offset,
             alpha_offset,
         };
-        let words = texels.range(0, format.words_per_pixel() * pixel_count);
+        let words = texels.range(0, words);
         rec.dispatch(
-            kernel,
+            &kernel.kernel,
             &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Alpha", alpha), bind("Texels", words)],
             &params,
             groups_for(pixel_count, ELEMENTWISE_WORKGROUP as usize),

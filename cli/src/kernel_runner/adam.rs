@@ -9,11 +9,10 @@
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig, AdamGroup};
 use engine::Recorder;
 
-use super::tensors::{Dim, Outputs};
+use super::dims::N;
+use super::tensors::Outputs;
 use super::texel::{download, scratch, upload};
 use super::{f32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
-
-const N: Dim = Dim::Named("N");
 
 const PARAM: TensorInfo = f32_tensor("param", &[N]);
 const GRAD: TensorInfo = f32_tensor("grad", &[N]);

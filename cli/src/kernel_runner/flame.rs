@@ -8,17 +8,13 @@ use std::path::Path;
 use texavatars::flame::FlameModel;
 use texavatars::flame::FlameParams;
 
+use super::dims::{D3, E, S, V};
 use super::tensors::{Dim, Outputs};
 use super::{KernelInfo, RunnerError, Session, TensorInfo};
 
 const fn f64_tensor(name: &'static str, dims: &'static [Dim]) -> TensorInfo {
     TensorInfo { name, dtype: "float64", dims }
 }
-
-const V: Dim = Dim::Named("V");
-const S: Dim = Dim::Named("S");
-const E: Dim = Dim::Named("E");
-const D3: Dim = Dim::Fixed(3);
 
 /// FLAME skinning.
 pub static FLAME_LBS: KernelInfo = KernelInfo {
@@ -57,17 +53,7 @@ fn run_flame_lbs(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         .map_err(|e| RunnerError::BadParam { name: "model arrays".into(), reason: e.message })?;
     let nv = model.vertex_count();
     let static_offset = s.input.f64("static_offset", &[Dim::Fixed(nv), D3], &mut Default::default())?;
-    let suffixes: Vec<String> = if s.input.has("shape") {
-        vec![String::new()]
-    } else {
-        (0..).map(|k| format!("_{k}")).take_while(|sfx| s.input.has(&format!("shape{sfx}"))).collect()
-    };
-    if suffixes.is_empty() {
-        return Err(RunnerError::MissingTensor {
-            name: "shape (or shape_0, shape_1, ...)".into(),
-            shape: "[S]".into(),
-        });
-    }
+    let suffixes = s.input.suffixes("shape", "[S]")?;
     let mut cases = Vec::new();
     for sfx in &suffixes {
         let one = |name: &str| format!("{name}{sfx}");

@@ -3,17 +3,14 @@
 use engine::kernels::loss::photometric::{GradMode, GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LossWeights, LOSS_VALUES};
 
-use super::tensors::{Dim, Outputs};
+use super::dims::{C, D1, H, W};
+use super::tensors::Outputs;
 use super::texel::{download, scratch, upload};
 use super::{f32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
 
-const C: Dim = Dim::Named("C");
-const H: Dim = Dim::Named("H");
-const W: Dim = Dim::Named("W");
-
 const IMAGE: TensorInfo = f32_tensor("image", &[C, H, W]);
 const TARGET: TensorInfo = f32_tensor("target", &[C, H, W]);
-const D_SSIM: TensorInfo = f32_tensor("d_ssim", &[Dim::Fixed(1)]);
+const D_SSIM: TensorInfo = f32_tensor("d_ssim", &[D1]);
 
 /// SSIM of an image against a target.
 pub static SSIM: KernelInfo = KernelInfo {
@@ -21,7 +18,7 @@ pub static SSIM: KernelInfo = KernelInfo {
     about: "3DGS ssim(): 11x11 Gaussian window (sigma 1.5), zero padding, mean over channels and pixels; adjoint to image (d_ssim optional, default 1)",
     params: &[],
     inputs: &[IMAGE, TARGET],
-    outputs: &[f32_tensor("ssim", &[Dim::Fixed(1)])],
+    outputs: &[f32_tensor("ssim", &[D1])],
     upstream: &[D_SSIM],
     grads: &[f32_tensor("d_image", &[C, H, W])],
     unit: "pixels",

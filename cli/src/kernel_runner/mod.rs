@@ -8,6 +8,7 @@
 
 mod adam;
 pub mod cli;
+mod dims;
 mod flame;
 mod loss;
 mod nn;

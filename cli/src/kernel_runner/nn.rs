@@ -14,25 +14,10 @@ use engine::kernels::nn::resize::{Resize, ResizeShape};
 use engine::kernels::nn::{Activation, LayerShape, LEAKY_SLOPE};
 use engine::{Buffer, Recorder};
 
+use super::dims::{C, CIN, COUT, D3, D4, H, H2, HX2, IN, OH, OUT, OW, W, W2, WX2};
 use super::tensors::{shape_text, Dim, Outputs};
 use super::texel::{download, scratch, upload};
 use super::{f32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
-
-const IN: Dim = Dim::Named("In");
-const OUT: Dim = Dim::Named("Out");
-const CIN: Dim = Dim::Named("Cin");
-const COUT: Dim = Dim::Named("Cout");
-const C: Dim = Dim::Named("C");
-const H: Dim = Dim::Named("H");
-const W: Dim = Dim::Named("W");
-const H2: Dim = Dim::Named("ceil(H/2)");
-const W2: Dim = Dim::Named("ceil(W/2)");
-const HX2: Dim = Dim::Named("2H");
-const WX2: Dim = Dim::Named("2W");
-const OH: Dim = Dim::Named("OH");
-const OW: Dim = Dim::Named("OW");
-const K3: Dim = Dim::Fixed(3);
-const K4: Dim = Dim::Fixed(4);
 
 const SLOPE: (&str, &str) = ("slope", "LeakyReLU negative slope, > 0; 1 = identity (default 0.2, as in the reference)");
 
@@ -220,7 +205,7 @@ fn run_linear(s: &Session<'_>) -> Result<Outputs, RunnerError> {
 }
 
 const C2_X: TensorInfo = f32_tensor("x", &[CIN, H, W]);
-const C2_V: TensorInfo = f32_tensor("v", &[COUT, CIN, K3, K3]);
+const C2_V: TensorInfo = f32_tensor("v", &[COUT, CIN, D3, D3]);
 const C2_G: TensorInfo = f32_tensor("g", &[COUT]);
 const C2_BIAS: TensorInfo = f32_tensor("bias", &[COUT]);
 const C2_D_Y_S1: TensorInfo = f32_tensor("d_y_s1", &[COUT, H, W]);
@@ -236,11 +221,11 @@ pub static CONV2D_WN: KernelInfo = KernelInfo {
     upstream: &[C2_D_Y_S1, C2_D_Y_S2],
     grads: &[
         f32_tensor("d_x_s1", &[CIN, H, W]),
-        f32_tensor("d_v_s1", &[COUT, CIN, K3, K3]),
+        f32_tensor("d_v_s1", &[COUT, CIN, D3, D3]),
         f32_tensor("d_g_s1", &[COUT]),
         f32_tensor("d_bias_s1", &[COUT]),
         f32_tensor("d_x_s2", &[CIN, H, W]),
-        f32_tensor("d_v_s2", &[COUT, CIN, K3, K3]),
+        f32_tensor("d_v_s2", &[COUT, CIN, D3, D3]),
         f32_tensor("d_g_s2", &[COUT]),
         f32_tensor("d_bias_s2", &[COUT]),
     ],
@@ -272,7 +257,7 @@ fn run_conv2d(s: &Session<'_>) -> Result<Outputs, RunnerError> {
 }
 
 const CT_X: TensorInfo = f32_tensor("x", &[CIN, H, W]);
-const CT_V: TensorInfo = f32_tensor("v", &[CIN, COUT, K4, K4]);
+const CT_V: TensorInfo = f32_tensor("v", &[CIN, COUT, D4, D4]);
 const CT_G: TensorInfo = f32_tensor("g", &[COUT]);
 const CT_BIAS: TensorInfo = f32_tensor("bias", &[COUT, HX2, WX2]);
 const CT_D_Y: TensorInfo = f32_tensor("d_y", &[COUT, HX2, WX2]);
@@ -287,7 +272,7 @@ pub static CONV_TRANSPOSE_WNUB: KernelInfo = KernelInfo {
     upstream: &[CT_D_Y],
     grads: &[
         f32_tensor("d_x", &[CIN, H, W]),
-        f32_tensor("d_v", &[CIN, COUT, K4, K4]),
+        f32_tensor("d_v", &[CIN, COUT, D4, D4]),
         f32_tensor("d_g", &[COUT]),
         f32_tensor("d_bias", &[COUT, HX2, WX2]),
     ],

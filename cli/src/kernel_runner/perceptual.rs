@@ -13,14 +13,10 @@ use engine::kernels::perceptual::weights::VggWeights;
 use engine::kernels::perceptual::ImageGrad;
 use engine::Buffer;
 
-use super::tensors::{Dim, Outputs, Sizes};
+use super::dims::{D1, D3, H, W};
+use super::tensors::{Outputs, Sizes};
 use super::texel::{download, scratch, upload};
 use super::{f32_tensor, KernelInfo, RunnerError, Session};
-
-const D3: Dim = Dim::Fixed(3);
-const H: Dim = Dim::Named("H");
-const W: Dim = Dim::Named("W");
-const ONE: Dim = Dim::Fixed(1);
 
 /// LPIPS and the pyramid perceptual loss.
 pub static PERCEPTUAL: KernelInfo = KernelInfo {
@@ -28,7 +24,7 @@ pub static PERCEPTUAL: KernelInfo = KernelInfo {
     about: "LPIPS-VGG v0.1 and the VGG16 pyramid perceptual loss (4 scales, 5 taps, 10 * L1) of image vs target in [0, 1]; adjoint to image; pairs unsuffixed or _0, _1, ... (each its own H x W; LPIPS >= 16, perceptual >= 128)",
     params: &[],
     inputs: &[f32_tensor("image[_k]", &[D3, H, W]), f32_tensor("target[_k]", &[D3, H, W])],
-    outputs: &[f32_tensor("lpips[_k]", &[ONE]), f32_tensor("perceptual[_k]", &[ONE])],
+    outputs: &[f32_tensor("lpips[_k]", &[D1]), f32_tensor("perceptual[_k]", &[D1])],
     upstream: &[],
     grads: &[f32_tensor("d_lpips[_k]", &[D3, H, W]), f32_tensor("d_perceptual[_k]", &[D3, H, W])],
     unit: "pixels",
@@ -48,17 +44,7 @@ struct Pair {
 }
 
 fn run_perceptual(s: &Session<'_>) -> Result<Outputs, RunnerError> {
-    let suffixes: Vec<String> = if s.input.has("image") {
-        vec![String::new()]
-    } else {
-        (0..).map(|k| format!("_{k}")).take_while(|sfx| s.input.has(&format!("image{sfx}"))).collect()
-    };
-    if suffixes.is_empty() {
-        return Err(RunnerError::MissingTensor {
-            name: "image (or image_0, image_1, ...)".into(),
-            shape: "[3, H, W]".into(),
-        });
-    }
+    let suffixes = s.input.suffixes("image", "[3, H, W]")?;
     let mut pairs = Vec::new();
     for sfx in suffixes {
         // Each pair binds its own H and W; image and target must agree.

@@ -7,18 +7,10 @@ use engine::kernels::splat::rasterize::{
 };
 use engine::kernels::splat::{ProjectCamera, EPS_2D};
 
-use super::tensors::{interleaved, planar, Dim, Outputs};
+use super::dims::{C, D2, D3, D4, D6, H, N, W};
+use super::tensors::{interleaved, planar, Outputs};
 use super::texel::{download, scratch, upload};
 use super::{f32_tensor, i32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
-
-const N: Dim = Dim::Named("N");
-const C: Dim = Dim::Named("C");
-const H: Dim = Dim::Named("H");
-const W: Dim = Dim::Named("W");
-const D2: Dim = Dim::Fixed(2);
-const D3: Dim = Dim::Fixed(3);
-const D4: Dim = Dim::Fixed(4);
-const D6: Dim = Dim::Fixed(6);
 
 const P_MEANS: TensorInfo = f32_tensor("means", &[N, D3]);
 const P_COV6: TensorInfo = f32_tensor("cov6", &[N, D6]);

@@ -22,6 +22,28 @@ pub enum Data {
     F64(Vec<f64>),
 }
 
+impl Data {
+    /// The refusal of tensor `name`, of this dtype, where `expected` was asked for.
+    fn not(&self, expected: &'static str, name: &str) -> RunnerError {
+        let got = match self {
+            Data::F32(_) => "float32",
+            Data::I32(_) => "int32",
+            Data::F64(_) => "float64",
+        };
+        RunnerError::WrongDtype { name: name.to_string(), expected, got }
+    }
+}
+
+/// `values`, unless one is NaN or infinite: the first such is refused (its value as a float32).
+fn finite<T: Copy + Into<f64>>(name: &str, values: &[T]) -> Result<Vec<T>, RunnerError> {
+    match values.iter().position(|&x| !x.into().is_finite()) {
+        Some(index) => {
+            Err(RunnerError::NonFinite { name: name.to_string(), index, value: values[index].into() as f32 })
+        }
+        None => Ok(values.to_vec()),
+    }
+}
+
 /// An input file: tensors by name, and metadata.
 #[derive(Debug, Default)]
 pub struct TensorFile {
@@ -99,6 +121,23 @@ impl TensorFile {
         self.tensors.contains_key(name)
     }
 
+    /// The suffixes of a file of several cases: `""` when it holds `first` itself, else `_0`,
+    /// `_1`, … as long as `first_k` is there; none at all is refused, naming `first`'s `shape`.
+    pub fn suffixes(&self, first: &str, shape: &str) -> Result<Vec<String>, RunnerError> {
+        let suffixes: Vec<String> = if self.has(first) {
+            vec![String::new()]
+        } else {
+            (0..).map(|k| format!("_{k}")).take_while(|sfx| self.has(&format!("{first}{sfx}"))).collect()
+        };
+        if suffixes.is_empty() {
+            return Err(RunnerError::MissingTensor {
+                name: format!("{first} (or {first}_0, {first}_1, ...)"),
+                shape: shape.into(),
+            });
+        }
+        Ok(suffixes)
+    }
+
     /// Adds a float32 tensor (for callers building inputs in memory).
     pub fn insert_f32(&mut self, name: &str, shape: Vec<usize>, data: Vec<f32>) {
         self.tensors.insert(name.to_string(), (shape, Data::F32(data)));
@@ -147,32 +186,16 @@ impl TensorFile {
     /// A float32 tensor of the given shape pattern; non-finite elements are refused.
     pub fn f32(&self, name: &str, dims: &[Dim], sizes: &mut Sizes) -> Result<Vec<f32>, RunnerError> {
         match &self.shaped(name, dims, sizes)?.1 {
-            Data::F32(v) => {
-                if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                    return Err(RunnerError::NonFinite { name: name.to_string(), index: i, value: v[i] });
-                }
-                Ok(v.clone())
-            }
-            Data::I32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float32", got: "int32" }),
-            Data::F64(_) => {
-                Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float32", got: "float64" })
-            }
+            Data::F32(v) => finite(name, v),
+            other => Err(other.not("float32", name)),
         }
     }
 
     /// A float64 tensor of the given shape pattern; non-finite elements are refused.
     pub fn f64(&self, name: &str, dims: &[Dim], sizes: &mut Sizes) -> Result<Vec<f64>, RunnerError> {
         match &self.shaped(name, dims, sizes)?.1 {
-            Data::F64(v) => {
-                if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                    return Err(RunnerError::NonFinite { name: name.to_string(), index: i, value: v[i] as f32 });
-                }
-                Ok(v.clone())
-            }
-            Data::F32(_) => {
-                Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float64", got: "float32" })
-            }
-            Data::I32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "float64", got: "int32" }),
+            Data::F64(v) => finite(name, v),
+            other => Err(other.not("float64", name)),
         }
     }
 
@@ -180,8 +203,7 @@ impl TensorFile {
     pub fn i32(&self, name: &str, dims: &[Dim], sizes: &mut Sizes) -> Result<Vec<i32>, RunnerError> {
         match &self.shaped(name, dims, sizes)?.1 {
             Data::I32(v) => Ok(v.clone()),
-            Data::F32(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "int32", got: "float32" }),
-            Data::F64(_) => Err(RunnerError::WrongDtype { name: name.to_string(), expected: "int32", got: "float64" }),
+            other => Err(other.not("int32", name)),
         }
     }
 
@@ -232,35 +254,23 @@ pub struct Outputs {
 impl Outputs {
     /// Adds a float32 tensor.
     pub fn f32(&mut self, name: &str, shape: Vec<usize>, data: Vec<f32>) {
-        assert_eq!(
-            shape.iter().product::<usize>(),
-            data.len(),
-            "output {name}: shape {shape:?} for {} elements",
-            data.len()
-        );
-        self.tensors.push((name.to_string(), shape, Data::F32(data)));
+        self.push(name, shape, data.len(), Data::F32(data));
     }
 
     /// Adds an int32 tensor.
     pub fn i32(&mut self, name: &str, shape: Vec<usize>, data: Vec<i32>) {
-        assert_eq!(
-            shape.iter().product::<usize>(),
-            data.len(),
-            "output {name}: shape {shape:?} for {} elements",
-            data.len()
-        );
-        self.tensors.push((name.to_string(), shape, Data::I32(data)));
+        self.push(name, shape, data.len(), Data::I32(data));
     }
 
     /// Adds a float64 tensor.
     pub fn f64(&mut self, name: &str, shape: Vec<usize>, data: Vec<f64>) {
-        assert_eq!(
-            shape.iter().product::<usize>(),
-            data.len(),
-            "output {name}: shape {shape:?} for {} elements",
-            data.len()
-        );
-        self.tensors.push((name.to_string(), shape, Data::F64(data)));
+        self.push(name, shape, data.len(), Data::F64(data));
+    }
+
+    /// Adds a tensor of `len` elements, which its shape must hold: an adapter's own bug otherwise.
+    fn push(&mut self, name: &str, shape: Vec<usize>, len: usize, data: Data) {
+        assert_eq!(shape.iter().product::<usize>(), len, "output {name}: shape {shape:?} for {len} elements");
+        self.tensors.push((name.to_string(), shape, data));
     }
 
     /// Names written so far.

@@ -5,19 +5,9 @@ use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShap
 use engine::kernels::texel::lift::{Lift, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::{Buffer, Context, MemoryKind};
 
-use super::tensors::{interleaved, planar, Dim, Outputs};
+use super::dims::{C, D2, D3, D4, D6, F, H, N, V, W};
+use super::tensors::{interleaved, planar, Outputs};
 use super::{f32_tensor, i32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
-
-const N: Dim = Dim::Named("N");
-const C: Dim = Dim::Named("C");
-const H: Dim = Dim::Named("H");
-const W: Dim = Dim::Named("W");
-const F: Dim = Dim::Named("F");
-const V: Dim = Dim::Named("V");
-const D2: Dim = Dim::Fixed(2);
-const D3: Dim = Dim::Fixed(3);
-const D4: Dim = Dim::Fixed(4);
-const D6: Dim = Dim::Fixed(6);
 
 pub(super) fn upload(ctx: &Context, data: &[f32], name: &str) -> Result<Buffer<f32>, RunnerError> {
     Ok(Buffer::from_slice(ctx, if data.is_empty() { &[0.0] } else { data }, MemoryKind::DeviceLocal, name)?)

@@ -8,26 +8,17 @@ use std::ffi::{c_void, CStr};
 use std::sync::Mutex;
 
 use engine::ash::{self, vk, vk::Handle};
+use engine::vk::instance::gather_messages;
+use engine::ValidationMessage;
 use texavatars_capi::{txav_last_error, TxavHostVulkan, TxavStatus};
 
-static MESSAGES: Mutex<Vec<String>> = Mutex::new(Vec::new());
-
-unsafe extern "system" fn gather(
-    _severity: vk::DebugUtilsMessageSeverityFlagsEXT,
-    _kind: vk::DebugUtilsMessageTypeFlagsEXT,
-    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
-    _user: *mut c_void,
-) -> vk::Bool32 {
-    // SAFETY: the layer passes valid callback data for the duration of the call.
-    let text = unsafe { data.as_ref().and_then(|d| d.message_as_c_str()) }
-        .map_or_else(|| "(no message)".to_string(), |m| m.to_string_lossy().into_owned());
-    MESSAGES.lock().unwrap_or_else(|e| e.into_inner()).push(text);
-    vk::FALSE
-}
+/// What the host's messenger gathered (`engine::vk::instance::gather_messages`, as the engine's
+/// own messenger and filter keep them).
+static MESSAGES: Mutex<Vec<ValidationMessage>> = Mutex::new(Vec::new());
 
 /// The validation messages so far (taken).
 pub fn take_messages() -> Vec<String> {
-    std::mem::take(&mut *MESSAGES.lock().unwrap_or_else(|e| e.into_inner()))
+    std::mem::take(&mut *MESSAGES.lock().unwrap_or_else(|e| e.into_inner())).iter().map(ToString::to_string).collect()
 }
 
 /// `txav_last_error` now.
@@ -71,7 +62,8 @@ impl Host {
             let mut report = vk::DebugUtilsMessengerCreateInfoEXT::default()
                 .message_severity(engine::MESSENGER_SEVERITIES)
                 .message_type(engine::MESSENGER_TYPES)
-                .pfn_user_callback(Some(gather));
+                .pfn_user_callback(Some(gather_messages::<false>))
+                .user_data(&MESSAGES as *const Mutex<Vec<ValidationMessage>> as *mut c_void);
             let info = vk::InstanceCreateInfo::default()
                 .application_info(&app)
                 .enabled_layer_names(&layers)

@@ -181,7 +181,7 @@ impl Messenger {
         let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
             .message_severity(MESSENGER_SEVERITIES)
             .message_type(MESSENGER_TYPES)
-            .pfn_user_callback(Some(if echo { callback_echo } else { callback_quiet }))
+            .pfn_user_callback(Some(if echo { gather_messages::<true> } else { gather_messages::<false> }))
             .user_data(user_data as *mut c_void);
         // SAFETY: `info` is fully initialised; `user_data` stays valid until `destroy`.
         let handle = unsafe { loader.create_debug_utils_messenger(&info, None) };
@@ -208,34 +208,19 @@ impl Messenger {
     }
 }
 
-unsafe extern "system" fn callback_quiet(
-    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
-    kinds: vk::DebugUtilsMessageTypeFlagsEXT,
-    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
-    user_data: *mut c_void,
-) -> vk::Bool32 {
-    // SAFETY: the layer passes valid pointers for the duration of the call.
-    unsafe { collect(severity, kinds, data, user_data, false) }
-}
-
-unsafe extern "system" fn callback_echo(
-    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
-    kinds: vk::DebugUtilsMessageTypeFlagsEXT,
-    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
-    user_data: *mut c_void,
-) -> vk::Bool32 {
-    // SAFETY: the layer passes valid pointers for the duration of the call.
-    unsafe { collect(severity, kinds, data, user_data, true) }
-}
-
+/// A debug-utils callback that keeps each message ([`ValidationMessage::from_callback`]) in the
+/// `Mutex<Vec<ValidationMessage>>` its `user_data` points at, echoed to stderr when `ECHO`: the
+/// engine's messenger, and a host's own on its instance (hosts/wgpu, the C ABI tests' host), so
+/// every messenger keeps the same messages alike. A null `user_data` keeps nothing.
+///
 /// # Safety
-/// `data` must be a valid callback-data pointer and `user_data` the pointer given at creation.
-unsafe fn collect(
+/// Called by the layer with a valid callback-data pointer, and the `user_data` given at creation:
+/// null or such a mutex, alive while the messenger exists.
+pub unsafe extern "system" fn gather_messages<const ECHO: bool>(
     severity: vk::DebugUtilsMessageSeverityFlagsEXT,
     kinds: vk::DebugUtilsMessageTypeFlagsEXT,
     data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
     user_data: *mut c_void,
-    echo: bool,
 ) -> vk::Bool32 {
     if user_data.is_null() {
         return vk::FALSE;
@@ -244,13 +229,11 @@ unsafe fn collect(
     let Some(message) = (unsafe { ValidationMessage::from_callback(severity, kinds, data) }) else {
         return vk::FALSE;
     };
-    if echo {
+    if ECHO {
         eprintln!("vulkan: {message}");
     }
-    // SAFETY: `user_data` is the Arc'd mutex leaked in `Messenger::new`, alive until `destroy`.
+    // SAFETY: `user_data` is the mutex the messenger's creator keeps alive while it exists.
     let sink = unsafe { &*(user_data as *const Mutex<Vec<ValidationMessage>>) };
-    if let Ok(mut messages) = sink.lock() {
-        messages.push(message);
-    }
+    sink.lock().unwrap_or_else(|e| e.into_inner()).push(message);
     vk::FALSE
 }

@@ -1,7 +1,8 @@
 //! A debug messenger of our own on wgpu's Vulkan instance: every warning and error the
 //! validation layer reports about wgpu's work or the engine's (they share the device) is kept,
 //! with the same filter as the engine's own messenger (`engine::MESSENGER_SEVERITIES`: warning and
-//! error; `engine::MESSENGER_TYPES`: general, validation and performance) and its decoding.
+//! error; `engine::MESSENGER_TYPES`: general, validation and performance) and its callback
+//! (`engine::vk::instance::gather_messages`).
 //!
 //! wgpu has a messenger too, but it forwards to the `log` crate, only asks the layer for errors
 //! unless a logger at `Warn` is installed before the instance exists, and drops a few message ids
@@ -40,7 +41,7 @@ impl Capture {
         let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
             .message_severity(engine::MESSENGER_SEVERITIES)
             .message_type(engine::MESSENGER_TYPES)
-            .pfn_user_callback(Some(on_message))
+            .pfn_user_callback(Some(engine::vk::instance::gather_messages::<false>))
             .user_data(Arc::as_ptr(&sink) as *mut c_void);
         // SAFETY: the caller vouches for the instance; `user_data` points at the sink, which this
         // struct keeps alive until the messenger is destroyed in `drop`.
@@ -60,25 +61,4 @@ impl Drop for Capture {
         // alive until after this drop; no callback runs once it is destroyed.
         unsafe { self.loader.destroy_debug_utils_messenger(self.messenger, None) };
     }
-}
-
-/// # Safety
-/// Called by the layer with a valid callback-data pointer and the `user_data` given at creation.
-unsafe extern "system" fn on_message(
-    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
-    kinds: vk::DebugUtilsMessageTypeFlagsEXT,
-    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
-    user_data: *mut c_void,
-) -> vk::Bool32 {
-    if user_data.is_null() {
-        return vk::FALSE;
-    }
-    // SAFETY: the layer's pointer, valid for the call.
-    let Some(message) = (unsafe { ValidationMessage::from_callback(severity, kinds, data) }) else {
-        return vk::FALSE;
-    };
-    // SAFETY: `user_data` is the sink `Capture` keeps alive while the messenger exists.
-    let sink = unsafe { &*(user_data as *const Sink) };
-    sink.lock().unwrap_or_else(|e| e.into_inner()).push(message);
-    vk::FALSE
 }

@@ -48,6 +48,13 @@ impl Presenter {
                 device.cmd_pipeline_barrier(cmd, src_stage, dst_stage, vk::DependencyFlags::empty(), &[], &[], &b)
             };
         };
+        let memory = |src_stage, dst_stage, src_access, dst_access| {
+            let b = [vk::MemoryBarrier::default().src_access_mask(src_access).dst_access_mask(dst_access)];
+            // SAFETY: recording into our command buffer.
+            unsafe {
+                device.cmd_pipeline_barrier(cmd, src_stage, dst_stage, vk::DependencyFlags::empty(), &b, &[], &[])
+            };
+        };
         use vk::{AccessFlags as A, ImageLayout as L, PipelineStageFlags as S};
         let region = [vk::BufferImageCopy::default()
             .image_subresource(
@@ -62,19 +69,9 @@ impl Presenter {
                 .vk_context(|| "vkResetCommandBuffer(presenter)".into())?;
             let begin = vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
             device.begin_command_buffer(cmd, &begin).vk_context(|| "vkBeginCommandBuffer(presenter)".into())?;
-            // The staging pixels were written by an earlier submission's compute shader.
-            let written =
-                [vk::MemoryBarrier::default().src_access_mask(A::SHADER_WRITE).dst_access_mask(A::TRANSFER_READ)];
-            device.cmd_pipeline_barrier(
-                cmd,
-                S::COMPUTE_SHADER,
-                S::TRANSFER,
-                vk::DependencyFlags::empty(),
-                &written,
-                &[],
-                &[],
-            );
         }
+        // The staging pixels were written by an earlier submission's compute shader.
+        memory(S::COMPUTE_SHADER, S::TRANSFER, A::SHADER_WRITE, A::TRANSFER_READ);
         barrier(cmd, S::TRANSFER, S::TRANSFER, A::empty(), A::TRANSFER_WRITE, L::UNDEFINED, L::TRANSFER_DST_OPTIMAL);
         // SAFETY: as above; the image is in TRANSFER_DST_OPTIMAL and the buffer holds `n` words.
         unsafe { device.cmd_copy_buffer_to_image(cmd, pixels.raw().handle(), image, L::TRANSFER_DST_OPTIMAL, &region) };
@@ -109,19 +106,9 @@ impl Presenter {
             );
             // SAFETY: the image is in TRANSFER_SRC_OPTIMAL; the buffer holds `n` words.
             unsafe {
-                device.cmd_copy_image_to_buffer(cmd, image, L::TRANSFER_SRC_OPTIMAL, capture.raw().handle(), &region);
-                let to_host =
-                    [vk::MemoryBarrier::default().src_access_mask(A::TRANSFER_WRITE).dst_access_mask(A::HOST_READ)];
-                device.cmd_pipeline_barrier(
-                    cmd,
-                    S::TRANSFER,
-                    S::HOST,
-                    vk::DependencyFlags::empty(),
-                    &to_host,
-                    &[],
-                    &[],
-                );
-            }
+                device.cmd_copy_image_to_buffer(cmd, image, L::TRANSFER_SRC_OPTIMAL, capture.raw().handle(), &region)
+            };
+            memory(S::TRANSFER, S::HOST, A::TRANSFER_WRITE, A::HOST_READ);
             barrier(
                 cmd,
                 S::TRANSFER,

@@ -183,15 +183,27 @@ impl Recorder {
         self.keep_buffer(range.buffer);
     }
 
+    /// Checks a copy between `range` and the host's `image` (into the image when `into_image`)
+    /// and tracks the engine's side of it: the copy's region, `None` for an empty range.
+    fn image_copy(
+        &mut self,
+        range: &BufferRange<'_>,
+        image: &HostImage,
+        what: &str,
+        into_image: bool,
+    ) -> Option<vk::BufferImageCopy> {
+        image.check(range, what, into_image);
+        if range.bytes == 0 {
+            return None;
+        }
+        self.engine_side(range, !into_image);
+        Some(image.region(range.offset))
+    }
+
     /// Copies `src` (the image's texels, row-major, tightly packed) into the host's `image`
     /// (whose creation vouched for it: [`HostImage::new`]).
     pub fn copy_buffer_to_host_image(&mut self, src: BufferRange<'_>, image: &HostImage) {
-        image.check(&src, "copy into a host image", true);
-        if src.bytes == 0 {
-            return;
-        }
-        self.engine_side(&src, false);
-        let region = image.region(src.offset);
+        let Some(region) = self.image_copy(&src, image, "copy into a host image", true) else { return };
         // SAFETY: the buffer is alive (kept) with TRANSFER_SRC usage and the range was checked
         // against the image's size; HostImage::new's caller vouched for the image, its usage and
         // its layout.
@@ -209,12 +221,7 @@ impl Recorder {
     /// Copies the host's `image` (a depth image's depth aspect) into `dst`, row-major, tightly
     /// packed.
     pub fn copy_host_image_to_buffer(&mut self, image: &HostImage, dst: BufferRange<'_>) {
-        image.check(&dst, "copy from a host image", false);
-        if dst.bytes == 0 {
-            return;
-        }
-        self.engine_side(&dst, true);
-        let region = image.region(dst.offset);
+        let Some(region) = self.image_copy(&dst, image, "copy from a host image", false) else { return };
         // SAFETY: as above, the buffer written with TRANSFER_DST usage.
         unsafe {
             self.shared.device.cmd_copy_image_to_buffer(

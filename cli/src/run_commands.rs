@@ -119,11 +119,8 @@ pub fn render(a: RenderArgs) -> texavatars::Result<()> {
         eprintln!("driving mode: {mode}");
     }
     eprintln!(
-        "wrote {} images ({} frames x {} cameras: {}; {}x{}, iteration {}) to {} in {:.1} s ({:.0} ms per render)",
-        s.images,
-        s.frames,
-        s.cameras.len(),
-        s.cameras.join(", "),
+        "{}; {}x{}, iteration {}) to {} in {:.1} s ({:.0} ms per render)",
+        wrote(s.images, s.frames, &s.cameras),
         s.size.0,
         s.size.1,
         s.iteration,
@@ -132,6 +129,11 @@ pub fn render(a: RenderArgs) -> texavatars::Result<()> {
         1e3 * s.render_seconds / s.images.max(1) as f64
     );
     Ok(())
+}
+
+/// How `render` and `play` open their summary line: what they wrote, of which frames and cameras.
+fn wrote(images: usize, frames: usize, cameras: &[String]) -> String {
+    format!("wrote {images} images ({frames} frames x {} cameras: {}", cameras.len(), cameras.join(", "))
 }
 
 #[derive(Debug, Args)]
@@ -175,11 +177,8 @@ pub fn play(a: PlayArgs) -> texavatars::Result<()> {
     drop(bar);
     eprintln!("driving mode: {}", s.mode);
     eprintln!(
-        "wrote {} images ({} frames x {} cameras: {}) to {} in {:.1} s ({:.0} ms per frame in the runtime, {:.1} MiB of GPU memory)",
-        s.images,
-        s.frames,
-        s.cameras.len(),
-        s.cameras.join(", "),
+        "{}) to {} in {:.1} s ({:.0} ms per frame in the runtime, {:.1} MiB of GPU memory)",
+        wrote(s.images, s.frames, &s.cameras),
         a.out.display(),
         s.seconds,
         1e3 * s.render_seconds / s.images.max(1) as f64,

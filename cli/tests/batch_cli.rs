@@ -197,19 +197,11 @@ fn tasks_stop_on_sigterm_resume_finish_once_and_are_collected() {
     let job: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("jobs/long/job.json")).unwrap()).unwrap();
     let straight = scratch.join("straight");
-    let o = common::texavatars(&[
-        "train",
-        "--data",
+    let o = common::texavatars(&common::train_args(
         job["data"].as_str().unwrap(),
-        "--out",
         straight.to_str().unwrap(),
-        "--preset",
-        "small",
-        "--iterations",
-        "30",
-        "--eval-views",
-        "1",
-    ]);
+        &["--iterations", "30", "--eval-views", "1"],
+    ));
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         std::fs::read(straight.join("checkpoint.bin")).unwrap() == std::fs::read(long.join("checkpoint.bin")).unwrap(),

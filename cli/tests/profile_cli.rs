@@ -106,21 +106,7 @@ fn train_profile_every_then_profile_the_run() {
     let data = common::tiny_dataset().to_str().unwrap().to_string();
     let run = common::scratch("profile-run").join("run");
     let r = run.to_str().unwrap();
-    ok(&[
-        "train",
-        "--data",
-        &data,
-        "--out",
-        r,
-        "--preset",
-        "small",
-        "--iterations",
-        "4",
-        "--profile-every",
-        "2",
-        "--eval-views",
-        "2",
-    ]);
+    ok(&common::train_args(&data, r, &["--iterations", "4", "--profile-every", "2", "--eval-views", "2"]));
     // The last window, iterations 3..=4, and nothing of the end-of-run evaluation.
     check_report(&run, 2, 3);
     assert_eq!(json(&run.join("profile.json"))["warmup"].as_u64(), Some(0));

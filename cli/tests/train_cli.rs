@@ -15,21 +15,11 @@ fn train_and_config_through_the_cli() {
     let out = dir.join("run");
     let config = dir.join("cfg.json");
     std::fs::write(&config, r#"{"g": 48, "init": {"color": 0.4}}"#).unwrap();
-    let run = texavatars(&[
-        "train",
-        "--data",
+    let run = texavatars(&common::train_args(
         &data,
-        "--out",
         out.to_str().unwrap(),
-        "--preset",
-        "small",
-        "--config",
-        config.to_str().unwrap(),
-        "--iterations",
-        "3",
-        "--eval-views",
-        "1",
-    ]);
+        &["--config", config.to_str().unwrap(), "--iterations", "3", "--eval-views", "1"],
+    ));
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "train failed: {stderr}");
     assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");
@@ -52,21 +42,11 @@ fn train_and_config_through_the_cli() {
     // Over a budget of 0 the same run streams its targets, and says so.
     let streamed = dir.join("streamed");
     std::fs::write(&config, r#"{"resident_targets_mib": 0}"#).unwrap();
-    let run = texavatars(&[
-        "train",
-        "--data",
+    let run = texavatars(&common::train_args(
         &data,
-        "--out",
         streamed.to_str().unwrap(),
-        "--preset",
-        "small",
-        "--config",
-        config.to_str().unwrap(),
-        "--iterations",
-        "2",
-        "--eval-views",
-        "1",
-    ]);
+        &["--config", config.to_str().unwrap(), "--iterations", "2", "--eval-views", "1"],
+    ));
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success() && !stderr.contains("vulkan: ["), "{stderr}");
     assert!(stderr.contains("training targets: streamed") && summary(&streamed)["targets"] == "streamed", "{stderr}");
@@ -81,17 +61,11 @@ fn train_and_config_through_the_cli() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown preset"));
     std::fs::write(&config, r#"{"model": {"r": 100}}"#).unwrap();
-    let bad = texavatars(&[
-        "train",
-        "--data",
+    let bad = texavatars(&common::train_args(
         &data,
-        "--out",
         dir.join("never").to_str().unwrap(),
-        "--preset",
-        "small",
-        "--config",
-        config.to_str().unwrap(),
-    ]);
+        &["--config", config.to_str().unwrap()],
+    ));
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("model.r = 100"), "{}", String::from_utf8_lossy(&bad.stderr));
     assert!(!dir.join("never").exists(), "a refused run must not create its directory");

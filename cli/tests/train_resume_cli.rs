@@ -31,23 +31,11 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
     let ckpt = run.join("checkpoint.bin");
     let prev = run.join("checkpoint.bin.prev");
 
-    let out = texavatars(&[
-        "train",
-        "--data",
+    let out = texavatars(&common::train_args(
         &data,
-        "--out",
         r,
-        "--preset",
-        "small",
-        "--iterations",
-        "4",
-        "--checkpoint-every",
-        "2",
-        "--log-every",
-        "1",
-        "--eval-views",
-        "1",
-    ]);
+        &["--iterations", "4", "--checkpoint-every", "2", "--log-every", "1", "--eval-views", "1"],
+    ));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!((iteration(&ckpt), iteration(&prev)), (4, 2), "the end's checkpoint and the one before");
     assert_eq!(common::logged(&run), [1, 2, 3, 4]);
@@ -110,21 +98,11 @@ fn ctrl_c_writes_a_checkpoint_and_exits_130() {
     let data = common::tiny_dataset().to_str().unwrap().to_string();
     let run = common::scratch("ctrl-c").join("run");
     let mut child = cli()
-        .args([
-            "train",
-            "--data",
+        .args(common::train_args(
             &data,
-            "--out",
             run.to_str().unwrap(),
-            "--preset",
-            "small",
-            "--iterations",
-            "100000",
-            "--checkpoint-every",
-            "0",
-            "--eval-views",
-            "1",
-        ])
+            &["--iterations", "100000", "--checkpoint-every", "0", "--eval-views", "1"],
+        ))
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();

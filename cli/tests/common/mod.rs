@@ -31,11 +31,16 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// The arguments of a `texavatars train` of `data` into `out` with the small preset, then `extra`.
+pub fn train_args<'a>(data: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["train", "--data", data, "--out", out, "--preset", "small"];
+    args.extend_from_slice(extra);
+    args
+}
+
 /// Trains the tiny dataset for 3 iterations of the small preset into run directory `run`.
 pub fn train_tiny(run: &Path) {
-    let (data, out) = (tiny_dataset().to_str().unwrap(), run.to_str().unwrap());
-    let args = ["train", "--data", data, "--out", out, "--preset", "small", "--iterations", "3", "--eval-views", "1"];
-    let o = texavatars(&args);
+    let o = texavatars(&train_args(s(tiny_dataset()), s(run), &["--iterations", "3", "--eval-views", "1"]));
     assert!(o.status.success(), "{}", stderr(&o));
 }
 

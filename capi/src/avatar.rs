@@ -93,6 +93,30 @@ unsafe fn read<T: Copy>(avatar: *const TxavAvatar, fallback: T, f: impl FnOnce(&
     quiet(fallback, || unsafe { avatar.as_ref() }.map_or(fallback, |a| f(&a.loaded)))
 }
 
+/// `f` of the live avatar written through `outs` (each refused by its name when null, before `f`
+/// runs): an accessor that can fail or gives several values.
+///
+/// # Safety
+/// `avatar` must be live and each out pointer writable.
+unsafe fn write<T, const K: usize>(
+    avatar: *const TxavAvatar,
+    outs: [(*mut T, &str); K],
+    f: impl FnOnce(&Loaded) -> Result<[T; K], Failure>,
+) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live avatar.
+        let a = unsafe { object(avatar, "avatar")? };
+        for &(out, name) in &outs {
+            non_null(out, name)?;
+        }
+        for ((out, _), value) in outs.into_iter().zip(f(&a.loaded)?) {
+            // SAFETY: checked non-null; writable as the caller guarantees.
+            unsafe { put(out, value) };
+        }
+        Ok(())
+    })
+}
+
 /// Vertices per mesh of the avatar's template (0 for a null avatar).
 ///
 /// # Safety
@@ -127,21 +151,13 @@ pub unsafe extern "C" fn txav_avatar_code_sizes(
     pose: *mut u32,
     emotion: *mut u32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live avatar.
-        let a = unsafe { object(avatar, "avatar")? };
-        non_null(expression, "expression")?;
-        non_null(pose, "pose")?;
-        non_null(emotion, "emotion")?;
-        let eta = if a.loaded.avatar.file().config.emotion_code { EMOTION_LEN } else { 0 };
-        // SAFETY: each checked non-null; writable as the caller guarantees.
-        unsafe {
-            put(expression, EXPRESSION_LEN as u32);
-            put(pose, POSE_LEN as u32);
-            put(emotion, eta as u32);
-        }
-        Ok(())
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe {
+        write(avatar, [(expression, "expression"), (pose, "pose"), (emotion, "emotion")], |a| {
+            let eta = if a.avatar.file().config.emotion_code { EMOTION_LEN } else { 0 };
+            Ok([EXPRESSION_LEN as u32, POSE_LEN as u32, eta as u32])
+        })
+    }
 }
 
 /// Whether the avatar's file carries its subject's FLAME identity, so that
@@ -177,19 +193,13 @@ pub unsafe extern "C" fn txav_avatar_training_size(
     width: *mut u32,
     height: *mut u32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live avatar.
-        let a = unsafe { object(avatar, "avatar")? };
-        non_null(width, "width")?;
-        non_null(height, "height")?;
-        let (w, h) = a.loaded.avatar.file().training_size().ok_or_else(|| invalid("the avatar file has no cameras"))?;
-        // SAFETY: checked non-null; writable as the caller guarantees.
-        unsafe {
-            put(width, w);
-            put(height, h);
-        }
-        Ok(())
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe {
+        write(avatar, [(width, "width"), (height, "height")], |a| {
+            let (w, h) = a.avatar.file().training_size().ok_or_else(|| invalid("the avatar file has no cameras"))?;
+            Ok([w, h])
+        })
+    }
 }
 
 /// The background colour (linear RGB) the avatar was trained over: what
@@ -199,14 +209,8 @@ pub unsafe extern "C" fn txav_avatar_training_size(
 /// `avatar` must be live; `rgb` must hold 3 writable floats.
 #[no_mangle]
 pub unsafe extern "C" fn txav_avatar_background(avatar: *const TxavAvatar, rgb: *mut f32) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live avatar.
-        let a = unsafe { object(avatar, "avatar")? };
-        non_null(rgb, "rgb")?;
-        // SAFETY: checked non-null; 3 writable floats as the caller guarantees.
-        unsafe { put(rgb.cast::<[f32; 3]>(), a.loaded.avatar.file().background) };
-        Ok(())
-    })
+    // SAFETY: as the caller guarantees (3 writable floats).
+    unsafe { write(avatar, [(rgb.cast::<[f32; 3]>(), "rgb")], |a| Ok([a.avatar.file().background])) }
 }
 
 /// Training cameras in the file (0 for a null avatar).

@@ -128,22 +128,32 @@ pub unsafe extern "C" fn txav_renderer_create(
 /// submission of a frame recorded but not completed must have completed, or not be made.
 #[no_mangle]
 pub unsafe extern "C" fn txav_renderer_destroy(renderer: *mut TxavRenderer) {
-    if renderer.is_null() {
+    // SAFETY: made by Box::into_raw in txav_renderer_create, as the caller guarantees.
+    unsafe { destroy(renderer, "txav_renderer_destroy", |r| r.pending.take()) }
+}
+
+/// Drops the object at `p` (made by `Box::into_raw`; null: nothing) after releasing the frame
+/// `pending` takes out of it, if any, a failure of which is left as `call`'s message. Dropped
+/// instead, a recording would leak its frame (command pool, query pool, descriptors) and keep
+/// the device's allocator alive: the host's vkDestroyDevice would then find live objects.
+///
+/// # Safety
+/// `p` must be null or such an object not yet destroyed; the submission of a pending frame must
+/// have completed, or not be made.
+pub(crate) unsafe fn destroy<T>(p: *mut T, call: &str, pending: impl FnOnce(&mut T) -> Option<HostRecording>) {
+    if p.is_null() {
         return;
     }
-    // SAFETY: made by Box::into_raw in txav_renderer_create, destroyed once.
-    let mut r = unsafe { Box::from_raw(renderer) };
+    // SAFETY: made by Box::into_raw and destroyed once, as the caller guarantees.
+    let mut object = unsafe { Box::from_raw(p) };
     quiet((), move || {
-        if let Some(recording) = r.pending.take() {
-            // Dropped instead, the recording would leak its frame (command pool, query pool,
-            // descriptors) and keep the device's allocator alive: the host's vkDestroyDevice
-            // would then find live objects.
+        if let Some(recording) = pending(&mut object) {
             // SAFETY: the caller guarantees the submission completed or will not be made.
             if let Err(e) = unsafe { recording.completed() } {
-                set_error(&format!("txav_renderer_destroy: releasing the pending frame: {e}"));
+                set_error(&format!("{call}: releasing the pending frame: {e}"));
             }
         }
-        drop(r);
+        drop(object);
     });
 }
 

@@ -11,8 +11,8 @@ use engine::HostRecording;
 
 use crate::context::{Shared, TxavContext};
 use crate::io::{host_camera, FrameIo, Role, TxavDepthConvention};
-use crate::renderer::{incomplete_unless, TxavRenderer};
-use crate::status::{array, guard, invalid, non_null, object, object_mut, put, quiet, set_error, Failure};
+use crate::renderer::{destroy, incomplete_unless, TxavRenderer};
+use crate::status::{array, guard, invalid, non_null, object, object_mut, put, Failure};
 use crate::targets::{plane, set_convention, set_depth_values, set_image, Host};
 use crate::TxavStatus;
 
@@ -84,20 +84,8 @@ pub unsafe extern "C" fn txav_scene_create(
 /// `scene` must be null or a scene from [`txav_scene_create`] not yet destroyed.
 #[no_mangle]
 pub unsafe extern "C" fn txav_scene_destroy(scene: *mut TxavScene) {
-    if scene.is_null() {
-        return;
-    }
-    // SAFETY: made by Box::into_raw in txav_scene_create, destroyed once.
-    let mut s = unsafe { Box::from_raw(scene) };
-    quiet((), move || {
-        if let Some((recording, _)) = s.pending.take() {
-            // SAFETY: the caller guarantees the submission completed or will not be made.
-            if let Err(e) = unsafe { recording.completed() } {
-                set_error(&format!("txav_scene_destroy: releasing the pending frame: {e}"));
-            }
-        }
-        drop(s);
-    });
+    // SAFETY: made by Box::into_raw in txav_scene_create, as the caller guarantees.
+    unsafe { destroy(scene, "txav_scene_destroy", |s| s.pending.take().map(|(recording, _)| recording)) }
 }
 
 /// Sets the scene's camera, as `txav_renderer_set_camera` does a renderer's (the

@@ -11,7 +11,6 @@ use common::{s, stderr, texavatars};
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use avatar::camera::Camera;
 use avatar::file::AvatarFile;
@@ -22,18 +21,10 @@ use safetensors::{Dtype, SafeTensors};
 #[path = "../../avatar/examples/embed_avatar.rs"]
 mod embed_avatar;
 
-/// The tiny dataset trained for 3 iterations of the small preset and exported, once per
-/// test binary: `(run, avatar file)`.
-fn exported() -> &'static (PathBuf, PathBuf) {
-    static RUN: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    RUN.get_or_init(|| {
-        let dir = common::scratch("avatar-run");
-        let run = dir.join("run");
-        let file = dir.join("out/avatar.safetensors");
-        let said = common::train_and_export(&run, &file);
-        assert!(said.contains("wrote the avatar of iteration 3"), "{said}");
-        (run, file)
-    })
+/// The tiny dataset trained for 3 iterations of the small preset and exported (into a
+/// directory the export makes), once per test binary: `(run, avatar file)`.
+fn exported() -> (&'static Path, &'static Path) {
+    common::exported("avatar-run", "out/avatar.safetensors")
 }
 
 fn frame_input<'a>(ds: &'a texavatars::dataset::Dataset, f: usize, camera: &'a Camera) -> FrameInput<'a> {

@@ -82,6 +82,14 @@ fn write_model(template: &avatar::template::Template, path: &Path) -> Vec<usize>
     order
 }
 
+/// The arguments of a `play` of `avatar` by the FLAME parameters of `seq` through `model`, seen
+/// by cam03, then `extra`.
+fn flame_play<'a>(avatar: &'a str, seq: &'a str, model: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["play", "--avatar", avatar, "--drive", seq, "--flame", model, "--camera", "cam03"];
+    args.extend_from_slice(extra);
+    args
+}
+
 /// The model-ordered `vertices` in the template's order.
 fn in_template_order(vertices: &[[f64; 3]], order: &[usize]) -> Vec<[f64; 3]> {
     order.iter().map(|&v| vertices[v]).collect()
@@ -231,6 +239,14 @@ fn write_sequence(path: &Path, frames: &[FlameFrame], rotation_width: usize) {
     std::fs::write(path, npz_bytes(&entries, true)).unwrap();
 }
 
+/// The driver's FLAME parameters as a sequence file `name` in the fixture's directory.
+fn driver_sequence(name: &str) -> PathBuf {
+    let frames: Vec<FlameFrame> = driver().frames.iter().map(|fr| fr.flame_frame().unwrap()).collect();
+    let seq = fixture().dir.join(name);
+    write_sequence(&seq, &frames, 3);
+    seq
+}
+
 fn png(dir: &Path, name: &str) -> Vec<u8> {
     std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(name).display()))
 }
@@ -238,9 +254,7 @@ fn png(dir: &Path, name: &str) -> Vec<u8> {
 #[test]
 fn play_and_render_drive_by_flame_parameters_and_say_which_mode_ran() {
     let f = fixture();
-    let frames: Vec<FlameFrame> = driver().frames.iter().map(|fr| fr.flame_frame().unwrap()).collect();
-    let seq = f.dir.join("sequence.npz");
-    write_sequence(&seq, &frames, 3);
+    let seq = driver_sequence("sequence.npz");
     let out = |name: &str| f.dir.join(name);
     let (a, m) = (s(&f.avatar), s(&f.model));
     // Runs a driving command; it must succeed and print `mode`.
@@ -249,73 +263,24 @@ fn play_and_render_drive_by_flame_parameters_and_say_which_mode_ran() {
         assert!(o.status.success() && stderr(&o).contains(mode), "{args:?}: {}", stderr(&o));
     };
 
-    drives(
-        &[
-            "play",
-            "--avatar",
-            a,
-            "--drive",
-            s(&seq),
-            "--flame",
-            m,
-            "--camera",
-            "cam03",
-            "--frames",
-            "1-2",
-            "--out",
-            s(&out("seq")),
-        ],
-        "driving mode: FLAME transfer",
-    );
+    drives(&flame_play(a, s(&seq), m, &["--frames", "1-2", "--out", s(&out("seq"))]), "driving mode: FLAME transfer");
 
-    drives(
-        &["play", "--avatar", a, "--drive", s(&f.driver), "--flame", m, "--camera", "cam03", "--out", s(&out("ds"))],
-        "driving mode: FLAME transfer",
-    );
+    drives(&flame_play(a, s(&f.driver), m, &["--out", s(&out("ds"))]), "driving mode: FLAME transfer");
     drives(
         &["play", "--avatar", a, "--drive", s(&f.driver), "--camera", "cam03", "--out", s(&out("meshes"))],
         "tracked meshes, not FLAME transfer: both sides carry FLAME parameters; pass --flame",
     );
 
     let (r, d, drv) = (s(&f.run), s(&f.data), s(&f.driver));
-    drives(
-        &[
-            "render",
-            "--run",
-            r,
-            "--data",
-            d,
-            "--drive",
-            drv,
-            "--flame",
-            m,
-            "--camera",
-            "cam03",
-            "--frames",
-            "1",
-            "--out",
-            s(&out("render")),
-        ],
-        "driving mode: FLAME transfer",
-    );
-    drives(
-        &[
-            "render",
-            "--run",
-            r,
-            "--data",
-            d,
-            "--drive",
-            drv,
-            "--camera",
-            "cam03",
-            "--frames",
-            "1",
-            "--out",
-            s(&out("render-meshes")),
-        ],
-        "driving mode: tracked meshes",
-    );
+    // `render --drive` of timestep 1 seen by cam03 into `to`, then `extra` (the model or nothing).
+    let render = |extra: &[&str], to: &str, mode: &str| {
+        let mut args = vec!["render", "--run", r, "--data", d, "--drive", drv, "--camera", "cam03", "--frames", "1"];
+        args.extend_from_slice(&["--out", to]);
+        args.extend_from_slice(extra);
+        drives(&args, mode);
+    };
+    render(&["--flame", m], s(&out("render")), "driving mode: FLAME transfer");
+    render(&[], s(&out("render-meshes")), "driving mode: tracked meshes");
 
     // The driver's timesteps are 0..5, the sequence's rows too: one pose, four ways to it.
     let name = "t0001_cam03.png";
@@ -331,9 +296,7 @@ fn play_and_render_drive_by_flame_parameters_and_say_which_mode_ran() {
 fn the_viewer_plays_a_flame_sequence_and_its_sliders_move_the_mesh() {
     use common::view::{assert_presented, difference, screenshot, view, Xvfb};
     let f = fixture();
-    let frames: Vec<FlameFrame> = driver().frames.iter().map(|fr| fr.flame_frame().unwrap()).collect();
-    let seq = f.dir.join("view-sequence.npz");
-    write_sequence(&seq, &frames, 3);
+    let seq = driver_sequence("view-sequence.npz");
     let (a, m) = (s(&f.avatar), s(&f.model));
     let x = Xvfb::start();
     let shot = |name: &str, extra: &[&str]| {
@@ -347,19 +310,7 @@ fn the_viewer_plays_a_flame_sequence_and_its_sliders_move_the_mesh() {
     };
     // Playback of a FLAME-parameter file: the presented frame is `play`'s.
     let played = f.dir.join("view-play");
-    let o = texavatars(&[
-        "play",
-        "--avatar",
-        a,
-        "--drive",
-        s(&seq),
-        "--flame",
-        m,
-        "--camera",
-        "cam03",
-        "--out",
-        s(&played),
-    ]);
+    let o = texavatars(&flame_play(a, s(&seq), m, &["--out", s(&played)]));
     assert!(o.status.success(), "{}", stderr(&o));
     let viewed = shot("view-seq", &["--drive", s(&seq), "--frame", "1", "--paused"]);
     assert_presented(&viewed, &screenshot(&played.join("t0001_cam03.png")));

@@ -15,9 +15,8 @@
 
 mod common;
 
-use std::path::PathBuf;
+use std::path::Path;
 use std::process::Output;
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use common::view::{assert_presented, difference, finish, screenshot, spawn_view, view, Xvfb};
@@ -27,15 +26,9 @@ use x11rb::protocol::xproto::{self, ConnectionExt as _};
 use x11rb::protocol::xtest::ConnectionExt as _;
 
 /// The tiny dataset trained for 3 iterations and exported: `(scratch dir, avatar file)`.
-fn exported() -> &'static (PathBuf, PathBuf) {
-    static RUN: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    RUN.get_or_init(|| {
-        let dir = common::scratch("view");
-        let run = dir.join("run");
-        let file = dir.join("avatar.safetensors");
-        common::train_and_export(&run, &file);
-        (dir, file)
-    })
+fn exported() -> (&'static Path, &'static Path) {
+    let (run, avatar) = common::exported("view", "avatar.safetensors");
+    (run.parent().unwrap(), avatar)
 }
 
 #[test]

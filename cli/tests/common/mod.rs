@@ -7,7 +7,7 @@ mod shared;
 pub use shared::*;
 pub mod view;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// This build's `texavatars` binary on the test device (`TEXAVATARS_DEVICE`, default lavapipe)
@@ -55,6 +55,20 @@ pub fn train_and_export(run: &Path, file: &Path) -> String {
     let o = texavatars(&["export", "--run", s(run), "--avatar", s(file)]);
     assert!(o.status.success(), "{}", stderr(&o));
     stderr(&o)
+}
+
+/// [`train_and_export`] once per test binary, into `name`'s scratch directory: `(its run
+/// directory, the avatar file at `avatar` under it)`.
+pub fn exported(name: &str, avatar: &str) -> (&'static Path, &'static Path) {
+    static EXPORTED: std::sync::OnceLock<(PathBuf, PathBuf)> = std::sync::OnceLock::new();
+    let (run, file) = EXPORTED.get_or_init(|| {
+        let dir = scratch(name);
+        let (run, file) = (dir.join("run"), dir.join(avatar));
+        let said = train_and_export(&run, &file);
+        assert!(said.contains("wrote the avatar of iteration 3"), "{said}");
+        (run, file)
+    });
+    (run, file)
 }
 
 /// The iterations `RUN/loss.csv` logs, in order.

@@ -5,6 +5,9 @@
 
 #![allow(dead_code)]
 
+#[path = "../../../trainer/tests/common/mod.rs"]
+mod trainer_common;
+
 use std::path::{Path, PathBuf};
 
 use avatar::file::AvatarFile;
@@ -52,18 +55,8 @@ impl Lcg {
 /// Builds the fixture in `dir`.
 pub fn fixture(dir: &Path) -> Fixture {
     let data = dir.join("head");
-    let synth = SynthConfig {
-        width: 80,
-        height: 96,
-        train_frames: 2,
-        free_frames: 1,
-        seed: 7,
-        ssaa: 2,
-        texture_size: 128,
-        columns: 48,
-        rows: 40,
-        threads: 0,
-    };
+    // The trainer suites' tiny dataset, larger and with fewer frames.
+    let synth = SynthConfig { width: 80, height: 96, train_frames: 2, free_frames: 1, ..trainer_common::tiny_config() };
     texavatars::synth::generate(&synth, &data).unwrap();
     let mut ds = texavatars::dataset::load(&data).unwrap();
     ds.flame = Some(FlameIdentity { shape: Lcg::new(3).vec(N_SHAPE, 1.0), static_offset: None });

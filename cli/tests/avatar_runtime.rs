@@ -315,7 +315,7 @@ fn play_renders_the_pngs_render_writes_and_checks_before_writing() {
     for (drive, args, needle) in [
         (data, vec!["--camera", "nope"], "the avatar has no camera \"nope\" (its cameras: cam00"),
         (data, vec!["--frames", "0,99"], "99"),
-        (path.as_path(), vec![], "a FLAME-parameter sequence drives through a FLAME model file: pass --flame MODEL"),
+        (path, vec![], "a FLAME-parameter sequence drives through a FLAME model file: pass --flame MODEL"),
     ] {
         let mut all = vec!["play", "--avatar", s(path), "--drive", s(drive), "--out", s(&none)];
         all.extend(args);

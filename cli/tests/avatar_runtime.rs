@@ -11,7 +11,6 @@ use common::{s, stderr, texavatars};
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use avatar::camera::Camera;
 use avatar::file::AvatarFile;
@@ -22,18 +21,10 @@ use safetensors::{Dtype, SafeTensors};
 #[path = "../../avatar/examples/embed_avatar.rs"]
 mod embed_avatar;
 
-/// The tiny dataset trained for 3 iterations of the small preset and exported, once per
-/// test binary: `(run, avatar file)`.
-fn exported() -> &'static (PathBuf, PathBuf) {
-    static RUN: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    RUN.get_or_init(|| {
-        let dir = common::scratch("avatar-run");
-        let run = dir.join("run");
-        let file = dir.join("out/avatar.safetensors");
-        let said = common::train_and_export(&run, &file);
-        assert!(said.contains("wrote the avatar of iteration 3"), "{said}");
-        (run, file)
-    })
+/// The tiny dataset trained for 3 iterations of the small preset and exported (into a
+/// directory the export makes), once per test binary: `(run, avatar file)`.
+fn exported() -> (&'static Path, &'static Path) {
+    common::exported("avatar-run", "out/avatar.safetensors")
 }
 
 fn frame_input<'a>(ds: &'a texavatars::dataset::Dataset, f: usize, camera: &'a Camera) -> FrameInput<'a> {
@@ -324,7 +315,7 @@ fn play_renders_the_pngs_render_writes_and_checks_before_writing() {
     for (drive, args, needle) in [
         (data, vec!["--camera", "nope"], "the avatar has no camera \"nope\" (its cameras: cam00"),
         (data, vec!["--frames", "0,99"], "99"),
-        (path.as_path(), vec![], "a FLAME-parameter sequence drives through a FLAME model file: pass --flame MODEL"),
+        (path, vec![], "a FLAME-parameter sequence drives through a FLAME model file: pass --flame MODEL"),
     ] {
         let mut all = vec!["play", "--avatar", s(path), "--drive", s(drive), "--out", s(&none)];
         all.extend(args);

@@ -7,7 +7,7 @@ use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, assert_span, dispatch_elementwise};
 
 pub use crate::kernels::generated::{CopyParams, COPY};
 
@@ -38,31 +38,13 @@ impl Copy {
         dst_offset: usize,
         n: usize,
     ) {
-        assert!(
-            src_offset.checked_add(n).is_some_and(|e| e <= src.len()),
-            "copy reads past \"{}\" (len {})",
-            src.name(),
-            src.len()
-        );
-        assert!(
-            dst_offset.checked_add(n).is_some_and(|e| e <= dst.len()),
-            "copy writes past \"{}\" (len {})",
-            dst.name(),
-            dst.len()
-        );
-        if n == 0 {
-            return;
-        }
+        assert_span(src, src_offset, n, "words read");
+        assert_span(dst, dst_offset, n, "words written");
         let params = CopyParams {
             n: as_u32(n, "copy n"),
             src_offset: as_u32(src_offset, "src offset"),
             dst_offset: as_u32(dst_offset, "dst offset"),
         };
-        rec.dispatch(
-            &self.kernel,
-            &[bind("Src", src), bind("Dst", dst)],
-            &params,
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.kernel, &[bind("Src", src), bind("Dst", dst)], &params, n);
     }
 }

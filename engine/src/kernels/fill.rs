@@ -10,7 +10,7 @@ use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, assert_span, dispatch_elementwise};
 
 pub use crate::kernels::generated::{FillParams, FILL, FILL_INDIRECT};
 
@@ -34,17 +34,9 @@ impl Fill {
 
     /// Records `dst[offset..offset + n] = value`.
     pub fn record(&self, rec: &mut Recorder, dst: &Buffer<u32>, offset: usize, n: usize, value: u32) {
-        assert!(
-            offset.checked_add(n).is_some_and(|end| end <= dst.len()),
-            "fill of {n} at {offset} overflows \"{}\" (len {})",
-            dst.name(),
-            dst.len()
-        );
-        if n == 0 {
-            return;
-        }
+        assert_span(dst, offset, n, "words filled");
         let params = FillParams { n: as_u32(n, "fill n"), offset: as_u32(offset, "fill offset"), value };
-        rec.dispatch(&self.direct, &[bind("Dst", dst)], &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        dispatch_elementwise(rec, &self.direct, &[bind("Dst", dst)], &params, n);
     }
 
     /// Records a fill of `min(count[0], capacity)` words; `count` is a GPU buffer range.
@@ -57,21 +49,8 @@ impl Fill {
         count: BufferRange<'_>,
         value: u32,
     ) {
-        assert!(
-            offset.checked_add(capacity).is_some_and(|end| end <= dst.len()),
-            "fill capacity {capacity} at {offset} overflows \"{}\" (len {})",
-            dst.name(),
-            dst.len()
-        );
-        if capacity == 0 {
-            return;
-        }
+        assert_span(dst, offset, capacity, "words of fill capacity");
         let params = FillParams { n: as_u32(capacity, "fill capacity"), offset: as_u32(offset, "fill offset"), value };
-        rec.dispatch(
-            &self.indirect,
-            &[bind("Dst", dst), bind("Count", count)],
-            &params,
-            groups_for(capacity, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.indirect, &[bind("Dst", dst), bind("Count", count)], &params, capacity);
     }
 }

@@ -62,3 +62,24 @@ pub(crate) fn with_count<'a>(
     binds.extend(count.map(|c| crate::bind("Count", c)));
     binds
 }
+
+/// Records `kernel` with one invocation per element of `n`, [`ELEMENTWISE_WORKGROUP`] a
+/// workgroup; nothing when `n` is 0 (a zero-sized grid is not a valid dispatch).
+pub(crate) fn dispatch_elementwise<P: crate::PushConstants>(
+    rec: &mut crate::Recorder,
+    kernel: &crate::Kernel<P>,
+    binds: &[crate::Bind<'_>],
+    params: &P,
+    n: usize,
+) {
+    if n > 0 {
+        rec.dispatch(kernel, binds, params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}
+
+/// Panics unless `buffer[offset..offset + n]` lies inside `buffer`; `what` names the `n`
+/// elements (`"words filled"`) for the message.
+#[track_caller]
+pub(crate) fn assert_span<T: bytemuck::Pod>(buffer: &crate::Buffer<T>, offset: usize, n: usize, what: &str) {
+    buffer.assert_holds(offset.saturating_add(n), format_args!("{n} {what} at offset {offset}"));
+}

@@ -14,7 +14,7 @@ use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, assert_span, dispatch_elementwise};
 
 pub use crate::kernels::generated::{NonFiniteParams, NON_FINITE};
 
@@ -45,26 +45,13 @@ impl NonFinite {
         count: &Buffer<u32>,
         slot: usize,
     ) {
-        assert!(
-            offset.checked_add(n).is_some_and(|end| end <= src.len()),
-            "non-finite count of {n} at {offset} overflows \"{}\" (len {})",
-            src.name(),
-            src.len()
-        );
+        assert_span(src, offset, n, "floats counted");
         assert!(slot < count.len(), "count slot {slot} is outside \"{}\" (len {})", count.name(), count.len());
-        if n == 0 {
-            return;
-        }
         let params = NonFiniteParams {
             n: as_u32(n, "non-finite n"),
             offset: as_u32(offset, "non-finite offset"),
             slot: as_u32(slot, "count slot"),
         };
-        rec.dispatch(
-            &self.kernel,
-            &[bind("Src", src), bind("Count", count)],
-            &params,
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.kernel, &[bind("Src", src), bind("Count", count)], &params, n);
     }
 }

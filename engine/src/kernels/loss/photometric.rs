@@ -31,11 +31,11 @@
 //!   recorder) and one for the reduction. `grad`, `values` and `scratch` must not alias the
 //!   images or each other (checked per buffer: distinct buffers, not ranges, are required).
 
-use crate::buffer::{Buffer, BufferRange};
+use crate::buffer::Buffer;
 use crate::kernel::Kernel;
 use crate::kernels::as_u32;
 use crate::kernels::generated::PHOTOMETRIC_FLAG_ACCUMULATE;
-use crate::recorder::{bind, Recorder};
+use crate::recorder::{bind, Bind, Recorder};
 use crate::{Context, Result};
 
 use super::l1::{l1_backward_cpu, l1_cpu, mse_cpu};
@@ -143,27 +143,9 @@ impl PhotometricLoss {
         self.layout(shape).total
     }
 
-    fn check(&self, images: &LossImages<'_>, scratch: &Buffer<f32>) -> ScratchLayout {
-        let shape = images.shape;
+    /// The layout of `shape`'s scratch, once `scratch` is known to hold it.
+    fn scratch_layout(&self, shape: ImageShape, scratch: &Buffer<f32>) -> ScratchLayout {
         shape.assert_valid();
-        let n = shape.len();
-        assert!(
-            images.image.len() >= n,
-            "image \"{}\" holds {} floats; {shape:?} needs {n}",
-            images.image.name(),
-            images.image.len()
-        );
-        assert!(
-            images.target.len() >= n,
-            "target \"{}\" holds {} floats; {shape:?} needs {n}",
-            images.target.name(),
-            images.target.len()
-        );
-        assert!(
-            4 * n as u64 <= self.max_binding_bytes,
-            "an image of {n} floats exceeds one binding (maxStorageBufferRange {} bytes)",
-            self.max_binding_bytes
-        );
         let layout = self.layout(shape);
         assert!(
             scratch.len() >= layout.total,
@@ -172,6 +154,22 @@ impl PhotometricLoss {
             scratch.len(),
             layout.total
         );
+        layout
+    }
+
+    fn check(&self, images: &LossImages<'_>, scratch: &Buffer<f32>) -> ScratchLayout {
+        let shape = images.shape;
+        shape.assert_valid();
+        let n = shape.len();
+        for (what, b) in [("image", images.image), ("target", images.target)] {
+            assert!(b.len() >= n, "{what} \"{}\" holds {} floats; {shape:?} needs {n}", b.name(), b.len());
+        }
+        assert!(
+            4 * n as u64 <= self.max_binding_bytes,
+            "an image of {n} floats exceeds one binding (maxStorageBufferRange {} bytes)",
+            self.max_binding_bytes
+        );
+        let layout = self.scratch_layout(shape, scratch);
         let same = |a: &Buffer<f32>| a.raw().handle() == scratch.raw().handle();
         assert!(
             !same(images.image) && !same(images.target),
@@ -192,8 +190,23 @@ impl PhotometricLoss {
         }
     }
 
-    fn map<'s>(scratch: &'s Buffer<f32>, layout: &ScratchLayout, k: usize) -> BufferRange<'s> {
-        scratch.range(layout.maps[k], layout.n)
+    /// The bindings the forward tiles and their adjoint share (the images and the partial
+    /// maps), then `last`: the forward's per-tile sums or the adjoint's gradient.
+    fn tile_binds<'a>(
+        images: &LossImages<'a>,
+        scratch: &'a Buffer<f32>,
+        layout: &ScratchLayout,
+        last: Bind<'a>,
+    ) -> [Bind<'a>; 6] {
+        let map = |k: usize| scratch.range(layout.maps[k], layout.n);
+        [
+            bind("Image", images.image.range(0, layout.n)),
+            bind("Target", images.target.range(0, layout.n)),
+            bind("DMu", map(0)),
+            bind("DVar", map(1)),
+            bind("DDiff", map(2)),
+            last,
+        ]
     }
 
     /// Records the forward pass: the loss values into `values[0..4]` (`[loss, l1, ssim, mse]`)
@@ -220,14 +233,8 @@ impl PhotometricLoss {
     /// Enough for the adjoint; an iteration that does not log its loss can skip the reduction.
     pub fn record_tiles(&self, rec: &mut Recorder, images: LossImages<'_>, scratch: &Buffer<f32>) {
         let layout = self.check(&images, scratch);
-        let binds = [
-            bind("Image", images.image.range(0, layout.n)),
-            bind("Target", images.target.range(0, layout.n)),
-            bind("DMu", Self::map(scratch, &layout, 0)),
-            bind("DVar", Self::map(scratch, &layout, 1)),
-            bind("DDiff", Self::map(scratch, &layout, 2)),
-            bind("Partials", scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles)),
-        ];
+        let partials = bind("Partials", scratch.range(layout.partials, PARTIAL_FLOATS * layout.tiles));
+        let binds = Self::tile_binds(&images, scratch, &layout, partials);
         rec.dispatch(&self.tiles, &binds, &Self::params(images.shape, &layout), as_u32(layout.tiles, "tiles"));
     }
 
@@ -241,15 +248,7 @@ impl PhotometricLoss {
         scratch: &Buffer<f32>,
         values: &Buffer<f32>,
     ) {
-        shape.assert_valid();
-        let layout = self.layout(shape);
-        assert!(
-            scratch.len() >= layout.total,
-            "loss scratch \"{}\" holds {} floats; {shape:?} needs {} (scratch_requirements)",
-            scratch.name(),
-            scratch.len(),
-            layout.total
-        );
+        let layout = self.scratch_layout(shape, scratch);
         assert!(
             values.len() >= LOSS_VALUES,
             "loss values \"{}\" holds {} floats; it needs {LOSS_VALUES}",
@@ -311,14 +310,7 @@ impl PhotometricLoss {
             ssim_scale: (-scale * f64::from(weights.ssim) / n) as f32,
             ..Self::params(images.shape, &layout)
         };
-        let binds = [
-            bind("Image", images.image.range(0, layout.n)),
-            bind("Target", images.target.range(0, layout.n)),
-            bind("DMu", Self::map(scratch, &layout, 0)),
-            bind("DVar", Self::map(scratch, &layout, 1)),
-            bind("DDiff", Self::map(scratch, &layout, 2)),
-            bind("Grad", grad.range(0, layout.n)),
-        ];
+        let binds = Self::tile_binds(&images, scratch, &layout, bind("Grad", grad.range(0, layout.n)));
         rec.dispatch(&self.tiles_backward, &binds, &params, as_u32(layout.tiles, "tiles"));
     }
 

@@ -40,25 +40,21 @@ pub fn gaussian_window() -> [f64; WINDOW_TAPS] {
 pub fn blur_plane(plane: &[f64], h: usize, w: usize) -> Vec<f64> {
     assert_eq!(plane.len(), h * w, "plane length and size disagree");
     let g = gaussian_window();
-    let mut rows = vec![0.0; h * w];
-    for y in 0..h {
-        for x in 0..w {
-            rows[y * w + x] = (0..WINDOW_TAPS as i64)
-                .map(|k| x as i64 + k - HALF)
-                .zip(g)
-                .filter(|&(sx, _)| sx >= 0 && sx < w as i64)
-                .map(|(sx, gk)| gk * plane[y * w + sx as usize])
-                .sum();
-        }
-    }
+    blur_axis(&blur_axis(plane, h, w, true, g), h, w, false, g)
+}
+
+/// One zero-padded pass of the window `g` over an `h × w` plane, along x (`along_x`) or y.
+fn blur_axis(src: &[f64], h: usize, w: usize, along_x: bool, g: [f64; WINDOW_TAPS]) -> Vec<f64> {
+    let (len, step) = if along_x { (w, 1) } else { (h, w) };
     let mut out = vec![0.0; h * w];
     for y in 0..h {
         for x in 0..w {
+            let (at, base) = if along_x { (x, y * w) } else { (y, x) };
             out[y * w + x] = (0..WINDOW_TAPS as i64)
-                .map(|k| y as i64 + k - HALF)
+                .map(|k| at as i64 + k - HALF)
                 .zip(g)
-                .filter(|&(sy, _)| sy >= 0 && sy < h as i64)
-                .map(|(sy, gk)| gk * rows[sy as usize * w + x])
+                .filter(|&(s, _)| s >= 0 && s < len as i64)
+                .map(|(s, gk)| gk * src[base + s as usize * step])
                 .sum();
         }
     }

@@ -11,7 +11,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -58,10 +58,6 @@ pub struct Gaussians {
     backward: Kernel<GaussiansParams>,
 }
 
-fn check(what: &str, buffer: &Buffer<f32>, floats: usize) {
-    assert!(buffer.len() >= floats, "{what} \"{}\" holds {} floats, needs {floats}", buffer.name(), buffer.len());
-}
-
 impl Gaussians {
     /// Creates both pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
@@ -72,30 +68,22 @@ impl Gaussians {
     }
 
     fn check_inputs(out: &GaussianInputs<'_>, n: usize) {
-        check("means", out.means, 3 * n);
-        check("colors", out.colors, 3 * n);
-        check("opacities", out.opacities, n);
+        out.means.assert_holds(3 * n, format_args!("the means of {n} Gaussians"));
+        out.colors.assert_holds(3 * n, format_args!("the colors of {n} Gaussians"));
+        out.opacities.assert_holds(n, format_args!("the opacities of {n} Gaussians"));
     }
 
     /// Records the forward split of the first `n` samples.
     pub fn record(&self, rec: &mut Recorder, samples: &Buffer<f32>, out: &GaussianInputs<'_>, n: usize) {
-        check("samples", samples, PAYLOAD_CHANNELS * n);
+        samples.assert_holds(PAYLOAD_CHANNELS * n, format_args!("the samples of {n} Gaussians"));
         Self::check_inputs(out, n);
-        if n == 0 {
-            return;
-        }
         let binds = [
             bind("Samples", samples.range(0, PAYLOAD_CHANNELS * n)),
             bind("Means", out.means),
             bind("Colors", out.colors),
             bind("Opacities", out.opacities),
         ];
-        rec.dispatch(
-            &self.forward,
-            &binds,
-            &GaussiansParams { n: as_u32(n, "Gaussians") },
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.forward, &binds, &GaussiansParams { n: as_u32(n, "Gaussians") }, n);
     }
 
     /// Records the adjoint: `grads` are the gradients of the splatting inputs, `opacities` the
@@ -108,12 +96,9 @@ impl Gaussians {
         d_samples: &Buffer<f32>,
         n: usize,
     ) {
-        check("opacities", opacities, n);
+        opacities.assert_holds(n, format_args!("the opacities of {n} Gaussians"));
         Self::check_inputs(grads, n);
-        check("d_samples", d_samples, PAYLOAD_CHANNELS * n);
-        if n == 0 {
-            return;
-        }
+        d_samples.assert_holds(PAYLOAD_CHANNELS * n, format_args!("the sample gradients of {n} Gaussians"));
         // The shader indexes channels by n, so the whole [13][N] run is bound; it writes
         // channels 6..13 only.
         let binds = [
@@ -123,11 +108,6 @@ impl Gaussians {
             bind("OpacitiesGrad", grads.opacities),
             bind("SamplesGrad", d_samples.range(0, PAYLOAD_CHANNELS * n)),
         ];
-        rec.dispatch(
-            &self.backward,
-            &binds,
-            &GaussiansParams { n: as_u32(n, "Gaussians") },
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.backward, &binds, &GaussiansParams { n: as_u32(n, "Gaussians") }, n);
     }
 }

@@ -18,7 +18,7 @@ use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::super::{as_u32, groups_for, plane_binding, ELEMENTWISE_WORKGROUP};
+use super::super::{as_u32, dispatch_elementwise, plane_binding};
 
 pub use crate::kernels::generated::PlaceParams;
 
@@ -79,17 +79,8 @@ impl Place {
     /// Records the placement by `m` of the first `n` Gaussians of the planar `means` (`[3][n]`,
     /// plane stride `n`) and `covariances` (`[6][n]`, the first `6n` floats).
     pub fn record(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize, m: &[f32; 12]) {
-        assert!(
-            means.len() >= 3 * n && covariances.len() >= 6 * n,
-            "place of {n} Gaussians: \"{}\" has {} floats, \"{}\" {}",
-            means.name(),
-            means.len(),
-            covariances.name(),
-            covariances.len()
-        );
-        if n == 0 {
-            return;
-        }
+        means.assert_holds(3 * n, format_args!("the means of {n} placed Gaussians"));
+        covariances.assert_holds(6 * n, format_args!("the covariances of {n} placed Gaussians"));
         let mean = [0, 1, 2].map(|k| plane_binding(means, k, n, self.storage_alignment));
         let cov = [0, 1, 2, 3, 4, 5].map(|k| plane_binding(covariances, k, n, self.storage_alignment));
         let params = PlaceParams {
@@ -109,6 +100,6 @@ impl Place {
             .chain(COV_PLANES.iter().zip(cov))
             .map(|(&name, (range, _))| bind(name, range))
             .collect();
-        rec.dispatch(&self.kernel, &binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        dispatch_elementwise(rec, &self.kernel, &binds, &params, n);
     }
 }

@@ -127,21 +127,10 @@ impl Regularizer {
         n: usize,
         w: RegularizerWeights,
     ) {
-        for (what, b) in [("geometry", geometry), ("d_geometry", d_geometry)] {
-            assert!(
-                b.len() >= GEOMETRY_CHANNELS * n,
-                "regularizer over {n} texels: {what} \"{}\" holds {} floats, needs 11×{n}",
-                b.name(),
-                b.len()
-            );
+        for (what, b) in [("geometry", geometry), ("its gradient", d_geometry)] {
+            b.assert_holds(GEOMETRY_CHANNELS * n, format_args!("the regularizer's {what} over {n} texels"));
         }
-        assert!(
-            partials.len() >= Self::partials_len(n),
-            "regularizer partials \"{}\" hold {} floats, need {}",
-            partials.name(),
-            partials.len(),
-            Self::partials_len(n)
-        );
+        partials.assert_holds(Self::partials_len(n), format_args!("the regularizer's partials over {n} texels"));
         if n == 0 {
             return;
         }

@@ -8,7 +8,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -40,28 +40,9 @@ impl UnpackRgb8 {
 
     /// Records the unpack of `pixels` pixels.
     pub fn record(&self, rec: &mut Recorder, packed: &Buffer<u32>, image: &Buffer<f32>, pixels: usize) {
-        assert!(
-            packed.len() >= (3 * pixels).div_ceil(4),
-            "packed \"{}\" holds {} words; {pixels} pixels need {}",
-            packed.name(),
-            packed.len(),
-            (3 * pixels).div_ceil(4)
-        );
-        assert!(
-            image.len() >= 3 * pixels,
-            "image \"{}\" holds {} floats; {pixels} pixels need {}",
-            image.name(),
-            image.len(),
-            3 * pixels
-        );
-        if pixels == 0 {
-            return;
-        }
-        rec.dispatch(
-            &self.kernel,
-            &[bind("Packed", packed), bind("Image", image)],
-            &UnpackParams { pixels: as_u32(pixels, "pixels") },
-            groups_for(pixels, ELEMENTWISE_WORKGROUP as usize),
-        );
+        packed.assert_holds((3 * pixels).div_ceil(4), format_args!("the packed bytes of {pixels} pixels"));
+        image.assert_holds(3 * pixels, format_args!("the unpacked floats of {pixels} pixels"));
+        let binds = [bind("Packed", packed), bind("Image", image)];
+        dispatch_elementwise(rec, &self.kernel, &binds, &UnpackParams { pixels: as_u32(pixels, "pixels") }, pixels);
     }
 }

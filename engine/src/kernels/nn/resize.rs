@@ -128,40 +128,32 @@ impl Resize {
     /// Records `y = resize(x)`.
     pub fn record(&self, rec: &mut Recorder, shape: ResizeShape, x: &Buffer<f32>, y: &Buffer<f32>) {
         let shape = shape.checked();
-        assert!(
-            x.len() >= shape.src_len() && y.len() >= shape.dst_len(),
-            "resize {shape:?}: x \"{}\" ({}) or y \"{}\" ({}) too small",
-            x.name(),
-            x.len(),
-            y.name(),
-            y.len()
-        );
-        as_u32(shape.src_len().max(shape.dst_len()), "resize elements");
-        rec.dispatch(
-            &self.forward,
-            &[bind("Src", x), bind("Dst", y)],
-            &Self::params(shape),
-            groups_for(shape.dst_len(), ELEMENTWISE_WORKGROUP as usize),
-        );
+        Self::record_pass(rec, &self.forward, shape, (x, shape.src_len()), (y, shape.dst_len()));
     }
 
     /// Records `d_x = resizeᵀ(d_y)` (overwrites `d_x`).
     pub fn record_backward(&self, rec: &mut Recorder, shape: ResizeShape, d_y: &Buffer<f32>, d_x: &Buffer<f32>) {
         let shape = shape.checked();
-        assert!(
-            d_x.len() >= shape.src_len() && d_y.len() >= shape.dst_len(),
-            "resize {shape:?}: d_x \"{}\" ({}) or d_y \"{}\" ({}) too small",
-            d_x.name(),
-            d_x.len(),
-            d_y.name(),
-            d_y.len()
-        );
+        Self::record_pass(rec, &self.backward, shape, (d_y, shape.dst_len()), (d_x, shape.src_len()));
+    }
+
+    /// Either direction reads `src` and writes every element of `dst`, one per invocation
+    /// (`len` is what each buffer must hold).
+    fn record_pass(
+        rec: &mut Recorder,
+        kernel: &Kernel<ResizeParams>,
+        shape: ResizeShape,
+        (src, src_len): (&Buffer<f32>, usize),
+        (dst, dst_len): (&Buffer<f32>, usize),
+    ) {
+        src.assert_holds(src_len, format_args!("the input of resize {shape:?}"));
+        dst.assert_holds(dst_len, format_args!("the output of resize {shape:?}"));
         as_u32(shape.src_len().max(shape.dst_len()), "resize elements");
         rec.dispatch(
-            &self.backward,
-            &[bind("Src", d_y), bind("Dst", d_x)],
+            kernel,
+            &[bind("Src", src), bind("Dst", dst)],
             &Self::params(shape),
-            groups_for(shape.src_len(), ELEMENTWISE_WORKGROUP as usize),
+            groups_for(dst_len, ELEMENTWISE_WORKGROUP as usize),
         );
     }
 }

@@ -4,7 +4,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, assert_span, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -34,19 +34,11 @@ impl SqError {
         n: usize,
         scale: f32,
     ) {
-        assert!(
-            offset + n <= prediction.len() && n <= target.len() && n <= gradient.len(),
-            "squared error of {n} at {offset}: a buffer is too small"
-        );
-        if n == 0 {
-            return;
-        }
+        assert_span(prediction, offset, n, "predictions");
+        target.assert_holds(n, format_args!("{n} targets"));
+        gradient.assert_holds(n, format_args!("{n} gradients"));
         let p = SqErrorParams { n: as_u32(n, "n"), offset: as_u32(offset, "offset"), scale };
-        rec.dispatch(
-            &self.kernel,
-            &[bind("Prediction", prediction), bind("Target", target), bind("Gradient", gradient)],
-            &p,
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        let binds = [bind("Prediction", prediction), bind("Target", target), bind("Gradient", gradient)];
+        dispatch_elementwise(rec, &self.kernel, &binds, &p, n);
     }
 }

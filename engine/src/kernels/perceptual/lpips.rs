@@ -22,7 +22,7 @@ use crate::{Context, MemoryKind, Result};
 
 use super::vgg::{op_shapes, ops_through, Vgg16, VggActivations};
 use super::weights::{VggWeights, LPIPS_TAP_CHANNELS};
-use super::{ImageGrad, PercKernels, TapKind};
+use super::{check_scratch, ImageGrad, PercKernels, TapKind};
 
 /// Convs whose ReLU outputs LPIPS compares.
 pub const LPIPS_TAPS: [usize; 5] = [1, 3, 6, 9, 12];
@@ -114,13 +114,7 @@ impl Lpips {
         value: At<'_>,
         grad: Option<ImageGrad<'_>>,
     ) {
-        assert!(
-            h >= 16 && w >= 16 && h <= s.height && w <= s.width,
-            "LPIPS of {h}×{w} with scratch for {}×{} (16×16 at least)",
-            s.height,
-            s.width
-        );
-        assert!(grad.is_none() || s.with_grad, "LPIPS gradient asked of a scratch made without gradient buffers");
+        check_scratch("LPIPS", (h, w), 16, (s.height, s.width), s.with_grad, grad.is_some());
         let hw = h * w;
         let (mul, add) = input_map();
         self.k.affine(rec, hw, image, at(&s.input_a, 0), mul, add, false);
@@ -132,7 +126,6 @@ impl Lpips {
         for t in 1..px.len() {
             offsets[t] = offsets[t - 1] + px[t - 1];
         }
-        let tap_index = |i: usize| LPIPS_TAPS.iter().position(|&t| t == i);
         let record_tap = |rec: &mut Recorder, t: usize, g: Option<(At<'_>, f32, bool)>| {
             let i = LPIPS_TAPS[t];
             let head = TapKind::Lpips(at(&self.lin, self.lin_offsets[t]));
@@ -147,19 +140,9 @@ impl Lpips {
                 g,
             );
         };
-        match grad {
-            None => (0..LPIPS_TAPS.len()).for_each(|t| record_tap(rec, t, None)),
-            Some(g) => {
-                let mut tap = |rec: &mut Recorder, i: usize, d: At<'_>, acc: bool| match tap_index(i) {
-                    Some(t) => {
-                        record_tap(rec, t, Some((d, g.scale, acc)));
-                        true
-                    }
-                    None => false,
-                };
-                self.vgg.record_backward(rec, h, w, 12, &s.acts_a, at(&s.d_input, 0), false, &mut tap);
-                self.k.affine_backward(rec, hw, image, at(&s.d_input, 0), g.d_image, mul, false, g.accumulate);
-            }
+        self.vgg.record_taps(rec, &LPIPS_TAPS, (h, w), 12, &s.acts_a, at(&s.d_input, 0), grad, record_tap);
+        if let Some(g) = grad {
+            self.k.affine_backward(rec, hw, image, at(&s.d_input, 0), g.d_image, mul, false, g.accumulate);
         }
         self.k.reduce(rec, total, at(&s.partials, 0), value);
     }

@@ -68,6 +68,23 @@ pub struct PercKernels {
     down_backward: Kernel<PercParams>,
 }
 
+/// A record call's contract with its scratch: images of `min × min` at least and at most the
+/// scratch's `h × w`, and a gradient only from a scratch made with gradient buffers.
+fn check_scratch(
+    what: &str,
+    (h, w): (usize, usize),
+    min: usize,
+    (max_h, max_w): (usize, usize),
+    with_grad: bool,
+    grad: bool,
+) {
+    assert!(
+        h >= min && w >= min && h <= max_h && w <= max_w,
+        "{what} of {h}×{w} with scratch for {max_h}×{max_w} ({min}×{min} at least)"
+    );
+    assert!(!grad || with_grad, "{what} gradient asked of a scratch made without gradient buffers");
+}
+
 fn flags(accumulate: bool) -> u32 {
     if accumulate {
         PERC_ACCUMULATE

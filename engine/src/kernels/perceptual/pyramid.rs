@@ -24,7 +24,7 @@ use crate::{Context, MemoryKind, Result};
 
 use super::vgg::{op_shapes, ops_through, Vgg16, VggActivations};
 use super::weights::VggWeights;
-use super::{ImageGrad, PercKernels, TapKind};
+use super::{check_scratch, ImageGrad, PercKernels, TapKind};
 
 /// Pyramid strides.
 pub const SCALES: [usize; 4] = [1, 2, 4, 8];
@@ -115,13 +115,7 @@ impl PerceptualLoss {
         value: At<'_>,
         grad: Option<ImageGrad<'_>>,
     ) {
-        assert!(
-            h >= 128 && w >= 128 && h <= s.height && w <= s.width,
-            "perceptual loss of {h}×{w} with scratch for {}×{} (128×128 at least)",
-            s.height,
-            s.width
-        );
-        assert!(grad.is_none() || s.with_grad, "perceptual gradient asked of a scratch made without gradient buffers");
+        check_scratch("perceptual loss", (h, w), 128, (s.height, s.width), s.with_grad, grad.is_some());
         let (mul, add) = normalize_map();
         let (px, total) = tap_pixels(h, w);
         let mut offset = 0;
@@ -155,35 +149,15 @@ impl PerceptualLoss {
                 );
             };
             offset += px[si * PERCEPTUAL_TAPS.len()..][..PERCEPTUAL_TAPS.len()].iter().sum::<usize>();
-            let Some(g) = grad else {
-                (0..PERCEPTUAL_TAPS.len()).for_each(|t| record_tap(rec, t, None));
-                continue;
-            };
-            let mut tap =
-                |rec: &mut Recorder, i: usize, d: At<'_>, acc: bool| match PERCEPTUAL_TAPS.iter().position(|&t| t == i)
-                {
-                    Some(t) => {
-                        record_tap(rec, t, Some((d, g.scale, acc)));
-                        true
-                    }
-                    None => false,
-                };
-            self.vgg.record_backward(rec, lh, lw, LAST, &s.acts_a, at(&s.d_input, 0), false, &mut tap);
+            let d_input = at(&s.d_input, 0);
+            self.vgg.record_taps(rec, &PERCEPTUAL_TAPS, (lh, lw), LAST, &s.acts_a, d_input, grad, record_tap);
+            let Some(g) = grad else { continue };
             // Normalization and clamp, then the downsampling's adjoint, into d_image: scale 1
             // writes it (or adds, as the caller asked), the coarser levels add.
             if scale == 1 {
-                self.k.affine_backward(rec, h * w, image, at(&s.d_input, 0), g.d_image, mul, true, g.accumulate);
+                self.k.affine_backward(rec, h * w, image, d_input, g.d_image, mul, true, g.accumulate);
             } else {
-                self.k.affine_backward(
-                    rec,
-                    lh * lw,
-                    at(&s.level[0], 0),
-                    at(&s.d_input, 0),
-                    at(&s.d_level, 0),
-                    mul,
-                    true,
-                    false,
-                );
+                self.k.affine_backward(rec, lh * lw, at(&s.level[0], 0), d_input, at(&s.d_level, 0), mul, true, false);
                 self.k.down_backward(rec, 3, (h, w), scale, at(&s.d_level, 0), g.d_image, true);
             }
         }

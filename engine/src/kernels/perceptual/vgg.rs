@@ -24,6 +24,7 @@ use crate::recorder::Recorder;
 use crate::{Context, MemoryKind, Result};
 
 use super::weights::{VggWeights, VGG16_CHANNELS};
+use super::ImageGrad;
 
 /// One op of the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -286,5 +287,35 @@ impl Vgg16 {
             cur = Some(1 - slot);
         }
         assert!(cur.is_some(), "no tap wrote a gradient: d_input was not written");
+    }
+
+    /// Records the taps `record_tap(rec, t, ..)` of the convs `taps` (indices as the losses
+    /// name them): without `grad` each tap's value alone; with it, the input adjoint through
+    /// `acts` into `d_input`, each tap recording its value and the gradient it feeds in when the
+    /// adjoint reaches its conv. The caller maps `d_input` back to the image.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn record_taps(
+        &self,
+        rec: &mut Recorder,
+        taps: &[usize],
+        (h, w): (usize, usize),
+        last_conv: usize,
+        acts: &VggActivations,
+        d_input: At<'_>,
+        grad: Option<ImageGrad<'_>>,
+        record_tap: impl Fn(&mut Recorder, usize, Option<(At<'_>, f32, bool)>),
+    ) {
+        let Some(g) = grad else {
+            (0..taps.len()).for_each(|t| record_tap(rec, t, None));
+            return;
+        };
+        let mut tap = |rec: &mut Recorder, i: usize, d: At<'_>, acc: bool| match taps.iter().position(|&t| t == i) {
+            Some(t) => {
+                record_tap(rec, t, Some((d, g.scale, acc)));
+                true
+            }
+            None => false,
+        };
+        self.record_backward(rec, h, w, last_conv, acts, d_input, false, &mut tap);
     }
 }

@@ -15,7 +15,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -124,19 +124,10 @@ impl FaceJacobians {
     pub fn record(&self, rec: &mut Recorder, vertices: &Buffer<f32>, faces: &Buffer<u32>, jacobians: &Buffer<f32>) {
         assert!(vertices.len().is_multiple_of(3) && faces.len().is_multiple_of(3), "vertices and faces are triples");
         let face_count = faces.len() / 3;
-        assert!(
-            jacobians.len() >= 9 * face_count,
-            "\"{}\" holds {} floats; {face_count} faces need {}",
-            jacobians.name(),
-            jacobians.len(),
-            9 * face_count
-        );
-        if face_count == 0 {
-            return;
-        }
+        jacobians.assert_holds(9 * face_count, format_args!("the frames of {face_count} faces"));
         let params =
             FaceJacobianParams { faces: as_u32(face_count, "faces"), vertices: as_u32(vertices.len() / 3, "vertices") };
         let binds = [bind("Vertices", vertices), bind("Faces", faces), bind("Jacobians", jacobians)];
-        rec.dispatch(&self.kernel, &binds, &params, groups_for(face_count, ELEMENTWISE_WORKGROUP as usize));
+        dispatch_elementwise(rec, &self.kernel, &binds, &params, face_count);
     }
 }

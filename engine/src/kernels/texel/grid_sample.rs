@@ -18,7 +18,7 @@ use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::Kernel;
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::RadixSort;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -205,20 +205,8 @@ impl GridSample {
     }
 
     fn check(map: &Buffer<f32>, shape: MapShape, points: &Buffer<f32>, n: usize) {
-        assert!(
-            map.len() >= shape.len(),
-            "map \"{}\" holds {} floats; {shape:?} needs {}",
-            map.name(),
-            map.len(),
-            shape.len()
-        );
-        assert!(
-            points.len() >= 2 * n,
-            "points \"{}\" holds {} floats; {n} points need {}",
-            points.name(),
-            points.len(),
-            2 * n
-        );
+        map.assert_holds(shape.len(), format_args!("the map {shape:?}"));
+        points.assert_holds(2 * n, format_args!("{n} points"));
     }
 
     /// Records `samples [C][N] = grid_sample(map, points)`.
@@ -232,33 +220,27 @@ impl GridSample {
         n: usize,
     ) {
         Self::check(map, shape, points, n);
-        assert!(
-            samples.len() >= shape.channels * n,
-            "samples \"{}\" too small for {}×{n}",
-            samples.name(),
-            shape.channels
-        );
-        if n == 0 || shape.channels == 0 {
+        samples.assert_holds(shape.channels * n, format_args!("{} channels of {n} samples", shape.channels));
+        if shape.channels == 0 {
             return;
         }
         let binds = [bind("Map", map), bind("Points", points), bind("Samples", samples)];
-        rec.dispatch(&self.forward, &binds, &Self::params(shape, n), groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        dispatch_elementwise(rec, &self.forward, &binds, &Self::params(shape, n), n);
     }
 
     /// Records the build of `inverse` for its `N` points (the first `N` of `points`): needed
     /// once per set of points, before any [`GridSample::record_backward`] with them.
     pub fn record_inverse(&self, rec: &mut Recorder, points: &Buffer<f32>, inverse: &GridSampleInverse) {
         let (height, width, n) = inverse.dims();
-        assert!(points.len() >= 2 * n, "points \"{}\" hold fewer than the inverse's {n}", points.name());
+        points.assert_holds(2 * n, format_args!("the inverse's {n} points"));
         let texels = height * width;
         self.fill.record(rec, &inverse.texel_ranges, 0, 2 * texels, 0);
         if n == 0 || texels == 0 {
             return;
         }
         let params = Self::params(MapShape { channels: 0, height, width }, n);
-        let groups = groups_for(4 * n, ELEMENTWISE_WORKGROUP as usize);
         let keys = [bind("Points", points), bind("Keys", &inverse.keys), bind("Entries", &inverse.entries)];
-        rec.dispatch(&self.inverse_keys, &keys, &params, groups);
+        dispatch_elementwise(rec, &self.inverse_keys, &keys, &params, 4 * n);
         self.sort.record(
             rec,
             &inverse.keys,
@@ -270,7 +252,7 @@ impl GridSample {
             &inverse.sort_scratch,
         );
         let ranges = [bind("Keys", &inverse.sorted_keys), bind("TexelRanges", &inverse.texel_ranges)];
-        rec.dispatch(&self.inverse_ranges, &ranges, &params, groups);
+        dispatch_elementwise(rec, &self.inverse_ranges, &ranges, &params, 4 * n);
     }
 
     /// Records the adjoint: writes `d_map` (a gather over `inverse`, built for these points and
@@ -294,8 +276,12 @@ impl GridSample {
             (shape.height, shape.width, n),
             "the inverse map was built for another map size or point count"
         );
-        assert!(d_samples.len() >= shape.channels * n, "d_samples \"{}\" too small", d_samples.name());
-        assert!(d_map.len() >= shape.len() && d_points.len() >= 2 * n, "d_map or d_points too small");
+        d_samples.assert_holds(
+            shape.channels * n,
+            format_args!("the gradients of {} channels of {n} samples", shape.channels),
+        );
+        d_map.assert_holds(shape.len(), format_args!("the gradient of the map {shape:?}"));
+        d_points.assert_holds(2 * n, format_args!("the gradients of {n} points"));
         if shape.is_empty() {
             return;
         }
@@ -307,7 +293,7 @@ impl GridSample {
         }
         let points_binds =
             [bind("Map", map), bind("Points", points), bind("SamplesGrad", d_samples), bind("PointsGrad", d_points)];
-        rec.dispatch(&self.backward_points, &points_binds, &params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+        dispatch_elementwise(rec, &self.backward_points, &points_binds, &params, n);
         let map_binds = [
             bind("Points", points),
             bind("Entries", &inverse.sorted_entries),
@@ -316,6 +302,6 @@ impl GridSample {
             bind("MapGrad", d_map),
         ];
         let texels = shape.height * shape.width;
-        rec.dispatch(&self.backward_map, &map_binds, &params, groups_for(texels, ELEMENTWISE_WORKGROUP as usize));
+        dispatch_elementwise(rec, &self.backward_map, &map_binds, &params, texels);
     }
 }

@@ -11,7 +11,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -98,12 +98,7 @@ pub struct Lift {
 }
 
 fn check(what: &str, buffer: &Buffer<f32>, channels: usize, n: usize) {
-    assert!(
-        buffer.len() >= channels * n,
-        "lift of {n} texels: {what} \"{}\" holds {} floats, needs {channels}×{n}",
-        buffer.name(),
-        buffer.len()
-    );
+    buffer.assert_holds(channels * n, format_args!("the {what} of the lift of {n} texels ({channels} channels)"));
 }
 
 impl Lift {
@@ -124,16 +119,8 @@ impl Lift {
         check("local", local, LOCAL_CHANNELS, n);
         check("frames", frames, FRAME_CHANNELS, n);
         check("lifted", lifted, LIFTED_CHANNELS, n);
-        if n == 0 {
-            return;
-        }
         let binds = [bind("Local", local), bind("Frames", frames), bind("Lifted", lifted)];
-        rec.dispatch(
-            &self.forward,
-            &binds,
-            &LiftParams { n: as_u32(n, "texels") },
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.forward, &binds, &LiftParams { n: as_u32(n, "texels") }, n);
     }
 
     /// Records `d_local = adjoint(local, frames, d_lifted)` for `n` texels.
@@ -150,16 +137,8 @@ impl Lift {
         check("frames", frames, FRAME_CHANNELS, n);
         check("d_lifted", d_lifted, LIFTED_CHANNELS, n);
         check("d_local", d_local, LOCAL_CHANNELS, n);
-        if n == 0 {
-            return;
-        }
         let binds =
             [bind("Local", local), bind("Frames", frames), bind("LiftedGrad", d_lifted), bind("LocalGrad", d_local)];
-        rec.dispatch(
-            &self.backward,
-            &binds,
-            &LiftParams { n: as_u32(n, "texels") },
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.backward, &binds, &LiftParams { n: as_u32(n, "texels") }, n);
     }
 }

@@ -5,7 +5,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -74,22 +74,9 @@ impl TexelFrames {
         frames: &Buffer<f32>,
     ) {
         let n = coverage.faces.len();
-        assert!(
-            coverage.barycentrics.len() >= 3 * n,
-            "barycentrics \"{}\" too small for {n} texels",
-            coverage.barycentrics.name()
-        );
-        assert!(
-            frames.len() >= 12 * n,
-            "frames \"{}\" holds {} floats; {n} texels need {}",
-            frames.name(),
-            frames.len(),
-            12 * n
-        );
+        coverage.barycentrics.assert_holds(3 * n, format_args!("the barycentrics of {n} texels"));
+        frames.assert_holds(12 * n, format_args!("the frames of {n} texels"));
         assert!(jacobians.len() >= 9 * (faces.len() / 3), "one Jacobian per face is needed");
-        if n == 0 {
-            return;
-        }
         let binds = [
             bind("Jacobians", jacobians),
             bind("Vertices", vertices),
@@ -98,11 +85,6 @@ impl TexelFrames {
             bind("TexelBarycentrics", coverage.barycentrics),
             bind("Frames", frames),
         ];
-        rec.dispatch(
-            &self.kernel,
-            &binds,
-            &TexelFrameParams { n: as_u32(n, "texels") },
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.kernel, &binds, &TexelFrameParams { n: as_u32(n, "texels") }, n);
     }
 }

@@ -257,6 +257,24 @@ impl WnLayers {
         self.gemm.prepare(&adjoint, true)
     }
 
+    /// Packs `shape`'s weights `v` from `params` for the GEMM of `g`, scaled by the weight-norm
+    /// state's `g/‖v‖`: [`Scale::Out`] per output row for the forward, [`Scale::In`] per input
+    /// channel for the adjoint.
+    #[allow(clippy::too_many_arguments)]
+    fn record_weight_pack<'s>(
+        &self,
+        rec: &mut Recorder,
+        g: &GatherShape,
+        shape: &LayerShape,
+        params: At<'_>,
+        state: At<'s>,
+        scale: fn(&'s Buffer<f32>, usize) -> Scale<'s>,
+        packed: PackedAt<'_>,
+    ) {
+        let weights = (params.buffer, params.offset);
+        self.gemm.record_pack(rec, g, weights, shape.weight_len(), scale(state.buffer, state.offset), packed);
+    }
+
     /// Records the forward pass `y = act(conv_or_linear(x; g·v/‖v‖) + b)`.
     pub fn record_forward(&self, rec: &mut Recorder, shape: &LayerShape, act: Activation, io: &Forward<'_>) {
         let shape = shape.checked();
@@ -281,14 +299,7 @@ impl WnLayers {
         } else {
             let g = forward_gather(&shape);
             let packed = PackedAt { buffer: state, offset: packed_in_state(&shape, io.state.offset) };
-            self.gemm.record_pack(
-                rec,
-                &g,
-                (params_buf, io.params.offset),
-                shape.weight_len(),
-                Scale::Out(state, io.state.offset),
-                packed,
-            );
+            self.record_weight_pack(rec, &g, &shape, io.params, io.state, Scale::Out, packed);
             let bias = if shape.untied_bias() {
                 Bias::Untied(params_buf, p.bias_offset as usize)
             } else {
@@ -419,14 +430,7 @@ impl WnLayers {
         }
         let g = adjoint_gather(&shape);
         let packed = PackedAt { buffer: scratch, offset: packed_adjoint_offset(&shape) };
-        self.gemm.record_pack(
-            rec,
-            &g,
-            (params_buf, io.params.offset),
-            shape.weight_len(),
-            Scale::In(state, io.state.offset),
-            packed,
-        );
+        self.record_weight_pack(rec, &g, &shape, io.params, io.state, Scale::In, packed);
         self.gemm.record_conv(
             rec,
             &g,

@@ -47,30 +47,41 @@ impl ResizeShape {
     }
 }
 
-fn axis(o: usize, n_in: usize, n_out: usize) -> (usize, usize, f64) {
+/// The two source indices an output index reads along one axis, and the second one's weight.
+type Taps = (usize, usize, f64);
+
+fn axis(o: usize, n_in: usize, n_out: usize) -> Taps {
     let scale = n_in as f64 / n_out as f64;
     let src = ((o as f64 + 0.5) * scale - 0.5).max(0.0);
     let i0 = (src.floor() as usize).min(n_in - 1);
     (i0, (i0 + 1).min(n_in - 1), src - i0 as f64)
 }
 
+/// Calls `f(o, src, rows, columns)` for every output element `o`, with `src(row, column)` the
+/// index of a source element in `o`'s channel and the two source rows and columns `o` reads:
+/// the sampling both CPU references walk.
+fn for_each_output(shape: ResizeShape, mut f: impl FnMut(usize, &dyn Fn(usize, usize) -> usize, Taps, Taps)) {
+    let ((h, w), (oh, ow)) = (shape.src, shape.dst);
+    for c in 0..shape.channels {
+        let src = |yy: usize, xx: usize| (c * h + yy) * w + xx;
+        for oy in 0..oh {
+            let rows = axis(oy, h, oh);
+            for ox in 0..ow {
+                f((c * oh + oy) * ow + ox, &src, rows, axis(ox, w, ow));
+            }
+        }
+    }
+}
+
 /// CPU reference (float64).
 pub fn resize_cpu(shape: ResizeShape, x: &[f64]) -> Vec<f64> {
     let shape = shape.checked();
     assert_eq!(x.len(), shape.src_len(), "resize input length");
-    let ((h, w), (oh, ow)) = (shape.src, shape.dst);
     let mut y = vec![0.0; shape.dst_len()];
-    for c in 0..shape.channels {
-        for oy in 0..oh {
-            let (y0, y1, ly) = axis(oy, h, oh);
-            for ox in 0..ow {
-                let (x0, x1, lx) = axis(ox, w, ow);
-                let v = |yy: usize, xx: usize| x[(c * h + yy) * w + xx];
-                y[(c * oh + oy) * ow + ox] = (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1))
-                    + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1));
-            }
-        }
-    }
+    for_each_output(shape, |o, src, (y0, y1, ly), (x0, x1, lx)| {
+        let v = |yy: usize, xx: usize| x[src(yy, xx)];
+        y[o] = (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1)) + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1));
+    });
     y
 }
 
@@ -78,22 +89,14 @@ pub fn resize_cpu(shape: ResizeShape, x: &[f64]) -> Vec<f64> {
 pub fn resize_backward_cpu(shape: ResizeShape, d_y: &[f64]) -> Vec<f64> {
     let shape = shape.checked();
     assert_eq!(d_y.len(), shape.dst_len(), "resize d_y length");
-    let ((h, w), (oh, ow)) = (shape.src, shape.dst);
     let mut d_x = vec![0.0; shape.src_len()];
-    for c in 0..shape.channels {
-        for oy in 0..oh {
-            let (y0, y1, ly) = axis(oy, h, oh);
-            for ox in 0..ow {
-                let (x0, x1, lx) = axis(ox, w, ow);
-                let d = d_y[(c * oh + oy) * ow + ox];
-                for (yy, wy) in [(y0, 1.0 - ly), (y1, ly)] {
-                    for (xx, wx) in [(x0, 1.0 - lx), (x1, lx)] {
-                        d_x[(c * h + yy) * w + xx] += wy * wx * d;
-                    }
-                }
+    for_each_output(shape, |o, src, (y0, y1, ly), (x0, x1, lx)| {
+        for (yy, wy) in [(y0, 1.0 - ly), (y1, ly)] {
+            for (xx, wx) in [(x0, 1.0 - lx), (x1, lx)] {
+                d_x[src(yy, xx)] += wy * wx * d_y[o];
             }
         }
-    }
+    });
     d_x
 }
 

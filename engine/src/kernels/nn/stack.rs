@@ -163,22 +163,15 @@ impl StackSpec {
             LayerKind::ConvTranspose4x4 => LayerShape::conv_transpose(cin, cout, tin.height, tin.width),
         };
         if kind != LayerKind::Linear {
-            assert!(
-                input.1 + cin <= tin.channels,
-                "layer \"{name}\" reads channels {}..{} of \"{}\" ({} channels)",
-                input.1,
-                input.1 + cin,
-                tin.name,
-                tin.channels
-            );
-            assert!(
-                output.1 + cout <= tout.channels,
-                "layer \"{name}\" writes channels {}..{} of \"{}\" ({} channels)",
-                output.1,
-                output.1 + cout,
-                tout.name,
-                tout.channels
-            );
+            for (verb, first, count, t) in [("reads", input.1, cin, tin), ("writes", output.1, cout, tout)] {
+                assert!(
+                    first + count <= t.channels,
+                    "layer \"{name}\" {verb} channels {first}..{} of \"{}\" ({} channels)",
+                    first + count,
+                    t.name,
+                    t.channels
+                );
+            }
             assert!(
                 (shape.out_height(), shape.out_width()) == (tout.height, tout.width),
                 "layer \"{name}\" outputs {}×{} but \"{}\" is {}×{}",

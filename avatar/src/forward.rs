@@ -34,9 +34,9 @@ use engine::kernels::splat::rasterize::RasterFormat;
 use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
 use engine::kernels::splat::ProjectCamera;
 use engine::kernels::texel::face_jacobian::FaceJacobians;
-use engine::kernels::texel::grid_sample::{GridSample, MapShape};
-use engine::kernels::texel::lift::Lift;
-use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
+use engine::kernels::texel::grid_sample::{GridSample, MapShape, SampleInputs};
+use engine::kernels::texel::lift::{Lift, LiftInputs};
+use engine::kernels::texel::texel_frames::{FrameMesh, TexelCoverage, TexelFrames};
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
 use crate::model::{Sampling, Variant};
@@ -219,7 +219,12 @@ impl Forward {
             rec.scope("texel", |rec| {
                 self.k.jacobians.record(rec, vertices, &tables.faces, &b.jacobians);
                 let coverage = TexelCoverage { faces: &tables.sample_faces, barycentrics: &tables.sample_barycentrics };
-                self.k.frames.record(rec, &b.jacobians, vertices, &tables.faces, &coverage, &b.sample_frames);
+                self.k.frames.record(
+                    rec,
+                    FrameMesh { jacobians: &b.jacobians, vertices, faces: &tables.faces },
+                    &coverage,
+                    &b.sample_frames,
+                );
                 rec.copy_buffer(
                     geometry.range(0, GEOMETRY_CHANNELS * n),
                     b.local_payload.range(0, GEOMETRY_CHANNELS * n),
@@ -228,8 +233,16 @@ impl Forward {
             });
             rec.scope("sample", |rec| {
                 let shape = self.local_payload_shape();
-                self.k.sample.record(rec, &b.local_payload, shape, &tables.points, &b.local_samples, g);
-                self.k.lift.record(rec, &b.local_samples, &b.sample_frames, &b.samples, g);
+                self.k.sample.record(
+                    rec,
+                    SampleInputs { map: &b.local_payload, shape, points: &tables.points, n: g },
+                    &b.local_samples,
+                );
+                self.k.lift.record(
+                    rec,
+                    LiftInputs { local: &b.local_samples, frames: &b.sample_frames, n: g },
+                    &b.samples,
+                );
                 let (from, to) = (&b.local_samples, &b.samples);
                 rec.copy_buffer(from.range(LOCAL_PAYLOAD_RGB * g, 3 * g), to.range(PAYLOAD_RGB * g, 3 * g));
                 rec.copy_buffer(from.range(GEOMETRY_OPACITY * g, g), to.range(PAYLOAD_OPACITY * g, g));
@@ -241,13 +254,22 @@ impl Forward {
         rec.scope("texel", |rec| {
             self.k.jacobians.record(rec, vertices, &tables.faces, &b.jacobians);
             let coverage = TexelCoverage { faces: &tables.texel_faces, barycentrics: &tables.barycentrics };
-            self.k.frames.record(rec, &b.jacobians, vertices, &tables.faces, &coverage, &b.frames);
-            self.k.lift.record(rec, geometry, &b.frames, &b.payload, n);
+            self.k.frames.record(
+                rec,
+                FrameMesh { jacobians: &b.jacobians, vertices, faces: &tables.faces },
+                &coverage,
+                &b.frames,
+            );
+            self.k.lift.record(rec, LiftInputs { local: geometry, frames: &b.frames, n }, &b.payload);
             rec.copy_buffer(appearance.range(0, 3 * n), b.payload.range(PAYLOAD_RGB * n, 3 * n));
             rec.copy_buffer(geometry.range(GEOMETRY_OPACITY * n, n), b.payload.range(PAYLOAD_OPACITY * n, n));
         });
         rec.scope("sample", |rec| {
-            self.k.sample.record(rec, &b.payload, self.payload_shape(), &tables.points, &b.samples, g);
+            self.k.sample.record(
+                rec,
+                SampleInputs { map: &b.payload, shape: self.payload_shape(), points: &tables.points, n: g },
+                &b.samples,
+            );
             let out = GaussianInputs { means: &b.means, colors: &b.colors, opacities: &b.opacities };
             self.k.gaussians.record(rec, &b.samples, &out, g);
         });

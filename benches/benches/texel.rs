@@ -7,9 +7,9 @@
 //! `cargo bench -p texavatars-benches --bench texel` → `target/bench/texel.json`.
 
 use engine::kernels::texel::face_jacobian::{FaceFrame, FaceJacobians};
-use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape};
-use engine::kernels::texel::lift::{Lift, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
-use engine::kernels::texel::texel_frames::{TexelCoverage, TexelFrames};
+use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape, SampleInputs};
+use engine::kernels::texel::lift::{Lift, LiftInputs, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
+use engine::kernels::texel::texel_frames::{FrameMesh, TexelCoverage, TexelFrames};
 use engine::{Buffer, Context, MemoryKind, SplitMix64};
 use serde_json::json;
 use texavatars_benches::{device_json, full_run, gpu_times, host_copy_bandwidth, write_report, Stats};
@@ -31,9 +31,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let d_lifted = Buffer::from_slice(&ctx, &noise(LIFTED_CHANNELS * n), MemoryKind::DeviceLocal, "d_lifted")?;
         let lifted = Buffer::<f32>::new(&ctx, LIFTED_CHANNELS * n, MemoryKind::DeviceLocal, "lifted")?;
         let d_local = Buffer::<f32>::new(&ctx, LOCAL_CHANNELS * n, MemoryKind::DeviceLocal, "d_local")?;
-        let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| lift.record(rec, &local, &frames, &lifted, n))?);
+        let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            lift.record(rec, LiftInputs { local: &local, frames: &frames, n }, &lifted)
+        })?);
         let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
-            lift.record_backward(rec, &local, &frames, &d_lifted, &d_local, n)
+            lift.record_backward(rec, LiftInputs { local: &local, frames: &frames, n }, &d_lifted, &d_local)
         })?);
         for (name, stats, floats) in [("lift", forward, 10 + 12 + 9), ("lift_backward", backward, 10 + 12 + 9 + 10)] {
             let gbps = (4 * floats * n) as f64 / stats.median;
@@ -73,11 +75,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )?;
         let d_map = Buffer::<f32>::new(&ctx, shape.len(), MemoryKind::DeviceLocal, "d_payload")?;
         let d_points = Buffer::<f32>::new(&ctx, 2 * n, MemoryKind::DeviceLocal, "d_points")?;
-        let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| sampler.record(rec, &map, shape, &pts, &samples, n))?);
+        let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            sampler.record(rec, SampleInputs { map: &map, shape, points: &pts, n }, &samples)
+        })?);
         let inverse = GridSampleInverse::new(&ctx, &sampler, r, r, n)?;
         let build = Stats::of(&gpu_times(&ctx, 1, reps, |rec| sampler.record_inverse(rec, &pts, &inverse))?);
         let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
-            sampler.record_backward(rec, &map, shape, &pts, &inverse, &d_samples, &d_map, &d_points, n)
+            sampler.record_backward(
+                rec,
+                SampleInputs { map: &map, shape, points: &pts, n },
+                &inverse,
+                &d_samples,
+                &d_map,
+                &d_points,
+            )
         })?);
         println!(
             "{:>20} R=G={r:<4} median {:>9.3} ms (once per template: the sample grid is fixed)",
@@ -135,7 +146,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let coverage = TexelCoverage { faces: &tf, barycentrics: &tb };
             let stats = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
                 jacobians.record(rec, &v, &f, &j);
-                texel_frames.record(rec, &j, &v, &f, &coverage, &frames);
+                texel_frames.record(rec, FrameMesh { jacobians: &j, vertices: &v, faces: &f }, &coverage, &frames);
             })?);
             let gbps = (4 * (1 + 3 + 9 + 3 + 9 + 12) * n) as f64 / stats.median;
             println!(

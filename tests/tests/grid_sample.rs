@@ -4,7 +4,7 @@
 //! against a host construction, past 65,535 workgroups, and run-to-run determinism.
 
 use engine::kernels::texel::grid_sample::{
-    grid_sample_backward_cpu, grid_sample_cpu, GridSample, GridSampleInverse, MapShape,
+    grid_sample_backward_cpu, grid_sample_cpu, GridSample, GridSampleInverse, MapShape, SampleInputs,
 };
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
@@ -34,18 +34,15 @@ fn run(gpu: &Gpu, kernel: &GridSample, map: &[f32], shape: MapShape, points: &[f
     let d_points = Buffer::<f32>::new(gpu, 2 * n, MemoryKind::DeviceLocal, "d_points").unwrap();
     let inverse = GridSampleInverse::new(gpu, kernel, shape.height, shape.width, n).unwrap();
     let mut rec = gpu.recorder().unwrap();
-    kernel.record(&mut rec, &map_buffer, shape, &points_buffer, &samples, n);
+    kernel.record(&mut rec, SampleInputs { map: &map_buffer, shape, points: &points_buffer, n }, &samples);
     kernel.record_inverse(&mut rec, &points_buffer, &inverse);
     kernel.record_backward(
         &mut rec,
-        &map_buffer,
-        shape,
-        &points_buffer,
+        SampleInputs { map: &map_buffer, shape, points: &points_buffer, n },
         &inverse,
         &d_samples_buffer,
         &d_map,
         &d_points,
-        n,
     );
     let (s, dm, dp) =
         (rec.download(&samples).unwrap(), rec.download(&d_map).unwrap(), rec.download(&d_points).unwrap());

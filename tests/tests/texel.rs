@@ -7,7 +7,7 @@
 
 use engine::kernels::texel::face_jacobian::{face_jacobians_cpu, FaceJacobians};
 use engine::kernels::texel::lift::{
-    lift_cpu, lift_loss_cpu, Lift, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS,
+    lift_cpu, lift_loss_cpu, Lift, LiftInputs, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS,
 };
 use engine::{Buffer, MemoryKind};
 use safetensors::SafeTensors;
@@ -94,8 +94,8 @@ fn run_lift(gpu: &Gpu, lift: &Lift, case: &LiftCase) -> (Vec<f32>, Vec<f32>) {
     let lifted = Buffer::<f32>::new(gpu, LIFTED_CHANNELS * n, MemoryKind::DeviceLocal, "lifted").unwrap();
     let d_local = Buffer::<f32>::new(gpu, LOCAL_CHANNELS * n, MemoryKind::DeviceLocal, "d_local").unwrap();
     let mut rec = gpu.recorder().unwrap();
-    lift.record(&mut rec, &local, &frames, &lifted, n);
-    lift.record_backward(&mut rec, &local, &frames, &d_lifted, &d_local, n);
+    lift.record(&mut rec, LiftInputs { local: &local, frames: &frames, n }, &lifted);
+    lift.record_backward(&mut rec, LiftInputs { local: &local, frames: &frames, n }, &d_lifted, &d_local);
     let out = rec.download(&lifted).unwrap();
     let grads = rec.download(&d_local).unwrap();
     gpu.submit(rec).unwrap().wait().unwrap();
@@ -228,7 +228,7 @@ fn lift_adjoint_matches_central_finite_differences() {
 
 #[test]
 fn texel_frames_match_the_cpu_reference() {
-    use engine::kernels::texel::texel_frames::{texel_frames_cpu, TexelCoverage, TexelFrames, NO_FACE};
+    use engine::kernels::texel::texel_frames::{texel_frames_cpu, FrameMesh, TexelCoverage, TexelFrames, NO_FACE};
     let gpu = gpu();
     let jac_kernel = FaceJacobians::new(&gpu).unwrap();
     let frames_kernel = TexelFrames::new(&gpu).unwrap();
@@ -256,7 +256,12 @@ fn texel_frames_match_the_cpu_reference() {
         let frames = Buffer::<f32>::new(&gpu, 12 * n, MemoryKind::DeviceLocal, "frames").unwrap();
         let mut rec = gpu.recorder().unwrap();
         jac_kernel.record(&mut rec, &v, &f, &j);
-        frames_kernel.record(&mut rec, &j, &v, &f, &TexelCoverage { faces: &tf, barycentrics: &tb }, &frames);
+        frames_kernel.record(
+            &mut rec,
+            FrameMesh { jacobians: &j, vertices: &v, faces: &f },
+            &TexelCoverage { faces: &tf, barycentrics: &tb },
+            &frames,
+        );
         let out = rec.download(&frames).unwrap();
         gpu.submit(rec).unwrap().wait().unwrap();
         let v64: Vec<[f64; 3]> = vertices.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();

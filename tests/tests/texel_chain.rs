@@ -10,9 +10,9 @@
 
 use avatar::model::Sampling;
 use engine::kernels::texel::face_jacobian::{face_frames_cpu, face_scaled_rotations_cpu, FaceFrame, FaceJacobians};
-use engine::kernels::texel::grid_sample::{grid_sample_cpu, GridSample, GridSampleInverse, MapShape};
-use engine::kernels::texel::lift::{lift_cpu, Lift, LocalGaussian, LIFTED_CHANNELS, LOCAL_CHANNELS};
-use engine::kernels::texel::texel_frames::{texel_frames_cpu, TexelCoverage, TexelFrames};
+use engine::kernels::texel::grid_sample::{grid_sample_cpu, GridSample, GridSampleInverse, MapShape, SampleInputs};
+use engine::kernels::texel::lift::{lift_cpu, Lift, LiftInputs, LocalGaussian, LIFTED_CHANNELS, LOCAL_CHANNELS};
+use engine::kernels::texel::texel_frames::{texel_frames_cpu, FrameMesh, TexelCoverage, TexelFrames};
 use engine::kernels::texel::uv_raster::{locate_points, rasterize_uv, sample_grid, NO_FACE};
 use engine::{Buffer, MemoryKind};
 use texavatars_tests::{gpu, Rng};
@@ -157,25 +157,49 @@ fn gpu_chain(
     let mut rec = gpu.recorder().unwrap();
     fj.record(&mut rec, &vertices, &faces, &jacobians);
     let coverage = TexelCoverage { faces: &coverage_faces, barycentrics: &coverage_bary };
-    tf.record(&mut rec, &jacobians, &vertices, &faces, &coverage, &frames);
+    tf.record(&mut rec, FrameMesh { jacobians: &jacobians, vertices: &vertices, faces: &faces }, &coverage, &frames);
     let inverse = GridSampleInverse::new(&gpu, &gs, R, R, k).unwrap();
     gs.record_inverse(&mut rec, &points, &inverse);
     match sampling {
         Sampling::GlobalUv => {
             let shape = MapShape { channels: LIFTED_CHANNELS, height: R, width: R };
             let (lifted, d_lifted) = (new(LIFTED_CHANNELS * n, "lifted"), new(LIFTED_CHANNELS * n, "d_lifted"));
-            lift.record(&mut rec, &local_buffer, &frames, &lifted, n);
-            gs.record(&mut rec, &lifted, shape, &points, &samples, k);
-            gs.record_backward(&mut rec, &lifted, shape, &points, &inverse, &d_samples_buffer, &d_lifted, &d_points, k);
-            lift.record_backward(&mut rec, &local_buffer, &frames, &d_lifted, &d_local, n);
+            lift.record(&mut rec, LiftInputs { local: &local_buffer, frames: &frames, n }, &lifted);
+            gs.record(&mut rec, SampleInputs { map: &lifted, shape, points: &points, n: k }, &samples);
+            gs.record_backward(
+                &mut rec,
+                SampleInputs { map: &lifted, shape, points: &points, n: k },
+                &inverse,
+                &d_samples_buffer,
+                &d_lifted,
+                &d_points,
+            );
+            lift.record_backward(
+                &mut rec,
+                LiftInputs { local: &local_buffer, frames: &frames, n },
+                &d_lifted,
+                &d_local,
+            );
         }
         Sampling::LocalUv => {
             let shape = MapShape { channels: LOCAL_CHANNELS, height: R, width: R };
             let (sampled, d_sampled) = (new(LOCAL_CHANNELS * k, "sampled"), new(LOCAL_CHANNELS * k, "d_sampled"));
-            gs.record(&mut rec, &local_buffer, shape, &points, &sampled, k);
-            lift.record(&mut rec, &sampled, &frames, &samples, k);
-            lift.record_backward(&mut rec, &sampled, &frames, &d_samples_buffer, &d_sampled, k);
-            gs.record_backward(&mut rec, &local_buffer, shape, &points, &inverse, &d_sampled, &d_local, &d_points, k);
+            gs.record(&mut rec, SampleInputs { map: &local_buffer, shape, points: &points, n: k }, &sampled);
+            lift.record(&mut rec, LiftInputs { local: &sampled, frames: &frames, n: k }, &samples);
+            lift.record_backward(
+                &mut rec,
+                LiftInputs { local: &sampled, frames: &frames, n: k },
+                &d_samples_buffer,
+                &d_sampled,
+            );
+            gs.record_backward(
+                &mut rec,
+                SampleInputs { map: &local_buffer, shape, points: &points, n: k },
+                &inverse,
+                &d_sampled,
+                &d_local,
+                &d_points,
+            );
         }
     }
     let (samples_back, d_local_back, frames_back) =

@@ -45,7 +45,8 @@ use engine::kernels::perceptual::weights::VggWeights;
 use engine::kernels::perceptual::ImageGrad;
 use engine::kernels::splat::rasterize::RasterUpstream;
 use engine::kernels::splat::render::{SplatFrame, SplatGrads};
-use engine::kernels::texel::grid_sample::GridSampleInverse;
+use engine::kernels::texel::grid_sample::{GridSampleInverse, SampleInputs};
+use engine::kernels::texel::lift::LiftInputs;
 use engine::{Buffer, Context, MemoryKind, Recorder};
 
 use crate::model::config::{TrainConfig, CODE_LEN};
@@ -441,19 +442,26 @@ impl Pipeline {
             rec.scope("backward.sample", |rec| {
                 self.fwd.k.gaussians.record_backward(rec, &b.opacities, &d_inputs, d_samples, g);
                 // The lift adjoint per sample writes channels 0..10; opacity logit and colours copy.
-                self.fwd.k.lift.record_backward(rec, &b.local_samples, &b.sample_frames, d_samples, d_local, g);
+                self.fwd.k.lift.record_backward(
+                    rec,
+                    LiftInputs { local: &b.local_samples, frames: &b.sample_frames, n: g },
+                    d_samples,
+                    d_local,
+                );
                 rec.copy_buffer(d_samples.range(PAYLOAD_OPACITY * g, g), d_local.range(GEOMETRY_OPACITY * g, g));
                 rec.copy_buffer(d_samples.range(PAYLOAD_RGB * g, 3 * g), d_local.range(LOCAL_PAYLOAD_RGB * g, 3 * g));
                 self.fwd.k.sample.record_backward(
                     rec,
-                    &b.local_payload,
-                    self.fwd.local_payload_shape(),
-                    &tables.points,
+                    SampleInputs {
+                        map: &b.local_payload,
+                        shape: self.fwd.local_payload_shape(),
+                        points: &tables.points,
+                        n: g,
+                    },
                     &self.sample_inverse,
                     d_local,
                     &self.d_payload,
                     &self.d_points,
-                    g,
                 );
             });
             rec.scope("backward.texel", |rec| {
@@ -469,20 +477,22 @@ impl Pipeline {
                 self.fwd.k.gaussians.record_backward(rec, &b.opacities, &d_inputs, &self.d_samples, g);
                 self.fwd.k.sample.record_backward(
                     rec,
-                    &b.payload,
-                    self.fwd.payload_shape(),
-                    &tables.points,
+                    SampleInputs { map: &b.payload, shape: self.fwd.payload_shape(), points: &tables.points, n: g },
                     &self.sample_inverse,
                     &self.d_samples,
                     &self.d_payload,
                     &self.d_points,
-                    g,
                 );
             });
             rec.scope("backward.texel", |rec| {
                 // The lift adjoint writes geometry channels 0..10 (LOCAL_CHANNELS) from payload
                 // channels 0..9; the opacity logit and the colours are plain copies.
-                self.fwd.k.lift.record_backward(rec, geometry, &b.frames, &self.d_payload, d_geometry, n);
+                self.fwd.k.lift.record_backward(
+                    rec,
+                    LiftInputs { local: geometry, frames: &b.frames, n },
+                    &self.d_payload,
+                    d_geometry,
+                );
                 rec.copy_buffer(
                     self.d_payload.range(PAYLOAD_OPACITY * n, n),
                     d_geometry.range(GEOMETRY_OPACITY * n, n),

@@ -50,6 +50,27 @@ impl MapShape {
     }
 }
 
+/// What both directions read: the planar `map` of `shape` and its first `n` `points`.
+#[derive(Debug, Clone, Copy)]
+pub struct SampleInputs<'a> {
+    /// `[C][H][W]`.
+    pub map: &'a Buffer<f32>,
+    /// The map's shape.
+    pub shape: MapShape,
+    /// `[N][2]`, `(x, y)` in `[−1, 1]`.
+    pub points: &'a Buffer<f32>,
+    /// Points sampled.
+    pub n: usize,
+}
+
+impl SampleInputs<'_> {
+    fn checked(self) -> Self {
+        self.map.assert_holds(self.shape.len(), format_args!("the map {:?}", self.shape));
+        self.points.assert_holds(2 * self.n, format_args!("{} points", self.n));
+        self
+    }
+}
+
 /// The four corners `(y, x, weight)` of a point and the fractional offsets `(fx, fy)`.
 fn corners(shape: MapShape, p: [f64; 2]) -> ([(i64, i64, f64); 4], f64, f64) {
     let xp = ((p[0] + 1.0) * shape.width as f64 - 1.0) / 2.0;
@@ -204,22 +225,9 @@ impl GridSample {
         }
     }
 
-    fn check(map: &Buffer<f32>, shape: MapShape, points: &Buffer<f32>, n: usize) {
-        map.assert_holds(shape.len(), format_args!("the map {shape:?}"));
-        points.assert_holds(2 * n, format_args!("{n} points"));
-    }
-
-    /// Records `samples [C][N] = grid_sample(map, points)`.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        map: &Buffer<f32>,
-        shape: MapShape,
-        points: &Buffer<f32>,
-        samples: &Buffer<f32>,
-        n: usize,
-    ) {
-        Self::check(map, shape, points, n);
+    /// Records `samples [C][N] = grid_sample(io.map, io.points)`.
+    pub fn record(&self, rec: &mut Recorder, io: SampleInputs<'_>, samples: &Buffer<f32>) {
+        let SampleInputs { map, shape, points, n } = io.checked();
         samples.assert_holds(shape.channels * n, format_args!("{} channels of {n} samples", shape.channels));
         if shape.channels == 0 {
             return;
@@ -257,20 +265,16 @@ impl GridSample {
 
     /// Records the adjoint: writes `d_map` (a gather over `inverse`, built for these points and
     /// this map's size) and `d_points`.
-    #[allow(clippy::too_many_arguments)]
     pub fn record_backward(
         &self,
         rec: &mut Recorder,
-        map: &Buffer<f32>,
-        shape: MapShape,
-        points: &Buffer<f32>,
+        io: SampleInputs<'_>,
         inverse: &GridSampleInverse,
         d_samples: &Buffer<f32>,
         d_map: &Buffer<f32>,
         d_points: &Buffer<f32>,
-        n: usize,
     ) {
-        Self::check(map, shape, points, n);
+        let SampleInputs { map, shape, points, n } = io.checked();
         assert_eq!(
             inverse.dims(),
             (shape.height, shape.width, n),

@@ -90,6 +90,26 @@ pub fn lift_loss_cpu(g: &LocalGaussian, j: &Mat, t: [f64; 3], d_cov6: &[f64; 6],
     cov.iter().zip(d_cov6).map(|(a, b)| a * b).sum::<f64>() + mu.iter().zip(d_mu).map(|(a, b)| a * b).sum::<f64>()
 }
 
+/// What both directions read, for `n` texels: `local [10][n]` and `frames [12][n]` (planar
+/// maps with channel stride `n`).
+#[derive(Debug, Clone, Copy)]
+pub struct LiftInputs<'a> {
+    /// The texel-local Gaussians.
+    pub local: &'a Buffer<f32>,
+    /// The texel frames.
+    pub frames: &'a Buffer<f32>,
+    /// Texels.
+    pub n: usize,
+}
+
+impl LiftInputs<'_> {
+    fn check(&self) -> usize {
+        check("local", self.local, LOCAL_CHANNELS, self.n);
+        check("frames", self.frames, FRAME_CHANNELS, self.n);
+        self.n
+    }
+}
+
 /// The lift kernels.
 #[derive(Debug, Clone)]
 pub struct Lift {
@@ -107,38 +127,31 @@ impl Lift {
         Ok(Self { forward: Kernel::new(ctx, &LIFT)?, backward: Kernel::new(ctx, &LIFT_BACKWARD)? })
     }
 
-    /// Records `lifted = lift(local, frames)` for `n` texels (planar maps with channel stride `n`).
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        local: &Buffer<f32>,
-        frames: &Buffer<f32>,
-        lifted: &Buffer<f32>,
-        n: usize,
-    ) {
-        check("local", local, LOCAL_CHANNELS, n);
-        check("frames", frames, FRAME_CHANNELS, n);
+    /// Records `lifted = lift(io.local, io.frames)`.
+    pub fn record(&self, rec: &mut Recorder, io: LiftInputs<'_>, lifted: &Buffer<f32>) {
+        let n = io.check();
         check("lifted", lifted, LIFTED_CHANNELS, n);
-        let binds = [bind("Local", local), bind("Frames", frames), bind("Lifted", lifted)];
+        let binds = [bind("Local", io.local), bind("Frames", io.frames), bind("Lifted", lifted)];
         dispatch_elementwise(rec, &self.forward, &binds, &LiftParams { n: as_u32(n, "texels") }, n);
     }
 
-    /// Records `d_local = adjoint(local, frames, d_lifted)` for `n` texels.
+    /// Records `d_local = adjoint(io.local, io.frames, d_lifted)`.
     pub fn record_backward(
         &self,
         rec: &mut Recorder,
-        local: &Buffer<f32>,
-        frames: &Buffer<f32>,
+        io: LiftInputs<'_>,
         d_lifted: &Buffer<f32>,
         d_local: &Buffer<f32>,
-        n: usize,
     ) {
-        check("local", local, LOCAL_CHANNELS, n);
-        check("frames", frames, FRAME_CHANNELS, n);
+        let n = io.check();
         check("d_lifted", d_lifted, LIFTED_CHANNELS, n);
         check("d_local", d_local, LOCAL_CHANNELS, n);
-        let binds =
-            [bind("Local", local), bind("Frames", frames), bind("LiftedGrad", d_lifted), bind("LocalGrad", d_local)];
+        let binds = [
+            bind("Local", io.local),
+            bind("Frames", io.frames),
+            bind("LiftedGrad", d_lifted),
+            bind("LocalGrad", d_local),
+        ];
         dispatch_elementwise(rec, &self.backward, &binds, &LiftParams { n: as_u32(n, "texels") }, n);
     }
 }

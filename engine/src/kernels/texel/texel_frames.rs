@@ -51,6 +51,17 @@ pub struct TexelCoverage<'a> {
     pub barycentrics: &'a Buffer<f32>,
 }
 
+/// One frame of the tracked mesh: its deformed vertices and faces and their face frames.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameMesh<'a> {
+    /// `[F][9]`, from [`super::face_jacobian`].
+    pub jacobians: &'a Buffer<f32>,
+    /// `[V][3]`.
+    pub vertices: &'a Buffer<f32>,
+    /// `[F][3]`.
+    pub faces: &'a Buffer<u32>,
+}
+
 /// The texel-frame kernel.
 #[derive(Debug, Clone)]
 pub struct TexelFrames {
@@ -64,15 +75,8 @@ impl TexelFrames {
     }
 
     /// Records `frames [12][n]` for the `n = coverage.faces.len()` texels.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        jacobians: &Buffer<f32>,
-        vertices: &Buffer<f32>,
-        faces: &Buffer<u32>,
-        coverage: &TexelCoverage<'_>,
-        frames: &Buffer<f32>,
-    ) {
+    pub fn record(&self, rec: &mut Recorder, mesh: FrameMesh<'_>, coverage: &TexelCoverage<'_>, frames: &Buffer<f32>) {
+        let FrameMesh { jacobians, vertices, faces } = mesh;
         let n = coverage.faces.len();
         coverage.barycentrics.assert_holds(3 * n, format_args!("the barycentrics of {n} texels"));
         frames.assert_holds(12 * n, format_args!("the frames of {n} texels"));

@@ -83,3 +83,30 @@ pub(crate) fn dispatch_elementwise<P: crate::PushConstants>(
 pub(crate) fn assert_span<T: bytemuck::Pod>(buffer: &crate::Buffer<T>, offset: usize, n: usize, what: &str) {
     buffer.assert_holds(offset.saturating_add(n), format_args!("{n} {what} at offset {offset}"));
 }
+
+/// A kernel that binds each plane of its planar buffers on its own ([`plane_binding`]), with
+/// the device's storage-buffer offset alignment that takes.
+#[derive(Debug, Clone)]
+pub(crate) struct PlanarKernel<P: crate::PushConstants> {
+    pub(crate) kernel: crate::Kernel<P>,
+    storage_alignment: u64,
+}
+
+impl<P: crate::PushConstants> PlanarKernel<P> {
+    pub(crate) fn new(ctx: &crate::Context, decl: &crate::KernelDecl) -> crate::Result<Self> {
+        Ok(Self {
+            kernel: crate::Kernel::new(ctx, decl)?,
+            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
+        })
+    }
+
+    /// [`plane_binding`] of plane `k` of `n` elements of `buffer`.
+    pub(crate) fn plane<'b, T: bytemuck::Pod>(
+        &self,
+        buffer: &'b crate::Buffer<T>,
+        k: usize,
+        n: usize,
+    ) -> (crate::BufferRange<'b>, u32) {
+        plane_binding(buffer, k, n, self.storage_alignment)
+    }
+}

@@ -14,11 +14,10 @@
 //! workgroups; every plane is its own binding.
 
 use crate::buffer::Buffer;
-use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::super::{as_u32, dispatch_elementwise, plane_binding};
+use super::super::{as_u32, dispatch_elementwise, PlanarKernel};
 
 pub use crate::kernels::generated::PlaceParams;
 
@@ -63,17 +62,13 @@ pub fn place_cpu(means: &mut [f32], covariances: &mut [f32], m: &[f32; 12]) {
 /// The place pipeline (module docs).
 #[derive(Debug, Clone)]
 pub struct Place {
-    kernel: Kernel<PlaceParams>,
-    storage_alignment: u64,
+    kernel: PlanarKernel<PlaceParams>,
 }
 
 impl Place {
     /// Creates the pipeline.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            kernel: Kernel::new(ctx, &PLACE_GAUSSIANS)?,
-            storage_alignment: ctx.caps().storage_buffer_offset_alignment,
-        })
+        Ok(Self { kernel: PlanarKernel::new(ctx, &PLACE_GAUSSIANS)? })
     }
 
     /// Records the placement by `m` of the first `n` Gaussians of the planar `means` (`[3][n]`,
@@ -81,8 +76,8 @@ impl Place {
     pub fn record(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize, m: &[f32; 12]) {
         means.assert_holds(3 * n, format_args!("the means of {n} placed Gaussians"));
         covariances.assert_holds(6 * n, format_args!("the covariances of {n} placed Gaussians"));
-        let mean = [0, 1, 2].map(|k| plane_binding(means, k, n, self.storage_alignment));
-        let cov = [0, 1, 2, 3, 4, 5].map(|k| plane_binding(covariances, k, n, self.storage_alignment));
+        let mean = [0, 1, 2].map(|k| self.kernel.plane(means, k, n));
+        let cov = [0, 1, 2, 3, 4, 5].map(|k| self.kernel.plane(covariances, k, n));
         let params = PlaceParams {
             n: as_u32(n, "placed Gaussians"),
             mean_y_offset: mean[1].1,
@@ -100,6 +95,6 @@ impl Place {
             .chain(COV_PLANES.iter().zip(cov))
             .map(|(&name, (range, _))| bind(name, range))
             .collect();
-        dispatch_elementwise(rec, &self.kernel, &binds, &params, n);
+        dispatch_elementwise(rec, &self.kernel.kernel, &binds, &params, n);
     }
 }

@@ -59,7 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ("scan", 8.0, gpu_times(&ctx, 2, reps, |rec| scan.record(rec, &src, &dst, n, None, &scratch))?),
             ("fill", 4.0, gpu_times(&ctx, 2, reps, |rec| fill.record(rec, &dst, 0, n, 7))?),
             ("copy", 8.0, gpu_times(&ctx, 2, reps, |rec| copy.record(rec, &src, 0, &dst, 0, n))?),
-            ("non_finite", 4.0, gpu_times(&ctx, 2, reps, |rec| non_finite.record(rec, &src_f32, 0, n, &count, 0))?),
+            ("non_finite", 4.0, gpu_times(&ctx, 2, reps, |rec| non_finite.record(rec, at(&src_f32, 0), n, &count, 0))?),
         ];
         for (name, bytes_per_item, times) in cases {
             let stats = Stats::of(&times);

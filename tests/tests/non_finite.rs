@@ -4,6 +4,7 @@
 //! into one slot while the other slots stay as they were.
 
 use engine::kernels::fill::Fill;
+use engine::kernels::nn::layer::at;
 use engine::kernels::non_finite::{non_finite_cpu, NonFinite};
 use engine::recorder::MAX_GROUPS_PER_ROW;
 use engine::{Buffer, MemoryKind};
@@ -41,8 +42,8 @@ fn non_finite_count_matches_the_cpu_reference_at_edge_sizes() {
         let count = Buffer::from_slice(&gpu, &[7u32, 0, 9], MemoryKind::DeviceLocal, "counts").unwrap();
         let mut rec = gpu.recorder().unwrap();
         fill.record(&mut rec, &count, 1, 1, 0);
-        kernel.record(&mut rec, &src, offset, n, &count, 1);
-        kernel.record(&mut rec, &src, offset, n, &count, 1);
+        kernel.record(&mut rec, at(&src, offset), n, &count, 1);
+        kernel.record(&mut rec, at(&src, offset), n, &count, 1);
         let readback = rec.download(&count).unwrap();
         gpu.submit(rec).unwrap().wait().unwrap();
         let expected = non_finite_cpu(&data, offset, n);

@@ -7,13 +7,14 @@
 //! - The test is on the bits (exponent all ones), exact whatever float mode the driver uses.
 //! - One invocation per element, 256 per workgroup; past 65,535 workgroups the recorder tiles.
 //!   An atomic only per non-finite element: a finite buffer costs one read per element.
-//! - Panics if `offset + n` exceeds `src` or `slot` is outside `count`.
+//! - Panics if `src.offset + n` exceeds `src.buffer` or `slot` is outside `count`.
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
+use super::nn::layer::At;
 use super::{as_u32, assert_span, dispatch_elementwise};
 
 pub use crate::kernels::generated::{NonFiniteParams, NON_FINITE};
@@ -35,16 +36,9 @@ impl NonFinite {
         Ok(Self { kernel: Kernel::new(ctx, &NON_FINITE)? })
     }
 
-    /// Records `count[slot] += ` the non-finite elements of `src[offset..offset + n]`.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        src: &Buffer<f32>,
-        offset: usize,
-        n: usize,
-        count: &Buffer<u32>,
-        slot: usize,
-    ) {
+    /// Records `count[slot] += ` the non-finite elements of `src.buffer[src.offset..][..n]`.
+    pub fn record(&self, rec: &mut Recorder, src: At<'_>, n: usize, count: &Buffer<u32>, slot: usize) {
+        let At { buffer: src, offset } = src;
         assert_span(src, offset, n, "floats counted");
         assert!(slot < count.len(), "count slot {slot} is outside \"{}\" (len {})", count.name(), count.len());
         let params = NonFiniteParams {

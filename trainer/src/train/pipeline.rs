@@ -361,7 +361,9 @@ impl Pipeline {
     ) {
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
         self.record_loss_and_gradient(rec, cfg, model, tables, data, view, target, perceptual);
-        rec.scope("health", |rec| self.k.non_finite.record(rec, model.stack.grads(), 0, model.len(), &self.health, 0));
+        rec.scope("health", |rec| {
+            self.k.non_finite.record(rec, at(model.stack.grads(), 0), model.len(), &self.health, 0)
+        });
         rec.scope("adam", |rec| {
             let stack = &model.stack;
             let state = AdamBuffers { params: &stack.params, grads: stack.grads(), m: &model.m, v: &model.v };

@@ -5,7 +5,6 @@
 
 use avatar::presets::{ModelConfig, TexAvatarsStacks};
 use engine::kernels::nn::init::init_layer;
-use engine::kernels::nn::layer::at;
 use engine::kernels::nn::sq_error::SqError;
 use engine::kernels::nn::stack::{Stack, StackSpec};
 use engine::kernels::nn::stack_cpu::{stack_backward_cpu, stack_forward_cpu};
@@ -217,7 +216,7 @@ fn a_tiny_decoder_overfits_one_target_with_adam() {
         let mut rec = gpu.recorder().unwrap();
         stack.record_forward(&mut rec);
         let y = (step == 1).then(|| rec.download(out).unwrap());
-        sq.record(&mut rec, at(out, 0), &target_buffer, stack.tensor_grad("out"), target.len(), 2.0);
+        sq.record(&mut rec, out, 0, &target_buffer, stack.tensor_grad("out"), target.len(), 2.0);
         stack.record_backward(&mut rec);
         adam.record_step(
             &mut rec,

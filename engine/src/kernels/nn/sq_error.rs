@@ -6,8 +6,6 @@ use crate::buffer::Buffer;
 use crate::kernel::Kernel;
 use crate::kernels::{as_u32, assert_span, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
-
-use super::layer::At;
 use crate::{Context, Result};
 
 pub use crate::kernels::generated::{SqErrorParams, NN_SQ_ERROR};
@@ -24,18 +22,18 @@ impl SqError {
         Ok(Self { kernel: Kernel::new(ctx, &NN_SQ_ERROR)? })
     }
 
-    /// Records `gradient[..n] = scale·(y[..n] − target[..n])` for `y` the `prediction` from its
-    /// offset.
+    /// Records `gradient[..n] = scale·(prediction[offset..offset + n] − target[..n])`.
+    #[allow(clippy::too_many_arguments)]
     pub fn record(
         &self,
         rec: &mut Recorder,
-        prediction: At<'_>,
+        prediction: &Buffer<f32>,
+        offset: usize,
         target: &Buffer<f32>,
         gradient: &Buffer<f32>,
         n: usize,
         scale: f32,
     ) {
-        let At { buffer: prediction, offset } = prediction;
         assert_span(prediction, offset, n, "predictions");
         target.assert_holds(n, format_args!("{n} targets"));
         gradient.assert_holds(n, format_args!("{n} gradients"));

@@ -22,7 +22,7 @@ use crate::{Context, MemoryKind, Result};
 
 use super::vgg::{op_shapes, ops_through, Vgg16, VggActivations};
 use super::weights::{VggWeights, LPIPS_TAP_CHANNELS};
-use super::{check_scratch, ImageGrad, PercKernels, TapKind};
+use super::{check_scratch, Affine, ImageGrad, PercKernels, TapKind};
 
 /// Convs whose ReLU outputs LPIPS compares.
 pub const LPIPS_TAPS: [usize; 5] = [1, 3, 6, 9, 12];
@@ -53,10 +53,10 @@ pub struct LpipsScratch {
 }
 
 /// `x ↦ (2x − 1 − shift)/scale` as `x·mul + add`.
-fn input_map() -> ([f32; 3], [f32; 3]) {
+fn input_map() -> Affine {
     let mul = std::array::from_fn(|c| 2.0 / SCALE[c]);
     let add = std::array::from_fn(|c| (-1.0 - SHIFT[c]) / SCALE[c]);
-    (mul, add)
+    Affine { mul, add, clamp: false }
 }
 
 /// Pixels of each tap at `h × w`, and their total.
@@ -116,9 +116,9 @@ impl Lpips {
     ) {
         check_scratch("LPIPS", (h, w), 16, (s.height, s.width), s.with_grad, grad.is_some());
         let hw = h * w;
-        let (mul, add) = input_map();
-        self.k.affine(rec, hw, image, at(&s.input_a, 0), mul, add, false);
-        self.k.affine(rec, hw, target, at(&s.input_b, 0), mul, add, false);
+        let map = input_map();
+        self.k.affine(rec, hw, &map, image, at(&s.input_a, 0));
+        self.k.affine(rec, hw, &map, target, at(&s.input_b, 0));
         self.vgg.record_forward(rec, at(&s.input_a, 0), h, w, 12, &s.acts_a);
         self.vgg.record_forward(rec, at(&s.input_b, 0), h, w, 12, &s.acts_b);
         let (px, total) = tap_pixels(h, w);
@@ -142,7 +142,7 @@ impl Lpips {
         };
         self.vgg.record_taps(rec, &LPIPS_TAPS, (h, w), 12, &s.acts_a, at(&s.d_input, 0), grad, record_tap);
         if let Some(g) = grad {
-            self.k.affine_backward(rec, hw, image, at(&s.d_input, 0), g.d_image, mul, false, g.accumulate);
+            self.k.affine_backward(rec, hw, &map, image, at(&s.d_input, 0), g.d_image, g.accumulate);
         }
         self.k.reduce(rec, total, at(&s.partials, 0), value);
     }

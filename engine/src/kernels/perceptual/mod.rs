@@ -47,6 +47,28 @@ pub struct ImageGrad<'a> {
     pub accumulate: bool,
 }
 
+/// A per-channel map of `[3][H][W]` images, `x ↦ (clamp ? clamp(x, 0, 1) : x)·mul[c] + add[c]`
+/// (LPIPS' scaling layer, ImageNet normalization).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Affine {
+    /// Per-channel factor.
+    pub mul: [f32; 3],
+    /// Per-channel offset.
+    pub add: [f32; 3],
+    /// Clamp to `[0, 1]` first.
+    pub clamp: bool,
+}
+
+impl Affine {
+    fn clamp_flag(&self) -> u32 {
+        if self.clamp {
+            PERC_CLAMP
+        } else {
+            0
+        }
+    }
+}
+
 /// The tap terms of a feature pair: which kind, and the LPIPS head weights where they apply.
 #[derive(Debug, Clone, Copy)]
 pub(crate) enum TapKind<'a> {
@@ -143,7 +165,7 @@ impl PercKernels {
         })
     }
 
-    fn affine_params(hw: usize, mul: [f32; 3], add: [f32; 3]) -> PercParams {
+    fn affine_params(hw: usize, mul: [f32; 3], add: [f32; 3], flags: u32) -> PercParams {
         PercParams {
             in_height: 1,
             in_width: as_u32(hw, "pixels"),
@@ -154,47 +176,35 @@ impl PercKernels {
             add0: add[0],
             add1: add[1],
             add2: add[2],
+            flags,
             ..PercParams::default()
         }
     }
 
-    /// `y = (clamp ? clamp(x, 0, 1) : x)·mul[c] + add[c]` on `[3][hw]`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn affine(
-        &self,
-        rec: &mut Recorder,
-        hw: usize,
-        x: At<'_>,
-        y: At<'_>,
-        mul: [f32; 3],
-        add: [f32; 3],
-        clamp: bool,
-    ) {
-        let mut p = Self::affine_params(hw, mul, add);
+    /// `y = map(x)` on `[3][hw]`.
+    pub fn affine(&self, rec: &mut Recorder, hw: usize, map: &Affine, x: At<'_>, y: At<'_>) {
+        let mut p = Self::affine_params(hw, map.mul, map.add, map.clamp_flag());
         p.in_offset = x.check(3 * hw, "affine x");
         p.out_offset = y.check(3 * hw, "affine y");
-        p.flags = if clamp { PERC_CLAMP } else { 0 };
         rec.dispatch(&self.affine, &[bind("In", x.buffer), bind("Out", y.buffer)], &p, groups_for(3 * hw, WORKGROUP));
     }
 
-    /// `d_x (+)= d_y·mul[c]·(clamp ? [0 < x < 1] : 1)`.
+    /// `d_x (+)= d_y·mul[c]·(clamp ? [0 < x < 1] : 1)`, the adjoint of `map` at `x`.
     #[allow(clippy::too_many_arguments)]
     pub fn affine_backward(
         &self,
         rec: &mut Recorder,
         hw: usize,
+        map: &Affine,
         x: At<'_>,
         d_y: At<'_>,
         d_x: At<'_>,
-        mul: [f32; 3],
-        clamp: bool,
         accumulate: bool,
     ) {
-        let mut p = Self::affine_params(hw, mul, [0.0; 3]);
+        let mut p = Self::affine_params(hw, map.mul, [0.0; 3], flags(accumulate) | map.clamp_flag());
         p.in_offset = d_y.check(3 * hw, "affine d_y");
         p.aux_offset = x.check(3 * hw, "affine x");
         p.out_offset = d_x.check(3 * hw, "affine d_x");
-        p.flags = flags(accumulate) | if clamp { PERC_CLAMP } else { 0 };
         rec.dispatch(
             &self.affine_backward,
             &[bind("In", d_y.buffer), bind("X", x.buffer), bind("Out", d_x.buffer)],

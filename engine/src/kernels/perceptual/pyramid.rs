@@ -24,7 +24,7 @@ use crate::{Context, MemoryKind, Result};
 
 use super::vgg::{op_shapes, ops_through, Vgg16, VggActivations};
 use super::weights::VggWeights;
-use super::{check_scratch, ImageGrad, PercKernels, TapKind};
+use super::{check_scratch, Affine, ImageGrad, PercKernels, TapKind};
 
 /// Pyramid strides.
 pub const SCALES: [usize; 4] = [1, 2, 4, 8];
@@ -69,8 +69,9 @@ fn tap_pixels(h: usize, w: usize) -> (Vec<usize>, usize) {
     (px, total)
 }
 
-fn normalize_map() -> ([f32; 3], [f32; 3]) {
-    (std::array::from_fn(|c| 1.0 / STD[c]), std::array::from_fn(|c| -MEAN[c] / STD[c]))
+/// ImageNet normalization of the image clamped to `[0, 1]`.
+fn normalize_map() -> Affine {
+    Affine { mul: std::array::from_fn(|c| 1.0 / STD[c]), add: std::array::from_fn(|c| -MEAN[c] / STD[c]), clamp: true }
 }
 
 impl PerceptualLoss {
@@ -116,7 +117,7 @@ impl PerceptualLoss {
         grad: Option<ImageGrad<'_>>,
     ) {
         check_scratch("perceptual loss", (h, w), 128, (s.height, s.width), s.with_grad, grad.is_some());
-        let (mul, add) = normalize_map();
+        let map = normalize_map();
         let (px, total) = tap_pixels(h, w);
         let mut offset = 0;
         for (si, &scale) in SCALES.iter().enumerate() {
@@ -127,7 +128,7 @@ impl PerceptualLoss {
                 if scale > 1 {
                     self.k.down(rec, 3, (h, w), scale, x, at(&s.level[k], 0));
                 }
-                self.k.affine(rec, lh * lw, level(k), at(&s.input[k], 0), mul, add, true);
+                self.k.affine(rec, lh * lw, &map, level(k), at(&s.input[k], 0));
             }
             self.vgg.record_forward(rec, at(&s.input[0], 0), lh, lw, LAST, &s.acts_a);
             self.vgg.record_forward(rec, at(&s.input[1], 0), lh, lw, LAST, &s.acts_b);
@@ -155,9 +156,9 @@ impl PerceptualLoss {
             // Normalization and clamp, then the downsampling's adjoint, into d_image: scale 1
             // writes it (or adds, as the caller asked), the coarser levels add.
             if scale == 1 {
-                self.k.affine_backward(rec, h * w, image, d_input, g.d_image, mul, true, g.accumulate);
+                self.k.affine_backward(rec, h * w, &map, image, d_input, g.d_image, g.accumulate);
             } else {
-                self.k.affine_backward(rec, lh * lw, at(&s.level[0], 0), d_input, at(&s.d_level, 0), mul, true, false);
+                self.k.affine_backward(rec, lh * lw, &map, at(&s.level[0], 0), d_input, at(&s.d_level, 0), false);
                 self.k.down_backward(rec, 3, (h, w), scale, at(&s.d_level, 0), g.d_image, true);
             }
         }

@@ -4,7 +4,7 @@
 //! against a host construction, past 65,535 workgroups, and run-to-run determinism.
 
 use engine::kernels::texel::grid_sample::{
-    grid_sample_backward_cpu, grid_sample_cpu, GridSample, GridSampleInverse, MapShape,
+    grid_sample_backward_cpu, grid_sample_cpu, GridSample, GridSampleInverse, MapShape, SampleInputs,
 };
 use texavatars_tests::{alloc, assert_close, f32s, f64s, gpu, gpu_and, record_and_read, upload, Gpu, Reference, Rng};
 
@@ -33,18 +33,15 @@ fn run(gpu: &Gpu, kernel: &GridSample, map: &[f32], shape: MapShape, points: &[f
     let d_points = alloc(gpu, 2 * n, "d_points");
     let inverse = GridSampleInverse::new(gpu, kernel, shape.height, shape.width, n).unwrap();
     let [samples, d_map, d_points] = record_and_read(gpu, [&samples, &d_map, &d_points], |rec| {
-        kernel.record(rec, &map_buffer, shape, &points_buffer, &samples, n);
+        kernel.record(rec, SampleInputs { map: &map_buffer, shape, points: &points_buffer, n }, &samples);
         kernel.record_inverse(rec, &points_buffer, &inverse);
         kernel.record_backward(
             rec,
-            &map_buffer,
-            shape,
-            &points_buffer,
+            SampleInputs { map: &map_buffer, shape, points: &points_buffer, n },
             &inverse,
             &d_samples_buffer,
             &d_map,
             &d_points,
-            n,
         );
     });
     Outputs { samples, d_map, d_points }

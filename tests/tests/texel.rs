@@ -7,7 +7,7 @@
 
 use engine::kernels::texel::face_jacobian::{face_jacobians_cpu, FaceJacobians};
 use engine::kernels::texel::lift::{
-    lift_cpu, lift_loss_cpu, Lift, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS,
+    lift_cpu, lift_loss_cpu, Lift, LiftInputs, LocalGaussian, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS,
 };
 use texavatars_tests::{alloc, assert_close, decode, f64s, gpu, record_and_read, upload, Gpu, Reference, Rng};
 
@@ -87,8 +87,8 @@ fn run_lift(gpu: &Gpu, lift: &Lift, case: &LiftCase) -> (Vec<f32>, Vec<f32>) {
     let lifted = alloc(gpu, LIFTED_CHANNELS * n, "lifted");
     let d_local = alloc(gpu, LOCAL_CHANNELS * n, "d_local");
     let [out, grads] = record_and_read(gpu, [&lifted, &d_local], |rec| {
-        lift.record(rec, &local, &frames, &lifted, n);
-        lift.record_backward(rec, &local, &frames, &d_lifted, &d_local, n);
+        lift.record(rec, LiftInputs { local: &local, frames: &frames, n }, &lifted);
+        lift.record_backward(rec, LiftInputs { local: &local, frames: &frames, n }, &d_lifted, &d_local);
     });
     (out, grads)
 }
@@ -217,7 +217,7 @@ fn lift_adjoint_matches_central_finite_differences() {
 
 #[test]
 fn texel_frames_match_the_cpu_reference() {
-    use engine::kernels::texel::texel_frames::{texel_frames_cpu, TexelCoverage, TexelFrames, NO_FACE};
+    use engine::kernels::texel::texel_frames::{texel_frames_cpu, FrameMesh, TexelCoverage, TexelFrames, NO_FACE};
     let gpu = gpu();
     let jac_kernel = FaceJacobians::new(&gpu).unwrap();
     let frames_kernel = TexelFrames::new(&gpu).unwrap();
@@ -243,7 +243,12 @@ fn texel_frames_match_the_cpu_reference() {
         let frames = alloc(&gpu, 12 * n, "frames");
         let [out] = record_and_read(&gpu, [&frames], |rec| {
             jac_kernel.record(rec, &v, &f, &j);
-            frames_kernel.record(rec, &j, &v, &f, &TexelCoverage { faces: &tf, barycentrics: &tb }, &frames);
+            frames_kernel.record(
+                rec,
+                FrameMesh { jacobians: &j, vertices: &v, faces: &f },
+                &TexelCoverage { faces: &tf, barycentrics: &tb },
+                &frames,
+            );
         });
         let v64: Vec<[f64; 3]> = vertices.chunks(3).map(|c| [c[0].into(), c[1].into(), c[2].into()]).collect();
         let f3: Vec<[u32; 3]> = faces.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();

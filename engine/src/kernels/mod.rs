@@ -63,6 +63,27 @@ pub(crate) fn with_count<'a>(
     binds
 }
 
+/// Records `kernel` with one invocation per element of `n`, [`ELEMENTWISE_WORKGROUP`] a
+/// workgroup; nothing when `n` is 0 (a zero-sized grid is not a valid dispatch).
+pub(crate) fn dispatch_elementwise<P: crate::PushConstants>(
+    rec: &mut crate::Recorder,
+    kernel: &crate::Kernel<P>,
+    binds: &[crate::Bind<'_>],
+    params: &P,
+    n: usize,
+) {
+    if n > 0 {
+        rec.dispatch(kernel, binds, params, groups_for(n, ELEMENTWISE_WORKGROUP as usize));
+    }
+}
+
+/// Panics unless `buffer[offset..offset + n]` lies inside `buffer`; `what` names the `n`
+/// elements (`"words filled"`) for the message.
+#[track_caller]
+pub(crate) fn assert_span<T: bytemuck::Pod>(buffer: &crate::Buffer<T>, offset: usize, n: usize, what: &str) {
+    buffer.assert_holds(offset.saturating_add(n), format_args!("{n} {what} at offset {offset}"));
+}
+
 /// The kernels of `decls`, in order, for families that keep several pipelines of one
 /// push-constant type.
 pub(crate) fn kernels<P: crate::PushConstants, const N: usize>(
@@ -86,12 +107,22 @@ impl<P: crate::PushConstants> PlanarKernel<P> {
         Ok(Self { kernel: crate::Kernel::new(ctx, decl)?, alignment: ctx.caps().storage_buffer_offset_alignment })
     }
 
+    /// [`plane_binding`] of plane `k` of `n` elements of `buffer`.
+    pub fn plane<'a, T: bytemuck::Pod>(
+        &self,
+        buffer: &'a crate::Buffer<T>,
+        k: usize,
+        n: usize,
+    ) -> (crate::BufferRange<'a>, u32) {
+        plane_binding(buffer, k, n, self.alignment)
+    }
+
     /// The first `K` planes of `n` elements of `buffer`, each with its offset ([`plane_binding`]).
     pub fn planes<'a, T: bytemuck::Pod, const K: usize>(
         &self,
         buffer: &'a crate::Buffer<T>,
         n: usize,
     ) -> [(crate::BufferRange<'a>, u32); K] {
-        std::array::from_fn(|k| plane_binding(buffer, k, n, self.alignment))
+        std::array::from_fn(|k| self.plane(buffer, k, n))
     }
 }

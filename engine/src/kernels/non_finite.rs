@@ -7,14 +7,15 @@
 //! - The test is on the bits (exponent all ones), exact whatever float mode the driver uses.
 //! - One invocation per element, 256 per workgroup; past 65,535 workgroups the recorder tiles.
 //!   An atomic only per non-finite element: a finite buffer costs one read per element.
-//! - Panics if `offset + n` exceeds `src` or `slot` is outside `count`.
+//! - Panics if `src.offset + n` exceeds `src.buffer` or `slot` is outside `count`.
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use super::nn::layer::At;
+use super::{as_u32, assert_span, dispatch_elementwise};
 
 pub use crate::kernels::generated::{NonFiniteParams, NON_FINITE};
 
@@ -35,36 +36,16 @@ impl NonFinite {
         Ok(Self { kernel: Kernel::new(ctx, &NON_FINITE)? })
     }
 
-    /// Records `count[slot] += ` the non-finite elements of `src[offset..offset + n]`.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        src: &Buffer<f32>,
-        offset: usize,
-        n: usize,
-        count: &Buffer<u32>,
-        slot: usize,
-    ) {
-        assert!(
-            offset.checked_add(n).is_some_and(|end| end <= src.len()),
-            "non-finite count of {n} at {offset} overflows \"{}\" (len {})",
-            src.name(),
-            src.len()
-        );
+    /// Records `count[slot] += ` the non-finite elements of `src.buffer[src.offset..][..n]`.
+    pub fn record(&self, rec: &mut Recorder, src: At<'_>, n: usize, count: &Buffer<u32>, slot: usize) {
+        let At { buffer: src, offset } = src;
+        assert_span(src, offset, n, "floats counted");
         assert!(slot < count.len(), "count slot {slot} is outside \"{}\" (len {})", count.name(), count.len());
-        if n == 0 {
-            return;
-        }
         let params = NonFiniteParams {
             n: as_u32(n, "non-finite n"),
             offset: as_u32(offset, "non-finite offset"),
             slot: as_u32(slot, "count slot"),
         };
-        rec.dispatch(
-            &self.kernel,
-            &[bind("Src", src), bind("Count", count)],
-            &params,
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.kernel, &[bind("Src", src), bind("Count", count)], &params, n);
     }
 }

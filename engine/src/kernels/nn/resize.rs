@@ -47,30 +47,41 @@ impl ResizeShape {
     }
 }
 
-fn axis(o: usize, n_in: usize, n_out: usize) -> (usize, usize, f64) {
+/// The two source indices an output index reads along one axis, and the second one's weight.
+type Taps = (usize, usize, f64);
+
+fn axis(o: usize, n_in: usize, n_out: usize) -> Taps {
     let scale = n_in as f64 / n_out as f64;
     let src = ((o as f64 + 0.5) * scale - 0.5).max(0.0);
     let i0 = (src.floor() as usize).min(n_in - 1);
     (i0, (i0 + 1).min(n_in - 1), src - i0 as f64)
 }
 
+/// Calls `f(o, src, rows, columns)` for every output element `o`, with `src(row, column)` the
+/// index of a source element in `o`'s channel and the two source rows and columns `o` reads:
+/// the sampling both CPU references walk.
+fn for_each_output(shape: ResizeShape, mut f: impl FnMut(usize, &dyn Fn(usize, usize) -> usize, Taps, Taps)) {
+    let ((h, w), (oh, ow)) = (shape.src, shape.dst);
+    for c in 0..shape.channels {
+        let src = |yy: usize, xx: usize| (c * h + yy) * w + xx;
+        for oy in 0..oh {
+            let rows = axis(oy, h, oh);
+            for ox in 0..ow {
+                f((c * oh + oy) * ow + ox, &src, rows, axis(ox, w, ow));
+            }
+        }
+    }
+}
+
 /// CPU reference (float64).
 pub fn resize_cpu(shape: ResizeShape, x: &[f64]) -> Vec<f64> {
     let shape = shape.checked();
     assert_eq!(x.len(), shape.src_len(), "resize input length");
-    let ((h, w), (oh, ow)) = (shape.src, shape.dst);
     let mut y = vec![0.0; shape.dst_len()];
-    for c in 0..shape.channels {
-        for oy in 0..oh {
-            let (y0, y1, ly) = axis(oy, h, oh);
-            for ox in 0..ow {
-                let (x0, x1, lx) = axis(ox, w, ow);
-                let v = |yy: usize, xx: usize| x[(c * h + yy) * w + xx];
-                y[(c * oh + oy) * ow + ox] = (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1))
-                    + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1));
-            }
-        }
-    }
+    for_each_output(shape, |o, src, (y0, y1, ly), (x0, x1, lx)| {
+        let v = |yy: usize, xx: usize| x[src(yy, xx)];
+        y[o] = (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1)) + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1));
+    });
     y
 }
 
@@ -78,22 +89,14 @@ pub fn resize_cpu(shape: ResizeShape, x: &[f64]) -> Vec<f64> {
 pub fn resize_backward_cpu(shape: ResizeShape, d_y: &[f64]) -> Vec<f64> {
     let shape = shape.checked();
     assert_eq!(d_y.len(), shape.dst_len(), "resize d_y length");
-    let ((h, w), (oh, ow)) = (shape.src, shape.dst);
     let mut d_x = vec![0.0; shape.src_len()];
-    for c in 0..shape.channels {
-        for oy in 0..oh {
-            let (y0, y1, ly) = axis(oy, h, oh);
-            for ox in 0..ow {
-                let (x0, x1, lx) = axis(ox, w, ow);
-                let d = d_y[(c * oh + oy) * ow + ox];
-                for (yy, wy) in [(y0, 1.0 - ly), (y1, ly)] {
-                    for (xx, wx) in [(x0, 1.0 - lx), (x1, lx)] {
-                        d_x[(c * h + yy) * w + xx] += wy * wx * d;
-                    }
-                }
+    for_each_output(shape, |o, src, (y0, y1, ly), (x0, x1, lx)| {
+        for (yy, wy) in [(y0, 1.0 - ly), (y1, ly)] {
+            for (xx, wx) in [(x0, 1.0 - lx), (x1, lx)] {
+                d_x[src(yy, xx)] += wy * wx * d_y[o];
             }
         }
-    }
+    });
     d_x
 }
 
@@ -128,40 +131,32 @@ impl Resize {
     /// Records `y = resize(x)`.
     pub fn record(&self, rec: &mut Recorder, shape: ResizeShape, x: &Buffer<f32>, y: &Buffer<f32>) {
         let shape = shape.checked();
-        assert!(
-            x.len() >= shape.src_len() && y.len() >= shape.dst_len(),
-            "resize {shape:?}: x \"{}\" ({}) or y \"{}\" ({}) too small",
-            x.name(),
-            x.len(),
-            y.name(),
-            y.len()
-        );
-        as_u32(shape.src_len().max(shape.dst_len()), "resize elements");
-        rec.dispatch(
-            &self.forward,
-            &[bind("Src", x), bind("Dst", y)],
-            &Self::params(shape),
-            groups_for(shape.dst_len(), ELEMENTWISE_WORKGROUP as usize),
-        );
+        Self::record_pass(rec, &self.forward, shape, (x, shape.src_len()), (y, shape.dst_len()));
     }
 
     /// Records `d_x = resizeᵀ(d_y)` (overwrites `d_x`).
     pub fn record_backward(&self, rec: &mut Recorder, shape: ResizeShape, d_y: &Buffer<f32>, d_x: &Buffer<f32>) {
         let shape = shape.checked();
-        assert!(
-            d_x.len() >= shape.src_len() && d_y.len() >= shape.dst_len(),
-            "resize {shape:?}: d_x \"{}\" ({}) or d_y \"{}\" ({}) too small",
-            d_x.name(),
-            d_x.len(),
-            d_y.name(),
-            d_y.len()
-        );
+        Self::record_pass(rec, &self.backward, shape, (d_y, shape.dst_len()), (d_x, shape.src_len()));
+    }
+
+    /// Either direction reads `src` and writes every element of `dst`, one per invocation
+    /// (`len` is what each buffer must hold).
+    fn record_pass(
+        rec: &mut Recorder,
+        kernel: &Kernel<ResizeParams>,
+        shape: ResizeShape,
+        (src, src_len): (&Buffer<f32>, usize),
+        (dst, dst_len): (&Buffer<f32>, usize),
+    ) {
+        src.assert_holds(src_len, format_args!("the input of resize {shape:?}"));
+        dst.assert_holds(dst_len, format_args!("the output of resize {shape:?}"));
         as_u32(shape.src_len().max(shape.dst_len()), "resize elements");
         rec.dispatch(
-            &self.backward,
-            &[bind("Src", d_y), bind("Dst", d_x)],
+            kernel,
+            &[bind("Src", src), bind("Dst", dst)],
             &Self::params(shape),
-            groups_for(shape.src_len(), ELEMENTWISE_WORKGROUP as usize),
+            groups_for(dst_len, ELEMENTWISE_WORKGROUP as usize),
         );
     }
 }

@@ -5,7 +5,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, dispatch_elementwise};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -51,6 +51,17 @@ pub struct TexelCoverage<'a> {
     pub barycentrics: &'a Buffer<f32>,
 }
 
+/// One frame of the tracked mesh: its deformed vertices and faces and their face frames.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameMesh<'a> {
+    /// `[F][9]`, from [`super::face_jacobian`].
+    pub jacobians: &'a Buffer<f32>,
+    /// `[V][3]`.
+    pub vertices: &'a Buffer<f32>,
+    /// `[F][3]`.
+    pub faces: &'a Buffer<u32>,
+}
+
 /// The texel-frame kernel.
 #[derive(Debug, Clone)]
 pub struct TexelFrames {
@@ -64,32 +75,12 @@ impl TexelFrames {
     }
 
     /// Records `frames [12][n]` for the `n = coverage.faces.len()` texels.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        jacobians: &Buffer<f32>,
-        vertices: &Buffer<f32>,
-        faces: &Buffer<u32>,
-        coverage: &TexelCoverage<'_>,
-        frames: &Buffer<f32>,
-    ) {
+    pub fn record(&self, rec: &mut Recorder, mesh: FrameMesh<'_>, coverage: &TexelCoverage<'_>, frames: &Buffer<f32>) {
+        let FrameMesh { jacobians, vertices, faces } = mesh;
         let n = coverage.faces.len();
-        assert!(
-            coverage.barycentrics.len() >= 3 * n,
-            "barycentrics \"{}\" too small for {n} texels",
-            coverage.barycentrics.name()
-        );
-        assert!(
-            frames.len() >= 12 * n,
-            "frames \"{}\" holds {} floats; {n} texels need {}",
-            frames.name(),
-            frames.len(),
-            12 * n
-        );
+        coverage.barycentrics.assert_holds(3 * n, format_args!("the barycentrics of {n} texels"));
+        frames.assert_holds(12 * n, format_args!("the frames of {n} texels"));
         assert!(jacobians.len() >= 9 * (faces.len() / 3), "one Jacobian per face is needed");
-        if n == 0 {
-            return;
-        }
         let binds = [
             bind("Jacobians", jacobians),
             bind("Vertices", vertices),
@@ -98,11 +89,6 @@ impl TexelFrames {
             bind("TexelBarycentrics", coverage.barycentrics),
             bind("Frames", frames),
         ];
-        rec.dispatch(
-            &self.kernel,
-            &binds,
-            &TexelFrameParams { n: as_u32(n, "texels") },
-            groups_for(n, ELEMENTWISE_WORKGROUP as usize),
-        );
+        dispatch_elementwise(rec, &self.kernel, &binds, &TexelFrameParams { n: as_u32(n, "texels") }, n);
     }
 }

@@ -14,6 +14,19 @@ cargo test --release --workspace --all-targets
 # the packages selected, so `-p texavatars-tests` alone would build 31 crates (the engine, glam, image,
 # serde, ...) and every test binary it names a second time with another feature set: about 4.5 minutes
 # of compiling on a fresh 2-core machine for the first such pass, then each test binary again.
+# The GPU's code path end to end on lavapipe: TEXAVATARS_DEVICE_PROFILE=gpu makes every per-device
+# choice as for a discrete GPU (staged loads in the GEMM and rasterizer, the GPU's GEMM tiles and
+# rasterizer rows, the radix sort's reordered tile write, component-major FLAME tables) through the
+# trainer's, the runtime's, the C ABI's and the CLI's suites (the CLI's child processes and the
+# C ABI's lent contexts read the same variable).
+TEXAVATARS_DEVICE_PROFILE=gpu cargo test --release --workspace --test checkpoint --test dataset \
+    --test export_ply --test flame_lbs --test flame_model_file --test flame_npz --test host_frame \
+    --test render_ref --test synth --test train_bins --test train_errors --test train_gradient \
+    --test train_resume --test train_stream --test c_program --test header --test host_handles \
+    --test install --test scenes_and_threads --test ablate_cli --test avatar_runtime --test batch_cli \
+    --test demo_cli --test export_eval_cli --test flame_drive --test import_nersemble --test kernel_runner \
+    --test profile_cli --test render_cli --test train_cli --test train_health --test train_perceptual \
+    --test train_reproducible --test train_resume_cli --test train_small --test view_cli
 TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack --test host_frame_kernels --test pipelines
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes

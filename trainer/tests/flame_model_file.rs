@@ -6,23 +6,26 @@ mod flame_support;
 use flame_support::{safetensors_bytes, scratch, Arr, TestModel};
 use texavatars::flame::{FlameFile, FlameParams};
 
+/// `m` written by [`TestModel::write`] into a fresh scratch directory `name`, and loaded.
+fn written_and_loaded(name: &str, m: &TestModel) -> FlameFile {
+    let path = scratch(name).join("flame.safetensors");
+    m.write(&path);
+    FlameFile::load(&path).unwrap()
+}
+
 #[test]
 fn loads_what_the_conversion_script_writes() {
-    let dir = scratch("model-ok");
     let m = TestModel::new(3, 4, 5, 300, 100);
-    let path = dir.join("flame.safetensors");
-    m.write(&path);
-    let f = FlameFile::load(&path).unwrap();
+    let f = written_and_loaded("model-ok", &m);
     assert_eq!((f.model.vertex_count(), f.model.n_shape, f.model.n_expr), (20, 300, 100));
-    assert_eq!(f.model.shapedirs, m.shapedirs);
-    assert_eq!(f.model.posedirs, m.posedirs);
+    assert_eq!(f.model, m.flame);
     assert_eq!(f.topology.faces.len(), 24);
     assert_eq!(f.topology.faces[1], [1, 5, 5 + 1]);
     let uvs = f.topology.uvs.as_ref().expect("uvs");
     assert_eq!((uvs.uvs.len(), uvs.face_uvs.len()), (20, 24));
     // Weights sum to one, so the zero pose returns the template itself.
     let rest = f.model.lbs(&FlameParams::default()).unwrap();
-    for (a, b) in rest.vertices.iter().flatten().zip(&m.v_template) {
+    for (a, b) in rest.vertices.iter().flatten().zip(m.flame.v_template.iter().flatten()) {
         assert!((a - b).abs() < 1e-15);
     }
     // A shape coefficient moves vertices along its blendshape column.
@@ -30,17 +33,13 @@ fn loads_what_the_conversion_script_writes() {
     shape[7] = 2.0;
     let moved = f.model.lbs(&FlameParams { shape, ..Default::default() }).unwrap();
     let k = 400;
-    let expected = m.v_template[4] + 2.0 * m.shapedirs[4 * k + 7];
+    let expected = m.flame.v_template[1][1] + 2.0 * m.flame.shapedirs[4 * k + 7];
     assert!((moved.vertices[1][1] - expected).abs() < 1e-15);
 }
 
 #[test]
 fn n_shape_metadata_splits_shape_from_expression() {
-    let dir = scratch("model-nshape");
-    let m = TestModel::new(4, 3, 3, 10, 5);
-    let path = dir.join("small.safetensors");
-    m.write(&path);
-    let f = FlameFile::load(&path).unwrap();
+    let f = written_and_loaded("model-nshape", &TestModel::new(4, 3, 3, 10, 5));
     assert_eq!((f.model.n_shape, f.model.n_expr), (10, 5));
 }
 
@@ -84,7 +83,7 @@ fn malformed_model_files_name_the_array_and_expected_shape() {
     assert!(e.contains("array `faces` holds index 20, outside 0..20"), "{e}");
     let e = load_err("half-uvs", without(&m, "face_uvs"));
     assert!(e.contains("only one of `uvs`"), "{e}");
-    let mut nan = m.v_template.clone();
+    let mut nan: Vec<f64> = m.flame.v_template.iter().flatten().copied().collect();
     nan[3] = f64::NAN;
     let e = load_err("nan", replaced(&m, "v_template", Arr::F64(vec![20, 3], nan)));
     assert!(e.contains("`v_template` has non-finite values"), "{e}");

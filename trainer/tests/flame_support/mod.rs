@@ -8,6 +8,8 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
+use texavatars::flame::FlameModel;
+
 /// A fresh empty scratch directory under the target dir.
 pub fn scratch(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("flame-tests").join(name);
@@ -169,17 +171,12 @@ pub fn npz_bytes_with(entries: &[(&str, Vec<u8>)], deflate: bool, zip64_central:
 }
 
 /// A random FLAME-structured model on a `rows × cols` grid (every vertex used by a face),
-/// with per-corner UVs from the grid coordinates.
+/// with per-corner UVs from the grid coordinates; `flame` is what the model file's reader
+/// should return.
 pub struct TestModel {
     pub rows: usize,
     pub cols: usize,
-    pub v_template: Vec<f64>,
-    pub shapedirs: Vec<f64>,
-    pub n_shape: usize,
-    pub n_expr: usize,
-    pub posedirs: Vec<f64>,
-    pub j_regressor: Vec<f64>,
-    pub weights: Vec<f64>,
+    pub flame: FlameModel,
     pub faces: Vec<i32>,
     pub uvs: Vec<f64>,
 }
@@ -194,7 +191,7 @@ impl TestModel {
             for c in 0..cols {
                 let (u, v) = (c as f64 / (cols - 1) as f64, r as f64 / (rows - 1) as f64);
                 // A curved patch 0.2 across around the origin, like a face.
-                v_template.extend([
+                v_template.push([
                     (u - 0.5) * 0.2,
                     (0.5 - v) * 0.2,
                     0.05 * (1.0 - (u - 0.5).powi(2) * 4.0) + rng.next() * 0.002,
@@ -225,7 +222,8 @@ impl TestModel {
             let s: f64 = row.iter().sum();
             weights.extend(row.iter().map(|x| x / s));
         }
-        TestModel { rows, cols, v_template, shapedirs, n_shape, n_expr, posedirs, j_regressor, weights, faces, uvs }
+        let flame = FlameModel { v_template, shapedirs, n_shape, n_expr, posedirs, j_regressor, weights };
+        TestModel { rows, cols, flame, faces, uvs }
     }
 
     pub fn nv(&self) -> usize {
@@ -236,12 +234,13 @@ impl TestModel {
     pub fn arrays(&self) -> Vec<(&'static str, Arr)> {
         let nv = self.nv();
         let nf = self.faces.len() / 3;
+        let f = &self.flame;
         vec![
-            ("v_template", Arr::F64(vec![nv, 3], self.v_template.clone())),
-            ("shapedirs", Arr::F64(vec![nv, 3, self.n_shape + self.n_expr], self.shapedirs.clone())),
-            ("posedirs", Arr::F64(vec![36, nv * 3], self.posedirs.clone())),
-            ("J_regressor", Arr::F64(vec![5, nv], self.j_regressor.clone())),
-            ("weights", Arr::F64(vec![nv, 5], self.weights.clone())),
+            ("v_template", Arr::F64(vec![nv, 3], f.v_template.iter().flatten().copied().collect())),
+            ("shapedirs", Arr::F64(vec![nv, 3, f.n_shape + f.n_expr], f.shapedirs.clone())),
+            ("posedirs", Arr::F64(vec![36, nv * 3], f.posedirs.clone())),
+            ("J_regressor", Arr::F64(vec![5, nv], f.j_regressor.clone())),
+            ("weights", Arr::F64(vec![nv, 5], f.weights.clone())),
             ("faces", Arr::I32(vec![nf, 3], self.faces.clone())),
             ("uvs", Arr::F32(vec![nv, 2], self.uvs.iter().map(|&x| x as f32).collect())),
             ("face_uvs", Arr::I32(vec![nf, 3], self.faces.clone())),
@@ -249,7 +248,7 @@ impl TestModel {
     }
 
     pub fn write(&self, path: &Path) {
-        let n_shape = self.n_shape.to_string();
+        let n_shape = self.flame.n_shape.to_string();
         std::fs::write(path, safetensors_bytes(&self.arrays(), &[("n_shape", &n_shape)])).unwrap();
     }
 }

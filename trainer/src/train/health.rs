@@ -107,16 +107,7 @@ impl Trainer {
         let perceptual = self.perceptual_at(first);
         // Slot 0 still holds the first iteration's target: nothing wrote the slots since.
         let target = self.data.targets.target_for(views[0], 0);
-        self.pipeline.record_loss_and_gradient(
-            &mut rec,
-            &self.cfg,
-            &self.model,
-            &self.tables,
-            &self.data,
-            views[0],
-            target,
-            perceptual,
-        );
+        self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), views[0], target, perceptual);
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         let mut stage = None;
         for (name, buffer, len) in self.pipeline.stage_buffers(&self.model) {

@@ -83,6 +83,21 @@ pub struct Readbacks {
     pub words: Buffer<u32>,
 }
 
+/// What a training step reads besides the pipeline's own buffers: the run's configuration,
+/// parameters, template tables and resident dataset, which the trainer owns and lends
+/// together to every step it records.
+#[derive(Debug, Clone, Copy)]
+pub struct StepInputs<'a> {
+    /// The run's configuration (loss weights, perceptual term).
+    pub cfg: &'a TrainConfig,
+    /// The decoders and their Adam state.
+    pub model: &'a ModelParams,
+    /// The template's tables.
+    pub tables: &'a TemplateTables,
+    /// The dataset's frames and cameras on the GPU.
+    pub data: &'a ResidentData,
+}
+
 /// [`Readbacks::words`] slot of the non-finite gradient count.
 const NON_FINITE_SLOT: usize = 1;
 
@@ -346,20 +361,17 @@ impl Pipeline {
     /// Records one whole training step (module docs, steps 1–8) on training view `view`, whose
     /// packed target is `target`, with Adam step `step` (≥ 1; it also decides whether the
     /// perceptual term is on).
-    #[allow(clippy::too_many_arguments)]
     pub fn record_step(
         &self,
         rec: &mut Recorder,
-        cfg: &TrainConfig,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
+        inputs: StepInputs<'_>,
         view: usize,
         target: &Buffer<u32>,
         step: u32,
     ) {
+        let (cfg, model) = (inputs.cfg, inputs.model);
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
-        self.record_loss_and_gradient(rec, cfg, model, tables, data, view, target, perceptual);
+        self.record_loss_and_gradient(rec, inputs, view, target, perceptual);
         rec.scope("health", |rec| self.k.non_finite.record(rec, model.stack.grads(), 0, model.len(), &self.health, 0));
         rec.scope("adam", |rec| {
             let stack = &model.stack;
@@ -376,18 +388,15 @@ impl Pipeline {
     ///
     /// # Panics
     /// When `perceptual` is asked of a pipeline built without the VGG weights.
-    #[allow(clippy::too_many_arguments)]
     pub fn record_loss_and_gradient(
         &self,
         rec: &mut Recorder,
-        cfg: &TrainConfig,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
+        inputs: StepInputs<'_>,
         view: usize,
         target: &Buffer<u32>,
         perceptual: bool,
     ) {
+        let StepInputs { cfg, model, tables, data } = inputs;
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
         self.record_forward(rec, model, tables, data, f, c);

@@ -20,7 +20,7 @@ use engine::kernels::perceptual::weights::VggWeights;
 use engine::{Buffer, Context, MemoryKind, SplitMix64};
 
 use super::health::Guard;
-use super::pipeline::Pipeline;
+use super::pipeline::{Pipeline, StepInputs};
 use crate::dataset::Dataset;
 use crate::model::config::TrainConfig;
 use crate::model::params::ModelParams;
@@ -210,16 +210,8 @@ impl Trainer {
         let first = self.step + 1;
         for (slot, &view) in views.iter().enumerate() {
             self.step += 1;
-            self.pipeline.record_step(
-                &mut rec,
-                &self.cfg,
-                &self.model,
-                &self.tables,
-                &self.data,
-                view,
-                self.data.targets.target_for(view, slot),
-                self.step,
-            );
+            let target = self.data.targets.target_for(view, slot);
+            self.pipeline.record_step(&mut rec, self.step_inputs(), view, target, self.step);
         }
         self.pipeline.record_health_readback(&mut rec);
         let submission = ctx.submit(rec).map_err(gpu)?;
@@ -244,6 +236,11 @@ impl Trainer {
         Ok(stats)
     }
 
+    /// What the pipeline's step recordings read of this trainer.
+    pub(super) fn step_inputs(&self) -> StepInputs<'_> {
+        StepInputs { cfg: &self.cfg, model: &self.model, tables: &self.tables, data: &self.data }
+    }
+
     /// Whether iteration `step` (1-based) has the perceptual term.
     pub fn perceptual_at(&self, step: u32) -> bool {
         self.cfg.perceptual_from().is_some_and(|from| step >= from)
@@ -260,16 +257,8 @@ impl Trainer {
         self.data.targets.load(0, view)?;
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
-            self.pipeline.record_loss_and_gradient(
-                &mut rec,
-                &self.cfg,
-                &self.model,
-                &self.tables,
-                &self.data,
-                view,
-                self.data.targets.target_for(view, 0),
-                perceptual,
-            );
+            let target = self.data.targets.target_for(view, 0);
+            self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), view, target, perceptual);
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             if !self.pipeline.grow_if_needed(ctx)? {
                 return Ok(self.read_stats(perceptual));

@@ -64,7 +64,7 @@ pub fn frame_and_camera(ds: &Dataset, timestep: u32, id: Option<&str>) -> crate:
 pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> crate::Result<Gaussians3d> {
     let gpu = |e: engine::Error| e.to_string();
     let mut rec = ctx.recorder().map_err(gpu)?;
-    t.pipeline.record_gaussians(&mut rec, &t.model, &t.tables, &t.data, f, c);
+    t.pipeline.record_gaussians(&mut rec, t.step_inputs(), f, c);
     let [means, samples, colors, opacities] = t.pipeline.gaussian_buffers();
     let reads = [
         rec.download(means).map_err(gpu)?,

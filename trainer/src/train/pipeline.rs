@@ -230,31 +230,17 @@ impl Pipeline {
 
     /// Records steps 1–5 for frame `f` seen by camera `c`: the rendered image lands in
     /// `self.frame().outputs.image`.
-    pub fn record_forward(
-        &self,
-        rec: &mut Recorder,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
-        f: usize,
-        c: usize,
-    ) {
-        self.record_gaussians(rec, model, tables, data, f, c);
+    pub fn record_forward(&self, rec: &mut Recorder, inputs: StepInputs<'_>, f: usize, c: usize) {
+        self.record_gaussians(rec, inputs, f, c);
+        let data = inputs.data;
         self.fwd.record_splat(rec, &data.background, &data.cameras[c]);
         rec.copy_buffer(self.frame().bins.intersections.range(0, 1), self.readbacks.words.range(0, 1));
     }
 
     /// Records steps 1–4 for frame `f` (camera `c` only feeds the appearance decoder's view
     /// input): the kept Gaussians land in [`Self::gaussian_buffers`]; nothing is rendered.
-    pub fn record_gaussians(
-        &self,
-        rec: &mut Recorder,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
-        f: usize,
-        c: usize,
-    ) {
+    pub fn record_gaussians(&self, rec: &mut Recorder, inputs: StepInputs<'_>, f: usize, c: usize) {
+        let StepInputs { model, tables, data, .. } = inputs;
         let stack = &model.stack;
         rec.scope("inputs", |rec| {
             // Without the emotion code the stack's code is the `[ψ, θ]` prefix of the frame's.
@@ -399,7 +385,7 @@ impl Pipeline {
         let StepInputs { cfg, model, tables, data } = inputs;
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
-        self.record_forward(rec, model, tables, data, f, c);
+        self.record_forward(rec, inputs, f, c);
         let images = LossImages { image: &self.frame().outputs.image, target: &self.target, shape: self.image };
         rec.scope("loss", |rec| {
             self.k.unpack.record(rec, target, &self.target, self.image.height * self.image.width);

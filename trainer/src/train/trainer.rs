@@ -237,7 +237,7 @@ impl Trainer {
     }
 
     /// What the pipeline's step recordings read of this trainer.
-    pub(super) fn step_inputs(&self) -> StepInputs<'_> {
+    pub(crate) fn step_inputs(&self) -> StepInputs<'_> {
         StepInputs { cfg: &self.cfg, model: &self.model, tables: &self.tables, data: &self.data }
     }
 
@@ -284,7 +284,7 @@ impl Trainer {
         let gpu = |e: engine::Error| e.to_string();
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
-            self.pipeline.record_forward(&mut rec, &self.model, &self.tables, &self.data, f, c);
+            self.pipeline.record_forward(&mut rec, self.step_inputs(), f, c);
             let image = rec.download(&self.pipeline.frame().outputs.image).map_err(gpu)?;
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             // An overflowed render lacks its farthest intersections: grow and render again.

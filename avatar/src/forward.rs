@@ -107,22 +107,28 @@ pub struct Forward {
     r: usize,
 }
 
-fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> {
+/// A device-local work buffer of `len` floats, one at least where the variant leaves it unused
+/// (a Vulkan buffer cannot be empty); the trainer's pipeline allocates its gradients with it too.
+pub fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> {
     Buffer::new(ctx, len.max(1), MemoryKind::DeviceLocal, name)
 }
 
+/// What a [`Forward`] is built for, the same for the trainer's and the runtime's.
+#[derive(Debug, Clone, Copy)]
+pub struct ForwardSpec {
+    /// Images `(width, height)`.
+    pub size: (u32, u32),
+    /// Room for this many tile intersections per kept Gaussian to start with.
+    pub intersections_per_gaussian: f32,
+    /// The sampling and deformation switches.
+    pub variant: Variant,
+}
+
 impl Forward {
-    /// Creates the kernels and buffers of `variant` for `tables` and images of `size = (width,
-    /// height)`, with room for `intersections_per_gaussian · N` tile intersections to start with.
-    pub fn new(
-        ctx: &Context,
-        tables: &TemplateTables,
-        size: (u32, u32),
-        intersections_per_gaussian: f32,
-        variant: Variant,
-    ) -> engine::Result<Self> {
+    /// Creates the kernels and buffers of `spec.variant` for `tables` and images of `spec.size`.
+    pub fn new(ctx: &Context, tables: &TemplateTables, spec: ForwardSpec) -> engine::Result<Self> {
         let splatter = Splatter::new(ctx, RasterFormat::RGB)?;
-        Self::build(ctx, tables, size, intersections_per_gaussian, variant, splatter, true)
+        Self::build(ctx, tables, spec, splatter, true)
     }
 
     /// [`Forward::new`] for forward renders only (the runtime), splatting with `splatter` (its
@@ -131,23 +137,20 @@ impl Forward {
     pub fn forward_only(
         ctx: &Context,
         tables: &TemplateTables,
-        size: (u32, u32),
-        intersections_per_gaussian: f32,
-        variant: Variant,
+        spec: ForwardSpec,
         splatter: Splatter,
     ) -> engine::Result<Self> {
-        Self::build(ctx, tables, size, intersections_per_gaussian, variant, splatter, false)
+        Self::build(ctx, tables, spec, splatter, false)
     }
 
     fn build(
         ctx: &Context,
         tables: &TemplateTables,
-        size: (u32, u32),
-        intersections_per_gaussian: f32,
-        variant: Variant,
+        spec: ForwardSpec,
         splatter: Splatter,
         adjoint: bool,
     ) -> engine::Result<Self> {
+        let ForwardSpec { size, intersections_per_gaussian, variant } = spec;
         let k = ForwardKernels {
             jacobians: FaceJacobians::with_frame(ctx, variant.deformation.face_frame())?,
             frames: TexelFrames::new(ctx)?,

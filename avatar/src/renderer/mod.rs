@@ -45,7 +45,7 @@ use crate::camera::{plucker_map_placed, Camera};
 use crate::error::{AvatarError, Result};
 use crate::file::{stack_spec, AvatarFile};
 use crate::flame::{FlameDrive, MAX_FLAME_FRAME};
-use crate::forward::Forward;
+use crate::forward::{Forward, ForwardSpec};
 use crate::model::{frame_code, CODE_LEN, EXPRESSION_LEN};
 use crate::placement::Placement;
 use crate::targets::HostIo;
@@ -178,14 +178,12 @@ impl Renderer {
         let file = &avatar.file;
         let stack = Stack::forward_only(ctx, stack_spec(&file.config))?;
         stack.upload_params(ctx, &file.params)?;
-        let fwd = Forward::forward_only(
-            ctx,
-            &avatar.tables,
-            (width, height),
-            intersections_for_size(file, width, height),
-            file.config.variant(),
-            runtime_splatter(ctx)?,
-        )?;
+        let spec = ForwardSpec {
+            size: (width, height),
+            intersections_per_gaussian: intersections_for_size(file, width, height),
+            variant: file.config.variant(),
+        };
+        let fwd = Forward::forward_only(ctx, &avatar.tables, spec, runtime_splatter(ctx)?)?;
         let pixels = width as usize * height as usize;
         let view_size = file.config.model_config(0.0, 0.0).view_size();
         let v = avatar.vertices();

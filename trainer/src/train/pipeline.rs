@@ -29,7 +29,7 @@
 //! Nothing is allocated while recording; the host reads back only the loss values,
 //! regularizer partials and intersection total, copied into persistent host-visible buffers.
 
-use avatar::forward::{Forward, LOCAL_PAYLOAD_CHANNELS, LOCAL_PAYLOAD_RGB};
+use avatar::forward::{device, Forward, ForwardSpec, LOCAL_PAYLOAD_CHANNELS, LOCAL_PAYLOAD_RGB};
 use engine::kernels::fill::Fill;
 use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LOSS_VALUES};
@@ -133,10 +133,6 @@ pub struct Pipeline {
     image: ImageShape,
 }
 
-fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> {
-    Buffer::new(ctx, len.max(1), MemoryKind::DeviceLocal, name)
-}
-
 impl Pipeline {
     /// Creates every pipeline and work buffer for `tables` and images of `size`; `vgg` (the
     /// weights, when the configuration has the perceptual term) adds its kernels and scratch.
@@ -147,7 +143,9 @@ impl Pipeline {
         size: (u32, u32),
         vgg: Option<&VggWeights>,
     ) -> engine::Result<Self> {
-        let fwd = Forward::new(ctx, tables, size, cfg.intersections_per_gaussian, cfg.forward_config().variant())?;
+        let variant = cfg.forward_config().variant();
+        let spec = ForwardSpec { size, intersections_per_gaussian: cfg.intersections_per_gaussian, variant };
+        let fwd = Forward::new(ctx, tables, spec)?;
         let k = Kernels {
             loss: PhotometricLoss::new(ctx)?,
             regularizer: Regularizer::new(ctx)?,

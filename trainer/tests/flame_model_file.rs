@@ -25,7 +25,7 @@ fn loads_what_the_conversion_script_writes() {
     assert_eq!((uvs.uvs.len(), uvs.face_uvs.len()), (20, 24));
     // Weights sum to one, so the zero pose returns the template itself.
     let rest = f.model.lbs(&FlameParams::default()).unwrap();
-    for (a, b) in rest.vertices.iter().flatten().zip(m.flame.v_template.iter().flatten()) {
+    for (a, b) in rest.vertices.iter().flatten().zip(&m.v_template) {
         assert!((a - b).abs() < 1e-15);
     }
     // A shape coefficient moves vertices along its blendshape column.
@@ -33,7 +33,7 @@ fn loads_what_the_conversion_script_writes() {
     shape[7] = 2.0;
     let moved = f.model.lbs(&FlameParams { shape, ..Default::default() }).unwrap();
     let k = 400;
-    let expected = m.flame.v_template[1][1] + 2.0 * m.flame.shapedirs[4 * k + 7];
+    let expected = m.v_template[4] + 2.0 * m.flame.shapedirs[4 * k + 7];
     assert!((moved.vertices[1][1] - expected).abs() < 1e-15);
 }
 
@@ -83,7 +83,7 @@ fn malformed_model_files_name_the_array_and_expected_shape() {
     assert!(e.contains("array `faces` holds index 20, outside 0..20"), "{e}");
     let e = load_err("half-uvs", without(&m, "face_uvs"));
     assert!(e.contains("only one of `uvs`"), "{e}");
-    let mut nan: Vec<f64> = m.flame.v_template.iter().flatten().copied().collect();
+    let mut nan = m.v_template.clone();
     nan[3] = f64::NAN;
     let e = load_err("nan", replaced(&m, "v_template", Arr::F64(vec![20, 3], nan)));
     assert!(e.contains("`v_template` has non-finite values"), "{e}");

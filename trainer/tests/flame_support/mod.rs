@@ -174,9 +174,9 @@ pub fn npz_bytes_with(entries: &[(&str, Vec<u8>)], deflate: bool, zip64_central:
 /// with per-corner UVs from the grid coordinates; `flame` is what the model file's reader
 /// should return.
 pub struct TestModel {
-    pub rows: usize,
-    pub cols: usize,
     pub flame: FlameModel,
+    /// `flame.v_template` flattened, as the file's `v_template` array holds it.
+    pub v_template: Vec<f64>,
     pub faces: Vec<i32>,
     pub uvs: Vec<f64>,
 }
@@ -223,11 +223,12 @@ impl TestModel {
             weights.extend(row.iter().map(|x| x / s));
         }
         let flame = FlameModel { v_template, shapedirs, n_shape, n_expr, posedirs, j_regressor, weights };
-        TestModel { rows, cols, flame, faces, uvs }
+        let v_template = flame.v_template.iter().flatten().copied().collect();
+        TestModel { flame, v_template, faces, uvs }
     }
 
     pub fn nv(&self) -> usize {
-        self.rows * self.cols
+        self.flame.vertex_count()
     }
 
     /// The arrays of the model file, `faces` and UVs included.
@@ -236,7 +237,7 @@ impl TestModel {
         let nf = self.faces.len() / 3;
         let f = &self.flame;
         vec![
-            ("v_template", Arr::F64(vec![nv, 3], f.v_template.iter().flatten().copied().collect())),
+            ("v_template", Arr::F64(vec![nv, 3], self.v_template.clone())),
             ("shapedirs", Arr::F64(vec![nv, 3, f.n_shape + f.n_expr], f.shapedirs.clone())),
             ("posedirs", Arr::F64(vec![36, nv * 3], f.posedirs.clone())),
             ("J_regressor", Arr::F64(vec![5, nv], f.j_regressor.clone())),

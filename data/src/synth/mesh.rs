@@ -94,9 +94,21 @@ pub fn build(shape: &Shape, columns: usize, rows: usize) -> GridMesh {
     }
 
     // Renumber vertices (and UVs) by first use so the OBJ order survives tobj's re-indexing.
-    let mut new_of_old = vec![u32::MAX; params.len()];
-    let mut order = Vec::with_capacity(params.len());
-    for f in &mut faces {
+    let order = renumber_by_first_use(&mut faces, params.len());
+    assert_eq!(order.len(), params.len(), "every vertex is used by a face");
+    let uv_order = renumber_by_first_use(&mut face_uvs, uvs.len());
+    let uvs: Vec<[f32; 2]> = uv_order.iter().map(|&o| uvs[o]).collect();
+    let params: Vec<VertexParam> = order.iter().map(|&o| params[o]).collect();
+    let positions = params.iter().map(|p| shape.point(p.theta, &p.row)).collect();
+    GridMesh { positions, params, uvs, faces, face_uvs, rows: layout }
+}
+
+/// Renumbers the `count` indices `faces` refer to in the order each is first used, in place;
+/// returns the old index of each new one.
+fn renumber_by_first_use(faces: &mut [[u32; 3]], count: usize) -> Vec<usize> {
+    let mut new_of_old = vec![u32::MAX; count];
+    let mut order = Vec::with_capacity(count);
+    for f in faces {
         for v in f.iter_mut() {
             if new_of_old[*v as usize] == u32::MAX {
                 new_of_old[*v as usize] = order.len() as u32;
@@ -105,20 +117,5 @@ pub fn build(shape: &Shape, columns: usize, rows: usize) -> GridMesh {
             *v = new_of_old[*v as usize];
         }
     }
-    assert_eq!(order.len(), params.len(), "every vertex is used by a face");
-    let mut new_uv = vec![u32::MAX; uvs.len()];
-    let mut uv_order = Vec::with_capacity(uvs.len());
-    for f in &mut face_uvs {
-        for t in f.iter_mut() {
-            if new_uv[*t as usize] == u32::MAX {
-                new_uv[*t as usize] = uv_order.len() as u32;
-                uv_order.push(*t as usize);
-            }
-            *t = new_uv[*t as usize];
-        }
-    }
-    let uvs: Vec<[f32; 2]> = uv_order.iter().map(|&o| uvs[o]).collect();
-    let params: Vec<VertexParam> = order.iter().map(|&o| params[o]).collect();
-    let positions = params.iter().map(|p| shape.point(p.theta, &p.row)).collect();
-    GridMesh { positions, params, uvs, faces, face_uvs, rows: layout }
+    order
 }

@@ -222,24 +222,15 @@ impl TexAvatarsStacks for StackSpec {
     }
 
     fn exp2code(cfg: &ModelConfig) -> Self {
-        let mut s = Self::new();
-        let g = s.group("exp2code", cfg.lr_code);
-        s.add_exp2code(cfg, g);
-        s
+        one_part(cfg, ("exp2code", cfg.lr_code), Self::add_exp2code)
     }
 
     fn geometry_decoder(cfg: &ModelConfig) -> Self {
-        let mut s = Self::new();
-        let g = s.group("geometry", cfg.lr_decoders);
-        s.add_geometry_decoder(cfg, g);
-        s
+        one_part(cfg, ("geometry", cfg.lr_decoders), Self::add_geometry_decoder)
     }
 
     fn appearance_decoder(cfg: &ModelConfig) -> Self {
-        let mut s = Self::new();
-        let g = s.group("appearance", cfg.lr_decoders);
-        s.add_appearance_decoder(cfg, g);
-        s
+        one_part(cfg, ("appearance", cfg.lr_decoders), Self::add_appearance_decoder)
     }
 
     fn texavatars(cfg: &ModelConfig) -> Self {
@@ -254,6 +245,14 @@ impl TexAvatarsStacks for StackSpec {
         s.add_appearance_decoder(cfg, ga);
         s
     }
+}
+
+/// A stack of the one part `add` adds, in a parameter group of its own, `(name, learning rate)`.
+fn one_part(cfg: &ModelConfig, (name, lr): (&str, f32), add: fn(&mut StackSpec, &ModelConfig, usize)) -> StackSpec {
+    let mut s = StackSpec::new();
+    let g = s.group(name, lr);
+    add(&mut s, cfg, g);
+    s
 }
 
 /// Transposed 4×4 convs, each doubling the side, from `(tensor, channels, side)` through

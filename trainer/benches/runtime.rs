@@ -69,6 +69,18 @@ fn flame_sized_model(t: &Template) -> FlameFile {
     }
 }
 
+/// The mean wall time in ms of `frames` calls of `render` on frames 1..=frames, after one on
+/// frame 0 that pays the first-use costs and is left out of the profiler's stats too.
+fn wall_ms_per_frame(ctx: &Context, frames: u32, mut render: impl FnMut(usize)) -> f64 {
+    render(0);
+    ctx.profiler().reset();
+    let t0 = Instant::now();
+    for f in 0..frames as usize {
+        render(f + 1);
+    }
+    1e3 * t0.elapsed().as_secs_f64() / f64::from(frames)
+}
+
 fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch: &Path) -> Value {
     let ds = texavatars::dataset::load(dataset(size, 2, scratch)).unwrap_or_else(|e| panic!("{e}"));
     let cfg = TrainConfig { vgg_weight: 0.0, ..TrainConfig::preset(preset).expect("a known preset") };
@@ -91,13 +103,9 @@ fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch:
         let input = frame_input(&ds.frames[f % ds.frames.len()], &camera);
         renderer.render(ctx, &avatar, &input).unwrap_or_else(|e| panic!("{e}"))
     };
-    render(&mut renderer, 0);
-    ctx.profiler().reset();
-    let t0 = Instant::now();
-    for f in 0..frames as usize {
-        render(&mut renderer, f + 1);
-    }
-    let wall_ms = 1e3 * t0.elapsed().as_secs_f64() / f64::from(frames);
+    let wall_ms = wall_ms_per_frame(ctx, frames, |f| {
+        render(&mut renderer, f);
+    });
     let profiler = ctx.profiler();
     let per_frame = |total_ns: f64| total_ns * 1e-6 / f64::from(frames);
     let stage = |prefix: &str| {
@@ -116,13 +124,9 @@ fn run_case(ctx: &Context, preset: &str, size: (u32, u32), frames: u32, scratch:
         let input = DrivenInput { flame: &driven[f % driven.len()], emotion: &[], camera: &camera };
         renderer.render_driven(ctx, &avatar, &drive, &input).unwrap_or_else(|e| panic!("{e}"))
     };
-    render_driven(&mut renderer, 0);
-    ctx.profiler().reset();
-    let t0 = Instant::now();
-    for f in 0..frames as usize {
-        render_driven(&mut renderer, f + 1);
-    }
-    let driven_wall_ms = 1e3 * t0.elapsed().as_secs_f64() / f64::from(frames);
+    let driven_wall_ms = wall_ms_per_frame(ctx, frames, |f| {
+        render_driven(&mut renderer, f);
+    });
     let skinning: f64 = ctx.profiler().stats().iter().filter(|s| &*s.label == "flame").map(|s| s.total_ns).sum::<f64>();
     let skinning = per_frame(skinning);
     println!(

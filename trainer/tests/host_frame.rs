@@ -56,6 +56,13 @@ fn loaded(gpu: &Gpu) -> (&'static Dataset, Avatar, Camera) {
     (ds, avatar, camera)
 }
 
+/// [`loaded`], with a renderer of the camera's size.
+fn loaded_with_renderer(gpu: &Gpu) -> (&'static Dataset, Avatar, Camera, Renderer) {
+    let (ds, avatar, camera) = loaded(gpu);
+    let r = Renderer::new(gpu, &avatar, camera.width, camera.height).unwrap();
+    (ds, avatar, camera, r)
+}
+
 fn input<'a>(ds: &'a Dataset, camera: &'a Camera) -> FrameInput<'a> {
     texavatars::play::frame_input(&ds.frames[0], camera)
 }
@@ -152,8 +159,7 @@ fn f32s(v: &[f64]) -> Vec<f32> {
 #[test]
 fn premultiplied_rgba_over_the_background_is_the_baked_image_and_depth_is_expected_depth() {
     let gpu = gpu();
-    let (ds, avatar, camera) = loaded(&gpu);
-    let mut r = Renderer::new(&gpu, &avatar, camera.width, camera.height).unwrap();
+    let (ds, avatar, camera, mut r) = loaded_with_renderer(&gpu);
     let planes = r.render_planes(&gpu, &avatar, &input(ds, &camera)).unwrap();
     let n = (camera.width * camera.height) as usize;
     let bg = avatar.file().background;
@@ -190,9 +196,8 @@ fn premultiplied_rgba_over_the_background_is_the_baked_image_and_depth_is_expect
 #[test]
 fn the_host_depth_hides_what_is_behind_it() {
     let gpu = gpu();
-    let (ds, avatar, camera) = loaded(&gpu);
+    let (ds, avatar, camera, mut r) = loaded_with_renderer(&gpu);
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut r = Renderer::new(&gpu, &avatar, camera.width, camera.height).unwrap();
     let plain = r.render_planes(&gpu, &avatar, &input(ds, &camera)).unwrap();
     let near = plain.depth.iter().copied().fold(f32::INFINITY, f32::min);
     assert!(near.is_finite() && near > 0.0, "the head is not in front of the camera");
@@ -233,8 +238,7 @@ fn turn(angle: f32) -> [[f32; 3]; 3] {
 #[test]
 fn a_placed_avatar_is_its_gaussians_placed_and_keeps_its_view_dependent_colour() {
     let gpu = gpu();
-    let (ds, avatar, camera) = loaded(&gpu);
-    let mut r = Renderer::new(&gpu, &avatar, camera.width, camera.height).unwrap();
+    let (ds, avatar, camera, mut r) = loaded_with_renderer(&gpu);
     let plain = r.render_planes(&gpu, &avatar, &input(ds, &camera)).unwrap();
     let unplaced = gaussians_of(&gpu, &r);
     let n = (camera.width * camera.height) as usize;

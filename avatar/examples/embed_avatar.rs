@@ -157,40 +157,49 @@ impl HostObjects {
             height,
             depth: 1,
         });
-        let to_dst = vk::ImageMemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::empty())
-            .dst_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-            .old_layout(vk::ImageLayout::UNDEFINED)
-            .new_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
-            .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-            .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-            .image(self.image)
-            .subresource_range(color);
+        // The image's two layout transitions differ only in their accesses and layouts.
+        let transition = |src: vk::AccessFlags, dst: vk::AccessFlags, old: vk::ImageLayout, new: vk::ImageLayout| {
+            vk::ImageMemoryBarrier::default()
+                .src_access_mask(src)
+                .dst_access_mask(dst)
+                .old_layout(old)
+                .new_layout(new)
+                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .image(self.image)
+                .subresource_range(color)
+        };
+        let to_dst = transition(
+            vk::AccessFlags::empty(),
+            vk::AccessFlags::TRANSFER_WRITE,
+            vk::ImageLayout::UNDEFINED,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+        );
         let compute_to_transfer = vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::SHADER_WRITE)
             .dst_access_mask(vk::AccessFlags::TRANSFER_READ);
-        let to_src = vk::ImageMemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-            .dst_access_mask(vk::AccessFlags::TRANSFER_READ)
-            .old_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
-            .new_layout(vk::ImageLayout::TRANSFER_SRC_OPTIMAL)
-            .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-            .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-            .image(self.image)
-            .subresource_range(color);
+        let to_src = transition(
+            vk::AccessFlags::TRANSFER_WRITE,
+            vk::AccessFlags::TRANSFER_READ,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+        );
         let to_host = vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
             .dst_access_mask(vk::AccessFlags::HOST_READ);
         // SAFETY: the command buffer is recording; the image, buffers and barriers are the
         // host's own and the engine's render buffer, valid until the fence is waited.
         unsafe {
-            dev.cmd_pipeline_barrier(
-                self.cmd,
+            let barrier = |src: vk::PipelineStageFlags,
+                           dst: vk::PipelineStageFlags,
+                           memory: &[vk::MemoryBarrier],
+                           images: &[vk::ImageMemoryBarrier]| {
+                dev.cmd_pipeline_barrier(self.cmd, src, dst, vk::DependencyFlags::empty(), memory, &[], images)
+            };
+            barrier(
                 vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
                 vk::PipelineStageFlags::TRANSFER,
-                vk::DependencyFlags::empty(),
                 &[compute_to_transfer],
-                &[],
                 &[to_dst],
             );
             dev.cmd_copy_buffer_to_image(
@@ -200,15 +209,7 @@ impl HostObjects {
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 &[region],
             );
-            dev.cmd_pipeline_barrier(
-                self.cmd,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::DependencyFlags::empty(),
-                &[],
-                &[],
-                &[to_src],
-            );
+            barrier(vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER, &[], &[to_src]);
             dev.cmd_copy_image_to_buffer(
                 self.cmd,
                 self.image,
@@ -216,15 +217,7 @@ impl HostObjects {
                 self.readback,
                 &[region],
             );
-            dev.cmd_pipeline_barrier(
-                self.cmd,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::HOST,
-                vk::DependencyFlags::empty(),
-                &[to_host],
-                &[],
-                &[],
-            );
+            barrier(vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::HOST, &[to_host], &[]);
         }
     }
 

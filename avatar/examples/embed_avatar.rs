@@ -149,6 +149,7 @@ impl HostObjects {
     /// Records, after the engine's recording: compute writes → transfer, the render buffer into
     /// the image, the image into the readback buffer, transfer → host.
     fn record_copies(&self, dev: &engine::ash::Device, render: vk::Buffer, width: u32, height: u32) {
+        use vk::{AccessFlags as A, ImageLayout as L};
         let color =
             vk::ImageSubresourceRange::default().aspect_mask(vk::ImageAspectFlags::COLOR).level_count(1).layer_count(1);
         let layers = vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::COLOR).layer_count(1);
@@ -158,7 +159,7 @@ impl HostObjects {
             depth: 1,
         });
         // The image's two layout transitions differ only in their accesses and layouts.
-        let transition = |src: vk::AccessFlags, dst: vk::AccessFlags, old: vk::ImageLayout, new: vk::ImageLayout| {
+        let transition = |src: A, dst: A, old: L, new: L| {
             vk::ImageMemoryBarrier::default()
                 .src_access_mask(src)
                 .dst_access_mask(dst)
@@ -169,24 +170,11 @@ impl HostObjects {
                 .image(self.image)
                 .subresource_range(color)
         };
-        let to_dst = transition(
-            vk::AccessFlags::empty(),
-            vk::AccessFlags::TRANSFER_WRITE,
-            vk::ImageLayout::UNDEFINED,
-            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-        );
-        let compute_to_transfer = vk::MemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::SHADER_WRITE)
-            .dst_access_mask(vk::AccessFlags::TRANSFER_READ);
-        let to_src = transition(
-            vk::AccessFlags::TRANSFER_WRITE,
-            vk::AccessFlags::TRANSFER_READ,
-            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-        );
-        let to_host = vk::MemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-            .dst_access_mask(vk::AccessFlags::HOST_READ);
+        let to_dst = transition(A::empty(), A::TRANSFER_WRITE, L::UNDEFINED, L::TRANSFER_DST_OPTIMAL);
+        let compute_to_transfer =
+            vk::MemoryBarrier::default().src_access_mask(A::SHADER_WRITE).dst_access_mask(A::TRANSFER_READ);
+        let to_src = transition(A::TRANSFER_WRITE, A::TRANSFER_READ, L::TRANSFER_DST_OPTIMAL, L::TRANSFER_SRC_OPTIMAL);
+        let to_host = vk::MemoryBarrier::default().src_access_mask(A::TRANSFER_WRITE).dst_access_mask(A::HOST_READ);
         // SAFETY: the command buffer is recording; the image, buffers and barriers are the
         // host's own and the engine's render buffer, valid until the fence is waited.
         unsafe {

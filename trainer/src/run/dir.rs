@@ -16,6 +16,59 @@ pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 /// writes into its output directory).
 pub const PROFILE_FILES: [&str; 3] = ["profile.txt", "profile.json", "trace.json"];
 
+/// A directory type's constructor and root, and one path accessor per file of the table: the
+/// two layouts below are tables of file names, so each name is written once, in its row.
+macro_rules! dir_layout {
+    ($dir:ident { $($(#[$doc:meta])* $name:ident => $file:expr,)* }) => {
+        impl $dir {
+            /// The directory at `root` (nothing is created or read).
+            pub fn new(root: impl Into<PathBuf>) -> Self {
+                Self { root: root.into() }
+            }
+
+            /// The directory itself.
+            pub fn root(&self) -> &Path {
+                &self.root
+            }
+
+            $(
+                $(#[$doc])*
+                pub fn $name(&self) -> PathBuf {
+                    self.root.join($file)
+                }
+            )*
+        }
+    };
+}
+
+dir_layout!(RunDir {
+    /// The newest checkpoint.
+    checkpoint => CHECKPOINT_FILE,
+    /// The resolved configuration (`config.json`).
+    config => "config.json",
+    /// The per-iteration losses (`loss.csv`).
+    loss_log => "loss.csv",
+    /// The plot of the total loss (`loss_curve.png`).
+    loss_curve => "loss_curve.png",
+    /// The evaluation view beside its ground truth (`final_render.png`).
+    final_render => "final_render.png",
+    /// The GPU profile table (`profile.txt`).
+    profile_table => PROFILE_FILES[0],
+    /// The GPU timeline (`trace.json`, Chrome/Perfetto trace format).
+    trace => PROFILE_FILES[2],
+    /// The outcome of a finished run (`summary.json`).
+    summary => "summary.json",
+});
+
+dir_layout!(StudyDir {
+    /// The markdown table (`ablation.md`).
+    table => "ablation.md",
+    /// The results as JSON (`ablation.json`).
+    results => "ablation.json",
+    /// The comparison sheet (`ablation.png`).
+    sheet => "ablation.png",
+});
+
 /// A run directory: the paths of everything a run writes into it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunDir {
@@ -23,21 +76,6 @@ pub struct RunDir {
 }
 
 impl RunDir {
-    /// The run directory at `root` (nothing is created or read).
-    pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
-    }
-
-    /// The directory itself.
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
-    /// The newest checkpoint.
-    pub fn checkpoint(&self) -> PathBuf {
-        self.root.join(CHECKPOINT_FILE)
-    }
-
     /// The checkpoint before the newest (kept by every rotation).
     pub fn previous_checkpoint(&self) -> PathBuf {
         crate::checkpoint::previous_path(&self.checkpoint())
@@ -52,41 +90,6 @@ impl RunDir {
     /// Whether there is a checkpoint of either generation to resume from.
     pub fn has_checkpoint(&self) -> bool {
         self.checkpoint().exists() || self.previous_checkpoint().exists()
-    }
-
-    /// The resolved configuration (`config.json`).
-    pub fn config(&self) -> PathBuf {
-        self.root.join("config.json")
-    }
-
-    /// The per-iteration losses (`loss.csv`).
-    pub fn loss_log(&self) -> PathBuf {
-        self.root.join("loss.csv")
-    }
-
-    /// The plot of the total loss (`loss_curve.png`).
-    pub fn loss_curve(&self) -> PathBuf {
-        self.root.join("loss_curve.png")
-    }
-
-    /// The evaluation view beside its ground truth (`final_render.png`).
-    pub fn final_render(&self) -> PathBuf {
-        self.root.join("final_render.png")
-    }
-
-    /// The GPU profile table (`profile.txt`).
-    pub fn profile_table(&self) -> PathBuf {
-        self.root.join(PROFILE_FILES[0])
-    }
-
-    /// The GPU timeline (`trace.json`, Chrome/Perfetto trace format).
-    pub fn trace(&self) -> PathBuf {
-        self.root.join(PROFILE_FILES[2])
-    }
-
-    /// The outcome of a finished run (`summary.json`).
-    pub fn summary(&self) -> PathBuf {
-        self.root.join("summary.json")
     }
 
     /// The evaluation of one split (`eval_<split>.json`).
@@ -113,33 +116,8 @@ pub struct StudyDir {
 }
 
 impl StudyDir {
-    /// The study directory at `root` (nothing is created or read).
-    pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
-    }
-
-    /// The directory itself.
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
     /// The run directory of the variant with id `variant`.
     pub fn run(&self, variant: &str) -> RunDir {
         RunDir::new(self.root.join(variant))
-    }
-
-    /// The markdown table (`ablation.md`).
-    pub fn table(&self) -> PathBuf {
-        self.root.join("ablation.md")
-    }
-
-    /// The results as JSON (`ablation.json`).
-    pub fn results(&self) -> PathBuf {
-        self.root.join("ablation.json")
-    }
-
-    /// The comparison sheet (`ablation.png`).
-    pub fn sheet(&self) -> PathBuf {
-        self.root.join("ablation.png")
     }
 }

@@ -29,7 +29,7 @@
 //! Nothing is allocated while recording; the host reads back only the loss values,
 //! regularizer partials and intersection total, copied into persistent host-visible buffers.
 
-use avatar::forward::{Forward, LOCAL_PAYLOAD_CHANNELS, LOCAL_PAYLOAD_RGB};
+use avatar::forward::{device, Forward, ForwardSpec, LOCAL_PAYLOAD_CHANNELS, LOCAL_PAYLOAD_RGB};
 use engine::kernels::fill::Fill;
 use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LOSS_VALUES};
@@ -84,6 +84,21 @@ pub struct Readbacks {
     pub words: Buffer<u32>,
 }
 
+/// What a training step reads besides the pipeline's own buffers: the run's configuration,
+/// parameters, template tables and resident dataset, which the trainer owns and lends
+/// together to every step it records.
+#[derive(Debug, Clone, Copy)]
+pub struct StepInputs<'a> {
+    /// The run's configuration (loss weights, perceptual term).
+    pub cfg: &'a TrainConfig,
+    /// The decoders and their Adam state.
+    pub model: &'a ModelParams,
+    /// The template's tables.
+    pub tables: &'a TemplateTables,
+    /// The dataset's frames and cameras on the GPU.
+    pub data: &'a ResidentData,
+}
+
 /// [`Readbacks::words`] slot of the non-finite gradient count.
 const NON_FINITE_SLOT: usize = 1;
 
@@ -119,10 +134,6 @@ pub struct Pipeline {
     image: ImageShape,
 }
 
-fn device(ctx: &Context, len: usize, name: &str) -> engine::Result<Buffer<f32>> {
-    Buffer::new(ctx, len.max(1), MemoryKind::DeviceLocal, name)
-}
-
 impl Pipeline {
     /// Creates every pipeline and work buffer for `tables` and images of `size`; `vgg` (the
     /// weights, when the configuration has the perceptual term) adds its kernels and scratch.
@@ -133,7 +144,9 @@ impl Pipeline {
         size: (u32, u32),
         vgg: Option<&VggWeights>,
     ) -> engine::Result<Self> {
-        let fwd = Forward::new(ctx, tables, size, cfg.intersections_per_gaussian, cfg.forward_config().variant())?;
+        let variant = cfg.forward_config().variant();
+        let spec = ForwardSpec { size, intersections_per_gaussian: cfg.intersections_per_gaussian, variant };
+        let fwd = Forward::new(ctx, tables, spec)?;
         let k = Kernels {
             loss: PhotometricLoss::new(ctx)?,
             regularizer: Regularizer::new(ctx)?,
@@ -216,31 +229,17 @@ impl Pipeline {
 
     /// Records steps 1–5 for frame `f` seen by camera `c`: the rendered image lands in
     /// `self.frame().outputs.image`.
-    pub fn record_forward(
-        &self,
-        rec: &mut Recorder,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
-        f: usize,
-        c: usize,
-    ) {
-        self.record_gaussians(rec, model, tables, data, f, c);
+    pub fn record_forward(&self, rec: &mut Recorder, inputs: StepInputs<'_>, f: usize, c: usize) {
+        self.record_gaussians(rec, inputs, f, c);
+        let data = inputs.data;
         self.fwd.record_splat(rec, &data.background, &data.cameras[c]);
         rec.copy_buffer(self.frame().bins.intersections.range(0, 1), self.readbacks.words.range(0, 1));
     }
 
     /// Records steps 1–4 for frame `f` (camera `c` only feeds the appearance decoder's view
     /// input): the kept Gaussians land in [`Self::gaussian_buffers`]; nothing is rendered.
-    pub fn record_gaussians(
-        &self,
-        rec: &mut Recorder,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
-        f: usize,
-        c: usize,
-    ) {
+    pub fn record_gaussians(&self, rec: &mut Recorder, inputs: StepInputs<'_>, f: usize, c: usize) {
+        let StepInputs { model, tables, data, .. } = inputs;
         let stack = &model.stack;
         rec.scope("inputs", |rec| {
             // Without the emotion code the stack's code is the `[ψ, θ]` prefix of the frame's.
@@ -347,20 +346,17 @@ impl Pipeline {
     /// Records one whole training step (module docs, steps 1–8) on training view `view`, whose
     /// packed target is `target`, with Adam step `step` (≥ 1; it also decides whether the
     /// perceptual term is on).
-    #[allow(clippy::too_many_arguments)]
     pub fn record_step(
         &self,
         rec: &mut Recorder,
-        cfg: &TrainConfig,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
+        inputs: StepInputs<'_>,
         view: usize,
         target: &Buffer<u32>,
         step: u32,
     ) {
+        let (cfg, model) = (inputs.cfg, inputs.model);
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
-        self.record_loss_and_gradient(rec, cfg, model, tables, data, view, target, perceptual);
+        self.record_loss_and_gradient(rec, inputs, view, target, perceptual);
         rec.scope("health", |rec| {
             self.k.non_finite.record(rec, at(model.stack.grads(), 0), model.len(), &self.health, 0)
         });
@@ -379,21 +375,18 @@ impl Pipeline {
     ///
     /// # Panics
     /// When `perceptual` is asked of a pipeline built without the VGG weights.
-    #[allow(clippy::too_many_arguments)]
     pub fn record_loss_and_gradient(
         &self,
         rec: &mut Recorder,
-        cfg: &TrainConfig,
-        model: &ModelParams,
-        tables: &TemplateTables,
-        data: &ResidentData,
+        inputs: StepInputs<'_>,
         view: usize,
         target: &Buffer<u32>,
         perceptual: bool,
     ) {
+        let StepInputs { cfg, model, tables, data } = inputs;
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
-        self.record_forward(rec, model, tables, data, f, c);
+        self.record_forward(rec, inputs, f, c);
         let images = LossImages { image: &self.frame().outputs.image, target: &self.target, shape: self.image };
         rec.scope("loss", |rec| {
             self.k.unpack.record(rec, target, &self.target, self.image.height * self.image.width);

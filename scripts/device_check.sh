@@ -12,7 +12,8 @@
 #                                      validation layer, run every step under a time budget, write
 #                                      summary.json, summary.txt, benches.json, logs.tar.gz to $OUT
 #   scripts/device_check.sh --local    the same run steps here, on lavapipe, from the same .device/
-#                                      (tests the packing too); --smoke: a short version of it
+#                                      (tests the packing too), with the GPU's per-device choices
+#                                      (TEXAVATARS_DEVICE_PROFILE=gpu unless set); --smoke: short
 #   scripts/device_check.sh plan       print the steps, their budgets and what would be skipped
 #                                      (reads .device/ only; runs nothing)
 #
@@ -253,6 +254,10 @@ cmd_run() {
             [ -d "$c" ] && case ":${LD_LIBRARY_PATH:-}:" in *":$c:"*) ;; *) export LD_LIBRARY_PATH="${LD_LIBRARY_PATH:+$LD_LIBRARY_PATH:}$c" ;; esac
         done
     else
+        # A rehearsal of the device run: every per-device choice (load path, tiles, rows, tile
+        # write, FLAME tables) as the GPU will make it, unless the caller says otherwise.
+        export TEXAVATARS_DEVICE_PROFILE="${TEXAVATARS_DEVICE_PROFILE:-gpu}"
+        note "profile: TEXAVATARS_DEVICE_PROFILE=$TEXAVATARS_DEVICE_PROFILE"
         for c in "${VK_DRIVER_FILES:-}" /usr/share/vulkan/icd.d/lvp_icd.x86_64.json /etc/vulkan/icd.d/lvp_icd.x86_64.json; do
             [ -n "$c" ] && [ -f "$c" ] && { icd="$c"; break; }
         done

@@ -42,8 +42,13 @@ pub fn run_with(options: &SelfcheckOptions) -> texavatars::Result<()> {
     }
     let caps = ctx.caps();
     println!(
-        "using \"{}\" ({:?}), subgroup size {}, timestamp period {:.2} ns",
-        caps.device_name, caps.device_type, caps.subgroup_size, caps.timestamp_period_ns
+        "using \"{}\" ({:?}, {:?} profile: {:?} loads), subgroup size {}, timestamp period {:.2} ns",
+        caps.device_name,
+        caps.device_type,
+        caps.profile(),
+        caps.load_path(),
+        caps.subgroup_size,
+        caps.timestamp_period_ns
     );
     let fill = gpu(Fill::new(&ctx))?;
     let copy = gpu(Copy::new(&ctx))?;

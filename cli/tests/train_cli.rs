@@ -84,3 +84,27 @@ fn a_missing_device_exits_with_the_gpu_code() {
     assert_eq!(o.status.code(), Some(3), "{text}");
     assert!(text.contains("error (GPU): no usable Vulkan device: TEXAVATARS_DEVICE=no-such-gpu"), "{text}");
 }
+
+/// `TEXAVATARS_DEVICE_PROFILE` reaches the CLI's context: `selfcheck` makes the choices it names
+/// (on lavapipe, `gpu` runs the staged kernels GPUs run) and says which; another word is refused,
+/// naming the variable.
+#[test]
+fn the_device_profile_override_reaches_the_cli() {
+    let selfcheck = |profile: &str| {
+        Command::new(env!("CARGO_BIN_EXE_texavatars"))
+            .args(["selfcheck", "--iterations", "1"])
+            .env("TEXAVATARS_DEVICE_PROFILE", profile)
+            .output()
+            .expect("running texavatars")
+    };
+    for (profile, shown) in [("gpu", "Gpu profile: Staged loads"), ("cpu", "Cpu profile: Fetch loads")] {
+        let o = selfcheck(profile);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
+        assert!(text.contains(shown), "{profile}: {text}");
+    }
+    let refused = selfcheck("discrete");
+    let text = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{text}");
+    assert!(text.contains("TEXAVATARS_DEVICE_PROFILE") && text.contains("\"discrete\""), "{text}");
+}

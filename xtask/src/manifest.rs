@@ -183,41 +183,38 @@ mod tests {
         assert!(Manifest::parse("").unwrap().shaders.is_empty());
     }
 
-    fn err(text: &str) -> String {
-        Manifest::parse(text).unwrap_err()
+    /// Asserts `text` is refused with a message holding every one of `needles`.
+    fn refused(text: &str, needles: &[&str]) {
+        let e = Manifest::parse(text).unwrap_err();
+        assert!(needles.iter().all(|n| e.contains(n)), "{text:?}: {e}");
     }
 
     #[test]
     fn rejects_unknown_keys() {
-        let e = err("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\nstage = \"vert\"\n");
-        assert!(e.contains("unknown field `stage`"), "{e}");
-        let e = err("version = 1\n");
-        assert!(e.contains("unknown field `version`"), "{e}");
+        refused("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\nstage = \"vert\"\n", &["unknown field `stage`"]);
+        refused("version = 1\n", &["unknown field `version`"]);
     }
 
     #[test]
     fn rejects_missing_fields() {
-        let e = err("[[shader]]\nname = \"a\"\n");
-        assert!(e.contains("missing field `source`"), "{e}");
+        refused("[[shader]]\nname = \"a\"\n", &["missing field `source`"]);
     }
 
     #[test]
     fn rejects_bad_and_duplicate_names() {
-        let e = err("[[shader]]\nname = \"Scan\"\nsource = \"a.comp\"\n");
-        assert!(e.contains("#1 \"Scan\"") && e.contains("[a-z0-9_]+"), "{e}");
-        let e = err("[[shader]]\nname = \"\"\nsource = \"a.comp\"\n");
-        assert!(e.contains("[a-z0-9_]+"), "{e}");
-        let e = err("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\n\
-             [[shader]]\nname = \"a\"\nsource = \"b.comp\"\n");
-        assert!(e.contains("#2 \"a\"") && e.contains("duplicate"), "{e}");
+        refused("[[shader]]\nname = \"Scan\"\nsource = \"a.comp\"\n", &["#1 \"Scan\"", "[a-z0-9_]+"]);
+        refused("[[shader]]\nname = \"\"\nsource = \"a.comp\"\n", &["[a-z0-9_]+"]);
+        refused(
+            "[[shader]]\nname = \"a\"\nsource = \"a.comp\"\n\
+             [[shader]]\nname = \"a\"\nsource = \"b.comp\"\n",
+            &["#2 \"a\"", "duplicate"],
+        );
     }
 
     #[test]
     fn rejects_bad_sources() {
         for bad in ["", "/abs.comp", "../up.comp", "./a.comp", "a\\\\b.comp"] {
-            let text = format!("[[shader]]\nname = \"a\"\nsource = \"{bad}\"\n");
-            let e = err(&text);
-            assert!(e.contains("#1 \"a\": source"), "{bad}: {e}");
+            refused(&format!("[[shader]]\nname = \"a\"\nsource = \"{bad}\"\n"), &["#1 \"a\": source"]);
         }
     }
 
@@ -225,13 +222,10 @@ mod tests {
     fn rejects_bad_defines() {
         for bad in ["1X", "GL_FOO", "A__B", "A-B"] {
             let text = format!("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\ndefines = {{ {bad:?} = \"1\" }}\n");
-            let e = err(&text);
-            assert!(e.contains(&format!("define {bad:?}")), "{bad}: {e}");
+            refused(&text, &[&format!("define {bad:?}")]);
         }
-        let e = err("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\ndefines = { X = 1 }\n");
-        assert!(e.contains("string"), "{e}");
-        let e = err("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\ndefines = { X = \"1\\n2\" }\n");
-        assert!(e.contains("newline"), "{e}");
+        refused("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\ndefines = { X = 1 }\n", &["string"]);
+        refused("[[shader]]\nname = \"a\"\nsource = \"a.comp\"\ndefines = { X = \"1\\n2\" }\n", &["newline"]);
     }
 
     #[test]

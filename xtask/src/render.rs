@@ -50,27 +50,36 @@ pub fn module(model: &Model, flags: &str, describe: impl Fn(&str) -> String) -> 
     }
     out.push_str("];\n");
     for (name, (fields, users)) in &model.push_structs {
-        out.push_str(&format!(
-            "\npush_constants! {{\n    /// The push constants `{name}` of {}.\n    pub struct {name} {{\n",
-            users.join(", ")
-        ));
-        for f in fields {
-            out.push_str(&format!("        pub {}: {},\n", f.name, f.ty));
-        }
-        out.push_str("    }\n}\n");
+        let about = format!("push constants `{name}`");
+        let fields = fields.iter().map(|f| format!("{}: {}", f.name, f.ty));
+        constants_struct(&mut out, "push_constants", &about, name, users, fields);
     }
     for (name, (fields, users)) in &model.spec_structs {
-        out.push_str(&format!(
-            "\nspec_constants! {{\n    /// The specialization constants of {}.\n    pub struct {name} {{\n",
-            users.join(", ")
-        ));
-        for f in fields {
-            out.push_str(&format!("        pub {}: {} = {},\n", f.name, f.ty, f.id));
-        }
-        out.push_str("    }\n}\n");
+        let fields = fields.iter().map(|f| format!("{}: {} = {}", f.name, f.ty, f.id));
+        constants_struct(&mut out, "spec_constants", "specialization constants", name, users, fields);
     }
     out.push_str(flags);
     out
+}
+
+/// One `push_constants!` or `spec_constants!` struct: both macros take the same layout, a
+/// documented struct of public fields (`fields` as `name: type` plus what the macro adds).
+fn constants_struct(
+    out: &mut String,
+    macro_name: &str,
+    about: &str,
+    name: &str,
+    users: &[String],
+    fields: impl Iterator<Item = String>,
+) {
+    out.push_str(&format!(
+        "\n{macro_name}! {{\n    /// The {about} of {}.\n    pub struct {name} {{\n",
+        users.join(", ")
+    ));
+    for f in fields {
+        out.push_str(&format!("        pub {f},\n"));
+    }
+    out.push_str("    }\n}\n");
 }
 
 /// A kernel as a generated module declares it: name and `(binding, access)`.

@@ -8,19 +8,16 @@
 
 use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LossWeights, LOSS_VALUES};
-use engine::{Buffer, Context, MemoryKind, SplitMix64};
+use engine::{Buffer, MemoryKind, SplitMix64};
 use serde_json::json;
-use texavatars_benches::{device_json, full_run, gpu_times, host_copy_bandwidth, write_report, Stats};
+use texavatars_benches::{gpu_times, Stats, TrafficRun};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let full = full_run();
-    let ctx = Context::headless()?;
-    let reps = if full { 10 } else { 1 };
-    let host_gbps = host_copy_bandwidth(64 << 20, if full { 5 } else { 1 });
+    let run = TrafficRun::start()?;
+    let (full, ctx, reps, host_gbps) = (run.full, &run.ctx, run.reps, run.host_gbps);
     let mut rng = SplitMix64::new(11);
     let mut results = Vec::new();
-    println!("device: {}; host copy bandwidth {host_gbps:.2} GB/s", ctx.caps().device_name);
-    let loss = PhotometricLoss::new(&ctx)?;
+    let loss = PhotometricLoss::new(ctx)?;
     let weights = LossWeights::default();
     let sizes: &[(usize, usize)] = if full { &[(512, 512), (802, 550), (1024, 1024)] } else { &[(33, 17)] };
     for &(height, width) in sizes {
@@ -28,22 +25,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let n = shape.len();
         let target_data: Vec<f32> = (0..n).map(|_| rng.range(0.0, 1.0)).collect();
         let image_data: Vec<f32> = target_data.iter().map(|&t| (t + rng.range(-0.15, 0.15)).clamp(0.0, 1.0)).collect();
-        let image = Buffer::from_slice(&ctx, &image_data, MemoryKind::DeviceLocal, "image")?;
-        let target = Buffer::from_slice(&ctx, &target_data, MemoryKind::DeviceLocal, "target")?;
+        let image = Buffer::from_slice(ctx, &image_data, MemoryKind::DeviceLocal, "image")?;
+        let target = Buffer::from_slice(ctx, &target_data, MemoryKind::DeviceLocal, "target")?;
         let scratch =
-            Buffer::<f32>::new(&ctx, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "loss scratch")?;
-        let values = Buffer::<f32>::new(&ctx, LOSS_VALUES, MemoryKind::DeviceLocal, "loss values")?;
-        let grad = Buffer::<f32>::new(&ctx, n, MemoryKind::DeviceLocal, "d_image")?;
+            Buffer::<f32>::new(ctx, loss.scratch_requirements(shape), MemoryKind::DeviceLocal, "loss scratch")?;
+        let values = Buffer::<f32>::new(ctx, LOSS_VALUES, MemoryKind::DeviceLocal, "loss values")?;
+        let grad = Buffer::<f32>::new(ctx, n, MemoryKind::DeviceLocal, "d_image")?;
         let images = LossImages { image: &image, target: &target, shape };
         // Leaves valid partial maps in scratch for the stages timed alone.
         ctx.run(|rec| loss.record(rec, images, weights, &scratch, &values))?;
-        let tiles = Stats::of(&gpu_times(&ctx, 2, reps, |rec| loss.record_tiles(rec, images, &scratch))?);
+        let tiles = Stats::of(&gpu_times(ctx, 2, reps, |rec| loss.record_tiles(rec, images, &scratch))?);
         let reduce =
-            Stats::of(&gpu_times(&ctx, 2, reps, |rec| loss.record_reduce(rec, shape, weights, &scratch, &values))?);
-        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            Stats::of(&gpu_times(ctx, 2, reps, |rec| loss.record_reduce(rec, shape, weights, &scratch, &values))?);
+        let backward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
             loss.record_backward(rec, images, weights, &scratch, GradOutput::overwrite(&grad))
         })?);
-        let total = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+        let total = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
             loss.record_loss_and_grad(rec, images, weights, &scratch, &values, GradOutput::overwrite(&grad))
         })?);
         let partials = 4 * PhotometricLoss::tile_count(shape);
@@ -68,8 +65,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }));
         }
     }
-    let report = json!({ "bench": "loss", "full_run": full, "device": device_json(&ctx), "host_copy_gb_per_s": host_gbps, "kernels": results });
-    let path = write_report(if full { "loss" } else { "loss-smoke" }, &report)?;
-    println!("report: {}", path.display());
+    run.finish("loss", results)?;
     Ok(())
 }

@@ -10,31 +10,28 @@ use engine::kernels::texel::face_jacobian::{FaceFrame, FaceJacobians};
 use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape, SampleInputs};
 use engine::kernels::texel::lift::{Lift, LiftInputs, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::kernels::texel::texel_frames::{FrameMesh, TexelCoverage, TexelFrames};
-use engine::{Buffer, Context, MemoryKind, SplitMix64};
+use engine::{Buffer, MemoryKind, SplitMix64};
 use serde_json::json;
-use texavatars_benches::{device_json, full_run, gpu_times, host_copy_bandwidth, write_report, Stats};
+use texavatars_benches::{gpu_times, Stats, TrafficRun};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let full = full_run();
-    let ctx = Context::headless()?;
-    let reps = if full { 10 } else { 1 };
-    let host_gbps = host_copy_bandwidth(64 << 20, if full { 5 } else { 1 });
+    let run = TrafficRun::start()?;
+    let (full, ctx, reps, host_gbps) = (run.full, &run.ctx, run.reps, run.host_gbps);
     let mut rng = SplitMix64::new(7);
     let mut results = Vec::new();
-    println!("device: {}; host copy bandwidth {host_gbps:.2} GB/s", ctx.caps().device_name);
-    let lift = Lift::new(&ctx)?;
+    let lift = Lift::new(ctx)?;
     for r in if full { vec![256usize, 512] } else { vec![16] } {
         let n = r * r;
         let mut noise = |len: usize| -> Vec<f32> { (0..len).map(|_| rng.range(-0.5, 0.5)).collect() };
-        let local = Buffer::from_slice(&ctx, &noise(LOCAL_CHANNELS * n), MemoryKind::DeviceLocal, "local")?;
-        let frames = Buffer::from_slice(&ctx, &noise(FRAME_CHANNELS * n), MemoryKind::DeviceLocal, "frames")?;
-        let d_lifted = Buffer::from_slice(&ctx, &noise(LIFTED_CHANNELS * n), MemoryKind::DeviceLocal, "d_lifted")?;
-        let lifted = Buffer::<f32>::new(&ctx, LIFTED_CHANNELS * n, MemoryKind::DeviceLocal, "lifted")?;
-        let d_local = Buffer::<f32>::new(&ctx, LOCAL_CHANNELS * n, MemoryKind::DeviceLocal, "d_local")?;
-        let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+        let local = Buffer::from_slice(ctx, &noise(LOCAL_CHANNELS * n), MemoryKind::DeviceLocal, "local")?;
+        let frames = Buffer::from_slice(ctx, &noise(FRAME_CHANNELS * n), MemoryKind::DeviceLocal, "frames")?;
+        let d_lifted = Buffer::from_slice(ctx, &noise(LIFTED_CHANNELS * n), MemoryKind::DeviceLocal, "d_lifted")?;
+        let lifted = Buffer::<f32>::new(ctx, LIFTED_CHANNELS * n, MemoryKind::DeviceLocal, "lifted")?;
+        let d_local = Buffer::<f32>::new(ctx, LOCAL_CHANNELS * n, MemoryKind::DeviceLocal, "d_local")?;
+        let forward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
             lift.record(rec, LiftInputs { local: &local, frames: &frames, n }, &lifted)
         })?);
-        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+        let backward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
             lift.record_backward(rec, LiftInputs { local: &local, frames: &frames, n }, &d_lifted, &d_local)
         })?);
         for (name, stats, floats) in [("lift", forward, 10 + 12 + 9), ("lift_backward", backward, 10 + 12 + 9 + 10)] {
@@ -48,7 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             results.push(json!({ "kernel": name, "r": r, "texels": n, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
         }
     }
-    let sampler = GridSample::new(&ctx)?;
+    let sampler = GridSample::new(ctx)?;
     for r in if full { vec![256usize, 512] } else { vec![16] } {
         let shape = MapShape { channels: 13, height: r, width: r };
         let g = r;
@@ -60,27 +57,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .collect();
         let n = g * g;
         let map = Buffer::from_slice(
-            &ctx,
+            ctx,
             &(0..shape.len()).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>(),
             MemoryKind::DeviceLocal,
             "payload",
         )?;
-        let pts = Buffer::from_slice(&ctx, &points, MemoryKind::DeviceLocal, "sample grid")?;
-        let samples = Buffer::<f32>::new(&ctx, 13 * n, MemoryKind::DeviceLocal, "samples")?;
+        let pts = Buffer::from_slice(ctx, &points, MemoryKind::DeviceLocal, "sample grid")?;
+        let samples = Buffer::<f32>::new(ctx, 13 * n, MemoryKind::DeviceLocal, "samples")?;
         let d_samples = Buffer::from_slice(
-            &ctx,
+            ctx,
             &(0..13 * n).map(|_| rng.range(-1.0, 1.0)).collect::<Vec<_>>(),
             MemoryKind::DeviceLocal,
             "d_samples",
         )?;
-        let d_map = Buffer::<f32>::new(&ctx, shape.len(), MemoryKind::DeviceLocal, "d_payload")?;
-        let d_points = Buffer::<f32>::new(&ctx, 2 * n, MemoryKind::DeviceLocal, "d_points")?;
-        let forward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+        let d_map = Buffer::<f32>::new(ctx, shape.len(), MemoryKind::DeviceLocal, "d_payload")?;
+        let d_points = Buffer::<f32>::new(ctx, 2 * n, MemoryKind::DeviceLocal, "d_points")?;
+        let forward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
             sampler.record(rec, SampleInputs { map: &map, shape, points: &pts, n }, &samples)
         })?);
-        let inverse = GridSampleInverse::new(&ctx, &sampler, r, r, n)?;
-        let build = Stats::of(&gpu_times(&ctx, 1, reps, |rec| sampler.record_inverse(rec, &pts, &inverse))?);
-        let backward = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+        let inverse = GridSampleInverse::new(ctx, &sampler, r, r, n)?;
+        let build = Stats::of(&gpu_times(ctx, 1, reps, |rec| sampler.record_inverse(rec, &pts, &inverse))?);
+        let backward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
             sampler.record_backward(
                 rec,
                 SampleInputs { map: &map, shape, points: &pts, n },
@@ -112,19 +109,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             results.push(json!({ "kernel": name, "r": r, "g": g, "channels": 13, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps, "fraction_of_host_copy_bandwidth": gbps / host_gbps }));
         }
     }
-    let jacobians = FaceJacobians::new(&ctx)?;
-    let scaled_rotations = FaceJacobians::with_frame(&ctx, FaceFrame::ScaledRotation)?;
-    let texel_frames = TexelFrames::new(&ctx)?;
+    let jacobians = FaceJacobians::new(ctx)?;
+    let scaled_rotations = FaceJacobians::with_frame(ctx, FaceFrame::ScaledRotation)?;
+    let texel_frames = TexelFrames::new(ctx)?;
     for faces in if full { vec![10_000usize, 1_000_000] } else { vec![100] } {
         let vertex_count = faces / 2 + 3;
         let vertices: Vec<f32> = (0..3 * vertex_count).map(|_| rng.range(-0.1, 0.1)).collect();
         let indices: Vec<u32> = (0..3 * faces).map(|_| (rng.next_u64() % vertex_count as u64) as u32).collect();
-        let v = Buffer::from_slice(&ctx, &vertices, MemoryKind::DeviceLocal, "vertices")?;
-        let f = Buffer::from_slice(&ctx, &indices, MemoryKind::DeviceLocal, "faces")?;
-        let j = Buffer::<f32>::new(&ctx, 9 * faces, MemoryKind::DeviceLocal, "jacobians")?;
+        let v = Buffer::from_slice(ctx, &vertices, MemoryKind::DeviceLocal, "vertices")?;
+        let f = Buffer::from_slice(ctx, &indices, MemoryKind::DeviceLocal, "faces")?;
+        let j = Buffer::<f32>::new(ctx, 9 * faces, MemoryKind::DeviceLocal, "jacobians")?;
         // The paper's frame and the deformation ablation's, on the same mesh.
         for (kernel, name) in [(&jacobians, "face_jacobian"), (&scaled_rotations, "face_scaled_rotation")] {
-            let stats = Stats::of(&gpu_times(&ctx, 2, reps, |rec| kernel.record(rec, &v, &f, &j))?);
+            let stats = Stats::of(&gpu_times(ctx, 2, reps, |rec| kernel.record(rec, &v, &f, &j))?);
             // Three indices, three gathered vertices and nine outputs per face.
             let gbps = (4 * (3 + 9 + 9) * faces) as f64 / stats.median;
             println!(
@@ -140,11 +137,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let n = r * r;
             let texel_faces: Vec<u32> = (0..n).map(|_| (rng.next_u64() % faces as u64) as u32).collect();
             let bary: Vec<f32> = (0..n).flat_map(|_| [0.25, 0.25, 0.5]).collect();
-            let tf = Buffer::from_slice(&ctx, &texel_faces, MemoryKind::DeviceLocal, "texel faces")?;
-            let tb = Buffer::from_slice(&ctx, &bary, MemoryKind::DeviceLocal, "texel barycentrics")?;
-            let frames = Buffer::<f32>::new(&ctx, 12 * n, MemoryKind::DeviceLocal, "frames")?;
+            let tf = Buffer::from_slice(ctx, &texel_faces, MemoryKind::DeviceLocal, "texel faces")?;
+            let tb = Buffer::from_slice(ctx, &bary, MemoryKind::DeviceLocal, "texel barycentrics")?;
+            let frames = Buffer::<f32>::new(ctx, 12 * n, MemoryKind::DeviceLocal, "frames")?;
             let coverage = TexelCoverage { faces: &tf, barycentrics: &tb };
-            let stats = Stats::of(&gpu_times(&ctx, 2, reps, |rec| {
+            let stats = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
                 jacobians.record(rec, &v, &f, &j);
                 texel_frames.record(rec, FrameMesh { jacobians: &j, vertices: &v, faces: &f }, &coverage, &frames);
             })?);
@@ -159,8 +156,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             results.push(json!({ "kernel": "face_jacobian+texel_frames", "faces": faces, "r": r, "gpu_ms": stats.json(1e-6), "gb_per_s": gbps }));
         }
     }
-    let report = json!({ "bench": "texel", "full_run": full, "device": device_json(&ctx), "host_copy_gb_per_s": host_gbps, "kernels": results });
-    let path = write_report(if full { "texel" } else { "texel-smoke" }, &report)?;
-    println!("report: {}", path.display());
+    run.finish("texel", results)?;
     Ok(())
 }

@@ -146,6 +146,41 @@ pub fn write_report(name: &str, report: &Value) -> std::io::Result<PathBuf> {
     Ok(path)
 }
 
+/// What the memory-bound benches (loss, texel) share: the run's mode, a headless context, the
+/// timed repetitions and the host's copy bandwidth, measured first, that their GB/s are set against.
+#[derive(Debug)]
+pub struct TrafficRun {
+    /// [`full_run`].
+    pub full: bool,
+    pub ctx: Context,
+    /// Timed repetitions per measurement.
+    pub reps: usize,
+    /// [`host_copy_bandwidth`] of 64 MiB.
+    pub host_gbps: f64,
+}
+
+impl TrafficRun {
+    /// Opens the run and prints the device and the host's bandwidth.
+    pub fn start() -> engine::Result<Self> {
+        let full = full_run();
+        let ctx = Context::headless()?;
+        let reps = if full { 10 } else { 1 };
+        let host_gbps = host_copy_bandwidth(64 << 20, if full { 5 } else { 1 });
+        println!("device: {}; host copy bandwidth {host_gbps:.2} GB/s", ctx.caps().device_name);
+        Ok(Self { full, ctx, reps, host_gbps })
+    }
+
+    /// Writes the report of `bench` (`<bench>-smoke` in smoke mode) with its `kernels`' results
+    /// and prints where.
+    pub fn finish(&self, bench: &str, kernels: Vec<Value>) -> std::io::Result<()> {
+        let report = json!({ "bench": bench, "full_run": self.full, "device": device_json(&self.ctx), "host_copy_gb_per_s": self.host_gbps, "kernels": kernels });
+        let name = if self.full { bench.to_owned() } else { format!("{bench}-smoke") };
+        let path = write_report(&name, &report)?;
+        println!("report: {}", path.display());
+        Ok(())
+    }
+}
+
 /// A short description of the device for reports.
 pub fn device_json(ctx: &Context) -> Value {
     let caps = ctx.caps();

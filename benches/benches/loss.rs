@@ -8,14 +8,13 @@
 
 use engine::kernels::loss::photometric::{GradOutput, LossImages, PhotometricLoss};
 use engine::kernels::loss::{ImageShape, LossWeights, LOSS_VALUES};
-use engine::{Buffer, MemoryKind, SplitMix64};
+use engine::{Buffer, MemoryKind};
 use serde_json::json;
 use texavatars_benches::{gpu_times, Stats, TrafficRun};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let run = TrafficRun::start()?;
+    let (run, mut rng) = TrafficRun::start(11)?;
     let (full, ctx, reps, host_gbps) = (run.full, &run.ctx, run.reps, run.host_gbps);
-    let mut rng = SplitMix64::new(11);
     let mut results = Vec::new();
     let loss = PhotometricLoss::new(ctx)?;
     let weights = LossWeights::default();

@@ -10,14 +10,13 @@ use engine::kernels::texel::face_jacobian::{FaceFrame, FaceJacobians};
 use engine::kernels::texel::grid_sample::{GridSample, GridSampleInverse, MapShape, SampleInputs};
 use engine::kernels::texel::lift::{Lift, LiftInputs, FRAME_CHANNELS, LIFTED_CHANNELS, LOCAL_CHANNELS};
 use engine::kernels::texel::texel_frames::{FrameMesh, TexelCoverage, TexelFrames};
-use engine::{Buffer, MemoryKind, SplitMix64};
+use engine::{Buffer, MemoryKind};
 use serde_json::json;
 use texavatars_benches::{gpu_times, Stats, TrafficRun};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let run = TrafficRun::start()?;
+    let (run, mut rng) = TrafficRun::start(7)?;
     let (full, ctx, reps, host_gbps) = (run.full, &run.ctx, run.reps, run.host_gbps);
-    let mut rng = SplitMix64::new(7);
     let mut results = Vec::new();
     let lift = Lift::new(ctx)?;
     for r in if full { vec![256usize, 512] } else { vec![16] } {

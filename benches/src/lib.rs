@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use engine::kernels::copy::Copy;
 use engine::kernels::probe::FmaPeak;
-use engine::{Buffer, Context, MemoryKind, Recorder};
+use engine::{Buffer, Context, MemoryKind, Recorder, SplitMix64};
 use serde_json::{json, Value};
 
 /// True under `cargo bench`; false under `cargo test` (smoke mode).
@@ -160,14 +160,15 @@ pub struct TrafficRun {
 }
 
 impl TrafficRun {
-    /// Opens the run and prints the device and the host's bandwidth.
-    pub fn start() -> engine::Result<Self> {
+    /// Opens the run, prints the device and the host's bandwidth, and gives the generator of the
+    /// bench's inputs, seeded with `seed`.
+    pub fn start(seed: u64) -> engine::Result<(Self, SplitMix64)> {
         let full = full_run();
         let ctx = Context::headless()?;
         let reps = if full { 10 } else { 1 };
         let host_gbps = host_copy_bandwidth(64 << 20, if full { 5 } else { 1 });
         println!("device: {}; host copy bandwidth {host_gbps:.2} GB/s", ctx.caps().device_name);
-        Ok(Self { full, ctx, reps, host_gbps })
+        Ok((Self { full, ctx, reps, host_gbps }, SplitMix64::new(seed)))
     }
 
     /// Writes the report of `bench` (`<bench>-smoke` in smoke mode) with its `kernels`' results

@@ -157,42 +157,28 @@ impl HostObjects {
             height,
             depth: 1,
         });
-        let to_dst = vk::ImageMemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::empty())
-            .dst_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-            .old_layout(vk::ImageLayout::UNDEFINED)
-            .new_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
+        // What the image's two transitions share; each sets its accesses and layouts on a copy.
+        let image = vk::ImageMemoryBarrier::default()
             .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
             .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
             .image(self.image)
             .subresource_range(color);
+        let transition =
+            |(src, old), (dst, new)| image.src_access_mask(src).dst_access_mask(dst).old_layout(old).new_layout(new);
+        let written = (vk::AccessFlags::TRANSFER_WRITE, vk::ImageLayout::TRANSFER_DST_OPTIMAL);
+        let to_dst = transition((vk::AccessFlags::empty(), vk::ImageLayout::UNDEFINED), written);
+        let to_src = transition(written, (vk::AccessFlags::TRANSFER_READ, vk::ImageLayout::TRANSFER_SRC_OPTIMAL));
         let compute_to_transfer = vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::SHADER_WRITE)
             .dst_access_mask(vk::AccessFlags::TRANSFER_READ);
-        let to_src = vk::ImageMemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-            .dst_access_mask(vk::AccessFlags::TRANSFER_READ)
-            .old_layout(vk::ImageLayout::TRANSFER_DST_OPTIMAL)
-            .new_layout(vk::ImageLayout::TRANSFER_SRC_OPTIMAL)
-            .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-            .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-            .image(self.image)
-            .subresource_range(color);
         let to_host = vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
             .dst_access_mask(vk::AccessFlags::HOST_READ);
-        // SAFETY: the command buffer is recording; the image, buffers and barriers are the
-        // host's own and the engine's render buffer, valid until the fence is waited.
+        let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
+        self.barrier(dev, (stages, vk::PipelineStageFlags::TRANSFER), &[compute_to_transfer], &[to_dst]);
+        // SAFETY: the command buffer is recording; the image and buffers are the host's own and
+        // the engine's render buffer, valid until the fence is waited.
         unsafe {
-            dev.cmd_pipeline_barrier(
-                self.cmd,
-                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::DependencyFlags::empty(),
-                &[compute_to_transfer],
-                &[],
-                &[to_dst],
-            );
             dev.cmd_copy_buffer_to_image(
                 self.cmd,
                 render,
@@ -200,15 +186,10 @@ impl HostObjects {
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 &[region],
             );
-            dev.cmd_pipeline_barrier(
-                self.cmd,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::DependencyFlags::empty(),
-                &[],
-                &[],
-                &[to_src],
-            );
+        }
+        self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER), &[], &[to_src]);
+        // SAFETY: as above.
+        unsafe {
             dev.cmd_copy_image_to_buffer(
                 self.cmd,
                 self.image,
@@ -216,15 +197,21 @@ impl HostObjects {
                 self.readback,
                 &[region],
             );
-            dev.cmd_pipeline_barrier(
-                self.cmd,
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::HOST,
-                vk::DependencyFlags::empty(),
-                &[to_host],
-                &[],
-                &[],
-            );
+        }
+        self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::HOST), &[to_host], &[]);
+    }
+
+    /// Records a pipeline barrier `stages.0 → stages.1` with these memory and image barriers.
+    fn barrier(
+        &self,
+        dev: &engine::ash::Device,
+        stages: (vk::PipelineStageFlags, vk::PipelineStageFlags),
+        memory: &[vk::MemoryBarrier<'_>],
+        images: &[vk::ImageMemoryBarrier<'_>],
+    ) {
+        // SAFETY: the command buffer is recording; the barriers name the host's own image.
+        unsafe {
+            dev.cmd_pipeline_barrier(self.cmd, stages.0, stages.1, vk::DependencyFlags::empty(), memory, &[], images);
         }
     }
 

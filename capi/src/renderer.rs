@@ -12,8 +12,9 @@ use engine::ash::vk::{self, Handle};
 use engine::HostRecording;
 
 use crate::avatar::{Loaded, TxavAvatar};
-use crate::io::{host_camera, FrameIo};
+use crate::io::FrameIo;
 use crate::status::{array, floats, guard, invalid, non_null, object, object_mut, put, quiet, set_error, Failure};
+use crate::targets::set_camera;
 use crate::TxavStatus;
 
 /// What poses a renderer's next frame.
@@ -64,7 +65,7 @@ pub struct TxavRenderer {
     pub(crate) loaded: Arc<Loaded>,
     pub(crate) renderer: Renderer,
     pub(crate) posed: Option<Posed>,
-    camera: Option<Camera>,
+    pub(crate) camera: Option<Camera>,
     pub(crate) io: FrameIo,
     pending: Option<HostRecording>,
     /// The scene frame this renderer's Gaussians were last recorded into, until its completion.
@@ -272,15 +273,8 @@ pub unsafe extern "C" fn txav_renderer_set_camera(
     k: *const f32,
     world_to_camera: *const f32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live renderer used by no other call.
-        let r = unsafe { object_mut(renderer, "renderer")? };
-        // SAFETY: the caller guarantees 9 and 16 readable floats.
-        let camera = unsafe { host_camera(k, world_to_camera, r.renderer.size())? };
-        r.renderer.check_camera(&camera)?;
-        r.camera = Some(camera);
-        Ok(())
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_camera(renderer, k, world_to_camera) }
 }
 
 /// Places the avatar in the host's world for the next frames (alone or in a scene): the

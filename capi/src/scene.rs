@@ -10,10 +10,10 @@ use engine::ash::vk::{self, Handle};
 use engine::HostRecording;
 
 use crate::context::{Shared, TxavContext};
-use crate::io::{host_camera, FrameIo, Role, TxavDepthConvention};
+use crate::io::{FrameIo, Role, TxavDepthConvention};
 use crate::renderer::{destroy, incomplete_unless, TxavRenderer};
 use crate::status::{array, guard, invalid, non_null, object, object_mut, put, Failure};
-use crate::targets::{plane, set_convention, set_depth_values, set_image, Host};
+use crate::targets::{plane, set_camera, set_convention, set_depth_values, set_image, Host};
 use crate::TxavStatus;
 
 /// Tile-bin intersections a scene starts with per Gaussian (the training default; the bins
@@ -43,6 +43,16 @@ impl Host for TxavScene {
     }
     fn parts(&mut self) -> (&mut Scene, &mut FrameIo) {
         (&mut self.scene, &mut self.io)
+    }
+    fn keep_camera(&mut self, c: Camera) -> Result<(), Failure> {
+        if !(c.fx.is_finite() && c.fy.is_finite() && c.fx > 0.0 && c.fy > 0.0) {
+            return Err(invalid(format!("focal lengths fx = {}, fy = {} must be finite and positive", c.fx, c.fy)));
+        }
+        if !(c.cx.is_finite() && c.cy.is_finite()) || c.world_to_camera.iter().flatten().any(|x| !x.is_finite()) {
+            return Err(invalid("the principal point and world-to-camera matrix must be finite"));
+        }
+        self.camera = Some(c);
+        Ok(())
     }
 }
 
@@ -99,20 +109,8 @@ pub unsafe extern "C" fn txav_scene_set_camera(
     k: *const f32,
     world_to_camera: *const f32,
 ) -> TxavStatus {
-    guard(|| {
-        // SAFETY: the caller guarantees a live scene used by no other call.
-        let s = unsafe { object_mut(scene, "scene")? };
-        // SAFETY: the caller guarantees 9 and 16 readable floats.
-        let c = unsafe { host_camera(k, world_to_camera, s.scene.size())? };
-        if !(c.fx.is_finite() && c.fy.is_finite() && c.fx > 0.0 && c.fy > 0.0) {
-            return Err(invalid(format!("focal lengths fx = {}, fy = {} must be finite and positive", c.fx, c.fy)));
-        }
-        if !(c.cx.is_finite() && c.cy.is_finite()) || c.world_to_camera.iter().flatten().any(|x| !x.is_finite()) {
-            return Err(invalid("the principal point and world-to-camera matrix must be finite"));
-        }
-        s.camera = Some(c);
-        Ok(())
-    })
+    // SAFETY: as the caller guarantees.
+    unsafe { set_camera(scene, k, world_to_camera) }
 }
 
 /// The `count` distinct renderers at `renderers`.

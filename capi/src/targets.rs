@@ -1,9 +1,11 @@
 //! A renderer's buffers, the host's depth it renders behind and the host's images it writes
 //! (the scene twins are in `scene.rs`; both go through the generic functions here).
 
-use crate::io::{convention, handle, host_image, FrameIo, Role, Target, TxavDepthConvention};
+use avatar::camera::Camera;
+
+use crate::io::{convention, handle, host_camera, host_image, FrameIo, Role, Target, TxavDepthConvention};
 use crate::renderer::TxavRenderer;
-use crate::status::{guard, object_mut, quiet};
+use crate::status::{guard, object_mut, quiet, Failure};
 use crate::TxavStatus;
 
 /// A renderer or a scene as its C setters reach it: the buffers, depth and image setters of the
@@ -14,6 +16,8 @@ pub(crate) trait Host {
     type Target: Target;
     fn target(&self) -> &Self::Target;
     fn parts(&mut self) -> (&mut Self::Target, &mut FrameIo);
+    /// Checks a camera read at the target's size and keeps it for the next frames.
+    fn keep_camera(&mut self, camera: Camera) -> Result<(), Failure>;
 }
 
 impl Host for TxavRenderer {
@@ -25,6 +29,11 @@ impl Host for TxavRenderer {
     fn parts(&mut self) -> (&mut avatar::Renderer, &mut FrameIo) {
         (&mut self.renderer, &mut self.io)
     }
+    fn keep_camera(&mut self, camera: Camera) -> Result<(), Failure> {
+        self.renderer.check_camera(&camera)?;
+        self.camera = Some(camera);
+        Ok(())
+    }
 }
 
 /// The handle of buffer `which` ([`Target::buffers`]) of the renderer or scene `p`, 0 for null.
@@ -34,6 +43,20 @@ impl Host for TxavRenderer {
 pub(crate) unsafe fn plane<H: Host>(p: *const H, which: usize) -> u64 {
     // SAFETY: null or live, as the caller guarantees.
     quiet(0, || unsafe { p.as_ref() }.map_or(0, |h| handle(h.target().buffers()[which])))
+}
+
+/// `txav_renderer_set_camera` of any host.
+///
+/// # Safety
+/// `p` must be live; `k` must hold 9 floats and `world_to_camera` 16.
+pub(crate) unsafe fn set_camera<H: Host>(p: *mut H, k: *const f32, world_to_camera: *const f32) -> TxavStatus {
+    guard(|| {
+        // SAFETY: the caller guarantees a live object used by no other call.
+        let h = unsafe { object_mut(p, H::NAME)? };
+        // SAFETY: the caller guarantees 9 and 16 readable floats.
+        let camera = unsafe { host_camera(k, world_to_camera, h.target().size())? };
+        h.keep_camera(camera)
+    })
 }
 
 /// [`txav_renderer_set_depth_convention`] of any host.

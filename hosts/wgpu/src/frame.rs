@@ -97,6 +97,17 @@ struct EngineFrame {
     planes: Option<[Readback<f32>; 2]>,
 }
 
+/// What a frame's attempts record the avatar from: [`Compositor::render`]'s arguments but
+/// the host and the renderer, the same for a second attempt.
+#[derive(Clone, Copy)]
+struct AvatarFrame<'a> {
+    ctx: &'a Context,
+    avatar: &'a Avatar,
+    input: &'a FrameInput<'a>,
+    /// Also read back the engine's own planes.
+    reference: bool,
+}
+
 fn aligned_row(bytes: u64) -> u64 {
     bytes.div_ceil(u64::from(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)) * u64::from(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
 }
@@ -220,45 +231,20 @@ impl Compositor {
         let device = &host.device;
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let pixels = u64::from(width) * u64::from(height);
-        let color = target(
-            device,
-            "host colour",
-            size,
-            COLOR_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT
-                | wgpu::TextureUsages::TEXTURE_BINDING
-                | wgpu::TextureUsages::COPY_SRC,
-        );
-        let depth = target(
-            device,
-            "host depth",
-            size,
-            DEPTH_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
-        );
-        let output = target(
-            device,
-            "composited",
-            size,
-            COLOR_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
-        );
+        // Every target is drawn into and read back; the host's colour is also sampled.
+        let drawn = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let target = |label, format, usage| target(device, label, size, format, usage);
+        let color = target("host colour", COLOR_FORMAT, drawn | wgpu::TextureUsages::TEXTURE_BINDING);
+        let depth = target("host depth", DEPTH_FORMAT, drawn);
+        let output = target("composited", COLOR_FORMAT, drawn);
         let depth_row_bytes = aligned_row(4 * u64::from(width));
         let color_row_bytes = aligned_row(16 * u64::from(width));
         let depth_bytes = depth_row_bytes * u64::from(height);
         let rgba_bytes = 16 * pixels;
-        let depth_copy = initialized_buffer(
-            device,
-            "host depth copy",
-            depth_bytes,
-            wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
-        );
-        let avatar_rgba = initialized_buffer(
-            device,
-            "avatar rgba",
-            rgba_bytes,
-            wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        );
+        // Both are copied into and out of; the composite also reads the avatar's as storage.
+        let copied = wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
+        let depth_copy = initialized_buffer(device, "host depth copy", depth_bytes, copied);
+        let avatar_rgba = initialized_buffer(device, "avatar rgba", rgba_bytes, copied | wgpu::BufferUsages::STORAGE);
         // SAFETY: both buffers live in this struct as long as the handles do and are never
         // destroyed explicitly; the engine copies out of `depth_copy` (COPY_SRC) and into
         // `avatar_rgba` (COPY_DST) only inside `render`'s encoder, between wgpu's commands that
@@ -453,12 +439,10 @@ impl Compositor {
     fn encode_engine(
         &self,
         host: &WgpuHost,
-        ctx: &Context,
         renderer: &mut Renderer,
-        avatar: &Avatar,
-        input: &FrameInput<'_>,
-        reference: bool,
+        frame: AvatarFrame<'_>,
     ) -> Result<EngineFrame, HostError> {
+        let AvatarFrame { ctx, avatar, input, reference } = frame;
         let (w, h) = (self.width as usize, self.height as usize);
         let mut encoder = host.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("avatar") });
         // SAFETY: the closure records into wgpu's open command buffer and neither ends nor
@@ -530,10 +514,11 @@ impl Compositor {
                 self.height
             )));
         }
+        let frame = AvatarFrame { ctx, avatar, input, reference };
         for attempt in 1..=2 {
             let scene = self.encode_scene(host);
             let EngineFrame { commands: engine_commands, recording, planes } =
-                self.encode_engine(host, ctx, renderer, avatar, input, reference)?;
+                self.encode_engine(host, renderer, frame)?;
             let composite = self.encode_composite(host);
             let Some(index) = host.queue.submit([scene, engine_commands, composite]) else {
                 // SAFETY: the submission did not start, so nothing of the recording runs.

@@ -185,14 +185,21 @@ fn expect_failure(input: &Path, kernel: &str, backward: bool, needle: &str) {
 #[test]
 fn bad_inputs_fail_naming_the_tensor_and_leave_no_output() {
     let dir = scratch_dir("bad");
-    expect_failure(&edited(&dir, "projection", "means", None), "projection", false, "\"means\"");
-    expect_failure(
-        &edited(&dir, "projection", "cov6", Some((&[200, 5], vec![0.0; 1000]))),
-        "projection",
-        false,
-        "\"cov6\" has shape [200, 5]",
-    );
-    expect_failure(&edited(&dir, "lift", "quat", Some((&[10, 4], vec![0.5; 40]))), "lift", false, "N = 300");
+    // Most cases are one kernel's reference with one tensor dropped, one tensor refilled with
+    // one value at a shape, or one metadata entry set or removed.
+    let dropped = |kernel: &str, tensor: &str, backward: bool, needle: &str| {
+        expect_failure(&edited(&dir, kernel, tensor, None), kernel, backward, needle);
+    };
+    let refilled = |kernel: &str, tensor: &str, shape: &[usize], fill: f32, backward: bool, needle: &str| {
+        let data = vec![fill; shape.iter().product()];
+        expect_failure(&edited(&dir, kernel, tensor, Some((shape, data))), kernel, backward, needle);
+    };
+    let metadata = |kernel: &str, key: &str, value: Option<&str>, needle: &str| {
+        expect_failure(&with_metadata(&dir, kernel, key, value), kernel, false, needle);
+    };
+    dropped("projection", "means", false, "\"means\"");
+    refilled("projection", "cov6", &[200, 5], 0.0, false, "\"cov6\" has shape [200, 5]");
+    refilled("lift", "quat", &[10, 4], 0.5, false, "N = 300");
     let mut nan = vec![0.1f32; 500 * 2];
     nan[7] = f32::NAN;
     expect_failure(
@@ -201,90 +208,44 @@ fn bad_inputs_fail_naming_the_tensor_and_leave_no_output() {
         false,
         "\"grid\" has a non-finite element",
     );
-    expect_failure(&edited(&dir, "rasterize", "d_image", None), "rasterize", true, "\"d_image\"");
-    expect_failure(
-        &edited(&dir, "rasterize", "radii", Some((&[200, 2], vec![1.0; 400]))),
-        "rasterize",
-        false,
-        "\"radii\" is float32, expected int32",
-    );
+    dropped("rasterize", "d_image", true, "\"d_image\"");
+    refilled("rasterize", "radii", &[200, 2], 1.0, false, "\"radii\" is float32, expected int32");
     expect_failure(&reference("face_jacobian"), "face_jacobian", true, "no adjoint");
     let garbage = dir.join("garbage.safetensors");
     std::fs::write(&garbage, b"not a tensor file").unwrap();
     expect_failure(&garbage, "lift", false, "not a safetensors file");
     expect_failure(&dir.join("missing.safetensors"), "lift", false, "missing.safetensors");
     // Decoder layers, resize, Adam.
-    expect_failure(
-        &edited(&dir, "linear_wn", "v", Some((&[64, 242], vec![0.1; 64 * 242]))),
-        "linear_wn",
-        false,
-        "\"v\" has shape [64, 242], expected [Out, In] with In = 243",
-    );
-    expect_failure(
-        &edited(&dir, "linear_wn", "v", Some((&[64, 243], vec![0.0; 64 * 243]))),
-        "linear_wn",
-        false,
-        "\"v\": is all zeros",
-    );
-    expect_failure(&edited(&dir, "linear_wn", "d_y", None), "linear_wn", true, "\"d_y\" [Out] is missing");
-    expect_failure(&edited(&dir, "conv2d_wn", "d_y_s2", None), "conv2d_wn", true, "\"d_y_s2\"");
-    expect_failure(
-        &edited(&dir, "conv2d_wn", "d_y_s2", Some((&[4, 9, 8], vec![0.1; 4 * 9 * 8]))),
+    refilled("linear_wn", "v", &[64, 242], 0.1, false, "\"v\" has shape [64, 242], expected [Out, In] with In = 243");
+    refilled("linear_wn", "v", &[64, 243], 0.0, false, "\"v\": is all zeros");
+    dropped("linear_wn", "d_y", true, "\"d_y\" [Out] is missing");
+    dropped("conv2d_wn", "d_y_s2", true, "\"d_y_s2\"");
+    refilled(
         "conv2d_wn",
+        "d_y_s2",
+        &[4, 9, 8],
+        0.1,
         true,
         "\"d_y_s2\" has shape [4, 9, 8], expected [Cout, ceil(H/2), ceil(W/2)] with ceil(H/2) = 5",
     );
-    expect_failure(
-        &edited(&dir, "conv2d_wn", "v", Some((&[4, 7, 4, 4], vec![0.1; 4 * 7 * 16]))),
-        "conv2d_wn",
-        false,
-        "\"v\" has shape [4, 7, 4, 4]",
-    );
-    expect_failure(
-        &edited(&dir, "conv_transpose_wnub", "bias", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))),
+    refilled("conv2d_wn", "v", &[4, 7, 4, 4], 0.1, false, "\"v\" has shape [4, 7, 4, 4]");
+    refilled(
         "conv_transpose_wnub",
+        "bias",
+        &[5, 8, 9],
+        0.1,
         false,
         "\"bias\" has shape [5, 8, 9], expected [Cout, 2H, 2W] with 2W = 10",
     );
-    expect_failure(
-        &edited(&dir, "conv_transpose_wnub", "g", Some((&[6], vec![1.0; 6]))),
-        "conv_transpose_wnub",
-        false,
-        "\"g\" has shape [6]",
-    );
-    expect_failure(&edited(&dir, "resize_bilinear", "x", None), "resize_bilinear", false, "\"x\" [C, H, W] is missing");
-    expect_failure(&edited(&dir, "resize_bilinear", "d_y", None), "resize_bilinear", false, "\"out_height\"");
-    expect_failure(
-        &edited(&dir, "resize_bilinear", "d_y", Some((&[5, 8, 9], vec![0.1; 5 * 8 * 9]))),
-        "resize_bilinear",
-        true,
-        "\"d_y\" has shape [5, 8, 9]",
-    );
-    expect_failure(
-        &edited(&dir, "adam", "grad", Some((&[999], vec![0.1; 999]))),
-        "adam",
-        false,
-        "\"grad\" has shape [999], expected [N] with N = 1000",
-    );
-    expect_failure(
-        &edited(&dir, "adam", "m", Some((&[1000], vec![f32::INFINITY; 1000]))),
-        "adam",
-        false,
-        "\"m\" has a non-finite element",
-    );
-    expect_failure(&with_metadata(&dir, "adam", "lr", None), "adam", false, "parameter \"lr\": missing");
-    expect_failure(
-        &with_metadata(&dir, "adam", "step", Some("0")),
-        "adam",
-        false,
-        "parameter \"step\": 0 is not a positive integer",
-    );
-    expect_failure(
-        &with_metadata(&dir, "adam", "beta2", Some("1")),
-        "adam",
-        false,
-        "parameter \"beta2\": 1 is not in [0, 1)",
-    );
+    refilled("conv_transpose_wnub", "g", &[6], 1.0, false, "\"g\" has shape [6]");
+    dropped("resize_bilinear", "x", false, "\"x\" [C, H, W] is missing");
+    dropped("resize_bilinear", "d_y", false, "\"out_height\"");
+    refilled("resize_bilinear", "d_y", &[5, 8, 9], 0.1, true, "\"d_y\" has shape [5, 8, 9]");
+    refilled("adam", "grad", &[999], 0.1, false, "\"grad\" has shape [999], expected [N] with N = 1000");
+    refilled("adam", "m", &[1000], f32::INFINITY, false, "\"m\" has a non-finite element");
+    metadata("adam", "lr", None, "parameter \"lr\": missing");
+    metadata("adam", "step", Some("0"), "parameter \"step\": 0 is not a positive integer");
+    metadata("adam", "beta2", Some("1"), "parameter \"beta2\": 1 is not in [0, 1)");
     expect_failure(&reference("adam"), "adam", true, "no adjoint");
     let run = texavatars(&["kernel", "no_such_kernel", "--in", "x", "--out", "y"]);
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("unknown kernel"));

@@ -37,20 +37,8 @@ fn every_kernel_reproduces_its_reference_file_through_the_cli() {
         let input = reference(kernel.name);
         assert!(input.is_file(), "kernel {} has no reference file at {}", kernel.name, input.display());
         let out = dir.join(format!("{}.safetensors", kernel.name));
-        let mut args = vec![
-            "kernel",
-            kernel.name,
-            "--in",
-            input.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--repeat",
-            "2",
-        ];
-        if !kernel.grads.is_empty() {
-            args.push("--backward");
-        }
-        let run = texavatars(&args);
+        let backward: &[&str] = if kernel.grads.is_empty() { &[] } else { &["--backward"] };
+        let run = run_kernel(kernel.name, &input, &out, &[&["--repeat", "2"], backward].concat());
         let stderr = String::from_utf8_lossy(&run.stderr);
         assert!(run.status.success(), "kernel {} failed: {stderr}", kernel.name);
         assert!(stderr.contains("median"), "kernel {}: no timing printed: {stderr}", kernel.name);
@@ -163,13 +151,16 @@ fn with_metadata(dir: &Path, name: &str, key: &str, value: Option<&str>) -> Path
     path
 }
 
+/// Runs `texavatars kernel KERNEL --in INPUT --out OUT` with `extra` arguments after.
+fn run_kernel(kernel: &str, input: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["kernel", kernel, "--in", input.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    texavatars(&args)
+}
+
 fn expect_failure(input: &Path, kernel: &str, backward: bool, needle: &str) {
     let out = input.with_extension("out.safetensors");
-    let mut args = vec!["kernel", kernel, "--in", input.to_str().unwrap(), "--out", out.to_str().unwrap()];
-    if backward {
-        args.push("--backward");
-    }
-    let run = texavatars(&args);
+    let run = run_kernel(kernel, input, &out, if backward { &["--backward"] } else { &[] });
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success(), "{kernel} should fail ({needle})");
     assert!(stderr.contains(needle), "{kernel}: message {stderr:?} does not mention {needle:?}");
@@ -269,9 +260,7 @@ fn write_tensors(path: &Path, tensors: &[(&str, Vec<usize>, Vec<f32>)], meta: &[
 /// Runs a kernel through the CLI and returns a reader of its output tensors.
 fn run_ok(dir: &Path, kernel: &str, input: &Path, extra: &[&str]) -> impl Fn(&str) -> (Vec<usize>, Vec<f32>) {
     let out = dir.join(format!("{kernel}-out.safetensors"));
-    let mut args = vec!["kernel", kernel, "--in", input.to_str().unwrap(), "--out", out.to_str().unwrap()];
-    args.extend_from_slice(extra);
-    let run = texavatars(&args);
+    let run = run_kernel(kernel, input, &out, extra);
     let stderr = String::from_utf8_lossy(&run.stderr).to_string();
     assert!(run.status.success(), "kernel {kernel} {extra:?} failed: {stderr}");
     assert!(!stderr.contains("vulkan: ["), "kernel {kernel}: validation message: {stderr}");
@@ -416,15 +405,7 @@ fn perceptual_reproduces_its_reference_file_through_the_cli() {
     let dir = scratch_dir("perceptual");
     let input = reference("perceptual");
     let out = dir.join("perceptual.safetensors");
-    let run = texavatars(&[
-        "kernel",
-        "perceptual",
-        "--in",
-        input.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--backward",
-    ]);
+    let run = run_kernel("perceptual", &input, &out, &["--backward"]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "perceptual failed: {stderr}");
     assert!(!stderr.contains("vulkan: ["), "validation message: {stderr}");

@@ -11,10 +11,13 @@
 //! naming the problem.
 
 mod common;
+#[path = "common/flame_skinning.rs"]
+mod flame_skinning;
 #[path = "../../trainer/tests/flame_support/mod.rs"]
 mod flame_support;
 
 use common::{s, stderr, texavatars};
+use flame_skinning::skinning;
 use flame_support::{npy_bytes, npz_bytes, safetensors_bytes, Arr, Rng};
 
 use std::path::{Path, PathBuf};
@@ -58,17 +61,7 @@ fn write_model(template: &avatar::template::Template, path: &Path) -> Vec<usize>
             v_template[3 * order[j] + c] = f64::from(p[c]);
         }
     }
-    let mut j_regressor = vec![0.0; 5 * nv];
-    for v in 0..nv {
-        j_regressor[(v % 5) * nv + v] = 1.0 / (nv / 5) as f64;
-    }
-    let weights: Vec<f64> = (0..nv)
-        .flat_map(|_| {
-            let row: Vec<f64> = (0..5).map(|_| rng.next().abs() + 0.05).collect();
-            let sum: f64 = row.iter().sum();
-            row.into_iter().map(move |x| x / sum)
-        })
-        .collect();
+    let (j_regressor, weights) = skinning(nv, || rng.next());
     let faces: Vec<i32> = template.faces.iter().flatten().map(|&i| order[i as usize] as i32).collect();
     let arrays = vec![
         ("v_template", Arr::F64(vec![nv, 3], v_template)),

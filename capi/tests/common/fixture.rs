@@ -5,6 +5,8 @@
 
 #![allow(dead_code)]
 
+#[path = "../../../cli/tests/common/flame_skinning.rs"]
+mod flame_skinning;
 #[path = "../../../trainer/tests/common/mod.rs"]
 mod trainer_common;
 
@@ -17,6 +19,8 @@ use texavatars::export::avatar::avatar_file;
 use texavatars::model::TrainConfig;
 use texavatars::synth::SynthConfig;
 use texavatars::train::Trainer;
+
+use flame_skinning::skinning;
 
 /// Shape components of the written FLAME models.
 pub const N_SHAPE: usize = 10;
@@ -80,17 +84,7 @@ pub fn write_flame_model(positions: &[[f32; 3]], faces: &[[u32; 3]], path: &Path
     let nv = positions.len();
     let mut rng = Lcg::new(5);
     let v_template: Vec<f64> = positions.iter().flatten().map(|&x| f64::from(x)).collect();
-    let mut j_regressor = vec![0.0; 5 * nv];
-    for v in 0..nv {
-        j_regressor[(v % 5) * nv + v] = 1.0 / (nv / 5) as f64;
-    }
-    let weights: Vec<f64> = (0..nv)
-        .flat_map(|_| {
-            let row: Vec<f64> = (0..5).map(|_| rng.next().abs() + 0.05).collect();
-            let sum: f64 = row.iter().sum();
-            row.into_iter().map(move |x| x / sum)
-        })
-        .collect();
+    let (j_regressor, weights) = skinning(nv, || rng.next());
     let faces: Vec<f64> = faces.iter().flatten().map(|&i| f64::from(i)).collect();
     let arrays: Vec<(&str, Vec<usize>, Vec<f64>, bool)> = vec![
         ("v_template", vec![nv, 3], v_template, false),

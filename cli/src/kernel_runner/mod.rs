@@ -116,6 +116,11 @@ const fn i32_tensor(name: &'static str, dims: &'static [Dim]) -> TensorInfo {
     TensorInfo { name, dtype: "int32", dims }
 }
 
+/// The gradient `name` of input `of`: its dtype and shape pattern.
+const fn grad(name: &'static str, of: TensorInfo) -> TensorInfo {
+    TensorInfo { name, ..of }
+}
+
 /// A runnable kernel: its interface (listed by `kernel list`) and its adapter.
 #[derive(Debug)]
 pub struct KernelInfo {

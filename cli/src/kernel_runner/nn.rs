@@ -17,7 +17,7 @@ use engine::{Buffer, Recorder};
 use super::dims::{C, CIN, COUT, D3, D4, H, H2, HX2, IN, OH, OUT, OW, W, W2, WX2};
 use super::tensors::{shape_text, Dim, Outputs};
 use super::texel::{download, scratch, upload};
-use super::{f32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
+use super::{f32_tensor, grad, KernelInfo, RunnerError, Session, TensorInfo};
 
 const SLOPE: (&str, &str) = ("slope", "LeakyReLU negative slope, > 0; 1 = identity (default 0.2, as in the reference)");
 
@@ -183,12 +183,7 @@ pub static LINEAR_WN: KernelInfo = KernelInfo {
     inputs: &[LIN_X, LIN_V, LIN_G, LIN_BIAS],
     outputs: &[f32_tensor("y", &[OUT])],
     upstream: &[LIN_D_Y],
-    grads: &[
-        f32_tensor("d_x", &[IN]),
-        f32_tensor("d_v", &[OUT, IN]),
-        f32_tensor("d_g", &[OUT]),
-        f32_tensor("d_bias", &[OUT]),
-    ],
+    grads: &[grad("d_x", LIN_X), grad("d_v", LIN_V), grad("d_g", LIN_G), grad("d_bias", LIN_BIAS)],
     unit: "forward multiply-adds",
     run: run_linear,
 };
@@ -220,14 +215,14 @@ pub static CONV2D_WN: KernelInfo = KernelInfo {
     outputs: &[f32_tensor("y_s1", &[COUT, H, W]), f32_tensor("y_s2", &[COUT, H2, W2])],
     upstream: &[C2_D_Y_S1, C2_D_Y_S2],
     grads: &[
-        f32_tensor("d_x_s1", &[CIN, H, W]),
-        f32_tensor("d_v_s1", &[COUT, CIN, D3, D3]),
-        f32_tensor("d_g_s1", &[COUT]),
-        f32_tensor("d_bias_s1", &[COUT]),
-        f32_tensor("d_x_s2", &[CIN, H, W]),
-        f32_tensor("d_v_s2", &[COUT, CIN, D3, D3]),
-        f32_tensor("d_g_s2", &[COUT]),
-        f32_tensor("d_bias_s2", &[COUT]),
+        grad("d_x_s1", C2_X),
+        grad("d_v_s1", C2_V),
+        grad("d_g_s1", C2_G),
+        grad("d_bias_s1", C2_BIAS),
+        grad("d_x_s2", C2_X),
+        grad("d_v_s2", C2_V),
+        grad("d_g_s2", C2_G),
+        grad("d_bias_s2", C2_BIAS),
     ],
     unit: "forward multiply-adds",
     run: run_conv2d,
@@ -270,12 +265,7 @@ pub static CONV_TRANSPOSE_WNUB: KernelInfo = KernelInfo {
     inputs: &[CT_X, CT_V, CT_G, CT_BIAS],
     outputs: &[f32_tensor("y", &[COUT, HX2, WX2])],
     upstream: &[CT_D_Y],
-    grads: &[
-        f32_tensor("d_x", &[CIN, H, W]),
-        f32_tensor("d_v", &[CIN, COUT, D4, D4]),
-        f32_tensor("d_g", &[COUT]),
-        f32_tensor("d_bias", &[COUT, HX2, WX2]),
-    ],
+    grads: &[grad("d_x", CT_X), grad("d_v", CT_V), grad("d_g", CT_G), grad("d_bias", CT_BIAS)],
     unit: "forward multiply-adds",
     run: run_conv_transpose,
 };
@@ -311,7 +301,7 @@ pub static RESIZE_BILINEAR: KernelInfo = KernelInfo {
     inputs: &[RS_X],
     outputs: &[f32_tensor("y", &[C, OH, OW])],
     upstream: &[RS_D_Y],
-    grads: &[f32_tensor("d_x", &[C, H, W])],
+    grads: &[grad("d_x", RS_X)],
     unit: "output elements",
     run: run_resize,
 };

@@ -7,7 +7,7 @@ use engine::{Buffer, Context, MemoryKind};
 
 use super::dims::{C, D2, D3, D4, D6, F, H, N, V, W};
 use super::tensors::{interleaved, planar, Outputs};
-use super::{f32_tensor, i32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
+use super::{f32_tensor, grad, i32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
 
 pub(super) fn upload(ctx: &Context, data: &[f32], name: &str) -> Result<Buffer<f32>, RunnerError> {
     Ok(Buffer::from_slice(ctx, if data.is_empty() { &[0.0] } else { data }, MemoryKind::DeviceLocal, name)?)
@@ -36,7 +36,7 @@ pub static GRID_SAMPLE: KernelInfo = KernelInfo {
     inputs: &[GS_INPUT, GS_GRID],
     outputs: &[GS_OUTPUT],
     upstream: &[GS_D_OUTPUT],
-    grads: &[f32_tensor("d_input", &[C, H, W]), f32_tensor("d_grid", &[N, D2])],
+    grads: &[grad("d_input", GS_INPUT), grad("d_grid", GS_GRID)],
     unit: "points",
     run: run_grid_sample,
 };
@@ -141,7 +141,7 @@ pub static LIFT: KernelInfo = KernelInfo {
     inputs: &[L_MU_LOCAL, L_QUAT, L_LOG_SCALE, L_JACOBIAN, L_POSITION],
     outputs: &[f32_tensor("mu", &[N, D3]), f32_tensor("cov6", &[N, D6])],
     upstream: &[L_D_MU, L_D_COV6],
-    grads: &[f32_tensor("d_mu_local", &[N, D3]), f32_tensor("d_quat", &[N, D4]), f32_tensor("d_log_scale", &[N, D3])],
+    grads: &[grad("d_mu_local", L_MU_LOCAL), grad("d_quat", L_QUAT), grad("d_log_scale", L_LOG_SCALE)],
     unit: "texels",
     run: run_lift,
 };

@@ -27,12 +27,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let d_lifted = Buffer::from_slice(ctx, &noise(LIFTED_CHANNELS * n), MemoryKind::DeviceLocal, "d_lifted")?;
         let lifted = Buffer::<f32>::new(ctx, LIFTED_CHANNELS * n, MemoryKind::DeviceLocal, "lifted")?;
         let d_local = Buffer::<f32>::new(ctx, LOCAL_CHANNELS * n, MemoryKind::DeviceLocal, "d_local")?;
-        let forward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
-            lift.record(rec, LiftInputs { local: &local, frames: &frames, n }, &lifted)
-        })?);
-        let backward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
-            lift.record_backward(rec, LiftInputs { local: &local, frames: &frames, n }, &d_lifted, &d_local)
-        })?);
+        let inputs = LiftInputs { local: &local, frames: &frames, n };
+        let forward = Stats::of(&gpu_times(ctx, 2, reps, |rec| lift.record(rec, inputs, &lifted))?);
+        let backward =
+            Stats::of(&gpu_times(ctx, 2, reps, |rec| lift.record_backward(rec, inputs, &d_lifted, &d_local))?);
         for (name, stats, floats) in [("lift", forward, 10 + 12 + 9), ("lift_backward", backward, 10 + 12 + 9 + 10)] {
             let gbps = (4 * floats * n) as f64 / stats.median;
             println!(
@@ -71,20 +69,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )?;
         let d_map = Buffer::<f32>::new(ctx, shape.len(), MemoryKind::DeviceLocal, "d_payload")?;
         let d_points = Buffer::<f32>::new(ctx, 2 * n, MemoryKind::DeviceLocal, "d_points")?;
-        let forward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
-            sampler.record(rec, SampleInputs { map: &map, shape, points: &pts, n }, &samples)
-        })?);
+        let inputs = SampleInputs { map: &map, shape, points: &pts, n };
+        let forward = Stats::of(&gpu_times(ctx, 2, reps, |rec| sampler.record(rec, inputs, &samples))?);
         let inverse = GridSampleInverse::new(ctx, &sampler, r, r, n)?;
         let build = Stats::of(&gpu_times(ctx, 1, reps, |rec| sampler.record_inverse(rec, &pts, &inverse))?);
         let backward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
-            sampler.record_backward(
-                rec,
-                SampleInputs { map: &map, shape, points: &pts, n },
-                &inverse,
-                &d_samples,
-                &d_map,
-                &d_points,
-            )
+            sampler.record_backward(rec, inputs, &inverse, &d_samples, &d_map, &d_points)
         })?);
         println!(
             "{:>20} R=G={r:<4} median {:>9.3} ms (once per template: the sample grid is fixed)",

@@ -53,16 +53,10 @@ fn run_grid_sample(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let d_out_b = upload(s.ctx, &planar(&d_out, c), "d_output")?;
     let (out_b, d_map_b, d_grid_b) =
         (scratch(s.ctx, c * n, "output")?, scratch(s.ctx, shape.len(), "d_input")?, scratch(s.ctx, 2 * n, "d_grid")?);
-    s.execute(n, &|rec| kernel.record(rec, SampleInputs { map: &map_b, shape, points: &grid_b, n }, &out_b), &|rec| {
+    let inputs = SampleInputs { map: &map_b, shape, points: &grid_b, n };
+    s.execute(n, &|rec| kernel.record(rec, inputs, &out_b), &|rec| {
         kernel.record_inverse(rec, &grid_b, &inverse);
-        kernel.record_backward(
-            rec,
-            SampleInputs { map: &map_b, shape, points: &grid_b, n },
-            &inverse,
-            &d_out_b,
-            &d_map_b,
-            &d_grid_b,
-        )
+        kernel.record_backward(rec, inputs, &inverse, &d_out_b, &d_map_b, &d_grid_b)
     })?;
     let mut out = Outputs::default();
     out.f32("output", vec![n, c], interleaved(&download(s.ctx, &out_b, c * n)?, c));
@@ -174,8 +168,9 @@ fn run_lift(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         (upload(s.ctx, &local, "local")?, upload(s.ctx, &frames, "frames")?, upload(s.ctx, &d_lifted, "d_lifted")?);
     let (lifted_b, d_local_b) =
         (scratch(s.ctx, LIFTED_CHANNELS * n, "lifted")?, scratch(s.ctx, LOCAL_CHANNELS * n, "d_local")?);
-    s.execute(n, &|rec| kernel.record(rec, LiftInputs { local: &local_b, frames: &frames_b, n }, &lifted_b), &|rec| {
-        kernel.record_backward(rec, LiftInputs { local: &local_b, frames: &frames_b, n }, &d_lifted_b, &d_local_b)
+    let inputs = LiftInputs { local: &local_b, frames: &frames_b, n };
+    s.execute(n, &|rec| kernel.record(rec, inputs, &lifted_b), &|rec| {
+        kernel.record_backward(rec, inputs, &d_lifted_b, &d_local_b)
     })?;
     let lifted = interleaved(&download(s.ctx, &lifted_b, LIFTED_CHANNELS * n)?, LIFTED_CHANNELS);
     let mut out = Outputs::default();

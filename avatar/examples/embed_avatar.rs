@@ -175,10 +175,10 @@ impl HostObjects {
             .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
             .dst_access_mask(vk::AccessFlags::HOST_READ);
         let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
-        self.barrier(dev, (stages, vk::PipelineStageFlags::TRANSFER), &[compute_to_transfer], &[to_dst]);
         // SAFETY: the command buffer is recording; the image and buffers are the host's own and
         // the engine's render buffer, valid until the fence is waited.
         unsafe {
+            self.barrier(dev, (stages, vk::PipelineStageFlags::TRANSFER), &[compute_to_transfer], &[to_dst]);
             dev.cmd_copy_buffer_to_image(
                 self.cmd,
                 render,
@@ -186,10 +186,7 @@ impl HostObjects {
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 &[region],
             );
-        }
-        self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER), &[], &[to_src]);
-        // SAFETY: as above.
-        unsafe {
+            self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER), &[], &[to_src]);
             dev.cmd_copy_image_to_buffer(
                 self.cmd,
                 self.image,
@@ -197,8 +194,8 @@ impl HostObjects {
                 self.readback,
                 &[region],
             );
+            self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::HOST), &[to_host], &[]);
         }
-        self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::HOST), &[to_host], &[]);
     }
 
     /// Records a pipeline barrier `stages.0 → stages.1` with these memory and image barriers.

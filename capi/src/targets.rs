@@ -1,5 +1,6 @@
 //! A renderer's buffers, the host's depth it renders behind and the host's images it writes
-//! (the scene twins are in `scene.rs`; both go through the generic functions here).
+//! (the scene twins are in `scene.rs`; both go through the generic functions here, as do the
+//! two camera setters).
 
 use avatar::camera::Camera;
 
@@ -9,7 +10,8 @@ use crate::status::{guard, object_mut, quiet, Failure};
 use crate::TxavStatus;
 
 /// A renderer or a scene as its C setters reach it: the buffers, depth and image setters of the
-/// two are the same steps on its [`Target`] and its [`FrameIo`], only the handle differs.
+/// two are the same steps on its [`Target`] and its [`FrameIo`], only the handle differs; the
+/// camera setters differ only in the checks [`Host::keep_camera`] makes.
 pub(crate) trait Host {
     /// The handle's argument name in a refusal.
     const NAME: &'static str;

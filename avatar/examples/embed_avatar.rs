@@ -149,7 +149,6 @@ impl HostObjects {
     /// Records, after the engine's recording: compute writes → transfer, the render buffer into
     /// the image, the image into the readback buffer, transfer → host.
     fn record_copies(&self, dev: &engine::ash::Device, render: vk::Buffer, width: u32, height: u32) {
-        use vk::{AccessFlags as A, ImageLayout as L};
         let color =
             vk::ImageSubresourceRange::default().aspect_mask(vk::ImageAspectFlags::COLOR).level_count(1).layer_count(1);
         let layers = vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::COLOR).layer_count(1);
@@ -158,38 +157,28 @@ impl HostObjects {
             height,
             depth: 1,
         });
-        // The image's two layout transitions differ only in their accesses and layouts.
-        let transition = |src: A, dst: A, old: L, new: L| {
-            vk::ImageMemoryBarrier::default()
-                .src_access_mask(src)
-                .dst_access_mask(dst)
-                .old_layout(old)
-                .new_layout(new)
-                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-                .image(self.image)
-                .subresource_range(color)
-        };
-        let to_dst = transition(A::empty(), A::TRANSFER_WRITE, L::UNDEFINED, L::TRANSFER_DST_OPTIMAL);
-        let compute_to_transfer =
-            vk::MemoryBarrier::default().src_access_mask(A::SHADER_WRITE).dst_access_mask(A::TRANSFER_READ);
-        let to_src = transition(A::TRANSFER_WRITE, A::TRANSFER_READ, L::TRANSFER_DST_OPTIMAL, L::TRANSFER_SRC_OPTIMAL);
-        let to_host = vk::MemoryBarrier::default().src_access_mask(A::TRANSFER_WRITE).dst_access_mask(A::HOST_READ);
-        // SAFETY: the command buffer is recording; the image, buffers and barriers are the
-        // host's own and the engine's render buffer, valid until the fence is waited.
+        // What the image's two transitions share; each sets its accesses and layouts on a copy.
+        let image = vk::ImageMemoryBarrier::default()
+            .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .image(self.image)
+            .subresource_range(color);
+        let transition =
+            |(src, old), (dst, new)| image.src_access_mask(src).dst_access_mask(dst).old_layout(old).new_layout(new);
+        let written = (vk::AccessFlags::TRANSFER_WRITE, vk::ImageLayout::TRANSFER_DST_OPTIMAL);
+        let to_dst = transition((vk::AccessFlags::empty(), vk::ImageLayout::UNDEFINED), written);
+        let to_src = transition(written, (vk::AccessFlags::TRANSFER_READ, vk::ImageLayout::TRANSFER_SRC_OPTIMAL));
+        let compute_to_transfer = vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::SHADER_WRITE)
+            .dst_access_mask(vk::AccessFlags::TRANSFER_READ);
+        let to_host = vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(vk::AccessFlags::HOST_READ);
+        let stages = vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER;
+        // SAFETY: the command buffer is recording; the image and buffers are the host's own and
+        // the engine's render buffer, valid until the fence is waited.
         unsafe {
-            let barrier = |src: vk::PipelineStageFlags,
-                           dst: vk::PipelineStageFlags,
-                           memory: &[vk::MemoryBarrier],
-                           images: &[vk::ImageMemoryBarrier]| {
-                dev.cmd_pipeline_barrier(self.cmd, src, dst, vk::DependencyFlags::empty(), memory, &[], images)
-            };
-            barrier(
-                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::TRANSFER,
-                &[compute_to_transfer],
-                &[to_dst],
-            );
+            self.barrier(dev, (stages, vk::PipelineStageFlags::TRANSFER), &[compute_to_transfer], &[to_dst]);
             dev.cmd_copy_buffer_to_image(
                 self.cmd,
                 render,
@@ -197,7 +186,7 @@ impl HostObjects {
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 &[region],
             );
-            barrier(vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER, &[], &[to_src]);
+            self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::TRANSFER), &[], &[to_src]);
             dev.cmd_copy_image_to_buffer(
                 self.cmd,
                 self.image,
@@ -205,7 +194,21 @@ impl HostObjects {
                 self.readback,
                 &[region],
             );
-            barrier(vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::HOST, &[to_host], &[]);
+            self.barrier(dev, (vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::HOST), &[to_host], &[]);
+        }
+    }
+
+    /// Records a pipeline barrier `stages.0 → stages.1` with these memory and image barriers.
+    fn barrier(
+        &self,
+        dev: &engine::ash::Device,
+        stages: (vk::PipelineStageFlags, vk::PipelineStageFlags),
+        memory: &[vk::MemoryBarrier<'_>],
+        images: &[vk::ImageMemoryBarrier<'_>],
+    ) {
+        // SAFETY: the command buffer is recording; the barriers name the host's own image.
+        unsafe {
+            dev.cmd_pipeline_barrier(self.cmd, stages.0, stages.1, vk::DependencyFlags::empty(), memory, &[], images);
         }
     }
 

@@ -7,7 +7,7 @@ use engine::{Buffer, Context, MemoryKind};
 
 use super::dims::{C, D2, D3, D4, D6, F, H, N, V, W};
 use super::tensors::{interleaved, planar, Outputs};
-use super::{f32_tensor, i32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
+use super::{f32_tensor, grad, i32_tensor, KernelInfo, RunnerError, Session, TensorInfo};
 
 pub(super) fn upload(ctx: &Context, data: &[f32], name: &str) -> Result<Buffer<f32>, RunnerError> {
     Ok(Buffer::from_slice(ctx, if data.is_empty() { &[0.0] } else { data }, MemoryKind::DeviceLocal, name)?)
@@ -36,7 +36,7 @@ pub static GRID_SAMPLE: KernelInfo = KernelInfo {
     inputs: &[GS_INPUT, GS_GRID],
     outputs: &[GS_OUTPUT],
     upstream: &[GS_D_OUTPUT],
-    grads: &[f32_tensor("d_input", &[C, H, W]), f32_tensor("d_grid", &[N, D2])],
+    grads: &[grad("d_input", GS_INPUT), grad("d_grid", GS_GRID)],
     unit: "points",
     run: run_grid_sample,
 };
@@ -53,16 +53,10 @@ fn run_grid_sample(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let d_out_b = upload(s.ctx, &planar(&d_out, c), "d_output")?;
     let (out_b, d_map_b, d_grid_b) =
         (scratch(s.ctx, c * n, "output")?, scratch(s.ctx, shape.len(), "d_input")?, scratch(s.ctx, 2 * n, "d_grid")?);
-    s.execute(n, &|rec| kernel.record(rec, SampleInputs { map: &map_b, shape, points: &grid_b, n }, &out_b), &|rec| {
+    let inputs = SampleInputs { map: &map_b, shape, points: &grid_b, n };
+    s.execute(n, &|rec| kernel.record(rec, inputs, &out_b), &|rec| {
         kernel.record_inverse(rec, &grid_b, &inverse);
-        kernel.record_backward(
-            rec,
-            SampleInputs { map: &map_b, shape, points: &grid_b, n },
-            &inverse,
-            &d_out_b,
-            &d_map_b,
-            &d_grid_b,
-        )
+        kernel.record_backward(rec, inputs, &inverse, &d_out_b, &d_map_b, &d_grid_b)
     })?;
     let mut out = Outputs::default();
     out.f32("output", vec![n, c], interleaved(&download(s.ctx, &out_b, c * n)?, c));
@@ -141,7 +135,7 @@ pub static LIFT: KernelInfo = KernelInfo {
     inputs: &[L_MU_LOCAL, L_QUAT, L_LOG_SCALE, L_JACOBIAN, L_POSITION],
     outputs: &[f32_tensor("mu", &[N, D3]), f32_tensor("cov6", &[N, D6])],
     upstream: &[L_D_MU, L_D_COV6],
-    grads: &[f32_tensor("d_mu_local", &[N, D3]), f32_tensor("d_quat", &[N, D4]), f32_tensor("d_log_scale", &[N, D3])],
+    grads: &[grad("d_mu_local", L_MU_LOCAL), grad("d_quat", L_QUAT), grad("d_log_scale", L_LOG_SCALE)],
     unit: "texels",
     run: run_lift,
 };
@@ -174,8 +168,9 @@ fn run_lift(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         (upload(s.ctx, &local, "local")?, upload(s.ctx, &frames, "frames")?, upload(s.ctx, &d_lifted, "d_lifted")?);
     let (lifted_b, d_local_b) =
         (scratch(s.ctx, LIFTED_CHANNELS * n, "lifted")?, scratch(s.ctx, LOCAL_CHANNELS * n, "d_local")?);
-    s.execute(n, &|rec| kernel.record(rec, LiftInputs { local: &local_b, frames: &frames_b, n }, &lifted_b), &|rec| {
-        kernel.record_backward(rec, LiftInputs { local: &local_b, frames: &frames_b, n }, &d_lifted_b, &d_local_b)
+    let inputs = LiftInputs { local: &local_b, frames: &frames_b, n };
+    s.execute(n, &|rec| kernel.record(rec, inputs, &lifted_b), &|rec| {
+        kernel.record_backward(rec, inputs, &d_lifted_b, &d_local_b)
     })?;
     let lifted = interleaved(&download(s.ctx, &lifted_b, LIFTED_CHANNELS * n)?, LIFTED_CHANNELS);
     let mut out = Outputs::default();

@@ -213,6 +213,20 @@ impl Forward {
         }
     }
 
+    /// The face Jacobians of `vertices`, then the frames of the texels `coverage` names.
+    fn record_frames(
+        &self,
+        rec: &mut Recorder,
+        vertices: &Buffer<f32>,
+        tables: &TemplateTables,
+        coverage: &TexelCoverage<'_>,
+        frames: &Buffer<f32>,
+    ) {
+        let jacobians = &self.b.jacobians;
+        self.k.jacobians.record(rec, vertices, &tables.faces, jacobians);
+        self.k.frames.record(rec, FrameMesh { jacobians, vertices, faces: &tables.faces }, coverage, frames);
+    }
+
     /// Records steps 1–2 (module docs) on `stack`'s outputs and the mesh `vertices`: the kept
     /// Gaussians land in the buffers; nothing is rendered.
     pub fn record_gaussians(&self, rec: &mut Recorder, stack: &Stack, tables: &TemplateTables, vertices: &Buffer<f32>) {
@@ -220,14 +234,8 @@ impl Forward {
         let (geometry, appearance) = (stack.tensor("geometry"), stack.tensor("appearance"));
         if self.samples_locally() {
             rec.scope("texel", |rec| {
-                self.k.jacobians.record(rec, vertices, &tables.faces, &b.jacobians);
                 let coverage = TexelCoverage { faces: &tables.sample_faces, barycentrics: &tables.sample_barycentrics };
-                self.k.frames.record(
-                    rec,
-                    FrameMesh { jacobians: &b.jacobians, vertices, faces: &tables.faces },
-                    &coverage,
-                    &b.sample_frames,
-                );
+                self.record_frames(rec, vertices, tables, &coverage, &b.sample_frames);
                 rec.copy_buffer(
                     geometry.range(0, GEOMETRY_CHANNELS * n),
                     b.local_payload.range(0, GEOMETRY_CHANNELS * n),
@@ -255,14 +263,8 @@ impl Forward {
             return;
         }
         rec.scope("texel", |rec| {
-            self.k.jacobians.record(rec, vertices, &tables.faces, &b.jacobians);
             let coverage = TexelCoverage { faces: &tables.texel_faces, barycentrics: &tables.barycentrics };
-            self.k.frames.record(
-                rec,
-                FrameMesh { jacobians: &b.jacobians, vertices, faces: &tables.faces },
-                &coverage,
-                &b.frames,
-            );
+            self.record_frames(rec, vertices, tables, &coverage, &b.frames);
             self.k.lift.record(rec, LiftInputs { local: geometry, frames: &b.frames, n }, &b.payload);
             rec.copy_buffer(appearance.range(0, 3 * n), b.payload.range(PAYLOAD_RGB * n, 3 * n));
             rec.copy_buffer(geometry.range(GEOMETRY_OPACITY * n, n), b.payload.range(PAYLOAD_OPACITY * n, n));

@@ -167,6 +167,24 @@ fn zip64_sizes(extra: &[u8], size: &mut u64, comp: &mut u64, local: &mut u64) {
     }
 }
 
+/// `.npy` version 1.0 bytes: the magic, the header dict `header` (e.g.
+/// `{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }`) padded with spaces and a
+/// newline to a multiple of 64 bytes as NumPy pads it, then `data` as given. For writers of
+/// sequences and for tests of the reader.
+pub fn npy_v1_bytes(header: &str, data: &[u8]) -> Vec<u8> {
+    let mut h = header.to_string();
+    while !(10 + h.len() + 1).is_multiple_of(64) {
+        h.push(' ');
+    }
+    h.push('\n');
+    let header_len = u16::try_from(h.len()).expect("an .npy v1.0 header is under 64 KiB");
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend(header_len.to_le_bytes());
+    out.extend(h.as_bytes());
+    out.extend(data);
+    out
+}
+
 /// Parses one `.npy` file; the error is a message without the file name.
 pub(crate) fn parse_npy(b: &[u8]) -> Result<NpyArray, String> {
     if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
@@ -232,19 +250,8 @@ mod tests {
     use super::*;
 
     fn npy(descr: &str, fortran: bool, shape: &str, data: &[u8]) -> Vec<u8> {
-        let mut h = format!(
-            "{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape}, }}",
-            if fortran { "True" } else { "False" }
-        );
-        while (10 + h.len() + 1) % 64 != 0 {
-            h.push(' ');
-        }
-        h.push('\n');
-        let mut out = b"\x93NUMPY\x01\x00".to_vec();
-        out.extend((h.len() as u16).to_le_bytes());
-        out.extend(h.as_bytes());
-        out.extend(data);
-        out
+        let fortran = if fortran { "True" } else { "False" };
+        npy_v1_bytes(&format!("{{'descr': '{descr}', 'fortran_order': {fortran}, 'shape': {shape}, }}"), data)
     }
 
     #[test]

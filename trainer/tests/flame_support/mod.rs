@@ -88,16 +88,10 @@ pub fn npy_bytes(a: &Arr) -> Vec<u8> {
         1 => format!("({},)", dims[0]),
         _ => format!("({})", dims.join(", ")),
     };
-    let mut h = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}");
-    while (10 + h.len() + 1) % 64 != 0 {
-        h.push(' ');
-    }
-    h.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend((h.len() as u16).to_le_bytes());
-    out.extend(h.as_bytes());
-    out.extend(bytes);
-    out
+    texavatars::npz::npy_v1_bytes(
+        &format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}"),
+        &bytes,
+    )
 }
 
 /// A zip archive of `.npy` entries like `np.savez` (stored) or `np.savez_compressed`

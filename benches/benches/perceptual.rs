@@ -21,7 +21,7 @@ use engine::kernels::perceptual::lpips::Lpips;
 use engine::kernels::perceptual::pyramid::{PerceptualLoss, SCALES};
 use engine::kernels::perceptual::vgg::{conv_macs, op_shapes, ops_through, Op, VGG16_OPS};
 use engine::kernels::perceptual::weights::VggWeights;
-use engine::kernels::perceptual::ImageGrad;
+use engine::kernels::perceptual::{ImageGrad, ImagePair, LossOut};
 use engine::{Buffer, Context, MemoryKind, Recorder, SplitMix64};
 use serde_json::json;
 use texavatars_benches::{device_json, full_run, measured_fma_peak_gflops, write_report, Stats};
@@ -92,7 +92,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (
                 "lpips-vgg evaluation",
                 Box::new(move |rec| {
-                    lpips.record(rec, at(image, 0), at(target, 0), height, width, s, at(value, 0), None)
+                    let images = ImagePair::new(at(image, 0), at(target, 0), height, width);
+                    lpips.record(rec, images, s, LossOut::new(at(value, 0), None))
                 }),
             )
         } else {
@@ -110,7 +111,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 "perceptual loss forward + backward",
                 Box::new(move |rec| {
                     let g = Some(ImageGrad { d_image: at(grad, 0), scale: 1.0, accumulate: false });
-                    perceptual.record(rec, at(image, 0), at(target, 0), height, width, s, at(value, 0), g)
+                    let images = ImagePair::new(at(image, 0), at(target, 0), height, width);
+                    perceptual.record(rec, images, s, LossOut::new(at(value, 0), g))
                 }),
             )
         };

@@ -15,6 +15,7 @@ use std::process::Command;
 use engine::kernels::nn::layer::at;
 use engine::kernels::perceptual::lpips::Lpips;
 use engine::kernels::perceptual::weights::VggWeights;
+use engine::kernels::perceptual::{ImagePair, LossOut};
 use texavatars::export::{decode_3dgs_ply, PLY_PROPERTIES};
 
 fn json(path: &std::path::Path) -> serde_json::Value {
@@ -123,7 +124,7 @@ fn export_and_eval_a_trained_run() {
         buf(&[0.0], "value"),
     );
     let mut rec = gpu.recorder().unwrap();
-    lpips.record(&mut rec, at(&a, 0), at(&b, 0), hu, wu, &scratch, at(&value, 0), None);
+    lpips.record(&mut rec, ImagePair::new(at(&a, 0), at(&b, 0), hu, wu), &scratch, LossOut::new(at(&value, 0), None));
     gpu.submit(rec).unwrap().wait().unwrap();
     let direct = f64::from(gpu.download(&value).unwrap()[0]);
     let eval_lpips = v0["lpips"].as_f64().unwrap();

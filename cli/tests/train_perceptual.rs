@@ -16,7 +16,7 @@ mod common;
 use engine::kernels::nn::layer::at;
 use engine::kernels::perceptual::pyramid::PerceptualLoss;
 use engine::kernels::perceptual::weights::VggWeights;
-use engine::kernels::perceptual::ImageGrad;
+use engine::kernels::perceptual::{ImageGrad, ImagePair, LossOut};
 use engine::{Buffer, MemoryKind};
 use texavatars::model::resident::ResidentData;
 use texavatars::model::TrainConfig;
@@ -71,16 +71,9 @@ fn the_perceptual_term_joins_the_fused_gradient_from_its_kick_in() {
     // kernels in the same order on the same inputs (no float atomics), so equal to the bit.
     let (value, grad) = (buf(&[0.0], "value"), buf(&d_off, "grad"));
     let mut rec = gpu.recorder().unwrap();
-    loss.record(
-        &mut rec,
-        at(&image_buf, 0),
-        at(&target_buf, 0),
-        h,
-        w,
-        &scratch,
-        at(&value, 0),
-        Some(ImageGrad { d_image: at(&grad, 0), scale: cfg.vgg_weight, accumulate: true }),
-    );
+    let images = ImagePair::new(at(&image_buf, 0), at(&target_buf, 0), h, w);
+    let d_image = ImageGrad { d_image: at(&grad, 0), scale: cfg.vgg_weight, accumulate: true };
+    loss.record(&mut rec, images, &scratch, LossOut::new(at(&value, 0), Some(d_image)));
     gpu.submit(rec).unwrap().wait().unwrap();
     let (value, grad) = (gpu.download(&value).unwrap()[0], gpu.download(&grad).unwrap());
 

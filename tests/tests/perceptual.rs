@@ -8,7 +8,7 @@ use engine::kernels::nn::layer::at;
 use engine::kernels::perceptual::lpips::Lpips;
 use engine::kernels::perceptual::pyramid::PerceptualLoss;
 use engine::kernels::perceptual::weights::{crc32, VggWeights};
-use engine::kernels::perceptual::ImageGrad;
+use engine::kernels::perceptual::{ImageGrad, ImagePair, LossOut};
 use engine::Context;
 use texavatars_tests::{assert_close, gpu, record_and_read, upload, Reference};
 
@@ -52,15 +52,16 @@ fn run_with(
     let vb = upload(ctx, &[f32::NAN, f32::NAN], "value");
     let gb = upload(ctx, &vec![1.0f32; image.len()], "d_image");
     let grad = with_grad.then(|| ImageGrad { d_image: at(&gb, 0), scale: 2.0, accumulate: true });
+    let (images, out) = (ImagePair::new(at(&ib, 0), at(&tb, 0), h, w), LossOut::new(at(&vb, 1), grad));
     // The recorder keeps the metric's kernels and scratch alive until the work is done.
     let [v, g] = record_and_read(ctx, [&vb, &gb], |rec| match metric {
         Metric::Lpips => {
             let m = Lpips::new(ctx, weights).unwrap();
-            m.record(rec, at(&ib, 0), at(&tb, 0), h, w, &m.scratch(ctx, h, w, with_grad).unwrap(), at(&vb, 1), grad)
+            m.record(rec, images, &m.scratch(ctx, h, w, with_grad).unwrap(), out)
         }
         Metric::Perceptual => {
             let m = PerceptualLoss::new(ctx, weights).unwrap();
-            m.record(rec, at(&ib, 0), at(&tb, 0), h, w, &m.scratch(ctx, h, w, with_grad).unwrap(), at(&vb, 1), grad)
+            m.record(rec, images, &m.scratch(ctx, h, w, with_grad).unwrap(), out)
         }
     });
     // Undo the test's scale 2 and the ones it accumulated onto.

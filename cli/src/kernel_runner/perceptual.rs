@@ -10,7 +10,7 @@ use engine::kernels::nn::layer::at;
 use engine::kernels::perceptual::lpips::Lpips;
 use engine::kernels::perceptual::pyramid::PerceptualLoss;
 use engine::kernels::perceptual::weights::VggWeights;
-use engine::kernels::perceptual::ImageGrad;
+use engine::kernels::perceptual::{ImageGrad, ImagePair, LossOut};
 use engine::Buffer;
 
 use super::dims::{D1, D3, H, W};
@@ -81,26 +81,20 @@ fn run_perceptual(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         .map(|p| Ok((lpips.scratch(s.ctx, p.h, p.w, s.backward)?, perceptual.scratch(s.ctx, p.h, p.w, s.backward)?)))
         .collect::<Result<Vec<_>, RunnerError>>()?;
     let pixels = pairs.iter().map(|p| p.h * p.w).sum();
+    fn images(p: &Pair) -> ImagePair<'_> {
+        ImagePair::new(at(&p.image, 0), at(&p.target, 0), p.h, p.w)
+    }
     let forward = |rec: &mut engine::Recorder| {
         for (p, (ls, ps)) in pairs.iter().zip(&scratches) {
-            lpips.record(rec, at(&p.image, 0), at(&p.target, 0), p.h, p.w, ls, at(&p.values, 0), None);
-            perceptual.record(rec, at(&p.image, 0), at(&p.target, 0), p.h, p.w, ps, at(&p.values, 1), None);
+            lpips.record(rec, images(p), ls, LossOut::new(at(&p.values, 0), None));
+            perceptual.record(rec, images(p), ps, LossOut::new(at(&p.values, 1), None));
         }
     };
     let backward = |rec: &mut engine::Recorder| {
         for (p, (ls, ps)) in pairs.iter().zip(&scratches) {
             let grad = |d| Some(ImageGrad { d_image: at(d, 0), scale: 1.0, accumulate: false });
-            lpips.record(rec, at(&p.image, 0), at(&p.target, 0), p.h, p.w, ls, at(&p.values, 0), grad(&p.d_lpips));
-            perceptual.record(
-                rec,
-                at(&p.image, 0),
-                at(&p.target, 0),
-                p.h,
-                p.w,
-                ps,
-                at(&p.values, 1),
-                grad(&p.d_perceptual),
-            );
+            lpips.record(rec, images(p), ls, LossOut::new(at(&p.values, 0), grad(&p.d_lpips)));
+            perceptual.record(rec, images(p), ps, LossOut::new(at(&p.values, 1), grad(&p.d_perceptual)));
         }
     };
     s.execute(pixels, &forward, &backward)?;

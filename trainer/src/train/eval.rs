@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 use engine::kernels::nn::layer::at;
 use engine::kernels::perceptual::lpips::{Lpips, LpipsScratch};
 use engine::kernels::perceptual::weights::VggWeights;
+use engine::kernels::perceptual::{ImagePair, LossOut};
 use engine::{Buffer, Context, MemoryKind};
 use serde::{Deserialize, Serialize};
 
@@ -243,16 +244,8 @@ impl LpipsMetric {
         let mut rec = ctx.recorder().map_err(gpu)?;
         rec.upload(&self.target, 0, target).map_err(gpu)?;
         rec.scope("eval.lpips", |rec| {
-            self.lpips.record(
-                rec,
-                at(image, 0),
-                at(&self.target, 0),
-                self.height,
-                self.width,
-                &self.scratch,
-                at(&self.value, 0),
-                None,
-            )
+            let images = ImagePair::new(at(image, 0), at(&self.target, 0), self.height, self.width);
+            self.lpips.record(rec, images, &self.scratch, LossOut::new(at(&self.value, 0), None))
         });
         let value = rec.download(&self.value).map_err(gpu)?;
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;

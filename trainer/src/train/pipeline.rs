@@ -42,7 +42,7 @@ use engine::kernels::non_finite::NonFinite;
 use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
 use engine::kernels::perceptual::pyramid::{PerceptualLoss, PerceptualScratch};
 use engine::kernels::perceptual::weights::VggWeights;
-use engine::kernels::perceptual::ImageGrad;
+use engine::kernels::perceptual::{ImageGrad, ImagePair, LossOut};
 use engine::kernels::splat::rasterize::RasterUpstream;
 use engine::kernels::splat::render::{SplatFrame, SplatGrads};
 use engine::kernels::texel::grid_sample::{GridSampleInverse, SampleInputs};
@@ -411,16 +411,8 @@ impl Pipeline {
             let (h, w) = (self.image.height, self.image.width);
             let grad = ImageGrad { d_image: at(&self.d_image, 0), scale: cfg.vgg_weight, accumulate: true };
             rec.scope("loss.perceptual", |rec| {
-                p.loss.record(
-                    rec,
-                    at(&self.frame().outputs.image, 0),
-                    at(&self.target, 0),
-                    h,
-                    w,
-                    &p.scratch,
-                    at(&p.value, 0),
-                    Some(grad),
-                )
+                let images = ImagePair::new(at(&self.frame().outputs.image, 0), at(&self.target, 0), h, w);
+                p.loss.record(rec, images, &p.scratch, LossOut::new(at(&p.value, 0), Some(grad)))
             });
             rec.copy_buffer(p.value.whole(), self.readbacks.stats.range(self.perceptual_slot(), 1));
         }

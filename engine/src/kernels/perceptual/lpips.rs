@@ -10,7 +10,8 @@
 //! ```ignore
 //! let lpips = Lpips::new(&ctx, &VggWeights::load(&VggWeights::default_path())?)?;
 //! let scratch = lpips.scratch(&ctx, h, w, true)?;
-//! lpips.record(&mut rec, at(&image, 0), at(&target, 0), h, w, &scratch, at(&value, 0), Some(grad));
+//! let images = ImagePair::new(at(&image, 0), at(&target, 0), h, w);
+//! lpips.record(&mut rec, images, &scratch, LossOut::new(at(&value, 0), Some(grad)));
 //! ```
 //! Needs `H, W ≥ 16` (relu5_3 sits after four pools). Scratch: two sets of activations
 //! ([`super::vgg::VggActivations`], about `2 · 270 · H · W` floats) plus gradient buffers.
@@ -22,7 +23,7 @@ use crate::{Context, MemoryKind, Result};
 
 use super::vgg::{op_shapes, ops_through, Vgg16, VggActivations};
 use super::weights::{VggWeights, LPIPS_TAP_CHANNELS};
-use super::{check_scratch, Affine, ImageGrad, PercKernels, TapKind};
+use super::{check_scratch, Affine, ImagePair, LossOut, PercKernels, TapKind};
 
 /// Convs whose ReLU outputs LPIPS compares.
 pub const LPIPS_TAPS: [usize; 5] = [1, 3, 6, 9, 12];
@@ -100,20 +101,10 @@ impl Lpips {
         })
     }
 
-    /// Records `value[0] = LPIPS(image, target)` for `[3][h][w]` images, and with `grad`
-    /// `d_image (+)= grad.scale · ∂LPIPS/∂image`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        image: At<'_>,
-        target: At<'_>,
-        h: usize,
-        w: usize,
-        s: &LpipsScratch,
-        value: At<'_>,
-        grad: Option<ImageGrad<'_>>,
-    ) {
+    /// Records `out.value[0] = LPIPS(image, target)` for the `[3][h][w]` `images`, and with
+    /// `out.grad` `d_image (+)= grad.scale · ∂LPIPS/∂image`.
+    pub fn record(&self, rec: &mut Recorder, images: ImagePair<'_>, s: &LpipsScratch, out: LossOut<'_>) {
+        let (ImagePair { image, target, h, w }, LossOut { value, grad }) = (images, out);
         check_scratch("LPIPS", (h, w), 16, (s.height, s.width), s.with_grad, grad.is_some());
         let hw = h * w;
         let map = input_map();

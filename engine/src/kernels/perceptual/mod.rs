@@ -47,6 +47,42 @@ pub struct ImageGrad<'a> {
     pub accumulate: bool,
 }
 
+/// The two `[3][h][w]` images a perceptual loss compares; the gradient is to `image`.
+#[derive(Debug, Clone, Copy)]
+pub struct ImagePair<'a> {
+    /// The rendered image.
+    pub image: At<'a>,
+    /// What it is compared with.
+    pub target: At<'a>,
+    /// Rows.
+    pub h: usize,
+    /// Columns.
+    pub w: usize,
+}
+
+impl<'a> ImagePair<'a> {
+    /// `image` and `target`, both `[3][h][w]`.
+    pub fn new(image: At<'a>, target: At<'a>, h: usize, w: usize) -> Self {
+        Self { image, target, h, w }
+    }
+}
+
+/// Where a perceptual loss goes: its value to `value[0]` and, with `grad`, its gradient.
+#[derive(Debug, Clone, Copy)]
+pub struct LossOut<'a> {
+    /// One float.
+    pub value: At<'a>,
+    /// The image gradient, or none for the value alone.
+    pub grad: Option<ImageGrad<'a>>,
+}
+
+impl<'a> LossOut<'a> {
+    /// The value to `value`, and with `grad` the gradient.
+    pub fn new(value: At<'a>, grad: Option<ImageGrad<'a>>) -> Self {
+        Self { value, grad }
+    }
+}
+
 /// A per-channel map of `[3][H][W]` images, `x ↦ (clamp ? clamp(x, 0, 1) : x)·mul[c] + add[c]`
 /// (LPIPS' scaling layer, ImageNet normalization).
 #[derive(Debug, Clone, Copy, PartialEq)]

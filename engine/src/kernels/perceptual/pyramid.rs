@@ -24,7 +24,7 @@ use crate::{Context, MemoryKind, Result};
 
 use super::vgg::{op_shapes, ops_through, Vgg16, VggActivations};
 use super::weights::VggWeights;
-use super::{check_scratch, Affine, ImageGrad, PercKernels, TapKind};
+use super::{check_scratch, Affine, ImagePair, LossOut, PercKernels, TapKind};
 
 /// Pyramid strides.
 pub const SCALES: [usize; 4] = [1, 2, 4, 8];
@@ -103,19 +103,9 @@ impl PerceptualLoss {
         })
     }
 
-    /// Records `value[0] = L(image, target)` and with `grad` `d_image (+)= grad.scale · ∂L/∂image`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        image: At<'_>,
-        target: At<'_>,
-        h: usize,
-        w: usize,
-        s: &PerceptualScratch,
-        value: At<'_>,
-        grad: Option<ImageGrad<'_>>,
-    ) {
+    /// Records `out.value[0] = L(image, target)` and with `out.grad` `d_image (+)= grad.scale · ∂L/∂image`.
+    pub fn record(&self, rec: &mut Recorder, images: ImagePair<'_>, s: &PerceptualScratch, out: LossOut<'_>) {
+        let (ImagePair { image, target, h, w }, LossOut { value, grad }) = (images, out);
         check_scratch("perceptual loss", (h, w), 128, (s.height, s.width), s.with_grad, grad.is_some());
         let map = normalize_map();
         let (px, total) = tap_pixels(h, w);

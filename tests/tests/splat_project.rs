@@ -4,7 +4,7 @@
 //! non-finite inputs, and edge sizes up to more than 65,535 workgroups.
 
 use engine::kernels::splat::bin::rectangle_tiles_f32;
-use engine::kernels::splat::project::{Project, Projection, ProjectionGrad};
+use engine::kernels::splat::project::{Geometry, Project, Projection, ProjectionGrad};
 use engine::kernels::splat::project_cpu::{project_backward_cpu, project_cpu, ProjectedGrad};
 use engine::kernels::splat::ProjectCamera;
 use texavatars_tests::{
@@ -37,9 +37,11 @@ fn run(
     let out = Projection::new(gpu, n).unwrap();
     let (d_means, d_cov) = (alloc(gpu, 3 * n.max(1), "d_means"), alloc(gpu, 6 * n.max(1), "d_cov"));
     let mut rec = gpu.recorder().unwrap();
-    kernel.record(&mut rec, &means_b, &cov_b, camera, &out, n);
+    let (input, d_input) =
+        (Geometry { means: &means_b, covariances: &cov_b }, Geometry { means: &d_means, covariances: &d_cov });
+    kernel.record(&mut rec, input, camera, &out, n);
     let grad = ProjectionGrad { means2d: &g2, conics: &gc, depths: &gd };
-    kernel.record_backward(&mut rec, &means_b, &cov_b, camera, &out, &grad, &d_means, &d_cov, n);
+    kernel.record_backward(&mut rec, input, camera, &out, &grad, d_input, n);
     let reads = [
         rec.download(&out.means2d).unwrap(),
         rec.download(&out.conics).unwrap(),

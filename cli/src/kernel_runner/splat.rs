@@ -1,7 +1,7 @@
 //! Runner adapters for the splatting kernels: EWA projection and tile rasterization.
 
 use engine::kernels::splat::bin::{rectangle_tiles_f32, Bins, TileBinning};
-use engine::kernels::splat::project::{Project, Projection, ProjectionGrad};
+use engine::kernels::splat::project::{Geometry, Project, Projection, ProjectionGrad};
 use engine::kernels::splat::rasterize::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
 };
@@ -94,8 +94,10 @@ fn run_projection(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     let out = Projection::new(s.ctx, n)?;
     let (dm_b, dcov_b) = (scratch(s.ctx, 3 * n, "d_means")?, scratch(s.ctx, 6 * n, "d_cov6")?);
     let grad = ProjectionGrad { means2d: &d2_b, conics: &dc_b, depths: &dd_b };
-    s.execute(n, &|rec| kernel.record(rec, &means_b, &cov_b, &cam, &out, n), &|rec| {
-        kernel.record_backward(rec, &means_b, &cov_b, &cam, &out, &grad, &dm_b, &dcov_b, n)
+    let (input, d_input) =
+        (Geometry { means: &means_b, covariances: &cov_b }, Geometry { means: &dm_b, covariances: &dcov_b });
+    s.execute(n, &|rec| kernel.record(rec, input, &cam, &out, n), &|rec| {
+        kernel.record_backward(rec, input, &cam, &out, &grad, d_input, n)
     })?;
     let mut o = Outputs::default();
     let mut radii = s.ctx.download(&out.radii)?;

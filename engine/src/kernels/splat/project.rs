@@ -15,7 +15,7 @@
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for};
-use crate::recorder::{bind, Recorder};
+use crate::recorder::{bind, Bind, Recorder};
 use crate::{Context, Result};
 
 use super::{ProjectCamera, EPS_2D};
@@ -55,6 +55,22 @@ impl Projection {
     /// Gaussians these buffers hold.
     pub fn capacity(&self) -> usize {
         self.depths.len()
+    }
+}
+
+/// What the projection reads of the Gaussians, and the layout of its gradient to them.
+#[derive(Debug, Clone, Copy)]
+pub struct Geometry<'a> {
+    /// Planar `[3][N]`.
+    pub means: &'a Buffer<f32>,
+    /// Planar `[6][N]`, `(xx, xy, xz, yy, yz, zz)`.
+    pub covariances: &'a Buffer<f32>,
+}
+
+impl<'a> Geometry<'a> {
+    /// The first `n` Gaussians' means and covariances, bound as `names`.
+    fn binds(self, n: usize, [means, covariances]: [&'static str; 2]) -> [Bind<'a>; 2] {
+        [bind(means, self.means.range(0, 3 * n)), bind(covariances, self.covariances.range(0, 6 * n))]
     }
 }
 
@@ -111,29 +127,22 @@ impl Project {
         }
     }
 
-    fn check_inputs(means: &Buffer<f32>, covariances: &Buffer<f32>, projection: &Projection, n: usize) {
+    fn check_inputs(Geometry { means, covariances }: Geometry<'_>, projection: &Projection, n: usize) {
         means.assert_holds(3 * n, format_args!("the means of {n} Gaussians"));
         covariances.assert_holds(6 * n, format_args!("the covariances of {n} Gaussians"));
         assert!(n <= projection.capacity(), "projection outputs hold {} Gaussians, not {n}", projection.capacity());
     }
 
     /// Records the projection of the first `n` Gaussians into `out`.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        means: &Buffer<f32>,
-        covariances: &Buffer<f32>,
-        camera: &ProjectCamera,
-        out: &Projection,
-        n: usize,
-    ) {
-        Self::check_inputs(means, covariances, out, n);
+    pub fn record(&self, rec: &mut Recorder, input: Geometry<'_>, camera: &ProjectCamera, out: &Projection, n: usize) {
+        Self::check_inputs(input, out, n);
         if n == 0 {
             return;
         }
+        let [means, covariances] = input.binds(n, ["Means", "Covariances"]);
         let binds = [
-            bind("Means", means.range(0, 3 * n)),
-            bind("Covariances", covariances.range(0, 6 * n)),
+            means,
+            covariances,
             bind("Means2d", &out.means2d),
             bind("Conics", &out.conics),
             bind("Depths", &out.depths),
@@ -142,39 +151,39 @@ impl Project {
         rec.dispatch(&self.forward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
     }
 
-    /// Records the adjoint: `d_means [3][N]`, `d_covariances [6][N]` from `grad`, using the
-    /// forward's `radii` to know which Gaussians were culled.
+    /// Records the adjoint: `d_input`'s `[3][N]` means and `[6][N]` covariances from `grad`,
+    /// using the forward's `radii` to know which Gaussians were culled.
     #[allow(clippy::too_many_arguments)]
     pub fn record_backward(
         &self,
         rec: &mut Recorder,
-        means: &Buffer<f32>,
-        covariances: &Buffer<f32>,
+        input: Geometry<'_>,
         camera: &ProjectCamera,
         forward: &Projection,
         grad: &ProjectionGrad<'_>,
-        d_means: &Buffer<f32>,
-        d_covariances: &Buffer<f32>,
+        d_input: Geometry<'_>,
         n: usize,
     ) {
-        Self::check_inputs(means, covariances, forward, n);
+        Self::check_inputs(input, forward, n);
         grad.means2d.assert_holds(2 * n, format_args!("the upstream means2d gradient of {n} Gaussians"));
         grad.conics.assert_holds(3 * n, format_args!("the upstream conic gradient of {n} Gaussians"));
         grad.depths.assert_holds(n, format_args!("the upstream depth gradient of {n} Gaussians"));
-        d_means.assert_holds(3 * n, format_args!("the mean gradients of {n} Gaussians"));
-        d_covariances.assert_holds(6 * n, format_args!("the covariance gradients of {n} Gaussians"));
+        d_input.means.assert_holds(3 * n, format_args!("the mean gradients of {n} Gaussians"));
+        d_input.covariances.assert_holds(6 * n, format_args!("the covariance gradients of {n} Gaussians"));
         if n == 0 {
             return;
         }
+        let ([means, covariances], [d_means, d_covariances]) =
+            (input.binds(n, ["Means", "Covariances"]), d_input.binds(n, ["MeansGrad", "CovariancesGrad"]));
         let binds = [
-            bind("Means", means.range(0, 3 * n)),
-            bind("Covariances", covariances.range(0, 6 * n)),
+            means,
+            covariances,
             bind("Radii", &forward.radii),
             bind("Means2dGrad", grad.means2d),
             bind("ConicsGrad", grad.conics),
             bind("DepthsGrad", grad.depths),
-            bind("MeansGrad", d_means.range(0, 3 * n)),
-            bind("CovariancesGrad", d_covariances.range(0, 6 * n)),
+            d_means,
+            d_covariances,
         ];
         rec.dispatch(&self.backward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
     }

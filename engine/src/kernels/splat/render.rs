@@ -13,7 +13,7 @@ use crate::{Context, Result};
 
 use super::bin::{Bins, TileBinning};
 use super::host_depth::HostDepthPlane;
-use super::project::{Project, Projection, ProjectionGrad};
+use super::project::{Geometry, Project, Projection, ProjectionGrad};
 use super::rasterize::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
 };
@@ -37,6 +37,11 @@ pub struct SplatScene<'a> {
 }
 
 impl<'a> SplatScene<'a> {
+    /// What the projection reads of this scene.
+    fn geometry(&self) -> Geometry<'a> {
+        Geometry { means: self.means, covariances: self.covariances }
+    }
+
     /// What the rasterizer composites of this scene, over its `projection`.
     fn raster_inputs(&self, projection: &'a Projection) -> RasterInputs<'a> {
         RasterInputs {
@@ -114,7 +119,7 @@ impl Splatter {
             "the frame was sized for another image size"
         );
         rec.scope("splat.project", |rec| {
-            self.project.record(rec, scene.means, scene.covariances, camera, &frame.projection, scene.n)
+            self.project.record(rec, scene.geometry(), camera, &frame.projection, scene.n)
         });
         rec.scope("splat.bin", |rec| {
             self.binning.record(rec, &frame.projection, scene.opacities, scene.n, &frame.bins)
@@ -162,18 +167,10 @@ impl Splatter {
         });
         let projection_grad =
             ProjectionGrad { means2d: &frame.d_means2d, conics: &frame.d_conics, depths: &frame.d_depths };
+        let d_geometry = Geometry { means: grads.means, covariances: grads.covariances };
         rec.scope("splat.project_backward", |rec| {
-            self.project.record_backward(
-                rec,
-                scene.means,
-                scene.covariances,
-                camera,
-                &frame.projection,
-                &projection_grad,
-                grads.means,
-                grads.covariances,
-                scene.n,
-            );
+            let (forward, grad) = (&frame.projection, &projection_grad);
+            self.project.record_backward(rec, scene.geometry(), camera, forward, grad, d_geometry, scene.n);
         });
     }
 }

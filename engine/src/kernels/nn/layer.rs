@@ -23,7 +23,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernel::Kernel;
-use crate::kernels::{as_u32, groups_for};
+use crate::kernels::{as_u32, groups_for, kernels};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -219,17 +219,21 @@ impl WnLayers {
     }
 
     fn with_gemm(ctx: &Context, gemm: Gemm) -> Result<Self> {
+        let linear = [&NN_LINEAR_FORWARD, &NN_LINEAR_BACKWARD_INPUT, &NN_LINEAR_BACKWARD_REDUCE, &NN_LINEAR_WGRAD];
+        let [linear_forward, linear_backward, linear_reduce, linear_wgrad] = kernels(ctx, linear)?;
+        let norm = [&NN_WN_NORM_PARTIAL, &NN_WN_NORM_FINAL, &NN_WN_GRAD_GAIN, &NN_WN_GRAD_DOT, &NN_WN_GRAD_WEIGHT];
+        let [norm_partial, norm_final, grad_gain, grad_dot, grad_weight] = kernels(ctx, norm)?;
         Ok(Self {
             gemm,
-            linear_forward: Kernel::new(ctx, &NN_LINEAR_FORWARD)?,
-            linear_backward: Kernel::new(ctx, &NN_LINEAR_BACKWARD_INPUT)?,
-            linear_reduce: Kernel::new(ctx, &NN_LINEAR_BACKWARD_REDUCE)?,
-            linear_wgrad: Kernel::new(ctx, &NN_LINEAR_WGRAD)?,
-            norm_partial: Kernel::new(ctx, &NN_WN_NORM_PARTIAL)?,
-            norm_final: Kernel::new(ctx, &NN_WN_NORM_FINAL)?,
-            grad_gain: Kernel::new(ctx, &NN_WN_GRAD_GAIN)?,
-            grad_dot: Kernel::new(ctx, &NN_WN_GRAD_DOT)?,
-            grad_weight: Kernel::new(ctx, &NN_WN_GRAD_WEIGHT)?,
+            linear_forward,
+            linear_backward,
+            linear_reduce,
+            linear_wgrad,
+            norm_partial,
+            norm_final,
+            grad_gain,
+            grad_dot,
+            grad_weight,
             bias_grad: Kernel::new(ctx, &NN_BIAS_GRAD)?,
         })
     }

@@ -23,7 +23,7 @@ pub mod weights;
 
 use crate::kernel::Kernel;
 use crate::kernels::nn::layer::At;
-use crate::kernels::{as_u32, groups_for};
+use crate::kernels::{as_u32, groups_for, kernels};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -190,15 +190,10 @@ pub fn down_filter(s: usize) -> (usize, f32, usize) {
 
 impl PercKernels {
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            affine: Kernel::new(ctx, &PERC_AFFINE)?,
-            affine_backward: Kernel::new(ctx, &PERC_AFFINE_BACKWARD)?,
-            tap_lpips: Kernel::new(ctx, &PERC_TAP_LPIPS)?,
-            tap_l1: Kernel::new(ctx, &PERC_TAP_L1)?,
-            reduce: Kernel::new(ctx, &PERC_REDUCE)?,
-            down: Kernel::new(ctx, &PERC_DOWN)?,
-            down_backward: Kernel::new(ctx, &PERC_DOWN_BACKWARD)?,
-        })
+        let [affine, affine_backward] = kernels(ctx, [&PERC_AFFINE, &PERC_AFFINE_BACKWARD])?;
+        let [tap_lpips, tap_l1, reduce] = kernels(ctx, [&PERC_TAP_LPIPS, &PERC_TAP_L1, &PERC_REDUCE])?;
+        let [down, down_backward] = kernels(ctx, [&PERC_DOWN, &PERC_DOWN_BACKWARD])?;
+        Ok(Self { affine, affine_backward, tap_lpips, tap_l1, reduce, down, down_backward })
     }
 
     fn affine_params(hw: usize, mul: [f32; 3], add: [f32; 3], flags: u32) -> PercParams {

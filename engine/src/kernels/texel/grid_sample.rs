@@ -18,7 +18,7 @@ use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::Kernel;
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::{RadixSort, SortIo};
-use crate::kernels::{as_u32, dispatch_elementwise};
+use crate::kernels::{as_u32, dispatch_elementwise, kernels};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -205,15 +205,11 @@ pub struct GridSample {
 impl GridSample {
     /// Creates the pipelines.
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            forward: Kernel::new(ctx, &GRID_SAMPLE)?,
-            inverse_keys: Kernel::new(ctx, &GRID_SAMPLE_INVERSE_KEYS)?,
-            inverse_ranges: Kernel::new(ctx, &GRID_SAMPLE_INVERSE_RANGES)?,
-            backward_points: Kernel::new(ctx, &GRID_SAMPLE_BACKWARD_POINTS)?,
-            backward_map: Kernel::new(ctx, &GRID_SAMPLE_BACKWARD_MAP)?,
-            sort: RadixSort::new(ctx)?,
-            fill: Fill::new(ctx)?,
-        })
+        let forward = Kernel::new(ctx, &GRID_SAMPLE)?;
+        let [inverse_keys, inverse_ranges] = kernels(ctx, [&GRID_SAMPLE_INVERSE_KEYS, &GRID_SAMPLE_INVERSE_RANGES])?;
+        let [backward_points, backward_map] = kernels(ctx, [&GRID_SAMPLE_BACKWARD_POINTS, &GRID_SAMPLE_BACKWARD_MAP])?;
+        let (sort, fill) = (RadixSort::new(ctx)?, Fill::new(ctx)?);
+        Ok(Self { forward, inverse_keys, inverse_ranges, backward_points, backward_map, sort, fill })
     }
 
     fn params(shape: MapShape, n: usize) -> GridSampleParams {

@@ -4,6 +4,7 @@
 use engine::kernels::copy::{copy_cpu, Copy};
 use engine::kernels::dispatch_args::{dispatch_args_cpu, DispatchArgs};
 use engine::kernels::fill::{fill_cpu, Fill};
+use engine::kernels::GpuCount;
 use engine::recorder::MAX_GROUPS_PER_ROW;
 use engine::{Buffer, MemoryKind};
 use texavatars_tests::{gpu, Rng};
@@ -64,7 +65,7 @@ fn indirect_fill_reads_its_count_from_the_gpu() {
         let buffer = Buffer::from_slice(&gpu, &vec![1u32; capacity + 1], MemoryKind::DeviceLocal, "target").unwrap();
         let count_buffer = Buffer::from_slice(&gpu, &[count], MemoryKind::DeviceLocal, "count").unwrap();
         let mut rec = gpu.recorder().unwrap();
-        fill.record_indirect(&mut rec, &buffer, 0, capacity, count_buffer.whole(), 9);
+        fill.record_indirect(&mut rec, &buffer, 0, GpuCount::new(count_buffer.whole(), capacity), 9);
         let readback = rec.download(&buffer).unwrap();
         gpu.submit(rec).unwrap().wait().unwrap();
         let mut expected = vec![1u32; capacity + 1];
@@ -85,7 +86,7 @@ fn dispatch_args_match_the_cpu_reference_and_drive_an_indirect_dispatch() {
         let args = Buffer::<u32>::new(&gpu, 3, MemoryKind::DeviceLocal, "args").unwrap();
         let target = Buffer::from_slice(&gpu, &vec![0u32; capacity], MemoryKind::DeviceLocal, "target").unwrap();
         let mut rec = gpu.recorder().unwrap();
-        args_kernel.record(&mut rec, count_buffer.whole(), capacity, 256, args.whole());
+        args_kernel.record(&mut rec, GpuCount::new(count_buffer.whole(), capacity), 256, args.whole());
         // The fill kernel bounds itself by the same count, so the padded last row is harmless.
         let params = engine::kernels::fill::FillParams { n: capacity as u32, offset: 0, value: 4 };
         rec.dispatch_indirect(

@@ -8,6 +8,7 @@ use engine::kernels::radix_sort::{
     f32_to_ordered_u32, ordered_u32_to_f32, passes, passes_u64, positive_f32_to_u32, radix_sort_cpu,
     radix_sort_u64_cpu, FloatKeyMode, RadixSort, SortIo, TileWrite, MAX_PASS_BITS,
 };
+use engine::kernels::GpuCount;
 use engine::{Buffer, DeviceProfile, Recorder};
 use texavatars_tests::{alloc, gpu, record_and_read, record_unsubmitted, upload, Gpu, Rng};
 
@@ -41,7 +42,9 @@ macro_rules! sort_key {
                 let io = SortIo::new(&b.keys_in, &b.values_in, &b.keys_out, &b.values_out);
                 match &b.count {
                     None => sort.record(rec, io, b.n, key_bits, &b.scratch),
-                    Some(count) => sort.record_indirect(rec, io, b.n, count.whole(), key_bits, &b.scratch),
+                    Some(count) => {
+                        sort.record_indirect(rec, io, GpuCount::new(count.whole(), b.n), key_bits, &b.scratch)
+                    }
                 }
             }
 

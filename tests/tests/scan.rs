@@ -2,6 +2,7 @@
 //! past 65,535 workgroups, in place, with wrapping values, and with the count read on the GPU.
 
 use engine::kernels::scan::{exclusive_scan_cpu, level_counts, ExclusiveScan, SCAN_BLOCK};
+use engine::kernels::GpuCount;
 use engine::recorder::MAX_GROUPS_PER_ROW;
 use texavatars_tests::{alloc, gpu_and, record_and_read, record_unsubmitted, upload, Gpu, Rng};
 
@@ -77,8 +78,9 @@ fn scan_with_the_count_on_the_gpu() {
         let dst = upload(&gpu, &sentinel, "scan dst");
         let count_buffer = upload(&gpu, &[count], "count");
         let total = alloc(&gpu, 1, "total");
+        let n = GpuCount::new(count_buffer.whole(), capacity);
         let [got, total_back] = record_and_read(&gpu, [&dst, &total], |rec| {
-            scan.record_indirect(rec, &src, &dst, capacity, count_buffer.whole(), Some(total.whole()), &scratch)
+            scan.record_indirect(rec, &src, &dst, n, Some(total.whole()), &scratch)
         });
         let used = (count as usize).min(capacity);
         let (expected, expected_total) = exclusive_scan_cpu(&data[..used]);

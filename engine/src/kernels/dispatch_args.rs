@@ -7,7 +7,7 @@ use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder, MAX_GROUPS_PER_ROW};
 use crate::{Context, Result};
 
-use super::as_u32;
+use super::{as_u32, GpuCount};
 
 pub use crate::kernels::generated::{DispatchArgsParams, DISPATCH_ARGS};
 
@@ -29,15 +29,9 @@ impl DispatchArgs {
         Ok(Self { kernel: Kernel::new(ctx, &DISPATCH_ARGS)? })
     }
 
-    /// Records the computation of `args` (3 words) from `count` (1 word).
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        count: BufferRange<'_>,
-        capacity: usize,
-        items_per_group: u32,
-        args: BufferRange<'_>,
-    ) {
+    /// Records the computation of `args` (3 words) from `n` (its count, 1 word, and capacity).
+    pub fn record(&self, rec: &mut Recorder, n: GpuCount<'_>, items_per_group: u32, args: BufferRange<'_>) {
+        let GpuCount { count, capacity } = n;
         assert!(items_per_group > 0, "items_per_group must be positive");
         assert!(args.bytes() >= 12, "indirect arguments need 3 words");
         let params = DispatchArgsParams { capacity: as_u32(capacity, "capacity"), items_per_group };

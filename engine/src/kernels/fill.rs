@@ -5,12 +5,12 @@
 //! the dispatch sized for `capacity`. One invocation per element, 256 per workgroup.
 //! Panics if `offset + n` (or `offset + capacity`) exceeds `dst`.
 
-use crate::buffer::{Buffer, BufferRange};
+use crate::buffer::Buffer;
 use crate::kernel::Kernel;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::{as_u32, assert_span, dispatch_elementwise};
+use super::{as_u32, assert_span, dispatch_elementwise, GpuCount};
 
 pub use crate::kernels::generated::{FillParams, FILL, FILL_INDIRECT};
 
@@ -39,16 +39,9 @@ impl Fill {
         dispatch_elementwise(rec, &self.direct, &[bind("Dst", dst)], &params, n);
     }
 
-    /// Records a fill of `min(count[0], capacity)` words; `count` is a GPU buffer range.
-    pub fn record_indirect(
-        &self,
-        rec: &mut Recorder,
-        dst: &Buffer<u32>,
-        offset: usize,
-        capacity: usize,
-        count: BufferRange<'_>,
-        value: u32,
-    ) {
+    /// Records a fill of `min(count[0], capacity)` words.
+    pub fn record_indirect(&self, rec: &mut Recorder, dst: &Buffer<u32>, offset: usize, n: GpuCount<'_>, value: u32) {
+        let GpuCount { count, capacity } = n;
         assert_span(dst, offset, capacity, "words of fill capacity");
         let params = FillParams { n: as_u32(capacity, "fill capacity"), offset: as_u32(offset, "fill offset"), value };
         dispatch_elementwise(rec, &self.indirect, &[bind("Dst", dst), bind("Count", count)], &params, capacity);

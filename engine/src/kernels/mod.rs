@@ -31,6 +31,23 @@ pub fn by_name(name: &str) -> Option<&'static crate::KernelDecl> {
 /// Workgroup size of the 1-D element-wise kernels (fill, copy).
 pub const ELEMENTWISE_WORKGROUP: u32 = 256;
 
+/// An element count that an earlier dispatch wrote and the GPU reads, `min(count[0], capacity)`:
+/// the indirect variants size their bindings and dispatches for `capacity`.
+#[derive(Debug, Clone, Copy)]
+pub struct GpuCount<'a> {
+    /// One word, the count.
+    pub count: crate::BufferRange<'a>,
+    /// The most elements the work takes.
+    pub capacity: usize,
+}
+
+impl<'a> GpuCount<'a> {
+    /// `min(count[0], capacity)`.
+    pub fn new(count: crate::BufferRange<'a>, capacity: usize) -> Self {
+        Self { count, capacity }
+    }
+}
+
 pub(crate) fn groups_for(n: usize, per_group: usize) -> u32 {
     u32::try_from(n.div_ceil(per_group)).expect("more workgroups than a u32 holds")
 }

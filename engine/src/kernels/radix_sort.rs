@@ -28,7 +28,7 @@ use crate::kernel::{Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
 use crate::{Capabilities, Context, DeviceProfile, Result};
 
-use super::{as_u32, groups_for, kernels, with_count, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, groups_for, kernels, with_count, GpuCount, ELEMENTWISE_WORKGROUP};
 
 /// Pairs per workgroup tile.
 pub const RADIX_TILE: usize = 2048;
@@ -356,11 +356,11 @@ impl RadixSort {
         &self,
         rec: &mut Recorder,
         io: SortIo<'_, K>,
-        capacity: usize,
-        count: BufferRange<'_>,
+        n: GpuCount<'_>,
         key_bits: u32,
         scratch: &Buffer<u32>,
     ) {
+        let GpuCount { count, capacity } = n;
         self.record_passes(rec, io.cut(capacity), K::WORDS, capacity, key_bits, scratch, Some(count));
     }
 

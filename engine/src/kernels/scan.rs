@@ -19,7 +19,7 @@ use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
 use super::generated::SCAN_FLAG_CARRY_IN;
-use super::{as_u32, groups_for, kernels, with_count};
+use super::{as_u32, groups_for, kernels, with_count, GpuCount};
 
 /// Words per scan block.
 pub const SCAN_BLOCK: usize = 2048;
@@ -188,18 +188,16 @@ impl ExclusiveScan {
     }
 
     /// Records the scan of `min(count[0], capacity)` words, the count read on the GPU.
-    #[allow(clippy::too_many_arguments)]
     pub fn record_indirect(
         &self,
         rec: &mut Recorder,
         src: &Buffer<u32>,
         dst: &Buffer<u32>,
-        capacity: usize,
-        count: BufferRange<'_>,
+        n: GpuCount<'_>,
         total: Option<BufferRange<'_>>,
         scratch: &Buffer<u32>,
     ) {
-        self.record_buffers(rec, src, dst, capacity, total, scratch, Some(count));
+        self.record_buffers(rec, src, dst, n.capacity, total, scratch, Some(n.count));
     }
 
     /// The scan of the first `n` words of whole buffers, scratch from word 0 on; `count` as in

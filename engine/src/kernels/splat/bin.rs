@@ -32,7 +32,7 @@ use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::fill::Fill;
 use crate::kernels::radix_sort::{RadixSort, SortIo};
 use crate::kernels::scan::ExclusiveScan;
-use crate::kernels::{as_u32, groups_for, kernels, ELEMENTWISE_WORKGROUP};
+use crate::kernels::{as_u32, groups_for, kernels, GpuCount, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, LoadPath, Result};
 
@@ -354,16 +354,10 @@ impl TileBinning {
             bind("Slots", &bins.slots),
         ]);
         rec.dispatch(&self.emit, &emit, &params, groups);
-        let count = bins.intersections.whole();
+        let count = GpuCount::new(bins.intersections.whole(), bins.capacity);
         let tile_sort = SortIo::new(&bins.tile_keys, &bins.slots, &bins.tile_keys_sorted, &bins.sorted_slots);
-        self.sort.record_indirect(rec, tile_sort, bins.capacity, count, tile_key_bits(tiles), &bins.sort_scratch);
-        self.dispatch_args.record(
-            rec,
-            bins.intersections.whole(),
-            bins.capacity,
-            ELEMENTWISE_WORKGROUP,
-            bins.args.whole(),
-        );
+        self.sort.record_indirect(rec, tile_sort, count, tile_key_bits(tiles), &bins.sort_scratch);
+        self.dispatch_args.record(rec, count, ELEMENTWISE_WORKGROUP, bins.args.whole());
         let ranges = [
             bind("Count", &bins.intersections),
             bind("TileKeys", &bins.tile_keys_sorted),

@@ -31,6 +31,26 @@ fn check_packed(packed: &At<'_>) {
     assert!(packed.offset.is_multiple_of(4), "packed plain weights must start at a multiple of 4 floats");
 }
 
+/// One frozen conv as its forward and its adjoint see it: the shape, the activation after it,
+/// and its weights as [`WnLayers::record_plain_pack`] packed them.
+#[derive(Debug, Clone, Copy)]
+pub struct PlainConv<'a> {
+    /// A `LayerKind::Conv3x3` shape.
+    pub shape: &'a LayerShape,
+    /// The activation of the output.
+    pub act: Activation,
+    /// The packed weights, at a multiple of 4 floats.
+    pub packed: At<'a>,
+}
+
+impl PlainConv<'_> {
+    fn checked_shape(&self) -> LayerShape {
+        let shape = check_plain(self.shape);
+        check_packed(&self.packed);
+        shape
+    }
+}
+
 impl WnLayers {
     /// Floats of a plain layer's packed weights on this device (forward then adjoint; a multiple
     /// of 4).
@@ -64,20 +84,9 @@ impl WnLayers {
     }
 
     /// Records `y = act(conv(x; w) + b)` with plain weights `params = [w | b]` (the bias is read
-    /// from it) packed by [`WnLayers::record_plain_pack`] into `packed`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record_plain_forward(
-        &self,
-        rec: &mut Recorder,
-        shape: &LayerShape,
-        act: Activation,
-        x: At<'_>,
-        y: At<'_>,
-        params: At<'_>,
-        packed: At<'_>,
-    ) {
-        let shape = check_plain(shape);
-        check_packed(&packed);
+    /// from it) packed by [`WnLayers::record_plain_pack`] into `conv.packed`.
+    pub fn record_plain_forward(&self, rec: &mut Recorder, conv: PlainConv<'_>, x: At<'_>, y: At<'_>, params: At<'_>) {
+        let (shape, act, packed) = (conv.checked_shape(), conv.act, conv.packed);
         params.check(plain_param_len(&shape), "plain params");
         self.gemm.record_conv(
             rec,
@@ -95,21 +104,17 @@ impl WnLayers {
     }
 
     /// Records the input adjoint `d_x (+)= convᵀ(d_y · act'(y); w)` of a plain layer whose
-    /// weights [`WnLayers::record_plain_pack`] packed into `packed`.
-    #[allow(clippy::too_many_arguments)]
+    /// weights [`WnLayers::record_plain_pack`] packed into `conv.packed`.
     pub fn record_plain_backward_input(
         &self,
         rec: &mut Recorder,
-        shape: &LayerShape,
-        act: Activation,
+        conv: PlainConv<'_>,
         y: At<'_>,
         d_y: At<'_>,
         d_x: At<'_>,
         accumulate: bool,
-        packed: At<'_>,
     ) {
-        let shape = check_plain(shape);
-        check_packed(&packed);
+        let (shape, act, packed) = (conv.checked_shape(), conv.act, conv.packed);
         self.gemm.record_conv(
             rec,
             &adjoint_gather(&shape),

@@ -17,7 +17,7 @@
 
 use crate::buffer::Buffer;
 use crate::kernels::nn::layer::{at, At, WnLayers};
-use crate::kernels::nn::plain::plain_param_len;
+use crate::kernels::nn::plain::{plain_param_len, PlainConv};
 use crate::kernels::nn::pool::{MaxPool, PoolShape};
 use crate::kernels::nn::{Activation, LayerShape};
 use crate::recorder::Recorder;
@@ -203,12 +203,10 @@ impl Vgg16 {
                     rec.scope(format!("vgg16.conv{i}"), |rec| {
                         self.layers.record_plain_forward(
                             rec,
-                            &shape,
-                            Activation::Relu,
+                            self.conv(&shape, i),
                             x,
                             y,
                             at(&self.params, self.offsets[i]),
-                            at(&self.packed, self.packed_offsets[i]),
                         )
                     });
                 }
@@ -220,6 +218,11 @@ impl Vgg16 {
                 ),
             }
         }
+    }
+
+    /// Conv `i` (ReLU after it) of `shape`, with its packed weights.
+    fn conv<'a>(&'a self, shape: &'a LayerShape, i: usize) -> PlainConv<'a> {
+        PlainConv { shape, act: Activation::Relu, packed: at(&self.packed, self.packed_offsets[i]) }
     }
 
     fn weights_len(&self, i: usize) -> usize {
@@ -263,16 +266,8 @@ impl Vgg16 {
                 Op::Conv(i) => {
                     let shape = Self::conv_shape(shape_in, i);
                     rec.scope(format!("vgg16.conv{i}.backward"), |rec| {
-                        self.layers.record_plain_backward_input(
-                            rec,
-                            &shape,
-                            Activation::Relu,
-                            at(&acts.outputs[k], 0),
-                            at(&grads[slot], 0),
-                            d_x,
-                            acc,
-                            at(&self.packed, self.packed_offsets[i]),
-                        )
+                        let (y, d_y) = (at(&acts.outputs[k], 0), at(&grads[slot], 0));
+                        self.layers.record_plain_backward_input(rec, self.conv(&shape, i), y, d_y, d_x, acc)
                     });
                 }
                 Op::Pool => self.pool.record_backward(

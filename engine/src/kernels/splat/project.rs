@@ -1,7 +1,7 @@
 //! EWA projection of 3D Gaussians to the image plane, and its adjoint to the 3D means and
 //! covariances (DESIGN §6; the CPU reference is [`super::project_cpu`]).
 //!
-//! - Inputs: `means` planar `[3][N]`, `covariances` planar `[6][N]` as
+//! - Inputs ([`Geometry`]): `means` planar `[3][N]`, `covariances` planar `[6][N]` as
 //!   `(xx, xy, xz, yy, yz, zz)`, a [`ProjectCamera`].
 //! - Outputs ([`Projection`]): `means2d [N][2]` pixels, `conics [N][3]` `(a, b, c)` with
 //!   `σ = ½(a·dx² + c·dy²) + b·dx·dy`, `depths [N]` camera z, `radii [N][2]` i32 (`(0, 0)` =

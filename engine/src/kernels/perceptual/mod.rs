@@ -23,7 +23,7 @@ pub mod weights;
 
 use crate::kernel::Kernel;
 use crate::kernels::nn::layer::At;
-use crate::kernels::{as_u32, groups_for};
+use crate::kernels::{as_u32, groups_for, kernels};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
@@ -45,6 +45,42 @@ pub struct ImageGrad<'a> {
     pub scale: f32,
     /// Add instead of overwrite.
     pub accumulate: bool,
+}
+
+/// The two `[3][h][w]` images a perceptual loss compares; the gradient is to `image`.
+#[derive(Debug, Clone, Copy)]
+pub struct ImagePair<'a> {
+    /// The rendered image.
+    pub image: At<'a>,
+    /// What it is compared with.
+    pub target: At<'a>,
+    /// Rows.
+    pub h: usize,
+    /// Columns.
+    pub w: usize,
+}
+
+impl<'a> ImagePair<'a> {
+    /// `image` and `target`, both `[3][h][w]`.
+    pub fn new(image: At<'a>, target: At<'a>, h: usize, w: usize) -> Self {
+        Self { image, target, h, w }
+    }
+}
+
+/// Where a perceptual loss goes: its value to `value[0]` and, with `grad`, its gradient.
+#[derive(Debug, Clone, Copy)]
+pub struct LossOut<'a> {
+    /// One float.
+    pub value: At<'a>,
+    /// The image gradient, or none for the value alone.
+    pub grad: Option<ImageGrad<'a>>,
+}
+
+impl<'a> LossOut<'a> {
+    /// The value to `value`, and with `grad` the gradient.
+    pub fn new(value: At<'a>, grad: Option<ImageGrad<'a>>) -> Self {
+        Self { value, grad }
+    }
 }
 
 /// A per-channel map of `[3][H][W]` images, `x ↦ (clamp ? clamp(x, 0, 1) : x)·mul[c] + add[c]`
@@ -154,15 +190,10 @@ pub fn down_filter(s: usize) -> (usize, f32, usize) {
 
 impl PercKernels {
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self {
-            affine: Kernel::new(ctx, &PERC_AFFINE)?,
-            affine_backward: Kernel::new(ctx, &PERC_AFFINE_BACKWARD)?,
-            tap_lpips: Kernel::new(ctx, &PERC_TAP_LPIPS)?,
-            tap_l1: Kernel::new(ctx, &PERC_TAP_L1)?,
-            reduce: Kernel::new(ctx, &PERC_REDUCE)?,
-            down: Kernel::new(ctx, &PERC_DOWN)?,
-            down_backward: Kernel::new(ctx, &PERC_DOWN_BACKWARD)?,
-        })
+        let [affine, affine_backward] = kernels(ctx, [&PERC_AFFINE, &PERC_AFFINE_BACKWARD])?;
+        let [tap_lpips, tap_l1, reduce] = kernels(ctx, [&PERC_TAP_LPIPS, &PERC_TAP_L1, &PERC_REDUCE])?;
+        let [down, down_backward] = kernels(ctx, [&PERC_DOWN, &PERC_DOWN_BACKWARD])?;
+        Ok(Self { affine, affine_backward, tap_lpips, tap_l1, reduce, down, down_backward })
     }
 
     fn affine_params(hw: usize, mul: [f32; 3], add: [f32; 3], flags: u32) -> PercParams {

@@ -24,18 +24,7 @@ fn fixture() -> &'static (Dataset, AvatarFile) {
     FIXTURE.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("texavatars-host-frame-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let synth = SynthConfig {
-            width: 48,
-            height: 40,
-            train_frames: 2,
-            free_frames: 1,
-            seed: 11,
-            ssaa: 1,
-            texture_size: 64,
-            columns: 40,
-            rows: 32,
-            threads: 0,
-        };
+        let synth = SynthConfig::thumbnail(48, 40);
         texavatars::synth::generate(&synth, &dir).unwrap();
         let ds = texavatars::dataset::load(&dir).unwrap();
         let gpu = gpu();

@@ -68,6 +68,25 @@ impl Default for SynthConfig {
     }
 }
 
+impl SynthConfig {
+    /// The smallest head the host-frame tests render: two training frames and one free frame of
+    /// `width × height` at one sample per pixel, a 64² texture and a 40 × 32 mesh, seed 11.
+    pub const fn thumbnail(width: u32, height: u32) -> Self {
+        SynthConfig {
+            width,
+            height,
+            train_frames: 2,
+            free_frames: 1,
+            seed: 11,
+            ssaa: 1,
+            texture_size: 64,
+            columns: 40,
+            rows: 32,
+            threads: 0,
+        }
+    }
+}
+
 /// The procedural head: rest mesh, UVs, rig and texture.
 #[derive(Clone, Debug)]
 pub struct HeadModel {

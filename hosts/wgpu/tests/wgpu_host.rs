@@ -19,18 +19,7 @@ use texavatars::train::Trainer;
 use texavatars_wgpu_host::scene::{clip_from_camera, world_to_camera, Cuboid, Floor, Scene};
 use texavatars_wgpu_host::{Compositor, FrameOutput, HostOptions, WgpuHost, DEPTH_FAR, DEPTH_NEAR};
 
-const SYNTH: SynthConfig = SynthConfig {
-    width: 64,
-    height: 48,
-    train_frames: 2,
-    free_frames: 1,
-    seed: 11,
-    ssaa: 1,
-    texture_size: 64,
-    columns: 40,
-    rows: 32,
-    threads: 0,
-};
+const SYNTH: SynthConfig = SynthConfig::thumbnail(64, 48);
 
 /// The composite's tolerance on the `Rgba32Float` target: the pass computes
 /// `a + (1 − α)·host` in float32 like the CPU, up to a fused multiply-add (half an ulp of 1).

@@ -3,16 +3,9 @@
 #ifndef FLAGS_GEMM_GLSL
 #define FLAGS_GEMM_GLSL
 
-// The kernel's input is an upstream gradient: multiply it by the layer's activation derivative, read from the layer's output (sign(y) = sign(pre-activation) for slope > 0).
-const uint FLAG_INPUT_GRAD = 1u;
-// Add to the output instead of overwriting it.
-const uint FLAG_ACCUMULATE = 2u;
-// Add one bias per output channel.
-const uint FLAG_BIAS_TIED = 4u;
-// Add one bias per output element.
-const uint FLAG_BIAS_UNTIED = 8u;
-// Apply LeakyReLU(slope) to the output (slope 1: identity, 0: ReLU).
-const uint FLAG_ACTIVATE = 32u;
+// The bits shared with other families.
+#include "flags_layer.glsl"
+
 // Packing: multiply by the weight-norm scale g/|v| of the GEMM's output channel n ...
 const uint FLAG_SCALE_OUT = 64u;
 // ... or of its input channel c (adjoint passes).

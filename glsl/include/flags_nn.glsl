@@ -3,18 +3,11 @@
 #ifndef FLAGS_NN_GLSL
 #define FLAGS_NN_GLSL
 
-// The input is an upstream gradient: multiply it by the layer's LeakyReLU derivative, read from the layer's output (sign(y) = sign(pre-activation) for a positive slope).
-const uint FLAG_INPUT_GRAD = 1u;
-// Add to the output instead of overwriting it (fan-out of an activation in the backward pass).
-const uint FLAG_ACCUMULATE = 2u;
-// Add one bias per output channel.
-const uint FLAG_BIAS_TIED = 4u;
-// Add one bias per output element.
-const uint FLAG_BIAS_UNTIED = 8u;
+// The bits shared with other families.
+#include "flags_layer.glsl"
+
 // The weight-norm scale g[c]/|v| belongs to the kernel's input channel (adjoint passes).
 const uint FLAG_SCALE_IN = 16u;
-// Apply LeakyReLU(slope) to the output (slope 1 is the identity).
-const uint FLAG_ACTIVATE = 32u;
 // Per-channel reductions by one invocation per channel instead of one workgroup per channel.
 const uint FLAG_THREAD_PER_CHANNEL = 64u;
 

@@ -4,8 +4,12 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// The workspace root, from the manifest directory cargo gives the test when it runs it (the
+/// compile-time one may name another checkout whose build the shared target directory reused).
 fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask is one level below the root").to_path_buf()
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| env!("CARGO_MANIFEST_DIR").into(), PathBuf::from);
+    manifest.parent().expect("xtask is one level below the root").to_path_buf()
 }
 
 fn copy_dir(from: &Path, to: &Path) {

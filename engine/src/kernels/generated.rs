@@ -2989,8 +2989,20 @@ spec_constants! {
     }
 }
 
+// Bits of `flags` the decoder-layer kernels (NnParams) and the GEMM kernels (GemmParams) share, with the same meaning in both. (glsl/include/flags_layer.glsl)
+/// The kernel's input is an upstream gradient: multiply it by the layer's LeakyReLU derivative, read from the layer's output (sign(y) = sign(pre-activation) for a positive slope).
+pub const LAYER_FLAG_INPUT_GRAD: u32 = 1;
+/// Add to the output instead of overwriting it (fan-out of an activation in the backward pass).
+pub const LAYER_FLAG_ACCUMULATE: u32 = 2;
+/// Add one bias per output channel.
+pub const LAYER_FLAG_BIAS_TIED: u32 = 4;
+/// Add one bias per output element.
+pub const LAYER_FLAG_BIAS_UNTIED: u32 = 8;
+/// Apply LeakyReLU(slope) to the output (slope 1: the identity, 0: ReLU).
+pub const LAYER_FLAG_ACTIVATE: u32 = 32;
+
 // Bits of `flags` in NnParams (glsl/nn/nn_params.glsl): the decoder-layer kernels. (glsl/include/flags_nn.glsl)
-/// The input is an upstream gradient: multiply it by the layer's LeakyReLU derivative, read from the layer's output (sign(y) = sign(pre-activation) for a positive slope).
+/// The kernel's input is an upstream gradient: multiply it by the layer's LeakyReLU derivative, read from the layer's output (sign(y) = sign(pre-activation) for a positive slope).
 pub const NN_FLAG_INPUT_GRAD: u32 = 1;
 /// Add to the output instead of overwriting it (fan-out of an activation in the backward pass).
 pub const NN_FLAG_ACCUMULATE: u32 = 2;
@@ -2998,23 +3010,23 @@ pub const NN_FLAG_ACCUMULATE: u32 = 2;
 pub const NN_FLAG_BIAS_TIED: u32 = 4;
 /// Add one bias per output element.
 pub const NN_FLAG_BIAS_UNTIED: u32 = 8;
+/// Apply LeakyReLU(slope) to the output (slope 1: the identity, 0: ReLU).
+pub const NN_FLAG_ACTIVATE: u32 = 32;
 /// The weight-norm scale g[c]/|v| belongs to the kernel's input channel (adjoint passes).
 pub const NN_FLAG_SCALE_IN: u32 = 16;
-/// Apply LeakyReLU(slope) to the output (slope 1 is the identity).
-pub const NN_FLAG_ACTIVATE: u32 = 32;
 /// Per-channel reductions by one invocation per channel instead of one workgroup per channel.
 pub const NN_FLAG_THREAD_PER_CHANNEL: u32 = 64;
 
 // Bits of `flags` in GemmParams (glsl/nn/gemm_params.glsl): the GEMM kernels. (glsl/include/flags_gemm.glsl)
-/// The kernel's input is an upstream gradient: multiply it by the layer's activation derivative, read from the layer's output (sign(y) = sign(pre-activation) for slope > 0).
+/// The kernel's input is an upstream gradient: multiply it by the layer's LeakyReLU derivative, read from the layer's output (sign(y) = sign(pre-activation) for a positive slope).
 pub const GEMM_FLAG_INPUT_GRAD: u32 = 1;
-/// Add to the output instead of overwriting it.
+/// Add to the output instead of overwriting it (fan-out of an activation in the backward pass).
 pub const GEMM_FLAG_ACCUMULATE: u32 = 2;
 /// Add one bias per output channel.
 pub const GEMM_FLAG_BIAS_TIED: u32 = 4;
 /// Add one bias per output element.
 pub const GEMM_FLAG_BIAS_UNTIED: u32 = 8;
-/// Apply LeakyReLU(slope) to the output (slope 1: identity, 0: ReLU).
+/// Apply LeakyReLU(slope) to the output (slope 1: the identity, 0: ReLU).
 pub const GEMM_FLAG_ACTIVATE: u32 = 32;
 /// Packing: multiply by the weight-norm scale g/|v| of the GEMM's output channel n ...
 pub const GEMM_FLAG_SCALE_OUT: u32 = 64;
@@ -3039,18 +3051,23 @@ pub const PHOTOMETRIC_FLAG_ACCUMULATE: u32 = 1;
 
 /// Every flag: `(generated GLSL header, GLSL name, value)`.
 pub const FLAGS: &[(&str, &str, u32)] = &[
-    ("flags_nn.glsl", "FLAG_INPUT_GRAD", NN_FLAG_INPUT_GRAD),
-    ("flags_nn.glsl", "FLAG_ACCUMULATE", NN_FLAG_ACCUMULATE),
-    ("flags_nn.glsl", "FLAG_BIAS_TIED", NN_FLAG_BIAS_TIED),
-    ("flags_nn.glsl", "FLAG_BIAS_UNTIED", NN_FLAG_BIAS_UNTIED),
+    ("flags_layer.glsl", "FLAG_INPUT_GRAD", LAYER_FLAG_INPUT_GRAD),
+    ("flags_layer.glsl", "FLAG_ACCUMULATE", LAYER_FLAG_ACCUMULATE),
+    ("flags_layer.glsl", "FLAG_BIAS_TIED", LAYER_FLAG_BIAS_TIED),
+    ("flags_layer.glsl", "FLAG_BIAS_UNTIED", LAYER_FLAG_BIAS_UNTIED),
+    ("flags_layer.glsl", "FLAG_ACTIVATE", LAYER_FLAG_ACTIVATE),
+    ("flags_layer.glsl", "FLAG_INPUT_GRAD", NN_FLAG_INPUT_GRAD),
+    ("flags_layer.glsl", "FLAG_ACCUMULATE", NN_FLAG_ACCUMULATE),
+    ("flags_layer.glsl", "FLAG_BIAS_TIED", NN_FLAG_BIAS_TIED),
+    ("flags_layer.glsl", "FLAG_BIAS_UNTIED", NN_FLAG_BIAS_UNTIED),
+    ("flags_layer.glsl", "FLAG_ACTIVATE", NN_FLAG_ACTIVATE),
     ("flags_nn.glsl", "FLAG_SCALE_IN", NN_FLAG_SCALE_IN),
-    ("flags_nn.glsl", "FLAG_ACTIVATE", NN_FLAG_ACTIVATE),
     ("flags_nn.glsl", "FLAG_THREAD_PER_CHANNEL", NN_FLAG_THREAD_PER_CHANNEL),
-    ("flags_gemm.glsl", "FLAG_INPUT_GRAD", GEMM_FLAG_INPUT_GRAD),
-    ("flags_gemm.glsl", "FLAG_ACCUMULATE", GEMM_FLAG_ACCUMULATE),
-    ("flags_gemm.glsl", "FLAG_BIAS_TIED", GEMM_FLAG_BIAS_TIED),
-    ("flags_gemm.glsl", "FLAG_BIAS_UNTIED", GEMM_FLAG_BIAS_UNTIED),
-    ("flags_gemm.glsl", "FLAG_ACTIVATE", GEMM_FLAG_ACTIVATE),
+    ("flags_layer.glsl", "FLAG_INPUT_GRAD", GEMM_FLAG_INPUT_GRAD),
+    ("flags_layer.glsl", "FLAG_ACCUMULATE", GEMM_FLAG_ACCUMULATE),
+    ("flags_layer.glsl", "FLAG_BIAS_TIED", GEMM_FLAG_BIAS_TIED),
+    ("flags_layer.glsl", "FLAG_BIAS_UNTIED", GEMM_FLAG_BIAS_UNTIED),
+    ("flags_layer.glsl", "FLAG_ACTIVATE", GEMM_FLAG_ACTIVATE),
     ("flags_gemm.glsl", "FLAG_SCALE_OUT", GEMM_FLAG_SCALE_OUT),
     ("flags_gemm.glsl", "FLAG_SCALE_IN", GEMM_FLAG_SCALE_IN),
     ("flags_perceptual.glsl", "PERC_ACCUMULATE", PERC_ACCUMULATE),

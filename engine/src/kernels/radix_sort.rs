@@ -23,7 +23,7 @@
 //! - n is limited to what one binding can cover: `maxStorageBufferRange / 4` pairs (32 Mi on
 //!   lavapipe, 1 Gi on NVIDIA); half that for 64-bit keys.
 
-use crate::buffer::{Buffer, BufferRange};
+use crate::buffer::{Buffer, BufferRange, MemoryKind};
 use crate::kernel::{Kernel, KernelDecl};
 use crate::recorder::{bind, Recorder};
 use crate::{Capabilities, Context, DeviceProfile, Result};
@@ -167,6 +167,32 @@ mod sealed {
     pub trait Sealed {}
     impl Sealed for u32 {}
     impl Sealed for u64 {}
+}
+
+/// A sort's own buffers, owned by whoever sorts: the `u32` pairs it reads and the keys it writes,
+/// sized once. The sorted values stay the owner's field, since they are what its later passes
+/// read; [`SortStage::io`] pairs them with these.
+#[derive(Debug)]
+pub struct SortStage {
+    /// Keys to sort.
+    pub keys_in: Buffer<u32>,
+    /// The value of each key.
+    pub values_in: Buffer<u32>,
+    /// Sorted keys.
+    pub keys_out: Buffer<u32>,
+}
+
+impl SortStage {
+    /// Device-local buffers of `len` pairs, named `[keys_in, values_in, keys_out]`.
+    pub fn new(ctx: &Context, len: usize, names: [&str; 3]) -> Result<Self> {
+        let [keys_in, values_in, keys_out] = names.map(|name| Buffer::new(ctx, len, MemoryKind::DeviceLocal, name));
+        Ok(Self { keys_in: keys_in?, values_in: values_in?, keys_out: keys_out? })
+    }
+
+    /// The sort from these buffers into `values_out`.
+    pub fn io<'a>(&'a self, values_out: &'a Buffer<u32>) -> SortIo<'a, u32> {
+        SortIo::new(&self.keys_in, &self.values_in, &self.keys_out, values_out)
+    }
 }
 
 /// The four buffers of a sort: pairs read from `keys_in` and `values_in`, written sorted to

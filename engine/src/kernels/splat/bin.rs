@@ -30,7 +30,7 @@ use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::Kernel;
 use crate::kernels::dispatch_args::DispatchArgs;
 use crate::kernels::fill::Fill;
-use crate::kernels::radix_sort::{RadixSort, SortIo};
+use crate::kernels::radix_sort::{RadixSort, SortStage};
 use crate::kernels::scan::ExclusiveScan;
 use crate::kernels::{as_u32, groups_for, kernels, GpuCount, ELEMENTWISE_WORKGROUP};
 use crate::recorder::{bind, Recorder};
@@ -172,19 +172,16 @@ pub struct Bins {
     tiles_y: u32,
     width: u32,
     height: u32,
-    depth_keys: Buffer<u32>,
-    order_in: Buffer<u32>,
-    depth_keys_sorted: Buffer<u32>,
+    depth_sort: SortStage,
     /// Gaussians in (depth, index) order.
     pub order: Buffer<u32>,
     /// Tiles touched by Gaussian `order[i]`.
     pub touched_sorted: Buffer<u32>,
     /// Exclusive scan of `touched_sorted`: the first emission slot of Gaussian `order[i]`.
     pub offsets: Buffer<u32>,
-    tile_keys: Buffer<u32>,
+    /// Keys, emission slots and sorted keys of the tile sort (its values out: `sorted_slots`).
+    tile_sort: SortStage,
     emit_ids: Buffer<u32>,
-    slots: Buffer<u32>,
-    tile_keys_sorted: Buffer<u32>,
     /// Emission slot of each sorted entry (module docs); the first `min(total, capacity)` are valid.
     pub sorted_slots: Buffer<u32>,
     /// Gaussian ids, sorted by (tile, depth, index); the first `min(total, capacity)` are valid.
@@ -228,16 +225,12 @@ impl Bins {
             tiles_y,
             width,
             height,
-            depth_keys: new(n, "bin depth keys")?,
-            order_in: new(n, "bin order in")?,
-            depth_keys_sorted: new(n, "bin depth keys sorted")?,
+            depth_sort: SortStage::new(ctx, n, ["bin depth keys", "bin order in", "bin depth keys sorted"])?,
             order: new(n, "bin depth order")?,
             touched_sorted: new(n, "bin tiles touched (depth order)")?,
             offsets: new(n, "bin offsets")?,
-            tile_keys: new(cap, "bin tile keys")?,
+            tile_sort: SortStage::new(ctx, cap, ["bin tile keys", "bin emission slots", "bin tile keys sorted"])?,
             emit_ids: new(cap, "bin emitted ids")?,
-            slots: new(cap, "bin emission slots")?,
-            tile_keys_sorted: new(cap, "bin tile keys sorted")?,
             sorted_slots: new(cap, "bin sorted slots")?,
             sorted_ids: new(cap, "bin sorted ids")?,
             tile_ranges: new(2 * (tiles_x * tiles_y).max(1) as usize, "bin tile ranges")?,
@@ -318,12 +311,15 @@ impl TileBinning {
         let groups = groups_for(n, ELEMENTWISE_WORKGROUP as usize);
         rec.dispatch(
             &self.keys,
-            &[bind("Depths", &projection.depths), bind("DepthKeys", &bins.depth_keys), bind("Order", &bins.order_in)],
+            &[
+                bind("Depths", &projection.depths),
+                bind("DepthKeys", &bins.depth_sort.keys_in),
+                bind("Order", &bins.depth_sort.values_in),
+            ],
             &params,
             groups,
         );
-        let depth_sort = SortIo::new(&bins.depth_keys, &bins.order_in, &bins.depth_keys_sorted, &bins.order);
-        self.sort.record(rec, depth_sort, n, 32, &bins.sort_scratch);
+        self.sort.record(rec, bins.depth_sort.io(&bins.order), n, 32, &bins.sort_scratch);
         let footprint = [
             bind("Means2d", &projection.means2d),
             bind("Radii", &projection.radii),
@@ -349,18 +345,18 @@ impl TileBinning {
         let mut emit = footprint.to_vec();
         emit.extend([
             bind("Offsets", &bins.offsets),
-            bind("TileKeys", &bins.tile_keys),
+            bind("TileKeys", &bins.tile_sort.keys_in),
             bind("EmitIds", &bins.emit_ids),
-            bind("Slots", &bins.slots),
+            bind("Slots", &bins.tile_sort.values_in),
         ]);
         rec.dispatch(&self.emit, &emit, &params, groups);
         let count = GpuCount::new(bins.intersections.whole(), bins.capacity);
-        let tile_sort = SortIo::new(&bins.tile_keys, &bins.slots, &bins.tile_keys_sorted, &bins.sorted_slots);
+        let tile_sort = bins.tile_sort.io(&bins.sorted_slots);
         self.sort.record_indirect(rec, tile_sort, count, tile_key_bits(tiles), &bins.sort_scratch);
         self.dispatch_args.record(rec, count, ELEMENTWISE_WORKGROUP, bins.args.whole());
         let ranges = [
             bind("Count", &bins.intersections),
-            bind("TileKeys", &bins.tile_keys_sorted),
+            bind("TileKeys", &bins.tile_sort.keys_out),
             bind("TileRanges", &bins.tile_ranges),
             bind("SortedSlots", &bins.sorted_slots),
             bind("EmitIds", &bins.emit_ids),

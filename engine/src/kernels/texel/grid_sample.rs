@@ -17,7 +17,7 @@
 use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::Kernel;
 use crate::kernels::fill::Fill;
-use crate::kernels::radix_sort::{RadixSort, SortIo};
+use crate::kernels::radix_sort::{RadixSort, SortStage};
 use crate::kernels::{as_u32, dispatch_elementwise, kernels};
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
@@ -148,12 +148,10 @@ pub fn grid_sample_backward_cpu(
 /// built on the GPU by [`GridSample::record_inverse`], read by [`GridSample::record_backward`].
 #[derive(Debug)]
 pub struct GridSampleInverse {
-    height: usize,
-    width: usize,
-    n: usize,
-    keys: Buffer<u32>,
-    entries: Buffer<u32>,
-    sorted_keys: Buffer<u32>,
+    /// `(height, width, points)`.
+    dims: (usize, usize, usize),
+    /// Texel keys, entries and sorted keys (the sort's values out: `sorted_entries`).
+    sort: SortStage,
     /// `[4N]`: entries `4·point + corner` (corner `2·dy + dx`), sorted by texel, then entry.
     pub sorted_entries: Buffer<u32>,
     /// `[H·W][2]`: `[first, end)` into [`GridSampleInverse::sorted_entries`] per texel.
@@ -167,12 +165,12 @@ impl GridSampleInverse {
         let entries = (4 * n).max(1);
         let new = |len: usize, name: &str| Buffer::<u32>::new(ctx, len.max(1), MemoryKind::DeviceLocal, name);
         Ok(Self {
-            height,
-            width,
-            n,
-            keys: new(entries, "grid sample inverse keys")?,
-            entries: new(entries, "grid sample inverse entries")?,
-            sorted_keys: new(entries, "grid sample inverse sorted keys")?,
+            dims: (height, width, n),
+            sort: SortStage::new(
+                ctx,
+                entries,
+                ["grid sample inverse keys", "grid sample inverse entries", "grid sample inverse sorted keys"],
+            )?,
             sorted_entries: new(entries, "grid sample inverse sorted entries")?,
             texel_ranges: new(2 * height * width, "grid sample inverse texel ranges")?,
             sort_scratch: new(sampler.sort.scratch_requirements(entries), "grid sample inverse sort scratch")?,
@@ -181,7 +179,7 @@ impl GridSampleInverse {
 
     /// `(height, width, points)` this inverse serves.
     pub fn dims(&self) -> (usize, usize, usize) {
-        (self.height, self.width, self.n)
+        self.dims
     }
 }
 
@@ -243,11 +241,12 @@ impl GridSample {
             return;
         }
         let params = Self::params(MapShape { channels: 0, height, width }, n);
-        let keys = [bind("Points", points), bind("Keys", &inverse.keys), bind("Entries", &inverse.entries)];
+        let keys =
+            [bind("Points", points), bind("Keys", &inverse.sort.keys_in), bind("Entries", &inverse.sort.values_in)];
         dispatch_elementwise(rec, &self.inverse_keys, &keys, &params, 4 * n);
-        let io = SortIo::new(&inverse.keys, &inverse.entries, &inverse.sorted_keys, &inverse.sorted_entries);
+        let io = inverse.sort.io(&inverse.sorted_entries);
         self.sort.record(rec, io, 4 * n, texel_key_bits(texels), &inverse.sort_scratch);
-        let ranges = [bind("Keys", &inverse.sorted_keys), bind("TexelRanges", &inverse.texel_ranges)];
+        let ranges = [bind("Keys", &inverse.sort.keys_out), bind("TexelRanges", &inverse.texel_ranges)];
         dispatch_elementwise(rec, &self.inverse_ranges, &ranges, &params, 4 * n);
     }
 

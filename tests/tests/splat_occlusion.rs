@@ -91,7 +91,7 @@ fn render(gpu: &Gpu, k: &Rasterize, s: &Scene, host: Option<(&[f32], DepthConven
         binning.record(rec, &projection, &opacities, n, &bins);
         match (&host_buffer, host) {
             (Some(depth), Some((_, convention))) => {
-                k.record_occluded(rec, &bins, &inputs, &out, &HostDepthPlane { depth, convention })
+                k.record_behind(rec, &bins, &inputs, &out, Some(&HostDepthPlane { depth, convention }))
             }
             _ => k.record(rec, &bins, &inputs, &out),
         }

@@ -1,4 +1,4 @@
-//! A host's depth buffer as the occluding rasterizer reads it ([`super::rasterize::Rasterize::record_occluded`]).
+//! A host's depth buffer as the occluding rasterizer reads it ([`super::rasterize::Rasterize::record_behind`]).
 //!
 //! - Input: `[H][W]` floats, one per pixel of the render, in the host's convention
 //!   ([`DepthConvention`]): linear view depth, or a perspective depth-buffer value `d ∈ [0, 1]`

@@ -135,7 +135,7 @@ impl Rasterize {
         })
     }
 
-    /// Adds the forward pipelines behind a host's depth buffer ([`Rasterize::record_occluded`]),
+    /// Adds the forward pipelines behind a host's depth buffer ([`Rasterize::record_behind`]),
     /// built for [`RasterFormat::RGB_DEPTH`] only (the occlusion test reads each Gaussian's depth).
     pub fn with_occlusion(mut self, ctx: &Context) -> Result<Self> {
         assert_eq!(self.format, RasterFormat::RGB_DEPTH, "occlusion by a host's depth is built for RGB with depth");
@@ -289,24 +289,13 @@ impl Rasterize {
 
     /// Records the forward render of `bins` into `out`.
     pub fn record(&self, rec: &mut Recorder, bins: &Bins, inputs: &RasterInputs<'_>, out: &RasterOutputs) {
-        self.record_forward(rec, bins, inputs, out, None);
+        self.record_behind(rec, bins, inputs, out, None);
     }
 
-    /// [`Rasterize::record`] behind the host's depth plane `host` (the render's size): a
+    /// [`Rasterize::record`] behind the host's depth plane `host` (`Some`, the render's size): a
     /// Gaussian behind the host's surface at a pixel does not contribute there
-    /// ([`super::host_depth`]). Forward only; needs [`Rasterize::with_occlusion`].
-    pub fn record_occluded(
-        &self,
-        rec: &mut Recorder,
-        bins: &Bins,
-        inputs: &RasterInputs<'_>,
-        out: &RasterOutputs,
-        host: &HostDepthPlane<'_>,
-    ) {
-        self.record_forward(rec, bins, inputs, out, Some(host));
-    }
-
-    fn record_forward(
+    /// ([`super::host_depth`]). Forward only; a plane needs [`Rasterize::with_occlusion`].
+    pub fn record_behind(
         &self,
         rec: &mut Recorder,
         bins: &Bins,

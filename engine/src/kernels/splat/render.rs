@@ -103,7 +103,7 @@ impl Splatter {
     }
 
     /// [`Splatter::record_forward`] behind a host's depth plane (`Some`): Gaussians behind the
-    /// host's surface at a pixel do not contribute there ([`Rasterize::record_occluded`]; the
+    /// host's surface at a pixel do not contribute there ([`Rasterize::record_behind`]; the
     /// rasterizer must be built [`Rasterize::with_occlusion`]). Forward only.
     pub fn record_forward_behind(
         &self,
@@ -125,9 +125,8 @@ impl Splatter {
             self.binning.record(rec, &frame.projection, scene.opacities, scene.n, &frame.bins)
         });
         let inputs = scene.raster_inputs(&frame.projection);
-        rec.scope("splat.rasterize", |rec| match host {
-            None => self.rasterize.record(rec, &frame.bins, &inputs, &frame.outputs),
-            Some(host) => self.rasterize.record_occluded(rec, &frame.bins, &inputs, &frame.outputs, host),
+        rec.scope("splat.rasterize", |rec| {
+            self.rasterize.record_behind(rec, &frame.bins, &inputs, &frame.outputs, host)
         });
     }
 

@@ -17,7 +17,7 @@
 use engine::ash::vk;
 use engine::kernels::splat::composite::CompositeOutputs;
 use engine::kernels::splat::host_depth::{DepthConvention, HostDepthPlane};
-use engine::kernels::splat::pack_rgba::{PackRgba, RgbaTexels};
+use engine::kernels::splat::pack_rgba::{PackRgba, PlanarImage, RgbaTexels};
 use engine::{Buffer, Context, HostImage, MemoryKind, Recorder};
 
 use crate::error::{AvatarError, Result};
@@ -132,7 +132,7 @@ impl HostIo {
         let pixels = outputs.pixels;
         if let Some((image, format)) = texels {
             rec.scope("target.colour", |rec| {
-                self.pack.record(rec, &outputs.rgba, pixels, format, &self.texels);
+                self.pack.record(rec, PlanarImage { planes: &outputs.rgba, pixels }, format, &self.texels);
                 rec.copy_buffer_to_host_image(self.texels.range(0, format.words_per_pixel() * pixels), image);
             });
         }

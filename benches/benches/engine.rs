@@ -15,7 +15,7 @@ use engine::kernels::model::rgb8::{pack_rgb8, unpack_rgb8_cpu, UnpackRgb8};
 use engine::kernels::nn::layer::at;
 use engine::kernels::nn::pool::{max_pool_adjoint_cpu, max_pool_cpu, MaxPool, PoolShape};
 use engine::kernels::non_finite::{non_finite_cpu, NonFinite};
-use engine::kernels::present::{pack_cpu, ByteOrder, PresentPack};
+use engine::kernels::present::{pack_cpu, ByteOrder, PlanarImage, PresentPack};
 use engine::kernels::scan::{exclusive_scan_cpu, ExclusiveScan};
 use engine::kernels::splat::composite::{composite_cpu, Composite, CompositeOutputs};
 use engine::kernels::splat::pack_rgba::{pack_rgba_cpu, PackRgba, RgbaTexels};
@@ -185,7 +185,9 @@ fn image_kernels(
         (
             "present_pack",
             16.0 * pixels as f64,
-            gpu_times(ctx, 2, reps, |rec| pack.record(rec, &planar, pixels, ByteOrder::Bgra, &swapchain_words))?,
+            gpu_times(ctx, 2, reps, |rec| {
+                pack.record(rec, PlanarImage { planes: &planar, pixels }, ByteOrder::Bgra, &swapchain_words)
+            })?,
             Stats::of(&host_times(1, cpu_reps, || {
                 std::hint::black_box(pack_cpu(std::hint::black_box(&planar_host), ByteOrder::Bgra));
             })),
@@ -202,7 +204,7 @@ fn image_kernels(
             "pack_rgba16f",
             24.0 * pixels as f64,
             gpu_times(ctx, 2, reps, |rec| {
-                pack_rgba.record(rec, &composited.rgba, pixels, RgbaTexels::Half, &half_texels)
+                pack_rgba.record(rec, PlanarImage { planes: &composited.rgba, pixels }, RgbaTexels::Half, &half_texels)
             })?,
             Stats::of(&host_times(1, cpu_reps, || {
                 std::hint::black_box(pack_rgba_cpu(std::hint::black_box(&rgba_host), RgbaTexels::Half));

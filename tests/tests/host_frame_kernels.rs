@@ -7,7 +7,7 @@
 
 use engine::kernels::model::place::{place_cpu, Place};
 use engine::kernels::splat::composite::{composite_cpu, Composite, CompositeOutputs};
-use engine::kernels::splat::pack_rgba::{pack_rgba_cpu, to_half, PackRgba, RgbaTexels};
+use engine::kernels::splat::pack_rgba::{pack_rgba_cpu, to_half, PackRgba, PlanarImage, RgbaTexels};
 use engine::kernels::splat::rasterize::{RasterFormat, RasterOutputs};
 use engine::recorder::MAX_GROUPS_PER_ROW;
 use texavatars_tests::{alloc_holding, gpu, record_and_read, upload, Rng};
@@ -120,7 +120,9 @@ fn the_rgba_pack_matches_its_cpu_reference_at_edge_sizes() {
             let words = format.words_per_pixel() * n;
             // Three guard words past the texels keep their values.
             let dst = upload(&gpu, &vec![0xDEAD_BEEFu32; words + 3], "texels");
-            let [got] = record_and_read(&gpu, [&dst], |rec| pack.record(rec, &src, n, format, &dst));
+            let [got] = record_and_read(&gpu, [&dst], |rec| {
+                pack.record(rec, PlanarImage { planes: &src, pixels: n }, format, &dst)
+            });
             let want = pack_rgba_cpu(&rgba, format);
             // Ties (8-bit) and half rounding may land one step away on a GPU (the contract).
             let mut off = 0usize;

@@ -4,7 +4,7 @@
 //! the packed pixels are left alone. That the reference rounds as the PNG writers do is shown end
 //! to end by the viewer's test (a screenshot against `texavatars play`'s PNG).
 
-use engine::kernels::present::{pack_cpu, unpack_rgb8, ByteOrder, PresentPack};
+use engine::kernels::present::{pack_cpu, unpack_rgb8, ByteOrder, PlanarImage, PresentPack};
 use engine::recorder::MAX_GROUPS_PER_ROW;
 use texavatars_tests::{gpu, record_and_read, upload, Rng};
 
@@ -34,7 +34,9 @@ fn the_pack_matches_the_cpu_reference_at_edge_sizes() {
             // Three guard words past the pixels must keep their values.
             let guard = vec![0xDEAD_BEEFu32; n + 3];
             let dst = upload(&gpu, &guard, "pack pixels");
-            let [got] = record_and_read(&gpu, [&dst], |rec| pack.record(rec, &src, n, order, &dst));
+            let [got] = record_and_read(&gpu, [&dst], |rec| {
+                pack.record(rec, PlanarImage { planes: &src, pixels: n }, order, &dst)
+            });
             let want = pack_cpu(&data, order);
             // GPU float rounding at the exact ties may land one step away (stated in the kernel's
             // contract); everything else is bit-exact.

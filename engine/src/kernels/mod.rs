@@ -111,6 +111,16 @@ pub(crate) fn kernels<P: crate::PushConstants, const N: usize>(
     Ok(built.try_into().unwrap_or_else(|_| unreachable!("one kernel per declaration")))
 }
 
+/// The first `pixels` pixels of a planar float image: plane after plane from the buffer's
+/// start, each `pixels` floats long (what the pack kernels read).
+#[derive(Debug, Clone, Copy)]
+pub struct PlanarImage<'a> {
+    /// The planes.
+    pub planes: &'a crate::Buffer<f32>,
+    /// Pixels per plane.
+    pub pixels: usize,
+}
+
 /// A kernel that binds each plane of a planar buffer on its own ([`plane_binding`]), with the
 /// device's storage-buffer offset alignment those bindings start at.
 #[derive(Debug, Clone)]
@@ -141,5 +151,29 @@ impl<P: crate::PushConstants> PlanarKernel<P> {
         n: usize,
     ) -> [(crate::BufferRange<'a>, u32); K] {
         std::array::from_fn(|k| self.plane(buffer, k, n))
+    }
+
+    /// Records a pack kernel over the pixels of `image` (present, RGBA pack): its first `K`
+    /// planes bound on their own as `Red`, `Green`, `Blue`, `Alpha` in turn, then `out`, the
+    /// words it writes; `params` gets each plane's offset in its binding.
+    pub fn record_pack<const K: usize>(
+        &self,
+        rec: &mut crate::Recorder,
+        image: PlanarImage<'_>,
+        out: crate::recorder::Bind<'_>,
+        params: impl FnOnce([u32; K]) -> P,
+    ) {
+        let PlanarImage { planes, pixels } = image;
+        planes.assert_holds(K * pixels, format_args!("the {K} planes of a pack of {pixels} pixels"));
+        if pixels == 0 {
+            return;
+        }
+        let planes: [_; K] = self.planes(planes, pixels);
+        let names = ["Red", "Green", "Blue", "Alpha"];
+        let mut binds: Vec<_> =
+            planes.iter().zip(names).map(|(&(plane, _), name)| crate::recorder::bind(name, plane)).collect();
+        binds.push(out);
+        let params = params(planes.map(|(_, offset)| offset));
+        rec.dispatch(&self.kernel, &binds, &params, groups_for(pixels, ELEMENTWISE_WORKGROUP as usize));
     }
 }

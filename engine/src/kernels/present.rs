@@ -15,7 +15,9 @@ use crate::buffer::Buffer;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::{as_u32, groups_for, PlanarKernel, ELEMENTWISE_WORKGROUP};
+use super::{as_u32, PlanarKernel};
+
+pub use super::PlanarImage;
 
 pub use crate::kernels::generated::{PackParams, PRESENT_PACK};
 
@@ -76,35 +78,19 @@ impl PresentPack {
         Ok(Self { kernel: PlanarKernel::new(ctx, &PRESENT_PACK)? })
     }
 
-    /// Records `pixels[..n] = pack(image)` for the `n = pixel_count` pixels of the planar
+    /// Records `pixels[..n] = pack(image)` for the `n = image.pixels` pixels of the planar RGB
     /// `image` (`3n` floats read from its start).
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        image: &Buffer<f32>,
-        pixel_count: usize,
-        order: ByteOrder,
-        pixels: &Buffer<u32>,
-    ) {
-        image.assert_holds(3 * pixel_count, format_args!("the RGB planes of a present pack of {pixel_count} pixels"));
+    pub fn record(&self, rec: &mut Recorder, image: PlanarImage<'_>, order: ByteOrder, pixels: &Buffer<u32>) {
+        let pixel_count = image.pixels;
         pixels.assert_holds(pixel_count, format_args!("the words of a present pack of {pixel_count} pixels"));
-        if pixel_count == 0 {
-            return;
-        }
         // Each plane is its own binding (module docs), starting at the aligned element at or
         // before it.
-        let [(red, _), (green, green_offset), (blue, blue_offset)] = self.kernel.planes(image, pixel_count);
-        let params = PackParams {
+        let params = |[_, green_offset, blue_offset]: [u32; 3]| PackParams {
             pixel_count: as_u32(pixel_count, "present pack pixels"),
             blue_first: u32::from(order == ByteOrder::Bgra),
             green_offset,
             blue_offset,
         };
-        rec.dispatch(
-            &self.kernel.kernel,
-            &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Pixels", pixels)],
-            &params,
-            groups_for(pixel_count, ELEMENTWISE_WORKGROUP as usize),
-        );
+        self.kernel.record_pack(rec, image, bind("Pixels", pixels), params);
     }
 }

@@ -34,7 +34,7 @@ use ash::vk;
 use crate::buffer::{Buffer, MemoryKind};
 use crate::context::{Context, Shared};
 use crate::error::{Error, Result, VkContext};
-use crate::kernels::present::{ByteOrder, PresentPack};
+use crate::kernels::present::{ByteOrder, PlanarImage, PresentPack};
 use crate::recorder::Recorder;
 use format::{choose_format, choose_present_mode};
 pub use surface::PresentTarget;
@@ -283,7 +283,9 @@ impl Presenter {
     pub fn record_pack(&self, rec: &mut Recorder, frame: &PresentFrame, image: &Buffer<f32>) {
         let pixels = self.pixels.as_ref().expect("a chain with area has staging pixels");
         let n = frame.extent.0 as usize * frame.extent.1 as usize;
-        rec.scope("present.pack", |rec| self.pack.record(rec, image, n, self.order, pixels));
+        rec.scope("present.pack", |rec| {
+            self.pack.record(rec, PlanarImage { planes: image, pixels: n }, self.order, pixels)
+        });
     }
 }
 

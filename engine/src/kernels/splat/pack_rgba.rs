@@ -17,7 +17,9 @@ use crate::buffer::Buffer;
 use crate::recorder::{bind, Recorder};
 use crate::{Context, Result};
 
-use super::super::{as_u32, groups_for, PlanarKernel, ELEMENTWISE_WORKGROUP};
+use super::super::{as_u32, PlanarKernel};
+
+pub use super::super::PlanarImage;
 
 pub use crate::kernels::generated::{PackRgbaParams, PACK_RGBA16F, PACK_RGBA8};
 
@@ -121,39 +123,21 @@ impl PackRgba {
         Ok(Self { unorm8: PlanarKernel::new(ctx, &PACK_RGBA8)?, half: PlanarKernel::new(ctx, &PACK_RGBA16F)? })
     }
 
-    /// Records `texels[..] = pack(rgba)` for `pixel_count` pixels of the planar `rgba`.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        rgba: &Buffer<f32>,
-        pixel_count: usize,
-        format: RgbaTexels,
-        texels: &Buffer<u32>,
-    ) {
-        rgba.assert_holds(4 * pixel_count, format_args!("the RGBA planes of a pack of {pixel_count} pixels"));
+    /// Records `texels[..] = pack(rgba)` for the pixels of the planar RGBA `rgba`.
+    pub fn record(&self, rec: &mut Recorder, rgba: PlanarImage<'_>, format: RgbaTexels, texels: &Buffer<u32>) {
+        let pixel_count = rgba.pixels;
         let words = format.words_per_pixel() * pixel_count;
         texels.assert_holds(words, format_args!("the texels of a pack of {pixel_count} pixels"));
-        if pixel_count == 0 {
-            return;
-        }
         let kernel = match format {
             RgbaTexels::Unorm8 => &self.unorm8,
             RgbaTexels::Half => &self.half,
         };
-        let [(red, _), (green, green_offset), (blue, blue_offset), (alpha, alpha_offset)] =
-            kernel.planes(rgba, pixel_count);
-        let params = PackRgbaParams {
+        let params = |[_, green_offset, blue_offset, alpha_offset]: [u32; 4]| PackRgbaParams {
             pixel_count: as_u32(pixel_count, "packed pixels"),
             green_offset,
             blue_offset,
             alpha_offset,
         };
-        let words = texels.range(0, words);
-        rec.dispatch(
-            &kernel.kernel,
-            &[bind("Red", red), bind("Green", green), bind("Blue", blue), bind("Alpha", alpha), bind("Texels", words)],
-            &params,
-            groups_for(pixel_count, ELEMENTWISE_WORKGROUP as usize),
-        );
+        kernel.record_pack(rec, rgba, bind("Texels", texels.range(0, words)), params);
     }
 }

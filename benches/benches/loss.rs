@@ -32,15 +32,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let grad = Buffer::<f32>::new(ctx, n, MemoryKind::DeviceLocal, "d_image")?;
         let images = LossImages { image: &image, target: &target, shape };
         // Leaves valid partial maps in scratch for the stages timed alone.
-        ctx.run(|rec| loss.record(rec, images, weights, &scratch, &values))?;
+        ctx.run(|rec| loss.record(rec, images.pass(weights, &scratch), &values))?;
         let tiles = Stats::of(&gpu_times(ctx, 2, reps, |rec| loss.record_tiles(rec, images, &scratch))?);
         let reduce =
             Stats::of(&gpu_times(ctx, 2, reps, |rec| loss.record_reduce(rec, shape, weights, &scratch, &values))?);
         let backward = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
-            loss.record_backward(rec, images, weights, &scratch, GradOutput::overwrite(&grad))
+            loss.record_backward(rec, images.pass(weights, &scratch), GradOutput::overwrite(&grad))
         })?);
         let total = Stats::of(&gpu_times(ctx, 2, reps, |rec| {
-            loss.record_loss_and_grad(rec, images, weights, &scratch, &values, GradOutput::overwrite(&grad))
+            loss.record_loss_and_grad(rec, images.pass(weights, &scratch), &values, GradOutput::overwrite(&grad))
         })?);
         let partials = 4 * PhotometricLoss::tile_count(shape);
         // Forward tiles: x, t in, three partial maps out. Adjoint: three maps, x, t in, grad out.

@@ -92,9 +92,7 @@ fn run(gpu: &Gpu, loss: &PhotometricLoss, case: &Case<'_>) -> Outcome {
     let [v, g] = record_and_read(gpu, [&b.values, &b.grad], |rec| {
         loss.record_loss_and_grad(
             rec,
-            b.images(),
-            case.weights,
-            &b.scratch,
+            b.images().pass(case.weights, &b.scratch),
             &b.values,
             GradOutput { grad: &b.grad, scale: case.scale, mode },
         )
@@ -362,9 +360,11 @@ fn forward_and_adjoint_recorded_separately_equal_the_combined_call() {
     let combined = run(&gpu, &loss, &Case::new(&image_data, &target_data, shape));
     let b = LossBuffers::new(&gpu, &loss, &image_data, &target_data, shape, None);
     let (scratch, values, grad) = (&b.scratch, &b.values, &b.grad);
-    gpu.run(|rec| loss.record(rec, b.images(), LossWeights::default(), scratch, values)).unwrap();
-    gpu.run(|rec| loss.record_backward(rec, b.images(), LossWeights::default(), scratch, GradOutput::overwrite(grad)))
-        .unwrap();
+    gpu.run(|rec| loss.record(rec, b.images().pass(LossWeights::default(), scratch), values)).unwrap();
+    gpu.run(|rec| {
+        loss.record_backward(rec, b.images().pass(LossWeights::default(), scratch), GradOutput::overwrite(grad))
+    })
+    .unwrap();
     let v = LossValues::from_slice(&gpu.download(values).unwrap());
     assert_eq!(v, combined.values);
     assert_eq!(gpu.download(grad).unwrap(), combined.grad);
@@ -388,9 +388,7 @@ fn caller_bug(
         eprintln!("expecting a panic: {what}");
         loss.record_loss_and_grad(
             rec,
-            LossImages { image: &image, target: &target, shape },
-            LossWeights::default(),
-            &scratch,
+            LossImages { image: &image, target: &target, shape }.pass(LossWeights::default(), &scratch),
             &values,
             GradOutput::overwrite(&grad),
         );
@@ -437,12 +435,14 @@ fn empty_image_panics() {
 #[should_panic(expected = "must not alias")]
 fn gradient_aliasing_the_image_panics() {
     record_aliased(|rec, loss, images, scratch| {
-        loss.record_backward(rec, images, LossWeights::default(), scratch, GradOutput::overwrite(images.image))
+        loss.record_backward(rec, images.pass(LossWeights::default(), scratch), GradOutput::overwrite(images.image))
     });
 }
 
 #[test]
 #[should_panic(expected = "the loss values \"scratch\" must not alias the loss scratch")]
 fn values_aliasing_the_scratch_panics() {
-    record_aliased(|rec, loss, images, scratch| loss.record(rec, images, LossWeights::default(), scratch, scratch));
+    record_aliased(|rec, loss, images, scratch| {
+        loss.record(rec, images.pass(LossWeights::default(), scratch), scratch)
+    });
 }

@@ -41,9 +41,11 @@ fn run_ssim(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     // Loss = 1 − SSIM, so d ssim / d image = −d loss / d image.
     let weights = LossWeights { l1: 0.0, ssim: 1.0 };
     let out = GradOutput { grad: &grad_b, scale: -d_ssim, mode: GradMode::Overwrite };
-    s.execute(shape.height * shape.width, &|rec| loss.record(rec, images, weights, &scratch_b, &values_b), &|rec| {
-        loss.record_backward(rec, images, weights, &scratch_b, out)
-    })?;
+    s.execute(
+        shape.height * shape.width,
+        &|rec| loss.record(rec, images.pass(weights, &scratch_b), &values_b),
+        &|rec| loss.record_backward(rec, images.pass(weights, &scratch_b), out),
+    )?;
     let values = download(s.ctx, &values_b, LOSS_VALUES)?;
     let mut o = Outputs::default();
     o.f32("ssim", vec![1], vec![values[2]]);

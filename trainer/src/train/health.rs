@@ -26,6 +26,7 @@
 
 use engine::{Buffer, Context, MemoryKind};
 
+use super::pipeline::ViewTarget;
 use super::trainer::Trainer;
 use crate::model::params::ModelParams;
 
@@ -107,7 +108,8 @@ impl Trainer {
         let perceptual = self.perceptual_at(first);
         // Slot 0 still holds the first iteration's target: nothing wrote the slots since.
         let target = self.data.targets.target_for(views[0], 0);
-        self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), views[0], target, perceptual);
+        let view = ViewTarget { view: views[0], target };
+        self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), view, perceptual);
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         let mut stage = None;
         for (name, buffer, len) in self.pipeline.stage_buffers(&self.model) {

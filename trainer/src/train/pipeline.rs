@@ -99,6 +99,16 @@ pub struct StepInputs<'a> {
     pub data: &'a ResidentData,
 }
 
+/// The training view a step renders and its packed target (what
+/// [`crate::model::targets::Targets::target_for`] gives for it).
+#[derive(Debug, Clone, Copy)]
+pub struct ViewTarget<'a> {
+    /// Index into the dataset's training views.
+    pub view: usize,
+    /// Its packed target image.
+    pub target: &'a Buffer<u32>,
+}
+
 /// [`Readbacks::words`] slot of the non-finite gradient count.
 const NON_FINITE_SLOT: usize = 1;
 
@@ -343,20 +353,13 @@ impl Pipeline {
         Ok(self.fwd.b.frame.set_capacity(ctx, &self.fwd.k.splatter, capacity)?)
     }
 
-    /// Records one whole training step (module docs, steps 1–8) on training view `view`, whose
-    /// packed target is `target`, with Adam step `step` (≥ 1; it also decides whether the
-    /// perceptual term is on).
-    pub fn record_step(
-        &self,
-        rec: &mut Recorder,
-        inputs: StepInputs<'_>,
-        view: usize,
-        target: &Buffer<u32>,
-        step: u32,
-    ) {
+    /// Records one whole training step (module docs, steps 1–8) on training view `view` against
+    /// its packed target, with Adam step `step` (≥ 1; it also decides whether the perceptual
+    /// term is on).
+    pub fn record_step(&self, rec: &mut Recorder, inputs: StepInputs<'_>, view: ViewTarget<'_>, step: u32) {
         let (cfg, model) = (inputs.cfg, inputs.model);
         let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
-        self.record_loss_and_gradient(rec, inputs, view, target, perceptual);
+        self.record_loss_and_gradient(rec, inputs, view, perceptual);
         rec.scope("health", |rec| {
             self.k.non_finite.record(rec, at(model.stack.grads(), 0), model.len(), &self.health, 0)
         });
@@ -367,8 +370,8 @@ impl Pipeline {
         });
     }
 
-    /// Records steps 1–7 on training view `view` against its packed `target` (what
-    /// [`crate::model::targets::Targets::target_for`] gives), with the perceptual term when `perceptual`:
+    /// Records steps 1–7 on training view `view` against its packed target, with the perceptual
+    /// term when `perceptual`:
     /// the loss values (photometric, regularizer partials and perceptual, copied to the stats
     /// readback) and every parameter gradient in the stack's gradient buffer; the parameters
     /// are not changed.
@@ -379,11 +382,11 @@ impl Pipeline {
         &self,
         rec: &mut Recorder,
         inputs: StepInputs<'_>,
-        view: usize,
-        target: &Buffer<u32>,
+        view: ViewTarget<'_>,
         perceptual: bool,
     ) {
         let StepInputs { cfg, model, tables, data } = inputs;
+        let ViewTarget { view, target } = view;
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
         self.record_forward(rec, inputs, f, c);
@@ -392,9 +395,7 @@ impl Pipeline {
             self.k.unpack.record(rec, target, &self.target, self.image.height * self.image.width);
             self.k.loss.record_loss_and_grad(
                 rec,
-                images,
-                cfg.loss_weights(),
-                &self.loss_scratch,
+                images.pass(cfg.loss_weights(), &self.loss_scratch),
                 &self.loss_values,
                 GradOutput::overwrite(&self.d_image),
             );
@@ -514,7 +515,7 @@ impl Pipeline {
     /// values copied to the stats readback (evaluation).
     pub fn record_eval_loss(&self, rec: &mut Recorder, cfg: &TrainConfig, target: &Buffer<f32>) {
         let images = LossImages { image: &self.frame().outputs.image, target, shape: self.image };
-        self.k.loss.record(rec, images, cfg.loss_weights(), &self.loss_scratch, &self.loss_values);
+        self.k.loss.record(rec, images.pass(cfg.loss_weights(), &self.loss_scratch), &self.loss_values);
         rec.copy_buffer(self.loss_values.whole(), self.readbacks.stats.range(0, LOSS_VALUES));
     }
 

@@ -20,7 +20,7 @@ use engine::kernels::perceptual::weights::VggWeights;
 use engine::{Buffer, Context, MemoryKind, SplitMix64};
 
 use super::health::Guard;
-use super::pipeline::{Pipeline, StepInputs};
+use super::pipeline::{Pipeline, StepInputs, ViewTarget};
 use crate::dataset::Dataset;
 use crate::model::config::TrainConfig;
 use crate::model::params::ModelParams;
@@ -211,7 +211,7 @@ impl Trainer {
         for (slot, &view) in views.iter().enumerate() {
             self.step += 1;
             let target = self.data.targets.target_for(view, slot);
-            self.pipeline.record_step(&mut rec, self.step_inputs(), view, target, self.step);
+            self.pipeline.record_step(&mut rec, self.step_inputs(), ViewTarget { view, target }, self.step);
         }
         self.pipeline.record_health_readback(&mut rec);
         let submission = ctx.submit(rec).map_err(gpu)?;
@@ -258,7 +258,12 @@ impl Trainer {
         for _ in 0..2 {
             let mut rec = ctx.recorder().map_err(gpu)?;
             let target = self.data.targets.target_for(view, 0);
-            self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), view, target, perceptual);
+            self.pipeline.record_loss_and_gradient(
+                &mut rec,
+                self.step_inputs(),
+                ViewTarget { view, target },
+                perceptual,
+            );
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             if !self.pipeline.grow_if_needed(ctx)? {
                 return Ok(self.read_stats(perceptual));

@@ -70,6 +70,25 @@ pub struct LossImages<'a> {
     pub shape: ImageShape,
 }
 
+impl<'a> LossImages<'a> {
+    /// These images with the weights and the scratch of one loss evaluation.
+    pub fn pass(self, weights: LossWeights, scratch: &'a Buffer<f32>) -> LossPass<'a> {
+        LossPass { images: self, weights, scratch }
+    }
+}
+
+/// What the forward pass and its adjoint both take: the images, the weights, and the scratch the
+/// forward fills and the adjoint reads ([`LossImages::pass`] makes one).
+#[derive(Debug, Clone, Copy)]
+pub struct LossPass<'a> {
+    /// The rendered image and its target.
+    pub images: LossImages<'a>,
+    /// `λ_L1`, `λ_SSIM`.
+    pub weights: LossWeights,
+    /// At least [`PhotometricLoss::scratch_requirements`] floats.
+    pub scratch: &'a Buffer<f32>,
+}
+
 /// Where the adjoint goes.
 #[derive(Debug, Clone, Copy)]
 pub struct GradOutput<'a> {
@@ -212,14 +231,8 @@ impl PhotometricLoss {
     /// Records the forward pass: the loss values into `values[0..4]` (`[loss, l1, ssim, mse]`)
     /// and, in `scratch`, what [`PhotometricLoss::record_backward`] needs. Equals
     /// [`PhotometricLoss::record_tiles`] then [`PhotometricLoss::record_reduce`].
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        images: LossImages<'_>,
-        weights: LossWeights,
-        scratch: &Buffer<f32>,
-        values: &Buffer<f32>,
-    ) {
+    pub fn record(&self, rec: &mut Recorder, pass: LossPass<'_>, values: &Buffer<f32>) {
+        let LossPass { images, weights, scratch } = pass;
         assert!(
             ![images.image, images.target].iter().any(|b| b.raw().handle() == values.raw().handle()),
             "the loss values \"{}\" must not alias the image or the target",
@@ -278,14 +291,8 @@ impl PhotometricLoss {
     /// Records the adjoint `grad (=|+=) scale · dL/d image`. `scratch` must hold what
     /// [`PhotometricLoss::record`] wrote for the same images earlier in this or a previous
     /// submission.
-    pub fn record_backward(
-        &self,
-        rec: &mut Recorder,
-        images: LossImages<'_>,
-        weights: LossWeights,
-        scratch: &Buffer<f32>,
-        out: GradOutput<'_>,
-    ) {
+    pub fn record_backward(&self, rec: &mut Recorder, pass: LossPass<'_>, out: GradOutput<'_>) {
+        let LossPass { images, weights, scratch } = pass;
         let layout = self.check(&images, scratch);
         let grad = out.grad;
         assert!(
@@ -318,14 +325,12 @@ impl PhotometricLoss {
     pub fn record_loss_and_grad(
         &self,
         rec: &mut Recorder,
-        images: LossImages<'_>,
-        weights: LossWeights,
-        scratch: &Buffer<f32>,
+        pass: LossPass<'_>,
         values: &Buffer<f32>,
         out: GradOutput<'_>,
     ) {
-        self.record(rec, images, weights, scratch, values);
-        self.record_backward(rec, images, weights, scratch, out);
+        self.record(rec, pass, values);
+        self.record_backward(rec, pass, out);
     }
 }
 

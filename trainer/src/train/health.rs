@@ -26,7 +26,7 @@
 
 use engine::{Buffer, Context, MemoryKind};
 
-use super::pipeline::ViewTarget;
+use super::pipeline::LossTarget;
 use super::trainer::Trainer;
 use crate::model::params::ModelParams;
 
@@ -108,8 +108,8 @@ impl Trainer {
         let perceptual = self.perceptual_at(first);
         // Slot 0 still holds the first iteration's target: nothing wrote the slots since.
         let target = self.data.targets.target_for(views[0], 0);
-        let view = ViewTarget { view: views[0], target };
-        self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), view, perceptual);
+        let loss = LossTarget { view: views[0], target, perceptual };
+        self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), loss);
         ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
         let mut stage = None;
         for (name, buffer, len) in self.pipeline.stage_buffers(&self.model) {

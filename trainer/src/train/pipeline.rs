@@ -99,14 +99,17 @@ pub struct StepInputs<'a> {
     pub data: &'a ResidentData,
 }
 
-/// The training view a step renders and its packed target (what
-/// [`crate::model::targets::Targets::target_for`] gives for it).
+/// What one iteration's loss is taken against: the training view it renders, that view's packed
+/// target (what [`crate::model::targets::Targets::target_for`] gives for it) and whether the
+/// perceptual term is on ([`crate::train::Trainer::perceptual_at`] for a training step).
 #[derive(Debug, Clone, Copy)]
-pub struct ViewTarget<'a> {
+pub struct LossTarget<'a> {
     /// Index into the dataset's training views.
     pub view: usize,
     /// Its packed target image.
     pub target: &'a Buffer<u32>,
+    /// With the perceptual term.
+    pub perceptual: bool,
 }
 
 /// [`Readbacks::words`] slot of the non-finite gradient count.
@@ -353,13 +356,11 @@ impl Pipeline {
         Ok(self.fwd.b.frame.set_capacity(ctx, &self.fwd.k.splatter, capacity)?)
     }
 
-    /// Records one whole training step (module docs, steps 1–8) on training view `view` against
-    /// its packed target, with Adam step `step` (≥ 1; it also decides whether the perceptual
-    /// term is on).
-    pub fn record_step(&self, rec: &mut Recorder, inputs: StepInputs<'_>, view: ViewTarget<'_>, step: u32) {
-        let (cfg, model) = (inputs.cfg, inputs.model);
-        let perceptual = cfg.perceptual_from().is_some_and(|from| step >= from);
-        self.record_loss_and_gradient(rec, inputs, view, perceptual);
+    /// Records one whole training step (module docs, steps 1–8) against `loss`, with Adam step
+    /// `step` (≥ 1).
+    pub fn record_step(&self, rec: &mut Recorder, inputs: StepInputs<'_>, loss: LossTarget<'_>, step: u32) {
+        let model = inputs.model;
+        self.record_loss_and_gradient(rec, inputs, loss);
         rec.scope("health", |rec| {
             self.k.non_finite.record(rec, at(model.stack.grads(), 0), model.len(), &self.health, 0)
         });
@@ -370,23 +371,16 @@ impl Pipeline {
         });
     }
 
-    /// Records steps 1–7 on training view `view` against its packed target, with the perceptual
-    /// term when `perceptual`:
-    /// the loss values (photometric, regularizer partials and perceptual, copied to the stats
+    /// Records steps 1–7 against `loss` (its view, packed target and perceptual term): the loss
+    /// values (photometric, regularizer partials and perceptual, copied to the stats
     /// readback) and every parameter gradient in the stack's gradient buffer; the parameters
     /// are not changed.
     ///
     /// # Panics
-    /// When `perceptual` is asked of a pipeline built without the VGG weights.
-    pub fn record_loss_and_gradient(
-        &self,
-        rec: &mut Recorder,
-        inputs: StepInputs<'_>,
-        view: ViewTarget<'_>,
-        perceptual: bool,
-    ) {
+    /// When `loss.perceptual` is asked of a pipeline built without the VGG weights.
+    pub fn record_loss_and_gradient(&self, rec: &mut Recorder, inputs: StepInputs<'_>, loss: LossTarget<'_>) {
         let StepInputs { cfg, model, tables, data } = inputs;
-        let ViewTarget { view, target } = view;
+        let LossTarget { view, target, perceptual } = loss;
         let (f, c) = data.train_views[view];
         let (n, g, stack) = (self.n_texels(), self.n_gaussians(), &model.stack);
         self.record_forward(rec, inputs, f, c);

@@ -20,7 +20,7 @@ use engine::kernels::perceptual::weights::VggWeights;
 use engine::{Buffer, Context, MemoryKind, SplitMix64};
 
 use super::health::Guard;
-use super::pipeline::{Pipeline, StepInputs, ViewTarget};
+use super::pipeline::{LossTarget, Pipeline, StepInputs};
 use crate::dataset::Dataset;
 use crate::model::config::TrainConfig;
 use crate::model::params::ModelParams;
@@ -211,7 +211,8 @@ impl Trainer {
         for (slot, &view) in views.iter().enumerate() {
             self.step += 1;
             let target = self.data.targets.target_for(view, slot);
-            self.pipeline.record_step(&mut rec, self.step_inputs(), ViewTarget { view, target }, self.step);
+            let loss = LossTarget { view, target, perceptual: self.perceptual_at(self.step) };
+            self.pipeline.record_step(&mut rec, self.step_inputs(), loss, self.step);
         }
         self.pipeline.record_health_readback(&mut rec);
         let submission = ctx.submit(rec).map_err(gpu)?;
@@ -261,8 +262,7 @@ impl Trainer {
             self.pipeline.record_loss_and_gradient(
                 &mut rec,
                 self.step_inputs(),
-                ViewTarget { view, target },
-                perceptual,
+                LossTarget { view, target, perceptual },
             );
             ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
             if !self.pipeline.grow_if_needed(ctx)? {

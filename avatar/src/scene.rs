@@ -79,7 +79,6 @@ pub struct Scene {
     intersections: Buffer<u32>,
     size: (u32, u32),
     max_gaussians: usize,
-    in_flight: bool,
 }
 
 impl Scene {
@@ -125,82 +124,19 @@ impl Scene {
             opacities: device(max_gaussians, "scene opacities")?,
             zero_background: Buffer::from_slice(ctx, &[0.0; 3], MemoryKind::DeviceLocal, "scene zero background")?,
             background: Buffer::from_slice(ctx, &background, MemoryKind::DeviceLocal, "scene background")?,
-            host: HostIo::new(ctx, (width, height))?,
+            host: HostIo::new(ctx, (width, height), "Scene")?,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "scene intersections readback")?,
             size: (width, height),
             max_gaussians,
-            in_flight: false,
         })
     }
 
-    /// `(width, height)`.
-    pub fn size(&self) -> (u32, u32) {
-        self.size
-    }
-
-    /// Planar `[3][H][W]` over the scene's background.
-    pub fn image(&self) -> &Buffer<f32> {
-        &self.outputs.baked
-    }
-
-    /// Planar `[4][H][W]`: premultiplied RGB, then alpha ([`Renderer::rgba`]).
-    pub fn rgba(&self) -> &Buffer<f32> {
-        &self.outputs.rgba
-    }
-
-    /// `[H][W]` expected view depth ([`Renderer::depth`]).
-    pub fn depth(&self) -> &Buffer<f32> {
-        &self.outputs.depth
-    }
-
-    /// The host's depth plane `[H][W]` frames are rendered behind ([`Renderer::host_depth`]).
-    pub fn host_depth(&self) -> &Buffer<f32> {
-        self.host.host_depth()
-    }
-
-    /// [`Renderer::set_occlusion`] for the scene.
-    pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
-        self.host.set_occlusion(convention)
-    }
-
-    /// [`Renderer::record_host_depth`] for the scene.
-    pub fn record_host_depth(&mut self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
-        self.ready()?;
-        self.host.record_host_depth_values(rec, values)
-    }
-
-    /// [`crate::Renderer::record_host_depth_image`] for the scene.
-    pub fn record_host_depth_image(&mut self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
-        self.ready()?;
-        self.host.record_host_depth_image(rec, image)
-    }
-
-    /// [`crate::Renderer::record_into_images`] for the scene's last recorded frame.
-    pub fn record_into_images(
-        &self,
-        rec: &mut Recorder,
-        color: Option<&HostImage>,
-        depth: Option<&HostImage>,
-    ) -> Result<()> {
-        if !self.in_flight {
-            return Err(AvatarError::Input("no scene frame was recorded: call Scene::record first".into()));
-        }
-        self.host.record(rec, &self.outputs, color, depth)
-    }
-
-    fn ready(&self) -> Result<()> {
-        if self.in_flight {
-            return Err(AvatarError::Input(
-                "the previous scene frame was recorded and not finished: call Scene::finish once it completed".into(),
-            ));
-        }
-        Ok(())
-    }
+    crate::targets::host_frame_methods!();
 
     /// Records one frame of `members` seen by `camera` (module docs); refused input records
     /// nothing.
     pub fn record(&mut self, rec: &mut Recorder, camera: &Camera, members: &mut [Member<'_>]) -> Result<()> {
-        self.ready()?;
+        self.host.ready()?;
         let total: usize = members.iter().map(|m| m.avatar.gaussians()).sum();
         if total > self.max_gaussians {
             return Err(AvatarError::Input(format!(
@@ -267,7 +203,7 @@ impl Scene {
         self.splatter.record_forward_behind(rec, &scene, &project, &self.frame, self.host.plane().as_ref());
         rec.scope("composite", |rec| self.composite.record(rec, &self.frame.outputs, &self.background, &self.outputs));
         rec.copy_buffer(self.frame.bins.intersections.range(0, 1), self.intersections.whole());
-        self.in_flight = true;
+        self.host.set_in_flight(true);
         Ok(())
     }
 
@@ -275,9 +211,9 @@ impl Scene {
     /// and grows the bins when the frame overflowed them. Returns whether the frame is complete
     /// (`false`: record it again).
     pub fn finish(&mut self, ctx: &Context, renderers: &mut [&mut Renderer]) -> Result<bool> {
-        self.in_flight = false;
+        self.host.set_in_flight(false);
         for r in renderers.iter_mut() {
-            r.in_flight = false;
+            r.host.set_in_flight(false);
         }
         let total = self.intersections.read()[0];
         if !self.frame.needs_growth(total) {

@@ -13,6 +13,10 @@
 //!
 //! The images must be of the frame's size; every check is made before anything is recorded.
 //! The image side of each copy is the host's to order ([`engine::recorder`]'s host images).
+//!
+//! [`HostIo`] also keeps whether its owner's frame is in flight: the host depth is refused while
+//! one is (the plane is the frame's input), the outputs until one was recorded. Both owners write
+//! the same public methods over it ([`host_frame_methods`]).
 
 use engine::ash::vk;
 use engine::kernels::splat::composite::CompositeOutputs;
@@ -33,10 +37,14 @@ pub(crate) struct HostIo {
     /// `[2·P]` words: the widest texels, two words per pixel.
     texels: Buffer<u32>,
     size: (u32, u32),
+    /// A frame was recorded and its owner's `finish` not called since.
+    in_flight: bool,
+    /// `Renderer` or `Scene`, for the errors.
+    owner: &'static str,
 }
 
 impl HostIo {
-    pub fn new(ctx: &Context, size: (u32, u32)) -> Result<Self> {
+    pub fn new(ctx: &Context, size: (u32, u32), owner: &'static str) -> Result<Self> {
         let pixels = size.0 as usize * size.1 as usize;
         Ok(Self {
             host_depth: Buffer::new(ctx, pixels.max(1), MemoryKind::DeviceLocal, "host depth")?,
@@ -44,7 +52,25 @@ impl HostIo {
             pack: PackRgba::new(ctx)?,
             texels: Buffer::new(ctx, 2 * pixels.max(1), MemoryKind::DeviceLocal, "host image texels")?,
             size,
+            in_flight: false,
+            owner,
         })
+    }
+
+    /// Refuses a new frame (or host depth) while the last one is in flight.
+    pub fn ready(&self) -> Result<()> {
+        if self.in_flight {
+            return Err(AvatarError::Input(format!(
+                "the previous {0} frame was recorded and not finished: call {0}::finish once its submission completed",
+                self.owner
+            )));
+        }
+        Ok(())
+    }
+
+    /// Marks a frame recorded (`true`) or its submission finished (`false`).
+    pub fn set_in_flight(&mut self, in_flight: bool) {
+        self.in_flight = in_flight;
     }
 
     /// The host's depth plane `[H][W]`.
@@ -73,6 +99,7 @@ impl HostIo {
 
     /// Records an upload of `values` (`[H][W]`) into the host depth plane.
     pub fn record_host_depth_values(&self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
+        self.ready()?;
         let (w, h) = self.size;
         let pixels = w as usize * h as usize;
         if values.len() != pixels {
@@ -106,6 +133,9 @@ impl HostIo {
         color: Option<&HostImage>,
         depth: Option<&HostImage>,
     ) -> Result<()> {
+        if !self.in_flight {
+            return Err(AvatarError::Input(format!("no frame was recorded: call {}::record first", self.owner)));
+        }
         let texels = match color {
             Some(image) => {
                 self.check_size(image, "colour")?;
@@ -145,6 +175,7 @@ impl HostIo {
     /// Records the copy of the host's depth `image` (`D32_SFLOAT` or `R32_SFLOAT`) into the host
     /// depth plane.
     pub fn record_host_depth_image(&self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
+        self.ready()?;
         self.check_size(image, "host depth")?;
         if !matches!(image.format(), vk::Format::D32_SFLOAT | vk::Format::R32_SFLOAT) {
             return Err(AvatarError::Input(format!(
@@ -157,3 +188,74 @@ impl HostIo {
         Ok(())
     }
 }
+
+/// The public methods a [`crate::Renderer`] and a [`crate::Scene`] both have over their
+/// [`HostIo`] (`host`), composite outputs (`outputs`) and `size`: inherent methods, so each
+/// type's callers need no trait in scope.
+macro_rules! host_frame_methods {
+    () => {
+        /// `(width, height)`.
+        pub fn size(&self) -> (u32, u32) {
+            self.size
+        }
+
+        /// The rendered image over the background, planar RGB `[3][H][W]` (valid after the
+        /// submission completed).
+        pub fn image(&self) -> &Buffer<f32> {
+            &self.outputs.baked
+        }
+
+        /// The rendered image without a background, planar `[4][H][W]`: premultiplied RGB, then
+        /// alpha `1 − T` (0 where no Gaussian reaches). A host composites `rgba + (1 − α)·its colour`.
+        pub fn rgba(&self) -> &Buffer<f32> {
+            &self.outputs.rgba
+        }
+
+        /// The expected view depth `[H][W]` of what each pixel shows (`Σ wz / α`; `+∞` where alpha
+        /// is 0), in the camera's units ([`engine::kernels::splat::composite`] says why this
+        /// estimator).
+        pub fn depth(&self) -> &Buffer<f32> {
+            &self.outputs.depth
+        }
+
+        /// The host's depth plane `[H][W]` (device-local floats) that frames are rendered behind
+        /// after `set_occlusion`: the host copies its depth into it before the frame's commands (a
+        /// `D32_SFLOAT` image's depth aspect copies as these floats) with its own barrier to
+        /// compute-shader reads, or `record_host_depth` uploads it.
+        pub fn host_depth(&self) -> &Buffer<f32> {
+            self.host.host_depth()
+        }
+
+        /// Renders the next frames behind the host's depth in `host_depth` (`Some`, in that
+        /// convention) or over nothing (`None`).
+        pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
+            self.host.set_occlusion(convention)
+        }
+
+        /// Records an upload of `values` (`[H][W]`, this size) into `host_depth`; refused while a
+        /// frame is in flight.
+        pub fn record_host_depth(&mut self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
+            self.host.record_host_depth_values(rec, values)
+        }
+
+        /// Records the copy of the host's depth `image` (`D32_SFLOAT` or `R32_SFLOAT`, this size)
+        /// into `host_depth`; refused while a frame is in flight.
+        pub fn record_host_depth_image(&mut self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
+            self.host.record_host_depth_image(rec, image)
+        }
+
+        /// Records the last recorded frame's outputs into the host's images, after `record` in the
+        /// same recording (or a later one before `finish`): premultiplied RGBA into `color`
+        /// (`R8G8B8A8_UNORM` or `R16G16B16A16_SFLOAT`), view depth into `depth` (`R32_SFLOAT`), each
+        /// of this size ([`crate::targets`]).
+        pub fn record_into_images(
+            &self,
+            rec: &mut Recorder,
+            color: Option<&HostImage>,
+            depth: Option<&HostImage>,
+        ) -> Result<()> {
+            self.host.record(rec, &self.outputs, color, depth)
+        }
+    };
+}
+pub(crate) use host_frame_methods;

@@ -162,12 +162,11 @@ pub struct Renderer {
     outputs: CompositeOutputs,
     place: Place,
     placement: Placement,
-    host: HostIo,
+    /// Also keeps whether a frame was recorded and [`Renderer::finish`] not called since.
+    pub(crate) host: HostIo,
     intersections: Buffer<u32>,
     size: (u32, u32),
     view_size: usize,
-    /// A frame was recorded and [`Renderer::finish`] not called since.
-    pub(crate) in_flight: bool,
 }
 
 impl Renderer {
@@ -201,11 +200,10 @@ impl Renderer {
             outputs: CompositeOutputs::new(ctx, pixels)?,
             place: Place::new(ctx)?,
             placement: Placement::IDENTITY,
-            host: HostIo::new(ctx, (width, height))?,
+            host: HostIo::new(ctx, (width, height), "Renderer")?,
             intersections: Buffer::new(ctx, 1, MemoryKind::Readback, "avatar intersections readback")?,
             size: (width, height),
             view_size,
-            in_flight: false,
         })
     }
 
@@ -221,77 +219,12 @@ impl Renderer {
         &self.placement
     }
 
-    /// Renders the next frames behind the host's depth in [`Renderer::host_depth`] (`Some`, in
-    /// that convention) or over nothing (`None`).
-    pub fn set_occlusion(&mut self, convention: Option<DepthConvention>) -> Result<()> {
-        self.host.set_occlusion(convention)
-    }
-
     /// The convention of the host depth the next frame is rendered behind, if any.
     pub fn occlusion(&self) -> Option<DepthConvention> {
         self.host.occlusion()
     }
 
-    /// The host's depth plane `[H][W]` (device-local floats) that frames are rendered behind
-    /// after [`Renderer::set_occlusion`]: the host copies its depth into it before the frame's
-    /// commands (a `D32_SFLOAT` image's depth aspect copies as these floats) with its own
-    /// barrier to compute-shader reads, or [`Renderer::record_host_depth`] uploads it.
-    pub fn host_depth(&self) -> &Buffer<f32> {
-        self.host.host_depth()
-    }
-
-    /// Records an upload of `values` (`[H][W]`, this renderer's size) into
-    /// [`Renderer::host_depth`]; refused while a frame is in flight.
-    pub fn record_host_depth(&mut self, rec: &mut Recorder, values: &[f32]) -> Result<()> {
-        self.ready()?;
-        self.host.record_host_depth_values(rec, values)
-    }
-
-    /// Records the copy of the host's depth `image` (`D32_SFLOAT` or `R32_SFLOAT`, this renderer's
-    /// size) into [`Renderer::host_depth`]; refused while a frame is in flight.
-    pub fn record_host_depth_image(&mut self, rec: &mut Recorder, image: &HostImage) -> Result<()> {
-        self.ready()?;
-        self.host.record_host_depth_image(rec, image)
-    }
-
-    /// Records the last recorded frame's outputs into the host's images, after
-    /// [`Renderer::record`] in the same recording (or a later one before [`Renderer::finish`]):
-    /// premultiplied RGBA into `color` (`R8G8B8A8_UNORM` or `R16G16B16A16_SFLOAT`), view depth
-    /// into `depth` (`R32_SFLOAT`), each of this renderer's size ([`crate::targets`]).
-    pub fn record_into_images(
-        &self,
-        rec: &mut Recorder,
-        color: Option<&HostImage>,
-        depth: Option<&HostImage>,
-    ) -> Result<()> {
-        if !self.in_flight {
-            return Err(AvatarError::Input("no frame was recorded: call Renderer::record first".into()));
-        }
-        self.host.record(rec, &self.outputs, color, depth)
-    }
-
-    /// `(width, height)`.
-    pub fn size(&self) -> (u32, u32) {
-        self.size
-    }
-
-    /// The rendered image over the avatar's background, planar RGB `[3][H][W]` (valid after the
-    /// submission completed).
-    pub fn image(&self) -> &Buffer<f32> {
-        &self.outputs.baked
-    }
-
-    /// The rendered image without a background, planar `[4][H][W]`: premultiplied RGB, then
-    /// alpha `1 − T` (0 where no Gaussian reaches). A host composites `rgba + (1 − α)·its colour`.
-    pub fn rgba(&self) -> &Buffer<f32> {
-        &self.outputs.rgba
-    }
-
-    /// The expected view depth `[H][W]` of what each pixel shows (`Σ wz / α`; `+∞` where alpha is
-    /// 0), in the camera's units ([`engine::kernels::splat::composite`] says why this estimator).
-    pub fn depth(&self) -> &Buffer<f32> {
-        &self.outputs.depth
-    }
+    crate::targets::host_frame_methods!();
 
     /// Records one frame into `rec` (module docs); refused input records nothing.
     pub fn record(&mut self, rec: &mut Recorder, avatar: &Avatar, input: &FrameInput<'_>) -> Result<()> {
@@ -315,13 +248,7 @@ impl Renderer {
     }
 
     pub(crate) fn ready(&self) -> Result<()> {
-        if self.in_flight {
-            return Err(AvatarError::Input(
-                "the previous frame was recorded and not finished: call Renderer::finish once its submission completed"
-                    .into(),
-            ));
-        }
-        Ok(())
+        self.host.ready()
     }
 
     fn record_frame(&mut self, rec: &mut Recorder, avatar: &Avatar, codes: [&[f32]; 3], c: &Camera, mesh: Mesh<'_>) {
@@ -381,7 +308,7 @@ impl Renderer {
             let (b, m) = (&self.fwd.b, self.placement.matrix());
             rec.scope("place", |rec| self.place.record(rec, &b.means, &b.samples, self.fwd.n_gaussians, &m));
         }
-        self.in_flight = true;
+        self.host.set_in_flight(true);
     }
 
     /// The forward pass's kernels and buffers: after a frame, its Gaussians (means `[3][N]`,
@@ -425,7 +352,7 @@ impl Renderer {
     /// After the submission of a [`Renderer::record`] completed: grows the tile bins when that
     /// frame overflowed them. Returns whether the image is complete (`false`: record it again).
     pub fn finish(&mut self, ctx: &Context) -> Result<bool> {
-        self.in_flight = false;
+        self.host.set_in_flight(false);
         let total = self.intersections.read()[0];
         Ok(!self.fwd.grow_if_needed(ctx, total)?)
     }

@@ -18,12 +18,11 @@ cargo test --release --workspace --all-targets
 # choice as for a discrete GPU (staged loads in the GEMM and rasterizer, the GPU's GEMM tiles and
 # rasterizer rows, the radix sort's reordered tile write, component-major FLAME tables) through the
 # trainer's, the runtime's, the C ABI's and the CLI's suites (the CLI's child processes and the
-# C ABI's lent contexts read the same variable).
-TEXAVATARS_DEVICE_PROFILE=gpu cargo test --release --workspace --test checkpoint --test dataset \
-    --test export_ply --test flame_lbs --test flame_model_file --test flame_npz --test host_frame \
-    --test render_ref --test synth --test train_bins --test train_errors --test train_gradient \
-    --test train_resume --test train_stream --test c_program --test header --test host_handles \
-    --test install --test scenes_and_threads --test ablate_cli --test avatar_runtime --test batch_cli \
+# C ABI's lent contexts read the same variable). Suites that never make a context (file formats, the
+# synthetic data, the C header and install) are not run twice.
+TEXAVATARS_DEVICE_PROFILE=gpu cargo test --release --workspace --test host_frame --test train_bins \
+    --test train_errors --test train_gradient --test train_resume --test train_stream --test c_program \
+    --test host_handles --test scenes_and_threads --test ablate_cli --test avatar_runtime --test batch_cli \
     --test demo_cli --test export_eval_cli --test flame_drive --test import_nersemble --test kernel_runner \
     --test profile_cli --test render_cli --test train_cli --test train_health --test train_perceptual \
     --test train_reproducible --test train_resume_cli --test train_small --test view_cli

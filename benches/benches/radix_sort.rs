@@ -242,7 +242,7 @@ fn bench_composition(ctx: &Context, sort: &RadixSort, full: bool, reps: usize) -
     let wide_scratch =
         Buffer::<u32>::new(ctx, sort.scratch_requirements_u64(n), MemoryKind::DeviceLocal, "packed scratch")?;
     let packed_time = Stats::of(&gpu_times(ctx, 1, reps, |rec| {
-        sort.record_u64(rec, SortIo::new(&packed_in, &values_in, &packed_out, &values_out), n, 42, &wide_scratch);
+        sort.record(rec, SortIo::new(&packed_in, &values_in, &packed_out, &values_out), n, 42, &wide_scratch);
     })?);
     let (depth_passes, tile_passes, packed_passes) = (passes(32).len(), passes(10).len(), passes(42).len());
     println!(

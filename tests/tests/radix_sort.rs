@@ -24,42 +24,44 @@ struct SortBuffers<K: bytemuck::Pod> {
     count: Option<Buffer<u32>>,
 }
 
-/// The 32- and 64-bit key sorts behind one interface, so each case is written once for both.
-trait SortKey: bytemuck::Pod + PartialEq + std::fmt::Debug + std::fmt::LowerHex {
+/// What differs between the 32- and 64-bit key sorts (the scratch they need, their CPU
+/// reference), so each case is written once for both.
+trait TestKey: engine::kernels::radix_sort::SortKey + PartialEq + std::fmt::Debug + std::fmt::LowerHex {
     fn scratch_requirements(sort: &RadixSort, n: usize) -> usize;
-    fn record(sort: &RadixSort, rec: &mut Recorder, b: &SortBuffers<Self>, key_bits: u32);
     fn sort_cpu(keys: &[Self], values: &[u32], key_bits: u32) -> (Vec<Self>, Vec<u32>);
 }
 
-macro_rules! sort_key {
-    ($key:ty, $scratch:ident, $cpu:ident) => {
-        impl SortKey for $key {
-            fn scratch_requirements(sort: &RadixSort, n: usize) -> usize {
-                sort.$scratch(n)
-            }
+impl TestKey for u32 {
+    fn scratch_requirements(sort: &RadixSort, n: usize) -> usize {
+        sort.scratch_requirements(n)
+    }
 
-            fn record(sort: &RadixSort, rec: &mut Recorder, b: &SortBuffers<Self>, key_bits: u32) {
-                let io = SortIo::new(&b.keys_in, &b.values_in, &b.keys_out, &b.values_out);
-                match &b.count {
-                    None => sort.record(rec, io, b.n, key_bits, &b.scratch),
-                    Some(count) => {
-                        sort.record_indirect(rec, io, GpuCount::new(count.whole(), b.n), key_bits, &b.scratch)
-                    }
-                }
-            }
-
-            fn sort_cpu(keys: &[Self], values: &[u32], key_bits: u32) -> (Vec<Self>, Vec<u32>) {
-                $cpu(keys, values, key_bits)
-            }
-        }
-    };
+    fn sort_cpu(keys: &[Self], values: &[u32], key_bits: u32) -> (Vec<Self>, Vec<u32>) {
+        radix_sort_cpu(keys, values, key_bits)
+    }
 }
 
-sort_key!(u32, scratch_requirements, radix_sort_cpu);
-sort_key!(u64, scratch_requirements_u64, radix_sort_u64_cpu);
+impl TestKey for u64 {
+    fn scratch_requirements(sort: &RadixSort, n: usize) -> usize {
+        sort.scratch_requirements_u64(n)
+    }
+
+    fn sort_cpu(keys: &[Self], values: &[u32], key_bits: u32) -> (Vec<Self>, Vec<u32>) {
+        radix_sort_u64_cpu(keys, values, key_bits)
+    }
+}
+
+/// Records the sort of `b`: of `b.n` pairs, or of as many as its GPU count says.
+fn record_sort<K: TestKey>(sort: &RadixSort, rec: &mut Recorder, b: &SortBuffers<K>, key_bits: u32) {
+    let io = SortIo::new(&b.keys_in, &b.values_in, &b.keys_out, &b.values_out);
+    match &b.count {
+        None => sort.record(rec, io, b.n, key_bits, &b.scratch),
+        Some(count) => sort.record_indirect(rec, io, GpuCount::new(count.whole(), b.n), key_bits, &b.scratch),
+    }
+}
 
 /// Sorts on the GPU and checks that the input keys are left as they were.
-fn sort_on_gpu<K: SortKey>(
+fn sort_on_gpu<K: TestKey>(
     gpu: &Gpu,
     sort: &RadixSort,
     keys: &[K],
@@ -78,7 +80,7 @@ fn sort_on_gpu<K: SortKey>(
     };
     let (k, v, unchanged) = gpu
         .run(|rec| {
-            K::record(sort, rec, &b, key_bits);
+            record_sort(sort, rec, &b, key_bits);
             (
                 rec.download(&b.keys_out).unwrap(),
                 rec.download(&b.values_out).unwrap(),
@@ -109,7 +111,7 @@ fn with_both_sorts(case: impl Fn(&Gpu, &RadixSort)) {
     }
 }
 
-fn check<K: SortKey>(gpu: &Gpu, sort: &RadixSort, keys: &[K], key_bits: u32, what: &str) {
+fn check<K: TestKey>(gpu: &Gpu, sort: &RadixSort, keys: &[K], key_bits: u32, what: &str) {
     // Values are the original positions, so equal keys in input order prove stability.
     let values: Vec<u32> = (0..keys.len() as u32).collect();
     let (got_keys, got_values) = sort_on_gpu(gpu, sort, keys, &values, key_bits);
@@ -125,7 +127,7 @@ fn check<K: SortKey>(gpu: &Gpu, sort: &RadixSort, keys: &[K], key_bits: u32, wha
 
 /// Sorts `keys` with each count read on the GPU into outputs that hold `sentinel` (keys, values):
 /// the first `count` (at most all) sorted, the rest untouched.
-fn count_from_the_gpu<K: SortKey>(
+fn count_from_the_gpu<K: TestKey>(
     gpu: &Gpu,
     sort: &RadixSort,
     keys: &[K],
@@ -149,7 +151,7 @@ fn count_from_the_gpu<K: SortKey>(
         };
         let (k, v) = gpu
             .run(|rec| {
-                K::record(sort, rec, &b, key_bits);
+                record_sort(sort, rec, &b, key_bits);
                 (rec.download(&b.keys_out).unwrap(), rec.download(&b.values_out).unwrap())
             })
             .unwrap()

@@ -247,10 +247,6 @@ impl Renderer {
         Ok(())
     }
 
-    pub(crate) fn ready(&self) -> Result<()> {
-        self.host.ready()
-    }
-
     fn record_frame(&mut self, rec: &mut Recorder, avatar: &Avatar, codes: [&[f32]; 3], c: &Camera, mesh: Mesh<'_>) {
         self.record_gaussians(rec, avatar, codes, c, mesh);
         let camera = ProjectCamera::new(c.world_to_camera, c.fx, c.fy, c.cx, c.cy, c.width, c.height);
@@ -320,7 +316,7 @@ impl Renderer {
 
     /// Checks a tracked frame for [`Renderer::record`] and gives its codes and mesh.
     pub(crate) fn tracked<'a>(&self, avatar: &Avatar, input: &FrameInput<'a>) -> Result<([&'a [f32]; 3], Mesh<'a>)> {
-        self.ready()?;
+        self.host.ready()?;
         self.check(avatar, input)?;
         Ok(([input.expression, input.pose, input.emotion], Mesh::Tracked(input.vertices)))
     }
@@ -333,7 +329,7 @@ impl Renderer {
         drive: &'a FlameDrive,
         input: &DrivenInput<'_>,
     ) -> Result<(Vec<f32>, Vec<f32>, Mesh<'a>)> {
-        self.ready()?;
+        self.host.ready()?;
         if drive.vertices() != avatar.vertices() {
             return Err(AvatarError::Input(format!(
                 "the FLAME drive poses {} vertices; the avatar's template has {}",

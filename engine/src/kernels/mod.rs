@@ -134,23 +134,13 @@ impl<P: crate::PushConstants> PlanarKernel<P> {
         Ok(Self { kernel: crate::Kernel::new(ctx, decl)?, alignment: ctx.caps().storage_buffer_offset_alignment })
     }
 
-    /// [`plane_binding`] of plane `k` of `n` elements of `buffer`.
-    pub fn plane<'a, T: bytemuck::Pod>(
-        &self,
-        buffer: &'a crate::Buffer<T>,
-        k: usize,
-        n: usize,
-    ) -> (crate::BufferRange<'a>, u32) {
-        plane_binding(buffer, k, n, self.alignment)
-    }
-
     /// The first `K` planes of `n` elements of `buffer`, each with its offset ([`plane_binding`]).
     pub fn planes<'a, T: bytemuck::Pod, const K: usize>(
         &self,
         buffer: &'a crate::Buffer<T>,
         n: usize,
     ) -> [(crate::BufferRange<'a>, u32); K] {
-        std::array::from_fn(|k| self.plane(buffer, k, n))
+        std::array::from_fn(|k| plane_binding(buffer, k, n, self.alignment))
     }
 
     /// Records a pack kernel over the pixels of `image` (present, RGBA pack): its first `K`
@@ -174,6 +164,6 @@ impl<P: crate::PushConstants> PlanarKernel<P> {
             planes.iter().zip(names).map(|(&(plane, _), name)| crate::recorder::bind(name, plane)).collect();
         binds.push(out);
         let params = params(planes.map(|(_, offset)| offset));
-        rec.dispatch(&self.kernel, &binds, &params, groups_for(pixels, ELEMENTWISE_WORKGROUP as usize));
+        dispatch_elementwise(rec, &self.kernel, &binds, &params, pixels);
     }
 }

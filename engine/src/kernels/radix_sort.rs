@@ -16,7 +16,7 @@
 //!   workgroup. See `glsl/radix_sort.comp`.
 //! - The count may come from a GPU buffer ([`RadixSort::record_indirect`], capacity at record
 //!   time). Scratch: [`RadixSort::scratch_requirements`] for the capacity.
-//! - 64-bit keys ([`SortKey`] `u64`, [`RadixSort::record_u64`]; `key_bits` 1..=64, little-endian
+//! - 64-bit keys ([`SortKey`] `u64` in [`RadixSort::record`]; `key_bits` 1..=64, little-endian
 //!   words, digits of at most 8 bits: [`passes_u64`]) sort a packed `(tile << 32) | depth` key in
 //!   one call; whether that beats two stable 32-bit sorts is measured in
 //!   `benches/benches/radix_sort.rs`.
@@ -370,11 +370,6 @@ impl RadixSort {
         scratch: &Buffer<u32>,
     ) {
         self.record_passes(rec, io.cut(n), K::WORDS, n, key_bits, scratch, None);
-    }
-
-    /// [`RadixSort::record`] of 64-bit keys.
-    pub fn record_u64(&self, rec: &mut Recorder, io: SortIo<'_, u64>, n: usize, key_bits: u32, scratch: &Buffer<u32>) {
-        self.record(rec, io, n, key_bits, scratch);
     }
 
     /// Records the sort of `min(count[0], capacity)` pairs, the count read on the GPU.

@@ -76,8 +76,8 @@ impl Place {
     pub fn record(&self, rec: &mut Recorder, means: &Buffer<f32>, covariances: &Buffer<f32>, n: usize, m: &[f32; 12]) {
         means.assert_holds(3 * n, format_args!("the means of {n} placed Gaussians"));
         covariances.assert_holds(6 * n, format_args!("the covariances of {n} placed Gaussians"));
-        let mean = [0, 1, 2].map(|k| self.kernel.plane(means, k, n));
-        let cov = [0, 1, 2, 3, 4, 5].map(|k| self.kernel.plane(covariances, k, n));
+        let mean: [_; 3] = self.kernel.planes(means, n);
+        let cov: [_; 6] = self.kernel.planes(covariances, n);
         let params = PlaceParams {
             n: as_u32(n, "placed Gaussians"),
             mean_y_offset: mean[1].1,

@@ -197,7 +197,15 @@ at=$(json "$batch/jobs/preempted/state.json" 'd["iteration"]')
 grep -E '^preempted +stopped' "$root/status.txt" >/dev/null || fail "status does not show task 0 stopped"
 echo "== task 0 stopped at iteration $at; requeueing it"
 
-scontrol requeue "${array}_0"
+# Slurm refuses the requeue of a task still completing, and `squeue` lists the array as empty in
+# between: requeue until it shows the task again, so a wait for the array to drain cannot pass
+# before the task ran again.
+requeued() { # requeued TASK
+    squeue -h -j "${array}_$1" -o %T 2>/dev/null | grep -qE 'PENDING|CONFIGURING|RUNNING' && return 0
+    scontrol requeue "${array}_$1" 2>/dev/null || true
+    return 1
+}
+wait_until 60 "Slurm taking task 0's requeue" requeued 0
 # A requeued job waits out a begin-time delay (about two minutes); the test need not.
 scontrol update "JobId=${array}_0" StartTime=now
 done_all() { [ -z "$(squeue -h -j "$array" -o %i 2>/dev/null)" ]; }
@@ -232,7 +240,7 @@ if grep -h "vulkan: \[" "$batch"/logs/*.log; then fail "validation messages in t
 
 # A finished task that is requeued (or resubmitted) exits at once and changes nothing.
 summary=$(sha256sum "$batch/jobs/straight/run/summary.json")
-scontrol requeue "${array}_1"
+wait_until 60 "Slurm taking task 1's requeue" requeued 1
 scontrol update "JobId=${array}_1" StartTime=now
 wait_until 120 "the requeued finished task" done_all
 grep -q "straight: already finished" "$batch"/logs/slurm-test_"${array}"_1.log || fail "the finished task ran again"

@@ -33,6 +33,7 @@ impl From<AvatarError> for Failure {
     fn from(e: AvatarError) -> Self {
         let status = match &e {
             AvatarError::Input(_) | AvatarError::Gpu(engine::Error::Input { .. }) => TxavStatus::TXAV_INVALID_ARGUMENT,
+            AvatarError::Gpu(engine::Error::BadFile { .. }) => TxavStatus::TXAV_BAD_FILE,
             AvatarError::Gpu(_) => TxavStatus::TXAV_GPU,
             _ => TxavStatus::TXAV_BAD_FILE,
         };
@@ -45,6 +46,7 @@ impl From<engine::Error> for Failure {
         let status = match e {
             // Caller data found wrong before anything was recorded (a host image's format, say).
             engine::Error::Input { .. } => TxavStatus::TXAV_INVALID_ARGUMENT,
+            engine::Error::BadFile { .. } => TxavStatus::TXAV_BAD_FILE,
             _ => TxavStatus::TXAV_GPU,
         };
         Failure(status, e.to_string())

@@ -66,7 +66,8 @@ pub struct CollectArgs {
 pub fn batch(c: BatchCommand) -> texavatars::Result<ExitCode> {
     match c {
         BatchCommand::Plan(a) => {
-            let default_binary = std::env::current_exe().map_err(|e| format!("locating this binary: {e}"))?;
+            let default_binary = std::env::current_exe()
+                .map_err(|source| texavatars::Error::System { what: "locating this binary".into(), source })?;
             let opts = batch::plan::PlanOptions { manifest: a.manifest, out: a.out, default_binary };
             let planned = batch::plan::plan(&opts, &mut Bar::new(true))?;
             for job in &planned.jobs {
@@ -95,7 +96,10 @@ pub fn batch(c: BatchCommand) -> texavatars::Result<ExitCode> {
         BatchCommand::Status(a) => {
             let rows = batch::state::status(&a.dir)?;
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&rows).map_err(|e| texavatars::Error::json("the batch status", e))?
+                );
             } else {
                 print!("{}", batch::state::table(&rows));
             }

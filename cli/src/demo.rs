@@ -122,8 +122,7 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> texavatars::Result<Option<
         eprintln!("demo: reusing the dataset in {}", data.display());
     } else {
         eprintln!("demo: generating the synthetic head dataset ({0}×{0}) into {1}", opts.size, data.display());
-        let s = generate(&SynthConfig { width: opts.size, height: opts.size, ..SynthConfig::default() }, &data)
-            .map_err(|e| e.to_string())?;
+        let s = generate(&SynthConfig { width: opts.size, height: opts.size, ..SynthConfig::default() }, &data)?;
         eprintln!("demo: {} frames, {} images in {:.1} s", s.frames, s.images, s.seconds);
     }
     let run = opts.out.join("run");
@@ -165,12 +164,12 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> texavatars::Result<Option<
     let constant_psnr = constant_colour_psnr(&targets);
     let sheet = comparison_sheet(ctx, &ds, &mut trainer, opts.downscale)?;
     let path = opts.out.join("comparison.png");
-    texavatars::write_atomic(&path, &sheet).map_err(|e| format!("{}: {e}", path.display()))?;
+    texavatars::write_atomic(&path, &sheet).map_err(|e| texavatars::Error::io(&path, e))?;
     let report =
         DemoReport { train: summary, novel_view, novel_expression, constant_psnr, seconds: t0.elapsed().as_secs_f64() };
-    let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+    let json = serde_json::to_string_pretty(&report).map_err(|e| texavatars::Error::json("the demo report", e))?;
     let path = opts.out.join("demo.json");
-    texavatars::write_atomic(&path, json.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    texavatars::write_atomic(&path, json.as_bytes()).map_err(|e| texavatars::Error::io(&path, e))?;
     Ok(Some(report))
 }
 

@@ -166,7 +166,7 @@ struct ConfigArgs {
 
 fn resolve_config(preset: &str, file: Option<&std::path::Path>) -> texavatars::Result<texavatars::model::TrainConfig> {
     let base = texavatars::model::TrainConfig::preset(preset)
-        .ok_or_else(|| format!("unknown preset {preset:?} (paper, small)"))?;
+        .ok_or_else(|| texavatars::Error::Input(format!("unknown preset {preset:?} (paper, small)")))?;
     match file {
         Some(path) => texavatars::model::TrainConfig::load_over(&base, path),
         None => Ok(base),
@@ -224,13 +224,15 @@ fn train(a: TrainArgs) -> texavatars::Result<std::process::ExitCode> {
     // already, before the device is opened.
     let (config, policy) = if a.resume {
         if a.preset.is_some() || a.config.is_some() {
-            return Err("--resume uses the run's saved configuration; drop --preset and --config".into());
+            return Err(texavatars::Error::input(
+                "--resume uses the run's saved configuration; drop --preset and --config",
+            ));
         }
         (None, ResumePolicy::REQUIRE)
     } else {
         (Some(resolve_config(a.preset.as_deref().unwrap_or("paper"), a.config.as_deref())?), ResumePolicy::RESTART)
     };
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     let stop = stop_on_signal()?;
     let opts = RunOptions {
         data: a.data,
@@ -286,8 +288,7 @@ fn import(c: ImportCommand) -> texavatars::Result<()> {
         flame,
         out: out.clone(),
         template,
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     let [t, v, e] = s.splits;
     eprintln!(
         "wrote {}: {} cameras, {} timesteps, {} images in {:.1} s; splits (timesteps x cameras): train {}x{}, novel_view {}x{}, novel_expression {}x{}",
@@ -348,11 +349,11 @@ struct SheetArgs {
 }
 
 fn parse_size(s: &str) -> texavatars::Result<(u32, u32)> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or("expected WxH, e.g. 256x256")?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("bad width {w:?}"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("bad height {h:?}"))?;
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| texavatars::Error::input("expected WxH, e.g. 256x256"))?;
+    let w: u32 = w.trim().parse().map_err(|_| texavatars::Error::Input(format!("bad width {w:?}")))?;
+    let h: u32 = h.trim().parse().map_err(|_| texavatars::Error::Input(format!("bad height {h:?}")))?;
     if w == 0 || h == 0 || w > 8192 || h > 8192 {
-        return Err("width and height must be in 1..=8192".into());
+        return Err(texavatars::Error::input("width and height must be in 1..=8192"));
     }
     Ok((w, h))
 }
@@ -362,8 +363,8 @@ fn sheet(
     out: &std::path::Path,
     opts: &texavatars::contact_sheet::SheetOptions,
 ) -> texavatars::Result<()> {
-    let ds = texavatars::dataset::load(data).map_err(|e| e.to_string())?;
-    texavatars::contact_sheet::write_contact_sheet(&ds, opts, out).map_err(|e| e.to_string())?;
+    let ds = texavatars::dataset::load(data)?;
+    texavatars::contact_sheet::write_contact_sheet(&ds, opts, out)?;
     eprintln!("wrote {}", out.display());
     Ok(())
 }
@@ -379,7 +380,7 @@ fn generate(a: &GenerateArgs) -> texavatars::Result<()> {
         texture_size: a.texture_size.max(16),
         ..Default::default()
     };
-    let summary = texavatars::synth::generate(&config, &a.out).map_err(|e| e.to_string())?;
+    let summary = texavatars::synth::generate(&config, &a.out)?;
     eprintln!(
         "wrote {} frames, {} images to {} in {:.1} s",
         summary.frames,
@@ -405,13 +406,13 @@ pub(crate) fn stop_on_signal() -> texavatars::Result<std::sync::Arc<std::sync::a
         }
         eprintln!("\nstop signal: finishing this submission and writing a checkpoint (a second one quits without)");
     })
-    .map_err(|e| format!("installing the stop-signal handler: {e}"))?;
+    .map_err(|e| texavatars::Error::Input(format!("installing the stop-signal handler: {e}")))?;
     Ok(stop)
 }
 
 fn demo(a: &DemoArgs) -> texavatars::Result<std::process::ExitCode> {
     use texavatars_cli::demo::{run_demo, DemoOptions, REQUIRED_MARGIN_DB};
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     eprintln!("demo: device {}", ctx.caps().device_name);
     let stop = stop_on_signal()?;
     let opts = DemoOptions {

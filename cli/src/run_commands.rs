@@ -48,9 +48,9 @@ pub fn export(a: &ExportArgs) -> texavatars::Result<()> {
     }
     // clap's argument group and `requires` guarantee both.
     let (Some(frame), Some(out)) = (a.frame, a.out.clone()) else {
-        return Err("give --avatar OUT.safetensors, or --frame T with --out FILE.ply".into());
+        return Err(texavatars::Error::input("give --avatar OUT.safetensors, or --frame T with --out FILE.ply"));
     };
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     let opts = texavatars::export::frame::ExportOptions {
         run: a.run.clone(),
         data: a.data.clone(),
@@ -103,7 +103,7 @@ pub struct RenderArgs {
 }
 
 pub fn render(a: RenderArgs) -> texavatars::Result<()> {
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     let opts = texavatars::train::render::RenderOptions {
         run: a.run,
         data: a.data,
@@ -163,7 +163,7 @@ pub struct PlayArgs {
 }
 
 pub fn play(a: PlayArgs) -> texavatars::Result<()> {
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     let opts = texavatars::play::PlayOptions {
         avatar: a.avatar,
         drive: a.drive,
@@ -210,7 +210,7 @@ pub struct EvalArgs {
 }
 
 pub fn eval(a: &EvalArgs) -> texavatars::Result<()> {
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     let opts = texavatars::train::eval::EvalOptions {
         run: a.run.clone(),
         data: a.data.clone(),
@@ -255,7 +255,7 @@ pub struct ProfileArgs {
 fn at_least_one(s: &str) -> texavatars::Result<u32> {
     match s.parse::<u32>() {
         Ok(n) if n >= 1 => Ok(n),
-        _ => Err("expected a whole number of at least 1".into()),
+        _ => Err(texavatars::Error::input("expected a whole number of at least 1")),
     }
 }
 
@@ -268,9 +268,9 @@ pub fn profile(a: ProfileArgs) -> texavatars::Result<()> {
             (ProfileSource::Data(data, Box::new(config)), a.out.unwrap_or_else(|| PathBuf::from("profile")))
         }
         // clap's argument group already refuses both and neither.
-        _ => return Err("give exactly one of --run and --data".into()),
+        _ => return Err(texavatars::Error::input("give exactly one of --run and --data")),
     };
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     let opts = ProfileOptions { source, iterations: a.iterations, warmup: a.warmup, out: out.clone() };
     let report = texavatars::train::profile::profile(&ctx, &opts, &mut Bar::new(true))?;
     print!("{}", report.table());
@@ -322,7 +322,7 @@ pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
     } else {
         a.variants.iter().map(|v| Ablation::parse(v.trim())).collect::<texavatars::Result<_>>()?
     };
-    let ctx = engine::Context::headless().map_err(|e| e.to_string())?;
+    let ctx = engine::Context::headless()?;
     let opts = AblateOptions {
         data: a.data,
         out: a.out.clone(),

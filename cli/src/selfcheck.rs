@@ -126,7 +126,7 @@ pub fn run_with(options: &SelfcheckOptions) -> texavatars::Result<()> {
     let profiler = ctx.profiler();
     println!("\nGPU profile ({} submissions):\n{}", profiler.submissions(), profiler.table());
     if let Some(path) = &options.trace {
-        profiler.write_chrome_trace(path).map_err(|e| format!("writing {}: {e}", path.display()))?;
+        profiler.write_chrome_trace(path).map_err(|e| texavatars::Error::io(path, e))?;
         println!("trace written to {} (open in ui.perfetto.dev or chrome://tracing)", path.display());
     }
     println!(

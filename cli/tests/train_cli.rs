@@ -85,6 +85,36 @@ fn a_missing_device_exits_with_the_gpu_code() {
     assert!(text.contains("error (GPU): no usable Vulkan device: TEXAVATARS_DEVICE=no-such-gpu"), "{text}");
 }
 
+/// Every command that opens the device says a missing one is the GPU's fault (exit code 3), not
+/// the input's: the engine's error reaches the exit code typed (`train`, `eval`, `render` and
+/// `export` once flattened it into a string and exited 1, as for bad input).
+#[test]
+fn every_gpu_command_exits_with_the_gpu_code_without_a_device() {
+    let data = common::tiny_dataset().to_str().unwrap().to_string();
+    let dir = common::scratch("no-device");
+    let run = dir.join("run");
+    let run = run.to_str().unwrap();
+    let ply = dir.join("frame.ply");
+    let commands: [Vec<&str>; 5] = [
+        common::train_args(&data, run, &["--iterations", "1"]),
+        vec!["eval", "--run", run, "--data", &data],
+        vec!["render", "--run", run, "--data", &data, "--out", run],
+        vec!["export", "--run", run, "--data", &data, "--frame", "0", "--out", ply.to_str().unwrap()],
+        vec!["profile", "--data", &data, "--iterations", "1", "--out", run],
+    ];
+    for args in commands {
+        let o = Command::new(env!("CARGO_BIN_EXE_texavatars"))
+            .args(&args)
+            .env("TEXAVATARS_DEVICE", "no-such-gpu")
+            .output()
+            .expect("running texavatars");
+        let text = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(3), "{}: {text}", args[0]);
+        assert!(text.contains("error (GPU): no usable Vulkan device"), "{}: {text}", args[0]);
+    }
+    assert!(!ply.exists(), "a failed export must not leave a file");
+}
+
 /// `TEXAVATARS_DEVICE_PROFILE` reaches the CLI's context: `selfcheck` makes the choices it names
 /// (on lavapipe, `gpu` runs the staged kernels GPUs run) and says which; another word is refused,
 /// naming the variable.
@@ -105,6 +135,6 @@ fn the_device_profile_override_reaches_the_cli() {
     }
     let refused = selfcheck("discrete");
     let text = String::from_utf8_lossy(&refused.stderr);
-    assert!(!refused.status.success(), "{text}");
+    assert_eq!(refused.status.code(), Some(1), "a bad setting is bad input, not a GPU failure: {text}");
     assert!(text.contains("TEXAVATARS_DEVICE_PROFILE") && text.contains("\"discrete\""), "{text}");
 }

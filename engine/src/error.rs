@@ -92,6 +92,13 @@ impl Error {
         Error::Vk { what: what.into(), result }
     }
 
+    /// True when the caller's data is at fault (a file the engine reads, a table of the wrong
+    /// length, an unknown setting), not the device or its driver: fixing the input helps,
+    /// another device would not.
+    pub fn is_caller_input(&self) -> bool {
+        matches!(self, Error::Input { .. } | Error::BadFile { .. })
+    }
+
     /// True when the device was lost: nothing on it can be trusted any more.
     pub fn is_device_lost(&self) -> bool {
         matches!(self, Error::Vk { result: vk::Result::ERROR_DEVICE_LOST, .. })

@@ -63,12 +63,15 @@ fn downsample(src: &[u8], sw: usize, sh: usize, tw: usize, th: usize) -> Vec<u8>
 pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> crate::Result<Sheet> {
     let cam_ids: Vec<&str> = ds.cameras.iter().map(|c| c.id.as_str()).collect();
     let frame = match opts.frame {
-        Some(t) => ds.frame(t).ok_or_else(|| format!("no frame with timestep {t}"))?,
+        Some(t) => ds.frame(t).ok_or_else(|| crate::Error::Input(format!("no frame with timestep {t}")))?,
         None => {
             let train: Vec<_> = ds.frames.iter().filter(|f| ds.splits.train.timesteps.contains(&f.timestep)).collect();
             let pool = if train.is_empty() { ds.frames.iter().collect() } else { train };
             let energy = |f: &&crate::dataset::Frame| f.expression.iter().map(|x| x.abs()).sum::<f32>();
-            *pool.iter().max_by(|a, b| energy(a).total_cmp(&energy(b))).ok_or("dataset has no frames")?
+            *pool
+                .iter()
+                .max_by(|a, b| energy(a).total_cmp(&energy(b)))
+                .ok_or_else(|| crate::Error::input("dataset has no frames"))?
         }
     };
     let cam = match &opts.camera {
@@ -80,7 +83,7 @@ pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> crate::Result<Sheet> 
     let block_a: Vec<(u32, String)> = cam_ids.iter().map(|c| (frame.timestep, c.to_string())).collect();
     let block_b: Vec<(u32, String)> = spread.iter().map(|t| (*t, cam.clone())).collect();
 
-    let first = ds.camera(&cam).ok_or_else(|| format!("no camera {cam}"))?;
+    let first = ds.camera(&cam).ok_or_else(|| crate::Error::Input(format!("no camera {cam}")))?;
     let th = opts.tile_height.max(8) as usize;
     let tw = (th * first.width as usize / first.height as usize).max(1);
     let rows_a = block_a.len().div_ceil(PER_ROW);
@@ -89,8 +92,9 @@ pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> crate::Result<Sheet> 
     let h = (rows_a + rows_b) * th + (rows_a + rows_b + 2) * GAP;
     let mut rgb = vec![96u8; w * h * 3];
     let mut place = |idx: usize, top: usize, t: u32, c: &str| -> crate::Result<()> {
-        let f = ds.frame(t).ok_or_else(|| format!("no frame {t}"))?;
-        let img = f.images.get(c).ok_or_else(|| format!("frame {t} has no image for camera {c}"))?;
+        let f = ds.frame(t).ok_or_else(|| crate::Error::Input(format!("no frame {t}")))?;
+        let img =
+            f.images.get(c).ok_or_else(|| crate::Error::Input(format!("frame {t} has no image for camera {c}")))?;
         if img.rgb.is_empty() {
             return Err(crate::Error::Input(format!("{}: image not loaded", img.path)));
         }

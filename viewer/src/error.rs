@@ -58,9 +58,9 @@ impl ViewError {
         match self {
             ViewError::NoDisplay(_) => 4,
             ViewError::Present(_) => 5,
-            ViewError::Engine(_) | ViewError::Overlay(_) => 3,
+            ViewError::Engine(e) | ViewError::Avatar(avatar::AvatarError::Gpu(e)) if !e.is_caller_input() => 3,
+            ViewError::Overlay(_) => 3,
             ViewError::Play(e) if e.is_device() => 3,
-            ViewError::Avatar(avatar::AvatarError::Gpu(_)) => 3,
             _ => 1,
         }
     }
@@ -78,6 +78,9 @@ mod tests {
         assert_eq!(ViewError::NoDisplay("x".into()).exit_code(), 4);
         assert_eq!(ViewError::from(engine::Error::NoDevice("none".into())).exit_code(), 3);
         assert_eq!(ViewError::Input("bad".into()).exit_code(), 1);
+        let caller = || engine::Error::Input { what: "a table".into(), problem: "too short".into() };
+        assert_eq!(ViewError::from(caller()).exit_code(), 1, "the caller's data, not the GPU");
+        assert_eq!(ViewError::Avatar(avatar::AvatarError::Gpu(caller())).exit_code(), 1);
         let gpu = avatar::AvatarError::Gpu(engine::Error::NoDevice("lost".into()));
         assert_eq!(ViewError::from(avatar::play::PlayError::Avatar(gpu)).exit_code(), 3);
         assert_eq!(ViewError::from(avatar::play::PlayError::NoCameras).exit_code(), 1);

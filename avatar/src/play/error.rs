@@ -115,9 +115,10 @@ impl PlayError {
     }
 
     /// Whether the GPU itself failed (device lost, out of memory, driver errors): worth a
-    /// retry on another device, not a fix of the input.
+    /// retry on another device, not a fix of the input (an engine error about the caller's data,
+    /// [`engine::Error::is_caller_input`], is not).
     pub fn is_device(&self) -> bool {
-        matches!(self, PlayError::Avatar(AvatarError::Gpu(_)))
+        matches!(self, PlayError::Avatar(AvatarError::Gpu(e)) if !e.is_caller_input())
     }
 }
 

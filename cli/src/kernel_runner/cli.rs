@@ -33,14 +33,21 @@ pub fn run(args: &KernelArgs) -> texavatars::Result<()> {
         print!("{}", super::list_text());
         return Ok(());
     }
-    let kernel = super::find(&args.name).map_err(|e| e.to_string())?;
-    let input =
-        args.input.as_ref().ok_or_else(|| format!("kernel {}: --in IN.safetensors is required", kernel.name))?;
-    let out = args.out.as_ref().ok_or_else(|| format!("kernel {}: --out OUT.safetensors is required", kernel.name))?;
-    let ctx = Context::headless().map_err(|e| e.to_string())?;
+    let kernel = super::find(&args.name).map_err(|e| texavatars::Error::Input(e.to_string()))?;
+    let input = args
+        .input
+        .as_ref()
+        .ok_or_else(|| texavatars::Error::Input(format!("kernel {}: --in IN.safetensors is required", kernel.name)))?;
+    let out = args.out.as_ref().ok_or_else(|| {
+        texavatars::Error::Input(format!("kernel {}: --out OUT.safetensors is required", kernel.name))
+    })?;
+    let ctx = Context::headless()?;
     let repeat = args.repeat.unwrap_or(0);
-    let report = super::run_files(&ctx, kernel.name, input, out, args.backward, repeat)
-        .map_err(|e| format!("kernel {}: {e}", kernel.name))?;
+    let report = super::run_files(&ctx, kernel.name, input, out, args.backward, repeat).map_err(|e| match e {
+        // The engine's failure keeps its type (exit code 3 for a failing GPU).
+        super::RunnerError::Engine(e) => texavatars::Error::from(e).context(format!("kernel {}: ", kernel.name), ""),
+        other => texavatars::Error::Input(format!("kernel {}: {other}", kernel.name)),
+    })?;
     eprintln!("{}: wrote {} to {}", kernel.name, report.written.join(", "), out.display());
     for t in &report.timings {
         let rate = t.elements as f64 / (t.median_ms * 1e-3);

@@ -43,7 +43,8 @@ fn chosen_views(method_run: &Path) -> crate::Result<Vec<(String, u32, String)>> 
     for (split, count) in [("novel_expression", 3), ("novel_view", 1)] {
         let path = report_path(method_run, split);
         let text = std::fs::read_to_string(&path).map_err(|e| crate::Error::io(&path, e))?;
-        let report: EvalReport = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let report: EvalReport =
+            serde_json::from_str(&text).map_err(|e| crate::Error::Input(format!("{}: {e}", path.display())))?;
         let mut per_view = report.per_view;
         per_view.sort_by(|a, b| a.psnr.total_cmp(&b.psnr));
         views.extend(per_view.into_iter().take(count).map(|v| (split.to_string(), v.timestep, v.camera)));

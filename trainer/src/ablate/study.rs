@@ -181,6 +181,11 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -
         crate::write_atomic(&path, bytes).map_err(|e| crate::Error::io(&path, e))
     };
     write(study_dir.table(), super::markdown(&study).as_bytes())?;
-    write(study_dir.results(), (serde_json::to_string_pretty(&study).map_err(|e| e.to_string())? + "\n").as_bytes())?;
+    write(
+        study_dir.results(),
+        (serde_json::to_string_pretty(&study).map_err(|e| crate::Error::json(study_dir.results().display(), e))?
+            + "\n")
+            .as_bytes(),
+    )?;
     Ok(StudyEnd::Finished(Box::new(study)))
 }

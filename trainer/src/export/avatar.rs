@@ -33,8 +33,9 @@ pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> crate::Result<AvatarFil
     let cfg = checkpoint_config(&c, &path)?;
     let dir: PathBuf = match data {
         Some(d) => d.to_path_buf(),
-        None => checkpoint_data_dir(&c)
-            .ok_or_else(|| format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))?,
+        None => checkpoint_data_dir(&c).ok_or_else(|| {
+            crate::Error::Input(format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))
+        })?,
     };
     let ds = load_with(&dir, &LoadOptions { keep_images: false, threads: 0 })?;
     check_checkpoint_data(&c, &ds, &path)?;

@@ -54,7 +54,9 @@ pub fn frame_and_camera(ds: &Dataset, timestep: u32, id: Option<&str>) -> crate:
     let f = ds.frame_index(timestep)?;
     let c = match id {
         Some(id) => ds.camera_index(id)?,
-        None => ds.camera_index(ds.splits.train.cameras.first().ok_or("the train split has no cameras")?)?,
+        None => ds.camera_index(
+            ds.splits.train.cameras.first().ok_or_else(|| crate::Error::input("the train split has no cameras"))?,
+        )?,
     };
     Ok((f, c))
 }
@@ -62,17 +64,11 @@ pub fn frame_and_camera(ds: &Dataset, timestep: u32, id: Option<&str>) -> crate:
 /// The kept Gaussians of frame `f` with colours seen from camera `c`, at the trainer's
 /// current parameters.
 pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> crate::Result<Gaussians3d> {
-    let gpu = |e: engine::Error| e.to_string();
-    let mut rec = ctx.recorder().map_err(gpu)?;
+    let mut rec = ctx.recorder()?;
     t.pipeline.record_gaussians(&mut rec, t.step_inputs(), f, c);
     let [means, samples, colors, opacities] = t.pipeline.gaussian_buffers();
-    let reads = [
-        rec.download(means).map_err(gpu)?,
-        rec.download(samples).map_err(gpu)?,
-        rec.download(colors).map_err(gpu)?,
-        rec.download(opacities).map_err(gpu)?,
-    ];
-    ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+    let reads = [rec.download(means)?, rec.download(samples)?, rec.download(colors)?, rec.download(opacities)?];
+    ctx.submit(rec)?.wait()?;
     let [means, samples, colors, opacities] = reads.map(|r| r.read());
     let n = t.pipeline.n_gaussians();
     // Planar `[C][N]` on the GPU; one entry per Gaussian in the PLY.
@@ -102,11 +98,9 @@ pub fn export_frame(ctx: &Context, opts: &ExportOptions) -> crate::Result<Export
     })
 }
 
-fn with_path(path: &Path, e: super::ply::PlyError) -> String {
-    let m = e.to_string();
-    if m.contains(&path.display().to_string()) {
-        m
-    } else {
-        format!("{}: {m}", path.display())
+fn with_path(path: &Path, e: super::ply::PlyError) -> crate::Error {
+    match e {
+        super::ply::PlyError::Io { source, .. } => crate::Error::io(path, source),
+        other => crate::Error::Input(format!("{}: {other}", path.display())),
     }
 }

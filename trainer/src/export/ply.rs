@@ -153,17 +153,20 @@ pub fn write_3dgs_ply(path: &Path, g: &Gaussians3d) -> Result<(), PlyError> {
 /// above): one property array per Gaussian. For checks and tests, not a general PLY reader.
 pub fn decode_3dgs_ply(bytes: &[u8]) -> crate::Result<Vec<[f32; PLY_PROPERTIES]>> {
     let end = b"end_header\n";
-    let header_len = bytes.windows(end.len()).position(|w| w == end).ok_or("no end_header line")? + end.len();
-    let header = std::str::from_utf8(&bytes[..header_len]).map_err(|_| "the header is not UTF-8")?;
+    let header_len =
+        bytes.windows(end.len()).position(|w| w == end).ok_or_else(|| crate::Error::input("no end_header line"))?
+            + end.len();
+    let header =
+        std::str::from_utf8(&bytes[..header_len]).map_err(|_| crate::Error::input("the header is not UTF-8"))?;
     let count: usize = header
         .lines()
         .find_map(|l| l.strip_prefix("element vertex "))
-        .ok_or("no `element vertex` line")?
+        .ok_or_else(|| crate::Error::input("no `element vertex` line"))?
         .trim()
         .parse()
-        .map_err(|_| "the vertex count is not a number")?;
+        .map_err(|_| crate::Error::input("the vertex count is not a number"))?;
     if header != ply_header(count) {
-        return Err("the header is not the 3DGS layout this exporter writes".into());
+        return Err(crate::Error::input("the header is not the 3DGS layout this exporter writes"));
     }
     let body = &bytes[header_len..];
     if body.len() != count * PLY_PROPERTIES * 4 {

@@ -197,15 +197,15 @@ impl TrainConfig {
     /// ([`TrainConfig::check`]).
     pub fn load_over(base: &Self, path: &Path) -> crate::Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| crate::Error::io(path, e))?;
-        Ok(Self::from_json_over(base, &text).map_err(|e| format!("{}: {e}", path.display()))?)
+        Self::from_json_over(base, &text).map_err(|e| e.at(path.display()))
     }
 
     /// [`TrainConfig::load_over`] on a string.
     pub fn from_json_over(base: &Self, text: &str) -> crate::Result<Self> {
-        let patch: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
-        let mut value = serde_json::to_value(base).map_err(|e| e.to_string())?;
+        let patch: serde_json::Value = serde_json::from_str(text).map_err(|e| crate::Error::Input(e.to_string()))?;
+        let mut value = serde_json::to_value(base).map_err(|e| crate::Error::json("the base configuration", e))?;
         merge(&mut value, patch);
-        let cfg: Self = serde_json::from_value(value).map_err(|e| e.to_string())?;
+        let cfg: Self = serde_json::from_value(value).map_err(|e| crate::Error::Input(e.to_string()))?;
         cfg.check()?;
         Ok(cfg)
     }
@@ -219,7 +219,7 @@ impl TrainConfig {
     pub fn check(&self) -> crate::Result<()> {
         self.forward_config().check()?;
         if self.downscale == 0 || self.iterations_per_submit == 0 {
-            return Err("downscale and iterations_per_submit must be ≥ 1".into());
+            return Err(crate::Error::input("downscale and iterations_per_submit must be ≥ 1"));
         }
         // A non-finite weight or rate makes every loss or update non-finite from the first
         // iteration: refuse it here, by name, rather than as a numerical-health stop.
@@ -242,7 +242,7 @@ impl TrainConfig {
             return Err(crate::Error::Input(format!("{name} = {v} must be finite and > 0")));
         }
         if self.vgg_start == Some(0) {
-            return Err("vgg_start = 0: iterations count from 1 (null: half the run)".into());
+            return Err(crate::Error::input("vgg_start = 0: iterations count from 1 (null: half the run)"));
         }
         Ok(())
     }

@@ -51,19 +51,20 @@ pub use avatar::model::frame_code;
 /// Per frame its mesh `[V][3]`, and all codes `[frames][CODE_LEN]` (one zero word when there
 /// are no frames: buffers are never empty).
 fn upload_frames(ctx: &Context, frames: &[Frame]) -> crate::Result<(Vec<Buffer<f32>>, Buffer<f32>)> {
-    let gpu = |e: engine::Error| e.to_string();
     let vertices = frames
         .iter()
         .map(|f| {
             let flat: Vec<f32> = f.vertices.iter().flatten().copied().collect();
             Buffer::from_slice(ctx, &flat, MemoryKind::DeviceLocal, &format!("vertices t{}", f.timestep))
         })
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(gpu)?;
+        .collect::<Result<Vec<_>, _>>()?;
     let codes: Vec<f32> = frames.iter().flat_map(|f| frame_code(&f.expression, &f.pose, &f.emotion)).collect();
-    let codes =
-        Buffer::from_slice(ctx, if codes.is_empty() { &[0.0] } else { &codes }, MemoryKind::DeviceLocal, "frame codes")
-            .map_err(gpu)?;
+    let codes = Buffer::from_slice(
+        ctx,
+        if codes.is_empty() { &[0.0] } else { &codes },
+        MemoryKind::DeviceLocal,
+        "frame codes",
+    )?;
     Ok((vertices, codes))
 }
 
@@ -73,7 +74,10 @@ impl ResidentData {
     pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> crate::Result<Self> {
         let d = cfg.downscale;
         let cameras: Vec<ProjectCamera> = ds.cameras.iter().map(|c| project_camera(c, d)).collect();
-        let size = cameras.first().map(|c| (c.width, c.height)).ok_or("the dataset has no cameras")?;
+        let size = cameras
+            .first()
+            .map(|c| (c.width, c.height))
+            .ok_or_else(|| crate::Error::input("the dataset has no cameras"))?;
         if let Some(c) = ds.cameras.iter().zip(&cameras).find(|(_, p)| (p.width, p.height) != size) {
             return Err(crate::Error::Input(format!(
                 "camera {} is {}×{}; the trainer needs one image size for all cameras ({}×{} at downscale {d})",
@@ -83,21 +87,19 @@ impl ResidentData {
         if size.0 == 0 || size.1 == 0 {
             return Err(crate::Error::Input(format!("downscale {d} leaves no pixels")));
         }
-        let gpu = |e: engine::Error| e.to_string();
         let s = cfg.model_config().view_size();
         let plucker = ds
             .cameras
             .iter()
             .map(|c| Buffer::from_slice(ctx, &plucker_map(c, s), MemoryKind::DeviceLocal, &format!("plucker {}", c.id)))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(gpu)?;
+            .collect::<Result<Vec<_>, _>>()?;
         let (vertices, codes) = upload_frames(ctx, &ds.frames)?;
         let train_views = ds.views(&ds.splits.train);
         if train_views.is_empty() {
-            return Err("the train split has no views".into());
+            return Err(crate::Error::input("the train split has no views"));
         }
         let targets = Targets::new(ctx, ds, cfg, &train_views, size)?;
-        let background = Buffer::from_slice(ctx, &ds.background, MemoryKind::DeviceLocal, "background").map_err(gpu)?;
+        let background = Buffer::from_slice(ctx, &ds.background, MemoryKind::DeviceLocal, "background")?;
         Ok(Self { size, cameras, plucker, vertices, codes, train_views, targets, background })
     }
 
@@ -130,7 +132,7 @@ impl ResidentData {
         let img = fr
             .images
             .get(&cam.id)
-            .ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
+            .ok_or_else(|| crate::Error::Input(format!("frame {} has no image for camera {}", fr.timestep, cam.id)))?;
         image_rgb8(&ds.dir, img, ds.background, d)
     }
 

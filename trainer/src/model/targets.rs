@@ -76,7 +76,7 @@ impl Sources {
     fn packed(&self, view: usize) -> crate::Result<Vec<u32>> {
         let s = &self.views[view];
         let rgb = image_rgb8(&self.dir, &s.image, self.background, self.downscale)
-            .map_err(|e| format!("training view {}: {e}", s.name))?;
+            .map_err(|e| e.at(format!("training view {}", s.name)))?;
         Ok(pack_rgb8(&rgb))
     }
 }
@@ -109,7 +109,7 @@ impl Prefetch {
                     break;
                 }
             })
-            .map_err(|e| format!("starting the target prefetch thread: {e}"))?;
+            .map_err(|source| crate::Error::System { what: "starting the target prefetch thread".into(), source })?;
         Ok(Self { queue: Some(queue), thread: Some(thread) })
     }
 }
@@ -155,7 +155,7 @@ impl Stream {
                 _ => self.follow(drawn_from)?,
             }
         }
-        Err("the target prefetcher does not follow the trainer's view sequence".into())
+        Err(crate::Error::input("the target prefetcher does not follow the trainer's view sequence"))
     }
 }
 
@@ -172,18 +172,16 @@ impl Targets {
         let mut views = Vec::with_capacity(train_views.len());
         for &(f, c) in train_views {
             let (fr, cam) = (&ds.frames[f], &ds.cameras[c]);
-            let image = fr
-                .images
-                .get(&cam.id)
-                .ok_or_else(|| format!("frame {} has no image for camera {}", fr.timestep, cam.id))?;
+            let image = fr.images.get(&cam.id).ok_or_else(|| {
+                crate::Error::Input(format!("frame {} has no image for camera {}", fr.timestep, cam.id))
+            })?;
             views.push((image, format!("t{} {}", fr.timestep, cam.id)));
         }
         let words = (3 * size.0 as usize * size.1 as usize).div_ceil(4);
-        let gpu = |e: engine::Error| e.to_string();
         let one = |(image, name): &(&FrameImage, String)| {
             image_rgb8(&ds.dir, image, ds.background, cfg.downscale)
                 .map(|rgb| pack_rgb8(&rgb))
-                .map_err(|e| format!("training view {name}: {e}"))
+                .map_err(|e| e.at(format!("training view {name}")))
         };
         if (views.len() * words * 4) as u64 <= u64::from(cfg.resident_targets_mib) << 20 {
             let mut targets = Vec::with_capacity(views.len());
@@ -191,10 +189,12 @@ impl Targets {
             for chunk in views.chunks(64) {
                 for (packed, (_, name)) in crate::parallel::map_in_order(chunk, 0, "decode", one).into_iter().zip(chunk)
                 {
-                    targets.push(
-                        Buffer::from_slice(ctx, &packed?, MemoryKind::DeviceLocal, &format!("target {name}"))
-                            .map_err(gpu)?,
-                    );
+                    targets.push(Buffer::from_slice(
+                        ctx,
+                        &packed?,
+                        MemoryKind::DeviceLocal,
+                        &format!("target {name}"),
+                    )?);
                 }
             }
             return Ok(Self::Resident(targets));
@@ -202,8 +202,7 @@ impl Targets {
         let k = cfg.iterations_per_submit as usize;
         let slots = (0..k)
             .map(|i| Buffer::new(ctx, words, MemoryKind::Upload, &format!("target slot {i}")))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(gpu)?;
+            .collect::<Result<Vec<_>, _>>()?;
         let views = views.into_iter().map(|(image, name)| Source { image: image.clone(), name }).collect();
         let sources =
             Arc::new(Sources { dir: ds.dir.clone(), background: ds.background, downscale: cfg.downscale, views });

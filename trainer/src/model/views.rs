@@ -56,7 +56,8 @@ pub fn image_rgb8(dir: &Path, img: &FrameImage, background: [f32; 3], d: u32) ->
     }
     let path = dir.join(&img.path);
     let bytes = std::fs::read(&path).map_err(|e| crate::Error::io(&path, e))?;
-    let (w, h, rgb) = decode_png(&bytes, background).map_err(|e| format!("{}: {e}", path.display()))?;
+    let (w, h, rgb) =
+        decode_png(&bytes, background).map_err(|e| crate::Error::Input(format!("{}: {e}", path.display())))?;
     if (w, h) != (img.width, img.height) {
         return Err(crate::Error::Input(format!(
             "{}: {w}×{h}, but it was {}×{} when the dataset was loaded",

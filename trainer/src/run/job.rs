@@ -100,8 +100,10 @@ pub fn run(ctx: &Context, opts: &RunOptions, report: &mut dyn RunReport) -> crat
         // Log the first iteration, the last, and one per `log_every` (the last of its submission).
         let want = done == 0 || last / log_every > done / log_every || last == cfg.iterations;
         let stepped = trainer.steps(ctx, k, want).map_err(|e| match &last_checkpoint {
-            Some((path, i)) => format!("{e}; the last good checkpoint, {} (iteration {i}), is intact", path.display()),
-            None => format!("{e}; no checkpoint was written"),
+            Some((path, i)) => {
+                e.context("", format!("; the last good checkpoint, {} (iteration {i}), is intact", path.display()))
+            }
+            None => e.context("", "; no checkpoint was written"),
         })?;
         if let Some(s) = stepped {
             if !s.total().is_finite() {
@@ -187,7 +189,10 @@ pub fn run(ctx: &Context, opts: &RunOptions, report: &mut dyn RunReport) -> crat
         bin_growths: trainer.growths,
         stages: stage_times(ctx, window.whole),
     };
-    write(&dir.summary(), serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?.as_bytes())?;
+    write(
+        &dir.summary(),
+        serde_json::to_string_pretty(&summary).map_err(|e| crate::Error::json(dir.summary().display(), e))?.as_bytes(),
+    )?;
     Ok(RunEnd::Finished(Box::new(summary)))
 }
 

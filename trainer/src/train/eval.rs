@@ -204,7 +204,7 @@ pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progre
         per_view,
     };
     let out = report_path(&opts.run, &opts.split);
-    let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+    let json = serde_json::to_string_pretty(&report).map_err(|e| crate::Error::json("the evaluation report", e))?;
     crate::write_atomic(&out, json.as_bytes()).map_err(|e| crate::Error::io(&out, e))?;
     Ok(report)
 }
@@ -227,28 +227,27 @@ impl LpipsMetric {
                 "LPIPS-VGG needs images of at least 16×16, these are {w}×{h}; pass --lpips-views 0"
             )));
         }
-        let weights = VggWeights::load(&VggWeights::default_path())
-            .map_err(|e| format!("LPIPS needs the VGG16 weights: {e}; or pass --lpips-views 0 to skip LPIPS"))?;
-        let gpu = |e: engine::Error| e.to_string();
-        let lpips = Lpips::new(ctx, &weights).map_err(gpu)?;
-        let scratch = lpips.scratch(ctx, height, width, false).map_err(gpu)?;
-        let target = Buffer::new(ctx, 3 * width * height, MemoryKind::DeviceLocal, "lpips target").map_err(gpu)?;
-        let value = Buffer::new(ctx, 1, MemoryKind::DeviceLocal, "lpips value").map_err(gpu)?;
+        let weights = VggWeights::load(&VggWeights::default_path()).map_err(|e| {
+            crate::Error::from(e).context("LPIPS needs the VGG16 weights: ", "; or pass --lpips-views 0 to skip LPIPS")
+        })?;
+        let lpips = Lpips::new(ctx, &weights)?;
+        let scratch = lpips.scratch(ctx, height, width, false)?;
+        let target = Buffer::new(ctx, 3 * width * height, MemoryKind::DeviceLocal, "lpips target")?;
+        let value = Buffer::new(ctx, 1, MemoryKind::DeviceLocal, "lpips value")?;
         Ok(Self { lpips, scratch, target, value, height, width })
     }
 
     /// LPIPS of `image` (GPU, planar `[3][H][W]`) against `target` (host, same layout).
     fn measure(&self, ctx: &Context, image: &Buffer<f32>, target: &[f32]) -> crate::Result<f64> {
-        let gpu = |e: engine::Error| e.to_string();
         // The target's upload rides in the same submission: one host wait per view.
-        let mut rec = ctx.recorder().map_err(gpu)?;
-        rec.upload(&self.target, 0, target).map_err(gpu)?;
+        let mut rec = ctx.recorder()?;
+        rec.upload(&self.target, 0, target)?;
         rec.scope("eval.lpips", |rec| {
             let images = ImagePair::new(at(image, 0), at(&self.target, 0), self.height, self.width);
             self.lpips.record(rec, images, &self.scratch, LossOut::new(at(&self.value, 0), None))
         });
-        let value = rec.download(&self.value).map_err(gpu)?;
-        ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+        let value = rec.download(&self.value)?;
+        ctx.submit(rec)?.wait()?;
         Ok(f64::from(value.read()[0]))
     }
 }

@@ -87,38 +87,37 @@ impl Trainer {
     /// message naming the iteration, the stage and the parameter groups; the trainer is left
     /// at the state before the submission.
     pub fn diagnose(&mut self, ctx: &Context, views: &[usize], first: u32) -> crate::Result<String> {
-        let gpu = |e: engine::Error| e.to_string();
         let last = first + views.len() as u32 - 1;
         let head = if views.len() == 1 {
             format!("iteration {first}")
         } else {
             format!("iterations {first}..={last} (one submission)")
         };
-        let mut rec = ctx.recorder().map_err(gpu)?;
+        let mut rec = ctx.recorder()?;
         self.guard.record_restore(&mut rec, &self.model);
-        ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+        ctx.submit(rec)?.wait()?;
         self.step = first - 1;
-        let params = ctx.download(&self.model.stack.params).map_err(gpu)?;
+        let params = ctx.download(&self.model.stack.params)?;
         let before = bad_groups(&self.model, &params);
         if !before.is_empty() {
             return Ok(format!("{head}: non-finite loss or gradient; the parameters entering iteration {first} are already non-finite in group {}: the update of iteration {} (or whatever wrote them) made them so from a finite loss", before.join(", "), first - 1).replace("the update of iteration 0 (or whatever wrote them)", "initialization or the checkpoint restored"));
         }
         let (f, c) = self.data.train_views[views[0]];
-        let mut rec = ctx.recorder().map_err(gpu)?;
+        let mut rec = ctx.recorder()?;
         let perceptual = self.perceptual_at(first);
         // Slot 0 still holds the first iteration's target: nothing wrote the slots since.
         let target = self.data.targets.target_for(views[0], 0);
         let loss = LossTarget { view: views[0], target, perceptual };
         self.pipeline.record_loss_and_gradient(&mut rec, self.step_inputs(), loss);
-        ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+        ctx.submit(rec)?.wait()?;
         let mut stage = None;
         for (name, buffer, len) in self.pipeline.stage_buffers(&self.model) {
-            if let Some((i, value)) = first_bad(&ctx.download(buffer).map_err(gpu)?[..len]) {
+            if let Some((i, value)) = first_bad(&ctx.download(buffer)?[..len]) {
                 stage = Some(format!("stage {name} (buffer \"{}\", element {i}: {value})", buffer.name()));
                 break;
             }
         }
-        let grads = bad_groups(&self.model, &ctx.download(self.model.stack.grads()).map_err(gpu)?);
+        let grads = bad_groups(&self.model, &ctx.download(self.model.stack.grads())?);
         let view = format!("frame {f}, camera {c}");
         Ok(match (stage, grads.is_empty()) {
             (Some(s), _) => format!(

@@ -264,7 +264,7 @@ pub fn write_report(ctx: &Context, dir: &Path, report: &ProfileReport) -> crate:
     };
     let [table, numbers, trace] = crate::run::dir::PROFILE_FILES;
     write(table, report.table().as_bytes())?;
-    write(numbers, serde_json::to_string_pretty(report).map_err(|e| e.to_string())?.as_bytes())?;
+    write(numbers, serde_json::to_string_pretty(report).map_err(|e| crate::Error::json(numbers, e))?.as_bytes())?;
     write(trace, ctx.profiler().chrome_trace_json().as_bytes())
 }
 
@@ -365,7 +365,7 @@ pub struct ProfileOptions {
 /// anywhere else: a restored run's checkpoint and log stay as they were.
 pub fn profile(ctx: &Context, opts: &ProfileOptions, progress: &mut dyn Progress) -> crate::Result<ProfileReport> {
     if opts.iterations == 0 {
-        return Err("--iterations must be at least 1".into());
+        return Err(crate::Error::input("--iterations must be at least 1"));
     }
     let mut trainer = match &opts.source {
         ProfileSource::Run(run) => super::snapshot::trainer_from_run(ctx, run, None)?.1,

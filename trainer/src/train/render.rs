@@ -133,10 +133,12 @@ pub fn side_by_side(left: &[f32], right: &[f32], w: usize, h: usize) -> crate::R
 /// Renders (see the module docs).
 pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progress) -> crate::Result<RenderSummary> {
     if opts.with_truth && opts.drive.is_some() {
-        return Err("--with-truth compares with the avatar's own images; a driven render has no ground truth".into());
+        return Err(crate::Error::input(
+            "--with-truth compares with the avatar's own images; a driven render has no ground truth",
+        ));
     }
     if opts.flame.is_some() && opts.drive.is_none() {
-        return Err("--flame transfers a driver's FLAME parameters: it needs --drive".into());
+        return Err(crate::Error::input("--flame transfers a driver's FLAME parameters: it needs --drive"));
     }
     // The cheap checks first: a typo in --frames should not wait for the dataset to load.
     let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;

@@ -74,7 +74,8 @@ impl DatasetIdentity {
     /// `Err` naming the first difference that makes `self` (the data at hand) other data than
     /// `saved` (the checkpoint's).
     pub fn check_against(&self, saved: &Self, checkpoint: &Path) -> crate::Result<()> {
-        let m = |what: &str, a: String, b: String| Err(mismatch(checkpoint, saved, self, what, a, b).into());
+        let m =
+            |what: &str, a: String, b: String| Err(crate::Error::Input(mismatch(checkpoint, saved, self, what, a, b)));
         if saved.cameras != self.cameras {
             return m("cameras", format!("{:?}", saved.cameras), format!("{:?}", self.cameras));
         }
@@ -119,14 +120,14 @@ impl Trainer {
     /// A checkpoint of the whole training state (see the module docs); `ds` is the data the
     /// trainer was built on.
     pub fn snapshot(&self, ctx: &Context, ds: &Dataset) -> crate::Result<Checkpoint> {
-        let gpu = |e: engine::Error| e.to_string();
-        let params = ctx.download(&self.model.stack.params).map_err(gpu)?;
+        let params = ctx.download(&self.model.stack.params)?;
         let len = self.model.len();
-        let m = ctx.download(&self.model.m).map_err(gpu)?;
-        let v = ctx.download(&self.model.v).map_err(gpu)?;
-        let config: serde_json::Value = serde_json::from_str(&self.cfg.to_json()).map_err(|e| e.to_string())?;
-        let meta =
-            serde_json::to_value(Meta { config, dataset: DatasetIdentity::of(ds) }).map_err(|e| e.to_string())?;
+        let m = ctx.download(&self.model.m)?;
+        let v = ctx.download(&self.model.v)?;
+        let config: serde_json::Value =
+            serde_json::from_str(&self.cfg.to_json()).map_err(|e| crate::Error::json("the configuration", e))?;
+        let meta = serde_json::to_value(Meta { config, dataset: DatasetIdentity::of(ds) })
+            .map_err(|e| crate::Error::json("the checkpoint's meta", e))?;
         Ok(Checkpoint {
             iteration: u64::from(self.step),
             meta,
@@ -161,19 +162,18 @@ impl Trainer {
             )));
         }
         let len = self.model.len();
-        let e = |e: crate::checkpoint::CheckpointError| e.to_string();
-        let gpu = |e: engine::Error| e.to_string();
-        self.model.stack.upload_params(ctx, c.f32s("params", len, path).map_err(e)?).map_err(gpu)?;
-        ctx.upload(&self.model.m, 0, c.f32s("adam.m", len, path).map_err(e)?).map_err(gpu)?;
-        ctx.upload(&self.model.v, 0, c.f32s("adam.v", len, path).map_err(e)?).map_err(gpu)?;
-        let state = c.u64s("state", 3, path).map_err(e)?;
+        self.model.stack.upload_params(ctx, c.f32s("params", len, path)?)?;
+        ctx.upload(&self.model.m, 0, c.f32s("adam.m", len, path)?)?;
+        ctx.upload(&self.model.v, 0, c.f32s("adam.v", len, path)?)?;
+        let state = c.u64s("state", 3, path)?;
         self.rng = SplitMix64::from_state(state[0]);
         // Streamed targets: decode ahead from the restored point of the sequence.
         self.data.targets.follow(&self.rng)?;
-        self.pipeline.set_bin_capacity(ctx, state[1] as usize).map_err(|m| format!("{}: {m}", path.display()))?;
+        self.pipeline.set_bin_capacity(ctx, state[1] as usize).map_err(|m| m.at(path.display()))?;
         self.growths = state[2] as u32;
-        self.step = u32::try_from(c.iteration)
-            .map_err(|_| format!("{}: iteration {} is out of range", path.display(), c.iteration))?;
+        self.step = u32::try_from(c.iteration).map_err(|_| {
+            crate::Error::Input(format!("{}: iteration {} is out of range", path.display(), c.iteration))
+        })?;
         Ok(())
     }
 }
@@ -181,22 +181,25 @@ impl Trainer {
 /// Refuses checkpoint `c` (read from `path`) for data `ds` other than it trained on, naming
 /// what differs.
 pub fn check_checkpoint_data(c: &Checkpoint, ds: &Dataset, path: &Path) -> crate::Result<()> {
-    let meta: Meta =
-        serde_json::from_value(c.meta.clone()).map_err(|e| format!("{}: checkpoint meta: {e}", path.display()))?;
+    let meta: Meta = serde_json::from_value(c.meta.clone())
+        .map_err(|e| crate::Error::Input(format!("{}: checkpoint meta: {e}", path.display())))?;
     DatasetIdentity::of(ds).check_against(&meta.dataset, path)
 }
 
 /// The resolved configuration a checkpoint was trained with.
 pub fn checkpoint_config(c: &Checkpoint, path: &Path) -> crate::Result<TrainConfig> {
-    let mut config =
-        c.meta.get("config").ok_or_else(|| format!("{}: checkpoint meta has no \"config\"", path.display()))?.clone();
+    let mut config = c
+        .meta
+        .get("config")
+        .ok_or_else(|| crate::Error::Input(format!("{}: checkpoint meta has no \"config\"", path.display())))?
+        .clone();
     // Checkpoints written before the perceptual term existed trained without it; the paper
     // preset the config is laid over would turn it on.
     if let Some(fields) = config.as_object_mut() {
         fields.entry("vgg_weight").or_insert(serde_json::json!(0.0));
     }
-    Ok(TrainConfig::from_json_over(&TrainConfig::paper(), &config.to_string())
-        .map_err(|e| format!("{}: checkpoint config: {e}", path.display()))?)
+    TrainConfig::from_json_over(&TrainConfig::paper(), &config.to_string())
+        .map_err(|e| e.at(format!("{}: checkpoint config", path.display())))
 }
 
 /// The dataset directory a checkpoint was trained on (as given then).
@@ -220,8 +223,9 @@ pub fn trainer_from_run(ctx: &Context, run: &Path, data: Option<&Path>) -> crate
     let (c, path) = read_run_checkpoint(run)?;
     let dir = match data {
         Some(d) => d.to_path_buf(),
-        None => checkpoint_data_dir(&c)
-            .ok_or_else(|| format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))?,
+        None => checkpoint_data_dir(&c).ok_or_else(|| {
+            crate::Error::Input(format!("{}: the checkpoint does not name its dataset; pass --data", path.display()))
+        })?,
     };
     let ds = crate::dataset::load(&dir)?;
     let cfg = checkpoint_config(&c, &path)?;

@@ -141,11 +141,10 @@ impl Trainer {
             )));
         }
         if ds.views(&ds.splits.train).is_empty() {
-            return Err("the train split has no views".into());
+            return Err(crate::Error::input("the train split has no views"));
         }
-        let gpu = |e: engine::Error| e.to_string();
         let m = &cfg.model;
-        let tables = TemplateTables::new(ctx, &ds.template, m.r, cfg.g, cfg.min_coverage).map_err(gpu)?;
+        let tables = TemplateTables::new(ctx, &ds.template, m.r, cfg.g, cfg.min_coverage)?;
         if tables.gaussians() == 0 {
             return Err(crate::Error::Input(format!(
                 "no sample of the {}² grid has coverage ≥ {} in the template's UV layout",
@@ -158,9 +157,9 @@ impl Trainer {
             None => None,
         };
         let log_scale = cfg.init.log_scale.unwrap_or_else(|| (0.5 * tables.spacing).min(cfg.reg_scale_threshold).ln());
-        let model = ModelParams::new(ctx, cfg, log_scale).map_err(gpu)?;
-        let pipeline = Pipeline::new(ctx, cfg, &tables, data.size, vgg.as_ref()).map_err(gpu)?;
-        let guard = Guard::new(ctx, &model).map_err(gpu)?;
+        let model = ModelParams::new(ctx, cfg, log_scale)?;
+        let pipeline = Pipeline::new(ctx, cfg, &tables, data.size, vgg.as_ref())?;
+        let guard = Guard::new(ctx, &model)?;
         Ok(Self {
             cfg: cfg.clone(),
             tables,
@@ -188,9 +187,8 @@ impl Trainer {
     pub fn steps(&mut self, ctx: &Context, k: u32, want_stats: bool) -> crate::Result<Option<StepStats>> {
         assert!(k >= 1, "at least one iteration per submission");
         if self.data.train_views.is_empty() {
-            return Err("the trainer's frames were swapped for driving frames (ResidentData::drive_with): it renders, it cannot train".into());
+            return Err(crate::Error::input("the trainer's frames were swapped for driving frames (ResidentData::drive_with): it renders, it cannot train"));
         }
-        let gpu = |e: engine::Error| e.to_string();
         let t0 = Instant::now();
         let before = self.rng.clone();
         let mut views = Vec::with_capacity(k as usize);
@@ -204,7 +202,7 @@ impl Trainer {
             }
         }
         let tf = Instant::now();
-        let mut rec = ctx.recorder().map_err(gpu)?;
+        let mut rec = ctx.recorder()?;
         self.guard.record_backup(&mut rec, &self.model);
         self.pipeline.record_health_reset(&mut rec);
         let first = self.step + 1;
@@ -215,9 +213,9 @@ impl Trainer {
             self.pipeline.record_step(&mut rec, self.step_inputs(), loss, self.step);
         }
         self.pipeline.record_health_readback(&mut rec);
-        let submission = ctx.submit(rec).map_err(gpu)?;
+        let submission = ctx.submit(rec)?;
         let t1 = Instant::now();
-        submission.wait().map_err(gpu)?;
+        submission.wait()?;
         let t2 = Instant::now();
         if self.pipeline.grow_if_needed(ctx)? {
             self.growths += 1;
@@ -251,26 +249,27 @@ impl Trainer {
     /// (the gradient is left in the stack's gradient buffer), with the perceptual term when
     /// `perceptual` (which needs a configuration that has it).
     pub fn loss_and_gradient(&mut self, ctx: &Context, view: usize, perceptual: bool) -> crate::Result<StepStats> {
-        let gpu = |e: engine::Error| e.to_string();
         if perceptual && !self.pipeline.has_perceptual() {
-            return Err("the perceptual term was asked of a configuration without it (vgg_weight = 0)".into());
+            return Err(crate::Error::input(
+                "the perceptual term was asked of a configuration without it (vgg_weight = 0)",
+            ));
         }
         self.data.targets.load(0, view)?;
         for _ in 0..2 {
-            let mut rec = ctx.recorder().map_err(gpu)?;
+            let mut rec = ctx.recorder()?;
             let target = self.data.targets.target_for(view, 0);
             self.pipeline.record_loss_and_gradient(
                 &mut rec,
                 self.step_inputs(),
                 LossTarget { view, target, perceptual },
             );
-            ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+            ctx.submit(rec)?.wait()?;
             if !self.pipeline.grow_if_needed(ctx)? {
                 return Ok(self.read_stats(perceptual));
             }
             self.growths += 1;
         }
-        Err("the tile intersections overflowed twice".into())
+        Err(crate::Error::input("the tile intersections overflowed twice"))
     }
 
     fn read_stats(&self, perceptual: bool) -> StepStats {
@@ -286,19 +285,18 @@ impl Trainer {
 
     /// Renders frame `f` from camera `c` with the current parameters: planar `[3][H][W]`.
     pub fn render(&mut self, ctx: &Context, f: usize, c: usize) -> crate::Result<Vec<f32>> {
-        let gpu = |e: engine::Error| e.to_string();
         for _ in 0..2 {
-            let mut rec = ctx.recorder().map_err(gpu)?;
+            let mut rec = ctx.recorder()?;
             self.pipeline.record_forward(&mut rec, self.step_inputs(), f, c);
-            let image = rec.download(&self.pipeline.frame().outputs.image).map_err(gpu)?;
-            ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+            let image = rec.download(&self.pipeline.frame().outputs.image)?;
+            ctx.submit(rec)?.wait()?;
             // An overflowed render lacks its farthest intersections: grow and render again.
             if !self.pipeline.grow_if_needed(ctx)? {
                 return Ok(image.read()[..self.pipeline.image_shape().len()].to_vec());
             }
             self.growths += 1;
         }
-        Err("the tile intersections overflowed twice".into())
+        Err(crate::Error::input("the tile intersections overflowed twice"))
     }
 
     /// Photometric loss values of frame `f` from camera `c` against the dataset's image.
@@ -316,12 +314,11 @@ impl Trainer {
         c: usize,
         target: &[f32],
     ) -> crate::Result<LossValues<f32>> {
-        let gpu = |e: engine::Error| e.to_string();
-        let target = Buffer::from_slice(ctx, target, MemoryKind::DeviceLocal, "eval target").map_err(gpu)?;
+        let target = Buffer::from_slice(ctx, target, MemoryKind::DeviceLocal, "eval target")?;
         self.render(ctx, f, c)?;
-        let mut rec = ctx.recorder().map_err(gpu)?;
+        let mut rec = ctx.recorder()?;
         self.pipeline.record_eval_loss(&mut rec, &self.cfg, &target);
-        ctx.submit(rec).map_err(gpu)?.wait().map_err(gpu)?;
+        ctx.submit(rec)?.wait()?;
         Ok(LossValues::from_slice(&self.pipeline.readbacks.stats.read()[..LOSS_VALUES]))
     }
 }
@@ -335,7 +332,8 @@ fn perceptual_weights(size: (u32, u32)) -> crate::Result<VggWeights> {
         )));
     }
     let path = VggWeights::default_path();
-    Ok(VggWeights::load(&path).map_err(|e| {
-        format!("the perceptual term (vgg_weight > 0) needs the VGG16 weights: {e}; or set vgg_weight to 0")
-    })?)
+    VggWeights::load(&path).map_err(|e| {
+        crate::Error::from(e)
+            .context("the perceptual term (vgg_weight > 0) needs the VGG16 weights: ", "; or set vgg_weight to 0")
+    })
 }

@@ -5,6 +5,10 @@
 // Depths [N] (camera z), Radii [N] (per-axis pixels, (0, 0) = culled).
 // PROJECT_BACKWARD: from Means2dGrad, ConicsGrad, DepthsGrad write MeansGrad [3][N] and
 // CovariancesGrad [6][N] (stored-six-numbers convention), zero for culled Gaussians.
+// PROJECT_ANTIALIASED (gsplat's antialiased mode): also Compensations [N] =
+// sqrt(max(0, det S / det(S + eps2d I))) of the undilated 2D covariance S, the factor each
+// Gaussian's opacity is multiplied by so that the dilation does not brighten small Gaussians;
+// its backward also reads CompensationsGrad [N] and adds that path to the gradients.
 // 64 lanes: past 65,535 workgroups the [6][N] covariances still fit one binding on
 // devices with a 128 MiB maxStorageBufferRange (lavapipe).
 #define LOCAL_SIZE_X 64u
@@ -21,11 +25,17 @@ layout(binding = 4) readonly buffer ConicsGrad { float d_conics[]; };
 layout(binding = 5) readonly buffer DepthsGrad { float d_depths[]; };
 layout(binding = 6) writeonly buffer MeansGrad { float d_means[]; };
 layout(binding = 7) writeonly buffer CovariancesGrad { float d_covariances[]; };
+#ifdef PROJECT_ANTIALIASED
+layout(binding = 8) readonly buffer CompensationsGrad { float d_compensations[]; };
+#endif
 #else
 layout(binding = 2) writeonly buffer Means2d { vec2 means2d[]; };
 layout(binding = 3) writeonly buffer Conics { float conics[]; };
 layout(binding = 4) writeonly buffer Depths { float depths[]; };
 layout(binding = 5) writeonly buffer Radii { ivec2 radii[]; };
+#ifdef PROJECT_ANTIALIASED
+layout(binding = 6) writeonly buffer Compensations { float compensations[]; };
+#endif
 #endif
 
 void main() {
@@ -60,6 +70,9 @@ void main() {
     float b = cov2[1][0];
     float c = cov2[1][1] + params.eps2d;
     float det = a * c - b * b;
+#ifdef PROJECT_ANTIALIASED
+    float det_undilated = cov2[0][0] * cov2[1][1] - b * b;
+#endif
     vec2 mean2d = vec2(fx * mean_c.x / z + params.cx, fy * mean_c.y / z + params.cy);
     vec2 radius_f = ceil(3.33 * sqrt(vec2(a, c)));
     float width = float(params.width);
@@ -78,6 +91,9 @@ void main() {
         conics[3u * g + 2u] = 0.0;
         depths[g] = 0.0;
         radii[g] = ivec2(0);
+#ifdef PROJECT_ANTIALIASED
+        compensations[g] = 0.0;
+#endif
         return;
     }
     means2d[g] = mean2d;
@@ -86,6 +102,9 @@ void main() {
     conics[3u * g + 2u] = a / det;
     depths[g] = z;
     radii[g] = ivec2(radius_f);
+#ifdef PROJECT_ANTIALIASED
+    compensations[g] = sqrt(max(0.0, det_undilated / det));
+#endif
 #else
     // The forward's decision is authoritative: it also saw the same inputs.
     if (radii[g].x <= 0 || radii[g].y <= 0 || !visible) {
@@ -105,6 +124,15 @@ void main() {
     mat2 inv = mat2(c, -b, -b, a) / det;
     mat2 g_inv = mat2(g_conic.x, 0.5 * g_conic.y, 0.5 * g_conic.y, g_conic.z);
     mat2 g_cov2 = -(inv * g_inv * inv);
+#ifdef PROJECT_ANTIALIASED
+    // comp = sqrt(det S / det(S + eps I)): d comp = comp / 2 · tr((S^-1 − (S + eps I)^-1) dS),
+    // and d S = d(S + eps I). Zero where the max(0, ·) clamps (det S ≤ 0).
+    if (det_undilated > 0.0) {
+        float comp = sqrt(det_undilated / det);
+        mat2 inv_undilated = mat2(cov2[1][1], -b, -b, cov2[0][0]) / det_undilated;
+        g_cov2 += (0.5 * comp * d_compensations[g]) * (inv_undilated - inv);
+    }
+#endif
     // cov2 = J Sc J^T: dSc = J^T dcov2 J, dJ = 2 dcov2 J Sc.
     mat3 g_cov_c = transpose(jac) * g_cov2 * jac;
     mat3x2 g_jac = 2.0 * (g_cov2 * jac * cov_c);

@@ -105,6 +105,7 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
                 mean2d: g2d.means2d[i],
                 conic: g2d.conics[i],
                 depth: if format.depth { g2d.depths[i] } else { 0.0 },
+                compensation: 0.0,
             };
             (want_d_means[i], want_d_cov[i]) = project_backward_cpu(scene.means[i], scene.cov[i], &camera, &grad);
         }

@@ -93,7 +93,7 @@ fn run_projection(s: &Session<'_>) -> Result<Outputs, RunnerError> {
         (upload(s.ctx, &d2, "d_means2d")?, upload(s.ctx, &dd, "d_depths")?, upload(s.ctx, &dc, "d_conics")?);
     let out = Projection::new(s.ctx, n)?;
     let (dm_b, dcov_b) = (scratch(s.ctx, 3 * n, "d_means")?, scratch(s.ctx, 6 * n, "d_cov6")?);
-    let grad = ProjectionGrad { means2d: &d2_b, conics: &dc_b, depths: &dd_b };
+    let grad = ProjectionGrad { means2d: &d2_b, conics: &dc_b, depths: &dd_b, compensations: None };
     let (input, d_input) =
         (Geometry { means: &means_b, covariances: &cov_b }, Geometry { means: &dm_b, covariances: &dcov_b });
     s.execute(n, &|rec| kernel.record(rec, input, &cam, &out, n), &|rec| {

@@ -508,6 +508,38 @@ pub static SPLAT_PROJECT_BACKWARD: KernelDecl = KernelDecl {
     ],
 };
 
+/// `splat_project_antialiased`: glsl/splat/project.comp -D PROJECT_ANTIALIASED=1; push constants [`ProjectParams`].
+pub static SPLAT_PROJECT_ANTIALIASED: KernelDecl = KernelDecl {
+    name: "splat_project_antialiased",
+    spirv: include_spirv!("splat_project_antialiased"),
+    bindings: &[
+        binding("Means", Access::Read),
+        binding("Covariances", Access::Read),
+        binding("Means2d", Access::Write),
+        binding("Conics", Access::Write),
+        binding("Depths", Access::Write),
+        binding("Radii", Access::Write),
+        binding("Compensations", Access::Write),
+    ],
+};
+
+/// `splat_project_antialiased_backward`: glsl/splat/project.comp -D PROJECT_ANTIALIASED=1 -D PROJECT_BACKWARD=1; push constants [`ProjectParams`].
+pub static SPLAT_PROJECT_ANTIALIASED_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_project_antialiased_backward",
+    spirv: include_spirv!("splat_project_antialiased_backward"),
+    bindings: &[
+        binding("Means", Access::Read),
+        binding("Covariances", Access::Read),
+        binding("Radii", Access::Read),
+        binding("Means2dGrad", Access::Read),
+        binding("ConicsGrad", Access::Read),
+        binding("DepthsGrad", Access::Read),
+        binding("MeansGrad", Access::Write),
+        binding("CovariancesGrad", Access::Write),
+        binding("CompensationsGrad", Access::Read),
+    ],
+};
+
 /// `splat_bin_keys`: glsl/splat/bin.comp -D BIN_PASS=1; push constants [`BinParams`].
 pub static SPLAT_BIN_KEYS: KernelDecl = KernelDecl {
     name: "splat_bin_keys",
@@ -2436,6 +2468,8 @@ pub static ALL: &[&KernelDecl] = &[
     &TEXEL_FRAMES,
     &SPLAT_PROJECT,
     &SPLAT_PROJECT_BACKWARD,
+    &SPLAT_PROJECT_ANTIALIASED,
+    &SPLAT_PROJECT_ANTIALIASED_BACKWARD,
     &SPLAT_BIN_KEYS,
     &SPLAT_BIN_COUNT,
     &SPLAT_BIN_EMIT,
@@ -2853,7 +2887,7 @@ push_constants! {
 }
 
 push_constants! {
-    /// The push constants `ProjectParams` of splat_project, splat_project_backward.
+    /// The push constants `ProjectParams` of splat_project, splat_project_backward, splat_project_antialiased, splat_project_antialiased_backward.
     pub struct ProjectParams {
         pub view_row0: [f32; 4],
         pub view_row1: [f32; 4],

@@ -9,6 +9,12 @@
 //! - Adjoint: from `d_means2d`, `d_conics`, `d_depths` (same layouts) writes `d_means [3][N]`
 //!   and `d_covariances [6][N]` (an off-diagonal's gradient counts both matrix entries); zero
 //!   for culled Gaussians. Deterministic (no atomics).
+//! - [`ProjectMode::Antialiased`] (gsplat's `rasterize_mode="antialiased"`): also writes
+//!   `compensations [N]` = `sqrt(max(0, det S / det(S + ε·I)))` of the undilated 2D covariance
+//!   `S` (ε = [`EPS_2D`]), the factor a caller multiplies each Gaussian's opacity by so that the
+//!   dilation does not thicken and brighten Gaussians smaller than a pixel; 0 for culled ones.
+//!   Its adjoint also reads `d_compensations [N]`. [`ProjectMode::Classic`] is the projection
+//!   as it always was, bit for bit (its kernels are compiled without the antialiased code).
 //! - N is bounded by one binding: `6·N` floats within `maxStorageBufferRange` (5.5 M
 //!   Gaussians on lavapipe's 128 MiB; NVIDIA's 4 GiB range is no limit in practice).
 
@@ -25,7 +31,20 @@ pub use crate::kernels::generated::ProjectParams;
 /// Invocations per workgroup of the projection kernels (one Gaussian each).
 pub const PROJECT_WORKGROUP: usize = 64;
 
-pub use crate::kernels::generated::{SPLAT_PROJECT as PROJECT, SPLAT_PROJECT_BACKWARD as PROJECT_BACKWARD};
+pub use crate::kernels::generated::{
+    SPLAT_PROJECT as PROJECT, SPLAT_PROJECT_ANTIALIASED as PROJECT_ANTIALIASED,
+    SPLAT_PROJECT_ANTIALIASED_BACKWARD as PROJECT_ANTIALIASED_BACKWARD, SPLAT_PROJECT_BACKWARD as PROJECT_BACKWARD,
+};
+
+/// What the projection does with the screen-space dilation `Σ2D + ε·I` (module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum ProjectMode {
+    /// Dilate only (3DGS and gsplat's `classic`).
+    #[default]
+    Classic,
+    /// Dilate and write the opacity compensation (gsplat's `antialiased`).
+    Antialiased,
+}
 
 /// The projection's per-Gaussian outputs, sized for a capacity of Gaussians.
 #[derive(Debug)]
@@ -38,6 +57,8 @@ pub struct Projection {
     pub depths: Buffer<f32>,
     /// `[N][2]` per-axis radii (i32).
     pub radii: Buffer<i32>,
+    /// `[N]` opacity compensations ([`ProjectMode::Antialiased`] only writes them).
+    pub compensations: Buffer<f32>,
 }
 
 impl Projection {
@@ -49,6 +70,7 @@ impl Projection {
             conics: Buffer::new(ctx, 3 * len, crate::MemoryKind::DeviceLocal, "splat conics")?,
             depths: Buffer::new(ctx, len, crate::MemoryKind::DeviceLocal, "splat depths")?,
             radii: Buffer::new(ctx, 2 * len, crate::MemoryKind::DeviceLocal, "splat radii")?,
+            compensations: Buffer::new(ctx, len, crate::MemoryKind::DeviceLocal, "splat compensations")?,
         })
     }
 
@@ -83,19 +105,37 @@ pub struct ProjectionGrad<'a> {
     pub conics: &'a Buffer<f32>,
     /// `[N]`.
     pub depths: &'a Buffer<f32>,
+    /// `[N]`: the compensations' upstream gradient, which [`ProjectMode::Antialiased`] needs
+    /// and [`ProjectMode::Classic`] refuses.
+    pub compensations: Option<&'a Buffer<f32>>,
 }
 
 /// The projection kernels.
 #[derive(Debug)]
 pub struct Project {
+    mode: ProjectMode,
     forward: Kernel<ProjectParams>,
     backward: Kernel<ProjectParams>,
 }
 
 impl Project {
-    /// Creates the pipelines.
+    /// Creates the pipelines of [`ProjectMode::Classic`].
     pub fn new(ctx: &Context) -> Result<Self> {
-        Ok(Self { forward: Kernel::new(ctx, &PROJECT)?, backward: Kernel::new(ctx, &PROJECT_BACKWARD)? })
+        Self::with_mode(ctx, ProjectMode::Classic)
+    }
+
+    /// Creates the pipelines of `mode`.
+    pub fn with_mode(ctx: &Context, mode: ProjectMode) -> Result<Self> {
+        let (forward, backward) = match mode {
+            ProjectMode::Classic => (&PROJECT, &PROJECT_BACKWARD),
+            ProjectMode::Antialiased => (&PROJECT_ANTIALIASED, &PROJECT_ANTIALIASED_BACKWARD),
+        };
+        Ok(Self { mode, forward: Kernel::new(ctx, forward)?, backward: Kernel::new(ctx, backward)? })
+    }
+
+    /// The mode these pipelines project in.
+    pub fn mode(&self) -> ProjectMode {
+        self.mode
     }
 
     /// Push constants for `n` Gaussians seen by `camera`.
@@ -133,14 +173,15 @@ impl Project {
         assert!(n <= projection.capacity(), "projection outputs hold {} Gaussians, not {n}", projection.capacity());
     }
 
-    /// Records the projection of the first `n` Gaussians into `out`.
+    /// Records the projection of the first `n` Gaussians into `out` (and their compensations
+    /// in [`ProjectMode::Antialiased`]).
     pub fn record(&self, rec: &mut Recorder, input: Geometry<'_>, camera: &ProjectCamera, out: &Projection, n: usize) {
         Self::check_inputs(input, out, n);
         if n == 0 {
             return;
         }
         let [means, covariances] = input.binds(n, ["Means", "Covariances"]);
-        let binds = [
+        let mut binds = vec![
             means,
             covariances,
             bind("Means2d", &out.means2d),
@@ -148,6 +189,9 @@ impl Project {
             bind("Depths", &out.depths),
             bind("Radii", &out.radii),
         ];
+        if self.mode == ProjectMode::Antialiased {
+            binds.push(bind("Compensations", &out.compensations));
+        }
         rec.dispatch(&self.forward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
     }
 
@@ -168,6 +212,14 @@ impl Project {
         grad.means2d.assert_holds(2 * n, format_args!("the upstream means2d gradient of {n} Gaussians"));
         grad.conics.assert_holds(3 * n, format_args!("the upstream conic gradient of {n} Gaussians"));
         grad.depths.assert_holds(n, format_args!("the upstream depth gradient of {n} Gaussians"));
+        match (self.mode, grad.compensations) {
+            (ProjectMode::Antialiased, Some(d)) => {
+                d.assert_holds(n, format_args!("the upstream compensation gradient of {n} Gaussians"))
+            }
+            (ProjectMode::Antialiased, None) => panic!("the antialiased projection's adjoint needs d_compensations"),
+            (ProjectMode::Classic, Some(_)) => panic!("the classic projection has no compensations to differentiate"),
+            (ProjectMode::Classic, None) => {}
+        }
         d_input.means.assert_holds(3 * n, format_args!("the mean gradients of {n} Gaussians"));
         d_input.covariances.assert_holds(6 * n, format_args!("the covariance gradients of {n} Gaussians"));
         if n == 0 {
@@ -175,7 +227,7 @@ impl Project {
         }
         let ([means, covariances], [d_means, d_covariances]) =
             (input.binds(n, ["Means", "Covariances"]), d_input.binds(n, ["MeansGrad", "CovariancesGrad"]));
-        let binds = [
+        let mut binds = vec![
             means,
             covariances,
             bind("Radii", &forward.radii),
@@ -185,6 +237,7 @@ impl Project {
             d_means,
             d_covariances,
         ];
+        binds.extend(grad.compensations.map(|d| bind("CompensationsGrad", d)));
         rec.dispatch(&self.backward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
     }
 }

@@ -1,8 +1,9 @@
 //! Float64 CPU reference of the EWA projection ([`super::project`]) and its adjoint, written
 //! as plainly as the contract reads so the GPU kernel and the reference vectors can both be
-//! checked against it.
+//! checked against it. Both modes of [`super::project::ProjectMode`] in one: the compensation
+//! is always computed, and its upstream gradient is 0 in the classic mode.
 
-use super::{ProjectCamera, TILE_SIZE};
+use super::{ProjectCamera, EPS_2D, TILE_SIZE};
 
 /// One Gaussian's projection.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -17,6 +18,9 @@ pub struct Projected {
     pub radius: [i32; 2],
     /// Tiles the Gaussian's rectangle covers (0 when culled).
     pub tiles_touched: u32,
+    /// The antialiased mode's opacity factor `sqrt(max(0, det S / det(S + ε·I)))` (0 when
+    /// culled).
+    pub compensation: f64,
 }
 
 impl Projected {
@@ -35,6 +39,8 @@ pub struct ProjectedGrad {
     pub conic: [f64; 3],
     /// d loss / d depth.
     pub depth: f64,
+    /// d loss / d compensation (0: the classic mode, which has none).
+    pub compensation: f64,
 }
 
 type Mat3 = [[f64; 3]; 3];
@@ -144,7 +150,7 @@ fn forward(mean: &[f64; 3], cov6: &[f64; 6], cam: &Camera64) -> Forward {
         t_clamped: [tx, ty],
         clamped: [cx, cy],
         jacobian,
-        cov2d: [cov2[0][0] + 0.3, cov2[0][1], cov2[1][1] + 0.3],
+        cov2d: [cov2[0][0] + f64::from(EPS_2D), cov2[0][1], cov2[1][1] + f64::from(EPS_2D)],
     }
 }
 
@@ -195,7 +201,14 @@ pub fn project_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera) -> Pr
     let radius = radius_f.map(|r| r as i32);
     let (tiles_x, tiles_y) = camera.tiles();
     let (x0, x1, y0, y1) = tile_rect(mean2d, radius, tiles_x, tiles_y);
-    Projected { mean2d, conic, depth: z, radius, tiles_touched: (x1 - x0) * (y1 - y0) }
+    let [s_a, s_b, s_c] = undilated(f.cov2d);
+    let compensation = ((s_a * s_c - s_b * s_b) / det).max(0.0).sqrt();
+    Projected { mean2d, conic, depth: z, radius, tiles_touched: (x1 - x0) * (y1 - y0), compensation }
+}
+
+/// The 2D covariance `S` before the dilation `+ ε·I`.
+fn undilated([a, b, c]: [f64; 3]) -> [f64; 3] {
+    [a - f64::from(EPS_2D), b, c - f64::from(EPS_2D)]
 }
 
 /// Adjoint of [`project_cpu`]: `(d_mean, d_cov6)`, zero for a culled Gaussian. `d_cov6`
@@ -223,6 +236,19 @@ pub fn project_backward_cpu(
     for (i, row) in g_cov2.iter_mut().enumerate() {
         for (j, v) in row.iter_mut().enumerate() {
             *v = -(0..2).map(|k| (0..2).map(|l| inv[i][k] * g_inv[k][l] * inv[l][j]).sum::<f64>()).sum::<f64>();
+        }
+    }
+    // compensation = sqrt(det S / det(S + εI)), with log-derivative ½ tr((S⁻¹ − (S + εI)⁻¹) dS);
+    // zero where max(0, ·) clamps (det S ≤ 0).
+    let [s_a, s_b, s_c] = undilated(f.cov2d);
+    let det_s = s_a * s_c - s_b * s_b;
+    if det_s > 0.0 && grad.compensation != 0.0 {
+        let scale = 0.5 * (det_s / det).sqrt() * grad.compensation;
+        let inv_s = [[s_c / det_s, -s_b / det_s], [-s_b / det_s, s_a / det_s]];
+        for (i, row) in g_cov2.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v += scale * (inv_s[i][j] - inv[i][j]);
+            }
         }
     }
     // cov2 = J Σc Jᵀ: dΣc = Jᵀ dcov2 J, dJ = 2 dcov2 J Σc (dcov2 and Σc symmetric).

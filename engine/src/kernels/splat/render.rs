@@ -164,8 +164,12 @@ impl Splatter {
                 &frame.partials,
             );
         });
-        let projection_grad =
-            ProjectionGrad { means2d: &frame.d_means2d, conics: &frame.d_conics, depths: &frame.d_depths };
+        let projection_grad = ProjectionGrad {
+            means2d: &frame.d_means2d,
+            conics: &frame.d_conics,
+            depths: &frame.d_depths,
+            compensations: None,
+        };
         let d_geometry = Geometry { means: grads.means, covariances: grads.covariances };
         rec.scope("splat.project_backward", |rec| {
             let (forward, grad) = (&frame.projection, &projection_grad);

@@ -1,7 +1,9 @@
 //! The whole splatting pass through [`Splatter`] — 3D means and covariances to image, and the
 //! adjoint back to them — against the float64 CPU chain (projection, binning, compositing and
-//! both adjoints), with Gaussians behind the camera and across the near plane in the scene.
+//! both adjoints), with Gaussians behind the camera and across the near plane in the scene; in
+//! the classic mode and the antialiased one (opacities times the projection's compensations).
 
+use engine::kernels::splat::project::ProjectMode;
 use engine::kernels::splat::project_cpu::{project_backward_cpu, project_cpu, ProjectedGrad};
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream};
 use engine::kernels::splat::rasterize_cpu::{rasterize_backward_cpu, rasterize_cpu, RasterSetup, Splats2d};
@@ -75,16 +77,21 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
     let d_depth: Vec<f32> = (0..pixels).map(|_| (uniform(&mut rng) * 2.0 - 1.0) as f32).collect();
     let background = [0.1f32, 0.2, 0.3];
 
-    for format in [RasterFormat::RGB, RasterFormat::RGB_DEPTH] {
+    let cases = [RasterFormat::RGB, RasterFormat::RGB_DEPTH]
+        .into_iter()
+        .flat_map(|format| [ProjectMode::Classic, ProjectMode::Antialiased].map(|mode| (format, mode)));
+    for (format, mode) in cases {
         // CPU chain.
         let projected: Vec<_> = (0..n).map(|i| project_cpu(scene.means[i], scene.cov[i], &camera)).collect();
+        let antialiased = mode == ProjectMode::Antialiased;
+        let compensation = |i: usize| if antialiased { projected[i].compensation } else { 1.0 };
         let culled = projected.iter().filter(|p| !p.visible()).count();
         assert!(culled >= 2 * n / 17 && culled < n / 2, "{culled} culled");
         let splats = Splats2d {
             means2d: projected.iter().map(|p| p.mean2d.map(|v| f64::from(v as f32))).collect(),
             conics: projected.iter().map(|p| p.conic.map(|v| f64::from(v as f32))).collect(),
             colors: scene.colors.iter().flatten().copied().collect(),
-            opacities: scene.opacities.clone(),
+            opacities: (0..n).map(|i| scene.opacities[i] * compensation(i)).collect(),
             depths: projected.iter().map(|p| p.depth).collect(),
             radii: projected.iter().map(|p| p.radius).collect(),
         };
@@ -105,13 +112,14 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
                 mean2d: g2d.means2d[i],
                 conic: g2d.conics[i],
                 depth: if format.depth { g2d.depths[i] } else { 0.0 },
-                compensation: 0.0,
+                compensation: if antialiased { g2d.opacities[i] * scene.opacities[i] } else { 0.0 },
             };
             (want_d_means[i], want_d_cov[i]) = project_backward_cpu(scene.means[i], scene.cov[i], &camera, &grad);
         }
 
         // GPU.
         let splatter = Splatter::new(&gpu, format).unwrap();
+        let splatter = if antialiased { splatter.antialiased(&gpu).unwrap() } else { splatter };
         let frame = SplatFrame::new(&gpu, &splatter, n, 1 << 16, width, height).unwrap();
         let up = |data: &[f32], name: &str| Buffer::from_slice(&gpu, data, MemoryKind::DeviceLocal, name).unwrap();
         let (means, cov, colors) =
@@ -144,8 +152,9 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
         {
             assert!(labels.contains(&stage), "timestamp scope {stage} missing from {labels:?}");
         }
+        assert_eq!(labels.contains(&"splat.compensate_backward"), antialiased, "{labels:?}");
         let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-        let label = format!("{format:?}");
+        let label = format!("{format:?} {mode:?}");
         assert_rel_l2(&format!("{label} image"), &image, &f32s(&want.image), 1e-4);
         assert_rel_l2(&format!("{label} alpha"), &alpha, &f32s(&want.alpha), 1e-4);
         if format.depth {
@@ -155,7 +164,8 @@ fn splatter_matches_the_cpu_chain_forward_and_adjoint() {
         assert_rel_l2(&format!("{label} d_cov"), &dc, &planar(&want_d_cov), 1e-3);
         let want_colors: Vec<[f64; 3]> = g2d.colors.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
         assert_rel_l2(&format!("{label} d_colors"), &dcol, &planar(&want_colors), 1e-3);
-        assert_rel_l2(&format!("{label} d_opacities"), &dop, &f32s(&g2d.opacities), 1e-3);
+        let want_d_opacities: Vec<f64> = (0..n).map(|i| g2d.opacities[i] * compensation(i)).collect();
+        assert_rel_l2(&format!("{label} d_opacities"), &dop, &f32s(&want_d_opacities), 1e-3);
         for (i, p) in projected.iter().enumerate() {
             if !p.visible() {
                 let all: Vec<f32> = (0..3)

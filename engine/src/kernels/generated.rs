@@ -540,6 +540,30 @@ pub static SPLAT_PROJECT_ANTIALIASED_BACKWARD: KernelDecl = KernelDecl {
     ],
 };
 
+/// `splat_compensate`: glsl/splat/compensate.comp; push constants [`CompensateParams`].
+pub static SPLAT_COMPENSATE: KernelDecl = KernelDecl {
+    name: "splat_compensate",
+    spirv: include_spirv!("splat_compensate"),
+    bindings: &[
+        binding("Opacities", Access::Read),
+        binding("Compensations", Access::Read),
+        binding("Effective", Access::Write),
+    ],
+};
+
+/// `splat_compensate_backward`: glsl/splat/compensate.comp -D COMPENSATE_BACKWARD=1; push constants [`CompensateParams`].
+pub static SPLAT_COMPENSATE_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_compensate_backward",
+    spirv: include_spirv!("splat_compensate_backward"),
+    bindings: &[
+        binding("Opacities", Access::Read),
+        binding("Compensations", Access::Read),
+        binding("EffectiveGrad", Access::Read),
+        binding("OpacitiesGrad", Access::Write),
+        binding("CompensationsGrad", Access::Write),
+    ],
+};
+
 /// `splat_bin_keys`: glsl/splat/bin.comp -D BIN_PASS=1; push constants [`BinParams`].
 pub static SPLAT_BIN_KEYS: KernelDecl = KernelDecl {
     name: "splat_bin_keys",
@@ -2470,6 +2494,8 @@ pub static ALL: &[&KernelDecl] = &[
     &SPLAT_PROJECT_BACKWARD,
     &SPLAT_PROJECT_ANTIALIASED,
     &SPLAT_PROJECT_ANTIALIASED_BACKWARD,
+    &SPLAT_COMPENSATE,
+    &SPLAT_COMPENSATE_BACKWARD,
     &SPLAT_BIN_KEYS,
     &SPLAT_BIN_COUNT,
     &SPLAT_BIN_EMIT,
@@ -2604,6 +2630,13 @@ push_constants! {
         pub tiles_y: u32,
         pub width: u32,
         pub height: u32,
+    }
+}
+
+push_constants! {
+    /// The push constants `CompensateParams` of splat_compensate, splat_compensate_backward.
+    pub struct CompensateParams {
+        pub n: u32,
     }
 }
 

@@ -27,6 +27,7 @@
 //! any non-finite input is culled: it never reaches the image or the gradients.
 
 pub mod bin;
+pub mod compensate;
 pub mod composite;
 pub mod host_depth;
 pub mod pack_rgba;

@@ -5,6 +5,12 @@
 //! ([`Bins::intersections`]). After the submission the caller reads it (one word, when it
 //! chooses) and, if [`SplatFrame::needs_growth`] says so, calls [`SplatFrame::grow`] before the
 //! next iteration; the overflowed frame lacks its farthest intersections, nothing else.
+//!
+//! Antialiased ([`Splatter::antialiased`], gsplat's `rasterize_mode="antialiased"`): the
+//! projection also writes each Gaussian's compensation, and the binning and the rasterizer read
+//! the opacities times it ([`super::compensate`], into [`SplatFrame`]'s own buffer); the adjoint
+//! takes the opacity gradient back through that product, and the compensation's through the
+//! projection. The caller's scene and gradient buffers are the same in both modes.
 
 use crate::buffer::{Buffer, MemoryKind};
 use crate::kernels::fill::Fill;
@@ -12,8 +18,9 @@ use crate::recorder::Recorder;
 use crate::{Context, Result};
 
 use super::bin::{Bins, TileBinning};
+use super::compensate::{Compensate, Factors};
 use super::host_depth::HostDepthPlane;
-use super::project::{Geometry, Project, Projection, ProjectionGrad};
+use super::project::{Geometry, Project, ProjectMode, Projection, ProjectionGrad};
 use super::rasterize::{
     RasterFormat, RasterGrads, RasterInputs, RasterOutputs, RasterPartials, RasterUpstream, Rasterize,
 };
@@ -42,12 +49,13 @@ impl<'a> SplatScene<'a> {
         Geometry { means: self.means, covariances: self.covariances }
     }
 
-    /// What the rasterizer composites of this scene, over its `projection`.
-    fn raster_inputs(&self, projection: &'a Projection) -> RasterInputs<'a> {
+    /// What the rasterizer composites of this scene in `frame`: over its projection, with its
+    /// compensated opacities when the frame has them.
+    fn raster_inputs(&self, frame: &'a SplatFrame) -> RasterInputs<'a> {
         RasterInputs {
-            projection,
+            projection: &frame.projection,
             colors: self.colors,
-            opacities: self.opacities,
+            opacities: frame.antialiased.as_ref().map_or(self.opacities, |a| &a.opacities),
             background: self.background,
             n: self.n,
         }
@@ -76,6 +84,8 @@ pub struct Splatter {
     pub binning: TileBinning,
     /// Rasterization.
     pub rasterize: Rasterize,
+    /// The antialiased mode's opacity product ([`Splatter::antialiased`]).
+    compensate: Option<Compensate>,
     zero: Fill,
 }
 
@@ -88,7 +98,24 @@ impl Splatter {
     /// Creates the projection and binning pipelines around `rasterize` (e.g. one with another
     /// number of pixels per invocation, [`Rasterize::with_rows`]).
     pub fn with_rasterize(ctx: &Context, rasterize: Rasterize) -> Result<Self> {
-        Ok(Self { project: Project::new(ctx)?, binning: TileBinning::new(ctx)?, rasterize, zero: Fill::new(ctx)? })
+        Ok(Self {
+            project: Project::new(ctx)?,
+            binning: TileBinning::new(ctx)?,
+            rasterize,
+            compensate: None,
+            zero: Fill::new(ctx)?,
+        })
+    }
+
+    /// This splatter in the antialiased mode (module docs); frames for it must be made after.
+    pub fn antialiased(self, ctx: &Context) -> Result<Self> {
+        let project = Project::with_mode(ctx, ProjectMode::Antialiased)?;
+        Ok(Self { project, compensate: Some(Compensate::new(ctx)?), ..self })
+    }
+
+    /// Classic or antialiased.
+    pub fn mode(&self) -> ProjectMode {
+        self.project.mode()
     }
 
     /// Records project → bin → rasterize into `frame`, with a timestamp scope per stage.
@@ -118,13 +145,18 @@ impl Splatter {
             (frame.outputs.width, frame.outputs.height),
             "the frame was sized for another image size"
         );
+        frame.assert_mode(self.mode());
         rec.scope("splat.project", |rec| {
-            self.project.record(rec, scene.geometry(), camera, &frame.projection, scene.n)
+            self.project.record(rec, scene.geometry(), camera, &frame.projection, scene.n);
+            if let (Some(compensate), Some(aa)) = (&self.compensate, &frame.antialiased) {
+                let factors = Factors { opacities: scene.opacities, compensations: &frame.projection.compensations };
+                compensate.record(rec, factors, &aa.opacities, scene.n);
+            }
         });
+        let inputs = scene.raster_inputs(frame);
         rec.scope("splat.bin", |rec| {
-            self.binning.record(rec, &frame.projection, scene.opacities, scene.n, &frame.bins)
+            self.binning.record(rec, &frame.projection, inputs.opacities, scene.n, &frame.bins)
         });
-        let inputs = scene.raster_inputs(&frame.projection);
         rec.scope("splat.rasterize", |rec| {
             self.rasterize.record_behind(rec, &frame.bins, &inputs, &frame.outputs, host)
         });
@@ -141,12 +173,14 @@ impl Splatter {
         grads: &SplatGrads<'_>,
     ) {
         assert!(!frame.forward_only, "a forward-only SplatFrame has no adjoint scratch: make it with SplatFrame::new");
-        let inputs = scene.raster_inputs(&frame.projection);
+        frame.assert_mode(self.mode());
+        let inputs = scene.raster_inputs(frame);
         let raster_grads = RasterGrads {
             means2d: &frame.d_means2d,
             conics: &frame.d_conics,
             colors: grads.colors,
-            opacities: grads.opacities,
+            // Antialiased: the gradient of the compensated opacities, split below.
+            opacities: frame.antialiased.as_ref().map_or(grads.opacities, |a| &a.d_opacities),
             depths: self.rasterize.format().depth.then_some(&frame.d_depths),
         };
         rec.scope("splat.rasterize_backward", |rec| {
@@ -164,11 +198,23 @@ impl Splatter {
                 &frame.partials,
             );
         });
+        if let (Some(compensate), Some(aa)) = (&self.compensate, &frame.antialiased) {
+            rec.scope("splat.compensate_backward", |rec| {
+                let factors = Factors { opacities: scene.opacities, compensations: &frame.projection.compensations };
+                compensate.record_backward(
+                    rec,
+                    factors,
+                    &aa.d_opacities,
+                    [grads.opacities, &aa.d_compensations],
+                    scene.n,
+                );
+            });
+        }
         let projection_grad = ProjectionGrad {
             means2d: &frame.d_means2d,
             conics: &frame.d_conics,
             depths: &frame.d_depths,
-            compensations: None,
+            compensations: frame.antialiased.as_ref().map(|a| &a.d_compensations),
         };
         let d_geometry = Geometry { means: grads.means, covariances: grads.covariances };
         rec.scope("splat.project_backward", |rec| {
@@ -195,9 +241,20 @@ pub struct SplatFrame {
     pub d_conics: Buffer<f32>,
     /// See `d_means2d`.
     pub d_depths: Buffer<f32>,
+    /// The antialiased mode's buffers (`None` for a classic splatter's frame).
+    antialiased: Option<AntialiasedBuffers>,
     format: RasterFormat,
     /// Made by [`SplatFrame::forward_only`]: no adjoint scratch.
     forward_only: bool,
+}
+
+/// `[N]` each: the compensated opacities, and in the adjoint their gradient and the
+/// compensations' (`[1]` in a forward-only frame).
+#[derive(Debug)]
+struct AntialiasedBuffers {
+    opacities: Buffer<f32>,
+    d_opacities: Buffer<f32>,
+    d_compensations: Buffer<f32>,
 }
 
 impl SplatFrame {
@@ -239,6 +296,15 @@ impl SplatFrame {
         let n = if adjoint { max_gaussians.max(1) } else { 1 };
         let format = splatter.rasterize.format();
         let capacity = capacity.min(splatter.binning.max_capacity());
+        let scratch = |len: usize, name: &str| Buffer::new(ctx, len, MemoryKind::DeviceLocal, name);
+        let antialiased = match splatter.mode() {
+            ProjectMode::Classic => None,
+            ProjectMode::Antialiased => Some(AntialiasedBuffers {
+                opacities: scratch(max_gaussians.max(1), "splat compensated opacities")?,
+                d_opacities: scratch(n, "splat d_compensated opacities")?,
+                d_compensations: scratch(n, "splat d_compensations")?,
+            }),
+        };
         Ok(Self {
             projection: Projection::new(ctx, max_gaussians)?,
             bins: Bins::new(ctx, &splatter.binning, max_gaussians, capacity, width, height)?,
@@ -247,6 +313,7 @@ impl SplatFrame {
             d_means2d: Buffer::new(ctx, 2 * n, MemoryKind::DeviceLocal, "splat d_means2d")?,
             d_conics: Buffer::new(ctx, 3 * n, MemoryKind::DeviceLocal, "splat d_conics")?,
             d_depths: Buffer::new(ctx, n, MemoryKind::DeviceLocal, "splat d_depths")?,
+            antialiased,
             format,
             forward_only: !adjoint,
         })
@@ -283,5 +350,19 @@ impl SplatFrame {
     /// The format the frame was sized for.
     pub fn format(&self) -> RasterFormat {
         self.format
+    }
+
+    /// The mode of the splatter the frame was made for.
+    pub fn mode(&self) -> ProjectMode {
+        if self.antialiased.is_some() {
+            ProjectMode::Antialiased
+        } else {
+            ProjectMode::Classic
+        }
+    }
+
+    #[track_caller]
+    fn assert_mode(&self, mode: ProjectMode) {
+        assert_eq!(self.mode(), mode, "the SplatFrame was made for a splatter of another mode");
     }
 }

@@ -151,6 +151,10 @@ impl Forward {
         adjoint: bool,
     ) -> engine::Result<Self> {
         let ForwardSpec { size, intersections_per_gaussian, variant } = spec;
+        let splatter = match variant.antialias.project_mode() {
+            engine::kernels::splat::project::ProjectMode::Classic => splatter,
+            engine::kernels::splat::project::ProjectMode::Antialiased => splatter.antialiased(ctx)?,
+        };
         let k = ForwardKernels {
             jacobians: FaceJacobians::with_frame(ctx, variant.deformation.face_frame())?,
             frames: TexelFrames::new(ctx)?,

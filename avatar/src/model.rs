@@ -141,6 +141,44 @@ pub enum Deformation {
     ScaledRotation,
 }
 
+/// How the splatting filters Gaussians against the pixel grid (issue 34; DESIGN §6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Antialias {
+    /// 3DGS's: the screen-space dilation `Σ2D + 0.3·I` alone (gsplat's `classic`).
+    #[default]
+    None,
+    /// gsplat's `antialiased` (Mip-Splatting's 2D filter): the dilation, with each Gaussian's
+    /// opacity times `sqrt(det Σ2D / det(Σ2D + 0.3·I))`, so that a Gaussian much smaller than
+    /// a pixel is dimmed instead of thickened (a head seen small keeps its thin structures).
+    Mip2d,
+}
+
+impl Antialias {
+    /// The configuration's word for it.
+    pub fn word(self) -> &'static str {
+        match self {
+            Antialias::None => "none",
+            Antialias::Mip2d => "mip2d",
+        }
+    }
+
+    /// Whether it is the default (left out of written configurations, so that a `none` run's
+    /// files are byte for byte what they were before the switch existed).
+    pub fn is_none(&self) -> bool {
+        *self == Antialias::None
+    }
+
+    /// The engine's projection mode for it.
+    pub fn project_mode(self) -> engine::kernels::splat::project::ProjectMode {
+        use engine::kernels::splat::project::ProjectMode;
+        match self {
+            Antialias::None => ProjectMode::Classic,
+            Antialias::Mip2d => ProjectMode::Antialiased,
+        }
+    }
+}
+
 impl Sampling {
     /// The configuration's word for it.
     pub fn word(self) -> &'static str {
@@ -177,6 +215,8 @@ pub struct Variant {
     pub sampling: Sampling,
     /// See [`Deformation`].
     pub deformation: Deformation,
+    /// See [`Antialias`].
+    pub antialias: Antialias,
 }
 
 fn yes() -> bool {
@@ -207,6 +247,9 @@ pub struct ForwardConfig {
     /// emotion-code ablation).
     #[serde(default = "yes")]
     pub emotion_code: bool,
+    /// See [`Antialias`]; absent from files written before it existed, and from `none`'s.
+    #[serde(default, skip_serializing_if = "Antialias::is_none")]
+    pub antialias: Antialias,
 }
 
 impl ForwardConfig {
@@ -222,7 +265,7 @@ impl ForwardConfig {
 
     /// The sampling and deformation switches.
     pub fn variant(&self) -> Variant {
-        Variant { sampling: self.sampling, deformation: self.deformation }
+        Variant { sampling: self.sampling, deformation: self.deformation, antialias: self.antialias }
     }
 
     /// The engine's model description ([`ModelSizes::model_config`] at [`Self::code_len`]).
@@ -230,10 +273,13 @@ impl ForwardConfig {
         self.model.model_config(self.code_len(), lr_code, lr_decoders)
     }
 
-    /// The switches in words, as the refusals of another variant's files quote them.
+    /// The switches in words, as the refusals of another variant's files quote them (the
+    /// antialiasing only when it is not `none`).
     pub fn switches(&self) -> String {
+        let antialias =
+            if self.antialias.is_none() { String::new() } else { format!(", antialias = {}", self.antialias.word()) };
         format!(
-            "sampling = {}, deformation = {}, emotion_code = {}",
+            "sampling = {}, deformation = {}, emotion_code = {}{antialias}",
             self.sampling.word(),
             self.deformation.word(),
             self.emotion_code

@@ -10,6 +10,10 @@
 //! member's offset (members in the order given), then the splatting and the composite. After
 //! the submission completed, [`Scene::finish`] grows the bins when the frame overflowed them and
 //! releases the members' renderers.
+//!
+//! One splatting means one antialiasing for every member: a scene splats as
+//! [`crate::model::Antialias::None`] unless set otherwise ([`Scene::set_antialias`]), and refuses a member
+//! whose avatar was trained with another (its Gaussians' sizes were fitted to that filter).
 
 use engine::kernels::splat::composite::{Composite, CompositeOutputs};
 use engine::kernels::splat::host_depth::DepthConvention;
@@ -20,6 +24,7 @@ use engine::{Buffer, Context, HostImage, MemoryKind, Recorder};
 use crate::camera::Camera;
 use crate::error::{AvatarError, Result};
 use crate::flame::FlameDrive;
+use crate::model::Antialias;
 use crate::renderer::readback::PlaneDownloads;
 use crate::renderer::{check_image_size, runtime_splatter, Avatar, DrivenInput, FrameInput, RenderedPlanes, Renderer};
 use crate::targets::HostIo;
@@ -64,6 +69,7 @@ pub struct Member<'a> {
 /// One splatting of several avatars' Gaussians (module docs).
 #[derive(Debug)]
 pub struct Scene {
+    antialias: Antialias,
     splatter: Splatter,
     frame: SplatFrame,
     composite: Composite,
@@ -114,6 +120,7 @@ impl Scene {
         let pixels = width as usize * height as usize;
         let device = |len: usize, name: &str| Buffer::new(ctx, len, MemoryKind::DeviceLocal, name);
         Ok(Self {
+            antialias: Antialias::None,
             splatter,
             frame,
             composite: Composite::new(ctx)?,
@@ -133,6 +140,28 @@ impl Scene {
 
     crate::targets::host_frame_methods!();
 
+    /// Splats with `antialias` from now on (its members' avatars must have been trained with
+    /// it); refused while a frame is in flight.
+    pub fn set_antialias(&mut self, ctx: &Context, antialias: Antialias) -> Result<()> {
+        self.host.ready()?;
+        if antialias != self.antialias {
+            let splatter = match antialias {
+                Antialias::None => runtime_splatter(ctx)?,
+                Antialias::Mip2d => runtime_splatter(ctx)?.antialiased(ctx)?,
+            };
+            let bins = &self.frame.bins;
+            let (capacity, (width, height)) = (bins.capacity(), self.size);
+            self.frame = SplatFrame::forward_only(ctx, &splatter, self.max_gaussians, capacity, width, height)?;
+            (self.splatter, self.antialias) = (splatter, antialias);
+        }
+        Ok(())
+    }
+
+    /// How this scene filters its Gaussians against the pixel grid.
+    pub fn antialias(&self) -> Antialias {
+        self.antialias
+    }
+
     /// Records one frame of `members` seen by `camera` (module docs); refused input records
     /// nothing.
     pub fn record(&mut self, rec: &mut Recorder, camera: &Camera, members: &mut [Member<'_>]) -> Result<()> {
@@ -148,6 +177,14 @@ impl Scene {
         let mut checked = Vec::with_capacity(members.len());
         for (k, m) in members.iter().enumerate() {
             let member = |e: AvatarError| AvatarError::Input(format!("scene member {k}: {e}"));
+            let trained = m.avatar.file().config.antialias;
+            if trained != self.antialias {
+                return Err(member(AvatarError::Input(format!(
+                    "its avatar was trained with antialias = {}, this scene splats with {} (Scene::set_antialias)",
+                    trained.word(),
+                    self.antialias.word()
+                ))));
+            }
             if m.renderer.size() != self.size {
                 return Err(member(AvatarError::Input(format!(
                     "its renderer is {:?}, the scene {:?}",

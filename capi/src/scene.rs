@@ -189,6 +189,12 @@ pub unsafe extern "C" fn txav_scene_record(
                 "the renderers have {total} Gaussians; the scene was made for {max_gaussians}"
             )));
         }
+        // One splatting has one antialiasing: the scene takes its members' (the scene refuses
+        // members that disagree), so a host need not know how each avatar was trained.
+        let antialias = rs[0].loaded.avatar.file().config.antialias;
+        if rs.iter().all(|r| r.loaded.avatar.file().config.antialias == antialias) {
+            scene.set_antialias(&shared.ctx, antialias)?;
+        }
         let cmd = vk::CommandBuffer::from_raw(command_buffer as u64);
         // SAFETY: the caller guarantees a recording command buffer of this device and family.
         let mut rec = unsafe { shared.ctx.recorder_for_host(cmd)? };

@@ -295,8 +295,9 @@ pub struct AblateArgs {
     /// Iterations of every variant (default: the configuration's).
     #[arg(long)]
     iterations: Option<u32>,
-    /// The variants, comma-separated (default all): method, no_vgg, no_global_uv, no_jacobian,
-    /// no_emotion. The method is always trained.
+    /// The variants, comma-separated (default: the paper's table, method, no_vgg, no_global_uv,
+    /// no_jacobian, no_emotion); also mip2d (the antialiased 2D filter added). The method is
+    /// always trained.
     #[arg(long, value_delimiter = ',')]
     variants: Vec<String>,
     /// Evaluate at most this many views per split (0: all).
@@ -312,13 +313,13 @@ pub struct AblateArgs {
 }
 
 pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
-    use texavatars::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, ALL};
+    use texavatars::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, PAPER};
     let mut method = crate::resolve_config(&a.preset, a.config.as_deref())?;
     if let Some(n) = a.iterations {
         method.iterations = n;
     }
     let variants = if a.variants.is_empty() {
-        ALL.to_vec()
+        PAPER.to_vec()
     } else {
         a.variants.iter().map(|v| Ablation::parse(v.trim())).collect::<texavatars::Result<_>>()?
     };

@@ -113,6 +113,58 @@ fn an_ablation_avatar_renders_what_its_trainer_renders() {
     renders_as_trainer(&gpu, (&avatar, &mut renderer), (&ds, &mut t), (1, "cam03"), "the ablation avatar");
 }
 
+/// The antialiasing travels in the file too: an avatar trained with `antialias = "mip2d"` renders
+/// what its trainer renders, its parameters rendered without the filter look otherwise (the
+/// filter is applied, not only recorded), and a scene splats it only once set to the same filter.
+#[test]
+fn an_antialiased_avatar_renders_what_its_trainer_renders() {
+    let dir = common::scratch("antialiased-avatar");
+    let (run, file, config) = (dir.join("run"), dir.join("mip2d.safetensors"), dir.join("mip2d.json"));
+    std::fs::write(&config, r#"{"antialias": "mip2d"}"#).unwrap();
+    let data = s(common::tiny_dataset());
+    let args = ["train", "--data", data, "--out", s(&run), "--preset", "small", "--config", s(&config)];
+    let o = texavatars(&[&args[..], &["--iterations", "2", "--eval-views", "1"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let gpu = texavatars_tests::gpu();
+    let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
+    let avatar = Avatar::load(&gpu, &file).unwrap();
+    let switches = avatar.file().config.switches();
+    assert_eq!(switches, "sampling = global_uv, deformation = jacobian, emotion_code = true, antialias = mip2d");
+    let (w, h) = avatar.file().training_size().unwrap();
+    let mut renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
+    let (t1, id) = (ds.frame_index(1).unwrap(), "cam03");
+    let filtered = renders_as_trainer(&gpu, (&avatar, &mut renderer), (&ds, &mut t), (1, id), "the mip2d avatar");
+
+    let mut classic_file = avatar.file().clone();
+    classic_file.config.antialias = avatar::model::Antialias::None;
+    let classic = Avatar::from_file(&gpu, classic_file).unwrap();
+    let camera = avatar.file().training_camera(id).unwrap();
+    let mut classic_renderer = Renderer::new(&gpu, &classic, w, h).unwrap();
+    let unfiltered = classic_renderer.render(&gpu, &classic, &frame_input(&ds, t1, &camera)).unwrap();
+    let changed = filtered.iter().zip(&unfiltered).filter(|(a, b)| a != b).count();
+    assert!(changed > filtered.len() / 10, "only {changed} of {} values changed without the filter", filtered.len());
+
+    let mut scene = avatar::Scene::new(&gpu, w, h, avatar.gaussians(), 8.0, avatar.file().background).unwrap();
+    let fr = &ds.frames[t1];
+    let pose = avatar::Pose::Tracked {
+        vertices: &fr.vertices,
+        expression: &fr.expression,
+        pose: &fr.pose,
+        emotion: &fr.emotion,
+    };
+    let mut members = [avatar::Member { avatar: &avatar, renderer: &mut renderer, pose }];
+    let e = scene.render(&gpu, &camera, &mut members).unwrap_err();
+    assert!(e.to_string().contains("trained with antialias = mip2d, this scene splats with none"), "{e}");
+    scene.set_antialias(&gpu, avatar::model::Antialias::Mip2d).unwrap();
+    let planes = scene.render(&gpu, &camera, &mut members).unwrap();
+    assert!(
+        planes.image.iter().map(|x| x.to_bits()).eq(filtered.iter().map(|x| x.to_bits())),
+        "the antialiased scene's image differs from the avatar's own"
+    );
+}
+
 #[test]
 fn bad_frame_inputs_and_sizes_are_refused_before_recording() {
     let (_, path) = exported();

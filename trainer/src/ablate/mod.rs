@@ -4,8 +4,10 @@
 //!
 //! Variants ([`Ablation`]): `method` (the configuration as given), `no_vgg` (`vgg_weight = 0`),
 //! `no_global_uv` (`sampling = "local_uv"`), `no_jacobian` (`deformation = "scaled_rotation"`),
-//! `no_emotion` (`emotion_code = false`). A removal that would train the method again (no VGG
-//! term to remove at a preset without it) is not trained and says so in the table.
+//! `no_emotion` (`emotion_code = false`); and one addition, `mip2d` (`antialias = "mip2d"`),
+//! which runs when asked for (the paper's table is the default). A variant that would train the
+//! method again (no VGG term to remove at a preset without it) is not trained and says so in the
+//! table.
 //!
 //! Layout of `DIR` ([`crate::run::StudyDir`]): one run directory per variant (`DIR/<variant>/`,
 //! a [`crate::run::run`] under [`crate::run::ResumePolicy::IDEMPOTENT`]: one finished at the
@@ -26,7 +28,7 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use crate::model::config::{Deformation, Sampling, TrainConfig};
+use crate::model::config::{Antialias, Deformation, Sampling, TrainConfig};
 use crate::train::eval::MeanStd;
 
 pub use mouth::most_deforming;
@@ -46,10 +48,22 @@ pub enum Ablation {
     NoJacobian,
     /// Without the emotion code η.
     NoEmotion,
+    /// With gsplat's antialiased 2D filter (an addition, not in the paper's table).
+    Mip2d,
 }
 
 /// Every variant, in the table's order.
-pub const ALL: [Ablation; 5] =
+pub const ALL: [Ablation; 6] = [
+    Ablation::Method,
+    Ablation::NoVgg,
+    Ablation::NoGlobalUv,
+    Ablation::NoJacobian,
+    Ablation::NoEmotion,
+    Ablation::Mip2d,
+];
+
+/// The variants a study runs when none are named: the paper's Table 2.
+pub const PAPER: [Ablation; 5] =
     [Ablation::Method, Ablation::NoVgg, Ablation::NoGlobalUv, Ablation::NoJacobian, Ablation::NoEmotion];
 
 /// The splits evaluated, in the table's order.
@@ -64,6 +78,7 @@ impl Ablation {
             Ablation::NoGlobalUv => "no_global_uv",
             Ablation::NoJacobian => "no_jacobian",
             Ablation::NoEmotion => "no_emotion",
+            Ablation::Mip2d => "mip2d",
         }
     }
 
@@ -75,6 +90,7 @@ impl Ablation {
             Ablation::NoGlobalUv => "w/o global UV (local-UV resampling)",
             Ablation::NoJacobian => "w/o Jacobian (scaled rotation)",
             Ablation::NoEmotion => "w/o emotion code",
+            Ablation::Mip2d => "w/ antialiased 2D filter (mip2d)",
         }
     }
 
@@ -103,6 +119,10 @@ impl Ablation {
             Ablation::NoEmotion => {
                 (std::mem::replace(&mut c.emotion_code, false), "the method already leaves the emotion code out")
             }
+            Ablation::Mip2d => (
+                std::mem::replace(&mut c.antialias, Antialias::Mip2d) != Antialias::Mip2d,
+                "the method already uses the antialiased 2D filter",
+            ),
         };
         if changed {
             Ok(c)
@@ -184,4 +204,25 @@ pub enum StudyEnd {
     Finished(Box<Study>),
     /// A signal stopped it; every run directory is resumable.
     Stopped,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every id parses back; `mip2d` is an addition the paper's default table leaves out, and it
+    /// refuses a method that already has the filter (it would train the method again).
+    #[test]
+    fn the_antialiasing_row_adds_the_filter_and_only_when_asked_for() {
+        for a in ALL {
+            assert_eq!(Ablation::parse(a.id()).unwrap(), a);
+        }
+        assert!(Ablation::parse("mip3").unwrap_err().to_string().contains("mip2d"));
+        assert!(!PAPER.contains(&Ablation::Mip2d) && PAPER.iter().all(|a| ALL.contains(a)));
+        let method = TrainConfig::small();
+        let with = Ablation::Mip2d.apply(&method).unwrap();
+        assert_eq!(with.antialias, Antialias::Mip2d);
+        assert_eq!(TrainConfig { antialias: Antialias::None, ..with.clone() }, method, "only the filter differs");
+        assert!(Ablation::Mip2d.apply(&with).is_err());
+    }
 }

@@ -20,7 +20,9 @@ use engine::kernels::model::regularizer::RegularizerWeights;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-pub use avatar::model::{Deformation, ModelSizes, Sampling, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN};
+pub use avatar::model::{
+    Antialias, Deformation, ModelSizes, Sampling, CODE_LEN, EMOTION_LEN, EXPRESSION_LEN, POSE_LEN,
+};
 
 /// Initialization of the decoders' output layers (on top of the seeded weight-norm init).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,6 +113,12 @@ pub struct TrainConfig {
     pub deformation: Deformation,
     /// `true`: the decoders see the emotion code η; `false`: η is left out of their input.
     pub emotion_code: bool,
+    /// `"none"` (both presets): 3DGS's screen-space dilation alone; `"mip2d"`: gsplat's
+    /// antialiased mode, the dilation with each Gaussian's opacity times the compensation
+    /// `sqrt(det Σ2D / det(Σ2D + 0.3·I))` (`avatar::model::Antialias`). Left out of the written
+    /// configuration when `"none"`, so a run without it writes the files it always wrote.
+    #[serde(skip_serializing_if = "Antialias::is_none")]
+    pub antialias: Antialias,
 }
 
 impl Default for TrainConfig {
@@ -157,6 +165,7 @@ impl TrainConfig {
             sampling: Sampling::GlobalUv,
             deformation: Deformation::Jacobian,
             emotion_code: true,
+            antialias: Antialias::None,
         }
     }
 
@@ -267,6 +276,7 @@ impl TrainConfig {
             sampling: self.sampling,
             deformation: self.deformation,
             emotion_code: self.emotion_code,
+            antialias: self.antialias,
         }
     }
 
@@ -323,6 +333,7 @@ mod tests {
         for (field, bad, allowed) in [
             ("sampling", "\"uv\"", ["global_uv", "local_uv"]),
             ("deformation", "\"rigid\"", ["jacobian", "scaled_rotation"]),
+            ("antialias", "\"mip3\"", ["none", "mip2d"]),
         ] {
             let e = TrainConfig::from_json_over(&small, &format!("{{\"{field}\": {bad}}}")).unwrap_err().to_string();
             assert!(allowed.iter().all(|a| e.contains(a)), "{field}: {e}");
@@ -341,6 +352,15 @@ mod tests {
         assert_eq!(c.model_config().code_len, EXPRESSION_LEN + POSE_LEN, "η left out of the decoders' input");
         let p = TrainConfig::paper();
         assert_eq!((p.sampling, p.deformation, p.emotion_code), (Sampling::GlobalUv, Deformation::Jacobian, true));
+        // `none` is not written (the files of a run without it stay as they were); `mip2d` is,
+        // and reads back.
+        assert_eq!((p.antialias, small.antialias), (Antialias::None, Antialias::None));
+        assert!(!p.to_json().contains("antialias"), "{}", p.to_json());
+        let aa = TrainConfig::from_json_over(&small, r#"{"antialias": "mip2d"}"#).unwrap();
+        assert_eq!(aa.antialias, Antialias::Mip2d);
+        assert!(aa.to_json().contains(r#""antialias": "mip2d""#), "{}", aa.to_json());
+        assert_eq!(TrainConfig::from_json_over(&small, &aa.to_json()).unwrap(), aa);
+        assert_eq!(aa.forward_config().variant().antialias, Antialias::Mip2d);
         assert_eq!(
             (
                 small.resident_targets_mib,

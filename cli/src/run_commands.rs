@@ -207,10 +207,30 @@ pub struct EvalArgs {
     /// Needs the VGG16 weights of scripts/provision_vgg16.sh.
     #[arg(long)]
     lpips_views: Option<usize>,
+    /// Instead: PSNR and SSIM at these multiples of the training resolution, comma-separated
+    /// (e.g. `0.5,1,2`), against the dataset's images box-filtered to each size; a scale past
+    /// the dataset's resolution, or one no whole box filter makes, is refused. Writes
+    /// RUN/eval_<split>_scales.json.
+    #[arg(long, value_delimiter = ',', conflicts_with = "lpips_views")]
+    scales: Vec<f64>,
 }
 
 pub fn eval(a: &EvalArgs) -> texavatars::Result<()> {
     let ctx = engine::Context::headless()?;
+    if !a.scales.is_empty() {
+        use texavatars::train::eval_scales::{evaluate_scales, report_path, ScalesOptions};
+        let opts = ScalesOptions {
+            run: a.run.clone(),
+            data: a.data.clone(),
+            split: a.split.clone(),
+            max_views: a.max_views,
+            scales: a.scales.clone(),
+        };
+        let report = evaluate_scales(&ctx, &opts, &mut Bar::new(true))?;
+        print!("{}", report.table());
+        eprintln!("wrote {}", report_path(&a.run, &a.split).display());
+        return Ok(());
+    }
     let opts = texavatars::train::eval::EvalOptions {
         run: a.run.clone(),
         data: a.data.clone(),

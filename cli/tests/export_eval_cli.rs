@@ -187,3 +187,58 @@ fn export_and_eval_a_trained_run() {
         assert!(words.iter().all(|w| help.contains(w)), "{cmd} --help: {help}");
     }
 }
+
+/// `eval --scales`: a run trained at half the dataset's resolution evaluated at 0.5×, 1× and 2×
+/// (its own size, the dataset's): each row's image is that multiple of the training size, the 1×
+/// row is `eval`'s PSNR and SSIM (the runtime renders what the trainer renders), and scales past
+/// the dataset's resolution or of no whole box filter are refused, naming the sizes, with no
+/// report written.
+#[test]
+fn eval_at_other_scales_of_the_training_resolution() {
+    let data = common::tiny_dataset().to_str().unwrap().to_string();
+    let dir = common::scratch("eval-scales");
+    let (run, config) = (dir.join("run"), dir.join("half.json"));
+    std::fs::write(&config, r#"{"downscale": 2}"#).unwrap();
+    let r = run.to_str().unwrap();
+    let args = ["train", "--data", &data, "--out", r, "--preset", "small", "--config", config.to_str().unwrap()];
+    let out = texavatars(&[&args[..], &["--iterations", "2", "--eval-views", "1"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = run.join("eval_novel_view_scales.json");
+    for (scales, needle) in [
+        ("4", "exceeds the dataset's 40×48 images"),
+        ("0.5,0.75", "which no box filter makes"),
+        ("0", "must be a finite number > 0"),
+    ] {
+        let out = texavatars(&["eval", "--run", r, "--scales", scales]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{scales}: {stderr}");
+        assert!(stderr.contains(needle), "{scales}: {stderr}");
+        assert!(!report.exists(), "{scales}: a refused evaluation wrote its report");
+    }
+    let out = texavatars(&["eval", "--run", r, "--lpips-views", "0"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let plain = json(&run.join("eval_novel_view.json"));
+    let out = texavatars(&["eval", "--run", r, "--scales", "0.5,1,2"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("trained at 1/2 of the dataset's resolution") && stdout.contains("40×48"), "{stdout}");
+    let scaled = json(&report);
+    let rows = scaled["rows"].as_array().unwrap();
+    let sizes: Vec<(u64, u64)> =
+        rows.iter().map(|r| (r["image"][0].as_u64().unwrap(), r["image"][1].as_u64().unwrap())).collect();
+    assert_eq!(sizes, [(10, 12), (20, 24), (40, 48)]);
+    assert_eq!(rows.iter().map(|r| r["downscale"].as_u64().unwrap()).collect::<Vec<_>>(), [4, 2, 1]);
+    assert_eq!(scaled["views"], plain["views"]);
+    let (psnr, ssim) = (&rows[1]["psnr"]["mean"], &rows[1]["ssim"]["mean"]);
+    let close = |a: &serde_json::Value, b: &serde_json::Value, tol: f64| {
+        (a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < tol
+    };
+    assert!(close(psnr, &plain["psnr"]["mean"], 1e-3), "1× PSNR {psnr} vs eval's {}", plain["psnr"]["mean"]);
+    assert!(close(ssim, &plain["ssim"]["mean"], 1e-4), "1× SSIM {ssim} vs eval's {}", plain["ssim"]["mean"]);
+    for r in rows {
+        assert!(
+            r["psnr"]["mean"].as_f64().unwrap().is_finite()
+                && r["per_view"].as_array().unwrap().len() == plain["views"].as_u64().unwrap() as usize
+        );
+    }
+}

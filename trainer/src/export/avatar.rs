@@ -29,6 +29,11 @@ pub struct AvatarExportSummary {
 /// The avatar file of run directory `run`, whose dataset is `data` (default: the one the
 /// checkpoint names).
 pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> crate::Result<AvatarFile> {
+    Ok(avatar_and_dataset_of_run(run, data)?.0)
+}
+
+/// [`avatar_of_run`], with the dataset (loaded without its images).
+pub fn avatar_and_dataset_of_run(run: &Path, data: Option<&Path>) -> crate::Result<(AvatarFile, Dataset)> {
     let (c, path) = read_run_checkpoint(run)?;
     let cfg = checkpoint_config(&c, &path)?;
     let dir: PathBuf = match data {
@@ -41,7 +46,7 @@ pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> crate::Result<AvatarFil
     check_checkpoint_data(&c, &ds, &path)?;
     let len = stack_spec(&cfg.forward_config()).param_layout().2;
     let params = c.f32s("params", len, &path)?.to_vec();
-    Ok(avatar_file(&cfg, &ds, params, c.iteration))
+    Ok((avatar_file(&cfg, &ds, params, c.iteration), ds))
 }
 
 /// The avatar file of decoder parameters `params` (the stack's flat layout) trained `iteration`

@@ -97,6 +97,11 @@ impl RunDir {
         self.root.join(format!("eval_{split}.json"))
     }
 
+    /// `eval --scales`'s report of one split (`eval_<split>_scales.json`).
+    pub fn scales_report(&self, split: &str) -> PathBuf {
+        self.root.join(format!("eval_{split}_scales.json"))
+    }
+
     /// The iteration of the last row of `loss.csv`, when it has one.
     pub fn logged_iteration(&self) -> Option<u32> {
         super::log::last_logged_iteration(&self.loss_log())

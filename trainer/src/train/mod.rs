@@ -6,6 +6,7 @@
 //! GPU time of training iterations goes (`texavatars profile`, `train --profile-every`).
 
 pub mod eval;
+pub mod eval_scales;
 pub mod health;
 pub mod pipeline;
 pub mod plot;

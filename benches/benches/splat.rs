@@ -14,9 +14,13 @@
 //! 550x802` picks the images (WIDTHxHEIGHT; default 256² and 512²); `SPLAT_BENCH_LARGE=1` adds
 //! N = 10⁶ and 550×802, 1024²; `SPLAT_BENCH_ROWS` picks the rasterizer's pixels per invocation
 //! of the staged kernels (default: the device's, `Rasterize::rows_for`); `SPLAT_BENCH_LOADS=staged|
-//! fetch` how it reads each entry's Gaussian (default: the device's, `Capabilities::load_path`).
+//! fetch` how it reads each entry's Gaussian (default: the device's, `Capabilities::load_path`);
+//! `SPLAT_BENCH_MODES=classic,antialiased` the projection modes timed (default both: every case
+//! runs in each, and the antialiased mode's cost over the classic one's is printed per case; the
+//! other engine's comparison is of the classic mode, its own).
 
 use engine::kernels::splat::bin::rectangle_tiles_f32;
+use engine::kernels::splat::project::ProjectMode;
 use engine::kernels::splat::project_cpu::project_cpu;
 use engine::kernels::splat::random_box::RandomBox;
 use engine::kernels::splat::rasterize::{RasterFormat, RasterUpstream, Rasterize, FETCH_ROWS};
@@ -37,8 +41,14 @@ const OTHER_ENGINE: [(usize, u32, f64, f64, u32); 4] = [
     (100_000, 512, 1053.0, 2567.0, 591_577),
 ];
 
-const STAGES: [&str; 5] =
-    ["splat.project", "splat.bin", "splat.rasterize", "splat.rasterize_backward", "splat.project_backward"];
+const STAGES: [&str; 6] = [
+    "splat.project",
+    "splat.bin",
+    "splat.rasterize",
+    "splat.rasterize_backward",
+    "splat.compensate_backward",
+    "splat.project_backward",
+];
 
 struct Case<'a> {
     scene: SplatScene<'a>,
@@ -155,12 +165,49 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Ok(other) => return Err(format!("SPLAT_BENCH_LOADS: \"{other}\" is not staged or fetch").into()),
         Err(_) => ctx.caps().load_path(),
     };
-    let splatter = Splatter::with_rasterize(&ctx, Rasterize::with_loads(&ctx, RasterFormat::RGB, rows, loads)?)?;
-    println!("rasterizer: {}", splatter.rasterize.describe());
+    let modes = match std::env::var("SPLAT_BENCH_MODES") {
+        Err(_) => vec![ProjectMode::Classic, ProjectMode::Antialiased],
+        Ok(list) => list
+            .split(',')
+            .map(|m| match m.trim() {
+                "classic" => Ok(ProjectMode::Classic),
+                "antialiased" => Ok(ProjectMode::Antialiased),
+                other => Err(format!("SPLAT_BENCH_MODES: \"{other}\" is not classic or antialiased")),
+            })
+            .collect::<Result<_, _>>()?,
+    };
     let mut results = Vec::new();
-    for &n in &counts {
+    for mode in modes {
+        let splatter = Splatter::with_rasterize(&ctx, Rasterize::with_loads(&ctx, RasterFormat::RGB, rows, loads)?)?;
+        let splatter = if mode == ProjectMode::Antialiased { splatter.antialiased(&ctx)? } else { splatter };
+        println!("mode {mode:?}, rasterizer: {}", splatter.rasterize.describe());
+        results.extend(run_mode(&ctx, &splatter, &counts, &sizes, reps)?);
+    }
+    let comparison = print_comparison(&results);
+    print_mode_cost(&results);
+    let rasterizer_rows = if loads == LoadPath::Fetch { FETCH_ROWS } else { rows };
+    let report = json!({
+        "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full,
+        "reps": reps, "rasterizer_rows": rasterizer_rows, "rasterizer_loads": format!("{loads:?}"),
+        "results": results, "other_engine_quiet": comparison,
+    });
+    let path = write_report("splat", &report)?;
+    println!("report: {}", path.display());
+    Ok(())
+}
+
+/// Every case of `counts` × `sizes` through `splatter`: one JSON row each.
+fn run_mode(
+    ctx: &Context,
+    splatter: &Splatter,
+    counts: &[usize],
+    sizes: &[(u32, u32)],
+    reps: usize,
+) -> engine::Result<Vec<serde_json::Value>> {
+    let mut results = Vec::new();
+    for &n in counts {
         let scene = RandomBox::new(n);
-        let up = |data: &[f32], name: &str| Buffer::from_slice(&ctx, data, MemoryKind::DeviceLocal, name);
+        let up = |data: &[f32], name: &str| Buffer::from_slice(ctx, data, MemoryKind::DeviceLocal, name);
         let (means, cov, colors, opacities) = (
             up(&scene.means, "means")?,
             up(&scene.covariances, "cov")?,
@@ -168,10 +215,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             up(&scene.opacities, "opacities")?,
         );
         let background = up(&[0.0; 3], "background")?;
-        let grad = |k: usize, name: &str| Buffer::<f32>::new(&ctx, k * n, MemoryKind::DeviceLocal, name);
+        let grad = |k: usize, name: &str| Buffer::<f32>::new(ctx, k * n, MemoryKind::DeviceLocal, name);
         let (gm, gc, gcol, gop) =
             (grad(3, "d_means")?, grad(6, "d_cov")?, grad(3, "d_colors")?, grad(1, "d_opacities")?);
-        for &(width, height) in &sizes {
+        for &(width, height) in sizes {
             let camera = RandomBox::camera(width, height);
             let pixels = (width * height) as usize;
             let case = Case {
@@ -189,7 +236,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 d_alpha: up(&vec![0.0; pixels], "d_alpha")?,
             };
             // Size the intersection capacity from one render, then time.
-            let mut frame = SplatFrame::new(&ctx, &splatter, n, 4 * n, width, height)?;
+            let mut frame = SplatFrame::new(ctx, splatter, n, 4 * n, width, height)?;
             let count = |frame: &SplatFrame| -> engine::Result<(u32, u32, u32)> {
                 let mut rec = ctx.recorder()?;
                 splatter.record_forward(&mut rec, &case.scene, &camera, frame);
@@ -206,13 +253,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             let (total, visible, rectangles) = count(&frame)?;
             if frame.needs_growth(total) {
-                frame.grow(&ctx, &splatter, total)?;
+                frame.grow(ctx, splatter, total)?;
             }
-            let stages = time_stages(&ctx, &splatter, &case, &camera, &frame, reps)?;
+            let stages = time_stages(ctx, splatter, &case, &camera, &frame, reps)?;
             println!(
                 "N={n:<8} {width}x{height}: {visible} visible, {total} intersections ({rectangles} by the 3.33σ rectangles)"
             );
             let mut row = json!({
+                "mode": format!("{:?}", splatter.mode()),
                 "n": n, "width": width, "height": height, "visible": visible, "intersections": total,
                 "rectangle_rule_intersections": rectangles,
             });
@@ -223,7 +271,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
                 row[name] = stats.json(1.0);
             }
-            if n <= 10_000 && width <= 512 {
+            if n <= 10_000 && width <= 512 && splatter.mode() == ProjectMode::Classic {
                 let cpu_ms = cpu_reference_ms(&scene, &camera);
                 let gpu_forward = stages.iter().find(|(s, _)| s == "forward").expect("forward timed").1.median;
                 println!(
@@ -236,16 +284,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             results.push(row);
         }
     }
-    let comparison = print_comparison(&results);
-    let rasterizer_rows = if loads == LoadPath::Fetch { FETCH_ROWS } else { rows };
-    let report = json!({
-        "bench": "splat", "scene": "random-box (bench-scenes.md)", "device": device_json(&ctx), "full": full,
-        "reps": reps, "rasterizer_rows": rasterizer_rows, "rasterizer_loads": format!("{loads:?}"),
-        "results": results, "other_engine_quiet": comparison,
-    });
-    let path = write_report("splat", &report)?;
-    println!("report: {}", path.display());
-    Ok(())
+    Ok(results)
+}
+
+/// Per case measured in both modes: the antialiased mode's GPU time over the classic one's,
+/// forward and forward + backward (medians), printed and not asserted.
+fn print_mode_cost(results: &[serde_json::Value]) {
+    let median = |row: &serde_json::Value, key: &str| row[key]["median"].as_f64().unwrap_or(f64::NAN);
+    fn of<'a>(results: &'a [serde_json::Value], mode: &'a str) -> impl Iterator<Item = &'a serde_json::Value> {
+        results.iter().filter(move |r| r["mode"] == mode)
+    }
+    let mut printed = false;
+    for classic in of(results, "Classic") {
+        let same = |r: &&serde_json::Value| {
+            r["n"] == classic["n"] && r["width"] == classic["width"] && r["height"] == classic["height"]
+        };
+        let Some(aa) = of(results, "Antialiased").find(same) else { continue };
+        if !printed {
+            println!("\nantialiased over classic, GPU ms (median), same case:");
+            printed = true;
+        }
+        let (f0, f1) = (median(classic, "forward_only"), median(aa, "forward_only"));
+        let (b0, b1) = (median(classic, "forward+backward"), median(aa, "forward+backward"));
+        println!(
+            "  N={:<8} {}x{}: forward {f0:.3} → {f1:.3} ({:+.1} %), forward+backward {b0:.3} → {b1:.3} ({:+.1} %)",
+            classic["n"],
+            classic["width"],
+            classic["height"],
+            100.0 * (f1 / f0 - 1.0),
+            100.0 * (b1 / b0 - 1.0)
+        );
+    }
 }
 
 /// `WIDTHxHEIGHT` → `(width, height)`.
@@ -272,7 +341,10 @@ fn print_comparison(results: &[serde_json::Value]) -> Vec<serde_json::Value> {
         "case", "fwd other", "fwd ours", "ratio", "f+b other", "f+b ours", "ratio", "isect ours", "isect other"
     );
     for (n, side, fwd, both, isect) in OTHER_ENGINE {
-        let Some(row) = results.iter().find(|r| r["n"] == n && r["width"] == side && r["height"] == side) else {
+        let classic = |r: &&serde_json::Value| r["mode"] == "Classic";
+        let Some(row) =
+            results.iter().filter(classic).find(|r| r["n"] == n && r["width"] == side && r["height"] == side)
+        else {
             continue;
         };
         let (ours_fwd, ours_both) = (median(row, "host.forward"), median(row, "host.forward+backward"));

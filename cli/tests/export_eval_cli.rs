@@ -228,6 +228,10 @@ fn eval_at_other_scales_of_the_training_resolution() {
         rows.iter().map(|r| (r["image"][0].as_u64().unwrap(), r["image"][1].as_u64().unwrap())).collect();
     assert_eq!(sizes, [(10, 12), (20, 24), (40, 48)]);
     assert_eq!(rows.iter().map(|r| r["downscale"].as_u64().unwrap()).collect::<Vec<_>>(), [4, 2, 1]);
+    for (scale, (w, h)) in [("0.5", (10, 12)), ("1", (20, 24)), ("2", (40, 48))] {
+        let png = image::open(run.join(format!("eval_novel_view_x{scale}.png"))).unwrap();
+        assert_eq!((png.width(), png.height()), (2 * w, h), "render | truth at {scale}×");
+    }
     assert_eq!(scaled["views"], plain["views"]);
     let (psnr, ssim) = (&rows[1]["psnr"]["mean"], &rows[1]["ssim"]["mean"]);
     let close = |a: &serde_json::Value, b: &serde_json::Value, tol: f64| {

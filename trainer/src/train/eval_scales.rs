@@ -13,7 +13,9 @@
 //! Metrics per view, float64 on the CPU: PSNR `= −10·log10(mse)` and 3DGS's SSIM
 //! (`engine::kernels::loss::ssim::ssim_cpu`, the GPU loss kernel's reference); mean ± sample
 //! standard deviation per scale go to a table and to `RUN/eval_<split>_scales.json` (atomically).
-//! At scale 1 the render is `Trainer::render`'s bit for bit, so its PSNR is `eval`'s.
+//! At scale 1 the render is `Trainer::render`'s bit for bit, so its PSNR is `eval`'s. The first
+//! view of each scale is also written as a PNG, render | ground truth side by side
+//! ([`sheet_path`]), for looking at what the numbers measure.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -192,6 +194,9 @@ pub fn evaluate_scales(
                     image.len()
                 )));
             }
+            if per_view.is_empty() {
+                write_pair(&sheet_path(&opts.run, &opts.split, scale), &image, &target, size)?;
+            }
             let (x, y): (Vec<f64>, Vec<f64>) =
                 image.iter().zip(&target).map(|(&a, &b)| (f64::from(a), f64::from(b))).unzip();
             let mse = x.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / x.len() as f64;
@@ -208,6 +213,22 @@ pub fn evaluate_scales(
     let json = serde_json::to_string_pretty(&report).map_err(|e| crate::Error::json(out.display(), e))?;
     crate::write_atomic(&out, json.as_bytes()).map_err(|e| crate::Error::io(&out, e))?;
     Ok(report)
+}
+
+/// Writes `render | truth` (planar `[3][H][W]` each) side by side as a PNG, atomically.
+fn write_pair(path: &Path, render: &[f32], truth: &[f32], (w, h): (u32, u32)) -> crate::Result<()> {
+    let (w, h) = (w as usize, h as usize);
+    let [a, b] = [render, truth].map(|p| crate::dataset::rgb8_from_planar(p, w, h));
+    let rows: Vec<u8> = (0..h)
+        .flat_map(|y| a[3 * w * y..3 * w * (y + 1)].iter().chain(&b[3 * w * y..3 * w * (y + 1)]).copied())
+        .collect();
+    let png = crate::dataset::encode_png(&rows, 2 * w as u32, h as u32)?;
+    crate::write_atomic(path, &png).map_err(|e| crate::Error::io(path, e))
+}
+
+/// `RUN/eval_<split>_x<scale>.png`: the first view at `scale`, render | ground truth.
+pub fn sheet_path(run: &Path, split: &str, scale: f64) -> PathBuf {
+    run.join(format!("eval_{split}_x{scale}.png"))
 }
 
 /// `RUN/eval_<split>_scales.json`.

@@ -38,7 +38,7 @@ TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test nn_layers -- linear_
 # GPU-AV instruments every pipeline (slow on lavapipe): the splatting suites' reference,
 # edge-size, culling and non-finite cases, which between them reach every kernel variant, and the
 # rasterizer behind a host's depth on every load path.
-TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test splat_project --test splat_rasterize --test splat_chain \
+TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test splat_project --test splat_filter3d --test splat_rasterize --test splat_chain \
     --test splat_occlusion -- reference edge_sizes culling non_finite splatter_matches occluded_render_matches
 # Per width, nn_layers leaves out its finite differences and its run-to-run and fetch-vs-staged
 # comparisons (the gradients they check are compared with the float64 CPU reference at every

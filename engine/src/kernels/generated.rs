@@ -564,6 +564,45 @@ pub static SPLAT_COMPENSATE_BACKWARD: KernelDecl = KernelDecl {
     ],
 };
 
+/// `splat_filter3d_rate`: glsl/splat/filter3d.comp -D FILTER3D_RATE=1; push constants [`Filter3dParams`].
+pub static SPLAT_FILTER3D_RATE: KernelDecl = KernelDecl {
+    name: "splat_filter3d_rate",
+    spirv: include_spirv!("splat_filter3d_rate"),
+    bindings: &[
+        binding("Means", Access::Read),
+        binding("Cameras", Access::Read),
+        binding("Rates", Access::Write),
+    ],
+};
+
+/// `splat_filter3d`: glsl/splat/filter3d.comp -D FILTER3D_FORWARD=1; push constants [`Filter3dParams`].
+pub static SPLAT_FILTER3D: KernelDecl = KernelDecl {
+    name: "splat_filter3d",
+    spirv: include_spirv!("splat_filter3d"),
+    bindings: &[
+        binding("Covariances", Access::Read),
+        binding("Opacities", Access::Read),
+        binding("Rates", Access::Read),
+        binding("FilteredCovariances", Access::Write),
+        binding("FilteredOpacities", Access::Write),
+    ],
+};
+
+/// `splat_filter3d_backward`: glsl/splat/filter3d.comp -D FILTER3D_BACKWARD=1; push constants [`Filter3dParams`].
+pub static SPLAT_FILTER3D_BACKWARD: KernelDecl = KernelDecl {
+    name: "splat_filter3d_backward",
+    spirv: include_spirv!("splat_filter3d_backward"),
+    bindings: &[
+        binding("Covariances", Access::Read),
+        binding("Opacities", Access::Read),
+        binding("Rates", Access::Read),
+        binding("FilteredCovariancesGrad", Access::Read),
+        binding("FilteredOpacitiesGrad", Access::Read),
+        binding("CovariancesGrad", Access::Write),
+        binding("OpacitiesGrad", Access::Write),
+    ],
+};
+
 /// `splat_bin_keys`: glsl/splat/bin.comp -D BIN_PASS=1; push constants [`BinParams`].
 pub static SPLAT_BIN_KEYS: KernelDecl = KernelDecl {
     name: "splat_bin_keys",
@@ -2496,6 +2535,9 @@ pub static ALL: &[&KernelDecl] = &[
     &SPLAT_PROJECT_ANTIALIASED_BACKWARD,
     &SPLAT_COMPENSATE,
     &SPLAT_COMPENSATE_BACKWARD,
+    &SPLAT_FILTER3D_RATE,
+    &SPLAT_FILTER3D,
+    &SPLAT_FILTER3D_BACKWARD,
     &SPLAT_BIN_KEYS,
     &SPLAT_BIN_COUNT,
     &SPLAT_BIN_EMIT,
@@ -2685,6 +2727,17 @@ push_constants! {
         pub n: u32,
         pub offset: u32,
         pub value: u32,
+    }
+}
+
+push_constants! {
+    /// The push constants `Filter3dParams` of splat_filter3d_rate, splat_filter3d, splat_filter3d_backward.
+    pub struct Filter3dParams {
+        pub n: u32,
+        pub cameras: u32,
+        pub variance_scale: f32,
+        pub near_plane: f32,
+        pub margin: f32,
     }
 }
 

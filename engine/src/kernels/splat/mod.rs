@@ -29,6 +29,8 @@
 pub mod bin;
 pub mod compensate;
 pub mod composite;
+pub mod filter3d;
+pub mod filter3d_cpu;
 pub mod host_depth;
 pub mod pack_rgba;
 pub mod project;

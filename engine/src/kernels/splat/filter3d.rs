@@ -1,0 +1,212 @@
+//! Mip-Splatting's 3D smoothing filter (`splat/filter3d.comp`; the CPU reference is
+//! [`super::filter3d_cpu`]): each Gaussian's 3D covariance gets `+ v·I`, `v = s / ν²`, and its
+//! opacity the factor `sqrt(det Σ / det(Σ + v·I))`, where `ν` is the highest sampling rate
+//! (`max(fx, fy) / depth`, pixels per unit length) at which any training camera sees the Gaussian's
+//! mean and `s` the variance scale ([`FILTER3D_VARIANCE_SCALE`]). No Gaussian then gets smaller
+//! than the finest pixel any training camera saw it with, so rendering it finer shows no gaps.
+//!
+//! - Rates ([`Filter3d::record_rates`]): from means `[3][N]` and [`FilterCameras`] writes
+//!   `rates [N]`: the maximum of `ν` over the cameras the mean is in front of (`z > near`) and
+//!   inside the image with a margin of [`FILTER3D_MARGIN`] of its size; when no camera sees it,
+//!   the maximum over the cameras it is in front of; 0 when it is in front of none (no filter).
+//!   Recomputed from the lifted means every time: an avatar's Gaussians move every frame.
+//! - Filter ([`Filter3d::record`]): from covariances `[6][N]` `(xx, xy, xz, yy, yz, zz)`,
+//!   opacities `[N]` and rates writes the filtered covariances and opacities (same layouts).
+//! - Adjoint ([`Filter3d::record_backward`]): from the filtered ones' gradients writes the
+//!   covariances' (stored-six-numbers convention: an off-diagonal's counts both entries) and the
+//!   opacities'; the rate is held constant, as Mip-Splatting recomputes it without a gradient.
+//!   Deterministic (no atomics).
+//! - 64 Gaussians per workgroup; `6·N` floats within one binding, as for the projection.
+
+use crate::buffer::{Buffer, MemoryKind};
+use crate::kernel::Kernel;
+use crate::kernels::{as_u32, groups_for, kernels};
+use crate::recorder::{bind, Recorder};
+use crate::{Context, Result};
+
+use super::ProjectCamera;
+
+pub use crate::kernels::generated::{
+    Filter3dParams, SPLAT_FILTER3D as FILTER3D, SPLAT_FILTER3D_BACKWARD as FILTER3D_BACKWARD,
+    SPLAT_FILTER3D_RATE as FILTER3D_RATE,
+};
+
+/// Mip-Splatting's variance scale `s`: the filter's variance in units of the finest pixel's
+/// footprint squared (its code's `filter_3D = depth / focal · √0.2`).
+pub const FILTER3D_VARIANCE_SCALE: f32 = 0.2;
+/// Mip-Splatting's visibility margin: a mean up to 15 % of the image size outside it counts as
+/// seen.
+pub const FILTER3D_MARGIN: f32 = 0.15;
+/// Floats per camera in [`FilterCameras`]: world-to-camera rows 0..2, `fx, fy, cx, cy`, width,
+/// height.
+pub const CAMERA_FLOATS: usize = 18;
+
+/// Invocations per workgroup (one Gaussian each).
+pub const FILTER3D_WORKGROUP: usize = 64;
+
+/// The training cameras, uploaded once: `[K][18]`.
+#[derive(Debug)]
+pub struct FilterCameras {
+    table: Buffer<f32>,
+    count: usize,
+    near: f32,
+}
+
+impl FilterCameras {
+    /// The table of `cameras` (at least one; the near plane is the first camera's).
+    pub fn new(ctx: &Context, cameras: &[ProjectCamera]) -> Result<Self> {
+        let first = cameras.first().ok_or_else(|| crate::Error::Input {
+            what: "the 3D filter's cameras".into(),
+            problem: "none: the filter needs the training cameras".into(),
+        })?;
+        let table = Self::floats(cameras);
+        Ok(Self {
+            table: Buffer::from_slice(ctx, &table, MemoryKind::DeviceLocal, "filter3d cameras")?,
+            count: cameras.len(),
+            near: first.near,
+        })
+    }
+
+    /// The `[K][18]` floats of `cameras`.
+    pub fn floats(cameras: &[ProjectCamera]) -> Vec<f32> {
+        cameras
+            .iter()
+            .flat_map(|c| {
+                let v = c.world_to_camera;
+                let size = [c.width as f32, c.height as f32];
+                v[0].into_iter().chain(v[1]).chain(v[2]).chain([c.fx, c.fy, c.cx, c.cy]).chain(size)
+            })
+            .collect()
+    }
+
+    /// Cameras in the table.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// Whether the table is empty (never: [`FilterCameras::new`] refuses none).
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+}
+
+/// The scene's Gaussians the filter reads, and the layout of its outputs and gradients.
+#[derive(Debug, Clone, Copy)]
+pub struct FilterGaussians<'a> {
+    /// Planar `[6][N]`.
+    pub covariances: &'a Buffer<f32>,
+    /// `[N]`.
+    pub opacities: &'a Buffer<f32>,
+}
+
+/// The three kernels.
+#[derive(Debug)]
+pub struct Filter3d {
+    rate: Kernel<Filter3dParams>,
+    forward: Kernel<Filter3dParams>,
+    backward: Kernel<Filter3dParams>,
+    variance_scale: f32,
+}
+
+impl Filter3d {
+    /// The pipelines, filtering with variance scale `variance_scale` (finite, ≥ 0; 0 passes
+    /// every Gaussian through).
+    pub fn new(ctx: &Context, variance_scale: f32) -> Result<Self> {
+        if !(variance_scale.is_finite() && variance_scale >= 0.0) {
+            return Err(crate::Error::Input {
+                what: "the 3D filter's variance scale".into(),
+                problem: format!("{variance_scale} must be finite and ≥ 0"),
+            });
+        }
+        let [rate, forward, backward] = kernels(ctx, [&FILTER3D_RATE, &FILTER3D, &FILTER3D_BACKWARD])?;
+        Ok(Self { rate, forward, backward, variance_scale })
+    }
+
+    fn params(&self, n: usize, cameras: Option<&FilterCameras>) -> Filter3dParams {
+        Filter3dParams {
+            n: as_u32(n, "Gaussians"),
+            cameras: cameras.map_or(0, |c| as_u32(c.count, "cameras")),
+            variance_scale: self.variance_scale,
+            near_plane: cameras.map_or(0.0, |c| c.near),
+            margin: FILTER3D_MARGIN,
+        }
+    }
+
+    /// Records the rates of the first `n` Gaussians (module docs).
+    pub fn record_rates(
+        &self,
+        rec: &mut Recorder,
+        means: &Buffer<f32>,
+        cameras: &FilterCameras,
+        rates: &Buffer<f32>,
+        n: usize,
+    ) {
+        means.assert_holds(3 * n, format_args!("the means of {n} Gaussians"));
+        rates.assert_holds(n, format_args!("the sampling rates of {n} Gaussians"));
+        if n == 0 {
+            return;
+        }
+        let binds =
+            [bind("Means", means.range(0, 3 * n)), bind("Cameras", &cameras.table), bind("Rates", rates.range(0, n))];
+        rec.dispatch(&self.rate, &binds, &self.params(n, Some(cameras)), groups_for(n, FILTER3D_WORKGROUP));
+    }
+
+    fn check(gaussians: FilterGaussians<'_>, rates: &Buffer<f32>, n: usize, what: &str) {
+        gaussians.covariances.assert_holds(6 * n, format_args!("the {what}covariances of {n} Gaussians"));
+        gaussians.opacities.assert_holds(n, format_args!("the {what}opacities of {n} Gaussians"));
+        rates.assert_holds(n, format_args!("the sampling rates of {n} Gaussians"));
+    }
+
+    /// Records the filter of the first `n` Gaussians of `input` into `out`.
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        input: FilterGaussians<'_>,
+        rates: &Buffer<f32>,
+        out: FilterGaussians<'_>,
+        n: usize,
+    ) {
+        Self::check(input, rates, n, "");
+        Self::check(out, rates, n, "filtered ");
+        if n == 0 {
+            return;
+        }
+        let binds = [
+            bind("Covariances", input.covariances.range(0, 6 * n)),
+            bind("Opacities", input.opacities.range(0, n)),
+            bind("Rates", rates.range(0, n)),
+            bind("FilteredCovariances", out.covariances.range(0, 6 * n)),
+            bind("FilteredOpacities", out.opacities.range(0, n)),
+        ];
+        rec.dispatch(&self.forward, &binds, &self.params(n, None), groups_for(n, FILTER3D_WORKGROUP));
+    }
+
+    /// Records the adjoint: `d_input` from `d_out`, the gradients of [`Filter3d::record`]'s
+    /// outputs (same `input` and `rates`).
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        input: FilterGaussians<'_>,
+        rates: &Buffer<f32>,
+        d_out: FilterGaussians<'_>,
+        d_input: FilterGaussians<'_>,
+        n: usize,
+    ) {
+        Self::check(input, rates, n, "");
+        Self::check(d_out, rates, n, "upstream gradients of the filtered ");
+        Self::check(d_input, rates, n, "gradients of the ");
+        if n == 0 {
+            return;
+        }
+        let binds = [
+            bind("Covariances", input.covariances.range(0, 6 * n)),
+            bind("Opacities", input.opacities.range(0, n)),
+            bind("Rates", rates.range(0, n)),
+            bind("FilteredCovariancesGrad", d_out.covariances.range(0, 6 * n)),
+            bind("FilteredOpacitiesGrad", d_out.opacities.range(0, n)),
+            bind("CovariancesGrad", d_input.covariances.range(0, 6 * n)),
+            bind("OpacitiesGrad", d_input.opacities.range(0, n)),
+        ];
+        rec.dispatch(&self.backward, &binds, &self.params(n, None), groups_for(n, FILTER3D_WORKGROUP));
+    }
+}

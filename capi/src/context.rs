@@ -109,9 +109,13 @@ pub unsafe extern "C" fn txav_context_create(host: *const TxavHostVulkan, out: *
         // SAFETY: the caller guarantees the handles are what TxavHostVulkan documents.
         let lent = unsafe { lend(host)? };
         // The host's device and its options are the host's; only the profile override
-        // (TEXAVATARS_DEVICE_PROFILE) reaches through, so a test can run a GPU's kernels on a CPU driver.
-        let options =
-            ContextOptions { device_profile: engine::DeviceProfile::override_from_env()?, ..Default::default() };
+        // (TEXAVATARS_DEVICE_PROFILE) reaches through, so a test can run a GPU's kernels on a CPU driver,
+        // and the test-only fault plan (TEXAVATARS_FAULT), so a test can fail the engine's calls.
+        let options = ContextOptions {
+            device_profile: engine::DeviceProfile::override_from_env()?,
+            fault: engine::FaultPlan::from_env()?,
+            ..Default::default()
+        };
         // SAFETY: checked above as far as can be; the caller keeps the handles alive past the
         // context.
         let ctx = unsafe { Context::from_raw(lent, options)? };

@@ -138,15 +138,18 @@ impl RawBuffer {
             MemoryKind::Upload => MemoryLocation::CpuToGpu,
             MemoryKind::Readback => MemoryLocation::GpuToCpu,
         };
-        let allocated = shared.allocator().as_mut().expect("allocator alive while the context is").allocate(
-            &AllocationCreateDesc {
+        // An injected fault fails as an exhausted heap does (`crate::fault`).
+        let allocated = if shared.faults.alloc_fails() {
+            Err(gpu_allocator::AllocationError::OutOfMemory)
+        } else {
+            shared.allocator().as_mut().expect("allocator alive while the context is").allocate(&AllocationCreateDesc {
                 name,
                 requirements,
                 location,
                 linear: true,
                 allocation_scheme: AllocationScheme::GpuAllocatorManaged,
-            },
-        );
+            })
+        };
         let destroy = || {
             // SAFETY: the buffer has no memory bound and no other user.
             unsafe { shared.device.destroy_buffer(handle, None) }

@@ -7,11 +7,13 @@
 //! `Context` waits for the queue, so nothing in flight outlives it.
 
 use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
 
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
 use crate::error::{Error, Result, VkContext};
+use crate::fault::{self, FaultPlan, Faults};
 pub use crate::host_vulkan::{HostHandleProblem, HostVulkan};
 use crate::pipelines::PipelineStore;
 use crate::profile::Profiler;
@@ -43,6 +45,12 @@ pub struct ContextOptions {
     /// runs the kernels and tiles a GPU runs. Results stay within the numerical contract; the
     /// choice changes speed, not meaning.
     pub device_profile: Option<DeviceProfile>,
+    /// Calls that fail as on a failing device, for tests (env `TEXAVATARS_FAULT`,
+    /// [`crate::fault`]).
+    pub fault: FaultPlan,
+    /// How long a fence wait may take before the GPU counts as hung (env
+    /// `TEXAVATARS_FENCE_TIMEOUT` seconds; `None`: [`crate::fault::DEFAULT_FENCE_TIMEOUT`]).
+    pub fence_timeout: Option<Duration>,
 }
 
 fn env_flag(name: &str) -> bool {
@@ -51,8 +59,9 @@ fn env_flag(name: &str) -> bool {
 
 impl ContextOptions {
     /// Options from `TEXAVATARS_VALIDATION`, `TEXAVATARS_SYNC_VALIDATION`, `TEXAVATARS_GPU_AV`,
-    /// `TEXAVATARS_NOISE_FILL`, `TEXAVATARS_DEVICE` and `TEXAVATARS_DEVICE_PROFILE` (a word other
-    /// than `cpu`, `gpu` or `auto` there is an [`Error::Input`] naming it).
+    /// `TEXAVATARS_NOISE_FILL`, `TEXAVATARS_DEVICE`, `TEXAVATARS_DEVICE_PROFILE` (a word other
+    /// than `cpu`, `gpu` or `auto` there is an [`Error::Input`] naming it), `TEXAVATARS_FAULT`
+    /// and `TEXAVATARS_FENCE_TIMEOUT` (bad values: an [`Error::Input`] naming the variable).
     pub fn from_env() -> Result<Self> {
         Ok(Self {
             validation: env_flag("TEXAVATARS_VALIDATION"),
@@ -62,6 +71,8 @@ impl ContextOptions {
             noise_fill: env_flag("TEXAVATARS_NOISE_FILL"),
             device_name: std::env::var(device::DEVICE_ENV).ok(),
             device_profile: DeviceProfile::override_from_env()?,
+            fault: FaultPlan::from_env()?,
+            fence_timeout: fault::fence_timeout_from_env()?,
         })
     }
 }
@@ -74,6 +85,13 @@ impl ValidationLog {
     /// Drains the messages gathered so far.
     pub fn take(&self) -> Vec<ValidationMessage> {
         std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// True once the context's device, messenger and instance are destroyed (nothing but this
+    /// log holds its messages any more): a context whose submissions or buffers leaked never
+    /// gets there, and the validation layer never sees it to report the leak.
+    pub fn context_destroyed(&self) -> bool {
+        Arc::strong_count(&self.0) == 1
     }
 }
 
@@ -101,6 +119,8 @@ pub(crate) struct Shared {
     pub profiler: Mutex<Profiler>,
     pub pipelines: PipelineStore,
     noise_counter: std::sync::atomic::AtomicU64,
+    /// Injected faults, the fence timeout and whether the device counts as lost.
+    pub faults: Faults,
 }
 
 impl Shared {
@@ -127,12 +147,15 @@ impl Shared {
 
     /// Submits one command buffer under the queue lock.
     pub fn queue_submit(&self, cmd: vk::CommandBuffer, fence: vk::Fence) -> Result<()> {
+        self.faults.before_submit("vkQueueSubmit")?;
         let buffers = [cmd];
         let submit = vk::SubmitInfo::default().command_buffers(&buffers);
         let _guard = self.queue_lock.lock().unwrap_or_else(|e| e.into_inner());
         // SAFETY: the queue is externally synchronized by `queue_lock`; `cmd` is fully recorded
         // and `fence` is unsignalled and owned by the submission.
-        unsafe { self.device.queue_submit(self.queue, &[submit], fence) }.vk_context(|| "vkQueueSubmit".into())
+        unsafe { self.device.queue_submit(self.queue, &[submit], fence) }
+            .vk_context(|| "vkQueueSubmit".into())
+            .map_err(|e| self.faults.observe(e))
     }
 
     pub fn next_noise_seed(&self) -> u64 {
@@ -140,19 +163,31 @@ impl Shared {
     }
 
     pub fn wait_idle(&self) -> Result<()> {
-        {
-            let _guard = self.queue_lock.lock().unwrap_or_else(|e| e.into_inner());
-            // SAFETY: the queue is externally synchronized by `queue_lock`.
-            unsafe { self.device.queue_wait_idle(self.queue) }.vk_context(|| "vkQueueWaitIdle".into())?;
-        }
+        self.faults.check_lost("vkQueueWaitIdle")?;
+        self.queue_wait_idle().map_err(|e| self.faults.observe(e))?;
         self.in_flight.retire_completed(self)
+    }
+
+    /// Waits for the real queue, whatever the fault plan says.
+    pub fn queue_wait_idle(&self) -> Result<()> {
+        let _guard = self.queue_lock.lock().unwrap_or_else(|e| e.into_inner());
+        // SAFETY: the queue is externally synchronized by `queue_lock`.
+        unsafe { self.device.queue_wait_idle(self.queue) }.vk_context(|| "vkQueueWaitIdle".into())
+    }
+
+    /// Waits for the real queue whatever the context's state (a lost device's queue returns at
+    /// once) and retires every submission, signalled or not: the end of the context, after
+    /// which nothing of its submissions is in use.
+    pub fn shut_down(&self) {
+        let _ = self.queue_wait_idle();
+        self.in_flight.retire_all(self);
     }
 }
 
 impl Drop for Shared {
     fn drop(&mut self) {
         // Best effort: a lost device must still release what it can.
-        let _ = self.wait_idle();
+        self.shut_down();
         self.frames.destroy_all(&self.device);
         // The allocator frees its memory blocks through the device, so it goes first.
         drop(self.allocator.lock().unwrap_or_else(|e| e.into_inner()).take());
@@ -191,7 +226,8 @@ impl Drop for Context {
     fn drop(&mut self) {
         // Retiring drops the resources in-flight submissions keep, which breaks the
         // Shared → in-flight → buffer → Shared cycle; buffers the caller still holds stay valid.
-        let _ = self.shared.wait_idle();
+        // A lost (or injected-lost) context retires them too, or they would leak.
+        self.shared.shut_down();
     }
 }
 
@@ -370,6 +406,7 @@ impl Context {
         };
         let debug_utils =
             host.debug_utils_enabled.then(|| ash::ext::debug_utils::Device::new(&host.instance, &host.device));
+        let faults = Faults::new(options.fault, options.fence_timeout);
         let shared = Shared {
             _entry: host.entry,
             instance: host.instance,
@@ -391,6 +428,7 @@ impl Context {
             profiler: Mutex::new(Profiler::new()),
             pipelines,
             noise_counter: std::sync::atomic::AtomicU64::new(0x5EED),
+            faults,
         };
         Ok(Self { shared: Arc::new(shared) })
     }

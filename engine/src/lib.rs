@@ -20,6 +20,7 @@
 pub mod buffer;
 pub mod context;
 pub mod error;
+pub mod fault;
 mod host_vulkan;
 pub mod kernel;
 pub mod kernels;
@@ -37,6 +38,7 @@ pub use ash;
 pub use buffer::{Buffer, BufferRange, MemoryKind, RawBuffer, TexelFormat};
 pub use context::{Context, ContextOptions, HostHandleProblem, HostVulkan, ValidationLog};
 pub use error::{Error, Result};
+pub use fault::{FaultPlan, FAULT_ENV, FENCE_TIMEOUT_ENV};
 pub use kernel::{Access, BindingDecl, Kernel, KernelDecl, PushConstants};
 #[cfg(feature = "present")]
 pub use present::{PresentFrame, PresentTarget, Presenter, PresenterOptions, Screenshot};

@@ -36,12 +36,19 @@ pub fn test_options() -> ContextOptions {
         device_name: std::env::var("TEXAVATARS_DEVICE").ok(),
         device_profile: engine::DeviceProfile::override_from_env()
             .unwrap_or_else(|e| panic!("cannot create a test context: {e}")),
+        fault: engine::FaultPlan::default(),
+        fence_timeout: None,
     }
 }
 
 /// A validated test context (panics with the engine's message if none can be made).
 pub fn gpu() -> Gpu {
-    let ctx = Context::new(test_options()).unwrap_or_else(|e| panic!("cannot create a test context: {e}"));
+    gpu_with(test_options())
+}
+
+/// A validated test context made with `options` (e.g. [`test_options`] with a fault plan).
+pub fn gpu_with(options: ContextOptions) -> Gpu {
+    let ctx = Context::new(options).unwrap_or_else(|e| panic!("cannot create a test context: {e}"));
     let log = ctx.validation_log();
     Gpu { ctx: Some(ctx), log }
 }

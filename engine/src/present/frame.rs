@@ -144,6 +144,7 @@ impl Presenter {
         let indices = [frame.image_index];
         let present =
             vk::PresentInfoKHR::default().wait_semaphores(&signals).swapchains(&swapchains).image_indices(&indices);
+        self.shared.faults.before_submit("vkQueueSubmit(presenter)")?;
         let presented = self.shared.with_queue(|queue| {
             // SAFETY: the queue is held under the engine's lock; every handle in the infos is
             // alive, the semaphore waited on was signalled by this frame's acquire.

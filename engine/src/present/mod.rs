@@ -219,13 +219,25 @@ impl Presenter {
         }
     }
 
+    /// Waits for the last frame's fence, bounded by the context's fence timeout; fails as the
+    /// device does once it is lost (`crate::fault`).
     fn wait_frame(&self) -> Result<()> {
         if !self.fence_will_signal {
             return Ok(());
         }
+        const WHAT: &str = "vkWaitForFences(presenter)";
+        let faults = &self.shared.faults;
+        faults.before_wait(WHAT)?;
+        match self.wait_fence(faults.timeout_ns()) {
+            Ok(()) => Ok(()),
+            Err(vk::Result::TIMEOUT) => Err(faults.timed_out(WHAT)),
+            Err(e) => Err(faults.observe(Error::vk(WHAT, e))),
+        }
+    }
+
+    fn wait_fence(&self, timeout_ns: u64) -> std::result::Result<(), vk::Result> {
         // SAFETY: the fence belongs to this device.
-        unsafe { self.shared.device.wait_for_fences(&[self.fence], true, u64::MAX) }
-            .vk_context(|| "vkWaitForFences(presenter)".into())
+        unsafe { self.shared.device.wait_for_fences(&[self.fence], true, timeout_ns) }
     }
 
     fn recreate(&mut self) -> Result<()> {
@@ -291,8 +303,12 @@ impl Presenter {
 
 impl Drop for Presenter {
     fn drop(&mut self) {
-        // Best effort: the frame's objects must be idle before they are destroyed.
-        let _ = self.wait_idle();
+        // Best effort: the frame's objects must be idle before they are destroyed, on a lost
+        // context too (the real fence and queue are waited for, not the fault plan's).
+        if self.fence_will_signal {
+            let _ = self.wait_fence(self.shared.faults.timeout_ns());
+        }
+        let _ = self.shared.queue_wait_idle();
         drop(self.chain.take());
         let device = &self.shared.device;
         // SAFETY: the queue is idle, so nothing uses these; null handles (a failed `new`) are

@@ -83,6 +83,8 @@ pub struct Recorder {
     frame: Option<Frame>,
     cmd: vk::CommandBuffer,
     external: bool,
+    /// The command buffer was ended (a submission that then failed drops it ended).
+    ended: bool,
     keep: Vec<KeepAlive>,
     kept: HashSet<usize>,
     scopes: Vec<PendingScope>,
@@ -124,6 +126,7 @@ impl Recorder {
             frame: Some(frame),
             cmd,
             external,
+            ended: false,
             keep: Vec::new(),
             kept: HashSet::new(),
             scopes: Vec::new(),
@@ -558,7 +561,7 @@ impl Drop for Recorder {
     fn drop(&mut self) {
         // A recorder dropped unsubmitted never reached the GPU; its frame can be reused.
         if let Some(frame) = self.frame.take() {
-            if !self.external {
+            if !self.external && !self.ended {
                 // SAFETY: the command buffer is ours; ending it leaves the pool resettable.
                 let _ = unsafe { self.shared.device.end_command_buffer(self.cmd) };
             }
@@ -574,6 +577,7 @@ pub(crate) fn submit(mut rec: Recorder) -> Result<Submission> {
     let shared = Arc::clone(&rec.shared);
     // SAFETY: recording state, owned by this recorder.
     unsafe { shared.device.end_command_buffer(rec.cmd) }.vk_context(|| "vkEndCommandBuffer".into())?;
+    rec.ended = true;
     shared.in_flight.retire_completed(&shared)?;
     let id = shared.in_flight.next_id();
     let (submission, slot) = Submission::new(Arc::clone(&shared), id);

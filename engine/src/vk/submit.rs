@@ -58,20 +58,38 @@ impl InFlightList {
     }
 
     /// Blocks until submission `id` has finished (no-op if already retired).
+    /// Bounded by the context's fence timeout; fails as the device does once it is lost
+    /// (`crate::fault`).
     pub fn wait(&self, shared: &Shared, id: u64) -> Result<()> {
+        let what = || format!("vkWaitForFences(submission {id})");
+        shared.faults.before_wait(&what())?;
         // The lock is held while waiting so no other thread can retire and recycle the fence.
         let list = self.list.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(item) = list.iter().find(|i| i.id == id) {
             // SAFETY: the fence belongs to this device and stays alive while the list is locked.
-            unsafe { shared.device.wait_for_fences(&[item.frame.fence], true, u64::MAX) }
-                .vk_context(|| format!("vkWaitForFences(submission {id})"))?;
+            match unsafe { shared.device.wait_for_fences(&[item.frame.fence], true, shared.faults.timeout_ns()) } {
+                Ok(()) => {}
+                Err(vk::Result::TIMEOUT) => return Err(shared.faults.timed_out(&what())),
+                Err(e) => return Err(shared.faults.observe(Error::vk(what(), e))),
+            }
         }
         drop(list);
         self.retire_completed(shared)
     }
 
+    /// Retires every submission, signalled or not: only once the queue is idle or the device
+    /// lost (`Shared::shut_down`), so that a lost context still frees what its submissions
+    /// keep alive.
+    pub fn retire_all(&self, shared: &Shared) {
+        let all = std::mem::take(&mut *self.list.lock().unwrap_or_else(|e| e.into_inner()));
+        for item in all {
+            retire_now(shared, item);
+        }
+    }
+
     /// Retires every submission whose fence has signalled.
     pub fn retire_completed(&self, shared: &Shared) -> Result<()> {
+        shared.faults.check_lost("vkGetFenceStatus")?;
         let done: Vec<InFlight> = {
             let mut list = self.list.lock().unwrap_or_else(|e| e.into_inner());
             let mut done = Vec::new();
@@ -82,7 +100,7 @@ impl InFlightList {
                 match signalled {
                     Ok(true) => done.push(list.swap_remove(i)),
                     Ok(false) => i += 1,
-                    Err(e) => return Err(Error::vk("vkGetFenceStatus", e)),
+                    Err(e) => return Err(shared.faults.observe(Error::vk("vkGetFenceStatus", e))),
                 }
             }
             done
@@ -96,7 +114,11 @@ impl InFlightList {
 }
 
 pub(crate) fn retire_now(shared: &Shared, item: InFlight) {
-    let timings = read_timestamps(shared, &item.frame, item.queries_used, &item.scopes);
+    // A lost device's queries may never have been written.
+    let timings = match shared.faults.check_lost("vkGetQueryPoolResults") {
+        Ok(()) => read_timestamps(shared, &item.frame, item.queries_used, &item.scopes),
+        Err(e) => Err(e),
+    };
     if let Ok(scopes) = &timings {
         if !scopes.is_empty() {
             shared.profiler.lock().unwrap_or_else(|e| e.into_inner()).record_submission(scopes);

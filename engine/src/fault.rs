@@ -150,7 +150,10 @@ impl Faults {
     /// A timed-out wait on `what`, which from now on leaves the context lost.
     pub fn timed_out(&self, what: &str) -> Error {
         self.lost.store(true, Ordering::Relaxed);
-        Error::vk(format!("{what}: no signal within {} s (the GPU is hung)", self.timeout.as_secs()), vk::Result::TIMEOUT)
+        Error::vk(
+            format!("{what}: no signal within {} s (the GPU is hung)", self.timeout.as_secs()),
+            vk::Result::TIMEOUT,
+        )
     }
 
     /// Records a result of a real call: a device loss makes the context lost.
@@ -221,7 +224,10 @@ mod tests {
         ] {
             let e = FaultPlan::parse(bad).unwrap_err();
             let text = e.to_string();
-            assert!(matches!(e, Error::Input { .. }) && text.contains(FAULT_ENV) && text.contains(says), "{bad}: {text}");
+            assert!(
+                matches!(e, Error::Input { .. }) && text.contains(FAULT_ENV) && text.contains(says),
+                "{bad}: {text}"
+            );
         }
     }
 

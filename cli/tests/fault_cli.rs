@@ -7,6 +7,9 @@
 //!   fence exit 3 and leave no output file, partial or temporary;
 //! - a `batch run` task losing its device is recorded `failed` with the GPU error, exits 3, and
 //!   the next attempt resumes it and finishes;
+//! - `view` losing its device mid-session (at the presenter's submission, at a render's wait)
+//!   or timing out at the presenter's fence exits 3, its window gone, with no validation
+//!   message under synchronization validation;
 //! - a bad `TEXAVATARS_FAULT` is refused naming the variable, exit 1.
 //!
 //! The fault counts (the N of `submit=N`) were picked on this build's submission counts; if a
@@ -200,4 +203,41 @@ fn a_batch_task_losing_its_device_is_failed_with_the_reason_and_a_rerun_resumes_
     assert_eq!(row["status"], "finished", "{row}");
     assert_eq!(Checkpoint::read(&run.join("checkpoint.bin")).unwrap().iteration, 6);
     assert_eq!(common::logged(&run), (1..=6).collect::<Vec<_>>(), "every iteration logged once");
+}
+
+/// Top-level windows of the X server titled `title`.
+fn windows_titled(display: &str, title: &str) -> usize {
+    use x11rb::connection::Connection;
+    use x11rb::protocol::xproto::{AtomEnum, ConnectionExt as _};
+    let (conn, screen) = x11rb::connect(Some(display)).unwrap();
+    let root = conn.setup().roots[screen].root;
+    let children = conn.query_tree(root).unwrap().reply().unwrap().children;
+    children
+        .into_iter()
+        .filter(|&w| {
+            let name = conn.get_property(false, w, AtomEnum::WM_NAME, AtomEnum::ANY, 0, 64).unwrap().reply();
+            name.is_ok_and(|r| r.value == title.as_bytes())
+        })
+        .count()
+}
+
+#[test]
+fn the_viewer_losing_its_device_mid_session_exits_3_and_closes_its_window() {
+    let (_, avatar) = common::exported("fault-view", "avatar.safetensors");
+    let x = common::view::Xvfb::start();
+    // From the 8th frame on, each frame submits the render (engine) then the presenter's copy,
+    // and waits for each: these land on frames well after the window is shown.
+    for (fault, call) in [
+        ("submit=41", "vkQueueSubmit(presenter)"),
+        ("wait=40", "vkWaitForFences(submission"),
+        ("timeout=41", "vkWaitForFences(presenter): no signal within"),
+    ] {
+        let args = ["--avatar", s(avatar), "--drive", s(common::tiny_dataset()), "--frames", "1000", "--hide-ui"];
+        let mut view = common::view::view_command(Some(&x.display), &args);
+        let child = view.env("TEXAVATARS_FAULT", fault).spawn().expect("running texavatars view");
+        // `finish` fails on a validation message (synchronization validation on) or a hang.
+        let o = common::view::finish(child, std::time::Duration::from_secs(180));
+        assert_gpu_failure(&o, fault, call);
+        assert_eq!(windows_titled(&x.display, "texavatars view"), 0, "{fault}: the window is still there");
+    }
 }

@@ -43,6 +43,11 @@ impl Drop for Xvfb {
 /// `texavatars view ARGS` on `display` (none: no DISPLAY or WAYLAND_DISPLAY), with the
 /// validation layer and synchronization validation on.
 pub fn spawn_view(display: Option<&str>, args: &[&str]) -> Child {
+    view_command(display, args).spawn().expect("running texavatars view")
+}
+
+/// The command [`spawn_view`] runs, for a test that adds to its environment.
+pub fn view_command(display: Option<&str>, args: &[&str]) -> Command {
     let device = std::env::var("TEXAVATARS_DEVICE").unwrap_or_else(|_| "llvmpipe".into());
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_texavatars"));
     cmd.arg("view").args(args).env("TEXAVATARS_DEVICE", device).env("TEXAVATARS_VALIDATION", "1");
@@ -53,7 +58,8 @@ pub fn spawn_view(display: Option<&str>, args: &[&str]) -> Child {
         Some(d) => cmd.env("DISPLAY", d),
         None => cmd.env_remove("DISPLAY"),
     };
-    cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("running texavatars view")
+    cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
+    cmd
 }
 
 /// Waits for `child`, killing it (and failing the test) past `limit`; a validation message fails.

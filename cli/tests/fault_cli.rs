@@ -237,7 +237,10 @@ fn the_viewer_losing_its_device_mid_session_exits_3_and_closes_its_window() {
         let child = view.env("TEXAVATARS_FAULT", fault).spawn().expect("running texavatars view");
         // `finish` fails on a validation message (synchronization validation on) or a hang.
         let o = common::view::finish(child, std::time::Duration::from_secs(180));
-        assert_gpu_failure(&o, fault, call);
+        // The viewer's message is its own (`ViewError`), the exit code the command line's.
+        assert_eq!(o.status.code(), Some(3), "{fault}: {}", stderr(&o));
+        let (e, timeout) = (stderr(&o), fault.starts_with("timeout"));
+        assert!(e.contains(call) && e.contains("device has been lost") != timeout, "{fault}: {e}");
         assert_eq!(windows_titled(&x.display, "texavatars view"), 0, "{fault}: the window is still there");
     }
 }

@@ -25,7 +25,8 @@ TEXAVATARS_DEVICE_PROFILE=gpu cargo test --release --workspace --test host_frame
     --test host_handles --test scenes_and_threads --test ablate_cli --test avatar_runtime --test batch_cli \
     --test demo_cli --test export_eval_cli --test flame_drive --test import_nersemble --test kernel_runner \
     --test profile_cli --test render_cli --test train_cli --test train_health --test train_perceptual \
-    --test train_reproducible --test train_resume_cli --test train_small --test view_cli
+    --test train_reproducible --test train_resume_cli --test train_small --test view_cli \
+    --test fault_capi --test fault_cli --test fault_runtime
 TEXAVATARS_GPU_AV=1 cargo test --release --workspace --test validation --test fill_copy --test non_finite --test scan --test texel --test grid_sample --test nn_resize --test adam --test loss --test nn_pool --test perceptual_down --test flame_skin --test texel_chain --test present_pack --test host_frame_kernels --test pipelines
 # The implicit-GEMM convolutions stay out of GPU-AV: this validation layer's (1.3.239)
 # instrumentation of their unrolled register blocks makes lavapipe's LLVM take over 15 minutes

@@ -10,7 +10,7 @@
 //! - `view` losing its device mid-session (at the presenter's submission, at a render's wait)
 //!   or timing out at the presenter's fence exits 3, its window gone, with no validation
 //!   message under synchronization validation;
-//! - a bad `TEXAVATARS_FAULT` is refused naming the variable, exit 1.
+//! - a bad `TEXAVATARS_FAULT` or `TEXAVATARS_FENCE_TIMEOUT` is refused naming the variable, exit 1.
 //!
 //! The fault counts (the N of `submit=N`) were picked on this build's submission counts; if a
 //! change moves them, the assertions on where the fault landed say so.
@@ -149,11 +149,15 @@ fn eval_render_and_export_fail_with_exit_3_and_write_no_file() {
 }
 
 #[test]
-fn a_bad_fault_plan_is_refused_by_name() {
+fn a_bad_fault_plan_or_fence_timeout_is_refused_by_name() {
     let o = faulted("explode=1", &["selfcheck"]);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(e.contains("TEXAVATARS_FAULT") && e.contains("explode"), "{e}");
+    let o = cli().env("TEXAVATARS_FENCE_TIMEOUT", "0").arg("selfcheck").output().unwrap();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("TEXAVATARS_FENCE_TIMEOUT") && e.contains("\"0\""), "{e}");
 }
 
 #[test]

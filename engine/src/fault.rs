@@ -150,10 +150,7 @@ impl Faults {
     /// A timed-out wait on `what`, which from now on leaves the context lost.
     pub fn timed_out(&self, what: &str) -> Error {
         self.lost.store(true, Ordering::Relaxed);
-        Error::vk(
-            format!("{what}: no signal within {} s (the GPU is hung)", self.timeout.as_secs()),
-            vk::Result::TIMEOUT,
-        )
+        Error::vk(format!("{what}: no signal within {:?} (the GPU is hung)", self.timeout), vk::Result::TIMEOUT)
     }
 
     /// Records a result of a real call: a device loss makes the context lost.
@@ -244,7 +241,7 @@ mod tests {
         faults.before_wait("w1").unwrap();
         let e = faults.before_wait("vkWaitForFences(submission 1)").unwrap_err();
         assert!(matches!(e, Error::Vk { result: vk::Result::TIMEOUT, .. }), "{e}");
-        assert!(e.to_string().contains("submission 1") && e.to_string().contains("9 s"), "{e}");
+        assert!(e.to_string().contains("submission 1") && e.to_string().contains("within 9s"), "{e}");
         assert!(faults.before_submit("after").unwrap_err().is_device_lost(), "a hung GPU counts as lost");
         assert_eq!(faults.timeout_ns(), 9_000_000_000);
     }

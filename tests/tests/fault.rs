@@ -93,7 +93,7 @@ fn a_timed_out_fence_wait_names_the_wait_and_counts_as_a_hung_gpu() {
     let e = fill_sevens(&gpu).unwrap_err();
     let text = e.to_string();
     assert!(matches!(e, Error::Vk { result: vk::Result::TIMEOUT, .. }), "{text}");
-    assert!(text.contains("vkWaitForFences(submission 0)") && text.contains("within 42 s"), "{text}");
+    assert!(text.contains("vkWaitForFences(submission 0)") && text.contains("within 42s"), "{text}");
     assert_stays_lost(&gpu);
     close(gpu);
 }
@@ -108,4 +108,24 @@ fn a_new_context_after_a_lost_one_computes_correctly() {
         assert_eq!(fill_sevens(&fresh).unwrap(), vec![7; N], "after {plan}");
         close(fresh);
     }
+}
+
+#[test]
+fn a_fence_that_does_not_signal_in_time_is_a_typed_timeout_not_a_hang() {
+    // A real timeout, not an injected one: a fence timeout of 1 ns on a fill of 2^24 words,
+    // which no device finishes between the submission and the wait.
+    let options = ContextOptions { fence_timeout: Some(std::time::Duration::from_nanos(1)), ..test_options() };
+    let gpu = gpu_with(ContextOptions { noise_fill: false, ..options });
+    let fill = Fill::new(&gpu).unwrap();
+    let n = 1 << 24;
+    let buffer = Buffer::<u32>::new(&gpu, n, MemoryKind::DeviceLocal, "slow target").unwrap();
+    let mut rec = gpu.recorder().unwrap();
+    fill.record(&mut rec, &buffer, 0, n, 7);
+    let e = gpu.submit(rec).unwrap().wait().unwrap_err();
+    let text = e.to_string();
+    assert!(matches!(e, Error::Vk { result: vk::Result::TIMEOUT, .. }), "{text}");
+    assert!(text.contains("vkWaitForFences(submission 0): no signal within 1ns"), "{text}");
+    assert_stays_lost(&gpu);
+    drop((fill, buffer));
+    close(gpu);
 }

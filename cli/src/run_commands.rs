@@ -207,10 +207,30 @@ pub struct EvalArgs {
     /// Needs the VGG16 weights of scripts/provision_vgg16.sh.
     #[arg(long)]
     lpips_views: Option<usize>,
+    /// Instead: PSNR and SSIM at these multiples of the training resolution, comma-separated
+    /// (e.g. `0.5,1,2`), against the dataset's images box-filtered to each size; a scale past
+    /// the dataset's resolution, or one no whole box filter makes, is refused. Writes
+    /// RUN/eval_<split>_scales.json.
+    #[arg(long, value_delimiter = ',', conflicts_with = "lpips_views")]
+    scales: Vec<f64>,
 }
 
 pub fn eval(a: &EvalArgs) -> texavatars::Result<()> {
     let ctx = engine::Context::headless()?;
+    if !a.scales.is_empty() {
+        use texavatars::train::eval_scales::{evaluate_scales, report_path, ScalesOptions};
+        let opts = ScalesOptions {
+            run: a.run.clone(),
+            data: a.data.clone(),
+            split: a.split.clone(),
+            max_views: a.max_views,
+            scales: a.scales.clone(),
+        };
+        let report = evaluate_scales(&ctx, &opts, &mut Bar::new(true))?;
+        print!("{}", report.table());
+        eprintln!("wrote {}", report_path(&a.run, &a.split).display());
+        return Ok(());
+    }
     let opts = texavatars::train::eval::EvalOptions {
         run: a.run.clone(),
         data: a.data.clone(),
@@ -295,8 +315,9 @@ pub struct AblateArgs {
     /// Iterations of every variant (default: the configuration's).
     #[arg(long)]
     iterations: Option<u32>,
-    /// The variants, comma-separated (default all): method, no_vgg, no_global_uv, no_jacobian,
-    /// no_emotion. The method is always trained.
+    /// The variants, comma-separated (default: the paper's table, method, no_vgg, no_global_uv,
+    /// no_jacobian, no_emotion); also mip2d (the antialiased 2D filter added). The method is
+    /// always trained.
     #[arg(long, value_delimiter = ',')]
     variants: Vec<String>,
     /// Evaluate at most this many views per split (0: all).
@@ -312,13 +333,13 @@ pub struct AblateArgs {
 }
 
 pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
-    use texavatars::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, ALL};
+    use texavatars::ablate::{ablate, markdown, AblateOptions, Ablation, StudyEnd, PAPER};
     let mut method = crate::resolve_config(&a.preset, a.config.as_deref())?;
     if let Some(n) = a.iterations {
         method.iterations = n;
     }
     let variants = if a.variants.is_empty() {
-        ALL.to_vec()
+        PAPER.to_vec()
     } else {
         a.variants.iter().map(|v| Ablation::parse(v.trim())).collect::<texavatars::Result<_>>()?
     };

@@ -22,8 +22,10 @@
 //! Metadata (strings): `format` = `texavatars-avatar`, `version` ([`FORMAT_VERSION`]),
 //! `forward_config` (JSON [`ForwardConfig`]), `cameras` (JSON list of the training cameras at
 //! the dataset's resolution, [`Camera`]), `downscale` (training resolution divisor),
-//! `iteration`, `training_config` (the resolved training configuration, JSON, informational)
-//! and `data_crc32`: CRC-32 over every tensor's name and bytes in name order, so a damaged
+//! `iteration`, `training_config` (the resolved training configuration, JSON, informational),
+//! `filter_cameras` (only with `antialias = "mip"`: JSON list of the ids of the cameras the 3D
+//! filter's sampling rates are taken over, the training split's; a `mip` file without it is
+//! refused) and `data_crc32`: CRC-32 over every tensor's name and bytes in name order, so a damaged
 //! payload is refused rather than rendered.
 //!
 //! Reading refuses, naming the tensor or field: a file that is not safetensors or is
@@ -74,6 +76,9 @@ pub struct AvatarFile {
     pub training_config: serde_json::Value,
     /// The subject's FLAME identity, when its dataset had one.
     pub flame: Option<FlameIdentity>,
+    /// `antialias = "mip"` only: the ids of the training split's cameras, which the 3D filter's
+    /// sampling rates are taken over (at training resolution).
+    pub filter_cameras: Option<Vec<String>>,
 }
 
 /// The decoder stack of `config`.
@@ -177,7 +182,7 @@ impl AvatarFile {
         assert_eq!(self.params.len(), spec.param_layout().2, "parameter vector of the avatar's decoder stack");
         let tensors = self.tensors();
         let crc = crc_of(tensors.iter().map(|(n, t)| (n.as_str(), &t.bytes[..])));
-        let metadata: BTreeMap<&str, String> = [
+        let mut metadata: BTreeMap<&str, String> = [
             ("format", FORMAT_NAME.to_string()),
             ("version", FORMAT_VERSION.to_string()),
             ("forward_config", to_json(&self.config)),
@@ -189,7 +194,18 @@ impl AvatarFile {
         ]
         .into_iter()
         .collect();
+        if let Some(ids) = &self.filter_cameras {
+            metadata.insert("filter_cameras", to_json(ids));
+        }
         serialize(&tensors, &metadata)
+    }
+
+    /// The 3D filter's cameras at training resolution (`antialias = "mip"`; empty otherwise).
+    pub fn filter_project_cameras(&self) -> Vec<engine::kernels::splat::ProjectCamera> {
+        let ids = self.filter_cameras.iter().flatten();
+        ids.filter_map(|id| self.cameras.iter().find(|c| &c.id == id))
+            .map(|c| project_camera(c, self.downscale))
+            .collect()
     }
 
     /// The training camera `id` at the training resolution (the dataset's over
@@ -275,6 +291,7 @@ impl AvatarFile {
         }
         let iteration = number("iteration")?;
         let training_config: serde_json::Value = reader.json("training_config")?;
+        let filter_cameras = reader.filter_cameras(&config, &cameras)?;
 
         let spec = stack_spec(&config);
         let (offsets, _, total) = spec.param_layout();
@@ -346,6 +363,7 @@ impl AvatarFile {
             iteration,
             training_config,
             flame,
+            filter_cameras,
         };
         Ok((file, raster, grid))
     }
@@ -412,6 +430,41 @@ impl Reader<'_> {
 
     /// The optional FLAME identity of a `vertices`-vertex template; adds its tensors' names to
     /// `expected`.
+    /// `filter_cameras`: required by the 3D filter (`antialias = "mip"`), refused without it;
+    /// each id one of `cameras`, none twice.
+    fn filter_cameras(&self, config: &ForwardConfig, cameras: &[Camera]) -> Result<Option<Vec<String>>> {
+        const FIELD: &str = "filter_cameras";
+        if !config.antialias.filter3d() {
+            if self.meta.contains_key(FIELD) {
+                return Err(self.field_error(FIELD, "is present, but antialias is not \"mip\"".into()));
+            }
+            return Ok(None);
+        }
+        if !self.meta.contains_key(FIELD) {
+            return Err(self.field_error(
+                FIELD,
+                "missing: antialias = \"mip\" needs the training cameras its 3D filter's sampling rates are taken over"
+                    .into(),
+            ));
+        }
+        let ids: Vec<String> = self.json(FIELD)?;
+        if ids.is_empty() {
+            return Err(self.field_error(FIELD, "is empty: the 3D filter needs at least one camera".into()));
+        }
+        // Sets, so that a hostile list costs its length, not its square.
+        let known: std::collections::HashSet<&str> = cameras.iter().map(|c| c.id.as_str()).collect();
+        let mut seen = std::collections::HashSet::new();
+        for id in &ids {
+            if !known.contains(id.as_str()) {
+                return Err(self.field_error(FIELD, format!("names camera {id:?}, which `cameras` does not have")));
+            }
+            if !seen.insert(id.as_str()) {
+                return Err(self.field_error(FIELD, format!("names camera {id:?} twice")));
+            }
+        }
+        Ok(Some(ids))
+    }
+
     fn flame_identity(&self, vertices: usize, expected: &mut Vec<String>) -> Result<Option<FlameIdentity>> {
         let has = |name: &str| self.st.names().iter().any(|n| *n == name);
         if !has("flame.shape") {

@@ -29,6 +29,7 @@
 use engine::kernels::model::gaussians::{GaussianInputs, Gaussians};
 use engine::kernels::model::{GEOMETRY_CHANNELS, GEOMETRY_OPACITY, PAYLOAD_CHANNELS, PAYLOAD_OPACITY, PAYLOAD_RGB};
 use engine::kernels::nn::stack::Stack;
+use engine::kernels::splat::filter3d::{Filter3d, FilterCameras, FilterGaussians};
 use engine::kernels::splat::host_depth::HostDepthPlane;
 use engine::kernels::splat::rasterize::RasterFormat;
 use engine::kernels::splat::render::{SplatFrame, SplatScene, Splatter};
@@ -104,7 +105,26 @@ pub struct Forward {
     pub n_gaussians: usize,
     /// The sampling and deformation switches it was built for.
     pub variant: Variant,
+    /// The 3D smoothing filter (`antialias = "mip"`, [`Forward::enable_filter3d`]).
+    pub filter3d: Option<Filter3dPass>,
     r: usize,
+}
+
+/// The 3D smoothing filter of the forward pass: its kernels, the training cameras and, per kept
+/// Gaussian, the sampling rate and the filtered covariances `[6][N]` and opacities `[N]` the
+/// splatting reads.
+#[derive(Debug)]
+pub struct Filter3dPass {
+    /// The kernels.
+    pub kernels: Filter3d,
+    /// The training cameras at training resolution.
+    pub cameras: FilterCameras,
+    /// `[N]`.
+    pub rates: Buffer<f32>,
+    /// `[6][N]`.
+    pub covariances: Buffer<f32>,
+    /// `[N]`.
+    pub opacities: Buffer<f32>,
 }
 
 /// A device-local work buffer of `len` floats, one at least where the variant leaves it unused
@@ -187,7 +207,31 @@ impl Forward {
                 SplatFrame::forward_only(ctx, &k.splatter, g, capacity, size.0, size.1)?
             },
         };
-        Ok(Self { k, b, n_texels: n, n_gaussians: g, variant, r: tables.raster.resolution })
+        Ok(Self { k, b, n_texels: n, n_gaussians: g, variant, filter3d: None, r: tables.raster.resolution })
+    }
+
+    /// Adds the 3D smoothing filter over the training cameras `cameras` (at training
+    /// resolution) with variance scale `scale`: every later [`Forward::record_gaussians`] ends
+    /// with it, and the splatting reads its outputs.
+    pub fn enable_filter3d(&mut self, ctx: &Context, cameras: &[ProjectCamera], scale: f32) -> engine::Result<()> {
+        let g = self.n_gaussians;
+        self.filter3d = Some(Filter3dPass {
+            kernels: Filter3d::new(ctx, scale)?,
+            cameras: FilterCameras::new(ctx, cameras)?,
+            rates: device(ctx, g, "filter3d rates")?,
+            covariances: device(ctx, 6 * g, "filter3d covariances")?,
+            opacities: device(ctx, g, "filter3d opacities")?,
+        });
+        Ok(())
+    }
+
+    /// What the splatting reads as covariances `[6][N]` and opacities `[N]`: the filtered ones
+    /// with the 3D filter, else the Gaussians' own.
+    pub fn splat_gaussians(&self) -> FilterGaussians<'_> {
+        match &self.filter3d {
+            Some(f) => FilterGaussians { covariances: &f.covariances, opacities: &f.opacities },
+            None => FilterGaussians { covariances: &self.b.samples, opacities: &self.b.opacities },
+        }
     }
 
     /// The payload's map shape `[13][R][R]`.
@@ -207,11 +251,12 @@ impl Forward {
 
     /// The splatting scene over `background`.
     pub fn scene<'a>(&'a self, background: &'a Buffer<f32>) -> SplatScene<'a> {
+        let FilterGaussians { covariances, opacities } = self.splat_gaussians();
         SplatScene {
             means: &self.b.means,
-            covariances: &self.b.samples,
+            covariances,
             colors: &self.b.colors,
-            opacities: &self.b.opacities,
+            opacities,
             background,
             n: self.n_gaussians,
         }
@@ -232,8 +277,22 @@ impl Forward {
     }
 
     /// Records steps 1–2 (module docs) on `stack`'s outputs and the mesh `vertices`: the kept
-    /// Gaussians land in the buffers; nothing is rendered.
+    /// Gaussians land in the buffers (and through the 3D filter, when it is on); nothing is
+    /// rendered.
     pub fn record_gaussians(&self, rec: &mut Recorder, stack: &Stack, tables: &TemplateTables, vertices: &Buffer<f32>) {
+        self.record_unfiltered(rec, stack, tables, vertices);
+        if let Some(f) = &self.filter3d {
+            let (g, b) = (self.n_gaussians, &self.b);
+            rec.scope("filter3d", |rec| {
+                f.kernels.record_rates(rec, &b.means, &f.cameras, &f.rates, g);
+                let input = FilterGaussians { covariances: &b.samples, opacities: &b.opacities };
+                let out = FilterGaussians { covariances: &f.covariances, opacities: &f.opacities };
+                f.kernels.record(rec, input, &f.rates, out, g);
+            });
+        }
+    }
+
+    fn record_unfiltered(&self, rec: &mut Recorder, stack: &Stack, tables: &TemplateTables, vertices: &Buffer<f32>) {
         let (n, g, b) = (self.n_texels, self.n_gaussians, &self.b);
         let (geometry, appearance) = (stack.tensor("geometry"), stack.tensor("appearance"));
         if self.samples_locally() {

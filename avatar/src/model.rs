@@ -152,6 +152,11 @@ pub enum Antialias {
     /// opacity times `sqrt(det Σ2D / det(Σ2D + 0.3·I))`, so that a Gaussian much smaller than
     /// a pixel is dimmed instead of thickened (a head seen small keeps its thin structures).
     Mip2d,
+    /// Mip-Splatting: `mip2d` and the 3D smoothing filter, `Σ + s/ν²·I` with the opacity times
+    /// `sqrt(det Σ / det(Σ + s/ν²·I))`, `ν` the highest sampling rate at which a training camera
+    /// sees the Gaussian (`engine::kernels::splat::filter3d`): no Gaussian gets smaller than the
+    /// finest training pixel, so rendering finer shows no gaps.
+    Mip,
 }
 
 impl Antialias {
@@ -160,7 +165,13 @@ impl Antialias {
         match self {
             Antialias::None => "none",
             Antialias::Mip2d => "mip2d",
+            Antialias::Mip => "mip",
         }
+    }
+
+    /// Whether it has the 3D smoothing filter.
+    pub fn filter3d(self) -> bool {
+        self == Antialias::Mip
     }
 
     /// Whether it is the default (left out of written configurations, so that a `none` run's
@@ -174,7 +185,7 @@ impl Antialias {
         use engine::kernels::splat::project::ProjectMode;
         match self {
             Antialias::None => ProjectMode::Classic,
-            Antialias::Mip2d => ProjectMode::Antialiased,
+            Antialias::Mip2d | Antialias::Mip => ProjectMode::Antialiased,
         }
     }
 }
@@ -250,6 +261,20 @@ pub struct ForwardConfig {
     /// See [`Antialias`]; absent from files written before it existed, and from `none`'s.
     #[serde(default, skip_serializing_if = "Antialias::is_none")]
     pub antialias: Antialias,
+    /// The 3D filter's variance scale `s` (`antialias = "mip"`; Mip-Splatting's 0.2, absent
+    /// from files when it is that).
+    #[serde(default = "default_filter3d_scale", skip_serializing_if = "is_default_filter3d_scale")]
+    pub filter3d_scale: f32,
+}
+
+/// Mip-Splatting's variance scale (`engine::kernels::splat::filter3d::FILTER3D_VARIANCE_SCALE`).
+pub fn default_filter3d_scale() -> f32 {
+    engine::kernels::splat::filter3d::FILTER3D_VARIANCE_SCALE
+}
+
+/// Whether `s` is [`default_filter3d_scale`] (left out of written configurations).
+pub fn is_default_filter3d_scale(s: &f32) -> bool {
+    s.to_bits() == default_filter3d_scale().to_bits()
 }
 
 impl ForwardConfig {
@@ -296,6 +321,12 @@ impl ForwardConfig {
             return Err(ConfigError(format!(
                 "intersections_per_gaussian = {} must be > 0",
                 self.intersections_per_gaussian
+            )));
+        }
+        if !(self.filter3d_scale.is_finite() && self.filter3d_scale >= 0.0) {
+            return Err(ConfigError(format!(
+                "filter3d_scale = {} must be finite and ≥ 0 (the 3D filter's variance scale)",
+                self.filter3d_scale
             )));
         }
         if !(0.0..=1.0).contains(&self.min_coverage) {

@@ -145,9 +145,9 @@ impl Scene {
     pub fn set_antialias(&mut self, ctx: &Context, antialias: Antialias) -> Result<()> {
         self.host.ready()?;
         if antialias != self.antialias {
-            let splatter = match antialias {
-                Antialias::None => runtime_splatter(ctx)?,
-                Antialias::Mip2d => runtime_splatter(ctx)?.antialiased(ctx)?,
+            let splatter = match antialias.project_mode() {
+                engine::kernels::splat::project::ProjectMode::Classic => runtime_splatter(ctx)?,
+                engine::kernels::splat::project::ProjectMode::Antialiased => runtime_splatter(ctx)?.antialiased(ctx)?,
             };
             let bins = &self.frame.bins;
             let (capacity, (width, height)) = (bins.capacity(), self.size);
@@ -211,7 +211,8 @@ impl Scene {
             let codes = [&codes[0][..], &codes[1][..], &codes[2][..]];
             m.renderer.record_gaussians(rec, m.avatar, codes, camera, mesh);
             let (n, fwd) = (m.avatar.gaussians(), m.renderer.forward());
-            let b = &fwd.b;
+            // The Gaussians as splatted: through the member's 3D filter when it has one.
+            let (b, splat) = (&fwd.b, fwd.splat_gaussians());
             rec.scope("scene.gather", |rec| {
                 let big = self.max_gaussians;
                 for c in 0..3 {
@@ -219,9 +220,9 @@ impl Scene {
                     rec.copy_buffer(b.colors.range(c * n, n), self.colors.range(c * big + at, n));
                 }
                 for c in 0..6 {
-                    rec.copy_buffer(b.samples.range(c * n, n), self.covariances.range(c * big + at, n));
+                    rec.copy_buffer(splat.covariances.range(c * n, n), self.covariances.range(c * big + at, n));
                 }
-                rec.copy_buffer(b.opacities.range(0, n), self.opacities.range(at, n));
+                rec.copy_buffer(splat.opacities.range(0, n), self.opacities.range(at, n));
             });
             at += n;
         }

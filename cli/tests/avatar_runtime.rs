@@ -113,14 +113,21 @@ fn an_ablation_avatar_renders_what_its_trainer_renders() {
     renders_as_trainer(&gpu, (&avatar, &mut renderer), (&ds, &mut t), (1, "cam03"), "the ablation avatar");
 }
 
-/// The antialiasing travels in the file too: an avatar trained with `antialias = "mip2d"` renders
-/// what its trainer renders, its parameters rendered without the filter look otherwise (the
-/// filter is applied, not only recorded), and a scene splats it only once set to the same filter.
+/// The antialiasing travels in the file too: an avatar trained with `antialias = "mip2d"` or
+/// `"mip"` renders what its trainer renders, its parameters rendered without the filter look
+/// otherwise (the filter is applied, not only recorded), and a scene splats it only once set to
+/// the same filter; a `mip` file without the 3D filter's cameras is refused naming the field.
 #[test]
 fn an_antialiased_avatar_renders_what_its_trainer_renders() {
-    let dir = common::scratch("antialiased-avatar");
-    let (run, file, config) = (dir.join("run"), dir.join("mip2d.safetensors"), dir.join("mip2d.json"));
-    std::fs::write(&config, r#"{"antialias": "mip2d"}"#).unwrap();
+    for (mode, antialias) in [("mip2d", avatar::model::Antialias::Mip2d), ("mip", avatar::model::Antialias::Mip)] {
+        renders_as_trainer_with(mode, antialias);
+    }
+}
+
+fn renders_as_trainer_with(mode: &str, antialias: avatar::model::Antialias) {
+    let dir = common::scratch(&format!("antialiased-avatar-{mode}"));
+    let (run, file, config) = (dir.join("run"), dir.join("avatar.safetensors"), dir.join("config.json"));
+    std::fs::write(&config, format!(r#"{{"antialias": "{mode}"}}"#)).unwrap();
     let data = s(common::tiny_dataset());
     let args = ["train", "--data", data, "--out", s(&run), "--preset", "small", "--config", s(&config)];
     let o = texavatars(&[&args[..], &["--iterations", "2", "--eval-views", "1"]].concat());
@@ -131,20 +138,34 @@ fn an_antialiased_avatar_renders_what_its_trainer_renders() {
     let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
     let avatar = Avatar::load(&gpu, &file).unwrap();
     let switches = avatar.file().config.switches();
-    assert_eq!(switches, "sampling = global_uv, deformation = jacobian, emotion_code = true, antialias = mip2d");
+    assert!(switches.ends_with(&format!("emotion_code = true, antialias = {mode}")), "{switches}");
+    let train: Vec<String> = ds.splits.train.cameras.clone();
+    let held_out = ds.splits.novel_view.cameras.clone();
+    match antialias {
+        avatar::model::Antialias::Mip => {
+            let ids = avatar.file().filter_cameras.clone().unwrap();
+            assert!(ids.iter().all(|id| train.contains(id)) && !ids.iter().any(|id| held_out.contains(id)), "{ids:?}");
+        }
+        _ => assert_eq!(avatar.file().filter_cameras, None),
+    }
     let (w, h) = avatar.file().training_size().unwrap();
     let mut renderer = Renderer::new(&gpu, &avatar, w, h).unwrap();
     let (t1, id) = (ds.frame_index(1).unwrap(), "cam03");
-    let filtered = renders_as_trainer(&gpu, (&avatar, &mut renderer), (&ds, &mut t), (1, id), "the mip2d avatar");
+    let what = format!("the {mode} avatar");
+    let filtered = renders_as_trainer(&gpu, (&avatar, &mut renderer), (&ds, &mut t), (1, id), &what);
 
     let mut classic_file = avatar.file().clone();
-    classic_file.config.antialias = avatar::model::Antialias::None;
-    let classic = Avatar::from_file(&gpu, classic_file).unwrap();
+    (classic_file.config.antialias, classic_file.filter_cameras) = (avatar::model::Antialias::None, None);
+    let classic = Avatar::from_file(&gpu, classic_file.clone()).unwrap();
     let camera = avatar.file().training_camera(id).unwrap();
     let mut classic_renderer = Renderer::new(&gpu, &classic, w, h).unwrap();
     let unfiltered = classic_renderer.render(&gpu, &classic, &frame_input(&ds, t1, &camera)).unwrap();
     let changed = filtered.iter().zip(&unfiltered).filter(|(a, b)| a != b).count();
-    assert!(changed > filtered.len() / 10, "only {changed} of {} values changed without the filter", filtered.len());
+    assert!(
+        changed > filtered.len() / 10,
+        "{mode}: only {changed} of {} values changed without the filter",
+        filtered.len()
+    );
 
     let mut scene = avatar::Scene::new(&gpu, w, h, avatar.gaussians(), 8.0, avatar.file().background).unwrap();
     let fr = &ds.frames[t1];
@@ -156,13 +177,26 @@ fn an_antialiased_avatar_renders_what_its_trainer_renders() {
     };
     let mut members = [avatar::Member { avatar: &avatar, renderer: &mut renderer, pose }];
     let e = scene.render(&gpu, &camera, &mut members).unwrap_err();
-    assert!(e.to_string().contains("trained with antialias = mip2d, this scene splats with none"), "{e}");
-    scene.set_antialias(&gpu, avatar::model::Antialias::Mip2d).unwrap();
+    assert!(e.to_string().contains(&format!("trained with antialias = {mode}, this scene splats with none")), "{e}");
+    scene.set_antialias(&gpu, antialias).unwrap();
     let planes = scene.render(&gpu, &camera, &mut members).unwrap();
     assert!(
         planes.image.iter().map(|x| x.to_bits()).eq(filtered.iter().map(|x| x.to_bits())),
-        "the antialiased scene's image differs from the avatar's own"
+        "{mode}: the antialiased scene's image differs from the avatar's own"
     );
+    if antialias.filter3d() {
+        // A `mip` file that lost the 3D filter's cameras, and a classic one that names some.
+        let mut lost = avatar.file().clone();
+        lost.filter_cameras = None;
+        let path = dir.join("lost.safetensors");
+        lost.write(&path).unwrap();
+        let e = AvatarFile::read(&path).unwrap_err().to_string();
+        assert!(e.contains("filter_cameras") && e.contains("missing"), "{e}");
+        classic_file.filter_cameras = Some(vec![id.to_string()]);
+        classic_file.write(&path).unwrap();
+        let e = AvatarFile::read(&path).unwrap_err().to_string();
+        assert!(e.contains("filter_cameras") && e.contains("antialias is not"), "{e}");
+    }
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! The fused iteration's gradient against central finite differences of its own loss
 //! (photometric + regularizers), through every stage: decoders, lift, grid sample, sigmoid,
-//! projection, rasterization, loss — for the paper's method and for its ablations. On the tiny non-square dataset (40×48: tiles cut by the
+//! projection, rasterization, loss — for the paper's method, its ablations and the
+//! antialiasing filters. On the tiny non-square dataset (40×48: tiles cut by the
 //! image border).
 //!
 //! - Per Adam group: the directional derivative along the group's gradient must equal the
@@ -47,6 +48,14 @@ fn the_ablations_gradient_matches_finite_differences_of_the_loss() {
         ..TrainConfig::small()
     };
     check_gradient(cfg);
+}
+
+/// Mip-Splatting's filters (`antialias = "mip"`): the compensated opacities of the projection and
+/// the 3D filter's covariances and opacities are on the way from the parameters to the loss.
+#[test]
+fn the_antialiased_gradient_matches_finite_differences_of_the_loss() {
+    use texavatars::model::config::Antialias;
+    check_gradient(TrainConfig { antialias: Antialias::Mip, ..TrainConfig::small() });
 }
 
 fn check_gradient(mut cfg: TrainConfig) {

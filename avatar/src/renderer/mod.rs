@@ -182,7 +182,13 @@ impl Renderer {
             intersections_per_gaussian: intersections_for_size(file, width, height),
             variant: file.config.variant(),
         };
-        let fwd = Forward::forward_only(ctx, &avatar.tables, spec, runtime_splatter(ctx)?)?;
+        let mut fwd = Forward::forward_only(ctx, &avatar.tables, spec, runtime_splatter(ctx)?)?;
+        if file.config.antialias.filter3d() {
+            // The training cameras' rates, whatever this renderer's size: the avatar's Gaussians
+            // are as large as the training pixels made them, at any size (the file's reader
+            // refused a `mip` file without them).
+            fwd.enable_filter3d(ctx, &file.filter_project_cameras(), file.config.filter3d_scale)?;
+        }
         let pixels = width as usize * height as usize;
         let view_size = file.config.model_config(0.0, 0.0).view_size();
         let v = avatar.vertices();

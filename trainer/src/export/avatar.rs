@@ -63,6 +63,11 @@ pub fn avatar_file(cfg: &TrainConfig, ds: &Dataset, params: Vec<f32>, iteration:
         iteration,
         training_config,
         flame: ds.flame.clone(),
+        // The 3D filter's rates are the training split's cameras', never a held-out one's.
+        filter_cameras: cfg.antialias.filter3d().then(|| {
+            let train = &ds.splits.train.cameras;
+            ds.cameras.iter().filter(|c| train.contains(&c.id)).map(|c| c.id.clone()).collect()
+        }),
     }
 }
 

@@ -119,6 +119,10 @@ pub struct TrainConfig {
     /// configuration when `"none"`, so a run without it writes the files it always wrote.
     #[serde(skip_serializing_if = "Antialias::is_none")]
     pub antialias: Antialias,
+    /// `"mip"`'s 3D filter variance scale `s` (Mip-Splatting's 0.2, both presets; left out of the
+    /// written configuration when it is that): finite and ≥ 0.
+    #[serde(skip_serializing_if = "avatar::model::is_default_filter3d_scale")]
+    pub filter3d_scale: f32,
 }
 
 impl Default for TrainConfig {
@@ -166,6 +170,7 @@ impl TrainConfig {
             deformation: Deformation::Jacobian,
             emotion_code: true,
             antialias: Antialias::None,
+            filter3d_scale: avatar::model::default_filter3d_scale(),
         }
     }
 
@@ -277,6 +282,7 @@ impl TrainConfig {
             deformation: self.deformation,
             emotion_code: self.emotion_code,
             antialias: self.antialias,
+            filter3d_scale: self.filter3d_scale,
         }
     }
 
@@ -333,11 +339,12 @@ mod tests {
         for (field, bad, allowed) in [
             ("sampling", "\"uv\"", ["global_uv", "local_uv"]),
             ("deformation", "\"rigid\"", ["jacobian", "scaled_rotation"]),
-            ("antialias", "\"mip3\"", ["none", "mip2d"]),
         ] {
             let e = TrainConfig::from_json_over(&small, &format!("{{\"{field}\": {bad}}}")).unwrap_err().to_string();
             assert!(allowed.iter().all(|a| e.contains(a)), "{field}: {e}");
         }
+        let e = TrainConfig::from_json_over(&small, r#"{"antialias": "mip3"}"#).unwrap_err().to_string();
+        assert!(["none", "mip2d", "mip"].iter().all(|a| e.contains(a)), "antialias: {e}");
         let e = TrainConfig::from_json_over(&small, r#"{"emotion_code": "no"}"#).unwrap_err().to_string();
         assert!(e.contains("emotion_code") || e.contains("boolean"), "{e}");
         let c = TrainConfig::from_json_over(
@@ -361,6 +368,14 @@ mod tests {
         assert!(aa.to_json().contains(r#""antialias": "mip2d""#), "{}", aa.to_json());
         assert_eq!(TrainConfig::from_json_over(&small, &aa.to_json()).unwrap(), aa);
         assert_eq!(aa.forward_config().variant().antialias, Antialias::Mip2d);
+        let mip = TrainConfig::from_json_over(&small, r#"{"antialias": "mip", "filter3d_scale": 0.3}"#).unwrap();
+        assert_eq!((mip.antialias, mip.forward_config().filter3d_scale), (Antialias::Mip, 0.3));
+        assert!(mip.check().is_ok() && !small.to_json().contains("filter3d_scale"));
+        for bad in ["-0.1", "-1e30"] {
+            let c = TrainConfig::from_json_over(&small, &format!(r#"{{"antialias": "mip", "filter3d_scale": {bad}}}"#));
+            let e = c.and_then(|c| c.check()).unwrap_err().to_string();
+            assert!(e.contains("filter3d_scale") && e.contains("finite and ≥ 0"), "{bad}: {e}");
+        }
         assert_eq!(
             (
                 small.resident_targets_mib,

@@ -69,6 +69,15 @@ fn upload_frames(ctx: &Context, frames: &[Frame]) -> crate::Result<(Vec<Buffer<f
 }
 
 impl ResidentData {
+    /// The cameras of the training views, at training resolution, in dataset order: what the 3D
+    /// filter's sampling rates are taken over (never a held-out camera).
+    pub fn train_cameras(&self) -> Vec<ProjectCamera> {
+        let mut used: Vec<usize> = self.train_views.iter().map(|&(_, c)| c).collect();
+        used.sort_unstable();
+        used.dedup();
+        used.into_iter().map(|c| self.cameras[c]).collect()
+    }
+
     /// Uploads everything for `ds` under `cfg`; errors name what does not fit (cameras of
     /// different sizes, a training view without its image).
     pub fn new(ctx: &Context, ds: &Dataset, cfg: &TrainConfig) -> crate::Result<Self> {

@@ -43,8 +43,10 @@ use engine::kernels::optim::adam::{Adam, AdamBuffers, AdamConfig};
 use engine::kernels::perceptual::pyramid::{PerceptualLoss, PerceptualScratch};
 use engine::kernels::perceptual::weights::VggWeights;
 use engine::kernels::perceptual::{ImageGrad, ImagePair, LossOut};
+use engine::kernels::splat::filter3d::FilterGaussians;
 use engine::kernels::splat::rasterize::RasterUpstream;
 use engine::kernels::splat::render::{SplatFrame, SplatGrads};
+use engine::kernels::splat::ProjectCamera;
 use engine::kernels::texel::grid_sample::{GridSampleInverse, SampleInputs};
 use engine::kernels::texel::lift::LiftInputs;
 use engine::{Buffer, Context, MemoryKind, Recorder};
@@ -132,6 +134,8 @@ pub struct Pipeline {
     d_means: Buffer<f32>,
     d_colors: Buffer<f32>,
     d_opacities: Buffer<f32>,
+    /// `antialias = "mip"` only: the gradients of the 3D filter's outputs, `[6][N]` and `[N]`.
+    d_filtered: Option<(Buffer<f32>, Buffer<f32>)>,
     d_points: Buffer<f32>,
     target: Buffer<f32>,
     d_image: Buffer<f32>,
@@ -201,6 +205,7 @@ impl Pipeline {
             d_means: device(ctx, 3 * g, "d_means")?,
             d_colors: device(ctx, 3 * g, "d_colors")?,
             d_opacities: device(ctx, g, "d_opacities")?,
+            d_filtered: None,
             d_points: device(ctx, 2 * g, "d_points")?,
             target: device(ctx, image.len(), "target")?,
             d_image: device(ctx, image.len(), "d_image")?,
@@ -218,6 +223,16 @@ impl Pipeline {
             fwd,
             image,
         })
+    }
+
+    /// Adds the 3D smoothing filter (`antialias = "mip"`) over the training cameras `cameras`
+    /// (training resolution), forward and adjoint.
+    pub fn enable_filter3d(&mut self, ctx: &Context, cameras: &[ProjectCamera], scale: f32) -> engine::Result<()> {
+        self.fwd.enable_filter3d(ctx, cameras, scale)?;
+        let g = self.fwd.n_gaussians;
+        self.d_filtered =
+            Some((device(ctx, 6 * g, "d_filtered covariances")?, device(ctx, g, "d_filtered opacities")?));
+        Ok(())
     }
 
     /// The image shape.
@@ -406,15 +421,20 @@ impl Pipeline {
         }
         let (b, scene) = (&self.fwd.b, self.fwd.scene(&data.background));
         let upstream = RasterUpstream { image: &self.d_image, alpha: &self.d_alpha, depth: None };
-        let grads = SplatGrads {
-            means: &self.d_means,
-            covariances: &self.d_samples,
-            colors: &self.d_colors,
-            opacities: &self.d_opacities,
-        };
+        // Through the 3D filter, the splatting's covariance and opacity gradients are its outputs'.
+        let (d_cov, d_op) = self.d_filtered.as_ref().map_or((&self.d_samples, &self.d_opacities), |(c, o)| (c, o));
+        let grads = SplatGrads { means: &self.d_means, covariances: d_cov, colors: &self.d_colors, opacities: d_op };
         rec.scope("backward.splat", |rec| {
             self.fwd.k.splatter.record_backward(rec, &scene, &data.cameras[c], &b.frame, &upstream, &grads)
         });
+        if let (Some(f), Some((d_cov, d_op))) = (&self.fwd.filter3d, &self.d_filtered) {
+            rec.scope("backward.filter3d", |rec| {
+                let input = FilterGaussians { covariances: &b.samples, opacities: &b.opacities };
+                let d_out = FilterGaussians { covariances: d_cov, opacities: d_op };
+                let d_input = FilterGaussians { covariances: &self.d_samples, opacities: &self.d_opacities };
+                f.kernels.record_backward(rec, input, &f.rates, d_out, d_input, g);
+            });
+        }
         let geometry = stack.tensor("geometry");
         let d_geometry = stack.tensor_grad("geometry");
         let d_appearance = stack.tensor_grad("appearance");

@@ -158,7 +158,10 @@ impl Trainer {
         };
         let log_scale = cfg.init.log_scale.unwrap_or_else(|| (0.5 * tables.spacing).min(cfg.reg_scale_threshold).ln());
         let model = ModelParams::new(ctx, cfg, log_scale)?;
-        let pipeline = Pipeline::new(ctx, cfg, &tables, data.size, vgg.as_ref())?;
+        let mut pipeline = Pipeline::new(ctx, cfg, &tables, data.size, vgg.as_ref())?;
+        if cfg.antialias.filter3d() {
+            pipeline.enable_filter3d(ctx, &data.train_cameras(), cfg.filter3d_scale)?;
+        }
         let guard = Guard::new(ctx, &model)?;
         Ok(Self {
             cfg: cfg.clone(),

@@ -6,7 +6,7 @@
 //! first novel-view camera, else the middle one) across timesteps spread evenly over all
 //! frames, training and held-out. Tiles are area-averaged down to `tile_height` pixels.
 
-use crate::dataset::{encode_png, Dataset, DatasetError};
+use crate::dataset::{encode_png, Dataset};
 use crate::write_atomic;
 use std::path::Path;
 
@@ -118,9 +118,8 @@ pub fn contact_sheet(ds: &Dataset, opts: &SheetOptions) -> crate::Result<Sheet> 
 }
 
 /// Builds the sheet and writes it as PNG to `path`.
-pub fn write_contact_sheet(ds: &Dataset, opts: &SheetOptions, path: &Path) -> Result<(), DatasetError> {
-    let err = |message: String| DatasetError::Write { path: path.to_path_buf(), message };
-    let sheet = contact_sheet(ds, opts).map_err(|e| err(e.to_string()))?;
-    let bytes = encode_png(&sheet.rgb, sheet.width, sheet.height).map_err(|e| err(e.0))?;
-    write_atomic(path, &bytes).map_err(|e| err(e.to_string()))
+pub fn write_contact_sheet(ds: &Dataset, opts: &SheetOptions, path: &Path) -> crate::Result<()> {
+    let sheet = contact_sheet(ds, opts)?;
+    let bytes = encode_png(&sheet.rgb, sheet.width, sheet.height)?;
+    write_atomic(path, &bytes).map_err(|e| crate::Error::io(path, e))
 }

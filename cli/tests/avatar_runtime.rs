@@ -91,16 +91,8 @@ fn the_runtime_renders_what_the_trainer_renders() {
 /// local-UV sampling, scaled-rotation frames and no emotion code renders what its trainer renders.
 #[test]
 fn an_ablation_avatar_renders_what_its_trainer_renders() {
-    let dir = common::scratch("ablation-avatar");
-    let (run, file, config) = (dir.join("run"), dir.join("ablation.safetensors"), dir.join("ablation.json"));
-    std::fs::write(&config, r#"{"sampling": "local_uv", "deformation": "scaled_rotation", "emotion_code": false}"#)
-        .unwrap();
-    let data = s(common::tiny_dataset());
-    let args = ["train", "--data", data, "--out", s(&run), "--preset", "small", "--config", s(&config)];
-    let o = texavatars(&[&args[..], &["--iterations", "2", "--eval-views", "1"]].concat());
-    assert!(o.status.success(), "{}", stderr(&o));
-    let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let config = r#"{"sampling": "local_uv", "deformation": "scaled_rotation", "emotion_code": false}"#;
+    let (_, run, file) = trained_with("ablation-avatar", config);
     let gpu = texavatars_tests::gpu();
     let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
     let avatar = Avatar::load(&gpu, &file).unwrap();
@@ -124,16 +116,24 @@ fn an_antialiased_avatar_renders_what_its_trainer_renders() {
     }
 }
 
-fn renders_as_trainer_with(mode: &str, antialias: avatar::model::Antialias) {
-    let dir = common::scratch(&format!("antialiased-avatar-{mode}"));
-    let (run, file, config) = (dir.join("run"), dir.join("avatar.safetensors"), dir.join("config.json"));
-    std::fs::write(&config, format!(r#"{{"antialias": "{mode}"}}"#)).unwrap();
+/// The tiny dataset trained for 2 iterations of the small preset with `config` laid over it, and
+/// exported: `(scratch directory, run, avatar file)`.
+fn trained_with(name: &str, config: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = common::scratch(name);
+    let (run, file, config_file) = (dir.join("run"), dir.join("avatar.safetensors"), dir.join("config.json"));
+    std::fs::write(&config_file, config).unwrap();
     let data = s(common::tiny_dataset());
-    let args = ["train", "--data", data, "--out", s(&run), "--preset", "small", "--config", s(&config)];
+    let args = ["train", "--data", data, "--out", s(&run), "--preset", "small", "--config", s(&config_file)];
     let o = texavatars(&[&args[..], &["--iterations", "2", "--eval-views", "1"]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     let o = texavatars(&["export", "--run", s(&run), "--avatar", s(&file)]);
     assert!(o.status.success(), "{}", stderr(&o));
+    (dir, run, file)
+}
+
+fn renders_as_trainer_with(mode: &str, antialias: avatar::model::Antialias) {
+    let (dir, run, file) =
+        trained_with(&format!("antialiased-avatar-{mode}"), &format!(r#"{{"antialias": "{mode}"}}"#));
     let gpu = texavatars_tests::gpu();
     let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
     let avatar = Avatar::load(&gpu, &file).unwrap();

@@ -142,21 +142,34 @@ impl EvalReport {
     }
 }
 
-/// Evaluates (see the module docs) and writes `RUN/eval_<split>.json`.
-pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progress) -> crate::Result<EvalReport> {
-    if !SPLITS.contains(&opts.split.as_str()) {
-        return Err(crate::Error::Input(format!("unknown split {:?} (one of {})", opts.split, SPLITS.join(", "))));
+/// Refuses a split name not in [`SPLITS`] (before anything is loaded).
+pub fn check_split(name: &str) -> crate::Result<()> {
+    if !SPLITS.contains(&name) {
+        return Err(crate::Error::Input(format!("unknown split {name:?} (one of {})", SPLITS.join(", "))));
     }
-    let (ds, mut trainer, path) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
-    let split = match opts.split.as_str() {
+    Ok(())
+}
+
+/// The `(frame, camera)` views of split `name` of `ds`; one without views is refused.
+pub fn split_views(ds: &Dataset, name: &str) -> crate::Result<Vec<(usize, usize)>> {
+    check_split(name)?;
+    let split = match name {
         "novel_view" => &ds.splits.novel_view,
         "novel_expression" => &ds.splits.novel_expression,
         _ => &ds.splits.train,
     };
     let all = ds.views(split);
     if all.is_empty() {
-        return Err(crate::Error::Input(format!("split {} of dataset {} has no views", opts.split, ds.dir.display())));
+        return Err(crate::Error::Input(format!("split {name} of dataset {} has no views", ds.dir.display())));
     }
+    Ok(all)
+}
+
+/// Evaluates (see the module docs) and writes `RUN/eval_<split>.json`.
+pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progress) -> crate::Result<EvalReport> {
+    check_split(&opts.split)?;
+    let (ds, mut trainer, path) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
+    let all = split_views(&ds, &opts.split)?;
     let max = if opts.max_views == 0 { all.len() } else { opts.max_views };
     let split_views = all.len();
     let views = spread(all, max);

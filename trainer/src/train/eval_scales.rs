@@ -27,7 +27,7 @@ use engine::kernels::loss::ImageShape;
 use engine::Context;
 use serde::{Deserialize, Serialize};
 
-use super::eval::{spread, MeanStd, SPLITS};
+use super::eval::{check_split, split_views, spread, MeanStd};
 use super::trainer::psnr;
 use crate::model::resident::ResidentData;
 use crate::progress::Progress;
@@ -134,9 +134,7 @@ pub fn evaluate_scales(
     opts: &ScalesOptions,
     progress: &mut dyn Progress,
 ) -> crate::Result<ScalesReport> {
-    if !SPLITS.contains(&opts.split.as_str()) {
-        return Err(crate::Error::Input(format!("unknown split {:?} (one of {})", opts.split, SPLITS.join(", "))));
-    }
+    check_split(&opts.split)?;
     if opts.scales.is_empty() {
         return Err(crate::Error::input("no scales to evaluate at"));
     }
@@ -146,16 +144,7 @@ pub fn evaluate_scales(
     // Every scale checked before anything renders.
     let downscales =
         opts.scales.iter().map(|&s| scale_downscale(s, training, full)).collect::<crate::Result<Vec<u32>>>()?;
-    let split = match opts.split.as_str() {
-        "novel_view" => &ds.splits.novel_view,
-        "novel_expression" => &ds.splits.novel_expression,
-        _ => &ds.splits.train,
-    };
-    let all = ds.views(split);
-    if all.is_empty() {
-        return Err(crate::Error::Input(format!("split {} of dataset {} has no views", opts.split, ds.dir.display())));
-    }
-    let views = spread(all, if opts.max_views == 0 { usize::MAX } else { opts.max_views });
+    let views = spread(split_views(&ds, &opts.split)?, if opts.max_views == 0 { usize::MAX } else { opts.max_views });
     let iteration = file.iteration;
     let avatar = Avatar::from_file(ctx, file)?;
     progress.start((views.len() * downscales.len()) as u64);

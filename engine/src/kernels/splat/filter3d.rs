@@ -21,7 +21,7 @@
 use crate::buffer::{Buffer, MemoryKind};
 use crate::kernel::Kernel;
 use crate::kernels::{as_u32, groups_for, kernels};
-use crate::recorder::{bind, Recorder};
+use crate::recorder::{bind, Bind, Recorder};
 use crate::{Context, Result};
 
 use super::ProjectCamera;
@@ -99,6 +99,13 @@ pub struct FilterGaussians<'a> {
     pub opacities: &'a Buffer<f32>,
 }
 
+impl<'a> FilterGaussians<'a> {
+    /// The first `n` Gaussians' covariances and opacities, bound as `names`.
+    fn binds(self, n: usize, [covariances, opacities]: [&'static str; 2]) -> [Bind<'a>; 2] {
+        [bind(covariances, self.covariances.range(0, 6 * n)), bind(opacities, self.opacities.range(0, n))]
+    }
+}
+
 /// The three kernels.
 #[derive(Debug)]
 pub struct Filter3d {
@@ -171,13 +178,9 @@ impl Filter3d {
         if n == 0 {
             return;
         }
-        let binds = [
-            bind("Covariances", input.covariances.range(0, 6 * n)),
-            bind("Opacities", input.opacities.range(0, n)),
-            bind("Rates", rates.range(0, n)),
-            bind("FilteredCovariances", out.covariances.range(0, 6 * n)),
-            bind("FilteredOpacities", out.opacities.range(0, n)),
-        ];
+        let [c, o] = input.binds(n, ["Covariances", "Opacities"]);
+        let [fc, fo] = out.binds(n, ["FilteredCovariances", "FilteredOpacities"]);
+        let binds = [c, o, bind("Rates", rates.range(0, n)), fc, fo];
         rec.dispatch(&self.forward, &binds, &self.params(n, None), groups_for(n, FILTER3D_WORKGROUP));
     }
 
@@ -198,15 +201,10 @@ impl Filter3d {
         if n == 0 {
             return;
         }
-        let binds = [
-            bind("Covariances", input.covariances.range(0, 6 * n)),
-            bind("Opacities", input.opacities.range(0, n)),
-            bind("Rates", rates.range(0, n)),
-            bind("FilteredCovariancesGrad", d_out.covariances.range(0, 6 * n)),
-            bind("FilteredOpacitiesGrad", d_out.opacities.range(0, n)),
-            bind("CovariancesGrad", d_input.covariances.range(0, 6 * n)),
-            bind("OpacitiesGrad", d_input.opacities.range(0, n)),
-        ];
+        let [c, o] = input.binds(n, ["Covariances", "Opacities"]);
+        let [dfc, dfo] = d_out.binds(n, ["FilteredCovariancesGrad", "FilteredOpacitiesGrad"]);
+        let [dc, dop] = d_input.binds(n, ["CovariancesGrad", "OpacitiesGrad"]);
+        let binds = [c, o, bind("Rates", rates.range(0, n)), dfc, dfo, dc, dop];
         rec.dispatch(&self.backward, &binds, &self.params(n, None), groups_for(n, FILTER3D_WORKGROUP));
     }
 }

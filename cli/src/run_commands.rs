@@ -316,8 +316,8 @@ pub struct AblateArgs {
     #[arg(long)]
     iterations: Option<u32>,
     /// The variants, comma-separated (default: the paper's table, method, no_vgg, no_global_uv,
-    /// no_jacobian, no_emotion); also mip2d (the antialiased 2D filter added). The method is
-    /// always trained.
+    /// no_jacobian, no_emotion); also mip2d and mip (the antialiasing filters added). The method
+    /// is always trained.
     #[arg(long, value_delimiter = ',')]
     variants: Vec<String>,
     /// Evaluate at most this many views per split (0: all).

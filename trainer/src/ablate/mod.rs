@@ -4,8 +4,8 @@
 //!
 //! Variants ([`Ablation`]): `method` (the configuration as given), `no_vgg` (`vgg_weight = 0`),
 //! `no_global_uv` (`sampling = "local_uv"`), `no_jacobian` (`deformation = "scaled_rotation"`),
-//! `no_emotion` (`emotion_code = false`); and one addition, `mip2d` (`antialias = "mip2d"`),
-//! which runs when asked for (the paper's table is the default). A variant that would train the
+//! `no_emotion` (`emotion_code = false`); and two additions, `mip2d` (`antialias = "mip2d"`)
+//! and `mip` (`antialias = "mip"`), which run when asked for (the paper's table is the default). A variant that would train the
 //! method again (no VGG term to remove at a preset without it) is not trained and says so in the
 //! table.
 //!
@@ -50,16 +50,19 @@ pub enum Ablation {
     NoEmotion,
     /// With gsplat's antialiased 2D filter (an addition, not in the paper's table).
     Mip2d,
+    /// With the 2D filter and Mip-Splatting's 3D filter (an addition too).
+    Mip,
 }
 
 /// Every variant, in the table's order.
-pub const ALL: [Ablation; 6] = [
+pub const ALL: [Ablation; 7] = [
     Ablation::Method,
     Ablation::NoVgg,
     Ablation::NoGlobalUv,
     Ablation::NoJacobian,
     Ablation::NoEmotion,
     Ablation::Mip2d,
+    Ablation::Mip,
 ];
 
 /// The variants a study runs when none are named: the paper's Table 2.
@@ -79,6 +82,7 @@ impl Ablation {
             Ablation::NoJacobian => "no_jacobian",
             Ablation::NoEmotion => "no_emotion",
             Ablation::Mip2d => "mip2d",
+            Ablation::Mip => "mip",
         }
     }
 
@@ -91,6 +95,7 @@ impl Ablation {
             Ablation::NoJacobian => "w/o Jacobian (scaled rotation)",
             Ablation::NoEmotion => "w/o emotion code",
             Ablation::Mip2d => "w/ antialiased 2D filter (mip2d)",
+            Ablation::Mip => "w/ 2D and 3D filters (mip)",
         }
     }
 
@@ -122,6 +127,10 @@ impl Ablation {
             Ablation::Mip2d => (
                 std::mem::replace(&mut c.antialias, Antialias::Mip2d) != Antialias::Mip2d,
                 "the method already uses the antialiased 2D filter",
+            ),
+            Ablation::Mip => (
+                std::mem::replace(&mut c.antialias, Antialias::Mip) != Antialias::Mip,
+                "the method already uses the 2D and 3D filters",
             ),
         };
         if changed {
@@ -218,7 +227,9 @@ mod tests {
             assert_eq!(Ablation::parse(a.id()).unwrap(), a);
         }
         assert!(Ablation::parse("mip3").unwrap_err().to_string().contains("mip2d"));
-        assert!(!PAPER.contains(&Ablation::Mip2d) && PAPER.iter().all(|a| ALL.contains(a)));
+        assert!(!PAPER.contains(&Ablation::Mip2d) && !PAPER.contains(&Ablation::Mip));
+        assert!(PAPER.iter().all(|a| ALL.contains(a)));
+        assert_eq!(Ablation::Mip.apply(&method).unwrap().antialias, Antialias::Mip);
         let method = TrainConfig::small();
         let with = Ablation::Mip2d.apply(&method).unwrap();
         assert_eq!(with.antialias, Antialias::Mip2d);

@@ -219,8 +219,9 @@ pub enum StudyEnd {
 mod tests {
     use super::*;
 
-    /// Every id parses back; `mip2d` is an addition the paper's default table leaves out, and it
-    /// refuses a method that already has the filter (it would train the method again).
+    /// Every id parses back; `mip2d` and `mip` are additions the paper's default table leaves
+    /// out, and each refuses a method that already has its filter (it would train the method
+    /// again).
     #[test]
     fn the_antialiasing_row_adds_the_filter_and_only_when_asked_for() {
         for a in ALL {
@@ -229,8 +230,8 @@ mod tests {
         assert!(Ablation::parse("mip3").unwrap_err().to_string().contains("mip2d"));
         assert!(!PAPER.contains(&Ablation::Mip2d) && !PAPER.contains(&Ablation::Mip));
         assert!(PAPER.iter().all(|a| ALL.contains(a)));
-        assert_eq!(Ablation::Mip.apply(&method).unwrap().antialias, Antialias::Mip);
         let method = TrainConfig::small();
+        assert_eq!(Ablation::Mip.apply(&method).unwrap().antialias, Antialias::Mip);
         let with = Ablation::Mip2d.apply(&method).unwrap();
         assert_eq!(with.antialias, Antialias::Mip2d);
         assert_eq!(TrainConfig { antialias: Antialias::None, ..with.clone() }, method, "only the filter differs");

@@ -283,8 +283,8 @@ impl Forward {
         self.record_unfiltered(rec, stack, tables, vertices);
         if let Some(f) = &self.filter3d {
             let (g, b) = (self.n_gaussians, &self.b);
+            rec.scope("filter3d.rates", |rec| f.kernels.record_rates(rec, &b.means, &f.cameras, &f.rates, g));
             rec.scope("filter3d", |rec| {
-                f.kernels.record_rates(rec, &b.means, &f.cameras, &f.rates, g);
                 let input = FilterGaussians { covariances: &b.samples, opacities: &b.opacities };
                 let out = FilterGaussians { covariances: &f.covariances, opacities: &f.opacities };
                 f.kernels.record(rec, input, &f.rates, out, g);

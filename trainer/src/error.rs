@@ -113,12 +113,16 @@ impl Error {
         Error::Context { prefix: prefix.into(), source: Box::new(self), suffix: suffix.into() }
     }
 
-    /// The error with `at` (a timestep, a view) put before an input problem's message; the
-    /// typed errors keep their own message, which names its file or device already.
+    /// The error with `at` (a timestep, a view) put before an input problem's message or an
+    /// [`Error::Context`]'s prefix; the other typed errors keep their own message, which names
+    /// its file or device already.
     pub fn at(self, at: impl std::fmt::Display) -> Self {
         match self {
             Error::Input(m) => Error::Input(format!("{at}: {m}")),
             Error::Avatar(avatar::AvatarError::Input(m)) => Error::Input(format!("{at}: {m}")),
+            Error::Context { prefix, source, suffix } => {
+                Error::Context { prefix: format!("{at}: {prefix}"), source, suffix }
+            }
             other => other,
         }
     }
@@ -169,5 +173,9 @@ mod tests {
         // `at` names the place of an input problem and leaves a typed error's type alone.
         assert!(Error::from(lost()).at("frame 3").is_device());
         assert_eq!(Error::input("no such camera").at("frame 3").to_string(), "frame 3: no such camera");
+        let io = || Error::io("view.png", std::io::Error::from(std::io::ErrorKind::NotFound));
+        let named = io().context("training view t1: ", "").at("iteration 7");
+        assert!(named.to_string().starts_with("iteration 7: training view t1: view.png: "), "{named}");
+        assert!(matches!(&named, Error::Context { source, .. } if matches!(**source, Error::Io { .. })));
     }
 }

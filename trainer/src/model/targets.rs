@@ -76,7 +76,7 @@ impl Sources {
     fn packed(&self, view: usize) -> crate::Result<Vec<u32>> {
         let s = &self.views[view];
         let rgb = image_rgb8(&self.dir, &s.image, self.background, self.downscale)
-            .map_err(|e| e.at(format!("training view {}", s.name)))?;
+            .map_err(|e| e.context(format!("training view {}: ", s.name), ""))?;
         Ok(pack_rgb8(&rgb))
     }
 }
@@ -181,7 +181,7 @@ impl Targets {
         let one = |(image, name): &(&FrameImage, String)| {
             image_rgb8(&ds.dir, image, ds.background, cfg.downscale)
                 .map(|rgb| pack_rgb8(&rgb))
-                .map_err(|e| e.at(format!("training view {name}")))
+                .map_err(|e| e.context(format!("training view {name}: "), ""))
         };
         if (views.len() * words * 4) as u64 <= u64::from(cfg.resident_targets_mib) << 20 {
             let mut targets = Vec::with_capacity(views.len());

@@ -28,8 +28,11 @@
 //!
 //! Reading refuses, naming the tensor or field: a file that is not safetensors or is
 //! truncated, another format or version, a checksum mismatch, a missing, unexpected or
-//! misshapen tensor, a non-finite value, face indices out of range, or a configuration the
-//! decoders cannot be built from.
+//! misshapen tensor, a non-finite value, face indices out of range, a configuration the
+//! decoders cannot be built from, or one past the caps on what the metadata (not covered by
+//! the CRC) may size before the tensors are compared: `R`, `G` ≤ [`MAX_GRID_SIDE`], widths ≤
+//! [`MAX_WIDTH`], ≤ [`MAX_LAYERS`] per list, decoder parameters no more than the file's bytes
+//! hold, and cameras with finite intrinsics and sides in `downscale..=`[`MAX_IMAGE_SIDE`].
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -262,6 +265,7 @@ impl AvatarFile {
         }
         let config: ForwardConfig = reader.json("forward_config")?;
         config.check().map_err(|e| reader.field_error("forward_config", e.0))?;
+        check_caps(&config).map_err(|e| reader.field_error("forward_config", e))?;
         let cameras: Vec<Camera> = reader.json("cameras")?;
         let number = |field: &str| {
             reader
@@ -273,11 +277,23 @@ impl AvatarFile {
         if downscale == 0 {
             return Err(reader.field_error("downscale", "must be a whole number ≥ 1".into()));
         }
+        for (k, c) in cameras.iter().enumerate() {
+            check_camera(c, downscale)
+                .map_err(|e| reader.field_error("cameras", format!("camera {k} ({:?}): {e}", c.id)))?;
+        }
         let iteration = number("iteration")?;
         let training_config: serde_json::Value = reader.json("training_config")?;
 
         let spec = stack_spec(&config);
         let (offsets, _, total) = spec.param_layout();
+        // The decoders' floats must all be in the file: sized by the (unchecksummed) metadata, the
+        // vector is refused before it is allocated.
+        if total.checked_mul(4).is_none_or(|b| b > bytes.len()) {
+            return Err(reader.field_error(
+                "forward_config",
+                format!("its decoders have {total} parameters, more than the file's {} bytes hold", bytes.len()),
+            ));
+        }
         let mut expected: Vec<String> = Vec::new();
         let mut params = vec![0.0f32; total];
         for (layer, &base) in spec.layers.iter().zip(&offsets) {
@@ -349,6 +365,58 @@ impl AvatarFile {
         };
         Ok((file, raster, grid))
     }
+}
+
+/// The largest texel map side `R` and sample grid side `G` a file may ask for (the paper's
+/// are 512): the UV tables are rebuilt at these sizes before anything else is compared.
+pub const MAX_GRID_SIDE: usize = 2048;
+/// The largest decoder channel width, and the most layers in one of the width lists.
+pub const MAX_WIDTH: usize = 1 << 16;
+/// See [`MAX_WIDTH`].
+pub const MAX_LAYERS: usize = 16;
+/// The largest camera image side, in pixels.
+pub const MAX_IMAGE_SIDE: u32 = 1 << 14;
+
+/// The caps on sizes that the metadata (which the CRC does not cover) sets and that size work
+/// and memory before any tensor is compared.
+fn check_caps(c: &ForwardConfig) -> std::result::Result<(), String> {
+    let m = &c.model;
+    if m.r > MAX_GRID_SIDE || c.g > MAX_GRID_SIDE {
+        return Err(format!("model.r = {} and g = {} must be at most {MAX_GRID_SIDE}", m.r, c.g));
+    }
+    let lists = [
+        ("model.geometry_widths", &m.geometry_widths),
+        ("model.appearance_up", &m.appearance_up),
+        ("model.appearance_convs", &m.appearance_convs),
+        ("model.appearance_top", &m.appearance_top),
+    ];
+    if let Some((name, l)) = lists.iter().find(|(_, l)| l.len() > MAX_LAYERS) {
+        return Err(format!("{name} has {} layers; at most {MAX_LAYERS}", l.len()));
+    }
+    let mut widths = lists.iter().flat_map(|(_, l)| l.iter()).chain(&m.view_widths).chain([&m.feature_channels]);
+    if let Some(w) = widths.find(|&&w| w > MAX_WIDTH) {
+        return Err(format!("a channel width of {w}; at most {MAX_WIDTH}"));
+    }
+    Ok(())
+}
+
+/// A training camera the renderer can be sized from at `downscale`.
+fn check_camera(c: &Camera, downscale: u32) -> std::result::Result<(), String> {
+    let mut values = [c.fx, c.fy, c.cx, c.cy].into_iter().chain(c.world_to_camera.iter().flatten().copied());
+    if values.any(|v| !v.is_finite()) {
+        return Err("intrinsics and world_to_camera must be finite".into());
+    }
+    if c.fx <= 0.0 || c.fy <= 0.0 {
+        return Err(format!("focal lengths {} and {} must be positive", c.fx, c.fy));
+    }
+    let sides = 1..=MAX_IMAGE_SIDE;
+    if !sides.contains(&c.width) || !sides.contains(&c.height) {
+        return Err(format!("image size {}×{} must lie in 1..={MAX_IMAGE_SIDE} per side", c.width, c.height));
+    }
+    if c.width < downscale || c.height < downscale {
+        return Err(format!("image size {}×{} is smaller than the downscale {downscale}", c.width, c.height));
+    }
+    Ok(())
 }
 
 /// Typed, checked access to a deserialized file.

@@ -8,6 +8,10 @@
 use crate::presets::ModelConfig;
 use serde::{Deserialize, Serialize};
 
+/// The largest initial tile-bin capacity per Gaussian [`ForwardConfig::check`] accepts (the
+/// presets use 8).
+pub const MAX_INTERSECTIONS_PER_GAUSSIAN: f32 = 1024.0;
+
 /// Code length: ψ (100) + θ (15) + η (128), DESIGN §5 step 2.
 pub const EXPRESSION_LEN: usize = 100;
 /// Pose parameters θ.
@@ -246,9 +250,12 @@ impl ForwardConfig {
         if self.g < 2 {
             return Err(ConfigError(format!("g = {} must be ≥ 2", self.g)));
         }
-        if self.intersections_per_gaussian.is_nan() || self.intersections_per_gaussian <= 0.0 {
+        // An infinite or huge capacity would size the tile bins past any device (the renderer
+        // grows them on overflow, so a small start is never wrong).
+        if !(self.intersections_per_gaussian > 0.0 && self.intersections_per_gaussian <= MAX_INTERSECTIONS_PER_GAUSSIAN)
+        {
             return Err(ConfigError(format!(
-                "intersections_per_gaussian = {} must be > 0",
+                "intersections_per_gaussian = {} must lie in (0, {MAX_INTERSECTIONS_PER_GAUSSIAN}]",
                 self.intersections_per_gaussian
             )));
         }

@@ -11,6 +11,11 @@
 //! anything else are refused with a message that says why. Integers beyond 2^53 would lose
 //! precision in `f64`; FLAME parameters and indices are far below that.
 //!
+//! Hostile archives are refused before they cost memory: offsets and sizes are checked
+//! against the bytes present (no arithmetic on them can overflow), an entry inflates to at
+//! most [`MAX_ENTRY_BYTES`] (and no further than its directory size), and an array has at
+//! most [`MAX_ELEMENTS`] elements.
+//!
 //! Paths only name files in error messages.
 
 use std::collections::BTreeMap;
@@ -43,16 +48,30 @@ fn err(path: &Path, entry: Option<&str>, message: impl Into<String>) -> NpzError
     NpzError { path: path.to_path_buf(), entry: entry.map(str::to_string), message: message.into() }
 }
 
+/// The most bytes one entry may hold once inflated, and so the most an `.npy` array's data
+/// may take: FLAME sequences and parameter files are a few MiB. Checked against the zip
+/// directory's size before inflating, and while inflating (a deflate stream can expand a
+/// thousandfold).
+pub const MAX_ENTRY_BYTES: u64 = 256 << 20;
+/// The most elements one array may have (each becomes an 8-byte `f64`, so a `u1` array's
+/// values take 8× its data).
+pub const MAX_ELEMENTS: usize = 32 << 20;
+
+/// `b[at..at + len]`, `None` past the end (offsets come from the file: no overflow either).
+fn slice(b: &[u8], at: usize, len: usize) -> Option<&[u8]> {
+    b.get(at..at.checked_add(len)?)
+}
+
 fn u16_at(b: &[u8], at: usize) -> Option<u16> {
-    b.get(at..at + 2).map(|s| u16::from_le_bytes([s[0], s[1]]))
+    slice(b, at, 2).map(|s| u16::from_le_bytes([s[0], s[1]]))
 }
 
 fn u32_at(b: &[u8], at: usize) -> Option<u32> {
-    b.get(at..at + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+    slice(b, at, 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
 }
 
 fn u64_at(b: &[u8], at: usize) -> Option<u64> {
-    b.get(at..at + 8).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
+    slice(b, at, 8).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
 }
 
 /// Reads and parses an `.npz` file.
@@ -78,16 +97,21 @@ pub fn parse_npz(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyArray>
             .checked_sub(20)
             .filter(|&l| u32_at(bytes, l) == Some(0x0706_4b50))
             .ok_or_else(|| not_zip("zip64 locator missing"))?;
-        let rec = u64_at(bytes, loc + 8).ok_or_else(|| not_zip("truncated"))? as usize;
-        cd = u64_at(bytes, rec + 48)
+        let rec = usize::try_from(u64_at(bytes, loc + 8).ok_or_else(|| not_zip("truncated"))?)
+            .map_err(|_| not_zip("zip64 record offset out of range"))?;
+        cd = rec
+            .checked_add(48)
+            .and_then(|at| u64_at(bytes, at))
             .filter(|_| u32_at(bytes, rec) == Some(0x0606_4b50))
-            .ok_or_else(|| not_zip("bad zip64 record"))? as usize;
+            .and_then(|cd| usize::try_from(cd).ok())
+            .ok_or_else(|| not_zip("bad zip64 record"))?;
     }
     let mut out = BTreeMap::new();
     for _ in 0..count {
         if u32_at(bytes, cd) != Some(0x0201_4b50) {
             return Err(not_zip("bad central directory entry"));
         }
+        // `cd` points at a record whose signature is there (`cd` < the file's length): `cd + off` fits.
         let field = |off: usize| u32_at(bytes, cd + off).ok_or_else(|| not_zip("truncated"));
         let method = u16_at(bytes, cd + 10).ok_or_else(|| not_zip("truncated"))?;
         let crc = field(16)?;
@@ -97,28 +121,40 @@ pub fn parse_npz(path: &Path, bytes: &[u8]) -> Result<BTreeMap<String, NpyArray>
         let extra_len = u16_at(bytes, cd + 30).ok_or_else(|| not_zip("truncated"))? as usize;
         let comment_len = u16_at(bytes, cd + 32).ok_or_else(|| not_zip("truncated"))? as usize;
         let mut local = field(42)? as u64;
-        let name_bytes = bytes.get(cd + 46..cd + 46 + name_len).ok_or_else(|| not_zip("truncated"))?;
+        let name_bytes = slice(bytes, cd + 46, name_len).ok_or_else(|| not_zip("truncated"))?;
         let name = String::from_utf8_lossy(name_bytes).into_owned();
-        let extra =
-            bytes.get(cd + 46 + name_len..cd + 46 + name_len + extra_len).ok_or_else(|| not_zip("truncated"))?;
+        let extra = slice(bytes, cd + 46 + name_len, extra_len).ok_or_else(|| not_zip("truncated"))?;
         zip64_sizes(extra, &mut size, &mut comp, &mut local);
         cd += 46 + name_len + extra_len + comment_len;
 
         let key = name.strip_suffix(".npy").unwrap_or(&name).to_string();
-        let local = local as usize;
+        let local = usize::try_from(local).unwrap_or(usize::MAX);
+        // Found: `local` is within the file, so the header's offsets below fit.
         if u32_at(bytes, local) != Some(0x0403_4b50) {
             return Err(err(path, Some(&key), "zip local header missing"));
         }
         let lname = u16_at(bytes, local + 26).ok_or_else(|| not_zip("truncated"))? as usize;
         let lextra = u16_at(bytes, local + 28).ok_or_else(|| not_zip("truncated"))? as usize;
         let start = local + 30 + lname + lextra;
-        let raw =
-            bytes.get(start..start + comp as usize).ok_or_else(|| err(path, Some(&key), "entry data truncated"))?;
+        let raw = usize::try_from(comp)
+            .ok()
+            .and_then(|comp| slice(bytes, start, comp))
+            .ok_or_else(|| err(path, Some(&key), "entry data truncated"))?;
+        if size > MAX_ENTRY_BYTES {
+            return Err(err(
+                path,
+                Some(&key),
+                format!("the directory says the entry is {size} bytes; entries of at most {MAX_ENTRY_BYTES} are read"),
+            ));
+        }
         let data = match method {
             0 => raw.to_vec(),
             8 => {
-                let mut v = Vec::with_capacity(size as usize);
+                // Inflated only up to one byte past the size the directory gives (a longer
+                // stream is refused below without being held), never sized by that field.
+                let mut v = Vec::new();
                 flate2::read::DeflateDecoder::new(raw)
+                    .take(size + 1)
                     .read_to_end(&mut v)
                     .map_err(|e| err(path, Some(&key), format!("cannot inflate: {e}")))?;
                 v
@@ -195,7 +231,7 @@ pub(crate) fn parse_npy(b: &[u8]) -> Result<NpyArray, String> {
         2 | 3 => (u32_at(b, 8).ok_or("truncated .npy header")? as usize, 12),
         v => return Err(format!("unsupported .npy version {v}")),
     };
-    let header = b.get(start..start + header_len).ok_or("truncated .npy header")?;
+    let header = slice(b, start, header_len).ok_or("truncated .npy header")?;
     let header = std::str::from_utf8(header).map_err(|_| "the .npy header is not text")?;
     let descr = dict_value(header, "descr").ok_or("the .npy header has no 'descr'")?;
     let descr = descr.trim_matches(|c| c == '\'' || c == '"').to_string();
@@ -216,6 +252,9 @@ pub(crate) fn parse_npy(b: &[u8]) -> Result<NpyArray, String> {
         .map(|s| s.parse::<usize>().map_err(|_| format!("bad shape {shape_text}")))
         .collect::<Result<Vec<_>, _>>()?;
     let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or("shape overflows")?;
+    if n > MAX_ELEMENTS {
+        return Err(format!("shape {shape:?} has {n} elements; arrays of at most {MAX_ELEMENTS} are read"));
+    }
     let data = &b[start + header_len..];
     let (width, convert): (usize, fn(&[u8]) -> f64) = match descr.as_str() {
         "<f8" => (8, |s| f64::from_le_bytes(s.try_into().expect("8 bytes"))),

@@ -178,6 +178,9 @@ fn layer(defaults: &Settings, entry: Settings) -> Layered {
     Layered { settings, config_layers }
 }
 
+/// The most jobs one `[[sweep]]` may expand to (its datasets times the values of each axis).
+pub const MAX_SWEEP_JOBS: usize = 10_000;
+
 /// Evaluated when `eval` is not given: those of these the dataset has views of (checked when
 /// planned).
 pub const DEFAULT_EVAL: [&str; 2] = ["novel_view", "novel_expression"];
@@ -186,7 +189,12 @@ impl Manifest {
     /// Reads and parses `path` (entries unchecked).
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| manifest_error(path, e))?;
-        let m: Manifest = toml::from_str(&text).map_err(|e| manifest_error(path, e))?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses manifest text (`path` names it in errors; entries unchecked, as [`Manifest::read`]).
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        let m: Manifest = toml::from_str(text).map_err(|e| manifest_error(path, e))?;
         m.slurm.check().map_err(|p| manifest_error(path, format!("[slurm]: {p}")))?;
         if let Some(name) = &m.name {
             check_name(name).map_err(|p| manifest_error(path, format!("name: {p}")))?;
@@ -248,12 +256,21 @@ impl Manifest {
                 None => return Err(err("missing field `axes`".into())),
             };
             let mut points: Vec<Vec<(String, toml::Value)>> = vec![Vec::new()];
+            // The product is counted before it is built: a few short axes can ask for more jobs
+            // than memory holds.
+            let mut product = data.len();
             for (field, values) in &axes {
                 let toml::Value::Array(values) = values else {
                     return Err(err(format!("axes.{field}: expected a list of values")));
                 };
                 if values.is_empty() {
                     return Err(err(format!("axes.{field}: no values")));
+                }
+                product = product.saturating_mul(values.len());
+                if product > MAX_SWEEP_JOBS {
+                    return Err(err(format!(
+                        "axes: the datasets times the values of every axis give over {MAX_SWEEP_JOBS} jobs"
+                    )));
                 }
                 points = points
                     .into_iter()

@@ -29,6 +29,24 @@ impl Default for LoadOptions {
     }
 }
 
+/// The most bytes a dataset file (manifest, mesh, image) may have: far above a 4096² PNG or a
+/// FLAME-sized OBJ, and a bound on what a manifest naming `/dev/zero` or a huge file costs.
+pub const MAX_FILE_BYTES: u64 = 128 << 20;
+
+/// The file's bytes, refused (an `InvalidData` error naming the cap) past [`MAX_FILE_BYTES`].
+fn read_capped(path: &Path) -> std::io::Result<Vec<u8>> {
+    use std::io::Read as _;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)?.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than {MAX_FILE_BYTES} bytes, the most a dataset file may have"),
+        ));
+    }
+    Ok(bytes)
+}
+
 pub(crate) fn io_error(path: &Path, referenced_by: &str, e: std::io::Error) -> DatasetError {
     if e.kind() == std::io::ErrorKind::NotFound {
         DatasetError::Missing { path: path.to_path_buf(), referenced_by: referenced_by.to_string() }
@@ -49,8 +67,10 @@ fn fail(dir: &Path, errors: Vec<DatasetError>) -> DatasetErrors {
 pub fn load_with(dir: impl AsRef<Path>, options: &LoadOptions) -> Result<Dataset, DatasetErrors> {
     let dir = dir.as_ref();
     let mpath = dir.join(MANIFEST);
-    let text =
-        std::fs::read_to_string(&mpath).map_err(|e| fail(dir, vec![io_error(&mpath, "the dataset directory", e)]))?;
+    let bytes = read_capped(&mpath).map_err(|e| fail(dir, vec![io_error(&mpath, "the dataset directory", e)]))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        fail(dir, vec![DatasetError::Manifest { path: mpath.clone(), message: format!("not UTF-8 text: {e}") }])
+    })?;
     let value: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| fail(dir, vec![DatasetError::Manifest { path: mpath.clone(), message: e.to_string() }]))?;
     match value.get("version") {
@@ -145,7 +165,7 @@ fn check_flame(
 }
 
 fn read_mesh(path: &Path, referenced_by: &str) -> Result<ObjMesh, DatasetError> {
-    let bytes = std::fs::read(path).map_err(|e| io_error(path, referenced_by, e))?;
+    let bytes = read_capped(path).map_err(|e| io_error(path, referenced_by, e))?;
     parse_obj(path, &bytes)
 }
 
@@ -275,7 +295,7 @@ fn load_frame(
             errors.push(bad(format!("image {rel} is for unknown camera {cam_id}")));
             continue;
         };
-        let bytes = match std::fs::read(&path) {
+        let bytes = match read_capped(&path) {
             Ok(b) => b,
             Err(e) => {
                 errors.push(io_error(&path, &referenced_by, e));

@@ -35,15 +35,24 @@ pub fn rgb8_from_planar(planar: &[f32], width: usize, height: usize) -> Vec<u8> 
     (0..n).flat_map(|p| (0..3).map(move |c| (planar[c * n + p].clamp(0.0, 1.0) * 255.0 + 0.5) as u8)).collect()
 }
 
-/// Decodes PNG bytes to (width, height, RGB), compositing alpha over `background`.
+/// The most pixels a decoded image may have (4096², about twice a NeRSemble frame): the header's
+/// size is checked before decoding, so a small file cannot ask for gigabytes.
+pub const MAX_PIXELS: u64 = 1 << 24;
+
+/// Decodes PNG bytes to (width, height, RGB), compositing alpha over `background`. Images over
+/// [`MAX_PIXELS`] are refused, naming their size.
 pub fn decode_png(bytes: &[u8], background: [f32; 3]) -> Result<(u32, u32, Vec<u8>), PngError> {
-    let img =
-        image::load_from_memory_with_format(bytes, image::ImageFormat::Png).map_err(|e| PngError(e.to_string()))?;
+    let reader = || image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Png);
+    let (w, h) = reader().into_dimensions().map_err(|e| PngError(e.to_string()))?;
+    if u64::from(w) * u64::from(h) > MAX_PIXELS {
+        return Err(PngError(format!("a {w}×{h} image; at most {MAX_PIXELS} pixels are decoded")));
+    }
+    let img = reader().decode().map_err(|e| PngError(e.to_string()))?;
     let (w, h) = (img.width(), img.height());
     if img.color().has_alpha() {
         let rgba = img.into_rgba8();
         let bg = background.map(|c| c.clamp(0.0, 1.0) * 255.0);
-        let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+        let mut rgb = Vec::with_capacity(w as usize * h as usize * 3);
         for px in rgba.pixels() {
             let a = px[3] as f32 / 255.0;
             for k in 0..3 {

@@ -18,6 +18,8 @@ mod transforms;
 pub use flame_params::{read_flame_params, VHAP_TEETH_VERTICES};
 pub use flame_sequence::{parse_flame_sequence, read_flame_sequence};
 pub use nersemble::{import_nersemble, ImportSummary, NersembleOptions};
+pub use template_obj::parse_template_obj;
+pub use transforms::{read_transforms, ExportFrame};
 
 use std::path::PathBuf;
 

@@ -9,7 +9,7 @@
 use crate::dataset::Template;
 
 /// Parses `text`; the error is a message with the line number.
-pub(crate) fn parse_template_obj(text: &str) -> Result<Template, String> {
+pub fn parse_template_obj(text: &str) -> Result<Template, String> {
     let mut t = Template { positions: Vec::new(), uvs: Vec::new(), faces: Vec::new(), face_uvs: Vec::new() };
     for (n, line) in text.lines().enumerate() {
         let mut parts = line.split_whitespace();

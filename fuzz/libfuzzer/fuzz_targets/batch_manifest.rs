@@ -1,0 +1,3 @@
+#![no_main]
+//! `texavatars_fuzz_harness::targets::batch_manifest` under libFuzzer.
+libfuzzer_sys::fuzz_target!(|data: &[u8]| texavatars_fuzz_harness::targets::batch_manifest(data));

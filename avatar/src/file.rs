@@ -32,7 +32,7 @@
 //! decoders cannot be built from, or one past the caps on what the metadata (not covered by
 //! the CRC) may size before the tensors are compared: `R`, `G` ≤ [`MAX_GRID_SIDE`], widths ≤
 //! [`MAX_WIDTH`], ≤ [`MAX_LAYERS`] per list, decoder parameters no more than the file's bytes
-//! hold, and cameras with finite intrinsics and sides in `downscale..=`[`MAX_IMAGE_SIDE`].
+//! hold, and cameras with finite intrinsics and sides in `downscale..=`[`MAX_IMAGE_SIDE`] (the renderer's).
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -50,6 +50,7 @@ use crate::camera::{project_camera, Camera};
 use crate::error::{AvatarError, Result};
 use crate::model::ForwardConfig;
 use crate::template::{uv_tables, Template};
+use crate::MAX_IMAGE_SIDE;
 
 /// The `format` metadata value.
 pub const FORMAT_NAME: &str = "texavatars-avatar";
@@ -352,6 +353,15 @@ impl AvatarFile {
                 ),
             ));
         }
+        if rebuilt.is_empty() {
+            return Err(reader.tensor_error(
+                "uv.sample_points",
+                format!(
+                    "no sample of the {}² grid has coverage ≥ {} in the template's UV layout: nothing to render",
+                    config.g, config.min_coverage
+                ),
+            ));
+        }
         let file = Self {
             config,
             template,
@@ -374,9 +384,6 @@ pub const MAX_GRID_SIDE: usize = 2048;
 pub const MAX_WIDTH: usize = 1 << 16;
 /// See [`MAX_WIDTH`].
 pub const MAX_LAYERS: usize = 16;
-/// The largest camera image side, in pixels.
-pub const MAX_IMAGE_SIDE: u32 = 1 << 14;
-
 /// The caps on sizes that the metadata (which the CRC does not cover) sets and that size work
 /// and memory before any tensor is compared.
 fn check_caps(c: &ForwardConfig) -> std::result::Result<(), String> {

@@ -129,6 +129,8 @@ fn every_committed_input_is_refused_or_read_safely() {
             }
         }
     }
+    // The path-only readers' scratch files.
+    let _ = std::fs::remove_dir_all(texavatars_fuzz_harness::scratch::dir());
     assert!(failures.is_empty(), "{} of {count} inputs failed:\n{}", failures.len(), failures.join("\n"));
 }
 

@@ -4,7 +4,8 @@
 //! values survive exactly), for the template `vt` lines, then triangular `f` lines
 //! (`f v/vt` in the template, `f v` in frame meshes; 1-based).
 //!
-//! Reading: tobj numbers vertices in order of first use by the faces (and drops unused
+//! Reading: face indices must be 1-based absolute numbers (checked before tobj sees them, see
+//! [`parse_obj`]). tobj numbers vertices in order of first use by the faces (and drops unused
 //! ones). The loader relies only on frames and template being numbered the same way, which
 //! holds when they share the face list (checked). Meshes written here are numbered by first
 //! use already, so the order after reading is also the file's order.
@@ -51,8 +52,38 @@ pub fn to_obj_string(positions: &[[f32; 3]], faces: &[[u32; 3]], uvs: Option<Fac
     s
 }
 
+/// Refuses a face index that is not a 1-based absolute number below 2^32, naming its line. tobj
+/// resolves relative (negative) indices and scales indices without overflow checks, so one past
+/// the start of the file or near `usize::MAX` wraps (a panic with overflow checks, another
+/// vertex without); the format writes absolute indices only.
+fn check_face_indices(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+    for (n, line) in bytes.split(|&b| b == b'\n').enumerate() {
+        let line = line.trim_ascii_start();
+        let Some(corners) = line.strip_prefix(b"f").filter(|r| r.first().is_some_and(u8::is_ascii_whitespace)) else {
+            continue;
+        };
+        for corner in corners.split(u8::is_ascii_whitespace).filter(|c| !c.is_empty()) {
+            for part in corner.split(|&b| b == b'/').filter(|p| !p.is_empty()) {
+                let index = std::str::from_utf8(part).ok().and_then(|s| s.parse::<u32>().ok());
+                if !index.is_some_and(|i| i >= 1) {
+                    return Err(DatasetError::BadMesh {
+                        path: path.to_path_buf(),
+                        message: format!(
+                            "line {}: face index {:?} is not a 1-based vertex number below 2^32 (relative indices are not read)",
+                            n + 1,
+                            String::from_utf8_lossy(part)
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Parses OBJ bytes (`path` only names the file in errors).
 pub fn parse_obj(path: &Path, bytes: &[u8]) -> Result<ObjMesh, DatasetError> {
+    check_face_indices(path, bytes)?;
     let opts = tobj::LoadOptions { triangulate: true, ignore_points: true, ignore_lines: true, ..Default::default() };
     let (models, _materials) =
         tobj::load_obj_buf(&mut std::io::BufReader::new(bytes), &opts, |_| Ok((Vec::new(), Default::default())))

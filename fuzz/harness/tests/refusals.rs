@@ -66,6 +66,10 @@ fn other_hostile_inputs_are_refused_naming_the_size() {
     let (path, toml) = regression("batch_manifest", "sweep_product_1e20.toml");
     let m = texavatars_cli::batch::Manifest::parse(std::str::from_utf8(&toml).unwrap(), &path).unwrap();
     has(&m.expand(&path, Path::new("/nonexistent")).unwrap_err().to_string(), &["over 10000 jobs"]);
+    for name in ["tobj_relative_index_past_start_overflows.obj", "tobj_texcoord_index_near_usize_max.obj"] {
+        let (path, obj) = regression("obj", name);
+        has(&data::dataset::obj::parse_obj(&path, &obj).unwrap_err().to_string(), &["face index", "1-based"]);
+    }
     let (_, manifest) = regression("dataset_manifest", "template_dev_zero.json");
     let dir = std::env::temp_dir().join(format!("texavatars-refusals-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -65,7 +65,7 @@ fn check_face_indices(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
         for corner in corners.split(u8::is_ascii_whitespace).filter(|c| !c.is_empty()) {
             for part in corner.split(|&b| b == b'/').filter(|p| !p.is_empty()) {
                 let index = std::str::from_utf8(part).ok().and_then(|s| s.parse::<u32>().ok());
-                if !index.is_some_and(|i| i >= 1) {
+                if index.is_none_or(|i| i == 0) {
                     return Err(DatasetError::BadMesh {
                         path: path.to_path_buf(),
                         message: format!(

@@ -36,8 +36,24 @@ pub const MAX_FILE_BYTES: u64 = 128 << 20;
 /// The file's bytes, refused (an `InvalidData` error naming the cap) past [`MAX_FILE_BYTES`].
 fn read_capped(path: &Path) -> std::io::Result<Vec<u8>> {
     use std::io::Read as _;
+    let file = std::fs::File::open(path)?;
+    let meta = file.metadata()?;
+    // A device or a FIFO (`/dev/zero`) is refused before a byte is read, and a file whose size
+    // is past the cap before it is read; the `take` still bounds a file that grows meanwhile.
+    if !meta.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "not a regular file (a device, FIFO or directory)",
+        ));
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than {MAX_FILE_BYTES} bytes, the most a dataset file may have"),
+        ));
+    }
     let mut bytes = Vec::new();
-    std::fs::File::open(path)?.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes)?;
+    file.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > MAX_FILE_BYTES {
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,

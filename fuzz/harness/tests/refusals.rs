@@ -76,5 +76,5 @@ fn other_hostile_inputs_are_refused_naming_the_size() {
     std::fs::write(dir.join("dataset.json"), manifest).unwrap();
     let e = data::dataset::load_with(&dir, &data::dataset::LoadOptions { keep_images: false, threads: 1 });
     std::fs::remove_dir_all(&dir).unwrap();
-    has(&e.unwrap_err().to_string(), &["/dev/zero", "larger than 134217728 bytes"]);
+    has(&e.unwrap_err().to_string(), &["/dev/zero", "not a regular file"]);
 }

@@ -169,10 +169,12 @@ pub fn decode_3dgs_ply(bytes: &[u8]) -> crate::Result<Vec<[f32; PLY_PROPERTIES]>
         return Err(crate::Error::input("the header is not the 3DGS layout this exporter writes"));
     }
     let body = &bytes[header_len..];
-    if body.len() != count * PLY_PROPERTIES * 4 {
+    // Checked: the count is the file's, and a product that wrapped could match a short body.
+    let needed = count.checked_mul(PLY_PROPERTIES * 4);
+    if needed != Some(body.len()) {
         return Err(crate::Error::Input(format!(
             "{count} vertices need {} bytes after the header; the file has {}",
-            count * PLY_PROPERTIES * 4,
+            needed.map_or("more than a usize of".to_string(), |n| n.to_string()),
             body.len()
         )));
     }

@@ -40,7 +40,6 @@ fn render(host: &Host, fx: &fixture::Fixture) -> Result<Vec<f32>, Failed> {
     let path = CString::new(fx.avatar.to_str().unwrap()).unwrap();
     let k = [camera.fx, 0.0, camera.cx, 0.0, camera.fy, camera.cy, 0.0, 0.0, 1.0];
     let fr = &fx.ds.frames[0];
-    let n = |v: &[f32]| v.len() as u32;
     // SAFETY: live handles of `host`, writable outs, each pointer with its count of floats;
     // each object is destroyed once below (null ones are ignored).
     let image = unsafe {
@@ -50,19 +49,7 @@ fn render(host: &Host, fx: &fixture::Fixture) -> Result<Vec<f32>, Failed> {
             check("txav_renderer_create", txav_renderer_create(avatar, camera.width, camera.height, &mut r))?;
             let w2c = camera.world_to_camera.as_flattened();
             check("txav_renderer_set_camera", txav_renderer_set_camera(r, k.as_ptr(), w2c.as_ptr()))?;
-            let (e, p, m, v) = (&fr.expression, &fr.pose, &fr.emotion, fr.vertices.as_flattened());
-            let posed = txav_renderer_set_pose(
-                r,
-                v.as_ptr(),
-                fr.vertices.len() as u32,
-                e.as_ptr(),
-                n(e),
-                p.as_ptr(),
-                n(p),
-                m.as_ptr(),
-                n(m),
-            );
-            check("txav_renderer_set_pose", posed)?;
+            check("txav_renderer_set_pose", host::set_tracked_pose(r, fr))?;
             let (cmds, image) = (Commands::new(host), Readback::new(host, 3 * pixels));
             for _ in 0..2 {
                 cmds.begin();

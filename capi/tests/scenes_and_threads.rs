@@ -59,23 +59,8 @@ fn renderer(avatar: *mut TxavAvatar, camera: &Camera) -> *mut TxavRenderer {
 }
 
 fn set_tracked(r: *mut TxavRenderer, fr: &Frame) {
-    let n = |v: &[f32]| v.len() as u32;
-    let (e, p, m) = (&fr.expression, &fr.pose, &fr.emotion);
-    let vertices = fr.vertices.as_flattened();
-    // SAFETY: a live renderer; each pointer holds its count of floats.
-    ok(unsafe {
-        txav_renderer_set_pose(
-            r,
-            vertices.as_ptr(),
-            fr.vertices.len() as u32,
-            e.as_ptr(),
-            n(e),
-            p.as_ptr(),
-            n(p),
-            m.as_ptr(),
-            n(m),
-        )
-    });
+    // SAFETY: a live renderer of this test's, used by no other call.
+    ok(unsafe { host::set_tracked_pose(r, fr) });
 }
 
 fn set_driven(r: *mut TxavRenderer, f: &FlameFrame) {

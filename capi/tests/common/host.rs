@@ -10,11 +10,35 @@ use std::sync::Mutex;
 use engine::ash::{self, vk, vk::Handle};
 use engine::vk::instance::gather_messages;
 use engine::ValidationMessage;
-use texavatars_capi::{txav_last_error, TxavHostVulkan, TxavStatus};
+use texavatars::dataset::Frame;
+use texavatars_capi::{txav_last_error, txav_renderer_set_pose, TxavHostVulkan, TxavRenderer, TxavStatus};
 
 /// What the host's messenger gathered (`engine::vk::instance::gather_messages`, as the engine's
 /// own messenger and filter keep them).
 static MESSAGES: Mutex<Vec<ValidationMessage>> = Mutex::new(Vec::new());
+
+/// `txav_renderer_set_pose` with `fr`'s tracked mesh and codes: its status.
+///
+/// # Safety
+/// `r` must be a live renderer used by no other call.
+pub unsafe fn set_tracked_pose(r: *mut TxavRenderer, fr: &Frame) -> TxavStatus {
+    let n = |v: &[f32]| v.len() as u32;
+    let (e, p, m, v) = (&fr.expression, &fr.pose, &fr.emotion, fr.vertices.as_flattened());
+    // SAFETY: the caller's renderer; each pointer holds its count of floats.
+    unsafe {
+        txav_renderer_set_pose(
+            r,
+            v.as_ptr(),
+            fr.vertices.len() as u32,
+            e.as_ptr(),
+            n(e),
+            p.as_ptr(),
+            n(p),
+            m.as_ptr(),
+            n(m),
+        )
+    }
+}
 
 /// The validation messages so far (taken).
 pub fn take_messages() -> Vec<String> {

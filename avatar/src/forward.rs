@@ -171,10 +171,7 @@ impl Forward {
         adjoint: bool,
     ) -> engine::Result<Self> {
         let ForwardSpec { size, intersections_per_gaussian, variant } = spec;
-        let splatter = match variant.antialias.project_mode() {
-            engine::kernels::splat::project::ProjectMode::Classic => splatter,
-            engine::kernels::splat::project::ProjectMode::Antialiased => splatter.antialiased(ctx)?,
-        };
+        let splatter = variant.antialias.splatter(ctx, splatter)?;
         let k = ForwardKernels {
             jacobians: FaceJacobians::with_frame(ctx, variant.deformation.face_frame())?,
             frames: TexelFrames::new(ctx)?,
@@ -283,11 +280,10 @@ impl Forward {
         self.record_unfiltered(rec, stack, tables, vertices);
         if let Some(f) = &self.filter3d {
             let (g, b) = (self.n_gaussians, &self.b);
-            rec.scope("filter3d.rates", |rec| f.kernels.record_rates(rec, &b.means, &f.cameras, &f.rates, g));
             rec.scope("filter3d", |rec| {
                 let input = FilterGaussians { covariances: &b.samples, opacities: &b.opacities };
                 let out = FilterGaussians { covariances: &f.covariances, opacities: &f.opacities };
-                f.kernels.record(rec, input, &f.rates, out, g);
+                f.kernels.record(rec, &b.means, &f.cameras, input, &f.rates, out, g);
             });
         }
     }

@@ -156,10 +156,11 @@ pub enum Antialias {
     /// opacity times `sqrt(det Σ2D / det(Σ2D + 0.3·I))`, so that a Gaussian much smaller than
     /// a pixel is dimmed instead of thickened (a head seen small keeps its thin structures).
     Mip2d,
-    /// Mip-Splatting: `mip2d` and the 3D smoothing filter, `Σ + s/ν²·I` with the opacity times
+    /// Mip-Splatting: the 3D smoothing filter, `Σ + s/ν²·I` with the opacity times
     /// `sqrt(det Σ / det(Σ + s/ν²·I))`, `ν` the highest sampling rate at which a training camera
     /// sees the Gaussian (`engine::kernels::splat::filter3d`): no Gaussian gets smaller than the
-    /// finest training pixel, so rendering finer shows no gaps.
+    /// finest training pixel, so rendering finer shows no gaps; and its 2D Mip filter, the
+    /// compensated dilation of `mip2d` at `0.1·I` (`EPS_2D_MIP`) instead of `0.3·I`.
     Mip,
 }
 
@@ -184,12 +185,24 @@ impl Antialias {
         *self == Antialias::None
     }
 
-    /// The engine's projection mode for it.
-    pub fn project_mode(self) -> engine::kernels::splat::project::ProjectMode {
-        use engine::kernels::splat::project::ProjectMode;
+    /// The screen-space dilation `ε` of `Σ2D + ε·I`.
+    pub fn eps2d(self) -> f32 {
+        use engine::kernels::splat::{EPS_2D, EPS_2D_MIP};
         match self {
-            Antialias::None => ProjectMode::Classic,
-            Antialias::Mip2d | Antialias::Mip => ProjectMode::Antialiased,
+            Antialias::None | Antialias::Mip2d => EPS_2D,
+            Antialias::Mip => EPS_2D_MIP,
+        }
+    }
+
+    /// `splatter` (made classic) set up for this filter.
+    pub fn splatter(
+        self,
+        ctx: &engine::Context,
+        splatter: engine::kernels::splat::render::Splatter,
+    ) -> engine::Result<engine::kernels::splat::render::Splatter> {
+        match self {
+            Antialias::None => Ok(splatter),
+            Antialias::Mip2d | Antialias::Mip => splatter.antialiased(ctx)?.with_eps2d(self.eps2d()),
         }
     }
 }

@@ -145,10 +145,7 @@ impl Scene {
     pub fn set_antialias(&mut self, ctx: &Context, antialias: Antialias) -> Result<()> {
         self.host.ready()?;
         if antialias != self.antialias {
-            let splatter = match antialias.project_mode() {
-                engine::kernels::splat::project::ProjectMode::Classic => runtime_splatter(ctx)?,
-                engine::kernels::splat::project::ProjectMode::Antialiased => runtime_splatter(ctx)?.antialiased(ctx)?,
-            };
+            let splatter = antialias.splatter(ctx, runtime_splatter(ctx)?)?;
             let bins = &self.frame.bins;
             let (capacity, (width, height)) = (bins.capacity(), self.size);
             self.frame = SplatFrame::forward_only(ctx, &splatter, self.max_gaussians, capacity, width, height)?;

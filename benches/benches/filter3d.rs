@@ -1,7 +1,7 @@
 //! Mip-Splatting's 3D filter (`kernels::splat::filter3d`) on the `random-box` scene of
-//! `bench-scenes.md` seen by K training cameras: the rates (N·K camera tests), the filter and its
-//! adjoint, GPU ms per kernel (median of the timed repetitions) and the rate kernel's throughput
-//! in Gaussian-camera tests per second; beside them, in the same run, the classic splatting's
+//! `bench-scenes.md` seen by K training cameras: the filter (one kernel: the rates, N·K camera
+//! tests, then the filter) and its adjoint, GPU ms per kernel (median of the timed repetitions)
+//! and the filter's throughput in Gaussian-camera tests per second; beside them, in the same run, the classic splatting's
 //! forward + backward of the same Gaussians at 256², the cost the filter adds to.
 //!
 //! `cargo bench -p texavatars-benches --bench filter3d` → `target/bench/filter3d.json`.
@@ -56,8 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let out = FilterGaussians { covariances: &f_cov, opacities: &f_op };
         let grads = FilterGaussians { covariances: &d_cov, opacities: &d_op };
         let ms = |times: Vec<f64>| Stats::of(&times.iter().map(|t| t * 1e-6).collect::<Vec<_>>());
-        let rate = ms(gpu_times(&ctx, 1, reps, |rec| filter.record_rates(rec, &means, &table, &rates, n))?);
-        let forward = ms(gpu_times(&ctx, 1, reps, |rec| filter.record(rec, input, &rates, out, n))?);
+        let forward = ms(gpu_times(&ctx, 1, reps, |rec| filter.record(rec, &means, &table, input, &rates, out, n))?);
         let backward = ms(gpu_times(&ctx, 1, reps, |rec| filter.record_backward(rec, input, &rates, out, grads, n))?);
         // The classic splatting of the same Gaussians, forward + backward of mean(image).
         let background = up(&[0.0; 3], "background")?;
@@ -89,19 +88,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             splatter.record_forward(rec, &splat, &cameras[0], &frame);
             splatter.record_backward(rec, &splat, &cameras[0], &frame, &upstream, &splat_grads);
         })?);
-        let filter_ms = rate.median + forward.median + backward.median;
-        let tests_per_s = (n * k) as f64 / (rate.median * 1e-3);
+        let filter_ms = forward.median + backward.median;
+        let tests_per_s = (n * k) as f64 / (forward.median * 1e-3);
         println!(
-            "N={n:<8} K={k}: rates {:.3} ms ({tests_per_s:.3e} Gaussian-camera tests/s), filter {:.3} ms, adjoint {:.3} ms; \
+            "N={n:<8} K={k}: filter (rates included) {:.3} ms ({tests_per_s:.3e} Gaussian-camera tests/s), adjoint {:.3} ms; \
              splatting f+b at {side}² {:.3} ms: the filter is {:.1} % of it",
-            rate.median,
             forward.median,
             backward.median,
             splatting.median,
             100.0 * filter_ms / splatting.median
         );
         results.push(json!({
-            "n": n, "cameras": k, "rates_ms": rate.json(1.0), "filter_ms": forward.json(1.0),
+            "n": n, "cameras": k, "filter_ms": forward.json(1.0),
             "adjoint_ms": backward.json(1.0), "splatting_forward_backward_ms": splatting.json(1.0),
             "rate_tests_per_second": tests_per_s, "filter_share_of_splatting": filter_ms / splatting.median,
         }));

@@ -1,18 +1,27 @@
 #version 450
-// Mip-Splatting's 3D smoothing filter (issue 34), one Gaussian per invocation, 64 per workgroup
-// (past 65,535 workgroups the [6][N] covariances still fit one binding on lavapipe).
-// FILTER3D_RATE: Rates [N] = the highest sampling rate ν = max(fx, fy) / z at which any training
-//   camera of Cameras [K][18] (world-to-camera rows 0..2 as 12 floats, fx, fy, cx, cy, width,
-//   height) sees the mean of Means [3][N] in front of its near plane and within a margin of
-//   its image; when none does, the highest over the cameras it is in front of; 0 when it is in
-//   front of none (then no filter).
-// FILTER3D_FORWARD: from Covariances [6][N] (xx, xy, xz, yy, yz, zz), Opacities [N] and Rates,
-//   FilteredCovariances = Σ + v·I and FilteredOpacities = opacity · sqrt(max(0, det Σ / det(Σ + v·I)))
-//   with v = variance_scale / ν² (0 where ν = 0: passed through).
+// Mip-Splatting's 3D smoothing filter (issue 34), 64 Gaussians per workgroup (past 65,535
+// workgroups the [6][N] covariances still fit one binding on lavapipe).
+// FILTER3D_FORWARD: Rates [N] = the highest sampling rate ν = max(fx, fy) / z at which any
+//   training camera of Cameras [K][5] sees the mean of Means [3][N] in front of its near plane and
+//   within a margin of its image; when none does, the highest over the cameras it is in front of;
+//   0 when it is in front of none (then no filter). Then, from Covariances [6][N] (xx, xy, xz, yy,
+//   yz, zz) and Opacities [N], FilteredCovariances = Σ + v·I and FilteredOpacities =
+//   opacity · sqrt(max(0, det Σ / det(Σ + v·I))) with v = variance_scale / ν² (0 where ν = 0:
+//   passed through). One kernel, so the rates cost no dispatch of their own.
+//   Each camera is precomputed by the host (filter3d.rs) so that the loop has no division: rows
+//   0..2 map a point to (u·z, v·z, z / max(fx, fy)) = (u', v', q); row 3 holds the image's bounds
+//   (margin included) times max(fx, fy), against which u' and v' are compared at q; row 4's x is
+//   the near plane over max(fx, fy). ν = 1 / min q.
 // FILTER3D_BACKWARD: from FilteredCovariancesGrad [6][N] and FilteredOpacitiesGrad [N] write
-//   CovariancesGrad [6][N] (stored-six-numbers convention) and OpacitiesGrad [N]; the rate is
-//   held constant (Mip-Splatting recomputes it without a gradient).
+//   CovariancesGrad [6][N] (stored-six-numbers convention) and OpacitiesGrad [N]; the rate (the
+//   forward's Rates) is held constant, as Mip-Splatting computes it without a gradient.
+#ifdef FILTER3D_BACKWARD
 #define LOCAL_SIZE_X 64u
+#else
+// 16 invocations of FILTER3D_BATCH Gaussians: 64 per workgroup, as the adjoint, so that past
+// 65,535 workgroups the [6][N] covariances still fit one binding on lavapipe.
+#define LOCAL_SIZE_X 16u
+#endif
 layout(local_size_x = LOCAL_SIZE_X) in;
 #include "common.glsl"
 
@@ -20,73 +29,71 @@ layout(push_constant) uniform Filter3dParams {
     uint n;
     uint cameras;
     float variance_scale;
-    float near_plane;
-    float margin;
 } params;
 
-#ifdef FILTER3D_RATE
-layout(binding = 0) readonly buffer Means { float means[]; };
-layout(binding = 1) readonly buffer Cameras { float cameras[]; };
-layout(binding = 2) writeonly buffer Rates { float rates[]; };
-#else
 layout(binding = 0) readonly buffer Covariances { float covariances[]; };
 layout(binding = 1) readonly buffer Opacities { float opacities[]; };
-layout(binding = 2) readonly buffer Rates { float rates[]; };
 #ifdef FILTER3D_BACKWARD
+layout(binding = 2) readonly buffer Rates { float rates[]; };
 layout(binding = 3) readonly buffer FilteredCovariancesGrad { float d_filtered_covariances[]; };
 layout(binding = 4) readonly buffer FilteredOpacitiesGrad { float d_filtered_opacities[]; };
 layout(binding = 5) writeonly buffer CovariancesGrad { float d_covariances[]; };
 layout(binding = 6) writeonly buffer OpacitiesGrad { float d_opacities[]; };
 #else
+layout(binding = 2) writeonly buffer Rates { float rates[]; };
 layout(binding = 3) writeonly buffer FilteredCovariances { float filtered_covariances[]; };
 layout(binding = 4) writeonly buffer FilteredOpacities { float filtered_opacities[]; };
-#endif
-#endif
+layout(binding = 5) readonly buffer Means { float means[]; };
+layout(binding = 6) readonly buffer Cameras { vec4 cameras[]; };
 
-#ifndef FILTER3D_RATE
-float det3(float xx, float xy, float xz, float yy, float yz, float zz) {
-    return xx * (yy * zz - yz * yz) - xy * (xy * zz - yz * xz) + xz * (xy * yz - yy * xz);
+// Each invocation takes the rates of FILTER3D_BATCH Gaussians (LOCAL_SIZE_X apart), so each
+// camera read from memory serves that many tests (on lavapipe 2.7× the throughput of one
+// Gaussian per invocation, at 10^5 Gaussians and 16 cameras).
+#define FILTER3D_BATCH 4u
+
+void sampling_rates(vec4 p[FILTER3D_BATCH], out float rate[FILTER3D_BATCH]) {
+    // The smallest q = z / max(fx, fy) is the highest rate; infinity stands for none.
+    float none = uintBitsToFloat(0x7f800000u);
+    float seen[FILTER3D_BATCH];
+    float in_front[FILTER3D_BATCH];
+    for (uint j = 0u; j < FILTER3D_BATCH; ++j) {
+        seen[j] = none;
+        in_front[j] = none;
+    }
+    for (uint k = 0u; k < params.cameras; ++k) {
+        uint at = 5u * k;
+        vec4 row_u = cameras[at];
+        vec4 row_v = cameras[at + 1u];
+        vec4 row_q = cameras[at + 2u];
+        vec4 bounds = cameras[at + 3u];
+        float near = cameras[at + 4u].x;
+        for (uint j = 0u; j < FILTER3D_BATCH; ++j) {
+            float q = dot(row_q, p[j]);
+            float u = dot(row_u, p[j]);
+            float v = dot(row_v, p[j]);
+            bool front = q > near;
+            bool inside = front && u >= bounds.x * q && u <= bounds.y * q && v >= bounds.z * q && v <= bounds.w * q;
+            in_front[j] = front ? min(in_front[j], q) : in_front[j];
+            seen[j] = inside ? min(seen[j], q) : seen[j];
+        }
+    }
+    for (uint j = 0u; j < FILTER3D_BATCH; ++j) {
+        float q = seen[j] < none ? seen[j] : in_front[j];
+        rate[j] = q < none ? 1.0 / q : 0.0;
+    }
 }
 #endif
 
-void main() {
-    uint g = linear_invocation_id();
+float det3(float xx, float xy, float xz, float yy, float yz, float zz) {
+    return xx * (yy * zz - yz * yz) - xy * (xy * zz - yz * xz) + xz * (xy * yz - yy * xz);
+}
+
+void filter_gaussian(uint g, float nu) {
     uint n = params.n;
-    if (g >= n) {
-        return;
-    }
-#ifdef FILTER3D_RATE
-    vec3 p = vec3(means[g], means[n + g], means[2u * n + g]);
-    float seen = 0.0;
-    float in_front = 0.0;
-    for (uint k = 0u; k < params.cameras; ++k) {
-        uint at = 18u * k;
-        vec3 c = vec3(dot(vec3(cameras[at], cameras[at + 1u], cameras[at + 2u]), p) + cameras[at + 3u],
-                      dot(vec3(cameras[at + 4u], cameras[at + 5u], cameras[at + 6u]), p) + cameras[at + 7u],
-                      dot(vec3(cameras[at + 8u], cameras[at + 9u], cameras[at + 10u]), p) + cameras[at + 11u]);
-        if (!(c.z > params.near_plane)) {
-            continue;
-        }
-        float fx = cameras[at + 12u];
-        float fy = cameras[at + 13u];
-        float rate = max(fx, fy) / c.z;
-        in_front = max(in_front, rate);
-        float u = fx * c.x / c.z + cameras[at + 14u];
-        float v = fy * c.y / c.z + cameras[at + 15u];
-        float w = cameras[at + 16u];
-        float h = cameras[at + 17u];
-        if (u >= -params.margin * w && u <= (1.0 + params.margin) * w && v >= -params.margin * h
-            && v <= (1.0 + params.margin) * h) {
-            seen = max(seen, rate);
-        }
-    }
-    rates[g] = seen > 0.0 ? seen : in_front;
-#else
     float c6[6];
     for (uint k = 0u; k < 6u; ++k) {
         c6[k] = covariances[k * n + g];
     }
-    float nu = rates[g];
     float v = nu > 0.0 ? params.variance_scale / (nu * nu) : 0.0;
     float det = det3(c6[0], c6[1], c6[2], c6[3], c6[4], c6[5]);
     float det_f = det3(c6[0] + v, c6[1], c6[2], c6[3] + v, c6[4], c6[5] + v);
@@ -120,5 +127,31 @@ void main() {
     }
     filtered_opacities[g] = opacity * comp;
 #endif
+}
+
+void main() {
+    uint n = params.n;
+#ifdef FILTER3D_BACKWARD
+    uint g = linear_invocation_id();
+    if (g < n) {
+        filter_gaussian(g, rates[g]);
+    }
+#else
+    uint first = linear_workgroup_id() * (FILTER3D_BATCH * LOCAL_SIZE_X) + gl_LocalInvocationID.x;
+    vec4 p[FILTER3D_BATCH];
+    for (uint j = 0u; j < FILTER3D_BATCH; ++j) {
+        // Past n: the last Gaussian again, stored nowhere (the host records nothing for n = 0).
+        uint g = min(first + j * LOCAL_SIZE_X, n - 1u);
+        p[j] = vec4(means[g], means[n + g], means[2u * n + g], 1.0);
+    }
+    float nu[FILTER3D_BATCH];
+    sampling_rates(p, nu);
+    for (uint j = 0u; j < FILTER3D_BATCH; ++j) {
+        uint g = first + j * LOCAL_SIZE_X;
+        if (g < n) {
+            rates[g] = nu[j];
+            filter_gaussian(g, nu[j]);
+        }
+    }
 #endif
 }

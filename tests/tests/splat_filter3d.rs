@@ -24,7 +24,10 @@ fn cameras() -> Vec<ProjectCamera> {
         let view = [[c, 0.0, -s, 0.0], [0.0, 1.0, 0.0, 0.0], [s, 0.0, c, distance], [0.0, 0.0, 0.0, 1.0]];
         ProjectCamera::new(view, focal, 0.9 * focal, 32.0, 24.0, 64, 48)
     };
-    vec![at(0.0, 2.0, 60.0), at(0.5, 2.5, 90.0), at(std::f32::consts::PI, -4.0, 60.0)]
+    // The second camera's own near plane cuts through the scene: each camera's is its own.
+    let mut second = at(0.5, 2.5, 90.0);
+    second.near = 2.3;
+    vec![at(0.0, 2.0, 60.0), second, at(std::f32::consts::PI, -4.0, 60.0)]
 }
 
 /// A random covariance of about `scale²`, positive definite, rounded to float32.
@@ -134,8 +137,7 @@ fn check(gpu: &Gpu, filter: &Filter3d, n: usize, seed: u64, stride: usize) {
     );
     let input = FilterGaussians { covariances: &cb, opacities: &ob };
     let [r, fc_v, fo_v, dc_v, do_v] = record_and_read(gpu, [&rates, &fc, &fo, &dc, &dop], |rec| {
-        filter.record_rates(rec, &mb, &table, &rates, n);
-        filter.record(rec, input, &rates, FilterGaussians { covariances: &fc, opacities: &fo }, n);
+        filter.record(rec, &mb, &table, input, &rates, FilterGaussians { covariances: &fc, opacities: &fo }, n);
         let d_out = FilterGaussians { covariances: &gcb, opacities: &gob };
         filter.record_backward(rec, input, &rates, d_out, FilterGaussians { covariances: &dc, opacities: &dop }, n);
     });
@@ -198,6 +200,15 @@ fn zero_passes_through_and_bad_constants_are_refused() {
         assert!(e.contains("variance scale") && e.contains("finite and ≥ 0"), "{bad}: {e}");
     }
     assert!(FilterCameras::new(&gpu, &[]).unwrap_err().to_string().contains("needs the training cameras"));
+    for (k, set) in [(0usize, 0.0f32), (2, -60.0), (1, f32::NAN)] {
+        let mut cams = cameras();
+        cams[k].fy = set;
+        let e = FilterCameras::new(&gpu, &cams).unwrap_err().to_string();
+        assert!(e.contains(&format!("camera {k} has")) && e.contains("must be finite and > 0"), "{e}");
+    }
+    let mut cams = cameras();
+    cams[2].near = f32::INFINITY;
+    assert!(FilterCameras::new(&gpu, &cams).unwrap_err().to_string().contains("camera 2 has"));
     let filter = Filter3d::new(&gpu, 0.0).unwrap();
     let n = 100;
     let (means, cov, opacities) = scene(&mut Rng::new(3), n);
@@ -205,9 +216,8 @@ fn zero_passes_through_and_bad_constants_are_refused() {
     let (mb, cb, ob) = (upload(&gpu, &means, "means"), upload(&gpu, &cov, "cov"), upload(&gpu, &opacities, "op"));
     let (rates, fc, fo) = (alloc(&gpu, n, "rates"), alloc(&gpu, 6 * n, "f_cov"), alloc(&gpu, n, "f_op"));
     let [fc_v, fo_v] = record_and_read(&gpu, [&fc, &fo], |rec| {
-        filter.record_rates(rec, &mb, &table, &rates, n);
         let out = FilterGaussians { covariances: &fc, opacities: &fo };
-        filter.record(rec, FilterGaussians { covariances: &cb, opacities: &ob }, &rates, out, n);
+        filter.record(rec, &mb, &table, FilterGaussians { covariances: &cb, opacities: &ob }, &rates, out, n);
     });
     assert!(fc_v.iter().map(|x| x.to_bits()).eq(cov.iter().map(|x| x.to_bits())), "covariances changed");
     assert!(fo_v.iter().map(|x| x.to_bits()).eq(opacities.iter().map(|x| x.to_bits())), "opacities changed");

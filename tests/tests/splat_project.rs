@@ -2,12 +2,15 @@
 //! functions), the float64 CPU reference (itself checked by central finite differences),
 //! culling of Gaussians behind the camera, straddling the near plane, off the image or with
 //! non-finite inputs, and edge sizes up to more than 65,535 workgroups; in both modes, classic
-//! and antialiased (gsplat's opacity compensation, with its own reference vectors).
+//! and antialiased (gsplat's opacity compensation, with its own reference vectors), the latter
+//! also at Mip-Splatting's dilation `EPS_2D_MIP`.
 
 use engine::kernels::splat::bin::rectangle_tiles_f32;
 use engine::kernels::splat::project::{Geometry, Project, ProjectMode, Projection, ProjectionGrad};
-use engine::kernels::splat::project_cpu::{project_backward_cpu, project_cpu, ProjectedGrad};
-use engine::kernels::splat::ProjectCamera;
+use engine::kernels::splat::project_cpu::{
+    project_backward_cpu, project_backward_cpu_eps, project_cpu, project_cpu_eps, ProjectedGrad,
+};
+use engine::kernels::splat::{ProjectCamera, EPS_2D, EPS_2D_MIP};
 use texavatars_tests::{
     alloc, assert_close, assert_derivative, central_difference, decode, gpu, upload, Gpu, Reference, Rng,
 };
@@ -229,6 +232,7 @@ fn random_grads(rng: &mut Rng, n: usize) -> Grads {
 /// GPU against the float64 CPU reference, Gaussian by Gaussian (every `stride`-th).
 fn check_against_cpu(
     out: &GpuProjection,
+    eps2d: f32,
     camera: &ProjectCamera,
     means: &[f32],
     cov: &[f32],
@@ -239,10 +243,10 @@ fn check_against_cpu(
     let mut visible = 0;
     for i in (0..n).step_by(stride.max(1)).chain(n.checked_sub(1)) {
         let (m, c) = gaussian(means, cov, n, i);
-        let p = project_cpu(m, c, camera);
+        let p = project_cpu_eps(m, c, camera, f64::from(eps2d));
         assert_eq!([out.radii[2 * i], out.radii[2 * i + 1]], p.radius, "radii of Gaussian {i}");
         assert_eq!(out.tiles_touched[i], p.tiles_touched, "tiles touched by Gaussian {i}");
-        let (dm, dc) = project_backward_cpu(m, c, camera, &grads.at(i));
+        let (dm, dc) = project_backward_cpu_eps(m, c, camera, &grads.at(i), f64::from(eps2d));
         let want = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
         let got_dm: Vec<f32> = (0..3).map(|k| out.d_means[k * n + i]).collect();
         let got_dc: Vec<f32> = (0..6).map(|k| out.d_cov[k * n + i]).collect();
@@ -269,15 +273,24 @@ fn check_against_cpu(
     assert!(visible > 0, "no visible Gaussian was checked");
 }
 
-/// In both modes: the classic one (no compensation gradient), the antialiased one with it.
+/// In both modes: the classic one (no compensation gradient), the antialiased one with it, at
+/// both dilations.
 #[test]
 fn cpu_adjoint_matches_central_differences() {
-    for mode in [ProjectMode::Classic, ProjectMode::Antialiased] {
-        cpu_adjoint_matches_central_differences_in(mode);
+    for (mode, eps2d) in MODES {
+        cpu_adjoint_matches_central_differences_in(mode, f64::from(eps2d));
     }
 }
 
-fn cpu_adjoint_matches_central_differences_in(mode: ProjectMode) {
+/// Every projection the splatting uses: classic, gsplat's antialiased, Mip-Splatting's 2D filter.
+const MODES: [(ProjectMode, f32); 3] =
+    [(ProjectMode::Classic, EPS_2D), (ProjectMode::Antialiased, EPS_2D), (ProjectMode::Antialiased, EPS_2D_MIP)];
+
+fn kernel(gpu: &Gpu, (mode, eps2d): (ProjectMode, f32)) -> Project {
+    Project::with_mode(gpu, mode).unwrap().with_eps2d(eps2d).unwrap()
+}
+
+fn cpu_adjoint_matches_central_differences_in(mode: ProjectMode, eps2d: f64) {
     let camera = test_camera();
     let mut rng = Rng::new(11);
     let n = 40;
@@ -288,20 +301,20 @@ fn cpu_adjoint_matches_central_differences_in(mode: ProjectMode) {
     let mut dimmed = 0;
     for i in 0..n {
         let (m, c) = gaussian(&means, &cov, n, i);
-        let p = project_cpu(m, c, &camera);
+        let p = project_cpu_eps(m, c, &camera, eps2d);
         if !p.visible() {
             continue;
         }
         dimmed += usize::from(p.compensation < 0.99);
         let grad = upstream.at(i);
         let objective = |m: [f64; 3], c: [f64; 6]| {
-            let p = project_cpu(m, c, &camera);
+            let p = project_cpu_eps(m, c, &camera, eps2d);
             (0..2).map(|k| p.mean2d[k] * grad.mean2d[k]).sum::<f64>()
                 + (0..3).map(|k| p.conic[k] * grad.conic[k]).sum::<f64>()
                 + p.depth * grad.depth
                 + p.compensation * grad.compensation
         };
-        let (dm, dc) = project_backward_cpu(m, c, &camera, &grad);
+        let (dm, dc) = project_backward_cpu_eps(m, c, &camera, &grad, eps2d);
         let h = 1e-6;
         for (k, &analytic) in dm.iter().enumerate() {
             let fd = central_difference(&m, k, h, |m| objective(*m, c));
@@ -349,7 +362,7 @@ fn check_random(gpu: &Gpu, kernel: &Project, camera: &ProjectCamera, seed: u64, 
     let out = run(gpu, kernel, camera, &means, &cov, upstream);
     assert_eq!(out.depths.len(), n);
     if n > 0 {
-        check_against_cpu(&out, camera, &means, &cov, upstream, stride);
+        check_against_cpu(&out, kernel.eps2d(), camera, &means, &cov, upstream, stride);
     }
 }
 
@@ -357,11 +370,15 @@ fn check_random(gpu: &Gpu, kernel: &Project, camera: &ProjectCamera, seed: u64, 
 fn gpu_matches_cpu_at_edge_sizes() {
     let gpu = gpu();
     let camera = test_camera();
-    for mode in [ProjectMode::Classic, ProjectMode::Antialiased] {
-        let kernel = Project::with_mode(&gpu, mode).unwrap();
+    for mode in MODES {
+        let kernel = kernel(&gpu, mode);
         for (seed, n) in [(1u64, 0usize), (2, 1), (3, 255), (4, 257), (5, 3001)] {
             check_random(&gpu, &kernel, &camera, seed, n, 1);
         }
+    }
+    for bad in [0.0f32, -0.1, f32::NAN, f32::INFINITY] {
+        let e = Project::new(&gpu).unwrap().with_eps2d(bad).unwrap_err().to_string();
+        assert!(e.contains("2D dilation") && e.contains("must be finite and > 0"), "{bad}: {e}");
     }
 }
 
@@ -370,8 +387,8 @@ fn projection_past_65535_workgroups() {
     let gpu = gpu();
     let camera = test_camera();
     let n = 65_536 * engine::kernels::splat::project::PROJECT_WORKGROUP + 77;
-    for mode in [ProjectMode::Classic, ProjectMode::Antialiased] {
-        check_random(&gpu, &Project::with_mode(&gpu, mode).unwrap(), &camera, 99, n, 9973);
+    for mode in MODES {
+        check_random(&gpu, &kernel(&gpu, mode), &camera, 99, n, 9973);
     }
 }
 

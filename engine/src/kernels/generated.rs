@@ -564,17 +564,6 @@ pub static SPLAT_COMPENSATE_BACKWARD: KernelDecl = KernelDecl {
     ],
 };
 
-/// `splat_filter3d_rate`: glsl/splat/filter3d.comp -D FILTER3D_RATE=1; push constants [`Filter3dParams`].
-pub static SPLAT_FILTER3D_RATE: KernelDecl = KernelDecl {
-    name: "splat_filter3d_rate",
-    spirv: include_spirv!("splat_filter3d_rate"),
-    bindings: &[
-        binding("Means", Access::Read),
-        binding("Cameras", Access::Read),
-        binding("Rates", Access::Write),
-    ],
-};
-
 /// `splat_filter3d`: glsl/splat/filter3d.comp -D FILTER3D_FORWARD=1; push constants [`Filter3dParams`].
 pub static SPLAT_FILTER3D: KernelDecl = KernelDecl {
     name: "splat_filter3d",
@@ -582,9 +571,11 @@ pub static SPLAT_FILTER3D: KernelDecl = KernelDecl {
     bindings: &[
         binding("Covariances", Access::Read),
         binding("Opacities", Access::Read),
-        binding("Rates", Access::Read),
+        binding("Rates", Access::Write),
         binding("FilteredCovariances", Access::Write),
         binding("FilteredOpacities", Access::Write),
+        binding("Means", Access::Read),
+        binding("Cameras", Access::Read),
     ],
 };
 
@@ -2535,7 +2526,6 @@ pub static ALL: &[&KernelDecl] = &[
     &SPLAT_PROJECT_ANTIALIASED_BACKWARD,
     &SPLAT_COMPENSATE,
     &SPLAT_COMPENSATE_BACKWARD,
-    &SPLAT_FILTER3D_RATE,
     &SPLAT_FILTER3D,
     &SPLAT_FILTER3D_BACKWARD,
     &SPLAT_BIN_KEYS,
@@ -2731,13 +2721,11 @@ push_constants! {
 }
 
 push_constants! {
-    /// The push constants `Filter3dParams` of splat_filter3d_rate, splat_filter3d, splat_filter3d_backward.
+    /// The push constants `Filter3dParams` of splat_filter3d, splat_filter3d_backward.
     pub struct Filter3dParams {
         pub n: u32,
         pub cameras: u32,
         pub variance_scale: f32,
-        pub near_plane: f32,
-        pub margin: f32,
     }
 }
 

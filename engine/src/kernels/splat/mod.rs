@@ -50,8 +50,12 @@ pub const MAX_ALPHA: f64 = 0.99;
 pub const MIN_ALPHA: f64 = 1.0 / 255.0;
 /// A pixel stops before the Gaussian that would take its transmittance to this or below.
 pub const MIN_TRANSMITTANCE: f64 = 1e-4;
-/// Dilation added to the 2D covariance's diagonal.
+/// Dilation added to the 2D covariance's diagonal (3DGS's, gsplat's `eps2d`).
 pub const EPS_2D: f32 = 0.3;
+/// Mip-Splatting's 2D Mip filter: the dilation it uses instead of [`EPS_2D`] beside its 3D
+/// filter (its `kernel_size`), a variance that approximates a one-pixel box filter. With the 3D
+/// filter's floor of 0.2 training pixels² the smallest footprint is 0.3 px², 3DGS's dilation.
+pub const EPS_2D_MIP: f32 = 0.1;
 
 /// A pinhole camera as the projection sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]

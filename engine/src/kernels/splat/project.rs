@@ -11,7 +11,7 @@
 //!   for culled Gaussians. Deterministic (no atomics).
 //! - [`ProjectMode::Antialiased`] (gsplat's `rasterize_mode="antialiased"`): also writes
 //!   `compensations [N]` = `sqrt(max(0, det S / det(S + ε·I)))` of the undilated 2D covariance
-//!   `S` (ε = [`EPS_2D`]), the factor a caller multiplies each Gaussian's opacity by so that the
+//!   `S` (ε = [`EPS_2D`] unless [`Project::with_eps2d`] says otherwise), the factor a caller multiplies each Gaussian's opacity by so that the
 //!   dilation does not thicken and brighten Gaussians smaller than a pixel; 0 for culled ones.
 //!   Its adjoint also reads `d_compensations [N]`. [`ProjectMode::Classic`] is the projection
 //!   as it always was, bit for bit (its kernels are compiled without the antialiased code).
@@ -114,6 +114,7 @@ pub struct ProjectionGrad<'a> {
 #[derive(Debug)]
 pub struct Project {
     mode: ProjectMode,
+    eps2d: f32,
     forward: Kernel<ProjectParams>,
     backward: Kernel<ProjectParams>,
 }
@@ -130,7 +131,19 @@ impl Project {
             ProjectMode::Classic => (&PROJECT, &PROJECT_BACKWARD),
             ProjectMode::Antialiased => (&PROJECT_ANTIALIASED, &PROJECT_ANTIALIASED_BACKWARD),
         };
-        Ok(Self { mode, forward: Kernel::new(ctx, forward)?, backward: Kernel::new(ctx, backward)? })
+        Ok(Self { mode, eps2d: EPS_2D, forward: Kernel::new(ctx, forward)?, backward: Kernel::new(ctx, backward)? })
+    }
+
+    /// These pipelines dilating by `eps2d` (finite, > 0) instead of [`EPS_2D`], e.g.
+    /// [`super::EPS_2D_MIP`]: a push constant, the same kernels.
+    pub fn with_eps2d(self, eps2d: f32) -> Result<Self> {
+        if !(eps2d.is_finite() && eps2d > 0.0) {
+            return Err(crate::Error::Input {
+                what: "the projection's 2D dilation".into(),
+                problem: format!("{eps2d} must be finite and > 0"),
+            });
+        }
+        Ok(Self { eps2d, ..self })
     }
 
     /// The mode these pipelines project in.
@@ -138,8 +151,13 @@ impl Project {
         self.mode
     }
 
+    /// The dilation `ε` of `Σ2D + ε·I`.
+    pub fn eps2d(&self) -> f32 {
+        self.eps2d
+    }
+
     /// Push constants for `n` Gaussians seen by `camera`.
-    pub fn params(camera: &ProjectCamera, n: usize) -> ProjectParams {
+    pub fn params(&self, camera: &ProjectCamera, n: usize) -> ProjectParams {
         assert!(
             camera.width > 0 && camera.height > 0,
             "image size {}×{} must be positive",
@@ -158,7 +176,7 @@ impl Project {
             cy: camera.cy,
             near_plane: camera.near,
             far_plane: camera.far,
-            eps2d: EPS_2D,
+            eps2d: self.eps2d,
             n: as_u32(n, "Gaussians"),
             width: camera.width,
             height: camera.height,
@@ -192,7 +210,7 @@ impl Project {
         if self.mode == ProjectMode::Antialiased {
             binds.push(bind("Compensations", &out.compensations));
         }
-        rec.dispatch(&self.forward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
+        rec.dispatch(&self.forward, &binds, &self.params(camera, n), groups_for(n, PROJECT_WORKGROUP));
     }
 
     /// Records the adjoint: `d_input`'s `[3][N]` means and `[6][N]` covariances from `grad`,
@@ -238,6 +256,6 @@ impl Project {
             d_covariances,
         ];
         binds.extend(grad.compensations.map(|d| bind("CompensationsGrad", d)));
-        rec.dispatch(&self.backward, &binds, &Self::params(camera, n), groups_for(n, PROJECT_WORKGROUP));
+        rec.dispatch(&self.backward, &binds, &self.params(camera, n), groups_for(n, PROJECT_WORKGROUP));
     }
 }

@@ -119,7 +119,7 @@ struct Forward {
     cov2d: [f64; 3],
 }
 
-fn forward(mean: &[f64; 3], cov6: &[f64; 6], cam: &Camera64) -> Forward {
+fn forward(mean: &[f64; 3], cov6: &[f64; 6], cam: &Camera64, eps2d: f64) -> Forward {
     let r = &cam.rotation;
     let mean_c = [0, 1, 2].map(|i| (0..3).map(|k| r[i][k] * mean[k]).sum::<f64>() + cam.translation[i]);
     let cov_c = mat_mul(&mat_mul(r, &cov_matrix(cov6)), &transpose(r));
@@ -150,7 +150,7 @@ fn forward(mean: &[f64; 3], cov6: &[f64; 6], cam: &Camera64) -> Forward {
         t_clamped: [tx, ty],
         clamped: [cx, cy],
         jacobian,
-        cov2d: [cov2[0][0] + f64::from(EPS_2D), cov2[0][1], cov2[1][1] + f64::from(EPS_2D)],
+        cov2d: [cov2[0][0] + eps2d, cov2[0][1], cov2[1][1] + eps2d],
     }
 }
 
@@ -171,12 +171,17 @@ pub fn tile_rect(mean2d: [f64; 2], radius: [i32; 2], tiles_x: u32, tiles_y: u32)
 
 /// Projects one Gaussian (mean, covariance `(xx, xy, xz, yy, yz, zz)`) through `camera`.
 pub fn project_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera) -> Projected {
+    project_cpu_eps(mean, cov6, camera, f64::from(EPS_2D))
+}
+
+/// [`project_cpu`] with the dilation `Σ2D + eps2d·I`.
+pub fn project_cpu_eps(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera, eps2d: f64) -> Projected {
     let cam = Camera64::new(camera);
     let culled = Projected::default();
     if !mean.iter().chain(cov6.iter()).all(|v| v.is_finite()) {
         return culled;
     }
-    let f = forward(&mean, &cov6, &cam);
+    let f = forward(&mean, &cov6, &cam, eps2d);
     let z = f.mean_c[2];
     if z.is_nan() || z <= f64::from(camera.near) || z >= f64::from(camera.far) {
         return culled;
@@ -201,14 +206,14 @@ pub fn project_cpu(mean: [f64; 3], cov6: [f64; 6], camera: &ProjectCamera) -> Pr
     let radius = radius_f.map(|r| r as i32);
     let (tiles_x, tiles_y) = camera.tiles();
     let (x0, x1, y0, y1) = tile_rect(mean2d, radius, tiles_x, tiles_y);
-    let [s_a, s_b, s_c] = undilated(f.cov2d);
+    let [s_a, s_b, s_c] = undilated(f.cov2d, eps2d);
     let compensation = ((s_a * s_c - s_b * s_b) / det).max(0.0).sqrt();
     Projected { mean2d, conic, depth: z, radius, tiles_touched: (x1 - x0) * (y1 - y0), compensation }
 }
 
 /// The 2D covariance `S` before the dilation `+ ε·I`.
-fn undilated([a, b, c]: [f64; 3]) -> [f64; 3] {
-    [a - f64::from(EPS_2D), b, c - f64::from(EPS_2D)]
+fn undilated([a, b, c]: [f64; 3], eps2d: f64) -> [f64; 3] {
+    [a - eps2d, b, c - eps2d]
 }
 
 /// Adjoint of [`project_cpu`]: `(d_mean, d_cov6)`, zero for a culled Gaussian. `d_cov6`
@@ -220,11 +225,22 @@ pub fn project_backward_cpu(
     camera: &ProjectCamera,
     grad: &ProjectedGrad,
 ) -> ([f64; 3], [f64; 6]) {
-    if !project_cpu(mean, cov6, camera).visible() {
+    project_backward_cpu_eps(mean, cov6, camera, grad, f64::from(EPS_2D))
+}
+
+/// [`project_backward_cpu`] with the dilation `Σ2D + eps2d·I`.
+pub fn project_backward_cpu_eps(
+    mean: [f64; 3],
+    cov6: [f64; 6],
+    camera: &ProjectCamera,
+    grad: &ProjectedGrad,
+    eps2d: f64,
+) -> ([f64; 3], [f64; 6]) {
+    if !project_cpu_eps(mean, cov6, camera, eps2d).visible() {
         return ([0.0; 3], [0.0; 6]);
     }
     let cam = Camera64::new(camera);
-    let f = forward(&mean, &cov6, &cam);
+    let f = forward(&mean, &cov6, &cam, eps2d);
     let [x, y, z] = f.mean_c;
     let [a, b, c] = f.cov2d;
     let det = a * c - b * b;
@@ -240,7 +256,7 @@ pub fn project_backward_cpu(
     }
     // compensation = sqrt(det S / det(S + εI)), with log-derivative ½ tr((S⁻¹ − (S + εI)⁻¹) dS);
     // zero where max(0, ·) clamps (det S ≤ 0).
-    let [s_a, s_b, s_c] = undilated(f.cov2d);
+    let [s_a, s_b, s_c] = undilated(f.cov2d, eps2d);
     let det_s = s_a * s_c - s_b * s_b;
     if det_s > 0.0 && grad.compensation != 0.0 {
         let scale = 0.5 * (det_s / det).sqrt() * grad.compensation;

@@ -113,6 +113,11 @@ impl Splatter {
         Ok(Self { project, compensate: Some(Compensate::new(ctx)?), ..self })
     }
 
+    /// This splatter dilating by `eps2d` (finite, > 0; [`Project::with_eps2d`]).
+    pub fn with_eps2d(self, eps2d: f32) -> Result<Self> {
+        Ok(Self { project: self.project.with_eps2d(eps2d)?, ..self })
+    }
+
     /// Classic or antialiased.
     pub fn mode(&self) -> ProjectMode {
         self.project.mode()

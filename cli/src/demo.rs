@@ -9,9 +9,12 @@
 //!    (`novel_expression`) over every view of each split ([`texavatars::train::eval`]), LPIPS on
 //!    [`LPIPS_VIEWS`] of each when the VGG16 weights are provisioned (a note says why not
 //!    otherwise);
-//! 4. write DIR/comparison.png: rows of ground truth | render | error (|render − truth| × 4,
+//! 4. evaluate the held-out camera at other sizes than the training one
+//!    ([`texavatars::train::eval_scales`], [`STANDARD_SCALES`] as far as the dataset's
+//!    resolution allows: 0.5×, 1× and 2× by default), the table's second part;
+//! 5. write DIR/comparison.png: rows of ground truth | render | error (|render − truth| × 4,
 //!    averaged over channels), up to four views of each held-out split;
-//! 5. print a metrics table with the best constant-colour image's PSNR on the novel views as
+//! 6. print a metrics table with the best constant-colour image's PSNR on the novel views as
 //!    the bar: the demo fails (non-zero exit) unless the novel-view PSNR clears it by
 //!    [`REQUIRED_MARGIN_DB`].
 
@@ -32,6 +35,7 @@ use texavatars::run::{RunEnd, RunOptions, RunSummary};
 use texavatars::synth::{generate, SynthConfig};
 use texavatars::train::eval::{constant_colour_psnr, spread};
 use texavatars::train::eval::{evaluate_run, EvalOptions, EvalReport};
+use texavatars::train::eval_scales::{evaluate_scales, feasible_scales, ScalesOptions, ScalesReport, STANDARD_SCALES};
 use texavatars::train::snapshot::trainer_from_run;
 use texavatars::train::Trainer;
 
@@ -73,6 +77,8 @@ pub struct DemoReport {
     pub novel_expression: Option<EvalReport>,
     /// PSNR of the best constant-colour image over the novel views.
     pub constant_psnr: f64,
+    /// The novel views at other sizes (absent when the dataset allows only the training size).
+    pub novel_view_scales: Option<ScalesReport>,
     /// Wall seconds of the whole demo.
     pub seconds: f64,
 }
@@ -103,6 +109,9 @@ impl DemoReport {
             "{:<34} {:>6} {:>9.2}\n",
             "best constant colour (novel view)", self.novel_view.views, self.constant_psnr
         );
+        if let Some(scales) = &self.novel_view_scales {
+            t += &scales.table();
+        }
         t += &format!(
             "novel-view PSNR is {:.2} dB above the constant colour (required: {REQUIRED_MARGIN_DB} dB); {} iterations, {:.0} ms/it, {:.0} s in all\n",
             self.margin_db(),
@@ -162,11 +171,25 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> texavatars::Result<Option<
         .map(|&(f, c)| ResidentData::target_image(&ds, f, c, opts.downscale))
         .collect::<Result<Vec<_>, _>>()?;
     let constant_psnr = constant_colour_psnr(&targets);
+    let full = ds.cameras.first().map_or((0, 0), |c| (c.width, c.height));
+    let scales = feasible_scales(&STANDARD_SCALES, opts.downscale, full);
+    let novel_view_scales = if scales.len() > 1 {
+        let scales = ScalesOptions { run: run.clone(), data: None, split: "novel_view".into(), max_views: 0, scales };
+        Some(evaluate_scales(ctx, &scales, &mut Bar::new(true))?)
+    } else {
+        None
+    };
     let sheet = comparison_sheet(ctx, &ds, &mut trainer, opts.downscale)?;
     let path = opts.out.join("comparison.png");
     texavatars::write_atomic(&path, &sheet).map_err(|e| texavatars::Error::io(&path, e))?;
-    let report =
-        DemoReport { train: summary, novel_view, novel_expression, constant_psnr, seconds: t0.elapsed().as_secs_f64() };
+    let report = DemoReport {
+        train: summary,
+        novel_view,
+        novel_expression,
+        constant_psnr,
+        novel_view_scales,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
     let json = serde_json::to_string_pretty(&report).map_err(|e| texavatars::Error::json("the demo report", e))?;
     let path = opts.out.join("demo.json");
     texavatars::write_atomic(&path, json.as_bytes()).map_err(|e| texavatars::Error::io(&path, e))?;

@@ -330,6 +330,11 @@ pub struct AblateArgs {
     /// Checkpoint every this many iterations (for resuming a stopped study).
     #[arg(long, default_value_t = 500)]
     checkpoint_every: u32,
+    /// Also evaluate every variant's held-out camera at these multiples of the training size,
+    /// comma-separated (e.g. `0.5,1,2`), as `eval --scales` does: a second table. Each is checked
+    /// against the dataset's resolution before anything trains.
+    #[arg(long, value_delimiter = ',')]
+    scales: Vec<f64>,
 }
 
 pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
@@ -351,6 +356,7 @@ pub fn ablate(a: AblateArgs) -> texavatars::Result<std::process::ExitCode> {
         variants,
         eval_views: a.eval_views,
         lpips_views: a.lpips_views,
+        scales: a.scales,
         checkpoint_every: a.checkpoint_every,
         stop: Some(crate::stop_on_signal()?),
     };

@@ -61,6 +61,28 @@ fn the_study_trains_tables_compares_and_resumes() {
     let after: Vec<Vec<u8>> = keep.iter().map(|f| std::fs::read(out.join(f)).unwrap()).collect();
     assert!(before == after, "a rerun retrained or re-evaluated");
 
+    // At other sizes: a scale past the data's resolution is refused before anything trains; asked
+    // for on the finished study, the runs are kept and the held-out camera is evaluated at each
+    // scale, a second table whose 1× is the first table's novel_view.
+    let refused = dir.join("refused");
+    let o = study(&refused, &["--iterations", "2", "--scales", "0.5,2"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("scale 2: 80×96 exceeds the dataset's 40×48 images"), "{}", stderr(&o));
+    assert!(!refused.exists(), "the refused study wrote {}", refused.display());
+    let o = study(&out, &["--iterations", "2", "--scales", "0.5,1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = String::from_utf8(o.stdout).unwrap();
+    assert!(table.contains("novel_view at other sizes") && table.contains("| 0.5× (20×24) | 1× (40×48) |"), "{table}");
+    assert!(table.contains("| w/o global UV (local-UV resampling) | "), "{table}");
+    let checkpoints = keep[..2].iter().map(|f| std::fs::read(out.join(f)).unwrap());
+    assert!(checkpoints.eq(before[..2].iter().cloned()), "asking for scales retrained");
+    let j = json(&out.join("ablation.json"));
+    let method = &j["variants"][0];
+    let (at_one, novel) = (method["scales"][1]["psnr"]["mean"].as_f64(), method["splits"][1]["psnr"]["mean"].as_f64());
+    assert!((at_one.unwrap() - novel.unwrap()).abs() < 1e-3, "1×: {at_one:?}, novel_view: {novel:?}");
+    assert_eq!(method["scales"][0]["views"], 2);
+    assert!(out.join("no_global_uv/eval_novel_view_scales.json").is_file());
+
     // A longer study resumes each run and evaluates it again.
     let o = study(&out, &["--iterations", "3"]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -21,6 +21,7 @@ fn demo_trains_evaluates_and_reports() {
         "novel expression (held-out frames)",
         "best constant colour",
         "above the constant colour",
+        "novel_view at other sizes",
     ] {
         assert!(stdout.contains(needle), "table lacks {needle:?}: {stdout}");
     }
@@ -35,6 +36,8 @@ fn demo_trains_evaluates_and_reports() {
         "run/trace.json",
         "run/eval_novel_view.json",
         "run/eval_novel_expression.json",
+        "run/eval_novel_view_scales.json",
+        "run/eval_novel_view_x2.png",
     ] {
         assert!(dir.join(file).is_file(), "{file} missing");
     }
@@ -43,6 +46,14 @@ fn demo_trains_evaluates_and_reports() {
     let (novel, constant) =
         (report["novel_view"]["psnr"]["mean"].as_f64().unwrap(), report["constant_psnr"].as_f64().unwrap());
     assert!(novel >= constant + 8.0, "novel view {novel} dB vs constant {constant} dB");
+    // Trained at 1/2 of the 64² data: 0.5×, 1× and 2× (the data's own size); 4× would need
+    // upsampled ground truth. 1× is the plain evaluation's render, so its PSNR is the same.
+    let rows = report["novel_view_scales"]["rows"].as_array().unwrap();
+    let scales: Vec<f64> = rows.iter().map(|r| r["scale"].as_f64().unwrap()).collect();
+    assert_eq!(scales, [0.5, 1.0, 2.0]);
+    assert_eq!(rows[2]["image"], serde_json::json!([64, 64]));
+    let at_one = rows[1]["psnr"]["mean"].as_f64().unwrap();
+    assert!((at_one - novel).abs() < 1e-3, "1×: {at_one} dB, eval: {novel} dB");
     // Ground truth | render | error, 32² each at --size 64, 4 + 4 rows.
     let sheet = image::open(dir.join("comparison.png")).unwrap();
     assert_eq!((sheet.width(), sheet.height()), (3 * 32 + 2 * 4, 8 * 32 + 7 * 4));

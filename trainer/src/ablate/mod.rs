@@ -14,7 +14,10 @@
 //! study's length is kept, a stopped or shorter one resumes from its checkpoint, one of another
 //! configuration is refused naming the differing fields), its `eval_<split>.json` (kept when it
 //! covers the views asked for, redone otherwise), then `DIR/ablation.md` and `DIR/ablation.json`
-//! (LPIPS, SSIM, PSNR, mean ± std over the views) and `DIR/ablation.png` ([`sheet`]). Progress
+//! (LPIPS, SSIM, PSNR, mean ± std over the views) and `DIR/ablation.png` ([`sheet`]). With
+//! `scales` (`ablate --scales 0.5,1,2`), every variant's held-out camera is also evaluated at
+//! those multiples of the training size ([`crate::train::eval_scales`]; each scale checked against
+//! the dataset before anything trains), a second table. Progress
 //! covers the whole study's iterations as one count ([`crate::run::RunReport`]).
 
 mod mouth;
@@ -157,6 +160,8 @@ pub struct AblateOptions {
     pub eval_views: usize,
     /// LPIPS on at most this many of them (`None`: all).
     pub lpips_views: Option<usize>,
+    /// Also evaluate `novel_view` at these multiples of the training size (empty: not).
+    pub scales: Vec<f64>,
     /// `train --checkpoint-every`.
     pub checkpoint_every: u32,
     /// Set by a signal: stop with a checkpoint.
@@ -174,6 +179,23 @@ pub struct VariantResult {
     pub skipped: Option<String>,
     /// Per split in [`SPLITS`] order: `(split, views, LPIPS, SSIM, PSNR)`.
     pub splits: Vec<SplitRow>,
+    /// `novel_view` at each of [`AblateOptions::scales`], in its order (empty: not asked for).
+    pub scales: Vec<ScaleCell>,
+}
+
+/// One variant at one scale.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScaleCell {
+    /// The multiple of the training size.
+    pub scale: f64,
+    /// Image `(width, height)`.
+    pub image: (u32, u32),
+    /// Views evaluated.
+    pub views: usize,
+    /// SSIM.
+    pub ssim: MeanStd,
+    /// PSNR (dB).
+    pub psnr: MeanStd,
 }
 
 /// One split of a variant's row.

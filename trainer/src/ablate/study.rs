@@ -4,11 +4,12 @@ use std::sync::atomic::Ordering;
 
 use engine::Context;
 
-use super::{sheet, AblateOptions, Ablation, SplitRow, Study, StudyEnd, VariantResult, ALL, SPLITS};
+use super::{sheet, AblateOptions, Ablation, ScaleCell, SplitRow, Study, StudyEnd, VariantResult, ALL, SPLITS};
 use crate::model::config::TrainConfig;
 use crate::progress::Progress;
 use crate::run::{run, ResumePolicy, RunDir, RunEnd, RunEvent, RunOptions, RunReport, StudyDir};
 use crate::train::eval::{evaluate_run, EvalOptions, EvalReport};
+use crate::train::eval_scales::{evaluate_scales, scale_downscale, ScalesOptions, ScalesReport};
 
 /// One variant's run reported into the study's count: its iterations start at `offset`.
 struct Offset<'a> {
@@ -90,6 +91,9 @@ fn current(report: &EvalReport, opts: &AblateOptions) -> bool {
 /// each variant's events and what is being evaluated to `report`.
 pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -> crate::Result<StudyEnd> {
     opts.method.check()?;
+    if !opts.scales.is_empty() {
+        check_scales(opts)?;
+    }
     let study_dir = StudyDir::new(&opts.out);
     // The method first, then each asked-for removal once, in the table's order.
     let variants: Vec<Ablation> =
@@ -115,6 +119,7 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -
                     for split in SPLITS {
                         // Stale: evaluated on the run before these iterations.
                         let _ = std::fs::remove_file(dir.eval_report(split));
+                        let _ = std::fs::remove_file(dir.scales_report(split));
                     }
                 }
             }
@@ -153,7 +158,15 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -
                 psnr: report.psnr,
             });
         }
-        results.push(VariantResult { variant: v.id().into(), label: v.label().into(), skipped: None, splits });
+        let scales = if opts.scales.is_empty() {
+            Vec::new()
+        } else {
+            if stopped() {
+                return Ok(StudyEnd::Stopped);
+            }
+            variant_scales(ctx, opts, dir, &mut Named(&mut *report, format!("{} novel_view scales", v.id())))?
+        };
+        results.push(VariantResult { variant: v.id().into(), label: v.label().into(), skipped: None, splits, scales });
     }
     for (v, cfg) in &planned {
         if let Err(why) = cfg {
@@ -162,6 +175,7 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -
                 label: v.label().into(),
                 skipped: Some((*why).into()),
                 splits: Vec::new(),
+                scales: Vec::new(),
             });
         }
     }
@@ -188,4 +202,51 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -
             .as_bytes(),
     )?;
     Ok(StudyEnd::Finished(Box::new(study)))
+}
+
+/// Every asked-for scale against the dataset's resolution, before anything trains.
+fn check_scales(opts: &AblateOptions) -> crate::Result<()> {
+    let ds = crate::dataset::load(&opts.data)?;
+    let full = ds.cameras.first().map(|c| (c.width, c.height)).ok_or_else(|| crate::Error::input("no cameras"))?;
+    for &s in &opts.scales {
+        scale_downscale(s, opts.method.downscale, full)?;
+    }
+    Ok(())
+}
+
+/// A variant's `novel_view` at the study's scales: its kept `eval_novel_view_scales.json` when
+/// that has the same scales and views, else evaluated again.
+fn variant_scales(
+    ctx: &Context,
+    opts: &AblateOptions,
+    dir: &RunDir,
+    progress: &mut dyn Progress,
+) -> crate::Result<Vec<ScaleCell>> {
+    let split = "novel_view";
+    let kept = std::fs::read_to_string(dir.scales_report(split))
+        .ok()
+        .and_then(|text| serde_json::from_str::<ScalesReport>(&text).ok())
+        .filter(|r| {
+            let views = if opts.eval_views == 0 { r.split_views } else { opts.eval_views.min(r.split_views) };
+            r.views == views && r.rows.iter().map(|row| row.scale).eq(opts.scales.iter().copied())
+        });
+    let report = match kept {
+        Some(r) => r,
+        None => evaluate_scales(
+            ctx,
+            &ScalesOptions {
+                run: dir.root().to_path_buf(),
+                data: Some(opts.data.clone()),
+                split: split.into(),
+                max_views: opts.eval_views,
+                scales: opts.scales.clone(),
+            },
+            progress,
+        )?,
+    };
+    Ok(report
+        .rows
+        .iter()
+        .map(|r| ScaleCell { scale: r.scale, image: r.image, views: r.per_view.len(), ssim: r.ssim, psnr: r.psnr })
+        .collect())
 }

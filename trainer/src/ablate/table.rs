@@ -40,5 +40,33 @@ pub fn markdown(study: &Study) -> String {
         views.join(" and "),
         study.sheet.columns.join(" | ")
     );
+    t += &scales_markdown(study);
+    t
+}
+
+/// The second table, when the study was evaluated at other sizes: `novel_view` PSNR ↑ / SSIM ↑ per
+/// scale of the training size.
+fn scales_markdown(study: &Study) -> String {
+    let Some(first) = study.variants.iter().find(|v| !v.scales.is_empty()) else {
+        return String::new();
+    };
+    let mut t = String::from("\nnovel_view at other sizes than the training one (PSNR ↑ / SSIM ↑):\n\n| variant |");
+    let mut rule = String::from("|---|");
+    for c in &first.scales {
+        t += &format!(" {}× ({}×{}) |", c.scale, c.image.0, c.image.1);
+        rule += "---:|";
+    }
+    t += &format!("\n{rule}\n");
+    for v in study.variants.iter().filter(|v| v.skipped.is_none()) {
+        t += &format!("| {} |", v.label);
+        for c in &v.scales {
+            t += &format!(" {} / {} |", MeanStd::cell(Some(c.psnr), 2), MeanStd::cell(Some(c.ssim), 4));
+        }
+        t += "\n";
+    }
+    t += &format!(
+        "\nEach against the dataset's images box-filtered to that size, over {} views.\n",
+        first.scales.first().map_or(0, |c| c.views)
+    );
     t
 }

@@ -75,6 +75,8 @@ pub struct ScalesReport {
     pub training_downscale: u32,
     /// Views evaluated per scale.
     pub views: usize,
+    /// Views in the split (`views` is all of them or a spread of `max_views`).
+    pub split_views: usize,
     /// One row per scale, in the order asked.
     pub rows: Vec<ScaleRow>,
 }
@@ -99,6 +101,16 @@ impl ScalesReport {
         }
         t
     }
+}
+
+/// The scales the demo and `ablate --scales` default to: half, the training size, twice and four
+/// times, as far as the dataset's resolution allows ([`scale_downscale`]).
+pub const STANDARD_SCALES: [f64; 4] = [0.5, 1.0, 2.0, 4.0];
+
+/// Those of `scales` that a run trained at downscale `training` of `dataset_size` images can be
+/// evaluated at.
+pub fn feasible_scales(scales: &[f64], training: u32, dataset_size: (u32, u32)) -> Vec<f64> {
+    scales.iter().copied().filter(|&s| scale_downscale(s, training, dataset_size).is_ok()).collect()
 }
 
 /// The downscale of the dataset's images that scale `scale` of training downscale `training` is,
@@ -144,7 +156,9 @@ pub fn evaluate_scales(
     // Every scale checked before anything renders.
     let downscales =
         opts.scales.iter().map(|&s| scale_downscale(s, training, full)).collect::<crate::Result<Vec<u32>>>()?;
-    let views = spread(split_views(&ds, &opts.split)?, if opts.max_views == 0 { usize::MAX } else { opts.max_views });
+    let all = split_views(&ds, &opts.split)?;
+    let split_len = all.len();
+    let views = spread(all, if opts.max_views == 0 { usize::MAX } else { opts.max_views });
     let iteration = file.iteration;
     let avatar = Avatar::from_file(ctx, file)?;
     progress.start((views.len() * downscales.len()) as u64);
@@ -196,8 +210,14 @@ pub fn evaluate_scales(
         let of = |k: fn(&(u32, String, f64, f64)) -> f64| MeanStd::of(&per_view.iter().map(k).collect::<Vec<f64>>());
         rows.push(ScaleRow { scale, downscale: d, image: size, psnr: of(|v| v.2), ssim: of(|v| v.3), per_view });
     }
-    let report =
-        ScalesReport { split: opts.split.clone(), iteration, training_downscale: training, views: views.len(), rows };
+    let report = ScalesReport {
+        split: opts.split.clone(),
+        iteration,
+        training_downscale: training,
+        views: views.len(),
+        split_views: split_len,
+        rows,
+    };
     let out = report_path(&opts.run, &opts.split);
     let json = serde_json::to_string_pretty(&report).map_err(|e| crate::Error::json(out.display(), e))?;
     crate::write_atomic(&out, json.as_bytes()).map_err(|e| crate::Error::io(&out, e))?;

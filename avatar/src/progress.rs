@@ -10,6 +10,9 @@ pub trait Progress {
     fn stage(&mut self, _what: &str) {}
     /// `steps` more steps are done.
     fn advance(&mut self, _steps: u64) {}
+    /// Something the user should know that is not an error (e.g. a damaged checkpoint was
+    /// passed over for the one before it).
+    fn note(&mut self, _text: &str) {}
 }
 
 /// Reports nowhere.

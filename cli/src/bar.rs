@@ -38,6 +38,10 @@ impl Progress for Bar {
         self.0.set_message(what.to_string());
     }
 
+    fn note(&mut self, text: &str) {
+        self.0.suspend(|| eprintln!("warning: {text}"));
+    }
+
     fn advance(&mut self, steps: u64) {
         self.0.inc(steps);
     }

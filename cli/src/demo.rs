@@ -162,7 +162,7 @@ pub fn run_demo(ctx: &Context, opts: &DemoOptions) -> texavatars::Result<Option<
         )
     };
     let novel_view = eval("novel_view")?;
-    let (ds, mut trainer, _) = trainer_from_run(ctx, &run, None)?;
+    let (ds, mut trainer, _) = trainer_from_run(ctx, &run, None, &mut Bar::new(true))?;
     let novel_expression =
         if ds.views(&ds.splits.novel_expression).is_empty() { None } else { Some(eval("novel_expression")?) };
     let targets = ds

@@ -36,7 +36,7 @@ pub struct ExportArgs {
 
 pub fn export(a: &ExportArgs) -> texavatars::Result<()> {
     if let Some(out) = &a.avatar {
-        let s = texavatars::export::avatar::export_avatar(&a.run, a.data.as_deref(), out)?;
+        let s = texavatars::export::avatar::export_avatar(&a.run, a.data.as_deref(), out, &mut Bar::new(true))?;
         eprintln!(
             "wrote the avatar of iteration {} ({} decoder parameters, {:.1} MiB) to {}",
             s.iteration,
@@ -58,7 +58,7 @@ pub fn export(a: &ExportArgs) -> texavatars::Result<()> {
         camera: a.camera.clone(),
         out: out.clone(),
     };
-    let s = texavatars::export::frame::export_frame(&ctx, &opts)?;
+    let s = texavatars::export::frame::export_frame(&ctx, &opts, &mut Bar::new(true))?;
     eprintln!(
         "wrote {} Gaussians of frame {} (iteration {}, colours seen from camera {}) to {} ({:.0} ms decoding, {:.0} ms writing)",
         s.gaussians, frame, s.iteration, s.camera, out.display(), 1e3 * s.compute_seconds, 1e3 * s.write_seconds

@@ -57,7 +57,8 @@ fn the_runtime_renders_what_the_trainer_renders() {
     let (run, path) = exported();
     let gpu = texavatars_tests::gpu();
     let before_trainer = gpu.allocated_bytes();
-    let (ds, mut t, checkpoint) = texavatars::train::snapshot::trainer_from_run(&gpu, run, None).unwrap();
+    let (ds, mut t, checkpoint) =
+        texavatars::train::snapshot::trainer_from_run(&gpu, run, None, &mut texavatars::progress::Silent).unwrap();
     let trainer_bytes = gpu.allocated_bytes() - before_trainer;
 
     // The file holds the checkpoint's parameters and the dataset's template exactly.
@@ -94,7 +95,8 @@ fn an_ablation_avatar_renders_what_its_trainer_renders() {
     let config = r#"{"sampling": "local_uv", "deformation": "scaled_rotation", "emotion_code": false}"#;
     let (_, run, file) = trained_with("ablation-avatar", config);
     let gpu = texavatars_tests::gpu();
-    let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
+    let (ds, mut t, _) =
+        texavatars::train::snapshot::trainer_from_run(&gpu, &run, None, &mut texavatars::progress::Silent).unwrap();
     let avatar = Avatar::load(&gpu, &file).unwrap();
     assert_eq!(
         avatar.file().config.switches(),
@@ -135,7 +137,8 @@ fn renders_as_trainer_with(mode: &str, antialias: avatar::model::Antialias) {
     let (dir, run, file) =
         trained_with(&format!("antialiased-avatar-{mode}"), &format!(r#"{{"antialias": "{mode}"}}"#));
     let gpu = texavatars_tests::gpu();
-    let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
+    let (ds, mut t, _) =
+        texavatars::train::snapshot::trainer_from_run(&gpu, &run, None, &mut texavatars::progress::Silent).unwrap();
     let avatar = Avatar::load(&gpu, &file).unwrap();
     let switches = avatar.file().config.switches();
     assert!(switches.ends_with(&format!("emotion_code = true, antialias = {mode}")), "{switches}");

@@ -86,7 +86,8 @@ fn export_and_eval_a_trained_run() {
     // Independently on the CPU: render the first view, PSNR from an f64 MSE and the engine's
     // CPU SSIM reference against the dataset's image.
     let gpu = texavatars_tests::gpu();
-    let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, &run, None).unwrap();
+    let (ds, mut t, _) =
+        texavatars::train::snapshot::trainer_from_run(&gpu, &run, None, &mut texavatars::progress::Silent).unwrap();
     let v0 = &report["per_view"][0];
     let f = ds.frames.iter().position(|f| u64::from(f.timestep) == v0["timestep"].as_u64().unwrap()).unwrap();
     let c = ds.cameras.iter().position(|c| c.id == v0["camera"].as_str().unwrap()).unwrap();

@@ -55,7 +55,8 @@ fn renders_the_chosen_frames_and_cameras() {
 
     // The same view rendered in-process: the PNG holds exactly its 8-bit pixels.
     let gpu = texavatars_tests::gpu();
-    let (ds, mut t, _) = texavatars::train::snapshot::trainer_from_run(&gpu, run, None).unwrap();
+    let (ds, mut t, _) =
+        texavatars::train::snapshot::trainer_from_run(&gpu, run, None, &mut texavatars::progress::Silent).unwrap();
     let (f, c) = (ds.frame_index(1).unwrap(), ds.camera_index("cam03").unwrap());
     let (w, h) = t.data.size;
     let expected = texavatars::model::views::rgb8_from_planar(&t.render(&gpu, f, c).unwrap(), w as usize, h as usize);

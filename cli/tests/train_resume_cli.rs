@@ -79,6 +79,20 @@ fn checkpoint_resume_and_fallback_through_the_cli() {
         "rows after the checkpoint used are run again, not duplicated"
     );
 
+    // Evaluating a run whose newest checkpoint is damaged uses the one before, and says so
+    // (through the library's progress note, which the command line prints).
+    flip_byte(&ckpt, 40);
+    let out = texavatars(&["eval", "--run", r, "--max-views", "1", "--lpips-views", "0"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: ") && stderr.contains(&format!("{}: corrupt checkpoint", ckpt.display())),
+        "{stderr}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("eval_novel_view.json")).unwrap()).unwrap();
+    assert_eq!(report["iteration"], 4, "the previous checkpoint's iteration");
+
     // Both damaged (a truncation and a flipped byte): refused, nothing resumed.
     let bytes = std::fs::read(&ckpt).unwrap();
     std::fs::write(&ckpt, &bytes[..bytes.len() / 2]).unwrap();

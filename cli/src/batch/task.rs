@@ -147,6 +147,10 @@ impl Progress for JobBar<'_> {
     fn advance(&mut self, steps: u64) {
         self.0.advance(steps);
     }
+
+    fn note(&mut self, text: &str) {
+        self.0.note(&format!("{}: {text}", self.1));
+    }
 }
 
 impl RunReport for JobBar<'_> {

@@ -21,6 +21,7 @@ use super::Ablation;
 use crate::dataset::{encode_png, LoadOptions};
 use crate::model::resident::ResidentData;
 use crate::model::views::rgb8_from_planar;
+use crate::progress::Progress;
 use crate::train::eval::{report_path, EvalReport};
 use crate::train::snapshot::trainer_from_run;
 
@@ -92,7 +93,13 @@ fn disagreement(renders: &[Vec<Vec<f32>>], v: usize, pixels: usize) -> Vec<f64> 
 }
 
 /// Writes the sheet for the trained `runs` (the method first) on `data` to `out`.
-pub fn write_sheet(ctx: &Context, data: &Path, runs: &[(Ablation, PathBuf)], out: &Path) -> crate::Result<SheetInfo> {
+pub fn write_sheet(
+    ctx: &Context,
+    data: &Path,
+    runs: &[(Ablation, PathBuf)],
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> crate::Result<SheetInfo> {
     let ds = crate::dataset::load_with(data, &LoadOptions { keep_images: false, threads: 0 })?;
     let views = chosen_views(&runs[0].1)?;
     let indices: Vec<(usize, usize)> =
@@ -102,7 +109,7 @@ pub fn write_sheet(ctx: &Context, data: &Path, runs: &[(Ablation, PathBuf)], out
     let mut size = (0, 0);
     let mut downscale = 1;
     for (_, run) in runs {
-        let (_, mut t, _) = trainer_from_run(ctx, run, Some(data))?;
+        let (_, mut t, _) = trainer_from_run(ctx, run, Some(data), progress)?;
         size = (t.data.size.0 as usize, t.data.size.1 as usize);
         downscale = t.cfg.downscale;
         renders.push(indices.iter().map(|&(f, c)| t.render(ctx, f, c)).collect::<crate::Result<_>>()?);

@@ -31,6 +31,10 @@ impl Progress for Offset<'_> {
     fn advance(&mut self, steps: u64) {
         self.study.advance(steps);
     }
+
+    fn note(&mut self, text: &str) {
+        self.study.note(text);
+    }
 }
 
 impl RunReport for Offset<'_> {
@@ -45,6 +49,10 @@ struct Named<'a>(&'a mut dyn RunReport, String);
 impl Progress for Named<'_> {
     fn stage(&mut self, what: &str) {
         self.0.stage(&format!("{}: {what}", self.1));
+    }
+
+    fn note(&mut self, text: &str) {
+        self.0.note(&format!("{}: {text}", self.1));
     }
 }
 
@@ -183,7 +191,7 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -
     report.stage("comparison sheet");
     let sheet_runs: Vec<(Ablation, std::path::PathBuf)> =
         runs.iter().map(|(v, dir)| (*v, dir.root().to_path_buf())).collect();
-    let sheet = sheet::write_sheet(ctx, &opts.data, &sheet_runs, &study_dir.sheet())?;
+    let sheet = sheet::write_sheet(ctx, &opts.data, &sheet_runs, &study_dir.sheet(), &mut *report)?;
     let study = Study {
         data: opts.data.display().to_string(),
         iterations: opts.method.iterations,

@@ -13,6 +13,7 @@ use avatar::file::{stack_spec, AvatarFile};
 
 use crate::dataset::{load_with, Dataset, LoadOptions};
 use crate::model::TrainConfig;
+use crate::progress::Progress;
 use crate::train::snapshot::{check_checkpoint_data, checkpoint_config, checkpoint_data_dir, read_run_checkpoint};
 
 /// What was written.
@@ -28,13 +29,17 @@ pub struct AvatarExportSummary {
 
 /// The avatar file of run directory `run`, whose dataset is `data` (default: the one the
 /// checkpoint names).
-pub fn avatar_of_run(run: &Path, data: Option<&Path>) -> crate::Result<AvatarFile> {
-    Ok(avatar_and_dataset_of_run(run, data)?.0)
+pub fn avatar_of_run(run: &Path, data: Option<&Path>, progress: &mut dyn Progress) -> crate::Result<AvatarFile> {
+    Ok(avatar_and_dataset_of_run(run, data, progress)?.0)
 }
 
 /// [`avatar_of_run`], with the dataset (loaded without its images).
-pub fn avatar_and_dataset_of_run(run: &Path, data: Option<&Path>) -> crate::Result<(AvatarFile, Dataset)> {
-    let (c, path) = read_run_checkpoint(run)?;
+pub fn avatar_and_dataset_of_run(
+    run: &Path,
+    data: Option<&Path>,
+    progress: &mut dyn Progress,
+) -> crate::Result<(AvatarFile, Dataset)> {
+    let (c, path) = read_run_checkpoint(run, progress)?;
     let cfg = checkpoint_config(&c, &path)?;
     let dir: PathBuf = match data {
         Some(d) => d.to_path_buf(),
@@ -72,8 +77,13 @@ pub fn avatar_file(cfg: &TrainConfig, ds: &Dataset, params: Vec<f32>, iteration:
 }
 
 /// Writes the avatar file of `run` to `out` (atomically).
-pub fn export_avatar(run: &Path, data: Option<&Path>, out: &Path) -> crate::Result<AvatarExportSummary> {
-    let file = avatar_of_run(run, data)?;
+pub fn export_avatar(
+    run: &Path,
+    data: Option<&Path>,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> crate::Result<AvatarExportSummary> {
+    let file = avatar_of_run(run, data, progress)?;
     file.write(out)?;
     let bytes = std::fs::metadata(out).map_err(|e| crate::Error::io(out, e))?.len();
     Ok(AvatarExportSummary { parameters: file.params.len(), iteration: file.iteration, bytes })

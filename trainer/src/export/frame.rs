@@ -16,6 +16,7 @@ use engine::Context;
 
 use super::ply::{write_3dgs_ply, Gaussians3d};
 use crate::dataset::Dataset;
+use crate::progress::Progress;
 use crate::train::snapshot::trainer_from_run;
 use crate::train::Trainer;
 
@@ -82,8 +83,8 @@ pub fn frame_gaussians(ctx: &Context, t: &Trainer, f: usize, c: usize) -> crate:
 }
 
 /// Exports (see the module docs).
-pub fn export_frame(ctx: &Context, opts: &ExportOptions) -> crate::Result<ExportSummary> {
-    let (ds, trainer, _) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
+pub fn export_frame(ctx: &Context, opts: &ExportOptions, progress: &mut dyn Progress) -> crate::Result<ExportSummary> {
+    let (ds, trainer, _) = trainer_from_run(ctx, &opts.run, opts.data.as_deref(), progress)?;
     let (f, c) = frame_and_camera(&ds, opts.frame, opts.camera.as_deref())?;
     let t0 = Instant::now();
     let g = frame_gaussians(ctx, &trainer, f, c)?;

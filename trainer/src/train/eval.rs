@@ -168,7 +168,7 @@ pub fn split_views(ds: &Dataset, name: &str) -> crate::Result<Vec<(usize, usize)
 /// Evaluates (see the module docs) and writes `RUN/eval_<split>.json`.
 pub fn evaluate_run(ctx: &Context, opts: &EvalOptions, progress: &mut dyn Progress) -> crate::Result<EvalReport> {
     check_split(&opts.split)?;
-    let (ds, mut trainer, path) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
+    let (ds, mut trainer, path) = trainer_from_run(ctx, &opts.run, opts.data.as_deref(), progress)?;
     let all = split_views(&ds, &opts.split)?;
     let max = if opts.max_views == 0 { all.len() } else { opts.max_views };
     let split_views = all.len();

@@ -150,7 +150,7 @@ pub fn evaluate_scales(
     if opts.scales.is_empty() {
         return Err(crate::Error::input("no scales to evaluate at"));
     }
-    let (file, ds) = crate::export::avatar::avatar_and_dataset_of_run(&opts.run, opts.data.as_deref())?;
+    let (file, ds) = crate::export::avatar::avatar_and_dataset_of_run(&opts.run, opts.data.as_deref(), progress)?;
     let full = ds.cameras.first().map(|c| (c.width, c.height)).ok_or_else(|| crate::Error::input("no cameras"))?;
     let training = file.downscale;
     // Every scale checked before anything renders.

@@ -368,7 +368,7 @@ pub fn profile(ctx: &Context, opts: &ProfileOptions, progress: &mut dyn Progress
         return Err(crate::Error::input("--iterations must be at least 1"));
     }
     let mut trainer = match &opts.source {
-        ProfileSource::Run(run) => super::snapshot::trainer_from_run(ctx, run, None)?.1,
+        ProfileSource::Run(run) => super::snapshot::trainer_from_run(ctx, run, None, progress)?.1,
         // As `train` loads it: checked, no pixels kept (targets are decoded for the upload or the stream).
         ProfileSource::Data(dir, cfg) => Trainer::new(
             ctx,

@@ -142,7 +142,7 @@ pub fn render_run(ctx: &Context, opts: &RenderOptions, progress: &mut dyn Progre
     }
     // The cheap checks first: a typo in --frames should not wait for the dataset to load.
     let ranges = opts.frames.as_deref().map(parse_timesteps).transpose()?;
-    let (ds, mut trainer, _) = trainer_from_run(ctx, &opts.run, opts.data.as_deref())?;
+    let (ds, mut trainer, _) = trainer_from_run(ctx, &opts.run, opts.data.as_deref(), progress)?;
     let mut mode = None;
     let driver = match &opts.drive {
         Some(dir) => {

@@ -20,6 +20,7 @@ use super::trainer::Trainer;
 use crate::checkpoint::{ArrayData, Checkpoint};
 use crate::dataset::Dataset;
 use crate::model::config::TrainConfig;
+use crate::progress::Progress;
 
 pub use crate::run::dir::CHECKPOINT_FILE;
 
@@ -207,20 +208,25 @@ pub fn checkpoint_data_dir(c: &Checkpoint) -> Option<PathBuf> {
     c.meta.get("dataset")?.get("dir")?.as_str().map(PathBuf::from)
 }
 
-/// Reads `RUN/checkpoint.bin` (falling back to its `.prev` with a note on stderr, as
-/// [`crate::checkpoint::read_latest`] does).
-pub fn read_run_checkpoint(run: &Path) -> crate::Result<(Checkpoint, PathBuf)> {
+/// Reads `RUN/checkpoint.bin` (falling back to its `.prev`, as [`crate::checkpoint::read_latest`]
+/// does, with a [`Progress::note`] saying why).
+pub fn read_run_checkpoint(run: &Path, progress: &mut dyn Progress) -> crate::Result<(Checkpoint, PathBuf)> {
     let (c, used, note) = crate::run::resume::latest_checkpoint(&crate::run::RunDir::new(run))?;
     if let Some(note) = note {
-        eprintln!("warning: {note}");
+        progress.note(&note);
     }
     Ok((c, used))
 }
 
 /// A trainer in the state of the run directory's checkpoint, on the checkpoint's data (or
 /// `data` when given), with that dataset.
-pub fn trainer_from_run(ctx: &Context, run: &Path, data: Option<&Path>) -> crate::Result<(Dataset, Trainer, PathBuf)> {
-    let (c, path) = read_run_checkpoint(run)?;
+pub fn trainer_from_run(
+    ctx: &Context,
+    run: &Path,
+    data: Option<&Path>,
+    progress: &mut dyn Progress,
+) -> crate::Result<(Dataset, Trainer, PathBuf)> {
+    let (c, path) = read_run_checkpoint(run, progress)?;
     let dir = match data {
         Some(d) => d.to_path_buf(),
         None => checkpoint_data_dir(&c).ok_or_else(|| {

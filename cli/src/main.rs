@@ -427,7 +427,7 @@ fn demo(a: &DemoArgs) -> texavatars::Result<std::process::ExitCode> {
     };
     println!("{}", report.table());
     let run = texavatars::run::RunDir::new(a.out.join("run"));
-    let files = [
+    let mut files = vec![
         run.loss_curve(),
         run.final_render(),
         run.profile_table(),
@@ -435,6 +435,9 @@ fn demo(a: &DemoArgs) -> texavatars::Result<std::process::ExitCode> {
         run.summary(),
         run.eval_report("novel_view"),
     ];
+    if report.novel_view_scales.is_some() {
+        files.push(run.scales_report("novel_view"));
+    }
     let names: Vec<String> =
         files.iter().filter_map(|f| f.file_name()).map(|n| n.to_string_lossy().into_owned()).collect();
     println!(

@@ -446,3 +446,50 @@ fn perceptual_reproduces_its_reference_file_through_the_cli() {
     expect_failure(&small, "perceptual", false, "at least 128×128");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The projection's dilation is a parameter: gsplat's `eps2d` metadata at Mip-Splatting's 0.1
+/// projects as the float64 CPU reference does at 0.1 (not at the default 0.3); a non-positive one
+/// is refused naming it.
+#[test]
+fn projection_takes_the_dilation_from_its_metadata() {
+    use engine::kernels::splat::project_cpu::project_cpu_eps;
+    use engine::kernels::splat::ProjectCamera;
+    let dir = scratch_dir("eps2d");
+    let bytes = std::fs::read(reference("projection")).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = meta.metadata().clone().unwrap();
+    let tensor = |name: &str| decode::<f32>(st.tensor(name).unwrap().data());
+    let (means, cov6, view, k) = (tensor("means"), tensor("cov6"), tensor("viewmat"), tensor("K"));
+    let mut m = [[0.0f32; 4]; 4];
+    for (i, row) in m.iter_mut().enumerate() {
+        row.copy_from_slice(&view[4 * i..4 * i + 4]);
+    }
+    let size = |key: &str| -> u32 { meta[key].parse().unwrap() };
+    let camera = ProjectCamera::new(m, k[0], k[4], k[2], k[5], size("width"), size("height"));
+    let input = with_metadata(&dir, "projection", "eps2d", Some("0.1"));
+    let read = run_ok(&dir, "projection", &input, &[]);
+    // `radii` is int32, read here as float32 bits: only whether it is zero (culled) is used.
+    let (conics, radii) = (read("conics").1, read("radii").1);
+    let mut differs = 0;
+    for i in 0..means.len() / 3 {
+        let (mean, cov) =
+            ([0, 1, 2].map(|c| f64::from(means[3 * i + c])), [0, 1, 2, 3, 4, 5].map(|c| f64::from(cov6[6 * i + c])));
+        let p = project_cpu_eps(mean, cov, &camera, 0.1);
+        if !p.visible() || radii[2 * i] == 0.0 {
+            continue;
+        }
+        let want = p.conic.map(|x| x as f32);
+        assert_close(&format!("conic {i} at eps2d 0.1"), &conics[3 * i..3 * i + 3], &want, 1e-5, 1e-4);
+        let classic = project_cpu_eps(mean, cov, &camera, 0.3).conic;
+        differs += usize::from((classic[0] - p.conic[0]).abs() > 1e-3 * p.conic[0].abs());
+    }
+    assert!(differs > 10, "only {differs} conics change with the dilation: the check would not see it ignored");
+    expect_failure(
+        &with_metadata(&dir, "projection", "eps2d", Some("-0.1")),
+        "projection",
+        false,
+        "-0.1 must be finite and > 0",
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -53,13 +53,6 @@ fn camera(s: &Session<'_>) -> Result<ProjectCamera, RunnerError> {
             reason: format!("must be a pinhole [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got {k:?}"),
         });
     }
-    let eps2d = s.input.param("eps2d", Some(f64::from(EPS_2D)))?;
-    if (eps2d - f64::from(EPS_2D)).abs() > 1e-6 {
-        return Err(RunnerError::BadParam {
-            name: "eps2d".into(),
-            reason: format!("{eps2d} is not supported; the kernel is built for {EPS_2D}"),
-        });
-    }
     let mut m = [[0.0f32; 4]; 4];
     for (i, row) in m.iter_mut().enumerate() {
         row.copy_from_slice(&view[4 * i..4 * i + 4]);
@@ -87,7 +80,12 @@ fn run_projection(s: &Session<'_>) -> Result<Outputs, RunnerError> {
     } else {
         (Vec::new(), Vec::new(), Vec::new())
     };
-    let kernel = Project::new(s.ctx)?;
+    // The dilation is a push constant: gsplat's eps2d (default 0.3), e.g. Mip-Splatting's 0.1.
+    let eps2d = s.input.param("eps2d", Some(f64::from(EPS_2D)))?;
+    if !(eps2d.is_finite() && eps2d > 0.0) {
+        return Err(RunnerError::BadParam { name: "eps2d".into(), reason: format!("{eps2d} must be finite and > 0") });
+    }
+    let kernel = Project::new(s.ctx)?.with_eps2d(eps2d as f32)?;
     let (means_b, cov_b) = (upload(s.ctx, &planar(&means, 3), "means")?, upload(s.ctx, &planar(&cov6, 6), "cov6")?);
     let (d2_b, dd_b, dc_b) =
         (upload(s.ctx, &d2, "d_means2d")?, upload(s.ctx, &dd, "d_depths")?, upload(s.ctx, &dc, "d_conics")?);

@@ -214,7 +214,8 @@ pub fn ablate(ctx: &Context, opts: &AblateOptions, report: &mut dyn RunReport) -
 
 /// Every asked-for scale against the dataset's resolution, before anything trains.
 fn check_scales(opts: &AblateOptions) -> crate::Result<()> {
-    let ds = crate::dataset::load(&opts.data)?;
+    let options = crate::dataset::LoadOptions { keep_images: false, threads: 0 };
+    let ds = crate::dataset::load_with(&opts.data, &options)?;
     let full = ds.cameras.first().map(|c| (c.width, c.height)).ok_or_else(|| crate::Error::input("no cameras"))?;
     for &s in &opts.scales {
         scale_downscale(s, opts.method.downscale, full)?;

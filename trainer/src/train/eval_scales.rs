@@ -103,8 +103,8 @@ impl ScalesReport {
     }
 }
 
-/// The scales the demo and `ablate --scales` default to: half, the training size, twice and four
-/// times, as far as the dataset's resolution allows ([`scale_downscale`]).
+/// The scales the demo evaluates at: half, the training size, twice and four times, as far as the
+/// dataset's resolution allows ([`feasible_scales`]).
 pub const STANDARD_SCALES: [f64; 4] = [0.5, 1.0, 2.0, 4.0];
 
 /// Those of `scales` that a run trained at downscale `training` of `dataset_size` images can be

@@ -85,9 +85,18 @@ fn train_variant(
     })
 }
 
+/// How many of a split's `split_views` the study evaluates.
+fn views_asked(opts: &AblateOptions, split_views: usize) -> usize {
+    if opts.eval_views == 0 {
+        split_views
+    } else {
+        opts.eval_views.min(split_views)
+    }
+}
+
 /// Whether an evaluation on disk is the one this study asks for (same views and LPIPS views).
 fn current(report: &EvalReport, opts: &AblateOptions) -> bool {
-    let views = if opts.eval_views == 0 { report.split_views } else { opts.eval_views.min(report.split_views) };
+    let views = views_asked(opts, report.split_views);
     let lpips = match opts.lpips_views {
         Some(n) => n.min(views),
         None => views,
@@ -236,8 +245,8 @@ fn variant_scales(
         .ok()
         .and_then(|text| serde_json::from_str::<ScalesReport>(&text).ok())
         .filter(|r| {
-            let views = if opts.eval_views == 0 { r.split_views } else { opts.eval_views.min(r.split_views) };
-            r.views == views && r.rows.iter().map(|row| row.scale).eq(opts.scales.iter().copied())
+            r.views == views_asked(opts, r.split_views)
+                && r.rows.iter().map(|row| row.scale).eq(opts.scales.iter().copied())
         });
     let report = match kept {
         Some(r) => r,

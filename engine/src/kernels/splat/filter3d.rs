@@ -38,8 +38,6 @@ pub const FILTER3D_VARIANCE_SCALE: f32 = 0.2;
 /// Mip-Splatting's visibility margin: a mean up to 15 % of the image size outside it counts as
 /// seen.
 pub const FILTER3D_MARGIN: f32 = 0.15;
-/// Floats per camera in [`FilterCameras`] (five `vec4`s, see [`FilterCameras::floats`]).
-pub const CAMERA_FLOATS: usize = 20;
 
 /// Gaussians per workgroup of either kernel (the filter: 16 invocations of 4; its adjoint: 64 of
 /// one).
